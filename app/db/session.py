@@ -2,15 +2,22 @@
 
 from __future__ import annotations
 
+import os
 import threading
 from collections.abc import Iterator
 from contextlib import contextmanager
 from functools import lru_cache
 
-from sqlalchemy import Engine, create_engine, event
+try:  # POSIX; elsewhere the write turn is this process's lock alone
+    import fcntl
+except ImportError:  # pragma: no cover - Windows
+    fcntl = None  # type: ignore[assignment]
+
+from sqlalchemy import Connection, Engine, create_engine, event
 from sqlalchemy.orm import Session, sessionmaker
 
 from app.config import get_settings, sqlite_path
+from app.db.group_commit import GroupCommitter, group_committer
 
 
 def make_engine(url: str, *, sqlite_synchronous: str = "FULL") -> Engine:
@@ -55,19 +62,60 @@ def get_db() -> Iterator[Session]:
 
 
 _SQLITE_WRITER = threading.Lock()
+_lock_files: dict[tuple[int, str], int] = {}
+
+
+def _writer_lock_fd(database: str | None) -> int | None:
+    """This process's descriptor of the database's writer lock file, or None where there is none.
+
+    Keyed by process id as well: a forked child must open its own descriptor,
+    since ``flock`` locks belong to the open file and a shared one would let
+    parent and child hold the lock at once.
+    """
+    if fcntl is None or not database or database == ":memory:" or database.startswith("file:"):
+        return None
+    key = (os.getpid(), database)
+    fd = _lock_files.get(key)
+    if fd is None:
+        fd = os.open(f"{database}.writer-lock", os.O_RDWR | os.O_CREAT, 0o644)
+        _lock_files[key] = fd
+    return fd
 
 
 @contextmanager
 def sqlite_write_turn(session: Session) -> Iterator[None]:
-    """Take this process's SQLite write turn for the duration of a write transaction.
+    """Take the SQLite write turn for the duration of a write transaction.
 
     SQLite admits one writer at a time and makes the others wait in a busy
     handler that sleeps in growing steps (up to 100 ms), which gives concurrent
-    writers long tail latencies. Queuing them on a lock here instead hands the
-    database over as soon as it is free. Other databases need no such turn.
+    writers long tail latencies. Queuing them instead hands the database over
+    as soon as it is free: a lock between the threads of this process, and an
+    ``flock`` on ``<database>.writer-lock`` between the worker processes that
+    share the file (the kernel wakes the next waiter at once). Other databases
+    need no such turn.
     """
-    if session.get_bind().dialect.name != "sqlite":
+    with write_turn(session.get_bind()):
+        yield
+
+
+@contextmanager
+def write_turn(bind: Engine | Connection) -> Iterator[None]:
+    """:func:`sqlite_write_turn` for an engine or connection: the SQLite write lock, nothing elsewhere."""
+    if bind.dialect.name != "sqlite":
         yield
         return
     with _SQLITE_WRITER:
-        yield
+        fd = _writer_lock_fd(bind.engine.url.database)
+        if fd is None:
+            yield
+            return
+        fcntl.flock(fd, fcntl.LOCK_EX)
+        try:
+            yield
+        finally:
+            fcntl.flock(fd, fcntl.LOCK_UN)
+
+
+def committer_for(engine: Engine) -> GroupCommitter:
+    """The process's group committer for ``engine``; on SQLite it takes the write turn (see group_commit.py)."""
+    return group_committer(engine, lambda: write_turn(engine))

@@ -22,7 +22,7 @@ from app.estimation.config import DEFAULT_DISTURBANCE_SCALE, DEFAULT_N_PARTICLES
 from app.fram.allocation import allocate_particles, disturbance_scales
 from app.schemas.assets import AssetCreate, ComponentCreate
 from app.services.errors import Invalid, NotFound
-from app.services.session_store import session_cache
+from app.services.session_store import asset_not_found, session_cache
 from app.services.systems import coupling_losses, get_system
 
 
@@ -117,7 +117,7 @@ def create_asset(session: Session, tenant: str, body: AssetCreate) -> Asset:
 def get_asset(session: Session, tenant: str, asset_id: str) -> Asset:
     asset = session.get(Asset, asset_id, options=[selectinload(Asset.components)])
     if asset is None or asset.tenant != tenant:
-        raise NotFound(f"asset {asset_id!r} does not exist")
+        raise asset_not_found(asset_id)
     return asset
 
 

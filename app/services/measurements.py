@@ -18,14 +18,16 @@ from __future__ import annotations
 
 import time
 from collections.abc import Sequence
+from contextlib import nullcontext
 from dataclasses import dataclass, field
 from typing import Any
 
-from sqlalchemy import delete, insert, or_, select, update
+from sqlalchemy import bindparam, delete, insert, or_, select, update
+from sqlalchemy.engine import Connection
 from sqlalchemy.orm import Session, sessionmaker
 
-from app.db.models import Asset, HistoryEntry, Measurement
-from app.db.session import sqlite_write_turn
+from app.db.models import Asset, Component, HistoryEntry, Measurement
+from app.db.session import committer_for, sqlite_write_turn, write_turn
 from app.estimation import Estimator
 from app.observability import (
     ESTIMATOR_UPDATE_SECONDS,
@@ -36,9 +38,11 @@ from app.schemas.assets import MeasurementIn
 from app.services.assets import get_asset
 from app.services.errors import Conflict, Invalid
 from app.services.locks import ASSET_LOCKS
-from app.services.session_store import load_sessions, session_cache
+from app.services.session_store import load_sessions_for_write, session_cache
 
 MAX_ATTEMPTS = 8
+#: Attempts that read without locking; later ones lock the asset from the read to the commit.
+OPTIMISTIC_ATTEMPTS = 2
 HISTORY_KEYS = ("crack_m", "log10_c", "m", "disturbance", "ess", "predicted_crack_m", "margin_m")
 
 
@@ -69,16 +73,28 @@ class _Known:
     value: float
 
 
-def _existing(session: Session, asset_id: str, items: Sequence[MeasurementIn]) -> tuple[dict, dict]:
-    """Stored measurements the batch could repeat: by client id and by (component, cycles)."""
-    cycles = {m.cycles for m in items}
+def _existing(conn: Connection, asset_id: str, items: Sequence[MeasurementIn],
+              sessions: dict[str, Estimator]) -> tuple[dict, dict]:
+    """Stored measurements the batch could repeat: by client id and by (component, cycles).
+
+    Cycles strictly increase per component, so a measurement after its
+    component's last applied cycles can only repeat a stored one through its
+    client id; when no measurement has an id or an old cycles value (the usual
+    stream) nothing is read.
+    """
+    last = {cid: (est.cycles if est.updates else None) for cid, est in sessions.items()}
+    cycles = {m.cycles for m in items if last[m.component] is not None and m.cycles <= last[m.component]}
     ids = {m.id for m in items if m.id is not None}
-    clause = Measurement.cycles.in_(cycles)
+    if not cycles and not ids:
+        return {}, {}
+    table = Measurement.__table__
+    clause = table.c.cycles.in_(cycles) if cycles else None
     if ids:
-        clause = or_(clause, Measurement.client_id.in_(ids))
-    rows = session.execute(
-        select(Measurement.client_id, Measurement.component_id, Measurement.cycles, Measurement.value)
-        .where(Measurement.asset_id == asset_id, clause)
+        by_id = table.c.client_id.in_(ids)
+        clause = by_id if clause is None else or_(clause, by_id)
+    rows = conn.execute(
+        select(table.c.client_id, table.c.component_id, table.c.cycles, table.c.value)
+        .where(table.c.asset_id == asset_id, clause)
     ).all()
     by_client = {r.client_id: _Known(r.component_id, r.cycles, r.value) for r in rows if r.client_id}
     by_cycles = {(r.component_id, r.cycles): _Known(r.component_id, r.cycles, r.value) for r in rows}
@@ -117,55 +133,62 @@ def apply_measurements(factory: sessionmaker[Session], tenant: str, asset_id: st
                        loc_prefix: Sequence[str | int] = ("body", "measurements")) -> BatchResult:
     """Apply a batch all-or-nothing; raises NotFound, Invalid or Conflict without storing anything."""
     with ASSET_LOCKS.hold(asset_id):
-        for _ in range(MAX_ATTEMPTS):
-            result = _attempt(factory, tenant, asset_id, items, list(loc_prefix))
+        for attempt in range(MAX_ATTEMPTS):
+            exclusive = attempt >= OPTIMISTIC_ATTEMPTS
+            result = _attempt(factory, tenant, asset_id, items, list(loc_prefix), exclusive)
             if result is not None:
                 return result
     raise Conflict(f"asset {asset_id!r} is being updated by other writers; retry the request")
 
 
 def _attempt(factory: sessionmaker[Session], tenant: str, asset_id: str,
-             items: Sequence[MeasurementIn], loc_prefix: list[str | int]) -> BatchResult | None:
+             items: Sequence[MeasurementIn], loc_prefix: list[str | int],
+             exclusive: bool = False) -> BatchResult | None:
+    """One try at a batch; None when another process wrote the asset first (try again).
+
+    Optimistic tries read, compute and hand the write to the group committer,
+    whose version check fails if another process got there first. An
+    ``exclusive`` try (after optimistic ones lost such races) cannot lose: it
+    holds the SQLite write turn, or a row lock on the asset elsewhere, from the
+    read to its own commit.
+    """
     cache = session_cache()
-    with factory() as session:
-        asset = get_asset(session, tenant, asset_id)
-        version = asset.version
-        components = {c.id: c for c in asset.components}
+    engine = factory.kw["bind"]
+    with factory() as session, (write_turn(engine) if exclusive else nullcontext()):
+        conn = session.connection()
+        version, sessions = load_sessions_for_write(conn, tenant, asset_id, lock_row=exclusive)
         for i, m in enumerate(items):
-            if m.component not in components:
+            if m.component not in sessions:
                 raise Invalid.at([*loc_prefix, i, "component"],
                                  f"asset has no component {m.component!r} "
-                                 f"(components: {', '.join(components)})")
-        by_client, by_cycles = _existing(session, asset_id, items)
-        sessions = load_sessions(asset)
+                                 f"(components: {', '.join(sessions)})")
         try:
-            result, rows, history = _compute(asset, sessions, items, loc_prefix, by_client, by_cycles)
-            for cid in components:
+            by_client, by_cycles = _existing(conn, asset_id, items, sessions)
+            result, rows, history = _compute(asset_id, sessions, items, loc_prefix, by_client, by_cycles)
+            for cid, est in sessions.items():
                 if cid not in result.states:
-                    result.states[cid] = sessions[cid].state()
-            result.states = {cid: result.states[cid] for cid in components}
+                    result.states[cid] = est.state()
+            result.states = {cid: result.states[cid] for cid in sessions}
             if not rows:
                 session.rollback()
                 return result
-            touched = {row["component_id"] for row in rows}
-            blobs = {cid: sessions[cid].to_bytes() for cid in touched}
-            with sqlite_write_turn(session):
-                bumped = session.execute(
-                    update(Asset).where(Asset.id == asset_id, Asset.version == version)
-                    .values(version=version + 1)
-                )
-                if bumped.rowcount != 1:
+            touched = [cid for cid in sessions if any(r["component_id"] == cid for r in rows)]
+            snapshots = [{"b_asset": asset_id, "b_id": cid, "b_state": sessions[cid].to_bytes(),
+                          "b_last": sessions[cid].cycles, "b_count": sessions[cid].updates}
+                         for cid in touched]
+            if exclusive:
+                written = _write(conn, asset_id, version, snapshots, rows, history)
+                if written:
+                    session.commit()
+                else:
                     session.rollback()
-                    cache.drop(asset_id)
-                    return None
-                for cid in touched:
-                    comp = components[cid]
-                    comp.state = blobs[cid]
-                    comp.last_cycles = max(r["cycles"] for r in rows if r["component_id"] == cid)
-                    comp.n_measurements += sum(1 for r in rows if r["component_id"] == cid)
-                session.execute(insert(Measurement), rows)
-                session.execute(insert(HistoryEntry), history)
-                session.commit()
+            else:
+                session.rollback()  # end the read transaction; the write is committed with others
+                written = committer_for(engine).submit(
+                    lambda c: _write(c, asset_id, version, snapshots, rows, history))
+            if not written:
+                cache.drop(asset_id)
+                return None
         except BaseException:
             session.rollback()
             cache.drop(asset_id)
@@ -175,12 +198,36 @@ def _attempt(factory: sessionmaker[Session], tenant: str, asset_id: str,
     return result
 
 
-def _compute(asset: Asset, sessions: dict[str, Estimator], items: Sequence[MeasurementIn],
+_ASSETS = Asset.__table__
+_COMPONENTS = Component.__table__
+_SAVE_SNAPSHOT = (
+    update(_COMPONENTS)
+    .where(_COMPONENTS.c.asset_id == bindparam("b_asset"), _COMPONENTS.c.id == bindparam("b_id"))
+    .values(state=bindparam("b_state"), last_cycles=bindparam("b_last"), n_measurements=bindparam("b_count"))
+)
+
+
+def _write(conn: Connection, asset_id: str, version: int, snapshots: list[dict],
+           rows: list[dict], history: list[dict]) -> bool:
+    """The write phase in the caller's transaction; False when another writer bumped the version first."""
+    bumped = conn.execute(
+        update(_ASSETS).where(_ASSETS.c.id == asset_id, _ASSETS.c.version == version).values(version=version + 1)
+    )
+    if bumped.rowcount != 1:
+        return False
+    conn.execute(_SAVE_SNAPSHOT, snapshots)
+    conn.execute(insert(Measurement.__table__), rows)
+    conn.execute(insert(HistoryEntry.__table__), history)
+    return True
+
+
+def _compute(asset_id: str, sessions: dict[str, Estimator], items: Sequence[MeasurementIn],
              loc_prefix: list[str | int], by_client: dict, by_cycles: dict
              ) -> tuple[BatchResult, list[dict], list[dict]]:
+    """Classify and apply the batch in memory; the rows to store. Every applied measurement is one update."""
     result = BatchResult()
-    last = {c.id: c.last_cycles for c in asset.components}
-    seq = sum(c.n_measurements for c in asset.components)
+    last = {cid: (est.cycles if est.updates else None) for cid, est in sessions.items()}
+    seq = sum(est.updates for est in sessions.values())
     rows: list[dict[str, Any]] = []
     history: list[dict[str, Any]] = []
     for i, m in enumerate(items):
@@ -205,10 +252,10 @@ def _compute(asset: Asset, sessions: dict[str, Estimator], items: Sequence[Measu
         by_cycles[(m.component, m.cycles)] = known
         if m.id is not None:
             by_client[m.id] = known
-        rows.append({"asset_id": asset.id, "component_id": m.component, "seq": seq, "client_id": m.id,
+        rows.append({"asset_id": asset_id, "component_id": m.component, "seq": seq, "client_id": m.id,
                      "cycles": m.cycles, "value": m.value, "sigma_m": m.sigma_m,
                      "timestamp": m.timestamp})
-        history.append({"asset_id": asset.id, "component_id": m.component, "seq": seq,
+        history.append({"asset_id": asset_id, "component_id": m.component, "seq": seq,
                         "cycles": m.cycles, "summary": history_summary(state)})
         result.applied += 1
         result.states[m.component] = state

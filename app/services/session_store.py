@@ -11,8 +11,12 @@ from __future__ import annotations
 import threading
 from collections import OrderedDict
 
-from app.db.models import Asset
+from sqlalchemy import select
+from sqlalchemy.engine import Connection
+
+from app.db.models import Asset, Component
 from app.estimation import Estimator
+from app.services.errors import NotFound
 
 
 class SessionCache:
@@ -76,3 +80,41 @@ def load_sessions(asset: Asset) -> dict[str, Estimator]:
     sessions = {c.id: Estimator.from_bytes(c.state) for c in asset.components}
     cache.put(asset.id, asset.version, sessions)
     return sessions
+
+
+def asset_not_found(asset_id: str) -> NotFound:
+    """The 404 for an asset that does not exist or belongs to another tenant."""
+    return NotFound(f"asset {asset_id!r} does not exist")
+
+
+def load_sessions_for_write(conn: Connection, tenant: str, asset_id: str,
+                            lock_row: bool = False) -> tuple[int, dict[str, Estimator]]:
+    """(stored version, sessions in component order) with as little reading as possible.
+
+    The hot path of every measurement: one indexed read of the asset's version,
+    and the components' snapshots only when the cache does not hold that
+    version. The caller holds the asset's lock and checks the version again
+    when it writes, so a concurrent writer elsewhere makes the write fail
+    rather than interleave. ``lock_row`` reads the asset ``FOR UPDATE`` (a
+    row lock until the transaction ends; SQLite, which has none, ignores it).
+    """
+    assets = Asset.__table__
+    query = select(assets.c.tenant, assets.c.version).where(assets.c.id == asset_id)
+    if lock_row and conn.dialect.name != "sqlite":
+        query = query.with_for_update()
+    row = conn.execute(query).first()
+    if row is None or row.tenant != tenant:
+        raise asset_not_found(asset_id)
+    version = int(row.version)
+    cache = session_cache()
+    cached = cache.get(asset_id, version)
+    if cached is not None:
+        return version, cached
+    components = Component.__table__
+    rows = conn.execute(
+        select(components.c.id, components.c.state)
+        .where(components.c.asset_id == asset_id).order_by(components.c.position)
+    ).all()
+    sessions = {r.id: Estimator.from_bytes(r.state) for r in rows}
+    cache.put(asset_id, version, sessions)
+    return version, sessions

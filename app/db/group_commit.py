@@ -1,0 +1,117 @@
+"""Group commit: concurrent write transactions share one commit (and one fsync).
+
+Every applied measurement batch must be on disk before it is acknowledged, so
+each one ends in a commit that waits for the disk. When several requests
+finish their computation at the same moment, they need not wait for the disk
+one after another: the first of them becomes the *leader*, runs the writes of
+every request queued so far in one transaction, commits once and wakes the
+others with their own outcome; requests that arrive meanwhile queue for the
+next round. This is the group commit of database logs (LevelDB's writer queue
+works the same way). Nothing is acknowledged before its commit returns, and
+one job cannot spoil another: if the shared transaction fails, the batch is
+rolled back and every job is run again in a transaction of its own.
+
+A job is a function of a :class:`~sqlalchemy.engine.Connection` that issues
+its statements and returns ``True``, or returns ``False`` *before writing
+anything* when it finds it must not write (e.g. a version check failed).
+"""
+
+from __future__ import annotations
+
+import threading
+import weakref
+from collections import deque
+from collections.abc import Callable
+from contextlib import AbstractContextManager, nullcontext
+
+from sqlalchemy import Engine
+from sqlalchemy.engine import Connection
+
+WriteFn = Callable[[Connection], bool]
+
+#: Upper bound on the jobs of one shared transaction.
+MAX_BATCH = 64
+
+
+class _Job:
+    __slots__ = ("write", "done", "ok", "error")
+
+    def __init__(self, write: WriteFn) -> None:
+        self.write = write
+        self.done = False
+        self.ok = False
+        self.error: BaseException | None = None
+
+
+class GroupCommitter:
+    """Runs write jobs of concurrent threads in shared transactions on one engine."""
+
+    def __init__(self, engine: Engine, turn: Callable[[], AbstractContextManager[object]] | None = None) -> None:
+        self.engine = engine
+        self._turn = turn or nullcontext
+        self._cond = threading.Condition()
+        self._queue: deque[_Job] = deque()
+        #: Number of shared transactions and of jobs they carried (for tests and metrics).
+        self.transactions = 0
+        self.jobs = 0
+
+    def submit(self, write: WriteFn) -> bool:
+        """Run ``write`` in a committed transaction; its result once durable, or its exception."""
+        job = _Job(write)
+        with self._cond:
+            self._queue.append(job)
+            while not job.done and self._queue[0] is not job:
+                self._cond.wait()
+            if not job.done:
+                batch = [self._queue[i] for i in range(min(len(self._queue), MAX_BATCH))]
+        if not job.done:
+            try:
+                self._run(batch)
+            except BaseException as exc:  # e.g. the write turn could not be taken
+                for queued in batch:
+                    if not queued.done:
+                        queued.error, queued.done = exc, True
+            finally:
+                with self._cond:
+                    for _ in batch:
+                        self._queue.popleft()
+                    self._cond.notify_all()
+        if job.error is not None:
+            raise job.error
+        return job.ok
+
+    def _run(self, batch: list[_Job]) -> None:
+        with self._turn():
+            try:
+                with self.engine.begin() as conn:
+                    results = [job.write(conn) for job in batch]
+            except BaseException:
+                results = None
+            if results is not None:
+                self.transactions += 1
+                self.jobs += len(batch)
+                for job, ok in zip(batch, results):
+                    job.ok, job.done = bool(ok), True
+                return
+            for job in batch:
+                try:
+                    with self.engine.begin() as conn:
+                        job.ok = bool(job.write(conn))
+                    self.transactions += 1
+                    self.jobs += 1
+                except BaseException as exc:  # noqa: BLE001 - handed to the job's own thread
+                    job.error = exc
+                job.done = True
+
+
+_committers: weakref.WeakKeyDictionary[Engine, GroupCommitter] = weakref.WeakKeyDictionary()
+_committers_lock = threading.Lock()
+
+
+def group_committer(engine: Engine, turn: Callable[[], AbstractContextManager[object]] | None = None) -> GroupCommitter:
+    """The process's committer for ``engine`` (created on first use)."""
+    with _committers_lock:
+        committer = _committers.get(engine)
+        if committer is None:
+            committer = _committers[engine] = GroupCommitter(engine, turn)
+        return committer
