@@ -9,6 +9,7 @@ HOST ?= 127.0.0.1
 PORT ?= 8000
 DATABASE_URL ?= sqlite:///./var/resonance.db
 LOG_LEVEL ?= INFO
+WORKERS ?= 1
 export DATABASE_URL LOG_LEVEL
 
 .PHONY: install migrate run test openapi bench bench-quick clean
@@ -29,7 +30,7 @@ migrate: install
 
 run: migrate
 	$(PY) -m app.seed examples/steam_turbine.json
-	$(PY) -m uvicorn app.main:app --host $(HOST) --port $(PORT) --log-level $(shell echo $(LOG_LEVEL) | tr A-Z a-z)
+	$(PY) -m uvicorn app.main:app --host $(HOST) --port $(PORT) --workers $(WORKERS) --log-level $(shell echo $(LOG_LEVEL) | tr A-Z a-z)
 
 test: install
 	$(PY) -m pytest

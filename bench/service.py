@@ -31,14 +31,29 @@ def _free_port() -> int:
 
 
 def _cpu_seconds(pid: int) -> float:
-    fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
-    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
+    """User + system CPU seconds of ``pid`` and its live child processes (uvicorn's workers)."""
+    total = 0.0
+    for p in [pid, *_children(pid)]:
+        try:
+            fields = Path(f"/proc/{p}/stat").read_text().rsplit(")", 1)[1].split()
+        except OSError:
+            continue
+        total += (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
+    return total
+
+
+def _children(pid: int) -> list[int]:
+    try:
+        return [int(c) for c in Path(f"/proc/{pid}/task/{pid}/children").read_text().split()]
+    except OSError:
+        return []
 
 
 class Server:
     """A uvicorn subprocess on loopback with a temporary, migrated SQLite database."""
 
-    def __init__(self) -> None:
+    def __init__(self, workers: int = 1) -> None:
+        self.workers = workers
         self.tmp = tempfile.TemporaryDirectory(prefix="resonance-bench-")
         self.url = f"sqlite:///{self.tmp.name}/bench.db"
         self.port = _free_port()
@@ -54,16 +69,25 @@ class Server:
         self.log = open(Path(self.tmp.name) / "server.log", "wb")
         self.proc = subprocess.Popen(
             [sys.executable, "-m", "uvicorn", "app.main:app", "--host", "127.0.0.1", "--port", str(self.port),
-             "--log-level", "warning", "--no-access-log"], cwd=REPO, env=env, stdout=self.log, stderr=self.log)
+             "--log-level", "warning", "--no-access-log", "--workers", str(self.workers)], cwd=REPO, env=env, stdout=self.log, stderr=self.log)
         deadline = time.monotonic() + 60
         while time.monotonic() < deadline:
             try:
-                if httpx.get(self.base + "/healthz", timeout=1).status_code == 200:
+                if httpx.get(self.base + "/healthz", timeout=1).status_code == 200 and self._workers_up():
                     return self
             except httpx.HTTPError:
                 time.sleep(0.2)
         self.__exit__()
         raise RuntimeError("the server did not start within 60 s")
+
+    def _workers_up(self) -> bool:
+        """With several workers, all of them have started and had time to import the app."""
+        if self.workers == 1:
+            return True
+        if len(_children(self.proc.pid)) < self.workers:
+            return False
+        time.sleep(3.0)
+        return True
 
     def __exit__(self, *exc) -> None:
         if self.proc is not None:
@@ -128,14 +152,6 @@ def run(quick: bool) -> Section:
         rows.append(["batch of 100, `pf`, N = 5,000", st["median"], st["p90"], st["p99"], st["n"]])
         summary.append(f"service batch100 pf N=5,000: median {fmt(st['median'])} ms "
                        f"({fmt(st['median'] / 100)} ms per measurement)")
-        for method in ("pf", "coupling_aware"):
-            conc = _concurrent(srv, client, method, n_conc)
-            rows.append([f"8 clients × 8 assets, `{method}`, N = 1,000", conc["lat"]["median"], conc["lat"]["p90"],
-                         conc["lat"]["p99"], conc["lat"]["n"]])
-            summary.append(f"service concurrent8 {method}: p50 {fmt(conc['lat']['median'])} ms, p99 "
-                           f"{fmt(conc['lat']['p99'])} ms, {conc['rate']:.0f} meas/s, {conc['per_core']:.0f} "
-                           f"meas/s per CPU-second")
-            conc_rows.append([f"`{method}`, 8 clients × 8 assets (N = 1,000, single measurements)", conc["rate"], conc["per_core"], conc["cpu"]])
         aid = _asset(client, 10_000, "pf", "rul")
         _ingest_singles(client, aid, _measurements(3, 20), warmup=0)
         for path, label in ((f"/v1/assets/{aid}/rul", "`GET /rul` (quadrature), N = 10,000"),
@@ -148,19 +164,35 @@ def run(quick: bool) -> Section:
             st = ms_stats(times)
             rows.append([label, st["median"], st["p90"], st["p99"], st["n"]])
             summary.append(f"service {path.rsplit('/', 1)[1]} N=10,000: p50 {fmt(st['median'])} ms, p99 {fmt(st['p99'])} ms")
+    for workers in (1, 2):
+        with Server(workers) as srv, httpx.Client(base_url=srv.base, timeout=120) as client:
+            for method in ("pf", "coupling_aware"):
+                conc = _concurrent(srv, client, method, n_conc)
+                label = f"8 clients × 8 assets, `{method}`, N = 1,000, {_plural(workers, 'worker')}"
+                rows.append([label, conc["lat"]["median"], conc["lat"]["p90"], conc["lat"]["p99"], conc["lat"]["n"]])
+                summary.append(f"service concurrent8 {method} workers={workers}: p50 {fmt(conc['lat']['median'])} ms, "
+                               f"p99 {fmt(conc['lat']['p99'])} ms, {conc['rate']:.0f} meas/s, "
+                               f"{conc['per_core']:.0f} meas/s per CPU-second")
+                conc_rows.append([f"`{method}`, 8 clients × 8 assets (N = 1,000, single measurements), "
+                                  f"{_plural(workers, 'worker')}", conc["rate"], conc["per_core"], conc["cpu"]])
     body = "\n\n".join([
-        "uvicorn (one worker) on 127.0.0.1, SQLite (WAL) in a temporary directory, httpx clients on the same "
+        "uvicorn on 127.0.0.1 (one worker; the concurrent rows also with two, `--workers 2`, one per core), "
+        "SQLite (WAL, `synchronous=FULL`) in a temporary directory, httpx clients on the same "
         "machine (so client and server share the cores). The An–Choi–Kim plate, a reading every 5 cycles; "
         "the first 5 requests of each single-ingest series are warm-up. Latency is the full request "
         "round trip, including the session snapshot written to the database with every batch.",
         table(["request", "p50 (ms)", "p90 (ms)", "p99 (ms)", "requests"], rows),
         "**Throughput**: measurements per second of wall time, and per CPU-second of the server process "
-        "(= per core; the server's user + system time from /proc). The clients are threads of the bench "
+        "(= per core; the user + system time of the server and its workers from /proc). The clients are threads of the bench "
         "process, on the same two cores, so wall rates understate what a dedicated server does:",
         table(["load", "meas/s (wall)", "meas/s per core", "server CPU s"], conc_rows),
     ])
     head = [s for s in summary if "ingest pf" in s or "rul N" in s or "state N" in s or "concurrent8 pf" in s]
     return Section("Service speed", body, summary, headline=head)
+
+
+def _plural(n: int, word: str) -> str:
+    return f"{n} {word}" if n == 1 else f"{n} {word}s"
 
 
 def _concurrent(srv: Server, client: httpx.Client, method: str, per_client: int) -> dict:

@@ -15,4 +15,4 @@ RUN pip install --no-cache-dir -e . && useradd --system --home /srv resonance \
 USER resonance
 EXPOSE 8000
 HEALTHCHECK CMD python -c "import urllib.request; urllib.request.urlopen('http://127.0.0.1:8000/healthz')"
-CMD ["sh", "-c", "alembic upgrade head && python -m app.seed examples/steam_turbine.json && exec uvicorn app.main:app --host $HOST --port $PORT"]
+CMD ["sh", "-c", "alembic upgrade head && python -m app.seed examples/steam_turbine.json && exec uvicorn app.main:app --host $HOST --port $PORT --workers ${WORKERS:-1}"]
