@@ -115,6 +115,9 @@ class WOAConfig(_Strict):
     iterations: Annotated[int, Field(ge=1, le=100)] = 5
     window: Annotated[int, Field(ge=1, le=50)] = 3
     worst_fraction: Annotated[float, Field(gt=0, le=1)] = 0.3
+    #: Migrate only when the ESS of the cloud weighted by its window fitness is below this
+    #: fraction of N (1 = at every measurement); see docs/estimation.md "WOA trigger".
+    trigger_ess: Annotated[float, Field(gt=0, le=1)] = 0.5
 
 
 class EstimatorConfig(_Strict):

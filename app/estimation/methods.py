@@ -28,7 +28,7 @@ from numpy.typing import NDArray
 from app.estimation.em import RecursiveEM, residual_message
 from app.estimation.filter import PARAMETERS, ParticleCloud
 from app.estimation.paris import PARAMETER_BOUNDS
-from app.estimation.woa import WindowFitness, whale_migration
+from app.estimation.woa import WindowFitness, fitness_ess, whale_migration
 
 Array = NDArray[np.float64]
 _LN10 = math.log(10.0)
@@ -175,6 +175,8 @@ class CouplingAware(Method):
         x = np.column_stack((c.a, c.log10_c, c.m))
         fitness_fn = WindowFitness(model, c.a, u_i, window, kind)
         fitness = fitness_fn.full(c.log10_c, c.m)
+        if fitness_ess(c.logw, fitness) >= c.cfg.woa.trigger_ess * c.n:
+            return np.empty(0, dtype=np.intp)
         # the crack coordinate is held (WOA_MOVABLE), so only the parameter supports bound moves
         lower = np.array([0.0, *(PARAMETER_BOUNDS[p][0] for p in PARAMETERS)])
         upper = np.array([model.upper_limit_m, *(PARAMETER_BOUNDS[p][1] for p in PARAMETERS)])

@@ -47,6 +47,23 @@ _LN10 = math.log(10.0)
 MIN_CRACK_M = 1e-12
 
 
+def fitness_ess(logw: Array, fitness: Array) -> float:
+    """ESS of the cloud reweighted by its window fitness: (Σ v)²/Σ v², v_i = w_i·e^{fitness_i}.
+
+    High when the particles' parameters explain the recent window about
+    equally well (nothing to migrate), low when a part of the cloud fits it
+    badly; ``trigger_ess`` compares it with N.
+    """
+    v = np.add(logw, fitness)
+    top = float(np.max(v))
+    if not math.isfinite(top):
+        return 0.0
+    v -= top
+    np.exp(v, out=v)
+    total = float(v.sum())
+    return total * total / float(v @ v)
+
+
 def worst_indices(fitness: Array, fraction: float) -> NDArray[np.intp]:
     """Indices of the ceil(q·N) particles with the lowest fitness (unordered)."""
     n = fitness.size

@@ -8,6 +8,7 @@ import pytest
 from app.estimation import Estimator
 from tests.factories import plate_model
 from app.estimation.paris import PARAMETER_BOUNDS
+from app.estimation.woa import WindowFitness, fitness_ess
 
 MODEL = plate_model()
 DATA = [(100.0 * k, 0.01 + 0.00035 * k + 0.00003 * k * k) for k in range(1, 9)]
@@ -114,3 +115,39 @@ def test_resample_move_leaves_gaussian_conditional_invariant():
     assert np.allclose(new.mean(axis=0), post_mean, atol=4 * np.sqrt(np.diag(post_cov) / n) * 3)
     assert np.allclose(np.cov(new.T), post_cov, rtol=0.03)
     assert not np.array_equal(new, theta)
+
+
+def _predicted(est, y, gap=100.0, sigma=0.001):
+    """Advance a coupling_aware cloud to the prediction of a measurement y (window pushed), as step() does."""
+    c, meth = est.cloud, est.method
+    w = c.weights()
+    c.push_window(c.cycles + gap, y, sigma, c.cfg.woa.window)
+    a_prev, _ = c.propagate(gap, meth.transition_disturbance(gap))
+    return a_prev, w
+
+
+@pytest.mark.parametrize("sigma, y, migrates", [(0.01, 0.012, False), (0.001, 0.0175, True)])
+def test_woa_runs_only_when_the_window_fitness_ess_is_low(sigma, y, migrates):
+    """Default trigger 0.5: migrate iff ESS(w·e^fitness) < 0.5·N; vague readings (σ = 1 cm) move nothing."""
+    est = Estimator.create(MODEL, {"method": "coupling_aware"}, n_particles=500, disturbance_scale=0.2, seed=3)
+    for c, y_k in DATA[:4]:
+        est.update(c, y_k, sigma_m=sigma)
+    c, meth = est.cloud, est.method
+    a_prev, w = _predicted(est, y, sigma=sigma)
+    fit = WindowFitness(c.model, c.a, meth._u_step, c.window, "gaussian").full(c.log10_c, c.m)
+    ess = fitness_ess(c.logw, fit)
+    before = (c.log10_c.copy(), c.m.copy())
+    moved = meth.after_predict(a_prev, w, 100.0)
+    assert (ess < 0.5 * c.n) is migrates, ess / c.n
+    assert (moved.size > 0) is migrates
+    if not migrates:
+        assert np.array_equal(c.log10_c, before[0]) and np.array_equal(c.m, before[1])
+
+
+def test_woa_trigger_one_migrates_at_every_measurement():
+    est = Estimator.create(MODEL, {"method": "coupling_aware", "woa": {"trigger_ess": 1.0}}, n_particles=500,
+                           disturbance_scale=0.2, seed=3)
+    for c, y in DATA[:4]:
+        est.update(c, y)
+    a_prev, w = _predicted(est, 0.0128)
+    assert est.method.after_predict(a_prev, w, 100.0).size > 0

@@ -7,7 +7,14 @@ import pytest
 
 from app.estimation.config import ModelConfig, WOAConfig
 from app.estimation.paris import ParisModel
-from app.estimation.woa import WindowFitness, back_predict, whale_migration, window_log_likelihood, worst_indices
+from app.estimation.woa import (
+    WindowFitness,
+    back_predict,
+    fitness_ess,
+    whale_migration,
+    window_log_likelihood,
+    worst_indices,
+)
 
 TARGET = np.array([0.02, -9.8, 3.7])
 
@@ -131,3 +138,14 @@ def test_window_fitness_matches_window_log_likelihood(kind):
     if kind == "gaussian":
         assert fit(cand, idx)[0] == pytest.approx(by_hand, rel=1e-9)
     assert np.allclose(fit.full(lc, m), window_log_likelihood(model, a, lc, m, u, window, kind), rtol=1e-12)
+
+
+def test_fitness_ess_by_hand():
+    # v = w·e^fitness ∝ (1, 2, 3) → ESS = (1 + 2 + 3)² / (1 + 4 + 9) = 36/14
+    logw = np.zeros(3)
+    fitness = np.log([1.0, 2.0, 3.0]) - 7.0
+    assert fitness_ess(logw, fitness) == pytest.approx(36.0 / 14.0, rel=1e-12)
+    # the weights carried into the step count too: w ∝ (3, 2, 1) with fitness (1, 2, 3) → v ∝ (3, 4, 3)
+    assert fitness_ess(np.log([3.0, 2.0, 1.0]), np.log([1.0, 2.0, 3.0])) == pytest.approx(100.0 / 34.0, rel=1e-12)
+    assert fitness_ess(np.zeros(5), np.full(5, -3.0)) == pytest.approx(5.0)
+    assert fitness_ess(np.zeros(2), np.full(2, -np.inf)) == 0.0
