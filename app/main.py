@@ -45,7 +45,7 @@ async def lifespan(_: FastAPI) -> AsyncIterator[None]:
     configure_logging(settings.log_level)
     if not settings.api_keys():
         log.warning('PHM_API_KEYS is not set: the service runs open, every caller is tenant "default"')
-    ACTIVE_ASSETS.set_function(stored_asset_count)
+    ACTIVE_ASSETS.count = stored_asset_count
     yield
 
 

@@ -1,7 +1,16 @@
 """Prometheus metrics, JSON logs and request ids (SPEC §5 operations).
 
 Every request gets an ``X-Request-ID`` (the client's, when it sends a sane
-one) that appears in each log line written while serving it.
+one) that appears in each log line written while serving it, with the pid of
+the worker process that wrote it.
+
+With several worker processes (``uvicorn --workers N``) each process counts
+its own requests. When ``PROMETHEUS_MULTIPROC_DIR`` names a directory (``make
+run`` sets one and empties it at start), prometheus-client keeps every
+counter and histogram in a memory-mapped file per process there, and
+``/metrics`` sums them: whichever worker answers the scrape reports the whole
+service. The stored-assets gauge is read from the database at scrape time, so
+it is one number however many processes serve.
 """
 
 from __future__ import annotations
@@ -9,13 +18,18 @@ from __future__ import annotations
 import contextvars
 import json
 import logging
+import os
 import re
 import sys
 import time
 import uuid
 from datetime import datetime, timezone
 
-from prometheus_client import CollectorRegistry, Counter, Gauge, Histogram
+from collections.abc import Callable, Iterator
+
+from prometheus_client import CollectorRegistry, Counter, Histogram, generate_latest
+from prometheus_client.core import GaugeMetricFamily, Metric
+from prometheus_client.multiprocess import MultiProcessCollector
 from starlette.types import ASGIApp, Message, Receive, Scope, Send
 
 REGISTRY = CollectorRegistry(auto_describe=True)
@@ -35,7 +49,37 @@ ESTIMATOR_UPDATE_SECONDS = Histogram(
     registry=REGISTRY,
     buckets=(0.0001, 0.00025, 0.0005, 0.001, 0.0025, 0.005, 0.01, 0.025, 0.05, 0.1, 0.5),
 )
-ACTIVE_ASSETS = Gauge("resonance_active_assets", "Assets stored.", registry=REGISTRY)
+
+
+class StoredAssetsCollector:
+    """The ``resonance_active_assets`` gauge: assets stored, counted when scraped.
+
+    ``count`` is set by the application (it needs the database); until then,
+    and when it fails, the gauge is NaN.
+    """
+
+    def __init__(self) -> None:
+        self.count: Callable[[], float] = lambda: float("nan")
+
+    def collect(self) -> Iterator[Metric]:
+        yield GaugeMetricFamily("resonance_active_assets", "Assets stored.", value=self.count())
+
+
+ACTIVE_ASSETS = StoredAssetsCollector()
+REGISTRY.register(ACTIVE_ASSETS)
+
+#: The environment variable that switches prometheus-client to multi-process mode.
+MULTIPROCESS_ENV = "PROMETHEUS_MULTIPROC_DIR"
+
+
+def metrics_text() -> bytes:
+    """The Prometheus exposition of the whole service (all workers in multi-process mode)."""
+    if not os.environ.get(MULTIPROCESS_ENV):
+        return generate_latest(REGISTRY)
+    registry = CollectorRegistry()
+    MultiProcessCollector(registry)
+    registry.register(ACTIVE_ASSETS)
+    return generate_latest(registry)
 
 request_id_var: contextvars.ContextVar[str | None] = contextvars.ContextVar("request_id", default=None)
 _REQUEST_ID_RE = re.compile(r"^[A-Za-z0-9._:-]{1,128}$")
@@ -50,6 +94,7 @@ class JsonFormatter(logging.Formatter):
             "level": record.levelname,
             "logger": record.name,
             "msg": record.getMessage(),
+            "pid": record.process,
         }
         rid = request_id_var.get()
         if rid:

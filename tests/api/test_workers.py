@@ -4,6 +4,7 @@ order, with estimates bit-identical to one batch on a quiet service."""
 
 from __future__ import annotations
 
+import json
 import os
 import re
 import signal
@@ -18,6 +19,7 @@ import httpx
 import pytest
 
 from app.db.migrations import upgrade_to_head
+from app.observability import MULTIPROCESS_ENV
 from tests.api.test_durability import _free_port
 from tests.factories import asset_body, plate_measurements
 
@@ -30,10 +32,12 @@ N_MEAS = 15
 class Workers:
     """``uvicorn --workers 2`` in its own process group (so every worker can be stopped)."""
 
-    def __init__(self, database_url: str, log: Path) -> None:
+    def __init__(self, database_url: str, log: Path, metrics_dir: Path) -> None:
         self.port = _free_port()
         self.url = f"http://127.0.0.1:{self.port}"
-        env = {**os.environ, "DATABASE_URL": database_url, "LOG_LEVEL": "WARNING"}
+        metrics_dir.mkdir()
+        env = {**os.environ, "DATABASE_URL": database_url, "LOG_LEVEL": "INFO",
+               MULTIPROCESS_ENV: str(metrics_dir)}
         env.pop("PHM_API_KEYS", None)
         with log.open("ab") as out:
             self.proc = subprocess.Popen(
@@ -69,7 +73,7 @@ class Workers:
 def workers(tmp_path: Path) -> Iterator[Workers]:
     url = f"sqlite:///{tmp_path / 'workers.db'}"
     upgrade_to_head(url)
-    srv = Workers(url, tmp_path / "workers.log")
+    srv = Workers(url, tmp_path / "workers.log", tmp_path / "metrics")
     try:
         srv.wait_ready()
         yield srv
@@ -94,19 +98,17 @@ def _metric(text: str, name: str, labels: str = "") -> float:
     return float(match.group(1)) if match else 0.0
 
 
-def _per_worker(base: str, tries: int = 80) -> dict[float, tuple[float, float]]:
-    """Each worker's (measurement POSTs answered 200, measurements applied), keyed by the
-    worker's summed POST latency (a float no two processes share). Scrapes use fresh
-    connections, each accepted by some worker, and do not change these numbers."""
-    seen: dict[float, tuple[float, float]] = {}
-    for _ in range(tries):
-        text = httpx.get(f"{base}/metrics", headers={"connection": "close"}).text
-        key = _metric(text, "resonance_http_request_duration_seconds_sum", POST_ROUTE)
-        seen[key] = (_metric(text, "resonance_http_requests_total", POST_ROUTE + ',status="200"'),
-                     _metric(text, "resonance_measurements_applied_total"))
-        if len(seen) == WORKERS:
-            break
-    return seen
+def _post_pids(log: Path) -> set[int]:
+    """Pids of the workers that logged an answered measurement POST."""
+    pids = set()
+    for line in log.read_text().splitlines():
+        try:
+            entry = json.loads(line)
+        except ValueError:
+            continue  # uvicorn's own lines
+        if entry.get("method") == "POST" and str(entry.get("path", "")).endswith("/measurements"):
+            pids.add(entry["pid"])
+    return pids
 
 
 def test_two_workers_apply_each_measurement_once_in_order(workers: Workers):
@@ -161,10 +163,10 @@ def test_two_workers_apply_each_measurement_once_in_order(workers: Workers):
         assert httpx.get(f"{base}/v1/assets/{aid}/history").json()["total"] == N_MEAS
         assert _readout(base, aid) == expected, f"asset {aid} differs from the one-batch reference"
 
-    # Both workers really served the writes: their counters add up to every request.
-    per_worker = _per_worker(base)
-    assert len(per_worker) == WORKERS, f"saw {len(per_worker)} worker(s) answer /metrics"
-    posts = sum(p for p, _ in per_worker.values())
-    applied_total = sum(a for _, a in per_worker.values())
-    assert posts == 2 * THREADS * N_MEAS + 1 and applied_total == N_MEAS * (THREADS + 2)
-    assert all(p > 0 and a > 0 for p, a in per_worker.values()), f"a worker stayed idle: {per_worker}"
+    # Both workers served the writes, and /metrics sums them whichever worker answers.
+    assert len(_post_pids(workers.log)) == WORKERS, "a worker stayed idle"
+    for _ in range(4):  # fresh connections, accepted by either worker
+        text = httpx.get(f"{base}/metrics", headers={"connection": "close"}).text
+        assert _metric(text, "resonance_http_requests_total", POST_ROUTE + ',status="200"') == 2 * THREADS * N_MEAS + 1
+        assert _metric(text, "resonance_measurements_applied_total") == N_MEAS * (THREADS + 2)
+        assert _metric(text, "resonance_active_assets") == THREADS + 2

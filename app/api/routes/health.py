@@ -4,13 +4,13 @@ from __future__ import annotations
 
 from fastapi import APIRouter, Response
 from fastapi.responses import JSONResponse
-from prometheus_client import CONTENT_TYPE_LATEST, generate_latest
+from prometheus_client import CONTENT_TYPE_LATEST
 from pydantic import BaseModel
 
 from app.api.problems import problem_responses
 from app.db.migrations import migration_status
 from app.db.session import get_engine
-from app.observability import REGISTRY
+from app.observability import metrics_text
 
 router = APIRouter(tags=["operations"])
 
@@ -49,4 +49,4 @@ def readyz() -> Readiness | JSONResponse:
 @router.get("/metrics", summary="Prometheus metrics",
             responses={200: {"content": {CONTENT_TYPE_LATEST: {"schema": {"type": "string"}}}}})
 def metrics() -> Response:
-    return Response(generate_latest(REGISTRY), media_type=CONTENT_TYPE_LATEST)
+    return Response(metrics_text(), media_type=CONTENT_TYPE_LATEST)
