@@ -9,7 +9,10 @@ HOST ?= 127.0.0.1
 PORT ?= 8000
 DATABASE_URL ?= sqlite:///./var/resonance.db
 LOG_LEVEL ?= INFO
-WORKERS ?= 1
+# One worker process per core (at most 4: SQLite takes one writer at a time).
+WORKERS ?= $(shell $(PYTHON) -c 'import os; print(min(4, len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count() or 1))' 2>/dev/null || echo 1)
+# Per-process metric files of prometheus-client, summed by /metrics; emptied at every start.
+METRICS_DIR ?= var/metrics
 export DATABASE_URL LOG_LEVEL
 
 .PHONY: install migrate run test openapi bench bench-quick clean
@@ -30,7 +33,8 @@ migrate: install
 
 run: migrate
 	$(PY) -m app.seed examples/steam_turbine.json
-	$(PY) -m uvicorn app.main:app --host $(HOST) --port $(PORT) --workers $(WORKERS) --log-level $(shell echo $(LOG_LEVEL) | tr A-Z a-z)
+	rm -rf $(METRICS_DIR) && mkdir -p $(METRICS_DIR)
+	PROMETHEUS_MULTIPROC_DIR=$(abspath $(METRICS_DIR)) $(PY) -m uvicorn app.main:app --host $(HOST) --port $(PORT) --workers $(WORKERS) --log-level $(shell echo $(LOG_LEVEL) | tr A-Z a-z)
 
 test: install
 	$(PY) -m pytest

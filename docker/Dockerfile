@@ -4,7 +4,7 @@
 FROM python:3.11-slim
 
 ENV PYTHONDONTWRITEBYTECODE=1 PYTHONUNBUFFERED=1 \
-    DATABASE_URL=sqlite:////srv/var/resonance.db HOST=0.0.0.0 PORT=8000
+    DATABASE_URL=sqlite:////srv/var/resonance.db HOST=0.0.0.0 PORT=8000 WORKERS=2
 WORKDIR /srv
 COPY pyproject.toml README.md alembic.ini ./
 COPY app ./app
@@ -15,4 +15,6 @@ RUN pip install --no-cache-dir -e . && useradd --system --home /srv resonance \
 USER resonance
 EXPOSE 8000
 HEALTHCHECK CMD python -c "import urllib.request; urllib.request.urlopen('http://127.0.0.1:8000/healthz')"
-CMD ["sh", "-c", "alembic upgrade head && python -m app.seed examples/steam_turbine.json && exec uvicorn app.main:app --host $HOST --port $PORT --workers ${WORKERS:-1}"]
+# Per-process metric files summed by /metrics (docs/sessions.md); emptied at every start.
+ENV METRICS_DIR=/tmp/resonance-metrics
+CMD ["sh", "-c", "alembic upgrade head && python -m app.seed examples/steam_turbine.json && rm -rf $METRICS_DIR && mkdir -p $METRICS_DIR && export PROMETHEUS_MULTIPROC_DIR=$METRICS_DIR && exec uvicorn app.main:app --host $HOST --port $PORT --workers $WORKERS"]
