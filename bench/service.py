@@ -65,11 +65,14 @@ class Server:
 
         upgrade_to_head(self.url)
         env = {k: v for k, v in os.environ.items() if k != "PHM_API_KEYS"}
-        env.update(DATABASE_URL=self.url, LOG_LEVEL="WARNING")
+        metrics_dir = Path(self.tmp.name) / "metrics"  # as `make run` serves: metrics summed over workers
+        metrics_dir.mkdir()
+        env.update(DATABASE_URL=self.url, LOG_LEVEL="WARNING", PROMETHEUS_MULTIPROC_DIR=str(metrics_dir))
         self.log = open(Path(self.tmp.name) / "server.log", "wb")
         self.proc = subprocess.Popen(
             [sys.executable, "-m", "uvicorn", "app.main:app", "--host", "127.0.0.1", "--port", str(self.port),
-             "--log-level", "warning", "--no-access-log", "--workers", str(self.workers)], cwd=REPO, env=env, stdout=self.log, stderr=self.log)
+             "--log-level", "warning", "--no-access-log", "--workers", str(self.workers)],
+            cwd=REPO, env=env, stdout=self.log, stderr=self.log)
         deadline = time.monotonic() + 60
         while time.monotonic() < deadline:
             try:
@@ -129,7 +132,7 @@ def _ingest_singles(client: httpx.Client, aid: str, ms: list[dict], warmup: int 
 
 
 def run(quick: bool) -> Section:
-    n_single, n_conc, n_rul = (40, 10, 30) if quick else (300, 40, 200)
+    n_single, n_conc, n_rul = (40, 10, 30) if quick else (300, 100, 200)
     rows, summary, conc_rows = [], [], []
     with Server() as srv, httpx.Client(base_url=srv.base, timeout=120) as client:
         for method in ("pf", "coupling_aware"):
@@ -179,7 +182,7 @@ def run(quick: bool) -> Section:
         "uvicorn on 127.0.0.1 (one worker; the concurrent rows also with two, `--workers 2`, one per core), "
         "SQLite (WAL, `synchronous=FULL`) in a temporary directory, httpx clients on the same "
         "machine (so client and server share the cores). The An–Choi–Kim plate, a reading every 5 cycles; "
-        "the first 5 requests of each single-ingest series are warm-up. Latency is the full request "
+        "the first 5 requests of each single-ingest series and of each concurrent client are warm-up (concurrent clients are connected before the clock starts). Latency is the full request "
         "round trip, including the session snapshot written to the database with every batch.",
         table(["request", "p50 (ms)", "p90 (ms)", "p99 (ms)", "requests"], rows),
         "**Throughput**: measurements per second of wall time, and per CPU-second of the server process "
@@ -191,28 +194,41 @@ def run(quick: bool) -> Section:
     return Section("Service speed", body, summary, headline=head)
 
 
+#: Requests per client of the concurrent series that are warm-up, not timed.
+CONC_WARMUP = 5
+
+
 def _plural(n: int, word: str) -> str:
     return f"{n} {word}" if n == 1 else f"{n} {word}s"
 
 
 def _concurrent(srv: Server, client: httpx.Client, method: str, per_client: int) -> dict:
-    """8 threads, each its own httpx client and asset, posting single measurements."""
+    """8 threads, each its own httpx client and asset, posting single measurements.
+
+    Steady state, as for the single-ingest series: the clients are built and connected
+    before the clock starts, and each client's first 5 requests are warm-up (connection,
+    first load of the session into the worker's cache) and not counted.
+    """
     assets = [_asset(client, 1000, method, f"conc-{method}-{i}") for i in range(8)]
     lat: list[float] = []
     lock = threading.Lock()
+    start = threading.Barrier(9)
 
     def worker(i: int) -> None:
         with httpx.Client(base_url=srv.base, timeout=120) as c:
-            t = _ingest_singles(c, assets[i], _measurements(10 + i, per_client), warmup=0)
+            c.get("/healthz").raise_for_status()
+            start.wait()
+            t = _ingest_singles(c, assets[i], _measurements(10 + i, per_client + CONC_WARMUP), warmup=CONC_WARMUP)
         with lock:
             lat.extend(t)
 
-    cpu0, t0 = _cpu_seconds(srv.proc.pid), time.perf_counter()
     threads = [threading.Thread(target=worker, args=(i,)) for i in range(8)]
     for t in threads:
         t.start()
+    start.wait()
+    cpu0, t0 = _cpu_seconds(srv.proc.pid), time.perf_counter()
     for t in threads:
         t.join()
     wall, cpu = time.perf_counter() - t0, _cpu_seconds(srv.proc.pid) - cpu0
-    total = 8 * per_client
+    total = 8 * (per_client + CONC_WARMUP)
     return {"lat": ms_stats(lat), "rate": total / wall, "per_core": total / max(cpu, 1e-9), "cpu": cpu}
