@@ -20,15 +20,22 @@ from app.config import get_settings, sqlite_path
 from app.db.group_commit import GroupCommitter, group_committer
 
 
+#: Pooled SQLite connections: anyio's default limit of worker threads (40).
+SQLITE_POOL_SIZE = 40
+
+
 def make_engine(url: str, *, sqlite_synchronous: str = "FULL") -> Engine:
     """Create an engine; for SQLite set WAL, foreign keys and a busy timeout."""
     if url.startswith("sqlite"):
         path = sqlite_path(url)
         if path is not None:
             path.parent.mkdir(parents=True, exist_ok=True)
-        engine = create_engine(
-            url, connect_args={"check_same_thread": False, "timeout": 30}, pool_pre_ping=True
-        )
+        # A local file cannot drop a connection, so no pre-ping; the pool keeps as many
+        # connections as the request thread pool runs at once (SQLITE_POOL_SIZE), so busy
+        # moments reuse connections instead of opening (and configuring) new ones.
+        plain_file = path is not None and not str(path).startswith("file:")
+        pool = {"pool_size": SQLITE_POOL_SIZE, "max_overflow": SQLITE_POOL_SIZE} if plain_file else {}
+        engine = create_engine(url, connect_args={"check_same_thread": False, "timeout": 30}, **pool)
 
         @event.listens_for(engine, "connect")
         def _sqlite_pragmas(dbapi_connection, _record) -> None:  # type: ignore[no-untyped-def]
