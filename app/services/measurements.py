@@ -154,8 +154,7 @@ def _attempt(factory: sessionmaker[Session], tenant: str, asset_id: str,
     """
     cache = session_cache()
     engine = factory.kw["bind"]
-    with factory() as session, (write_turn(engine) if exclusive else nullcontext()):
-        conn = session.connection()
+    with engine.connect() as conn, (write_turn(engine) if exclusive else nullcontext()):
         version, sessions = load_sessions_for_write(conn, tenant, asset_id, lock_row=exclusive)
         for i, m in enumerate(items):
             if m.component not in sessions:
@@ -170,7 +169,7 @@ def _attempt(factory: sessionmaker[Session], tenant: str, asset_id: str,
                     result.states[cid] = est.state()
             result.states = {cid: result.states[cid] for cid in sessions}
             if not rows:
-                session.rollback()
+                conn.rollback()
                 return result
             touched = [cid for cid in sessions if any(r["component_id"] == cid for r in rows)]
             snapshots = [{"b_asset": asset_id, "b_id": cid, "b_state": sessions[cid].to_bytes(),
@@ -179,18 +178,18 @@ def _attempt(factory: sessionmaker[Session], tenant: str, asset_id: str,
             if exclusive:
                 written = _write(conn, asset_id, version, snapshots, rows, history)
                 if written:
-                    session.commit()
+                    conn.commit()
                 else:
-                    session.rollback()
+                    conn.rollback()
             else:
-                session.rollback()  # end the read transaction; the write is committed with others
+                conn.rollback()  # end the read transaction; the write is committed with others
                 written = committer_for(engine).submit(
                     lambda c: _write(c, asset_id, version, snapshots, rows, history))
             if not written:
                 cache.drop(asset_id)
                 return None
         except BaseException:
-            session.rollback()
+            conn.rollback()
             cache.drop(asset_id)
             raise
     cache.put(asset_id, version + 1, sessions)
@@ -198,8 +197,16 @@ def _attempt(factory: sessionmaker[Session], tenant: str, asset_id: str,
     return result
 
 
+# Statements of the write phase, built once (building one costs about as much as running it).
 _ASSETS = Asset.__table__
 _COMPONENTS = Component.__table__
+_BUMP_VERSION = (
+    update(_ASSETS)
+    .where(_ASSETS.c.id == bindparam("b_asset"), _ASSETS.c.version == bindparam("b_version"))
+    .values(version=bindparam("b_next"))
+)
+_INSERT_MEASUREMENTS = insert(Measurement.__table__)
+_INSERT_HISTORY = insert(HistoryEntry.__table__)
 _SAVE_SNAPSHOT = (
     update(_COMPONENTS)
     .where(_COMPONENTS.c.asset_id == bindparam("b_asset"), _COMPONENTS.c.id == bindparam("b_id"))
@@ -210,14 +217,12 @@ _SAVE_SNAPSHOT = (
 def _write(conn: Connection, asset_id: str, version: int, snapshots: list[dict],
            rows: list[dict], history: list[dict]) -> bool:
     """The write phase in the caller's transaction; False when another writer bumped the version first."""
-    bumped = conn.execute(
-        update(_ASSETS).where(_ASSETS.c.id == asset_id, _ASSETS.c.version == version).values(version=version + 1)
-    )
+    bumped = conn.execute(_BUMP_VERSION, {"b_asset": asset_id, "b_version": version, "b_next": version + 1})
     if bumped.rowcount != 1:
         return False
     conn.execute(_SAVE_SNAPSHOT, snapshots)
-    conn.execute(insert(Measurement.__table__), rows)
-    conn.execute(insert(HistoryEntry.__table__), history)
+    conn.execute(_INSERT_MEASUREMENTS, rows)
+    conn.execute(_INSERT_HISTORY, history)
     return True
 
 

@@ -11,7 +11,7 @@ from __future__ import annotations
 import threading
 from collections import OrderedDict
 
-from sqlalchemy import select
+from sqlalchemy import bindparam, select
 from sqlalchemy.engine import Connection
 
 from app.db.models import Asset, Component
@@ -87,6 +87,14 @@ def asset_not_found(asset_id: str) -> NotFound:
     return NotFound(f"asset {asset_id!r} does not exist")
 
 
+# Statements of the hot path, built once (building one costs about as much as running it).
+_ASSETS, _COMPONENTS = Asset.__table__, Component.__table__
+_VERSION = select(_ASSETS.c.tenant, _ASSETS.c.version).where(_ASSETS.c.id == bindparam("b_asset"))
+_VERSION_FOR_UPDATE = _VERSION.with_for_update()
+_SNAPSHOTS = (select(_COMPONENTS.c.id, _COMPONENTS.c.state)
+              .where(_COMPONENTS.c.asset_id == bindparam("b_asset")).order_by(_COMPONENTS.c.position))
+
+
 def load_sessions_for_write(conn: Connection, tenant: str, asset_id: str,
                             lock_row: bool = False) -> tuple[int, dict[str, Estimator]]:
     """(stored version, sessions in component order) with as little reading as possible.
@@ -98,11 +106,8 @@ def load_sessions_for_write(conn: Connection, tenant: str, asset_id: str,
     rather than interleave. ``lock_row`` reads the asset ``FOR UPDATE`` (a
     row lock until the transaction ends; SQLite, which has none, ignores it).
     """
-    assets = Asset.__table__
-    query = select(assets.c.tenant, assets.c.version).where(assets.c.id == asset_id)
-    if lock_row and conn.dialect.name != "sqlite":
-        query = query.with_for_update()
-    row = conn.execute(query).first()
+    query = _VERSION_FOR_UPDATE if lock_row and conn.dialect.name != "sqlite" else _VERSION
+    row = conn.execute(query, {"b_asset": asset_id}).first()
     if row is None or row.tenant != tenant:
         raise asset_not_found(asset_id)
     version = int(row.version)
@@ -110,11 +115,7 @@ def load_sessions_for_write(conn: Connection, tenant: str, asset_id: str,
     cached = cache.get(asset_id, version)
     if cached is not None:
         return version, cached
-    components = Component.__table__
-    rows = conn.execute(
-        select(components.c.id, components.c.state)
-        .where(components.c.asset_id == asset_id).order_by(components.c.position)
-    ).all()
+    rows = conn.execute(_SNAPSHOTS, {"b_asset": asset_id}).all()
     sessions = {r.id: Estimator.from_bytes(r.state) for r in rows}
     cache.put(asset_id, version, sessions)
     return version, sessions

@@ -221,7 +221,7 @@ def test_the_exclusive_read_locks_the_asset_row_on_other_databases():
     class FakeConn:
         dialect = postgresql.dialect()
 
-        def execute(self, statement):
+        def execute(self, statement, parameters=None):
             issued.append(str(statement.compile(dialect=self.dialect)))
             raise Stop
 
