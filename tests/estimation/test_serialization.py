@@ -1,12 +1,15 @@
-"""Snapshots (SPEC §5 sessions): bit-identical continuation, corruption detection."""
+"""Snapshots (SPEC §5 sessions): bit-identical continuation, corruption detection, old formats."""
 
+import hashlib
+import io
+import json
 
 import numpy as np
 import pytest
 
 from app.estimation import Estimator
-from tests.factories import plate_model
 from app.estimation.serialization import FORMAT_VERSION, MAGIC
+from tests.factories import plate_model
 
 PLATE = plate_model()
 DATA = [(100.0 * k, 0.01 + 0.0003 * k + 0.00002 * k * k) for k in range(1, 11)]
@@ -55,3 +58,73 @@ def test_corrupted_foreign_and_wrong_version_blobs_are_rejected():
         Estimator.from_bytes(b"PK\x03\x04" + blob[4:])
     with pytest.raises(ValueError):
         Estimator.from_bytes(blob[:10])
+
+
+def _signed(version: int, payload: bytes) -> bytes:
+    return MAGIC + version.to_bytes(2, "big") + hashlib.sha256(payload).digest() + payload
+
+
+def _format_2(est: Estimator) -> bytes:
+    """A snapshot as format 2 wrote it: an .npz of the arrays with the JSON meta as uint8."""
+    c = est.cloud
+    meta = {"model": est.model_cfg.model_dump(mode="json"), "estimator": est.estimator_cfg.model_dump(mode="json"),
+            "n_particles": c.n, "disturbance_scale": est.disturbance_scale, "seed": est.seed,
+            "cycles": c.cycles, "updates": c.updates, "ess": c.ess,
+            "predicted": None if c.predicted is None else list(c.predicted),
+            "rng": c.rng.bit_generator.state, "extras": sorted(c.extras),
+            "method_arrays": sorted(est.method.state_arrays())}
+    arrays = {"meta": np.frombuffer(json.dumps(meta).encode(), dtype=np.uint8), "a": c.a,
+              "log10_c": c.log10_c, "m": c.m, "logw": c.logw, "window": c.window}
+    arrays.update({f"extra_{k}": v for k, v in c.extras.items()})
+    arrays.update({f"method_{k}": v for k, v in est.method.state_arrays().items()})
+    buf = io.BytesIO()
+    np.savez(buf, **arrays)
+    return _signed(2, buf.getvalue())
+
+
+@pytest.mark.parametrize("method", ["pf", "coupling_aware", "resample_move"])
+def test_sessions_stored_in_format_2_still_load_and_continue_bit_for_bit(method):
+    est = Estimator.create(PLATE, {"method": method}, n_particles=300, seed=5)
+    for c, y in DATA[:5]:
+        est.update(c, y)
+    old = Estimator.from_bytes(_format_2(est))
+    assert old.state() == est.state()
+    for c, y in DATA[5:]:
+        est.update(c, y)
+        old.update(c, y)
+    assert old.state() == est.state()
+    assert old.to_bytes() == est.to_bytes()  # and it is written back in the current format
+
+
+def test_format_3_is_a_length_prefixed_json_header_then_raw_float64_arrays():
+    est = Estimator.create(PLATE, {"method": "pf_upi"}, n_particles=40, seed=2)
+    est.update(100.0, 0.0102)
+    blob = est.to_bytes()
+    assert int.from_bytes(blob[len(MAGIC):len(MAGIC) + 2], "big") == FORMAT_VERSION == 3
+    payload = blob[len(MAGIC) + 34:]
+    size = int.from_bytes(payload[:4], "big")
+    meta = json.loads(payload[4:4 + size])
+    names = [name for name, _ in meta["arrays"]]
+    assert names[:5] == ["a", "log10_c", "m", "logw", "window"] and "extra_u" in names
+    assert np.array_equal(np.frombuffer(payload[4 + size:4 + size + 40 * 8], dtype="<f8"), est.cloud.a)
+    assert len(payload) == 4 + size + 8 * sum(int(np.prod(shape)) for _, shape in meta["arrays"])
+
+
+def test_malformed_format_3_payloads_with_valid_checksums_are_rejected():
+    blob = Estimator.create(PLATE, n_particles=30, seed=3).to_bytes()
+    payload = blob[len(MAGIC) + 34:]
+    size = int.from_bytes(payload[:4], "big")
+    meta = json.loads(payload[4:4 + size])
+    cases = {
+        "metadata runs past the end": (10 ** 6).to_bytes(4, "big") + payload[4:],
+        "trailing bytes": payload + b"\0" * 8,
+        "runs past the end": payload[:-8],
+    }
+    grown = dict(meta, arrays=[[name, [shape[0] + 1] if shape else shape] for name, shape in meta["arrays"]])
+    grown_bytes = json.dumps(grown).encode()
+    cases["past the end"] = len(grown_bytes).to_bytes(4, "big") + grown_bytes + payload[4 + size:]
+    for message, bad in cases.items():
+        with pytest.raises(ValueError, match=message):
+            Estimator.from_bytes(_signed(3, bad))
+    with pytest.raises(ValueError, match="malformed"):
+        Estimator.from_bytes(_signed(3, b"\0\0"))
