@@ -34,7 +34,7 @@ from app.estimation.config import (
 from app.estimation.filter import ParticleCloud
 from app.estimation.methods import Method, make_method
 from app.estimation.paris import ParisModel
-from app.estimation.stats import summary, weighted_mean_sd
+from app.estimation.stats import summary
 
 RUL_MODES = ("quadrature", "stochastic")
 #: Default stochastic horizon: this many times the largest finite quadrature RUL.
@@ -157,18 +157,18 @@ class Estimator:
         """Posterior summary of the current cloud, JSON-safe (SPEC §5 state)."""
         c = self.cloud
         w = c.weights()
-        mean_a, _ = weighted_mean_sd(c.a, w)
+        crack = summary(c.a, w)
         pred = c.predicted
         return {
             "cycles": float(c.cycles),
-            "crack_m": _clean(summary(c.a, w)),
+            "crack_m": _clean(crack),
             "log10_c": _clean(summary(c.log10_c, w)),
             "m": _clean(summary(c.m, w)),
             "disturbance": _clean(self.method.disturbance()),
             "ess": float(c.ess),
             "n_particles": int(c.n),
             "margin_m": _clean(summary(self.model.margin(c.a), w)),
-            "outside_validity": bool(self.model.geometry.outside_validity(mean_a)),
+            "outside_validity": bool(self.model.geometry.outside_validity(crack["mean"])),
             "predicted_crack_m": None if pred is None else _clean({"mean": pred[0], "sd": pred[1]}),
             "updates": int(c.updates),
             "method": self.estimator_cfg.method,

@@ -72,15 +72,31 @@ def weighted_quantiles(x: ArrayLike, w: ArrayLike, qs: Sequence[float] | ArrayLi
     qs = np.atleast_1d(np.asarray(qs, dtype=float))
     if np.any((qs < 0.0) | (qs > 1.0)) or np.any(np.isnan(qs)):
         raise ValueError("quantile levels must lie in [0, 1]")
+    return _quantiles(x, w, qs)
+
+
+def _quantiles(x: NDArray[np.float64], w: NDArray[np.float64], qs: NDArray[np.float64]) -> NDArray[np.float64]:
     order = np.argsort(x)  # ties need no order: equal values give equal quantiles
     cw = np.cumsum(w[order])
     target = np.maximum(qs * cw[-1] * (1.0 - _CDF_ROUNDOFF), np.nextafter(0.0, 1.0))
     idx = np.minimum(np.searchsorted(cw, target, side="left"), x.size - 1)
-    return x[order][idx]
+    return x[order[idx]]
+
+
+_SUMMARY_LEVELS = np.array([0.025, 0.5, 0.975])
 
 
 def summary(x: ArrayLike, w: ArrayLike) -> dict[str, float]:
-    """{"mean", "sd", "q025", "q50", "q975"} of a weighted sample, as plain floats."""
-    mean, sd = weighted_mean_sd(x, w)
-    q = weighted_quantiles(x, w, (0.025, 0.5, 0.975))
+    """{"mean", "sd", "q025", "q50", "q975"} of a weighted sample, as plain floats.
+
+    The same numbers as :func:`weighted_mean_sd` and :func:`weighted_quantiles`,
+    with the weights checked once (it runs for four quantities at every update).
+    """
+    x = np.asarray(x, dtype=float)
+    w, total = _check_weights(x, w)
+    mean = float(np.dot(w, x)) / total
+    d = x - mean
+    d *= d
+    sd = math.sqrt(max(float(np.dot(w, d)) / total, 0.0))
+    q = _quantiles(x, w, _SUMMARY_LEVELS)
     return {"mean": mean, "sd": sd, "q025": float(q[0]), "q50": float(q[1]), "q975": float(q[2])}

@@ -63,6 +63,20 @@ def test_summary_keys_and_values():
     assert s["q975"] == pytest.approx(3.0 + 1.959964 * 2.0, abs=0.03)
 
 
+def test_summary_equals_its_parts_exactly_on_ties_and_uneven_weights():
+    rng = np.random.default_rng(7)
+    for _ in range(200):
+        x = rng.normal(size=int(rng.integers(1, 40)))
+        if rng.random() < 0.4:
+            x = np.round(x, 1)  # ties
+        w = rng.random(x.size) ** 3
+        mean, sd = weighted_mean_sd(x, w)
+        q = weighted_quantiles(x, w, (0.025, 0.5, 0.975))
+        assert summary(x, w) == {"mean": mean, "sd": sd, "q025": q[0], "q50": q[1], "q975": q[2]}
+    with pytest.raises(ValueError):
+        summary(np.ones(3), np.zeros(3))
+
+
 def test_normalise_log_weights_is_stable_and_validates():
     logw = np.array([-1000.0, -1001.0, -np.inf, -1000.0 + math.log(2.0)])
     w = normalise_log_weights(logw)
