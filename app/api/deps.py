@@ -57,10 +57,12 @@ _api_key_header = APIKeyHeader(name="X-API-Key", auto_error=False,
                                description="An API key from PHM_API_KEYS.")
 
 
-def get_tenant(
+async def get_tenant(
     bearer: Annotated[HTTPAuthorizationCredentials | None, Depends(_bearer)] = None,
     x_api_key: Annotated[str | None, Depends(_api_key_header)] = None,
 ) -> str:
+    """The caller's tenant. ``async`` although it awaits nothing: it does no I/O, and a
+    plain function dependency would cost every request a hop through the thread pool."""
     authorization = f"Bearer {bearer.credentials}" if bearer else None
     return resolve_tenant(authorization, x_api_key)
 
