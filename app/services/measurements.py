@@ -37,7 +37,7 @@ from app.observability import (
 from app.schemas.assets import MeasurementIn
 from app.services.assets import get_asset
 from app.services.errors import Conflict, Invalid
-from app.services.locks import ASSET_LOCKS
+from app.services.locks import ASSET_LOCKS, COMPUTE_TURN
 from app.services.session_store import load_sessions_for_write, session_cache
 
 MAX_ATTEMPTS = 8
@@ -172,9 +172,10 @@ def _attempt(factory: sessionmaker[Session], tenant: str, asset_id: str,
                 conn.rollback()
                 return result
             touched = [cid for cid in sessions if any(r["component_id"] == cid for r in rows)]
-            snapshots = [{"b_asset": asset_id, "b_id": cid, "b_state": sessions[cid].to_bytes(),
-                          "b_last": sessions[cid].cycles, "b_count": sessions[cid].updates}
-                         for cid in touched]
+            with COMPUTE_TURN:
+                snapshots = [{"b_asset": asset_id, "b_id": cid, "b_state": sessions[cid].to_bytes(),
+                              "b_last": sessions[cid].cycles, "b_count": sessions[cid].updates}
+                             for cid in touched]
             if exclusive:
                 written = _write(conn, asset_id, version, snapshots, rows, history)
                 if written:
@@ -244,13 +245,14 @@ def _compute(asset_id: str, sessions: dict[str, Estimator], items: Sequence[Meas
             result.states[m.component] = state
             result.outcomes.append(Outcome(m.component, m.cycles, False, True, state))
             continue
-        start = time.perf_counter()
-        try:
-            est.update(m.cycles, m.value, sigma_m=m.sigma_m)
-        except ValueError as exc:
-            raise Invalid.at([*loc_prefix, i], str(exc)) from exc
-        ESTIMATOR_UPDATE_SECONDS.observe(time.perf_counter() - start)
-        state = est.state()
+        with COMPUTE_TURN:
+            start = time.perf_counter()
+            try:
+                est.update(m.cycles, m.value, sigma_m=m.sigma_m)
+            except ValueError as exc:
+                raise Invalid.at([*loc_prefix, i], str(exc)) from exc
+            ESTIMATOR_UPDATE_SECONDS.observe(time.perf_counter() - start)
+            state = est.state()
         seq += 1
         last[m.component] = m.cycles
         known = _Known(m.component, m.cycles, m.value)

@@ -1,11 +1,11 @@
-"""Per-asset locks: one holder per key at a time, keys independent, no leak."""
+"""Per-asset locks (one holder per key, keys independent, no leak) and the fair compute turn."""
 
 from __future__ import annotations
 
 import threading
 import time
 
-from app.services.locks import KeyedLocks
+from app.services.locks import FairLock, KeyedLocks
 
 
 def test_same_key_is_exclusive_and_other_keys_are_not():
@@ -58,3 +58,53 @@ def test_locks_are_dropped_when_unused():
         with locks.hold(key):
             assert len(locks) >= 1
     assert len(locks) == 0
+
+
+def test_the_fair_lock_is_exclusive():
+    lock, inside, most = FairLock(), [0], [0]
+    guard = threading.Lock()
+
+    def work() -> None:
+        for _ in range(200):
+            with lock:
+                with guard:
+                    inside[0] += 1
+                    most[0] = max(most[0], inside[0])
+                time.sleep(0)
+                with guard:
+                    inside[0] -= 1
+
+    threads = [threading.Thread(target=work) for _ in range(6)]
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join(30)
+    assert most[0] == 1 and inside[0] == 0
+
+
+def test_the_fair_lock_serves_waiters_in_arrival_order_and_starves_nobody():
+    lock = FairLock()
+    order: list[str] = []
+
+    def waiter(name: str) -> None:
+        with lock:
+            order.append(name)
+
+    lock.__enter__()
+    threads = []
+    for name in ("first", "second", "third"):
+        t = threading.Thread(target=waiter, args=(name,))
+        t.start()
+        while len(lock._waiters) < len(threads) + 1:  # it has queued behind the holder
+            time.sleep(0.001)
+        threads.append(t)
+    lock.__exit__()
+    # The releasing thread asks again at once; it must queue behind the three waiters.
+    with lock:
+        order.append("again")
+    for t in threads:
+        t.join(10)
+    assert order == ["first", "second", "third", "again"]
+    with lock:  # free again, taken without waiting
+        assert lock._held
+    assert not lock._held and not lock._waiters
