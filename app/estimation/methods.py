@@ -172,11 +172,11 @@ class CouplingAware(Method):
             return np.empty(0, dtype=np.intp)
         c, model, u_i = self.cloud, self.cloud.model, self._u_step
         kind, window = model.cfg.likelihood, c.window
-        x = np.column_stack((c.a, c.log10_c, c.m))
         fitness_fn = WindowFitness(model, c.a, u_i, window, kind)
         fitness = fitness_fn.full(c.log10_c, c.m)
         if fitness_ess(c.logw, fitness) >= c.cfg.woa.trigger_ess * c.n:
             return np.empty(0, dtype=np.intp)
+        x = np.column_stack((c.a, c.log10_c, c.m))
         # the crack coordinate is held (WOA_MOVABLE), so only the parameter supports bound moves
         lower = np.array([0.0, *(PARAMETER_BOUNDS[p][0] for p in PARAMETERS)])
         upper = np.array([model.upper_limit_m, *(PARAMETER_BOUNDS[p][1] for p in PARAMETERS)])

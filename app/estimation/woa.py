@@ -256,7 +256,8 @@ class WindowFitness:
     current point: with k = 1 − m/2 and z = G_j·(da/dN)/a at the current crack,
     ln(â_j/a) = log1p(−k·z)/k (→ −z for k = 0), floored at
     :data:`MIN_CRACK_M`; one exp per candidate gives (da/dN)/a for every j.
-    Other geometries use :func:`window_log_likelihood`.
+    Other geometries use :func:`window_log_likelihood`; :meth:`full` uses the same
+    closed form over the whole cloud and keeps its per-particle constants for the subset.
     """
 
     def __init__(self, model, a: Array, u: Array | float, window: Array, kind: str) -> None:
@@ -266,14 +267,23 @@ class WindowFitness:
         #: cumulative gaps back from the current point, one per earlier row (oldest first)
         self.back_cycles = [float(cycles[-1] - cycles[j]) for j in range(window.shape[0] - 1)]
         self._idx: NDArray[np.intp] | None = None
+        self._log_a_all: Array | None = None
+        self._fit_now_all: Array | None = None
 
     def full(self, log10_c: Array, m: Array) -> Array:
         """Fitness of the whole cloud at its current parameters."""
-        return window_log_likelihood(self.model, self.a, log10_c, m, self.u, self.window, self.kind)
+        if self.model.geometry.has_shape_factor:
+            return window_log_likelihood(self.model, self.a, log10_c, m, self.u, self.window, self.kind)
+        self._log_a_all = np.log(np.maximum(self.a, MIN_CRACK_M))
+        self._fit_now_all = log_likelihood(float(self.window[-1, 1]), self.a, float(self.window[-1, 2]), self.kind)
+        return self._closed_form(log10_c, m, self._log_a_all, self.u, self._fit_now_all)
 
     def _prepare(self, idx: NDArray[np.intp]) -> None:
         a = self.a[idx]
         self._idx, self._a_sub, self._u_sub = idx, a, self.u[idx]
+        if self._log_a_all is not None:  # full() ran: take the subset of its constants
+            self._log_a, self._fit_now = self._log_a_all[idx], self._fit_now_all[idx]
+            return
         self._log_a = np.log(np.maximum(a, MIN_CRACK_M))
         self._fit_now = log_likelihood(float(self.window[-1, 1]), a, float(self.window[-1, 2]), self.kind)
 
@@ -284,9 +294,37 @@ class WindowFitness:
         log10_c, m = cand[:, 1], cand[:, 2]
         if self.model.geometry.has_shape_factor:
             return window_log_likelihood(self.model, self._a_sub, log10_c, m, self._u_sub, self.window, self.kind)
-        fit = self._fit_now.copy()
+        return self._closed_form(log10_c, m, self._log_a, self._u_sub, self._fit_now)
+
+    def _closed_form(self, log10_c: Array, m: Array, log_a: Array, u: Array, fit_now: Array) -> Array:
+        """The plate's window fitness from ln a, u and the current-measurement term."""
+        fit = fit_now.copy()
         if not self.back_cycles:
             return fit
+        k = np.multiply(m, -0.5)
+        k += 1.0
+        # ln((da/dN)/a) = ln C + u + m·ln K0 − k·ln a
+        e = np.multiply(log10_c, _LN10)
+        e += u
+        e += m * self.model.geometry.log_k0_power_law
+        e -= k * log_a
+        with np.errstate(over="ignore", under="ignore", divide="ignore", invalid="ignore"):
+            np.exp(e, out=e)  # (da/dN)/a per cycle
+            kr = np.multiply(k, e)
+            np.negative(kr, out=kr)  # −k·(da/dN)/a
+            zero_k = not bool(np.all(k))
+            floor = math.log(MIN_CRACK_M)
+            for j, cyc in enumerate(self.back_cycles):
+                g = np.multiply(kr, cyc)
+                np.log1p(g, out=g)
+                g /= k
+                if zero_k:
+                    np.copyto(g, e * (-cyc), where=k == 0.0)  # k = 0 (m = 2): ln(â/a) = −z
+                g += log_a
+                np.fmax(g, floor, out=g)
+                np.exp(g, out=g)
+                fit += log_likelihood(float(self.window[j, 1]), g, float(self.window[j, 2]), self.kind)
+        return fit
         k = np.multiply(m, -0.5)
         k += 1.0
         # ln((da/dN)/a) = ln C + u + m·ln K0 − k·ln a

@@ -137,7 +137,12 @@ def test_window_fitness_matches_window_log_likelihood(kind):
                   for y, x, s in [(0.0150, a_past[0], 0.001), (0.0172, a_past[1], 0.002), (0.0201, a[i], 0.001)])
     if kind == "gaussian":
         assert fit(cand, idx)[0] == pytest.approx(by_hand, rel=1e-9)
-    assert np.allclose(fit.full(lc, m), window_log_likelihood(model, a, lc, m, u, window, kind), rtol=1e-12)
+    whole = WindowFitness(model, a, u, window, kind)
+    assert np.allclose(whole.full(lc, m), window_log_likelihood(model, a, lc, m, u, window, kind),
+                       rtol=1e-9, atol=1e-9)
+    # after full(), a subset reuses its per-particle constants: the same numbers as a fresh subset
+    assert np.array_equal(whole(cand, idx), fit(cand, idx))
+    assert np.array_equal(whole.full(lc, m)[idx], fit(cand, idx))
 
 
 def test_fitness_ess_by_hand():
