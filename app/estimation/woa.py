@@ -325,27 +325,3 @@ class WindowFitness:
                 np.exp(g, out=g)
                 fit += log_likelihood(float(self.window[j, 1]), g, float(self.window[j, 2]), self.kind)
         return fit
-        k = np.multiply(m, -0.5)
-        k += 1.0
-        # ln((da/dN)/a) = ln C + u + m·ln K0 − k·ln a
-        e = np.multiply(log10_c, _LN10)
-        e += self._u_sub
-        e += m * self.model.geometry.log_k0_power_law
-        e -= k * self._log_a
-        with np.errstate(over="ignore", under="ignore", divide="ignore", invalid="ignore"):
-            np.exp(e, out=e)  # (da/dN)/a per cycle
-            kr = np.multiply(k, e)
-            np.negative(kr, out=kr)  # −k·(da/dN)/a
-            zero_k = not bool(np.all(k))
-            floor = math.log(MIN_CRACK_M)
-            for j, cyc in enumerate(self.back_cycles):
-                g = np.multiply(kr, cyc)
-                np.log1p(g, out=g)
-                g /= k
-                if zero_k:
-                    np.copyto(g, e * (-cyc), where=k == 0.0)  # k = 0 (m = 2): ln(â/a) = −z
-                g += self._log_a
-                np.fmax(g, floor, out=g)
-                np.exp(g, out=g)
-                fit += log_likelihood(float(self.window[j, 1]), g, float(self.window[j, 2]), self.kind)
-        return fit

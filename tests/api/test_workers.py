@@ -20,7 +20,7 @@ import pytest
 
 from app.db.migrations import upgrade_to_head
 from app.observability import MULTIPROCESS_ENV
-from tests.api.test_durability import _free_port
+from tests.api.test_durability import _free_port, _readout
 from tests.factories import asset_body, plate_measurements
 
 REPO = Path(__file__).resolve().parents[2]
@@ -79,14 +79,6 @@ def workers(tmp_path: Path) -> Iterator[Workers]:
         yield srv
     finally:
         srv.stop()
-
-
-def _readout(base: str, aid: str) -> tuple[dict, dict]:
-    state = httpx.get(f"{base}/v1/assets/{aid}/state").json()
-    rul = httpx.get(f"{base}/v1/assets/{aid}/rul").json()
-    state.pop("asset_id")
-    rul.pop("asset_id")
-    return state, rul
 
 
 POST_ROUTE = 'method="POST",route="/v1/assets/{asset_id}/measurements"'
