@@ -69,24 +69,13 @@ def get_db() -> Iterator[Session]:
 
 
 _SQLITE_WRITER = threading.Lock()
-_lock_files: dict[tuple[int, str], int] = {}
 
 
-def _writer_lock_fd(database: str | None) -> int | None:
-    """This process's descriptor of the database's writer lock file, or None where there is none.
-
-    Keyed by process id as well: a forked child must open its own descriptor,
-    since ``flock`` locks belong to the open file and a shared one would let
-    parent and child hold the lock at once.
-    """
+def _writer_lock_path(database: str | None) -> str | None:
+    """The lock file that serialises the processes writing ``database``; None where there is none."""
     if fcntl is None or not database or database == ":memory:" or database.startswith("file:"):
         return None
-    key = (os.getpid(), database)
-    fd = _lock_files.get(key)
-    if fd is None:
-        fd = os.open(f"{database}.writer-lock", os.O_RDWR | os.O_CREAT, 0o644)
-        _lock_files[key] = fd
-    return fd
+    return f"{database}.writer-lock"
 
 
 @contextmanager
@@ -112,15 +101,18 @@ def write_turn(bind: Engine | Connection) -> Iterator[None]:
         yield
         return
     with _SQLITE_WRITER:
-        fd = _writer_lock_fd(bind.engine.url.database)
-        if fd is None:
+        path = _writer_lock_path(bind.engine.url.database)
+        if path is None:
             yield
             return
-        fcntl.flock(fd, fcntl.LOCK_EX)
+        # Opened for each turn: an flock belongs to its open file, so a descriptor kept
+        # across a fork would let parent and child hold the turn at once; closing releases it.
+        fd = os.open(path, os.O_RDWR | os.O_CREAT, 0o644)
         try:
+            fcntl.flock(fd, fcntl.LOCK_EX)
             yield
         finally:
-            fcntl.flock(fd, fcntl.LOCK_UN)
+            os.close(fd)
 
 
 def committer_for(engine: Engine) -> GroupCommitter:

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import threading
 from collections import OrderedDict
+from collections.abc import Callable, Iterable
 
 from sqlalchemy import bindparam, select
 from sqlalchemy.engine import Connection
@@ -73,12 +74,18 @@ def load_sessions(asset: Asset) -> dict[str, Estimator]:
     it must :meth:`SessionCache.drop` the asset so the next load reads the
     database again.
     """
+    return _sessions_at(asset.id, asset.version, lambda: [(c.id, c.state) for c in asset.components])
+
+
+def _sessions_at(asset_id: str, version: int,
+                 snapshots: Callable[[], Iterable[tuple[str, bytes]]]) -> dict[str, Estimator]:
+    """The cached sessions of ``asset_id`` at ``version``, else restored from ``snapshots()`` and cached."""
     cache = session_cache()
-    cached = cache.get(asset.id, asset.version)
+    cached = cache.get(asset_id, version)
     if cached is not None:
         return cached
-    sessions = {c.id: Estimator.from_bytes(c.state) for c in asset.components}
-    cache.put(asset.id, asset.version, sessions)
+    sessions = {cid: Estimator.from_bytes(blob) for cid, blob in snapshots()}
+    cache.put(asset_id, version, sessions)
     return sessions
 
 
@@ -111,11 +118,4 @@ def load_sessions_for_write(conn: Connection, tenant: str, asset_id: str,
     if row is None or row.tenant != tenant:
         raise asset_not_found(asset_id)
     version = int(row.version)
-    cache = session_cache()
-    cached = cache.get(asset_id, version)
-    if cached is not None:
-        return version, cached
-    rows = conn.execute(_SNAPSHOTS, {"b_asset": asset_id}).all()
-    sessions = {r.id: Estimator.from_bytes(r.state) for r in rows}
-    cache.put(asset_id, version, sessions)
-    return version, sessions
+    return version, _sessions_at(asset_id, version, lambda: conn.execute(_SNAPSHOTS, {"b_asset": asset_id}).all())

@@ -134,12 +134,12 @@ def _forked_holder(url: str, locked, release) -> None:  # runs in the forked chi
 
 
 @pytest.mark.skipif(sys.platform != "linux", reason="needs fork and flock")
-def test_a_forked_child_opens_its_own_lock_file_descriptor(db):
+def test_a_forked_child_and_its_parent_take_turns(db):
     """flock belongs to the open file: a descriptor inherited through fork would let
     parent and child hold the turn together."""
     url = f"sqlite:///{db}"
     engine = make_engine(url)
-    with write_turn(engine):  # opens and caches this process's descriptor before the fork
+    with write_turn(engine):  # the parent has taken the turn before the fork
         pass
     ctx = multiprocessing.get_context("fork")
     locked, release = ctx.Event(), ctx.Event()
@@ -193,7 +193,6 @@ def _postgres_like() -> SimpleNamespace:
 
 def test_other_databases_take_no_turn():
     bind = _postgres_like()
-    files_before = dict(db_session._lock_files)
     done = threading.Event()
 
     def nested() -> None:
@@ -208,14 +207,12 @@ def test_other_databases_take_no_turn():
         worker.start()
         assert done.wait(10), "a non-SQLite write turn blocked another writer"
         worker.join(10)
-    assert db_session._lock_files == files_before
 
 
 @pytest.mark.parametrize("url", ["sqlite://", "sqlite:///:memory:"])
 def test_in_memory_sqlite_takes_the_process_lock_only(url, tmp_path, monkeypatch):
     monkeypatch.chdir(tmp_path)
     engine = make_engine(url)
-    files_before = dict(db_session._lock_files)
     got = threading.Event()
 
     def take() -> None:
@@ -230,7 +227,6 @@ def test_in_memory_sqlite_takes_the_process_lock_only(url, tmp_path, monkeypatch
             assert not got.wait(HOLD), "a second thread took the in-memory write turn"
         assert got.wait(10)
         taker.join(10)
-        assert db_session._lock_files == files_before, "a lock file was opened for an in-memory database"
         assert list(tmp_path.iterdir()) == [], "a file was created for an in-memory database"
     finally:
         engine.dispose()
