@@ -23,9 +23,8 @@ import re
 import sys
 import time
 import uuid
-from datetime import datetime, timezone
-
 from collections.abc import Callable, Iterator
+from datetime import datetime, timezone
 
 from prometheus_client import CollectorRegistry, Counter, Histogram, generate_latest
 from prometheus_client.core import GaugeMetricFamily, Metric

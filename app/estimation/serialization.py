@@ -8,12 +8,11 @@ and resume it bit for bit after a restart.  Layout::
 Format 3 (written): the payload is ``len(meta)`` (uint32, big-endian), then
 ``meta``, UTF-8 JSON holding both configurations, the seed, the counters, the
 last predicted crack, the bit-generator state (128-bit integers survive JSON
-exactly) and the name and length of every array, then those arrays' raw
+exactly) and the name and shape of every array, then those arrays' raw
 little-endian float64 bytes one after another: the particles, log-weights,
 method extras (per-particle disturbance, path statistics), EM statistics and
 the WOA measurement window.  Nothing in it is code, and writing it is a few
 memory copies (a zip archive cost about as much as a filter update).
-Shapes are stored with the names, so every array comes back as it was.
 
 Format 2 (still read, for sessions stored before format 3): the same content
 as an uncompressed numpy ``.npz`` archive, loaded with ``allow_pickle=False``,

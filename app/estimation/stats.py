@@ -59,10 +59,14 @@ def weighted_mean_sd(x: ArrayLike, w: ArrayLike) -> tuple[float, float]:
     """Weighted mean and (population, not bias-corrected) standard deviation."""
     x = np.asarray(x, dtype=float)
     w, total = _check_weights(x, w)
+    return _mean_sd(x, w, total)
+
+
+def _mean_sd(x: NDArray[np.float64], w: NDArray[np.float64], total: float) -> tuple[float, float]:
     mean = float(np.dot(w, x)) / total
     d = x - mean
-    var = float(np.dot(w, d * d)) / total
-    return mean, math.sqrt(max(var, 0.0))
+    d *= d
+    return mean, math.sqrt(max(float(np.dot(w, d)) / total, 0.0))
 
 
 def weighted_quantiles(x: ArrayLike, w: ArrayLike, qs: Sequence[float] | ArrayLike) -> NDArray[np.float64]:
@@ -94,9 +98,6 @@ def summary(x: ArrayLike, w: ArrayLike) -> dict[str, float]:
     """
     x = np.asarray(x, dtype=float)
     w, total = _check_weights(x, w)
-    mean = float(np.dot(w, x)) / total
-    d = x - mean
-    d *= d
-    sd = math.sqrt(max(float(np.dot(w, d)) / total, 0.0))
+    mean, sd = _mean_sd(x, w, total)
     q = _quantiles(x, w, _SUMMARY_LEVELS)
     return {"mean": mean, "sd": sd, "q025": float(q[0]), "q50": float(q[1]), "q975": float(q[2])}
