@@ -24,7 +24,7 @@ def _runs(n: int, quick: bool) -> int:
 
 def time_method(method: str, n: int, runs: int, stop: float) -> dict:
     """Update times (after warm-up), RUL times and the snapshot size of one method at one N."""
-    updates, quad, stoch, size = [], [], [], 0
+    updates, quad, stoch, write, read, size = [], [], [], [], [], 0
     for r in range(runs):
         path = simulate_path(r, 0.001, step=50.0, stop=stop)
         est = Estimator.create(plate_model(), {"method": method}, n_particles=n, seed=r)
@@ -34,8 +34,12 @@ def time_method(method: str, n: int, runs: int, stop: float) -> dict:
                 updates.append(dt)
         quad += [timed(lambda: est.rul()) for _ in range(5)]
         stoch += [timed(lambda: est.rul(mode="stochastic")) for _ in range(1 if n >= 100_000 else 2)]
-        size = len(est.to_bytes())
-    return {"update": ms_stats(updates), "quad": ms_stats(quad), "stoch": ms_stats(stoch), "bytes": size}
+        blob = est.to_bytes()
+        size = len(blob)
+        write += [timed(est.to_bytes) for _ in range(5)]
+        read += [timed(lambda: Estimator.from_bytes(blob)) for _ in range(5)]
+    return {"update": ms_stats(updates), "quad": ms_stats(quad), "stoch": ms_stats(stoch), "bytes": size,
+            "write": ms_stats(write), "read": ms_stats(read)}
 
 
 def run(quick: bool) -> Section:
@@ -45,7 +49,8 @@ def run(quick: bool) -> Section:
                 for m in METHODS]
     rul_rows = [[m] + [v for n in SIZES for v in (res[m, n]["quad"]["median"], res[m, n]["stoch"]["median"])]
                 for m in METHODS]
-    size_rows = [[m] + [f"{res[m, n]['bytes']:,}" for n in SIZES] for m in METHODS]
+    size_rows = [[m] + [v for n in SIZES for v in (f"{res[m, n]['bytes']:,}", res[m, n]["write"]["median"],
+                                                  res[m, n]["read"]["median"])] for m in METHODS]
     plt = pyplot()
     fig, ax = plt.subplots(figsize=(6, 4))
     for m in METHODS:
@@ -64,14 +69,17 @@ def run(quick: bool) -> Section:
         "**RUL time** (ms per `Estimator.rul`, median; quadrature 5 calls, stochastic 1–2 calls with the "
         "default horizon, after the last update):",
         table(["method"] + [h for n in SIZES for h in (f"N={n:,} quadrature", "stochastic")], rul_rows),
-        "**State size** (bytes of `Estimator.to_bytes()`, what the service stores per component):",
-        table(["method"] + [f"N={n:,}" for n in SIZES], size_rows),
+        "**State size** (bytes of `Estimator.to_bytes()`, what the service stores per component), and the "
+        "median ms to write it (`to_bytes`) and read it back (`Estimator.from_bytes`), 5 calls each per run:",
+        table(["method"] + [h for n in SIZES for h in (f"N={n:,} bytes", "write", "read")], size_rows),
         link,
     ])
     summary = [f"engine update N={n:,} {m}: median {fmt(res[m, n]['update']['median'])} ms, "
                f"p90 {fmt(res[m, n]['update']['p90'])} ms" for n in SIZES for m in ("pf", "coupling_aware")]
     summary += [f"engine rul N={n:,} pf: quadrature {fmt(res['pf', n]['quad']['median'])} ms, stochastic "
-                f"{fmt(res['pf', n]['stoch']['median'])} ms; state {res['pf', n]['bytes']:,} B" for n in SIZES]
+                f"{fmt(res['pf', n]['stoch']['median'])} ms; state {res['pf', n]['bytes']:,} B, write "
+                f"{fmt(res['pf', n]['write']['median'])} ms, read {fmt(res['pf', n]['read']['median'])} ms"
+                for n in SIZES]
     head = [f"Engine update at N = 10,000: `pf` {fmt(res['pf', 10_000]['update']['median'])} ms, "
             f"`coupling_aware` {fmt(res['coupling_aware', 10_000]['update']['median'])} ms (median); quadrature RUL "
             f"{fmt(res['pf', 10_000]['quad']['median'])} ms; snapshot {res['pf', 10_000]['bytes'] / 1e3:.0f} kB."]

@@ -1,11 +1,12 @@
 """Service speed (issue §2): a real uvicorn server on loopback driven by httpx.
 
-The server runs as a subprocess (``python -m uvicorn app.main:app``, one worker) on 127.0.0.1 and
-a free port, with a fresh SQLite database in a temporary directory migrated by Alembic first.
-Measured: single-measurement ingest p50/p99 at N = 1,000 and 5,000 (``pf`` and the default
+The server runs as a subprocess (``python -m uvicorn app.main:app``, one worker; the concurrent
+series again with two, as ``make run`` serves on two cores) on 127.0.0.1 and a free port, with a
+fresh SQLite database in a temporary directory migrated by Alembic first. Measured:
+single-measurement ingest p50/p99 at N = 1,000 and 5,000 (``pf`` and the default
 ``coupling_aware``), a batch of 100, 8 concurrent clients on 8 assets, ``GET /rul`` latency, and
-throughput in measurements per second per core (measurements divided by the server process's
-CPU seconds, read from /proc).  Request counts are bounded; the server is stopped at the end.
+throughput in measurements per second per core (measurements divided by the CPU seconds of the
+server and its workers, read from /proc).  Request counts are bounded; the server is stopped at the end.
 """
 
 from __future__ import annotations
@@ -167,19 +168,21 @@ def run(quick: bool) -> Section:
             st = ms_stats(times)
             rows.append([label, st["median"], st["p90"], st["p99"], st["n"]])
             summary.append(f"service {path.rsplit('/', 1)[1]} N=10,000: p50 {fmt(st['median'])} ms, p99 {fmt(st['p99'])} ms")
-    for workers in (1, 2):
+    for workers, n in ((1, 1000), (2, 1000), (2, 5000)):
         with Server(workers) as srv, httpx.Client(base_url=srv.base, timeout=120) as client:
             for method in ("pf", "coupling_aware"):
-                conc = _concurrent(srv, client, method, n_conc)
-                label = f"8 clients × 8 assets, `{method}`, N = 1,000, {_plural(workers, 'worker')}"
-                rows.append([label, conc["lat"]["median"], conc["lat"]["p90"], conc["lat"]["p99"], conc["lat"]["n"]])
-                summary.append(f"service concurrent8 {method} workers={workers}: p50 {fmt(conc['lat']['median'])} ms, "
-                               f"p99 {fmt(conc['lat']['p99'])} ms, {conc['rate']:.0f} meas/s, "
-                               f"{conc['per_core']:.0f} meas/s per CPU-second")
-                conc_rows.append([f"`{method}`, 8 clients × 8 assets (N = 1,000, single measurements), "
-                                  f"{_plural(workers, 'worker')}", conc["rate"], conc["per_core"], conc["cpu"]])
+                conc = _concurrent(srv, client, method, n_conc, n)
+                setting = f"N = {n:,}, {_plural(workers, 'worker')}"
+                rows.append([f"8 clients × 8 assets, `{method}`, {setting}", conc["lat"]["median"],
+                             conc["lat"]["p90"], conc["lat"]["p99"], conc["lat"]["n"]])
+                summary.append(f"service concurrent8 {method} N={n:,} workers={workers}: "
+                               f"p50 {fmt(conc['lat']['median'])} ms, p99 {fmt(conc['lat']['p99'])} ms, "
+                               f"{conc['rate']:.0f} meas/s, {conc['per_core']:.0f} meas/s per CPU-second")
+                conc_rows.append([f"`{method}`, 8 clients × 8 assets (single measurements), {setting}",
+                                  conc["rate"], conc["per_core"], conc["cpu"]])
     body = "\n\n".join([
-        "uvicorn on 127.0.0.1 (one worker; the concurrent rows also with two, `--workers 2`, one per core), "
+        "uvicorn on 127.0.0.1 (one worker; the concurrent rows also with two, `--workers 2`, one per core as "
+        "`make run` starts them here), "
         "SQLite (WAL, `synchronous=FULL`) in a temporary directory, httpx clients on the same "
         "machine (so client and server share the cores). The An–Choi–Kim plate, a reading every 5 cycles; "
         "the first 5 requests of each single-ingest series and of each concurrent client are warm-up (concurrent clients are connected before the clock starts). Latency is the full request "
@@ -202,14 +205,14 @@ def _plural(n: int, word: str) -> str:
     return f"{n} {word}" if n == 1 else f"{n} {word}s"
 
 
-def _concurrent(srv: Server, client: httpx.Client, method: str, per_client: int) -> dict:
+def _concurrent(srv: Server, client: httpx.Client, method: str, per_client: int, n: int = 1000) -> dict:
     """8 threads, each its own httpx client and asset, posting single measurements.
 
     Steady state, as for the single-ingest series: the clients are built and connected
     before the clock starts, and each client's first 5 requests are warm-up (connection,
     first load of the session into the worker's cache) and not counted.
     """
-    assets = [_asset(client, 1000, method, f"conc-{method}-{i}") for i in range(8)]
+    assets = [_asset(client, n, method, f"conc-{method}-{n}-{i}") for i in range(8)]
     lat: list[float] = []
     lock = threading.Lock()
     start = threading.Barrier(9)
