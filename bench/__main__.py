@@ -12,6 +12,7 @@ import argparse
 import datetime as dt
 import shlex
 import sys
+import tempfile
 import time
 import warnings
 from pathlib import Path
@@ -38,6 +39,9 @@ def main(argv: list[str] | None = None) -> int:
                     help="report folder (default docs/, or bench/out/ with --quick)")
     args = ap.parse_args(argv)
     OUTPUT["dir"] = args.out or (REPO / "bench" / "out" if args.quick else DOCS)
+    if args.no_write:  # figures still get drawn (the sections make them); keep them out of the report
+        scratch = tempfile.TemporaryDirectory(prefix="resonance-bench-")
+        OUTPUT["dir"] = Path(scratch.name)
     warnings.filterwarnings("ignore", category=RuntimeWarning, module="progpy|filterpy|scipy")
     info = machine_info()
     started = dt.datetime.now(dt.timezone.utc)

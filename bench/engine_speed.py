@@ -3,7 +3,8 @@ quadrature and stochastic mode, and the snapshot size per asset.
 
 Data: an An–Choi–Kim path measured every 50 cycles up to 2,000 cycles (40 updates); the first
 5 updates of each run are warm-up and not timed (the prior cloud is widest there).  Times are
-wall-clock ``perf_counter`` of ``Estimator.update`` alone.
+wall-clock ``perf_counter`` of ``Estimator.update`` alone; the five methods run in lockstep on
+the same data (one update of each in turn), so their ratios do not depend on the machine's phase.
 """
 
 from __future__ import annotations
@@ -22,31 +23,47 @@ def _runs(n: int, quick: bool) -> int:
     return {1000: 4, 10_000: 3}.get(n, 2)
 
 
-def time_method(method: str, n: int, runs: int, stop: float) -> dict:
-    """Update times (after warm-up), RUL times and the snapshot size of one method at one N."""
-    updates, quad, stoch, write, read, size = [], [], [], [], [], 0
+def time_methods(n: int, runs: int, stop: float) -> dict[str, dict]:
+    """Update times (after warm-up), RUL times and the snapshot size of every method at one N.
+
+    The methods run in lockstep: each measurement goes to every method's estimator in turn, so a
+    slower phase of the shared machine falls on all of them alike and the ratios stay fair.
+    """
+    acc = {m: {"updates": [], "quad": [], "stoch": [], "write": [], "read": [], "size": 0} for m in METHODS}
     for r in range(runs):
         path = simulate_path(r, 0.001, step=50.0, stop=stop)
-        est = Estimator.create(plate_model(), {"method": method}, n_particles=n, seed=r)
+        ests = {m: Estimator.create(plate_model(), {"method": m}, n_particles=n, seed=r) for m in METHODS}
         for k, (c, y) in enumerate(zip(path.cycles, path.measured)):
-            dt = timed(lambda: est.update(float(c), float(y)))
-            if k >= WARMUP:
-                updates.append(dt)
-        quad += [timed(lambda: est.rul()) for _ in range(5)]
-        stoch += [timed(lambda: est.rul(mode="stochastic")) for _ in range(1 if n >= 100_000 else 2)]
-        blob = est.to_bytes()
-        size = len(blob)
-        write += [timed(est.to_bytes) for _ in range(5)]
-        read += [timed(lambda: Estimator.from_bytes(blob)) for _ in range(5)]
-    return {"update": ms_stats(updates), "quad": ms_stats(quad), "stoch": ms_stats(stoch), "bytes": size,
-            "write": ms_stats(write), "read": ms_stats(read)}
+            for m, est in ests.items():
+                dt = timed(lambda: est.update(float(c), float(y)))
+                if k >= WARMUP:
+                    acc[m]["updates"].append(dt)
+        for m, est in ests.items():
+            a = acc[m]
+            a["quad"] += [timed(lambda: est.rul()) for _ in range(5)]
+            a["stoch"] += [timed(lambda: est.rul(mode="stochastic")) for _ in range(1 if n >= 100_000 else 2)]
+            blob = est.to_bytes()
+            a["size"] = len(blob)
+            a["write"] += [timed(est.to_bytes) for _ in range(5)]
+            a["read"] += [timed(lambda: Estimator.from_bytes(blob)) for _ in range(5)]
+    out = {}
+    for m, a in acc.items():
+        upd = ms_stats(a["updates"]) | {"mean": 1e3 * sum(a["updates"]) / len(a["updates"])}
+        out[m] = {"update": upd, "quad": ms_stats(a["quad"]), "stoch": ms_stats(a["stoch"]), "bytes": a["size"],
+                  "write": ms_stats(a["write"]), "read": ms_stats(a["read"])}
+    return out
 
 
 def run(quick: bool) -> Section:
     stop = 1000.0 if quick else 2000.0
-    res = {(m, n): time_method(m, n, _runs(n, quick), stop) for n in SIZES for m in METHODS}
-    upd_rows = [[m] + [v for n in SIZES for v in (res[m, n]["update"]["median"], res[m, n]["update"]["p90"])]
-                for m in METHODS]
+    res = {}
+    for n in SIZES:
+        for m, r in time_methods(n, _runs(n, quick), stop).items():
+            res[m, n] = r
+    upd_rows = [[m] + [v for n in SIZES for v in (res[m, n]["update"]["median"], res[m, n]["update"]["mean"],
+                                                 res[m, n]["update"]["p90"])] for m in METHODS]
+    ratio_rows = [[m] + [f"{res[m, n]['update'][stat] / res['pf', n]['update'][stat]:.2f}"
+                         for n in SIZES for stat in ("median", "mean")] for m in METHODS if m != "pf"]
     rul_rows = [[m] + [v for n in SIZES for v in (res[m, n]["quad"]["median"], res[m, n]["stoch"]["median"])]
                 for m in METHODS]
     size_rows = [[m] + [v for n in SIZES for v in (f"{res[m, n]['bytes']:,}", res[m, n]["write"]["median"],
@@ -64,8 +81,11 @@ def run(quick: bool) -> Section:
         f"An–Choi–Kim path, a measurement every 50 cycles up to {stop:.0f} cycles; updates after the first "
         f"{WARMUP} are timed ({n_upd} timed updates per method at N = 1,000; runs per N: "
         + ", ".join(f"{n:,}: {_runs(n, quick)}" for n in SIZES) + ").",
-        "**Update time** (ms per `Estimator.update`):",
-        table(["method"] + [h for n in SIZES for h in (f"N={n:,} median", "p90")], upd_rows),
+        "**Update time** (ms per `Estimator.update`; the methods run in lockstep, one update of each in "
+        "turn on the same data):",
+        table(["method"] + [h for n in SIZES for h in (f"N={n:,} median", "mean", "p90")], upd_rows),
+        "**Relative to `pf`** (the same statistic of `pf` at the same N):",
+        table(["method"] + [h for n in SIZES for h in (f"N={n:,} median ×", "mean ×")], ratio_rows),
         "**RUL time** (ms per `Estimator.rul`, median; quadrature 5 calls, stochastic 1–2 calls with the "
         "default horizon, after the last update):",
         table(["method"] + [h for n in SIZES for h in (f"N={n:,} quadrature", "stochastic")], rul_rows),
@@ -75,12 +95,15 @@ def run(quick: bool) -> Section:
         link,
     ])
     summary = [f"engine update N={n:,} {m}: median {fmt(res[m, n]['update']['median'])} ms, "
-               f"p90 {fmt(res[m, n]['update']['p90'])} ms" for n in SIZES for m in ("pf", "coupling_aware")]
+               f"mean {fmt(res[m, n]['update']['mean'])} ms, p90 {fmt(res[m, n]['update']['p90'])} ms"
+               for n in SIZES for m in ("pf", "coupling_aware")]
     summary += [f"engine rul N={n:,} pf: quadrature {fmt(res['pf', n]['quad']['median'])} ms, stochastic "
                 f"{fmt(res['pf', n]['stoch']['median'])} ms; state {res['pf', n]['bytes']:,} B, write "
                 f"{fmt(res['pf', n]['write']['median'])} ms, read {fmt(res['pf', n]['read']['median'])} ms"
                 for n in SIZES]
     head = [f"Engine update at N = 10,000: `pf` {fmt(res['pf', 10_000]['update']['median'])} ms, "
-            f"`coupling_aware` {fmt(res['coupling_aware', 10_000]['update']['median'])} ms (median); quadrature RUL "
+            f"`coupling_aware` {fmt(res['coupling_aware', 10_000]['update']['median'])} ms (median; "
+            f"{res['coupling_aware', 10_000]['update']['median'] / res['pf', 10_000]['update']['median']:.1f} × `pf`); "
+            f"quadrature RUL "
             f"{fmt(res['pf', 10_000]['quad']['median'])} ms; snapshot {res['pf', 10_000]['bytes'] / 1e3:.0f} kB."]
     return Section("Engine speed", body, summary, headline=head)

@@ -36,6 +36,7 @@ from the curvature of the penalised Q.
 from __future__ import annotations
 
 import math
+from functools import lru_cache
 from typing import Callable
 
 import numpy as np
@@ -141,6 +142,18 @@ def adam_maximise(grad: Callable[[float], float], x0: float, learning_rate: floa
     return x
 
 
+@lru_cache(maxsize=64)
+def normalised_adam_step(target: float, learning_rate: float, iterations: int) -> float:
+    """Adam's end point on the normalised M-step problem, gradient ``target − z`` from z = 0.
+
+    In the coordinates of :meth:`RecursiveEM.m_step` every measurement poses
+    this same problem (only the sign of ``target`` changes), so Adam's run is
+    computed once per setting and reused: the result is exactly what the
+    iteration returns, at no per-measurement cost.
+    """
+    return adam_maximise(lambda z: target - z, 0.0, learning_rate, iterations)
+
+
 class RecursiveEM:
     """Online estimate û of the coupling disturbance with its standard error (SPEC §4.1)."""
 
@@ -177,12 +190,10 @@ class RecursiveEM:
         newton = (b - curv * u0) / curv
         if newton == 0.0 or not math.isfinite(newton):
             return self.u
-        length = abs(newton) / (ADAM_TARGET_STEPS * self.cfg.learning_rate)
-
-        def grad(z: float) -> float:
-            return (newton - length * z) / length
-
-        z = adam_maximise(grad, 0.0, self.cfg.learning_rate, self.cfg.iterations)
+        lr = self.cfg.learning_rate
+        length = abs(newton) / (ADAM_TARGET_STEPS * lr)
+        # gradient (newton − length·z)/length = ±ADAM_TARGET_STEPS·lr − z: the same problem every step
+        z = normalised_adam_step(math.copysign(ADAM_TARGET_STEPS * lr, newton), lr, int(self.cfg.iterations))
         self.u = u0 + length * z
         return self.u
 

@@ -6,11 +6,12 @@ A :class:`ParticleCloud` holds N particles — crack ``a`` (m), ``log10_c`` and
 their maximum is 0: weights are ``exp(logw)/Σ exp(logw)`` without overflow and
 without a log-sum-exp per step.  The generic bootstrap step is
 
-1. *predict*: refresh (log10 C, m) with the Liu–West kernel (SPEC §3), then
-   propagate each crack with the Paris transition over the gap;
+1. *predict*: propagate each crack with the Paris transition over the gap;
 2. *update*: add the measurement log-likelihood to the log-weights;
 3. *resample* when the effective sample size falls below ``ess_threshold·N``
-   (or always, for methods that ask), after which every log-weight is 0.
+   (or always, for methods that ask), after which every log-weight is 0 and
+   the methods refresh (log10 C, m) with the Liu–West kernel (SPEC §3):
+   resampling duplicates parameter values, the kernel makes them distinct again.
 
 Every random number comes from the cloud's own seeded Generator, in a fixed
 order, so a run is reproducible bit for bit.  Summaries (quantiles, sorting)

@@ -59,7 +59,7 @@ class PowerLawRate:
         k = np.multiply(m, -0.5)
         k += 1.0
         self.k = k
-        self.zero_k = not bool(np.all(k))
+        self.zero_k = np.count_nonzero(k) < k.size
 
     def log_growth(self, z: Array, out: Array | None = None) -> Array:
         """ln(a'/a) = log1p(k·z)/k for the Y-increment z (in units of Y/k·a^{-k}); z where k = 0."""

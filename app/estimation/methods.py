@@ -1,8 +1,10 @@
 """The five estimation methods on top of the filter core (SPEC §4 table).
 
-Every method runs the same bootstrap step (:meth:`Method.step`): Liu–West
-kernel, Paris transition, measurement update, ESS-triggered resampling.  They
-differ in hooks:
+Every method runs the same bootstrap step (:meth:`Method.step`): Paris
+transition, measurement update, ESS-triggered resampling followed by the Liu–West
+kernel (resampling duplicates parameter values, the kernel makes them distinct
+again; between resamplings the parameters stay as they are).  They differ in
+hooks:
 
 - ``pf``: nothing added, u = 0.
 - ``pf_mh``: resamples at every step with the Metropolis resampler.
@@ -52,7 +54,12 @@ class Method:
     def transition_disturbance(self, gap: float) -> Array | float:
         return 0.0
 
-    def after_predict(self, a_prev: Array, w: Array, gap: float) -> NDArray[np.intp]:
+    def after_predict(self, a_prev: Array, w: Array, gap: float, log_lik: Array | None = None) -> NDArray[np.intp]:
+        """Hook after the prediction; ``log_lik`` is ln p(y | a_i) of the predicted cracks (None: not computed).
+
+        Returns the indices of the particles it moved (a move may change the
+        parameters and the disturbance, never the crack, so ``log_lik`` stays valid).
+        """
         return np.empty(0, dtype=np.intp)
 
     def after_update(
@@ -89,8 +96,6 @@ class Method:
         a_prev = g = None
         u: Array | float = 0.0
         if gap > 0:
-            if self.use_kernel:
-                c.liu_west(w)
             u = self.transition_disturbance(gap)
             a_prev, g = c.propagate(gap, u)
         c.push_window(cycles, y, sigma, c.cfg.woa.window)
@@ -98,12 +103,15 @@ class Method:
         dev = c.a - mean
         dev *= dev
         c.predicted = (mean, math.sqrt(max(float(w @ dev), 0.0)))
+        log_lik = c.measurement_log_likelihood(y, sigma)
         if gap > 0:
-            moved = self.after_predict(a_prev, w, gap)
-        w_post = c.add_log_likelihood(c.measurement_log_likelihood(y, sigma))
+            moved = self.after_predict(a_prev, w, gap, log_lik)
+        w_post = c.add_log_likelihood(log_lik)
         if gap > 0:
             self.after_update(w_post, a_prev, g, u, gap, moved, w_prior=w)
         if c.resample(w_post, force=self.always_resample, metropolis=self.use_metropolis):
+            if self.use_kernel:
+                c.liu_west(c.weights())
             self.after_resample()
         c.cycles = float(cycles)
         c.updates += 1
@@ -167,12 +175,13 @@ class CouplingAware(Method):
         self._u_step = du + self.em.u
         return self._u_step
 
-    def after_predict(self, a_prev: Array, w: Array, gap: float) -> NDArray[np.intp]:
+    def after_predict(self, a_prev: Array, w: Array, gap: float, log_lik: Array | None = None) -> NDArray[np.intp]:
         if self.em is None:
             return np.empty(0, dtype=np.intp)
         c, model, u_i = self.cloud, self.cloud.model, self._u_step
         kind, window = model.cfg.likelihood, c.window
-        fitness_fn = WindowFitness(model, c.a, u_i, window, kind)
+        # the window's last row is this measurement: its term is the step's own log-likelihood
+        fitness_fn = WindowFitness(model, c.a, u_i, window, kind, fit_now=log_lik)
         fitness = fitness_fn.full(c.log10_c, c.m)
         if fitness_ess(c.logw, fitness) >= c.cfg.woa.trigger_ess * c.n:
             return np.empty(0, dtype=np.intp)
@@ -213,7 +222,12 @@ class CouplingAware(Method):
         valid = (g > 0) & (inc > 0) & (c.a < c.model.upper_limit_m)
         valid[moved] = False
         message = None
-        if valid.any():
+        if valid.all():  # the usual case: no gathers
+            r, wq = np.log(inc / g, out=inc), w
+            wp = wq if w_prior is None else w_prior
+            if wp.sum() > 0 and wq.sum() > 0:
+                message = residual_message(r, wp, wq, c.model.noise_scale(gap))
+        elif valid.any():
             r = np.log(inc[valid] / g[valid])
             wq = w[valid]
             wp = wq if w_prior is None else w_prior[valid]

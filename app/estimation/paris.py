@@ -82,26 +82,28 @@ class ParisModel:
         lower = None if floor_m is None else math.log(floor_m)
         return integrate_log_crack(self.geometry, rate, log_a, cycles, self._log_upper, lower)
 
-    def _increment(self, a: Array, log_coef: Array, m: Array, cycles: float) -> tuple[Array, NDArray[np.bool_]]:
+    def _increment(self, a: Array, log_coef: Array, m: Array, cycles: float) -> tuple[Array, Array]:
         """Deterministic increment Δa_det over ``cycles`` (≥ 0, capped so a + Δa ≤ limit).
 
-        Also returns the mask of the particles whose deterministic path reached the limit.
+        Also returns ln a' of the deterministic path (≥ the log limit where it reached the limit).
         """
         x = np.log(a)
-        lg = self.integrate_log_crack(x, self.power_law_rate(log_coef, m), cycles)
-        capped = lg >= self._log_upper
-        lg -= x
+        log_a_new = self.integrate_log_crack(x, self.power_law_rate(log_coef, m), cycles)
+        lg = np.subtract(log_a_new, x)
         np.expm1(lg, out=lg)  # Δa/a, accurate for tiny growth
         lg *= a
         head = np.subtract(self.upper_limit_m, a)
         np.maximum(head, 0.0, out=head)
-        return np.fmin(lg, head, out=lg), capped
+        return np.fmin(lg, head, out=lg), log_a_new
 
     def _prepare(self, a: ArrayLike, log10_c: ArrayLike, m: ArrayLike, u: ArrayLike, cycles: float):
         if not (isinstance(cycles, (int, float, np.floating, np.integer)) and math.isfinite(cycles) and cycles > 0):
             raise ValueError(f"cycles must be a positive finite number, got {cycles!r}")
         a = np.asarray(a, dtype=float)
-        log_coef = self.log_rate_coefficient(log10_c, u)
+        if np.ndim(u) == 0 and float(u) == 0.0:  # the common case: no disturbance, one pass saved
+            log_coef = np.multiply(np.asarray(log10_c, dtype=float), _LN10)
+        else:
+            log_coef = self.log_rate_coefficient(log10_c, u)
         m = np.asarray(m, dtype=float)
         if log_coef.shape != a.shape or m.shape != a.shape:
             a, log_coef, m = (np.ascontiguousarray(v) for v in np.broadcast_arrays(a, log_coef, m))
@@ -113,10 +115,10 @@ class ParisModel:
         """Crack length after ``cycles`` of noise-free Paris growth (SPEC §3), capped at the limit."""
         a, log_coef, m, cycles = self._prepare(a, log10_c, m, u, cycles)
         with np.errstate(over="ignore", divide="ignore", invalid="ignore"):
-            inc, capped = self._increment(a, log_coef, m, cycles)
+            inc, log_a_new = self._increment(a, log_coef, m, cycles)
             inc += a
             np.minimum(inc, self.upper_limit_m, out=inc)
-            inc[capped] = self.upper_limit_m
+            inc[log_a_new >= self._log_upper] = self.upper_limit_m
             return inc
 
     def noise_scale(self, cycles: float) -> float:
@@ -148,15 +150,21 @@ class ParisModel:
         if not isinstance(rng, np.random.Generator):
             raise TypeError("rng must be a numpy.random.Generator")
         with np.errstate(over="ignore", divide="ignore", invalid="ignore"):
-            inc, _ = self._increment(a, log_coef, m, cycles)
-            g = inc * math.exp(-u) if np.ndim(u) == 0 else inc * np.exp(-np.asarray(u, dtype=float))
+            g, _ = self._increment(a, log_coef, m, cycles)
             s = self.noise_scale(cycles)
             if s > 0.0:
-                eps = rng.standard_normal(a.shape)
-                eps *= s
-                eps -= 0.5 * s * s
-                np.exp(eps, out=eps)
-                inc *= eps
+                inc = rng.standard_normal(a.shape)
+                inc *= s
+                inc -= 0.5 * s * s
+                np.exp(inc, out=inc)
+                inc *= g
+            else:
+                inc = g.copy()
+            if np.ndim(u) == 0:
+                if u != 0.0:
+                    g *= math.exp(-u)
+            else:
+                g *= np.exp(-np.asarray(u, dtype=float))
             inc += a
             return np.minimum(inc, self.upper_limit_m, out=inc), g
 

@@ -260,7 +260,9 @@ class WindowFitness:
     closed form over the whole cloud and keeps its per-particle constants for the subset.
     """
 
-    def __init__(self, model, a: Array, u: Array | float, window: Array, kind: str) -> None:
+    def __init__(self, model, a: Array, u: Array | float, window: Array, kind: str,
+                 fit_now: Array | None = None) -> None:
+        """``fit_now``: ln p(y_L | a) of the window's last row, when the caller has it already."""
         self.model, self.a, self.window, self.kind = model, np.asarray(a, dtype=float), window, kind
         self.u = np.broadcast_to(np.asarray(u, dtype=float), self.a.shape)
         cycles = window[:, 0]
@@ -268,14 +270,15 @@ class WindowFitness:
         self.back_cycles = [float(cycles[-1] - cycles[j]) for j in range(window.shape[0] - 1)]
         self._idx: NDArray[np.intp] | None = None
         self._log_a_all: Array | None = None
-        self._fit_now_all: Array | None = None
+        self._fit_now_all: Array | None = fit_now
 
     def full(self, log10_c: Array, m: Array) -> Array:
         """Fitness of the whole cloud at its current parameters."""
         if self.model.geometry.has_shape_factor:
             return window_log_likelihood(self.model, self.a, log10_c, m, self.u, self.window, self.kind)
         self._log_a_all = np.log(np.maximum(self.a, MIN_CRACK_M))
-        self._fit_now_all = log_likelihood(float(self.window[-1, 1]), self.a, float(self.window[-1, 2]), self.kind)
+        if self._fit_now_all is None:
+            self._fit_now_all = log_likelihood(float(self.window[-1, 1]), self.a, float(self.window[-1, 2]), self.kind)
         return self._closed_form(log10_c, m, self._log_a_all, self.u, self._fit_now_all)
 
     def _prepare(self, idx: NDArray[np.intp]) -> None:
@@ -312,7 +315,7 @@ class WindowFitness:
             np.exp(e, out=e)  # (da/dN)/a per cycle
             kr = np.multiply(k, e)
             np.negative(kr, out=kr)  # −k·(da/dN)/a
-            zero_k = not bool(np.all(k))
+            zero_k = np.count_nonzero(k) < k.size
             floor = math.log(MIN_CRACK_M)
             for j, cyc in enumerate(self.back_cycles):
                 g = np.multiply(kr, cyc)

@@ -72,6 +72,21 @@ def test_adam_reaches_closed_form_at_defaults():
         assert se == pytest.approx(se_exact)
 
 
+@pytest.mark.parametrize("stats, u0", [((40.0, 3.0, 0.0), 0.0), ((400.0, -30.0, 0.0), 0.02), ((1e-3, 1e-6, 0.0), 0.5)])
+def test_m_step_equals_adam_on_the_literal_gradient(stats, u0):
+    """The cached normalised run gives what Adam on ∂/∂u of the penalised Q (Newton-scaled) gives."""
+    cfg = EMConfig()
+    em = RecursiveEM(cfg, prior_scale=0.1)
+    em.stats, em.u = stats, u0
+    a, b, _ = stats
+    curv = a + em.prior_precision
+    newton = (b - curv * u0) / curv
+    length = abs(newton) / (5.0 * cfg.learning_rate)
+    z = adam_maximise(lambda z: (b - curv * (u0 + length * z)) / curv / length, 0.0, cfg.learning_rate, cfg.iterations)
+    assert em.m_step() == pytest.approx(u0 + length * z, rel=1e-12, abs=1e-15)
+    assert em.u == pytest.approx(b / curv, abs=1e-6 * max(1.0, abs(b / curv)))
+
+
 def test_tracks_a_known_bias_and_a_jump():
     hist = _synthetic_run(lambda k: 0.25 if k < 100 else -0.15, 200, seed=2)
     u100, _, se100, _ = hist[99]

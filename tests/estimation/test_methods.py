@@ -39,6 +39,24 @@ def test_pf_mh_resamples_every_step():
         assert np.all(est.cloud.logw == 0.0)
 
 
+def test_liu_west_kernel_follows_each_resampling_and_only_that():
+    """SPEC §3: the kernel spreads the duplicates a resampling makes.  A step that resamples leaves
+    no two particles with the same (log10 C, m); a step that does not leaves the parameters as they were."""
+    est = Estimator.create(MODEL, {"method": "pf"}, n_particles=400, seed=5)
+    seen = {True: 0, False: 0}
+    for c, y in DATA:
+        before = (est.cloud.log10_c.copy(), est.cloud.m.copy())
+        est.update(c, y)
+        resampled = bool(np.all(est.cloud.logw == 0.0))
+        if resampled:
+            assert np.unique(est.cloud.log10_c).size == est.cloud.n
+            assert np.unique(est.cloud.m).size == est.cloud.n
+        else:
+            assert np.array_equal(before[0], est.cloud.log10_c) and np.array_equal(before[1], est.cloud.m)
+        seen[resampled] += 1
+    assert seen[True] and seen[False]  # the data exercise both cases
+
+
 def test_coupling_aware_woa_invariants():
     """After prediction + WOA: no crack below its previous value, parameters in bounds, ≤ q·N moved."""
     est = _run("coupling_aware", scale=0.2, data=DATA[:4])
