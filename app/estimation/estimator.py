@@ -157,7 +157,8 @@ class Estimator:
         """Posterior summary of the current cloud, JSON-safe (SPEC §5 state)."""
         c = self.cloud
         w = c.weights()
-        crack = summary(c.a, w)
+        by_crack = np.argsort(c.a)
+        crack = summary(c.a, w, by_crack)
         pred = c.predicted
         return {
             "cycles": float(c.cycles),
@@ -167,7 +168,8 @@ class Estimator:
             "disturbance": _clean(self.method.disturbance()),
             "ess": float(c.ess),
             "n_particles": int(c.n),
-            "margin_m": _clean(summary(self.model.margin(c.a), w)),
+            # the margin a_crit − a falls as a grows: its ascending order is the crack's reversed
+            "margin_m": _clean(summary(self.model.margin(c.a), w, by_crack[::-1])),
             "outside_validity": bool(self.model.geometry.outside_validity(crack["mean"])),
             "predicted_crack_m": None if pred is None else _clean({"mean": pred[0], "sd": pred[1]}),
             "updates": int(c.updates),

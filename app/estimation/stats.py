@@ -79,8 +79,10 @@ def weighted_quantiles(x: ArrayLike, w: ArrayLike, qs: Sequence[float] | ArrayLi
     return _quantiles(x, w, qs)
 
 
-def _quantiles(x: NDArray[np.float64], w: NDArray[np.float64], qs: NDArray[np.float64]) -> NDArray[np.float64]:
-    order = np.argsort(x)  # ties need no order: equal values give equal quantiles
+def _quantiles(x: NDArray[np.float64], w: NDArray[np.float64], qs: NDArray[np.float64],
+               order: NDArray[np.intp] | None = None) -> NDArray[np.float64]:
+    if order is None:
+        order = np.argsort(x)  # ties need no order: equal values give equal quantiles
     cw = np.cumsum(w[order])
     target = np.maximum(qs * cw[-1] * (1.0 - _CDF_ROUNDOFF), np.nextafter(0.0, 1.0))
     idx = np.minimum(np.searchsorted(cw, target, side="left"), x.size - 1)
@@ -90,14 +92,17 @@ def _quantiles(x: NDArray[np.float64], w: NDArray[np.float64], qs: NDArray[np.fl
 _SUMMARY_LEVELS = np.array([0.025, 0.5, 0.975])
 
 
-def summary(x: ArrayLike, w: ArrayLike) -> dict[str, float]:
+def summary(x: ArrayLike, w: ArrayLike, order: NDArray[np.intp] | None = None) -> dict[str, float]:
     """{"mean", "sd", "q025", "q50", "q975"} of a weighted sample, as plain floats.
 
     The same numbers as :func:`weighted_mean_sd` and :func:`weighted_quantiles`,
     with the weights checked once (it runs for four quantities at every update).
+    ``order``, if given, is an ascending order of ``x`` (an argsort); a caller
+    summarising a monotone function of a sample it has sorted passes that order
+    (reversed for a decreasing function) instead of sorting again.
     """
     x = np.asarray(x, dtype=float)
     w, total = _check_weights(x, w)
     mean, sd = _mean_sd(x, w, total)
-    q = _quantiles(x, w, _SUMMARY_LEVELS)
+    q = _quantiles(x, w, _SUMMARY_LEVELS, order)
     return {"mean": mean, "sd": sd, "q025": float(q[0]), "q50": float(q[1]), "q975": float(q[2])}

@@ -77,6 +77,18 @@ def test_summary_equals_its_parts_exactly_on_ties_and_uneven_weights():
         summary(np.ones(3), np.zeros(3))
 
 
+def test_summary_of_a_decreasing_function_from_the_reversed_order():
+    """The state's margin a_crit − a is summarised with the crack's order reversed: same numbers."""
+    rng = np.random.default_rng(11)
+    for _ in range(200):
+        a = rng.uniform(0.01, 0.05, size=int(rng.integers(1, 60)))
+        if rng.random() < 0.5:
+            a = np.round(a, 3)  # ties, as after resampling
+        w = rng.random(a.size) ** 3 if rng.random() < 0.7 else np.full(a.size, 1.0 / a.size)
+        margin = 0.05 - a
+        assert summary(margin, w, np.argsort(a)[::-1]) == summary(margin, w)
+
+
 def test_normalise_log_weights_is_stable_and_validates():
     logw = np.array([-1000.0, -1001.0, -np.inf, -1000.0 + math.log(2.0)])
     w = normalise_log_weights(logw)
