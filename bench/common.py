@@ -113,6 +113,18 @@ def machine_info() -> dict[str, str]:
             "numpy": np.__version__, "platform": platform.platform(), "load_at_start": load}
 
 
+def normals_probe() -> float:
+    """µs to draw 20,000 standard normals (best of 5 × 100): how fast the machine is right now.
+
+    The shared virtual machine has slower phases; printing this next to a timing lets a reader
+    tell a slower phase from slower code.
+    """
+    import timeit
+
+    rng = np.random.default_rng(0)
+    return 1e6 * min(timeit.repeat(lambda: rng.standard_normal(20_000), number=100, repeat=5)) / 100
+
+
 def fmt(x: float | None, digits: int = 3) -> str:
     """A compact number for tables; '–' for None/NaN."""
     if x is None or (isinstance(x, float) and not math.isfinite(x)):
