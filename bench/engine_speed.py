@@ -70,10 +70,10 @@ def run(quick: bool) -> Section:
             reps.append(time_methods(n, _runs(n, quick), stop) | {"probe": probe})
         if n == 10_000:
             repeats = reps
-        # the least disturbed repetition (lowest `pf` median), as timeit reports its minimum
-        best = min(reps, key=lambda rep: rep["pf"]["update"]["median"])
+        # the middle repetition by `pf` median (the only one when there is one)
+        middle = sorted(reps, key=lambda rep: rep["pf"]["update"]["median"])[len(reps) // 2]
         for m in METHODS:
-            res[m, n] = best[m]
+            res[m, n] = middle[m]
     upd_rows = [[m] + [v for n in SIZES for v in (res[m, n]["update"]["median"], res[m, n]["update"]["mean"],
                                                  res[m, n]["update"]["p90"])] for m in METHODS]
     ratio_rows = [[m] + [f"{res[m, n]['update'][stat] / res['pf', n]['update'][stat]:.2f}"
@@ -101,8 +101,8 @@ def run(quick: bool) -> Section:
         + " / ".join(fmt(rep["pf"]["update"]["median"]) for rep in repeats) + " ms, `coupling_aware` "
         + " / ".join(fmt(rep["coupling_aware"]["update"]["median"]) for rep in repeats) + " ms (drawing 20,000 "
         "standard normals took " + " / ".join(f"{rep['probe']:.0f}" for rep in repeats) + " µs just before each); the tables "
-        "show the least disturbed repetition (lowest `pf` median), as `timeit` reports its minimum: this "
-        "shared virtual machine has slower phases in which the same code runs up to twice as long.",
+        "show the middle repetition by `pf` median. This shared virtual machine has slower phases in which "
+        "the same code runs up to twice as long.",
         "**Relative to `pf`** (the same statistic of `pf` at the same N):",
         table(["method"] + [h for n in SIZES for h in (f"N={n:,} median ×", "mean ×")], ratio_rows),
         "**RUL time** (ms per `Estimator.rul`, median; quadrature 5 calls, stochastic 1–2 calls with the "

@@ -163,8 +163,8 @@ class Estimator:
         return {
             "cycles": float(c.cycles),
             "crack_m": _clean(crack),
-            "log10_c": _clean(summary(c.log10_c, w)),
-            "m": _clean(summary(c.m, w)),
+            "log10_c": _clean(summary(c.log10_c, w, c.parameter_order("log10_c"))),
+            "m": _clean(summary(c.m, w, c.parameter_order("m"))),
             "disturbance": _clean(self.method.disturbance()),
             "ess": float(c.ess),
             "n_particles": int(c.n),

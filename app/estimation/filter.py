@@ -73,6 +73,7 @@ class ParticleCloud:
         self.updates = 0
         self.ess = float(self.n)
         self.predicted: tuple[float, float] | None = None
+        self._orders: dict[str, tuple[Array, NDArray[np.intp]]] = {}
 
     # ------------------------------------------------------------- weights
     @property
@@ -111,6 +112,26 @@ class ParticleCloud:
         w = self.weights()
         self.ess = 1.0 / float(w @ w)
         return w
+
+    def parameter_order(self, name: str) -> NDArray[np.intp]:
+        """Ascending argsort of the parameter array ``name`` (``log10_c`` or ``m``), kept while it lasts.
+
+        Between resamplings a parameter array stays the same object (every
+        change assigns a new array), so its order is computed once and reused by
+        the state summaries of the following steps.  The array is made read-only
+        when its order is stored, so an in-place write, which would leave the
+        order stale, fails loudly instead.
+        """
+        if name not in PARAMETERS:
+            raise ValueError(f"no parameter {name!r}; choose one of {', '.join(PARAMETERS)}")
+        values = getattr(self, name)
+        kept = self._orders.get(name)
+        if kept is not None and kept[0] is values:
+            return kept[1]
+        order = np.argsort(values)
+        values.flags.writeable = False
+        self._orders[name] = (values, order)
+        return order
 
     # ------------------------------------------------------------- predict
     @property

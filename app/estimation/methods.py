@@ -219,10 +219,13 @@ class CouplingAware(Method):
             return
         c = self.cloud
         inc = c.a - a_prev
-        valid = (g > 0) & (inc > 0) & (c.a < c.model.upper_limit_m)
-        valid[moved] = False
         message = None
-        if valid.all():  # the usual case: no gathers
+        if moved.size == 0 and g.min() > 0 and inc.min() > 0 and c.a.max() < c.model.upper_limit_m:
+            valid = None  # the usual case: every particle counts, no mask and no gathers
+        else:
+            valid = (g > 0) & (inc > 0) & (c.a < c.model.upper_limit_m)
+            valid[moved] = False
+        if valid is None:
             r, wq = np.log(inc / g, out=inc), w
             wp = wq if w_prior is None else w_prior
             if wp.sum() > 0 and wq.sum() > 0:

@@ -301,9 +301,9 @@ class WindowFitness:
 
     def _closed_form(self, log10_c: Array, m: Array, log_a: Array, u: Array, fit_now: Array) -> Array:
         """The plate's window fitness from ln a, u and the current-measurement term."""
-        fit = fit_now.copy()
         if not self.back_cycles:
-            return fit
+            return fit_now.copy()
+        fit: Array | None = None
         k = np.multiply(m, -0.5)
         k += 1.0
         # ln((da/dN)/a) = ln C + u + m·ln K0 − k·ln a
@@ -313,12 +313,11 @@ class WindowFitness:
         e -= k * log_a
         with np.errstate(over="ignore", under="ignore", divide="ignore", invalid="ignore"):
             np.exp(e, out=e)  # (da/dN)/a per cycle
-            kr = np.multiply(k, e)
-            np.negative(kr, out=kr)  # −k·(da/dN)/a
+            kr = np.multiply(k, e)  # k·(da/dN)/a; the back step multiplies it by −G_j
             zero_k = np.count_nonzero(k) < k.size
             floor = math.log(MIN_CRACK_M)
             for j, cyc in enumerate(self.back_cycles):
-                g = np.multiply(kr, cyc)
+                g = np.multiply(kr, -cyc)
                 np.log1p(g, out=g)
                 g /= k
                 if zero_k:
@@ -326,5 +325,9 @@ class WindowFitness:
                 g += log_a
                 np.fmax(g, floor, out=g)
                 np.exp(g, out=g)
-                fit += log_likelihood(float(self.window[j, 1]), g, float(self.window[j, 2]), self.kind)
+                ll = log_likelihood(float(self.window[j, 1]), g, float(self.window[j, 2]), self.kind)
+                if fit is None:
+                    fit = np.add(fit_now, ll, out=ll)
+                else:
+                    fit += ll
         return fit

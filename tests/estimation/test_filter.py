@@ -62,3 +62,17 @@ def test_propagate_never_shrinks():
     a_prev, g = c.propagate(500.0, 0.0)
     assert np.array_equal(a_prev, a0)
     assert np.all(c.a >= a0) and np.all(g >= 0)
+
+
+def test_parameter_order_is_kept_while_the_array_lasts():
+    c = _cloud(50)
+    order = c.parameter_order("log10_c")
+    assert np.array_equal(order, np.argsort(c.log10_c))
+    assert c.parameter_order("log10_c") is order  # same array: no new sort
+    with pytest.raises(ValueError):
+        c.log10_c[0] = 0.0  # stored order would go stale: the array is read-only now
+    c.log10_c = c.log10_c[::-1].copy()  # a new array (as resampling or the kernel make)
+    fresh = c.parameter_order("log10_c")
+    assert fresh is not order and np.array_equal(fresh, np.argsort(c.log10_c))
+    with pytest.raises(ValueError, match="no parameter"):
+        c.parameter_order("a")
