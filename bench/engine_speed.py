@@ -56,7 +56,7 @@ def time_methods(n: int, runs: int, stop: float) -> dict[str, dict]:
 
 
 #: Repetitions of the N = 10,000 measurement (the issue's targets are at that N).
-REPEATS_AT_TARGET = 3
+REPEATS_AT_TARGET = 5
 
 
 def run(quick: bool) -> Section:
