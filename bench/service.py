@@ -193,7 +193,7 @@ def run(quick: bool) -> Section:
         "process, on the same two cores, so wall rates understate what a dedicated server does:",
         table(["load", "meas/s (wall)", "meas/s per core", "server CPU s"], conc_rows),
     ])
-    head = [s for s in summary if "ingest pf" in s or "rul N" in s or "state N" in s or "concurrent8 pf" in s]
+    head = [s for s in summary if "ingest" in s or "rul N" in s or "state N" in s or "concurrent8" in s]
     return Section("Service speed", body, summary, headline=head)
 
 
