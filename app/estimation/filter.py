@@ -26,6 +26,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from app.estimation.config import EstimatorConfig
+from app.estimation.integration import PowerLawRate
 from app.estimation.liu_west import liu_west_pair
 from app.estimation.observation import log_likelihood
 from app.estimation.paris import PARAMETER_BOUNDS, ParisModel
@@ -74,6 +75,7 @@ class ParticleCloud:
         self.ess = float(self.n)
         self.predicted: tuple[float, float] | None = None
         self._orders: dict[str, tuple[Array, NDArray[np.intp]]] = {}
+        self._rate: tuple[Array, Array, PowerLawRate] | None = None
 
     # ------------------------------------------------------------- weights
     @property
@@ -151,10 +153,25 @@ class ParticleCloud:
         )
 
     def propagate(self, gap: float, u: Array | float) -> tuple[Array, Array]:
-        """Paris transition of every crack over ``gap`` cycles; returns (a_before, g) (SPEC §3)."""
+        """Paris transition of every crack over ``gap`` cycles; returns (a_before, g) (SPEC §3).
+
+        With u = 0 the rate constants of the parameters are kept from step to step
+        while the parameter arrays last (see :meth:`parameter_order`).
+        """
         a_prev = self.a
-        self.a, g = self.model.transition(a_prev, self.log10_c, self.m, u, gap, self.rng)
+        rate = self._undisturbed_rate() if np.ndim(u) == 0 and u == 0.0 else None
+        self.a, g = self.model.transition(a_prev, self.log10_c, self.m, u, gap, self.rng, rate=rate)
         return a_prev, g
+
+    def _undisturbed_rate(self) -> PowerLawRate:
+        kept = self._rate
+        if kept is not None and kept[0] is self.log10_c and kept[1] is self.m:
+            return kept[2]
+        rate = self.model.undisturbed_rate(self.log10_c, self.m)
+        self.log10_c.flags.writeable = False
+        self.m.flags.writeable = False
+        self._rate = (self.log10_c, self.m, rate)
+        return rate
 
     def disturbance_step_scale(self, scale_per_ref: float, gap: float) -> float:
         """σ_u·√(ΔN/ΔN_ref): the random-walk scale of u over a gap (SPEC §4)."""

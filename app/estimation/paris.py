@@ -82,13 +82,25 @@ class ParisModel:
         lower = None if floor_m is None else math.log(floor_m)
         return integrate_log_crack(self.geometry, rate, log_a, cycles, self._log_upper, lower)
 
-    def _increment(self, a: Array, log_coef: Array, m: Array, cycles: float) -> tuple[Array, Array]:
+    def undisturbed_rate(self, log10_c: ArrayLike, m: ArrayLike) -> PowerLawRate:
+        """The rate constants :meth:`transition` uses at u = 0, for a caller that keeps them.
+
+        They depend on the parameters only, so a filter whose (log10 C, m) did
+        not change since the last step passes them back (``rate=``) instead of
+        having them recomputed.
+        """
+        return self.power_law_rate(np.multiply(np.asarray(log10_c, dtype=float), _LN10), np.asarray(m, dtype=float))
+
+    def _increment(self, a: Array, log_coef: Array | None, m: Array | None, cycles: float,
+                   rate: PowerLawRate | None = None) -> tuple[Array, Array]:
         """Deterministic increment Δa_det over ``cycles`` (≥ 0, capped so a + Δa ≤ limit).
 
         Also returns ln a' of the deterministic path (≥ the log limit where it reached the limit).
         """
         x = np.log(a)
-        log_a_new = self.integrate_log_crack(x, self.power_law_rate(log_coef, m), cycles)
+        if rate is None:
+            rate = self.power_law_rate(log_coef, m)
+        log_a_new = self.integrate_log_crack(x, rate, cycles)
         lg = np.subtract(log_a_new, x)
         np.expm1(lg, out=lg)  # Δa/a, accurate for tiny growth
         lg *= a
@@ -96,9 +108,14 @@ class ParisModel:
         np.maximum(head, 0.0, out=head)
         return np.fmin(lg, head, out=lg), log_a_new
 
-    def _prepare(self, a: ArrayLike, log10_c: ArrayLike, m: ArrayLike, u: ArrayLike, cycles: float):
+    @staticmethod
+    def _gap(cycles: float) -> float:
         if not (isinstance(cycles, (int, float, np.floating, np.integer)) and math.isfinite(cycles) and cycles > 0):
             raise ValueError(f"cycles must be a positive finite number, got {cycles!r}")
+        return float(cycles)
+
+    def _prepare(self, a: ArrayLike, log10_c: ArrayLike, m: ArrayLike, u: ArrayLike, cycles: float):
+        cycles = self._gap(cycles)
         a = np.asarray(a, dtype=float)
         if np.ndim(u) == 0 and float(u) == 0.0:  # the common case: no disturbance, one pass saved
             log_coef = np.multiply(np.asarray(log10_c, dtype=float), _LN10)
@@ -133,8 +150,12 @@ class ParisModel:
         u: ArrayLike,
         cycles: float,
         rng: np.random.Generator,
+        rate: PowerLawRate | None = None,
     ) -> tuple[Array, Array]:
         """Propagate particles over a gap of ``cycles`` (SPEC §3); returns ``(a_new, g)``.
+
+        ``rate``: :meth:`undisturbed_rate` of these same (log10 C, m), kept by
+        the caller from an earlier step; only with u = 0 (the result is identical).
 
         The rate is integrated once, with ``u`` (:mod:`app.estimation.integration`);
         the increment Δa_det is then multiplied by ε ~ LogNormal(−s²/2, s²).
@@ -146,11 +167,18 @@ class ParisModel:
         when s > 0 (one standard normal per particle), so the random stream is
         reproducible.
         """
-        a, log_coef, m, cycles = self._prepare(a, log10_c, m, u, cycles)
+        if rate is None:
+            a, log_coef, m, cycles = self._prepare(a, log10_c, m, u, cycles)
+        elif np.ndim(u) == 0 and float(u) == 0.0:
+            a, log_coef, m, cycles = np.asarray(a, dtype=float), None, None, self._gap(cycles)
+            if rate.k.shape != a.shape:
+                raise ValueError("the kept rate is for another number of particles")
+        else:
+            raise ValueError("a kept rate is for u = 0 only")
         if not isinstance(rng, np.random.Generator):
             raise TypeError("rng must be a numpy.random.Generator")
         with np.errstate(over="ignore", divide="ignore", invalid="ignore"):
-            g, _ = self._increment(a, log_coef, m, cycles)
+            g, _ = self._increment(a, log_coef, m, cycles, rate)
             s = self.noise_scale(cycles)
             if s > 0.0:
                 inc = rng.standard_normal(a.shape)

@@ -76,3 +76,19 @@ def test_parameter_order_is_kept_while_the_array_lasts():
     assert fresh is not order and np.array_equal(fresh, np.argsort(c.log10_c))
     with pytest.raises(ValueError, match="no parameter"):
         c.parameter_order("a")
+
+
+def test_kept_rate_gives_the_same_transition_and_guards_its_use():
+    c = _cloud(200)
+    model, a = c.model, c.a.copy()
+    rate = model.undisturbed_rate(c.log10_c, c.m)
+    fresh = model.transition(a, c.log10_c, c.m, 0.0, 250.0, np.random.default_rng(3))
+    kept = model.transition(a, c.log10_c, c.m, 0.0, 250.0, np.random.default_rng(3), rate=rate)
+    assert np.array_equal(fresh[0], kept[0]) and np.array_equal(fresh[1], kept[1])
+    with pytest.raises(ValueError, match="u = 0"):
+        model.transition(a, c.log10_c, c.m, 0.1, 250.0, np.random.default_rng(3), rate=rate)
+    with pytest.raises(ValueError, match="number of particles"):
+        model.transition(a[:10], c.log10_c[:10], c.m[:10], 0.0, 250.0, np.random.default_rng(3), rate=rate)
+    c.propagate(100.0, 0.0)
+    with pytest.raises(ValueError):
+        c.m[0] = 3.0  # the cloud keeps the rate of these arrays: they are read-only now
