@@ -21,18 +21,20 @@ are left to :mod:`app.estimation.estimator`; the step itself is O(N).
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
+from typing import TypeVar
 
 import numpy as np
 from numpy.typing import NDArray
 
 from app.estimation.config import EstimatorConfig
-from app.estimation.integration import PowerLawRate
 from app.estimation.liu_west import liu_west_pair
 from app.estimation.observation import log_likelihood
-from app.estimation.paris import PARAMETER_BOUNDS, ParisModel
+from app.estimation.paris import PARAMETER_BOUNDS, ParisModel, no_disturbance
 from app.estimation.resamplers import get_resampler
 
 Array = NDArray[np.float64]
+T = TypeVar("T")
 PARAMETERS = ("log10_c", "m")
 _BOUNDS = [PARAMETER_BOUNDS[p] for p in PARAMETERS]
 
@@ -74,8 +76,8 @@ class ParticleCloud:
         self.updates = 0
         self.ess = float(self.n)
         self.predicted: tuple[float, float] | None = None
-        self._orders: dict[str, tuple[Array, NDArray[np.intp]]] = {}
-        self._rate: tuple[Array, Array, PowerLawRate] | None = None
+        #: values derived from parameter arrays, with the arrays they came from (see :meth:`_kept`)
+        self._derived: dict[str, tuple[tuple[Array, ...], object]] = {}
 
     # ------------------------------------------------------------- weights
     @property
@@ -115,25 +117,29 @@ class ParticleCloud:
         self.ess = 1.0 / float(w @ w)
         return w
 
-    def parameter_order(self, name: str) -> NDArray[np.intp]:
-        """Ascending argsort of the parameter array ``name`` (``log10_c`` or ``m``), kept while it lasts.
+    def _kept(self, key: str, sources: tuple[Array, ...], compute: Callable[[], T]) -> T:
+        """``compute()`` of the arrays ``sources``, kept while those very arrays last.
 
-        Between resamplings a parameter array stays the same object (every
-        change assigns a new array), so its order is computed once and reused by
-        the state summaries of the following steps.  The array is made read-only
-        when its order is stored, so an in-place write, which would leave the
-        order stale, fails loudly instead.
+        Between resamplings the parameter arrays stay the same objects (every
+        change assigns a new array), so what derives from them only is computed
+        once.  The arrays are made read-only when a value is kept, so an
+        in-place write, which would leave the value stale, fails loudly instead.
         """
+        kept = self._derived.get(key)
+        if kept is not None and all(old is new for old, new in zip(kept[0], sources)):
+            return kept[1]  # type: ignore[return-value]
+        value = compute()
+        for array in sources:
+            array.flags.writeable = False
+        self._derived[key] = (sources, value)
+        return value
+
+    def parameter_order(self, name: str) -> NDArray[np.intp]:
+        """Ascending argsort of the parameter array ``name`` (``log10_c`` or ``m``), kept while it lasts."""
         if name not in PARAMETERS:
             raise ValueError(f"no parameter {name!r}; choose one of {', '.join(PARAMETERS)}")
         values = getattr(self, name)
-        kept = self._orders.get(name)
-        if kept is not None and kept[0] is values:
-            return kept[1]
-        order = np.argsort(values)
-        values.flags.writeable = False
-        self._orders[name] = (values, order)
-        return order
+        return self._kept(f"order_{name}", (values,), lambda: np.argsort(values))
 
     # ------------------------------------------------------------- predict
     @property
@@ -156,22 +162,15 @@ class ParticleCloud:
         """Paris transition of every crack over ``gap`` cycles; returns (a_before, g) (SPEC §3).
 
         With u = 0 the rate constants of the parameters are kept from step to step
-        while the parameter arrays last (see :meth:`parameter_order`).
+        while the parameter arrays last (see :meth:`_kept`).
         """
         a_prev = self.a
-        rate = self._undisturbed_rate() if np.ndim(u) == 0 and u == 0.0 else None
+        rate = None
+        if no_disturbance(u):
+            rate = self._kept("rate", (self.log10_c, self.m),
+                              lambda: self.model.undisturbed_rate(self.log10_c, self.m))
         self.a, g = self.model.transition(a_prev, self.log10_c, self.m, u, gap, self.rng, rate=rate)
         return a_prev, g
-
-    def _undisturbed_rate(self) -> PowerLawRate:
-        kept = self._rate
-        if kept is not None and kept[0] is self.log10_c and kept[1] is self.m:
-            return kept[2]
-        rate = self.model.undisturbed_rate(self.log10_c, self.m)
-        self.log10_c.flags.writeable = False
-        self.m.flags.writeable = False
-        self._rate = (self.log10_c, self.m, rate)
-        return rate
 
     def disturbance_step_scale(self, scale_per_ref: float, gap: float) -> float:
         """σ_u·√(ΔN/ΔN_ref): the random-walk scale of u over a gap (SPEC §4)."""

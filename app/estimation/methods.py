@@ -221,21 +221,17 @@ class CouplingAware(Method):
         inc = c.a - a_prev
         message = None
         if moved.size == 0 and g.min() > 0 and inc.min() > 0 and c.a.max() < c.model.upper_limit_m:
-            valid = None  # the usual case: every particle counts, no mask and no gathers
+            # the usual case: every particle counts, so no mask and no gathers
+            r, wq, wp = np.log(inc / g, out=inc), w, w_prior
         else:
             valid = (g > 0) & (inc > 0) & (c.a < c.model.upper_limit_m)
             valid[moved] = False
-        if valid is None:
-            r, wq = np.log(inc / g, out=inc), w
-            wp = wq if w_prior is None else w_prior
-            if wp.sum() > 0 and wq.sum() > 0:
-                message = residual_message(r, wp, wq, c.model.noise_scale(gap))
-        elif valid.any():
-            r = np.log(inc[valid] / g[valid])
-            wq = w[valid]
-            wp = wq if w_prior is None else w_prior[valid]
-            if wp.sum() > 0 and wq.sum() > 0:
-                message = residual_message(r, wp, wq, c.model.noise_scale(gap))
+            r, wq = np.log(inc[valid] / g[valid]), w[valid]
+            wp = None if w_prior is None else w_prior[valid]
+        if wp is None:
+            wp = wq
+        if r.size and wp.sum() > 0 and wq.sum() > 0:
+            message = residual_message(r, wp, wq, c.model.noise_scale(gap))
         self.em.step_message(message)
 
     def rul_disturbance(self) -> Array | float:

@@ -36,6 +36,11 @@ _LN10 = math.log(10.0)
 Array = NDArray[np.float64]
 
 
+def no_disturbance(u: ArrayLike) -> bool:
+    """True for a scalar disturbance u = 0 (the rate is the plain Paris law)."""
+    return np.ndim(u) == 0 and float(u) == 0.0
+
+
 class ParisModel:
     """Paris-law degradation model of one component (SPEC §3)."""
 
@@ -61,6 +66,8 @@ class ParisModel:
     @staticmethod
     def log_rate_coefficient(log10_c: ArrayLike, u: ArrayLike) -> Array:
         """ln(C·e^u) = ln10·log10C + u, the additive constant of the log rate."""
+        if no_disturbance(u):  # the common case: one pass fewer
+            return np.multiply(np.asarray(log10_c, dtype=float), _LN10)
         return _LN10 * np.asarray(log10_c, dtype=float) + u
 
     def growth_rate(self, a: ArrayLike, log10_c: ArrayLike, m: ArrayLike, u: ArrayLike = 0.0) -> Array:
@@ -89,7 +96,7 @@ class ParisModel:
         not change since the last step passes them back (``rate=``) instead of
         having them recomputed.
         """
-        return self.power_law_rate(np.multiply(np.asarray(log10_c, dtype=float), _LN10), np.asarray(m, dtype=float))
+        return self.power_law_rate(self.log_rate_coefficient(log10_c, 0.0), np.asarray(m, dtype=float))
 
     def _increment(self, a: Array, log_coef: Array | None, m: Array | None, cycles: float,
                    rate: PowerLawRate | None = None) -> tuple[Array, Array]:
@@ -117,10 +124,7 @@ class ParisModel:
     def _prepare(self, a: ArrayLike, log10_c: ArrayLike, m: ArrayLike, u: ArrayLike, cycles: float):
         cycles = self._gap(cycles)
         a = np.asarray(a, dtype=float)
-        if np.ndim(u) == 0 and float(u) == 0.0:  # the common case: no disturbance, one pass saved
-            log_coef = np.multiply(np.asarray(log10_c, dtype=float), _LN10)
-        else:
-            log_coef = self.log_rate_coefficient(log10_c, u)
+        log_coef = self.log_rate_coefficient(log10_c, u)
         m = np.asarray(m, dtype=float)
         if log_coef.shape != a.shape or m.shape != a.shape:
             a, log_coef, m = (np.ascontiguousarray(v) for v in np.broadcast_arrays(a, log_coef, m))
@@ -169,7 +173,7 @@ class ParisModel:
         """
         if rate is None:
             a, log_coef, m, cycles = self._prepare(a, log10_c, m, u, cycles)
-        elif np.ndim(u) == 0 and float(u) == 0.0:
+        elif no_disturbance(u):
             a, log_coef, m, cycles = np.asarray(a, dtype=float), None, None, self._gap(cycles)
             if rate.k.shape != a.shape:
                 raise ValueError("the kept rate is for another number of particles")
@@ -188,11 +192,8 @@ class ParisModel:
                 inc *= g
             else:
                 inc = g.copy()
-            if np.ndim(u) == 0:
-                if u != 0.0:
-                    g *= math.exp(-u)
-            else:
-                g *= np.exp(-np.asarray(u, dtype=float))
+            if not no_disturbance(u):
+                g *= math.exp(-u) if np.ndim(u) == 0 else np.exp(-np.asarray(u, dtype=float))
             inc += a
             return np.minimum(inc, self.upper_limit_m, out=inc), g
 

@@ -36,13 +36,14 @@ import numpy as np
 from numpy.typing import NDArray
 
 from app.estimation.config import WOAConfig
+from app.estimation.integration import PowerLawRate
 from app.estimation.observation import log_likelihood
+from app.estimation.stats import effective_sample_size, normalise_log_weights
 
 Array = NDArray[np.float64]
 Fitness = Callable[[Array, NDArray[np.intp]], Array]
 
 SPIRAL_B = 1.0
-_LN10 = math.log(10.0)
 #: Smallest crack the back-prediction may reach (keeps ln a finite).
 MIN_CRACK_M = 1e-12
 
@@ -54,14 +55,11 @@ def fitness_ess(logw: Array, fitness: Array) -> float:
     equally well (nothing to migrate), low when a part of the cloud fits it
     badly; ``trigger_ess`` compares it with N.
     """
-    v = np.add(logw, fitness)
-    top = float(np.max(v))
-    if not math.isfinite(top):
+    try:
+        w = normalise_log_weights(np.add(logw, fitness))
+    except ValueError:  # no particle with a finite fitness
         return 0.0
-    v -= top
-    np.exp(v, out=v)
-    total = float(v.sum())
-    return total * total / float(v @ v)
+    return effective_sample_size(w)
 
 
 def worst_indices(fitness: Array, fraction: float) -> NDArray[np.intp]:
@@ -304,24 +302,13 @@ class WindowFitness:
         if not self.back_cycles:
             return fit_now.copy()
         fit: Array | None = None
-        k = np.multiply(m, -0.5)
-        k += 1.0
-        # ln((da/dN)/a) = ln C + u + m·ln K0 − k·ln a
-        e = np.multiply(log10_c, _LN10)
-        e += u
-        e += m * self.model.geometry.log_k0_power_law
-        e -= k * log_a
+        rate = PowerLawRate(self.model.geometry, self.model.log_rate_coefficient(log10_c, u), m)
         with np.errstate(over="ignore", under="ignore", divide="ignore", invalid="ignore"):
-            np.exp(e, out=e)  # (da/dN)/a per cycle
-            kr = np.multiply(k, e)  # k·(da/dN)/a; the back step multiplies it by −G_j
-            zero_k = np.count_nonzero(k) < k.size
+            e = rate.relative_rate_exponent(log_a, None)
+            np.exp(e, out=e)  # (da/dN)/a per cycle at the current crack
             floor = math.log(MIN_CRACK_M)
             for j, cyc in enumerate(self.back_cycles):
-                g = np.multiply(kr, -cyc)
-                np.log1p(g, out=g)
-                g /= k
-                if zero_k:
-                    np.copyto(g, e * (-cyc), where=k == 0.0)  # k = 0 (m = 2): ln(â/a) = −z
+                g = rate.log_growth(e * -cyc)  # ln(â_j/a), the closed form run backwards
                 g += log_a
                 np.fmax(g, floor, out=g)
                 np.exp(g, out=g)

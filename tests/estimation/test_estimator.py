@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 
 from app.estimation import Estimator
+from app.estimation.stats import summary
 from tests.factories import plate_model
 from app.estimation.config import DEFAULT_DISTURBANCE_SCALE, DEFAULT_N_PARTICLES
 
@@ -130,3 +131,21 @@ def test_sequential_updates_are_deterministic():
             est.update(100 * k, 0.01 + 0.0003 * k)
         runs.append((est.state(), est.cloud.a.copy(), est.rul()))
     assert runs[0][0] == runs[1][0] and np.array_equal(runs[0][1], runs[1][1]) and runs[0][2] == runs[1][2]
+
+
+@pytest.mark.parametrize("method", ["pf", "coupling_aware"])
+def test_state_summaries_equal_independent_ones_at_every_step(method):
+    """state() reuses sort orders (the crack's, reversed, for the margin; the parameters' while
+    they last): its summaries equal ones computed from scratch, before and after resamplings."""
+    est = Estimator.create(plate_model(), {"method": method}, n_particles=300, seed=4)
+    resampled = 0
+    for k in range(1, 16):
+        est.update(100.0 * k, 0.01 + 0.0004 * k + 0.00003 * k * k)
+        c, st = est.cloud, est.state()
+        w = c.weights()
+        resampled += not c.logw.any()
+        assert st["crack_m"] == summary(c.a, w)
+        assert st["margin_m"] == summary(est.model.margin(c.a), w)
+        assert st["log10_c"] == summary(c.log10_c, w)
+        assert st["m"] == summary(c.m, w)
+    assert resampled  # the data exercise the kernel's new arrays too

@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 
 from app.estimation.config import ModelConfig, WOAConfig
+from app.estimation.observation import log_likelihood
 from app.estimation.paris import ParisModel
 from app.estimation.woa import (
     WindowFitness,
@@ -143,6 +144,11 @@ def test_window_fitness_matches_window_log_likelihood(kind):
     # after full(), a subset reuses its per-particle constants: the same numbers as a fresh subset
     assert np.array_equal(whole(cand, idx), fit(cand, idx))
     assert np.array_equal(whole.full(lc, m)[idx], fit(cand, idx))
+    # a caller that has the current-measurement term passes it in: the same fitness
+    now = log_likelihood(0.0201, a, 0.001, kind)
+    given = WindowFitness(model, a, u, window, kind, fit_now=now)
+    assert np.array_equal(given.full(lc, m), whole.full(lc, m))
+    assert np.array_equal(given(cand, idx), fit(cand, idx))
 
 
 def test_fitness_ess_by_hand():
