@@ -55,7 +55,7 @@ def time_methods(n: int, runs: int, stop: float) -> dict[str, dict]:
     return out
 
 
-#: Repetitions of the N = 10,000 measurement (the issue's targets are at that N).
+#: Repetitions of the N = 10,000 measurement (the speed targets are stated at that N).
 REPEATS_AT_TARGET = 5
 
 
@@ -91,6 +91,9 @@ def run(quick: bool) -> Section:
     ax.legend()
     link = savefig(fig, "engine_update_time.png")
     n_upd = res[METHODS[0], SIZES[0]]["update"]["n"]
+    pf_medians = " / ".join(fmt(rep["pf"]["update"]["median"]) for rep in repeats)
+    ca_medians = " / ".join(fmt(rep["coupling_aware"]["update"]["median"]) for rep in repeats)
+    probes = " / ".join(f"{rep['probe']:.0f}" for rep in repeats)
     body = "\n\n".join([
         f"An–Choi–Kim path, a measurement every 50 cycles up to {stop:.0f} cycles; updates after the first "
         f"{WARMUP} are timed ({n_upd} timed updates per method at N = 1,000; runs per N: "
@@ -98,9 +101,8 @@ def run(quick: bool) -> Section:
         "**Update time** (ms per `Estimator.update`; the methods take turns run by run on the same data):",
         table(["method"] + [h for n in SIZES for h in (f"N={n:,} median", "mean", "p90")], upd_rows),
         f"N = 10,000 was measured {len(repeats)} time(s), one after another: median `pf` update "
-        + " / ".join(fmt(rep["pf"]["update"]["median"]) for rep in repeats) + " ms, `coupling_aware` "
-        + " / ".join(fmt(rep["coupling_aware"]["update"]["median"]) for rep in repeats) + " ms (drawing 20,000 "
-        "standard normals took " + " / ".join(f"{rep['probe']:.0f}" for rep in repeats) + " µs just before each); the tables "
+        f"{pf_medians} ms, `coupling_aware` {ca_medians} ms (drawing 20,000 standard normals took {probes} µs "
+        "just before each); the tables "
         "show the middle repetition by `pf` median. This shared virtual machine has slower phases in which "
         "the same code runs up to twice as long.",
         "**Relative to `pf`** (the same statistic of `pf` at the same N):",
@@ -113,9 +115,8 @@ def run(quick: bool) -> Section:
         table(["method"] + [h for n in SIZES for h in (f"N={n:,} bytes", "write", "read")], size_rows),
         link,
     ])
-    summary = [f"engine N=10,000 repetitions: pf median " + "/".join(fmt(rep["pf"]["update"]["median"]) for rep in repeats)
-               + " ms, coupling_aware median " + "/".join(fmt(rep["coupling_aware"]["update"]["median"]) for rep in repeats)
-               + " ms, normals probe " + "/".join(f"{rep['probe']:.0f}" for rep in repeats) + " µs"]
+    summary = [f"engine N=10,000 repetitions: pf median {pf_medians} ms, coupling_aware median {ca_medians} ms, "
+               f"normals probe {probes} µs"]
     summary += [f"engine update N={n:,} {m}: median {fmt(res[m, n]['update']['median'])} ms, "
                f"mean {fmt(res[m, n]['update']['mean'])} ms, p90 {fmt(res[m, n]['update']['p90'])} ms"
                for n in SIZES for m in ("pf", "coupling_aware")]
