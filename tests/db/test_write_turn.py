@@ -165,22 +165,29 @@ def test_a_forked_child_and_its_parent_take_turns(db):
         engine.dispose()
 
 
-def test_threads_of_one_process_take_turns(db):
-    engine = make_engine(f"sqlite:///{db}")
-    other = make_engine(f"sqlite:///{db}")
+def _assert_second_thread_waits(holder, taker_bind, while_held=lambda: None) -> None:
+    """While this thread holds ``holder``'s write turn a thread asking with ``taker_bind`` waits;
+    it gets the turn once this one lets go."""
     got = threading.Event()
 
     def take() -> None:
-        with write_turn(other):
+        with write_turn(taker_bind):
             got.set()
 
+    taker = threading.Thread(target=take, daemon=True)
+    with write_turn(holder):
+        while_held()
+        taker.start()
+        assert not got.wait(HOLD), "a second thread took the write turn while it was held"
+    assert got.wait(10)
+    taker.join(10)
+
+
+def test_threads_of_one_process_take_turns(db):
+    engine = make_engine(f"sqlite:///{db}")
+    other = make_engine(f"sqlite:///{db}")
     try:
-        taker = threading.Thread(target=take, daemon=True)
-        with write_turn(engine):
-            taker.start()
-            assert not got.wait(HOLD)
-        assert got.wait(10)
-        taker.join(10)
+        _assert_second_thread_waits(engine, other)
     finally:
         engine.dispose()
         other.dispose()
@@ -213,20 +220,12 @@ def test_other_databases_take_no_turn():
 def test_in_memory_sqlite_takes_the_process_lock_only(url, tmp_path, monkeypatch):
     monkeypatch.chdir(tmp_path)
     engine = make_engine(url)
-    got = threading.Event()
 
-    def take() -> None:
-        with write_turn(engine):
-            got.set()
+    def process_lock_held() -> None:
+        assert db_session._SQLITE_WRITER.locked()
 
     try:
-        taker = threading.Thread(target=take, daemon=True)
-        with write_turn(engine):
-            assert db_session._SQLITE_WRITER.locked()
-            taker.start()
-            assert not got.wait(HOLD), "a second thread took the in-memory write turn"
-        assert got.wait(10)
-        taker.join(10)
+        _assert_second_thread_waits(engine, engine, process_lock_held)
         assert list(tmp_path.iterdir()) == [], "a file was created for an in-memory database"
     finally:
         engine.dispose()
