@@ -216,15 +216,26 @@ class Estimator:
         return rul_mod.summarise_rul(dist, self.cloud.cycles, quantiles, horizon_cycles)
 
     # ------------------------------------------------------ serialisation
-    def to_bytes(self) -> bytes:
-        """Versioned, checksummed snapshot of the whole session (see serialization.py)."""
+    def to_bytes(self, detach_parameters: bool = False) -> bytes:
+        """Versioned, checksummed snapshot of the whole session (see serialization.py).
+
+        With ``detach_parameters`` it leaves log10 C and m to :meth:`parameters_bytes`,
+        which changes only when they do, and is about half the size.
+        """
         from app.estimation.serialization import dump_estimator
 
-        return dump_estimator(self)
+        return dump_estimator(self, detach_parameters)
+
+    def parameters_bytes(self) -> bytes:
+        """Checksummed snapshot of the static parameters, the same object while they do not change."""
+        from app.estimation.serialization import dump_parameters
+
+        return dump_parameters(self)
 
     @classmethod
-    def from_bytes(cls, blob: bytes) -> "Estimator":
-        """Restore an estimator saved by :meth:`to_bytes`; ValueError if corrupt or foreign."""
+    def from_bytes(cls, blob: bytes, parameters: bytes | None = None) -> "Estimator":
+        """Restore an estimator saved by :meth:`to_bytes` (and :meth:`parameters_bytes` if it
+        was detached); ValueError if corrupt, foreign or not matching."""
         from app.estimation.serialization import load_estimator
 
-        return load_estimator(blob)
+        return load_estimator(blob, parameters)

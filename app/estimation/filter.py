@@ -134,6 +134,10 @@ class ParticleCloud:
         self._derived[key] = (sources, value)
         return value
 
+    def kept_for_parameters(self, key: str, compute: Callable[[], T]) -> T:
+        """``compute()`` of the parameter arrays (log10 C, m), kept while they last (see :meth:`_kept`)."""
+        return self._kept(key, (self.log10_c, self.m), compute)
+
     def parameter_order(self, name: str) -> NDArray[np.intp]:
         """Ascending argsort of the parameter array ``name`` (``log10_c`` or ``m``), kept while it lasts."""
         if name not in PARAMETERS:
@@ -167,8 +171,7 @@ class ParticleCloud:
         a_prev = self.a
         rate = None
         if no_disturbance(u):
-            rate = self._kept("rate", (self.log10_c, self.m),
-                              lambda: self.model.undisturbed_rate(self.log10_c, self.m))
+            rate = self.kept_for_parameters("rate", lambda: self.model.undisturbed_rate(self.log10_c, self.m))
         self.a, g = self.model.transition(a_prev, self.log10_c, self.m, u, gap, self.rng, rate=rate)
         return a_prev, g
 

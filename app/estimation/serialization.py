@@ -14,6 +14,17 @@ method extras (per-particle disturbance, path statistics), EM statistics and
 the WOA measurement window.  Nothing in it is code, and writing it is a few
 memory copies (a zip archive cost about as much as a filter update).
 
+Format 4 (written on request): format 3 without the static parameters log10 C
+and m, whose arrays live in a separate *parameter snapshot*
+(:func:`dump_parameters`) that ``meta["parameters_sha256"]`` names by its
+checksum; :func:`load_estimator` takes it as its second argument and rejects
+any other. Between resamplings the parameters do not change (every change
+assigns new arrays), so a store can write them only when they do and the
+rest (crack, weights, method state), about half the bytes, at every update.
+A parameter snapshot is ``PARAMETERS_MAGIC | version (uint16) | sha256(payload)
+| payload``, the payload N (uint32, big-endian) and then the raw little-endian
+float64 bytes of log10 C and of m.
+
 Format 2 (still read, for sessions stored before format 3): the same content
 as an uncompressed numpy ``.npz`` archive, loaded with ``allow_pickle=False``,
 with ``meta`` as a uint8 array.
@@ -41,11 +52,20 @@ if TYPE_CHECKING:
 
 MAGIC = b"RSNCPF\x00\x01"
 FORMAT_VERSION = 3
+#: The format of a snapshot that leaves the parameters to a parameter snapshot.
+DETACHED_FORMAT_VERSION = 4
 #: Formats :func:`load_estimator` reads.
-READABLE_VERSIONS = (2, 3)
+READABLE_VERSIONS = (2, 3, 4)
+PARAMETERS_MAGIC = b"RSNCPP\x00\x01"  # as long as MAGIC: one header layout for both
+PARAMETERS_FORMAT_VERSION = 1
+#: The arrays a format 4 snapshot leaves to the parameter snapshot, in its order.
+DETACHED_ARRAYS = ("log10_c", "m")
 _HEADER = struct.Struct(">H32s")
 _META_LENGTH = struct.Struct(">I")
+_COUNT = struct.Struct(">I")
 _FLOAT = np.dtype("<f8")
+#: Key of the parameter snapshot kept by the particle cloud while its parameter arrays last.
+_KEPT_PARAMETERS = "parameter_snapshot"
 
 
 def _arrays(est: "Estimator") -> dict[str, np.ndarray]:
@@ -56,8 +76,62 @@ def _arrays(est: "Estimator") -> dict[str, np.ndarray]:
     return arrays
 
 
-def dump_estimator(est: "Estimator") -> bytes:
-    """Serialise ``est`` into a checksummed snapshot (format 3)."""
+def _raw(values: np.ndarray) -> bytes:
+    return np.ascontiguousarray(values, dtype=_FLOAT).tobytes()
+
+
+def _signed(magic: bytes, version: int, payload: bytes) -> bytes:
+    return magic + _HEADER.pack(version, hashlib.sha256(payload).digest()) + payload
+
+
+def dump_parameters(est: "Estimator") -> bytes:
+    """The parameter snapshot of ``est`` (log10 C and m), made once while those arrays last."""
+    c = est.cloud
+    return c.kept_for_parameters(_KEPT_PARAMETERS, lambda: _signed(
+        PARAMETERS_MAGIC, PARAMETERS_FORMAT_VERSION, _COUNT.pack(c.n) + _raw(c.log10_c) + _raw(c.m)))
+
+
+def snapshot_digest(blob: bytes) -> str:
+    """The SHA-256 (hex) a snapshot carries in its header; a format 4 snapshot names its
+    parameter snapshot by it. Read, not verified: loading verifies."""
+    return blob[len(MAGIC) + 2 : len(MAGIC) + _HEADER.size].hex()
+
+
+def _open(blob: bytes, magic: bytes, versions: tuple[int, ...], what: str) -> tuple[int, bytes, bytes]:
+    """(version, checksum, payload) of a signed blob; ValueError if foreign, unknown or corrupt."""
+    if not isinstance(blob, (bytes, bytearray, memoryview)):
+        raise TypeError(f"{what} must be bytes")
+    blob = bytes(blob)
+    head = len(magic) + _HEADER.size
+    if len(blob) < head or blob[: len(magic)] != magic:
+        raise ValueError(f"not an {what} (bad magic header)")
+    version, digest = _HEADER.unpack(blob[len(magic) : head])
+    if version not in versions:
+        raise ValueError(f"unsupported {what} format version {version} "
+                         f"(readable: {', '.join(map(str, versions))})")
+    payload = blob[head:]
+    if hashlib.sha256(payload).digest() != digest:
+        raise ValueError(f"{what} checksum mismatch (corrupted data)")
+    return version, digest, payload
+
+
+def _read_parameters(blob: bytes, expected_digest: str) -> dict[str, np.ndarray]:
+    _, digest, payload = _open(blob, PARAMETERS_MAGIC, (PARAMETERS_FORMAT_VERSION,), "estimator parameter snapshot")
+    if digest.hex() != expected_digest:
+        raise ValueError("the parameter snapshot is not the one the estimator snapshot refers to")
+    (n,) = _COUNT.unpack_from(payload)
+    if len(payload) != _COUNT.size + 2 * n * _FLOAT.itemsize:
+        raise ValueError("malformed estimator parameter snapshot: wrong length")
+    return {name: np.frombuffer(payload, dtype=_FLOAT, count=n, offset=_COUNT.size + i * n * _FLOAT.itemsize)
+            for i, name in enumerate(DETACHED_ARRAYS)}
+
+
+def dump_estimator(est: "Estimator", detach_parameters: bool = False) -> bytes:
+    """Serialise ``est`` into a checksummed snapshot: format 3, or 4 without the parameters.
+
+    With ``detach_parameters`` the snapshot names ``dump_parameters(est)`` by its
+    checksum instead of holding log10 C and m; both are needed to load it.
+    """
     c = est.cloud
     arrays = _arrays(est)
     meta = {
@@ -73,13 +147,19 @@ def dump_estimator(est: "Estimator") -> bytes:
         "rng": c.rng.bit_generator.state,
         "extras": sorted(c.extras),
         "method_arrays": sorted(est.method.state_arrays()),
-        "arrays": [[name, list(np.shape(v))] for name, v in arrays.items()],
     }
+    version = FORMAT_VERSION
+    if detach_parameters:
+        version = DETACHED_FORMAT_VERSION
+        parameters = dump_parameters(est)
+        meta["parameters_sha256"] = snapshot_digest(parameters)
+        for name in DETACHED_ARRAYS:
+            del arrays[name]
+    meta["arrays"] = [[name, list(np.shape(v))] for name, v in arrays.items()]
     meta_bytes = json.dumps(meta).encode("utf-8")
     parts = [_META_LENGTH.pack(len(meta_bytes)), meta_bytes]
-    parts += [np.ascontiguousarray(v, dtype=_FLOAT).tobytes() for v in arrays.values()]
-    payload = b"".join(parts)
-    return MAGIC + _HEADER.pack(FORMAT_VERSION, hashlib.sha256(payload).digest()) + payload
+    parts += [_raw(v) for v in arrays.values()]
+    return _signed(MAGIC, version, b"".join(parts))
 
 
 def _read_v3(payload: bytes) -> tuple[dict, dict[str, np.ndarray]]:
@@ -109,25 +189,22 @@ def _read_v2(payload: bytes) -> tuple[dict, dict[str, np.ndarray]]:
     return meta, arrays
 
 
-def load_estimator(blob: bytes) -> "Estimator":
-    """Rebuild an :class:`Estimator` from :func:`dump_estimator` output."""
+def load_estimator(blob: bytes, parameters: bytes | None = None) -> "Estimator":
+    """Rebuild an :class:`Estimator` from :func:`dump_estimator` output.
+
+    A format 4 snapshot needs the parameter snapshot it names (``parameters``);
+    a snapshot that holds its parameters ignores the argument.
+    """
     from app.estimation.estimator import Estimator
 
-    if not isinstance(blob, (bytes, bytearray, memoryview)):
-        raise TypeError("snapshot must be bytes")
-    blob = bytes(blob)
-    head = len(MAGIC) + _HEADER.size
-    if len(blob) < head or blob[: len(MAGIC)] != MAGIC:
-        raise ValueError("not an estimator snapshot (bad magic header)")
-    version, digest = _HEADER.unpack(blob[len(MAGIC) : head])
-    if version not in READABLE_VERSIONS:
-        raise ValueError(f"unsupported snapshot format version {version} "
-                         f"(readable: {', '.join(map(str, READABLE_VERSIONS))})")
-    payload = blob[head:]
-    if hashlib.sha256(payload).digest() != digest:
-        raise ValueError("snapshot checksum mismatch (corrupted data)")
+    version, _, payload = _open(blob, MAGIC, READABLE_VERSIONS, "estimator snapshot")
     try:
-        meta, arrays = _read_v3(payload) if version == 3 else _read_v2(payload)
+        meta, arrays = _read_v2(payload) if version == 2 else _read_v3(payload)
+        detached = meta.get("parameters_sha256") if version == DETACHED_FORMAT_VERSION else None
+        if version == DETACHED_FORMAT_VERSION:
+            if parameters is None:
+                raise ValueError("the snapshot keeps its parameters apart: give the parameter snapshot too")
+            arrays.update(_read_parameters(parameters, str(detached)))
         model_cfg = ModelConfig.model_validate(meta["model"])
         est_cfg = EstimatorConfig.model_validate(meta["estimator"])
         n = int(meta["n_particles"])
@@ -145,6 +222,9 @@ def load_estimator(blob: bytes) -> "Estimator":
         c.ess = float(meta["ess"])
         c.predicted = None if meta["predicted"] is None else (float(meta["predicted"][0]), float(meta["predicted"][1]))
         c.rng.bit_generator.state = meta["rng"]
+        if detached is not None:  # the same blob is what dump_parameters(est) gives while these arrays last
+            kept = bytes(parameters)
+            c.kept_for_parameters(_KEPT_PARAMETERS, lambda: kept)
     except ValueError:
         raise
     except (KeyError, TypeError, OSError, struct.error, zipfile.BadZipFile, json.JSONDecodeError,

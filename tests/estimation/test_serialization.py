@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from app.estimation import Estimator
-from app.estimation.serialization import FORMAT_VERSION, MAGIC
+from app.estimation.serialization import FORMAT_VERSION, MAGIC, READABLE_VERSIONS
 from tests.factories import plate_model
 
 PLATE = plate_model()
@@ -51,7 +51,7 @@ def test_corrupted_foreign_and_wrong_version_blobs_are_rejected():
     with pytest.raises(ValueError, match="checksum"):
         Estimator.from_bytes(bytes(flipped))
     wrong = bytearray(blob)
-    wrong[len(MAGIC) : len(MAGIC) + 2] = (FORMAT_VERSION + 1).to_bytes(2, "big")
+    wrong[len(MAGIC) : len(MAGIC) + 2] = (max(READABLE_VERSIONS) + 1).to_bytes(2, "big")
     with pytest.raises(ValueError, match="version"):
         Estimator.from_bytes(bytes(wrong))
     with pytest.raises(ValueError, match="magic"):
@@ -128,3 +128,59 @@ def test_malformed_format_3_payloads_with_valid_checksums_are_rejected():
             Estimator.from_bytes(_signed(3, bad))
     with pytest.raises(ValueError, match="malformed"):
         Estimator.from_bytes(_signed(3, b"\0\0"))
+
+
+@pytest.mark.parametrize("method", ["pf", "coupling_aware", "resample_move"])
+def test_a_detached_snapshot_with_its_parameters_continues_bit_for_bit(method):
+    est = Estimator.create(PLATE, {"method": method}, n_particles=300, seed=5)
+    for c, y in DATA[:5]:
+        est.update(c, y)
+    state, parameters = est.to_bytes(detach_parameters=True), est.parameters_bytes()
+    whole = est.to_bytes()
+    assert int.from_bytes(state[len(MAGIC):len(MAGIC) + 2], "big") == 4
+    # the parameters are left out: two arrays of N float64 fewer, and in the parameter snapshot
+    assert len(whole) - len(state) >= 2 * 300 * 8 - 200 and len(parameters) > 2 * 300 * 8
+    copy = Estimator.from_bytes(state, parameters)
+    assert copy.state() == est.state()
+    assert copy.to_bytes() == whole
+    for c, y in DATA[5:]:
+        est.update(c, y)
+        copy.update(c, y)
+    assert copy.state() == est.state() and copy.to_bytes() == est.to_bytes()
+
+
+def test_the_parameter_snapshot_is_the_same_object_until_the_parameters_change():
+    est = Estimator.create(PLATE, {"method": "pf"}, n_particles=300, seed=5)
+    seen = [est.parameters_bytes()]
+    changed = 0
+    for c, y in DATA:
+        before = (est.cloud.log10_c.copy(), est.cloud.m.copy())
+        est.update(c, y)
+        now = est.parameters_bytes()
+        same_values = np.array_equal(before[0], est.cloud.log10_c) and np.array_equal(before[1], est.cloud.m)
+        assert (now is seen[-1]) == same_values, "a changed parameter kept the old snapshot, or the reverse"
+        changed += not same_values
+        seen.append(now)
+    assert 0 < changed < len(DATA), "the series never (or always) changed the parameters"
+    # a restored session hands back the very snapshot it was given until its parameters change
+    copy = Estimator.from_bytes(est.to_bytes(detach_parameters=True), seen[-1])
+    assert copy.parameters_bytes() is seen[-1]
+
+
+def test_a_detached_snapshot_rejects_missing_foreign_or_corrupt_parameters():
+    est = Estimator.create(PLATE, {"method": "pf"}, n_particles=50, seed=1)
+    est.update(100.0, 0.0102)
+    state, parameters = est.to_bytes(detach_parameters=True), est.parameters_bytes()
+    other = Estimator.create(PLATE, {"method": "pf"}, n_particles=50, seed=2).parameters_bytes()
+    with pytest.raises(ValueError, match="parameter snapshot too"):
+        Estimator.from_bytes(state)
+    with pytest.raises(ValueError, match="not the one"):
+        Estimator.from_bytes(state, other)
+    flipped = bytearray(parameters)
+    flipped[-3] ^= 0x01
+    with pytest.raises(ValueError, match="checksum"):
+        Estimator.from_bytes(state, bytes(flipped))
+    with pytest.raises(ValueError, match="magic"):
+        Estimator.from_bytes(state, state)
+    # a snapshot that holds its parameters ignores the argument
+    assert Estimator.from_bytes(est.to_bytes(), other).state() == est.state()
