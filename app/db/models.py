@@ -12,6 +12,7 @@ from sqlalchemy import (
     BigInteger,
     Float,
     ForeignKey,
+    ForeignKeyConstraint,
     Index,
     Integer,
     LargeBinary,
@@ -69,7 +70,12 @@ class Asset(Base):
 
 
 class Component(Base):
-    """One monitored component of an asset and its serialised estimator."""
+    """One monitored component of an asset and its serialised estimator.
+
+    ``state`` is the estimator snapshot without its static parameters (format 4),
+    which live in :class:`ComponentParameters` and are rewritten only when they
+    change; a snapshot stored before that split holds them itself (format 3).
+    """
 
     __tablename__ = "components"
 
@@ -85,11 +91,34 @@ class Component(Base):
     n_particles: Mapped[int] = mapped_column(Integer)
     disturbance_scale: Mapped[float] = mapped_column(Float)
     seed: Mapped[int] = mapped_column(BigInteger)
-    state: Mapped[bytes] = mapped_column(LargeBinary)
+    state: Mapped[bytes] = mapped_column(LargeBinary, deferred=True)  # loaded on a cache miss only
     last_cycles: Mapped[float | None] = mapped_column(Float, nullable=True)
     n_measurements: Mapped[int] = mapped_column(Integer, default=0)
 
     asset: Mapped[Asset] = relationship(back_populates="components")
+    parameters: Mapped["ComponentParameters"] = relationship(
+        cascade="all, delete-orphan", passive_deletes=True, uselist=False,
+    )
+
+
+class ComponentParameters(Base):
+    """The parameter snapshot of a component's estimator (log10 C and m; SPEC §5 sessions).
+
+    ``digest`` is the snapshot's SHA-256 (hex), the name its state snapshot
+    refers to it by; the write is skipped when it has not changed. Empty for a
+    component whose state still holds its parameters.
+    """
+
+    __tablename__ = "component_parameters"
+    __table_args__ = (
+        ForeignKeyConstraint(["asset_id", "component_id"], ["components.asset_id", "components.id"],
+                             ondelete="CASCADE"),
+    )
+
+    asset_id: Mapped[str] = mapped_column(String(36), primary_key=True)
+    component_id: Mapped[str] = mapped_column(String(64), primary_key=True)
+    digest: Mapped[str] = mapped_column(String(64))
+    snapshot: Mapped[bytes] = mapped_column(LargeBinary)
 
 
 class Measurement(Base):

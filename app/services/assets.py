@@ -22,7 +22,7 @@ from app.estimation.config import DEFAULT_DISTURBANCE_SCALE, DEFAULT_N_PARTICLES
 from app.fram.allocation import allocate_particles, disturbance_scales
 from app.schemas.assets import AssetCreate, ComponentCreate
 from app.services.errors import Invalid, NotFound
-from app.services.session_store import asset_not_found, session_cache
+from app.services.session_store import asset_not_found, session_cache, store_snapshot
 from app.services.systems import coupling_losses, get_system
 
 
@@ -107,8 +107,9 @@ def create_asset(session: Session, tenant: str, body: AssetCreate) -> Asset:
             model=comp.model.model_dump(mode="json", exclude_none=True),
             estimator=comp.estimator.model_dump(mode="json", exclude_none=True),
             method=comp.estimator.method, n_particles=n, disturbance_scale=sigma, seed=cseed,
-            state=est.to_bytes(), last_cycles=None, n_measurements=0,
+            last_cycles=None, n_measurements=0,
         ))
+        store_snapshot(asset.components[-1], est)
     session.add(asset)
     session.commit()
     return asset

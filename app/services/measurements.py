@@ -2,12 +2,14 @@
 
 A request runs in two phases under the asset's in-process lock:
 
-1. *compute* — read the asset, its components' sessions and any stored
-   measurements the request could duplicate; classify every measurement
-   (new, duplicate, or 409 conflict) and update the estimators in memory;
+1. *compute* — take the components' sessions at a known asset version (the
+   ones this process cached after its own last write of the asset, or read
+   from the database) and any stored measurements the request could
+   duplicate; classify every measurement (new, duplicate, or 409 conflict) and
+   update the estimators in memory;
 2. *write* — in one transaction, bump the asset's version (only if it is still
-   the version read in phase 1), store the raw measurements, the per-measurement
-   history and the serialised sessions, and commit.
+   the version the sessions were taken at), store the raw measurements, the
+   per-measurement history and the serialised sessions, and commit.
 
 A rejected request therefore changes nothing, an acknowledged one is on disk,
 and a writer in another process that got there first makes the version check
@@ -23,12 +25,13 @@ from dataclasses import dataclass, field
 from typing import Any
 
 from sqlalchemy import bindparam, delete, insert, or_, select, update
-from sqlalchemy.engine import Connection
+from sqlalchemy.engine import Connection, Engine
 from sqlalchemy.orm import Session, sessionmaker
 
-from app.db.models import Asset, Component, HistoryEntry, Measurement
+from app.db.models import Asset, Component, ComponentParameters, HistoryEntry, Measurement
 from app.db.session import committer_for, sqlite_write_turn, write_turn
 from app.estimation import Estimator
+from app.estimation.serialization import snapshot_digest
 from app.observability import (
     ESTIMATOR_UPDATE_SECONDS,
     MEASUREMENT_DUPLICATES,
@@ -38,7 +41,13 @@ from app.schemas.assets import MeasurementIn
 from app.services.assets import get_asset
 from app.services.errors import Conflict, Invalid
 from app.services.locks import ASSET_LOCKS, COMPUTE_TURN
-from app.services.session_store import load_sessions_for_write, session_cache
+from app.services.session_store import (
+    load_sessions_for_write,
+    mark_stored,
+    parameters_to_store,
+    session_cache,
+    store_snapshot,
+)
 
 MAX_ATTEMPTS = 8
 #: Attempts that read without locking; later ones lock the asset from the read to the commit.
@@ -146,54 +155,87 @@ def _attempt(factory: sessionmaker[Session], tenant: str, asset_id: str,
              exclusive: bool = False) -> BatchResult | None:
     """One try at a batch; None when another process wrote the asset first (try again).
 
-    Optimistic tries read, compute and hand the write to the group committer,
-    whose version check fails if another process got there first. An
-    ``exclusive`` try (after optimistic ones lost such races) cannot lose: it
-    holds the SQLite write turn, or a row lock on the asset elsewhere, from the
-    read to its own commit.
+    Optimistic tries compute and hand the write to the group committer, whose
+    version check fails if another process got there first. They start from
+    the sessions this process cached after its last write of the asset when the
+    batch needs nothing else from the database (new measurements after each
+    component's last cycles, no client ids: the usual stream), and read the
+    version and sessions otherwise. An ``exclusive`` try (after optimistic ones
+    lost such races) cannot lose: it holds the SQLite write turn, or a row lock
+    on the asset elsewhere, from the read to its own commit.
     """
-    cache = session_cache()
     engine = factory.kw["bind"]
+    cached = None if exclusive else session_cache().latest(asset_id, tenant)
+    if cached is not None and not _needs_read(items, cached[1]):
+        return _apply(engine, None, tenant, asset_id, *cached, items, loc_prefix, exclusive=False)
     with engine.connect() as conn, (write_turn(engine) if exclusive else nullcontext()):
         version, sessions = load_sessions_for_write(conn, tenant, asset_id, lock_row=exclusive)
-        for i, m in enumerate(items):
-            if m.component not in sessions:
-                raise Invalid.at([*loc_prefix, i, "component"],
-                                 f"asset has no component {m.component!r} "
-                                 f"(components: {', '.join(sessions)})")
-        try:
-            by_client, by_cycles = _existing(conn, asset_id, items, sessions)
-            result, rows, history = _compute(asset_id, sessions, items, loc_prefix, by_client, by_cycles)
-            for cid, est in sessions.items():
-                if cid not in result.states:
-                    result.states[cid] = est.state()
-            result.states = {cid: result.states[cid] for cid in sessions}
-            if not rows:
+        return _apply(engine, conn, tenant, asset_id, version, sessions, items, loc_prefix, exclusive)
+
+
+def _needs_read(items: Sequence[MeasurementIn], sessions: dict[str, Estimator]) -> bool:
+    """Whether classifying ``items`` needs the database (see :func:`_existing`), or a component is unknown."""
+    for m in items:
+        est = sessions.get(m.component)
+        if est is None or m.id is not None or (est.updates and m.cycles <= est.cycles):
+            return True
+    return False
+
+
+def _apply(engine: Engine, conn: Connection | None, tenant: str, asset_id: str, version: int,
+           sessions: dict[str, Estimator], items: Sequence[MeasurementIn], loc_prefix: list[str | int],
+           exclusive: bool) -> BatchResult | None:
+    """Classify and compute the batch on ``sessions`` (at ``version``) and write it; None if the write lost.
+
+    ``conn`` holds the read transaction the sessions came from, or is None when
+    they came from the cache and the batch needs no read.
+    """
+    cache = session_cache()
+    for i, m in enumerate(items):
+        if m.component not in sessions:
+            raise Invalid.at([*loc_prefix, i, "component"],
+                             f"asset has no component {m.component!r} "
+                             f"(components: {', '.join(sessions)})")
+    try:
+        by_client, by_cycles = _existing(conn, asset_id, items, sessions) if conn is not None else ({}, {})
+        result, rows, history = _compute(asset_id, sessions, items, loc_prefix, by_client, by_cycles)
+        for cid, est in sessions.items():
+            if cid not in result.states:
+                result.states[cid] = est.state()
+        result.states = {cid: result.states[cid] for cid in sessions}
+        if not rows:
+            if conn is not None:
                 conn.rollback()
-                return result
-            touched = [cid for cid in sessions if any(r["component_id"] == cid for r in rows)]
-            with COMPUTE_TURN:
-                snapshots = [{"b_asset": asset_id, "b_id": cid, "b_state": sessions[cid].to_bytes(),
-                              "b_last": sessions[cid].cycles, "b_count": sessions[cid].updates}
-                             for cid in touched]
-            if exclusive:
-                written = _write(conn, asset_id, version, snapshots, rows, history)
-                if written:
-                    conn.commit()
-                else:
-                    conn.rollback()
+            return result
+        touched = [cid for cid in sessions if any(r["component_id"] == cid for r in rows)]
+        with COMPUTE_TURN:
+            snapshots = [{"b_asset": asset_id, "b_id": cid, "b_state": sessions[cid].to_bytes(detach_parameters=True),
+                          "b_last": sessions[cid].cycles, "b_count": sessions[cid].updates}
+                         for cid in touched]
+            parameters = [{"b_asset": asset_id, "b_id": cid, "b_digest": snapshot_digest(blob), "b_snapshot": blob}
+                          for cid in touched if (blob := parameters_to_store(sessions[cid])) is not None]
+        writes = _Writes(snapshots, parameters, rows, history)
+        if exclusive:
+            written = _write(conn, asset_id, version, writes)
+            if written:
+                conn.commit()
             else:
+                conn.rollback()
+        else:
+            if conn is not None:
                 conn.rollback()  # end the read transaction; the write is committed with others
-                written = committer_for(engine).submit(
-                    lambda c: _write(c, asset_id, version, snapshots, rows, history))
-            if not written:
-                cache.drop(asset_id)
-                return None
-        except BaseException:
-            conn.rollback()
+            written = committer_for(engine).submit(lambda c: _write(c, asset_id, version, writes))
+        if not written:
             cache.drop(asset_id)
-            raise
-    cache.put(asset_id, version + 1, sessions)
+            return None
+    except BaseException:
+        if conn is not None:
+            conn.rollback()
+        cache.drop(asset_id)
+        raise
+    for cid in touched:
+        mark_stored(sessions[cid])
+    cache.put(asset_id, version + 1, sessions, tenant)
     MEASUREMENTS_APPLIED.inc(result.applied)
     return result
 
@@ -213,17 +255,36 @@ _SAVE_SNAPSHOT = (
     .where(_COMPONENTS.c.asset_id == bindparam("b_asset"), _COMPONENTS.c.id == bindparam("b_id"))
     .values(state=bindparam("b_state"), last_cycles=bindparam("b_last"), n_measurements=bindparam("b_count"))
 )
+_PARAMETERS = ComponentParameters.__table__
+#: Rewrites a parameter row only when its digest changed (no page is written otherwise).
+_SAVE_PARAMETERS = (
+    update(_PARAMETERS)
+    .where(_PARAMETERS.c.asset_id == bindparam("b_asset"), _PARAMETERS.c.component_id == bindparam("b_id"),
+           _PARAMETERS.c.digest != bindparam("b_digest"))
+    .values(digest=bindparam("b_digest"), snapshot=bindparam("b_snapshot"))
+)
 
 
-def _write(conn: Connection, asset_id: str, version: int, snapshots: list[dict],
-           rows: list[dict], history: list[dict]) -> bool:
+@dataclass(frozen=True)
+class _Writes:
+    """The rows one request stores (statement parameters)."""
+
+    snapshots: list[dict[str, Any]]
+    parameters: list[dict[str, Any]]
+    measurements: list[dict[str, Any]]
+    history: list[dict[str, Any]]
+
+
+def _write(conn: Connection, asset_id: str, version: int, writes: _Writes) -> bool:
     """The write phase in the caller's transaction; False when another writer bumped the version first."""
     bumped = conn.execute(_BUMP_VERSION, {"b_asset": asset_id, "b_version": version, "b_next": version + 1})
     if bumped.rowcount != 1:
         return False
-    conn.execute(_SAVE_SNAPSHOT, snapshots)
-    conn.execute(_INSERT_MEASUREMENTS, rows)
-    conn.execute(_INSERT_HISTORY, history)
+    conn.execute(_SAVE_SNAPSHOT, writes.snapshots)
+    if writes.parameters:
+        conn.execute(_SAVE_PARAMETERS, writes.parameters)
+    conn.execute(_INSERT_MEASUREMENTS, writes.measurements)
+    conn.execute(_INSERT_HISTORY, writes.history)
     return True
 
 
@@ -289,7 +350,6 @@ def replay(factory: sessionmaker[Session], tenant: str, asset_id: str) -> dict[s
             est.update(m.cycles, m.value, sigma_m=m.sigma_m)
             history.append({"asset_id": asset_id, "component_id": m.component_id, "seq": m.seq,
                             "cycles": m.cycles, "summary": history_summary(est.state())})
-        blobs = {cid: est.to_bytes() for cid, est in sessions.items()}
         try:
             with sqlite_write_turn(session):
                 session.execute(update(Asset).where(Asset.id == asset_id)
@@ -298,7 +358,7 @@ def replay(factory: sessionmaker[Session], tenant: str, asset_id: str) -> dict[s
                 if history:
                     session.execute(insert(HistoryEntry), history)
                 for comp in asset.components:
-                    comp.state = blobs[comp.id]
+                    store_snapshot(comp, sessions[comp.id])
                 session.commit()
         except BaseException:
             session.rollback()

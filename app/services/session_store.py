@@ -1,46 +1,63 @@
 """Estimator sessions: loaded from the database on demand, with a small LRU cache.
 
-The database is the truth. A cached session is used only when it was saved at
-the asset version the database holds now, so a session written by another
-process is never shadowed by a stale copy, and memory stays bounded whatever
-the number of assets.
+The database is the truth. A read uses a cached session only when it was saved
+at the asset version the database holds now, so a session written by another
+process is never shadowed by a stale copy. A writer may start from the cached
+sessions without reading the version first: its write is version-checked, and
+a stale start makes the write fail and the request run again from the
+database. Memory stays bounded whatever the number of assets.
 """
 
 from __future__ import annotations
 
 import threading
+import weakref
 from collections import OrderedDict
 from collections.abc import Callable, Iterable
-
 from sqlalchemy import bindparam, select
 from sqlalchemy.engine import Connection
 
-from app.db.models import Asset, Component
+from app.db.models import Asset, Component, ComponentParameters
 from app.estimation import Estimator
+from app.estimation.serialization import snapshot_digest
 from app.services.errors import NotFound
 
 
 class SessionCache:
-    """LRU map asset id → (asset version, {component id: Estimator})."""
+    """LRU map asset id → (asset version, tenant, {component id: Estimator})."""
 
     def __init__(self, capacity: int) -> None:
         self.capacity = capacity
         self._lock = threading.Lock()
-        self._items: OrderedDict[str, tuple[int, dict[str, Estimator]]] = OrderedDict()
+        self._items: OrderedDict[str, tuple[int, str, dict[str, Estimator]]] = OrderedDict()
 
     def get(self, asset_id: str, version: int) -> dict[str, Estimator] | None:
+        """The sessions cached at exactly ``version``, else None."""
         with self._lock:
             item = self._items.get(asset_id)
             if item is None or item[0] != version:
                 return None
             self._items.move_to_end(asset_id)
-            return item[1]
+            return item[2]
 
-    def put(self, asset_id: str, version: int, sessions: dict[str, Estimator]) -> None:
+    def latest(self, asset_id: str, tenant: str) -> tuple[int, dict[str, Estimator]] | None:
+        """(version, sessions) as this process last saw them, for ``tenant``'s asset; else None.
+
+        Another process may have written the asset since: a writer using this
+        must check the version when it writes (see app.services.measurements).
+        """
+        with self._lock:
+            item = self._items.get(asset_id)
+            if item is None or item[1] != tenant:
+                return None
+            self._items.move_to_end(asset_id)
+            return item[0], item[2]
+
+    def put(self, asset_id: str, version: int, sessions: dict[str, Estimator], tenant: str) -> None:
         if self.capacity <= 0:
             return
         with self._lock:
-            self._items[asset_id] = (version, sessions)
+            self._items[asset_id] = (version, tenant, sessions)
             self._items.move_to_end(asset_id)
             while len(self._items) > self.capacity:
                 self._items.popitem(last=False)
@@ -74,19 +91,58 @@ def load_sessions(asset: Asset) -> dict[str, Estimator]:
     it must :meth:`SessionCache.drop` the asset so the next load reads the
     database again.
     """
-    return _sessions_at(asset.id, asset.version, lambda: [(c.id, c.state) for c in asset.components])
+    return _sessions_at(asset.id, asset.version, asset.tenant, lambda: [
+        (c.id, c.state, c.parameters.snapshot if c.parameters is not None else None) for c in asset.components])
 
 
-def _sessions_at(asset_id: str, version: int,
-                 snapshots: Callable[[], Iterable[tuple[str, bytes]]]) -> dict[str, Estimator]:
+def _sessions_at(asset_id: str, version: int, tenant: str,
+                 snapshots: Callable[[], Iterable[tuple[str, bytes, bytes | None]]]) -> dict[str, Estimator]:
     """The cached sessions of ``asset_id`` at ``version``, else restored from ``snapshots()`` and cached."""
     cache = session_cache()
     cached = cache.get(asset_id, version)
     if cached is not None:
         return cached
-    sessions = {cid: Estimator.from_bytes(blob) for cid, blob in snapshots()}
-    cache.put(asset_id, version, sessions)
+    sessions = {cid: restore(state, parameters) for cid, state, parameters in snapshots()}
+    cache.put(asset_id, version, sessions, tenant)
     return sessions
+
+
+#: The parameter snapshot the database holds for a session in memory, while that session lives.
+_STORED_PARAMETERS: weakref.WeakKeyDictionary[Estimator, bytes] = weakref.WeakKeyDictionary()
+
+
+def restore(state: bytes, parameters: bytes | None) -> Estimator:
+    """A session from its stored snapshot (``parameters`` empty or None when the state holds them)."""
+    est = Estimator.from_bytes(state, parameters or None)
+    if parameters:
+        _STORED_PARAMETERS[est] = est.parameters_bytes()
+    return est
+
+
+def store_snapshot(component: Component, est: Estimator) -> None:
+    """Set ``component``'s state and parameter row to ``est``'s snapshot (ORM; committed by the caller)."""
+    parameters = est.parameters_bytes()
+    component.state = est.to_bytes(detach_parameters=True)
+    if component.parameters is None:
+        component.parameters = ComponentParameters(digest=snapshot_digest(parameters), snapshot=parameters)
+    else:
+        component.parameters.digest, component.parameters.snapshot = snapshot_digest(parameters), parameters
+
+
+def parameters_to_store(est: Estimator) -> bytes | None:
+    """``est``'s parameter snapshot if the database may not hold it yet, else None.
+
+    The parameters change only at resampling, and the snapshot is the same
+    object until they do; the write of the parameter row is version-checked
+    by its digest besides, so a None here only saves a statement.
+    """
+    parameters = est.parameters_bytes()
+    return None if _STORED_PARAMETERS.get(est) is parameters else parameters
+
+
+def mark_stored(est: Estimator) -> None:
+    """Record, once its write committed, that the database holds ``est``'s parameter snapshot."""
+    _STORED_PARAMETERS[est] = est.parameters_bytes()
 
 
 def asset_not_found(asset_id: str) -> NotFound:
@@ -95,11 +151,15 @@ def asset_not_found(asset_id: str) -> NotFound:
 
 
 # Statements of the hot path, built once (building one costs about as much as running it).
-_ASSETS, _COMPONENTS = Asset.__table__, Component.__table__
+_ASSETS, _COMPONENTS, _PARAMETERS = Asset.__table__, Component.__table__, ComponentParameters.__table__
 _VERSION = select(_ASSETS.c.tenant, _ASSETS.c.version).where(_ASSETS.c.id == bindparam("b_asset"))
 _VERSION_FOR_UPDATE = _VERSION.with_for_update()
-_SNAPSHOTS = (select(_COMPONENTS.c.id, _COMPONENTS.c.state)
-              .where(_COMPONENTS.c.asset_id == bindparam("b_asset")).order_by(_COMPONENTS.c.position))
+_SNAPSHOTS = (
+    select(_COMPONENTS.c.id, _COMPONENTS.c.state, _PARAMETERS.c.snapshot)
+    .select_from(_COMPONENTS.outerjoin(_PARAMETERS, (_PARAMETERS.c.asset_id == _COMPONENTS.c.asset_id)
+                                       & (_PARAMETERS.c.component_id == _COMPONENTS.c.id)))
+    .where(_COMPONENTS.c.asset_id == bindparam("b_asset")).order_by(_COMPONENTS.c.position)
+)
 
 
 def load_sessions_for_write(conn: Connection, tenant: str, asset_id: str,
@@ -118,4 +178,5 @@ def load_sessions_for_write(conn: Connection, tenant: str, asset_id: str,
     if row is None or row.tenant != tenant:
         raise asset_not_found(asset_id)
     version = int(row.version)
-    return version, _sessions_at(asset_id, version, lambda: conn.execute(_SNAPSHOTS, {"b_asset": asset_id}).all())
+    return version, _sessions_at(asset_id, version, tenant,
+                                 lambda: conn.execute(_SNAPSHOTS, {"b_asset": asset_id}).all())

@@ -211,6 +211,59 @@ def test_a_writer_that_always_wins_yields_a_conflict_and_nothing_stored(client, 
     rival.engine.dispose()
 
 
+def _recording(monkeypatch) -> tuple[list[int], list[bool]]:
+    """Record the version every write checks and every read of the sessions from the database."""
+    versions: list[int] = []
+    reads: list[bool] = []
+    real_write, real_load = measurements._write, measurements.load_sessions_for_write
+
+    def recording_write(conn, asset_id, version, *rest):
+        versions.append(version)
+        return real_write(conn, asset_id, version, *rest)
+
+    def recording_load(conn, tenant, asset_id, lock_row=False):
+        reads.append(lock_row)
+        return real_load(conn, tenant, asset_id, lock_row=lock_row)
+
+    monkeypatch.setattr(measurements, "_write", recording_write)
+    monkeypatch.setattr(measurements, "load_sessions_for_write", recording_load)
+    return versions, reads
+
+
+def test_the_usual_stream_starts_from_the_sessions_cached_after_the_last_write(client, monkeypatch):
+    aid = _new_asset(client, "streamed")
+    items = _items()
+    measurements.apply_measurements(get_sessionmaker(), TENANT, aid, items[:3])
+    versions, reads = _recording(monkeypatch)
+    for m in items[3:]:
+        measurements.apply_measurements(get_sessionmaker(), TENANT, aid, [m])
+    assert versions == [1, 2, 3] and reads == [], "a new measurement after the last one read the database"
+    # A re-sent measurement needs the stored ones: that request reads.
+    again = measurements.apply_measurements(get_sessionmaker(), TENANT, aid, [items[-1]])
+    assert again.applied == 0 and again.duplicates == 1 and reads == [False]
+    assert _readout(client, aid) == _reference(client)[0]
+
+
+def test_a_write_from_a_stale_cached_session_is_recomputed_from_the_database(client, database_url, monkeypatch):
+    """Another process wrote the asset after this one cached it: the cached start loses its
+    version-checked write, and the retry reads the asset again."""
+    aid = _new_asset(client, "stale")
+    items = _items()
+    measurements.apply_measurements(get_sessionmaker(), TENANT, aid, items[:3])
+    rival = Rival(database_url, aid)
+    rival.bump()
+    versions, reads = _recording(monkeypatch)
+    result = measurements.apply_measurements(get_sessionmaker(), TENANT, aid, items[3:])
+    assert versions == [1, 2], "the stale start was not retried from the stored version"
+    assert reads == [False], "the retry did not read the asset from the database"
+    assert result.applied == N - 3
+    assert _stored(client, aid) == [m.cycles for m in items]
+    reference, ref_result = _reference(client)
+    assert _readout(client, aid) == reference, "the retry started from the half-updated cached session"
+    assert result.states == ref_result.states
+    rival.engine.dispose()
+
+
 def test_the_exclusive_read_locks_the_asset_row_on_other_databases():
     """On PostgreSQL (no file turn) the exclusive attempt reads the asset FOR UPDATE."""
     issued: list[str] = []

@@ -9,7 +9,7 @@ from app.services.session_store import SessionCache
 def test_cache_returns_only_the_matching_version():
     cache = SessionCache(capacity=2)
     sessions = {"c1": object()}
-    cache.put("a", 3, sessions)
+    cache.put("a", 3, sessions, "t")
     assert cache.get("a", 3) is sessions
     assert cache.get("a", 4) is None
     cache.drop("a")
@@ -19,15 +19,15 @@ def test_cache_returns_only_the_matching_version():
 def test_cache_evicts_the_least_recently_used():
     cache = SessionCache(capacity=2)
     for key in ("a", "b"):
-        cache.put(key, 0, {key: object()})
+        cache.put(key, 0, {key: object()}, "t")
     assert cache.get("a", 0) is not None  # a is now the most recent
-    cache.put("c", 0, {})
+    cache.put("c", 0, {}, "t")
     assert cache.get("b", 0) is None and cache.get("a", 0) is not None and cache.get("c", 0) is not None
 
 
 def test_zero_capacity_caches_nothing():
     cache = SessionCache(capacity=0)
-    cache.put("a", 0, {})
+    cache.put("a", 0, {}, "t")
     assert cache.get("a", 0) is None
 
 
@@ -37,3 +37,62 @@ def test_component_seeds_are_reproducible_distinct_and_fit_a_signed_bigint():
     assert len(set(seeds)) == 50
     assert component_seed(43, 0) != seeds[0]
     assert all(0 <= s < 2**63 for s in seeds)
+
+
+def test_latest_is_the_last_put_version_for_the_same_tenant_only():
+    cache = SessionCache(capacity=2)
+    sessions = {"c1": object()}
+    cache.put("a", 3, sessions, "t")
+    assert cache.latest("a", "t") == (3, sessions)
+    assert cache.latest("a", "other") is None, "another tenant's asset was served"
+    cache.put("a", 4, sessions, "t")
+    assert cache.latest("a", "t") == (4, sessions)
+    cache.drop("a")
+    assert cache.latest("a", "t") is None
+
+
+def test_the_parameter_row_is_rewritten_exactly_when_the_parameters_change(client, database_url):
+    """The state (format 4) is stored with every measurement, the parameter snapshot only when
+    resampling changed it; at every step the two together are the session."""
+    from sqlalchemy import create_engine, event, text
+
+    from app.db.session import get_engine
+    from app.estimation import Estimator
+    from app.estimation.serialization import MAGIC, snapshot_digest
+    from tests.factories import asset_body, plate_measurements
+
+    aid = client.post("/v1/assets", json=asset_body("split", n_particles=400)).json()["id"]
+    reader = create_engine(database_url)
+
+    def stored() -> tuple[bytes, str, bytes]:
+        with reader.connect() as conn:
+            return conn.execute(text(
+                "SELECT c.state, p.digest, p.snapshot FROM components c JOIN component_parameters p "
+                "ON p.asset_id = c.asset_id AND p.component_id = c.id WHERE c.asset_id = :a"), {"a": aid}).one()
+
+    state, _, parameters = stored()
+    reference = Estimator.from_bytes(state, parameters)
+    writes: list[str] = []
+
+    def record(conn, cursor, statement, *rest) -> None:
+        if statement.startswith("UPDATE component_parameters"):
+            writes.append(statement)
+
+    event.listen(get_engine(), "before_cursor_execute", record)
+    changes = []
+    try:
+        for m in plate_measurements(20):
+            before, issued = reference.parameters_bytes(), len(writes)
+            reference.update(m["cycles"], m["value"])
+            changed = reference.parameters_bytes() is not before
+            assert client.post(f"/v1/assets/{aid}/measurements", json={"measurements": [m]}).status_code == 200
+            state, digest, parameters = stored()
+            assert int.from_bytes(state[len(MAGIC):len(MAGIC) + 2], "big") == 4
+            assert parameters == reference.parameters_bytes() and digest == snapshot_digest(parameters)
+            assert Estimator.from_bytes(state, parameters).state() == reference.state()
+            assert (len(writes) > issued) == changed, "the parameter row was written without a change, or not after one"
+            changes.append(changed)
+    finally:
+        event.remove(get_engine(), "before_cursor_execute", record)
+        reader.dispose()
+    assert 0 < sum(changes) < len(changes), "the series never (or always) changed the parameters"
