@@ -1,17 +1,22 @@
-"""Service speed (issue §2): a real uvicorn server on loopback driven by httpx.
+"""Service speed (issue §2): a real uvicorn server on loopback driven by HTTP clients.
 
 The server runs as a subprocess (``python -m uvicorn app.main:app``, one worker; the concurrent
 series again with two, as ``make run`` serves on two cores) on 127.0.0.1 and a free port, with a
 fresh SQLite database in a temporary directory migrated by Alembic first. Measured:
 single-measurement ingest p50/p99 at N = 1,000 and 5,000 (``pf`` and the default
-``coupling_aware``), a batch of 100, 8 concurrent clients on 8 assets, ``GET /rul`` latency, and
+``coupling_aware``) from one httpx client, a batch of 100, 8 concurrent clients on 8 assets (8
+client processes; once more as 8 httpx threads of this process, the earlier harness), ``GET /rul`` latency, and
 throughput in measurements per second per core (measurements divided by the CPU seconds of the
 server and its workers, read from /proc).  Request counts are bounded; the server is stopped at the end.
 """
 
 from __future__ import annotations
 
+import http.client
+import json
+import multiprocessing
 import os
+import resource
 import socket
 import subprocess
 import sys
@@ -19,6 +24,7 @@ import tempfile
 import threading
 import time
 from pathlib import Path
+from typing import Any
 
 import httpx
 
@@ -152,7 +158,7 @@ def run(quick: bool) -> Section:
         batch_cpu = _cpu_seconds(srv.proc.pid) - cpu0
         st = ms_stats(batch)
         conc_rows.append(["`pf`, batches of 100 (N = 5,000, one client)", 100 * len(batch) / sum(batch),
-                          100 * len(batch) / max(batch_cpu, 1e-9), batch_cpu])
+                          100 * len(batch) / max(batch_cpu, 1e-9), batch_cpu, "–"])
         rows.append(["batch of 100, `pf`, N = 5,000", st["median"], st["p90"], st["p99"], st["n"]])
         summary.append(f"service batch100 pf N=5,000: median {fmt(st['median'])} ms "
                        f"({fmt(st['median'] / 100)} ms per measurement)")
@@ -168,32 +174,42 @@ def run(quick: bool) -> Section:
             st = ms_stats(times)
             rows.append([label, st["median"], st["p90"], st["p99"], st["n"]])
             summary.append(f"service {path.rsplit('/', 1)[1]} N=10,000: p50 {fmt(st['median'])} ms, p99 {fmt(st['p99'])} ms")
-    for workers, n in ((1, 1000), (2, 1000), (2, 5000)):
+    for workers, n, clients in ((1, 1000, "processes"), (2, 1000, "processes"), (2, 5000, "processes"),
+                                (2, 5000, "threads")):
         with Server(workers) as srv, httpx.Client(base_url=srv.base, timeout=120) as client:
             for method in ("pf", "coupling_aware"):
-                conc = _concurrent(srv, client, method, n_conc, n)
+                conc = _concurrent(srv, client, method, n_conc, n, clients)
                 setting = f"N = {n:,}, {_plural(workers, 'worker')}"
-                rows.append([f"8 clients × 8 assets, `{method}`, {setting}", conc["lat"]["median"],
+                who = "8 clients" if clients == "processes" else "8 httpx client threads"
+                rows.append([f"{who} × 8 assets, `{method}`, {setting}", conc["lat"]["median"],
                              conc["lat"]["p90"], conc["lat"]["p99"], conc["lat"]["n"]])
-                summary.append(f"service concurrent8 {method} N={n:,} workers={workers}: "
+                key = "concurrent8" if clients == "processes" else "concurrent8-threads"
+                summary.append(f"service {key} {method} N={n:,} workers={workers}: "
                                f"p50 {fmt(conc['lat']['median'])} ms, p99 {fmt(conc['lat']['p99'])} ms, "
                                f"{conc['rate']:.0f} meas/s, {conc['per_core']:.0f} meas/s per CPU-second")
-                conc_rows.append([f"`{method}`, 8 clients × 8 assets (single measurements), {setting}",
-                                  conc["rate"], conc["per_core"], conc["cpu"]])
+                conc_rows.append([f"`{method}`, {who} × 8 assets (single measurements), {setting}",
+                                  conc["rate"], conc["per_core"], conc["cpu"], conc["client_ms"]])
     body = "\n\n".join([
         "uvicorn on 127.0.0.1 (one worker; the concurrent rows also with two, `--workers 2`, one per core as "
         "`make run` starts them here), "
-        "SQLite (WAL, `synchronous=FULL`) in a temporary directory, httpx clients on the same "
+        "SQLite (WAL, `synchronous=FULL`) in a temporary directory, clients on the same "
         "machine (so client and server share the cores). The An–Choi–Kim plate, a reading every 5 cycles; "
-        "the first 5 requests of each single-ingest series and of each concurrent client are warm-up (concurrent clients are connected before the clock starts). Latency is the full request "
-        "round trip, including the session snapshot written to the database with every batch.",
+        "the first 5 requests of each single-ingest series and of each concurrent client are warm-up "
+        "(concurrent clients are connected before the clock starts). Latency is the full request "
+        "round trip, including the session snapshot written to the database with every batch. "
+        "The single-client rows use one httpx client. The concurrent clients are 8 processes, each "
+        "with one keep-alive connection (the standard library's `http.client`), as 8 independent "
+        "clients would be; the last two rows repeat N = 5,000 with the earlier harness, 8 httpx "
+        "clients in threads of one process, whose own CPU (last column below) takes a large share of "
+        "the two cores.",
         table(["request", "p50 (ms)", "p90 (ms)", "p99 (ms)", "requests"], rows),
         "**Throughput**: measurements per second of wall time, and per CPU-second of the server process "
-        "(= per core; the user + system time of the server and its workers from /proc). The clients are threads of the bench "
-        "process, on the same two cores, so wall rates understate what a dedicated server does:",
-        table(["load", "meas/s (wall)", "meas/s per core", "server CPU s"], conc_rows),
+        "(= per core; the user + system time of the server and its workers from /proc), and the CPU "
+        "the clients used per request. The clients run on the same two cores, so wall rates "
+        "understate what a dedicated server does:",
+        table(["load", "meas/s (wall)", "meas/s per core", "server CPU s", "client CPU ms/request"], conc_rows),
     ])
-    head = [s for s in summary if "ingest" in s or "rul N" in s or "state N" in s or "concurrent8" in s]
+    head = [s for s in summary if "ingest" in s or "rul N" in s or "state N" in s or "concurrent8 " in s]
     return Section("Service speed", body, summary, headline=head)
 
 
@@ -205,33 +221,101 @@ def _plural(n: int, word: str) -> str:
     return f"{n} {word}" if n == 1 else f"{n} {word}s"
 
 
-def _concurrent(srv: Server, client: httpx.Client, method: str, per_client: int, n: int = 1000) -> dict:
-    """8 threads, each its own httpx client and asset, posting single measurements.
+def _client_process(port: int, asset_id: str, bodies: list[bytes], warmup: int,
+                    start: Any, results: Any) -> None:
+    """One concurrent client: its own process and keep-alive connection (stdlib ``http.client``).
 
-    Steady state, as for the single-ingest series: the clients are built and connected
-    before the clock starts, and each client's first 5 requests are warm-up (connection,
-    first load of the session into the worker's cache) and not counted.
+    Round trips are timed from the request being sent to the response being read; the bodies
+    are encoded beforehand. Puts ``(latencies, client CPU seconds)`` or ``("error", text)``.
     """
-    assets = [_asset(client, n, method, f"conc-{method}-{n}-{i}") for i in range(8)]
+    conn = http.client.HTTPConnection("127.0.0.1", port, timeout=120)
+    conn.request("GET", "/healthz")
+    conn.getresponse().read()
+    start.wait()
+    before = resource.getrusage(resource.RUSAGE_SELF)
+    path, headers = f"/v1/assets/{asset_id}/measurements", {"Content-Type": "application/json"}
+    times = []
+    for k, body in enumerate(bodies):
+        t0 = time.perf_counter()
+        conn.request("POST", path, body, headers)
+        response = conn.getresponse()
+        text = response.read()
+        dt = time.perf_counter() - t0
+        if response.status != 200:
+            results.put(("error", f"ingest failed: {response.status} {text[:200]!r}"))
+            return
+        if k >= warmup:
+            times.append(dt)
+    conn.close()
+    after = resource.getrusage(resource.RUSAGE_SELF)
+    results.put((times, after.ru_utime + after.ru_stime - before.ru_utime - before.ru_stime))
+
+
+def _concurrent(srv: Server, client: httpx.Client, method: str, per_client: int, n: int = 1000,
+                clients: str = "processes") -> dict:
+    """8 clients, each with its own asset and connection, posting single measurements.
+
+    ``clients="processes"``: 8 client processes on the stdlib HTTP client, as 8 independent
+    clients would be (their CPU is measured and reported: on this machine they share the
+    server's cores). ``"threads"``: 8 httpx clients in threads of the bench process, the
+    earlier harness, whose GIL-bound clients use about as much CPU as the server.
+    Steady state: the clients connect before the clock starts, and each client's first 5
+    requests are warm-up (first load of the session into the worker's cache), not counted.
+    """
+    assets = [_asset(client, n, method, f"conc-{method}-{n}-{clients}-{i}") for i in range(8)]
+    streams = [_measurements(10 + i, per_client + CONC_WARMUP) for i in range(8)]
+    if clients == "threads":
+        lat, client_cpu, cpu, wall = _threads(srv, assets, streams)
+    else:
+        lat, client_cpu, cpu, wall = _processes(srv, assets, streams)
+    total = 8 * (per_client + CONC_WARMUP)
+    return {"lat": ms_stats(lat), "rate": total / wall, "per_core": total / max(cpu, 1e-9), "cpu": cpu,
+            "client_ms": 1000 * client_cpu / total}
+
+
+def _processes(srv: Server, assets: list[str], streams: list[list[dict]]
+               ) -> tuple[list[float], float, float, float]:
+    ctx = multiprocessing.get_context("spawn")
+    start, results = ctx.Barrier(len(assets) + 1), ctx.Queue()
+    procs = [ctx.Process(target=_client_process,
+                         args=(srv.port, aid, [json.dumps({"measurements": [m]}).encode() for m in ms],
+                               CONC_WARMUP, start, results))
+             for aid, ms in zip(assets, streams)]
+    for p in procs:
+        p.start()
+    start.wait(timeout=120)
+    cpu0, t0 = _cpu_seconds(srv.proc.pid), time.perf_counter()
+    outcomes = [results.get(timeout=600) for _ in procs]
+    wall, cpu = time.perf_counter() - t0, _cpu_seconds(srv.proc.pid) - cpu0
+    for p in procs:
+        p.join()
+    errors = [o[1] for o in outcomes if o[0] == "error"]
+    if errors:
+        raise RuntimeError(errors[0])
+    return [t for times, _ in outcomes for t in times], sum(c for _, c in outcomes), cpu, wall
+
+
+def _threads(srv: Server, assets: list[str], streams: list[list[dict]]
+             ) -> tuple[list[float], float, float, float]:
     lat: list[float] = []
     lock = threading.Lock()
-    start = threading.Barrier(9)
+    start = threading.Barrier(len(assets) + 1)
 
     def worker(i: int) -> None:
         with httpx.Client(base_url=srv.base, timeout=120) as c:
             c.get("/healthz").raise_for_status()
             start.wait()
-            t = _ingest_singles(c, assets[i], _measurements(10 + i, per_client + CONC_WARMUP), warmup=CONC_WARMUP)
+            t = _ingest_singles(c, assets[i], streams[i], warmup=CONC_WARMUP)
         with lock:
             lat.extend(t)
 
-    threads = [threading.Thread(target=worker, args=(i,)) for i in range(8)]
+    threads = [threading.Thread(target=worker, args=(i,)) for i in range(len(assets))]
     for t in threads:
         t.start()
     start.wait()
+    own0 = time.process_time()
     cpu0, t0 = _cpu_seconds(srv.proc.pid), time.perf_counter()
     for t in threads:
         t.join()
     wall, cpu = time.perf_counter() - t0, _cpu_seconds(srv.proc.pid) - cpu0
-    total = 8 * (per_client + CONC_WARMUP)
-    return {"lat": ms_stats(lat), "rate": total / wall, "per_core": total / max(cpu, 1e-9), "cpu": cpu}
+    return lat, time.process_time() - own0, cpu, wall
