@@ -146,12 +146,12 @@ async def post_measurements(asset_id: str, request: Request, tenant: TenantDep):
         errors = pydantic_errors(exc, ("body",))
         raise Invalid(f"invalid measurements: {errors[0]['msg']}", errors=errors) from None
 
-    def work() -> MeasurementsApplied:
+    def work() -> dict[str, Any]:
+        # validated and serialised once, by FastAPI against response_model
         result = apply_measurements(factory, tenant, asset_id, batch.measurements)
         state = {"asset_id": asset_id,
                  "components": [{"id": cid, **block} for cid, block in result.states.items()]}
-        return MeasurementsApplied.model_validate(
-            {"applied": result.applied, "duplicates": result.duplicates, "state": state})
+        return {"applied": result.applied, "duplicates": result.duplicates, "state": state}
 
     return await run_in_threadpool(work)
 
