@@ -31,7 +31,8 @@ def time_methods(n: int, runs: int, stop: float) -> dict[str, dict]:
     the shared machine falls on all of them alike and the ratios stay fair; within a run one
     method has the machine to itself, as a service worker has for one asset's update.
     """
-    acc = {m: {"updates": [], "quad": [], "stoch": [], "write": [], "read": [], "size": 0} for m in METHODS}
+    acc = {m: {"updates": [], "quad": [], "stoch": [], "write": [], "read": [], "size": 0, "detached": 0}
+           for m in METHODS}
     for r in range(runs):
         path = simulate_path(r, 0.001, step=50.0, stop=stop)
         for m in METHODS:
@@ -45,13 +46,14 @@ def time_methods(n: int, runs: int, stop: float) -> dict[str, dict]:
             a["stoch"] += [timed(lambda: est.rul(mode="stochastic")) for _ in range(1 if n >= 100_000 else 2)]
             blob = est.to_bytes()
             a["size"] = len(blob)
+            a["detached"] = len(est.to_bytes(detach_parameters=True))
             a["write"] += [timed(est.to_bytes) for _ in range(5)]
             a["read"] += [timed(lambda: Estimator.from_bytes(blob)) for _ in range(5)]
     out = {}
     for m, a in acc.items():
         upd = ms_stats(a["updates"]) | {"mean": 1e3 * sum(a["updates"]) / len(a["updates"])}
         out[m] = {"update": upd, "quad": ms_stats(a["quad"]), "stoch": ms_stats(a["stoch"]), "bytes": a["size"],
-                  "write": ms_stats(a["write"]), "read": ms_stats(a["read"])}
+                  "detached": a["detached"], "write": ms_stats(a["write"]), "read": ms_stats(a["read"])}
     return out
 
 
@@ -80,8 +82,9 @@ def run(quick: bool) -> Section:
                          for n in SIZES for stat in ("median", "mean")] for m in METHODS if m != "pf"]
     rul_rows = [[m] + [v for n in SIZES for v in (res[m, n]["quad"]["median"], res[m, n]["stoch"]["median"])]
                 for m in METHODS]
-    size_rows = [[m] + [v for n in SIZES for v in (f"{res[m, n]['bytes']:,}", res[m, n]["write"]["median"],
-                                                  res[m, n]["read"]["median"])] for m in METHODS]
+    size_rows = [[m] + [v for n in SIZES for v in (f"{res[m, n]['bytes']:,}", f"{res[m, n]['detached']:,}",
+                                                  res[m, n]["write"]["median"], res[m, n]["read"]["median"])]
+                 for m in METHODS]
     plt = pyplot()
     fig, ax = plt.subplots(figsize=(6, 4))
     for m in METHODS:
@@ -110,9 +113,12 @@ def run(quick: bool) -> Section:
         "**RUL time** (ms per `Estimator.rul`, median; quadrature 5 calls, stochastic 1–2 calls with the "
         "default horizon, after the last update):",
         table(["method"] + [h for n in SIZES for h in (f"N={n:,} quadrature", "stochastic")], rul_rows),
-        "**State size** (bytes of `Estimator.to_bytes()`, what the service stores per component), and the "
-        "median ms to write it (`to_bytes`) and read it back (`Estimator.from_bytes`), 5 calls each per run:",
-        table(["method"] + [h for n in SIZES for h in (f"N={n:,} bytes", "write", "read")], size_rows),
+        "**State size** (bytes of the whole snapshot `Estimator.to_bytes()`, and of the snapshot without the "
+        "static parameters, `to_bytes(detach_parameters=True)`, which the service writes with every measurement; "
+        "the parameters are written apart only when resampling changed them), and the "
+        "median ms to write the whole snapshot (`to_bytes`) and read it back (`Estimator.from_bytes`), 5 calls each per run:",
+        table(["method"] + [h for n in SIZES for h in (f"N={n:,} bytes", "without parameters", "write", "read")],
+              size_rows),
         link,
     ])
     summary = [f"engine N=10,000 repetitions: pf median {pf_medians} ms, coupling_aware median {ca_medians} ms, "
@@ -121,7 +127,8 @@ def run(quick: bool) -> Section:
                f"mean {fmt(res[m, n]['update']['mean'])} ms, p90 {fmt(res[m, n]['update']['p90'])} ms"
                for n in SIZES for m in ("pf", "coupling_aware")]
     summary += [f"engine rul N={n:,} pf: quadrature {fmt(res['pf', n]['quad']['median'])} ms, stochastic "
-                f"{fmt(res['pf', n]['stoch']['median'])} ms; state {res['pf', n]['bytes']:,} B, write "
+                f"{fmt(res['pf', n]['stoch']['median'])} ms; state {res['pf', n]['bytes']:,} B "
+                f"({res['pf', n]['detached']:,} B without parameters), write "
                 f"{fmt(res['pf', n]['write']['median'])} ms, read {fmt(res['pf', n]['read']['median'])} ms"
                 for n in SIZES]
     head = [f"Engine update at N = 10,000: `pf` {fmt(res['pf', 10_000]['update']['median'])} ms, "
