@@ -82,18 +82,22 @@ class _Known:
     value: float
 
 
-def _existing(conn: Connection, asset_id: str, items: Sequence[MeasurementIn],
-              sessions: dict[str, Estimator]) -> tuple[dict, dict]:
-    """Stored measurements the batch could repeat: by client id and by (component, cycles).
+def _could_repeat(items: Sequence[MeasurementIn], sessions: dict[str, Estimator]) -> tuple[set, set]:
+    """(cycles, client ids) by which the batch could repeat stored measurements.
 
     Cycles strictly increase per component, so a measurement after its
     component's last applied cycles can only repeat a stored one through its
-    client id; when no measurement has an id or an old cycles value (the usual
-    stream) nothing is read.
+    client id; for the usual stream (no id, no old cycles value) both are empty.
     """
-    last = {cid: (est.cycles if est.updates else None) for cid, est in sessions.items()}
-    cycles = {m.cycles for m in items if last[m.component] is not None and m.cycles <= last[m.component]}
-    ids = {m.id for m in items if m.id is not None}
+    cycles = {m.cycles for m in items if sessions[m.component].updates and m.cycles <= sessions[m.component].cycles}
+    return cycles, {m.id for m in items if m.id is not None}
+
+
+def _existing(conn: Connection, asset_id: str, items: Sequence[MeasurementIn],
+              sessions: dict[str, Estimator]) -> tuple[dict, dict]:
+    """Stored measurements the batch could repeat: by client id and by (component, cycles);
+    nothing is read when it can repeat none (see :func:`_could_repeat`)."""
+    cycles, ids = _could_repeat(items, sessions)
     if not cycles and not ids:
         return {}, {}
     table = Measurement.__table__
@@ -174,12 +178,11 @@ def _attempt(factory: sessionmaker[Session], tenant: str, asset_id: str,
 
 
 def _needs_read(items: Sequence[MeasurementIn], sessions: dict[str, Estimator]) -> bool:
-    """Whether classifying ``items`` needs the database (see :func:`_existing`), or a component is unknown."""
-    for m in items:
-        est = sessions.get(m.component)
-        if est is None or m.id is not None or (est.updates and m.cycles <= est.cycles):
-            return True
-    return False
+    """Whether classifying ``items`` needs the database (:func:`_could_repeat`), or a component is unknown."""
+    if any(m.component not in sessions for m in items):
+        return True
+    cycles, ids = _could_repeat(items, sessions)
+    return bool(cycles or ids)
 
 
 def _apply(engine: Engine, conn: Connection | None, tenant: str, asset_id: str, version: int,
@@ -351,14 +354,15 @@ def replay(factory: sessionmaker[Session], tenant: str, asset_id: str) -> dict[s
             history.append({"asset_id": asset_id, "component_id": m.component_id, "seq": m.seq,
                             "cycles": m.cycles, "summary": history_summary(est.state())})
         try:
+            with session.no_autoflush:  # snapshots made before the write turn, written inside it
+                for comp in asset.components:
+                    store_snapshot(comp, sessions[comp.id])
             with sqlite_write_turn(session):
                 session.execute(update(Asset).where(Asset.id == asset_id)
                                 .values(version=Asset.version + 1))
                 session.execute(delete(HistoryEntry).where(HistoryEntry.asset_id == asset_id))
                 if history:
                     session.execute(insert(HistoryEntry), history)
-                for comp in asset.components:
-                    store_snapshot(comp, sessions[comp.id])
                 session.commit()
         except BaseException:
             session.rollback()
