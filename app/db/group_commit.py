@@ -11,8 +11,10 @@ works the same way). Nothing is acknowledged before its commit returns, and
 one job cannot spoil another: if the shared transaction fails, the batch is
 rolled back and every job is run again in a transaction of its own.
 
-A job is a function of a :class:`~sqlalchemy.engine.Connection` that issues
-its statements and returns ``True``, or returns ``False`` *before writing
+A job is a function of the transaction's handle (a Core
+:class:`~sqlalchemy.engine.Connection` by default, or whatever the
+committer's ``transaction`` yields, such as a DB-API cursor) that issues its
+statements and returns ``True``, or returns ``False`` *before writing
 anything* when it finds it must not write (e.g. a version check failed).
 """
 
@@ -24,10 +26,11 @@ from collections import deque
 from collections.abc import Callable
 from contextlib import AbstractContextManager, nullcontext
 
-from sqlalchemy import Engine
-from sqlalchemy.engine import Connection
+from typing import Any
 
-WriteFn = Callable[[Connection], bool]
+from sqlalchemy import Engine
+
+WriteFn = Callable[[Any], bool]
 
 #: Upper bound on the jobs of one shared transaction.
 MAX_BATCH = 64
@@ -46,9 +49,12 @@ class _Job:
 class GroupCommitter:
     """Runs write jobs of concurrent threads in shared transactions on one engine."""
 
-    def __init__(self, engine: Engine, turn: Callable[[], AbstractContextManager[object]] | None = None) -> None:
+    def __init__(self, engine: Engine, turn: Callable[[], AbstractContextManager[object]] | None = None,
+                 transaction: Callable[[], AbstractContextManager[Any]] | None = None) -> None:
         self.engine = engine
         self._turn = turn or nullcontext
+        #: Opens one committed-on-success transaction and yields the handle jobs write with.
+        self._transaction = transaction or engine.begin
         self._cond = threading.Condition()
         self._queue: deque[_Job] = deque()
         #: Number of shared transactions and of jobs they carried (for tests and metrics).
@@ -83,8 +89,8 @@ class GroupCommitter:
     def _run(self, batch: list[_Job]) -> None:
         with self._turn():
             try:
-                with self.engine.begin() as conn:
-                    results = [job.write(conn) for job in batch]
+                with self._transaction() as handle:
+                    results = [job.write(handle) for job in batch]
             except BaseException:
                 results = None
             if results is not None:
@@ -95,8 +101,8 @@ class GroupCommitter:
                 return
             for job in batch:
                 try:
-                    with self.engine.begin() as conn:
-                        job.ok = bool(job.write(conn))
+                    with self._transaction() as handle:
+                        job.ok = bool(job.write(handle))
                     self.transactions += 1
                     self.jobs += 1
                 except BaseException as exc:  # noqa: BLE001 - handed to the job's own thread
@@ -108,10 +114,11 @@ _committers: weakref.WeakKeyDictionary[Engine, GroupCommitter] = weakref.WeakKey
 _committers_lock = threading.Lock()
 
 
-def group_committer(engine: Engine, turn: Callable[[], AbstractContextManager[object]] | None = None) -> GroupCommitter:
+def group_committer(engine: Engine, turn: Callable[[], AbstractContextManager[object]] | None = None,
+                    transaction: Callable[[], AbstractContextManager[Any]] | None = None) -> GroupCommitter:
     """The process's committer for ``engine`` (created on first use)."""
     with _committers_lock:
         committer = _committers.get(engine)
         if committer is None:
-            committer = _committers[engine] = GroupCommitter(engine, turn)
+            committer = _committers[engine] = GroupCommitter(engine, turn, transaction)
         return committer

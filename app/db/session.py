@@ -17,6 +17,7 @@ from sqlalchemy import Connection, Engine, create_engine, event
 from sqlalchemy.orm import Session, sessionmaker
 
 from app.config import get_settings, sqlite_path
+from app.db.driver import driver_transaction
 from app.db.group_commit import GroupCommitter, group_committer
 
 
@@ -116,5 +117,8 @@ def write_turn(bind: Engine | Connection) -> Iterator[None]:
 
 
 def committer_for(engine: Engine) -> GroupCommitter:
-    """The process's group committer for ``engine``; on SQLite it takes the write turn (see group_commit.py)."""
-    return group_committer(engine, lambda: write_turn(engine))
+    """The process's group committer for ``engine``; on SQLite it takes the write turn (see group_commit.py).
+
+    Its jobs write with a DB-API cursor (:func:`app.db.driver.driver_transaction`).
+    """
+    return group_committer(engine, lambda: write_turn(engine), lambda: driver_transaction(engine))

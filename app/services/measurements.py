@@ -22,13 +22,15 @@ import time
 from collections.abc import Sequence
 from contextlib import nullcontext
 from dataclasses import dataclass, field
+from functools import lru_cache
 from typing import Any
 
-from sqlalchemy import bindparam, delete, insert, or_, select, update
-from sqlalchemy.engine import Connection, Engine
+from sqlalchemy import Insert, Table, bindparam, delete, insert, or_, select, update
+from sqlalchemy.engine import Connection, Dialect, Engine
 from sqlalchemy.orm import Session, sessionmaker
 
-from app.db.models import Asset, Component, ComponentParameters, HistoryEntry, Measurement
+from app.db.driver import DriverStatement, driver_cursor
+from app.db.models import Asset, Component, ComponentParameters, HistoryEntry, Measurement, utcnow
 from app.db.session import committer_for, sqlite_write_turn, write_turn
 from app.estimation import Estimator
 from app.estimation.serialization import snapshot_digest
@@ -218,8 +220,9 @@ def _apply(engine: Engine, conn: Connection | None, tenant: str, asset_id: str, 
             parameters = [{"b_asset": asset_id, "b_id": cid, "b_digest": snapshot_digest(blob), "b_snapshot": blob}
                           for cid in touched if (blob := parameters_to_store(sessions[cid])) is not None]
         writes = _Writes(snapshots, parameters, rows, history)
+        dialect = engine.dialect
         if exclusive:
-            written = _write(conn, asset_id, version, writes)
+            written = _write(driver_cursor(conn), asset_id, version, writes, dialect)
             if written:
                 conn.commit()
             else:
@@ -227,7 +230,7 @@ def _apply(engine: Engine, conn: Connection | None, tenant: str, asset_id: str, 
         else:
             if conn is not None:
                 conn.rollback()  # end the read transaction; the write is committed with others
-            written = committer_for(engine).submit(lambda c: _write(c, asset_id, version, writes))
+            written = committer_for(engine).submit(lambda cursor: _write(cursor, asset_id, version, writes, dialect))
         if not written:
             cache.drop(asset_id)
             return None
@@ -243,29 +246,50 @@ def _apply(engine: Engine, conn: Connection | None, tenant: str, asset_id: str, 
     return result
 
 
-# Statements of the write phase, built once (building one costs about as much as running it).
+# Statements of the write phase: Core statements, compiled once per dialect and run on the
+# driver's cursor (app/db/driver.py: through Core each would cost several times its SQL).
 _ASSETS = Asset.__table__
 _COMPONENTS = Component.__table__
-_BUMP_VERSION = (
-    update(_ASSETS)
-    .where(_ASSETS.c.id == bindparam("b_asset"), _ASSETS.c.version == bindparam("b_version"))
-    .values(version=bindparam("b_next"))
-)
-_INSERT_MEASUREMENTS = insert(Measurement.__table__)
-_INSERT_HISTORY = insert(HistoryEntry.__table__)
-_SAVE_SNAPSHOT = (
-    update(_COMPONENTS)
-    .where(_COMPONENTS.c.asset_id == bindparam("b_asset"), _COMPONENTS.c.id == bindparam("b_id"))
-    .values(state=bindparam("b_state"), last_cycles=bindparam("b_last"), n_measurements=bindparam("b_count"))
-)
 _PARAMETERS = ComponentParameters.__table__
-#: Rewrites a parameter row only when its digest changed (no page is written otherwise).
-_SAVE_PARAMETERS = (
-    update(_PARAMETERS)
-    .where(_PARAMETERS.c.asset_id == bindparam("b_asset"), _PARAMETERS.c.component_id == bindparam("b_id"),
-           _PARAMETERS.c.digest != bindparam("b_digest"))
-    .values(digest=bindparam("b_digest"), snapshot=bindparam("b_snapshot"))
-)
+
+
+def _insert_all(table: Table) -> Insert:
+    """An INSERT of every column but the autoincrement key, each bound by its name."""
+    return insert(table).values({c.name: bindparam(c.name, type_=c.type)
+                                 for c in table.columns if c is not table.autoincrement_column})
+
+
+@dataclass(frozen=True)
+class _Statements:
+    bump_version: DriverStatement
+    save_snapshot: DriverStatement
+    #: Rewrites a parameter row only when its digest changed (no page is written otherwise).
+    save_parameters: DriverStatement
+    insert_measurements: DriverStatement
+    insert_history: DriverStatement
+
+
+@lru_cache(maxsize=16)
+def _statements(dialect: Dialect) -> _Statements:
+    return _Statements(
+        bump_version=DriverStatement(
+            update(_ASSETS)
+            .where(_ASSETS.c.id == bindparam("b_asset"), _ASSETS.c.version == bindparam("b_version"))
+            .values(version=bindparam("b_next")), dialect),
+        save_snapshot=DriverStatement(
+            update(_COMPONENTS)
+            .where(_COMPONENTS.c.asset_id == bindparam("b_asset"), _COMPONENTS.c.id == bindparam("b_id"))
+            .values(state=bindparam("b_state"), last_cycles=bindparam("b_last"),
+                    n_measurements=bindparam("b_count")), dialect),
+        save_parameters=DriverStatement(
+            update(_PARAMETERS)
+            .where(_PARAMETERS.c.asset_id == bindparam("b_asset"),
+                   _PARAMETERS.c.component_id == bindparam("b_id"),
+                   _PARAMETERS.c.digest != bindparam("b_digest"))
+            .values(digest=bindparam("b_digest"), snapshot=bindparam("b_snapshot")), dialect),
+        insert_measurements=DriverStatement(_insert_all(Measurement.__table__), dialect),
+        insert_history=DriverStatement(_insert_all(HistoryEntry.__table__), dialect),
+    )
 
 
 @dataclass(frozen=True)
@@ -278,16 +302,17 @@ class _Writes:
     history: list[dict[str, Any]]
 
 
-def _write(conn: Connection, asset_id: str, version: int, writes: _Writes) -> bool:
-    """The write phase in the caller's transaction; False when another writer bumped the version first."""
-    bumped = conn.execute(_BUMP_VERSION, {"b_asset": asset_id, "b_version": version, "b_next": version + 1})
-    if bumped.rowcount != 1:
+def _write(cursor: Any, asset_id: str, version: int, writes: _Writes, dialect: Dialect) -> bool:
+    """The write phase on a DB-API cursor in the caller's transaction; False (nothing
+    written) when another writer bumped the version first."""
+    sql = _statements(dialect)
+    if sql.bump_version.execute(cursor, {"b_asset": asset_id, "b_version": version, "b_next": version + 1}) != 1:
         return False
-    conn.execute(_SAVE_SNAPSHOT, writes.snapshots)
-    if writes.parameters:
-        conn.execute(_SAVE_PARAMETERS, writes.parameters)
-    conn.execute(_INSERT_MEASUREMENTS, writes.measurements)
-    conn.execute(_INSERT_HISTORY, writes.history)
+    sql.save_snapshot.executemany(cursor, writes.snapshots)
+    sql.save_parameters.executemany(cursor, writes.parameters)
+    received_at = utcnow()
+    sql.insert_measurements.executemany(cursor, [{**row, "received_at": received_at} for row in writes.measurements])
+    sql.insert_history.executemany(cursor, writes.history)
     return True
 
 

@@ -249,10 +249,10 @@ def test_committer_for_runs_the_batch_inside_the_sqlite_write_turn(tmp_path):
         assert committer_for(eng) is committer
         held: list[bool] = []
 
-        def write(conn: Connection) -> bool:
+        def write(cursor) -> bool:  # its jobs write with the driver's cursor
             held.append(db_session._SQLITE_WRITER.locked())
             held.append(Path(f"{path}.writer-lock").exists())
-            _insert(conn, 1)
+            cursor.execute("INSERT INTO rows (k, tag) VALUES (?, 'x')", (1,))
             return True
 
         assert committer.submit(write) is True

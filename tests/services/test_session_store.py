@@ -51,12 +51,12 @@ def test_latest_is_the_last_put_version_for_the_same_tenant_only():
     assert cache.latest("a", "t") is None
 
 
-def test_the_parameter_row_is_rewritten_exactly_when_the_parameters_change(client, database_url):
+def test_the_parameter_row_is_rewritten_exactly_when_the_parameters_change(client, database_url, monkeypatch):
     """The state (format 4) is stored with every measurement, the parameter snapshot only when
     resampling changed it; at every step the two together are the session."""
-    from sqlalchemy import create_engine, event, text
+    from sqlalchemy import create_engine, text
 
-    from app.db.session import get_engine
+    from app.db.driver import DriverStatement
     from app.estimation import Estimator
     from app.estimation.serialization import MAGIC, snapshot_digest
     from tests.factories import asset_body, plate_measurements
@@ -74,11 +74,14 @@ def test_the_parameter_row_is_rewritten_exactly_when_the_parameters_change(clien
     reference = Estimator.from_bytes(state, parameters)
     writes: list[str] = []
 
-    def record(conn, cursor, statement, *rest) -> None:
-        if statement.startswith("UPDATE component_parameters"):
-            writes.append(statement)
+    real_executemany = DriverStatement.executemany
 
-    event.listen(get_engine(), "before_cursor_execute", record)
+    def record(self, cursor, rows) -> None:  # the write phase runs on the driver's cursor
+        if rows and self.sql.startswith("UPDATE component_parameters"):
+            writes.append(self.sql)
+        real_executemany(self, cursor, rows)
+
+    monkeypatch.setattr(DriverStatement, "executemany", record)
     changes = []
     try:
         for m in plate_measurements(20):
@@ -93,6 +96,5 @@ def test_the_parameter_row_is_rewritten_exactly_when_the_parameters_change(clien
             assert (len(writes) > issued) == changed, "the parameter row was written without a change, or not after one"
             changes.append(changed)
     finally:
-        event.remove(get_engine(), "before_cursor_execute", record)
         reader.dispose()
     assert 0 < sum(changes) < len(changes), "the series never (or always) changed the parameters"
