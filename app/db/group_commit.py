@@ -25,7 +25,6 @@ import weakref
 from collections import deque
 from collections.abc import Callable
 from contextlib import AbstractContextManager, nullcontext
-
 from typing import Any
 
 from sqlalchemy import Engine
