@@ -24,8 +24,16 @@ from collections.abc import Iterator, Mapping, Sequence
 from contextlib import contextmanager
 from typing import Any
 
+from sqlalchemy import Insert, Table, bindparam, insert
 from sqlalchemy.engine import Connection, Dialect, Engine
 from sqlalchemy.sql.expression import Executable
+
+
+def insert_all_columns(table: Table) -> Insert:
+    """An INSERT of every column of ``table`` but its autoincrement key, each bound by the
+    column's name (so no column default runs: every value is given)."""
+    return insert(table).values({c.name: bindparam(c.name, type_=c.type)
+                                 for c in table.columns if c is not table.autoincrement_column})
 
 
 class DriverStatement:

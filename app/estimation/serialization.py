@@ -200,11 +200,11 @@ def load_estimator(blob: bytes, parameters: bytes | None = None) -> "Estimator":
     version, _, payload = _open(blob, MAGIC, READABLE_VERSIONS, "estimator snapshot")
     try:
         meta, arrays = _read_v2(payload) if version == 2 else _read_v3(payload)
-        detached = meta.get("parameters_sha256") if version == DETACHED_FORMAT_VERSION else None
-        if version == DETACHED_FORMAT_VERSION:
+        detached = version == DETACHED_FORMAT_VERSION
+        if detached:
             if parameters is None:
                 raise ValueError("the snapshot keeps its parameters apart: give the parameter snapshot too")
-            arrays.update(_read_parameters(parameters, str(detached)))
+            arrays.update(_read_parameters(parameters, str(meta.get("parameters_sha256"))))
         model_cfg = ModelConfig.model_validate(meta["model"])
         est_cfg = EstimatorConfig.model_validate(meta["estimator"])
         n = int(meta["n_particles"])
@@ -222,7 +222,7 @@ def load_estimator(blob: bytes, parameters: bytes | None = None) -> "Estimator":
         c.ess = float(meta["ess"])
         c.predicted = None if meta["predicted"] is None else (float(meta["predicted"][0]), float(meta["predicted"][1]))
         c.rng.bit_generator.state = meta["rng"]
-        if detached is not None:  # the same blob is what dump_parameters(est) gives while these arrays last
+        if detached:  # the same blob is what dump_parameters(est) gives while these arrays last
             kept = bytes(parameters)
             c.kept_for_parameters(_KEPT_PARAMETERS, lambda: kept)
     except ValueError:

@@ -25,11 +25,11 @@ from dataclasses import dataclass, field
 from functools import lru_cache
 from typing import Any
 
-from sqlalchemy import Insert, Table, bindparam, delete, insert, or_, select, update
+from sqlalchemy import bindparam, delete, insert, or_, select, update
 from sqlalchemy.engine import Connection, Dialect, Engine
 from sqlalchemy.orm import Session, sessionmaker
 
-from app.db.driver import DriverStatement, driver_cursor
+from app.db.driver import DriverStatement, driver_cursor, insert_all_columns
 from app.db.models import Asset, Component, ComponentParameters, HistoryEntry, Measurement, utcnow
 from app.db.session import committer_for, sqlite_write_turn, write_turn
 from app.estimation import Estimator
@@ -253,12 +253,6 @@ _COMPONENTS = Component.__table__
 _PARAMETERS = ComponentParameters.__table__
 
 
-def _insert_all(table: Table) -> Insert:
-    """An INSERT of every column but the autoincrement key, each bound by its name."""
-    return insert(table).values({c.name: bindparam(c.name, type_=c.type)
-                                 for c in table.columns if c is not table.autoincrement_column})
-
-
 @dataclass(frozen=True)
 class _Statements:
     bump_version: DriverStatement
@@ -287,8 +281,8 @@ def _statements(dialect: Dialect) -> _Statements:
                    _PARAMETERS.c.component_id == bindparam("b_id"),
                    _PARAMETERS.c.digest != bindparam("b_digest"))
             .values(digest=bindparam("b_digest"), snapshot=bindparam("b_snapshot")), dialect),
-        insert_measurements=DriverStatement(_insert_all(Measurement.__table__), dialect),
-        insert_history=DriverStatement(_insert_all(HistoryEntry.__table__), dialect),
+        insert_measurements=DriverStatement(insert_all_columns(Measurement.__table__), dialect),
+        insert_history=DriverStatement(insert_all_columns(HistoryEntry.__table__), dialect),
     )
 
 
@@ -310,8 +304,7 @@ def _write(cursor: Any, asset_id: str, version: int, writes: _Writes, dialect: D
         return False
     sql.save_snapshot.executemany(cursor, writes.snapshots)
     sql.save_parameters.executemany(cursor, writes.parameters)
-    received_at = utcnow()
-    sql.insert_measurements.executemany(cursor, [{**row, "received_at": received_at} for row in writes.measurements])
+    sql.insert_measurements.executemany(cursor, writes.measurements)
     sql.insert_history.executemany(cursor, writes.history)
     return True
 
@@ -325,6 +318,7 @@ def _compute(asset_id: str, sessions: dict[str, Estimator], items: Sequence[Meas
     seq = sum(est.updates for est in sessions.values())
     rows: list[dict[str, Any]] = []
     history: list[dict[str, Any]] = []
+    received_at = utcnow()
     for i, m in enumerate(items):
         est = sessions[m.component]
         if _classify(m, [*loc_prefix, i], last[m.component], by_client, by_cycles):
@@ -350,7 +344,7 @@ def _compute(asset_id: str, sessions: dict[str, Estimator], items: Sequence[Meas
             by_client[m.id] = known
         rows.append({"asset_id": asset_id, "component_id": m.component, "seq": seq, "client_id": m.id,
                      "cycles": m.cycles, "value": m.value, "sigma_m": m.sigma_m,
-                     "timestamp": m.timestamp})
+                     "timestamp": m.timestamp, "received_at": received_at})
         history.append({"asset_id": asset_id, "component_id": m.component, "seq": seq,
                         "cycles": m.cycles, "summary": history_summary(state)})
         result.applied += 1

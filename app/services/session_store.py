@@ -14,6 +14,7 @@ import threading
 import weakref
 from collections import OrderedDict
 from collections.abc import Callable, Iterable
+
 from sqlalchemy import bindparam, select
 from sqlalchemy.engine import Connection
 

@@ -15,7 +15,7 @@ import pytest
 from sqlalchemy import Engine, bindparam, create_engine, insert, select, text, update
 
 from app.db.base import Base
-from app.db.driver import DriverStatement, driver_cursor, driver_transaction
+from app.db.driver import DriverStatement, driver_cursor, driver_transaction, insert_all_columns
 from app.db.models import Asset, HistoryEntry, Measurement
 from app.db.session import make_engine
 
@@ -39,11 +39,6 @@ def engine(request: pytest.FixtureRequest, tmp_path) -> Iterator[Engine]:
                                                "version": 0, "created_at": datetime.now(timezone.utc)})
     yield eng
     eng.dispose()
-
-
-def _insert_all(table):
-    return insert(table).values({c.name: bindparam(c.name, type_=c.type)
-                                 for c in table.columns if c is not table.autoincrement_column})
 
 
 def _raw_rows(engine: Engine, table_name: str) -> list[tuple]:
@@ -70,12 +65,12 @@ HISTORY = [
                                              (HistoryEntry.__table__, HISTORY)])
 def test_an_insert_stores_exactly_what_core_stores(engine, table, rows):
     with engine.begin() as conn:
-        conn.execute(_insert_all(table), rows)
+        conn.execute(insert_all_columns(table), rows)
     through_core = _raw_rows(engine, table.name)
     with engine.begin() as conn:
         conn.execute(table.delete())
     with driver_transaction(engine) as cursor:
-        DriverStatement(_insert_all(table), engine.dialect).executemany(cursor, rows)
+        DriverStatement(insert_all_columns(table), engine.dialect).executemany(cursor, rows)
     assert _raw_rows(engine, table.name) == through_core
     with engine.connect() as conn:  # and the ORM types read them back as given
         back = [dict(r._mapping) for r in conn.execute(select(table).order_by(table.c.id))]
@@ -101,13 +96,13 @@ def test_an_update_returns_the_rows_it_matched_and_binds_by_name(engine):
 
 
 def test_a_missing_value_is_named(engine):
-    stmt = DriverStatement(_insert_all(HistoryEntry.__table__), engine.dialect)
+    stmt = DriverStatement(insert_all_columns(HistoryEntry.__table__), engine.dialect)
     with pytest.raises(ValueError, match="'summary'"):
         stmt.parameters({k: v for k, v in HISTORY[0].items() if k != "summary"})
 
 
 def test_the_transaction_commits_on_return_and_rolls_back_on_error(engine):
-    insert_row = DriverStatement(_insert_all(HistoryEntry.__table__), engine.dialect)
+    insert_row = DriverStatement(insert_all_columns(HistoryEntry.__table__), engine.dialect)
     with pytest.raises(RuntimeError):
         with driver_transaction(engine) as cursor:
             insert_row.executemany(cursor, HISTORY)
@@ -122,7 +117,7 @@ def test_the_transaction_commits_on_return_and_rolls_back_on_error(engine):
 
 def test_a_core_connection_lends_its_transaction(engine):
     """Written on the cursor of a Core connection, rows commit or roll back with that connection."""
-    insert_row = DriverStatement(_insert_all(HistoryEntry.__table__), engine.dialect)
+    insert_row = DriverStatement(insert_all_columns(HistoryEntry.__table__), engine.dialect)
     with engine.connect() as conn:
         conn.execute(select(Asset.__table__.c.version)).all()  # the transaction began with a read
         insert_row.executemany(driver_cursor(conn), HISTORY)
