@@ -3,13 +3,14 @@
 Every applied measurement batch must be on disk before it is acknowledged, so
 each one ends in a commit that waits for the disk. When several requests
 finish their computation at the same moment, they need not wait for the disk
-one after another: the first of them becomes the *leader*, runs the writes of
-every request queued so far in one transaction, commits once and wakes the
-others with their own outcome; requests that arrive meanwhile queue for the
-next round. This is the group commit of database logs (LevelDB's writer queue
-works the same way). Nothing is acknowledged before its commit returns, and
-one job cannot spoil another: if the shared transaction fails, the batch is
-rolled back and every job is run again in a transaction of its own.
+one after another: the first of them becomes the *leader*, waits for the
+write turn, runs the writes of every request queued by then in one
+transaction, commits once and wakes the others with their own outcome;
+requests that arrive meanwhile queue for the next round. This is the group
+commit of database logs (LevelDB's writer queue works the same way). Nothing
+is acknowledged before its commit returns, and one job cannot spoil another:
+if the shared transaction fails, the batch is rolled back and every job is run
+again in a transaction of its own.
 
 A job is a function of the transaction's handle (a Core
 :class:`~sqlalchemy.engine.Connection` by default, or whatever the
@@ -67,46 +68,62 @@ class GroupCommitter:
             self._queue.append(job)
             while not job.done and self._queue[0] is not job:
                 self._cond.wait()
-            if not job.done:
-                batch = [self._queue[i] for i in range(min(len(self._queue), MAX_BATCH))]
         if not job.done:
-            try:
-                self._run(batch)
-            except BaseException as exc:  # e.g. the write turn could not be taken
-                for queued in batch:
-                    if not queued.done:
-                        queued.error, queued.done = exc, True
-            finally:
-                with self._cond:
-                    for _ in batch:
-                        self._queue.popleft()
-                    self._cond.notify_all()
+            self._lead()
         if job.error is not None:
             raise job.error
         return job.ok
 
+    def _take_batch(self) -> list[_Job]:
+        with self._cond:
+            return [self._queue[i] for i in range(min(len(self._queue), MAX_BATCH))]
+
+    def _lead(self) -> None:
+        """Run one round as its leader (the head of the queue).
+
+        The round's jobs are taken once the leader holds the write turn, not
+        before: requests that finished while it waited for the turn (for a
+        writer of another process) join this round instead of waiting for the
+        next one, so a busy moment costs fewer commits.
+        """
+        batch: list[_Job] = []
+        try:
+            with self._turn():
+                batch = self._take_batch()
+                self._run(batch)
+        except BaseException as exc:  # e.g. the write turn could not be taken
+            batch = batch or self._take_batch()
+            for queued in batch:
+                if not queued.done:
+                    queued.error, queued.done = exc, True
+        finally:
+            with self._cond:
+                for _ in batch:
+                    self._queue.popleft()
+                self._cond.notify_all()
+
     def _run(self, batch: list[_Job]) -> None:
-        with self._turn():
+        """The batch in one transaction; if that fails, each job in a transaction of its own."""
+        try:
+            with self._transaction() as handle:
+                results = [job.write(handle) for job in batch]
+        except BaseException:
+            results = None
+        if results is not None:
+            self.transactions += 1
+            self.jobs += len(batch)
+            for job, ok in zip(batch, results):
+                job.ok, job.done = bool(ok), True
+            return
+        for job in batch:
             try:
                 with self._transaction() as handle:
-                    results = [job.write(handle) for job in batch]
-            except BaseException:
-                results = None
-            if results is not None:
+                    job.ok = bool(job.write(handle))
                 self.transactions += 1
-                self.jobs += len(batch)
-                for job, ok in zip(batch, results):
-                    job.ok, job.done = bool(ok), True
-                return
-            for job in batch:
-                try:
-                    with self._transaction() as handle:
-                        job.ok = bool(job.write(handle))
-                    self.transactions += 1
-                    self.jobs += 1
-                except BaseException as exc:  # noqa: BLE001 - handed to the job's own thread
-                    job.error = exc
-                job.done = True
+                self.jobs += 1
+            except BaseException as exc:  # noqa: BLE001 - handed to the job's own thread
+                job.error = exc
+            job.done = True
 
 
 _committers: weakref.WeakKeyDictionary[Engine, GroupCommitter] = weakref.WeakKeyDictionary()

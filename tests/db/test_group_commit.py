@@ -144,6 +144,40 @@ def test_a_round_carries_at_most_max_batch_jobs(engine):
     assert (committer.transactions, committer.jobs) == (3, MAX_BATCH + 6)
 
 
+def test_jobs_queued_while_the_leader_waits_for_the_write_turn_join_its_round(engine):
+    """The round's jobs are taken once its leader holds the turn, not when it starts waiting."""
+    turns: list[int] = []
+    waiting, let_in = threading.Event(), threading.Event()
+
+    class Turn:
+        def __enter__(self) -> None:
+            turns.append(1)
+            if len(turns) == 2:  # round two's leader waits here, as for another process's writer
+                waiting.set()
+                if not let_in.wait(WAIT):
+                    raise AssertionError("never let in")
+
+        def __exit__(self, *exc: object) -> None:
+            return None
+
+    committer = GroupCommitter(engine, turn=Turn)
+    rnd = Round(committer, engine)
+    rnd.queue(1, _plain(1))
+    rnd._release.set()  # round one ends; job 1 leads round two and waits for the turn
+    assert waiting.wait(WAIT)
+    for k in (2, 3):  # behind job 1, the only job left queued
+        rnd._spawn(k, _plain(k))
+        _wait_queued(committer, k)
+    let_in.set()
+    rnd.finish()
+    assert rnd.results == {k: ("returned", True) for k in range(4)}
+    assert _stored(engine) == [0, 1, 2, 3]
+    assert rnd.visible_after_return == {k: 1 for k in range(4)}
+    # round one: the leader alone; round two: job 1 and the two that queued during its wait
+    assert (committer.transactions, committer.jobs) == (2, 4)
+    assert len(turns) == 2
+
+
 def test_a_job_that_declines_writes_nothing_and_the_others_commit(engine):
     committer = GroupCommitter(engine)
     rnd = Round(committer, engine)
