@@ -59,6 +59,7 @@ def create_app() -> FastAPI:
     app.include_router(systems_xfmv.router)
     app.include_router(assets.router)
     app.include_router(measurements.router)
+    measurements.install_json_batch_route(app)
     install_openapi_extras(app)
     app.add_middleware(BodySizeLimitMiddleware, max_bytes=settings.max_body_bytes)
     app.add_middleware(RequestContextMiddleware)

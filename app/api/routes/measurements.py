@@ -6,6 +6,16 @@
   own transaction, so what was acknowledged stays applied if the stream breaks.
 * WebSocket ``/stream`` — one measurement per message, one estimate or
   problem per message; errors do not close the socket.
+
+A JSON batch is the service's most frequent request, and FastAPI's per-route
+work around it (route matching through the included routers, dependency
+resolution, the endpoint wrapper, the response model) was a fifth of the CPU of
+a small one (docs/sessions.md, "Speed and its limits"). The application
+therefore puts :class:`JsonBatchRoute` in front of its routes: it answers JSON
+batches with the same function as the documented route below
+(:func:`apply_json_batch`), raising the same errors for the same problem
+handlers; NDJSON, other media types and other methods fall through to the
+route.
 """
 
 from __future__ import annotations
@@ -14,10 +24,14 @@ import json
 from collections.abc import AsyncIterator
 from typing import Annotated, Any
 
-from fastapi import APIRouter, Query, Request, WebSocket, WebSocketDisconnect
+from fastapi import APIRouter, FastAPI, Query, Request, Response, WebSocket, WebSocketDisconnect
 from fastapi.concurrency import run_in_threadpool
 from fastapi.responses import StreamingResponse
-from pydantic import ValidationError
+from pydantic import TypeAdapter, ValidationError
+from starlette._utils import get_route_path  # the router's own reading of the path (root_path aside)
+from starlette.datastructures import Headers
+from starlette.routing import BaseRoute, Match, NoMatchFound, compile_path
+from starlette.types import Receive, Scope, Send
 
 from app.api.deps import SessionDep, TenantDep, resolve_tenant
 from app.api.problems import problem_responses, pydantic_errors
@@ -40,6 +54,10 @@ router = APIRouter(prefix="/v1/assets", tags=["measurements"], responses=problem
 
 NDJSON = "application/x-ndjson"
 MAX_LINE_BYTES = 64 * 1024
+INGEST_PATH = "/v1/assets/{asset_id}/measurements"
+#: Media types read as a JSON batch (no Content-Type at all counts as JSON).
+JSON_MEDIA = ("application/json", "")
+_APPLIED = TypeAdapter(MeasurementsApplied)
 
 INGEST_BODY = {
     "requestBody": {
@@ -108,52 +126,103 @@ async def _one_line(tenant: str, asset_id: str, raw: bytes, number: int) -> byte
     return (json.dumps(body) + "\n").encode()
 
 
+def media_type(content_type: str | None) -> str:
+    """The media type of a Content-Type header, lower case; JSON when the header is absent."""
+    return (content_type if content_type is not None else "application/json").split(";")[0].strip().lower()
+
+
+def apply_json_batch(tenant: str, asset_id: str, raw: bytes) -> bytes:
+    """A JSON batch body applied all-or-nothing; the :class:`MeasurementsApplied` answer as JSON.
+
+    Runs in a worker thread, so parsing, the estimator work and the serialisation all stay off
+    the event loop. The answer is validated against its model and serialised as FastAPI would
+    for the route's ``response_model``.
+    """
+    try:
+        batch = MeasurementBatch.model_validate_json(raw or b"null")
+    except ValidationError as exc:
+        errors = pydantic_errors(exc, ("body",))
+        raise Invalid(f"invalid measurements: {errors[0]['msg']}", errors=errors) from None
+    result = apply_measurements(get_sessionmaker(), tenant, asset_id, batch.measurements)
+    state = {"asset_id": asset_id,
+             "components": [{"id": cid, **block} for cid, block in result.states.items()]}
+    answer = {"applied": result.applied, "duplicates": result.duplicates, "state": state}
+    return _APPLIED.dump_json(_APPLIED.validate_python(answer))
+
+
 @router.post("/{asset_id}/measurements", response_model=MeasurementsApplied,
              summary="Apply measurements: a JSON batch, or NDJSON streamed in and out",
              openapi_extra=INGEST_BODY,
              responses={200: {"content": {NDJSON: {"schema": {"$ref": "#/components/schemas/Estimate"}}}},
                         **problem_responses(404, 409, 413, 415, 422)})
 async def post_measurements(asset_id: str, request: Request, tenant: TenantDep):
-    media = request.headers.get("content-type", "application/json").split(";")[0].strip().lower()
+    # In the application a JSON batch is answered by JsonBatchRoute before it gets here.
+    media = media_type(request.headers.get("content-type"))
+    if media in JSON_MEDIA:
+        body = await run_in_threadpool(apply_json_batch, tenant, asset_id, await request.body())
+        return Response(body, media_type="application/json")
+    if media != NDJSON:
+        raise UnsupportedMediaType(f"send application/json or {NDJSON}, not {media}")
     factory = get_sessionmaker()
 
     def check_asset() -> None:
         with factory() as session:
             get_asset(session, tenant, asset_id)
 
-    if media == NDJSON:
-        await run_in_threadpool(check_asset)
+    await run_in_threadpool(check_asset)
 
-        async def lines() -> AsyncIterator[bytes]:
-            buffer, number = b"", 0
-            async for chunk in request.stream():
-                buffer += chunk
-                while b"\n" in buffer:
-                    raw, buffer = buffer.split(b"\n", 1)
-                    if raw.strip():
-                        number += 1
-                        yield await _one_line(tenant, asset_id, raw, number)
-            if buffer.strip():
-                yield await _one_line(tenant, asset_id, buffer, number + 1)
+    async def lines() -> AsyncIterator[bytes]:
+        buffer, number = b"", 0
+        async for chunk in request.stream():
+            buffer += chunk
+            while b"\n" in buffer:
+                raw, buffer = buffer.split(b"\n", 1)
+                if raw.strip():
+                    number += 1
+                    yield await _one_line(tenant, asset_id, raw, number)
+        if buffer.strip():
+            yield await _one_line(tenant, asset_id, buffer, number + 1)
 
-        return DuplexStreamingResponse(lines(), media_type=NDJSON)
-    if media not in ("application/json", ""):
-        raise UnsupportedMediaType(f"send application/json or {NDJSON}, not {media}")
-    raw = await request.body()
-    try:
-        batch = MeasurementBatch.model_validate_json(raw or b"null")
-    except ValidationError as exc:
-        errors = pydantic_errors(exc, ("body",))
-        raise Invalid(f"invalid measurements: {errors[0]['msg']}", errors=errors) from None
+    return DuplexStreamingResponse(lines(), media_type=NDJSON)
 
-    def work() -> dict[str, Any]:
-        # validated and serialised once, by FastAPI against response_model
-        result = apply_measurements(factory, tenant, asset_id, batch.measurements)
-        state = {"asset_id": asset_id,
-                 "components": [{"id": cid, **block} for cid, block in result.states.items()]}
-        return {"applied": result.applied, "duplicates": result.duplicates, "state": state}
 
-    return await run_in_threadpool(work)
+class JsonBatchRoute(BaseRoute):
+    """``POST /v1/assets/{asset_id}/measurements`` with a JSON body, answered ahead of the router.
+
+    Matches only that method, path and media type (anything else there goes on to
+    :func:`post_measurements`); the caller's tenant comes from the same headers, by
+    :func:`resolve_tenant`, and the answer from :func:`apply_json_batch`. Put first in
+    the application's routes by :func:`install_json_batch_route`.
+    """
+
+    path = path_format = INGEST_PATH  # the route template, as metrics and telemetry label it
+
+    def __init__(self) -> None:
+        self.path_regex, _, self.param_convertors = compile_path(INGEST_PATH)
+
+    def matches(self, scope: Scope) -> tuple[Match, Scope]:
+        if scope["type"] != "http" or scope["method"] != "POST":
+            return Match.NONE, {}
+        found = self.path_regex.match(get_route_path(scope))
+        if found is None or media_type(Headers(scope=scope).get("content-type")) not in JSON_MEDIA:
+            return Match.NONE, {}
+        params = {k: self.param_convertors[k].convert(v) for k, v in found.groupdict().items()}
+        return Match.FULL, {"route": self, "path_params": params}
+
+    def url_path_for(self, name: str, /, **path_params: Any) -> Any:
+        raise NoMatchFound(name, path_params)  # url_for names the documented route
+
+    async def handle(self, scope: Scope, receive: Receive, send: Send) -> None:
+        request = Request(scope, receive)
+        tenant = resolve_tenant(request.headers.get("authorization"), request.headers.get("x-api-key"))
+        body = await run_in_threadpool(apply_json_batch, tenant, request.path_params["asset_id"],
+                                       await request.body())
+        await Response(body, media_type="application/json")(scope, receive, send)
+
+
+def install_json_batch_route(app: FastAPI) -> None:
+    """Put :class:`JsonBatchRoute` before every other route of ``app``."""
+    app.router.routes.insert(0, JsonBatchRoute())
 
 
 @router.get("/{asset_id}/measurements", response_model=MeasurementsPublic,
