@@ -158,7 +158,7 @@ def run(quick: bool) -> Section:
         batch_cpu = _cpu_seconds(srv.proc.pid) - cpu0
         st = ms_stats(batch)
         conc_rows.append(["`pf`, batches of 100 (N = 5,000, one client)", 100 * len(batch) / sum(batch),
-                          100 * len(batch) / max(batch_cpu, 1e-9), batch_cpu, "–"])
+                          100 * len(batch) / max(batch_cpu, 1e-9), batch_cpu, "–", "–"])
         rows.append(["batch of 100, `pf`, N = 5,000", st["median"], st["p90"], st["p99"], st["n"]])
         summary.append(f"service batch100 pf N=5,000: median {fmt(st['median'])} ms "
                        f"({fmt(st['median'] / 100)} ms per measurement)")
@@ -186,9 +186,12 @@ def run(quick: bool) -> Section:
                 key = "concurrent8" if clients == "processes" else "concurrent8-threads"
                 summary.append(f"service {key} {method} N={n:,} workers={workers}: "
                                f"p50 {fmt(conc['lat']['median'])} ms, p99 {fmt(conc['lat']['p99'])} ms, "
-                               f"{conc['rate']:.0f} meas/s, {conc['per_core']:.0f} meas/s per CPU-second")
+                               f"{conc['rate']:.0f} meas/s, {conc['per_core']:.0f} meas/s per CPU-second"
+                               + ("" if conc["split"] is None else
+                                  f", connections per worker {'+'.join(map(str, conc['split']))}"))
+                split = "–" if conc["split"] is None else " + ".join(map(str, conc["split"]))
                 conc_rows.append([f"`{method}`, {who} × 8 assets (single measurements), {setting}",
-                                  conc["rate"], conc["per_core"], conc["cpu"], conc["client_ms"]])
+                                  conc["rate"], conc["per_core"], conc["cpu"], conc["client_ms"], split])
     body = "\n\n".join([
         "uvicorn on 127.0.0.1 (one worker; the concurrent rows also with two, `--workers 2`, one per core as "
         "`make run` starts them here), "
@@ -206,8 +209,11 @@ def run(quick: bool) -> Section:
         "**Throughput**: measurements per second of wall time, and per CPU-second of the server process "
         "(= per core; the user + system time of the server and its workers from /proc), and the CPU "
         "the clients used per request. The clients run on the same two cores, so wall rates "
-        "understate what a dedicated server does:",
-        table(["load", "meas/s (wall)", "meas/s per core", "server CPU s", "client CPU ms/request"], conc_rows),
+        "understate what a dedicated server does. The last column is how the 8 client processes' "
+        "keep-alive connections fell on the server's processes (each stays with the worker that "
+        "accepted it, and a worker serves on about one core):",
+        table(["load", "meas/s (wall)", "meas/s per core", "server CPU s", "client CPU ms/request",
+               "connections per worker"], conc_rows),
     ])
     head = [s for s in summary if "ingest" in s or "rul N" in s or "state N" in s or "concurrent8 " in s]
     return Section("Service speed", body, summary, headline=head)
@@ -226,11 +232,13 @@ def _client_process(port: int, asset_id: str, bodies: list[bytes], warmup: int,
     """One concurrent client: its own process and keep-alive connection (stdlib ``http.client``).
 
     Round trips are timed from the request being sent to the response being read; the bodies
-    are encoded beforehand. Puts ``(latencies, client CPU seconds)`` or ``("error", text)``.
+    are encoded beforehand. Puts ``("port", its local port)`` once connected, then
+    ``(latencies, client CPU seconds)`` or ``("error", text)``.
     """
     conn = http.client.HTTPConnection("127.0.0.1", port, timeout=120)
     conn.request("GET", "/healthz")
     conn.getresponse().read()
+    results.put(("port", conn.sock.getsockname()[1]))  # which worker took it: _connections_per_worker
     start.wait()
     before = resource.getrusage(resource.RUSAGE_SELF)
     path, headers = f"/v1/assets/{asset_id}/measurements", {"Content-Type": "application/json"}
@@ -264,13 +272,14 @@ def _concurrent(srv: Server, client: httpx.Client, method: str, per_client: int,
     """
     assets = [_asset(client, n, method, f"conc-{method}-{n}-{clients}-{i}") for i in range(8)]
     streams = [_measurements(10 + i, per_client + CONC_WARMUP) for i in range(8)]
+    split = None
     if clients == "threads":
         lat, client_cpu, cpu, wall = _threads(srv, assets, streams)
     else:
-        lat, client_cpu, cpu, wall = _processes(srv, assets, streams)
+        lat, client_cpu, cpu, wall, split = _processes(srv, assets, streams)
     total = 8 * (per_client + CONC_WARMUP)
     return {"lat": ms_stats(lat), "rate": total / wall, "per_core": total / max(cpu, 1e-9), "cpu": cpu,
-            "client_ms": 1000 * client_cpu / total}
+            "client_ms": 1000 * client_cpu / total, "split": split}
 
 
 def _processes(srv: Server, assets: list[str], streams: list[list[dict]]
@@ -283,6 +292,8 @@ def _processes(srv: Server, assets: list[str], streams: list[list[dict]]
              for aid, ms in zip(assets, streams)]
     for p in procs:
         p.start()
+    ports = [results.get(timeout=120)[1] for _ in procs]  # every client connected, none started
+    split = _connections_per_worker(srv, ports)
     start.wait(timeout=120)
     cpu0, t0 = _cpu_seconds(srv.proc.pid), time.perf_counter()
     outcomes = [results.get(timeout=600) for _ in procs]
@@ -292,7 +303,40 @@ def _processes(srv: Server, assets: list[str], streams: list[list[dict]]
     errors = [o[1] for o in outcomes if o[0] == "error"]
     if errors:
         raise RuntimeError(errors[0])
-    return [t for times, _ in outcomes for t in times], sum(c for _, c in outcomes), cpu, wall
+    return [t for times, _ in outcomes for t in times], sum(c for _, c in outcomes), cpu, wall, split
+
+
+def _connections_per_worker(srv: Server, client_ports: list[int]) -> list[int] | None:
+    """How many of the clients' connections each server process holds, most first (None off Linux).
+
+    Keep-alive connections stay with the worker that accepted them, so this split sets how the
+    load falls on the workers. Read from /proc: the server-side socket of each client port
+    (/proc/net/tcp) and the process whose descriptors include it.
+    """
+    try:
+        inodes = {}
+        for table_path in ("/proc/net/tcp", "/proc/net/tcp6"):
+            for line in Path(table_path).read_text().splitlines()[1:]:
+                fields = line.split()
+                local, remote, inode = fields[1], fields[2], fields[9]
+                if int(local.rsplit(":", 1)[1], 16) == srv.port and int(remote.rsplit(":", 1)[1], 16) in client_ports:
+                    inodes[f"socket:[{inode}]"] = True
+        counts = []
+        for pid in [srv.proc.pid, *_children(srv.proc.pid)]:
+            fds = Path(f"/proc/{pid}/fd")
+            held = sum(1 for fd in fds.iterdir() if _link(fd) in inodes)
+            if held:
+                counts.append(held)
+    except OSError:
+        return None
+    return sorted(counts, reverse=True)
+
+
+def _link(path: Path) -> str:
+    try:
+        return os.readlink(path)
+    except OSError:
+        return ""
 
 
 def _threads(srv: Server, assets: list[str], streams: list[list[dict]]

@@ -118,3 +118,29 @@ def test_real_data_section_says_plainly_when_data_are_absent(monkeypatch):
     monkeypatch.setattr(real_data.datasets, "virkler", missing)
     sec = real_data.run(quick=True)
     assert "absent" in sec.body.lower() and sec.summary[0].startswith("real data: ABSENT")
+
+
+@pytest.mark.skipif(not __import__("pathlib").Path("/proc/net/tcp").exists(), reason="needs Linux /proc")
+def test_connections_per_worker_counts_the_server_side_sockets_a_process_holds():
+    import os
+    import socket
+    from types import SimpleNamespace
+
+    from bench.service import _connections_per_worker
+
+    server = socket.create_server(("127.0.0.1", 0))
+    port = server.getsockname()[1]
+    clients = [socket.create_connection(("127.0.0.1", port)) for _ in range(3)]
+    accepted = [server.accept()[0] for _ in range(2)]  # the third waits in the backlog
+    stray = socket.create_connection(("127.0.0.1", port))  # not one of "the clients"
+    accepted.append(server.accept()[0])
+    try:
+        srv = SimpleNamespace(port=port, proc=SimpleNamespace(pid=os.getpid()))
+        ports = [c.getsockname()[1] for c in clients]
+        # this process holds both ends; only the server side of the clients' sockets count
+        assert _connections_per_worker(srv, ports) == [3]
+        assert _connections_per_worker(srv, ports[:1]) == [1]
+        assert _connections_per_worker(srv, []) == []
+    finally:
+        for sock in [*clients, *accepted, stray, server]:
+            sock.close()
