@@ -8,6 +8,7 @@ the same status, headers that matter and body, byte for byte (asset ids aside).
 
 from __future__ import annotations
 
+import json
 from collections.abc import Callable, Iterator
 
 import pytest
@@ -55,10 +56,9 @@ def _scenario(client: TestClient, headers: dict | None = None, **asset) -> list[
     assert r.status_code == 201, r.text
     aid = r.json()["id"]
     ms = plate_measurements(5)
-    url = f"/v1/assets/{aid}/measurements"
 
-    def post(body, **kw):
-        return lambda c, a: c.post(f"/v1/assets/{a}/measurements", json=body, headers=headers, **kw)
+    def post(body):
+        return lambda c, a: c.post(f"/v1/assets/{a}/measurements", json=body, headers=headers)
 
     def raw(content: bytes, content_type: str | None):
         hdrs = dict(headers or {})
@@ -75,15 +75,15 @@ def _scenario(client: TestClient, headers: dict | None = None, **asset) -> list[
         post({"measurements": [dict(ms[3], component="nope")]}),       # 422 (domain)
         post({"measurements": []}),                                    # 422
         raw(b"{", "application/json"),                                 # 422 (not JSON)
-        raw(b'{"measurements": [%s]}' % str(ms[3]).replace("'", '"').encode(), None),  # no Content-Type
+        raw(json.dumps({"measurements": [ms[3]]}).encode(), None),   # no Content-Type
         raw(b'{"measurements": []}', "Application/JSON; charset=utf-8"),
         raw(b"x", "text/plain"),                                       # 415, from the route
-        lambda c, a: c.put(url.replace(aid, a), json={}, headers=headers),  # 405, from the router
+        lambda c, a: c.put(f"/v1/assets/{a}/measurements", json={}, headers=headers),  # 405, from the router
     ]
     out = _answers(client, [(aid, s) for s in steps])
     missing = client.post("/v1/assets/none/measurements", json={"measurements": ms[:1]}, headers=headers)
     out.append((missing.status_code, missing.content))
-    state = client.get(f"{url.rsplit('/', 1)[0]}/state", headers=headers).content
+    state = client.get(f"/v1/assets/{aid}/state", headers=headers).content
     out.append(state.replace(aid.encode(), b"<asset>"))
     return out
 
@@ -107,11 +107,11 @@ def test_keys_and_tenants_alike(both_keyed):
     body = {"measurements": plate_measurements(1)}
     for headers in ({}, {"X-API-Key": "wrong"}, {"Authorization": "Basic k-acme"},
                     {"Authorization": "Bearer"}, {"X-API-Key": "k-zeta"}):
-        answers = [both_keyed[k].post(f"/v1/assets/{aid}/measurements", json=body, headers=headers)
-                   for k in ("lane", "plain")]
-        assert [(r.status_code, r.headers.get("www-authenticate"), r.content) for r in answers] == \
-               [(answers[1].status_code, answers[1].headers.get("www-authenticate"), answers[1].content)] * 2
-        _assert_problem(answers[0], 404 if headers.get("X-API-Key") == "k-zeta" else 401)
+        lane, plain = (both_keyed[k].post(f"/v1/assets/{aid}/measurements", json=body, headers=headers)
+                       for k in ("lane", "plain"))
+        assert (lane.status_code, lane.headers.get("www-authenticate"), lane.content) == \
+               (plain.status_code, plain.headers.get("www-authenticate"), plain.content)
+        _assert_problem(lane, 404 if headers.get("X-API-Key") == "k-zeta" else 401)
     assert both_keyed["lane"].get(f"/v1/assets/{aid}/measurements",
                                   headers={"X-API-Key": "k-acme"}).json()["total"] == 0
 
@@ -137,7 +137,7 @@ def test_json_batches_take_the_lane_and_the_rest_the_route(client, monkeypatch):
     counted = _ingest_count(client)
     assert client.post(f"/v1/assets/{aid}/measurements", json={"measurements": ms[:1]}).status_code == 200
     assert taken == [f"/v1/assets/{aid}/measurements"]
-    r = client.post(f"/v1/assets/{aid}/measurements", content=(str(ms[1]).replace("'", '"') + "\n").encode(),
+    r = client.post(f"/v1/assets/{aid}/measurements", content=(json.dumps(ms[1]) + "\n").encode(),
                     headers={"content-type": "application/x-ndjson"})
     assert r.status_code == 200 and r.headers["content-type"].startswith("application/x-ndjson")
     assert len(taken) == 1, "an NDJSON stream went to the lane"
@@ -145,7 +145,7 @@ def test_json_batches_take_the_lane_and_the_rest_the_route(client, monkeypatch):
     assert _ingest_count(client) == counted + 2, "the lane's requests are not counted under the route template"
 
 
-def test_the_lane_is_first_and_undocumented(client):
+def test_the_lane_is_first_and_the_route_documents_the_operation(client):
     routes_ = client.app.router.routes
     assert isinstance(routes_[0], JsonBatchRoute)
     assert sum(isinstance(r, JsonBatchRoute) for r in routes_) == 1

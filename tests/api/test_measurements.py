@@ -163,6 +163,17 @@ def test_bad_bodies(client):
     _assert_problem(client.post("/v1/assets/none/measurements", json={"measurements": plate_measurements(1)}), 404)
 
 
+def test_ndjson_to_an_unknown_or_foreign_asset_is_refused_before_streaming(keyed_client):
+    acme, zeta = {"X-API-Key": "k-acme"}, {"X-API-Key": "k-zeta"}
+    aid = keyed_client.post("/v1/assets", json=asset_body(), headers=acme).json()["id"]
+    line = (json.dumps(plate_measurements(1)[0]) + "\n").encode()
+    for asset, headers in (("none", acme), (aid, zeta)):
+        r = keyed_client.post(f"/v1/assets/{asset}/measurements", content=line,
+                              headers={**headers, "content-type": "application/x-ndjson"})
+        _assert_problem(r, 404)
+    assert keyed_client.get(f"/v1/assets/{aid}/measurements", headers=acme).json()["total"] == 0
+
+
 def test_ndjson_reports_bad_lines_and_keeps_going(client):
     aid = _new_asset(client)
     ms = plate_measurements(3)

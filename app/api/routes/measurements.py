@@ -9,8 +9,8 @@
 
 A JSON batch is the service's most frequent request, and FastAPI's per-route
 work around it (route matching through the included routers, dependency
-resolution, the endpoint wrapper, the response model) was a fifth of the CPU of
-a small one (docs/sessions.md, "Speed and its limits"). The application
+resolution, the endpoint wrapper, the response model) was 0.4–0.7 ms of a small
+one's 2.9–3.3 ms of CPU (docs/sessions.md, "Speed and its limits"). The application
 therefore puts :class:`JsonBatchRoute` in front of its routes: it answers JSON
 batches with the same function as the documented route below
 (:func:`apply_json_batch`), raising the same errors for the same problem
@@ -55,7 +55,7 @@ router = APIRouter(prefix="/v1/assets", tags=["measurements"], responses=problem
 NDJSON = "application/x-ndjson"
 MAX_LINE_BYTES = 64 * 1024
 INGEST_PATH = "/v1/assets/{asset_id}/measurements"
-#: Media types read as a JSON batch (no Content-Type at all counts as JSON).
+#: Media types read as a JSON batch: an empty Content-Type too (an absent one reads as JSON).
 JSON_MEDIA = ("application/json", "")
 _APPLIED = TypeAdapter(MeasurementsApplied)
 
@@ -163,13 +163,7 @@ async def post_measurements(asset_id: str, request: Request, tenant: TenantDep):
         return Response(body, media_type="application/json")
     if media != NDJSON:
         raise UnsupportedMediaType(f"send application/json or {NDJSON}, not {media}")
-    factory = get_sessionmaker()
-
-    def check_asset() -> None:
-        with factory() as session:
-            get_asset(session, tenant, asset_id)
-
-    await run_in_threadpool(check_asset)
+    await run_in_threadpool(_check_asset, tenant, asset_id)
 
     async def lines() -> AsyncIterator[bytes]:
         buffer, number = b"", 0
