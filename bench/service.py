@@ -314,13 +314,13 @@ def _connections_per_worker(srv: Server, client_ports: list[int]) -> list[int] |
     (/proc/net/tcp) and the process whose descriptors include it.
     """
     try:
-        inodes = {}
+        inodes = set()
         for table_path in ("/proc/net/tcp", "/proc/net/tcp6"):
             for line in Path(table_path).read_text().splitlines()[1:]:
                 fields = line.split()
                 local, remote, inode = fields[1], fields[2], fields[9]
                 if int(local.rsplit(":", 1)[1], 16) == srv.port and int(remote.rsplit(":", 1)[1], 16) in client_ports:
-                    inodes[f"socket:[{inode}]"] = True
+                    inodes.add(f"socket:[{inode}]")
         counts = []
         for pid in [srv.proc.pid, *_children(srv.proc.pid)]:
             fds = Path(f"/proc/{pid}/fd")
