@@ -34,7 +34,7 @@ migrate: install
 run: migrate
 	$(PY) -m app.seed examples/steam_turbine.json
 	rm -rf $(METRICS_DIR) && mkdir -p $(METRICS_DIR)
-	PROMETHEUS_MULTIPROC_DIR=$(abspath $(METRICS_DIR)) $(PY) -m uvicorn app.main:app --host $(HOST) --port $(PORT) --workers $(WORKERS) --log-level $(shell echo $(LOG_LEVEL) | tr A-Z a-z)
+	PROMETHEUS_MULTIPROC_DIR=$(abspath $(METRICS_DIR)) $(PY) -m app.serve --host $(HOST) --port $(PORT) --workers $(WORKERS) --log-level $(shell echo $(LOG_LEVEL) | tr A-Z a-z)
 
 test: install
 	$(PY) -m pytest

@@ -1,7 +1,8 @@
-"""Service speed (issue §2): a real uvicorn server on loopback driven by HTTP clients.
+"""Service speed (issue §2): a real server on loopback driven by HTTP clients.
 
-The server runs as a subprocess (``python -m uvicorn app.main:app``, one worker; the concurrent
-series again with two, as ``make run`` serves on two cores) on 127.0.0.1 and a free port, with a
+The server runs as a subprocess as ``make run`` starts it (``python -m app.serve``: uvicorn, one
+worker; the concurrent series again with two, each new connection given to the least-loaded
+worker, as ``make run`` serves on two cores) on 127.0.0.1 and a free port, with a
 fresh SQLite database in a temporary directory migrated by Alembic first. Measured:
 single-measurement ingest p50/p99 at N = 1,000 and 5,000 (``pf`` and the default
 ``coupling_aware``) from one httpx client, a batch of 100, 8 concurrent clients on 8 assets (8
@@ -38,7 +39,7 @@ def _free_port() -> int:
 
 
 def _cpu_seconds(pid: int) -> float:
-    """User + system CPU seconds of ``pid`` and its live child processes (uvicorn's workers)."""
+    """User + system CPU seconds of ``pid`` and its live child processes (the server's workers)."""
     total = 0.0
     for p in [pid, *_children(pid)]:
         try:
@@ -57,7 +58,7 @@ def _children(pid: int) -> list[int]:
 
 
 class Server:
-    """A uvicorn subprocess on loopback with a temporary, migrated SQLite database."""
+    """``python -m app.serve`` on loopback with a temporary, migrated SQLite database."""
 
     def __init__(self, workers: int = 1) -> None:
         self.workers = workers
@@ -77,7 +78,7 @@ class Server:
         env.update(DATABASE_URL=self.url, LOG_LEVEL="WARNING", PROMETHEUS_MULTIPROC_DIR=str(metrics_dir))
         self.log = open(Path(self.tmp.name) / "server.log", "wb")
         self.proc = subprocess.Popen(
-            [sys.executable, "-m", "uvicorn", "app.main:app", "--host", "127.0.0.1", "--port", str(self.port),
+            [sys.executable, "-m", "app.serve", "--host", "127.0.0.1", "--port", str(self.port),
              "--log-level", "warning", "--no-access-log", "--workers", str(self.workers)],
             cwd=REPO, env=env, stdout=self.log, stderr=self.log)
         deadline = time.monotonic() + 60
@@ -193,8 +194,9 @@ def run(quick: bool) -> Section:
                 conc_rows.append([f"`{method}`, {who} × 8 assets (single measurements), {setting}",
                                   conc["rate"], conc["per_core"], conc["cpu"], conc["client_ms"], split])
     body = "\n\n".join([
-        "uvicorn on 127.0.0.1 (one worker; the concurrent rows also with two, `--workers 2`, one per core as "
-        "`make run` starts them here), "
+        "`python -m app.serve` on 127.0.0.1, as `make run` starts it (uvicorn, one worker; the concurrent "
+        "rows also with two, `--workers 2`, one per core as `make run` starts them here, each new "
+        "connection given to the worker with the fewest), "
         "SQLite (WAL, `synchronous=FULL`) in a temporary directory, clients on the same "
         "machine (so client and server share the cores). The An–Choi–Kim plate, a reading every 5 cycles; "
         "the first 5 requests of each single-ingest series and of each concurrent client are warm-up "
@@ -210,8 +212,8 @@ def run(quick: bool) -> Section:
         "(= per core; the user + system time of the server and its workers from /proc), and the CPU "
         "the clients used per request. The clients run on the same two cores, so wall rates "
         "understate what a dedicated server does. The last column is how the 8 client processes' "
-        "keep-alive connections fell on the server's processes (each stays with the worker that "
-        "accepted it, and a worker serves on about one core):",
+        "keep-alive connections fell on the server's processes (each stays with the worker it was "
+        "given, and a worker serves on about one core):",
         table(["load", "meas/s (wall)", "meas/s per core", "server CPU s", "client CPU ms/request",
                "connections per worker"], conc_rows),
     ])

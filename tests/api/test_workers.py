@@ -1,6 +1,7 @@
-"""Two uvicorn worker processes on one SQLite file: concurrent clients posting to
-the same asset through both workers apply every measurement exactly once, in
-order, with estimates bit-identical to one batch on a quiet service."""
+"""Two worker processes (``python -m app.serve``, as ``make run`` serves) on one SQLite
+file: concurrent clients posting to the same asset through both workers apply every
+measurement exactly once, in order, with estimates bit-identical to one batch on a
+quiet service."""
 
 from __future__ import annotations
 
@@ -30,7 +31,7 @@ N_MEAS = 15
 
 
 class Workers:
-    """``uvicorn --workers 2`` in its own process group (so every worker can be stopped)."""
+    """``python -m app.serve --workers 2`` in its own process group (so every worker can be stopped)."""
 
     def __init__(self, database_url: str, log: Path, metrics_dir: Path) -> None:
         self.port = _free_port()
@@ -41,7 +42,7 @@ class Workers:
         env.pop("PHM_API_KEYS", None)
         with log.open("ab") as out:
             self.proc = subprocess.Popen(
-                [sys.executable, "-m", "uvicorn", "app.main:app", "--host", "127.0.0.1",
+                [sys.executable, "-m", "app.serve", "--host", "127.0.0.1",
                  "--port", str(self.port), "--workers", str(WORKERS), "--log-level", "warning"],
                 cwd=REPO, env=env, stdout=out, stderr=subprocess.STDOUT, start_new_session=True)
         self.log = log

@@ -1,0 +1,318 @@
+"""Serve the application on several worker processes, each new connection given to the
+worker that holds the fewest (``python -m app.serve``; ``make run`` and the Docker image use it).
+
+With ``uvicorn --workers N`` the workers share one listening socket, and whichever
+worker's event loop wakes first accepts every connection waiting at that moment. Keep-alive
+connections then stay where they landed, so clients that connect together often end up six
+or seven of eight on one worker, which is bound to one core by its GIL while another worker
+idles. Here the parent process accepts the connections and hands each one (its file
+descriptor, over a Unix socket) to the worker with the fewest open connections: a
+least-connections balancer inside the machine. Each worker is a uvicorn server that adopts
+the connections it is given and reports, a few times a second, how many it has received and
+how many are still open; the parent counts a connection it has sent but the worker has not
+yet reported as open, so a burst of connections is spread evenly before any report arrives.
+
+A worker that dies is replaced; one that dies before it ever started stops the service (a
+broken configuration would fail again). SIGINT or SIGTERM stops accepting, asks every worker
+to finish its requests and stop (uvicorn's graceful shutdown), and then exits. Where file
+descriptors cannot be passed (Windows), or with one worker, uvicorn serves by itself.
+"""
+
+from __future__ import annotations
+
+import argparse
+import asyncio
+import logging
+import multiprocessing
+import os
+import selectors
+import signal
+import socket
+import struct
+import sys
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+from multiprocessing.process import BaseProcess
+from typing import Any
+
+import uvicorn
+from uvicorn.config import STARTUP_FAILURE
+
+log = logging.getLogger("uvicorn.error")
+
+#: A worker's report: connections received so far, connections open now (network order).
+REPORT = struct.Struct("!QQ")
+#: Seconds a stopping worker may take before it is killed.
+STOP_TIMEOUT_S = 30.0
+
+
+class HandoffServer(uvicorn.Server):
+    """A uvicorn server that serves the connections handed to it over ``channel``.
+
+    Instead of listening, it reads file descriptors of accepted connections
+    from the channel (one byte and one descriptor per message) and adopts
+    each; on every tick of uvicorn's main loop (10 a second) it reports its
+    counts to the parent when they changed. End of file on the channel means
+    the parent is gone: the server stops.
+    """
+
+    def __init__(self, config: uvicorn.Config, channel: socket.socket) -> None:
+        super().__init__(config)
+        self.channel = channel
+        self.received = 0
+        self._reported: tuple[int, int] | None = None
+
+    async def startup(self, sockets: list[socket.socket] | None = None) -> None:
+        await self.lifespan.startup()
+        if self.lifespan.should_exit:
+            sys.exit(STARTUP_FAILURE)
+        config, loop = self.config, asyncio.get_running_loop()
+
+        def create_protocol() -> asyncio.Protocol:
+            return config.http_protocol_class(  # type: ignore[call-arg]
+                config=config, server_state=self.server_state, app_state=self.lifespan.state)
+
+        self.servers = []
+        self.channel.setblocking(False)
+        loop.add_reader(self.channel.fileno(), self._receive, loop, create_protocol)
+        self.started = True
+        self._report()  # the first report tells the parent this worker serves
+
+    def _receive(self, loop: asyncio.AbstractEventLoop, create_protocol: Callable[[], asyncio.Protocol]) -> None:
+        while True:
+            try:
+                data, fds, _, _ = socket.recv_fds(self.channel, 1, 1)
+            except BlockingIOError:
+                return
+            except OSError:
+                data, fds = b"", []
+            if not data and not fds:  # the parent is gone
+                loop.remove_reader(self.channel.fileno())
+                self.should_exit = True
+                return
+            for fd in fds:
+                self.received += 1
+                conn = socket.socket(fileno=fd)
+                if self.should_exit:
+                    conn.close()
+                    continue
+                task = loop.create_task(self._adopt(loop, conn, create_protocol))
+                self.server_state.tasks.add(task)
+                task.add_done_callback(self.server_state.tasks.discard)
+
+    async def _adopt(self, loop: asyncio.AbstractEventLoop, conn: socket.socket,
+                     create_protocol: Callable[[], asyncio.Protocol]) -> None:
+        try:
+            conn.setblocking(False)
+            await loop.connect_accepted_socket(create_protocol, conn)
+        except OSError:  # the client left before it was adopted
+            conn.close()
+
+    def _report(self) -> None:
+        counts = (self.received, len(self.server_state.connections))
+        if counts == self._reported:
+            return
+        try:
+            self.channel.send(REPORT.pack(*counts))
+            self._reported = counts
+        except BlockingIOError:  # the parent is busy: report at a later tick
+            pass
+        except OSError:
+            self.should_exit = True
+
+    async def on_tick(self, counter: int) -> bool:
+        self._report()
+        return await super().on_tick(counter)
+
+    async def shutdown(self, sockets: list[socket.socket] | None = None) -> None:
+        try:
+            asyncio.get_running_loop().remove_reader(self.channel.fileno())
+        except (ValueError, OSError):
+            pass
+        await super().shutdown(sockets)
+
+
+def _worker_main(channel: socket.socket, app: str, options: dict[str, Any]) -> None:
+    """Entry point of a worker process (spawned: it imports the application itself)."""
+    config = uvicorn.Config(app, **options)
+    HandoffServer(config, channel).run()
+
+
+@dataclass
+class _Worker:
+    """The parent's view of one worker: its process, channel and connection counts."""
+
+    process: BaseProcess
+    channel: socket.socket
+    sent: int = 0
+    received: int = 0
+    open: int = 0
+    ready: bool = False
+    started_at: float = field(default_factory=time.monotonic)
+    _buffer: bytes = b""
+
+    @property
+    def load(self) -> int:
+        """Open connections, counting those sent but not yet reported as received."""
+        return self.open + self.sent - self.received
+
+    def hand(self, conn: socket.socket) -> None:
+        socket.send_fds(self.channel, [b"c"], [conn.fileno()])
+        self.sent += 1
+
+    def read_reports(self) -> bool:
+        """Take the reports waiting on the channel; False at end of file (the worker is gone)."""
+        try:
+            data = self.channel.recv(4096)
+        except BlockingIOError:
+            return True
+        except OSError:
+            return False
+        if not data:
+            return False
+        self._buffer += data
+        while len(self._buffer) >= REPORT.size:
+            self.received, self.open = REPORT.unpack_from(self._buffer)
+            self._buffer = self._buffer[REPORT.size:]
+            self.ready = True
+        return True
+
+
+class Balancer:
+    """The parent process: accepts connections and gives each to the least-loaded worker."""
+
+    def __init__(self, app: str, host: str, port: int, workers: int, options: dict[str, Any]) -> None:
+        if workers < 1:
+            raise ValueError("workers must be at least 1")
+        self.app, self.workers_wanted, self.options = app, workers, options
+        family = socket.AF_INET6 if ":" in host else socket.AF_INET
+        self.listener = socket.create_server((host, port), family=family, backlog=options.get("backlog", 2048))
+        self.listener.setblocking(False)
+        self.address = self.listener.getsockname()
+        self._ctx = multiprocessing.get_context("spawn")
+        self.workers: list[_Worker] = []
+        self._selector = selectors.DefaultSelector()
+        self._stopping = False
+        self.exit_code = 0
+
+    def _spawn(self) -> _Worker:
+        parent_end, child_end = socket.socketpair(socket.AF_UNIX, socket.SOCK_STREAM)
+        process = self._ctx.Process(target=_worker_main, args=(child_end, self.app, self.options),
+                                    name="resonance-worker", daemon=False)
+        process.start()
+        child_end.close()
+        parent_end.setblocking(False)
+        worker = _Worker(process, parent_end)
+        self._selector.register(parent_end, selectors.EVENT_READ, worker)
+        log.info("Started worker process [%d]", process.pid)
+        return worker
+
+    def _retire(self, worker: _Worker) -> None:
+        self._selector.unregister(worker.channel)
+        worker.channel.close()
+        worker.process.join(timeout=5)
+        self.workers.remove(worker)
+        if self._stopping:
+            return
+        if not worker.ready:
+            log.error("Worker process [%d] stopped before it started serving (exit code %s); stopping",
+                      worker.process.pid, worker.process.exitcode)
+            self.exit_code = STARTUP_FAILURE
+            self.stop()
+            return
+        log.warning("Worker process [%d] stopped (exit code %s); starting another",
+                    worker.process.pid, worker.process.exitcode)
+        self.workers.append(self._spawn())
+
+    def _accept(self) -> None:
+        while True:
+            try:
+                conn, _ = self.listener.accept()
+            except (BlockingIOError, InterruptedError):
+                return
+            except OSError as exc:  # e.g. out of descriptors: try again at the next event
+                log.warning("accept failed: %s", exc)
+                return
+            try:
+                for worker in sorted(self.workers, key=lambda w: (w.load, not w.ready)):
+                    try:
+                        worker.hand(conn)
+                        break
+                    except OSError:
+                        continue  # that worker is going away; try the next
+            finally:
+                conn.close()  # the worker holds its own descriptor now
+
+    def stop(self, *_: object) -> None:
+        """Stop accepting and ask every worker to stop (from a signal handler or after a failure)."""
+        self._stopping = True
+
+    def run(self) -> int:
+        """Serve until stopped; the exit code."""
+        for sig in (signal.SIGINT, signal.SIGTERM):
+            signal.signal(sig, self.stop)
+        self._selector.register(self.listener, selectors.EVENT_READ, None)
+        self.workers = [self._spawn() for _ in range(self.workers_wanted)]
+        host, port = self.address[:2]
+        log.info("Resonance on http://%s:%d: %d workers, each new connection to the least loaded",
+                 host, port, self.workers_wanted)
+        while not self._stopping:
+            for key, _ in self._selector.select(timeout=0.5):
+                if key.data is None:
+                    self._accept()
+                elif not key.data.read_reports():
+                    self._retire(key.data)
+            for worker in [w for w in self.workers if not w.process.is_alive()]:
+                self._retire(worker)
+        self._shutdown()
+        return self.exit_code
+
+    def _shutdown(self) -> None:
+        self._selector.unregister(self.listener)
+        self.listener.close()
+        for worker in self.workers:
+            if worker.process.is_alive():
+                os.kill(worker.process.pid, signal.SIGTERM)
+        deadline = time.monotonic() + STOP_TIMEOUT_S
+        for worker in self.workers:
+            worker.process.join(timeout=max(0.0, deadline - time.monotonic()))
+            if worker.process.is_alive():
+                log.warning("Worker process [%d] did not stop in time; killing it", worker.process.pid)
+                worker.process.kill()
+                worker.process.join()
+            worker.channel.close()
+        self._selector.close()
+        log.info("Stopped")
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="python -m app.serve", description=__doc__.split("\n\n")[0])
+    parser.add_argument("app", nargs="?", default="app.main:app", help="the ASGI application (default app.main:app)")
+    parser.add_argument("--host", default="127.0.0.1")
+    parser.add_argument("--port", type=int, default=8000)
+    parser.add_argument("--workers", type=int, default=1, help="worker processes (default 1)")
+    parser.add_argument("--log-level", default="info", choices=["critical", "error", "warning", "info", "debug", "trace"])
+    parser.add_argument("--no-access-log", action="store_true", help="no uvicorn access log lines")
+    return parser
+
+
+def can_hand_off() -> bool:
+    """Whether this platform can pass connections between processes."""
+    return hasattr(socket, "send_fds") and hasattr(socket, "AF_UNIX")
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    if args.workers < 1:
+        build_parser().error("--workers must be at least 1")
+    options: dict[str, Any] = {"log_level": args.log_level, "access_log": not args.no_access_log}
+    if args.workers == 1 or not can_hand_off():
+        uvicorn.run(args.app, host=args.host, port=args.port, workers=args.workers, **options)
+        return 0
+    uvicorn.Config(args.app, **options)  # configures logging in this process as in the workers
+    return Balancer(args.app, args.host, args.port, args.workers, options).run()
+
+
+if __name__ == "__main__":
+    sys.exit(main())

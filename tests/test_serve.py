@@ -1,0 +1,234 @@
+"""``python -m app.serve``: connections spread over the workers by least connections,
+closed connections counted back, a dead worker replaced, SIGTERM stopping everything."""
+
+from __future__ import annotations
+
+import http.client
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+import uuid
+from collections import Counter
+from collections.abc import Iterator
+from pathlib import Path
+
+import pytest
+
+from app import serve
+from app.db.migrations import upgrade_to_head
+from app.observability import MULTIPROCESS_ENV
+from tests.api.test_durability import _free_port
+from tests.factories import asset_body, plate_measurements
+
+REPO = Path(__file__).resolve().parents[1]
+
+pytestmark = pytest.mark.skipif(not serve.can_hand_off(), reason="no descriptor passing on this platform")
+
+
+class Served:
+    """``python -m app.serve --workers N`` on a loopback port, its log in a file."""
+
+    def __init__(self, tmp: Path, workers: int, app: str = "app.main:app") -> None:
+        url = f"sqlite:///{tmp / 'serve.db'}"
+        upgrade_to_head(url)
+        (tmp / "metrics").mkdir(exist_ok=True)
+        self.port = _free_port()
+        self.log = tmp / "serve.log"
+        env = {**os.environ, "DATABASE_URL": url, "LOG_LEVEL": "INFO", MULTIPROCESS_ENV: str(tmp / "metrics")}
+        env.pop("PHM_API_KEYS", None)
+        with self.log.open("ab") as out:
+            self.proc = subprocess.Popen(
+                [sys.executable, "-m", "app.serve", app, "--host", "127.0.0.1", "--port", str(self.port),
+                 "--workers", str(workers), "--log-level", "info", "--no-access-log"],
+                cwd=REPO, env=env, stdout=out, stderr=subprocess.STDOUT, start_new_session=True)
+
+    def wait_started(self, workers: int, timeout: float = 60) -> None:
+        """Until ``workers`` workers have finished their start-up (counted in the log)."""
+        deadline = time.monotonic() + timeout
+        while time.monotonic() < deadline:
+            if self.log.read_text().count("Application startup complete") >= workers:
+                return
+            if self.proc.poll() is not None:
+                break
+            time.sleep(0.1)
+        raise RuntimeError(f"the workers did not start: {self.log.read_text()[-2000:]}")
+
+    def connect(self) -> http.client.HTTPConnection:
+        return http.client.HTTPConnection("127.0.0.1", self.port, timeout=30)
+
+    def worker_of(self, conn: http.client.HTTPConnection) -> int:
+        """The pid of the worker that answers a request on ``conn`` (from its access log line)."""
+        rid = uuid.uuid4().hex
+        conn.request("GET", "/healthz", headers={"X-Request-ID": rid})
+        response = conn.getresponse()
+        response.read()
+        assert response.status == 200
+        deadline = time.monotonic() + 10
+        while time.monotonic() < deadline:
+            for line in self.log.read_text().splitlines():
+                if line.startswith("{") and rid in line:
+                    return int(json.loads(line)["pid"])
+            time.sleep(0.05)
+        raise AssertionError(f"no log line for request {rid}")
+
+    def stop(self) -> None:
+        if self.proc.poll() is None:
+            os.killpg(self.proc.pid, signal.SIGTERM)
+            try:
+                self.proc.wait(timeout=30)
+            except subprocess.TimeoutExpired:
+                os.killpg(self.proc.pid, signal.SIGKILL)
+                self.proc.wait(timeout=10)
+
+
+@pytest.fixture
+def served(tmp_path: Path) -> Iterator[Served]:
+    srv = Served(tmp_path, workers=2)
+    try:
+        srv.wait_started(2)
+        yield srv
+    finally:
+        srv.stop()
+
+
+def _alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    stat = Path(f"/proc/{pid}/stat")
+    return not (stat.exists() and stat.read_text().rsplit(")", 1)[1].split()[0] == "Z")
+
+
+def test_connections_opened_together_are_spread_evenly_and_stay_with_their_worker(served: Served):
+    conns = [served.connect() for _ in range(8)]
+    for conn in conns:
+        conn.connect()  # all eight open before any request: a burst, as clients starting together
+    owners = [served.worker_of(conn) for conn in conns]
+    assert sorted(Counter(owners).values()) == [4, 4]
+    assert [served.worker_of(conn) for conn in conns] == owners  # keep-alive stays put
+    for conn in conns:
+        conn.close()
+
+
+def test_a_closed_connection_frees_its_place_on_its_worker(served: Served):
+    conns = [served.connect() for _ in range(4)]
+    owners = [served.worker_of(conn) for conn in conns]
+    assert sorted(Counter(owners).values()) == [2, 2]
+    emptied = owners[0]
+    for conn, owner in zip(conns, owners):
+        if owner == emptied:
+            conn.close()
+    time.sleep(1.0)  # the worker reports its open connections ten times a second
+    fresh = [served.connect() for _ in range(2)]
+    assert [served.worker_of(conn) for conn in fresh] == [emptied, emptied]
+    for conn in conns + fresh:
+        conn.close()
+
+
+def test_a_websocket_is_served_and_counted_on_its_worker(served: Served):
+    from websockets.sync.client import connect
+
+    setup = served.connect()
+    setup.request("POST", "/v1/assets", json.dumps(asset_body()), {"Content-Type": "application/json"})
+    created = setup.getresponse()
+    asset_id = json.loads(created.read())["id"]
+    assert created.status == 201
+    setup.close()
+    time.sleep(1.0)  # no connection open anywhere
+    with connect(f"ws://127.0.0.1:{served.port}/v1/assets/{asset_id}/stream") as sock:
+        for m in plate_measurements(3):
+            sock.send(json.dumps(m))
+            assert json.loads(sock.recv(timeout=30))["applied"] is True
+        time.sleep(1.0)  # its worker has reported the upgraded connection as open
+        other = served.connect()
+        other_worker = served.worker_of(other)
+    other.close()
+    deadline = time.monotonic() + 10
+    socket_worker = None
+    while socket_worker is None and time.monotonic() < deadline:
+        for line in served.log.read_text().splitlines():
+            if line.startswith("{") and f"/v1/assets/{asset_id}/stream" in line:
+                socket_worker = int(json.loads(line)["pid"])
+        time.sleep(0.05)
+    assert socket_worker is not None and other_worker != socket_worker
+
+
+def test_a_worker_that_dies_is_replaced_and_the_service_goes_on(served: Served):
+    first = [served.connect() for _ in range(2)]
+    pids = {served.worker_of(conn) for conn in first}
+    assert len(pids) == 2
+    victim = min(pids)
+    os.kill(victim, signal.SIGKILL)
+    served.wait_started(3)  # the replacement's start-up
+    later = [served.connect() for _ in range(4)]
+    owners = {served.worker_of(conn) for conn in later}
+    assert victim not in owners
+    assert len(owners) == 2 and (pids - {victim}) < owners
+    for conn in first + later:
+        conn.close()
+
+
+def test_sigterm_stops_the_workers_and_the_parent(served: Served):
+    conns = [served.connect() for _ in range(2)]
+    pids = {served.worker_of(conn) for conn in conns}
+    for conn in conns:
+        conn.close()
+    served.proc.send_signal(signal.SIGTERM)  # the parent alone, as a process manager would
+    assert served.proc.wait(timeout=30) == 0
+    deadline = time.monotonic() + 10
+    while any(_alive(pid) for pid in pids) and time.monotonic() < deadline:
+        time.sleep(0.1)
+    assert not any(_alive(pid) for pid in pids)
+
+
+def test_workers_stop_when_the_parent_is_killed(served: Served):
+    conns = [served.connect() for _ in range(2)]
+    pids = {served.worker_of(conn) for conn in conns}
+    for conn in conns:
+        conn.close()
+    os.kill(served.proc.pid, signal.SIGKILL)  # no chance to stop them: they see the channel close
+    served.proc.wait(timeout=10)
+    deadline = time.monotonic() + 30
+    while any(_alive(pid) for pid in pids) and time.monotonic() < deadline:
+        time.sleep(0.1)
+    assert not any(_alive(pid) for pid in pids)
+
+
+def test_a_worker_that_cannot_start_stops_the_service(tmp_path: Path):
+    srv = Served(tmp_path, workers=2, app="app.no_such_module:app")
+    try:
+        code = srv.proc.wait(timeout=60)
+    finally:
+        srv.stop()
+    assert code == 3  # uvicorn's start-up failure code
+    assert "stopped before it started serving" in srv.log.read_text()
+
+
+def test_the_command_line_refuses_fewer_than_one_worker(capsys: pytest.CaptureFixture[str]):
+    with pytest.raises(SystemExit) as exc:
+        serve.main(["--workers", "0"])
+    assert exc.value.code == 2
+    assert "--workers must be at least 1" in capsys.readouterr().err
+
+
+def test_load_counts_connections_sent_but_not_yet_reported():
+    left, right = __import__("socket").socketpair()
+    try:
+        worker = serve._Worker(process=None, channel=left)  # type: ignore[arg-type]
+        worker.sent = 5
+        right.sendall(serve.REPORT.pack(3, 2))  # received 3 so far, 2 of them still open
+        assert worker.read_reports() is True
+        assert (worker.received, worker.open, worker.ready) == (3, 2, True)
+        assert worker.load == 2 + (5 - 3)
+        right.sendall(serve.REPORT.pack(5, 1)[:7])  # half a report: kept until the rest arrives
+        assert worker.read_reports() and worker.received == 3
+        right.sendall(serve.REPORT.pack(5, 1)[7:])
+        assert worker.read_reports() and (worker.received, worker.open) == (5, 1)
+        right.close()
+        assert worker.read_reports() is False  # end of file: the worker is gone
+    finally:
+        left.close()
