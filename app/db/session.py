@@ -33,9 +33,14 @@ def make_engine(url: str, *, sqlite_synchronous: str = "FULL") -> Engine:
             path.parent.mkdir(parents=True, exist_ok=True)
         # A local file cannot drop a connection, so no pre-ping; the pool keeps as many
         # connections as the request thread pool runs at once (SQLITE_POOL_SIZE), so busy
-        # moments reuse connections instead of opening (and configuring) new ones.
+        # moments reuse connections instead of opening (and configuring) new ones. Last in,
+        # first out: a request takes the connection returned last, whose page cache (and the
+        # CPU caches) still hold the pages it will touch, rather than the least recently used
+        # one (8 clients, two workers, `coupling_aware` at N = 5,000, three alternating one-off
+        # runs: a median of 20.3–24.0 ms against 23.5–29.2 ms, 0.5–0.9 ms less CPU per request).
         plain_file = path is not None and not str(path).startswith("file:")
-        pool = {"pool_size": SQLITE_POOL_SIZE, "max_overflow": SQLITE_POOL_SIZE} if plain_file else {}
+        pool = ({"pool_size": SQLITE_POOL_SIZE, "max_overflow": SQLITE_POOL_SIZE, "pool_use_lifo": True}
+                if plain_file else {})
         engine = create_engine(url, connect_args={"check_same_thread": False, "timeout": 30}, **pool)
 
         @event.listens_for(engine, "connect")

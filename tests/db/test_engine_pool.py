@@ -28,6 +28,20 @@ def test_concurrent_checkouts_up_to_the_pool_size_are_kept_for_reuse(tmp_path: P
     engine.dispose()
 
 
+def test_a_checkout_takes_the_connection_returned_last(tmp_path: Path):
+    engine = make_engine(f"sqlite:///{tmp_path / 'pool.db'}")
+    held = [engine.raw_connection() for _ in range(4)]  # four connections in the pool once returned
+    drivers = [raw.driver_connection for raw in held]
+    for raw in held:
+        raw.close()
+    assert engine.pool.checkedin() == 4
+    for _ in range(3):  # one request after another: always the one returned last, drivers[-1]
+        raw = engine.raw_connection()
+        assert raw.driver_connection is drivers[-1]
+        raw.close()
+    engine.dispose()
+
+
 @pytest.mark.parametrize("url", ["sqlite://", "sqlite:///:memory:"])
 def test_memory_databases_keep_sqlalchemys_single_connection_pool(url: str):
     engine = make_engine(url)
