@@ -177,9 +177,9 @@ def run(quick: bool) -> Section:
             summary.append(f"service {path.rsplit('/', 1)[1]} N=10,000: p50 {fmt(st['median'])} ms, p99 {fmt(st['p99'])} ms")
     for workers, n, clients in ((1, 1000, "processes"), (2, 1000, "processes"), (2, 5000, "processes"),
                                 (2, 5000, "threads")):
-        with Server(workers) as srv, httpx.Client(base_url=srv.base, timeout=120) as client:
+        with Server(workers) as srv:
             for method in ("pf", "coupling_aware"):
-                conc = _concurrent(srv, client, method, n_conc, n, clients)
+                conc = _concurrent(srv, method, n_conc, n, clients)
                 setting = f"N = {n:,}, {_plural(workers, 'worker')}"
                 who = "8 clients" if clients == "processes" else "8 httpx client threads"
                 rows.append([f"{who} × 8 assets, `{method}`, {setting}", conc["lat"]["median"],
@@ -261,8 +261,7 @@ def _client_process(port: int, asset_id: str, bodies: list[bytes], warmup: int,
     results.put((times, after.ru_utime + after.ru_stime - before.ru_utime - before.ru_stime))
 
 
-def _concurrent(srv: Server, client: httpx.Client, method: str, per_client: int, n: int = 1000,
-                clients: str = "processes") -> dict:
+def _concurrent(srv: Server, method: str, per_client: int, n: int = 1000, clients: str = "processes") -> dict:
     """8 clients, each with its own asset and connection, posting single measurements.
 
     ``clients="processes"``: 8 client processes on the stdlib HTTP client, as 8 independent
@@ -271,8 +270,12 @@ def _concurrent(srv: Server, client: httpx.Client, method: str, per_client: int,
     earlier harness, whose GIL-bound clients use about as much CPU as the server.
     Steady state: the clients connect before the clock starts, and each client's first 5
     requests are warm-up (first load of the session into the worker's cache), not counted.
+    The assets are created on connections closed after each answer, so that the workers hold
+    the clients' connections alone (the server places each new connection on the worker with
+    the fewest).
     """
-    assets = [_asset(client, n, method, f"conc-{method}-{n}-{clients}-{i}") for i in range(8)]
+    with httpx.Client(base_url=srv.base, timeout=120, headers={"Connection": "close"}) as setup:
+        assets = [_asset(setup, n, method, f"conc-{method}-{n}-{clients}-{i}") for i in range(8)]
     streams = [_measurements(10 + i, per_client + CONC_WARMUP) for i in range(8)]
     split = None
     if clients == "threads":
