@@ -61,6 +61,8 @@ class HandoffServer(uvicorn.Server):
         super().__init__(config)
         self.channel = channel
         self.received = 0
+        #: Connections received but not yet adopted (not yet among the server's connections).
+        self.adopting = 0
         self._reported: tuple[int, int] | None = None
 
     async def startup(self, sockets: list[socket.socket] | None = None) -> None:
@@ -97,6 +99,7 @@ class HandoffServer(uvicorn.Server):
                 if self.should_exit:
                     conn.close()
                     continue
+                self.adopting += 1
                 task = loop.create_task(self._adopt(loop, conn, create_protocol))
                 self.server_state.tasks.add(task)
                 task.add_done_callback(self.server_state.tasks.discard)
@@ -108,9 +111,11 @@ class HandoffServer(uvicorn.Server):
             await loop.connect_accepted_socket(create_protocol, conn)
         except OSError:  # the client left before it was adopted
             conn.close()
+        finally:
+            self.adopting -= 1
 
     def _report(self) -> None:
-        counts = (self.received, len(self.server_state.connections))
+        counts = (self.received, len(self.server_state.connections) + self.adopting)
         if counts == self._reported:
             return
         try:

@@ -232,3 +232,24 @@ def test_load_counts_connections_sent_but_not_yet_reported():
         assert worker.read_reports() is False  # end of file: the worker is gone
     finally:
         left.close()
+
+
+def test_a_worker_reports_connections_it_is_still_adopting_as_open():
+    import socket as socket_mod
+
+    import uvicorn
+
+    left, right = socket_mod.socketpair()
+    try:
+        server = serve.HandoffServer(uvicorn.Config("app.main:app"), left)
+        server.received, server.adopting = 3, 1  # the third is not yet among the connections
+        server.server_state.connections.update({object(), object()})  # type: ignore[arg-type]
+        server._report()
+        assert serve.REPORT.unpack(right.recv(serve.REPORT.size)) == (3, 3)
+        server._report()  # unchanged counts are not sent again
+        right.setblocking(False)
+        with pytest.raises(BlockingIOError):
+            right.recv(1)
+    finally:
+        left.close()
+        right.close()
