@@ -69,13 +69,25 @@ class DriverStatement:
 
     def execute(self, cursor: Any, values: Mapping[str, Any]) -> int:
         """Run once; the number of rows it matched (the driver's rowcount)."""
-        cursor.execute(self.sql, self.parameters(values))
-        return cursor.rowcount
+        return self.run(cursor, self.parameters(values))
 
     def executemany(self, cursor: Any, rows: Sequence[Mapping[str, Any]]) -> None:
         """Run once per row of ``rows`` (nothing for none)."""
+        self.run_many(cursor, [self.parameters(values) for values in rows])
+
+    def run(self, cursor: Any, parameters: tuple | dict) -> int:
+        """Run once with parameters already made by :meth:`parameters`; the rowcount.
+
+        Making them first lets a caller do that work before it takes a lock the
+        statement needs (the write turn), and hold the lock for the database alone.
+        """
+        cursor.execute(self.sql, parameters)
+        return cursor.rowcount
+
+    def run_many(self, cursor: Any, rows: Sequence[tuple | dict]) -> None:
+        """:meth:`run` once per row of parameters (nothing for none)."""
         if rows:
-            cursor.executemany(self.sql, [self.parameters(values) for values in rows])
+            cursor.executemany(self.sql, rows)
 
 
 @contextmanager

@@ -219,10 +219,10 @@ def _apply(engine: Engine, conn: Connection | None, tenant: str, asset_id: str, 
                          for cid in touched]
             parameters = [{"b_asset": asset_id, "b_id": cid, "b_digest": snapshot_digest(blob), "b_snapshot": blob}
                           for cid in touched if (blob := parameters_to_store(sessions[cid])) is not None]
-        writes = _Writes(snapshots, parameters, rows, history)
         dialect = engine.dialect
+        writes = _Writes.prepare(dialect, asset_id, version, snapshots, parameters, rows, history)
         if exclusive:
-            written = _write(driver_cursor(conn), asset_id, version, writes, dialect)
+            written = _write(driver_cursor(conn), writes, dialect)
             if written:
                 conn.commit()
             else:
@@ -230,7 +230,7 @@ def _apply(engine: Engine, conn: Connection | None, tenant: str, asset_id: str, 
         else:
             if conn is not None:
                 conn.rollback()  # end the read transaction; the write is committed with others
-            written = committer_for(engine).submit(lambda cursor: _write(cursor, asset_id, version, writes, dialect))
+            written = committer_for(engine).submit(lambda cursor: _write(cursor, writes, dialect))
         if not written:
             cache.drop(asset_id)
             return None
@@ -288,24 +288,47 @@ def _statements(dialect: Dialect) -> _Statements:
 
 @dataclass(frozen=True)
 class _Writes:
-    """The rows one request stores (statement parameters)."""
+    """What one request stores, as the driver's parameters of each write statement.
 
-    snapshots: list[dict[str, Any]]
-    parameters: list[dict[str, Any]]
-    measurements: list[dict[str, Any]]
-    history: list[dict[str, Any]]
+    Made (values converted by their column types, the history summaries serialised)
+    before the write turn is taken, so the turn, which every writer of every worker
+    queues for, is held for the statements and the commit alone.
+    """
+
+    asset_id: str
+    #: the asset version the request was computed at (the bump checks it)
+    version: int
+    bump: tuple | dict
+    snapshots: list[tuple | dict]
+    parameters: list[tuple | dict]
+    measurements: list[tuple | dict]
+    history: list[tuple | dict]
+
+    @classmethod
+    def prepare(cls, dialect: Dialect, asset_id: str, version: int, snapshots: list[dict[str, Any]],
+                parameters: list[dict[str, Any]], measurements: list[dict[str, Any]],
+                history: list[dict[str, Any]]) -> "_Writes":
+        sql = _statements(dialect)
+        return cls(
+            asset_id=asset_id, version=version,
+            bump=sql.bump_version.parameters({"b_asset": asset_id, "b_version": version, "b_next": version + 1}),
+            snapshots=[sql.save_snapshot.parameters(v) for v in snapshots],
+            parameters=[sql.save_parameters.parameters(v) for v in parameters],
+            measurements=[sql.insert_measurements.parameters(v) for v in measurements],
+            history=[sql.insert_history.parameters(v) for v in history],
+        )
 
 
-def _write(cursor: Any, asset_id: str, version: int, writes: _Writes, dialect: Dialect) -> bool:
+def _write(cursor: Any, writes: _Writes, dialect: Dialect) -> bool:
     """The write phase on a DB-API cursor in the caller's transaction; False (nothing
     written) when another writer bumped the version first."""
     sql = _statements(dialect)
-    if sql.bump_version.execute(cursor, {"b_asset": asset_id, "b_version": version, "b_next": version + 1}) != 1:
+    if sql.bump_version.run(cursor, writes.bump) != 1:
         return False
-    sql.save_snapshot.executemany(cursor, writes.snapshots)
-    sql.save_parameters.executemany(cursor, writes.parameters)
-    sql.insert_measurements.executemany(cursor, writes.measurements)
-    sql.insert_history.executemany(cursor, writes.history)
+    sql.save_snapshot.run_many(cursor, writes.snapshots)
+    sql.save_parameters.run_many(cursor, writes.parameters)
+    sql.insert_measurements.run_many(cursor, writes.measurements)
+    sql.insert_history.run_many(cursor, writes.history)
     return True
 
 

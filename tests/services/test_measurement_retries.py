@@ -96,11 +96,11 @@ def test_an_attempt_that_loses_the_race_is_recomputed_and_applied_once(client, d
     versions: list[int] = []
     outcomes: list[bool] = []
 
-    def racing_write(conn, asset_id, version, *rest):
-        versions.append(version)
+    def racing_write(conn, writes, *rest):
+        versions.append(writes.version)
         if len(versions) == 1:
             rival.bump()  # the other process commits first
-        ok = real_write(conn, asset_id, version, *rest)
+        ok = real_write(conn, writes, *rest)
         outcomes.append(ok)
         return ok
 
@@ -147,14 +147,14 @@ def test_after_the_optimistic_attempts_lose_the_exclusive_attempt_cannot(client,
             rival_threads[-1].start()
         return loaded
 
-    def racing_write(conn, asset_id, version, *rest):
-        versions.append(version)
+    def racing_write(conn, writes, *rest):
+        versions.append(writes.version)
         if attempts[-1]:
             # Give the rival every chance: it must still be waiting for the turn.
             assert not rival_done.wait(0.5), "another writer got in between the exclusive read and write"
         else:
             rival.bump()  # every optimistic attempt loses
-        return real_write(conn, asset_id, version, *rest)
+        return real_write(conn, writes, *rest)
 
     monkeypatch.setattr(measurements, "_attempt", recording_attempt)
     monkeypatch.setattr(measurements, "load_sessions_for_write", recording_load)
@@ -190,12 +190,12 @@ def test_a_writer_that_always_wins_yields_a_conflict_and_nothing_stored(client, 
     real_write = measurements._write
     calls: list[int] = []
 
-    def always_beaten(conn, asset_id, version, *rest):
-        calls.append(version)
+    def always_beaten(conn, writes, *rest):
+        calls.append(writes.version)
         # Bypasses the turn (a misbehaving writer) through its own engine; in the
         # exclusive attempts this thread holds the turn, so the turn-less bump is the only way in.
         rival.bump()
-        return real_write(conn, asset_id, version, *rest)
+        return real_write(conn, writes, *rest)
 
     monkeypatch.setattr(measurements, "_write", always_beaten)
     with pytest.raises(Conflict):
@@ -217,9 +217,9 @@ def _recording(monkeypatch) -> tuple[list[int], list[bool]]:
     reads: list[bool] = []
     real_write, real_load = measurements._write, measurements.load_sessions_for_write
 
-    def recording_write(conn, asset_id, version, *rest):
-        versions.append(version)
-        return real_write(conn, asset_id, version, *rest)
+    def recording_write(conn, writes, *rest):
+        versions.append(writes.version)
+        return real_write(conn, writes, *rest)
 
     def recording_load(conn, tenant, asset_id, lock_row=False):
         reads.append(lock_row)

@@ -74,14 +74,14 @@ def test_the_parameter_row_is_rewritten_exactly_when_the_parameters_change(clien
     reference = Estimator.from_bytes(state, parameters)
     writes: list[str] = []
 
-    real_executemany = DriverStatement.executemany
+    real_run_many = DriverStatement.run_many
 
     def record(self, cursor, rows) -> None:  # the write phase runs on the driver's cursor
         if rows and self.sql.startswith("UPDATE component_parameters"):
             writes.append(self.sql)
-        real_executemany(self, cursor, rows)
+        real_run_many(self, cursor, rows)
 
-    monkeypatch.setattr(DriverStatement, "executemany", record)
+    monkeypatch.setattr(DriverStatement, "run_many", record)
     changes = []
     try:
         for m in plate_measurements(20):
