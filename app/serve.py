@@ -1,5 +1,6 @@
 """Serve the application on several worker processes, each new connection given to the
-worker that holds the fewest (``python -m app.serve``; ``make run`` and the Docker image use it).
+worker that holds the fewest (``python -m app.serve``; ``make run`` and the Docker image use
+it; SPEC §5 operations, see docs/serving.md).
 
 With ``uvicorn --workers N`` the workers share one listening socket, and whichever
 worker's event loop wakes first accepts every connection waiting at that moment. Keep-alive
@@ -32,7 +33,7 @@ import struct
 import sys
 import time
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from multiprocessing.process import BaseProcess
 from typing import Any
 
@@ -154,7 +155,6 @@ class _Worker:
     received: int = 0
     open: int = 0
     ready: bool = False
-    started_at: float = field(default_factory=time.monotonic)
     _buffer: bytes = b""
 
     @property
@@ -316,7 +316,12 @@ def main(argv: Sequence[str] | None = None) -> int:
         uvicorn.run(args.app, host=args.host, port=args.port, workers=args.workers, **options)
         return 0
     uvicorn.Config(args.app, **options)  # configures logging in this process as in the workers
-    return Balancer(args.app, args.host, args.port, args.workers, options).run()
+    try:
+        balancer = Balancer(args.app, args.host, args.port, args.workers, options)
+    except OSError as exc:  # e.g. the address is in use
+        log.error("cannot listen on %s:%d: %s", args.host, args.port, exc)
+        return 1
+    return balancer.run()
 
 
 if __name__ == "__main__":

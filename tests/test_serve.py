@@ -208,6 +208,14 @@ def test_a_worker_that_cannot_start_stops_the_service(tmp_path: Path):
     assert "stopped before it started serving" in srv.log.read_text()
 
 
+def test_an_address_in_use_is_an_error_not_a_traceback():
+    import socket as socket_mod
+
+    with socket_mod.create_server(("127.0.0.1", 0)) as taken:
+        port = taken.getsockname()[1]
+        assert serve.main(["--port", str(port), "--workers", "2"]) == 1
+
+
 def test_the_command_line_refuses_fewer_than_one_worker(capsys: pytest.CaptureFixture[str]):
     with pytest.raises(SystemExit) as exc:
         serve.main(["--workers", "0"])
