@@ -22,6 +22,7 @@ from app.db.migrations import upgrade_to_head
 from app.observability import MULTIPROCESS_ENV
 from tests.api.test_durability import _free_port
 from tests.factories import asset_body, plate_measurements
+from tests.processes import stop_process_group
 
 REPO = Path(__file__).resolve().parents[1]
 
@@ -75,13 +76,7 @@ class Served:
         raise AssertionError(f"no log line for request {rid}")
 
     def stop(self) -> None:
-        if self.proc.poll() is None:
-            os.killpg(self.proc.pid, signal.SIGTERM)
-            try:
-                self.proc.wait(timeout=30)
-            except subprocess.TimeoutExpired:
-                os.killpg(self.proc.pid, signal.SIGKILL)
-                self.proc.wait(timeout=10)
+        stop_process_group(self.proc, grace_s=30)
 
 
 @pytest.fixture

@@ -8,7 +8,6 @@ from __future__ import annotations
 import json
 import os
 import re
-import signal
 import subprocess
 import sys
 import threading
@@ -23,6 +22,7 @@ from app.db.migrations import upgrade_to_head
 from app.observability import MULTIPROCESS_ENV
 from tests.api.test_durability import _free_port, _readout
 from tests.factories import asset_body, plate_measurements
+from tests.processes import stop_process_group
 
 REPO = Path(__file__).resolve().parents[2]
 WORKERS = 2
@@ -61,13 +61,7 @@ class Workers:
         raise RuntimeError(f"workers did not start: {self.log.read_text()[-2000:]}")
 
     def stop(self) -> None:
-        if self.proc.poll() is None:
-            os.killpg(self.proc.pid, signal.SIGTERM)
-            try:
-                self.proc.wait(timeout=10)
-            except subprocess.TimeoutExpired:
-                os.killpg(self.proc.pid, signal.SIGKILL)
-                self.proc.wait(timeout=10)
+        stop_process_group(self.proc, grace_s=10)
 
 
 @pytest.fixture
