@@ -236,8 +236,9 @@ class Balancer:
                 conn, _ = self.listener.accept()
             except (BlockingIOError, InterruptedError):
                 return
-            except OSError as exc:  # e.g. out of descriptors: try again at the next event
+            except OSError as exc:  # e.g. out of descriptors: try again shortly, without spinning
                 log.warning("accept failed: %s", exc)
+                time.sleep(0.1)
                 return
             try:
                 for worker in sorted(self.workers, key=lambda w: (w.load, not w.ready)):
