@@ -69,14 +69,25 @@ class Served:
         assert response.status == 200
         deadline = time.monotonic() + 10
         while time.monotonic() < deadline:
-            for line in self.log.read_text().splitlines():
-                if line.startswith("{") and rid in line:
-                    return int(json.loads(line)["pid"])
+            pid = _logged_pid(self.log, rid)
+            if pid is not None:
+                return pid
             time.sleep(0.05)
         raise AssertionError(f"no log line for request {rid}")
 
     def stop(self) -> None:
         stop_process_group(self.proc, grace_s=30)
+
+
+def _logged_pid(log: Path, needle: str) -> int | None:
+    """The pid in the service's JSON log line that contains ``needle``, once fully written."""
+    for line in log.read_text().splitlines():
+        if line.startswith("{") and needle in line:
+            try:  # a worker may be writing the line right now
+                return int(json.loads(line)["pid"])
+            except ValueError:
+                return None
+    return None
 
 
 @pytest.fixture
@@ -145,9 +156,7 @@ def test_a_websocket_is_served_and_counted_on_its_worker(served: Served):
     deadline = time.monotonic() + 10
     socket_worker = None
     while socket_worker is None and time.monotonic() < deadline:
-        for line in served.log.read_text().splitlines():
-            if line.startswith("{") and f"/v1/assets/{asset_id}/stream" in line:
-                socket_worker = int(json.loads(line)["pid"])
+        socket_worker = _logged_pid(served.log, f"/v1/assets/{asset_id}/stream")
         time.sleep(0.05)
     assert socket_worker is not None and other_worker != socket_worker
 
