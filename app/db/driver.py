@@ -39,8 +39,9 @@ def insert_all_columns(table: Table) -> Insert:
 class DriverStatement:
     """A Core statement compiled for one dialect, run on a DB-API cursor.
 
-    Parameters are given as mappings from bind names to Python values, as for
-    ``Connection.execute``; every bind of the statement must be given.
+    :meth:`parameters` turns a mapping from bind names to Python values (as for
+    ``Connection.execute``; every bind of the statement must be given) into the
+    driver's parameters, which :meth:`run` and :meth:`run_many` execute.
     """
 
     def __init__(self, statement: Executable, dialect: Dialect) -> None:
@@ -67,19 +68,11 @@ class DriverStatement:
             raise ValueError(f"no value for the statement's parameter {exc.args[0]!r}") from None
         return tuple(row) if self.positional else dict(zip(self.keys, row))
 
-    def execute(self, cursor: Any, values: Mapping[str, Any]) -> int:
-        """Run once; the number of rows it matched (the driver's rowcount)."""
-        return self.run(cursor, self.parameters(values))
-
-    def executemany(self, cursor: Any, rows: Sequence[Mapping[str, Any]]) -> None:
-        """Run once per row of ``rows`` (nothing for none)."""
-        self.run_many(cursor, [self.parameters(values) for values in rows])
-
     def run(self, cursor: Any, parameters: tuple | dict) -> int:
-        """Run once with parameters already made by :meth:`parameters`; the rowcount.
+        """Run once with parameters made by :meth:`parameters`; the rows it matched (rowcount).
 
-        Making them first lets a caller do that work before it takes a lock the
-        statement needs (the write turn), and hold the lock for the database alone.
+        Making the parameters apart lets a caller do that work before it takes a lock
+        the statement needs (the write turn), and hold the lock for the database alone.
         """
         cursor.execute(self.sql, parameters)
         return cursor.rowcount

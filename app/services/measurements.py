@@ -295,7 +295,6 @@ class _Writes:
     queues for, is held for the statements and the commit alone.
     """
 
-    asset_id: str
     #: the asset version the request was computed at (the bump checks it)
     version: int
     bump: tuple | dict
@@ -310,7 +309,7 @@ class _Writes:
                 history: list[dict[str, Any]]) -> "_Writes":
         sql = _statements(dialect)
         return cls(
-            asset_id=asset_id, version=version,
+            version=version,
             bump=sql.bump_version.parameters({"b_asset": asset_id, "b_version": version, "b_next": version + 1}),
             snapshots=[sql.save_snapshot.parameters(v) for v in snapshots],
             parameters=[sql.save_parameters.parameters(v) for v in parameters],

@@ -70,7 +70,8 @@ def test_an_insert_stores_exactly_what_core_stores(engine, table, rows):
     with engine.begin() as conn:
         conn.execute(table.delete())
     with driver_transaction(engine) as cursor:
-        DriverStatement(insert_all_columns(table), engine.dialect).executemany(cursor, rows)
+        stmt = DriverStatement(insert_all_columns(table), engine.dialect)
+        stmt.run_many(cursor, [stmt.parameters(row) for row in rows])
     assert _raw_rows(engine, table.name) == through_core
     with engine.connect() as conn:  # and the ORM types read them back as given
         back = [dict(r._mapping) for r in conn.execute(select(table).order_by(table.c.id))]
@@ -88,9 +89,9 @@ def test_an_update_returns_the_rows_it_matched_and_binds_by_name(engine):
                                                 assets.c.version == bindparam("b_version"))
                            .values(version=bindparam("b_next")), engine.dialect)
     with driver_transaction(engine) as cursor:
-        assert bump.execute(cursor, {"b_next": 1, "b_version": 0, "b_asset": "a1"}) == 1
-        assert bump.execute(cursor, {"b_asset": "a1", "b_version": 0, "b_next": 2}) == 0  # already 1
-        assert bump.execute(cursor, {"b_asset": "nope", "b_version": 1, "b_next": 2}) == 0
+        assert bump.run(cursor, bump.parameters({"b_next": 1, "b_version": 0, "b_asset": "a1"})) == 1
+        assert bump.run(cursor, bump.parameters({"b_asset": "a1", "b_version": 0, "b_next": 2})) == 0  # already 1
+        assert bump.run(cursor, bump.parameters({"b_asset": "nope", "b_version": 1, "b_next": 2})) == 0
     with engine.connect() as conn:
         assert conn.execute(select(assets.c.version)).scalar_one() == 1
 
@@ -103,14 +104,15 @@ def test_a_missing_value_is_named(engine):
 
 def test_the_transaction_commits_on_return_and_rolls_back_on_error(engine):
     insert_row = DriverStatement(insert_all_columns(HistoryEntry.__table__), engine.dialect)
+    history_parameters = [insert_row.parameters(row) for row in HISTORY]
     with pytest.raises(RuntimeError):
         with driver_transaction(engine) as cursor:
-            insert_row.executemany(cursor, HISTORY)
+            insert_row.run_many(cursor, history_parameters)
             raise RuntimeError("fails after writing")
     assert _raw_rows(engine, "history") == []
     with driver_transaction(engine) as cursor:
-        insert_row.executemany(cursor, HISTORY)
-        insert_row.executemany(cursor, [])  # nothing to run
+        insert_row.run_many(cursor, history_parameters)
+        insert_row.run_many(cursor, [])  # nothing to run
     assert len(_raw_rows(engine, "history")) == 1
     assert engine.pool.checkedout() == 0, "the connection did not go back to the pool"
 
@@ -118,13 +120,14 @@ def test_the_transaction_commits_on_return_and_rolls_back_on_error(engine):
 def test_a_core_connection_lends_its_transaction(engine):
     """Written on the cursor of a Core connection, rows commit or roll back with that connection."""
     insert_row = DriverStatement(insert_all_columns(HistoryEntry.__table__), engine.dialect)
+    history_parameters = [insert_row.parameters(row) for row in HISTORY]
     with engine.connect() as conn:
         conn.execute(select(Asset.__table__.c.version)).all()  # the transaction began with a read
-        insert_row.executemany(driver_cursor(conn), HISTORY)
+        insert_row.run_many(driver_cursor(conn), history_parameters)
         conn.rollback()
     assert _raw_rows(engine, "history") == []
     with engine.connect() as conn:
         conn.execute(select(Asset.__table__.c.version)).all()
-        insert_row.executemany(driver_cursor(conn), HISTORY)
+        insert_row.run_many(driver_cursor(conn), history_parameters)
         conn.commit()
     assert len(_raw_rows(engine, "history")) == 1
