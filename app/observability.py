@@ -4,7 +4,7 @@ Every request gets an ``X-Request-ID`` (the client's, when it sends a sane
 one) that appears in each log line written while serving it, with the pid of
 the worker process that wrote it.
 
-With several worker processes (``uvicorn --workers N``) each process counts
+With several worker processes (``python -m app.serve --workers N``) each process counts
 its own requests. When ``PROMETHEUS_MULTIPROC_DIR`` names a directory (``make
 run`` sets one and empties it at start), prometheus-client keeps every
 counter and histogram in a memory-mapped file per process there, and

@@ -314,7 +314,7 @@ def _processes(srv: Server, assets: list[str], streams: list[list[dict]]
 def _connections_per_worker(srv: Server, client_ports: list[int]) -> list[int] | None:
     """How many of the clients' connections each server process holds, most first (None off Linux).
 
-    Keep-alive connections stay with the worker that accepted them, so this split sets how the
+    Keep-alive connections stay with the worker that was given them, so this split sets how the
     load falls on the workers. Read from /proc: the server-side socket of each client port
     (/proc/net/tcp) and the process whose descriptors include it.
     """
