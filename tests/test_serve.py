@@ -3,14 +3,10 @@ closed connections counted back, a dead worker replaced, SIGTERM stopping everyt
 
 from __future__ import annotations
 
-import http.client
 import json
 import os
 import signal
-import subprocess
-import sys
 import time
-import uuid
 from collections import Counter
 from collections.abc import Iterator
 from pathlib import Path
@@ -18,76 +14,10 @@ from pathlib import Path
 import pytest
 
 from app import serve
-from app.db.migrations import upgrade_to_head
-from app.observability import MULTIPROCESS_ENV
-from tests.api.test_durability import _free_port
 from tests.factories import asset_body, plate_measurements
-from tests.processes import stop_process_group
-
-REPO = Path(__file__).resolve().parents[1]
+from tests.processes import Served, logged_pid
 
 pytestmark = pytest.mark.skipif(not serve.can_hand_off(), reason="no descriptor passing on this platform")
-
-
-class Served:
-    """``python -m app.serve --workers N`` on a loopback port, its log in a file."""
-
-    def __init__(self, tmp: Path, workers: int, app: str = "app.main:app") -> None:
-        url = f"sqlite:///{tmp / 'serve.db'}"
-        upgrade_to_head(url)
-        (tmp / "metrics").mkdir(exist_ok=True)
-        self.port = _free_port()
-        self.log = tmp / "serve.log"
-        env = {**os.environ, "DATABASE_URL": url, "LOG_LEVEL": "INFO", MULTIPROCESS_ENV: str(tmp / "metrics")}
-        env.pop("PHM_API_KEYS", None)
-        with self.log.open("ab") as out:
-            self.proc = subprocess.Popen(
-                [sys.executable, "-m", "app.serve", app, "--host", "127.0.0.1", "--port", str(self.port),
-                 "--workers", str(workers), "--log-level", "info", "--no-access-log"],
-                cwd=REPO, env=env, stdout=out, stderr=subprocess.STDOUT, start_new_session=True)
-
-    def wait_started(self, workers: int, timeout: float = 60) -> None:
-        """Until ``workers`` workers have finished their start-up (counted in the log)."""
-        deadline = time.monotonic() + timeout
-        while time.monotonic() < deadline:
-            if self.log.read_text().count("Application startup complete") >= workers:
-                return
-            if self.proc.poll() is not None:
-                break
-            time.sleep(0.1)
-        raise RuntimeError(f"the workers did not start: {self.log.read_text()[-2000:]}")
-
-    def connect(self) -> http.client.HTTPConnection:
-        return http.client.HTTPConnection("127.0.0.1", self.port, timeout=30)
-
-    def worker_of(self, conn: http.client.HTTPConnection) -> int:
-        """The pid of the worker that answers a request on ``conn`` (from its access log line)."""
-        rid = uuid.uuid4().hex
-        conn.request("GET", "/healthz", headers={"X-Request-ID": rid})
-        response = conn.getresponse()
-        response.read()
-        assert response.status == 200
-        deadline = time.monotonic() + 10
-        while time.monotonic() < deadline:
-            pid = _logged_pid(self.log, rid)
-            if pid is not None:
-                return pid
-            time.sleep(0.05)
-        raise AssertionError(f"no log line for request {rid}")
-
-    def stop(self) -> None:
-        stop_process_group(self.proc, grace_s=30)
-
-
-def _logged_pid(log: Path, needle: str) -> int | None:
-    """The pid in the service's JSON log line that contains ``needle``, once fully written."""
-    for line in log.read_text().splitlines():
-        if line.startswith("{") and needle in line:
-            try:  # a worker may be writing the line right now
-                return int(json.loads(line)["pid"])
-            except ValueError:
-                return None
-    return None
 
 
 @pytest.fixture
@@ -156,7 +86,7 @@ def test_a_websocket_is_served_and_counted_on_its_worker(served: Served):
     deadline = time.monotonic() + 10
     socket_worker = None
     while socket_worker is None and time.monotonic() < deadline:
-        socket_worker = _logged_pid(served.log, f"/v1/assets/{asset_id}/stream")
+        socket_worker = logged_pid(served.log, f"/v1/assets/{asset_id}/stream")
         time.sleep(0.05)
     assert socket_worker is not None and other_worker != socket_worker
 

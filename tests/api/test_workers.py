@@ -6,71 +6,28 @@ quiet service."""
 from __future__ import annotations
 
 import json
-import os
 import re
-import subprocess
-import sys
 import threading
-import time
 from collections.abc import Iterator
 from pathlib import Path
 
 import httpx
 import pytest
 
-from app.db.migrations import upgrade_to_head
-from app.observability import MULTIPROCESS_ENV
-from tests.api.test_durability import _free_port, _readout
+from tests.api.test_durability import _readout
 from tests.factories import asset_body, plate_measurements
-from tests.processes import stop_process_group
+from tests.processes import Served
 
-REPO = Path(__file__).resolve().parents[2]
 WORKERS = 2
 THREADS = 8
 N_MEAS = 15
 
 
-class Workers:
-    """``python -m app.serve --workers 2`` in its own process group (so every worker can be stopped)."""
-
-    def __init__(self, database_url: str, log: Path, metrics_dir: Path) -> None:
-        self.port = _free_port()
-        self.url = f"http://127.0.0.1:{self.port}"
-        metrics_dir.mkdir()
-        env = {**os.environ, "DATABASE_URL": database_url, "LOG_LEVEL": "INFO",
-               MULTIPROCESS_ENV: str(metrics_dir)}
-        env.pop("PHM_API_KEYS", None)
-        with log.open("ab") as out:
-            self.proc = subprocess.Popen(
-                [sys.executable, "-m", "app.serve", "--host", "127.0.0.1",
-                 "--port", str(self.port), "--workers", str(WORKERS), "--log-level", "warning"],
-                cwd=REPO, env=env, stdout=out, stderr=subprocess.STDOUT, start_new_session=True)
-        self.log = log
-
-    def wait_ready(self) -> None:
-        deadline = time.monotonic() + 30
-        while time.monotonic() < deadline:
-            if self.proc.poll() is not None:
-                break
-            try:
-                if httpx.get(f"{self.url}/healthz", timeout=1).status_code == 200:
-                    time.sleep(3)  # the first worker answers; give the second one time to start
-                    return
-            except httpx.HTTPError:
-                time.sleep(0.1)
-        raise RuntimeError(f"workers did not start: {self.log.read_text()[-2000:]}")
-
-    def stop(self) -> None:
-        stop_process_group(self.proc, grace_s=10)
-
-
 @pytest.fixture
-def workers(tmp_path: Path) -> Iterator[Workers]:
-    url = f"sqlite:///{tmp_path / 'workers.db'}"
-    upgrade_to_head(url)
-    srv = Workers(url, tmp_path / "workers.log", tmp_path / "metrics")
+def workers(tmp_path: Path) -> Iterator[Served]:
+    srv = Served(tmp_path, workers=WORKERS)
     try:
-        srv.wait_ready()
+        srv.wait_started(WORKERS)
         yield srv
     finally:
         srv.stop()
@@ -98,7 +55,7 @@ def _post_pids(log: Path) -> set[int]:
     return pids
 
 
-def test_two_workers_apply_each_measurement_once_in_order(workers: Workers):
+def test_two_workers_apply_each_measurement_once_in_order(workers: Served):
     base = workers.url
     ms = plate_measurements(N_MEAS, step=60.0)
     body = asset_body(method="pf", n_particles=500)
