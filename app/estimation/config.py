@@ -12,6 +12,8 @@ from __future__ import annotations
 
 from typing import Annotated, Literal
 
+import math
+
 from pydantic import BaseModel, ConfigDict, Field, model_validator
 
 PositiveFloat = Annotated[float, Field(gt=0, allow_inf_nan=False)]
@@ -64,12 +66,66 @@ class NormalPrior(_Strict):
     sd: NonNegativeFloat = 0.0
 
 
+class JointNormalPrior(_Strict):
+    """A joint normal prior on (log10 C, m) (SPEC §3, §6): mean vector and covariance.
+
+    The covariance must be finite, symmetric (relative tolerance 1e-9) and positive
+    definite; log10 C and m are strongly correlated in real data (ρ ≈ −0.99 across
+    the Virkler panels), which independent normals cannot express.
+    """
+
+    mean: Annotated[list[FiniteFloat], Field(min_length=2, max_length=2)]
+    cov: Annotated[list[Annotated[list[FiniteFloat], Field(min_length=2, max_length=2)]],
+                   Field(min_length=2, max_length=2)]
+
+    @model_validator(mode="after")
+    def _positive_definite(self) -> "JointNormalPrior":
+        (s00, s01), (s10, s11) = self.cov
+        if not math.isclose(s01, s10, rel_tol=1e-9, abs_tol=1e-300):
+            raise ValueError(f"cov must be symmetric, got cov[0][1] = {s01!r} and cov[1][0] = {s10!r}")
+        if not (s00 > 0 and s11 > 0 and s00 * s11 - s01 * s10 > 0):
+            raise ValueError("cov must be positive definite (positive variances and determinant)")
+        return self
+
+
 class PriorConfig(_Strict):
-    """Priors of the initial crack length (m), log10 C and the Paris exponent m."""
+    """Priors of the initial crack length (m) and the Paris constants (log10 C, m).
+
+    The Paris constants take either independent normals (``log10_c`` and ``m``)
+    or one joint normal block (``paris``), not both.
+    """
 
     crack_m: NormalPrior
-    log10_c: NormalPrior
-    m: NormalPrior
+    log10_c: NormalPrior | None = None
+    m: NormalPrior | None = None
+    paris: JointNormalPrior | None = None
+
+    @model_validator(mode="after")
+    def _one_form(self) -> "PriorConfig":
+        independent = (self.log10_c is not None, self.m is not None)
+        if self.paris is not None:
+            if any(independent):
+                raise ValueError("give either paris (joint) or log10_c and m (independent), not both")
+        elif not all(independent):
+            raise ValueError("give log10_c and m (independent normals) or paris (a joint normal block)")
+        return self
+
+    def paris_mean(self) -> tuple[float, float]:
+        """Prior mean of (log10 C, m), whichever form the prior takes."""
+        if self.paris is not None:
+            return float(self.paris.mean[0]), float(self.paris.mean[1])
+        return float(self.log10_c.mean), float(self.m.mean)
+
+    def paris_cov(self) -> list[list[float]]:
+        """Prior covariance of (log10 C, m) (diagonal for independent normals)."""
+        if self.paris is not None:
+            return [[float(v) for v in row] for row in self.paris.cov]
+        return [[float(self.log10_c.sd) ** 2, 0.0], [0.0, float(self.m.sd) ** 2]]
+
+    def paris_free(self) -> tuple[bool, bool]:
+        """Which of (log10 C, m) are free (prior sd > 0); a fixed one never moves."""
+        cov = self.paris_cov()
+        return cov[0][0] > 0.0, cov[1][1] > 0.0
 
 
 class ModelConfig(_Strict):
@@ -129,6 +185,10 @@ class EstimatorConfig(_Strict):
     ess_threshold: Annotated[float, Field(gt=0, le=1)] = 0.5
     metropolis_rounds: Annotated[int, Field(ge=1, le=1000)] = 32
     disturbance_scale: NonNegativeFloat | None = None
+    #: Memory 1/κ (cycles) of a mean-reverting (Ornstein–Uhlenbeck) disturbance whose
+    #: stationary sd is ``disturbance_scale``; None keeps the random walk of SPEC §4
+    #: (``pf_upi``) and the per-step decay ρ of ``coupling_aware`` (docs/fleets.md).
+    disturbance_memory_cycles: PositiveFloat | None = None
     liu_west_delta: Annotated[float, Field(gt=0, le=1)] = 0.98
     liu_west: Literal["joint", "marginal"] = "marginal"
     em: EMConfig = Field(default_factory=EMConfig)

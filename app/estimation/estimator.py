@@ -179,12 +179,19 @@ class Estimator:
     def _rul_rng(self) -> np.random.Generator:
         return np.random.default_rng([self.seed, self.cloud.updates])
 
-    def rul_distribution(self, horizon_cycles: float | None = None, mode: str = "quadrature") -> rul_mod.RulDistribution:
+    def rul_distribution(self, horizon_cycles: float | None = None, mode: str = "quadrature",
+                         a_crit: float | None = None) -> rul_mod.RulDistribution:
         """Weighted RUL sample of the current cloud (SPEC §4.3).
 
-        ``quadrature``: deterministic hitting times; ``stochastic``: forward
-        simulation with the process noise, censored at ``horizon_cycles``
-        (default: 3 × the largest finite quadrature RUL).
+        ``quadrature``: deterministic hitting times, with the method's
+        disturbance carried forward in expectation (a reverting deviation
+        decays, :func:`rul.reverting_time_change`) and its future fluctuation
+        as a three-point rule per particle (:func:`rul.spread_by_disturbance`,
+        so the sample has 3N entries then); ``stochastic``: forward
+        simulation with the process noise and the disturbance's own dynamics,
+        censored at ``horizon_cycles`` (default: 3 × the largest finite
+        quadrature RUL).  ``a_crit`` asks for the cycles to another crack
+        length than the model's failure crack (e.g. a fleet member's last reading).
         """
         if mode not in RUL_MODES:
             raise ValueError(f"unknown RUL mode {mode!r}; choose one of {', '.join(RUL_MODES)}")
@@ -192,17 +199,21 @@ class Estimator:
         if h is not None and h <= 0:
             raise ValueError("horizon_cycles must be positive")
         c = self.cloud
-        u = self.method.rul_disturbance()
+        forecast = self.method.rul_forecast()
         w = c.weights()
-        if mode == "quadrature":
-            t = rul_mod.hitting_cycles_quadrature(self.model, c.a, c.log10_c, c.m, u)
-            return rul_mod.RulDistribution(t, w, h)
-        if h is None:
-            t0 = rul_mod.hitting_cycles_quadrature(self.model, c.a, c.log10_c, c.m, u)
-            finite = t0[np.isfinite(t0)]
+        if mode == "quadrature" or h is None:
+            t = rul_mod.hitting_cycles_quadrature(self.model, c.a, c.log10_c, c.m, forecast.held(), a_crit)
+            if forecast.reverting():
+                t = rul_mod.reverting_time_change(t, forecast.deviation, forecast.memory_cycles)
+            if mode == "quadrature":
+                if forecast.fluctuates():
+                    t, w = rul_mod.spread_by_disturbance(t, w, forecast, self.model.reference_cycles)
+                return rul_mod.RulDistribution(t, w, h)
+            finite = t[np.isfinite(t)]
             top = float(finite.max()) if finite.size else 0.0
             h = max(STOCHASTIC_HORIZON_FACTOR * top, self.model.reference_cycles)
-        t = rul_mod.hitting_cycles_stochastic(self.model, c.a, c.log10_c, c.m, u, self._rul_rng(), h)
+        t = rul_mod.hitting_cycles_stochastic(self.model, c.a, c.log10_c, c.m, forecast, self._rul_rng(), h,
+                                              a_crit=a_crit)
         return rul_mod.RulDistribution(t, w, h)
 
     def rul(

@@ -66,9 +66,8 @@ class ParticleCloud:
         self.extras: dict[str, Array] = {}
         self._w: Array | None = None
         self.logw = np.zeros(self.n)
-        prior = model.cfg.prior
         #: Which of (log10 C, m) are free (prior sd > 0); fixed ones never move.
-        self.free: tuple[bool, bool] = (prior.log10_c.sd > 0.0, prior.m.sd > 0.0)
+        self.free: tuple[bool, bool] = model.cfg.prior.paris_free()
         self.resample_fn = get_resampler(cfg.resampler, cfg.metropolis_rounds)
         self.metropolis_fn = get_resampler("metropolis", cfg.metropolis_rounds)
         self.window: Array = np.empty((0, 3))

@@ -30,6 +30,7 @@ from numpy.typing import NDArray
 from app.estimation.em import RecursiveEM, residual_message
 from app.estimation.filter import PARAMETERS, ParticleCloud
 from app.estimation.paris import PARAMETER_BOUNDS
+from app.estimation.rul import DisturbanceForecast
 from app.estimation.woa import WindowFitness, fitness_ess, whale_migration
 
 Array = NDArray[np.float64]
@@ -72,9 +73,25 @@ class Method:
     def after_resample(self) -> None:
         return None
 
-    def rul_disturbance(self) -> Array | float:
-        """u used for the RUL integral (held constant over the remaining life)."""
-        return 0.0
+    def rul_forecast(self) -> DisturbanceForecast:
+        """How u evolves over the remaining life, for the RUL (SPEC §4.3): here u = 0 throughout."""
+        return DisturbanceForecast()
+
+    def memory_cycles(self) -> float | None:
+        """Memory 1/κ of a mean-reverting disturbance (``estimator.disturbance_memory_cycles``), or None."""
+        return self.cloud.cfg.disturbance_memory_cycles
+
+    def reverting_step(self, x: Array, gap: float) -> Array:
+        """Exact Ornstein–Uhlenbeck step of ``x`` over ``gap`` cycles, stationary sd σ_u (SPEC §6).
+
+        x ← φ·x + σ_u·√(1 − φ²)·z with φ = e^{−ΔN/memory}: one standard normal per particle.
+        """
+        c = self.cloud
+        phi = math.exp(-gap / self.memory_cycles())
+        out = c.rng.standard_normal(c.n)
+        out *= self.sigma_u * math.sqrt(1.0 - phi * phi)
+        out += phi * x
+        return out
 
     def disturbance(self) -> dict[str, float]:
         """{"u", "se"} reported in the state."""
@@ -135,14 +152,24 @@ class PfUpi(Method):
         cloud.extras["u"] = np.zeros(cloud.n)
 
     def transition_disturbance(self, gap: float) -> Array | float:
+        """Random walk of u_i, or with ``disturbance_memory_cycles`` an OU process about 0 (SPEC §4, §6)."""
         c = self.cloud
+        if self.memory_cycles() is not None:
+            if self.sigma_u > 0:
+                c.extras["u"] = self.reverting_step(c.extras["u"], gap)
+            return c.extras["u"]
         tau = c.disturbance_step_scale(self.sigma_u, gap)
         if tau > 0:
             c.extras["u"] = c.extras["u"] + tau * c.rng.standard_normal(c.n)
         return c.extras["u"]
 
-    def rul_disturbance(self) -> Array | float:
-        return self.cloud.extras["u"]
+    def rul_forecast(self) -> DisturbanceForecast:
+        """A random walk holds u_i (its innovations spread the stochastic RUL); an OU u_i reverts to 0."""
+        u = self.cloud.extras["u"]
+        memory = self.memory_cycles()
+        if memory is None:
+            return DisturbanceForecast(level=u, walk_scale=self.sigma_u)
+        return DisturbanceForecast(deviation=u, memory_cycles=memory, stationary_sd=self.sigma_u)
 
     def disturbance(self) -> dict[str, float]:
         w, u = self.cloud.weights(), self.cloud.extras["u"]
@@ -163,14 +190,21 @@ class CouplingAware(Method):
         self._u_step: Array | float = 0.0
 
     def transition_disturbance(self, gap: float) -> Array | float:
-        """u_i = û + δ_i, δ_i ← ρ·δ_i + τ·z: a per-particle deviation that decays like the EM memory."""
+        """u_i = û + δ_i, δ_i ← ρ·δ_i + τ·z: a per-particle deviation that decays like the EM memory.
+
+        With ``disturbance_memory_cycles`` the deviation is an exact OU step in cycles instead
+        (stationary sd σ_u), so its memory does not depend on how often readings arrive.
+        """
         if self.em is None:
             return 0.0
         c = self.cloud
-        tau = c.disturbance_step_scale(self.sigma_u, gap)
-        du = c.rng.standard_normal(c.n)
-        du *= tau
-        du += self.em.cfg.forgetting * c.extras["du"]
+        if self.memory_cycles() is not None:
+            du = self.reverting_step(c.extras["du"], gap)
+        else:
+            tau = c.disturbance_step_scale(self.sigma_u, gap)
+            du = c.rng.standard_normal(c.n)
+            du *= tau
+            du += self.em.cfg.forgetting * c.extras["du"]
         c.extras["du"] = du
         self._u_step = du + self.em.u
         return self._u_step
@@ -234,9 +268,30 @@ class CouplingAware(Method):
             message = residual_message(r, wp, wq, c.model.noise_scale(gap))
         self.em.step_message(message)
 
-    def rul_disturbance(self) -> Array | float:
-        """û + δ_i: each particle's current disturbance, held constant over the remaining life."""
-        return 0.0 if self.em is None else self.em.u + self.cloud.extras["du"]
+    def rul_forecast(self) -> DisturbanceForecast:
+        """û held, each δ_i reverting with the deviation's own memory (SPEC §4.3, §6).
+
+        With ``disturbance_memory_cycles`` the disturbance is an OU process about 0 as a
+        whole, so û + δ_i reverts with that memory.
+
+        Without ``disturbance_memory_cycles`` the per-step decay ρ is turned into a memory in
+        cycles at the mean gap ḡ of the readings in the WOA window (:func:`recent_gap`), ḡ/(−ln ρ),
+        and the stationary sd
+        of δ at that gap, σ_u·√(ḡ/ΔN_ref)/√(1 − ρ²).  ρ = 1 holds δ_i (no reversion).
+        """
+        if self.em is None:
+            return DisturbanceForecast()
+        c, du = self.cloud, self.cloud.extras["du"]
+        memory = self.memory_cycles()
+        if memory is not None:  # u is mean-reverting as a whole: û is its current mean, not a lasting bias
+            return DisturbanceForecast(deviation=du + self.em.u, memory_cycles=memory, stationary_sd=self.sigma_u)
+        rho = self.em.cfg.forgetting
+        gap = recent_gap(c)
+        if rho >= 1.0 or not gap > 0:
+            return DisturbanceForecast(level=float(self.em.u), deviation=du)
+        tau = c.disturbance_step_scale(self.sigma_u, gap)
+        return DisturbanceForecast(level=float(self.em.u), deviation=du, memory_cycles=gap / -math.log(rho),
+                                   stationary_sd=tau / math.sqrt(1.0 - rho * rho))
 
     def disturbance(self) -> dict[str, float]:
         if self.em is None:
@@ -273,10 +328,17 @@ class ResampleMove(Method):
         super().__init__(cloud, disturbance_scale)
         cloud.extras["rm"] = np.zeros((cloud.n, 5))
         prior = cloud.model.cfg.prior
-        self.mu0 = np.array([prior.log10_c.mean, prior.m.mean])
-        sd0 = np.array([prior.log10_c.sd, prior.m.sd])
-        self.free = sd0 > 0
-        self.prec0 = np.where(self.free, 1.0 / np.where(self.free, sd0, 1.0) ** 2, 0.0)
+        self.mu0 = np.array(prior.paris_mean())
+        self.free = np.array(prior.paris_free())
+        cov = np.array(prior.paris_cov())
+        #: prior precision: diagonal (a fixed parameter has none), or the inverse of a joint block
+        self.prec01 = 0.0
+        if prior.paris is not None:
+            prec = np.linalg.inv(cov)
+            self.prec0, self.prec01 = np.array([prec[0, 0], prec[1, 1]]), float(prec[0, 1])
+        else:
+            var0 = np.diag(cov)
+            self.prec0 = np.where(self.free, 1.0 / np.where(self.free, var0, 1.0), 0.0)
 
     def after_update(
         self, w: Array, a_prev: Array, g: Array, u: Array | float, gap: float, moved: NDArray[np.intp],
@@ -305,6 +367,8 @@ class ResampleMove(Method):
         quad = st[:, 0] * th0 * th0 + 2.0 * st[:, 1] * th0 * th1 + st[:, 2] * th1 * th1
         out = -0.5 * quad + st[:, 3] * th0 + st[:, 4] * th1
         out -= 0.5 * (self.prec0[0] * (th0 - self.mu0[0]) ** 2 + self.prec0[1] * (th1 - self.mu0[1]) ** 2)
+        if self.prec01 != 0.0:
+            out -= self.prec01 * (th0 - self.mu0[0]) * (th1 - self.mu0[1])
         (lo0, hi0), (lo1, hi1) = (PARAMETER_BOUNDS[p] for p in PARAMETERS)
         inside = (th0 >= lo0) & (th0 <= hi0) & (th1 >= lo1) & (th1 <= hi1)
         return np.where(inside, out, -np.inf)
@@ -315,7 +379,7 @@ class ResampleMove(Method):
             return
         st = c.extras["rm"]
         m00 = st[:, 0] + self.prec0[0]
-        m01 = st[:, 1]
+        m01 = st[:, 1] + self.prec01 if self.prec01 != 0.0 else st[:, 1]
         m11 = st[:, 2] + self.prec0[1]
         th0, th1 = c.log10_c, c.m
         if self.free.all():
@@ -339,6 +403,18 @@ class ResampleMove(Method):
         self.acceptance = float(accept.mean())
         c.log10_c = np.where(accept, p0, th0)
         c.m = np.where(accept, p1, th1)
+
+
+def recent_gap(cloud: ParticleCloud) -> float:
+    """Mean gap between the readings kept in the window (the cadence readings arrive at now).
+
+    With one reading kept (``woa.window = 1``) the mean gap since cycle 0, cycles / updates,
+    which counts a first reading's gap from cycle 0 too (the window is all the cloud keeps of
+    its past readings); ΔN_ref before any reading.
+    """
+    if cloud.window.shape[0] >= 2:
+        return float(np.diff(cloud.window[:, 0]).mean())
+    return cloud.cycles / cloud.updates if cloud.updates and cloud.cycles > 0 else cloud.model.reference_cycles
 
 
 METHODS: dict[str, type[Method]] = {

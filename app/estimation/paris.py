@@ -19,6 +19,7 @@ the geometry's upper limit, where it counts as failed.
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -49,11 +50,12 @@ class ParisModel:
     def __init__(self, cfg: ModelConfig) -> None:
         if not isinstance(cfg, ModelConfig):
             raise TypeError("ParisModel needs a ModelConfig")
-        for name in ("log10_c", "m"):
+        joint = cfg.prior.paris is not None
+        for j, (name, mean) in enumerate(zip(("log10_c", "m"), cfg.prior.paris_mean())):
             lo, hi = PARAMETER_BOUNDS[name]
-            mean = getattr(cfg.prior, name).mean
             if not lo <= mean <= hi:
-                raise ValueError(f"prior.{name}.mean = {mean} is outside its support [{lo}, {hi}]")
+                field = f"prior.paris.mean[{j}] ({name})" if joint else f"prior.{name}.mean"
+                raise ValueError(f"{field} = {mean} is outside its support [{lo}, {hi}]")
         self.cfg = cfg
         self.geometry: Geometry = make_geometry(cfg)
         self.a_crit: float = critical_crack_length(cfg, self.geometry)
@@ -204,20 +206,23 @@ class ParisModel:
         Normal priors, each truncated (not clipped) to its support: the crack to
         a > 0 (then capped at the upper limit), log10 C and m to
         :data:`PARAMETER_BOUNDS`.  ``sd = 0`` gives a constant array and draws
-        nothing.  Draw order: a, log10_c, m.
+        nothing.  Draw order: a, log10_c, m; a joint ``paris`` prior draws the
+        pair together (:func:`joint_normal_in_bounds`) after a.
         """
         if not isinstance(n, (int, np.integer)) or n < 1:
             raise ValueError(f"n must be a positive integer, got {n!r}")
         if not isinstance(rng, np.random.Generator):
             raise TypeError("rng must be a numpy.random.Generator")
         p = self.cfg.prior
-        a = _truncated_normal(p.crack_m, 0.0, math.inf, int(n), rng)
-        out = {
-            "a": np.minimum(a, self.upper_limit_m),
+        a = np.minimum(_truncated_normal(p.crack_m, 0.0, math.inf, int(n), rng), self.upper_limit_m)
+        if p.paris is not None:
+            log10_c, m = joint_normal_in_bounds(p.paris_mean(), p.paris_cov(), int(n), rng)
+            return {"a": a, "log10_c": log10_c, "m": m}
+        return {
+            "a": a,
             "log10_c": _truncated_normal(p.log10_c, *PARAMETER_BOUNDS["log10_c"], int(n), rng),
             "m": _truncated_normal(p.m, *PARAMETER_BOUNDS["m"], int(n), rng),
         }
-        return out
 
     def margin(self, a: ArrayLike) -> Array:
         """Margin a_crit − a (SPEC §3); ≤ 0 once failed."""
@@ -226,6 +231,32 @@ class ParisModel:
     def failed(self, a: ArrayLike) -> NDArray[np.bool_]:
         """True where a ≥ a_crit (SPEC §3)."""
         return np.asarray(a, dtype=float) >= self.a_crit
+
+
+#: Redraw rounds of :func:`joint_normal_in_bounds` before the few left outside are clipped.
+JOINT_REDRAW_ROUNDS = 20
+
+
+def joint_normal_in_bounds(mean: Sequence[float], cov: Sequence[Sequence[float]], n: int,
+                           rng: np.random.Generator) -> tuple[Array, Array]:
+    """``n`` draws of (log10 C, m) ~ N(mean, cov) truncated to :data:`PARAMETER_BOUNDS` (SPEC §3).
+
+    One ``standard_normal((n, 2))`` call through the Cholesky factor; draws outside
+    the support are drawn again (whole rows, vectorised) up to
+    :data:`JOINT_REDRAW_ROUNDS` times, which is truncation, not clipping; a
+    prior so far outside that draws still fall out is clipped.
+    """
+    mu = np.asarray(mean, dtype=float)
+    factor = np.linalg.cholesky(np.asarray(cov, dtype=float))
+    bounds = np.array([PARAMETER_BOUNDS["log10_c"], PARAMETER_BOUNDS["m"]])
+    theta = mu + rng.standard_normal((n, 2)) @ factor.T
+    for _ in range(JOINT_REDRAW_ROUNDS):
+        out = np.flatnonzero(((theta < bounds[:, 0]) | (theta > bounds[:, 1])).any(axis=1))
+        if out.size == 0:
+            break
+        theta[out] = mu + rng.standard_normal((out.size, 2)) @ factor.T
+    theta = np.clip(theta, bounds[:, 0], bounds[:, 1])
+    return np.ascontiguousarray(theta[:, 0]), np.ascontiguousarray(theta[:, 1])
 
 
 def _truncated_normal(prior: NormalPrior, lo: float, hi: float, n: int, rng: np.random.Generator) -> Array:

@@ -93,12 +93,16 @@ def hitting_cycles_stochastic(
     a: ArrayLike,
     log10_c: ArrayLike,
     m: ArrayLike,
-    u: ArrayLike,
+    u: "ArrayLike | DisturbanceForecast",
     rng: np.random.Generator,
     horizon_cycles: float,
     step_cycles: float | None = None,
+    a_crit: float | None = None,
 ) -> Array:
     """Monte-Carlo hitting time of a_crit with the process noise (SPEC §4.3 ``stochastic``).
+
+    ``u`` is a constant disturbance or a :class:`DisturbanceForecast`, whose
+    dynamics (reversion and innovations) are simulated step by step with the crack.
 
     Each particle is propagated with :meth:`ParisModel.transition` in steps of
     ``step_cycles`` (default ΔN_ref, enlarged so there are at most 2000 steps;
@@ -112,31 +116,53 @@ def hitting_cycles_stochastic(
     if not (math.isfinite(step) and step > 0):
         raise ValueError("step_cycles must be a positive finite number of cycles")
     step = max(step, horizon_cycles / MAX_STOCHASTIC_STEPS)
-    a, log10_c, m, u = (
+    fc = u if isinstance(u, DisturbanceForecast) else DisturbanceForecast(level=u)
+    dev0 = fc.deviation if fc.memory_cycles is not None else 0.0
+    a, log10_c, m, level, dev = (
         np.array(v, dtype=float)
-        for v in np.broadcast_arrays(np.asarray(a, float), np.asarray(log10_c, float), np.asarray(m, float), np.asarray(u, float))
+        for v in np.broadcast_arrays(np.asarray(a, float), np.asarray(log10_c, float), np.asarray(m, float),
+                                     np.asarray(fc.held(), float), np.asarray(dev0, float))
     )
-    a_c = model.a_crit
+    moving = fc.memory_cycles is not None or fc.walk_scale > 0.0
+    a_c = model.a_crit if a_crit is None else min(float(a_crit), model.upper_limit_m)
     times = np.full(a.shape, np.inf)
     times[a >= a_c] = 0.0
     alive = np.flatnonzero(a < a_c)
-    x, lc, mm, uu = a[alive], log10_c[alive], m[alive], u[alive]
+    x, lc, mm, lv, dv = a[alive], log10_c[alive], m[alive], level[alive], dev[alive]
     now = 0.0
     while alive.size and now < horizon_cycles:
         dt = min(step, horizon_cycles - now)
+        uu = lv + dv if moving else lv
         x_new, g = model.transition(x, lc, mm, uu, dt, rng)
         hit = x_new >= a_c
         if hit.any():
-            times[alive[hit]] = now + _crossing_time(model, x[hit], x_new[hit], g[hit], lc[hit], mm[hit], uu[hit], dt)
+            times[alive[hit]] = now + _crossing_time(model, x[hit], x_new[hit], g[hit], lc[hit], mm[hit], uu[hit], dt,
+                                                     a_c)
             keep = ~hit
-            alive, x_new, lc, mm, uu = alive[keep], x_new[keep], lc[keep], mm[keep], uu[keep]
+            alive, x_new, lc, mm, lv, dv = alive[keep], x_new[keep], lc[keep], mm[keep], lv[keep], dv[keep]
+        if moving and alive.size:
+            lv, dv = _advance_disturbance(fc, lv, dv, dt, model.reference_cycles, rng)
         x = x_new
         now += dt
     return times
 
 
+def _advance_disturbance(fc: DisturbanceForecast, level: Array, dev: Array, dt: float, reference_cycles: float,
+                         rng: np.random.Generator) -> tuple[Array, Array]:
+    """One step of the disturbance's own dynamics: exact OU for the deviation, random walk for the level."""
+    if fc.memory_cycles is not None:
+        phi = math.exp(-dt / fc.memory_cycles)
+        dev = dev * phi
+        if fc.stationary_sd > 0.0:
+            dev += fc.stationary_sd * math.sqrt(1.0 - phi * phi) * rng.standard_normal(dev.shape)
+    if fc.walk_scale > 0.0:
+        level = level + fc.walk_scale * math.sqrt(dt / reference_cycles) * rng.standard_normal(level.shape)
+    return level, dev
+
+
 def _crossing_time(
-    model: ParisModel, x: Array, x_new: Array, g: Array, lc: Array, m: Array, u: Array, dt: float
+    model: ParisModel, x: Array, x_new: Array, g: Array, lc: Array, m: Array, u: Array, dt: float,
+    a_crit: float | None = None,
 ) -> Array:
     """Cycles into a step at which a particle crossed a_crit.
 
@@ -147,11 +173,148 @@ def _crossing_time(
     """
     with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
         eps = (x_new - x) / (g * np.exp(u))
-        t_det = hitting_cycles_quadrature(model, x, lc, m, u)
+        a_c = model.a_crit if a_crit is None else a_crit
+        t_det = hitting_cycles_quadrature(model, x, lc, m, u, a_c)
         t = t_det / eps
-        chord = (model.a_crit - x) / (x_new - x) * dt
+        chord = (a_c - x) / (x_new - x) * dt
     t = np.where(np.isfinite(t) & (eps > 0), t, chord)
     return np.clip(t, 0.0, dt)
+
+
+@dataclass(frozen=True)
+class DisturbanceForecast:
+    """How a method's disturbance u evolves over the remaining life (SPEC §4.3, §6).
+
+    u(t) = ``level`` + ``deviation``·e^{−t/memory} in expectation: the level is
+    held (a persistent bias, or a random walk's current value), the deviation
+    reverts to it with the disturbance's memory (``memory_cycles`` = 1/κ; None
+    holds the deviation too).  The stochastic RUL adds the innovations:
+    ``stationary_sd`` of a mean-reverting (Ornstein–Uhlenbeck) deviation, or
+    ``walk_scale`` (per ΔN_ref) of a random-walk level.  Arrays are per particle.
+    """
+
+    level: Array | float = 0.0
+    deviation: Array | float = 0.0
+    memory_cycles: float | None = None
+    stationary_sd: float = 0.0
+    walk_scale: float = 0.0
+
+    def held(self) -> Array | float:
+        """The u a hitting-time quadrature holds constant: the level, plus a deviation that never reverts."""
+        if self.memory_cycles is None:
+            return _add(self.level, self.deviation)
+        return self.level
+
+    def reverting(self) -> bool:
+        return self.memory_cycles is not None and bool(np.any(np.asarray(self.deviation) != 0.0))
+
+    def fluctuates(self) -> bool:
+        """Whether u has future innovations (a stationary OU sd, or a random-walk scale)."""
+        return (self.memory_cycles is not None and self.stationary_sd > 0.0) or self.walk_scale > 0.0
+
+
+def _add(x: Array | float, y: Array | float) -> Array | float:
+    if np.ndim(y) == 0 and float(y) == 0.0:
+        return x
+    if np.ndim(x) == 0 and float(x) == 0.0:
+        return y
+    return np.add(x, y)
+
+
+#: Largest |deviation| the time change takes (e^5 ≈ 150 × the rate; beyond it is no forecast).
+MAX_DEVIATION = 5.0
+#: Newton iterations of :func:`reverting_time_change` (it converges in 3–6).
+TIME_CHANGE_ITERATIONS = 30
+
+
+def _series_terms(delta_max: float) -> int:
+    """Terms of Σ δⁿ/(n·n!) needed for 1e-13 relative accuracy at |δ| ≤ ``delta_max``."""
+    n, term = 1, delta_max
+    while term > 1e-13 and n < 60:
+        n += 1
+        term *= delta_max / n * (n - 1) / n
+    return n
+
+
+def reverting_time_change(t_held: ArrayLike, deviation: ArrayLike, memory_cycles: float) -> Array:
+    """Hitting time when the rate carries a reverting factor e^{δ·e^{−t/M}} (SPEC §4.3, §6).
+
+    With the level held, the crack follows its held-u path in the operational
+    time τ(t) = ∫₀ᵗ exp(δ e^{−s/M}) ds, so the hitting time T solves
+    τ(T) = t_held.  Expanding the exponential,
+    τ(T) = T + M·Σ_{n≥1} δⁿ(1 − e^{−nT/M})/(n·n!), solved by Newton's method
+    (τ' = exp(δ e^{−T/M}) > 0), vectorised over particles; δ = 0 gives T = t_held
+    exactly, and +inf stays +inf.
+    """
+    t = np.asarray(t_held, dtype=float)
+    d = np.clip(np.broadcast_to(np.asarray(deviation, dtype=float), t.shape), -MAX_DEVIATION, MAX_DEVIATION)
+    if not (math.isfinite(memory_cycles) and memory_cycles > 0):
+        raise ValueError("memory_cycles must be a positive number of cycles")
+    live = np.isfinite(t) & (d != 0.0) & (t > 0.0)
+    out = t.copy()
+    if not live.any():
+        return out
+    tl, dl = t[live], d[live]
+    terms = _series_terms(float(np.abs(dl).max()))
+    coef = np.array([1.0 / (n * math.factorial(n)) for n in range(1, terms + 1)])
+    total = np.polynomial.polynomial.polyval(dl, np.concatenate(([0.0], coef)))  # Σ δⁿ/(n·n!)
+    # start: the deviation fully spent (late) or not at all (early), whichever is nearer
+    x = np.where(tl > memory_cycles, tl - memory_cycles * total, tl * np.exp(-dl)) / memory_cycles
+    x = np.maximum(x, 0.0)
+    target = tl / memory_cycles
+    for _ in range(TIME_CHANGE_ITERATIONS):
+        q = np.exp(-x)
+        # Σ δⁿ(1 − qⁿ)/(n·n!) = total − Σ (δq)ⁿ/(n·n!)
+        g = x + total - np.polynomial.polynomial.polyval(dl * q, np.concatenate(([0.0], coef)))
+        step = (g - target) / np.exp(dl * q)
+        x = np.maximum(x - step, 0.0)
+        if float(np.max(np.abs(step) / np.maximum(x, 1e-300))) < 1e-12:
+            break
+    out[live] = x * memory_cycles
+    return out
+
+
+#: Three-point Gauss–Hermite rule for a standard normal: exact for polynomials of degree ≤ 5.
+HERMITE_NODES = np.array([-math.sqrt(3.0), 0.0, math.sqrt(3.0)])
+HERMITE_WEIGHTS = np.array([1.0 / 6.0, 2.0 / 3.0, 1.0 / 6.0])
+
+
+def integrated_disturbance_sd(t: ArrayLike, forecast: DisturbanceForecast, reference_cycles: float) -> Array:
+    """sd of ∫₀ᵗ (u(s) − E u(s)) ds, the future fluctuation of the disturbance over a life t.
+
+    OU deviation started at its current value (memory M, stationary sd τ):
+    Var = τ²M²·[2(x − 1 + e^{−x}) − (1 − e^{−x})²], x = t/M.  Random-walk level
+    (scale σ per ΔN_ref, diffusion σ²/ΔN_ref): Var = σ²t³/(3ΔN_ref).  The two add.
+    """
+    t = np.asarray(t, dtype=float)
+    var = np.zeros_like(t)
+    with np.errstate(invalid="ignore", over="ignore"):
+        if forecast.memory_cycles is not None and forecast.stationary_sd > 0.0:
+            mem = forecast.memory_cycles
+            x = t / mem
+            ex = np.exp(-x)
+            var += (forecast.stationary_sd * mem) ** 2 * (2.0 * (x + np.expm1(-x)) - (1.0 - ex) ** 2)
+        if forecast.walk_scale > 0.0:
+            var += forecast.walk_scale ** 2 * t ** 3 / (3.0 * reference_cycles)
+    return np.sqrt(np.maximum(var, 0.0))
+
+
+def spread_by_disturbance(times: Array, weights: Array, forecast: DisturbanceForecast,
+                          reference_cycles: float) -> tuple[Array, Array]:
+    """The quadrature's hitting times spread by the disturbance's future fluctuation (SPEC §4.3, §6).
+
+    Along the expected path a fluctuation adds I = ∫ (u − E u) ds to the operational time, so
+    to first order the hitting time is T·exp(−I/T), I ~ N(0, sd²) (:func:`integrated_disturbance_sd`).
+    Each particle becomes three, at the three-point Gauss–Hermite nodes of that log-normal
+    factor with the rule's weights: deterministic, reproducible, with the mixture's first five
+    moments of the normal exact.  Finite times only; 0 and +inf stay as they are.
+    """
+    sd = integrated_disturbance_sd(times, forecast, reference_cycles)
+    finite = np.isfinite(times) & (times > 0)
+    rel = np.where(finite, sd / np.where(finite, times, 1.0), 0.0)
+    spread = np.where(finite[:, None], times[:, None] * np.exp(-rel[:, None] * HERMITE_NODES[None, :]),
+                      times[:, None])
+    return spread.ravel(), (weights[:, None] * HERMITE_WEIGHTS[None, :]).ravel()
 
 
 @dataclass
@@ -261,7 +424,9 @@ def summarise_rul(
     if finite.any():
         ft = times[finite]
         lo, hi = float(ft.min()), float(ft.max())
-        counts, edges = np.histogram(ft, bins=n_bins, range=(lo, hi if hi > lo else lo + 1.0), weights=w[finite])
+        if not hi - lo > 1e-9 * max(abs(hi), 1.0):  # one value (to rounding): a bin of a cycle or a ppm
+            hi = lo + max(1.0, 1e-6 * abs(lo))
+        counts, edges = np.histogram(ft, bins=n_bins, range=(lo, hi), weights=w[finite])
         histogram = {"edges": [float(e) for e in edges], "counts": [float(c) for c in counts]}
     else:
         histogram = {"edges": [], "counts": []}

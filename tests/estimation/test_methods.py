@@ -79,8 +79,14 @@ def test_coupling_aware_reports_em_disturbance():
     est = _run("coupling_aware", scale=0.2)
     d = est.state()["disturbance"]
     assert d["u"] == est.method.em.u and d["se"] == pytest.approx(1 / math.sqrt(est.method.em.curvature))
-    # RUL holds each particle's current disturbance û + δ_i
-    assert np.array_equal(est.method.rul_disturbance(), est.method.em.u + est.cloud.extras["du"])
+    # RUL holds û and lets each δ_i revert with the memory of its per-step decay ρ at the mean gap
+    fc = est.method.rul_forecast()
+    c, rho = est.cloud, est.estimator_cfg.em.forgetting
+    gap = float(np.diff(c.window[:, 0]).mean())  # the cadence of the readings in the window
+    assert fc.level == est.method.em.u and np.array_equal(fc.deviation, c.extras["du"])
+    assert fc.memory_cycles == pytest.approx(gap / -math.log(rho))
+    tau = 0.2 * math.sqrt(gap / est.model.reference_cycles)
+    assert fc.stationary_sd == pytest.approx(tau / math.sqrt(1 - rho * rho))
 
 
 def test_pf_upi_disturbance_is_weighted_moments():
