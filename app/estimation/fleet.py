@@ -1,0 +1,483 @@
+"""Fleet learning: a population prior for (log10 C, m) and the fleet's noise levels (SPEC §6).
+
+Nominally identical components share a material, so their Paris constants are
+draws from one population, θ_i = (log10 C_i, m_i) ~ N(μ, Σ).  A fit has three
+steps, each a standard estimate:
+
+1. **Per-component fits** (:func:`fit_component`): the Paris law integrated
+   from the first reading gives the cycles at which the crack reaches each
+   measured length; least squares of the crack-length residual (the cycle
+   residual times the growth rate) over (log10 C, m, start offset), with the
+   covariance of the estimate from the Jacobian, inflated for the residuals'
+   autocorrelation (a crack path's deviations from a Paris line are smooth,
+   not white, so the plain formula would claim far too much precision).
+2. **Random effects** (:func:`random_effects`): θ̂_i ~ N(μ, Σ + V_i), with V_i
+   each fit's own covariance, so a component with few or noisy readings counts
+   for less; Σ by restricted maximum likelihood (REML), μ by generalised least
+   squares.  A new member's prior is the predictive N(μ̂, Σ̂ + Cov(μ̂)).
+3. **Noise levels** (:mod:`app.estimation.fleet_likelihood`): a first σ_v from
+   the second differences of the fit residuals (white noise survives
+   differencing, a smooth deviation does not), then (σ_v, σ_w, the disturbance's
+   memory and stationary sd) by maximum restricted likelihood of the members'
+   secant log growth rates under the filters' own model; each member's θ̂
+   covariance for step 2 is the one that model implies.
+4. **Check** (:mod:`app.estimation.fleet_validation`): members tracked with the
+   fit made without them, scored at 25/50/75 % of their span.
+
+Everything here is plain numpy/scipy over arrays; the service hands it the
+stored measurements (:class:`ComponentHistory`) and stores the answer.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from typing import Annotated, Any
+
+import numpy as np
+from numpy.polynomial.legendre import leggauss
+from numpy.typing import NDArray
+from pydantic import BaseModel, ConfigDict, Field
+from scipy.optimize import least_squares, minimize
+
+from app.estimation.config import ModelConfig
+from app.estimation.fleet_likelihood import REFERENCE_CYCLES, fit_noise_levels, rate_series
+from app.estimation.fleet_validation import calibration_report, member_records
+from app.estimation.geometry import Geometry, make_geometry
+
+Array = NDArray[np.float64]
+_LN10 = math.log(10.0)
+#: Gauss–Legendre nodes per interval between two readings, in x = ln a.
+_NODES, _WEIGHTS = leggauss(6)
+#: Fewest usable components a fleet fit needs (SPEC §6).
+MIN_COMPONENTS = 3
+#: σ_w of a fit that does not fit the noise levels (the SPEC §4 default).
+DEFAULT_PROCESS_NOISE = 0.05
+#: Methods that carry a disturbance and so take the fit's disturbance settings.
+DISTURBANCE_METHODS = ("pf_upi", "coupling_aware")
+
+
+class FleetTooSmall(ValueError):
+    """Fewer than :data:`MIN_COMPONENTS` usable components; the message says which were left out."""
+
+
+class FleetSettings(BaseModel):
+    """Settings of a fleet fit (the body of ``POST /v1/fleets/{name}/prior``, all optional)."""
+
+    model_config = ConfigDict(extra="forbid")
+
+    #: Members with fewer readings are left out (and reported).
+    min_measurements: Annotated[int, Field(ge=4, le=10_000)] = 8
+    #: Fit the noise levels by likelihood; False keeps the SPEC defaults (σ_w = 0.05, no disturbance).
+    tune_noise: bool = True
+    #: Check the fit on its own members, cross-fitted (the answer's ``scores``).
+    cross_check: bool = True
+    #: Particles and members of that check.
+    n_particles: Annotated[int, Field(ge=100, le=5000)] = 500
+    max_scored_components: Annotated[int, Field(ge=3, le=200)] = 24
+    seed: Annotated[int, Field(ge=0, le=2**63 - 1)] = 0
+
+
+@dataclass(frozen=True)
+class ComponentHistory:
+    """The stored raw measurements of one fleet member, in cycle order."""
+
+    key: str
+    model: ModelConfig
+    cycles: Array
+    values: Array
+
+    def __post_init__(self) -> None:
+        c, v = np.asarray(self.cycles, dtype=float), np.asarray(self.values, dtype=float)
+        if c.ndim != 1 or c.shape != v.shape:
+            raise ValueError(f"{self.key}: cycles and values must be 1-d arrays of one length")
+        if c.size > 1 and not np.all(np.diff(c) > 0):
+            raise ValueError(f"{self.key}: cycles must increase strictly")
+        object.__setattr__(self, "cycles", c)
+        object.__setattr__(self, "values", v)
+
+
+@dataclass(frozen=True)
+class ComponentFit:
+    """Least-squares Paris constants of one component and their covariance."""
+
+    key: str
+    n_measurements: int
+    theta: Array          # (log10 C, m)
+    cov: Array            # 2 × 2, inflated for autocorrelation
+    residuals_m: Array    # crack-length residuals at the readings
+    lag1: float           # lag-1 autocorrelation of the residuals
+    #: what :func:`sandwich_covariance` needs: the kept readings' cycles, the growth rate there,
+    #: the residuals' Jacobian (metres per (ℓ, m, t₀)) and the (ℓ, m) → (log10 C, m) map
+    cycles: Array = field(default_factory=lambda: np.empty(0))
+    rate: Array = field(default_factory=lambda: np.empty(0))
+    jacobian: Array = field(default_factory=lambda: np.empty((0, 3)))
+    transform: Array = field(default_factory=lambda: np.eye(2))
+
+    def to_dict(self) -> dict[str, Any]:
+        return {"key": self.key, "n_measurements": self.n_measurements,
+                "log10_c": float(self.theta[0]), "m": float(self.theta[1]),
+                "cov": _plain(self.cov),
+                "rms_residual_m": float(np.sqrt(np.mean(self.residuals_m ** 2))),
+                "residual_lag1_autocorrelation": float(self.lag1)}
+
+
+@dataclass
+class FleetFit:
+    """The fitted population and noise levels, with what they were fitted from."""
+
+    mean: Array
+    cov: Array                       # predictive: Σ̂ + Cov(μ̂)
+    population_cov: Array            # Σ̂
+    components: list[ComponentFit]
+    excluded: list[dict[str, str]]
+    noise: dict[str, Any]
+    settings: FleetSettings
+    #: cross-fitted calibration of the fit on its own members (:func:`cross_fitted_check`)
+    scores: list[dict[str, Any]] = field(default_factory=list)
+
+    @property
+    def n_measurements(self) -> int:
+        return int(sum(c.n_measurements for c in self.components))
+
+    def to_dict(self) -> dict[str, Any]:
+        """The JSON answer of a fit (SPEC §6)."""
+        corr = self.population_cov[0, 1] / math.sqrt(self.population_cov[0, 0] * self.population_cov[1, 1])
+        return {
+            "mean": [float(v) for v in self.mean],
+            "cov": _plain(self.cov),
+            "population_cov": _plain(self.population_cov),
+            "correlation": float(corr),
+            "n_components": len(self.components),
+            "n_measurements": self.n_measurements,
+            "per_component": [c.to_dict() for c in self.components],
+            "excluded": list(self.excluded),
+            "noise": dict(self.noise),
+            "settings": self.settings.model_dump(),
+            "scores": list(self.scores),
+        }
+
+
+def _plain(a: Array) -> list[list[float]]:
+    sym = 0.5 * (np.asarray(a) + np.asarray(a).T)
+    return [[float(v) for v in row] for row in sym]
+
+
+def component_defaults(fit: dict[str, Any], method: str | None = None) -> dict[str, Any]:
+    """What a new member created ``from_fleet`` copies from a stored fit (SPEC §6).
+
+    ``{"prior": {"paris": ...}, "model": {...}, "estimator": {...}}``: the joint
+    prior, the model's noise levels and the estimator's disturbance settings.
+    A ``method`` without a disturbance (``pf``, ``pf_mh``, ``resample_move``) gets the
+    noise levels fitted without one, which carry the fleet's persistent variability
+    in the increment noise; the default (None) is the default method, ``coupling_aware``.
+    """
+    noise = fit["noise"]
+    levels = noise
+    if method is not None and method not in DISTURBANCE_METHODS and "without_disturbance" in noise:
+        levels = noise["without_disturbance"]
+    estimator: dict[str, Any] = {"liu_west": "joint"}
+    if method is None or method in DISTURBANCE_METHODS:
+        estimator |= {"disturbance_scale": noise["disturbance_scale"],
+                      "disturbance_memory_cycles": noise["disturbance_memory_cycles"]}
+    return {
+        "prior": {"paris": {"mean": [float(v) for v in fit["mean"]],
+                            "cov": [[float(v) for v in row] for row in fit["cov"]]}},
+        "model": {"measurement_noise_m": levels["measurement_noise_m"],
+                  "process_noise": levels["process_noise"],
+                  "reference_cycles": noise["reference_cycles"]},
+        "estimator": estimator,
+    }
+
+
+# ---------------------------------------------------------------- step 1: per component
+def _interval_cycles(geometry: Geometry, y: Array, ell_ref: float, m: float, log_dk_ref: float) -> Array:
+    """Cycles of Paris growth between successive crack lengths ``y`` (signed, vectorised).
+
+    ∫ a·exp(−ℓ_ref − m·(lnΔK(a) − lnΔK_ref)) d ln a on each [ln y_k, ln y_{k+1}],
+    with ℓ_ref the log rate at the reference ΔK.
+    """
+    x0, x1 = np.log(y[:-1]), np.log(y[1:])
+    half = 0.5 * (x1 - x0)
+    x = (0.5 * (x0 + x1))[:, None] + half[:, None] * _NODES[None, :]
+    log_dk = geometry.log_delta_k_from_log_a(x)
+    integrand = np.exp(x - ell_ref - m * (log_dk - log_dk_ref))
+    return (integrand @ _WEIGHTS) * half
+
+
+def _lag1(r: Array) -> float:
+    d = r - r.mean()
+    den = float(d @ d)
+    return float(d[1:] @ d[:-1] / den) if den > 0 else 0.0
+
+
+def fit_component(history: ComponentHistory) -> ComponentFit:
+    """Least-squares (log10 C, m) of one crack path (step 1 of the module docstring).
+
+    The model is N_k = N_0 + t₀ + T(y_0 → y_k; θ): the cycles at which the Paris
+    law, started at the first reading, reaches each reading; the residual in
+    metres is the cycle residual times the growth rate at y_k.  The rate is
+    written about the path's mid ΔK, ℓ = ln C + m·lnΔK_ref, which decorrelates
+    the two constants for the optimiser.  ValueError when the path does not grow.
+    """
+    model = history.model
+    geometry = make_geometry(model)
+    c, y = history.cycles, history.values
+    if c.size < 4:
+        raise ValueError("fewer than 4 readings")
+    if not (np.all(np.isfinite(y)) and y.min() > 0):
+        raise ValueError("readings must be positive crack lengths")
+    # the geometry's limit ends a path: readings at or past it carry no growth information
+    keep = y < 0.999 * geometry.upper_limit_m
+    c, y = c[keep], y[keep]
+    if c.size < 4 or y[-1] <= y[0] * (1 + 1e-6):
+        raise ValueError("the crack does not grow over the readings")
+    a_mid = math.sqrt(y[0] * y[-1])
+    log_dk_ref = float(geometry.log_delta_k_from_log_a(np.array([math.log(a_mid)]))[0])
+    slope = (y[-1] - y[0]) / (c[-1] - c[0])
+    m0 = 3.0
+    ell0 = math.log(slope)
+
+    def predicted(p: Array) -> Array:
+        steps = _interval_cycles(geometry, y, p[0], p[1], log_dk_ref)
+        return c[0] + p[2] + np.concatenate(([0.0], np.cumsum(steps)))
+
+    def rate(p: Array) -> Array:
+        log_dk = geometry.log_delta_k_from_log_a(np.log(y))
+        return np.exp(p[0] + p[1] * (log_dk - log_dk_ref))
+
+    span = c[-1] - c[0]
+
+    def residual(p: Array) -> Array:
+        return (c - predicted(p)) * rate(p) / span * 1.0
+
+    with np.errstate(over="ignore", invalid="ignore"):
+        sol = least_squares(residual, np.array([ell0, m0, 0.0]), x_scale=np.array([1.0, 1.0, 0.01 * span]),
+                            method="lm", max_nfev=400)
+    p = sol.x
+    if not np.all(np.isfinite(p)):
+        raise ValueError("the fit did not converge")
+    r = sol.fun * span
+    n = r.size
+    dof = max(n - 3, 1)
+    s2 = float(r @ r) / dof
+    jac = sol.jac * span
+    try:
+        cov_p = np.linalg.inv(jac.T @ jac) * s2
+    except np.linalg.LinAlgError as exc:
+        raise ValueError("the fit is degenerate") from exc
+    rho = max(_lag1(r), 0.0)
+    inflation = (1.0 + rho) / max(1.0 - rho, 1e-3)   # n / n_eff for an AR(1) residual
+    cov_p = cov_p[:2, :2] * inflation
+    # (ℓ, m) → (log10 C, m): log10 C = (ℓ − m·lnΔK_ref)/ln10
+    jt = np.array([[1.0 / _LN10, -log_dk_ref / _LN10], [0.0, 1.0]])
+    theta = np.array([(p[0] - p[1] * log_dk_ref) / _LN10, p[1]])
+    return ComponentFit(history.key, int(history.cycles.size), theta, jt @ cov_p @ jt.T, r, rho,
+                        cycles=c, rate=rate(p), jacobian=jac, transform=jt)
+
+
+def ou_integral_covariance(t: Array, memory: float) -> Array:
+    """Cov(∫₀^{t_k} u, ∫₀^{t_l} u) / τ² for a stationary OU u of memory M (unit variance).
+
+    ∫₀^s∫₀^t e^{−|a−b|/M} da db = 2M·min(s, t) − M²·(1 − e^{−s/M} − e^{−t/M} + e^{−|s−t|/M}).
+    """
+    s, u = t[:, None], t[None, :]
+    e = np.exp(-t / memory)
+    return 2.0 * memory * np.minimum(s, u) - memory**2 * (1.0 - e[:, None] - e[None, :]
+                                                          + np.exp(-np.abs(s - u) / memory))
+
+
+def sandwich_covariance(fit: ComponentFit, tau: float, memory: float, sigma_w: float, sigma_v: float,
+                        reference_cycles: float) -> Array:
+    """Cov of a member's least-squares (log10 C, m) under the fitted noise model (step 2 input).
+
+    The least-squares estimate is (JᵀJ)⁻¹Jᵀ·r, so its covariance is the sandwich
+    (JᵀJ)⁻¹·Jᵀ C_r J·(JᵀJ)⁻¹ with C_r the covariance of the crack residuals the model
+    implies: a disturbance u shifts the cycles at which a length is reached by
+    −∫₀ᵗ u ds (:func:`ou_integral_covariance`), the increment noise by the sum of
+    each gap's ΔN·ln ε (variance ΔN²·σ_w²ΔN/ΔN_ref, accumulated), both turned into
+    metres by the growth rate, plus the measurement noise σ_v² on the diagonal.
+    """
+    t = fit.cycles - fit.cycles[0]
+    gaps = np.diff(fit.cycles)
+    cov_n = np.zeros((t.size, t.size))
+    if tau > 0.0:
+        cov_n += tau**2 * ou_integral_covariance(t, memory)
+    if sigma_w > 0.0:
+        walk = np.concatenate(([0.0], np.cumsum(gaps**3 * sigma_w**2 / reference_cycles)))
+        cov_n += walk[np.minimum.outer(np.arange(t.size), np.arange(t.size))]
+    cov_r = fit.rate[:, None] * cov_n * fit.rate[None, :]
+    cov_r[np.diag_indices_from(cov_r)] += sigma_v**2
+    bread = np.linalg.inv(fit.jacobian.T @ fit.jacobian)
+    cov_p = bread @ (fit.jacobian.T @ cov_r @ fit.jacobian) @ bread
+    return fit.transform @ cov_p[:2, :2] @ fit.transform.T
+
+
+# ---------------------------------------------------------------- step 2: random effects
+def _reml_terms(chol: Array, thetas: Array, covs: Array) -> tuple[float, Array, Array]:
+    """−REML log-likelihood for Σ = L·Lᵀ (L from 3 numbers), with μ̂ and Cov(μ̂)."""
+    l00, l10, l11 = math.exp(chol[0]), chol[1], math.exp(chol[2])
+    sigma = np.array([[l00 * l00, l00 * l10], [l00 * l10, l10 * l10 + l11 * l11]])
+    total = covs + sigma
+    prec = np.linalg.inv(total)
+    info = prec.sum(axis=0)
+    cov_mu = np.linalg.inv(info)
+    mu = cov_mu @ np.einsum("kij,kj->i", prec, thetas)
+    d = thetas - mu
+    quad = float(np.einsum("ki,kij,kj->", d, prec, d))
+    _, logdet = np.linalg.slogdet(total)
+    _, logdet_info = np.linalg.slogdet(info)
+    return 0.5 * (float(logdet.sum()) + logdet_info + quad), mu, cov_mu
+
+
+def random_effects(thetas: Array, covs: Array) -> tuple[Array, Array, Array]:
+    """(μ̂, Σ̂, Cov(μ̂)) of θ̂_i ~ N(μ, Σ + V_i) by REML (step 2 of the module docstring).
+
+    Σ is parametrised by its Cholesky factor (log-diagonal), so every candidate
+    is positive definite; the start is the sample covariance less the mean V_i
+    (floored), and scipy's BFGS does the rest.
+    """
+    thetas, covs = np.asarray(thetas, dtype=float), np.asarray(covs, dtype=float)
+    if thetas.shape[0] < 2:
+        raise ValueError("random effects need at least two components")
+    sample = np.cov(thetas.T) if thetas.shape[0] > 2 else np.diag(thetas.var(axis=0) + 1e-6)
+    start = sample - covs.mean(axis=0)
+    floor = 1e-4 * np.diag(np.diag(sample) + 1e-12)
+    vals, vecs = np.linalg.eigh(0.5 * (start + start.T))
+    start = (vecs * np.maximum(vals, floor.diagonal().min())) @ vecs.T
+    l0 = np.linalg.cholesky(start)
+    x0 = np.array([math.log(l0[0, 0]), l0[1, 0], math.log(l0[1, 1])])
+    res = minimize(lambda x: _reml_terms(x, thetas, covs)[0], x0, method="BFGS")
+    x = res.x if np.all(np.isfinite(res.x)) else x0
+    _, mu, cov_mu = _reml_terms(x, thetas, covs)
+    l00, l10, l11 = math.exp(x[0]), x[1], math.exp(x[2])
+    sigma = np.array([[l00 * l00, l00 * l10], [l00 * l10, l10 * l10 + l11 * l11]])
+    return mu, sigma, cov_mu
+
+
+# ---------------------------------------------------------------- step 3a: measurement noise
+def measurement_noise(fits: Sequence[ComponentFit]) -> float:
+    """σ_v from the second differences of the residuals, pooled over components.
+
+    A white error of sd σ_v gives second differences of variance 6σ_v²; the
+    smooth part of a path's deviation (process noise, disturbance) hardly
+    survives two differences.  A robust scale (1.4826 × median absolute
+    value) keeps a few bad readings from setting it.
+    """
+    d2 = np.concatenate([np.diff(f.residuals_m, 2) for f in fits if f.residuals_m.size > 2])
+    if d2.size == 0:
+        raise ValueError("too few readings to estimate the measurement noise")
+    return float(1.4826 * np.median(np.abs(d2)) / math.sqrt(6.0))
+
+
+# ---------------------------------------------------------------- the fit
+def usable_fits(histories: Sequence[ComponentHistory], settings: FleetSettings
+                ) -> tuple[list[ComponentFit], list[dict[str, str]]]:
+    """Per-component fits of the histories that have enough readings and grow; the rest with a reason."""
+    fits, excluded = [], []
+    for h in histories:
+        if h.cycles.size < settings.min_measurements:
+            excluded.append({"key": h.key, "reason": f"{h.cycles.size} measurements "
+                             f"(at least {settings.min_measurements} needed)"})
+            continue
+        try:
+            fits.append(fit_component(h))
+        except ValueError as exc:
+            excluded.append({"key": h.key, "reason": str(exc)})
+    return fits, excluded
+
+
+def fit_fleet(histories: Sequence[ComponentHistory], settings: FleetSettings | None = None) -> FleetFit:
+    """Fit the fleet's population prior and noise levels from its members' readings (SPEC §6).
+
+    Raises :class:`FleetTooSmall` when fewer than :data:`MIN_COMPONENTS` members are usable.
+    """
+    settings = settings or FleetSettings()
+    fits, excluded = usable_fits(histories, settings)
+    if len(fits) < MIN_COMPONENTS:
+        why = "; ".join(f"{e['key']}: {e['reason']}" for e in excluded) or "no members"
+        raise FleetTooSmall(f"the fleet has {len(fits)} usable component(s), at least {MIN_COMPONENTS} "
+                            f"are needed ({why})")
+    by_key = {h.key: h for h in histories}
+    members = [by_key[f.key] for f in fits]
+    thetas = np.array([f.theta for f in fits])
+    covs = np.array([f.cov for f in fits])
+    sigma_v = measurement_noise(fits)
+    if settings.tune_noise:
+        noise, covs = fitted_noise(members, fits, sigma_v)
+    else:
+        noise = {"measurement_noise_m": sigma_v, "process_noise": DEFAULT_PROCESS_NOISE,
+                 "reference_cycles": REFERENCE_CYCLES, "disturbance_scale": 0.0,
+                 "disturbance_memory_cycles": None, "tuned": False,
+                 "measurement_noise_estimate_m": sigma_v}
+    mu, sigma, cov_mu = random_effects(thetas, covs)
+    fit = FleetFit(mu, sigma + cov_mu, sigma, fits, excluded, noise, settings)
+    if settings.cross_check:
+        fit.scores = cross_fitted_check(members, thetas, covs, noise, settings)
+    return fit
+
+
+def fitted_noise(members: Sequence[ComponentHistory], fits: Sequence[ComponentFit],
+                 sigma_v: float) -> tuple[dict[str, Any], Array]:
+    """Noise levels by maximum likelihood (step 3), and each member's θ̂ covariance under them.
+
+    Two fits: with the OU disturbance (the settings of ``pf_upi`` and ``coupling_aware``)
+    and without it (τ = 0: the increment noise a method with no disturbance needs).
+    """
+    series, spans = [], []
+    for h in members:
+        try:
+            series.append(rate_series(h.key, make_geometry(h.model), h.cycles, h.values, sigma_v))
+            spans.append(float(h.cycles[-1] - h.cycles[0]))
+        except ValueError:
+            continue
+    if len(series) < MIN_COMPONENTS:
+        raise FleetTooSmall(f"only {len(series)} member(s) grow enough between readings to fit the noise "
+                            f"levels, at least {MIN_COMPONENTS} are needed")
+    span = float(np.median(spans))
+    with_u = fit_noise_levels(series, sigma_v, span)
+    without_u = fit_noise_levels(series, sigma_v, span, with_disturbance=False,
+                                 fixed_sigma_v=with_u.measurement_noise_m)
+    covs = np.array([sandwich_covariance(f, with_u.tau, with_u.memory_cycles, with_u.process_noise,
+                                         with_u.measurement_noise_m, REFERENCE_CYCLES) for f in fits])
+    noise = {
+        "measurement_noise_m": with_u.measurement_noise_m,
+        "process_noise": with_u.process_noise,
+        "reference_cycles": REFERENCE_CYCLES,
+        "disturbance_scale": with_u.tau,
+        "disturbance_memory_cycles": with_u.memory_cycles,
+        "without_disturbance": {"measurement_noise_m": without_u.measurement_noise_m,
+                                "process_noise": without_u.process_noise},
+        "tuned": True,
+        "criterion": "maximum restricted likelihood of the members' secant log growth rates "
+                     "(OU disturbance + increment noise + measurement noise), shared by the fleet",
+        "log_likelihood": -with_u.neg_log_likelihood,
+        "log_likelihood_without_disturbance": -without_u.neg_log_likelihood,
+        "converged": with_u.converged and without_u.converged,
+        "measurement_noise_estimate_m": sigma_v,
+        "members_in_likelihood": len(series),
+        "median_span_cycles": span,
+    }
+    return noise, covs
+
+
+def cross_fitted_check(members: Sequence[ComponentHistory], thetas: Array, covs: Array,
+                       noise: dict[str, Any], settings: FleetSettings) -> list[dict[str, float]]:
+    """Calibration of the fit on its own members, each tracked with a prior fitted without it."""
+    records: list[dict[str, float]] = []
+    for i in scored_members(len(members), settings.max_scored_components):
+        mu, sigma, cov_mu = random_effects(np.delete(thetas, i, axis=0), np.delete(covs, i, axis=0))
+        defaults = component_defaults({"mean": mu, "cov": sigma + cov_mu, "noise": noise})
+        try:
+            records += member_records(members[i], defaults, settings.n_particles, settings.seed + i)
+        except ValueError:  # a member the filter cannot follow (e.g. a prior outside the support) is not scored
+            continue
+    return calibration_report(records)
+
+
+def scored_members(n: int, at_most: int) -> list[int]:
+    """Indices of the members the check tracks: all, or ``at_most`` spread evenly."""
+    if n <= at_most:
+        return list(range(n))
+    return sorted({int(round(v)) for v in np.linspace(0, n - 1, at_most)})

@@ -1,0 +1,207 @@
+"""The fleet's noise levels (SPEC §6): likelihood, sandwich covariance, recovery, cross-fitted check.
+
+Synthetic fleets are simulated here independently of the engine's transition: the infinite
+plate grows exactly in Y = a^{1−m/2} between steps, at the rate C·e^u·(Δσ√π)^m, with u an
+Ornstein–Uhlenbeck log-rate deviation (exact AR(1) steps) and each increment multiplied by a
+mean-one log-normal factor of log-sd σ_w·√(ΔN/ΔN_ref); readings add N(0, σ_v²).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from scipy.integrate import dblquad
+
+from app.estimation.config import ModelConfig
+from app.estimation.fleet import (
+    ComponentHistory,
+    FleetSettings,
+    fit_component,
+    fit_fleet,
+    ou_integral_covariance,
+    sandwich_covariance,
+)
+from app.estimation.fleet_likelihood import RateSeries, fit_noise_levels, member_gls, rate_series
+from app.estimation.fleet_validation import calibration_report, interval_score
+from app.estimation.geometry import make_geometry
+
+DELTA_SIGMA, A0, A_END = 75.0, 0.01, 0.05
+MU = np.array([math.log10(1.5e-10), 3.8])
+SD, RHO = np.array([0.25, 0.1]), -0.9
+SIGMA = np.array([[SD[0] ** 2, RHO * SD[0] * SD[1]], [RHO * SD[0] * SD[1], SD[1] ** 2]])
+MODEL = ModelConfig.model_validate({
+    "geometry": {"type": "infinite_plate"}, "load": {"delta_sigma_mpa": DELTA_SIGMA}, "critical_crack_m": A_END,
+    "measurement_noise_m": 2e-4, "prior": {"crack_m": {"mean": A0}, "log10_c": {"mean": MU[0]}, "m": {"mean": MU[1]}}})
+
+
+def simulate_member(theta, rng, *, tau, memory, sigma_w, sigma_v, step=50.0):
+    """One plate crack from A0 until A_END, read every ``step`` cycles (module docstring)."""
+    log10_c, m = theta
+    k = 1.0 - m / 2.0
+    rate0 = 10.0 ** log10_c * (DELTA_SIGMA * math.sqrt(math.pi)) ** m
+    a, t, u = A0, 0.0, (tau * rng.standard_normal() if tau > 0 else 0.0)
+    cycles, values = [0.0], [A0 + sigma_v * rng.standard_normal()]
+    phi = math.exp(-step / memory) if tau > 0 else 0.0
+    s = sigma_w * math.sqrt(step / 1000.0)
+    while True:
+        y = a ** k + k * rate0 * math.exp(u) * step
+        a_det = y ** (1.0 / k) if y > 0 else math.inf
+        a += (a_det - a) * math.exp(s * rng.standard_normal() - 0.5 * s * s)
+        t += step
+        if tau > 0:
+            u = phi * u + tau * math.sqrt(1.0 - phi * phi) * rng.standard_normal()
+        if a >= A_END:
+            return np.array(cycles), np.array(values)
+        cycles.append(t)
+        values.append(a + sigma_v * rng.standard_normal())
+
+
+def simulate_fleet(n, seed, **noise):
+    rng = np.random.default_rng(seed)
+    thetas = rng.multivariate_normal(MU, SIGMA, size=n)
+    out = []
+    for i, th in enumerate(thetas):
+        c, y = simulate_member(th, rng, **noise)
+        out.append(ComponentHistory(f"c{i}", MODEL, c, y))
+    return out
+
+
+def _series(histories, sigma_v0):
+    geometry = make_geometry(MODEL)
+    return [rate_series(h.key, geometry, h.cycles, h.values, sigma_v0) for h in histories]
+
+
+# ------------------------------------------------------------------ formulas
+def test_ou_integral_covariance_matches_a_double_integral():
+    """Cov(∫₀ˢ u, ∫₀ᵗ u)/τ² = ∫₀ˢ∫₀ᵗ e^{−|a−b|/M} da db.  Reference, derived apart: for s ≤ t it is
+    the square [0, s]² plus the strip [0, s]×[s, t], 2M²(x − 1 + e^{−x}) + M²(eˣ − 1)(e^{−x} − e^{−y})
+    with x = s/M, y = t/M; and scipy's dblquad on the same integrand to 1e-6."""
+    memory = 700.0
+    t = np.array([0.0, 150.0, 900.0, 2500.0])
+    got = ou_integral_covariance(t, memory)
+    for i in range(t.size):
+        for j in range(t.size):
+            x, y = min(t[i], t[j]) / memory, max(t[i], t[j]) / memory
+            want = 2 * memory ** 2 * (x - 1 + math.exp(-x)) + memory ** 2 * math.expm1(x) * (math.exp(-x) - math.exp(-y))
+            assert got[i, j] == pytest.approx(want, rel=1e-10, abs=1e-9)
+            quad, _ = dblquad(lambda a, b: math.exp(-abs(a - b) / memory), 0, t[j], 0, t[i])
+            assert got[i, j] == pytest.approx(quad, rel=1e-6, abs=1e-6)
+
+
+def test_member_reml_term_matches_the_dense_formula():
+    """member_gls: θ̂ is GLS, its covariance (XᵀC⁻¹X)⁻¹, the term ½[ln|C| + ln|XᵀC⁻¹X| + rᵀC⁻¹r]
+    with C built by hand from its three parts and e corrected by s²/2 + σ_v²/Δy²."""
+    rng = np.random.default_rng(3)
+    k = 7
+    dy = rng.uniform(1e-3, 3e-3, k)
+    gaps = rng.uniform(80, 120, k)
+    t = np.cumsum(gaps) - gaps / 2
+    x = np.column_stack((np.full(k, math.log(10)), rng.uniform(2.5, 3.5, k)))
+    bbt = np.diag(2 / dy ** 2)
+    for i in range(k - 1):
+        bbt[i, i + 1] = bbt[i + 1, i] = -1 / (dy[i] * dy[i + 1])
+    e = x @ np.array([-9.8, 3.8]) + 0.05 * rng.standard_normal(k)
+    series = RateSeries("s", e, x, t, gaps, bbt)
+    tau, memory, sw, sv = 0.12, 300.0, 0.04, 1e-4
+    s2 = sw ** 2 * gaps / 1000.0
+    c = tau ** 2 * np.exp(-np.abs(t[:, None] - t[None, :]) / memory) + np.diag(s2) + sv ** 2 * bbt
+    ee = e + s2 / 2 + sv ** 2 / dy ** 2
+    ci = np.linalg.inv(c)
+    info = x.T @ ci @ x
+    theta = np.linalg.solve(info, x.T @ ci @ ee)
+    r = ee - x @ theta
+    want = 0.5 * (np.linalg.slogdet(c)[1] + np.linalg.slogdet(info)[1] + r @ ci @ r)
+    term, got_theta, got_cov = member_gls(series, tau, memory, sw, sv)
+    assert term == pytest.approx(want, rel=1e-10)
+    np.testing.assert_allclose(got_theta, theta, rtol=1e-10)
+    np.testing.assert_allclose(got_cov, np.linalg.inv(info), rtol=1e-10)
+
+
+def test_interval_score_by_hand():
+    assert interval_score(10.0, 20.0, 15.0) == 10.0          # inside: the width
+    assert interval_score(10.0, 20.0, 8.0) == 10.0 + 20 * 2  # 2 below: + (2/0.1)·2
+    assert interval_score(10.0, 20.0, 21.0) == 10.0 + 20 * 1
+
+
+def test_calibration_report_aggregates_per_stage():
+    recs = [{"stage": 0.25, "relative_error": e, "covered": c, "relative_width": w, "relative_interval_score": s}
+            for e, c, w, s in ((0.1, True, 0.3, 0.3), (0.3, False, 0.2, 1.0), (0.2, True, 0.5, 0.5))]
+    (row,) = calibration_report(recs)
+    assert row == {"stage": 0.25, "members": 3, "median_relative_error": 0.2, "coverage_90": 2 / 3,
+                   "median_relative_width": 0.3, "mean_relative_interval_score": 0.6}
+
+
+# ------------------------------------------------------------------ the sandwich covariance
+def test_sandwich_covariance_matches_the_spread_of_least_squares_fits():
+    """One θ: 300 simulated paths with an OU disturbance and measurement noise, each fitted by
+    least squares; the empirical covariance of θ̂ against the sandwich of the path closest to the
+    mean path.  Tolerance: the sd of a variance estimate from 300 draws is ≈ 8 %, and the sandwich
+    is first order in the noise, so within 35 % on each variance."""
+    rng = np.random.default_rng(11)
+    noise = dict(tau=0.08, memory=400.0, sigma_w=0.0, sigma_v=1e-4, step=100.0)
+    fits = []
+    for _ in range(300):
+        c, y = simulate_member(MU, rng, **noise)
+        fits.append(fit_component(ComponentHistory("p", MODEL, c, y)))
+    thetas = np.array([f.theta for f in fits])
+    empirical = np.cov(thetas.T)
+    ref = fits[int(np.argmin([abs(f.cycles.size - np.median([g.cycles.size for g in fits])) for f in fits]))]
+    sandwich = sandwich_covariance(ref, noise["tau"], noise["memory"], 0.0, noise["sigma_v"], 1000.0)
+    np.testing.assert_allclose(np.diag(sandwich), np.diag(empirical), rtol=0.35)
+    corr = lambda v: v[0, 1] / math.sqrt(v[0, 0] * v[1, 1])  # noqa: E731
+    assert corr(sandwich) == pytest.approx(corr(empirical), abs=0.05)
+
+
+# ------------------------------------------------------------------ recovery
+OU = dict(tau=0.15, memory=600.0, sigma_w=0.02, sigma_v=2e-4)
+
+
+def test_likelihood_recovers_an_ou_disturbance_and_the_measurement_noise():
+    """A 40-member fleet with τ = 0.15, M = 600 cycles, σ_v = 0.2 mm (lives ≈ 3,000 cycles, readings
+    every 50).  Over a few memories per life the likelihood pins the diffusion 2τ²/M better than τ
+    and M apart (a long memory and a large τ look alike), so the tolerances are: σ_v within 15 %,
+    τ within a factor 2, 2τ²/M within a factor 2.5, and the disturbance clearly preferred."""
+    fleet = simulate_fleet(40, 12, **OU)
+    fit = fit_noise_levels(_series(fleet, 2e-4), 2e-4, float(np.median([h.cycles[-1] for h in fleet])))
+    without = fit_noise_levels(_series(fleet, 2e-4), 2e-4, float(np.median([h.cycles[-1] for h in fleet])),
+                               with_disturbance=False, fixed_sigma_v=fit.measurement_noise_m)
+    assert fit.measurement_noise_m == pytest.approx(OU["sigma_v"], rel=0.15)
+    assert 0.5 * OU["tau"] <= fit.tau <= 2.0 * OU["tau"]
+    truth = 2 * OU["tau"] ** 2 / OU["memory"]
+    assert truth / 2.5 <= 2 * fit.tau ** 2 / fit.memory_cycles <= truth * 2.5
+    assert without.neg_log_likelihood - fit.neg_log_likelihood > 20.0
+
+
+def test_likelihood_finds_little_disturbance_where_there_is_none():
+    """The same fleet without a disturbance: the fitted OU carries almost nothing (τ < 0.08, a
+    diffusion under a fifth of the case above) and σ_v is still found within 15 %."""
+    fleet = simulate_fleet(40, 12, **(OU | {"tau": 0.0}))
+    fit = fit_noise_levels(_series(fleet, 2e-4), 2e-4, float(np.median([h.cycles[-1] for h in fleet])))
+    assert fit.measurement_noise_m == pytest.approx(OU["sigma_v"], rel=0.15)
+    assert fit.tau < 0.08
+    assert 2 * fit.tau ** 2 / fit.memory_cycles < 0.2 * 2 * OU["tau"] ** 2 / OU["memory"]
+
+
+def test_fit_fleet_recovers_the_population():
+    """Default settings on a 40-member fleet without a disturbance: μ within 3 of its reported
+    standard errors, the population sds within 30 % and the correlation within 0.15."""
+    fleet = simulate_fleet(40, 13, **(OU | {"tau": 0.0}))
+    d = fit_fleet(fleet, FleetSettings(cross_check=False)).to_dict()
+    pop = np.array(d["population_cov"])
+    se = np.sqrt(np.diag(np.array(d["cov"]) - pop))
+    assert np.all(np.abs(np.array(d["mean"]) - MU) <= 3 * se), (d["mean"], se)
+    np.testing.assert_allclose(np.sqrt(np.diag(pop)), SD, rtol=0.30)
+    assert d["correlation"] == pytest.approx(RHO, abs=0.15)
+    assert d["noise"]["tuned"] and d["n_components"] == 40
+
+
+def test_cross_check_reports_calibration_per_stage():
+    """The check tracks members with priors fitted without them: three stages, each with the
+    members it scored and a coverage between 0 and 1 (its values are judged in docs/fleets.md)."""
+    fleet = simulate_fleet(8, 14, **OU)
+    d = fit_fleet(fleet, FleetSettings(n_particles=200)).to_dict()
+    assert [row["stage"] for row in d["scores"]] == [0.25, 0.5, 0.75]
+    assert all(row["members"] == 8 and 0.0 <= row["coverage_90"] <= 1.0 for row in d["scores"])
+    assert all(row["median_relative_width"] > 0 for row in d["scores"])
