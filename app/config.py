@@ -30,6 +30,10 @@ class Settings(BaseSettings):
     max_body_bytes: int = Field(default=5 * 1024 * 1024, ge=1024)
     session_cache_size: int = Field(default=64, ge=0)
     sqlite_synchronous: str = Field(default="FULL", pattern="^(OFF|NORMAL|FULL|EXTRA)$")
+    fleet_fit_sync_max_measurements: int = Field(
+        default=4000, ge=0,
+        description="A fleet fit over more stored measurements than this runs in the background (SPEC §6).",
+    )
 
     @field_validator("log_level")
     @classmethod

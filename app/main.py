@@ -12,7 +12,7 @@ from sqlalchemy.exc import SQLAlchemyError
 from app import __version__
 from app.api.openapi_extras import install_openapi_extras
 from app.api.problems import install_problem_handlers
-from app.api.routes import assets, health, measurements, systems, systems_xfmv
+from app.api.routes import assets, fleets, health, measurements, systems, systems_xfmv
 from app.config import get_settings
 from app.db.session import get_sessionmaker
 from app.observability import (
@@ -59,6 +59,7 @@ def create_app() -> FastAPI:
     app.include_router(systems_xfmv.router)
     app.include_router(assets.router)
     app.include_router(measurements.router)
+    app.include_router(fleets.router)
     measurements.install_json_batch_route(app)
     install_openapi_extras(app)
     app.add_middleware(BodySizeLimitMiddleware, max_bytes=settings.max_body_bytes)

@@ -84,3 +84,41 @@ def asset_body(name: str = "rotor-1", *, n_particles: int = 400, method: str = "
               "estimator": {"method": method, "n_particles": n_particles}}
              for cid in (components or ["c1"])]
     return {"name": name, "seed": seed, "components": comps, **extra}
+
+
+# --- fleets -------------------------------------------------------------------------------
+#: A population of plate cracks: (log10 C, m) jointly normal, strongly negatively correlated
+#: (as in real data, SPEC §3), around the An–Choi–Kim constants.
+FLEET_MEAN = (_math.log10(ACK_TRUE_C), ACK_TRUE_M)
+FLEET_SD = (0.08, 0.04)
+FLEET_RHO = -0.9
+FLEET_NOISE_M = 0.0001
+
+
+def fleet_cov() -> list[list[float]]:
+    (s0, s1), r = FLEET_SD, FLEET_RHO
+    return [[s0 * s0, r * s0 * s1], [r * s0 * s1, s1 * s1]]
+
+
+def plate_cycles_to(a_end: float, m: float, c: float, a0: float = ACK_A0) -> float:
+    """Cycles for the infinite-plate crack to grow from ``a0`` to ``a_end`` (closed form, m ≠ 2)."""
+    k = 1 - m / 2
+    return (a_end ** k - a0 ** k) / (k * c * (ACK_DELTA_SIGMA * _math.sqrt(_math.pi)) ** m)
+
+
+def fleet_paths(n: int, seed: int, readings: int = 20, a_end: float = 0.04,
+                noise_m: float = FLEET_NOISE_M) -> list[tuple[tuple[float, float], list[tuple[float, float]]]]:
+    """``n`` members drawn from the population: per member its true (log10 C, m) and
+    ``readings`` noisy (cycles, crack) readings, evenly spaced until the crack reaches ``a_end``."""
+    import numpy as np
+
+    rng = np.random.default_rng(seed)
+    thetas = rng.multivariate_normal(FLEET_MEAN, fleet_cov(), size=n)
+    out = []
+    for log10_c, m in thetas:
+        c = 10.0 ** log10_c
+        end = plate_cycles_to(a_end, m, c)
+        cycles = [float(round(end * (i + 1) / readings)) for i in range(readings)]
+        values = [round(plate_crack(x, m=m, c=c) + float(rng.normal(0.0, noise_m)), 8) for x in cycles]
+        out.append(((float(log10_c), float(m)), list(zip(cycles, values))))
+    return out

@@ -77,3 +77,46 @@ def test_sessions_stored_before_the_parameter_split_load_and_continue_after_the_
     _clear_caches()
     assert parameters == est.parameters_bytes(), "the first write did not store the parameter row"
     assert Estimator.from_bytes(stored, parameters).to_bytes() == est.to_bytes()
+
+
+def test_the_fleet_migration_keeps_every_row_both_ways(tmp_path):
+    """0003 adds the fleet columns and table to a populated database and drops them again
+    without copying ``assets`` or ``components`` (a copy would drop the old table, and with
+    foreign keys on that would cascade to the measurements and parameter rows)."""
+    from alembic import command
+    from sqlalchemy import text
+
+    from app.db.migrations import alembic_config, upgrade_to_head
+    from app.db.session import make_engine
+
+    url = f"sqlite:///{tmp_path / 'fleets.db'}"
+    command.upgrade(alembic_config(url), "0002")
+    engine = make_engine(url)  # foreign keys on, as the service runs
+    tables = ("assets", "components", "component_parameters", "measurements", "history")
+    with engine.begin() as conn:
+        conn.execute(text("INSERT INTO assets (id, tenant, name, seed, version, created_at) "
+                          "VALUES ('a', 't', 'n', 1, 1, '2026-01-01 00:00:00')"))
+        conn.execute(text("INSERT INTO components (asset_id, id, position, model, estimator, method, n_particles, "
+                          "disturbance_scale, seed, state, n_measurements) "
+                          "VALUES ('a', 'c', 0, '{}', '{}', 'pf', 10, 0.0, 1, x'00', 1)"))
+        conn.execute(text("INSERT INTO component_parameters VALUES ('a', 'c', 'd', x'01')"))
+        conn.execute(text("INSERT INTO measurements (asset_id, component_id, seq, cycles, value, received_at) "
+                          "VALUES ('a', 'c', 1, 100.0, 0.01, '2026-01-01 00:00:00')"))
+        conn.execute(text("INSERT INTO history (asset_id, component_id, seq, cycles, summary) "
+                          "VALUES ('a', 'c', 1, 100.0, '{}')"))
+
+    def counts() -> list[int]:
+        with engine.connect() as conn:
+            return [conn.execute(text(f"SELECT count(*) FROM {t}")).scalar() for t in tables]
+
+    upgrade_to_head(url)
+    assert counts() == [1] * len(tables)
+    with engine.connect() as conn:
+        assert conn.execute(text("SELECT fleet, prior_source FROM components")).one() == (None, None)
+        assert conn.execute(text("SELECT fleet FROM assets")).one() == (None,)
+        assert conn.execute(text("SELECT count(*) FROM fleet_fits")).scalar() == 0
+    command.downgrade(alembic_config(url), "0002")
+    assert counts() == [1] * len(tables)
+    upgrade_to_head(url)
+    assert counts() == [1] * len(tables)
+    engine.dispose()

@@ -17,6 +17,7 @@ from sqlalchemy import (
     Integer,
     LargeBinary,
     String,
+    Text,
     UniqueConstraint,
 )
 from sqlalchemy.orm import Mapped, mapped_column, relationship
@@ -57,6 +58,8 @@ class Asset(Base):
         ForeignKey("systems.id", ondelete="RESTRICT"), nullable=True, index=True
     )
     particle_budget: Mapped[int | None] = mapped_column(Integer, nullable=True)
+    #: the fleet label its components inherit (SPEC §6); None for none
+    fleet: Mapped[str | None] = mapped_column(String(64), nullable=True)
     seed: Mapped[int] = mapped_column(BigInteger)
     version: Mapped[int] = mapped_column(Integer, default=0)
     created_at: Mapped[datetime] = mapped_column(UTCDateTime, default=utcnow)
@@ -94,6 +97,10 @@ class Component(Base):
     state: Mapped[bytes] = mapped_column(LargeBinary, deferred=True)  # loaded on a cache miss only
     last_cycles: Mapped[float | None] = mapped_column(Float, nullable=True)
     n_measurements: Mapped[int] = mapped_column(Integer, default=0)
+    #: the effective fleet label (the component's own, else the asset's, else its ``from_fleet``)
+    fleet: Mapped[str | None] = mapped_column(String(64), nullable=True, index=True)
+    #: where a ``from_fleet`` prior came from: ``{"fleet", "fit_id", "fitted_at"}`` (SPEC §6)
+    prior_source: Mapped[dict[str, Any] | None] = mapped_column(JSON, nullable=True)
 
     asset: Mapped[Asset] = relationship(back_populates="components")
     parameters: Mapped["ComponentParameters"] = relationship(
@@ -154,3 +161,28 @@ class HistoryEntry(Base):
     seq: Mapped[int] = mapped_column(Integer)
     cycles: Mapped[float] = mapped_column(Float)
     summary: Mapped[dict[str, Any]] = mapped_column(JSON)
+
+
+class FleetFitRecord(Base):
+    """One fit of a fleet's population prior and noise levels, with its provenance (SPEC §6).
+
+    ``status`` is ``running`` (a background fit not yet written), ``succeeded``
+    (``result`` holds the fit) or ``failed`` (``error`` says why). ``members``
+    lists the components whose stored measurements the fit was given.
+    """
+
+    __tablename__ = "fleet_fits"
+    __table_args__ = (Index("ix_fleet_fits_tenant_fleet", "tenant", "fleet", "status"),)
+
+    id: Mapped[str] = mapped_column(String(36), primary_key=True)
+    tenant: Mapped[str] = mapped_column(String(100))
+    fleet: Mapped[str] = mapped_column(String(64))
+    status: Mapped[str] = mapped_column(String(16))
+    created_at: Mapped[datetime] = mapped_column(UTCDateTime, default=utcnow)
+    finished_at: Mapped[datetime | None] = mapped_column(UTCDateTime, nullable=True)
+    settings: Mapped[dict[str, Any]] = mapped_column(JSON)
+    result: Mapped[dict[str, Any] | None] = mapped_column(JSON, nullable=True)
+    error: Mapped[str | None] = mapped_column(Text, nullable=True)
+    n_components: Mapped[int] = mapped_column(Integer)
+    n_measurements: Mapped[int] = mapped_column(Integer)
+    members: Mapped[list[dict[str, Any]]] = mapped_column(JSON)

@@ -2,17 +2,21 @@
 
 The ``model`` and ``estimator`` objects of a component are the engine's own
 configuration models (:mod:`app.estimation.config`), so the HTTP API and the
-library validate them identically.
+library validate them identically; a ``model`` may instead name a fleet whose
+fit supplies its prior and noise levels (:class:`~app.schemas.component_model.ModelIn`,
+SPEC §6).
 """
 
 from __future__ import annotations
 
 from datetime import datetime
-from typing import Annotated
+from typing import Annotated, Any
 
 from pydantic import BaseModel, ConfigDict, Field, field_validator
 
-from app.estimation.config import EstimatorConfig, MethodName, ModelConfig
+from app.estimation.config import EstimatorConfig, MethodName
+from app.schemas.component_model import ModelIn
+from app.schemas.fleets import FleetName, PriorSource
 
 ComponentId = Annotated[str, Field(min_length=1, max_length=64, pattern=r"^[A-Za-z0-9_.:-]+$")]
 MAX_BATCH = 5000
@@ -24,11 +28,16 @@ class _Strict(BaseModel):
 
 
 class ComponentCreate(_Strict):
-    """A monitored component: optionally bound to a unit of the asset's system."""
+    """A monitored component: optionally bound to a unit of the asset's system.
+
+    ``fleet`` overrides the asset's label; without either, a component whose
+    prior is ``from_fleet`` joins that fleet (SPEC §6).
+    """
 
     id: ComponentId
     unit_id: str | None = Field(default=None, max_length=64)
-    model: ModelConfig
+    fleet: FleetName | None = None
+    model: ModelIn
     estimator: EstimatorConfig = Field(default_factory=EstimatorConfig)
 
 
@@ -39,6 +48,7 @@ class AssetCreate(_Strict):
     system_id: str | None = Field(default=None, max_length=36)
     particle_budget: Annotated[int, Field(ge=100, le=10_000_000)] | None = None
     seed: Annotated[int, Field(ge=0, le=MAX_SEED)] | None = None
+    fleet: FleetName | None = Field(default=None, description="Fleet label of its components (SPEC §6).")
     components: Annotated[list[ComponentCreate], Field(min_length=1, max_length=64)]
 
     @field_validator("components")
@@ -53,11 +63,18 @@ class AssetCreate(_Strict):
 
 
 class ComponentPublic(BaseModel):
+    """A component as stored: ``model`` and ``estimator`` are the resolved ones (a
+    ``from_fleet`` prior copied in, ``prior_source`` saying from which fit)."""
+
     id: str
     unit_id: str | None
     n_particles: int
     disturbance_scale: float
     method: MethodName
+    fleet: str | None = None
+    model: dict[str, Any]
+    estimator: dict[str, Any]
+    prior_source: PriorSource | None = None
 
 
 class AssetPublic(BaseModel):
@@ -66,6 +83,7 @@ class AssetPublic(BaseModel):
     system_id: str | None = None
     particle_budget: int | None = None
     seed: int
+    fleet: str | None = None
     created_at: datetime
     components: list[ComponentPublic]
 

@@ -5,12 +5,21 @@ of that system share ``particle_budget`` by the system's allocation (SPEC
 §2.4) and get the disturbance scale ``σ_u · CL_i / max CL``. An explicit
 ``estimator.n_particles`` wins over the allocation. Without a budget the
 allocation splits ``5000 × (number of such components)``.
+
+A component whose prior names ``from_fleet`` is resolved first
+(:mod:`app.services.fleet_priors`, SPEC §6): the fleet's latest fit goes under
+the request's explicit fields, and the resolved model and estimator (the
+disturbance scale among them) are what the allocation and the session use and
+what is stored.
 """
 
 from __future__ import annotations
 
 import secrets
 import uuid
+from collections.abc import Sequence
+from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 from sqlalchemy import func, select
@@ -18,10 +27,11 @@ from sqlalchemy.orm import Session, selectinload
 
 from app.db.models import Asset, Component, System
 from app.estimation import Estimator
-from app.estimation.config import DEFAULT_DISTURBANCE_SCALE, DEFAULT_N_PARTICLES
+from app.estimation.config import DEFAULT_DISTURBANCE_SCALE, DEFAULT_N_PARTICLES, EstimatorConfig, ModelConfig
 from app.fram.allocation import allocate_particles, disturbance_scales
-from app.schemas.assets import AssetCreate, ComponentCreate
+from app.schemas.assets import AssetCreate
 from app.services.errors import Invalid, NotFound
+from app.services.fleet_priors import FleetPrior, fleet_prior, merged_estimator, merged_model, plain_model
 from app.services.session_store import asset_not_found, session_cache, store_snapshot
 from app.services.systems import coupling_losses, get_system
 
@@ -32,11 +42,44 @@ def component_seed(asset_seed: int, position: int) -> int:
     return int(state >> np.uint64(1))
 
 
-def _resolve(body: AssetCreate, system: System | None) -> list[tuple[int, float]]:
+@dataclass(frozen=True)
+class ResolvedComponent:
+    """A requested component with its ``from_fleet`` prior resolved: what is built and stored."""
+
+    id: str
+    unit_id: str | None
+    fleet: str | None
+    model: ModelConfig
+    estimator: EstimatorConfig
+    prior_source: dict[str, Any] | None = None
+
+
+def resolve_components(session: Session, tenant: str, body: AssetCreate) -> list[ResolvedComponent]:
+    """Every component's engine model and estimator, a ``from_fleet`` prior copied in (SPEC §6)."""
+    fits: dict[str, FleetPrior] = {}
+    out = []
+    for i, comp in enumerate(body.components):
+        loc: list[str | int] = ["body", "components", i]
+        name = comp.model.prior.from_fleet
+        if name is None:
+            model, estimator, source = plain_model(comp.model, [*loc, "model"]), comp.estimator, None
+        else:
+            prior = fleet_prior(session, tenant, name, [*loc, "model", "prior", "from_fleet"], fits)
+            defaults = prior.defaults(comp.estimator.method)
+            model = merged_model(comp.model, defaults, [*loc, "model"])
+            estimator = merged_estimator(comp.estimator, defaults, [*loc, "estimator"])
+            source = prior.source
+        out.append(ResolvedComponent(id=comp.id, unit_id=comp.unit_id, fleet=comp.fleet or body.fleet or name,
+                                     model=model, estimator=estimator, prior_source=source))
+    return out
+
+
+def _resolve(components: Sequence[ResolvedComponent], particle_budget: int | None,
+             system: System | None) -> list[tuple[int, float]]:
     """(particles, disturbance scale) per component, in request order."""
     coupled: list[int] = []
     losses: dict[str, float] = coupling_losses(system) if system is not None else {}
-    for i, comp in enumerate(body.components):
+    for i, comp in enumerate(components):
         if comp.unit_id is None:
             continue
         if system is None:
@@ -51,24 +94,24 @@ def _resolve(body: AssetCreate, system: System | None) -> list[tuple[int, float]
     counts: dict[int, int] = {}
     scales: dict[int, float] = {}
     if coupled:
-        units = [body.components[i].unit_id for i in coupled]
+        units = [components[i].unit_id for i in coupled]
         if len(set(units)) != len(units):
             raise Invalid.at(["body", "components"],
                              "two coupling-aware components are bound to the same unit")
-        budget = body.particle_budget or DEFAULT_N_PARTICLES * len(coupled)
+        budget = particle_budget or DEFAULT_N_PARTICLES * len(coupled)
         try:
             alloc = allocate_particles(budget, units, losses)
         except ValueError as exc:
             raise Invalid.at(["body", "particle_budget"], str(exc)) from exc
         relative = disturbance_scales(1.0, units, losses)
         for i in coupled:
-            comp = body.components[i]
+            comp = components[i]
             base = comp.estimator.disturbance_scale
             base = DEFAULT_DISTURBANCE_SCALE if base is None else base
             counts[i] = alloc[comp.unit_id]
             scales[i] = base * relative[comp.unit_id]
     resolved = []
-    for i, comp in enumerate(body.components):
+    for i, comp in enumerate(components):
         n = comp.estimator.n_particles or counts.get(i) or DEFAULT_N_PARTICLES
         if i in scales:
             sigma = scales[i]
@@ -79,7 +122,7 @@ def _resolve(body: AssetCreate, system: System | None) -> list[tuple[int, float]
     return resolved
 
 
-def new_estimator(comp: ComponentCreate, n_particles: int, disturbance_scale: float,
+def new_estimator(comp: ResolvedComponent, n_particles: int, disturbance_scale: float,
                   seed: int, position: int) -> Estimator:
     try:
         return Estimator.create(model=comp.model, estimator=comp.estimator, n_particles=n_particles,
@@ -95,19 +138,20 @@ def create_asset(session: Session, tenant: str, body: AssetCreate) -> Asset:
             system = get_system(session, tenant, body.system_id)
         except NotFound:
             raise Invalid.at(["body", "system_id"], f"system {body.system_id!r} does not exist") from None
-    resolved = _resolve(body, system)
+    components = resolve_components(session, tenant, body)
+    resolved = _resolve(components, body.particle_budget, system)
     seed = body.seed if body.seed is not None else secrets.randbits(63)
     asset = Asset(id=str(uuid.uuid4()), tenant=tenant, name=body.name, system_id=body.system_id,
-                  particle_budget=body.particle_budget, seed=seed, version=0)
-    for position, (comp, (n, sigma)) in enumerate(zip(body.components, resolved)):
+                  particle_budget=body.particle_budget, fleet=body.fleet, seed=seed, version=0)
+    for position, (comp, (n, sigma)) in enumerate(zip(components, resolved)):
         cseed = component_seed(seed, position)
         est = new_estimator(comp, n, sigma, cseed, position)
         asset.components.append(Component(
-            id=comp.id, position=position, unit_id=comp.unit_id,
+            id=comp.id, position=position, unit_id=comp.unit_id, fleet=comp.fleet,
             model=comp.model.model_dump(mode="json", exclude_none=True),
             estimator=comp.estimator.model_dump(mode="json", exclude_none=True),
             method=comp.estimator.method, n_particles=n, disturbance_scale=sigma, seed=cseed,
-            last_cycles=None, n_measurements=0,
+            last_cycles=None, n_measurements=0, prior_source=comp.prior_source,
         ))
         store_snapshot(asset.components[-1], est)
     session.add(asset)

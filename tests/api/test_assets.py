@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import pytest
 
+from app.estimation.config import EstimatorConfig, ModelConfig
 from tests.api.test_systems import _assert_problem
 from tests.factories import asset_body, plate_measurements, plate_model, steam_turbine
 
@@ -20,8 +21,14 @@ def test_create_read_list_delete(client):
     created = r.json()
     assert r.headers["location"] == f"/v1/assets/{created['id']}"
     assert [c["id"] for c in created["components"]] == ["c1", "c2"]
-    assert created["components"][0] == {"id": "c1", "unit_id": None, "n_particles": 400,
-                                        "disturbance_scale": 0.1, "method": "pf"}
+    body = asset_body(components=["c1", "c2"])
+    first = created["components"][0]
+    assert {k: first[k] for k in ("id", "unit_id", "n_particles", "disturbance_scale", "method")} == {
+        "id": "c1", "unit_id": None, "n_particles": 400, "disturbance_scale": 0.1, "method": "pf"}
+    assert first["fleet"] is None and first["prior_source"] is None and created["fleet"] is None
+    assert ModelConfig.model_validate(first["model"]) == ModelConfig.model_validate(body["components"][0]["model"])
+    assert EstimatorConfig.model_validate(first["estimator"]) == EstimatorConfig.model_validate(
+        body["components"][0]["estimator"]), "the stored model and estimator are the posted ones"
     assert client.get(f"/v1/assets/{created['id']}").json() == created
     listed = client.get("/v1/assets").json()
     assert listed["total"] == 1 and listed["items"][0]["id"] == created["id"]

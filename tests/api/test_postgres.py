@@ -82,3 +82,22 @@ def test_concurrent_writers_on_postgres(pg_client: TestClient):
     got = c.get(f"/v1/assets/{aid}/state").json()["components"]
     want = c.get(f"/v1/assets/{reference}/state").json()["components"]
     assert got == want
+
+
+def test_fleet_fit_and_from_fleet_on_postgres(pg_client: TestClient):
+    """SPEC §6 on PostgreSQL: the fleet columns and fits table, a synchronous and a background fit."""
+    from tests.api.test_fleets import build_fleet, from_fleet_component, poll
+
+    c = pg_client
+    build_fleet(c, "pg-fleet", n=3, per_asset=2)
+    r = c.post("/v1/fleets/pg-fleet/prior", json={"tune_noise": False})
+    assert r.status_code == 201, r.text
+    fitted = r.json()
+    background = c.post("/v1/fleets/pg-fleet/prior", json={"tune_noise": False}, params={"wait": "false"})
+    assert background.status_code == 202, background.text
+    assert poll(c, background.headers["location"])["mean"] == fitted["mean"]
+    listed = c.get("/v1/fleets").json()["items"]
+    assert [(f["name"], f["n_components"]) for f in listed] == [("pg-fleet", 3)]
+    created = c.post("/v1/assets", json={"name": "new", "components": [from_fleet_component("c", "pg-fleet")]})
+    assert created.status_code == 201, created.text
+    assert created.json()["components"][0]["model"]["prior"]["paris"]["mean"] == fitted["mean"]

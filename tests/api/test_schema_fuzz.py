@@ -8,8 +8,10 @@ few derandomised examples per operation) so the suite stays fast and the run
 is the same every time.
 
 One check is relaxed for the create operations: JSON Schema cannot say "these
-four probabilities sum to 1" or "this matrix is reciprocal", so a body can
-match the schema and still be rightly refused with 422.
+four probabilities sum to 1" or "this matrix is reciprocal" (or "this fleet has
+at least three usable members"), so a body can match the schema and still be
+rightly refused with 422. (Seeds bounded by 2^63 − 1 are also generated just
+past the bound, where JSON Schema's floating-point numbers cannot tell them apart.)
 """
 
 from __future__ import annotations
@@ -25,7 +27,8 @@ from tests.conftest import _clear_caches
 KEY = "k-fuzz"
 APP = create_app()
 schema = schemathesis.openapi.from_asgi("/openapi.json", APP)
-SEMANTIC_BODIES = {("POST", "/v1/systems"), ("POST", "/v1/systems/import"), ("POST", "/v1/assets")}
+SEMANTIC_BODIES = {("POST", "/v1/systems"), ("POST", "/v1/systems/import"), ("POST", "/v1/assets"),
+                   ("POST", "/v1/fleets/{name}/prior")}
 
 
 @pytest.fixture(autouse=True)

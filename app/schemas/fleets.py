@@ -1,0 +1,110 @@
+"""Schemas of the fleets resource: fits of a population prior and the fleet list (SPEC §6).
+
+The body of ``POST /v1/fleets/{name}/prior`` is the engine's own
+:class:`~app.estimation.fleet.FleetSettings`; a fit's result fields are those of
+``FleetFit.to_dict()``, passed through (unknown extra fields included).
+"""
+
+from __future__ import annotations
+
+from datetime import datetime
+from typing import Annotated, Literal
+
+from pydantic import BaseModel, ConfigDict, Field
+
+from app.estimation.fleet import FleetSettings
+
+FLEET_NAME_PATTERN = r"^[A-Za-z0-9_.:-]+$"
+FleetName = Annotated[str, Field(min_length=1, max_length=64, pattern=FLEET_NAME_PATTERN)]
+FitStatus = Literal["running", "succeeded", "failed"]
+Matrix2 = list[list[float]]
+
+
+class FleetMember(BaseModel):
+    """One component whose stored measurements a fit was given."""
+
+    key: str = Field(description='"<asset_id>/<component_id>"')
+    asset_id: str
+    component_id: str
+    n_measurements: int
+
+
+class ComponentFitPublic(BaseModel):
+    """The least-squares Paris constants of one member and their covariance."""
+
+    model_config = ConfigDict(extra="allow")
+
+    key: str
+    n_measurements: int
+    log10_c: float
+    m: float
+    cov: Matrix2
+
+
+class FleetNoise(BaseModel):
+    """The fleet's noise levels, which a member created ``from_fleet`` copies."""
+
+    model_config = ConfigDict(extra="allow")
+
+    measurement_noise_m: float
+    process_noise: float
+    reference_cycles: float
+    disturbance_scale: float
+    disturbance_memory_cycles: float | None = None
+
+
+class FleetFitPublic(BaseModel):
+    """A fleet fit: its provenance and status, and the fitted prior once it succeeded.
+
+    ``n_components`` and ``n_measurements`` are the members and readings the fit
+    used (those it was given while it runs or when it failed).
+    """
+
+    model_config = ConfigDict(extra="allow")
+
+    id: str
+    fleet: str
+    status: FitStatus
+    created_at: datetime
+    finished_at: datetime | None = None
+    settings: FleetSettings
+    members: list[FleetMember]
+    n_components: int
+    n_measurements: int
+    error: str | None = None
+    mean: list[float] | None = Field(default=None, description="[log10_c, m]")
+    cov: Matrix2 | None = Field(default=None, description="Predictive covariance of a new member.")
+    population_cov: Matrix2 | None = None
+    correlation: float | None = None
+    per_component: list[ComponentFitPublic] | None = None
+    excluded: list[dict[str, str]] | None = None
+    noise: FleetNoise | None = None
+    scores: list[dict] | None = None
+
+
+class LatestFit(BaseModel):
+    id: str
+    finished_at: datetime | None = None
+
+
+class FleetSummary(BaseModel):
+    """One fleet of the caller's tenant with its member counts."""
+
+    name: str
+    n_assets: int
+    n_components: int
+    n_measurements: int
+    latest_fit: LatestFit | None = None
+
+
+class FleetsPublic(BaseModel):
+    items: list[FleetSummary]
+    total: int
+
+
+class PriorSource(BaseModel):
+    """Where a component's ``from_fleet`` prior was copied from."""
+
+    fleet: str
+    fit_id: str
+    fitted_at: datetime | None = None
