@@ -105,15 +105,9 @@ class ComponentFit:
     key: str
     n_measurements: int
     theta: Array          # (log10 C, m)
-    cov: Array            # 2 × 2, inflated for autocorrelation
+    cov: Array            # 2 × 2, plain least squares inflated for the residuals' autocorrelation
     residuals_m: Array    # crack-length residuals at the readings
     lag1: float           # lag-1 autocorrelation of the residuals
-    #: what :func:`sandwich_covariance` needs: the kept readings' cycles, the growth rate there,
-    #: the residuals' Jacobian (metres per (ℓ, m, t₀)) and the (ℓ, m) → (log10 C, m) map
-    cycles: Array = field(default_factory=lambda: np.empty(0))
-    rate: Array = field(default_factory=lambda: np.empty(0))
-    jacobian: Array = field(default_factory=lambda: np.empty((0, 3)))
-    transform: Array = field(default_factory=lambda: np.eye(2))
 
     def to_dict(self) -> dict[str, Any]:
         return {"key": self.key, "n_measurements": self.n_measurements,
@@ -273,45 +267,7 @@ def fit_component(history: ComponentHistory) -> ComponentFit:
     # (ℓ, m) → (log10 C, m): log10 C = (ℓ − m·lnΔK_ref)/ln10
     jt = np.array([[1.0 / _LN10, -log_dk_ref / _LN10], [0.0, 1.0]])
     theta = np.array([(p[0] - p[1] * log_dk_ref) / _LN10, p[1]])
-    return ComponentFit(history.key, int(history.cycles.size), theta, jt @ cov_p @ jt.T, r, rho,
-                        cycles=c, rate=rate(p), jacobian=jac, transform=jt)
-
-
-def ou_integral_covariance(t: Array, memory: float) -> Array:
-    """Cov(∫₀^{t_k} u, ∫₀^{t_l} u) / τ² for a stationary OU u of memory M (unit variance).
-
-    ∫₀^s∫₀^t e^{−|a−b|/M} da db = 2M·min(s, t) − M²·(1 − e^{−s/M} − e^{−t/M} + e^{−|s−t|/M}).
-    """
-    s, u = t[:, None], t[None, :]
-    e = np.exp(-t / memory)
-    return 2.0 * memory * np.minimum(s, u) - memory**2 * (1.0 - e[:, None] - e[None, :]
-                                                          + np.exp(-np.abs(s - u) / memory))
-
-
-def sandwich_covariance(fit: ComponentFit, tau: float, memory: float, sigma_w: float, sigma_v: float,
-                        reference_cycles: float) -> Array:
-    """Cov of a member's least-squares (log10 C, m) under the fitted noise model (step 2 input).
-
-    The least-squares estimate is (JᵀJ)⁻¹Jᵀ·r, so its covariance is the sandwich
-    (JᵀJ)⁻¹·Jᵀ C_r J·(JᵀJ)⁻¹ with C_r the covariance of the crack residuals the model
-    implies: a disturbance u shifts the cycles at which a length is reached by
-    −∫₀ᵗ u ds (:func:`ou_integral_covariance`), the increment noise by the sum of
-    each gap's ΔN·ln ε (variance ΔN²·σ_w²ΔN/ΔN_ref, accumulated), both turned into
-    metres by the growth rate, plus the measurement noise σ_v² on the diagonal.
-    """
-    t = fit.cycles - fit.cycles[0]
-    gaps = np.diff(fit.cycles)
-    cov_n = np.zeros((t.size, t.size))
-    if tau > 0.0:
-        cov_n += tau**2 * ou_integral_covariance(t, memory)
-    if sigma_w > 0.0:
-        walk = np.concatenate(([0.0], np.cumsum(gaps**3 * sigma_w**2 / reference_cycles)))
-        cov_n += walk[np.minimum.outer(np.arange(t.size), np.arange(t.size))]
-    cov_r = fit.rate[:, None] * cov_n * fit.rate[None, :]
-    cov_r[np.diag_indices_from(cov_r)] += sigma_v**2
-    bread = np.linalg.inv(fit.jacobian.T @ fit.jacobian)
-    cov_p = bread @ (fit.jacobian.T @ cov_r @ fit.jacobian) @ bread
-    return fit.transform @ cov_p[:2, :2] @ fit.transform.T
+    return ComponentFit(history.key, int(history.cycles.size), theta, jt @ cov_p @ jt.T, r, rho)
 
 
 # ---------------------------------------------------------------- step 2: random effects
@@ -439,8 +395,10 @@ def fitted_noise(members: Sequence[ComponentHistory], fits: Sequence[ComponentFi
     with_u = fit_noise_levels(series, sigma_v, span)
     without_u = fit_noise_levels(series, sigma_v, span, with_disturbance=False,
                                  fixed_sigma_v=with_u.measurement_noise_m)
-    covs = np.array([sandwich_covariance(f, with_u.tau, with_u.memory_cycles, with_u.process_noise,
-                                         with_u.measurement_noise_m, REFERENCE_CYCLES) for f in fits])
+    # each member's covariance of its constants under the fitted noise: the GLS information of its
+    # rate series (a member without a usable series keeps its autocorrelation-inflated one)
+    by_key = dict(zip(with_u.keys, with_u.covs))
+    covs = np.array([by_key.get(f.key, f.cov) for f in fits])
     noise = {
         "measurement_noise_m": with_u.measurement_noise_m,
         "process_noise": with_u.process_noise,

@@ -1,4 +1,4 @@
-"""The fleet's noise levels (SPEC §6): likelihood, sandwich covariance, recovery, cross-fitted check.
+"""The fleet's noise levels (SPEC §6): likelihood, recovery, cross-fitted check.
 
 Synthetic fleets are simulated here independently of the engine's transition: the infinite
 plate grows exactly in Y = a^{1−m/2} between steps, at the rate C·e^u·(Δσ√π)^m, with u an
@@ -12,17 +12,9 @@ import math
 
 import numpy as np
 import pytest
-from scipy.integrate import dblquad
 
 from app.estimation.config import ModelConfig
-from app.estimation.fleet import (
-    ComponentHistory,
-    FleetSettings,
-    fit_component,
-    fit_fleet,
-    ou_integral_covariance,
-    sandwich_covariance,
-)
+from app.estimation.fleet import ComponentHistory, FleetSettings, fit_fleet
 from app.estimation.fleet_likelihood import RateSeries, fit_noise_levels, member_gls, rate_series
 from app.estimation.fleet_validation import calibration_report, interval_score
 from app.estimation.geometry import make_geometry
@@ -74,22 +66,6 @@ def _series(histories, sigma_v0):
 
 
 # ------------------------------------------------------------------ formulas
-def test_ou_integral_covariance_matches_a_double_integral():
-    """Cov(∫₀ˢ u, ∫₀ᵗ u)/τ² = ∫₀ˢ∫₀ᵗ e^{−|a−b|/M} da db.  Reference, derived apart: for s ≤ t it is
-    the square [0, s]² plus the strip [0, s]×[s, t], 2M²(x − 1 + e^{−x}) + M²(eˣ − 1)(e^{−x} − e^{−y})
-    with x = s/M, y = t/M; and scipy's dblquad on the same integrand to 1e-6."""
-    memory = 700.0
-    t = np.array([0.0, 150.0, 900.0, 2500.0])
-    got = ou_integral_covariance(t, memory)
-    for i in range(t.size):
-        for j in range(t.size):
-            x, y = min(t[i], t[j]) / memory, max(t[i], t[j]) / memory
-            want = 2 * memory ** 2 * (x - 1 + math.exp(-x)) + memory ** 2 * math.expm1(x) * (math.exp(-x) - math.exp(-y))
-            assert got[i, j] == pytest.approx(want, rel=1e-10, abs=1e-9)
-            quad, _ = dblquad(lambda a, b: math.exp(-abs(a - b) / memory), 0, t[j], 0, t[i])
-            assert got[i, j] == pytest.approx(quad, rel=1e-6, abs=1e-6)
-
-
 def test_member_reml_term_matches_the_dense_formula():
     """member_gls: θ̂ is GLS, its covariance (XᵀC⁻¹X)⁻¹, the term ½[ln|C| + ln|XᵀC⁻¹X| + rᵀC⁻¹r]
     with C built by hand from its three parts and e corrected by s²/2 + σ_v²/Δy²."""
@@ -131,27 +107,6 @@ def test_calibration_report_aggregates_per_stage():
     (row,) = calibration_report(recs)
     assert row == {"stage": 0.25, "members": 3, "median_relative_error": 0.2, "coverage_90": 2 / 3,
                    "median_relative_width": 0.3, "mean_relative_interval_score": 0.6}
-
-
-# ------------------------------------------------------------------ the sandwich covariance
-def test_sandwich_covariance_matches_the_spread_of_least_squares_fits():
-    """One θ: 300 simulated paths with an OU disturbance and measurement noise, each fitted by
-    least squares; the empirical covariance of θ̂ against the sandwich of the path closest to the
-    mean path.  Tolerance: the sd of a variance estimate from 300 draws is ≈ 8 %, and the sandwich
-    is first order in the noise, so within 35 % on each variance."""
-    rng = np.random.default_rng(11)
-    noise = dict(tau=0.08, memory=400.0, sigma_w=0.0, sigma_v=1e-4, step=100.0)
-    fits = []
-    for _ in range(300):
-        c, y = simulate_member(MU, rng, **noise)
-        fits.append(fit_component(ComponentHistory("p", MODEL, c, y)))
-    thetas = np.array([f.theta for f in fits])
-    empirical = np.cov(thetas.T)
-    ref = fits[int(np.argmin([abs(f.cycles.size - np.median([g.cycles.size for g in fits])) for f in fits]))]
-    sandwich = sandwich_covariance(ref, noise["tau"], noise["memory"], 0.0, noise["sigma_v"], 1000.0)
-    np.testing.assert_allclose(np.diag(sandwich), np.diag(empirical), rtol=0.35)
-    corr = lambda v: v[0, 1] / math.sqrt(v[0, 0] * v[1, 1])  # noqa: E731
-    assert corr(sandwich) == pytest.approx(corr(empirical), abs=0.05)
 
 
 # ------------------------------------------------------------------ recovery
