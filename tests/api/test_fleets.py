@@ -20,7 +20,15 @@ from app.db.models import FleetFitRecord, utcnow
 from app.db.session import get_sessionmaker
 from app.estimation.fleet import FleetSettings
 from tests.api.test_systems import _assert_problem
-from tests.factories import FLEET_MEAN, FLEET_NOISE_M, FLEET_SD, fleet_paths, plate_model, steam_turbine
+from tests.factories import (
+    FLEET_MEAN,
+    FLEET_NOISE_M,
+    FLEET_SD,
+    fleet_paths,
+    plate_cycles_to,
+    plate_model,
+    steam_turbine,
+)
 
 FAST = {"tune_noise": False}
 ACME, ZETA = {"X-API-Key": "k-acme"}, {"X-API-Key": "k-zeta"}
@@ -517,3 +525,41 @@ def test_an_invalid_joint_covariance_is_422_naming_the_field(client, cov, loc, w
     if words:
         assert any(words in e["msg"] for e in problem["errors"]), problem["errors"]
     assert client.get("/v1/assets").json()["total"] == 0
+
+
+# ------------------------------------------------------------------------------ early life
+def test_a_fleet_prior_gives_a_better_early_life_rul_than_independent_constants(client):
+    """The point of a fleet (issue 15 "Done when"): eight members fitted over HTTP; four new members
+    of the same population each tracked twice on one asset, from the fleet (from_fleet, the default
+    method) and from the independent published constants of tests/factories.plate_model (log10 C sd
+    0.48, m sd 0.2), both with their first three readings (15 % of life).  The fleet's median RUL must
+    be at least twice as close to the truth on average and its 90 % interval at least three times
+    narrower, and still cover the truth for most members."""
+    build_fleet(client, "early", n=8, seed=1)
+    fit(client, "early", body=None)
+    errors = {"fleet": [], "independent": []}
+    widths = {"fleet": [], "independent": []}
+    covered = 0
+    for i, ((log10_c, m), readings) in enumerate(fleet_paths(4, seed=99)):
+        fleet_member = from_fleet_component("fleet", "early")
+        fleet_member["estimator"] = {"n_particles": 2000}
+        independent = {"id": "independent", "model": member_model(), "estimator": {"n_particles": 2000}}
+        r = client.post("/v1/assets", json={"name": f"new-{i}", "seed": i, "components": [fleet_member, independent]})
+        assert r.status_code == 201, r.text
+        aid = r.json()["id"]
+        early = [{"component": c, "cycles": x, "value": v} for c in ("fleet", "independent") for x, v in readings[:3]]
+        assert client.post(f"/v1/assets/{aid}/measurements", json={"measurements": early}).status_code == 200
+        rul = {c["id"]: c for c in client.get(f"/v1/assets/{aid}/rul").json()["components"]}
+        life = plate_cycles_to(0.05, m, 10.0 ** log10_c)  # plate_model's critical crack
+        truth = life - readings[2][0]
+        for name in errors:
+            q = rul[name]["rul_cycles"]["quantiles"]
+            errors[name].append(abs(q["0.5"] - truth) / truth)
+            widths[name].append((q["0.95"] - q["0.05"]) / truth)
+        q = rul["fleet"]["rul_cycles"]["quantiles"]
+        covered += q["0.05"] <= truth <= q["0.95"]
+    mean = {k: sum(v) / len(v) for k, v in errors.items()}
+    width = {k: sum(v) / len(v) for k, v in widths.items()}
+    assert mean["fleet"] < 0.5 * mean["independent"], mean
+    assert width["fleet"] < width["independent"] / 3, width
+    assert covered >= 3, (covered, errors, widths)
