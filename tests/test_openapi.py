@@ -26,3 +26,17 @@ def test_every_operation_is_documented():
                 assert "401" in codes, f"{method.upper()} {path} does not declare 401"
             if "{" in path:
                 assert "404" in codes, f"{method.upper()} {path} does not declare 404"
+
+
+def test_the_fleet_routes_and_the_joint_prior_are_in_the_document():
+    """SPEC §6: the fleet routes with their answers, and the joint prior and from_fleet in the asset body."""
+    spec = json.loads(OPENAPI.read_text(encoding="utf-8"))
+    paths = spec["paths"]
+    assert {"post"} <= set(paths["/v1/fleets/{name}/prior"]) and "get" in paths["/v1/fleets/{name}/prior"]
+    assert "get" in paths["/v1/fleets"] and "get" in paths["/v1/fleets/{name}/prior/fits/{fit_id}"]
+    post = paths["/v1/fleets/{name}/prior"]["post"]
+    assert {"201", "202", "404", "422"} <= set(post["responses"])
+    schemas = spec["components"]["schemas"]
+    assert {"mean", "cov"} <= set(schemas["JointNormalPrior"]["properties"])
+    assert "from_fleet" in schemas["PriorIn"]["properties"] and "paris" in schemas["PriorIn"]["properties"]
+    assert "disturbance_memory_cycles" in schemas["EstimatorConfig"]["properties"]
