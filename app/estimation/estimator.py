@@ -206,7 +206,7 @@ class Estimator:
             if forecast.reverting():
                 t = rul_mod.reverting_time_change(t, forecast.deviation, forecast.memory_cycles)
             if mode == "quadrature":
-                if forecast.fluctuates():
+                if forecast.spread_in_quadrature and forecast.fluctuates():
                     t, w = rul_mod.spread_by_disturbance(t, w, forecast, self.model.reference_cycles)
                 return rul_mod.RulDistribution(t, w, h)
             finite = t[np.isfinite(t)]

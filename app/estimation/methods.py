@@ -169,7 +169,8 @@ class PfUpi(Method):
         memory = self.memory_cycles()
         if memory is None:
             return DisturbanceForecast(level=u, walk_scale=self.sigma_u)
-        return DisturbanceForecast(deviation=u, memory_cycles=memory, stationary_sd=self.sigma_u)
+        return DisturbanceForecast(deviation=u, memory_cycles=memory, stationary_sd=self.sigma_u,
+                                   spread_in_quadrature=True)
 
     def disturbance(self) -> dict[str, float]:
         w, u = self.cloud.weights(), self.cloud.extras["u"]
@@ -284,7 +285,8 @@ class CouplingAware(Method):
         c, du = self.cloud, self.cloud.extras["du"]
         memory = self.memory_cycles()
         if memory is not None:  # u is mean-reverting as a whole: û is its current mean, not a lasting bias
-            return DisturbanceForecast(deviation=du + self.em.u, memory_cycles=memory, stationary_sd=self.sigma_u)
+            return DisturbanceForecast(deviation=du + self.em.u, memory_cycles=memory, stationary_sd=self.sigma_u,
+                                       spread_in_quadrature=True)
         rho = self.em.cfg.forgetting
         gap = recent_gap(c)
         if rho >= 1.0 or not gap > 0:

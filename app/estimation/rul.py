@@ -198,6 +198,10 @@ class DisturbanceForecast:
     memory_cycles: float | None = None
     stationary_sd: float = 0.0
     walk_scale: float = 0.0
+    #: whether the quadrature spreads the hitting times by the future fluctuation
+    #: (:func:`spread_by_disturbance`): only for a disturbance whose dynamics are a process in
+    #: cycles (an explicit memory); docs/rul.md gives the measurement behind it
+    spread_in_quadrature: bool = False
 
     def held(self) -> Array | float:
         """The u a hitting-time quadrature holds constant: the level, plus a deviation that never reverts."""

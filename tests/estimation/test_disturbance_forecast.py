@@ -436,13 +436,14 @@ def test_estimator_quadrature_rul_applies_the_forecast():
 
 
 def test_random_walk_quadrature_rul_holds_u_and_spreads_like_the_simulation():
-    """pf_upi random walk: the middle node holds u_i for the life; zero process noise and one particle
-    state, the three-point spread's sd matches the stochastic simulation's (both first order in σ_u)."""
+    """pf_upi random walk: the quadrature holds u_i for the life and does not spread it (a random walk
+    per ΔN_ref has no fitted time scale, docs/rul.md); zero process noise and one particle state, the
+    three-point spread's sd still matches the stochastic simulation's (both first order in σ_u)."""
     est = _run("pf_upi")
     c = est.cloud
-    mid = est.rul_distribution().times.reshape(c.n, 3)[:, 1]
-    np.testing.assert_allclose(mid, hitting_cycles_quadrature(est.model, c.a, c.log10_c, c.m, c.extras["u"]),
-                               rtol=1e-12)
+    assert not est.method.rul_forecast().spread_in_quadrature
+    np.testing.assert_allclose(est.rul_distribution().times,
+                               hitting_cycles_quadrature(est.model, c.a, c.log10_c, c.m, c.extras["u"]), rtol=1e-12)
     from app.estimation.rul import spread_by_disturbance
 
     n, s = 4000, 0.01

@@ -87,6 +87,8 @@ def test_coupling_aware_reports_em_disturbance():
     assert fc.memory_cycles == pytest.approx(gap / -math.log(rho))
     tau = 0.2 * math.sqrt(gap / est.model.reference_cycles)
     assert fc.stationary_sd == pytest.approx(tau / math.sqrt(1 - rho * rho))
+    assert not fc.spread_in_quadrature  # per-reading dynamics: the quadrature carries the mean path only
+    assert est.rul_distribution().times.size == c.n
 
 
 def test_pf_upi_disturbance_is_weighted_moments():
