@@ -21,7 +21,7 @@ METHOD_NOTES = """\
 
 * **Code**: `bench/` (one module per section: `engine_speed.py`, `service.py`,
   `progpy_compare.py` with the ProgPy model in `progpy_model.py`, `synthetic.py`, `real_data.py`
-  with the data readers in `datasets.py`). Smoke tests: `tests/bench/`.
+  with the data readers in `datasets.py`, `fleet_loo.py`). Smoke tests: `tests/bench/`.
 * **Timings** are wall-clock (`time.perf_counter`) on a shared machine; the sections run one after
   another. Medians are robust to the occasional slow step; p90/p99 show the tail (for the engine,
   steps with many integration sub-steps or with resampling; for the service, SQLite commits and
@@ -50,8 +50,15 @@ METHOD_NOTES = """\
   constants of every other specimen, their mean and sd as independent normal priors on log10 C and
   m; initial crack at the first reading with sd = σ_v. Default σ_w = 0.05 and σ_u = 0.1 (no system,
   so no coupling allocation). One filter seed per specimen.
+* **Fleet learning** (`fleet_loo.py`, protocol in its docstring): every specimen is held out in
+  turn, a fleet is fitted on all readings of the others (`fit_fleet`, default settings, one fit per
+  held-out specimen shared by all methods) and the held-out one is tracked with what a member
+  created `from_fleet` copies; the baseline is the Real data setup (independent leave-one-out
+  secant priors, default settings) on the same readings and seeds. The goals of issue 15 are
+  checked from the Virkler numbers by `fleet_loo.goal_misses`.
 * **Scale**: the full run uses the repetitions shown in each section; `--quick` uses N = 1,000 for
-  the accuracy runs, 5 seeds, 6 Virkler panels and only `pf`/`coupling_aware` on the real data.
+  the accuracy runs, 5 seeds, 6 Virkler panels and only `pf`/`coupling_aware` on the real data
+  (the fleet section: 8 held-out Virkler panels).
 """
 
 

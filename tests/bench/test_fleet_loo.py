@@ -1,0 +1,88 @@
+"""Fast tests of the fleet leave-one-out section's pure helpers (bench/fleet_loo.py): the metrics
+of one prediction, the aggregation over specimens and the goal checks. No benchmark is run."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from app.estimation.rul import RulDistribution
+from bench import fleet_loo as F
+
+
+def _rec(f: float, rel: float, covered: bool, width: float, score: float = 0.05, alpha: bool = True) -> dict:
+    return {"fraction": f, "rel": rel, "covered": covered, "width": width, "crps": score, "alpha": alpha}
+
+
+def _agg(err, cov, width) -> dict:
+    return {f: {"err": e, "cov": c, "width": w, "crps": 0.05, "n": 10}
+            for f, e, c, w in zip(F.FRACTIONS, err, cov, width)} | {"alpha": 0.9}
+
+
+def test_stage_record_on_a_uniform_sample():
+    times = np.arange(1.0, 101.0)  # 1..100, equal weights
+    r = F.stage_record(RulDistribution(times, np.ones_like(times)), 1000.0, 50.0, 0.5)
+    assert r["fraction"] == 0.5 and r["true"] == 50.0
+    assert r["rel"] == pytest.approx(abs(r["median"] - 50.0) / 50.0) and r["rel"] < 0.03
+    assert r["covered"] is True
+    assert r["width"] == pytest.approx(0.9 * 99 / 50.0, rel=0.05)
+    # CRPS of a uniform on [0, 100] at its centre is 100/12 (discrete sample: close)
+    assert r["crps"] == pytest.approx(100 / 12 / 50.0, rel=0.05)
+    assert r["alpha"] is False  # only 20 % of the mass within ±20 % of 50
+    far = F.stage_record(RulDistribution(times, np.ones_like(times)), 0.0, 500.0, 0.25)
+    assert far["covered"] is False and far["rel"] == pytest.approx(0.9, abs=0.01)
+
+
+def test_stage_record_with_censored_particles_has_infinite_scores():
+    times = np.array([10.0, 20.0, np.inf, np.inf])
+    r = F.stage_record(RulDistribution(times, np.ones(4)), 0.0, 15.0, 0.75)
+    assert math.isinf(r["crps"]) and math.isinf(r["width"])
+
+
+def test_aggregate_takes_medians_means_and_counts_per_stage():
+    recs = [_rec(0.25, 0.1, True, 0.5, alpha=True), _rec(0.25, 0.3, False, 0.7, alpha=False),
+            _rec(0.25, 0.2, True, 0.6, score=0.2), _rec(0.5, 0.04, True, 0.2)]
+    a = F.aggregate(recs)
+    assert a[0.25] == {"err": pytest.approx(0.2), "cov": pytest.approx(2 / 3), "width": pytest.approx(0.6),
+                       "crps": pytest.approx(0.1), "n": 3}
+    assert a[0.5]["n"] == 1 and 0.75 not in a
+    assert a["alpha"] == pytest.approx(0.75)
+
+
+def test_goal_misses_names_each_miss_and_its_size():
+    assert F.goal_misses(_agg((0.07, 0.04, 0.06), (0.85, 0.97, 0.9), (0.40, 0.25, 0.30))) == []
+    misses = F.goal_misses(_agg((0.091, 0.03, 0.05), (0.9, 0.6, 1.0), (0.3, 0.2, 0.33)))
+    assert len(misses) == 4
+    assert misses[0].startswith("median error at 25% 9.1% > 7%") and "by 2.1 points" in misses[0]
+    assert "coverage at 50% 0.60 < 0.85 (short by 0.25)" in misses[1]
+    assert "coverage at 75% 1.00 > 0.97 (over by 0.03)" in misses[2]
+    assert "median width at 75% 0.33 > 0.30" in misses[3] and "10% over" in misses[3]
+    assert F.goal_misses({"alpha": 1.0}) == [f"no predictions at {f:.0%}" for f in F.FRACTIONS]
+
+
+def test_worse_than_pf_compares_within_the_same_prior_only():
+    good = _agg((0.05, 0.04, 0.05), (0.9,) * 3, (0.3,) * 3)
+    aggs = {("fleet", "pf"): good,
+            ("fleet", "coupling_aware"): _agg((0.055, 0.045, 0.05), (0.9,) * 3, (0.3,) * 3),  # +10 %, +12.5 %
+            ("independent", "pf"): _agg((0.2, 0.1, 0.1), (0.9,) * 3, (0.3,) * 3),
+            ("independent", "coupling_aware"): _agg((0.15, 0.1, 0.1), (0.9,) * 3, (0.3,) * 3)}
+    worse = F.worse_than_pf(aggs)
+    assert worse == ["coupling_aware (fleet) at 50%: 4.5% against pf's 4.0% (+12%)"]
+
+
+def test_goals_paragraph_puts_the_default_method_first_and_counts():
+    ok = _agg((0.05, 0.03, 0.05), (0.9,) * 3, (0.3, 0.2, 0.25))
+    bad = _agg((0.05, 0.05, 0.05), (0.9,) * 3, (0.3, 0.2, 0.25))
+    aggs = {("fleet", "pf"): bad, ("fleet", "coupling_aware"): ok, ("independent", "pf"): bad}
+    text = F.goals_paragraph(aggs).splitlines()
+    assert text[0].startswith("* `coupling_aware` (the default method of a fleet asset): **meets every goal**")
+    assert text[1].startswith("* `pf`: misses 1: median error at 50% 5.0% > 4%")
+    assert text[2].endswith("no method is.")
+    assert F.goal_count(aggs) == {"pf": 1, "coupling_aware": 0}
+
+
+def test_rows_follow_the_header():
+    row = F.rows({("fleet", "pf"): _agg((0.05, 0.03, 0.05), (0.9,) * 3, (0.3, 0.2, 0.25))})[0]
+    assert len(row) == len(F.HEADER) and row[:4] == ["fleet", "pf", "5.0%", "0.90"]
