@@ -267,7 +267,15 @@ class CouplingAware(Method):
             wp = wq
         if r.size and wp.sum() > 0 and wq.sum() > 0:
             message = residual_message(r, wp, wq, c.model.noise_scale(gap))
+        u_before = self.em.u
         self.em.step_message(message)
+        if self.memory_cycles() is not None and self.em.u != u_before:
+            # The posterior re-weighting has already selected the deviations δ_i that match the
+            # data; û taking up the same excess on top would count it twice.  With a mean-reverting
+            # disturbance the EM therefore only splits u_i = û + δ_i into a shared part and the
+            # particles' own (u_i unchanged): the shared part is spared the reversion of δ_i in
+            # the transition (it fades with the EM's forgetting instead).  docs/fleets.md.
+            c.extras["du"] = c.extras["du"] - (self.em.u - u_before)
 
     def rul_forecast(self) -> DisturbanceForecast:
         """û held, each δ_i reverting with the deviation's own memory (SPEC §4.3, §6).

@@ -177,3 +177,27 @@ def test_woa_trigger_one_migrates_at_every_measurement():
         est.update(c, y)
     a_prev, w = _predicted(est, 0.0128)
     assert est.method.after_predict(a_prev, w, 100.0).size > 0
+
+
+def test_coupling_aware_with_a_memory_splits_u_without_changing_it():
+    """With disturbance_memory_cycles the EM step (in after_update) re-parameterises u_i = û + δ_i into
+    a shared and an own part and leaves every u_i as it was; without a memory û moves on its own, so
+    u_i moves with it."""
+    for memory, unchanged in ((2000.0, True), (None, False)):
+        est = Estimator.create(plate_model(measurement_noise_m=1e-4),
+                               {"method": "coupling_aware", "disturbance_memory_cycles": memory},
+                               n_particles=400, disturbance_scale=0.2, seed=3)
+        method, moves = est.method, []
+        original = method.after_update
+
+        def spy(*args, method=method, moves=moves, original=original, **kwargs):
+            u_hat, u = method.em.u, method.em.u + method.cloud.extras["du"]
+            original(*args, **kwargs)
+            moves.append((method.em.u - u_hat, float(np.abs(method.em.u + method.cloud.extras["du"] - u).max())))
+
+        method.after_update = spy
+        for c, y in DATA:
+            est.update(c, y)
+        assert any(abs(d_hat) > 1e-6 for d_hat, _ in moves)  # the EM did move û
+        for d_hat, d_u in moves:
+            assert (d_u < 1e-12) is unchanged or d_hat == 0.0, (memory, d_hat, d_u)
