@@ -428,7 +428,8 @@ def cross_fitted_check(members: Sequence[ComponentHistory], thetas: Array, covs:
         mu, sigma, cov_mu = random_effects(np.delete(thetas, i, axis=0), np.delete(covs, i, axis=0))
         defaults = component_defaults({"mean": mu, "cov": sigma + cov_mu, "noise": noise})
         try:
-            records += member_records(members[i], defaults, settings.n_particles, settings.seed + i)
+            h = members[i]
+            records += member_records(h.model, h.cycles, h.values, defaults, settings.n_particles, settings.seed + i)
         except ValueError:  # a member the filter cannot follow (e.g. a prior outside the support) is not scored
             continue
     return calibration_report(records)

@@ -19,15 +19,14 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
 import numpy as np
 
+from app.estimation.config import ModelConfig
 from app.estimation.estimator import Estimator
 from app.estimation.rul import summarise_rul
 
-if TYPE_CHECKING:  # types only: fleet.py calls this module
-    from app.estimation.fleet import ComponentHistory
 
 #: Nominal coverage of the scored interval and its quantiles.
 ALPHA = 0.1
@@ -44,23 +43,25 @@ def interval_score(lo: float, hi: float, truth: float, alpha: float = ALPHA) -> 
     return (hi - lo) + (2.0 / alpha) * max(lo - truth, 0.0) + (2.0 / alpha) * max(truth - hi, 0.0)
 
 
-def _thin(history: "ComponentHistory") -> tuple[np.ndarray, np.ndarray]:
-    k = max(1, math.ceil(history.cycles.size / MAX_SCORED_READINGS))
-    c, y = history.cycles[::k], history.values[::k]
-    if c[-1] != history.cycles[-1]:  # keep the last reading: it is the target
-        c, y = np.append(c, history.cycles[-1]), np.append(y, history.values[-1])
+def _thin(cycles: np.ndarray, values: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    k = max(1, math.ceil(cycles.size / MAX_SCORED_READINGS))
+    c, y = cycles[::k], values[::k]
+    if c[-1] != cycles[-1]:  # keep the last reading: it is the target
+        c, y = np.append(c, cycles[-1]), np.append(y, values[-1])
     return c, y
 
 
-def member_records(history: "ComponentHistory", defaults: dict[str, Any], n_particles: int,
+def member_records(model_cfg: ModelConfig, cycles: np.ndarray, values: np.ndarray, defaults: dict[str, Any],
+                   n_particles: int,
                    seed: int) -> list[dict[str, float]]:
     """One record per stage for one member: relative error, coverage, width and interval score.
 
-    ``defaults`` is :func:`app.estimation.fleet.component_defaults` of the cross-fitted fit.
+    ``model_cfg``, ``cycles`` and ``values`` are the member's model and readings; ``defaults``
+    what a member copies from the cross-fitted fit (the fleet module's ``component_defaults``).
     """
-    c, y = _thin(history)
+    c, y = _thin(cycles, values)
     target, end = float(y[-1]), float(c[-1])
-    model = history.model.model_dump(mode="json", exclude_none=True)
+    model = model_cfg.model_dump(mode="json", exclude_none=True)
     model.update(defaults["model"])
     model["prior"] = {"crack_m": {"mean": float(y[0]), "sd": defaults["model"]["measurement_noise_m"]},
                       **defaults["prior"]}
