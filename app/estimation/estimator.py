@@ -185,9 +185,10 @@ class Estimator:
 
         ``quadrature``: deterministic hitting times, with the method's
         disturbance carried forward in expectation (a reverting deviation
-        decays, :func:`rul.reverting_time_change`) and its future fluctuation
-        as a three-point rule per particle (:func:`rul.spread_by_disturbance`,
-        so the sample has 3N entries then); ``stochastic``: forward
+        decays, :func:`rul.reverting_time_change`) and, for a disturbance with
+        a memory in cycles, its future fluctuation as a three-point rule per
+        particle (:func:`rul.spread_by_disturbance`, so the sample has 3N
+        entries then); ``stochastic``: forward
         simulation with the process noise and the disturbance's own dynamics,
         censored at ``horizon_cycles`` (default: 3 × the largest finite
         quadrature RUL).  ``a_crit`` asks for the cycles to another crack

@@ -285,8 +285,8 @@ class CouplingAware(Method):
 
         Without ``disturbance_memory_cycles`` the per-step decay ρ is turned into a memory in
         cycles at the mean gap ḡ of the readings in the WOA window (:func:`recent_gap`), ḡ/(−ln ρ),
-        and the stationary sd
-        of δ at that gap, σ_u·√(ḡ/ΔN_ref)/√(1 − ρ²).  ρ = 1 holds δ_i (no reversion).
+        with the stationary sd of δ at that gap, σ_u·√(ḡ/ΔN_ref)/√(1 − ρ²), for the stochastic
+        RUL (the quadrature carries the mean path only, docs/rul.md).  ρ = 1 holds δ_i.
         """
         if self.em is None:
             return DisturbanceForecast()
