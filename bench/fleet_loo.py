@@ -8,7 +8,7 @@ the same filter seed (one seed per specimen):
   :class:`FleetSettings`: the REML population prior of (log10 C, m) and the fleet's noise
   levels, as the engine fits them) on *all* readings of the *other* specimens; the held-out
   member then gets exactly what a component created ``from_fleet`` with that method copies
-  (:func:`component_defaults`, given the method where the engine takes one): the joint
+  (:func:`component_defaults` for that method, then :func:`member_configs`): the joint
   (log10 C, m) prior, the model's σ_v, σ_w and ΔN_ref, and the estimator's disturbance scale
   and memory and Liu–West kernel; crack prior N(first reading, the member's σ_v).  One fit per
   held-out specimen, shared by all methods.
@@ -48,6 +48,7 @@ import numpy as np
 
 from app.estimation import Estimator
 from app.estimation.config import ModelConfig
+from app.estimation.fleet_member import component_defaults, member_configs
 from app.estimation.metrics import alpha_lambda_accuracy, crps
 from app.estimation.rul import RulDistribution, summarise_rul
 from bench import datasets
@@ -170,7 +171,7 @@ def loo_fleet_fits(specs: Sequence[datasets.Specimen], base: dict, held_out: Seq
     """For each held-out index: the fit (its JSON answer, slimmed) of a fleet of all other specimens.
 
     Returns (fits by index, the fit times in seconds); one fit per held-out specimen, shared
-    by every method (:func:`member_defaults` turns it into what a member copies)."""
+    by every method (``component_defaults`` turns it into what a member copies)."""
     from app.estimation.fleet import ComponentHistory, fit_fleet
 
     model = _history_model(base)
@@ -185,13 +186,6 @@ def loo_fleet_fits(specs: Sequence[datasets.Specimen], base: dict, held_out: Seq
     return fits, times
 
 
-def member_defaults(fit: dict, method: str) -> dict:
-    """What a member running ``method`` copies from a stored fit (``component_defaults``)."""
-    from app.estimation.fleet import component_defaults
-
-    return component_defaults(fit, method)
-
-
 def time_full_fit(specs: Sequence[datasets.Specimen], base: dict) -> tuple[float, int, int]:
     """Seconds of one default fit on all the specimens; with the components and readings used."""
     from app.estimation.fleet import ComponentHistory, FleetSettings, fit_fleet
@@ -201,13 +195,6 @@ def time_full_fit(specs: Sequence[datasets.Specimen], base: dict) -> tuple[float
     t0 = time.perf_counter()
     fit = fit_fleet(histories, FleetSettings())
     return time.perf_counter() - t0, len(fit.components), fit.n_measurements
-
-
-def fleet_configs(base: dict, first: float, defaults: dict, method: str) -> tuple[dict, dict]:
-    """(model, estimator) of a member created from the fleet."""
-    sv = defaults["model"]["measurement_noise_m"]
-    model = dict(base, **defaults["model"], prior={"crack_m": {"mean": first, "sd": sv}, **defaults["prior"]})
-    return model, {"method": method, **defaults["estimator"]}
 
 
 def independent_configs(base: dict, first: float, prior: dict, sigma_v: float, method: str) -> tuple[dict, dict]:
@@ -242,7 +229,7 @@ def evaluate(specs: Sequence[datasets.Specimen], base: dict, sigma_v: float, str
         first = float(s.crack_m[0])
         for m in methods:
             for p in PRIORS:
-                model, est = (fleet_configs(base, first, member_defaults(fits[i], m), m) if p == "fleet"
+                model, est = (member_configs(base, first, component_defaults(fits[i], m), m) if p == "fleet"
                               else independent_configs(base, first, indep[i], sigma_v, m))
                 recs = track(cyc, val, life, model, est, n, seed=i)
                 res[p, m] += [r | {"specimen": s.name} for r in recs]

@@ -10,9 +10,8 @@ users see identical rules and identical error locations.
 
 from __future__ import annotations
 
-from typing import Annotated, Literal
-
 import math
+from typing import Annotated, Literal
 
 from pydantic import BaseModel, ConfigDict, Field, model_validator
 

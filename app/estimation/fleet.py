@@ -1,16 +1,17 @@
 """Fleet learning: a population prior for (log10 C, m) and the fleet's noise levels (SPEC §6).
 
 Nominally identical components share a material, so their Paris constants are
-draws from one population, θ_i = (log10 C_i, m_i) ~ N(μ, Σ).  A fit has three
+draws from one population, θ_i = (log10 C_i, m_i) ~ N(μ, Σ).  A fit has four
 steps, each a standard estimate:
 
 1. **Per-component fits** (:func:`fit_component`): the Paris law integrated
    from the first reading gives the cycles at which the crack reaches each
    measured length; least squares of the crack-length residual (the cycle
-   residual times the growth rate) over (log10 C, m, start offset), with the
-   covariance of the estimate from the Jacobian, inflated for the residuals'
-   autocorrelation (a crack path's deviations from a Paris line are smooth,
-   not white, so the plain formula would claim far too much precision).
+   residual times the growth rate) over (log10 C, m, start offset).
+   Without noise fitting the estimate's covariance is the Jacobian's, inflated
+   for the residuals' autocorrelation (a crack path's deviations from a Paris
+   line are smooth, not white, so the plain formula claims far too much
+   precision); with it, step 3 supplies the covariance.
 2. **Random effects** (:func:`random_effects`): θ̂_i ~ N(μ, Σ + V_i), with V_i
    each fit's own covariance, so a component with few or noisy readings counts
    for less; Σ by restricted maximum likelihood (REML), μ by generalised least
@@ -43,7 +44,8 @@ from scipy.optimize import least_squares, minimize
 
 from app.estimation.config import ModelConfig
 from app.estimation.fleet_likelihood import REFERENCE_CYCLES, fit_noise_levels, rate_series
-from app.estimation.fleet_validation import calibration_report, member_records
+from app.estimation.fleet_member import component_defaults
+from app.estimation.fleet_validation import CHECKED_METHOD, calibration_report, member_records
 from app.estimation.geometry import Geometry, make_geometry
 
 Array = NDArray[np.float64]
@@ -54,8 +56,6 @@ _NODES, _WEIGHTS = leggauss(6)
 MIN_COMPONENTS = 3
 #: σ_w of a fit that does not fit the noise levels (the SPEC §4 default).
 DEFAULT_PROCESS_NOISE = 0.05
-#: Methods that carry a disturbance and so take the fit's disturbance settings.
-DISTURBANCE_METHODS = ("pf_upi", "coupling_aware")
 
 
 class FleetTooSmall(ValueError):
@@ -158,33 +158,6 @@ def _plain(a: Array) -> list[list[float]]:
     return [[float(v) for v in row] for row in sym]
 
 
-def component_defaults(fit: dict[str, Any], method: str | None = None) -> dict[str, Any]:
-    """What a new member created ``from_fleet`` copies from a stored fit (SPEC §6).
-
-    ``{"prior": {"paris": ...}, "model": {...}, "estimator": {...}}``: the joint
-    prior, the model's noise levels and the estimator's disturbance settings.
-    A ``method`` without a disturbance (``pf``, ``pf_mh``, ``resample_move``) gets the
-    noise levels fitted without one, which carry the fleet's persistent variability
-    in the increment noise; the default (None) is the default method, ``coupling_aware``.
-    """
-    noise = fit["noise"]
-    levels = noise
-    if method is not None and method not in DISTURBANCE_METHODS and "without_disturbance" in noise:
-        levels = noise["without_disturbance"]
-    estimator: dict[str, Any] = {"liu_west": "joint"}
-    if method is None or method in DISTURBANCE_METHODS:
-        estimator |= {"disturbance_scale": noise["disturbance_scale"],
-                      "disturbance_memory_cycles": noise["disturbance_memory_cycles"]}
-    return {
-        "prior": {"paris": {"mean": [float(v) for v in fit["mean"]],
-                            "cov": [[float(v) for v in row] for row in fit["cov"]]}},
-        "model": {"measurement_noise_m": levels["measurement_noise_m"],
-                  "process_noise": levels["process_noise"],
-                  "reference_cycles": noise["reference_cycles"]},
-        "estimator": estimator,
-    }
-
-
 # ---------------------------------------------------------------- step 1: per component
 def _interval_cycles(geometry: Geometry, y: Array, ell_ref: float, m: float, log_dk_ref: float) -> Array:
     """Cycles of Paris growth between successive crack lengths ``y`` (signed, vectorised).
@@ -230,7 +203,7 @@ def fit_component(history: ComponentHistory) -> ComponentFit:
     a_mid = math.sqrt(y[0] * y[-1])
     log_dk_ref = float(geometry.log_delta_k_from_log_a(np.array([math.log(a_mid)]))[0])
     slope = (y[-1] - y[0]) / (c[-1] - c[0])
-    m0 = 3.0
+    m0 = 3.0  # a typical Paris exponent: the start only
     ell0 = math.log(slope)
 
     def predicted(p: Array) -> Array:
@@ -244,7 +217,7 @@ def fit_component(history: ComponentHistory) -> ComponentFit:
     span = c[-1] - c[0]
 
     def residual(p: Array) -> Array:
-        return (c - predicted(p)) * rate(p) / span * 1.0
+        return (c - predicted(p)) * rate(p) / span  # metres per cycle of span: well scaled for LM
 
     with np.errstate(over="ignore", invalid="ignore"):
         sol = least_squares(residual, np.array([ell0, m0, 0.0]), x_scale=np.array([1.0, 1.0, 0.01 * span]),
@@ -253,8 +226,7 @@ def fit_component(history: ComponentHistory) -> ComponentFit:
     if not np.all(np.isfinite(p)):
         raise ValueError("the fit did not converge")
     r = sol.fun * span
-    n = r.size
-    dof = max(n - 3, 1)
+    dof = max(r.size - 3, 1)
     s2 = float(r @ r) / dof
     jac = sol.jac * span
     try:
@@ -271,11 +243,15 @@ def fit_component(history: ComponentHistory) -> ComponentFit:
 
 
 # ---------------------------------------------------------------- step 2: random effects
-def _reml_terms(chol: Array, thetas: Array, covs: Array) -> tuple[float, Array, Array]:
-    """−REML log-likelihood for Σ = L·Lᵀ (L from 3 numbers), with μ̂ and Cov(μ̂)."""
+def _sigma_from(chol: Array) -> Array:
+    """Σ = L·Lᵀ from (ln L00, L10, ln L11): positive definite for any three numbers."""
     l00, l10, l11 = math.exp(chol[0]), chol[1], math.exp(chol[2])
-    sigma = np.array([[l00 * l00, l00 * l10], [l00 * l10, l10 * l10 + l11 * l11]])
-    total = covs + sigma
+    return np.array([[l00 * l00, l00 * l10], [l00 * l10, l10 * l10 + l11 * l11]])
+
+
+def _reml_terms(chol: Array, thetas: Array, covs: Array) -> tuple[float, Array, Array]:
+    """−REML log-likelihood for Σ = :func:`_sigma_from` (``chol``), with μ̂ and Cov(μ̂)."""
+    total = covs + _sigma_from(chol)
     prec = np.linalg.inv(total)
     info = prec.sum(axis=0)
     cov_mu = np.linalg.inv(info)
@@ -299,17 +275,15 @@ def random_effects(thetas: Array, covs: Array) -> tuple[Array, Array, Array]:
         raise ValueError("random effects need at least two components")
     sample = np.cov(thetas.T) if thetas.shape[0] > 2 else np.diag(thetas.var(axis=0) + 1e-6)
     start = sample - covs.mean(axis=0)
-    floor = 1e-4 * np.diag(np.diag(sample) + 1e-12)
+    floor = 1e-4 * (float(np.diag(sample).min()) + 1e-12)  # eigenvalues floored: a PD start
     vals, vecs = np.linalg.eigh(0.5 * (start + start.T))
-    start = (vecs * np.maximum(vals, floor.diagonal().min())) @ vecs.T
+    start = (vecs * np.maximum(vals, floor)) @ vecs.T
     l0 = np.linalg.cholesky(start)
     x0 = np.array([math.log(l0[0, 0]), l0[1, 0], math.log(l0[1, 1])])
     res = minimize(lambda x: _reml_terms(x, thetas, covs)[0], x0, method="BFGS")
     x = res.x if np.all(np.isfinite(res.x)) else x0
     _, mu, cov_mu = _reml_terms(x, thetas, covs)
-    l00, l10, l11 = math.exp(x[0]), x[1], math.exp(x[2])
-    sigma = np.array([[l00 * l00, l00 * l10], [l00 * l10, l10 * l10 + l11 * l11]])
-    return mu, sigma, cov_mu
+    return mu, _sigma_from(x), cov_mu
 
 
 # ---------------------------------------------------------------- step 3a: measurement noise
@@ -426,7 +400,7 @@ def cross_fitted_check(members: Sequence[ComponentHistory], thetas: Array, covs:
     records: list[dict[str, float]] = []
     for i in scored_members(len(members), settings.max_scored_components):
         mu, sigma, cov_mu = random_effects(np.delete(thetas, i, axis=0), np.delete(covs, i, axis=0))
-        defaults = component_defaults({"mean": mu, "cov": sigma + cov_mu, "noise": noise})
+        defaults = component_defaults({"mean": mu, "cov": sigma + cov_mu, "noise": noise}, CHECKED_METHOD)
         try:
             h = members[i]
             records += member_records(h.model, h.cycles, h.values, defaults, settings.n_particles, settings.seed + i)

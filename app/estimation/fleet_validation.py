@@ -25,6 +25,7 @@ import numpy as np
 
 from app.estimation.config import ModelConfig
 from app.estimation.estimator import Estimator
+from app.estimation.fleet_member import member_configs
 from app.estimation.rul import summarise_rul
 
 
@@ -34,6 +35,8 @@ QUANTILES = (ALPHA / 2, 0.5, 1 - ALPHA / 2)
 STAGES = (0.25, 0.5, 0.75)
 #: Readings per scored member at most (every k-th reading beyond that), to bound the cost.
 MAX_SCORED_READINGS = 60
+#: Relative figures are capped here, so a censored quantile (+inf) leaves the answer valid JSON.
+SCORE_CAP = 1e3
 #: The method a fleet member gets by default, and so the one checked.
 CHECKED_METHOD = "coupling_aware"
 
@@ -57,15 +60,12 @@ def member_records(model_cfg: ModelConfig, cycles: np.ndarray, values: np.ndarra
     """One record per stage for one member: relative error, coverage, width and interval score.
 
     ``model_cfg``, ``cycles`` and ``values`` are the member's model and readings; ``defaults``
-    what a member copies from the cross-fitted fit (the fleet module's ``component_defaults``).
+    what a member copies from the cross-fitted fit (:func:`fleet_member.component_defaults`).
     """
     c, y = _thin(cycles, values)
     target, end = float(y[-1]), float(c[-1])
-    model = model_cfg.model_dump(mode="json", exclude_none=True)
-    model.update(defaults["model"])
-    model["prior"] = {"crack_m": {"mean": float(y[0]), "sd": defaults["model"]["measurement_noise_m"]},
-                      **defaults["prior"]}
-    estimator = {"method": CHECKED_METHOD, **defaults["estimator"]}
+    model, estimator = member_configs(model_cfg.model_dump(mode="json", exclude_none=True), float(y[0]),
+                                      defaults, CHECKED_METHOD)
     est = Estimator.create(model, estimator, n_particles=n_particles, seed=seed)
     records, k = [], 0
     for f in STAGES:
@@ -84,9 +84,9 @@ def member_records(model_cfg: ModelConfig, cycles: np.ndarray, values: np.ndarra
         med, hi = q[repr(QUANTILES[1])], q[repr(QUANTILES[2])]
         med = math.inf if med is None else med
         hi = math.inf if hi is None else hi
-        records.append({"stage": f, "relative_error": abs(med - truth) / truth, "covered": lo <= truth <= hi,
-                        "relative_width": (hi - lo) / truth,
-                        "relative_interval_score": min(interval_score(lo, hi, truth) / truth, 1e3)})
+        records.append({"stage": f, "relative_error": min(abs(med - truth) / truth, SCORE_CAP),
+                        "covered": lo <= truth <= hi, "relative_width": min((hi - lo) / truth, SCORE_CAP),
+                        "relative_interval_score": min(interval_score(lo, hi, truth) / truth, SCORE_CAP)})
     return records
 
 

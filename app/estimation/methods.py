@@ -377,8 +377,7 @@ class ResampleMove(Method):
         quad = st[:, 0] * th0 * th0 + 2.0 * st[:, 1] * th0 * th1 + st[:, 2] * th1 * th1
         out = -0.5 * quad + st[:, 3] * th0 + st[:, 4] * th1
         out -= 0.5 * (self.prec0[0] * (th0 - self.mu0[0]) ** 2 + self.prec0[1] * (th1 - self.mu0[1]) ** 2)
-        if self.prec01 != 0.0:
-            out -= self.prec01 * (th0 - self.mu0[0]) * (th1 - self.mu0[1])
+        out -= self.prec01 * (th0 - self.mu0[0]) * (th1 - self.mu0[1])  # 0 for independent normals
         (lo0, hi0), (lo1, hi1) = (PARAMETER_BOUNDS[p] for p in PARAMETERS)
         inside = (th0 >= lo0) & (th0 <= hi0) & (th1 >= lo1) & (th1 <= hi1)
         return np.where(inside, out, -np.inf)
@@ -389,7 +388,7 @@ class ResampleMove(Method):
             return
         st = c.extras["rm"]
         m00 = st[:, 0] + self.prec0[0]
-        m01 = st[:, 1] + self.prec01 if self.prec01 != 0.0 else st[:, 1]
+        m01 = st[:, 1] + self.prec01
         m11 = st[:, 2] + self.prec0[1]
         th0, th1 = c.log10_c, c.m
         if self.free.all():

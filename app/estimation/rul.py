@@ -5,8 +5,12 @@ The fast path integrates the Paris law backwards in closed form,
 T_i = ∫_{a_i}^{a_crit} da / (C_i e^u ΔK(a)^{m_i}), by Gauss–Legendre quadrature
 in the variable x = ln a (the integrand is smooth and close to exponential
 there), vectorised as an N × nodes array.  The stochastic path simulates the
-increment noise forward with the filter's own transition.  Either way the
-result is a weighted sample of hitting times, +inf where the crack never
+increment noise forward with the filter's own transition.  A method's
+disturbance is carried forward by its :class:`DisturbanceForecast`: a level
+held, a deviation that reverts with its memory (:func:`reverting_time_change`
+in the quadrature) and, for a disturbance in cycles, its future fluctuation
+(:func:`spread_by_disturbance`; simulated in the stochastic path).  Either way
+the result is a weighted sample of hitting times, +inf where the crack never
 reaches a_crit (within the horizon), summarised by :func:`summarise_rul`;
 docs/rul.md states the censoring semantics.
 """
@@ -260,8 +264,9 @@ def reverting_time_change(t_held: ArrayLike, deviation: ArrayLike, memory_cycles
         return out
     tl, dl = t[live], d[live]
     terms = _series_terms(float(np.abs(dl).max()))
-    coef = np.array([1.0 / (n * math.factorial(n)) for n in range(1, terms + 1)])
-    total = np.polynomial.polynomial.polyval(dl, np.concatenate(([0.0], coef)))  # Σ δⁿ/(n·n!)
+    # the series Σ_{n≥1} zⁿ/(n·n!) as polynomial coefficients (no constant term)
+    coef = np.array([0.0] + [1.0 / (n * math.factorial(n)) for n in range(1, terms + 1)])
+    total = np.polynomial.polynomial.polyval(dl, coef)  # Σ δⁿ/(n·n!)
     # start: the deviation fully spent (late) or not at all (early), whichever is nearer
     x = np.where(tl > memory_cycles, tl - memory_cycles * total, tl * np.exp(-dl)) / memory_cycles
     x = np.maximum(x, 0.0)
@@ -269,7 +274,7 @@ def reverting_time_change(t_held: ArrayLike, deviation: ArrayLike, memory_cycles
     for _ in range(TIME_CHANGE_ITERATIONS):
         q = np.exp(-x)
         # Σ δⁿ(1 − qⁿ)/(n·n!) = total − Σ (δq)ⁿ/(n·n!)
-        g = x + total - np.polynomial.polynomial.polyval(dl * q, np.concatenate(([0.0], coef)))
+        g = x + total - np.polynomial.polynomial.polyval(dl * q, coef)
         step = (g - target) / np.exp(dl * q)
         x = np.maximum(x - step, 0.0)
         if float(np.max(np.abs(step) / np.maximum(x, 1e-300))) < 1e-12:

@@ -2,7 +2,7 @@
 
 Revision ID: 0003
 Revises: 0002
-Create Date: 2026-12-20
+Create Date: 2026-12-18
 
 Existing assets and components get no fleet label and no prior source (NULL).
 The columns are added in batch mode, which on SQLite adds them in place (no

@@ -359,3 +359,22 @@ def test_component_defaults_for_a_method_without_disturbance(method):
     # an untuned fit has no separate levels: the method without a disturbance takes the plain ones
     plain = {k: v for k, v in noise.items() if k != "without_disturbance"}
     assert component_defaults({**fit, "noise": plain}, method)["model"]["process_noise"] == 0.07
+
+
+def test_member_configs_keep_the_members_own_fields_and_take_the_rest_from_the_fleet():
+    """member_configs: geometry, load and failure criterion stay the member's; its prior and σ_v are
+    replaced by the fleet's (crack prior at the first reading with sd = the fleet's σ_v); the method
+    is the one asked for, with the fleet's estimator settings."""
+    from app.estimation.fleet_member import member_configs
+
+    fit = {"mean": [-9.8, 3.8], "cov": [[0.01, -0.004], [-0.004, 0.0025]],
+           "noise": {"measurement_noise_m": 2e-4, "process_noise": 0.03, "reference_cycles": 500.0,
+                     "disturbance_scale": 0.15, "disturbance_memory_cycles": 800.0}}
+    own = plate_model(measurement_noise_m=9e-4)
+    model, estimator = member_configs(own, 0.0123, component_defaults(fit, "coupling_aware"), "coupling_aware")
+    assert model["geometry"] == own["geometry"] and model["critical_crack_m"] == own["critical_crack_m"]
+    assert model["measurement_noise_m"] == 2e-4 and model["process_noise"] == 0.03
+    assert model["prior"] == {"crack_m": {"mean": 0.0123, "sd": 2e-4}, "paris": {"mean": fit["mean"], "cov": fit["cov"]}}
+    assert estimator == {"method": "coupling_aware", "liu_west": "joint", "disturbance_scale": 0.15,
+                         "disturbance_memory_cycles": 800.0}
+    Estimator.create(model, estimator, n_particles=50, seed=1)  # a valid configuration
