@@ -21,6 +21,8 @@ FiniteFloat = Annotated[float, Field(allow_inf_nan=False)]
 
 GeometryType = Literal["ct", "mt", "infinite_plate"]
 LikelihoodName = Literal["gaussian", "student_t"]
+#: What a reading far outside the filter's prediction gets (docs/estimation.md "Bad readings").
+OutlierPolicy = Literal["reject", "robust", "accept"]
 MethodName = Literal["pf", "pf_mh", "pf_upi", "coupling_aware", "resample_move"]
 ResamplerName = Literal["multinomial", "systematic", "stratified", "residual", "metropolis"]
 
@@ -140,6 +142,9 @@ class ModelConfig(_Strict):
     reference_cycles: PositiveFloat = 1000.0
     measurement_noise_m: PositiveFloat
     likelihood: LikelihoodName = "gaussian"
+    #: Largest crack reading (m) this component can plausibly show; a larger one is refused,
+    #: like one at or beyond the geometry's upper validity limit (docs/estimation.md).
+    max_plausible_m: PositiveFloat | None = None
 
     @model_validator(mode="after")
     def _consistent(self) -> "ModelConfig":
@@ -190,6 +195,11 @@ class EstimatorConfig(_Strict):
     disturbance_memory_cycles: PositiveFloat | None = None
     liu_west_delta: Annotated[float, Field(gt=0, le=1)] = 0.98
     liu_west: Literal["joint", "marginal"] = "marginal"
+    #: A reading more than ``outlier_sigma`` predictive sds from the prediction is refused
+    #: (``reject``), applied with a heavy-tailed likelihood (``robust``) or applied as it is
+    #: (``accept``); docs/estimation.md "Bad readings".
+    outliers: OutlierPolicy = "reject"
+    outlier_sigma: Annotated[float, Field(gt=0, le=1e6, allow_inf_nan=False)] = 8.0
     em: EMConfig = Field(default_factory=EMConfig)
     woa: WOAConfig = Field(default_factory=WOAConfig)
 

@@ -24,6 +24,7 @@ from typing import Any
 
 import numpy as np
 
+from app.estimation import guard
 from app.estimation import rul as rul_mod
 from app.estimation.config import (
     DEFAULT_DISTURBANCE_SCALE,
@@ -127,14 +128,8 @@ class Estimator:
     def n_particles(self) -> int:
         return self.cloud.n
 
-    def update(self, cycles: float, value: float, sigma_m: float | None = None) -> None:
-        """Assimilate one crack measurement taken at ``cycles`` (SPEC §3, §4).
-
-        The first measurement may be at cycles ≥ 0 (cycles count from 0, where
-        the prior holds; a zero gap skips the transition); every later one must
-        be strictly after the previous.  ``value`` must be finite and ≥ 0,
-        ``sigma_m`` (overrides the model's σ_v) finite and > 0.
-        """
+    def _reading(self, cycles: Any, value: Any, sigma_m: Any) -> tuple[float, float, float]:
+        """Validated (cycles, value, σ) of a reading, σ the model's σ_v unless ``sigma_m``."""
         cycles = _finite_number(cycles, "cycles")
         value = _finite_number(value, "value")
         if value < 0:
@@ -150,7 +145,61 @@ class Estimator:
             sigma = _finite_number(sigma_m, "sigma_m")
             if sigma <= 0:
                 raise ValueError(f"sigma_m must be positive, got {sigma!r}")
-        self.method.step(cycles, value, sigma)
+        return cycles, value, sigma
+
+    def check(self, cycles: float, value: float, sigma_m: float | None = None) -> guard.ReadingCheck:
+        """What the guards make of a reading, without applying it (docs/estimation.md "Bad readings").
+
+        ``verdict`` is ``impossible`` (at or beyond the geometry's limit or
+        ``max_plausible_m``), ``outlier`` (more than ``outlier_sigma`` predictive sds
+        from the prediction) or ``ok``, whatever the policy; the session, its random
+        stream included, is left exactly as it was.  Invalid arguments raise as in
+        :meth:`update`.
+        """
+        cycles, value, sigma = self._reading(cycles, value, sigma_m)
+        refused = guard.impossible(self.model_cfg, self.model.upper_limit_m, cycles, value)
+        if refused is not None:
+            return refused
+        probe = guard.OutlierGate(cycles, value, sigma, self.model_cfg, self.estimator_cfg, probe=True)
+        try:
+            self.method.step(cycles, value, sigma, gate=probe)
+        except guard.ReadingRefused:
+            pass
+        return probe.check
+
+    def update(self, cycles: float, value: float, sigma_m: float | None = None, *,
+               force: bool = False, treatment: str | None = None) -> str:
+        """Assimilate one crack measurement taken at ``cycles`` (SPEC §3, §4); returns its treatment.
+
+        The first measurement may be at cycles ≥ 0 (cycles count from 0, where
+        the prior holds; a zero gap skips the transition); every later one must
+        be strictly after the previous.  ``value`` must be finite and ≥ 0,
+        ``sigma_m`` (overrides the model's σ_v) finite and > 0.
+
+        The guards (:mod:`app.estimation.guard`) refuse an impossible reading
+        and, under the ``reject`` policy, an outlier, by raising
+        :class:`~app.estimation.guard.ReadingRefused` with the session unchanged;
+        ``robust`` applies an outlier with the heavy-tailed likelihood.  ``force``
+        applies a possible reading as it is, whatever the policy.  The answer is
+        how it was applied: ``normal``, ``robust`` or ``forced``.  ``treatment``
+        applies the reading exactly so, without any check (a replay of stored
+        readings).
+        """
+        cycles, value, sigma = self._reading(cycles, value, sigma_m)
+        if treatment is not None:
+            if treatment not in guard.TREATMENTS:
+                raise ValueError(f"unknown treatment {treatment!r}; choose one of {', '.join(guard.TREATMENTS)}")
+            self.method.step(cycles, value, sigma, robust=treatment == "robust")
+            return treatment
+        refused = guard.impossible(self.model_cfg, self.model.upper_limit_m, cycles, value)
+        if refused is not None:
+            raise guard.ReadingRefused(refused)
+        if force or self.estimator_cfg.outliers == "accept":
+            self.method.step(cycles, value, sigma)
+            return "forced" if force else "normal"
+        gate = guard.OutlierGate(cycles, value, sigma, self.model_cfg, self.estimator_cfg)
+        self.method.step(cycles, value, sigma, gate=gate)
+        return gate.treatment
 
     # -------------------------------------------------------------- reads
     def state(self) -> dict[str, Any]:
@@ -174,6 +223,7 @@ class Estimator:
             "predicted_crack_m": None if pred is None else _clean({"mean": pred[0], "sd": pred[1]}),
             "updates": int(c.updates),
             "method": self.estimator_cfg.method,
+            "degenerate": bool(c.degenerate),
         }
 
     def _rul_rng(self) -> np.random.Generator:

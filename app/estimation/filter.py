@@ -28,7 +28,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from app.estimation.config import EstimatorConfig
-from app.estimation.liu_west import liu_west_pair
+from app.estimation.liu_west import covariance_factor, liu_west_pair, reflect_into
 from app.estimation.observation import log_likelihood
 from app.estimation.paris import PARAMETER_BOUNDS, ParisModel, no_disturbance
 from app.estimation.resamplers import get_resampler
@@ -75,6 +75,8 @@ class ParticleCloud:
         self.updates = 0
         self.ess = float(self.n)
         self.predicted: tuple[float, float] | None = None
+        #: whether the last update was degenerate and the cloud rejuvenated (app.estimation.guard)
+        self.degenerate = False
         #: values derived from parameter arrays, with the arrays they came from (see :meth:`_kept`)
         self._derived: dict[str, tuple[tuple[Array, ...], object]] = {}
 
@@ -179,9 +181,9 @@ class ParticleCloud:
         return scale_per_ref * math.sqrt(gap / self.model.reference_cycles)
 
     # -------------------------------------------------------------- update
-    def measurement_log_likelihood(self, y: float, sigma: float) -> Array:
-        """ln p(y | a_i) under the model's likelihood (SPEC §3)."""
-        return log_likelihood(y, self.a, sigma, self.model.cfg.likelihood)
+    def measurement_log_likelihood(self, y: float, sigma: float, kind: str | None = None) -> Array:
+        """ln p(y | a_i) under the model's likelihood, or ``kind`` (SPEC §3)."""
+        return log_likelihood(y, self.a, sigma, kind or self.model.cfg.likelihood)
 
     def push_window(self, cycles: float, y: float, sigma: float, length: int) -> None:
         """Keep the last ``length`` measurements (cycles, y, sigma) for WOA (SPEC §4.2)."""
@@ -205,3 +207,40 @@ class ParticleCloud:
         w_uniform.flags.writeable = False
         self._w = w_uniform
         return True
+
+    # ------------------------------------------------------- degeneracy
+    def _prior_sd(self) -> Array:
+        cov = self.model.cfg.prior.paris_cov()
+        return np.sqrt(np.array([cov[0][0], cov[1][1]]))
+
+    def parameters_collapsed(self, fraction: float) -> bool:
+        """Whether a free parameter's spread (the cloud after resampling, equal weights) is
+        below ``fraction`` of its prior sd (app.estimation.guard)."""
+        prior_sd = self._prior_sd()
+        for j, values in enumerate((self.log10_c, self.m)):
+            if self.free[j] and float(np.std(values)) < fraction * prior_sd[j]:
+                return True
+        return False
+
+    def rejuvenate(self, sigma: float, fraction: float) -> None:
+        """Spread a collapsed cloud again so later readings can be learned from (app.estimation.guard).
+
+        Each crack moves by N(0, σ²), σ the reading's noise sd (the reading itself says no
+        more than that), reflected into (0, upper limit); the free parameters move by
+        N(0, fraction²·Σ₀), Σ₀ the prior covariance, reflected into their supports. New
+        arrays; one ``standard_normal((3, N))`` call.
+        """
+        z = self.rng.standard_normal((3, self.n))
+        self.a = reflect_into(self.a + sigma * z[0], 0.0, self.model.upper_limit_m)
+        free = np.array(self.free)
+        if not free.any():
+            return
+        cov = np.array(self.model.cfg.prior.paris_cov(), dtype=float)
+        cov[~free, :] = 0.0
+        cov[:, ~free] = 0.0
+        step = fraction * (covariance_factor(cov) @ z[1:])
+        (lo0, hi0), (lo1, hi1) = _BOUNDS
+        if free[0]:
+            self.log10_c = reflect_into(self.log10_c + step[0], lo0, hi0)
+        if free[1]:
+            self.m = reflect_into(self.m + step[1], lo1, hi1)

@@ -23,12 +23,14 @@ hooks:
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 
 import numpy as np
 from numpy.typing import NDArray
 
 from app.estimation.em import RecursiveEM, residual_message
 from app.estimation.filter import PARAMETERS, ParticleCloud
+from app.estimation.guard import DEGENERATE_ESS_FRACTION, DEGENERATE_SPREAD_FRACTION, REJUVENATION_FRACTION
 from app.estimation.paris import PARAMETER_BOUNDS
 from app.estimation.rul import DisturbanceForecast
 from app.estimation.woa import WindowFitness, fitness_ess, whale_migration
@@ -104,11 +106,34 @@ class Method:
         return None
 
     # the step ---------------------------------------------------------
-    def step(self, cycles: float, y: float, sigma: float) -> None:
-        """One measurement: predict, migrate, update, learn, resample (SPEC §4)."""
+    def _save_point(self) -> tuple:
+        """What the step changes before its gate decides: the cloud's and the method's fields
+        (the step assigns new arrays, never writes into old ones) and the random stream."""
+        c = self.cloud
+        return dict(vars(c)), dict(c.extras), c.rng.bit_generator.state, dict(vars(self))
+
+    def _restore(self, saved: tuple) -> None:
+        cloud_fields, extras, rng_state, method_fields = saved
+        c = self.cloud
+        vars(c).update(cloud_fields)
+        c.extras = extras
+        c.rng.bit_generator.state = rng_state
+        vars(self).update(method_fields)
+
+    def step(self, cycles: float, y: float, sigma: float,
+             gate: Callable[[tuple[float, float]], bool] | None = None, robust: bool = False) -> None:
+        """One measurement: predict, migrate, update, learn, resample (SPEC §4).
+
+        ``gate`` (app.estimation.guard) sees the predicted crack (mean, sd) before the
+        reading is applied and says whether to apply it with the heavy-tailed likelihood;
+        if it raises, the cloud is restored as it was before the step.  ``robust`` applies
+        the reading with that likelihood without asking.  A degenerate update is flagged
+        (``cloud.degenerate``) and the cloud rejuvenated (docs/estimation.md "Bad readings").
+        """
         c = self.cloud
         gap = cycles - c.cycles
         w = c.weights()
+        saved = self._save_point() if gate is not None else None
         moved = np.empty(0, dtype=np.intp)
         a_prev = g = None
         u: Array | float = 0.0
@@ -120,16 +145,34 @@ class Method:
         dev = c.a - mean
         dev *= dev
         c.predicted = (mean, math.sqrt(max(float(w @ dev), 0.0)))
-        log_lik = c.measurement_log_likelihood(y, sigma)
+        if gate is not None:
+            try:
+                robust = gate(c.predicted) or robust
+            except BaseException:
+                self._restore(saved)
+                raise
+        kind = None
+        if robust:
+            kind = "student_t"
+            # WOA's window fitness scores the reading with the model's likelihood: widen its
+            # scale to the reading's own distance from the prediction so it hardly steers moves
+            c.window[-1, 2] = max(sigma, abs(y - mean))
+        log_lik = c.measurement_log_likelihood(y, sigma, kind)
         if gap > 0:
             moved = self.after_predict(a_prev, w, gap, log_lik)
         w_post = c.add_log_likelihood(log_lik)
         if gap > 0:
             self.after_update(w_post, a_prev, g, u, gap, moved, w_prior=w)
-        if c.resample(w_post, force=self.always_resample, metropolis=self.use_metropolis):
+        collapsed = c.ess < DEGENERATE_ESS_FRACTION * c.n
+        resampled = c.resample(w_post, force=self.always_resample or collapsed, metropolis=self.use_metropolis)
+        if resampled:
             if self.use_kernel:
                 c.liu_west(c.weights())
             self.after_resample()
+            collapsed = collapsed or c.parameters_collapsed(DEGENERATE_SPREAD_FRACTION)
+        if collapsed:
+            c.rejuvenate(sigma, REJUVENATION_FRACTION)
+        c.degenerate = collapsed
         c.cycles = float(cycles)
         c.updates += 1
 

@@ -144,6 +144,7 @@ def dump_estimator(est: "Estimator", detach_parameters: bool = False) -> bytes:
         "updates": c.updates,
         "ess": c.ess,
         "predicted": None if c.predicted is None else list(c.predicted),
+        "degenerate": bool(c.degenerate),
         "rng": c.rng.bit_generator.state,
         "extras": sorted(c.extras),
         "method_arrays": sorted(est.method.state_arrays()),
@@ -222,6 +223,7 @@ def load_estimator(blob: bytes, parameters: bytes | None = None) -> "Estimator":
         c.ess = float(meta["ess"])
         c.predicted = None if meta["predicted"] is None else (float(meta["predicted"][0]), float(meta["predicted"][1]))
         c.rng.bit_generator.state = meta["rng"]
+        c.degenerate = bool(meta.get("degenerate", False))  # absent before the guards existed
         if detached:  # the same blob is what dump_parameters(est) gives while these arrays last
             kept = bytes(parameters)
             c.kept_for_parameters(_KEPT_PARAMETERS, lambda: kept)

@@ -72,6 +72,10 @@ def an_choi_kim(method: str, n_sets: int = 40, n_particles: int = 5000) -> tuple
 COUPLING_SIGMA_V, COUPLING_SCALE, COUPLING_SETS, COUPLING_N = 0.0002, 0.2, 10, 2000
 COUPLING_EVAL = (1800.0, 2000.0, 2200.0)
 COUPLING_KERNEL = "joint"
+#: The scenario measures how each filter follows a genuine jump of the rate; under the default
+#: ``reject`` policy pf refuses some of the post-shift readings as outliers (docs/estimation.md
+#: "Bad readings"), so every reading is applied here.
+COUPLING_OUTLIERS = "accept"
 
 
 def coupling_errors(method: str, kernel: str = COUPLING_KERNEL) -> float:
@@ -81,8 +85,8 @@ def coupling_errors(method: str, kernel: str = COUPLING_KERNEL) -> float:
     errors = []
     for s in range(COUPLING_SETS):
         cycles, _, ys, eol = true_path(model, np.random.default_rng(5000 + s), COUPLING_SIGMA_V, 1500.0, 0.4)
-        est = Estimator.create(cfg, {"method": method, "liu_west": kernel}, n_particles=COUPLING_N,
-                               disturbance_scale=COUPLING_SCALE, seed=s)
+        est = Estimator.create(cfg, {"method": method, "liu_west": kernel, "outliers": COUPLING_OUTLIERS},
+                               n_particles=COUPLING_N, disturbance_scale=COUPLING_SCALE, seed=s)
         for c, y in zip(cycles, ys):
             est.update(c, y)
             if c in COUPLING_EVAL:
@@ -100,8 +104,8 @@ def em_disturbance_after_shift(kernel: str = COUPLING_KERNEL) -> list[float]:
     out = []
     for s in range(COUPLING_SETS):
         cycles, _, ys, _ = true_path(model, np.random.default_rng(5000 + s), COUPLING_SIGMA_V, SHIFT_AT, SHIFT)
-        est = Estimator.create(cfg, {"method": "coupling_aware", "liu_west": kernel}, n_particles=COUPLING_N,
-                               disturbance_scale=COUPLING_SCALE, seed=s)
+        est = Estimator.create(cfg, {"method": "coupling_aware", "liu_west": kernel, "outliers": COUPLING_OUTLIERS},
+                               n_particles=COUPLING_N, disturbance_scale=COUPLING_SCALE, seed=s)
         for c, y in zip(cycles, ys):
             if c > SHIFT_AT + 100.0 * POST_SHIFT_STEPS:
                 break
