@@ -43,6 +43,18 @@ MEASUREMENTS_APPLIED = Counter("resonance_measurements_applied_total",
 MEASUREMENT_DUPLICATES = Counter("resonance_measurement_duplicates_total",
                                  "Measurements recognised as duplicates and not applied again.",
                                  registry=REGISTRY)
+MEASUREMENTS_REFUSED = Counter("resonance_measurements_refused_total",
+                               "Readings refused by the guards (reason: impossible or outlier).",
+                               ["reason"], registry=REGISTRY)
+MEASUREMENTS_GUARDED = Counter("resonance_measurements_guarded_total",
+                               "Readings applied robustly or forced (treatment: robust or forced).",
+                               ["treatment"], registry=REGISTRY)
+DEGENERATE_UPDATES = Counter("resonance_degenerate_updates_total",
+                             "Updates that left a cloud degenerate, after which it was rejuvenated.",
+                             registry=REGISTRY)
+MEASUREMENT_CHANGES = Counter("resonance_measurement_changes_total",
+                              "Stored measurements retracted or corrected (action).", ["action"],
+                              registry=REGISTRY)
 ESTIMATOR_UPDATE_SECONDS = Histogram(
     "resonance_estimator_update_seconds", "Time of one estimator update (one measurement).",
     registry=REGISTRY,

@@ -176,3 +176,20 @@ def pyplot():
 
     plt.rcParams.update({"font.size": 9, "axes.titlesize": 10, "axes.labelsize": 9})
     return plt
+
+
+def guarded_update(est, cycles: float, value: float, tally: list[int]) -> None:
+    """``est.update`` under the component's default guard, counting in ``tally`` = [refused, readings].
+
+    A refused reading is counted and then applied with ``force``, so the rest of the run is what
+    it would be without the guard (docs/estimation.md "Bad readings": the guard must refuse no
+    genuine reading).
+    """
+    from app.estimation.guard import ReadingRefused
+
+    tally[1] += 1
+    try:
+        est.update(cycles, value)
+    except ReadingRefused:
+        tally[0] += 1
+        est.update(cycles, value, force=True)

@@ -52,7 +52,7 @@ from app.estimation.fleet_member import component_defaults, member_configs
 from app.estimation.metrics import alpha_lambda_accuracy, crps
 from app.estimation.rul import RulDistribution, summarise_rul
 from bench import datasets
-from bench.common import METHODS, Section, fmt, normals_probe, pyplot, savefig, table
+from bench.common import METHODS, Section, fmt, guarded_update, normals_probe, pyplot, savefig, table
 from bench.real_data import LU_MEEKER_SIGMA_V, VIRKLER_SIGMA_V, VIRKLER_STRIDE
 
 FRACTIONS = (0.25, 0.5, 0.75)
@@ -204,13 +204,17 @@ def independent_configs(base: dict, first: float, prior: dict, sigma_v: float, m
 
 
 def track(cycles: np.ndarray, values: np.ndarray, life: float, model: dict, estimator: dict, n: int,
-          seed: int) -> list[dict]:
-    """Stream the readings; a :func:`stage_record` at the last reading before each life fraction."""
+          seed: int, tally: list[int] | None = None) -> list[dict]:
+    """Stream the readings; a :func:`stage_record` at the last reading before each life fraction.
+
+    Readings go through the default guard (:func:`guarded_update`), its refusals counted in ``tally``.
+    """
     est = Estimator.create(model, estimator, n_particles=n, seed=seed)
+    tally = [0, 0] if tally is None else tally
     out, k = [], 0
     for f in FRACTIONS:
         while k < len(cycles) and cycles[k] <= f * life:
-            est.update(float(cycles[k]), float(values[k]))
+            guarded_update(est, float(cycles[k]), float(values[k]), tally)
             k += 1
         out.append(stage_record(est.rul_distribution(), est.cycles, life - est.cycles, f))
     return out
@@ -222,6 +226,7 @@ def evaluate(specs: Sequence[datasets.Specimen], base: dict, sigma_v: float, str
     a_crit = base["critical_crack_m"]
     indep = datasets.loo_priors([datasets.paris_fit(s, base) for s in specs])
     res: dict = {(p, m): [] for p in PRIORS for m in methods}
+    refusals = {(p, m): [0, 0] for p in PRIORS for m in methods}
     for i in held_out:
         s = specs[i]
         life = datasets.crossing_cycles(s, a_crit)
@@ -231,12 +236,31 @@ def evaluate(specs: Sequence[datasets.Specimen], base: dict, sigma_v: float, str
             for p in PRIORS:
                 model, est = (member_configs(base, first, component_defaults(fits[i], m), m) if p == "fleet"
                               else independent_configs(base, first, indep[i], sigma_v, m))
-                recs = track(cyc, val, life, model, est, n, seed=i)
+                recs = track(cyc, val, life, model, est, n, seed=i, tally=refusals[p, m])
                 res[p, m] += [r | {"specimen": s.name} for r in recs]
-    return res
+    return res, refusals
 
 
 # ------------------------------------------------------------------ report
+def refusals_line(counts: dict[str, dict]) -> str:
+    """``dataset prior/method refused/readings`` for every run, on one line."""
+    return "; ".join(f"{ds} {p}/{m} {r}/{t}" for ds, c in counts.items() for (p, m), (r, t) in c.items())
+
+
+def refusals_paragraph(counts: dict[str, dict]) -> str:
+    """How many genuine readings the default guard (``outliers: reject``, 8 predictive sds) refused."""
+    total = sum(r for c in counts.values() for r, _ in c.values())
+    readings = sum(t for c in counts.values() for _, t in c.values())
+    head = (f"**Bad-reading guard on genuine data** (docs/estimation.md \"Bad readings\"): every reading above "
+            f"went through the default guard (`outliers: reject`, 8 predictive sds) before it was applied; "
+            f"it refused **{total}** of {readings:,} readings")
+    if total == 0:
+        return head + " (every method, both priors, both data sets)."
+    worst = [f"{ds} {p}/{m}: {r} of {t}" for ds, c in counts.items() for (p, m), (r, t) in c.items() if r]
+    return head + " (a refused reading was counted and then applied with `force`): " + "; ".join(worst) + "."
+
+
+
 HEADER = ["prior", "method"] + [h for f in FRACTIONS for h in
                                 (f"{f:.0%} err", f"{f:.0%} cov90", f"{f:.0%} width", f"{f:.0%} CRPS")] + ["α–λ"]
 
@@ -340,10 +364,10 @@ def run(quick: bool) -> Section:
     print(f"   {len(vk_times)} Virkler leave-one-out fits: {sum(vk_times):.0f} s", flush=True)
     lm_fits, lm_times = loo_fleet_fits(lm_specs, lm_base, lm_held, settings)
     t0 = time.perf_counter()
-    res_v = evaluate(vk, vk_base, VIRKLER_SIGMA_V, VIRKLER_STRIDE, vk_held, vk_fits, methods, n)
+    res_v, refused_v = evaluate(vk, vk_base, VIRKLER_SIGMA_V, VIRKLER_STRIDE, vk_held, vk_fits, methods, n)
     t_vk = time.perf_counter() - t0
     t0 = time.perf_counter()
-    res_l = evaluate(lm_specs, lm_base, LU_MEEKER_SIGMA_V, 1, lm_held, lm_fits, methods, n)
+    res_l, refused_l = evaluate(lm_specs, lm_base, LU_MEEKER_SIGMA_V, 1, lm_held, lm_fits, methods, n)
     t_lm = time.perf_counter() - t0
     agg_v = {k: aggregate(v) for k, v in res_v.items()}
     agg_l = {k: aggregate(v) for k, v in res_l.items()}
@@ -387,6 +411,7 @@ def run(quick: bool) -> Section:
         f"Fitted noise levels over the {len(lm_fits)} Lu–Meeker fits: {_noise_line(lm_fits)}.",
         "For information, the same goal check on Lu–Meeker (the goals were set for Virkler; "
         f"{len(lm_specs)} paths give coverage steps of 1/{len(lm_specs)}):\n\n" + lm_goals,
+        refusals_paragraph({"Virkler": refused_v, "Lu–Meeker": refused_l}),
     ])
 
     def line(ds: str, aggs: dict, m: str) -> str:
@@ -397,6 +422,7 @@ def run(quick: bool) -> Section:
 
     summary = [line("virkler", agg_v, m) for m in methods] + [line("lu_meeker", agg_l, m) for m in methods]
     summary.append(f"fleet fit: all 68 virkler {full_s:.1f} s; loo median {np.median(vk_times):.1f} s")
+    summary.append("guard refusals of real readings: " + refusals_line({"virkler": refused_v, "lu_meeker": refused_l}))
     miss = goal_count(agg_v)
     summary.append("fleet goals missed (virkler): " + ", ".join(f"{m} {k}" for m, k in miss.items()))
     ca = agg_v.get(("fleet", DEFAULT_FLEET_METHOD))

@@ -17,7 +17,7 @@ from app.estimation import Estimator
 from app.estimation.metrics import alpha_lambda_accuracy
 from app.estimation.rul import summarise_rul
 from bench import datasets
-from bench.common import Section, fmt, pyplot, savefig, table
+from bench.common import Section, fmt, guarded_update, pyplot, savefig, table
 
 FRACTIONS = (0.25, 0.5, 0.75)
 CONFIGS = [("pf", "joint"), ("pf", "marginal"), ("pf_mh", "joint"), ("pf_mh", "marginal"),
@@ -37,9 +37,10 @@ def predict_specimen(spec: datasets.Specimen, base: dict, prior: dict, sigma_v: 
     est_cfg = {"method": method} | ({"liu_west": kernel} if kernel in ("joint", "marginal") else {})
     est = Estimator.create(model, est_cfg, n_particles=n, seed=seed)
     out, k = [], 0
+    tally = [0, 0]
     for f in FRACTIONS:
         while k < len(spec.cycles) and spec.cycles[k] <= f * life:
-            est.update(float(spec.cycles[k]), float(spec.crack_m[k]))
+            guarded_update(est, float(spec.cycles[k]), float(spec.crack_m[k]), tally)
             k += 1
         dist = est.rul_distribution()
         s = summarise_rul(dist, est.cycles, (0.05, 0.5, 0.95))
@@ -48,7 +49,7 @@ def predict_specimen(spec: datasets.Specimen, base: dict, prior: dict, sigma_v: 
         med = q["0.5"] if q["0.5"] is not None else np.inf
         out.append({"fraction": f, "true": true, "median": med, "rel": abs(med - true) / true,
                     "covered": (q["0.05"] or 0) <= true <= (q["0.95"] if q["0.95"] is not None else np.inf),
-                    "alpha": alpha_lambda_accuracy(dist, true, 0.2)["accurate"]})
+                    "alpha": alpha_lambda_accuracy(dist, true, 0.2)["accurate"], "refused": tally[0]})
     return out
 
 
@@ -64,6 +65,18 @@ def evaluate(specs: list[datasets.Specimen], base: dict, sigma_v: float, n: int,
             recs += predict_specimen(s, base, p, sigma_v, method, kernel, n, a_crit, seed=i)
         res[method, kernel] = recs
     return res
+
+
+def refused_text(res_v: dict, res_l: dict) -> str:
+    """Readings the default guard refused per data set and configuration (the last record of a
+    specimen carries its count), or "none"."""
+    parts = []
+    for ds, res in (("Virkler", res_v), ("Lu–Meeker", res_l)):
+        for (method, kernel), recs in res.items():
+            count = sum(r["refused"] for r in recs if r["fraction"] == FRACTIONS[-1])
+            if count:
+                parts.append(f"{ds} {method}/{kernel} {count}")
+    return ", ".join(parts) if parts else "none, with every method and kernel on both data sets"
 
 
 def _rows(res: dict) -> list[list]:
@@ -130,11 +143,14 @@ def run(quick: bool) -> Section:
         f"σ_v = 0.005 in; infinite plate with a nominal Δσ = 100 MPa (no geometry is published; the "
         f"leave-one-out fitted C absorbs it).",
         table(HEADER, rows_l), _plot(rows_l, "lu_meeker_accuracy.png", "Lu–Meeker Alloy-A"),
+        f"**Bad-reading guard**: every reading above went through the default guard (`outliers: reject`, 8 "
+        f"predictive sds, docs/estimation.md \"Bad readings\"); refused: {refused_text(res_v, res_l)}.",
     ])
     summary = [f"virkler {r[0]}/{r[1]}: med rel err 25/50/75% {fmt(r[2])}/{fmt(r[4])}/{fmt(r[6])}, "
                f"cov90 {fmt(r[3])}/{fmt(r[5])}/{fmt(r[7])}" for r in rows_v]
     summary += [f"lu_meeker {r[0]}/{r[1]}: med rel err 50% {fmt(r[4])}, cov90 all {fmt(r[8])}" for r in rows_l]
     summary.append(f"liu-west verdict: {verdict.split('.')[0]}")
+    summary.append(f"guard refusals of real readings: {refused_text(res_v, res_l)}")
     head = ["Virkler, 90 % RUL coverage over the three life fractions: "
             + ", ".join(f"{r[0]}/{r[1]} {r[8]:.2f}" for r in rows_v), f"Liu–West kernel: {verdict}"]
     return Section("Real data", body, summary, headline=head)

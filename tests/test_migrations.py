@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import pytest
+
 from alembic.autogenerate import compare_metadata
 from alembic.migration import MigrationContext
 from sqlalchemy import create_engine
@@ -48,8 +50,8 @@ def test_sessions_stored_before_the_parameter_split_load_and_continue_after_the_
         est.update(m["cycles"], m["value"])
     engine = create_engine(url)
     with engine.begin() as conn:
-        conn.execute(Asset.__table__.insert(), {"id": "old-asset", "tenant": "default", "name": "old", "seed": 1,
-                                                 "version": 4})
+        conn.execute(text("INSERT INTO assets (id, tenant, name, seed, version, created_at) "
+                          "VALUES ('old-asset', 'default', 'old', 1, 4, '2026-01-01 00:00:00')"))
         conn.execute(Component.__table__.insert(), {
             "asset_id": "old-asset", "id": "c1", "position": 0, "model": model, "estimator": config,
             "method": "pf", "n_particles": 300, "disturbance_scale": 0.0, "seed": 99, "state": est.to_bytes(),
@@ -119,4 +121,40 @@ def test_the_fleet_migration_keeps_every_row_both_ways(tmp_path):
     assert counts() == [1] * len(tables)
     upgrade_to_head(url)
     assert counts() == [1] * len(tables)
+    engine.dispose()
+
+
+def test_the_bad_readings_migration_keeps_every_row_and_frees_retracted_cycles(tmp_path):
+    """0004 gives existing measurements the treatment ``normal``, lets a retracted reading's cycles
+    be measured again, and going back drops only the retracted rows."""
+    from alembic import command
+    from sqlalchemy import text
+    from sqlalchemy.exc import IntegrityError
+
+    from app.db.migrations import alembic_config, upgrade_to_head
+    from app.db.session import make_engine
+
+    url = f"sqlite:///{tmp_path / 'readings.db'}"
+    command.upgrade(alembic_config(url), "0003")
+    engine = make_engine(url)
+    insert = ("INSERT INTO measurements (asset_id, component_id, seq, cycles, value, received_at{extra}) "
+              "VALUES ('a', 'c', {seq}, {cycles}, 0.01, '2026-01-01 00:00:00'{values})")
+    with engine.begin() as conn:
+        conn.execute(text("INSERT INTO assets (id, tenant, name, seed, version, created_at) "
+                          "VALUES ('a', 't', 'n', 1, 1, '2026-01-01 00:00:00')"))
+        conn.execute(text(insert.format(extra="", seq=1, cycles=100.0, values="")))
+        conn.execute(text(insert.format(extra="", seq=2, cycles=200.0, values="")))
+    upgrade_to_head(url)
+    with engine.begin() as conn:
+        assert conn.execute(text("SELECT seq, treatment, retracted_at FROM measurements ORDER BY seq")).all() == [
+            (1, "normal", None), (2, "normal", None)]
+        assert conn.execute(text("SELECT retracted_measurements FROM assets")).scalar() == 0
+        conn.execute(text("UPDATE measurements SET retracted_at = '2026-01-02 00:00:00' WHERE seq = 2"))
+        conn.execute(text(insert.format(extra="", seq=3, cycles=200.0, values="")))
+    with pytest.raises(IntegrityError), engine.begin() as conn:
+        conn.execute(text(insert.format(extra="", seq=4, cycles=100.0, values="")))
+    command.downgrade(alembic_config(url), "0003")
+    with engine.connect() as conn:
+        assert conn.execute(text("SELECT seq FROM measurements ORDER BY seq")).scalars().all() == [1, 3]
+    upgrade_to_head(url)
     engine.dispose()

@@ -8,7 +8,9 @@ open and every caller is the tenant ``default``.
 
 from __future__ import annotations
 
+import hashlib
 import hmac
+from dataclasses import dataclass
 from typing import Annotated
 
 from fastapi import Depends, HTTPException, status
@@ -31,17 +33,44 @@ def _match_key(candidate: str, keys: dict[str, str]) -> str | None:
     return tenant
 
 
+@dataclass(frozen=True)
+class Caller:
+    """Who asked: the tenant, and the name of the key presented (its fingerprint, never the key)."""
+
+    tenant: str
+    key_name: str
+
+
+def key_name(key: str) -> str:
+    """A key's name for audit records: ``key-`` and the first 12 hex digits of its SHA-256."""
+    return "key-" + hashlib.sha256(key.encode()).hexdigest()[:12]
+
+
+def resolve_caller(authorization: str | None, api_key: str | None) -> Caller:
+    """The tenant owning the presented key and that key's name; ``open`` when no keys are configured."""
+    keys = get_settings().api_keys()
+    if not keys:
+        return Caller(OPEN_TENANT, "open")
+    candidate = _candidate(authorization, api_key)
+    return Caller(resolve_tenant(authorization, api_key), key_name(candidate or ""))
+
+
+def _candidate(authorization: str | None, api_key: str | None) -> str | None:
+    candidate = api_key
+    if authorization:
+        scheme, _, token = authorization.partition(" ")
+        if scheme.lower() == "bearer" and token.strip():
+            candidate = token.strip()
+    return candidate
+
+
 def resolve_tenant(authorization: str | None, api_key: str | None) -> str:
     """The tenant owning the presented key; raises 401 when keys are configured
     and none or a wrong one is presented."""
     keys = get_settings().api_keys()
     if not keys:
         return OPEN_TENANT
-    candidate = api_key
-    if authorization:
-        scheme, _, token = authorization.partition(" ")
-        if scheme.lower() == "bearer" and token.strip():
-            candidate = token.strip()
+    candidate = _candidate(authorization, api_key)
     tenant = _match_key(candidate, keys) if candidate else None
     if tenant is None:
         raise HTTPException(
@@ -68,3 +97,15 @@ async def get_tenant(
 
 
 TenantDep = Annotated[str, Depends(get_tenant)]
+
+
+async def get_caller(
+    bearer: Annotated[HTTPAuthorizationCredentials | None, Depends(_bearer)] = None,
+    x_api_key: Annotated[str | None, Depends(_api_key_header)] = None,
+) -> Caller:
+    """The caller's tenant and key name (for audit records); ``async`` as :func:`get_tenant`."""
+    authorization = f"Bearer {bearer.credentials}" if bearer else None
+    return resolve_caller(authorization, x_api_key)
+
+
+CallerDep = Annotated[Caller, Depends(get_caller)]

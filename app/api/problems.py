@@ -44,11 +44,9 @@ class Problem(BaseModel):
     errors: list[FieldError] | None = None
 
 
-def problem_response(status: int, detail: str, *, title: str | None = None,
-                     type_: str = "about:blank", errors: list[dict[str, Any]] | None = None,
-                     headers: dict[str, str] | None = None,
-                     extra: dict[str, Any] | None = None) -> JSONResponse:
-    """Build a problem+json response."""
+def problem_body(status: int, detail: str, *, title: str | None = None, type_: str = "about:blank",
+                 errors: list[dict[str, Any]] | None = None, extra: dict[str, Any] | None = None) -> dict[str, Any]:
+    """A problem document as a dict (the body of :func:`problem_response`, an NDJSON line, a WebSocket message)."""
     body: dict[str, Any] = {
         "type": type_,
         "title": title or HTTPStatus(status).phrase,
@@ -59,6 +57,20 @@ def problem_response(status: int, detail: str, *, title: str | None = None,
         body["errors"] = errors
     if extra:
         body.update(extra)
+    return body
+
+
+def service_problem(exc: ServiceError) -> dict[str, Any]:
+    """The problem document of a service error."""
+    return problem_body(exc.status, exc.detail, title=exc.title, type_=exc.type, errors=exc.errors, extra=exc.extra)
+
+
+def problem_response(status: int, detail: str, *, title: str | None = None,
+                     type_: str = "about:blank", errors: list[dict[str, Any]] | None = None,
+                     headers: dict[str, str] | None = None,
+                     extra: dict[str, Any] | None = None) -> JSONResponse:
+    """Build a problem+json response."""
+    body = problem_body(status, detail, title=title, type_=type_, errors=errors, extra=extra)
     return JSONResponse(body, status_code=status, media_type=PROBLEM_MEDIA_TYPE, headers=headers)
 
 
@@ -120,8 +132,7 @@ def install_problem_handlers(app: FastAPI) -> None:
 
     @app.exception_handler(ServiceError)
     async def _service(_: Request, exc: ServiceError) -> JSONResponse:
-        return problem_response(exc.status, exc.detail, title=exc.title, type_=exc.type,
-                                errors=exc.errors, extra=exc.extra)
+        return JSONResponse(service_problem(exc), status_code=exc.status, media_type=PROBLEM_MEDIA_TYPE)
 
     @app.exception_handler(StarletteHTTPException)
     async def _http(request: Request, exc: StarletteHTTPException) -> JSONResponse:

@@ -18,7 +18,7 @@ from sqlalchemy import (
     LargeBinary,
     String,
     Text,
-    UniqueConstraint,
+    text,
 )
 from sqlalchemy.orm import Mapped, mapped_column, relationship
 
@@ -62,6 +62,8 @@ class Asset(Base):
     fleet: Mapped[str | None] = mapped_column(String(64), nullable=True)
     seed: Mapped[int] = mapped_column(BigInteger)
     version: Mapped[int] = mapped_column(Integer, default=0)
+    #: measurements retracted so far: a new measurement's ``seq`` counts them too
+    retracted_measurements: Mapped[int] = mapped_column(Integer, default=0, server_default="0")
     created_at: Mapped[datetime] = mapped_column(UTCDateTime, default=utcnow)
 
     components: Mapped[list["Component"]] = relationship(
@@ -129,12 +131,19 @@ class ComponentParameters(Base):
 
 
 class Measurement(Base):
-    """A raw measurement as received and applied (the source of truth for replay)."""
+    """A raw measurement as received and applied (the source of truth for replay).
+
+    ``treatment`` is how it was applied (``normal``, ``robust`` or ``forced``; app.estimation.guard),
+    which a replay repeats. A retracted measurement keeps its row, with ``retracted_at`` set, and
+    no longer counts: replay skips it and another reading may take its cycles.
+    """
 
     __tablename__ = "measurements"
     __table_args__ = (
-        UniqueConstraint("asset_id", "component_id", "cycles", name="uq_measurement_cycles"),
+        Index("uq_measurement_live_cycles", "asset_id", "component_id", "cycles", unique=True,
+              sqlite_where=text("retracted_at IS NULL"), postgresql_where=text("retracted_at IS NULL")),
         Index("ix_measurement_client_id", "asset_id", "client_id"),
+        Index("ix_measurement_seq", "asset_id", "seq"),
     )
 
     id: Mapped[int] = mapped_column(Integer, primary_key=True, autoincrement=True)
@@ -147,6 +156,31 @@ class Measurement(Base):
     sigma_m: Mapped[float | None] = mapped_column(Float, nullable=True)
     timestamp: Mapped[datetime | None] = mapped_column(UTCDateTime, nullable=True)
     received_at: Mapped[datetime] = mapped_column(UTCDateTime, default=utcnow)
+    treatment: Mapped[str] = mapped_column(String(16), default="normal", server_default="normal")
+    retracted_at: Mapped[datetime | None] = mapped_column(UTCDateTime, nullable=True)
+
+
+class MeasurementChange(Base):
+    """The audit record of one retraction or correction of a stored measurement.
+
+    ``before`` and ``after`` hold the measurement's value, sigma_m and treatment (``after`` is
+    None for a retraction); ``key_name`` names the API key that asked (its fingerprint, never
+    the key itself).
+    """
+
+    __tablename__ = "measurement_changes"
+    __table_args__ = (Index("ix_measurement_changes_asset", "asset_id", "seq"),)
+
+    id: Mapped[int] = mapped_column(Integer, primary_key=True, autoincrement=True)
+    asset_id: Mapped[str] = mapped_column(ForeignKey("assets.id", ondelete="CASCADE"))
+    component_id: Mapped[str] = mapped_column(String(64))
+    seq: Mapped[int] = mapped_column(Integer)
+    action: Mapped[str] = mapped_column(String(16))
+    before: Mapped[dict[str, Any]] = mapped_column(JSON)
+    after: Mapped[dict[str, Any] | None] = mapped_column(JSON, nullable=True)
+    tenant: Mapped[str] = mapped_column(String(100))
+    key_name: Mapped[str] = mapped_column(String(100))
+    changed_at: Mapped[datetime] = mapped_column(UTCDateTime, default=utcnow)
 
 
 class HistoryEntry(Base):

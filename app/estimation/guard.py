@@ -12,7 +12,14 @@ recover.  Three guards stand between a reading and the cloud.
 2. *Outliers*: the filter's predictive distribution of the measurement is the
    predicted crack (the cloud after the Paris transition, with the weights it
    carried into the step) plus the measurement noise, mean μ and sd
-   s = √(sd_a² + var_v).  A reading with |y − μ| > k·s (k = ``outlier_sigma``,
+   s = √(sd_a² + sd_v² + (γ·Δ)² + ℓ²).  Δ is the growth predicted since the last
+   reading, γ = 1, and ℓ the cloud's lag behind the last reading (|y_prev − its
+   mean|): the filters' own spread of the prediction is too confident for a guard
+   (on the Virkler panels the methods without a disturbance put genuine readings up
+   to 22 of their sds away), so the predicted growth counts as uncertain by its own
+   size, and a cloud that has fallen behind its data widens the band by how far
+   (a filter that diverged must not refuse the data that would bring it back).
+   A reading with |y − μ| > k·s (k = ``outlier_sigma``,
    8 by default) is refused under the ``reject`` policy, applied with the
    Student-t likelihood of SPEC §3 under ``robust`` (its tails are polynomial,
    so one reading cannot give one particle all the weight) and applied as it is
@@ -44,6 +51,9 @@ DEGENERATE_ESS_FRACTION = 0.01
 DEGENERATE_SPREAD_FRACTION = 1e-3
 #: Rejuvenation spreads the parameters by this fraction of their prior sd (and the crack by σ_v).
 REJUVENATION_FRACTION = 0.1
+#: The predicted growth since the last reading counts as uncertain by this fraction of itself
+#: (the outlier rule's model-error term; the measurement behind the choice is in docs/estimation.md).
+GROWTH_UNCERTAINTY = 1.0
 
 Verdict = Literal["ok", "impossible", "outlier"]
 
@@ -65,6 +75,12 @@ class ReadingCheck:
     #: |y − μ| / s, and the k of the outlier rule
     sigmas: float | None = None
     outlier_sigma: float | None = None
+    #: the parts of s: the predicted crack's sd, the measurement noise sd, the predicted growth,
+    #: the cloud's lag behind the last reading
+    crack_sd_m: float | None = None
+    noise_sd_m: float | None = None
+    growth_m: float | None = None
+    lag_m: float | None = None
 
     @property
     def band_m(self) -> tuple[float, float] | None:
@@ -122,28 +138,41 @@ def measurement_sd(sigma: float, likelihood: str) -> float:
     return sigma
 
 
-def outlier_check(cycles: float, value: float, sigma: float, predicted: tuple[float, float],
-                  model_cfg: ModelConfig, estimator_cfg: EstimatorConfig) -> ReadingCheck:
-    """Guard 2: the reading against the predictive distribution μ ± k·s of the measurement."""
+def predictive_sd(crack_sd: float, noise_sd: float, growth: float, lag: float) -> float:
+    """s = √(sd_a² + sd_v² + (γ·Δ)² + ℓ²): the predicted crack's spread, the measurement noise,
+    the model error of the growth Δ predicted since the last reading (γ = GROWTH_UNCERTAINTY) and
+    the cloud's lag ℓ behind the last reading."""
+    return math.sqrt(crack_sd * crack_sd + noise_sd * noise_sd + (GROWTH_UNCERTAINTY * growth) ** 2 + lag * lag)
+
+
+def outlier_check(cycles: float, value: float, sigma: float, predicted: tuple[float, float], growth: float,
+                  lag: float, model_cfg: ModelConfig, estimator_cfg: EstimatorConfig) -> ReadingCheck:
+    """Guard 2: the reading against the predictive band μ ± k·s of the measurement.
+
+    ``predicted`` is the predicted crack (mean, sd), ``growth`` the predicted mean growth since
+    the last reading (0 for the first), ``lag`` |last reading − the cloud's mean| before the step.
+    """
     mean, crack_sd = predicted
-    sd = math.sqrt(crack_sd * crack_sd + measurement_sd(sigma, model_cfg.likelihood) ** 2)
+    noise_sd = measurement_sd(sigma, model_cfg.likelihood)
+    sd = predictive_sd(crack_sd, noise_sd, growth, lag)
     k = float(estimator_cfg.outlier_sigma)
     z = abs(value - mean) / sd
+    parts = dict(predicted_mean_m=mean, predicted_sd_m=sd, sigmas=z, outlier_sigma=k,
+                 crack_sd_m=crack_sd, noise_sd_m=noise_sd, growth_m=growth, lag_m=lag)
     if z <= k:
-        return ReadingCheck(cycles, value, "ok", "the reading agrees with the prediction",
-                            predicted_mean_m=mean, predicted_sd_m=sd, sigmas=z, outlier_sigma=k)
+        return ReadingCheck(cycles, value, "ok", "the reading agrees with the prediction", **parts)
     message = (f"{_metres(value)} at cycles {cycles:g} is {z:.3g} predictive sds from the predicted "
                f"{_metres(mean)} (readings within {k:g} sds, {_metres(mean - k * sd)} to "
                f"{_metres(mean + k * sd)}, pass); values are in metres. Check the reading, or send it "
                f"with \"force\": true to apply it as it is")
-    return ReadingCheck(cycles, value, "outlier", message, predicted_mean_m=mean, predicted_sd_m=sd,
-                        sigmas=z, outlier_sigma=k)
+    return ReadingCheck(cycles, value, "outlier", message, **parts)
 
 
 class OutlierGate:
     """Decides, once the step has predicted the crack, how the reading is applied (guard 2).
 
-    Called by :meth:`Method.step` with the predicted crack (mean, sd); returns whether
+    Called by :meth:`Method.step` with the predicted crack (mean, sd), the predicted growth
+    since the last reading and the cloud's lag behind it; returns whether
     the reading is applied with the heavy-tailed likelihood, or raises
     :class:`ReadingRefused` (the step then restores the cloud as it was).  With
     ``probe`` it records the check and always refuses: the cloud is left untouched.
@@ -157,8 +186,8 @@ class OutlierGate:
         self.check: ReadingCheck | None = None
         self.treatment = "normal"
 
-    def __call__(self, predicted: tuple[float, float]) -> bool:
-        self.check = outlier_check(self.cycles, self.value, self.sigma, predicted,
+    def __call__(self, predicted: tuple[float, float], growth: float, lag: float) -> bool:
+        self.check = outlier_check(self.cycles, self.value, self.sigma, predicted, growth, lag,
                                    self.model_cfg, self.estimator_cfg)
         if self.probe:
             raise ReadingRefused(self.check)

@@ -121,11 +121,13 @@ class Method:
         vars(self).update(method_fields)
 
     def step(self, cycles: float, y: float, sigma: float,
-             gate: Callable[[tuple[float, float]], bool] | None = None, robust: bool = False) -> None:
+             gate: Callable[[tuple[float, float], float, float], bool] | None = None,
+             robust: bool = False) -> None:
         """One measurement: predict, migrate, update, learn, resample (SPEC §4).
 
-        ``gate`` (app.estimation.guard) sees the predicted crack (mean, sd) before the
-        reading is applied and says whether to apply it with the heavy-tailed likelihood;
+        ``gate`` (app.estimation.guard) sees the predicted crack (mean, sd), the predicted
+        growth since the last reading and the cloud's lag behind that reading before the
+        reading is applied, and says whether to apply it with the heavy-tailed likelihood;
         if it raises, the cloud is restored as it was before the step.  ``robust`` applies
         the reading with that likelihood without asking.  A degenerate update is flagged
         (``cloud.degenerate``) and the cloud rejuvenated (docs/estimation.md "Bad readings").
@@ -134,6 +136,9 @@ class Method:
         gap = cycles - c.cycles
         w = c.weights()
         saved = self._save_point() if gate is not None else None
+        if gate is not None:  # where the cloud stood against the last reading: its lag behind the data
+            before = float(w @ c.a)
+            lag = abs(float(c.window[-1, 1]) - before) if c.window.shape[0] else 0.0
         moved = np.empty(0, dtype=np.intp)
         a_prev = g = None
         u: Array | float = 0.0
@@ -147,7 +152,7 @@ class Method:
         c.predicted = (mean, math.sqrt(max(float(w @ dev), 0.0)))
         if gate is not None:
             try:
-                robust = gate(c.predicted) or robust
+                robust = gate(c.predicted, mean - before, lag) or robust
             except BaseException:
                 self._restore(saved)
                 raise

@@ -10,9 +10,9 @@ SPEC §6).
 from __future__ import annotations
 
 from datetime import datetime
-from typing import Annotated, Any
+from typing import Annotated, Any, Literal
 
-from pydantic import BaseModel, ConfigDict, Field, field_validator
+from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
 
 from app.estimation.config import EstimatorConfig, MethodName
 from app.schemas.component_model import ModelIn
@@ -105,10 +105,16 @@ class MeasurementIn(_Strict):
     sigma_m: Annotated[float, Field(gt=0, allow_inf_nan=False)] | None = None
     id: Annotated[str, Field(min_length=1, max_length=200)] | None = None
     timestamp: datetime | None = None
+    #: apply the reading as it is, whatever the component's outlier policy (an impossible one is
+    #: still refused); docs/estimation.md "Bad readings"
+    force: bool = False
 
 
 class MeasurementBatch(_Strict):
     measurements: Annotated[list[MeasurementIn], Field(min_length=1, max_length=MAX_BATCH)]
+
+
+Treatment = Literal["normal", "robust", "forced"]
 
 
 class MeasurementPublic(BaseModel):
@@ -120,10 +126,66 @@ class MeasurementPublic(BaseModel):
     id: str | None = None
     timestamp: datetime | None = None
     received_at: datetime
+    #: how it was applied: as it is, with the heavy-tailed likelihood (an outlier under the
+    #: ``robust`` policy), or as it is on request (``force``)
+    treatment: Treatment = "normal"
+    #: when it was retracted (only listed with ``include_retracted=true``)
+    retracted_at: datetime | None = None
 
 
 class MeasurementsPublic(BaseModel):
     items: list[MeasurementPublic]
+    total: int
+
+
+def _one_of_value_or_sigma(schema: dict[str, Any]) -> None:
+    """The document says what the validator checks: value, sigma_m or both, neither null."""
+    schema["anyOf"] = [{"required": ["value"]}, {"required": ["sigma_m"]}]
+    for name in ("value", "sigma_m"):
+        schema["properties"][name].pop("default", None)
+
+
+class MeasurementCorrection(_Strict):
+    """A correction of a stored measurement: its value, its sigma_m, or both (docs/sessions.md)."""
+
+    model_config = ConfigDict(extra="forbid", json_schema_extra=_one_of_value_or_sigma)
+
+    # not nullable: leave a field out to keep it
+    value: FiniteNonNegative = None  # type: ignore[assignment]
+    sigma_m: Annotated[float, Field(gt=0, allow_inf_nan=False)] = None  # type: ignore[assignment]
+    #: apply the corrected value as it is, whatever the outlier policy (as for a new reading)
+    force: bool = False
+
+    @model_validator(mode="after")
+    def _something_to_change(self) -> "MeasurementCorrection":
+        if self.value is None and self.sigma_m is None:
+            raise ValueError("give value, sigma_m or both")
+        return self
+
+
+class StoredReading(BaseModel):
+    value: float
+    sigma_m: float | None = None
+    treatment: Treatment
+
+
+class MeasurementChangePublic(BaseModel):
+    """The audit record of one retraction or correction."""
+
+    id: int
+    component: str
+    seq: int
+    action: Literal["retract", "correct"]
+    before: StoredReading
+    #: None for a retraction
+    after: StoredReading | None = None
+    #: the API key that asked, by name (``key-`` and 12 hex digits of its SHA-256; ``open`` without keys)
+    key_name: str
+    changed_at: datetime
+
+
+class MeasurementChangesPublic(BaseModel):
+    items: list[MeasurementChangePublic]
     total: int
 
 
@@ -155,6 +217,8 @@ class PosteriorSummary(BaseModel):
     disturbance: Disturbance
     ess: float
     predicted_crack_m: MeanSd | None = None
+    #: the update left the cloud degenerate and it was rejuvenated (docs/estimation.md "Bad readings")
+    degenerate: bool = False
 
 
 class ComponentState(PosteriorSummary):
@@ -180,6 +244,15 @@ class MeasurementsApplied(BaseModel):
     applied: int
     duplicates: int
     state: AssetState
+
+
+class MeasurementChanged(BaseModel):
+    """Answer to a retraction or correction: the measurement now, the audit record and the
+    component's rebuilt state."""
+
+    measurement: MeasurementPublic
+    change: MeasurementChangePublic
+    state: ComponentState
 
 
 class Estimate(BaseModel):
@@ -244,6 +317,8 @@ class HistoryItem(PosteriorSummary):
     component: str
     seq: int
     cycles: float
+    #: how the measurement was applied (see MeasurementPublic)
+    treatment: Treatment = "normal"
 
 
 class HistoryPublic(BaseModel):

@@ -18,6 +18,7 @@ fail, so the request is recomputed from the new state rather than interleaved.
 
 from __future__ import annotations
 
+import logging
 import time
 from collections.abc import Sequence
 from contextlib import nullcontext
@@ -33,11 +34,15 @@ from app.db.driver import DriverStatement, driver_cursor, insert_all_columns
 from app.db.models import Asset, Component, ComponentParameters, HistoryEntry, Measurement, utcnow
 from app.db.session import committer_for, sqlite_write_turn, write_turn
 from app.estimation import Estimator
+from app.estimation.guard import ReadingRefused
 from app.estimation.serialization import snapshot_digest
 from app.observability import (
+    DEGENERATE_UPDATES,
     ESTIMATOR_UPDATE_SECONDS,
     MEASUREMENT_DUPLICATES,
     MEASUREMENTS_APPLIED,
+    MEASUREMENTS_GUARDED,
+    MEASUREMENTS_REFUSED,
 )
 from app.schemas.assets import MeasurementIn
 from app.services.assets import get_asset
@@ -54,7 +59,8 @@ from app.services.session_store import (
 MAX_ATTEMPTS = 8
 #: Attempts that read without locking; later ones lock the asset from the read to the commit.
 OPTIMISTIC_ATTEMPTS = 2
-HISTORY_KEYS = ("crack_m", "log10_c", "m", "disturbance", "ess", "predicted_crack_m", "margin_m")
+HISTORY_KEYS = ("crack_m", "log10_c", "m", "disturbance", "ess", "predicted_crack_m", "margin_m", "degenerate")
+logger = logging.getLogger("app.services.measurements")
 
 
 @dataclass
@@ -78,10 +84,22 @@ class BatchResult:
 
 
 @dataclass(frozen=True)
+class _ItemPlaces:
+    """Where item ``i`` of a request sits in it, for the errors' ``loc``."""
+
+    prefix: list[str | int]
+    indexed: bool = True
+
+    def __call__(self, i: int) -> list[str | int]:
+        return [*self.prefix, i] if self.indexed else list(self.prefix)
+
+
+@dataclass(frozen=True)
 class _Known:
     component: str
     cycles: float
     value: float
+    retracted: bool = False
 
 
 def _could_repeat(items: Sequence[MeasurementIn], sessions: dict[str, Estimator]) -> tuple[set, set]:
@@ -108,11 +126,14 @@ def _existing(conn: Connection, asset_id: str, items: Sequence[MeasurementIn],
         by_id = table.c.client_id.in_(ids)
         clause = by_id if clause is None else or_(clause, by_id)
     rows = conn.execute(
-        select(table.c.client_id, table.c.component_id, table.c.cycles, table.c.value)
+        select(table.c.client_id, table.c.component_id, table.c.cycles, table.c.value, table.c.retracted_at)
         .where(table.c.asset_id == asset_id, clause)
     ).all()
-    by_client = {r.client_id: _Known(r.component_id, r.cycles, r.value) for r in rows if r.client_id}
-    by_cycles = {(r.component_id, r.cycles): _Known(r.component_id, r.cycles, r.value) for r in rows}
+    by_client = {r.client_id: _Known(r.component_id, r.cycles, r.value, r.retracted_at is not None)
+                 for r in rows if r.client_id}
+    # a retracted reading no longer holds its cycles: another may be measured there
+    by_cycles = {(r.component_id, r.cycles): _Known(r.component_id, r.cycles, r.value)
+                 for r in rows if r.retracted_at is None}
     return by_client, by_cycles
 
 
@@ -121,6 +142,9 @@ def _classify(m: MeasurementIn, loc: list[str | int], last: float | None,
     """True for a duplicate of an applied measurement, False for a new one; Conflict otherwise."""
     this = _Known(m.component, m.cycles, m.value)
     if m.id is not None and m.id in by_client:
+        if by_client[m.id].retracted:
+            raise Conflict(f"measurement id {m.id!r} belongs to a retracted measurement; send the reading with a new id",
+                           errors=[{"loc": [*loc, "id"], "msg": "id of a retracted measurement"}])
         if by_client[m.id] == this:
             return True
         raise Conflict(f"measurement id {m.id!r} was already applied with different content",
@@ -139,25 +163,31 @@ def _classify(m: MeasurementIn, loc: list[str | int], last: float | None,
     return False
 
 
-def history_summary(state: dict[str, Any]) -> dict[str, Any]:
-    return {key: state.get(key) for key in HISTORY_KEYS}
+def history_summary(state: dict[str, Any], treatment: str = "normal") -> dict[str, Any]:
+    """The history row's summary of a component's state after one measurement applied so."""
+    return {**{key: state.get(key) for key in HISTORY_KEYS}, "treatment": treatment}
 
 
 def apply_measurements(factory: sessionmaker[Session], tenant: str, asset_id: str,
                        items: Sequence[MeasurementIn],
-                       loc_prefix: Sequence[str | int] = ("body", "measurements")) -> BatchResult:
-    """Apply a batch all-or-nothing; raises NotFound, Invalid or Conflict without storing anything."""
+                       loc_prefix: Sequence[str | int] = ("body", "measurements"),
+                       indexed: bool = True) -> BatchResult:
+    """Apply a batch all-or-nothing; raises NotFound, Invalid or Conflict without storing anything.
+
+    An error names the item's place as ``loc_prefix`` and its index in ``items``, or
+    ``loc_prefix`` alone when not ``indexed`` (one streamed line or message).
+    """
     with ASSET_LOCKS.hold(asset_id):
         for attempt in range(MAX_ATTEMPTS):
             exclusive = attempt >= OPTIMISTIC_ATTEMPTS
-            result = _attempt(factory, tenant, asset_id, items, list(loc_prefix), exclusive)
+            result = _attempt(factory, tenant, asset_id, items, _ItemPlaces(list(loc_prefix), indexed), exclusive)
             if result is not None:
                 return result
     raise Conflict(f"asset {asset_id!r} is being updated by other writers; retry the request")
 
 
 def _attempt(factory: sessionmaker[Session], tenant: str, asset_id: str,
-             items: Sequence[MeasurementIn], loc_prefix: list[str | int],
+             items: Sequence[MeasurementIn], places: "_ItemPlaces",
              exclusive: bool = False) -> BatchResult | None:
     """One try at a batch; None when another process wrote the asset first (try again).
 
@@ -173,10 +203,10 @@ def _attempt(factory: sessionmaker[Session], tenant: str, asset_id: str,
     engine = factory.kw["bind"]
     cached = None if exclusive else session_cache().latest(asset_id, tenant)
     if cached is not None and not _needs_read(items, cached[1]):
-        return _apply(engine, None, tenant, asset_id, *cached, items, loc_prefix, exclusive=False)
+        return _apply(engine, None, tenant, asset_id, *cached, items, places, exclusive=False)
     with engine.connect() as conn, (write_turn(engine) if exclusive else nullcontext()):
-        version, sessions = load_sessions_for_write(conn, tenant, asset_id, lock_row=exclusive)
-        return _apply(engine, conn, tenant, asset_id, version, sessions, items, loc_prefix, exclusive)
+        version, sessions, retracted = load_sessions_for_write(conn, tenant, asset_id, lock_row=exclusive)
+        return _apply(engine, conn, tenant, asset_id, version, sessions, retracted, items, places, exclusive)
 
 
 def _needs_read(items: Sequence[MeasurementIn], sessions: dict[str, Estimator]) -> bool:
@@ -188,22 +218,23 @@ def _needs_read(items: Sequence[MeasurementIn], sessions: dict[str, Estimator]) 
 
 
 def _apply(engine: Engine, conn: Connection | None, tenant: str, asset_id: str, version: int,
-           sessions: dict[str, Estimator], items: Sequence[MeasurementIn], loc_prefix: list[str | int],
-           exclusive: bool) -> BatchResult | None:
+           sessions: dict[str, Estimator], retracted: int, items: Sequence[MeasurementIn],
+           places: _ItemPlaces, exclusive: bool) -> BatchResult | None:
     """Classify and compute the batch on ``sessions`` (at ``version``) and write it; None if the write lost.
 
     ``conn`` holds the read transaction the sessions came from, or is None when
-    they came from the cache and the batch needs no read.
+    they came from the cache and the batch needs no read. ``retracted`` is the
+    asset's count of retracted measurements (they keep their numbers).
     """
     cache = session_cache()
     for i, m in enumerate(items):
         if m.component not in sessions:
-            raise Invalid.at([*loc_prefix, i, "component"],
+            raise Invalid.at([*places(i), "component"],
                              f"asset has no component {m.component!r} "
                              f"(components: {', '.join(sessions)})")
     try:
         by_client, by_cycles = _existing(conn, asset_id, items, sessions) if conn is not None else ({}, {})
-        result, rows, history = _compute(asset_id, sessions, items, loc_prefix, by_client, by_cycles)
+        result, rows, history = _compute(asset_id, sessions, retracted, items, places, by_client, by_cycles)
         for cid, est in sessions.items():
             if cid not in result.states:
                 result.states[cid] = est.state()
@@ -241,7 +272,7 @@ def _apply(engine: Engine, conn: Connection | None, tenant: str, asset_id: str, 
         raise
     for cid in touched:
         mark_stored(sessions[cid])
-    cache.put(asset_id, version + 1, sessions, tenant)
+    cache.put(asset_id, version + 1, sessions, tenant, retracted)
     MEASUREMENTS_APPLIED.inc(result.applied)
     return result
 
@@ -331,19 +362,23 @@ def _write(cursor: Any, writes: _Writes, dialect: Dialect) -> bool:
     return True
 
 
-def _compute(asset_id: str, sessions: dict[str, Estimator], items: Sequence[MeasurementIn],
-             loc_prefix: list[str | int], by_client: dict, by_cycles: dict
+def _compute(asset_id: str, sessions: dict[str, Estimator], retracted: int, items: Sequence[MeasurementIn],
+             places: _ItemPlaces, by_client: dict, by_cycles: dict
              ) -> tuple[BatchResult, list[dict], list[dict]]:
-    """Classify and apply the batch in memory; the rows to store. Every applied measurement is one update."""
+    """Classify and apply the batch in memory; the rows to store. Every applied measurement is one update.
+
+    A reading the guards refuse (app.estimation.guard) refuses the batch: 422 at its ``value``,
+    with the guards' reading in the problem's ``reading`` member.
+    """
     result = BatchResult()
     last = {cid: (est.cycles if est.updates else None) for cid, est in sessions.items()}
-    seq = sum(est.updates for est in sessions.values())
+    seq = sum(est.updates for est in sessions.values()) + retracted
     rows: list[dict[str, Any]] = []
     history: list[dict[str, Any]] = []
     received_at = utcnow()
     for i, m in enumerate(items):
         est = sessions[m.component]
-        if _classify(m, [*loc_prefix, i], last[m.component], by_client, by_cycles):
+        if _classify(m, places(i), last[m.component], by_client, by_cycles):
             result.duplicates += 1
             MEASUREMENT_DUPLICATES.inc()
             state = result.states.get(m.component) or est.state()
@@ -353,11 +388,20 @@ def _compute(asset_id: str, sessions: dict[str, Estimator], items: Sequence[Meas
         with COMPUTE_TURN:
             start = time.perf_counter()
             try:
-                est.update(m.cycles, m.value, sigma_m=m.sigma_m)
+                treatment = est.update(m.cycles, m.value, sigma_m=m.sigma_m, force=m.force)
+            except ReadingRefused as exc:
+                MEASUREMENTS_REFUSED.labels(exc.check.verdict).inc()
+                raise Invalid(str(exc), errors=[{"loc": [*places(i), "value"], "msg": str(exc)}],
+                              extra={"reading": {"item": i, "component": m.component, **exc.check.as_dict()}}
+                              ) from None
             except ValueError as exc:
-                raise Invalid.at([*loc_prefix, i], str(exc)) from exc
+                raise Invalid.at(places(i), str(exc)) from exc
             ESTIMATOR_UPDATE_SECONDS.observe(time.perf_counter() - start)
             state = est.state()
+        if treatment != "normal":
+            MEASUREMENTS_GUARDED.labels(treatment).inc()
+        if state["degenerate"]:
+            note_degenerate(asset_id, m.component, m.cycles)
         seq += 1
         last[m.component] = m.cycles
         known = _Known(m.component, m.cycles, m.value)
@@ -366,13 +410,21 @@ def _compute(asset_id: str, sessions: dict[str, Estimator], items: Sequence[Meas
             by_client[m.id] = known
         rows.append({"asset_id": asset_id, "component_id": m.component, "seq": seq, "client_id": m.id,
                      "cycles": m.cycles, "value": m.value, "sigma_m": m.sigma_m,
-                     "timestamp": m.timestamp, "received_at": received_at})
+                     "timestamp": m.timestamp, "received_at": received_at, "treatment": treatment,
+                     "retracted_at": None})
         history.append({"asset_id": asset_id, "component_id": m.component, "seq": seq,
-                        "cycles": m.cycles, "summary": history_summary(state)})
+                        "cycles": m.cycles, "summary": history_summary(state, treatment)})
         result.applied += 1
         result.states[m.component] = state
         result.outcomes.append(Outcome(m.component, m.cycles, True, False, state))
     return result, rows, history
+
+
+def note_degenerate(asset_id: str, component: str, cycles: float) -> None:
+    """Log and count an update that left a cloud degenerate (the engine has rejuvenated it)."""
+    DEGENERATE_UPDATES.inc()
+    logger.warning("degenerate update: asset %s component %s at cycles %g; the cloud was rejuvenated",
+                   asset_id, component, cycles)
 
 
 def replay(factory: sessionmaker[Session], tenant: str, asset_id: str) -> dict[str, Estimator]:
@@ -386,14 +438,18 @@ def replay(factory: sessionmaker[Session], tenant: str, asset_id: str) -> dict[s
             for c in asset.components
         }
         stored = session.scalars(
-            select(Measurement).where(Measurement.asset_id == asset_id).order_by(Measurement.seq)
+            select(Measurement).where(Measurement.asset_id == asset_id, Measurement.retracted_at.is_(None))
+            .order_by(Measurement.seq)
         ).all()
         history = []
         for m in stored:
             est = sessions[m.component_id]
-            est.update(m.cycles, m.value, sigma_m=m.sigma_m)
+            est.update(m.cycles, m.value, sigma_m=m.sigma_m, treatment=m.treatment)
+            state = est.state()
+            if state["degenerate"]:
+                note_degenerate(asset_id, m.component_id, m.cycles)
             history.append({"asset_id": asset_id, "component_id": m.component_id, "seq": m.seq,
-                            "cycles": m.cycles, "summary": history_summary(est.state())})
+                            "cycles": m.cycles, "summary": history_summary(state, m.treatment)})
         try:
             with session.no_autoflush:  # snapshots made before the write turn, written inside it
                 for comp in asset.components:

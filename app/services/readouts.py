@@ -73,9 +73,12 @@ def asset_history(session: Session, asset: Asset, component: str | None, limit: 
 
 
 def asset_measurements(session: Session, asset: Asset, component: str | None, limit: int,
-                       offset: int) -> tuple[list[Measurement], int]:
+                       offset: int, include_retracted: bool = False) -> tuple[list[Measurement], int]:
+    """The stored measurements in the order applied; retracted ones only with ``include_retracted``."""
     chosen = _pick(asset, component)
     where = [Measurement.asset_id == asset.id, Measurement.component_id.in_(chosen)]
+    if not include_retracted:
+        where.append(Measurement.retracted_at.is_(None))
     total = session.scalar(select(func.count()).select_from(Measurement).where(*where))
     rows = session.scalars(select(Measurement).where(*where).order_by(Measurement.seq)
                            .limit(limit).offset(offset)).all()

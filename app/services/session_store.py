@@ -25,12 +25,16 @@ from app.services.errors import NotFound
 
 
 class SessionCache:
-    """LRU map asset id → (asset version, tenant, {component id: Estimator})."""
+    """LRU map asset id → (asset version, tenant, {component id: Estimator}, retracted count).
+
+    The retracted count (``Asset.retracted_measurements``) is what a writer adds to the
+    sessions' update counts to number the next measurement.
+    """
 
     def __init__(self, capacity: int) -> None:
         self.capacity = capacity
         self._lock = threading.Lock()
-        self._items: OrderedDict[str, tuple[int, str, dict[str, Estimator]]] = OrderedDict()
+        self._items: OrderedDict[str, tuple[int, str, dict[str, Estimator], int]] = OrderedDict()
 
     def get(self, asset_id: str, version: int) -> dict[str, Estimator] | None:
         """The sessions cached at exactly ``version``, else None."""
@@ -41,8 +45,8 @@ class SessionCache:
             self._items.move_to_end(asset_id)
             return item[2]
 
-    def latest(self, asset_id: str, tenant: str) -> tuple[int, dict[str, Estimator]] | None:
-        """(version, sessions) as this process last saw them, for ``tenant``'s asset; else None.
+    def latest(self, asset_id: str, tenant: str) -> tuple[int, dict[str, Estimator], int] | None:
+        """(version, sessions, retracted count) as this process last saw them, for ``tenant``'s asset; else None.
 
         Another process may have written the asset since: a writer using this
         must check the version when it writes (see app.services.measurements).
@@ -52,13 +56,14 @@ class SessionCache:
             if item is None or item[1] != tenant:
                 return None
             self._items.move_to_end(asset_id)
-            return item[0], item[2]
+            return item[0], item[2], item[3]
 
-    def put(self, asset_id: str, version: int, sessions: dict[str, Estimator], tenant: str) -> None:
+    def put(self, asset_id: str, version: int, sessions: dict[str, Estimator], tenant: str,
+            retracted: int = 0) -> None:
         if self.capacity <= 0:
             return
         with self._lock:
-            self._items[asset_id] = (version, tenant, sessions)
+            self._items[asset_id] = (version, tenant, sessions, retracted)
             self._items.move_to_end(asset_id)
             while len(self._items) > self.capacity:
                 self._items.popitem(last=False)
@@ -92,11 +97,11 @@ def load_sessions(asset: Asset) -> dict[str, Estimator]:
     it must :meth:`SessionCache.drop` the asset so the next load reads the
     database again.
     """
-    return _sessions_at(asset.id, asset.version, asset.tenant, lambda: [
+    return _sessions_at(asset.id, asset.version, asset.tenant, asset.retracted_measurements, lambda: [
         (c.id, c.state, c.parameters.snapshot if c.parameters is not None else None) for c in asset.components])
 
 
-def _sessions_at(asset_id: str, version: int, tenant: str,
+def _sessions_at(asset_id: str, version: int, tenant: str, retracted: int,
                  snapshots: Callable[[], Iterable[tuple[str, bytes, bytes | None]]]) -> dict[str, Estimator]:
     """The cached sessions of ``asset_id`` at ``version``, else restored from ``snapshots()`` and cached."""
     cache = session_cache()
@@ -104,7 +109,7 @@ def _sessions_at(asset_id: str, version: int, tenant: str,
     if cached is not None:
         return cached
     sessions = {cid: restore(state, parameters) for cid, state, parameters in snapshots()}
-    cache.put(asset_id, version, sessions, tenant)
+    cache.put(asset_id, version, sessions, tenant, retracted)
     return sessions
 
 
@@ -153,7 +158,8 @@ def asset_not_found(asset_id: str) -> NotFound:
 
 # Statements of the hot path, built once (building one costs about as much as running it).
 _ASSETS, _COMPONENTS, _PARAMETERS = Asset.__table__, Component.__table__, ComponentParameters.__table__
-_VERSION = select(_ASSETS.c.tenant, _ASSETS.c.version).where(_ASSETS.c.id == bindparam("b_asset"))
+_VERSION = (select(_ASSETS.c.tenant, _ASSETS.c.version, _ASSETS.c.retracted_measurements)
+            .where(_ASSETS.c.id == bindparam("b_asset")))
 _VERSION_FOR_UPDATE = _VERSION.with_for_update()
 _SNAPSHOTS = (
     select(_COMPONENTS.c.id, _COMPONENTS.c.state, _PARAMETERS.c.snapshot)
@@ -164,8 +170,8 @@ _SNAPSHOTS = (
 
 
 def load_sessions_for_write(conn: Connection, tenant: str, asset_id: str,
-                            lock_row: bool = False) -> tuple[int, dict[str, Estimator]]:
-    """(stored version, sessions in component order) with as little reading as possible.
+                            lock_row: bool = False) -> tuple[int, dict[str, Estimator], int]:
+    """(stored version, sessions in component order, retracted count) with as little reading as possible.
 
     The hot path of every measurement: one indexed read of the asset's version,
     and the components' snapshots only when the cache does not hold that
@@ -178,6 +184,6 @@ def load_sessions_for_write(conn: Connection, tenant: str, asset_id: str,
     row = conn.execute(query, {"b_asset": asset_id}).first()
     if row is None or row.tenant != tenant:
         raise asset_not_found(asset_id)
-    version = int(row.version)
-    return version, _sessions_at(asset_id, version, tenant,
-                                 lambda: conn.execute(_SNAPSHOTS, {"b_asset": asset_id}).all())
+    version, retracted = int(row.version), int(row.retracted_measurements)
+    return version, _sessions_at(asset_id, version, tenant, retracted,
+                                 lambda: conn.execute(_SNAPSHOTS, {"b_asset": asset_id}).all()), retracted

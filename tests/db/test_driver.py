@@ -51,9 +51,10 @@ def _raw_rows(engine: Engine, table_name: str) -> list[tuple]:
 MEASUREMENTS = [
     {"asset_id": "a1", "component_id": "c1", "seq": 1, "client_id": "m-1", "cycles": 1000.0, "value": 0.0101,
      "sigma_m": None, "timestamp": datetime(2026, 3, 1, 12, 30, 15, 250000, tzinfo=timezone(timedelta(hours=2))),
-     "received_at": datetime(2026, 3, 1, 10, 31, tzinfo=timezone.utc)},
+     "received_at": datetime(2026, 3, 1, 10, 31, tzinfo=timezone.utc), "treatment": "normal", "retracted_at": None},
     {"asset_id": "a1", "component_id": "c1", "seq": 2, "client_id": None, "cycles": 2000.5, "value": 0.0102,
-     "sigma_m": 1e-4, "timestamp": None, "received_at": datetime(2026, 3, 1, 10, 32, 0, 1)},
+     "sigma_m": 1e-4, "timestamp": None, "received_at": datetime(2026, 3, 1, 10, 32, 0, 1), "treatment": "robust",
+     "retracted_at": datetime(2026, 3, 2, 8, 0, tzinfo=timezone.utc)},
 ]
 HISTORY = [
     {"asset_id": "a1", "component_id": "c1", "seq": 1, "cycles": 1000.0,

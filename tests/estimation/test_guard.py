@@ -9,7 +9,12 @@ import pytest
 
 from app.estimation import Estimator
 from app.estimation.config import ModelConfig
-from app.estimation.guard import DEGENERATE_ESS_FRACTION, REJUVENATION_FRACTION, ReadingRefused
+from app.estimation.guard import (
+    DEGENERATE_ESS_FRACTION,
+    GROWTH_UNCERTAINTY,
+    REJUVENATION_FRACTION,
+    ReadingRefused,
+)
 from app.estimation.paris import ParisModel
 from tests.factories import plate_crack, plate_model
 
@@ -69,18 +74,27 @@ def test_limits_of_the_plate_and_of_max_plausible():
 
 
 @pytest.mark.parametrize("likelihood, factor", [("gaussian", 1.0), ("student_t", math.sqrt(2.0))])
-def test_the_predictive_sd_adds_the_measurement_noise_to_the_predicted_crack(likelihood, factor):
+def test_the_predictive_sd_adds_noise_growth_and_lag_to_the_predicted_crack(likelihood, factor):
+    """s = √(sd_a² + sd_v² + (γ·Δ)² + ℓ²), each part computed here from the sessions' own summaries."""
     model = {**ROTOR, "likelihood": likelihood}
     est = Estimator.create(model, {"method": "coupling_aware"}, n_particles=800, seed=5)
     for cycles, value in READINGS:
         est.update(cycles, value)
+    before = est.state()["crack_m"]["mean"]
     mean, sd = predictive(est, 12000)
     check = est.check(12000, 0.0126)
+    growth, lag, noise = mean - before, abs(READINGS[-1][1] - before), factor * 0.0002
     assert check.predicted_mean_m == mean
-    assert check.predicted_sd_m == pytest.approx(math.sqrt(sd * sd + (factor * 0.0002) ** 2), rel=1e-12)
+    assert check.growth_m == pytest.approx(growth, rel=1e-12) and check.lag_m == pytest.approx(lag, rel=1e-12)
+    assert check.predicted_sd_m == pytest.approx(
+        math.sqrt(sd * sd + noise * noise + (GROWTH_UNCERTAINTY * growth) ** 2 + lag * lag), rel=1e-12)
     assert check.sigmas == pytest.approx(abs(0.0126 - mean) / check.predicted_sd_m, rel=1e-12)
     low, high = check.band_m
     assert low == pytest.approx(mean - 8 * check.predicted_sd_m) and high == pytest.approx(mean + 8 * check.predicted_sd_m)
+    # the first reading is checked against the prior: no growth and no lag yet
+    first = Estimator.create(model, {"method": "pf"}, n_particles=400, seed=5).check(0, 0.0125)
+    assert first.growth_m == 0.0 and first.lag_m == 0.0
+    assert first.predicted_sd_m == pytest.approx(math.sqrt(first.crack_sd_m ** 2 + noise * noise), rel=1e-12)
 
 
 @pytest.mark.parametrize("method", METHODS)
@@ -186,14 +200,14 @@ def test_a_replay_with_the_stored_treatments_is_bit_identical(method):
         again.update(20000, 0.015, treatment="maybe")
 
 
-def test_the_predictive_distribution_is_calibrated_on_data_from_the_model():
-    """z = (y − μ)/s over 30 simulated paths × 15 readings: |z| ≤ 1.645 for about 90 % of them, and
-    none beyond the default 8 sds (the guard refuses no genuine reading of the model's own data).
-    Tolerance: 450 readings, binomial sd of the fraction 1.4 points; the readings of one path are
-    dependent, so the band is [0.84, 0.96]."""
+def test_the_filters_prediction_is_calibrated_and_the_guard_refuses_none_of_the_models_own_data():
+    """On 30 simulated paths × 15 readings from the model itself: the filter's own predictive
+    distribution (sd_a and sd_v only) covers about 90 % at ±1.645 sds, the guard's wider band never
+    refuses, and its s is never below the filter's own.  Tolerance: 450 readings, binomial sd of
+    the fraction 1.4 points; the readings of one path are dependent, so the band is [0.84, 0.96]."""
     cfg = plate_model(measurement_noise_m=0.001)
     model = ParisModel(ModelConfig.model_validate(cfg))
-    zs = []
+    own, guard = [], []
     for s in range(30):
         rng = np.random.default_rng(700 + s)
         a = np.array([0.01])
@@ -202,8 +216,11 @@ def test_the_predictive_distribution_is_calibrated_on_data_from_the_model():
             a, _ = model.transition(a, math.log10(1.5e-10), 3.8, 0.0, 100.0, rng)
             y = float(a[0] + 0.001 * rng.standard_normal())
             check = est.check(100.0 * k, y)
-            zs.append((y - check.predicted_mean_m) / check.predicted_sd_m)
+            dev = abs(y - check.predicted_mean_m)
+            own.append(dev / math.hypot(check.crack_sd_m, check.noise_sd_m))
+            guard.append(check.sigmas)
             est.update(100.0 * k, y)
-    zs = np.abs(np.array(zs))
-    assert 0.84 <= float(np.mean(zs <= 1.645)) <= 0.96, np.mean(zs <= 1.645)
-    assert zs.max() < 8.0
+    own, guard = np.array(own), np.array(guard)
+    assert 0.84 <= float(np.mean(own <= 1.645)) <= 0.96, np.mean(own <= 1.645)
+    assert np.all(guard <= own + 1e-12)
+    assert guard.max() < 8.0

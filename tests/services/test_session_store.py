@@ -43,10 +43,10 @@ def test_latest_is_the_last_put_version_for_the_same_tenant_only():
     cache = SessionCache(capacity=2)
     sessions = {"c1": object()}
     cache.put("a", 3, sessions, "t")
-    assert cache.latest("a", "t") == (3, sessions)
+    assert cache.latest("a", "t") == (3, sessions, 0)
     assert cache.latest("a", "other") is None, "another tenant's asset was served"
-    cache.put("a", 4, sessions, "t")
-    assert cache.latest("a", "t") == (4, sessions)
+    cache.put("a", 4, sessions, "t", retracted=2)
+    assert cache.latest("a", "t") == (4, sessions, 2)
     cache.drop("a")
     assert cache.latest("a", "t") is None
 

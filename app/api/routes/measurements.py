@@ -33,12 +33,17 @@ from starlette.datastructures import Headers
 from starlette.routing import BaseRoute, Match, NoMatchFound, compile_path
 from starlette.types import Receive, Scope, Send
 
-from app.api.deps import SessionDep, TenantDep, resolve_tenant
-from app.api.problems import problem_responses, pydantic_errors
+from app.api.deps import CallerDep, SessionDep, TenantDep, resolve_tenant
+from app.api.problems import problem_responses, pydantic_errors, service_problem
 from app.db.session import get_sessionmaker
+from app.db.models import Measurement, MeasurementChange
 from app.schemas.assets import (
     Estimate,
     MeasurementBatch,
+    MeasurementChanged,
+    MeasurementChangePublic,
+    MeasurementChangesPublic,
+    MeasurementCorrection,
     MeasurementIn,
     MeasurementPublic,
     MeasurementsApplied,
@@ -48,6 +53,7 @@ from app.schemas.common import Limit, Offset
 from app.services import readouts
 from app.services.assets import get_asset
 from app.services.errors import Invalid, ServiceError, UnsupportedMediaType
+from app.services.corrections import change_measurement, measurement_changes
 from app.services.measurements import apply_measurements
 
 router = APIRouter(prefix="/v1/assets", tags=["measurements"], responses=problem_responses(401))
@@ -88,13 +94,6 @@ class DuplexStreamingResponse(StreamingResponse):
         await send({"type": "http.response.body", "body": b"", "more_body": False})
 
 
-def _problem(exc: ServiceError) -> dict[str, Any]:
-    body: dict[str, Any] = {"type": exc.type, "title": exc.title, "status": exc.status, "detail": exc.detail}
-    if exc.errors is not None:
-        body["errors"] = exc.errors
-    return body
-
-
 def _parse_one(raw: bytes | str, loc: list[str | int]) -> MeasurementIn:
     try:
         data = json.loads(raw)
@@ -108,7 +107,7 @@ def _parse_one(raw: bytes | str, loc: list[str | int]) -> MeasurementIn:
 
 
 def _estimate(tenant: str, asset_id: str, m: MeasurementIn, loc: list[str | int]) -> dict[str, Any]:
-    result = apply_measurements(get_sessionmaker(), tenant, asset_id, [m], loc_prefix=loc)
+    result = apply_measurements(get_sessionmaker(), tenant, asset_id, [m], loc_prefix=loc, indexed=False)
     out = result.outcomes[0]
     return Estimate(component=out.component, cycles=out.cycles, applied=out.applied,
                     duplicate=out.duplicate, state={"id": out.component, **out.state}).model_dump(mode="json")
@@ -122,7 +121,7 @@ async def _one_line(tenant: str, asset_id: str, raw: bytes, number: int) -> byte
         m = _parse_one(raw, loc)
         body = await run_in_threadpool(_estimate, tenant, asset_id, m, loc)
     except ServiceError as exc:
-        body = _problem(exc)
+        body = service_problem(exc)
     return (json.dumps(body) + "\n").encode()
 
 
@@ -219,18 +218,61 @@ def install_json_batch_route(app: FastAPI) -> None:
     app.router.routes.insert(0, JsonBatchRoute())
 
 
+def _public(r: Measurement) -> MeasurementPublic:
+    return MeasurementPublic(seq=r.seq, component=r.component_id, cycles=r.cycles, value=r.value,
+                             sigma_m=r.sigma_m, id=r.client_id, timestamp=r.timestamp,
+                             received_at=r.received_at, treatment=r.treatment, retracted_at=r.retracted_at)
+
+
+def _change_public(r: MeasurementChange) -> MeasurementChangePublic:
+    return MeasurementChangePublic(id=r.id, component=r.component_id, seq=r.seq, action=r.action,
+                                   before=r.before, after=r.after, key_name=r.key_name, changed_at=r.changed_at)
+
+
 @router.get("/{asset_id}/measurements", response_model=MeasurementsPublic,
             summary="The raw measurements as stored, in the order applied",
             responses=problem_responses(404, 422))
 def list_measurements(asset_id: str, session: SessionDep, tenant: TenantDep,
                       component: Annotated[str | None, Query()] = None,
+                      include_retracted: Annotated[bool, Query(description="list retracted measurements too")] = False,
                       limit: Limit = 100, offset: Offset = 0) -> MeasurementsPublic:
     asset = get_asset(session, tenant, asset_id)
-    rows, total = readouts.asset_measurements(session, asset, component, limit, offset)
-    items = [MeasurementPublic(seq=r.seq, component=r.component_id, cycles=r.cycles, value=r.value,
-                               sigma_m=r.sigma_m, id=r.client_id, timestamp=r.timestamp,
-                               received_at=r.received_at) for r in rows]
-    return MeasurementsPublic(items=items, total=total)
+    rows, total = readouts.asset_measurements(session, asset, component, limit, offset, include_retracted)
+    return MeasurementsPublic(items=[_public(r) for r in rows], total=total)
+
+
+@router.get("/{asset_id}/measurement-changes", response_model=MeasurementChangesPublic,
+            summary="The audit records of retracted and corrected measurements, oldest first",
+            responses=problem_responses(404, 422))
+def list_measurement_changes(asset_id: str, session: SessionDep, tenant: TenantDep,
+                             limit: Limit = 100, offset: Offset = 0) -> MeasurementChangesPublic:
+    rows, total = measurement_changes(session, tenant, asset_id, limit, offset)
+    return MeasurementChangesPublic(items=[_change_public(r) for r in rows], total=total)
+
+
+def _changed(asset_id: str, change) -> MeasurementChanged:
+    state = {"id": change.measurement.component_id, **change.state}
+    return MeasurementChanged(measurement=_public(change.measurement), change=_change_public(change.record),
+                              state=state)
+
+
+@router.delete("/{asset_id}/measurements/{seq}", response_model=MeasurementChanged,
+               summary="Retract a stored measurement and rebuild its component's session without it",
+               responses=problem_responses(404, 409, 422))
+async def retract_measurement(asset_id: str, seq: int, caller: CallerDep) -> MeasurementChanged:
+    change = await run_in_threadpool(change_measurement, get_sessionmaker(), caller.tenant, caller.key_name,
+                                     asset_id, seq, "retract")
+    return _changed(asset_id, change)
+
+
+@router.patch("/{asset_id}/measurements/{seq}", response_model=MeasurementChanged,
+              summary="Correct a stored measurement's value or sigma_m and rebuild its component's session",
+              responses=problem_responses(404, 409, 422))
+async def correct_measurement(asset_id: str, seq: int, body: MeasurementCorrection,
+                              caller: CallerDep) -> MeasurementChanged:
+    change = await run_in_threadpool(change_measurement, get_sessionmaker(), caller.tenant, caller.key_name,
+                                     asset_id, seq, "correct", body.value, body.sigma_m, body.force)
+    return _changed(asset_id, change)
 
 
 @router.websocket("/{asset_id}/stream")
@@ -249,7 +291,7 @@ async def stream(websocket: WebSocket, asset_id: str,
     try:
         await run_in_threadpool(_check_asset, tenant, asset_id)
     except ServiceError as exc:
-        await websocket.send_json(_problem(exc))
+        await websocket.send_json(service_problem(exc))
         await websocket.close(code=1008)
         return
     number = 0
@@ -262,7 +304,7 @@ async def stream(websocket: WebSocket, asset_id: str,
                 m = _parse_one(raw, loc)
                 body = await run_in_threadpool(_estimate, tenant, asset_id, m, loc)
             except ServiceError as exc:
-                body = _problem(exc)
+                body = service_problem(exc)
             await websocket.send_json(body)
     except WebSocketDisconnect:
         return
