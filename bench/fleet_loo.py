@@ -182,7 +182,8 @@ def loo_fleet_fits(specs: Sequence[datasets.Specimen], base: dict, held_out: Seq
         fit = fit_fleet(histories[:i] + histories[i + 1:], settings)
         times.append(time.perf_counter() - t0)
         d = fit.to_dict()
-        fits[i] = {k: d[k] for k in ("mean", "cov", "noise", "excluded", "correlation", "n_components")}
+        fits[i] = {k: d[k] for k in ("mean", "cov", "noise", "excluded", "correlation", "n_components",
+                                  "rate_correction")}
     return fits, times
 
 

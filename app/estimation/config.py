@@ -127,6 +127,31 @@ class PriorConfig(_Strict):
         return cov[0][0] > 0.0, cov[1][1] > 0.0
 
 
+class RateCorrectionConfig(_Strict):
+    """A model-form correction g of the log growth rate, da/dN = C·e^{u + g(a)}·ΔK^m (SPEC §6).
+
+    g is piecewise linear through (``knots_m[j]``, ``values[j]``), in the crack length
+    (``variable: "crack"``) or in its logarithm (``"log_crack"``), and constant outside the
+    knots (the value of the nearest end knot).  Knots strictly increasing, positive and
+    finite; as many values as knots; at least two.  A fleet fit supplies it
+    (docs/fleets.md, "Model-form correction").
+    """
+
+    knots_m: Annotated[list[PositiveFloat], Field(min_length=2, max_length=64)]
+    values: Annotated[list[FiniteFloat], Field(min_length=2, max_length=64)]
+    variable: Literal["crack", "log_crack"] = "crack"
+
+    @model_validator(mode="after")
+    def _knots(self) -> "RateCorrectionConfig":
+        if len(self.values) != len(self.knots_m):
+            raise ValueError(f"give one value per knot ({len(self.knots_m)} knots, {len(self.values)} values)")
+        if any(b <= a for a, b in zip(self.knots_m, self.knots_m[1:])):
+            raise ValueError("knots_m must increase strictly")
+        if any(abs(v) > 10.0 for v in self.values):
+            raise ValueError("values must lie in [-10, 10] (a factor e^10 on the growth rate at most)")
+        return self
+
+
 class ModelConfig(_Strict):
     """The Paris-law degradation model of one component (SPEC §3)."""
 
@@ -140,6 +165,8 @@ class ModelConfig(_Strict):
     reference_cycles: PositiveFloat = 1000.0
     measurement_noise_m: PositiveFloat
     likelihood: LikelihoodName = "gaussian"
+    #: Shared model-form correction g(a) of the log growth rate (SPEC §6); None: the plain Paris law.
+    rate_correction: RateCorrectionConfig | None = None
 
     @model_validator(mode="after")
     def _consistent(self) -> "ModelConfig":

@@ -25,6 +25,11 @@ steps, each a standard estimate:
 4. **Check** (:mod:`app.estimation.fleet_validation`): members tracked with the
    fit made without them, scored at 25/50/75 % of their span.
 
+Optionally (``FleetSettings.rate_correction``) a shared model-form correction g(a) of the
+log rate (:mod:`app.estimation.fleet_correction`) is fitted after step 1 from the members'
+secant log rates; step 1 is then redone with g in the rate, step 3 takes the rates less g,
+and the answer's ``rate_correction`` is what a member copies into its model.
+
 Everything here is plain numpy/scipy over arrays; the service hands it the
 stored measurements (:class:`ComponentHistory`) and stores the answer.
 """
@@ -34,7 +39,7 @@ from __future__ import annotations
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass, field
-from typing import Annotated, Any
+from typing import Annotated, Any, Literal
 
 import numpy as np
 from numpy.polynomial.legendre import leggauss
@@ -43,10 +48,12 @@ from pydantic import BaseModel, ConfigDict, Field
 from scipy.optimize import least_squares, minimize
 
 from app.estimation.config import ModelConfig
-from app.estimation.fleet_likelihood import REFERENCE_CYCLES, fit_noise_levels, rate_series
+from app.estimation.fleet_correction import CorrectionFit, corrected, fit_rate_correction
+from app.estimation.fleet_likelihood import REFERENCE_CYCLES, RateSeries, fit_noise_levels, rate_series
 from app.estimation.fleet_member import component_defaults
 from app.estimation.fleet_validation import CHECKED_METHOD, calibration_report, member_records
 from app.estimation.geometry import Geometry, make_geometry
+from app.estimation.integration import RateCorrection
 
 Array = NDArray[np.float64]
 _LN10 = math.log(10.0)
@@ -77,6 +84,11 @@ class FleetSettings(BaseModel):
     n_particles: Annotated[int, Field(ge=100, le=5000)] = 500
     max_scored_components: Annotated[int, Field(ge=3, le=200)] = 24
     seed: Annotated[int, Field(ge=0, le=2**63 - 1)] = 0
+    #: The shared model-form correction g(a) of the log rate (SPEC §6): piecewise linear in the
+    #: crack length (``crack``) or its logarithm (``log_crack``), or none.
+    rate_correction: Literal["none", "crack", "log_crack"] = "none"
+    #: Knots of g; None chooses their number by cross-validation over members (may choose none).
+    rate_correction_knots: Annotated[int, Field(ge=3, le=24)] | None = None
 
 
 @dataclass(frozen=True)
@@ -130,6 +142,8 @@ class FleetFit:
     settings: FleetSettings
     #: cross-fitted calibration of the fit on its own members (:func:`cross_fitted_check`)
     scores: list[dict[str, Any]] = field(default_factory=list)
+    #: the shared model-form correction g(a), or None (SPEC §6, :mod:`app.estimation.fleet_correction`)
+    correction: CorrectionFit | None = None
 
     @property
     def n_measurements(self) -> int:
@@ -150,6 +164,7 @@ class FleetFit:
             "noise": dict(self.noise),
             "settings": self.settings.model_dump(),
             "scores": list(self.scores),
+            "rate_correction": None if self.correction is None else self.correction.to_dict(),
         }
 
 
@@ -159,17 +174,21 @@ def _plain(a: Array) -> list[list[float]]:
 
 
 # ---------------------------------------------------------------- step 1: per component
-def _interval_cycles(geometry: Geometry, y: Array, ell_ref: float, m: float, log_dk_ref: float) -> Array:
+def _interval_cycles(geometry: Geometry, y: Array, ell_ref: float, m: float, log_dk_ref: float,
+                     correction: RateCorrection | None = None) -> Array:
     """Cycles of Paris growth between successive crack lengths ``y`` (signed, vectorised).
 
-    ∫ a·exp(−ℓ_ref − m·(lnΔK(a) − lnΔK_ref)) d ln a on each [ln y_k, ln y_{k+1}],
-    with ℓ_ref the log rate at the reference ΔK.
+    ∫ a·exp(−ℓ_ref − m·(lnΔK(a) − lnΔK_ref) − g(a)) d ln a on each [ln y_k, ln y_{k+1}],
+    with ℓ_ref the log rate at the reference ΔK and g the rate correction (0 without one).
     """
     x0, x1 = np.log(y[:-1]), np.log(y[1:])
     half = 0.5 * (x1 - x0)
     x = (0.5 * (x0 + x1))[:, None] + half[:, None] * _NODES[None, :]
     log_dk = geometry.log_delta_k_from_log_a(x)
-    integrand = np.exp(x - ell_ref - m * (log_dk - log_dk_ref))
+    if correction is None:
+        integrand = np.exp(x - ell_ref - m * (log_dk - log_dk_ref))
+    else:
+        integrand = np.exp(x - ell_ref - m * (log_dk - log_dk_ref) - correction.of_log_a(x))
     return (integrand @ _WEIGHTS) * half
 
 
@@ -179,8 +198,10 @@ def _lag1(r: Array) -> float:
     return float(d[1:] @ d[:-1] / den) if den > 0 else 0.0
 
 
-def fit_component(history: ComponentHistory) -> ComponentFit:
+def fit_component(history: ComponentHistory, correction: RateCorrection | None = None) -> ComponentFit:
     """Least-squares (log10 C, m) of one crack path (step 1 of the module docstring).
+
+    ``correction``: the fleet's g(a), part of the rate along the path (SPEC §6).
 
     The model is N_k = N_0 + t₀ + T(y_0 → y_k; θ): the cycles at which the Paris
     law, started at the first reading, reaches each reading; the residual in
@@ -207,11 +228,13 @@ def fit_component(history: ComponentHistory) -> ComponentFit:
     ell0 = math.log(slope)
 
     def predicted(p: Array) -> Array:
-        steps = _interval_cycles(geometry, y, p[0], p[1], log_dk_ref)
+        steps = _interval_cycles(geometry, y, p[0], p[1], log_dk_ref, correction)
         return c[0] + p[2] + np.concatenate(([0.0], np.cumsum(steps)))
 
     def rate(p: Array) -> Array:
         log_dk = geometry.log_delta_k_from_log_a(np.log(y))
+        if correction is not None:
+            return np.exp(p[0] + p[1] * (log_dk - log_dk_ref) + correction(y))
         return np.exp(p[0] + p[1] * (log_dk - log_dk_ref))
 
     span = c[-1] - c[0]
@@ -331,30 +354,35 @@ def fit_fleet(histories: Sequence[ComponentHistory], settings: FleetSettings | N
                             f"are needed ({why})")
     by_key = {h.key: h for h in histories}
     members = [by_key[f.key] for f in fits]
+    sigma_v = measurement_noise(fits)
+    correction = None
+    series: list[RateSeries] | None = None
+    if settings.rate_correction != "none":
+        series = member_series(members, sigma_v)[0]
+        correction = fit_rate_correction(series, settings.rate_correction, settings.rate_correction_knots)
+        if correction is not None:
+            fits = refit_with_correction(members, fits, RateCorrection(correction.knots_m, correction.values,
+                                                                      correction.variable))
     thetas = np.array([f.theta for f in fits])
     covs = np.array([f.cov for f in fits])
-    sigma_v = measurement_noise(fits)
     if settings.tune_noise:
-        noise, covs = fitted_noise(members, fits, sigma_v)
+        noise, covs = fitted_noise(members, fits, sigma_v, correction)
     else:
         noise = {"measurement_noise_m": sigma_v, "process_noise": DEFAULT_PROCESS_NOISE,
                  "reference_cycles": REFERENCE_CYCLES, "disturbance_scale": 0.0,
                  "disturbance_memory_cycles": None, "tuned": False,
                  "measurement_noise_estimate_m": sigma_v}
     mu, sigma, cov_mu = random_effects(thetas, covs)
-    fit = FleetFit(mu, sigma + cov_mu, sigma, fits, excluded, noise, settings)
+    fit = FleetFit(mu, sigma + cov_mu, sigma, fits, excluded, noise, settings, correction=correction)
     if settings.cross_check:
-        fit.scores = cross_fitted_check(members, thetas, covs, noise, settings)
+        fit.scores = cross_fitted_check(members, thetas, covs, noise, settings,
+                                        None if correction is None else correction.config())
     return fit
 
 
-def fitted_noise(members: Sequence[ComponentHistory], fits: Sequence[ComponentFit],
-                 sigma_v: float) -> tuple[dict[str, Any], Array]:
-    """Noise levels by maximum likelihood (step 3), and each member's θ̂ covariance under them.
-
-    Two fits: with the OU disturbance (the settings of ``pf_upi`` and ``coupling_aware``)
-    and without it (τ = 0: the increment noise a method with no disturbance needs).
-    """
+def member_series(members: Sequence[ComponentHistory], sigma_v: float) -> tuple[list[RateSeries], list[float]]:
+    """The members' secant log-rate series (:func:`rate_series`) and observed spans; members
+    with too little growth between readings are skipped."""
     series, spans = [], []
     for h in members:
         try:
@@ -362,6 +390,33 @@ def fitted_noise(members: Sequence[ComponentHistory], fits: Sequence[ComponentFi
             spans.append(float(h.cycles[-1] - h.cycles[0]))
         except ValueError:
             continue
+    return series, spans
+
+
+def refit_with_correction(members: Sequence[ComponentHistory], fits: Sequence[ComponentFit],
+                          correction: RateCorrection) -> list[ComponentFit]:
+    """Step 1 again with the fleet's g(a) in the rate; a member whose refit fails keeps its first fit."""
+    out = []
+    for h, f in zip(members, fits):
+        try:
+            out.append(fit_component(h, correction))
+        except ValueError:
+            out.append(f)
+    return out
+
+
+def fitted_noise(members: Sequence[ComponentHistory], fits: Sequence[ComponentFit],
+                 sigma_v: float, correction: CorrectionFit | None = None) -> tuple[dict[str, Any], Array]:
+    """Noise levels by maximum likelihood (step 3), and each member's θ̂ covariance under them.
+
+    Two fits: with the OU disturbance (the settings of ``pf_upi`` and ``coupling_aware``)
+    and without it (τ = 0: the increment noise a method with no disturbance needs).  With a
+    rate correction g the secant log rates' mean includes g(ā) (it is taken off the rates).
+    """
+    series, spans = member_series(members, sigma_v)
+    if correction is not None:
+        g = RateCorrection(correction.knots_m, correction.values, correction.variable)
+        series = [corrected(s, g) for s in series]
     if len(series) < MIN_COMPONENTS:
         raise FleetTooSmall(f"only {len(series)} member(s) grow enough between readings to fit the noise "
                             f"levels, at least {MIN_COMPONENTS} are needed")
@@ -395,12 +450,17 @@ def fitted_noise(members: Sequence[ComponentHistory], fits: Sequence[ComponentFi
 
 
 def cross_fitted_check(members: Sequence[ComponentHistory], thetas: Array, covs: Array,
-                       noise: dict[str, Any], settings: FleetSettings) -> list[dict[str, float]]:
-    """Calibration of the fit on its own members, each tracked with a prior fitted without it."""
+                       noise: dict[str, Any], settings: FleetSettings,
+                       rate_correction: dict[str, Any] | None = None) -> list[dict[str, float]]:
+    """Calibration of the fit on its own members, each tracked with a prior fitted without it.
+
+    The rate correction (if any) is the whole fleet's, not refitted without the member.
+    """
     records: list[dict[str, float]] = []
     for i in scored_members(len(members), settings.max_scored_components):
         mu, sigma, cov_mu = random_effects(np.delete(thetas, i, axis=0), np.delete(covs, i, axis=0))
-        defaults = component_defaults({"mean": mu, "cov": sigma + cov_mu, "noise": noise}, CHECKED_METHOD)
+        defaults = component_defaults({"mean": mu, "cov": sigma + cov_mu, "noise": noise,
+                                       "rate_correction": rate_correction}, CHECKED_METHOD)
         try:
             h = members[i]
             records += member_records(h.model, h.cycles, h.values, defaults, settings.n_particles, settings.seed + i)

@@ -66,6 +66,7 @@ class RateSeries:
     t: Array           # mid cycles
     gaps: Array        # ΔN
     bbt: Array         # B·Bᵀ (K × K)
+    a_mid: Array | None = None  # mid cracks ā (m), where a rate correction g is evaluated
 
 
 def rate_series(key: str, geometry: Geometry, cycles: Array, values: Array, sigma_v0: float) -> RateSeries:
@@ -90,7 +91,7 @@ def rate_series(key: str, geometry: Geometry, cycles: Array, values: Array, sigm
     off = -1.0 / (dy[:-1] * dy[1:])
     bbt[np.arange(k - 1), np.arange(1, k)] = off
     bbt[np.arange(1, k), np.arange(k - 1)] = off
-    return RateSeries(key, np.log(dy / dn), x, 0.5 * (c[1:] + c[:-1]), dn, bbt)
+    return RateSeries(key, np.log(dy / dn), x, 0.5 * (c[1:] + c[:-1]), dn, bbt, a_mid)
 
 
 def _covariance(s: RateSeries, tau: float, memory: float, sigma_w: float, sigma_v: float) -> tuple[Array, Array]:

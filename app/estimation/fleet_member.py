@@ -7,7 +7,8 @@ prior, the model's noise levels and, for a method that has a disturbance
 without one (``pf``, ``pf_mh``, ``resample_move``) takes the noise levels the fit
 found without a disturbance, which carry the fleet's persistent variability in
 the increment noise.  Both kinds get the joint Liu–West kernel, which keeps the
-prior's correlation.
+prior's correlation, and the fit's model-form correction g(a) (``model.rate_correction``)
+when it has one.
 """
 
 from __future__ import annotations
@@ -30,12 +31,16 @@ def component_defaults(fit: dict[str, Any], method: str | None = None) -> dict[s
     if with_disturbance:
         estimator |= {"disturbance_scale": noise["disturbance_scale"],
                       "disturbance_memory_cycles": noise["disturbance_memory_cycles"]}
+    model: dict[str, Any] = {"measurement_noise_m": levels["measurement_noise_m"],
+                             "process_noise": levels["process_noise"],
+                             "reference_cycles": noise["reference_cycles"]}
+    correction = fit.get("rate_correction")
+    if correction is not None:  # the fleet's model-form correction g(a), for every method (SPEC §6)
+        model["rate_correction"] = {k: correction[k] for k in ("knots_m", "values", "variable") if k in correction}
     return {
         "prior": {"paris": {"mean": [float(v) for v in fit["mean"]],
                             "cov": [[float(v) for v in row] for row in fit["cov"]]}},
-        "model": {"measurement_noise_m": levels["measurement_noise_m"],
-                  "process_noise": levels["process_noise"],
-                  "reference_cycles": noise["reference_cycles"]},
+        "model": model,
         "estimator": estimator,
     }
 

@@ -321,7 +321,8 @@ class ResampleMove(Method):
 
     Target of the move: p(θ | crack path) ∝ prior(θ)·Π_k p(a_k | a_{k−1}, θ),
     with the log-normal transition linearised at each step's midpoint crack ā_k:
-    ln Δa_k ~ N(ln10·log10C + m·lnΔK(ā_k) + ln ΔN_k − s_k²/2, s_k²).  That is a
+    ln Δa_k ~ N(ln10·log10C + m·lnΔK(ā_k) + g(ā_k) + ln ΔN_k − s_k²/2, s_k²)
+    (g the model's rate correction, 0 without one).  That is a
     Gaussian in θ whose sufficient statistics (S = Σ x xᵀ/s², b = Σ x y/s²,
     x = (ln 10, lnΔK(ā)), y = ln Δa − ln ΔN + s²/2) are accumulated per particle
     and resampled with it.  Moving θ given the path leaves the joint posterior
@@ -364,6 +365,8 @@ class ResampleMove(Method):
             return
         x1 = c.model.geometry.log_delta_k_clipped(0.5 * (a_prev[ok] + c.a[ok]))
         y = np.log(inc[ok]) - math.log(gap) + 0.5 * s * s
+        if c.model.correction is not None:  # the model-form correction g(ā) is part of the mean, not of θ
+            y -= c.model.correction(0.5 * (a_prev[ok] + c.a[ok]))
         k = 1.0 / (s * s)
         st = c.extras["rm"]
         st[ok, 0] += k * _LN10 * _LN10

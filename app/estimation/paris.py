@@ -27,7 +27,7 @@ from scipy.stats import truncnorm
 
 from app.estimation.config import ModelConfig, NormalPrior
 from app.estimation.geometry import Geometry, critical_crack_length, make_geometry
-from app.estimation.integration import PowerLawRate, integrate_log_crack
+from app.estimation.integration import PowerLawRate, RateCorrection, integrate_log_crack
 
 #: Closed supports of the Paris parameters: priors are truncated to them and
 #: kernel/WOA moves must stay inside.  log10 C in units of m/cycle per (MPa·√m)^m.
@@ -63,6 +63,8 @@ class ParisModel:
         self.process_noise: float = float(cfg.process_noise)
         self.reference_cycles: float = float(cfg.reference_cycles)
         self._log_upper: float = math.log(self.upper_limit_m)
+        #: the model-form correction g(a) of the log rate (SPEC §6), or None
+        self.correction: RateCorrection | None = RateCorrection.from_config(cfg.rate_correction)
 
     # ------------------------------------------------------------------ rate
     @staticmethod
@@ -73,18 +75,21 @@ class ParisModel:
         return _LN10 * np.asarray(log10_c, dtype=float) + u
 
     def growth_rate(self, a: ArrayLike, log10_c: ArrayLike, m: ArrayLike, u: ArrayLike = 0.0) -> Array:
-        """Paris law da/dN = 10^log10C · e^u · ΔK(a)^m (SPEC §3), broadcasting.
+        """Paris law da/dN = 10^log10C · e^{u + g(a)} · ΔK(a)^m (SPEC §3, §6), broadcasting.
 
         ``+inf`` at or above the upper validity limit (failed); 0 where ΔK = 0.
         """
         dk = self.geometry.delta_k(a)
         with np.errstate(divide="ignore", over="ignore"):
-            return np.exp(self.log_rate_coefficient(log10_c, u) + np.asarray(m, dtype=float) * np.log(dk))
+            log_rate = self.log_rate_coefficient(log10_c, u) + np.asarray(m, dtype=float) * np.log(dk)
+            if self.correction is not None:
+                log_rate = log_rate + self.correction(a)
+            return np.exp(log_rate)
 
     # ------------------------------------------------------------ integration
     def power_law_rate(self, log_coef: Array, m: Array) -> PowerLawRate:
-        """Per-particle constants of the rate for :mod:`app.estimation.integration`."""
-        return PowerLawRate(self.geometry, log_coef, m)
+        """Per-particle constants of the rate for :mod:`app.estimation.integration` (with g(a), if any)."""
+        return PowerLawRate(self.geometry, log_coef, m, self.correction)
 
     def integrate_log_crack(self, log_a: Array, rate: PowerLawRate, cycles: float, floor_m: float | None = None) -> Array:
         """ln a after ``cycles`` of noise-free growth (negative: backwards, floored at ``floor_m``)."""

@@ -61,8 +61,9 @@ def hitting_cycles_quadrature(
 ) -> Array:
     """Deterministic hitting time of a_crit per particle (SPEC §4.3 fast path).
 
-    T_i = ∫ a·exp(−ln(C_i e^u) − m_i·lnΔK(a)) d(ln a) over [ln a_i, ln a_crit]
-    with a fixed composite Gauss–Legendre rule.  0 for particles at or above
+    T_i = ∫ a·exp(−ln(C_i e^u) − m_i·lnΔK(a) − g(a)) d(ln a) over [ln a_i, ln a_crit]
+    with a fixed composite Gauss–Legendre rule (g the model's rate correction, 0 without one;
+    with one the span is split at g's knots, :func:`_hitting_cycles_corrected`).  0 for particles at or above
     a_crit; +inf where the rate vanishes.  ``u`` is held constant over the life.
     ``a_crit`` defaults to the model's and is capped at the geometry limit.
     """
@@ -78,6 +79,8 @@ def hitting_cycles_quadrature(
     if a.ndim != 1:
         raise ValueError("particles must be 1-d arrays")
     x0 = np.log(np.maximum(a, MIN_CRACK_M))
+    if model.correction is not None:
+        return _hitting_cycles_corrected(model, x0, log_coef, m, math.log(a_c))
     span = np.maximum(math.log(a_c) - x0, 0.0)
     x = span[:, None] * _NODES[None, :]
     x += x0[:, None]
@@ -90,6 +93,34 @@ def hitting_cycles_quadrature(
         t = integrand @ _WEIGHTS
         t *= span
     return np.where(span > 0.0, t, 0.0)
+
+
+def _hitting_cycles_corrected(model: ParisModel, x0: Array, log_coef: Array, m: Array, x_crit: float) -> Array:
+    """:func:`hitting_cycles_quadrature` with the rate correction g(a) (SPEC §6).
+
+    g is piecewise linear with kinks at its knots, which a single Gauss–Legendre rule
+    integrates poorly; the span [ln a_i, ln a_crit] is therefore split at the knots that
+    lie inside it (the same knots for every particle) and the 16-node rule is applied on
+    each piece: N × (knots inside + 1) × 16 integrand values, smooth on every piece.
+    """
+    corr = model.correction
+    inner = corr.log_knots[(corr.log_knots > float(np.min(x0, initial=x_crit))) & (corr.log_knots < x_crit)]
+    edges = np.concatenate(([-np.inf], inner, [x_crit]))
+    # per particle, piece j covers [clip(edge_j), clip(edge_{j+1})] inside [x0_i, x_crit]
+    lo_edges = np.clip(edges[None, :-1], x0[:, None], x_crit)
+    hi_edges = np.clip(edges[None, 1:], x0[:, None], x_crit)
+    length = np.maximum(hi_edges - lo_edges, 0.0)                    # N × P
+    x = lo_edges[:, :, None] + length[:, :, None] * _NODES[None, None, :]   # N × P × nodes
+    with np.errstate(over="ignore", divide="ignore", invalid="ignore"):
+        integrand = model.geometry.log_delta_k_from_log_a(x)
+        integrand *= -m[:, None, None]
+        integrand += x
+        integrand -= log_coef[:, None, None]
+        integrand -= corr.of_log_a(x)
+        np.exp(integrand, out=integrand)
+        integrand[np.broadcast_to((length == 0.0)[:, :, None], integrand.shape)] = 0.0  # empty pieces
+        t = np.einsum("ipk,k,ip->i", integrand, _WEIGHTS, length)
+    return np.where(x0 < x_crit, t, 0.0)
 
 
 def hitting_cycles_stochastic(

@@ -254,7 +254,7 @@ class WindowFitness:
     current point: with k = 1 − m/2 and z = G_j·(da/dN)/a at the current crack,
     ln(â_j/a) = log1p(−k·z)/k (→ −z for k = 0), floored at
     :data:`MIN_CRACK_M`; one exp per candidate gives (da/dN)/a for every j.
-    Other geometries use :func:`window_log_likelihood`; :meth:`full` uses the same
+    Other geometries, and a rate with a correction g(a), use :func:`window_log_likelihood`; :meth:`full` uses the same
     closed form over the whole cloud and keeps its per-particle constants for the subset.
     """
 
@@ -272,7 +272,7 @@ class WindowFitness:
 
     def full(self, log10_c: Array, m: Array) -> Array:
         """Fitness of the whole cloud at its current parameters."""
-        if self.model.geometry.has_shape_factor:
+        if self.model.geometry.has_shape_factor or self.model.correction is not None:
             return window_log_likelihood(self.model, self.a, log10_c, m, self.u, self.window, self.kind)
         self._log_a_all = np.log(np.maximum(self.a, MIN_CRACK_M))
         if self._fit_now_all is None:
@@ -293,7 +293,7 @@ class WindowFitness:
         if self._idx is not idx:
             self._prepare(idx)
         log10_c, m = cand[:, 1], cand[:, 2]
-        if self.model.geometry.has_shape_factor:
+        if self.model.geometry.has_shape_factor or self.model.correction is not None:
             return window_log_likelihood(self.model, self._a_sub, log10_c, m, self._u_sub, self.window, self.kind)
         return self._closed_form(log10_c, m, self._log_a, self._u_sub, self._fit_now)
 
