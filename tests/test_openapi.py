@@ -40,3 +40,22 @@ def test_the_fleet_routes_and_the_joint_prior_are_in_the_document():
     assert {"mean", "cov"} <= set(schemas["JointNormalPrior"]["properties"])
     assert "from_fleet" in schemas["PriorIn"]["properties"] and "paris" in schemas["PriorIn"]["properties"]
     assert "disturbance_memory_cycles" in schemas["EstimatorConfig"]["properties"]
+
+
+def test_the_bad_reading_routes_and_fields_are_in_the_document():
+    """Issue: retract and correct by seq, the audit feed, include_retracted, force and the policies."""
+    spec = json.loads(OPENAPI.read_text(encoding="utf-8"))
+    paths = spec["paths"]
+    one = paths["/v1/assets/{asset_id}/measurements/{seq}"]
+    assert {"delete", "patch"} <= set(one)
+    assert {"200", "404", "409", "422"} <= set(one["delete"]["responses"]) <= set(one["patch"]["responses"])
+    assert "get" in paths["/v1/assets/{asset_id}/measurement-changes"]
+    listed = [p["name"] for p in paths["/v1/assets/{asset_id}/measurements"]["get"]["parameters"]]
+    assert "include_retracted" in listed
+    schemas = spec["components"]["schemas"]
+    assert "force" in schemas["MeasurementIn"]["properties"]
+    assert {"treatment", "retracted_at"} <= set(schemas["MeasurementPublic"]["properties"])
+    assert {"outliers", "outlier_sigma"} <= set(schemas["EstimatorConfig"]["properties"])
+    assert schemas["EstimatorConfig"]["properties"]["outliers"]["enum"] == ["reject", "robust", "accept"]
+    assert "max_plausible_m" in schemas["ModelIn"]["properties"]
+    assert schemas["MeasurementCorrection"]["anyOf"] == [{"required": ["value"]}, {"required": ["sigma_m"]}]

@@ -8,7 +8,7 @@ saw the retracted reading would have (same seed). A corrected value is applied u
 component's outlier policy like a new reading (``force`` as for a new reading).
 
 One transaction writes the change to the measurement row, the rebuilt snapshot, the
-component's rebuilt history and an audit record, under the asset's version check: a
+component's history from the changed measurement on (the rows before it stand) and an audit record, under the asset's version check: a
 concurrent writer elsewhere makes the change start again from what it wrote. The other
 components of the asset are not touched. A retracted measurement keeps its row and its
 number (``seq``); it no longer counts, and its cycles may be measured again.
@@ -111,7 +111,8 @@ def _attempt(session: Session, tenant: str, key_name: str, asset_id: str, seq: i
                                        changed_at=utcnow())
             session.add(record)
             session.execute(delete(HistoryEntry).where(HistoryEntry.asset_id == asset_id,
-                                                       HistoryEntry.component_id == row.component_id))
+                                                       HistoryEntry.component_id == row.component_id,
+                                                       HistoryEntry.seq >= seq))
             if history:
                 session.execute(insert(HistoryEntry), history)
             session.commit()
@@ -125,7 +126,8 @@ def _rebuild(session: Session, component: Component, row: Measurement, action: s
              sigma_m: float | None, force: bool) -> tuple[Estimator, list[dict[str, Any]], str]:
     """The component's session rebuilt without ``row`` (retract) or with its new reading (correct).
 
-    Returns the session, the rebuilt history rows and the corrected reading's treatment.
+    Returns the session, the history rows from ``row`` on (those before it do not change) and
+    the corrected reading's treatment.
     """
     remaining = session.scalars(
         select(Measurement).where(Measurement.asset_id == component.asset_id,
@@ -137,6 +139,9 @@ def _rebuild(session: Session, component: Component, row: Measurement, action: s
     history: list[dict[str, Any]] = []
     treatment = row.treatment
     for m in remaining:
+        if m.seq < row.seq:  # before the change the history stands as stored: no summaries to make
+            est.update(m.cycles, m.value, sigma_m=m.sigma_m, treatment=m.treatment)
+            continue
         if m.seq == row.seq:
             if action == "retract":
                 continue

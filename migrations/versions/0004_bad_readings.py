@@ -7,9 +7,10 @@ Create Date: 2026-12-18
 Every stored measurement was applied as it was, so existing rows get the treatment
 ``normal``; none is retracted. The unique (asset, component, cycles) constraint becomes a
 unique index over the measurements that are not retracted, so a retracted reading's cycles
-can be measured again. On SQLite that takes a copy of ``measurements`` (batch mode), which
-is safe with foreign keys on: no table refers to it. ``assets`` only gains a column, in
-place.
+can be measured again. On SQLite that takes a copy of ``measurements`` (batch mode, which
+copies only where SQLite cannot alter in place), safe with foreign keys on: no table refers
+to it. PostgreSQL alters the table in place (a copy there would give the id column a new
+sequence starting at 1). ``assets`` only gains a column, in place.
 """
 from alembic import op
 import sqlalchemy as sa
@@ -27,7 +28,7 @@ def upgrade() -> None:
     with op.batch_alter_table('assets', schema=None) as batch_op:
         batch_op.add_column(sa.Column('retracted_measurements', sa.Integer(), server_default='0', nullable=False))
 
-    with op.batch_alter_table('measurements', schema=None, recreate='always') as batch_op:
+    with op.batch_alter_table('measurements', schema=None, recreate='auto') as batch_op:
         batch_op.add_column(sa.Column('treatment', sa.String(length=16), server_default='normal', nullable=False))
         batch_op.add_column(sa.Column('retracted_at', sa.DateTime(timezone=True), nullable=True))
         batch_op.drop_constraint('uq_measurement_cycles', type_='unique')
@@ -60,7 +61,7 @@ def downgrade() -> None:
     op.execute(sa.text('DELETE FROM measurements WHERE retracted_at IS NOT NULL'))
     op.drop_index('ix_measurement_seq', table_name='measurements')
     op.drop_index('uq_measurement_live_cycles', table_name='measurements')
-    with op.batch_alter_table('measurements', schema=None, recreate='always') as batch_op:
+    with op.batch_alter_table('measurements', schema=None, recreate='auto') as batch_op:
         batch_op.drop_column('retracted_at')
         batch_op.drop_column('treatment')
         batch_op.create_unique_constraint('uq_measurement_cycles', ['asset_id', 'component_id', 'cycles'])
