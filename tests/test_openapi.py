@@ -59,3 +59,55 @@ def test_the_bad_reading_routes_and_fields_are_in_the_document():
     assert schemas["EstimatorConfig"]["properties"]["outliers"]["enum"] == ["reject", "robust", "accept"]
     assert "max_plausible_m" in schemas["ModelIn"]["properties"]
     assert schemas["MeasurementCorrection"]["anyOf"] == [{"required": ["value"]}, {"required": ["sigma_m"]}]
+
+
+def test_the_document_is_valid_openapi_and_its_operation_ids_read_well():
+    """openapi-spec-validator accepts the committed document; every operation has one tag and a
+    unique lower-camel-case operationId (the contract generated clients name their calls by)."""
+    import re
+
+    from openapi_spec_validator import validate
+
+    spec = json.loads(OPENAPI.read_text(encoding="utf-8"))
+    validate(spec)
+    ops = [(path, method, op) for path, item in spec["paths"].items() for method, op in item.items()]
+    ids = [op["operationId"] for _, _, op in ops]
+    assert len(ids) == len(set(ids)), ids
+    for path, method, op in ops:
+        assert re.fullmatch(r"[a-z][A-Za-z0-9]*", op["operationId"]), (path, method, op["operationId"])
+        assert len(op.get("tags", [])) == 1, (path, method)
+    by_id = {op["operationId"]: (method.upper(), path) for path, method, op in ops}
+    assert by_id["createAsset"] == ("POST", "/v1/assets")
+    assert by_id["readAssetRul"] == ("GET", "/v1/assets/{asset_id}/rul")
+    assert by_id["retractMeasurement"] == ("DELETE", "/v1/assets/{asset_id}/measurements/{seq}")
+
+
+def test_a_python_client_generates_from_the_document(tmp_path):
+    """openapi-python-client (the dev extra) generates a client from the committed document without
+    an error, and the client imports with one module per operation, named by its operationId.
+    (It warns about the NDJSON and XML bodies it cannot type; those operations keep their JSON form.)"""
+    import importlib
+    import shutil
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    tool = Path(sys.executable).with_name("openapi-python-client")
+    if not tool.exists():
+        tool = shutil.which("openapi-python-client")
+    assert tool, "openapi-python-client is not installed (it is in the dev extra)"
+    out = tmp_path / "resonance_api"
+    run = subprocess.run([str(tool), "generate", "--path", str(OPENAPI), "--output-path", str(out), "--meta", "none"],
+                         capture_output=True, text=True, timeout=300)
+    assert run.returncode == 0, run.stdout + run.stderr
+    assert "Error" not in run.stdout.replace("Warning(s) encountered", ""), run.stdout
+    sys.path.insert(0, str(tmp_path))
+    try:
+        for module in ("resonance_api.api.assets.create_asset", "resonance_api.api.assets.read_asset_rul",
+                       "resonance_api.api.measurements.retract_measurement", "resonance_api.api.fleets.fit_fleet_prior"):
+            assert callable(importlib.import_module(module).sync), module
+        assert hasattr(importlib.import_module("resonance_api.client"), "Client")
+    finally:
+        sys.path.remove(str(tmp_path))
+        for name in [n for n in sys.modules if n == "resonance_api" or n.startswith("resonance_api.")]:
+            del sys.modules[name]

@@ -1,6 +1,12 @@
-"""Schemas that routes reference by hand (bodies parsed from the raw request,
-such as the JSON/NDJSON measurement ingest) are added to the OpenAPI
-components here, so ``$ref``s in ``openapi_extra`` resolve."""
+"""The OpenAPI document's extras: stable operation ids, and the schemas that routes
+reference by hand.
+
+Operation ids are the endpoint function's name in lower camel case (``create_asset`` →
+``createAsset``, ``read_asset_rul`` → ``readAssetRul``): short, readable in generated
+clients, and stable as long as the function keeps its name (a rename is a contract change,
+noted in CHANGELOG.md). Schemas that routes reference by hand (bodies parsed from the raw
+request, such as the JSON/NDJSON measurement ingest) are added to the components, so
+``$ref``s in ``openapi_extra`` resolve."""
 
 from __future__ import annotations
 
@@ -8,12 +14,19 @@ from typing import Any
 
 from fastapi import FastAPI
 from fastapi.openapi.utils import get_openapi
+from fastapi.routing import APIRoute
 from pydantic import BaseModel
 
 from app.schemas.assets import Estimate, MeasurementBatch, MeasurementIn
 
 EXTRA_MODELS: tuple[type[BaseModel], ...] = (MeasurementBatch, MeasurementIn, Estimate)
 REF_TEMPLATE = "#/components/schemas/{model}"
+
+
+def operation_id(route: APIRoute) -> str:
+    """The route's operationId: its endpoint's name in lower camel case."""
+    head, *rest = route.name.split("_")
+    return head + "".join(part[:1].upper() + part[1:] for part in rest)
 
 
 def install_openapi_extras(app: FastAPI) -> None:

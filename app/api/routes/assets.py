@@ -8,6 +8,7 @@ from fastapi import APIRouter, Query, Response, status
 from fastapi.concurrency import run_in_threadpool
 
 from app.api.deps import SessionDep, TenantDep
+from app.api.openapi_extras import operation_id
 from app.api.problems import problem_responses
 from app.db.models import Asset
 from app.db.session import get_sessionmaker
@@ -26,7 +27,8 @@ from app.services import readouts
 from app.services.errors import Invalid
 from app.services.measurements import replay
 
-router = APIRouter(prefix="/v1/assets", tags=["assets"], responses=problem_responses(401))
+router = APIRouter(prefix="/v1/assets", tags=["assets"], responses=problem_responses(401),
+                   generate_unique_id_function=operation_id)
 
 
 def asset_public(asset: Asset) -> AssetPublic:
@@ -73,7 +75,7 @@ def delete_asset(asset_id: str, session: SessionDep, tenant: TenantDep) -> Respo
 
 @router.get("/{asset_id}/state", response_model=AssetState,
             summary="Posterior state of every component", responses=problem_responses(404))
-def read_state(asset_id: str, session: SessionDep, tenant: TenantDep) -> AssetState:
+def read_asset_state(asset_id: str, session: SessionDep, tenant: TenantDep) -> AssetState:
     asset = service.get_asset(session, tenant, asset_id)
     return AssetState.model_validate(readouts.asset_state(asset))
 
@@ -91,7 +93,7 @@ def parse_quantiles(text: str) -> tuple[float, ...]:
 @router.get("/{asset_id}/rul", response_model=AssetRul,
             summary="Remaining useful life per component and for the series system",
             responses=problem_responses(404, 422))
-def read_rul(
+def read_asset_rul(
     asset_id: str, session: SessionDep, tenant: TenantDep,
     component: Annotated[str | None, Query(description="Only this component.")] = None,
     quantiles: Annotated[str, Query(description="Comma-separated quantiles in (0, 1).")] = "0.05,0.5,0.95",
@@ -106,7 +108,7 @@ def read_rul(
 @router.get("/{asset_id}/history", response_model=HistoryPublic,
             summary="The posterior summary after each applied measurement",
             responses=problem_responses(404, 422))
-def read_history(asset_id: str, session: SessionDep, tenant: TenantDep,
+def read_asset_history(asset_id: str, session: SessionDep, tenant: TenantDep,
                  component: Annotated[str | None, Query()] = None,
                  limit: Annotated[int, Query(ge=1, le=100_000)] = 10_000, offset: Offset = 0) -> HistoryPublic:
     asset = service.get_asset(session, tenant, asset_id)

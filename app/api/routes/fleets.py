@@ -7,6 +7,7 @@ from typing import Annotated, Any
 from fastapi import APIRouter, Body, Path, Query, Response, status
 
 from app.api.deps import SessionDep, TenantDep
+from app.api.openapi_extras import operation_id
 from app.api.problems import problem_responses
 from app.db.models import FleetFitRecord
 from app.db.session import get_sessionmaker
@@ -21,7 +22,8 @@ from app.schemas.fleets import (
 )
 from app.services import fleets as service
 
-router = APIRouter(prefix="/v1/fleets", tags=["fleets"], responses=problem_responses(401))
+router = APIRouter(prefix="/v1/fleets", tags=["fleets"], responses=problem_responses(401),
+                   generate_unique_id_function=operation_id)
 
 NamePath = Annotated[str, Path(min_length=1, max_length=64, pattern=FLEET_NAME_PATTERN,
                                description="The fleet label, tenant-scoped.")]
@@ -49,7 +51,7 @@ def fit_public(row: FleetFitRecord) -> FleetFitPublic:
              responses={202: {"model": FleetFitPublic,
                               "description": "The fit runs in the background; poll its Location."},
                         **problem_responses(400, 404, 413, 422)})
-def fit_prior(
+def fit_fleet_prior(
     name: NamePath, session: SessionDep, tenant: TenantDep, response: Response,
     settings: Annotated[FleetSettings | None, Body()] = None,
     wait: Annotated[bool, Query(description="false: always run in the background (202).")] = True,
@@ -63,14 +65,14 @@ def fit_prior(
 
 @router.get("/{name}/prior", response_model=FleetFitPublic, summary="The fleet's latest succeeded fit",
             responses=problem_responses(404, 422))
-def read_prior(name: NamePath, session: SessionDep, tenant: TenantDep) -> FleetFitPublic:
+def read_fleet_prior(name: NamePath, session: SessionDep, tenant: TenantDep) -> FleetFitPublic:
     return fit_public(service.latest_prior(session, tenant, name))
 
 
 @router.get("/{name}/prior/fits/{fit_id}", response_model=FleetFitPublic,
             summary="One fit of the fleet: running, succeeded (with its result) or failed (with the error)",
             responses=problem_responses(404, 422))
-def read_fit(name: NamePath, fit_id: Annotated[str, Path(max_length=36)], session: SessionDep,
+def read_fleet_fit(name: NamePath, fit_id: Annotated[str, Path(max_length=36)], session: SessionDep,
              tenant: TenantDep) -> FleetFitPublic:
     return fit_public(service.get_fit(session, tenant, name, fit_id))
 

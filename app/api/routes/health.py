@@ -7,12 +7,14 @@ from fastapi.responses import JSONResponse
 from prometheus_client import CONTENT_TYPE_LATEST
 from pydantic import BaseModel
 
+from app.api.openapi_extras import operation_id
 from app.api.problems import problem_responses
 from app.db.migrations import migration_status
 from app.db.session import get_engine
 from app.observability import metrics_text
 
-router = APIRouter(tags=["operations"])
+router = APIRouter(tags=["operations"],
+                   generate_unique_id_function=operation_id)
 
 
 class Health(BaseModel):

@@ -34,6 +34,7 @@ from starlette.routing import BaseRoute, Match, NoMatchFound, compile_path
 from starlette.types import Receive, Scope, Send
 
 from app.api.deps import CallerDep, SessionDep, TenantDep, resolve_tenant
+from app.api.openapi_extras import operation_id
 from app.api.problems import problem_responses, pydantic_errors, service_problem
 from app.db.session import get_sessionmaker
 from app.db.models import Measurement, MeasurementChange
@@ -56,7 +57,8 @@ from app.services.errors import Invalid, ServiceError, UnsupportedMediaType
 from app.services.corrections import change_measurement, measurement_changes
 from app.services.measurements import apply_measurements
 
-router = APIRouter(prefix="/v1/assets", tags=["measurements"], responses=problem_responses(401))
+router = APIRouter(prefix="/v1/assets", tags=["measurements"], responses=problem_responses(401),
+                   generate_unique_id_function=operation_id)
 
 NDJSON = "application/x-ndjson"
 MAX_LINE_BYTES = 64 * 1024
@@ -68,10 +70,10 @@ _APPLIED = TypeAdapter(MeasurementsApplied)
 INGEST_BODY = {
     "requestBody": {
         "required": True,
+        "description": f"A MeasurementBatch as application/json, or {NDJSON}: one MeasurementIn JSON object per line.",
         "content": {
             "application/json": {"schema": {"$ref": "#/components/schemas/MeasurementBatch"}},
-            NDJSON: {"schema": {"$ref": "#/components/schemas/MeasurementIn"},
-                     "description": "One MeasurementIn JSON object per line."},
+            NDJSON: {"schema": {"$ref": "#/components/schemas/MeasurementIn"}},
         },
     }
 }
@@ -267,7 +269,7 @@ async def retract_measurement(asset_id: str, seq: int, caller: CallerDep) -> Mea
 
 @router.patch("/{asset_id}/measurements/{seq}", response_model=MeasurementChanged,
               summary="Correct a stored measurement's value or sigma_m and rebuild its component's session",
-              responses=problem_responses(404, 409, 422))
+              responses=problem_responses(400, 404, 409, 413, 422))
 async def correct_measurement(asset_id: str, seq: int, body: MeasurementCorrection,
                               caller: CallerDep) -> MeasurementChanged:
     change = await run_in_threadpool(change_measurement, get_sessionmaker(), caller.tenant, caller.key_name,

@@ -7,6 +7,7 @@ from typing import Annotated, Literal
 from fastapi import APIRouter, Query, Response, status
 
 from app.api.deps import SessionDep, TenantDep
+from app.api.openapi_extras import operation_id
 from app.api.problems import problem_responses
 from app.db.models import System
 from app.fram.graph_export import graph_dot, graph_graphml
@@ -24,7 +25,8 @@ from app.schemas.systems import (
 from app.services import systems as service
 from app.services.errors import Invalid
 
-router = APIRouter(prefix="/v1/systems", tags=["systems"], responses=problem_responses(401))
+router = APIRouter(prefix="/v1/systems", tags=["systems"], responses=problem_responses(401),
+                   generate_unique_id_function=operation_id)
 
 GRAPH_MEDIA_TYPES = {"graphml": "application/graphml+xml", "dot": "text/vnd.graphviz"}
 
@@ -75,7 +77,7 @@ def delete_system(system_id: str, session: SessionDep, tenant: TenantDep) -> Res
 @router.get("/{system_id}/coupling", response_model=CouplingPublic,
             summary="AHP weights, consistency ratios and per-unit coupling indices",
             responses=problem_responses(404))
-def read_coupling(system_id: str, session: SessionDep, tenant: TenantDep) -> CouplingPublic:
+def read_system_coupling(system_id: str, session: SessionDep, tenant: TenantDep) -> CouplingPublic:
     row = service.get_system(session, tenant, system_id)
     return CouplingPublic.model_validate(row.coupling)
 
@@ -88,7 +90,7 @@ def read_coupling(system_id: str, session: SessionDep, tenant: TenantDep) -> Cou
         **problem_responses(404, 422),
     },
 )
-def read_graph(system_id: str, session: SessionDep, tenant: TenantDep,
+def read_system_graph(system_id: str, session: SessionDep, tenant: TenantDep,
                format: Annotated[Literal["json", "graphml", "dot"], Query()] = "json"):  # noqa: A002
     row = service.get_system(session, tenant, system_id)
     if format == "json":
@@ -101,7 +103,7 @@ def read_graph(system_id: str, session: SessionDep, tenant: TenantDep,
 @router.get("/{system_id}/allocation", response_model=AllocationPublic,
             summary="Split a particle budget across units by coupling loss (SPEC §2.4)",
             responses=problem_responses(404, 422))
-def read_allocation(
+def read_system_allocation(
     system_id: str, session: SessionDep, tenant: TenantDep,
     budget: Annotated[int, Query(ge=1, le=10_000_000, description="Total particles N.")],
     units: Annotated[str | None, Query(description="Comma-separated unit ids; all units when absent.")] = None,

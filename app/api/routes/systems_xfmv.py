@@ -25,6 +25,7 @@ from starlette.datastructures import UploadFile
 from starlette.formparsers import MultiPartException, MultiPartParser
 
 from app.api.deps import SessionDep, TenantDep
+from app.api.openapi_extras import operation_id
 from app.api.problems import problem_responses
 from app.api.routes.systems import created_body
 from app.fram.xfmv import MAX_XFMV_BYTES, load_xfmv, write_xfmv
@@ -32,7 +33,8 @@ from app.schemas.systems import SystemImported
 from app.services import systems as service
 from app.services.errors import Invalid, PayloadTooLarge, UnsupportedMediaType
 
-router = APIRouter(prefix="/v1/systems", tags=["systems"], responses=problem_responses(401))
+router = APIRouter(prefix="/v1/systems", tags=["systems"], responses=problem_responses(401),
+                   generate_unique_id_function=operation_id)
 
 XML_MEDIA_TYPE = "application/xml"
 RAW_MEDIA_TYPES = (XML_MEDIA_TYPE, "text/xml", "application/octet-stream")
