@@ -52,6 +52,9 @@ MEASUREMENTS_GUARDED = Counter("resonance_measurements_guarded_total",
 DEGENERATE_UPDATES = Counter("resonance_degenerate_updates_total",
                              "Updates that left a cloud degenerate, after which it was rejuvenated.",
                              registry=REGISTRY)
+SESSIONS_REBUILT = Counter("resonance_sessions_rebuilt_total",
+                           "Stored sessions that could not be read and were rebuilt from their measurements.",
+                           registry=REGISTRY)
 MEASUREMENT_CHANGES = Counter("resonance_measurement_changes_total",
                               "Stored measurements retracted or corrected (action).", ["action"],
                               registry=REGISTRY)

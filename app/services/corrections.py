@@ -31,6 +31,7 @@ from app.services.assets import get_asset
 from app.services.errors import Conflict, Invalid, NotFound
 from app.services.locks import ASSET_LOCKS
 from app.services.measurements import history_summary, note_degenerate
+from app.services.rebuild import fresh_estimator
 from app.services.session_store import session_cache, store_snapshot
 
 MAX_ATTEMPTS = 8
@@ -134,8 +135,7 @@ def _rebuild(session: Session, component: Component, row: Measurement, action: s
                                   Measurement.component_id == component.id,
                                   Measurement.retracted_at.is_(None))
         .order_by(Measurement.seq)).all()
-    est = Estimator.create(model=component.model, estimator=component.estimator, n_particles=component.n_particles,
-                           disturbance_scale=component.disturbance_scale, seed=component.seed)
+    est = fresh_estimator(component)
     history: list[dict[str, Any]] = []
     treatment = row.treatment
     for m in remaining:

@@ -48,6 +48,7 @@ from app.schemas.assets import MeasurementIn
 from app.services.assets import get_asset
 from app.services.errors import Conflict, Invalid
 from app.services.locks import ASSET_LOCKS, COMPUTE_TURN
+from app.services.rebuild import fresh_estimator
 from app.services.session_store import (
     load_sessions_for_write,
     mark_stored,
@@ -432,11 +433,7 @@ def replay(factory: sessionmaker[Session], tenant: str, asset_id: str) -> dict[s
     cache = session_cache()
     with ASSET_LOCKS.hold(asset_id), factory() as session:
         asset = get_asset(session, tenant, asset_id)
-        sessions = {
-            c.id: Estimator.create(model=c.model, estimator=c.estimator, n_particles=c.n_particles,
-                                   disturbance_scale=c.disturbance_scale, seed=c.seed)
-            for c in asset.components
-        }
+        sessions = {c.id: fresh_estimator(c) for c in asset.components}
         stored = session.scalars(
             select(Measurement).where(Measurement.asset_id == asset_id, Measurement.retracted_at.is_(None))
             .order_by(Measurement.seq)

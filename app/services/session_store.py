@@ -17,11 +17,13 @@ from collections.abc import Callable, Iterable
 
 from sqlalchemy import bindparam, select
 from sqlalchemy.engine import Connection
+from sqlalchemy.orm import object_session
 
 from app.db.models import Asset, Component, ComponentParameters
 from app.estimation import Estimator
 from app.estimation.serialization import snapshot_digest
 from app.services.errors import NotFound
+from app.services.rebuild import heal
 
 
 class SessionCache:
@@ -98,17 +100,29 @@ def load_sessions(asset: Asset) -> dict[str, Estimator]:
     database again.
     """
     return _sessions_at(asset.id, asset.version, asset.tenant, asset.retracted_measurements, lambda: [
-        (c.id, c.state, c.parameters.snapshot if c.parameters is not None else None) for c in asset.components])
+        (c.id, c.state, c.parameters.snapshot if c.parameters is not None else None) for c in asset.components],
+        lambda: object_session(asset).connection())
 
 
 def _sessions_at(asset_id: str, version: int, tenant: str, retracted: int,
-                 snapshots: Callable[[], Iterable[tuple[str, bytes, bytes | None]]]) -> dict[str, Estimator]:
-    """The cached sessions of ``asset_id`` at ``version``, else restored from ``snapshots()`` and cached."""
+                 snapshots: Callable[[], Iterable[tuple[str, bytes, bytes | None]]],
+                 connection: Callable[[], Connection]) -> dict[str, Estimator]:
+    """The cached sessions of ``asset_id`` at ``version``, else restored from ``snapshots()`` and cached.
+
+    A snapshot that cannot be read (checksum, truncation, unknown format) is rebuilt from the
+    component's stored measurements and written back (:func:`app.services.rebuild.heal`), so
+    the request is answered as if it had been read.
+    """
     cache = session_cache()
     cached = cache.get(asset_id, version)
     if cached is not None:
         return cached
-    sessions = {cid: restore(state, parameters) for cid, state, parameters in snapshots()}
+    sessions: dict[str, Estimator] = {}
+    for cid, state, parameters in snapshots():
+        try:
+            sessions[cid] = restore(state, parameters)
+        except ValueError as exc:
+            sessions[cid] = heal(connection(), asset_id, cid, exc)
     cache.put(asset_id, version, sessions, tenant, retracted)
     return sessions
 
@@ -186,4 +200,4 @@ def load_sessions_for_write(conn: Connection, tenant: str, asset_id: str,
         raise asset_not_found(asset_id)
     version, retracted = int(row.version), int(row.retracted_measurements)
     return version, _sessions_at(asset_id, version, tenant, retracted,
-                                 lambda: conn.execute(_SNAPSHOTS, {"b_asset": asset_id}).all()), retracted
+                                 lambda: conn.execute(_SNAPSHOTS, {"b_asset": asset_id}).all(), lambda: conn), retracted
