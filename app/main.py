@@ -22,6 +22,7 @@ from app.observability import (
     configure_logging,
 )
 from app.services.assets import count_assets
+from app.ui.routes import install_ui
 
 DESCRIPTION = """Coupling-aware prognostics: FRAM coupling analysis of a system's functions,
 particle-filter tracking of fatigue-crack growth per asset, and remaining-useful-life answers.
@@ -61,6 +62,7 @@ def create_app() -> FastAPI:
     app.include_router(measurements.router)
     app.include_router(fleets.router)
     measurements.install_json_batch_route(app)
+    install_ui(app)
     install_openapi_extras(app)
     app.add_middleware(BodySizeLimitMiddleware, max_bytes=settings.max_body_bytes)
     app.add_middleware(RequestContextMiddleware)

@@ -340,7 +340,7 @@ def test_cli_reports_the_problem(keyed_client: TestClient, tmp_path: Path) -> No
     model = tmp_path / "broken.xfmv"
     model.write_bytes(MALFORMED)
     code, out, err = _cli(keyed_client, ["import-xfmv", str(model)])
-    assert (code, out) == (1, "")
+    assert (code, out) == (3, "")  # the server refused (docs/client.md: exit status)
     assert "HTTP 422" in err and "body.xfmv: malformed XML at line 3, column 26" in err
     code, _, err = _cli(keyed_client, ["export-xfmv", "missing", "-o", str(tmp_path / "x.xfmv")])
-    assert code == 1 and "HTTP 404" in err
+    assert code == 3 and "HTTP 404" in err

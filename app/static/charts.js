@@ -1,0 +1,161 @@
+/* Small inline-SVG charts for the Resonance dashboard (no library, no build step).
+ * Charts.xy(spec) returns an <svg> string: axes with units, grid, and layers
+ * (band, line, points, hline, bars), each carrying its data-series attribute. */
+(function () {
+  "use strict";
+
+  function esc(s) {
+    return String(s).replace(/[&<>"']/g, function (c) {
+      return { "&": "&amp;", "<": "&lt;", ">": "&gt;", '"': "&quot;", "'": "&#39;" }[c];
+    });
+  }
+
+  function niceStep(span, count) {
+    var raw = span / Math.max(1, count);
+    var mag = Math.pow(10, Math.floor(Math.log10(raw)));
+    var norm = raw / mag;
+    var step = norm < 1.5 ? 1 : norm < 3 ? 2 : norm < 7 ? 5 : 10;
+    return step * mag;
+  }
+
+  function ticks(lo, hi, count) {
+    if (!(hi > lo)) { hi = lo + 1; }
+    var step = niceStep(hi - lo, count || 5);
+    var out = [];
+    for (var v = Math.ceil(lo / step - 1e-9) * step; v <= hi + step * 1e-9; v += step) {
+      out.push(Math.abs(v) < step * 1e-9 ? 0 : v);
+    }
+    return out;
+  }
+
+  function fmt(v) {
+    var a = Math.abs(v);
+    if (a === 0) return "0";
+    if (a >= 1e6 || a < 1e-3) return v.toExponential(1).replace("e+", "e");
+    if (a >= 1000) return v.toLocaleString("en-GB", { maximumFractionDigits: 0 });
+    return String(Math.round(v * 1000) / 1000);
+  }
+
+  function extent(values, pad) {
+    var lo = Infinity, hi = -Infinity;
+    values.forEach(function (v) { if (isFinite(v)) { lo = Math.min(lo, v); hi = Math.max(hi, v); } });
+    if (!isFinite(lo)) { lo = 0; hi = 1; }
+    if (hi - lo < 1e-12) { var d = Math.abs(lo) * 0.05 || 1; lo -= d; hi += d; }
+    var p = (hi - lo) * (pad || 0);
+    return [lo - p, hi + p];
+  }
+
+  /* spec: {chart, title, width, height, x: {label, min, max}, y: {label, min, max},
+   *        layers: [{type, series, points: [[x, y]...] | upper/lower, y, label, cls}]} */
+  function xy(spec) {
+    var W = spec.width || 560, H = spec.height || 300;
+    var m = { l: 68, r: 18, t: 14, b: 46 };
+    var xs = [], ys = [];
+    spec.layers.forEach(function (L) {
+      (L.points || []).forEach(function (p) { xs.push(p[0]); ys.push(p[1]); });
+      (L.upper || []).forEach(function (p) { xs.push(p[0]); ys.push(p[1]); });
+      (L.lower || []).forEach(function (p) { xs.push(p[0]); ys.push(p[1]); });
+      (L.bars || []).forEach(function (b) { xs.push(b[0], b[1]); ys.push(b[2], 0); });
+      if (L.type === "hline" && spec.y.includeLines !== false) ys.push(L.y);
+    });
+    var xe = extent(xs, 0.02), ye = extent(ys, 0.06);
+    if (spec.x.min !== undefined) xe[0] = spec.x.min;
+    if (spec.x.max !== undefined) xe[1] = spec.x.max;
+    if (spec.y.min !== undefined) ye[0] = spec.y.min;
+    if (spec.y.max !== undefined) ye[1] = spec.y.max;
+    var pw = W - m.l - m.r, ph = H - m.t - m.b;
+    function X(v) { return m.l + (v - xe[0]) / (xe[1] - xe[0]) * pw; }
+    function Y(v) { return m.t + ph - (v - ye[0]) / (ye[1] - ye[0]) * ph; }
+    function pt(p) { return X(p[0]).toFixed(1) + "," + Y(p[1]).toFixed(1); }
+    var out = [];
+    out.push('<svg xmlns="http://www.w3.org/2000/svg" viewBox="0 0 ' + W + " " + H + '" role="img" data-chart="' +
+             esc(spec.chart) + '" aria-label="' + esc(spec.alt || spec.title || "") + '">');
+    out.push("<title>" + esc(spec.alt || spec.title || "") + "</title>");
+    out.push('<defs><clipPath id="clip-' + esc(spec.id) + '"><rect x="' + m.l + '" y="' + m.t + '" width="' + pw +
+             '" height="' + ph + '"/></clipPath></defs>');
+    var xt = ticks(xe[0], xe[1], spec.x.ticks || 6), yt = ticks(ye[0], ye[1], spec.y.ticks || 5);
+    out.push('<g class="grid">');
+    xt.forEach(function (v) { out.push('<line x1="' + X(v).toFixed(1) + '" x2="' + X(v).toFixed(1) + '" y1="' + m.t + '" y2="' + (m.t + ph) + '"/>'); });
+    yt.forEach(function (v) { out.push('<line x1="' + m.l + '" x2="' + (m.l + pw) + '" y1="' + Y(v).toFixed(1) + '" y2="' + Y(v).toFixed(1) + '"/>'); });
+    out.push("</g>");
+    out.push('<g clip-path="url(#clip-' + esc(spec.id) + ')">');
+    spec.layers.forEach(function (L) {
+      var s = ' data-series="' + esc(L.series) + '"';
+      if (L.type === "band" && L.upper.length) {
+        var d = "M" + L.upper.map(pt).join(" L") + " L" + L.lower.slice().reverse().map(pt).join(" L") + " Z";
+        out.push('<path' + s + ' d="' + d + '" fill="' + (L.fill || "rgba(31,95,168,0.18)") + '" stroke="none"/>');
+      } else if (L.type === "band") {
+        out.push('<path' + s + ' d="" fill="none"/>');
+      } else if (L.type === "line") {
+        var dl = L.points.length ? "M" + L.points.map(pt).join(" L") : "";
+        out.push('<path' + s + ' d="' + dl + '" fill="none" stroke="' + (L.stroke || "#1f5fa8") + '" stroke-width="' +
+                 (L.width || 2) + '"' + (L.dash ? ' stroke-dasharray="' + L.dash + '"' : "") + "/>");
+      } else if (L.type === "points") {
+        out.push("<g" + s + ' fill="' + (L.fill || "#111") + '">');
+        L.points.forEach(function (p, i) {
+          var cls = L.classes && L.classes[i] ? ' class="' + esc(L.classes[i]) + '"' : "";
+          out.push('<circle cx="' + X(p[0]).toFixed(1) + '" cy="' + Y(p[1]).toFixed(1) + '" r="' + (L.r || 3) + '"' + cls +
+                   "><title>" + esc(L.tip ? L.tip(p, i) : fmt(p[0]) + ", " + fmt(p[1])) + "</title></circle>");
+        });
+        out.push("</g>");
+      } else if (L.type === "hline") {
+        out.push('<line' + s + ' x1="' + m.l + '" x2="' + (m.l + pw) + '" y1="' + Y(L.y).toFixed(1) + '" y2="' + Y(L.y).toFixed(1) +
+                 '" stroke="' + (L.stroke || "#b3261e") + '" stroke-width="1.6" stroke-dasharray="6 4"/>');
+      } else if (L.type === "bars") {
+        out.push("<g" + s + ' fill="' + (L.fill || "#5b8fc7") + '">');
+        L.bars.forEach(function (b) {
+          var x0 = X(b[0]), x1 = X(b[1]), y0 = Y(b[2]), yb = Y(0);
+          out.push('<rect x="' + x0.toFixed(1) + '" y="' + y0.toFixed(1) + '" width="' + Math.max(0.5, x1 - x0 - 0.6).toFixed(1) +
+                   '" height="' + Math.max(0, yb - y0).toFixed(1) + '"><title>' + esc(fmt(b[0]) + "–" + fmt(b[1]) + ": " + fmt(b[2])) + "</title></rect>");
+        });
+        out.push("</g>");
+      }
+    });
+    out.push("</g>");
+    spec.layers.forEach(function (L) {
+      if (L.type === "hline" && L.label) {
+        out.push('<text x="' + (m.l + pw - 4) + '" y="' + (Y(L.y) - 5).toFixed(1) + '" text-anchor="end" fill="' +
+                 (L.stroke || "#b3261e") + '">' + esc(L.label) + "</text>");
+      }
+    });
+    out.push('<g class="axis"><path d="M' + m.l + "," + m.t + " V" + (m.t + ph) + " H" + (m.l + pw) + '" fill="none"/>');
+    xt.forEach(function (v) {
+      out.push('<line x1="' + X(v).toFixed(1) + '" x2="' + X(v).toFixed(1) + '" y1="' + (m.t + ph) + '" y2="' + (m.t + ph + 4) + '"/>' +
+               '<text x="' + X(v).toFixed(1) + '" y="' + (m.t + ph + 16) + '" text-anchor="middle">' + esc(fmt(v)) + "</text>");
+    });
+    yt.forEach(function (v) {
+      out.push('<line x1="' + (m.l - 4) + '" x2="' + m.l + '" y1="' + Y(v).toFixed(1) + '" y2="' + Y(v).toFixed(1) + '"/>' +
+               '<text x="' + (m.l - 7) + '" y="' + (Y(v) + 4).toFixed(1) + '" text-anchor="end">' + esc(fmt(v)) + "</text>");
+    });
+    out.push('<text class="axis-label" x="' + (m.l + pw / 2) + '" y="' + (H - 8) + '" text-anchor="middle">' + esc(spec.x.label) + "</text>");
+    out.push('<text class="axis-label" transform="translate(15,' + (m.t + ph / 2) + ') rotate(-90)" text-anchor="middle">' + esc(spec.y.label) + "</text>");
+    out.push("</g>");
+    if (spec.legend) {
+      var lx = m.l + 10, ly = m.t + 8;
+      out.push('<g class="legend">');
+      spec.legend.forEach(function (item, i) {
+        var yy = ly + i * 16;
+        out.push('<rect x="' + (lx - 4) + '" y="' + (yy - 6) + '" width="' + 176 + '" height="16" fill="#fff" fill-opacity="0.85"/>');
+        if (item.kind === "band") out.push('<rect x="' + lx + '" y="' + (yy - 4) + '" width="18" height="9" fill="rgba(31,95,168,0.25)"/>');
+        else if (item.kind === "point") out.push('<circle cx="' + (lx + 9) + '" cy="' + (yy + 1) + '" r="3" fill="#111"/>');
+        else out.push('<line x1="' + lx + '" x2="' + (lx + 18) + '" y1="' + (yy + 1) + '" y2="' + (yy + 1) + '" stroke="' + item.color + '" stroke-width="2"' + (item.dash ? ' stroke-dasharray="' + item.dash + '"' : "") + "/>");
+        out.push('<text x="' + (lx + 24) + '" y="' + (yy + 5) + '">' + esc(item.label) + "</text>");
+      });
+      out.push("</g>");
+    }
+    out.push("</svg>");
+    return out.join("");
+  }
+
+  /* A table as the text alternative of a chart: headers and rows of numbers. */
+  function table(caption, headers, rows) {
+    var h = "<details><summary>" + esc(caption) + "</summary><table><thead><tr>" +
+      headers.map(function (x) { return "<th>" + esc(x) + "</th>"; }).join("") + "</tr></thead><tbody>";
+    rows.forEach(function (r) {
+      h += "<tr>" + r.map(function (x) { return '<td class="num">' + esc(typeof x === "number" ? fmt(x) : x) + "</td>"; }).join("") + "</tr>";
+    });
+    return h + "</tbody></table></details>";
+  }
+
+  window.Charts = { xy: xy, table: table, fmt: fmt, esc: esc, ticks: ticks };
+})();

@@ -1,0 +1,547 @@
+/* Resonance dashboard: key prompt, API calls, fleet, system and asset pages.
+ * Plain browser JavaScript, no library, no build step. */
+(function () {
+  "use strict";
+  var C = window.Charts, esc = C.esc, fmt = C.fmt;
+  var KEY = "resonance.apiKey";
+  var body = document.body;
+  var needsKey = body.dataset.auth === "keys";
+
+  /* ---------- the API key (kept for the browser session only) ---------- */
+  function getKey() { try { return sessionStorage.getItem(KEY); } catch (e) { return null; } }
+  function setKey(k) { try { sessionStorage.setItem(KEY, k); } catch (e) { /* private mode */ } }
+  function forgetKey() { try { sessionStorage.removeItem(KEY); } catch (e) { /* ignore */ } }
+
+  function showAuth() {
+    var el = document.getElementById("auth-status");
+    if (!el) return;
+    if (!needsKey) { el.textContent = "open mode (no API keys configured)"; return; }
+    if (getKey()) {
+      el.innerHTML = 'API key set for this browser session <button type="button" id="forget-key">Forget key</button>';
+      document.getElementById("forget-key").onclick = function () { forgetKey(); location.reload(); };
+    } else {
+      el.textContent = "no API key";
+    }
+  }
+
+  var prompting = null;
+  function askKey(message) {
+    if (prompting) return prompting;
+    prompting = new Promise(function (resolve) {
+      var dlg = document.createElement("dialog");
+      dlg.className = "key";
+      dlg.innerHTML = '<form method="dialog"><h2>API key</h2><p>This service needs an API key (one of ' +
+        "<code>PHM_API_KEYS</code>). It is kept in this browser tab's session storage only.</p>" +
+        (message ? '<p class="error" role="alert">' + esc(message) + "</p>" : "") +
+        '<p><label for="api-key-input">Key</label> <input type="password" id="api-key-input" autocomplete="off" required></p>' +
+        '<p><button type="submit" class="primary" id="api-key-submit">Use this key</button></p></form>';
+      document.body.appendChild(dlg);
+      dlg.querySelector("form").addEventListener("submit", function (ev) {
+        ev.preventDefault();
+        var v = dlg.querySelector("input").value.trim();
+        if (!v) return;
+        setKey(v);
+        dlg.close();
+        dlg.remove();
+        prompting = null;
+        showAuth();
+        resolve(v);
+      });
+      dlg.addEventListener("cancel", function (ev) { ev.preventDefault(); });
+      dlg.showModal();
+      dlg.querySelector("input").focus();
+    });
+    return prompting;
+  }
+
+  function headers(extra) {
+    var h = extra || {};
+    var k = getKey();
+    if (needsKey && k) h["X-API-Key"] = k;
+    return h;
+  }
+
+  /* fetch with the key; a 401 asks for the key again and retries */
+  function api(path, opts) {
+    opts = opts || {};
+    var ready = needsKey && !getKey() ? askKey() : Promise.resolve();
+    return ready.then(function () {
+      return fetch(path, { method: opts.method || "GET", headers: headers(opts.headers), body: opts.body });
+    }).then(function (res) {
+      if (res.status === 401 && needsKey) {
+        forgetKey();
+        return askKey("That key was refused (401). Enter a valid key.").then(function () { return api(path, opts); });
+      }
+      var type = res.headers.get("content-type") || "";
+      var parse = type.indexOf("json") >= 0 ? res.json() : res.text();
+      return parse.then(function (data) { return { status: res.status, ok: res.ok, data: data }; });
+    });
+  }
+
+  function getAll(path, key) {
+    var items = [];
+    function page(offset) {
+      var sep = path.indexOf("?") >= 0 ? "&" : "?";
+      return api(path + sep + "limit=1000&offset=" + offset).then(function (r) {
+        if (!r.ok) return r;
+        items = items.concat(r.data[key || "items"]);
+        if (items.length < r.data.total && r.data[key || "items"].length) return page(items.length);
+        return { status: 200, ok: true, data: { items: items, total: r.data.total } };
+      });
+    }
+    return page(0);
+  }
+
+  function notFound(what) {
+    document.title = "Not found · Resonance";
+    document.getElementById("main").innerHTML = '<h1 data-not-found="1">Not found</h1><p class="lead">' + esc(what) +
+      ' does not exist, or belongs to another tenant.</p><p><a href="/ui/">Back to the fleet</a></p>';
+  }
+
+  function problem(r) {
+    var d = r.data || {};
+    return (d.title || "Error") + " (" + r.status + ")" + (d.detail ? ": " + d.detail : "");
+  }
+
+  function mm(m) { return m == null ? "–" : (m * 1000).toFixed(3) + " mm"; }
+  function cyc(v) { return v == null ? "–" : Math.round(v).toLocaleString("en-GB"); }
+  function pct(p) { return p == null ? "–" : (100 * p).toFixed(p < 0.001 && p > 0 ? 3 : 1) + " %"; }
+
+  /* limited parallelism, so twenty assets do not queue forty requests at once */
+  function pool(tasks, width) {
+    var i = 0, results = new Array(tasks.length);
+    function next() {
+      if (i >= tasks.length) return Promise.resolve();
+      var k = i++;
+      return tasks[k]().then(function (r) { results[k] = r; return next(); });
+    }
+    var runners = [];
+    for (var j = 0; j < Math.min(width, tasks.length); j++) runners.push(next());
+    return Promise.all(runners).then(function () { return results; });
+  }
+
+  /* ---------- sortable tables ---------- */
+  function sortable(table) {
+    table.querySelectorAll("th button.sort").forEach(function (btn) {
+      btn.addEventListener("click", function () {
+        var th = btn.parentElement, col = +btn.dataset.key;
+        var dir = th.getAttribute("aria-sort") === "descending" ? "ascending" : "descending";
+        table.querySelectorAll("th").forEach(function (h) { h.removeAttribute("aria-sort"); });
+        th.setAttribute("aria-sort", dir);
+        var tbody = table.tBodies[0];
+        var rows = Array.prototype.slice.call(tbody.rows);
+        rows.sort(function (a, b) {
+          var x = a.cells[col].dataset.value, y = b.cells[col].dataset.value;
+          var nx = parseFloat(x), ny = parseFloat(y);
+          var c = isNaN(nx) || isNaN(ny) ? String(x).localeCompare(String(y), "en", { numeric: true }) : nx - ny;
+          return dir === "ascending" ? c : -c;
+        });
+        rows.forEach(function (r) { tbody.appendChild(r); });
+      });
+    });
+  }
+
+  /* ---------- fleet page ---------- */
+  function fleetPage() {
+    var form = document.getElementById("horizon-form");
+    var input = document.getElementById("horizon");
+    var params = new URLSearchParams(location.search);
+    if (params.get("horizon")) input.value = params.get("horizon");
+    form.addEventListener("submit", function (ev) {
+      ev.preventDefault();
+      var h = parseFloat(input.value);
+      if (!(h > 0)) { input.setCustomValidity("a positive number of cycles"); input.reportValidity(); return; }
+      input.setCustomValidity("");
+      history.replaceState(null, "", "?horizon=" + encodeURIComponent(h));
+      loadAssets(h);
+    });
+    loadSystems();
+    loadAssets(parseFloat(input.value));
+  }
+
+  var systemsSeen = [];
+  function loadSystems() {
+    var box = document.getElementById("systems");
+    return getAll("/v1/systems").then(function (r) {
+      if (!r.ok) { box.innerHTML = '<p class="error">' + esc(problem(r)) + "</p>"; return; }
+      systemsSeen = r.data.items;
+      if (!r.data.items.length) {
+        box.innerHTML = '<div class="empty">No systems yet — <code>POST /v1/systems</code> a FRAM definition ' +
+          '(for example <code>examples/steam_turbine.json</code>); see <a href="/docs">the API docs</a>.</div>';
+        return;
+      }
+      box.innerHTML = '<table class="data" id="systems-table"><thead><tr><th>system</th><th class="num">functions</th>' +
+        '<th class="num">couplings</th><th>description</th></tr></thead><tbody>' +
+        r.data.items.map(function (s) {
+          return '<tr><td><a href="/ui/systems/' + encodeURIComponent(s.id) + '">' + esc(s.name) + '</a></td><td class="num">' +
+            s.units + '</td><td class="num">' + s.couplings + "</td><td>" + esc(s.description || "") + "</td></tr>";
+        }).join("") + "</tbody></table>";
+      renderDemoOffer();
+    });
+  }
+
+  var assetsEmpty = false;
+  function renderDemoOffer() {
+    var slot = document.getElementById("demo-offer");
+    if (!slot || !assetsEmpty) return;
+    var st = systemsSeen.filter(function (s) { return s.units >= 4; })[0];
+    if (!st) return;
+    slot.innerHTML = '<p><button type="button" id="demo-asset">Create a demo asset</button> ' +
+      '<span class="muted">a compact-tension rotor specimen bound to unit f4 of “' + esc(st.name) +
+      '”, with four inspections (the README walk-through).</span></p>';
+    document.getElementById("demo-asset").onclick = function () { createDemo(st.id); };
+  }
+
+  function createDemo(systemId) {
+    var body = {
+      name: "unit-3 HP rotor (demo)", system_id: systemId, particle_budget: 4000, seed: 11,
+      components: [{ id: "rotor", unit_id: "f4", estimator: { method: "coupling_aware" }, model: {
+        geometry: { type: "ct", width_m: 0.05, thickness_m: 0.0125 }, load: { delta_p_n: 12000 },
+        stress_ratio: 0.1, critical_crack_m: 0.035, measurement_noise_m: 0.0002,
+        prior: { crack_m: { mean: 0.0125, sd: 0.0002 }, log10_c: { mean: -11.3, sd: 0.2 }, m: { mean: 3.0, sd: 0.1 } } } }]
+    };
+    api("/v1/assets", { method: "POST", headers: { "Content-Type": "application/json" }, body: JSON.stringify(body) })
+      .then(function (r) {
+        if (!r.ok) { alert(problem(r)); return; }
+        var id = r.data.id;
+        var ms = [[5000, 0.01279], [10000, 0.01304], [15000, 0.01337], [20000, 0.01366]].map(function (p) {
+          return { component: "rotor", cycles: p[0], value: p[1] };
+        });
+        return api("/v1/assets/" + id + "/measurements", { method: "POST", headers: { "Content-Type": "application/json" },
+          body: JSON.stringify({ measurements: ms }) }).then(function () { location.href = "/ui/assets/" + id; });
+      });
+  }
+
+  var fleetRun = 0;
+  function loadAssets(horizon) {
+    var box = document.getElementById("assets"), status = document.getElementById("fleet-status");
+    var run = ++fleetRun;
+    var t0 = performance.now();
+    status.textContent = "computing the risk of every asset…";
+    return getAll("/v1/assets").then(function (r) {
+      if (!r.ok) { box.innerHTML = '<p class="error">' + esc(problem(r)) + "</p>"; return; }
+      var assets = r.data.items;
+      if (!assets.length) {
+        assetsEmpty = true;
+        box.innerHTML = '<div class="empty" id="no-assets"><p><strong>No assets yet</strong> — <code>POST /v1/assets</code> ' +
+          'with its components (see <a href="/docs">the API docs</a> and the README walk-through), then post measurements ' +
+          'to <code>/v1/assets/{id}/measurements</code>.</p><div id="demo-offer"></div></div>';
+        status.textContent = "";
+        renderDemoOffer();
+        return;
+      }
+      assetsEmpty = false;
+      var q = "?quantiles=0.05,0.5,0.95&horizon_cycles=" + encodeURIComponent(horizon);
+      var tasks = assets.map(function (a) {
+        return function () {
+          return Promise.all([api("/v1/assets/" + a.id + "/rul" + q), api("/v1/assets/" + a.id + "/state")]);
+        };
+      });
+      return pool(tasks, 4).then(function (res) {
+        if (run !== fleetRun) return;
+        var rows = assets.map(function (a, i) {
+          var rul = res[i][0].ok ? res[i][0].data : null, st = res[i][1].ok ? res[i][1].data : null;
+          var sys = rul ? rul.system : null;
+          var p = sys && sys.failure_probability ? sys.failure_probability.p : null;
+          return { a: a, rul: rul, st: st, p: p, median: sys ? sys.rul_cycles.median : null,
+                   lo: sys ? sys.rul_cycles.quantiles["0.05"] : null, hi: sys ? sys.rul_cycles.quantiles["0.95"] : null };
+        });
+        rows.sort(function (x, y) {
+          var px = x.p == null ? -1 : x.p, py = y.p == null ? -1 : y.p;
+          if (py !== px) return py - px;
+          var mx = x.median == null ? Infinity : x.median, my = y.median == null ? Infinity : y.median;
+          return mx - my;
+        });
+        box.innerHTML = '<table class="data" id="fleet-table"><caption class="sr-only">Assets sorted by probability of failure within ' +
+          cyc(horizon) + ' cycles</caption><thead><tr><th scope="col">#</th><th scope="col">asset</th><th scope="col">components</th>' +
+          '<th scope="col" class="num">crack now</th><th scope="col" class="num">RUL median (cycles)</th>' +
+          '<th scope="col" class="num">RUL 90 % interval (cycles)</th><th scope="col" class="num">P(failure within ' + esc(cyc(horizon)) +
+          " cycles)</th></tr></thead><tbody>" + rows.map(function (row, i) {
+            var comps = row.a.components.map(function (c) {
+              return esc(c.id) + (c.unit_id ? ' <span class="muted">(' + esc(c.unit_id) + ")</span>" : "");
+            }).join("<br>");
+            var cracks = row.st ? row.st.components.map(function (c) {
+              return esc(c.id) + ": " + mm(c.crack_m.mean) + ' <span class="muted">@ ' + cyc(c.cycles) + "</span>";
+            }).join("<br>") : "–";
+            var hiRisk = row.p != null && row.p >= 0.05;
+            var interval = row.lo == null && row.hi == null ? "–" : cyc(row.lo) + " – " + (row.hi == null ? "beyond horizon" : cyc(row.hi));
+            return '<tr data-asset-row="' + esc(row.a.id) + '" data-risk="' + (row.p == null ? "" : row.p) + '"><td>' + (i + 1) +
+              '</td><td><a href="/ui/assets/' + encodeURIComponent(row.a.id) + '">' + esc(row.a.name) + "</a></td><td>" + comps +
+              '</td><td class="num">' + cracks + '</td><td class="num">' + (row.median == null ? "beyond horizon" : cyc(row.median)) +
+              '</td><td class="num">' + interval + '</td><td class="num' + (hiRisk ? " risk-high" : "") + '">' + pct(row.p) + "</td></tr>";
+          }).join("") + "</tbody></table>";
+        status.textContent = assets.length + (assets.length === 1 ? " asset, " : " assets, ") + Math.round(performance.now() - t0) + " ms";
+      });
+    });
+  }
+
+  /* ---------- system page ---------- */
+  function systemPage() {
+    var content = document.getElementById("content");
+    var frag = content && content.dataset.fragment;
+    var ready = frag ? api(frag).then(function (r) {
+      if (r.status === 404) { notFound("This system"); return false; }
+      if (!r.ok) { content.innerHTML = '<p class="error">' + esc(problem(r)) + "</p>"; return false; }
+      content.innerHTML = r.data;
+      return true;
+    }) : Promise.resolve(true);
+    ready.then(function (ok) { if (ok) initSystem(); });
+  }
+
+  function initSystem() {
+    var sys = document.getElementById("system");
+    if (!sys) return;
+    document.title = sys.querySelector("h1").textContent + " · Resonance";
+    var data = JSON.parse(document.getElementById("unit-data").textContent);
+    sortable(document.getElementById("indices"));
+    var svg = sys.querySelector("svg.fram");
+    function select(uid) {
+      svg.querySelectorAll("g.unit").forEach(function (g) { g.classList.toggle("selected", g.dataset.unitId === uid); });
+      svg.querySelectorAll("path.coupling").forEach(function (p) {
+        var ends = p.dataset.coupling.split("->");
+        var touches = ends[0] === uid || ends[1] === uid;
+        p.classList.toggle("hi", touches);
+        p.classList.toggle("dim", !touches);
+      });
+      document.querySelectorAll("tr[data-unit-row]").forEach(function (tr) { tr.classList.toggle("selected", tr.dataset.unitRow === uid); });
+      showUnit(data.units[uid], data.states);
+    }
+    svg.querySelectorAll("g.unit").forEach(function (g) {
+      g.addEventListener("click", function () {
+        select(g.dataset.unitId);
+        document.getElementById("unit-details").scrollIntoView({ block: "nearest" });
+      });
+      g.addEventListener("keydown", function (ev) { if (ev.key === "Enter" || ev.key === " ") { ev.preventDefault(); select(g.dataset.unitId); } });
+    });
+    document.querySelectorAll("tr[data-unit-row]").forEach(function (tr) {
+      tr.addEventListener("click", function () { select(tr.dataset.unitRow); });
+      tr.addEventListener("keydown", function (ev) { if (ev.key === "Enter") select(tr.dataset.unitRow); });
+    });
+  }
+
+  var ASPECT_NAMES = { T: "time", C: "control", I: "input", O: "output", P: "precondition", R: "resource" };
+  function showUnit(u, states) {
+    var box = document.getElementById("unit-details");
+    if (!u) return;
+    var asp = ["I", "O", "P", "R", "T", "C"].map(function (k) {
+      var items = u.aspects[k] || [];
+      return "<dt>" + k + " · " + ASPECT_NAMES[k] + "</dt><dd>" + (items.length ? "<ul>" + items.map(function (s) {
+        return "<li>" + esc(s) + "</li>"; }).join("") + "</ul>" : '<span class="muted">—</span>') + "</dd>";
+    }).join("");
+    var vr = function (name) {
+      return "<tr><th scope=\"row\">" + name + "</th>" + u.variability[name].map(function (p) {
+        return '<td class="num">' + (+p).toFixed(2) + "</td>"; }).join("") + "</tr>";
+    };
+    var ix = u.indices || {};
+    box.innerHTML = '<h2 data-unit-detail="' + esc(u.id) + '">' + esc(u.id) + " · " + esc(u.name) + "</h2>" +
+      (u.description ? "<p>" + esc(u.description) + "</p>" : "") +
+      "<dl>" + (u.subsystem ? "<dt>subsystem</dt><dd>" + esc(u.subsystem) + "</dd>" : "") +
+      (u.component ? "<dt>component</dt><dd>" + esc(u.component) + "</dd>" : "") + asp +
+      "<dt>fed by</dt><dd>" + (u.in.map(esc).join(", ") || "—") + "</dd><dt>feeds</dt><dd>" + (u.out.map(esc).join(", ") || "—") + "</dd></dl>" +
+      "<h3>Variability (probability of each condition state)</h3><table class=\"data\"><thead><tr><th></th>" +
+      states.map(function (s) { return '<th class="num">' + esc(s) + "</th>"; }).join("") + "</tr></thead><tbody>" +
+      vr("timing") + vr("precision") + "</tbody></table>" +
+      "<h3>Indices</h3><dl><dt>variability A</dt><dd>" + fmt(ix.variability || 0) + "</dd><dt>influence EC</dt><dd>" +
+      fmt(ix.influence_centrality || 0) + "</dd><dt>coupling loss CL</dt><dd>" + fmt(ix.coupling_loss || 0) +
+      "</dd><dt>coupling index κ</dt><dd>" + fmt(ix.coupling_index || 0) + "</dd></dl>";
+  }
+
+  /* ---------- asset page ---------- */
+  function assetPage() {
+    var root = document.getElementById("asset");
+    var id = root.dataset.assetId;
+    var state = { version: null, loading: false, again: false, asset: null };
+    api("/v1/assets/" + encodeURIComponent(id)).then(function (r) {
+      if (r.status === 404) { notFound("This asset"); return; }
+      if (!r.ok) { root.innerHTML = '<p class="error">' + esc(problem(r)) + "</p>"; return; }
+      state.asset = r.data;
+      document.title = r.data.name + " · Resonance";
+      root.innerHTML = assetSkeleton(r.data);
+      refresh(id, state).then(function () { listen(id, state); });
+    });
+  }
+
+  function assetSkeleton(a) {
+    var sys = a.system_id ? ' · system <a href="/ui/systems/' + encodeURIComponent(a.system_id) + '">' + esc(a.system_id) + "</a>" : "";
+    return "<h1>" + esc(a.name) + '</h1><p class="lead">asset <code>' + esc(a.id) + "</code>" + sys +
+      (a.fleet ? " · fleet " + esc(a.fleet) : "") + '</p><p class="status" id="live-status" role="status" aria-live="polite">connecting…</p>' +
+      '<div id="system-rul"></div>' +
+      a.components.map(function (c) {
+        return '<section class="component" data-component="' + esc(c.id) + '"><h2>Component ' + esc(c.id) +
+          (c.unit_id ? ' <span class="muted">(unit ' + esc(c.unit_id) + ")</span>" : "") + ' <span class="muted">· ' + esc(c.method) + ", " +
+          c.n_particles + ' particles</span></h2><div class="summary"></div><div class="charts">' +
+          '<div class="chart" data-slot="crack"></div><div class="chart" data-slot="rul"></div>' +
+          '<div class="chart" data-slot="reliability"></div></div><h3>Parameter and disturbance posteriors</h3>' +
+          '<div class="params"><div class="chart" data-slot="post-table"></div><div class="chart" data-slot="log10_c"></div>' +
+          '<div class="chart" data-slot="m"></div><div class="chart" data-slot="u"></div></div></section>';
+      }).join("");
+  }
+
+  function refresh(id, st) {
+    if (st.loading) { st.again = true; return Promise.resolve(); }
+    st.loading = true;
+    var base = "/v1/assets/" + encodeURIComponent(id);
+    return Promise.all([
+      getAll(base + "/history"), getAll(base + "/measurements"),
+      api(base + "/rul?quantiles=0.05,0.5,0.95"), api(base + "/state")
+    ]).then(function (r) {
+      if (r.some(function (x) { return x.status === 404; })) { notFound("This asset"); return; }
+      drawAsset(st.asset, r[0].data.items, r[1].data.items, r[2].data, r[3].data);
+    }).finally(function () {
+      st.loading = false;
+      if (st.again) { st.again = false; return refresh(id, st); }
+    });
+  }
+
+  function listen(id, st) {
+    var status = document.getElementById("live-status");
+    var url = "/ui/assets/" + encodeURIComponent(id) + "/events" + (needsKey && getKey() ? "?api_key=" + encodeURIComponent(getKey()) : "");
+    var es = new EventSource(url);
+    es.addEventListener("version", function (ev) {
+      var v = JSON.parse(ev.data).version;
+      var first = st.version === null;
+      var changed = st.version !== null && v !== st.version;
+      st.version = v;
+      document.getElementById("asset").dataset.version = v;
+      status.className = "status live";
+      status.textContent = "live — version " + v + ", " + (first ? "connected" : "updated") + " " + new Date().toLocaleTimeString("en-GB");
+      if (changed) refresh(id, st);
+    });
+    es.addEventListener("gone", function () { es.close(); notFound("This asset"); });
+    es.onerror = function () { status.className = "status stale"; status.textContent = "reconnecting to live updates…"; };
+    window.addEventListener("beforeunload", function () { es.close(); });
+  }
+
+  function drawAsset(asset, history, measurements, rul, state) {
+    var sysBox = document.getElementById("system-rul");
+    if (asset.components.length > 1 && rul && rul.system) {
+      var s = rul.system;
+      sysBox.innerHTML = '<div class="card"><strong>System (first failure of ' + asset.components.length + " components):</strong> RUL median " +
+        cyc(s.rul_cycles.median) + " cycles, 90 % interval " + cyc(s.rul_cycles.quantiles["0.05"]) + " – " + cyc(s.rul_cycles.quantiles["0.95"]) + "</div>";
+    }
+    asset.components.forEach(function (c) {
+      var sec = document.querySelector('section[data-component="' + CSS.escape(c.id) + '"]');
+      if (!sec) return;
+      var hist = history.filter(function (h) { return h.component === c.id; });
+      var meas = measurements.filter(function (m) { return m.component === c.id; });
+      var cs = state.components.filter(function (x) { return x.id === c.id; })[0];
+      var cr = rul.components.filter(function (x) { return x.id === c.id; })[0];
+      var crit = c.model && c.model.critical_crack_m ? c.model.critical_crack_m : (cs ? cs.crack_m.mean + cs.margin_m.mean : null);
+      drawSummary(sec.querySelector(".summary"), cs, cr, crit);
+      drawCrack(sec.querySelector('[data-slot="crack"]'), c, hist, meas, cs, crit);
+      drawRul(sec.querySelector('[data-slot="rul"]'), c, cr);
+      drawReliability(sec.querySelector('[data-slot="reliability"]'), c, cr);
+      drawPosteriors(sec, c, hist, cs);
+    });
+  }
+
+  function drawSummary(box, cs, cr, crit) {
+    if (!cs) return;
+    var q = cr ? cr.rul_cycles.quantiles : {};
+    box.innerHTML = '<p class="card">at <strong>' + cyc(cs.cycles) + " cycles</strong>: crack " + mm(cs.crack_m.mean) + " (95 %: " +
+      mm(cs.crack_m.q025) + " – " + mm(cs.crack_m.q975) + "), critical " + mm(crit) + ", margin " + mm(cs.margin_m.mean) +
+      (cr ? "; RUL median <strong>" + cyc(cr.rul_cycles.median) + " cycles</strong>, 90 % interval " + cyc(q["0.05"]) + " – " + cyc(q["0.95"]) : "") +
+      (cs.outside_validity ? ' <span class="risk-high">outside the geometry\'s validity range</span>' : "") + "</p>";
+  }
+
+  function drawCrack(box, c, hist, meas, cs, crit) {
+    var mean = hist.map(function (h) { return [h.cycles, h.crack_m.mean * 1000]; });
+    var up = hist.map(function (h) { return [h.cycles, h.crack_m.q975 * 1000]; });
+    var lo = hist.map(function (h) { return [h.cycles, h.crack_m.q025 * 1000]; });
+    var pts = meas.map(function (m) { return [m.cycles, m.value * 1000]; });
+    var layers = [
+      { type: "band", series: "band-95", upper: up, lower: lo },
+      { type: "line", series: "posterior-mean", points: mean, stroke: "#1f5fa8" },
+      { type: "points", series: "measurements", points: pts, r: 3.2,
+        classes: meas.map(function (m) { return m.treatment !== "normal" ? "treated" : ""; }),
+        tip: function (p, i) { return "measured " + p[1].toFixed(3) + " mm at " + cyc(p[0]) + " cycles" + (meas[i].treatment !== "normal" ? " (" + meas[i].treatment + ")" : ""); } }
+    ];
+    if (crit != null) layers.push({ type: "hline", series: "critical-length", y: crit * 1000, label: "critical a_c = " + (crit * 1000).toFixed(2) + " mm" });
+    var alt = "Crack length against load cycles for component " + c.id + ": " + meas.length + " measurements" +
+      (cs ? ", posterior mean now " + mm(cs.crack_m.mean) + " at " + cyc(cs.cycles) + " cycles" : "") +
+      (crit != null ? ", critical length " + mm(crit) : "") + ".";
+    box.innerHTML = "<h3>Crack length vs cycles</h3>" + C.xy({
+      id: "crack-" + c.id, chart: "crack", alt: alt, x: { label: "load cycles N (cycles)", min: 0 }, y: { label: "crack length a (mm)" },
+      layers: layers, legend: [
+        { kind: "line", color: "#1f5fa8", label: "posterior mean" }, { kind: "band", label: "95 % credible band" },
+        { kind: "point", label: "measurements" }, { kind: "line", color: "#b3261e", dash: "6 4", label: "critical length" }]
+    }) + C.table("Data table (" + hist.length + " posterior rows, " + meas.length + " measurements)",
+      ["cycles", "measured (mm)", "posterior mean (mm)", "2.5 % (mm)", "97.5 % (mm)"],
+      hist.map(function (h) {
+        var m = meas.filter(function (x) { return x.cycles === h.cycles; })[0];
+        return [h.cycles, m ? m.value * 1000 : "–", h.crack_m.mean * 1000, h.crack_m.q025 * 1000, h.crack_m.q975 * 1000];
+      }));
+  }
+
+  function drawRul(box, c, cr) {
+    if (!cr) { box.innerHTML = ""; return; }
+    var hg = cr.histogram, bars = [];
+    for (var i = 0; i < hg.counts.length; i++) bars.push([hg.edges[i], hg.edges[i + 1], hg.counts[i]]);
+    var q = cr.rul_cycles.quantiles;
+    var alt = "Histogram of the remaining useful life of " + c.id + ": median " + cyc(cr.rul_cycles.median) + " cycles, 90 % interval " +
+      cyc(q["0.05"]) + " to " + cyc(q["0.95"]) + " cycles" + (cr.censored_fraction > 0 ? ", " + pct(cr.censored_fraction) + " beyond the horizon" : "") + ".";
+    box.innerHTML = "<h3>Remaining useful life distribution</h3>" + C.xy({
+      id: "rul-" + c.id, chart: "rul-histogram", alt: alt, x: { label: "remaining useful life (cycles)" },
+      y: { label: "probability per bin (fraction)", min: 0 },
+      layers: [{ type: "bars", series: "rul-histogram", bars: bars }].concat(
+        cr.rul_cycles.median != null ? [] : [])
+    }) + C.table("Data table (" + bars.length + " bins)", ["from (cycles)", "to (cycles)", "probability"], bars);
+  }
+
+  function drawReliability(box, c, cr) {
+    if (!cr) { box.innerHTML = ""; return; }
+    var pts = cr.reliability.map(function (p) { return [p.cycles, p.r]; });
+    var alt = "Reliability R(t) of " + c.id + ", the probability of surviving t more cycles, from 1 now to " +
+      (pts.length ? pts[pts.length - 1][1].toFixed(2) : "–") + " at " + (pts.length ? cyc(pts[pts.length - 1][0]) : "–") + " cycles.";
+    box.innerHTML = "<h3>Reliability R(t)</h3>" + C.xy({
+      id: "rel-" + c.id, chart: "reliability", alt: alt, x: { label: "cycles from now t (cycles)", min: 0 },
+      y: { label: "R(t) = P(no failure by t) (probability)", min: 0, max: 1.02 },
+      layers: [{ type: "line", series: "reliability", points: pts, stroke: "#2e7d32" }]
+    }) + C.table("Data table (" + pts.length + " points)", ["t (cycles)", "R(t)"], pts);
+  }
+
+  function drawPosteriors(sec, c, hist, cs) {
+    var tbl = sec.querySelector('[data-slot="post-table"]');
+    if (cs) {
+      var row = function (name, unit, s) {
+        return "<tr><th scope=\"row\">" + name + "</th><td>" + esc(unit) + '</td><td class="num">' + fmt(s.mean) + '</td><td class="num">' + fmt(s.sd) +
+          '</td><td class="num">' + fmt(s.q025) + " – " + fmt(s.q975) + "</td></tr>";
+      };
+      var u = cs.disturbance || {};
+      tbl.innerHTML = "<h3>Posterior now (" + cyc(cs.cycles) + " cycles)</h3><table class=\"data\" data-table=\"posteriors\"><thead><tr><th>quantity</th><th>unit</th>" +
+        '<th class="num">mean</th><th class="num">sd</th><th class="num">95 % interval</th></tr></thead><tbody>' +
+        row("log<sub>10</sub> C", "log10(m/cycle/(MPa·√m)^m)", cs.log10_c) + row("m", "dimensionless", cs.m) +
+        "<tr><th scope=\"row\">disturbance u</th><td>log-rate bias</td><td class=\"num\">" + fmt(u.u || 0) + '</td><td class="num">' +
+        (u.se == null ? "–" : fmt(u.se)) + '</td><td class="num">' + (u.se == null ? "–" : fmt(u.u - 1.96 * u.se) + " – " + fmt(u.u + 1.96 * u.se)) + "</td></tr>" +
+        '<tr><th scope="row">ESS</th><td>particles</td><td class="num">' + Math.round(cs.ess) + '</td><td></td><td class="num">of ' + cs.n_particles + "</td></tr></tbody></table>";
+    }
+    [["log10_c", "log₁₀ C", "log10 C (log10 units)"], ["m", "Paris exponent m", "m (dimensionless)"]].forEach(function (p) {
+      var box = sec.querySelector('[data-slot="' + p[0] + '"]');
+      var pts = hist.map(function (h) { return [h.cycles, h[p[0]].mean]; });
+      box.innerHTML = "<h3>" + esc(p[1]) + " posterior</h3>" + C.xy({
+        id: p[0] + "-" + c.id, chart: "posterior-" + p[0], width: 420, height: 240, alt: p[1] + " posterior mean and 95 % band after each measurement of " + c.id + ".",
+        x: { label: "load cycles N (cycles)", min: 0 }, y: { label: p[2] },
+        layers: [{ type: "band", series: p[0] + "-band-95", upper: hist.map(function (h) { return [h.cycles, h[p[0]].q975]; }),
+                   lower: hist.map(function (h) { return [h.cycles, h[p[0]].q025]; }) },
+                 { type: "line", series: p[0] + "-mean", points: pts }]
+      });
+    });
+    var ub = sec.querySelector('[data-slot="u"]');
+    var upts = hist.map(function (h) { return [h.cycles, h.disturbance.u]; });
+    var withSe = hist.filter(function (h) { return h.disturbance.se != null; });
+    ub.innerHTML = "<h3>Coupling disturbance u</h3>" + C.xy({
+      id: "u-" + c.id, chart: "posterior-disturbance", width: 420, height: 240, alt: "Coupling disturbance estimate u (log growth-rate bias) after each measurement of " + c.id + ".",
+      x: { label: "load cycles N (cycles)", min: 0 }, y: { label: "u (dimensionless)" },
+      layers: [{ type: "band", series: "u-band-95", upper: withSe.map(function (h) { return [h.cycles, h.disturbance.u + 1.96 * h.disturbance.se]; }),
+                 lower: withSe.map(function (h) { return [h.cycles, h.disturbance.u - 1.96 * h.disturbance.se]; }) },
+               { type: "line", series: "u-mean", points: upts, stroke: "#7b3fa0" }]
+    });
+  }
+
+  /* ---------- start ---------- */
+  showAuth();
+  var start = { fleet: fleetPage, system: systemPage, asset: assetPage }[body.dataset.page];
+  if (start) {
+    if (needsKey && !getKey()) askKey().then(start); else start();
+  }
+})();

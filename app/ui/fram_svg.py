@@ -1,0 +1,339 @@
+"""The FRAM drawing of a stored system as server-side SVG.
+
+Each unit is a flat-topped hexagon with its six aspect corners where the FRAM Model
+Visualiser puts them: Time top left, Control top right, Input left, Output right,
+Precondition bottom left, Resource bottom right. Each coupling is one cubic curve from
+the O corner of its source to the corner of the aspect it enters at its target (the
+first of I, P, R, C, T when it enters several; a coupling added by hand enters at I).
+Hexagons are filled by their coupling loss degree ``CL_i`` (SPEC §2.3) on a sequential
+scale shown in the legend.
+"""
+
+from __future__ import annotations
+
+import math
+from html import escape
+from typing import Any
+
+import networkx as nx
+
+from app.ui.layout import Layout, layered_layout
+
+R = 58.0  # circumradius of a hexagon
+H = math.sqrt(3) * R  # its height (flat top and bottom)
+DX = 2 * R + 118.0
+DY = H + 40.0
+MARGIN = 56.0
+LEGEND_H = 74.0
+CORNER_R = 9.0
+LANE_LABEL = 26.0  # room above a subsystem lane for its name
+
+#: corner angle (degrees, counter-clockwise from the right) of each aspect
+CORNERS: dict[str, float] = {"output": 0, "control": 60, "time": 120, "input": 180,
+                             "precondition": 240, "resource": 300}
+LETTER = {"time": "T", "control": "C", "input": "I", "output": "O", "precondition": "P", "resource": "R"}
+RECEIVING_ORDER = ("input", "precondition", "resource", "control", "time")
+
+#: a sequential palette (light to dark) for the coupling loss degree
+PALETTE = ["#fff7d6", "#fde29a", "#fdb462", "#f47c45", "#d7301f", "#99000d"]
+
+
+def colour(t: float) -> str:
+    """Colour of a normalised coupling loss ``t ∈ [0, 1]``, interpolated on :data:`PALETTE`."""
+    t = min(max(t, 0.0), 1.0) * (len(PALETTE) - 1)
+    i = min(int(t), len(PALETTE) - 2)
+    f = t - i
+    a = [int(PALETTE[i][k:k + 2], 16) for k in (1, 3, 5)]
+    b = [int(PALETTE[i + 1][k:k + 2], 16) for k in (1, 3, 5)]
+    return "#" + "".join(f"{round(x + (y - x) * f):02x}" for x, y in zip(a, b))
+
+
+def text_colour(t: float) -> str:
+    return "#ffffff" if t > 0.62 else "#1d232a"
+
+
+def corner(cx: float, cy: float, aspect: str, r: float = R) -> tuple[float, float]:
+    a = math.radians(CORNERS[aspect])
+    return cx + r * math.cos(a), cy - r * math.sin(a)
+
+
+def outward(aspect: str) -> tuple[float, float]:
+    a = math.radians(CORNERS[aspect])
+    return math.cos(a), -math.sin(a)
+
+
+def hexagon_points(cx: float, cy: float, r: float = R) -> list[tuple[float, float]]:
+    return [(cx + r * math.cos(math.radians(60 * k)), cy - r * math.sin(math.radians(60 * k))) for k in range(6)]
+
+
+def wrap(text: str, width: int = 16, lines: int = 4) -> list[str]:
+    words = text.split()
+    out: list[str] = []
+    line = ""
+    for w in words:
+        if len(w) > width:
+            w = w[: width - 1] + "…"
+        if not line:
+            line = w
+        elif len(line) + 1 + len(w) <= width:
+            line += " " + w
+        else:
+            out.append(line)
+            line = w
+    if line:
+        out.append(line)
+    if len(out) > lines:
+        out = out[:lines]
+        out[-1] = (out[-1][: width - 1] + "…") if len(out[-1]) >= width else out[-1] + "…"
+    return out
+
+
+def receiving_aspect(aspects: list[str]) -> str:
+    for a in RECEIVING_ORDER:
+        if a in aspects:
+            return a
+    return "input"
+
+
+def _f(v: float) -> str:
+    return f"{v:.1f}"
+
+
+def fram_layout(g: nx.DiGraph) -> tuple[dict[str, tuple[float, float]], Layout]:
+    """Centre of every unit's hexagon in SVG coordinates (legend above, margins around), and the layout."""
+    lanes = {n: d.get("subsystem") for n, d in g.nodes(data=True)}
+    tops = {(e[0], e[1]) for e in g.edges if receiving_aspect(list(g.edges[e].get("aspects") or [])) in ("time", "control")}
+    lay = layered_layout(g, dx=DX, dy=DY, lanes=lanes, lane_gap=LANE_LABEL, node_height=H, top_channel=tops)
+    ox, oy = MARGIN + R, MARGIN + LEGEND_H + H / 2
+    centres = {n: (ox + p.x, oy + p.y) for n, p in lay.nodes.items()}
+    lay.waypoints = {e: [(ox + x, oy + y) for x, y in pts] for e, pts in lay.waypoints.items()}
+    lay.lanes = [(name, oy + top, oy + bottom) for name, top, bottom in lay.lanes]
+    lay.channels = {e: oy + v for e, v in lay.channels.items()}
+    _gap_channels(g, centres, lay)
+    return centres, lay
+
+
+def fram_svg(definition: dict[str, Any], coupling: dict[str, Any], graph: dict[str, Any]) -> str:
+    """The whole drawing as an ``<svg>`` element (a string), with a title, description and legend."""
+    g = nx.DiGraph()
+    for node in graph["nodes"]:
+        g.add_node(node["id"], **node)
+    for e in graph["edges"]:
+        g.add_edge(e["source"], e["target"], **e)
+    units = {u["id"]: u for u in coupling["units"]}
+    centres, lay = fram_layout(g)
+    paths = {(e["source"], e["target"]): _route(centres, lay, e) for e in graph["edges"]}
+    top = min([c[1] - H / 2 for c in centres.values()]
+              + [y for (s_, t_), pts in paths.items() for _, y in _trace(pts, (s_, t_) in lay.channels)]
+              + [t for _, t, _ in lay.lanes], default=0.0)
+    shift = top - (MARGIN + LEGEND_H - 20)
+    if shift > 0:  # nothing above the first row: close the gap under the legend
+        centres = {n: (x, y - shift) for n, (x, y) in centres.items()}
+        lay.waypoints = {e: [(x, y - shift) for x, y in pts] for e, pts in lay.waypoints.items()}
+        lay.lanes = [(name, t - shift, b - shift) for name, t, b in lay.lanes]
+        lay.channels = {e: v - shift for e, v in lay.channels.items()}
+        paths = {(e["source"], e["target"]): _route(centres, lay, e) for e in graph["edges"]}
+    max_cl = max((float(u["coupling_loss"]) for u in coupling["units"]), default=0.0)
+    traced = [p for (s_, t_), pts in paths.items() for p in _trace(pts, (s_, t_) in lay.channels)]
+    xs = [c[0] + R for c in centres.values()] + [x for x, _ in traced]
+    ys = [c[1] + H / 2 for c in centres.values()] + [y for _, y in traced]
+    width = max(max(xs, default=0.0) + MARGIN, 600.0)
+    height = max(ys + [b for _, _, b in lay.lanes], default=0.0) + MARGIN
+    name = definition.get("name") or "system"
+    parts = [
+        f'<svg xmlns="http://www.w3.org/2000/svg" class="fram" role="img" aria-labelledby="fram-title fram-desc" '
+        f'viewBox="0 0 {_f(width)} {_f(height)}" width="{_f(width)}" height="{_f(height)}" '
+        f'style="max-width:{_f(width)}px" data-units="{g.number_of_nodes()}" data-couplings="{g.number_of_edges()}">',
+        f'<title id="fram-title">FRAM network of {escape(name)}</title>',
+        f'<desc id="fram-desc">{g.number_of_nodes()} functions drawn as hexagons and {g.number_of_edges()} '
+        'couplings, each from the output (O) corner of a function to the aspect corner of the function it '
+        'feeds; hexagons are coloured by coupling loss degree. The table below lists the same indices.</desc>',
+        '<defs><marker id="arrow" viewBox="0 0 10 8" refX="19" refY="4" markerWidth="10" markerHeight="8" '
+        'markerUnits="userSpaceOnUse" orient="auto"><path d="M0,0 L10,4 L0,8 z" fill="#45505b"/></marker>'
+        '<linearGradient id="cl-scale" x1="0" x2="1" y1="0" y2="0">'
+        + "".join(f'<stop offset="{k / (len(PALETTE) - 1):.3f}" stop-color="{c}"/>' for k, c in enumerate(PALETTE))
+        + "</linearGradient></defs>",
+        _legend(max_cl),
+        "".join(
+            f'<g class="lane"><rect x="{_f(MARGIN / 3)}" y="{_f(t)}" width="{_f(width - 2 * MARGIN / 3)}" '
+            f'height="{_f(b - t)}" rx="8"/><text x="{_f(MARGIN / 3 + 10)}" y="{_f(t + 17)}">subsystem: {escape(name)}</text></g>'
+            for name, t, b in lay.lanes),
+        '<g class="couplings">',
+    ]
+    for e in graph["edges"]:
+        s, t = e["source"], e["target"]
+        parts.append(_edge(paths[(s, t)], e, square=(s, t) in lay.channels))
+    parts.append('</g><g class="units">')
+    for n in g.nodes:
+        u = units.get(n, {})
+        cl = float(u.get("coupling_loss", 0.0))
+        parts.append(_hexagon(n, g.nodes[n], centres[n], cl, cl / max_cl if max_cl > 0 else 0.0, u))
+    parts.append("</g></svg>")
+    return "".join(parts)
+
+
+def _legend(max_cl: float) -> str:
+    x0, y0, w = MARGIN, 18.0, 220.0
+    ticks = "".join(
+        f'<line x1="{_f(x0 + w * k / 4)}" y1="{_f(y0 + 26)}" x2="{_f(x0 + w * k / 4)}" y2="{_f(y0 + 30)}" stroke="#45505b"/>'
+        f'<text x="{_f(x0 + w * k / 4)}" y="{_f(y0 + 42)}" text-anchor="middle" class="tick">{max_cl * k / 4:.3g}</text>'
+        for k in range(5))
+    lx = x0 + w + 48
+    hx, hy = lx + 12, y0 + 20
+    sample = " ".join(f"{_f(px)},{_f(py)}" for px, py in hexagon_points(hx, hy, 12))
+    return (
+        '<g class="legend" aria-hidden="true">'
+        f'<text x="{_f(x0)}" y="{_f(y0 + 6)}" class="legend-title">coupling loss degree CL<tspan baseline-shift="sub" font-size="9">i</tspan> (dimensionless)</text>'
+        f'<rect x="{_f(x0)}" y="{_f(y0 + 12)}" width="{_f(w)}" height="14" fill="url(#cl-scale)" stroke="#45505b" stroke-width="0.6"/>'
+        f"{ticks}"
+        f'<polygon points="{sample}" fill="#fde29a" stroke="#45505b"/>'
+        f'<text x="{_f(lx + 30)}" y="{_f(y0 + 10)}" class="tick">function (unit): T time, C control, I input,</text>'
+        f'<text x="{_f(lx + 30)}" y="{_f(y0 + 23)}" class="tick">O output, P precondition, R resource</text>'
+        f'<path d="M{_f(lx)},{_f(y0 + 40)} L{_f(lx + 24)},{_f(y0 + 40)}" stroke="#45505b" stroke-width="1.6" marker-end="url(#arrow)" fill="none"/>'
+        f'<text x="{_f(lx + 30)}" y="{_f(y0 + 44)}" class="tick">coupling O → receiving aspect; width ∝ weight z</text>'
+        "</g>"
+    )
+
+
+def _gap_channels(g: nx.DiGraph, centres: dict[str, tuple[float, float]], lay: Layout) -> None:
+    """A backward edge from one lane to another runs back just above its target's lane
+    (into I, T or C) or just below it (into P or R): its vertical legs stand in the gaps
+    between columns, so it crosses no hexagon on the way."""
+    if not lay.lanes:
+        return
+    used: dict[tuple[int, bool], int] = {}
+
+    def lane_at(y: float) -> int | None:
+        return next((i for i, (_, t, b) in enumerate(lay.lanes) if t <= y <= b), None)
+
+    for u, v, d in g.edges(data=True):
+        if (u, v) not in lay.backward or (u, v) in lay.channels or lay.waypoints.get((u, v)):
+            continue
+        lu, lv = lane_at(centres[u][1]), lane_at(centres[v][1])
+        if lu is None or lv is None or lu == lv:
+            continue
+        below = receiving_aspect(list(d.get("aspects") or [])) in ("precondition", "resource")
+        k = used.get((lv, below), 0)
+        used[(lv, below)] = k + 1
+        _, top, bottom = lay.lanes[lv]
+        lay.channels[(u, v)] = bottom + 8 + 7 * k if below else top + 6 + 7 * k
+
+
+def _route(centres: dict[str, tuple[float, float]], lay: Layout, e: dict[str, Any]) -> list[tuple[float, float]]:
+    """The control polygon of a coupling: start, then (c1, c2, end) per cubic segment.
+
+    It leaves the source's O corner heading right, passes every waypoint horizontally
+    (heading left on a coupling that runs back), and enters the receiving corner along
+    the corner's outward direction.
+    """
+    s, t = e["source"], e["target"]
+    aspect = receiving_aspect(list(e.get("aspects") or []))
+    start = corner(*centres[s], "output")
+    end = corner(*centres[t], aspect)
+    ox, oy = outward(aspect)
+    back = (s, t) in lay.backward
+    way = lay.waypoints.get((s, t), [])
+    if (s, t) in lay.channels:  # back along a channel, square turns
+        ych, d = lay.channels[(s, t)], 20.0
+        pts = [start, (start[0] + d, start[1]), (start[0] + d, ych)]
+        if aspect == "input":
+            pts += [(end[0] - d, ych), (end[0] - d, end[1]), end]
+        else:
+            pts += [(end[0], ych), end]
+        return pts
+    pts = [start]
+    px, py, pdx = start[0], start[1], 1.0
+    for i, (wx, wy) in enumerate(way):
+        wdx = -1.0 if back else 1.0
+        if back and i == 0:  # turn round beside the source
+            c1, c2 = (px + 44, py), (px + 44, wy)
+        else:
+            h = max(30.0, abs(wx - px) / 2)
+            c1, c2 = (px + pdx * h, py), (wx - wdx * h, wy)
+        pts += [c1, c2, (wx, wy)]
+        px, py, pdx = wx, wy, wdx
+    span = math.hypot(end[0] - px, end[1] - py)
+    k = min(max(40.0, 0.4 * span), 64.0) if not way else 44.0
+    if back and way:
+        c1 = (px - (R + 44), py)
+        k = 44.0
+    elif back:  # adjacent columns, no room for waypoints: a wide loop
+        k = max(k, 110.0)
+        c1 = (px + k, py)
+    else:
+        h = min(max(30.0, abs(end[0] - px) / 2), 90.0)
+        c1 = (px + pdx * h, py)
+    pts += [c1, (end[0] + ox * k, end[1] + oy * k), end]
+    return pts
+
+
+def _trace(pts: list[tuple[float, float]], square: bool) -> list[tuple[float, float]]:
+    """Points on a drawn coupling (its polyline, or its cubic segments sampled), for the extent."""
+    if square:
+        return pts
+    out = [pts[0]]
+    for i in range(1, len(pts), 3):
+        p0, p1, p2, p3 = pts[i - 1], pts[i], pts[i + 1], pts[i + 2]
+        for k in range(1, 13):
+            t = k / 12
+            a, b, c, d = (1 - t) ** 3, 3 * (1 - t) ** 2 * t, 3 * (1 - t) * t * t, t ** 3
+            out.append((a * p0[0] + b * p1[0] + c * p2[0] + d * p3[0], a * p0[1] + b * p1[1] + c * p2[1] + d * p3[1]))
+    return out
+
+
+def _rounded(pts: list[tuple[float, float]], r: float = 9.0) -> str:
+    """A polyline with its corners rounded (quadratic curves of radius about ``r``)."""
+    out = [f"M{_f(pts[0][0])},{_f(pts[0][1])}"]
+    for i in range(1, len(pts) - 1):
+        (ax, ay), (bx, by), (cx, cy) = pts[i - 1], pts[i], pts[i + 1]
+        l1, l2 = math.hypot(bx - ax, by - ay), math.hypot(cx - bx, cy - by)
+        if l1 < 1e-6 or l2 < 1e-6:
+            continue
+        k1, k2 = min(r, l1 / 2) / l1, min(r, l2 / 2) / l2
+        out.append(f" L{_f(bx - (bx - ax) * k1)},{_f(by - (by - ay) * k1)}"
+                   f" Q{_f(bx)},{_f(by)} {_f(bx + (cx - bx) * k2)},{_f(by + (cy - by) * k2)}")
+    out.append(f" L{_f(pts[-1][0])},{_f(pts[-1][1])}")
+    return "".join(out)
+
+
+def _edge(pts: list[tuple[float, float]], e: dict[str, Any], square: bool = False) -> str:
+    aspect = receiving_aspect(list(e.get("aspects") or []))
+    d = _rounded(pts) if square else f"M{_f(pts[0][0])},{_f(pts[0][1])}" + "".join(
+        f" C{_f(pts[i][0])},{_f(pts[i][1])} {_f(pts[i + 1][0])},{_f(pts[i + 1][1])} {_f(pts[i + 2][0])},{_f(pts[i + 2][1])}"
+        for i in range(1, len(pts), 3))
+    weight = float(e.get("weight", 1.0))
+    labels = ", ".join(e.get("labels") or []) or "added by hand"
+    aspects = ", ".join(e.get("aspects") or []) or "input"
+    title = f"{e['source']} → {e['target']} ({aspects}): {labels}; z = {weight:g}"
+    return (
+        f'<path class="coupling" data-coupling="{escape(e["source"])}-&gt;{escape(e["target"])}" '
+        f'data-aspect="{LETTER[aspect]}" d="{d}" stroke-width="{0.8 + 1.2 * weight:.2f}" marker-end="url(#arrow)">'
+        f"<title>{escape(title)}</title></path>"
+    )
+
+
+def _hexagon(uid: str, node: dict[str, Any], centre: tuple[float, float], cl: float, t: float,
+             indices: dict[str, Any]) -> str:
+    cx, cy = centre
+    pts = " ".join(f"{_f(x)},{_f(y)}" for x, y in hexagon_points(cx, cy))
+    name = str(node.get("name") or uid)
+    lines = wrap(name)
+    ink = text_colour(t)
+    label = f"{uid} {name}; coupling loss {cl:.3g}"
+    parts = [
+        f'<g class="unit" data-unit-id="{escape(uid)}" data-cl="{cl:.6g}" tabindex="0" role="button" '
+        f'aria-label="{escape(label)}">',
+        f"<title>{escape(uid)}: {escape(name)} — CL {cl:.3g}, κ {float(indices.get('coupling_index', 0.0)):.3f}</title>",
+        f'<polygon class="hex" points="{pts}" fill="{colour(t)}"/>',
+    ]
+    top = cy - 6 - 6.5 * (len(lines) - 1)
+    parts.append(f'<text x="{_f(cx)}" y="{_f(top - 6)}" class="uid" fill="{ink}">{escape(uid)}</text>')
+    for i, line in enumerate(lines):
+        parts.append(f'<text x="{_f(cx)}" y="{_f(top + 10 + 13 * i)}" class="uname" fill="{ink}">{escape(line)}</text>')
+    for aspect, letter in LETTER.items():
+        px, py = corner(cx, cy, aspect)
+        parts.append(
+            f'<g class="corner" data-aspect="{letter}"><circle cx="{_f(px)}" cy="{_f(py)}" r="{CORNER_R:g}"/>'
+            f'<text x="{_f(px)}" y="{_f(py + 3.5)}">{letter}</text></g>')
+    parts.append("</g>")
+    return "".join(parts)

@@ -1,0 +1,184 @@
+"""``/ui/``: the dashboard (HTML pages, a fragment, a server-sent-events stream, static files).
+
+None of these routes is part of the API contract: they are left out of the OpenAPI
+document. Tenancy is the API's: with ``PHM_API_KEYS`` set, a page request from a browser
+carries no key (the key lives in the browser's ``sessionStorage``), so the server sends a
+shell and the page fetches its data with the key; a request that does carry a key (or
+any request in open mode) gets the content, and a 404 page for an id the tenant does not
+own.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import json
+import signal
+from collections.abc import AsyncIterator
+from pathlib import Path
+from typing import Annotated
+
+from fastapi import APIRouter, FastAPI, HTTPException, Query, Request
+from fastapi.concurrency import run_in_threadpool
+from fastapi.responses import HTMLResponse, RedirectResponse, Response, StreamingResponse
+from fastapi.staticfiles import StaticFiles
+from sqlalchemy import select
+
+from app.api.deps import resolve_tenant
+from app.config import get_settings
+from app.db.models import Asset, System
+from app.db.session import get_sessionmaker
+from app.ui import pages
+
+STATIC_DIR = Path(__file__).resolve().parents[1] / "static"
+
+#: how often the events stream looks at the asset's version, and how long one stream lives
+#: (the browser reconnects by itself, so a stream never pins a worker for ever)
+POLL_SECONDS = 0.5
+STREAM_SECONDS = 300.0
+HEARTBEAT_SECONDS = 15.0
+
+router = APIRouter(prefix="/ui", include_in_schema=False)
+
+NO_STORE = {"Cache-Control": "no-store"}
+
+
+def _keys_configured() -> bool:
+    return bool(get_settings().api_keys())
+
+
+def _tenant_of(request: Request, api_key: str | None = None) -> str | None:
+    """The caller's tenant when the request tells it (open mode, or a key in a header or the
+    query); None when keys are configured and the request carries none (a page shell)."""
+    headers = request.headers
+    authorization, x_api_key = headers.get("authorization"), headers.get("x-api-key") or api_key
+    if _keys_configured() and not (authorization or x_api_key):
+        return None
+    return resolve_tenant(authorization, x_api_key)  # raises 401 on a wrong key
+
+
+def _html(text: str, status: int = 200) -> HTMLResponse:
+    return HTMLResponse(text, status_code=status, headers=NO_STORE)
+
+
+def _system(tenant: str, system_id: str) -> System | None:
+    with get_sessionmaker()() as session:
+        row = session.get(System, system_id)
+        if row is None or row.tenant != tenant:
+            return None
+        session.expunge(row)
+        return row
+
+
+def _asset_version(tenant: str, asset_id: str) -> int | None:
+    with get_sessionmaker()() as session:
+        return session.scalar(select(Asset.version).where(Asset.id == asset_id, Asset.tenant == tenant))
+
+
+def server_stopping() -> bool:
+    """Whether the uvicorn server running this app has been asked to stop.
+
+    uvicorn's graceful shutdown waits for every open response to end, and an events
+    stream would otherwise hold it for its whole lifetime. The server is found, read-only,
+    through the SIGTERM handler it installs (its bound ``handle_exit``)."""
+    server = getattr(signal.getsignal(signal.SIGTERM), "__self__", None)
+    return bool(getattr(server, "should_exit", False))
+
+
+def _system_content(row: System) -> str:
+    return pages.system_content(row.id, row.name, row.definition.get("description"), row.definition,
+                                row.coupling, row.graph)
+
+
+@router.get("/", response_class=HTMLResponse)
+def fleet_page() -> HTMLResponse:
+    return _html(pages.page("Fleet", pages.fleet_body(), kind="fleet", auth=_keys_configured()))
+
+
+@router.get("/systems/{system_id}", response_class=HTMLResponse)
+def system_page(system_id: str, request: Request) -> HTMLResponse:
+    auth = _keys_configured()
+    try:
+        tenant = _tenant_of(request)
+    except HTTPException:
+        tenant = None
+    if tenant is None:  # keys configured, none presented: the page fetches its content with the key
+        body = pages.loading_body(f"/ui/fragments/systems/{system_id}")
+        return _html(pages.page("System", body, kind="system", auth=auth))
+    row = _system(tenant, system_id)
+    if row is None:
+        return _html(pages.page("Not found", pages.not_found_body("This system"), kind="missing", auth=auth), 404)
+    return _html(pages.page(row.name, f'<div id="content">{_system_content(row)}</div>', kind="system", auth=auth))
+
+
+@router.get("/fragments/systems/{system_id}", response_class=HTMLResponse)
+def system_fragment(system_id: str, request: Request) -> HTMLResponse:
+    """The system page's content alone, for a page that fetched it with its key."""
+    tenant = _tenant_of(request)
+    if tenant is None:
+        resolve_tenant(None, None)  # 401
+    row = _system(tenant, system_id)  # type: ignore[arg-type]
+    if row is None:
+        return _html(pages.not_found_body("This system"), 404)
+    return _html(_system_content(row))
+
+
+@router.get("/assets/{asset_id}", response_class=HTMLResponse)
+def asset_page(asset_id: str, request: Request) -> HTMLResponse:
+    auth = _keys_configured()
+    try:
+        tenant = _tenant_of(request)
+    except HTTPException:
+        tenant = None
+    if tenant is not None and _asset_version(tenant, asset_id) is None:
+        return _html(pages.page("Not found", pages.not_found_body("This asset"), kind="missing", auth=auth), 404)
+    return _html(pages.page("Asset", pages.asset_body(asset_id), kind="asset", auth=auth,
+                            attrs={"asset-id": asset_id}))
+
+
+@router.get("/assets/{asset_id}/events")
+async def asset_events(asset_id: str, request: Request,
+                       api_key: Annotated[str | None, Query()] = None) -> Response:
+    """Server-sent events: ``version`` once at the start and whenever the asset's stored
+    version changes (any measurement applied, retracted or corrected, by any route or
+    worker); ``gone`` when the asset is deleted. ``EventSource`` cannot set headers, so the
+    key may come as ``?api_key=`` (as for the measurement WebSocket)."""
+    tenant = _tenant_of(request, api_key)
+    if tenant is None:
+        resolve_tenant(None, None)  # 401
+    version = await run_in_threadpool(_asset_version, tenant, asset_id)
+    if version is None:
+        raise HTTPException(status_code=404, detail=f"asset {asset_id!r} does not exist")
+
+    async def stream() -> AsyncIterator[str]:
+        loop = asyncio.get_running_loop()
+        started = last_sent = loop.time()
+        last = version
+        yield f"retry: 1500\nevent: version\ndata: {json.dumps({'version': last})}\n\n"
+        while loop.time() - started < STREAM_SECONDS:
+            await asyncio.sleep(POLL_SECONDS)
+            if server_stopping() or await request.is_disconnected():
+                return
+            now = await run_in_threadpool(_asset_version, tenant, asset_id)
+            if now is None:
+                yield "event: gone\ndata: {}\n\n"
+                return
+            if now != last:
+                last = now
+                last_sent = loop.time()
+                yield f"event: version\ndata: {json.dumps({'version': now})}\n\n"
+            elif loop.time() - last_sent > HEARTBEAT_SECONDS:
+                last_sent = loop.time()
+                yield ": keep-alive\n\n"
+
+    return StreamingResponse(stream(), media_type="text/event-stream",
+                             headers={"Cache-Control": "no-store", "X-Accel-Buffering": "no"})
+
+
+def install_ui(app: FastAPI) -> None:
+    """Mount the dashboard on ``app``: ``/ui/`` pages, ``/ui/static/`` files and ``/`` → ``/ui/``."""
+    app.include_router(router)
+    app.mount("/ui/static", StaticFiles(directory=STATIC_DIR), name="ui-static")
+
+    @app.get("/", include_in_schema=False)
+    def root() -> RedirectResponse:
+        return RedirectResponse("/ui/", status_code=307)

@@ -1,0 +1,346 @@
+"""Every method of ``ResonanceClient`` and ``AsyncResonanceClient`` against a live service on loopback."""
+
+from __future__ import annotations
+
+import asyncio
+from typing import Any
+
+import pytest
+
+from app.api.problems import Problem
+from app.api.routes.health import Health, Readiness
+from app.client import (
+    AsyncResonanceClient,
+    ResonanceClient,
+    ResonanceConnectionError,
+    ResonanceError,
+    RetryPolicy,
+)
+from app.schemas.assets import (
+    AssetPublic,
+    AssetRul,
+    AssetsPublic,
+    AssetState,
+    Estimate,
+    HistoryPublic,
+    MeasurementChanged,
+    MeasurementChangesPublic,
+    MeasurementIn,
+    MeasurementsApplied,
+    MeasurementsPublic,
+)
+from app.schemas.fleets import FleetFitPublic, FleetsPublic
+from app.schemas.systems import (
+    AllocationPublic,
+    CouplingPublic,
+    GraphPublic,
+    SystemCreated,
+    SystemImported,
+    SystemPublic,
+    SystemsPublic,
+)
+from tests.client.live import LiveServer
+from tests.factories import (
+    asset_body,
+    chain_system,
+    fleet_paths,
+    plate_measurements,
+    plate_model,
+    steam_turbine,
+)
+
+MISSING = "00000000-0000-0000-0000-000000000000"
+
+
+def _problem(exc: pytest.ExceptionInfo[ResonanceError], status: int) -> ResonanceError:
+    err = exc.value
+    assert err.status == status and err.title and err.detail
+    assert err.problem["status"] == status
+    return err
+
+
+def test_health_ready_metrics_and_openapi(client: ResonanceClient) -> None:
+    assert isinstance(client.healthz(), Health) and client.healthz().status == "ok"
+    ready = client.readyz()
+    assert isinstance(ready, Readiness) and ready.status == "ready" and ready.database
+    assert "resonance" in client.metrics()
+    assert "createAsset" in {op.get("operationId") for path in client.openapi()["paths"].values()
+                             for op in path.values() if isinstance(op, dict)}
+
+
+def test_systems(client: ResonanceClient) -> None:
+    created = client.create_system(steam_turbine())
+    assert isinstance(created, SystemCreated) and created.units > 0
+    listed = client.list_systems(limit=100)
+    assert isinstance(listed, SystemsPublic) and created.id in {s.id for s in listed.items}
+    shown = client.read_system(created.id)
+    assert isinstance(shown, SystemPublic) and shown.name == created.name
+    coupling = client.read_system_coupling(created.id)
+    assert isinstance(coupling, CouplingPublic) and len(coupling.units) == created.units
+    graph = client.read_system_graph(created.id)
+    assert isinstance(graph, GraphPublic) and graph.nodes
+    assert client.read_system_graph(created.id, "dot").lstrip().startswith(("digraph", "strict"))
+    assert "<graphml" in client.read_system_graph(created.id, "graphml")
+    units = [u.id for u in coupling.units][:2]
+    alloc = client.read_system_allocation(created.id, 1000, units)
+    assert isinstance(alloc, AllocationPublic) and sum(alloc.allocation.values()) == 1000
+    xfmv = client.export_system(created.id)
+    assert xfmv.lstrip().startswith(b"<?xml")
+    again = client.import_system(xfmv, {"name": "re-imported"})
+    assert isinstance(again, SystemImported) and again.name == "re-imported" and again.units == created.units
+    raw = client.import_system(xfmv)
+    assert isinstance(raw, SystemImported)
+    for sid in (again.id, raw.id):
+        client.delete_system(sid)
+    with pytest.raises(ResonanceError) as exc:
+        client.read_system(again.id)
+    _problem(exc, 404)
+
+
+def test_system_problems(client: ResonanceClient) -> None:
+    with pytest.raises(ResonanceError) as exc:
+        client.create_system({"name": "broken", "units": [{"id": "u1"}, {"id": "u1"}]})
+    err = _problem(exc, 422)
+    assert err.errors and all("loc" in e and "msg" in e for e in err.errors)
+    with pytest.raises(ResonanceError) as exc:
+        client.import_system(b"<not xml")
+    _problem(exc, 422)
+    for call in (lambda: client.read_system_coupling(MISSING), lambda: client.read_system_graph(MISSING),
+                 lambda: client.read_system_allocation(MISSING, 10), lambda: client.export_system(MISSING),
+                 lambda: client.delete_system(MISSING)):
+        with pytest.raises(ResonanceError) as exc:
+            call()
+        _problem(exc, 404)
+    with pytest.raises(ResonanceError) as exc:
+        client.list_systems(limit=0)
+    _problem(exc, 422)
+
+
+def test_system_used_by_an_asset_is_a_409(client: ResonanceClient) -> None:
+    sid = client.create_system(chain_system("chain-used")).id
+    client.create_asset({**asset_body("bound", n_particles=200), "system_id": sid})
+    with pytest.raises(ResonanceError) as exc:
+        client.delete_system(sid)
+    assert _problem(exc, 409).is_conflict
+
+
+def test_assets_and_their_reads(client: ResonanceClient) -> None:
+    asset = client.create_asset(asset_body("reads", n_particles=200))
+    assert isinstance(asset, AssetPublic) and asset.components[0].n_particles == 200
+    assert asset.id in {a.id for a in client.list_assets(limit=1000).items}
+    assert isinstance(client.list_assets(), AssetsPublic)
+    assert client.read_asset(asset.id) == asset
+    applied = client.post_measurements(asset.id, [MeasurementIn(**m) for m in plate_measurements(6)])
+    assert isinstance(applied, MeasurementsApplied) and (applied.applied, applied.duplicates) == (6, 0)
+    state = client.read_asset_state(asset.id)
+    assert isinstance(state, AssetState) and state.components[0].cycles == 600
+    rul = client.read_asset_rul(asset.id, quantiles=[0.1, 0.5, 0.9], horizon_cycles=1e6)
+    assert isinstance(rul, AssetRul) and set(rul.system.rul_cycles.quantiles) == {"0.1", "0.5", "0.9"}
+    assert client.read_asset_rul(asset.id, component="c1", mode="stochastic").components[0].id == "c1"
+    history = client.read_asset_history(asset.id, component="c1", limit=3)
+    assert isinstance(history, HistoryPublic) and (len(history.items), history.total) == (3, 6)
+    replayed = client.replay_asset(asset.id)
+    assert replayed == state  # same seed, same measurements: the same numbers
+    client.delete_asset(asset.id)
+    with pytest.raises(ResonanceError) as exc:
+        client.read_asset(asset.id)
+    _problem(exc, 404)
+
+
+def test_asset_problems(client: ResonanceClient) -> None:
+    with pytest.raises(ResonanceError) as exc:
+        client.create_asset({"name": "no components", "components": []})
+    assert _problem(exc, 422).errors[0]["loc"][:2] == ["body", "components"]
+    for call in (lambda: client.read_asset_state(MISSING), lambda: client.read_asset_rul(MISSING),
+                 lambda: client.read_asset_history(MISSING), lambda: client.replay_asset(MISSING),
+                 lambda: client.delete_asset(MISSING), lambda: client.list_measurements(MISSING),
+                 lambda: client.list_measurement_changes(MISSING), lambda: client.retract_measurement(MISSING, 1),
+                 lambda: client.post_measurements(MISSING, plate_measurements(1))):
+        with pytest.raises(ResonanceError) as exc:
+            call()
+        _problem(exc, 404)
+    aid = client.create_asset(asset_body("rul-bad", n_particles=200)).id
+    with pytest.raises(ResonanceError) as exc:
+        client.read_asset_rul(aid, quantiles="0.5,2")
+    assert _problem(exc, 422).errors[0]["loc"] == ["query", "quantiles"]
+
+
+def test_measurements_duplicates_conflicts_refusals_and_changes(client: ResonanceClient) -> None:
+    aid = client.create_asset(asset_body("meas", n_particles=200)).id
+    batch = [{**m, "id": f"m{i}"} for i, m in enumerate(plate_measurements(5))]
+    assert client.post_measurements(aid, batch).applied == 5
+    again = client.post_measurements(aid, batch)
+    assert (again.applied, again.duplicates) == (0, 5)
+    with pytest.raises(ResonanceError) as exc:  # an older reading
+        client.post_measurements(aid, [{"component": "c1", "cycles": 50, "value": 0.0101}])
+    assert _problem(exc, 409).errors[0]["loc"] == ["body", "measurements", 0, "cycles"]
+    with pytest.raises(ResonanceError) as exc:  # a reading in millimetres
+        client.post_measurements(aid, [{"component": "c1", "cycles": 600, "value": 13.9}])
+    refused = _problem(exc, 422)
+    assert refused.reading is not None and refused.reading["verdict"] == "impossible"
+    assert refused.errors[0]["loc"] == ["body", "measurements", 0, "value"]
+    forced = client.post_measurements(aid, [{"component": "c1", "cycles": 600, "value": 0.02, "force": True}])
+    assert forced.applied == 1
+    listed = client.list_measurements(aid)
+    assert isinstance(listed, MeasurementsPublic) and listed.total == 6 and listed.items[-1].treatment == "forced"
+    assert [m.cycles for m in client.iter_measurements(aid, page=2)] == [m.cycles for m in listed.items]
+    seq = listed.items[-1].seq
+    corrected = client.correct_measurement(aid, seq, value=listed.items[-2].value + 0.0002)
+    assert isinstance(corrected, MeasurementChanged) and corrected.change.action == "correct"
+    retracted = client.retract_measurement(aid, seq)
+    assert retracted.measurement.retracted_at is not None
+    with pytest.raises(ResonanceError) as exc:
+        client.retract_measurement(aid, seq)
+    _problem(exc, 409)
+    with pytest.raises(ResonanceError) as exc:
+        client.correct_measurement(aid, 10_000, value=0.01)
+    _problem(exc, 404)
+    changes = client.list_measurement_changes(aid)
+    assert isinstance(changes, MeasurementChangesPublic) and [c.action for c in changes.items] == ["correct", "retract"]
+    assert client.list_measurements(aid, include_retracted=True).total == 6
+    assert client.list_measurements(aid, component="c1").total == 5
+
+
+def test_ndjson_stream_yields_estimates_and_problems(client: ResonanceClient) -> None:
+    aid = client.create_asset(asset_body("ndjson", n_particles=200)).id
+    readings = plate_measurements(7)
+    readings.insert(3, {"component": "c1", "cycles": 10, "value": 0.0101})  # out of order: a 409 line
+    items = list(client.stream_measurements(aid, readings, chunk_size=3))
+    assert len(items) == 8
+    assert isinstance(items[3], Problem) and items[3].status == 409
+    assert all(isinstance(i, Estimate) and i.applied for k, i in enumerate(items) if k != 3)
+    assert client.read_asset_state(aid).components[0].cycles == 700
+    with pytest.raises(ResonanceError) as exc:
+        list(client.stream_measurements(MISSING, readings[:1]))
+    _problem(exc, 404)
+
+
+def test_websocket_helper(client: ResonanceClient) -> None:
+    aid = client.create_asset(asset_body("ws", n_particles=200)).id
+    with client.websocket(aid) as ws:
+        first = ws.send(plate_measurements(1)[0])
+        assert isinstance(first, Estimate) and first.applied
+        bad = ws.send({"component": "nope", "cycles": 1, "value": 0.01})
+        assert isinstance(bad, Problem) and bad.status == 422
+        assert isinstance(ws.send(plate_measurements(2)[1]), Estimate)  # the socket stays open
+    assert client.read_asset_state(aid).components[0].cycles == 200
+
+
+def _fleet(client: ResonanceClient, name: str) -> None:
+    for k, (_, path) in enumerate(fleet_paths(3, seed=4, readings=12)):
+        body = {"name": f"{name}-{k}", "seed": k, "fleet": name,
+                "components": [{"id": "c1", "model": plate_model(), "estimator": {"method": "pf", "n_particles": 100}}]}
+        aid = client.create_asset(body).id
+        client.post_measurements(aid, [{"component": "c1", "cycles": x, "value": v} for x, v in path])
+
+
+def test_fleets(client: ResonanceClient) -> None:
+    _fleet(client, "client-fleet")
+    fit = client.fit_fleet_prior("client-fleet", {"tune_noise": False, "cross_check": False, "min_measurements": 4})
+    assert isinstance(fit, FleetFitPublic) and fit.status == "succeeded" and fit.n_components == 3
+    assert client.read_fleet_prior("client-fleet").id == fit.id
+    assert client.read_fleet_fit("client-fleet", fit.id) == client.wait_for_fleet_fit(fit)
+    fleets = client.list_fleets()
+    assert isinstance(fleets, FleetsPublic)
+    assert {f.name: f.n_components for f in fleets.items}["client-fleet"] == 3
+    with pytest.raises(ResonanceError) as exc:
+        client.read_fleet_prior("no-such-fleet")
+    _problem(exc, 404)
+    with pytest.raises(ResonanceError) as exc:
+        client.read_fleet_fit("client-fleet", MISSING)
+    _problem(exc, 404)
+    with pytest.raises(ResonanceError) as exc:
+        client.fit_fleet_prior("no-such-fleet", {"tune_noise": False})
+    _problem(exc, 404)
+
+
+def test_base_url_and_key_from_the_environment(live: LiveServer, monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.setenv("RESONANCE_URL", live.url)
+    monkeypatch.setenv("RESONANCE_API_KEY", "ignored-by-an-open-service")
+    with ResonanceClient() as c:
+        assert c.base_url == live.url and c.api_key == "ignored-by-an-open-service"
+        assert c.healthz().status == "ok"
+    monkeypatch.delenv("RESONANCE_URL")
+    with ResonanceClient(api_key="") as c:
+        assert c.base_url == "http://127.0.0.1:8000" and c.api_key == ""
+
+
+def test_keys_and_an_unauthorised_call(tmp_path) -> None:
+    server = LiveServer(tmp_path, api_keys="acme:k-acme").start()
+    try:
+        with ResonanceClient(server.url, "k-acme") as c:
+            aid = c.create_asset(asset_body("keyed", n_particles=200)).id
+            with c.websocket(aid) as ws:
+                assert isinstance(ws.send(plate_measurements(1)[0]), Estimate)
+        with ResonanceClient(server.url, "wrong") as c, pytest.raises(ResonanceError) as exc:
+            c.list_assets()
+        _problem(exc, 401)
+    finally:
+        server.stop()
+
+
+def test_an_unreachable_service() -> None:
+    from tests.client.live import free_port
+
+    with ResonanceClient(f"http://127.0.0.1:{free_port()}", retry=RetryPolicy(retries=2, backoff_s=0.01)) as c, \
+            pytest.raises(ResonanceConnectionError) as exc:
+        c.healthz()
+    assert exc.value.attempts == 3
+
+
+def test_the_async_client(live: LiveServer) -> None:
+    async def scenario() -> dict[str, Any]:
+        async with AsyncResonanceClient(live.url, retry=RetryPolicy(retries=1, backoff_s=0.05)) as c:
+            out: dict[str, Any] = {"health": await c.healthz(), "ready": await c.readyz()}
+            sid = (await c.create_system(chain_system("async-chain"))).id
+            out["systems"] = await c.list_systems(limit=1000)
+            out["coupling"] = await c.read_system_coupling(sid)
+            out["graph"] = await c.read_system_graph(sid)
+            out["allocation"] = await c.read_system_allocation(sid, 300)
+            xfmv = await c.export_system(sid)
+            out["imported"] = await c.import_system(xfmv)
+            await c.delete_system(out["imported"].id)
+            out["system"] = await c.read_system(sid)
+            asset = await c.create_asset(asset_body("async", n_particles=200))
+            out["assets"] = await c.list_assets(limit=1000)
+            out["applied"] = await c.post_measurements(asset.id, plate_measurements(4))
+            out["streamed"] = [i async for i in c.stream_measurements(asset.id, plate_measurements(6)[4:])]
+            async with c.websocket(asset.id) as ws:
+                out["ws"] = await ws.send(plate_measurements(7)[6])
+            out["state"] = await c.read_asset_state(asset.id)
+            out["rul"] = await c.read_asset_rul(asset.id, quantiles="0.5")
+            out["history"] = await c.read_asset_history(asset.id)
+            out["measurements"] = [m async for m in c.iter_measurements(asset.id, page=3)]
+            seq = out["measurements"][-1].seq
+            out["corrected"] = await c.correct_measurement(asset.id, seq, sigma_m=0.002)
+            out["retracted"] = await c.retract_measurement(asset.id, seq)
+            out["changes"] = await c.list_measurement_changes(asset.id)
+            out["listed"] = await c.list_measurements(asset.id, include_retracted=True)
+            out["replayed"] = await c.replay_asset(asset.id)
+            out["read"] = await c.read_asset(asset.id)
+            out["fleets"] = await c.list_fleets()
+            try:
+                await c.read_fleet_prior("async-none")
+            except ResonanceError as exc:
+                out["fleet_404"] = exc.status
+            try:
+                await c.post_measurements(asset.id, [{"component": "c1", "cycles": 1, "value": 0.01}])
+            except ResonanceError as exc:
+                out["conflict"] = exc.status
+            await c.delete_asset(asset.id)
+            out["metrics"] = await c.metrics()
+            out["openapi"] = await c.openapi()
+            return out
+
+    out = asyncio.run(scenario())
+    assert out["health"].status == "ok" and out["ready"].status == "ready"
+    assert isinstance(out["coupling"], CouplingPublic) and isinstance(out["graph"], GraphPublic)
+    assert sum(out["allocation"].allocation.values()) == 300 and out["system"].name == "async-chain"
+    assert out["applied"].applied == 4 and all(isinstance(i, Estimate) for i in out["streamed"])
+    assert isinstance(out["ws"], Estimate) and out["state"].components[0].cycles == 700
+    assert out["history"].total == 7 and len(out["measurements"]) == 7
+    assert out["retracted"].measurement.retracted_at is not None and out["changes"].total == 2
+    assert out["listed"].total == 7 and out["replayed"].components[0].cycles == 600
+    assert isinstance(out["fleets"], FleetsPublic) and out["fleet_404"] == 404 and out["conflict"] == 409
+    assert "resonance" in out["metrics"] and "paths" in out["openapi"]
+    assert isinstance(out["rul"], AssetRul) and isinstance(out["read"], AssetPublic)

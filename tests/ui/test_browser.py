@@ -1,0 +1,241 @@
+"""The dashboard in a real (headless) Chromium against live servers.
+
+Screenshots are saved under ``var/screenshots/`` as test artefacts.
+"""
+
+from __future__ import annotations
+
+import json
+import time
+from typing import Any
+
+import pytest
+
+from tests.factories import steam_turbine
+from tests.ui.conftest import LiveServer, console_errors, screenshot
+from tests.ui.systems import feedwater_train, random_system
+
+pytestmark = pytest.mark.filterwarnings("ignore::DeprecationWarning")
+
+READINGS = [(5000, 0.01279), (10000, 0.01304), (15000, 0.01337), (20000, 0.01366), (25000, 0.01398)]
+
+
+def rotor_asset(system_id: str, name: str = "unit-3 HP rotor") -> dict[str, Any]:
+    return {
+        "name": name, "system_id": system_id, "particle_budget": 2000, "seed": 11,
+        "components": [{
+            "id": "rotor", "unit_id": "f4", "estimator": {"method": "coupling_aware"},
+            "model": {"geometry": {"type": "ct", "width_m": 0.05, "thickness_m": 0.0125},
+                      "load": {"delta_p_n": 12000}, "stress_ratio": 0.1, "critical_crack_m": 0.035,
+                      "prior": {"crack_m": {"mean": 0.0125, "sd": 0.0002},
+                                "log10_c": {"mean": -11.3, "sd": 0.2}, "m": {"mean": 3.0, "sd": 0.1}},
+                      "measurement_noise_m": 0.0002}}]}
+
+
+def post_readings(srv: LiveServer, asset_id: str, readings, key: str | None = None) -> None:
+    srv.post(f"/v1/assets/{asset_id}/measurements",
+             {"measurements": [{"component": "rotor", "cycles": c, "value": v} for c, v in readings]}, key)
+
+
+@pytest.fixture(scope="module")
+def seeded(live_server: LiveServer) -> dict[str, str]:
+    turbine = live_server.post("/v1/systems", steam_turbine())["id"]
+    water = live_server.post("/v1/systems", feedwater_train())["id"]
+    big = live_server.post("/v1/systems", random_system(50, 2, extra_edges=2))["id"]
+    first = live_server.post("/v1/assets", rotor_asset(turbine))["id"]
+    post_readings(live_server, first, READINGS)
+    second = live_server.post("/v1/assets", rotor_asset(turbine, "unit-4 HP rotor"))["id"]
+    post_readings(live_server, second, [(5000, 0.0128), (10000, 0.0131), (15000, 0.0139), (20000, 0.0149)])
+    return {"turbine": turbine, "water": water, "random50": big, "asset": first, "second": second}
+
+
+def wait_for(driver, script: str, timeout: float = 20.0, message: str = "") -> Any:
+    """Until the JavaScript expression ``script`` is truthy; its value."""
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        value = driver.execute_script(f"return ({script});")
+        if value:
+            return value
+        time.sleep(0.1)
+    raise AssertionError(f"timed out waiting for {message or script}")
+
+
+def load(driver, url: str) -> None:
+    driver.get(url)
+    wait_for(driver, "document.readyState === 'complete'")
+
+
+def test_fleet_page_lists_assets_by_risk_and_the_systems(browser, live_server, seeded):
+    load(browser, live_server.url + "/")
+    assert browser.current_url.endswith("/ui/")
+    rows = wait_for(browser, "document.querySelectorAll('#fleet-table tbody tr').length", message="the fleet table")
+    assert rows == 2
+    risks = browser.execute_script(
+        "return [...document.querySelectorAll('#fleet-table tbody tr')].map(r => parseFloat(r.dataset.risk))")
+    assert risks == sorted(risks, reverse=True)
+    assert browser.execute_script("return document.querySelectorAll('#systems-table tbody tr').length") == 3
+    browser.find_element("id", "horizon").clear()
+    browser.find_element("id", "horizon").send_keys("50000")
+    browser.find_element("css selector", "#horizon-form button").click()
+    wait_for(browser, "document.querySelector('#fleet-table thead').textContent.includes('50,000')")
+    screenshot(browser, "fleet")
+    assert console_errors(browser) == []
+
+
+@pytest.mark.parametrize("which", ["turbine", "water", "random50"])
+def test_system_page_draws_one_hexagon_per_unit_and_one_coupling_per_edge(browser, live_server, seeded, which):
+    sid = seeded[which]
+    graph = live_server.request("GET", f"/v1/systems/{sid}/graph")[1]
+    load(browser, f"{live_server.url}/ui/systems/{sid}")
+    units = browser.execute_script("return [...document.querySelectorAll('svg.fram [data-unit-id]')].map(e => e.dataset.unitId)")
+    assert sorted(units) == sorted(n["id"] for n in graph["nodes"])
+    drawn = browser.execute_script("return [...document.querySelectorAll('svg.fram [data-coupling]')].map(e => e.dataset.coupling)")
+    assert sorted(drawn) == sorted(f"{e['source']}->{e['target']}" for e in graph["edges"])
+    # the drawing is visible and every hexagon is inside it
+    boxes = browser.execute_script("""
+        const svg = document.querySelector('svg.fram').getBoundingClientRect();
+        return [...document.querySelectorAll('svg.fram g.unit')].map(g => {
+          const b = g.getBoundingClientRect();
+          return [b.left >= svg.left - 1 && b.right <= svg.right + 1, b.width > 20];
+        });""")
+    assert all(inside and wide for inside, wide in boxes)
+    screenshot(browser, f"system-{which}")
+    # click a unit: its aspects and variability are shown
+    first = graph["nodes"][3]["id"]
+    browser.find_element("css selector", f'svg.fram g.unit[data-unit-id="{first}"]').click()
+    wait_for(browser, f"document.querySelector('[data-unit-detail=\"{first}\"]')", message="the unit details")
+    details = browser.find_element("id", "unit-details").text
+    assert "variability" in details.lower() and "input" in details
+    # sort the index table by coupling loss, descending
+    browser.find_element("css selector", '#indices button.sort[data-key="6"]').click()
+    values = browser.execute_script(
+        "return [...document.querySelectorAll('#indices tbody tr')].map(r => parseFloat(r.cells[6].dataset.value))")
+    assert values == sorted(values, reverse=True)
+    screenshot(browser, f"system-{which}-selected")
+    assert console_errors(browser) == []
+
+
+def _series(driver) -> dict[str, Any]:
+    return driver.execute_script("""
+        const q = s => document.querySelector(s);
+        return {
+          measurements: document.querySelectorAll('[data-chart="crack"] [data-series="measurements"] circle').length,
+          mean: (q('[data-chart="crack"] [data-series="posterior-mean"]') || {getAttribute: () => ''}).getAttribute('d'),
+          band: (q('[data-chart="crack"] [data-series="band-95"]') || {getAttribute: () => ''}).getAttribute('d'),
+          critical: !!q('[data-chart="crack"] [data-series="critical-length"]'),
+          bins: document.querySelectorAll('[data-chart="rul-histogram"] rect').length,
+          reliability: (q('[data-chart="reliability"] [data-series="reliability"]') || {getAttribute: () => ''}).getAttribute('d'),
+          posteriors: document.querySelectorAll('[data-table="posteriors"] tbody tr').length,
+          version: q('#asset') && q('#asset').dataset.version,
+        };""")
+
+
+def test_asset_page_shows_every_series(browser, live_server, seeded):
+    load(browser, f"{live_server.url}/ui/assets/{seeded['asset']}")
+    wait_for(browser, "document.querySelectorAll('[data-series=\"measurements\"] circle').length === 5",
+             message="the measurements")
+    s = _series(browser)
+    assert s["measurements"] == len(READINGS)
+    assert s["mean"].startswith("M") and s["mean"].count("L") == len(READINGS) - 1
+    assert s["band"].startswith("M") and s["band"].endswith("Z")
+    assert s["critical"] and s["bins"] > 5 and s["reliability"].startswith("M") and s["posteriors"] >= 3
+    labels = browser.execute_script("return [...document.querySelectorAll('.chart svg .axis-label')].map(t => t.textContent)")
+    assert labels and all("(" in t and t.endswith(")") for t in labels)  # a unit on every axis
+    alts = browser.execute_script("return [...document.querySelectorAll('.chart svg[data-chart]')].map(s => s.getAttribute('aria-label'))")
+    assert alts and all(alts)
+    screenshot(browser, "asset")
+    assert console_errors(browser) == []
+
+
+def test_a_measurement_from_another_client_moves_the_plot_without_a_reload(browser, live_server, seeded):
+    from websockets.sync.client import connect
+
+    aid = seeded["second"]
+    load(browser, f"{live_server.url}/ui/assets/{aid}")
+    wait_for(browser, "document.querySelector('#live-status.live')", message="the live connection")
+    wait_for(browser, "document.querySelectorAll('[data-series=\"measurements\"] circle').length === 4")
+    before = _series(browser)
+    browser.execute_script("window.__sameDocument = 'yes';")
+    with connect(f"ws://127.0.0.1:{live_server.port}/v1/assets/{aid}/stream") as sock:  # another client, by WebSocket
+        sock.send(json.dumps({"component": "rotor", "cycles": 25000, "value": 0.0160}))
+        assert json.loads(sock.recv())["applied"] is True
+    wait_for(browser, "document.querySelectorAll('[data-series=\"measurements\"] circle').length === 5",
+             message="the new measurement on the plot")
+    post_readings(live_server, aid, [(30000, 0.0172)])  # and by a JSON batch
+    wait_for(browser, "document.querySelectorAll('[data-series=\"measurements\"] circle').length === 6")
+    wait_for(browser, "document.querySelector('[data-series=\"posterior-mean\"]').getAttribute('d').split('L').length === 6")
+    after = _series(browser)
+    assert after["mean"] != before["mean"] and after["band"] != before["band"]
+    assert int(after["version"]) > int(before["version"])
+    assert browser.execute_script("return window.__sameDocument") == "yes"  # no reload
+    screenshot(browser, "asset-live")
+    assert console_errors(browser) == []
+
+
+def test_with_keys_the_ui_asks_once_and_another_tenants_ids_give_404_pages(browser, keyed_server):
+    turbine = keyed_server.post("/v1/systems", steam_turbine(), key="k-acme")["id"]
+    asset = keyed_server.post("/v1/assets", rotor_asset(turbine), key="k-acme")["id"]
+    post_readings(keyed_server, asset, READINGS[:3], key="k-acme")
+
+    load(browser, keyed_server.url + "/ui/")
+    browser.execute_script("sessionStorage.clear()")
+    load(browser, keyed_server.url + "/ui/")
+    wait_for(browser, "document.querySelector('dialog.key[open]')", message="the key prompt")
+    screenshot(browser, "key-prompt", full=False)
+    browser.find_element("id", "api-key-input").send_keys("k-zeta")
+    browser.find_element("id", "api-key-submit").click()
+    wait_for(browser, "document.querySelector('#no-assets')", message="zeta's empty fleet")
+    for path in (f"/ui/assets/{asset}", f"/ui/systems/{turbine}"):
+        load(browser, keyed_server.url + path)
+        wait_for(browser, "document.querySelector('[data-not-found]')", message=f"a 404 page for {path}")
+        assert browser.execute_script("return document.querySelector('dialog.key[open]')") is None  # asked once
+        assert "another tenant" in browser.find_element("tag name", "main").text
+    screenshot(browser, "not-found")
+
+    browser.execute_script("sessionStorage.setItem('resonance.apiKey', 'k-acme')")
+    load(browser, f"{keyed_server.url}/ui/systems/{turbine}")
+    wait_for(browser, "document.querySelectorAll('svg.fram [data-unit-id]').length === 13", message="acme's drawing")
+    load(browser, f"{keyed_server.url}/ui/assets/{asset}")
+    wait_for(browser, "document.querySelectorAll('[data-series=\"measurements\"] circle').length === 3")
+    wait_for(browser, "document.querySelector('#live-status.live')", message="the live connection with the key")
+    post_readings(keyed_server, asset, READINGS[3:], key="k-acme")
+    wait_for(browser, "document.querySelectorAll('[data-series=\"measurements\"] circle').length === 5")
+    errors = [e for e in console_errors(browser) if "404" not in e["message"]]  # the 404s above are expected
+    assert errors == []
+
+
+def test_pages_load_quickly_with_twenty_assets(browser, live_server, seeded):
+    for i in range(20 - 2):
+        aid = live_server.post("/v1/assets", rotor_asset(seeded["turbine"], f"rotor {i:02d}"))["id"]
+        post_readings(live_server, aid, READINGS[: 2 + i % 4])
+    start = time.monotonic()
+    load(browser, live_server.url + "/ui/")
+    wait_for(browser, "document.querySelectorAll('#fleet-table tbody tr').length === 20", timeout=30)
+    fleet_s = time.monotonic() - start
+    screenshot(browser, "fleet-20")
+    start = time.monotonic()
+    load(browser, f"{live_server.url}/ui/systems/{seeded['turbine']}")
+    system_s = time.monotonic() - start
+    start = time.monotonic()
+    load(browser, f"{live_server.url}/ui/assets/{seeded['asset']}")
+    wait_for(browser, "document.querySelector('[data-chart=\"reliability\"]')")
+    asset_s = time.monotonic() - start
+    print(f"fleet {fleet_s:.2f} s, system {system_s:.2f} s, asset {asset_s:.2f} s")
+    assert fleet_s < 3.0 and system_s < 2.0 and asset_s < 2.0  # loose: the machine is shared
+
+
+def test_an_empty_fleet_says_what_to_do_and_offers_a_demo_asset(browser, keyed_server):
+    keyed_server.post("/v1/systems", steam_turbine(), key="k-zeta")
+    load(browser, keyed_server.url + "/ui/")
+    browser.execute_script("sessionStorage.setItem('resonance.apiKey', 'k-zeta')")
+    status, listed = keyed_server.request("GET", "/v1/assets", key="k-zeta")
+    assert status == 200 and listed["total"] == 0
+    load(browser, keyed_server.url + "/ui/")
+    wait_for(browser, "document.querySelector('#demo-asset')", message="the demo offer")
+    text = browser.find_element("id", "no-assets").text
+    assert "POST /v1/assets" in text and browser.find_element("link text", "the API docs").get_attribute("href").endswith("/docs")
+    screenshot(browser, "fleet-empty")
+    browser.find_element("id", "demo-asset").click()
+    wait_for(browser, "location.pathname.startsWith('/ui/assets/')", message="the demo asset's page")
+    wait_for(browser, "document.querySelectorAll('[data-series=\"measurements\"] circle').length === 4")
+    assert console_errors(browser) == []

@@ -1,0 +1,142 @@
+"""The dashboard's HTML routes through the ASGI client: status codes, tenancy, the FRAM SVG."""
+
+from __future__ import annotations
+
+import math
+
+import pytest
+
+from app.ui import routes as ui_routes
+from tests.factories import asset_body, plate_measurements, steam_turbine
+from tests.ui.svg_geometry import CORNER_INDEX, couplings, hexagons, overlapping
+from tests.ui.systems import chain_system, feedwater_train, random_system, star_system
+
+KEY = {"X-API-Key": "k-acme"}
+OTHER = {"X-API-Key": "k-zeta"}
+
+
+def _system(client, body, headers=None) -> str:
+    r = client.post("/v1/systems", json=body, headers=headers or {})
+    assert r.status_code == 201, r.text
+    return r.json()["id"]
+
+
+def _check_drawing(client, system_id: str, headers=None) -> str:
+    r = client.get(f"/ui/systems/{system_id}", headers=headers or {})
+    assert r.status_code == 200
+    assert r.headers["content-type"].startswith("text/html")
+    svg = r.text[r.text.index("<svg"):r.text.index("</svg>") + 6]
+    graph = client.get(f"/v1/systems/{system_id}/graph", headers=headers or {}).json()
+    hexes = hexagons(svg)
+    assert sorted(hexes) == sorted(n["id"] for n in graph["nodes"])
+    assert svg.count("data-unit-id=") == len(graph["nodes"])
+    drawn = couplings(svg)
+    assert sorted((s, t) for s, t, *_ in drawn) == sorted((e["source"], e["target"]) for e in graph["edges"])
+    assert len(drawn) == len(graph["edges"])  # one element per edge
+    for s, t, aspect, first, last in drawn:  # from the source's O corner to the target's receiving corner
+        assert first == pytest.approx(hexes[s].corners[CORNER_INDEX["O"]], abs=0.11)
+        assert last == pytest.approx(hexes[t].corners[CORNER_INDEX[aspect]], abs=0.11)
+    assert overlapping(hexes, gap=10.0) == []
+    return svg
+
+
+def test_root_redirects_to_the_dashboard(client):
+    r = client.get("/", follow_redirects=False)
+    assert r.status_code == 307 and r.headers["location"] == "/ui/"
+    page = client.get("/ui/")
+    assert page.status_code == 200 and 'data-page="fleet"' in page.text and 'data-auth="open"' in page.text
+
+
+def test_static_files_are_served(client):
+    for name in ("ui.js", "charts.js", "ui.css", "favicon.svg"):
+        assert client.get(f"/ui/static/{name}").status_code == 200
+
+
+def test_the_ui_is_not_in_the_openapi_document(client):
+    paths = client.get("/openapi.json").json()["paths"]
+    assert not [p for p in paths if p == "/" or p.startswith("/ui")]
+
+
+def test_steam_turbine_drawing_has_one_hexagon_per_unit_and_one_coupling_per_edge(client):
+    sid = _system(client, steam_turbine())
+    svg = _check_drawing(client, sid)
+    assert 'data-units="13"' in svg and 'data-couplings="29"' in svg
+    for letter in "TCIOPR":  # every corner labelled
+        assert f'data-aspect="{letter}"><circle' in svg
+    assert "coupling loss degree" in svg  # the legend
+
+
+def test_system_page_has_the_sortable_index_table_and_unit_details(client):
+    sid = _system(client, steam_turbine())
+    html = client.get(f"/ui/systems/{sid}").text
+    assert 'id="indices"' in html and html.count("data-unit-row=") == 13
+    assert 'id="unit-data"' in html and "Steam energy conversion" in html
+
+
+@pytest.mark.parametrize("body", [feedwater_train(), random_system(50, 1), random_system(50, 2, extra_edges=3),
+                                  chain_system(50), star_system(50), random_system(5, 3), chain_system(5)],
+                         ids=lambda b: b["name"])
+def test_drawings_of_5_to_50_units_have_no_overlapping_hexagons(client, body):
+    sid = _system(client, body)
+    svg = _check_drawing(client, sid)
+    width = float(svg.split('width="', 1)[1].split('"', 1)[0])
+    n = len(body["units"])
+    assert width < 2400 if n <= 50 else True  # folded into bands, not one endless row
+    assert math.isfinite(width)
+
+
+def test_unknown_ids_give_404_pages(client):
+    r = client.get("/ui/systems/nope")
+    assert r.status_code == 404 and "Not found" in r.text and r.headers["content-type"].startswith("text/html")
+    assert client.get("/ui/assets/nope").status_code == 404
+    assert client.get("/ui/fragments/systems/nope").status_code == 404
+
+
+def test_asset_page_and_its_events(client, monkeypatch):
+    asset = client.post("/v1/assets", json=asset_body()).json()
+    r = client.get(f"/ui/assets/{asset['id']}")
+    assert r.status_code == 200 and f'data-asset-id="{asset["id"]}"' in r.text
+    client.post(f"/v1/assets/{asset['id']}/measurements", json={"measurements": plate_measurements(2)})
+    monkeypatch.setattr(ui_routes, "STREAM_SECONDS", 0.0)
+    with client.stream("GET", f"/ui/assets/{asset['id']}/events") as events:
+        assert events.headers["content-type"].startswith("text/event-stream")
+        text = "".join(events.iter_text())
+    assert "event: version" in text and '"version": 1' in text
+    assert client.get("/ui/assets/nope/events").status_code == 404
+
+
+def test_with_keys_pages_are_shells_and_other_tenants_get_404(keyed_client, monkeypatch):
+    c = keyed_client
+    sid = _system(c, steam_turbine(), KEY)
+    asset = c.post("/v1/assets", json=asset_body(), headers=KEY).json()
+    shell = c.get(f"/ui/systems/{sid}")  # a browser's navigation carries no key
+    assert shell.status_code == 200 and 'data-auth="keys"' in shell.text and "data-fragment=" in shell.text
+    assert "<svg" not in shell.text  # nothing of the tenant's data without a key
+    assert c.get(f"/ui/fragments/systems/{sid}").status_code == 401
+    assert c.get(f"/ui/fragments/systems/{sid}", headers={"X-API-Key": "wrong"}).status_code == 401
+    assert c.get(f"/ui/fragments/systems/{sid}", headers=OTHER).status_code == 404
+    assert "data-unit-id=" in c.get(f"/ui/fragments/systems/{sid}", headers=KEY).text
+    _check_drawing(c, sid, KEY)
+    assert c.get(f"/ui/systems/{sid}", headers=OTHER).status_code == 404
+    assert c.get(f"/ui/assets/{asset['id']}", headers=OTHER).status_code == 404
+    assert c.get(f"/ui/assets/{asset['id']}/events").status_code == 401
+    assert c.get(f"/ui/assets/{asset['id']}/events?api_key=k-zeta").status_code == 404
+    monkeypatch.setattr(ui_routes, "STREAM_SECONDS", 0.0)
+    with c.stream("GET", f"/ui/assets/{asset['id']}/events?api_key=k-acme") as events:
+        assert events.status_code == 200
+        assert "event: version" in "".join(events.iter_text())
+
+
+def test_the_events_stream_ends_when_the_server_is_stopping(client, monkeypatch):
+    class StoppingServer:
+        should_exit = True
+
+        def handle_exit(self, sig, frame) -> None:  # the shape of uvicorn's SIGTERM handler
+            pass
+
+    asset = client.post("/v1/assets", json=asset_body()).json()
+    monkeypatch.setattr(ui_routes, "POLL_SECONDS", 0.01)
+    monkeypatch.setattr(ui_routes.signal, "getsignal", lambda sig: StoppingServer().handle_exit)
+    with client.stream("GET", f"/ui/assets/{asset['id']}/events") as events:
+        text = "".join(events.iter_text())  # returns: the stream ended by itself
+    assert text.count("event: version") == 1
