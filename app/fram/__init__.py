@@ -3,8 +3,8 @@
 Pure domain code (numpy, networkx, pydantic only). Typical use::
 
     defn = SystemDefinition.model_validate(body)   # 422-level field errors
-    validate_definition(defn)                      # DefinitionError for network-level errors
-    result = analyse(defn)                         # the coupling body
+    graph = build_network(defn)                    # DefinitionError for network-level errors
+    result = analyse(defn, graph)                  # the coupling body
     counts = allocate_particles(5000, ["f4", "f11"], coupling_losses(result))
 """
 
@@ -19,12 +19,11 @@ from app.fram.definition import (
     SystemDefinition,
     UnitDefinition,
     Variability,
-    validate_definition,
 )
 from app.fram.errors import DefinitionError
 from app.fram.graph_export import graph_dot, graph_graphml, graph_json
 from app.fram.labels import normalise_label
-from app.fram.network import build_network
+from app.fram.network import build_network, validate_definition
 
 __all__ = [
     "ASPECTS", "INCOMING_ASPECTS", "N_MIN_PARTICLES", "AHPConfig", "CentralityConfig", "CouplingOverride",

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 from typing import Any
 
+import networkx as nx
 import numpy as np
 
 from app.fram.ahp import ahp_priority_vector, consistency_ratio
@@ -26,12 +27,13 @@ from app.fram.network import build_network
 from app.fram.variability import variability
 
 
-def analyse(defn: SystemDefinition) -> dict[str, Any]:
+def analyse(defn: SystemDefinition, graph: nx.DiGraph | None = None) -> dict[str, Any]:
     """Coupling body: AHP weights and CRs, and per unit (definition order) every SPEC §2.3 index.
 
-    Raises :class:`~app.fram.errors.DefinitionError` for network-level problems.
+    ``graph`` is the definition's :func:`build_network` when the caller has it already (it is
+    built here otherwise). Raises :class:`~app.fram.errors.DefinitionError` for network-level problems.
     """
-    g = build_network(defn)
+    g = build_network(defn) if graph is None else graph
     dims = np.asarray(defn.dimensions_matrix(), dtype=float)
     states = np.asarray(defn.states_matrix(), dtype=float)
     w_t, w_p = (float(x) for x in ahp_priority_vector(dims))

@@ -10,8 +10,8 @@ the influence centrality.
 Everything checkable from the body alone is validated here with *field*
 validators, so a 422 names the offending field. Checks that need the label
 network (removing an edge that does not exist) live in
-:func:`app.fram.network.build_network`; call :func:`validate_definition` after
-parsing to run them (the service does so before storing a system).
+:func:`app.fram.network.build_network` (or :func:`app.fram.network.validate_definition`),
+which the service runs once per stored system and hands on to the analysis.
 """
 
 from __future__ import annotations
@@ -199,13 +199,3 @@ class SystemDefinition(BaseModel):
     def states_matrix(self) -> list[list[float]]:
         """The 4×4 state matrix in force (given or the SPEC §2.2 default a_ij = 2^(i−j))."""
         return self.ahp.states if self.ahp.states is not None else default_state_matrix().tolist()
-
-
-def validate_definition(defn: SystemDefinition) -> None:
-    """Run the network-level checks of SPEC §2.1; raise :class:`~app.fram.errors.DefinitionError`.
-
-    The service calls this after pydantic parsing and before storing a system.
-    """
-    from app.fram.network import build_network  # local import: network imports this module
-
-    build_network(defn)

@@ -21,8 +21,8 @@ COLUMNS = ("degree", "entropy", "influence_centrality", "variability", "coupling
 
 def markdown_report(defn: SystemDefinition) -> str:
     """AHP summary plus one table row per unit, ranked columns as computed by :func:`analyse`."""
-    res: dict[str, Any] = analyse(defn)
     g = build_network(defn)
+    res: dict[str, Any] = analyse(defn, g)
     ahp = res["ahp"]
     names = {u.id: u for u in defn.units}
     out = [

@@ -16,22 +16,24 @@ from sqlalchemy.orm import Session
 from app.db.models import Asset, System
 from app.fram.allocation import allocate_particles
 from app.fram.analysis import analyse
-from app.fram.definition import SystemDefinition, validate_definition
+from app.fram.definition import SystemDefinition
 from app.fram.graph_export import graph_json
 from app.fram.network import build_network
 from app.services.errors import Conflict, Invalid, NotFound
 
 
 def create_system(session: Session, tenant: str, definition: SystemDefinition) -> System:
-    """Validate, analyse and store a definition; raises DefinitionError on network-level errors."""
-    validate_definition(definition)
+    """Validate, analyse and store a definition; raises DefinitionError on network-level errors.
+
+    The network is built once (which runs the network-level checks) and handed to the analysis.
+    """
     graph = build_network(definition)
     row = System(
         id=str(uuid.uuid4()),
         tenant=tenant,
         name=definition.name,
         definition=definition.model_dump(mode="json", by_alias=True),
-        coupling=analyse(definition),
+        coupling=analyse(definition, graph),
         graph=graph_json(graph),
         n_units=graph.number_of_nodes(),
         n_couplings=graph.number_of_edges(),

@@ -2,7 +2,8 @@
 
 import pytest
 
-from app.fram.definition import CouplingOverride, SystemDefinition, validate_definition
+from app.fram.definition import CouplingOverride, SystemDefinition
+from app.fram.network import validate_definition
 from app.fram.errors import DefinitionError
 from app.fram.network import build_network
 from app.fram import validate_definition as exported_validate

@@ -8,7 +8,8 @@ import numpy as np
 import pytest
 
 from app.fram.analysis import analyse
-from app.fram.definition import SystemDefinition, validate_definition
+from app.fram.definition import SystemDefinition
+from app.fram.network import validate_definition
 from app.fram.network import build_network
 from app.fram.report import main, markdown_report
 
