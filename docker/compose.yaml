@@ -1,0 +1,72 @@
+# Resonance on several machines' worth of processes: PostgreSQL, a one-shot migration, N API
+# replicas and HAProxy balancing by least connections. Start from the repository root:
+#   cp .env.example .env   # then set the passwords and keys
+#   docker compose -f docker/compose.yaml up -d --scale api=3
+# docs/deploy.md explains every service and the sizing.
+name: resonance
+
+services:
+  db:
+    image: postgres:15.8-bookworm
+    environment:
+      POSTGRES_DB: resonance
+      POSTGRES_USER: resonance
+      POSTGRES_PASSWORD: ${POSTGRES_PASSWORD:?set POSTGRES_PASSWORD in .env}
+    volumes:
+      - pgdata:/var/lib/postgresql/data
+    healthcheck:
+      test: ["CMD-SHELL", "pg_isready -U resonance -d resonance"]
+      interval: 5s
+      timeout: 3s
+      retries: 20
+    restart: unless-stopped
+
+  migrate:
+    build:
+      context: ..
+      dockerfile: docker/Dockerfile
+    image: resonance:local
+    command: ["sh", "-c", "alembic upgrade head && python -m app.seed examples/steam_turbine.json"]
+    environment:
+      DATABASE_URL: postgresql+psycopg://resonance:${POSTGRES_PASSWORD}@db:5432/resonance
+    depends_on:
+      db:
+        condition: service_healthy
+    restart: "no"
+
+  api:
+    image: resonance:local
+    command: ["sh", "-c", "rm -rf $$METRICS_DIR && mkdir -p $$METRICS_DIR && export PROMETHEUS_MULTIPROC_DIR=$$METRICS_DIR && exec python -m app.serve --host 0.0.0.0 --port 8000 --workers $$WORKERS"]
+    environment:
+      DATABASE_URL: postgresql+psycopg://resonance:${POSTGRES_PASSWORD}@db:5432/resonance
+      PHM_API_KEYS: ${PHM_API_KEYS:?set PHM_API_KEYS in .env}
+      WORKERS: ${WORKERS:-2}
+      LOG_LEVEL: ${LOG_LEVEL:-INFO}
+      SESSION_CACHE_SIZE: ${SESSION_CACHE_SIZE:-64}
+    depends_on:
+      migrate:
+        condition: service_completed_successfully
+      db:
+        condition: service_healthy
+    healthcheck:
+      test: ["CMD", "python", "-c", "import urllib.request; urllib.request.urlopen('http://127.0.0.1:8000/readyz')"]
+      interval: 10s
+      timeout: 3s
+      retries: 6
+    deploy:
+      replicas: ${API_REPLICAS:-2}
+    restart: unless-stopped
+
+  proxy:
+    image: haproxy:2.8.10-alpine
+    volumes:
+      - ./haproxy.cfg:/usr/local/etc/haproxy/haproxy.cfg:ro
+    ports:
+      - "${PUBLIC_PORT:-8000}:8000"
+    depends_on:
+      api:
+        condition: service_healthy
+    restart: unless-stopped
+
+volumes:
+  pgdata:
