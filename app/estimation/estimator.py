@@ -24,7 +24,7 @@ from typing import Any
 
 import numpy as np
 
-from app.estimation import guard
+from app.estimation import guard, serialization
 from app.estimation import rul as rul_mod
 from app.estimation.config import (
     DEFAULT_DISTURBANCE_SCALE,
@@ -38,6 +38,8 @@ from app.estimation.paris import ParisModel
 from app.estimation.stats import summary
 
 RUL_MODES = ("quadrature", "stochastic")
+#: Key of the parameter snapshot the cloud keeps while its parameter arrays last.
+_KEPT_PARAMETERS = "parameter_snapshot"
 #: Default stochastic horizon: this many times the largest finite quadrature RUL.
 STOCHASTIC_HORIZON_FACTOR = 3.0
 
@@ -277,27 +279,76 @@ class Estimator:
         dist = self.rul_distribution(horizon_cycles, mode)
         return rul_mod.summarise_rul(dist, self.cloud.cycles, quantiles, horizon_cycles)
 
+    def memory_bytes(self) -> int:
+        """Bytes held by the session's arrays: particles, weights, method state, the WOA window
+        and what is kept derived from the parameters (what a cache of sessions pays per session)."""
+        c = self.cloud
+        arrays = [c.a, c.log10_c, c.m, c.logw, c.window, *c.extras.values(), *self.method.state_arrays().values()]
+        if c._w is not None:
+            arrays.append(c._w)
+        total = sum(int(np.asarray(x).nbytes) for x in arrays)
+        for _, value in c._derived.values():
+            total += sum(int(getattr(v, "nbytes", 0)) for v in (value if isinstance(value, tuple) else (value,)))
+        return total
+
     # ------------------------------------------------------ serialisation
+    def snapshot(self) -> tuple[dict[str, Any], dict[str, np.ndarray]]:
+        """The whole session as plain data: a JSON-able ``meta`` and named float64 arrays
+        (:meth:`from_snapshot` restores it bit for bit; :mod:`app.estimation.serialization` encodes it)."""
+        scalars, arrays = self.cloud.state_dict()
+        method_arrays = self.method.state_arrays()
+        meta = {
+            "model": self.model_cfg.model_dump(mode="json"),
+            "estimator": self.estimator_cfg.model_dump(mode="json"),
+            "n_particles": self.cloud.n,
+            "disturbance_scale": self.disturbance_scale,
+            "seed": self.seed,
+            **scalars,
+            "method_arrays": sorted(method_arrays),
+        }
+        arrays.update({f"method_{k}": v for k, v in method_arrays.items()})
+        return meta, arrays
+
+    @classmethod
+    def from_snapshot(cls, meta: dict[str, Any], arrays: dict[str, np.ndarray]) -> "Estimator":
+        """The session :meth:`snapshot` described; ValueError if it is inconsistent."""
+        model_cfg = ModelConfig.model_validate(meta["model"])
+        est_cfg = EstimatorConfig.model_validate(meta["estimator"])
+        n = int(meta["n_particles"])
+        particles = {k: np.array(arrays[k], dtype=float) for k in ("a", "log10_c", "m")}
+        if any(v.shape != (n,) for v in particles.values()) or arrays["logw"].shape != (n,):
+            raise ValueError("particle arrays do not match n_particles")
+        est = cls(model_cfg, est_cfg, n, float(meta["disturbance_scale"]), int(meta["seed"]), particles)
+        est.cloud.load_state_dict(meta, arrays)
+        est.method.load_state_arrays({k: np.array(arrays[f"method_{k}"], dtype=float) for k in meta["method_arrays"]})
+        return est
+
     def to_bytes(self, detach_parameters: bool = False) -> bytes:
         """Versioned, checksummed snapshot of the whole session (see serialization.py).
 
         With ``detach_parameters`` it leaves log10 C and m to :meth:`parameters_bytes`,
         which changes only when they do, and is about half the size.
         """
-        from app.estimation.serialization import dump_estimator
-
-        return dump_estimator(self, detach_parameters)
+        meta, arrays = self.snapshot()
+        return serialization.encode(meta, arrays, self.parameters_bytes() if detach_parameters else None)
 
     def parameters_bytes(self) -> bytes:
         """Checksummed snapshot of the static parameters, the same object while they do not change."""
-        from app.estimation.serialization import dump_parameters
-
-        return dump_parameters(self)
+        c = self.cloud
+        return c.kept_for_parameters(_KEPT_PARAMETERS, lambda: serialization.encode_parameters(c.log10_c, c.m))
 
     @classmethod
     def from_bytes(cls, blob: bytes, parameters: bytes | None = None) -> "Estimator":
         """Restore an estimator saved by :meth:`to_bytes` (and :meth:`parameters_bytes` if it
         was detached); ValueError if corrupt, foreign or not matching."""
-        from app.estimation.serialization import load_estimator
-
-        return load_estimator(blob, parameters)
+        meta, arrays = serialization.decode(blob, parameters)
+        try:
+            est = cls.from_snapshot(meta, arrays)
+        except ValueError:
+            raise
+        except (KeyError, TypeError) as exc:
+            raise ValueError(f"malformed estimator snapshot: {exc}") from exc
+        if meta["detached"]:  # the same blob is what parameters_bytes() gives while these arrays last
+            kept = bytes(parameters)
+            est.cloud.kept_for_parameters(_KEPT_PARAMETERS, lambda: kept)
+        return est

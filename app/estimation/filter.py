@@ -22,7 +22,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable
-from typing import TypeVar
+from typing import Any, TypeVar
 
 import numpy as np
 from numpy.typing import NDArray
@@ -207,6 +207,34 @@ class ParticleCloud:
         w_uniform.flags.writeable = False
         self._w = w_uniform
         return True
+
+    # ------------------------------------------------------- state dict
+    def state_dict(self) -> tuple[dict[str, Any], dict[str, Array]]:
+        """(scalars, arrays) that restore this cloud with :meth:`load_state_dict`, bit for bit.
+
+        Scalars are JSON-able (the bit generator's state included); arrays are the particles,
+        log-weights, the WOA window and each extra as ``extra_<name>``.
+        """
+        scalars = {"cycles": self.cycles, "updates": self.updates, "ess": self.ess,
+                   "predicted": None if self.predicted is None else list(self.predicted),
+                   "degenerate": bool(self.degenerate), "rng": self.rng.bit_generator.state,
+                   "extras": sorted(self.extras)}
+        arrays = {"a": self.a, "log10_c": self.log10_c, "m": self.m, "logw": self.logw, "window": self.window}
+        arrays.update({f"extra_{k}": v for k, v in self.extras.items()})
+        return scalars, arrays
+
+    def load_state_dict(self, scalars: dict[str, Any], arrays: dict[str, Array]) -> None:
+        """Take the state :meth:`state_dict` gave (particles were given at construction)."""
+        self.logw = np.array(arrays["logw"], dtype=float)
+        self.window = np.array(arrays["window"], dtype=float).reshape(-1, 3)
+        self.extras = {k: np.array(arrays[f"extra_{k}"], dtype=float) for k in scalars["extras"]}
+        self.cycles = float(scalars["cycles"])
+        self.updates = int(scalars["updates"])
+        self.ess = float(scalars["ess"])
+        predicted = scalars["predicted"]
+        self.predicted = None if predicted is None else (float(predicted[0]), float(predicted[1]))
+        self.rng.bit_generator.state = scalars["rng"]
+        self.degenerate = bool(scalars.get("degenerate", False))  # absent before the guards existed
 
     # ------------------------------------------------------- degeneracy
     def _prior_sd(self) -> Array:

@@ -31,6 +31,10 @@ with ``meta`` as a uint8 array.
 
 A wrong magic, an unknown version, a checksum mismatch or a malformed payload
 raise ``ValueError``.
+
+This module is a codec of plain data: :func:`encode` turns a snapshot — a JSON-able
+``meta`` dict and named float64 arrays, as :meth:`Estimator.snapshot` makes them — into
+bytes, and :func:`decode` gives them back; it knows nothing of the estimator.
 """
 
 from __future__ import annotations
@@ -41,14 +45,10 @@ import json
 import math
 import struct
 import zipfile
-from typing import TYPE_CHECKING
+from collections.abc import Mapping
+from typing import Any
 
 import numpy as np
-
-from app.estimation.config import EstimatorConfig, ModelConfig
-
-if TYPE_CHECKING:
-    from app.estimation.estimator import Estimator
 
 MAGIC = b"RSNCPF\x00\x01"
 FORMAT_VERSION = 3
@@ -64,16 +64,6 @@ _HEADER = struct.Struct(">H32s")
 _META_LENGTH = struct.Struct(">I")
 _COUNT = struct.Struct(">I")
 _FLOAT = np.dtype("<f8")
-#: Key of the parameter snapshot kept by the particle cloud while its parameter arrays last.
-_KEPT_PARAMETERS = "parameter_snapshot"
-
-
-def _arrays(est: "Estimator") -> dict[str, np.ndarray]:
-    c = est.cloud
-    arrays = {"a": c.a, "log10_c": c.log10_c, "m": c.m, "logw": c.logw, "window": c.window}
-    arrays.update({f"extra_{k}": v for k, v in c.extras.items()})
-    arrays.update({f"method_{k}": v for k, v in est.method.state_arrays().items()})
-    return arrays
 
 
 def _raw(values: np.ndarray) -> bytes:
@@ -84,11 +74,10 @@ def _signed(magic: bytes, version: int, payload: bytes) -> bytes:
     return magic + _HEADER.pack(version, hashlib.sha256(payload).digest()) + payload
 
 
-def dump_parameters(est: "Estimator") -> bytes:
-    """The parameter snapshot of ``est`` (log10 C and m), made once while those arrays last."""
-    c = est.cloud
-    return c.kept_for_parameters(_KEPT_PARAMETERS, lambda: _signed(
-        PARAMETERS_MAGIC, PARAMETERS_FORMAT_VERSION, _COUNT.pack(c.n) + _raw(c.log10_c) + _raw(c.m)))
+def encode_parameters(log10_c: np.ndarray, m: np.ndarray) -> bytes:
+    """The parameter snapshot of log10 C and m (the arrays a format 4 snapshot leaves out)."""
+    return _signed(PARAMETERS_MAGIC, PARAMETERS_FORMAT_VERSION,
+                   _COUNT.pack(int(np.shape(log10_c)[0])) + _raw(log10_c) + _raw(m))
 
 
 def snapshot_digest(blob: bytes) -> str:
@@ -126,36 +115,20 @@ def _read_parameters(blob: bytes, expected_digest: str) -> dict[str, np.ndarray]
             for i, name in enumerate(DETACHED_ARRAYS)}
 
 
-def dump_estimator(est: "Estimator", detach_parameters: bool = False) -> bytes:
-    """Serialise ``est`` into a checksummed snapshot: format 3, or 4 without the parameters.
+def encode(meta: Mapping[str, Any], arrays: Mapping[str, np.ndarray], parameters: bytes | None = None) -> bytes:
+    """A signed snapshot of ``meta`` and ``arrays``: format 3, or format 4 naming ``parameters``.
 
-    With ``detach_parameters`` the snapshot names ``dump_parameters(est)`` by its
-    checksum instead of holding log10 C and m; both are needed to load it.
+    With ``parameters`` (an :func:`encode_parameters` blob) log10 C and m are left out of the
+    payload and ``meta`` gains ``parameters_sha256``, the checksum it is loaded back with.
     """
-    c = est.cloud
-    arrays = _arrays(est)
-    meta = {
-        "model": est.model_cfg.model_dump(mode="json"),
-        "estimator": est.estimator_cfg.model_dump(mode="json"),
-        "n_particles": c.n,
-        "disturbance_scale": est.disturbance_scale,
-        "seed": est.seed,
-        "cycles": c.cycles,
-        "updates": c.updates,
-        "ess": c.ess,
-        "predicted": None if c.predicted is None else list(c.predicted),
-        "degenerate": bool(c.degenerate),
-        "rng": c.rng.bit_generator.state,
-        "extras": sorted(c.extras),
-        "method_arrays": sorted(est.method.state_arrays()),
-    }
+    meta = dict(meta)
+    arrays = dict(arrays)
     version = FORMAT_VERSION
-    if detach_parameters:
+    if parameters is not None:
         version = DETACHED_FORMAT_VERSION
-        parameters = dump_parameters(est)
         meta["parameters_sha256"] = snapshot_digest(parameters)
         for name in DETACHED_ARRAYS:
-            del arrays[name]
+            arrays.pop(name, None)
     meta["arrays"] = [[name, list(np.shape(v))] for name, v in arrays.items()]
     meta_bytes = json.dumps(meta).encode("utf-8")
     parts = [_META_LENGTH.pack(len(meta_bytes)), meta_bytes]
@@ -190,14 +163,13 @@ def _read_v2(payload: bytes) -> tuple[dict, dict[str, np.ndarray]]:
     return meta, arrays
 
 
-def load_estimator(blob: bytes, parameters: bytes | None = None) -> "Estimator":
-    """Rebuild an :class:`Estimator` from :func:`dump_estimator` output.
+def decode(blob: bytes, parameters: bytes | None = None) -> tuple[dict[str, Any], dict[str, np.ndarray]]:
+    """(meta, arrays) of an :func:`encode` blob (formats 2 to 4); ValueError if corrupt or foreign.
 
-    A format 4 snapshot needs the parameter snapshot it names (``parameters``);
-    a snapshot that holds its parameters ignores the argument.
+    A format 4 snapshot needs the parameter snapshot it names (``parameters``), whose log10 C
+    and m join the arrays; a snapshot that holds its parameters ignores the argument.
+    ``meta["detached"]`` says which it was.
     """
-    from app.estimation.estimator import Estimator
-
     version, _, payload = _open(blob, MAGIC, READABLE_VERSIONS, "estimator snapshot")
     try:
         meta, arrays = _read_v2(payload) if version == 2 else _read_v3(payload)
@@ -206,30 +178,10 @@ def load_estimator(blob: bytes, parameters: bytes | None = None) -> "Estimator":
             if parameters is None:
                 raise ValueError("the snapshot keeps its parameters apart: give the parameter snapshot too")
             arrays.update(_read_parameters(parameters, str(meta.get("parameters_sha256"))))
-        model_cfg = ModelConfig.model_validate(meta["model"])
-        est_cfg = EstimatorConfig.model_validate(meta["estimator"])
-        n = int(meta["n_particles"])
-        particles = {k: np.array(arrays[k], dtype=float) for k in ("a", "log10_c", "m")}
-        if any(v.shape != (n,) for v in particles.values()) or arrays["logw"].shape != (n,):
-            raise ValueError("particle arrays do not match n_particles")
-        est = Estimator(model_cfg, est_cfg, n, float(meta["disturbance_scale"]), int(meta["seed"]), particles)
-        c = est.cloud
-        c.logw = np.array(arrays["logw"], dtype=float)
-        c.window = np.array(arrays["window"], dtype=float).reshape(-1, 3)
-        c.extras = {k: np.array(arrays[f"extra_{k}"], dtype=float) for k in meta["extras"]}
-        est.method.load_state_arrays({k: np.array(arrays[f"method_{k}"], dtype=float) for k in meta["method_arrays"]})
-        c.cycles = float(meta["cycles"])
-        c.updates = int(meta["updates"])
-        c.ess = float(meta["ess"])
-        c.predicted = None if meta["predicted"] is None else (float(meta["predicted"][0]), float(meta["predicted"][1]))
-        c.rng.bit_generator.state = meta["rng"]
-        c.degenerate = bool(meta.get("degenerate", False))  # absent before the guards existed
-        if detached:  # the same blob is what dump_parameters(est) gives while these arrays last
-            kept = bytes(parameters)
-            c.kept_for_parameters(_KEPT_PARAMETERS, lambda: kept)
     except ValueError:
         raise
     except (KeyError, TypeError, OSError, struct.error, zipfile.BadZipFile, json.JSONDecodeError,
             UnicodeDecodeError) as exc:
         raise ValueError(f"malformed estimator snapshot: {exc}") from exc
-    return est
+    meta["detached"] = detached
+    return meta, arrays

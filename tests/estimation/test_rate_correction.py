@@ -18,7 +18,6 @@ from app.estimation.config import ModelConfig
 from app.estimation.integration import RateCorrection
 from app.estimation.paris import ParisModel
 from app.estimation.rul import hitting_cycles_quadrature
-from app.estimation.serialization import dump_estimator, load_estimator
 from app.estimation.woa import WindowFitness, window_log_likelihood
 
 MT = {"geometry": {"type": "mt", "width_m": 0.1524, "thickness_m": 0.00254}, "load": {"delta_sigma_mpa": 48.26},
@@ -136,7 +135,7 @@ def test_every_method_runs_with_a_correction_and_its_state_round_trips(method):
     assert np.isfinite(stoch.times).mean() > 0.99
     # the stochastic RUL simulates the same corrected rate: its median is near the quadrature's
     assert np.median(stoch.times) == pytest.approx(np.median(quad.times), rel=0.1)
-    again = load_estimator(dump_estimator(est))
+    again = Estimator.from_bytes(est.to_bytes())
     assert again.model.correction is not None
     np.testing.assert_array_equal(again.rul_distribution().times, quad.times)
 
