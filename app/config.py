@@ -7,6 +7,7 @@ upper case (``DATABASE_URL``, ``PHM_API_KEYS``, ``LOG_LEVEL``...) or in a
 
 from __future__ import annotations
 
+import threading
 from functools import lru_cache
 from pathlib import Path
 
@@ -26,13 +27,38 @@ class Settings(BaseSettings):
         default="",
         description='Comma-separated "tenant:key" pairs; empty runs the service open as tenant "default".',
     )
+    phm_api_keys_file: str = Field(
+        default="",
+        description="A file of \"tenant:key\" lines (or comma-separated pairs; # comments), added to "
+                    "PHM_API_KEYS and read again whenever it changes, so keys rotate without a restart.",
+    )
     log_level: str = "INFO"
     max_body_bytes: int = Field(default=5 * 1024 * 1024, ge=1024)
     session_cache_size: int = Field(default=64, ge=0)
+    session_cache_bytes: int = Field(
+        default=2 * 1024**3, ge=0,
+        description="Bytes of sessions each worker keeps in memory at most (least recently used go first).",
+    )
     sqlite_synchronous: str = Field(default="FULL", pattern="^(OFF|NORMAL|FULL|EXTRA)$")
     fleet_fit_sync_max_measurements: int = Field(
         default=4000, ge=0,
         description="A fleet fit over more stored measurements than this runs in the background (SPEC §6).",
+    )
+    max_particles_per_component: int = Field(
+        default=200_000, ge=10,
+        description="Largest particle count of one component (a larger one is refused with 422).",
+    )
+    max_particles_per_asset: int = Field(
+        default=500_000, ge=10,
+        description="Largest particle count of an asset, summed over its components (422 beyond it).",
+    )
+    outage_retry_after_s: int = Field(
+        default=5, ge=1,
+        description="Retry-After (seconds) of a 503 answered while the database cannot be used.",
+    )
+    gzip_minimum_bytes: int = Field(
+        default=32 * 1024, ge=0,
+        description="Responses of at least this many bytes are gzip-compressed for clients that accept it.",
     )
 
     @field_validator("log_level")
@@ -40,18 +66,65 @@ class Settings(BaseSettings):
     def _upper(cls, value: str) -> str:
         return value.upper()
 
+    webhook_allowed_hosts: str = Field(
+        default="",
+        description="Comma-separated host names or addresses (optionally host:port) webhooks may post to; "
+                    "empty: no webhook can be registered (docs/alerts.md).",
+    )
+    webhook_retry_base_seconds: float = Field(default=2.0, gt=0, description="First retry delay; doubles each time.")
+    webhook_retry_max_delay_seconds: float = Field(default=600.0, gt=0, description="Longest delay between tries.")
+    webhook_retry_for_seconds: float = Field(default=86400.0, gt=0,
+                                             description="A delivery still failing this long after its event fails.")
+    webhook_timeout_seconds: float = Field(default=5.0, gt=0, description="Timeout of one delivery POST.")
+    webhook_delivery: bool = Field(default=True, description="Run the delivery thread in each worker process.")
+
     def api_keys(self) -> dict[str, str]:
-        """Map each API key to its tenant, parsed from ``PHM_API_KEYS``."""
-        keys: dict[str, str] = {}
-        for item in self.phm_api_keys.split(","):
+        """Map each API key to its tenant: ``PHM_API_KEYS`` and, if set, ``PHM_API_KEYS_FILE``."""
+        keys = parse_keys(self.phm_api_keys, "PHM_API_KEYS")
+        if self.phm_api_keys_file:
+            keys.update(_key_file(Path(self.phm_api_keys_file)))
+        return keys
+
+
+def parse_keys(text: str, source: str) -> dict[str, str]:
+    """``{key: tenant}`` from "tenant:key" pairs separated by commas or new lines (# starts a comment)."""
+    keys: dict[str, str] = {}
+    for line in text.splitlines() or [""]:
+        for item in line.split("#", 1)[0].split(","):
             item = item.strip()
             if not item:
                 continue
             tenant, sep, key = item.partition(":")
             if not sep or not tenant.strip() or not key.strip():
-                raise ValueError(f'PHM_API_KEYS entry {item!r} is not of the form "tenant:key"')
+                raise ValueError(f'{source} entry {item!r} is not of the form "tenant:key"')
             keys[key.strip()] = tenant.strip()
-        return keys
+    return keys
+
+
+_key_files: dict[Path, tuple[tuple[int, int, int], dict[str, str]]] = {}
+_key_files_lock = threading.Lock()
+
+
+def _key_file(path: Path) -> dict[str, str]:
+    """The keys of ``path``, read again only when its modification time, size or inode changed.
+
+    A file that cannot be read after it was read once keeps its last keys (and the change is
+    retried at the next request); one that was never read raises ValueError.
+    """
+    with _key_files_lock:
+        known = _key_files.get(path)
+        try:
+            st = path.stat()
+            stamp = (st.st_mtime_ns, st.st_size, st.st_ino)
+            if known is not None and known[0] == stamp:
+                return dict(known[1])
+            keys = parse_keys(path.read_text(encoding="utf-8"), f"PHM_API_KEYS_FILE {path}")
+        except (OSError, ValueError):
+            if known is not None:
+                return dict(known[1])
+            raise
+        _key_files[path] = (stamp, keys)
+        return dict(keys)
 
 
 @lru_cache

@@ -8,11 +8,12 @@ from contextlib import asynccontextmanager
 
 from fastapi import FastAPI
 from sqlalchemy.exc import SQLAlchemyError
+from starlette.middleware.gzip import DEFAULT_EXCLUDED_CONTENT_TYPES, GZipMiddleware
 
 from app import __version__
 from app.api.openapi_extras import install_openapi_extras
 from app.api.problems import install_problem_handlers
-from app.api.routes import assets, fleets, health, measurements, systems, systems_xfmv
+from app.api.routes import alerts, assets, fleets, health, measurements, systems, systems_xfmv, webhooks
 from app.config import get_settings
 from app.db.session import get_sessionmaker
 from app.observability import (
@@ -22,6 +23,7 @@ from app.observability import (
     configure_logging,
 )
 from app.services.assets import count_assets
+from app.services.webhooks import start_delivery
 from app.ui.routes import install_ui
 
 DESCRIPTION = """Coupling-aware prognostics: FRAM coupling analysis of a system's functions,
@@ -47,7 +49,12 @@ async def lifespan(_: FastAPI) -> AsyncIterator[None]:
     if not settings.api_keys():
         log.warning('PHM_API_KEYS is not set: the service runs open, every caller is tenant "default"')
     ACTIVE_ASSETS.count = stored_asset_count
-    yield
+    delivery = start_delivery(get_sessionmaker())
+    try:
+        yield
+    finally:
+        if delivery is not None:
+            delivery.stop()
 
 
 def create_app() -> FastAPI:
@@ -61,9 +68,17 @@ def create_app() -> FastAPI:
     app.include_router(assets.router)
     app.include_router(measurements.router)
     app.include_router(fleets.router)
+    app.include_router(alerts.router)
+    app.include_router(alerts.events_router)
+    app.include_router(webhooks.router)
+    app.webhooks.include_router(webhooks.payloads)
     measurements.install_json_batch_route(app)
     install_ui(app)
     install_openapi_extras(app)
+    # large answers (history, measurements, system graphs) compressed for clients that accept gzip;
+    # streamed NDJSON is left alone, so each line still reaches the client as it is applied
+    app.add_middleware(GZipMiddleware, minimum_size=settings.gzip_minimum_bytes, compresslevel=6,
+                       exclude_content_types=(*DEFAULT_EXCLUDED_CONTENT_TYPES, "application/x-ndjson"))
     app.add_middleware(BodySizeLimitMiddleware, max_bytes=settings.max_body_bytes)
     app.add_middleware(RequestContextMiddleware)
     return app

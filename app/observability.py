@@ -52,12 +52,20 @@ MEASUREMENTS_GUARDED = Counter("resonance_measurements_guarded_total",
 DEGENERATE_UPDATES = Counter("resonance_degenerate_updates_total",
                              "Updates that left a cloud degenerate, after which it was rejuvenated.",
                              registry=REGISTRY)
+DATABASE_UNAVAILABLE = Counter("resonance_database_unavailable_total",
+                               "Requests (or streamed lines) answered 503 because the database could not be used.",
+                               registry=REGISTRY)
 SESSIONS_REBUILT = Counter("resonance_sessions_rebuilt_total",
                            "Stored sessions that could not be read and were rebuilt from their measurements.",
                            registry=REGISTRY)
 MEASUREMENT_CHANGES = Counter("resonance_measurement_changes_total",
                               "Stored measurements retracted or corrected (action).", ["action"],
                               registry=REGISTRY)
+ALERT_EVENTS = Counter("resonance_alert_events_total", "Alert events written (type: raised or cleared).",
+                       ["type"], registry=REGISTRY)
+WEBHOOK_DELIVERIES = Counter("resonance_webhook_deliveries_total",
+                             "Webhook delivery attempts (outcome: delivered, retry or failed).", ["outcome"],
+                             registry=REGISTRY)
 ESTIMATOR_UPDATE_SECONDS = Histogram(
     "resonance_estimator_update_seconds", "Time of one estimator update (one measurement).",
     registry=REGISTRY,

@@ -33,7 +33,7 @@ def install_openapi_extras(app: FastAPI) -> None:
     def openapi() -> dict[str, Any]:
         if app.openapi_schema is None:
             schema = get_openapi(title=app.title, version=app.version, description=app.description,
-                                 routes=app.routes)
+                                 routes=app.routes, webhooks=app.webhooks.routes)
             components = schema.setdefault("components", {}).setdefault("schemas", {})
             for model in EXTRA_MODELS:
                 body = model.model_json_schema(ref_template=REF_TEMPLATE)

@@ -7,6 +7,8 @@ validation failures add ``errors: [{"loc", "msg"}]`` naming each bad field.
 from __future__ import annotations
 
 import logging
+import math
+import time
 from http import HTTPStatus
 from typing import Any
 
@@ -14,9 +16,12 @@ from fastapi import FastAPI, Request
 from fastapi.exceptions import RequestValidationError
 from fastapi.responses import JSONResponse
 from pydantic import BaseModel, ConfigDict, ValidationError
+from sqlalchemy import exc as sa_exc
 from starlette.exceptions import HTTPException as StarletteHTTPException
 
+from app.config import get_settings
 from app.fram.errors import DefinitionError
+from app.observability import DATABASE_UNAVAILABLE
 from app.services.errors import ServiceError
 
 PROBLEM_MEDIA_TYPE = "application/problem+json"
@@ -142,10 +147,70 @@ def install_problem_handlers(app: FastAPI) -> None:
             headers["Allow"] = ", ".join(allowed_methods(request))
         return problem_response(exc.status_code, detail, headers=headers or None)
 
+    for kind in DATABASE_OUTAGES:
+        @app.exception_handler(kind)
+        async def _outage(request: Request, exc: Exception) -> JSONResponse:
+            return outage_response(request, exc)
+
     @app.exception_handler(Exception)
     async def _unexpected(request: Request, exc: Exception) -> JSONResponse:
+        if is_database_outage(exc):  # raised as the cause of another error
+            return outage_response(request, exc)
         logger.exception("unhandled error on %s %s", request.method, request.url.path)
         return problem_response(500, "An unexpected error occurred; it has been logged.")
+
+
+def _driver_outages() -> tuple[type[BaseException], ...]:
+    """The DB-API errors that mean "the database cannot be used now" (the write path runs
+    statements on the driver's cursor, so they arrive unwrapped too)."""
+    import sqlite3
+
+    kinds: list[type[BaseException]] = [sqlite3.OperationalError]
+    try:
+        import psycopg
+    except ImportError:  # pragma: no cover - PostgreSQL support is optional
+        pass
+    else:
+        kinds.append(psycopg.OperationalError)
+    return tuple(kinds)
+
+
+#: SQLAlchemy's errors for an unreachable or unusable database (connection refused, lock,
+#: pool timeout, read-only or full disk), and the drivers' own.
+DATABASE_OUTAGES: tuple[type[BaseException], ...] = (
+    sa_exc.OperationalError, sa_exc.InterfaceError, sa_exc.TimeoutError, *_driver_outages())
+#: A failure is logged at most once in this many seconds; the rest are counted.
+OUTAGE_LOG_INTERVAL_S = 60.0
+_outage_logged_at = [-math.inf]
+
+
+def is_database_outage(exc: BaseException | None) -> bool:
+    """Whether ``exc``, or an error it was raised from, is a database outage."""
+    seen = 0
+    while exc is not None and seen < 8:
+        if isinstance(exc, DATABASE_OUTAGES):
+            return True
+        exc, seen = exc.__cause__ or exc.__context__, seen + 1
+    return False
+
+
+def outage_problem(exc: BaseException) -> dict[str, Any]:
+    """The 503 problem of a database outage; logged once per OUTAGE_LOG_INTERVAL_S and counted."""
+    DATABASE_UNAVAILABLE.inc()
+    now = time.monotonic()
+    if now - _outage_logged_at[0] >= OUTAGE_LOG_INTERVAL_S:
+        _outage_logged_at[0] = now
+        logger.warning("database unavailable (%s: %s); answering 503 until it is back (logged once a minute, "
+                       "counted in resonance_database_unavailable_total)", type(exc).__name__, str(exc)[:200])
+    return problem_body(503, "The database cannot be used right now; nothing of this request was stored. "
+                             "Retry after the time in Retry-After.", title="Service Unavailable",
+                        type_="urn:resonance:problem:database-unavailable")
+
+
+def outage_response(_: Request | None, exc: BaseException) -> JSONResponse:
+    retry = str(get_settings().outage_retry_after_s)
+    return JSONResponse(outage_problem(exc), status_code=503, media_type=PROBLEM_MEDIA_TYPE,
+                        headers={"Retry-After": retry})
 
 
 def problem_responses(*statuses: int) -> dict[int | str, dict[str, Any]]:

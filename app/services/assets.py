@@ -25,6 +25,7 @@ import numpy as np
 from sqlalchemy import func, select
 from sqlalchemy.orm import Session, selectinload
 
+from app.config import get_settings
 from app.db.models import Asset, Component, System
 from app.estimation import Estimator
 from app.estimation.config import DEFAULT_DISTURBANCE_SCALE, DEFAULT_N_PARTICLES, EstimatorConfig, ModelConfig
@@ -119,7 +120,23 @@ def _resolve(components: Sequence[ResolvedComponent], particle_budget: int | Non
             sigma = comp.estimator.disturbance_scale
             sigma = DEFAULT_DISTURBANCE_SCALE if sigma is None else sigma
         resolved.append((n, float(sigma)))
+    _within_particle_limits([n for n, _ in resolved], [comp.estimator.n_particles for comp in components])
     return resolved
+
+
+def _within_particle_limits(counts: Sequence[int], asked: Sequence[int | None]) -> None:
+    """422 naming the limit (``MAX_PARTICLES_PER_COMPONENT``, ``MAX_PARTICLES_PER_ASSET``) a request exceeds."""
+    settings = get_settings()
+    for i, n in enumerate(counts):
+        if n > settings.max_particles_per_component:
+            where = ["body", "components", i, "estimator", "n_particles"] if asked[i] else ["body", "particle_budget"]
+            raise Invalid.at(where, f"{n:,} particles exceed the limit of {settings.max_particles_per_component:,} "
+                                    "per component (MAX_PARTICLES_PER_COMPONENT)")
+    total = sum(counts)
+    if total > settings.max_particles_per_asset:
+        raise Invalid.at(["body", "components"],
+                         f"{total:,} particles in all exceed the limit of {settings.max_particles_per_asset:,} "
+                         "per asset (MAX_PARTICLES_PER_ASSET)")
 
 
 def new_estimator(comp: ResolvedComponent, n_particles: int, disturbance_scale: float,

@@ -27,6 +27,7 @@ from app.db.session import sqlite_write_turn
 from app.estimation import Estimator
 from app.estimation.guard import ReadingRefused
 from app.observability import MEASUREMENT_CHANGES
+from app.services import alerts
 from app.services.assets import get_asset
 from app.services.errors import Conflict, Invalid, NotFound
 from app.services.locks import ASSET_LOCKS
@@ -86,7 +87,8 @@ def _attempt(session: Session, tenant: str, key_name: str, asset_id: str, seq: i
     before = _reading(row)
     new_value = row.value if value is None else float(value)
     new_sigma = row.sigma_m if sigma_m is None else float(sigma_m)
-    est, history, treatment = _rebuild(session, component, row, action, new_value, new_sigma, force)
+    deriver = alerts.Deriver(session, tenant, asset_id, {component.id: component.fleet}, seq)
+    est, history, treatment = _rebuild(session, component, row, action, new_value, new_sigma, force, deriver)
     try:
         with session.no_autoflush:  # the snapshot is made before the write turn, written inside it
             store_snapshot(component, est)
@@ -116,19 +118,24 @@ def _attempt(session: Session, tenant: str, key_name: str, asset_id: str, seq: i
                                                        HistoryEntry.seq >= seq))
             if history:
                 session.execute(insert(HistoryEntry), history)
+            new_events = deriver.write()
             session.commit()
     except BaseException:
         session.rollback()
         raise
+    alerts.forget(tenant, asset_id)
+    if new_events:
+        alerts.wake_delivery()
     return Change(row, record, est.state())
 
 
 def _rebuild(session: Session, component: Component, row: Measurement, action: str, value: float,
-             sigma_m: float | None, force: bool) -> tuple[Estimator, list[dict[str, Any]], str]:
+             sigma_m: float | None, force: bool,
+             deriver: alerts.Deriver | None = None) -> tuple[Estimator, list[dict[str, Any]], str]:
     """The component's session rebuilt without ``row`` (retract) or with its new reading (correct).
 
     Returns the session, the history rows from ``row`` on (those before it do not change) and
-    the corrected reading's treatment.
+    the corrected reading's treatment. ``deriver`` derives the alert events from ``row`` on again.
     """
     remaining = session.scalars(
         select(Measurement).where(Measurement.asset_id == component.asset_id,
@@ -153,6 +160,8 @@ def _rebuild(session: Session, component: Component, row: Measurement, action: s
         state = est.state()
         if state["degenerate"]:
             note_degenerate(component.asset_id, component.id, m.cycles)
+        if deriver is not None:
+            deriver.observe(component.id, est, state, applied, m.seq, m.cycles, m.received_at)
         history.append({"asset_id": component.asset_id, "component_id": component.id, "seq": m.seq,
                         "cycles": m.cycles, "summary": history_summary(state, applied)})
     return est, history, treatment

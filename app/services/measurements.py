@@ -45,6 +45,7 @@ from app.observability import (
     MEASUREMENTS_REFUSED,
 )
 from app.schemas.assets import MeasurementIn
+from app.services import alerts
 from app.services.assets import get_asset
 from app.services.errors import Conflict, Invalid
 from app.services.locks import ASSET_LOCKS, COMPUTE_TURN
@@ -235,7 +236,9 @@ def _apply(engine: Engine, conn: Connection | None, tenant: str, asset_id: str, 
                              f"(components: {', '.join(sessions)})")
     try:
         by_client, by_cycles = _existing(conn, asset_id, items, sessions) if conn is not None else ({}, {})
-        result, rows, history = _compute(asset_id, sessions, retracted, items, places, by_client, by_cycles)
+        alerting = alerts.context(engine, conn, tenant, asset_id, version, sessions)
+        result, rows, history = _compute(asset_id, sessions, retracted, items, places, by_client, by_cycles,
+                                         alerting)
         for cid, est in sessions.items():
             if cid not in result.states:
                 result.states[cid] = est.state()
@@ -252,7 +255,8 @@ def _apply(engine: Engine, conn: Connection | None, tenant: str, asset_id: str, 
             parameters = [{"b_asset": asset_id, "b_id": cid, "b_digest": snapshot_digest(blob), "b_snapshot": blob}
                           for cid in touched if (blob := parameters_to_store(sessions[cid])) is not None]
         dialect = engine.dialect
-        writes = _Writes.prepare(dialect, asset_id, version, snapshots, parameters, rows, history)
+        writes = _Writes.prepare(dialect, asset_id, version, snapshots, parameters, rows, history,
+                                 alerting.prepare(dialect))
         if exclusive:
             written = _write(driver_cursor(conn), writes, dialect)
             if written:
@@ -265,15 +269,18 @@ def _apply(engine: Engine, conn: Connection | None, tenant: str, asset_id: str, 
             written = committer_for(engine).submit(lambda cursor: _write(cursor, writes, dialect))
         if not written:
             cache.drop(asset_id)
+            alerts.forget(tenant, asset_id)
             return None
     except BaseException:
         if conn is not None:
             conn.rollback()
         cache.drop(asset_id)
+        alerts.forget(tenant, asset_id)
         raise
     for cid in touched:
         mark_stored(sessions[cid])
     cache.put(asset_id, version + 1, sessions, tenant, retracted)
+    alerts.committed(alerting, version + 1)
     MEASUREMENTS_APPLIED.inc(result.applied)
     return result
 
@@ -334,11 +341,13 @@ class _Writes:
     parameters: list[tuple | dict]
     measurements: list[tuple | dict]
     history: list[tuple | dict]
+    #: the alert events and outbox rows, and the check of the rules they were evaluated with
+    alerts: alerts.AlertWrites | None = None
 
     @classmethod
     def prepare(cls, dialect: Dialect, asset_id: str, version: int, snapshots: list[dict[str, Any]],
                 parameters: list[dict[str, Any]], measurements: list[dict[str, Any]],
-                history: list[dict[str, Any]]) -> "_Writes":
+                history: list[dict[str, Any]], alert_writes: alerts.AlertWrites | None = None) -> "_Writes":
         sql = _statements(dialect)
         return cls(
             version=version,
@@ -347,6 +356,7 @@ class _Writes:
             parameters=[sql.save_parameters.parameters(v) for v in parameters],
             measurements=[sql.insert_measurements.parameters(v) for v in measurements],
             history=[sql.insert_history.parameters(v) for v in history],
+            alerts=alert_writes,
         )
 
 
@@ -354,22 +364,27 @@ def _write(cursor: Any, writes: _Writes, dialect: Dialect) -> bool:
     """The write phase on a DB-API cursor in the caller's transaction; False (nothing
     written) when another writer bumped the version first."""
     sql = _statements(dialect)
+    if writes.alerts is not None and not writes.alerts.current(cursor):
+        return False  # the tenant's rules changed since they were evaluated: compute again
     if sql.bump_version.run(cursor, writes.bump) != 1:
         return False
     sql.save_snapshot.run_many(cursor, writes.snapshots)
     sql.save_parameters.run_many(cursor, writes.parameters)
     sql.insert_measurements.run_many(cursor, writes.measurements)
     sql.insert_history.run_many(cursor, writes.history)
+    if writes.alerts is not None:
+        writes.alerts.write(cursor)
     return True
 
 
 def _compute(asset_id: str, sessions: dict[str, Estimator], retracted: int, items: Sequence[MeasurementIn],
-             places: _ItemPlaces, by_client: dict, by_cycles: dict
-             ) -> tuple[BatchResult, list[dict], list[dict]]:
+             places: _ItemPlaces, by_client: dict, by_cycles: dict,
+             alerting: alerts.AlertContext | None = None) -> tuple[BatchResult, list[dict], list[dict]]:
     """Classify and apply the batch in memory; the rows to store. Every applied measurement is one update.
 
     A reading the guards refuse (app.estimation.guard) refuses the batch: 422 at its ``value``,
-    with the guards' reading in the problem's ``reading`` member.
+    with the guards' reading in the problem's ``reading`` member. ``alerting`` evaluates the
+    alert rules on the state each applied measurement produced (app.services.alerts).
     """
     result = BatchResult()
     last = {cid: (est.cycles if est.updates else None) for cid, est in sessions.items()}
@@ -399,6 +414,8 @@ def _compute(asset_id: str, sessions: dict[str, Estimator], retracted: int, item
                 raise Invalid.at(places(i), str(exc)) from exc
             ESTIMATOR_UPDATE_SECONDS.observe(time.perf_counter() - start)
             state = est.state()
+            if alerting is not None:
+                alerting.evaluate(m.component, est, state, treatment, seq + 1, m.cycles, received_at)
         if treatment != "normal":
             MEASUREMENTS_GUARDED.labels(treatment).inc()
         if state["degenerate"]:
@@ -439,12 +456,14 @@ def replay(factory: sessionmaker[Session], tenant: str, asset_id: str) -> dict[s
             .order_by(Measurement.seq)
         ).all()
         history = []
+        deriver = alerts.Deriver(session, tenant, asset_id, {c.id: c.fleet for c in asset.components}, 0)
         for m in stored:
             est = sessions[m.component_id]
             est.update(m.cycles, m.value, sigma_m=m.sigma_m, treatment=m.treatment)
             state = est.state()
             if state["degenerate"]:
                 note_degenerate(asset_id, m.component_id, m.cycles)
+            deriver.observe(m.component_id, est, state, m.treatment, m.seq, m.cycles, m.received_at)
             history.append({"asset_id": asset_id, "component_id": m.component_id, "seq": m.seq,
                             "cycles": m.cycles, "summary": history_summary(state, m.treatment)})
         try:
@@ -457,10 +476,14 @@ def replay(factory: sessionmaker[Session], tenant: str, asset_id: str) -> dict[s
                 session.execute(delete(HistoryEntry).where(HistoryEntry.asset_id == asset_id))
                 if history:
                     session.execute(insert(HistoryEntry), history)
+                new_events = deriver.write()
                 session.commit()
         except BaseException:
             session.rollback()
             raise
         finally:
             cache.drop(asset_id)
+            alerts.forget(tenant, asset_id)
+        if new_events:
+            alerts.wake_delivery()
         return sessions

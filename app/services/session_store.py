@@ -29,14 +29,20 @@ from app.services.rebuild import heal
 class SessionCache:
     """LRU map asset id → (asset version, tenant, {component id: Estimator}, retracted count).
 
-    The retracted count (``Asset.retracted_measurements``) is what a writer adds to the
-    sessions' update counts to number the next measurement.
+    Bounded by a count of assets (``capacity``) and by the bytes the sessions hold
+    (``max_bytes``, :meth:`Estimator.memory_bytes`): the least recently used assets go
+    first, and an asset larger than ``max_bytes`` alone is not kept at all. The retracted
+    count (``Asset.retracted_measurements``) is what a writer adds to the sessions' update
+    counts to number the next measurement.
     """
 
-    def __init__(self, capacity: int) -> None:
+    def __init__(self, capacity: int, max_bytes: int | None = None) -> None:
         self.capacity = capacity
+        self.max_bytes = max_bytes
         self._lock = threading.Lock()
         self._items: OrderedDict[str, tuple[int, str, dict[str, Estimator], int]] = OrderedDict()
+        self._sizes: dict[str, int] = {}
+        self.bytes = 0
 
     def get(self, asset_id: str, version: int) -> dict[str, Estimator] | None:
         """The sessions cached at exactly ``version``, else None."""
@@ -64,19 +70,31 @@ class SessionCache:
             retracted: int = 0) -> None:
         if self.capacity <= 0:
             return
+        size = sum(est.memory_bytes() for est in sessions.values()) if self.max_bytes is not None else 0
         with self._lock:
+            self._forget(asset_id)
+            if self.max_bytes is not None and size > self.max_bytes:
+                return
             self._items[asset_id] = (version, tenant, sessions, retracted)
-            self._items.move_to_end(asset_id)
-            while len(self._items) > self.capacity:
-                self._items.popitem(last=False)
+            self._sizes[asset_id] = size
+            self.bytes += size
+            while len(self._items) > self.capacity or (self.max_bytes is not None and self.bytes > self.max_bytes):
+                oldest = next(iter(self._items))
+                self._forget(oldest)
+
+    def _forget(self, asset_id: str) -> None:
+        if self._items.pop(asset_id, None) is not None:
+            self.bytes -= self._sizes.pop(asset_id, 0)
 
     def drop(self, asset_id: str) -> None:
         with self._lock:
-            self._items.pop(asset_id, None)
+            self._forget(asset_id)
 
     def clear(self) -> None:
         with self._lock:
             self._items.clear()
+            self._sizes.clear()
+            self.bytes = 0
 
 
 _cache: SessionCache | None = None
@@ -87,7 +105,8 @@ def session_cache() -> SessionCache:
     if _cache is None:
         from app.config import get_settings
 
-        _cache = SessionCache(get_settings().session_cache_size)
+        settings = get_settings()
+        _cache = SessionCache(settings.session_cache_size, settings.session_cache_bytes)
     return _cache
 
 

@@ -157,6 +157,29 @@
     });
     loadSystems();
     loadAssets(parseFloat(input.value));
+    loadAlerts("alerts", null);
+  }
+
+  /* ---------- open alerts (fleet and asset pages; docs/alerts.md) ---------- */
+  function loadAlerts(boxId, assetId) {
+    var box = document.getElementById(boxId);
+    if (!box) return Promise.resolve();
+    return api("/v1/alerts" + (assetId ? "?asset=" + encodeURIComponent(assetId) : "")).then(function (r) {
+      if (!r.ok) { box.innerHTML = '<p class="error">' + esc(problem(r)) + "</p>"; return; }
+      if (!r.data.length) { box.innerHTML = '<p class="muted" id="no-alerts">No open alerts.</p>'; return; }
+      box.innerHTML = '<table class="data" id="alerts-table"><thead><tr>' + (assetId ? "" : '<th scope="col">asset</th>') +
+        '<th scope="col">component</th><th scope="col">condition</th><th scope="col" class="num">at cycles</th>' +
+        '<th scope="col">since</th></tr></thead><tbody>' +
+        r.data.map(function (a) {
+          var v = a.since.values || {};
+          var what = Object.keys(v).filter(function (k) { return k !== "hysteresis"; }).map(function (k) {
+            return esc(k) + " " + esc(typeof v[k] === "number" ? +v[k].toPrecision(4) : String(v[k]));
+          }).join(", ");
+          return '<tr data-alert="' + esc(a.rule) + '">' + (assetId ? "" : '<td><a href="/ui/assets/' + encodeURIComponent(a.asset) +
+            '">' + esc(a.asset) + "</a></td>") + "<td>" + esc(a.component) + "</td><td>" + what + '</td><td class="num">' +
+            cyc(a.since.cycles) + "</td><td>" + esc(a.since.time) + "</td></tr>";
+        }).join("") + "</tbody></table>";
+    });
   }
 
   var systemsSeen = [];
@@ -365,7 +388,7 @@
     var sys = a.system_id ? ' · system <a href="/ui/systems/' + encodeURIComponent(a.system_id) + '">' + esc(a.system_id) + "</a>" : "";
     return "<h1>" + esc(a.name) + '</h1><p class="lead">asset <code>' + esc(a.id) + "</code>" + sys +
       (a.fleet ? " · fleet " + esc(a.fleet) : "") + '</p><p class="status" id="live-status" role="status" aria-live="polite">connecting…</p>' +
-      '<div id="system-rul"></div>' +
+      '<div id="system-rul"></div><h2>Open alerts</h2><div id="asset-alerts"><p class="muted">Loading alerts…</p></div>' +
       a.components.map(function (c) {
         return '<section class="component" data-component="' + esc(c.id) + '"><h2>Component ' + esc(c.id) +
           (c.unit_id ? ' <span class="muted">(unit ' + esc(c.unit_id) + ")</span>" : "") + ' <span class="muted">· ' + esc(c.method) + ", " +
@@ -381,6 +404,7 @@
     if (st.loading) { st.again = true; return Promise.resolve(); }
     st.loading = true;
     var base = "/v1/assets/" + encodeURIComponent(id);
+    loadAlerts("asset-alerts", id);
     return Promise.all([
       getAll(base + "/history"), getAll(base + "/measurements"),
       api(base + "/rul?quantiles=0.05,0.5,0.95"), api(base + "/state")

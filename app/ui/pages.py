@@ -77,6 +77,7 @@ def fleet_body() -> str:
         '<button type="submit" class="primary">Apply</button>'
         '<span class="status" id="fleet-status" role="status"></span></form>'
         '<div id="assets"><p class="muted">Loading assets…</p></div>'
+        '<h2>Open alerts</h2><div id="alerts"><p class="muted">Loading alerts…</p></div>'
         '<h2>Systems</h2><div id="systems"><p class="muted">Loading systems…</p></div>'
     )
 

@@ -10,7 +10,8 @@ is the same every time.
 One check is relaxed for the create operations: JSON Schema cannot say "these
 four probabilities sum to 1" or "this matrix is reciprocal" (or "this fleet has
 at least three usable members"), so a body can match the schema and still be
-rightly refused with 422. (Seeds bounded by 2^63 − 1 are also generated just
+rightly refused with 422; nor "this asset exists" for an alert rule, nor "the operator allows
+this host" for a webhook (WEBHOOK_ALLOWED_HOSTS). (Seeds bounded by 2^63 − 1 are also generated just
 past the bound, where JSON Schema's floating-point numbers cannot tell them apart.)
 """
 
@@ -28,7 +29,7 @@ KEY = "k-fuzz"
 APP = create_app()
 schema = schemathesis.openapi.from_asgi("/openapi.json", APP)
 SEMANTIC_BODIES = {("POST", "/v1/systems"), ("POST", "/v1/systems/import"), ("POST", "/v1/assets"),
-                   ("POST", "/v1/fleets/{name}/prior")}
+                   ("POST", "/v1/fleets/{name}/prior"), ("POST", "/v1/alert-rules"), ("POST", "/v1/webhooks")}
 
 
 @pytest.fixture(autouse=True)

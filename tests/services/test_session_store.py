@@ -98,3 +98,25 @@ def test_the_parameter_row_is_rewritten_exactly_when_the_parameters_change(clien
     finally:
         reader.dispose()
     assert 0 < sum(changes) < len(changes), "the series never (or always) changed the parameters"
+
+
+def test_the_cache_is_bounded_by_the_bytes_its_sessions_hold():
+    from app.estimation import Estimator
+    from tests.factories import plate_model
+
+    def sessions(n: int) -> dict:
+        return {"c1": Estimator.create(plate_model(), {"method": "pf"}, n_particles=n, seed=1)}
+
+    one = sessions(1000)["c1"].memory_bytes()
+    assert one >= 4 * 8 * 1000  # crack, log10 C, m and log-weights at least
+    cache = SessionCache(capacity=100, max_bytes=int(2.5 * one))
+    for key in ("a", "b", "c"):
+        cache.put(key, 0, sessions(1000), "t")
+    assert cache.get("a", 0) is None and cache.get("b", 0) is not None and cache.get("c", 0) is not None
+    assert cache.bytes <= 2.5 * one
+    cache.put("huge", 0, sessions(10_000), "t")  # larger than the whole budget: not kept, nothing evicted
+    assert cache.get("huge", 0) is None and cache.get("c", 0) is not None
+    cache.put("b", 1, sessions(1000), "t")  # a new version replaces the old one's bytes
+    assert cache.bytes <= 2.5 * one
+    cache.clear()
+    assert cache.bytes == 0

@@ -35,7 +35,7 @@ from starlette.types import Receive, Scope, Send
 
 from app.api.deps import CallerDep, SessionDep, TenantDep, resolve_tenant
 from app.api.openapi_extras import operation_id
-from app.api.problems import problem_responses, pydantic_errors, service_problem
+from app.api.problems import DATABASE_OUTAGES, outage_problem, problem_responses, pydantic_errors, service_problem
 from app.db.session import get_sessionmaker
 from app.db.models import Measurement, MeasurementChange
 from app.schemas.assets import (
@@ -124,6 +124,8 @@ async def _one_line(tenant: str, asset_id: str, raw: bytes, number: int) -> byte
         body = await run_in_threadpool(_estimate, tenant, asset_id, m, loc)
     except ServiceError as exc:
         body = service_problem(exc)
+    except DATABASE_OUTAGES as exc:  # this line is not stored; the stream goes on
+        body = outage_problem(exc)
     return (json.dumps(body) + "\n").encode()
 
 
@@ -307,6 +309,8 @@ async def stream(websocket: WebSocket, asset_id: str,
                 body = await run_in_threadpool(_estimate, tenant, asset_id, m, loc)
             except ServiceError as exc:
                 body = service_problem(exc)
+            except DATABASE_OUTAGES as exc:
+                body = outage_problem(exc)
             await websocket.send_json(body)
     except WebSocketDisconnect:
         return

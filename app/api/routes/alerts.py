@@ -1,0 +1,103 @@
+"""``/v1/alert-rules``, ``/v1/events`` and ``/v1/alerts``: rules on risk, the event feed, open alerts (docs/alerts.md)."""
+
+from __future__ import annotations
+
+from typing import Annotated, Literal
+
+from fastapi import APIRouter, Path, Query, Response, status
+
+from app.api.deps import SessionDep, TenantDep
+from app.api.openapi_extras import operation_id
+from app.api.problems import problem_responses
+from app.db.models import AlertRule
+from app.schemas.alerts import (
+    AlertEventPublic,
+    AlertEventsPublic,
+    AlertRuleChange,
+    AlertRuleIn,
+    AlertRulePublic,
+    AlertRulesPublic,
+    OpenAlert,
+)
+from app.schemas.common import Limit, Offset
+from app.services import alerts as service
+
+router = APIRouter(prefix="/v1/alert-rules", tags=["alerts"], responses=problem_responses(401),
+                   generate_unique_id_function=operation_id)
+events_router = APIRouter(prefix="/v1", tags=["alerts"], responses=problem_responses(401),
+                          generate_unique_id_function=operation_id)
+
+RuleId = Annotated[str, Path(max_length=36, description="The rule's id.")]
+
+
+def rule_public(row: AlertRule) -> AlertRulePublic:
+    return AlertRulePublic(id=row.id, asset_id=row.asset_id, component=row.component, fleet=row.fleet,
+                           condition=row.condition, hysteresis=row.hysteresis, created_at=row.created_at)
+
+
+@router.post("", status_code=status.HTTP_201_CREATED, response_model=AlertRulePublic,
+             summary="Create an alert rule on an asset, a component, a fleet or every asset of the tenant",
+             responses=problem_responses(400, 413, 422))
+def create_alert_rule(body: AlertRuleIn, session: SessionDep, tenant: TenantDep,
+                      response: Response) -> AlertRulePublic:
+    row = service.create_rule(session, tenant, body)
+    response.headers["Location"] = f"/v1/alert-rules/{row.id}"
+    return rule_public(row)
+
+
+@router.get("", response_model=AlertRulesPublic, summary="List the tenant's alert rules",
+            responses=problem_responses(422))
+def list_alert_rules(session: SessionDep, tenant: TenantDep, limit: Limit = 100,
+                     offset: Offset = 0) -> AlertRulesPublic:
+    rows, total = service.list_rules(session, tenant, limit, offset)
+    return AlertRulesPublic(items=[rule_public(r) for r in rows], total=total)
+
+
+@router.get("/{rule_id}", response_model=AlertRulePublic, summary="Read an alert rule",
+            responses=problem_responses(404, 422))
+def read_alert_rule(rule_id: RuleId, session: SessionDep, tenant: TenantDep) -> AlertRulePublic:
+    return rule_public(service.get_rule(session, tenant, rule_id))
+
+
+@router.patch("/{rule_id}", response_model=AlertRulePublic,
+              summary="Change a rule's condition or hysteresis (e.g. relax its level); it decides with them "
+                      "from each component's next measurement on",
+              responses=problem_responses(400, 404, 413, 422))
+def change_alert_rule(rule_id: RuleId, body: AlertRuleChange, session: SessionDep,
+                      tenant: TenantDep) -> AlertRulePublic:
+    return rule_public(service.change_rule(session, tenant, rule_id, body))
+
+
+@router.delete("/{rule_id}", status_code=status.HTTP_204_NO_CONTENT,
+               summary="Delete an alert rule; the alerts it holds open are cleared",
+               responses=problem_responses(404, 422))
+def delete_alert_rule(rule_id: RuleId, session: SessionDep, tenant: TenantDep) -> Response:
+    service.delete_rule(session, tenant, rule_id)
+    return Response(status_code=status.HTTP_204_NO_CONTENT)
+
+
+@events_router.get("/events", response_model=AlertEventsPublic,
+                   summary="The feed of raised and cleared alerts, oldest first, by cursor",
+                   responses=problem_responses(422))
+def list_alert_events(
+    session: SessionDep, tenant: TenantDep,
+    after: Annotated[str | None, Query(pattern=r"^[0-9]{0,18}$",
+                                       description="The `next` of the previous page.")] = None,
+    asset: Annotated[str | None, Query(max_length=36, description="Only this asset's events.")] = None,
+    type: Annotated[Literal["raised", "cleared"] | None, Query(description="Only this type.")] = None,
+    limit: Limit = 100,
+) -> AlertEventsPublic:
+    rows, cursor = service.list_events(session, tenant, after, asset, type, limit)
+    return AlertEventsPublic(items=[AlertEventPublic(**service.event_public(r)) for r in rows], next=cursor)
+
+
+@events_router.get("/alerts", response_model=list[OpenAlert],
+                   summary="The alerts open now: rules raised and not cleared, per asset and component",
+                   responses=problem_responses(422))
+def list_open_alerts(
+    session: SessionDep, tenant: TenantDep,
+    asset: Annotated[str | None, Query(max_length=36, description="Only this asset's alerts.")] = None,
+) -> list[OpenAlert]:
+    return [OpenAlert(rule=e.rule_id, asset=e.asset_id, component=e.component_id,
+                      since=AlertEventPublic(**service.event_public(e)))
+            for e in service.open_alerts(session, tenant, asset)]

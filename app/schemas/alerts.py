@@ -1,0 +1,181 @@
+"""Alert rules, events and webhooks (docs/alerts.md)."""
+
+from __future__ import annotations
+
+from datetime import datetime
+from typing import Any, Literal
+
+from pydantic import BaseModel, ConfigDict, Field, model_validator
+
+from app.schemas.fleets import FLEET_NAME_PATTERN
+
+EVENT_TYPES = ("raised", "cleared")
+ENGINE_EVENTS = ("degenerate", "forced", "robust", "rebuilt")
+
+
+class _Strict(BaseModel):
+    model_config = ConfigDict(extra="forbid")
+
+
+class FailureProbability(_Strict):
+    horizon_cycles: float = Field(gt=0, le=1e12, allow_inf_nan=False,
+                                  description="P(failure within this many cycles from now).")
+    at_least: float = Field(gt=0, le=1, allow_inf_nan=False, description="Raised at or above this probability.")
+
+
+class RulQuantile(_Strict):
+    q: float = Field(gt=0, lt=1, allow_inf_nan=False, description="The RUL quantile, e.g. 0.05.")
+    at_most: float = Field(gt=0, le=1e12, allow_inf_nan=False, description="Raised at or below this many cycles.")
+
+
+class CrackMean(_Strict):
+    at_least: float = Field(gt=0, le=10, allow_inf_nan=False, description="Raised at or above this crack mean (m).")
+
+
+def _one_of(schema: dict[str, Any]) -> None:
+    """The document says what the validator checks: exactly one condition, none of them null."""
+    for prop in schema.get("properties", {}).values():
+        options = [o for o in prop.pop("anyOf", []) if o.get("type") != "null"]
+        if options:
+            prop.update(options[0])
+        prop.pop("default", None)
+    schema["minProperties"] = schema["maxProperties"] = 1
+
+
+class Condition(_Strict):
+    """Exactly one condition."""
+
+    model_config = ConfigDict(extra="forbid", json_schema_extra=_one_of)
+
+    failure_probability: FailureProbability | None = None
+    rul_quantile: RulQuantile | None = None
+    crack_mean_m: CrackMean | None = None
+    engine_event: Literal["degenerate", "forced", "robust", "rebuilt"] | None = Field(
+        default=None, description="Raised by the measurement that made the engine do this; "
+                                  "cleared by the next one that did not.")
+
+    @model_validator(mode="after")
+    def _exactly_one(self) -> Condition:
+        given = [name for name in type(self).model_fields if getattr(self, name) is not None]
+        if len(given) != 1:
+            raise ValueError("give exactly one of failure_probability, rul_quantile, crack_mean_m, engine_event")
+        return self
+
+    @property
+    def kind(self) -> str:
+        return next(name for name in type(self).model_fields if getattr(self, name) is not None)
+
+
+class AlertRuleIn(_Strict):
+    asset_id: str | None = Field(default=None, max_length=36, description="One asset; leave out for every asset.")
+    component: str | None = Field(default=None, min_length=1, max_length=64,
+                                  description="One component; leave out for every component.")
+    fleet: str | None = Field(default=None, min_length=1, max_length=64, pattern=FLEET_NAME_PATTERN,
+                              description="Every component of this fleet (instead of asset_id).")
+    condition: Condition
+    hysteresis: float = Field(default=0.1, ge=0, le=0.5, allow_inf_nan=False,
+                              description="A raised rule clears only once its value is this fraction of the "
+                                          "level beyond it (below an at_least, above an at_most).")
+
+    @model_validator(mode="after")
+    def _one_scope(self) -> AlertRuleIn:
+        if self.asset_id is not None and self.fleet is not None:
+            raise ValueError("give asset_id or fleet, not both")
+        return self
+
+
+class AlertRuleChange(_Strict):
+    """A rule's new condition and/or hysteresis (its scope does not change)."""
+
+    condition: Condition | None = None
+    hysteresis: float | None = Field(default=None, ge=0, le=0.5, allow_inf_nan=False)
+
+
+class AlertRulePublic(BaseModel):
+    id: str
+    asset_id: str | None
+    component: str | None
+    fleet: str | None
+    condition: dict[str, Any]
+    hysteresis: float
+    created_at: datetime
+
+
+class AlertRulesPublic(BaseModel):
+    items: list[AlertRulePublic]
+    total: int
+
+
+class AlertEventPublic(BaseModel):
+    """One raised or cleared alert."""
+
+    id: str = Field(description="Unique; a webhook receiver de-duplicates by it.")
+    type: Literal["raised", "cleared"]
+    rule: str = Field(description="The rule's id.")
+    asset: str
+    component: str
+    seq: int = Field(description="The asset's measurement that decided it (0 for a rule deleted).")
+    cycles: float
+    values: dict[str, Any] = Field(description="The values that decided it: the value, the level, the condition.")
+    time: datetime
+    superseded_at: datetime | None = Field(
+        default=None, description="Set when a replay, retraction or correction no longer derives this event.")
+
+
+class AlertEventsPublic(BaseModel):
+    items: list[AlertEventPublic]
+    next: str | None = Field(description="The cursor of the next page (pass as after=), or null at the end.")
+
+
+class OpenAlert(BaseModel):
+    rule: str
+    asset: str
+    component: str
+    since: AlertEventPublic
+
+
+class WebhookIn(_Strict):
+    url: str = Field(min_length=1, max_length=2000, description="http(s) URL on a host of WEBHOOK_ALLOWED_HOSTS.")
+    secret: str = Field(min_length=16, max_length=200, description="The HMAC-SHA256 key of the signatures.")
+    events: list[Literal["raised", "cleared"]] = Field(default_factory=lambda: ["raised", "cleared"],
+                                                       min_length=1, max_length=2)
+
+
+class WebhookPublic(BaseModel):
+    id: str
+    url: str
+    events: list[str]
+    created_at: datetime
+
+
+class WebhooksPublic(BaseModel):
+    items: list[WebhookPublic]
+    total: int
+
+
+class WebhookDeliveryPublic(BaseModel):
+    id: int
+    event_id: str
+    status: Literal["pending", "delivered", "failed"]
+    attempts: int
+    created_at: datetime
+    next_attempt_at: datetime | None
+    last_attempt_at: datetime | None
+    last_status: int | None = Field(description="The receiver's last HTTP status, if it answered.")
+    last_error: str | None
+    delivered_at: datetime | None
+
+
+class WebhookDeliveriesPublic(BaseModel):
+    items: list[WebhookDeliveryPublic]
+    total: int
+
+
+class WebhookPayload(BaseModel):
+    """The JSON body of a webhook POST. Headers: ``X-Resonance-Event-Id`` (the event's id),
+    ``X-Resonance-Signature: t=<unix time>,v1=<hex HMAC-SHA256 of "<t>.<body>" with the secret>``."""
+
+    id: str
+    type: Literal["raised", "cleared"]
+    webhook: str
+    event: AlertEventPublic

@@ -1,0 +1,574 @@
+"""Alert rules evaluated on every applied measurement, and the events they raise (docs/alerts.md).
+
+Evaluation runs in the compute phase of a measurement (app.services.measurements), on the
+state that measurement produced, and its events (with one outbox row per subscribed webhook
+per event) are written by the same transaction as the measurement. Nothing is read for an
+asset on the hot path when this process already holds:
+
+* the tenant's rules and webhooks (:class:`TenantConfig`), cached per process at the
+  tenant's *generation* (``alert_configs``), which every rule or webhook change bumps; the
+  write checks the generation in its transaction, so a worker that evaluated with stale
+  rules loses its write and recomputes;
+* for an asset some rule applies to, its open alerts at the asset version it computes from
+  (derived from the stored events: the last live event per rule and component is
+  ``raised``), cached after each write of this process.
+
+A rebuild (replay, retraction, correction) re-derives the events of what it rebuilt
+(:class:`Deriver`): events that it derives again keep their rows and ids, events it no longer
+derives are marked ``superseded_at``, new ones are inserted (and delivered).
+"""
+
+from __future__ import annotations
+
+import math
+import threading
+import uuid
+from collections import OrderedDict
+from collections.abc import Iterable
+from dataclasses import dataclass, field
+from datetime import datetime
+from functools import lru_cache
+from typing import Any
+
+import numpy as np
+from sqlalchemy import bindparam, func, insert, select, update
+from sqlalchemy.engine import Connection, Dialect, Engine
+from sqlalchemy.orm import Session
+
+from app.db.driver import DriverStatement, insert_all_columns
+from app.db.models import (
+    AlertConfig,
+    AlertEvent,
+    AlertRule,
+    Asset,
+    Component,
+    Webhook,
+    WebhookDelivery,
+    utcnow,
+)
+from app.db.session import sqlite_write_turn
+from app.estimation import Estimator
+from app.estimation.stats import weighted_quantiles
+from app.observability import ALERT_EVENTS
+from app.schemas.alerts import AlertRuleChange, AlertRuleIn
+from app.services.errors import Invalid, NotFound
+
+_CONFIGS, _RULES, _EVENTS = AlertConfig.__table__, AlertRule.__table__, AlertEvent.__table__
+_WEBHOOKS, _DELIVERIES, _COMPONENTS = Webhook.__table__, WebhookDelivery.__table__, Component.__table__
+
+
+@dataclass(frozen=True)
+class Rule:
+    id: str
+    asset_id: str | None
+    component: str | None
+    fleet: str | None
+    kind: str
+    condition: dict[str, Any]
+    hysteresis: float
+    created_at: datetime
+
+    def applies(self, asset_id: str, component: str, fleet: str | None) -> bool:
+        return ((self.asset_id is None or self.asset_id == asset_id)
+                and (self.component is None or self.component == component)
+                and (self.fleet is None or self.fleet == fleet))
+
+    @property
+    def derivable(self) -> bool:
+        """Whether measurements decide it (a ``rebuilt`` rule is raised by rebuilds themselves)."""
+        return not (self.kind == "engine_event" and self.condition["engine_event"] == "rebuilt")
+
+
+@dataclass(frozen=True)
+class TenantConfig:
+    generation: int
+    rules: tuple[Rule, ...]
+    #: (webhook id, the event types it takes)
+    webhooks: tuple[tuple[str, frozenset[str]], ...]
+
+    @property
+    def by_fleet(self) -> bool:
+        return any(r.fleet is not None for r in self.rules)
+
+
+def _rule(row: Any) -> Rule:
+    return Rule(row.id, row.asset_id, row.component, row.fleet, row.kind, row.condition, row.hysteresis,
+                row.created_at)
+
+
+def read_config(conn: Connection | Session, tenant: str) -> TenantConfig:
+    generation = conn.execute(select(_CONFIGS.c.generation).where(_CONFIGS.c.tenant == tenant)).scalar()
+    rules = conn.execute(select(_RULES).where(_RULES.c.tenant == tenant)
+                         .order_by(_RULES.c.created_at, _RULES.c.id)).all()
+    hooks = conn.execute(select(_WEBHOOKS.c.id, _WEBHOOKS.c.events).where(_WEBHOOKS.c.tenant == tenant)
+                         .order_by(_WEBHOOKS.c.created_at, _WEBHOOKS.c.id)).all()
+    return TenantConfig(int(generation or 0), tuple(_rule(r) for r in rules),
+                        tuple((h.id, frozenset(h.events)) for h in hooks))
+
+
+class _Lru:
+    def __init__(self, capacity: int) -> None:
+        self.capacity = capacity
+        self._lock = threading.Lock()
+        self._items: OrderedDict[str, Any] = OrderedDict()
+
+    def get(self, key: str) -> Any:
+        with self._lock:
+            item = self._items.get(key)
+            if item is not None:
+                self._items.move_to_end(key)
+            return item
+
+    def put(self, key: str, value: Any) -> None:
+        with self._lock:
+            self._items[key] = value
+            self._items.move_to_end(key)
+            while len(self._items) > self.capacity:
+                self._items.popitem(last=False)
+
+    def drop(self, key: str) -> None:
+        with self._lock:
+            self._items.pop(key, None)
+
+    def clear(self) -> None:
+        with self._lock:
+            self._items.clear()
+
+
+#: tenant → TenantConfig; asset → (version, open alerts); asset → {component: fleet}
+_TENANTS, _OPEN, _FLEETS = _Lru(1024), _Lru(4096), _Lru(4096)
+
+
+def clear_caches() -> None:
+    for cache in (_TENANTS, _OPEN, _FLEETS):
+        cache.clear()
+
+
+# --- evaluation -----------------------------------------------------------------------------
+
+def _json_number(x: float | None) -> float | None:
+    return None if x is None or not math.isfinite(x) else float(x)
+
+
+class _Values:
+    """What the rules of one component read of one state, each computed once and only when asked."""
+
+    def __init__(self, est: Estimator | None, state: dict[str, Any], treatment: str) -> None:
+        self.est, self.state, self.treatment = est, state, treatment
+        self._rul: tuple[np.ndarray, np.ndarray] | None = None
+
+    def rul(self) -> tuple[np.ndarray, np.ndarray]:
+        if self._rul is None:
+            dist = self.est.rul_distribution()
+            self._rul = (dist.times, dist.weights)
+        return self._rul
+
+
+def decide(rule: Rule, values: _Values, is_open: bool) -> tuple[str | None, dict[str, Any]]:
+    """(``raised``, ``cleared`` or None, the values that decided it) for ``rule`` on one state."""
+    cond, h = rule.condition, rule.hysteresis
+    if rule.kind == "engine_event":
+        what = cond["engine_event"]
+        happened = bool(values.state.get("degenerate")) if what == "degenerate" else values.treatment == what
+        evidence = {"engine_event": what, "happened": happened, "treatment": values.treatment,
+                    "degenerate": bool(values.state.get("degenerate"))}
+        if not is_open:
+            return ("raised" if happened else None), evidence
+        return (None if happened else "cleared"), evidence
+    if rule.kind == "failure_probability":
+        horizon, level = cond["failure_probability"]["horizon_cycles"], cond["failure_probability"]["at_least"]
+        times, weights = values.rul()
+        value = float(weights[times <= horizon].sum())
+        evidence = {"failure_probability": value, "horizon_cycles": horizon, "at_least": level}
+        rises, falls = value >= level, value < level * (1 - h)
+    elif rule.kind == "rul_quantile":
+        q, level = cond["rul_quantile"]["q"], cond["rul_quantile"]["at_most"]
+        times, weights = values.rul()
+        value = float(weighted_quantiles(times, weights, [q])[0])
+        evidence = {"rul_quantile": _json_number(value), "q": q, "at_most": level}
+        rises, falls = value <= level, value > level * (1 + h)
+    elif rule.kind == "crack_mean_m":
+        level = cond["crack_mean_m"]["at_least"]
+        value = float(values.state["crack_m"]["mean"])
+        evidence = {"crack_mean_m": value, "at_least": level}
+        rises, falls = value >= level, value < level * (1 - h)
+    else:  # pragma: no cover - rules are validated when created
+        return None, {}
+    evidence["hysteresis"] = h
+    if not is_open:
+        return ("raised" if rises else None), evidence
+    return ("cleared" if falls else None), evidence
+
+
+def _event_row(tenant: str, rule_id: str, asset_id: str, component: str, seq: int, kind: str, cycles: float,
+               evidence: dict[str, Any], at: datetime) -> dict[str, Any]:
+    return {"id": str(uuid.uuid4()), "tenant": tenant, "rule_id": rule_id, "asset_id": asset_id,
+            "component_id": component, "seq": seq, "type": kind, "cycles": float(cycles), "evidence": evidence,
+            "created_at": at, "superseded_at": None}
+
+
+def _delivery_rows(config: TenantConfig, events: Iterable[dict[str, Any]], at: datetime) -> list[dict[str, Any]]:
+    return [{"webhook_id": hook, "event_id": e["id"], "status": "pending", "attempts": 0, "created_at": at,
+             "next_attempt_at": at, "claimed_until": None, "claim": None, "last_attempt_at": None,
+             "last_status": None, "last_error": None, "delivered_at": None}
+            for e in events for hook, kinds in config.webhooks if e["type"] in kinds]
+
+
+def _open_from_events(rows: Iterable[Any]) -> set[tuple[str, str]]:
+    """The (rule, component) pairs whose last live event (in ``rows``' order) is ``raised``."""
+    last: dict[tuple[str, str], str] = {}
+    for r in rows:
+        last[(r.rule_id, r.component_id)] = r.type
+    return {key for key, kind in last.items() if kind == "raised"}
+
+
+_OPEN_QUERY = (select(_EVENTS.c.rule_id, _EVENTS.c.component_id, _EVENTS.c.type)
+               .where(_EVENTS.c.asset_id == bindparam("b_asset"), _EVENTS.c.superseded_at.is_(None))
+               .order_by(_EVENTS.c.position))
+_FLEET_QUERY = select(_COMPONENTS.c.id, _COMPONENTS.c.fleet).where(_COMPONENTS.c.asset_id == bindparam("b_asset"))
+
+
+@dataclass
+class AlertContext:
+    """One measurement request's view of the alert rules: evaluated in compute, written with it."""
+
+    tenant: str
+    asset_id: str
+    config: TenantConfig
+    #: component → the rules that apply to it (absent: none)
+    rules: dict[str, tuple[Rule, ...]]
+    open: set[tuple[str, str]]
+    events: list[dict[str, Any]] = field(default_factory=list)
+
+    def evaluate(self, component: str, est: Estimator, state: dict[str, Any], treatment: str, seq: int,
+                 cycles: float, at: datetime) -> None:
+        rules = self.rules.get(component)
+        if not rules:
+            return
+        values = _Values(est, state, treatment)
+        for rule in rules:
+            if rule.created_at > at or not rule.derivable:
+                continue
+            key = (rule.id, component)
+            kind, evidence = decide(rule, values, key in self.open)
+            if kind is None:
+                continue
+            (self.open.add if kind == "raised" else self.open.discard)(key)
+            self.events.append(_event_row(self.tenant, rule.id, self.asset_id, component, seq, kind, cycles,
+                                          evidence, at))
+
+    def prepare(self, dialect: Dialect) -> AlertWrites:
+        sql = _statements(dialect)
+        at = self.events[0]["created_at"] if self.events else utcnow()
+        return AlertWrites(dialect, self.config.generation,
+                           sql.generation.parameters({"b_tenant": self.tenant}),
+                           [sql.insert_event.parameters(e) for e in self.events],
+                           [sql.insert_delivery.parameters(d) for d in _delivery_rows(self.config, self.events, at)])
+
+
+def context(engine: Engine, conn: Connection | None, tenant: str, asset_id: str, version: int,
+            components: Iterable[str]) -> AlertContext:
+    """The alert view of a measurement request on ``asset_id`` at ``version``.
+
+    Reads nothing when this process holds the tenant's rules and (for an asset some rule
+    applies to) its open alerts at ``version``; otherwise reads them on ``conn`` (the request's
+    read transaction) or a short connection of its own.
+    """
+    config: TenantConfig | None = _TENANTS.get(tenant)
+    own = None
+    try:
+        if config is None:
+            own = own or (conn if conn is not None else engine.connect())
+            config = read_config(own, tenant)
+            _TENANTS.put(tenant, config)
+        if not config.rules:
+            return AlertContext(tenant, asset_id, config, {}, set())
+        fleets: dict[str, str | None] = {}
+        if config.by_fleet:
+            fleets = _FLEETS.get(asset_id)
+            if fleets is None:
+                own = own or (conn if conn is not None else engine.connect())
+                fleets = {r.id: r.fleet for r in own.execute(_FLEET_QUERY, {"b_asset": asset_id})}
+                _FLEETS.put(asset_id, fleets)
+        rules = {cid: found for cid in components
+                 if (found := tuple(r for r in config.rules if r.applies(asset_id, cid, fleets.get(cid))))}
+        if not rules:
+            return AlertContext(tenant, asset_id, config, {}, set())
+        cached = _OPEN.get(asset_id)
+        if cached is not None and cached[0] == version:
+            open_now = set(cached[1])
+        else:
+            own = own or (conn if conn is not None else engine.connect())
+            open_now = _open_from_events(own.execute(_OPEN_QUERY, {"b_asset": asset_id}))
+        return AlertContext(tenant, asset_id, config, rules, open_now)
+    finally:
+        if own is not None and own is not conn:
+            own.close()
+
+
+def committed(ctx: AlertContext | None, version: int) -> None:
+    """After the request's write committed at ``version``: its open alerts are the asset's there."""
+    if ctx is None:
+        return
+    if ctx.rules:
+        _OPEN.put(ctx.asset_id, (version, frozenset(ctx.open)))
+    if ctx.events:
+        for e in ctx.events:
+            ALERT_EVENTS.labels(e["type"]).inc()
+        wake_delivery()
+
+
+def wake_delivery() -> None:
+    """Tell this process's delivery thread that outbox rows were written."""
+    from app.services.webhooks import wake
+
+    wake()
+
+
+def forget(tenant: str, asset_id: str) -> None:
+    """After a lost or failed write: read the tenant's rules and the asset's alerts again."""
+    _TENANTS.drop(tenant)
+    _OPEN.drop(asset_id)
+
+
+@dataclass(frozen=True)
+class _Statements:
+    generation: DriverStatement
+    insert_event: DriverStatement
+    insert_delivery: DriverStatement
+
+
+@lru_cache(maxsize=16)
+def _statements(dialect: Dialect) -> _Statements:
+    return _Statements(
+        generation=DriverStatement(select(_CONFIGS.c.generation).where(_CONFIGS.c.tenant == bindparam("b_tenant")),
+                                   dialect),
+        insert_event=DriverStatement(insert_all_columns(_EVENTS), dialect),
+        insert_delivery=DriverStatement(insert_all_columns(_DELIVERIES), dialect),
+    )
+
+
+@dataclass(frozen=True)
+class AlertWrites:
+    """The alert part of a measurement's write phase, as driver parameters."""
+
+    dialect: Dialect
+    generation: int
+    check: tuple | dict
+    events: list[tuple | dict]
+    deliveries: list[tuple | dict]
+
+    def current(self, cursor: Any) -> bool:
+        """Whether the tenant's rules are still those evaluated (read in the write's transaction)."""
+        sql = _statements(self.dialect)
+        cursor.execute(sql.generation.sql, self.check)
+        row = cursor.fetchone()
+        return int(row[0] if row else 0) == self.generation
+
+    def write(self, cursor: Any) -> None:
+        sql = _statements(self.dialect)
+        sql.insert_event.run_many(cursor, self.events)
+        sql.insert_delivery.run_many(cursor, self.deliveries)
+
+
+# --- rebuilds ------------------------------------------------------------------------------
+
+class Deriver:
+    """The events of a rebuilt range, derived again as the rebuild applies each measurement.
+
+    ``components`` are the rebuilt components; ``from_seq`` the first measurement whose events
+    are derived again (those before it stand, and give the open alerts to start from).
+    """
+
+    def __init__(self, session: Session, tenant: str, asset_id: str, components: dict[str, str | None],
+                 from_seq: int) -> None:
+        self.session, self.tenant, self.asset_id, self.from_seq = session, tenant, asset_id, from_seq
+        self.config = read_config(session, tenant)
+        self.rules = {cid: tuple(r for r in self.config.rules if r.applies(asset_id, cid, fleet))
+                      for cid, fleet in components.items()}
+        self.components = list(components)
+        self.active = any(self.rules.values())
+        before = session.execute(
+            select(_EVENTS.c.rule_id, _EVENTS.c.component_id, _EVENTS.c.type)
+            .where(_EVENTS.c.asset_id == asset_id, _EVENTS.c.component_id.in_(self.components),
+                   _EVENTS.c.superseded_at.is_(None), _EVENTS.c.seq < from_seq)
+            .order_by(_EVENTS.c.position)).all() if self.active else []
+        self.ctx = AlertContext(tenant, asset_id, self.config, {c: r for c, r in self.rules.items() if r},
+                                _open_from_events(before))
+        self.last: dict[str, tuple[int, float]] = {}
+
+    def observe(self, component: str, est: Estimator, state: dict[str, Any], treatment: str, seq: int,
+                cycles: float, received_at: datetime) -> None:
+        self.last[component] = (seq, cycles)
+        if self.active:
+            self.ctx.evaluate(component, est, state, treatment, seq, cycles, received_at)
+
+    def write(self) -> list[str]:
+        """Supersede the stored events no longer derived, insert the new ones; the new ones' ids."""
+        if not self.active:
+            return []
+        now = utcnow()
+        derivable = {r.id for rules in self.rules.values() for r in rules if r.derivable}
+        stored = self.session.execute(
+            select(_EVENTS.c.position, _EVENTS.c.rule_id, _EVENTS.c.component_id, _EVENTS.c.seq, _EVENTS.c.type)
+            .where(_EVENTS.c.asset_id == self.asset_id, _EVENTS.c.component_id.in_(self.components),
+                   _EVENTS.c.superseded_at.is_(None), _EVENTS.c.seq >= self.from_seq)).all()
+        stored = [r for r in stored if r.rule_id in derivable]
+        derived = {(e["rule_id"], e["component_id"], e["seq"], e["type"]): e for e in self.ctx.events}
+        kept = {(r.rule_id, r.component_id, r.seq, r.type) for r in stored}
+        gone = [r.position for r in stored if (r.rule_id, r.component_id, r.seq, r.type) not in derived]
+        if gone:
+            self.session.execute(update(AlertEvent).where(AlertEvent.position.in_(gone))
+                                 .values(superseded_at=now).execution_options(synchronize_session=False))
+        new = [{**e, "created_at": now} for key, e in derived.items() if key not in kept]
+        new += self._rebuilt(now)
+        if new:
+            self.session.execute(insert(AlertEvent), new)
+            deliveries = _delivery_rows(self.config, new, now)
+            if deliveries:
+                self.session.execute(insert(WebhookDelivery), deliveries)
+            for e in new:
+                ALERT_EVENTS.labels(e["type"]).inc()
+        return [e["id"] for e in new]
+
+    def _rebuilt(self, now: datetime) -> list[dict[str, Any]]:
+        """``rebuilt`` rules: raised on each rebuilt component (unless already open)."""
+        rows = []
+        for cid in self.components:
+            for rule in self.rules.get(cid, ()):
+                if rule.derivable or (rule.id, cid) in self.ctx.open:
+                    continue
+                seq, cycles = self.last.get(cid, (0, 0.0))
+                rows.append(_event_row(self.tenant, rule.id, self.asset_id, cid, seq, "raised", cycles,
+                                       {"engine_event": "rebuilt", "happened": True}, now))
+        return rows
+
+
+# --- rules ---------------------------------------------------------------------------------
+
+def bump_generation(session: Session, tenant: str) -> None:
+    """Mark the tenant's rules or webhooks changed (in the caller's transaction)."""
+    done = session.execute(update(AlertConfig).where(AlertConfig.tenant == tenant)
+                           .values(generation=AlertConfig.generation + 1)
+                           .execution_options(synchronize_session=False)).rowcount
+    if done == 0:
+        session.add(AlertConfig(tenant=tenant, generation=1))
+    _TENANTS.drop(tenant)
+
+
+def create_rule(session: Session, tenant: str, body: AlertRuleIn) -> AlertRule:
+    if body.asset_id is not None:
+        asset = session.get(Asset, body.asset_id)
+        if asset is None or asset.tenant != tenant:
+            raise Invalid.at(["body", "asset_id"], f"asset {body.asset_id!r} does not exist")
+        if body.component is not None and body.component not in {c.id for c in asset.components}:
+            raise Invalid.at(["body", "component"], f"asset {body.asset_id!r} has no component {body.component!r}")
+    condition = body.condition.model_dump(exclude_none=True)
+    row = AlertRule(id=str(uuid.uuid4()), tenant=tenant, asset_id=body.asset_id, component=body.component,
+                    fleet=body.fleet, kind=body.condition.kind, condition=condition, hysteresis=body.hysteresis,
+                    created_at=utcnow())
+    with sqlite_write_turn(session):
+        session.add(row)
+        bump_generation(session, tenant)
+        session.commit()
+    _TENANTS.drop(tenant)
+    return row
+
+
+def change_rule(session: Session, tenant: str, rule_id: str, body: AlertRuleChange) -> AlertRule:
+    """Change a rule's condition or hysteresis; from each component's next measurement on it
+    decides with them (an open alert clears there if the new condition lets it)."""
+    row = get_rule(session, tenant, rule_id)
+    with sqlite_write_turn(session):
+        if body.condition is not None:
+            row.kind, row.condition = body.condition.kind, body.condition.model_dump(exclude_none=True)
+        if body.hysteresis is not None:
+            row.hysteresis = body.hysteresis
+        bump_generation(session, tenant)
+        session.commit()
+    _TENANTS.drop(tenant)
+    return row
+
+
+def get_rule(session: Session, tenant: str, rule_id: str) -> AlertRule:
+    row = session.get(AlertRule, rule_id)
+    if row is None or row.tenant != tenant:
+        raise NotFound(f"alert rule {rule_id!r} does not exist")
+    return row
+
+
+def list_rules(session: Session, tenant: str, limit: int, offset: int) -> tuple[list[AlertRule], int]:
+    where = AlertRule.tenant == tenant
+    total = session.scalar(select(func.count()).select_from(AlertRule).where(where))
+    rows = session.scalars(select(AlertRule).where(where).order_by(AlertRule.created_at, AlertRule.id)
+                           .limit(limit).offset(offset)).all()
+    return list(rows), int(total or 0)
+
+
+def delete_rule(session: Session, tenant: str, rule_id: str) -> None:
+    """Delete a rule; each alert it holds open is cleared (an event with ``seq`` 0)."""
+    row = get_rule(session, tenant, rule_id)
+    config = read_config(session, tenant)
+    events = session.execute(select(_EVENTS.c.asset_id, _EVENTS.c.component_id, _EVENTS.c.type, _EVENTS.c.cycles)
+                             .where(_EVENTS.c.rule_id == rule_id, _EVENTS.c.superseded_at.is_(None))
+                             .order_by(_EVENTS.c.position)).all()
+    last: dict[tuple[str, str], Any] = {}
+    for e in events:
+        last[(e.asset_id, e.component_id)] = e
+    now = utcnow()
+    cleared = [_event_row(tenant, rule_id, a, c, 0, "cleared", e.cycles, {"rule_deleted": True}, now)
+               for (a, c), e in last.items() if e.type == "raised"]
+    with sqlite_write_turn(session):
+        if cleared:
+            session.execute(insert(AlertEvent), cleared)
+            deliveries = _delivery_rows(config, cleared, now)
+            if deliveries:
+                session.execute(insert(WebhookDelivery), deliveries)
+        session.delete(row)
+        bump_generation(session, tenant)
+        session.commit()
+    for a, _ in last:
+        _OPEN.drop(a)
+    _TENANTS.drop(tenant)
+    if cleared:
+        wake_delivery()
+
+
+# --- the feed --------------------------------------------------------------------------------
+
+def parse_cursor(after: str | None) -> int:
+    if after is None or after == "":
+        return 0
+    if not after.isdigit() or len(after) > 18:
+        raise Invalid.at(["query", "after"], "not a cursor of this feed")
+    return int(after)
+
+
+def list_events(session: Session, tenant: str, after: str | None, asset: str | None, kind: str | None,
+                limit: int) -> tuple[list[AlertEvent], str | None]:
+    query = select(AlertEvent).where(AlertEvent.tenant == tenant, AlertEvent.position > parse_cursor(after))
+    if asset is not None:
+        query = query.where(AlertEvent.asset_id == asset)
+    if kind is not None:
+        query = query.where(AlertEvent.type == kind)
+    rows = list(session.scalars(query.order_by(AlertEvent.position).limit(limit + 1)).all())
+    more = len(rows) > limit
+    rows = rows[:limit]
+    return rows, (str(rows[-1].position) if more else None)
+
+
+def open_alerts(session: Session, tenant: str, asset: str | None = None) -> list[AlertEvent]:
+    """The raised events still open (their rule's last live event on the component), oldest first."""
+    query = select(AlertEvent).where(AlertEvent.tenant == tenant, AlertEvent.superseded_at.is_(None))
+    if asset is not None:
+        query = query.where(AlertEvent.asset_id == asset)
+    last: dict[tuple[str, str, str], AlertEvent] = {}
+    for e in session.scalars(query.order_by(AlertEvent.position)):
+        last[(e.rule_id, e.asset_id, e.component_id)] = e
+    return [e for e in last.values() if e.type == "raised"]
+
+
+def event_public(e: AlertEvent) -> dict[str, Any]:
+    return {"id": e.id, "type": e.type, "rule": e.rule_id, "asset": e.asset_id, "component": e.component_id,
+            "seq": e.seq, "cycles": e.cycles, "values": e.evidence, "time": e.created_at,
+            "superseded_at": e.superseded_at}

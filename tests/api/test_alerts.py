@@ -1,0 +1,275 @@
+"""Alert rules, their evaluation on every applied measurement, and the event feed (docs/alerts.md)."""
+
+from __future__ import annotations
+
+import json
+
+import pytest
+
+from tests.factories import asset_body, plate_measurements
+
+#: P(failure within 1000 cycles) of the An–Choi–Kim plate (200 particles, seed 7) first reaches 0.2 at
+#: its 19th reading (1900 cycles), is about 0.5 at the 20th and 0.8 at the 21st.
+RISK = {"failure_probability": {"horizon_cycles": 1000, "at_least": 0.2}}
+READINGS = plate_measurements(22, step=100)
+
+
+def _asset(client, headers=None, **extra) -> str:
+    r = client.post("/v1/assets", json=asset_body(n_particles=200, **extra), headers=headers)
+    assert r.status_code == 201, r.text
+    return r.json()["id"]
+
+
+def _rule(client, body, headers=None, status=201):
+    r = client.post("/v1/alert-rules", json=body, headers=headers)
+    assert r.status_code == status, r.text
+    return r.json()
+
+
+def _post(client, aid, ms, headers=None):
+    r = client.post(f"/v1/assets/{aid}/measurements", json={"measurements": ms}, headers=headers)
+    assert r.status_code == 200, r.text
+    return r.json()
+
+
+def _events(client, headers=None, **params):
+    items, after = [], None
+    while True:
+        r = client.get("/v1/events", params={**params, **({"after": after} if after else {})}, headers=headers)
+        assert r.status_code == 200, r.text
+        page = r.json()
+        items += page["items"]
+        if page["next"] is None:
+            return items
+        after = page["next"]
+
+
+@pytest.mark.parametrize("body, loc", [
+    ({"condition": {}}, ["body", "condition"]),
+    ({"condition": {"failure_probability": {"horizon_cycles": 5000, "at_least": 1.5}}},
+     ["body", "condition", "failure_probability", "at_least"]),
+    ({"condition": {"failure_probability": {"horizon_cycles": -1, "at_least": 0.1}}},
+     ["body", "condition", "failure_probability", "horizon_cycles"]),
+    ({"condition": {"rul_quantile": {"q": 1.2, "at_most": 100}}}, ["body", "condition", "rul_quantile", "q"]),
+    ({"condition": {"crack_mean_m": {"at_least": 0.02}, "rul_quantile": {"q": 0.05, "at_most": 1}}},
+     ["body", "condition"]),
+    ({"condition": {"engine_event": "exploded"}}, ["body", "condition", "engine_event"]),
+    ({"condition": {"crack_mean_m": {"at_least": 0.02}}, "hysteresis": 0.9}, ["body", "hysteresis"]),
+    ({"condition": {"crack_mean_m": {"at_least": 0.02}}, "asset_id": "nope"}, ["body", "asset_id"]),
+    ({"condition": {"crack_mean_m": {"at_least": 0.02}}, "colour": "red"}, ["body", "colour"]),
+])
+def test_an_invalid_rule_is_a_422_naming_the_field(client, body, loc):
+    r = client.post("/v1/alert-rules", json=body)
+    assert r.status_code == 422, r.text
+    assert r.headers["content-type"].startswith("application/problem+json")
+    assert loc in [e["loc"] for e in r.json()["errors"]]
+    assert client.get("/v1/alert-rules").json()["total"] == 0
+
+
+def test_a_rule_on_an_unknown_component_or_with_asset_and_fleet_is_refused(client):
+    aid = _asset(client)
+    r = client.post("/v1/alert-rules", json={"asset_id": aid, "component": "nope", "condition": RISK})
+    assert r.status_code == 422 and r.json()["errors"][0]["loc"] == ["body", "component"]
+    r = client.post("/v1/alert-rules", json={"asset_id": aid, "fleet": "f1", "condition": RISK})
+    assert r.status_code == 422
+
+
+def test_a_risk_rule_fires_once_as_the_risk_crosses_and_clears_when_relaxed(client):
+    aid = _asset(client)
+    rule = _rule(client, {"asset_id": aid, "component": "c1", "condition": RISK})
+    assert client.get(f"/v1/alert-rules/{rule['id']}").json()["condition"] == {
+        "failure_probability": {"horizon_cycles": 1000.0, "at_least": 0.2}}
+    for m in READINGS[:20]:  # one at a time, as a stream would
+        _post(client, aid, [m])
+    events = _events(client)
+    assert [(e["type"], e["cycles"], e["seq"]) for e in events] == [("raised", 1900.0, 19)]
+    raised = events[0]
+    assert raised["rule"] == rule["id"] and raised["asset"] == aid and raised["component"] == "c1"
+    assert raised["values"]["failure_probability"] >= 0.2 and raised["values"]["at_least"] == 0.2
+    rul = client.get(f"/v1/assets/{aid}/rul", params={"horizon_cycles": 1000}).json()
+    assert rul["components"][0]["failure_probability"]["p"] >= 0.2
+    assert [a["since"]["id"] for a in client.get("/v1/alerts").json()] == [raised["id"]]
+
+    r = client.patch(f"/v1/alert-rules/{rule['id']}", json={"condition": {
+        "failure_probability": {"horizon_cycles": 1000, "at_least": 0.99}}})
+    assert r.status_code == 200, r.text
+    _post(client, aid, READINGS[20:21])
+    events = _events(client)
+    assert [e["type"] for e in events] == ["raised", "cleared"]
+    assert events[1]["values"]["at_least"] == 0.99 and events[1]["values"]["failure_probability"] < 0.99 * 0.9
+    assert client.get("/v1/alerts").json() == []
+    assert [e["type"] for e in _events(client, type="cleared")] == ["cleared"]
+
+
+def test_the_feed_pages_by_cursor_and_filters_by_asset(client):
+    first, second = _asset(client, name="a"), _asset(client, name="b")
+    _rule(client, {"condition": {"crack_mean_m": {"at_least": 0.0101}}})  # every asset of the tenant
+    for aid in (first, second):
+        _post(client, aid, plate_measurements(3))
+    page = client.get("/v1/events", params={"limit": 1}).json()
+    assert len(page["items"]) == 1 and page["next"] is not None
+    rest = client.get("/v1/events", params={"after": page["next"], "limit": 100}).json()
+    assert rest["next"] is None and len(rest["items"]) == 1
+    assert {e["asset"] for e in page["items"] + rest["items"]} == {first, second}
+    assert [e["asset"] for e in _events(client, asset=second)] == [second]
+    r = client.get("/v1/events", params={"after": "not-a-cursor"})
+    assert r.status_code == 422 and r.json()["errors"][0]["loc"] == ["query", "after"]
+
+
+def test_ndjson_and_websocket_measurements_raise_events_too(client):
+    aid = _asset(client)
+    _rule(client, {"asset_id": aid, "condition": {"crack_mean_m": {"at_least": 0.0101}}})
+    body = "\n".join(json.dumps(m) for m in plate_measurements(2)) + "\n"
+    r = client.post(f"/v1/assets/{aid}/measurements", content=body,
+                    headers={"Content-Type": "application/x-ndjson"})
+    assert r.status_code == 200
+    other = _asset(client, name="other")
+    _rule(client, {"asset_id": other, "condition": {"crack_mean_m": {"at_least": 0.0101}}})
+    with client.websocket_connect(f"/v1/assets/{other}/stream") as ws:
+        ws.send_text(json.dumps(plate_measurements(1)[0]))
+        assert ws.receive_json()["applied"] is True
+    assert sorted(e["asset"] for e in _events(client)) == sorted([aid, other])
+
+
+def test_replay_reproduces_the_same_events(client):
+    aid = _asset(client)
+    _rule(client, {"asset_id": aid, "condition": RISK})
+    _rule(client, {"asset_id": aid, "condition": {"rul_quantile": {"q": 0.05, "at_most": 800}}})
+    _post(client, aid, READINGS[:20])
+    before = _events(client)
+    assert len(before) >= 2
+    r = client.post(f"/v1/assets/{aid}/replay")
+    assert r.status_code == 200, r.text
+    assert _events(client) == before  # the same events, the same ids, none superseded
+
+
+def test_a_retraction_rederives_the_events_from_the_retracted_measurement_on(client):
+    aid = _asset(client)
+    _rule(client, {"asset_id": aid, "condition": {"crack_mean_m": {"at_least": 0.0112}}})
+    _post(client, aid, plate_measurements(8))
+    raised = _events(client)
+    assert [e["type"] for e in raised] == ["raised"]
+    seq = raised[0]["seq"]
+    r = client.delete(f"/v1/assets/{aid}/measurements/{seq}")
+    assert r.status_code == 200, r.text
+    events = _events(client)
+    assert events[0]["id"] == raised[0]["id"] and events[0]["superseded_at"] is not None
+    live = [e for e in events if e["superseded_at"] is None]
+    assert [e["type"] for e in live] == ["raised"] and live[0]["seq"] > seq
+    assert [a["since"]["id"] for a in client.get("/v1/alerts").json()] == [live[0]["id"]]
+
+
+def test_deleting_a_rule_clears_what_it_holds_open(client):
+    aid = _asset(client)
+    rule = _rule(client, {"asset_id": aid, "condition": {"crack_mean_m": {"at_least": 0.0101}}})
+    _post(client, aid, plate_measurements(2))
+    assert client.delete(f"/v1/alert-rules/{rule['id']}").status_code == 204
+    assert [e["type"] for e in _events(client)] == ["raised", "cleared"]
+    assert client.get(f"/v1/alert-rules/{rule['id']}").status_code == 404
+    _post(client, aid, plate_measurements(3)[2:])
+    assert len(_events(client)) == 2
+
+
+def test_a_fleet_rule_applies_to_the_fleet_only(client):
+    inside = _asset(client, name="in", fleet="f1")
+    outside = _asset(client, name="out")
+    _rule(client, {"fleet": "f1", "condition": {"crack_mean_m": {"at_least": 0.0101}}})
+    for aid in (inside, outside):
+        _post(client, aid, plate_measurements(2))
+    assert {e["asset"] for e in _events(client)} == {inside}
+
+
+def test_another_tenant_sees_none_of_it(keyed_client):
+    acme, zeta = {"Authorization": "Bearer k-acme"}, {"Authorization": "Bearer k-zeta"}
+    aid = _asset(keyed_client, headers=acme)
+    rule = _rule(keyed_client, {"asset_id": aid, "condition": {"crack_mean_m": {"at_least": 0.0101}}}, acme)
+    _post(keyed_client, aid, plate_measurements(2), headers=acme)
+    assert len(_events(keyed_client, headers=acme)) == 1
+    assert _events(keyed_client, headers=zeta) == []
+    assert keyed_client.get("/v1/alerts", headers=zeta).json() == []
+    assert keyed_client.get("/v1/alert-rules", headers=zeta).json()["total"] == 0
+    assert keyed_client.get(f"/v1/alert-rules/{rule['id']}", headers=zeta).status_code == 404
+    assert keyed_client.delete(f"/v1/alert-rules/{rule['id']}", headers=zeta).status_code == 404
+    r = keyed_client.post("/v1/alert-rules", json={"asset_id": aid, "condition": RISK}, headers=zeta)
+    assert r.status_code == 422  # acme's asset does not exist for zeta
+    # zeta's own tenant-wide rule does not see acme's assets
+    _rule(keyed_client, {"condition": {"crack_mean_m": {"at_least": 0.0101}}}, zeta)
+    _post(keyed_client, aid, plate_measurements(3)[2:], headers=acme)
+    assert _events(keyed_client, headers=zeta) == []
+    assert keyed_client.get("/v1/events", headers={}).status_code == 401
+
+
+def test_an_asset_without_rules_reads_nothing_more_per_measurement(client):
+    """The hot path of an asset no rule applies to: no read beyond the ones it made before rules
+    existed, and one indexed read of the tenant's rule generation in the write."""
+    from sqlalchemy import event
+
+    from app.db.session import get_engine
+
+    aid = _asset(client)
+    other = _asset(client, name="other")
+    _rule(client, {"asset_id": other, "condition": RISK})
+    _post(client, aid, plate_measurements(2))  # warm: sessions and the tenant's rules cached
+    statements: list[str] = []
+
+    def seen(conn, cursor, statement, *args):
+        statements.append(statement)
+
+    engine = get_engine()
+    event.listen(engine, "before_cursor_execute", seen)
+    try:
+        _post(client, aid, plate_measurements(3)[2:])
+    finally:
+        event.remove(engine, "before_cursor_execute", seen)
+    assert not any("alert_events" in s or "alert_rules" in s for s in statements), statements
+
+
+def test_the_dashboard_shows_open_alerts_on_the_fleet_and_asset_pages(client):
+    aid = _asset(client)
+    _rule(client, {"asset_id": aid, "condition": {"crack_mean_m": {"at_least": 0.0101}}})
+    _post(client, aid, plate_measurements(2))
+    assert 'id="alerts"' in client.get("/ui/").text
+    script = client.get("/ui/static/ui.js").text
+    assert "/v1/alerts" in script and "asset-alerts" in script
+    (alert,) = client.get("/v1/alerts", params={"asset": aid}).json()
+    assert alert["asset"] == aid and alert["since"]["type"] == "raised"
+    assert client.get("/v1/alerts", params={"asset": "someone-else"}).json() == []
+
+
+def test_a_rule_created_on_one_worker_is_evaluated_by_the_other(tmp_path):
+    """Each worker caches the tenant's rules; a rule created through one worker reaches the other's
+    next measurement (its write finds the tenant's rule generation changed and computes again)."""
+    from app import serve
+    from tests.processes import Served
+
+    if not serve.can_hand_off():
+        pytest.skip("no descriptor passing on this platform")
+    srv = Served(tmp_path, workers=2)
+    try:
+        srv.wait_started(2)
+        conns = [srv.connect() for _ in range(2)]
+        for conn in conns:
+            conn.connect()
+        assert len({srv.worker_of(conn) for conn in conns}) == 2
+
+        def call(conn, method, path, body=None):
+            conn.request(method, path, None if body is None else json.dumps(body), {"Content-Type": "application/json"})
+            response = conn.getresponse()
+            return response.status, json.loads(response.read() or b"null")
+
+        first, second = conns
+        status, asset = call(first, "POST", "/v1/assets", asset_body(n_particles=200))
+        assert status == 201
+        readings = plate_measurements(3)
+        for conn, m in zip(conns, readings[:2]):  # both workers have the asset and the (empty) rules cached
+            assert call(conn, "POST", f"/v1/assets/{asset['id']}/measurements", {"measurements": [m]})[0] == 200
+        status, _ = call(first, "POST", "/v1/alert-rules",
+                         {"asset_id": asset["id"], "condition": {"crack_mean_m": {"at_least": 0.0101}}})
+        assert status == 201
+        assert call(second, "POST", f"/v1/assets/{asset['id']}/measurements", {"measurements": readings[2:]})[0] == 200
+        status, events = call(first, "GET", "/v1/events")
+        assert [(e["type"], e["seq"]) for e in events["items"]] == [("raised", 3)]
+        for conn in conns:
+            conn.close()
+    finally:
+        srv.stop()

@@ -1,0 +1,300 @@
+"""Webhooks against a live server and a receiver of the test's own on loopback (docs/alerts.md):
+signed, at-least-once, retried, surviving ``kill -9``, and only to allowed hosts."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import threading
+import time
+from collections.abc import Iterator
+from http.server import BaseHTTPRequestHandler, ThreadingHTTPServer
+from pathlib import Path
+from typing import Any
+
+import pytest
+
+from app import serve
+from app.services.webhooks import verify
+from tests.factories import asset_body, plate_measurements
+from tests.processes import Served
+
+pytestmark = pytest.mark.skipif(not serve.can_hand_off(), reason="no descriptor passing on this platform")
+
+SECRET = "s3cret-for-the-test-receiver"
+CRACK = {"crack_mean_m": {"at_least": 0.0101}}
+
+
+class Receiver:
+    """A loopback HTTP server recording each POST; the first ``fail`` answers are 503."""
+
+    def __init__(self, fail: int = 0) -> None:
+        self.fail = fail
+        self.received: list[dict[str, Any]] = []
+        self.lock = threading.Lock()
+        outer = self
+
+        class Handler(BaseHTTPRequestHandler):
+            def do_POST(self) -> None:
+                body = self.rfile.read(int(self.headers["Content-Length"]))
+                with outer.lock:
+                    outer.received.append({"headers": dict(self.headers), "body": body})
+                    failing = outer.fail > 0
+                    outer.fail -= failing
+                self.send_response(503 if failing else 204)
+                self.send_header("Content-Length", "0")
+                self.end_headers()
+
+            def log_message(self, *args: Any) -> None:
+                pass
+
+        self.server = ThreadingHTTPServer(("127.0.0.1", 0), Handler)
+        self.port = self.server.server_address[1]
+        self.thread = threading.Thread(target=self.server.serve_forever, daemon=True)
+        self.thread.start()
+
+    @property
+    def url(self) -> str:
+        return f"http://127.0.0.1:{self.port}/hook"
+
+    def wait_for(self, n: int, timeout: float = 30.0) -> list[dict[str, Any]]:
+        deadline = time.monotonic() + timeout
+        while time.monotonic() < deadline:
+            with self.lock:
+                if len(self.received) >= n:
+                    return list(self.received)
+            time.sleep(0.05)
+        raise AssertionError(f"received {len(self.received)} of {n} posts")
+
+    def close(self) -> None:
+        self.server.shutdown()
+        self.server.server_close()
+
+
+def _call(served: Served, method: str, path: str, body: Any = None) -> tuple[int, Any]:
+    conn = served.connect()
+    try:
+        conn.request(method, path, None if body is None else json.dumps(body),
+                     {"Content-Type": "application/json"})
+        response = conn.getresponse()
+        raw = response.read()
+        return response.status, (json.loads(raw) if raw else None)
+    finally:
+        conn.close()
+
+
+def _ok(served: Served, method: str, path: str, body: Any = None, status: int = 200) -> Any:
+    code, answer = _call(served, method, path, body)
+    assert code == status, answer
+    return answer
+
+
+def _start(tmp: Path, monkeypatch: pytest.MonkeyPatch, starts: int = 1, **env: str) -> Served:
+    """A one-worker server on ``tmp``'s database; ``starts`` counts its start-ups in the shared log."""
+    settings = {"WEBHOOK_ALLOWED_HOSTS": "127.0.0.1", "WEBHOOK_RETRY_BASE_SECONDS": "0.2",
+                "WEBHOOK_TIMEOUT_SECONDS": "2", **env}
+    for key, value in settings.items():
+        monkeypatch.setenv(key, value)
+    srv = Served(tmp, workers=1)
+    srv.wait_started(starts)
+    deadline = time.monotonic() + 30  # one worker is plain uvicorn: it listens just after its start-up
+    while True:
+        try:
+            if _call(srv, "GET", "/healthz")[0] == 200:
+                return srv
+        except OSError:
+            if time.monotonic() > deadline:
+                raise
+        time.sleep(0.05)
+
+
+@pytest.fixture
+def receiver() -> Iterator[Receiver]:
+    rec = Receiver()
+    yield rec
+    rec.close()
+
+
+@pytest.fixture
+def served(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> Iterator[Served]:
+    srv = _start(tmp_path, monkeypatch)
+    try:
+        yield srv
+    except BaseException:
+        print(srv.log.read_text()[-6000:])  # the service's side of a failure
+        raise
+    finally:
+        srv.stop()
+
+
+def _asset_with_rule(served: Served, condition: dict[str, Any] = CRACK) -> tuple[str, dict[str, Any]]:
+    aid = _ok(served, "POST", "/v1/assets", asset_body(n_particles=200), 201)["id"]
+    rule = _ok(served, "POST", "/v1/alert-rules", {"asset_id": aid, "component": "c1", "condition": condition}, 201)
+    return aid, rule
+
+
+def _deliveries(served: Served, hook: str) -> list[dict[str, Any]]:
+    return _ok(served, "GET", f"/v1/webhooks/{hook}/deliveries")["items"]
+
+
+def test_a_webhook_outside_the_allow_list_is_refused(tmp_path, monkeypatch):
+    srv = _start(tmp_path, monkeypatch, WEBHOOK_ALLOWED_HOSTS="hooks.example.com:8443")
+    try:
+        for url in ("http://127.0.0.1:9/hook", "https://hooks.example.com/hook", "ftp://hooks.example.com:8443/",
+                    "https://user:pw@hooks.example.com:8443/"):
+            code, problem = _call(srv, "POST", "/v1/webhooks", {"url": url, "secret": SECRET})
+            assert code == 422, (url, problem)
+            assert problem["errors"][0]["loc"] == ["body", "url"]
+        hook = _ok(srv, "POST", "/v1/webhooks", {"url": "https://hooks.example.com:8443/x", "secret": SECRET}, 201)
+        assert "secret" not in hook
+        assert _ok(srv, "GET", "/v1/webhooks")["total"] == 1
+        _ok(srv, "DELETE", f"/v1/webhooks/{hook['id']}", status=204)
+        assert _call(srv, "GET", f"/v1/webhooks/{hook['id']}")[0] == 404
+    finally:
+        srv.stop()
+
+
+def test_an_empty_allow_list_refuses_every_webhook(tmp_path, monkeypatch):
+    srv = _start(tmp_path, monkeypatch, WEBHOOK_ALLOWED_HOSTS="")
+    try:
+        code, problem = _call(srv, "POST", "/v1/webhooks", {"url": "http://127.0.0.1:9/hook", "secret": SECRET})
+        assert code == 422 and "WEBHOOK_ALLOWED_HOSTS" in problem["errors"][0]["msg"]
+    finally:
+        srv.stop()
+
+
+def test_the_event_reaches_the_receiver_signed_once_and_the_clear_follows(served, receiver):
+    hook = _ok(served, "POST", "/v1/webhooks", {"url": receiver.url, "secret": SECRET}, 201)
+    aid, rule = _asset_with_rule(served)
+    _ok(served, "POST", f"/v1/assets/{aid}/measurements", {"measurements": plate_measurements(3)})
+    events = _ok(served, "GET", "/v1/events")["items"]
+    assert [e["type"] for e in events] == ["raised"]
+    (post,) = receiver.wait_for(1)
+    assert verify(SECRET, post["headers"]["X-Resonance-Signature"], post["body"])
+    assert not verify("another-secret-entirely", post["headers"]["X-Resonance-Signature"], post["body"])
+    payload = json.loads(post["body"])
+    assert payload["id"] == events[0]["id"] == post["headers"]["X-Resonance-Event-Id"]
+    assert payload["event"]["rule"] == rule["id"] and payload["event"]["asset"] == aid
+    assert payload["webhook"] == hook["id"] and payload["type"] == "raised"
+    deadline = time.monotonic() + 10
+    while _deliveries(served, hook["id"])[0]["status"] != "delivered" and time.monotonic() < deadline:
+        time.sleep(0.1)
+    (log,) = _deliveries(served, hook["id"])
+    assert log["status"] == "delivered" and log["attempts"] == 1 and log["last_status"] == 204
+
+    _ok(served, "PATCH", f"/v1/alert-rules/{rule['id']}", {"condition": {"crack_mean_m": {"at_least": 0.5}}})
+    _ok(served, "POST", f"/v1/assets/{aid}/measurements", {"measurements": plate_measurements(4)[3:]})
+    posts = receiver.wait_for(2)
+    assert [json.loads(p["body"])["type"] for p in posts] == ["raised", "cleared"]
+    time.sleep(1.0)
+    assert len(receiver.received) == 2  # nothing twice
+
+
+def test_a_receiver_that_fails_three_times_still_gets_the_event_once(served):
+    receiver = Receiver(fail=3)
+    try:
+        hook = _ok(served, "POST", "/v1/webhooks", {"url": receiver.url, "secret": SECRET, "events": ["raised"]},
+                   201)
+        aid, _ = _asset_with_rule(served)
+        _ok(served, "POST", f"/v1/assets/{aid}/measurements", {"measurements": plate_measurements(2)})
+        posts = receiver.wait_for(4)
+        assert len({p["headers"]["X-Resonance-Event-Id"] for p in posts}) == 1
+        assert all(verify(SECRET, p["headers"]["X-Resonance-Signature"], p["body"]) for p in posts)
+        deadline = time.monotonic() + 10
+        while _deliveries(served, hook["id"])[0]["status"] != "delivered" and time.monotonic() < deadline:
+            time.sleep(0.1)
+        (log,) = _deliveries(served, hook["id"])
+        assert log["status"] == "delivered" and log["attempts"] == 4
+        time.sleep(1.0)
+        assert len(receiver.received) == 4  # delivered once; the three before it were refused
+    finally:
+        receiver.close()
+
+
+def test_an_event_written_before_kill_9_is_delivered_after_the_restart(tmp_path, monkeypatch, receiver):
+    srv = _start(tmp_path, monkeypatch, WEBHOOK_DELIVERY="false")  # nothing leaves before the kill
+    try:
+        _ok(srv, "POST", "/v1/webhooks", {"url": receiver.url, "secret": SECRET}, 201)
+        aid, _ = _asset_with_rule(srv)
+        _ok(srv, "POST", f"/v1/assets/{aid}/measurements", {"measurements": plate_measurements(2)})
+        (event,) = _ok(srv, "GET", "/v1/events")["items"]
+        os.killpg(srv.proc.pid, signal.SIGKILL)
+        srv.proc.wait(timeout=10)
+    finally:
+        srv.stop()
+    assert receiver.received == []
+    again = _start(tmp_path, monkeypatch, starts=2, WEBHOOK_DELIVERY="true")
+    try:
+        (post,) = receiver.wait_for(1)
+        assert json.loads(post["body"])["id"] == event["id"]
+        assert verify(SECRET, post["headers"]["X-Resonance-Signature"], post["body"])
+        assert [e["id"] for e in _ok(again, "GET", "/v1/events")["items"]] == [event["id"]]
+    finally:
+        again.stop()
+
+
+def test_a_slow_receiver_does_not_slow_ingestion(served):
+    """A receiver that never answers in time: measurements are acknowledged as fast as without one."""
+    import socket
+
+    hang = socket.socket()
+    hang.bind(("127.0.0.1", 0))
+    hang.listen(16)  # accepts connections, never answers
+    try:
+        url = f"http://127.0.0.1:{hang.getsockname()[1]}/hook"
+        _ok(served, "POST", "/v1/webhooks", {"url": url, "secret": SECRET}, 201)
+        aid, _ = _asset_with_rule(served, {"engine_event": "degenerate"})
+        rule_all = _ok(served, "POST", "/v1/alert-rules", {"asset_id": aid, "condition": CRACK}, 201)
+        assert rule_all["asset_id"] == aid
+        start = time.monotonic()
+        for m in plate_measurements(10):
+            _ok(served, "POST", f"/v1/assets/{aid}/measurements", {"measurements": [m]})
+        assert time.monotonic() - start < 5.0  # the delivery timeout is 2 s per try
+    finally:
+        hang.close()
+
+
+def test_two_delivery_workers_never_claim_the_same_row(database_url, monkeypatch):
+    """Each worker claims due rows in one conditional UPDATE: what one holds, the other cannot take."""
+    from fastapi.testclient import TestClient
+
+    from app.main import create_app
+    from tests.conftest import _clear_caches
+
+    monkeypatch.setenv("WEBHOOK_DELIVERY", "false")  # the two workers below are the only ones
+    _clear_caches()
+    with TestClient(create_app()) as client:
+        _two_workers(client)
+
+
+def _two_workers(client) -> None:
+    from app.db.session import get_sessionmaker
+    from app.services.webhooks import DeliveryWorker
+
+    factory = get_sessionmaker()
+    aid = client.post("/v1/assets", json=asset_body(n_particles=200)).json()["id"]
+    client.post("/v1/alert-rules", json={"condition": CRACK})
+    with factory() as session:  # a webhook row as the allow-list would have admitted it
+        from app.db.models import Webhook, utcnow
+        from app.services.alerts import bump_generation
+
+        session.add(Webhook(id="w1", tenant="default", url="http://127.0.0.1:9/hook", secret=SECRET,
+                            events=["raised", "cleared"], created_at=utcnow()))
+        bump_generation(session, "default")
+        session.commit()
+    for m in plate_measurements(2):
+        client.post(f"/v1/assets/{aid}/measurements", json={"measurements": [m]})
+    other = client.post("/v1/assets", json=asset_body(name="b", n_particles=200)).json()["id"]
+    client.post(f"/v1/assets/{other}/measurements", json={"measurements": plate_measurements(1)})
+    first, second = DeliveryWorker(factory), DeliveryWorker(factory)
+    results: dict[str, list[int]] = {}
+    threads = [threading.Thread(target=lambda w=w, k=k: results.__setitem__(k, [r.id for r in w._claim()]))
+               for k, w in (("a", first), ("b", second))]
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join()
+    claimed = results["a"] + results["b"]
+    assert len(claimed) == len(set(claimed)) == 2  # the two raised events, each claimed once
+    assert first._claim() == [] and second._claim() == []  # held until their lease ends
