@@ -31,9 +31,9 @@ from app.estimation import Estimator
 from app.estimation.config import DEFAULT_DISTURBANCE_SCALE, DEFAULT_N_PARTICLES, EstimatorConfig, ModelConfig
 from app.fram.allocation import allocate_particles, disturbance_scales
 from app.schemas.assets import AssetCreate
-from app.services.errors import Invalid, NotFound
+from app.services.errors import Invalid, NotFound, asset_not_found
 from app.services.fleet_priors import FleetPrior, fleet_prior, merged_estimator, merged_model, plain_model
-from app.services.session_store import asset_not_found, session_cache, store_snapshot
+from app.services.session_store import session_cache, store_snapshot
 from app.services.systems import coupling_losses, get_system
 
 

@@ -25,6 +25,11 @@ class NotFound(ServiceError):
     title = "Not Found"
 
 
+def asset_not_found(asset_id: str) -> NotFound:
+    """The 404 for an asset that does not exist or belongs to another tenant."""
+    return NotFound(f"asset {asset_id!r} does not exist")
+
+
 class Conflict(ServiceError):
     status = 409
     title = "Conflict"

@@ -22,7 +22,7 @@ from sqlalchemy.orm import object_session
 from app.db.models import Asset, Component, ComponentParameters
 from app.estimation import Estimator
 from app.estimation.serialization import snapshot_digest
-from app.services.errors import NotFound
+from app.services.errors import asset_not_found
 from app.services.rebuild import heal
 
 
@@ -182,11 +182,6 @@ def parameters_to_store(est: Estimator) -> bytes | None:
 def mark_stored(est: Estimator) -> None:
     """Record, once its write committed, that the database holds ``est``'s parameter snapshot."""
     _STORED_PARAMETERS[est] = est.parameters_bytes()
-
-
-def asset_not_found(asset_id: str) -> NotFound:
-    """The 404 for an asset that does not exist or belongs to another tenant."""
-    return NotFound(f"asset {asset_id!r} does not exist")
 
 
 # Statements of the hot path, built once (building one costs about as much as running it).

@@ -245,3 +245,14 @@ def test_other_tenants_get_404_and_the_audit_names_the_key(keyed_client):
     key_name = r.json()["change"]["key_name"]
     assert key_name.startswith("key-") and len(key_name) == 16 and "k-acme" not in key_name
     assert keyed_client.delete(f"/v1/assets/{aid}/measurements/1").status_code == 401
+
+
+def test_an_oversized_websocket_message_is_answered_with_a_problem_and_the_socket_stays_open(client):
+    aid = _asset(client)
+    with client.websocket_connect(f"/v1/assets/{aid}/stream") as sock:
+        sock.send_text(json.dumps({**READINGS[0], "id": "x" * 70_000}))
+        problem = sock.receive_json()
+        assert problem["status"] == 422 and problem["errors"][0]["loc"] == ["message", 1]
+        assert "longer than 65536" in problem["detail"]
+        sock.send_text(json.dumps(READINGS[0]))
+        assert sock.receive_json()["applied"] is True

@@ -35,7 +35,14 @@ from starlette.types import Receive, Scope, Send
 
 from app.api.deps import CallerDep, SessionDep, TenantDep, resolve_tenant
 from app.api.openapi_extras import operation_id
-from app.api.problems import DATABASE_OUTAGES, outage_problem, problem_responses, pydantic_errors, service_problem
+from app.api.problems import (
+    DATABASE_OUTAGES,
+    outage_problem,
+    problem_body,
+    problem_responses,
+    pydantic_errors,
+    service_problem,
+)
 from app.db.session import get_sessionmaker
 from app.db.models import Measurement, MeasurementChange
 from app.schemas.assets import (
@@ -288,8 +295,7 @@ async def stream(websocket: WebSocket, asset_id: str,
         tenant = resolve_tenant(websocket.headers.get("authorization"),
                                 websocket.headers.get("x-api-key") or api_key)
     except Exception:  # noqa: BLE001 - any auth failure closes the socket
-        await websocket.send_json({"type": "about:blank", "title": "Unauthorized", "status": 401,
-                                   "detail": "A valid API key is required."})
+        await websocket.send_json(problem_body(401, "A valid API key is required."))
         await websocket.close(code=1008)
         return
     try:
@@ -305,6 +311,8 @@ async def stream(websocket: WebSocket, asset_id: str,
             number += 1
             loc: list[str | int] = ["message", number]
             try:
+                if len(raw) > MAX_LINE_BYTES:  # the NDJSON line limit, in characters of the text message
+                    raise Invalid.at(loc, f"message longer than {MAX_LINE_BYTES} characters")
                 m = _parse_one(raw, loc)
                 body = await run_in_threadpool(_estimate, tenant, asset_id, m, loc)
             except ServiceError as exc:
