@@ -61,7 +61,8 @@ def test_a_damaged_session_is_rebuilt_in_the_request(client, database_url, caplo
             assert body == twin
     warnings = [rec for rec in caplog.records if rec.levelno == logging.WARNING]
     assert warnings and damaged in warnings[0].getMessage() and "c1" in warnings[0].getMessage()
-    assert "state" not in warnings[0].getMessage() or len(warnings[0].getMessage()) < 400  # no blob in the log
+    message = warnings[0].getMessage()
+    assert len(message) < 400 and repr(good[16:48])[2:-1] not in message  # no blob in the log
 
     # written back: readable again, and the asset goes on exactly like its twin
     assert _stored_state(database_url, damaged) == good
