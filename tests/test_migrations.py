@@ -36,7 +36,7 @@ def test_sessions_stored_before_the_parameter_split_load_and_continue_after_the_
     from sqlalchemy import text
 
     from app.db.migrations import alembic_config, upgrade_to_head
-    from app.db.models import Asset, Component
+    from app.db.models import Component
     from app.estimation import Estimator
     from tests.conftest import _clear_caches
     from tests.factories import plate_measurements, plate_model

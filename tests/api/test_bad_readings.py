@@ -7,7 +7,6 @@ import json
 
 import pytest
 
-from app.estimation import Estimator
 from tests.api.test_systems import _assert_problem
 
 #: The README's rotor: CT specimen, W = 0.05 m (readings of 0.0475 m or more are impossible).
