@@ -65,6 +65,21 @@ def load(driver, url: str) -> None:
     wait_for(driver, "document.readyState === 'complete'")
 
 
+def use_key(driver, server: LiveServer, key: str | None) -> None:
+    """Set (or clear) the tab's API key from a script-free page of the server's origin.
+
+    Setting it while a dashboard page is still fetching would send that page's
+    remaining requests with the new tenant's key; the console errors they log
+    (404s for the other tenant's assets) are drained here too.
+    """
+    load(driver, server.url + "/ui/static/favicon.svg")
+    if key is None:
+        driver.execute_script("sessionStorage.clear()")
+    else:
+        driver.execute_script("sessionStorage.setItem('resonance.apiKey', arguments[0])", key)
+    console_errors(driver)
+
+
 def test_fleet_page_lists_assets_by_risk_and_the_systems(browser, live_server, seeded):
     load(browser, live_server.url + "/")
     assert browser.current_url.endswith("/ui/")
@@ -177,8 +192,7 @@ def test_with_keys_the_ui_asks_once_and_another_tenants_ids_give_404_pages(brows
     asset = keyed_server.post("/v1/assets", rotor_asset(turbine), key="k-acme")["id"]
     post_readings(keyed_server, asset, READINGS[:3], key="k-acme")
 
-    load(browser, keyed_server.url + "/ui/")
-    browser.execute_script("sessionStorage.clear()")
+    use_key(browser, keyed_server, None)
     load(browser, keyed_server.url + "/ui/")
     wait_for(browser, "document.querySelector('dialog.key[open]')", message="the key prompt")
     screenshot(browser, "key-prompt", full=False)
@@ -192,7 +206,7 @@ def test_with_keys_the_ui_asks_once_and_another_tenants_ids_give_404_pages(brows
         assert "another tenant" in browser.find_element("tag name", "main").text
     screenshot(browser, "not-found")
 
-    browser.execute_script("sessionStorage.setItem('resonance.apiKey', 'k-acme')")
+    use_key(browser, keyed_server, "k-acme")
     load(browser, f"{keyed_server.url}/ui/systems/{turbine}")
     wait_for(browser, "document.querySelectorAll('svg.fram [data-unit-id]').length === 13", message="acme's drawing")
     load(browser, f"{keyed_server.url}/ui/assets/{asset}")
@@ -226,8 +240,7 @@ def test_pages_load_quickly_with_twenty_assets(browser, live_server, seeded):
 
 def test_an_empty_fleet_says_what_to_do_and_offers_a_demo_asset(browser, keyed_server):
     keyed_server.post("/v1/systems", steam_turbine(), key="k-zeta")
-    load(browser, keyed_server.url + "/ui/")
-    browser.execute_script("sessionStorage.setItem('resonance.apiKey', 'k-zeta')")
+    use_key(browser, keyed_server, "k-zeta")
     status, listed = keyed_server.request("GET", "/v1/assets", key="k-zeta")
     assert status == 200 and listed["total"] == 0
     load(browser, keyed_server.url + "/ui/")
