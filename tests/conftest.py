@@ -14,20 +14,12 @@ from pathlib import Path
 import pytest
 from fastapi.testclient import TestClient
 
-from app.config import get_settings
-from app.db import session as db_session
 from app.db.migrations import upgrade_to_head
+from tests.helpers import clear_caches
 
 REPO = Path(__file__).resolve().parents[1]
 SHARED = REPO.parent / "shared"
 
-
-def _clear_caches() -> None:
-    get_settings.cache_clear()
-    if db_session.get_engine.cache_info().currsize:
-        db_session.get_engine().dispose()
-    db_session.get_engine.cache_clear()
-    db_session.get_sessionmaker.cache_clear()
 
 
 @pytest.fixture(scope="session")
@@ -44,9 +36,9 @@ def database_url(tmp_path: Path, migrated_template: Path, monkeypatch: pytest.Mo
     url = f"sqlite:///{path}"
     monkeypatch.setenv("DATABASE_URL", url)
     monkeypatch.delenv("PHM_API_KEYS", raising=False)
-    _clear_caches()
+    clear_caches()
     yield url
-    _clear_caches()
+    clear_caches()
 
 
 @pytest.fixture
@@ -61,7 +53,7 @@ def client(database_url: str) -> Iterator[TestClient]:
 def keyed_client(database_url: str, monkeypatch: pytest.MonkeyPatch) -> Iterator[TestClient]:
     """A client against a service with two tenants, ``acme`` (key k-acme) and ``zeta`` (k-zeta)."""
     monkeypatch.setenv("PHM_API_KEYS", "acme:k-acme,zeta:k-zeta")
-    _clear_caches()
+    clear_caches()
     from app.main import create_app
 
     with TestClient(create_app()) as test_client:

@@ -14,7 +14,7 @@ from pathlib import Path
 
 from app.db.migrations import upgrade_to_head
 from app.observability import MULTIPROCESS_ENV
-from tests.api.test_durability import _free_port
+from tests.helpers import free_port
 
 REPO = Path(__file__).resolve().parents[1]
 
@@ -39,7 +39,7 @@ class Served:
         url = f"sqlite:///{tmp / 'serve.db'}"
         upgrade_to_head(url)
         (tmp / "metrics").mkdir(exist_ok=True)
-        self.port = _free_port()
+        self.port = free_port()
         self.log = tmp / "serve.log"
         env = {**os.environ, "DATABASE_URL": url, "LOG_LEVEL": "INFO", MULTIPROCESS_ENV: str(tmp / "metrics")}
         env.pop("PHM_API_KEYS", None)

@@ -8,7 +8,7 @@ import pytest
 from fastapi.testclient import TestClient
 
 from app.config import parse_keys
-from tests.conftest import _clear_caches
+from tests.helpers import clear_caches
 
 
 def _write(path, text: str, bump: int) -> None:
@@ -22,7 +22,7 @@ def test_a_key_file_is_read_again_when_it_changes(database_url, tmp_path, monkey
     _write(keys, "# plant keys\nacme:old-key\n", 1)
     monkeypatch.setenv("PHM_API_KEYS", "zeta:z-key")
     monkeypatch.setenv("PHM_API_KEYS_FILE", str(keys))
-    _clear_caches()
+    clear_caches()
     from app.main import create_app
 
     def status(key: str) -> int:
@@ -36,7 +36,7 @@ def test_a_key_file_is_read_again_when_it_changes(database_url, tmp_path, monkey
         assert (status("old-key"), status("new-key")) == (401, 200)
         keys.unlink()  # an unreadable file keeps the keys last read
         assert status("new-key") == 200
-    _clear_caches()
+    clear_caches()
 
 
 def test_key_lines_are_parsed_strictly():

@@ -3,13 +3,12 @@
 from __future__ import annotations
 
 import pytest
-
 from alembic.autogenerate import compare_metadata
 from alembic.migration import MigrationContext
 from sqlalchemy import create_engine
 
-from app.db.base import Base
 from app.db import models  # noqa: F401
+from app.db.base import Base
 
 
 def test_migrated_schema_matches_models(database_url):
@@ -38,8 +37,8 @@ def test_sessions_stored_before_the_parameter_split_load_and_continue_after_the_
     from app.db.migrations import alembic_config, upgrade_to_head
     from app.db.models import Component
     from app.estimation import Estimator
-    from tests.conftest import _clear_caches
     from tests.factories import plate_measurements, plate_model
+    from tests.helpers import clear_caches
 
     url = f"sqlite:///{tmp_path / 'old.db'}"
     command.upgrade(alembic_config(url), "0001")
@@ -61,7 +60,7 @@ def test_sessions_stored_before_the_parameter_split_load_and_continue_after_the_
         assert conn.execute(text("SELECT digest, snapshot FROM component_parameters")).all() == [("", b"")]
 
     monkeypatch.setenv("DATABASE_URL", url)
-    _clear_caches()
+    clear_caches()
     from app.main import create_app
 
     with TestClient(create_app()) as client:
@@ -76,7 +75,7 @@ def test_sessions_stored_before_the_parameter_split_load_and_continue_after_the_
             "SELECT c.state, p.snapshot FROM components c JOIN component_parameters p "
             "ON p.asset_id = c.asset_id AND p.component_id = c.id")).one()
     engine.dispose()
-    _clear_caches()
+    clear_caches()
     assert parameters == est.parameters_bytes(), "the first write did not store the parameter row"
     assert Estimator.from_bytes(stored, parameters).to_bytes() == est.to_bytes()
 

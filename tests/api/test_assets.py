@@ -5,8 +5,8 @@ from __future__ import annotations
 import pytest
 
 from app.estimation.config import EstimatorConfig, ModelConfig
-from tests.api.test_systems import _assert_problem
 from tests.factories import asset_body, plate_measurements, plate_model, steam_turbine
+from tests.helpers import assert_problem
 
 
 def _create(client, body, status=201):
@@ -33,8 +33,8 @@ def test_create_read_list_delete(client):
     listed = client.get("/v1/assets").json()
     assert listed["total"] == 1 and listed["items"][0]["id"] == created["id"]
     assert client.delete(f"/v1/assets/{created['id']}").status_code == 204
-    _assert_problem(client.get(f"/v1/assets/{created['id']}"), 404)
-    _assert_problem(client.get(f"/v1/assets/{created['id']}/state"), 404)
+    assert_problem(client.get(f"/v1/assets/{created['id']}"), 404)
+    assert_problem(client.get(f"/v1/assets/{created['id']}/state"), 404)
 
 
 def test_default_particle_count_is_5000(client):
@@ -82,7 +82,7 @@ def test_coupling_aware_counts_come_from_the_system_allocation(client):
 def test_invalid_assets_are_422_and_store_nothing(client, mutate, loc):
     body = asset_body()
     mutate(body)
-    _assert_problem(client.post("/v1/assets", json=body), 422, loc)
+    assert_problem(client.post("/v1/assets", json=body), 422, loc)
     assert client.get("/v1/assets").json()["total"] == 0
 
 
@@ -90,7 +90,7 @@ def test_unit_of_a_system_must_exist(client):
     sid = client.post("/v1/systems", json=steam_turbine()).json()["id"]
     body = asset_body(system_id=sid)
     body["components"][0]["unit_id"] = "f99"
-    _assert_problem(client.post("/v1/assets", json=body), 422, ["body", "components", 0, "unit_id"])
+    assert_problem(client.post("/v1/assets", json=body), 422, ["body", "components", 0, "unit_id"])
 
 
 def test_budget_too_small_for_the_coupled_units(client):
@@ -99,13 +99,13 @@ def test_budget_too_small_for_the_coupled_units(client):
     body["components"][0]["unit_id"], body["components"][1]["unit_id"] = "f4", "f11"
     for c in body["components"]:
         del c["estimator"]["n_particles"]
-    _assert_problem(client.post("/v1/assets", json=body), 422, ["body", "particle_budget"])
+    assert_problem(client.post("/v1/assets", json=body), 422, ["body", "particle_budget"])
 
 
 def test_system_in_use_cannot_be_deleted(client):
     sid = client.post("/v1/systems", json=steam_turbine()).json()["id"]
     aid = _create(client, asset_body(system_id=sid))["id"]
-    _assert_problem(client.delete(f"/v1/systems/{sid}"), 409)
+    assert_problem(client.delete(f"/v1/systems/{sid}"), 409)
     client.delete(f"/v1/assets/{aid}")
     assert client.delete(f"/v1/systems/{sid}").status_code == 204
 
@@ -152,7 +152,7 @@ def test_series_system_fails_no_later_than_any_component(client):
 ])
 def test_rul_query_errors(client, params, loc):
     aid = _create(client, asset_body())["id"]
-    _assert_problem(client.get(f"/v1/assets/{aid}/rul", params=params), 422, loc)
+    assert_problem(client.get(f"/v1/assets/{aid}/rul", params=params), 422, loc)
 
 
 def test_stochastic_rul_and_horizon(client):
@@ -170,7 +170,7 @@ def test_tenants_cannot_see_each_others_assets(keyed_client):
     acme, zeta = {"X-API-Key": "k-acme"}, {"X-API-Key": "k-zeta"}
     aid = keyed_client.post("/v1/assets", json=asset_body(), headers=acme).json()["id"]
     for path in ("", "/state", "/rul", "/history", "/measurements"):
-        _assert_problem(keyed_client.get(f"/v1/assets/{aid}{path}", headers=zeta), 404)
-    _assert_problem(keyed_client.post(f"/v1/assets/{aid}/measurements", headers=zeta,
+        assert_problem(keyed_client.get(f"/v1/assets/{aid}{path}", headers=zeta), 404)
+    assert_problem(keyed_client.post(f"/v1/assets/{aid}/measurements", headers=zeta,
                                       json={"measurements": plate_measurements(1)}), 404)
     assert keyed_client.get(f"/v1/assets/{aid}/state", headers=acme).status_code == 200

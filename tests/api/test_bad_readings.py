@@ -7,7 +7,7 @@ import json
 
 import pytest
 
-from tests.api.test_systems import _assert_problem
+from tests.helpers import assert_problem
 
 #: The README's rotor: CT specimen, W = 0.05 m (readings of 0.0475 m or more are impossible).
 ROTOR_MODEL = {
@@ -168,7 +168,7 @@ def test_retracting_an_accepted_bad_reading_gives_the_asset_that_never_saw_it(cl
     assert client.post(f"/v1/assets/{dirty}/replay").status_code == 200
     assert _everything(client, dirty) == _everything(client, clean)
     # twice is a conflict; an unknown number is a 404
-    _assert_problem(client.delete(f"/v1/assets/{dirty}/measurements/{slip_seq}"), 409)
+    assert_problem(client.delete(f"/v1/assets/{dirty}/measurements/{slip_seq}"), 409)
     assert client.delete(f"/v1/assets/{dirty}/measurements/99").status_code == 404
     changes = client.get(f"/v1/assets/{dirty}/measurement-changes").json()
     assert changes["total"] == 1 and changes["items"][0]["seq"] == slip_seq
@@ -227,7 +227,7 @@ def test_a_correction_is_checked_like_a_new_reading(client):
     for bad in ({}, {"value": -1}, {"sigma_m": 0}, {"value": 0.013, "cycles": 5}):
         r = client.patch(f"/v1/assets/{aid}/measurements/3", json=bad)
         assert r.status_code == 422, bad
-        _assert_problem(r, 422)
+        assert_problem(r, 422)
 
 
 def test_other_tenants_get_404_and_the_audit_names_the_key(keyed_client):

@@ -19,47 +19,25 @@ from app.config import get_settings
 from app.db.models import FleetFitRecord, utcnow
 from app.db.session import get_sessionmaker
 from app.estimation.fleet import FleetSettings
-from tests.api.test_systems import _assert_problem
 from tests.factories import (
     FLEET_MEAN,
     FLEET_NOISE_M,
     FLEET_SD,
     fleet_paths,
     plate_cycles_to,
-    plate_model,
     steam_turbine,
+)
+from tests.helpers import (
+    assert_problem,
+    build_fleet,
+    from_fleet_component,
+    member_model,
+    poll,
 )
 
 FAST = {"tune_noise": False}
 ACME, ZETA = {"X-API-Key": "k-acme"}, {"X-API-Key": "k-zeta"}
 
-
-def member_model() -> dict[str, Any]:
-    return plate_model()
-
-
-def build_fleet(client, name: str, *, n: int = 5, seed: int = 1, per_asset: int = 2, readings: int = 20,
-                headers: dict[str, str] | None = None) -> dict[str, Any]:
-    """Post ``n`` members of fleet ``name`` (``per_asset`` components per asset, the label on the
-    asset) with their readings; returns {"assets": [...], "members": {key: (theta, readings)}}."""
-    paths = fleet_paths(n, seed, readings=readings)
-    assets, members = [], {}
-    for start in range(0, n, per_asset):
-        chunk = paths[start:start + per_asset]
-        body = {"name": f"{name}-{start}", "seed": start, "fleet": name,
-                "components": [{"id": f"c{k}", "model": member_model(),
-                                "estimator": {"method": "pf", "n_particles": 100}} for k in range(len(chunk))]}
-        r = client.post("/v1/assets", json=body, headers=headers)
-        assert r.status_code == 201, r.text
-        aid = r.json()["id"]
-        batch = [{"component": f"c{k}", "cycles": x, "value": v}
-                 for k, (_, rs) in enumerate(chunk) for x, v in rs]
-        r = client.post(f"/v1/assets/{aid}/measurements", json={"measurements": batch}, headers=headers)
-        assert r.status_code == 200 and r.json()["applied"] == len(batch), r.text
-        assets.append(aid)
-        for k, (theta, rs) in enumerate(chunk):
-            members[f"{aid}/c{k}"] = (theta, rs)
-    return {"assets": assets, "members": members}
 
 
 def fit(client, name: str, body: dict | None = FAST, status: int = 201, headers=None, **params):
@@ -67,15 +45,6 @@ def fit(client, name: str, body: dict | None = FAST, status: int = 201, headers=
     assert r.status_code == status, r.text
     return r
 
-
-def poll(client, location: str, headers=None, timeout_s: float = 60.0) -> dict[str, Any]:
-    deadline = time.monotonic() + timeout_s
-    while True:
-        r = client.get(location, headers=headers)
-        assert r.status_code == 200, r.text
-        if r.json()["status"] != "running" or time.monotonic() > deadline:
-            return r.json()
-        time.sleep(0.05)
 
 
 @pytest.fixture
@@ -88,13 +57,6 @@ def sync_limit(monkeypatch):
     yield set_limit
     get_settings.cache_clear()
 
-
-def from_fleet_component(cid: str, name: str, **model_extra: Any) -> dict[str, Any]:
-    model = member_model()
-    del model["measurement_noise_m"]
-    model["prior"] = {"from_fleet": name, "crack_m": {"mean": 0.01, "sd": 0.0}}
-    model.update(model_extra)
-    return {"id": cid, "model": model, "estimator": {"method": "pf", "n_particles": 100}}
 
 
 # ------------------------------------------------------------------------------ fitting
@@ -173,34 +135,34 @@ def test_list_fleets_with_member_counts(client):
     assert gamma["n_components"] == 1 and gamma["n_measurements"] == 0
     page = client.get("/v1/fleets", params={"limit": 1, "offset": 1}).json()
     assert page["total"] == 3 and [f["name"] for f in page["items"]] == ["beta"]
-    _assert_problem(client.get("/v1/fleets", params={"limit": 0}), 422, ["query", "limit"])
+    assert_problem(client.get("/v1/fleets", params={"limit": 0}), 422, ["query", "limit"])
 
 
 # ------------------------------------------------------------------------------ refusals
 def test_a_fleet_of_two_is_422_and_stores_nothing(client):
     build_fleet(client, "pair", n=2, per_asset=1)
-    problem = _assert_problem(fit(client, "pair", status=422), 422, ["path", "name"])
+    problem = assert_problem(fit(client, "pair", status=422), 422, ["path", "name"])
     assert "2 usable component(s)" in problem["detail"] and "at least 3" in problem["detail"]
-    _assert_problem(client.get("/v1/fleets/pair/prior"), 404)
+    assert_problem(client.get("/v1/fleets/pair/prior"), 404)
     assert client.get("/v1/fleets").json()["items"][0]["latest_fit"] is None
 
 
 def test_members_without_enough_readings_are_named(client):
     build_fleet(client, "thin", n=3, per_asset=3, readings=5)
-    problem = _assert_problem(fit(client, "thin", status=422), 422)
+    problem = assert_problem(fit(client, "thin", status=422), 422)
     assert "5 measurements" in problem["detail"] and "at least 8" in problem["detail"]
     # a lower threshold makes the same fleet usable
     assert fit(client, "thin", body={"tune_noise": False, "min_measurements": 5}).json()["n_components"] == 3
 
 
 def test_unknown_fleet_and_unknown_fit_are_404(client):
-    _assert_problem(fit(client, "nobody", status=404), 404)
-    _assert_problem(client.get("/v1/fleets/nobody/prior"), 404)
+    assert_problem(fit(client, "nobody", status=404), 404)
+    assert_problem(client.get("/v1/fleets/nobody/prior"), 404)
     build_fleet(client, "f", n=3, per_asset=3)
-    _assert_problem(client.get("/v1/fleets/f/prior"), 404)  # members but no fit yet
+    assert_problem(client.get("/v1/fleets/f/prior"), 404)  # members but no fit yet
     fitted = fit(client, "f").json()
-    _assert_problem(client.get("/v1/fleets/f/prior/fits/not-a-fit"), 404)
-    _assert_problem(client.get(f"/v1/fleets/other/prior/fits/{fitted['id']}"), 404)
+    assert_problem(client.get("/v1/fleets/f/prior/fits/not-a-fit"), 404)
+    assert_problem(client.get(f"/v1/fleets/other/prior/fits/{fitted['id']}"), 404)
 
 
 @pytest.mark.parametrize("body,loc", [
@@ -210,18 +172,18 @@ def test_unknown_fleet_and_unknown_fit_are_404(client):
 ])
 def test_invalid_settings_are_422(client, body, loc):
     build_fleet(client, "f", n=3, per_asset=3)
-    _assert_problem(fit(client, "f", body=body, status=422), 422, loc)
-    _assert_problem(client.get("/v1/fleets/f/prior"), 404)
+    assert_problem(fit(client, "f", body=body, status=422), 422, loc)
+    assert_problem(client.get("/v1/fleets/f/prior"), 404)
 
 
 def test_invalid_fleet_names_are_422(client):
-    _assert_problem(client.post("/v1/fleets/bad name!/prior", json=FAST), 422, ["path", "name"])
-    _assert_problem(client.get(f"/v1/fleets/{'x' * 65}/prior"), 422, ["path", "name"])
+    assert_problem(client.post("/v1/fleets/bad name!/prior", json=FAST), 422, ["path", "name"])
+    assert_problem(client.get(f"/v1/fleets/{'x' * 65}/prior"), 422, ["path", "name"])
     for mutate, loc in [(lambda b: b.update(fleet="no spaces"), ["body", "fleet"]),
                         (lambda b: b["components"][0].update(fleet=""), ["body", "components", 0, "fleet"])]:
         body = {"name": "a", "components": [{"id": "c", "model": member_model()}]}
         mutate(body)
-        _assert_problem(client.post("/v1/assets", json=body), 422, loc)
+        assert_problem(client.post("/v1/assets", json=body), 422, loc)
     assert client.get("/v1/assets").json()["total"] == 0
 
 
@@ -229,16 +191,16 @@ def test_tenants_cannot_see_each_others_fleets(keyed_client):
     c = keyed_client
     build_fleet(c, "shared-name", n=3, per_asset=3, headers=ACME)
     fitted = fit(c, "shared-name", headers=ACME).json()
-    _assert_problem(c.get("/v1/fleets/shared-name/prior", headers=ZETA), 404)
-    _assert_problem(c.get(f"/v1/fleets/shared-name/prior/fits/{fitted['id']}", headers=ZETA), 404)
-    _assert_problem(fit(c, "shared-name", headers=ZETA, status=404), 404)
+    assert_problem(c.get("/v1/fleets/shared-name/prior", headers=ZETA), 404)
+    assert_problem(c.get(f"/v1/fleets/shared-name/prior/fits/{fitted['id']}", headers=ZETA), 404)
+    assert_problem(fit(c, "shared-name", headers=ZETA, status=404), 404)
     assert c.get("/v1/fleets", headers=ZETA).json() == {"items": [], "total": 0}
     body = {"name": "intruder", "components": [from_fleet_component("c", "shared-name")]}
-    _assert_problem(c.post("/v1/assets", json=body, headers=ZETA), 422,
+    assert_problem(c.post("/v1/assets", json=body, headers=ZETA), 422,
                     ["body", "components", 0, "model", "prior", "from_fleet"])
     assert c.post("/v1/assets", json=body, headers=ACME).status_code == 201
-    _assert_problem(c.get("/v1/fleets", headers={}), 401)
-    _assert_problem(fit(c, "shared-name", headers={"X-API-Key": "wrong"}, status=401), 401)
+    assert_problem(c.get("/v1/fleets", headers={}), 401)
+    assert_problem(fit(c, "shared-name", headers={"X-API-Key": "wrong"}, status=401), 401)
 
 
 # ------------------------------------------------------------------------------ background
@@ -277,13 +239,13 @@ def test_a_background_fit_that_fails_reports_why(client, sync_limit):
     done = poll(client, r.headers["location"])
     assert done["status"] == "failed" and done["mean"] is None
     assert f"{aid}/c0" in done["error"] and "usable" in done["error"]
-    _assert_problem(client.get("/v1/fleets/flat/prior"), 404)
+    assert_problem(client.get("/v1/fleets/flat/prior"), 404)
 
 
 def test_a_background_fit_that_cannot_have_enough_members_is_refused_up_front(client, sync_limit):
     build_fleet(client, "pair", n=2, per_asset=1)
     sync_limit(0)
-    problem = _assert_problem(fit(client, "pair", status=422), 422, ["path", "name"])
+    problem = assert_problem(fit(client, "pair", status=422), 422, ["path", "name"])
     assert "at least 3" in problem["detail"]
     with get_sessionmaker()() as session:
         assert session.query(FleetFitRecord).count() == 0, "a refused fit stores nothing"
@@ -302,7 +264,7 @@ def test_an_engine_failure_is_a_500_that_stores_nothing(client, monkeypatch):
     build_fleet(client, "f", n=3, per_asset=3)
     monkeypatch.setattr(service, "fit_fleet", _broken_engine)
     with TestClient(create_app(), raise_server_exceptions=False) as plain:
-        problem = _assert_problem(plain.post("/v1/fleets/f/prior", json=FAST), 500)
+        problem = assert_problem(plain.post("/v1/fleets/f/prior", json=FAST), 500)
     assert "engine exploded" not in problem["detail"], "internals are logged, not answered"
     with get_sessionmaker()() as session:
         assert session.query(FleetFitRecord).count() == 0
@@ -317,7 +279,7 @@ def test_an_engine_failure_in_the_background_marks_the_fit_failed(client, monkey
     done = poll(client, r.headers["location"])
     assert done["status"] == "failed" and done["finished_at"]
     assert "logged" in done["error"] and "engine exploded" not in done["error"], "internals stay in the log"
-    _assert_problem(client.get("/v1/fleets/f/prior"), 404)
+    assert_problem(client.get("/v1/fleets/f/prior"), 404)
 
 
 def test_a_stale_running_fit_is_reported_as_failed(client):
@@ -336,7 +298,7 @@ def test_a_stale_running_fit_is_reported_as_failed(client):
     stale = client.get("/v1/fleets/f/prior/fits/fit-stale").json()
     assert stale["status"] == "failed" and "10 minutes" in stale["error"]
     assert client.get("/v1/fleets/f/prior/fits/fit-fresh").json()["status"] == "running"
-    _assert_problem(client.get("/v1/fleets/f/prior"), 404)
+    assert_problem(client.get("/v1/fleets/f/prior"), 404)
 
 
 # ------------------------------------------------------------------------------ from_fleet
@@ -455,7 +417,7 @@ def test_from_fleet_without_a_succeeded_fit_is_422(client, setup):
             session.commit()
     before = client.get("/v1/assets").json()["total"]
     body = {"name": "a", "components": [{"id": "ok", "model": member_model()}, from_fleet_component("c", "f")]}
-    problem = _assert_problem(client.post("/v1/assets", json=body), 422,
+    problem = assert_problem(client.post("/v1/assets", json=body), 422,
                               ["body", "components", 1, "model", "prior", "from_fleet"])
     assert "'f'" in problem["detail"] and "no succeeded prior fit" in problem["detail"]
     assert client.get("/v1/assets").json()["total"] == before, "nothing is stored"
@@ -475,7 +437,7 @@ def test_invalid_from_fleet_models_are_422(client, mutate, loc):
     fit(client, "hp")
     comp = from_fleet_component("c", "hp")
     mutate(comp)
-    _assert_problem(client.post("/v1/assets", json={"name": "a", "components": [comp]}), 422,
+    assert_problem(client.post("/v1/assets", json={"name": "a", "components": [comp]}), 422,
                     ["body", "components", 0, *loc])
 
 
@@ -483,7 +445,7 @@ def test_without_from_fleet_the_noise_level_is_still_required(client):
     model = member_model()
     del model["measurement_noise_m"]
     r = client.post("/v1/assets", json={"name": "a", "components": [{"id": "c", "model": model}]})
-    problem = _assert_problem(r, 422, ["body", "components", 0, "model", "measurement_noise_m"])
+    problem = assert_problem(r, 422, ["body", "components", 0, "model", "measurement_noise_m"])
     assert problem["errors"] == [{"loc": ["body", "components", 0, "model", "measurement_noise_m"],
                                   "msg": "Field required"}]
 
@@ -521,7 +483,7 @@ def test_an_invalid_joint_covariance_is_422_naming_the_field(client, cov, loc, w
     body = {"name": "a", "components": [{"id": "c", "model": correlated_model(cov)}]}
     raw = json.dumps(body)  # NaN and Infinity as the bare tokens a careless client sends
     r = client.post("/v1/assets", content=raw, headers={"content-type": "application/json"})
-    problem = _assert_problem(r, 422, ["body", "components", 0, "model", "prior", *loc])
+    problem = assert_problem(r, 422, ["body", "components", 0, "model", "prior", *loc])
     if words:
         assert any(words in e["msg"] for e in problem["errors"]), problem["errors"]
     assert client.get("/v1/assets").json()["total"] == 0

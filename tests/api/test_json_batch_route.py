@@ -16,8 +16,8 @@ from fastapi.testclient import TestClient
 
 from app.api.routes import measurements as routes
 from app.api.routes.measurements import INGEST_PATH, JsonBatchRoute
-from tests.api.test_systems import _assert_problem
 from tests.factories import asset_body, plate_measurements
+from tests.helpers import assert_problem
 
 
 def _without_lane(app):
@@ -111,7 +111,7 @@ def test_keys_and_tenants_alike(both_keyed):
                        for k in ("lane", "plain"))
         assert (lane.status_code, lane.headers.get("www-authenticate"), lane.content) == \
                (plain.status_code, plain.headers.get("www-authenticate"), plain.content)
-        _assert_problem(lane, 404 if headers.get("X-API-Key") == "k-zeta" else 401)
+        assert_problem(lane, 404 if headers.get("X-API-Key") == "k-zeta" else 401)
     assert both_keyed["lane"].get(f"/v1/assets/{aid}/measurements",
                                   headers={"X-API-Key": "k-acme"}).json()["total"] == 0
 

@@ -9,8 +9,8 @@ import threading
 
 import pytest
 
-from tests.api.test_systems import _assert_problem
 from tests.factories import asset_body, plate_measurements
+from tests.helpers import assert_problem
 
 N_MEAS = 8
 
@@ -107,7 +107,7 @@ def _rejects(client, aid, ms, status, loc=None):
     before = _snapshot(client, aid)
     count = client.get(f"/v1/assets/{aid}/measurements").json()["total"]
     r = client.post(f"/v1/assets/{aid}/measurements", json={"measurements": ms})
-    body = _assert_problem(r, status, loc)
+    body = assert_problem(r, status, loc)
     assert _snapshot(client, aid) == before
     assert client.get(f"/v1/assets/{aid}/measurements").json()["total"] == count
     assert client.get(f"/v1/assets/{aid}/history").json()["total"] == count
@@ -150,17 +150,17 @@ def test_non_finite_numbers_are_422(client, token):
     aid = _new_asset(client)
     raw = '{"measurements": [{"component": "c1", "cycles": 100, "value": %s}]}' % token
     r = client.post(f"/v1/assets/{aid}/measurements", content=raw, headers={"content-type": "application/json"})
-    _assert_problem(r, 422, ["body", "measurements", 0, "value"])
+    assert_problem(r, 422, ["body", "measurements", 0, "value"])
     assert client.get(f"/v1/assets/{aid}/measurements").json()["total"] == 0
 
 
 def test_bad_bodies(client):
     aid = _new_asset(client)
     url = f"/v1/assets/{aid}/measurements"
-    _assert_problem(client.post(url, content=b"{", headers={"content-type": "application/json"}), 422)
-    _assert_problem(client.post(url, json={"measurements": []}), 422, ["body", "measurements"])
-    _assert_problem(client.post(url, content=b"x", headers={"content-type": "text/plain"}), 415)
-    _assert_problem(client.post("/v1/assets/none/measurements", json={"measurements": plate_measurements(1)}), 404)
+    assert_problem(client.post(url, content=b"{", headers={"content-type": "application/json"}), 422)
+    assert_problem(client.post(url, json={"measurements": []}), 422, ["body", "measurements"])
+    assert_problem(client.post(url, content=b"x", headers={"content-type": "text/plain"}), 415)
+    assert_problem(client.post("/v1/assets/none/measurements", json={"measurements": plate_measurements(1)}), 404)
 
 
 def test_ndjson_to_an_unknown_or_foreign_asset_is_refused_before_streaming(keyed_client):
@@ -170,7 +170,7 @@ def test_ndjson_to_an_unknown_or_foreign_asset_is_refused_before_streaming(keyed
     for asset, headers in (("none", acme), (aid, zeta)):
         r = keyed_client.post(f"/v1/assets/{asset}/measurements", content=line,
                               headers={**headers, "content-type": "application/x-ndjson"})
-        _assert_problem(r, 404)
+        assert_problem(r, 404)
     assert keyed_client.get(f"/v1/assets/{aid}/measurements", headers=acme).json()["total"] == 0
 
 

@@ -10,8 +10,8 @@ import pytest
 from sqlalchemy.exc import OperationalError
 
 from app.services import measurements
-from tests.api.test_systems import _assert_problem
 from tests.factories import asset_body, plate_measurements
+from tests.helpers import assert_problem
 
 
 def _asset(client, **kw):
@@ -35,7 +35,7 @@ def test_a_database_outage_is_a_503_with_retry_after_and_stores_nothing(client, 
     monkeypatch.setattr(measurements.session_cache(), "latest", lambda *a, **k: None)
     for _ in range(3):
         r = client.post(f"/v1/assets/{aid}/measurements", json={"measurements": ms[2:]})
-        body = _assert_problem(r, 503)
+        body = assert_problem(r, 503)
         assert r.headers["Retry-After"] == "5"
         assert body["type"] == "urn:resonance:problem:database-unavailable"
     # NDJSON: a 503 problem for the line, and the stream goes on
@@ -57,10 +57,10 @@ def test_large_answers_are_gzipped_for_clients_that_ask(database_url, monkeypatc
     from fastapi.testclient import TestClient
 
     from app.main import create_app
-    from tests.conftest import _clear_caches
+    from tests.helpers import clear_caches
 
     monkeypatch.setenv("GZIP_MINIMUM_BYTES", "2000")
-    _clear_caches()
+    clear_caches()
     with TestClient(create_app()) as client:
         aid = _asset(client)
         client.post(f"/v1/assets/{aid}/measurements", json={"measurements": plate_measurements(10)})
@@ -75,7 +75,7 @@ def test_large_answers_are_gzipped_for_clients_that_ask(database_url, monkeypatc
         assert len(body) < len(plain.content) / 3
         small = client.get("/healthz", headers={"accept-encoding": "gzip"})
         assert "content-encoding" not in small.headers
-    _clear_caches()
+    clear_caches()
 
 
 def test_particle_limits_are_refused_naming_the_limit(client, monkeypatch):
@@ -86,10 +86,10 @@ def test_particle_limits_are_refused_naming_the_limit(client, monkeypatch):
     get_settings.cache_clear()
     try:
         r = client.post("/v1/assets", json=asset_body(n_particles=1200))
-        body = _assert_problem(r, 422, ["body", "components", 0, "estimator", "n_particles"])
+        body = assert_problem(r, 422, ["body", "components", 0, "estimator", "n_particles"])
         assert "1,200 particles exceed the limit of 1,000 per component (MAX_PARTICLES_PER_COMPONENT)" in body["detail"]
         r = client.post("/v1/assets", json=asset_body(n_particles=800, components=["a", "b"]))
-        body = _assert_problem(r, 422, ["body", "components"])
+        body = assert_problem(r, 422, ["body", "components"])
         assert "1,600 particles in all exceed the limit of 1,500 per asset" in body["detail"]
         assert client.get("/v1/assets").json()["total"] == 0
         assert client.post("/v1/assets", json=asset_body(n_particles=700, components=["a", "b"])).status_code == 201

@@ -15,8 +15,8 @@ from fastapi.testclient import TestClient
 from sqlalchemy import create_engine, text
 
 from app.db.migrations import upgrade_to_head
-from tests.conftest import _clear_caches
 from tests.factories import asset_body, plate_measurements, steam_turbine
+from tests.helpers import clear_caches
 
 PG_URL = os.environ.get("RESONANCE_TEST_POSTGRES_URL")
 pytestmark = pytest.mark.skipif(not PG_URL, reason="RESONANCE_TEST_POSTGRES_URL is not set")
@@ -32,12 +32,12 @@ def pg_client(monkeypatch: pytest.MonkeyPatch) -> Iterator[TestClient]:
     upgrade_to_head(PG_URL)
     monkeypatch.setenv("DATABASE_URL", PG_URL)
     monkeypatch.delenv("PHM_API_KEYS", raising=False)
-    _clear_caches()
+    clear_caches()
     from app.main import create_app
 
     with TestClient(create_app()) as client:
         yield client
-    _clear_caches()
+    clear_caches()
 
 
 def test_full_cycle_on_postgres(pg_client: TestClient):
@@ -93,7 +93,7 @@ def test_concurrent_writers_on_postgres(pg_client: TestClient):
 
 def test_fleet_fit_and_from_fleet_on_postgres(pg_client: TestClient):
     """SPEC §6 on PostgreSQL: the fleet columns and fits table, a synchronous and a background fit."""
-    from tests.api.test_fleets import build_fleet, from_fleet_component, poll
+    from tests.helpers import build_fleet, from_fleet_component, poll
 
     c = pg_client
     build_fleet(c, "pg-fleet", n=3, per_asset=2)

@@ -23,7 +23,7 @@ from hypothesis import HealthCheck, settings
 from schemathesis.checks import positive_data_acceptance
 
 from app.main import create_app
-from tests.conftest import _clear_caches
+from tests.helpers import clear_caches
 
 KEY = "k-fuzz"
 APP = create_app()
@@ -35,7 +35,7 @@ SEMANTIC_BODIES = {("POST", "/v1/systems"), ("POST", "/v1/systems/import"), ("PO
 @pytest.fixture(autouse=True)
 def _keyed_fresh_database(database_url, monkeypatch):
     monkeypatch.setenv("PHM_API_KEYS", f"fuzz:{KEY}")
-    _clear_caches()
+    clear_caches()
     yield
 
 

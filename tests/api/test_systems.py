@@ -9,6 +9,7 @@ import networkx as nx
 import pytest
 
 from tests.factories import chain_system, steam_turbine, unit
+from tests.helpers import assert_problem
 
 
 def _post(client, body, status=201):
@@ -16,16 +17,6 @@ def _post(client, body, status=201):
     assert r.status_code == status, r.text
     return r
 
-
-def _assert_problem(r, status, loc=None):
-    assert r.status_code == status, r.text
-    assert r.headers["content-type"].startswith("application/problem+json")
-    body = r.json()
-    assert {"type", "title", "status", "detail"} <= body.keys()
-    assert body["status"] == status
-    if loc is not None:
-        assert any(e["loc"][: len(loc)] == loc for e in body["errors"]), body["errors"]
-    return body
 
 
 def _count_systems(client):
@@ -114,19 +105,19 @@ def test_list_read_and_pagination(client):
 
 @pytest.mark.parametrize("params", [{"limit": 0}, {"limit": 5000}, {"offset": -1}, {"limit": "x"}])
 def test_bad_pagination_is_422(client, params):
-    _assert_problem(client.get("/v1/systems", params=params), 422, ["query"])
+    assert_problem(client.get("/v1/systems", params=params), 422, ["query"])
 
 
 def test_delete_then_404(client):
     sid = _post(client, chain_system()).json()["id"]
     assert client.delete(f"/v1/systems/{sid}").status_code == 204
-    _assert_problem(client.get(f"/v1/systems/{sid}"), 404)
-    _assert_problem(client.delete(f"/v1/systems/{sid}"), 404)
+    assert_problem(client.get(f"/v1/systems/{sid}"), 404)
+    assert_problem(client.delete(f"/v1/systems/{sid}"), 404)
 
 
 @pytest.mark.parametrize("path", ["", "/coupling", "/graph", "/allocation?budget=500"])
 def test_unknown_system_is_404(client, path):
-    _assert_problem(client.get(f"/v1/systems/does-not-exist{path}"), 404)
+    assert_problem(client.get(f"/v1/systems/does-not-exist{path}"), 404)
 
 
 def _invalid_bodies():
@@ -163,7 +154,7 @@ def _invalid_bodies():
 
 @pytest.mark.parametrize("case,body,loc", _invalid_bodies(), ids=[c[0] for c in _invalid_bodies()])
 def test_invalid_definitions_are_422_and_store_nothing(client, case, body, loc):
-    _assert_problem(client.post("/v1/systems", json=body), 422, loc)
+    assert_problem(client.post("/v1/systems", json=body), 422, loc)
     assert _count_systems(client) == 0
 
 
@@ -177,7 +168,7 @@ def test_inconsistent_matrix_accepted_when_allowed_and_cr_reported(client):
 
 def test_malformed_json_is_422(client):
     r = client.post("/v1/systems", content=b"{not json", headers={"content-type": "application/json"})
-    _assert_problem(r, 422)
+    assert_problem(r, 422)
 
 
 def test_graph_formats(client):
@@ -196,7 +187,7 @@ def test_graph_formats(client):
     dot = client.get(f"/v1/systems/{sid}/graph", params={"format": "dot"})
     assert dot.headers["content-type"].startswith("text/vnd.graphviz")
     assert '"u1" -> "u2"' in dot.text
-    _assert_problem(client.get(f"/v1/systems/{sid}/graph", params={"format": "png"}), 422, ["query", "format"])
+    assert_problem(client.get(f"/v1/systems/{sid}/graph", params={"format": "png"}), 422, ["query", "format"])
 
 
 def test_allocation_sums_to_budget_and_follows_coupling_loss(client):
@@ -223,7 +214,7 @@ def test_allocation_sums_to_budget_and_follows_coupling_loss(client):
 ])
 def test_allocation_errors(client, params, loc):
     sid = _post(client, steam_turbine()).json()["id"]
-    _assert_problem(client.get(f"/v1/systems/{sid}/allocation", params=params), 422, loc)
+    assert_problem(client.get(f"/v1/systems/{sid}/allocation", params=params), 422, loc)
 
 
 def test_steam_turbine_example_ranks_f4_and_f11_most_variable(client):
@@ -234,14 +225,14 @@ def test_steam_turbine_example_ranks_f4_and_f11_most_variable(client):
 
 def test_tenants_are_isolated_and_keys_required(keyed_client):
     c = keyed_client
-    _assert_problem(c.get("/v1/systems"), 401)
-    _assert_problem(c.get("/v1/systems", headers={"Authorization": "Bearer wrong"}), 401)
+    assert_problem(c.get("/v1/systems"), 401)
+    assert_problem(c.get("/v1/systems", headers={"Authorization": "Bearer wrong"}), 401)
     acme = {"Authorization": "Bearer k-acme"}
     zeta = {"X-API-Key": "k-zeta"}
     sid = c.post("/v1/systems", json=chain_system(), headers=acme).json()["id"]
     assert c.get(f"/v1/systems/{sid}", headers=acme).status_code == 200
-    _assert_problem(c.get(f"/v1/systems/{sid}", headers=zeta), 404)
-    _assert_problem(c.delete(f"/v1/systems/{sid}", headers=zeta), 404)
+    assert_problem(c.get(f"/v1/systems/{sid}", headers=zeta), 404)
+    assert_problem(c.delete(f"/v1/systems/{sid}", headers=zeta), 404)
     assert c.get("/v1/systems", headers=zeta).json()["total"] == 0
     assert c.get("/healthz").status_code == 200
 

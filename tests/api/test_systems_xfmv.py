@@ -15,6 +15,7 @@ from fastapi.testclient import TestClient
 from app.cli import main as cli_main
 from app.config import get_settings
 from app.fram.xfmv import MAX_XFMV_BYTES
+from tests.helpers import assert_problem
 from tests.hostile_xml import BILLION_LAUGHS, EXTERNAL_ENTITY
 
 FIXTURES = Path(__file__).resolve().parents[1] / "fram" / "fixtures"
@@ -44,15 +45,6 @@ def _multipart(client: TestClient, options=None, status: int = 201, data: bytes 
     assert r.status_code == status, r.text
     return r
 
-
-def _problem(r, status: int, loc: list | None = None) -> dict:
-    assert r.status_code == status, r.text
-    assert r.headers["content-type"].startswith("application/problem+json")
-    body = r.json()
-    assert {"type", "title", "status", "detail"} <= body.keys() and body["status"] == status
-    if loc is not None:
-        assert any(e["loc"][: len(loc)] == loc for e in body["errors"]), body["errors"]
-    return body
 
 
 def _total(client: TestClient) -> int:
@@ -132,23 +124,23 @@ def test_multipart_without_options(client: TestClient) -> None:
 
 @pytest.mark.parametrize("data", [BILLION_LAUGHS, EXTERNAL_ENTITY], ids=["billion-laughs", "external-entity"])
 def test_entities_are_refused(client: TestClient, data: bytes) -> None:
-    body = _problem(_import(client, data, status=422), 422, ["body", "xfmv"])
+    body = assert_problem(_import(client, data, status=422), 422, ["body", "xfmv"])
     assert "entities and external references are refused" in body["errors"][0]["msg"]
     assert "root:" not in body["detail"]  # nothing of /etc/passwd comes back
     assert _total(client) == 0
 
 
 def test_malformed_xml_names_the_line(client: TestClient) -> None:
-    body = _problem(_import(client, MALFORMED, status=422), 422, ["body", "xfmv"])
+    body = assert_problem(_import(client, MALFORMED, status=422), 422, ["body", "xfmv"])
     assert "line 3, column 26" in body["errors"][0]["msg"] and "line 3" in body["detail"]
-    body = _problem(_multipart(client, data=MALFORMED, status=422), 422, ["body", "xfmv"])
+    body = assert_problem(_multipart(client, data=MALFORMED, status=422), 422, ["body", "xfmv"])
     assert "line 3" in body["errors"][0]["msg"]
     assert _total(client) == 0
 
 
 def test_oversize_declared_body_is_413(client: TestClient) -> None:
     data = b"<FM>" + b" " * MAX_XFMV_BYTES + b"</FM>"
-    _problem(_import(client, data, status=413), 413)
+    assert_problem(_import(client, data, status=413), 413)
     assert _total(client) == 0
 
 
@@ -162,7 +154,7 @@ def test_oversize_streamed_body_is_413(client: TestClient) -> None:
 
     r = client.post("/v1/systems/import", content=chunks(), headers=XML)
     assert "content-length" not in r.request.headers
-    body = _problem(r, 413)
+    body = assert_problem(r, 413)
     assert f"exceeds {MAX_XFMV_BYTES} bytes" in body["detail"]
     assert _total(client) == 0
 
@@ -182,9 +174,9 @@ def roomy_client(database_url: str, monkeypatch: pytest.MonkeyPatch) -> Iterator
 def test_oversize_file_part_is_413(roomy_client: TestClient) -> None:
     data = b"<FM>" + b" " * (MAX_XFMV_BYTES - 8) + b"</FM>"
     assert len(data) == MAX_XFMV_BYTES + 1
-    body = _problem(_multipart(roomy_client, data=data, status=413), 413)
+    body = assert_problem(_multipart(roomy_client, data=data, status=413), 413)
     assert body["detail"] == f"the .xfmv file exceeds {MAX_XFMV_BYTES} bytes"
-    body = _problem(_import(roomy_client, data, status=413), 413)
+    body = assert_problem(_import(roomy_client, data, status=413), 413)
     assert body["detail"] == f"the .xfmv body exceeds {MAX_XFMV_BYTES} bytes"
     assert _total(roomy_client) == 0
 
@@ -192,7 +184,7 @@ def test_oversize_file_part_is_413(roomy_client: TestClient) -> None:
 @pytest.mark.parametrize("headers", [{"Content-Type": "application/json"}, {"Content-Type": "text/plain"}, {}])
 def test_other_content_types_are_415(client: TestClient, headers: dict) -> None:
     r = client.post("/v1/systems/import", content=COOLING, headers=headers)
-    assert "not accepted" in _problem(r, 415)["detail"]
+    assert "not accepted" in assert_problem(r, 415)["detail"]
     assert _total(client) == 0
 
 
@@ -209,16 +201,16 @@ def test_bad_options_are_422_and_store_nothing(client: TestClient, options, loc)
     raw = options if isinstance(options, str) else json.dumps(options)
     files = {"file": ("c.xfmv", COOLING, "application/xml"),
              "options": ("options.json", raw.encode(), "application/json")}
-    _problem(client.post("/v1/systems/import", files=files), 422, loc)
+    assert_problem(client.post("/v1/systems/import", files=files), 422, loc)
     assert _total(client) == 0
 
 
 def test_multipart_without_file_part_is_422(client: TestClient) -> None:
     r = client.post("/v1/systems/import", files={"options": ("options.json", b"{}", "application/json")})
-    _problem(r, 422, ["body", "file"])
+    assert_problem(r, 422, ["body", "file"])
     r = client.post("/v1/systems/import", files={"file": ("c.xfmv", COOLING, "application/xml"),
                                                  "extra": ("x", b"1", "text/plain")})
-    _problem(r, 422, ["body", "extra"])
+    assert_problem(r, 422, ["body", "extra"])
     assert _total(client) == 0
 
 
@@ -261,22 +253,22 @@ def test_native_system_round_trips_through_export(client: TestClient) -> None:
 
 
 def test_export_errors(client: TestClient) -> None:
-    _problem(client.get("/v1/systems/nope/export"), 404)
+    assert_problem(client.get("/v1/systems/nope/export"), 404)
     sid = _import(client).json()["id"]
-    _problem(client.get(f"/v1/systems/{sid}/export", params={"format": "graphml"}), 422, ["query", "format"])
+    assert_problem(client.get(f"/v1/systems/{sid}/export", params={"format": "graphml"}), 422, ["query", "format"])
 
 
 # --- tenants ----------------------------------------------------------------------------------
 
 def test_tenants_see_only_their_imports(keyed_client: TestClient) -> None:
     acme, zeta = {"Authorization": "Bearer k-acme"}, {"X-API-Key": "k-zeta"}
-    _problem(keyed_client.post("/v1/systems/import", content=COOLING, headers=XML), 401)
+    assert_problem(keyed_client.post("/v1/systems/import", content=COOLING, headers=XML), 401)
     r = keyed_client.post("/v1/systems/import", content=COOLING, headers={**XML, **acme})
     assert r.status_code == 201, r.text
     sid = r.json()["id"]
     assert keyed_client.get(f"/v1/systems/{sid}/export", headers=acme).status_code == 200
-    _problem(keyed_client.get(f"/v1/systems/{sid}/export", headers=zeta), 404)
-    _problem(keyed_client.get(f"/v1/systems/{sid}/export"), 401)
+    assert_problem(keyed_client.get(f"/v1/systems/{sid}/export", headers=zeta), 404)
+    assert_problem(keyed_client.get(f"/v1/systems/{sid}/export"), 401)
     assert keyed_client.get("/v1/systems", headers=zeta).json()["total"] == 0
     assert keyed_client.get("/v1/systems", headers=acme).json()["total"] == 1
 

@@ -260,10 +260,10 @@ def test_two_delivery_workers_never_claim_the_same_row(database_url, monkeypatch
     from fastapi.testclient import TestClient
 
     from app.main import create_app
-    from tests.conftest import _clear_caches
+    from tests.helpers import clear_caches
 
     monkeypatch.setenv("WEBHOOK_DELIVERY", "false")  # the two workers below are the only ones
-    _clear_caches()
+    clear_caches()
     with TestClient(create_app()) as client:
         _two_workers(client)
 

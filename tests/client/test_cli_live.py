@@ -19,8 +19,9 @@ from app.client import ResonanceClient
 from app.client.push import row_id
 from app.schemas.assets import AssetRul, AssetState
 from tests.client.data import readings, write_csv
-from tests.client.live import REPO, LiveServer, free_port
+from tests.client.live import REPO, LiveServer
 from tests.factories import asset_body, steam_turbine
+from tests.helpers import free_port
 
 MISSING = "00000000-0000-0000-0000-000000000000"
 

@@ -280,7 +280,7 @@ def test_keys_and_an_unauthorised_call(tmp_path) -> None:
 
 
 def test_an_unreachable_service() -> None:
-    from tests.client.live import free_port
+    from tests.helpers import free_port
 
     with ResonanceClient(f"http://127.0.0.1:{free_port()}", retry=RetryPolicy(retries=2, backoff_s=0.01)) as c, \
             pytest.raises(ResonanceConnectionError) as exc:

@@ -21,7 +21,7 @@ from typing import Any
 import pytest
 
 from app.db.migrations import upgrade_to_head
-from tests.api.test_durability import _free_port
+from tests.helpers import free_port
 from tests.processes import stop_process_group
 
 REPO = Path(__file__).resolve().parents[2]
@@ -36,7 +36,7 @@ class LiveServer:
     def __init__(self, tmp: Path, keys: str | None = None) -> None:
         url = f"sqlite:///{tmp / 'ui.db'}"
         upgrade_to_head(url)
-        self.port = _free_port()
+        self.port = free_port()
         self.log = tmp / "server.log"
         env = {**os.environ, "DATABASE_URL": url, "LOG_LEVEL": "WARNING"}
         env.pop("PHM_API_KEYS", None)

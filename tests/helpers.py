@@ -1,0 +1,93 @@
+"""Helpers shared by test modules: free ports, problem+json checks, cache resets, fleets.
+
+Test modules import these from here rather than from each other, so a test
+module can be read, moved or deleted without breaking another.
+"""
+
+from __future__ import annotations
+
+import socket
+import time
+from typing import Any
+
+from app.config import get_settings
+from app.db import session as db_session
+from tests.factories import fleet_paths, plate_model
+
+
+def free_port() -> int:
+    """A loopback TCP port that was free a moment ago."""
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def assert_problem(r: Any, status: int, loc: list | tuple | None = None) -> dict[str, Any]:
+    """Check an RFC 9457 problem response (and, with ``loc``, that a field error starts there)."""
+    assert r.status_code == status, r.text
+    assert r.headers["content-type"].startswith("application/problem+json")
+    body = r.json()
+    assert {"type", "title", "status", "detail"} <= body.keys()
+    assert body["status"] == status
+    if loc is not None:
+        assert any(list(e["loc"][: len(loc)]) == list(loc) for e in body["errors"]), body["errors"]
+    return body
+
+
+def clear_caches() -> None:
+    """Forget cached settings and database engines (after the environment changed)."""
+    get_settings.cache_clear()
+    if db_session.get_engine.cache_info().currsize:
+        db_session.get_engine().dispose()
+    db_session.get_engine.cache_clear()
+    db_session.get_sessionmaker.cache_clear()
+
+
+def poll(client: Any, location: str, headers: dict[str, str] | None = None,
+         timeout_s: float = 60.0) -> dict[str, Any]:
+    """GET ``location`` until its ``status`` is no longer ``running`` (or the time is up)."""
+    deadline = time.monotonic() + timeout_s
+    while True:
+        r = client.get(location, headers=headers)
+        assert r.status_code == 200, r.text
+        if r.json()["status"] != "running" or time.monotonic() > deadline:
+            return r.json()
+        time.sleep(0.05)
+
+
+def member_model() -> dict[str, Any]:
+    """The model of every synthetic fleet member (an infinite plate)."""
+    return plate_model()
+
+
+def build_fleet(client: Any, name: str, *, n: int = 5, seed: int = 1, per_asset: int = 2, readings: int = 20,
+                headers: dict[str, str] | None = None) -> dict[str, Any]:
+    """Post ``n`` members of fleet ``name`` (``per_asset`` components per asset, the label on the
+    asset) with their readings; returns {"assets": [...], "members": {key: (theta, readings)}}."""
+    paths = fleet_paths(n, seed, readings=readings)
+    assets, members = [], {}
+    for start in range(0, n, per_asset):
+        chunk = paths[start:start + per_asset]
+        body = {"name": f"{name}-{start}", "seed": start, "fleet": name,
+                "components": [{"id": f"c{k}", "model": member_model(),
+                                "estimator": {"method": "pf", "n_particles": 100}} for k in range(len(chunk))]}
+        r = client.post("/v1/assets", json=body, headers=headers)
+        assert r.status_code == 201, r.text
+        aid = r.json()["id"]
+        batch = [{"component": f"c{k}", "cycles": x, "value": v}
+                 for k, (_, rs) in enumerate(chunk) for x, v in rs]
+        r = client.post(f"/v1/assets/{aid}/measurements", json={"measurements": batch}, headers=headers)
+        assert r.status_code == 200 and r.json()["applied"] == len(batch), r.text
+        assets.append(aid)
+        for k, (theta, rs) in enumerate(chunk):
+            members[f"{aid}/c{k}"] = (theta, rs)
+    return {"assets": assets, "members": members}
+
+
+def from_fleet_component(cid: str, name: str, **model_extra: Any) -> dict[str, Any]:
+    """A component whose prior and noise levels come ``from_fleet`` ``name``."""
+    model = member_model()
+    del model["measurement_noise_m"]
+    model["prior"] = {"from_fleet": name, "crack_m": {"mean": 0.01, "sd": 0.0}}
+    model.update(model_extra)
+    return {"id": cid, "model": model, "estimator": {"method": "pf", "n_particles": 100}}
