@@ -11,10 +11,20 @@ import threading
 from functools import lru_cache
 from pathlib import Path
 
-from pydantic import Field, field_validator
+from pydantic import BaseModel, ConfigDict, Field, field_validator
 from pydantic_settings import BaseSettings, SettingsConfigDict
 
 DEFAULT_DATABASE_URL = "sqlite:///./var/resonance.db"
+
+
+class TenantQuota(BaseModel):
+    """What one tenant may hold at most; a missing number is no limit."""
+
+    model_config = ConfigDict(extra="forbid")
+
+    assets: int | None = Field(default=None, ge=0, description="Assets the tenant may have.")
+    particles: int | None = Field(default=None, ge=0,
+                                  description="Particles over all the tenant's components.")
 
 
 class Settings(BaseSettings):
@@ -52,6 +62,11 @@ class Settings(BaseSettings):
         default=500_000, ge=10,
         description="Largest particle count of an asset, summed over its components (422 beyond it).",
     )
+    tenant_quotas: dict[str, TenantQuota] = Field(
+        default_factory=dict,
+        description='Per-tenant quotas as JSON, e.g. {"acme": {"assets": 200, "particles": 2000000}, '
+                    '"*": {"assets": 50}}; "*" applies to every tenant not named. Empty: no quotas.',
+    )
     outage_retry_after_s: int = Field(
         default=5, ge=1,
         description="Retry-After (seconds) of a 503 answered while the database cannot be used.",
@@ -77,6 +92,10 @@ class Settings(BaseSettings):
                                              description="A delivery still failing this long after its event fails.")
     webhook_timeout_seconds: float = Field(default=5.0, gt=0, description="Timeout of one delivery POST.")
     webhook_delivery: bool = Field(default=True, description="Run the delivery thread in each worker process.")
+
+    def quota_for(self, tenant: str) -> TenantQuota | None:
+        """The quota of ``tenant`` (its own, else ``"*"``), or None when it has none."""
+        return self.tenant_quotas.get(tenant, self.tenant_quotas.get("*"))
 
     def api_keys(self) -> dict[str, str]:
         """Map each API key to its tenant: ``PHM_API_KEYS`` and, if set, ``PHM_API_KEYS_FILE``."""

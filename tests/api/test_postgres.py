@@ -108,3 +108,28 @@ def test_fleet_fit_and_from_fleet_on_postgres(pg_client: TestClient):
     created = c.post("/v1/assets", json={"name": "new", "components": [from_fleet_component("c", "pg-fleet")]})
     assert created.status_code == 201, created.text
     assert created.json()["components"][0]["model"]["prior"]["paris"]["mean"] == fitted["mean"]
+
+
+def test_quota_race_on_postgres(pg_client: TestClient, monkeypatch: pytest.MonkeyPatch):
+    """The per-tenant lock of TENANT_QUOTAS is an advisory lock on PostgreSQL."""
+    import json
+
+    from app.config import get_settings
+
+    monkeypatch.setenv("TENANT_QUOTAS", json.dumps({"*": {"assets": 3}}))
+    get_settings.cache_clear()
+    statuses: list[int] = []
+    start = threading.Barrier(6)
+
+    def create(i: int) -> None:
+        start.wait()
+        statuses.append(pg_client.post("/v1/assets", json=asset_body(f"r{i}")).status_code)
+
+    threads = [threading.Thread(target=create, args=(i,)) for i in range(6)]
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join()
+    assert sorted(statuses) == [201, 201, 201, 422, 422, 422]
+    assert pg_client.get("/v1/assets").json()["total"] == 3
+    get_settings.cache_clear()
