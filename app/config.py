@@ -67,6 +67,11 @@ class Settings(BaseSettings):
         description='Per-tenant quotas as JSON, e.g. {"acme": {"assets": 200, "particles": 2000000}, '
                     '"*": {"assets": 50}}; "*" applies to every tenant not named. Empty: no quotas.',
     )
+    rebuild_budget_s: float = Field(
+        default=10.0, ge=0,
+        description="How long a request waits for a damaged session's rebuild before answering 503 "
+                    "with Retry-After (the rebuild goes on in the background).",
+    )
     outage_retry_after_s: int = Field(
         default=5, ge=1,
         description="Retry-After (seconds) of a 503 answered while the database cannot be used.",

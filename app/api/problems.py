@@ -137,7 +137,8 @@ def install_problem_handlers(app: FastAPI) -> None:
 
     @app.exception_handler(ServiceError)
     async def _service(_: Request, exc: ServiceError) -> JSONResponse:
-        return JSONResponse(service_problem(exc), status_code=exc.status, media_type=PROBLEM_MEDIA_TYPE)
+        return JSONResponse(service_problem(exc), status_code=exc.status, media_type=PROBLEM_MEDIA_TYPE,
+                            headers=exc.headers or None)
 
     @app.exception_handler(StarletteHTTPException)
     async def _http(request: Request, exc: StarletteHTTPException) -> JSONResponse:

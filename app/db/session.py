@@ -75,6 +75,12 @@ def get_db() -> Iterator[Session]:
 
 
 _SQLITE_WRITER = threading.Lock()
+_turn = threading.local()
+
+
+def holds_write_turn() -> bool:
+    """Whether this thread holds the SQLite write turn (work that needs it must not wait here)."""
+    return getattr(_turn, "held", False)
 
 
 def _writer_lock_path(database: str | None) -> str | None:
@@ -107,18 +113,22 @@ def write_turn(bind: Engine | Connection) -> Iterator[None]:
         yield
         return
     with _SQLITE_WRITER:
-        path = _writer_lock_path(bind.engine.url.database)
-        if path is None:
-            yield
-            return
-        # Opened for each turn: an flock belongs to its open file, so a descriptor kept
-        # across a fork would let parent and child hold the turn at once; closing releases it.
-        fd = os.open(path, os.O_RDWR | os.O_CREAT, 0o644)
+        _turn.held = True
         try:
-            fcntl.flock(fd, fcntl.LOCK_EX)
-            yield
+            path = _writer_lock_path(bind.engine.url.database)
+            if path is None:
+                yield
+                return
+            # Opened for each turn: an flock belongs to its open file, so a descriptor kept
+            # across a fork would let parent and child hold the turn at once; closing releases it.
+            fd = os.open(path, os.O_RDWR | os.O_CREAT, 0o644)
+            try:
+                fcntl.flock(fd, fcntl.LOCK_EX)
+                yield
+            finally:
+                os.close(fd)
         finally:
-            os.close(fd)
+            _turn.held = False
 
 
 def committer_for(engine: Engine) -> GroupCommitter:

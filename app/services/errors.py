@@ -13,11 +13,13 @@ class ServiceError(Exception):
     type = "about:blank"
 
     def __init__(self, detail: str, *, errors: list[dict[str, Any]] | None = None,
-                 extra: dict[str, Any] | None = None) -> None:
+                 extra: dict[str, Any] | None = None, headers: dict[str, str] | None = None) -> None:
         super().__init__(detail)
         self.detail = detail
         self.errors = errors
         self.extra = extra or {}
+        #: HTTP headers of the answer (e.g. ``Retry-After`` of a 503)
+        self.headers = headers or {}
 
 
 class NotFound(ServiceError):
