@@ -31,6 +31,8 @@ from prometheus_client.core import GaugeMetricFamily, Metric
 from prometheus_client.multiprocess import MultiProcessCollector
 from starlette.types import ASGIApp, Message, Receive, Scope, Send
 
+from app.api.problem_document import PROBLEM_MEDIA_TYPE, problem_body
+
 REGISTRY = CollectorRegistry(auto_describe=True)
 
 REQUESTS = Counter("resonance_http_requests_total", "HTTP requests by route, method and status.",
@@ -239,9 +241,8 @@ class BodySizeLimitMiddleware:
         await self.app(scope, replay, send)
 
     async def _reject(self, send: Send) -> None:
-        body = json.dumps({"type": "about:blank", "title": "Content Too Large", "status": 413,
-                           "detail": f"the request body exceeds {self.max_bytes} bytes"}).encode()
+        body = json.dumps(problem_body(413, f"the request body exceeds {self.max_bytes} bytes")).encode()
         await send({"type": "http.response.start", "status": 413,
-                    "headers": [(b"content-type", b"application/problem+json"),
+                    "headers": [(b"content-type", PROBLEM_MEDIA_TYPE.encode()),
                                 (b"content-length", str(len(body)).encode())]})
         await send({"type": "http.response.body", "body": body})

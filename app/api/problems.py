@@ -19,12 +19,12 @@ from pydantic import BaseModel, ConfigDict, ValidationError
 from sqlalchemy import exc as sa_exc
 from starlette.exceptions import HTTPException as StarletteHTTPException
 
+from app.api.problem_document import PROBLEM_MEDIA_TYPE, problem_body
 from app.config import get_settings
 from app.fram.errors import DefinitionError
 from app.observability import DATABASE_UNAVAILABLE
 from app.services.errors import ServiceError
 
-PROBLEM_MEDIA_TYPE = "application/problem+json"
 VALIDATION_TYPE = "urn:resonance:problem:validation-error"
 
 logger = logging.getLogger("app.api")
@@ -47,22 +47,6 @@ class Problem(BaseModel):
     status: int
     detail: str
     errors: list[FieldError] | None = None
-
-
-def problem_body(status: int, detail: str, *, title: str | None = None, type_: str = "about:blank",
-                 errors: list[dict[str, Any]] | None = None, extra: dict[str, Any] | None = None) -> dict[str, Any]:
-    """A problem document as a dict (the body of :func:`problem_response`, an NDJSON line, a WebSocket message)."""
-    body: dict[str, Any] = {
-        "type": type_,
-        "title": title or HTTPStatus(status).phrase,
-        "status": status,
-        "detail": detail,
-    }
-    if errors is not None:
-        body["errors"] = errors
-    if extra:
-        body.update(extra)
-    return body
 
 
 def service_problem(exc: ServiceError) -> dict[str, Any]:
