@@ -1,0 +1,64 @@
+"""The two libraries whose internals the service builds on are pinned to the minors checked here.
+
+``app/serve.py`` subclasses uvicorn's ``Server`` and drives its lifespan and connection
+bookkeeping; ``app/db/driver.py`` reads SQLAlchemy's compiled statements. An upgrade that
+changes those could break them silently, so ``pyproject.toml`` pins both to one minor, and
+this test names the minors the suite ran on. Moving a pin: widen it, run the whole suite
+(tests/test_serve.py and tests/db/test_driver.py above all), then update CHECKED.
+"""
+
+from __future__ import annotations
+
+import re
+import tomllib
+from importlib.metadata import version
+from pathlib import Path
+
+import pytest
+
+REPO = Path(__file__).resolve().parents[1]
+#: distribution -> the minor the suite was run against
+CHECKED = {"uvicorn": "0.58", "sqlalchemy": "2.1"}
+
+
+def _requirement(name: str) -> str:
+    deps = tomllib.loads((REPO / "pyproject.toml").read_text())["project"]["dependencies"]
+    (spec,) = [d for d in deps if re.match(rf"{name}(\[|>|<|=|$)", d, re.I)]
+    return spec
+
+
+@pytest.mark.parametrize("name", sorted(CHECKED))
+def test_the_pin_is_the_checked_minor_and_is_installed(name: str) -> None:
+    minor = CHECKED[name]
+    major, sub = minor.split(".")
+    spec = _requirement(name)
+    assert f">={minor}" in spec and f"<{major}.{int(sub) + 1}" in spec, spec
+    installed = version(name)
+    assert installed == minor or installed.startswith(minor + "."), (name, installed, minor)
+
+
+def test_the_uvicorn_internals_the_server_uses_exist() -> None:
+    import uvicorn
+    from uvicorn.config import STARTUP_FAILURE
+    from uvicorn.server import ServerState
+
+    assert isinstance(STARTUP_FAILURE, int)
+    state = ServerState()
+    assert isinstance(state.tasks, set) and isinstance(state.connections, set)
+    server = uvicorn.Server(uvicorn.Config("app.main:app"))
+    for attr in ("server_state", "should_exit", "started", "config", "startup", "shutdown", "main_loop"):
+        assert hasattr(server, attr), attr
+
+
+def test_the_compiled_statement_attributes_the_driver_reads_exist() -> None:
+    from sqlalchemy import Column, Integer, MetaData, String, Table, bindparam, insert, select
+    from sqlalchemy.dialects import postgresql, sqlite
+
+    table = Table("t", MetaData(), Column("a", Integer), Column("b", String))
+    for dialect in (sqlite.dialect(), postgresql.psycopg.dialect()):
+        for statement in (insert(table), select(table).where(table.c.a == bindparam("x"))):
+            compiled = statement.compile(dialect=dialect)
+            assert isinstance(compiled.string, str) and isinstance(compiled.positional, bool)
+            assert hasattr(compiled, "binds") and hasattr(compiled, "positiontup")
+            for bind in compiled.binds.values():
+                assert hasattr(bind.type.dialect_impl(dialect), "bind_processor")
