@@ -50,7 +50,8 @@ from app.estimation import Estimator
 from app.estimation.config import ModelConfig
 from app.estimation.fleet_member import component_defaults, member_configs
 from app.estimation.metrics import alpha_lambda_accuracy, crps
-from app.estimation.rul import RulDistribution, summarise_rul
+from app.estimation.rul import RulDistribution
+from app.estimation.rul_summary import summarise_rul
 from bench import datasets
 from bench.common import METHODS, Section, fmt, guarded_update, normals_probe, pyplot, savefig, table
 from bench.real_data import LU_MEEKER_SIGMA_V, VIRKLER_SIGMA_V, VIRKLER_STRIDE

@@ -27,11 +27,13 @@ MethodName = Literal["pf", "pf_mh", "pf_upi", "coupling_aware", "resample_move"]
 ResamplerName = Literal["multinomial", "systematic", "stratified", "residual", "metropolis"]
 
 
-class _Strict(BaseModel):
+class StrictModel(BaseModel):
+    """A pydantic model that refuses unknown fields: a misspelt key is an error, never silently ignored."""
+
     model_config = ConfigDict(extra="forbid")
 
 
-class GeometryConfig(_Strict):
+class GeometryConfig(StrictModel):
     """Specimen geometry (SPEC §3). ``ct`` and ``mt`` need width and thickness."""
 
     type: GeometryType
@@ -47,7 +49,7 @@ class GeometryConfig(_Strict):
         return self
 
 
-class LoadConfig(_Strict):
+class LoadConfig(StrictModel):
     """Cyclic load range: a force range in newtons or a stress range in MPa."""
 
     delta_p_n: PositiveFloat | None = None
@@ -60,14 +62,14 @@ class LoadConfig(_Strict):
         return self
 
 
-class NormalPrior(_Strict):
+class NormalPrior(StrictModel):
     """A normal prior; ``sd = 0`` fixes the quantity at ``mean``."""
 
     mean: FiniteFloat
     sd: NonNegativeFloat = 0.0
 
 
-class JointNormalPrior(_Strict):
+class JointNormalPrior(StrictModel):
     """A joint normal prior on (log10 C, m) (SPEC §3, §6): mean vector and covariance.
 
     The covariance must be finite, symmetric (relative tolerance 1e-9) and positive
@@ -89,7 +91,7 @@ class JointNormalPrior(_Strict):
         return self
 
 
-class PriorConfig(_Strict):
+class PriorConfig(StrictModel):
     """Priors of the initial crack length (m) and the Paris constants (log10 C, m).
 
     The Paris constants take either independent normals (``log10_c`` and ``m``)
@@ -129,7 +131,7 @@ class PriorConfig(_Strict):
         return cov[0][0] > 0.0, cov[1][1] > 0.0
 
 
-class RateCorrectionConfig(_Strict):
+class RateCorrectionConfig(StrictModel):
     """A model-form correction g of the log growth rate, da/dN = C·e^{u + g(a)}·ΔK^m (SPEC §6).
 
     g is piecewise linear through (``knots_m[j]``, ``values[j]``), in the crack length
@@ -154,7 +156,7 @@ class RateCorrectionConfig(_Strict):
         return self
 
 
-class ModelConfig(_Strict):
+class ModelConfig(StrictModel):
     """The Paris-law degradation model of one component (SPEC §3)."""
 
     geometry: GeometryConfig
@@ -188,7 +190,7 @@ class ModelConfig(_Strict):
         return self
 
 
-class EMConfig(_Strict):
+class EMConfig(StrictModel):
     """Recursive EM for the coupling disturbance (SPEC §4.1)."""
 
     forgetting: Annotated[float, Field(gt=0, le=1)] = 0.95
@@ -196,7 +198,7 @@ class EMConfig(_Strict):
     iterations: Annotated[int, Field(ge=1, le=10_000)] = 50
 
 
-class WOAConfig(_Strict):
+class WOAConfig(StrictModel):
     """Whale-optimisation particle migration (SPEC §4.2)."""
 
     iterations: Annotated[int, Field(ge=1, le=100)] = 5
@@ -207,7 +209,7 @@ class WOAConfig(_Strict):
     trigger_ess: Annotated[float, Field(gt=0, le=1)] = 0.5
 
 
-class EstimatorConfig(_Strict):
+class EstimatorConfig(StrictModel):
     """Filter method and tuning (SPEC §4). ``None`` means "use the default"."""
 
     method: MethodName = "coupling_aware"

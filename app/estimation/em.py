@@ -40,11 +40,9 @@ from functools import lru_cache
 from typing import Callable
 
 import numpy as np
-from numpy.typing import NDArray
 
+from app.estimation.arrays import Array
 from app.estimation.config import EMConfig
-
-Array = NDArray[np.float64]
 
 ADAM_BETA1 = 0.5
 ADAM_BETA2 = 0.999

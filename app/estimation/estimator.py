@@ -35,6 +35,7 @@ from app.estimation.config import (
 from app.estimation.filter import ParticleCloud
 from app.estimation.methods import Method, make_method
 from app.estimation.paris import ParisModel
+from app.estimation.rul_summary import summarise_rul
 from app.estimation.stats import summary
 
 RUL_MODES = ("quadrature", "stochastic")
@@ -275,9 +276,9 @@ class Estimator:
         horizon_cycles: float | None = None,
         mode: str = "quadrature",
     ) -> dict[str, Any]:
-        """RUL summary via :func:`rul.summarise_rul` (SPEC §4.3)."""
+        """RUL summary via :func:`rul_summary.summarise_rul` (SPEC §4.3)."""
         dist = self.rul_distribution(horizon_cycles, mode)
-        return rul_mod.summarise_rul(dist, self.cloud.cycles, quantiles, horizon_cycles)
+        return summarise_rul(dist, self.cloud.cycles, quantiles, horizon_cycles)
 
     def memory_bytes(self) -> int:
         """Bytes held by the session's arrays: particles, weights, method state, the WOA window

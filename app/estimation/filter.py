@@ -27,13 +27,13 @@ from typing import Any, TypeVar
 import numpy as np
 from numpy.typing import NDArray
 
+from app.estimation.arrays import Array
 from app.estimation.config import EstimatorConfig
 from app.estimation.liu_west import covariance_factor, liu_west_pair, reflect_into
 from app.estimation.observation import log_likelihood
 from app.estimation.paris import PARAMETER_BOUNDS, ParisModel, no_disturbance
 from app.estimation.resamplers import get_resampler
 
-Array = NDArray[np.float64]
 T = TypeVar("T")
 PARAMETERS = ("log10_c", "m")
 _BOUNDS = [PARAMETER_BOUNDS[p] for p in PARAMETERS]

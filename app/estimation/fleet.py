@@ -43,11 +43,11 @@ from typing import Annotated, Any, Literal
 
 import numpy as np
 from numpy.polynomial.legendre import leggauss
-from numpy.typing import NDArray
-from pydantic import BaseModel, ConfigDict, Field
+from pydantic import Field
 from scipy.optimize import least_squares, minimize
 
-from app.estimation.config import ModelConfig
+from app.estimation.arrays import Array
+from app.estimation.config import ModelConfig, StrictModel
 from app.estimation.fleet_correction import CorrectionFit, corrected, fit_rate_correction
 from app.estimation.fleet_likelihood import REFERENCE_CYCLES, RateSeries, fit_noise_levels, rate_series
 from app.estimation.fleet_member import component_defaults
@@ -55,7 +55,6 @@ from app.estimation.fleet_validation import CHECKED_METHOD, calibration_report, 
 from app.estimation.geometry import Geometry, make_geometry
 from app.estimation.integration import RateCorrection
 
-Array = NDArray[np.float64]
 _LN10 = math.log(10.0)
 #: Gauss–Legendre nodes per interval between two readings, in x = ln a.
 _NODES, _WEIGHTS = leggauss(6)
@@ -69,10 +68,8 @@ class FleetTooSmall(ValueError):
     """Fewer than :data:`MIN_COMPONENTS` usable components; the message says which were left out."""
 
 
-class FleetSettings(BaseModel):
+class FleetSettings(StrictModel):
     """Settings of a fleet fit (the body of ``POST /v1/fleets/{name}/prior``, all optional)."""
-
-    model_config = ConfigDict(extra="forbid")
 
     #: Members with fewer readings are left out (and reported).
     min_measurements: Annotated[int, Field(ge=4, le=10_000)] = 8

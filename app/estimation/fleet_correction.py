@@ -39,12 +39,11 @@ from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
-from numpy.typing import NDArray
 from scipy.linalg import null_space
 
+from app.estimation.arrays import Array
 from app.estimation.fleet_likelihood import RateSeries
 
-Array = NDArray[np.float64]
 #: Numbers of knots tried (K = 0, no correction, is always a candidate).
 KNOT_CANDIDATES = (3, 4, 5, 6, 7, 8, 10, 12)
 #: Folds of the grouped (by member) cross-validation that picks K.

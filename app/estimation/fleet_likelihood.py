@@ -36,13 +36,12 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
-from numpy.typing import NDArray
 from scipy.linalg import cho_factor, cho_solve
 from scipy.optimize import minimize
 
+from app.estimation.arrays import Array
 from app.estimation.geometry import Geometry
 
-Array = NDArray[np.float64]
 _LN10 = math.log(10.0)
 #: A kept interval grows by at least this many pre-estimated measurement sds.
 MIN_GROWTH_SDS = 10.0

@@ -22,6 +22,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 from scipy.optimize import brentq
 
+from app.estimation.arrays import Array
 from app.estimation.config import GeometryType, ModelConfig
 
 #: Upper validity limit of α for ``ct`` and ``mt`` (ASTM E647).
@@ -34,7 +35,7 @@ PLATE_UPPER_LIMIT_M = 1.0
 N_PER_MN = 1.0e6
 
 
-def compact_tension_factor(alpha: ArrayLike) -> NDArray[np.float64]:
+def compact_tension_factor(alpha: ArrayLike) -> Array:
     """Dimensionless E647 CT factor f(α) = (2+α)/(1−α)^{3/2}·(0.886 + 4.64α − 13.32α² + 14.72α³ − 5.6α⁴)."""
     x = np.asarray(alpha, dtype=float)
     poly = 0.886 + x * (4.64 + x * (-13.32 + x * (14.72 + x * -5.6)))
@@ -44,7 +45,7 @@ def compact_tension_factor(alpha: ArrayLike) -> NDArray[np.float64]:
 
 def delta_k_compact_tension(
     a: ArrayLike, delta_p_mn: float, thickness_m: float, width_m: float
-) -> NDArray[np.float64]:
+) -> Array:
     """ASTM E647 compact tension: ΔK = ΔP/(B√W)·f(α), α = a/W (SPEC §3). No limit handling."""
     return delta_p_mn / (thickness_m * math.sqrt(width_m)) * compact_tension_factor(
         np.asarray(a, dtype=float) / width_m
@@ -53,7 +54,7 @@ def delta_k_compact_tension(
 
 def delta_k_middle_tension(
     a: ArrayLike, delta_p_mn: float, thickness_m: float, width_m: float
-) -> NDArray[np.float64]:
+) -> Array:
     """ASTM E647 middle tension: ΔK = ΔP/B·√(πα/(2W)·sec(πα/2)), α = 2a/W (SPEC §3).
 
     ``a`` is the half crack length.  No limit handling.
@@ -63,7 +64,7 @@ def delta_k_middle_tension(
     return delta_p_mn / thickness_m * np.sqrt(half_pi_alpha / width_m / np.cos(half_pi_alpha))
 
 
-def delta_k_infinite_plate(a: ArrayLike, delta_sigma_mpa: float) -> NDArray[np.float64]:
+def delta_k_infinite_plate(a: ArrayLike, delta_sigma_mpa: float) -> Array:
     """Centre crack in an infinite plate: ΔK = Δσ·√(πa) (SPEC §3)."""
     return delta_sigma_mpa * np.sqrt(math.pi * np.asarray(a, dtype=float))
 
@@ -84,7 +85,7 @@ class Geometry:
     delta_p_mn: float | None = None
     delta_sigma_mpa: float | None = None
 
-    def delta_k_formula(self, a: ArrayLike) -> NDArray[np.float64]:
+    def delta_k_formula(self, a: ArrayLike) -> Array:
         """ΔK from the raw formula, with ``a`` clipped into [0, upper_limit_m] (always finite)."""
         x = np.clip(np.asarray(a, dtype=float), 0.0, self.upper_limit_m)
         if self.kind == "ct":
@@ -93,12 +94,12 @@ class Geometry:
             return delta_k_middle_tension(x, self.delta_p_mn, self.thickness_m, self.width_m)
         return delta_k_infinite_plate(x, self.delta_sigma_mpa)
 
-    def delta_k(self, a: ArrayLike) -> NDArray[np.float64]:
+    def delta_k(self, a: ArrayLike) -> Array:
         """ΔK in MPa·√m; ``+inf`` at or above the upper validity limit (failed), never NaN."""
         a = np.asarray(a, dtype=float)
         return np.where(a >= self.upper_limit_m, np.inf, self.delta_k_formula(a))
 
-    def log_delta_k_clipped(self, a: ArrayLike) -> NDArray[np.float64]:
+    def log_delta_k_clipped(self, a: ArrayLike) -> Array:
         """ln ΔK(min(a, upper_limit_m)) for a > 0: finite, used by the growth integrators.
 
         The integrators cap the crack at the limit themselves, so they need a
@@ -127,7 +128,7 @@ class Geometry:
         p += self._log_k0
         return p
 
-    def log_delta_k_from_log_a(self, log_a: NDArray[np.float64]) -> NDArray[np.float64]:
+    def log_delta_k_from_log_a(self, log_a: Array) -> Array:
         """ln ΔK as a function of ln a (clipped at the limit); cheap for the plate."""
         if self.kind == "infinite_plate":
             out = np.minimum(log_a, math.log(self.upper_limit_m))
@@ -151,7 +152,7 @@ class Geometry:
             return math.log(self.delta_p_mn / (self.thickness_m * self.width_m))
         return self._log_k0
 
-    def log_shape_factor(self, a: NDArray[np.float64]) -> NDArray[np.float64]:
+    def log_shape_factor(self, a: Array) -> Array:
         """ln F(a) = ln ΔK − ln K0 − ½ln a, ``a`` clipped into (0, upper limit]; written into ``a``'s copy.
 
         Plate: 0.  ``mt``: −½·ln cos(πa/W).  ``ct``: ln f(α) − ½·ln α.
@@ -260,8 +261,7 @@ def critical_crack_length(cfg: ModelConfig, geometry: Geometry) -> float:
     return float(brentq(excess, lo, upper, xtol=1e-15, rtol=1e-13, maxiter=200))
 
 
-def _compact_tension_factor_inplace(alpha: NDArray[np.float64], *, divide_by_sqrt_alpha: bool
-                                    ) -> NDArray[np.float64]:
+def _compact_tension_factor_inplace(alpha: Array, *, divide_by_sqrt_alpha: bool) -> Array:
     """f(α) of the E647 compact-tension formula (see :func:`compact_tension_factor`), or
     f(α)/√α, with few temporaries for the filter's hot path; ``alpha`` is overwritten."""
     p = alpha * -5.6

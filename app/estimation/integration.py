@@ -35,10 +35,12 @@ import math
 import numpy as np
 from numpy.typing import NDArray
 
+from app.estimation.arrays import Array
 from app.estimation.geometry import Geometry
 
-Array = NDArray[np.float64]
-
+#: Smallest crack length the engine takes ln a of: cracks are floored here before the
+#: logarithm (a plate crack of 0 never grows), and so is a backward integration that would reach a ≤ 0.
+MIN_CRACK_M = 1e-12
 #: Target change of m·ln F (the shape factor's share of the log rate) per sub-step.
 SHAPE_VARIATION_PER_STEP = 0.01
 #: Percentile of that change over the live particles that sets the sub-step count.

@@ -23,9 +23,9 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from numpy.typing import NDArray
+from numpy.typing import ArrayLike, NDArray
 
-Array = NDArray[np.float64]
+from app.estimation.arrays import Array
 
 
 def shrinkage_factor(delta: float) -> float:
@@ -43,15 +43,21 @@ def weighted_mean_cov(theta: Array, w: Array) -> tuple[Array, Array]:
     return mean, 0.5 * (cov + cov.T)
 
 
-def cholesky_2x2(s00: float, s01: float, s11: float) -> tuple[float, float, float]:
-    """Lower factor (l00, l10, l11) of a PSD 2×2 matrix, singular allowed (L·Lᵀ = Σ).
+def cholesky_2x2(s00: ArrayLike, s01: ArrayLike, s11: ArrayLike) -> tuple[Array, Array, Array]:
+    """Lower factor (l00, l10, l11) of PSD 2×2 matrices, singular allowed (L·Lᵀ = Σ).
 
     l00 = √s00, l10 = s01/l00, l11 = √max(s11 − l10², 0); a zero first
-    variance gives l10 = 0 and l11 = √s11.
+    variance gives l10 = 0 and l11 = √s11.  Elementwise: floats give one
+    factor (the Liu–West kernel), arrays one per element (the per-particle
+    proposals of ``resample_move``).  Written out rather than
+    ``np.linalg.cholesky``, which scales by the reciprocal (l10 = s01·(1/l00),
+    a different last bit for about a quarter of matrices), refuses a singular
+    Σ and takes several times as long on a stack of 2×2 matrices.
     """
-    l00 = math.sqrt(max(s00, 0.0))
-    l10 = s01 / l00 if l00 > 0.0 else 0.0
-    return l00, l10, math.sqrt(max(s11 - l10 * l10, 0.0))
+    l00 = np.sqrt(np.maximum(s00, 0.0))
+    positive = l00 > 0.0
+    l10 = np.where(positive, np.divide(s01, np.where(positive, l00, 1.0)), 0.0)
+    return l00, l10, np.sqrt(np.maximum(s11 - l10 * l10, 0.0))
 
 
 def covariance_factor(cov: Array) -> Array:

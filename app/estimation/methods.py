@@ -28,14 +28,16 @@ from collections.abc import Callable
 import numpy as np
 from numpy.typing import NDArray
 
+from app.estimation.arrays import Array
 from app.estimation.em import RecursiveEM, residual_message
 from app.estimation.filter import PARAMETERS, ParticleCloud
 from app.estimation.guard import DEGENERATE_ESS_FRACTION, DEGENERATE_SPREAD_FRACTION, REJUVENATION_FRACTION
+from app.estimation.liu_west import cholesky_2x2
 from app.estimation.paris import PARAMETER_BOUNDS
 from app.estimation.rul import DisturbanceForecast
-from app.estimation.woa import WindowFitness, fitness_ess, whale_migration
+from app.estimation.window_fitness import WindowFitness
+from app.estimation.woa import fitness_ess, whale_migration
 
-Array = NDArray[np.float64]
 _LN10 = math.log(10.0)
 #: Whale coordinates (crack, log10 C, m) that WOA may move: the parameters only.
 WOA_MOVABLE = np.array([False, True, True])
@@ -445,10 +447,8 @@ class ResampleMove(Method):
         if self.free.all():
             scale = 2.38 / math.sqrt(2.0)
             det = m00 * m11 - m01 * m01
-            i00, i01, i11 = m11 / det, -m01 / det, m00 / det
-            l00 = np.sqrt(i00)
-            l10 = i01 / l00
-            l11 = np.sqrt(np.maximum(i11 - l10 * l10, 0.0))
+            # the conditional covariance M⁻¹ = [[m11, −m01], [−m01, m00]]/det, factorised per particle
+            l00, l10, l11 = cholesky_2x2(m11 / det, -m01 / det, m00 / det)
             z = c.rng.standard_normal((c.n, 2))
             p0 = th0 + scale * l00 * z[:, 0]
             p1 = th1 + scale * (l10 * z[:, 0] + l11 * z[:, 1])

@@ -15,14 +15,15 @@ import math
 from collections.abc import Sequence
 
 import numpy as np
-from numpy.typing import ArrayLike, NDArray
+from numpy.typing import ArrayLike
 
+from app.estimation.arrays import Array
 from app.estimation.rul import RulDistribution
 
 Prediction = float | RulDistribution
 
 
-def rul_errors(predicted: ArrayLike, true: ArrayLike) -> dict[str, float | NDArray[np.float64]]:
+def rul_errors(predicted: ArrayLike, true: ArrayLike) -> dict[str, float | Array]:
     """Absolute |r̂ − r*| and relative |r̂ − r*|/r* RUL error (SPEC §4.4).
 
     Relative error is +inf where the true RUL is 0 and the prediction is not.

@@ -14,7 +14,9 @@ import math
 from typing import Literal
 
 import numpy as np
-from numpy.typing import ArrayLike, NDArray
+from numpy.typing import ArrayLike
+
+from app.estimation.arrays import Array
 
 #: Degrees of freedom of the robust Student-t likelihood (SPEC §3).
 STUDENT_T_DOF = 4
@@ -32,7 +34,7 @@ def log_likelihood(
     a: ArrayLike,
     sigma: float,
     kind: Literal["gaussian", "student_t"] = "gaussian",
-) -> NDArray[np.float64]:
+) -> Array:
     """Log density ln p(y | a) of one measurement for each particle (SPEC §3).
 
     gaussian:  −½z² − ln σ − ½ln 2π,          z = (y − a)/σ

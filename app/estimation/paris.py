@@ -25,6 +25,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 from scipy.stats import truncnorm
 
+from app.estimation.arrays import Array
 from app.estimation.config import ModelConfig, NormalPrior
 from app.estimation.geometry import Geometry, critical_crack_length, make_geometry
 from app.estimation.integration import PowerLawRate, RateCorrection, integrate_log_crack
@@ -34,7 +35,6 @@ from app.estimation.integration import PowerLawRate, RateCorrection, integrate_l
 PARAMETER_BOUNDS: dict[str, tuple[float, float]] = {"log10_c": (-20.0, -2.0), "m": (0.5, 10.0)}
 
 _LN10 = math.log(10.0)
-Array = NDArray[np.float64]
 
 
 def no_disturbance(u: ArrayLike) -> bool:

@@ -28,12 +28,14 @@ from typing import Callable
 import numpy as np
 from numpy.typing import NDArray
 
+from app.estimation.arrays import Array
+
 Resampler = Callable[..., NDArray[np.intp]]
 
 DEFAULT_METROPOLIS_ROUNDS = 32
 
 
-def _check(weights: NDArray[np.float64], rng: np.random.Generator, n: int | None) -> tuple[NDArray[np.float64], int]:
+def _check(weights: Array, rng: np.random.Generator, n: int | None) -> tuple[Array, int]:
     w = np.asarray(weights, dtype=float)
     if w.ndim != 1 or w.size == 0:
         raise ValueError("weights must be a non-empty 1-D array")
@@ -45,7 +47,7 @@ def _check(weights: NDArray[np.float64], rng: np.random.Generator, n: int | None
     return w, n_out
 
 
-def _cumulative(w: NDArray[np.float64]) -> NDArray[np.float64]:
+def _cumulative(w: Array) -> Array:
     """Normalised cumulative sum whose last entry is exactly 1 (guards round-off)."""
     c = np.cumsum(w)
     total = c[-1]
@@ -56,17 +58,17 @@ def _cumulative(w: NDArray[np.float64]) -> NDArray[np.float64]:
     return c
 
 
-def _search(cum: NDArray[np.float64], positions: NDArray[np.float64]) -> NDArray[np.intp]:
+def _search(cum: Array, positions: Array) -> NDArray[np.intp]:
     return np.searchsorted(cum, positions, side="right").clip(max=cum.size - 1)
 
 
-def multinomial_resample(weights: NDArray[np.float64], rng: np.random.Generator, n: int | None = None) -> NDArray[np.intp]:
+def multinomial_resample(weights: Array, rng: np.random.Generator, n: int | None = None) -> NDArray[np.intp]:
     """Multinomial resampling: n i.i.d. ancestors drawn from the weights (SPEC §4)."""
     w, n_out = _check(weights, rng, n)
     return _search(_cumulative(w), rng.random(n_out))
 
 
-def systematic_resample(weights: NDArray[np.float64], rng: np.random.Generator, n: int | None = None) -> NDArray[np.intp]:
+def systematic_resample(weights: Array, rng: np.random.Generator, n: int | None = None) -> NDArray[np.intp]:
     """Systematic resampling: positions (U + k)/n, k = 0..n−1, one U ~ U(0,1) (SPEC §4).
 
     Particle i receives the positions in [c_{i−1}, c_i) of the cumulative
@@ -85,14 +87,14 @@ def systematic_resample(weights: NDArray[np.float64], rng: np.random.Generator, 
     return np.repeat(np.arange(w.size), counts)
 
 
-def stratified_resample(weights: NDArray[np.float64], rng: np.random.Generator, n: int | None = None) -> NDArray[np.intp]:
+def stratified_resample(weights: Array, rng: np.random.Generator, n: int | None = None) -> NDArray[np.intp]:
     """Stratified resampling: positions (U_k + k)/n with independent U_k (SPEC §4)."""
     w, n_out = _check(weights, rng, n)
     positions = (rng.random(n_out) + np.arange(n_out)) / n_out
     return _search(_cumulative(w), positions)
 
 
-def residual_resample(weights: NDArray[np.float64], rng: np.random.Generator, n: int | None = None) -> NDArray[np.intp]:
+def residual_resample(weights: Array, rng: np.random.Generator, n: int | None = None) -> NDArray[np.intp]:
     """Unbiased residual resampling: floor(n·w) copies + multinomial on the residuals (SPEC §4)."""
     w, n_out = _check(weights, rng, n)
     total = w.sum()
@@ -110,7 +112,7 @@ def residual_resample(weights: NDArray[np.float64], rng: np.random.Generator, n:
 
 
 def metropolis_resample(
-    weights: NDArray[np.float64],
+    weights: Array,
     rng: np.random.Generator,
     n: int | None = None,
     rounds: int = DEFAULT_METROPOLIS_ROUNDS,

@@ -17,10 +17,12 @@ from collections.abc import Sequence
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from app.estimation.arrays import Array
+
 _CDF_ROUNDOFF = 1e-12
 
 
-def _check_weights(x: NDArray[np.float64], w: ArrayLike) -> tuple[NDArray[np.float64], float]:
+def _check_weights(x: Array, w: ArrayLike) -> tuple[Array, float]:
     w = np.asarray(w, dtype=float)
     if w.shape != x.shape or x.ndim != 1 or x.size == 0:
         raise ValueError("x and w must be non-empty 1-d arrays of the same length")
@@ -30,7 +32,7 @@ def _check_weights(x: NDArray[np.float64], w: ArrayLike) -> tuple[NDArray[np.flo
     return w, total
 
 
-def normalise_log_weights(logw: ArrayLike) -> NDArray[np.float64]:
+def normalise_log_weights(logw: ArrayLike) -> Array:
     """Weights w_i = exp(logw_i − max)/Σ, computed stably.
 
     Raises ``ValueError`` when every log-weight is −inf (no particle explains
@@ -62,14 +64,14 @@ def weighted_mean_sd(x: ArrayLike, w: ArrayLike) -> tuple[float, float]:
     return _mean_sd(x, w, total)
 
 
-def _mean_sd(x: NDArray[np.float64], w: NDArray[np.float64], total: float) -> tuple[float, float]:
+def _mean_sd(x: Array, w: Array, total: float) -> tuple[float, float]:
     mean = float(np.dot(w, x)) / total
     d = x - mean
     d *= d
     return mean, math.sqrt(max(float(np.dot(w, d)) / total, 0.0))
 
 
-def weighted_quantiles(x: ArrayLike, w: ArrayLike, qs: Sequence[float] | ArrayLike) -> NDArray[np.float64]:
+def weighted_quantiles(x: ArrayLike, w: ArrayLike, qs: Sequence[float] | ArrayLike) -> Array:
     """Weighted quantiles by the inverted weighted ECDF (see module docstring)."""
     x = np.asarray(x, dtype=float)
     w, total = _check_weights(x, w)
@@ -79,8 +81,8 @@ def weighted_quantiles(x: ArrayLike, w: ArrayLike, qs: Sequence[float] | ArrayLi
     return _quantiles(x, w, qs)
 
 
-def _quantiles(x: NDArray[np.float64], w: NDArray[np.float64], qs: NDArray[np.float64],
-               order: NDArray[np.intp] | None = None) -> NDArray[np.float64]:
+def _quantiles(x: Array, w: Array, qs: Array,
+               order: NDArray[np.intp] | None = None) -> Array:
     if order is None:
         order = np.argsort(x)  # ties need no order: equal values give equal quantiles
     cw = np.cumsum(w[order])

@@ -7,28 +7,25 @@ from typing import Any, Literal
 
 from pydantic import BaseModel, ConfigDict, Field, model_validator
 
+from app.estimation.config import StrictModel
 from app.schemas.fleets import FLEET_NAME_PATTERN
 
 EVENT_TYPES = ("raised", "cleared")
 ENGINE_EVENTS = ("degenerate", "forced", "robust", "rebuilt")
 
 
-class _Strict(BaseModel):
-    model_config = ConfigDict(extra="forbid")
-
-
-class FailureProbability(_Strict):
+class FailureProbability(StrictModel):
     horizon_cycles: float = Field(gt=0, le=1e12, allow_inf_nan=False,
                                   description="P(failure within this many cycles from now).")
     at_least: float = Field(gt=0, le=1, allow_inf_nan=False, description="Raised at or above this probability.")
 
 
-class RulQuantile(_Strict):
+class RulQuantile(StrictModel):
     q: float = Field(gt=0, lt=1, allow_inf_nan=False, description="The RUL quantile, e.g. 0.05.")
     at_most: float = Field(gt=0, le=1e12, allow_inf_nan=False, description="Raised at or below this many cycles.")
 
 
-class CrackMean(_Strict):
+class CrackMean(StrictModel):
     at_least: float = Field(gt=0, le=10, allow_inf_nan=False, description="Raised at or above this crack mean (m).")
 
 
@@ -42,7 +39,7 @@ def _one_of(schema: dict[str, Any]) -> None:
     schema["minProperties"] = schema["maxProperties"] = 1
 
 
-class Condition(_Strict):
+class Condition(StrictModel):
     """Exactly one condition."""
 
     model_config = ConfigDict(extra="forbid", json_schema_extra=_one_of)
@@ -66,7 +63,7 @@ class Condition(_Strict):
         return next(name for name in type(self).model_fields if getattr(self, name) is not None)
 
 
-class AlertRuleIn(_Strict):
+class AlertRuleIn(StrictModel):
     asset_id: str | None = Field(default=None, max_length=36, description="One asset; leave out for every asset.")
     component: str | None = Field(default=None, min_length=1, max_length=64,
                                   description="One component; leave out for every component.")
@@ -84,7 +81,7 @@ class AlertRuleIn(_Strict):
         return self
 
 
-class AlertRuleChange(_Strict):
+class AlertRuleChange(StrictModel):
     """A rule's new condition and/or hysteresis (its scope does not change)."""
 
     condition: Condition | None = None
@@ -134,7 +131,7 @@ class OpenAlert(BaseModel):
     since: AlertEventPublic
 
 
-class WebhookIn(_Strict):
+class WebhookIn(StrictModel):
     url: str = Field(min_length=1, max_length=2000, description="http(s) URL on a host of WEBHOOK_ALLOWED_HOSTS.")
     secret: str = Field(min_length=16, max_length=200, description="The HMAC-SHA256 key of the signatures.")
     events: list[Literal["raised", "cleared"]] = Field(default_factory=lambda: ["raised", "cleared"],

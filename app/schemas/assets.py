@@ -14,7 +14,7 @@ from typing import Annotated, Any, Literal
 
 from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
 
-from app.estimation.config import EstimatorConfig, MethodName
+from app.estimation.config import EstimatorConfig, MethodName, StrictModel
 from app.schemas.component_model import ModelIn
 from app.schemas.fleets import FleetName, PriorSource
 
@@ -23,11 +23,7 @@ MAX_BATCH = 5000
 MAX_SEED = 2**63 - 1
 
 
-class _Strict(BaseModel):
-    model_config = ConfigDict(extra="forbid")
-
-
-class ComponentCreate(_Strict):
+class ComponentCreate(StrictModel):
     """A monitored component: optionally bound to a unit of the asset's system.
 
     ``fleet`` overrides the asset's label; without either, a component whose
@@ -41,7 +37,7 @@ class ComponentCreate(_Strict):
     estimator: EstimatorConfig = Field(default_factory=EstimatorConfig)
 
 
-class AssetCreate(_Strict):
+class AssetCreate(StrictModel):
     """Body of ``POST /v1/assets``."""
 
     name: Annotated[str, Field(min_length=1, max_length=200)]
@@ -96,7 +92,7 @@ class AssetsPublic(BaseModel):
 FiniteNonNegative = Annotated[float, Field(ge=0, allow_inf_nan=False)]
 
 
-class MeasurementIn(_Strict):
+class MeasurementIn(StrictModel):
     """One crack-length reading of one component at a cycle count (SPEC §5 rules)."""
 
     component: ComponentId
@@ -110,7 +106,7 @@ class MeasurementIn(_Strict):
     force: bool = False
 
 
-class MeasurementBatch(_Strict):
+class MeasurementBatch(StrictModel):
     measurements: Annotated[list[MeasurementIn], Field(min_length=1, max_length=MAX_BATCH)]
 
 
@@ -145,7 +141,7 @@ def _one_of_value_or_sigma(schema: dict[str, Any]) -> None:
         schema["properties"][name].pop("default", None)
 
 
-class MeasurementCorrection(_Strict):
+class MeasurementCorrection(StrictModel):
     """A correction of a stored measurement: its value, its sigma_m, or both (docs/sessions.md)."""
 
     model_config = ConfigDict(extra="forbid", json_schema_extra=_one_of_value_or_sigma)

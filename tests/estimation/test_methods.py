@@ -8,7 +8,8 @@ import pytest
 from app.estimation import Estimator
 from tests.factories import plate_model
 from app.estimation.paris import PARAMETER_BOUNDS
-from app.estimation.woa import WindowFitness, fitness_ess
+from app.estimation.window_fitness import WindowFitness
+from app.estimation.woa import fitness_ess
 
 MODEL = plate_model()
 DATA = [(100.0 * k, 0.01 + 0.00035 * k + 0.00003 * k * k) for k in range(1, 9)]

@@ -17,8 +17,8 @@ from app.estimation.rul import (
     hitting_cycles_quadrature,
     hitting_cycles_stochastic,
     series_system,
-    summarise_rul,
 )
+from app.estimation.rul_summary import summarise_rul
 
 pytestmark = pytest.mark.filterwarnings("error")
 

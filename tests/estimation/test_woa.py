@@ -8,14 +8,8 @@ import pytest
 from app.estimation.config import ModelConfig, WOAConfig
 from app.estimation.observation import log_likelihood
 from app.estimation.paris import ParisModel
-from app.estimation.woa import (
-    WindowFitness,
-    back_predict,
-    fitness_ess,
-    whale_migration,
-    window_log_likelihood,
-    worst_indices,
-)
+from app.estimation.window_fitness import WindowFitness, back_predict, window_log_likelihood
+from app.estimation.woa import fitness_ess, whale_migration, worst_indices
 
 TARGET = np.array([0.02, -9.8, 3.7])
 
