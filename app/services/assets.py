@@ -9,7 +9,7 @@ allocation splits ``5000 × (number of such components)``.
 A component whose prior names ``from_fleet`` is resolved first
 (:mod:`app.services.fleet_priors`, SPEC §6): the fleet's latest fit goes under
 the request's explicit fields, and the resolved model and estimator (the
-disturbance scale among them) are what the allocation and the session use and
+disturbance scale among them) are what the allocation and the tracker use and
 what is stored.
 """
 
@@ -33,8 +33,8 @@ from app.fram.allocation import allocate_particles, disturbance_scales
 from app.schemas.assets import AssetCreate
 from app.services.errors import Invalid, NotFound, asset_not_found
 from app.services.fleet_priors import FleetPrior, fleet_prior, merged_estimator, merged_model, plain_model
-from app.services.session_store import session_cache, store_snapshot
 from app.services.systems import coupling_losses, get_system
+from app.services.tracker_store import store_snapshot, tracker_cache
 
 
 def component_seed(asset_seed: int, position: int) -> int:
@@ -200,4 +200,4 @@ def delete_asset(session: Session, tenant: str, asset_id: str) -> None:
     asset = get_asset(session, tenant, asset_id)
     session.delete(asset)
     session.commit()
-    session_cache().drop(asset_id)
+    tracker_cache().drop(asset_id)

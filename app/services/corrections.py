@@ -1,9 +1,9 @@
 """Retracting and correcting stored measurements (docs/sessions.md "Retracting and correcting").
 
-The stored raw measurements are an asset's truth and its sessions follow from them. A
-retraction or a correction of one measurement therefore rebuilds that component's session
+The stored raw measurements are an asset's truth and its trackers follow from them. A
+retraction or a correction of one measurement therefore rebuilds that component's tracker
 from its configuration and the measurements that remain, each applied as it was (its stored
-treatment, app.estimation.guard), so the session is bit for bit the one an asset that never
+treatment, app.estimation.guard), so the tracker is bit for bit the one an asset that never
 saw the retracted reading would have (same seed). A corrected value is applied under the
 component's outlier policy like a new reading (``force`` as for a new reading).
 
@@ -33,7 +33,7 @@ from app.services.errors import Conflict, Invalid, NotFound
 from app.services.locks import ASSET_LOCKS
 from app.services.measurements import history_summary, note_degenerate
 from app.services.rebuild import fresh_estimator
-from app.services.session_store import session_cache, store_snapshot
+from app.services.tracker_store import store_snapshot, tracker_cache
 
 MAX_ATTEMPTS = 8
 ACTIONS = ("retract", "correct")
@@ -66,7 +66,7 @@ def change_measurement(factory: sessionmaker[Session], tenant: str, key_name: st
         for _ in range(MAX_ATTEMPTS):
             with factory() as session:
                 change = _attempt(session, tenant, key_name, asset_id, seq, action, value, sigma_m, force)
-            session_cache().drop(asset_id)
+            tracker_cache().drop(asset_id)
             if change is not None:
                 MEASUREMENT_CHANGES.labels(action).inc()
                 return change
@@ -132,9 +132,9 @@ def _attempt(session: Session, tenant: str, key_name: str, asset_id: str, seq: i
 def _rebuild(session: Session, component: Component, row: Measurement, action: str, value: float,
              sigma_m: float | None, force: bool,
              deriver: alerts.Deriver | None = None) -> tuple[Estimator, list[dict[str, Any]], str]:
-    """The component's session rebuilt without ``row`` (retract) or with its new reading (correct).
+    """The component's tracker rebuilt without ``row`` (retract) or with its new reading (correct).
 
-    Returns the session, the history rows from ``row`` on (those before it do not change) and
+    Returns the tracker, the history rows from ``row`` on (those before it do not change) and
     the corrected reading's treatment. ``deriver`` derives the alert events from ``row`` on again.
     """
     remaining = session.scalars(

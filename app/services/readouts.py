@@ -10,18 +10,19 @@ from sqlalchemy import func, select
 from sqlalchemy.orm import Session
 
 from app.db.models import Asset, HistoryEntry, Measurement
-from app.estimation.rul import series_system, summarise_rul
+from app.estimation.rul import series_system
+from app.estimation.rul_summary import summarise_rul
 from app.services.errors import Invalid
 from app.services.locks import ASSET_LOCKS
-from app.services.session_store import load_sessions
+from app.services.tracker_store import load_trackers
 
 SYSTEM_SAMPLES = 10_000
 
 
 def asset_state(asset: Asset) -> dict[str, Any]:
     with ASSET_LOCKS.hold(asset.id):
-        sessions = load_sessions(asset)
-        blocks = [{"id": c.id, **sessions[c.id].state()} for c in asset.components]
+        trackers = load_trackers(asset)
+        blocks = [{"id": c.id, **trackers[c.id].state()} for c in asset.components]
     return {"asset_id": asset.id, "components": blocks}
 
 
@@ -44,10 +45,10 @@ def asset_rul(asset: Asset, component: str | None, quantiles: Sequence[float],
     chosen = _pick(asset, component)
     qs = tuple(quantiles)
     with ASSET_LOCKS.hold(asset.id):
-        sessions = load_sessions(asset)
-        dists = {c.id: sessions[c.id].rul_distribution(horizon_cycles=horizon_cycles, mode=mode)
+        trackers = load_trackers(asset)
+        dists = {c.id: trackers[c.id].rul_distribution(horizon_cycles=horizon_cycles, mode=mode)
                  for c in asset.components}
-        cycles = {cid: est.cycles for cid, est in sessions.items()}
+        cycles = {cid: est.cycles for cid, est in trackers.items()}
     blocks = [{"id": cid, **summarise_rul(dists[cid], cycles_now=cycles[cid], quantiles=qs,
                                           horizon_cycles=horizon_cycles)}
               for cid in dists if cid in chosen]

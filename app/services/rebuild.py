@@ -1,11 +1,11 @@
-"""Rebuilding a component's session from its stored raw measurements (SPEC §5 sessions).
+"""Rebuilding a component's tracker from its stored raw measurements (SPEC §5 sessions).
 
-The raw measurements are an asset's truth; a session is what the engine makes of them.
+The raw measurements are an asset's truth; a tracker is what the engine makes of them.
 Replaying them — each with the treatment it was applied with (app.estimation.guard) — from
-the component's configuration and seed gives the session bit for bit. Three things replay:
-``POST /replay`` (every component), a retraction or correction (one component,
-app.services.corrections) and a stored snapshot that cannot be read (one component,
-:func:`heal`, called when sessions are loaded).
+the component's configuration and seed gives the tracker bit for bit. Three things replay:
+``POST /replay`` (every component, app.services.replay), a retraction or correction (one
+component, app.services.corrections) and a stored snapshot that cannot be read (one
+component, :func:`heal`, called when trackers are loaded).
 """
 
 from __future__ import annotations
@@ -34,7 +34,7 @@ class StoredReading(Protocol):
 
 
 def fresh_estimator(component: Any) -> Estimator:
-    """A component's session before any measurement, from its stored configuration and seed."""
+    """A component's tracker before any measurement, from its stored configuration and seed."""
     return Estimator.create(model=component.model, estimator=component.estimator, n_particles=component.n_particles,
                             disturbance_scale=component.disturbance_scale, seed=component.seed)
 
@@ -50,7 +50,7 @@ _COMPONENTS, _MEASUREMENTS, _PARAMETERS = Component.__table__, Measurement.__tab
 
 
 def heal(conn: Connection, asset_id: str, component_id: str, error: Exception) -> Estimator:
-    """The session of a component whose stored snapshot cannot be read, rebuilt and written back.
+    """The tracker of a component whose stored snapshot cannot be read, rebuilt and written back.
 
     Logged as a WARNING (asset, component and the reason, never the blob) and counted in
     ``resonance_sessions_rebuilt_total``. The snapshot is written back in its own short

@@ -15,11 +15,12 @@ import pytest
 from sqlalchemy import create_engine, text
 from sqlalchemy.dialects import postgresql
 
-from app.db.session import get_sessionmaker, make_engine, write_turn
+from app.db import measurement_writes
+from app.db.session import get_engine, make_engine, write_turn
 from app.schemas.assets import MeasurementIn
 from app.services import measurements
 from app.services.errors import Conflict
-from app.services.session_store import load_sessions_for_write
+from app.services.tracker_store import load_trackers_for_write
 from tests.factories import asset_body, plate_measurements
 
 TENANT = "default"  # the open service's tenant
@@ -80,7 +81,7 @@ class Rival:
 
 def _reference(client) -> tuple[tuple[dict, dict], measurements.BatchResult]:
     ref = _new_asset(client, "reference")
-    result = measurements.apply_measurements(get_sessionmaker(), TENANT, ref, _items())
+    result = measurements.apply_measurements(get_engine(), TENANT, ref, _items())
     return _readout(client, ref), result
 
 
@@ -92,21 +93,21 @@ def test_an_attempt_that_loses_the_race_is_recomputed_and_applied_once(client, d
     aid = _new_asset(client, "raced")
     before = _readout(client, aid)
     rival = Rival(database_url, aid)
-    real_write = measurements._write
+    real_write = measurement_writes.write
     versions: list[int] = []
     outcomes: list[bool] = []
 
-    def racing_write(conn, writes, *rest):
+    def racing_write(cursor, writes):
         versions.append(writes.version)
         if len(versions) == 1:
             rival.bump()  # the other process commits first
-        ok = real_write(conn, writes, *rest)
+        ok = real_write(cursor, writes)
         outcomes.append(ok)
         return ok
 
-    monkeypatch.setattr(measurements, "_write", racing_write)
-    result = measurements.apply_measurements(get_sessionmaker(), TENANT, aid, _items())
-    monkeypatch.setattr(measurements, "_write", real_write)
+    monkeypatch.setattr(measurement_writes, "write", racing_write)
+    result = measurements.apply_measurements(get_engine(), TENANT, aid, _items())
+    monkeypatch.setattr(measurement_writes, "write", real_write)
 
     assert versions == [0, 1] and outcomes == [False, True], "the lost write was not retried from the new version"
     assert _version(database_url, aid) == 2
@@ -115,7 +116,7 @@ def test_an_attempt_that_loses_the_race_is_recomputed_and_applied_once(client, d
     assert client.get(f"/v1/assets/{aid}/history").json()["total"] == N
     reference, ref_result = _reference(client)
     assert reference != before, "the series did not change the state; the comparison would prove nothing"
-    assert _readout(client, aid) == reference, "the retry started from a half-updated session"
+    assert _readout(client, aid) == reference, "the retry started from a half-updated tracker"
     assert _states(result) == _states(ref_result)
     rival.engine.dispose()
 
@@ -123,17 +124,17 @@ def test_an_attempt_that_loses_the_race_is_recomputed_and_applied_once(client, d
 def test_after_the_optimistic_attempts_lose_the_exclusive_attempt_cannot(client, database_url, monkeypatch):
     aid = _new_asset(client, "contended")
     rival = Rival(database_url, aid)
-    real_attempt, real_write, real_load = (measurements._attempt, measurements._write,
-                                           measurements.load_sessions_for_write)
+    real_attempt, real_write, real_load = (measurements._attempt, measurement_writes.write,
+                                           measurements.load_trackers_for_write)
     attempts: list[bool] = []
     lock_rows: list[bool] = []
     versions: list[int] = []
     rival_done = threading.Event()
     rival_threads: list[threading.Thread] = []
 
-    def recording_attempt(factory, tenant, asset_id, items, loc_prefix, exclusive=False):
+    def recording_attempt(engine, tenant, asset_id, items, loc_prefix, exclusive=False):
         attempts.append(exclusive)
-        return real_attempt(factory, tenant, asset_id, items, loc_prefix, exclusive)
+        return real_attempt(engine, tenant, asset_id, items, loc_prefix, exclusive)
 
     def recording_load(conn, tenant, asset_id, lock_row=False):
         lock_rows.append(lock_row)
@@ -147,25 +148,25 @@ def test_after_the_optimistic_attempts_lose_the_exclusive_attempt_cannot(client,
             rival_threads[-1].start()
         return loaded
 
-    def racing_write(conn, writes, *rest):
+    def racing_write(cursor, writes):
         versions.append(writes.version)
         if attempts[-1]:
             # Give the rival every chance: it must still be waiting for the turn.
             assert not rival_done.wait(0.5), "another writer got in between the exclusive read and write"
         else:
             rival.bump()  # every optimistic attempt loses
-        return real_write(conn, writes, *rest)
+        return real_write(cursor, writes)
 
     monkeypatch.setattr(measurements, "_attempt", recording_attempt)
-    monkeypatch.setattr(measurements, "load_sessions_for_write", recording_load)
-    monkeypatch.setattr(measurements, "_write", racing_write)
-    result = measurements.apply_measurements(get_sessionmaker(), TENANT, aid, _items())
+    monkeypatch.setattr(measurements, "load_trackers_for_write", recording_load)
+    monkeypatch.setattr(measurement_writes, "write", racing_write)
+    result = measurements.apply_measurements(get_engine(), TENANT, aid, _items())
     assert rival_done.wait(10), "the rival never got the turn after the exclusive commit"
     for thread in rival_threads:
         thread.join(10)
-    for name, real in (("_attempt", real_attempt), ("load_sessions_for_write", real_load),
-                       ("_write", real_write)):
+    for name, real in (("_attempt", real_attempt), ("load_trackers_for_write", real_load)):
         monkeypatch.setattr(measurements, name, real)
+    monkeypatch.setattr(measurement_writes, "write", real_write)
 
     k = measurements.OPTIMISTIC_ATTEMPTS
     assert attempts == [False] * k + [True]
@@ -187,79 +188,79 @@ def test_a_writer_that_always_wins_yields_a_conflict_and_nothing_stored(client, 
     aid = _new_asset(client, "hopeless")
     before = _readout(client, aid)
     rival = Rival(database_url, aid)
-    real_write = measurements._write
+    real_write = measurement_writes.write
     calls: list[int] = []
 
-    def always_beaten(conn, writes, *rest):
+    def always_beaten(cursor, writes):
         calls.append(writes.version)
         # Bypasses the turn (a misbehaving writer) through its own engine; in the
         # exclusive attempts this thread holds the turn, so the turn-less bump is the only way in.
         rival.bump()
-        return real_write(conn, writes, *rest)
+        return real_write(cursor, writes)
 
-    monkeypatch.setattr(measurements, "_write", always_beaten)
+    monkeypatch.setattr(measurement_writes, "write", always_beaten)
     with pytest.raises(Conflict):
-        measurements.apply_measurements(get_sessionmaker(), TENANT, aid, _items())
-    monkeypatch.setattr(measurements, "_write", real_write)
+        measurements.apply_measurements(get_engine(), TENANT, aid, _items())
+    monkeypatch.setattr(measurement_writes, "write", real_write)
     assert calls == list(range(measurements.MAX_ATTEMPTS))
     assert _stored(client, aid) == []
     assert _readout(client, aid) == before
-    # The in-memory sessions the attempts updated were dropped: the next request starts clean.
-    measurements.apply_measurements(get_sessionmaker(), TENANT, aid, _items())
+    # The in-memory trackers the attempts updated were dropped: the next request starts clean.
+    measurements.apply_measurements(get_engine(), TENANT, aid, _items())
     reference, _ = _reference(client)
     assert _readout(client, aid) == reference
     rival.engine.dispose()
 
 
 def _recording(monkeypatch) -> tuple[list[int], list[bool]]:
-    """Record the version every write checks and every read of the sessions from the database."""
+    """Record the version every write checks and every read of the trackers from the database."""
     versions: list[int] = []
     reads: list[bool] = []
-    real_write, real_load = measurements._write, measurements.load_sessions_for_write
+    real_write, real_load = measurement_writes.write, measurements.load_trackers_for_write
 
-    def recording_write(conn, writes, *rest):
+    def recording_write(cursor, writes):
         versions.append(writes.version)
-        return real_write(conn, writes, *rest)
+        return real_write(cursor, writes)
 
     def recording_load(conn, tenant, asset_id, lock_row=False):
         reads.append(lock_row)
         return real_load(conn, tenant, asset_id, lock_row=lock_row)
 
-    monkeypatch.setattr(measurements, "_write", recording_write)
-    monkeypatch.setattr(measurements, "load_sessions_for_write", recording_load)
+    monkeypatch.setattr(measurement_writes, "write", recording_write)
+    monkeypatch.setattr(measurements, "load_trackers_for_write", recording_load)
     return versions, reads
 
 
-def test_the_usual_stream_starts_from_the_sessions_cached_after_the_last_write(client, monkeypatch):
+def test_the_usual_stream_starts_from_the_trackers_cached_after_the_last_write(client, monkeypatch):
     aid = _new_asset(client, "streamed")
     items = _items()
-    measurements.apply_measurements(get_sessionmaker(), TENANT, aid, items[:3])
+    measurements.apply_measurements(get_engine(), TENANT, aid, items[:3])
     versions, reads = _recording(monkeypatch)
     for m in items[3:]:
-        measurements.apply_measurements(get_sessionmaker(), TENANT, aid, [m])
+        measurements.apply_measurements(get_engine(), TENANT, aid, [m])
     assert versions == [1, 2, 3] and reads == [], "a new measurement after the last one read the database"
     # A re-sent measurement needs the stored ones: that request reads.
-    again = measurements.apply_measurements(get_sessionmaker(), TENANT, aid, [items[-1]])
+    again = measurements.apply_measurements(get_engine(), TENANT, aid, [items[-1]])
     assert again.applied == 0 and again.duplicates == 1 and reads == [False]
     assert _readout(client, aid) == _reference(client)[0]
 
 
-def test_a_write_from_a_stale_cached_session_is_recomputed_from_the_database(client, database_url, monkeypatch):
+def test_a_write_from_a_stale_cached_tracker_is_recomputed_from_the_database(client, database_url, monkeypatch):
     """Another process wrote the asset after this one cached it: the cached start loses its
     version-checked write, and the retry reads the asset again."""
     aid = _new_asset(client, "stale")
     items = _items()
-    measurements.apply_measurements(get_sessionmaker(), TENANT, aid, items[:3])
+    measurements.apply_measurements(get_engine(), TENANT, aid, items[:3])
     rival = Rival(database_url, aid)
     rival.bump()
     versions, reads = _recording(monkeypatch)
-    result = measurements.apply_measurements(get_sessionmaker(), TENANT, aid, items[3:])
+    result = measurements.apply_measurements(get_engine(), TENANT, aid, items[3:])
     assert versions == [1, 2], "the stale start was not retried from the stored version"
     assert reads == [False], "the retry did not read the asset from the database"
     assert result.applied == N - 3
     assert _stored(client, aid) == [m.cycles for m in items]
     reference, ref_result = _reference(client)
-    assert _readout(client, aid) == reference, "the retry started from the half-updated cached session"
+    assert _readout(client, aid) == reference, "the retry started from the half-updated cached tracker"
     assert result.states == ref_result.states
     rival.engine.dispose()
 
@@ -280,6 +281,6 @@ def test_the_exclusive_read_locks_the_asset_row_on_other_databases():
 
     for lock_row in (False, True):
         with pytest.raises(Stop):
-            load_sessions_for_write(FakeConn(), TENANT, "a1", lock_row=lock_row)
+            load_trackers_for_write(FakeConn(), TENANT, "a1", lock_row=lock_row)
     assert "FOR UPDATE" not in issued[0]
     assert issued[1].rstrip().endswith("FOR UPDATE")

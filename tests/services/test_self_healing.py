@@ -1,4 +1,4 @@
-"""A stored session that cannot be read is rebuilt from the raw measurements within the request
+"""A stored tracker that cannot be read is rebuilt from the raw measurements within the request
 (app.services.rebuild.heal): never a 500, bit-identical to an uninterrupted run, written back."""
 
 from __future__ import annotations
@@ -8,7 +8,7 @@ import logging
 import pytest
 from sqlalchemy import create_engine, text
 
-from app.services.session_store import session_cache
+from app.services.tracker_store import tracker_cache
 from tests.factories import asset_body, plate_measurements
 
 MAGIC_AND_VERSION = 10  # 8 bytes of magic, then the format version (uint16)
@@ -42,7 +42,7 @@ def _store_state(database_url: str, aid: str, blob: bytes) -> None:
 
 @pytest.mark.parametrize("how", ["flipped byte", "truncated", "unknown version"])
 @pytest.mark.parametrize("method", ["pf", "coupling_aware"])
-def test_a_damaged_session_is_rebuilt_in_the_request(client, database_url, caplog, how, method):
+def test_a_damaged_tracker_is_rebuilt_in_the_request(client, database_url, caplog, how, method):
     ms = plate_measurements(8)
     damaged = client.post("/v1/assets", json=asset_body(name="damaged", method=method)).json()["id"]
     healthy = client.post("/v1/assets", json=asset_body(name="healthy", method=method)).json()["id"]
@@ -50,7 +50,7 @@ def test_a_damaged_session_is_rebuilt_in_the_request(client, database_url, caplo
         assert client.post(f"/v1/assets/{aid}/measurements", json={"measurements": ms[:5]}).status_code == 200
     good = _stored_state(database_url, damaged)
     _store_state(database_url, damaged, _damage(good, how))
-    session_cache().clear()
+    tracker_cache().clear()
 
     with caplog.at_level(logging.WARNING, logger="app.services.rebuild"):
         for path in ("state", "rul"):
@@ -66,7 +66,7 @@ def test_a_damaged_session_is_rebuilt_in_the_request(client, database_url, caplo
 
     # written back: readable again, and the asset goes on exactly like its twin
     assert _stored_state(database_url, damaged) == good
-    session_cache().clear()
+    tracker_cache().clear()
     for aid in (damaged, healthy):
         assert client.post(f"/v1/assets/{aid}/measurements", json={"measurements": ms[5:]}).status_code == 200
     states = [client.get(f"/v1/assets/{aid}/state").json()["components"] for aid in (damaged, healthy)]
@@ -75,14 +75,14 @@ def test_a_damaged_session_is_rebuilt_in_the_request(client, database_url, caplo
     assert "resonance_sessions_rebuilt_total" in metrics
 
 
-def test_a_damaged_session_heals_on_the_write_path_too(client, database_url):
+def test_a_damaged_tracker_heals_on_the_write_path_too(client, database_url):
     ms = plate_measurements(6)
     damaged = client.post("/v1/assets", json=asset_body(name="d")).json()["id"]
     healthy = client.post("/v1/assets", json=asset_body(name="h")).json()["id"]
     for aid in (damaged, healthy):
         client.post(f"/v1/assets/{aid}/measurements", json={"measurements": ms[:3]})
     _store_state(database_url, damaged, _damage(_stored_state(database_url, damaged), "flipped byte"))
-    session_cache().clear()
+    tracker_cache().clear()
     for aid in (damaged, healthy):
         r = client.post(f"/v1/assets/{aid}/measurements", json={"measurements": ms[3:]})
         assert r.status_code == 200, r.text

@@ -25,7 +25,7 @@ from app.schemas.common import Limit, Offset
 from app.services import assets as service
 from app.services import readouts
 from app.services.errors import Invalid
-from app.services.measurements import replay
+from app.services.replay import replay
 
 router = APIRouter(prefix="/v1/assets", tags=["assets"], responses=problem_responses(401),
                    generate_unique_id_function=operation_id)

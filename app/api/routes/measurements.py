@@ -43,7 +43,7 @@ from app.api.problems import (
     pydantic_errors,
     service_problem,
 )
-from app.db.session import get_sessionmaker
+from app.db.session import get_engine, get_sessionmaker
 from app.db.models import Measurement, MeasurementChange
 from app.schemas.assets import (
     Estimate,
@@ -116,7 +116,7 @@ def _parse_one(raw: bytes | str, loc: list[str | int]) -> MeasurementIn:
 
 
 def _estimate(tenant: str, asset_id: str, m: MeasurementIn, loc: list[str | int]) -> dict[str, Any]:
-    result = apply_measurements(get_sessionmaker(), tenant, asset_id, [m], loc_prefix=loc, indexed=False)
+    result = apply_measurements(get_engine(), tenant, asset_id, [m], loc_prefix=loc, indexed=False)
     out = result.outcomes[0]
     return Estimate(component=out.component, cycles=out.cycles, applied=out.applied,
                     duplicate=out.duplicate, state={"id": out.component, **out.state}).model_dump(mode="json")
@@ -153,7 +153,7 @@ def apply_json_batch(tenant: str, asset_id: str, raw: bytes) -> bytes:
     except ValidationError as exc:
         errors = pydantic_errors(exc, ("body",))
         raise Invalid(f"invalid measurements: {errors[0]['msg']}", errors=errors) from None
-    result = apply_measurements(get_sessionmaker(), tenant, asset_id, batch.measurements)
+    result = apply_measurements(get_engine(), tenant, asset_id, batch.measurements)
     state = {"asset_id": asset_id,
              "components": [{"id": cid, **block} for cid, block in result.states.items()]}
     answer = {"applied": result.applied, "duplicates": result.duplicates, "state": state}

@@ -1,11 +1,12 @@
-"""Estimator sessions: loaded from the database on demand, with a small LRU cache.
+"""Trackers (each component's estimator): loaded from the database on demand, with a small LRU cache.
 
-The database is the truth. A read uses a cached session only when it was saved
-at the asset version the database holds now, so a session written by another
-process is never shadowed by a stale copy. A writer may start from the cached
-sessions without reading the version first: its write is version-checked, and
-a stale start makes the write fail and the request run again from the
-database. Memory stays bounded whatever the number of assets.
+A component's tracker is the estimator that follows its crack growth measurement by
+measurement; its serialised snapshot is stored with every write. The database is the
+truth. A read uses a cached tracker only when it was saved at the asset version the
+database holds now, so a tracker written by another process is never shadowed by a
+stale copy. A writer may start from the cached trackers without reading the version
+first: its write is version-checked, and a stale start makes the write fail and the
+request run again from the database. Memory stays bounded whatever the number of assets.
 """
 
 from __future__ import annotations
@@ -19,6 +20,7 @@ from sqlalchemy import bindparam, select
 from sqlalchemy.engine import Connection
 from sqlalchemy.orm import object_session
 
+from app.db.measurement_writes import ComponentSnapshot
 from app.db.models import Asset, Component, ComponentParameters
 from app.estimation import Estimator
 from app.estimation.serialization import snapshot_digest
@@ -26,13 +28,13 @@ from app.services.errors import asset_not_found
 from app.services.rebuild import heal
 
 
-class SessionCache:
+class TrackerCache:
     """LRU map asset id → (asset version, tenant, {component id: Estimator}, retracted count).
 
-    Bounded by a count of assets (``capacity``) and by the bytes the sessions hold
+    Bounded by a count of assets (``capacity``) and by the bytes the trackers hold
     (``max_bytes``, :meth:`Estimator.memory_bytes`): the least recently used assets go
     first, and an asset larger than ``max_bytes`` alone is not kept at all. The retracted
-    count (``Asset.retracted_measurements``) is what a writer adds to the sessions' update
+    count (``Asset.retracted_measurements``) is what a writer adds to the trackers' update
     counts to number the next measurement.
     """
 
@@ -45,7 +47,7 @@ class SessionCache:
         self.bytes = 0
 
     def get(self, asset_id: str, version: int) -> dict[str, Estimator] | None:
-        """The sessions cached at exactly ``version``, else None."""
+        """The trackers cached at exactly ``version``, else None."""
         with self._lock:
             item = self._items.get(asset_id)
             if item is None or item[0] != version:
@@ -54,7 +56,7 @@ class SessionCache:
             return item[2]
 
     def latest(self, asset_id: str, tenant: str) -> tuple[int, dict[str, Estimator], int] | None:
-        """(version, sessions, retracted count) as this process last saw them, for ``tenant``'s asset; else None.
+        """(version, trackers, retracted count) as this process last saw them, for ``tenant``'s asset; else None.
 
         Another process may have written the asset since: a writer using this
         must check the version when it writes (see app.services.measurements).
@@ -66,16 +68,16 @@ class SessionCache:
             self._items.move_to_end(asset_id)
             return item[0], item[2], item[3]
 
-    def put(self, asset_id: str, version: int, sessions: dict[str, Estimator], tenant: str,
+    def put(self, asset_id: str, version: int, trackers: dict[str, Estimator], tenant: str,
             retracted: int = 0) -> None:
         if self.capacity <= 0:
             return
-        size = sum(est.memory_bytes() for est in sessions.values()) if self.max_bytes is not None else 0
+        size = sum(est.memory_bytes() for est in trackers.values()) if self.max_bytes is not None else 0
         with self._lock:
             self._forget(asset_id)
             if self.max_bytes is not None and size > self.max_bytes:
                 return
-            self._items[asset_id] = (version, tenant, sessions, retracted)
+            self._items[asset_id] = (version, tenant, trackers, retracted)
             self._sizes[asset_id] = size
             self.bytes += size
             while len(self._items) > self.capacity or (self.max_bytes is not None and self.bytes > self.max_bytes):
@@ -97,61 +99,62 @@ class SessionCache:
             self.bytes = 0
 
 
-_cache: SessionCache | None = None
+_cache: TrackerCache | None = None
 
 
-def session_cache() -> SessionCache:
+def tracker_cache() -> TrackerCache:
+    """This process's cache of trackers, sized by the settings on first use."""
     global _cache
     if _cache is None:
         from app.config import get_settings
 
         settings = get_settings()
-        _cache = SessionCache(settings.session_cache_size, settings.session_cache_bytes)
+        _cache = TrackerCache(settings.session_cache_size, settings.session_cache_bytes)
     return _cache
 
 
-def load_sessions(asset: Asset) -> dict[str, Estimator]:
-    """The asset's estimators at its stored version, from the cache or the database.
+def load_trackers(asset: Asset) -> dict[str, Estimator]:
+    """The asset's trackers at its stored version, from the cache or the database.
 
     Callers hold the asset's lock (:data:`app.services.locks.ASSET_LOCKS`), so a
-    writer may update the returned sessions in place; if its write then fails
-    it must :meth:`SessionCache.drop` the asset so the next load reads the
+    writer may update the returned trackers in place; if its write then fails
+    it must :meth:`TrackerCache.drop` the asset so the next load reads the
     database again.
     """
-    return _sessions_at(asset.id, asset.version, asset.tenant, asset.retracted_measurements, lambda: [
+    return _trackers_at(asset.id, asset.version, asset.tenant, asset.retracted_measurements, lambda: [
         (c.id, c.state, c.parameters.snapshot if c.parameters is not None else None) for c in asset.components],
         lambda: object_session(asset).connection())
 
 
-def _sessions_at(asset_id: str, version: int, tenant: str, retracted: int,
+def _trackers_at(asset_id: str, version: int, tenant: str, retracted: int,
                  snapshots: Callable[[], Iterable[tuple[str, bytes, bytes | None]]],
                  connection: Callable[[], Connection]) -> dict[str, Estimator]:
-    """The cached sessions of ``asset_id`` at ``version``, else restored from ``snapshots()`` and cached.
+    """The cached trackers of ``asset_id`` at ``version``, else restored from ``snapshots()`` and cached.
 
     A snapshot that cannot be read (checksum, truncation, unknown format) is rebuilt from the
     component's stored measurements and written back (:func:`app.services.rebuild.heal`), so
     the request is answered as if it had been read.
     """
-    cache = session_cache()
+    cache = tracker_cache()
     cached = cache.get(asset_id, version)
     if cached is not None:
         return cached
-    sessions: dict[str, Estimator] = {}
+    trackers: dict[str, Estimator] = {}
     for cid, state, parameters in snapshots():
         try:
-            sessions[cid] = restore(state, parameters)
+            trackers[cid] = restore(state, parameters)
         except ValueError as exc:
-            sessions[cid] = heal(connection(), asset_id, cid, exc)
-    cache.put(asset_id, version, sessions, tenant, retracted)
-    return sessions
+            trackers[cid] = heal(connection(), asset_id, cid, exc)
+    cache.put(asset_id, version, trackers, tenant, retracted)
+    return trackers
 
 
-#: The parameter snapshot the database holds for a session in memory, while that session lives.
+#: The parameter snapshot the database holds for a tracker in memory, while that tracker lives.
 _STORED_PARAMETERS: weakref.WeakKeyDictionary[Estimator, bytes] = weakref.WeakKeyDictionary()
 
 
 def restore(state: bytes, parameters: bytes | None) -> Estimator:
-    """A session from its stored snapshot (``parameters`` empty or None when the state holds them)."""
+    """A tracker from its stored snapshot (``parameters`` empty or None when the state holds them)."""
     est = Estimator.from_bytes(state, parameters or None)
     if parameters:
         _STORED_PARAMETERS[est] = est.parameters_bytes()
@@ -168,15 +171,19 @@ def store_snapshot(component: Component, est: Estimator) -> None:
         component.parameters.digest, component.parameters.snapshot = snapshot_digest(parameters), parameters
 
 
-def parameters_to_store(est: Estimator) -> bytes | None:
-    """``est``'s parameter snapshot if the database may not hold it yet, else None.
+def snapshot_for_write(component_id: str, est: Estimator) -> ComponentSnapshot:
+    """``est`` as the write phase of a measurement stores it (app.db.measurement_writes).
 
-    The parameters change only at resampling, and the snapshot is the same
-    object until they do; the write of the parameter row is version-checked
-    by its digest besides, so a None here only saves a statement.
+    The parameter snapshot is left out when the database already holds it: the parameters
+    change only at resampling, and the snapshot is the same object until they do. The write
+    of the parameter row is version-checked by its digest besides, so leaving it out only
+    saves a statement.
     """
+    state = est.to_bytes(detach_parameters=True)
     parameters = est.parameters_bytes()
-    return None if _STORED_PARAMETERS.get(est) is parameters else parameters
+    if _STORED_PARAMETERS.get(est) is parameters:
+        return ComponentSnapshot(component_id, state, est.cycles, est.updates)
+    return ComponentSnapshot(component_id, state, est.cycles, est.updates, (snapshot_digest(parameters), parameters))
 
 
 def mark_stored(est: Estimator) -> None:
@@ -197,9 +204,9 @@ _SNAPSHOTS = (
 )
 
 
-def load_sessions_for_write(conn: Connection, tenant: str, asset_id: str,
+def load_trackers_for_write(conn: Connection, tenant: str, asset_id: str,
                             lock_row: bool = False) -> tuple[int, dict[str, Estimator], int]:
-    """(stored version, sessions in component order, retracted count) with as little reading as possible.
+    """(stored version, trackers in component order, retracted count) with as little reading as possible.
 
     The hot path of every measurement: one indexed read of the asset's version,
     and the components' snapshots only when the cache does not hold that
@@ -213,5 +220,5 @@ def load_sessions_for_write(conn: Connection, tenant: str, asset_id: str,
     if row is None or row.tenant != tenant:
         raise asset_not_found(asset_id)
     version, retracted = int(row.version), int(row.retracted_measurements)
-    return version, _sessions_at(asset_id, version, tenant, retracted,
+    return version, _trackers_at(asset_id, version, tenant, retracted,
                                  lambda: conn.execute(_SNAPSHOTS, {"b_asset": asset_id}).all(), lambda: conn), retracted

@@ -1,0 +1,71 @@
+"""Replay: every tracker of an asset rebuilt from the stored raw measurements (``POST /replay``).
+
+The raw measurements are an asset's truth; its trackers are what the engine made of
+them. Applying those not retracted again in their order (``seq``), each with the treatment it was
+applied with (app.estimation.guard), to fresh trackers built from the components'
+configuration and seed gives every tracker bit for bit, with its history and the
+alert events it raised (re-derived by :class:`app.services.alerts.Deriver`).
+
+One transaction stores the rebuilt snapshots, replaces the asset's history and
+bumps its version, so every worker's cached trackers of the asset are stale from
+then on and the next request reads the rebuilt ones.
+"""
+
+from __future__ import annotations
+
+from sqlalchemy import delete, insert, select, update
+from sqlalchemy.orm import Session, sessionmaker
+
+from app.db.models import Asset, HistoryEntry, Measurement
+from app.db.session import sqlite_write_turn
+from app.estimation import Estimator
+from app.services import alerts
+from app.services.assets import get_asset
+from app.services.locks import ASSET_LOCKS
+from app.services.measurements import history_summary, note_degenerate
+from app.services.rebuild import fresh_estimator
+from app.services.tracker_store import store_snapshot, tracker_cache
+
+
+def replay(factory: sessionmaker[Session], tenant: str, asset_id: str) -> dict[str, Estimator]:
+    """Rebuild every component's tracker from its configuration and the stored raw measurements."""
+    cache = tracker_cache()
+    with ASSET_LOCKS.hold(asset_id), factory() as session:
+        asset = get_asset(session, tenant, asset_id)
+        trackers = {c.id: fresh_estimator(c) for c in asset.components}
+        stored = session.scalars(
+            select(Measurement).where(Measurement.asset_id == asset_id, Measurement.retracted_at.is_(None))
+            .order_by(Measurement.seq)
+        ).all()
+        history = []
+        deriver = alerts.Deriver(session, tenant, asset_id, {c.id: c.fleet for c in asset.components}, 0)
+        for m in stored:
+            est = trackers[m.component_id]
+            est.update(m.cycles, m.value, sigma_m=m.sigma_m, treatment=m.treatment)
+            state = est.state()
+            if state["degenerate"]:
+                note_degenerate(asset_id, m.component_id, m.cycles)
+            deriver.observe(m.component_id, est, state, m.treatment, m.seq, m.cycles, m.received_at)
+            history.append({"asset_id": asset_id, "component_id": m.component_id, "seq": m.seq,
+                            "cycles": m.cycles, "summary": history_summary(state, m.treatment)})
+        try:
+            with session.no_autoflush:  # snapshots made before the write turn, written inside it
+                for comp in asset.components:
+                    store_snapshot(comp, trackers[comp.id])
+            with sqlite_write_turn(session):
+                session.execute(update(Asset).where(Asset.id == asset_id)
+                                .values(version=Asset.version + 1))
+                session.execute(delete(HistoryEntry).where(HistoryEntry.asset_id == asset_id))
+                if history:
+                    session.execute(insert(HistoryEntry), history)
+                new_events = deriver.write()
+                session.commit()
+        except BaseException:
+            session.rollback()
+            raise
+        finally:
+            cache.drop(asset_id)
+            alerts.forget(tenant, asset_id)
+        if new_events:
+            alerts.wake_delivery()
+        return trackers
