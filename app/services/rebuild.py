@@ -1,11 +1,11 @@
-"""Rebuilding a component's session from its stored raw measurements (SPEC §5 sessions).
+"""Rebuilding a component's tracker from its stored raw measurements (SPEC §5 sessions).
 
-The raw measurements are an asset's truth; a session is what the engine makes of them.
+The raw measurements are an asset's truth; a tracker is what the engine makes of them.
 Replaying them — each with the treatment it was applied with (app.estimation.guard) — from
-the component's configuration and seed gives the session bit for bit. Three things replay:
-``POST /replay`` (every component), a retraction or correction (one component,
-app.services.corrections) and a stored snapshot that cannot be read (one component,
-:func:`heal`, called when sessions are loaded).
+the component's configuration and seed gives the tracker bit for bit. Three things replay:
+``POST /replay`` (every component, app.services.replay), a retraction or correction (one
+component, app.services.corrections) and a stored snapshot that cannot be read (one
+component, :func:`heal`, called when trackers are loaded).
 
 Healing runs on a small pool of background threads and the request waits for it for at
 most ``REBUILD_BUDGET_S``. A rebuild that takes longer (a long history at many particles)
@@ -47,7 +47,7 @@ class StoredReading(Protocol):
 
 
 def fresh_estimator(component: Any) -> Estimator:
-    """A component's session before any measurement, from its stored configuration and seed."""
+    """A component's tracker before any measurement, from its stored configuration and seed."""
     return Estimator.create(model=component.model, estimator=component.estimator, n_particles=component.n_particles,
                             disturbance_scale=component.disturbance_scale, seed=component.seed)
 
@@ -63,7 +63,7 @@ _COMPONENTS, _MEASUREMENTS, _PARAMETERS = Component.__table__, Measurement.__tab
 
 
 class RebuildInProgress(ServiceError):
-    """A session being rebuilt for longer than a request may wait (503 with Retry-After)."""
+    """A tracker being rebuilt for longer than a request may wait (503 with Retry-After)."""
 
     status = 503
     title = "Service Unavailable"
@@ -72,7 +72,7 @@ class RebuildInProgress(ServiceError):
 
 @dataclass
 class _Rebuild:
-    """One component's rebuild: its session once replayed, then once written back."""
+    """One component's rebuild: its tracker once replayed, then once written back."""
 
     rebuilt: Future[Estimator] = field(default_factory=Future)
     stored: Future[None] = field(default_factory=Future)
@@ -85,11 +85,11 @@ _REBUILDERS = ThreadPoolExecutor(max_workers=2, thread_name_prefix="resonance-re
 
 
 def heal(conn: Connection, asset_id: str, component_id: str, error: Exception) -> Estimator:
-    """The session of a component whose stored snapshot cannot be read, rebuilt and written back.
+    """The tracker of a component whose stored snapshot cannot be read, rebuilt and written back.
 
     Logged as a WARNING (asset, component and the reason, never the blob) and counted in
     ``resonance_sessions_rebuilt_total``, once per rebuild however many requests wait for
-    it. The caller gets its own copy of the rebuilt session. The snapshot is written back in
+    it. The caller gets its own copy of the rebuilt tracker. The snapshot is written back in
     its own short transaction, only while the component still holds the unreadable one and
     its count of measurements, so a writer that stored a good one meanwhile is never
     overwritten. Raises :class:`RebuildInProgress` when the rebuild outlasts
@@ -109,7 +109,7 @@ def heal(conn: Connection, asset_id: str, component_id: str, error: Exception) -
         try:
             job.stored.result(timeout=max(0.0, deadline - time.monotonic()))
         except FutureTimeout:
-            pass  # it is written back when it can be; the session itself is ready
+            pass  # it is written back when it can be; the tracker itself is ready
     return copy.deepcopy(est)
 
 
@@ -129,7 +129,7 @@ def _rebuild_of(engine: Engine, asset_id: str, component_id: str, error: Excepti
 
 
 def _run(engine: Engine, asset_id: str, component_id: str, job: _Rebuild) -> None:
-    """Replay the component's stored readings, hand the session to the waiters, write it back."""
+    """Replay the component's stored readings, hand the tracker to the waiters, write it back."""
     try:
         try:
             with engine.connect() as conn:

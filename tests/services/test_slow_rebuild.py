@@ -11,7 +11,7 @@ from sqlalchemy import create_engine, text
 
 from app.config import get_settings
 from app.services import rebuild
-from app.services.session_store import session_cache
+from app.services.tracker_store import tracker_cache
 from tests.factories import asset_body, plate_measurements
 from tests.helpers import assert_problem
 
@@ -59,7 +59,7 @@ def test_a_slow_rebuild_answers_503_then_finishes_in_the_background(client, data
     expected_state = client.get(f"/v1/assets/{aid}/state").json()
     good = _state(database_url, aid)
     _set_state(database_url, aid, good[: len(good) // 2])
-    session_cache().clear()
+    tracker_cache().clear()
 
     for path in ("state", "rul", "state"):
         r = client.get(f"/v1/assets/{aid}/{path}")
@@ -93,7 +93,7 @@ def test_a_rebuild_within_the_budget_answers_normally(client, database_url, gate
     good = _state(database_url, aid)
     expected = client.get(f"/v1/assets/{aid}/rul").json()
     _set_state(database_url, aid, good[:100])
-    session_cache().clear()
+    tracker_cache().clear()
     get_settings.cache_clear()
     r = client.get(f"/v1/assets/{aid}/rul")
     assert r.status_code == 200 and r.json() == expected
