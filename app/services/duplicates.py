@@ -97,30 +97,31 @@ class Classifier:
                                 for r in rows if r.retracted_at is None}
         return classifier
 
-    def is_duplicate(self, m: MeasurementIn, loc: list[str | int]) -> bool:
-        """True for a duplicate of an applied measurement, False for a new one; Conflict otherwise."""
+    def is_duplicate(self, m: MeasurementIn) -> bool:
+        """True for a duplicate of an applied measurement, False for a new one; Conflict otherwise
+        (its field locations relative to the measurement)."""
         this = Reading(m.component, m.cycles, m.value)
         if m.id is not None and m.id in self.by_client:
             if self.by_client[m.id].retracted:
                 raise Conflict(
                     f"measurement id {m.id!r} belongs to a retracted measurement; send the reading with a new id",
-                    errors=[{"loc": [*loc, "id"], "msg": "id of a retracted measurement"}])
+                    errors=[{"loc": ["id"], "msg": "id of a retracted measurement"}])
             if self.by_client[m.id] == this:
                 return True
             raise Conflict(f"measurement id {m.id!r} was already applied with different content",
-                           errors=[{"loc": [*loc, "id"], "msg": "id already used for another measurement"}])
+                           errors=[{"loc": ["id"], "msg": "id already used for another measurement"}])
         known = self.by_cycles.get((m.component, m.cycles))
         if known is not None:
             if known.value == m.value:
                 return True
             raise Conflict(
                 f"component {m.component!r} already has value {known.value!r} at cycles {m.cycles!r}",
-                errors=[{"loc": [*loc, "value"], "msg": "conflicts with the value already applied"}])
+                errors=[{"loc": ["value"], "msg": "conflicts with the value already applied"}])
         last = self.last[m.component]
         if last is not None and m.cycles <= last:
             raise Conflict(
                 f"cycles must increase per component: {m.component!r} was last measured at {last!r}",
-                errors=[{"loc": [*loc, "cycles"], "msg": f"not after the last applied cycles {last!r}"}])
+                errors=[{"loc": ["cycles"], "msg": f"not after the last applied cycles {last!r}"}])
         return False
 
     def applied(self, m: MeasurementIn) -> None:

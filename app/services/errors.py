@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from typing import Any
 
 
@@ -20,6 +21,20 @@ class ServiceError(Exception):
         self.extra = extra or {}
         #: HTTP headers of the answer (e.g. ``Retry-After`` of a 503)
         self.headers = headers or {}
+        #: the index of the item of a batch that failed, when one did; the field locations in
+        #: ``errors`` are then relative to that item
+        self.item: int | None = None
+
+    def located(self, where: Sequence[str | int], *, indexed: bool = True) -> ServiceError:
+        """This error with its field locations placed in the request, for the web layer to say.
+
+        Every ``loc`` goes under ``where`` and, when ``indexed`` and an item failed, that
+        item's index: a batch's item 3 becomes ``[*where, 3, *loc]``.
+        """
+        prefix = [*where, self.item] if indexed and self.item is not None else list(where)
+        if self.errors:
+            self.errors = [{**e, "loc": [*prefix, *e["loc"]]} for e in self.errors]
+        return self
 
 
 class NotFound(ServiceError):
@@ -46,8 +61,8 @@ class Invalid(ServiceError):
     type = "urn:resonance:problem:validation-error"
 
     @classmethod
-    def at(cls, loc: list[str | int], msg: str) -> "Invalid":
-        """A single-field validation error at ``loc`` (which starts with body/query/path)."""
+    def at(cls, loc: list[str | int], msg: str) -> Invalid:
+        """A single-field validation error at ``loc`` (in the request, or in the failing item of a batch)."""
         return cls(msg, errors=[{"loc": loc, "msg": msg}])
 
 

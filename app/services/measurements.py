@@ -44,7 +44,7 @@ from app.observability import (
 from app.schemas.assets import MeasurementIn
 from app.services import alerts
 from app.services.duplicates import Classifier, needs_read
-from app.services.errors import Conflict, Invalid
+from app.services.errors import Conflict, Invalid, ServiceError
 from app.services.locks import ASSET_LOCKS, COMPUTE_TURN
 from app.services.tracker_store import load_trackers_for_write, mark_stored, snapshot_for_write, tracker_cache
 
@@ -75,35 +75,22 @@ class BatchResult:
     states: dict[str, dict[str, Any]] = field(default_factory=dict)
 
 
-@dataclass(frozen=True)
-class _ItemPlaces:
-    """Where item ``i`` of a request sits in it, for the errors' ``loc``."""
-
-    prefix: list[str | int]
-    indexed: bool = True
-
-    def __call__(self, i: int) -> list[str | int]:
-        return [*self.prefix, i] if self.indexed else list(self.prefix)
-
-
-def apply_measurements(engine: Engine, tenant: str, asset_id: str, items: Sequence[MeasurementIn],
-                       loc_prefix: Sequence[str | int] = ("body", "measurements"),
-                       indexed: bool = True) -> BatchResult:
+def apply_measurements(engine: Engine, tenant: str, asset_id: str, items: Sequence[MeasurementIn]) -> BatchResult:
     """Apply a batch all-or-nothing; raises NotFound, Invalid or Conflict without storing anything.
 
-    An error names the item's place as ``loc_prefix`` and its index in ``items``, or
-    ``loc_prefix`` alone when not ``indexed`` (one streamed line or message).
+    An error about one item carries its index in ``items`` (``ServiceError.item``) and field
+    locations relative to it; the web layer says where the items were in the request.
     """
     with ASSET_LOCKS.hold(asset_id):
         for attempt in range(MAX_ATTEMPTS):
             exclusive = attempt >= OPTIMISTIC_ATTEMPTS
-            result = _attempt(engine, tenant, asset_id, items, _ItemPlaces(list(loc_prefix), indexed), exclusive)
+            result = _attempt(engine, tenant, asset_id, items, exclusive)
             if result is not None:
                 return result
     raise Conflict(f"asset {asset_id!r} is being updated by other writers; retry the request")
 
 
-def _attempt(engine: Engine, tenant: str, asset_id: str, items: Sequence[MeasurementIn], places: _ItemPlaces,
+def _attempt(engine: Engine, tenant: str, asset_id: str, items: Sequence[MeasurementIn],
              exclusive: bool = False) -> BatchResult | None:
     """One try at a batch; None when another process wrote the asset first (try again).
 
@@ -118,15 +105,15 @@ def _attempt(engine: Engine, tenant: str, asset_id: str, items: Sequence[Measure
     """
     cached = None if exclusive else tracker_cache().latest(asset_id, tenant)
     if cached is not None and not needs_read(items, cached[1]):
-        return _apply(engine, None, tenant, asset_id, *cached, items, places, exclusive=False)
+        return _apply(engine, None, tenant, asset_id, *cached, items, exclusive=False)
     with engine.connect() as conn, (write_turn(engine) if exclusive else nullcontext()):
         version, trackers, retracted = load_trackers_for_write(conn, tenant, asset_id, lock_row=exclusive)
-        return _apply(engine, conn, tenant, asset_id, version, trackers, retracted, items, places, exclusive)
+        return _apply(engine, conn, tenant, asset_id, version, trackers, retracted, items, exclusive)
 
 
 def _apply(engine: Engine, conn: Connection | None, tenant: str, asset_id: str, version: int,
            trackers: dict[str, Estimator], retracted: int, items: Sequence[MeasurementIn],
-           places: _ItemPlaces, exclusive: bool) -> BatchResult | None:
+           exclusive: bool) -> BatchResult | None:
     """Classify and compute the batch on ``trackers`` (at ``version``) and write it; None if the write lost.
 
     ``conn`` holds the read transaction the trackers came from, or is None when
@@ -136,13 +123,12 @@ def _apply(engine: Engine, conn: Connection | None, tenant: str, asset_id: str, 
     cache = tracker_cache()
     for i, m in enumerate(items):
         if m.component not in trackers:
-            raise Invalid.at([*places(i), "component"],
-                             f"asset has no component {m.component!r} "
-                             f"(components: {', '.join(trackers)})")
+            raise _of_item(Invalid.at(["component"], f"asset has no component {m.component!r} "
+                                                     f"(components: {', '.join(trackers)})"), i)
     try:
         classifier = Classifier.read(conn, asset_id, items, trackers)
         alerting = alerts.context(engine, conn, tenant, asset_id, version, trackers)
-        result, rows, history = _compute(asset_id, trackers, retracted, items, places, classifier, alerting)
+        result, rows, history = _compute(asset_id, trackers, retracted, items, classifier, alerting)
         result.states = {cid: result.states[cid] if cid in result.states else est.state()
                          for cid, est in trackers.items()}
         if not rows:
@@ -172,8 +158,14 @@ def _apply(engine: Engine, conn: Connection | None, tenant: str, asset_id: str, 
     return result
 
 
+def _of_item(exc: ServiceError, i: int) -> ServiceError:
+    """``exc`` marked as the failure of item ``i``."""
+    exc.item = i
+    return exc
+
+
 def _compute(asset_id: str, trackers: dict[str, Estimator], retracted: int, items: Sequence[MeasurementIn],
-             places: _ItemPlaces, classifier: Classifier,
+             classifier: Classifier,
              alerting: alerts.AlertContext | None = None) -> tuple[BatchResult, list[dict], list[dict]]:
     """Classify and apply the batch in memory; the rows to store. Every applied measurement is one update.
 
@@ -188,7 +180,11 @@ def _compute(asset_id: str, trackers: dict[str, Estimator], retracted: int, item
     received_at = utcnow()
     for i, m in enumerate(items):
         est = trackers[m.component]
-        if classifier.is_duplicate(m, places(i)):
+        try:
+            duplicate = classifier.is_duplicate(m)
+        except ServiceError as exc:
+            raise _of_item(exc, i) from None
+        if duplicate:
             result.duplicates += 1
             MEASUREMENT_DUPLICATES.inc()
             state = result.states.get(m.component) or est.state()
@@ -201,11 +197,10 @@ def _compute(asset_id: str, trackers: dict[str, Estimator], retracted: int, item
                 treatment = est.update(m.cycles, m.value, sigma_m=m.sigma_m, force=m.force)
             except ReadingRefused as exc:
                 MEASUREMENTS_REFUSED.labels(exc.check.verdict).inc()
-                raise Invalid(str(exc), errors=[{"loc": [*places(i), "value"], "msg": str(exc)}],
-                              extra={"reading": {"item": i, "component": m.component, **exc.check.as_dict()}}
-                              ) from None
+                raise _of_item(Invalid(str(exc), errors=[{"loc": ["value"], "msg": str(exc)}], extra={
+                    "reading": {"item": i, "component": m.component, **exc.check.as_dict()}}), i) from None
             except ValueError as exc:
-                raise Invalid.at(places(i), str(exc)) from exc
+                raise _of_item(Invalid.at([], str(exc)), i) from exc
             ESTIMATOR_UPDATE_SECONDS.observe(time.perf_counter() - start)
             state = est.state()
             if alerting is not None:

@@ -132,9 +132,9 @@ def test_after_the_optimistic_attempts_lose_the_exclusive_attempt_cannot(client,
     rival_done = threading.Event()
     rival_threads: list[threading.Thread] = []
 
-    def recording_attempt(engine, tenant, asset_id, items, loc_prefix, exclusive=False):
+    def recording_attempt(engine, tenant, asset_id, items, exclusive=False):
         attempts.append(exclusive)
-        return real_attempt(engine, tenant, asset_id, items, loc_prefix, exclusive)
+        return real_attempt(engine, tenant, asset_id, items, exclusive)
 
     def recording_load(conn, tenant, asset_id, lock_row=False):
         lock_rows.append(lock_row)

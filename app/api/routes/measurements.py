@@ -43,8 +43,8 @@ from app.api.problems import (
     pydantic_errors,
     service_problem,
 )
-from app.db.session import get_engine, get_sessionmaker
 from app.db.models import Measurement, MeasurementChange
+from app.db.session import get_engine, get_sessionmaker
 from app.schemas.assets import (
     Estimate,
     MeasurementBatch,
@@ -60,8 +60,8 @@ from app.schemas.assets import (
 from app.schemas.common import Limit, Offset
 from app.services import readouts
 from app.services.assets import get_asset
-from app.services.errors import Invalid, ServiceError, UnsupportedMediaType
 from app.services.corrections import change_measurement, measurement_changes
+from app.services.errors import Invalid, ServiceError, UnsupportedMediaType
 from app.services.measurements import apply_measurements
 
 router = APIRouter(prefix="/v1/assets", tags=["measurements"], responses=problem_responses(401),
@@ -116,7 +116,10 @@ def _parse_one(raw: bytes | str, loc: list[str | int]) -> MeasurementIn:
 
 
 def _estimate(tenant: str, asset_id: str, m: MeasurementIn, loc: list[str | int]) -> dict[str, Any]:
-    result = apply_measurements(get_engine(), tenant, asset_id, [m], loc_prefix=loc, indexed=False)
+    try:
+        result = apply_measurements(get_engine(), tenant, asset_id, [m])
+    except ServiceError as exc:
+        raise exc.located(loc, indexed=False) from None
     out = result.outcomes[0]
     return Estimate(component=out.component, cycles=out.cycles, applied=out.applied,
                     duplicate=out.duplicate, state={"id": out.component, **out.state}).model_dump(mode="json")
@@ -153,7 +156,10 @@ def apply_json_batch(tenant: str, asset_id: str, raw: bytes) -> bytes:
     except ValidationError as exc:
         errors = pydantic_errors(exc, ("body",))
         raise Invalid(f"invalid measurements: {errors[0]['msg']}", errors=errors) from None
-    result = apply_measurements(get_engine(), tenant, asset_id, batch.measurements)
+    try:
+        result = apply_measurements(get_engine(), tenant, asset_id, batch.measurements)
+    except ServiceError as exc:
+        raise exc.located(["body", "measurements"]) from None
     state = {"asset_id": asset_id,
              "components": [{"id": cid, **block} for cid, block in result.states.items()]}
     answer = {"applied": result.applied, "duplicates": result.duplicates, "state": state}
