@@ -52,5 +52,14 @@ bench: $(VENV)/.installed-bench
 bench-quick: $(VENV)/.installed-bench
 	$(PY) -m bench --quick
 
+# The Locust load test (docs/benchmarks.md, "Load test (Locust)"); LOAD_ARGS='--users 5 --seconds 10 --assets 20' for a smoke.
+.PHONY: load
+$(VENV)/.installed-load: $(VENV)/.installed
+	$(PY) -m pip install --quiet -e '.[dev,load]'
+	touch $@
+
+load: $(VENV)/.installed-load
+	$(PY) -m bench.load.run --workers $(WORKERS) $(LOAD_ARGS)
+
 clean:
 	rm -rf $(VENV) var .pytest_cache
