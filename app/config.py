@@ -50,6 +50,11 @@ class Settings(BaseSettings):
         description="Bytes of sessions each worker keeps in memory at most (least recently used go first).",
     )
     sqlite_synchronous: str = Field(default="FULL", pattern="^(OFF|NORMAL|FULL|EXTRA)$")
+    db_pool_size: int = Field(default=5, ge=1, description="Connections each worker keeps open to PostgreSQL.")
+    db_max_overflow: int = Field(default=10, ge=0,
+                                 description="Connections a worker may open beyond DB_POOL_SIZE when busy.")
+    db_pool_timeout_s: float = Field(default=30.0, gt=0,
+                                     description="How long a request waits for a free connection before a 503.")
     fleet_fit_sync_max_measurements: int = Field(
         default=4000, ge=0,
         description="A fleet fit over more stored measurements than this runs in the background (SPEC §6).",

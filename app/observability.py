@@ -166,10 +166,15 @@ class RequestContextMiddleware:
         status_holder = {"status": 500}
 
         async def send_wrapper(message: Message) -> None:
-            if message["type"] == "http.response.start":
+            kind = message["type"]
+            if kind in ("http.response.start", "websocket.http.response.start"):
                 status_holder["status"] = message["status"]
                 message.setdefault("headers", [])
                 message["headers"] = [*message["headers"], (b"x-request-id", rid.encode())]
+            elif kind == "websocket.accept":
+                status_holder["status"] = 101  # the handshake's answer: switching protocols
+            elif kind == "websocket.close" and status_holder["status"] == 500:
+                status_holder["status"] = 403  # closed before it was accepted: refused
             await send(message)
 
         try:

@@ -144,7 +144,8 @@ def store(engine: Engine, writes: MeasurementWrites, conn: Connection | None = N
     ``conn`` is the transaction the request read in, if it read. An ``exclusive`` request
     writes in it and commits or rolls it back: it has held the write turn (or the asset's row
     lock) since that read, so no one else can have written. Otherwise the read transaction
-    is ended and the writes join the group committer's next shared transaction.
+    is ended, its connection returned to the pool, and the writes join the group committer's
+    next shared transaction.
     """
     if exclusive:
         if conn is None:
@@ -156,7 +157,9 @@ def store(engine: Engine, writes: MeasurementWrites, conn: Connection | None = N
             conn.rollback()
         return written
     if conn is not None:
-        conn.rollback()  # end the read transaction; the write is committed with others
+        # End the read and give its connection back before waiting: the committer needs one of
+        # the pool's, and requests holding theirs while they wait could leave it none.
+        conn.close()
     return committer_for(engine).submit(lambda cursor: write(cursor, writes))
 
 

@@ -25,8 +25,13 @@ from app.db.group_commit import GroupCommitter, group_committer
 SQLITE_POOL_SIZE = 40
 
 
-def make_engine(url: str, *, sqlite_synchronous: str = "FULL") -> Engine:
-    """Create an engine; for SQLite set WAL, foreign keys and a busy timeout."""
+def make_engine(url: str, *, sqlite_synchronous: str = "FULL", pool_size: int = 5, max_overflow: int = 10,
+                pool_timeout_s: float = 30.0) -> Engine:
+    """Create an engine; for SQLite set WAL, foreign keys and a busy timeout.
+
+    ``pool_size``, ``max_overflow`` and ``pool_timeout_s`` size the connection pool of a
+    server database (PostgreSQL); a SQLite file's pool follows the request thread pool.
+    """
     if url.startswith("sqlite"):
         path = sqlite_path(url)
         if path is not None:
@@ -53,14 +58,17 @@ def make_engine(url: str, *, sqlite_synchronous: str = "FULL") -> Engine:
             cursor.close()
 
         return engine
-    return create_engine(url, pool_pre_ping=True)
+    return create_engine(url, pool_pre_ping=True, pool_size=pool_size, max_overflow=max_overflow,
+                         pool_timeout=pool_timeout_s)
 
 
 @lru_cache
 def get_engine() -> Engine:
     """The process-wide engine for ``DATABASE_URL``."""
     settings = get_settings()
-    return make_engine(settings.database_url, sqlite_synchronous=settings.sqlite_synchronous)
+    return make_engine(settings.database_url, sqlite_synchronous=settings.sqlite_synchronous,
+                       pool_size=settings.db_pool_size, max_overflow=settings.db_max_overflow,
+                       pool_timeout_s=settings.db_pool_timeout_s)
 
 
 @lru_cache

@@ -133,3 +133,43 @@ def test_quota_race_on_postgres(pg_client: TestClient, monkeypatch: pytest.Monke
     assert sorted(statuses) == [201, 201, 201, 422, 422, 422]
     assert pg_client.get("/v1/assets").json()["total"] == 3
     get_settings.cache_clear()
+
+
+def test_requests_waiting_for_the_group_commit_hold_no_connection(monkeypatch: pytest.MonkeyPatch):
+    """With a pool of two connections and eight concurrent batches, every batch is applied:
+    a request gives its read connection back before it waits for the group committer, which
+    needs one of the pool's to commit (held, they would starve it into pool timeouts)."""
+    engine = create_engine(PG_URL)
+    with engine.begin() as conn:
+        conn.execute(text("DROP SCHEMA public CASCADE"))
+        conn.execute(text("CREATE SCHEMA public"))
+    engine.dispose()
+    upgrade_to_head(PG_URL)
+    monkeypatch.setenv("DATABASE_URL", PG_URL)
+    monkeypatch.setenv("DB_POOL_SIZE", "2")
+    monkeypatch.setenv("DB_MAX_OVERFLOW", "0")
+    monkeypatch.setenv("DB_POOL_TIMEOUT_S", "3")
+    monkeypatch.delenv("PHM_API_KEYS", raising=False)
+    clear_caches()
+    from app.main import create_app
+
+    with TestClient(create_app()) as c:
+        assets = [c.post("/v1/assets", json=asset_body(f"pool-{i}", n_particles=2000)).json()["id"]
+                  for i in range(8)]
+        statuses: list[int] = []
+        start = threading.Barrier(len(assets))
+
+        def stream(aid: str) -> None:
+            start.wait()
+            for k in range(3):
+                batch = plate_measurements(9)[3 * k:3 * k + 3]
+                statuses.append(c.post(f"/v1/assets/{aid}/measurements", json={"measurements": batch}).status_code)
+
+        threads = [threading.Thread(target=stream, args=(aid,)) for aid in assets]
+        for t in threads:
+            t.start()
+        for t in threads:
+            t.join()
+        assert statuses == [200] * 24, statuses
+        assert all(c.get(f"/v1/assets/{aid}/measurements").json()["total"] == 9 for aid in assets)
+    clear_caches()

@@ -27,6 +27,7 @@ from typing import Annotated, Any
 from fastapi import APIRouter, FastAPI, Query, Request, Response, WebSocket, WebSocketDisconnect
 from fastapi.concurrency import run_in_threadpool
 from fastapi.responses import StreamingResponse
+from starlette.requests import ClientDisconnect
 from pydantic import TypeAdapter, ValidationError
 from starlette._utils import get_route_path  # the router's own reading of the path (root_path aside)
 from starlette.datastructures import Headers
@@ -183,13 +184,16 @@ async def post_measurements(asset_id: str, request: Request, tenant: TenantDep):
 
     async def lines() -> AsyncIterator[bytes]:
         buffer, number = b"", 0
-        async for chunk in request.stream():
-            buffer += chunk
-            while b"\n" in buffer:
-                raw, buffer = buffer.split(b"\n", 1)
-                if raw.strip():
-                    number += 1
-                    yield await _one_line(tenant, asset_id, raw, number)
+        try:
+            async for chunk in request.stream():
+                buffer += chunk
+                while b"\n" in buffer:
+                    raw, buffer = buffer.split(b"\n", 1)
+                    if raw.strip():
+                        number += 1
+                        yield await _one_line(tenant, asset_id, raw, number)
+        except ClientDisconnect:  # the lines answered so far were applied; the rest never came
+            return
         if buffer.strip():
             yield await _one_line(tenant, asset_id, buffer, number + 1)
 
@@ -309,6 +313,10 @@ async def stream(websocket: WebSocket, asset_id: str,
     except ServiceError as exc:
         await websocket.send_json(service_problem(exc))
         await websocket.close(code=1008)
+        return
+    except DATABASE_OUTAGES as exc:  # 1013: try again later
+        await websocket.send_json(outage_problem(exc))
+        await websocket.close(code=1013)
         return
     number = 0
     try:
