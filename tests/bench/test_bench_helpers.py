@@ -144,3 +144,26 @@ def test_connections_per_worker_counts_the_server_side_sockets_a_process_holds()
     finally:
         for sock in [*clients, *accepted, stray, server]:
             sock.close()
+
+
+def test_the_report_carries_the_load_test_section_over(tmp_path):
+    """``make bench`` rewrites docs/benchmarks.md but keeps the section ``make load`` wrote."""
+    import datetime as dt
+
+    from bench.common import Section
+    from bench.report import write
+
+    info = {"nproc": 2, "cpu": "cpu", "memory": "1 GiB", "load_at_start": "0.0", "python": "3.11",
+            "numpy": "2", "platform": "linux"}
+    path = tmp_path / "benchmarks.md"
+    load = "## Load test (Locust)\n\nFigures of the load run.\n\n| route | req/s |\n|---|---|\n| all | 67 |"
+    path.write_text("# old\n\n## 1. Old\n\nold body\n\n" + load + "\n\n## Regression guard\n\nold lines\n")
+    write([Section("Engine speed", "new body", ["line"])], info, dt.datetime(2026, 1, 1), "cmd", 60.0, False,
+          path=path)
+    text = path.read_text()
+    assert "new body" in text and "old body" not in text
+    assert load in text and text.index(load) < text.index("## Regression guard")
+    path.unlink()
+    write([Section("Engine speed", "new body", ["line"])], info, dt.datetime(2026, 1, 1), "cmd", 60.0, False,
+          path=path)
+    assert "Load test" not in path.read_text()
