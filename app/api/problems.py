@@ -9,6 +9,8 @@ from __future__ import annotations
 import logging
 import math
 import time
+from collections.abc import Iterator
+from contextlib import contextmanager
 from http import HTTPStatus
 from typing import Any
 
@@ -47,6 +49,17 @@ class Problem(BaseModel):
     status: int
     detail: str
     errors: list[FieldError] | None = None
+
+
+@contextmanager
+def located_in(*where: str | int) -> Iterator[None]:
+    """Service errors raised inside are about this part of the request (``"body"``, ``"query"``):
+    their field locations, relative to what the service was given, are placed under it."""
+    try:
+        yield
+    except ServiceError as exc:
+        exc.located(list(where), indexed=False)
+        raise
 
 
 def service_problem(exc: ServiceError) -> dict[str, Any]:

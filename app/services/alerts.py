@@ -460,9 +460,9 @@ def create_rule(session: Session, tenant: str, body: AlertRuleIn) -> AlertRule:
     if body.asset_id is not None:
         asset = session.get(Asset, body.asset_id)
         if asset is None or asset.tenant != tenant:
-            raise Invalid.at(["body", "asset_id"], f"asset {body.asset_id!r} does not exist")
+            raise Invalid.at(["asset_id"], f"asset {body.asset_id!r} does not exist")
         if body.component is not None and body.component not in {c.id for c in asset.components}:
-            raise Invalid.at(["body", "component"], f"asset {body.asset_id!r} has no component {body.component!r}")
+            raise Invalid.at(["component"], f"asset {body.asset_id!r} has no component {body.component!r}")
     condition = body.condition.model_dump(exclude_none=True)
     row = AlertRule(id=str(uuid.uuid4()), tenant=tenant, asset_id=body.asset_id, component=body.component,
                     fleet=body.fleet, kind=body.condition.kind, condition=condition, hysteresis=body.hysteresis,

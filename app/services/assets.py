@@ -61,7 +61,7 @@ def resolve_components(session: Session, tenant: str, body: AssetCreate) -> list
     fits: dict[str, FleetPrior] = {}
     out = []
     for i, comp in enumerate(body.components):
-        loc: list[str | int] = ["body", "components", i]
+        loc: list[str | int] = ["components", i]
         name = comp.model.prior.from_fleet
         if name is None:
             model, estimator, source = plain_model(comp.model, [*loc, "model"]), comp.estimator, None
@@ -85,10 +85,10 @@ def _resolve(components: Sequence[ResolvedComponent], particle_budget: int | Non
         if comp.unit_id is None:
             continue
         if system is None:
-            raise Invalid.at(["body", "components", i, "unit_id"],
+            raise Invalid.at(["components", i, "unit_id"],
                              "unit_id needs the asset to name a system_id")
         if comp.unit_id not in losses:
-            raise Invalid.at(["body", "components", i, "unit_id"],
+            raise Invalid.at(["components", i, "unit_id"],
                              f"unit {comp.unit_id!r} is not a unit of system {system.id}")
         if comp.estimator.method == "coupling_aware":
             coupled.append(i)
@@ -98,13 +98,13 @@ def _resolve(components: Sequence[ResolvedComponent], particle_budget: int | Non
     if coupled:
         units = [components[i].unit_id for i in coupled]
         if len(set(units)) != len(units):
-            raise Invalid.at(["body", "components"],
+            raise Invalid.at(["components"],
                              "two coupling-aware components are bound to the same unit")
         budget = particle_budget or DEFAULT_N_PARTICLES * len(coupled)
         try:
             alloc = allocate_particles(budget, units, losses)
         except ValueError as exc:
-            raise Invalid.at(["body", "particle_budget"], str(exc)) from exc
+            raise Invalid.at(["particle_budget"], str(exc)) from exc
         relative = disturbance_scales(1.0, units, losses)
         for i in coupled:
             comp = components[i]
@@ -130,12 +130,12 @@ def _within_particle_limits(counts: Sequence[int], asked: Sequence[int | None]) 
     settings = get_settings()
     for i, n in enumerate(counts):
         if n > settings.max_particles_per_component:
-            where = ["body", "components", i, "estimator", "n_particles"] if asked[i] else ["body", "particle_budget"]
+            where = ["components", i, "estimator", "n_particles"] if asked[i] else ["particle_budget"]
             raise Invalid.at(where, f"{n:,} particles exceed the limit of {settings.max_particles_per_component:,} "
                                     "per component (MAX_PARTICLES_PER_COMPONENT)")
     total = sum(counts)
     if total > settings.max_particles_per_asset:
-        raise Invalid.at(["body", "components"],
+        raise Invalid.at(["components"],
                          f"{total:,} particles in all exceed the limit of {settings.max_particles_per_asset:,} "
                          "per asset (MAX_PARTICLES_PER_ASSET)")
 
@@ -146,7 +146,7 @@ def new_estimator(comp: ResolvedComponent, n_particles: int, disturbance_scale: 
         return Estimator.create(model=comp.model, estimator=comp.estimator, n_particles=n_particles,
                                 disturbance_scale=disturbance_scale, seed=seed)
     except ValueError as exc:
-        raise Invalid.at(["body", "components", position, "model"], str(exc)) from exc
+        raise Invalid.at(["components", position, "model"], str(exc)) from exc
 
 
 def create_asset(session: Session, tenant: str, body: AssetCreate) -> Asset:
@@ -155,7 +155,7 @@ def create_asset(session: Session, tenant: str, body: AssetCreate) -> Asset:
         try:
             system = get_system(session, tenant, body.system_id)
         except NotFound:
-            raise Invalid.at(["body", "system_id"], f"system {body.system_id!r} does not exist") from None
+            raise Invalid.at(["system_id"], f"system {body.system_id!r} does not exist") from None
     components = resolve_components(session, tenant, body)
     resolved = _resolve(components, body.particle_budget, system)
     seed = body.seed if body.seed is not None else secrets.randbits(63)

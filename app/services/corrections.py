@@ -172,10 +172,10 @@ def _apply_correction(est: Estimator, m: Measurement, value: float, sigma_m: flo
     try:
         return est.update(m.cycles, value, sigma_m=sigma_m, force=force)
     except ReadingRefused as exc:
-        raise Invalid(str(exc), errors=[{"loc": ["body", "value"], "msg": str(exc)}],
+        raise Invalid(str(exc), errors=[{"loc": ["value"], "msg": str(exc)}],
                       extra={"reading": {"component": m.component_id, **exc.check.as_dict()}}) from None
     except ValueError as exc:
-        raise Invalid.at(["body"], str(exc)) from exc
+        raise Invalid.at([], str(exc)) from exc
 
 
 def measurement_changes(session: Session, tenant: str, asset_id: str, limit: int,

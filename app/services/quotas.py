@@ -56,10 +56,10 @@ def quota_guard(session: Session, tenant: str, particle_counts: Sequence[int]) -
 
 def _check(quota: TenantQuota, tenant: str, assets: int, particles: int, adding: int) -> None:
     if quota.assets is not None and assets + 1 > quota.assets:
-        raise QuotaExceeded.at(["body"], f"tenant {tenant!r} has {assets:,} assets; its quota "
+        raise QuotaExceeded.at([], f"tenant {tenant!r} has {assets:,} assets; its quota "
                                          f"(TENANT_QUOTAS assets) is {quota.assets:,}")
     if quota.particles is not None and particles + adding > quota.particles:
-        raise QuotaExceeded.at(["body", "components"],
+        raise QuotaExceeded.at(["components"],
                                f"this asset's {adding:,} particles would bring tenant {tenant!r} to "
                                f"{particles + adding:,}, over its quota (TENANT_QUOTAS particles) of "
                                f"{quota.particles:,}")

@@ -89,17 +89,17 @@ def coupling_losses(row: System) -> dict[str, float]:
     return {u["id"]: float(u["coupling_loss"]) for u in row.coupling["units"]}
 
 
-def allocation(row: System, budget: int, units: Sequence[str] | None,
-               loc_prefix: Sequence[str] = ("query",)) -> dict[str, int]:
-    """Particle allocation of ``budget`` over ``units`` (all units when None), SPEC §2.4."""
+def allocation(row: System, budget: int, units: Sequence[str] | None) -> dict[str, int]:
+    """Particle allocation of ``budget`` over ``units`` (all units when None), SPEC §2.4; errors at
+    ``units`` or ``budget``."""
     losses = coupling_losses(row)
     chosen = list(units) if units else list(losses)
     unknown = [u for u in chosen if u not in losses]
     if unknown:
-        raise Invalid.at([*loc_prefix, "units"], f"unknown unit(s) {', '.join(unknown)} in system {row.id}")
+        raise Invalid.at(["units"], f"unknown unit(s) {', '.join(unknown)} in system {row.id}")
     if len(set(chosen)) != len(chosen):
-        raise Invalid.at([*loc_prefix, "units"], "a unit is listed more than once")
+        raise Invalid.at(["units"], "a unit is listed more than once")
     try:
         return allocate_particles(budget, chosen, losses)
     except ValueError as exc:
-        raise Invalid.at([*loc_prefix, "budget"], str(exc)) from exc
+        raise Invalid.at(["budget"], str(exc)) from exc

@@ -76,9 +76,9 @@ def _same_host(a: str, b: str) -> bool:
         return a == b
 
 
-def check_url(url: str, loc: list[str | int] | None = None) -> None:
-    """Invalid (422 at ``loc``) unless ``url`` is http(s) on a host of the allow-list."""
-    loc = loc or ["body", "url"]
+def check_url(url: str) -> None:
+    """Invalid (422 at ``url``) unless ``url`` is http(s) on a host of the allow-list."""
+    loc: list[str | int] = ["url"]
     parts = urlsplit(url)
     if parts.scheme not in ("http", "https") or not parts.hostname:
         raise Invalid.at(loc, "the URL must be http:// or https:// with a host")
@@ -181,7 +181,7 @@ def payload(webhook_id: str, event: AlertEvent) -> bytes:
 
 def post(url: str, secret: str, event_id: str, body: bytes, timeout: float) -> int:
     """POST ``body`` to ``url`` signed; the HTTP status (redirects are not followed)."""
-    check_url(url, ["url"])
+    check_url(url)
     parts = urlsplit(url)
     path = (parts.path or "/") + (f"?{parts.query}" if parts.query else "")
     if parts.scheme == "https":

@@ -8,7 +8,7 @@ from fastapi import APIRouter, Path, Query, Response, status
 
 from app.api.deps import SessionDep, TenantDep
 from app.api.openapi_extras import operation_id
-from app.api.problems import problem_responses
+from app.api.problems import located_in, problem_responses
 from app.db.models import AlertRule
 from app.schemas.alerts import (
     AlertEventPublic,
@@ -40,7 +40,8 @@ def rule_public(row: AlertRule) -> AlertRulePublic:
              responses=problem_responses(400, 413, 422))
 def create_alert_rule(body: AlertRuleIn, session: SessionDep, tenant: TenantDep,
                       response: Response) -> AlertRulePublic:
-    row = service.create_rule(session, tenant, body)
+    with located_in("body"):
+        row = service.create_rule(session, tenant, body)
     response.headers["Location"] = f"/v1/alert-rules/{row.id}"
     return rule_public(row)
 

@@ -9,7 +9,7 @@ from fastapi.concurrency import run_in_threadpool
 
 from app.api.deps import SessionDep, TenantDep
 from app.api.openapi_extras import operation_id
-from app.api.problems import problem_responses
+from app.api.problems import located_in, problem_responses
 from app.db.models import Asset
 from app.db.session import get_sessionmaker
 from app.schemas.assets import (
@@ -47,7 +47,8 @@ def asset_public(asset: Asset) -> AssetPublic:
              responses=problem_responses(400, 413, 422))
 def create_asset(body: AssetCreate, session: SessionDep, tenant: TenantDep,
                  response: Response) -> AssetPublic:
-    asset = service.create_asset(session, tenant, body)
+    with located_in("body"):
+        asset = service.create_asset(session, tenant, body)
     response.headers["Location"] = f"/v1/assets/{asset.id}"
     return asset_public(asset)
 

@@ -27,10 +27,10 @@ from typing import Annotated, Any
 from fastapi import APIRouter, FastAPI, Query, Request, Response, WebSocket, WebSocketDisconnect
 from fastapi.concurrency import run_in_threadpool
 from fastapi.responses import StreamingResponse
-from starlette.requests import ClientDisconnect
 from pydantic import TypeAdapter, ValidationError
 from starlette._utils import get_route_path  # the router's own reading of the path (root_path aside)
 from starlette.datastructures import Headers
+from starlette.requests import ClientDisconnect
 from starlette.routing import BaseRoute, Match, NoMatchFound, compile_path
 from starlette.types import Receive, Scope, Send
 
@@ -38,6 +38,7 @@ from app.api.deps import CallerDep, SessionDep, TenantDep, resolve_tenant
 from app.api.openapi_extras import operation_id
 from app.api.problems import (
     DATABASE_OUTAGES,
+    located_in,
     outage_problem,
     problem_body,
     problem_responses,
@@ -291,8 +292,9 @@ async def retract_measurement(asset_id: str, seq: int, caller: CallerDep) -> Mea
               responses=problem_responses(400, 404, 409, 413, 422))
 async def correct_measurement(asset_id: str, seq: int, body: MeasurementCorrection,
                               caller: CallerDep) -> MeasurementChanged:
-    change = await run_in_threadpool(change_measurement, get_sessionmaker(), caller.tenant, caller.key_name,
-                                     asset_id, seq, "correct", body.value, body.sigma_m, body.force)
+    with located_in("body"):
+        change = await run_in_threadpool(change_measurement, get_sessionmaker(), caller.tenant, caller.key_name,
+                                         asset_id, seq, "correct", body.value, body.sigma_m, body.force)
     return _changed(asset_id, change)
 
 

@@ -8,7 +8,7 @@ from fastapi import APIRouter, Query, Response, status
 
 from app.api.deps import SessionDep, TenantDep
 from app.api.openapi_extras import operation_id
-from app.api.problems import problem_responses
+from app.api.problems import located_in, problem_responses
 from app.db.models import System
 from app.fram.graph_export import graph_dot, graph_graphml
 from app.schemas.common import Limit, Offset
@@ -112,4 +112,6 @@ def read_system_allocation(
     chosen = [u.strip() for u in units.split(",")] if units else None
     if chosen is not None and not all(chosen):
         raise Invalid.at(["query", "units"], "empty unit id in the list")
-    return AllocationPublic(budget=budget, allocation=service.allocation(row, budget, chosen))
+    with located_in("query"):
+        allocation = service.allocation(row, budget, chosen)
+    return AllocationPublic(budget=budget, allocation=allocation)

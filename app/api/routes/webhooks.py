@@ -11,7 +11,7 @@ from fastapi import APIRouter, Header, Path, Response, status
 
 from app.api.deps import SessionDep, TenantDep
 from app.api.openapi_extras import operation_id
-from app.api.problems import problem_responses
+from app.api.problems import located_in, problem_responses
 from app.db.models import Webhook, WebhookDelivery
 from app.schemas.alerts import (
     WebhookDeliveriesPublic,
@@ -47,7 +47,8 @@ def delivery_public(row: WebhookDelivery) -> WebhookDeliveryPublic:
              summary="Register a webhook on a host of WEBHOOK_ALLOWED_HOSTS for raised and/or cleared alerts",
              responses=problem_responses(400, 413, 422))
 def create_webhook(body: WebhookIn, session: SessionDep, tenant: TenantDep, response: Response) -> WebhookPublic:
-    row = service.create_webhook(session, tenant, body)
+    with located_in("body"):
+        row = service.create_webhook(session, tenant, body)
     response.headers["Location"] = f"/v1/webhooks/{row.id}"
     return webhook_public(row)
 
