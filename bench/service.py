@@ -18,7 +18,6 @@ import json
 import multiprocessing
 import os
 import resource
-import socket
 import subprocess
 import sys
 import tempfile
@@ -30,31 +29,7 @@ from typing import Any
 import httpx
 
 from bench.common import REPO, Section, fmt, ms_stats, plate_model, simulate_path, table
-
-
-def _free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
-
-
-def _cpu_seconds(pid: int) -> float:
-    """User + system CPU seconds of ``pid`` and its live child processes (the server's workers)."""
-    total = 0.0
-    for p in [pid, *_children(pid)]:
-        try:
-            fields = Path(f"/proc/{p}/stat").read_text().rsplit(")", 1)[1].split()
-        except OSError:
-            continue
-        total += (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
-    return total
-
-
-def _children(pid: int) -> list[int]:
-    try:
-        return [int(c) for c in Path(f"/proc/{pid}/task/{pid}/children").read_text().split()]
-    except OSError:
-        return []
+from bench.processes import children, cpu_seconds, free_port
 
 
 class Server:
@@ -64,7 +39,7 @@ class Server:
         self.workers = workers
         self.tmp = tempfile.TemporaryDirectory(prefix="resonance-bench-")
         self.url = f"sqlite:///{self.tmp.name}/bench.db"
-        self.port = _free_port()
+        self.port = free_port()
         self.base = f"http://127.0.0.1:{self.port}"
         self.proc: subprocess.Popen | None = None
 
@@ -95,7 +70,7 @@ class Server:
         """With several workers, all of them have started and had time to import the app."""
         if self.workers == 1:
             return True
-        if len(_children(self.proc.pid)) < self.workers:
+        if len(children(self.proc.pid)) < self.workers:
             return False
         time.sleep(3.0)
         return True
@@ -149,14 +124,14 @@ def run(quick: bool) -> Section:
                 st = ms_stats(_ingest_singles(client, aid, _measurements(1, n_single + 5)))
                 rows.append([f"single measurement, `{method}`, N = {n:,}", st["median"], st["p90"], st["p99"], st["n"]])
                 summary.append(f"service ingest {method} N={n:,}: p50 {fmt(st['median'])} ms, p99 {fmt(st['p99'])} ms")
-        batch, cpu0 = [], _cpu_seconds(srv.proc.pid)
+        batch, cpu0 = [], cpu_seconds(srv.proc.pid)
         for rep in range(3 if quick else 5):
             aid = _asset(client, 5000, "pf", f"batch-{rep}")
             ms = _measurements(2 + rep, 100)
             t0 = time.perf_counter()
             client.post(f"/v1/assets/{aid}/measurements", json={"measurements": ms}).raise_for_status()
             batch.append(time.perf_counter() - t0)
-        batch_cpu = _cpu_seconds(srv.proc.pid) - cpu0
+        batch_cpu = cpu_seconds(srv.proc.pid) - cpu0
         st = ms_stats(batch)
         conc_rows.append(["`pf`, batches of 100 (N = 5,000, one client)", 100 * len(batch) / sum(batch),
                           100 * len(batch) / max(batch_cpu, 1e-9), batch_cpu, "–", "–"])
@@ -300,9 +275,9 @@ def _processes(srv: Server, assets: list[str], streams: list[list[dict]]
     ports = [results.get(timeout=120)[1] for _ in procs]  # every client connected, none started
     split = _connections_per_worker(srv, ports)
     start.wait(timeout=120)
-    cpu0, t0 = _cpu_seconds(srv.proc.pid), time.perf_counter()
+    cpu0, t0 = cpu_seconds(srv.proc.pid), time.perf_counter()
     outcomes = [results.get(timeout=600) for _ in procs]
-    wall, cpu = time.perf_counter() - t0, _cpu_seconds(srv.proc.pid) - cpu0
+    wall, cpu = time.perf_counter() - t0, cpu_seconds(srv.proc.pid) - cpu0
     for p in procs:
         p.join()
     errors = [o[1] for o in outcomes if o[0] == "error"]
@@ -327,7 +302,7 @@ def _connections_per_worker(srv: Server, client_ports: list[int]) -> list[int] |
                 if int(local.rsplit(":", 1)[1], 16) == srv.port and int(remote.rsplit(":", 1)[1], 16) in client_ports:
                     inodes.add(f"socket:[{inode}]")
         counts = []
-        for pid in [srv.proc.pid, *_children(srv.proc.pid)]:
+        for pid in [srv.proc.pid, *children(srv.proc.pid)]:
             fds = Path(f"/proc/{pid}/fd")
             held = sum(1 for fd in fds.iterdir() if _link(fd) in inodes)
             if held:
@@ -363,8 +338,8 @@ def _threads(srv: Server, assets: list[str], streams: list[list[dict]]
         t.start()
     start.wait()
     own0 = time.process_time()
-    cpu0, t0 = _cpu_seconds(srv.proc.pid), time.perf_counter()
+    cpu0, t0 = cpu_seconds(srv.proc.pid), time.perf_counter()
     for t in threads:
         t.join()
-    wall, cpu = time.perf_counter() - t0, _cpu_seconds(srv.proc.pid) - cpu0
+    wall, cpu = time.perf_counter() - t0, cpu_seconds(srv.proc.pid) - cpu0
     return lat, time.process_time() - own0, cpu, wall

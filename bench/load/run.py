@@ -32,7 +32,6 @@ import resource
 import shlex
 import shutil
 import signal
-import socket
 import subprocess
 import sys
 import tempfile
@@ -51,6 +50,7 @@ from bench.load.results import (
     route_rows,
     route_table,
 )
+from bench.processes import children, cpu_seconds, free_port
 
 REPO = plan.REPO
 LOCUSTFILE = Path(__file__).resolve().with_name("locustfile.py")
@@ -64,31 +64,6 @@ def default_workers() -> int:
     """``make run``'s worker count: one per core, at most 4."""
     cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count() or 1
     return min(4, cores)
-
-
-def free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
-
-
-def cpu_seconds(pid: int) -> float:
-    """User + system CPU seconds of ``pid`` and its live child processes (the service's workers)."""
-    total = 0.0
-    for p in [pid, *_children(pid)]:
-        try:
-            fields = Path(f"/proc/{p}/stat").read_text().rsplit(")", 1)[1].split()
-        except OSError:
-            continue
-        total += (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
-    return total
-
-
-def _children(pid: int) -> list[int]:
-    try:
-        return [int(c) for c in Path(f"/proc/{pid}/task/{pid}/children").read_text().split()]
-    except OSError:
-        return []
 
 
 # --- PostgreSQL -----------------------------------------------------------------------------
@@ -195,7 +170,7 @@ class Service:
                 break
             try:
                 if httpx.get(self.base + "/healthz", timeout=2).status_code == 200 and (
-                        self.workers == 1 or len(_children(self.proc.pid)) >= self.workers):
+                        self.workers == 1 or len(children(self.proc.pid)) >= self.workers):
                     time.sleep(2.0 if self.workers > 1 else 0.0)  # every worker has imported the app
                     return self
             except httpx.HTTPError:
