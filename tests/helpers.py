@@ -7,12 +7,13 @@ module can be read, moved or deleted without breaking another.
 from __future__ import annotations
 
 import socket
+import threading
 import time
 from typing import Any
 
 from app.config import get_settings
 from app.db import session as db_session
-from tests.factories import fleet_paths, plate_model
+from tests.factories import asset_body, fleet_paths, plate_model
 
 
 def free_port() -> int:
@@ -41,6 +42,23 @@ def clear_caches() -> None:
         db_session.get_engine().dispose()
     db_session.get_engine.cache_clear()
     db_session.get_sessionmaker.cache_clear()
+
+
+def create_at_once(client: Any, n: int, headers: dict[str, str] | None = None) -> list[int]:
+    """Statuses of ``n`` asset creations released at the same instant from ``n`` threads."""
+    statuses: list[int] = []
+    start = threading.Barrier(n)
+
+    def create(i: int) -> None:
+        start.wait()
+        statuses.append(client.post("/v1/assets", json=asset_body(f"racer-{i}"), headers=headers).status_code)
+
+    threads = [threading.Thread(target=create, args=(i,)) for i in range(n)]
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join()
+    return statuses
 
 
 def poll(client: Any, location: str, headers: dict[str, str] | None = None,

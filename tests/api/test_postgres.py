@@ -16,14 +16,14 @@ from sqlalchemy import create_engine, text
 
 from app.db.migrations import upgrade_to_head
 from tests.factories import asset_body, plate_measurements, steam_turbine
-from tests.helpers import clear_caches
+from tests.helpers import clear_caches, create_at_once
 
 PG_URL = os.environ.get("RESONANCE_TEST_POSTGRES_URL")
 pytestmark = pytest.mark.skipif(not PG_URL, reason="RESONANCE_TEST_POSTGRES_URL is not set")
 
 
-@pytest.fixture
-def pg_client(monkeypatch: pytest.MonkeyPatch) -> Iterator[TestClient]:
+def _empty_migrated_database(monkeypatch: pytest.MonkeyPatch) -> None:
+    """Wipe the test database, migrate it to head and point the service at it."""
     engine = create_engine(PG_URL)
     with engine.begin() as conn:
         conn.execute(text("DROP SCHEMA public CASCADE"))
@@ -32,6 +32,11 @@ def pg_client(monkeypatch: pytest.MonkeyPatch) -> Iterator[TestClient]:
     upgrade_to_head(PG_URL)
     monkeypatch.setenv("DATABASE_URL", PG_URL)
     monkeypatch.delenv("PHM_API_KEYS", raising=False)
+
+
+@pytest.fixture
+def pg_client(monkeypatch: pytest.MonkeyPatch) -> Iterator[TestClient]:
+    _empty_migrated_database(monkeypatch)
     clear_caches()
     from app.main import create_app
 
@@ -118,19 +123,7 @@ def test_quota_race_on_postgres(pg_client: TestClient, monkeypatch: pytest.Monke
 
     monkeypatch.setenv("TENANT_QUOTAS", json.dumps({"*": {"assets": 3}}))
     get_settings.cache_clear()
-    statuses: list[int] = []
-    start = threading.Barrier(6)
-
-    def create(i: int) -> None:
-        start.wait()
-        statuses.append(pg_client.post("/v1/assets", json=asset_body(f"r{i}")).status_code)
-
-    threads = [threading.Thread(target=create, args=(i,)) for i in range(6)]
-    for t in threads:
-        t.start()
-    for t in threads:
-        t.join()
-    assert sorted(statuses) == [201, 201, 201, 422, 422, 422]
+    assert sorted(create_at_once(pg_client, 6)) == [201, 201, 201, 422, 422, 422]
     assert pg_client.get("/v1/assets").json()["total"] == 3
     get_settings.cache_clear()
 
@@ -139,17 +132,10 @@ def test_requests_waiting_for_the_group_commit_hold_no_connection(monkeypatch: p
     """With a pool of two connections and eight concurrent batches, every batch is applied:
     a request gives its read connection back before it waits for the group committer, which
     needs one of the pool's to commit (held, they would starve it into pool timeouts)."""
-    engine = create_engine(PG_URL)
-    with engine.begin() as conn:
-        conn.execute(text("DROP SCHEMA public CASCADE"))
-        conn.execute(text("CREATE SCHEMA public"))
-    engine.dispose()
-    upgrade_to_head(PG_URL)
-    monkeypatch.setenv("DATABASE_URL", PG_URL)
+    _empty_migrated_database(monkeypatch)
     monkeypatch.setenv("DB_POOL_SIZE", "2")
     monkeypatch.setenv("DB_MAX_OVERFLOW", "0")
     monkeypatch.setenv("DB_POOL_TIMEOUT_S", "3")
-    monkeypatch.delenv("PHM_API_KEYS", raising=False)
     clear_caches()
     from app.main import create_app
 

@@ -8,14 +8,13 @@ share; two creations racing for the last slot cannot both get it.
 from __future__ import annotations
 
 import json
-import threading
 
 import pytest
 from pydantic import ValidationError
 
 from app.config import Settings, get_settings
 from tests.factories import asset_body
-from tests.helpers import assert_problem
+from tests.helpers import assert_problem, create_at_once
 
 ACME, ZETA = {"X-API-Key": "k-acme"}, {"X-API-Key": "k-zeta"}
 
@@ -76,19 +75,7 @@ def test_a_named_quota_wins_over_the_default(keyed_client, quotas):
 
 def test_two_creations_racing_for_the_last_slot_cannot_both_get_it(keyed_client, quotas):
     quotas({"acme": {"assets": 3}})
-    statuses: list[int] = []
-    start = threading.Barrier(6)
-
-    def create(i: int) -> None:
-        start.wait()
-        statuses.append(keyed_client.post("/v1/assets", json=asset_body(f"r{i}"), headers=ACME).status_code)
-
-    threads = [threading.Thread(target=create, args=(i,)) for i in range(6)]
-    for t in threads:
-        t.start()
-    for t in threads:
-        t.join()
-    assert sorted(statuses) == [201, 201, 201, 422, 422, 422]
+    assert sorted(create_at_once(keyed_client, 6, headers=ACME)) == [201, 201, 201, 422, 422, 422]
     assert _count(keyed_client, ACME) == 3
 
 
