@@ -11,6 +11,8 @@ import threading
 import time
 from typing import Any
 
+from sqlalchemy import create_engine, text
+
 from app.config import get_settings
 from app.db import session as db_session
 from tests.factories import asset_body, fleet_paths, plate_model
@@ -59,6 +61,23 @@ def create_at_once(client: Any, n: int, headers: dict[str, str] | None = None) -
     for t in threads:
         t.join()
     return statuses
+
+
+def stored_state(database_url: str, asset_id: str) -> bytes:
+    """The stored snapshot of the (single) component of ``asset_id``, read past the service."""
+    engine = create_engine(database_url)
+    with engine.connect() as conn:
+        blob = conn.execute(text("SELECT state FROM components WHERE asset_id = :a"), {"a": asset_id}).scalar_one()
+    engine.dispose()
+    return blob
+
+
+def store_state(database_url: str, asset_id: str, blob: bytes) -> None:
+    """Overwrite the stored snapshot of ``asset_id``'s component past the service (to damage it)."""
+    engine = create_engine(database_url)
+    with engine.begin() as conn:
+        conn.execute(text("UPDATE components SET state = :s WHERE asset_id = :a"), {"s": blob, "a": asset_id})
+    engine.dispose()
 
 
 def poll(client: Any, location: str, headers: dict[str, str] | None = None,

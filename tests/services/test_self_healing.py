@@ -6,10 +6,10 @@ from __future__ import annotations
 import logging
 
 import pytest
-from sqlalchemy import create_engine, text
 
 from app.services.tracker_store import tracker_cache
 from tests.factories import asset_body, plate_measurements
+from tests.helpers import store_state, stored_state
 
 MAGIC_AND_VERSION = 10  # 8 bytes of magic, then the format version (uint16)
 
@@ -25,19 +25,6 @@ def _damage(blob: bytes, how: str) -> bytes:
     raise ValueError(how)
 
 
-def _stored_state(database_url: str, aid: str) -> bytes:
-    engine = create_engine(database_url)
-    with engine.connect() as conn:
-        blob = conn.execute(text("SELECT state FROM components WHERE asset_id = :a"), {"a": aid}).scalar_one()
-    engine.dispose()
-    return blob
-
-
-def _store_state(database_url: str, aid: str, blob: bytes) -> None:
-    engine = create_engine(database_url)
-    with engine.begin() as conn:
-        conn.execute(text("UPDATE components SET state = :s WHERE asset_id = :a"), {"s": blob, "a": aid})
-    engine.dispose()
 
 
 @pytest.mark.parametrize("how", ["flipped byte", "truncated", "unknown version"])
@@ -48,8 +35,8 @@ def test_a_damaged_tracker_is_rebuilt_in_the_request(client, database_url, caplo
     healthy = client.post("/v1/assets", json=asset_body(name="healthy", method=method)).json()["id"]
     for aid in (damaged, healthy):
         assert client.post(f"/v1/assets/{aid}/measurements", json={"measurements": ms[:5]}).status_code == 200
-    good = _stored_state(database_url, damaged)
-    _store_state(database_url, damaged, _damage(good, how))
+    good = stored_state(database_url, damaged)
+    store_state(database_url, damaged, _damage(good, how))
     tracker_cache().clear()
 
     with caplog.at_level(logging.WARNING, logger="app.services.rebuild"):
@@ -65,7 +52,7 @@ def test_a_damaged_tracker_is_rebuilt_in_the_request(client, database_url, caplo
     assert len(message) < 400 and repr(good[16:48])[2:-1] not in message  # no blob in the log
 
     # written back: readable again, and the asset goes on exactly like its twin
-    assert _stored_state(database_url, damaged) == good
+    assert stored_state(database_url, damaged) == good
     tracker_cache().clear()
     for aid in (damaged, healthy):
         assert client.post(f"/v1/assets/{aid}/measurements", json={"measurements": ms[5:]}).status_code == 200
@@ -81,7 +68,7 @@ def test_a_damaged_tracker_heals_on_the_write_path_too(client, database_url):
     healthy = client.post("/v1/assets", json=asset_body(name="h")).json()["id"]
     for aid in (damaged, healthy):
         client.post(f"/v1/assets/{aid}/measurements", json={"measurements": ms[:3]})
-    _store_state(database_url, damaged, _damage(_stored_state(database_url, damaged), "flipped byte"))
+    store_state(database_url, damaged, _damage(stored_state(database_url, damaged), "flipped byte"))
     tracker_cache().clear()
     for aid in (damaged, healthy):
         r = client.post(f"/v1/assets/{aid}/measurements", json={"measurements": ms[3:]})

@@ -7,28 +7,12 @@ import threading
 import time
 
 import pytest
-from sqlalchemy import create_engine, text
 
 from app.config import get_settings
 from app.services import rebuild
 from app.services.tracker_store import tracker_cache
 from tests.factories import asset_body, plate_measurements
-from tests.helpers import assert_problem
-
-
-def _state(database_url: str, aid: str) -> bytes:
-    engine = create_engine(database_url)
-    with engine.connect() as conn:
-        blob = conn.execute(text("SELECT state FROM components WHERE asset_id = :a"), {"a": aid}).scalar_one()
-    engine.dispose()
-    return blob
-
-
-def _set_state(database_url: str, aid: str, blob: bytes) -> None:
-    engine = create_engine(database_url)
-    with engine.begin() as conn:
-        conn.execute(text("UPDATE components SET state = :s WHERE asset_id = :a"), {"s": blob, "a": aid})
-    engine.dispose()
+from tests.helpers import assert_problem, store_state, stored_state
 
 
 @pytest.fixture
@@ -57,8 +41,8 @@ def test_a_slow_rebuild_answers_503_then_finishes_in_the_background(client, data
     aid = client.post("/v1/assets", json=asset_body(method="coupling_aware")).json()["id"]
     assert client.post(f"/v1/assets/{aid}/measurements", json={"measurements": ms[:6]}).status_code == 200
     expected_state = client.get(f"/v1/assets/{aid}/state").json()
-    good = _state(database_url, aid)
-    _set_state(database_url, aid, good[: len(good) // 2])
+    good = stored_state(database_url, aid)
+    store_state(database_url, aid, good[: len(good) // 2])
     tracker_cache().clear()
 
     for path in ("state", "rul", "state"):
@@ -73,9 +57,9 @@ def test_a_slow_rebuild_answers_503_then_finishes_in_the_background(client, data
 
     gate.set()
     deadline = time.monotonic() + 30
-    while _state(database_url, aid) != good and time.monotonic() < deadline:
+    while stored_state(database_url, aid) != good and time.monotonic() < deadline:
         time.sleep(0.02)
-    assert _state(database_url, aid) == good, "the rebuild was written back bit for bit"
+    assert stored_state(database_url, aid) == good, "the rebuild was written back bit for bit"
     r = client.get(f"/v1/assets/{aid}/state")
     assert r.status_code == 200 and r.json() == expected_state
     assert client.get(f"/v1/assets/{aid}/measurements").json()["total"] == 6
@@ -90,11 +74,11 @@ def test_a_rebuild_within_the_budget_answers_normally(client, database_url, gate
     ms = plate_measurements(5)
     aid = client.post("/v1/assets", json=asset_body()).json()["id"]
     assert client.post(f"/v1/assets/{aid}/measurements", json={"measurements": ms}).status_code == 200
-    good = _state(database_url, aid)
+    good = stored_state(database_url, aid)
     expected = client.get(f"/v1/assets/{aid}/rul").json()
-    _set_state(database_url, aid, good[:100])
+    store_state(database_url, aid, good[:100])
     tracker_cache().clear()
     get_settings.cache_clear()
     r = client.get(f"/v1/assets/{aid}/rul")
     assert r.status_code == 200 and r.json() == expected
-    assert _state(database_url, aid) == good and len(started) == 1
+    assert stored_state(database_url, aid) == good and len(started) == 1
