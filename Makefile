@@ -15,7 +15,7 @@ WORKERS ?= $(shell $(PYTHON) -c 'import os; print(min(4, len(os.sched_getaffinit
 METRICS_DIR ?= var/metrics
 export DATABASE_URL LOG_LEVEL
 
-.PHONY: install migrate run test openapi bench bench-quick clean
+.PHONY: install migrate run lint test openapi bench bench-quick clean
 
 $(PY):
 	@test -n "$(PYTHON)" || { echo "Python 3.11 or newer is needed (python3 on PATH)"; exit 1; }
@@ -36,7 +36,12 @@ run: migrate
 	rm -rf $(METRICS_DIR) && mkdir -p $(METRICS_DIR)
 	PROMETHEUS_MULTIPROC_DIR=$(abspath $(METRICS_DIR)) $(PY) -m app.serve --host $(HOST) --port $(PORT) --workers $(WORKERS) --log-level $(shell echo $(LOG_LEVEL) | tr A-Z a-z)
 
-test: install
+# Lint and types first (configuration in pyproject.toml), then the whole suite.
+lint: install
+	$(PY) -m ruff check app tests bench migrations
+	$(PY) -m mypy
+
+test: lint
 	$(PY) -m pytest
 
 openapi: install

@@ -314,7 +314,8 @@ def _asset_show(args: argparse.Namespace, client: ResonanceClient, o: Out) -> in
         return EXIT_OK
     state = client.read_asset_state(args.asset_id)
     o.line(f"{asset.name}  ({asset.id})  seed {asset.seed}"
-           + (f", system {asset.system_id}" if asset.system_id else "") + (f", fleet {asset.fleet}" if asset.fleet else ""))
+           + (f", system {asset.system_id}" if asset.system_id else "")
+           + (f", fleet {asset.fleet}" if asset.fleet else ""))
     o.table("components", ["component", "method", "particles", "unit", "fleet"],
             [(c.id, c.method, c.n_particles, c.unit_id or "", c.fleet or "") for c in asset.components])
     _state_table(o, state)
@@ -419,8 +420,8 @@ def _push(args: argparse.Namespace, client: ResonanceClient, o: Out) -> int:
            + (f", {plan.retracted} retracted (not sent)" if plan.retracted else "")
            + (f", {len(result.refused)} refused" if result.refused else "")
            + (f"; RUL median {result.rul_median:,.0f} cycles" if result.rul_median is not None else ""))
-    for line, detail in result.refused:
-        o.line(f"  refused line {line}: {detail}")
+    for line_no, detail in result.refused:
+        o.line(f"  refused line {line_no}: {detail}")
     return EXIT_OK
 
 
@@ -460,7 +461,8 @@ def _openapi(args: argparse.Namespace, client: ResonanceClient | None, o: Out) -
         from app.openapi_export import render
         text = render()
     else:
-        assert client is not None
+        if client is None:
+            raise RuntimeError("reading the document from a service needs a client")
         text = json.dumps(client.openapi(), indent=2) + "\n"
     if args.output is None:
         o.out.write(text)
@@ -511,7 +513,7 @@ def main(argv: Sequence[str] | None = None, *, transport: httpx.BaseTransport | 
     url = getattr(args, "url", None)
     try:
         if args.command == "openapi" and args.local:
-            return handler(args, None, o)
+            return _openapi(args, None, o)
         retry = RetryPolicy(retries=max(0, args.retries)) if hasattr(args, "retries") else None
         with ResonanceClient(url, getattr(args, "key", None), transport=transport, retry=retry) as client:
             return handler(args, client, o)

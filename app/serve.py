@@ -278,8 +278,9 @@ class Balancer:
         self._selector.unregister(self.listener)
         self.listener.close()
         for worker in self.workers:
-            if worker.process.is_alive():
-                os.kill(worker.process.pid, signal.SIGTERM)
+            pid = worker.process.pid  # None only for a process never started
+            if pid is not None and worker.process.is_alive():
+                os.kill(pid, signal.SIGTERM)
         deadline = time.monotonic() + STOP_TIMEOUT_S
         for worker in self.workers:
             worker.process.join(timeout=max(0.0, deadline - time.monotonic()))
@@ -298,7 +299,8 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--host", default="127.0.0.1")
     parser.add_argument("--port", type=int, default=8000)
     parser.add_argument("--workers", type=int, default=1, help="worker processes (default 1)")
-    parser.add_argument("--log-level", default="info", choices=["critical", "error", "warning", "info", "debug", "trace"])
+    parser.add_argument("--log-level", default="info",
+                        choices=["critical", "error", "warning", "info", "debug", "trace"])
     parser.add_argument("--no-access-log", action="store_true", help="no uvicorn access log lines")
     return parser
 

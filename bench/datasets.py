@@ -35,7 +35,8 @@ class Specimen:
 
 def _read(path: Path, length_col: str, scale: float) -> list[Specimen]:
     if not path.is_file():
-        raise FileNotFoundError(f"data file not found: {path.resolve()} (expected ../shared/data next to the repository)")
+        raise FileNotFoundError(f"data file not found: {path.resolve()} "
+                                "(expected ../shared/data next to the repository)")
     rows: dict[str, list[tuple[float, float]]] = {}
     with path.open(newline="") as fh:
         for r in csv.DictReader(fh):

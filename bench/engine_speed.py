@@ -9,10 +9,22 @@ on the same data, so their ratios depend little on the machine's phase.
 
 from __future__ import annotations
 
+from functools import partial
 
 from app.estimation import Estimator
-from bench.common import (METHODS, Section, fmt, ms_stats, normals_probe, plate_model, pyplot, savefig, simulate_path,
-                          table, timed)
+from bench.common import (
+    METHODS,
+    Section,
+    fmt,
+    ms_stats,
+    normals_probe,
+    plate_model,
+    pyplot,
+    savefig,
+    simulate_path,
+    table,
+    timed,
+)
 
 SIZES = (1000, 10_000, 100_000)
 WARMUP = 5
@@ -37,18 +49,18 @@ def time_methods(n: int, runs: int, stop: float) -> dict[str, dict]:
         path = simulate_path(r, 0.001, step=50.0, stop=stop)
         for m in METHODS:
             est = Estimator.create(plate_model(), {"method": m}, n_particles=n, seed=r)
-            for k, (c, y) in enumerate(zip(path.cycles, path.measured)):
-                dt = timed(lambda: est.update(float(c), float(y)))
+            for k, (c, y) in enumerate(zip(path.cycles, path.measured, strict=True)):
+                dt = timed(partial(est.update, float(c), float(y)))
                 if k >= WARMUP:
                     acc[m]["updates"].append(dt)
             a = acc[m]
-            a["quad"] += [timed(lambda: est.rul()) for _ in range(5)]
-            a["stoch"] += [timed(lambda: est.rul(mode="stochastic")) for _ in range(1 if n >= 100_000 else 2)]
+            a["quad"] += [timed(est.rul) for _ in range(5)]
+            a["stoch"] += [timed(partial(est.rul, mode="stochastic")) for _ in range(1 if n >= 100_000 else 2)]
             blob = est.to_bytes()
             a["size"] = len(blob)
             a["detached"] = len(est.to_bytes(detach_parameters=True))
             a["write"] += [timed(est.to_bytes) for _ in range(5)]
-            a["read"] += [timed(lambda: Estimator.from_bytes(blob)) for _ in range(5)]
+            a["read"] += [timed(partial(Estimator.from_bytes, blob)) for _ in range(5)]
     out = {}
     for m, a in acc.items():
         upd = ms_stats(a["updates"]) | {"mean": 1e3 * sum(a["updates"]) / len(a["updates"])}
@@ -116,7 +128,8 @@ def run(quick: bool) -> Section:
         "**State size** (bytes of the whole snapshot `Estimator.to_bytes()`, and of the snapshot without the "
         "static parameters, `to_bytes(detach_parameters=True)`, which the service writes with every measurement; "
         "the parameters are written apart only when resampling changed them), and the "
-        "median ms to write the whole snapshot (`to_bytes`) and read it back (`Estimator.from_bytes`), 5 calls each per run:",
+        "median ms to write the whole snapshot (`to_bytes`) and read it back (`Estimator.from_bytes`), "
+        "5 calls each per run:",
         table(["method"] + [h for n in SIZES for h in (f"N={n:,} bytes", "without parameters", "write", "read")],
               size_rows),
         link,

@@ -302,7 +302,7 @@ def _plot(aggs: dict, name: str, title: str, goals: bool) -> str:
         ax.set_xticks(x, [f"{f:.0%} of life" for f in FRACTIONS])
     handles, labels = axes[0].get_legend_handles_labels()
     h1, l1 = axes[1].get_legend_handles_labels()
-    handles += [h for h, lab in zip(h1, l1) if lab == "goal band (coverage)"]
+    handles += [h for h, lab in zip(h1, l1, strict=True) if lab == "goal band (coverage)"]
     labels += [lab for lab in l1 if lab == "goal band (coverage)"]
     fig.legend(handles, labels, loc="upper center", bbox_to_anchor=(0.5, 0.0), ncol=4, fontsize=7, frameon=False)
     return savefig(fig, name)

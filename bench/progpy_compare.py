@@ -51,7 +51,7 @@ def run_progpy(seed: int, n: int, resample_fcn, predict_samples: int | None) -> 
     pf = ParticleFilter(model, _prior(MVN), num_particles=n, t0=0.0, dt=100.0,
                         measurement_noise={"a_obs": SIGMA_V}, resample_fcn=resample_fcn)
     times, mean, sd, lo, hi = [], [], [], [], []
-    for c, y in zip(path.cycles, path.measured):
+    for c, y in zip(path.cycles, path.measured, strict=True):
         t0 = time.perf_counter()
         pf.estimate(float(c), {}, {"a_obs": float(y)})
         times.append(time.perf_counter() - t0)
@@ -72,7 +72,7 @@ def run_ours(seed: int, n: int, predict: bool) -> dict:
     path = simulate_path(seed, SIGMA_V, stop=T_EVAL)
     est = Estimator.create(plate_model(SIGMA_V), {"method": "pf"}, n_particles=n, seed=seed)
     times, mean, sd, lo, hi = [], [], [], [], []
-    for c, y in zip(path.cycles, path.measured):
+    for c, y in zip(path.cycles, path.measured, strict=True):
         t0 = time.perf_counter()
         est.update(float(c), float(y))
         times.append(time.perf_counter() - t0)
@@ -145,7 +145,8 @@ def run(quick: bool) -> Section:
     a = accuracy(ours_runs)
     pred["ours quadrature"] = ms_stats([r["predict_s"] for r in ours_runs if "predict_s" in r])
     pred["ours stochastic"] = ms_stats([r["predict_stoch_s"] for r in ours_runs if "predict_s" in r])
-    acc_rows.append(["Resonance `pf` (systematic, ESS 0.5)", a["rmse_mm"], a["sd_mm"], a["cov95"], a["rul_rel"], a["rul_cov90"]])
+    acc_rows.append(["Resonance `pf` (systematic, ESS 0.5)", a["rmse_mm"], a["sd_mm"], a["cov95"], a["rul_rel"],
+                     a["rul_cov90"]])
     for name, fcn in resamplers.items():
         runs = [run_progpy(s, n_acc, fcn, 1000 if s in pred_seeds else None) for s in seeds]
         a = accuracy(runs)
@@ -172,5 +173,6 @@ def run(quick: bool) -> Section:
     ])
     summary = ratio_lines + [f"progpy predict: MonteCarlo {mc:.0f} ms vs ours quadrature {base:.2f} ms "
                              f"(ratio {mc / base:.0f})"]
-    summary += [f"progpy accuracy {r[0]}: RMSE {fmt(r[1])} mm, cov95 {fmt(r[3])}, RUL cov90 {fmt(r[5])}" for r in acc_rows]
+    summary += [f"progpy accuracy {r[0]}: RMSE {fmt(r[1])} mm, cov95 {fmt(r[3])}, RUL cov90 {fmt(r[5])}"
+                for r in acc_rows]
     return Section("Side by side with ProgPy", body, summary, headline=ratio_lines + summary[-4:])

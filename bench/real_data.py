@@ -61,7 +61,7 @@ def evaluate(specs: list[datasets.Specimen], base: dict, sigma_v: float, n: int,
     res = {}
     for method, kernel in configs:
         recs = []
-        for i, (s, p) in enumerate(zip(specs, priors)):
+        for i, (s, p) in enumerate(zip(specs, priors, strict=True)):
             recs += predict_specimen(s, base, p, sigma_v, method, kernel, n, a_crit, seed=i)
         res[method, kernel] = recs
     return res
@@ -161,7 +161,7 @@ def evaluate_virkler(subs: list[datasets.Specimen], full: dict, n: int, configs)
     base = datasets.VIRKLER_MODEL
     all_specs = list(full.values())
     fits = {s.name: datasets.paris_fit(s, base) for s in all_specs}
-    priors = dict(zip(fits, datasets.loo_priors(list(fits.values()))))
+    priors = dict(zip(fits, datasets.loo_priors(list(fits.values())), strict=True))
     res = {}
     for method, kernel in configs:
         recs = []

@@ -123,7 +123,7 @@ def _measurements(seed: int, count: int) -> list[dict]:
     """An An–Choi–Kim path read every 5 cycles (up to ~600 readings before failure)."""
     p = simulate_path(seed, 0.001, step=5.0)
     return [{"component": "c1", "cycles": float(c), "value": float(y)}
-            for c, y in list(zip(p.cycles, p.measured))[:count]]
+            for c, y in list(zip(p.cycles, p.measured, strict=True))[:count]]
 
 
 def _ingest_singles(client: httpx.Client, aid: str, ms: list[dict], warmup: int = 5) -> list[float]:
@@ -174,7 +174,8 @@ def run(quick: bool) -> Section:
                 times.append(time.perf_counter() - t0)
             st = ms_stats(times)
             rows.append([label, st["median"], st["p90"], st["p99"], st["n"]])
-            summary.append(f"service {path.rsplit('/', 1)[1]} N=10,000: p50 {fmt(st['median'])} ms, p99 {fmt(st['p99'])} ms")
+            summary.append(f"service {path.rsplit('/', 1)[1]} N=10,000: p50 {fmt(st['median'])} ms, "
+                           f"p99 {fmt(st['p99'])} ms")
     for workers, n, clients in ((1, 1000, "processes"), (2, 1000, "processes"), (2, 5000, "processes"),
                                 (2, 5000, "threads")):
         with Server(workers) as srv:
@@ -294,7 +295,7 @@ def _processes(srv: Server, assets: list[str], streams: list[list[dict]]
     procs = [ctx.Process(target=_client_process,
                          args=(srv.port, aid, [json.dumps({"measurements": [m]}).encode() for m in ms],
                                CONC_WARMUP, start, results))
-             for aid, ms in zip(assets, streams)]
+             for aid, ms in zip(assets, streams, strict=True)]
     for p in procs:
         p.start()
     ports = [results.get(timeout=120)[1] for _ in procs]  # every client connected, none started

@@ -37,7 +37,7 @@ def run_seed(scenario: str, method: str, seed: int, n: int | None = None) -> dic
     est = Estimator.create(plate_model(sc["sigma_v"]), {"method": method}, n_particles=n or sc["n"],
                            disturbance_scale=sc["scale"], seed=seed)
     errs, recs = [], []
-    for c, a, y in zip(path.cycles, path.truth, path.measured):
+    for c, a, y in zip(path.cycles, path.truth, path.measured, strict=True):
         est.update(float(c), float(y))
         errs.append(est.state()["crack_m"]["mean"] - a)
         if c in sc["evals"]:
@@ -82,7 +82,7 @@ def run(quick: bool) -> Section:
     x = np.arange(len(METHODS))
     for j, s in enumerate(SCENARIOS):
         for ax, key, lab in zip(axes, ("rel", "cov90", "crps"), ("RUL median rel. error", "90 % coverage",
-                                                                 "CRPS (cycles)")):
+                                                                 "CRPS (cycles)"), strict=True):
             ax.bar(x + (j - 0.5) * 0.4, [res[s, m][key] for m in METHODS], 0.4, label=s)
             ax.set(ylabel=lab)
     axes[1].axhline(0.9, color="k", ls="--", lw=1)

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import copy
 import json
+import math
 from pathlib import Path
 from typing import Any
 
@@ -38,7 +39,6 @@ def steam_turbine() -> dict[str, Any]:
 
 
 # --- assets -------------------------------------------------------------------------------
-import math as _math
 
 ACK_DELTA_SIGMA = 75.0
 ACK_TRUE_M = 3.8
@@ -54,7 +54,7 @@ def plate_model(**overrides: Any) -> dict[str, Any]:
         "critical_crack_m": 0.05,
         "prior": {
             "crack_m": {"mean": ACK_A0, "sd": 0.0},
-            "log10_c": {"mean": -23 / _math.log(10), "sd": 1.1 / _math.log(10)},
+            "log10_c": {"mean": -23 / math.log(10), "sd": 1.1 / math.log(10)},
             "m": {"mean": 4.0, "sd": 0.2},
         },
         "measurement_noise_m": 0.001,
@@ -66,7 +66,7 @@ def plate_model(**overrides: Any) -> dict[str, Any]:
 def plate_crack(cycles: float, m: float = ACK_TRUE_M, c: float = ACK_TRUE_C, a0: float = ACK_A0) -> float:
     """Closed-form Paris-law crack length of the infinite plate: a(N) for m ≠ 2."""
     k = 1 - m / 2
-    return (a0 ** k + k * c * (ACK_DELTA_SIGMA * _math.sqrt(_math.pi)) ** m * cycles) ** (1 / k)
+    return (a0 ** k + k * c * (ACK_DELTA_SIGMA * math.sqrt(math.pi)) ** m * cycles) ** (1 / k)
 
 
 def plate_measurements(n: int = 10, step: float = 100.0, component: str = "c1",
@@ -89,7 +89,7 @@ def asset_body(name: str = "rotor-1", *, n_particles: int = 400, method: str = "
 # --- fleets -------------------------------------------------------------------------------
 #: A population of plate cracks: (log10 C, m) jointly normal, strongly negatively correlated
 #: (as in real data, SPEC §3), around the An–Choi–Kim constants.
-FLEET_MEAN = (_math.log10(ACK_TRUE_C), ACK_TRUE_M)
+FLEET_MEAN = (math.log10(ACK_TRUE_C), ACK_TRUE_M)
 FLEET_SD = (0.08, 0.04)
 FLEET_RHO = -0.9
 FLEET_NOISE_M = 0.0001
@@ -103,7 +103,7 @@ def fleet_cov() -> list[list[float]]:
 def plate_cycles_to(a_end: float, m: float, c: float, a0: float = ACK_A0) -> float:
     """Cycles for the infinite-plate crack to grow from ``a0`` to ``a_end`` (closed form, m ≠ 2)."""
     k = 1 - m / 2
-    return (a_end ** k - a0 ** k) / (k * c * (ACK_DELTA_SIGMA * _math.sqrt(_math.pi)) ** m)
+    return (a_end ** k - a0 ** k) / (k * c * (ACK_DELTA_SIGMA * math.sqrt(math.pi)) ** m)
 
 
 def fleet_paths(n: int, seed: int, readings: int = 20, a_end: float = 0.04,
@@ -120,5 +120,5 @@ def fleet_paths(n: int, seed: int, readings: int = 20, a_end: float = 0.04,
         end = plate_cycles_to(a_end, m, c)
         cycles = [float(round(end * (i + 1) / readings)) for i in range(readings)]
         values = [round(plate_crack(x, m=m, c=c) + float(rng.normal(0.0, noise_m)), 8) for x in cycles]
-        out.append(((float(log10_c), float(m)), list(zip(cycles, values))))
+        out.append(((float(log10_c), float(m)), list(zip(cycles, values, strict=True))))
     return out

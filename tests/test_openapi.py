@@ -104,7 +104,8 @@ def test_a_python_client_generates_from_the_document(tmp_path):
     sys.path.insert(0, str(tmp_path))
     try:
         for module in ("resonance_api.api.assets.create_asset", "resonance_api.api.assets.read_asset_rul",
-                       "resonance_api.api.measurements.retract_measurement", "resonance_api.api.fleets.fit_fleet_prior"):
+                       "resonance_api.api.measurements.retract_measurement",
+                       "resonance_api.api.fleets.fit_fleet_prior"):
             assert callable(importlib.import_module(module).sync), module
         assert hasattr(importlib.import_module("resonance_api.client"), "Client")
     finally:

@@ -55,7 +55,7 @@ def test_a_closed_connection_frees_its_place_on_its_worker(served: Served):
     owners = [served.worker_of(conn) for conn in conns]
     assert sorted(Counter(owners).values()) == [2, 2]
     emptied = owners[0]
-    for conn, owner in zip(conns, owners):
+    for conn, owner in zip(conns, owners, strict=True):
         if owner == emptied:
             conn.close()
     time.sleep(1.0)  # the worker reports its open connections ten times a second

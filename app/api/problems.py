@@ -145,12 +145,12 @@ def install_problem_handlers(app: FastAPI) -> None:
         return problem_response(500, "An unexpected error occurred; it has been logged.")
 
 
-def _driver_outages() -> tuple[type[BaseException], ...]:
+def _driver_outages() -> tuple[type[Exception], ...]:
     """The DB-API errors that mean "the database cannot be used now" (the write path runs
     statements on the driver's cursor, so they arrive unwrapped too)."""
     import sqlite3
 
-    kinds: list[type[BaseException]] = [sqlite3.OperationalError]
+    kinds: list[type[Exception]] = [sqlite3.OperationalError]
     try:
         import psycopg
     except ImportError:  # pragma: no cover - PostgreSQL support is optional
@@ -162,7 +162,7 @@ def _driver_outages() -> tuple[type[BaseException], ...]:
 
 #: SQLAlchemy's errors for an unreachable or unusable database (connection refused, lock,
 #: pool timeout, read-only or full disk), and the drivers' own.
-DATABASE_OUTAGES: tuple[type[BaseException], ...] = (
+DATABASE_OUTAGES: tuple[type[Exception], ...] = (
     sa_exc.OperationalError, sa_exc.InterfaceError, sa_exc.TimeoutError, *_driver_outages())
 #: A failure is logged at most once in this many seconds; the rest are counted.
 OUTAGE_LOG_INTERVAL_S = 60.0

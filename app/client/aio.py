@@ -1,4 +1,5 @@
-"""The asynchronous client, :class:`AsyncResonanceClient` (the same methods as :class:`~app.client.ResonanceClient`, awaited)."""
+"""The asynchronous client, :class:`AsyncResonanceClient` (the same methods as
+:class:`~app.client.ResonanceClient`, awaited)."""
 
 from __future__ import annotations
 
@@ -223,7 +224,8 @@ class AsyncResonanceClient:
             if not got.items or offset >= got.total:
                 return
 
-    async def list_measurement_changes(self, asset_id: str, limit: int = 100, offset: int = 0) -> MeasurementChangesPublic:
+    async def list_measurement_changes(self, asset_id: str, limit: int = 100,
+                                       offset: int = 0) -> MeasurementChangesPublic:
         return await self.send(c.list_measurement_changes(asset_id, limit, offset))
 
     async def retract_measurement(self, asset_id: str, seq: int) -> MeasurementChanged:
@@ -296,7 +298,8 @@ class AsyncResonanceClient:
     async def read_fleet_fit(self, name: str, fit_id: str) -> FleetFitPublic:
         return await self.send(c.read_fleet_fit(name, fit_id))
 
-    async def wait_for_fleet_fit(self, fit: FleetFitPublic, timeout_s: float = 300.0, poll_s: float = 0.5) -> FleetFitPublic:
+    async def wait_for_fleet_fit(self, fit: FleetFitPublic, timeout_s: float = 300.0,
+                                 poll_s: float = 0.5) -> FleetFitPublic:
         """Poll a fit until it is no longer running (``TimeoutError`` after ``timeout_s``)."""
         deadline = time.monotonic() + timeout_s
         while fit.status == "running":

@@ -22,11 +22,11 @@ from __future__ import annotations
 
 from collections.abc import Iterator, Mapping, Sequence
 from contextlib import contextmanager
-from typing import Any
+from typing import Any, cast
 
-from sqlalchemy import Insert, Table, bindparam, insert
+from sqlalchemy import ClauseElement, Insert, Table, bindparam, insert
 from sqlalchemy.engine import Connection, Dialect, Engine
-from sqlalchemy.sql.expression import Executable
+from sqlalchemy.sql.compiler import SQLCompiler
 
 
 def insert_all_columns(table: Table) -> Insert:
@@ -44,8 +44,8 @@ class DriverStatement:
     driver's parameters, which :meth:`run` and :meth:`run_many` execute.
     """
 
-    def __init__(self, statement: Executable, dialect: Dialect) -> None:
-        compiled = statement.compile(dialect=dialect)
+    def __init__(self, statement: ClauseElement, dialect: Dialect) -> None:
+        compiled = cast(SQLCompiler, statement.compile(dialect=dialect))
         if compiled.positional:
             names = list(compiled.positiontup or ())
         else:
@@ -63,10 +63,10 @@ class DriverStatement:
         """The driver's parameters for one set of values (a tuple or a dict by paramstyle)."""
         try:
             row = [values[name] if proc is None else proc(values[name])
-                   for name, proc in zip(self.names, self.processors)]
+                   for name, proc in zip(self.names, self.processors, strict=True)]
         except KeyError as exc:
             raise ValueError(f"no value for the statement's parameter {exc.args[0]!r}") from None
-        return tuple(row) if self.positional else dict(zip(self.keys, row))
+        return tuple(row) if self.positional else dict(zip(self.keys, row, strict=True))
 
     def run(self, cursor: Any, parameters: tuple | dict) -> int:
         """Run once with parameters made by :meth:`parameters`; the rows it matched (rowcount).

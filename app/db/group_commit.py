@@ -112,7 +112,7 @@ class GroupCommitter:
         if results is not None:
             self.transactions += 1
             self.jobs += len(batch)
-            for job, ok in zip(batch, results):
+            for job, ok in zip(batch, results, strict=True):
                 job.ok, job.done = bool(ok), True
             return
         for job in batch:

@@ -30,12 +30,12 @@ from sqlalchemy import bindparam, update
 from sqlalchemy.engine import Connection, Dialect, Engine
 
 from app.db.driver import DriverStatement, driver_cursor, insert_all_columns
-from app.db.models import Asset, Component, ComponentParameters, HistoryEntry, Measurement
+from app.db.models import Asset, Component, ComponentParameters, HistoryEntry, Measurement, table_of
 from app.db.session import committer_for
 
-_ASSETS = Asset.__table__
-_COMPONENTS = Component.__table__
-_PARAMETERS = ComponentParameters.__table__
+_ASSETS = table_of(Asset)
+_COMPONENTS = table_of(Component)
+_PARAMETERS = table_of(ComponentParameters)
 
 
 @dataclass(frozen=True)
@@ -88,8 +88,8 @@ def _statements(dialect: Dialect) -> _Statements:
                    _PARAMETERS.c.component_id == bindparam("b_id"),
                    _PARAMETERS.c.digest != bindparam("b_digest"))
             .values(digest=bindparam("b_digest"), snapshot=bindparam("b_snapshot")), dialect),
-        insert_measurements=DriverStatement(insert_all_columns(Measurement.__table__), dialect),
-        insert_history=DriverStatement(insert_all_columns(HistoryEntry.__table__), dialect),
+        insert_measurements=DriverStatement(insert_all_columns(table_of(Measurement)), dialect),
+        insert_history=DriverStatement(insert_all_columns(table_of(HistoryEntry)), dialect),
     )
 
 

@@ -5,7 +5,7 @@ the migrated schema with this metadata)."""
 from __future__ import annotations
 
 from datetime import datetime, timezone
-from typing import Any
+from typing import Any, cast
 
 from sqlalchemy import (
     JSON,
@@ -17,6 +17,7 @@ from sqlalchemy import (
     Integer,
     LargeBinary,
     String,
+    Table,
     Text,
     text,
 )
@@ -28,6 +29,11 @@ from app.db.types import UTCDateTime
 
 def utcnow() -> datetime:
     return datetime.now(timezone.utc)
+
+
+def table_of(model: type[Base]) -> Table:
+    """The Core table of an ORM class (declared as a ``FromClause``; every class here maps one table)."""
+    return cast(Table, model.__table__)
 
 
 class System(Base):

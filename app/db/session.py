@@ -20,7 +20,6 @@ from app.config import get_settings, sqlite_path
 from app.db.driver import driver_transaction
 from app.db.group_commit import GroupCommitter, group_committer
 
-
 #: Pooled SQLite connections: anyio's default limit of worker threads (40).
 SQLITE_POOL_SIZE = 40
 
@@ -44,7 +43,7 @@ def make_engine(url: str, *, sqlite_synchronous: str = "FULL") -> Engine:
         engine = create_engine(url, connect_args={"check_same_thread": False, "timeout": 30}, **pool)
 
         @event.listens_for(engine, "connect")
-        def _sqlite_pragmas(dbapi_connection, _record) -> None:  # type: ignore[no-untyped-def]
+        def _sqlite_pragmas(dbapi_connection, _record) -> None:
             cursor = dbapi_connection.cursor()
             cursor.execute("PRAGMA journal_mode=WAL")
             cursor.execute("PRAGMA foreign_keys=ON")

@@ -11,6 +11,7 @@ users see identical rules and identical error locations.
 from __future__ import annotations
 
 import math
+from itertools import pairwise
 from typing import Annotated, Literal
 
 from pydantic import BaseModel, ConfigDict, Field, model_validator
@@ -105,25 +106,37 @@ class PriorConfig(StrictModel):
 
     @model_validator(mode="after")
     def _one_form(self) -> "PriorConfig":
+        self.check_one_form()
+        return self
+
+    def check_one_form(self) -> None:
+        """ValueError unless the Paris constants take exactly one form, joint or independent."""
         independent = (self.log10_c is not None, self.m is not None)
         if self.paris is not None:
             if any(independent):
                 raise ValueError("give either paris (joint) or log10_c and m (independent), not both")
         elif not all(independent):
             raise ValueError("give log10_c and m (independent normals) or paris (a joint normal block)")
-        return self
+
+    def independent(self) -> tuple[NormalPrior, NormalPrior]:
+        """The independent normals of (log10 C, m); only for a prior without a joint ``paris`` block."""
+        if self.log10_c is None or self.m is None:
+            raise ValueError("the Paris constants take a joint prior (paris), not independent normals")
+        return self.log10_c, self.m
 
     def paris_mean(self) -> tuple[float, float]:
         """Prior mean of (log10 C, m), whichever form the prior takes."""
         if self.paris is not None:
             return float(self.paris.mean[0]), float(self.paris.mean[1])
-        return float(self.log10_c.mean), float(self.m.mean)
+        log10_c, m = self.independent()
+        return float(log10_c.mean), float(m.mean)
 
     def paris_cov(self) -> list[list[float]]:
         """Prior covariance of (log10 C, m) (diagonal for independent normals)."""
         if self.paris is not None:
             return [[float(v) for v in row] for row in self.paris.cov]
-        return [[float(self.log10_c.sd) ** 2, 0.0], [0.0, float(self.m.sd) ** 2]]
+        log10_c, m = self.independent()
+        return [[float(log10_c.sd) ** 2, 0.0], [0.0, float(m.sd) ** 2]]
 
     def paris_free(self) -> tuple[bool, bool]:
         """Which of (log10 C, m) are free (prior sd > 0); a fixed one never moves."""
@@ -149,7 +162,7 @@ class RateCorrectionConfig(StrictModel):
     def _knots(self) -> "RateCorrectionConfig":
         if len(self.values) != len(self.knots_m):
             raise ValueError(f"give one value per knot ({len(self.knots_m)} knots, {len(self.values)} values)")
-        if any(b <= a for a, b in zip(self.knots_m, self.knots_m[1:])):
+        if any(b <= a for a, b in pairwise(self.knots_m)):
             raise ValueError("knots_m must increase strictly")
         if any(abs(v) > 10.0 for v in self.values):
             raise ValueError("values must lie in [-10, 10] (a factor e^10 on the growth rate at most)")

@@ -141,7 +141,8 @@ class Estimator:
             if cycles < 0:
                 raise ValueError(f"cycles must be ≥ 0, got {cycles!r}")
         elif cycles <= self.cloud.cycles:
-            raise ValueError(f"cycles must be greater than the last measurement's ({self.cloud.cycles!r}), got {cycles!r}")
+            raise ValueError(f"cycles must be greater than the last measurement's ({self.cloud.cycles!r}), "
+                             f"got {cycles!r}")
         if sigma_m is None:
             sigma = float(self.model_cfg.measurement_noise_m)
         else:
@@ -168,6 +169,8 @@ class Estimator:
             self.method.step(cycles, value, sigma, gate=probe)
         except guard.ReadingRefused:
             pass
+        if probe.check is None:  # a step always consults its gate
+            raise RuntimeError("the step did not consult the reading's gate")
         return probe.check
 
     def update(self, cycles: float, value: float, sigma_m: float | None = None, *,
@@ -257,7 +260,7 @@ class Estimator:
         w = c.weights()
         if mode == "quadrature" or h is None:
             t = rul_mod.hitting_cycles_quadrature(self.model, c.a, c.log10_c, c.m, forecast.held(), a_crit)
-            if forecast.reverting():
+            if forecast.memory_cycles is not None and forecast.reverting():
                 t = rul_mod.reverting_time_change(t, forecast.deviation, forecast.memory_cycles)
             if mode == "quadrature":
                 if forecast.spread_in_quadrature and forecast.fluctuates():
@@ -350,6 +353,8 @@ class Estimator:
         except (KeyError, TypeError) as exc:
             raise ValueError(f"malformed estimator snapshot: {exc}") from exc
         if meta["detached"]:  # the same blob is what parameters_bytes() gives while these arrays last
+            if parameters is None:  # decode refuses a detached snapshot without them
+                raise ValueError("a detached snapshot needs its parameter snapshot")
             kept = bytes(parameters)
             est.cloud.kept_for_parameters(_KEPT_PARAMETERS, lambda: kept)
         return est

@@ -28,7 +28,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from app.estimation.arrays import Array
-from app.estimation.config import EstimatorConfig
+from app.estimation.config import EstimatorConfig, LikelihoodName
 from app.estimation.liu_west import covariance_factor, liu_west_pair, reflect_into
 from app.estimation.observation import log_likelihood
 from app.estimation.paris import PARAMETER_BOUNDS, ParisModel, no_disturbance
@@ -127,7 +127,7 @@ class ParticleCloud:
         in-place write, which would leave the value stale, fails loudly instead.
         """
         kept = self._derived.get(key)
-        if kept is not None and all(old is new for old, new in zip(kept[0], sources)):
+        if kept is not None and all(old is new for old, new in zip(kept[0], sources, strict=True)):
             return kept[1]  # type: ignore[return-value]
         value = compute()
         for array in sources:
@@ -181,7 +181,7 @@ class ParticleCloud:
         return scale_per_ref * math.sqrt(gap / self.model.reference_cycles)
 
     # -------------------------------------------------------------- update
-    def measurement_log_likelihood(self, y: float, sigma: float, kind: str | None = None) -> Array:
+    def measurement_log_likelihood(self, y: float, sigma: float, kind: LikelihoodName | None = None) -> Array:
         """ln p(y | a_i) under the model's likelihood, or ``kind`` (SPEC §3)."""
         return log_likelihood(y, self.a, sigma, kind or self.model.cfg.likelihood)
 

@@ -394,7 +394,7 @@ def refit_with_correction(members: Sequence[ComponentHistory], fits: Sequence[Co
                           correction: RateCorrection) -> list[ComponentFit]:
     """Step 1 again with the fleet's g(a) in the rate; a member whose refit fails keeps its first fit."""
     out = []
-    for h, f in zip(members, fits):
+    for h, f in zip(members, fits, strict=True):
         try:
             out.append(fit_component(h, correction))
         except ValueError:
@@ -423,7 +423,7 @@ def fitted_noise(members: Sequence[ComponentHistory], fits: Sequence[ComponentFi
                                  fixed_sigma_v=with_u.measurement_noise_m)
     # each member's covariance of its constants under the fitted noise: the GLS information of its
     # rate series (a member without a usable series keeps its autocorrelation-inflated one)
-    by_key = dict(zip(with_u.keys, with_u.covs))
+    by_key = dict(zip(with_u.keys, with_u.covs, strict=True))
     covs = np.array([by_key.get(f.key, f.cov) for f in fits])
     noise = {
         "measurement_noise_m": with_u.measurement_noise_m,

@@ -27,8 +27,9 @@ members (:data:`CV_FOLDS` folds, member i in fold i mod folds): for each K in
 :data:`KNOT_CANDIDATES`, and for K = 0 (no correction), β is fitted on the other folds and
 scored by the held-out members' residual sum of squares after their own fixed-effect
 projection; the fewest knots whose total is within one standard error of the best total
-win (:func:`choose_knots`), K = 0 included (then the fit has no correction).  Members, not intervals, are held out because a member's rate deviations are
-strongly autocorrelated: an interval's neighbours would give its value away.
+win (:func:`choose_knots`), K = 0 included (then the fit has no correction).  Members, not
+intervals, are held out because a member's rate deviations are strongly autocorrelated: an
+interval's neighbours would give its value away.
 """
 
 from __future__ import annotations
@@ -85,6 +86,8 @@ class _Member:
 def _members(series: Sequence[RateSeries], knots: Array, variable: str) -> list[_Member]:
     out = []
     for s in series:
+        if s.a_mid is None:
+            raise ValueError(f"member {s.key!r} has no mid cracks to evaluate a rate correction at")
         phi = hat_basis(s.a_mid, knots, variable)
         out.append(_Member(_annihilate(s.x, s.e), _annihilate(s.x, phi), s.x.T @ phi))
     return out
@@ -95,7 +98,7 @@ def _solve(members: Sequence[_Member]) -> Array:
     constraint = sum(m.xtphi for m in members)
     basis = null_space(constraint)
     if basis.shape[1] == 0:
-        return np.zeros(constraint.shape[1])
+        return np.zeros(basis.shape[0])  # one zero per knot
     a = np.vstack([m.aphi @ basis for m in members])
     b = np.concatenate([m.ae for m in members])
     gamma, *_ = np.linalg.lstsq(a, b, rcond=None)
@@ -126,7 +129,7 @@ def choose_knots(scores: dict[int, Array]) -> int:
     for the total score, K* the best; K = 0 (no correction) is a candidate like any other.
     """
     totals = {k: float(v.sum()) for k, v in scores.items()}
-    best = min(totals, key=totals.get)
+    best = min(totals, key=totals.__getitem__)
     for k in sorted(scores):
         diff = scores[k] - scores[best]
         se = float(np.std(diff, ddof=1)) * math.sqrt(diff.size) if diff.size > 1 else 0.0

@@ -165,7 +165,7 @@ def fit_noise_levels(series: Sequence[RateSeries], sigma_v0: float, span: float,
         except (np.linalg.LinAlgError, ValueError):
             return 1e300
 
-    res = minimize(objective, z0[free], method="L-BFGS-B", bounds=list(zip(lo[free], hi[free])),
+    res = minimize(objective, z0[free], method="L-BFGS-B", bounds=list(zip(lo[free], hi[free], strict=True)),
                    options={"maxiter": 200, "eps": 1e-4})
     z_best = res.x if np.all(np.isfinite(res.x)) else z0[free]
     tau, mem, sw, sv = levels(z_best)

@@ -28,7 +28,6 @@ from app.estimation.estimator import Estimator
 from app.estimation.fleet_member import member_configs
 from app.estimation.rul_summary import summarise_rul
 
-
 #: Nominal coverage of the scored interval and its quantiles.
 ALPHA = 0.1
 QUANTILES = (ALPHA / 2, 0.5, 1 - ALPHA / 2)

@@ -85,14 +85,35 @@ class Geometry:
     delta_p_mn: float | None = None
     delta_sigma_mpa: float | None = None
 
+    @property
+    def _width(self) -> float:
+        """W of a ``ct`` or ``mt`` specimen."""
+        if self.width_m is None:
+            raise ValueError(f"geometry {self.kind!r} has no width_m")
+        return self.width_m
+
+    @property
+    def _specimen(self) -> tuple[float, float, float]:
+        """(ΔP in MN, B, W) of a ``ct`` or ``mt`` specimen."""
+        if self.delta_p_mn is None or self.thickness_m is None:
+            raise ValueError(f"geometry {self.kind!r} has no delta_p_mn or thickness_m")
+        return self.delta_p_mn, self.thickness_m, self._width
+
+    @property
+    def _delta_sigma(self) -> float:
+        """Δσ of the infinite plate."""
+        if self.delta_sigma_mpa is None:
+            raise ValueError(f"geometry {self.kind!r} has no delta_sigma_mpa")
+        return self.delta_sigma_mpa
+
     def delta_k_formula(self, a: ArrayLike) -> Array:
         """ΔK from the raw formula, with ``a`` clipped into [0, upper_limit_m] (always finite)."""
         x = np.clip(np.asarray(a, dtype=float), 0.0, self.upper_limit_m)
         if self.kind == "ct":
-            return delta_k_compact_tension(x, self.delta_p_mn, self.thickness_m, self.width_m)
+            return delta_k_compact_tension(x, *self._specimen)
         if self.kind == "mt":
-            return delta_k_middle_tension(x, self.delta_p_mn, self.thickness_m, self.width_m)
-        return delta_k_infinite_plate(x, self.delta_sigma_mpa)
+            return delta_k_middle_tension(x, *self._specimen)
+        return delta_k_infinite_plate(x, self._delta_sigma)
 
     def delta_k(self, a: ArrayLike) -> Array:
         """ΔK in MPa·√m; ``+inf`` at or above the upper validity limit (failed), never NaN."""
@@ -114,7 +135,7 @@ class Geometry:
             x += self._log_k0
             return x
         if self.kind == "mt":  # ln(ΔP/(BW)) + ½ln π + ½ln(a / cos(πa/W))
-            c = x * (math.pi / self.width_m)
+            c = x * (math.pi / self._width)
             np.cos(c, out=c)
             x /= c
             with np.errstate(divide="ignore"):
@@ -122,7 +143,7 @@ class Geometry:
             x *= 0.5
             x += self._log_k0
             return x
-        x *= 1.0 / self.width_m  # ct: α
+        x *= 1.0 / self._width  # ct: α
         p = _compact_tension_factor_inplace(x, divide_by_sqrt_alpha=False)
         np.log(p, out=p)
         p += self._log_k0
@@ -149,7 +170,8 @@ class Geometry:
         Plate: Δσ√π; ``mt``: ΔP√π/(BW); ``ct``: ΔP/(BW) (then F = f(α)/√α).
         """
         if self.kind == "ct":
-            return math.log(self.delta_p_mn / (self.thickness_m * self.width_m))
+            delta_p, thickness, width = self._specimen
+            return math.log(delta_p / (thickness * width))
         return self._log_k0
 
     def log_shape_factor(self, a: Array) -> Array:
@@ -162,14 +184,15 @@ class Geometry:
         if self.kind == "infinite_plate":
             x *= 0.0
             return x
+        width = self._width
         if self.kind == "mt":
-            x *= math.pi / self.width_m
+            x *= math.pi / width
             np.cos(x, out=x)
             np.log(x, out=x)
             x *= -0.5
             return x
-        np.maximum(x, 1e-12 * self.width_m, out=x)
-        x *= 1.0 / self.width_m  # α
+        np.maximum(x, 1e-12 * width, out=x)
+        x *= 1.0 / width  # α
         p = _compact_tension_factor_inplace(x, divide_by_sqrt_alpha=True)
         np.log(p, out=p)
         return p
@@ -178,10 +201,11 @@ class Geometry:
     def _log_k0(self) -> float:
         """Additive constant of ln ΔK: ln(Δσ√π), ln(ΔP√π/(BW)) or ln(ΔP/(B√W))."""
         if self.kind == "infinite_plate":
-            return math.log(self.delta_sigma_mpa) + 0.5 * math.log(math.pi)
+            return math.log(self._delta_sigma) + 0.5 * math.log(math.pi)
+        delta_p, thickness, width = self._specimen
         if self.kind == "mt":
-            return math.log(self.delta_p_mn / (self.thickness_m * self.width_m)) + 0.5 * math.log(math.pi)
-        return math.log(self.delta_p_mn / (self.thickness_m * math.sqrt(self.width_m)))
+            return math.log(delta_p / (thickness * width)) + 0.5 * math.log(math.pi)
+        return math.log(delta_p / (thickness * math.sqrt(width)))
 
     def outside_validity(self, a: ArrayLike) -> NDArray[np.bool_]:
         """True where the crack is below the geometry's lower validity limit (SPEC §3).
@@ -211,10 +235,10 @@ def make_geometry(cfg: ModelConfig) -> Geometry:
     width, thickness = float(g.width_m), float(g.thickness_m)
     if load.delta_p_n is not None:
         delta_p_mn = float(load.delta_p_n) / N_PER_MN
-    elif g.type == "mt":
+    elif g.type == "mt" and load.delta_sigma_mpa is not None:
         delta_p_mn = float(load.delta_sigma_mpa) * thickness * width
     else:
-        raise ValueError("geometry 'ct' takes its load as delta_p_n")
+        raise ValueError(f"geometry '{g.type}' takes its load as delta_p_n")
     if g.type == "ct":
         upper, lower = ALPHA_UPPER * width, CT_ALPHA_LOWER * width
     else:

@@ -96,8 +96,9 @@ class ReadingCheck:
         if self.limit_m is not None:
             out["limit_m"] = self.limit_m
             out["limit"] = self.limit_kind
-        if self.predicted_mean_m is not None:
-            low, high = self.band_m
+        band = self.band_m
+        if self.predicted_mean_m is not None and band is not None:
+            low, high = band
             out["predicted"] = {"mean_m": self.predicted_mean_m, "sd_m": self.predicted_sd_m,
                                 "low_m": low, "high_m": high, "outlier_sigma": self.outlier_sigma}
             out["sigmas"] = self.sigmas
@@ -157,15 +158,16 @@ def outlier_check(cycles: float, value: float, sigma: float, predicted: tuple[fl
     sd = predictive_sd(crack_sd, noise_sd, growth, lag)
     k = float(estimator_cfg.outlier_sigma)
     z = abs(value - mean) / sd
-    parts = dict(predicted_mean_m=mean, predicted_sd_m=sd, sigmas=z, outlier_sigma=k,
-                 crack_sd_m=crack_sd, noise_sd_m=noise_sd, growth_m=growth, lag_m=lag)
-    if z <= k:
-        return ReadingCheck(cycles, value, "ok", "the reading agrees with the prediction", **parts)
-    message = (f"{_metres(value)} at cycles {cycles:g} is {z:.3g} predictive sds from the predicted "
-               f"{_metres(mean)} (readings within {k:g} sds, {_metres(mean - k * sd)} to "
-               f"{_metres(mean + k * sd)}, pass); values are in metres. Check the reading, or send it "
-               f"with \"force\": true to apply it as it is")
-    return ReadingCheck(cycles, value, "outlier", message, **parts)
+    verdict: Verdict = "ok" if z <= k else "outlier"
+    if verdict == "ok":
+        message = "the reading agrees with the prediction"
+    else:
+        message = (f"{_metres(value)} at cycles {cycles:g} is {z:.3g} predictive sds from the predicted "
+                   f"{_metres(mean)} (readings within {k:g} sds, {_metres(mean - k * sd)} to "
+                   f"{_metres(mean + k * sd)}, pass); values are in metres. Check the reading, or send it "
+                   f"with \"force\": true to apply it as it is")
+    return ReadingCheck(cycles, value, verdict, message, predicted_mean_m=mean, predicted_sd_m=sd, sigmas=z,
+                        outlier_sigma=k, crack_sd_m=crack_sd, noise_sd_m=noise_sd, growth_m=growth, lag_m=lag)
 
 
 class OutlierGate:

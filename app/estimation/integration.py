@@ -194,9 +194,16 @@ def substep_count(variation: Array, live: NDArray[np.bool_] | None = None) -> in
     return int(min(MAX_SUBSTEPS, max(1, math.ceil(q / SHAPE_VARIATION_PER_STEP - 1e-9))))
 
 
+def _correction(rate: PowerLawRate) -> RateCorrection:
+    """The correction g of a corrected rate (what the ``_extra`` integrators are for)."""
+    if rate.correction is None:
+        raise ValueError("the rate has no correction g(a)")
+    return rate.correction
+
+
 def _extra_term(geometry: Geometry, rate: PowerLawRate, x: Array) -> Array:
     """m·ln F(a) + g(a) at x = ln a: the part of the corrected log rate not in the power law."""
-    t = rate.correction.of_log_a(x)
+    t = _correction(rate).of_log_a(x)
     if geometry.has_shape_factor:
         t += rate.m * geometry.log_shape_factor(np.exp(x))
     return t
@@ -248,13 +255,14 @@ def _integrate_corrected(geometry: Geometry, rate: PowerLawRate, x: Array, cycle
     correction) plus the total variation of g between the start and the midpoint's
     extrapolated end, so a kink of g inside the gap counts in full.
     """
+    corr = _correction(rate)
     extra0 = _extra_term(geometry, rate, x)
     lg, extra_mid, half = _midpoint_step_extra(geometry, rate, x, cycles, extra0)
     with np.errstate(invalid="ignore"):
         end = 2.0 * half - x
-        variation = rate.correction.variation_between(x, end)
+        variation = corr.variation_between(x, end)
         if geometry.has_shape_factor:
-            shape = (extra_mid - rate.correction.of_log_a(half)) - (extra0 - rate.correction.of_log_a(x))
+            shape = (extra_mid - corr.of_log_a(half)) - (extra0 - corr.of_log_a(x))
             np.abs(shape, out=shape)
             shape *= 2.0
             variation += shape

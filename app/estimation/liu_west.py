@@ -133,7 +133,7 @@ def liu_west_pair(
         np.multiply(w, d1, out=wd)
         s11 = float(wd @ d1)
         if kind == "joint":
-            l00, l10, l11 = cholesky_2x2(s00, s01, s11)
+            l00, l10, l11 = map(float, cholesky_2x2(s00, s01, s11))
         else:
             l00, l10, l11 = math.sqrt(max(s00, 0.0)), 0.0, math.sqrt(max(s11, 0.0))
         z = rng.standard_normal((2, x0.shape[0]))
@@ -156,7 +156,7 @@ def liu_west_pair(
         new0, new1 = x0, _kernel_1d(x1, w, a, h, rng)
     if bounds is not None:
         out = []
-        for row, ok, (lo, hi) in zip((new0, new1), (f0, f1), bounds):
+        for row, ok, (lo, hi) in zip((new0, new1), (f0, f1), bounds, strict=True):
             if ok and (row.min() < lo or row.max() > hi):
                 row = reflect_into(row, lo, hi)
             out.append(row)

@@ -29,6 +29,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from app.estimation.arrays import Array
+from app.estimation.config import LikelihoodName
 from app.estimation.em import RecursiveEM, residual_message
 from app.estimation.filter import PARAMETERS, ParticleCloud
 from app.estimation.guard import DEGENERATE_ESS_FRACTION, DEGENERATE_SPREAD_FRACTION, REJUVENATION_FRACTION
@@ -91,7 +92,10 @@ class Method:
         x ← φ·x + σ_u·√(1 − φ²)·z with φ = e^{−ΔN/memory}: one standard normal per particle.
         """
         c = self.cloud
-        phi = math.exp(-gap / self.memory_cycles())
+        memory = self.memory_cycles()
+        if memory is None:
+            raise ValueError("a reverting disturbance needs disturbance_memory_cycles")
+        phi = math.exp(-gap / memory)
         out = c.rng.standard_normal(c.n)
         out *= self.sigma_u * math.sqrt(1.0 - phi * phi)
         out += phi * x
@@ -137,12 +141,13 @@ class Method:
         c = self.cloud
         gap = cycles - c.cycles
         w = c.weights()
-        saved = self._save_point() if gate is not None else None
         if gate is not None:  # where the cloud stood against the last reading: its lag behind the data
+            saved = self._save_point()
             before = float(w @ c.a)
             lag = abs(float(c.window[-1, 1]) - before) if c.window.shape[0] else 0.0
         moved = np.empty(0, dtype=np.intp)
-        a_prev = g = None
+        a_prev: Array | None = None
+        g: Array | None = None
         u: Array | float = 0.0
         if gap > 0:
             u = self.transition_disturbance(gap)
@@ -158,17 +163,17 @@ class Method:
             except BaseException:
                 self._restore(saved)
                 raise
-        kind = None
+        kind: LikelihoodName | None = None
         if robust:
             kind = "student_t"
             # WOA's window fitness scores the reading with the model's likelihood: widen its
             # scale to the reading's own distance from the prediction so it hardly steers moves
             c.window[-1, 2] = max(sigma, abs(y - mean))
         log_lik = c.measurement_log_likelihood(y, sigma, kind)
-        if gap > 0:
+        if a_prev is not None:  # the crack was propagated (gap > 0)
             moved = self.after_predict(a_prev, w, gap, log_lik)
         w_post = c.add_log_likelihood(log_lik)
-        if gap > 0:
+        if a_prev is not None and g is not None:
             self.after_update(w_post, a_prev, g, u, gap, moved, w_prior=w)
         collapsed = c.ess < DEGENERATE_ESS_FRACTION * c.n
         resampled = c.resample(w_post, force=self.always_resample or collapsed, metropolis=self.use_metropolis)
@@ -282,7 +287,8 @@ class CouplingAware(Method):
             # deviation δ_i, the slope part stays in (log10 C, m); the rate curve of
             # every particle (hence its fitness) is exactly the one WOA chose.
             lc, m_new = x[moved, 1], x[moved, 2]
-            level = _LN10 * (lc - c.log10_c[moved]) + (m_new - c.m[moved]) * model.geometry.log_delta_k_clipped(c.a[moved])
+            level = (_LN10 * (lc - c.log10_c[moved])
+                     + (m_new - c.m[moved]) * model.geometry.log_delta_k_clipped(c.a[moved]))
             lo, hi = PARAMETER_BOUNDS["log10_c"]
             lc_kept = np.clip(lc - level / _LN10, lo, hi)
             level -= _LN10 * (lc_kept - (lc - level / _LN10))

@@ -36,8 +36,11 @@ PARAMETER_BOUNDS: dict[str, tuple[float, float]] = {"log10_c": (-20.0, -2.0), "m
 
 _LN10 = math.log(10.0)
 
+#: The coupling disturbance u: one value shared by every particle, or one per particle.
+Disturbance = float | Array
 
-def no_disturbance(u: ArrayLike) -> bool:
+
+def no_disturbance(u: Disturbance) -> bool:
     """True for a scalar disturbance u = 0 (the rate is the plain Paris law)."""
     return np.ndim(u) == 0 and float(u) == 0.0
 
@@ -51,7 +54,7 @@ class ParisModel:
         if not isinstance(cfg, ModelConfig):
             raise TypeError("ParisModel needs a ModelConfig")
         joint = cfg.prior.paris is not None
-        for j, (name, mean) in enumerate(zip(("log10_c", "m"), cfg.prior.paris_mean())):
+        for j, (name, mean) in enumerate(zip(("log10_c", "m"), cfg.prior.paris_mean(), strict=True)):
             lo, hi = PARAMETER_BOUNDS[name]
             if not lo <= mean <= hi:
                 field = f"prior.paris.mean[{j}] ({name})" if joint else f"prior.{name}.mean"
@@ -68,13 +71,13 @@ class ParisModel:
 
     # ------------------------------------------------------------------ rate
     @staticmethod
-    def log_rate_coefficient(log10_c: ArrayLike, u: ArrayLike) -> Array:
+    def log_rate_coefficient(log10_c: ArrayLike, u: Disturbance) -> Array:
         """ln(C·e^u) = ln10·log10C + u, the additive constant of the log rate."""
         if no_disturbance(u):  # the common case: one pass fewer
             return np.multiply(np.asarray(log10_c, dtype=float), _LN10)
         return _LN10 * np.asarray(log10_c, dtype=float) + u
 
-    def growth_rate(self, a: ArrayLike, log10_c: ArrayLike, m: ArrayLike, u: ArrayLike = 0.0) -> Array:
+    def growth_rate(self, a: ArrayLike, log10_c: ArrayLike, m: ArrayLike, u: Disturbance = 0.0) -> Array:
         """Paris law da/dN = 10^log10C · e^{u + g(a)} · ΔK(a)^m (SPEC §3, §6), broadcasting.
 
         ``+inf`` at or above the upper validity limit (failed); 0 where ΔK = 0.
@@ -91,7 +94,8 @@ class ParisModel:
         """Per-particle constants of the rate for :mod:`app.estimation.integration` (with g(a), if any)."""
         return PowerLawRate(self.geometry, log_coef, m, self.correction)
 
-    def integrate_log_crack(self, log_a: Array, rate: PowerLawRate, cycles: float, floor_m: float | None = None) -> Array:
+    def integrate_log_crack(self, log_a: Array, rate: PowerLawRate, cycles: float,
+                            floor_m: float | None = None) -> Array:
         """ln a after ``cycles`` of noise-free growth (negative: backwards, floored at ``floor_m``)."""
         lower = None if floor_m is None else math.log(floor_m)
         return integrate_log_crack(self.geometry, rate, log_a, cycles, self._log_upper, lower)
@@ -113,6 +117,8 @@ class ParisModel:
         """
         x = np.log(a)
         if rate is None:
+            if log_coef is None or m is None:
+                raise ValueError("give the rate or its constants (log_coef and m)")
             rate = self.power_law_rate(log_coef, m)
         log_a_new = self.integrate_log_crack(x, rate, cycles)
         lg = np.subtract(log_a_new, x)
@@ -128,23 +134,24 @@ class ParisModel:
             raise ValueError(f"cycles must be a positive finite number, got {cycles!r}")
         return float(cycles)
 
-    def _prepare(self, a: ArrayLike, log10_c: ArrayLike, m: ArrayLike, u: ArrayLike, cycles: float):
+    def _prepare(self, a: ArrayLike, log10_c: ArrayLike, m: ArrayLike, u: Disturbance,
+                 cycles: float) -> tuple[Array, Array, Array, float]:
         cycles = self._gap(cycles)
-        a = np.asarray(a, dtype=float)
+        x = np.asarray(a, dtype=float)
         log_coef = self.log_rate_coefficient(log10_c, u)
-        m = np.asarray(m, dtype=float)
-        if log_coef.shape != a.shape or m.shape != a.shape:
-            a, log_coef, m = (np.ascontiguousarray(v) for v in np.broadcast_arrays(a, log_coef, m))
-        return a, log_coef, m, float(cycles)
+        mm = np.asarray(m, dtype=float)
+        if log_coef.shape != x.shape or mm.shape != x.shape:
+            x, log_coef, mm = (np.ascontiguousarray(v) for v in np.broadcast_arrays(x, log_coef, mm))
+        return x, log_coef, mm, float(cycles)
 
     def deterministic_growth(
-        self, a: ArrayLike, log10_c: ArrayLike, m: ArrayLike, u: ArrayLike, cycles: float
+        self, a: ArrayLike, log10_c: ArrayLike, m: ArrayLike, u: Disturbance, cycles: float
     ) -> Array:
         """Crack length after ``cycles`` of noise-free Paris growth (SPEC §3), capped at the limit."""
-        a, log_coef, m, cycles = self._prepare(a, log10_c, m, u, cycles)
+        x, log_coef, mm, cycles = self._prepare(a, log10_c, m, u, cycles)
         with np.errstate(over="ignore", divide="ignore", invalid="ignore"):
-            inc, log_a_new = self._increment(a, log_coef, m, cycles)
-            inc += a
+            inc, log_a_new = self._increment(x, log_coef, mm, cycles)
+            inc += x
             np.minimum(inc, self.upper_limit_m, out=inc)
             inc[log_a_new >= self._log_upper] = self.upper_limit_m
             return inc
@@ -158,7 +165,7 @@ class ParisModel:
         a: ArrayLike,
         log10_c: ArrayLike,
         m: ArrayLike,
-        u: ArrayLike,
+        u: Disturbance,
         cycles: float,
         rng: np.random.Generator,
         rate: PowerLawRate | None = None,
@@ -178,21 +185,23 @@ class ParisModel:
         when s > 0 (one standard normal per particle), so the random stream is
         reproducible.
         """
+        log_coef: Array | None
+        mm: Array | None
         if rate is None:
-            a, log_coef, m, cycles = self._prepare(a, log10_c, m, u, cycles)
+            x, log_coef, mm, cycles = self._prepare(a, log10_c, m, u, cycles)
         elif no_disturbance(u):
-            a, log_coef, m, cycles = np.asarray(a, dtype=float), None, None, self._gap(cycles)
-            if rate.k.shape != a.shape:
+            x, log_coef, mm, cycles = np.asarray(a, dtype=float), None, None, self._gap(cycles)
+            if rate.k.shape != x.shape:
                 raise ValueError("the kept rate is for another number of particles")
         else:
             raise ValueError("a kept rate is for u = 0 only")
         if not isinstance(rng, np.random.Generator):
             raise TypeError("rng must be a numpy.random.Generator")
         with np.errstate(over="ignore", divide="ignore", invalid="ignore"):
-            g, _ = self._increment(a, log_coef, m, cycles, rate)
+            g, _ = self._increment(x, log_coef, mm, cycles, rate)
             s = self.noise_scale(cycles)
             if s > 0.0:
-                inc = rng.standard_normal(a.shape)
+                inc = rng.standard_normal(x.shape)
                 inc *= s
                 inc -= 0.5 * s * s
                 np.exp(inc, out=inc)
@@ -201,7 +210,7 @@ class ParisModel:
                 inc = g.copy()
             if not no_disturbance(u):
                 g *= math.exp(-u) if np.ndim(u) == 0 else np.exp(-np.asarray(u, dtype=float))
-            inc += a
+            inc += x
             return np.minimum(inc, self.upper_limit_m, out=inc), g
 
     # -------------------------------------------------------------- particles
@@ -223,10 +232,11 @@ class ParisModel:
         if p.paris is not None:
             log10_c, m = joint_normal_in_bounds(p.paris_mean(), p.paris_cov(), int(n), rng)
             return {"a": a, "log10_c": log10_c, "m": m}
+        log10_c_prior, m_prior = p.independent()
         return {
             "a": a,
-            "log10_c": _truncated_normal(p.log10_c, *PARAMETER_BOUNDS["log10_c"], int(n), rng),
-            "m": _truncated_normal(p.m, *PARAMETER_BOUNDS["m"], int(n), rng),
+            "log10_c": _truncated_normal(log10_c_prior, *PARAMETER_BOUNDS["log10_c"], int(n), rng),
+            "m": _truncated_normal(m_prior, *PARAMETER_BOUNDS["m"], int(n), rng),
         }
 
     def margin(self, a: ArrayLike) -> Array:

@@ -83,7 +83,8 @@ def systematic_resample(weights: Array, rng: np.random.Generator, n: int | None 
     edges -= u
     np.ceil(edges, out=edges)
     np.clip(edges, 0.0, n_out, out=edges)
-    counts = np.diff(edges.astype(np.intp), prepend=0)
+    ends = edges.astype(np.intp)
+    counts = np.diff(ends, prepend=0)
     return np.repeat(np.arange(w.size), counts)
 
 

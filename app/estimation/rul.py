@@ -27,8 +27,8 @@ from numpy.polynomial.legendre import leggauss
 from numpy.typing import ArrayLike
 
 from app.estimation.arrays import Array
-from app.estimation.integration import MIN_CRACK_M
-from app.estimation.paris import ParisModel
+from app.estimation.integration import MIN_CRACK_M, RateCorrection
+from app.estimation.paris import Disturbance, ParisModel
 
 #: Composite Gauss–Legendre rule on [0, 1] in x = ln a: panels × nodes per panel.
 #: One 16-node panel integrates ln a spans up to 1 µm → 1 m with m = 10 to ~2e-7
@@ -54,7 +54,7 @@ def hitting_cycles_quadrature(
     a: ArrayLike,
     log10_c: ArrayLike,
     m: ArrayLike,
-    u: ArrayLike = 0.0,
+    u: Disturbance = 0.0,
     a_crit: float | None = None,
 ) -> Array:
     """Deterministic hitting time of a_crit per particle (SPEC §4.3 fast path).
@@ -78,7 +78,7 @@ def hitting_cycles_quadrature(
         raise ValueError("particles must be 1-d arrays")
     x0 = np.log(np.maximum(a, MIN_CRACK_M))
     if model.correction is not None:
-        return _hitting_cycles_corrected(model, x0, log_coef, m, math.log(a_c))
+        return _hitting_cycles_corrected(model, model.correction, x0, log_coef, m, math.log(a_c))
     span = np.maximum(math.log(a_c) - x0, 0.0)
     x = span[:, None] * _NODES[None, :]
     x += x0[:, None]
@@ -93,7 +93,8 @@ def hitting_cycles_quadrature(
     return np.where(span > 0.0, t, 0.0)
 
 
-def _hitting_cycles_corrected(model: ParisModel, x0: Array, log_coef: Array, m: Array, x_crit: float) -> Array:
+def _hitting_cycles_corrected(model: ParisModel, corr: RateCorrection, x0: Array, log_coef: Array, m: Array,
+                              x_crit: float) -> Array:
     """:func:`hitting_cycles_quadrature` with the rate correction g(a) (SPEC §6).
 
     g is piecewise linear with kinks at its knots, which a single Gauss–Legendre rule
@@ -101,7 +102,6 @@ def _hitting_cycles_corrected(model: ParisModel, x0: Array, log_coef: Array, m: 
     lie inside it (the same knots for every particle) and the 16-node rule is applied on
     each piece: N × (knots inside + 1) × 16 integrand values, smooth on every piece.
     """
-    corr = model.correction
     inner = corr.log_knots[(corr.log_knots > float(np.min(x0, initial=x_crit))) & (corr.log_knots < x_crit)]
     edges = np.concatenate(([-np.inf], inner, [x_crit]))
     # per particle, piece j covers [clip(edge_j), clip(edge_{j+1})] inside [x0_i, x_crit]
@@ -126,7 +126,7 @@ def hitting_cycles_stochastic(
     a: ArrayLike,
     log10_c: ArrayLike,
     m: ArrayLike,
-    u: "ArrayLike | DisturbanceForecast",
+    u: "Disturbance | DisturbanceForecast",
     rng: np.random.Generator,
     horizon_cycles: float,
     step_cycles: float | None = None,

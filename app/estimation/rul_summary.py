@@ -52,7 +52,7 @@ def _point_summary(
         "mean": _num(mean + shift),
         "median": _num(qv[0] + shift),
         "sd": _num(sd),
-        "quantiles": {repr(float(q)): _num(v + shift) for q, v in zip(quantiles, qv[1:])},
+        "quantiles": {repr(float(q)): _num(v + shift) for q, v in zip(quantiles, qv[1:], strict=True)},
     }
 
 
@@ -101,7 +101,7 @@ def summarise_rul(
     grid = np.linspace(0.0, t_max, n_reliability_points) if t_max > 0 else np.zeros(1)
     below = np.searchsorted(st, grid, side="right")
     r = 1.0 - np.where(below > 0, cw[np.maximum(below - 1, 0)], 0.0)
-    reliability = [{"cycles": float(t), "r": float(min(max(v, 0.0), 1.0))} for t, v in zip(grid, r)]
+    reliability = [{"cycles": float(t), "r": float(min(max(v, 0.0), 1.0))} for t, v in zip(grid, r, strict=True)]
 
     if finite.any():
         ft = times[finite]

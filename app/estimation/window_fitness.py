@@ -21,6 +21,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from app.estimation.arrays import Array
+from app.estimation.config import LikelihoodName
 from app.estimation.integration import MIN_CRACK_M, PowerLawRate
 from app.estimation.observation import log_likelihood
 
@@ -50,7 +51,7 @@ def window_log_likelihood(
     m: Array,
     u: Array | float,
     window: Array,
-    kind: str,
+    kind: LikelihoodName,
 ) -> Array:
     """WOA fitness: Σ_j ln p(y_j | â_j) over the window (SPEC §4.2).
 
@@ -65,7 +66,7 @@ def window_log_likelihood(
         log_coef = model.log_rate_coefficient(log10_c, u)
         with np.errstate(over="ignore", under="ignore", divide="ignore", invalid="ignore"):
             past = back_predict(model, a, log_coef, m, gaps)
-        for j, a_j in zip(range(window.shape[0] - 2, -1, -1), past):
+        for j, a_j in zip(range(window.shape[0] - 2, -1, -1), past, strict=True):
             fit += log_likelihood(float(window[j, 1]), a_j, float(window[j, 2]), kind)
     return fit
 
@@ -85,7 +86,7 @@ class WindowFitness:
     closed form over the whole cloud and keeps its per-particle constants for the subset.
     """
 
-    def __init__(self, model, a: Array, u: Array | float, window: Array, kind: str,
+    def __init__(self, model, a: Array, u: Array | float, window: Array, kind: LikelihoodName,
                  fit_now: Array | None = None) -> None:
         """``fit_now``: ln p(y_L | a) of the window's last row, when the caller has it already."""
         self.model, self.a, self.window, self.kind = model, np.asarray(a, dtype=float), window, kind
@@ -109,7 +110,8 @@ class WindowFitness:
     def _prepare(self, idx: NDArray[np.intp]) -> None:
         a = self.a[idx]
         self._idx, self._a_sub, self._u_sub = idx, a, self.u[idx]
-        if self._log_a_all is not None:  # full() ran: take the subset of its constants
+        # full() ran: take the subset of its constants
+        if self._log_a_all is not None and self._fit_now_all is not None:
             self._log_a, self._fit_now = self._log_a_all[idx], self._fit_now_all[idx]
             return
         self._log_a = np.log(np.maximum(a, MIN_CRACK_M))
@@ -128,7 +130,7 @@ class WindowFitness:
         """The plate's window fitness from ln a, u and the current-measurement term."""
         if not self.back_cycles:
             return fit_now.copy()
-        fit: Array | None = None
+        fit = fit_now  # a new array from the first earlier row on (fit_now is not written)
         rate = PowerLawRate(self.model.geometry, self.model.log_rate_coefficient(log10_c, u), m)
         with np.errstate(over="ignore", under="ignore", divide="ignore", invalid="ignore"):
             e = rate.relative_rate_exponent(log_a, None)
@@ -140,7 +142,7 @@ class WindowFitness:
                 np.fmax(g, floor, out=g)
                 np.exp(g, out=g)
                 ll = log_likelihood(float(self.window[j, 1]), g, float(self.window[j, 2]), self.kind)
-                if fit is None:
+                if j == 0:
                     fit = np.add(fit_now, ll, out=ll)
                 else:
                     fit += ll

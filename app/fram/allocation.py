@@ -69,7 +69,7 @@ def allocate_particles(
     order = sorted(range(len(units)), key=lambda k: (-(quotas[k] - counts[k]), k))
     for k in order[:leftover]:
         counts[k] += 1
-    return {u: n_min + c for u, c in zip(units, counts)}
+    return {u: n_min + c for u, c in zip(units, counts, strict=True)}
 
 
 def disturbance_scales(
@@ -86,4 +86,4 @@ def disturbance_scales(
     top = max(losses)
     if top == 0.0:
         return {u: 0.0 for u in units}
-    return {u: s * v / top for u, v in zip(units, losses)}
+    return {u: s * v / top for u, v in zip(units, losses, strict=True)}

@@ -48,7 +48,7 @@ def analyse(defn: SystemDefinition, graph: nx.DiGraph | None = None) -> dict[str
     dc = degree_centrality(g)
     ent = local_structure_entropy(g, dc)
     ec = influence_centrality(dc, ent, lam)
-    a_map = {uid: float(v) for uid, v in zip(ids, a)}
+    a_map = {uid: float(v) for uid, v in zip(ids, a, strict=True)}
     cl = coupling_loss_degree(ec, a_map)
     kappa = coupling_index(cl)
     btw = betweenness(g)

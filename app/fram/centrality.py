@@ -13,12 +13,15 @@ from __future__ import annotations
 
 import math
 from collections.abc import Mapping, Sequence
+from typing import overload
 
 import networkx as nx
 import numpy as np
 from numpy.typing import NDArray
 
 Values = Mapping[str, float] | Sequence[float] | NDArray[np.float64]
+#: Values without unit ids, in the units' order.
+Ordered = Sequence[float] | NDArray[np.float64]
 
 
 def _as_array(x: Values) -> tuple[list[str] | None, NDArray[np.float64]]:
@@ -29,7 +32,7 @@ def _as_array(x: Values) -> tuple[list[str] | None, NDArray[np.float64]]:
 
 
 def _out(keys: list[str] | None, arr: NDArray[np.float64]) -> dict[str, float] | NDArray[np.float64]:
-    return arr if keys is None else {k: float(v) for k, v in zip(keys, arr)}
+    return arr if keys is None else {k: float(v) for k, v in zip(keys, arr, strict=True)}
 
 
 def _safe_normalise(v: NDArray[np.float64]) -> NDArray[np.float64]:
@@ -65,6 +68,14 @@ def local_structure_entropy(g: nx.DiGraph, degree: Mapping[str, int] | None = No
     return result
 
 
+@overload
+def influence_centrality(dc: Mapping[str, float], e: Values, lam: float = 0.5) -> dict[str, float]: ...
+
+
+@overload
+def influence_centrality(dc: Ordered, e: Values, lam: float = 0.5) -> NDArray[np.float64]: ...
+
+
 def influence_centrality(dc: Values, e: Values, lam: float = 0.5) -> dict[str, float] | NDArray[np.float64]:
     """``EC_i = λ·DC_i/max DC + (1 − λ)·E_i/max E``, 0/0 taken as 0 (SPEC §2.3).
 
@@ -73,27 +84,43 @@ def influence_centrality(dc: Values, e: Values, lam: float = 0.5) -> dict[str, f
     if not (isinstance(lam, (int, float)) and math.isfinite(lam) and 0.0 <= lam <= 1.0):
         raise ValueError(f"lambda must be in [0, 1], got {lam!r}")
     keys, d = _as_array(dc)
-    ekeys, ev = _as_array(e)
-    if keys is not None and ekeys is not None:
-        if set(keys) != set(ekeys):
+    _, ev = _as_array(e)
+    if keys is not None and isinstance(e, Mapping):
+        if set(keys) != set(e):
             raise ValueError("degree and entropy must cover the same units")
-        ev = np.array([float(e[k]) for k in keys])  # type: ignore[index]
+        ev = np.array([float(e[k]) for k in keys])
     if d.shape != ev.shape:
         raise ValueError(f"degree and entropy must have the same length, got {d.size} and {ev.size}")
     return _out(keys, lam * _safe_normalise(d) + (1.0 - lam) * _safe_normalise(ev))
 
 
+@overload
+def coupling_loss_degree(ec: Mapping[str, float], a: Values) -> dict[str, float]: ...
+
+
+@overload
+def coupling_loss_degree(ec: Ordered, a: Values) -> NDArray[np.float64]: ...
+
+
 def coupling_loss_degree(ec: Values, a: Values) -> dict[str, float] | NDArray[np.float64]:
     """``CL_i = EC_i · A_i`` (SPEC §2.3)."""
     keys, ecv = _as_array(ec)
-    akeys, av = _as_array(a)
-    if keys is not None and akeys is not None:
-        if set(keys) != set(akeys):
+    _, av = _as_array(a)
+    if keys is not None and isinstance(a, Mapping):
+        if set(keys) != set(a):
             raise ValueError("influence centrality and variability must cover the same units")
-        av = np.array([float(a[k]) for k in keys])  # type: ignore[index]
+        av = np.array([float(a[k]) for k in keys])
     if ecv.shape != av.shape:
         raise ValueError(f"EC and A must have the same length, got {ecv.size} and {av.size}")
     return _out(keys, ecv * av)
+
+
+@overload
+def coupling_index(cl: Mapping[str, float]) -> dict[str, float]: ...
+
+
+@overload
+def coupling_index(cl: Ordered) -> NDArray[np.float64]: ...
 
 
 def coupling_index(cl: Values) -> dict[str, float] | NDArray[np.float64]:

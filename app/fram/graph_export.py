@@ -16,7 +16,8 @@ LIST_SEPARATOR = "; "
 
 
 def graph_json(g: nx.DiGraph) -> dict[str, Any]:
-    """Node-link JSON: ``{"nodes": [{id, name, subsystem, component}], "edges": [{source, target, weight, labels, aspects}]}``."""
+    """Node-link JSON: ``{"nodes": [{id, name, subsystem, component}],
+    "edges": [{source, target, weight, labels, aspects}]}``."""
     nodes = [
         {"id": n, "name": d.get("name"), "subsystem": d.get("subsystem"), "component": d.get("component")}
         for n, d in g.nodes(data=True)

@@ -68,9 +68,11 @@ def build_network(defn: SystemDefinition) -> nx.DiGraph:
     g = nx.DiGraph(name=defn.name)
     for u in defn.units:
         g.add_node(u.id, name=u.name, subsystem=u.subsystem, component=u.component)
-    table = dict(defn.aspect_weights) if defn.aspect_weights else None
+    table: dict[str, float] | None = ({a: w for a, w in defn.aspect_weights.items()} if defn.aspect_weights
+                                      else None)
     for (i, j), attrs in label_edges(defn.units).items():
-        g.add_edge(i, j, weight=_aspect_weight(attrs["aspects"], table), labels=attrs["labels"], aspects=attrs["aspects"])
+        g.add_edge(i, j, weight=_aspect_weight(attrs["aspects"], table), labels=attrs["labels"],
+                   aspects=attrs["aspects"])
 
     errors: list[dict] = []
     for k, c in enumerate(defn.couplings):

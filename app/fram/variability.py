@@ -28,7 +28,8 @@ def variability(
         raise ValueError(f"omega must have 4 entries, got shape {list(om.shape)}")
     if pt.shape != pp.shape or pt.shape[-1:] != (4,) or pt.ndim > 2:
         raise ValueError(
-            f"p_timing and p_precision must both be 4-vectors or (n, 4) arrays, got {list(pt.shape)} and {list(pp.shape)}"
+            f"p_timing and p_precision must both be 4-vectors or (n, 4) arrays, "
+            f"got {list(pt.shape)} and {list(pp.shape)}"
         )
     a = float(w_T) * (pt @ om) + float(w_P) * (pp @ om)
     return float(a) if np.ndim(a) == 0 else a

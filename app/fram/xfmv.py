@@ -109,7 +109,8 @@ def _functions(root: ET.Element, notes: list[str]) -> tuple[list[dict[str, Any]]
             raise _fail(["xfmv", "Functions", k, "IDNr"], f"function {k} has no IDNr")
         if nr in by_nr:
             raise _fail(["xfmv", "Functions", k, "IDNr"], f"function IDNr {nr} appears twice")
-        md = _flatten_metadata(fn.find("metadata")) if fn.find("metadata") is not None else {}
+        meta = fn.find("metadata")
+        md = _flatten_metadata(meta) if meta is not None else {}
         unit: dict[str, Any] = {"id": md.pop("resonance_unit_id", "") or f"f{nr}"}
         for key, field in RESERVED.items():
             if key in md and field != "id":
@@ -191,7 +192,7 @@ def _implied(units: list[dict[str, Any]]) -> set[tuple[str, str, str, str]]:
 def _couplings(root: ET.Element, units: list[dict[str, Any]], by_nr: dict[str, str], notes: list[str]) -> list[dict]:
     drawn, implied = _drawn(root, by_nr, notes), _implied(units)
     drawn_pairs, implied_pairs = {q[:2] for q in drawn}, {q[:2] for q in implied}
-    overrides = [{"source": s, "target": t} for s, t in sorted(drawn_pairs - implied_pairs)]
+    overrides: list[dict[str, Any]] = [{"source": s, "target": t} for s, t in sorted(drawn_pairs - implied_pairs)]
     if overrides:
         notes.append("drawn couplings not implied by equal aspect names are added as couplings overrides "
                      f"(weight 1.0, no labels): {', '.join(o['source'] + '->' + o['target'] for o in overrides)}")

@@ -62,7 +62,7 @@ def _metadata_element(parent: ET.Element, metadata: dict[str, str]) -> None:
 def _id_numbers(ids: list[str]) -> dict[str, int]:
     nums = [int(i[1:]) if re.fullmatch(r"f\d+", i) else None for i in ids]
     if None not in nums and len(set(nums)) == len(nums):
-        return dict(zip(ids, nums))  # type: ignore[arg-type]
+        return dict(zip(ids, nums, strict=True))  # type: ignore[arg-type]
     return {uid: k for k, uid in enumerate(ids)}
 
 

@@ -131,10 +131,14 @@ class OpenAlert(BaseModel):
     since: AlertEventPublic
 
 
+def _every_event_type() -> list[Literal["raised", "cleared"]]:
+    return ["raised", "cleared"]
+
+
 class WebhookIn(StrictModel):
     url: str = Field(min_length=1, max_length=2000, description="http(s) URL on a host of WEBHOOK_ALLOWED_HOSTS.")
     secret: str = Field(min_length=16, max_length=200, description="The HMAC-SHA256 key of the signatures.")
-    events: list[Literal["raised", "cleared"]] = Field(default_factory=lambda: ["raised", "cleared"],
+    events: list[Literal["raised", "cleared"]] = Field(default_factory=_every_event_type,
                                                        min_length=1, max_length=2)
 
 

@@ -38,7 +38,8 @@ class PriorIn(PriorConfig):
     @model_validator(mode="after")
     def _one_form(self) -> "PriorIn":  # replaces PriorConfig's rule of the same name
         if self.from_fleet is None:
-            return PriorConfig._one_form(self)  # type: ignore[return-value]
+            self.check_one_form()
+            return self
         if self.paris is not None and (self.log10_c is not None or self.m is not None):
             raise ValueError("give either paris (joint) or log10_c and m (independent), not both")
         if (self.log10_c is None) != (self.m is None):
@@ -51,7 +52,7 @@ class ModelIn(ModelConfig):
     """A component model as posted: ``ModelConfig``, or a partial one naming ``prior.from_fleet``."""
 
     prior: PriorIn
-    measurement_noise_m: PositiveFloat | None = None
+    measurement_noise_m: PositiveFloat | None = None  # type: ignore[assignment]  # redeclared: a fleet may supply it
 
     @model_validator(mode="wrap")
     @classmethod

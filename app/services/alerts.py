@@ -28,11 +28,11 @@ from collections.abc import Iterable
 from dataclasses import dataclass, field
 from datetime import datetime
 from functools import lru_cache
-from typing import Any
+from typing import Any, cast
 
 import numpy as np
 from sqlalchemy import bindparam, func, insert, select, update
-from sqlalchemy.engine import Connection, Dialect, Engine
+from sqlalchemy.engine import Connection, CursorResult, Dialect, Engine
 from sqlalchemy.orm import Session
 
 from app.db.driver import DriverStatement, insert_all_columns
@@ -44,6 +44,7 @@ from app.db.models import (
     Component,
     Webhook,
     WebhookDelivery,
+    table_of,
     utcnow,
 )
 from app.db.session import sqlite_write_turn
@@ -53,8 +54,8 @@ from app.observability import ALERT_EVENTS
 from app.schemas.alerts import AlertRuleChange, AlertRuleIn
 from app.services.errors import Invalid, NotFound
 
-_CONFIGS, _RULES, _EVENTS = AlertConfig.__table__, AlertRule.__table__, AlertEvent.__table__
-_WEBHOOKS, _DELIVERIES, _COMPONENTS = Webhook.__table__, WebhookDelivery.__table__, Component.__table__
+_CONFIGS, _RULES, _EVENTS = table_of(AlertConfig), table_of(AlertRule), table_of(AlertEvent)
+_WEBHOOKS, _DELIVERIES, _COMPONENTS = table_of(Webhook), table_of(WebhookDelivery), table_of(Component)
 
 
 @dataclass(frozen=True)
@@ -153,7 +154,7 @@ def _json_number(x: float | None) -> float | None:
 class _Values:
     """What the rules of one component read of one state, each computed once and only when asked."""
 
-    def __init__(self, est: Estimator | None, state: dict[str, Any], treatment: str) -> None:
+    def __init__(self, est: Estimator, state: dict[str, Any], treatment: str) -> None:
         self.est, self.state, self.treatment = est, state, treatment
         self._rul: tuple[np.ndarray, np.ndarray] | None = None
 
@@ -448,9 +449,9 @@ class Deriver:
 
 def bump_generation(session: Session, tenant: str) -> None:
     """Mark the tenant's rules or webhooks changed (in the caller's transaction)."""
-    done = session.execute(update(AlertConfig).where(AlertConfig.tenant == tenant)
-                           .values(generation=AlertConfig.generation + 1)
-                           .execution_options(synchronize_session=False)).rowcount
+    done = cast(CursorResult[Any], session.execute(update(AlertConfig).where(AlertConfig.tenant == tenant)
+                                                   .values(generation=AlertConfig.generation + 1)
+                                                   .execution_options(synchronize_session=False))).rowcount
     if done == 0:
         session.add(AlertConfig(tenant=tenant, generation=1))
     _TENANTS.drop(tenant)

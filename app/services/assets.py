@@ -79,7 +79,8 @@ def resolve_components(session: Session, tenant: str, body: AssetCreate) -> list
 def _resolve(components: Sequence[ResolvedComponent], particle_budget: int | None,
              system: System | None) -> list[tuple[int, float]]:
     """(particles, disturbance scale) per component, in request order."""
-    coupled: list[int] = []
+    #: request position → unit of each coupling-aware component
+    coupled: dict[int, str] = {}
     losses: dict[str, float] = coupling_losses(system) if system is not None else {}
     for i, comp in enumerate(components):
         if comp.unit_id is None:
@@ -91,12 +92,12 @@ def _resolve(components: Sequence[ResolvedComponent], particle_budget: int | Non
             raise Invalid.at(["body", "components", i, "unit_id"],
                              f"unit {comp.unit_id!r} is not a unit of system {system.id}")
         if comp.estimator.method == "coupling_aware":
-            coupled.append(i)
+            coupled[i] = comp.unit_id
 
     counts: dict[int, int] = {}
     scales: dict[int, float] = {}
     if coupled:
-        units = [components[i].unit_id for i in coupled]
+        units = list(coupled.values())
         if len(set(units)) != len(units):
             raise Invalid.at(["body", "components"],
                              "two coupling-aware components are bound to the same unit")
@@ -106,20 +107,19 @@ def _resolve(components: Sequence[ResolvedComponent], particle_budget: int | Non
         except ValueError as exc:
             raise Invalid.at(["body", "particle_budget"], str(exc)) from exc
         relative = disturbance_scales(1.0, units, losses)
-        for i in coupled:
-            comp = components[i]
-            base = comp.estimator.disturbance_scale
+        for i, unit in coupled.items():
+            base = components[i].estimator.disturbance_scale
             base = DEFAULT_DISTURBANCE_SCALE if base is None else base
-            counts[i] = alloc[comp.unit_id]
-            scales[i] = base * relative[comp.unit_id]
+            counts[i] = alloc[unit]
+            scales[i] = base * relative[unit]
     resolved = []
     for i, comp in enumerate(components):
         n = comp.estimator.n_particles or counts.get(i) or DEFAULT_N_PARTICLES
         if i in scales:
             sigma = scales[i]
         else:
-            sigma = comp.estimator.disturbance_scale
-            sigma = DEFAULT_DISTURBANCE_SCALE if sigma is None else sigma
+            given = comp.estimator.disturbance_scale
+            sigma = DEFAULT_DISTURBANCE_SCALE if given is None else given
         resolved.append((n, float(sigma)))
     _within_particle_limits([n for n, _ in resolved], [comp.estimator.n_particles for comp in components])
     return resolved
@@ -130,7 +130,8 @@ def _within_particle_limits(counts: Sequence[int], asked: Sequence[int | None]) 
     settings = get_settings()
     for i, n in enumerate(counts):
         if n > settings.max_particles_per_component:
-            where = ["body", "components", i, "estimator", "n_particles"] if asked[i] else ["body", "particle_budget"]
+            where: list[str | int] = (["body", "components", i, "estimator", "n_particles"] if asked[i]
+                                      else ["body", "particle_budget"])
             raise Invalid.at(where, f"{n:,} particles exceed the limit of {settings.max_particles_per_component:,} "
                                     "per component (MAX_PARTICLES_PER_COMPONENT)")
     total = sum(counts)
@@ -162,7 +163,7 @@ def create_asset(session: Session, tenant: str, body: AssetCreate) -> Asset:
     with quota_guard(session, tenant, [n for n, _ in resolved]):
         asset = Asset(id=str(uuid.uuid4()), tenant=tenant, name=body.name, system_id=body.system_id,
                       particle_budget=body.particle_budget, fleet=body.fleet, seed=seed, version=0)
-        for position, (comp, (n, sigma)) in enumerate(zip(components, resolved)):
+        for position, (comp, (n, sigma)) in enumerate(zip(components, resolved, strict=True)):
             cseed = component_seed(seed, position)
             est = new_estimator(comp, n, sigma, cseed, position)
             asset.components.append(Component(

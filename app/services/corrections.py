@@ -8,18 +8,19 @@ saw the retracted reading would have (same seed). A corrected value is applied u
 component's outlier policy like a new reading (``force`` as for a new reading).
 
 One transaction writes the change to the measurement row, the rebuilt snapshot, the
-component's history from the changed measurement on (the rows before it stand) and an audit record, under the asset's version check: a
-concurrent writer elsewhere makes the change start again from what it wrote. The other
-components of the asset are not touched. A retracted measurement keeps its row and its
-number (``seq``); it no longer counts, and its cycles may be measured again.
+component's history from the changed measurement on (the rows before it stand) and an audit
+record, under the asset's version check: a concurrent writer elsewhere makes the change start
+again from what it wrote. The other components of the asset are not touched. A retracted
+measurement keeps its row and its number (``seq``); it no longer counts, and its cycles may
+be measured again.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, cast
 
-from sqlalchemy import delete, func, insert, select, update
+from sqlalchemy import CursorResult, delete, func, insert, select, update
 from sqlalchemy.orm import Session, sessionmaker
 
 from app.db.models import Asset, Component, HistoryEntry, Measurement, MeasurementChange, utcnow
@@ -96,10 +97,10 @@ def _attempt(session: Session, tenant: str, key_name: str, asset_id: str, seq: i
             component.n_measurements = est.updates
         with sqlite_write_turn(session):
             retracted = asset.retracted_measurements + (action == "retract")
-            bumped = session.execute(
+            bumped = cast(CursorResult[Any], session.execute(
                 update(Asset).where(Asset.id == asset_id, Asset.version == version)
                 .values(version=version + 1, retracted_measurements=retracted)
-                .execution_options(synchronize_session=False))
+                .execution_options(synchronize_session=False)))
             if bumped.rowcount != 1:
                 session.rollback()
                 return None

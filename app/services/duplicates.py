@@ -28,7 +28,7 @@ from dataclasses import dataclass, field
 from sqlalchemy import or_, select
 from sqlalchemy.engine import Connection
 
-from app.db.models import Measurement
+from app.db.models import Measurement, table_of
 from app.estimation import Estimator
 from app.schemas.assets import MeasurementIn
 from app.services.errors import Conflict
@@ -78,14 +78,14 @@ class Classifier:
         """The classifier of ``items`` on ``trackers``; the stored measurements they could repeat are
         read on ``conn`` (None: the batch needs no read), and nothing is read when they can repeat none."""
         classifier = cls({cid: (est.cycles if est.updates else None) for cid, est in trackers.items()})
-        cycles, ids = _could_repeat(items, trackers) if conn is not None else (set(), set())
+        if conn is None:
+            return classifier
+        cycles, ids = _could_repeat(items, trackers)
         if not cycles and not ids:
             return classifier
-        table = Measurement.__table__
-        clause = table.c.cycles.in_(cycles) if cycles else None
-        if ids:
-            by_id = table.c.client_id.in_(ids)
-            clause = by_id if clause is None else or_(clause, by_id)
+        table = table_of(Measurement)
+        by_cycles, by_id = table.c.cycles.in_(cycles), table.c.client_id.in_(ids)
+        clause = by_id if not cycles else by_cycles if not ids else or_(by_cycles, by_id)
         rows = conn.execute(
             select(table.c.client_id, table.c.component_id, table.c.cycles, table.c.value, table.c.retracted_at)
             .where(table.c.asset_id == asset_id, clause)

@@ -29,7 +29,7 @@ from sqlalchemy import select, update
 from sqlalchemy.engine import Connection, Engine
 
 from app.config import get_settings
-from app.db.models import Component, ComponentParameters, Measurement
+from app.db.models import Component, ComponentParameters, Measurement, table_of
 from app.db.session import holds_write_turn, write_turn
 from app.estimation import Estimator
 from app.estimation.serialization import snapshot_digest
@@ -59,7 +59,7 @@ def replay_readings(est: Estimator, readings: Iterable[StoredReading]) -> Estima
     return est
 
 
-_COMPONENTS, _MEASUREMENTS, _PARAMETERS = Component.__table__, Measurement.__table__, ComponentParameters.__table__
+_COMPONENTS, _MEASUREMENTS, _PARAMETERS = table_of(Component), table_of(Measurement), table_of(ComponentParameters)
 
 
 class RebuildInProgress(ServiceError):

@@ -21,7 +21,7 @@ from sqlalchemy.engine import Connection
 from sqlalchemy.orm import object_session
 
 from app.db.measurement_writes import ComponentSnapshot
-from app.db.models import Asset, Component, ComponentParameters
+from app.db.models import Asset, Component, ComponentParameters, table_of
 from app.estimation import Estimator
 from app.estimation.serialization import snapshot_digest
 from app.services.errors import asset_not_found
@@ -123,7 +123,15 @@ def load_trackers(asset: Asset) -> dict[str, Estimator]:
     """
     return _trackers_at(asset.id, asset.version, asset.tenant, asset.retracted_measurements, lambda: [
         (c.id, c.state, c.parameters.snapshot if c.parameters is not None else None) for c in asset.components],
-        lambda: object_session(asset).connection())
+        lambda: _connection_of(asset))
+
+
+def _connection_of(asset: Asset) -> Connection:
+    """The connection of the session ``asset`` was loaded in."""
+    session = object_session(asset)
+    if session is None:
+        raise RuntimeError(f"asset {asset.id} is not attached to a session")
+    return session.connection()
 
 
 def _trackers_at(asset_id: str, version: int, tenant: str, retracted: int,
@@ -192,7 +200,7 @@ def mark_stored(est: Estimator) -> None:
 
 
 # Statements of the hot path, built once (building one costs about as much as running it).
-_ASSETS, _COMPONENTS, _PARAMETERS = Asset.__table__, Component.__table__, ComponentParameters.__table__
+_ASSETS, _COMPONENTS, _PARAMETERS = table_of(Asset), table_of(Component), table_of(ComponentParameters)
 _VERSION = (select(_ASSETS.c.tenant, _ASSETS.c.version, _ASSETS.c.retracted_measurements)
             .where(_ASSETS.c.id == bindparam("b_asset")))
 _VERSION_FOR_UPDATE = _VERSION.with_for_update()

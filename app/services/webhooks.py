@@ -30,7 +30,7 @@ from sqlalchemy import func, select, update
 from sqlalchemy.orm import Session, sessionmaker
 
 from app.config import get_settings
-from app.db.models import AlertEvent, Webhook, WebhookDelivery, utcnow
+from app.db.models import AlertEvent, Webhook, WebhookDelivery, table_of, utcnow
 from app.db.session import sqlite_write_turn, write_turn
 from app.observability import WEBHOOK_DELIVERIES
 from app.schemas.alerts import WebhookIn, WebhookPayload
@@ -183,12 +183,15 @@ def post(url: str, secret: str, event_id: str, body: bytes, timeout: float) -> i
     """POST ``body`` to ``url`` signed; the HTTP status (redirects are not followed)."""
     check_url(url, ["url"])
     parts = urlsplit(url)
+    host = parts.hostname
+    if host is None:  # check_url refuses such a URL; this keeps the type honest
+        raise ValueError(f"webhook URL {url!r} has no host")
     path = (parts.path or "/") + (f"?{parts.query}" if parts.query else "")
     if parts.scheme == "https":
         conn: http.client.HTTPConnection = http.client.HTTPSConnection(
-            parts.hostname, parts.port, timeout=timeout, context=ssl.create_default_context())
+            host, parts.port, timeout=timeout, context=ssl.create_default_context())
     else:
-        conn = http.client.HTTPConnection(parts.hostname, parts.port, timeout=timeout)
+        conn = http.client.HTTPConnection(host, parts.port, timeout=timeout)
     try:
         conn.request("POST", path, body=body, headers={
             "Content-Type": "application/json", "User-Agent": "resonance-webhooks",
@@ -271,8 +274,8 @@ class DeliveryWorker:
         token = str(uuid.uuid4())
         lease = timedelta(seconds=get_settings().webhook_timeout_seconds * BATCH + 30)
         with write_turn(engine), engine.begin() as conn:
-            conn.execute(update(WebhookDelivery.__table__).where(WebhookDelivery.__table__.c.id.in_(ids), free)
-                         .values(claim=token, claimed_until=now + lease))
+            table = table_of(WebhookDelivery)
+            conn.execute(update(table).where(table.c.id.in_(ids), free).values(claim=token, claimed_until=now + lease))
         with self.factory() as session:
             rows = session.execute(
                 select(WebhookDelivery, Webhook, AlertEvent)
@@ -281,7 +284,7 @@ class DeliveryWorker:
                 .where(WebhookDelivery.claim == token).order_by(WebhookDelivery.id)).all()
             session.expunge_all()
         if len(rows) < len(ids):  # rows whose event went with its asset: nothing left to deliver
-            table = WebhookDelivery.__table__
+            table = table_of(WebhookDelivery)
             found = [d.id for d, _, _ in rows]
             with write_turn(engine), engine.begin() as conn:
                 conn.execute(update(table).where(table.c.claim == token, table.c.id.not_in(found))
@@ -309,7 +312,7 @@ class DeliveryWorker:
             outcome = "retry"
         WEBHOOK_DELIVERIES.labels(outcome).inc()
         engine = self.factory.kw["bind"]
-        table = WebhookDelivery.__table__
+        table = table_of(WebhookDelivery)
         with write_turn(engine), engine.begin() as conn:
             conn.execute(update(table).where(table.c.id == row.id, table.c.claim == row.claim).values(**values))
 

@@ -45,7 +45,7 @@ def colour(t: float) -> str:
     f = t - i
     a = [int(PALETTE[i][k:k + 2], 16) for k in (1, 3, 5)]
     b = [int(PALETTE[i + 1][k:k + 2], 16) for k in (1, 3, 5)]
-    return "#" + "".join(f"{round(x + (y - x) * f):02x}" for x, y in zip(a, b))
+    return "#" + "".join(f"{round(x + (y - x) * f):02x}" for x, y in zip(a, b, strict=True))
 
 
 def text_colour(t: float) -> str:
@@ -102,7 +102,8 @@ def _f(v: float) -> str:
 def fram_layout(g: nx.DiGraph) -> tuple[dict[str, tuple[float, float]], Layout]:
     """Centre of every unit's hexagon in SVG coordinates (legend above, margins around), and the layout."""
     lanes = {n: d.get("subsystem") for n, d in g.nodes(data=True)}
-    tops = {(e[0], e[1]) for e in g.edges if receiving_aspect(list(g.edges[e].get("aspects") or [])) in ("time", "control")}
+    tops = {(e[0], e[1]) for e in g.edges
+            if receiving_aspect(list(g.edges[e].get("aspects") or [])) in ("time", "control")}
     lay = layered_layout(g, dx=DX, dy=DY, lanes=lanes, lane_gap=LANE_LABEL, node_height=H, top_channel=tops)
     ox, oy = MARGIN + R, MARGIN + LEGEND_H + H / 2
     centres = {n: (ox + p.x, oy + p.y) for n, p in lay.nodes.items()}
@@ -156,7 +157,8 @@ def fram_svg(definition: dict[str, Any], coupling: dict[str, Any], graph: dict[s
         _legend(max_cl),
         "".join(
             f'<g class="lane"><rect x="{_f(MARGIN / 3)}" y="{_f(t)}" width="{_f(width - 2 * MARGIN / 3)}" '
-            f'height="{_f(b - t)}" rx="8"/><text x="{_f(MARGIN / 3 + 10)}" y="{_f(t + 17)}">subsystem: {escape(name)}</text></g>'
+            f'height="{_f(b - t)}" rx="8"/><text x="{_f(MARGIN / 3 + 10)}" y="{_f(t + 17)}">'
+            f'subsystem: {escape(name)}</text></g>'
             for name, t, b in lay.lanes),
         '<g class="couplings">',
     ]
@@ -175,21 +177,26 @@ def fram_svg(definition: dict[str, Any], coupling: dict[str, Any], graph: dict[s
 def _legend(max_cl: float) -> str:
     x0, y0, w = MARGIN, 18.0, 220.0
     ticks = "".join(
-        f'<line x1="{_f(x0 + w * k / 4)}" y1="{_f(y0 + 26)}" x2="{_f(x0 + w * k / 4)}" y2="{_f(y0 + 30)}" stroke="#45505b"/>'
-        f'<text x="{_f(x0 + w * k / 4)}" y="{_f(y0 + 42)}" text-anchor="middle" class="tick">{max_cl * k / 4:.3g}</text>'
+        f'<line x1="{_f(x0 + w * k / 4)}" y1="{_f(y0 + 26)}" x2="{_f(x0 + w * k / 4)}" y2="{_f(y0 + 30)}" '
+        f'stroke="#45505b"/>'
+        f'<text x="{_f(x0 + w * k / 4)}" y="{_f(y0 + 42)}" text-anchor="middle" class="tick">'
+        f'{max_cl * k / 4:.3g}</text>'
         for k in range(5))
     lx = x0 + w + 48
     hx, hy = lx + 12, y0 + 20
     sample = " ".join(f"{_f(px)},{_f(py)}" for px, py in hexagon_points(hx, hy, 12))
     return (
         '<g class="legend" aria-hidden="true">'
-        f'<text x="{_f(x0)}" y="{_f(y0 + 6)}" class="legend-title">coupling loss degree CL<tspan baseline-shift="sub" font-size="9">i</tspan> (dimensionless)</text>'
-        f'<rect x="{_f(x0)}" y="{_f(y0 + 12)}" width="{_f(w)}" height="14" fill="url(#cl-scale)" stroke="#45505b" stroke-width="0.6"/>'
+        f'<text x="{_f(x0)}" y="{_f(y0 + 6)}" class="legend-title">coupling loss degree '
+        'CL<tspan baseline-shift="sub" font-size="9">i</tspan> (dimensionless)</text>'
+        f'<rect x="{_f(x0)}" y="{_f(y0 + 12)}" width="{_f(w)}" height="14" fill="url(#cl-scale)" '
+        'stroke="#45505b" stroke-width="0.6"/>'
         f"{ticks}"
         f'<polygon points="{sample}" fill="#fde29a" stroke="#45505b"/>'
         f'<text x="{_f(lx + 30)}" y="{_f(y0 + 10)}" class="tick">function (unit): T time, C control, I input,</text>'
         f'<text x="{_f(lx + 30)}" y="{_f(y0 + 23)}" class="tick">O output, P precondition, R resource</text>'
-        f'<path d="M{_f(lx)},{_f(y0 + 40)} L{_f(lx + 24)},{_f(y0 + 40)}" stroke="#45505b" stroke-width="1.6" marker-end="url(#arrow)" fill="none"/>'
+        f'<path d="M{_f(lx)},{_f(y0 + 40)} L{_f(lx + 24)},{_f(y0 + 40)}" stroke="#45505b" stroke-width="1.6" '
+        'marker-end="url(#arrow)" fill="none"/>'
         f'<text x="{_f(lx + 30)}" y="{_f(y0 + 44)}" class="tick">coupling O → receiving aspect; width ∝ weight z</text>'
         "</g>"
     )
@@ -299,7 +306,8 @@ def _rounded(pts: list[tuple[float, float]], r: float = 9.0) -> str:
 def _edge(pts: list[tuple[float, float]], e: dict[str, Any], square: bool = False) -> str:
     aspect = receiving_aspect(list(e.get("aspects") or []))
     d = _rounded(pts) if square else f"M{_f(pts[0][0])},{_f(pts[0][1])}" + "".join(
-        f" C{_f(pts[i][0])},{_f(pts[i][1])} {_f(pts[i + 1][0])},{_f(pts[i + 1][1])} {_f(pts[i + 2][0])},{_f(pts[i + 2][1])}"
+        f" C{_f(pts[i][0])},{_f(pts[i][1])} {_f(pts[i + 1][0])},{_f(pts[i + 1][1])}"
+        f" {_f(pts[i + 2][0])},{_f(pts[i + 2][1])}"
         for i in range(1, len(pts), 3))
     weight = float(e.get("weight", 1.0))
     labels = ", ".join(e.get("labels") or []) or "added by hand"
@@ -323,7 +331,8 @@ def _hexagon(uid: str, node: dict[str, Any], centre: tuple[float, float], cl: fl
     parts = [
         f'<g class="unit" data-unit-id="{escape(uid)}" data-cl="{cl:.6g}" tabindex="0" role="button" '
         f'aria-label="{escape(label)}">',
-        f"<title>{escape(uid)}: {escape(name)} — CL {cl:.3g}, κ {float(indices.get('coupling_index', 0.0)):.3f}</title>",
+        f"<title>{escape(uid)}: {escape(name)} — CL {cl:.3g}, "
+        f"κ {float(indices.get('coupling_index', 0.0)):.3f}</title>",
         f'<polygon class="hex" points="{pts}" fill="{colour(t)}"/>',
     ]
     top = cy - 6 - 6.5 * (len(lines) - 1)

@@ -37,6 +37,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
+from itertools import pairwise
 
 import networkx as nx
 
@@ -179,7 +180,7 @@ def _separate(ideal: list[float], gaps: list[float]) -> list[float]:
     offsets = [0.0]
     for gap in gaps:
         offsets.append(offsets[-1] + gap)
-    shifted = [v - o for v, o in zip(ideal, offsets)]
+    shifted = [v - o for v, o in zip(ideal, offsets, strict=True)]
     blocks: list[list[float]] = []  # [sum, count]
     for v in shifted:
         blocks.append([v, 1.0])
@@ -190,7 +191,7 @@ def _separate(ideal: list[float], gaps: list[float]) -> list[float]:
     fitted: list[float] = []
     for s, c in blocks:
         fitted.extend([s / c] * int(c))
-    return [v + o for v, o in zip(fitted, offsets)]
+    return [v + o for v, o in zip(fitted, offsets, strict=True)]
 
 
 def layered_layout(g: nx.DiGraph, *, dx: float, dy: float, dummy_pitch: float = 20.0,
@@ -218,7 +219,7 @@ def layered_layout(g: nx.DiGraph, *, dx: float, dy: float, dummy_pitch: float = 
     for node in g.nodes:
         lane_of[node] = lane_names.index((lanes or {}).get(node) or "") if use_lanes else 0
     # items per column: units, then edge waypoints (dummies)
-    item_layer: dict[object, int] = dict(layer)
+    item_layer: dict[object, int] = {node: li for node, li in layer.items()}
     chains: dict[tuple[str, str], list[tuple[str, str, int]]] = {}
     anchor: dict[object, str] = {}  # a turning waypoint stays beside its unit
     links: list[tuple[object, object]] = []
@@ -235,13 +236,13 @@ def layered_layout(g: nx.DiGraph, *, dx: float, dy: float, dummy_pitch: float = 
         else:
             span = []
         chain = [(u, v, k) for k in range(len(span))]
-        for d, lvl in zip(chain, span):
+        for d, lvl in zip(chain, span, strict=True):
             item_layer[d] = lvl
         if lv <= lu and chain:
             anchor[chain[0]] = u
             anchor[chain[-1]] = v
         seq: list[object] = [u, *chain, v]
-        links.extend(zip(seq, seq[1:]))
+        links.extend(pairwise(seq))
         chains[(u, v)] = chain
     for (u, v), chain in chains.items():
         for k, d in enumerate(chain):
@@ -260,7 +261,7 @@ def layered_layout(g: nx.DiGraph, *, dx: float, dy: float, dummy_pitch: float = 
             pos = {it: i for row in rows for i, it in enumerate(row)}
             keyed = []
             for i, it in enumerate(rows[li]):
-                ref = [pos[m] for m in nbrs[it] if (item_layer[m] - li) * towards > 0]
+                ref: list[float] = [pos[m] for m in nbrs[it] if (item_layer[m] - li) * towards > 0]
                 if it in anchor:  # beside its unit, in the same column
                     ref.append(pos[anchor[it]] + 0.5)
                 keyed.append((sum(ref) / len(ref) if ref else float(i), i, it))
@@ -300,8 +301,8 @@ def layered_layout(g: nx.DiGraph, *, dx: float, dy: float, dummy_pitch: float = 
                     if it in anchor:
                         ref.append(y[anchor[it]])
                     ideal.append(0.5 * y[it] + 0.5 * sum(ref) / len(ref) if ref else y[it])
-                gaps = [(pitch(a) + pitch(b)) / 2 for a, b in zip(row, row[1:])]
-                for it, value in zip(row, _separate(ideal, gaps)):
+                gaps = [(pitch(a) + pitch(b)) / 2 for a, b in pairwise(row)]
+                for it, value in zip(row, _separate(ideal, gaps), strict=True):
                     y[it] = value
 
     for _ in range(8):

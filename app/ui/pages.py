@@ -136,7 +136,8 @@ def system_content(row_id: str, name: str, description: str | None, definition: 
         '<div class="drawing" id="drawing">'
         + fram_svg(definition, coupling, graph)
         + '</div><p class="muted">Click a hexagon or a row for the function\'s aspects and variability; '
-        "hover a coupling for its shared labels and weight. When functions name their subsystem, a lane groups each subsystem.</p>"
+        "hover a coupling for its shared labels and weight. When functions name their subsystem, "
+        "a lane groups each subsystem.</p>"
         '<div class="split"><div><h2>Coupling indices (SPEC §2)</h2>'
         '<table class="data sortable" id="indices"><thead><tr>'
         '<th scope="col"><button type="button" class="sort" data-key="0">unit</button></th>'

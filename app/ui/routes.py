@@ -115,8 +115,8 @@ def system_fragment(system_id: str, request: Request) -> HTMLResponse:
     """The system page's content alone, for a page that fetched it with its key."""
     tenant = _tenant_of(request)
     if tenant is None:
-        resolve_tenant(None, None)  # 401
-    row = _system(tenant, system_id)  # type: ignore[arg-type]
+        tenant = resolve_tenant(None, None)  # 401
+    row = _system(tenant, system_id)
     if row is None:
         return _html(pages.not_found_body("This system"), 404)
     return _html(_system_content(row))
@@ -144,7 +144,7 @@ async def asset_events(asset_id: str, request: Request,
     key may come as ``?api_key=`` (as for the measurement WebSocket)."""
     tenant = _tenant_of(request, api_key)
     if tenant is None:
-        resolve_tenant(None, None)  # 401
+        tenant = resolve_tenant(None, None)  # 401
     version = await run_in_threadpool(_asset_version, tenant, asset_id)
     if version is None:
         raise HTTPException(status_code=404, detail=f"asset {asset_id!r} does not exist")

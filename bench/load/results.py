@@ -202,7 +202,8 @@ def render_run(run: Mapping[str, Any]) -> str:
         route_table(run["routes"]),
         "",
         f"* Measurements acknowledged: **{rec['acknowledged']:,}** "
-        f"({rec['acknowledged'] / run['window_s']:.0f} per second; by JSON batch {run['by_transport'].get('json', 0):,}, "
+        f"({rec['acknowledged'] / run['window_s']:.0f} per second; "
+        f"by JSON batch {run['by_transport'].get('json', 0):,}, "
         f"NDJSON {run['by_transport'].get('ndjson', 0):,}, WebSocket {run['by_transport'].get('ws', 0):,}); "
         f"{run['resent']:,} batches sent again with their ids, all answered as duplicates"
         + ("" if run["resent_applied"] == 0 else f" except {run['resent_applied']:,} measurements applied again") + ".",
@@ -237,7 +238,8 @@ def how_to_run() -> str:
         "bench/load/locustfile.py --headless` against it; then the same against PostgreSQL when "
         "`RESONANCE_LOAD_POSTGRES_URL` is set or a throw-away cluster can be started from the "
         "installed binaries (a database given by URL is migrated and its `load-…` assets reused, their "
-        "readings going on after the last stored cycles). Each user owns its assets, so its readings rise in cycles per component, "
+        "readings going on after the last stored cycles). Each user owns its assets, so its readings rise in "
+        "cycles per component, "
         "and every reading carries a client id. The users mix JSON batches "
         f"({plan.BATCH_READINGS[0]}–{plan.BATCH_READINGS[1]} readings), NDJSON "
         f"({plan.NDJSON_LINES[0]}–{plan.NDJSON_LINES[1]} lines), WebSocket messages "

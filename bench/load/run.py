@@ -392,7 +392,8 @@ def run_backend(backend: str, url: str, database: str, args: argparse.Namespace)
     result = {
         "backend": backend, "backend_title": {"sqlite": "SQLite", "postgres": "PostgreSQL"}[backend],
         "database": database, "users": args.users, "spawn_rate": args.spawn_rate, "seconds": args.seconds,
-        "assets": args.assets, "workers": args.workers, "window_s": window, "drain_s": drain, "setup_s": ledger.get("setup_s") or 0.0,
+        "assets": args.assets, "workers": args.workers, "window_s": window, "drain_s": drain,
+        "setup_s": ledger.get("setup_s") or 0.0,
         "run": ledger["run"], "routes": routes, "reconciliation": rs, "by_transport": dict(by_transport),
         "resent": ledger["resent"], "resent_applied": ledger["resent_applied"],
         "refused": len(ledger["refused"]), "refused_sample": ledger["refused"][:5],

@@ -8,9 +8,8 @@ Every existing component gets a row with an empty digest and snapshot: its
 state still holds its parameters (format 3), and its first write stores them
 here (no stored digest equals a real one).
 """
-from alembic import op
 import sqlalchemy as sa
-
+from alembic import op
 
 revision = '0002'
 down_revision = '0001'

@@ -8,9 +8,8 @@ Existing assets and components get no fleet label and no prior source (NULL).
 The columns are added in batch mode, which on SQLite adds them in place (no
 table copy is needed for a nullable column) and on PostgreSQL is a plain ALTER.
 """
-from alembic import op
 import sqlalchemy as sa
-
+from alembic import op
 
 revision = '0003'
 down_revision = '0002'

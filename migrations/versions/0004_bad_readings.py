@@ -12,9 +12,8 @@ copies only where SQLite cannot alter in place), safe with foreign keys on: no t
 to it. PostgreSQL alters the table in place (a copy there would give the id column a new
 sequence starting at 1). ``assets`` only gains a column, in place.
 """
-from alembic import op
 import sqlalchemy as sa
-
+from alembic import op
 
 revision = '0004'
 down_revision = '0003'

@@ -261,7 +261,8 @@ def test_a_rule_created_on_one_worker_is_evaluated_by_the_other(tmp_path):
         status, asset = call(first, "POST", "/v1/assets", asset_body(n_particles=200))
         assert status == 201
         readings = plate_measurements(3)
-        for conn, m in zip(conns, readings[:2]):  # both workers have the asset and the (empty) rules cached
+        # both workers have the asset and the (empty) rules cached
+        for conn, m in zip(conns, readings[:2], strict=True):
             assert call(conn, "POST", f"/v1/assets/{asset['id']}/measurements", {"measurements": [m]})[0] == 200
         status, _ = call(first, "POST", "/v1/alert-rules",
                          {"asset_id": asset["id"], "condition": {"crack_mean_m": {"at_least": 0.0101}}})

@@ -96,7 +96,7 @@ def test_kill_minus_nine_at_ten_instants_loses_nothing_and_doubles_nothing(tmp_p
         for t in threads:
             t.join(timeout=90)
         assert not any(t.is_alive() for t in threads), "a client did not finish"
-        for (aid, ms), got in zip(plans, acked):
+        for (_, ms), got in zip(plans, acked, strict=True):
             assert [m["id"] for m in got] == [m["id"] for m in ms]
         url = served.url
         for aid in [*assets, shared]:

@@ -72,7 +72,7 @@ def test_fit_recovers_the_population_and_records_its_provenance(client):
     # Tolerance: three standard errors of the mean of 5 draws from the population
     # (sd 0.08 in log10 C, 0.04 in m); the per-member fits add little on 20 readings each.
     tol = [3 * sd / math.sqrt(5) for sd in FLEET_SD]
-    for got, want, t in zip(body["mean"], FLEET_MEAN, tol):
+    for got, want, t in zip(body["mean"], FLEET_MEAN, tol, strict=True):
         assert abs(got - want) <= t, (body["mean"], FLEET_MEAN)
     cov = body["cov"]
     assert cov[0][1] == cov[1][0] and cov[0][0] > 0 and cov[0][0] * cov[1][1] > cov[0][1] ** 2
@@ -364,7 +364,7 @@ def test_a_coupled_member_scales_the_fleet_disturbance_by_the_allocation(client)
     r = client.post("/v1/assets", json=body)
     assert r.status_code == 201, r.text
     top = max(losses["f4"], losses["f11"])
-    for comp, unit in zip(r.json()["components"], ("f4", "f11")):
+    for comp, unit in zip(r.json()["components"], ("f4", "f11"), strict=True):
         assert comp["estimator"]["disturbance_scale"] == noise["disturbance_scale"], "stored as copied"
         assert comp["disturbance_scale"] == pytest.approx(noise["disturbance_scale"] * losses[unit] / top)
 

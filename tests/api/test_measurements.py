@@ -77,7 +77,7 @@ def test_split_batches_equal_one_batch(client):
 def test_resending_is_a_duplicate_not_applied_twice(client):
     aid = _new_asset(client)
     ms = plate_measurements(4)
-    for m, key in zip(ms, "abcd"):
+    for m, key in zip(ms, "abcd", strict=True):
         m["id"] = key
     _post(client, aid, ms)
     before = _snapshot(client, aid)

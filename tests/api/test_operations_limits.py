@@ -30,7 +30,8 @@ def test_a_database_outage_is_a_503_with_retry_after_and_stores_nothing(client, 
     ms = plate_measurements(4)
     client.post(f"/v1/assets/{aid}/measurements", json={"measurements": ms[:2]})
     before = client.get(f"/v1/assets/{aid}/measurements").json()["total"]
-    failure = (lambda *a, **k: (_ for _ in ()).throw(sqlite3.OperationalError("database is locked"))) if raw else _outage
+    failure = ((lambda *a, **k: (_ for _ in ()).throw(sqlite3.OperationalError("database is locked")))
+               if raw else _outage)
     monkeypatch.setattr(measurements, "load_trackers_for_write", failure)
     monkeypatch.setattr(measurements.tracker_cache(), "latest", lambda *a, **k: None)
     for _ in range(3):

@@ -60,7 +60,8 @@ def test_full_cycle_on_postgres(pg_client: TestClient):
     assert c.delete(f"/v1/assets/{aid}/measurements/6").status_code == 200
     assert c.post(f"/v1/assets/{aid}/measurements", json={"measurements": [ms[5]]}).json()["applied"] == 1
     assert c.patch(f"/v1/assets/{aid}/measurements/7", json={"sigma_m": 0.002}).status_code == 200
-    seqs = [m["seq"] for m in c.get(f"/v1/assets/{aid}/measurements", params={"include_retracted": True}).json()["items"]]
+    listed = c.get(f"/v1/assets/{aid}/measurements", params={"include_retracted": True}).json()["items"]
+    seqs = [m["seq"] for m in listed]
     assert seqs == [1, 2, 3, 4, 5, 6, 7]
     assert c.get(f"/v1/assets/{aid}/measurement-changes").json()["total"] == 2
 

@@ -79,8 +79,8 @@ def test_eight_unit_system_matches_spec_numbers(client):
     cl = {}
     for i in ids:
         vi = v if i in ("h", "b", "d") else {"timing": intact, "precision": intact}
-        a_i = w_t * sum(p * o for p, o in zip(vi["timing"], omega)) + w_p * sum(
-            p * o for p, o in zip(vi["precision"], omega))
+        a_i = w_t * sum(p * o for p, o in zip(vi["timing"], omega, strict=True)) + w_p * sum(
+            p * o for p, o in zip(vi["precision"], omega, strict=True))
         ec = 0.5 * dc[i] / max_dc + 0.5 * ent[i] / max_e
         cl[i] = ec * a_i
         assert got[i]["degree"] == dc[i]

@@ -85,7 +85,8 @@ def test_progpy_model_next_state_is_the_closed_form_without_noise():
     from bench.progpy_model import ParisPlateProgPy
 
     model = ParisPlateProgPy(increment_noise=0.0)
-    x = model.StateContainer({"a": np.array([0.01, 0.02]), "log10_c": np.array([-9.8, -9.8]), "m": np.array([3.8, 3.8])})
+    x = model.StateContainer({"a": np.array([0.01, 0.02]), "log10_c": np.array([-9.8, -9.8]),
+                              "m": np.array([3.8, 3.8])})
     nxt = model.next_state(x, model.InputContainer({}), 100.0)
     k = 1 - 3.8 / 2
     expected = (np.array([0.01, 0.02]) ** k + k * 10 ** -9.8 * (75 * math.sqrt(math.pi)) ** 3.8 * 100) ** (1 / k)

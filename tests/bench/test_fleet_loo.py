@@ -18,7 +18,7 @@ def _rec(f: float, rel: float, covered: bool, width: float, score: float = 0.05,
 
 def _agg(err, cov, width) -> dict:
     return {f: {"err": e, "cov": c, "width": w, "crps": 0.05, "n": 10}
-            for f, e, c, w in zip(F.FRACTIONS, err, cov, width)} | {"alpha": 0.9}
+            for f, e, c, w in zip(F.FRACTIONS, err, cov, width, strict=True)} | {"alpha": 0.9}
 
 
 def test_stage_record_on_a_uniform_sample():

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+from itertools import pairwise
 
 import pytest
 
@@ -132,8 +133,9 @@ def test_the_section_is_appended_without_a_regression_guard():
 def _run(ok: bool) -> dict:
     rows = route_rows({"GET /v1/assets/{asset_id}/state": [1.0]}, {}, {}, 1.0)
     return {"backend_title": "SQLite", "users": 5, "spawn_rate": 10, "seconds": 10, "assets": 20, "workers": 2,
-            "database": "SQLite", "window_s": 10.0, "drain_s": 0.5, "routes": rows, "by_transport": {"json": 3}, "resent": 1,
-            "resent_applied": 0, "server_cpu_s": 9.0, "locust_cpu_s": 3.0, "five_xx": 0, "server_five_xx": 0, "refused": 0,
+            "database": "SQLite", "window_s": 10.0, "drain_s": 0.5, "routes": rows, "by_transport": {"json": 3},
+            "resent": 1, "resent_applied": 0, "server_cpu_s": 9.0, "locust_cpu_s": 3.0, "five_xx": 0,
+            "server_five_xx": 0, "refused": 0,
             "reconciliation": {"acknowledged": 3, "stored": 3, "lost": 0, "changed": 0, "doubled": 0 if ok else 1,
                                "unexpected": 0, "unanswered": 0, "unanswered_stored": 0},
             "checks": {"no measurement stored twice": ok}, "ok": ok}
@@ -167,4 +169,4 @@ def test_no_reading_past_the_stop_fraction_of_the_critical_crack():
         k += 1
     assert 10 < k < 5000
     assert path.at(k + 10) is None and path.at(k - 1) < path.limit
-    assert all(a < b for a, b in zip(path.cracks, path.cracks[1:]))
+    assert all(a < b for a, b in pairwise(path.cracks))

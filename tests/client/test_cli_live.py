@@ -143,7 +143,8 @@ def test_exit_codes(live: LiveServer, tmp_path: Path) -> None:
         done = subprocess.run(check=False, args=[str(script), "assets", "show", MISSING, "--url", live.url],
                               capture_output=True, text=True, timeout=60)
         assert done.returncode == 3 and "Not Found" in done.stderr
-        assert subprocess.run(check=False, args=[str(script), "frobnicate"], capture_output=True, timeout=60).returncode == 2
+        unknown = subprocess.run(check=False, args=[str(script), "frobnicate"], capture_output=True, timeout=60)
+        assert unknown.returncode == 2
 
 
 def test_push_refused_readings_stop_or_are_skipped(live: LiveServer, client: ResonanceClient, tmp_path: Path) -> None:

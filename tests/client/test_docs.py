@@ -13,8 +13,8 @@ def test_the_integration_script_runs(live: LiveServer) -> None:
     text = (REPO / "docs" / "client.md").read_text()
     script = re.search(r"```python\n(.*?)```", text, re.DOTALL).group(1)  # the first Python block
     env = {"RESONANCE_URL": live.url, "PATH": "/usr/bin:/bin"}
-    done = subprocess.run(check=False, args=[sys.executable, "-c", script], cwd=REPO, env=env, capture_output=True, text=True,
-                          timeout=120)
+    done = subprocess.run(check=False, args=[sys.executable, "-c", script], cwd=REPO, env=env, capture_output=True,
+                          text=True, timeout=120)
     assert done.returncode == 0, done.stderr
     lines = done.stdout.splitlines()
     assert lines[0] == "5 applied, 0 duplicates"

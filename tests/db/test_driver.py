@@ -76,7 +76,7 @@ def test_an_insert_stores_exactly_what_core_stores(engine, table, rows):
     assert _raw_rows(engine, table.name) == through_core
     with engine.connect() as conn:  # and the ORM types read them back as given
         back = [dict(r._mapping) for r in conn.execute(select(table).order_by(table.c.id))]
-    for given, stored in zip(rows, back):
+    for given, stored in zip(rows, back, strict=True):
         for key, value in given.items():
             if isinstance(value, datetime):
                 assert stored[key] == (value if value.tzinfo else value.replace(tzinfo=timezone.utc))

@@ -60,7 +60,7 @@ def an_choi_kim(method: str, n_sets: int = 40, n_particles: int = 5000) -> tuple
     for s in range(n_sets):
         cycles, truth, ys, eol = true_path(model, np.random.default_rng(1000 + s), 0.001, stop_measuring=1500.0)
         est = Estimator.create(cfg, {"method": method}, n_particles=n_particles, seed=s)
-        for c, a, y in zip(cycles, truth, ys):
+        for c, a, y in zip(cycles, truth, ys, strict=True):
             est.update(c, y)
             st = est.state()["crack_m"]
             crack_hits.append(st["q025"] <= a <= st["q975"])
@@ -87,7 +87,7 @@ def coupling_errors(method: str, kernel: str = COUPLING_KERNEL) -> float:
         cycles, _, ys, eol = true_path(model, np.random.default_rng(5000 + s), COUPLING_SIGMA_V, 1500.0, 0.4)
         est = Estimator.create(cfg, {"method": method, "liu_west": kernel, "outliers": COUPLING_OUTLIERS},
                                n_particles=COUPLING_N, disturbance_scale=COUPLING_SCALE, seed=s)
-        for c, y in zip(cycles, ys):
+        for c, y in zip(cycles, ys, strict=True):
             est.update(c, y)
             if c in COUPLING_EVAL:
                 errors.append(abs(est.rul()["rul_cycles"]["median"] - (eol - c)))
@@ -106,7 +106,7 @@ def em_disturbance_after_shift(kernel: str = COUPLING_KERNEL) -> list[float]:
         cycles, _, ys, _ = true_path(model, np.random.default_rng(5000 + s), COUPLING_SIGMA_V, SHIFT_AT, SHIFT)
         est = Estimator.create(cfg, {"method": "coupling_aware", "liu_west": kernel, "outliers": COUPLING_OUTLIERS},
                                n_particles=COUPLING_N, disturbance_scale=COUPLING_SCALE, seed=s)
-        for c, y in zip(cycles, ys):
+        for c, y in zip(cycles, ys, strict=True):
             if c > SHIFT_AT + 100.0 * POST_SHIFT_STEPS:
                 break
             est.update(c, y)

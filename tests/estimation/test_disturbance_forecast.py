@@ -59,7 +59,7 @@ def test_time_change_matches_quad_and_brentq_on_a_grid():
     d, r = np.meshgrid(DELTAS, RATIOS)
     t_held = (r * MEMORY).ravel()
     got = reverting_time_change(t_held, d.ravel(), MEMORY)
-    ref = np.array([_reference_time_change(t, dd, MEMORY) for t, dd in zip(t_held, d.ravel())])
+    ref = np.array([_reference_time_change(t, dd, MEMORY) for t, dd in zip(t_held, d.ravel(), strict=True)])
     np.testing.assert_allclose(got, ref, rtol=1e-9, atol=0.0)
 
 

@@ -6,16 +6,17 @@ import numpy as np
 import pytest
 
 from app.estimation import Estimator
+from app.estimation.config import DEFAULT_DISTURBANCE_SCALE, DEFAULT_N_PARTICLES
 from app.estimation.stats import summary
 from tests.factories import plate_model
-from app.estimation.config import DEFAULT_DISTURBANCE_SCALE, DEFAULT_N_PARTICLES
 
 METHODS = ["pf", "pf_mh", "pf_upi", "coupling_aware", "resample_move"]
 PLATE = plate_model()
 CT = {
     "geometry": {"type": "ct", "width_m": 0.05, "thickness_m": 0.01}, "load": {"delta_p_n": 4000.0},
     "fracture_toughness_mpa_sqrt_m": 60.0,
-    "prior": {"crack_m": {"mean": 0.012, "sd": 0.0005}, "log10_c": {"mean": -11.0, "sd": 0.3}, "m": {"mean": 3.0, "sd": 0.2}},
+    "prior": {"crack_m": {"mean": 0.012, "sd": 0.0005}, "log10_c": {"mean": -11.0, "sd": 0.3},
+              "m": {"mean": 3.0, "sd": 0.2}},
     "measurement_noise_m": 0.0002,
 }
 STATE_KEYS = {"cycles", "crack_m", "log10_c", "m", "disturbance", "ess", "n_particles", "margin_m",

@@ -11,13 +11,15 @@ from app.estimation.paris import ParisModel
 
 MODEL = {
     "geometry": {"type": "infinite_plate"}, "load": {"delta_sigma_mpa": 75.0}, "critical_crack_m": 0.05,
-    "prior": {"crack_m": {"mean": 0.01, "sd": 0.0005}, "log10_c": {"mean": -9.9, "sd": 0.3}, "m": {"mean": 3.9, "sd": 0.2}},
+    "prior": {"crack_m": {"mean": 0.01, "sd": 0.0005}, "log10_c": {"mean": -9.9, "sd": 0.3},
+              "m": {"mean": 3.9, "sd": 0.2}},
     "measurement_noise_m": 0.001,
 }
 
 
 def _cloud(n=4, **est):
-    return ParticleCloud(ParisModel(ModelConfig.model_validate(MODEL)), EstimatorConfig(**est), n, np.random.default_rng(0))
+    return ParticleCloud(ParisModel(ModelConfig.model_validate(MODEL)), EstimatorConfig(**est), n,
+                         np.random.default_rng(0))
 
 
 def test_log_weights_and_ess_by_hand():

@@ -102,7 +102,8 @@ def test_fit_component_errors_are_within_reported_standard_errors(geometry):
     every |z| < 4.5 (chance of a false alarm over the 40 values ≈ 3e-4).
     """
     if geometry == "plate":
-        theta, (cycles, crack), cfg, sigma = (math.log10(1.5e-10), 3.8), plate_path(math.log10(1.5e-10), 3.8), PLATE, 2e-4
+        theta = (math.log10(1.5e-10), 3.8)
+        (cycles, crack), cfg, sigma = plate_path(*theta), PLATE, 2e-4
     else:
         theta, (cycles, crack), cfg, sigma = (-10.7, 3.3), mt_path(-10.7, 3.3), MT, 2e-4
     z = []
@@ -168,14 +169,14 @@ def _reml_reference(thetas: np.ndarray, covs: np.ndarray) -> tuple[np.ndarray, n
     def gls(sig):
         w = [np.linalg.inv(sig + v) for v in covs]
         info = sum(w)
-        mu = np.linalg.solve(info, sum(wi @ t for wi, t in zip(w, thetas)))
+        mu = np.linalg.solve(info, sum(wi @ t for wi, t in zip(w, thetas, strict=True)))
         return mu, w, info
 
     def objective(p):
         sig = sigma_of(p)
         mu, w, info = gls(sig)
         total = sum(np.linalg.slogdet(sig + v)[1] for v in covs) + np.linalg.slogdet(info)[1]
-        return total + sum((t - mu) @ wi @ (t - mu) for wi, t in zip(w, thetas))
+        return total + sum((t - mu) @ wi @ (t - mu) for wi, t in zip(w, thetas, strict=True))
 
     s = np.cov(thetas.T)
     p0 = np.array([0.5 * math.log(s[0, 0]), 0.5 * math.log(s[1, 1]), 0.0])  # deliberately uncorrelated start
@@ -244,7 +245,7 @@ def test_measurement_noise_ignores_a_smooth_deviation():
     smooth = [np.cumsum(np.cumsum(rng.normal(0.0, 0.05 * sigma, 500))) for _ in range(20)]
     assert np.sqrt(np.mean(np.concatenate(smooth) ** 2)) > 10 * sigma  # a plain residual sd would be far off
     plain = measurement_noise(_fits_from_residuals(white))
-    mixed = measurement_noise(_fits_from_residuals([w + s for w, s in zip(white, smooth)]))
+    mixed = measurement_noise(_fits_from_residuals([w + s for w, s in zip(white, smooth, strict=True)]))
     assert mixed == pytest.approx(plain, rel=0.02)
     assert mixed == pytest.approx(sigma, rel=0.07)
 
@@ -304,7 +305,7 @@ def test_fit_fleet_reports_exclusions_and_combines_the_steps():
     assert d["n_components"] == 3 and d["n_measurements"] == 60
     assert len(d["per_component"]) == 3 and {e["key"] for e in d["excluded"]} == {"short", "flat"}
     # the per-component fits are close to the truth (reading noise 1e-4 m on a 1–4 cm crack)
-    for f, th in zip(fit.components, MEMBERS):
+    for f, th in zip(fit.components, MEMBERS[:3], strict=True):
         np.testing.assert_array_less(np.abs(f.theta - th), 6 * np.sqrt(np.diag(f.cov)))
 
 
@@ -374,7 +375,8 @@ def test_member_configs_keep_the_members_own_fields_and_take_the_rest_from_the_f
     model, estimator = member_configs(own, 0.0123, component_defaults(fit, "coupling_aware"), "coupling_aware")
     assert model["geometry"] == own["geometry"] and model["critical_crack_m"] == own["critical_crack_m"]
     assert model["measurement_noise_m"] == 2e-4 and model["process_noise"] == 0.03
-    assert model["prior"] == {"crack_m": {"mean": 0.0123, "sd": 2e-4}, "paris": {"mean": fit["mean"], "cov": fit["cov"]}}
+    assert model["prior"] == {"crack_m": {"mean": 0.0123, "sd": 2e-4},
+                              "paris": {"mean": fit["mean"], "cov": fit["cov"]}}
     assert estimator == {"method": "coupling_aware", "liu_west": "joint", "disturbance_scale": 0.15,
                          "disturbance_memory_cycles": 800.0}
     Estimator.create(model, estimator, n_particles=50, seed=1)  # a valid configuration

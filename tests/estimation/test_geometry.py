@@ -42,7 +42,7 @@ def ct_factor_by_hand(alpha: float) -> float:
 def test_ct_factor_matches_polynomial_on_validity_range():
     alphas = [0.2 + 0.05 * k for k in range(15)]  # 0.2 ... 0.9
     got = compact_tension_factor(np.array(alphas))
-    for a, g in zip(alphas, got):
+    for a, g in zip(alphas, got, strict=True):
         assert g == pytest.approx(ct_factor_by_hand(a), rel=1e-12)
 
 
@@ -86,7 +86,8 @@ def test_plate_closed_form_and_limit():
     assert g.upper_limit_m == 1.0
 
 
-@pytest.mark.parametrize("geom,load", [(CT, {"delta_p_n": 5e3}), (MT, {"delta_sigma_mpa": 50.0}), (PLATE, {"delta_sigma_mpa": 80.0})])
+@pytest.mark.parametrize("geom,load", [(CT, {"delta_p_n": 5e3}), (MT, {"delta_sigma_mpa": 50.0}),
+                                       (PLATE, {"delta_sigma_mpa": 80.0})])
 def test_beyond_validity_is_inf_never_nan(geom, load):
     g = make_geometry(config(geom, load))
     u = g.upper_limit_m

@@ -90,7 +90,8 @@ def test_the_predictive_sd_adds_noise_growth_and_lag_to_the_predicted_crack(like
         math.sqrt(sd * sd + noise * noise + (GROWTH_UNCERTAINTY * growth) ** 2 + lag * lag), rel=1e-12)
     assert check.sigmas == pytest.approx(abs(0.0126 - mean) / check.predicted_sd_m, rel=1e-12)
     low, high = check.band_m
-    assert low == pytest.approx(mean - 8 * check.predicted_sd_m) and high == pytest.approx(mean + 8 * check.predicted_sd_m)
+    assert low == pytest.approx(mean - 8 * check.predicted_sd_m)
+    assert high == pytest.approx(mean + 8 * check.predicted_sd_m)
     # the first reading is checked against the prior: no growth and no lag yet
     first = Estimator.create(model, {"method": "pf"}, n_particles=400, seed=5).check(0, 0.0125)
     assert first.growth_m == 0.0 and first.lag_m == 0.0

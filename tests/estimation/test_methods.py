@@ -6,10 +6,10 @@ import numpy as np
 import pytest
 
 from app.estimation import Estimator
-from tests.factories import plate_model
 from app.estimation.paris import PARAMETER_BOUNDS
 from app.estimation.window_fitness import WindowFitness
 from app.estimation.woa import fitness_ess
+from tests.factories import plate_model
 
 MODEL = plate_model()
 DATA = [(100.0 * k, 0.01 + 0.00035 * k + 0.00003 * k * k) for k in range(1, 9)]

@@ -57,8 +57,8 @@ def test_prognostic_horizon_by_hand():
 
 def brute_force_crps(x, w, y):
     w = np.asarray(w, float) / np.sum(w)
-    first = sum(wi * abs(xi - y) for xi, wi in zip(x, w))
-    second = sum(wi * wj * abs(xi - xj) for (xi, wi), (xj, wj) in itertools.product(zip(x, w), repeat=2))
+    first = sum(wi * abs(xi - y) for xi, wi in zip(x, w, strict=True))
+    second = sum(wi * wj * abs(xi - xj) for (xi, wi), (xj, wj) in itertools.product(zip(x, w, strict=True), repeat=2))
     return first - 0.5 * second
 
 

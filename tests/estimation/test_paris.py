@@ -143,7 +143,8 @@ def test_mt_growth_agrees_with_fine_reference_integration():
     w, b, dsig = 0.1524, 0.00254, 48.28
     mdl = ParisModel(ModelConfig.model_validate({
         "geometry": {"type": "mt", "width_m": w, "thickness_m": b}, "load": {"delta_sigma_mpa": dsig},
-        "critical_crack_m": 0.0498, "prior": {"crack_m": {"mean": 0.009}, "log10_c": {"mean": -10.07}, "m": {"mean": 2.87}},
+        "critical_crack_m": 0.0498,
+        "prior": {"crack_m": {"mean": 0.009}, "log10_c": {"mean": -10.07}, "m": {"mean": 2.87}},
         "measurement_noise_m": 1e-4,
     }))
 
@@ -173,7 +174,7 @@ def test_ct_growth_agrees_with_fine_reference_integration():
     assert np.all(got < 0.04)
     for i in range(3):
         sol = solve_ivp(
-            lambda n, y: [ct_rate(y[0], lc[i], m[i])],
+            lambda n, y, lc_i=lc[i], m_i=m[i]: [ct_rate(y[0], lc_i, m_i)],
             (0.0, cycles), [a0[i]], rtol=1e-12, atol=1e-15,
         )
         assert got[i] == pytest.approx(sol.y[0, -1], rel=1e-6)

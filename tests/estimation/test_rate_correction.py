@@ -82,7 +82,7 @@ def test_the_quadrature_hitting_time_matches_a_brute_force_integral(base):
     model = _model(base)
     a0 = np.array([0.009, 0.012, 0.025, 0.0499])
     t = hitting_cycles_quadrature(model, a0, np.full(4, -10.3), np.full(4, 3.0))
-    for ai, ti in zip(a0[:3], t[:3]):
+    for ai, ti in zip(a0[:3], t[:3], strict=True):
         grid = np.linspace(ai, 0.0498, 400_001)
         assert ti == pytest.approx(np.trapezoid(1.0 / model.growth_rate(grid, -10.3, 3.0), grid), rel=1e-9)
     assert t[3] == 0.0

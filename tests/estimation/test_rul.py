@@ -77,7 +77,7 @@ def test_quadrature_matches_scipy_quad(geometry, load):
     got = hitting_cycles_quadrature(mdl, a, lc, m, 0.1)
     for i in range(4):
         want = quad(
-            lambda x: 1.0 / float(mdl.growth_rate(x, lc[i], m[i], 0.1)),
+            lambda x, lc_i=lc[i], m_i=m[i]: 1.0 / float(mdl.growth_rate(x, lc_i, m_i, 0.1)),
             a[i], a_c * (1 - 1e-15), epsabs=0.0, epsrel=1e-12, limit=200,
         )[0]
         assert got[i] == pytest.approx(want, rel=1e-6)

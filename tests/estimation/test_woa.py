@@ -49,7 +49,8 @@ def test_fixed_and_immovable_coordinates_stay():
     x[:, 1] = -9.8
     lower[:, 1] = -10.0
     new, _, moved = whale_migration(
-        x, fit(x, None), w, fit, lower, upper, WOAConfig(), np.random.default_rng(2), movable=np.array([False, True, True])
+        x, fit(x, None), w, fit, lower, upper, WOAConfig(), np.random.default_rng(2),
+        movable=np.array([False, True, True]),
     )
     assert np.array_equal(new[:, 1], x[:, 1])
     assert np.array_equal(new[:, 0], x[:, 0])

@@ -66,7 +66,7 @@ def test_disturbance_scales() -> None:
 )
 def test_allocation_properties(losses: list[float], extra: int, n_min: int) -> None:
     units = [f"u{k}" for k in range(len(losses))]
-    cl = dict(zip(units, losses))
+    cl = dict(zip(units, losses, strict=True))
     budget = len(units) * n_min + extra
     out = allocate_particles(budget, units, cl, n_min=n_min)
     assert list(out) == units

@@ -2,11 +2,10 @@
 
 import pytest
 
-from app.fram.definition import CouplingOverride, SystemDefinition
-from app.fram.network import validate_definition
-from app.fram.errors import DefinitionError
-from app.fram.network import build_network
 from app.fram import validate_definition as exported_validate
+from app.fram.definition import CouplingOverride, SystemDefinition
+from app.fram.errors import DefinitionError
+from app.fram.network import build_network, validate_definition
 
 
 def test_label_edges(small: dict) -> None:
@@ -80,7 +79,8 @@ def test_removing_missing_edge_is_an_error(small: dict) -> None:
 
 
 def test_removing_same_edge_twice_is_an_error(small: dict) -> None:
-    small["couplings"] = [{"source": "a", "target": "b", "remove": True}, {"source": "a", "target": "b", "remove": True}]
+    removal = {"source": "a", "target": "b", "remove": True}
+    small["couplings"] = [removal, dict(removal)]
     with pytest.raises(DefinitionError) as exc:
         build_network(SystemDefinition.model_validate(small))
     assert exc.value.errors == [{"loc": ["couplings", 1], "msg": exc.value.errors[0]["msg"]}]

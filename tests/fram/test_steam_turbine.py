@@ -9,8 +9,7 @@ import pytest
 
 from app.fram.analysis import analyse
 from app.fram.definition import SystemDefinition
-from app.fram.network import validate_definition
-from app.fram.network import build_network
+from app.fram.network import build_network, validate_definition
 from app.fram.report import main, markdown_report
 
 EXAMPLE = Path(__file__).resolve().parents[2] / "examples" / "steam_turbine.json"

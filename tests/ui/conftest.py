@@ -106,7 +106,8 @@ def keyed_server(tmp_path_factory: pytest.TempPathFactory) -> Iterator[LiveServe
 
 def _chromium() -> tuple[str, str]:
     binary = shutil.which("chromium") or shutil.which("chromium-browser")
-    driver = shutil.which("chromedriver") or ("/usr/bin/chromedriver" if Path("/usr/bin/chromedriver").exists() else None)
+    driver = shutil.which("chromedriver") or (
+        "/usr/bin/chromedriver" if Path("/usr/bin/chromedriver").exists() else None)
     if not binary or not driver:
         pytest.skip("Chromium or chromedriver is not installed (Debian: apt-get install chromium chromium-driver)")
     return binary, driver

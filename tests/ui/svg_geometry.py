@@ -29,7 +29,7 @@ def hexagons(svg: str) -> dict[str, Hexagon]:
     out = {}
     for uid, pts in UNIT_RE.findall(svg):
         nums = [float(v) for v in NUM_RE.findall(pts)]
-        out[uid] = Hexagon(uid, list(zip(nums[0::2], nums[1::2])))
+        out[uid] = Hexagon(uid, list(zip(nums[0::2], nums[1::2], strict=True)))
     return out
 
 

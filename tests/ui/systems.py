@@ -24,8 +24,8 @@ def feedwater_train() -> dict[str, Any]:
               resource=["auxiliary power"], control=["feed flow demand"]),
         _unit("w5", "High-pressure heating", input=["feed water flow"], output=["hot feed water"],
               resource=["bleed steam"], precondition=["heater drains open"]),
-        _unit("w6", "Drum level control", input=["hot feed water"], output=["feed flow demand", "deaerator level setpoint"],
-              time=["load change"]),
+        _unit("w6", "Drum level control", input=["hot feed water"],
+              output=["feed flow demand", "deaerator level setpoint"], time=["load change"]),
         _unit("w7", "Condition monitoring", input=["pump vibration"], output=["heater drains open", "load change"]),
         _unit("w8", "Bleed steam supply", output=["bleed steam", "auxiliary power"]),
     ]
@@ -59,5 +59,6 @@ def chain_system(n: int) -> dict[str, Any]:
 
 def star_system(n: int) -> dict[str, Any]:
     units = [{"id": "hub", "name": "shared resource", "output": ["power"]}]
-    units += [{"id": f"s{i}", "name": f"consumer {i}", "resource": ["power"], "output": [f"r{i}"]} for i in range(n - 1)]
+    units += [{"id": f"s{i}", "name": f"consumer {i}", "resource": ["power"], "output": [f"r{i}"]}
+              for i in range(n - 1)]
     return {"name": f"star-{n}", "units": units}

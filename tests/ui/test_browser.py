@@ -102,9 +102,11 @@ def test_system_page_draws_one_hexagon_per_unit_and_one_coupling_per_edge(browse
     sid = seeded[which]
     graph = live_server.request("GET", f"/v1/systems/{sid}/graph")[1]
     load(browser, f"{live_server.url}/ui/systems/{sid}")
-    units = browser.execute_script("return [...document.querySelectorAll('svg.fram [data-unit-id]')].map(e => e.dataset.unitId)")
+    units = browser.execute_script(
+        "return [...document.querySelectorAll('svg.fram [data-unit-id]')].map(e => e.dataset.unitId)")
     assert sorted(units) == sorted(n["id"] for n in graph["nodes"])
-    drawn = browser.execute_script("return [...document.querySelectorAll('svg.fram [data-coupling]')].map(e => e.dataset.coupling)")
+    drawn = browser.execute_script(
+        "return [...document.querySelectorAll('svg.fram [data-coupling]')].map(e => e.dataset.coupling)")
     assert sorted(drawn) == sorted(f"{e['source']}->{e['target']}" for e in graph["edges"])
     # the drawing is visible and every hexagon is inside it
     boxes = browser.execute_script("""
@@ -133,13 +135,14 @@ def test_system_page_draws_one_hexagon_per_unit_and_one_coupling_per_edge(browse
 def _series(driver) -> dict[str, Any]:
     return driver.execute_script("""
         const q = s => document.querySelector(s);
+        const d = s => (q(s) || {getAttribute: () => ''}).getAttribute('d');
         return {
           measurements: document.querySelectorAll('[data-chart="crack"] [data-series="measurements"] circle').length,
-          mean: (q('[data-chart="crack"] [data-series="posterior-mean"]') || {getAttribute: () => ''}).getAttribute('d'),
-          band: (q('[data-chart="crack"] [data-series="band-95"]') || {getAttribute: () => ''}).getAttribute('d'),
+          mean: d('[data-chart="crack"] [data-series="posterior-mean"]'),
+          band: d('[data-chart="crack"] [data-series="band-95"]'),
           critical: !!q('[data-chart="crack"] [data-series="critical-length"]'),
           bins: document.querySelectorAll('[data-chart="rul-histogram"] rect').length,
-          reliability: (q('[data-chart="reliability"] [data-series="reliability"]') || {getAttribute: () => ''}).getAttribute('d'),
+          reliability: d('[data-chart="reliability"] [data-series="reliability"]'),
           posteriors: document.querySelectorAll('[data-table="posteriors"] tbody tr').length,
           version: q('#asset') && q('#asset').dataset.version,
         };""")
@@ -154,9 +157,11 @@ def test_asset_page_shows_every_series(browser, live_server, seeded):
     assert s["mean"].startswith("M") and s["mean"].count("L") == len(READINGS) - 1
     assert s["band"].startswith("M") and s["band"].endswith("Z")
     assert s["critical"] and s["bins"] > 5 and s["reliability"].startswith("M") and s["posteriors"] >= 3
-    labels = browser.execute_script("return [...document.querySelectorAll('.chart svg .axis-label')].map(t => t.textContent)")
+    labels = browser.execute_script(
+        "return [...document.querySelectorAll('.chart svg .axis-label')].map(t => t.textContent)")
     assert labels and all("(" in t and t.endswith(")") for t in labels)  # a unit on every axis
-    alts = browser.execute_script("return [...document.querySelectorAll('.chart svg[data-chart]')].map(s => s.getAttribute('aria-label'))")
+    alts = browser.execute_script(
+        "return [...document.querySelectorAll('.chart svg[data-chart]')].map(s => s.getAttribute('aria-label'))")
     assert alts and all(alts)
     screenshot(browser, "asset")
     assert console_errors(browser) == []
@@ -178,7 +183,8 @@ def test_a_measurement_from_another_client_moves_the_plot_without_a_reload(brows
              message="the new measurement on the plot")
     post_readings(live_server, aid, [(30000, 0.0172)])  # and by a JSON batch
     wait_for(browser, "document.querySelectorAll('[data-series=\"measurements\"] circle').length === 6")
-    wait_for(browser, "document.querySelector('[data-series=\"posterior-mean\"]').getAttribute('d').split('L').length === 6")
+    wait_for(browser,
+             "document.querySelector('[data-series=\"posterior-mean\"]').getAttribute('d').split('L').length === 6")
     after = _series(browser)
     assert after["mean"] != before["mean"] and after["band"] != before["band"]
     assert int(after["version"]) > int(before["version"])
@@ -246,7 +252,8 @@ def test_an_empty_fleet_says_what_to_do_and_offers_a_demo_asset(browser, keyed_s
     load(browser, keyed_server.url + "/ui/")
     wait_for(browser, "document.querySelector('#demo-asset')", message="the demo offer")
     text = browser.find_element("id", "no-assets").text
-    assert "POST /v1/assets" in text and browser.find_element("link text", "the API docs").get_attribute("href").endswith("/docs")
+    assert "POST /v1/assets" in text
+    assert browser.find_element("link text", "the API docs").get_attribute("href").endswith("/docs")
     screenshot(browser, "fleet-empty")
     browser.find_element("id", "demo-asset").click()
     wait_for(browser, "location.pathname.startsWith('/ui/assets/')", message="the demo asset's page")

@@ -1,4 +1,5 @@
-"""``/v1/alert-rules``, ``/v1/events`` and ``/v1/alerts``: rules on risk, the event feed, open alerts (docs/alerts.md)."""
+"""``/v1/alert-rules``, ``/v1/events`` and ``/v1/alerts``: rules on risk, the event feed, open alerts
+(docs/alerts.md)."""
 
 from __future__ import annotations
 

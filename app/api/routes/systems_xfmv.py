@@ -15,7 +15,7 @@ from __future__ import annotations
 
 import json
 import re
-from collections.abc import AsyncIterator
+from collections.abc import AsyncGenerator
 from typing import Annotated, Any, Literal
 
 from fastapi import APIRouter, Query, Request, Response, status
@@ -81,7 +81,7 @@ async def _read_capped(request: Request, limit: int, what: str) -> bytes:
     return b"".join(chunks)
 
 
-async def _once(data: bytes) -> AsyncIterator[bytes]:
+async def _once(data: bytes) -> AsyncGenerator[bytes, None]:
     yield data
 
 
@@ -116,9 +116,8 @@ async def _read_multipart(request: Request) -> tuple[bytes, dict[str, Any] | Non
         data = await part.read() if isinstance(part, UploadFile) else part.encode()
         if len(data) > MAX_XFMV_BYTES:
             raise PayloadTooLarge(f"the .xfmv file exceeds {MAX_XFMV_BYTES} bytes")
-        raw = form.get("options")
-        if isinstance(raw, UploadFile):
-            raw = await raw.read()
+        given = form.get("options")
+        raw = await given.read() if isinstance(given, UploadFile) else given
         return data, (None if raw is None or raw == "" else _options_from_text(raw))
     finally:
         await form.close()
