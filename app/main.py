@@ -11,17 +11,13 @@ from sqlalchemy.exc import SQLAlchemyError
 from starlette.middleware.gzip import DEFAULT_EXCLUDED_CONTENT_TYPES, GZipMiddleware
 
 from app import __version__
+from app.api.body_limit import BodySizeLimitMiddleware
 from app.api.openapi_extras import install_openapi_extras
 from app.api.problems import install_problem_handlers
 from app.api.routes import alerts, assets, fleets, health, measurements, systems, systems_xfmv, webhooks
 from app.config import get_settings
 from app.db.session import get_sessionmaker
-from app.observability import (
-    ACTIVE_ASSETS,
-    BodySizeLimitMiddleware,
-    RequestContextMiddleware,
-    configure_logging,
-)
+from app.observability import ACTIVE_ASSETS, RequestContextMiddleware, configure_logging
 from app.services.assets import count_assets
 from app.services.webhooks import start_delivery
 from app.ui.routes import install_ui

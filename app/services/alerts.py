@@ -52,6 +52,7 @@ from app.estimation import Estimator
 from app.estimation.stats import weighted_quantiles
 from app.observability import ALERT_EVENTS
 from app.schemas.alerts import AlertRuleChange, AlertRuleIn
+from app.services import delivery_bell
 from app.services.errors import Invalid, NotFound
 
 _CONFIGS, _RULES, _EVENTS = table_of(AlertConfig), table_of(AlertRule), table_of(AlertEvent)
@@ -321,9 +322,7 @@ def committed(ctx: AlertContext | None, version: int) -> None:
 
 def wake_delivery() -> None:
     """Tell this process's delivery thread that outbox rows were written."""
-    from app.services.webhooks import wake
-
-    wake()
+    delivery_bell.ring()
 
 
 def forget(tenant: str, asset_id: str) -> None:

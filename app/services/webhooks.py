@@ -34,6 +34,7 @@ from app.db.models import AlertEvent, Webhook, WebhookDelivery, table_of, utcnow
 from app.db.session import sqlite_write_turn, write_turn
 from app.observability import WEBHOOK_DELIVERIES
 from app.schemas.alerts import WebhookIn, WebhookPayload
+from app.services import delivery_bell
 from app.services.alerts import bump_generation, event_public
 from app.services.errors import Invalid, NotFound
 
@@ -205,13 +206,6 @@ def post(url: str, secret: str, event_id: str, body: bytes, timeout: float) -> i
 
 # --- the delivery thread ----------------------------------------------------------------------
 
-_WAKE = threading.Event()
-
-
-def wake() -> None:
-    _WAKE.set()
-
-
 class DeliveryWorker:
     """Claims due outbox rows and posts them, in a daemon thread of this process."""
 
@@ -227,7 +221,7 @@ class DeliveryWorker:
 
     def stop(self, timeout: float = 10.0) -> None:
         self._stop.set()
-        _WAKE.set()
+        delivery_bell.ring()
         self._thread.join(timeout)
 
     def _run(self) -> None:
@@ -238,8 +232,7 @@ class DeliveryWorker:
                 logger.exception("webhook delivery round failed")
                 done = 0
             if done == 0:
-                _WAKE.wait(self.poll_s)
-                _WAKE.clear()
+                delivery_bell.wait(self.poll_s)
 
     def round(self) -> int:
         """Claim and post one batch of due rows; how many were posted."""

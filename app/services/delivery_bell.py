@@ -1,0 +1,24 @@
+"""The bell of this process's webhook delivery thread.
+
+A measurement that raises alert events writes outbox rows in its own
+transaction (app.services.alerts) and rings the bell once it has committed; the
+delivery thread (app.services.webhooks) sleeps on it between rounds, waking at
+the latest after its poll interval. Ringing is cheap and idempotent.
+"""
+
+from __future__ import annotations
+
+import threading
+
+_BELL = threading.Event()
+
+
+def ring() -> None:
+    """Wake the delivery thread (outbox rows were written, or it should stop)."""
+    _BELL.set()
+
+
+def wait(timeout_s: float) -> None:
+    """Sleep until the bell rings or ``timeout_s`` passes, then reset it."""
+    _BELL.wait(timeout_s)
+    _BELL.clear()
