@@ -32,8 +32,8 @@ from app.services import alerts
 from app.services.assets import get_asset
 from app.services.errors import Conflict, Invalid, NotFound
 from app.services.locks import ASSET_LOCKS
-from app.services.measurements import history_summary, note_degenerate
 from app.services.rebuild import fresh_estimator
+from app.services.replay import replayed_step
 from app.services.tracker_store import store_snapshot, tracker_cache
 
 MAX_ATTEMPTS = 8
@@ -158,13 +158,8 @@ def _rebuild(session: Session, component: Component, row: Measurement, action: s
         else:
             applied = m.treatment
             est.update(m.cycles, m.value, sigma_m=m.sigma_m, treatment=applied)
-        state = est.state()
-        if state["degenerate"]:
-            note_degenerate(component.asset_id, component.id, m.cycles)
-        if deriver is not None:
-            deriver.observe(component.id, est, state, applied, m.seq, m.cycles, m.received_at)
-        history.append({"asset_id": component.asset_id, "component_id": component.id, "seq": m.seq,
-                        "cycles": m.cycles, "summary": history_summary(state, applied)})
+        history.append(replayed_step(component.asset_id, component.id, est, applied, m.seq, m.cycles,
+                                     m.received_at, deriver))
     return est, history, treatment
 
 

@@ -13,6 +13,9 @@ then on and the next request reads the rebuilt ones.
 
 from __future__ import annotations
 
+from datetime import datetime
+from typing import Any
+
 from sqlalchemy import delete, insert, select, update
 from sqlalchemy.orm import Session, sessionmaker
 
@@ -25,6 +28,19 @@ from app.services.locks import ASSET_LOCKS
 from app.services.measurements import history_summary, note_degenerate
 from app.services.rebuild import fresh_estimator
 from app.services.tracker_store import store_snapshot, tracker_cache
+
+
+def replayed_step(asset_id: str, component_id: str, est: Estimator, treatment: str, seq: int, cycles: float,
+                  received_at: datetime, deriver: alerts.Deriver | None) -> dict[str, Any]:
+    """What follows a replayed update of ``est``: a degenerate cloud noted, the alert rules
+    evaluated on the new state (``deriver``), and the measurement's history row, returned."""
+    state = est.state()
+    if state["degenerate"]:
+        note_degenerate(asset_id, component_id, cycles)
+    if deriver is not None:
+        deriver.observe(component_id, est, state, treatment, seq, cycles, received_at)
+    return {"asset_id": asset_id, "component_id": component_id, "seq": seq, "cycles": cycles,
+            "summary": history_summary(state, treatment)}
 
 
 def replay(factory: sessionmaker[Session], tenant: str, asset_id: str) -> dict[str, Estimator]:
@@ -42,12 +58,8 @@ def replay(factory: sessionmaker[Session], tenant: str, asset_id: str) -> dict[s
         for m in stored:
             est = trackers[m.component_id]
             est.update(m.cycles, m.value, sigma_m=m.sigma_m, treatment=m.treatment)
-            state = est.state()
-            if state["degenerate"]:
-                note_degenerate(asset_id, m.component_id, m.cycles)
-            deriver.observe(m.component_id, est, state, m.treatment, m.seq, m.cycles, m.received_at)
-            history.append({"asset_id": asset_id, "component_id": m.component_id, "seq": m.seq,
-                            "cycles": m.cycles, "summary": history_summary(state, m.treatment)})
+            history.append(replayed_step(asset_id, m.component_id, est, m.treatment, m.seq, m.cycles,
+                                         m.received_at, deriver))
         try:
             with session.no_autoflush:  # snapshots made before the write turn, written inside it
                 for comp in asset.components:
