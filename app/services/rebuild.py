@@ -26,7 +26,7 @@ from dataclasses import dataclass, field
 from typing import Any, Protocol
 
 from sqlalchemy import select, update
-from sqlalchemy.engine import Connection, Engine
+from sqlalchemy.engine import Engine
 
 from app.config import get_settings
 from app.db.models import Component, ComponentParameters, Measurement, table_of
@@ -84,7 +84,7 @@ _IN_FLIGHT_LOCK = threading.Lock()
 _REBUILDERS = ThreadPoolExecutor(max_workers=2, thread_name_prefix="resonance-rebuild")
 
 
-def heal(conn: Connection, asset_id: str, component_id: str, error: Exception) -> Estimator:
+def heal(engine: Engine, asset_id: str, component_id: str, error: Exception) -> Estimator:
     """The tracker of a component whose stored snapshot cannot be read, rebuilt and written back.
 
     Logged as a WARNING (asset, component and the reason, never the blob) and counted in
@@ -97,7 +97,7 @@ def heal(conn: Connection, asset_id: str, component_id: str, error: Exception) -
     """
     settings = get_settings()
     deadline = time.monotonic() + settings.rebuild_budget_s
-    job = _rebuild_of(conn.engine, asset_id, component_id, error)
+    job = _rebuild_of(engine, asset_id, component_id, error)
     try:
         est = job.rebuilt.result(timeout=settings.rebuild_budget_s)
     except FutureTimeout:

@@ -17,7 +17,7 @@ from collections import OrderedDict
 from collections.abc import Callable, Iterable
 
 from sqlalchemy import bindparam, select
-from sqlalchemy.engine import Connection
+from sqlalchemy.engine import Connection, Engine
 from sqlalchemy.orm import object_session
 
 from app.db.measurement_writes import ComponentSnapshot
@@ -123,20 +123,20 @@ def load_trackers(asset: Asset) -> dict[str, Estimator]:
     """
     return _trackers_at(asset.id, asset.version, asset.tenant, asset.retracted_measurements, lambda: [
         (c.id, c.state, c.parameters.snapshot if c.parameters is not None else None) for c in asset.components],
-        lambda: _connection_of(asset))
+        lambda: _engine_of(asset))
 
 
-def _connection_of(asset: Asset) -> Connection:
-    """The connection of the session ``asset`` was loaded in."""
+def _engine_of(asset: Asset) -> Engine:
+    """The engine of the session ``asset`` was loaded in."""
     session = object_session(asset)
     if session is None:
         raise RuntimeError(f"asset {asset.id} is not attached to a session")
-    return session.connection()
+    return session.get_bind().engine
 
 
 def _trackers_at(asset_id: str, version: int, tenant: str, retracted: int,
                  snapshots: Callable[[], Iterable[tuple[str, bytes, bytes | None]]],
-                 connection: Callable[[], Connection]) -> dict[str, Estimator]:
+                 engine: Callable[[], Engine]) -> dict[str, Estimator]:
     """The cached trackers of ``asset_id`` at ``version``, else restored from ``snapshots()`` and cached.
 
     A snapshot that cannot be read (checksum, truncation, unknown format) is rebuilt from the
@@ -152,7 +152,7 @@ def _trackers_at(asset_id: str, version: int, tenant: str, retracted: int,
         try:
             trackers[cid] = restore(state, parameters)
         except ValueError as exc:
-            trackers[cid] = heal(connection(), asset_id, cid, exc)
+            trackers[cid] = heal(engine(), asset_id, cid, exc)
     cache.put(asset_id, version, trackers, tenant, retracted)
     return trackers
 
@@ -228,5 +228,6 @@ def load_trackers_for_write(conn: Connection, tenant: str, asset_id: str,
     if row is None or row.tenant != tenant:
         raise asset_not_found(asset_id)
     version, retracted = int(row.version), int(row.retracted_measurements)
-    return version, _trackers_at(asset_id, version, tenant, retracted,
-                                 lambda: conn.execute(_SNAPSHOTS, {"b_asset": asset_id}).all(), lambda: conn), retracted
+    trackers = _trackers_at(asset_id, version, tenant, retracted,
+                            lambda: conn.execute(_SNAPSHOTS, {"b_asset": asset_id}).all(), lambda: conn.engine)
+    return version, trackers, retracted
