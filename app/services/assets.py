@@ -160,20 +160,21 @@ def create_asset(session: Session, tenant: str, body: AssetCreate) -> Asset:
     components = resolve_components(session, tenant, body)
     resolved = _resolve(components, body.particle_budget, system)
     seed = body.seed if body.seed is not None else secrets.randbits(63)
+    asset = Asset(id=str(uuid.uuid4()), tenant=tenant, name=body.name, system_id=body.system_id,
+                  particle_budget=body.particle_budget, fleet=body.fleet, seed=seed, version=0)
+    for position, (comp, (n, sigma)) in enumerate(zip(components, resolved, strict=True)):
+        cseed = component_seed(seed, position)
+        est = new_estimator(comp, n, sigma, cseed, position)
+        asset.components.append(Component(
+            id=comp.id, position=position, unit_id=comp.unit_id, fleet=comp.fleet,
+            model=comp.model.model_dump(mode="json", exclude_none=True),
+            estimator=comp.estimator.model_dump(mode="json", exclude_none=True),
+            method=comp.estimator.method, n_particles=n, disturbance_scale=sigma, seed=cseed,
+            last_cycles=None, n_measurements=0, prior_source=comp.prior_source,
+        ))
+        store_snapshot(asset.components[-1], est)
+    # counted and stored under the tenant's lock: the snapshots are made before it is taken
     with quota_guard(session, tenant, [n for n, _ in resolved]):
-        asset = Asset(id=str(uuid.uuid4()), tenant=tenant, name=body.name, system_id=body.system_id,
-                      particle_budget=body.particle_budget, fleet=body.fleet, seed=seed, version=0)
-        for position, (comp, (n, sigma)) in enumerate(zip(components, resolved, strict=True)):
-            cseed = component_seed(seed, position)
-            est = new_estimator(comp, n, sigma, cseed, position)
-            asset.components.append(Component(
-                id=comp.id, position=position, unit_id=comp.unit_id, fleet=comp.fleet,
-                model=comp.model.model_dump(mode="json", exclude_none=True),
-                estimator=comp.estimator.model_dump(mode="json", exclude_none=True),
-                method=comp.estimator.method, n_particles=n, disturbance_scale=sigma, seed=cseed,
-                last_cycles=None, n_measurements=0, prior_source=comp.prior_source,
-            ))
-            store_snapshot(asset.components[-1], est)
         session.add(asset)
         session.commit()
     return asset
