@@ -233,7 +233,8 @@ class EstimatorConfig(StrictModel):
     disturbance_scale: NonNegativeFloat | None = None
     #: Memory 1/κ (cycles) of a mean-reverting (Ornstein–Uhlenbeck) disturbance whose
     #: stationary sd is ``disturbance_scale``; None keeps the random walk of SPEC §4
-    #: (``pf_upi``) and the per-step decay ρ of ``coupling_aware`` (docs/fleets.md).
+    #: (``pf_upi``) and the per-step decay ρ of ``coupling_aware`` (docs/fleets.md).  A new
+    #: component of either is created with one (:func:`new_component_estimator`).
     disturbance_memory_cycles: PositiveFloat | None = None
     liu_west_delta: Annotated[float, Field(gt=0, le=1)] = 0.98
     liu_west: Literal["joint", "marginal"] = "marginal"
@@ -248,3 +249,28 @@ class EstimatorConfig(StrictModel):
 
 DEFAULT_N_PARTICLES = 5000
 DEFAULT_DISTURBANCE_SCALE = 0.1
+
+#: Methods that carry a disturbance u (SPEC §4): a fleet member copies the fit's disturbance
+#: settings, and a new component gets a memory, only for these.
+DISTURBANCE_METHODS = ("pf_upi", "coupling_aware")
+
+#: Memory of a new component's disturbance, in reference gaps ΔN_ref
+#: (docs/estimation.md "A disturbance memory without a fleet").
+NEW_COMPONENT_MEMORY_REFERENCES = 10.0
+
+
+def new_component_estimator(estimator: EstimatorConfig, model: ModelConfig) -> EstimatorConfig:
+    """The estimator a component is created with: ``estimator`` with its creation defaults written in.
+
+    A new component of a method with a disturbance (``pf_upi``, ``coupling_aware``) that does not
+    say otherwise gets a disturbance memory of ``NEW_COMPONENT_MEMORY_REFERENCES`` · ΔN_ref cycles:
+    SPEC §6's mean-reverting disturbance, whose memory does not follow the inspection cadence.
+    The memory is written into the stored configuration rather than made the engine's default:
+    a component stored without one keeps the random walk of ``pf_upi`` or the per-reading decay
+    of ``coupling_aware`` (SPEC §4), and so do its replays.  An explicit
+    ``"disturbance_memory_cycles": null`` keeps those dynamics for a new component too.
+    """
+    if estimator.method not in DISTURBANCE_METHODS or "disturbance_memory_cycles" in estimator.model_fields_set:
+        return estimator
+    memory = NEW_COMPONENT_MEMORY_REFERENCES * model.reference_cycles
+    return estimator.model_copy(update={"disturbance_memory_cycles": memory})

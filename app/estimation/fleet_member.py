@@ -15,8 +15,7 @@ from __future__ import annotations
 
 from typing import Any
 
-#: Methods that carry a disturbance and so take the fit's disturbance settings.
-DISTURBANCE_METHODS = ("pf_upi", "coupling_aware")
+from app.estimation.config import DISTURBANCE_METHODS
 
 
 def component_defaults(fit: dict[str, Any], method: str | None = None) -> dict[str, Any]:

@@ -28,7 +28,13 @@ from sqlalchemy.orm import Session, selectinload
 from app.config import get_settings
 from app.db.models import Asset, Component, System
 from app.estimation import Estimator
-from app.estimation.config import DEFAULT_DISTURBANCE_SCALE, DEFAULT_N_PARTICLES, EstimatorConfig, ModelConfig
+from app.estimation.config import (
+    DEFAULT_DISTURBANCE_SCALE,
+    DEFAULT_N_PARTICLES,
+    EstimatorConfig,
+    ModelConfig,
+    new_component_estimator,
+)
 from app.fram.allocation import allocate_particles, disturbance_scales
 from app.schemas.assets import AssetCreate
 from app.services.errors import Invalid, NotFound, asset_not_found
@@ -57,7 +63,8 @@ class ResolvedComponent:
 
 
 def resolve_components(session: Session, tenant: str, body: AssetCreate) -> list[ResolvedComponent]:
-    """Every component's engine model and estimator, a ``from_fleet`` prior copied in (SPEC §6)."""
+    """Every component's engine model and estimator, a ``from_fleet`` prior copied in (SPEC §6)
+    and the creation defaults written in (:func:`~app.estimation.config.new_component_estimator`)."""
     fits: dict[str, FleetPrior] = {}
     out = []
     for i, comp in enumerate(body.components):
@@ -71,6 +78,7 @@ def resolve_components(session: Session, tenant: str, body: AssetCreate) -> list
             model = merged_model(comp.model, defaults, [*loc, "model"])
             estimator = merged_estimator(comp.estimator, defaults, [*loc, "estimator"])
             source = prior.source
+        estimator = new_component_estimator(estimator, model)
         out.append(ResolvedComponent(id=comp.id, unit_id=comp.unit_id, fleet=comp.fleet or body.fleet or name,
                                      model=model, estimator=estimator, prior_source=source))
     return out

@@ -174,3 +174,53 @@ def test_tenants_cannot_see_each_others_assets(keyed_client):
     assert_problem(keyed_client.post(f"/v1/assets/{aid}/measurements", headers=zeta,
                                       json={"measurements": plate_measurements(1)}), 404)
     assert keyed_client.get(f"/v1/assets/{aid}/state", headers=acme).status_code == 200
+
+
+def _engine_crack(model: dict, estimator: dict, n: int, asset_seed: int, readings: list[dict]) -> dict:
+    """The crack summary the engine gives the first component of an asset with ``asset_seed``."""
+    from app.estimation import Estimator
+    from app.services.assets import component_seed
+
+    est = Estimator.create(model, estimator, n_particles=n, seed=component_seed(asset_seed, 0))
+    for m in readings:
+        est.update(m["cycles"], m["value"])
+    return est.state()["crack_m"]
+
+
+@pytest.mark.parametrize(("method", "given", "stored"), [
+    ("coupling_aware", {}, 10_000.0),                                   # a new component: 10·ΔN_ref
+    ("pf_upi", {}, 10_000.0),
+    ("coupling_aware", {"disturbance_memory_cycles": 4000.0}, 4000.0),  # named: kept
+    ("coupling_aware", {"disturbance_memory_cycles": None}, None),      # null: the per-reading decay
+    ("pf_upi", {"disturbance_memory_cycles": None}, None),              # null: the random walk
+])
+def test_a_new_component_with_a_disturbance_is_created_with_a_memory(client, method, given, stored):
+    body = asset_body(method=method)
+    body["components"][0]["estimator"] |= given
+    created = _create(client, body)
+    est = created["components"][0]["estimator"]
+    assert est.get("disturbance_memory_cycles") == stored
+    assert client.get(f"/v1/assets/{created['id']}").json()["components"][0]["estimator"] == est
+
+    readings = plate_measurements(8)
+    r = client.post(f"/v1/assets/{created['id']}/measurements", json={"measurements": readings})
+    assert r.status_code == 200, r.text
+    block = r.json()["state"]["components"][0]
+    # the stored configuration is what the filter runs: with the memory, or the engine's dynamics without one
+    engine = {"method": method} | ({} if stored is None else {"disturbance_memory_cycles": stored})
+    assert block["crack_m"] == _engine_crack(plate_model(), engine, 400, body["seed"], readings)
+    other = {"method": method, "disturbance_memory_cycles": 10_000.0 if stored is None else None}
+    assert block["crack_m"] != _engine_crack(plate_model(), other, 400, body["seed"], readings)
+    replayed = client.post(f"/v1/assets/{created['id']}/replay")
+    assert replayed.status_code == 200, replayed.text
+    assert replayed.json()["components"][0]["crack_m"] == block["crack_m"], "a replay runs the stored configuration"
+
+
+@pytest.mark.parametrize("method", ["pf", "pf_mh", "resample_move"])
+def test_the_memory_follows_the_reference_gap_and_methods_without_a_disturbance_get_none(client, method):
+    body = asset_body(method="coupling_aware", components=["c1", "c2"])
+    body["components"][0]["model"]["reference_cycles"] = 250.0
+    body["components"][1]["estimator"]["method"] = method
+    comps = _create(client, body)["components"]
+    assert comps[0]["estimator"]["disturbance_memory_cycles"] == 2500.0
+    assert "disturbance_memory_cycles" not in comps[1]["estimator"]

@@ -13,7 +13,9 @@
    marginal kernel (the default, better calibrated on real data) breaks the
    log10 C–m correlation and so acts as a random walk on the growth rate,
    which lets even the plain filter follow a shift (docs/estimation.md gives
-   the numbers for both kernels).
+   the numbers for both kernels). Under the marginal kernel and the settings
+   a new component is created with, ``coupling_aware`` must still beat ``pf``
+   (on 40 data sets: the margin is small).
 
 Run ``python -m tests.estimation.test_calibration`` to print the numbers.
 """
@@ -26,7 +28,7 @@ import numpy as np
 import pytest
 
 from app.estimation import Estimator
-from app.estimation.config import ModelConfig
+from app.estimation.config import EstimatorConfig, ModelConfig, new_component_estimator
 from app.estimation.paris import ParisModel
 from tests.factories import plate_model as ack_model
 
@@ -78,15 +80,23 @@ COUPLING_KERNEL = "joint"
 COUPLING_OUTLIERS = "accept"
 
 
-def coupling_errors(method: str, kernel: str = COUPLING_KERNEL) -> float:
-    """Mean |median RUL − true RUL| over data sets and the evaluation times after the shift."""
+def coupling_errors(method: str, kernel: str = COUPLING_KERNEL, n_sets: int = COUPLING_SETS,
+                    as_new_component: bool = False) -> float:
+    """Mean |median RUL − true RUL| over data sets and the evaluation times after the shift.
+
+    ``as_new_component`` builds the estimator as the service creates a component (with the creation
+    defaults of ``new_component_estimator``) instead of from the engine's defaults alone.
+    """
     cfg = plate_model(COUPLING_SIGMA_V)
-    model = ParisModel(ModelConfig.model_validate(cfg))
+    model_cfg = ModelConfig.model_validate(cfg)
+    model = ParisModel(model_cfg)
+    est_cfg = EstimatorConfig.model_validate({"method": method, "liu_west": kernel, "outliers": COUPLING_OUTLIERS})
+    if as_new_component:
+        est_cfg = new_component_estimator(est_cfg, model_cfg)
     errors = []
-    for s in range(COUPLING_SETS):
+    for s in range(n_sets):
         cycles, _, ys, eol = true_path(model, np.random.default_rng(5000 + s), COUPLING_SIGMA_V, 1500.0, 0.4)
-        est = Estimator.create(cfg, {"method": method, "liu_west": kernel, "outliers": COUPLING_OUTLIERS},
-                               n_particles=COUPLING_N, disturbance_scale=COUPLING_SCALE, seed=s)
+        est = Estimator.create(cfg, est_cfg, n_particles=COUPLING_N, disturbance_scale=COUPLING_SCALE, seed=s)
         for c, y in zip(cycles, ys, strict=True):
             est.update(c, y)
             if c in COUPLING_EVAL:
@@ -143,12 +153,31 @@ def test_coupling_shift_is_tracked():
     assert errs["pf_upi"] < 0.6 * errs["pf"], errs
 
 
+#: Data sets of the default-settings comparison: the margin is a few percent, which 10 sets cannot
+#: tell from the filter's own Monte-Carlo noise (docs/estimation.md "A disturbance memory without a fleet").
+DEFAULT_SETTINGS_SETS = 40
+
+
+def test_coupling_aware_beats_pf_under_the_settings_a_new_component_gets():
+    """Marginal kernel (the default) and the creation defaults: coupling_aware's disturbance with its
+    memory in cycles follows the shift better than pf, whose marginal kernel acts as a rate random walk;
+    the engine's per-reading decay alone does not (that comparison is the second assertion)."""
+    pf = coupling_errors("pf", "marginal", DEFAULT_SETTINGS_SETS, as_new_component=True)
+    new = coupling_errors("coupling_aware", "marginal", DEFAULT_SETTINGS_SETS, as_new_component=True)
+    decay = coupling_errors("coupling_aware", "marginal", DEFAULT_SETTINGS_SETS)
+    assert new < pf, (new, pf)
+    assert new < decay, (new, decay)
+
+
 if __name__ == "__main__":
     for m in METHODS:
         print(m, "An-Choi-Kim (RUL 90% cov, crack 95% cov):", an_choi_kim(m))
     for kernel in ("joint", "marginal"):
         for m in METHODS:
-            print(m, kernel, "coupling scenario mean |RUL error| after the shift:",
-                  round(coupling_errors(m, kernel), 1))
+            print(m, kernel, "coupling scenario mean |RUL error| after the shift (engine defaults, "
+                  "as a new component, 10 / 40 sets):",
+                  round(coupling_errors(m, kernel), 1),
+                  round(coupling_errors(m, kernel, as_new_component=True), 1),
+                  round(coupling_errors(m, kernel, DEFAULT_SETTINGS_SETS, as_new_component=True), 1))
         print("coupling_aware", kernel, "û after 10 post-shift measurements:",
               np.round(em_disturbance_after_shift(kernel), 3))
