@@ -18,7 +18,7 @@ from pathlib import Path
 
 import numpy as np
 
-from app.estimation.config import ModelConfig
+from app.estimation.config import EstimatorConfig, ModelConfig, new_component_estimator
 from app.estimation.paris import ParisModel
 
 REPO = Path(__file__).resolve().parents[1]
@@ -40,6 +40,14 @@ def plate_model(sigma_v: float = 0.001) -> dict:
                   "log10_c": {"mean": -23 / math.log(10), "sd": 1.1 / math.log(10)},
                   "m": {"mean": 4.0, "sd": 0.2}},
     }
+
+
+def new_component(model: dict, estimator: dict) -> dict:
+    """``estimator`` as the service stores it for a new component with ``model``: its creation defaults
+    written in (:func:`~app.estimation.config.new_component_estimator`), so a bench measures what a
+    user gets from ``POST /v1/assets``, not the engine's bare defaults."""
+    cfg = new_component_estimator(EstimatorConfig.model_validate(estimator), ModelConfig.model_validate(model))
+    return cfg.model_dump(mode="json", exclude_unset=True)
 
 
 @dataclass(frozen=True)

@@ -15,7 +15,8 @@ the same filter seed (one seed per specimen):
 * **independent** — the baseline of ``bench/real_data.py``: leave-one-out secant-method fits
   (``datasets.loo_priors`` of ``datasets.paris_fit``) as independent normals on log10 C and m,
   σ_v = 0.1 mm (Virkler) or 0.005 in (Lu–Meeker), crack prior N(first reading, σ_v), and every
-  other setting at its default (σ_w = 0.05, σ_u = 0.1, the default kernel).
+  other setting as a new component gets it (σ_w = 0.05, σ_u = 0.1, the default kernel, and for
+  ``pf_upi`` and ``coupling_aware`` a disturbance memory of 10·ΔN_ref: ``common.new_component``).
 
 Data.  Virkler (68 panels, mt panel, a_crit = 49.8 mm): the fleet and the secant fits use all
 164 readings of the other 67 panels; the held-out panel is filtered from its first reading on
@@ -53,7 +54,7 @@ from app.estimation.metrics import alpha_lambda_accuracy, crps
 from app.estimation.rul import RulDistribution
 from app.estimation.rul_summary import summarise_rul
 from bench import datasets
-from bench.common import METHODS, Section, fmt, guarded_update, normals_probe, pyplot, savefig, table
+from bench.common import METHODS, Section, fmt, guarded_update, new_component, normals_probe, pyplot, savefig, table
 from bench.real_data import LU_MEEKER_SIGMA_V, VIRKLER_SIGMA_V, VIRKLER_STRIDE
 
 FRACTIONS = (0.25, 0.5, 0.75)
@@ -200,9 +201,9 @@ def time_full_fit(specs: Sequence[datasets.Specimen], base: dict) -> tuple[float
 
 
 def independent_configs(base: dict, first: float, prior: dict, sigma_v: float, method: str) -> tuple[dict, dict]:
-    """(model, estimator) of the baseline: independent LOO priors and default settings."""
+    """(model, estimator) of the baseline: independent LOO priors and the settings a new component gets."""
     model = dict(base, measurement_noise_m=sigma_v, prior={"crack_m": {"mean": first, "sd": sigma_v}, **prior})
-    return model, {"method": method}
+    return model, new_component(model, {"method": method})
 
 
 def track(cycles: np.ndarray, values: np.ndarray, life: float, model: dict, estimator: dict, n: int,
@@ -393,7 +394,9 @@ def run(quick: bool) -> Section:
         "(scale, memory) and the joint kernel; crack prior at the first reading with sd = that σ_v. The "
         "baseline (**independent**) is the Real data section's setup: leave-one-out secant fits as "
         "independent normal priors, σ_v = 0.1 mm (Virkler) / 0.005 in "
-        "(Lu–Meeker) and default σ_w = 0.05, σ_u = 0.1, default kernel. Same readings and filter seed for "
+        "(Lu–Meeker) and what a new component gets by default: σ_w = 0.05, σ_u = 0.1, the default kernel and, "
+        "for `pf_upi` and `coupling_aware`, a disturbance memory of 10·ΔN_ref = 10,000 cycles. Same readings "
+        "and filter seed for "
         "both priors and every method; quadrature RUL; predictions at the last reading before 25/50/75 % "
         "of life. Columns: **err** = median |RUL median − true| / true, **cov90** = fraction of specimens "
         "whose 5–95 % interval covers the true RUL, **width** = median (q95 − q05) / true, **CRPS** = mean "

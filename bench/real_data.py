@@ -17,7 +17,7 @@ from app.estimation import Estimator
 from app.estimation.metrics import alpha_lambda_accuracy
 from app.estimation.rul_summary import summarise_rul
 from bench import datasets
-from bench.common import Section, fmt, guarded_update, pyplot, savefig, table
+from bench.common import Section, fmt, guarded_update, new_component, pyplot, savefig, table
 
 FRACTIONS = (0.25, 0.5, 0.75)
 CONFIGS = [("pf", "joint"), ("pf", "marginal"), ("pf_mh", "joint"), ("pf_mh", "marginal"),
@@ -35,7 +35,7 @@ def predict_specimen(spec: datasets.Specimen, base: dict, prior: dict, sigma_v: 
     model = dict(base, measurement_noise_m=sigma_v,
                  prior={"crack_m": {"mean": float(spec.crack_m[0]), "sd": sigma_v}, **prior})
     est_cfg = {"method": method} | ({"liu_west": kernel} if kernel in ("joint", "marginal") else {})
-    est = Estimator.create(model, est_cfg, n_particles=n, seed=seed)
+    est = Estimator.create(model, new_component(model, est_cfg), n_particles=n, seed=seed)
     out, k = [], 0
     tally = [0, 0]
     for f in FRACTIONS:
@@ -134,7 +134,8 @@ def run(quick: bool) -> Section:
     body = "\n\n".join([
         f"**Virkler, Hillberry & Goel (1979)**: {len(vk_sub)} of 68 panels, every {VIRKLER_STRIDE}th reading "
         f"(≈ {int(np.mean([len(s.cycles) for s in vk_sub]))} per panel), N = {n:,}, σ_v = 0.1 mm, default "
-        f"σ_w = 0.05 per 1,000 cycles and σ_u = 0.1; mt panel W = 152.4 mm, B = 2.54 mm, Δσ = 48.28 MPa, "
+        f"σ_w = 0.05 per 1,000 cycles and σ_u = 0.1 (with the memory of 10,000 cycles a new `pf_upi` or "
+        f"`coupling_aware` component gets); mt panel W = 152.4 mm, B = 2.54 mm, Δσ = 48.28 MPa, "
         f"R = 0.2, a_crit = 49.8 mm. Priors: leave-one-out secant fits of the other panels (all 164 readings).",
         table(HEADER, rows_v), _plot(rows_v, "virkler_accuracy.png", "Virkler 2024-T3"),
         f"**Liu–West kernel (SPEC §3)**: {verdict}",

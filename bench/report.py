@@ -50,7 +50,8 @@ METHOD_NOTES = """\
   digitised from a figure at ~0.01 in). Priors: **leave-one-out** fits — secant-method Paris
   constants of every other specimen, their mean and sd as independent normal priors on log10 C and
   m; initial crack at the first reading with sd = σ_v. Default σ_w = 0.05 and σ_u = 0.1 (no system,
-  so no coupling allocation). One filter seed per specimen.
+  so no coupling allocation), and every other setting as a new component of the service gets it
+  (`pf_upi` and `coupling_aware`: a disturbance memory of 10·ΔN_ref). One filter seed per specimen.
 * **Fleet learning** (`fleet_loo.py`, protocol in its docstring): every specimen is held out in
   turn, a fleet is fitted on all readings of the others (`fit_fleet`, default settings, one fit per
   held-out specimen shared by all methods) and the held-out one is tracked with what a member

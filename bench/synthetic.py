@@ -20,7 +20,7 @@ import numpy as np
 from app.estimation import Estimator
 from app.estimation.metrics import alpha_lambda_accuracy, crps
 from app.estimation.rul_summary import summarise_rul
-from bench.common import METHODS, Section, fmt, plate_model, pyplot, savefig, simulate_path, table
+from bench.common import METHODS, Section, fmt, new_component, plate_model, pyplot, savefig, simulate_path, table
 
 SCENARIOS = {
     "an_choi_kim": {"sigma_v": 0.001, "n": 5000, "scale": None, "shift": 0.0, "stop": 1500.0,
@@ -34,7 +34,8 @@ def run_seed(scenario: str, method: str, seed: int, n: int | None = None) -> dic
     """One data set: crack errors at every step and RUL records at the evaluation times."""
     sc = SCENARIOS[scenario]
     path = simulate_path(seed, sc["sigma_v"], stop=sc["stop"], shift_at=1500.0, shift=sc["shift"])
-    est = Estimator.create(plate_model(sc["sigma_v"]), {"method": method}, n_particles=n or sc["n"],
+    model = plate_model(sc["sigma_v"])
+    est = Estimator.create(model, new_component(model, {"method": method}), n_particles=n or sc["n"],
                            disturbance_scale=sc["scale"], seed=seed)
     errs, recs = [], []
     for c, a, y in zip(path.cycles, path.truth, path.measured, strict=True):
@@ -91,7 +92,8 @@ def run(quick: bool) -> Section:
         ax.legend(fontsize=7)
     parts.append(savefig(fig, "synthetic_accuracy.png"))
     intro = ("True paths are drawn with the engine's own transition (increment noise σ_w = 0.05), seed k "
-             "gives the same data to every method. RUL by quadrature.")
+             "gives the same data to every method. Each method runs with the settings a new component of the service "
+             "gets (`pf_upi`, `coupling_aware`: a disturbance memory of 10·ΔN_ref). RUL by quadrature.")
     head = [f"{s}: 90 % RUL coverage " + ", ".join(f"{m} {res[s, m]['cov90']:.2f}" for m in METHODS)
             for s in SCENARIOS]
     return Section("Accuracy on synthetic problems", "\n\n".join([intro] + parts), summary, headline=head)
