@@ -38,7 +38,7 @@ run: migrate
 
 # Lint and types first (configuration in pyproject.toml), then the whole suite.
 lint: install
-	$(PY) -m ruff check app tests bench migrations
+	$(PY) -m ruff check app tests bench migrations examples
 	$(PY) -m mypy
 
 test: lint

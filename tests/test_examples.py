@@ -1,0 +1,47 @@
+"""The scripts in ``examples/`` run end to end against a real service process."""
+
+from __future__ import annotations
+
+import importlib.util
+import sys
+
+import pytest
+
+from app.client import ResonanceClient
+from tests.factories import REPO
+from tests.processes import Served
+
+
+def _load(name: str):
+    spec = importlib.util.spec_from_file_location(f"examples.{name}", REPO / "examples" / f"{name}.py")
+    module = importlib.util.module_from_spec(spec)
+    sys.modules[f"examples.{name}"] = module  # a dataclass looks its module up there
+    spec.loader.exec_module(module)
+    return module
+
+
+def test_a_fleet_fitted_over_http_gives_new_assets_a_better_early_life_rul(tmp_path):
+    """examples/fleet_virkler.py on 24 Virkler panels: 12 members, 12 new assets created twice."""
+    from bench import datasets
+
+    try:
+        panels = datasets.virkler()[:24]
+    except FileNotFoundError as exc:
+        pytest.skip(str(exc))
+    example = _load("fleet_virkler")
+    srv = Served(tmp_path, workers=1)
+    try:
+        srv.wait_started(1)
+        with ResonanceClient(srv.url, timeout=300.0) as client:
+            outcomes = example.run(client, panels, stage=0.25, every=4, fleet="virkler")
+            members = client.read_fleet_prior("virkler")
+    finally:
+        srv.stop()
+    assert members.n_components == 12
+    s = example.summary(outcomes)
+    fleet, independent = s["from_fleet"], s["independent"]
+    assert fleet["n"] == independent["n"] == 12
+    # the fleet prior is both more accurate and sharper early in life, and still covers
+    assert fleet["median_error"] < 0.6 * independent["median_error"], s
+    assert fleet["median_width"] < 0.6 * independent["median_width"], s
+    assert fleet["coverage_90"] >= 0.75, s
