@@ -392,12 +392,31 @@
       a.components.map(function (c) {
         return '<section class="component" data-component="' + esc(c.id) + '"><h2>Component ' + esc(c.id) +
           (c.unit_id ? ' <span class="muted">(unit ' + esc(c.unit_id) + ")</span>" : "") + ' <span class="muted">· ' + esc(c.method) + ", " +
-          c.n_particles + ' particles</span></h2><div class="summary"></div><div class="charts">' +
+          c.n_particles + ' particles</span></h2>' + componentSettings(c) + '<div class="summary"></div><div class="charts">' +
           '<div class="chart" data-slot="crack"></div><div class="chart" data-slot="rul"></div>' +
           '<div class="chart" data-slot="reliability"></div></div><h3>Parameter and disturbance posteriors</h3>' +
           '<div class="params"><div class="chart" data-slot="post-table"></div><div class="chart" data-slot="log10_c"></div>' +
           '<div class="chart" data-slot="m"></div><div class="chart" data-slot="u"></div></div></section>';
       }).join("");
+  }
+
+  /* where the component's prior came from and how its disturbance moves (docs/fleets.md, docs/estimation.md) */
+  function componentSettings(c) {
+    var model = c.model || {}, est = c.estimator || {}, prior = model.prior || {}, src = c.prior_source;
+    var from = src ? "fleet " + esc(src.fleet) + " (fit <code>" + esc(String(src.fit_id).slice(0, 8)) + "</code>" +
+      (src.fitted_at ? ", " + esc(src.fitted_at.slice(0, 10)) : "") + ")"
+      : prior.paris ? "a joint (log<sub>10</sub> C, m) prior" : "independent log<sub>10</sub> C and m priors";
+    var moves;
+    if (c.method !== "pf_upi" && c.method !== "coupling_aware") moves = "none";
+    else if (!c.disturbance_scale) moves = "none (scale 0)";
+    else if (est.disturbance_memory_cycles) {
+      moves = "mean-reverting, sd " + fmt(c.disturbance_scale) + ", memory " + cyc(est.disturbance_memory_cycles) + " cycles";
+    } else {
+      moves = (c.method === "pf_upi" ? "random walk, " : "decaying per reading, ") + fmt(c.disturbance_scale) +
+        " per " + cyc(model.reference_cycles || 1000) + " cycles";
+    }
+    return '<p class="muted" data-slot="settings">Prior: ' + from + " · disturbance: " + moves +
+      " · Liu–West kernel: " + esc(est.liu_west || "marginal") + "</p>";
   }
 
   function refresh(id, st) {

@@ -7,11 +7,13 @@ from __future__ import annotations
 
 import json
 import time
+from types import SimpleNamespace
 from typing import Any
 
 import pytest
 
 from tests.factories import steam_turbine
+from tests.helpers import build_fleet, from_fleet_component
 from tests.ui.conftest import LiveServer, console_errors, screenshot
 from tests.ui.systems import feedwater_train, random_system
 
@@ -165,6 +167,48 @@ def test_asset_page_shows_every_series(browser, live_server, seeded):
     assert alts and all(alts)
     screenshot(browser, "asset")
     assert console_errors(browser) == []
+
+
+class _Posts:
+    """``build_fleet``'s client (``post(path, json=...)`` → a response) over a live server."""
+
+    def __init__(self, srv: LiveServer) -> None:
+        self.srv = srv
+
+    def post(self, path: str, json: Any = None, headers: Any = None) -> SimpleNamespace:  # noqa: A002
+        status, data = self.srv.request("POST", path, json)
+        return SimpleNamespace(status_code=status, json=lambda: data, text=str(data))
+
+
+SETTINGS = "document.querySelector('[data-slot=\"settings\"]')"
+
+
+def _settings_line(browser, url: str) -> str:
+    load(browser, url)
+    return wait_for(browser, f"{SETTINGS} && {SETTINGS}.textContent", message="the settings line")
+
+
+def test_the_asset_page_says_where_the_prior_came_from_and_how_the_disturbance_moves(browser, live_server, seeded):
+    text = _settings_line(browser, f"{live_server.url}/ui/assets/{seeded['asset']}")
+    assert text.startswith("Prior: independent log10 C and m priors"), text
+    assert "disturbance: mean-reverting" in text and "memory 10,000 cycles" in text, text
+    assert text.endswith("Liu–West kernel: marginal"), text
+
+    made = build_fleet(_Posts(live_server), "plates", n=4)["assets"]
+    try:
+        fit = live_server.post("/v1/fleets/plates/prior", {})
+        member = from_fleet_component("c1", "plates")
+        member["estimator"] = {"method": "coupling_aware", "n_particles": 500}
+        made.append(live_server.post("/v1/assets", {"name": "plate from the fleet", "seed": 3,
+                                                    "components": [member]})["id"])
+        text = _settings_line(browser, f"{live_server.url}/ui/assets/{made[-1]}")
+        assert text.startswith(f"Prior: fleet plates (fit {fit['id'][:8]}, {fit['finished_at'][:10]})"), text
+        assert text.endswith("Liu–West kernel: joint"), text
+        assert console_errors(browser) == []
+    finally:  # the fleet page's later tests count the seeded assets
+        load(browser, f"{live_server.url}/ui/static/favicon.svg")
+        for aid in made:
+            assert live_server.request("DELETE", f"/v1/assets/{aid}")[0] == 204
 
 
 def test_a_measurement_from_another_client_moves_the_plot_without_a_reload(browser, live_server, seeded):
