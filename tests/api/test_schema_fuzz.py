@@ -17,8 +17,11 @@ past the bound, where JSON Schema's floating-point numbers cannot tell them apar
 
 from __future__ import annotations
 
+import os
+
 import pytest
 import schemathesis
+from fastapi import FastAPI
 from hypothesis import HealthCheck, settings
 from schemathesis.checks import positive_data_acceptance
 
@@ -26,8 +29,31 @@ from app.main import create_app
 from tests.helpers import clear_caches
 
 KEY = "k-fuzz"
-APP = create_app()
-schema = schemathesis.openapi.from_asgi("/openapi.json", APP)
+
+
+def _load_schema() -> tuple[FastAPI, schemathesis.BaseSchema]:
+    """The app and its schema, loaded at collection with the webhook delivery thread off.
+
+    The loader keeps a client with the app's lifespan open for the whole session, on the default
+    database (no test's fixture applies yet). A delivery thread started there would poll that
+    unmigrated database every second and log a traceback each time, and on Python 3.11 formatting a
+    traceback parses source with ``ast`` in that thread while hypothesis parses source in the main
+    one, which can fail collection with "AST constructor recursion depth mismatch"."""
+    before = os.environ.get("WEBHOOK_DELIVERY")
+    os.environ["WEBHOOK_DELIVERY"] = "false"
+    clear_caches()
+    try:
+        app = create_app()
+        return app, schemathesis.openapi.from_asgi("/openapi.json", app)
+    finally:
+        if before is None:
+            del os.environ["WEBHOOK_DELIVERY"]
+        else:
+            os.environ["WEBHOOK_DELIVERY"] = before
+        clear_caches()
+
+
+APP, schema = _load_schema()
 SEMANTIC_BODIES = {("POST", "/v1/systems"), ("POST", "/v1/systems/import"), ("POST", "/v1/assets"),
                    ("POST", "/v1/fleets/{name}/prior"), ("POST", "/v1/alert-rules"), ("POST", "/v1/webhooks")}
 
