@@ -209,9 +209,13 @@ def post(url: str, secret: str, event_id: str, body: bytes, timeout: float) -> i
 class DeliveryWorker:
     """Claims due outbox rows and posts them, in a daemon thread of this process."""
 
+    #: Seconds between the warnings of a delivery failure that goes on.
+    REPEAT_LOG_S = 60.0
+
     def __init__(self, factory: sessionmaker[Session], poll_s: float = 1.0) -> None:
         self.factory = factory
         self.poll_s = poll_s
+        self.clock = time.monotonic  # replaceable, so the log pacing can be tested without waiting
         self._stop = threading.Event()
         self._thread = threading.Thread(target=self._run, name="webhook-delivery", daemon=True)
 
@@ -225,12 +229,28 @@ class DeliveryWorker:
         self._thread.join(timeout)
 
     def _run(self) -> None:
+        """Rounds until stopped. A failure (the database out of reach, say) is logged with its
+        traceback once, then as a one-line warning at most every ``REPEAT_LOG_S`` while it lasts,
+        and its end once: a round runs every ``poll_s``, and an outage must not flood the log."""
+        failing_since: float | None = None
+        last_logged = 0.0
         while not self._stop.is_set():
             try:
                 done = self.round()
-            except Exception:
-                logger.exception("webhook delivery round failed")
+            except Exception as exc:
+                now = self.clock()
+                if failing_since is None:
+                    logger.exception("webhook delivery round failed")
+                    failing_since = last_logged = now
+                elif now - last_logged >= self.REPEAT_LOG_S:
+                    logger.warning("webhook delivery still failing after %.0f s: %s", now - failing_since,
+                                   f"{type(exc).__name__}: {exc}".splitlines()[0])
+                    last_logged = now
                 done = 0
+            else:
+                if failing_since is not None:
+                    logger.info("webhook delivery recovered after %.0f s", self.clock() - failing_since)
+                    failing_since = None
             if done == 0:
                 delivery_bell.wait(self.poll_s)
 
