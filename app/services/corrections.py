@@ -20,7 +20,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Any, cast
 
-from sqlalchemy import CursorResult, delete, func, insert, select, update
+from sqlalchemy import CursorResult, delete, func, select, update
 from sqlalchemy.orm import Session, sessionmaker
 
 from app.db.models import Asset, Component, HistoryEntry, Measurement, MeasurementChange, utcnow
@@ -33,7 +33,7 @@ from app.services.assets import get_asset
 from app.services.errors import Conflict, Invalid, NotFound
 from app.services.locks import ASSET_LOCKS
 from app.services.rebuild import fresh_estimator
-from app.services.replay import replayed_step
+from app.services.replay import replayed_step, rewrite_history
 from app.services.tracker_store import store_snapshot, tracker_cache
 
 MAX_ATTEMPTS = 8
@@ -114,12 +114,9 @@ def _attempt(session: Session, tenant: str, key_name: str, asset_id: str, seq: i
                                        before=before, after=after, tenant=tenant, key_name=key_name,
                                        changed_at=utcnow())
             session.add(record)
-            session.execute(delete(HistoryEntry).where(HistoryEntry.asset_id == asset_id,
-                                                       HistoryEntry.component_id == row.component_id,
-                                                       HistoryEntry.seq >= seq))
-            if history:
-                session.execute(insert(HistoryEntry), history)
-            new_events = deriver.write()
+            stale = delete(HistoryEntry).where(HistoryEntry.asset_id == asset_id,
+                                               HistoryEntry.component_id == row.component_id, HistoryEntry.seq >= seq)
+            new_events = rewrite_history(session, stale, history, deriver)
             session.commit()
     except BaseException:
         session.rollback()

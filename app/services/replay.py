@@ -16,7 +16,7 @@ from __future__ import annotations
 from datetime import datetime
 from typing import Any
 
-from sqlalchemy import delete, insert, select, update
+from sqlalchemy import Delete, delete, insert, select, update
 from sqlalchemy.orm import Session, sessionmaker
 
 from app.db.models import Asset, HistoryEntry, Measurement
@@ -43,6 +43,16 @@ def replayed_step(asset_id: str, component_id: str, est: Estimator, treatment: s
             "summary": history_summary(state, treatment)}
 
 
+def rewrite_history(session: Session, stale: Delete, history: list[dict[str, Any]],
+                    deriver: alerts.Deriver) -> list[str]:
+    """Inside the write turn of a rebuild: delete the history rows it recomputed (``stale``), insert
+    the new ones and write the alert events it derived again; the new events' ids."""
+    session.execute(stale)
+    if history:
+        session.execute(insert(HistoryEntry), history)
+    return deriver.write()
+
+
 def replay(factory: sessionmaker[Session], tenant: str, asset_id: str) -> dict[str, Estimator]:
     """Rebuild every component's tracker from its configuration and the stored raw measurements."""
     cache = tracker_cache()
@@ -67,10 +77,8 @@ def replay(factory: sessionmaker[Session], tenant: str, asset_id: str) -> dict[s
             with sqlite_write_turn(session):
                 session.execute(update(Asset).where(Asset.id == asset_id)
                                 .values(version=Asset.version + 1))
-                session.execute(delete(HistoryEntry).where(HistoryEntry.asset_id == asset_id))
-                if history:
-                    session.execute(insert(HistoryEntry), history)
-                new_events = deriver.write()
+                new_events = rewrite_history(
+                    session, delete(HistoryEntry).where(HistoryEntry.asset_id == asset_id), history, deriver)
                 session.commit()
         except BaseException:
             session.rollback()
