@@ -49,7 +49,8 @@ def time_methods(n: int, runs: int, stop: float) -> dict[str, dict]:
     for r in range(runs):
         path = simulate_path(r, 0.001, step=50.0, stop=stop)
         for m in METHODS:
-            est = Estimator.create(plate_model(), new_component(plate_model(), {"method": m}), n_particles=n, seed=r)
+            model = plate_model()
+            est = Estimator.create(model, new_component(model, {"method": m}), n_particles=n, seed=r)
             for k, (c, y) in enumerate(zip(path.cycles, path.measured, strict=True)):
                 dt = timed(partial(est.update, float(c), float(y)))
                 if k >= WARMUP:

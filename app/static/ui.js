@@ -413,10 +413,10 @@
       moves = "mean-reverting, sd " + fmt(c.disturbance_scale) + ", memory " + cyc(est.disturbance_memory_cycles) + " cycles";
     } else {
       moves = (c.method === "pf_upi" ? "random walk, " : "decaying per reading, ") + fmt(c.disturbance_scale) +
-        " per " + cyc(model.reference_cycles || 1000) + " cycles";
+        " per " + cyc(model.reference_cycles) + " cycles";
     }
     return '<p class="muted" data-slot="settings">Prior: ' + from + " · disturbance: " + moves +
-      " · Liu–West kernel: " + esc(est.liu_west || "marginal") + "</p>";
+      " · Liu–West kernel: " + esc(est.liu_west || "–") + "</p>";
   }
 
   function refresh(id, st) {

@@ -18,6 +18,7 @@ past the bound, where JSON Schema's floating-point numbers cannot tell them apar
 from __future__ import annotations
 
 import os
+import threading
 
 import pytest
 import schemathesis
@@ -63,6 +64,11 @@ def _keyed_fresh_database(database_url, monkeypatch):
     monkeypatch.setenv("PHM_API_KEYS", f"fuzz:{KEY}")
     clear_caches()
     yield
+
+
+def test_loading_the_schema_leaves_no_delivery_thread_running():
+    """The loader's lifespan stays open all session; no thread of it may poll the default database."""
+    assert "webhook-delivery" not in [t.name for t in threading.enumerate()]
 
 
 @schema.parametrize()
