@@ -106,10 +106,17 @@ def plate_cycles_to(a_end: float, m: float, c: float, a0: float = ACK_A0) -> flo
     return (a_end ** k - a0 ** k) / (k * c * (ACK_DELTA_SIGMA * math.sqrt(math.pi)) ** m)
 
 
-def fleet_paths(n: int, seed: int, readings: int = 20, a_end: float = 0.04,
-                noise_m: float = FLEET_NOISE_M) -> list[tuple[tuple[float, float], list[tuple[float, float]]]]:
+def fleet_paths(n: int, seed: int, readings: int = 20, a_end: float = 0.04, noise_m: float = FLEET_NOISE_M,
+                disturbance: tuple[float, float] | None = None
+                ) -> list[tuple[tuple[float, float], list[tuple[float, float]]]]:
     """``n`` members drawn from the population: per member its true (log10 C, m) and
-    ``readings`` noisy (cycles, crack) readings, evenly spaced until the crack reaches ``a_end``."""
+    ``readings`` noisy (cycles, crack) readings, evenly spaced over the cycles the Paris
+    line takes to reach ``a_end``.
+
+    ``disturbance`` = (τ, memory as a fraction of that span) adds an Ornstein–Uhlenbeck
+    log-rate deviation of stationary sd τ, held constant over each of 20 exact AR(1)
+    steps per reading interval, the crack growing in closed form over each step.
+    """
     import numpy as np
 
     rng = np.random.default_rng(seed)
@@ -119,6 +126,27 @@ def fleet_paths(n: int, seed: int, readings: int = 20, a_end: float = 0.04,
         c = 10.0 ** log10_c
         end = plate_cycles_to(a_end, m, c)
         cycles = [float(round(end * (i + 1) / readings)) for i in range(readings)]
-        values = [round(plate_crack(x, m=m, c=c) + float(rng.normal(0.0, noise_m)), 8) for x in cycles]
+        if disturbance is None:
+            truth = [plate_crack(x, m=m, c=c) for x in cycles]
+        else:
+            truth = _disturbed_crack(cycles, m, c, disturbance[0], disturbance[1] * end, rng)
+        values = [round(a + float(rng.normal(0.0, noise_m)), 8) for a in truth]
         out.append(((float(log10_c), float(m)), list(zip(cycles, values, strict=True))))
+    return out
+
+
+def _disturbed_crack(cycles: list[float], m: float, c: float, tau: float, memory: float, rng: Any,
+                     substeps: int = 20) -> list[float]:
+    """The plate crack at ``cycles`` with an OU log-rate deviation u (see :func:`fleet_paths`)."""
+    k = 1 - m / 2
+    rate = k * c * (ACK_DELTA_SIGMA * math.sqrt(math.pi)) ** m
+    y, u, now, out = ACK_A0 ** k, tau * float(rng.standard_normal()), 0.0, []
+    for target in cycles:
+        dt = (target - now) / substeps
+        phi = math.exp(-dt / memory)
+        for _ in range(substeps):
+            y += rate * math.exp(u) * dt
+            u = phi * u + tau * math.sqrt(1 - phi * phi) * float(rng.standard_normal())
+        now = target
+        out.append(y ** (1 / k))
     return out

@@ -97,11 +97,18 @@ def member_model() -> dict[str, Any]:
     return plate_model()
 
 
+#: ``build_fleet`` arguments for a fleet whose readings support a disturbance (an OU log-rate
+#: deviation of sd 0.25 and a memory of a tenth of the span; its fit's AIC gain is about 11).
+DISTURBED_FLEET: dict[str, Any] = {"n": 4, "seed": 7, "readings": 40, "a_end": 0.03, "disturbance": (0.25, 0.1)}
+
+
 def build_fleet(client: Any, name: str, *, n: int = 5, seed: int = 1, per_asset: int = 2, readings: int = 20,
+                a_end: float = 0.04, disturbance: tuple[float, float] | None = None,
                 headers: dict[str, str] | None = None) -> dict[str, Any]:
     """Post ``n`` members of fleet ``name`` (``per_asset`` components per asset, the label on the
-    asset) with their readings; returns {"assets": [...], "members": {key: (theta, readings)}}."""
-    paths = fleet_paths(n, seed, readings=readings)
+    asset) with their readings (:func:`fleet_paths`); returns {"assets": [...], "members": {key:
+    (theta, readings)}}.  The default fleet has no disturbance, so its fit finds none."""
+    paths = fleet_paths(n, seed, readings=readings, a_end=a_end, disturbance=disturbance)
     assets, members = [], {}
     for start in range(0, n, per_asset):
         chunk = paths[start:start + per_asset]

@@ -21,7 +21,8 @@ steps, each a standard estimate:
    differencing, a smooth deviation does not), then (σ_v, σ_w, the disturbance's
    memory and stationary sd) by maximum restricted likelihood of the members'
    secant log growth rates under the filters' own model; each member's θ̂
-   covariance for step 2 is the one that model implies.
+   covariance for step 2 is the one that model implies.  The disturbance is kept
+   only when it lowers the AIC against the same model without it.
 4. **Check** (:mod:`app.estimation.fleet_validation`): members tracked with the
    fit made without them, scored at 25/50/75 % of their span.
 
@@ -49,7 +50,14 @@ from scipy.optimize import least_squares, minimize
 from app.estimation.arrays import Array
 from app.estimation.config import ModelConfig, StrictModel
 from app.estimation.fleet_correction import CorrectionFit, corrected, fit_rate_correction
-from app.estimation.fleet_likelihood import REFERENCE_CYCLES, RateSeries, fit_noise_levels, rate_series
+from app.estimation.fleet_likelihood import (
+    DISTURBANCE_PARAMETERS,
+    REFERENCE_CYCLES,
+    RateSeries,
+    disturbance_supported,
+    fit_noise_levels,
+    rate_series,
+)
 from app.estimation.fleet_member import component_defaults
 from app.estimation.fleet_validation import CHECKED_METHOD, calibration_report, member_records
 from app.estimation.geometry import Geometry, make_geometry
@@ -407,7 +415,10 @@ def fitted_noise(members: Sequence[ComponentHistory], fits: Sequence[ComponentFi
     """Noise levels by maximum likelihood (step 3), and each member's θ̂ covariance under them.
 
     Two fits: with the OU disturbance (the settings of ``pf_upi`` and ``coupling_aware``)
-    and without it (τ = 0: the increment noise a method with no disturbance needs).  With a
+    and without it (τ = 0: the increment noise a method with no disturbance needs).  A third,
+    without it and with σ_v free, tests the disturbance (:func:`disturbance_supported`); when
+    the readings do not support it, the fit's disturbance is none (τ = 0) and every method gets
+    the levels without it.  With a
     rate correction g the secant log rates' mean includes g(ā) (it is taken off the rates).
     """
     series, spans = member_series(members, sigma_v)
@@ -421,24 +432,32 @@ def fitted_noise(members: Sequence[ComponentHistory], fits: Sequence[ComponentFi
     with_u = fit_noise_levels(series, sigma_v, span)
     without_u = fit_noise_levels(series, sigma_v, span, with_disturbance=False,
                                  fixed_sigma_v=with_u.measurement_noise_m)
-    # each member's covariance of its constants under the fitted noise: the GLS information of its
-    # rate series (a member without a usable series keeps its autocorrelation-inflated one)
+    nested = fit_noise_levels(series, sigma_v, span, with_disturbance=False)
+    kept = disturbance_supported(with_u, nested)
+    chosen = with_u if kept else without_u
+    # each member's covariance of its constants under the full model, whether or not members get its
+    # disturbance: the GLS information of its rate series, which allows for the rates' correlated
+    # deviations (a member without a usable series keeps its autocorrelation-inflated one)
     by_key = dict(zip(with_u.keys, with_u.covs, strict=True))
     covs = np.array([by_key.get(f.key, f.cov) for f in fits])
     noise = {
-        "measurement_noise_m": with_u.measurement_noise_m,
-        "process_noise": with_u.process_noise,
+        "measurement_noise_m": chosen.measurement_noise_m,
+        "process_noise": chosen.process_noise,
         "reference_cycles": REFERENCE_CYCLES,
-        "disturbance_scale": with_u.tau,
-        "disturbance_memory_cycles": with_u.memory_cycles,
+        "disturbance_scale": with_u.tau if kept else 0.0,
+        "disturbance_memory_cycles": with_u.memory_cycles if kept else None,
         "without_disturbance": {"measurement_noise_m": without_u.measurement_noise_m,
                                 "process_noise": without_u.process_noise},
+        "disturbance": {"supported": kept, "fitted_scale": with_u.tau, "fitted_memory_cycles": with_u.memory_cycles,
+                        "log_likelihood_gain": nested.neg_log_likelihood - with_u.neg_log_likelihood,
+                        "parameters": DISTURBANCE_PARAMETERS,
+                        "criterion": "kept when the gain exceeds its parameters (AIC)"},
         "tuned": True,
         "criterion": "maximum restricted likelihood of the members' secant log growth rates "
                      "(OU disturbance + increment noise + measurement noise), shared by the fleet",
         "log_likelihood": -with_u.neg_log_likelihood,
         "log_likelihood_without_disturbance": -without_u.neg_log_likelihood,
-        "converged": with_u.converged and without_u.converged,
+        "converged": with_u.converged and without_u.converged and nested.converged,
         "measurement_noise_estimate_m": sigma_v,
         "members_in_likelihood": len(series),
         "median_span_cycles": span,

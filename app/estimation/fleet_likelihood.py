@@ -141,17 +141,19 @@ def fit_noise_levels(series: Sequence[RateSeries], sigma_v0: float, span: float,
 
     Optimised in logs inside a box (bounded L-BFGS-B, numerical gradients), started
     at τ = 0.1, M = span/8, σ_w = 0.05 and σ_v at its difference-based estimate
-    ``sigma_v0``.  ``with_disturbance=False`` fits σ_w alone with τ = 0 and σ_v held
-    at ``fixed_sigma_v`` (a property of the measurements, not of the growth model):
-    the level a filter without a disturbance needs, which must carry the fleet's
-    persistent variability in its increment noise instead.
+    ``sigma_v0``.  ``with_disturbance=False`` fixes τ = 0; σ_v is then held at
+    ``fixed_sigma_v`` when given (a property of the measurements, not of the growth
+    model) and σ_w alone is fitted: the level a filter without a disturbance needs,
+    which must carry the fleet's persistent variability in its increment noise
+    instead.  Without ``fixed_sigma_v`` both σ_w and σ_v are fitted, the nested model
+    the disturbance is tested against (:func:`disturbance_supported`).
     """
     if not series:
         raise ValueError("no member has enough growth for the noise likelihood")
     lo = np.log([TAU_BOUNDS[0], MEMORY_SPAN_BOUNDS[0] * span, SIGMA_W_BOUNDS[0], SIGMA_V_FACTOR_BOUNDS[0] * sigma_v0])
     hi = np.log([TAU_BOUNDS[1], MEMORY_SPAN_BOUNDS[1] * span, SIGMA_W_BOUNDS[1], SIGMA_V_FACTOR_BOUNDS[1] * sigma_v0])
     z0 = np.clip(np.log([0.1, span / 8.0, 0.05, sigma_v0 if fixed_sigma_v is None else fixed_sigma_v]), lo, hi)
-    free = slice(None) if with_disturbance else slice(2, 3)
+    free = np.array([with_disturbance, with_disturbance, True, fixed_sigma_v is None])
 
     def levels(z_free: Array) -> tuple[float, float, float, float]:
         z = z0.copy()
@@ -172,3 +174,22 @@ def fit_noise_levels(series: Sequence[RateSeries], sigma_v0: float, span: float,
     parts = [member_gls(s, tau, mem, sw, sv) for s in series]
     return NoiseFit(tau, mem, sw, sv, np.array([p[1] for p in parts]), np.array([p[2] for p in parts]),
                     [s.key for s in series], float(res.fun), bool(res.success))
+
+
+#: Free parameters the OU disturbance adds to the noise model: its stationary sd τ and memory M.
+DISTURBANCE_PARAMETERS = 2
+
+
+def disturbance_supported(with_u: NoiseFit, without_u: NoiseFit) -> bool:
+    """Whether the fleet's readings support an OU disturbance (Akaike's criterion, SPEC §6).
+
+    ``with_u`` is the full fit and ``without_u`` the nested one with τ = 0 and σ_v
+    free.  The disturbance is kept when it raises the restricted log-likelihood by
+    more than its :data:`DISTURBANCE_PARAMETERS` parameters, i.e. when it lowers the
+    AIC.  A fleet of short records (a dozen readings per member) cannot tell a
+    disturbance's memory from the members' own constants; its fit then puts the
+    memory at the search bound with a gain of about one log-likelihood unit, and a
+    member given that disturbance gets intervals wider than its data warrant.
+    """
+    gain = without_u.neg_log_likelihood - with_u.neg_log_likelihood
+    return bool(gain > DISTURBANCE_PARAMETERS)

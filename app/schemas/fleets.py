@@ -41,6 +41,19 @@ class ComponentFitPublic(BaseModel):
     cov: Matrix2
 
 
+class DisturbanceTest(BaseModel):
+    """Whether the fleet's readings support an OU disturbance (docs/fleets.md, section 3)."""
+
+    model_config = ConfigDict(extra="allow")
+
+    supported: bool = Field(description="Kept: the disturbance lowers the AIC; otherwise members get none.")
+    fitted_scale: float = Field(description="The stationary sd τ the full model fitted, kept or not.")
+    fitted_memory_cycles: float = Field(description="The memory 1/κ the full model fitted, kept or not.")
+    log_likelihood_gain: float = Field(description="Restricted log-likelihood with it less without it.")
+    parameters: int = Field(description="Parameters it adds (τ, memory); kept when the gain exceeds them.")
+    criterion: str
+
+
 class FleetNoise(BaseModel):
     """The fleet's noise levels, which a member created ``from_fleet`` copies."""
 
@@ -49,8 +62,10 @@ class FleetNoise(BaseModel):
     measurement_noise_m: float
     process_noise: float
     reference_cycles: float
-    disturbance_scale: float
+    disturbance_scale: float = Field(description="0 when the readings support no disturbance.")
     disturbance_memory_cycles: float | None = None
+    disturbance: DisturbanceTest | None = Field(
+        default=None, description="The test of the disturbance; absent when the noise levels were not tuned.")
 
 
 class FleetFitPublic(BaseModel):

@@ -28,6 +28,7 @@ from tests.factories import (
     steam_turbine,
 )
 from tests.helpers import (
+    DISTURBED_FLEET,
     assert_problem,
     build_fleet,
     from_fleet_component,
@@ -303,9 +304,10 @@ def test_a_stale_running_fit_is_reported_as_failed(client):
 
 # ------------------------------------------------------------------------------ from_fleet
 def test_from_fleet_copies_the_fit_and_explicit_values_win(client):
-    build_fleet(client, "hp", n=4, seed=2)
+    build_fleet(client, "hp", **DISTURBED_FLEET)
     fitted = fit(client, "hp", body=None).json()  # default settings: the noise levels are tuned
     noise = fitted["noise"]
+    assert noise["disturbance"]["supported"], "this test needs a fit that finds a disturbance"
     explicit_paris = {"mean": [-9.9, 3.7], "cov": [[0.01, -0.004], [-0.004, 0.0025]]}
     explicit = from_fleet_component("explicit", "hp", measurement_noise_m=0.0005, process_noise=0.07)
     explicit["model"]["prior"]["paris"] = explicit_paris
@@ -352,8 +354,33 @@ def test_from_fleet_copies_the_fit_and_explicit_values_win(client):
     assert "disturbance_memory_cycles" not in indep["estimator"]
 
 
+def test_a_fleet_without_a_disturbance_gives_its_members_none(client):
+    """Readings without a disturbance (the default synthetic fleet): the fit reports the OU it tried
+    and that the AIC rejects it; a ``coupling_aware`` member gets scale 0 and the levels fitted
+    without a disturbance, like ``pf``; a member naming its own scale gets the creation memory."""
+    build_fleet(client, "plain", n=4, seed=2)
+    noise = fit(client, "plain", body=None).json()["noise"]
+    tried = noise["disturbance"]
+    assert tried["supported"] is False and tried["log_likelihood_gain"] <= tried["parameters"] == 2
+    assert tried["fitted_scale"] >= 0 and tried["fitted_memory_cycles"] > 0
+    assert noise["disturbance_scale"] == 0.0 and noise["disturbance_memory_cycles"] is None
+    plain = noise["without_disturbance"]
+    assert {k: noise[k] for k in plain} == plain
+    member = from_fleet_component("ca", "plain")
+    member["estimator"]["method"] = "coupling_aware"
+    own = from_fleet_component("own", "plain")
+    own["estimator"] = {"method": "coupling_aware", "n_particles": 100, "disturbance_scale": 0.2}
+    r = client.post("/v1/assets", json={"name": "p", "components": [member, own]})
+    assert r.status_code == 201, r.text
+    ca, mine = r.json()["components"]
+    assert ca["estimator"]["disturbance_scale"] == ca["disturbance_scale"] == 0.0
+    assert {k: ca["model"][k] for k in plain} == plain
+    assert mine["disturbance_scale"] == 0.2
+    assert mine["estimator"]["disturbance_memory_cycles"] == 10 * noise["reference_cycles"]
+
+
 def test_a_coupled_member_scales_the_fleet_disturbance_by_the_allocation(client):
-    build_fleet(client, "hp", n=4, seed=2)
+    build_fleet(client, "hp", **DISTURBED_FLEET)
     noise = fit(client, "hp", body=None).json()["noise"]
     assert noise["disturbance_scale"] > 0, "this test needs a fit that finds a disturbance"
     system = client.post("/v1/systems", json=steam_turbine()).json()

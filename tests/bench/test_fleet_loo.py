@@ -86,3 +86,28 @@ def test_goals_paragraph_puts_the_default_method_first_and_counts():
 def test_rows_follow_the_header():
     row = F.rows({("fleet", "pf"): _agg((0.05, 0.03, 0.05), (0.9,) * 3, (0.3, 0.2, 0.25))})[0]
     assert len(row) == len(F.HEADER) and row[:4] == ["fleet", "pf", "5.0%", "0.90"]
+
+
+def test_seed_average_means_each_figure_and_keeps_the_error_range():
+    runs = [_agg((0.04, 0.05, 0.06), (0.8, 0.9, 1.0), (0.2, 0.3, 0.4)),
+            _agg((0.06, 0.05, 0.02), (1.0, 0.9, 0.8), (0.4, 0.3, 0.2))]
+    a = F.seed_average(runs)
+    assert a[0.25]["err"] == pytest.approx(0.05) and a[0.25]["err_range"] == (0.04, 0.06)
+    assert a[0.75] == {"err": pytest.approx(0.04), "cov": pytest.approx(0.9), "width": pytest.approx(0.3),
+                       "crps": pytest.approx(0.05), "err_range": (0.02, 0.06), "n": 10}
+    partial = [runs[0], {k: v for k, v in runs[1].items() if k != 0.5}]
+    assert 0.5 not in F.seed_average(partial), "a stage is averaged only when every seed has it"
+
+
+def test_seeds_paragraph_gives_a_row_per_method_and_judges_the_means():
+    pf = F.seed_average([_agg((0.040, 0.05, 0.05), (0.8,) * 3, (0.2,) * 3),
+                         _agg((0.044, 0.05, 0.05), (0.8,) * 3, (0.2,) * 3)])
+    ca = F.seed_average([_agg((0.040, 0.05, 0.05), (0.9,) * 3, (0.3,) * 3),   # one seed +0 %, one +14 %:
+                         _agg((0.050, 0.05, 0.05), (0.9,) * 3, (0.3,) * 3)])  # the mean is +7 %
+    text = F.seeds_paragraph("Virkler", {("fleet", "pf"): pf, ("fleet", "coupling_aware"): ca}, (0, 1000))
+    assert "2 filter seeds: the table's and moved by 1,000" in text
+    assert "| coupling_aware | 4.5% | 4.0%–5.0% | 0.90 | 0.3 |" in text
+    assert text.endswith("no method is.")
+    ca_worse = F.seed_average([_agg((0.050, 0.05, 0.05), (0.9,) * 3, (0.3,) * 3)] * 2)
+    text = F.seeds_paragraph("Virkler", {("fleet", "pf"): pf, ("fleet", "coupling_aware"): ca_worse}, (0, 1000))
+    assert text.endswith("coupling_aware (fleet) at 25%: 5.0% against pf's 4.2% (+19%).")

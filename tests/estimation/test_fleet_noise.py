@@ -15,7 +15,14 @@ import pytest
 
 from app.estimation.config import ModelConfig
 from app.estimation.fleet import ComponentHistory, FleetSettings, fit_fleet
-from app.estimation.fleet_likelihood import RateSeries, fit_noise_levels, member_gls, rate_series
+from app.estimation.fleet_likelihood import (
+    NoiseFit,
+    RateSeries,
+    disturbance_supported,
+    fit_noise_levels,
+    member_gls,
+    rate_series,
+)
 from app.estimation.fleet_validation import calibration_report, interval_score
 from app.estimation.geometry import make_geometry
 
@@ -139,6 +146,26 @@ def test_likelihood_finds_little_disturbance_where_there_is_none():
     assert 2 * fit.tau ** 2 / fit.memory_cycles < 0.2 * 2 * OU["tau"] ** 2 / OU["memory"]
 
 
+def _noise_fit(neg_log_likelihood: float) -> NoiseFit:
+    return NoiseFit(0.1, 1.0, 0.05, 1e-4, np.zeros((1, 2)), np.zeros((1, 2, 2)), ["c"], neg_log_likelihood, True)
+
+
+@pytest.mark.parametrize(("gain", "kept"), [(2.5, True), (2.0, False), (1.0, False), (-0.5, False)])
+def test_the_disturbance_is_kept_when_it_lowers_the_aic(gain, kept):
+    """Two parameters (τ, M): kept when the log-likelihood gain exceeds 2, i.e. ΔAIC = 2·2 − 2·gain < 0."""
+    assert disturbance_supported(_noise_fit(100.0 - gain), _noise_fit(100.0)) is kept
+
+
+def test_fit_fleet_keeps_the_disturbance_its_readings_show():
+    """The OU fleet above, through ``fit_fleet``: the gain is far beyond the AIC's 2, and members
+    of the disturbance methods get the fitted scale and memory."""
+    d = fit_fleet(simulate_fleet(40, 12, **OU), FleetSettings(cross_check=False)).to_dict()["noise"]
+    assert d["disturbance"]["supported"] and d["disturbance"]["log_likelihood_gain"] > 20
+    assert d["disturbance_scale"] == d["disturbance"]["fitted_scale"] > 0.5 * OU["tau"]
+    assert d["disturbance_memory_cycles"] == d["disturbance"]["fitted_memory_cycles"]
+    assert d["process_noise"] != d["without_disturbance"]["process_noise"]
+
+
 def test_fit_fleet_recovers_the_population():
     """Default settings on a 40-member fleet without a disturbance: μ within 3 of its reported
     standard errors, the population sds within 30 % and the correlation within 0.15."""
@@ -150,6 +177,11 @@ def test_fit_fleet_recovers_the_population():
     np.testing.assert_allclose(np.sqrt(np.diag(pop)), SD, rtol=0.30)
     assert d["correlation"] == pytest.approx(RHO, abs=0.15)
     assert d["noise"]["tuned"] and d["n_components"] == 40
+    # no disturbance in the readings: the AIC drops the one the likelihood tried
+    noise = d["noise"]
+    assert not noise["disturbance"]["supported"] and noise["disturbance"]["log_likelihood_gain"] <= 2
+    assert noise["disturbance_scale"] == 0.0 and noise["disturbance_memory_cycles"] is None
+    assert noise["process_noise"] == noise["without_disturbance"]["process_noise"]
 
 
 def test_cross_check_reports_calibration_per_stage():

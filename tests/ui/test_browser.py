@@ -203,6 +203,7 @@ def test_the_asset_page_says_where_the_prior_came_from_and_how_the_disturbance_m
                                                     "components": [member]})["id"])
         text = _settings_line(browser, f"{live_server.url}/ui/assets/{made[-1]}")
         assert text.startswith(f"Prior: fleet plates (fit {fit['id'][:8]}, {fit['finished_at'][:10]})"), text
+        assert "disturbance: none (scale 0)" in text, "the fleet's readings support no disturbance"
         assert text.endswith("Liu–West kernel: joint"), text
         assert console_errors(browser) == []
     finally:  # the fleet page's later tests count the seeded assets
