@@ -32,6 +32,11 @@ truth, the interval width / truth, the CRPS / truth and the α–λ verdict (α 
 Tables: per stage the median relative error, the fraction covered, the median width and the
 mean CRPS / truth over specimens.  Goals (issue 15) are checked on the Virkler fleet rows.
 
+Over seeds.  A median over 68 (or 12) specimens moves by a few tenths of a point between filter
+seeds, so the full run also re-runs the fleet prior with more filter seeds (specimen i gets
+seed i + offset: :data:`VIRKLER_SEED_OFFSETS`, :data:`LU_MEEKER_SEED_OFFSETS`) on the same fits,
+and judges "no method more than 10 % worse than ``pf``" on the seed means as well.
+
 Fit time: every fit is timed (perf_counter); the total and the median single fit are
 reported, and one fit on all 68 Virkler panels is timed against the issue's §7 bound (≤ 30 s on
 one core).  The held-out fits skip the fit's own cross-fitted check (``cross_check=False``: its
@@ -68,6 +73,9 @@ GOAL_COVERAGE = (0.85, 0.97)
 GOAL_WIDTH = {0.25: 0.40, 0.5: 0.25, 0.75: 0.30}
 #: A method may be at most this much worse (relative) than ``pf`` in median error.
 PF_TOLERANCE = 0.10
+#: Filter seed offsets of the seed-averaged check (added to each specimen's seed; 0 is the main run).
+VIRKLER_SEED_OFFSETS = (0, 1000, 2000, 3000)
+LU_MEEKER_SEED_OFFSETS = (0, 1000, 2000, 3000, 4000, 5000, 6000, 7000)
 #: Issue §7: a 68-component fleet of ~160 readings fits in at most this many seconds.
 FIT_BOUND_S = 30.0
 _PLACEHOLDER_PRIOR = {"crack_m": {"mean": 0.01}, "log10_c": {"mean": -10.0}, "m": {"mean": 3.0}}
@@ -139,6 +147,42 @@ def worse_than_pf(aggs: dict, tolerance: float = PF_TOLERANCE) -> list[str]:
                 out.append(f"{method} ({prior}) at {f:.0%}: {agg[f]['err']:.1%} against pf's "
                            f"{ref[f]['err']:.1%} ({agg[f]['err'] / ref[f]['err'] - 1:+.0%})")
     return out
+
+
+def seed_average(aggs: Sequence[dict]) -> dict:
+    """Per stage the mean over runs (filter seeds) of each :func:`aggregate` figure, and its spread.
+
+    ``err_range`` is (min, max) of the runs' median errors; a stage missing from any run is left out.
+    """
+    out: dict = {}
+    for f in FRACTIONS:
+        runs = [a[f] for a in aggs if f in a]
+        if not runs or len(runs) < len(aggs):
+            continue
+        out[f] = {k: float(np.mean([r[k] for r in runs])) for k in ("err", "cov", "width", "crps")}
+        out[f]["err_range"] = (min(r["err"] for r in runs), max(r["err"] for r in runs))
+        out[f]["n"] = runs[0]["n"]
+    return out
+
+
+def seeds_paragraph(name: str, averaged: dict, offsets: Sequence[int]) -> str:
+    """The seed-averaged fleet rows of one data set and its verdict against ``pf``."""
+    head = (f"**Over filter seeds, {name}** (fleet prior; the same fits, {len(offsets)} filter seeds: the "
+            f"table's and moved by {', '.join(f'{o:,}' for o in offsets[1:])}; the mean over seeds of each "
+            "figure, and the range of the median error):")
+    header = ["method"] + [f"{x} {f:.0%}" for f in FRACTIONS for x in ("err", "range", "cov90", "width", "CRPS")]
+    body = []
+    for (_, m), a in averaged.items():
+        row: list = [m]
+        for f in FRACTIONS:
+            s = a.get(f)
+            row += ([f"{s['err']:.1%}", f"{s['err_range'][0]:.1%}–{s['err_range'][1]:.1%}", f"{s['cov']:.2f}",
+                     s["width"], s["crps"]] if s else ["–"] * 5)
+        body.append(row)
+    worse = worse_than_pf(averaged)
+    verdict = ("* Against `pf` over seeds (mean median error > 10 % relative worse at any stage): "
+               + ("no method is." if not worse else "; ".join(worse) + "."))
+    return "\n\n".join([head, table(header, body), verdict])
 
 
 def goals_paragraph(aggs: dict, prior: str = "fleet") -> str:
@@ -224,24 +268,39 @@ def track(cycles: np.ndarray, values: np.ndarray, life: float, model: dict, esti
 
 
 def evaluate(specs: Sequence[datasets.Specimen], base: dict, sigma_v: float, stride: int,
-             held_out: Sequence[int], fits: dict[int, dict], methods: Sequence[str], n: int) -> dict:
-    """{(prior, method): records over the held-out specimens}; fits use all readings of the others."""
+             held_out: Sequence[int], fits: dict[int, dict], methods: Sequence[str], n: int,
+             priors: Sequence[str] = PRIORS, seed_offset: int = 0) -> tuple[dict, dict]:
+    """({(prior, method): records over the held-out specimens}, refusals); fits use all readings of
+    the others.  Specimen i is filtered with seed i + ``seed_offset``."""
     a_crit = base["critical_crack_m"]
     indep = datasets.loo_priors([datasets.paris_fit(s, base) for s in specs])
-    res: dict = {(p, m): [] for p in PRIORS for m in methods}
-    refusals = {(p, m): [0, 0] for p in PRIORS for m in methods}
+    res: dict = {(p, m): [] for p in priors for m in methods}
+    refusals = {(p, m): [0, 0] for p in priors for m in methods}
     for i in held_out:
         s = specs[i]
         life = datasets.crossing_cycles(s, a_crit)
         cyc, val = s.cycles[::stride], s.crack_m[::stride]
         first = float(s.crack_m[0])
         for m in methods:
-            for p in PRIORS:
+            for p in priors:
                 model, est = (member_configs(base, first, component_defaults(fits[i], m), m) if p == "fleet"
                               else independent_configs(base, first, indep[i], sigma_v, m))
-                recs = track(cyc, val, life, model, est, n, seed=i, tally=refusals[p, m])
+                recs = track(cyc, val, life, model, est, n, seed=i + seed_offset, tally=refusals[p, m])
                 res[p, m] += [r | {"specimen": s.name} for r in recs]
     return res, refusals
+
+
+def fleet_over_seeds(main: dict, specs: Sequence[datasets.Specimen], base: dict, sigma_v: float, stride: int,
+                     held_out: Sequence[int], fits: dict[int, dict], methods: Sequence[str], n: int,
+                     offsets: Sequence[int]) -> dict:
+    """{("fleet", method): :func:`seed_average`} over the main run (``main``, offset 0) and the
+    fleet prior re-run with every other filter seed offset."""
+    runs = {m: [main["fleet", m]] for m in methods}
+    for off in offsets[1:]:
+        res, _ = evaluate(specs, base, sigma_v, stride, held_out, fits, methods, n, ("fleet",), off)
+        for (_, m), recs in res.items():
+            runs[m].append(aggregate(recs))
+    return {("fleet", m): seed_average(a) for m, a in runs.items()}
 
 
 # ------------------------------------------------------------------ report
@@ -329,6 +388,13 @@ def _noise_line(fits: dict[int, dict]) -> str:
              f"σ_w {_spread([z['process_noise'] for z in noise])}",
              f"disturbance sd τ {_spread([z.get('disturbance_scale') for z in noise])}",
              f"memory {_spread([z.get('disturbance_memory_cycles') for z in noise])} cycles"]
+    tried = [z["disturbance"] for z in noise if isinstance(z.get("disturbance"), dict)]
+    if tried:
+        kept = sum(bool(t["supported"]) for t in tried)
+        parts.append(f"the disturbance kept by the AIC in {kept} of {len(tried)} fits (log-likelihood gain "
+                     f"{_spread([t['log_likelihood_gain'] for t in tried])} for its 2 parameters; fitted τ "
+                     f"{_spread([t['fitted_scale'] for t in tried])}, memory "
+                     f"{_spread([t['fitted_memory_cycles'] for t in tried])} cycles)")
     wo = [z["without_disturbance"] for z in noise if isinstance(z.get("without_disturbance"), dict)]
     if wo:
         parts.append(f"without a disturbance (the levels of pf, pf_mh, resample_move) σ_v "
@@ -374,6 +440,14 @@ def run(quick: bool) -> Section:
     t_lm = time.perf_counter() - t0
     agg_v = {k: aggregate(v) for k, v in res_v.items()}
     agg_l = {k: aggregate(v) for k, v in res_l.items()}
+    t0 = time.perf_counter()
+    seeds_v = seeds_l = None
+    if not quick:
+        seeds_v = fleet_over_seeds(agg_v, vk, vk_base, VIRKLER_SIGMA_V, VIRKLER_STRIDE, vk_held, vk_fits,
+                                   methods, n, VIRKLER_SEED_OFFSETS)
+        seeds_l = fleet_over_seeds(agg_l, lm_specs, lm_base, LU_MEEKER_SIGMA_V, 1, lm_held, lm_fits,
+                                   methods, n, LU_MEEKER_SEED_OFFSETS)
+    t_seeds = time.perf_counter() - t0
 
     fit_ok = "within" if full_s <= FIT_BOUND_S else "**over**"
     timing = (f"**Fit time** (one process on a 2-core shared machine; 20,000 normals take {probe:.0f} µs now): "
@@ -382,7 +456,8 @@ def run(quick: bool) -> Section:
               f"fit's own cross-fitted check): Virkler {len(vk_times)} fits, "
               f"total {sum(vk_times):.0f} s, median {np.median(vk_times):.1f} s (max {max(vk_times):.1f} s); "
               f"Lu–Meeker {len(lm_times)} fits, total {sum(lm_times):.0f} s, median {np.median(lm_times):.2f} s. "
-              f"Filtering and RUL for all methods and both priors: Virkler {t_vk:.0f} s, Lu–Meeker {t_lm:.0f} s.")
+              f"Filtering and RUL for all methods and both priors: Virkler {t_vk:.0f} s, Lu–Meeker {t_lm:.0f} s"
+              + (f"; the seed-averaged checks {t_seeds:.0f} s." if not quick else "."))
     goals = goals_paragraph(agg_v)
     lm_goals = goals_paragraph(agg_l)
     body = "\n\n".join([
@@ -391,7 +466,9 @@ def run(quick: bool) -> Section:
         "tracked as a new member created `from_fleet` with that method would be (`component_defaults`): the "
         "fit's joint (log10 C, m) prior, σ_v and σ_w (for `pf`, `pf_mh` and `resample_move` the levels the "
         "fit gives a method without a disturbance, where it gives them), the mean-reverting disturbance "
-        "(scale, memory) and the joint kernel; crack prior at the first reading with sd = that σ_v. The "
+        "(scale, memory) when the fit keeps it (the AIC against the same model without it; a fit that drops "
+        "it gives every method τ = 0 and the levels without a disturbance) and the joint kernel; crack prior "
+        "at the first reading with sd = that σ_v. The "
         "baseline (**independent**) is the Real data section's setup: leave-one-out secant fits as "
         "independent normal priors, σ_v = 0.1 mm (Virkler) / 0.005 in "
         "(Lu–Meeker) and what a new component gets by default: σ_w = 0.05, σ_u = 0.1, the default kernel and, "
@@ -407,6 +484,7 @@ def run(quick: bool) -> Section:
         f"fleets fitted on all 164 readings of the other 67 panels.",
         table(HEADER, rows(agg_v)), _plot(agg_v, "fleet_virkler.png", "Virkler", goals=True),
         f"Fitted noise levels over the {len(vk_fits)} Virkler fits: {_noise_line(vk_fits)}.",
+        *([seeds_paragraph("Virkler", seeds_v, VIRKLER_SEED_OFFSETS)] if seeds_v else []),
         "**Goals** (issue 15, Virkler, fleet prior; median error ≤ 7 / 4 / 6 %, 90 % coverage in "
         "[0.85, 0.97], median width ≤ 0.40 / 0.25 / 0.30 at 25 / 50 / 75 % of life)"
         + (" — quick run on 8 panels: indicative only" if quick else "") + ":\n\n" + goals,
@@ -414,6 +492,7 @@ def run(quick: bool) -> Section:
         f"turn; every reading; both priors fitted on the other {len(lm_specs) - 1} of those paths; N = {n:,}.",
         table(HEADER, rows(agg_l)), _plot(agg_l, "fleet_lu_meeker.png", "Lu–Meeker", goals=False),
         f"Fitted noise levels over the {len(lm_fits)} Lu–Meeker fits: {_noise_line(lm_fits)}.",
+        *([seeds_paragraph("Lu–Meeker", seeds_l, LU_MEEKER_SEED_OFFSETS)] if seeds_l else []),
         "For information, the same goal check on Lu–Meeker (the goals were set for Virkler; "
         f"{len(lm_specs)} paths give coverage steps of 1/{len(lm_specs)}):\n\n" + lm_goals,
         refusals_paragraph({"Virkler": refused_v, "Lu–Meeker": refused_l}),
@@ -430,6 +509,11 @@ def run(quick: bool) -> Section:
     summary.append("guard refusals of real readings: " + refusals_line({"virkler": refused_v, "lu_meeker": refused_l}))
     miss = goal_count(agg_v)
     summary.append("fleet goals missed (virkler): " + ", ".join(f"{m} {k}" for m, k in miss.items()))
+    for ds, averaged in (("virkler", seeds_v), ("lu_meeker", seeds_l)):
+        if averaged:
+            worse = worse_than_pf(averaged)
+            summary.append(f"fleet {ds} over seeds, worse than pf by > 10 %: "
+                           + ("none" if not worse else "; ".join(worse)))
     ca = agg_v.get(("fleet", DEFAULT_FLEET_METHOD))
     head = [f"Fleet one fit on all 68 Virkler panels: {full_s:.1f} s (bound {FIT_BOUND_S:.0f} s)."]
     if ca is not None:
