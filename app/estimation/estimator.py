@@ -242,7 +242,8 @@ class Estimator:
         ``quadrature``: deterministic hitting times, with the method's
         disturbance carried forward in expectation (a reverting deviation
         decays, :func:`rul.reverting_time_change`) and, for a disturbance with
-        a memory in cycles, its future fluctuation as a three-point rule per
+        a memory in cycles, its future fluctuation: in the mean rate
+        (:func:`rul.expected_hitting_times`) and as a three-point rule per
         particle (:func:`rul.spread_by_disturbance`, so the sample has 3N
         entries then); ``stochastic``: forward
         simulation with the process noise and the disturbance's own dynamics,
@@ -260,10 +261,10 @@ class Estimator:
         w = c.weights()
         if mode == "quadrature" or h is None:
             t = rul_mod.hitting_cycles_quadrature(self.model, c.a, c.log10_c, c.m, forecast.held(), a_crit)
-            if forecast.memory_cycles is not None and forecast.reverting():
-                t = rul_mod.reverting_time_change(t, forecast.deviation, forecast.memory_cycles)
+            spread = mode == "quadrature" and forecast.spread_in_quadrature and forecast.fluctuates()
+            t = rul_mod.expected_hitting_times(t, forecast, with_fluctuation=spread)
             if mode == "quadrature":
-                if forecast.spread_in_quadrature and forecast.fluctuates():
+                if spread:
                     t, w = rul_mod.spread_by_disturbance(t, w, forecast, self.model.reference_cycles)
                 return rul_mod.RulDistribution(t, w, h)
             finite = t[np.isfinite(t)]

@@ -312,6 +312,49 @@ def reverting_time_change(t_held: ArrayLike, deviation: ArrayLike, memory_cycles
     return out
 
 
+def fluctuation_build_up(t: ArrayLike, deviation: ArrayLike, memory_cycles: float) -> Array:
+    """J(T) = ∫₀ᵀ exp(δ e^{−s/M})·e^{−2s/M} ds, in closed series form (used by :func:`expected_hitting_times`).
+
+    With z = e^{−s/M}: J = M·∫_q^1 z·e^{δz} dz, q = e^{−T/M}, and
+    ∫_q^1 z e^{δz} dz = Σ_{n≥0} δⁿ(1 − q^{n+2})/(n!·(n+2)); δ = 0 gives (M/2)(1 − e^{−2T/M}).
+    """
+    t = np.asarray(t, dtype=float)
+    d = np.clip(np.broadcast_to(np.asarray(deviation, dtype=float), t.shape), -MAX_DEVIATION, MAX_DEVIATION)
+    q = np.exp(-np.where(np.isfinite(t), t, np.inf) / memory_cycles)
+    terms = _series_terms(float(np.abs(d).max())) + 2 if d.size else 2
+    coef = np.array([1.0 / (math.factorial(n) * (n + 2)) for n in range(terms + 1)])
+    series = np.polynomial.polynomial.polyval(d, coef) - q**2 * np.polynomial.polynomial.polyval(d * q, coef)
+    return memory_cycles * series
+
+
+def expected_hitting_times(t_held: ArrayLike, forecast: DisturbanceForecast, with_fluctuation: bool) -> Array:
+    """Hitting times along the expected operational time E τ(T) = ∫₀ᵀ E e^{u(s) − level} ds (SPEC §4.3, §6).
+
+    The deviation reverts (:func:`reverting_time_change`).  With ``with_fluctuation`` (the
+    quadrature that also spreads the times, :func:`spread_by_disturbance`) the OU deviation's
+    future fluctuation counts in the mean as well: u(s) given its current value δ is normal
+    with variance σ²(1 − e^{−2s/M}), so E e^{u(s)} = exp(δe^{−s/M} + ½σ² − ½σ²e^{−2s/M}).  The
+    constant ½σ² divides the held time by e^{σ²/2} before the time change (e^u is convex: a
+    fluctuating rate is faster on average than its mean path); the build-up −½σ²e^{−2s/M}
+    adds ½σ²·J(T)/exp(δe^{−T/M}) cycles (:func:`fluctuation_build_up`, first order in σ²).
+    Without a fluctuation this is the time change alone, bit for bit.
+    """
+    t = np.asarray(t_held, dtype=float)
+    memory = forecast.memory_cycles
+    half_var = 0.5 * forecast.stationary_sd**2 if with_fluctuation and memory is not None else 0.0
+    if half_var > 0.0:
+        t = t * math.exp(-half_var)
+    if memory is not None and forecast.reverting():
+        t = reverting_time_change(t, forecast.deviation, memory)
+    if half_var > 0.0 and memory is not None:
+        dev = np.clip(np.broadcast_to(np.asarray(forecast.deviation, dtype=float), t.shape),
+                      -MAX_DEVIATION, MAX_DEVIATION)
+        live = np.isfinite(t) & (t > 0.0)
+        slope = np.exp(dev * np.exp(-np.where(live, t, 0.0) / memory))
+        t = np.where(live, t + half_var * fluctuation_build_up(np.where(live, t, 0.0), dev, memory) / slope, t)
+    return t
+
+
 #: Three-point Gauss–Hermite rule for a standard normal: exact for polynomials of degree ≤ 5.
 HERMITE_NODES = np.array([-math.sqrt(3.0), 0.0, math.sqrt(3.0)])
 HERMITE_WEIGHTS = np.array([1.0 / 6.0, 2.0 / 3.0, 1.0 / 6.0])
@@ -341,17 +384,20 @@ def spread_by_disturbance(times: Array, weights: Array, forecast: DisturbanceFor
                           reference_cycles: float) -> tuple[Array, Array]:
     """The quadrature's hitting times spread by the disturbance's future fluctuation (SPEC §4.3, §6).
 
-    Along the expected path a fluctuation adds I = ∫ (u − E u) ds to the operational time, so
-    to first order the hitting time is T·exp(−I/T), I ~ N(0, sd²) (:func:`integrated_disturbance_sd`).
-    Each particle becomes three, at the three-point Gauss–Hermite nodes of that log-normal
-    factor with the rule's weights: deterministic, reproducible, with the mixture's first five
-    moments of the normal exact.  Finite times only; 0 and +inf stay as they are.
+    ``times`` are the roots T of the expected operational time (:func:`expected_hitting_times`).
+    A fluctuation adds I = ∫ (u − E u) ds to the operational time, I ~ N(0, sd²)
+    (:func:`integrated_disturbance_sd`), so the hitting time is t/A with A, the path's mean
+    rate factor, log-normal of log-sd r = sd/T about its mean: the hitting time is
+    T·exp(r²/2 − r·Z), Z standard normal, whose median T·e^{r²/2} lies above T (a sum of
+    log-normal rates is skewed right).  Each particle becomes three, at the three-point
+    Gauss–Hermite nodes of Z with the rule's weights: deterministic, reproducible, with the
+    mixture's first five moments of the normal exact.  Finite times only; 0 and +inf stay.
     """
     sd = integrated_disturbance_sd(times, forecast, reference_cycles)
     finite = np.isfinite(times) & (times > 0)
     rel = np.where(finite, sd / np.where(finite, times, 1.0), 0.0)
-    spread = np.where(finite[:, None], times[:, None] * np.exp(-rel[:, None] * HERMITE_NODES[None, :]),
-                      times[:, None])
+    log_factor = 0.5 * rel[:, None] ** 2 - rel[:, None] * HERMITE_NODES[None, :]
+    spread = np.where(finite[:, None], times[:, None] * np.exp(log_factor), times[:, None])
     return spread.ravel(), (weights[:, None] * HERMITE_WEIGHTS[None, :]).ravel()
 
 

@@ -24,6 +24,8 @@ from app.estimation.config import ModelConfig
 from app.estimation.paris import ParisModel
 from app.estimation.rul import (
     DisturbanceForecast,
+    expected_hitting_times,
+    fluctuation_build_up,
     hitting_cycles_quadrature,
     hitting_cycles_stochastic,
     reverting_time_change,
@@ -410,9 +412,84 @@ def test_integrated_disturbance_sd_matches_double_integral(t):
     assert float(integrated_disturbance_sd(np.array([t]), DisturbanceForecast(), ref)[0]) == 0.0
 
 
+# ------------------------------------------------------------------ the fluctuation in the mean rate
+def _reference_expected_time(t_held: float, delta: float, memory: float, sd: float) -> float:
+    """T with ∫_0^T exp(δe^{−s/M} + ½σ²(1 − e^{−2s/M})) ds = t_held (E e^{u(s)} of the OU), by quad + brentq."""
+    c = 0.5 * sd * sd
+
+    def tau(t: float) -> float:
+        val, _ = quad(lambda x: math.exp(delta * math.exp(-x) + c * (1.0 - math.exp(-2.0 * x))), 0.0, t / memory,
+                      epsabs=0.0, epsrel=2e-14, limit=200)
+        return memory * val
+
+    bound = math.exp(abs(delta) + c)
+    return brentq(lambda t: tau(t) - t_held, t_held / bound * (1 - 1e-9), t_held * bound * (1 + 1e-9),
+                  xtol=1e-14 * t_held, rtol=1e-15, maxiter=200)
+
+
+@pytest.mark.parametrize("delta", [-1.5, -0.3, 0.0, 0.4, 2.0])
+@pytest.mark.parametrize("ratio", [0.05, 1.0, 7.0])
+def test_fluctuation_build_up_matches_quad(delta, ratio):
+    t = ratio * MEMORY
+    want, _ = quad(lambda s: math.exp(delta * math.exp(-s / MEMORY) - 2.0 * s / MEMORY), 0.0, t,
+                   epsabs=0.0, epsrel=1e-13, limit=200)
+    assert float(fluctuation_build_up(np.array([t]), np.array([delta]), MEMORY)[0]) == pytest.approx(want, rel=1e-11)
+
+
+@pytest.mark.parametrize("delta", [-0.8, 0.0, 0.5])
+@pytest.mark.parametrize("ratio", [0.1, 1.0, 3.0, 20.0])
+def test_expected_hitting_times_solve_the_mean_operational_time(delta, ratio):
+    """With the fluctuation: the root of E τ(T) = t_held to O(σ⁴) (first order in σ² for the build-up);
+    σ = 0.2 moves T by up to 2 %, far beyond the tolerance.  Without it: the time change, bit for bit."""
+    sd, t_held = 0.2, ratio * MEMORY
+    fc = DisturbanceForecast(deviation=np.array([delta]), memory_cycles=MEMORY, stationary_sd=sd)
+    got = float(expected_hitting_times(np.array([t_held]), fc, with_fluctuation=True)[0])
+    want = _reference_expected_time(t_held, delta, MEMORY, sd)
+    assert got == pytest.approx(want, rel=2e-4)
+    plain = expected_hitting_times(np.array([t_held]), fc, with_fluctuation=False)
+    reverted = reverting_time_change(np.array([t_held]), np.array([delta]), MEMORY) if delta else np.array([t_held])
+    np.testing.assert_array_equal(plain, reverted)
+    if ratio >= 1.0:
+        assert abs(got / float(plain[0]) - 1) > 0.005
+
+
+def test_expected_hitting_times_keep_zero_and_infinity():
+    fc = DisturbanceForecast(deviation=np.array([0.3, -0.2, 0.1]), memory_cycles=MEMORY, stationary_sd=0.3)
+    got = expected_hitting_times(np.array([0.0, np.inf, 500.0]), fc, with_fluctuation=True)
+    assert got[0] == 0.0 and math.isinf(got[1]) and 0.0 < got[2] < np.inf
+
+
+def test_quadrature_median_follows_the_simulated_ou_with_its_convexity():
+    """σ = 0.2, M = 1000 cycles, t_held ≈ 3 M, zero process noise: the simulated hitting times' median
+    and quartiles sit at the quadrature's (the expected-operational-time root, spread by the
+    log-normal factor with its median above 1), within K s.e. of a quantile plus 0.2 % for the
+    simulation's step; the mean path's t_held (0.9 % too long) and the root alone (0.8 % too
+    short) are both off by more than that."""
+    from app.estimation.rul import RulDistribution, spread_by_disturbance
+
+    n, memory, sd = 40_000, 1000.0, 0.2
+    fc = DisturbanceForecast(deviation=np.zeros(n), memory_cycles=memory, stationary_sd=sd)
+    sim = hitting_cycles_stochastic(MDL, *_cloud(n), fc, np.random.default_rng(21), 2.0 * T_HELD, step_cycles=1.0)
+    one = DisturbanceForecast(memory_cycles=memory, stationary_sd=sd)
+    root = expected_hitting_times(np.array([T_HELD]), one, with_fluctuation=True)
+    t3, w3 = spread_by_disturbance(root, np.array([1.0]), one, MDL.reference_cycles)
+    quad3 = RulDistribution(t3, w3)
+    median = float(np.median(sim))
+    se = 1.2533 * sim.std() / math.sqrt(n)
+    tol = K * se + 0.002 * T_HELD
+    assert abs(median - float(t3[1])) < tol, "the middle node is the median"
+    assert abs(median - T_HELD) > tol and abs(median - float(root[0])) > tol
+    # the three-point mixture's mean and sd against the simulation's
+    mean3 = float(quad3.weights @ quad3.times)
+    sd3 = math.sqrt(float(quad3.weights @ (quad3.times - mean3) ** 2))
+    assert abs(sim.mean() - mean3) < K * sim.std() / math.sqrt(n) + 0.002 * T_HELD
+    assert abs(sim.std() / sd3 - 1) < K / math.sqrt(2 * n) + 0.03
+
+
 def test_estimator_quadrature_rul_applies_the_forecast():
     """Estimator quadrature RUL (estimator.rul_distribution docstring), pf_upi with memory: held-u (= 0)
-    hitting times, time-changed by the reverting u_i, then each particle split into three at the
+    hitting times, time-changed by the reverting u_i and the fluctuation's mean effect
+    (:func:`expected_hitting_times`), then each particle split into three at the
     Gauss–Hermite nodes of T·exp(−I/T), I ~ N(0, sd²) with the OU integral's sd."""
     memory, tau = 1500.0, 0.2
     est = _run("pf_upi", disturbance_memory_cycles=memory)
@@ -421,16 +498,19 @@ def test_estimator_quadrature_rul_applies_the_forecast():
     assert dist.times.size == 3 * n
     times, w = dist.times.reshape(n, 3), dist.weights.reshape(n, 3)
     t0 = hitting_cycles_quadrature(est.model, c.a, c.log10_c, c.m, 0.0)
-    # the middle node is the expected-path hitting time: check one particle against quad + brentq
+    # the middle node is the median: the root of the expected operational time (the fluctuation's
+    # convexity included; one particle against quad + brentq), times e^{r²/2} of the spread
+    fc = DisturbanceForecast(deviation=c.extras["u"], memory_cycles=memory, stationary_sd=tau)
     i = int(np.argmax(np.abs(c.extras["u"])))
-    assert times[i, 1] == pytest.approx(_reference_time_change(float(t0[i]), float(c.extras["u"][i]), memory),
-                                        rel=1e-9)
-    np.testing.assert_allclose(times[:, 1], reverting_time_change(t0, c.extras["u"], memory), rtol=1e-12)
+    assert float(expected_hitting_times(t0, fc, with_fluctuation=True)[i]) == pytest.approx(
+        _reference_expected_time(float(t0[i]), float(c.extras["u"][i]), memory, tau), rel=2e-4)
     # per particle: weights 1/6, 2/3, 1/6 of its own weight; log-times with mean 0 and sd sd/T about the middle
     np.testing.assert_allclose(w / w.sum(axis=1, keepdims=True), np.tile([1 / 6, 2 / 3, 1 / 6], (n, 1)), rtol=1e-12)
     np.testing.assert_allclose(w.sum(axis=1), c.weights(), rtol=1e-12)
+    roots = expected_hitting_times(t0, fc, with_fluctuation=True)
+    rel = np.array([math.sqrt(_ou_integral_variance(t, memory)) * tau / t for t in roots])
+    np.testing.assert_allclose(times[:, 1], roots * np.exp(0.5 * rel**2), rtol=1e-12)
     logs = np.log(times / times[:, 1:2])
-    rel = np.array([math.sqrt(_ou_integral_variance(t, memory)) * tau / t for t in times[:, 1]])
     np.testing.assert_allclose(logs @ np.array([1 / 6, 2 / 3, 1 / 6]), 0.0, atol=1e-12)
     np.testing.assert_allclose(np.sqrt((logs**2) @ np.array([1 / 6, 2 / 3, 1 / 6])), rel, rtol=1e-9)
 

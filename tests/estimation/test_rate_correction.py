@@ -152,8 +152,12 @@ def test_a_correction_moves_the_rul_the_way_its_sign_says():
 
 #: Values of the engine before the correction existed (same seeds): a model without the
 #: field must give them bit for bit (sum of the cracks after four readings, a middle RUL).
+#: The RULs of ``pf_upi`` and ``coupling_aware`` (a disturbance with a memory) are those of the
+#: quadrature that counts the fluctuation's mean effect (docs/rul.md), 0.35 % shorter than
+#: before it (94,670.04 and 89,549.13 cycles); their states are unchanged.
 UNCORRECTED = {"pf": (4.526600935467618, 105780.57821578778), "pf_mh": (4.520480306570303, 109195.54099958582),
-               "pf_upi": (4.529147047757408, 94670.0410109346), "coupling_aware": (4.521307879005639, 89549.1328228104),
+               "pf_upi": (4.529147047757408, 94334.95201910418),
+               "coupling_aware": (4.521307879005639, 89230.2153402692),
                "resample_move": (4.52542938468429, 105956.9078377307)}
 
 
