@@ -392,7 +392,8 @@ def _noise_line(fits: dict[int, dict]) -> str:
     if tried:
         kept = sum(bool(t["supported"]) for t in tried)
         parts.append(f"the disturbance kept by the AIC in {kept} of {len(tried)} fits (log-likelihood gain "
-                     f"{_spread([t['log_likelihood_gain'] for t in tried])} for its 2 parameters; fitted τ "
+                     f"{_spread([t['log_likelihood_gain'] for t in tried])} for its "
+                     f"{tried[0]['parameters']} parameters; fitted τ "
                      f"{_spread([t['fitted_scale'] for t in tried])}, memory "
                      f"{_spread([t['fitted_memory_cycles'] for t in tried])} cycles)")
     wo = [z["without_disturbance"] for z in noise if isinstance(z.get("without_disturbance"), dict)]
