@@ -174,18 +174,26 @@ def sqlite_url(tmp_path: Path) -> str:
 
 
 def _on_every_new_connection(pragma: str) -> tuple[Callable[[], None], Callable[[], None]]:
-    """An outage that runs ``pragma`` on every connection the app opens from now on, and its end."""
+    """An outage that runs ``pragma`` on every connection the app opens from now on, and its end.
+
+    The hook is registered here, before the stream starts, and switched by a flag: adding or
+    removing a listener while another thread opens a connection mutates the engine's listener
+    collection under its iteration ("deque mutated during iteration")."""
+    on = threading.Event()
+
     def hook(dbapi_connection: Any, _record: Any) -> None:
-        dbapi_connection.execute(pragma)
+        if on.is_set():
+            dbapi_connection.execute(pragma)
+
+    engine = db_session.get_engine()
+    event.listen(engine, "connect", hook)
 
     def outage() -> None:
-        engine = db_session.get_engine()
-        event.listen(engine, "connect", hook)
+        on.set()
         engine.dispose()
 
     def recovery() -> None:
-        engine = db_session.get_engine()
-        event.remove(engine, "connect", hook)
+        on.clear()
         engine.dispose()
 
     return outage, recovery
