@@ -209,6 +209,10 @@ class EMConfig(StrictModel):
     forgetting: Annotated[float, Field(gt=0, le=1)] = 0.95
     learning_rate: PositiveFloat = 0.05
     iterations: Annotated[int, Field(ge=1, le=10_000)] = 50
+    #: σ of the Gaussian prior on û in the M-step; None: the disturbance scale σ_u. Set apart from
+    #: σ_u, ``coupling_aware`` keeps its estimate of a sustained coupling bias (and its WOA) where
+    #: the particles' disturbance has no fluctuation (σ_u = 0, e.g. a fleet that shows none).
+    prior_scale: PositiveFloat | None = None
 
 
 class WOAConfig(StrictModel):

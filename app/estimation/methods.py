@@ -240,7 +240,9 @@ class CouplingAware(Method):
 
     def __init__(self, cloud: ParticleCloud, disturbance_scale: float) -> None:
         super().__init__(cloud, disturbance_scale)
-        self.em = RecursiveEM(cloud.cfg.em, disturbance_scale) if disturbance_scale > 0 else None
+        em_scale = cloud.cfg.em.prior_scale
+        em_scale = self.sigma_u if em_scale is None else em_scale
+        self.em = RecursiveEM(cloud.cfg.em, em_scale) if em_scale > 0 else None
         if self.em is not None:
             cloud.extras["du"] = np.zeros(cloud.n)
         self._u_step: Array | float = 0.0

@@ -25,6 +25,7 @@ from tests.factories import (
     FLEET_SD,
     fleet_paths,
     plate_cycles_to,
+    plate_measurements,
     steam_turbine,
 )
 from tests.helpers import (
@@ -377,6 +378,36 @@ def test_a_fleet_without_a_disturbance_gives_its_members_none(client):
     assert {k: ca["model"][k] for k in plain} == plain
     assert mine["disturbance_scale"] == 0.2
     assert mine["estimator"]["disturbance_memory_cycles"] == 10 * noise["reference_cycles"]
+
+
+def test_a_member_of_a_fleet_without_a_disturbance_may_keep_its_em(client):
+    """``estimator.em.prior_scale`` on a ``coupling_aware`` member of a fleet whose fit drops the
+    disturbance: the member gets scale 0 from the fleet, keeps the EM estimate of a coupling bias
+    (reported in its state), and the member without the setting tracks as ``pf``."""
+    build_fleet(client, "plain", n=4, seed=2)
+    assert fit(client, "plain", body=None).json()["noise"]["disturbance_scale"] == 0.0
+    comps = []
+    for cid, method, em in (("ca", "coupling_aware", None), ("watch", "coupling_aware", {"prior_scale": 0.1}),
+                            ("pf", "pf", None)):
+        comp = from_fleet_component(cid, "plain")
+        comp["estimator"] = {"method": method, "n_particles": 200} | ({"em": em} if em else {})
+        comps.append(comp)
+    r = client.post("/v1/assets", json={"name": "p", "seed": 3, "components": comps})
+    assert r.status_code == 201, r.text
+    created = {c["id"]: c for c in r.json()["components"]}
+    assert created["watch"]["disturbance_scale"] == 0.0
+    assert created["watch"]["estimator"]["em"]["prior_scale"] == 0.1
+    aid = r.json()["id"]
+    readings = [m for cid in ("ca", "watch", "pf") for m in plate_measurements(8, component=cid)]
+    r = client.post(f"/v1/assets/{aid}/measurements", json={"measurements": readings})
+    assert r.status_code == 200, r.text
+    blocks = {b["id"]: b for b in r.json()["state"]["components"]}
+    assert blocks["ca"]["disturbance"] == {"u": 0.0, "se": 0.0}
+    assert 0.0 < blocks["watch"]["disturbance"]["se"] < 0.1 and blocks["watch"]["disturbance"]["u"] != 0.0
+    bad = from_fleet_component("bad", "plain")
+    bad["estimator"] = {"method": "coupling_aware", "em": {"prior_scale": 0}}
+    assert_problem(client.post("/v1/assets", json={"name": "q", "components": [bad]}), 422,
+                   ["body", "components", 0, "estimator", "em", "prior_scale"])
 
 
 def test_a_coupled_member_scales_the_fleet_disturbance_by_the_allocation(client):

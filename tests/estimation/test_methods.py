@@ -202,3 +202,58 @@ def test_coupling_aware_with_a_memory_splits_u_without_changing_it():
         assert any(abs(d_hat) > 1e-6 for d_hat, _ in moves)  # the EM did move û
         for d_hat, d_u in moves:
             assert (d_u < 1e-12) is unchanged or d_hat == 0.0, (memory, d_hat, d_u)
+
+
+def test_em_prior_scale_is_the_em_prior_apart_from_the_disturbance_scale():
+    """``em.prior_scale`` sets the M-step's prior σ on û; unset, that prior is the disturbance's σ_u."""
+    default = Estimator.create(MODEL, {"method": "coupling_aware"}, n_particles=50, disturbance_scale=0.2, seed=1)
+    apart = Estimator.create(MODEL, {"method": "coupling_aware", "em": {"prior_scale": 0.05}}, n_particles=50,
+                             disturbance_scale=0.2, seed=1)
+    assert default.method.em.prior_precision == pytest.approx(1 / 0.2**2)
+    assert apart.method.em.prior_precision == pytest.approx(1 / 0.05**2)
+    assert apart.method.sigma_u == 0.2
+
+
+@pytest.mark.parametrize("memory", [None, 2000.0])
+def test_em_prior_scale_keeps_em_and_woa_without_a_fluctuation(memory):
+    """σ_u = 0 with an EM prior scale: û is estimated (and WOA may move particles) while the particles'
+    deviations get no random kick; without the prior scale the same settings are ``pf``."""
+    cfg = {"method": "coupling_aware", "em": {"prior_scale": 0.1}, "disturbance_memory_cycles": memory,
+           "woa": {"trigger_ess": 1.0}}
+    est = Estimator.create(MODEL, cfg, n_particles=500, disturbance_scale=0.0, seed=3)
+    pf = _run("pf")
+    for c, y in DATA:
+        est.update(c, y)
+    d = est.state()["disturbance"]
+    assert d["u"] == est.method.em.u != 0.0
+    assert d["se"] == pytest.approx(1 / math.sqrt(est.method.em.curvature)) and d["se"] < 0.1
+    assert not np.array_equal(est.cloud.m, pf.cloud.m)  # not pf: û and the migrations changed the cloud
+    # no fluctuation: one more transition only decays the deviations (and re-adds û), it draws no spread
+    du = est.cloud.extras["du"].copy()
+    u_step = est.method.transition_disturbance(100.0)
+    decay = math.exp(-100.0 / memory) if memory else est.estimator_cfg.em.forgetting
+    assert np.allclose(u_step, decay * du + est.method.em.u, rtol=0, atol=1e-15)
+
+
+def test_em_prior_scale_survives_a_snapshot_bit_for_bit():
+    cfg = {"method": "coupling_aware", "em": {"prior_scale": 0.1}, "disturbance_memory_cycles": 2000.0}
+    est = Estimator.create(MODEL, cfg, n_particles=300, disturbance_scale=0.0, seed=4)
+    for c, y in DATA[:4]:
+        est.update(c, y)
+    copy = Estimator.from_bytes(est.to_bytes())
+    assert copy.method.em is not None and copy.method.em.u == est.method.em.u
+    for c, y in DATA[4:]:
+        est.update(c, y)
+        copy.update(c, y)
+        assert copy.state() == est.state()
+    assert copy.rul() == est.rul()
+
+
+def test_em_prior_scale_must_be_positive():
+    from pydantic import ValidationError
+
+    from app.estimation.config import EstimatorConfig
+
+    for bad in (0.0, -0.1, "x"):
+        with pytest.raises(ValidationError, match="prior_scale"):
+            EstimatorConfig.model_validate({"em": {"prior_scale": bad}})
