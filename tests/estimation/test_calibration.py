@@ -23,6 +23,7 @@ Run ``python -m tests.estimation.test_calibration`` to print the numbers.
 from __future__ import annotations
 
 import math
+from functools import lru_cache
 
 import numpy as np
 import pytest
@@ -167,6 +168,61 @@ def test_coupling_aware_beats_pf_under_the_settings_a_new_component_gets():
     decay = coupling_errors("coupling_aware", "marginal", DEFAULT_SETTINGS_SETS)
     assert new < pf, (new, pf)
     assert new < decay, (new, decay)
+
+
+@lru_cache(maxsize=1)
+def _steady_fleet_fit() -> dict:
+    from app.estimation.fleet import ComponentHistory, FleetSettings, fit_fleet
+
+    cfg = plate_model(COUPLING_SIGMA_V)
+    model_cfg = ModelConfig.model_validate(cfg)
+    model = ParisModel(model_cfg)
+    histories = []
+    for k in range(12):
+        cycles, _, ys, _ = true_path(model, np.random.default_rng(9000 + k), COUPLING_SIGMA_V)
+        histories.append(ComponentHistory(f"p{k}", model_cfg, cycles, ys))
+    return fit_fleet(histories, FleetSettings(cross_check=False)).to_dict()
+
+
+def steady_fleet_defaults(method: str) -> dict:
+    """What a member of a fleet of 12 plates without a shift copies (``component_defaults``)."""
+    from app.estimation.fleet_member import component_defaults
+
+    return component_defaults(_steady_fleet_fit(), method)
+
+
+def fleet_member_coupling_errors(method: str, defaults: dict, estimator: dict | None = None) -> float:
+    """``coupling_errors`` for members built as the service builds a ``from_fleet`` member."""
+    from app.estimation.fleet_member import member_configs
+
+    cfg = plate_model(COUPLING_SIGMA_V)
+    model = ParisModel(ModelConfig.model_validate(cfg))
+    errors = []
+    for s in range(COUPLING_SETS):
+        cycles, _, ys, eol = true_path(model, np.random.default_rng(5000 + s), COUPLING_SIGMA_V, 1500.0, 0.4)
+        model_cfg, est = member_configs(cfg, float(ys[0]), defaults, method)
+        est = {k: v for k, v in est.items() if v is not None} | {"outliers": COUPLING_OUTLIERS} | (estimator or {})
+        mc = ModelConfig.model_validate(model_cfg)
+        est_cfg = new_component_estimator(EstimatorConfig.model_validate(est), mc)
+        filt = Estimator.create(model_cfg, est_cfg, n_particles=COUPLING_N, seed=s)
+        for c, y in zip(cycles, ys, strict=True):
+            filt.update(c, y)
+            if c in COUPLING_EVAL:
+                errors.append(abs(filt.rul()["rul_cycles"]["median"] - (eol - c)))
+    return float(np.mean(errors))
+
+
+def test_under_a_steady_fleets_settings_an_em_prior_lets_coupling_aware_beat_pf():
+    """A fleet without a shift drops the disturbance (scale 0): its ``coupling_aware`` member is
+    ``pf``; with ``em.prior_scale`` it keeps EM and WOA and follows the shift better
+    (docs/estimation.md, "With settings from a fleet fit")."""
+    defaults = steady_fleet_defaults("coupling_aware")
+    assert defaults["estimator"]["disturbance_scale"] == 0.0
+    pf = fleet_member_coupling_errors("pf", steady_fleet_defaults("pf"))
+    plain = fleet_member_coupling_errors("coupling_aware", defaults)
+    watching = fleet_member_coupling_errors("coupling_aware", defaults, {"em": {"prior_scale": 0.1}})
+    assert plain == pytest.approx(pf, rel=1e-12)
+    assert watching < 0.85 * pf, (watching, pf)
 
 
 if __name__ == "__main__":
