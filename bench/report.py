@@ -20,7 +20,7 @@ the header. The methods, settings and design choices behind the numbers are expl
 METHOD_NOTES = """\
 ## How the benchmarks work
 
-* **Code**: `bench/` (one module per section: `engine_speed.py`, `service.py`,
+* **Code**: `bench/` (one module per section: `engine_speed.py`, `service.py`, `dashboard.py`,
   `progpy_compare.py` with the ProgPy model in `progpy_model.py`, `synthetic.py`, `real_data.py`
   with the data readers in `datasets.py`, `fleet_loo.py`). Smoke tests: `tests/bench/`.
 * **Timings** are wall-clock (`time.perf_counter`) on a shared machine; the sections run one after

@@ -168,3 +168,29 @@ def test_the_report_carries_the_load_test_section_over(tmp_path):
     write([Section("Engine speed", "new body", ["line"])], info, dt.datetime(2026, 1, 1), "cmd", 60.0, False,
           path=path)
     assert "Load test" not in path.read_text()
+
+
+def test_dashboard_rows_give_median_slowest_and_the_verdict_on_the_median():
+    from bench import dashboard
+
+    rows = dashboard.summary_rows({"fleet overview": [0.5, 4.0, 0.7], "asset": [2.5, 2.1, 2.2]})
+    assert rows[0] == ["fleet overview", 3, "0.70", "4.00", "3.0", "yes"]  # one slow load: the median holds
+    assert rows[1] == ["asset", 3, "2.20", "2.50", "2.0", "**no**"]
+
+
+def test_dashboard_section_says_plainly_when_there_is_no_browser(monkeypatch):
+    from bench import dashboard
+
+    monkeypatch.setattr(dashboard, "_browser", lambda: "Chromium or chromedriver is not installed")
+    sec = dashboard.run(quick=True)
+    assert sec.body.startswith("**Not measured**") and sec.summary == [
+        "dashboard: ABSENT (Chromium or chromedriver is not installed)"]
+
+
+def test_dashboard_pages_wait_for_what_each_page_is_for():
+    from bench import dashboard
+
+    got = dashboard.pages("http://h", "s1", "a1", assets=7)
+    assert got["fleet overview"] == ("http://h/ui/", "document.querySelectorAll('#fleet-table tbody tr').length === 7")
+    assert got["system"][0] == "http://h/ui/systems/s1" and "svg.fram" in got["system"][1]
+    assert got["asset"][0] == "http://h/ui/assets/a1" and "reliability" in got["asset"][1]

@@ -269,24 +269,20 @@ def test_with_keys_the_ui_asks_once_and_another_tenants_ids_give_404_pages(brows
     assert errors == []
 
 
-def test_pages_load_quickly_with_twenty_assets(browser, live_server, seeded):
+def test_pages_render_with_twenty_assets(browser, live_server, seeded):
+    """The three pages with a plant's first screen of assets. How fast they load is measured by the
+    bench (``bench/dashboard.py``, docs/benchmarks.md), not asserted here."""
     for i in range(20 - 2):
         aid = live_server.post("/v1/assets", rotor_asset(seeded["turbine"], f"rotor {i:02d}"))["id"]
         post_readings(live_server, aid, READINGS[: 2 + i % 4])
-    start = time.monotonic()
     load(browser, live_server.url + "/ui/")
     wait_for(browser, "document.querySelectorAll('#fleet-table tbody tr').length === 20", timeout=30)
-    fleet_s = time.monotonic() - start
     screenshot(browser, "fleet-20")
-    start = time.monotonic()
     load(browser, f"{live_server.url}/ui/systems/{seeded['turbine']}")
-    system_s = time.monotonic() - start
-    start = time.monotonic()
+    wait_for(browser, "document.querySelector('svg.fram [data-unit-id]')", message="the coupling graph")
     load(browser, f"{live_server.url}/ui/assets/{seeded['asset']}")
     wait_for(browser, "document.querySelector('[data-chart=\"reliability\"]')")
-    asset_s = time.monotonic() - start
-    print(f"fleet {fleet_s:.2f} s, system {system_s:.2f} s, asset {asset_s:.2f} s")
-    assert fleet_s < 3.0 and system_s < 2.0 and asset_s < 2.0  # loose: the machine is shared
+    assert console_errors(browser) == []
 
 
 def test_an_empty_fleet_says_what_to_do_and_offers_a_demo_asset(browser, keyed_server):

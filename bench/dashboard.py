@@ -1,0 +1,154 @@
+"""Dashboard page loads: the three pages a user opens, timed in a real browser.
+
+A service process as ``make run`` starts it (:class:`bench.service.Server`) holds the steam-turbine
+example and 20 assets on its rotor unit, each with a few readings, as a plant's first screen
+would. Headless Chromium (Debian's ``chromium`` with ``chromedriver``, driven by selenium, as the
+browser tests drive it) loads each page until what the user came for is drawn:
+
+* the fleet overview ``/ui/`` until its table has all 20 rows;
+* the system page ``/ui/systems/{id}`` until the coupling graph is drawn;
+* an asset page ``/ui/assets/{id}`` until the reliability chart is drawn.
+
+Each page is loaded ``REPEATS`` times, in turn with the others; the table gives the median and the
+slowest load (wall clock from the navigation to the condition). Without Chromium or selenium the
+section says so and measures nothing.
+"""
+
+from __future__ import annotations
+
+import json
+import shutil
+import statistics
+import time
+from pathlib import Path
+from typing import Any
+
+import httpx
+
+from bench.common import REPO, Section, new_component, plate_model, simulate_path, table
+from bench.service import Server
+
+ASSETS = 20
+REPEATS = 5
+QUICK_REPEATS = 2
+#: Targets (seconds) for the page loads on the bench machine; reported, never asserted by the tests.
+TARGETS = {"fleet overview": 3.0, "system": 2.0, "asset": 2.0}
+CHROMIUM_FLAGS = ["--headless", "--no-sandbox", "--disable-gpu", "--disable-background-networking",
+                  "--disable-component-update", "--disable-sync", "--no-first-run", "--window-size=1280,1000"]
+
+
+def plant_asset(system_id: str, name: str) -> dict[str, Any]:
+    """An asset on the turbine's rotor unit (f4): the bench's plate crack, ``coupling_aware``."""
+    model = plate_model()
+    return {"name": name, "system_id": system_id, "particle_budget": 2000, "seed": 11,
+            "components": [{"id": "rotor", "unit_id": "f4", "model": model,
+                            "estimator": new_component(model, {"method": "coupling_aware"})}]}
+
+
+def seed_plant(client: httpx.Client, assets: int = ASSETS) -> tuple[str, str]:
+    """The turbine system and ``assets`` assets with 2–5 readings each; (system id, first asset id)."""
+    definition = json.loads((REPO / "examples" / "steam_turbine.json").read_text(encoding="utf-8"))
+    r = client.post("/v1/systems", json=definition)
+    r.raise_for_status()
+    system = r.json()["id"]
+    path = simulate_path(0)
+    first = None
+    for i in range(assets):
+        r = client.post("/v1/assets", json=plant_asset(system, f"rotor {i:02d}"))
+        r.raise_for_status()
+        aid = r.json()["id"]
+        first = first or aid
+        readings = [{"component": "rotor", "cycles": float(c), "value": float(y)}
+                    for c, y in list(zip(path.cycles, path.measured, strict=True))[: 2 + i % 4]]
+        client.post(f"/v1/assets/{aid}/measurements", json={"measurements": readings}).raise_for_status()
+    return system, str(first)
+
+
+def _chromium() -> tuple[str, str] | str:
+    """(browser, driver) paths, or why there are none."""
+    binary = shutil.which("chromium") or shutil.which("chromium-browser")
+    driver = shutil.which("chromedriver") or (
+        "/usr/bin/chromedriver" if Path("/usr/bin/chromedriver").exists() else None)
+    if not binary or not driver:
+        return "Chromium or chromedriver is not installed (Debian: apt-get install chromium chromium-driver)"
+    return binary, driver
+
+
+def _browser() -> Any:
+    """A headless Chromium under selenium, or the reason (a string) it could not be started."""
+    try:
+        from selenium import webdriver
+        from selenium.webdriver.chrome.service import Service
+    except ImportError:
+        return "selenium is not installed (it is in the dev extra)"
+    found = _chromium()
+    if isinstance(found, str):
+        return found
+    options = webdriver.ChromeOptions()
+    options.binary_location = found[0]
+    for flag in CHROMIUM_FLAGS:
+        options.add_argument(flag)
+    try:
+        driver = webdriver.Chrome(options=options, service=Service(executable_path=found[1]))
+    except Exception as exc:  # noqa: BLE001 - any failure to start is reported, not raised
+        return f"headless Chromium could not be started: {str(exc).splitlines()[0]}"
+    driver.set_page_load_timeout(30)
+    return driver
+
+
+def timed_load(driver: Any, url: str, ready_js: str, timeout: float = 30.0) -> float:
+    """Seconds from navigating to ``url`` until ``ready_js`` (a JS expression) is true."""
+    start = time.monotonic()
+    driver.get(url)
+    while not driver.execute_script(f"return !!({ready_js});"):
+        if time.monotonic() - start > timeout:
+            raise TimeoutError(f"{url}: {ready_js} not true after {timeout:.0f} s")
+        time.sleep(0.01)
+    return time.monotonic() - start
+
+
+def pages(base: str, system: str, asset: str, assets: int = ASSETS) -> dict[str, tuple[str, str]]:
+    """Page name → (URL, the condition that says it is drawn)."""
+    return {
+        "fleet overview": (f"{base}/ui/", f"document.querySelectorAll('#fleet-table tbody tr').length === {assets}"),
+        "system": (f"{base}/ui/systems/{system}", "document.querySelector('svg.fram [data-unit-id]')"),
+        "asset": (f"{base}/ui/assets/{asset}", "document.querySelector('[data-chart=\"reliability\"]')"),
+    }
+
+
+def summary_rows(times: dict[str, list[float]]) -> list[list]:
+    """One row per page: median, slowest, target and whether the median is within it."""
+    rows = []
+    for name, ts in times.items():
+        med = statistics.median(ts)
+        rows.append([name, len(ts), f"{med:.2f}", f"{max(ts):.2f}", f"{TARGETS[name]:.1f}",
+                     "yes" if med <= TARGETS[name] else "**no**"])
+    return rows
+
+
+def run(quick: bool) -> Section:
+    title = "Dashboard page loads"
+    driver = _browser()
+    if isinstance(driver, str):
+        return Section(title, f"**Not measured**: {driver}.", [f"dashboard: ABSENT ({driver})"])
+    repeats = QUICK_REPEATS if quick else REPEATS
+    try:
+        with Server() as srv, httpx.Client(base_url=srv.base, timeout=60) as client:
+            system, asset = seed_plant(client)
+            targets = pages(srv.base, system, asset)
+            times: dict[str, list[float]] = {name: [] for name in targets}
+            for _ in range(repeats):
+                for name, (url, ready) in targets.items():
+                    times[name].append(timed_load(driver, url, ready))
+    finally:
+        driver.quit()
+    rows = summary_rows(times)
+    body = "\n\n".join([
+        f"The steam-turbine example and {ASSETS} assets on its rotor unit (2–5 readings each) in one "
+        "service process (`python -m app.serve`, one worker, SQLite); headless Chromium loads each page "
+        f"{repeats} times, in turn with the others, from the navigation until what the page is for is "
+        "drawn (the fleet table's 20 rows, the coupling graph, the asset's reliability chart). Seconds:",
+        table(["page", "loads", "median", "slowest", "target", "median within"], rows),
+    ])
+    summary = [f"dashboard {r[0]}: median {r[2]} s, slowest {r[3]} s (target {r[4]} s)" for r in rows]
+    return Section(title, body, summary)
