@@ -14,7 +14,9 @@ hooks:
   moves the worst particles by WOA after the prediction (the rate-level part
   of a move goes into δ_i), and after the update runs recursive EM on the
   residuals r_i = ln(Δa_i/g_i) of the particles WOA did not move.  With
-  σ_u = 0 it is exactly ``pf`` (no jitter, no WOA, no EM, same random stream).
+  σ_u = 0 it is exactly ``pf`` (no jitter, no WOA, no EM, same random stream),
+  unless ``em.prior_scale`` gives the EM a prior of its own: then EM and WOA run
+  and the deviations get no random kick.
 - ``resample_move``: no Liu–West kernel (the parameters are static); after
   each resampling one random-walk Metropolis–Hastings move per particle on
   (log10 C, m) that leaves p(θ | crack path) invariant (see ``ResampleMove``).
