@@ -217,7 +217,8 @@ def test_em_prior_scale_is_the_em_prior_apart_from_the_disturbance_scale():
 @pytest.mark.parametrize("memory", [None, 2000.0])
 def test_em_prior_scale_keeps_em_and_woa_without_a_fluctuation(memory):
     """σ_u = 0 with an EM prior scale: û is estimated (and WOA may move particles) while the particles'
-    deviations get no random kick; without the prior scale the same settings are ``pf``."""
+    deviations get no random kick (without the prior scale the same settings are ``pf``:
+    ``test_zero_disturbance_scale_reduces_to_pf``)."""
     cfg = {"method": "coupling_aware", "em": {"prior_scale": 0.1}, "disturbance_memory_cycles": memory,
            "woa": {"trigger_ess": 1.0}}
     est = Estimator.create(MODEL, cfg, n_particles=500, disturbance_scale=0.0, seed=3)
