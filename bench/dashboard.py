@@ -33,8 +33,10 @@ REPEATS = 5
 QUICK_REPEATS = 2
 #: Targets (seconds) for the page loads on the bench machine; reported, never asserted by the tests.
 TARGETS = {"fleet overview": 3.0, "system": 2.0, "asset": 2.0}
+#: Debian's headless Chromium as the bench and the browser tests (tests/ui) start it.
 CHROMIUM_FLAGS = ["--headless", "--no-sandbox", "--disable-gpu", "--disable-background-networking",
-                  "--disable-component-update", "--disable-sync", "--no-first-run", "--window-size=1280,1000"]
+                  "--disable-component-update", "--disable-sync", "--no-first-run"]
+WINDOW = "--window-size=1280,1000"
 
 
 def plant_asset(system_id: str, name: str) -> dict[str, Any]:
@@ -64,7 +66,7 @@ def seed_plant(client: httpx.Client, assets: int = ASSETS) -> tuple[str, str]:
     return system, str(first)
 
 
-def _chromium() -> tuple[str, str] | str:
+def find_chromium() -> tuple[str, str] | str:
     """(browser, driver) paths, or why there are none."""
     binary = shutil.which("chromium") or shutil.which("chromium-browser")
     driver = shutil.which("chromedriver") or (
@@ -81,12 +83,12 @@ def _browser() -> Any:
         from selenium.webdriver.chrome.service import Service
     except ImportError:
         return "selenium is not installed (it is in the dev extra)"
-    found = _chromium()
+    found = find_chromium()
     if isinstance(found, str):
         return found
     options = webdriver.ChromeOptions()
     options.binary_location = found[0]
-    for flag in CHROMIUM_FLAGS:
+    for flag in [*CHROMIUM_FLAGS, WINDOW]:
         options.add_argument(flag)
     try:
         driver = webdriver.Chrome(options=options, service=Service(executable_path=found[1]))

@@ -23,6 +23,7 @@ Run ``python -m tests.estimation.test_calibration`` to print the numbers.
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from functools import lru_cache
 
 import numpy as np
@@ -81,6 +82,21 @@ COUPLING_KERNEL = "joint"
 COUPLING_OUTLIERS = "accept"
 
 
+def shifted_path_errors(make: Callable[[int, np.ndarray], Estimator], n_sets: int = COUPLING_SETS) -> float:
+    """Mean |median RUL − true RUL| at ``COUPLING_EVAL`` over the shifted data sets; ``make(s, ys)``
+    builds data set ``s``'s estimator (``ys`` its readings)."""
+    model = ParisModel(ModelConfig.model_validate(plate_model(COUPLING_SIGMA_V)))
+    errors = []
+    for s in range(n_sets):
+        cycles, _, ys, eol = true_path(model, np.random.default_rng(5000 + s), COUPLING_SIGMA_V, 1500.0, 0.4)
+        est = make(s, ys)
+        for c, y in zip(cycles, ys, strict=True):
+            est.update(c, y)
+            if c in COUPLING_EVAL:
+                errors.append(abs(est.rul()["rul_cycles"]["median"] - (eol - c)))
+    return float(np.mean(errors))
+
+
 def coupling_errors(method: str, kernel: str = COUPLING_KERNEL, n_sets: int = COUPLING_SETS,
                     as_new_component: bool = False) -> float:
     """Mean |median RUL − true RUL| over data sets and the evaluation times after the shift.
@@ -90,19 +106,12 @@ def coupling_errors(method: str, kernel: str = COUPLING_KERNEL, n_sets: int = CO
     """
     cfg = plate_model(COUPLING_SIGMA_V)
     model_cfg = ModelConfig.model_validate(cfg)
-    model = ParisModel(model_cfg)
     est_cfg = EstimatorConfig.model_validate({"method": method, "liu_west": kernel, "outliers": COUPLING_OUTLIERS})
     if as_new_component:
         est_cfg = new_component_estimator(est_cfg, model_cfg)
-    errors = []
-    for s in range(n_sets):
-        cycles, _, ys, eol = true_path(model, np.random.default_rng(5000 + s), COUPLING_SIGMA_V, 1500.0, 0.4)
-        est = Estimator.create(cfg, est_cfg, n_particles=COUPLING_N, disturbance_scale=COUPLING_SCALE, seed=s)
-        for c, y in zip(cycles, ys, strict=True):
-            est.update(c, y)
-            if c in COUPLING_EVAL:
-                errors.append(abs(est.rul()["rul_cycles"]["median"] - (eol - c)))
-    return float(np.mean(errors))
+    return shifted_path_errors(
+        lambda s, _ys: Estimator.create(cfg, est_cfg, n_particles=COUPLING_N, disturbance_scale=COUPLING_SCALE,
+                                        seed=s), n_sets)
 
 
 SHIFT, SHIFT_AT, POST_SHIFT_STEPS = 0.4, 1500.0, 10
@@ -192,24 +201,22 @@ def steady_fleet_defaults(method: str) -> dict:
 
 
 def fleet_member_coupling_errors(method: str, defaults: dict, estimator: dict | None = None) -> float:
-    """``coupling_errors`` for members built as the service builds a ``from_fleet`` member."""
+    """``coupling_errors`` for members built as the service builds a ``from_fleet`` member: the fit's
+    model under the member's geometry and first reading, the estimator merged by the service's own
+    ``merged_estimator`` and the creation defaults written in."""
     from app.estimation.fleet_member import member_configs
+    from app.services.fleet_priors import merged_estimator
 
     cfg = plate_model(COUPLING_SIGMA_V)
-    model = ParisModel(ModelConfig.model_validate(cfg))
-    errors = []
-    for s in range(COUPLING_SETS):
-        cycles, _, ys, eol = true_path(model, np.random.default_rng(5000 + s), COUPLING_SIGMA_V, 1500.0, 0.4)
-        model_cfg, est = member_configs(cfg, float(ys[0]), defaults, method)
-        est = {k: v for k, v in est.items() if v is not None} | {"outliers": COUPLING_OUTLIERS} | (estimator or {})
-        mc = ModelConfig.model_validate(model_cfg)
-        est_cfg = new_component_estimator(EstimatorConfig.model_validate(est), mc)
-        filt = Estimator.create(model_cfg, est_cfg, n_particles=COUPLING_N, seed=s)
-        for c, y in zip(cycles, ys, strict=True):
-            filt.update(c, y)
-            if c in COUPLING_EVAL:
-                errors.append(abs(filt.rul()["rul_cycles"]["median"] - (eol - c)))
-    return float(np.mean(errors))
+    explicit = EstimatorConfig.model_validate({"method": method, "outliers": COUPLING_OUTLIERS, **(estimator or {})})
+
+    def member(s: int, ys: np.ndarray) -> Estimator:
+        model, _ = member_configs(cfg, float(ys[0]), defaults, method)
+        model_cfg = ModelConfig.model_validate(model)
+        est_cfg = new_component_estimator(merged_estimator(explicit, defaults, ["estimator"]), model_cfg)
+        return Estimator.create(model, est_cfg, n_particles=COUPLING_N, seed=s)
+
+    return shifted_path_errors(member)
 
 
 def test_under_a_steady_fleets_settings_an_em_prior_lets_coupling_aware_beat_pf():

@@ -10,7 +10,6 @@ from __future__ import annotations
 import http.client
 import json
 import os
-import shutil
 import subprocess
 import sys
 import time
@@ -21,13 +20,12 @@ from typing import Any
 import pytest
 
 from app.db.migrations import upgrade_to_head
+from bench.dashboard import CHROMIUM_FLAGS, WINDOW, find_chromium
 from tests.helpers import free_port
 from tests.processes import stop_process_group
 
 REPO = Path(__file__).resolve().parents[2]
 SCREENSHOTS = REPO / "var" / "screenshots"
-CHROMIUM_FLAGS = ["--headless", "--no-sandbox", "--disable-gpu", "--disable-background-networking",
-                  "--disable-component-update", "--disable-sync", "--no-first-run"]
 
 
 class LiveServer:
@@ -105,12 +103,10 @@ def keyed_server(tmp_path_factory: pytest.TempPathFactory) -> Iterator[LiveServe
 
 
 def _chromium() -> tuple[str, str]:
-    binary = shutil.which("chromium") or shutil.which("chromium-browser")
-    driver = shutil.which("chromedriver") or (
-        "/usr/bin/chromedriver" if Path("/usr/bin/chromedriver").exists() else None)
-    if not binary or not driver:
-        pytest.skip("Chromium or chromedriver is not installed (Debian: apt-get install chromium chromium-driver)")
-    return binary, driver
+    found = find_chromium()
+    if isinstance(found, str):
+        pytest.skip(found)
+    return found
 
 
 @pytest.fixture(scope="module")
@@ -124,7 +120,7 @@ def browser(live_server: LiveServer, keyed_server: LiveServer) -> Iterator[Any]:
     binary, driver_path = _chromium()
     options = webdriver.ChromeOptions()
     options.binary_location = binary
-    for flag in CHROMIUM_FLAGS + ["--window-size=1280,1000"]:
+    for flag in [*CHROMIUM_FLAGS, WINDOW]:
         options.add_argument(flag)
     options.set_capability("goog:loggingPrefs", {"browser": "ALL"})
     try:
