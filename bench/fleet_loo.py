@@ -8,9 +8,11 @@ the same filter seed (one seed per specimen):
   :class:`FleetSettings`: the REML population prior of (log10 C, m) and the fleet's noise
   levels, as the engine fits them) on *all* readings of the *other* specimens; the held-out
   member then gets exactly what a component created ``from_fleet`` with that method copies
-  (:func:`component_defaults` for that method, then :func:`member_configs`): the joint
-  (log10 C, m) prior, the model's σ_v, σ_w and ΔN_ref, and the estimator's disturbance scale
-  and memory and Liu–West kernel; crack prior N(first reading, the member's σ_v).  One fit per
+  (:func:`fleet_configs`: :func:`component_defaults` for that method, :func:`member_configs`,
+  then the creation defaults of ``common.new_component``): the joint (log10 C, m) prior, the
+  model's σ_v, σ_w and ΔN_ref, and the estimator's disturbance scale and memory (the creation
+  memory 10·ΔN_ref when the fit has none) and Liu–West kernel; crack prior N(first reading,
+  the member's σ_v).  One fit per
   held-out specimen, shared by all methods.
 * **independent** — the baseline of ``bench/real_data.py``: leave-one-out secant-method fits
   (``datasets.loo_priors`` of ``datasets.paris_fit``) as independent normals on log10 C and m,
@@ -244,6 +246,14 @@ def time_full_fit(specs: Sequence[datasets.Specimen], base: dict) -> tuple[float
     return time.perf_counter() - t0, len(fit.components), fit.n_measurements
 
 
+def fleet_configs(base: dict, first: float, fit: dict, method: str) -> tuple[dict, dict]:
+    """(model, estimator) of a member created ``from_fleet`` with ``method``, built as the service builds it:
+    the fit's copies (:func:`member_configs`, a null copied value counting as not given) and then the
+    creation defaults a new component gets (a disturbance memory when the fit has none)."""
+    model, est = member_configs(base, first, component_defaults(fit, method), method)
+    return model, new_component(model, {k: v for k, v in est.items() if v is not None})
+
+
 def independent_configs(base: dict, first: float, prior: dict, sigma_v: float, method: str) -> tuple[dict, dict]:
     """(model, estimator) of the baseline: independent LOO priors and the settings a new component gets."""
     model = dict(base, measurement_noise_m=sigma_v, prior={"crack_m": {"mean": first, "sd": sigma_v}, **prior})
@@ -283,7 +293,7 @@ def evaluate(specs: Sequence[datasets.Specimen], base: dict, sigma_v: float, str
         first = float(s.crack_m[0])
         for m in methods:
             for p in priors:
-                model, est = (member_configs(base, first, component_defaults(fits[i], m), m) if p == "fleet"
+                model, est = (fleet_configs(base, first, fits[i], m) if p == "fleet"
                               else independent_configs(base, first, indep[i], sigma_v, m))
                 recs = track(cyc, val, life, model, est, n, seed=i + seed_offset, tally=refusals[p, m])
                 res[p, m] += [r | {"specimen": s.name} for r in recs]
@@ -464,11 +474,12 @@ def run(quick: bool) -> Section:
     body = "\n\n".join([
         "Leave-one-out validation of fleet learning (SPEC §6): each specimen is held out, a fleet is fitted "
         "on the others (`app.estimation.fleet.fit_fleet`, default settings) and the held-out specimen is "
-        "tracked as a new member created `from_fleet` with that method would be (`component_defaults`): the "
+        "tracked as a new member created `from_fleet` with that method would be (`fleet_configs`): the "
         "fit's joint (log10 C, m) prior, σ_v and σ_w (for `pf`, `pf_mh` and `resample_move` the levels the "
         "fit gives a method without a disturbance, where it gives them), the mean-reverting disturbance "
         "(scale, memory) when the fit keeps it (the AIC against the same model without it; a fit that drops "
-        "it gives every method τ = 0 and the levels without a disturbance) and the joint kernel; crack prior "
+        "it gives every method τ = 0 and the levels without a disturbance, and `pf_upi` and `coupling_aware` "
+        "the creation memory 10·ΔN_ref, which with τ = 0 changes nothing) and the joint kernel; crack prior "
         "at the first reading with sd = that σ_v. The "
         "baseline (**independent**) is the Real data section's setup: leave-one-out secant fits as "
         "independent normal priors, σ_v = 0.1 mm (Virkler) / 0.005 in "

@@ -73,7 +73,11 @@ def fleet_not_found(name: str) -> NotFound:
 
 
 def gather_members(session: Session, tenant: str, name: str) -> list[Member]:
-    """Every component of ``tenant`` labelled ``name`` with its stored measurements (raises 404 if none)."""
+    """Every component of ``tenant`` labelled ``name`` with its live stored measurements (raises 404 if none).
+
+    A retracted measurement no longer counts, here as in a replay: its cycles may have been taken
+    by a new reading, and the value it carried must not shape the fleet's prior.
+    """
     comps = session.execute(
         select(Component.asset_id, Component.id, Component.model)
         .join(Asset, Asset.id == Component.asset_id)
@@ -89,7 +93,7 @@ def gather_members(session: Session, tenant: str, name: str) -> list[Member]:
         .join(Component, and_(Component.asset_id == Measurement.asset_id,
                               Component.id == Measurement.component_id))
         .join(Asset, Asset.id == Measurement.asset_id)
-        .where(Asset.tenant == tenant, Component.fleet == name)
+        .where(Asset.tenant == tenant, Component.fleet == name, Measurement.retracted_at.is_(None))
         .order_by(Measurement.asset_id, Measurement.component_id, Measurement.cycles)
     ).all()
     for r in rows:

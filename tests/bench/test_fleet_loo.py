@@ -111,3 +111,34 @@ def test_seeds_paragraph_gives_a_row_per_method_and_judges_the_means():
     ca_worse = F.seed_average([_agg((0.050, 0.05, 0.05), (0.9,) * 3, (0.3,) * 3)] * 2)
     text = F.seeds_paragraph("Virkler", {("fleet", "pf"): pf, ("fleet", "coupling_aware"): ca_worse}, (0, 1000))
     assert text.endswith("coupling_aware (fleet) at 25%: 5.0% against pf's 4.2% (+19%).")
+
+
+def _fit(kept: bool) -> dict:
+    """A stored fit's fields that members copy, with or without a disturbance."""
+    noise = {"measurement_noise_m": 2.5e-5, "process_noise": 1e-4, "reference_cycles": 1000.0,
+             "disturbance_scale": 0.2 if kept else 0.0, "disturbance_memory_cycles": 11_000.0 if kept else None,
+             "without_disturbance": {"measurement_noise_m": 2.5e-5, "process_noise": 0.14}}
+    return {"mean": [-9.9, 2.7], "cov": [[0.04, -0.013], [-0.013, 0.0045]], "noise": noise}
+
+
+@pytest.mark.parametrize("kept", [True, False])
+@pytest.mark.parametrize("method", ["pf", "pf_upi", "coupling_aware"])
+def test_a_bench_fleet_member_is_built_as_the_service_builds_it(method: str, kept: bool):
+    """fleet_configs gives the estimator the service stores for a ``from_fleet`` member (merged_estimator,
+    then the creation defaults): the fit's memory when it keeps a disturbance, else 10·ΔN_ref."""
+    from app.estimation.config import EstimatorConfig, new_component_estimator
+    from app.estimation.fleet_member import component_defaults
+    from app.services.fleet_priors import merged_estimator
+    from bench import datasets
+
+    fit = _fit(kept)
+    model, est = F.fleet_configs(datasets.VIRKLER_MODEL, 0.009, fit, method)
+    service = new_component_estimator(
+        merged_estimator(EstimatorConfig.model_validate({"method": method}), component_defaults(fit, method), []),
+        F.ModelConfig.model_validate(model))
+    assert EstimatorConfig.model_validate(est) == service
+    memory = EstimatorConfig.model_validate(est).disturbance_memory_cycles
+    if method == "pf":
+        assert memory is None
+    else:
+        assert memory == (11_000.0 if kept else 10 * 1000.0)
