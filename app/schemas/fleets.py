@@ -14,7 +14,9 @@ from pydantic import BaseModel, ConfigDict, Field
 
 from app.estimation.fleet import FleetSettings
 
-FLEET_NAME_PATTERN = r"^[A-Za-z0-9_.:-]+$"
+#: The component-id characters, but not dots alone: "." and ".." are path segments that clients
+#: normalise away, so a fleet of that name could not be reached at /v1/fleets/{name}/...
+FLEET_NAME_PATTERN = r"^[A-Za-z0-9_.:-]*[A-Za-z0-9_:-][A-Za-z0-9_.:-]*$"
 FleetName = Annotated[str, Field(min_length=1, max_length=64, pattern=FLEET_NAME_PATTERN)]
 FitStatus = Literal["running", "succeeded", "failed"]
 Matrix2 = list[list[float]]

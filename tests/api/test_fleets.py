@@ -213,8 +213,14 @@ def test_invalid_settings_are_422(client, body, loc):
 def test_invalid_fleet_names_are_422(client):
     assert_problem(client.post("/v1/fleets/bad name!/prior", json=FAST), 422, ["path", "name"])
     assert_problem(client.get(f"/v1/fleets/{'x' * 65}/prior"), 422, ["path", "name"])
+    # dots alone are path segments a client normalises away: such a fleet's URLs could not be used
+    assert_problem(client.get("/v1/fleets/.../prior"), 422, ["path", "name"])
     for mutate, loc in [(lambda b: b.update(fleet="no spaces"), ["body", "fleet"]),
-                        (lambda b: b["components"][0].update(fleet=""), ["body", "components", 0, "fleet"])]:
+                        (lambda b: b["components"][0].update(fleet=""), ["body", "components", 0, "fleet"]),
+                        (lambda b: b.update(fleet=".."), ["body", "fleet"]),
+                        (lambda b: b["components"][0].update(fleet="."), ["body", "components", 0, "fleet"]),
+                        (lambda b: b["components"][0]["model"]["prior"].update(from_fleet=".."),
+                         ["body", "components", 0, "model", "prior", "from_fleet"])]:
         body = {"name": "a", "components": [{"id": "c", "model": member_model()}]}
         mutate(body)
         assert_problem(client.post("/v1/assets", json=body), 422, loc)
