@@ -87,9 +87,20 @@ class JointNormalPrior(StrictModel):
         (s00, s01), (s10, s11) = self.cov
         if not math.isclose(s01, s10, rel_tol=1e-9, abs_tol=1e-300):
             raise ValueError(f"cov must be symmetric, got cov[0][1] = {s01!r} and cov[1][0] = {s10!r}")
-        if not (s00 > 0 and s11 > 0 and s00 * s11 - s01 * s10 > 0):
+        if not (s00 > 0 and s11 > 0 and _scaled_determinant(s00, s01, s10, s11) > 0):
             raise ValueError("cov must be positive definite (positive variances and determinant)")
         return self
+
+
+def _scaled_determinant(s00: float, s01: float, s10: float, s11: float) -> float:
+    """det of D·S·D with D = diag(2^−a, 2^−b) bringing both variances near 1: the sign of det S.
+
+    Scaling by powers of two is exact, so the sign is that of the plain s00·s11 − s01·s10 wherever
+    that neither overflows nor underflows; at variances like 1e−200 or 1e200 it still is right.
+    """
+    a, b = math.frexp(s00)[1] // 2, math.frexp(s11)[1] // 2
+    return (math.ldexp(s00, -2 * a) * math.ldexp(s11, -2 * b)
+            - math.ldexp(s01, -(a + b)) * math.ldexp(s10, -(a + b)))
 
 
 class PriorConfig(StrictModel):

@@ -78,6 +78,17 @@ def test_joint_prior_rejects_bad_covariance(cov, fragment):
     assert "cov" in errs[0]["msg"] and fragment in errs[0]["msg"]
 
 
+@pytest.mark.parametrize("scale", [1e-200, 1e-150, 1.0, 1e150, 1e200])
+def test_positive_definiteness_does_not_depend_on_the_scale(scale):
+    """cov and scale·cov are judged alike, where s00·s11 alone would underflow to 0 or overflow to inf."""
+    JointNormalPrior.model_validate({"mean": MEAN, "cov": [[scale, 0.5 * scale], [0.5 * scale, scale]]})
+    JointNormalPrior.model_validate({"mean": MEAN, "cov": [[scale, 0.0], [0.0, 4 * scale]]})
+    with pytest.raises(ValidationError, match="positive definite"):
+        JointNormalPrior.model_validate({"mean": MEAN, "cov": [[scale, 2 * scale], [2 * scale, scale]]})
+    with pytest.raises(ValidationError, match="positive definite"):  # ρ = 1 exactly
+        JointNormalPrior.model_validate({"mean": MEAN, "cov": [[scale, scale], [scale, scale]]})
+
+
 def test_symmetry_tolerance_is_relative_1e9():
     """Symmetry is judged with relative tolerance 1e-9: 1e-11 relative passes, 1e-7 does not."""
     off = 0.01
