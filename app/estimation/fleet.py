@@ -354,9 +354,9 @@ def fit_fleet(histories: Sequence[ComponentHistory], settings: FleetSettings | N
     settings = settings or FleetSettings()
     fits, excluded = usable_fits(histories, settings)
     if len(fits) < MIN_COMPONENTS:
-        why = "; ".join(f"{e['key']}: {e['reason']}" for e in excluded) or "no members"
+        why = "; ".join(f"{e['key']}: {e['reason']}" for e in excluded)
         raise FleetTooSmall(f"the fleet has {len(fits)} usable component(s), at least {MIN_COMPONENTS} "
-                            f"are needed ({why})")
+                            f"are needed" + (f" ({why})" if why else ""))
     by_key = {h.key: h for h in histories}
     members = [by_key[f.key] for f in fits]
     sigma_v = measurement_noise(fits)

@@ -120,7 +120,7 @@ def _check_enough(members: Sequence[Member], settings: FleetSettings) -> None:
                           if len(m.cycles) < settings.min_measurements)
         raise unusable_fleet(f"the fleet has {len(enough)} component(s) with at least "
                              f"{settings.min_measurements} measurements, at least {MIN_COMPONENTS} "
-                             f"are needed ({short})")
+                             f"are needed" + (f" ({short})" if short else ""))
 
 
 def start_fit(session: Session, factory: sessionmaker[Session], tenant: str, name: str,

@@ -176,7 +176,8 @@ def test_list_fleets_with_member_counts(client):
 def test_a_fleet_of_two_is_422_and_stores_nothing(client):
     build_fleet(client, "pair", n=2, per_asset=1)
     problem = assert_problem(fit(client, "pair", status=422), 422, ["path", "name"])
-    assert "2 usable component(s)" in problem["detail"] and "at least 3" in problem["detail"]
+    assert problem["detail"].endswith("the fleet has 2 usable component(s), at least 3 are needed"), \
+        "both members are usable: the detail names no exclusions"
     assert_problem(client.get("/v1/fleets/pair/prior"), 404)
     assert client.get("/v1/fleets").json()["items"][0]["latest_fit"] is None
 
@@ -286,7 +287,7 @@ def test_a_background_fit_that_cannot_have_enough_members_is_refused_up_front(cl
     build_fleet(client, "pair", n=2, per_asset=1)
     sync_limit(0)
     problem = assert_problem(fit(client, "pair", status=422), 422, ["path", "name"])
-    assert "at least 3" in problem["detail"]
+    assert problem["detail"].endswith("at least 8 measurements, at least 3 are needed"), problem["detail"]
     with get_sessionmaker()() as session:
         assert session.query(FleetFitRecord).count() == 0, "a refused fit stores nothing"
 
