@@ -13,9 +13,10 @@ Run it against a running service (``make run``) from the repository root, with t
 
     .venv/bin/python examples/fleet_virkler.py [--url http://127.0.0.1:8000] [--stage 0.25]
 
-The members are the even-numbered panels and the new assets the odd-numbered ones: Virkler's
-numbering is not exchangeable (panels 41–52 live about 10 % longer than panels 1–24), so a
-fleet of the first panels tracked against the last ones would be a biased split.
+The members are the odd-numbered panels (1, 3, 5, …) and the new assets the even-numbered
+ones: Virkler's numbering is not exchangeable (panels 41–52 live about 10 % longer than
+panels 1–24), so a fleet of the first panels tracked against the last ones would be a biased
+split.
 """
 
 from __future__ import annotations

@@ -93,11 +93,20 @@ def pydantic_errors(exc: ValidationError | RequestValidationError,
 
 
 def validation_problem(errors: list[dict[str, Any]]) -> JSONResponse:
-    fields = ", ".join(".".join(str(p) for p in e["loc"]) for e in errors[:5]) or "request"
-    first = errors[0]["msg"] if errors else "invalid request"
-    detail = f"Invalid {fields}: {first}"
+    """422 whose detail names the first five fields, each with its own message unless they share one."""
+    shown = errors[:5]
+    messages = {e["msg"] for e in shown}
+    if len(messages) <= 1:
+        fields = ", ".join(_dotted(e["loc"]) for e in shown) or "request"
+        detail = f"Invalid {fields}: {shown[0]['msg'] if shown else 'invalid request'}"
+    else:
+        detail = "Invalid " + "; ".join(f"{_dotted(e['loc'])}: {e['msg']}" for e in shown)
     return problem_response(422, detail, title="Unprocessable Content", type_=VALIDATION_TYPE,
                             errors=errors)
+
+
+def _dotted(loc: list[str | int]) -> str:
+    return ".".join(str(p) for p in loc)
 
 
 def allowed_methods(request: Request) -> list[str]:

@@ -59,5 +59,13 @@ class ModelIn(ModelConfig):
     def _engine_rules_without_a_fleet(cls, data: Any,
                                       handler: ModelWrapValidatorHandler["ModelIn"]) -> "ModelIn":
         if not names_fleet(data):
-            ModelConfig.model_validate(data)  # the engine's errors, at the engine's locations
+            ModelConfig.model_validate(_without_null_fleet(data))  # the engine's errors, at its locations
         return handler(data)
+
+
+def _without_null_fleet(data: Any) -> Any:
+    """``data`` without a ``prior.from_fleet`` given as null, which the document allows and means none."""
+    prior = data.get("prior") if isinstance(data, dict) else None
+    if isinstance(prior, dict) and "from_fleet" in prior:
+        return {**data, "prior": {k: v for k, v in prior.items() if k != "from_fleet"}}
+    return data

@@ -224,3 +224,26 @@ def test_the_memory_follows_the_reference_gap_and_methods_without_a_disturbance_
     comps = _create(client, body)["components"]
     assert comps[0]["estimator"]["disturbance_memory_cycles"] == 2500.0
     assert "disturbance_memory_cycles" not in comps[1]["estimator"]
+
+
+def test_a_null_from_fleet_means_no_fleet(client):
+    """The document allows ``"from_fleet": null``; a complete model with it is the model without it."""
+    body = asset_body(components=["c1"])
+    body["components"][0]["model"]["prior"]["from_fleet"] = None
+    created = _create(client, body)
+    assert created["components"][0]["prior_source"] is None and created["components"][0]["fleet"] is None
+    plain = asset_body(components=["c1"])["components"][0]["model"]
+    assert ModelConfig.model_validate(created["components"][0]["model"]) == ModelConfig.model_validate(plain)
+
+
+def test_a_422_detail_gives_each_field_its_own_message(client):
+    body = asset_body(components=["c1"])
+    model = body["components"][0]["model"]
+    model["critical_crack_m"] = -1.0
+    model["prior"]["crack_m"]["sd"] = "wide"
+    problem = assert_problem(client.post("/v1/assets", json=body), 422)
+    by_field = {".".join(map(str, e["loc"])): e["msg"] for e in problem["errors"]}
+    assert len(set(by_field.values())) == len(by_field) >= 2, by_field
+    for field, msg in by_field.items():
+        assert f"{field}: {msg}" in problem["detail"], problem["detail"]
+    assert client.get("/v1/assets").json()["total"] == 0

@@ -352,7 +352,7 @@ def test_from_fleet_copies_the_fit_and_explicit_values_win(client):
     explicit = from_fleet_component("explicit", "hp", measurement_noise_m=0.0005, process_noise=0.07)
     explicit["model"]["prior"]["paris"] = explicit_paris
     explicit["estimator"] = {"method": "pf_upi", "n_particles": 100, "disturbance_scale": 0.3,
-                             "liu_west": "marginal"}
+                             "liu_west": "marginal", "disturbance_memory_cycles": None}
     independent = from_fleet_component("independent", "hp")
     independent["model"]["prior"].update(log10_c={"mean": -9.8, "sd": 0.1}, m={"mean": 3.8, "sd": 0.05})
     copied_component = from_fleet_component("copied", "hp")
@@ -384,6 +384,8 @@ def test_from_fleet_copies_the_fit_and_explicit_values_win(client):
     assert expl["model"]["reference_cycles"] == noise["reference_cycles"]
     assert expl["estimator"]["disturbance_scale"] == 0.3 and expl["estimator"]["liu_west"] == "marginal"
     assert expl["disturbance_scale"] == 0.3 and expl["method"] == "pf_upi"
+    assert expl["estimator"]["disturbance_memory_cycles"] == noise["disturbance_memory_cycles"], \
+        "a null counts as not given: the fleet's memory"
 
     assert "paris" not in indep["model"]["prior"]
     assert indep["model"]["prior"]["log10_c"] == {"mean": -9.8, "sd": 0.1}
@@ -410,13 +412,17 @@ def test_a_fleet_without_a_disturbance_gives_its_members_none(client):
     member["estimator"]["method"] = "coupling_aware"
     own = from_fleet_component("own", "plain")
     own["estimator"] = {"method": "coupling_aware", "n_particles": 100, "disturbance_scale": 0.2}
-    r = client.post("/v1/assets", json={"name": "p", "components": [member, own]})
+    null = from_fleet_component("null", "plain")  # a null memory counts as not given (docs/fleets.md)
+    null["estimator"] = {"method": "pf_upi", "n_particles": 100, "disturbance_memory_cycles": None}
+    r = client.post("/v1/assets", json={"name": "p", "components": [member, own, null]})
     assert r.status_code == 201, r.text
-    ca, mine = r.json()["components"]
+    ca, mine, nulled = r.json()["components"]
     assert ca["estimator"]["disturbance_scale"] == ca["disturbance_scale"] == 0.0
     assert {k: ca["model"][k] for k in plain} == plain
     assert mine["disturbance_scale"] == 0.2
-    assert mine["estimator"]["disturbance_memory_cycles"] == 10 * noise["reference_cycles"]
+    creation = 10 * noise["reference_cycles"]
+    assert mine["estimator"]["disturbance_memory_cycles"] == ca["estimator"]["disturbance_memory_cycles"] == creation
+    assert nulled["estimator"]["disturbance_memory_cycles"] == creation
 
 
 def test_a_member_of_a_fleet_without_a_disturbance_may_keep_its_em(client):
