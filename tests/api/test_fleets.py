@@ -244,6 +244,25 @@ def test_tenants_cannot_see_each_others_fleets(keyed_client):
     assert_problem(fit(c, "shared-name", headers={"X-API-Key": "wrong"}, status=401), 401)
 
 
+def test_two_tenants_with_fleets_of_one_name_each_fit_their_own(keyed_client):
+    """Same-name fleets of two tenants never pool: each fit reads its tenant's members and readings,
+    and each tenant's list shows its own latest fit."""
+    c = keyed_client
+    acme = build_fleet(c, "rotors", n=3, per_asset=3, seed=3, headers=ACME)
+    zeta = build_fleet(c, "rotors", n=4, per_asset=2, seed=8, headers=ZETA)
+    mine = fit(c, "rotors", headers=ACME).json()
+    theirs = fit(c, "rotors", headers=ZETA).json()
+    for answer, posted in ((mine, acme), (theirs, zeta)):
+        assert [m["key"] for m in answer["members"]] == list(posted["members"])
+        assert answer["n_measurements"] == sum(len(rs) for _, rs in posted["members"].values())
+    assert mine["mean"] != theirs["mean"]
+    for headers, answer, posted in ((ACME, mine, acme), (ZETA, theirs, zeta)):
+        [listed] = c.get("/v1/fleets", headers=headers).json()["items"]
+        assert listed["latest_fit"]["id"] == answer["id"], listed
+        assert listed["n_components"] == len(posted["members"])
+        assert c.get("/v1/fleets/rotors/prior", headers=headers).json()["id"] == answer["id"]
+
+
 # ------------------------------------------------------------------------------ background
 def test_large_fits_run_in_the_background(client, sync_limit):
     posted = build_fleet(client, "big", n=3, per_asset=3)
