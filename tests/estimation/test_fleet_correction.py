@@ -141,3 +141,25 @@ def test_the_fleet_fit_carries_g_to_its_members(fleet):
     assert "rate_correction" not in component_defaults(plain.to_dict(), "pf")["model"]
     model, _ = member_configs(MODEL.model_dump(mode="json", exclude_none=True), A0, defaults, "coupling_aware")
     assert ModelConfig.model_validate(model).rate_correction.knots_m == rc["knots_m"]
+    for method in ("pf", "pf_mh", "pf_upi", "resample_move"):  # SPEC §6: members use g, whatever the method
+        assert component_defaults(d, method)["model"]["rate_correction"] == defaults["model"]["rate_correction"]
+
+    # the per-member constants are refitted with g in the rate: with them and g, the log cycles between
+    # every 5th reading (integrated here, apart from the engine) come out closer than with the plain
+    # fit's constants, with g or without
+    def gap_error(per_component, knots, values):
+        errors = []
+        for h, c in zip(fleet, per_component, strict=True):
+            for k in range(0, len(h.cycles) - 5, 5):
+                a = np.linspace(h.values[k], h.values[k + 5], 400)
+                rate = (10.0 ** c["log10_c"] * np.exp(np.interp(a, knots, values))
+                        * (DELTA_SIGMA * np.sqrt(math.pi * a)) ** c["m"])
+                predicted = np.trapezoid(1.0 / rate, a)
+                errors.append(math.log(predicted / (h.cycles[k + 5] - h.cycles[k])))
+        return math.sqrt(np.mean(np.square(errors)))
+
+    with_g = gap_error(d["per_component"], rc["knots_m"], rc["values"])
+    without = gap_error(plain.to_dict()["per_component"], [A0], [0.0])
+    plain_constants_with_g = gap_error(plain.to_dict()["per_component"], rc["knots_m"], rc["values"])
+    # measured: 0.008 against 0.13 without g and 0.10 with g on the plain constants
+    assert with_g < 0.5 * plain_constants_with_g < 0.5 * without, (with_g, plain_constants_with_g, without)
