@@ -23,8 +23,10 @@ from app.estimation.fleet_likelihood import (
     member_gls,
     rate_series,
 )
+from app.estimation.fleet_member import component_defaults, member_configs
 from app.estimation.fleet_validation import calibration_report, interval_score
 from app.estimation.geometry import make_geometry
+from app.estimation.paris import ParisModel
 
 DELTA_SIGMA, A0, A_END = 75.0, 0.01, 0.05
 MU = np.array([math.log10(1.5e-10), 3.8])
@@ -156,14 +158,41 @@ def test_the_disturbance_is_kept_when_it_lowers_the_aic(gain, kept):
     assert disturbance_supported(_noise_fit(100.0 - gain), _noise_fit(100.0)) is kept
 
 
+def test_the_aic_compares_against_the_nested_model_with_sigma_v_free(monkeypatch):
+    """The full model's gain is judged against τ = 0 with σ_v free (gain 1 here: dropped), not
+    against τ = 0 with σ_v held at the full model's (gain 10), which would overstate it."""
+    import app.estimation.fleet as fleet_module
+
+    def crafted(series, sigma_v0, span, with_disturbance=True, fixed_sigma_v=None):
+        nll = 100.0 if with_disturbance else (110.0 if fixed_sigma_v is not None else 101.0)
+        n = len(series)
+        return NoiseFit(0.1 if with_disturbance else 0.0, 500.0, 0.05, 2e-4, np.zeros((n, 2)),
+                        np.tile(np.eye(2), (n, 1, 1)), [x.key for x in series], nll, True)
+
+    monkeypatch.setattr(fleet_module, "fit_noise_levels", crafted)
+    fleet = simulate_fleet(4, 3, **(OU | {"tau": 0.0}))
+    noise = fit_fleet(fleet, FleetSettings(cross_check=False)).to_dict()["noise"]
+    assert noise["disturbance"]["log_likelihood_gain"] == 1.0
+    assert not noise["disturbance"]["supported"] and noise["disturbance_scale"] == 0.0
+
+
 def test_fit_fleet_keeps_the_disturbance_its_readings_show():
     """The OU fleet above, through ``fit_fleet``: the gain is far beyond the AIC's 2, and members
     of the disturbance methods get the fitted scale and memory."""
-    d = fit_fleet(simulate_fleet(40, 12, **OU), FleetSettings(cross_check=False)).to_dict()["noise"]
+    fleet = simulate_fleet(40, 12, **OU)
+    d = fit_fleet(fleet, FleetSettings(cross_check=False)).to_dict()["noise"]
     assert d["disturbance"]["supported"] and d["disturbance"]["log_likelihood_gain"] > 20
     assert d["disturbance_scale"] == d["disturbance"]["fitted_scale"] > 0.5 * OU["tau"]
     assert d["disturbance_memory_cycles"] == d["disturbance"]["fitted_memory_cycles"]
     assert d["process_noise"] != d["without_disturbance"]["process_noise"]
+    # σ_v is a property of the readings: the levels without a disturbance keep the full model's
+    assert d["without_disturbance"]["measurement_noise_m"] == d["measurement_noise_m"]
+    # the AIC's nested model has τ = 0 and σ_v free (not held at the full model's σ_v)
+    nested = fit_noise_levels(_series(fleet, d["measurement_noise_estimate_m"]), d["measurement_noise_estimate_m"],
+                              d["median_span_cycles"], with_disturbance=False)
+    assert d["disturbance"]["log_likelihood_gain"] == pytest.approx(
+        nested.neg_log_likelihood + d["log_likelihood"], rel=1e-9)
+    assert d["disturbance"]["log_likelihood_gain"] < d["log_likelihood"] - d["log_likelihood_without_disturbance"]
 
 
 def test_fit_fleet_recovers_the_population():
@@ -182,6 +211,11 @@ def test_fit_fleet_recovers_the_population():
     assert not noise["disturbance"]["supported"] and noise["disturbance"]["log_likelihood_gain"] <= 2
     assert noise["disturbance_scale"] == 0.0 and noise["disturbance_memory_cycles"] is None
     assert noise["process_noise"] == noise["without_disturbance"]["process_noise"]
+    # a member's increment noise over a gap is the simulation's σ_w·√(ΔN/1000): the fitted σ_w
+    # comes with the ΔN_ref it was fitted at (measured: +31 %)
+    model, _ = member_configs(MODEL.model_dump(mode="json", exclude_none=True), A0, component_defaults(d, "pf"), "pf")
+    member = ParisModel(ModelConfig.model_validate(model))
+    assert member.noise_scale(50.0) == pytest.approx(OU["sigma_w"] * math.sqrt(50.0 / 1000.0), rel=0.5)
 
 
 def test_cross_check_reports_calibration_per_stage():
