@@ -15,7 +15,7 @@ import pytest
 
 from app.estimation.config import ModelConfig
 from app.estimation.fleet import ComponentHistory, FleetSettings, fit_fleet
-from app.estimation.fleet_correction import fit_rate_correction, hat_basis, quantile_knots
+from app.estimation.fleet_correction import choose_knots, fit_rate_correction, hat_basis, quantile_knots
 from app.estimation.fleet_likelihood import rate_series
 from app.estimation.fleet_member import component_defaults, member_configs
 from app.estimation.geometry import make_geometry
@@ -113,6 +113,17 @@ def test_a_known_g_is_recovered(fleet):
     err = fitted - target
     assert np.abs(err).max() < 0.03
     assert math.sqrt(np.mean(err ** 2)) < 0.01
+
+
+def test_the_one_standard_error_rule_by_hand():
+    """Totals 4.2 / 3.55 / 3.5 for K = 0 / 4 / 8. K = 4 is 0.05 above the best, within the paired
+    se sd([−.08, .12, −.04, .05])·√4 = 0.180; K = 0 is 0.70 above, beyond its se 0.154: K = 4."""
+    scores = {0: np.array([1.0, 1.2, 0.9, 1.1]), 4: np.array([0.70, 1.10, 0.80, 0.95]),
+              8: np.array([0.78, 0.98, 0.84, 0.90])}
+    assert choose_knots(scores) == 4
+    # with the same totals but paired differences this steady, K = 4 is not within one se of K = 8
+    scores[4] = scores[8] + np.array([0.02, 0.02, 0.01, 0.0])
+    assert choose_knots(scores) == 8
 
 
 def test_cross_validation_finds_the_knots_a_fleet_needs(fleet):

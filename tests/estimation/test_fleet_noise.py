@@ -104,6 +104,26 @@ def test_member_reml_term_matches_the_dense_formula():
     np.testing.assert_allclose(got_cov, np.linalg.inv(info), rtol=1e-10)
 
 
+def test_rate_series_by_hand():
+    """Secant log rates of the kept intervals: a reading that grew less than 10 σ_v since the last
+    kept one, and one at the geometry's upper limit (1 m for an infinite plate), are skipped; the
+    design is [ln 10, ln(Δσ√(π·ā))] and B·Bᵀ of the differenced reading errors is tridiagonal."""
+    cycles = np.array([0.0, 100.0, 200.0, 250.0, 300.0, 400.0, 500.0])
+    values = np.array([0.010, 0.011, 0.012, 0.01201, 0.013, 0.014, 1.0])
+    s = rate_series("k", make_geometry(MODEL), cycles, values, 1e-5)
+    a_mid = np.array([0.0105, 0.0115, 0.0125, 0.0135])
+    np.testing.assert_allclose(s.e, np.full(4, math.log(0.001 / 100.0)), rtol=1e-9)
+    np.testing.assert_allclose(s.x[:, 0], math.log(10.0))
+    np.testing.assert_allclose(s.x[:, 1], np.log(DELTA_SIGMA * np.sqrt(math.pi * a_mid)), rtol=1e-9)
+    np.testing.assert_allclose(s.t, [50.0, 150.0, 250.0, 350.0])
+    np.testing.assert_allclose(s.gaps, 100.0)
+    np.testing.assert_allclose(s.a_mid, a_mid, rtol=1e-12)
+    expected = np.diag(np.full(4, 2e6)) + np.diag(np.full(3, -1e6), 1) + np.diag(np.full(3, -1e6), -1)
+    np.testing.assert_allclose(s.bbt, expected, rtol=1e-9)
+    with pytest.raises(ValueError, match="too little growth"):
+        rate_series("k", make_geometry(MODEL), cycles[:4], values[:4], 1e-5)
+
+
 def test_interval_score_by_hand():
     assert interval_score(10.0, 20.0, 15.0) == 10.0          # inside: the width
     assert interval_score(10.0, 20.0, 8.0) == 10.0 + 20 * 2  # 2 below: + (2/0.1)·2
