@@ -323,10 +323,10 @@ def measurement_noise(fits: Sequence[ComponentFit]) -> float:
     survives two differences.  A robust scale (1.4826 × median absolute
     value) keeps a few bad readings from setting it.
     """
-    d2 = np.concatenate([np.diff(f.residuals_m, 2) for f in fits if f.residuals_m.size > 2])
-    if d2.size == 0:
+    parts = [np.diff(f.residuals_m, 2) for f in fits if f.residuals_m.size > 2]
+    if not parts:
         raise ValueError("too few readings to estimate the measurement noise")
-    return float(1.4826 * np.median(np.abs(d2)) / math.sqrt(6.0))
+    return float(1.4826 * np.median(np.abs(np.concatenate(parts))) / math.sqrt(6.0))
 
 
 # ---------------------------------------------------------------- the fit

@@ -122,7 +122,7 @@ def test_fit_component_rejects_paths_that_do_not_grow():
     cycles = np.arange(10) * 100.0
     with pytest.raises(ValueError, match="does not grow"):
         fit_component(ComponentHistory("flat", PLATE, cycles, np.full(10, 0.01)))
-    with pytest.raises(ValueError):
+    with pytest.raises(ValueError, match="fewer than 4 readings"):
         fit_component(ComponentHistory("short", PLATE, cycles[:3], np.array([0.01, 0.011, 0.012])))
 
 
@@ -251,7 +251,8 @@ def test_measurement_noise_ignores_a_smooth_deviation():
 
 
 def test_measurement_noise_needs_residuals():
-    with pytest.raises(ValueError):
+    """Second differences need three residuals in one member: two and one give none."""
+    with pytest.raises(ValueError, match="too few readings to estimate the measurement noise"):
         measurement_noise(_fits_from_residuals([np.zeros(2), np.zeros(1)]))
 
 

@@ -14,7 +14,7 @@ import numpy as np
 import pytest
 
 from app.estimation.config import ModelConfig
-from app.estimation.fleet import ComponentHistory, FleetSettings, fit_fleet
+from app.estimation.fleet import ComponentHistory, FleetSettings, fit_fleet, random_effects
 from app.estimation.fleet_likelihood import (
     NoiseFit,
     RateSeries,
@@ -238,11 +238,65 @@ def test_fit_fleet_recovers_the_population():
     assert member.noise_scale(50.0) == pytest.approx(OU["sigma_w"] * math.sqrt(50.0 / 1000.0), rel=0.5)
 
 
+def test_the_cross_check_scores_each_member_with_a_prior_fitted_without_it(monkeypatch):
+    """Member i is tracked with the predictive prior (μ̂, Σ̂ + Cov μ̂) of the others' constants, the
+    fleet's noise levels and g (when it has one), and its own readings and seed; with ``max_scored_components`` 3 of 7,
+    the first, middle and last members."""
+    import app.estimation.fleet as fleet_module
+
+    calls = []
+
+    def spy(model, cycles, values, defaults, n_particles, seed):
+        calls.append((cycles[0], defaults, seed))
+        return []
+
+    monkeypatch.setattr(fleet_module, "member_records", spy)
+    fleet = simulate_fleet(7, 15, **(OU | {"tau": 0.0}))
+    # noise levels not tuned, so each member's θ̂ covariance is its own fit's (as reported)
+    fit = fit_fleet(fleet, FleetSettings(max_scored_components=3, rate_correction="crack", seed=40,
+                                         tune_noise=False))
+    thetas = np.array([c.theta for c in fit.components])
+    covs = np.array([c.cov for c in fit.components])
+    assert [seed for *_, seed in calls] == [40, 43, 46]
+    for (first_cycle, defaults, _seed), i in zip(calls, (0, 3, 6), strict=True):
+        mu, sigma, cov_mu = random_effects(np.delete(thetas, i, axis=0), np.delete(covs, i, axis=0))
+        np.testing.assert_allclose(defaults["prior"]["paris"]["mean"], mu, rtol=1e-12)
+        np.testing.assert_allclose(defaults["prior"]["paris"]["cov"], sigma + cov_mu, rtol=1e-12)
+        assert defaults["model"]["measurement_noise_m"] == fit.noise["measurement_noise_m"]
+        assert (defaults["model"].get("rate_correction") is None) == (fit.correction is None)
+        assert first_cycle == fleet[i].cycles[0]
+
+
+def test_a_member_is_scored_against_its_remaining_span(monkeypatch):
+    """At each stage the truth is the last reading's cycles less the cycles tracked so far: an RUL
+    summary that answers exactly that (±10 %) scores zero error, full coverage and width 0.2."""
+    import app.estimation.fleet_validation as validation
+
+    end = {}
+
+    def exact(dist, cycles_now, quantiles):
+        y = end["cycles"] - cycles_now
+        return {"rul_cycles": {"quantiles": {repr(quantiles[0]): 0.9 * y, repr(quantiles[1]): y,
+                                             repr(quantiles[2]): 1.1 * y}}}
+
+    monkeypatch.setattr(validation, "summarise_rul", exact)
+    [h] = simulate_fleet(1, 16, **(OU | {"tau": 0.0}))
+    end["cycles"] = float(h.cycles[-1])
+    fit = fit_fleet(simulate_fleet(4, 17, **(OU | {"tau": 0.0})), FleetSettings(cross_check=False))
+    records = validation.member_records(h.model, h.cycles, h.values, component_defaults(fit.to_dict()), 100, 1)
+    assert [r["stage"] for r in records] == [0.25, 0.5, 0.75]
+    for r in records:
+        assert r["relative_error"] == pytest.approx(0.0, abs=1e-12) and r["covered"]
+        assert r["relative_width"] == pytest.approx(0.2, rel=1e-9)
+
+
 def test_cross_check_reports_calibration_per_stage():
     """The check tracks members with priors fitted without them: three stages, each with the
     members it scored and a coverage between 0 and 1 (its values are judged in docs/fleets.md)."""
     fleet = simulate_fleet(8, 14, **OU)
     d = fit_fleet(fleet, FleetSettings(n_particles=200)).to_dict()
     assert [row["stage"] for row in d["scores"]] == [0.25, 0.5, 0.75]
-    assert all(row["members"] == 8 and 0.0 <= row["coverage_90"] <= 1.0 for row in d["scores"])
-    assert all(row["median_relative_width"] > 0 for row in d["scores"])
+    for row in d["scores"]:  # the pieces are checked exactly above; here the whole path runs
+        assert row["members"] == 8 and (row["coverage_90"] * 8) == pytest.approx(round(row["coverage_90"] * 8))
+        assert all(math.isfinite(row[k]) and row[k] > 0 for k in
+                   ("median_relative_error", "median_relative_width", "mean_relative_interval_score"))
