@@ -76,7 +76,10 @@ def test_fit_recovers_the_population_and_records_its_provenance(client):
     for got, want, t in zip(body["mean"], FLEET_MEAN, tol, strict=True):
         assert abs(got - want) <= t, (body["mean"], FLEET_MEAN)
     cov = body["cov"]
-    assert cov[0][1] == cov[1][0] and cov[0][0] > 0 and cov[0][0] * cov[1][1] > cov[0][1] ** 2
+    assert cov[0][0] > 0 and cov[0][0] * cov[1][1] > cov[0][1] ** 2
+    # the predictive covariance is the population's plus the mean's uncertainty (positive definite)
+    extra = [[cov[i][j] - body["population_cov"][i][j] for j in range(2)] for i in range(2)]
+    assert extra[0][0] > 0 and extra[0][0] * extra[1][1] > extra[0][1] ** 2
     assert body["correlation"] < 0, "the population's negative correlation is found"
     assert 0.5 * FLEET_NOISE_M < body["noise"]["measurement_noise_m"] < 2 * FLEET_NOISE_M
 

@@ -225,6 +225,8 @@ def test_fit_fleet_recovers_the_population():
     assert np.all(np.abs(np.array(d["mean"]) - MU) <= 3 * se), (d["mean"], se)
     np.testing.assert_allclose(np.sqrt(np.diag(pop)), SD, rtol=0.30)
     assert d["correlation"] == pytest.approx(RHO, abs=0.15)
+    # the reported correlation is the population's (Σ̂), not the predictive covariance's
+    assert d["correlation"] == pytest.approx(pop[0, 1] / math.sqrt(pop[0, 0] * pop[1, 1]), rel=1e-12)
     assert d["noise"]["tuned"] and d["n_components"] == 40
     # no disturbance in the readings: the AIC drops the one the likelihood tried
     noise = d["noise"]
