@@ -118,6 +118,26 @@ def test_fit_component_errors_are_within_reported_standard_errors(geometry):
     assert np.abs(z).max() < 4.5
 
 
+def test_correlated_reading_errors_widen_the_reported_standard_errors():
+    """AR(1) reading errors (ρ = 0.7, sd 2e-4) over 40 seeds: the residuals' lag-1 correlation inflates
+    the covariance by (1 + ρ̂)/(1 − ρ̂), so the mean z² stays near 1 (measured 1.5: ρ̂ ≈ 0.47 falls short
+    of 0.7, part of the correlation is fitted away); without the inflation it is 4.0."""
+    theta = (math.log10(1.5e-10), 3.8)
+    cycles, crack = plate_path(*theta)
+    z = []
+    for seed in range(40):
+        rng = np.random.default_rng(seed)
+        e = np.empty(crack.size)
+        e[0] = rng.normal()
+        for k in range(1, crack.size):
+            e[k] = 0.7 * e[k - 1] + math.sqrt(1 - 0.49) * rng.normal()
+        fit = fit_component(ComponentHistory(f"s{seed}", PLATE, cycles, crack + 2e-4 * e))
+        assert fit.lag1 > 0
+        z.append((fit.theta - theta) / np.sqrt(np.diag(fit.cov)))
+    msz = (np.array(z) ** 2).mean(axis=0)
+    assert np.all((0.5 < msz) & (msz < 2.5)), msz
+
+
 def test_fit_component_rejects_paths_that_do_not_grow():
     cycles = np.arange(10) * 100.0
     with pytest.raises(ValueError, match="does not grow"):
