@@ -215,6 +215,24 @@ def test_fit_fleet_keeps_the_disturbance_its_readings_show():
     assert d["disturbance"]["log_likelihood_gain"] < d["log_likelihood"] - d["log_likelihood_without_disturbance"]
 
 
+def test_with_tuned_noise_the_random_effects_use_each_members_covariance_under_it():
+    """Step 2 weighs each member's constants by their covariance under the fitted noise model (the
+    GLS information of its rate series, which allows for the correlated disturbance), not by the
+    plain least-squares one: the population estimate is the random-effects fit with those."""
+    fleet = simulate_fleet(12, 21, **OU)
+    fit = fit_fleet(fleet, FleetSettings(cross_check=False))
+    noise = fit.noise
+    sigma_v0 = noise["measurement_noise_estimate_m"]
+    with_u = fit_noise_levels(_series(fleet, sigma_v0), sigma_v0, noise["median_span_cycles"])
+    assert with_u.keys == [c.key for c in fit.components]
+    thetas = np.array([c.theta for c in fit.components])
+    mu, sigma, _ = random_effects(thetas, with_u.covs)
+    np.testing.assert_allclose(fit.mean, mu, rtol=1e-9)
+    np.testing.assert_allclose(fit.population_cov, sigma, rtol=1e-9, atol=1e-15)
+    plain_mu, _, _ = random_effects(thetas, np.array([c.cov for c in fit.components]))
+    assert not np.allclose(plain_mu, mu, rtol=1e-6), "the two weightings differ on this fleet"
+
+
 def test_fit_fleet_recovers_the_population():
     """Default settings on a 40-member fleet without a disturbance: μ within 3 of its reported
     standard errors, the population sds within 30 % and the correlation within 0.15."""
