@@ -14,7 +14,7 @@ import numpy as np
 import pytest
 
 from app.estimation.config import ModelConfig
-from app.estimation.fleet import ComponentHistory, FleetSettings, fit_fleet, random_effects
+from app.estimation.fleet import ComponentHistory, FleetSettings, FleetTooSmall, fit_fleet, random_effects
 from app.estimation.fleet_likelihood import (
     NoiseFit,
     RateSeries,
@@ -176,6 +176,18 @@ def _noise_fit(neg_log_likelihood: float) -> NoiseFit:
 def test_the_disturbance_is_kept_when_it_lowers_the_aic(gain, kept):
     """Two parameters (τ, M): kept when the log-likelihood gain exceeds 2, i.e. ΔAIC = 2·2 − 2·gain < 0."""
     assert disturbance_supported(_noise_fit(100.0 - gain), _noise_fit(100.0)) is kept
+
+
+def test_noise_levels_need_three_members_with_a_rate_series(monkeypatch):
+    """Members whose readings grow too little between them give no rate series: with only two
+    series among four usable members the noise fit refuses, naming the count."""
+    import app.estimation.fleet as fleet_module
+
+    real = fleet_module.member_series
+    monkeypatch.setattr(fleet_module, "member_series", lambda members, sigma_v: tuple(
+        part[:2] for part in real(members, sigma_v)))
+    with pytest.raises(FleetTooSmall, match="only 2 member"):
+        fit_fleet(simulate_fleet(4, 3, **(OU | {"tau": 0.0})), FleetSettings(cross_check=False))
 
 
 def test_the_aic_compares_against_the_nested_model_with_sigma_v_free(monkeypatch):
