@@ -229,6 +229,15 @@ class FleetCounts:
     latest_fit: tuple[str, datetime | None] | None = None
 
 
+def fleet_known(session: Session, tenant: str, name: str) -> bool:
+    """Whether the tenant has a fleet ``name``: a component carries the label, or it was fitted before
+    (the fleets :func:`list_fleets` lists)."""
+    labelled = select(Component.id).join(Asset, Asset.id == Component.asset_id).where(
+        Asset.tenant == tenant, Component.fleet == name).limit(1)
+    fitted = select(FleetFitRecord.id).where(FleetFitRecord.tenant == tenant, FleetFitRecord.fleet == name).limit(1)
+    return session.scalar(labelled) is not None or session.scalar(fitted) is not None
+
+
 def list_fleets(session: Session, tenant: str, limit: int, offset: int) -> tuple[list[FleetCounts], int]:
     """The tenant's fleets (labels in use, or fitted before), by name, with member counts."""
     members = {

@@ -1,4 +1,4 @@
-/* Resonance dashboard: key prompt, API calls, fleet, system and asset pages.
+/* Resonance dashboard: key prompt, API calls, fleet, system and asset pages (fleet fits: fleets.js).
  * Plain browser JavaScript, no library, no build step. */
 (function () {
   "use strict";
@@ -387,7 +387,7 @@
   function assetSkeleton(a) {
     var sys = a.system_id ? ' · system <a href="/ui/systems/' + encodeURIComponent(a.system_id) + '">' + esc(a.system_id) + "</a>" : "";
     return "<h1>" + esc(a.name) + '</h1><p class="lead">asset <code>' + esc(a.id) + "</code>" + sys +
-      (a.fleet ? " · fleet " + esc(a.fleet) : "") + '</p><p class="status" id="live-status" role="status" aria-live="polite">connecting…</p>' +
+      (a.fleet ? ' · fleet <a href="/ui/fleets/' + encodeURIComponent(a.fleet) + '">' + esc(a.fleet) + "</a>" : "") + '</p><p class="status" id="live-status" role="status" aria-live="polite">connecting…</p>' +
       '<div id="system-rul"></div><h2>Open alerts</h2><div id="asset-alerts"><p class="muted">Loading alerts…</p></div>' +
       a.components.map(function (c) {
         return '<section class="component" data-component="' + esc(c.id) + '"><h2>Component ' + esc(c.id) +
@@ -403,7 +403,7 @@
   /* where the component's prior came from and how its disturbance moves (docs/fleets.md, docs/estimation.md) */
   function componentSettings(c) {
     var model = c.model || {}, est = c.estimator || {}, prior = model.prior || {}, src = c.prior_source;
-    var from = src ? "fleet " + esc(src.fleet) + " (fit <code>" + esc(String(src.fit_id).slice(0, 8)) + "</code>" +
+    var from = src ? 'fleet <a href="/ui/fleets/' + encodeURIComponent(src.fleet) + '">' + esc(src.fleet) + "</a> (fit <code>" + esc(String(src.fit_id).slice(0, 8)) + "</code>" +
       (src.fitted_at ? ", " + esc(src.fitted_at.slice(0, 10)) : "") + ")"
       : prior.paris ? "a joint (log<sub>10</sub> C, m) prior" : "independent log<sub>10</sub> C and m priors";
     var moves;
@@ -581,10 +581,20 @@
     });
   }
 
-  /* ---------- start ---------- */
-  showAuth();
-  var start = { fleet: fleetPage, system: systemPage, asset: assetPage }[body.dataset.page];
-  if (start) {
-    if (needsKey && !getKey()) askKey().then(start); else start();
-  }
+  /* ---------- shared with the other page scripts (fleets.js), which register their pages ---------- */
+  var UI = window.ResonanceUI = {
+    api: api, getAll: getAll, problem: problem, notFound: notFound, cyc: cyc, pct: pct, mm: mm,
+    pages: { fleet: fleetPage, system: systemPage, asset: assetPage },
+    /* more work for a page after its own start: {page kind: [functions]} */
+    also: {}
+  };
+
+  /* ---------- start (after every deferred page script has registered) ---------- */
+  document.addEventListener("DOMContentLoaded", function () {
+    showAuth();
+    var kind = body.dataset.page, start = UI.pages[kind], also = UI.also[kind] || [];
+    if (!start && !also.length) return;
+    var run = function () { if (start) start(); also.forEach(function (f) { f(); }); };
+    if (needsKey && !getKey()) askKey().then(run); else run();
+  });
 })();

@@ -53,6 +53,7 @@ def page(title: str, body: str, *, kind: str, auth: bool, attrs: dict[str, str] 
         f'<main id="main">{body}</main>'
         f'<script src="{STATIC.format("charts.js")}" defer></script>'
         f'<script src="{STATIC.format("ui.js")}" defer></script>'
+        f'<script src="{STATIC.format("fleets.js")}" defer></script>'
         "</body></html>\n"
     )
 
@@ -78,6 +79,9 @@ def fleet_body() -> str:
         '<span class="status" id="fleet-status" role="status"></span></form>'
         '<div id="assets"><p class="muted">Loading assets…</p></div>'
         '<h2>Open alerts</h2><div id="alerts"><p class="muted">Loading alerts…</p></div>'
+        '<h2>Fleets</h2><p class="muted">Groups of nominally identical components whose readings teach a new '
+        "member its prior and noise levels.</p>"
+        '<div id="fleets"><p class="muted">Loading fleets…</p></div>'
         '<h2>Systems</h2><div id="systems"><p class="muted">Loading systems…</p></div>'
     )
 
@@ -86,6 +90,10 @@ def asset_body(asset_id: str) -> str:
     return (
         f'<div id="asset" data-asset-id="{escape(asset_id)}"><p class="muted">Loading the asset…</p></div>'
     )
+
+
+def fleet_fit_body(name: str) -> str:
+    return f'<div id="fleet" data-fleet="{escape(name)}"><p class="muted">Loading the fleet…</p></div>'
 
 
 def system_content(row_id: str, name: str, description: str | None, definition: dict[str, Any],

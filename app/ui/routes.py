@@ -27,6 +27,7 @@ from app.api.deps import resolve_tenant
 from app.config import get_settings
 from app.db.models import Asset, System
 from app.db.session import get_sessionmaker
+from app.services import fleets
 from app.ui import pages
 
 STATIC_DIR = Path(__file__).resolve().parents[1] / "static"
@@ -72,6 +73,11 @@ def _system(tenant: str, system_id: str) -> System | None:
 def _asset_version(tenant: str, asset_id: str) -> int | None:
     with get_sessionmaker()() as session:
         return session.scalar(select(Asset.version).where(Asset.id == asset_id, Asset.tenant == tenant))
+
+
+def _fleet_known(tenant: str, name: str) -> bool:
+    with get_sessionmaker()() as session:
+        return fleets.fleet_known(session, tenant, name)
 
 
 def server_stopping() -> bool:
@@ -133,6 +139,20 @@ def asset_page(asset_id: str, request: Request) -> HTMLResponse:
         return _html(pages.page("Not found", pages.not_found_body("This asset"), kind="missing", auth=auth), 404)
     return _html(pages.page("Asset", pages.asset_body(asset_id), kind="asset", auth=auth,
                             attrs={"asset-id": asset_id}))
+
+
+@router.get("/fleets/{name}", response_class=HTMLResponse)
+def fleet_fit_page(name: str, request: Request) -> HTMLResponse:
+    """A fleet's latest fit (docs/ui.md); a 404 page when the caller's tenant has no such fleet."""
+    auth = _keys_configured()
+    try:
+        tenant = _tenant_of(request)
+    except HTTPException:
+        tenant = None
+    if tenant is not None and not _fleet_known(tenant, name):
+        return _html(pages.page("Not found", pages.not_found_body("This fleet"), kind="missing", auth=auth), 404)
+    return _html(pages.page(f"Fleet {name}", pages.fleet_fit_body(name), kind="fleet-fit", auth=auth,
+                            attrs={"fleet-name": name}))
 
 
 @router.get("/assets/{asset_id}/events")

@@ -6,6 +6,7 @@ Screenshots are saved under ``var/screenshots/`` as test artefacts.
 from __future__ import annotations
 
 import json
+import re
 import time
 from types import SimpleNamespace
 from typing import Any
@@ -207,6 +208,81 @@ def test_the_asset_page_says_where_the_prior_came_from_and_how_the_disturbance_m
         assert text.endswith("Liu–West kernel: joint"), text
         assert console_errors(browser) == []
     finally:  # the fleet page's later tests count the seeded assets
+        load(browser, f"{live_server.url}/ui/static/favicon.svg")
+        for aid in made:
+            assert live_server.request("DELETE", f"/v1/assets/{aid}")[0] == 204
+
+
+def test_a_fleets_page_shows_its_fit_and_fits_it_again(browser, live_server, seeded):
+    made = build_fleet(_Posts(live_server), "ui-plates", n=4)["assets"]
+    try:
+        fit = live_server.post("/v1/fleets/ui-plates/prior", {})
+        load(browser, live_server.url + "/ui/")
+        link = wait_for(browser, "document.querySelector('[data-fleet-row=\"ui-plates\"] a')", message="the fleet list")
+        assert link.get_attribute("href").endswith("/ui/fleets/ui-plates")
+        cells = browser.execute_script(
+            "return [...document.querySelector('[data-fleet-row=\"ui-plates\"]').cells].map(c => c.textContent)")
+        assert cells[1:4] == ["2", "4", "80"] and cells[4].startswith(fit["finished_at"][:10]), cells
+
+        link.click()
+        chart = "document.querySelector('[data-chart=\"fleet-constants\"]')"
+        wait_for(browser, chart, message="the constants chart")
+        points = browser.execute_script(f"return {chart}.querySelectorAll('[data-series=\"members\"] circle').length")
+        assert points == 4
+        region = browser.execute_script(
+            f"return {chart}.querySelector('[data-series=\"prior-region-95\"]').getAttribute('d')")
+        assert region.count("L") == 96, "the 95 % region is drawn as a closed curve"
+        # the members' points in data units, read back from their tooltips, are the fit's
+        tips = browser.execute_script(f"return [...{chart}.querySelectorAll('[data-series=\"members\"] title')]"
+                                      ".map(t => t.textContent)")
+        for p, tip in zip(fit["per_component"], tips, strict=True):
+            shown = re.fullmatch(r"(\S+): log10 C (\S+), m (\S+)", tip)
+            assert shown and shown[1] == p["key"], tip
+            assert (float(shown[2]), float(shown[3])) == pytest.approx((p["log10_c"], p["m"]), rel=1e-3)
+        prior = browser.execute_script("return [...document.querySelectorAll('#prior-table tbody tr')]"
+                                       ".map(r => [...r.cells].map(c => c.textContent))")
+        assert float(prior[0][1]) == pytest.approx(fit["mean"][0], rel=1e-3)
+        assert float(prior[0][2]) == pytest.approx(fit["mean"][1], rel=1e-3)
+        cov = fit["cov"]
+        assert float(prior[1][3]) == pytest.approx(cov[0][1] / (cov[0][0] * cov[1][1]) ** 0.5, abs=1e-3)
+        noise = browser.execute_script("return document.querySelector('#noise-table').textContent")
+        assert f"{fit['noise']['measurement_noise_m'] * 1000:.3f} mm" in noise and "dropped" in noise, noise
+        assert browser.execute_script("return document.querySelectorAll('#check-table tbody tr').length") == 3
+        members = browser.execute_script("return [...document.querySelectorAll('#members-table tbody tr')]"
+                                         ".map(r => r.dataset.member)")
+        assert members == [m["key"] for m in fit["members"]]
+        low = [s["stage"] for s in fit["scores"] if s["coverage_90"] < 0.8]
+        assert bool(browser.execute_script("return document.getElementById('check-warning')")) == bool(low)
+        screenshot(browser, "fleet-fit")
+
+        browser.find_element("id", "fit-now").click()
+        summary = "document.querySelector('[data-slot=\"fit-summary\"]').textContent"
+        wait_for(browser, f"!{summary}.includes('{fit['id'][:8]}')", message="the new fit")
+        newest = live_server.request("GET", "/v1/fleets/ui-plates/prior")[1]
+        assert newest["id"] != fit["id"]
+        assert newest["id"][:8] in browser.execute_script(f"return {summary}")
+        assert console_errors(browser) == []
+    finally:  # the fleet page's later tests count the seeded assets
+        load(browser, f"{live_server.url}/ui/static/favicon.svg")
+        for aid in made:
+            assert live_server.request("DELETE", f"/v1/assets/{aid}")[0] == 204
+
+
+def test_a_fleet_not_fitted_yet_offers_a_fit_and_an_unknown_one_is_not_found(browser, live_server, seeded):
+    made = build_fleet(_Posts(live_server), "ui-unfitted", n=2, per_asset=1)["assets"]
+    try:
+        load(browser, live_server.url + "/ui/fleets/ui-unfitted")
+        wait_for(browser, "document.getElementById('not-fitted')", message="the not-fitted note")
+        browser.find_element("id", "fit-now").click()
+        status = wait_for(browser, "document.getElementById('fit-status').textContent.includes('422') && "
+                                   "document.getElementById('fit-status').textContent", message="the refusal")
+        assert "at least 3" in status, "two members are too few, and the page says why"
+        assert not browser.find_element("id", "fit-now").get_attribute("disabled")
+        console_errors(browser)  # the refused POST logs its 422
+        load(browser, live_server.url + "/ui/fleets/no-such-fleet")
+        assert browser.execute_script("return document.querySelector('[data-not-found]') !== null")
+        assert all("404" in e["message"] for e in console_errors(browser))  # the page's own status, nothing else
+    finally:
         load(browser, f"{live_server.url}/ui/static/favicon.svg")
         for aid in made:
             assert live_server.request("DELETE", f"/v1/assets/{aid}")[0] == 204

@@ -47,8 +47,33 @@ def test_root_redirects_to_the_dashboard(client):
     assert page.status_code == 200 and 'data-page="fleet"' in page.text and 'data-auth="open"' in page.text
 
 
+def test_a_fleets_page_is_served_for_a_known_fleet_and_a_404_page_otherwise(client):
+    from tests.helpers import build_fleet
+
+    build_fleet(client, "hp-rotors", n=2, per_asset=1)  # labelled, never fitted: known
+    page = client.get("/ui/fleets/hp-rotors")
+    assert page.status_code == 200
+    assert 'data-page="fleet-fit"' in page.text and 'data-fleet-name="hp-rotors"' in page.text
+    assert "fleets.js" in page.text
+    missing = client.get("/ui/fleets/lp-rotors")
+    assert missing.status_code == 404 and "data-not-found" in missing.text
+    overview = client.get("/ui/")
+    assert 'id="fleets"' in overview.text
+
+
+def test_another_tenants_fleet_page_is_not_found(keyed_client):
+    from tests.helpers import build_fleet
+
+    build_fleet(keyed_client, "hp-rotors", n=2, per_asset=1, headers=KEY)
+    assert keyed_client.get("/ui/fleets/hp-rotors", headers=KEY).status_code == 200
+    other = keyed_client.get("/ui/fleets/hp-rotors", headers=OTHER)
+    assert other.status_code == 404 and "data-not-found" in other.text
+    shell = keyed_client.get("/ui/fleets/hp-rotors")  # no key: the shell, which fetches with the key
+    assert shell.status_code == 200 and 'data-auth="keys"' in shell.text
+
+
 def test_static_files_are_served(client):
-    for name in ("ui.js", "charts.js", "ui.css", "favicon.svg"):
+    for name in ("ui.js", "fleets.js", "charts.js", "ui.css", "favicon.svg"):
         assert client.get(f"/ui/static/{name}").status_code == 200
 
 
