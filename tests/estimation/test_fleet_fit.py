@@ -118,6 +118,32 @@ def test_fit_component_errors_are_within_reported_standard_errors(geometry):
     assert np.abs(z).max() < 4.5
 
 
+def test_a_short_paths_errors_follow_students_t_with_n_minus_3_degrees_of_freedom():
+    """8 readings with white noise, 800 seeds: the residual variance is RSS/(n − 3) (three fitted
+    numbers: ℓ, m and the start), so z = (θ̂ − θ)/se follows Student's t with 5 degrees of freedom
+    and z² an F(1, 5), median 0.528 (measured 0.561 / 0.553). The median of 800 z² lies between the
+    F's 0.44 and 0.56 quantiles but with a chance of 4e-4 per side; RSS/n would put it near 0.9, and
+    a negative lag-1 correlation allowed to *deflate* the covariance (no clamp at 0) near 0.8.
+    A residual series with a negative lag-1 correlation reports 0 and is left uninflated."""
+    theta = (math.log10(1.5e-10), 3.8)
+    cycles, crack = plate_path(*theta, n=8)
+    z, negative = [], 0
+    for seed in range(800):
+        noisy = crack + np.random.default_rng(seed).normal(0.0, 2e-4, crack.size)
+        fit = fit_component(ComponentHistory(f"s{seed}", PLATE, cycles, noisy))
+        z.append((fit.theta - theta) / np.sqrt(np.diag(fit.cov)))
+        d = fit.residuals_m - fit.residuals_m.mean()
+        if d[1:] @ d[:-1] < 0:
+            negative += 1
+            assert fit.lag1 == 0.0
+        else:
+            assert fit.lag1 == pytest.approx(float(d[1:] @ d[:-1] / (d @ d)))
+    assert negative > 400, "most short white-noise residual series have a negative lag-1 correlation"
+    med = np.median(np.array(z) ** 2, axis=0)
+    lo, hi = stats.f.ppf([0.44, 0.56], 1, 5)
+    assert np.all((lo < med) & (med < hi)), (med, lo, hi)
+
+
 def test_correlated_reading_errors_widen_the_reported_standard_errors():
     """AR(1) reading errors (ρ = 0.7, sd 2e-4) over 40 seeds: the residuals' lag-1 correlation inflates
     the covariance by (1 + ρ̂)/(1 − ρ̂), so the mean z² stays near 1 (measured 1.5: ρ̂ ≈ 0.47 falls short
