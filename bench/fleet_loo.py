@@ -9,11 +9,11 @@ the same filter seed (one seed per specimen):
   levels, as the engine fits them) on *all* readings of the *other* specimens; the held-out
   member then gets exactly what a component created ``from_fleet`` with that method copies
   (:func:`fleet_configs`: :func:`component_defaults` for that method, :func:`member_configs`,
-  then the creation defaults of ``common.new_component``): the joint (log10 C, m) prior, the
-  model's σ_v, σ_w and ΔN_ref, and the estimator's disturbance scale and memory (the creation
-  memory 10·ΔN_ref when the fit has none) and Liu–West kernel; crack prior N(first reading,
-  the member's σ_v).  One fit per
-  held-out specimen, shared by all methods.
+  then the creation defaults of ``common.new_component``): the joint (log10 C, m) prior (for a
+  method without a disturbance, the one the fit gives such a member), the model's σ_v, σ_w
+  and ΔN_ref, and the estimator's disturbance scale and memory (the creation memory 10·ΔN_ref
+  when the fit has none) and Liu–West kernel; crack prior N(first reading, the member's σ_v).
+  One fit per held-out specimen, shared by all methods.
 * **independent** — the baseline of ``bench/real_data.py``: leave-one-out secant-method fits
   (``datasets.loo_priors`` of ``datasets.paris_fit``) as independent normals on log10 C and m,
   σ_v = 0.1 mm (Virkler) or 0.005 in (Lu–Meeker), crack prior N(first reading, σ_v), and every
@@ -475,8 +475,8 @@ def run(quick: bool) -> Section:
         "Leave-one-out validation of fleet learning (SPEC §6): each specimen is held out, a fleet is fitted "
         "on the others (`app.estimation.fleet.fit_fleet`, default settings) and the held-out specimen is "
         "tracked as a new member created `from_fleet` with that method would be (`fleet_configs`): the "
-        "fit's joint (log10 C, m) prior, σ_v and σ_w (for `pf`, `pf_mh` and `resample_move` the levels the "
-        "fit gives a method without a disturbance, where it gives them), the mean-reverting disturbance "
+        "fit's joint (log10 C, m) prior, σ_v and σ_w (for `pf`, `pf_mh` and `resample_move` the prior and "
+        "levels the fit gives a method without a disturbance, where it gives them), the mean-reverting disturbance "
         "(scale, memory) when the fit keeps it (the AIC against the same model without it; a fit that drops "
         "it gives every method τ = 0 and the levels without a disturbance, and `pf_upi` and `coupling_aware` "
         "the creation memory 10·ΔN_ref, which with τ = 0 changes nothing) and the joint kernel; crack prior "

@@ -22,7 +22,9 @@ steps, each a standard estimate:
    memory and stationary sd) by maximum restricted likelihood of the members'
    secant log growth rates under the filters' own model; each member's θ̂
    covariance for step 2 is the one that model implies.  The disturbance is kept
-   only when it lowers the AIC against the same model without it.
+   only when it lowers the AIC against the same model without it; when it is, a
+   member without a disturbance gets a prior of its own, step 2 redone with the
+   path fits' own covariances (:func:`prior_without_disturbance`).
 4. **Check** (:mod:`app.estimation.fleet_validation`): members tracked with the
    fit made without them, scored at 25/50/75 % of their span.
 
@@ -378,11 +380,28 @@ def fit_fleet(histories: Sequence[ComponentHistory], settings: FleetSettings | N
                  "disturbance_memory_cycles": None, "tuned": False,
                  "measurement_noise_estimate_m": sigma_v}
     mu, sigma, cov_mu = random_effects(thetas, covs)
+    if noise["disturbance_scale"] > 0.0:
+        noise["without_disturbance"] |= prior_without_disturbance(fits)
     fit = FleetFit(mu, sigma + cov_mu, sigma, fits, excluded, noise, settings, correction=correction)
     if settings.cross_check:
         fit.scores = cross_fitted_check(members, thetas, covs, noise, settings,
                                         None if correction is None else correction.config())
     return fit
+
+
+def prior_without_disturbance(fits: Sequence[ComponentFit]) -> dict[str, Any]:
+    """The (log10 C, m) prior of a member that has no disturbance, when the fleet keeps one (step 2).
+
+    The V_i of step 2 are the constants' covariances under the full noise model, whose
+    disturbance accounts for part of each member's deviation from its Paris line; a method
+    without a disturbance (``pf``, ``pf_mh``, ``resample_move``) cannot carry that part, so its
+    prior must: the REML refitted with each path fit's own least-squares covariance
+    (AR(1)-inflated, :func:`fit_component`), which credits none of the spread to a disturbance.
+    Returns ``{"mean", "cov", "population_cov"}`` (``cov`` predictive, as in the answer's top level).
+    """
+    thetas = np.array([f.theta for f in fits])
+    mu, sigma, cov_mu = random_effects(thetas, np.array([f.cov for f in fits]))
+    return {"mean": [float(v) for v in mu], "cov": _plain(sigma + cov_mu), "population_cov": _plain(sigma)}
 
 
 def member_series(members: Sequence[ComponentHistory], sigma_v: float) -> tuple[list[RateSeries], list[float]]:

@@ -6,9 +6,11 @@ prior, the model's noise levels and, for a method that has a disturbance
 (``pf_upi``, ``coupling_aware``), the disturbance's scale and memory; a method
 without one (``pf``, ``pf_mh``, ``resample_move``) takes the noise levels the fit
 found without a disturbance, which carry the fleet's persistent variability in
-the increment noise.  Both kinds get the joint Liu–West kernel, which keeps the
-prior's correlation, and the fit's model-form correction g(a) (``model.rate_correction``)
-when it has one.
+the increment noise, and, when the fleet keeps a disturbance, the prior fitted for
+such a member (``noise.without_disturbance.mean``/``cov``: the population refitted
+without crediting any of the members' spread to a disturbance).  Both kinds get
+the joint Liu–West kernel, which keeps the prior's correlation, and the fit's
+model-form correction g(a) (``model.rate_correction``) when it has one.
 """
 
 from __future__ import annotations
@@ -36,9 +38,11 @@ def component_defaults(fit: dict[str, Any], method: str | None = None) -> dict[s
     correction = fit.get("rate_correction")
     if correction is not None:  # the fleet's model-form correction g(a), for every method (SPEC §6)
         model["rate_correction"] = {k: correction[k] for k in ("knots_m", "values", "variable") if k in correction}
+    # a fleet that keeps a disturbance has a prior of its own for a member without one (fit_fleet)
+    prior = levels if not with_disturbance and levels.get("mean") is not None else fit
     return {
-        "prior": {"paris": {"mean": [float(v) for v in fit["mean"]],
-                            "cov": [[float(v) for v in row] for row in fit["cov"]]}},
+        "prior": {"paris": {"mean": [float(v) for v in prior["mean"]],
+                            "cov": [[float(v) for v in row] for row in prior["cov"]]}},
         "model": model,
         "estimator": estimator,
     }

@@ -56,6 +56,21 @@ class DisturbanceTest(BaseModel):
     criterion: str
 
 
+class WithoutDisturbance(BaseModel):
+    """What a member without a disturbance (``pf``, ``pf_mh``, ``resample_move``) copies instead."""
+
+    model_config = ConfigDict(extra="allow")
+
+    measurement_noise_m: float
+    process_noise: float = Field(description="The increment noise that carries the fleet's persistent variability.")
+    mean: list[float] | None = Field(
+        default=None, description="[log10_c, m] of its prior; present when the fleet keeps a disturbance.")
+    cov: Matrix2 | None = Field(
+        default=None, description="Its predictive covariance: the population refitted with the members' path-fit "
+                                  "covariances, crediting none of their spread to a disturbance.")
+    population_cov: Matrix2 | None = None
+
+
 class FleetNoise(BaseModel):
     """The fleet's noise levels, which a member created ``from_fleet`` copies."""
 
@@ -68,6 +83,9 @@ class FleetNoise(BaseModel):
     disturbance_memory_cycles: float | None = None
     disturbance: DisturbanceTest | None = Field(
         default=None, description="The test of the disturbance; absent when the noise levels were not tuned.")
+    without_disturbance: WithoutDisturbance | None = Field(
+        default=None, description="The levels (and, with a kept disturbance, the prior) of a method without one; "
+                                  "absent when the noise levels were not tuned.")
 
 
 class FleetFitPublic(BaseModel):

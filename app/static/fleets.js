@@ -137,14 +137,18 @@
 
   function priorTable(fit) {
     var sd = function (cov, i) { return Math.sqrt(cov[i][i]); };
-    var pop = fit.population_cov;
+    var pop = fit.population_cov, plain = (fit.noise || {}).without_disturbance;
     return '<h3>The prior a new member copies</h3><table class="data" id="prior-table"><thead><tr><th scope="col"></th>' +
       '<th scope="col" class="num">log10 C</th><th scope="col" class="num">m</th><th scope="col" class="num">correlation</th>' +
       '</tr></thead><tbody><tr><th scope="row">mean</th><td class="num">' + sig(fit.mean[0]) + '</td><td class="num">' +
       sig(fit.mean[1]) + '</td><td></td></tr><tr><th scope="row">sd (new member)</th><td class="num">' + sig(sd(fit.cov, 0), 3) +
       '</td><td class="num">' + sig(sd(fit.cov, 1), 3) + '</td><td class="num">' + sig(corr(fit.cov), 3) + "</td></tr>" +
       (pop ? '<tr><th scope="row">sd (population)</th><td class="num">' + sig(sd(pop, 0), 3) + '</td><td class="num">' +
-        sig(sd(pop, 1), 3) + '</td><td class="num">' + sig(fit.correlation, 3) + "</td></tr>" : "") + "</tbody></table>";
+        sig(sd(pop, 1), 3) + '</td><td class="num">' + sig(fit.correlation, 3) + "</td></tr>" : "") +
+      (plain && plain.mean ? '<tr data-row="without-disturbance"><th scope="row">mean, sd (<code>pf</code>, <code>pf_mh</code>, ' +
+        '<code>resample_move</code> members)</th><td class="num">' + sig(plain.mean[0]) + " ± " + sig(sd(plain.cov, 0), 3) +
+        '</td><td class="num">' + sig(plain.mean[1]) + " ± " + sig(sd(plain.cov, 1), 3) + '</td><td class="num">' +
+        sig(corr(plain.cov), 3) + "</td></tr>" : "") + "</tbody></table>";
   }
 
   function noiseTable(n) {

@@ -61,6 +61,19 @@ def _html(text: str, status: int = 200) -> HTMLResponse:
     return HTMLResponse(text, status_code=status, headers=NO_STORE)
 
 
+def _page_tenant(request: Request) -> str | None:
+    """The tenant a page request tells (:func:`_tenant_of`); None also for a refused key, whose
+    page then asks for a key like a request without one."""
+    try:
+        return _tenant_of(request)
+    except HTTPException:
+        return None
+
+
+def _not_found_page(what: str, auth: bool) -> HTMLResponse:
+    return _html(pages.page("Not found", pages.not_found_body(what), kind="missing", auth=auth), 404)
+
+
 def _system(tenant: str, system_id: str) -> System | None:
     with get_sessionmaker()() as session:
         row = session.get(System, system_id)
@@ -102,17 +115,13 @@ def fleet_page() -> HTMLResponse:
 
 @router.get("/systems/{system_id}", response_class=HTMLResponse)
 def system_page(system_id: str, request: Request) -> HTMLResponse:
-    auth = _keys_configured()
-    try:
-        tenant = _tenant_of(request)
-    except HTTPException:
-        tenant = None
+    auth, tenant = _keys_configured(), _page_tenant(request)
     if tenant is None:  # keys configured, none presented: the page fetches its content with the key
         body = pages.loading_body(f"/ui/fragments/systems/{system_id}")
         return _html(pages.page("System", body, kind="system", auth=auth))
     row = _system(tenant, system_id)
     if row is None:
-        return _html(pages.page("Not found", pages.not_found_body("This system"), kind="missing", auth=auth), 404)
+        return _not_found_page("This system", auth)
     return _html(pages.page(row.name, f'<div id="content">{_system_content(row)}</div>', kind="system", auth=auth))
 
 
@@ -130,13 +139,9 @@ def system_fragment(system_id: str, request: Request) -> HTMLResponse:
 
 @router.get("/assets/{asset_id}", response_class=HTMLResponse)
 def asset_page(asset_id: str, request: Request) -> HTMLResponse:
-    auth = _keys_configured()
-    try:
-        tenant = _tenant_of(request)
-    except HTTPException:
-        tenant = None
+    auth, tenant = _keys_configured(), _page_tenant(request)
     if tenant is not None and _asset_version(tenant, asset_id) is None:
-        return _html(pages.page("Not found", pages.not_found_body("This asset"), kind="missing", auth=auth), 404)
+        return _not_found_page("This asset", auth)
     return _html(pages.page("Asset", pages.asset_body(asset_id), kind="asset", auth=auth,
                             attrs={"asset-id": asset_id}))
 
@@ -144,13 +149,9 @@ def asset_page(asset_id: str, request: Request) -> HTMLResponse:
 @router.get("/fleets/{name}", response_class=HTMLResponse)
 def fleet_fit_page(name: str, request: Request) -> HTMLResponse:
     """A fleet's latest fit (docs/ui.md); a 404 page when the caller's tenant has no such fleet."""
-    auth = _keys_configured()
-    try:
-        tenant = _tenant_of(request)
-    except HTTPException:
-        tenant = None
+    auth, tenant = _keys_configured(), _page_tenant(request)
     if tenant is not None and not _fleet_known(tenant, name):
-        return _html(pages.page("Not found", pages.not_found_body("This fleet"), kind="missing", auth=auth), 404)
+        return _not_found_page("This fleet", auth)
     return _html(pages.page(f"Fleet {name}", pages.fleet_fit_body(name), kind="fleet-fit", auth=auth,
                             attrs={"fleet-name": name}))
 

@@ -40,6 +40,9 @@ FAST = {"tune_noise": False}
 ACME, ZETA = {"X-API-Key": "k-acme"}, {"X-API-Key": "k-zeta"}
 
 
+#: the noise levels a member without a disturbance copies (``noise.without_disturbance``)
+LEVELS = ("measurement_noise_m", "process_noise")
+
 
 def fit(client, name: str, body: dict | None = FAST, status: int = 201, headers=None, **params):
     r = client.post(f"/v1/fleets/{name}/prior", json=body, headers=headers, params=params)
@@ -414,6 +417,11 @@ def test_from_fleet_copies_the_fit_and_explicit_values_win(client):
     # a method without a disturbance (here pf) copies the noise levels fitted without one
     plain = noise["without_disturbance"]
     assert indep["model"]["measurement_noise_m"] == plain["measurement_noise_m"]
+    pf_member = from_fleet_component("pf", "hp")  # and, the disturbance being kept, the prior fitted for it
+    r = client.post("/v1/assets", json={"name": "pf-rotor", "components": [pf_member]})
+    assert r.status_code == 201, r.text
+    assert r.json()["components"][0]["model"]["prior"]["paris"] == {"mean": plain["mean"], "cov": plain["cov"]}
+    assert plain["cov"] != fitted["cov"]
     assert indep["model"]["process_noise"] == plain["process_noise"] != noise["process_noise"]
     assert "disturbance_memory_cycles" not in indep["estimator"]
 
@@ -429,7 +437,8 @@ def test_a_fleet_without_a_disturbance_gives_its_members_none(client):
     assert tried["fitted_scale"] >= 0 and tried["fitted_memory_cycles"] > 0
     assert noise["disturbance_scale"] == 0.0 and noise["disturbance_memory_cycles"] is None
     plain = noise["without_disturbance"]
-    assert {k: noise[k] for k in plain} == plain
+    assert {k: noise[k] for k in LEVELS} == {k: plain[k] for k in LEVELS}
+    assert plain["mean"] is plain["cov"] is None, "without a disturbance every member gets the one prior"
     member = from_fleet_component("ca", "plain")
     member["estimator"]["method"] = "coupling_aware"
     own = from_fleet_component("own", "plain")
@@ -440,7 +449,7 @@ def test_a_fleet_without_a_disturbance_gives_its_members_none(client):
     assert r.status_code == 201, r.text
     ca, mine, nulled = r.json()["components"]
     assert ca["estimator"]["disturbance_scale"] == ca["disturbance_scale"] == 0.0
-    assert {k: ca["model"][k] for k in plain} == plain
+    assert {k: ca["model"][k] for k in LEVELS} == {k: plain[k] for k in LEVELS}
     assert mine["disturbance_scale"] == 0.2
     creation = 10 * noise["reference_cycles"]
     assert mine["estimator"]["disturbance_memory_cycles"] == ca["estimator"]["disturbance_memory_cycles"] == creation

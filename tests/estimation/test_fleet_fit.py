@@ -407,6 +407,12 @@ def test_component_defaults_for_a_method_without_disturbance(method):
     # an untuned fit has no separate levels: the method without a disturbance takes the plain ones
     plain = {k: v for k, v in noise.items() if k != "without_disturbance"}
     assert component_defaults({**fit, "noise": plain}, method)["model"]["process_noise"] == 0.07
+    # a fit that keeps a disturbance has a prior for a member without one; the others keep the fit's
+    own = {"mean": [-9.7, 3.6], "cov": [[0.09, -0.05], [-0.05, 0.04]]}
+    kept = {**fit, "noise": {**noise, "without_disturbance": {**noise["without_disturbance"], **own}}}
+    assert component_defaults(kept, method)["prior"] == {"paris": own}
+    for with_u in ("pf_upi", "coupling_aware", None):
+        assert component_defaults(kept, with_u)["prior"] == {"paris": {"mean": fit["mean"], "cov": fit["cov"]}}
 
 
 def test_member_configs_keep_the_members_own_fields_and_take_the_rest_from_the_fleet():

@@ -245,6 +245,24 @@ def test_with_tuned_noise_the_random_effects_use_each_members_covariance_under_i
     assert not np.allclose(plain_mu, mu, rtol=1e-6), "the two weightings differ on this fleet"
 
 
+def test_a_member_without_a_disturbance_gets_the_population_refitted_with_the_path_fits_covariances():
+    """When the fleet keeps a disturbance, ``noise.without_disturbance`` carries a prior of its own
+    for ``pf``, ``pf_mh`` and ``resample_move`` members: step 2 with each path fit's own covariance,
+    which credits none of the members' spread to a disturbance, so the population comes out wider
+    than the one weighted by the full model's covariances (which credit part of it to the OU)."""
+    fleet = simulate_fleet(12, 21, **OU)
+    fit = fit_fleet(fleet, FleetSettings(cross_check=False))
+    assert fit.noise["disturbance"]["supported"]
+    plain = fit.noise["without_disturbance"]
+    thetas = np.array([c.theta for c in fit.components])
+    mu, sigma, cov_mu = random_effects(thetas, np.array([c.cov for c in fit.components]))
+    np.testing.assert_allclose(plain["mean"], mu, rtol=1e-12)
+    np.testing.assert_allclose(plain["population_cov"], sigma, rtol=1e-12, atol=1e-15)
+    np.testing.assert_allclose(plain["cov"], sigma + cov_mu, rtol=1e-12, atol=1e-15)
+    assert np.linalg.det(plain["population_cov"]) > np.linalg.det(fit.population_cov)
+    assert component_defaults(fit.to_dict(), "pf")["prior"]["paris"] == {"mean": plain["mean"], "cov": plain["cov"]}
+
+
 def test_fit_fleet_recovers_the_population():
     """Default settings on a 40-member fleet without a disturbance: μ within 3 of its reported
     standard errors, the population sds within 30 % and the correlation within 0.15."""
@@ -263,6 +281,7 @@ def test_fit_fleet_recovers_the_population():
     assert not noise["disturbance"]["supported"] and noise["disturbance"]["log_likelihood_gain"] <= 2
     assert noise["disturbance_scale"] == 0.0 and noise["disturbance_memory_cycles"] is None
     assert noise["process_noise"] == noise["without_disturbance"]["process_noise"]
+    assert "mean" not in noise["without_disturbance"], "without a disturbance every member gets the one prior"
     # a member's increment noise over a gap is the simulation's σ_w·√(ΔN/1000): the fitted σ_w
     # comes with the ΔN_ref it was fitted at (measured: +31 %)
     model, _ = member_configs(MODEL.model_dump(mode="json", exclude_none=True), A0, component_defaults(d, "pf"), "pf")

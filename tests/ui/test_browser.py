@@ -14,7 +14,7 @@ from typing import Any
 import pytest
 
 from tests.factories import steam_turbine
-from tests.helpers import build_fleet, from_fleet_component
+from tests.helpers import DISTURBED_FLEET, build_fleet, from_fleet_component
 from tests.ui.conftest import LiveServer, console_errors, screenshot
 from tests.ui.systems import feedwater_train, random_system
 
@@ -184,6 +184,13 @@ class _Posts:
 SETTINGS = "document.querySelector('[data-slot=\"settings\"]')"
 
 
+def _delete_assets(browser, srv: LiveServer, made: list[str]) -> None:
+    """Leave a script-free page first (so no page of the deleted assets is still fetching), then delete."""
+    load(browser, f"{srv.url}/ui/static/favicon.svg")
+    for aid in made:
+        assert srv.request("DELETE", f"/v1/assets/{aid}")[0] == 204
+
+
 def _settings_line(browser, url: str) -> str:
     load(browser, url)
     return wait_for(browser, f"{SETTINGS} && {SETTINGS}.textContent", message="the settings line")
@@ -208,9 +215,7 @@ def test_the_asset_page_says_where_the_prior_came_from_and_how_the_disturbance_m
         assert text.endswith("Liu–West kernel: joint"), text
         assert console_errors(browser) == []
     finally:  # the fleet page's later tests count the seeded assets
-        load(browser, f"{live_server.url}/ui/static/favicon.svg")
-        for aid in made:
-            assert live_server.request("DELETE", f"/v1/assets/{aid}")[0] == 204
+        _delete_assets(browser, live_server, made)
 
 
 def test_a_fleets_page_shows_its_fit_and_fits_it_again(browser, live_server, seeded):
@@ -245,6 +250,7 @@ def test_a_fleets_page_shows_its_fit_and_fits_it_again(browser, live_server, see
         assert float(prior[0][2]) == pytest.approx(fit["mean"][1], rel=1e-3)
         cov = fit["cov"]
         assert float(prior[1][3]) == pytest.approx(cov[0][1] / (cov[0][0] * cov[1][1]) ** 0.5, abs=1e-3)
+        assert len(prior) == 3, "no disturbance kept: no separate prior for members without one"
         noise = browser.execute_script("return document.querySelector('#noise-table').textContent")
         assert f"{fit['noise']['measurement_noise_m'] * 1000:.3f} mm" in noise and "dropped" in noise, noise
         assert browser.execute_script("return document.querySelectorAll('#check-table tbody tr').length") == 3
@@ -263,9 +269,26 @@ def test_a_fleets_page_shows_its_fit_and_fits_it_again(browser, live_server, see
         assert newest["id"][:8] in browser.execute_script(f"return {summary}")
         assert console_errors(browser) == []
     finally:  # the fleet page's later tests count the seeded assets
-        load(browser, f"{live_server.url}/ui/static/favicon.svg")
-        for aid in made:
-            assert live_server.request("DELETE", f"/v1/assets/{aid}")[0] == 204
+        _delete_assets(browser, live_server, made)
+
+
+def test_a_fleet_that_keeps_a_disturbance_shows_the_prior_of_members_without_one(browser, live_server, seeded):
+    made = build_fleet(_Posts(live_server), "ui-disturbed", **DISTURBED_FLEET)["assets"]
+    try:
+        fit = live_server.post("/v1/fleets/ui-disturbed/prior", {})
+        plain = fit["noise"]["without_disturbance"]
+        assert fit["noise"]["disturbance"]["supported"] and plain["mean"] is not None
+        load(browser, live_server.url + "/ui/fleets/ui-disturbed")
+        row = wait_for(browser, "document.querySelector('[data-row=\"without-disturbance\"]')", message="the row")
+        cells = [c.text for c in row.find_elements("css selector", "td")]
+        shown = [tuple(float(x) for x in c.split(" ± ")) for c in cells[:2]]
+        for (mean, sd), i in zip(shown, (0, 1), strict=True):
+            assert mean == pytest.approx(plain["mean"][i], rel=1e-3)
+            assert sd == pytest.approx(plain["cov"][i][i] ** 0.5, rel=5e-3)  # shown to 3 digits
+        assert "kept" in browser.execute_script("return document.querySelector('#noise-table').textContent")
+        assert console_errors(browser) == []
+    finally:
+        _delete_assets(browser, live_server, made)
 
 
 def test_a_fleet_not_fitted_yet_offers_a_fit_and_an_unknown_one_is_not_found(browser, live_server, seeded):
@@ -283,9 +306,7 @@ def test_a_fleet_not_fitted_yet_offers_a_fit_and_an_unknown_one_is_not_found(bro
         assert browser.execute_script("return document.querySelector('[data-not-found]') !== null")
         assert all("404" in e["message"] for e in console_errors(browser))  # the page's own status, nothing else
     finally:
-        load(browser, f"{live_server.url}/ui/static/favicon.svg")
-        for aid in made:
-            assert live_server.request("DELETE", f"/v1/assets/{aid}")[0] == 204
+        _delete_assets(browser, live_server, made)
 
 
 def test_a_measurement_from_another_client_moves_the_plot_without_a_reload(browser, live_server, seeded):
