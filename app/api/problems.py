@@ -148,6 +148,10 @@ def install_problem_handlers(app: FastAPI) -> None:
 
     @app.exception_handler(StarletteHTTPException)
     async def _http(request: Request, exc: StarletteHTTPException) -> JSONResponse:
+        if exc.status_code == 400 and isinstance(exc.__cause__, RecursionError):
+            # FastAPI's body parsing turns a JSON document nested past Python's recursion limit into a
+            # bare 400; it is a body that cannot be decoded, like malformed JSON (a 422 at "body")
+            return validation_problem([{"loc": ["body"], "msg": "JSON nested too deeply to decode"}])
         detail = exc.detail if isinstance(exc.detail, str) else HTTPStatus(exc.status_code).phrase
         headers = dict(getattr(exc, "headers", None) or {})
         if exc.status_code == 405:

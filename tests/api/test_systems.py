@@ -171,6 +171,18 @@ def test_malformed_json_is_422(client):
     assert_problem(r, 422)
 
 
+def test_json_nested_past_the_decoders_limit_is_a_422_at_the_body_and_stores_nothing(client):
+    """100,000 nested arrays overflow the JSON decoder's recursion: a body that cannot be decoded,
+    answered like malformed JSON (not a bare 400), for every JSON route."""
+    deep = b"[" * 100_000 + b"]" * 100_000
+    for path in ("/v1/systems", "/v1/assets"):
+        r = client.post(path, content=deep, headers={"content-type": "application/json"})
+        body = assert_problem(r, 422, loc=["body"])
+        assert "nested too deeply" in body["detail"]
+    assert client.get("/v1/systems").json()["total"] == 0
+    assert client.get("/v1/assets").json()["total"] == 0
+
+
 def test_graph_formats(client):
     sid = _post(client, chain_system(n=3)).json()["id"]
     js = client.get(f"/v1/systems/{sid}/graph").json()
