@@ -61,6 +61,18 @@ def test_a_fleets_page_is_served_for_a_known_fleet_and_a_404_page_otherwise(clie
     assert 'id="fleets"' in overview.text
 
 
+def test_a_fleet_fitted_before_keeps_its_page_when_its_members_are_gone(client):
+    from tests.helpers import build_fleet
+
+    made = build_fleet(client, "lp-rotors", n=3, per_asset=3)
+    fitted = client.post("/v1/fleets/lp-rotors/prior", json={"tune_noise": False, "cross_check": False})
+    assert fitted.status_code == 201, fitted.text
+    for aid in made["assets"]:
+        assert client.delete(f"/v1/assets/{aid}").status_code == 204
+    assert client.get("/ui/fleets/lp-rotors").status_code == 200, "its fits are still listed under GET /v1/fleets"
+    assert [f["name"] for f in client.get("/v1/fleets").json()["items"]] == ["lp-rotors"]
+
+
 def test_another_tenants_fleet_page_is_not_found(keyed_client):
     from tests.helpers import build_fleet
 
