@@ -48,7 +48,8 @@ def page(title: str, body: str, *, kind: str, auth: bool, attrs: dict[str, str] 
         f'<link rel="icon" href="{STATIC.format("favicon.svg")}" type="image/svg+xml">'
         f'</head><body data-page="{kind}" data-auth="{"keys" if auth else "open"}"{extra}>'
         '<header class="top"><a class="brand" href="/ui/">Resonance</a>'
-        '<nav aria-label="main"><a href="/ui/">Fleet</a><a href="/docs">API docs</a></nav>'
+        '<nav aria-label="main"><a href="/ui/">Fleet</a><a href="/ui/#fleets-heading">Fleets</a>'
+        '<a href="/docs">API docs</a></nav>'
         f'<span class="auth" id="auth-status">{escape(status_note)}</span></header>'
         f'<main id="main">{body}</main>'
         f'<script src="{STATIC.format("charts.js")}" defer></script>'
@@ -79,8 +80,8 @@ def fleet_body() -> str:
         '<span class="status" id="fleet-status" role="status"></span></form>'
         '<div id="assets"><p class="muted">Loading assets…</p></div>'
         '<h2>Open alerts</h2><div id="alerts"><p class="muted">Loading alerts…</p></div>'
-        '<h2>Fleets</h2><p class="muted">Groups of nominally identical components whose readings teach a new '
-        "member its prior and noise levels.</p>"
+        '<h2 id="fleets-heading">Fleets</h2><p class="muted">Groups of nominally identical components whose '
+        "readings teach a new member its prior and noise levels.</p>"
         '<div id="fleets"><p class="muted">Loading fleets…</p></div>'
         '<h2>Systems</h2><div id="systems"><p class="muted">Loading systems…</p></div>'
     )

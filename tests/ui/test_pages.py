@@ -58,7 +58,8 @@ def test_a_fleets_page_is_served_for_a_known_fleet_and_a_404_page_otherwise(clie
     missing = client.get("/ui/fleets/lp-rotors")
     assert missing.status_code == 404 and "data-not-found" in missing.text
     overview = client.get("/ui/")
-    assert 'id="fleets"' in overview.text
+    assert 'id="fleets"' in overview.text and 'id="fleets-heading"' in overview.text
+    assert '<a href="/ui/#fleets-heading">Fleets</a>' in page.text, "every page's navigation leads to the fleets"
 
 
 def test_a_fleet_fitted_before_keeps_its_page_when_its_members_are_gone(client):
