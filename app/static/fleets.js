@@ -4,7 +4,7 @@
  * Uses the helpers ui.js exports (window.ResonanceUI); plain browser JavaScript, no build step. */
 (function () {
   "use strict";
-  var UI = window.ResonanceUI, C = window.Charts, esc = C.esc, fmt = C.fmt;
+  var UI = window.ResonanceUI, C = window.Charts, esc = C.esc;
   var body = document.body;
   /* the 95 % region of a bivariate normal: squared radius of the chi-square(2) 0.95 quantile */
   var CHI2_2_95 = 5.991464547107979;

@@ -286,6 +286,7 @@ def test_a_fleet_that_keeps_a_disturbance_shows_the_prior_of_members_without_one
             assert mean == pytest.approx(plain["mean"][i], rel=1e-3)
             assert sd == pytest.approx(plain["cov"][i][i] ** 0.5, rel=5e-3)  # shown to 3 digits
         assert "kept" in browser.execute_script("return document.querySelector('#noise-table').textContent")
+        screenshot(browser, "fleet-fit-disturbed")
         assert console_errors(browser) == []
     finally:
         _delete_assets(browser, live_server, made)
