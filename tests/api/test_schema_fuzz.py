@@ -1,6 +1,7 @@
 """Property-based conformance of the API to its own OpenAPI document (schemathesis).
 
-Every operation is called with generated requests against a migrated
+Every operation is called with generated requests (JSON, and NDJSON for the
+measurements stream, one generated MeasurementIn per line) against a migrated
 temporary database, with a valid API key (schemathesis also tries invalid
 ones and expects 401). Responses must never be 5xx and must match the
 documented status codes, content types, headers and schemas. Kept small (a
@@ -17,8 +18,10 @@ past the bound, where JSON Schema's floating-point numbers cannot tell them apar
 
 from __future__ import annotations
 
+import json
 import os
 import threading
+from typing import Any
 
 import pytest
 import schemathesis
@@ -52,6 +55,12 @@ def _load_schema() -> tuple[FastAPI, schemathesis.BaseSchema]:
         else:
             os.environ["WEBHOOK_DELIVERY"] = before
         clear_caches()
+
+
+@schemathesis.serializer("application/x-ndjson")
+def _one_measurement_per_line(ctx: schemathesis.SerializationContext, value: Any) -> bytes:
+    """The measurements route's NDJSON body: its schema describes one line (a MeasurementIn)."""
+    return (json.dumps(value) + "\n").encode()
 
 
 APP, schema = _load_schema()
