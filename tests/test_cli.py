@@ -134,7 +134,7 @@ def test_help_lists_the_subcommands(capsys: pytest.CaptureFixture[str]) -> None:
         main(["--help"])
     assert exc.value.code == 0
     text = capsys.readouterr().out
-    for command in ("serve", "systems", "assets", "measurements", "rul", "replay", "openapi",
+    for command in ("serve", "systems", "assets", "measurements", "fleets", "rul", "replay", "openapi",
                     "import-xfmv", "export-xfmv"):
         assert command in text
 
@@ -190,3 +190,112 @@ def test_url_and_key_come_from_the_environment_and_options_win(monkeypatch: pyte
     first, second = handler.requests
     assert (first.url.host, first.url.port, first.headers["authorization"]) == ("env-host", 9000, "Bearer env-key")
     assert (second.url.host, second.url.port, second.headers["authorization"]) == ("opt-host", 1, "Bearer opt-key")
+
+
+# --- fleets ------------------------------------------------------------------------------------
+
+def _fit_body(status: str = "succeeded", coverage: float = 0.9, **extra: object) -> dict:
+    """A fleet fit as the service answers it (app.schemas.fleets.FleetFitPublic)."""
+    body: dict = {"id": "fit-1", "fleet": "rotors", "status": status, "created_at": "2026-12-01T10:00:00Z",
+                  "settings": {}, "members": [], "n_components": 5, "n_measurements": 100}
+    if status == "succeeded":
+        body |= {"finished_at": "2026-12-01T10:00:08Z", "mean": [-9.9, 3.8],
+                 "cov": [[0.04, -0.018], [-0.018, 0.01]], "population_cov": [[0.03, -0.015], [-0.015, 0.008]],
+                 "excluded": [{"key": "a1/c9", "reason": "4 measurements (at least 5 needed)"}],
+                 "noise": {"measurement_noise_m": 1e-4, "process_noise": 0.02, "reference_cycles": 1000.0,
+                           "disturbance_scale": 0.0, "disturbance_memory_cycles": None},
+                 "scores": [{"stage": f, "members": 5, "median_relative_error": 0.05, "coverage_90": coverage,
+                             "median_relative_width": 0.3, "mean_relative_interval_score": 0.4}
+                            for f in (0.25, 0.5, 0.75)]}
+    return body | extra
+
+
+class Answers:
+    """A MockTransport handler answering the requests in turn with the given (status, body)."""
+
+    def __init__(self, *answers: tuple[int, object]) -> None:
+        self.answers, self.requests = list(answers), []
+
+    def __call__(self, request: httpx.Request) -> httpx.Response:
+        self.requests.append(request)
+        status, body = self.answers.pop(0)
+        kind = "application/problem+json" if status >= 400 else "application/json"
+        return httpx.Response(status, json=body, headers={"Content-Type": kind})
+
+
+def _run_with(argv: list[str], handler: Answers) -> tuple[int, str, str]:
+    out, err = io.StringIO(), io.StringIO()
+    code = main(argv, transport=httpx.MockTransport(handler), stdout=out, stderr=err)
+    return code, out.getvalue(), err.getvalue()
+
+
+def test_fleets_fit_shows_the_prior_with_its_sd_and_correlation() -> None:
+    handler = Answers((201, _fit_body()))
+    code, out, err = _run_with(["fleets", "fit", "rotors"], handler)
+    assert (code, err) == (0, "")
+    (req,) = handler.requests
+    assert (req.method, req.url.path, req.content) == ("POST", "/v1/fleets/rotors/prior", b"")
+    assert "wait" not in req.url.params
+    row = next(line for line in out.splitlines() if "log10 C" in line and "-9.9" in line)
+    assert "0.2" in row and "-0.9" in row  # sd √0.04; correlation −0.018 / (0.2 · 0.1)
+    assert "left out a1/c9: 4 measurements" in out and "warning" not in out
+
+
+def test_fleets_fit_follows_a_background_fit_until_it_ends(monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.setattr("app.client.sync.time.sleep", lambda s: None)
+    handler = Answers((202, _fit_body("running")), (200, _fit_body("running")), (200, _fit_body()))
+    code, out, err = _run_with(["fleets", "fit", "rotors"], handler)
+    assert code == 0 and "runs in the background" in err
+    assert [r.url.path for r in handler.requests[1:]] == ["/v1/fleets/rotors/prior/fits/fit-1"] * 2
+    assert out.startswith("fleet rotors: fit fit-1, 5 components, 100 measurements")
+
+
+def test_a_failed_background_fit_exits_3_with_its_reason(monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.setattr("app.client.sync.time.sleep", lambda s: None)
+    failed = _fit_body("failed", error="the fleet has 2 usable component(s), at least 3 are needed")
+    code, out, err = _run_with(["fleets", "fit", "rotors"], Answers((202, _fit_body("running")), (200, failed)))
+    assert code == 3 and out == ""
+    assert "fit fit-1 of fleet rotors failed: the fleet has 2 usable component(s)" in err
+
+
+def test_fleets_fit_no_wait_prints_the_running_fit_id() -> None:
+    handler = Answers((202, _fit_body("running")))
+    code, out, _ = _run_with(["fleets", "fit", "rotors", "--no-wait"], handler)
+    assert (code, out) == (0, "fit-1\n")
+    assert handler.requests[0].url.params["wait"] == "false"
+
+
+def test_fleets_fit_sends_its_settings_and_refuses_a_non_object(tmp_path: Path) -> None:
+    settings = tmp_path / "settings.json"
+    settings.write_text(json.dumps({"tune_noise": False}))
+    handler = Answers((201, _fit_body()))
+    assert _run_with(["fleets", "fit", "rotors", "--settings", str(settings), "--json"], handler)[0] == 0
+    assert json.loads(handler.requests[0].content) == {"tune_noise": False}
+    settings.write_text("[1, 2]")
+    code, _, err = _run_with(["fleets", "fit", "rotors", "--settings", str(settings)], Answers())
+    assert code == 2 and "must hold a JSON object" in err
+
+
+def test_fleets_show_warns_exactly_when_the_check_under_covers() -> None:
+    code, out, _ = _run_with(["fleets", "show", "rotors"], Answers((200, _fit_body(coverage=0.79))))
+    assert code == 0 and "warning: the 90 % intervals covered fewer than 80 %" in out
+    assert "at 25 %, 50 %, 75 % of life" in out
+    code, out, _ = _run_with(["fleets", "show", "rotors"], Answers((200, _fit_body(coverage=0.8))))
+    assert code == 0 and "warning" not in out
+
+
+def test_fleets_show_without_a_fit_exits_3() -> None:
+    problem = {"type": "about:blank", "title": "Not Found", "status": 404,
+               "detail": "fleet 'rotors' has no succeeded prior fit"}
+    code, out, err = _run_with(["fleets", "show", "rotors"], Answers((404, problem)))
+    assert (code, out) == (3, "") and "no succeeded prior fit" in err
+
+
+def test_fleets_list_shows_the_latest_fit() -> None:
+    page = {"items": [{"name": "rotors", "n_assets": 3, "n_components": 6, "n_measurements": 120,
+                       "latest_fit": {"id": "fit-1", "finished_at": "2026-12-01T10:00:08Z"}},
+                      {"name": "new", "n_assets": 1, "n_components": 1, "n_measurements": 0, "latest_fit": None}],
+            "total": 2}
+    code, out, _ = _run_with(["fleets", "list", "--limit", "5"], Answers((200, page)))
+    assert code == 0 and "fleets (2 of 2)" in out
+    assert any("rotors" in line and "fit-1" in line and "2026-12-01T10:00:08" in line for line in out.splitlines())

@@ -12,16 +12,18 @@ import sys
 import time
 from pathlib import Path
 
+import httpx
 import pytest
 
 from app.cli import main
 from app.client import ResonanceClient
 from app.client.push import row_id
 from app.schemas.assets import AssetRul, AssetState
+from app.schemas.fleets import FleetFitPublic
 from tests.client.data import readings, write_csv
 from tests.client.live import REPO, LiveServer
 from tests.factories import asset_body, steam_turbine
-from tests.helpers import free_port
+from tests.helpers import build_fleet, free_port
 
 MISSING = "00000000-0000-0000-0000-000000000000"
 
@@ -85,6 +87,26 @@ def test_assets_commands_rul_replay_and_json(live: LiveServer, client: Resonance
     assert code == 0 and "measurements (5 of 40)" in out
     code, out, _ = run(live, "assets", "delete", aid)
     assert (code, out.strip()) == (0, f"deleted asset {aid}")
+
+
+def test_fleets_commands(live: LiveServer, client: ResonanceClient) -> None:
+    """A fleet posted over HTTP is fitted, listed and shown by the command as the API answers."""
+    with httpx.Client(base_url=live.url) as http:
+        build_fleet(http, "cli-rotors", n=5)
+    code, out, err = run(live, "fleets", "show", "cli-rotors")
+    assert code == 3 and out == "" and "no succeeded prior fit" in err
+    code, out, err = run(live, "fleets", "fit", "cli-rotors", "--json")
+    assert (code, err) == (0, ""), err
+    fit = FleetFitPublic.model_validate_json(out)
+    assert fit.status == "succeeded" and fit.n_components == 5
+    assert client.read_fleet_prior("cli-rotors") == fit
+    code, out, _ = run(live, "fleets", "show", "cli-rotors")
+    assert code == 0 and out.startswith(f"fleet cli-rotors: fit {fit.id}, 5 components")
+    assert f"{fit.mean[0]:.5g}" in out and "measurement noise" in out and "check on its own members" in out
+    code, out, _ = run(live, "fleets", "list")
+    assert code == 0 and any("cli-rotors" in line and fit.id in line for line in out.splitlines())
+    code, out, err = run(live, "fleets", "fit", "cli-nobody")
+    assert code == 3 and "no components" in err
 
 
 def test_openapi_command(live: LiveServer, tmp_path: Path) -> None:
