@@ -299,3 +299,18 @@ def test_fleets_list_shows_the_latest_fit() -> None:
     code, out, _ = _run_with(["fleets", "list", "--limit", "5"], Answers((200, page)))
     assert code == 0 and "fleets (2 of 2)" in out
     assert any("rotors" in line and "fit-1" in line and "2026-12-01T10:00:08" in line for line in out.splitlines())
+
+
+def test_fleets_show_gives_the_levels_of_a_method_without_a_disturbance_only_when_one_is_kept() -> None:
+    plain = {"measurement_noise_m": 1e-4, "process_noise": 0.1375}
+    kept = _fit_body()
+    kept["noise"] |= {"disturbance_scale": 0.2, "disturbance_memory_cycles": 11300.0, "without_disturbance": plain,
+                      "disturbance": {"supported": True, "fitted_scale": 0.2, "fitted_memory_cycles": 11300.0,
+                                      "log_likelihood_gain": 1820.0, "parameters": 2, "criterion": "AIC"}}
+    code, out, _ = _run_with(["fleets", "show", "rotors"], Answers((200, kept)))
+    assert code == 0 and "yes: log-likelihood gain 1,820 for 2 parameters" in out
+    assert any("without a disturbance: σ_w" in line and "0.1375" in line for line in out.splitlines())
+    dropped = _fit_body()
+    dropped["noise"] |= {"without_disturbance": plain}
+    code, out, _ = _run_with(["fleets", "show", "rotors"], Answers((200, dropped)))
+    assert code == 0 and "without a disturbance" not in out
