@@ -237,7 +237,8 @@ def test_fleets_fit_shows_the_prior_with_its_sd_and_correlation() -> None:
     assert (req.method, req.url.path, req.content) == ("POST", "/v1/fleets/rotors/prior", b"")
     assert "wait" not in req.url.params
     row = next(line for line in out.splitlines() if "log10 C" in line and "-9.9" in line)
-    assert "0.2" in row and "-0.9" in row  # sd √0.04; correlation −0.018 / (0.2 · 0.1)
+    # the predictive cov's sd √0.04 and correlation −0.018 / (0.2 · 0.1), not the population cov's (−0.968)
+    assert [c.strip() for c in row.strip("│ ").split("│")] == ["log10 C", "-9.9", "0.2", "-0.9"]
     assert "left out a1/c9: 4 measurements" in out and "warning" not in out
 
 
