@@ -150,22 +150,38 @@ def test_a_correction_moves_the_rul_the_way_its_sign_says():
     assert runs["slow"] / runs["plain"] == pytest.approx(math.exp(0.2), rel=1e-9)
 
 
-#: Values of the engine before the correction existed (same seeds): a model without the
-#: field must give them bit for bit (sum of the cracks after four readings, a middle RUL).
-#: The RULs of ``pf_upi`` and ``coupling_aware`` (a disturbance with a memory) are those of the
-#: quadrature that counts the fluctuation's mean effect (docs/rul.md), 0.35 % shorter than
-#: before it (94,670.04 and 89,549.13 cycles); their states are unchanged.
-UNCORRECTED = {"pf": (4.526600935467618, 105780.57821578778), "pf_mh": (4.520480306570303, 109195.54099958582),
-               "pf_upi": (4.529147047757408, 94334.95201910418),
-               "coupling_aware": (4.521307879005639, 89230.2153402692),
-               "resample_move": (4.52542938468429, 105956.9078377307)}
+#: A correction that is zero everywhere: it takes the corrected code path (the knots, the
+#: interpolation, the quadrature of a corrected rate) but adds nothing to the log rate.
+ZERO_CORRECTION = {"knots_m": [0.01, 0.04], "values": [0.0, 0.0]}
+
+
+def _tracked(model: dict, method: str) -> Estimator:
+    est = Estimator.create(model, {"method": method, **ESTIMATOR}, n_particles=300, seed=7)
+    for c, y in READINGS:
+        est.update(c, y)
+    return est
 
 
 @pytest.mark.parametrize("method", METHODS)
 def test_without_the_field_every_result_is_bit_identical(method):
-    for model in (MT, dict(MT, rate_correction=None)):
-        est = Estimator.create(model, {"method": method, **ESTIMATOR}, n_particles=300, seed=7)
-        for c, y in READINGS:
-            est.update(c, y)
-        got = (float(est.cloud.a.sum()), float(np.sort(est.rul_distribution().times)[150]))
-        assert got == UNCORRECTED[method]
+    """A model without ``rate_correction``, with it null, and with a zero correction agree.
+
+    Both sides are computed in this run, so the comparison holds on any CPU (numpy's SIMD
+    kernels may change the last bits between machines, never within one run). Without the
+    field and with it null the whole stored session is the same bytes. A zero correction
+    passes through the correction's code: every state is bit-identical (adding 0.0 to the
+    log rate is exact), and its RUL, integrated by the corrected quadrature instead of the
+    closed form, agrees to 1e-12 relative — far below any change of the algorithm (the
+    smallest ever made moved these RULs by 0.35 %) and far above rounding.
+    """
+    plain = _tracked(MT, method)
+    null = _tracked(dict(MT, rate_correction=None), method)
+    zero = _tracked(dict(MT, rate_correction=ZERO_CORRECTION), method)
+    assert null.to_bytes() == plain.to_bytes()
+    assert plain.model.correction is None and zero.model.correction is not None
+    np.testing.assert_array_equal(zero.cloud.a, plain.cloud.a)
+    np.testing.assert_array_equal(zero.cloud.logw, plain.cloud.logw)
+    for name in ("log10_c", "m"):
+        np.testing.assert_array_equal(getattr(zero.cloud, name), getattr(plain.cloud, name))
+    np.testing.assert_allclose(np.sort(zero.rul_distribution().times), np.sort(plain.rul_distribution().times),
+                               rtol=1e-12, atol=0)
