@@ -15,18 +15,25 @@ WORKERS ?= $(shell $(PYTHON) -c 'import os; print(min(4, len(os.sched_getaffinit
 METRICS_DIR ?= var/metrics
 export DATABASE_URL LOG_LEVEL
 
-.PHONY: install migrate run lint test openapi bench bench-quick clean
+.PHONY: install install-dev migrate run lint test openapi bench bench-quick clean
 
 $(PY):
 	@test -n "$(PYTHON)" || { echo "Python 3.11 or newer is needed (python3 on PATH)"; exit 1; }
 	$(PYTHON) -m venv $(VENV)
 
+# Serving needs the package alone; the tests, lint and benchmarks add the dev extra.
 $(VENV)/.installed: pyproject.toml | $(PY)
 	$(PY) -m pip install --quiet --upgrade pip
+	$(PY) -m pip install --quiet -e .
+	touch $@
+
+$(VENV)/.installed-dev: $(VENV)/.installed
 	$(PY) -m pip install --quiet -e '.[dev]'
 	touch $@
 
 install: $(VENV)/.installed
+
+install-dev: $(VENV)/.installed-dev
 
 migrate: install
 	$(PY) -m alembic upgrade head
@@ -37,17 +44,17 @@ run: migrate
 	PROMETHEUS_MULTIPROC_DIR=$(abspath $(METRICS_DIR)) $(PY) -m app.serve --host $(HOST) --port $(PORT) --workers $(WORKERS) --log-level $(shell echo $(LOG_LEVEL) | tr A-Z a-z)
 
 # Lint and types first (configuration in pyproject.toml), then the whole suite.
-lint: install
+lint: install-dev
 	$(PY) -m ruff check app tests bench migrations examples
 	$(PY) -m mypy
 
 test: lint
 	$(PY) -m pytest
 
-openapi: install
+openapi: install-dev
 	$(PY) -m app.openapi_export
 
-$(VENV)/.installed-bench: $(VENV)/.installed
+$(VENV)/.installed-bench: $(VENV)/.installed-dev
 	$(PY) -m pip install --quiet -e '.[dev,bench]'
 	touch $@
 
@@ -59,7 +66,7 @@ bench-quick: $(VENV)/.installed-bench
 
 # The Locust load test (docs/benchmarks.md, "Load test (Locust)"); LOAD_ARGS='--users 5 --seconds 10 --assets 20' for a smoke.
 .PHONY: load
-$(VENV)/.installed-load: $(VENV)/.installed
+$(VENV)/.installed-load: $(VENV)/.installed-dev
 	$(PY) -m pip install --quiet -e '.[dev,load]'
 	touch $@
 

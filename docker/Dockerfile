@@ -14,7 +14,8 @@ RUN pip install --no-cache-dir -e '.[postgres]' && useradd --system --home /srv 
     && mkdir -p /srv/var && chown resonance /srv/var
 USER resonance
 EXPOSE 8000
-HEALTHCHECK CMD python -c "import urllib.request; urllib.request.urlopen('http://127.0.0.1:8000/healthz')"
+# Shell form, so the port is the container's PORT at run time (docker run -e PORT=9000 too).
+HEALTHCHECK CMD python -c "import urllib.request; urllib.request.urlopen('http://127.0.0.1:${PORT}/healthz')"
 # Per-process metric files summed by /metrics (docs/sessions.md); emptied at every start.
 ENV METRICS_DIR=/tmp/resonance-metrics
 CMD ["sh", "-c", "alembic upgrade head && python -m app.seed examples/steam_turbine.json && rm -rf $METRICS_DIR && mkdir -p $METRICS_DIR && export PROMETHEUS_MULTIPROC_DIR=$METRICS_DIR && exec python -m app.serve --host $HOST --port $PORT --workers $WORKERS"]

@@ -1,7 +1,9 @@
 # Resonance on several machines' worth of processes: PostgreSQL, a one-shot migration, N API
 # replicas and HAProxy balancing by least connections. Start from the repository root:
-#   cp .env.example .env   # then set the passwords and keys
-#   docker compose -f docker/compose.yaml up -d --scale api=3
+#   cp .env.example docker/.env   # then set the passwords and keys
+#   docker compose -f docker/compose.yaml up -d
+# Compose reads .env from the project directory, the folder of the first -f file (docker/),
+# not from the working directory.
 # docs/deploy.md explains every service and the sizing.
 name: resonance
 
@@ -29,6 +31,9 @@ services:
     command: ["sh", "-c", "alembic upgrade head && python -m app.seed examples/steam_turbine.json"]
     environment:
       DATABASE_URL: postgresql+psycopg://resonance:${POSTGRES_PASSWORD}@db:5432/resonance
+      # the example system belongs to SEED_TENANT, or else to the first tenant of PHM_API_KEYS
+      PHM_API_KEYS: ${PHM_API_KEYS:?set PHM_API_KEYS in .env}
+      SEED_TENANT: ${SEED_TENANT:-}
     depends_on:
       db:
         condition: service_healthy

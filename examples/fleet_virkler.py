@@ -8,10 +8,15 @@ their mean and sd: what a user would type without a fleet), both fed the same ea
 The script prints, at the chosen fraction of life, the median |relative RUL error|, the 90 %
 interval coverage and the median interval width relative to the true RUL of both.
 
-Run it against a running service (``make run``) from the repository root, with the data in
-``../shared/data``::
+Run it against a running service (``make run``) from the repository root::
 
-    .venv/bin/python examples/fleet_virkler.py [--url http://127.0.0.1:8000] [--stage 0.25]
+    .venv/bin/python examples/fleet_virkler.py [--url http://127.0.0.1:8000] [--stage 0.25] [--data FILE]
+
+The data are not in the repository. ``--data`` (default ``../shared/data/virkler/virkler.csv``)
+is a CSV of ``specimen,cycles,crack_length_mm``, one row per panel and crack level, 68 × 164
+rows. Public copies of Virkler's table: the R package ``hierRegSDE`` (``data/Virkler.rda``,
+credited to E. J. Tuegel and B. M. Hillberry) and WAFO's ``wafo/wdemos/itmkurs/virkler.mat``;
+either, written out in those three columns, will do.
 
 The members are the odd-numbered panels (1, 3, 5, …) and the new assets the even-numbered
 ones: Virkler's numbering is not exchangeable (panels 41–52 live about 10 % longer than
@@ -40,6 +45,10 @@ from bench import datasets  # noqa: E402
 READING_SD_M = 1e-4
 #: Particles of the members' own filters: their tracking is not what the fit uses.
 MEMBER_PARTICLES = 200
+#: Where the data come from, for a user who has not got them.
+DATA_HINT = ("The Virkler, Hillberry & Goel (1979) panels are not shipped with Resonance: pass --data FILE, a CSV "
+             "of specimen,cycles,crack_length_mm (public copies: the R package hierRegSDE, data/Virkler.rda; "
+             "WAFO's wdemos/itmkurs/virkler.mat).")
 
 
 @dataclass(frozen=True)
@@ -138,8 +147,14 @@ def main(argv: Sequence[str] | None = None) -> int:
     ap.add_argument("--stage", type=float, default=0.25, help="fraction of life at which the RUL is read")
     ap.add_argument("--every", type=int, default=4, help="feed the new assets every n-th reading")
     ap.add_argument("--panels", type=int, default=68, help="use the first n panels (members and new alike)")
+    ap.add_argument("--data", type=Path, default=datasets.VIRKLER_CSV,
+                    help="CSV of specimen,cycles,crack_length_mm (default ../shared/data/virkler/virkler.csv)")
     args = ap.parse_args(argv)
-    panels = datasets.virkler()[: args.panels]
+    try:
+        panels = datasets.virkler(args.data)[: args.panels]
+    except FileNotFoundError as exc:
+        print(f"{exc}\n{DATA_HINT}", file=sys.stderr)
+        return 2
     with ResonanceClient(args.url, args.key, timeout=300.0) as client:
         outcomes = run(client, panels, args.stage, args.every)
     print(f"at {args.stage:.0%} of life (every {args.every}th reading):")

@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import re
 
+import pytest
 import yaml
 
 from tests.factories import REPO
@@ -62,3 +63,73 @@ def test_the_image_starts_what_make_run_starts():
         assert step in cmd and step in run, step
     assert "alembic upgrade head" in cmd and "migrate" in run
     assert "'.[postgres]'" in dockerfile, "the image needs the PostgreSQL driver for the compose deployment"
+
+
+def _env_example() -> dict[str, str]:
+    text = (REPO / ".env.example").read_text(encoding="utf-8")
+    return dict(re.findall(r"^([A-Z_]+)=(.*)$", text, re.M))
+
+
+def _interpolate(value: str, env: dict[str, str]) -> str:
+    """Compose's ``${VAR}``, ``${VAR:-default}`` and ``${VAR:?message}`` over ``env``."""
+    def one(found: re.Match) -> str:
+        name, op, arg = found.group(1), found.group(2), found.group(3) or ""
+        given = env.get(name, "")
+        if op == ":?" and not given:
+            raise KeyError(f"{name} is required: {arg}")
+        return given or (arg if op == ":-" else "")
+    return re.sub(r"\$\{([A-Z_]+)(?:(:-|:\?)([^}]*))?\}", one, value)
+
+
+def test_the_documented_compose_start_finds_its_env_file_and_every_required_variable():
+    """`cp .env.example X` then `docker compose -f F up`: X must be F's folder's .env (Compose's
+    project directory), and with the example's values every `${VAR:?}` resolves."""
+    doc = (REPO / "docs" / "deploy.md").read_text(encoding="utf-8")
+    copied = re.search(r"^cp \.env\.example (\S+)", doc, re.M).group(1)
+    compose_file = re.search(r"^docker compose -f (\S+) up -d$", doc, re.M).group(1)
+    assert (REPO / copied).resolve() == (REPO / compose_file).parent.resolve() / ".env", (copied, compose_file)
+    assert (REPO / compose_file).resolve() == COMPOSE.resolve()
+    env = _env_example()
+    for service in _compose()["services"].values():
+        for value in (service.get("environment") or {}).values():
+            _interpolate(str(value), env)  # raises on a required variable the example leaves empty
+    with pytest.raises(KeyError, match="POSTGRES_PASSWORD"):  # the check itself: an empty .env stops the start
+        _interpolate(str(_compose()["services"]["db"]["environment"]["POSTGRES_PASSWORD"]), {})
+
+
+def test_the_example_system_is_seeded_for_the_tenant_the_api_serves():
+    """The one-shot seed sees the API's keys (and SEED_TENANT), so it picks the first key's tenant."""
+    services = _compose()["services"]
+    migrate, api = services["migrate"]["environment"], services["api"]["environment"]
+    assert "app.seed" in " ".join(services["migrate"]["command"])
+    env = _env_example()
+    assert _interpolate(migrate["PHM_API_KEYS"], env) == _interpolate(api["PHM_API_KEYS"], env)
+    assert "SEED_TENANT" in migrate
+
+
+def test_the_seed_picks_seed_tenant_then_the_first_key_tenant(monkeypatch):
+    from app.config import get_settings
+    from app.seed import seed_tenant
+
+    monkeypatch.delenv("PHM_API_KEYS_FILE", raising=False)
+    monkeypatch.setenv("PHM_API_KEYS", "plant-a:ka,plant-b:kb")
+    monkeypatch.setenv("SEED_TENANT", "")
+    get_settings.cache_clear()
+    try:
+        assert seed_tenant() == "plant-a"
+        monkeypatch.setenv("SEED_TENANT", "plant-b")
+        assert seed_tenant() == "plant-b"
+    finally:
+        get_settings.cache_clear()
+
+
+def test_the_proxy_does_not_publish_metrics():
+    cfg = (REPO / "docker" / "haproxy.cfg").read_text(encoding="utf-8")
+    public = cfg.split("frontend public", 1)[1].split("\nbackend", 1)[0]
+    assert re.search(r"^\s*http-request deny .*if \{ path,url_dec -m beg /metrics \}\s*$", public, re.M)
+
+
+def test_the_image_health_check_follows_its_port():
+    dockerfile = (REPO / "docker" / "Dockerfile").read_text(encoding="utf-8")
+    check = re.search(r"^HEALTHCHECK (.*)$", dockerfile, re.M).group(1)
+    assert "${PORT}" in check and ":8000" not in check and not check.startswith("CMD [")

@@ -45,3 +45,12 @@ def test_a_fleet_fitted_over_http_gives_new_assets_a_better_early_life_rul(tmp_p
     assert fleet["median_error"] < 0.6 * independent["median_error"], s
     assert fleet["median_width"] < 0.6 * independent["median_width"], s
     assert fleet["coverage_90"] >= 0.75, s
+
+
+def test_without_its_data_the_fleet_example_says_where_they_come_from(tmp_path, capsys):
+    """No traceback: exit 2, the missing file and the data's public sources on stderr."""
+    example = _load("fleet_virkler")
+    missing = tmp_path / "virkler.csv"
+    assert example.main(["--data", str(missing), "--url", "http://127.0.0.1:9"]) == 2
+    err = capsys.readouterr().err
+    assert str(missing) in err and "specimen,cycles,crack_length_mm" in err and "hierRegSDE" in err
