@@ -112,3 +112,27 @@ def test_a_python_client_generates_from_the_document(tmp_path):
         sys.path.remove(str(tmp_path))
         for name in [n for n in sys.modules if n == "resonance_api" or n.startswith("resonance_api.")]:
             del sys.modules[name]
+
+
+def test_integer_schemas_have_integer_bounds():
+    """An integer's bounds are JSON integers (a float 9.223372036854776e+18 is not the bound it
+    stands for); found in the committed document, with a hand-made one to show the walk works."""
+    from app.api.openapi_extras import integer_bounds
+
+    def walk(node, found):
+        if isinstance(node, dict):
+            if node.get("type") == "integer":
+                found.extend((k, v) for k, v in node.items() if k in ("minimum", "maximum"))
+            for value in node.values():
+                walk(value, found)
+        elif isinstance(node, list):
+            for value in node:
+                walk(value, found)
+        return found
+
+    bounds = walk(json.loads(OPENAPI.read_text(encoding="utf-8")), [])
+    assert bounds and all(type(v) is int for _, v in bounds), [b for b in bounds if type(b[1]) is not int]
+    made = integer_bounds({"anyOf": [{"type": "integer", "maximum": 9007199254740991.0, "minimum": 0.0},
+                                     {"type": "number", "maximum": 1.0}]})
+    assert made["anyOf"][0] == {"type": "integer", "maximum": 9007199254740991, "minimum": 0}
+    assert type(made["anyOf"][1]["maximum"]) is float

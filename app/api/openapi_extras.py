@@ -21,6 +21,24 @@ from app.schemas.assets import Estimate, MeasurementBatch, MeasurementIn
 
 EXTRA_MODELS: tuple[type[BaseModel], ...] = (MeasurementBatch, MeasurementIn, Estimate)
 REF_TEMPLATE = "#/components/schemas/{model}"
+#: Bounds FastAPI's document models hold as floats; on an integer schema they are written as
+#: integers again, so 2^53 − 1 reads as 9007199254740991, not 9007199254740991.0.
+INTEGER_BOUNDS = ("minimum", "maximum", "exclusiveMinimum", "exclusiveMaximum", "multipleOf")
+
+
+def integer_bounds(node: Any) -> Any:
+    """``node`` with the bounds of every ``"type": "integer"`` schema in it written as integers."""
+    if isinstance(node, list):
+        return [integer_bounds(item) for item in node]
+    if not isinstance(node, dict):
+        return node
+    out = {key: integer_bounds(value) for key, value in node.items()}
+    if out.get("type") == "integer":
+        for key in INTEGER_BOUNDS:
+            value = out.get(key)
+            if isinstance(value, float) and value.is_integer():
+                out[key] = int(value)
+    return out
 
 
 def operation_id(route: APIRoute) -> str:
@@ -40,7 +58,7 @@ def install_openapi_extras(app: FastAPI) -> None:
                 for name, definition in body.pop("$defs", {}).items():
                     components.setdefault(name, definition)
                 components.setdefault(model.__name__, body)
-            app.openapi_schema = schema
+            app.openapi_schema = integer_bounds(schema)
         return app.openapi_schema
 
     app.openapi = openapi  # type: ignore[method-assign]

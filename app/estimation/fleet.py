@@ -90,7 +90,7 @@ class FleetSettings(StrictModel):
     #: Particles and members of that check.
     n_particles: Annotated[int, Field(ge=100, le=5000)] = 500
     max_scored_components: Annotated[int, Field(ge=3, le=200)] = 24
-    seed: Annotated[int, Field(ge=0, le=2**63 - 1)] = 0
+    seed: Annotated[int, Field(ge=0, le=2**53 - 1)] = 0  # exact in every JSON reader, as an asset's
     #: The shared model-form correction g(a) of the log rate (SPEC §6): piecewise linear in the
     #: crack length (``crack``) or its logarithm (``log_crack``), or none.
     rate_correction: Literal["none", "crack", "log_crack"] = "none"

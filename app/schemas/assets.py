@@ -20,7 +20,9 @@ from app.schemas.fleets import FleetName, PriorSource
 
 ComponentId = Annotated[str, Field(min_length=1, max_length=64, pattern=r"^[A-Za-z0-9_.:-]+$")]
 MAX_BATCH = 5000
-MAX_SEED = 2**63 - 1
+#: Largest seed: 2^53 − 1, the largest integer a JSON number keeps exactly in every client
+#: (JavaScript and jq read numbers as doubles), so a seed copied from an answer is the seed.
+MAX_SEED = 2**53 - 1
 
 
 class ComponentCreate(StrictModel):

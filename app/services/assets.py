@@ -36,7 +36,7 @@ from app.estimation.config import (
     new_component_estimator,
 )
 from app.fram.allocation import allocate_particles, disturbance_scales
-from app.schemas.assets import AssetCreate
+from app.schemas.assets import MAX_SEED, AssetCreate
 from app.services.errors import Invalid, NotFound, asset_not_found
 from app.services.fleet_priors import FleetPrior, fleet_prior, merged_estimator, merged_model, plain_model
 from app.services.quotas import quota_guard
@@ -167,7 +167,7 @@ def create_asset(session: Session, tenant: str, body: AssetCreate) -> Asset:
             raise Invalid.at(["system_id"], f"system {body.system_id!r} does not exist") from None
     components = resolve_components(session, tenant, body)
     resolved = _resolve(components, body.particle_budget, system)
-    seed = body.seed if body.seed is not None else secrets.randbits(63)
+    seed = body.seed if body.seed is not None else secrets.randbits(MAX_SEED.bit_length())
     asset = Asset(id=str(uuid.uuid4()), tenant=tenant, name=body.name, system_id=body.system_id,
                   particle_budget=body.particle_budget, fleet=body.fleet, seed=seed, version=0)
     for position, (comp, (n, sigma)) in enumerate(zip(components, resolved, strict=True)):

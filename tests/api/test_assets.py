@@ -78,12 +78,30 @@ def test_coupling_aware_counts_come_from_the_system_allocation(client):
     (lambda b: b["components"][0]["estimator"].update(resampler="nope"), ["body", "components", 0, "estimator"]),
     (lambda b: b.update(components=[]), ["body", "components"]),
     (lambda b: b.update(seed=-1), ["body", "seed"]),
+    (lambda b: b.update(seed=2**53), ["body", "seed"]),
 ])
 def test_invalid_assets_are_422_and_store_nothing(client, mutate, loc):
     body = asset_body()
     mutate(body)
     assert_problem(client.post("/v1/assets", json=body), 422, loc)
     assert client.get("/v1/assets").json()["total"] == 0
+
+
+def test_seeds_are_exact_in_every_json_reader(client):
+    """Seeds are at most 2^53 − 1, the largest integer a double holds exactly (JavaScript, jq):
+    the service's own choices, the largest explicit one, and the document's maximum."""
+    import json
+
+    body = asset_body()
+    body.pop("seed", None)
+    chosen = [_create(client, dict(body, name=f"a{i}"))["seed"] for i in range(40)]
+    assert all(0 <= s <= 2**53 - 1 for s in chosen)
+    assert max(chosen) > 2**48, "the service's seeds use the whole 53-bit range"
+    assert all(float(s) == s and json.loads(json.dumps(float(s))) == s for s in chosen)
+    assert _create(client, dict(asset_body(), seed=2**53 - 1))["seed"] == 2**53 - 1
+    schema = client.get("/openapi.json").json()["components"]["schemas"]["AssetCreate"]["properties"]["seed"]
+    maxima = [branch.get("maximum") for branch in schema.get("anyOf", [schema])]
+    assert 2**53 - 1 in maxima and all(type(m) is int for m in maxima if m is not None)
 
 
 def test_unit_of_a_system_must_exist(client):
