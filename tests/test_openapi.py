@@ -108,6 +108,9 @@ def test_a_python_client_generates_from_the_document(tmp_path):
                        "resonance_api.api.fleets.fit_fleet_prior"):
             assert callable(importlib.import_module(module).sync), module
         assert hasattr(importlib.import_module("resonance_api.client"), "Client")
+        # security is optional in the document (an open service needs no key): a plain client will do
+        read = (out / "api" / "assets" / "read_asset.py").read_text()
+        assert "client: AuthenticatedClient | Client" in read
     finally:
         sys.path.remove(str(tmp_path))
         for name in [n for n in sys.modules if n == "resonance_api" or n.startswith("resonance_api.")]:
@@ -136,3 +139,17 @@ def test_integer_schemas_have_integer_bounds():
                                      {"type": "number", "maximum": 1.0}]})
     assert made["anyOf"][0] == {"type": "integer", "maximum": 9007199254740991, "minimum": 0}
     assert type(made["anyOf"][1]["maximum"]) is float
+
+
+def test_every_422_is_a_problem_and_security_is_stated_once_with_an_open_option():
+    spec = json.loads(OPENAPI.read_text(encoding="utf-8"))
+    assert "HTTPValidationError" not in json.dumps(spec)
+    for path, item in spec["paths"].items():
+        for method, op in item.items():
+            if "422" in op["responses"]:
+                content = op["responses"]["422"]["content"]
+                assert content["application/problem+json"]["schema"] == {"$ref": "#/components/schemas/Problem"}, \
+                    f"{method} {path}"
+            assert "security" not in op, f"{method} {path} states its own security"
+    assert spec["security"][0] == {} and {"HTTPBearer": []} in spec["security"]
+    assert set(spec["components"]["securitySchemes"]) == {"HTTPBearer", "APIKeyHeader"}

@@ -17,6 +17,8 @@ from fastapi.openapi.utils import get_openapi
 from fastapi.routing import APIRoute
 from pydantic import BaseModel
 
+from app.api.problem_document import PROBLEM_MEDIA_TYPE
+from app.api.problems import problem_responses
 from app.schemas.assets import Estimate, MeasurementBatch, MeasurementIn
 
 EXTRA_MODELS: tuple[type[BaseModel], ...] = (MeasurementBatch, MeasurementIn, Estimate)
@@ -41,6 +43,52 @@ def integer_bounds(node: Any) -> Any:
     return out
 
 
+#: Who may call: without a key when the service runs open (``{}``, no requirement), else a key
+#: as a bearer token or in ``X-API-Key``. Declared once for the document instead of per
+#: operation, so generated clients accept a plain client as well as an authenticated one.
+SECURITY: list[dict[str, list[str]]] = [{}, {"HTTPBearer": []}, {"APIKeyHeader": []}]
+SECURITY_NOTE = """
+
+**Keys.** With `PHM_API_KEYS` set, every `/v1` operation needs a key, as
+`Authorization: Bearer <key>` or `X-API-Key: <key>`, and answers 401 without one; without it
+the service runs open and no key is needed. The document says so once, with an empty
+requirement beside the two schemes."""
+
+
+def problem_422(schema: dict[str, Any]) -> None:
+    """Every 422 of ``schema`` documented as a Problem; FastAPI's own validation schemas dropped.
+
+    FastAPI declares ``HTTPValidationError`` for an operation with parameters that declares no
+    422 of its own, but the service answers every validation error with a Problem. A webhook
+    payload's 422 (the receiver's answer, which the service only records) is left out.
+    """
+    problem = problem_responses(422)[422]
+    entry = {"description": problem["description"],
+             "content": {media: {"schema": {"$ref": "#/components/schemas/Problem"}}
+                         for media in (PROBLEM_MEDIA_TYPE, "application/json")}}
+    for item in schema.get("paths", {}).values():
+        for operation in item.values():
+            responses = operation.get("responses", {})
+            if "HTTPValidationError" in str(responses.get("422", "")):
+                responses["422"] = entry
+    for item in schema.get("webhooks", {}).values():  # what a receiver answers is its own business
+        for operation in item.values():
+            if "HTTPValidationError" in str(operation.get("responses", {}).get("422", "")):
+                del operation["responses"]["422"]
+    schemas = schema.get("components", {}).get("schemas", {})
+    for name in ("HTTPValidationError", "ValidationError"):
+        schemas.pop(name, None)
+
+
+def document_security(schema: dict[str, Any]) -> None:
+    """The requirement stated once for the document (:data:`SECURITY`), none per operation."""
+    for item in schema.get("paths", {}).values():
+        for operation in item.values():
+            operation.pop("security", None)
+    schema["security"] = SECURITY
+    schema["info"]["description"] = schema["info"].get("description", "") + SECURITY_NOTE
+
+
 def operation_id(route: APIRoute) -> str:
     """The route's operationId: its endpoint's name in lower camel case."""
     head, *rest = route.name.split("_")
@@ -58,6 +106,8 @@ def install_openapi_extras(app: FastAPI) -> None:
                 for name, definition in body.pop("$defs", {}).items():
                     components.setdefault(name, definition)
                 components.setdefault(model.__name__, body)
+            problem_422(schema)
+            document_security(schema)
             app.openapi_schema = integer_bounds(schema)
         return app.openapi_schema
 
