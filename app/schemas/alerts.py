@@ -14,18 +14,18 @@ EVENT_TYPES = ("raised", "cleared")
 ENGINE_EVENTS = ("degenerate", "forced", "robust", "rebuilt")
 
 
-class FailureProbability(StrictModel):
+class FailureProbabilityCondition(StrictModel):
     horizon_cycles: float = Field(gt=0, le=1e12, allow_inf_nan=False,
                                   description="P(failure within this many cycles from now).")
     at_least: float = Field(gt=0, le=1, allow_inf_nan=False, description="Raised at or above this probability.")
 
 
-class RulQuantile(StrictModel):
+class RulQuantileCondition(StrictModel):
     q: float = Field(gt=0, lt=1, allow_inf_nan=False, description="The RUL quantile, e.g. 0.05.")
     at_most: float = Field(gt=0, le=1e12, allow_inf_nan=False, description="Raised at or below this many cycles.")
 
 
-class CrackMean(StrictModel):
+class CrackMeanCondition(StrictModel):
     at_least: float = Field(gt=0, le=10, allow_inf_nan=False, description="Raised at or above this crack mean (m).")
 
 
@@ -44,9 +44,9 @@ class Condition(StrictModel):
 
     model_config = ConfigDict(extra="forbid", json_schema_extra=_one_of)
 
-    failure_probability: FailureProbability | None = None
-    rul_quantile: RulQuantile | None = None
-    crack_mean_m: CrackMean | None = None
+    failure_probability: FailureProbabilityCondition | None = None
+    rul_quantile: RulQuantileCondition | None = None
+    crack_mean_m: CrackMeanCondition | None = None
     engine_event: Literal["degenerate", "forced", "robust", "rebuilt"] | None = Field(
         default=None, description="Raised by the measurement that made the engine do this; "
                                   "cleared by the next one that did not.")
