@@ -153,3 +153,10 @@ def test_every_422_is_a_problem_and_security_is_stated_once_with_an_open_option(
             assert "security" not in op, f"{method} {path} states its own security"
     assert spec["security"][0] == {} and {"HTTPBearer": []} in spec["security"]
     assert set(spec["components"]["securitySchemes"]) == {"HTTPBearer", "APIKeyHeader"}
+
+
+def test_every_schema_has_one_name_of_its_own():
+    """Two models of one name are published as ``Name-Input`` and ``Name-Output``, which generated
+    clients cannot tell apart (openapi-python-client dropped the RUL answers over it)."""
+    names = json.loads(OPENAPI.read_text(encoding="utf-8"))["components"]["schemas"]
+    assert not [n for n in names if n.endswith(("-Input", "-Output"))]
