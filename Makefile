@@ -44,8 +44,10 @@ lint: install
 test: lint
 	$(PY) -m pytest
 
+# The exported document, then the client's models generated from it (settings in pyproject.toml).
 openapi: install
 	$(PY) -m app.openapi_export
+	$(VENV)/bin/datamodel-codegen
 
 $(VENV)/.installed-bench: $(VENV)/.installed
 	$(PY) -m pip install --quiet -e '.[dev,bench]'
