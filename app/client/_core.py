@@ -1,8 +1,11 @@
 """What the sync and async clients share: settings, the retry rule, and one description per endpoint.
 
-Every endpoint is described once, as a :class:`Call` (method, path, query, body, whether a
+Every operation of openapi/openapi.json is described once, as a function named after its
+``operationId`` in snake case returning a :class:`Call` (method, path, query, body, whether a
 retry is safe, and how to read the answer); :class:`~app.client.ResonanceClient` and
-:class:`~app.client.AsyncResonanceClient` only send it.
+:class:`~app.client.AsyncResonanceClient` only send it. Answers are read into the models of
+:mod:`app.client.models` (generated from the document), imported on the first answer read so
+that importing the client stays cheap.
 """
 
 from __future__ import annotations
@@ -12,42 +15,17 @@ import os
 import random
 from collections.abc import Callable, Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
-from typing import TYPE_CHECKING, Any, Generic, TypeVar
+from typing import TYPE_CHECKING, Any, Generic, TypeAlias, TypeVar
 from urllib.parse import quote
 
 import httpx
-from pydantic import BaseModel
 
-from app.client.errors import ResonanceError
-from app.schemas.assets import (
-    AssetCreate,
-    AssetPublic,
-    AssetRul,
-    AssetsPublic,
-    AssetState,
-    Estimate,
-    HistoryPublic,
-    MeasurementChanged,
-    MeasurementChangesPublic,
-    MeasurementCorrection,
-    MeasurementIn,
-    MeasurementsApplied,
-    MeasurementsPublic,
-)
-from app.schemas.fleets import FleetFitPublic, FleetsPublic
-from app.schemas.systems import (
-    AllocationPublic,
-    CouplingPublic,
-    GraphPublic,
-    SystemCreated,
-    SystemImported,
-    SystemPublic,
-    SystemsPublic,
-)
+from app.client.errors import ResonanceError, UnexpectedAnswer
 
 if TYPE_CHECKING:
-    from app.api.problems import Problem
-    from app.api.routes.health import Health, Readiness
+    from pydantic import BaseModel
+
+    from app.client import models as m
 
 T = TypeVar("T")
 
@@ -58,16 +36,37 @@ KEY_ENV = "RESONANCE_API_KEY"
 DEFAULT_TIMEOUT = httpx.Timeout(60.0, connect=5.0)
 NDJSON = "application/x-ndjson"
 JSON = "application/json"
-
-Body = BaseModel | Mapping[str, Any]
-MeasurementLike = MeasurementIn | Mapping[str, Any]
-
-
 PROBLEM_MEDIA = "application/problem+json"
+
+if TYPE_CHECKING:
+    #: a request body: a model of :mod:`app.client.models` (only the fields set are sent) or a mapping (as it is)
+    Body: TypeAlias = BaseModel | Mapping[str, Any]
+    MeasurementLike: TypeAlias = m.MeasurementIn | Mapping[str, Any]
+else:  # pydantic is imported with the first answer read, not with the client
+    Body = MeasurementLike = Any
+
+
+def normalise_url(url: str) -> str:
+    """The service's base URL: ``http://`` is assumed when no scheme is given (``localhost:8000``);
+    any scheme but http and https is a ``ValueError`` (it could never be reached)."""
+    text = url.strip()
+    if "://" not in text:
+        text = "http://" + text
+    scheme = text.split("://", 1)[0].lower()
+    if scheme not in ("http", "https"):
+        raise ValueError(f"unsupported URL scheme {scheme!r} in {url!r}: the service's URL starts with "
+                         "http:// or https:// (e.g. http://localhost:8000)")
+    try:
+        host = httpx.URL(text).host
+    except httpx.InvalidURL as exc:
+        raise ValueError(f"{url!r} is not a URL ({exc}); e.g. http://localhost:8000") from None
+    if not host:
+        raise ValueError(f"no host in the URL {url!r} (e.g. http://localhost:8000)")
+    return text.rstrip("/")
 
 
 def resolve_url(url: str | None) -> str:
-    return (url or os.environ.get(URL_ENV) or DEFAULT_URL).rstrip("/")
+    return normalise_url(url or os.environ.get(URL_ENV) or DEFAULT_URL)
 
 
 def resolve_key(api_key: str | None) -> str | None:
@@ -109,26 +108,90 @@ class RetryPolicy:
 
 NO_RETRIES = RetryPolicy(retries=0)
 
+
+@dataclass(frozen=True)
+class RetryNotice:
+    """What a client is about to retry, handed to its ``on_retry`` callback before the wait.
+
+    ``attempt`` counts the retries (1 for the first), ``retries`` is the policy's limit;
+    ``error`` is the connection error, or ``status`` the 503, that made the attempt fail;
+    ``answered`` says whether the service has answered this client at all before (a refused
+    connection then means a restart, not a service that is not there).
+    """
+
+    method: str
+    path: str
+    attempt: int
+    retries: int
+    delay_s: float
+    error: Exception | None
+    status: int | None
+    answered: bool
+
+    @property
+    def not_sent(self) -> bool:
+        """The attempt failed before anything was sent (refused, unresolvable, connect timeout)."""
+        return isinstance(self.error, NOT_SENT)
+
+    def describe(self) -> str:
+        why = f"HTTP {self.status}" if self.status is not None else (str(self.error) or type(self.error).__name__)
+        return (f"{self.method} {self.path}: {why}; retry {self.attempt} of {self.retries} "
+                f"in {self.delay_s:.1f} s")
+
+
+#: ``on_retry(notice)``: called before each retry; returning ``False`` gives up at once
+RetryHook = Callable[[RetryNotice], "bool | None"]
+
 #: connection failures before anything could be sent: retrying repeats nothing
 NOT_SENT = (httpx.ConnectError, httpx.ConnectTimeout, httpx.PoolTimeout)
 #: connection failures that may have happened after the request reached the service
 MAYBE_SENT = (httpx.ReadError, httpx.WriteError, httpx.RemoteProtocolError, httpx.WriteTimeout)
 
 
+class Retrier:
+    """Decides, attempt after attempt, whether a call is tried again and after how long.
+
+    Shared by the sync and async clients (which only sleep differently). It also remembers
+    whether the service has answered at all, for :class:`RetryNotice`'s ``answered``.
+    """
+
+    def __init__(self, policy: RetryPolicy, on_retry: RetryHook | None = None) -> None:
+        self.policy, self.on_retry = policy, on_retry
+        self.answered = False
+
+    def wait(self, call: Call[Any], attempt: int, response: httpx.Response | None,
+             error: Exception | None) -> float | None:
+        """Seconds to wait before the next attempt, or ``None``: the attempt's outcome stands."""
+        if response is not None:
+            self.answered = True
+            if response.status_code != 503 or not call.idempotent or 503 in call.ok_statuses:
+                return None
+        elif not isinstance(error, NOT_SENT) and not call.idempotent:
+            return None
+        if attempt >= self.policy.retries:
+            return None
+        delay = self.policy.delay(attempt, response)
+        if self.on_retry is not None:
+            notice = RetryNotice(call.method, call.path, attempt + 1, self.policy.retries, delay, error,
+                                 response.status_code if response is not None else None, self.answered)
+            if self.on_retry(notice) is False:
+                return None
+        return delay
+
+
 def dump(body: Body) -> Any:
-    """A request body as JSON-ready data: a pydantic model as the API reads it, a mapping as it is."""
-    if isinstance(body, BaseModel):
-        return body.model_dump(mode="json", exclude_none=True)
+    """A request body as JSON-ready data: a model with only the fields its caller set (so a
+    default the service would fill in differently, say from a fleet, is not sent), a mapping as it is."""
+    if hasattr(body, "model_dump"):
+        return body.model_dump(mode="json", exclude_unset=True, by_alias=True)
     return dict(body)
 
 
 def measurement_dict(m: MeasurementLike) -> dict[str, Any]:
-    if isinstance(m, BaseModel):
-        data = m.model_dump(mode="json", exclude_none=True)
-        if not data.get("force"):
-            data.pop("force", None)
-        return data
-    return dict(m)
+    data = dump(m)
+    if not isinstance(data, dict):
+        raise TypeError(f"a measurement is a mapping or a MeasurementIn, not {type(m).__name__}")
+    return data
 
 
 def all_have_ids(items: Sequence[Mapping[str, Any]]) -> bool:
@@ -173,10 +236,42 @@ def check(response: httpx.Response, ok: tuple[int, ...] = ()) -> httpx.Response:
     raise ResonanceError.from_response(response)
 
 
-def model(cls: type[T]) -> Callable[[httpx.Response], T]:
-    def parse(response: httpx.Response) -> T:
-        return cls.model_validate_json(response.content)  # type: ignore[attr-defined]
-    return parse
+def model_class(name: str) -> type[BaseModel]:
+    """A model of :mod:`app.client.models` by name (the module is imported on first use)."""
+    from app.client import models
+
+    cls = getattr(models, name, None)
+    if cls is None:
+        raise LookupError(f"app.client.models has no model {name!r}: regenerate it (make openapi)")
+    return cls
+
+
+@dataclass(frozen=True)
+class ModelParser:
+    """Reads an answer into the named model of :mod:`app.client.models`, or a list of them."""
+
+    name: str
+    many: bool = False
+
+    def __call__(self, response: httpx.Response) -> Any:
+        cls = model_class(self.name)
+        try:
+            if not self.many:
+                return cls.model_validate_json(response.content)
+            data = response.json()
+            if not isinstance(data, list):
+                raise ValueError(f"expected a JSON array, got {type(data).__name__}")
+            return [cls.model_validate(item) for item in data]
+        except ValueError as exc:  # pydantic's ValidationError, or a body that is not JSON
+            raise UnexpectedAnswer(f"list[{self.name}]" if self.many else self.name, exc) from exc
+
+
+def model(name: str) -> ModelParser:
+    return ModelParser(name)
+
+
+def model_list(name: str) -> ModelParser:
+    return ModelParser(name, many=True)
 
 
 def _none(_: httpx.Response) -> None:
@@ -195,27 +290,12 @@ def _json(response: httpx.Response) -> Any:
     return response.json()
 
 
-def _health(response: httpx.Response) -> Health:
-    from app.api.routes.health import Health
-    return Health.model_validate_json(response.content)
-
-
-def _readiness(response: httpx.Response) -> Readiness:
-    from app.api.routes.health import Readiness
-    return Readiness.model_validate_json(response.content)
-
-
-def problem_model(data: Mapping[str, Any]) -> Problem:
-    from app.api.problems import Problem
-    return Problem.model_validate(dict(data))
-
-
-def stream_item(line: bytes | str) -> Estimate | Problem:
+def stream_item(line: bytes | str) -> m.Estimate | m.Problem:
     """One NDJSON line or WebSocket message of the service: an estimate or a problem document."""
     data = json.loads(line)
     if isinstance(data, dict) and "state" in data and "applied" in data:
-        return Estimate.model_validate(data)
-    return problem_model(data)
+        return model_class("Estimate").model_validate(data)  # type: ignore[return-value]
+    return model_class("Problem").model_validate(data)  # type: ignore[return-value]
 
 
 def _seg(value: str) -> str:
@@ -228,16 +308,22 @@ def _csv(values: Iterable[Any] | str | None) -> str | None:
     return ",".join(str(v) for v in values)
 
 
+def _paging(limit: int, offset: int) -> dict[str, Any]:
+    return {"limit": limit, "offset": offset}
+
+
 # --- the endpoints -------------------------------------------------------------------------
-# Each function returns the Call of one operation (named after its operationId).
+# Each function returns the Call of one operation and is named after its operationId
+# (tests/client/test_coverage.py checks them against openapi/openapi.json).
 
-def healthz() -> Call[Health]:
-    return Call("GET", "/healthz", _health, idempotent=True)
+# service
+def healthz() -> Call[m.Health]:
+    return Call("GET", "/healthz", model("Health"), idempotent=True)
 
 
-def readyz() -> Call[Readiness]:
+def readyz() -> Call[m.Readiness]:
     # a 503 here is an answer (not ready), not an outage to wait out
-    return Call("GET", "/readyz", _readiness, idempotent=True, ok_statuses=(503,))
+    return Call("GET", "/readyz", model("Readiness"), idempotent=True, ok_statuses=(503,))
 
 
 def metrics() -> Call[str]:
@@ -248,47 +334,47 @@ def openapi() -> Call[dict[str, Any]]:
     return Call("GET", "/openapi.json", _json, idempotent=True)
 
 
-def create_system(definition: Body) -> Call[SystemCreated]:
-    return Call("POST", "/v1/systems", model(SystemCreated), json=dump(definition))
+# systems
+def create_system(definition: Body) -> Call[m.SystemCreated]:
+    return Call("POST", "/v1/systems", model("SystemCreated"), json=dump(definition))
 
 
-def list_systems(limit: int = 50, offset: int = 0) -> Call[SystemsPublic]:
-    return Call("GET", "/v1/systems", model(SystemsPublic), params={"limit": limit, "offset": offset},
-                idempotent=True)
+def list_systems(limit: int = 50, offset: int = 0) -> Call[m.SystemsPublic]:
+    return Call("GET", "/v1/systems", model("SystemsPublic"), params=_paging(limit, offset), idempotent=True)
 
 
-def read_system(system_id: str) -> Call[SystemPublic]:
-    return Call("GET", f"/v1/systems/{_seg(system_id)}", model(SystemPublic), idempotent=True)
+def read_system(system_id: str) -> Call[m.SystemPublic]:
+    return Call("GET", f"/v1/systems/{_seg(system_id)}", model("SystemPublic"), idempotent=True)
 
 
 def delete_system(system_id: str) -> Call[None]:
     return Call("DELETE", f"/v1/systems/{_seg(system_id)}", _none)
 
 
-def read_system_coupling(system_id: str) -> Call[CouplingPublic]:
-    return Call("GET", f"/v1/systems/{_seg(system_id)}/coupling", model(CouplingPublic), idempotent=True)
+def read_system_coupling(system_id: str) -> Call[m.CouplingPublic]:
+    return Call("GET", f"/v1/systems/{_seg(system_id)}/coupling", model("CouplingPublic"), idempotent=True)
 
 
 def read_system_graph(system_id: str, format: str = "json") -> Call[Any]:
-    parse: Callable[[httpx.Response], Any] = model(GraphPublic) if format == "json" else _text
+    parse: Callable[[httpx.Response], Any] = model("GraphPublic") if format == "json" else _text
     return Call("GET", f"/v1/systems/{_seg(system_id)}/graph", parse, params={"format": format},
                 headers={"Accept": "*/*"}, idempotent=True)
 
 
 def read_system_allocation(system_id: str, budget: int,
-                           units: Iterable[str] | str | None = None) -> Call[AllocationPublic]:
-    return Call("GET", f"/v1/systems/{_seg(system_id)}/allocation", model(AllocationPublic),
+                           units: Iterable[str] | str | None = None) -> Call[m.AllocationPublic]:
+    return Call("GET", f"/v1/systems/{_seg(system_id)}/allocation", model("AllocationPublic"),
                 params={"budget": budget, "units": _csv(units)}, idempotent=True)
 
 
 def import_system(xfmv: bytes, options: Mapping[str, Any] | None = None,
-                  filename: str = "model.xfmv") -> Call[SystemImported]:
+                  filename: str = "model.xfmv") -> Call[m.SystemImported]:
     if options is None:
-        return Call("POST", "/v1/systems/import", model(SystemImported), content=xfmv,
+        return Call("POST", "/v1/systems/import", model("SystemImported"), content=xfmv,
                     headers={"Content-Type": "application/xml"})
     files = {"file": (filename, xfmv, "application/xml"),
              "options": ("options.json", json.dumps(dict(options)).encode(), JSON)}
-    return Call("POST", "/v1/systems/import", model(SystemImported), files=files)
+    return Call("POST", "/v1/systems/import", model("SystemImported"), files=files)
 
 
 def export_system(system_id: str) -> Call[bytes]:
@@ -296,102 +382,170 @@ def export_system(system_id: str) -> Call[bytes]:
                 headers={"Accept": f"application/xml, {PROBLEM_MEDIA}"}, idempotent=True)
 
 
-def create_asset(body: AssetCreate | Mapping[str, Any]) -> Call[AssetPublic]:
-    return Call("POST", "/v1/assets", model(AssetPublic), json=dump(body))
+# assets
+def create_asset(body: Body) -> Call[m.AssetPublic]:
+    return Call("POST", "/v1/assets", model("AssetPublic"), json=dump(body))
 
 
-def list_assets(limit: int = 50, offset: int = 0) -> Call[AssetsPublic]:
-    return Call("GET", "/v1/assets", model(AssetsPublic), params={"limit": limit, "offset": offset},
-                idempotent=True)
+def list_assets(limit: int = 50, offset: int = 0) -> Call[m.AssetsPublic]:
+    return Call("GET", "/v1/assets", model("AssetsPublic"), params=_paging(limit, offset), idempotent=True)
 
 
-def read_asset(asset_id: str) -> Call[AssetPublic]:
-    return Call("GET", f"/v1/assets/{_seg(asset_id)}", model(AssetPublic), idempotent=True)
+def read_asset(asset_id: str) -> Call[m.AssetPublic]:
+    return Call("GET", f"/v1/assets/{_seg(asset_id)}", model("AssetPublic"), idempotent=True)
 
 
 def delete_asset(asset_id: str) -> Call[None]:
     return Call("DELETE", f"/v1/assets/{_seg(asset_id)}", _none)
 
 
-def read_asset_state(asset_id: str) -> Call[AssetState]:
-    return Call("GET", f"/v1/assets/{_seg(asset_id)}/state", model(AssetState), idempotent=True)
+def read_asset_state(asset_id: str) -> Call[m.AssetState]:
+    return Call("GET", f"/v1/assets/{_seg(asset_id)}/state", model("AssetState"), idempotent=True)
 
 
 def read_asset_rul(asset_id: str, component: str | None = None,
                    quantiles: Iterable[float] | str | None = None, horizon_cycles: float | None = None,
-                   mode: str | None = None) -> Call[AssetRul]:
+                   mode: str | None = None) -> Call[m.AssetRul]:
     params = {"component": component, "quantiles": _csv(quantiles), "horizon_cycles": horizon_cycles,
               "mode": mode}
-    return Call("GET", f"/v1/assets/{_seg(asset_id)}/rul", model(AssetRul), params=params, idempotent=True)
+    return Call("GET", f"/v1/assets/{_seg(asset_id)}/rul", model("AssetRul"), params=params, idempotent=True)
 
 
 def read_asset_history(asset_id: str, component: str | None = None, limit: int = 10_000,
-                       offset: int = 0) -> Call[HistoryPublic]:
-    return Call("GET", f"/v1/assets/{_seg(asset_id)}/history", model(HistoryPublic),
-                params={"component": component, "limit": limit, "offset": offset}, idempotent=True)
+                       offset: int = 0) -> Call[m.HistoryPublic]:
+    return Call("GET", f"/v1/assets/{_seg(asset_id)}/history", model("HistoryPublic"),
+                params={"component": component, **_paging(limit, offset)}, idempotent=True)
 
 
-def replay_asset(asset_id: str) -> Call[AssetState]:
+def replay_asset(asset_id: str) -> Call[m.AssetState]:
     # a replay rebuilds the sessions from what is stored: repeating it gives the same state
-    return Call("POST", f"/v1/assets/{_seg(asset_id)}/replay", model(AssetState), idempotent=True)
+    return Call("POST", f"/v1/assets/{_seg(asset_id)}/replay", model("AssetState"), idempotent=True)
 
 
-def post_measurements(asset_id: str, measurements: Iterable[MeasurementLike]) -> Call[MeasurementsApplied]:
-    items = [measurement_dict(m) for m in measurements]
-    return Call("POST", f"/v1/assets/{_seg(asset_id)}/measurements", model(MeasurementsApplied),
+# measurements
+def post_measurements(asset_id: str, measurements: Iterable[MeasurementLike]) -> Call[m.MeasurementsApplied]:
+    items = [measurement_dict(x) for x in measurements]
+    return Call("POST", f"/v1/assets/{_seg(asset_id)}/measurements", model("MeasurementsApplied"),
                 json={"measurements": items}, idempotent=all_have_ids(items))
 
 
+def stream_measurements(asset_id: str, chunk: Sequence[Mapping[str, Any]]) -> Call[None]:
+    """One NDJSON request of a stream (the answer is read line by line by the client)."""
+    return Call("POST", f"/v1/assets/{_seg(asset_id)}/measurements", _none, content=ndjson_body(chunk),
+                headers={"Content-Type": NDJSON}, idempotent=all_have_ids(chunk))
+
+
 def list_measurements(asset_id: str, component: str | None = None, include_retracted: bool = False,
-                      limit: int = 100, offset: int = 0) -> Call[MeasurementsPublic]:
+                      limit: int = 100, offset: int = 0) -> Call[m.MeasurementsPublic]:
     params = {"component": component, "include_retracted": "true" if include_retracted else None,
-              "limit": limit, "offset": offset}
-    return Call("GET", f"/v1/assets/{_seg(asset_id)}/measurements", model(MeasurementsPublic),
+              **_paging(limit, offset)}
+    return Call("GET", f"/v1/assets/{_seg(asset_id)}/measurements", model("MeasurementsPublic"),
                 params=params, idempotent=True)
 
 
-def list_measurement_changes(asset_id: str, limit: int = 100, offset: int = 0) -> Call[MeasurementChangesPublic]:
-    return Call("GET", f"/v1/assets/{_seg(asset_id)}/measurement-changes", model(MeasurementChangesPublic),
-                params={"limit": limit, "offset": offset}, idempotent=True)
+def list_measurement_changes(asset_id: str, limit: int = 100, offset: int = 0) -> Call[m.MeasurementChangesPublic]:
+    return Call("GET", f"/v1/assets/{_seg(asset_id)}/measurement-changes", model("MeasurementChangesPublic"),
+                params=_paging(limit, offset), idempotent=True)
 
 
-def retract_measurement(asset_id: str, seq: int) -> Call[MeasurementChanged]:
-    return Call("DELETE", f"/v1/assets/{_seg(asset_id)}/measurements/{int(seq)}", model(MeasurementChanged))
+def retract_measurement(asset_id: str, seq: int) -> Call[m.MeasurementChanged]:
+    return Call("DELETE", f"/v1/assets/{_seg(asset_id)}/measurements/{int(seq)}", model("MeasurementChanged"))
 
 
 def correct_measurement(asset_id: str, seq: int, value: float | None = None, sigma_m: float | None = None,
-                        force: bool = False) -> Call[MeasurementChanged]:
-    body = MeasurementCorrection.model_validate(
-        {k: v for k, v in {"value": value, "sigma_m": sigma_m, "force": force}.items() if v is not None})
-    return Call("PATCH", f"/v1/assets/{_seg(asset_id)}/measurements/{int(seq)}", model(MeasurementChanged),
-                json=body.model_dump(mode="json", exclude_none=True))
+                        force: bool = False) -> Call[m.MeasurementChanged]:
+    if value is None and sigma_m is None:
+        raise ValueError("a correction gives a value, a sigma_m or both")
+    body: dict[str, Any] = {k: v for k, v in (("value", value), ("sigma_m", sigma_m)) if v is not None}
+    if force:
+        body["force"] = True
+    return Call("PATCH", f"/v1/assets/{_seg(asset_id)}/measurements/{int(seq)}", model("MeasurementChanged"),
+                json=body)
 
 
-def fit_fleet_prior(name: str, settings: Body | None = None, wait: bool = True) -> Call[FleetFitPublic]:
-    return Call("POST", f"/v1/fleets/{_seg(name)}/prior", model(FleetFitPublic),
+# fleets
+def fit_fleet_prior(name: str, settings: Body | None = None, wait: bool = True) -> Call[m.FleetFitPublic]:
+    return Call("POST", f"/v1/fleets/{_seg(name)}/prior", model("FleetFitPublic"),
                 json=dump(settings) if settings is not None else None,
                 params={"wait": None if wait else "false"})
 
 
-def read_fleet_prior(name: str) -> Call[FleetFitPublic]:
-    return Call("GET", f"/v1/fleets/{_seg(name)}/prior", model(FleetFitPublic), idempotent=True)
+def read_fleet_prior(name: str) -> Call[m.FleetFitPublic]:
+    return Call("GET", f"/v1/fleets/{_seg(name)}/prior", model("FleetFitPublic"), idempotent=True)
 
 
-def read_fleet_fit(name: str, fit_id: str) -> Call[FleetFitPublic]:
-    return Call("GET", f"/v1/fleets/{_seg(name)}/prior/fits/{_seg(fit_id)}", model(FleetFitPublic),
+def read_fleet_fit(name: str, fit_id: str) -> Call[m.FleetFitPublic]:
+    return Call("GET", f"/v1/fleets/{_seg(name)}/prior/fits/{_seg(fit_id)}", model("FleetFitPublic"),
                 idempotent=True)
 
 
-def list_fleets(limit: int = 50, offset: int = 0) -> Call[FleetsPublic]:
-    return Call("GET", "/v1/fleets", model(FleetsPublic), params={"limit": limit, "offset": offset},
+def list_fleets(limit: int = 50, offset: int = 0) -> Call[m.FleetsPublic]:
+    return Call("GET", "/v1/fleets", model("FleetsPublic"), params=_paging(limit, offset), idempotent=True)
+
+
+# alerts
+def create_alert_rule(body: Body) -> Call[m.AlertRulePublic]:
+    return Call("POST", "/v1/alert-rules", model("AlertRulePublic"), json=dump(body))
+
+
+def list_alert_rules(limit: int = 100, offset: int = 0) -> Call[m.AlertRulesPublic]:
+    return Call("GET", "/v1/alert-rules", model("AlertRulesPublic"), params=_paging(limit, offset),
                 idempotent=True)
 
+
+def read_alert_rule(rule_id: str) -> Call[m.AlertRulePublic]:
+    return Call("GET", f"/v1/alert-rules/{_seg(rule_id)}", model("AlertRulePublic"), idempotent=True)
+
+
+def change_alert_rule(rule_id: str, body: Body) -> Call[m.AlertRulePublic]:
+    # a repeat would set the same condition again, but the rule re-decides from the next
+    # measurement on: not retried, as every other PATCH
+    return Call("PATCH", f"/v1/alert-rules/{_seg(rule_id)}", model("AlertRulePublic"), json=dump(body))
+
+
+def delete_alert_rule(rule_id: str) -> Call[None]:
+    return Call("DELETE", f"/v1/alert-rules/{_seg(rule_id)}", _none)
+
+
+def list_alert_events(after: str | None = None, asset: str | None = None, type: str | None = None,
+                      limit: int = 100) -> Call[m.AlertEventsPublic]:
+    return Call("GET", "/v1/events", model("AlertEventsPublic"),
+                params={"after": after, "asset": asset, "type": type, "limit": limit}, idempotent=True)
+
+
+def list_open_alerts(asset: str | None = None) -> Call[list[m.OpenAlert]]:
+    return Call("GET", "/v1/alerts", model_list("OpenAlert"), params={"asset": asset}, idempotent=True)
+
+
+# webhooks
+def create_webhook(body: Body) -> Call[m.WebhookPublic]:
+    return Call("POST", "/v1/webhooks", model("WebhookPublic"), json=dump(body))
+
+
+def list_webhooks(limit: int = 100, offset: int = 0) -> Call[m.WebhooksPublic]:
+    return Call("GET", "/v1/webhooks", model("WebhooksPublic"), params=_paging(limit, offset), idempotent=True)
+
+
+def read_webhook(webhook_id: str) -> Call[m.WebhookPublic]:
+    return Call("GET", f"/v1/webhooks/{_seg(webhook_id)}", model("WebhookPublic"), idempotent=True)
+
+
+def delete_webhook(webhook_id: str) -> Call[None]:
+    return Call("DELETE", f"/v1/webhooks/{_seg(webhook_id)}", _none)
+
+
+def list_webhook_deliveries(webhook_id: str, limit: int = 100, offset: int = 0) -> Call[m.WebhookDeliveriesPublic]:
+    return Call("GET", f"/v1/webhooks/{_seg(webhook_id)}/deliveries", model("WebhookDeliveriesPublic"),
+                params=_paging(limit, offset), idempotent=True)
+
+
+# --- bodies of the streaming calls -----------------------------------------------------------
 
 def ndjson_chunks(measurements: Iterable[MeasurementLike], size: int) -> Iterable[list[dict[str, Any]]]:
     """Measurements in lists of at most ``size``, as dicts."""
     chunk: list[dict[str, Any]] = []
-    for m in measurements:
-        chunk.append(measurement_dict(m))
+    for x in measurements:
+        chunk.append(measurement_dict(x))
         if len(chunk) >= size:
             yield chunk
             chunk = []
@@ -400,7 +554,7 @@ def ndjson_chunks(measurements: Iterable[MeasurementLike], size: int) -> Iterabl
 
 
 def ndjson_body(chunk: Sequence[Mapping[str, Any]]) -> bytes:
-    return b"".join(json.dumps(m, separators=(",", ":")).encode() + b"\n" for m in chunk)
+    return b"".join(json.dumps(dict(x), separators=(",", ":")).encode() + b"\n" for x in chunk)
 
 
 def ws_url(base_url: str, asset_id: str) -> str:
@@ -409,5 +563,5 @@ def ws_url(base_url: str, asset_id: str) -> str:
     return str(url.copy_with(scheme=scheme, path=url.path.rstrip("/") + f"/v1/assets/{_seg(asset_id)}/stream"))
 
 
-def ws_message(m: MeasurementLike) -> str:
-    return json.dumps(measurement_dict(m), separators=(",", ":"))
+def ws_message(x: MeasurementLike) -> str:
+    return json.dumps(measurement_dict(x), separators=(",", ":"))

@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import asyncio
 import time
-from collections.abc import AsyncIterator, Iterable, Mapping
+from collections.abc import AsyncIterator, Iterable, Mapping, Sequence
 from typing import TYPE_CHECKING, Any, Literal, Self, TypeVar, overload
 
 import httpx
@@ -16,63 +16,37 @@ from app.client.errors import (
     ResonanceError,
     WebSocketUnavailable,
 )
-from app.schemas.assets import (
-    AssetCreate,
-    AssetPublic,
-    AssetRul,
-    AssetsPublic,
-    AssetState,
-    Estimate,
-    HistoryPublic,
-    MeasurementChanged,
-    MeasurementChangesPublic,
-    MeasurementPublic,
-    MeasurementsApplied,
-    MeasurementsPublic,
-)
-from app.schemas.fleets import FleetFitPublic, FleetsPublic
-from app.schemas.systems import (
-    AllocationPublic,
-    CouplingPublic,
-    GraphPublic,
-    SystemCreated,
-    SystemImported,
-    SystemPublic,
-    SystemsPublic,
-)
+from app.client.feed import FeedCursor, advance
 
 if TYPE_CHECKING:
-    from app.api.problems import Problem
-    from app.api.routes.health import Health, Readiness
+    from app.client import models as m
 
 T = TypeVar("T")
 
 
 class AsyncResonanceClient:
-    """A typed client of the Resonance service over httpx (one connection pool; use it as a
-    context manager or call :meth:`close`).
-
-    ``base_url`` and ``api_key`` default to ``RESONANCE_URL`` (else ``http://127.0.0.1:8000``)
-    and ``RESONANCE_API_KEY``. ``timeout`` is an httpx timeout (seconds or ``httpx.Timeout``);
-    ``retry`` the :class:`~app.client.RetryPolicy` (``NO_RETRIES`` to switch retries off).
-    Every method returns the API's own pydantic model and raises
-    :class:`~app.client.ResonanceError` for an error answer and
-    :class:`~app.client.ResonanceConnectionError` when the service cannot be reached.
-    ``transport`` replaces the network (tests pass an ``httpx.MockTransport``).
-    """
+    """The async twin of :class:`~app.client.ResonanceClient`: the same arguments (``transport``
+    an ``httpx.AsyncBaseTransport``), the same methods and retries, awaited."""
 
     def __init__(self, base_url: str | None = None, api_key: str | None = None, *,
                  timeout: float | httpx.Timeout | None = None, retry: c.RetryPolicy | None = None,
-                 transport: httpx.AsyncBaseTransport | None = None, headers: Mapping[str, str] | None = None) -> None:
+                 on_retry: c.RetryHook | None = None, transport: httpx.AsyncBaseTransport | None = None,
+                 headers: Mapping[str, str] | None = None) -> None:
         self.base_url = c.resolve_url(base_url)
         self.api_key = c.resolve_key(api_key)
         self.retry = retry if retry is not None else c.RetryPolicy()
         self.timeout = timeout if timeout is not None else c.DEFAULT_TIMEOUT
+        self._retrier = c.Retrier(self.retry, on_retry)
         self._http = httpx.AsyncClient(base_url=self.base_url,
                                        headers={**c.base_headers(self.api_key), **(headers or {})},
                                        timeout=self.timeout, transport=transport)
 
     # --- plumbing ----------------------------------------------------------------------------
+    @property
+    def answered(self) -> bool:
+        """Whether the service has answered this client at least once (any status)."""
+        return self._retrier.answered
+
     async def __aenter__(self) -> Self:
         return self
 
@@ -85,38 +59,32 @@ class AsyncResonanceClient:
     async def _send_raw(self, call: c.Call[Any]) -> httpx.Response:
         attempt = 0
         while True:
+            response: httpx.Response | None = None
+            error: Exception | None = None
             try:
                 response = await self._http.request(call.method, call.path, **call.request_kwargs())
-            except c.NOT_SENT as exc:
-                error: Exception = exc
-                response = None
-            except c.MAYBE_SENT as exc:
-                if not call.idempotent:
-                    raise ResonanceConnectionError(self.base_url, exc, attempt + 1) from exc
-                error, response = exc, None
+            except (*c.NOT_SENT, *c.MAYBE_SENT) as exc:
+                error = exc
             except httpx.TransportError as exc:
                 raise ResonanceConnectionError(self.base_url, exc, attempt + 1) from exc
-            retry_503 = response is not None and response.status_code == 503 and call.idempotent \
-                and 503 not in call.ok_statuses
-            if response is not None and not retry_503:
-                return response
-            if attempt >= self.retry.retries:
+            wait = self._retrier.wait(call, attempt, response, error)
+            if wait is None:
                 if response is not None:
                     return response
-                raise ResonanceConnectionError(self.base_url, error, attempt + 1) from error
-            await asyncio.sleep(self.retry.delay(attempt, response))
+                raise ResonanceConnectionError(self.base_url, error, attempt + 1) from error  # type: ignore[arg-type]
+            await asyncio.sleep(wait)
             attempt += 1
 
     async def send(self, call: c.Call[T]) -> T:
         """Send one described call (retrying as its kind allows) and read the answer."""
         return call.parse(c.check(await self._send_raw(call), call.ok_statuses))
 
-    # --- operations ----------------------------------------------------------------------------
-    async def healthz(self) -> Health:
+    # --- the service ---------------------------------------------------------------------------
+    async def healthz(self) -> m.Health:
         """``GET /healthz``: the process answers."""
         return await self.send(c.healthz())
 
-    async def readyz(self) -> Readiness:
+    async def readyz(self) -> m.Readiness:
         """``GET /readyz``: the database is reachable and migrated (a 503 is returned, not raised)."""
         return await self.send(c.readyz())
 
@@ -129,38 +97,38 @@ class AsyncResonanceClient:
         return await self.send(c.openapi())
 
     # --- systems ---------------------------------------------------------------------------
-    async def create_system(self, definition: c.Body) -> SystemCreated:
+    async def create_system(self, definition: c.Body) -> m.SystemCreated:
         """``POST /v1/systems`` with a FRAM definition (a dict or ``SystemDefinition``)."""
         return await self.send(c.create_system(definition))
 
-    async def list_systems(self, limit: int = 50, offset: int = 0) -> SystemsPublic:
+    async def list_systems(self, limit: int = 50, offset: int = 0) -> m.SystemsPublic:
         return await self.send(c.list_systems(limit, offset))
 
-    async def read_system(self, system_id: str) -> SystemPublic:
+    async def read_system(self, system_id: str) -> m.SystemPublic:
         return await self.send(c.read_system(system_id))
 
     async def delete_system(self, system_id: str) -> None:
         """Delete a system no asset uses (409 otherwise). Not retried (see docs/client.md)."""
         await self.send(c.delete_system(system_id))
 
-    async def read_system_coupling(self, system_id: str) -> CouplingPublic:
+    async def read_system_coupling(self, system_id: str) -> m.CouplingPublic:
         return await self.send(c.read_system_coupling(system_id))
 
     @overload
-    async def read_system_graph(self, system_id: str, format: Literal["json"] = "json") -> GraphPublic: ...
+    async def read_system_graph(self, system_id: str, format: Literal["json"] = "json") -> m.GraphPublic: ...
     @overload
     async def read_system_graph(self, system_id: str, format: Literal["graphml", "dot"]) -> str: ...
 
-    async def read_system_graph(self, system_id: str, format: str = "json") -> GraphPublic | str:
+    async def read_system_graph(self, system_id: str, format: str = "json") -> m.GraphPublic | str:
         """The coupling network: node-link JSON as a model, GraphML or DOT as text."""
         return await self.send(c.read_system_graph(system_id, format))
 
     async def read_system_allocation(self, system_id: str, budget: int,
-                               units: Iterable[str] | str | None = None) -> AllocationPublic:
+                               units: Iterable[str] | str | None = None) -> m.AllocationPublic:
         return await self.send(c.read_system_allocation(system_id, budget, units))
 
     async def import_system(self, xfmv: bytes, options: Mapping[str, Any] | None = None,
-                      filename: str = "model.xfmv") -> SystemImported:
+                      filename: str = "model.xfmv") -> m.SystemImported:
         """``POST /v1/systems/import``: an ``.xfmv`` file, with optional JSON options (multipart)."""
         return await self.send(c.import_system(xfmv, options, filename))
 
@@ -169,37 +137,39 @@ class AsyncResonanceClient:
         return await self.send(c.export_system(system_id))
 
     # --- assets ------------------------------------------------------------------------------
-    async def create_asset(self, body: AssetCreate | Mapping[str, Any]) -> AssetPublic:
+    async def create_asset(self, body: c.Body) -> m.AssetPublic:
+        """``POST /v1/assets`` (a dict, or an ``AssetCreate`` of which only the fields set are sent)."""
         return await self.send(c.create_asset(body))
 
-    async def list_assets(self, limit: int = 50, offset: int = 0) -> AssetsPublic:
+    async def list_assets(self, limit: int = 50, offset: int = 0) -> m.AssetsPublic:
         return await self.send(c.list_assets(limit, offset))
 
-    async def read_asset(self, asset_id: str) -> AssetPublic:
+    async def read_asset(self, asset_id: str) -> m.AssetPublic:
         return await self.send(c.read_asset(asset_id))
 
     async def delete_asset(self, asset_id: str) -> None:
         """Delete an asset with its measurements. Not retried (see docs/client.md)."""
         await self.send(c.delete_asset(asset_id))
 
-    async def read_asset_state(self, asset_id: str) -> AssetState:
+    async def read_asset_state(self, asset_id: str) -> m.AssetState:
         return await self.send(c.read_asset_state(asset_id))
 
     async def read_asset_rul(self, asset_id: str, component: str | None = None,
                        quantiles: Iterable[float] | str | None = None, horizon_cycles: float | None = None,
-                       mode: Literal["quadrature", "stochastic"] | None = None) -> AssetRul:
+                       mode: Literal["quadrature", "stochastic"] | None = None) -> m.AssetRul:
         return await self.send(c.read_asset_rul(asset_id, component, quantiles, horizon_cycles, mode))
 
     async def read_asset_history(self, asset_id: str, component: str | None = None, limit: int = 10_000,
-                           offset: int = 0) -> HistoryPublic:
+                           offset: int = 0) -> m.HistoryPublic:
         return await self.send(c.read_asset_history(asset_id, component, limit, offset))
 
-    async def replay_asset(self, asset_id: str) -> AssetState:
+    async def replay_asset(self, asset_id: str) -> m.AssetState:
         """Rebuild every session from the stored measurements (retried: a replay is repeatable)."""
         return await self.send(c.replay_asset(asset_id))
 
     # --- measurements ----------------------------------------------------------------------------
-    async def post_measurements(self, asset_id: str, measurements: Iterable[c.MeasurementLike]) -> MeasurementsApplied:
+    async def post_measurements(self, asset_id: str,
+                                measurements: Iterable[c.MeasurementLike]) -> m.MeasurementsApplied:
         """A JSON batch (at most 5,000), applied all-or-nothing.
 
         Retried after a lost connection or a 503 only when every measurement carries a client
@@ -209,11 +179,11 @@ class AsyncResonanceClient:
         return await self.send(c.post_measurements(asset_id, measurements))
 
     async def list_measurements(self, asset_id: str, component: str | None = None, include_retracted: bool = False,
-                          limit: int = 100, offset: int = 0) -> MeasurementsPublic:
+                          limit: int = 100, offset: int = 0) -> m.MeasurementsPublic:
         return await self.send(c.list_measurements(asset_id, component, include_retracted, limit, offset))
 
     async def iter_measurements(self, asset_id: str, component: str | None = None, include_retracted: bool = False,
-                                page: int = 1000) -> AsyncIterator[MeasurementPublic]:
+                                page: int = 1000) -> AsyncIterator[m.MeasurementPublic]:
         """Every stored measurement, page after page, in the order applied."""
         offset = 0
         while True:
@@ -225,59 +195,48 @@ class AsyncResonanceClient:
                 return
 
     async def list_measurement_changes(self, asset_id: str, limit: int = 100,
-                                       offset: int = 0) -> MeasurementChangesPublic:
+                                 offset: int = 0) -> m.MeasurementChangesPublic:
         return await self.send(c.list_measurement_changes(asset_id, limit, offset))
 
-    async def retract_measurement(self, asset_id: str, seq: int) -> MeasurementChanged:
+    async def retract_measurement(self, asset_id: str, seq: int) -> m.MeasurementChanged:
         """``DELETE …/measurements/{seq}``. Not retried (a repeat would be a 409)."""
         return await self.send(c.retract_measurement(asset_id, seq))
 
     async def correct_measurement(self, asset_id: str, seq: int, value: float | None = None,
-                            sigma_m: float | None = None, force: bool = False) -> MeasurementChanged:
+                            sigma_m: float | None = None, force: bool = False) -> m.MeasurementChanged:
         """``PATCH …/measurements/{seq}`` with a new value, sigma_m or both. Not retried."""
         return await self.send(c.correct_measurement(asset_id, seq, value, sigma_m, force))
 
     async def stream_measurements(self, asset_id: str, measurements: Iterable[c.MeasurementLike], *,
-                            chunk_size: int = 100) -> AsyncIterator[Estimate | Problem]:
-        """NDJSON: yields one :class:`Estimate` or problem document per measurement, as applied.
-
-        Each line is applied and committed on its own, and a bad one does not stop the
-        others. The measurements go in requests of ``chunk_size`` lines, each answer read
-        line by line as the service applies them (httpx sends a body before reading the
-        answer, so one endless request could not be read while it is written). For readings
-        that arrive one at a time, use :meth:`websocket`. A chunk in which every measurement
-        has an ``id`` is sent again after a lost connection; its lines already applied then
-        come back as duplicates.
-        """
+                                  chunk_size: int = 100) -> AsyncIterator[m.Estimate | m.Problem]:
+        """NDJSON: yields one ``Estimate`` or ``Problem`` per measurement, as applied (see
+        :meth:`ResonanceClient.stream_measurements <app.client.ResonanceClient.stream_measurements>`)."""
         for chunk in c.ndjson_chunks(measurements, chunk_size):
-            call: c.Call[None] = c.Call("POST", f"/v1/assets/{c._seg(asset_id)}/measurements", lambda r: None,
-                                        content=c.ndjson_body(chunk), headers={"Content-Type": c.NDJSON},
-                                        idempotent=c.all_have_ids(chunk))
-            async for item in self._stream_chunk(call):
+            async for item in self._stream_chunk(c.stream_measurements(asset_id, chunk)):
                 yield item
 
-    async def _stream_chunk(self, call: c.Call[None]) -> AsyncIterator[Estimate | Problem]:
+    async def _stream_chunk(self, call: c.Call[None]) -> AsyncIterator[m.Estimate | m.Problem]:
         attempt = 0
         while True:
             try:
                 async with self._http.stream(call.method, call.path, **call.request_kwargs()) as response:
                     if not response.is_success:
                         await response.aread()
-                        if response.status_code == 503 and call.idempotent and attempt < self.retry.retries:
-                            await asyncio.sleep(self.retry.delay(attempt, response))
-                            attempt += 1
-                            continue
-                        raise ResonanceError.from_response(response)
-                    async for line in response.aiter_lines():
-                        if line.strip():
-                            yield c.stream_item(line)
-                    return
+                        wait = self._retrier.wait(call, attempt, response, None)
+                        if wait is None:
+                            raise ResonanceError.from_response(response)
+                    else:
+                        self._retrier.answered = True
+                        async for line in response.aiter_lines():
+                            if line.strip():
+                                yield c.stream_item(line)
+                        return
             except (*c.NOT_SENT, *c.MAYBE_SENT) as exc:
-                sent = not isinstance(exc, c.NOT_SENT)
-                if (sent and not call.idempotent) or attempt >= self.retry.retries:
+                wait = self._retrier.wait(call, attempt, None, exc)
+                if wait is None:
                     raise ResonanceConnectionError(self.base_url, exc, attempt + 1) from exc
-                await asyncio.sleep(self.retry.delay(attempt))
-                attempt += 1
+            await asyncio.sleep(wait)
+            attempt += 1
 
     def websocket(self, asset_id: str, *, open_timeout: float = 10.0) -> AsyncMeasurementSocket:
         """``WS /v1/assets/{id}/stream``: ``send`` one measurement, get its estimate or problem.
@@ -287,19 +246,19 @@ class AsyncResonanceClient:
         return AsyncMeasurementSocket(c.ws_url(self.base_url, asset_id), self.api_key, open_timeout)
 
     # --- fleets ------------------------------------------------------------------------------
-    async def fit_fleet_prior(self, name: str, settings: c.Body | None = None, wait: bool = True) -> FleetFitPublic:
+    async def fit_fleet_prior(self, name: str, settings: c.Body | None = None, wait: bool = True) -> m.FleetFitPublic:
         """Fit the fleet's prior: the fit (201), or a running one (202) to follow with
         :meth:`wait_for_fleet_fit`. Not retried: every post starts a fit."""
         return await self.send(c.fit_fleet_prior(name, settings, wait))
 
-    async def read_fleet_prior(self, name: str) -> FleetFitPublic:
+    async def read_fleet_prior(self, name: str) -> m.FleetFitPublic:
         return await self.send(c.read_fleet_prior(name))
 
-    async def read_fleet_fit(self, name: str, fit_id: str) -> FleetFitPublic:
+    async def read_fleet_fit(self, name: str, fit_id: str) -> m.FleetFitPublic:
         return await self.send(c.read_fleet_fit(name, fit_id))
 
-    async def wait_for_fleet_fit(self, fit: FleetFitPublic, timeout_s: float = 300.0,
-                                 poll_s: float = 0.5) -> FleetFitPublic:
+    async def wait_for_fleet_fit(self, fit: m.FleetFitPublic, timeout_s: float = 300.0,
+                           poll_s: float = 0.5) -> m.FleetFitPublic:
         """Poll a fit until it is no longer running (``TimeoutError`` after ``timeout_s``)."""
         deadline = time.monotonic() + timeout_s
         while fit.status == "running":
@@ -309,13 +268,68 @@ class AsyncResonanceClient:
             fit = await self.read_fleet_fit(fit.fleet, fit.id)
         return fit
 
-    async def list_fleets(self, limit: int = 50, offset: int = 0) -> FleetsPublic:
+    async def list_fleets(self, limit: int = 50, offset: int = 0) -> m.FleetsPublic:
         return await self.send(c.list_fleets(limit, offset))
+
+    # --- alerts ------------------------------------------------------------------------------
+    async def create_alert_rule(self, body: c.Body) -> m.AlertRulePublic:
+        """``POST /v1/alert-rules`` (a dict or an ``AlertRuleIn``). Not retried: a repeat makes a second rule."""
+        return await self.send(c.create_alert_rule(body))
+
+    async def list_alert_rules(self, limit: int = 100, offset: int = 0) -> m.AlertRulesPublic:
+        return await self.send(c.list_alert_rules(limit, offset))
+
+    async def read_alert_rule(self, rule_id: str) -> m.AlertRulePublic:
+        return await self.send(c.read_alert_rule(rule_id))
+
+    async def change_alert_rule(self, rule_id: str, body: c.Body) -> m.AlertRulePublic:
+        """``PATCH /v1/alert-rules/{id}``: a new condition and/or hysteresis. Not retried."""
+        return await self.send(c.change_alert_rule(rule_id, body))
+
+    async def delete_alert_rule(self, rule_id: str) -> None:
+        """Delete a rule; the alerts it holds open are cleared. Not retried."""
+        await self.send(c.delete_alert_rule(rule_id))
+
+    async def list_alert_events(self, after: str | None = None, asset: str | None = None,
+                          type: Literal["raised", "cleared"] | None = None, limit: int = 100) -> m.AlertEventsPublic:
+        """One page of the event feed, oldest first, after the cursor ``after`` (see :meth:`poll_events`)."""
+        return await self.send(c.list_alert_events(after, asset, type, limit))
+
+    async def poll_events(self, cursor: FeedCursor | None = None, asset: str | None = None,
+                    type: Literal["raised", "cleared"] | None = None,
+                    limit: int = 100) -> tuple[FeedCursor, Sequence[m.AlertEventPublic]]:
+        """Read the feed once from ``cursor``: the new cursor and the events not seen before
+        (:mod:`app.client.feed`). Poll again with the new cursor, at once when it moved."""
+        cursor = cursor if cursor is not None else FeedCursor()
+        return advance(cursor, await self.list_alert_events(cursor.after, asset, type, limit))
+
+    async def list_open_alerts(self, asset: str | None = None) -> list[m.OpenAlert]:
+        """The alerts open now: rules raised and not cleared, per asset and component."""
+        return await self.send(c.list_open_alerts(asset))
+
+    # --- webhooks ------------------------------------------------------------------------------
+    async def create_webhook(self, body: c.Body) -> m.WebhookPublic:
+        """``POST /v1/webhooks`` (``url``, ``secret``, ``events``). Not retried: a repeat registers it twice."""
+        return await self.send(c.create_webhook(body))
+
+    async def list_webhooks(self, limit: int = 100, offset: int = 0) -> m.WebhooksPublic:
+        return await self.send(c.list_webhooks(limit, offset))
+
+    async def read_webhook(self, webhook_id: str) -> m.WebhookPublic:
+        return await self.send(c.read_webhook(webhook_id))
+
+    async def delete_webhook(self, webhook_id: str) -> None:
+        """Delete a webhook and its pending deliveries. Not retried."""
+        await self.send(c.delete_webhook(webhook_id))
+
+    async def list_webhook_deliveries(self, webhook_id: str, limit: int = 100,
+                                offset: int = 0) -> m.WebhookDeliveriesPublic:
+        return await self.send(c.list_webhook_deliveries(webhook_id, limit, offset))
 
 
 class AsyncMeasurementSocket:
     """A WebSocket to one asset's stream: ``async with client.websocket(asset_id) as ws``, then
-    ``await ws.send(measurement)`` for its :class:`Estimate` or problem document."""
+    ``await ws.send(measurement)`` for its ``Estimate`` or ``Problem``."""
 
     def __init__(self, url: str, api_key: str | None, open_timeout: float) -> None:
         self._url, self._open_timeout = url, open_timeout
@@ -337,11 +351,11 @@ class AsyncMeasurementSocket:
     async def __aexit__(self, *exc: object) -> None:
         await self.close()
 
-    async def send(self, measurement: c.MeasurementLike, timeout: float | None = 60.0) -> Estimate | Problem:
+    async def send(self, measurement: c.MeasurementLike, timeout: float | None = 60.0) -> m.Estimate | m.Problem:
         await self._ws.send(c.ws_message(measurement))
         return await self.receive(timeout)
 
-    async def receive(self, timeout: float | None = 60.0) -> Estimate | Problem:
+    async def receive(self, timeout: float | None = 60.0) -> m.Estimate | m.Problem:
         return c.stream_item(await asyncio.wait_for(self._ws.recv(), timeout))
 
     async def close(self) -> None:

@@ -85,5 +85,14 @@ class ResonanceConnectionError(ResonanceClientError):
         super().__init__(f"request to {url} failed{tries}: {cause or type(cause).__name__}")
 
 
+class UnexpectedAnswer(ResonanceClientError, ValueError):
+    """A success answer that does not read as the model openapi/openapi.json declares for it
+    (a client older or newer than the service, or something else answering at that URL)."""
+
+    def __init__(self, model: str, cause: Exception) -> None:
+        self.model, self.cause = model, cause
+        super().__init__(f"the answer does not read as {model}: {cause}")
+
+
 class WebSocketUnavailable(ResonanceClientError):
     """The optional ``websockets`` package is not installed."""

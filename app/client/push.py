@@ -25,6 +25,7 @@ import csv
 import hashlib
 import io
 import json
+import math
 import time
 from collections.abc import Callable, Iterable, Iterator
 from dataclasses import dataclass, field
@@ -34,11 +35,22 @@ from typing import Any
 from pydantic import ValidationError
 
 from app.client.errors import ResonanceError
+from app.client.models import MeasurementIn
 from app.client.sync import ResonanceClient
-from app.schemas.assets import MAX_BATCH, MeasurementIn
 
 CSV_REQUIRED = ("component", "cycles", "value")
 CSV_OPTIONAL = ("sigma_m", "id", "timestamp")
+#: what each CSV column holds (``measurements push --help`` lists them)
+CSV_COLUMNS = {
+    "component": "the component's id in the asset (required)",
+    "cycles": "load cycles at the reading, increasing down the file per component (required)",
+    "value": "the crack length in metres (required)",
+    "sigma_m": "the reading's own noise sd in metres (optional; else the component's)",
+    "id": "a client id, unique per reading (optional; one is derived from component, cycles and value)",
+    "timestamp": "when it was measured, ISO 8601 (optional)",
+}
+#: the most measurements in one batch (MeasurementBatch's maxItems in openapi/openapi.json)
+MAX_BATCH = 5000
 
 
 class FileError(ValueError):
@@ -68,7 +80,11 @@ def _validated(raw: dict[str, Any], line: int) -> Row:
         err = exc.errors()[0]
         where = ".".join(str(p) for p in err.get("loc", ())) or "row"
         raise FileError(f"line {line}: {where}: {err.get('msg')}") from None
-    data = m.model_dump(mode="json", exclude_none=True)
+    for name in ("cycles", "value", "sigma_m"):
+        number = getattr(m, name)
+        if number is not None and not math.isfinite(number):
+            raise FileError(f"line {line}: {name}: {number!r} is not a finite number")
+    data = m.model_dump(mode="json", exclude_unset=True, by_alias=True)
     if not data.get("force"):
         data.pop("force", None)
     data.setdefault("id", row_id(m.component, m.cycles, m.value))

@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 import time
-from collections.abc import Iterable, Iterator, Mapping
+from collections.abc import Iterable, Iterator, Mapping, Sequence
 from typing import TYPE_CHECKING, Any, Literal, Self, TypeVar, overload
 
 import httpx
@@ -14,34 +14,10 @@ from app.client.errors import (
     ResonanceError,
     WebSocketUnavailable,
 )
-from app.schemas.assets import (
-    AssetCreate,
-    AssetPublic,
-    AssetRul,
-    AssetsPublic,
-    AssetState,
-    Estimate,
-    HistoryPublic,
-    MeasurementChanged,
-    MeasurementChangesPublic,
-    MeasurementPublic,
-    MeasurementsApplied,
-    MeasurementsPublic,
-)
-from app.schemas.fleets import FleetFitPublic, FleetsPublic
-from app.schemas.systems import (
-    AllocationPublic,
-    CouplingPublic,
-    GraphPublic,
-    SystemCreated,
-    SystemImported,
-    SystemPublic,
-    SystemsPublic,
-)
+from app.client.feed import FeedCursor, advance
 
 if TYPE_CHECKING:
-    from app.api.problems import Problem
-    from app.api.routes.health import Health, Readiness
+    from app.client import models as m
 
 T = TypeVar("T")
 
@@ -50,10 +26,12 @@ class ResonanceClient:
     """A typed client of the Resonance service over httpx (one connection pool; use it as a
     context manager or call :meth:`close`).
 
-    ``base_url`` and ``api_key`` default to ``RESONANCE_URL`` (else ``http://127.0.0.1:8000``)
-    and ``RESONANCE_API_KEY``. ``timeout`` is an httpx timeout (seconds or ``httpx.Timeout``);
-    ``retry`` the :class:`~app.client.RetryPolicy` (``NO_RETRIES`` to switch retries off).
-    Every method returns the API's own pydantic model and raises
+    ``base_url`` and ``api_key`` default to ``RESONANCE_URL`` (else ``http://127.0.0.1:8000``;
+    ``http://`` is assumed when the URL names no scheme) and ``RESONANCE_API_KEY``.
+    ``timeout`` is an httpx timeout (seconds or ``httpx.Timeout``); ``retry`` the
+    :class:`~app.client.RetryPolicy` (``NO_RETRIES`` to switch retries off); ``on_retry`` is
+    called with a :class:`~app.client.RetryNotice` before each retry (return ``False`` to give
+    up instead). Every method returns a model of :mod:`app.client.models` and raises
     :class:`~app.client.ResonanceError` for an error answer and
     :class:`~app.client.ResonanceConnectionError` when the service cannot be reached.
     ``transport`` replaces the network (tests pass an ``httpx.MockTransport``).
@@ -61,15 +39,22 @@ class ResonanceClient:
 
     def __init__(self, base_url: str | None = None, api_key: str | None = None, *,
                  timeout: float | httpx.Timeout | None = None, retry: c.RetryPolicy | None = None,
-                 transport: httpx.BaseTransport | None = None, headers: Mapping[str, str] | None = None) -> None:
+                 on_retry: c.RetryHook | None = None, transport: httpx.BaseTransport | None = None,
+                 headers: Mapping[str, str] | None = None) -> None:
         self.base_url = c.resolve_url(base_url)
         self.api_key = c.resolve_key(api_key)
         self.retry = retry if retry is not None else c.RetryPolicy()
         self.timeout = timeout if timeout is not None else c.DEFAULT_TIMEOUT
+        self._retrier = c.Retrier(self.retry, on_retry)
         self._http = httpx.Client(base_url=self.base_url, headers={**c.base_headers(self.api_key), **(headers or {})},
                                   timeout=self.timeout, transport=transport)
 
     # --- plumbing ----------------------------------------------------------------------------
+    @property
+    def answered(self) -> bool:
+        """Whether the service has answered this client at least once (any status)."""
+        return self._retrier.answered
+
     def __enter__(self) -> Self:
         return self
 
@@ -82,38 +67,32 @@ class ResonanceClient:
     def _send_raw(self, call: c.Call[Any]) -> httpx.Response:
         attempt = 0
         while True:
+            response: httpx.Response | None = None
+            error: Exception | None = None
             try:
                 response = self._http.request(call.method, call.path, **call.request_kwargs())
-            except c.NOT_SENT as exc:
-                error: Exception = exc
-                response = None
-            except c.MAYBE_SENT as exc:
-                if not call.idempotent:
-                    raise ResonanceConnectionError(self.base_url, exc, attempt + 1) from exc
-                error, response = exc, None
+            except (*c.NOT_SENT, *c.MAYBE_SENT) as exc:
+                error = exc
             except httpx.TransportError as exc:
                 raise ResonanceConnectionError(self.base_url, exc, attempt + 1) from exc
-            retry_503 = response is not None and response.status_code == 503 and call.idempotent \
-                and 503 not in call.ok_statuses
-            if response is not None and not retry_503:
-                return response
-            if attempt >= self.retry.retries:
+            wait = self._retrier.wait(call, attempt, response, error)
+            if wait is None:
                 if response is not None:
                     return response
-                raise ResonanceConnectionError(self.base_url, error, attempt + 1) from error
-            time.sleep(self.retry.delay(attempt, response))
+                raise ResonanceConnectionError(self.base_url, error, attempt + 1) from error  # type: ignore[arg-type]
+            time.sleep(wait)
             attempt += 1
 
     def send(self, call: c.Call[T]) -> T:
         """Send one described call (retrying as its kind allows) and read the answer."""
         return call.parse(c.check(self._send_raw(call), call.ok_statuses))
 
-    # --- operations ----------------------------------------------------------------------------
-    def healthz(self) -> Health:
+    # --- the service ---------------------------------------------------------------------------
+    def healthz(self) -> m.Health:
         """``GET /healthz``: the process answers."""
         return self.send(c.healthz())
 
-    def readyz(self) -> Readiness:
+    def readyz(self) -> m.Readiness:
         """``GET /readyz``: the database is reachable and migrated (a 503 is returned, not raised)."""
         return self.send(c.readyz())
 
@@ -126,38 +105,38 @@ class ResonanceClient:
         return self.send(c.openapi())
 
     # --- systems ---------------------------------------------------------------------------
-    def create_system(self, definition: c.Body) -> SystemCreated:
+    def create_system(self, definition: c.Body) -> m.SystemCreated:
         """``POST /v1/systems`` with a FRAM definition (a dict or ``SystemDefinition``)."""
         return self.send(c.create_system(definition))
 
-    def list_systems(self, limit: int = 50, offset: int = 0) -> SystemsPublic:
+    def list_systems(self, limit: int = 50, offset: int = 0) -> m.SystemsPublic:
         return self.send(c.list_systems(limit, offset))
 
-    def read_system(self, system_id: str) -> SystemPublic:
+    def read_system(self, system_id: str) -> m.SystemPublic:
         return self.send(c.read_system(system_id))
 
     def delete_system(self, system_id: str) -> None:
         """Delete a system no asset uses (409 otherwise). Not retried (see docs/client.md)."""
         self.send(c.delete_system(system_id))
 
-    def read_system_coupling(self, system_id: str) -> CouplingPublic:
+    def read_system_coupling(self, system_id: str) -> m.CouplingPublic:
         return self.send(c.read_system_coupling(system_id))
 
     @overload
-    def read_system_graph(self, system_id: str, format: Literal["json"] = "json") -> GraphPublic: ...
+    def read_system_graph(self, system_id: str, format: Literal["json"] = "json") -> m.GraphPublic: ...
     @overload
     def read_system_graph(self, system_id: str, format: Literal["graphml", "dot"]) -> str: ...
 
-    def read_system_graph(self, system_id: str, format: str = "json") -> GraphPublic | str:
+    def read_system_graph(self, system_id: str, format: str = "json") -> m.GraphPublic | str:
         """The coupling network: node-link JSON as a model, GraphML or DOT as text."""
         return self.send(c.read_system_graph(system_id, format))
 
     def read_system_allocation(self, system_id: str, budget: int,
-                               units: Iterable[str] | str | None = None) -> AllocationPublic:
+                               units: Iterable[str] | str | None = None) -> m.AllocationPublic:
         return self.send(c.read_system_allocation(system_id, budget, units))
 
     def import_system(self, xfmv: bytes, options: Mapping[str, Any] | None = None,
-                      filename: str = "model.xfmv") -> SystemImported:
+                      filename: str = "model.xfmv") -> m.SystemImported:
         """``POST /v1/systems/import``: an ``.xfmv`` file, with optional JSON options (multipart)."""
         return self.send(c.import_system(xfmv, options, filename))
 
@@ -166,37 +145,38 @@ class ResonanceClient:
         return self.send(c.export_system(system_id))
 
     # --- assets ------------------------------------------------------------------------------
-    def create_asset(self, body: AssetCreate | Mapping[str, Any]) -> AssetPublic:
+    def create_asset(self, body: c.Body) -> m.AssetPublic:
+        """``POST /v1/assets`` (a dict, or an ``AssetCreate`` of which only the fields set are sent)."""
         return self.send(c.create_asset(body))
 
-    def list_assets(self, limit: int = 50, offset: int = 0) -> AssetsPublic:
+    def list_assets(self, limit: int = 50, offset: int = 0) -> m.AssetsPublic:
         return self.send(c.list_assets(limit, offset))
 
-    def read_asset(self, asset_id: str) -> AssetPublic:
+    def read_asset(self, asset_id: str) -> m.AssetPublic:
         return self.send(c.read_asset(asset_id))
 
     def delete_asset(self, asset_id: str) -> None:
         """Delete an asset with its measurements. Not retried (see docs/client.md)."""
         self.send(c.delete_asset(asset_id))
 
-    def read_asset_state(self, asset_id: str) -> AssetState:
+    def read_asset_state(self, asset_id: str) -> m.AssetState:
         return self.send(c.read_asset_state(asset_id))
 
     def read_asset_rul(self, asset_id: str, component: str | None = None,
                        quantiles: Iterable[float] | str | None = None, horizon_cycles: float | None = None,
-                       mode: Literal["quadrature", "stochastic"] | None = None) -> AssetRul:
+                       mode: Literal["quadrature", "stochastic"] | None = None) -> m.AssetRul:
         return self.send(c.read_asset_rul(asset_id, component, quantiles, horizon_cycles, mode))
 
     def read_asset_history(self, asset_id: str, component: str | None = None, limit: int = 10_000,
-                           offset: int = 0) -> HistoryPublic:
+                           offset: int = 0) -> m.HistoryPublic:
         return self.send(c.read_asset_history(asset_id, component, limit, offset))
 
-    def replay_asset(self, asset_id: str) -> AssetState:
+    def replay_asset(self, asset_id: str) -> m.AssetState:
         """Rebuild every session from the stored measurements (retried: a replay is repeatable)."""
         return self.send(c.replay_asset(asset_id))
 
     # --- measurements ----------------------------------------------------------------------------
-    def post_measurements(self, asset_id: str, measurements: Iterable[c.MeasurementLike]) -> MeasurementsApplied:
+    def post_measurements(self, asset_id: str, measurements: Iterable[c.MeasurementLike]) -> m.MeasurementsApplied:
         """A JSON batch (at most 5,000), applied all-or-nothing.
 
         Retried after a lost connection or a 503 only when every measurement carries a client
@@ -206,11 +186,11 @@ class ResonanceClient:
         return self.send(c.post_measurements(asset_id, measurements))
 
     def list_measurements(self, asset_id: str, component: str | None = None, include_retracted: bool = False,
-                          limit: int = 100, offset: int = 0) -> MeasurementsPublic:
+                          limit: int = 100, offset: int = 0) -> m.MeasurementsPublic:
         return self.send(c.list_measurements(asset_id, component, include_retracted, limit, offset))
 
     def iter_measurements(self, asset_id: str, component: str | None = None, include_retracted: bool = False,
-                          page: int = 1000) -> Iterator[MeasurementPublic]:
+                          page: int = 1000) -> Iterator[m.MeasurementPublic]:
         """Every stored measurement, page after page, in the order applied."""
         offset = 0
         while True:
@@ -220,21 +200,22 @@ class ResonanceClient:
             if not got.items or offset >= got.total:
                 return
 
-    def list_measurement_changes(self, asset_id: str, limit: int = 100, offset: int = 0) -> MeasurementChangesPublic:
+    def list_measurement_changes(self, asset_id: str, limit: int = 100,
+                                 offset: int = 0) -> m.MeasurementChangesPublic:
         return self.send(c.list_measurement_changes(asset_id, limit, offset))
 
-    def retract_measurement(self, asset_id: str, seq: int) -> MeasurementChanged:
+    def retract_measurement(self, asset_id: str, seq: int) -> m.MeasurementChanged:
         """``DELETE …/measurements/{seq}``. Not retried (a repeat would be a 409)."""
         return self.send(c.retract_measurement(asset_id, seq))
 
     def correct_measurement(self, asset_id: str, seq: int, value: float | None = None,
-                            sigma_m: float | None = None, force: bool = False) -> MeasurementChanged:
+                            sigma_m: float | None = None, force: bool = False) -> m.MeasurementChanged:
         """``PATCH …/measurements/{seq}`` with a new value, sigma_m or both. Not retried."""
         return self.send(c.correct_measurement(asset_id, seq, value, sigma_m, force))
 
     def stream_measurements(self, asset_id: str, measurements: Iterable[c.MeasurementLike], *,
-                            chunk_size: int = 100) -> Iterator[Estimate | Problem]:
-        """NDJSON: yields one :class:`Estimate` or problem document per measurement, as applied.
+                            chunk_size: int = 100) -> Iterator[m.Estimate | m.Problem]:
+        """NDJSON: yields one ``Estimate`` or ``Problem`` per measurement, as applied.
 
         Each line is applied and committed on its own, and a bad one does not stop the
         others. The measurements go in requests of ``chunk_size`` lines, each answer read
@@ -245,33 +226,30 @@ class ResonanceClient:
         come back as duplicates.
         """
         for chunk in c.ndjson_chunks(measurements, chunk_size):
-            call: c.Call[None] = c.Call("POST", f"/v1/assets/{c._seg(asset_id)}/measurements", lambda r: None,
-                                        content=c.ndjson_body(chunk), headers={"Content-Type": c.NDJSON},
-                                        idempotent=c.all_have_ids(chunk))
-            yield from self._stream_chunk(call)
+            yield from self._stream_chunk(c.stream_measurements(asset_id, chunk))
 
-    def _stream_chunk(self, call: c.Call[None]) -> Iterator[Estimate | Problem]:
+    def _stream_chunk(self, call: c.Call[None]) -> Iterator[m.Estimate | m.Problem]:
         attempt = 0
         while True:
             try:
                 with self._http.stream(call.method, call.path, **call.request_kwargs()) as response:
                     if not response.is_success:
                         response.read()
-                        if response.status_code == 503 and call.idempotent and attempt < self.retry.retries:
-                            time.sleep(self.retry.delay(attempt, response))
-                            attempt += 1
-                            continue
-                        raise ResonanceError.from_response(response)
-                    for line in response.iter_lines():
-                        if line.strip():
-                            yield c.stream_item(line)
-                    return
+                        wait = self._retrier.wait(call, attempt, response, None)
+                        if wait is None:
+                            raise ResonanceError.from_response(response)
+                    else:
+                        self._retrier.answered = True
+                        for line in response.iter_lines():
+                            if line.strip():
+                                yield c.stream_item(line)
+                        return
             except (*c.NOT_SENT, *c.MAYBE_SENT) as exc:
-                sent = not isinstance(exc, c.NOT_SENT)
-                if (sent and not call.idempotent) or attempt >= self.retry.retries:
+                wait = self._retrier.wait(call, attempt, None, exc)
+                if wait is None:
                     raise ResonanceConnectionError(self.base_url, exc, attempt + 1) from exc
-                time.sleep(self.retry.delay(attempt))
-                attempt += 1
+            time.sleep(wait)
+            attempt += 1
 
     def websocket(self, asset_id: str, *, open_timeout: float = 10.0) -> MeasurementSocket:
         """``WS /v1/assets/{id}/stream``: ``send`` one measurement, get its estimate or problem.
@@ -281,18 +259,19 @@ class ResonanceClient:
         return MeasurementSocket(c.ws_url(self.base_url, asset_id), self.api_key, open_timeout)
 
     # --- fleets ------------------------------------------------------------------------------
-    def fit_fleet_prior(self, name: str, settings: c.Body | None = None, wait: bool = True) -> FleetFitPublic:
+    def fit_fleet_prior(self, name: str, settings: c.Body | None = None, wait: bool = True) -> m.FleetFitPublic:
         """Fit the fleet's prior: the fit (201), or a running one (202) to follow with
         :meth:`wait_for_fleet_fit`. Not retried: every post starts a fit."""
         return self.send(c.fit_fleet_prior(name, settings, wait))
 
-    def read_fleet_prior(self, name: str) -> FleetFitPublic:
+    def read_fleet_prior(self, name: str) -> m.FleetFitPublic:
         return self.send(c.read_fleet_prior(name))
 
-    def read_fleet_fit(self, name: str, fit_id: str) -> FleetFitPublic:
+    def read_fleet_fit(self, name: str, fit_id: str) -> m.FleetFitPublic:
         return self.send(c.read_fleet_fit(name, fit_id))
 
-    def wait_for_fleet_fit(self, fit: FleetFitPublic, timeout_s: float = 300.0, poll_s: float = 0.5) -> FleetFitPublic:
+    def wait_for_fleet_fit(self, fit: m.FleetFitPublic, timeout_s: float = 300.0,
+                           poll_s: float = 0.5) -> m.FleetFitPublic:
         """Poll a fit until it is no longer running (``TimeoutError`` after ``timeout_s``)."""
         deadline = time.monotonic() + timeout_s
         while fit.status == "running":
@@ -302,13 +281,68 @@ class ResonanceClient:
             fit = self.read_fleet_fit(fit.fleet, fit.id)
         return fit
 
-    def list_fleets(self, limit: int = 50, offset: int = 0) -> FleetsPublic:
+    def list_fleets(self, limit: int = 50, offset: int = 0) -> m.FleetsPublic:
         return self.send(c.list_fleets(limit, offset))
+
+    # --- alerts ------------------------------------------------------------------------------
+    def create_alert_rule(self, body: c.Body) -> m.AlertRulePublic:
+        """``POST /v1/alert-rules`` (a dict or an ``AlertRuleIn``). Not retried: a repeat makes a second rule."""
+        return self.send(c.create_alert_rule(body))
+
+    def list_alert_rules(self, limit: int = 100, offset: int = 0) -> m.AlertRulesPublic:
+        return self.send(c.list_alert_rules(limit, offset))
+
+    def read_alert_rule(self, rule_id: str) -> m.AlertRulePublic:
+        return self.send(c.read_alert_rule(rule_id))
+
+    def change_alert_rule(self, rule_id: str, body: c.Body) -> m.AlertRulePublic:
+        """``PATCH /v1/alert-rules/{id}``: a new condition and/or hysteresis. Not retried."""
+        return self.send(c.change_alert_rule(rule_id, body))
+
+    def delete_alert_rule(self, rule_id: str) -> None:
+        """Delete a rule; the alerts it holds open are cleared. Not retried."""
+        self.send(c.delete_alert_rule(rule_id))
+
+    def list_alert_events(self, after: str | None = None, asset: str | None = None,
+                          type: Literal["raised", "cleared"] | None = None, limit: int = 100) -> m.AlertEventsPublic:
+        """One page of the event feed, oldest first, after the cursor ``after`` (see :meth:`poll_events`)."""
+        return self.send(c.list_alert_events(after, asset, type, limit))
+
+    def poll_events(self, cursor: FeedCursor | None = None, asset: str | None = None,
+                    type: Literal["raised", "cleared"] | None = None,
+                    limit: int = 100) -> tuple[FeedCursor, Sequence[m.AlertEventPublic]]:
+        """Read the feed once from ``cursor``: the new cursor and the events not seen before
+        (:mod:`app.client.feed`). Poll again with the new cursor, at once when it moved."""
+        cursor = cursor if cursor is not None else FeedCursor()
+        return advance(cursor, self.list_alert_events(cursor.after, asset, type, limit))
+
+    def list_open_alerts(self, asset: str | None = None) -> list[m.OpenAlert]:
+        """The alerts open now: rules raised and not cleared, per asset and component."""
+        return self.send(c.list_open_alerts(asset))
+
+    # --- webhooks ------------------------------------------------------------------------------
+    def create_webhook(self, body: c.Body) -> m.WebhookPublic:
+        """``POST /v1/webhooks`` (``url``, ``secret``, ``events``). Not retried: a repeat registers it twice."""
+        return self.send(c.create_webhook(body))
+
+    def list_webhooks(self, limit: int = 100, offset: int = 0) -> m.WebhooksPublic:
+        return self.send(c.list_webhooks(limit, offset))
+
+    def read_webhook(self, webhook_id: str) -> m.WebhookPublic:
+        return self.send(c.read_webhook(webhook_id))
+
+    def delete_webhook(self, webhook_id: str) -> None:
+        """Delete a webhook and its pending deliveries. Not retried."""
+        self.send(c.delete_webhook(webhook_id))
+
+    def list_webhook_deliveries(self, webhook_id: str, limit: int = 100,
+                                offset: int = 0) -> m.WebhookDeliveriesPublic:
+        return self.send(c.list_webhook_deliveries(webhook_id, limit, offset))
 
 
 class MeasurementSocket:
     """A WebSocket to one asset's stream (a context manager): :meth:`send` a measurement and
-    receive its :class:`Estimate` or problem document; a problem does not close the socket."""
+    receive its ``Estimate`` or ``Problem``; a problem does not close the socket."""
 
     def __init__(self, url: str, api_key: str | None, open_timeout: float) -> None:
         try:
@@ -329,11 +363,11 @@ class MeasurementSocket:
     def __exit__(self, *exc: object) -> None:
         self.close()
 
-    def send(self, measurement: c.MeasurementLike, timeout: float | None = 60.0) -> Estimate | Problem:
+    def send(self, measurement: c.MeasurementLike, timeout: float | None = 60.0) -> m.Estimate | m.Problem:
         self._ws.send(c.ws_message(measurement))
         return self.receive(timeout)
 
-    def receive(self, timeout: float | None = 60.0) -> Estimate | Problem:
+    def receive(self, timeout: float | None = 60.0) -> m.Estimate | m.Problem:
         return c.stream_item(self._ws.recv(timeout=timeout))
 
     def close(self) -> None:

@@ -17,9 +17,8 @@ import pytest
 
 from app.cli import main
 from app.client import ResonanceClient
+from app.client.models import AssetRul, AssetState, FleetFitPublic
 from app.client.push import row_id
-from app.schemas.assets import AssetRul, AssetState
-from app.schemas.fleets import FleetFitPublic
 from tests.client.data import readings, write_csv
 from tests.client.live import REPO, LiveServer
 from tests.factories import asset_body, steam_turbine

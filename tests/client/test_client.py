@@ -7,8 +7,6 @@ from typing import Any
 
 import pytest
 
-from app.api.problems import Problem
-from app.api.routes.health import Health, Readiness
 from app.client import (
     AsyncResonanceClient,
     ResonanceClient,
@@ -16,24 +14,26 @@ from app.client import (
     ResonanceError,
     RetryPolicy,
 )
-from app.schemas.assets import (
+from app.client.models import (
+    AllocationPublic,
     AssetPublic,
     AssetRul,
     AssetsPublic,
     AssetState,
+    CouplingPublic,
     Estimate,
+    FleetFitPublic,
+    FleetsPublic,
+    GraphPublic,
+    Health,
     HistoryPublic,
     MeasurementChanged,
     MeasurementChangesPublic,
     MeasurementIn,
     MeasurementsApplied,
     MeasurementsPublic,
-)
-from app.schemas.fleets import FleetFitPublic, FleetsPublic
-from app.schemas.systems import (
-    AllocationPublic,
-    CouplingPublic,
-    GraphPublic,
+    Problem,
+    Readiness,
     SystemCreated,
     SystemImported,
     SystemPublic,

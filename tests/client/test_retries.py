@@ -17,7 +17,10 @@ from app.client import (
     ResonanceClient,
     ResonanceConnectionError,
     ResonanceError,
+    RetryNotice,
     RetryPolicy,
+    UnexpectedAnswer,
+    normalise_url,
 )
 from tests.client.data import readings
 from tests.client.live import LiveServer
@@ -207,3 +210,42 @@ def test_a_push_survives_a_server_restart_and_stores_nothing_twice(tmp_path: Pat
         assert int(outcome["applied"]) <= n
     finally:
         server.stop()
+
+
+def test_the_retry_callback_hears_of_each_retry_and_can_stop_them() -> None:
+    notices: list[RetryNotice] = []
+    script = Script(httpx.ConnectError, (503, UNAVAILABLE), (200, LIST))
+    with ResonanceClient("http://svc", transport=httpx.MockTransport(script), retry=FAST,
+                         on_retry=notices.append) as c:
+        assert not c.answered
+        assert c.list_assets().total == 0
+        assert c.answered
+    assert [(n.attempt, n.retries, n.method, n.path) for n in notices] == [(1, 3, "GET", "/v1/assets"),
+                                                                           (2, 3, "GET", "/v1/assets")]
+    assert notices[0].not_sent and not notices[0].answered and notices[0].status is None
+    assert notices[1].status == 503 and notices[1].answered and not notices[1].not_sent
+    assert "HTTP 503; retry 2 of 3" in notices[1].describe()
+    script = Script(httpx.ConnectError)
+    with ResonanceClient("http://svc", transport=httpx.MockTransport(script), retry=FAST,
+                         on_retry=lambda notice: False) as c, pytest.raises(ResonanceConnectionError) as exc:
+        c.healthz()
+    assert exc.value.attempts == 1 and len(script.requests) == 1
+
+
+def test_a_url_without_a_scheme_is_http_and_another_scheme_is_refused() -> None:
+    assert normalise_url("localhost:8871") == "http://localhost:8871"
+    assert normalise_url("https://svc.example/base/") == "https://svc.example/base"
+    script = Script((200, {"status": "ok"}))
+    with ResonanceClient("127.0.0.1:9", transport=httpx.MockTransport(script)) as c:
+        assert c.base_url == "http://127.0.0.1:9" and c.healthz().status == "ok"
+    assert str(script.requests[0].url) == "http://127.0.0.1:9/healthz"
+    for bad in ("ftp://svc", "ws://svc:8000", "http://"):
+        with pytest.raises(ValueError, match="http://"):
+            ResonanceClient(bad)
+
+
+def test_an_answer_that_does_not_read_as_its_model_is_an_unexpected_answer() -> None:
+    script = Script((200, {"items": "not a list"}))
+    with _client(script) as c, pytest.raises(UnexpectedAnswer) as exc:
+        c.list_assets()
+    assert exc.value.model == "AssetsPublic" and isinstance(exc.value, ValueError)

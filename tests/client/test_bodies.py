@@ -1,0 +1,122 @@
+"""Explicit means sent: a typed body sends only the fields its caller set, so it means what the dict means.
+
+A component that copies its noise levels and estimator settings from a fleet must not receive
+the models' defaults (``process_noise`` 0.05, ``liu_west`` "marginal") as if they were chosen:
+the service takes every field present as explicit (docs/fleets.md).
+"""
+
+from __future__ import annotations
+
+import asyncio
+import json
+from collections.abc import Callable
+from typing import Any
+
+import httpx
+import pytest
+
+from app.client import NO_RETRIES, AsyncResonanceClient, ResonanceClient
+from app.client import models as m
+from tests.factories import plate_model
+
+#: a fleet member: its prior's Paris part, its noise levels and its estimator settings are the fleet's
+FROM_FLEET = {
+    "name": "member-4", "seed": 4, "fleet": "hp-rotors",
+    "components": [{"id": "rotor",
+                    "model": {**plate_model(), "prior": {"crack_m": {"mean": 0.01, "sd": 0.0},
+                                                         "from_fleet": "hp-rotors"}},
+                    "estimator": {"method": "pf", "n_particles": 500}}],
+}
+
+
+class Capture:
+    """A MockTransport handler keeping every request body, answering one fixed JSON body."""
+
+    def __init__(self, answer: Any = None, status: int = 200) -> None:
+        self.bodies: list[Any] = []
+        self.answer, self.status = answer, status
+
+    def __call__(self, request: httpx.Request) -> httpx.Response:
+        self.bodies.append(json.loads(request.content) if request.content else None)
+        return httpx.Response(self.status, json=self.answer)
+
+
+def _sent(call: Callable[[ResonanceClient], Any], answer: Any = None) -> Any:
+    capture = Capture(answer, 418)
+    with ResonanceClient("http://svc", transport=httpx.MockTransport(capture), retry=NO_RETRIES) as client:
+        try:
+            call(client)
+        except Exception:  # noqa: BLE001 - the 418 is expected: only the request matters here
+            pass
+    (body,) = capture.bodies
+    return body
+
+
+def test_a_typed_asset_body_sends_what_the_dict_sends() -> None:
+    typed = m.AssetCreate.model_validate(FROM_FLEET)
+    as_dict = _sent(lambda c: c.create_asset(FROM_FLEET))
+    as_model = _sent(lambda c: c.create_asset(typed))
+    assert as_model == as_dict == FROM_FLEET
+    estimator = as_model["components"][0]["estimator"]
+    assert "process_noise" not in estimator and "liu_west" not in estimator
+    assert "measurement_noise_m" in as_model["components"][0]["model"]  # set by the caller: sent
+
+
+def test_a_model_built_field_by_field_sends_only_those_fields() -> None:
+    estimator = m.EstimatorConfig(method="pf", n_particles=500)
+    component = m.ComponentCreate(id="rotor", model=m.ModelIn.model_validate(FROM_FLEET["components"][0]["model"]),
+                                  estimator=estimator)
+    body = m.AssetCreate(name="member-4", seed=4, fleet="hp-rotors", components=[component])
+    assert _sent(lambda c: c.create_asset(body)) == FROM_FLEET
+
+
+def test_a_default_set_on_purpose_is_sent() -> None:
+    body = m.AssetCreate.model_validate({**FROM_FLEET, "components": [
+        {**FROM_FLEET["components"][0], "estimator": {"method": "pf", "liu_west": "marginal"}}]})
+    assert _sent(lambda c: c.create_asset(body))["components"][0]["estimator"] == {"method": "pf",
+                                                                                   "liu_west": "marginal"}
+
+
+@pytest.mark.parametrize(("call", "typed", "raw"), [
+    ("create_alert_rule", m.AlertRuleIn,
+     {"asset_id": "a1", "condition": {"crack_mean_m": {"at_least": 0.02}}}),
+    ("create_webhook", m.WebhookIn, {"url": "http://127.0.0.1:9000/hook", "secret": "s" * 16}),
+    ("fit_fleet_prior", m.FleetSettings, {"tune_noise": False}),
+])
+def test_other_bodies_send_only_what_was_set(call: str, typed: type, raw: dict[str, Any]) -> None:
+    first: tuple[Any, ...] = ("rotors",) if call == "fit_fleet_prior" else ()
+    model = typed.model_validate(raw)
+    assert _sent(lambda c: getattr(c, call)(*first, model)) == _sent(lambda c: getattr(c, call)(*first, raw)) == raw
+
+
+def test_a_measurement_sends_only_what_was_set_and_a_dict_is_sent_as_given() -> None:
+    reading = {"component": "c1", "cycles": 100.0, "value": 0.0101, "id": "r1"}
+    typed = _sent(lambda c: c.post_measurements("a", [m.MeasurementIn.model_validate(reading)]))
+    assert typed == _sent(lambda c: c.post_measurements("a", [reading])) == {"measurements": [reading]}
+    odd = {"component": "c1", "cycles": 100.0, "value": 0.0101, "force": False, "note": "kept"}
+    assert _sent(lambda c: c.post_measurements("a", [odd])) == {"measurements": [odd]}
+
+
+def test_a_correction_sends_the_fields_given_and_needs_one() -> None:
+    assert _sent(lambda c: c.correct_measurement("a", 3, value=0.012)) == {"value": 0.012}
+    assert _sent(lambda c: c.correct_measurement("a", 3, sigma_m=0.002, force=True)) == {"sigma_m": 0.002,
+                                                                                        "force": True}
+    with ResonanceClient("http://svc", transport=httpx.MockTransport(Capture())) as client, \
+            pytest.raises(ValueError, match="value, a sigma_m or both"):
+        client.correct_measurement("a", 3)
+
+
+def test_the_async_client_sends_the_same_body() -> None:
+    capture = Capture({}, 418)
+
+    async def run() -> None:
+        async with AsyncResonanceClient("http://svc", transport=httpx.MockTransport(capture),
+                                        retry=NO_RETRIES) as client:
+            for body in (FROM_FLEET, m.AssetCreate.model_validate(FROM_FLEET)):
+                try:
+                    await client.create_asset(body)
+                except Exception:  # noqa: BLE001 - the 418 is expected
+                    pass
+
+    asyncio.run(run())
+    assert capture.bodies == [FROM_FLEET, FROM_FLEET]
