@@ -315,3 +315,170 @@ def test_fleets_show_gives_the_levels_of_a_method_without_a_disturbance_only_whe
     dropped["noise"] |= {"without_disturbance": plain}
     code, out, _ = _run_with(["fleets", "show", "rotors"], Answers((200, dropped)))
     assert code == 0 and "without a disturbance" not in out
+
+
+# --- rough edges: URLs, unreachable services, closed pipes, hints, labels ------------------------
+
+def _no_wait(monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.setattr("app.client.RetryPolicy.delay", lambda self, attempt, response=None: 0.0)
+
+
+def test_a_url_without_a_scheme_is_taken_as_http(capsys: pytest.CaptureFixture[str]) -> None:
+    handler = Recorder(200, {"items": [], "total": 0})
+    code, _, err = _run(["--url", "localhost:8871", "systems", "list"], handler)
+    assert (code, err) == (0, "")
+    assert str(handler.requests[0].url) == "http://localhost:8871/v1/systems?limit=50&offset=0"
+    with pytest.raises(SystemExit):
+        main(["systems", "list", "--help"])
+    assert "http:// is assumed" in " ".join(capsys.readouterr().out.split())
+
+
+def test_a_url_of_another_scheme_is_a_usage_error_with_a_hint() -> None:
+    handler = Recorder(200, {"items": [], "total": 0})
+    code, _, err = _run(["--url", "ftp://svc:8871", "systems", "list"], handler)
+    assert code == 2 and "unsupported URL scheme 'ftp'" in err and "http://" in err
+    assert handler.requests == []
+
+
+def _refusing(calls: list[httpx.Request]):
+    def refuse(request: httpx.Request) -> httpx.Response:
+        calls.append(request)
+        raise httpx.ConnectError("[Errno 111] Connection refused", request=request)
+    return refuse
+
+
+def test_a_service_that_refuses_the_first_connection_fails_at_once_with_a_hint() -> None:
+    calls: list[httpx.Request] = []
+    out, err = io.StringIO(), io.StringIO()
+    code = main(["assets", "list", "--url", "http://127.0.0.1:9"], transport=httpx.MockTransport(_refusing(calls)),
+                stdout=out, stderr=err)
+    assert code == 4 and len(calls) == 1
+    lines = err.getvalue().splitlines()
+    assert "Connection refused" in lines[0] and "retry" not in err.getvalue()
+    assert lines[1] == ("hint: is the service running at http://127.0.0.1:9? Set --url or RESONANCE_URL; "
+                        "--retries N waits for a service that is starting")
+
+
+def test_retries_given_wait_for_a_starting_service_with_one_notice_per_retry(monkeypatch: pytest.MonkeyPatch) -> None:
+    _no_wait(monkeypatch)
+    calls: list[httpx.Request] = []
+    out, err = io.StringIO(), io.StringIO()
+    code = main(["assets", "list", "--retries", "2"], transport=httpx.MockTransport(_refusing(calls)),
+                stdout=out, stderr=err)
+    assert code == 4 and len(calls) == 3
+    notices = [line for line in err.getvalue().splitlines() if line.startswith("resonance: GET /v1/assets")]
+    assert len(notices) == 2
+    assert "Connection refused; retry 1 of 2 in 0.0 s" in notices[0] and "retry 2 of 2" in notices[1]
+
+
+def test_a_restart_during_a_command_is_retried_with_a_notice(monkeypatch: pytest.MonkeyPatch) -> None:
+    """Once the service has answered, a refused connection is a restart: waited out, and said so."""
+    _no_wait(monkeypatch)
+    page = {"items": [], "total": 30}
+    steps: list[object] = [page, httpx.ConnectError, page]
+    seen: list[httpx.Request] = []
+
+    def handler(request: httpx.Request) -> httpx.Response:
+        seen.append(request)
+        step = steps.pop(0)
+        if step is httpx.ConnectError:
+            raise httpx.ConnectError("[Errno 111] Connection refused", request=request)
+        return httpx.Response(200, json=step)
+
+    out, err = io.StringIO(), io.StringIO()
+    code = main(["history", "A", "--last", "5"], transport=httpx.MockTransport(handler), stdout=out, stderr=err)
+    assert code == 0 and len(seen) == 3
+    assert err.getvalue().splitlines() == [
+        "resonance: GET /v1/assets/A/history: [Errno 111] Connection refused; retry 1 of 5 in 0.0 s"]
+    assert seen[-1].url.params["offset"] == "25" and seen[-1].url.params["limit"] == "5"
+
+
+def test_a_503_is_retried_with_a_notice(monkeypatch: pytest.MonkeyPatch) -> None:
+    _no_wait(monkeypatch)
+    handler = Answers((503, {"title": "Service Unavailable", "status": 503, "detail": "database unavailable"}),
+                      (200, {"items": [], "total": 0}))
+    code, _, err = _run_with(["fleets", "list"], handler)
+    assert code == 0 and err == "resonance: GET /v1/fleets: HTTP 503; retry 1 of 5 in 0.0 s\n"
+
+
+def _rul_body(censored: float, horizon: float | None, points: int = 3) -> dict:
+    block = {"cycles_now": 1000.0, "rul_cycles": {"mean": 4200.0, "median": 5100.0, "sd": 900.0,
+                                                  "quantiles": {"0.05": 3000.0, "0.5": 5100.0, "0.95": None}},
+             "censored_fraction": censored,
+             "eol_cycles": {"mean": 5200.0, "median": 6100.0, "sd": 900.0, "quantiles": {}},
+             "failure_probability": {"horizon_cycles": horizon, "p": 1.0 - censored},
+             "reliability": [{"cycles": 10.0 * k, "r": 1.0 - k / points} for k in range(points)],
+             "histogram": {"edges": [0.0, 1.0], "counts": [1.0]}}
+    return {"asset_id": "A", "components": [{**block, "id": "c1"}], "system": block}
+
+
+class Broken(io.StringIO):
+    """A standard output whose reader went away."""
+
+    def write(self, text: str) -> int:
+        raise BrokenPipeError(32, "Broken pipe")
+
+
+def test_a_closed_standard_output_ends_the_command_quietly() -> None:
+    handler = Answers((200, _rul_body(0.0, None)))
+    err = io.StringIO()
+    code = main(["rul", "A", "--json"], transport=httpx.MockTransport(handler), stdout=Broken(), stderr=err)
+    assert (code, err.getvalue()) == (141, "")
+
+
+def test_rul_json_into_a_closed_pipe_prints_no_traceback() -> None:
+    """As `resonance rul --json | head` with a reader gone before the output is written: the real
+    standard output, in a process of its own (the answer is large enough to fill any pipe)."""
+    import subprocess
+    import sys
+
+    script = ("import sys, httpx\nfrom app.cli import main\nfrom tests.test_cli import _rul_body\n"
+              "answer = _rul_body(0.1, 5000.0, points=4000)\n"
+              "handler = lambda request: httpx.Response(200, json=answer)\n"
+              "sys.exit(main(['rul', 'A', '--json'], transport=httpx.MockTransport(handler)))\n")
+    proc = subprocess.Popen([sys.executable, "-c", script], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                            cwd=Path(__file__).resolve().parents[1])
+    assert proc.stdout is not None and proc.stderr is not None
+    proc.stdout.close()  # the reader is gone before anything is written
+    stderr = proc.stderr.read().decode()
+    assert proc.wait(timeout=60) == 141, stderr
+    assert "Traceback" not in stderr and "BrokenPipeError" not in stderr and stderr == ""
+
+
+def test_measurements_push_help_lists_the_csv_columns(capsys: pytest.CaptureFixture[str]) -> None:
+    with pytest.raises(SystemExit) as exc:
+        main(["measurements", "push", "--help"])
+    assert exc.value.code == 0
+    text = capsys.readouterr().out
+    for column in ("component", "cycles", "value", "sigma_m", "id", "timestamp"):
+        assert any(line.strip().startswith(column + " ") for line in text.splitlines()), column
+    assert "component,cycles,value" in text and "the crack length in metres" in text
+
+
+UNAUTHORISED = {"type": "about:blank", "title": "Unauthorized", "status": 401, "detail": "a valid API key is required"}
+
+
+def test_a_401_hints_at_the_key(monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.delenv("RESONANCE_API_KEY", raising=False)
+    code, _, err = _run_with(["assets", "list"], Answers((401, UNAUTHORISED)))
+    assert code == 3 and "HTTP 401: Unauthorized" in err
+    assert err.splitlines()[-1] == "hint: the service needs an API key: pass --key KEY or set RESONANCE_API_KEY"
+    code, _, err = _run_with(["assets", "list", "--key", "wrong"], Answers((401, UNAUTHORISED)))
+    assert err.splitlines()[-1] == "hint: the service did not accept the API key from --key; check it"
+    monkeypatch.setenv("RESONANCE_API_KEY", "stale")
+    code, _, err = _run_with(["assets", "list"], Answers((401, UNAUTHORISED)))
+    assert err.splitlines()[-1] == "hint: the service did not accept the API key from RESONANCE_API_KEY; check it"
+    code, _, err = _run_with(["assets", "list"], Answers((404, {"title": "Not Found", "status": 404, "detail": "x"})))
+    assert "hint" not in err
+
+
+def test_rul_labels_a_mean_over_the_failing_lives_only() -> None:
+    code, out, _ = _run_with(["rul", "A", "--mode", "stochastic", "--horizon", "5000"],
+                             Answers((200, _rul_body(0.25, 5000.0))))
+    assert code == 0
+    header = next(line for line in out.splitlines() if "RUL median" in line)
+    assert "RUL mean¹" in header and "P(fail ≤ 5,000)" in header
+    assert ("¹ mean of the lives that end within 5,000 cycles only (the censored fraction is left out); "
+            "the median and quantiles are over every life") in out
+    code, out, _ = _run_with(["rul", "A"], Answers((200, _rul_body(0.0, None))))
+    assert code == 0 and "¹" not in out and "RUL mean" in out
