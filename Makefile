@@ -51,8 +51,10 @@ lint: install-dev
 test: lint
 	$(PY) -m pytest
 
+# The exported document, then the client's models generated from it (settings in pyproject.toml).
 openapi: install-dev
 	$(PY) -m app.openapi_export
+	$(VENV)/bin/datamodel-codegen
 
 $(VENV)/.installed-bench: $(VENV)/.installed-dev
 	$(PY) -m pip install --quiet -e '.[dev,bench]'
