@@ -135,7 +135,7 @@ SystemId = TypeAliasType("SystemId", Annotated[str, Field(max_length=36, title="
 ParticleBudget = TypeAliasType("ParticleBudget", Annotated[int, Field(ge=100, le=10000000, title="Particle Budget")])
 
 
-Seed = TypeAliasType("Seed", Annotated[int, Field(ge=0, le=9223372036854776000, title="Seed")])
+Seed = TypeAliasType("Seed", Annotated[int, Field(ge=0, le=9007199254740991, title="Seed")])
 
 
 Fleet1 = TypeAliasType(
@@ -216,7 +216,7 @@ class CouplingOverride(BaseModel):
     weight: Annotated[Weight | None, Field(title="Weight")] = None
 
 
-class CrackMean(BaseModel):
+class CrackMeanCondition(BaseModel):
     model_config = ConfigDict(
         extra="forbid",
         populate_by_name=True,
@@ -304,7 +304,15 @@ DisturbanceMemoryCycles = TypeAliasType(
 )
 
 
-class FailureProbabilityInput(BaseModel):
+class FailureProbability(BaseModel):
+    model_config = ConfigDict(
+        populate_by_name=True,
+    )
+    horizon_cycles: Annotated[float | None, Field(title="Horizon Cycles")] = None
+    p: Annotated[float | None, Field(title="P")] = None
+
+
+class FailureProbabilityCondition(BaseModel):
     model_config = ConfigDict(
         extra="forbid",
         populate_by_name=True,
@@ -317,14 +325,6 @@ class FailureProbabilityInput(BaseModel):
     """
     Raised at or above this probability.
     """
-
-
-class FailureProbabilityOutput(BaseModel):
-    model_config = ConfigDict(
-        populate_by_name=True,
-    )
-    horizon_cycles: Annotated[float | None, Field(title="Horizon Cycles")] = None
-    p: Annotated[float | None, Field(title="P")] = None
 
 
 class FieldError(BaseModel):
@@ -375,7 +375,7 @@ class FleetSettings(BaseModel):
     cross_check: Annotated[bool | None, Field(title="Cross Check")] = True
     n_particles: Annotated[int | None, Field(ge=100, le=5000, title="N Particles")] = 500
     max_scored_components: Annotated[int | None, Field(ge=3, le=200, title="Max Scored Components")] = 24
-    seed: Annotated[int | None, Field(ge=0, le=9223372036854776000, title="Seed")] = 0
+    seed: Annotated[int | None, Field(ge=0, le=9007199254740991, title="Seed")] = 0
     rate_correction: Annotated[Literal["none", "crack", "log_crack"] | None, Field(title="Rate Correction")] = "none"
     rate_correction_knots: Annotated[RateCorrectionKnots | None, Field(title="Rate Correction Knots")] = None
 
@@ -703,7 +703,7 @@ class ReliabilityPoint(BaseModel):
     r: Annotated[float, Field(title="R")]
 
 
-class RulQuantile(BaseModel):
+class RulQuantileCondition(BaseModel):
     model_config = ConfigDict(
         extra="forbid",
         populate_by_name=True,
@@ -808,17 +808,6 @@ TimeItem = TypeAliasType("TimeItem", Annotated[str, Field(max_length=500, min_le
 
 
 ControlItem = TypeAliasType("ControlItem", Annotated[str, Field(max_length=500, min_length=1)])
-
-
-class ValidationError(BaseModel):
-    model_config = ConfigDict(
-        populate_by_name=True,
-    )
-    loc: Annotated[list[str | int], Field(title="Location")]
-    msg: Annotated[str, Field(title="Message")]
-    type: Annotated[str, Field(title="Error Type")]
-    input: Annotated[Any | None, Field(title="Input")] = None
-    ctx: Annotated[dict[str, Any] | None, Field(title="Context")] = None
 
 
 class Variability(BaseModel):
@@ -1020,7 +1009,7 @@ class ComponentRul(BaseModel):
     rul_cycles: RulStats
     censored_fraction: Annotated[float, Field(title="Censored Fraction")]
     eol_cycles: RulStats
-    failure_probability: FailureProbabilityOutput
+    failure_probability: FailureProbability
     reliability: Annotated[list[ReliabilityPoint], Field(title="Reliability")]
     histogram: Histogram
     id: Annotated[str, Field(title="Id")]
@@ -1058,9 +1047,9 @@ class Condition(BaseModel):
         extra="forbid",
         populate_by_name=True,
     )
-    failure_probability: FailureProbabilityInput | None = None
-    rul_quantile: RulQuantile | None = None
-    crack_mean_m: CrackMean | None = None
+    failure_probability: FailureProbabilityCondition | None = None
+    rul_quantile: RulQuantileCondition | None = None
+    crack_mean_m: CrackMeanCondition | None = None
     engine_event: Annotated[
         Literal["degenerate", "forced", "robust", "rebuilt"] | None, Field(title="Engine Event")
     ] = None
@@ -1159,13 +1148,6 @@ class FleetsPublic(BaseModel):
     )
     items: Annotated[list[FleetSummary], Field(title="Items")]
     total: Annotated[int, Field(title="Total")]
-
-
-class HTTPValidationError(BaseModel):
-    model_config = ConfigDict(
-        populate_by_name=True,
-    )
-    detail: Annotated[list[ValidationError] | None, Field(title="Detail")] = None
 
 
 class HistoryItem(BaseModel):
@@ -1275,7 +1257,7 @@ class RulBlock(BaseModel):
     rul_cycles: RulStats
     censored_fraction: Annotated[float, Field(title="Censored Fraction")]
     eol_cycles: RulStats
-    failure_probability: FailureProbabilityOutput
+    failure_probability: FailureProbability
     reliability: Annotated[list[ReliabilityPoint], Field(title="Reliability")]
     histogram: Histogram
 
