@@ -67,6 +67,30 @@ class Settings(BaseSettings):
         default=500_000, ge=10,
         description="Largest particle count of an asset, summed over its components (422 beyond it).",
     )
+    max_system_units: int = Field(
+        default=500, ge=1,
+        description="Most units (functions) a stored system may have, also the most functions of an .xfmv "
+                    "import; a larger one is refused with 422 before its network is built.",
+    )
+    max_system_couplings: int = Field(
+        default=5000, ge=0,
+        description="Most couplings (network edges) a stored system may have (422 beyond it, found while "
+                    "the labels are matched, before any index is computed).",
+    )
+    max_system_shared_labels: int = Field(
+        default=25_000, ge=0,
+        description="Most aspect labels the couplings of a system may share in all (each coupling stores "
+                    "the labels it shares; 422 beyond it).",
+    )
+    ui_drawing_max_units: int = Field(
+        default=150, ge=0,
+        description="The dashboard draws the FRAM network of a system of at most this many units; a larger "
+                    "one gets a summary and the index table instead (docs/ui.md).",
+    )
+    ui_drawing_max_couplings: int = Field(
+        default=600, ge=0,
+        description="The dashboard draws the FRAM network of a system of at most this many couplings.",
+    )
     tenant_quotas: dict[str, TenantQuota] = Field(
         default_factory=dict,
         description='Per-tenant quotas as JSON, e.g. {"acme": {"assets": 200, "particles": 2000000}, '

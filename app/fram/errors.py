@@ -25,3 +25,12 @@ class DefinitionError(ValueError):
             {"loc": list(e["loc"]), "msg": str(e["msg"])} for e in errors
         ]
         super().__init__("; ".join(e["msg"] for e in self.errors))
+
+
+class NetworkTooLarge(DefinitionError):
+    """A definition whose network would pass a size limit; ``limit`` says which one (``"couplings"``,
+    ``"shared_labels"``), so the caller can name the setting behind it. Raised before the network is built."""
+
+    def __init__(self, loc: list[Any], msg: str, limit: str) -> None:
+        super().__init__([{"loc": loc, "msg": msg}])
+        self.limit = limit

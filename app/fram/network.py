@@ -15,7 +15,7 @@ from __future__ import annotations
 import networkx as nx
 
 from app.fram.definition import INCOMING_ASPECTS, SystemDefinition, UnitDefinition
-from app.fram.errors import DefinitionError
+from app.fram.errors import DefinitionError, NetworkTooLarge
 from app.fram.labels import normalise_label
 
 #: Weight of an aspect absent from the ``aspect_weights`` table, and of every edge without a table.
@@ -33,44 +33,69 @@ def _aspect_weight(aspects: list[str], table: dict[str, float] | None) -> float:
     return max(float(table.get(a, DEFAULT_EDGE_WEIGHT)) for a in aspects)
 
 
-def label_edges(units: list[UnitDefinition]) -> dict[tuple[str, str], dict[str, list[str]]]:
-    """Edges implied by the labels alone: ``{(i, j): {"labels": [...], "aspects": [...]}}`` (SPEC §2.1)."""
-    outputs = {u.id: _label_set(u.output) for u in units}
-    incoming = {u.id: {a: _label_set(getattr(u, a)) for a in INCOMING_ASPECTS} for u in units}
+def label_edges(units: list[UnitDefinition], *, max_couplings: int | None = None,
+                max_shared_labels: int | None = None) -> dict[tuple[str, str], dict[str, list[str]]]:
+    """Edges implied by the labels alone: ``{(i, j): {"labels": [...], "aspects": [...]}}`` (SPEC §2.1),
+    in definition order of ``i`` then ``j``.
+
+    Each label is looked up in an index of the aspects it enters, so the work grows with the
+    couplings found, not with the square of the units. With ``max_couplings`` (or
+    ``max_shared_labels``, the labels summed over the edges) the search stops, with a
+    :class:`NetworkTooLarge`, as soon as the labels imply more.
+    """
+    order = {u.id: k for k, u in enumerate(units)}
+    entering: dict[str, list[tuple[str, str]]] = {}  # label -> (unit id, aspect) it enters
+    for u in units:
+        for aspect in INCOMING_ASPECTS:
+            for label in _label_set(getattr(u, aspect)):
+                entering.setdefault(label, []).append((u.id, aspect))
     edges: dict[tuple[str, str], dict[str, list[str]]] = {}
+    shared_total = 0
     for src in units:
-        out = outputs[src.id]
-        if not out:
-            continue
-        for dst in units:
-            if dst.id == src.id:
-                continue
-            shared: set[str] = set()
-            aspects: list[str] = []
-            for aspect, labels in incoming[dst.id].items():
-                common = out & labels
-                if common:
-                    shared |= common
-                    aspects.append(aspect)
-            if shared:
-                edges[(src.id, dst.id)] = {"labels": sorted(shared), "aspects": sorted(aspects)}
+        found: dict[str, tuple[set[str], set[str]]] = {}
+        for label in _label_set(src.output):
+            for dst, aspect in entering.get(label, ()):
+                if dst == src.id:
+                    continue
+                labels, aspects = found.setdefault(dst, (set(), set()))
+                if label not in labels:
+                    labels.add(label)
+                    shared_total += 1
+                aspects.add(aspect)
+            if max_couplings is not None and len(edges) + len(found) > max_couplings:
+                raise NetworkTooLarge(["units"], f"the units' aspect labels couple more than {max_couplings:,} pairs "
+                                      f"of units; the limit is {max_couplings:,} couplings per system", "couplings")
+            if max_shared_labels is not None and shared_total > max_shared_labels:
+                raise NetworkTooLarge(["units"], f"the couplings would share more than {max_shared_labels:,} labels "
+                                      f"in all; the limit is {max_shared_labels:,}", "shared_labels")
+        for dst in sorted(found, key=order.__getitem__):
+            labels, aspects = found[dst]
+            edges[(src.id, dst)] = {"labels": sorted(labels), "aspects": sorted(aspects)}
     return edges
 
 
-def build_network(defn: SystemDefinition) -> nx.DiGraph:
+def build_network(defn: SystemDefinition, *, max_units: int | None = None, max_couplings: int | None = None,
+                  max_shared_labels: int | None = None) -> nx.DiGraph:
     """Build the weighted coupling digraph of a definition (SPEC §2.1).
 
     Nodes are unit ids in definition order (attributes ``name``, ``subsystem``,
     ``component``); edges carry ``weight``, ``labels`` and ``aspects``. Overrides
     apply in order. Raises :class:`DefinitionError` (loc ``["couplings", k]``)
-    for an override naming an unknown unit or removing an edge that does not exist.
+    for an override naming an unknown unit or removing an edge that does not exist,
+    and :class:`NetworkTooLarge`, before any work, for more than ``max_units`` units, and
+    when the network would have more than ``max_couplings`` edges or ``max_shared_labels``
+    labels on them (:func:`label_edges`).
     """
+    if max_units is not None and len(defn.units) > max_units:
+        raise NetworkTooLarge(["units"], f"{len(defn.units):,} units exceed the limit of {max_units:,} per system",
+                              "units")
     g = nx.DiGraph(name=defn.name)
     for u in defn.units:
         g.add_node(u.id, name=u.name, subsystem=u.subsystem, component=u.component)
     table: dict[str, float] | None = ({a: w for a, w in defn.aspect_weights.items()} if defn.aspect_weights
                                       else None)
-    for (i, j), attrs in label_edges(defn.units).items():
+    implied = label_edges(defn.units, max_couplings=max_couplings, max_shared_labels=max_shared_labels)
+    for (i, j), attrs in implied.items():
         g.add_edge(i, j, weight=_aspect_weight(attrs["aspects"], table), labels=attrs["labels"],
                    aspects=attrs["aspects"])
 
@@ -96,6 +121,9 @@ def build_network(defn: SystemDefinition) -> nx.DiGraph:
             g.add_edge(c.source, c.target, weight=weight, labels=[], aspects=[])
     if errors:
         raise DefinitionError(errors)
+    if max_couplings is not None and g.number_of_edges() > max_couplings:
+        raise NetworkTooLarge(["couplings"], f"the couplings overrides bring the network to {g.number_of_edges():,} "
+                              f"couplings; the limit is {max_couplings:,} per system", "couplings")
     return g
 
 

@@ -26,7 +26,7 @@ from defusedxml import DefusedXmlException
 from defusedxml.ElementTree import ParseError, fromstring
 
 from app.fram.definition import SystemDefinition
-from app.fram.errors import DefinitionError
+from app.fram.errors import DefinitionError, NetworkTooLarge
 from app.fram.labels import normalise_label
 from app.fram.xfmv_write import ASPECT_LISTS, LETTER_ASPECT, RESERVED, write_xfmv
 
@@ -99,11 +99,16 @@ def _flatten_metadata(md: ET.Element) -> dict[str, str]:
     return out
 
 
-def _functions(root: ET.Element, notes: list[str]) -> tuple[list[dict[str, Any]], dict[str, str]]:
+def _functions(root: ET.Element, notes: list[str],
+               max_functions: int | None = None) -> tuple[list[dict[str, Any]], dict[str, str]]:
     units: list[dict[str, Any]] = []
     by_nr: dict[str, str] = {}
     unnamed, background = [], []
-    for k, fn in enumerate(root.findall("Functions/Function")):
+    functions = root.findall("Functions/Function")
+    if max_functions is not None and len(functions) > max_functions:
+        raise NetworkTooLarge(["xfmv", "Functions"], f"the file has {len(functions):,} functions, more than the "
+                              f"{max_functions:,} units a system may have (each function becomes a unit)", "units")
+    for k, fn in enumerate(functions):
         nr = _text(fn, "IDNr")
         if not nr:
             raise _fail(["xfmv", "Functions", k, "IDNr"], f"function {k} has no IDNr")
@@ -144,15 +149,17 @@ def _aspects(root: ET.Element, units: list[dict[str, Any]], by_nr: dict[str, str
     index = {u["id"]: u for u in units}
     dropped: list[str] = []
     for aspect, plural, singular, _ in ASPECT_LISTS:
+        seen: dict[str, set[str]] = {}  # unit id -> normalised labels of this aspect so far
         for item in root.findall(f"{plural}/{singular}"):
             label, nr = _text(item, "IDName"), _text(item, "FunctionIDNr")
             if not label or nr not in by_nr:
                 why = "no IDName" if not label else f"unknown function {nr!r}"
                 dropped.append(f"{singular} {_text(item, 'IDNr') or '?'} ({why})")
                 continue
-            labels = index[by_nr[nr]][aspect]
-            if normalise_label(label) not in {normalise_label(s) for s in labels}:
-                labels.append(label)
+            known = seen.setdefault(by_nr[nr], set())
+            if normalise_label(label) not in known:
+                known.add(normalise_label(label))
+                index[by_nr[nr]][aspect].append(label)
     if dropped:
         notes.append(f"aspects dropped: {'; '.join(dropped)}")
 
@@ -174,23 +181,36 @@ def _drawn(root: ET.Element, by_nr: dict[str, str], notes: list[str]) -> set[tup
     return drawn
 
 
-def _implied(units: list[dict[str, Any]]) -> set[tuple[str, str, str, str]]:
-    """Name-matched couplings (SPEC §2.1) as (source id, target id, aspect, normalised label)."""
-    found = set()
+def _implied(units: list[dict[str, Any]], max_couplings: int | None = None) -> set[tuple[str, str, str, str]]:
+    """Name-matched couplings (SPEC §2.1) as (source id, target id, aspect, normalised label).
+
+    Labels are looked up in an index of the aspects they enter (work in proportion to the
+    matches); past ``max_couplings`` pairs of functions, :class:`NetworkTooLarge`.
+    """
+    entering: dict[str, set[tuple[str, str]]] = {}
+    for dst in units:
+        for aspect, _, _, letter in ASPECT_LISTS:
+            if letter:
+                for s in dst[aspect]:
+                    entering.setdefault(normalise_label(s), set()).add((dst["id"], aspect))
+    found: set[tuple[str, str, str, str]] = set()
+    pairs: set[tuple[str, str]] = set()
     for src in units:
-        outs = {normalise_label(s) for s in src["output"]}
-        for dst in units:
-            if dst["id"] == src["id"]:
-                continue
-            for aspect, _, _, letter in ASPECT_LISTS:
-                if letter:
-                    shared = {normalise_label(s) for s in dst[aspect]} & outs
-                    found |= {(src["id"], dst["id"], aspect, n) for n in shared}
+        for n in {normalise_label(s) for s in src["output"]}:
+            for target, aspect in entering.get(n, ()):
+                if target != src["id"]:
+                    found.add((src["id"], target, aspect, n))
+                    pairs.add((src["id"], target))
+            if max_couplings is not None and len(pairs) > max_couplings:
+                raise NetworkTooLarge(["xfmv"], f"the functions' aspect names couple more than {max_couplings:,} "
+                                      f"pairs of functions; the limit is {max_couplings:,} couplings per system",
+                                      "couplings")
     return found
 
 
-def _couplings(root: ET.Element, units: list[dict[str, Any]], by_nr: dict[str, str], notes: list[str]) -> list[dict]:
-    drawn, implied = _drawn(root, by_nr, notes), _implied(units)
+def _couplings(root: ET.Element, units: list[dict[str, Any]], by_nr: dict[str, str], notes: list[str],
+               max_couplings: int | None = None) -> list[dict]:
+    drawn, implied = _drawn(root, by_nr, notes), _implied(units, max_couplings)
     drawn_pairs, implied_pairs = {q[:2] for q in drawn}, {q[:2] for q in implied}
     overrides: list[dict[str, Any]] = [{"source": s, "target": t} for s, t in sorted(drawn_pairs - implied_pairs)]
     if overrides:
@@ -238,20 +258,24 @@ def _apply_options(defn: dict[str, Any], options: dict[str, Any], notes: list[st
     defn["couplings"] += list(options.get("couplings") or [])
 
 
-def parse_xfmv(data: bytes, *, options: dict | None = None) -> tuple[dict, list[str]]:
+def parse_xfmv(data: bytes, *, options: dict | None = None, max_functions: int | None = None,
+               max_couplings: int | None = None) -> tuple[dict, list[str]]:
     """Turn an ``.xfmv`` file into a definition dict for ``SystemDefinition.model_validate`` (SPEC §2.1).
 
     Returns ``(definition, defaulted)``; ``defaulted`` says in words what was
     filled in or changed. ``options`` (name, description, variability,
     components, ahp, aspect_weights, allow_inconsistent, centrality, couplings)
     supplies what FMV cannot store. Raises :class:`DefinitionError` for unsafe,
-    malformed or non-FMV XML and for options naming unknown units.
+    malformed or non-FMV XML and for options naming unknown units, and
+    :class:`NetworkTooLarge` for more than ``max_functions`` functions (counted before any is
+    read) or names coupling more than ``max_couplings`` pairs of functions.
     """
     notes: list[str] = []
     root = _read_root(data)
-    units, by_nr = _functions(root, notes)
+    units, by_nr = _functions(root, notes, max_functions)
     _aspects(root, units, by_nr, notes)
-    defn: dict[str, Any] = {"name": DEFAULT_NAME, "units": units, "couplings": _couplings(root, units, by_nr, notes)}
+    defn: dict[str, Any] = {"name": DEFAULT_NAME, "units": units,
+                            "couplings": _couplings(root, units, by_nr, notes, max_couplings)}
     options = {} if options is None else options
     _apply_options(defn, options, notes)
     if "name" not in options:
@@ -270,11 +294,12 @@ def parse_xfmv(data: bytes, *, options: dict | None = None) -> tuple[dict, list[
     return defn, notes
 
 
-def load_xfmv(data: bytes, *, options: dict | None = None) -> tuple[SystemDefinition, list[str]]:
+def load_xfmv(data: bytes, *, options: dict | None = None, max_functions: int | None = None,
+              max_couplings: int | None = None) -> tuple[SystemDefinition, list[str]]:
     """:func:`parse_xfmv` then pydantic validation; a ValidationError becomes a DefinitionError."""
     from pydantic import ValidationError
 
-    body, notes = parse_xfmv(data, options=options)
+    body, notes = parse_xfmv(data, options=options, max_functions=max_functions, max_couplings=max_couplings)
     try:
         return SystemDefinition.model_validate(body), notes
     except ValidationError as exc:

@@ -108,11 +108,13 @@ def _write_function(parent: ET.Element, u: Any, nr: int, spot: tuple[str, str]) 
         _metadata_element(fn, md)
 
 
-def _connectors(src: Any, dst: Any, data: dict, spelling: dict[str, str]) -> list[tuple[str, str]]:
-    """(label, target aspect) of each FMV connector drawing one network edge."""
-    shared = set(data.get("labels") or []) & {normalise_label(s) for s in src.output}
+def _connectors(src: Any, dst: Any, data: dict, spelling: dict[str, str],
+                normalised: dict[str, dict[str, set[str]]]) -> list[tuple[str, str]]:
+    """(label, target aspect) of each FMV connector drawing one network edge; ``normalised`` holds
+    each unit's normalised labels by aspect (computed once, not once per edge)."""
+    shared = set(data.get("labels") or []) & normalised[src.id]["output"]
     found = {(spelling.get(n, n), a) for a in (data.get("aspects") or [])
-             for n in {normalise_label(s) for s in getattr(dst, a)} & shared}
+             for n in normalised[dst.id][a] & shared}
     return sorted(found) or [(f"{src.name} -> {dst.name}", "input")]
 
 
@@ -146,9 +148,11 @@ def write_xfmv(defn: SystemDefinition | dict, graph: nx.DiGraph) -> bytes:
         _write_function(functions, u, nr[u.id], spots[u.id])
     aspects = ET.SubElement(root, "Aspects", Enhanced="true", scaleFunction="1", scaleAspect="1",
                             scaleZoom="1", WebEnhanced="notupdated")
+    normalised = {u.id: {a: {normalise_label(s) for s in getattr(u, a)} for a, *_ in ASPECT_LISTS}
+                  for u in defn.units}
     for src, dst, data in graph.edges(data=True):
         (sx, sy), (ex, ey) = (tuple(map(float, spots[src])), tuple(map(float, spots[dst])))
-        for label, aspect in _connectors(units[src], units[dst], data, spelling):
+        for label, aspect in _connectors(units[src], units[dst], data, spelling, normalised):
             el = ET.SubElement(aspects, "Aspect", x="0", y="0", directionX="from", directionY="to",
                                notGroup="true", outputFn=str(nr[src]), toFn=str(nr[dst]))
             ET.SubElement(el, "Name").text = f"{nr[src]}|{label}|{nr[dst]}|{ASPECT_LETTER[aspect]}"

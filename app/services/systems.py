@@ -7,27 +7,65 @@ return the stored numbers.
 from __future__ import annotations
 
 import uuid
-from collections.abc import Sequence
+from collections.abc import Iterator, Sequence
+from contextlib import contextmanager
 
 import networkx as nx
 from sqlalchemy import func, select
 from sqlalchemy.orm import Session
 
+from app.config import get_settings
 from app.db.models import Asset, System
 from app.fram.allocation import allocate_particles
 from app.fram.analysis import analyse
 from app.fram.definition import SystemDefinition
+from app.fram.errors import DefinitionError, NetworkTooLarge
 from app.fram.graph_export import graph_json
 from app.fram.network import build_network
+from app.fram.xfmv import load_xfmv
 from app.services.errors import Conflict, Invalid, NotFound
+
+#: The setting behind each size limit of a stored system (docs/security.md, "Systems").
+LIMIT_SETTINGS = {"units": "MAX_SYSTEM_UNITS", "couplings": "MAX_SYSTEM_COUPLINGS",
+                  "shared_labels": "MAX_SYSTEM_SHARED_LABELS"}
+
+
+@contextmanager
+def naming_limits() -> Iterator[None]:
+    """A size limit passed inside is a DefinitionError (a 422 at its field) that names its setting."""
+    try:
+        yield
+    except NetworkTooLarge as exc:
+        setting = LIMIT_SETTINGS[exc.limit]
+        raise DefinitionError([{"loc": e["loc"], "msg": f"{e['msg']} ({setting})"} for e in exc.errors]) from None
+
+
+def limited_network(definition: SystemDefinition) -> nx.DiGraph:
+    """The definition's network, refused (DefinitionError naming the setting) past the size limits
+    before the work grows with it: units are counted first, couplings while the labels are matched."""
+    settings = get_settings()
+    with naming_limits():
+        return build_network(definition, max_units=settings.max_system_units,
+                             max_couplings=settings.max_system_couplings,
+                             max_shared_labels=settings.max_system_shared_labels)
+
+
+def read_xfmv(data: bytes, options: dict | None) -> tuple[SystemDefinition, list[str]]:
+    """An ``.xfmv`` upload as a definition and its notes; its functions are counted against
+    ``MAX_SYSTEM_UNITS`` before any is read, its name-matched couplings against ``MAX_SYSTEM_COUPLINGS``."""
+    settings = get_settings()
+    with naming_limits():
+        return load_xfmv(data, options=options, max_functions=settings.max_system_units,
+                         max_couplings=settings.max_system_couplings)
 
 
 def create_system(session: Session, tenant: str, definition: SystemDefinition) -> System:
-    """Validate, analyse and store a definition; raises DefinitionError on network-level errors.
+    """Validate, analyse and store a definition; raises DefinitionError on network-level errors
+    and past the size limits (:func:`limited_network`).
 
     The network is built once (which runs the network-level checks) and handed to the analysis.
     """
-    graph = build_network(definition)
+    graph = limited_network(definition)
     row = System(
         id=str(uuid.uuid4()),
         tenant=tenant,

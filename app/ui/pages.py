@@ -116,6 +116,12 @@ def system_content(row_id: str, name: str, description: str | None, definition: 
         f'<th class="num" scope="col" title="{escape(tip)}"><button type="button" class="sort" data-key="{i + 2}">'
         f"{escape(label)}</button></th>"
         for i, (_, label, tip) in enumerate(INDEX_COLUMNS))
+    fed_by: dict[str, list[str]] = {}
+    feeds: dict[str, list[str]] = {}
+    for e in graph["edges"]:
+        fed_by.setdefault(e["target"], []).append(e["source"])
+        feeds.setdefault(e["source"], []).append(e["target"])
+    indices = {u["id"]: u for u in coupling["units"]}
     details = {
         uid: {
             "id": uid, "name": names.get(uid, uid),
@@ -123,9 +129,9 @@ def system_content(row_id: str, name: str, description: str | None, definition: 
             "description": d.get("description"),
             "aspects": {LETTER[a]: list(d.get(a) or []) for a in ASPECTS},
             "variability": d.get("variability") or {"timing": [1, 0, 0, 0], "precision": [1, 0, 0, 0]},
-            "indices": next((u for u in coupling["units"] if u["id"] == uid), {}),
-            "in": [e["source"] for e in graph["edges"] if e["target"] == uid],
-            "out": [e["target"] for e in graph["edges"] if e["source"] == uid],
+            "indices": indices.get(uid, {}),
+            "in": fed_by.get(uid, []),
+            "out": feeds.get(uid, []),
         }
         for uid, d in units_def.items()
     }

@@ -28,7 +28,7 @@ from app.api.deps import SessionDep, TenantDep
 from app.api.openapi_extras import operation_id
 from app.api.problems import problem_responses
 from app.api.routes.systems import created_body
-from app.fram.xfmv import MAX_XFMV_BYTES, load_xfmv, write_xfmv
+from app.fram.xfmv import MAX_XFMV_BYTES, write_xfmv
 from app.schemas.systems import SystemImported
 from app.services import systems as service
 from app.services.errors import Invalid, PayloadTooLarge, UnsupportedMediaType
@@ -124,7 +124,7 @@ async def _read_multipart(request: Request) -> tuple[bytes, dict[str, Any] | Non
 
 
 def _store(session: Session, tenant: str, data: bytes, options: dict[str, Any] | None) -> SystemImported:
-    defn, notes = load_xfmv(data, options=options)
+    defn, notes = service.read_xfmv(data, options)
     row = service.create_system(session, tenant, defn)
     return SystemImported(**created_body(row).model_dump(), defaulted=notes)
 
