@@ -317,29 +317,39 @@
     document.title = sys.querySelector("h1").textContent + " · Resonance";
     var data = JSON.parse(document.getElementById("unit-data").textContent);
     sortable(document.getElementById("indices"));
-    var svg = sys.querySelector("svg.fram");
+    var svg = sys.querySelector("svg.fram");  /* none past the drawing size: a summary and the table */
     function select(uid) {
-      svg.querySelectorAll("g.unit").forEach(function (g) { g.classList.toggle("selected", g.dataset.unitId === uid); });
-      svg.querySelectorAll("path.coupling").forEach(function (p) {
-        var ends = p.dataset.coupling.split("->");
-        var touches = ends[0] === uid || ends[1] === uid;
-        p.classList.toggle("hi", touches);
-        p.classList.toggle("dim", !touches);
-      });
+      if (svg) {
+        svg.querySelectorAll("g.unit").forEach(function (g) { g.classList.toggle("selected", g.dataset.unitId === uid); });
+        svg.querySelectorAll("path.coupling").forEach(function (p) {
+          var ends = p.dataset.coupling.split("->");
+          var touches = ends[0] === uid || ends[1] === uid;
+          p.classList.toggle("hi", touches);
+          p.classList.toggle("dim", !touches);
+        });
+      }
       document.querySelectorAll("tr[data-unit-row]").forEach(function (tr) { tr.classList.toggle("selected", tr.dataset.unitRow === uid); });
       showUnit(data.units[uid], data.states);
     }
-    svg.querySelectorAll("g.unit").forEach(function (g) {
-      g.addEventListener("click", function () {
-        select(g.dataset.unitId);
-        document.getElementById("unit-details").scrollIntoView({ block: "nearest" });
+    if (svg) {
+      svg.querySelectorAll("g.unit").forEach(function (g) {
+        g.addEventListener("click", function () {
+          select(g.dataset.unitId);
+          document.getElementById("unit-details").scrollIntoView({ block: "nearest" });
+        });
+        g.addEventListener("keydown", function (ev) { if (ev.key === "Enter" || ev.key === " ") { ev.preventDefault(); select(g.dataset.unitId); } });
       });
-      g.addEventListener("keydown", function (ev) { if (ev.key === "Enter" || ev.key === " ") { ev.preventDefault(); select(g.dataset.unitId); } });
-    });
+    }
     document.querySelectorAll("tr[data-unit-row]").forEach(function (tr) {
       tr.addEventListener("click", function () { select(tr.dataset.unitRow); });
       tr.addEventListener("keydown", function (ev) { if (ev.key === "Enter") select(tr.dataset.unitRow); });
     });
+  }
+
+  /* the functions a function is fed by or feeds: the first ones named, the others counted */
+  function names(list, more) {
+    if (!list) return '<span class="muted">not listed (see the GraphML)</span>';
+    return (list.map(esc).join(", ") || "—") + (more ? " and " + more + " more" : "");
   }
 
   var ASPECT_NAMES = { T: "time", C: "control", I: "input", O: "output", P: "precondition", R: "resource" };
@@ -360,7 +370,7 @@
       (u.description ? "<p>" + esc(u.description) + "</p>" : "") +
       "<dl>" + (u.subsystem ? "<dt>subsystem</dt><dd>" + esc(u.subsystem) + "</dd>" : "") +
       (u.component ? "<dt>component</dt><dd>" + esc(u.component) + "</dd>" : "") + asp +
-      "<dt>fed by</dt><dd>" + (u.in.map(esc).join(", ") || "—") + "</dd><dt>feeds</dt><dd>" + (u.out.map(esc).join(", ") || "—") + "</dd></dl>" +
+      "<dt>fed by</dt><dd>" + names(u.in, u.in_more) + "</dd><dt>feeds</dt><dd>" + names(u.out, u.out_more) + "</dd></dl>" +
       "<h3>Variability (probability of each condition state)</h3><table class=\"data\"><thead><tr><th></th>" +
       states.map(function (s) { return '<th class="num">' + esc(s) + "</th>"; }).join("") + "</tr></thead><tbody>" +
       vr("timing") + vr("precision") + "</tbody></table>" +

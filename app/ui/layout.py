@@ -12,12 +12,13 @@ after the units that feed it. The method is Sugiyama's framework, kept small:
    feed. A column holds at most ``max_per_layer`` units (about 1.3·√n): extra units move
    on to the next column and the constraints are propagated again.
 3. **Dummies.** A forward edge spanning several columns gets a waypoint in every column
-   it crosses. Waypoints take part in the ordering and the spacing, so curves run in the
-   gaps between hexagons instead of behind them. An edge going backwards within a lane
-   runs back in a channel of its own just above its row (``top_channel``: it enters a T
-   or C corner) or below it; the lane is padded to hold its channels (with
-   ``route_back`` it gets turning waypoints instead: one beside each end and one in
-   every column between).
+   it crosses within its band. Waypoints take part in the ordering and the spacing, so
+   curves run in the gaps between hexagons instead of behind them. An edge into a later
+   band is drawn as one curve from band to band; it keeps waypoints in the columns of its
+   own two bands only, so no edge has more than ``2·(max_layers_per_band − 1)`` and the
+   layout grows with the couplings, not with couplings × columns. An edge going backwards
+   within a lane runs back in a channel of its own just above its row (``top_channel``: it
+   enters a T or C corner) or below it; the lane is padded to hold its channels.
 4. **Order.** Barycentre sweeps (down and up, a few rounds) order each column to reduce
    crossings; the first order is the definition order, so the result is deterministic.
 5. **Heights.** Each item moves towards the mean height of its neighbours in the next
@@ -194,13 +195,37 @@ def _separate(ideal: list[float], gaps: list[float]) -> list[float]:
     return [v + o for v, o in zip(fitted, offsets, strict=True)]
 
 
+def _group_by_lane(items: list[object], lane_of: dict[object, int]) -> dict[int, list[object]]:
+    """``items`` split by lane, each part in the order given (one pass, however many lanes)."""
+    parts: dict[int, list[object]] = {}
+    for it in items:
+        parts.setdefault(lane_of[it], []).append(it)
+    return parts
+
+
+def _span(lu: int, lv: int, per_band: int) -> range | list[int]:
+    """Columns a forward edge from column ``lu`` to ``lv`` holds a waypoint in: every column
+    between them in one band; for an edge into a later band (drawn as one curve from band to
+    band), only the columns of its own two bands, so it holds at most ``2·(per_band − 1)``."""
+    if lu // per_band == lv // per_band:
+        return range(lu + 1, lv)
+    end_of_first = (lu // per_band + 1) * per_band
+    start_of_last = (lv // per_band) * per_band
+    return [*range(lu + 1, end_of_first), *range(start_of_last, lv)]
+
+
 def layered_layout(g: nx.DiGraph, *, dx: float, dy: float, dummy_pitch: float = 20.0,
                    max_per_layer: int | None = None, max_layers_per_band: int = 7,
                    lanes: dict[str, str | None] | None = None, lane_gap: float = 0.0,
-                   route_back: bool = False, node_height: float | None = None,
+                   node_height: float | None = None,
                    top_channel: set[tuple[str, str]] | None = None, channel_pitch: float = 8.0) -> Layout:
     """Centres of the units (columns ``dx`` apart, hexagons at least ``dy`` apart) and the
-    waypoints of every edge."""
+    waypoints of every edge.
+
+    Past the linear order (step 1, quadratic in the units), each step is linear in the units
+    and waypoints, and an edge has at most ``2·(max_layers_per_band − 1)`` waypoints, so the
+    work grows with the units and couplings, not with couplings × columns.
+    """
     n = g.number_of_nodes()
     if n == 0:
         return Layout(nodes={})
@@ -208,45 +233,32 @@ def layered_layout(g: nx.DiGraph, *, dx: float, dy: float, dummy_pitch: float = 
     back = feedback_edges(g)
     layer = _layers(g, back, width_bound)
     n_layers = max(layer.values()) + 1
+    top_channel = top_channel or set()
 
-    lane_names: list[str] = []
+    lane_index: dict[str, int] = {}
     for node in g.nodes:
-        name = (lanes or {}).get(node) or ""
-        if name not in lane_names:
-            lane_names.append(name)
+        lane_index.setdefault((lanes or {}).get(node) or "", len(lane_index))
+    lane_names = list(lane_index)
     use_lanes = len(lane_names) > 1
-    lane_of: dict[object, int] = {}
-    for node in g.nodes:
-        lane_of[node] = lane_names.index((lanes or {}).get(node) or "") if use_lanes else 0
+    lane_of: dict[object, int] = {
+        node: lane_index[(lanes or {}).get(node) or ""] if use_lanes else 0 for node in g.nodes}
     # items per column: units, then edge waypoints (dummies)
     item_layer: dict[object, int] = {node: li for node, li in layer.items()}
     chains: dict[tuple[str, str], list[tuple[str, str, int]]] = {}
-    anchor: dict[object, str] = {}  # a turning waypoint stays beside its unit
     links: list[tuple[object, object]] = []
     for u, v in g.edges:
         if u == v:
             continue
         lu, lv = layer[u], layer[v]
-        if lane_of[u] != lane_of[v]:
-            span = []  # from lane to lane: a direct curve, so lanes stay compact
-        elif lv > lu:
-            span = list(range(lu + 1, lv))
-        elif route_back:
-            span = list(range(lu, lv - 1, -1))  # turn beside u, run back, turn beside v
-        else:
-            span = []
+        # from lane to lane, a direct curve (so lanes stay compact); backward, a channel
+        span = _span(lu, lv, max_layers_per_band) if lane_of[u] == lane_of[v] and lv > lu else []
         chain = [(u, v, k) for k in range(len(span))]
         for d, lvl in zip(chain, span, strict=True):
             item_layer[d] = lvl
-        if lv <= lu and chain:
-            anchor[chain[0]] = u
-            anchor[chain[-1]] = v
+            lane_of[d] = lane_of[u]
         seq: list[object] = [u, *chain, v]
         links.extend(pairwise(seq))
         chains[(u, v)] = chain
-    for (u, v), chain in chains.items():
-        for k, d in enumerate(chain):
-            lane_of[d] = lane_of[u] if k < len(chain) / 2 else lane_of[v]
 
     rows: list[list[object]] = [[] for _ in range(n_layers)]
     for item in list(g.nodes) + [d for c in chains.values() for d in c]:
@@ -256,16 +268,17 @@ def layered_layout(g: nx.DiGraph, *, dx: float, dy: float, dummy_pitch: float = 
         nbrs[a].append(b)
         nbrs[b].append(a)
 
+    pos = {it: i for row in rows for i, it in enumerate(row)}
+
     def sweep(indices: range, towards: int) -> None:
         for li in indices:
-            pos = {it: i for row in rows for i, it in enumerate(row)}
             keyed = []
             for i, it in enumerate(rows[li]):
                 ref: list[float] = [pos[m] for m in nbrs[it] if (item_layer[m] - li) * towards > 0]
-                if it in anchor:  # beside its unit, in the same column
-                    ref.append(pos[anchor[it]] + 0.5)
                 keyed.append((sum(ref) / len(ref) if ref else float(i), i, it))
             rows[li] = [it for _, _, it in sorted(keyed, key=lambda t: (lane_of[t[2]], t[0], t[1]))]
+            for i, it in enumerate(rows[li]):
+                pos[it] = i
 
     for _ in range(6):
         sweep(range(1, n_layers), -1)
@@ -276,8 +289,7 @@ def layered_layout(g: nx.DiGraph, *, dx: float, dy: float, dummy_pitch: float = 
 
     y: dict[object, float] = {}
     for row in rows:
-        for lane in set(lane_of[it] for it in row):
-            part = [it for it in row if lane_of[it] == lane]
+        for part in _group_by_lane(row, lane_of).values():
             acc = 0.0
             for i, it in enumerate(part):
                 if i:
@@ -291,15 +303,12 @@ def layered_layout(g: nx.DiGraph, *, dx: float, dy: float, dummy_pitch: float = 
 
     def relax(indices: range, towards: int) -> None:
         for li in indices:
-            for lane in set(lane_of[it] for it in rows[li]):
-                row = [it for it in rows[li] if lane_of[it] == lane]
+            for lane, row in _group_by_lane(rows[li], lane_of).items():
                 ideal = []
                 for it in row:
                     ref = [y[m] for m in nbrs[it]
                            if (item_layer[m] - li) * towards > 0 and band_of(item_layer[m]) == band_of(li)
                            and lane_of[m] == lane]
-                    if it in anchor:
-                        ref.append(y[anchor[it]])
                     ideal.append(0.5 * y[it] + 0.5 * sum(ref) / len(ref) if ref else y[it])
                 gaps = [(pitch(a) + pitch(b)) / 2 for a, b in pairwise(row)]
                 for it, value in zip(row, _separate(ideal, gaps), strict=True):
@@ -308,6 +317,12 @@ def layered_layout(g: nx.DiGraph, *, dx: float, dy: float, dummy_pitch: float = 
     for _ in range(8):
         relax(range(1, n_layers), -1)
         relax(range(n_layers - 2, -1, -1), 1)
+
+    # backward edges inside one lane and band run back in channels above or below it
+    loops_in: dict[tuple[int, int], list[tuple[str, str]]] = {}
+    for u, v in chains:
+        if layer[v] < layer[u] and lane_of[u] == lane_of[v] and band_of(layer[u]) == band_of(layer[v]):
+            loops_in.setdefault((band_of(layer[u]), lane_of[u]), []).append((u, v))
 
     n_bands = band_of(n_layers - 1) + 1
     xy: dict[object, tuple[float, float]] = {}
@@ -319,17 +334,14 @@ def layered_layout(g: nx.DiGraph, *, dx: float, dy: float, dummy_pitch: float = 
     for band in range(n_bands):
         in_band = [it for li in range(band * max_layers_per_band, min(n_layers, (band + 1) * max_layers_per_band))
                    for it in rows[li]]
+        by_lane = _group_by_lane(in_band, lane_of)
         for lane in range(len(lane_names) if use_lanes else 1):
-            items = [it for it in in_band if lane_of[it] == lane]
+            items = by_lane.get(lane)
             if not items:
                 continue
-            members = set(items)
-            # backward edges inside this lane and band run back in channels above or below it
-            loops = sorted(((u, v) for (u, v), chain in chains.items()
-                            if not chain and layer[v] < layer[u] and u in members and v in members),
-                           key=lambda e: (layer[e[0]] - layer[e[1]], e))
-            ups = [e for e in loops if e in (top_channel or set())]
-            downs = [e for e in loops if e not in (top_channel or set())]
+            loops = sorted(loops_in.get((band, lane), []), key=lambda e: (layer[e[0]] - layer[e[1]], e))
+            ups = [e for e in loops if e in top_channel]
+            downs = [e for e in loops if e not in top_channel]
             pad = max(0.0, 10.0 + channel_pitch * len(ups) - (dy - half_node * 2) / 2)
             pad_down = max(0.0, 10.0 + channel_pitch * len(downs) - (dy - half_node * 2) / 2)
             top = min(y[it] - pitch(it) / 2 for it in items) - pad
@@ -350,8 +362,7 @@ def layered_layout(g: nx.DiGraph, *, dx: float, dy: float, dummy_pitch: float = 
             offset += bottom - top + (0.25 * dy if use_lanes else 0.5 * dy)
     waypoints: dict[tuple[str, str], list[tuple[float, float]]] = {}
     for (u, v), chain in chains.items():
-        same_band = band_of(layer[u]) == band_of(layer[v]) and all(
-            band_of(item_layer[d]) == band_of(layer[u]) for d in chain)
+        same_band = band_of(layer[u]) == band_of(layer[v])
         waypoints[(u, v)] = [xy[d] for d in chain] if same_band else []
     backward = {(u, v) for (u, v) in chains if layer[v] <= layer[u]}
     return Layout(nodes={m: nodes[m] for m in g.nodes}, waypoints=waypoints, backward=backward, lanes=boxes,

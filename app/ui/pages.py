@@ -97,13 +97,58 @@ def fleet_fit_body(name: str) -> str:
     return f'<div id="fleet" data-fleet="{escape(name)}"><p class="muted">Loading the fleet…</p></div>'
 
 
+#: rows of the index table at most: a larger system lists its functions of highest coupling loss
+TABLE_MAX_ROWS = 500
+#: names under "fed by" and "feeds" in a function's details at most (the others are counted)
+LISTED_NEIGHBOURS = 50
+
+
+def _shown_units(coupling: dict[str, Any]) -> list[dict[str, Any]]:
+    """The index table's rows: every unit in definition order, or past :data:`TABLE_MAX_ROWS`
+    units the ones of highest coupling loss (definition order on a tie)."""
+    units = list(coupling["units"])
+    if len(units) <= TABLE_MAX_ROWS:
+        return units
+    ranked = sorted(range(len(units)), key=lambda k: (-float(units[k]["coupling_loss"]), k))
+    return [units[k] for k in ranked[:TABLE_MAX_ROWS]]
+
+
+def _listed(names: list[str]) -> tuple[list[str], int]:
+    return names[:LISTED_NEIGHBOURS], max(0, len(names) - LISTED_NEIGHBOURS)
+
+
+def _not_drawn(row_id: str, units: int, couplings: int, limits: tuple[int, int]) -> str:
+    sid = escape(row_id)
+    return (
+        '<div class="card" id="drawing-summary" data-drawn="false">'
+        f"<p><strong>Not drawn:</strong> this system has {units:,} functions and {couplings:,} couplings, "
+        f"more than the dashboard draws ({limits[0]:,} functions and {limits[1]:,} couplings at most). "
+        f'Draw it in a graph tool from its <a href="/v1/systems/{sid}/graph?format=graphml">GraphML</a>, or '
+        f'in the FRAM Model Visualiser from its <a href="/v1/systems/{sid}/export">.xfmv export</a>; '
+        "its indices follow.</p></div>"
+    )
+
+
 def system_content(row_id: str, name: str, description: str | None, definition: dict[str, Any],
-                   coupling: dict[str, Any], graph: dict[str, Any]) -> str:
-    """The system page's content: the FRAM drawing, the sortable index table and the unit details."""
+                   coupling: dict[str, Any], graph: dict[str, Any] | None,
+                   drawing_limits: tuple[int, int] | None = None, n_couplings: int | None = None) -> str:
+    """The system page's content: the FRAM drawing, the sortable index table and the unit details.
+
+    With ``drawing_limits`` = (units, couplings), a larger system gets a summary instead of
+    the drawing (docs/ui.md); the table shows at most :data:`TABLE_MAX_ROWS` functions either way.
+    Without ``graph`` (a system too large to draw, whose network is not read; ``n_couplings``
+    then gives its size) the details name no neighbours.
+    """
+    n_units = len(coupling["units"])
+    n_couplings = len(graph["edges"]) if graph is not None else int(n_couplings or 0)
+    drawn = graph is not None and (
+        drawing_limits is None or (n_units <= drawing_limits[0] and n_couplings <= drawing_limits[1]))
     units_def = {u["id"]: u for u in definition.get("units", [])}
-    names = {n["id"]: n.get("name") or n["id"] for n in graph["nodes"]}
+    names = ({n["id"]: n.get("name") or n["id"] for n in graph["nodes"]} if graph is not None
+             else {uid: u.get("name") or uid for uid, u in units_def.items()})
+    shown = _shown_units(coupling)
     rows = []
-    for u in coupling["units"]:
+    for u in shown:
         cells = "".join(
             f'<td class="num" data-value="{float(u[key]):.12g}">'
             f'{(str(int(u[key])) if key == "degree" else f"{float(u[key]):.4f}")}</td>'
@@ -118,48 +163,64 @@ def system_content(row_id: str, name: str, description: str | None, definition: 
         for i, (_, label, tip) in enumerate(INDEX_COLUMNS))
     fed_by: dict[str, list[str]] = {}
     feeds: dict[str, list[str]] = {}
-    for e in graph["edges"]:
+    for e in graph["edges"] if graph is not None else []:
         fed_by.setdefault(e["target"], []).append(e["source"])
         feeds.setdefault(e["source"], []).append(e["target"])
-    indices = {u["id"]: u for u in coupling["units"]}
-    details = {
-        uid: {
+    details = {}
+    for u in shown if not drawn else coupling["units"]:
+        uid = u["id"]
+        if uid not in units_def:
+            continue
+        d = units_def[uid]
+        (ins, more_in), (outs, more_out) = _listed(fed_by.get(uid, [])), _listed(feeds.get(uid, []))
+        details[uid] = {
             "id": uid, "name": names.get(uid, uid),
             "subsystem": d.get("subsystem"), "component": d.get("component"),
             "description": d.get("description"),
             "aspects": {LETTER[a]: list(d.get(a) or []) for a in ASPECTS},
             "variability": d.get("variability") or {"timing": [1, 0, 0, 0], "precision": [1, 0, 0, 0]},
-            "indices": indices.get(uid, {}),
-            "in": fed_by.get(uid, []),
-            "out": feeds.get(uid, []),
+            "indices": u,
+            "in": ins if graph is not None else None,
+            "out": outs if graph is not None else None,
+            **({"in_more": more_in} if more_in else {}),
+            **({"out_more": more_out} if more_out else {}),
         }
-        for uid, d in units_def.items()
-    }
+    if drawn:  # in definition order
+        details = {uid: details[uid] for uid in units_def if uid in details}
     ahp = coupling.get("ahp", {})
     dims = ahp.get("dimension_weights", {})
     cr = ahp.get("consistency_ratio", {})
+    capped = (f'<p class="muted" id="indices-capped">The {len(shown):,} functions of highest coupling loss of '
+              f"{len(coupling['units']):,}; the coupling JSON has them all.</p>"
+              if len(shown) < len(coupling["units"]) else "")
+    if drawn and graph is not None:
+        picture = ('<div class="drawing" id="drawing">' + fram_svg(definition, coupling, graph)
+                   + '</div><p class="muted">Click a hexagon or a row for the function\'s aspects and variability; '
+                   "hover a coupling for its shared labels and weight. When functions name their subsystem, "
+                   "a lane groups each subsystem.</p>")
+    else:
+        picture = (_not_drawn(row_id, n_units, n_couplings, drawing_limits or (0, 0))
+                   + '<p class="muted">Click a row for the function\'s aspects and variability.</p>')
     return (
         f'<div id="system" data-system-id="{escape(row_id)}">'
         f"<h1>{escape(name)}</h1>"
         + (f'<p class="lead">{escape(description)}</p>' if description else "")
-        + f'<p class="muted">{len(graph["nodes"])} functions, {len(graph["edges"])} couplings. '
+        + f'<p class="muted">{n_units} functions, {n_couplings} couplings. '
         f'AHP weights: timing w<sub>T</sub> = {float(dims.get("timing", 0)):.3f}, precision '
         f'w<sub>P</sub> = {float(dims.get("precision", 0)):.3f}; consistency ratios '
         f'{float(cr.get("dimensions", 0)):.3f} (dimensions), {float(cr.get("states", 0)):.3f} (states). '
         f'Data: <a href="/v1/systems/{escape(row_id)}/coupling">coupling JSON</a>, '
         f'<a href="/v1/systems/{escape(row_id)}/graph?format=graphml">GraphML</a>.</p>'
-        '<div class="drawing" id="drawing">'
-        + fram_svg(definition, coupling, graph)
-        + '</div><p class="muted">Click a hexagon or a row for the function\'s aspects and variability; '
-        "hover a coupling for its shared labels and weight. When functions name their subsystem, "
-        "a lane groups each subsystem.</p>"
-        '<div class="split"><div><h2>Coupling indices (SPEC §2)</h2>'
+        + picture
+        + ("" if graph is not None else '<p class="muted" id="neighbours-unlisted">With this many couplings the '
+           "details do not name the functions each one is fed by and feeds; the GraphML has them.</p>")
+        + '<div class="split"><div><h2>Coupling indices (SPEC §2)</h2>'
         '<table class="data sortable" id="indices"><thead><tr>'
         '<th scope="col"><button type="button" class="sort" data-key="0">unit</button></th>'
         '<th scope="col"><button type="button" class="sort" data-key="1">name</button></th>'
-        f"{heads}</tr></thead><tbody>{''.join(rows)}</tbody></table></div>"
+        f"{heads}</tr></thead><tbody>{''.join(rows)}</tbody></table>{capped}</div>"
         '<aside class="card details" id="unit-details" aria-live="polite"><h2>Function</h2>'
-        '<p class="muted">Select a function in the drawing or the table.</p></aside></div>'
+        f'<p class="muted">Select a function in {"the drawing or " if drawn else ""}the table.</p></aside></div>'
         + _json_script("unit-data", {"units": details, "states": list(STATES)})
         + "</div>"
     )

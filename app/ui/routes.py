@@ -22,6 +22,7 @@ from fastapi.concurrency import run_in_threadpool
 from fastapi.responses import HTMLResponse, RedirectResponse, Response, StreamingResponse
 from fastapi.staticfiles import StaticFiles
 from sqlalchemy import select
+from sqlalchemy.orm import defer
 
 from app.api.deps import resolve_tenant
 from app.config import get_settings
@@ -29,6 +30,7 @@ from app.db.models import Asset, System
 from app.db.session import get_sessionmaker
 from app.services import fleets
 from app.ui import pages
+from app.ui.page_cache import PageCache, revision_digest
 
 STATIC_DIR = Path(__file__).resolve().parents[1] / "static"
 
@@ -41,6 +43,12 @@ HEARTBEAT_SECONDS = 15.0
 router = APIRouter(prefix="/ui", include_in_schema=False)
 
 NO_STORE = {"Cache-Control": "no-store"}
+
+#: each stored system's page content, rendered once per revision (and per drawing limits)
+SYSTEM_PAGES = PageCache()
+#: a system not drawn still names each function's neighbours up to this many couplings (its
+#: network is read for them); past it the network is not read at all
+NEIGHBOURS_LISTED_UP_TO = 10_000
 
 
 def _keys_configured() -> bool:
@@ -74,13 +82,31 @@ def _not_found_page(what: str, auth: bool) -> HTMLResponse:
     return _html(pages.page("Not found", pages.not_found_body(what), kind="missing", auth=auth), 404)
 
 
-def _system(tenant: str, system_id: str) -> System | None:
+def _system_page(tenant: str, system_id: str) -> tuple[str, str] | None:
+    """(name, content) of the tenant's system page, or None when it has no such system.
+
+    The content comes from :data:`SYSTEM_PAGES` when this revision was rendered before; the
+    stored indices are read only when it was not (and the network only when it is drawn or
+    has at most :data:`NEIGHBOURS_LISTED_UP_TO` couplings), and the page is rendered after
+    the database session has ended. Past the drawing limits (``UI_DRAWING_MAX_UNITS``,
+    ``UI_DRAWING_MAX_COUPLINGS``) the page has a summary in place of the drawing (docs/ui.md)."""
+    settings = get_settings()
+    limits = (settings.ui_drawing_max_units, settings.ui_drawing_max_couplings)
     with get_sessionmaker()() as session:
-        row = session.get(System, system_id)
+        row = session.get(System, system_id, options=[defer(System.coupling), defer(System.graph)])
         if row is None or row.tenant != tenant:
             return None
-        session.expunge(row)
-        return row
+        key = (row.id, revision_digest(row.definition), limits)
+        cached = SYSTEM_PAGES.get(key)
+        if cached is not None:
+            return row.name, cached
+        drawn = row.n_units <= limits[0] and row.n_couplings <= limits[1]
+        graph = row.graph if drawn or row.n_couplings <= NEIGHBOURS_LISTED_UP_TO else None
+        name, definition, coupling, n_couplings = row.name, row.definition, row.coupling, row.n_couplings
+    content = pages.system_content(system_id, name, definition.get("description"), definition, coupling, graph,
+                                   drawing_limits=limits, n_couplings=n_couplings)
+    SYSTEM_PAGES.put(key, content)
+    return name, content
 
 
 def _asset_version(tenant: str, asset_id: str) -> int | None:
@@ -103,11 +129,6 @@ def server_stopping() -> bool:
     return bool(getattr(server, "should_exit", False))
 
 
-def _system_content(row: System) -> str:
-    return pages.system_content(row.id, row.name, row.definition.get("description"), row.definition,
-                                row.coupling, row.graph)
-
-
 @router.get("/", response_class=HTMLResponse)
 def fleet_page() -> HTMLResponse:
     return _html(pages.page("Fleet", pages.fleet_body(), kind="fleet", auth=_keys_configured()))
@@ -119,10 +140,11 @@ def system_page(system_id: str, request: Request) -> HTMLResponse:
     if tenant is None:  # keys configured, none presented: the page fetches its content with the key
         body = pages.loading_body(f"/ui/fragments/systems/{system_id}")
         return _html(pages.page("System", body, kind="system", auth=auth))
-    row = _system(tenant, system_id)
-    if row is None:
+    found = _system_page(tenant, system_id)
+    if found is None:
         return _not_found_page("This system", auth)
-    return _html(pages.page(row.name, f'<div id="content">{_system_content(row)}</div>', kind="system", auth=auth))
+    name, content = found
+    return _html(pages.page(name, f'<div id="content">{content}</div>', kind="system", auth=auth))
 
 
 @router.get("/fragments/systems/{system_id}", response_class=HTMLResponse)
@@ -131,10 +153,10 @@ def system_fragment(system_id: str, request: Request) -> HTMLResponse:
     tenant = _tenant_of(request)
     if tenant is None:
         tenant = resolve_tenant(None, None)  # 401
-    row = _system(tenant, system_id)
-    if row is None:
+    found = _system_page(tenant, system_id)
+    if found is None:
         return _html(pages.not_found_body("This system"), 404)
-    return _html(_system_content(row))
+    return _html(found[1])
 
 
 @router.get("/assets/{asset_id}", response_class=HTMLResponse)
