@@ -86,10 +86,14 @@ async def _once(data: bytes) -> AsyncGenerator[bytes, None]:
 
 
 def _options_from_text(raw: bytes | str) -> dict[str, Any]:
+    """The ``options`` part as a JSON object; 422 at ``options`` when it is not one (malformed, or
+    nested too deeply for the decoder: Python's parser recurses once per level)."""
     try:
         options = json.loads(raw)
     except (ValueError, UnicodeDecodeError) as exc:
         raise Invalid.at(["body", "options"], f"options is not valid JSON: {exc}") from None
+    except RecursionError:
+        raise Invalid.at(["body", "options"], "options is JSON nested too deeply to decode") from None
     if not isinstance(options, dict):
         raise Invalid.at(["body", "options"], f"options must be a JSON object, got {type(options).__name__}")
     return options
