@@ -83,12 +83,12 @@ class Settings(BaseSettings):
                     "the labels it shares; 422 beyond it).",
     )
     ui_drawing_max_units: int = Field(
-        default=150, ge=0,
+        default=200, ge=0,
         description="The dashboard draws the FRAM network of a system of at most this many units; a larger "
                     "one gets a summary and the index table instead (docs/ui.md).",
     )
     ui_drawing_max_couplings: int = Field(
-        default=600, ge=0,
+        default=1000, ge=0,
         description="The dashboard draws the FRAM network of a system of at most this many couplings.",
     )
     tenant_quotas: dict[str, TenantQuota] = Field(

@@ -4,6 +4,9 @@ from __future__ import annotations
 
 import re
 from dataclasses import dataclass
+from typing import Any
+
+import pytest
 
 UNIT_RE = re.compile(r'<g class="unit" data-unit-id="([^"]+)"[^>]*>.*?<polygon class="hex" points="([^"]+)"', re.S)
 COUPLING_RE = re.compile(r'<path class="coupling" data-coupling="([^"]+)" data-aspect="([A-Z])" d="([^"]+)"')
@@ -54,3 +57,24 @@ def overlapping(hexes: dict[str, Hexagon], gap: float = 0.0) -> list[tuple[str, 
             if ax0 < bx1 + gap and bx0 < ax1 + gap and ay0 < by1 + gap and by0 < ay1 + gap:
                 bad.append((a.uid, b.uid))
     return bad
+
+
+def check_drawing(client: Any, system_id: str, headers: dict[str, str] | None = None) -> str:
+    """The drawing of a stored system's page, checked against its network: one hexagon per unit and
+    one path per coupling, from the source's O corner to the target's receiving corner, no overlaps."""
+    r = client.get(f"/ui/systems/{system_id}", headers=headers or {})
+    assert r.status_code == 200
+    assert r.headers["content-type"].startswith("text/html")
+    svg = r.text[r.text.index("<svg"):r.text.index("</svg>") + 6]
+    graph = client.get(f"/v1/systems/{system_id}/graph", headers=headers or {}).json()
+    hexes = hexagons(svg)
+    assert sorted(hexes) == sorted(n["id"] for n in graph["nodes"])
+    assert svg.count("data-unit-id=") == len(graph["nodes"])
+    drawn = couplings(svg)
+    assert sorted((s, t) for s, t, *_ in drawn) == sorted((e["source"], e["target"]) for e in graph["edges"])
+    assert len(drawn) == len(graph["edges"])  # one element per edge
+    for s, t, aspect, first, last in drawn:  # from the source's O corner to the target's receiving corner
+        assert first == pytest.approx(hexes[s].corners[CORNER_INDEX["O"]], abs=0.11)
+        assert last == pytest.approx(hexes[t].corners[CORNER_INDEX[aspect]], abs=0.11)
+    assert overlapping(hexes, gap=10.0) == []
+    return svg

@@ -62,3 +62,10 @@ def star_system(n: int) -> dict[str, Any]:
     units += [{"id": f"s{i}", "name": f"consumer {i}", "resource": ["power"], "output": [f"r{i}"]}
               for i in range(n - 1)]
     return {"name": f"star-{n}", "units": units}
+
+
+def complete_system(n: int) -> dict[str, Any]:
+    """``n`` units where every unit feeds every other (``n·(n − 1)`` couplings, all into I)."""
+    units = [{"id": f"u{i}", "name": f"u{i}", "output": [f"o{i}"], "input": [f"o{j}" for j in range(n) if j != i]}
+             for i in range(n)]
+    return {"name": f"complete-{n}", "units": units}

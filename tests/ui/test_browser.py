@@ -16,7 +16,7 @@ import pytest
 from tests.factories import steam_turbine
 from tests.helpers import DISTURBED_FLEET, build_fleet, from_fleet_component
 from tests.ui.conftest import LiveServer, console_errors, screenshot
-from tests.ui.systems import feedwater_train, random_system
+from tests.ui.systems import complete_system, feedwater_train, random_system
 
 pytestmark = pytest.mark.filterwarnings("ignore::DeprecationWarning")
 
@@ -132,6 +132,22 @@ def test_system_page_draws_one_hexagon_per_unit_and_one_coupling_per_edge(browse
         "return [...document.querySelectorAll('#indices tbody tr')].map(r => parseFloat(r.cells[6].dataset.value))")
     assert values == sorted(values, reverse=True)
     screenshot(browser, f"system-{which}-selected")
+    assert console_errors(browser) == []
+
+
+def test_a_system_too_large_to_draw_gets_a_summary_and_its_rows_select_their_details(browser, live_server):
+    """60 units feeding one another (3,540 couplings): past UI_DRAWING_MAX_COUPLINGS, so no drawing."""
+    sid = live_server.post("/v1/systems", complete_system(60))["id"]
+    load(browser, f"{live_server.url}/ui/systems/{sid}")
+    assert browser.execute_script("return document.querySelector('svg.fram')") is None
+    assert "60 functions and 3,540 couplings" in browser.find_element("id", "drawing-summary").text
+    assert browser.execute_script("return document.querySelectorAll('#indices tbody tr').length") == 60
+    browser.find_element("css selector", 'tr[data-unit-row="u5"]').click()
+    wait_for(browser, "document.querySelector('[data-unit-detail=\"u5\"]')", message="the unit details")
+    details = browser.find_element("id", "unit-details").text
+    assert "u0, u1, u2" in details and "and 9 more" in details  # 59 feeders: 50 named, the rest counted
+    browser.find_element("css selector", '#indices button.sort[data-key="6"]').click()  # the table still sorts
+    screenshot(browser, "system-not-drawn")
     assert console_errors(browser) == []
 
 

@@ -8,7 +8,7 @@ import pytest
 
 from app.ui import routes as ui_routes
 from tests.factories import asset_body, plate_measurements, steam_turbine
-from tests.ui.svg_geometry import CORNER_INDEX, couplings, hexagons, overlapping
+from tests.ui.svg_geometry import check_drawing
 from tests.ui.systems import chain_system, feedwater_train, random_system, star_system
 
 KEY = {"X-API-Key": "k-acme"}
@@ -19,25 +19,6 @@ def _system(client, body, headers=None) -> str:
     r = client.post("/v1/systems", json=body, headers=headers or {})
     assert r.status_code == 201, r.text
     return r.json()["id"]
-
-
-def _check_drawing(client, system_id: str, headers=None) -> str:
-    r = client.get(f"/ui/systems/{system_id}", headers=headers or {})
-    assert r.status_code == 200
-    assert r.headers["content-type"].startswith("text/html")
-    svg = r.text[r.text.index("<svg"):r.text.index("</svg>") + 6]
-    graph = client.get(f"/v1/systems/{system_id}/graph", headers=headers or {}).json()
-    hexes = hexagons(svg)
-    assert sorted(hexes) == sorted(n["id"] for n in graph["nodes"])
-    assert svg.count("data-unit-id=") == len(graph["nodes"])
-    drawn = couplings(svg)
-    assert sorted((s, t) for s, t, *_ in drawn) == sorted((e["source"], e["target"]) for e in graph["edges"])
-    assert len(drawn) == len(graph["edges"])  # one element per edge
-    for s, t, aspect, first, last in drawn:  # from the source's O corner to the target's receiving corner
-        assert first == pytest.approx(hexes[s].corners[CORNER_INDEX["O"]], abs=0.11)
-        assert last == pytest.approx(hexes[t].corners[CORNER_INDEX[aspect]], abs=0.11)
-    assert overlapping(hexes, gap=10.0) == []
-    return svg
 
 
 def test_root_redirects_to_the_dashboard(client):
@@ -97,7 +78,7 @@ def test_the_ui_is_not_in_the_openapi_document(client):
 
 def test_steam_turbine_drawing_has_one_hexagon_per_unit_and_one_coupling_per_edge(client):
     sid = _system(client, steam_turbine())
-    svg = _check_drawing(client, sid)
+    svg = check_drawing(client, sid)
     assert 'data-units="13"' in svg and 'data-couplings="29"' in svg
     for letter in "TCIOPR":  # every corner labelled
         assert f'data-aspect="{letter}"><circle' in svg
@@ -116,7 +97,7 @@ def test_system_page_has_the_sortable_index_table_and_unit_details(client):
                          ids=lambda b: b["name"])
 def test_drawings_of_5_to_50_units_have_no_overlapping_hexagons(client, body):
     sid = _system(client, body)
-    svg = _check_drawing(client, sid)
+    svg = check_drawing(client, sid)
     width = float(svg.split('width="', 1)[1].split('"', 1)[0])
     n = len(body["units"])
     assert width < 2400 if n <= 50 else True  # folded into bands, not one endless row
@@ -154,7 +135,7 @@ def test_with_keys_pages_are_shells_and_other_tenants_get_404(keyed_client, monk
     assert c.get(f"/ui/fragments/systems/{sid}", headers={"X-API-Key": "wrong"}).status_code == 401
     assert c.get(f"/ui/fragments/systems/{sid}", headers=OTHER).status_code == 404
     assert "data-unit-id=" in c.get(f"/ui/fragments/systems/{sid}", headers=KEY).text
-    _check_drawing(c, sid, KEY)
+    check_drawing(c, sid, KEY)
     assert c.get(f"/ui/systems/{sid}", headers=OTHER).status_code == 404
     assert c.get(f"/ui/assets/{asset['id']}", headers=OTHER).status_code == 404
     assert c.get(f"/ui/assets/{asset['id']}/events").status_code == 401
