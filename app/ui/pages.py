@@ -129,24 +129,39 @@ def _not_drawn(row_id: str, units: int, couplings: int, limits: tuple[int, int])
     )
 
 
-def system_content(row_id: str, name: str, description: str | None, definition: dict[str, Any],
-                   coupling: dict[str, Any], graph: dict[str, Any] | None,
-                   drawing_limits: tuple[int, int] | None = None, n_couplings: int | None = None) -> str:
-    """The system page's content: the FRAM drawing, the sortable index table and the unit details.
-
-    With ``drawing_limits`` = (units, couplings), a larger system gets a summary instead of
-    the drawing (docs/ui.md); the table shows at most :data:`TABLE_MAX_ROWS` functions either way.
-    Without ``graph`` (a system too large to draw, whose network is not read; ``n_couplings``
-    then gives its size) the details name no neighbours.
-    """
-    n_units = len(coupling["units"])
-    n_couplings = len(graph["edges"]) if graph is not None else int(n_couplings or 0)
-    drawn = graph is not None and (
-        drawing_limits is None or (n_units <= drawing_limits[0] and n_couplings <= drawing_limits[1]))
+def _unit_details(units: list[dict[str, Any]], definition: dict[str, Any], names: dict[str, str],
+                  graph: dict[str, Any] | None) -> dict[str, Any]:
+    """What the details panel shows of each of ``units`` (their indices), in their order; without
+    ``graph``, no neighbours (``in``/``out`` null)."""
     units_def = {u["id"]: u for u in definition.get("units", [])}
-    names = ({n["id"]: n.get("name") or n["id"] for n in graph["nodes"]} if graph is not None
-             else {uid: u.get("name") or uid for uid, u in units_def.items()})
-    shown = _shown_units(coupling)
+    fed_by: dict[str, list[str]] = {}
+    feeds: dict[str, list[str]] = {}
+    for e in graph["edges"] if graph is not None else []:
+        fed_by.setdefault(e["target"], []).append(e["source"])
+        feeds.setdefault(e["source"], []).append(e["target"])
+    details = {}
+    for u in units:
+        uid = u["id"]
+        d = units_def.get(uid)
+        if d is None:
+            continue
+        (ins, more_in), (outs, more_out) = _listed(fed_by.get(uid, [])), _listed(feeds.get(uid, []))
+        details[uid] = {
+            "id": uid, "name": names.get(uid, uid),
+            "subsystem": d.get("subsystem"), "component": d.get("component"),
+            "description": d.get("description"),
+            "aspects": {LETTER[a]: list(d.get(a) or []) for a in ASPECTS},
+            "variability": d.get("variability") or {"timing": [1, 0, 0, 0], "precision": [1, 0, 0, 0]},
+            "indices": u,
+            "in": ins if graph is not None else None,
+            "out": outs if graph is not None else None,
+            **({"in_more": more_in} if more_in else {}),
+            **({"out_more": more_out} if more_out else {}),
+        }
+    return details
+
+
+def _index_table(shown: list[dict[str, Any]], names: dict[str, str], total: int) -> str:
     rows = []
     for u in shown:
         cells = "".join(
@@ -161,38 +176,38 @@ def system_content(row_id: str, name: str, description: str | None, definition: 
         f'<th class="num" scope="col" title="{escape(tip)}"><button type="button" class="sort" data-key="{i + 2}">'
         f"{escape(label)}</button></th>"
         for i, (_, label, tip) in enumerate(INDEX_COLUMNS))
-    fed_by: dict[str, list[str]] = {}
-    feeds: dict[str, list[str]] = {}
-    for e in graph["edges"] if graph is not None else []:
-        fed_by.setdefault(e["target"], []).append(e["source"])
-        feeds.setdefault(e["source"], []).append(e["target"])
-    details = {}
-    for u in shown if not drawn else coupling["units"]:
-        uid = u["id"]
-        if uid not in units_def:
-            continue
-        d = units_def[uid]
-        (ins, more_in), (outs, more_out) = _listed(fed_by.get(uid, [])), _listed(feeds.get(uid, []))
-        details[uid] = {
-            "id": uid, "name": names.get(uid, uid),
-            "subsystem": d.get("subsystem"), "component": d.get("component"),
-            "description": d.get("description"),
-            "aspects": {LETTER[a]: list(d.get(a) or []) for a in ASPECTS},
-            "variability": d.get("variability") or {"timing": [1, 0, 0, 0], "precision": [1, 0, 0, 0]},
-            "indices": u,
-            "in": ins if graph is not None else None,
-            "out": outs if graph is not None else None,
-            **({"in_more": more_in} if more_in else {}),
-            **({"out_more": more_out} if more_out else {}),
-        }
-    if drawn:  # in definition order
-        details = {uid: details[uid] for uid in units_def if uid in details}
+    capped = (f'<p class="muted" id="indices-capped">The {len(shown):,} functions of highest coupling loss of '
+              f"{total:,}; the coupling JSON has them all.</p>" if len(shown) < total else "")
+    return (
+        '<table class="data sortable" id="indices"><thead><tr>'
+        '<th scope="col"><button type="button" class="sort" data-key="0">unit</button></th>'
+        '<th scope="col"><button type="button" class="sort" data-key="1">name</button></th>'
+        f"{heads}</tr></thead><tbody>{''.join(rows)}</tbody></table>{capped}"
+    )
+
+
+def system_content(row_id: str, name: str, description: str | None, definition: dict[str, Any],
+                   coupling: dict[str, Any], graph: dict[str, Any] | None,
+                   drawing_limits: tuple[int, int] | None = None, n_couplings: int | None = None) -> str:
+    """The system page's content: the FRAM drawing, the sortable index table and the unit details.
+
+    With ``drawing_limits`` = (units, couplings), a larger system gets a summary instead of
+    the drawing (docs/ui.md); the table shows at most :data:`TABLE_MAX_ROWS` functions either way.
+    Without ``graph`` (a system too large to draw, whose network is not read; ``n_couplings``
+    then gives its size) the details name no neighbours.
+    """
+    n_units = len(coupling["units"])
+    n_couplings = len(graph["edges"]) if graph is not None else int(n_couplings or 0)
+    drawn = graph is not None and (
+        drawing_limits is None or (n_units <= drawing_limits[0] and n_couplings <= drawing_limits[1]))
+    names = ({n["id"]: n.get("name") or n["id"] for n in graph["nodes"]} if graph is not None
+             else {u["id"]: u.get("name") or u["id"] for u in definition.get("units", [])})
+    shown = _shown_units(coupling)
+    # a drawn unit can be clicked whether or not its row is shown
+    details = _unit_details(coupling["units"] if drawn else shown, definition, names, graph)
     ahp = coupling.get("ahp", {})
     dims = ahp.get("dimension_weights", {})
     cr = ahp.get("consistency_ratio", {})
-    capped = (f'<p class="muted" id="indices-capped">The {len(shown):,} functions of highest coupling loss of '
-              f"{len(coupling['units']):,}; the coupling JSON has them all.</p>"
-              if len(shown) < len(coupling["units"]) else "")
     if drawn and graph is not None:
         picture = ('<div class="drawing" id="drawing">' + fram_svg(definition, coupling, graph)
                    + '</div><p class="muted">Click a hexagon or a row for the function\'s aspects and variability; '
@@ -201,6 +216,9 @@ def system_content(row_id: str, name: str, description: str | None, definition: 
     else:
         picture = (_not_drawn(row_id, n_units, n_couplings, drawing_limits or (0, 0))
                    + '<p class="muted">Click a row for the function\'s aspects and variability.</p>')
+    if graph is None:
+        picture += ('<p class="muted" id="neighbours-unlisted">With this many couplings the details do not name '
+                    "the functions each one is fed by and feeds; the GraphML has them.</p>")
     return (
         f'<div id="system" data-system-id="{escape(row_id)}">'
         f"<h1>{escape(name)}</h1>"
@@ -212,13 +230,8 @@ def system_content(row_id: str, name: str, description: str | None, definition: 
         f'Data: <a href="/v1/systems/{escape(row_id)}/coupling">coupling JSON</a>, '
         f'<a href="/v1/systems/{escape(row_id)}/graph?format=graphml">GraphML</a>.</p>'
         + picture
-        + ("" if graph is not None else '<p class="muted" id="neighbours-unlisted">With this many couplings the '
-           "details do not name the functions each one is fed by and feeds; the GraphML has them.</p>")
         + '<div class="split"><div><h2>Coupling indices (SPEC §2)</h2>'
-        '<table class="data sortable" id="indices"><thead><tr>'
-        '<th scope="col"><button type="button" class="sort" data-key="0">unit</button></th>'
-        '<th scope="col"><button type="button" class="sort" data-key="1">name</button></th>'
-        f"{heads}</tr></thead><tbody>{''.join(rows)}</tbody></table>{capped}</div>"
+        + _index_table(shown, names, n_units) + "</div>"
         '<aside class="card details" id="unit-details" aria-live="polite"><h2>Function</h2>'
         f'<p class="muted">Select a function in {"the drawing or " if drawn else ""}the table.</p></aside></div>'
         + _json_script("unit-data", {"units": details, "states": list(STATES)})
