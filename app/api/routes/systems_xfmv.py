@@ -28,7 +28,7 @@ from app.api.deps import SessionDep, TenantDep
 from app.api.openapi_extras import operation_id
 from app.api.problems import problem_responses
 from app.api.routes.systems import created_body
-from app.fram.xfmv import MAX_XFMV_BYTES, load_xfmv, write_xfmv
+from app.fram.xfmv import MAX_XFMV_BYTES, write_xfmv
 from app.schemas.systems import SystemImported
 from app.services import systems as service
 from app.services.errors import Invalid, PayloadTooLarge, UnsupportedMediaType
@@ -86,10 +86,14 @@ async def _once(data: bytes) -> AsyncGenerator[bytes, None]:
 
 
 def _options_from_text(raw: bytes | str) -> dict[str, Any]:
+    """The ``options`` part as a JSON object; 422 at ``options`` when it is not one (malformed, or
+    nested too deeply for the decoder: Python's parser recurses once per level)."""
     try:
         options = json.loads(raw)
     except (ValueError, UnicodeDecodeError) as exc:
         raise Invalid.at(["body", "options"], f"options is not valid JSON: {exc}") from None
+    except RecursionError:
+        raise Invalid.at(["body", "options"], "options is JSON nested too deeply to decode") from None
     if not isinstance(options, dict):
         raise Invalid.at(["body", "options"], f"options must be a JSON object, got {type(options).__name__}")
     return options
@@ -124,7 +128,7 @@ async def _read_multipart(request: Request) -> tuple[bytes, dict[str, Any] | Non
 
 
 def _store(session: Session, tenant: str, data: bytes, options: dict[str, Any] | None) -> SystemImported:
-    defn, notes = load_xfmv(data, options=options)
+    defn, notes = service.read_xfmv(data, options)
     row = service.create_system(session, tenant, defn)
     return SystemImported(**created_body(row).model_dump(), defaulted=notes)
 
