@@ -80,6 +80,18 @@ def problem_422(schema: dict[str, Any]) -> None:
         schemas.pop(name, None)
 
 
+def json_bodies_415(schema: dict[str, Any]) -> None:
+    """An operation whose body is JSON only also answers 415 for a body in another media type."""
+    problem = problem_responses(415)[415]
+    entry = {"description": problem["description"],
+             "content": {PROBLEM_MEDIA_TYPE: {"schema": {"$ref": "#/components/schemas/Problem"}}}}
+    for item in schema.get("paths", {}).values():
+        for operation in item.values():
+            content = operation.get("requestBody", {}).get("content", {})
+            if list(content) == ["application/json"]:
+                operation["responses"].setdefault("415", entry)
+
+
 def document_security(schema: dict[str, Any]) -> None:
     """The requirement stated once for the document (:data:`SECURITY`), none per operation."""
     for item in schema.get("paths", {}).values():
@@ -107,6 +119,7 @@ def install_openapi_extras(app: FastAPI) -> None:
                     components.setdefault(name, definition)
                 components.setdefault(model.__name__, body)
             problem_422(schema)
+            json_bodies_415(schema)
             document_security(schema)
             app.openapi_schema = integer_bounds(schema)
         return app.openapi_schema

@@ -14,7 +14,7 @@ from contextlib import contextmanager
 from http import HTTPStatus
 from typing import Any
 
-from fastapi import FastAPI, Request
+from fastapi import FastAPI, Request, params
 from fastapi.exceptions import RequestValidationError
 from fastapi.responses import JSONResponse
 from pydantic import BaseModel, ConfigDict, ValidationError
@@ -129,11 +129,42 @@ def allowed_methods(request: Request) -> list[str]:
     return sorted(set().union(*chosen))
 
 
+def is_json_media(content_type: str | None) -> bool:
+    """Whether a Content-Type header names JSON: ``application/json`` or ``application/…+json``.
+
+    An absent header is not JSON. A web page can send a body without one, and with no CORS
+    preflight, to a service on the reader's own machine (which runs open by default): reading
+    such a body as JSON would let any page write to it.
+    """
+    media = (content_type or "").split(";")[0].strip().lower()
+    return media == "application/json" or (media.startswith("application/") and media.endswith("+json"))
+
+
+def unexpected_media_type(request: Request) -> str | None:
+    """What a body sent to a JSON-body route in another media type (or none) was sent as, else None.
+
+    ``curl -d @file`` without ``-H content-type`` sends form encoding; the route then fails
+    to read its JSON body, and the caller should hear why (415) rather than a field list.
+    """
+    route = request.scope.get("route")
+    body = getattr(route, "body_field", None)
+    if body is None or isinstance(body.field_info, params.Form):  # no body, or a form (multipart) one
+        return None
+    content_type = request.headers.get("content-type")
+    if is_json_media(content_type):
+        return None
+    return (content_type or "").split(";")[0].strip() or "no Content-Type"
+
+
 def install_problem_handlers(app: FastAPI) -> None:
     """Register the handlers that turn every error into problem+json."""
 
     @app.exception_handler(RequestValidationError)
-    async def _request_validation(_: Request, exc: RequestValidationError) -> JSONResponse:
+    async def _request_validation(request: Request, exc: RequestValidationError) -> JSONResponse:
+        media = unexpected_media_type(request)
+        if media is not None:
+            return problem_response(415, f"send the body as application/json (Content-Type), not {media}",
+                                    title="Unsupported Media Type")
         return validation_problem(pydantic_errors(exc))
 
     @app.exception_handler(DefinitionError)
