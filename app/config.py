@@ -44,6 +44,11 @@ class Settings(BaseSettings):
     )
     log_level: str = "INFO"
     max_body_bytes: int = Field(default=5 * 1024 * 1024, ge=1024)
+    max_stream_bytes: int = Field(
+        default=64 * 1024 * 1024, ge=1024,
+        description="Largest NDJSON measurement stream, in bytes of body; past it the stream ends with a "
+                    "413 problem line (the lines answered before it stay applied).",
+    )
     session_cache_size: int = Field(default=64, ge=0)
     session_cache_bytes: int = Field(
         default=2 * 1024**3, ge=0,

@@ -19,8 +19,9 @@ class BodySizeLimitMiddleware:
     A declared ``Content-Length`` is checked up front (the server enforces it).
     A chunked body without one is read here, at most ``max_bytes`` of it, and
     replayed to the application, so memory stays bounded either way. NDJSON
-    ingest is exempt: it is a stream meant to run for a long time, and its
-    lines are limited one by one instead.
+    ingest is exempt: it is a stream meant to run for a long time, read line by
+    line as it arrives, with limits of its own (64 KiB per line,
+    ``MAX_STREAM_BYTES`` in all; :mod:`app.api.ndjson`).
     """
 
     def __init__(self, app: ASGIApp, max_bytes: int) -> None:

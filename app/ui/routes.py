@@ -12,7 +12,6 @@ from __future__ import annotations
 
 import asyncio
 import json
-import signal
 from collections.abc import AsyncIterator
 from pathlib import Path
 from typing import Annotated
@@ -24,6 +23,7 @@ from fastapi.staticfiles import StaticFiles
 from sqlalchemy import select
 
 from app.api.deps import resolve_tenant
+from app.api.stopping import server_stopping
 from app.config import get_settings
 from app.db.models import Asset, System
 from app.db.session import get_sessionmaker
@@ -91,16 +91,6 @@ def _asset_version(tenant: str, asset_id: str) -> int | None:
 def _fleet_known(tenant: str, name: str) -> bool:
     with get_sessionmaker()() as session:
         return fleets.fleet_known(session, tenant, name)
-
-
-def server_stopping() -> bool:
-    """Whether the uvicorn server running this app has been asked to stop.
-
-    uvicorn's graceful shutdown waits for every open response to end, and an events
-    stream would otherwise hold it for its whole lifetime. The server is found, read-only,
-    through the SIGTERM handler it installs (its bound ``handle_exit``)."""
-    server = getattr(signal.getsignal(signal.SIGTERM), "__self__", None)
-    return bool(getattr(server, "should_exit", False))
 
 
 def _system_content(row: System) -> str:

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+import signal
 
 import pytest
 
@@ -174,7 +175,7 @@ def test_the_events_stream_ends_when_the_server_is_stopping(client, monkeypatch)
 
     asset = client.post("/v1/assets", json=asset_body()).json()
     monkeypatch.setattr(ui_routes, "POLL_SECONDS", 0.01)
-    monkeypatch.setattr(ui_routes.signal, "getsignal", lambda sig: StoppingServer().handle_exit)
+    monkeypatch.setattr(signal, "getsignal", lambda sig: StoppingServer().handle_exit)
     with client.stream("GET", f"/ui/assets/{asset['id']}/events") as events:
         text = "".join(events.iter_text())  # returns: the stream ended by itself
     assert text.count("event: version") == 1

@@ -32,9 +32,10 @@ from starlette._utils import get_route_path  # the router's own reading of the p
 from starlette.datastructures import Headers
 from starlette.requests import ClientDisconnect
 from starlette.routing import BaseRoute, Match, NoMatchFound, compile_path
-from starlette.types import Receive, Scope, Send
+from starlette.types import Message, Receive, Scope, Send
 
 from app.api.deps import CallerDep, SessionDep, TenantDep, resolve_tenant
+from app.api.ndjson import STOPPING, STREAM_LIMIT, Cut, body_lines
 from app.api.openapi_extras import operation_id
 from app.api.problems import (
     DATABASE_OUTAGES,
@@ -45,6 +46,8 @@ from app.api.problems import (
     pydantic_errors,
     service_problem,
 )
+from app.api.stopping import server_stopping
+from app.config import get_settings
 from app.db.models import Measurement, MeasurementChange
 from app.db.session import get_engine, get_sessionmaker
 from app.schemas.assets import (
@@ -106,10 +109,15 @@ class DuplexStreamingResponse(StreamingResponse):
 
 
 def _parse_one(raw: bytes | str, loc: list[str | int]) -> MeasurementIn:
+    """One line or message as a measurement; any that cannot be read is a 422 at ``loc``."""
     try:
-        data = json.loads(raw)
-    except (ValueError, UnicodeDecodeError) as exc:
+        data = json.loads(raw.decode("utf-8") if isinstance(raw, bytes) else raw)
+    except UnicodeDecodeError:  # NDJSON is UTF-8 (json.loads alone would guess UTF-16 or -32 from bytes)
+        raise Invalid.at(loc, "not UTF-8 text") from None
+    except ValueError as exc:
         raise Invalid.at(loc, f"not a JSON object: {exc}") from None
+    except RecursionError:  # the decoder's recursion past Python's limit: a problem for this line alone
+        raise Invalid.at(loc, "JSON nested too deeply to decode") from None
     try:
         return MeasurementIn.model_validate(data)
     except ValidationError as exc:
@@ -127,10 +135,10 @@ def _estimate(tenant: str, asset_id: str, m: MeasurementIn, loc: list[str | int]
                     duplicate=out.duplicate, state={"id": out.component, **out.state}).model_dump(mode="json")
 
 
-async def _one_line(tenant: str, asset_id: str, raw: bytes, number: int) -> bytes:
+async def _one_line(tenant: str, asset_id: str, raw: bytes | Cut, number: int) -> bytes:
     loc: list[str | int] = ["body", "line", number]
     try:
-        if len(raw) > MAX_LINE_BYTES:
+        if isinstance(raw, Cut):  # a line past the limit: skipped to its newline, never held whole
             raise Invalid.at(loc, f"line longer than {MAX_LINE_BYTES} bytes")
         m = _parse_one(raw, loc)
         body = await run_in_threadpool(_estimate, tenant, asset_id, m, loc)
@@ -183,22 +191,36 @@ async def post_measurements(asset_id: str, request: Request, tenant: TenantDep):
         raise UnsupportedMediaType(f"send application/json or {NDJSON}, not {media}")
     await run_in_threadpool(_check_asset, tenant, asset_id)
 
+    max_stream_bytes = get_settings().max_stream_bytes
+
     async def lines() -> AsyncIterator[bytes]:
-        buffer, number = b"", 0
+        number = 0
         try:
-            async for chunk in request.stream():
-                buffer += chunk
-                while b"\n" in buffer:
-                    raw, buffer = buffer.split(b"\n", 1)
-                    if raw.strip():
-                        number += 1
-                        yield await _one_line(tenant, asset_id, raw, number)
+            async for raw in body_lines(request.receive, max_line_bytes=MAX_LINE_BYTES,
+                                        max_stream_bytes=max_stream_bytes, stopping=server_stopping):
+                if raw is STREAM_LIMIT or raw is STOPPING:
+                    yield _end_of_stream(raw, max_stream_bytes)
+                    return
+                if isinstance(raw, bytes) and not raw.strip():
+                    continue
+                number += 1
+                yield await _one_line(tenant, asset_id, raw, number)
         except ClientDisconnect:  # the lines answered so far were applied; the rest never came
             return
-        if buffer.strip():
-            yield await _one_line(tenant, asset_id, buffer, number + 1)
 
     return DuplexStreamingResponse(lines(), media_type=NDJSON)
+
+
+def _end_of_stream(cut: Cut, max_stream_bytes: int) -> bytes:
+    """The last line of a stream cut short: what was answered before it stays applied."""
+    if cut is STREAM_LIMIT:
+        body = problem_body(413, f"the stream exceeds MAX_STREAM_BYTES ({max_stream_bytes} bytes): the lines "
+                                 "answered before this one were applied, the rest was not read",
+                            extra={"limit": "MAX_STREAM_BYTES", "max_bytes": max_stream_bytes})
+    else:
+        body = problem_body(503, "the service is stopping: the lines answered before this one were applied; "
+                                 "send the rest again")
+    return (json.dumps(body) + "\n").encode()
 
 
 class JsonBatchRoute(BaseRoute):
@@ -323,13 +345,13 @@ async def stream(websocket: WebSocket, asset_id: str,
     number = 0
     try:
         while True:
-            raw = await websocket.receive_text()
+            message = await websocket.receive()
+            if message["type"] == "websocket.disconnect":
+                return
             number += 1
             loc: list[str | int] = ["message", number]
             try:
-                if len(raw) > MAX_LINE_BYTES:  # the NDJSON line limit, in characters of the text message
-                    raise Invalid.at(loc, f"message longer than {MAX_LINE_BYTES} characters")
-                m = _parse_one(raw, loc)
+                m = _parse_one(_message_text(message, loc), loc)
                 body = await run_in_threadpool(_estimate, tenant, asset_id, m, loc)
             except ServiceError as exc:
                 body = service_problem(exc)
@@ -338,6 +360,26 @@ async def stream(websocket: WebSocket, asset_id: str,
             await websocket.send_json(body)
     except WebSocketDisconnect:
         return
+
+
+def _message_text(message: Message, loc: list[str | int]) -> str:
+    """A WebSocket message's text: a text message's, or a binary message's read as UTF-8.
+
+    The NDJSON line limit applies, in characters of a text message or bytes of a binary one.
+    """
+    text, data = message.get("text"), message.get("bytes")
+    if text is None:
+        if data is None:
+            raise Invalid.at(loc, "an empty message")
+        if len(data) > MAX_LINE_BYTES:
+            raise Invalid.at(loc, f"message longer than {MAX_LINE_BYTES} bytes")
+        try:
+            return data.decode("utf-8")
+        except UnicodeDecodeError:
+            raise Invalid.at(loc, "not UTF-8 text") from None
+    if len(text) > MAX_LINE_BYTES:
+        raise Invalid.at(loc, f"message longer than {MAX_LINE_BYTES} characters")
+    return text
 
 
 def _check_asset(tenant: str, asset_id: str) -> None:
