@@ -17,7 +17,7 @@ from app.api.problems import install_problem_handlers
 from app.api.routes import alerts, assets, fleets, health, measurements, systems, systems_xfmv, webhooks
 from app.config import get_settings
 from app.db.session import get_sessionmaker
-from app.observability import ACTIVE_ASSETS, RequestContextMiddleware, configure_logging
+from app.observability import ACTIVE_ASSETS, RequestContextMiddleware, configure_logging, install_log_redaction
 from app.services.assets import count_assets
 from app.services.webhooks import start_delivery
 from app.ui.routes import install_ui
@@ -56,6 +56,7 @@ async def lifespan(_: FastAPI) -> AsyncIterator[None]:
 def create_app() -> FastAPI:
     """Build the application with its routers, problem handlers and middleware."""
     settings = get_settings()
+    install_log_redaction()  # no key or token in a URL reaches the server's access and error logs
     app = FastAPI(title="Resonance", version=__version__, description=DESCRIPTION, lifespan=lifespan)
     install_problem_handlers(app)
     app.include_router(health.router)

@@ -22,6 +22,7 @@ import os
 import re
 import sys
 import time
+import urllib.parse
 import uuid
 from collections.abc import Callable, Iterator
 from datetime import datetime, timezone
@@ -137,6 +138,74 @@ def configure_logging(level: str) -> None:
     root.handlers = [handler]
     root.setLevel(level)
     root.propagate = False
+
+
+#: Query parameters whose values never reach a log: keys and tokens of any name.
+SECRET_PARAMETER = re.compile(r"^(?:api[-_]?key|x-api-key|[\w.-]*token)$", re.IGNORECASE)
+#: Request headers whose values never reach a log (uvicorn's trace level logs whole scopes).
+SECRET_HEADERS = frozenset({b"authorization", b"x-api-key", b"cookie", b"proxy-authorization"})
+REDACTED = "[redacted]"
+_QUERY_PAIR = re.compile(r"(?<=[?&;])([^=&;\s\"#?]+)=([^&;\s\"#]*)")
+#: The loggers of the server that write request lines: uvicorn's access log, and its error log,
+#: which writes the WebSocket handshakes (``"WebSocket /path?query" [accepted]``) and, at its
+#: trace level, whole ASGI scopes.
+SERVER_LOGGERS = ("uvicorn.access", "uvicorn.error", "uvicorn.asgi")
+
+
+def redact_query(text: str) -> str:
+    """``text`` with the value of every key or token query parameter replaced by ``[redacted]``.
+
+    A parameter's name is read percent-decoded, as the application reads it, so
+    ``?api%5Fkey=`` is redacted as ``?api_key=`` is.
+    """
+    if "=" not in text:
+        return text
+
+    def one(match: re.Match[str]) -> str:
+        name = urllib.parse.unquote_plus(match.group(1))
+        return f"{match.group(1)}={REDACTED}" if SECRET_PARAMETER.match(name) else match.group(0)
+
+    return _QUERY_PAIR.sub(one, text)
+
+
+def _redact_value(value: object) -> object:
+    if isinstance(value, str):
+        return redact_query(value)
+    if isinstance(value, dict) and ("headers" in value or "query_string" in value):  # an ASGI scope
+        clean = dict(value)
+        if isinstance(clean.get("query_string"), bytes):
+            clean["query_string"] = redact_query("?" + clean["query_string"].decode("latin-1"))[1:].encode("latin-1")
+        if isinstance(clean.get("headers"), (list, tuple)):
+            clean["headers"] = [(k, REDACTED.encode() if isinstance(k, bytes) and k.lower() in SECRET_HEADERS else v)
+                                for k, v in clean["headers"]]
+        return clean
+    return value
+
+
+class RedactSecretsFilter(logging.Filter):
+    """Rewrites a log record so no API key or token in a URL (or a logged scope) is written."""
+
+    def filter(self, record: logging.LogRecord) -> bool:
+        if isinstance(record.msg, str):
+            record.msg = redact_query(record.msg)
+        if isinstance(record.args, tuple):
+            record.args = tuple(_redact_value(arg) for arg in record.args)
+        elif isinstance(record.args, dict):
+            record.args = {k: _redact_value(v) for k, v in record.args.items()}
+        return True
+
+
+def install_log_redaction() -> None:
+    """Put a :class:`RedactSecretsFilter` on each of the server's loggers (once), in this process.
+
+    Installed when the application is built, so it holds under any server that runs it
+    (``python -m app.serve``, ``uvicorn app.main:app``); uvicorn configures its loggers
+    before it imports the application, so the filter stays.
+    """
+    for name in SERVER_LOGGERS:
+        logger = logging.getLogger(name)
+        if not any(isinstance(f, RedactSecretsFilter) for f in logger.filters):
+            logger.addFilter(RedactSecretsFilter())
 
 
 def route_template(scope: Scope) -> str:

@@ -35,7 +35,8 @@ def stop_process_group(proc: subprocess.Popen, grace_s: float = 30.0) -> None:
 class Served:
     """``python -m app.serve --workers N`` on a loopback port, its log in a file."""
 
-    def __init__(self, tmp: Path, workers: int, app: str = "app.main:app") -> None:
+    def __init__(self, tmp: Path, workers: int, app: str = "app.main:app", *, keys: str | None = None,
+                 access_log: bool = False, log_level: str = "info", options: tuple[str, ...] = ()) -> None:
         url = f"sqlite:///{tmp / 'serve.db'}"
         upgrade_to_head(url)
         (tmp / "metrics").mkdir(exist_ok=True)
@@ -43,10 +44,13 @@ class Served:
         self.log = tmp / "serve.log"
         env = {**os.environ, "DATABASE_URL": url, "LOG_LEVEL": "INFO", MULTIPROCESS_ENV: str(tmp / "metrics")}
         env.pop("PHM_API_KEYS", None)
+        if keys:
+            env["PHM_API_KEYS"] = keys
         with self.log.open("ab") as out:
             self.proc = subprocess.Popen(
                 [sys.executable, "-m", "app.serve", app, "--host", "127.0.0.1", "--port", str(self.port),
-                 "--workers", str(workers), "--log-level", "info", "--no-access-log"],
+                 "--workers", str(workers), "--log-level", log_level,
+                 *(() if access_log else ("--no-access-log",)), *options],
                 cwd=REPO, env=env, stdout=out, stderr=subprocess.STDOUT, start_new_session=True)
 
     def wait_started(self, workers: int, timeout: float = 60) -> None:

@@ -436,22 +436,81 @@
     });
   }
 
+  /* Server-sent events read with fetch, so the key goes in a header and never in a URL (an
+   * EventSource cannot set one). Like an EventSource it parses "event:", "data:" and "retry:"
+   * fields and reconnects after the stream ends (the server ends each after five minutes). */
+  function eventStream(url, on) {
+    var retry = 1500, closed = false, ctrl = null;
+    function dispatch(block) {
+      var type = "message", data = [];
+      block.split("\n").forEach(function (line) {
+        if (!line || line.charAt(0) === ":") return;
+        var colon = line.indexOf(":"), field = colon < 0 ? line : line.slice(0, colon);
+        var value = colon < 0 ? "" : line.slice(colon + 1).replace(/^ /, "");
+        if (field === "event") type = value;
+        else if (field === "data") data.push(value);
+        else if (field === "retry" && /^\d+$/.test(value)) retry = parseInt(value, 10);
+      });
+      if (data.length && on[type]) on[type](data.join("\n"));
+    }
+    function read(res) {
+      var reader = res.body.getReader(), decoder = new TextDecoder(), buf = "";
+      function next() {
+        return reader.read().then(function (chunk) {
+          if (chunk.done || closed) return;
+          buf += decoder.decode(chunk.value, { stream: true }).replace(/\r\n?/g, "\n");
+          var cut;
+          while ((cut = buf.indexOf("\n\n")) >= 0) {
+            dispatch(buf.slice(0, cut));
+            buf = buf.slice(cut + 2);
+            if (closed) return;
+          }
+          return next();
+        });
+      }
+      return next();
+    }
+    function again() {
+      if (closed) return;
+      if (on.error) on.error();
+      setTimeout(connect, retry);
+    }
+    function connect() {
+      if (closed) return;
+      ctrl = new AbortController();
+      fetch(url, { headers: headers({ Accept: "text/event-stream" }), cache: "no-store", signal: ctrl.signal })
+        .then(function (res) {
+          if (res.status === 401 && needsKey) {
+            forgetKey();
+            return askKey("That key was refused (401). Enter a valid key.").then(connect);
+          }
+          if (res.status === 404) { if (on.missing) on.missing(); return; }
+          if (!res.ok || !res.body) return again();
+          return read(res).then(again);
+        })
+        .catch(again);
+    }
+    connect();
+    return { close: function () { closed = true; if (ctrl) ctrl.abort(); } };
+  }
+
   function listen(id, st) {
     var status = document.getElementById("live-status");
-    var url = "/ui/assets/" + encodeURIComponent(id) + "/events" + (needsKey && getKey() ? "?api_key=" + encodeURIComponent(getKey()) : "");
-    var es = new EventSource(url);
-    es.addEventListener("version", function (ev) {
-      var v = JSON.parse(ev.data).version;
-      var first = st.version === null;
-      var changed = st.version !== null && v !== st.version;
-      st.version = v;
-      document.getElementById("asset").dataset.version = v;
-      status.className = "status live";
-      status.textContent = "live — version " + v + ", " + (first ? "connected" : "updated") + " " + new Date().toLocaleTimeString("en-GB");
-      if (changed) refresh(id, st);
+    var es = eventStream("/ui/assets/" + encodeURIComponent(id) + "/events", {
+      version: function (data) {
+        var v = JSON.parse(data).version;
+        var first = st.version === null;
+        var changed = st.version !== null && v !== st.version;
+        st.version = v;
+        document.getElementById("asset").dataset.version = v;
+        status.className = "status live";
+        status.textContent = "live — version " + v + ", " + (first ? "connected" : "updated") + " " + new Date().toLocaleTimeString("en-GB");
+        if (changed) refresh(id, st);
+      },
+      gone: function () { es.close(); notFound("This asset"); },
+      missing: function () { es.close(); notFound("This asset"); },
+      error: function () { status.className = "status stale"; status.textContent = "reconnecting to live updates…"; }
     });
-    es.addEventListener("gone", function () { es.close(); notFound("This asset"); });
-    es.onerror = function () { status.className = "status stale"; status.textContent = "reconnecting to live updates…"; };
     window.addEventListener("beforeunload", function () { es.close(); });
   }
 

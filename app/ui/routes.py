@@ -14,9 +14,8 @@ import asyncio
 import json
 from collections.abc import AsyncIterator
 from pathlib import Path
-from typing import Annotated
 
-from fastapi import APIRouter, FastAPI, HTTPException, Query, Request
+from fastapi import APIRouter, FastAPI, HTTPException, Request
 from fastapi.concurrency import run_in_threadpool
 from fastapi.responses import HTMLResponse, RedirectResponse, Response, StreamingResponse
 from fastapi.staticfiles import StaticFiles
@@ -47,11 +46,11 @@ def _keys_configured() -> bool:
     return bool(get_settings().api_keys())
 
 
-def _tenant_of(request: Request, api_key: str | None = None) -> str | None:
-    """The caller's tenant when the request tells it (open mode, or a key in a header or the
-    query); None when keys are configured and the request carries none (a page shell)."""
+def _tenant_of(request: Request) -> str | None:
+    """The caller's tenant when the request tells it (open mode, or a key in a header); None
+    when keys are configured and the request carries none (a page shell)."""
     headers = request.headers
-    authorization, x_api_key = headers.get("authorization"), headers.get("x-api-key") or api_key
+    authorization, x_api_key = headers.get("authorization"), headers.get("x-api-key")
     if _keys_configured() and not (authorization or x_api_key):
         return None
     return resolve_tenant(authorization, x_api_key)  # raises 401 on a wrong key
@@ -147,13 +146,13 @@ def fleet_fit_page(name: str, request: Request) -> HTMLResponse:
 
 
 @router.get("/assets/{asset_id}/events")
-async def asset_events(asset_id: str, request: Request,
-                       api_key: Annotated[str | None, Query()] = None) -> Response:
+async def asset_events(asset_id: str, request: Request) -> Response:
     """Server-sent events: ``version`` once at the start and whenever the asset's stored
     version changes (any measurement applied, retracted or corrected, by any route or
-    worker); ``gone`` when the asset is deleted. ``EventSource`` cannot set headers, so the
-    key may come as ``?api_key=`` (as for the measurement WebSocket)."""
-    tenant = _tenant_of(request, api_key)
+    worker); ``gone`` when the asset is deleted. The key comes in a header, as for every
+    other request: the page reads the stream with ``fetch``, which can send one (an
+    ``EventSource`` cannot, and a key in the URL would reach access logs and histories)."""
+    tenant = _tenant_of(request)
     if tenant is None:
         tenant = resolve_tenant(None, None)  # 401
     version = await run_in_threadpool(_asset_version, tenant, asset_id)

@@ -159,9 +159,11 @@ def test_with_keys_pages_are_shells_and_other_tenants_get_404(keyed_client, monk
     assert c.get(f"/ui/systems/{sid}", headers=OTHER).status_code == 404
     assert c.get(f"/ui/assets/{asset['id']}", headers=OTHER).status_code == 404
     assert c.get(f"/ui/assets/{asset['id']}/events").status_code == 401
-    assert c.get(f"/ui/assets/{asset['id']}/events?api_key=k-zeta").status_code == 404
+    assert c.get(f"/ui/assets/{asset['id']}/events", headers=OTHER).status_code == 404
+    # the key is taken from a header only: one in the URL would be written to access logs
+    assert c.get(f"/ui/assets/{asset['id']}/events?api_key=k-acme").status_code == 401
     monkeypatch.setattr(ui_routes, "STREAM_SECONDS", 0.0)
-    with c.stream("GET", f"/ui/assets/{asset['id']}/events?api_key=k-acme") as events:
+    with c.stream("GET", f"/ui/assets/{asset['id']}/events", headers=KEY) as events:
         assert events.status_code == 200
         assert "event: version" in "".join(events.iter_text())
 
