@@ -68,3 +68,20 @@ load: $(VENV)/.installed-load
 
 clean:
 	rm -rf $(VENV) var .pytest_cache
+
+# Swagger UI and ReDoc for /docs and /redoc, served from app/static/vendor/ (app/api/docs_pages.py):
+# the npm registry's own distributions, with their licences. Set the versions and run it to upgrade.
+SWAGGER_UI_VERSION ?= 5.36.0
+REDOC_VERSION ?= 2.5.4
+.PHONY: vendor-docs
+vendor-docs:
+	rm -rf var/vendor-docs && mkdir -p var/vendor-docs
+	cd var/vendor-docs && npm pack --silent swagger-ui-dist@$(SWAGGER_UI_VERSION) redoc@$(REDOC_VERSION) >/dev/null \
+	  && mkdir sw rd && tar xzf swagger-ui-dist-$(SWAGGER_UI_VERSION).tgz -C sw && tar xzf redoc-$(REDOC_VERSION).tgz -C rd
+	cd var/vendor-docs/sw/package && cp swagger-ui-bundle.js swagger-ui-bundle.js.LICENSE.txt swagger-ui.css LICENSE NOTICE \
+	  $(abspath app/static/vendor/swagger-ui)/
+	cd var/vendor-docs/rd/package && cp bundles/redoc.standalone.js bundles/redoc.standalone.js.LICENSE.txt LICENSE \
+	  $(abspath app/static/vendor/redoc)/
+	sed -i -e 's/^| `swagger-ui-dist` | [^|]* |/| `swagger-ui-dist` | $(SWAGGER_UI_VERSION) |/' \
+	  -e 's/^| `redoc` | [^|]* |/| `redoc` | $(REDOC_VERSION) |/' app/static/vendor/README.md
+	rm -rf var/vendor-docs

@@ -12,6 +12,7 @@ from starlette.middleware.gzip import DEFAULT_EXCLUDED_CONTENT_TYPES, GZipMiddle
 
 from app import __version__
 from app.api.body_limit import BodySizeLimitMiddleware
+from app.api.docs_pages import install_docs
 from app.api.openapi_extras import install_openapi_extras
 from app.api.problems import install_problem_handlers
 from app.api.routes import alerts, assets, fleets, health, measurements, systems, systems_xfmv, webhooks
@@ -57,7 +58,8 @@ def create_app() -> FastAPI:
     """Build the application with its routers, problem handlers and middleware."""
     settings = get_settings()
     install_log_redaction()  # no key or token in a URL reaches the server's access and error logs
-    app = FastAPI(title="Resonance", version=__version__, description=DESCRIPTION, lifespan=lifespan)
+    app = FastAPI(title="Resonance", version=__version__, description=DESCRIPTION, lifespan=lifespan,
+                  docs_url=None, redoc_url=None)  # served by install_docs, on local assets
     install_problem_handlers(app)
     app.include_router(health.router)
     app.include_router(systems.router)
@@ -71,6 +73,7 @@ def create_app() -> FastAPI:
     app.webhooks.include_router(webhooks.payloads)
     measurements.install_json_batch_route(app)
     install_ui(app)
+    install_docs(app)
     install_openapi_extras(app)
     # large answers (history, measurements, system graphs) compressed for clients that accept gzip;
     # streamed NDJSON is left alone, so each line still reaches the client as it is applied

@@ -144,7 +144,7 @@ def fram_svg(definition: dict[str, Any], coupling: dict[str, Any], graph: dict[s
     parts = [
         f'<svg xmlns="http://www.w3.org/2000/svg" class="fram" role="img" aria-labelledby="fram-title fram-desc" '
         f'viewBox="0 0 {_f(width)} {_f(height)}" width="{_f(width)}" height="{_f(height)}" '
-        f'style="max-width:{_f(width)}px" data-units="{g.number_of_nodes()}" data-couplings="{g.number_of_edges()}">',
+        f'data-units="{g.number_of_nodes()}" data-couplings="{g.number_of_edges()}">',
         f'<title id="fram-title">FRAM network of {escape(name)}</title>',
         f'<desc id="fram-desc">{g.number_of_nodes()} functions drawn as hexagons and {g.number_of_edges()} '
         'couplings, each from the output (O) corner of a function to the aspect corner of the function it '

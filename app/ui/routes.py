@@ -28,6 +28,7 @@ from app.db.models import Asset, System
 from app.db.session import get_sessionmaker
 from app.services import fleets
 from app.ui import pages
+from app.ui.headers import UiSecurityHeadersMiddleware
 
 STATIC_DIR = Path(__file__).resolve().parents[1] / "static"
 
@@ -185,9 +186,11 @@ async def asset_events(asset_id: str, request: Request) -> Response:
 
 
 def install_ui(app: FastAPI) -> None:
-    """Mount the dashboard on ``app``: ``/ui/`` pages, ``/ui/static/`` files and ``/`` → ``/ui/``."""
+    """Mount the dashboard on ``app``: ``/ui/`` pages, ``/ui/static/`` files and ``/`` → ``/ui/``,
+    each ``/ui/`` answer with the dashboard's security headers (:mod:`app.ui.headers`)."""
     app.include_router(router)
     app.mount("/ui/static", StaticFiles(directory=STATIC_DIR), name="ui-static")
+    app.add_middleware(UiSecurityHeadersMiddleware)
 
     @app.get("/", include_in_schema=False)
     def root() -> RedirectResponse:

@@ -398,3 +398,22 @@ def test_an_empty_fleet_says_what_to_do_and_offers_a_demo_asset(browser, keyed_s
     wait_for(browser, "location.pathname.startsWith('/ui/assets/')", message="the demo asset's page")
     wait_for(browser, "document.querySelectorAll('[data-series=\"measurements\"] circle').length === 4")
     assert console_errors(browser) == []
+
+
+@pytest.mark.parametrize(("path", "rendered", "refused_host"), [
+    ("/docs", "document.querySelectorAll('.swagger-ui .opblock').length > 20", None),
+    # ReDoc's sidebar shows its vendor's logo from a CDN: the page's policy refuses it, and it hides
+    ("/redoc", "document.querySelectorAll('[data-section-id^=\"operation/\"]').length > 20", "cdn.redoc.ly"),
+])
+def test_the_api_docs_render_from_the_service_s_own_files(browser, live_server, path, rendered, refused_host):
+    """No network here but loopback: a page that needed a CDN would stay blank."""
+    load(browser, live_server.url + path)
+    wait_for(browser, rendered, timeout=30, message=f"{path} rendered")
+    loaded = browser.execute_script("return performance.getEntriesByType('resource').map(e => e.name)")
+    errors = [e["message"] for e in console_errors(browser)]
+    refused = [m for m in errors if "Content Security Policy" in m and "has been blocked" in m]
+    assert [m for m in errors if m not in refused] == []
+    assert all(refused_host and refused_host in m for m in refused), refused
+    outside = [u for u in loaded if not u.startswith(live_server.url + "/")]
+    assert loaded and all(any(u in m for m in refused) for u in outside), outside  # none was let through
+    screenshot(browser, "api" + path.replace("/", "-"), full=False)

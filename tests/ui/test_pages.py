@@ -3,7 +3,9 @@
 from __future__ import annotations
 
 import math
+import re
 import signal
+from html.parser import HTMLParser
 
 import pytest
 
@@ -181,3 +183,56 @@ def test_the_events_stream_ends_when_the_server_is_stopping(client, monkeypatch)
     with client.stream("GET", f"/ui/assets/{asset['id']}/events") as events:
         text = "".join(events.iter_text())  # returns: the stream ended by itself
     assert text.count("event: version") == 1
+
+
+def _ui_answers(client, monkeypatch) -> dict[str, object]:
+    """One answer of each kind under /ui/: pages, a 404 page, a fragment, the events stream, static files."""
+    sid = _system(client, steam_turbine())
+    asset = client.post("/v1/assets", json=asset_body()).json()
+    monkeypatch.setattr(ui_routes, "STREAM_SECONDS", 0.0)
+    answers: dict[str, object] = {path: client.get(path) for path in (
+        "/ui/", f"/ui/systems/{sid}", f"/ui/fragments/systems/{sid}", f"/ui/assets/{asset['id']}",
+        "/ui/systems/nope", "/ui/static/ui.js", "/ui/static/ui.css", "/ui/static/favicon.svg")}
+    answers["events"] = client.get(f"/ui/assets/{asset['id']}/events")
+    return answers
+
+
+def test_every_ui_answer_carries_the_security_headers(client, monkeypatch):
+    for name, r in _ui_answers(client, monkeypatch).items():
+        assert r.status_code in (200, 404), name
+        policy = dict(d.strip().split(" ", 1) for d in r.headers["content-security-policy"].split(";"))
+        assert policy["default-src"] == "'none'" and policy["frame-ancestors"] == "'none'", name
+        assert policy["script-src"] == "'self'" and policy["style-src"] == "'self'", name  # nothing inline
+        assert r.headers["x-content-type-options"] == "nosniff", name
+        assert r.headers["referrer-policy"] == "same-origin", name
+    api = client.get("/healthz")
+    assert "content-security-policy" not in api.headers  # the API's answers are left as they were
+
+
+class _Markup(HTMLParser):
+    """What a page would run or style inline: scripts without src, event handler and style attributes."""
+
+    def __init__(self) -> None:
+        super().__init__()
+        self.inline: list[str] = []
+
+    def handle_starttag(self, tag: str, attrs: list[tuple[str, str | None]]) -> None:
+        names = dict(attrs)
+        if tag == "script" and "src" not in names and names.get("type") != "application/json":
+            self.inline.append(f"<script> {names}")
+        if tag == "style":
+            self.inline.append("<style>")
+        self.inline.extend(f"{tag} {k}" for k in names if k == "style" or k.startswith("on"))
+
+
+def test_the_pages_need_nothing_inline_that_their_policy_refuses(client, monkeypatch):
+    answers = _ui_answers(client, monkeypatch)
+    pages = [r for name, r in answers.items() if r.headers["content-type"].startswith("text/html")]
+    assert len(pages) == 5 and any("<svg" in r.text for r in pages)  # the FRAM drawing among them
+    for r in pages:
+        markup = _Markup()
+        markup.feed(r.text)
+        assert markup.inline == [], r.url
+    for script in ("ui.js", "fleets.js", "charts.js"):  # nor do the scripts write any into the pages
+        text = client.get(f"/ui/static/{script}").text
+        assert not re.search(r"style=|<style|\bon[a-z]+=\"|javascript:|\beval\(|new Function", text), script
