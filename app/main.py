@@ -16,6 +16,7 @@ from app.api.docs_pages import install_docs
 from app.api.openapi_extras import install_openapi_extras
 from app.api.problems import install_problem_handlers
 from app.api.routes import alerts, assets, fleets, health, measurements, systems, systems_xfmv, webhooks
+from app.api.stopping import StopCancellationMiddleware
 from app.config import get_settings
 from app.db.session import get_sessionmaker
 from app.observability import ACTIVE_ASSETS, RequestContextMiddleware, configure_logging, install_log_redaction
@@ -80,6 +81,7 @@ def create_app() -> FastAPI:
     app.add_middleware(GZipMiddleware, minimum_size=settings.gzip_minimum_bytes, compresslevel=6,
                        exclude_content_types=(*DEFAULT_EXCLUDED_CONTENT_TYPES, "application/x-ndjson"))
     app.add_middleware(BodySizeLimitMiddleware, max_bytes=settings.max_body_bytes)
+    app.add_middleware(StopCancellationMiddleware, retry_after_s=settings.outage_retry_after_s)
     app.add_middleware(RequestContextMiddleware)
     return app
 

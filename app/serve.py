@@ -15,8 +15,13 @@ yet reported as open, so a burst of connections is spread evenly before any repo
 
 A worker that dies is replaced; one that dies before it ever started stops the service (a
 broken configuration would fail again). SIGINT or SIGTERM stops accepting, asks every worker
-to finish its requests and stop (uvicorn's graceful shutdown), and then exits. Where file
-descriptors cannot be passed (Windows), or with one worker, uvicorn serves by itself.
+to finish its requests and stop (uvicorn's graceful shutdown), and then exits. A stop is
+bounded: streams end at once (they watch for it), other requests get the grace period
+(``--timeout-graceful-shutdown``, :data:`GRACE_S` by default) and are then cancelled, and a
+worker still running :data:`EXIT_MARGIN_S` later (its event loop blocked, a thread that does
+not return) ends itself; the parent kills what is left after that. Where file descriptors
+cannot be passed (Windows), or with one worker, uvicorn serves by itself, with the same
+bounds (:class:`BoundedStopServer`).
 """
 
 from __future__ import annotations
@@ -31,10 +36,12 @@ import signal
 import socket
 import struct
 import sys
+import threading
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from multiprocessing.process import BaseProcess
+from types import FrameType
 from typing import Any
 
 import uvicorn
@@ -44,11 +51,63 @@ log = logging.getLogger("uvicorn.error")
 
 #: A worker's report: connections received so far, connections open now (network order).
 REPORT = struct.Struct("!QQ")
-#: Seconds a stopping worker may take before it is killed.
-STOP_TIMEOUT_S = 30.0
+#: Seconds a stopping server waits for its open requests before it cancels them (uvicorn's
+#: ``timeout_graceful_shutdown``), unless ``--timeout-graceful-shutdown`` says otherwise.
+GRACE_S = 10.0
+#: Seconds after the grace period that a server still running (the application's shutdown
+#: hook, or work that ignores cancellation: a thread, a blocked event loop) ends itself.
+EXIT_MARGIN_S = 5.0
+#: Seconds after that before the parent kills a worker that is still there.
+KILL_MARGIN_S = 5.0
 
 
-class HandoffServer(uvicorn.Server):
+def stop_timeout_s(grace_s: float) -> float:
+    """How long the parent waits for a stopping worker before it kills it."""
+    return grace_s + EXIT_MARGIN_S + KILL_MARGIN_S
+
+
+class BoundedStopServer(uvicorn.Server):
+    """A uvicorn server whose stop takes at most its grace period and :data:`EXIT_MARGIN_S`.
+
+    uvicorn waits ``timeout_graceful_shutdown`` for open requests, cancels them, and runs
+    the application's shutdown. A cancelled request whose work runs in a thread only ends
+    when the thread returns, and neither the cancellation nor the signal handler can act
+    while the event loop is blocked; so the first stop request (a signal, or the end of a
+    worker's channel) also starts a timer thread that ends the process with exit code 1 if
+    it is still running at the deadline. Without a grace period (None) it waits as uvicorn
+    does.
+    """
+
+    def __init__(self, config: uvicorn.Config) -> None:
+        super().__init__(config)
+        self._deadline: threading.Timer | None = None
+
+    def handle_exit(self, sig: int, frame: FrameType | None) -> None:
+        super().handle_exit(sig, frame)
+        self.arm_exit_deadline()
+
+    async def shutdown(self, sockets: list[socket.socket] | None = None) -> None:
+        self.arm_exit_deadline()
+        await super().shutdown(sockets)
+
+    def arm_exit_deadline(self) -> None:
+        """Start the timer that ends the process if it has not stopped in time (once)."""
+        grace = self.config.timeout_graceful_shutdown
+        if self._deadline is not None or grace is None:
+            return
+        self._deadline = threading.Timer(grace + EXIT_MARGIN_S, self._exit_now, args=(grace + EXIT_MARGIN_S,))
+        self._deadline.daemon = True
+        self._deadline.start()
+
+    @staticmethod
+    def _exit_now(after_s: float) -> None:
+        log.error("Process [%d] still running %.0f s after it was asked to stop; exiting", os.getpid(), after_s)
+        for handler in logging.getLogger("uvicorn.error").handlers + logging.getLogger().handlers:
+            handler.flush()
+        os._exit(1)
+
+
+class HandoffServer(BoundedStopServer):
     """A uvicorn server that serves the connections handed to it over ``channel``.
 
     Instead of listening, it reads file descriptors of accepted connections
@@ -281,7 +340,7 @@ class Balancer:
             pid = worker.process.pid  # None only for a process never started
             if pid is not None and worker.process.is_alive():
                 os.kill(pid, signal.SIGTERM)
-        deadline = time.monotonic() + STOP_TIMEOUT_S
+        deadline = time.monotonic() + stop_timeout_s(self.options.get("timeout_graceful_shutdown") or GRACE_S)
         for worker in self.workers:
             worker.process.join(timeout=max(0.0, deadline - time.monotonic()))
             if worker.process.is_alive():
@@ -302,6 +361,10 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--log-level", default="info",
                         choices=["critical", "error", "warning", "info", "debug", "trace"])
     parser.add_argument("--no-access-log", action="store_true", help="no uvicorn access log lines")
+    parser.add_argument("--timeout-graceful-shutdown", type=float, default=GRACE_S, metavar="SECONDS",
+                        help=f"after a stop, how long open requests may run before they are cancelled "
+                             f"(default {GRACE_S:g}); streams end at once, and a worker still running "
+                             f"{EXIT_MARGIN_S:g} s later ends itself")
     return parser
 
 
@@ -314,8 +377,15 @@ def main(argv: Sequence[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     if args.workers < 1:
         build_parser().error("--workers must be at least 1")
-    options: dict[str, Any] = {"log_level": args.log_level, "access_log": not args.no_access_log}
-    if args.workers == 1 or not can_hand_off():
+    if args.timeout_graceful_shutdown < 0:
+        build_parser().error("--timeout-graceful-shutdown must be at least 0")
+    options: dict[str, Any] = {"log_level": args.log_level, "access_log": not args.no_access_log,
+                               "timeout_graceful_shutdown": args.timeout_graceful_shutdown}
+    if args.workers == 1:
+        server = BoundedStopServer(uvicorn.Config(args.app, host=args.host, port=args.port, **options))
+        server.run()
+        return 0 if server.started else STARTUP_FAILURE
+    if not can_hand_off():
         uvicorn.run(args.app, host=args.host, port=args.port, workers=args.workers, **options)
         return 0
     uvicorn.Config(args.app, **options)  # configures logging in this process as in the workers

@@ -55,6 +55,8 @@ services:
       retries: 6
     deploy:
       replicas: ${API_REPLICAS:-2}
+    # a stop takes at most the grace period (10 s) + 10 s (docs/serving.md); Docker's default is 10 s
+    stop_grace_period: 30s
     restart: unless-stopped
 
   proxy:

@@ -40,7 +40,7 @@ class Served:
         url = f"sqlite:///{tmp / 'serve.db'}"
         upgrade_to_head(url)
         (tmp / "metrics").mkdir(exist_ok=True)
-        self.port = free_port()
+        self.port, self.workers = free_port(), workers
         self.log = tmp / "serve.log"
         env = {**os.environ, "DATABASE_URL": url, "LOG_LEVEL": "INFO", MULTIPROCESS_ENV: str(tmp / "metrics")}
         env.pop("PHM_API_KEYS", None)
@@ -54,10 +54,13 @@ class Served:
                 cwd=REPO, env=env, stdout=out, stderr=subprocess.STDOUT, start_new_session=True)
 
     def wait_started(self, workers: int, timeout: float = 60) -> None:
-        """Until ``workers`` workers have finished their start-up (counted in the log)."""
+        """Until ``workers`` workers have finished their start-up (counted in the log); with one
+        worker, which is uvicorn itself listening, until it listens too."""
         deadline = time.monotonic() + timeout
         while time.monotonic() < deadline:
-            if self.log.read_text().count("Application startup complete") >= workers:
+            text = self.log.read_text()
+            if text.count("Application startup complete") >= workers and (
+                    self.workers > 1 or "Uvicorn running on" in text):
                 return
             if self.proc.poll() is not None:
                 break

@@ -1,11 +1,14 @@
 """``python -m app.serve``: connections spread over the workers by least connections,
-closed connections counted back, a dead worker replaced, SIGTERM stopping everything."""
+closed connections counted back, a dead worker replaced, SIGTERM stopping everything, and a
+stop that open streams and requests that outlast the grace period cannot hold up."""
 
 from __future__ import annotations
 
+import http.client
 import json
 import os
 import signal
+import threading
 import time
 from collections import Counter
 from collections.abc import Iterator
@@ -195,3 +198,87 @@ def test_a_worker_reports_connections_it_is_still_adopting_as_open():
     finally:
         left.close()
         right.close()
+
+
+def test_sigterm_ends_open_streams_at_once_well_within_the_grace_period(tmp_path: Path):
+    """An events stream and an NDJSON stream whose client sends nothing more are open; the
+    grace period is a minute, and the service is gone long before it."""
+    srv = Served(tmp_path, workers=2, options=("--timeout-graceful-shutdown", "60"))
+    try:
+        srv.wait_started(2)
+        setup = srv.connect()
+        setup.request("POST", "/v1/assets", json.dumps(asset_body()), {"Content-Type": "application/json"})
+        asset_id = json.loads(setup.getresponse().read())["id"]
+        setup.close()
+        events = srv.connect()
+        events.request("GET", f"/ui/assets/{asset_id}/events")
+        sse = events.getresponse()
+        assert sse.status == 200 and b"event: version" in sse.readline() + sse.readline()
+        ingest = srv.connect()
+        ingest.putrequest("POST", f"/v1/assets/{asset_id}/measurements")
+        ingest.putheader("Content-Type", "application/x-ndjson")
+        ingest.putheader("Transfer-Encoding", "chunked")
+        ingest.endheaders()
+        line = json.dumps(plate_measurements(1)[0]).encode() + b"\n"
+        ingest.send(b"%x\r\n%s\r\n" % (len(line), line))  # one line, and the body goes on
+        ndjson = ingest.getresponse()
+        assert json.loads(ndjson.readline())["applied"] is True
+        srv.proc.send_signal(signal.SIGTERM)
+        assert srv.proc.wait(timeout=30) == 0  # half the grace period: the streams did not wait for it
+        last = json.loads(ndjson.readline())
+        assert last["status"] == 503 and "stopping" in last["detail"]
+        assert ndjson.read() == b""
+        sse.read()  # the events stream ended too (the read returns at its end)
+    finally:
+        srv.stop()
+    assert "did not stop in time" not in srv.log.read_text()
+
+
+@pytest.mark.parametrize(("workers", "hold"), [(2, "thread"), (2, "loop"), (1, "thread"), (1, "loop")])
+def test_a_request_that_outlasts_the_grace_period_does_not_hold_up_the_stop(tmp_path: Path, workers, hold):
+    """A request holds its worker for ten minutes (in a thread, or blocking the event loop);
+    with a grace period of one second, the stop ends it and the process exits."""
+    srv = Served(tmp_path, workers=workers, app="tests.holding_app:app",
+                 options=("--timeout-graceful-shutdown", "1"))
+    answers: list[object] = []
+    try:
+        srv.wait_started(workers)
+
+        def held() -> None:
+            conn = srv.connect()
+            try:
+                conn.request("GET", f"/test/hold-{hold}")
+                answers.append(conn.getresponse().status)
+            except (OSError, http.client.HTTPException) as exc:  # the stop closed the connection
+                answers.append(exc)
+
+        client = threading.Thread(target=held, daemon=True)
+        client.start()
+        deadline = time.monotonic() + 30
+        while "holding" not in srv.log.read_text() and time.monotonic() < deadline:
+            time.sleep(0.05)
+        assert "holding" in srv.log.read_text()
+        srv.proc.send_signal(signal.SIGTERM)
+        srv.proc.wait(timeout=60)  # ten minutes of work, and the stop is not held up by it
+        client.join(timeout=30)
+    finally:
+        srv.stop()
+    log = srv.log.read_text()
+    assert "did not stop in time" not in log  # the worker ended itself; the parent did not kill it
+    if hold == "loop":  # nothing but the exit deadline could end a blocked event loop
+        assert "still running" in log
+    if hold == "thread":  # cancelled at the end of the grace period: told to retry, never a 500
+        assert answers == [503]
+    else:  # the process ended under it
+        assert len(answers) == 1 and isinstance(answers[0], (OSError, http.client.HTTPException))
+
+
+def test_the_command_line_refuses_a_negative_grace_period(capsys: pytest.CaptureFixture[str]):
+    with pytest.raises(SystemExit) as exc:
+        serve.main(["--timeout-graceful-shutdown", "-1"])
+    assert exc.value.code == 2
+    assert "--timeout-graceful-shutdown must be at least 0" in capsys.readouterr().err
+
+
+def test_the_parent_waits_for_a_stopping_worker_past_the_worker_s_own_deadline():
+    assert serve.stop_timeout_s(10.0) > 10.0 + serve.EXIT_MARGIN_S
