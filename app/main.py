@@ -12,12 +12,14 @@ from starlette.middleware.gzip import DEFAULT_EXCLUDED_CONTENT_TYPES, GZipMiddle
 
 from app import __version__
 from app.api.body_limit import BodySizeLimitMiddleware
+from app.api.docs_pages import install_docs
 from app.api.openapi_extras import install_openapi_extras
 from app.api.problems import install_problem_handlers
 from app.api.routes import alerts, assets, fleets, health, measurements, systems, systems_xfmv, webhooks
+from app.api.stopping import StopCancellationMiddleware
 from app.config import get_settings
 from app.db.session import get_sessionmaker
-from app.observability import ACTIVE_ASSETS, RequestContextMiddleware, configure_logging
+from app.observability import ACTIVE_ASSETS, RequestContextMiddleware, configure_logging, install_log_redaction
 from app.services.assets import count_assets
 from app.services.webhooks import start_delivery
 from app.ui.routes import install_ui
@@ -56,7 +58,9 @@ async def lifespan(_: FastAPI) -> AsyncIterator[None]:
 def create_app() -> FastAPI:
     """Build the application with its routers, problem handlers and middleware."""
     settings = get_settings()
-    app = FastAPI(title="Resonance", version=__version__, description=DESCRIPTION, lifespan=lifespan)
+    install_log_redaction()  # no key or token in a URL reaches the server's access and error logs
+    app = FastAPI(title="Resonance", version=__version__, description=DESCRIPTION, lifespan=lifespan,
+                  docs_url=None, redoc_url=None)  # served by install_docs, on local assets
     install_problem_handlers(app)
     app.include_router(health.router)
     app.include_router(systems.router)
@@ -70,12 +74,14 @@ def create_app() -> FastAPI:
     app.webhooks.include_router(webhooks.payloads)
     measurements.install_json_batch_route(app)
     install_ui(app)
+    install_docs(app)
     install_openapi_extras(app)
     # large answers (history, measurements, system graphs) compressed for clients that accept gzip;
     # streamed NDJSON is left alone, so each line still reaches the client as it is applied
     app.add_middleware(GZipMiddleware, minimum_size=settings.gzip_minimum_bytes, compresslevel=6,
                        exclude_content_types=(*DEFAULT_EXCLUDED_CONTENT_TYPES, "application/x-ndjson"))
     app.add_middleware(BodySizeLimitMiddleware, max_bytes=settings.max_body_bytes)
+    app.add_middleware(StopCancellationMiddleware, retry_after_s=settings.outage_retry_after_s)
     app.add_middleware(RequestContextMiddleware)
     return app
 

@@ -12,12 +12,10 @@ from __future__ import annotations
 
 import asyncio
 import json
-import signal
 from collections.abc import AsyncIterator
 from pathlib import Path
-from typing import Annotated
 
-from fastapi import APIRouter, FastAPI, HTTPException, Query, Request
+from fastapi import APIRouter, FastAPI, HTTPException, Request
 from fastapi.concurrency import run_in_threadpool
 from fastapi.responses import HTMLResponse, RedirectResponse, Response, StreamingResponse
 from fastapi.staticfiles import StaticFiles
@@ -25,11 +23,13 @@ from sqlalchemy import select
 from sqlalchemy.orm import defer
 
 from app.api.deps import resolve_tenant
+from app.api.stopping import server_stopping
 from app.config import get_settings
 from app.db.models import Asset, System
 from app.db.session import get_sessionmaker
 from app.services import fleets
 from app.ui import pages
+from app.ui.headers import UiSecurityHeadersMiddleware
 from app.ui.page_cache import PageCache, revision_digest
 
 STATIC_DIR = Path(__file__).resolve().parents[1] / "static"
@@ -55,11 +55,11 @@ def _keys_configured() -> bool:
     return bool(get_settings().api_keys())
 
 
-def _tenant_of(request: Request, api_key: str | None = None) -> str | None:
-    """The caller's tenant when the request tells it (open mode, or a key in a header or the
-    query); None when keys are configured and the request carries none (a page shell)."""
+def _tenant_of(request: Request) -> str | None:
+    """The caller's tenant when the request tells it (open mode, or a key in a header); None
+    when keys are configured and the request carries none (a page shell)."""
     headers = request.headers
-    authorization, x_api_key = headers.get("authorization"), headers.get("x-api-key") or api_key
+    authorization, x_api_key = headers.get("authorization"), headers.get("x-api-key")
     if _keys_configured() and not (authorization or x_api_key):
         return None
     return resolve_tenant(authorization, x_api_key)  # raises 401 on a wrong key
@@ -119,14 +119,6 @@ def _fleet_known(tenant: str, name: str) -> bool:
         return fleets.fleet_known(session, tenant, name)
 
 
-def server_stopping() -> bool:
-    """Whether the uvicorn server running this app has been asked to stop.
-
-    uvicorn's graceful shutdown waits for every open response to end, and an events
-    stream would otherwise hold it for its whole lifetime. The server is found, read-only,
-    through the SIGTERM handler it installs (its bound ``handle_exit``)."""
-    server = getattr(signal.getsignal(signal.SIGTERM), "__self__", None)
-    return bool(getattr(server, "should_exit", False))
 
 
 @router.get("/", response_class=HTMLResponse)
@@ -179,13 +171,13 @@ def fleet_fit_page(name: str, request: Request) -> HTMLResponse:
 
 
 @router.get("/assets/{asset_id}/events")
-async def asset_events(asset_id: str, request: Request,
-                       api_key: Annotated[str | None, Query()] = None) -> Response:
+async def asset_events(asset_id: str, request: Request) -> Response:
     """Server-sent events: ``version`` once at the start and whenever the asset's stored
     version changes (any measurement applied, retracted or corrected, by any route or
-    worker); ``gone`` when the asset is deleted. ``EventSource`` cannot set headers, so the
-    key may come as ``?api_key=`` (as for the measurement WebSocket)."""
-    tenant = _tenant_of(request, api_key)
+    worker); ``gone`` when the asset is deleted. The key comes in a header, as for every
+    other request: the page reads the stream with ``fetch``, which can send one (an
+    ``EventSource`` cannot, and a key in the URL would reach access logs and histories)."""
+    tenant = _tenant_of(request)
     if tenant is None:
         tenant = resolve_tenant(None, None)  # 401
     version = await run_in_threadpool(_asset_version, tenant, asset_id)
@@ -218,9 +210,11 @@ async def asset_events(asset_id: str, request: Request,
 
 
 def install_ui(app: FastAPI) -> None:
-    """Mount the dashboard on ``app``: ``/ui/`` pages, ``/ui/static/`` files and ``/`` → ``/ui/``."""
+    """Mount the dashboard on ``app``: ``/ui/`` pages, ``/ui/static/`` files and ``/`` → ``/ui/``,
+    each ``/ui/`` answer with the dashboard's security headers (:mod:`app.ui.headers`)."""
     app.include_router(router)
     app.mount("/ui/static", StaticFiles(directory=STATIC_DIR), name="ui-static")
+    app.add_middleware(UiSecurityHeadersMiddleware)
 
     @app.get("/", include_in_schema=False)
     def root() -> RedirectResponse:
