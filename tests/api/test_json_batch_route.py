@@ -75,7 +75,7 @@ def _scenario(client: TestClient, headers: dict | None = None, **asset) -> list[
         post({"measurements": [dict(ms[3], component="nope")]}),       # 422 (domain)
         post({"measurements": []}),                                    # 422
         raw(b"{", "application/json"),                                 # 422 (not JSON)
-        raw(json.dumps({"measurements": [ms[3]]}).encode(), None),   # no Content-Type
+        raw(json.dumps({"measurements": [ms[3]]}).encode(), None),   # 415: no Content-Type is never read
         raw(b'{"measurements": []}', "Application/JSON; charset=utf-8"),
         raw(b"x", "text/plain"),                                       # 415, from the route
         lambda c, a: c.put(f"/v1/assets/{a}/measurements", json={}, headers=headers),  # 405, from the router
@@ -93,7 +93,7 @@ def test_the_route_and_the_lane_answer_alike(both, method):
     lane, plain = (_scenario(both[k], method=method) for k in ("lane", "plain"))
     assert lane == plain
     statuses = [row[0] for row in lane[:12]]
-    assert statuses == [200, 200, 200, 409, 422, 422, 422, 422, 200, 422, 415, 405]
+    assert statuses == [200, 200, 200, 409, 422, 422, 422, 422, 415, 422, 415, 405]
     assert lane[12][0] == 404
 
 
@@ -166,7 +166,8 @@ def test_the_lane_under_a_root_path(database_url):
     assert answers["lane"] == answers["plain"] and answers["lane"][0] == 200
 
 
-def test_media_type_reads_the_header_as_the_route_did():
-    assert routes.media_type(None) == "application/json"
+def test_media_type_reads_the_header_as_the_route_does():
+    """An absent header is no media type: a body without one is never read as JSON."""
+    assert routes.media_type(None) == ""
     assert routes.media_type("") == ""
     assert routes.media_type(" Application/X-NDJSON ; charset=utf-8") == "application/x-ndjson"

@@ -39,6 +39,7 @@ from app.api.ndjson import STOPPING, STREAM_LIMIT, Cut, body_lines
 from app.api.openapi_extras import operation_id
 from app.api.problems import (
     DATABASE_OUTAGES,
+    is_json_media,
     located_in,
     outage_problem,
     problem_body,
@@ -75,8 +76,6 @@ router = APIRouter(prefix="/v1/assets", tags=["measurements"], responses=problem
 NDJSON = "application/x-ndjson"
 MAX_LINE_BYTES = 64 * 1024
 INGEST_PATH = "/v1/assets/{asset_id}/measurements"
-#: Media types read as a JSON batch: an empty Content-Type too (an absent one reads as JSON).
-JSON_MEDIA = ("application/json", "")
 _APPLIED = TypeAdapter(MeasurementsApplied)
 
 INGEST_BODY = {
@@ -150,8 +149,8 @@ async def _one_line(tenant: str, asset_id: str, raw: bytes | Cut, number: int) -
 
 
 def media_type(content_type: str | None) -> str:
-    """The media type of a Content-Type header, lower case; JSON when the header is absent."""
-    return (content_type if content_type is not None else "application/json").split(";")[0].strip().lower()
+    """The media type of a Content-Type header, lower case; empty when the header is absent."""
+    return (content_type or "").split(";")[0].strip().lower()
 
 
 def apply_json_batch(tenant: str, asset_id: str, raw: bytes) -> bytes:
@@ -184,11 +183,11 @@ def apply_json_batch(tenant: str, asset_id: str, raw: bytes) -> bytes:
 async def post_measurements(asset_id: str, request: Request, tenant: TenantDep):
     # In the application a JSON batch is answered by JsonBatchRoute before it gets here.
     media = media_type(request.headers.get("content-type"))
-    if media in JSON_MEDIA:
+    if is_json_media(media):
         body = await run_in_threadpool(apply_json_batch, tenant, asset_id, await request.body())
         return Response(body, media_type="application/json")
-    if media != NDJSON:
-        raise UnsupportedMediaType(f"send application/json or {NDJSON}, not {media}")
+    if media != NDJSON:  # a body without a Content-Type is never read (docs/security.md)
+        raise UnsupportedMediaType(f"send application/json or {NDJSON}, not {media or 'no Content-Type'}")
     await run_in_threadpool(_check_asset, tenant, asset_id)
 
     max_stream_bytes = get_settings().max_stream_bytes
@@ -241,7 +240,7 @@ class JsonBatchRoute(BaseRoute):
         if scope["type"] != "http" or scope["method"] != "POST":
             return Match.NONE, {}
         found = self.path_regex.match(get_route_path(scope))
-        if found is None or media_type(Headers(scope=scope).get("content-type")) not in JSON_MEDIA:
+        if found is None or not is_json_media(Headers(scope=scope).get("content-type")):
             return Match.NONE, {}
         params = {k: self.param_convertors[k].convert(v) for k, v in found.groupdict().items()}
         return Match.FULL, {"route": self, "path_params": params}
