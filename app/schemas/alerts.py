@@ -2,10 +2,13 @@
 
 from __future__ import annotations
 
+import ipaddress
+import re
 from datetime import datetime
 from typing import Any, Literal
+from urllib.parse import urlsplit
 
-from pydantic import BaseModel, ConfigDict, Field, model_validator
+from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
 
 from app.estimation.config import StrictModel
 from app.schemas.fleets import FLEET_NAME_PATTERN
@@ -135,11 +138,81 @@ def _every_event_type() -> list[Literal["raised", "cleared"]]:
     return ["raised", "cleared"]
 
 
+#: The longest webhook URL (the column holds 2,000 characters).
+WEBHOOK_URL_MAX_LENGTH = 2000
+_URL_CHARACTERS = re.compile(r"[A-Za-z0-9\-._~:/?#\[\]@!$&'()*+,;=%]*")  # RFC 3986, nothing else
+_BAD_PERCENT = re.compile(r"%(?![0-9A-Fa-f]{2})")
+_HOST_LABEL = re.compile(r"(?!-)[a-z0-9-]{1,63}(?<!-)")
+
+
+def webhook_url_problem(url: str) -> str | None:
+    """What makes ``url`` unfit to be a webhook's target, or None when it is fit.
+
+    Strict on purpose, and nothing is ever stripped or rewritten: the URL must be
+    ``http://`` or ``https://`` with a host name or address, in printable ASCII without
+    whitespace or control characters, made of the characters RFC 3986 allows (with
+    well-formed percent escapes), without credentials (userinfo) or a fragment, with a
+    port (if any) of 1–65535, and at most ``WEBHOOK_URL_MAX_LENGTH`` characters long.
+    """
+    if len(url) > WEBHOOK_URL_MAX_LENGTH:
+        return f"the URL is longer than {WEBHOOK_URL_MAX_LENGTH:,} characters"
+    if "\r" in url or "\n" in url:
+        return "the URL must not contain a carriage return or a line feed"
+    if any(c.isspace() for c in url):
+        return "the URL must not contain whitespace"
+    if any(ord(c) < 0x20 or ord(c) == 0x7F for c in url):
+        return "the URL must not contain control characters"
+    if not url.isascii():
+        return "the URL must be ASCII: give the host in punycode and percent-encode the path"
+    if not _URL_CHARACTERS.fullmatch(url):
+        bad = next(c for c in url if not _URL_CHARACTERS.fullmatch(c))
+        return f"the URL must not contain {bad!r} (percent-encode it)"
+    if _BAD_PERCENT.search(url):
+        return "the URL has a '%' that is not followed by two hexadecimal digits"
+    if "#" in url:
+        return "the URL must not have a fragment ('#…')"
+    try:
+        parts = urlsplit(url)
+        port = parts.port
+    except ValueError as exc:
+        return f"the URL cannot be parsed: {exc}"
+    if parts.scheme not in ("http", "https") or not url[len(parts.scheme):].startswith("://"):
+        return "the URL must be http:// or https://"
+    if "@" in parts.netloc:
+        return "the URL must not carry credentials (user@ or user:password@)"
+    host = parts.hostname
+    if not host:
+        return "the URL must have a host"
+    if port == 0:
+        return "the URL's port must be 1–65535"
+    if parts.netloc.startswith("["):
+        try:
+            ipaddress.IPv6Address(host)
+        except ValueError:
+            return f"the URL's host [{host}] is not an IPv6 address"
+        if "%" in host:
+            return "the URL's IPv6 host must not name a zone ('%…')"
+    elif len(host) > 253 or not all(_HOST_LABEL.fullmatch(label) for label in host.split(".")):
+        return f"the URL's host {host!r} is not a host name or an IPv4 address"
+    return None
+
+
 class WebhookIn(StrictModel):
-    url: str = Field(min_length=1, max_length=2000, description="http(s) URL on a host of WEBHOOK_ALLOWED_HOSTS.")
+    url: str = Field(min_length=1, max_length=WEBHOOK_URL_MAX_LENGTH,
+                     description="http(s) URL on a host of WEBHOOK_ALLOWED_HOSTS; printable ASCII without "
+                                 "whitespace, control characters, credentials or a fragment (nothing is "
+                                 "stripped: such a URL is refused).")
     secret: str = Field(min_length=16, max_length=200, description="The HMAC-SHA256 key of the signatures.")
     events: list[Literal["raised", "cleared"]] = Field(default_factory=_every_event_type,
                                                        min_length=1, max_length=2)
+
+    @field_validator("url")
+    @classmethod
+    def _strict_url(cls, url: str) -> str:
+        problem = webhook_url_problem(url)
+        if problem is not None:
+            raise ValueError(problem)
+        return url
 
 
 class WebhookPublic(BaseModel):

@@ -18,6 +18,7 @@ import pytest
 from app import serve
 from app.services.webhooks import verify
 from tests.factories import asset_body, plate_measurements
+from tests.helpers import assert_problem
 from tests.processes import Served
 
 pytestmark = pytest.mark.skipif(not serve.can_hand_off(), reason="no descriptor passing on this platform")
@@ -153,6 +154,60 @@ def test_a_webhook_outside_the_allow_list_is_refused(tmp_path, monkeypatch):
         assert _call(srv, "GET", f"/v1/webhooks/{hook['id']}")[0] == 404
     finally:
         srv.stop()
+
+
+@pytest.fixture
+def hooks_client(database_url: str, monkeypatch: pytest.MonkeyPatch) -> Iterator[Any]:
+    """An in-process client whose allow-list has 127.0.0.1, without a delivery thread."""
+    from fastapi.testclient import TestClient
+
+    from app.main import create_app
+    from tests.helpers import clear_caches
+
+    monkeypatch.setenv("WEBHOOK_ALLOWED_HOSTS", "127.0.0.1,[::1]")
+    monkeypatch.setenv("WEBHOOK_DELIVERY", "false")
+    clear_caches()
+    with TestClient(create_app()) as client:
+        yield client
+
+
+@pytest.mark.parametrize("url", [
+    "http://127.0.0.1:9/ho ok",  # a space
+    "http://127.0.0.1:9/ho\r\nok",  # CR/LF, once silently stripped by the URL parser
+    "http://127.0.0.1:9/hook\n",
+    "http://127.0.0.1:9/\thook",
+    " http://127.0.0.1:9/hook",
+    "http://127.0.0.1:9/h\x00ok",
+    "http://127.0.0.1:9/h\x7fok",
+    "http://127.0.0.1:9/hoök",
+    "http://127.0.0.1:9/a<b>",
+    "http://127.0.0.1:9/a\\b",
+    "http://127.0.0.1:9/%zz",
+    "http://127.0.0.1:9/hook#frag",
+    "http://user@127.0.0.1:9/hook",
+    "http://user:pw@127.0.0.1:9/hook",
+    "ftp://127.0.0.1:9/hook",
+    "file:///etc/passwd",
+    "javascript:alert(1)",
+    "http:/127.0.0.1:9/hook",
+    "http://127.0.0.1:0/hook",
+    "http://127.0.0.1:65536/hook",
+    "http://[::1%25lo]:9/hook",
+    "http://127.0.0.1:9/" + "a" * 2000,
+])
+def test_a_malformed_webhook_url_is_refused_at_url_and_nothing_is_stored(hooks_client, url):
+    r = hooks_client.post("/v1/webhooks", json={"url": url, "secret": SECRET})
+    problem = assert_problem(r, 422, ["body", "url"])
+    assert len(problem["errors"]) == 1
+    assert hooks_client.get("/v1/webhooks").json()["total"] == 0
+
+
+def test_a_well_formed_webhook_url_is_stored_exactly_as_given(hooks_client):
+    for url in ("http://127.0.0.1:9/hook?tenant=a&x=%2F", "HTTP://127.0.0.1:9/", "http://[::1]:9/h"):
+        r = hooks_client.post("/v1/webhooks", json={"url": url, "secret": SECRET})
+        assert r.status_code == 201, r.text
+        assert r.json()["url"] == url
+    assert hooks_client.get("/v1/webhooks").json()["total"] == 3
 
 
 def test_an_empty_allow_list_refuses_every_webhook(tmp_path, monkeypatch):
