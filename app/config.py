@@ -100,7 +100,14 @@ class Settings(BaseSettings):
     webhook_retry_max_delay_seconds: float = Field(default=600.0, gt=0, description="Longest delay between tries.")
     webhook_retry_for_seconds: float = Field(default=86400.0, gt=0,
                                              description="A delivery still failing this long after its event fails.")
-    webhook_timeout_seconds: float = Field(default=5.0, gt=0, description="Timeout of one delivery POST.")
+    webhook_timeout_seconds: float = Field(
+        default=5.0, gt=0, le=60,
+        description="Hard deadline of one delivery POST: name resolution, connect, send and the whole answer.",
+    )
+    webhook_delivery_threads: int = Field(
+        default=4, ge=1, le=64,
+        description="Posts each worker process runs at once, each to a different webhook (docs/alerts.md).",
+    )
     webhook_delivery: bool = Field(default=True, description="Run the delivery thread in each worker process.")
 
     def quota_for(self, tenant: str) -> TenantQuota | None:

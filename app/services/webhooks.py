@@ -1,100 +1,55 @@
 """Webhooks: registration under an allow-list, and at-least-once delivery from the outbox (docs/alerts.md).
 
 Every event is written with one ``webhook_deliveries`` row per subscribed webhook, in the
-transaction of the measurement that raised it. A delivery thread in each worker process
-claims due rows (one statement that only takes rows nobody holds, so two workers never
-post the same row at once), posts each outside any transaction, and records the answer:
+transaction of the measurement that raised it. A dispatcher thread in each worker process
+claims due rows and hands each to a small pool of posting threads
+(``WEBHOOK_DELIVERY_THREADS``); each post runs outside any transaction under a hard deadline
+(``WEBHOOK_TIMEOUT_SECONDS``, app.services.webhook_http), and its answer is recorded:
 delivered, or retried with exponential backoff until ``WEBHOOK_RETRY_FOR_SECONDS`` after the
-event, then failed. A claim is a lease: a worker killed while posting leaves its rows to be
-claimed again once the lease ends, so a receiver may see an event twice (de-duplicate by
-its id), never zero times.
+event, then failed.
+
+A claim takes, in one transaction under a service-wide lock, the oldest due row of each
+webhook that has no post in flight anywhere, so a webhook has at most one post in flight in
+the whole service and a slow receiver holds one posting thread at a time, never another
+webhook's turn. A claim is a lease owned by its token and longer than the deadline by
+``LEASE_MARGIN_S``: no one else claims a row while its post can still be running, and a
+worker killed while posting leaves its row to be claimed again once the lease ends, so a
+receiver may see an event twice (de-duplicate by its id), never zero times. Every finished
+post is recorded, even one whose lease has ended; only the claim's owner schedules the
+next try or releases it.
 """
 
 from __future__ import annotations
 
-import hashlib
-import hmac
-import http.client
-import ipaddress
 import logging
-import ssl
 import threading
 import time
 import uuid
+from concurrent.futures import Future, ThreadPoolExecutor
 from dataclasses import dataclass
 from datetime import timedelta
 from typing import Any
-from urllib.parse import urlsplit
 
-from sqlalchemy import func, select, update
+from sqlalchemy import func, select, text, update
+from sqlalchemy.engine import Connection
+from sqlalchemy.exc import SQLAlchemyError
 from sqlalchemy.orm import Session, sessionmaker
 
 from app.config import get_settings
 from app.db.models import AlertEvent, Webhook, WebhookDelivery, table_of, utcnow
 from app.db.session import sqlite_write_turn, write_turn
 from app.observability import WEBHOOK_DELIVERIES
-from app.schemas.alerts import WebhookIn, WebhookPayload
+from app.schemas.alerts import WebhookIn, WebhookPayload, webhook_url_problem
 from app.services import delivery_bell
 from app.services.alerts import bump_generation, event_public
 from app.services.errors import Invalid, NotFound
+from app.services.webhook_http import check_url, post
+from app.services.webhook_http import verify as verify  # receivers' check, documented under this name
 
 logger = logging.getLogger("app.services.webhooks")
-SIGNATURE_HEADER = "X-Resonance-Signature"
-EVENT_ID_HEADER = "X-Resonance-Event-Id"
-BATCH = 16
-
-
-# --- the allow-list ---------------------------------------------------------------------------
-
-def _host_port(text: str) -> tuple[str, int | None]:
-    """``host``, ``host:port``, ``[v6]``, ``[v6]:port`` or a bare IPv6 address → (host, port or None)."""
-    text = text.strip().lower()
-    if text.startswith("["):
-        host, _, rest = text[1:].partition("]")
-        return host, int(rest[1:]) if rest.startswith(":") and rest[1:] else None
-    if text.count(":") == 1:
-        host, port = text.split(":")
-        return host, int(port)
-    return text, None
-
-
-def allowed_hosts(raw: str | None = None) -> list[tuple[str, int | None]]:
-    raw = get_settings().webhook_allowed_hosts if raw is None else raw
-    out = []
-    for item in raw.split(","):
-        if item.strip():
-            try:
-                out.append(_host_port(item))
-            except ValueError:
-                logger.warning("WEBHOOK_ALLOWED_HOSTS entry %r is not host or host:port; ignored", item)
-    return out
-
-
-def _same_host(a: str, b: str) -> bool:
-    try:
-        return ipaddress.ip_address(a) == ipaddress.ip_address(b)
-    except ValueError:
-        return a == b
-
-
-def check_url(url: str) -> None:
-    """Invalid (422 at ``url``) unless ``url`` is http(s) on a host of the allow-list."""
-    loc: list[str | int] = ["url"]
-    parts = urlsplit(url)
-    if parts.scheme not in ("http", "https") or not parts.hostname:
-        raise Invalid.at(loc, "the URL must be http:// or https:// with a host")
-    if parts.username or parts.password:
-        raise Invalid.at(loc, "the URL must not carry credentials")
-    try:
-        port = parts.port or (443 if parts.scheme == "https" else 80)
-    except ValueError:
-        raise Invalid.at(loc, "the URL's port is not a number") from None
-    host = parts.hostname.lower()
-    hosts = allowed_hosts()
-    if not hosts:
-        raise Invalid.at(loc, "no webhook host is allowed: the operator lists them in WEBHOOK_ALLOWED_HOSTS")
-    if not any(_same_host(host, h) and (p is None or p == port) for h, p in hosts):
-        raise Invalid.at(loc, f"host {host}:{port} is not in WEBHOOK_ALLOWED_HOSTS")
+#: Seconds a claim outlasts the post's deadline: the record after the post, a busy database.
+LEASE_MARGIN_S = 30.0
+_DELIVERIES = table_of(WebhookDelivery)
 
 
 # --- registration -----------------------------------------------------------------------------
@@ -143,25 +98,7 @@ def list_deliveries(session: Session, tenant: str, webhook_id: str, limit: int,
     return list(rows), int(total or 0)
 
 
-# --- signing and posting ----------------------------------------------------------------------
-
-def sign(secret: str, timestamp: int, body: bytes) -> str:
-    """The signature header's value: ``t=<unix>,v1=<hex HMAC-SHA256 of "<t>.<body>">``."""
-    mac = hmac.new(secret.encode(), f"{timestamp}.".encode() + body, hashlib.sha256).hexdigest()
-    return f"t={timestamp},v1={mac}"
-
-
-def verify(secret: str, header: str, body: bytes, tolerance_s: float = 300.0, now: float | None = None) -> bool:
-    """Whether ``header`` signs ``body`` with ``secret`` within ``tolerance_s`` of ``now`` (receivers' side)."""
-    parts = dict(p.split("=", 1) for p in header.split(",") if "=" in p)
-    try:
-        t = int(parts["t"])
-    except (KeyError, ValueError):
-        return False
-    if abs((time.time() if now is None else now) - t) > tolerance_s:
-        return False
-    return hmac.compare_digest(sign(secret, t, body), f"t={t},v1={parts.get('v1', '')}")
-
+# --- the payload -----------------------------------------------------------------------------
 
 @dataclass(frozen=True)
 class _Due:
@@ -169,7 +106,6 @@ class _Due:
     webhook_id: str
     url: str
     secret: str
-    attempts: int
     created_at: Any
     event: AlertEvent
     claim: str
@@ -180,53 +116,61 @@ def payload(webhook_id: str, event: AlertEvent) -> bytes:
     return body.model_dump_json().encode()
 
 
-def post(url: str, secret: str, event_id: str, body: bytes, timeout: float) -> int:
-    """POST ``body`` to ``url`` signed; the HTTP status (redirects are not followed)."""
-    check_url(url)
-    parts = urlsplit(url)
-    host = parts.hostname
-    if host is None:  # check_url refuses such a URL; this keeps the type honest
-        raise ValueError(f"webhook URL {url!r} has no host")
-    path = (parts.path or "/") + (f"?{parts.query}" if parts.query else "")
-    if parts.scheme == "https":
-        conn: http.client.HTTPConnection = http.client.HTTPSConnection(
-            host, parts.port, timeout=timeout, context=ssl.create_default_context())
-    else:
-        conn = http.client.HTTPConnection(host, parts.port, timeout=timeout)
-    try:
-        conn.request("POST", path, body=body, headers={
-            "Content-Type": "application/json", "User-Agent": "resonance-webhooks",
-            EVENT_ID_HEADER: event_id, SIGNATURE_HEADER: sign(secret, int(time.time()), body)})
-        response = conn.getresponse()
-        response.read(64 * 1024)
-        return response.status
-    finally:
-        conn.close()
+def lease_seconds() -> float:
+    """How long a claim holds its row: the post's deadline and a margin for recording it."""
+    return get_settings().webhook_timeout_seconds + LEASE_MARGIN_S
 
 
-# --- the delivery thread ----------------------------------------------------------------------
+def _claim_lock(conn: Connection) -> None:
+    """Serialise claims across the service (SQLite: the write turn already does)."""
+    if conn.dialect.name == "postgresql":
+        conn.execute(text("SELECT pg_advisory_xact_lock(hashtextextended('resonance-webhook-claims', 0))"))
+
+
+# --- the delivery threads ---------------------------------------------------------------------
 
 class DeliveryWorker:
-    """Claims due outbox rows and posts them, in a daemon thread of this process."""
+    """Claims due outbox rows and posts them, from a dispatcher thread and a pool of posting threads.
+
+    ``threads`` posts run at once at most (``WEBHOOK_DELIVERY_THREADS`` by default), each to a
+    different webhook.
+    """
 
     #: Seconds between the warnings of a delivery failure that goes on.
     REPEAT_LOG_S = 60.0
+    #: Tries, and the first pause between them, to record a finished post while the database is away.
+    RECORD_TRIES, RECORD_PAUSE_S = 4, 0.5
 
-    def __init__(self, factory: sessionmaker[Session], poll_s: float = 1.0) -> None:
+    def __init__(self, factory: sessionmaker[Session], poll_s: float = 1.0, threads: int | None = None) -> None:
         self.factory = factory
         self.poll_s = poll_s
+        self.threads = threads or get_settings().webhook_delivery_threads
         self.clock = time.monotonic  # replaceable, so the log pacing can be tested without waiting
         self._stop = threading.Event()
         self._thread = threading.Thread(target=self._run, name="webhook-delivery", daemon=True)
+        self._pool = ThreadPoolExecutor(max_workers=self.threads, thread_name_prefix="webhook-post")
+        self._lock = threading.Lock()
+        #: webhook id → its post in flight from this worker
+        self._in_flight: dict[str, Future[str]] = {}
 
     def start(self) -> DeliveryWorker:
         self._thread.start()
         return self
 
     def stop(self, timeout: float = 10.0) -> None:
+        """Stop claiming, and wait up to ``timeout`` for the posts in flight (each ends by its deadline)."""
+        ends = time.monotonic() + timeout
         self._stop.set()
         delivery_bell.ring()
         self._thread.join(timeout)
+        with self._lock:
+            running = list(self._in_flight.values())
+        for future in running:
+            try:
+                future.result(max(ends - time.monotonic(), 0.0))
+            except Exception:  # a post's own failure is recorded by its thread; a slow one is left
+                pass
+        self._pool.shutdown(wait=False)
 
     def _run(self) -> None:
         """Rounds until stopped. A failure (the database out of reach, say) is logged with its
@@ -252,43 +196,81 @@ class DeliveryWorker:
                     logger.info("webhook delivery recovered after %.0f s", self.clock() - failing_since)
                     failing_since = None
             if done == 0:
-                delivery_bell.wait(self.poll_s)
+                delivery_bell.wait(self.poll_s)  # a finished post rings too: its thread is free again
 
     def round(self) -> int:
-        """Claim and post one batch of due rows; how many were posted."""
-        due = self._claim()
-        settings = get_settings()
+        """Claim a due row for each free posting thread (one per webhook) and start posting them;
+        how many were started."""
+        with self._lock:
+            busy = frozenset(self._in_flight)
+        free = self.threads - len(busy)
+        if free <= 0:
+            return 0
+        due = self._claim(free, busy)
         for row in due:
-            if self._stop.is_set():
-                break
-            status, error = None, None
-            try:
-                status = post(row.url, row.secret, row.event.id, payload(row.webhook_id, row.event),
-                              settings.webhook_timeout_seconds)
-                if not 200 <= status < 300:
-                    error = f"HTTP {status}"
-            except Invalid as exc:
-                error = exc.detail
-            except (OSError, http.client.HTTPException) as exc:
-                error = f"{type(exc).__name__}: {exc}"[:500]
-            self._record(row, status, error)
+            with self._lock:
+                self._in_flight[row.webhook_id] = future = self._pool.submit(self.deliver, row)
+            future.add_done_callback(self._done)
         return len(due)
 
-    def _claim(self) -> list[_Due]:
+    def _done(self, future: Future[str]) -> None:
+        with self._lock:
+            for hook, running in list(self._in_flight.items()):
+                if running is future:
+                    del self._in_flight[hook]
+        if not future.cancelled() and future.exception() is not None:
+            logger.error("webhook delivery failed unexpectedly", exc_info=future.exception())
+        delivery_bell.ring()
+
+    def deliver(self, row: _Due) -> str:
+        """Post one claimed row and record its answer (whatever happens); the outcome recorded."""
+        status, error, final = None, None, False
+        problem = webhook_url_problem(row.url)
+        if problem is not None:  # stored before URLs were checked this strictly: no try can succeed
+            error, final = problem, True
+        else:
+            try:
+                status = post(row.url, row.secret, row.event.id, payload(row.webhook_id, row.event),
+                              get_settings().webhook_timeout_seconds)
+                if not 200 <= status < 300:
+                    error = f"HTTP {status}"
+            except Invalid as exc:  # the allow-list no longer has the host: the operator may restore it
+                error = exc.detail
+            except Exception as exc:
+                error = f"{type(exc).__name__}: {exc}"[:500]
+        for attempt in range(self.RECORD_TRIES):
+            try:
+                return self._record(row, status, error, final)
+            except SQLAlchemyError:
+                if attempt == self.RECORD_TRIES - 1:
+                    logger.exception("webhook %s: the answer to delivery %d could not be recorded; the row is "
+                                     "posted again once its lease ends", row.webhook_id, row.id)
+                    return "unrecorded"
+                time.sleep(self.RECORD_PAUSE_S * 2 ** attempt)
+        return "unrecorded"  # pragma: no cover - the loop returns
+
+    def _claim(self, limit: int = 16, busy: frozenset[str] = frozenset()) -> list[_Due]:
+        """Claim the oldest due row of up to ``limit`` webhooks with no post in flight (none of ``busy``)."""
         engine = self.factory.kw["bind"]
         now = utcnow()
-        free = (WebhookDelivery.status == "pending") & (WebhookDelivery.next_attempt_at <= now) & (
-            WebhookDelivery.claimed_until.is_(None) | (WebhookDelivery.claimed_until < now))
-        with self.factory() as session:
-            ids = session.scalars(select(WebhookDelivery.id).where(free).order_by(WebhookDelivery.id)
-                                  .limit(BATCH)).all()
-        if not ids:
-            return []
+        table = _DELIVERIES
+        pending = table.c.status == "pending"
+        free = pending & (table.c.next_attempt_at <= now) & (
+            table.c.claimed_until.is_(None) | (table.c.claimed_until < now))
+        posting = select(table.c.webhook_id).where(pending, table.c.claimed_until >= now)
+        where = free & table.c.webhook_id.not_in(posting)
+        if busy:
+            where = where & table.c.webhook_id.not_in(sorted(busy))
+        first = (select(func.min(table.c.id)).where(where).group_by(table.c.webhook_id)
+                 .order_by(func.min(table.c.id)).limit(limit))
         token = str(uuid.uuid4())
-        lease = timedelta(seconds=get_settings().webhook_timeout_seconds * BATCH + 30)
         with write_turn(engine), engine.begin() as conn:
-            table = table_of(WebhookDelivery)
-            conn.execute(update(table).where(table.c.id.in_(ids), free).values(claim=token, claimed_until=now + lease))
+            _claim_lock(conn)
+            ids = list(conn.execute(first).scalars())
+            if not ids:
+                return []
+            conn.execute(update(table).where(table.c.id.in_(ids), free)
+                         .values(claim=token, claimed_until=now + timedelta(seconds=lease_seconds())))
         with self.factory() as session:
             rows = session.execute(
                 select(WebhookDelivery, Webhook, AlertEvent)
@@ -297,41 +279,59 @@ class DeliveryWorker:
                 .where(WebhookDelivery.claim == token).order_by(WebhookDelivery.id)).all()
             session.expunge_all()
         if len(rows) < len(ids):  # rows whose event went with its asset: nothing left to deliver
-            table = table_of(WebhookDelivery)
             found = [d.id for d, _, _ in rows]
             with write_turn(engine), engine.begin() as conn:
                 conn.execute(update(table).where(table.c.claim == token, table.c.id.not_in(found))
                              .values(status="failed", last_error="the event was deleted with its asset",
                                      claim=None, claimed_until=None))
-        return [_Due(d.id, h.id, h.url, h.secret, d.attempts, d.created_at, e, token) for d, h, e in rows]
+        return [_Due(d.id, h.id, h.url, h.secret, d.created_at, e, token) for d, h, e in rows]
 
-    def _record(self, row: _Due, status: int | None, error: str | None) -> None:
+    def _record(self, row: _Due, status: int | None, error: str | None, final: bool = False) -> str:
+        """Record one finished post of ``row``; the row's state after it (``delivered``, ``retry``
+        for pending, ``failed``).
+
+        The attempt always counts, and a success always marks the row delivered, whoever holds
+        it now. A failure schedules the next try (or fails the row for good) only for the
+        claim's owner; a post that finished after its lease ended and another worker claimed
+        the row leaves that to the new owner.
+        """
         settings = get_settings()
         now = utcnow()
-        attempts = row.attempts + 1
-        values: dict[str, Any] = {"attempts": attempts, "last_attempt_at": now, "last_status": status,
-                                  "last_error": error, "claim": None, "claimed_until": None}
-        if error is None:
-            values.update(status="delivered", delivered_at=now)
-            outcome = "delivered"
-        elif (now - row.created_at).total_seconds() >= settings.webhook_retry_for_seconds:
-            values["status"] = outcome = "failed"
-            logger.warning("webhook %s: delivery %d of event %s failed for good: %s", row.webhook_id, row.id,
-                           row.event.id, error)
-        else:
-            delay = min(settings.webhook_retry_base_seconds * 2 ** (attempts - 1),
-                        settings.webhook_retry_max_delay_seconds)
-            values["next_attempt_at"] = now + timedelta(seconds=delay)
-            outcome = "retry"
-        WEBHOOK_DELIVERIES.labels(outcome).inc()
         engine = self.factory.kw["bind"]
-        table = table_of(WebhookDelivery)
+        table = _DELIVERIES
         with write_turn(engine), engine.begin() as conn:
-            conn.execute(update(table).where(table.c.id == row.id, table.c.claim == row.claim).values(**values))
+            current = conn.execute(select(table.c.status, table.c.claim, table.c.attempts)
+                                   .where(table.c.id == row.id).with_for_update()).first()
+            if current is None:  # the webhook was deleted meanwhile
+                return "gone"
+            owner = current.claim == row.claim
+            attempts = current.attempts + 1
+            values: dict[str, Any] = {"attempts": attempts}
+            if current.status != "delivered":
+                values.update(last_attempt_at=now, last_status=status, last_error=error)
+            if owner:
+                values.update(claim=None, claimed_until=None)
+            if error is None:
+                if current.status != "delivered":
+                    values.update(status="delivered", delivered_at=now)
+            elif owner and current.status == "pending":
+                if final or (now - row.created_at).total_seconds() >= settings.webhook_retry_for_seconds:
+                    values["status"] = "failed"
+                    logger.warning("webhook %s: delivery %d of event %s failed for good: %s", row.webhook_id,
+                                   row.id, row.event.id, error)
+                else:
+                    delay = min(settings.webhook_retry_base_seconds * 2 ** (attempts - 1),
+                                settings.webhook_retry_max_delay_seconds)
+                    values["next_attempt_at"] = now + timedelta(seconds=delay)
+            conn.execute(update(table).where(table.c.id == row.id).values(**values))
+        state = values.get("status", current.status)
+        outcome = "retry" if state == "pending" else state
+        WEBHOOK_DELIVERIES.labels(outcome).inc()
+        return outcome
 
 
 def start_delivery(factory: sessionmaker[Session]) -> DeliveryWorker | None:
-    """This process's delivery thread, started (None when ``WEBHOOK_DELIVERY`` is off)."""
+    """This process's delivery threads, started (None when ``WEBHOOK_DELIVERY`` is off)."""
     if not get_settings().webhook_delivery:
         return None
     return DeliveryWorker(factory).start()

@@ -9,7 +9,6 @@ import signal
 import threading
 import time
 from collections.abc import Iterator
-from http.server import BaseHTTPRequestHandler, ThreadingHTTPServer
 from pathlib import Path
 from typing import Any
 
@@ -20,57 +19,12 @@ from app.services.webhooks import verify
 from tests.factories import asset_body, plate_measurements
 from tests.helpers import assert_problem
 from tests.processes import Served
+from tests.webhook_receivers import DrippingReceiver, Receiver
 
 pytestmark = pytest.mark.skipif(not serve.can_hand_off(), reason="no descriptor passing on this platform")
 
 SECRET = "s3cret-for-the-test-receiver"
 CRACK = {"crack_mean_m": {"at_least": 0.0101}}
-
-
-class Receiver:
-    """A loopback HTTP server recording each POST; the first ``fail`` answers are 503."""
-
-    def __init__(self, fail: int = 0) -> None:
-        self.fail = fail
-        self.received: list[dict[str, Any]] = []
-        self.lock = threading.Lock()
-        outer = self
-
-        class Handler(BaseHTTPRequestHandler):
-            def do_POST(self) -> None:
-                body = self.rfile.read(int(self.headers["Content-Length"]))
-                with outer.lock:
-                    outer.received.append({"headers": dict(self.headers), "body": body})
-                    failing = outer.fail > 0
-                    outer.fail -= failing
-                self.send_response(503 if failing else 204)
-                self.send_header("Content-Length", "0")
-                self.end_headers()
-
-            def log_message(self, *args: Any) -> None:
-                pass
-
-        self.server = ThreadingHTTPServer(("127.0.0.1", 0), Handler)
-        self.port = self.server.server_address[1]
-        self.thread = threading.Thread(target=self.server.serve_forever, daemon=True)
-        self.thread.start()
-
-    @property
-    def url(self) -> str:
-        return f"http://127.0.0.1:{self.port}/hook"
-
-    def wait_for(self, n: int, timeout: float = 30.0) -> list[dict[str, Any]]:
-        deadline = time.monotonic() + timeout
-        while time.monotonic() < deadline:
-            with self.lock:
-                if len(self.received) >= n:
-                    return list(self.received)
-            time.sleep(0.05)
-        raise AssertionError(f"received {len(self.received)} of {n} posts")
-
-    def close(self) -> None:
-        self.server.shutdown()
-        self.server.server_close()
 
 
 def _call(served: Served, method: str, path: str, body: Any = None) -> tuple[int, Any]:
@@ -91,15 +45,15 @@ def _ok(served: Served, method: str, path: str, body: Any = None, status: int = 
     return answer
 
 
-def _start(tmp: Path, monkeypatch: pytest.MonkeyPatch, starts: int = 1, **env: str) -> Served:
-    """A one-worker server on ``tmp``'s database; ``starts`` counts its start-ups in the shared log."""
+def _start(tmp: Path, monkeypatch: pytest.MonkeyPatch, starts: int = 1, workers: int = 1, **env: str) -> Served:
+    """A server of ``workers`` on ``tmp``'s database; ``starts`` counts its start-ups in the shared log."""
     settings = {"WEBHOOK_ALLOWED_HOSTS": "127.0.0.1", "WEBHOOK_RETRY_BASE_SECONDS": "0.2",
                 "WEBHOOK_TIMEOUT_SECONDS": "2", **env}
     for key, value in settings.items():
         monkeypatch.setenv(key, value)
-    srv = Served(tmp, workers=1)
-    srv.wait_started(starts)
-    deadline = time.monotonic() + 30  # one worker is plain uvicorn: it listens just after its start-up
+    srv = Served(tmp, workers=workers)
+    srv.wait_started(starts * workers)
+    deadline = time.monotonic() + 30  # it listens just after its start-up
     while True:
         try:
             if _call(srv, "GET", "/healthz")[0] == 200:
@@ -310,8 +264,36 @@ def test_a_slow_receiver_does_not_slow_ingestion(served):
         hang.close()
 
 
+def test_two_workers_and_a_dripping_receiver_one_post_one_recorded_try_and_the_other_delivery_goes_through(
+        tmp_path, monkeypatch, receiver):
+    """A receiver that drips its answer a byte every 0.5 s, on a two-worker server: its post ends at
+    the 1 s deadline and is recorded as one failed try with a retry scheduled (none within the
+    test), neither worker posts it again meanwhile, and another webhook's event is delivered."""
+    dripping = DrippingReceiver(interval=0.5)
+    srv = _start(tmp_path, monkeypatch, workers=2, WEBHOOK_TIMEOUT_SECONDS="1", WEBHOOK_RETRY_BASE_SECONDS="60")
+    try:
+        slow = _ok(srv, "POST", "/v1/webhooks", {"url": dripping.url, "secret": SECRET}, 201)["id"]
+        fast = _ok(srv, "POST", "/v1/webhooks", {"url": receiver.url, "secret": SECRET}, 201)["id"]
+        aid, _ = _asset_with_rule(srv)
+        _ok(srv, "POST", f"/v1/assets/{aid}/measurements", {"measurements": plate_measurements(2)})
+        receiver.wait_for(1)
+        deadline = time.monotonic() + 15
+        while _deliveries(srv, slow)[0]["attempts"] == 0 and time.monotonic() < deadline:
+            time.sleep(0.1)
+        time.sleep(1.5)  # both workers keep polling: nothing may claim the row again
+        (log,) = _deliveries(srv, slow)
+        assert log["status"] == "pending" and log["attempts"] == 1 and log["last_status"] is None
+        assert "deadline" in log["last_error"] and log["next_attempt_at"] > log["last_attempt_at"]
+        assert dripping.connections == 1 and dripping.most_open == 1
+        assert _deliveries(srv, fast)[0]["status"] == "delivered" and len(receiver.received) == 1
+    finally:
+        srv.stop()
+        dripping.close()
+
+
 def test_two_delivery_workers_never_claim_the_same_row(database_url, monkeypatch):
-    """Each worker claims due rows in one conditional UPDATE: what one holds, the other cannot take."""
+    """Each worker claims in one transaction the oldest due row of each webhook with no post in
+    flight: what one holds, the other cannot take, and a webhook has one row claimed at most."""
     from fastapi.testclient import TestClient
 
     from app.main import create_app
@@ -324,32 +306,42 @@ def test_two_delivery_workers_never_claim_the_same_row(database_url, monkeypatch
 
 
 def _two_workers(client) -> None:
+    from sqlalchemy import select
+
+    from app.db.models import Webhook, WebhookDelivery, utcnow
     from app.db.session import get_sessionmaker
+    from app.services.alerts import bump_generation
     from app.services.webhooks import DeliveryWorker
 
     factory = get_sessionmaker()
-    aid = client.post("/v1/assets", json=asset_body(n_particles=200)).json()["id"]
     client.post("/v1/alert-rules", json={"condition": CRACK})
-    with factory() as session:  # a webhook row as the allow-list would have admitted it
-        from app.db.models import Webhook, utcnow
-        from app.services.alerts import bump_generation
-
-        session.add(Webhook(id="w1", tenant="default", url="http://127.0.0.1:9/hook", secret=SECRET,
-                            events=["raised", "cleared"], created_at=utcnow()))
+    with factory() as session:  # two webhook rows as the allow-list would have admitted them
+        for hook in ("w1", "w2"):
+            session.add(Webhook(id=hook, tenant="default", url=f"http://127.0.0.1:9/{hook}", secret=SECRET,
+                                events=["raised", "cleared"], created_at=utcnow()))
         bump_generation(session, "default")
         session.commit()
-    for m in plate_measurements(2):
-        client.post(f"/v1/assets/{aid}/measurements", json={"measurements": [m]})
-    other = client.post("/v1/assets", json=asset_body(name="b", n_particles=200)).json()["id"]
-    client.post(f"/v1/assets/{other}/measurements", json={"measurements": plate_measurements(1)})
+    for name in ("a", "b"):  # two raised events, each with a row per webhook
+        aid = client.post("/v1/assets", json=asset_body(name=name, n_particles=200)).json()["id"]
+        client.post(f"/v1/assets/{aid}/measurements", json={"measurements": plate_measurements(2)})
+    with factory() as session:
+        rows = session.execute(select(WebhookDelivery.id, WebhookDelivery.webhook_id)
+                               .order_by(WebhookDelivery.id)).all()
+    assert len(rows) == 4
+    oldest = {hook: min(i for i, h in rows if h == hook) for hook in ("w1", "w2")}
     first, second = DeliveryWorker(factory), DeliveryWorker(factory)
     results: dict[str, list[int]] = {}
-    threads = [threading.Thread(target=lambda w=w, k=k: results.__setitem__(k, [r.id for r in w._claim()]))
-               for k, w in (("a", first), ("b", second))]
+    start = threading.Barrier(2)
+
+    def claim(key: str, worker: DeliveryWorker) -> None:
+        start.wait()
+        results[key] = [r.id for r in worker._claim()]
+
+    threads = [threading.Thread(target=claim, args=(k, w)) for k, w in (("a", first), ("b", second))]
     for t in threads:
         t.start()
     for t in threads:
         t.join()
     claimed = results["a"] + results["b"]
-    assert len(claimed) == len(set(claimed)) == 2  # the two raised events, each claimed once
-    assert first._claim() == [] and second._claim() == []  # held until their lease ends
+    assert sorted(claimed) == sorted(oldest.values())  # one row per webhook, its oldest, claimed once
+    assert first._claim() == [] and second._claim() == []  # held until recorded or their lease ends
