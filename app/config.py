@@ -91,6 +91,15 @@ class Settings(BaseSettings):
     def _upper(cls, value: str) -> str:
         return value.upper()
 
+    alert_rules_per_asset: int = Field(
+        default=50, ge=1,
+        description="Alert rules that may apply to one asset: its own plus every rule for all assets or a fleet "
+                    "(each is evaluated on each of its readings); a creation beyond it is a 422.",
+    )
+    alert_rules_per_tenant: int = Field(
+        default=1000, ge=1,
+        description="Alert rules one tenant may hold (each worker caches them all); a creation beyond it is a 422.",
+    )
     webhook_allowed_hosts: str = Field(
         default="",
         description="Comma-separated host names or addresses (optionally host:port) webhooks may post to; "

@@ -20,6 +20,7 @@ derives are marked ``superseded_at``, new ones are inserted (and delivered).
 
 from __future__ import annotations
 
+import heapq
 import math
 import threading
 import uuid
@@ -27,14 +28,15 @@ from collections import OrderedDict
 from collections.abc import Iterable
 from dataclasses import dataclass, field
 from datetime import datetime
-from functools import lru_cache
+from functools import cached_property, lru_cache
 from typing import Any, cast
 
 import numpy as np
-from sqlalchemy import bindparam, func, insert, select, update
+from sqlalchemy import bindparam, func, insert, select, text, update
 from sqlalchemy.engine import Connection, CursorResult, Dialect, Engine
 from sqlalchemy.orm import Session
 
+from app.config import get_settings
 from app.db.driver import DriverStatement, insert_all_columns
 from app.db.models import (
     AlertConfig,
@@ -91,6 +93,21 @@ class TenantConfig:
     @property
     def by_fleet(self) -> bool:
         return any(r.fleet is not None for r in self.rules)
+
+    @cached_property
+    def _scopes(self) -> tuple[dict[str, list[Rule]], list[Rule], dict[str, int]]:
+        """(asset → its own rules, the rules for all assets or a fleet, rule → its place)."""
+        own: dict[str, list[Rule]] = {}
+        shared: list[Rule] = []
+        for r in self.rules:
+            (shared if r.asset_id is None else own.setdefault(r.asset_id, [])).append(r)
+        return own, shared, {r.id: i for i, r in enumerate(self.rules)}
+
+    def candidates(self, asset_id: str) -> list[Rule]:
+        """The rules that may apply to ``asset_id`` (its own, and those for all assets or a fleet),
+        in the tenant's order: what a reading looks through, whatever the tenant's other rules."""
+        own, shared, place = self._scopes
+        return list(heapq.merge(own.get(asset_id, ()), shared, key=lambda r: place[r.id]))
 
 
 def _rule(row: Any) -> Rule:
@@ -152,18 +169,54 @@ def _json_number(x: float | None) -> float | None:
     return None if x is None or not math.isfinite(x) else float(x)
 
 
-class _Values:
-    """What the rules of one component read of one state, each computed once and only when asked."""
+def failure_probabilities(times: np.ndarray, weights: np.ndarray, horizons: list[float]) -> list[float]:
+    """P(T ≤ h) for each of ``horizons``, of the weighted sample (``times``, ``weights``): one sort."""
+    order = np.argsort(times, kind="stable")
+    within = np.concatenate(([0.0], np.cumsum(weights[order])))
+    return [float(p) for p in within[np.searchsorted(times[order], horizons, side="right")]]
 
-    def __init__(self, est: Estimator, state: dict[str, Any], treatment: str) -> None:
+
+class _Values:
+    """What the rules of one component read of one state, each computed once and only when asked.
+
+    The RUL distribution is computed once, and the probabilities and quantiles of all the
+    component's rules from it together (one sort each kind), so a reading under R rules on N
+    particles costs O(N log N + R log N), not R sorts.
+    """
+
+    def __init__(self, est: Estimator, state: dict[str, Any], treatment: str, rules: Iterable[Rule] = ()) -> None:
         self.est, self.state, self.treatment = est, state, treatment
         self._rul: tuple[np.ndarray, np.ndarray] | None = None
+        rules = list(rules)
+        self._horizons = sorted({float(r.condition["failure_probability"]["horizon_cycles"])
+                                 for r in rules if r.kind == "failure_probability"})
+        self._levels = sorted({float(r.condition["rul_quantile"]["q"]) for r in rules if r.kind == "rul_quantile"})
+        self._probabilities: dict[float, float] = {}
+        self._quantiles: dict[float, float] = {}
 
     def rul(self) -> tuple[np.ndarray, np.ndarray]:
         if self._rul is None:
             dist = self.est.rul_distribution()
             self._rul = (dist.times, dist.weights)
         return self._rul
+
+    def failure_probability(self, horizon: float) -> float:
+        """P(RUL ≤ ``horizon``): the weight of the particles failing within it."""
+        horizon = float(horizon)
+        if horizon not in self._probabilities:
+            times, weights = self.rul()
+            horizons = sorted({*self._horizons, horizon})
+            self._probabilities.update(zip(horizons, failure_probabilities(times, weights, horizons), strict=True))
+        return self._probabilities[horizon]
+
+    def rul_quantile(self, q: float) -> float:
+        """The ``q`` quantile of the RUL (app.estimation.stats.weighted_quantiles)."""
+        q = float(q)
+        if q not in self._quantiles:
+            times, weights = self.rul()
+            levels = sorted({*self._levels, q})
+            self._quantiles.update(zip(levels, weighted_quantiles(times, weights, levels).tolist(), strict=True))
+        return self._quantiles[q]
 
 
 def decide(rule: Rule, values: _Values, is_open: bool) -> tuple[str | None, dict[str, Any]]:
@@ -179,14 +232,12 @@ def decide(rule: Rule, values: _Values, is_open: bool) -> tuple[str | None, dict
         return (None if happened else "cleared"), evidence
     if rule.kind == "failure_probability":
         horizon, level = cond["failure_probability"]["horizon_cycles"], cond["failure_probability"]["at_least"]
-        times, weights = values.rul()
-        value = float(weights[times <= horizon].sum())
+        value = values.failure_probability(horizon)
         evidence = {"failure_probability": value, "horizon_cycles": horizon, "at_least": level}
         rises, falls = value >= level, value < level * (1 - h)
     elif rule.kind == "rul_quantile":
         q, level = cond["rul_quantile"]["q"], cond["rul_quantile"]["at_most"]
-        times, weights = values.rul()
-        value = float(weighted_quantiles(times, weights, [q])[0])
+        value = values.rul_quantile(q)
         evidence = {"rul_quantile": _json_number(value), "q": q, "at_most": level}
         rises, falls = value <= level, value > level * (1 + h)
     elif rule.kind == "crack_mean_m":
@@ -247,7 +298,7 @@ class AlertContext:
         rules = self.rules.get(component)
         if not rules:
             return
-        values = _Values(est, state, treatment)
+        values = _Values(est, state, treatment, rules)
         for rule in rules:
             if rule.created_at > at or not rule.derivable:
                 continue
@@ -292,8 +343,9 @@ def context(engine: Engine, conn: Connection | None, tenant: str, asset_id: str,
                 own = own or (conn if conn is not None else engine.connect())
                 fleets = {r.id: r.fleet for r in own.execute(_FLEET_QUERY, {"b_asset": asset_id})}
                 _FLEETS.put(asset_id, fleets)
+        candidates = config.candidates(asset_id)
         rules = {cid: found for cid in components
-                 if (found := tuple(r for r in config.rules if r.applies(asset_id, cid, fleets.get(cid))))}
+                 if (found := tuple(r for r in candidates if r.applies(asset_id, cid, fleets.get(cid))))}
         if not rules:
             return AlertContext(tenant, asset_id, config, {}, set())
         cached = _OPEN.get(asset_id)
@@ -384,7 +436,8 @@ class Deriver:
                  from_seq: int) -> None:
         self.session, self.tenant, self.asset_id, self.from_seq = session, tenant, asset_id, from_seq
         self.config = read_config(session, tenant)
-        self.rules = {cid: tuple(r for r in self.config.rules if r.applies(asset_id, cid, fleet))
+        candidates = self.config.candidates(asset_id)
+        self.rules = {cid: tuple(r for r in candidates if r.applies(asset_id, cid, fleet))
                       for cid, fleet in components.items()}
         self.components = list(components)
         self.active = any(self.rules.values())
@@ -456,7 +509,47 @@ def bump_generation(session: Session, tenant: str) -> None:
     _TENANTS.drop(tenant)
 
 
+def _lock_rules(session: Session, tenant: str) -> None:
+    """Hold the tenant's rule count until the caller's commit (SQLite: its write turn already does)."""
+    if session.get_bind().dialect.name == "postgresql":
+        session.execute(text("SELECT pg_advisory_xact_lock(hashtextextended(:key, 0))"),
+                        {"key": f"resonance-alert-rules:{tenant}"})
+
+
+def _check_rule_limits(session: Session, tenant: str, asset_id: str | None) -> None:
+    """Invalid (422 naming the limit) when one more rule would pass ``ALERT_RULES_PER_TENANT``, or
+    bring the rules that may apply to an asset past ``ALERT_RULES_PER_ASSET``.
+
+    The rules that may apply to an asset are its own and every rule for all assets or for a
+    fleet (whatever fleet its components are in, now or later). Run under :func:`_lock_rules`.
+    """
+    settings = get_settings()
+    per_asset, per_tenant = settings.alert_rules_per_asset, settings.alert_rules_per_tenant
+    mine = _RULES.c.tenant == tenant
+    total = int(session.execute(select(func.count()).where(mine)).scalar() or 0)
+    if total + 1 > per_tenant:
+        raise Invalid.at([], f"tenant {tenant!r} has {total:,} alert rules; the limit (ALERT_RULES_PER_TENANT) "
+                             f"is {per_tenant:,}")
+    shared = int(session.execute(select(func.count()).where(mine, _RULES.c.asset_id.is_(None))).scalar() or 0)
+    if asset_id is not None:
+        own = int(session.execute(select(func.count()).where(_RULES.c.asset_id == asset_id)).scalar() or 0)
+        if own + shared + 1 > per_asset:
+            raise Invalid.at(["asset_id"], f"asset {asset_id!r} has {own + shared:,} alert rules that may apply to "
+                                           f"it ({own:,} of its own, {shared:,} for all assets or a fleet); the "
+                                           f"limit (ALERT_RULES_PER_ASSET) is {per_asset:,}")
+        return
+    per = (select(func.count().label("n")).where(mine, _RULES.c.asset_id.is_not(None))
+           .group_by(_RULES.c.asset_id).subquery())
+    most = int(session.execute(select(func.coalesce(func.max(per.c.n), 0))).scalar() or 0)
+    if most + shared + 1 > per_asset:
+        raise Invalid.at([], f"a rule for all assets or a fleet may apply to every asset, and one asset already has "
+                             f"{most + shared:,} alert rules that may apply to it ({most:,} of its own, {shared:,} "
+                             f"for all assets or a fleet); the limit (ALERT_RULES_PER_ASSET) is {per_asset:,}")
+
+
 def create_rule(session: Session, tenant: str, body: AlertRuleIn) -> AlertRule:
+    """Store a new rule, within the limits on rules per asset and per tenant (checked under the
+    tenant's lock, so creations racing for the last place cannot both get it)."""
     if body.asset_id is not None:
         asset = session.get(Asset, body.asset_id)
         if asset is None or asset.tenant != tenant:
@@ -468,6 +561,12 @@ def create_rule(session: Session, tenant: str, body: AlertRuleIn) -> AlertRule:
                     fleet=body.fleet, kind=body.condition.kind, condition=condition, hysteresis=body.hysteresis,
                     created_at=utcnow())
     with sqlite_write_turn(session):
+        try:
+            _lock_rules(session, tenant)
+            _check_rule_limits(session, tenant, body.asset_id)
+        except Invalid:
+            session.rollback()  # releases the lock
+            raise
         session.add(row)
         bump_generation(session, tenant)
         session.commit()

@@ -7,6 +7,7 @@ import json
 import pytest
 
 from tests.factories import asset_body, plate_measurements
+from tests.helpers import assert_problem
 
 #: P(failure within 1000 cycles) of the An–Choi–Kim plate (200 particles, seed 7) first reaches 0.2 at
 #: its 19th reading (1900 cycles), is about 0.5 at the 20th and 0.8 at the 21st.
@@ -274,3 +275,103 @@ def test_a_rule_created_on_one_worker_is_evaluated_by_the_other(tmp_path):
             conn.close()
     finally:
         srv.stop()
+
+
+# --- limits: ALERT_RULES_PER_ASSET and ALERT_RULES_PER_TENANT -----------------------------------
+
+@pytest.fixture
+def rule_limits(monkeypatch):
+    from app.config import get_settings
+
+    def set_limits(per_asset: int, per_tenant: int) -> None:
+        monkeypatch.setenv("ALERT_RULES_PER_ASSET", str(per_asset))
+        monkeypatch.setenv("ALERT_RULES_PER_TENANT", str(per_tenant))
+        get_settings.cache_clear()
+
+    yield set_limits
+    get_settings.cache_clear()
+
+
+def _refused(client, body, loc, limit, headers=None) -> None:
+    before = client.get("/v1/alert-rules", headers=headers).json()["total"]
+    problem = assert_problem(client.post("/v1/alert-rules", json=body, headers=headers), 422, loc)
+    assert limit in problem["detail"] and limit in problem["errors"][0]["msg"]
+    assert client.get("/v1/alert-rules", headers=headers).json()["total"] == before  # nothing stored
+
+
+def test_the_rules_that_may_apply_to_an_asset_are_limited(client, rule_limits):
+    rule_limits(per_asset=3, per_tenant=100)
+    a, b = _asset(client), _asset(client, name="b")
+    crack = {"crack_mean_m": {"at_least": 0.02}}
+    for _ in range(2):
+        _rule(client, {"asset_id": a, "condition": crack})
+    _rule(client, {"condition": crack})  # for every asset: it counts on a as on b
+    _refused(client, {"asset_id": a, "component": "c1", "condition": crack}, ["body", "asset_id"],
+             "ALERT_RULES_PER_ASSET")
+    _refused(client, {"condition": crack}, ["body"], "ALERT_RULES_PER_ASSET")  # a would have 4
+    _refused(client, {"fleet": "line-2", "condition": crack}, ["body"], "ALERT_RULES_PER_ASSET")
+    for _ in range(2):  # b has the shared rule and room for two of its own
+        _rule(client, {"asset_id": b, "condition": crack})
+    _refused(client, {"asset_id": b, "condition": crack}, ["body", "asset_id"], "ALERT_RULES_PER_ASSET")
+    own = next(r for r in client.get("/v1/alert-rules").json()["items"] if r["asset_id"] == a)
+    assert client.delete(f"/v1/alert-rules/{own['id']}").status_code == 204  # a place again
+    _rule(client, {"asset_id": a, "condition": crack})
+
+
+def test_the_rules_of_a_tenant_are_limited_and_another_tenant_keeps_its_own_count(keyed_client, rule_limits):
+    rule_limits(per_asset=50, per_tenant=3)
+    acme, zeta = {"X-API-Key": "k-acme"}, {"X-API-Key": "k-zeta"}
+    crack = {"crack_mean_m": {"at_least": 0.02}}
+    aid = _asset(keyed_client, headers=acme)
+    _rule(keyed_client, {"asset_id": aid, "condition": crack}, headers=acme)
+    for _ in range(2):
+        _rule(keyed_client, {"condition": crack}, headers=acme)
+    _refused(keyed_client, {"asset_id": aid, "condition": crack}, ["body"], "ALERT_RULES_PER_TENANT", headers=acme)
+    _refused(keyed_client, {"condition": crack}, ["body"], "ALERT_RULES_PER_TENANT", headers=acme)
+    for _ in range(3):
+        _rule(keyed_client, {"condition": crack}, headers=zeta)
+
+
+def test_rule_creations_racing_for_the_last_places_cannot_all_get_them(client, rule_limits):
+    import threading
+
+    rule_limits(per_asset=3, per_tenant=100)
+    aid = _asset(client)
+    statuses: list[int] = []
+    start = threading.Barrier(6)
+
+    def create() -> None:
+        start.wait()
+        r = client.post("/v1/alert-rules", json={"asset_id": aid, "condition": {"crack_mean_m": {"at_least": 0.02}}})
+        statuses.append(r.status_code)
+
+    threads = [threading.Thread(target=create) for _ in range(6)]
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join()
+    assert sorted(statuses) == [201, 201, 201, 422, 422, 422]
+    assert client.get("/v1/alert-rules").json()["total"] == 3
+
+
+def test_a_reading_under_many_rules_computes_each_kind_of_value_once(client, monkeypatch):
+    """Under rules of every kind with different levels, a reading sorts the RUL sample once per
+    kind (not once per rule), and each rule still decides on its own value."""
+    from app.services import alerts
+
+    aid = _asset(client)
+    conditions = ([{"failure_probability": {"horizon_cycles": 900 + 50 * i, "at_least": 0.2}} for i in range(10)]
+                  + [{"rul_quantile": {"q": 0.05 + 0.05 * i, "at_most": 500}} for i in range(10)])
+    for condition in conditions:
+        _rule(client, {"asset_id": aid, "condition": condition})
+    batches: dict[str, list[list[float]]] = {"probabilities": [], "quantiles": []}
+    for name, key in (("failure_probabilities", "probabilities"), ("weighted_quantiles", "quantiles")):
+        real = getattr(alerts, name)
+        monkeypatch.setattr(alerts, name, lambda *a, real=real, key=key: batches[key].append(a[2]) or real(*a))
+    _post(client, aid, READINGS[:21])
+    # one batch of each kind per reading, holding the 10 rules' levels, not one computation per rule
+    assert [len(levels) for levels in batches["probabilities"]] == [10] * 21
+    assert [len(levels) for levels in batches["quantiles"]] == [10] * 21
+    raised = {e["rule"]: e["values"] for e in _events(client) if e["type"] == "raised"}
+    probabilities = [v["failure_probability"] for v in raised.values() if "failure_probability" in v]
+    assert len(set(probabilities)) > 1  # each horizon its own value
