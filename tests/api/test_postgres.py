@@ -129,6 +129,80 @@ def test_quota_race_on_postgres(pg_client: TestClient, monkeypatch: pytest.Monke
     get_settings.cache_clear()
 
 
+def test_alert_rule_limit_race_on_postgres(pg_client: TestClient, monkeypatch: pytest.MonkeyPatch):
+    """The per-tenant lock of ALERT_RULES_PER_TENANT is an advisory lock on PostgreSQL."""
+    from app.config import get_settings
+
+    monkeypatch.setenv("ALERT_RULES_PER_TENANT", "3")
+    get_settings.cache_clear()
+    statuses: list[int] = []
+    start = threading.Barrier(6)
+
+    def create() -> None:
+        start.wait()
+        statuses.append(pg_client.post("/v1/alert-rules", json={"condition": {"crack_mean_m": {"at_least": 0.02}}})
+                        .status_code)
+
+    threads = [threading.Thread(target=create) for _ in range(6)]
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join()
+    assert sorted(statuses) == [201, 201, 201, 422, 422, 422]
+    assert pg_client.get("/v1/alert-rules").json()["total"] == 3
+    get_settings.cache_clear()
+
+
+def test_webhook_claims_on_postgres(monkeypatch: pytest.MonkeyPatch):
+    """Workers claiming at once on PostgreSQL take one row per webhook between them, each once."""
+    _empty_migrated_database(monkeypatch)
+    monkeypatch.setenv("WEBHOOK_DELIVERY", "false")  # the workers below are the only ones
+    clear_caches()
+    from app.main import create_app
+
+    try:
+        with TestClient(create_app()) as client:
+            _claim_at_once(client)
+    finally:
+        clear_caches()
+
+
+def _claim_at_once(pg_client: TestClient) -> None:
+    from app.db.models import Webhook, utcnow
+    from app.db.session import get_sessionmaker
+    from app.services.alerts import bump_generation
+    from app.services.webhooks import DeliveryWorker
+
+    factory = get_sessionmaker()
+    rule = pg_client.post("/v1/alert-rules", json={"condition": {"crack_mean_m": {"at_least": 0.0101}}})
+    assert rule.status_code == 201, rule.text
+    with factory() as session:
+        for hook in ("w1", "w2"):
+            session.add(Webhook(id=hook, tenant="default", url=f"http://127.0.0.1:9/{hook}", secret="s" * 16,
+                                events=["raised", "cleared"], created_at=utcnow()))
+        bump_generation(session, "default")
+        session.commit()
+    for name in ("a", "b"):
+        aid = pg_client.post("/v1/assets", json=asset_body(name=name, n_particles=200)).json()["id"]
+        r = pg_client.post(f"/v1/assets/{aid}/measurements", json={"measurements": plate_measurements(2)})
+        assert r.status_code == 200, r.text
+    workers = [DeliveryWorker(factory) for _ in range(4)]
+    claimed: list[tuple[int, str]] = []
+    start = threading.Barrier(len(workers))
+
+    def claim(worker: DeliveryWorker) -> None:
+        start.wait()
+        claimed.extend((row.id, row.webhook_id) for row in worker._claim())
+
+    threads = [threading.Thread(target=claim, args=(w,)) for w in workers]
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join()
+    assert sorted(hook for _, hook in claimed) == ["w1", "w2"]
+    assert all(w._claim() == [] for w in workers)
+
+
 def test_requests_waiting_for_the_group_commit_hold_no_connection(monkeypatch: pytest.MonkeyPatch):
     """With a pool of two connections and eight concurrent batches, every batch is applied:
     a request gives its read connection back before it waits for the group committer, which
