@@ -1,9 +1,10 @@
 """The bell of this process's webhook delivery thread.
 
 A measurement that raises alert events writes outbox rows in its own
-transaction (app.services.alerts) and rings the bell once it has committed; the
-delivery thread (app.services.webhooks) sleeps on it between rounds, waking at
-the latest after its poll interval. Ringing is cheap and idempotent.
+transaction (app.services.alerts) and rings the bell once it has committed; a
+finished post rings it too, since its posting thread is free again. The
+delivery dispatcher (app.services.webhooks) sleeps on it between rounds, waking
+at the latest after its poll interval. Ringing is cheap and idempotent.
 """
 
 from __future__ import annotations
@@ -14,7 +15,7 @@ _BELL = threading.Event()
 
 
 def ring() -> None:
-    """Wake the delivery thread (outbox rows were written, or it should stop)."""
+    """Wake the delivery dispatcher (outbox rows were written, a post finished, or it should stop)."""
     _BELL.set()
 
 
