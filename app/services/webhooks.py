@@ -263,6 +263,9 @@ class DeliveryWorker:
             where = where & table.c.webhook_id.not_in(sorted(busy))
         first = (select(func.min(table.c.id)).where(where).group_by(table.c.webhook_id)
                  .order_by(func.min(table.c.id)).limit(limit))
+        with engine.connect() as conn:  # most rounds find nothing due: they take no lock
+            if conn.execute(first).first() is None:
+                return []
         token = str(uuid.uuid4())
         with write_turn(engine), engine.begin() as conn:
             _claim_lock(conn)
