@@ -866,7 +866,7 @@ class WebhookIn(BaseModel):
     )
     url: Annotated[str, Field(max_length=2000, min_length=1, title="Url")]
     """
-    http(s) URL on a host of WEBHOOK_ALLOWED_HOSTS.
+    http(s) URL on a host of WEBHOOK_ALLOWED_HOSTS; printable ASCII without whitespace, control characters, credentials or a fragment (nothing is stripped: such a URL is refused).
     """
     secret: Annotated[str, Field(max_length=200, min_length=16, title="Secret")]
     """
