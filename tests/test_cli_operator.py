@@ -40,76 +40,99 @@ def run(argv: list[str], service: Service) -> tuple[int, str, str]:
     return code, out.getvalue(), err.getvalue()
 
 
-def event(n: int, kind: str = "raised", asset: str = "a1") -> dict[str, Any]:
-    return {"id": f"ev-{n:04d}-aaaa", "type": kind, "rule": "rule-1", "asset": asset, "component": "rotor",
-            "seq": n, "cycles": 1000.0 * n,
+def event(n: int, kind: str = "raised", asset: str = "a1", acknowledged: dict | None = None) -> dict[str, Any]:
+    return {"id": f"ev-{n:04d}-aaaa", "position": n, "type": kind, "rule": "rule-1", "asset": asset,
+            "component": "rotor", "seq": n, "cycles": 1000.0 * n,
             "values": {"failure_probability": 0.12, "horizon_cycles": 5000.0, "at_least": 0.1, "hysteresis": 0.1},
-            "time": "2026-12-18T10:55:14Z", "superseded_at": None}
+            "time": "2026-12-18T10:55:14Z", "superseded_at": None, "acknowledged": acknowledged}
 
 
-def open_alert(n: int, asset: str = "a1") -> dict[str, Any]:
-    return {"rule": "rule-1", "asset": asset, "component": "rotor", "since": event(n, asset=asset)}
+def open_alert(n: int, asset: str = "a1", acknowledged: dict | None = None) -> dict[str, Any]:
+    return {"rule": "rule-1", "asset": asset, "component": "rotor",
+            "since": event(n, asset=asset, acknowledged=acknowledged)}
+
+
+class AlertService(Service):
+    """Open alerts that the service acknowledges as POST /v1/alerts/{id}/ack does (the first stands)."""
+
+    def __init__(self, *alerts: dict[str, Any]) -> None:
+        self.alerts = {a["since"]["id"]: a for a in alerts}
+        super().__init__({("GET", "/v1/alerts"): self._list})
+        for alert_id in self.alerts:
+            self.routes[("POST", f"/v1/alerts/{alert_id}/ack")] = self._ack
+
+    def _list(self, request: httpx.Request) -> dict[str, Any]:
+        asset = request.url.params.get("asset")
+        items = [a for a in self.alerts.values() if asset is None or a["asset"] == asset]
+        return {"items": items, "total": len(items)}
+
+    def _ack(self, request: httpx.Request) -> dict[str, Any]:
+        alert = self.alerts[request.url.path.split("/")[3]]
+        body = json.loads(request.content) if request.content else {}
+        if alert["since"]["acknowledged"] is None:
+            alert["since"]["acknowledged"] = {"at": "2026-12-24T12:00:00Z", "by": "key-0123456789ab",
+                                              "note": body.get("note")}
+        return alert
+
+    def acks(self) -> list[httpx.Request]:
+        return [r for r in self.requests if r.method == "POST"]
 
 
 # --- alerts ------------------------------------------------------------------------------------
 
-def test_alerts_list_shows_the_open_alerts_with_their_values(tmp_path: Path) -> None:
-    service = Service({("GET", "/v1/alerts"): [open_alert(1), open_alert(2, "a2")]})
-    code, out, err = run(["alerts", "list", "--ack-file", str(tmp_path / "acks.json")], service)
+def test_alerts_list_shows_the_open_alerts_with_their_values_and_acknowledgements() -> None:
+    ack = {"at": "2026-12-24T12:00:00Z", "by": "key-0123456789ab", "note": "crew informed"}
+    service = AlertService(open_alert(1), open_alert(2, "a2", acknowledged=ack))
+    code, out, err = run(["alerts", "list"], service)
     assert (code, err) == (0, "")
     assert "open alerts (2)" in out
     row = next(line for line in out.splitlines() if "ev-0001-aaaa" in line)
     assert "a1" in row and "rotor" in row and "failure_probability 0.12 (horizon_cycles 5,000, at_least 0.1)" in row
-    code, out, _ = run(["alerts", "list", "--asset", "a2", "--json", "--ack-file", str(tmp_path / "a.json")], service)
+    assert "key-0123456789ab" in next(line for line in out.splitlines() if "ev-0002-aaaa" in line)
+    code, out, _ = run(["alerts", "list", "--asset", "a2", "--json"], service)
     assert service.requests[-1].url.params["asset"] == "a2"
-    assert [a["since"]["id"] for a in json.loads(out)] == ["ev-0001-aaaa", "ev-0002-aaaa"]
-    assert json.loads(out)[0]["acknowledged"] is None
+    assert [a["since"]["id"] for a in json.loads(out)] == ["ev-0002-aaaa"]
+    code, out, _ = run(["alerts", "list", "--unacked"], service)
+    assert "ev-0001-aaaa" in out and "ev-0002-aaaa" not in out
 
 
-def test_alerts_ack_records_on_this_machine_and_list_marks_them(tmp_path: Path) -> None:
-    acks = tmp_path / "state" / "acknowledged.json"
-    service = Service({("GET", "/v1/alerts"): [open_alert(1), open_alert(2)]})
-    code, out, err = run(["alerts", "ack", "ev-0001", "--note", "crew informed", "--ack-file", str(acks)], service)
-    assert (code, err) == (0, "") and out.startswith("acknowledged ev-0001-aaaa (a1 / rotor, rule rule-1)")
-    stored = json.loads(acks.read_text())
-    assert set(stored) == {"ev-0001-aaaa"} and stored["ev-0001-aaaa"]["note"] == "crew informed"
-    assert all(r.method == "GET" for r in service.requests)  # the service keeps no acknowledgement
-    code, out, _ = run(["alerts", "list", "--unacked", "--ack-file", str(acks)], service)
+def test_alerts_ack_asks_the_service_and_says_who_acknowledged() -> None:
+    service = AlertService(open_alert(1), open_alert(2))
+    code, out, err = run(["alerts", "ack", "ev-0001", "--note", "crew informed"], service)
+    assert (code, err) == (0, "")
+    assert out.startswith("acknowledged ev-0001-aaaa (a1 / rotor, rule rule-1)") and "key-0123456789ab" in out
+    (posted,) = service.acks()
+    assert posted.url.path == "/v1/alerts/ev-0001-aaaa/ack" and json.loads(posted.content) == {"note": "crew informed"}
+    code, out, _ = run(["alerts", "list", "--unacked"], service)
     assert "ev-0002-aaaa" in out and "ev-0001-aaaa" not in out
-    code, out, _ = run(["alerts", "list", "--json", "--ack-file", str(acks)], service)
-    listed = {a["since"]["id"]: a["acknowledged"] for a in json.loads(out)}
-    assert listed["ev-0001-aaaa"]["note"] == "crew informed" and listed["ev-0002-aaaa"] is None
 
 
-def test_alerts_ack_all_drops_acknowledgements_of_alerts_no_longer_open(tmp_path: Path,
-                                                                        monkeypatch: pytest.MonkeyPatch) -> None:
-    acks = tmp_path / "acks.json"
-    monkeypatch.setenv("RESONANCE_ACK_FILE", str(acks))
-    run(["alerts", "ack", "--all"], Service({("GET", "/v1/alerts"): [open_alert(1), open_alert(2)]}))
-    assert set(json.loads(acks.read_text())) == {"ev-0001-aaaa", "ev-0002-aaaa"}
-    # alert 1 cleared (and a new one raised): its acknowledgement is dropped, the new one is not acknowledged
-    code, _, _ = run(["alerts", "ack", "ev-0002"], Service({("GET", "/v1/alerts"): [open_alert(2), open_alert(3)]}))
-    assert code == 0 and set(json.loads(acks.read_text())) == {"ev-0002-aaaa"}
+def test_alerts_ack_all_acknowledges_only_what_no_one_has(monkeypatch: pytest.MonkeyPatch) -> None:
+    ack = {"at": "2026-12-24T11:00:00Z", "by": "key-aaaaaaaaaaaa", "note": None}
+    service = AlertService(open_alert(1, acknowledged=ack), open_alert(2), open_alert(3, "a2"))
+    code, out, _ = run(["alerts", "ack", "--all", "--asset", "a1"], service)
+    assert code == 0 and [r.url.path for r in service.acks()] == ["/v1/alerts/ev-0002-aaaa/ack"]
+    assert service.acks()[0].content == b""  # no note: no body
+    code, out, _ = run(["alerts", "ack", "--all", "--json"], service)
+    assert [a["since"]["id"] for a in json.loads(out)] == ["ev-0003-aaaa"]
 
 
-def test_alerts_ack_of_an_unknown_or_ambiguous_alert_acknowledges_nothing(tmp_path: Path) -> None:
-    acks = tmp_path / "acks.json"
-    service = Service({("GET", "/v1/alerts"): [open_alert(1), open_alert(2)]})
-    code, out, err = run(["alerts", "ack", "ev-9", "--ack-file", str(acks)], service)
-    assert (code, out) == (3, "") and "no open alert has an id starting 'ev-9'" in err and not acks.exists()
-    code, _, err = run(["alerts", "ack", "ev-000", "--ack-file", str(acks)], service)
-    assert code == 3 and "more than one open alert" in err and not acks.exists()
-    for argv in (["alerts", "ack"], ["alerts", "ack", "ev-0001", "--all"], ["alerts", "ack", "ev-1", "--asset", "a"]):
-        assert run([*argv, "--ack-file", str(acks)], service)[0] == 2, argv
-    acks.write_text("[1, 2]")
-    code, _, err = run(["alerts", "list", "--ack-file", str(acks)], service)
-    assert code == 2 and "is not an acknowledgement file" in err
+def test_alerts_ack_of_an_unknown_or_ambiguous_alert_acknowledges_nothing() -> None:
+    service = AlertService(open_alert(1), open_alert(2))
+    code, out, err = run(["alerts", "ack", "ev-9"], service)
+    assert (code, out) == (3, "") and "no open alert has an id starting 'ev-9'" in err
+    code, _, err = run(["alerts", "ack", "ev-000"], service)
+    assert code == 3 and "more than one open alert" in err
+    for argv in (["alerts", "ack"], ["alerts", "ack", "ev-0001", "--all"], ["alerts", "ack", "ev-1", "--asset", "a"],
+                 ["alerts", "ack", "ev-0001", "--note", "x" * 501]):
+        assert run(argv, service)[0] == 2, argv
+    assert service.acks() == []
 
 
 # --- events follow -------------------------------------------------------------------------------
 
 class Feed:
-    """GET /v1/events as the service answers it: pages by position, ``next`` null on the last page."""
+    """GET /v1/events as the service answers it: pages by position, each naming ``next`` and ``more``."""
 
     def __init__(self, n: int) -> None:
         self.events = [event(k, "raised" if k % 2 else "cleared") for k in range(1, n + 1)]
@@ -122,7 +145,7 @@ class Feed:
         if request.url.params.get("type"):
             rows = [e for e in rows if e["type"] == request.url.params["type"]]
         page, more = rows[:limit], len(rows) > limit
-        return {"items": page, "next": str(page[-1]["seq"]) if more else None}
+        return {"items": page, "next": str(page[-1]["position"]) if page else (after or "0"), "more": more}
 
 
 def test_events_follow_once_prints_the_whole_feed_in_order(tmp_path: Path) -> None:
@@ -132,7 +155,7 @@ def test_events_follow_once_prints_the_whole_feed_in_order(tmp_path: Path) -> No
     lines = out.splitlines()
     assert [line.split()[1] for line in lines] == ["raised", "cleared", "raised", "cleared", "raised"]
     assert "a1 / rotor  rule rule-1  seq 1  cycles 1,000  failure_probability 0.12" in lines[0]
-    assert feed.afters == [None, "2", "4"]
+    assert feed.afters == [None, "2", "4", "5"]  # the last poll finds nothing new
 
 
 def test_events_follow_resumes_from_its_cursor_file_printing_each_event_once(tmp_path: Path) -> None:
@@ -142,20 +165,20 @@ def test_events_follow_resumes_from_its_cursor_file_printing_each_event_once(tmp
     argv = ["events", "follow", "--once", "--json", "--limit", "2", "--cursor-file", str(cursor)]
     code, out, _ = run(argv, service)
     assert code == 0 and [json.loads(line)["seq"] for line in out.splitlines()] == [1, 2, 3]
-    assert json.loads(cursor.read_text()) == {"after": "2", "seen": ["ev-0003-aaaa"]}
+    assert json.loads(cursor.read_text()) == {"after": "3"}
     code, out, _ = run(argv, service)
     assert (code, out) == (0, "")  # nothing new: nothing printed twice
     feed.events += [event(4), event(5, "cleared")]
     code, out, _ = run(argv, service)
     assert [json.loads(line)["seq"] for line in out.splitlines()] == [4, 5]
-    assert json.loads(cursor.read_text())["after"] == "4"
+    assert json.loads(cursor.read_text())["after"] == "5"
 
 
 def test_events_follow_since_a_cursor_or_now_and_with_filters() -> None:
     feed = Feed(6)
     service = Service({("GET", "/v1/events"): feed})
     code, out, _ = run(["events", "follow", "--once", "--since", "4", "--json"], service)
-    assert [json.loads(line)["seq"] for line in out.splitlines()] == [5, 6] and feed.afters[-1] == "4"
+    assert [json.loads(line)["seq"] for line in out.splitlines()] == [5, 6] and feed.afters[-2:] == ["4", "6"]
     code, out, _ = run(["events", "follow", "--once", "--since", "now", "--limit", "2"], service)
     assert (code, out) == (0, "")
     code, out, _ = run(["events", "follow", "--once", "--type", "cleared", "--asset", "a1", "--json"], service)
@@ -177,7 +200,7 @@ def test_events_follow_waits_for_new_events_and_says_how_to_resume(monkeypatch: 
     monkeypatch.setattr("app.cli.events.time.sleep", sleep)
     code, out, err = run(["events", "follow", "--interval", "0.5"], Service({("GET", "/v1/events"): feed}))
     assert code == 130 and [line.split()[1] for line in out.splitlines()] == ["raised", "cleared"]
-    assert sleeps == [0.5, 0.5] and err == ""  # the feed never moved past its start: nothing to resume from
+    assert sleeps == [0.5, 0.5] and "stopped; resume with --since 2" in err
 
 
 def test_events_follow_rides_out_an_outage_once_it_has_read_the_feed(monkeypatch: pytest.MonkeyPatch) -> None:
@@ -197,7 +220,7 @@ def test_events_follow_rides_out_an_outage_once_it_has_read_the_feed(monkeypatch
                          Service({("GET", "/v1/events"): lambda r: answers.pop(0)(r)}))
     assert code == 130 and len(out.splitlines()) == 3
     assert "503 Service Unavailable: restarting; polling again in 4 s" in err
-    assert "stopped; resume with --since 2 (or keep the cursor with --cursor-file)" in err
+    assert "stopped; resume with --since 3 (or keep the cursor with --cursor-file)" in err
 
 
 def test_events_follow_refuses_bad_settings_before_sending(tmp_path: Path) -> None:

@@ -1,32 +1,18 @@
-"""``resonance alerts list|ack``: the alerts open now, and the operator's acknowledgements of them.
+"""``resonance alerts list|ack``: the alerts open now, and acknowledging them.
 
-The service keeps no acknowledgement (docs/alerts.md): ``alerts ack`` records one in a file on
-this machine (``--ack-file``, default ``$RESONANCE_ACK_FILE`` or
-``$XDG_STATE_HOME/resonance/acknowledged.json``), keyed by the id of the event that raised
-the alert. An alert that clears and is raised again has a new id, so it is shown afresh.
+An acknowledgement is kept by the service, on the event that raised the alert
+(``POST /v1/alerts/{event_id}/ack``, docs/alerts.md), so every operator and the dashboard see
+it. The first one stands; an alert that clears and is raised again is a new alert, with a new
+id, to acknowledge afresh.
 """
 
 from __future__ import annotations
 
 import argparse
-import json
-import os
-import tempfile
-from datetime import datetime, timezone
-from pathlib import Path
 from typing import Any
 
 from app.cli.common import EXIT_OK, EXIT_REFUSED, Commands, Out, UsageError, num, when
 from app.client import ResonanceClient
-
-ACK_FILE_ENV = "RESONANCE_ACK_FILE"
-
-
-def default_ack_file() -> Path:
-    if os.environ.get(ACK_FILE_ENV):
-        return Path(os.environ[ACK_FILE_ENV])
-    state = os.environ.get("XDG_STATE_HOME") or os.path.join(os.path.expanduser("~"), ".local", "state")
-    return Path(state) / "resonance" / "acknowledged.json"
 
 
 def register(cmd: Commands) -> None:
@@ -34,45 +20,13 @@ def register(cmd: Commands) -> None:
     ls = cmd.add("list", "the alerts open now (rules raised and not cleared), oldest first", alert_list, alerts)
     ls.add_argument("--asset", help="only this asset's alerts")
     ls.add_argument("--unacked", action="store_true", help="only the alerts not acknowledged yet")
-    ls.add_argument("--ack-file", type=Path, default=None, metavar="FILE",
-                    help=f"where acknowledgements are kept (default ${ACK_FILE_ENV}, else "
-                         "$XDG_STATE_HOME/resonance/acknowledged.json)")
-    ack = cmd.add("ack", "acknowledge open alerts (recorded on this machine; the service keeps none)", alert_ack,
+    ack = cmd.add("ack", "acknowledge open alerts (kept by the service, shown to every operator)", alert_ack,
                   alerts)
     ack.add_argument("alert_ids", nargs="*", metavar="ALERT",
                      help="the alert's id as alerts list shows it (a unique prefix is enough)")
-    ack.add_argument("--all", action="store_true", help="every open alert (of --asset, if given)")
+    ack.add_argument("--all", action="store_true", help="every open alert not acknowledged yet (of --asset, if given)")
     ack.add_argument("--asset", help="with --all: only this asset's alerts")
-    ack.add_argument("--note", default="", help="a note kept with the acknowledgement")
-    ack.add_argument("--ack-file", type=Path, default=None, metavar="FILE", help="as for alerts list")
-
-
-def read_acks(path: Path) -> dict[str, dict[str, Any]]:
-    """The acknowledgements kept in ``path`` ({} when there is no file yet)."""
-    try:
-        data = json.loads(path.read_text(encoding="utf-8"))
-    except FileNotFoundError:
-        return {}
-    except OSError as exc:
-        raise UsageError(f"cannot read {path}: {exc.strerror}") from None
-    except ValueError:
-        raise UsageError(f"{path} is not an acknowledgement file (JSON); move it away or pass --ack-file") from None
-    if not isinstance(data, dict) or not all(isinstance(v, dict) for v in data.values()):
-        raise UsageError(f"{path} is not an acknowledgement file; move it away or pass --ack-file")
-    return data
-
-
-def write_acks(path: Path, acks: dict[str, dict[str, Any]]) -> None:
-    """Replace the file at once (a crash leaves the old one or the new one, never half of one)."""
-    try:
-        path.parent.mkdir(parents=True, exist_ok=True)
-        fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=".acknowledged-", suffix=".json")
-        with os.fdopen(fd, "w", encoding="utf-8") as f:
-            json.dump(acks, f, indent=2, sort_keys=True)
-            f.write("\n")
-        os.replace(tmp, path)
-    except OSError as exc:
-        raise UsageError(f"cannot write {path}: {exc.strerror}") from None
+    ack.add_argument("--note", default=None, help="a note kept with the acknowledgement (at most 500 characters)")
 
 
 def describe_values(values: dict[str, Any]) -> str:
@@ -84,20 +38,22 @@ def describe_values(values: dict[str, Any]) -> str:
     return show[0] + (f" ({', '.join(show[1:])})" if len(show) > 1 else "")
 
 
+def _acknowledged(alert: Any) -> str:
+    ack = alert.since.acknowledged
+    return "" if ack is None else f"{ack.by} {when(ack.at)}"
+
+
 def alert_list(args: argparse.Namespace, client: ResonanceClient, o: Out) -> int:
-    path = args.ack_file or default_ack_file()
-    acks = read_acks(path)
-    alerts = client.list_open_alerts(args.asset)
+    alerts = client.list_open_alerts(args.asset).items
     if args.unacked:
-        alerts = [a for a in alerts if a.since.id not in acks]
+        alerts = [a for a in alerts if a.since.acknowledged is None]
     if o.as_json:
-        o.json([{**a.model_dump(mode="json", by_alias=True), "acknowledged": acks.get(a.since.id)} for a in alerts])
+        o.json([a.model_dump(mode="json", by_alias=True) for a in alerts])
         return EXIT_OK
     o.table(f"open alerts ({len(alerts)})",
             ["alert", "asset", "component", "rule", "since", "cycles", "values", "acknowledged"],
             [(a.since.id, a.asset, a.component, a.rule, when(a.since.time), num(a.since.cycles),
-              describe_values(a.since.values), acks[a.since.id]["at"] if a.since.id in acks else "")
-             for a in alerts])
+              describe_values(a.since.values), _acknowledged(a)) for a in alerts])
     return EXIT_OK
 
 
@@ -106,11 +62,11 @@ def alert_ack(args: argparse.Namespace, client: ResonanceClient, o: Out) -> int:
         raise UsageError("name the alerts to acknowledge, or give --all")
     if args.asset and not args.all:
         raise UsageError("--asset goes with --all")
-    path = args.ack_file or default_ack_file()
-    acks = read_acks(path)
-    open_alerts = {a.since.id: a for a in client.list_open_alerts(args.asset if args.all else None)}
+    if args.note is not None and len(args.note) > 500:
+        raise UsageError("--note takes at most 500 characters")
+    open_alerts = {a.since.id: a for a in client.list_open_alerts(args.asset if args.all else None).items}
     if args.all:
-        chosen = list(open_alerts)
+        chosen = [i for i, a in open_alerts.items() if a.since.acknowledged is None]
     else:
         chosen = []
         for given in args.alert_ids:
@@ -120,18 +76,12 @@ def alert_ack(args: argparse.Namespace, client: ResonanceClient, o: Out) -> int:
                        f"has an id starting {given!r} (alerts list shows them); nothing was acknowledged")
                 return EXIT_REFUSED
             chosen.append(matches[0])
-    at = datetime.now(timezone.utc).isoformat(timespec="seconds")
-    # acknowledgements of alerts no longer open are dropped: they can never be shown again
-    kept = {i: v for i, v in acks.items() if i in open_alerts}
-    for alert_id in chosen:
-        a = open_alerts[alert_id]
-        kept[alert_id] = {"at": kept.get(alert_id, {}).get("at", at), "note": args.note, "rule": a.rule,
-                          "asset": a.asset, "component": a.component, "service": client.base_url}
-    write_acks(path, kept)
+    done = [client.acknowledge_alert(alert_id, args.note) for alert_id in chosen]
     if o.as_json:
-        o.json({i: kept[i] for i in chosen})
+        o.json([a.model_dump(mode="json", by_alias=True) for a in done])
     else:
-        for alert_id in chosen:
-            a = open_alerts[alert_id]
-            o.line(f"acknowledged {alert_id} ({a.asset} / {a.component}, rule {a.rule})")
+        for a in done:
+            note = a.since.acknowledged.note if a.since.acknowledged else None
+            o.line(f"acknowledged {a.since.id} ({a.asset} / {a.component}, rule {a.rule}) by {_acknowledged(a)}"
+                   + (f": {note}" if note else ""))
     return EXIT_OK

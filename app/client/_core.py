@@ -513,8 +513,14 @@ def list_alert_events(after: str | None = None, asset: str | None = None, type: 
                 params={"after": after, "asset": asset, "type": type, "limit": limit}, idempotent=True)
 
 
-def list_open_alerts(asset: str | None = None) -> Call[list[m.OpenAlert]]:
-    return Call("GET", "/v1/alerts", model_list("OpenAlert"), params={"asset": asset}, idempotent=True)
+def list_open_alerts(asset: str | None = None) -> Call[m.OpenAlertsPublic]:
+    return Call("GET", "/v1/alerts", model("OpenAlertsPublic"), params={"asset": asset}, idempotent=True)
+
+
+def acknowledge_alert(event_id: str, note: str | None = None) -> Call[m.OpenAlert]:
+    # the first acknowledgement stands, so a repeat answers the same: safe to retry
+    return Call("POST", f"/v1/alerts/{_seg(event_id)}/ack", model("OpenAlert"),
+                json=None if note is None else {"note": note}, idempotent=True)
 
 
 # webhooks

@@ -23,6 +23,43 @@ class AHPConfig(BaseModel):
     states: Annotated[list[list[float]] | None, Field(title="States")] = None
 
 
+class Acknowledgement(BaseModel):
+    """
+    Who acknowledged an open alert, when, and what they noted.
+    """
+
+    model_config = ConfigDict(
+        populate_by_name=True,
+    )
+    at: Annotated[datetime, Field(title="At")]
+    by: Annotated[str, Field(title="By")]
+    """
+    The key that acknowledged it, by its fingerprint (key-…), or "open".
+    """
+    note: Annotated[str | None, Field(title="Note")] = None
+
+
+Note = TypeAliasType("Note", Annotated[str, Field(max_length=500, title="Note")])
+"""
+What the operator noted.
+"""
+
+
+class AcknowledgementIn(BaseModel):
+    """
+    Body of ``POST /v1/alerts/{event_id}/ack`` (optional).
+    """
+
+    model_config = ConfigDict(
+        extra="forbid",
+        populate_by_name=True,
+    )
+    note: Annotated[Note | None, Field(title="Note")] = None
+    """
+    What the operator noted.
+    """
+
+
 class AlertEventPublic(BaseModel):
     """
     One raised or cleared alert.
@@ -34,6 +71,10 @@ class AlertEventPublic(BaseModel):
     id: Annotated[str, Field(title="Id")]
     """
     Unique; a webhook receiver de-duplicates by it.
+    """
+    position: Annotated[int, Field(title="Position")]
+    """
+    The event's place in the feed: `after=` this reads the events after it.
     """
     type: Annotated[Literal["raised", "cleared"], Field(title="Type")]
     rule: Annotated[str, Field(title="Rule")]
@@ -56,6 +97,10 @@ class AlertEventPublic(BaseModel):
     """
     Set when a replay, retraction or correction no longer derives this event.
     """
+    acknowledged: Acknowledgement | None = None
+    """
+    A raised event an operator acknowledged (POST /v1/alerts/{event_id}/ack).
+    """
 
 
 class AlertEventsPublic(BaseModel):
@@ -63,9 +108,13 @@ class AlertEventsPublic(BaseModel):
         populate_by_name=True,
     )
     items: Annotated[list[AlertEventPublic], Field(title="Items")]
-    next: Annotated[str | None, Field(title="Next")]
+    next: Annotated[str, Field(title="Next")]
     """
-    The cursor of the next page (pass as after=), or null at the end.
+    Where to read on: pass as `after=` for the next page, or to poll for new events. Given on every page, the last and an empty one too.
+    """
+    more: Annotated[bool, Field(title="More")]
+    """
+    Whether events after this page are there now (read on at once), or this page reached the end (poll `next` later).
     """
 
 
@@ -599,6 +648,17 @@ class OpenAlert(BaseModel):
     asset: Annotated[str, Field(title="Asset")]
     component: Annotated[str, Field(title="Component")]
     since: AlertEventPublic
+    """
+    The event that raised it (its `id` acknowledges it).
+    """
+
+
+class OpenAlertsPublic(BaseModel):
+    model_config = ConfigDict(
+        populate_by_name=True,
+    )
+    items: Annotated[list[OpenAlert], Field(title="Items")]
+    total: Annotated[int, Field(title="Total")]
 
 
 FromFleet = TypeAliasType(

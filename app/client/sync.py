@@ -311,14 +311,18 @@ class ResonanceClient:
     def poll_events(self, cursor: FeedCursor | None = None, asset: str | None = None,
                     type: Literal["raised", "cleared"] | None = None,
                     limit: int = 100) -> tuple[FeedCursor, Sequence[m.AlertEventPublic]]:
-        """Read the feed once from ``cursor``: the new cursor and the events not seen before
+        """Read the feed once from ``cursor``: the new cursor and the events after it
         (:mod:`app.client.feed`). Poll again with the new cursor, at once when it moved."""
         cursor = cursor if cursor is not None else FeedCursor()
         return advance(cursor, self.list_alert_events(cursor.after, asset, type, limit))
 
-    def list_open_alerts(self, asset: str | None = None) -> list[m.OpenAlert]:
+    def list_open_alerts(self, asset: str | None = None) -> m.OpenAlertsPublic:
         """The alerts open now: rules raised and not cleared, per asset and component."""
         return self.send(c.list_open_alerts(asset))
+
+    def acknowledge_alert(self, event_id: str, note: str | None = None) -> m.OpenAlert:
+        """Acknowledge the open alert raised by the event ``event_id`` (the first acknowledgement stands)."""
+        return self.send(c.acknowledge_alert(event_id, note))
 
     # --- webhooks ------------------------------------------------------------------------------
     def create_webhook(self, body: c.Body) -> m.WebhookPublic:

@@ -286,6 +286,10 @@ class AlertEvent(Base):
     evidence: Mapped[dict[str, Any]] = mapped_column(JSON)
     created_at: Mapped[datetime] = mapped_column(UTCDateTime, default=utcnow)
     superseded_at: Mapped[datetime | None] = mapped_column(UTCDateTime, nullable=True)
+    #: a raised event an operator acknowledged: when, by which key (its fingerprint), and a note
+    acknowledged_at: Mapped[datetime | None] = mapped_column(UTCDateTime, nullable=True)
+    acknowledged_by: Mapped[str | None] = mapped_column(String(100), nullable=True)
+    acknowledgement_note: Mapped[str | None] = mapped_column(String(500), nullable=True)
 
 
 class Webhook(Base):

@@ -106,10 +106,19 @@ class AlertRulesPublic(BaseModel):
     total: int
 
 
+class Acknowledgement(BaseModel):
+    """Who acknowledged an open alert, when, and what they noted."""
+
+    at: datetime
+    by: str = Field(description="The key that acknowledged it, by its fingerprint (key-…), or \"open\".")
+    note: str | None = None
+
+
 class AlertEventPublic(BaseModel):
     """One raised or cleared alert."""
 
     id: str = Field(description="Unique; a webhook receiver de-duplicates by it.")
+    position: int = Field(description="The event's place in the feed: `after=` this reads the events after it.")
     type: Literal["raised", "cleared"]
     rule: str = Field(description="The rule's id.")
     asset: str
@@ -120,18 +129,34 @@ class AlertEventPublic(BaseModel):
     time: datetime
     superseded_at: datetime | None = Field(
         default=None, description="Set when a replay, retraction or correction no longer derives this event.")
+    acknowledged: Acknowledgement | None = Field(
+        default=None, description="A raised event an operator acknowledged (POST /v1/alerts/{event_id}/ack).")
 
 
 class AlertEventsPublic(BaseModel):
     items: list[AlertEventPublic]
-    next: str | None = Field(description="The cursor of the next page (pass as after=), or null at the end.")
+    next: str = Field(description="Where to read on: pass as `after=` for the next page, or to poll for "
+                                  "new events. Given on every page, the last and an empty one too.")
+    more: bool = Field(description="Whether events after this page are there now (read on at once), "
+                                   "or this page reached the end (poll `next` later).")
 
 
 class OpenAlert(BaseModel):
     rule: str
     asset: str
     component: str
-    since: AlertEventPublic
+    since: AlertEventPublic = Field(description="The event that raised it (its `id` acknowledges it).")
+
+
+class OpenAlertsPublic(BaseModel):
+    items: list[OpenAlert]
+    total: int
+
+
+class AcknowledgementIn(StrictModel):
+    """Body of ``POST /v1/alerts/{event_id}/ack`` (optional)."""
+
+    note: str | None = Field(default=None, max_length=500, description="What the operator noted.")
 
 
 def _every_event_type() -> list[Literal["raised", "cleared"]]:

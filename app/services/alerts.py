@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import heapq
 import math
+import re
 import threading
 import uuid
 from collections import OrderedDict
@@ -55,7 +56,7 @@ from app.estimation.stats import weighted_quantiles
 from app.observability import ALERT_EVENTS
 from app.schemas.alerts import AlertRuleChange, AlertRuleIn
 from app.services import delivery_bell
-from app.services.errors import Invalid, NotFound
+from app.services.errors import Conflict, Invalid, NotFound
 
 _CONFIGS, _RULES, _EVENTS = table_of(AlertConfig), table_of(AlertRule), table_of(AlertEvent)
 _WEBHOOKS, _DELIVERIES, _COMPONENTS = table_of(Webhook), table_of(WebhookDelivery), table_of(Component)
@@ -257,7 +258,8 @@ def _event_row(tenant: str, rule_id: str, asset_id: str, component: str, seq: in
                evidence: dict[str, Any], at: datetime) -> dict[str, Any]:
     return {"id": str(uuid.uuid4()), "tenant": tenant, "rule_id": rule_id, "asset_id": asset_id,
             "component_id": component, "seq": seq, "type": kind, "cycles": float(cycles), "evidence": evidence,
-            "created_at": at, "superseded_at": None}
+            "created_at": at, "superseded_at": None, "acknowledged_at": None, "acknowledged_by": None,
+            "acknowledgement_note": None}
 
 
 def _delivery_rows(config: TenantConfig, events: Iterable[dict[str, Any]], at: datetime) -> list[dict[str, Any]]:
@@ -635,17 +637,34 @@ def delete_rule(session: Session, tenant: str, rule_id: str) -> None:
 
 # --- the feed --------------------------------------------------------------------------------
 
-def parse_cursor(after: str | None) -> int:
+#: An event id as the feed's ``after``: the feed reads on after that event.
+_EVENT_ID = re.compile(r"^[0-9a-f]{8}-[0-9a-f]{4}-[0-9a-f]{4}-[0-9a-f]{4}-[0-9a-f]{12}$")
+
+
+def parse_cursor(session: Session, tenant: str, after: str | None) -> int:
+    """The feed position ``after`` names: a position (digits), an event id of the tenant's, or the start."""
     if after is None or after == "":
         return 0
-    if not after.isdigit() or len(after) > 18:
-        raise Invalid.at(["query", "after"], "not a cursor of this feed")
-    return int(after)
+    if after.isdigit() and len(after) <= 18:
+        return int(after)
+    if _EVENT_ID.match(after):
+        position = session.scalar(select(AlertEvent.position)
+                                  .where(AlertEvent.tenant == tenant, AlertEvent.id == after))
+        if position is not None:
+            return int(position)
+        raise Invalid.at(["query", "after"], f"no event of this feed has the id {after}")
+    raise Invalid.at(["query", "after"], "not a cursor of this feed: a position (digits) or an event id")
 
 
 def list_events(session: Session, tenant: str, after: str | None, asset: str | None, kind: str | None,
-                limit: int) -> tuple[list[AlertEvent], str | None]:
-    query = select(AlertEvent).where(AlertEvent.tenant == tenant, AlertEvent.position > parse_cursor(after))
+                limit: int) -> tuple[list[AlertEvent], str, bool]:
+    """One page of the feed after ``after``: its events, the cursor to read on from, and whether more wait.
+
+    The cursor is the last event's position, or where the page started when it is empty, so a
+    reader that polls with it never reads an event twice nor skips one committed in order.
+    """
+    start = parse_cursor(session, tenant, after)
+    query = select(AlertEvent).where(AlertEvent.tenant == tenant, AlertEvent.position > start)
     if asset is not None:
         query = query.where(AlertEvent.asset_id == asset)
     if kind is not None:
@@ -653,7 +672,7 @@ def list_events(session: Session, tenant: str, after: str | None, asset: str | N
     rows = list(session.scalars(query.order_by(AlertEvent.position).limit(limit + 1)).all())
     more = len(rows) > limit
     rows = rows[:limit]
-    return rows, (str(rows[-1].position) if more else None)
+    return rows, str(rows[-1].position if rows else start), more
 
 
 def open_alerts(session: Session, tenant: str, asset: str | None = None) -> list[AlertEvent]:
@@ -668,6 +687,29 @@ def open_alerts(session: Session, tenant: str, asset: str | None = None) -> list
 
 
 def event_public(e: AlertEvent) -> dict[str, Any]:
-    return {"id": e.id, "type": e.type, "rule": e.rule_id, "asset": e.asset_id, "component": e.component_id,
-            "seq": e.seq, "cycles": e.cycles, "values": e.evidence, "time": e.created_at,
-            "superseded_at": e.superseded_at}
+    acknowledged = None if e.acknowledged_at is None else {
+        "at": e.acknowledged_at, "by": e.acknowledged_by, "note": e.acknowledgement_note}
+    return {"id": e.id, "position": e.position, "type": e.type, "rule": e.rule_id, "asset": e.asset_id,
+            "component": e.component_id, "seq": e.seq, "cycles": e.cycles, "values": e.evidence,
+            "time": e.created_at, "superseded_at": e.superseded_at, "acknowledged": acknowledged}
+
+
+def acknowledge(session: Session, tenant: str, key_name: str, event_id: str, note: str | None) -> AlertEvent:
+    """Acknowledge the open alert ``event_id`` raised; the first acknowledgement stands.
+
+    404 for an id that is no event of the tenant's, 409 for an event that raised no alert that
+    is open now (a cleared event, or an alert cleared or re-derived since).
+    """
+    with sqlite_write_turn(session):  # a measurement that clears it cannot come in between
+        event = session.scalar(select(AlertEvent).where(AlertEvent.tenant == tenant, AlertEvent.id == event_id))
+        if event is None:
+            session.rollback()
+            raise NotFound(f"event {event_id!r} not found")
+        if not any(e.id == event_id for e in open_alerts(session, tenant, event.asset_id)):
+            why = f"a {event.type} event" if event.type != "raised" else "cleared or derived again since"
+            session.rollback()
+            raise Conflict(f"event {event_id} raised no alert that is open now ({why})")
+        if event.acknowledged_at is None:
+            event.acknowledged_at, event.acknowledged_by, event.acknowledgement_note = utcnow(), key_name, note
+        session.commit()
+    return event

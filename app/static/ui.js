@@ -166,18 +166,21 @@
     if (!box) return Promise.resolve();
     return api("/v1/alerts" + (assetId ? "?asset=" + encodeURIComponent(assetId) : "")).then(function (r) {
       if (!r.ok) { box.innerHTML = '<p class="error">' + esc(problem(r)) + "</p>"; return; }
-      if (!r.data.length) { box.innerHTML = '<p class="muted" id="no-alerts">No open alerts.</p>'; return; }
+      var open = r.data.items;
+      if (!open.length) { box.innerHTML = '<p class="muted" id="no-alerts">No open alerts.</p>'; return; }
       box.innerHTML = '<table class="data" id="alerts-table"><thead><tr>' + (assetId ? "" : '<th scope="col">asset</th>') +
         '<th scope="col">component</th><th scope="col">condition</th><th scope="col" class="num">at cycles</th>' +
         '<th scope="col">since</th></tr></thead><tbody>' +
-        r.data.map(function (a) {
+        open.map(function (a) {
           var v = a.since.values || {};
           var what = Object.keys(v).filter(function (k) { return k !== "hysteresis"; }).map(function (k) {
             return esc(k) + " " + esc(typeof v[k] === "number" ? +v[k].toPrecision(4) : String(v[k]));
           }).join(", ");
           return '<tr data-alert="' + esc(a.rule) + '">' + (assetId ? "" : '<td><a href="/ui/assets/' + encodeURIComponent(a.asset) +
             '">' + esc(a.asset) + "</a></td>") + "<td>" + esc(a.component) + "</td><td>" + what + '</td><td class="num">' +
-            cyc(a.since.cycles) + "</td><td>" + esc(a.since.time) + "</td></tr>";
+            cyc(a.since.cycles) + "</td><td>" + esc(a.since.time) +
+            (a.since.acknowledged ? ' <span class="muted">(acknowledged by ' + esc(a.since.acknowledged.by) + ")</span>" : "") +
+            "</td></tr>";
         }).join("") + "</tbody></table>";
     });
   }

@@ -40,7 +40,8 @@ def _events(client, headers=None, **params):
         assert r.status_code == 200, r.text
         page = r.json()
         items += page["items"]
-        if page["next"] is None:
+        assert page["next"] is not None  # every page says where to read on
+        if not page["more"]:
             return items
         after = page["next"]
 
@@ -89,7 +90,7 @@ def test_a_risk_rule_fires_once_as_the_risk_crosses_and_clears_when_relaxed(clie
     assert raised["values"]["failure_probability"] >= 0.2 and raised["values"]["at_least"] == 0.2
     rul = client.get(f"/v1/assets/{aid}/rul", params={"horizon_cycles": 1000}).json()
     assert rul["components"][0]["failure_probability"]["p"] >= 0.2
-    assert [a["since"]["id"] for a in client.get("/v1/alerts").json()] == [raised["id"]]
+    assert [a["since"]["id"] for a in client.get("/v1/alerts").json()["items"]] == [raised["id"]]
 
     r = client.patch(f"/v1/alert-rules/{rule['id']}", json={"condition": {
         "failure_probability": {"horizon_cycles": 1000, "at_least": 0.99}}})
@@ -98,7 +99,7 @@ def test_a_risk_rule_fires_once_as_the_risk_crosses_and_clears_when_relaxed(clie
     events = _events(client)
     assert [e["type"] for e in events] == ["raised", "cleared"]
     assert events[1]["values"]["at_least"] == 0.99 and events[1]["values"]["failure_probability"] < 0.99 * 0.9
-    assert client.get("/v1/alerts").json() == []
+    assert client.get("/v1/alerts").json() == {"items": [], "total": 0}
     assert [e["type"] for e in _events(client, type="cleared")] == ["cleared"]
 
 
@@ -108,13 +109,90 @@ def test_the_feed_pages_by_cursor_and_filters_by_asset(client):
     for aid in (first, second):
         _post(client, aid, plate_measurements(3))
     page = client.get("/v1/events", params={"limit": 1}).json()
-    assert len(page["items"]) == 1 and page["next"] is not None
+    assert len(page["items"]) == 1 and page["more"] and page["next"] == str(page["items"][0]["position"])
     rest = client.get("/v1/events", params={"after": page["next"], "limit": 100}).json()
-    assert rest["next"] is None and len(rest["items"]) == 1
+    assert not rest["more"] and len(rest["items"]) == 1 and rest["next"] == str(rest["items"][0]["position"])
     assert {e["asset"] for e in page["items"] + rest["items"]} == {first, second}
     assert [e["asset"] for e in _events(client, asset=second)] == [second]
     r = client.get("/v1/events", params={"after": "not-a-cursor"})
     assert r.status_code == 422 and r.json()["errors"][0]["loc"] == ["query", "after"]
+
+
+def test_a_reader_polling_its_cursor_across_empty_pages_reads_every_event_once(client):
+    """Every page, the last and an empty one too, says where to read on; polling that cursor
+    later reads exactly the events written meanwhile, in order, none twice."""
+    first, second = _asset(client, name="a"), _asset(client, name="b")
+    _rule(client, {"condition": {"crack_mean_m": {"at_least": 0.0101}}})
+    empty = client.get("/v1/events").json()
+    assert empty == {"items": [], "next": "0", "more": False}
+    cursor, seen = empty["next"], []
+    for aid in (first, second):
+        _post(client, aid, plate_measurements(3))
+        page = client.get("/v1/events", params={"after": cursor, "limit": 1}).json()
+        while True:
+            seen += page["items"]
+            cursor = page["next"]
+            if not page["more"]:
+                break
+            page = client.get("/v1/events", params={"after": cursor, "limit": 1}).json()
+        again = client.get("/v1/events", params={"after": cursor}).json()  # nothing new: stays put
+        assert again["items"] == [] and again["next"] == cursor and not again["more"]
+    assert [e["asset"] for e in seen] == [first, second]
+    positions = [e["position"] for e in seen]
+    assert positions == sorted(positions) and len(set(positions)) == 2
+    assert [e["id"] for e in seen] == [e["id"] for e in _events(client)]
+
+
+def test_the_feed_reads_on_after_an_event_given_by_its_id(client):
+    """A webhook receiver knows events by id: after=<id> reads the events after that one."""
+    aid = _asset(client)
+    _rule(client, {"asset_id": aid, "condition": {"crack_mean_m": {"at_least": 0.0101}}})
+    _rule(client, {"asset_id": aid, "condition": {"crack_mean_m": {"at_least": 0.0102}}})
+    _post(client, aid, plate_measurements(6))
+    events = _events(client)
+    assert len(events) == 2
+    after_first = client.get("/v1/events", params={"after": events[0]["id"]}).json()
+    assert [e["id"] for e in after_first["items"]] == [events[1]["id"]]
+    assert client.get("/v1/events", params={"after": events[1]["id"]}).json()["items"] == []
+    unknown = client.get("/v1/events", params={"after": "00000000-0000-4000-8000-000000000000"})
+    assert unknown.status_code == 422 and unknown.json()["errors"][0]["loc"] == ["query", "after"]
+
+
+def test_acknowledging_an_open_alert_records_who_and_when_once(keyed_client):
+    acme = {"X-API-Key": "k-acme"}
+    aid = _asset(keyed_client, headers=acme)
+    _rule(keyed_client, {"asset_id": aid, "condition": {"crack_mean_m": {"at_least": 0.0101}}}, headers=acme)
+    _post(keyed_client, aid, plate_measurements(2), headers=acme)
+    (alert,) = keyed_client.get("/v1/alerts", headers=acme).json()["items"]
+    assert alert["since"]["acknowledged"] is None
+    event_id = alert["since"]["id"]
+    r = keyed_client.post(f"/v1/alerts/{event_id}/ack", json={"note": "crew on it"}, headers=acme)
+    assert r.status_code == 200, r.text
+    ack = r.json()["since"]["acknowledged"]
+    assert ack["by"].startswith("key-") and "k-acme" not in ack["by"] and ack["note"] == "crew on it"
+    again = keyed_client.post(f"/v1/alerts/{event_id}/ack", headers=acme)  # no body; the first stands
+    assert again.status_code == 200 and again.json()["since"]["acknowledged"] == ack
+    (listed,) = keyed_client.get("/v1/alerts", headers=acme).json()["items"]
+    assert listed["since"]["acknowledged"] == ack
+    (event,) = _events(keyed_client, headers=acme)
+    assert event["acknowledged"] == ack
+    # another tenant cannot see or acknowledge it
+    assert_problem(keyed_client.post(f"/v1/alerts/{event_id}/ack", headers={"X-API-Key": "k-zeta"}), 404)
+
+
+def test_only_an_open_alert_can_be_acknowledged(client):
+    aid = _asset(client)
+    rule = _rule(client, {"asset_id": aid, "condition": {"crack_mean_m": {"at_least": 0.0101}}})
+    _post(client, aid, plate_measurements(2))
+    assert client.delete(f"/v1/alert-rules/{rule['id']}").status_code == 204
+    raised, cleared = _events(client)
+    for event in (raised, cleared):
+        problem = assert_problem(client.post(f"/v1/alerts/{event['id']}/ack"), 409)
+        assert event["id"] in problem["detail"]
+    assert _events(client)[0]["acknowledged"] is None
+    assert_problem(client.post("/v1/alerts/nope/ack"), 404)
+    long_note = client.post(f"/v1/alerts/{raised['id']}/ack", json={"note": "x" * 501})
+    assert_problem(long_note, 422, ["body", "note"])
 
 
 def test_ndjson_and_websocket_measurements_raise_events_too(client):
@@ -157,7 +235,7 @@ def test_a_retraction_rederives_the_events_from_the_retracted_measurement_on(cli
     assert events[0]["id"] == raised[0]["id"] and events[0]["superseded_at"] is not None
     live = [e for e in events if e["superseded_at"] is None]
     assert [e["type"] for e in live] == ["raised"] and live[0]["seq"] > seq
-    assert [a["since"]["id"] for a in client.get("/v1/alerts").json()] == [live[0]["id"]]
+    assert [a["since"]["id"] for a in client.get("/v1/alerts").json()["items"]] == [live[0]["id"]]
 
 
 def test_deleting_a_rule_clears_what_it_holds_open(client):
@@ -187,7 +265,7 @@ def test_another_tenant_sees_none_of_it(keyed_client):
     _post(keyed_client, aid, plate_measurements(2), headers=acme)
     assert len(_events(keyed_client, headers=acme)) == 1
     assert _events(keyed_client, headers=zeta) == []
-    assert keyed_client.get("/v1/alerts", headers=zeta).json() == []
+    assert keyed_client.get("/v1/alerts", headers=zeta).json() == {"items": [], "total": 0}
     assert keyed_client.get("/v1/alert-rules", headers=zeta).json()["total"] == 0
     assert keyed_client.get(f"/v1/alert-rules/{rule['id']}", headers=zeta).status_code == 404
     assert keyed_client.delete(f"/v1/alert-rules/{rule['id']}", headers=zeta).status_code == 404
@@ -232,9 +310,9 @@ def test_the_dashboard_shows_open_alerts_on_the_fleet_and_asset_pages(client):
     assert 'id="alerts"' in client.get("/ui/").text
     script = client.get("/ui/static/ui.js").text
     assert "/v1/alerts" in script and "asset-alerts" in script
-    (alert,) = client.get("/v1/alerts", params={"asset": aid}).json()
+    (alert,) = client.get("/v1/alerts", params={"asset": aid}).json()["items"]
     assert alert["asset"] == aid and alert["since"]["type"] == "raised"
-    assert client.get("/v1/alerts", params={"asset": "someone-else"}).json() == []
+    assert client.get("/v1/alerts", params={"asset": "someone-else"}).json()["items"] == []
 
 
 def test_a_rule_created_on_one_worker_is_evaluated_by_the_other(tmp_path):

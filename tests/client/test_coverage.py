@@ -29,7 +29,8 @@ OPERATIONS = {op["operationId"]: (method.upper(), path, op)
 #: a value for each required parameter of the operations, by name
 PLACEHOLDERS: dict[str, Any] = {
     "system_id": "sys-1", "asset_id": "asset-1", "name": "rotors", "fit_id": "fit-1", "rule_id": "rule-1",
-    "webhook_id": "hook-1", "seq": 7, "budget": 100, "definition": {"name": "s", "units": []}, "body": {},
+    "webhook_id": "hook-1", "event_id": "ev-1", "seq": 7, "budget": 100, "definition": {"name": "s", "units": []},
+    "body": {},
     "xfmv": b"<FM/>", "measurements": [{"component": "c1", "cycles": 1.0, "value": 0.01}],
 }
 #: optional arguments an operation needs to be valid at all

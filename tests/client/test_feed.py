@@ -1,9 +1,9 @@
-"""Reading the event feed: every event once, in order, across empty pages, restarts and either cursor rule.
+"""Reading the event feed: every event once, in order, across empty pages and restarts.
 
-Two fake feeds answer ``GET /v1/events`` from a list of events with positions: the service's
-rule today (``next`` is null on the last page) and the rule of a feed that gives every page a
-cursor (``next`` is the last position read, or the ``after`` given on an empty page). The
-reader (:func:`app.client.feed.advance`, through ``poll_events``) must give the same events for both.
+A fake feed answers ``GET /v1/events`` from a list of events with positions, by the service's
+rule: every page names ``next`` (the last position read, or the ``after`` given on an empty
+page) and ``more``. The reader is :func:`app.client.feed.advance`, through ``poll_events``.
+(Against the service itself: tests/api/test_alerts.py.)
 """
 
 from __future__ import annotations
@@ -19,18 +19,17 @@ from app.client.models import AlertEventsPublic
 
 
 def _event(position: int) -> dict:
-    return {"id": f"ev-{position}", "type": "raised" if position % 2 else "cleared", "rule": "rule-1",
-            "asset": "a1", "component": "c1", "seq": position, "cycles": 100.0 * position,
+    return {"id": f"ev-{position}", "position": position, "type": "raised" if position % 2 else "cleared",
+            "rule": "rule-1", "asset": "a1", "component": "c1", "seq": position, "cycles": 100.0 * position,
             "values": {"crack_mean_m": 0.02, "at_least": 0.02}, "time": "2026-12-18T10:55:14Z",
-            "superseded_at": None}
+            "superseded_at": None, "acknowledged": None}
 
 
 class Feed:
-    """The event feed of a service, in memory; ``always_next`` picks the cursor rule."""
+    """The event feed of a service, in memory."""
 
-    def __init__(self, always_next: bool) -> None:
+    def __init__(self) -> None:
         self.events: list[dict] = []
-        self.always_next = always_next
         self.afters: list[str | None] = []
 
     def add(self, n: int) -> None:
@@ -43,11 +42,8 @@ class Feed:
         self.afters.append(after)
         rows = [e for e in self.events if e["seq"] > int(after or 0)][:limit + 1]
         more, rows = len(rows) > limit, rows[:limit]
-        if self.always_next:
-            cursor: str | None = str(rows[-1]["seq"]) if rows else (after or "0")
-        else:
-            cursor = str(rows[-1]["seq"]) if more else None
-        return httpx.Response(200, json={"items": rows, "next": cursor})
+        cursor = str(rows[-1]["seq"]) if rows else (after or "0")
+        return httpx.Response(200, json={"items": rows, "next": cursor, "more": more})
 
 
 def _read(client: ResonanceClient, cursor: FeedCursor, limit: int = 2) -> tuple[FeedCursor, list[str]]:
@@ -61,9 +57,8 @@ def _read(client: ResonanceClient, cursor: FeedCursor, limit: int = 2) -> tuple[
         cursor = moved
 
 
-@pytest.mark.parametrize("always_next", [False, True], ids=["next-null-at-the-end", "a-cursor-on-every-page"])
-def test_every_event_once_across_empty_pages_and_a_restart(always_next: bool) -> None:
-    feed = Feed(always_next)
+def test_every_event_once_across_empty_pages_and_a_restart() -> None:
+    feed = Feed()
     with ResonanceClient("http://svc", transport=httpx.MockTransport(feed)) as client:
         cursor, ids = _read(client, FeedCursor())
         assert ids == []  # an empty feed: nothing, and the cursor stays where it was
@@ -83,26 +78,24 @@ def test_every_event_once_across_empty_pages_and_a_restart(always_next: bool) ->
     assert all(after is None or after.isdigit() for after in feed.afters)
 
 
-def test_the_cursor_moves_only_when_a_page_names_a_next() -> None:
-    page = AlertEventsPublic.model_validate({"items": [_event(1), _event(2)], "next": "2"})
+def test_the_cursor_is_the_pages_next() -> None:
+    page = AlertEventsPublic.model_validate({"items": [_event(1), _event(2)], "next": "2", "more": True})
     moved, new = advance(FeedCursor(), page)
     assert (moved, [e.id for e in new]) == (FeedCursor("2"), ["ev-1", "ev-2"])
-    last = AlertEventsPublic.model_validate({"items": [_event(3)], "next": None})
-    stay, new = advance(moved, last)
-    assert stay == FeedCursor("2", frozenset({"ev-3"})) and [e.id for e in new] == ["ev-3"]
-    again, new = advance(stay, last)
-    assert again == stay and list(new) == []
+    empty = AlertEventsPublic.model_validate({"items": [], "next": "2", "more": False})
+    assert advance(moved, empty) == (moved, [])
 
 
 def test_a_cursor_file_that_is_not_one_is_refused() -> None:
-    for text in ("[]", '{"after": 3}', '{"after": "3", "seen": "ev-1"}', "not json"):
+    for text in ("[]", '{"after": 3}', "not json"):
         with pytest.raises(ValueError):
             FeedCursor.from_json(text)
     assert FeedCursor.from_json('{"after": null}') == FeedCursor()
+    assert FeedCursor.from_json('{"after": "3", "seen": ["ev-1"]}') == FeedCursor("3")  # an older file
 
 
 def test_the_async_client_reads_the_feed_the_same_way() -> None:
-    feed = Feed(always_next=False)
+    feed = Feed()
     feed.add(3)
 
     async def run() -> list[str]:

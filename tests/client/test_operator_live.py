@@ -74,10 +74,16 @@ def test_alert_rules_events_and_open_alerts_through_the_client(client: Resonance
     assert [e.id for e in events] == [page.items[0].id]
     again, events = client.poll_events(cursor, asset=aid)
     assert list(events) == [] and again.after == cursor.after
-    (alert,) = client.list_open_alerts(aid)
+    (alert,) = client.list_open_alerts(aid).items
     assert isinstance(alert, OpenAlert) and alert.rule == rule.id and alert.since.id == page.items[0].id
+    acked = client.acknowledge_alert(alert.since.id, "seen")
+    assert acked.since.acknowledged is not None and acked.since.acknowledged.note == "seen"
+    assert client.acknowledge_alert(alert.since.id).since.acknowledged == acked.since.acknowledged
     client.delete_alert_rule(rule.id)
-    assert client.list_open_alerts(aid) == []
+    assert client.list_open_alerts(aid).items == []
+    with pytest.raises(ResonanceError) as exc:
+        client.acknowledge_alert(alert.since.id)
+    assert exc.value.status == 409
     with pytest.raises(ResonanceError) as exc:
         client.read_alert_rule(rule.id)
     assert exc.value.status == 404
@@ -117,6 +123,7 @@ def test_the_async_client_covers_alerts_and_webhooks(server: LiveServer, client:
                 "polled": await c.poll_events(None, asset=aid), "hooks": await c.list_webhooks(),
                 "hook": await c.read_webhook(hook.id), "deliveries": await c.list_webhook_deliveries(hook.id)}
             await c.delete_webhook(hook.id)
+            out["acked"] = await c.acknowledge_alert(out["open"].items[0].since.id)  # type: ignore[attr-defined]
             await c.delete_alert_rule(rule.id)
             out["after"] = await c.list_open_alerts(aid)
             return out
@@ -125,20 +132,21 @@ def test_the_async_client_covers_alerts_and_webhooks(server: LiveServer, client:
     assert isinstance(out["rules"], AlertRulesPublic) and out["rule"] == rule
     assert out["changed"].hysteresis == 0.3  # type: ignore[attr-defined]
     assert [e.type for e in out["events"].items] == ["raised"]  # type: ignore[attr-defined]
-    assert len(out["open"]) == 1 and len(out["polled"][1]) == 1  # type: ignore[arg-type,index]
-    assert isinstance(out["deliveries"], WebhookDeliveriesPublic) and out["after"] == []
+    assert out["open"].total == 1 and len(out["polled"][1]) == 1  # type: ignore[attr-defined,index]
+    assert out["acked"].since.acknowledged is not None  # type: ignore[attr-defined]
+    assert isinstance(out["deliveries"], WebhookDeliveriesPublic) and out["after"].items == []  # type: ignore
 
 
 def test_the_operator_commands(server: LiveServer, client: ResonanceClient, tmp_path: Path) -> None:
     aid, rule = _raised(client, "cli-alerts")
-    acks = tmp_path / "acks.json"
-    code, out, err = run(server, "alerts", "list", "--asset", aid, "--ack-file", str(acks))
+    code, out, err = run(server, "alerts", "list", "--asset", aid)
     assert (code, err) == (0, "") and "open alerts (1)" in out and "crack_mean_m" in out
-    (alert,) = client.list_open_alerts(aid)
-    code, out, _ = run(server, "alerts", "ack", alert.since.id[:12], "--ack-file", str(acks))
+    (alert,) = client.list_open_alerts(aid).items
+    code, out, _ = run(server, "alerts", "ack", alert.since.id[:12], "--note", "crew informed")
     assert code == 0 and out.startswith(f"acknowledged {alert.since.id}")
-    code, out, _ = run(server, "alerts", "list", "--asset", aid, "--unacked", "--ack-file", str(acks))
+    code, out, _ = run(server, "alerts", "list", "--asset", aid, "--unacked")
     assert code == 0 and "open alerts (0)" in out
+    assert client.list_open_alerts(aid).items[0].since.acknowledged.note == "crew informed"  # type: ignore
 
     cursor = tmp_path / "cursor.json"
     follow = ["events", "follow", "--once", "--json", "--asset", aid, "--cursor-file", str(cursor)]

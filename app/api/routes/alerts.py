@@ -7,11 +7,12 @@ from typing import Annotated, Literal
 
 from fastapi import APIRouter, Path, Query, Response, status
 
-from app.api.deps import SessionDep, TenantDep
+from app.api.deps import CallerDep, SessionDep, TenantDep
 from app.api.openapi_extras import operation_id
 from app.api.problems import located_in, problem_responses
-from app.db.models import AlertRule
+from app.db.models import AlertEvent, AlertRule
 from app.schemas.alerts import (
+    AcknowledgementIn,
     AlertEventPublic,
     AlertEventsPublic,
     AlertRuleChange,
@@ -19,6 +20,7 @@ from app.schemas.alerts import (
     AlertRulePublic,
     AlertRulesPublic,
     OpenAlert,
+    OpenAlertsPublic,
 )
 from app.schemas.common import Limit, Offset
 from app.services import alerts as service
@@ -78,28 +80,49 @@ def delete_alert_rule(rule_id: RuleId, session: SessionDep, tenant: TenantDep) -
     return Response(status_code=status.HTTP_204_NO_CONTENT)
 
 
+#: The feed's ``after``: a position (digits) or an event id.
+CURSOR_PATTERN = r"^([0-9]{0,18}|[0-9a-f]{8}-[0-9a-f]{4}-[0-9a-f]{4}-[0-9a-f]{4}-[0-9a-f]{12})$"
+
+
 @events_router.get("/events", response_model=AlertEventsPublic,
                    summary="The feed of raised and cleared alerts, oldest first, by cursor",
                    responses=problem_responses(422))
 def list_alert_events(
     session: SessionDep, tenant: TenantDep,
-    after: Annotated[str | None, Query(pattern=r"^[0-9]{0,18}$",
-                                       description="The `next` of the previous page.")] = None,
+    after: Annotated[str | None, Query(pattern=CURSOR_PATTERN, max_length=36,
+                                       description="Read the events after this: a page's `next`, an event's "
+                                                   "`position`, or an event's `id`.")] = None,
     asset: Annotated[str | None, Query(max_length=36, description="Only this asset's events.")] = None,
     type: Annotated[Literal["raised", "cleared"] | None, Query(description="Only this type.")] = None,
     limit: Limit = 100,
 ) -> AlertEventsPublic:
-    rows, cursor = service.list_events(session, tenant, after, asset, type, limit)
-    return AlertEventsPublic(items=[AlertEventPublic(**service.event_public(r)) for r in rows], next=cursor)
+    rows, cursor, more = service.list_events(session, tenant, after, asset, type, limit)
+    return AlertEventsPublic(items=[AlertEventPublic(**service.event_public(r)) for r in rows], next=cursor,
+                             more=more)
 
 
-@events_router.get("/alerts", response_model=list[OpenAlert],
+def _open_alert(e: AlertEvent) -> OpenAlert:
+    return OpenAlert(rule=e.rule_id, asset=e.asset_id, component=e.component_id,
+                     since=AlertEventPublic(**service.event_public(e)))
+
+
+@events_router.get("/alerts", response_model=OpenAlertsPublic,
                    summary="The alerts open now: rules raised and not cleared, per asset and component",
                    responses=problem_responses(422))
 def list_open_alerts(
     session: SessionDep, tenant: TenantDep,
     asset: Annotated[str | None, Query(max_length=36, description="Only this asset's alerts.")] = None,
-) -> list[OpenAlert]:
-    return [OpenAlert(rule=e.rule_id, asset=e.asset_id, component=e.component_id,
-                      since=AlertEventPublic(**service.event_public(e)))
-            for e in service.open_alerts(session, tenant, asset)]
+) -> OpenAlertsPublic:
+    items = [_open_alert(e) for e in service.open_alerts(session, tenant, asset)]
+    return OpenAlertsPublic(items=items, total=len(items))
+
+
+@events_router.post("/alerts/{event_id}/ack", response_model=OpenAlert,
+                    summary="Acknowledge an open alert, by the id of the event that raised it",
+                    responses=problem_responses(404, 409, 422))
+def acknowledge_alert(event_id: Annotated[str, Path(max_length=36, description="The raising event's id.")],
+                      session: SessionDep, caller: CallerDep, body: AcknowledgementIn | None = None) -> OpenAlert:
+    """The first acknowledgement stands (a repeat answers it again); the alert stays open until its
+    rule clears it, and a new raise of the rule is a new alert to acknowledge."""
+    note = body.note if body is not None else None
+    return _open_alert(service.acknowledge(session, caller.tenant, caller.key_name, event_id, note))
