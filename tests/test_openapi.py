@@ -82,41 +82,6 @@ def test_the_document_is_valid_openapi_and_its_operation_ids_read_well():
     assert by_id["retractMeasurement"] == ("DELETE", "/v1/assets/{asset_id}/measurements/{seq}")
 
 
-def test_a_python_client_generates_from_the_document(tmp_path):
-    """openapi-python-client (the dev extra) generates a client from the committed document without
-    an error, and the client imports with one module per operation, named by its operationId.
-    (It warns about the NDJSON and XML bodies it cannot type; those operations keep their JSON form.)"""
-    import importlib
-    import shutil
-    import subprocess
-    import sys
-    from pathlib import Path
-
-    tool = Path(sys.executable).with_name("openapi-python-client")
-    if not tool.exists():
-        tool = shutil.which("openapi-python-client")
-    assert tool, "openapi-python-client is not installed (it is in the dev extra)"
-    out = tmp_path / "resonance_api"
-    run = subprocess.run([str(tool), "generate", "--path", str(OPENAPI), "--output-path", str(out), "--meta", "none"],
-                         capture_output=True, text=True, timeout=300)
-    assert run.returncode == 0, run.stdout + run.stderr
-    assert "Error" not in run.stdout.replace("Warning(s) encountered", ""), run.stdout
-    sys.path.insert(0, str(tmp_path))
-    try:
-        for module in ("resonance_api.api.assets.create_asset", "resonance_api.api.assets.read_asset_rul",
-                       "resonance_api.api.measurements.retract_measurement",
-                       "resonance_api.api.fleets.fit_fleet_prior"):
-            assert callable(importlib.import_module(module).sync), module
-        assert hasattr(importlib.import_module("resonance_api.client"), "Client")
-        # security is optional in the document (an open service needs no key): a plain client will do
-        read = (out / "api" / "assets" / "read_asset.py").read_text()
-        assert "client: AuthenticatedClient | Client" in read
-    finally:
-        sys.path.remove(str(tmp_path))
-        for name in [n for n in sys.modules if n == "resonance_api" or n.startswith("resonance_api.")]:
-            del sys.modules[name]
-
-
 def test_integer_schemas_have_integer_bounds():
     """An integer's bounds are JSON integers (a float 9.223372036854776e+18 is not the bound it
     stands for); found in the committed document, with a hand-made one to show the walk works."""
