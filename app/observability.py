@@ -15,8 +15,6 @@ it is one number however many processes serve.
 
 from __future__ import annotations
 
-import contextvars
-import json
 import logging
 import os
 import re
@@ -25,12 +23,13 @@ import time
 import urllib.parse
 import uuid
 from collections.abc import Callable, Iterator
-from datetime import datetime, timezone
 
 from prometheus_client import CollectorRegistry, Counter, Histogram, generate_latest
 from prometheus_client.core import GaugeMetricFamily, Metric
 from prometheus_client.multiprocess import MultiProcessCollector
 from starlette.types import ASGIApp, Message, Receive, Scope, Send
+
+from app.log_lines import JsonFormatter, request_id_var
 
 REGISTRY = CollectorRegistry(auto_describe=True)
 
@@ -104,30 +103,7 @@ def metrics_text() -> bytes:
     registry.register(ACTIVE_ASSETS)
     return generate_latest(registry)
 
-request_id_var: contextvars.ContextVar[str | None] = contextvars.ContextVar("request_id", default=None)
 _REQUEST_ID_RE = re.compile(r"^[A-Za-z0-9._:-]{1,128}$")
-
-
-class JsonFormatter(logging.Formatter):
-    """One JSON object per log line, with the current request id."""
-
-    def format(self, record: logging.LogRecord) -> str:
-        entry = {
-            "ts": datetime.fromtimestamp(record.created, timezone.utc).isoformat(),
-            "level": record.levelname,
-            "logger": record.name,
-            "msg": record.getMessage(),
-            "pid": record.process,
-        }
-        rid = request_id_var.get()
-        if rid:
-            entry["request_id"] = rid
-        for key in ("method", "path", "status", "duration_ms"):
-            if hasattr(record, key):
-                entry[key] = getattr(record, key)
-        if record.exc_info:
-            entry["exc"] = self.formatException(record.exc_info)
-        return json.dumps(entry)
 
 
 def configure_logging(level: str) -> None:

@@ -47,6 +47,8 @@ from typing import Any
 import uvicorn
 from uvicorn.config import STARTUP_FAILURE
 
+from app.log_lines import server_log_config
+
 log = logging.getLogger("uvicorn.error")
 
 #: A worker's report: connections received so far, connections open now (network order).
@@ -360,7 +362,10 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--workers", type=int, default=1, help="worker processes (default 1)")
     parser.add_argument("--log-level", default="info",
                         choices=["critical", "error", "warning", "info", "debug", "trace"])
-    parser.add_argument("--no-access-log", action="store_true", help="no uvicorn access log lines")
+    access = parser.add_mutually_exclusive_group()
+    access.add_argument("--access-log", action="store_true",
+                        help="uvicorn's access lines too (the application logs every request as JSON already)")
+    access.add_argument("--no-access-log", action="store_true", help="no uvicorn access lines (the default)")
     parser.add_argument("--timeout-graceful-shutdown", type=float, default=GRACE_S, metavar="SECONDS",
                         help=f"after a stop, how long open requests may run before they are cancelled "
                              f"(default {GRACE_S:g}); streams end at once, and a worker still running "
@@ -379,7 +384,10 @@ def main(argv: Sequence[str] | None = None) -> int:
         build_parser().error("--workers must be at least 1")
     if args.timeout_graceful_shutdown < 0:
         build_parser().error("--timeout-graceful-shutdown must be at least 0")
-    options: dict[str, Any] = {"log_level": args.log_level, "access_log": not args.no_access_log,
+    # uvicorn's own lines as JSON, like the application's (one format on stderr); its access
+    # lines only when asked for, as app.access already logs each request with its id and time
+    options: dict[str, Any] = {"log_level": args.log_level, "access_log": args.access_log,
+                               "log_config": server_log_config(args.log_level),
                                "timeout_graceful_shutdown": args.timeout_graceful_shutdown}
     if args.workers == 1:
         server = BoundedStopServer(uvicorn.Config(args.app, host=args.host, port=args.port, **options))

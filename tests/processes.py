@@ -50,7 +50,7 @@ class Served:
             self.proc = subprocess.Popen(
                 [sys.executable, "-m", "app.serve", app, "--host", "127.0.0.1", "--port", str(self.port),
                  "--workers", str(workers), "--log-level", log_level,
-                 *(() if access_log else ("--no-access-log",)), *options],
+                 *(("--access-log",) if access_log else ()), *options],
                 cwd=REPO, env=env, stdout=out, stderr=subprocess.STDOUT, start_new_session=True)
 
     def wait_started(self, workers: int, timeout: float = 60) -> None:

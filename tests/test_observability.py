@@ -121,11 +121,43 @@ def test_a_real_server_logs_no_key_at_its_most_verbose(tmp_path: Path):
                     '"GET /v1/assets?api%5Fkey=[redacted] HTTP/1.1" 200',
                     f'"GET /ui/assets/{asset_id}/events HTTP/1.1" 200']
         deadline = time.monotonic() + 20
-        while not all(line in srv.log.read_text() for line in expected) and time.monotonic() < deadline:
+        while not all(line in _messages(srv.log) for line in expected) and time.monotonic() < deadline:
             time.sleep(0.1)
     finally:
         srv.stop()
-    log = srv.log.read_text()
-    assert [line for line in expected if line not in log] == []
-    assert "scope=" in log  # the trace level wrote whole scopes, headers and all
+    log, messages = srv.log.read_text(), _messages(srv.log)
+    assert [line for line in expected if line not in messages] == []
+    assert "scope=" in messages  # the trace level wrote whole scopes, headers and all
     assert secret not in log
+
+
+def _messages(log: Path) -> str:
+    """The messages of a server's log, one per line: every line of it is a JSON object."""
+    lines = [line for line in log.read_text().splitlines() if line.strip()]
+    return "\n".join(json.loads(line)["msg"] for line in lines)
+
+
+def test_every_line_a_real_server_writes_is_json(tmp_path: Path):
+    """uvicorn's own lines (start, stop, access lines when asked for) come as the application's
+    JSON lines, so a log shipper reads one format."""
+    srv = Served(tmp_path, workers=1, access_log=True)
+    try:
+        srv.wait_started(1)
+        conn = srv.connect()
+        conn.request("GET", "/healthz")
+        assert conn.getresponse().status == 200
+        conn.close()
+    finally:
+        srv.stop()
+    entries = [json.loads(line) for line in srv.log.read_text().splitlines() if line.strip()]
+    loggers = {e["logger"] for e in entries}
+    assert {"uvicorn.error", "uvicorn.access", "app.access"} <= loggers
+    assert any("Application startup complete" in e["msg"] for e in entries)
+    assert all({"ts", "level", "logger", "msg", "pid"} <= set(e) for e in entries)
+
+
+def test_uvicorn_access_lines_are_off_unless_asked_for():
+    from app.serve import build_parser
+
+    assert build_parser().parse_args([]).access_log is False
+    assert build_parser().parse_args(["--access-log"]).access_log is True
