@@ -10,6 +10,7 @@ request, such as the JSON/NDJSON measurement ingest) are added to the components
 
 from __future__ import annotations
 
+import json
 from typing import Any
 
 from fastapi import FastAPI
@@ -80,6 +81,60 @@ def problem_422(schema: dict[str, Any]) -> None:
         schemas.pop(name, None)
 
 
+#: The component a request describes: the schemas under it declare no ``default``s (below).
+COMPONENT_ROOT = "ComponentCreate"
+UNSET_NOTE = """
+
+A field left out is resolved by the service when the component is created: copied from the
+fleet for a prior `from_fleet` (its noise levels and disturbance settings), otherwise the
+value its description names. The answer (`GET /v1/assets/{id}`) shows every resolved value.
+Send only the fields you mean: a value sent is taken as explicit, and wins over the fleet's."""
+
+
+def _referenced(node: Any, out: set[str]) -> set[str]:
+    if isinstance(node, dict):
+        for key, value in node.items():
+            if key == "$ref" and isinstance(value, str):
+                out.add(value.rsplit("/", 1)[-1])
+            else:
+                _referenced(value, out)
+    elif isinstance(node, list):
+        for value in node:
+            _referenced(value, out)
+    return out
+
+
+def defaults_as_text(schema: dict[str, Any]) -> None:
+    """No ``default`` in the schemas of a component's body: each one is said in words instead.
+
+    A client generated from the document sends every field that declares a default, and the
+    service takes a field sent as explicit, so a generated body would override what a fleet
+    supplies (``process_noise``, ``liu_west``…) with the engine's own value. Without the
+    keyword the generated field is unset and not sent, as a hand-written dict would leave it.
+    """
+    schemas = schema.get("components", {}).get("schemas", {})
+    if COMPONENT_ROOT not in schemas:
+        return
+    seen: set[str] = set()
+    todo = [COMPONENT_ROOT]
+    while todo:
+        name = todo.pop()
+        if name in seen or name not in schemas:
+            continue
+        seen.add(name)
+        todo.extend(_referenced(schemas[name], set()) - seen)
+    for name in seen:
+        for prop in schemas[name].get("properties", {}).values():
+            if "default" not in prop:
+                continue
+            default = prop.pop("default")
+            if default is not None:
+                shown = json.dumps(default)
+                prop["description"] = (prop.get("description", "").rstrip() + f" Unset: {shown}.").lstrip()
+    root = schemas[COMPONENT_ROOT]
+    root["description"] = root.get("description", "").rstrip() + UNSET_NOTE
+
+
 def json_bodies_415(schema: dict[str, Any]) -> None:
     """An operation whose body is JSON only also answers 415 for a body in another media type."""
     problem = problem_responses(415)[415]
@@ -119,6 +174,7 @@ def install_openapi_extras(app: FastAPI) -> None:
                     components.setdefault(name, definition)
                 components.setdefault(model.__name__, body)
             problem_422(schema)
+            defaults_as_text(schema)
             json_bodies_415(schema)
             document_security(schema)
             app.openapi_schema = integer_bounds(schema)

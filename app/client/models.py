@@ -336,9 +336,18 @@ class EMConfig(BaseModel):
         extra="forbid",
         populate_by_name=True,
     )
-    forgetting: Annotated[float | None, Field(gt=0.0, le=1.0, title="Forgetting")] = 0.95
-    learning_rate: Annotated[float | None, Field(gt=0.0, title="Learning Rate")] = 0.05
-    iterations: Annotated[int | None, Field(ge=1, le=10000, title="Iterations")] = 50
+    forgetting: Annotated[float | None, Field(gt=0.0, le=1.0, title="Forgetting")] = None
+    """
+    Unset: 0.95.
+    """
+    learning_rate: Annotated[float | None, Field(gt=0.0, title="Learning Rate")] = None
+    """
+    Unset: 0.05.
+    """
+    iterations: Annotated[int | None, Field(ge=1, le=10000, title="Iterations")] = None
+    """
+    Unset: 50.
+    """
     prior_scale: Annotated[PriorScale | None, Field(title="Prior Scale")] = None
 
 
@@ -637,7 +646,10 @@ class NormalPrior(BaseModel):
         populate_by_name=True,
     )
     mean: Annotated[float, Field(title="Mean")]
-    sd: Annotated[float | None, Field(ge=0.0, title="Sd")] = 0.0
+    sd: Annotated[float | None, Field(ge=0.0, title="Sd")] = None
+    """
+    Unset: 0.0.
+    """
 
 
 class OpenAlert(BaseModel):
@@ -741,7 +753,10 @@ class RateCorrectionConfig(BaseModel):
     )
     knots_m: Annotated[list[KnotsMItem], Field(max_length=64, min_length=2, title="Knots M")]
     values: Annotated[list[float], Field(max_length=64, min_length=2, title="Values")]
-    variable: Annotated[Literal["crack", "log_crack"] | None, Field(title="Variable")] = "crack"
+    variable: Annotated[Literal["crack", "log_crack"] | None, Field(title="Variable")] = None
+    """
+    Unset: "crack".
+    """
 
 
 class Readiness(BaseModel):
@@ -894,10 +909,22 @@ class WOAConfig(BaseModel):
         extra="forbid",
         populate_by_name=True,
     )
-    iterations: Annotated[int | None, Field(ge=1, le=100, title="Iterations")] = 5
-    window: Annotated[int | None, Field(ge=1, le=50, title="Window")] = 3
-    worst_fraction: Annotated[float | None, Field(gt=0.0, le=1.0, title="Worst Fraction")] = 0.3
-    trigger_ess: Annotated[float | None, Field(gt=0.0, le=1.0, title="Trigger Ess")] = 0.5
+    iterations: Annotated[int | None, Field(ge=1, le=100, title="Iterations")] = None
+    """
+    Unset: 5.
+    """
+    window: Annotated[int | None, Field(ge=1, le=50, title="Window")] = None
+    """
+    Unset: 3.
+    """
+    worst_fraction: Annotated[float | None, Field(gt=0.0, le=1.0, title="Worst Fraction")] = None
+    """
+    Unset: 0.3.
+    """
+    trigger_ess: Annotated[float | None, Field(gt=0.0, le=1.0, title="Trigger Ess")] = None
+    """
+    Unset: 0.5.
+    """
 
 
 class WebhookDeliveryPublic(BaseModel):
@@ -1141,21 +1168,45 @@ class EstimatorConfig(BaseModel):
     )
     method: Annotated[
         Literal["pf", "pf_mh", "pf_upi", "coupling_aware", "resample_move"] | None, Field(title="Method")
-    ] = "coupling_aware"
+    ] = None
+    """
+    Unset: "coupling_aware".
+    """
     n_particles: Annotated[NParticles | None, Field(title="N Particles")] = None
     resampler: Annotated[
         Literal["multinomial", "systematic", "stratified", "residual", "metropolis"] | None, Field(title="Resampler")
-    ] = "systematic"
-    ess_threshold: Annotated[float | None, Field(gt=0.0, le=1.0, title="Ess Threshold")] = 0.5
-    metropolis_rounds: Annotated[int | None, Field(ge=1, le=1000, title="Metropolis Rounds")] = 32
+    ] = None
+    """
+    Unset: "systematic".
+    """
+    ess_threshold: Annotated[float | None, Field(gt=0.0, le=1.0, title="Ess Threshold")] = None
+    """
+    Unset: 0.5.
+    """
+    metropolis_rounds: Annotated[int | None, Field(ge=1, le=1000, title="Metropolis Rounds")] = None
+    """
+    Unset: 32.
+    """
     disturbance_scale: Annotated[DisturbanceScale | None, Field(title="Disturbance Scale")] = None
     disturbance_memory_cycles: Annotated[DisturbanceMemoryCycles | None, Field(title="Disturbance Memory Cycles")] = (
         None
     )
-    liu_west_delta: Annotated[float | None, Field(gt=0.0, le=1.0, title="Liu West Delta")] = 0.98
-    liu_west: Annotated[Literal["joint", "marginal"] | None, Field(title="Liu West")] = "marginal"
-    outliers: Annotated[Literal["reject", "robust", "accept"] | None, Field(title="Outliers")] = "reject"
-    outlier_sigma: Annotated[float | None, Field(gt=0.0, le=1000000.0, title="Outlier Sigma")] = 8.0
+    liu_west_delta: Annotated[float | None, Field(gt=0.0, le=1.0, title="Liu West Delta")] = None
+    """
+    Unset: 0.98.
+    """
+    liu_west: Annotated[Literal["joint", "marginal"] | None, Field(title="Liu West")] = None
+    """
+    Unset: "marginal".
+    """
+    outliers: Annotated[Literal["reject", "robust", "accept"] | None, Field(title="Outliers")] = None
+    """
+    Unset: "reject".
+    """
+    outlier_sigma: Annotated[float | None, Field(gt=0.0, le=1000000.0, title="Outlier Sigma")] = None
+    """
+    Unset: 8.0.
+    """
     em: EMConfig | None = None
     woa: WOAConfig | None = None
 
@@ -1290,16 +1341,28 @@ class ModelIn(BaseModel):
     )
     geometry: GeometryConfig
     load: LoadConfig
-    stress_ratio: Annotated[float | None, Field(ge=0.0, lt=1.0, title="Stress Ratio")] = 0.0
+    stress_ratio: Annotated[float | None, Field(ge=0.0, lt=1.0, title="Stress Ratio")] = None
+    """
+    Unset: 0.0.
+    """
     critical_crack_m: Annotated[CriticalCrackM | None, Field(title="Critical Crack M")] = None
     fracture_toughness_mpa_sqrt_m: Annotated[
         FractureToughnessMpaSqrtM | None, Field(title="Fracture Toughness Mpa Sqrt M")
     ] = None
     prior: PriorIn
-    process_noise: Annotated[float | None, Field(ge=0.0, title="Process Noise")] = 0.05
-    reference_cycles: Annotated[float | None, Field(gt=0.0, title="Reference Cycles")] = 1000.0
+    process_noise: Annotated[float | None, Field(ge=0.0, title="Process Noise")] = None
+    """
+    Unset: 0.05.
+    """
+    reference_cycles: Annotated[float | None, Field(gt=0.0, title="Reference Cycles")] = None
+    """
+    Unset: 1000.0.
+    """
     measurement_noise_m: Annotated[MeasurementNoiseM | None, Field(title="Measurement Noise M")] = None
-    likelihood: Annotated[Literal["gaussian", "student_t"] | None, Field(title="Likelihood")] = "gaussian"
+    likelihood: Annotated[Literal["gaussian", "student_t"] | None, Field(title="Likelihood")] = None
+    """
+    Unset: "gaussian".
+    """
     max_plausible_m: Annotated[MaxPlausibleM | None, Field(title="Max Plausible M")] = None
     rate_correction: RateCorrectionConfig | None = None
 
@@ -1500,6 +1563,11 @@ class ComponentCreate(BaseModel):
 
     ``fleet`` overrides the asset's label; without either, a component whose
     prior is ``from_fleet`` joins that fleet (SPEC §6).
+
+    A field left out is resolved by the service when the component is created: copied from the
+    fleet for a prior `from_fleet` (its noise levels and disturbance settings), otherwise the
+    value its description names. The answer (`GET /v1/assets/{id}`) shows every resolved value.
+    Send only the fields you mean: a value sent is taken as explicit, and wins over the fleet's.
     """
 
     model_config = ConfigDict(

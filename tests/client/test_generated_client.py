@@ -106,3 +106,53 @@ def test_the_generated_client_reads_state_rul_fleet_fit_events_and_alerts(
     assert [e.type_.value for e in events.items] == ["raised"] and events.next_ == str(events.items[0].position)
     alerts = _call("alerts.list_open_alerts", gen, client, "OpenAlertsPublic", asset=asset)
     assert alerts.total == 1 and alerts.items[0].since.id == events.items[0].id
+
+
+def _built(gen: ModuleType, body: dict[str, Any]) -> Any:
+    """``body`` as a generated client's user builds it: the model and estimator by their
+    constructors (which fill in whatever defaults the document declares), the rest from dicts."""
+    m = gen.models
+    (component,) = body["components"]
+    model = dict(component["model"])
+    built = m.ModelIn(geometry=m.GeometryConfig.from_dict(model.pop("geometry")),
+                      load=m.LoadConfig.from_dict(model.pop("load")), critical_crack_m=model.pop("critical_crack_m"),
+                      prior=m.PriorIn.from_dict(model.pop("prior")))
+    assert not {k for k in model if k not in ("stress_ratio",)}, model  # the test's body sets nothing else
+    estimator = m.EstimatorConfig(n_particles=component["estimator"]["n_particles"])
+    return m.AssetCreate(name=body["name"], seed=body["seed"],
+                         components=[m.ComponentCreate(id=component["id"], model=built, estimator=estimator)])
+
+
+def test_a_from_fleet_body_means_the_same_as_a_dict_typed_and_generated(
+        generated: tuple[str, ModuleType], live: LiveServer) -> None:
+    """One ``from_fleet`` body sent three ways (a dict, a model of ``app.client.models`` through
+    ``app.client``, a generated client's model) stores the same component, whose noise levels and
+    kernel are the fleet's: no way of sending it fills in the engine's defaults."""
+    from app.client import ResonanceClient
+    from app.client import models as client_models
+    from tests.helpers import from_fleet_component
+
+    _, gen = generated
+    with httpx.Client(base_url=live.url, timeout=120) as http:
+        build_fleet(http, "same-body")
+        assert http.post("/v1/fleets/same-body/prior").status_code == 201
+        prior = http.get("/v1/fleets/same-body/prior").json()
+
+        def body(name: str) -> dict[str, Any]:
+            component = from_fleet_component("c1", "same-body")
+            del component["estimator"]["method"]  # the default method, so the fleet's kernel applies
+            return {"name": name, "seed": 5, "components": [component]}
+
+        as_dict = http.post("/v1/assets", json=body("dict")).json()["id"]
+        with ResonanceClient(live.url) as ours:
+            typed = ours.create_asset(client_models.AssetCreate.model_validate(body("typed"))).id
+        made = _call("assets.create_asset", gen, gen.client.Client(base_url=live.url), "AssetPublic",
+                     body=_built(gen, body("generated")))
+        stored = {name: http.get(f"/v1/assets/{aid}").json()["components"][0]
+                  for name, aid in (("dict", as_dict), ("typed", typed), ("generated", made.id))}
+    kept = ("model", "estimator", "method", "n_particles", "disturbance_scale", "prior_source")
+    views = {name: {k: c[k] for k in kept} for name, c in stored.items()}
+    assert views["typed"] == views["dict"] and views["generated"] == views["dict"]
+    model = views["dict"]["model"]
+    assert model["process_noise"] == prior["noise"]["process_noise"], (model, prior["noise"])
+    assert model["measurement_noise_m"] == prior["noise"]["measurement_noise_m"]
