@@ -16,21 +16,8 @@ from app.fram.definition import SystemDefinition
 from app.fram.network import build_network
 from app.fram.xfmv import write_xfmv
 from app.services import systems as system_service
+from bench.worst_case_systems import chain, complete
 from tests.helpers import assert_problem
-
-
-def chain(n: int) -> dict[str, Any]:
-    """``n`` units in a row, each feeding the next."""
-    return {"name": f"chain-{n}", "units": [
-        {"id": f"c{i}", "name": f"stage {i}", "input": [f"s{i - 1}"] if i else [], "output": [f"s{i}"]}
-        for i in range(n)]}
-
-
-def complete(n: int) -> dict[str, Any]:
-    """``n`` units where every unit feeds every other: ``n·(n − 1)`` couplings."""
-    return {"name": f"complete-{n}", "units": [
-        {"id": f"u{i}", "name": f"u{i}", "output": [f"o{i}"], "input": [f"o{j}" for j in range(n) if j != i]}
-        for i in range(n)]}
 
 
 def as_xfmv(body: dict[str, Any]) -> bytes:
