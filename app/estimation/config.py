@@ -14,11 +14,30 @@ import math
 from itertools import pairwise
 from typing import Annotated, Literal
 
-from pydantic import BaseModel, ConfigDict, Field, model_validator
+from pydantic import BaseModel, ConfigDict, Field, ValidationInfo, model_validator
 
-PositiveFloat = Annotated[float, Field(gt=0, allow_inf_nan=False)]
-NonNegativeFloat = Annotated[float, Field(ge=0, allow_inf_nan=False)]
-FiniteFloat = Annotated[float, Field(allow_inf_nan=False)]
+from app.estimation.bounds import (
+    PARAMETER_BOUNDS,
+    ForceRange,
+    LearningRate,
+    Length,
+    LengthSd,
+    LogSd,
+    MemoryCycles,
+    NoiseSd,
+    Number,
+    ParisCovariance,
+    ParisSd,
+    PositiveLogSd,
+    ReferenceCycles,
+    StressRange,
+    Toughness,
+    field_error,
+    stored,
+)
+
+#: A fraction in (0, 1].
+Fraction = Annotated[float, Field(gt=0, le=1, strict=True, allow_inf_nan=False)]
 
 GeometryType = Literal["ct", "mt", "infinite_plate"]
 LikelihoodName = Literal["gaussian", "student_t"]
@@ -29,7 +48,11 @@ ResamplerName = Literal["multinomial", "systematic", "stratified", "residual", "
 
 
 class StrictModel(BaseModel):
-    """A pydantic model that refuses unknown fields: a misspelt key is an error, never silently ignored."""
+    """A pydantic model that refuses unknown fields: a misspelt key is an error, never silently ignored.
+
+    Its numbers and booleans take the strict types of :mod:`app.estimation.bounds`: ``"700"`` is not
+    a number and ``true`` is not 1, whether a body is read as JSON or as an already parsed object.
+    """
 
     model_config = ConfigDict(extra="forbid")
 
@@ -38,8 +61,8 @@ class GeometryConfig(StrictModel):
     """Specimen geometry (SPEC §3). ``ct`` and ``mt`` need width and thickness."""
 
     type: GeometryType
-    width_m: PositiveFloat | None = None
-    thickness_m: PositiveFloat | None = None
+    width_m: Length | None = None
+    thickness_m: Length | None = None
 
     @model_validator(mode="after")
     def _dimensions_present(self) -> "GeometryConfig":
@@ -53,8 +76,8 @@ class GeometryConfig(StrictModel):
 class LoadConfig(StrictModel):
     """Cyclic load range: a force range in newtons or a stress range in MPa."""
 
-    delta_p_n: PositiveFloat | None = None
-    delta_sigma_mpa: PositiveFloat | None = None
+    delta_p_n: ForceRange | None = None
+    delta_sigma_mpa: StressRange | None = None
 
     @model_validator(mode="after")
     def _exactly_one(self) -> "LoadConfig":
@@ -64,10 +87,21 @@ class LoadConfig(StrictModel):
 
 
 class NormalPrior(StrictModel):
-    """A normal prior; ``sd = 0`` fixes the quantity at ``mean``."""
+    """A normal prior of log10 C or m; ``sd = 0`` fixes the quantity at ``mean``.
 
-    mean: FiniteFloat
-    sd: NonNegativeFloat = 0.0
+    The mean must lie in the parameter's support (:data:`~app.estimation.bounds.PARAMETER_BOUNDS`),
+    which :class:`PriorConfig` checks, knowing which parameter it is.
+    """
+
+    mean: Number
+    sd: ParisSd = 0.0
+
+
+class CrackPrior(NormalPrior):
+    """The normal prior of the initial crack length (m); ``sd = 0`` fixes it at ``mean``."""
+
+    mean: Length
+    sd: LengthSd = 0.0
 
 
 class JointNormalPrior(StrictModel):
@@ -78,8 +112,8 @@ class JointNormalPrior(StrictModel):
     the Virkler panels), which independent normals cannot express.
     """
 
-    mean: Annotated[list[FiniteFloat], Field(min_length=2, max_length=2)]
-    cov: Annotated[list[Annotated[list[FiniteFloat], Field(min_length=2, max_length=2)]],
+    mean: Annotated[list[Number], Field(min_length=2, max_length=2)]
+    cov: Annotated[list[Annotated[list[ParisCovariance], Field(min_length=2, max_length=2)]],
                    Field(min_length=2, max_length=2)]
 
     @model_validator(mode="after")
@@ -110,7 +144,7 @@ class PriorConfig(StrictModel):
     or one joint normal block (``paris``), not both.
     """
 
-    crack_m: NormalPrior
+    crack_m: CrackPrior
     log10_c: NormalPrior | None = None
     m: NormalPrior | None = None
     paris: JointNormalPrior | None = None
@@ -118,6 +152,25 @@ class PriorConfig(StrictModel):
     @model_validator(mode="after")
     def _one_form(self) -> "PriorConfig":
         self.check_one_form()
+        return self
+
+    @model_validator(mode="after")
+    def _means_in_support(self, info: ValidationInfo) -> "PriorConfig":
+        """Each Paris mean inside its support, refused at its own field (a new configuration only)."""
+        if stored(info):
+            return self
+        given: list[tuple[tuple[str | int, ...], str, float]] = []
+        if self.paris is not None:
+            given += [(("paris", "mean", j), name, self.paris.mean[j]) for j, name in enumerate(("log10_c", "m"))]
+        for name in ("log10_c", "m"):
+            prior = getattr(self, name)
+            if prior is not None:
+                given.append(((name, "mean"), name, prior.mean))
+        for loc, name, mean in given:
+            lo, hi = PARAMETER_BOUNDS[name]
+            if not lo <= mean <= hi:
+                raise field_error(type(self).__name__, loc, f"{mean} is outside the support [{lo}, {hi}] of {name}",
+                                  mean)
         return self
 
     def check_one_form(self) -> None:
@@ -165,8 +218,8 @@ class RateCorrectionConfig(StrictModel):
     (docs/fleets.md, "Model-form correction").
     """
 
-    knots_m: Annotated[list[PositiveFloat], Field(min_length=2, max_length=64)]
-    values: Annotated[list[FiniteFloat], Field(min_length=2, max_length=64)]
+    knots_m: Annotated[list[Length], Field(min_length=2, max_length=64)]
+    values: Annotated[list[Number], Field(min_length=2, max_length=64)]
     variable: Literal["crack", "log_crack"] = "crack"
 
     @model_validator(mode="after")
@@ -185,17 +238,17 @@ class ModelConfig(StrictModel):
 
     geometry: GeometryConfig
     load: LoadConfig
-    stress_ratio: Annotated[float, Field(ge=0, lt=1, allow_inf_nan=False)] = 0.0
-    critical_crack_m: PositiveFloat | None = None
-    fracture_toughness_mpa_sqrt_m: PositiveFloat | None = None
+    stress_ratio: Annotated[float, Field(ge=0, lt=1, strict=True, allow_inf_nan=False)] = 0.0
+    critical_crack_m: Length | None = None
+    fracture_toughness_mpa_sqrt_m: Toughness | None = None
     prior: PriorConfig
-    process_noise: NonNegativeFloat = 0.05
-    reference_cycles: PositiveFloat = 1000.0
-    measurement_noise_m: PositiveFloat
+    process_noise: LogSd = 0.05
+    reference_cycles: ReferenceCycles = 1000.0
+    measurement_noise_m: NoiseSd
     likelihood: LikelihoodName = "gaussian"
     #: Largest crack reading (m) this component can plausibly show; a larger one is refused,
     #: like one at or beyond the geometry's upper validity limit (docs/estimation.md).
-    max_plausible_m: PositiveFloat | None = None
+    max_plausible_m: Length | None = None
     #: Shared model-form correction g(a) of the log growth rate (SPEC §6); None: the plain Paris law.
     rate_correction: RateCorrectionConfig | None = None
 
@@ -213,51 +266,84 @@ class ModelConfig(StrictModel):
             raise ValueError("prior.crack_m.mean must be a positive length")
         return self
 
+    @model_validator(mode="after")
+    def _failure_beyond_the_initial_crack(self, info: ValidationInfo) -> "ModelConfig":
+        """The initial crack below the failure crack and the geometry's limit (a new configuration only).
+
+        Otherwise the component is born failed: every particle at or past a_crit, a RUL of 0
+        whatever the readings say.  Refused at the field that sets the failure crack.
+        """
+        if stored(info):
+            return self
+        from app.estimation.geometry import critical_crack_length, make_geometry  # geometry builds on this module
+
+        a0 = self.prior.crack_m.mean
+        title = type(self).__name__
+        if self.critical_crack_m is not None and self.critical_crack_m <= a0:
+            raise field_error(title, ("critical_crack_m",), f"the critical crack ({self.critical_crack_m} m) must "
+                              f"be longer than the initial crack prior.crack_m.mean ({a0} m)", self.critical_crack_m)
+        geometry = make_geometry(self)
+        if a0 >= geometry.upper_limit_m:
+            raise field_error(title, ("prior", "crack_m", "mean"), f"the initial crack ({a0} m) must be shorter "
+                              f"than the geometry's {geometry.upper_limit_m:g} m limit", a0)
+        if self.fracture_toughness_mpa_sqrt_m is not None:
+            try:
+                a_crit = critical_crack_length(self, geometry)
+            except ValueError as exc:
+                raise field_error(title, ("fracture_toughness_mpa_sqrt_m",), str(exc),
+                                  self.fracture_toughness_mpa_sqrt_m) from None
+            if a_crit <= a0:
+                raise field_error(title, ("fracture_toughness_mpa_sqrt_m",),
+                                  f"fracture_toughness_mpa_sqrt_m gives a critical crack of {a_crit:.6g} m, not longer "
+                                  f"than the initial crack prior.crack_m.mean ({a0} m)",
+                                  self.fracture_toughness_mpa_sqrt_m)
+        return self
+
 
 class EMConfig(StrictModel):
     """Recursive EM for the coupling disturbance (SPEC §4.1)."""
 
-    forgetting: Annotated[float, Field(gt=0, le=1)] = 0.95
-    learning_rate: PositiveFloat = 0.05
-    iterations: Annotated[int, Field(ge=1, le=10_000)] = 50
+    forgetting: Fraction = 0.95
+    learning_rate: LearningRate = 0.05
+    iterations: Annotated[int, Field(ge=1, le=10_000, strict=True)] = 50
     #: σ of the Gaussian prior on û in the M-step; None: the disturbance scale σ_u. Set apart from
     #: σ_u, ``coupling_aware`` keeps its estimate of a sustained coupling bias (and its WOA) where
     #: the particles' disturbance has no fluctuation (σ_u = 0, e.g. a fleet that shows none).
-    prior_scale: PositiveFloat | None = None
+    prior_scale: PositiveLogSd | None = None
 
 
 class WOAConfig(StrictModel):
     """Whale-optimisation particle migration (SPEC §4.2)."""
 
-    iterations: Annotated[int, Field(ge=1, le=100)] = 5
-    window: Annotated[int, Field(ge=1, le=50)] = 3
-    worst_fraction: Annotated[float, Field(gt=0, le=1)] = 0.3
+    iterations: Annotated[int, Field(ge=1, le=100, strict=True)] = 5
+    window: Annotated[int, Field(ge=1, le=50, strict=True)] = 3
+    worst_fraction: Fraction = 0.3
     #: Migrate only when the ESS of the cloud weighted by its window fitness is below this
     #: fraction of N (1 = at every measurement); see docs/estimation.md "WOA trigger".
-    trigger_ess: Annotated[float, Field(gt=0, le=1)] = 0.5
+    trigger_ess: Fraction = 0.5
 
 
 class EstimatorConfig(StrictModel):
     """Filter method and tuning (SPEC §4). ``None`` means "use the default"."""
 
     method: MethodName = "coupling_aware"
-    n_particles: Annotated[int, Field(ge=10, le=1_000_000)] | None = None
+    n_particles: Annotated[int, Field(ge=10, le=1_000_000, strict=True)] | None = None
     resampler: ResamplerName = "systematic"
-    ess_threshold: Annotated[float, Field(gt=0, le=1)] = 0.5
-    metropolis_rounds: Annotated[int, Field(ge=1, le=1000)] = 32
-    disturbance_scale: NonNegativeFloat | None = None
+    ess_threshold: Fraction = 0.5
+    metropolis_rounds: Annotated[int, Field(ge=1, le=1000, strict=True)] = 32
+    disturbance_scale: LogSd | None = None
     #: Memory 1/κ (cycles) of a mean-reverting (Ornstein–Uhlenbeck) disturbance whose
     #: stationary sd is ``disturbance_scale``; None keeps the random walk of SPEC §4
     #: (``pf_upi``) and the per-step decay ρ of ``coupling_aware`` (docs/fleets.md).  A new
     #: component of either is created with one (:func:`new_component_estimator`).
-    disturbance_memory_cycles: PositiveFloat | None = None
-    liu_west_delta: Annotated[float, Field(gt=0, le=1)] = 0.98
+    disturbance_memory_cycles: MemoryCycles | None = None
+    liu_west_delta: Fraction = 0.98
     liu_west: Literal["joint", "marginal"] = "marginal"
     #: A reading more than ``outlier_sigma`` predictive sds from the prediction is refused
     #: (``reject``), applied with a heavy-tailed likelihood (``robust``) or applied as it is
     #: (``accept``); docs/estimation.md "Bad readings".
     outliers: OutlierPolicy = "reject"
-    outlier_sigma: Annotated[float, Field(gt=0, le=1e6, allow_inf_nan=False)] = 8.0
+    outlier_sigma: Annotated[float, Field(gt=0, le=1e6, strict=True, allow_inf_nan=False)] = 8.0
     em: EMConfig = Field(default_factory=EMConfig)
     woa: WOAConfig = Field(default_factory=WOAConfig)
 

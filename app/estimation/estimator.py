@@ -26,6 +26,7 @@ import numpy as np
 
 from app.estimation import guard, serialization
 from app.estimation import rul as rul_mod
+from app.estimation.bounds import STORED
 from app.estimation.config import (
     DEFAULT_DISTURBANCE_SCALE,
     DEFAULT_N_PARTICLES,
@@ -317,8 +318,9 @@ class Estimator:
     @classmethod
     def from_snapshot(cls, meta: dict[str, Any], arrays: dict[str, np.ndarray]) -> "Estimator":
         """The session :meth:`snapshot` described; ValueError if it is inconsistent."""
-        model_cfg = ModelConfig.model_validate(meta["model"])
-        est_cfg = EstimatorConfig.model_validate(meta["estimator"])
+        # a stored configuration is read back as it was stored, even outside a bound added since
+        model_cfg = ModelConfig.model_validate(meta["model"], context=STORED)
+        est_cfg = EstimatorConfig.model_validate(meta["estimator"], context=STORED)
         n = int(meta["n_particles"])
         particles = {k: np.array(arrays[k], dtype=float) for k in ("a", "log10_c", "m")}
         if any(v.shape != (n,) for v in particles.values()) or arrays["logw"].shape != (n,):

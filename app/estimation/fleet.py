@@ -50,6 +50,7 @@ from pydantic import Field
 from scipy.optimize import least_squares, minimize
 
 from app.estimation.arrays import Array
+from app.estimation.bounds import Flag
 from app.estimation.config import ModelConfig, StrictModel
 from app.estimation.fleet_correction import CorrectionFit, corrected, fit_rate_correction
 from app.estimation.fleet_likelihood import (
@@ -82,20 +83,20 @@ class FleetSettings(StrictModel):
     """Settings of a fleet fit (the body of ``POST /v1/fleets/{name}/prior``, all optional)."""
 
     #: Members with fewer readings are left out (and reported).
-    min_measurements: Annotated[int, Field(ge=4, le=10_000)] = 8
+    min_measurements: Annotated[int, Field(ge=4, le=10_000, strict=True)] = 8
     #: Fit the noise levels by likelihood; False keeps the SPEC defaults (σ_w = 0.05, no disturbance).
-    tune_noise: bool = True
+    tune_noise: Flag = True
     #: Check the fit on its own members, cross-fitted (the answer's ``scores``).
-    cross_check: bool = True
+    cross_check: Flag = True
     #: Particles and members of that check.
-    n_particles: Annotated[int, Field(ge=100, le=5000)] = 500
-    max_scored_components: Annotated[int, Field(ge=3, le=200)] = 24
-    seed: Annotated[int, Field(ge=0, le=2**63 - 1)] = 0
+    n_particles: Annotated[int, Field(ge=100, le=5000, strict=True)] = 500
+    max_scored_components: Annotated[int, Field(ge=3, le=200, strict=True)] = 24
+    seed: Annotated[int, Field(ge=0, le=2**63 - 1, strict=True)] = 0
     #: The shared model-form correction g(a) of the log rate (SPEC §6): piecewise linear in the
     #: crack length (``crack``) or its logarithm (``log_crack``), or none.
     rate_correction: Literal["none", "crack", "log_crack"] = "none"
     #: Knots of g; None chooses their number by cross-validation over members (may choose none).
-    rate_correction_knots: Annotated[int, Field(ge=3, le=24)] | None = None
+    rate_correction_knots: Annotated[int, Field(ge=3, le=24, strict=True)] | None = None
 
 
 @dataclass(frozen=True)

@@ -26,13 +26,10 @@ from numpy.typing import ArrayLike, NDArray
 from scipy.stats import truncnorm
 
 from app.estimation.arrays import Array
+from app.estimation.bounds import PARAMETER_BOUNDS
 from app.estimation.config import ModelConfig, NormalPrior
 from app.estimation.geometry import Geometry, critical_crack_length, make_geometry
 from app.estimation.integration import PowerLawRate, RateCorrection, integrate_log_crack
-
-#: Closed supports of the Paris parameters: priors are truncated to them and
-#: kernel/WOA moves must stay inside.  log10 C in units of m/cycle per (MPa·√m)^m.
-PARAMETER_BOUNDS: dict[str, tuple[float, float]] = {"log10_c": (-20.0, -2.0), "m": (0.5, 10.0)}
 
 _LN10 = math.log(10.0)
 

@@ -90,7 +90,7 @@ def summarise_rul(
     if h is not None:
         times = np.where(times > h, np.inf, times)
     finite = np.isfinite(times)
-    censored = float(w[~finite].sum())
+    censored = min(float(w[~finite].sum()), 1.0)  # a fraction, whatever the weights' round-off
     qv = weighted_quantiles(times, w, [0.5, *qs])
     rul = _point_summary(times, w, finite, qs, 0.0, qv)
     eol = _point_summary(times, w, finite, qs, float(cycles_now), qv)

@@ -14,6 +14,7 @@ from typing import Annotated, Any, Literal
 
 from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
 
+from app.estimation.bounds import Cycles, Flag, NoiseSd, Reading
 from app.estimation.config import EstimatorConfig, MethodName, StrictModel
 from app.schemas.component_model import ModelIn
 from app.schemas.fleets import FleetName, PriorSource
@@ -21,6 +22,8 @@ from app.schemas.fleets import FleetName, PriorSource
 ComponentId = Annotated[str, Field(min_length=1, max_length=64, pattern=r"^[A-Za-z0-9_.:-]+$")]
 MAX_BATCH = 5000
 MAX_SEED = 2**63 - 1
+#: Largest measurement seq: the database's 64-bit integers.
+MAX_SEQ = 2**63 - 1
 
 
 class ComponentCreate(StrictModel):
@@ -42,8 +45,8 @@ class AssetCreate(StrictModel):
 
     name: Annotated[str, Field(min_length=1, max_length=200)]
     system_id: str | None = Field(default=None, max_length=36)
-    particle_budget: Annotated[int, Field(ge=100, le=10_000_000)] | None = None
-    seed: Annotated[int, Field(ge=0, le=MAX_SEED)] | None = None
+    particle_budget: Annotated[int, Field(ge=100, le=10_000_000, strict=True)] | None = None
+    seed: Annotated[int, Field(ge=0, le=MAX_SEED, strict=True)] | None = None
     fleet: FleetName | None = Field(default=None, description="Fleet label of its components (SPEC §6).")
     components: Annotated[list[ComponentCreate], Field(min_length=1, max_length=64)]
 
@@ -89,21 +92,23 @@ class AssetsPublic(BaseModel):
     total: int
 
 
-FiniteNonNegative = Annotated[float, Field(ge=0, allow_inf_nan=False)]
-
-
 class MeasurementIn(StrictModel):
-    """One crack-length reading of one component at a cycle count (SPEC §5 rules)."""
+    """One crack-length reading of one component at a cycle count (SPEC §5 rules).
+
+    ``cycles``, ``value`` and ``sigma_m`` are bounded (:mod:`app.estimation.bounds`): at most
+    1e12 cycles, a reading up to 1e6 (the guards refuse any beyond the geometry's limit), a
+    noise sd in [1e-9, 1] m.
+    """
 
     component: ComponentId
-    cycles: FiniteNonNegative
-    value: FiniteNonNegative
-    sigma_m: Annotated[float, Field(gt=0, allow_inf_nan=False)] | None = None
+    cycles: Cycles
+    value: Reading
+    sigma_m: NoiseSd | None = None
     id: Annotated[str, Field(min_length=1, max_length=200)] | None = None
     timestamp: datetime | None = None
     #: apply the reading as it is, whatever the component's outlier policy (an impossible one is
     #: still refused); docs/estimation.md "Bad readings"
-    force: bool = False
+    force: Flag = False
 
 
 class MeasurementBatch(StrictModel):
@@ -147,10 +152,10 @@ class MeasurementCorrection(StrictModel):
     model_config = ConfigDict(extra="forbid", json_schema_extra=_one_of_value_or_sigma)
 
     # not nullable: leave a field out to keep it
-    value: FiniteNonNegative = None  # type: ignore[assignment]
-    sigma_m: Annotated[float, Field(gt=0, allow_inf_nan=False)] = None  # type: ignore[assignment]
+    value: Reading = None  # type: ignore[assignment]
+    sigma_m: NoiseSd = None  # type: ignore[assignment]
     #: apply the corrected value as it is, whatever the outlier policy (as for a new reading)
-    force: bool = False
+    force: Flag = False
 
     @model_validator(mode="after")
     def _something_to_change(self) -> "MeasurementCorrection":

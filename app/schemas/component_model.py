@@ -15,7 +15,8 @@ from typing import Any
 
 from pydantic import ModelWrapValidatorHandler, model_validator
 
-from app.estimation.config import ModelConfig, PositiveFloat, PriorConfig
+from app.estimation.bounds import NoiseSd
+from app.estimation.config import ModelConfig, PriorConfig
 from app.schemas.fleets import FleetName
 
 
@@ -52,7 +53,7 @@ class ModelIn(ModelConfig):
     """A component model as posted: ``ModelConfig``, or a partial one naming ``prior.from_fleet``."""
 
     prior: PriorIn
-    measurement_noise_m: PositiveFloat | None = None  # type: ignore[assignment]  # redeclared: a fleet may supply it
+    measurement_noise_m: NoiseSd | None = None  # type: ignore[assignment]  # redeclared: a fleet may supply it
 
     @model_validator(mode="wrap")
     @classmethod

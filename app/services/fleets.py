@@ -31,6 +31,7 @@ from sqlalchemy.orm import Session, sessionmaker
 from app.config import get_settings
 from app.db.models import Asset, Component, FleetFitRecord, Measurement, utcnow
 from app.db.session import sqlite_write_turn
+from app.estimation.bounds import STORED
 from app.estimation.config import ModelConfig
 from app.estimation.fleet import MIN_COMPONENTS, ComponentHistory, FleetSettings, FleetTooSmall, fit_fleet
 from app.services.errors import Invalid, NotFound
@@ -63,7 +64,7 @@ class Member:
                 "n_measurements": len(self.cycles)}
 
     def history(self) -> ComponentHistory:
-        return ComponentHistory(key=self.key, model=ModelConfig.model_validate(self.model),
+        return ComponentHistory(key=self.key, model=ModelConfig.model_validate(self.model, context=STORED),
                                 cycles=np.asarray(self.cycles, dtype=float),
                                 values=np.asarray(self.values, dtype=float))
 

@@ -32,6 +32,8 @@ from app.config import get_settings
 from app.db.models import Component, ComponentParameters, Measurement, table_of
 from app.db.session import holds_write_turn, write_turn
 from app.estimation import Estimator
+from app.estimation.bounds import STORED
+from app.estimation.config import EstimatorConfig, ModelConfig
 from app.estimation.serialization import snapshot_digest
 from app.observability import SESSIONS_REBUILT
 from app.services.errors import ServiceError
@@ -47,8 +49,11 @@ class StoredReading(Protocol):
 
 
 def fresh_estimator(component: Any) -> Estimator:
-    """A component's tracker before any measurement, from its stored configuration and seed."""
-    return Estimator.create(model=component.model, estimator=component.estimator, n_particles=component.n_particles,
+    """A component's tracker before any measurement, from its stored configuration and seed
+    (read back as it was stored, even outside a bound added since: :data:`~app.estimation.bounds.STORED`)."""
+    model = ModelConfig.model_validate(component.model, context=STORED)
+    estimator = EstimatorConfig.model_validate(component.estimator, context=STORED)
+    return Estimator.create(model=model, estimator=estimator, n_particles=component.n_particles,
                             disturbance_scale=component.disturbance_scale, seed=component.seed)
 
 

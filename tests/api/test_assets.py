@@ -247,3 +247,63 @@ def test_a_422_detail_gives_each_field_its_own_message(client):
     for field, msg in by_field.items():
         assert f"{field}: {msg}" in problem["detail"], problem["detail"]
     assert client.get("/v1/assets").json()["total"] == 0
+
+
+# ------------------------------------------------------------------ bounded, strictly typed values
+def _model(b):
+    return b["components"][0]["model"]
+
+
+@pytest.mark.parametrize("mutate, loc", [
+    # overflowed sd**2 (an OverflowError, a 500) before it was bounded
+    (lambda b: _model(b)["prior"]["m"].update(sd=1e308), ["prior", "m", "sd"]),
+    (lambda b: _model(b).update(geometry={"type": "ct", "width_m": 1e-300, "thickness_m": 0.01},
+                                load={"delta_p_n": 1000.0}), ["geometry", "width_m"]),
+    (lambda b: _model(b).update(geometry={"type": "ct", "width_m": 0.05, "thickness_m": 1e-300},
+                                load={"delta_p_n": 1000.0}), ["geometry", "thickness_m"]),
+    (lambda b: _model(b).update(critical_crack_m=0.005), ["critical_crack_m"]),
+    (lambda b: _model(b).update(critical_crack_m=0.01), ["critical_crack_m"]),  # equal to the initial crack
+    (lambda b: _model(b)["load"].update(delta_sigma_mpa=1e308), ["load", "delta_sigma_mpa"]),
+    (lambda b: _model(b).update(measurement_noise_m=1e308), ["measurement_noise_m"]),
+    (lambda b: _model(b).update(process_noise=1e308), ["process_noise"]),
+    (lambda b: b["components"][0]["estimator"].update(disturbance_scale=1e308), ["estimator", "disturbance_scale"]),
+    (lambda b: _model(b).update(measurement_noise_m="0.001"), ["measurement_noise_m"]),
+    (lambda b: _model(b).update(measurement_noise_m=True), ["measurement_noise_m"]),
+    (lambda b: b["components"][0]["estimator"].update(n_particles="400"), ["estimator", "n_particles"]),
+    (lambda b: b["components"][0]["estimator"].update(n_particles=True), ["estimator", "n_particles"]),
+])
+def test_values_out_of_bounds_or_of_the_wrong_type_are_422_at_their_field_and_store_nothing(client, mutate, loc):
+    body = asset_body()
+    mutate(body)
+    r = client.post("/v1/assets", json=body)
+    assert_problem(r, 422, ["body", "components", 0, "model" if loc[0] != "estimator" else "estimator",
+                            *(loc if loc[0] != "estimator" else loc[1:])])
+    assert client.get("/v1/assets").json()["total"] == 0
+
+
+@pytest.mark.parametrize("field, value", [("seed", "7"), ("seed", True), ("particle_budget", 5000.0)])
+def test_asset_numbers_are_strict(client, field, value):
+    assert_problem(client.post("/v1/assets", json=asset_body(**{field: value})), 422, ["body", field])
+    assert client.get("/v1/assets").json()["total"] == 0
+
+
+def test_a_component_at_the_bounds_answers_every_read(client):
+    """At the edges of every bound a component is created, takes a reading and answers state, both RULs
+    and its history: no 500 anywhere inside the bounds (the engine's side: tests/estimation/test_bounds.py)."""
+    from app.estimation import bounds
+
+    body = asset_body()
+    model = _model(body)
+    model.update(geometry={"type": "ct", "width_m": bounds.MAX_LENGTH_M, "thickness_m": bounds.MIN_LENGTH_M},
+                 load={"delta_p_n": bounds.MAX_FORCE_RANGE_N}, critical_crack_m=bounds.MAX_LENGTH_M,
+                 measurement_noise_m=bounds.MIN_NOISE_M, process_noise=bounds.MAX_LOG_SD,
+                 reference_cycles=bounds.MIN_REFERENCE_CYCLES)
+    model["prior"] = {"crack_m": {"mean": bounds.MIN_LENGTH_M, "sd": bounds.MAX_LENGTH_M},
+                      "log10_c": {"mean": -2.0, "sd": bounds.MAX_PARIS_SD}, "m": {"mean": 10.0, "sd": 0.0}}
+    aid = _create(client, body)["id"]
+    r = client.post(f"/v1/assets/{aid}/measurements", json={"measurements": [
+        {"component": "c1", "cycles": bounds.MAX_CYCLES, "value": 0.001, "sigma_m": bounds.MAX_NOISE_M}]})
+    assert r.status_code in (200, 422), r.text  # applied, or refused as impossible
+    for path, params in (("state", {}), ("rul", {}), ("rul", {"mode": "stochastic", "horizon_cycles": 1e12}),
+                         ("history", {})):
+        assert client.get(f"/v1/assets/{aid}/{path}", params=params).status_code == 200

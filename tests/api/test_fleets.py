@@ -285,6 +285,16 @@ def test_large_fits_run_in_the_background(client, sync_limit):
     assert client.get("/v1/fleets/big/prior").json() == done
 
 
+@pytest.mark.parametrize("settings, field", [
+    ({"n_particles": "500"}, "n_particles"), ({"cross_check": 1}, "cross_check"),
+    ({"tune_noise": "false"}, "tune_noise"), ({"seed": 1.0}, "seed"),
+])
+def test_fit_settings_are_strictly_typed(client, settings, field):
+    build_fleet(client, "typed", n=3, per_asset=3)
+    assert_problem(client.post("/v1/fleets/typed/prior", json=settings), 422, ["body", field])
+    assert_problem(client.get("/v1/fleets/typed/prior"), 404)
+
+
 def test_wait_false_forces_the_background(client):
     build_fleet(client, "f", n=3, per_asset=3)
     r = fit(client, "f", status=202, wait="false")

@@ -275,3 +275,72 @@ def test_concurrent_posts_are_serialised_per_asset_and_parallel_across_assets(cl
     for aid in own:
         assert client.get(f"/v1/assets/{aid}/measurements").json()["total"] == N_MEAS
         assert _snapshot(client, aid) == reference
+
+
+# ------------------------------------------------------------------ bounded, strictly typed readings
+def _ndjson(client, aid, lines):
+    r = client.post(f"/v1/assets/{aid}/measurements", content="".join(json.dumps(x) + "\n" for x in lines),
+                    headers={"content-type": "application/x-ndjson"})
+    assert r.status_code == 200, r.text
+    return [json.loads(line) for line in r.text.splitlines()]
+
+
+#: every reading here was once accepted: "700" read as 700 cycles, true as a 1 m noise, 1e308 cycles
+#: (after which every later reading of the component was a 409 until it was retracted)
+UNTYPED = [
+    ({"cycles": "700"}, "cycles"), ({"value": "0.0102"}, "value"), ({"sigma_m": True}, "sigma_m"),
+    ({"cycles": True}, "cycles"), ({"force": 1}, "force"), ({"force": "true"}, "force"),
+    ({"cycles": 1e308}, "cycles"), ({"cycles": 1.0000001e12}, "cycles"), ({"sigma_m": 2.0}, "sigma_m"),
+    ({"sigma_m": 1e-12}, "sigma_m"), ({"value": 1e308}, "value"),
+]
+
+
+@pytest.mark.parametrize("bad, field", UNTYPED)
+def test_a_reading_out_of_bounds_or_of_the_wrong_type_is_422_on_every_path(client, bad, field):
+    """JSON batch, NDJSON line and WebSocket message alike: 422 at the field, nothing stored, and the
+    component takes the next good reading."""
+    aid = _new_asset(client)
+    good = plate_measurements(2)
+    wrong = dict(good[0], **bad)
+    _rejects(client, aid, [wrong], 422, ["body", "measurements", 0, field])
+    out = _ndjson(client, aid, [wrong])
+    assert out[0]["status"] == 422 and out[0]["errors"][0]["loc"] == ["body", "line", 1, field]
+    with client.websocket_connect(f"/v1/assets/{aid}/stream") as sock:
+        sock.send_text(json.dumps(wrong))
+        answer = sock.receive_json()
+        assert answer["status"] == 422 and answer["errors"][0]["loc"] == ["message", 1, field]
+    assert client.get(f"/v1/assets/{aid}/measurements").json()["total"] == 0
+    assert _post(client, aid, good)["applied"] == 2
+
+
+def test_the_bound_on_cycles_is_inclusive(client):
+    aid = _new_asset(client)
+    _post(client, aid, [{"component": "c1", "cycles": 1e12, "value": 0.0101, "force": True}])
+    assert client.get(f"/v1/assets/{aid}/measurements").json()["items"][0]["cycles"] == 1e12
+
+
+@pytest.mark.parametrize("seq", [2**63, 2**64 + 5, 0, -1])
+def test_a_seq_outside_int64_is_422_on_retraction_and_correction(client, seq):
+    aid = _new_asset(client)
+    _post(client, aid, plate_measurements(2))
+    before = client.get(f"/v1/assets/{aid}/measurements").json()
+    assert_problem(client.delete(f"/v1/assets/{aid}/measurements/{seq}"), 422, ["path", "seq"])
+    assert_problem(client.patch(f"/v1/assets/{aid}/measurements/{seq}", json={"value": 0.011}), 422, ["path", "seq"])
+    assert client.get(f"/v1/assets/{aid}/measurements").json() == before
+    assert client.get(f"/v1/assets/{aid}/measurement-changes").json()["total"] == 0
+
+
+def test_the_largest_seq_is_a_404_not_a_500(client):
+    aid = _new_asset(client)
+    assert_problem(client.delete(f"/v1/assets/{aid}/measurements/{2**63 - 1}"), 404)
+
+
+@pytest.mark.parametrize("body, field", [({"value": "0.011"}, "value"), ({"sigma_m": True}, "sigma_m"),
+                                         ({"value": 0.011, "force": 1}, "force"), ({"sigma_m": 5.0}, "sigma_m")])
+def test_a_correction_of_the_wrong_type_is_422_and_changes_nothing(client, body, field):
+    aid = _new_asset(client)
+    _post(client, aid, plate_measurements(2))
+    before = client.get(f"/v1/assets/{aid}/measurements").json()
+    assert_problem(client.patch(f"/v1/assets/{aid}/measurements/2", json=body), 422, ["body", field])
+    assert client.get(f"/v1/assets/{aid}/measurements").json() == before
+    assert client.get(f"/v1/assets/{aid}/measurement-changes").json()["total"] == 0

@@ -6,7 +6,9 @@ import math
 
 import numpy as np
 import pytest
+from pydantic import ValidationError
 
+from app.estimation.bounds import STORED
 from app.estimation.config import ModelConfig
 from app.estimation.geometry import (
     compact_tension_factor,
@@ -141,6 +143,11 @@ def test_critical_crack_given_is_capped_at_limit():
 def test_critical_crack_never_reached_is_limit_and_too_high_load_raises():
     cfg = config(PLATE, {"delta_sigma_mpa": 1.0}, critical_crack_m=None, fracture_toughness_mpa_sqrt_m=100.0)
     assert critical_crack_length(cfg, make_geometry(cfg)) == 1.0
-    cfg = config(CT, {"delta_p_n": 1e7}, critical_crack_m=None, fracture_toughness_mpa_sqrt_m=10.0)
+    too_high = {"geometry": CT, "load": {"delta_p_n": 1e7}, "prior": PRIOR, "measurement_noise_m": 1e-4,
+                "fracture_toughness_mpa_sqrt_m": 10.0}
+    with pytest.raises(ValidationError, match="too high") as refused:  # a new configuration: at its field
+        ModelConfig.model_validate(too_high)
+    assert [e["loc"] for e in refused.value.errors()] == [("fracture_toughness_mpa_sqrt_m",)]
+    cfg = ModelConfig.model_validate(too_high, context=STORED)  # read back as stored, the engine refuses it
     with pytest.raises(ValueError, match="too high"):
         critical_crack_length(cfg, make_geometry(cfg))

@@ -69,7 +69,7 @@ def test_limits_of_the_plate_and_of_max_plausible():
     assert check.verdict == "impossible" and check.limit_kind == "max_plausible_m"
     assert check.message == "0.07 m exceeds the component's max_plausible_m of 0.06 m limit; values are in metres"
     assert capped.check(100, 0.06).verdict != "impossible"  # the plausible maximum itself is allowed
-    with pytest.raises(ValueError, match="greater than 0"):
+    with pytest.raises(ValueError, match="greater than or equal to 0.000001"):
         ModelConfig.model_validate({**plate_model(), "max_plausible_m": 0})
 
 

@@ -15,6 +15,7 @@ from pydantic import ValidationError
 from scipy import stats
 
 from app.estimation import Estimator
+from app.estimation.bounds import MAX_PARIS_VARIANCE, STORED
 from app.estimation.config import JointNormalPrior, ModelConfig, PriorConfig
 from app.estimation.paris import PARAMETER_BOUNDS, ParisModel, joint_normal_in_bounds
 from tests.factories import plate_crack, plate_model
@@ -80,13 +81,28 @@ def test_joint_prior_rejects_bad_covariance(cov, fragment):
 
 @pytest.mark.parametrize("scale", [1e-200, 1e-150, 1.0, 1e150, 1e200])
 def test_positive_definiteness_does_not_depend_on_the_scale(scale):
-    """cov and scale·cov are judged alike, where s00·s11 alone would underflow to 0 or overflow to inf."""
-    JointNormalPrior.model_validate({"mean": MEAN, "cov": [[scale, 0.5 * scale], [0.5 * scale, scale]]})
-    JointNormalPrior.model_validate({"mean": MEAN, "cov": [[scale, 0.0], [0.0, 4 * scale]]})
+    """cov and scale·cov are judged alike, where s00·s11 alone would underflow to 0 or overflow to inf
+    (variances beyond MAX_PARIS_VARIANCE only as a stored configuration is read back)."""
+    context = STORED if scale > MAX_PARIS_VARIANCE / 4 else None
+
+    def validate(cov: list[list[float]]) -> None:
+        JointNormalPrior.model_validate({"mean": MEAN, "cov": cov}, context=context)
+
+    validate([[scale, 0.5 * scale], [0.5 * scale, scale]])
+    validate([[scale, 0.0], [0.0, 4 * scale]])
     with pytest.raises(ValidationError, match="positive definite"):
-        JointNormalPrior.model_validate({"mean": MEAN, "cov": [[scale, 2 * scale], [2 * scale, scale]]})
+        validate([[scale, 2 * scale], [2 * scale, scale]])
     with pytest.raises(ValidationError, match="positive definite"):  # ρ = 1 exactly
-        JointNormalPrior.model_validate({"mean": MEAN, "cov": [[scale, scale], [scale, scale]]})
+        validate([[scale, scale], [scale, scale]])
+
+
+@pytest.mark.parametrize("j", [0, 1])
+def test_a_variance_beyond_its_bound_is_refused_at_its_cell(j):
+    """A variance above MAX_PARIS_VARIANCE (an sd above 100) is refused at its own cell."""
+    cov = [[1.0, 0.0], [0.0, 1.0]]
+    cov[j][j] = 2 * MAX_PARIS_VARIANCE
+    errs = _errors(_prior(paris={"mean": MEAN, "cov": cov}))
+    assert [(e["loc"], e["type"]) for e in errs] == [(("paris", "cov", j, j), "less_than_equal")]
 
 
 def test_symmetry_tolerance_is_relative_1e9():
@@ -144,22 +160,33 @@ def test_prior_form_is_exactly_one(extra, fragment):
     assert len(errs) == 1 and fragment in errs[0]["msg"]
 
 
-@pytest.mark.parametrize("mean", [[-25.0, 3.0], [-11.0, 10.5]])
-def test_joint_mean_outside_support_is_rejected_by_the_model(mean):
-    """A joint prior mean outside PARAMETER_BOUNDS is refused like an independent one."""
+@pytest.mark.parametrize("j, mean", [(0, [-25.0, 3.0]), (1, [-11.0, 10.5])])
+def test_joint_mean_outside_support_is_refused_at_its_entry(j, mean):
+    """A joint prior mean outside PARAMETER_BOUNDS is refused like an independent one, at the
+    field the user gave (prior.paris.mean[j]), not the independent form's prior.log10_c.mean."""
     body = plate_model(prior=_prior(paris={"mean": mean, "cov": COV}))
-    with pytest.raises(ValueError, match="outside its support"):
-        ParisModel(ModelConfig.model_validate(body))
+    with pytest.raises(ValidationError) as info:
+        ModelConfig.model_validate(body)
+    assert [e["loc"] for e in info.value.errors()] == [("prior", "paris", "mean", j)]
+    assert "outside the support" in info.value.errors()[0]["msg"]
 
 
-def test_joint_mean_outside_support_error_names_the_paris_field():
-    """The error for an out-of-support joint mean names the field the user gave (prior.paris.mean[j]),
-    not the independent form's prior.log10_c.mean, which is not in the request."""
+@pytest.mark.parametrize("name, mean", [("log10_c", -25.0), ("m", 0.2)])
+def test_independent_mean_outside_support_is_refused_at_its_field(name, mean):
+    body = plate_model()
+    body["prior"] = {**body["prior"], name: {"mean": mean, "sd": 0.1}}
+    with pytest.raises(ValidationError) as info:
+        ModelConfig.model_validate(body)
+    assert [e["loc"] for e in info.value.errors()] == [("prior", name, "mean")]
+
+
+def test_a_stored_mean_outside_support_is_still_refused_by_the_model():
+    """Read back from storage (no bound checked), the engine itself refuses such a prior, naming the field."""
     for j, mean in enumerate(([-25.0, 3.0], [-11.0, 10.5])):
         body = plate_model(prior=_prior(paris={"mean": mean, "cov": COV}))
         with pytest.raises(ValueError) as info:
-            ParisModel(ModelConfig.model_validate(body))
-        assert f"prior.paris.mean[{j}]" in str(info.value)
+            ParisModel(ModelConfig.model_validate(body, context=STORED))
+        assert f"prior.paris.mean[{j}]" in str(info.value) and "outside its support" in str(info.value)
         assert "prior.log10_c" not in str(info.value) and "prior.m.mean" not in str(info.value)
 
 

@@ -66,7 +66,7 @@ def test_the_growth_rate_is_multiplied_by_exp_g():
     ({"knots_m": [0.01], "values": [0.0]}, "at least 2"),
     ({"knots_m": [0.01, float("inf")], "values": [0.0, 0.1]}, "finite"),
     ({"knots_m": [0.01, 0.02], "values": [0.0, float("nan")]}, "finite"),
-    ({"knots_m": [-0.01, 0.02], "values": [0.0, 0.1]}, "greater than 0"),
+    ({"knots_m": [-0.01, 0.02], "values": [0.0, 0.1]}, "greater than or equal to 0.000001"),
     ({"knots_m": [0.01, 0.02], "values": [0.0, 0.1], "variable": "cycles"}, "crack"),
 ])
 def test_a_bad_correction_is_refused(bad, why):

@@ -24,7 +24,7 @@ import json
 from collections.abc import AsyncIterator
 from typing import Annotated, Any
 
-from fastapi import APIRouter, FastAPI, Query, Request, Response, WebSocket, WebSocketDisconnect
+from fastapi import APIRouter, FastAPI, Path, Query, Request, Response, WebSocket, WebSocketDisconnect
 from fastapi.concurrency import run_in_threadpool
 from fastapi.responses import StreamingResponse
 from pydantic import TypeAdapter, ValidationError
@@ -48,6 +48,7 @@ from app.api.problems import (
 from app.db.models import Measurement, MeasurementChange
 from app.db.session import get_engine, get_sessionmaker
 from app.schemas.assets import (
+    MAX_SEQ,
     Estimate,
     MeasurementBatch,
     MeasurementChanged,
@@ -75,6 +76,8 @@ INGEST_PATH = "/v1/assets/{asset_id}/measurements"
 #: Media types read as a JSON batch: an empty Content-Type too (an absent one reads as JSON).
 JSON_MEDIA = ("application/json", "")
 _APPLIED = TypeAdapter(MeasurementsApplied)
+#: A stored measurement's ``seq`` (1, 2, … in the order applied): an int64 of the database.
+Seq = Annotated[int, Path(ge=1, le=MAX_SEQ, description="The measurement's seq (1, 2, … in the order applied).")]
 
 INGEST_BODY = {
     "requestBody": {
@@ -281,7 +284,7 @@ def _changed(asset_id: str, change) -> MeasurementChanged:
 @router.delete("/{asset_id}/measurements/{seq}", response_model=MeasurementChanged,
                summary="Retract a stored measurement and rebuild its component's session without it",
                responses=problem_responses(404, 409, 422))
-async def retract_measurement(asset_id: str, seq: int, caller: CallerDep) -> MeasurementChanged:
+async def retract_measurement(asset_id: str, seq: Seq, caller: CallerDep) -> MeasurementChanged:
     change = await run_in_threadpool(change_measurement, get_sessionmaker(), caller.tenant, caller.key_name,
                                      asset_id, seq, "retract")
     return _changed(asset_id, change)
@@ -290,7 +293,7 @@ async def retract_measurement(asset_id: str, seq: int, caller: CallerDep) -> Mea
 @router.patch("/{asset_id}/measurements/{seq}", response_model=MeasurementChanged,
               summary="Correct a stored measurement's value or sigma_m and rebuild its component's session",
               responses=problem_responses(400, 404, 409, 413, 422))
-async def correct_measurement(asset_id: str, seq: int, body: MeasurementCorrection,
+async def correct_measurement(asset_id: str, seq: Seq, body: MeasurementCorrection,
                               caller: CallerDep) -> MeasurementChanged:
     with located_in("body"):
         change = await run_in_threadpool(change_measurement, get_sessionmaker(), caller.tenant, caller.key_name,
