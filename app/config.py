@@ -56,8 +56,13 @@ class Settings(BaseSettings):
     db_pool_timeout_s: float = Field(default=30.0, gt=0,
                                      description="How long a request waits for a free connection before a 503.")
     fleet_fit_sync_max_measurements: int = Field(
-        default=4000, ge=0,
+        default=500, ge=0,
         description="A fleet fit over more stored measurements than this runs in the background (SPEC §6).",
+    )
+    fleet_fit_sync_max_work: int = Field(
+        default=12_000, ge=0,
+        description="A fleet fit whose stored measurements times the members its check scores exceed this "
+                    "runs in the background.",
     )
     max_particles_per_component: int = Field(
         default=200_000, ge=10,
@@ -66,6 +71,21 @@ class Settings(BaseSettings):
     max_particles_per_asset: int = Field(
         default=500_000, ge=10,
         description="Largest particle count of an asset, summed over its components (422 beyond it).",
+    )
+    max_stochastic_rul_particle_steps: int = Field(
+        default=10_000_000, ge=1,
+        description="Largest stochastic RUL of an asset: its simulation steps times particles, summed over its "
+                    "components (422 beyond it).",
+    )
+    max_metropolis_moves: int = Field(
+        default=20_000_000, ge=1,
+        description="Largest metropolis_rounds times particles of a component that resamples by Metropolis "
+                    "(pf_mh, or resampler metropolis); 422 beyond it.",
+    )
+    max_woa_evaluations: int = Field(
+        default=1_000_000, ge=1,
+        description="Largest woa.iterations times woa.window times particles of a coupling_aware component "
+                    "(422 beyond it).",
     )
     tenant_quotas: dict[str, TenantQuota] = Field(
         default_factory=dict,

@@ -325,7 +325,7 @@ def read_asset_rul(asset_id: str, component: str | None = None,
     return Call("GET", f"/v1/assets/{_seg(asset_id)}/rul", model(AssetRul), params=params, idempotent=True)
 
 
-def read_asset_history(asset_id: str, component: str | None = None, limit: int = 10_000,
+def read_asset_history(asset_id: str, component: str | None = None, limit: int = 1000,
                        offset: int = 0) -> Call[HistoryPublic]:
     return Call("GET", f"/v1/assets/{_seg(asset_id)}/history", model(HistoryPublic),
                 params={"component": component, "limit": limit, "offset": offset}, idempotent=True)

@@ -190,7 +190,7 @@ class AsyncResonanceClient:
                        mode: Literal["quadrature", "stochastic"] | None = None) -> AssetRul:
         return await self.send(c.read_asset_rul(asset_id, component, quantiles, horizon_cycles, mode))
 
-    async def read_asset_history(self, asset_id: str, component: str | None = None, limit: int = 10_000,
+    async def read_asset_history(self, asset_id: str, component: str | None = None, limit: int = 1000,
                            offset: int = 0) -> HistoryPublic:
         return await self.send(c.read_asset_history(asset_id, component, limit, offset))
 

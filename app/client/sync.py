@@ -187,7 +187,7 @@ class ResonanceClient:
                        mode: Literal["quadrature", "stochastic"] | None = None) -> AssetRul:
         return self.send(c.read_asset_rul(asset_id, component, quantiles, horizon_cycles, mode))
 
-    def read_asset_history(self, asset_id: str, component: str | None = None, limit: int = 10_000,
+    def read_asset_history(self, asset_id: str, component: str | None = None, limit: int = 1000,
                            offset: int = 0) -> HistoryPublic:
         return self.send(c.read_asset_history(asset_id, component, limit, offset))
 

@@ -55,6 +55,16 @@ def _finite_number(x: Any, name: str) -> float:
     return x
 
 
+def _horizon(horizon_cycles: Any) -> float | None:
+    """A given horizon as a positive finite float (None stays None)."""
+    if horizon_cycles is None:
+        return None
+    h = _finite_number(horizon_cycles, "horizon_cycles")
+    if h <= 0:
+        raise ValueError("horizon_cycles must be positive")
+    return h
+
+
 def _clean(d: dict[str, float]) -> dict[str, float | None]:
     return {k: (float(v) if math.isfinite(v) else None) for k, v in d.items()}
 
@@ -254,26 +264,43 @@ class Estimator:
         """
         if mode not in RUL_MODES:
             raise ValueError(f"unknown RUL mode {mode!r}; choose one of {', '.join(RUL_MODES)}")
-        h = None if horizon_cycles is None else _finite_number(horizon_cycles, "horizon_cycles")
-        if h is not None and h <= 0:
-            raise ValueError("horizon_cycles must be positive")
+        h = _horizon(horizon_cycles)
         c = self.cloud
         forecast = self.method.rul_forecast()
         w = c.weights()
-        if mode == "quadrature" or h is None:
-            t = rul_mod.hitting_cycles_quadrature(self.model, c.a, c.log10_c, c.m, forecast.held(), a_crit)
-            spread = mode == "quadrature" and forecast.spread_in_quadrature and forecast.fluctuates()
-            t = rul_mod.expected_hitting_times(t, forecast, with_fluctuation=spread)
-            if mode == "quadrature":
-                if spread:
-                    t, w = rul_mod.spread_by_disturbance(t, w, forecast, self.model.reference_cycles)
-                return rul_mod.RulDistribution(t, w, h)
-            finite = t[np.isfinite(t)]
-            top = float(finite.max()) if finite.size else 0.0
-            h = max(STOCHASTIC_HORIZON_FACTOR * top, self.model.reference_cycles)
-        t = rul_mod.hitting_cycles_stochastic(self.model, c.a, c.log10_c, c.m, forecast, self._rul_rng(), h,
-                                              a_crit=a_crit)
+        if mode == "stochastic":
+            h = self.stochastic_horizon(h, a_crit)
+            t = rul_mod.hitting_cycles_stochastic(self.model, c.a, c.log10_c, c.m, forecast, self._rul_rng(), h,
+                                                  a_crit=a_crit)
+            return rul_mod.RulDistribution(t, w, h)
+        t = rul_mod.hitting_cycles_quadrature(self.model, c.a, c.log10_c, c.m, forecast.held(), a_crit)
+        spread = forecast.spread_in_quadrature and forecast.fluctuates()
+        t = rul_mod.expected_hitting_times(t, forecast, with_fluctuation=spread)
+        if spread:
+            t, w = rul_mod.spread_by_disturbance(t, w, forecast, self.model.reference_cycles)
         return rul_mod.RulDistribution(t, w, h)
+
+    def stochastic_horizon(self, horizon_cycles: float | None = None, a_crit: float | None = None) -> float:
+        """The horizon a stochastic RUL simulates to: ``horizon_cycles``, or by default
+        STOCHASTIC_HORIZON_FACTOR × the largest finite quadrature RUL (at least ΔN_ref)."""
+        h = _horizon(horizon_cycles)
+        if h is not None:
+            return h
+        c = self.cloud
+        forecast = self.method.rul_forecast()
+        t = rul_mod.hitting_cycles_quadrature(self.model, c.a, c.log10_c, c.m, forecast.held(), a_crit)
+        t = rul_mod.expected_hitting_times(t, forecast, with_fluctuation=False)
+        finite = t[np.isfinite(t)]
+        top = float(finite.max()) if finite.size else 0.0
+        return max(STOCHASTIC_HORIZON_FACTOR * top, self.model.reference_cycles)
+
+    def stochastic_work(self, horizon_cycles: float) -> int:
+        """The cost of a stochastic RUL to ``horizon_cycles`` in particle-steps, known before it starts
+        (:func:`~app.estimation.rul.stochastic_work`): what a service bounds."""
+        h = _horizon(horizon_cycles)
+        if h is None:
+            raise ValueError("give the horizon; stochastic_horizon() gives the default one")
+        return rul_mod.stochastic_work(self.model, self.cloud.n, h)
 
     def rul(
         self,

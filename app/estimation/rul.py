@@ -37,6 +37,10 @@ QUADRATURE_PANELS = 1
 QUADRATURE_NODES = 16
 #: Cap on the number of steps of a stochastic RUL simulation.
 MAX_STOCHASTIC_STEPS = 2000
+#: A simulated step costs at least what this many particles cost: its fixed part (the shape
+#: factor's sub-steps of a ``ct`` or ``mt`` step, some 30 µs each) outweighs the particles' (a few
+#: ns each per sub-step) below several thousand of them.  The unit of :func:`stochastic_work`.
+STEP_COST_PARTICLES = 5_000
 
 
 def _unit_rule(panels: int, nodes: int) -> tuple[Array, Array]:
@@ -143,12 +147,7 @@ def hitting_cycles_stochastic(
     the step where a particle fails is its deterministic hitting time rescaled
     by that step's noise factor.  +inf if not failed by the horizon.
     """
-    if not (math.isfinite(horizon_cycles) and horizon_cycles > 0):
-        raise ValueError("horizon_cycles must be a positive finite number of cycles")
-    step = model.reference_cycles if step_cycles is None else float(step_cycles)
-    if not (math.isfinite(step) and step > 0):
-        raise ValueError("step_cycles must be a positive finite number of cycles")
-    step = max(step, horizon_cycles / MAX_STOCHASTIC_STEPS)
+    step = _step_length(model, horizon_cycles, step_cycles)
     fc = u if isinstance(u, DisturbanceForecast) else DisturbanceForecast(level=u)
     dev0 = fc.deviation if fc.memory_cycles is not None else 0.0
     a, log10_c, m, level, dev = (
@@ -178,6 +177,32 @@ def hitting_cycles_stochastic(
         x = x_new
         now += dt
     return times
+
+
+def _step_length(model: ParisModel, horizon_cycles: float, step_cycles: float | None) -> float:
+    """The step of :func:`hitting_cycles_stochastic`: ``step_cycles`` (default ΔN_ref), enlarged so
+    that at most MAX_STOCHASTIC_STEPS steps reach the horizon."""
+    if not (math.isfinite(horizon_cycles) and horizon_cycles > 0):
+        raise ValueError("horizon_cycles must be a positive finite number of cycles")
+    step = model.reference_cycles if step_cycles is None else float(step_cycles)
+    if not (math.isfinite(step) and step > 0):
+        raise ValueError("step_cycles must be a positive finite number of cycles")
+    return max(step, horizon_cycles / MAX_STOCHASTIC_STEPS)
+
+
+def stochastic_steps(model: ParisModel, horizon_cycles: float, step_cycles: float | None = None) -> int:
+    """Steps :func:`hitting_cycles_stochastic` takes to ``horizon_cycles`` (at most
+    MAX_STOCHASTIC_STEPS, and one more for round-off); 0 for a horizon of 0."""
+    if horizon_cycles == 0:
+        return 0
+    return min(math.ceil(horizon_cycles / _step_length(model, horizon_cycles, step_cycles)),
+               MAX_STOCHASTIC_STEPS + 1)
+
+
+def stochastic_work(model: ParisModel, n_particles: int, horizon_cycles: float) -> int:
+    """The cost of a stochastic RUL of ``n_particles`` to ``horizon_cycles``, in particle-steps:
+    its steps (:func:`stochastic_steps`) × max(N, STEP_COST_PARTICLES)."""
+    return stochastic_steps(model, horizon_cycles) * max(int(n_particles), STEP_COST_PARTICLES)
 
 
 def _advance_disturbance(fc: DisturbanceForecast, level: Array, dev: Array, dt: float, reference_cycles: float,

@@ -130,6 +130,7 @@ def _resolve(components: Sequence[ResolvedComponent], particle_budget: int | Non
             sigma = DEFAULT_DISTURBANCE_SCALE if given is None else given
         resolved.append((n, float(sigma)))
     _within_particle_limits([n for n, _ in resolved], [comp.estimator.n_particles for comp in components])
+    _within_work_limits([comp.estimator for comp in components], [n for n, _ in resolved])
     return resolved
 
 
@@ -147,6 +148,29 @@ def _within_particle_limits(counts: Sequence[int], asked: Sequence[int | None]) 
         raise Invalid.at(["components"],
                          f"{total:,} particles in all exceed the limit of {settings.max_particles_per_asset:,} "
                          "per asset (MAX_PARTICLES_PER_ASSET)")
+
+
+def _within_work_limits(estimators: Sequence[EstimatorConfig], counts: Sequence[int]) -> None:
+    """422 naming the limit (``MAX_METROPOLIS_MOVES``, ``MAX_WOA_EVALUATIONS``) that a component's
+    per-reading work would exceed: Metropolis rounds × N, WOA iterations × window × N."""
+    settings = get_settings()
+    for i, (est, n) in enumerate(zip(estimators, counts, strict=True)):
+        where: list[str | int] = ["components", i, "estimator"]
+        if est.method == "pf_mh" or est.resampler == "metropolis":
+            moves = est.metropolis_rounds * n
+            if moves > settings.max_metropolis_moves:
+                raise Invalid.at([*where, "metropolis_rounds"],
+                                 f"{est.metropolis_rounds:,} Metropolis rounds × {n:,} particles = {moves:,} moves "
+                                 f"per resampling exceed the limit of {settings.max_metropolis_moves:,} "
+                                 "(MAX_METROPOLIS_MOVES)")
+        if est.method == "coupling_aware":
+            evaluations = est.woa.iterations * est.woa.window * n
+            if evaluations > settings.max_woa_evaluations:
+                message = (f"{est.woa.iterations:,} WOA iterations × a window of {est.woa.window:,} × {n:,} "
+                           f"particles = {evaluations:,} evaluations per reading exceed the limit of "
+                           f"{settings.max_woa_evaluations:,} (MAX_WOA_EVALUATIONS)")
+                raise Invalid(message, errors=[{"loc": [*where, "woa", field], "msg": message}
+                                               for field in ("iterations", "window")])
 
 
 def new_estimator(comp: ResolvedComponent, n_particles: int, disturbance_scale: float,

@@ -7,7 +7,8 @@ engine's :func:`~app.estimation.fleet.fit_fleet` and stores the answer in
 
 Small fits run in the request and are stored only when they succeed, so a
 rejected fit (422) stores nothing. A fit over more than
-``FLEET_FIT_SYNC_MAX_MEASUREMENTS`` measurements, or one asked for with
+``FLEET_FIT_SYNC_MAX_MEASUREMENTS`` measurements, one whose measurements times the
+members its check scores exceed ``FLEET_FIT_SYNC_MAX_WORK``, or one asked for with
 ``wait=false``, is stored as ``running`` and computed by a daemon thread with
 its own database session, which writes the result or the failure to the row.
 A ``running`` row older than :data:`STALE_AFTER` (its server stopped, say) is
@@ -124,6 +125,24 @@ def _check_enough(members: Sequence[Member], settings: FleetSettings) -> None:
                              f"are needed" + (f" ({short})" if short else ""))
 
 
+def scored_count(members: Sequence[Member], settings: FleetSettings) -> int:
+    """Members the fit's check will track: those with enough readings, at most ``max_scored_components``
+    (none without ``cross_check``)."""
+    if not settings.cross_check:
+        return 0
+    usable = sum(1 for m in members if len(m.cycles) >= settings.min_measurements)
+    return min(usable, settings.max_scored_components)
+
+
+def fits_in_the_request(members: Sequence[Member], settings: FleetSettings) -> bool:
+    """Whether a fit is small enough to run in the request: at most ``FLEET_FIT_SYNC_MAX_MEASUREMENTS``
+    readings, and readings × scored members at most ``FLEET_FIT_SYNC_MAX_WORK`` (docs/security.md)."""
+    limits = get_settings()
+    readings = sum(len(m.cycles) for m in members)
+    return (readings <= limits.fleet_fit_sync_max_measurements
+            and readings * scored_count(members, settings) <= limits.fleet_fit_sync_max_work)
+
+
 def start_fit(session: Session, factory: sessionmaker[Session], tenant: str, name: str,
               settings: FleetSettings, *, wait: bool = True) -> FleetFitRecord:
     """Fit the fleet ``name`` now, or start the fit in the background (status ``running``).
@@ -134,7 +153,7 @@ def start_fit(session: Session, factory: sessionmaker[Session], tenant: str, nam
     members = gather_members(session, tenant, name)
     session.rollback()  # end the read transaction before the (long) computation
     total = sum(len(m.cycles) for m in members)
-    background = not wait or total > get_settings().fleet_fit_sync_max_measurements
+    background = not wait or not fits_in_the_request(members, settings)
     row = FleetFitRecord(
         id=str(uuid.uuid4()), tenant=tenant, fleet=name, status="running", created_at=utcnow(),
         settings=settings.model_dump(mode="json"), members=[m.provenance() for m in members],

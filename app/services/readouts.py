@@ -2,14 +2,16 @@
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from typing import Any
 
 import numpy as np
 from sqlalchemy import func, select
 from sqlalchemy.orm import Session
 
+from app.config import get_settings
 from app.db.models import Asset, HistoryEntry, Measurement
+from app.estimation import Estimator
 from app.estimation.rul import series_system
 from app.estimation.rul_summary import summarise_rul
 from app.services.errors import Invalid
@@ -40,13 +42,18 @@ def asset_rul(asset: Asset, component: str | None, quantiles: Sequence[float],
     """Per-component RUL summaries and the series-system RUL (first failure of all components).
 
     Each component's RUL distribution is computed once and serves both its own
-    summary and the system's paired samples.
+    summary and the system's paired samples.  A stochastic one is refused (422) before it
+    starts when it would simulate more than ``MAX_STOCHASTIC_RUL_PARTICLE_STEPS``.
     """
     chosen = _pick(asset, component)
     qs = tuple(quantiles)
     with ASSET_LOCKS.hold(asset.id):
         trackers = load_trackers(asset)
-        dists = {c.id: trackers[c.id].rul_distribution(horizon_cycles=horizon_cycles, mode=mode)
+        horizons: dict[str, float | None] = {c.id: horizon_cycles for c in asset.components}
+        if mode == "stochastic":
+            horizons = {cid: trackers[cid].stochastic_horizon(horizon_cycles) for cid in horizons}
+            _within_stochastic_budget(trackers, horizons, horizon_cycles)
+        dists = {c.id: trackers[c.id].rul_distribution(horizon_cycles=horizons[c.id], mode=mode)
                  for c in asset.components}
         cycles = {cid: est.cycles for cid, est in trackers.items()}
     blocks = [{"id": cid, **summarise_rul(dists[cid], cycles_now=cycles[cid], quantiles=qs,
@@ -60,6 +67,20 @@ def asset_rul(asset: Asset, component: str | None, quantiles: Sequence[float],
     system = summarise_rul(system_dist, cycles_now=max(cycles.values()), quantiles=qs,
                            horizon_cycles=horizon_cycles)
     return {"asset_id": asset.id, "components": blocks, "system": system}
+
+
+def _within_stochastic_budget(trackers: Mapping[str, Estimator], horizons: Mapping[str, float | None],
+                              asked: float | None) -> None:
+    """422 at ``horizon_cycles`` when the asset's stochastic RUL would simulate more particle-steps
+    than ``MAX_STOCHASTIC_RUL_PARTICLE_STEPS`` (every component's, the system needs them all)."""
+    limit = get_settings().max_stochastic_rul_particle_steps
+    work = sum(trackers[cid].stochastic_work(h) for cid, h in horizons.items() if h is not None)
+    if work > limit:
+        horizon = f"a horizon of {asked:g} cycles" if asked is not None else "the default horizon"
+        raise Invalid.at(["query", "horizon_cycles"],
+                         f"a stochastic RUL to {horizon} simulates {work:,} particle-steps over the asset's "
+                         f"components, more than the limit of {limit:,} (MAX_STOCHASTIC_RUL_PARTICLE_STEPS); "
+                         "ask for a shorter horizon_cycles, or mode=quadrature")
 
 
 def asset_history(session: Session, asset: Asset, component: str | None, limit: int,

@@ -285,6 +285,29 @@ def test_large_fits_run_in_the_background(client, sync_limit):
     assert client.get("/v1/fleets/big/prior").json() == done
 
 
+@pytest.fixture
+def sync_work(monkeypatch):
+    """Set FLEET_FIT_SYNC_MAX_WORK (readings × scored members) for the running app."""
+    def set_limit(n: int) -> None:
+        monkeypatch.setenv("FLEET_FIT_SYNC_MAX_WORK", str(n))
+        get_settings.cache_clear()
+
+    yield set_limit
+    get_settings.cache_clear()
+
+
+def test_a_fit_whose_readings_times_scored_members_exceed_the_work_limit_runs_in_the_background(client, sync_work):
+    """3 members of 20 readings, all scored by the check: 60 × 3 = 180; the check's members count, so
+    the same fit without the check runs in the request."""
+    build_fleet(client, "scored", n=3, per_asset=3)
+    sync_work(179)
+    r = fit(client, "scored", body={**FAST, "cross_check": True}, status=202)
+    assert poll(client, r.headers["location"])["status"] == "succeeded"
+    fit(client, "scored", body={**FAST, "cross_check": False}, status=201)
+    sync_work(180)
+    fit(client, "scored", body={**FAST, "cross_check": True}, status=201)
+
+
 @pytest.mark.parametrize("settings, field", [
     ({"n_particles": "500"}, "n_particles"), ({"cross_check": 1}, "cross_check"),
     ({"tune_noise": "false"}, "tune_noise"), ({"seed": 1.0}, "seed"),

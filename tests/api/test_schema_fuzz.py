@@ -8,6 +8,12 @@ documented status codes, content types, headers and schemas. Kept small (a
 few derandomised examples per operation) so the suite stays fast and the run
 is the same every time.
 
+Three phases run (:data:`PHASES`): the document's examples; the coverage phase, which sends
+each bounded number at its bounds and just past them (1e12 cycles and one more, a length of
+1 µm and less, a seq of 2^63 − 1 and 2^63 ...), values of the wrong type (a string or a
+boolean for a number) and missing or extra fields, expecting a 422 for each invalid one; and
+random fuzzing, valid and invalid data alike.
+
 One check is relaxed for the create operations: JSON Schema cannot say "these
 four probabilities sum to 1" or "this matrix is reciprocal" (or "this fleet has
 at least three usable members"), so a body can match the schema and still be
@@ -28,11 +34,18 @@ import schemathesis
 from fastapi import FastAPI
 from hypothesis import HealthCheck, settings
 from schemathesis.checks import positive_data_acceptance
+from schemathesis.config import SchemathesisConfig
 
 from app.main import create_app
 from tests.helpers import clear_caches
 
 KEY = "k-fuzz"
+#: The phases each operation goes through, valid and invalid data alike (the module docstring).
+PHASES = SchemathesisConfig.from_dict({
+    "phases": {"examples": {"enabled": True}, "coverage": {"enabled": True}, "fuzzing": {"enabled": True},
+               "stateful": {"enabled": False}},
+    "generation": {"mode": "all"},
+})
 
 
 def _load_schema() -> tuple[FastAPI, schemathesis.BaseSchema]:
@@ -48,7 +61,7 @@ def _load_schema() -> tuple[FastAPI, schemathesis.BaseSchema]:
     clear_caches()
     try:
         app = create_app()
-        return app, schemathesis.openapi.from_asgi("/openapi.json", app)
+        return app, schemathesis.openapi.from_asgi("/openapi.json", app, config=PHASES)
     finally:
         if before is None:
             del os.environ["WEBHOOK_DELIVERY"]
@@ -85,3 +98,22 @@ def test_loading_the_schema_leaves_no_delivery_thread_running():
 def test_operations_conform_to_the_schema(case):
     excluded = [positive_data_acceptance] if (case.method.upper(), case.path) in SEMANTIC_BODIES else []
     case.call_and_validate(headers={"Authorization": f"Bearer {KEY}"}, excluded_checks=excluded)
+
+
+def test_the_document_states_the_bounds_the_coverage_phase_probes():
+    """The bounds are in the OpenAPI document (so the coverage phase sends values at them and past them)."""
+    from app.estimation import bounds
+
+    schemas = APP.openapi()["components"]["schemas"]
+
+    def bounds_of(schema: dict) -> tuple:
+        branch = next((s for s in schema.get("anyOf", [schema]) if s.get("type") in ("number", "integer")), schema)
+        return branch.get("minimum", branch.get("exclusiveMinimum")), branch.get("maximum")
+
+    measurement = schemas["MeasurementIn"]["properties"]
+    assert bounds_of(measurement["cycles"]) == (0, bounds.MAX_CYCLES)
+    assert bounds_of(measurement["sigma_m"]) == (bounds.MIN_NOISE_M, bounds.MAX_NOISE_M)
+    assert bounds_of(schemas["GeometryConfig"]["properties"]["width_m"]) == (bounds.MIN_LENGTH_M, bounds.MAX_LENGTH_M)
+    assert bounds_of(schemas["NormalPrior"]["properties"]["sd"]) == (0, bounds.MAX_PARIS_SD)
+    retract = APP.openapi()["paths"]["/v1/assets/{asset_id}/measurements/{seq}"]["delete"]["parameters"]
+    assert bounds_of(next(p for p in retract if p["name"] == "seq")["schema"]) == (1, 2**63 - 1)

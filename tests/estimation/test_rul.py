@@ -235,3 +235,46 @@ def test_summary_horizon_is_bounded_by_the_samples_own_horizon():
     narrow = summarise_rul(d, 0.0, horizon_cycles=200.0)
     assert narrow["failure_probability"] == {"horizon_cycles": 200.0, "p": pytest.approx(1 / 3)}
     assert narrow["censored_fraction"] == pytest.approx(2 / 3)
+
+
+# ------------------------------------------------------------------ the cost of a stochastic RUL
+def test_stochastic_work_counts_the_steps_the_simulation_takes(monkeypatch):
+    """stochastic_steps is the number of transitions hitting_cycles_stochastic makes (at most 2000),
+    and the work counts each at max(N, STEP_COST_PARTICLES) particles."""
+    from app.estimation import rul as rul_module
+
+    mdl = model({"type": "infinite_plate"}, {"delta_sigma_mpa": DSIG}, process_noise=0.0, critical_crack_m=0.9)
+    made = []
+    real = ParisModel.transition
+
+    def counted(self, *args, **kwargs):
+        made.append(1)
+        return real(self, *args, **kwargs)
+
+    monkeypatch.setattr(ParisModel, "transition", counted)
+    rng = np.random.default_rng(0)
+    a = np.full(5, 1e-4)  # slow cracks: none fails, every step is taken
+    for horizon in (500.0, 1000.0, 2500.5, 1e6, 3e6, 1e12):
+        made.clear()
+        hitting_cycles_stochastic(mdl, a, -20.0, 0.5, 0.0, rng, horizon)
+        assert len(made) == rul_module.stochastic_steps(mdl, horizon) <= rul_module.MAX_STOCHASTIC_STEPS
+    assert rul_module.stochastic_steps(mdl, 1e12) == rul_module.MAX_STOCHASTIC_STEPS
+    assert rul_module.stochastic_work(mdl, 50, 1e12) == 2000 * rul_module.STEP_COST_PARTICLES
+    assert rul_module.stochastic_work(mdl, 200_000, 1e12) == 2000 * 200_000
+
+
+def test_a_stochastic_rul_to_its_default_horizon_is_the_one_to_that_horizon_given():
+    """Estimator.stochastic_horizon gives the default horizon; asking for it explicitly changes nothing."""
+    from app.estimation import Estimator
+    from app.estimation.rul import STEP_COST_PARTICLES
+    from app.estimation.rul import stochastic_steps as rul_steps
+    from tests.factories import plate_measurements, plate_model
+
+    est = Estimator.create(plate_model(), {"method": "coupling_aware", "n_particles": 300}, seed=4)
+    for m in plate_measurements(3):
+        est.update(m["cycles"], m["value"])
+    h = est.stochastic_horizon()
+    default, given = est.rul_distribution(mode="stochastic"), est.rul_distribution(horizon_cycles=h, mode="stochastic")
+    np.testing.assert_array_equal(default.times, given.times)
+    assert default.horizon_cycles == given.horizon_cycles == h
+    assert est.stochastic_work(h) == rul_steps(est.model, h) * STEP_COST_PARTICLES  # 300 particles cost 5,000

@@ -21,7 +21,7 @@ from app.schemas.assets import (
     ComponentPublic,
     HistoryPublic,
 )
-from app.schemas.common import Limit, Offset
+from app.schemas.common import MAX_PAGE, Limit, Offset
 from app.services import assets as service
 from app.services import readouts
 from app.services.errors import Invalid
@@ -111,7 +111,7 @@ def read_asset_rul(
             responses=problem_responses(404, 422))
 def read_asset_history(asset_id: str, session: SessionDep, tenant: TenantDep,
                  component: Annotated[str | None, Query()] = None,
-                 limit: Annotated[int, Query(ge=1, le=100_000)] = 10_000, offset: Offset = 0) -> HistoryPublic:
+                 limit: Limit = MAX_PAGE, offset: Offset = 0) -> HistoryPublic:
     asset = service.get_asset(session, tenant, asset_id)
     items, total = readouts.asset_history(session, asset, component, limit, offset)
     return HistoryPublic.model_validate({"items": items, "total": total})
