@@ -167,7 +167,7 @@ class ResonanceClient:
                        mode: Literal["quadrature", "stochastic"] | None = None) -> m.AssetRul:
         return self.send(c.read_asset_rul(asset_id, component, quantiles, horizon_cycles, mode))
 
-    def read_asset_history(self, asset_id: str, component: str | None = None, limit: int = 10_000,
+    def read_asset_history(self, asset_id: str, component: str | None = None, limit: int = 1000,
                            offset: int = 0) -> m.HistoryPublic:
         return self.send(c.read_asset_history(asset_id, component, limit, offset))
 

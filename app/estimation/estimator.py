@@ -26,6 +26,7 @@ import numpy as np
 
 from app.estimation import guard, serialization
 from app.estimation import rul as rul_mod
+from app.estimation.bounds import STORED
 from app.estimation.config import (
     DEFAULT_DISTURBANCE_SCALE,
     DEFAULT_N_PARTICLES,
@@ -52,6 +53,16 @@ def _finite_number(x: Any, name: str) -> float:
     if not math.isfinite(x):
         raise ValueError(f"{name} must be finite, got {x!r}")
     return x
+
+
+def _horizon(horizon_cycles: Any) -> float | None:
+    """A given horizon as a positive finite float (None stays None)."""
+    if horizon_cycles is None:
+        return None
+    h = _finite_number(horizon_cycles, "horizon_cycles")
+    if h <= 0:
+        raise ValueError("horizon_cycles must be positive")
+    return h
 
 
 def _clean(d: dict[str, float]) -> dict[str, float | None]:
@@ -253,26 +264,43 @@ class Estimator:
         """
         if mode not in RUL_MODES:
             raise ValueError(f"unknown RUL mode {mode!r}; choose one of {', '.join(RUL_MODES)}")
-        h = None if horizon_cycles is None else _finite_number(horizon_cycles, "horizon_cycles")
-        if h is not None and h <= 0:
-            raise ValueError("horizon_cycles must be positive")
+        h = _horizon(horizon_cycles)
         c = self.cloud
         forecast = self.method.rul_forecast()
         w = c.weights()
-        if mode == "quadrature" or h is None:
-            t = rul_mod.hitting_cycles_quadrature(self.model, c.a, c.log10_c, c.m, forecast.held(), a_crit)
-            spread = mode == "quadrature" and forecast.spread_in_quadrature and forecast.fluctuates()
-            t = rul_mod.expected_hitting_times(t, forecast, with_fluctuation=spread)
-            if mode == "quadrature":
-                if spread:
-                    t, w = rul_mod.spread_by_disturbance(t, w, forecast, self.model.reference_cycles)
-                return rul_mod.RulDistribution(t, w, h)
-            finite = t[np.isfinite(t)]
-            top = float(finite.max()) if finite.size else 0.0
-            h = max(STOCHASTIC_HORIZON_FACTOR * top, self.model.reference_cycles)
-        t = rul_mod.hitting_cycles_stochastic(self.model, c.a, c.log10_c, c.m, forecast, self._rul_rng(), h,
-                                              a_crit=a_crit)
+        if mode == "stochastic":
+            h = self.stochastic_horizon(h, a_crit)
+            t = rul_mod.hitting_cycles_stochastic(self.model, c.a, c.log10_c, c.m, forecast, self._rul_rng(), h,
+                                                  a_crit=a_crit)
+            return rul_mod.RulDistribution(t, w, h)
+        t = rul_mod.hitting_cycles_quadrature(self.model, c.a, c.log10_c, c.m, forecast.held(), a_crit)
+        spread = forecast.spread_in_quadrature and forecast.fluctuates()
+        t = rul_mod.expected_hitting_times(t, forecast, with_fluctuation=spread)
+        if spread:
+            t, w = rul_mod.spread_by_disturbance(t, w, forecast, self.model.reference_cycles)
         return rul_mod.RulDistribution(t, w, h)
+
+    def stochastic_horizon(self, horizon_cycles: float | None = None, a_crit: float | None = None) -> float:
+        """The horizon a stochastic RUL simulates to: ``horizon_cycles``, or by default
+        STOCHASTIC_HORIZON_FACTOR × the largest finite quadrature RUL (at least ΔN_ref)."""
+        h = _horizon(horizon_cycles)
+        if h is not None:
+            return h
+        c = self.cloud
+        forecast = self.method.rul_forecast()
+        t = rul_mod.hitting_cycles_quadrature(self.model, c.a, c.log10_c, c.m, forecast.held(), a_crit)
+        t = rul_mod.expected_hitting_times(t, forecast, with_fluctuation=False)
+        finite = t[np.isfinite(t)]
+        top = float(finite.max()) if finite.size else 0.0
+        return max(STOCHASTIC_HORIZON_FACTOR * top, self.model.reference_cycles)
+
+    def stochastic_work(self, horizon_cycles: float) -> int:
+        """The cost of a stochastic RUL to ``horizon_cycles`` in particle-steps, known before it starts
+        (:func:`~app.estimation.rul.stochastic_work`): what a service bounds."""
+        h = _horizon(horizon_cycles)
+        if h is None:
+            raise ValueError("give the horizon; stochastic_horizon() gives the default one")
+        return rul_mod.stochastic_work(self.model, self.cloud.n, h)
 
     def rul(
         self,
@@ -317,8 +345,9 @@ class Estimator:
     @classmethod
     def from_snapshot(cls, meta: dict[str, Any], arrays: dict[str, np.ndarray]) -> "Estimator":
         """The session :meth:`snapshot` described; ValueError if it is inconsistent."""
-        model_cfg = ModelConfig.model_validate(meta["model"])
-        est_cfg = EstimatorConfig.model_validate(meta["estimator"])
+        # a stored configuration is read back as it was stored, even outside a bound added since
+        model_cfg = ModelConfig.model_validate(meta["model"], context=STORED)
+        est_cfg = EstimatorConfig.model_validate(meta["estimator"], context=STORED)
         n = int(meta["n_particles"])
         particles = {k: np.array(arrays[k], dtype=float) for k in ("a", "log10_c", "m")}
         if any(v.shape != (n,) for v in particles.values()) or arrays["logw"].shape != (n,):
