@@ -276,6 +276,22 @@ class CrackMeanCondition(BaseModel):
     """
 
 
+class CrackPrior(BaseModel):
+    """
+    The normal prior of the initial crack length (m); ``sd = 0`` fixes it at ``mean``.
+    """
+
+    model_config = ConfigDict(
+        extra="forbid",
+        populate_by_name=True,
+    )
+    mean: Annotated[float, Field(ge=1e-06, le=10.0, title="Mean")]
+    sd: Annotated[float | None, Field(ge=0.0, le=10.0, title="Sd")] = None
+    """
+    Unset: 0.0.
+    """
+
+
 class DimensionWeights(BaseModel):
     model_config = ConfigDict(
         populate_by_name=True,
@@ -324,7 +340,7 @@ class DisturbanceTest(BaseModel):
     criterion: Annotated[str, Field(title="Criterion")]
 
 
-PriorScale = TypeAliasType("PriorScale", Annotated[float, Field(gt=0.0, title="Prior Scale")])
+PriorScale = TypeAliasType("PriorScale", Annotated[float, Field(gt=0.0, le=10.0, title="Prior Scale")])
 
 
 class EMConfig(BaseModel):
@@ -340,7 +356,7 @@ class EMConfig(BaseModel):
     """
     Unset: 0.95.
     """
-    learning_rate: Annotated[float | None, Field(gt=0.0, title="Learning Rate")] = None
+    learning_rate: Annotated[float | None, Field(gt=0.0, le=1.0, title="Learning Rate")] = None
     """
     Unset: 0.05.
     """
@@ -354,11 +370,13 @@ class EMConfig(BaseModel):
 NParticles = TypeAliasType("NParticles", Annotated[int, Field(ge=10, le=1000000, title="N Particles")])
 
 
-DisturbanceScale = TypeAliasType("DisturbanceScale", Annotated[float, Field(ge=0.0, title="Disturbance Scale")])
+DisturbanceScale = TypeAliasType(
+    "DisturbanceScale", Annotated[float, Field(ge=0.0, le=10.0, title="Disturbance Scale")]
+)
 
 
 DisturbanceMemoryCycles = TypeAliasType(
-    "DisturbanceMemoryCycles", Annotated[float, Field(gt=0.0, title="Disturbance Memory Cycles")]
+    "DisturbanceMemoryCycles", Annotated[float, Field(ge=1.0, le=1000000000000.0, title="Disturbance Memory Cycles")]
 )
 
 
@@ -438,10 +456,10 @@ class FleetSettings(BaseModel):
     rate_correction_knots: Annotated[RateCorrectionKnots | None, Field(title="Rate Correction Knots")] = None
 
 
-WidthM = TypeAliasType("WidthM", Annotated[float, Field(gt=0.0, title="Width M")])
+WidthM = TypeAliasType("WidthM", Annotated[float, Field(ge=1e-06, le=10.0, title="Width M")])
 
 
-ThicknessM = TypeAliasType("ThicknessM", Annotated[float, Field(gt=0.0, title="Thickness M")])
+ThicknessM = TypeAliasType("ThicknessM", Annotated[float, Field(ge=1e-06, le=10.0, title="Thickness M")])
 
 
 class GeometryConfig(BaseModel):
@@ -506,7 +524,10 @@ class Histogram(BaseModel):
     counts: Annotated[list[float], Field(title="Counts")]
 
 
-CovItem = TypeAliasType("CovItem", Annotated[list[float], Field(max_length=2, min_length=2)])
+CovItemItem = TypeAliasType("CovItemItem", Annotated[float, Field(ge=-10000.0, le=10000.0)])
+
+
+CovItem = TypeAliasType("CovItem", Annotated[list[CovItemItem], Field(max_length=2, min_length=2)])
 
 
 class JointNormalPrior(BaseModel):
@@ -534,10 +555,10 @@ class LatestFit(BaseModel):
     finished_at: Annotated[datetime | None, Field(title="Finished At")] = None
 
 
-DeltaPN = TypeAliasType("DeltaPN", Annotated[float, Field(gt=0.0, title="Delta P N")])
+DeltaPN = TypeAliasType("DeltaPN", Annotated[float, Field(ge=0.001, le=1000000000.0, title="Delta P N")])
 
 
-DeltaSigmaMpa = TypeAliasType("DeltaSigmaMpa", Annotated[float, Field(gt=0.0, title="Delta Sigma Mpa")])
+DeltaSigmaMpa = TypeAliasType("DeltaSigmaMpa", Annotated[float, Field(ge=0.001, le=10000.0, title="Delta Sigma Mpa")])
 
 
 class LoadConfig(BaseModel):
@@ -570,8 +591,8 @@ class MeasurementCorrection1(BaseModel):
         extra="forbid",
         populate_by_name=True,
     )
-    value: Annotated[float, Field(ge=0.0, title="Value")]
-    sigma_m: Annotated[float | None, Field(gt=0.0, title="Sigma M")] = None
+    value: Annotated[float, Field(ge=0.0, le=1000000.0, title="Value")]
+    sigma_m: Annotated[float | None, Field(ge=1e-09, le=1.0, title="Sigma M")] = None
     force: Annotated[bool | None, Field(title="Force")] = False
 
 
@@ -584,8 +605,8 @@ class MeasurementCorrection2(BaseModel):
         extra="forbid",
         populate_by_name=True,
     )
-    value: Annotated[float | None, Field(ge=0.0, title="Value")] = None
-    sigma_m: Annotated[float, Field(gt=0.0, title="Sigma M")]
+    value: Annotated[float | None, Field(ge=0.0, le=1000000.0, title="Value")] = None
+    sigma_m: Annotated[float, Field(ge=1e-09, le=1.0, title="Sigma M")]
     force: Annotated[bool | None, Field(title="Force")] = False
 
 
@@ -622,23 +643,28 @@ class MeasurementsPublic(BaseModel):
     total: Annotated[int, Field(title="Total")]
 
 
-CriticalCrackM = TypeAliasType("CriticalCrackM", Annotated[float, Field(gt=0.0, title="Critical Crack M")])
+CriticalCrackM = TypeAliasType("CriticalCrackM", Annotated[float, Field(ge=1e-06, le=10.0, title="Critical Crack M")])
 
 
 FractureToughnessMpaSqrtM = TypeAliasType(
-    "FractureToughnessMpaSqrtM", Annotated[float, Field(gt=0.0, title="Fracture Toughness Mpa Sqrt M")]
+    "FractureToughnessMpaSqrtM", Annotated[float, Field(ge=0.01, le=10000.0, title="Fracture Toughness Mpa Sqrt M")]
 )
 
 
-MeasurementNoiseM = TypeAliasType("MeasurementNoiseM", Annotated[float, Field(gt=0.0, title="Measurement Noise M")])
+MeasurementNoiseM = TypeAliasType(
+    "MeasurementNoiseM", Annotated[float, Field(ge=1e-09, le=1.0, title="Measurement Noise M")]
+)
 
 
-MaxPlausibleM = TypeAliasType("MaxPlausibleM", Annotated[float, Field(gt=0.0, title="Max Plausible M")])
+MaxPlausibleM = TypeAliasType("MaxPlausibleM", Annotated[float, Field(ge=1e-06, le=10.0, title="Max Plausible M")])
 
 
 class NormalPrior(BaseModel):
     """
-    A normal prior; ``sd = 0`` fixes the quantity at ``mean``.
+    A normal prior of log10 C or m; ``sd = 0`` fixes the quantity at ``mean``.
+
+    The mean must lie in the parameter's support (:data:`~app.estimation.bounds.PARAMETER_BOUNDS`),
+    which :class:`PriorConfig` checks, knowing which parameter it is.
     """
 
     model_config = ConfigDict(
@@ -646,7 +672,7 @@ class NormalPrior(BaseModel):
         populate_by_name=True,
     )
     mean: Annotated[float, Field(title="Mean")]
-    sd: Annotated[float | None, Field(ge=0.0, title="Sd")] = None
+    sd: Annotated[float | None, Field(ge=0.0, le=100.0, title="Sd")] = None
     """
     Unset: 0.0.
     """
@@ -697,7 +723,7 @@ class PriorIn(BaseModel):
         extra="forbid",
         populate_by_name=True,
     )
-    crack_m: NormalPrior
+    crack_m: CrackPrior
     log10_c: NormalPrior | None = None
     m: NormalPrior | None = None
     paris: JointNormalPrior | None = None
@@ -733,7 +759,7 @@ class Problem(BaseModel):
     errors: Annotated[list[FieldError] | None, Field(title="Errors")] = None
 
 
-KnotsMItem = TypeAliasType("KnotsMItem", Annotated[float, Field(gt=0.0)])
+KnotsMItem = TypeAliasType("KnotsMItem", Annotated[float, Field(ge=1e-06, le=10.0)])
 
 
 class RateCorrectionConfig(BaseModel):
@@ -1022,7 +1048,7 @@ class WithoutDisturbance(BaseModel):
     population_cov: Annotated[list[list[float]] | None, Field(title="Population Cov")] = None
 
 
-SigmaM = TypeAliasType("SigmaM", Annotated[float, Field(gt=0.0, title="Sigma M")])
+SigmaM = TypeAliasType("SigmaM", Annotated[float, Field(ge=1e-09, le=1.0, title="Sigma M")])
 
 
 Id = TypeAliasType("Id", Annotated[str, Field(max_length=200, min_length=1, title="Id")])
@@ -1031,6 +1057,10 @@ Id = TypeAliasType("Id", Annotated[str, Field(max_length=200, min_length=1, titl
 class MeasurementIn(BaseModel):
     """
     One crack-length reading of one component at a cycle count (SPEC §5 rules).
+
+    ``cycles``, ``value`` and ``sigma_m`` are bounded (:mod:`app.estimation.bounds`): at most
+    1e12 cycles, a reading up to 1e6 (the guards refuse any beyond the geometry's limit), a
+    noise sd in [1e-9, 1] m.
     """
 
     model_config = ConfigDict(
@@ -1038,8 +1068,8 @@ class MeasurementIn(BaseModel):
         populate_by_name=True,
     )
     component: Annotated[str, Field(max_length=64, min_length=1, pattern="^[A-Za-z0-9_.:-]+$", title="Component")]
-    cycles: Annotated[float, Field(ge=0.0, title="Cycles")]
-    value: Annotated[float, Field(ge=0.0, title="Value")]
+    cycles: Annotated[float, Field(ge=0.0, le=1000000000000.0, title="Cycles")]
+    value: Annotated[float, Field(ge=0.0, le=1000000.0, title="Value")]
     sigma_m: Annotated[SigmaM | None, Field(title="Sigma M")] = None
     id: Annotated[Id | None, Field(title="Id")] = None
     timestamp: Annotated[datetime | None, Field(title="Timestamp")] = None
@@ -1350,11 +1380,11 @@ class ModelIn(BaseModel):
         FractureToughnessMpaSqrtM | None, Field(title="Fracture Toughness Mpa Sqrt M")
     ] = None
     prior: PriorIn
-    process_noise: Annotated[float | None, Field(ge=0.0, title="Process Noise")] = None
+    process_noise: Annotated[float | None, Field(ge=0.0, le=10.0, title="Process Noise")] = None
     """
     Unset: 0.05.
     """
-    reference_cycles: Annotated[float | None, Field(gt=0.0, title="Reference Cycles")] = None
+    reference_cycles: Annotated[float | None, Field(ge=1.0, le=100000000000.0, title="Reference Cycles")] = None
     """
     Unset: 1000.0.
     """
