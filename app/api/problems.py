@@ -183,6 +183,10 @@ def install_problem_handlers(app: FastAPI) -> None:
             # FastAPI's body parsing turns a JSON document nested past Python's recursion limit into a
             # bare 400; it is a body that cannot be decoded, like malformed JSON (a 422 at "body")
             return validation_problem([{"loc": ["body"], "msg": "JSON nested too deeply to decode"}])
+        if exc.status_code == 400 and isinstance(exc.__cause__, UnicodeDecodeError):
+            # likewise a body that is not UTF-8 (JSON is UTF-8 text, RFC 8259 §8.1)
+            return validation_problem([{"loc": ["body"], "msg": f"not UTF-8 text: {exc.__cause__.reason} "
+                                                                 f"at byte {exc.__cause__.start}"}])
         detail = exc.detail if isinstance(exc.detail, str) else HTTPStatus(exc.status_code).phrase
         headers = dict(getattr(exc, "headers", None) or {})
         if exc.status_code == 405:

@@ -642,7 +642,10 @@ _EVENT_ID = re.compile(r"^[0-9a-f]{8}-[0-9a-f]{4}-[0-9a-f]{4}-[0-9a-f]{4}-[0-9a-
 
 
 def parse_cursor(session: Session, tenant: str, after: str | None) -> int:
-    """The feed position ``after`` names: a position (digits), an event id of the tenant's, or the start."""
+    """The feed position ``after`` names: a position (digits), an event id of the tenant's, or the start.
+
+    An event id the tenant has no event of is a 404, as reading that event would be.
+    """
     if after is None or after == "":
         return 0
     if after.isdigit() and len(after) <= 18:
@@ -652,7 +655,7 @@ def parse_cursor(session: Session, tenant: str, after: str | None) -> int:
                                   .where(AlertEvent.tenant == tenant, AlertEvent.id == after))
         if position is not None:
             return int(position)
-        raise Invalid.at(["query", "after"], f"no event of this feed has the id {after}")
+        raise NotFound(f"no event of this feed has the id {after} (after=)")
     raise Invalid.at(["query", "after"], "not a cursor of this feed: a position (digits) or an event id")
 
 

@@ -154,8 +154,8 @@ def test_the_feed_reads_on_after_an_event_given_by_its_id(client):
     after_first = client.get("/v1/events", params={"after": events[0]["id"]}).json()
     assert [e["id"] for e in after_first["items"]] == [events[1]["id"]]
     assert client.get("/v1/events", params={"after": events[1]["id"]}).json()["items"] == []
-    unknown = client.get("/v1/events", params={"after": "00000000-0000-4000-8000-000000000000"})
-    assert unknown.status_code == 422 and unknown.json()["errors"][0]["loc"] == ["query", "after"]
+    unknown = assert_problem(client.get("/v1/events", params={"after": "00000000-0000-4000-8000-000000000000"}), 404)
+    assert "00000000-0000-4000-8000-000000000000" in unknown["detail"]
 
 
 def test_acknowledging_an_open_alert_records_who_and_when_once(keyed_client):

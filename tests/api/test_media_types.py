@@ -57,3 +57,14 @@ def test_the_document_declares_415_on_every_json_only_body():
                 assert "415" in op["responses"], f"{method} {path}"
                 checked += 1
     assert checked >= 5
+
+
+@pytest.mark.parametrize("path,listing", [("/v1/systems", "/v1/systems"), ("/v1/assets", "/v1/assets"),
+                                          ("/v1/alert-rules", "/v1/alert-rules")])
+def test_a_json_body_that_is_not_utf8_is_a_422_at_the_body(client, path, listing):
+    """JSON is UTF-8 text: other bytes are a body that cannot be decoded, a 422 at ["body"] with
+    its errors (it was a bare 400), and nothing is stored."""
+    r = client.post(path, content=b'{"name": "\xff\xfe"}', headers={"content-type": "application/json"})
+    problem = assert_problem(r, 422, ["body"])
+    assert "UTF-8" in problem["errors"][0]["msg"]
+    assert client.get(listing).json()["total"] == 0

@@ -86,7 +86,7 @@ CURSOR_PATTERN = r"^([0-9]{0,18}|[0-9a-f]{8}-[0-9a-f]{4}-[0-9a-f]{4}-[0-9a-f]{4}
 
 @events_router.get("/events", response_model=AlertEventsPublic,
                    summary="The feed of raised and cleared alerts, oldest first, by cursor",
-                   responses=problem_responses(422))
+                   responses=problem_responses(404, 422))
 def list_alert_events(
     session: SessionDep, tenant: TenantDep,
     after: Annotated[str | None, Query(pattern=CURSOR_PATTERN, max_length=36,
