@@ -112,7 +112,7 @@ class Settings(BaseSettings):
                     "(pf_mh, or resampler metropolis); 422 beyond it.",
     )
     max_woa_evaluations: int = Field(
-        default=1_000_000, ge=1,
+        default=3_000_000, ge=1,
         description="Largest woa.iterations times woa.window times particles of a coupling_aware component "
                     "(422 beyond it).",
     )

@@ -208,3 +208,15 @@ def test_the_work_limits_count_the_particles_a_component_gets_from_its_allocatio
                    ["body", "components", 0, "estimator", "metropolis_rounds"])
     limits(MAX_METROPOLIS_MOVES=5000 * 32)
     assert client.post("/v1/assets", json=body).status_code == 201
+
+
+def test_the_default_woa_and_metropolis_run_at_every_particle_count_a_component_may_have():
+    """The work limits bound what a caller sets, never the defaults: the default WOA and Metropolis
+    rounds at MAX_PARTICLES_PER_COMPONENT fit in their budgets (as the defaults of the settings are)."""
+    from app.config import Settings
+    from app.estimation.config import EstimatorConfig
+
+    defaults, est = Settings(), EstimatorConfig()
+    n = defaults.max_particles_per_component
+    assert est.woa.iterations * est.woa.window * n <= defaults.max_woa_evaluations
+    assert est.metropolis_rounds * n <= defaults.max_metropolis_moves
