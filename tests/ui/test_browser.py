@@ -433,3 +433,28 @@ def test_the_api_docs_render_from_the_service_s_own_files(browser, live_server, 
     outside = [u for u in loaded if not u.startswith(live_server.url + "/")]
     assert loaded and all(any(u in m for m in refused) for u in outside), outside  # none was let through
     screenshot(browser, "api" + path.replace("/", "-"), full=False)
+
+
+def test_the_asset_page_lists_its_open_alert_and_who_acknowledged_it(browser, live_server, seeded):
+    aid = live_server.post("/v1/assets", rotor_asset(seeded["turbine"], "alerting rotor"))["id"]
+    rule = live_server.post("/v1/alert-rules", {"asset_id": aid, "condition": {"crack_mean_m": {"at_least": 0.0126}}})
+    try:
+        post_readings(live_server, aid, READINGS[:2])
+        status, alerts = live_server.request("GET", f"/v1/alerts?asset={aid}")
+        assert status == 200 and alerts["total"] == 1
+        event_id = alerts["items"][0]["since"]["id"]
+        load(browser, f"{live_server.url}/ui/assets/{aid}")
+        row = wait_for(browser, "document.querySelector('#asset-alerts tr[data-alert]')?.textContent",
+                       message="the open alert")
+        assert "rotor" in row and "acknowledged" not in row
+        status, acked = live_server.request("POST", f"/v1/alerts/{event_id}/ack", {"note": "on it"})
+        assert status == 200
+        load(browser, f"{live_server.url}/ui/assets/{aid}")
+        row = wait_for(browser, "document.querySelector('#asset-alerts tr[data-alert]')?.textContent",
+                       message="the acknowledged alert")
+        assert f"acknowledged by {acked['since']['acknowledged']['by']}" in row
+        screenshot(browser, "asset-alert-acknowledged")
+        assert console_errors(browser) == []
+    finally:
+        assert live_server.request("DELETE", f"/v1/alert-rules/{rule['id']}")[0] == 204
+        _delete_assets(browser, live_server, [aid])
