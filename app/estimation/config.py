@@ -35,11 +35,11 @@ from app.estimation.bounds import (
     field_error,
     stored,
 )
+from app.estimation.geometry import GeometryType, critical_crack_length, make_geometry
 
 #: A fraction in (0, 1].
 Fraction = Annotated[float, Field(gt=0, le=1, strict=True, allow_inf_nan=False)]
 
-GeometryType = Literal["ct", "mt", "infinite_plate"]
 LikelihoodName = Literal["gaussian", "student_t"]
 #: What a reading far outside the filter's prediction gets (docs/estimation.md "Bad readings").
 OutlierPolicy = Literal["reject", "robust", "accept"]
@@ -275,8 +275,6 @@ class ModelConfig(StrictModel):
         """
         if stored(info):
             return self
-        from app.estimation.geometry import critical_crack_length, make_geometry  # geometry builds on this module
-
         a0 = self.prior.crack_m.mean
         title = type(self).__name__
         if self.critical_crack_m is not None and self.critical_crack_m <= a0:

@@ -17,13 +17,55 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import Literal, Protocol
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 from scipy.optimize import brentq
 
 from app.estimation.arrays import Array
-from app.estimation.config import GeometryType, ModelConfig
+
+#: The specimen geometries (SPEC §3).
+GeometryType = Literal["ct", "mt", "infinite_plate"]
+
+
+class GeometrySpec(Protocol):
+    """What a geometry is built from: a model's ``geometry`` block (``GeometryConfig``)."""
+
+    @property
+    def type(self) -> GeometryType: ...
+    @property
+    def width_m(self) -> float | None: ...
+    @property
+    def thickness_m(self) -> float | None: ...
+
+
+class LoadSpec(Protocol):
+    """A model's ``load`` block (``LoadConfig``)."""
+
+    @property
+    def delta_sigma_mpa(self) -> float | None: ...
+    @property
+    def delta_p_n(self) -> float | None: ...
+
+
+class ModelSpec(Protocol):
+    """The parts of a model configuration (``ModelConfig``) a geometry and its failure crack read.
+
+    A protocol rather than the configuration's class, so this module stands below the
+    configuration, which checks a new model against its geometry.
+    """
+
+    @property
+    def geometry(self) -> GeometrySpec: ...
+    @property
+    def load(self) -> LoadSpec: ...
+    @property
+    def critical_crack_m(self) -> float | None: ...
+    @property
+    def fracture_toughness_mpa_sqrt_m(self) -> float | None: ...
+    @property
+    def stress_ratio(self) -> float: ...
 
 #: Upper validity limit of α for ``ct`` and ``mt`` (ASTM E647).
 ALPHA_UPPER = 0.95
@@ -215,7 +257,7 @@ class Geometry:
         return np.asarray(a, dtype=float) < self.lower_limit_m * (1.0 - 1e-12)
 
 
-def make_geometry(cfg: ModelConfig) -> Geometry:
+def make_geometry(cfg: ModelSpec) -> Geometry:
     """Build the :class:`Geometry` of a model configuration (SPEC §3).
 
     ``mt`` loaded by a stress range uses ΔP = Δσ·B·W (MPa·m² = MN).
@@ -253,7 +295,7 @@ def make_geometry(cfg: ModelConfig) -> Geometry:
     )
 
 
-def critical_crack_length(cfg: ModelConfig, geometry: Geometry) -> float:
+def critical_crack_length(cfg: ModelSpec, geometry: Geometry) -> float:
     """Critical crack length a_crit (SPEC §3).
 
     If ``critical_crack_m`` is given it is used, capped at the geometry's upper
