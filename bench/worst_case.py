@@ -66,8 +66,10 @@ def run(quick: bool = False) -> Section:
         table(["request", "limit", "seconds"], [[r, lim, f"{s:.2f}"] for r, lim, s in estimation]),
         "**Alert rules**", table(["request", "limit", "seconds"], [[r, lim, f"{s:.2f}"] for r, lim, s in rules]),
     ])
-    slowest = max(rows, key=lambda row: row[2])
-    summary = [f"worst case: slowest request at its limit {slowest[2]:.2f} s ({slowest[0]})"]
+    # the setup of a system stored past the limits (as one stored before them) is no request the limits let in
+    within = [row for row in rows if "past the limits" not in row[1] and "refused" not in row[0]]
+    slowest = max(within, key=lambda row: row[2])
+    summary = [f"worst case: slowest request within the limits {slowest[2]:.2f} s ({slowest[0]})"]
     summary += [f"worst case: {r}: {s:.2f} s" for r, _, s in estimation + rules]
     headline = [f"Worst-case requests: the slowest request within the limits takes {slowest[2]:.1f} s "
                 f"({slowest[0]})."]
