@@ -54,6 +54,20 @@ class Settings(BaseSettings):
         default=2 * 1024**3, ge=0,
         description="Bytes of sessions each worker keeps in memory at most (least recently used go first).",
     )
+    session_write_mode: str = Field(
+        default="log", pattern="^(log|snapshot)$",
+        description="log: a measurement's transaction stores the reading, not the session, and snapshots are "
+                    "written every SNAPSHOT_EVERY records or SNAPSHOT_INTERVAL_S; snapshot: every write stores "
+                    "the touched sessions whole (the earlier design, kept for comparison).",
+    )
+    snapshot_every: int = Field(
+        default=32, ge=1,
+        description="A component's snapshot is written once this many of its records came after the stored one.",
+    )
+    snapshot_interval_s: float = Field(
+        default=60.0, gt=0,
+        description="A component's snapshot is written once its oldest record after the stored one is this old.",
+    )
     sqlite_synchronous: str = Field(default="FULL", pattern="^(OFF|NORMAL|FULL|EXTRA)$")
     db_pool_size: int = Field(default=5, ge=1, description="Connections each worker keeps open to PostgreSQL.")
     db_max_overflow: int = Field(default=10, ge=0,

@@ -20,6 +20,7 @@ from app.api.stopping import StopCancellationMiddleware
 from app.config import get_settings
 from app.db.session import get_sessionmaker
 from app.observability import ACTIVE_ASSETS, RequestContextMiddleware, configure_logging, install_log_redaction
+from app.services import snapshots
 from app.services.assets import count_assets
 from app.services.webhooks import start_delivery
 from app.ui.routes import install_ui
@@ -48,11 +49,15 @@ async def lifespan(_: FastAPI) -> AsyncIterator[None]:
         log.warning('PHM_API_KEYS is not set: the service runs open, every caller is tenant "default"')
     ACTIVE_ASSETS.count = stored_asset_count
     delivery = start_delivery(get_sessionmaker())
+    if snapshots.log_mode():
+        snapshots.SNAPSHOTTER.start()
     try:
         yield
     finally:
         if delivery is not None:
             delivery.stop()
+        # what the cached sessions hold beyond their stored snapshots, so the next start replays little
+        snapshots.SNAPSHOTTER.shutdown()
 
 
 def create_app() -> FastAPI:

@@ -58,6 +58,19 @@ DATABASE_UNAVAILABLE = Counter("resonance_database_unavailable_total",
 SESSIONS_REBUILT = Counter("resonance_sessions_rebuilt_total",
                            "Stored sessions that could not be read and were rebuilt from their measurements.",
                            registry=REGISTRY)
+SESSIONS_REBUILT_ON_OTHER_PLATFORM = Counter(
+    "resonance_sessions_rebuilt_on_other_platform_total",
+    "Sessions rebuilt from their records because their snapshot was made on another platform.",
+    registry=REGISTRY)
+SNAPSHOTS_WRITTEN = Counter("resonance_snapshots_written_total",
+                            "Session snapshots written outside a change (trigger: records, interval, eviction, "
+                            "shutdown or rebuild).", ["trigger"], registry=REGISTRY)
+SNAPSHOT_FAILURES = Counter("resonance_snapshot_failures_total",
+                            "Session snapshots that could not be written (the records stay the truth; the next "
+                            "trigger tries again).", registry=REGISTRY)
+RECORDS_REPLAYED = Histogram("resonance_session_records_replayed",
+                             "Records replayed after a component's snapshot when its session is loaded.",
+                             registry=REGISTRY, buckets=(0, 1, 2, 4, 8, 16, 32, 64, 128, 256, 1024, 4096))
 MEASUREMENT_CHANGES = Counter("resonance_measurement_changes_total",
                               "Stored measurements retracted or corrected (action).", ["action"],
                               registry=REGISTRY)

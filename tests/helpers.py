@@ -38,7 +38,11 @@ def assert_problem(r: Any, status: int, loc: list | tuple | None = None) -> dict
 
 
 def clear_caches() -> None:
-    """Forget cached settings and database engines (after the environment changed)."""
+    """Forget cached settings and database engines (after the environment changed), and the
+    snapshots queued for the database before."""
+    from app.services.snapshots import SNAPSHOTTER
+
+    SNAPSHOTTER.reset()
     get_settings.cache_clear()
     if db_session.get_engine.cache_info().currsize:
         db_session.get_engine().dispose()
@@ -61,6 +65,13 @@ def create_at_once(client: Any, n: int, headers: dict[str, str] | None = None) -
     for t in threads:
         t.join()
     return statuses
+
+
+def settle_snapshots() -> None:
+    """Wait until the snapshots this process queued are written (app.services.snapshots)."""
+    from app.services.snapshots import SNAPSHOTTER
+
+    assert SNAPSHOTTER.drain(60), "the queued snapshots were not written within a minute"
 
 
 def stored_state(database_url: str, asset_id: str) -> bytes:

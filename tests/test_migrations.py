@@ -29,13 +29,15 @@ def test_sqlite_runs_in_wal_mode(client):
 
 def test_sessions_stored_before_the_parameter_split_load_and_continue_after_the_upgrade(tmp_path, monkeypatch):
     """A component saved at revision 0001 (its state holding its parameters, format 3) is read
-    after ``upgrade head``, continues bit for bit, and its first write stores the parameter row."""
+    after ``upgrade head``, continues bit for bit, and its first snapshot (here at shutdown) stores
+    the parameter row."""
+    import json
+
     from alembic import command
     from fastapi.testclient import TestClient
     from sqlalchemy import text
 
     from app.db.migrations import alembic_config, upgrade_to_head
-    from app.db.models import Component
     from app.estimation import Estimator
     from tests.factories import plate_measurements, plate_model
     from tests.helpers import clear_caches
@@ -51,10 +53,12 @@ def test_sessions_stored_before_the_parameter_split_load_and_continue_after_the_
     with engine.begin() as conn:
         conn.execute(text("INSERT INTO assets (id, tenant, name, seed, version, created_at) "
                           "VALUES ('old-asset', 'default', 'old', 1, 4, '2026-01-01 00:00:00')"))
-        conn.execute(Component.__table__.insert(), {
-            "asset_id": "old-asset", "id": "c1", "position": 0, "model": model, "estimator": config,
-            "method": "pf", "n_particles": 300, "disturbance_scale": 0.0, "seed": 99, "state": est.to_bytes(),
-            "last_cycles": readings[3]["cycles"], "n_measurements": 4})
+        conn.execute(text(  # the columns of revision 0001
+            "INSERT INTO components (asset_id, id, position, model, estimator, method, n_particles, "
+            "disturbance_scale, seed, state, last_cycles, n_measurements) VALUES ('old-asset', 'c1', 0, :model, "
+            ":estimator, 'pf', 300, 0.0, 99, :state, :last, 4)"),
+            {"model": json.dumps(model), "estimator": json.dumps(config), "state": est.to_bytes(),
+             "last": readings[3]["cycles"]})
     upgrade_to_head(url)
     with engine.connect() as conn:
         assert conn.execute(text("SELECT digest, snapshot FROM component_parameters")).all() == [("", b"")]
@@ -76,7 +80,7 @@ def test_sessions_stored_before_the_parameter_split_load_and_continue_after_the_
             "ON p.asset_id = c.asset_id AND p.component_id = c.id")).one()
     engine.dispose()
     clear_caches()
-    assert parameters == est.parameters_bytes(), "the first write did not store the parameter row"
+    assert parameters == est.parameters_bytes(), "the first snapshot did not store the parameter row"
     assert Estimator.from_bytes(stored, parameters).to_bytes() == est.to_bytes()
 
 
@@ -157,3 +161,131 @@ def test_the_bad_readings_migration_keeps_every_row_and_frees_retracted_cycles(t
         assert conn.execute(text("SELECT seq FROM measurements ORDER BY seq")).scalars().all() == [1, 3]
     upgrade_to_head(url)
     engine.dispose()
+
+
+def _at_0006_with_a_snapshot_per_measurement(url: str, readings: list[dict], applied: int):
+    """A database at revision 0006 holding what that code stored: asset ``old`` whose component's
+    snapshot (format 4, its parameters apart) was rewritten with each of its ``applied`` readings."""
+    import json
+
+    from alembic import command
+    from sqlalchemy import text
+
+    from app.db.migrations import alembic_config
+    from app.estimation import Estimator
+    from app.estimation.serialization import snapshot_digest
+    from tests.factories import plate_model
+
+    command.upgrade(alembic_config(url), "0006")
+    model, config = plate_model(), {"method": "pf", "n_particles": 300}
+    est = Estimator.create(model=model, estimator=config, n_particles=300, seed=99)
+    for m in readings[:applied]:
+        est.update(m["cycles"], m["value"])
+    engine = create_engine(url)
+    with engine.begin() as conn:
+        conn.execute(text("INSERT INTO assets (id, tenant, name, seed, version, retracted_measurements, created_at) "
+                          "VALUES ('old', 'default', 'old', 1, :n, 0, '2026-01-01 00:00:00')"), {"n": applied})
+        conn.execute(text(
+            "INSERT INTO components (asset_id, id, position, model, estimator, method, n_particles, "
+            "disturbance_scale, seed, state, last_cycles, n_measurements) VALUES ('old', 'c1', 0, :model, "
+            ":estimator, 'pf', 300, 0.0, 99, :state, :last, :n)"),
+            {"model": json.dumps(model), "estimator": json.dumps(config), "n": applied,
+             "state": est.to_bytes(detach_parameters=True), "last": readings[applied - 1]["cycles"]})
+        parameters = est.parameters_bytes()
+        conn.execute(text("INSERT INTO component_parameters VALUES ('old', 'c1', :d, :p)"),
+                     {"d": snapshot_digest(parameters), "p": parameters})
+        for seq, m in enumerate(readings[:applied], start=1):
+            conn.execute(text("INSERT INTO measurements (asset_id, component_id, seq, cycles, value, received_at, "
+                              "treatment) VALUES ('old', 'c1', :seq, :cycles, :value, '2026-01-01 00:00:00', "
+                              "'normal')"), {"seq": seq, **m})
+    engine.dispose()
+    return est
+
+
+def test_sessions_stored_with_every_measurement_continue_bit_for_bit_after_the_log_upgrade(tmp_path, monkeypatch):
+    """0007 on a database the snapshot-per-measurement code wrote: every snapshot holds all its
+    records (``snapshot_seq`` is the asset's last), its platform is unknown and trusted (no
+    rebuild), and the tracker continues bit for bit; the redundant measurement index is gone."""
+    from fastapi.testclient import TestClient
+    from sqlalchemy import inspect, text
+
+    from app.db.migrations import upgrade_to_head
+    from tests.factories import plate_measurements
+    from tests.helpers import clear_caches
+
+    url = f"sqlite:///{tmp_path / 'before-log.db'}"
+    readings = plate_measurements(10)
+    est = _at_0006_with_a_snapshot_per_measurement(url, readings, 6)
+    upgrade_to_head(url)
+    engine = create_engine(url)
+    with engine.connect() as conn:
+        assert conn.execute(text("SELECT snapshot_seq, snapshot_platform, rebuilt_on_other_platform "
+                                 "FROM components")).one() == (6, None, 0)
+        indexes = {i["name"] for i in inspect(conn).get_indexes("measurements")}
+    assert "ix_measurements_asset_id" not in indexes and "ix_measurement_client_id" in indexes
+
+    monkeypatch.setenv("DATABASE_URL", url)
+    clear_caches()
+    from app.main import create_app
+
+    with TestClient(create_app()) as client:
+        assert client.get("/v1/assets/old/state").json()["components"][0] == {"id": "c1", **est.state()}
+        r = client.post("/v1/assets/old/measurements", json={"measurements": readings[6:]})
+        assert r.status_code == 200, r.text
+        for m in readings[6:]:
+            est.update(m["cycles"], m["value"])
+        state = client.get("/v1/assets/old/state").json()
+        assert state["components"][0] == {"id": "c1", **est.state()}
+        assert client.post("/v1/assets/old/replay").json() == state
+        assert client.get("/v1/assets/old").json()["components"][0]["rebuilt_on_other_platform"] is False
+        metrics = client.get("/metrics").text
+    assert "resonance_sessions_rebuilt_on_other_platform_total 0.0" in metrics
+    engine.dispose()
+    clear_caches()
+
+
+def test_going_back_before_the_log_empties_the_snapshots_records_came_after(tmp_path, monkeypatch):
+    """Downgrading 0007 leaves no snapshot that the earlier code would read as the whole session
+    while records came after it: such a state is emptied (that code rebuilds an unreadable one from
+    its measurements) with the count of its records; a snapshot that holds all of them stays."""
+    from alembic import command
+    from fastapi.testclient import TestClient
+    from sqlalchemy import text
+
+    from app.db.migrations import alembic_config, upgrade_to_head
+    from tests.factories import asset_body, plate_measurements
+    from tests.helpers import clear_caches
+
+    url = f"sqlite:///{tmp_path / 'back.db'}"
+    upgrade_to_head(url)
+    monkeypatch.setenv("DATABASE_URL", url)
+    monkeypatch.setenv("SNAPSHOT_INTERVAL_S", "3600")
+    clear_caches()
+    from app.main import create_app
+
+    readings = plate_measurements(5)
+    with TestClient(create_app()) as client:
+        tail = client.post("/v1/assets", json=asset_body("tail")).json()["id"]
+        quiet = client.post("/v1/assets", json=asset_body("quiet")).json()["id"]
+        client.post(f"/v1/assets/{tail}/measurements", json={"measurements": readings})
+        expected = client.get(f"/v1/assets/{tail}/state").json()
+        engine = create_engine(url)
+        with engine.begin() as conn:  # as if the process had been killed before any snapshot
+            conn.execute(text("UPDATE components SET state = (SELECT state FROM components WHERE asset_id = :q), "
+                              "snapshot_seq = 0, n_measurements = 0 WHERE asset_id = :t"), {"q": quiet, "t": tail})
+            quiet_state = conn.execute(text("SELECT state FROM components WHERE asset_id = :q"), {"q": quiet}).scalar()
+        from app.services.tracker_store import tracker_cache
+
+        tracker_cache().clear()
+    command.downgrade(alembic_config(url), "0006")
+    with engine.connect() as conn:
+        rows = dict(conn.execute(text("SELECT asset_id, state FROM components")).all())
+        counts = dict(conn.execute(text("SELECT asset_id, n_measurements FROM components")).all())
+    assert rows[tail] == b"" and counts[tail] == 5
+    assert rows[quiet] == quiet_state and counts[quiet] == 0
+    upgrade_to_head(url)  # and forward again: the emptied snapshot is rebuilt from its records
+    clear_caches()
+    with TestClient(create_app()) as client:
+        assert client.get(f"/v1/assets/{tail}/state").json() == expected
+    engine.dispose()
+    clear_caches()

@@ -1115,6 +1115,10 @@ class ComponentPublic(BaseModel):
     model: Annotated[dict[str, Any], Field(title="Model")]
     estimator: Annotated[dict[str, Any], Field(title="Estimator")]
     prior_source: PriorSource | None = None
+    rebuilt_on_other_platform: Annotated[bool, Field(title="Rebuilt On Other Platform")]
+    """
+    The session was rebuilt from its records because its stored snapshot was made on another platform (numpy build, SIMD kernels or machine): its numbers are this platform's, equally valid, not the same bits as before (docs/sessions.md, "Determinism").
+    """
 
 
 class ComponentRul(BaseModel):

@@ -10,6 +10,7 @@ from typing import Any, cast
 from sqlalchemy import (
     JSON,
     BigInteger,
+    Boolean,
     Float,
     ForeignKey,
     ForeignKeyConstraint,
@@ -19,6 +20,7 @@ from sqlalchemy import (
     String,
     Table,
     Text,
+    false,
     text,
 )
 from sqlalchemy.orm import Mapped, mapped_column, relationship
@@ -81,11 +83,16 @@ class Asset(Base):
 
 
 class Component(Base):
-    """One monitored component of an asset and its serialised estimator.
+    """One monitored component of an asset and the latest snapshot of its estimator.
 
     ``state`` is the estimator snapshot without its static parameters (format 4),
     which live in :class:`ComponentParameters` and are rewritten only when they
     change; a snapshot stored before that split holds them itself (format 3).
+    The snapshot holds every live record of the component up to the asset's record
+    ``snapshot_seq``; the tracker is that snapshot and the records after it replayed
+    (docs/sessions.md, "Persistence"). ``last_cycles`` and ``n_measurements`` describe the
+    snapshot, ``snapshot_platform`` the platform it was made on
+    (:mod:`app.estimation.platform`; None: stored before platforms were recorded).
     """
 
     __tablename__ = "components"
@@ -105,6 +112,11 @@ class Component(Base):
     state: Mapped[bytes] = mapped_column(LargeBinary, deferred=True)  # loaded on a cache miss only
     last_cycles: Mapped[float | None] = mapped_column(Float, nullable=True)
     n_measurements: Mapped[int] = mapped_column(Integer, default=0)
+    #: the asset's last record (``Measurement.seq``) the snapshot holds
+    snapshot_seq: Mapped[int] = mapped_column(Integer, default=0, server_default="0")
+    snapshot_platform: Mapped[dict[str, Any] | None] = mapped_column(JSON, nullable=True)
+    #: the session was rebuilt from its records because its snapshot came from another platform
+    rebuilt_on_other_platform: Mapped[bool] = mapped_column(Boolean, default=False, server_default=false())
     #: the effective fleet label (the component's own, else the asset's, else its ``from_fleet``)
     fleet: Mapped[str | None] = mapped_column(String(64), nullable=True, index=True)
     #: where a ``from_fleet`` prior came from: ``{"fleet", "fit_id", "fitted_at"}`` (SPEC §6)
@@ -148,12 +160,15 @@ class Measurement(Base):
     __table_args__ = (
         Index("uq_measurement_live_cycles", "asset_id", "component_id", "cycles", unique=True,
               sqlite_where=text("retracted_at IS NULL"), postgresql_where=text("retracted_at IS NULL")),
-        Index("ix_measurement_client_id", "asset_id", "client_id"),
+        # only readings sent with an id are looked up by it: the usual stream writes no page here
+        Index("ix_measurement_client_id", "asset_id", "client_id",
+              sqlite_where=text("client_id IS NOT NULL"), postgresql_where=text("client_id IS NOT NULL")),
+        # also the index of the asset's foreign key (its rows are found by asset first)
         Index("ix_measurement_seq", "asset_id", "seq"),
     )
 
     id: Mapped[int] = mapped_column(Integer, primary_key=True, autoincrement=True)
-    asset_id: Mapped[str] = mapped_column(ForeignKey("assets.id", ondelete="CASCADE"), index=True)
+    asset_id: Mapped[str] = mapped_column(ForeignKey("assets.id", ondelete="CASCADE"))
     component_id: Mapped[str] = mapped_column(String(64))
     seq: Mapped[int] = mapped_column(Integer)
     client_id: Mapped[str | None] = mapped_column(String(200), nullable=True)

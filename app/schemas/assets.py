@@ -76,6 +76,11 @@ class ComponentPublic(BaseModel):
     model: dict[str, Any]
     estimator: dict[str, Any]
     prior_source: PriorSource | None = None
+    rebuilt_on_other_platform: bool = Field(
+        description="The session was rebuilt from its records because its stored snapshot was made on "
+                    "another platform (numpy build, SIMD kernels or machine): its numbers are this "
+                    "platform's, equally valid, not the same bits as before (docs/sessions.md, "
+                    "\"Determinism\").")
 
 
 class AssetPublic(BaseModel):

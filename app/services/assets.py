@@ -26,8 +26,8 @@ from sqlalchemy import func, select
 from sqlalchemy.orm import Session, selectinload
 
 from app.config import get_settings
-from app.db.models import Asset, Component, System
-from app.estimation import Estimator
+from app.db.models import Asset, Component, ComponentParameters, System
+from app.estimation import Estimator, platform
 from app.estimation.config import (
     DEFAULT_DISTURBANCE_SCALE,
     DEFAULT_N_PARTICLES,
@@ -35,13 +35,14 @@ from app.estimation.config import (
     ModelConfig,
     new_component_estimator,
 )
+from app.estimation.serialization import snapshot_digest
 from app.fram.allocation import allocate_particles, disturbance_scales
 from app.schemas.assets import MAX_SEED, AssetCreate
 from app.services.errors import Invalid, NotFound, asset_not_found
 from app.services.fleet_priors import FleetPrior, fleet_prior, merged_estimator, merged_model, plain_model
 from app.services.quotas import quota_guard
 from app.services.systems import coupling_losses, get_system
-from app.services.tracker_store import store_snapshot, tracker_cache
+from app.services.tracker_store import tracker_cache
 
 
 def component_seed(asset_seed: int, position: int) -> int:
@@ -182,6 +183,15 @@ def new_estimator(comp: ResolvedComponent, n_particles: int, disturbance_scale: 
         raise Invalid.at(["components", position, "model"], str(exc)) from exc
 
 
+def _first_snapshot(component: Component, est: Estimator) -> None:
+    """A new component's snapshot, before any record (ORM; committed with the asset)."""
+    parameters = est.parameters_bytes()
+    component.state = est.to_bytes(detach_parameters=True)
+    component.snapshot_seq = 0
+    component.snapshot_platform = platform.current()
+    component.parameters = ComponentParameters(digest=snapshot_digest(parameters), snapshot=parameters)
+
+
 def create_asset(session: Session, tenant: str, body: AssetCreate) -> Asset:
     system = None
     if body.system_id is not None:
@@ -204,7 +214,7 @@ def create_asset(session: Session, tenant: str, body: AssetCreate) -> Asset:
             method=comp.estimator.method, n_particles=n, disturbance_scale=sigma, seed=cseed,
             last_cycles=None, n_measurements=0, prior_source=comp.prior_source,
         ))
-        store_snapshot(asset.components[-1], est)
+        _first_snapshot(asset.components[-1], est)
     # counted and stored under the tenant's lock: the snapshots are made before it is taken
     with quota_guard(session, tenant, [n for n, _ in resolved]):
         session.add(asset)

@@ -1,61 +1,63 @@
 """Retracting and correcting stored measurements (docs/sessions.md "Retracting and correcting").
 
-The stored raw measurements are an asset's truth and its trackers follow from them. A
-retraction or a correction of one measurement therefore rebuilds that component's tracker
-from its configuration and the measurements that remain, each applied as it was (its stored
-treatment, app.estimation.guard), so the tracker is bit for bit the one an asset that never
-saw the retracted reading would have (same seed). A corrected value is applied under the
-component's outlier policy like a new reading (``force`` as for a new reading).
+The stored records are an asset's truth and its trackers follow from them. A retraction or a
+correction of one measurement therefore rebuilds that component's tracker from its configuration
+and the records that remain, each applied as it was (its stored treatment, app.estimation.guard),
+so the tracker is bit for bit the one an asset that never saw the retracted reading would have
+(same seed). A corrected value is applied under the component's outlier policy like a new reading
+(``force`` as for a new reading).
 
-One transaction writes the change to the measurement row, the rebuilt snapshot, the
-component's history from the changed measurement on (the rows before it stand) and an audit
-record, under the asset's version check: a concurrent writer elsewhere makes the change start
-again from what it wrote. The other components of the asset are not touched. A retracted
-measurement keeps its row and its number (``seq``); it no longer counts, and its cycles may
-be measured again.
+A change is one change to its asset (app.services.write_unit): its transaction writes the
+change to the measurement row, an audit record, the rebuilt snapshot (the log changed before its
+head, so the snapshot stored before may hold the old reading), and the participants' rows: the
+component's history from the changed measurement on (the rows before it stand) and its alert
+events derived again from there. The other components of the asset are not touched. A retracted
+measurement keeps its row and its number (``seq``); it no longer counts, and its cycles may be
+measured again.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Any, cast
+from datetime import datetime
+from typing import Any
 
-from sqlalchemy import CursorResult, delete, func, select, update
-from sqlalchemy.orm import Session, sessionmaker
+from sqlalchemy import func, select
+from sqlalchemy.engine import Engine, Row
+from sqlalchemy.orm import Session
 
-from app.db.models import Asset, Component, HistoryEntry, Measurement, MeasurementChange, utcnow
-from app.db.session import sqlite_write_turn
+from app.db import asset_reads
+from app.db.asset_writes import Rows, statements
+from app.db.models import MeasurementChange, table_of, utcnow
 from app.estimation import Estimator
 from app.estimation.guard import ReadingRefused
 from app.observability import MEASUREMENT_CHANGES
-from app.services import alerts
+from app.services import write_unit
 from app.services.assets import get_asset
 from app.services.errors import Conflict, Invalid, NotFound
-from app.services.locks import ASSET_LOCKS
-from app.services.rebuild import fresh_estimator
-from app.services.replay import replayed_step, rewrite_history
-from app.services.tracker_store import store_snapshot, tracker_cache
+from app.services.locks import COMPUTE_TURN
+from app.services.rebuild import apply_record, fresh_estimator
+from app.services.write_unit import Applied, Unit
 
-MAX_ATTEMPTS = 8
 ACTIONS = ("retract", "correct")
+_CHANGES = table_of(MeasurementChange)
 
 
 @dataclass(frozen=True)
-class Change:
+class Changed:
     """A change made: the measurement row after it, its audit record and the component's rebuilt state."""
 
-    measurement: Measurement
-    record: MeasurementChange
+    measurement: Row[Any]
+    record: Row[Any]
     state: dict[str, Any]
 
 
-def _reading(m: Measurement) -> dict[str, Any]:
-    return {"value": m.value, "sigma_m": m.sigma_m, "treatment": m.treatment}
+def _reading(value: float, sigma_m: float | None, treatment: str) -> dict[str, Any]:
+    return {"value": value, "sigma_m": sigma_m, "treatment": treatment}
 
 
-def change_measurement(factory: sessionmaker[Session], tenant: str, key_name: str, asset_id: str, seq: int,
-                       action: str, value: float | None = None, sigma_m: float | None = None,
-                       force: bool = False) -> Change:
+def change_measurement(engine: Engine, tenant: str, key_name: str, asset_id: str, seq: int, action: str,
+                       value: float | None = None, sigma_m: float | None = None, force: bool = False) -> Changed:
     """Retract measurement ``seq`` of the asset, or correct its value and/or sigma_m, and rebuild.
 
     Raises NotFound (no such asset for the tenant, or no such measurement), Conflict (already
@@ -63,104 +65,92 @@ def change_measurement(factory: sessionmaker[Session], tenant: str, key_name: st
     """
     if action not in ACTIONS:
         raise ValueError(f"unknown action {action!r}")
-    with ASSET_LOCKS.hold(asset_id):
-        for _ in range(MAX_ATTEMPTS):
-            with factory() as session:
-                change = _attempt(session, tenant, key_name, asset_id, seq, action, value, sigma_m, force)
-            tracker_cache().drop(asset_id)
-            if change is not None:
-                MEASUREMENT_CHANGES.labels(action).inc()
-                return change
-    raise Conflict(f"asset {asset_id!r} is being updated by other writers; retry the request")
-
-
-def _attempt(session: Session, tenant: str, key_name: str, asset_id: str, seq: int, action: str,
-             value: float | None, sigma_m: float | None, force: bool) -> Change | None:
-    """One try; None when another writer bumped the asset's version first."""
-    asset = get_asset(session, tenant, asset_id)
-    version = asset.version
-    row = session.scalar(select(Measurement).where(Measurement.asset_id == asset_id, Measurement.seq == seq))
-    if row is None:
+    change = Correction(tenant, key_name, seq, action, value, sigma_m, force)
+    state: dict[str, Any] = write_unit.run(engine, tenant, asset_id, change)
+    MEASUREMENT_CHANGES.labels(action).inc()
+    with engine.connect() as conn:  # the rows as committed (the audit record's id is the database's)
+        row = asset_reads.measurement(conn, asset_id, seq)
+        record = conn.execute(select(_CHANGES).where(_CHANGES.c.asset_id == asset_id, _CHANGES.c.seq == seq,
+                                                     _CHANGES.c.changed_at == change.at)
+                              .order_by(_CHANGES.c.id.desc()).limit(1)).one()
+    if row is None:  # pragma: no cover - the asset was deleted right after the change
         raise NotFound(f"asset {asset_id!r} has no measurement {seq}")
-    if row.retracted_at is not None:
-        raise Conflict(f"measurement {seq} was retracted at {row.retracted_at.isoformat()}")
-    component = next(c for c in asset.components if c.id == row.component_id)
-    before = _reading(row)
-    new_value = row.value if value is None else float(value)
-    new_sigma = row.sigma_m if sigma_m is None else float(sigma_m)
-    deriver = alerts.Deriver(session, tenant, asset_id, {component.id: component.fleet}, seq)
-    est, history, treatment = _rebuild(session, component, row, action, new_value, new_sigma, force, deriver)
-    try:
-        with session.no_autoflush:  # the snapshot is made before the write turn, written inside it
-            store_snapshot(component, est)
-            component.last_cycles = est.cycles if est.updates else None
-            component.n_measurements = est.updates
-        with sqlite_write_turn(session):
-            retracted = asset.retracted_measurements + (action == "retract")
-            bumped = cast(CursorResult[Any], session.execute(
-                update(Asset).where(Asset.id == asset_id, Asset.version == version)
-                .values(version=version + 1, retracted_measurements=retracted)
-                .execution_options(synchronize_session=False)))
-            if bumped.rowcount != 1:
-                session.rollback()
-                return None
-            if action == "retract":
-                row.retracted_at = utcnow()
-                after = None
-            else:
-                row.value, row.sigma_m, row.treatment = new_value, new_sigma, treatment
-                after = _reading(row)
-            record = MeasurementChange(asset_id=asset_id, component_id=row.component_id, seq=seq, action=action,
-                                       before=before, after=after, tenant=tenant, key_name=key_name,
-                                       changed_at=utcnow())
-            session.add(record)
-            stale = delete(HistoryEntry).where(HistoryEntry.asset_id == asset_id,
-                                               HistoryEntry.component_id == row.component_id, HistoryEntry.seq >= seq)
-            new_events = rewrite_history(session, stale, history, deriver)
-            session.commit()
-    except BaseException:
-        session.rollback()
-        raise
-    alerts.forget(tenant, asset_id)
-    if new_events:
-        alerts.wake_delivery()
-    return Change(row, record, est.state())
+    return Changed(row, record, state)
 
 
-def _rebuild(session: Session, component: Component, row: Measurement, action: str, value: float,
-             sigma_m: float | None, force: bool,
-             deriver: alerts.Deriver | None = None) -> tuple[Estimator, list[dict[str, Any]], str]:
-    """The component's tracker rebuilt without ``row`` (retract) or with its new reading (correct).
+@dataclass
+class Correction:
+    """A retraction or correction of one stored measurement, as a change: its component rebuilt."""
 
-    Returns the tracker, the history rows from ``row`` on (those before it do not change) and
-    the corrected reading's treatment. ``deriver`` derives the alert events from ``row`` on again.
-    """
-    remaining = session.scalars(
-        select(Measurement).where(Measurement.asset_id == component.asset_id,
-                                  Measurement.component_id == component.id,
-                                  Measurement.retracted_at.is_(None))
-        .order_by(Measurement.seq)).all()
-    est = fresh_estimator(component)
-    history: list[dict[str, Any]] = []
-    treatment = row.treatment
-    for m in remaining:
-        if m.seq < row.seq:  # before the change the history stands as stored: no summaries to make
-            est.update(m.cycles, m.value, sigma_m=m.sigma_m, treatment=m.treatment)
-            continue
-        if m.seq == row.seq:
-            if action == "retract":
-                continue
-            treatment = _apply_correction(est, m, value, sigma_m, force)
-            applied = treatment
+    tenant: str
+    key_name: str
+    seq: int
+    action: str
+    value: float | None
+    sigma_m: float | None
+    force: bool
+    reads_trackers = False
+
+    def __post_init__(self) -> None:
+        self.at: datetime = utcnow()
+
+    def from_cache(self, trackers: dict[str, Estimator]) -> bool:
+        return False
+
+    def apply(self, unit: Unit) -> Applied:
+        conn = unit.read()
+        row = asset_reads.measurement(conn, unit.asset_id, self.seq)
+        if row is None:
+            raise NotFound(f"asset {unit.asset_id!r} has no measurement {self.seq}")
+        if row.retracted_at is not None:
+            raise Conflict(f"measurement {self.seq} was retracted at {row.retracted_at.isoformat()}")
+        component = next(c for c in asset_reads.components(conn, unit.asset_id) if c.id == row.component_id)
+        value = row.value if self.value is None else float(self.value)
+        sigma_m = row.sigma_m if self.sigma_m is None else float(self.sigma_m)
+        unit.begin(rebuild_from={component.id: self.seq})
+        est, treatment = self._rebuild(unit, component, row, value, sigma_m)
+        sql = statements(unit.engine.dialect)
+        before = _reading(row.value, row.sigma_m, row.treatment)
+        if self.action == "retract":
+            change = Rows.of(sql.retract_measurement, [{"b_asset": unit.asset_id, "b_seq": self.seq, "b_at": self.at}])
+            after = None
         else:
-            applied = m.treatment
-            est.update(m.cycles, m.value, sigma_m=m.sigma_m, treatment=applied)
-        history.append(replayed_step(component.asset_id, component.id, est, applied, m.seq, m.cycles,
-                                     m.received_at, deriver))
-    return est, history, treatment
+            change = Rows.of(sql.correct_measurement, [{"b_asset": unit.asset_id, "b_seq": self.seq, "b_value": value,
+                                                        "b_sigma": sigma_m, "b_treatment": treatment}])
+            after = _reading(value, sigma_m, treatment)
+        record = Rows.of(sql.insert_change, [{
+            "asset_id": unit.asset_id, "component_id": row.component_id, "seq": self.seq, "action": self.action,
+            "before": before, "after": after, "tenant": self.tenant, "key_name": self.key_name,
+            "changed_at": self.at}])
+        retracted = unit.retracted + (self.action == "retract")
+        return Applied(est.state(), log=[change, record], rebuilt={component.id: est}, retracted=retracted,
+                       head=asset_reads.last_seq(conn, unit.asset_id))
+
+    def _rebuild(self, unit: Unit, component: Any, row: Any, value: float,
+                 sigma_m: float | None) -> tuple[Estimator, str]:
+        """The component's tracker rebuilt without ``row`` (retract) or with its new reading (correct),
+        and the corrected reading's treatment. Records before ``row`` are applied without reports
+        (their history and events stand); ``row`` and those after it are reported."""
+        est = fresh_estimator(component)
+        treatment = row.treatment
+        for m in asset_reads.log(unit.read(), unit.asset_id):
+            if m.component_id != component.id:
+                continue
+            with COMPUTE_TURN:
+                if m.seq < row.seq:
+                    apply_record(est, m)
+                    continue
+                if m.seq == row.seq:
+                    if self.action == "retract":
+                        continue
+                    treatment = applied = _apply_correction(est, m, value, sigma_m, self.force)
+                else:
+                    applied = apply_record(est, m)
+                unit.step(component.id, est, applied, m.seq, m.cycles, m.received_at)
+        return est, treatment
 
 
-def _apply_correction(est: Estimator, m: Measurement, value: float, sigma_m: float | None, force: bool) -> str:
+def _apply_correction(est: Estimator, m: Any, value: float, sigma_m: float | None, force: bool) -> str:
     """The corrected reading, applied under the policy like a new one; Invalid if the guards refuse it."""
     try:
         return est.update(m.cycles, value, sigma_m=sigma_m, force=force)

@@ -1,7 +1,7 @@
 """The bell of this process's webhook delivery thread.
 
 A measurement that raises alert events writes outbox rows in its own
-transaction (app.services.alerts) and rings the bell once it has committed; a
+transaction (app.services.alert_evaluator) and rings the bell once it has committed; a
 finished post rings it too, since its posting thread is free again. The
 delivery dispatcher (app.services.webhooks) sleeps on it between rounds, waking
 at the latest after its poll interval. Ringing is cheap and idempotent.

@@ -263,12 +263,18 @@ def list_fleets(session: Session, tenant: str, limit: int, offset: int) -> tuple
     members = {
         r.fleet: r for r in session.execute(
             select(Component.fleet, func.count(func.distinct(Component.asset_id)).label("n_assets"),
-                   func.count().label("n_components"),
-                   func.coalesce(func.sum(Component.n_measurements), 0).label("n_measurements"))
+                   func.count().label("n_components"))
             .join(Asset, Asset.id == Component.asset_id)
             .where(Asset.tenant == tenant, Component.fleet.is_not(None))
             .group_by(Component.fleet))
     }
+    readings = dict(session.execute(  # the live records: a component's snapshot may hold fewer
+        select(Component.fleet, func.count())
+        .select_from(Measurement)
+        .join(Component, and_(Component.asset_id == Measurement.asset_id, Component.id == Measurement.component_id))
+        .join(Asset, Asset.id == Component.asset_id)
+        .where(Asset.tenant == tenant, Component.fleet.is_not(None), Measurement.retracted_at.is_(None))
+        .group_by(Component.fleet)).all())
     fitted = set(session.scalars(select(FleetFitRecord.fleet).where(FleetFitRecord.tenant == tenant)
                                  .distinct()))
     names = sorted(set(members) | fitted)
@@ -277,7 +283,8 @@ def list_fleets(session: Session, tenant: str, limit: int, offset: int) -> tuple
     out = []
     for name in page:
         r = members.get(name)
-        counts = (int(r.n_assets), int(r.n_components), int(r.n_measurements)) if r is not None else (0, 0, 0)
+        counts = ((int(r.n_assets), int(r.n_components), int(readings.get(name, 0))) if r is not None
+                  else (0, 0, 0))
         out.append(FleetCounts(name, *counts, latest_fit=latest.get(name)))
     return out, len(names)
 

@@ -7,18 +7,27 @@ from typing import Any
 
 import numpy as np
 from sqlalchemy import func, select
-from sqlalchemy.orm import Session
+from sqlalchemy.orm import Session, object_session
 
 from app.config import get_settings
 from app.db.models import Asset, HistoryEntry, Measurement
 from app.estimation import Estimator
 from app.estimation.rul import series_system
 from app.estimation.rul_summary import summarise_rul
+from app.services import tracker_store
 from app.services.errors import Invalid
 from app.services.locks import ASSET_LOCKS
-from app.services.tracker_store import load_trackers
 
 SYSTEM_SAMPLES = 10_000
+
+
+def load_trackers(asset: Asset) -> dict[str, Estimator]:
+    """The asset's trackers at its stored version (cached, or its snapshots and the records after
+    them), read in the transaction ``asset`` was loaded in. The caller holds the asset's lock."""
+    session = object_session(asset)
+    if session is None:
+        raise RuntimeError(f"asset {asset.id} is not attached to a session")
+    return tracker_store.load(session.connection(), asset.tenant, asset.id)[1]
 
 
 def asset_state(asset: Asset) -> dict[str, Any]:

@@ -1,16 +1,18 @@
-"""Rebuilding a component's tracker from its stored raw measurements (SPEC §5 sessions).
+"""Rebuilding a component's tracker from its stored records (SPEC §5 sessions).
 
-The raw measurements are an asset's truth; a tracker is what the engine makes of them.
-Replaying them — each with the treatment it was applied with (app.estimation.guard) — from
-the component's configuration and seed gives the tracker bit for bit. Three things replay:
+The records are an asset's truth; a tracker is what the engine makes of them. Replaying them —
+each with the treatment it was applied with (app.estimation.guard) — from the component's
+configuration and seed gives the tracker bit for bit on one platform. Three things replay:
 ``POST /replay`` (every component, app.services.replay), a retraction or correction (one
-component, app.services.corrections) and a stored snapshot that cannot be read (one
-component, :func:`heal`, called when trackers are loaded).
+component, app.services.corrections), and a load whose stored snapshot cannot be continued
+(:func:`heal`, called when trackers are loaded): a snapshot that cannot be read, or one made on
+another platform (app.estimation.platform), whose continuation here would be neither that
+platform's bits nor this one's.
 
-Healing runs on a small pool of background threads and the request waits for it for at
-most ``REBUILD_BUDGET_S``. A rebuild that takes longer (a long history at many particles)
-answers 503 with ``Retry-After`` and goes on; it writes its result back when it is done, and
-requests that arrive meanwhile wait for the same rebuild rather than start another.
+Healing runs on a small pool of background threads and the request waits for it for at most
+``REBUILD_BUDGET_S``. A rebuild that takes longer (a long history at many particles) answers 503
+with ``Retry-After`` and goes on; it writes its result back when it is done, and requests that
+arrive meanwhile wait for the same rebuild rather than start another.
 """
 
 from __future__ import annotations
@@ -25,17 +27,19 @@ from concurrent.futures import TimeoutError as FutureTimeout
 from dataclasses import dataclass, field
 from typing import Any, Protocol
 
-from sqlalchemy import select, update
+from sqlalchemy import func, select
 from sqlalchemy.engine import Engine
 
 from app.config import get_settings
-from app.db.models import Component, ComponentParameters, Measurement, table_of
-from app.db.session import holds_write_turn, write_turn
-from app.estimation import Estimator
+from app.db.asset_writes import ComponentSnapshot
+from app.db.models import Component, Measurement, table_of
+from app.db.session import holds_write_turn
+from app.db.snapshot_writes import store_snapshot
+from app.estimation import Estimator, platform
 from app.estimation.bounds import STORED
 from app.estimation.config import EstimatorConfig, ModelConfig
 from app.estimation.serialization import snapshot_digest
-from app.observability import SESSIONS_REBUILT
+from app.observability import SESSIONS_REBUILT, SESSIONS_REBUILT_ON_OTHER_PLATFORM, SNAPSHOTS_WRITTEN
 from app.services.errors import ServiceError
 
 logger = logging.getLogger("app.services.rebuild")
@@ -49,7 +53,7 @@ class StoredReading(Protocol):
 
 
 def fresh_estimator(component: Any) -> Estimator:
-    """A component's tracker before any measurement, from its stored configuration and seed
+    """A component's tracker before any record, from its stored configuration and seed
     (read back as it was stored, even outside a bound added since: :data:`~app.estimation.bounds.STORED`)."""
     model = ModelConfig.model_validate(component.model, context=STORED)
     estimator = EstimatorConfig.model_validate(component.estimator, context=STORED)
@@ -57,14 +61,27 @@ def fresh_estimator(component: Any) -> Estimator:
                             disturbance_scale=component.disturbance_scale, seed=component.seed)
 
 
+def apply_record(est: Estimator, record: StoredReading) -> str:
+    """Apply one stored record to ``est`` as it was applied (its treatment), without checks."""
+    return est.update(record.cycles, record.value, sigma_m=record.sigma_m, treatment=record.treatment)
+
+
 def replay_readings(est: Estimator, readings: Iterable[StoredReading]) -> Estimator:
     """Apply stored readings to ``est`` in order, each as it was applied (its treatment); no checks."""
     for m in readings:
-        est.update(m.cycles, m.value, sigma_m=m.sigma_m, treatment=m.treatment)
+        apply_record(est, m)
     return est
 
 
-_COMPONENTS, _MEASUREMENTS, _PARAMETERS = table_of(Component), table_of(Measurement), table_of(ComponentParameters)
+def snapshot_of(component_id: str, est: Estimator, seq: int, parameters_stored: bool = False) -> ComponentSnapshot:
+    """``est`` as a snapshot row stores it, holding the asset's records up to ``seq``, made on this platform."""
+    parameters = est.parameters_bytes()
+    return ComponentSnapshot(component_id, est.to_bytes(detach_parameters=True), est.cycles if est.updates else None,
+                             est.updates, seq, platform.current(),
+                             None if parameters_stored else (snapshot_digest(parameters), parameters))
+
+
+_COMPONENTS, _MEASUREMENTS = table_of(Component), table_of(Measurement)
 
 
 class RebuildInProgress(ServiceError):
@@ -77,9 +94,10 @@ class RebuildInProgress(ServiceError):
 
 @dataclass
 class _Rebuild:
-    """One component's rebuild: its tracker once replayed, then once written back."""
+    """One component's rebuild: (its tracker, the asset's last record it holds) once replayed, then once
+    written back."""
 
-    rebuilt: Future[Estimator] = field(default_factory=Future)
+    rebuilt: Future[tuple[Estimator, int]] = field(default_factory=Future)
     stored: Future[None] = field(default_factory=Future)
 
 
@@ -89,25 +107,29 @@ _IN_FLIGHT_LOCK = threading.Lock()
 _REBUILDERS = ThreadPoolExecutor(max_workers=2, thread_name_prefix="resonance-rebuild")
 
 
-def heal(engine: Engine, asset_id: str, component_id: str, error: Exception) -> Estimator:
-    """The tracker of a component whose stored snapshot cannot be read, rebuilt and written back.
+def heal(engine: Engine, asset_id: str, component_id: str, error: Exception | str, stored: bytes,
+         other_platform: bool = False) -> tuple[Estimator, int]:
+    """The tracker of a component whose stored snapshot cannot be continued, rebuilt from all its records
+    and written back; with the asset's last record it holds.
 
-    Logged as a WARNING (asset, component and the reason, never the blob) and counted in
-    ``resonance_sessions_rebuilt_total``, once per rebuild however many requests wait for
-    it. The caller gets its own copy of the rebuilt tracker. The snapshot is written back in
-    its own short transaction, only while the component still holds the unreadable one and
-    its count of measurements, so a writer that stored a good one meanwhile is never
-    overwritten. Raises :class:`RebuildInProgress` when the rebuild outlasts
-    ``REBUILD_BUDGET_S``; it goes on in the background.
+    ``error`` says why (an unreadable snapshot's error, or that it came from another platform,
+    ``other_platform``); ``stored`` is the stored state it replaces. Logged as a WARNING (asset,
+    component and the reason, never the blob) and counted (``resonance_sessions_rebuilt_total``,
+    or ``resonance_sessions_rebuilt_on_other_platform_total``), once per rebuild however many
+    requests wait for it. The caller gets its own copy of the rebuilt tracker. The snapshot is
+    written back in its own short transaction, only while the component still holds the state it
+    replaces, so a writer that stored another meanwhile is never overwritten; a platform rebuild
+    also marks the component ``rebuilt_on_other_platform``. Raises :class:`RebuildInProgress`
+    when the rebuild outlasts ``REBUILD_BUDGET_S``; it goes on in the background.
     """
     settings = get_settings()
     deadline = time.monotonic() + settings.rebuild_budget_s
-    job = _rebuild_of(engine, asset_id, component_id, error)
+    job = _rebuild_of(engine, asset_id, component_id, error, stored, other_platform)
     try:
-        est = job.rebuilt.result(timeout=settings.rebuild_budget_s)
+        est, seq = job.rebuilt.result(timeout=settings.rebuild_budget_s)
     except FutureTimeout:
         raise RebuildInProgress(
-            f"the stored session of asset {asset_id!r} component {component_id!r} could not be read and is "
+            f"the stored session of asset {asset_id!r} component {component_id!r} cannot be continued and is "
             "being rebuilt from its measurements; retry after the time in Retry-After",
             headers={"Retry-After": str(settings.outage_retry_after_s)}) from None
     if not holds_write_turn():  # the write-back needs the turn this thread holds: let it follow
@@ -115,10 +137,11 @@ def heal(engine: Engine, asset_id: str, component_id: str, error: Exception) -> 
             job.stored.result(timeout=max(0.0, deadline - time.monotonic()))
         except FutureTimeout:
             pass  # it is written back when it can be; the tracker itself is ready
-    return copy.deepcopy(est)
+    return copy.deepcopy(est), seq
 
 
-def _rebuild_of(engine: Engine, asset_id: str, component_id: str, error: Exception) -> _Rebuild:
+def _rebuild_of(engine: Engine, asset_id: str, component_id: str, error: Exception | str, stored: bytes,
+                other_platform: bool) -> _Rebuild:
     """The rebuild in flight for this component, or a new one started on the pool."""
     key = (asset_id, component_id)
     with _IN_FLIGHT_LOCK:
@@ -126,39 +149,45 @@ def _rebuild_of(engine: Engine, asset_id: str, component_id: str, error: Excepti
         if job is not None:
             return job
         job = _IN_FLIGHT[key] = _Rebuild()
-    SESSIONS_REBUILT.inc()
-    logger.warning("stored session of asset %s component %s cannot be read (%s); rebuilding it from "
-                   "its measurements", asset_id, component_id, error)
-    _REBUILDERS.submit(_run, engine, asset_id, component_id, job)
+    if other_platform:
+        SESSIONS_REBUILT_ON_OTHER_PLATFORM.inc()
+        logger.warning("the stored session of asset %s component %s was made on another platform (%s); "
+                       "rebuilding it from its measurements", asset_id, component_id, error)
+    else:
+        SESSIONS_REBUILT.inc()
+        logger.warning("stored session of asset %s component %s cannot be read (%s); rebuilding it from "
+                       "its measurements", asset_id, component_id, error)
+    _REBUILDERS.submit(_run, engine, asset_id, component_id, stored, other_platform, job)
     return job
 
 
-def _run(engine: Engine, asset_id: str, component_id: str, job: _Rebuild) -> None:
-    """Replay the component's stored readings, hand the tracker to the waiters, write it back."""
+def _run(engine: Engine, asset_id: str, component_id: str, stored: bytes, other_platform: bool,
+         job: _Rebuild) -> None:
+    """Replay the component's stored records, hand the tracker to the waiters, write it back."""
     try:
         try:
             with engine.connect() as conn:
                 row = conn.execute(select(_COMPONENTS).where(_COMPONENTS.c.asset_id == asset_id,
                                                              _COMPONENTS.c.id == component_id)).one()
+                # the asset's last record, read with the component's in one transaction (SQLite) or
+                # before them (elsewhere: a record committed in between is only replayed twice over)
+                seq = int(conn.execute(select(func.coalesce(func.max(_MEASUREMENTS.c.seq), 0))
+                                       .where(_MEASUREMENTS.c.asset_id == asset_id)).scalar_one())
                 readings = conn.execute(
                     select(_MEASUREMENTS.c.cycles, _MEASUREMENTS.c.value, _MEASUREMENTS.c.sigma_m,
                            _MEASUREMENTS.c.treatment)
                     .where(_MEASUREMENTS.c.asset_id == asset_id, _MEASUREMENTS.c.component_id == component_id,
-                           _MEASUREMENTS.c.retracted_at.is_(None))
+                           _MEASUREMENTS.c.retracted_at.is_(None), _MEASUREMENTS.c.seq <= seq)
                     .order_by(_MEASUREMENTS.c.seq)).all()
             est = replay_readings(fresh_estimator(row), readings)
         except BaseException as exc:  # the waiters raise it
             job.rebuilt.set_exception(exc)
             return
-        job.rebuilt.set_result(est)
-        if est.updates != row.n_measurements:
-            # the stored count and the stored readings disagree: answer from the readings, write nothing
-            logger.warning("asset %s component %s: %d stored readings against a count of %d; the rebuilt "
-                           "session is used but not stored", asset_id, component_id, est.updates,
-                           row.n_measurements)
-            return
+        job.rebuilt.set_result((est, seq))
         try:
-            _write_back(engine, asset_id, component_id, row.state, est)
+            if store_snapshot(engine, asset_id, snapshot_of(component_id, est, seq), replacing=stored,
+                              other_platform=other_platform):
+                SNAPSHOTS_WRITTEN.labels("rebuild").inc()
         except Exception:
             logger.exception("the rebuilt session of asset %s component %s could not be written back; "
                              "it is rebuilt again when next loaded", asset_id, component_id)
@@ -167,20 +196,3 @@ def _run(engine: Engine, asset_id: str, component_id: str, job: _Rebuild) -> Non
             _IN_FLIGHT.pop((asset_id, component_id), None)
         if not job.stored.done():
             job.stored.set_result(None)
-
-
-def _write_back(engine: Engine, asset_id: str, component_id: str, unreadable: bytes, est: Estimator) -> None:
-    parameters = est.parameters_bytes()
-    with write_turn(engine), engine.begin() as tx:
-        done = tx.execute(update(_COMPONENTS)
-                          .where(_COMPONENTS.c.asset_id == asset_id, _COMPONENTS.c.id == component_id,
-                                 _COMPONENTS.c.state == unreadable,
-                                 _COMPONENTS.c.n_measurements == est.updates)
-                          .values(state=est.to_bytes(detach_parameters=True))).rowcount
-        if done != 1:
-            return
-        values = {"digest": snapshot_digest(parameters), "snapshot": parameters}
-        if tx.execute(update(_PARAMETERS).where(_PARAMETERS.c.asset_id == asset_id,
-                                                _PARAMETERS.c.component_id == component_id)
-                      .values(**values)).rowcount == 0:
-            tx.execute(_PARAMETERS.insert().values(asset_id=asset_id, component_id=component_id, **values))

@@ -1,31 +1,121 @@
-"""Trackers (each component's estimator): loaded from the database on demand, with a small LRU cache.
+"""Trackers (each component's estimator): the latest snapshot and the log after it, with a small LRU cache.
 
-A component's tracker is the estimator that follows its crack growth measurement by
-measurement; its serialised snapshot is stored with every write. The database is the
-truth. A read uses a cached tracker only when it was saved at the asset version the
-database holds now, so a tracker written by another process is never shadowed by a
-stale copy. A writer may start from the cached trackers without reading the version
-first: its write is version-checked, and a stale start makes the write fail and the
-request run again from the database. Memory stays bounded whatever the number of assets.
+A component's tracker is the estimator that follows its crack measurement by measurement. The
+database is the truth: its records (the log) and, per component, the latest snapshot, which
+holds every record up to ``snapshot_seq``. Loading a tracker restores the snapshot and replays
+the component's records after it, each with its stored treatment: bit for bit the tracker that
+applied them one by one, on the same platform (a snapshot from another platform, or one that
+cannot be read, is rebuilt from all the records: app.services.rebuild).
+
+A read uses a cached tracker only when it was saved at the asset version the database holds
+now, so a tracker written by another process is never shadowed by a stale copy. A writer may
+start from the cached trackers without reading the version first: its write is version-checked,
+and a stale start makes the write fail and the change run again from the database. Memory stays
+bounded whatever the number of assets; an asset the cache lets go is handed to ``on_evict``
+(the snapshotter writes what its trackers hold beyond their snapshots).
+
+Each tracker in memory has a :class:`LogPosition`: the update count it had at its last commit,
+the asset's last record it holds, and the records it holds that its stored snapshot does not
+(what a snapshot of it would spare the next load).
 """
 
 from __future__ import annotations
 
 import threading
 import weakref
-from collections import OrderedDict
+from collections import OrderedDict, deque
 from collections.abc import Callable, Iterable
+from dataclasses import dataclass, field
+from datetime import datetime
+from typing import Any
 
-from sqlalchemy import bindparam, select
-from sqlalchemy.engine import Connection, Engine
-from sqlalchemy.orm import object_session
+from sqlalchemy.engine import Connection
 
-from app.db.measurement_writes import ComponentSnapshot
-from app.db.models import Asset, Component, ComponentParameters, table_of
-from app.estimation import Estimator
-from app.estimation.serialization import snapshot_digest
+from app.db import asset_reads
+from app.estimation import Estimator, platform
+from app.observability import RECORDS_REPLAYED
 from app.services.errors import asset_not_found
-from app.services.rebuild import heal
+from app.services.locks import COMPUTE_TURN
+from app.services.rebuild import apply_record, heal
+
+#: On a server database a load is checked against the version again (its reads are separate statements).
+LOAD_ATTEMPTS = 4
+
+
+@dataclass
+class LogPosition:
+    """Where one tracker in memory stands in its component's log."""
+
+    #: the tracker's update count at its last commit: one with more was changed by a write that did not commit
+    updates: int
+    #: the asset's last record the tracker holds (what its snapshot would be stored at)
+    seq: int
+    #: (seq, received_at) of the records it holds that its stored snapshot does not, oldest first
+    pending: deque[tuple[int, datetime]] = field(default_factory=deque)
+    #: the parameter snapshot the database holds for it, when known (the object ``parameters_bytes()``
+    #: gives while the parameters last: they change only at resampling)
+    parameters: bytes | None = None
+    #: after a failed snapshot: no new try before this (time.monotonic) and how many failed in a row
+    retry_at: float = 0.0
+    failures: int = 0
+
+    def clean(self, est: Estimator) -> bool:
+        """Whether ``est`` is still exactly what its last commit left (so it may be snapshotted)."""
+        return est.updates == self.updates
+
+
+_POSITIONS: weakref.WeakKeyDictionary[Estimator, LogPosition] = weakref.WeakKeyDictionary()
+
+
+def position(est: Estimator) -> LogPosition | None:
+    return _POSITIONS.get(est)
+
+
+def place(est: Estimator, seq: int, pending: Iterable[tuple[int, datetime]] = (),
+          parameters: bytes | None = None) -> LogPosition:
+    """Record that ``est`` (as it is now, committed) holds the asset's records up to ``seq``, of which
+    ``pending`` are not in its stored snapshot."""
+    pos = _POSITIONS[est] = LogPosition(est.updates, seq, deque(pending), parameters)
+    return pos
+
+
+def committed(est: Estimator, records: Iterable[tuple[int, datetime]]) -> None:
+    """After a commit that applied ``records`` (seq, received_at) to ``est`` and stored no snapshot of it."""
+    pos = _POSITIONS.get(est)
+    if pos is None:
+        pos = _POSITIONS[est] = LogPosition(est.updates, 0)
+    for seq, at in records:
+        pos.pending.append((seq, at))
+        pos.seq = max(pos.seq, seq)
+    pos.updates = est.updates
+
+
+def snapshot_stored(est: Estimator, seq: int, parameters: bytes | None) -> None:
+    """After a snapshot holding ``est``'s records up to ``seq`` was stored (``parameters``: its parameter
+    snapshot, when it was this one that stored them)."""
+    pos = _POSITIONS.get(est)
+    if pos is None:
+        return
+    while pos.pending and pos.pending[0][0] <= seq:
+        pos.pending.popleft()
+    if parameters is not None:
+        pos.parameters = parameters
+    pos.failures, pos.retry_at = 0, 0.0
+
+
+def parameters_stored(est: Estimator) -> bool:
+    """Whether the database holds ``est``'s current parameter snapshot (the same object while they last)."""
+    pos = _POSITIONS.get(est)
+    return pos is not None and pos.parameters is est.parameters_bytes()
+
+
+@dataclass(eq=False)
+class CachedAsset:
+    version: int
+    tenant: str
+    trackers: dict[str, Estimator]
+    retracted: int
+    size: int = 0
 
 
 class TrackerCache:
@@ -35,58 +125,67 @@ class TrackerCache:
     (``max_bytes``, :meth:`Estimator.memory_bytes`): the least recently used assets go
     first, and an asset larger than ``max_bytes`` alone is not kept at all. The retracted
     count (``Asset.retracted_measurements``) is what a writer adds to the trackers' update
-    counts to number the next measurement.
+    counts to number the next record. An asset that goes to make room (not one dropped or
+    replaced) is handed to ``on_evict`` with its trackers, outside the cache's lock.
     """
 
-    def __init__(self, capacity: int, max_bytes: int | None = None) -> None:
+    def __init__(self, capacity: int, max_bytes: int | None = None,
+                 on_evict: Callable[[str, dict[str, Estimator]], None] | None = None) -> None:
         self.capacity = capacity
         self.max_bytes = max_bytes
+        self.on_evict = on_evict
         self._lock = threading.Lock()
-        self._items: OrderedDict[str, tuple[int, str, dict[str, Estimator], int]] = OrderedDict()
-        self._sizes: dict[str, int] = {}
+        self._items: OrderedDict[str, CachedAsset] = OrderedDict()
         self.bytes = 0
 
     def get(self, asset_id: str, version: int) -> dict[str, Estimator] | None:
         """The trackers cached at exactly ``version``, else None."""
         with self._lock:
             item = self._items.get(asset_id)
-            if item is None or item[0] != version:
+            if item is None or item.version != version:
                 return None
             self._items.move_to_end(asset_id)
-            return item[2]
+            return item.trackers
 
     def latest(self, asset_id: str, tenant: str) -> tuple[int, dict[str, Estimator], int] | None:
         """(version, trackers, retracted count) as this process last saw them, for ``tenant``'s asset; else None.
 
         Another process may have written the asset since: a writer using this
-        must check the version when it writes (see app.services.measurements).
+        must check the version when it writes (see app.services.write_unit).
         """
         with self._lock:
             item = self._items.get(asset_id)
-            if item is None or item[1] != tenant:
+            if item is None or item.tenant != tenant:
                 return None
             self._items.move_to_end(asset_id)
-            return item[0], item[2], item[3]
+            return item.version, item.trackers, item.retracted
 
     def put(self, asset_id: str, version: int, trackers: dict[str, Estimator], tenant: str,
             retracted: int = 0) -> None:
         if self.capacity <= 0:
             return
         size = sum(est.memory_bytes() for est in trackers.values()) if self.max_bytes is not None else 0
+        evicted: list[tuple[str, dict[str, Estimator]]] = []
         with self._lock:
             self._forget(asset_id)
             if self.max_bytes is not None and size > self.max_bytes:
-                return
-            self._items[asset_id] = (version, tenant, trackers, retracted)
-            self._sizes[asset_id] = size
-            self.bytes += size
-            while len(self._items) > self.capacity or (self.max_bytes is not None and self.bytes > self.max_bytes):
-                oldest = next(iter(self._items))
-                self._forget(oldest)
+                evicted.append((asset_id, trackers))
+            else:
+                self._items[asset_id] = CachedAsset(version, tenant, trackers, retracted, size)
+                self.bytes += size
+                while len(self._items) > self.capacity or (self.max_bytes is not None
+                                                           and self.bytes > self.max_bytes):
+                    oldest = next(iter(self._items))
+                    evicted.append((oldest, self._items[oldest].trackers))
+                    self._forget(oldest)
+        if self.on_evict is not None:
+            for gone, its_trackers in evicted:
+                self.on_evict(gone, its_trackers)
 
     def _forget(self, asset_id: str) -> None:
-        if self._items.pop(asset_id, None) is not None:
-            self.bytes -= self._sizes.pop(asset_id, 0)
+        item = self._items.pop(asset_id, None)
+        if item is not None:
+            self.bytes -= item.size
 
     def drop(self, asset_id: str) -> None:
         with self._lock:
@@ -95,8 +194,12 @@ class TrackerCache:
     def clear(self) -> None:
         with self._lock:
             self._items.clear()
-            self._sizes.clear()
             self.bytes = 0
+
+    def entries(self) -> list[tuple[str, dict[str, Estimator]]]:
+        """(asset id, trackers) of every cached asset, least recently used first (no use is recorded)."""
+        with self._lock:
+            return [(asset_id, item.trackers) for asset_id, item in self._items.items()]
 
 
 _cache: TrackerCache | None = None
@@ -107,127 +210,81 @@ def tracker_cache() -> TrackerCache:
     global _cache
     if _cache is None:
         from app.config import get_settings
+        from app.services import snapshots
 
         settings = get_settings()
-        _cache = TrackerCache(settings.session_cache_size, settings.session_cache_bytes)
+        _cache = TrackerCache(settings.session_cache_size, settings.session_cache_bytes, snapshots.evicted)
     return _cache
 
 
-def load_trackers(asset: Asset) -> dict[str, Estimator]:
-    """The asset's trackers at its stored version, from the cache or the database.
+def restore(state: bytes, parameters: bytes | None) -> Estimator:
+    """A tracker from a stored snapshot (``parameters`` empty or None when the state holds them)."""
+    return Estimator.from_bytes(state, parameters or None)
 
-    Callers hold the asset's lock (:data:`app.services.locks.ASSET_LOCKS`), so a
-    writer may update the returned trackers in place; if its write then fails
-    it must :meth:`TrackerCache.drop` the asset so the next load reads the
-    database again.
+
+def _restore_asset(conn: Connection, asset_id: str) -> dict[str, Estimator]:
+    """Every component's tracker: its snapshot and its records after it, replayed; in component order.
+
+    A snapshot that cannot be read (checksum, truncation, unknown format) or that was made on
+    another platform is rebuilt from all the component's records and written back
+    (:func:`app.services.rebuild.heal`), so the request is answered as if it had been read.
     """
-    return _trackers_at(asset.id, asset.version, asset.tenant, asset.retracted_measurements, lambda: [
-        (c.id, c.state, c.parameters.snapshot if c.parameters is not None else None) for c in asset.components],
-        lambda: _engine_of(asset))
-
-
-def _engine_of(asset: Asset) -> Engine:
-    """The engine of the session ``asset`` was loaded in."""
-    session = object_session(asset)
-    if session is None:
-        raise RuntimeError(f"asset {asset.id} is not attached to a session")
-    return session.get_bind().engine
-
-
-def _trackers_at(asset_id: str, version: int, tenant: str, retracted: int,
-                 snapshots: Callable[[], Iterable[tuple[str, bytes, bytes | None]]],
-                 engine: Callable[[], Engine]) -> dict[str, Estimator]:
-    """The cached trackers of ``asset_id`` at ``version``, else restored from ``snapshots()`` and cached.
-
-    A snapshot that cannot be read (checksum, truncation, unknown format) is rebuilt from the
-    component's stored measurements and written back (:func:`app.services.rebuild.heal`), so
-    the request is answered as if it had been read.
-    """
-    cache = tracker_cache()
-    cached = cache.get(asset_id, version)
-    if cached is not None:
-        return cached
+    rows = asset_reads.snapshots(conn, asset_id)
+    first = min((int(r.snapshot_seq) for r in rows), default=0)
+    tails: dict[str, list[Any]] = {str(r.id): [] for r in rows}
+    for record in asset_reads.records_after(conn, asset_id, first):
+        tails[record.component_id].append(record)
     trackers: dict[str, Estimator] = {}
-    for cid, state, parameters in snapshots():
+    for r in rows:
+        cid, after = str(r.id), int(r.snapshot_seq)
+        if not platform.same(r.snapshot_platform):
+            est, seq = heal(conn.engine, asset_id, cid, f"made on {r.snapshot_platform}, loaded on "
+                            f"{platform.current()}", r.state, other_platform=True)
+            trackers[cid] = est
+            place(est, seq)
+            continue
         try:
-            trackers[cid] = restore(state, parameters)
+            est = restore(r.state, r.parameters)
         except ValueError as exc:
-            trackers[cid] = heal(engine(), asset_id, cid, exc)
-    cache.put(asset_id, version, trackers, tenant, retracted)
+            est, seq = heal(conn.engine, asset_id, cid, exc, r.state)
+            trackers[cid] = est
+            place(est, seq)
+            continue
+        tail = [record for record in tails[cid] if record.seq > after]
+        for record in tail:
+            with COMPUTE_TURN:
+                apply_record(est, record)
+        RECORDS_REPLAYED.observe(len(tail))
+        trackers[cid] = est
+        place(est, max([after, *(int(record.seq) for record in tail)]),
+              [(int(record.seq), record.received_at) for record in tail],
+              est.parameters_bytes() if r.parameters else None)
     return trackers
 
 
-#: The parameter snapshot the database holds for a tracker in memory, while that tracker lives.
-_STORED_PARAMETERS: weakref.WeakKeyDictionary[Estimator, bytes] = weakref.WeakKeyDictionary()
-
-
-def restore(state: bytes, parameters: bytes | None) -> Estimator:
-    """A tracker from its stored snapshot (``parameters`` empty or None when the state holds them)."""
-    est = Estimator.from_bytes(state, parameters or None)
-    if parameters:
-        _STORED_PARAMETERS[est] = est.parameters_bytes()
-    return est
-
-
-def store_snapshot(component: Component, est: Estimator) -> None:
-    """Set ``component``'s state and parameter row to ``est``'s snapshot (ORM; committed by the caller)."""
-    parameters = est.parameters_bytes()
-    component.state = est.to_bytes(detach_parameters=True)
-    if component.parameters is None:
-        component.parameters = ComponentParameters(digest=snapshot_digest(parameters), snapshot=parameters)
-    else:
-        component.parameters.digest, component.parameters.snapshot = snapshot_digest(parameters), parameters
-
-
-def snapshot_for_write(component_id: str, est: Estimator) -> ComponentSnapshot:
-    """``est`` as the write phase of a measurement stores it (app.db.measurement_writes).
-
-    The parameter snapshot is left out when the database already holds it: the parameters
-    change only at resampling, and the snapshot is the same object until they do. The write
-    of the parameter row is version-checked by its digest besides, so leaving it out only
-    saves a statement.
-    """
-    state = est.to_bytes(detach_parameters=True)
-    parameters = est.parameters_bytes()
-    if _STORED_PARAMETERS.get(est) is parameters:
-        return ComponentSnapshot(component_id, state, est.cycles, est.updates)
-    return ComponentSnapshot(component_id, state, est.cycles, est.updates, (snapshot_digest(parameters), parameters))
-
-
-def mark_stored(est: Estimator) -> None:
-    """Record, once its write committed, that the database holds ``est``'s parameter snapshot."""
-    _STORED_PARAMETERS[est] = est.parameters_bytes()
-
-
-# Statements of the hot path, built once (building one costs about as much as running it).
-_ASSETS, _COMPONENTS, _PARAMETERS = table_of(Asset), table_of(Component), table_of(ComponentParameters)
-_VERSION = (select(_ASSETS.c.tenant, _ASSETS.c.version, _ASSETS.c.retracted_measurements)
-            .where(_ASSETS.c.id == bindparam("b_asset")))
-_VERSION_FOR_UPDATE = _VERSION.with_for_update()
-_SNAPSHOTS = (
-    select(_COMPONENTS.c.id, _COMPONENTS.c.state, _PARAMETERS.c.snapshot)
-    .select_from(_COMPONENTS.outerjoin(_PARAMETERS, (_PARAMETERS.c.asset_id == _COMPONENTS.c.asset_id)
-                                       & (_PARAMETERS.c.component_id == _COMPONENTS.c.id)))
-    .where(_COMPONENTS.c.asset_id == bindparam("b_asset")).order_by(_COMPONENTS.c.position)
-)
-
-
-def load_trackers_for_write(conn: Connection, tenant: str, asset_id: str,
-                            lock_row: bool = False) -> tuple[int, dict[str, Estimator], int]:
+def load(conn: Connection, tenant: str, asset_id: str,
+         lock_row: bool = False) -> tuple[int, dict[str, Estimator], int]:
     """(stored version, trackers in component order, retracted count) with as little reading as possible.
 
-    The hot path of every measurement: one indexed read of the asset's version,
-    and the components' snapshots only when the cache does not hold that
-    version. The caller holds the asset's lock and checks the version again
-    when it writes, so a concurrent writer elsewhere makes the write fail
-    rather than interleave. ``lock_row`` reads the asset ``FOR UPDATE`` (a
-    row lock until the transaction ends; SQLite, which has none, ignores it).
+    One indexed read of the asset's version, and the snapshots and the records after them only
+    when the cache does not hold that version. The caller holds the asset's lock and checks the
+    version again when it writes, so a concurrent writer elsewhere makes the write fail rather
+    than interleave. ``lock_row`` reads the asset ``FOR UPDATE`` (a row lock until the
+    transaction ends). On a server database, whose separate statements each see the latest
+    commits, a load is used only if the version is still the one read first.
     """
-    query = _VERSION_FOR_UPDATE if lock_row and conn.dialect.name != "sqlite" else _VERSION
-    row = conn.execute(query, {"b_asset": asset_id}).first()
-    if row is None or row.tenant != tenant:
-        raise asset_not_found(asset_id)
-    version, retracted = int(row.version), int(row.retracted_measurements)
-    trackers = _trackers_at(asset_id, version, tenant, retracted,
-                            lambda: conn.execute(_SNAPSHOTS, {"b_asset": asset_id}).all(), lambda: conn.engine)
-    return version, trackers, retracted
+    cache = tracker_cache()
+    for _ in range(LOAD_ATTEMPTS):
+        row = asset_reads.head(conn, asset_id, lock_row=lock_row)
+        if row is None or row.tenant != tenant:
+            raise asset_not_found(asset_id)
+        version, retracted = int(row.version), int(row.retracted_measurements)
+        cached = cache.get(asset_id, version)
+        if cached is not None:
+            return version, cached, retracted
+        trackers = _restore_asset(conn, asset_id)
+        if lock_row or conn.dialect.name == "sqlite" or asset_reads.version(conn, asset_id) == version:
+            cache.put(asset_id, version, trackers, tenant, retracted)
+            return version, trackers, retracted
+    return version, trackers, retracted  # written meanwhile, again and again: used once, not cached
+

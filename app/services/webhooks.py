@@ -41,7 +41,8 @@ from app.db.session import sqlite_write_turn, write_turn
 from app.observability import WEBHOOK_DELIVERIES
 from app.schemas.alerts import WebhookIn, WebhookPayload, webhook_url_problem
 from app.services import delivery_bell
-from app.services.alerts import bump_generation, event_public
+from app.services.alert_feed import event_public
+from app.services.alert_rules import bump_generation
 from app.services.errors import Invalid, NotFound
 from app.services.webhook_http import check_url, post
 from app.services.webhook_http import verify as verify  # receivers' check, documented under this name

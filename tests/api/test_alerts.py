@@ -435,7 +435,7 @@ def test_rule_creations_racing_for_the_last_places_cannot_all_get_them(client, r
 def test_a_reading_under_many_rules_computes_each_kind_of_value_once(client, monkeypatch):
     """Under rules of every kind with different levels, a reading sorts the RUL sample once per
     kind (not once per rule), and each rule still decides on its own value."""
-    from app.services import alerts
+    from app.services import alert_evaluator
 
     aid = _asset(client)
     conditions = ([{"failure_probability": {"horizon_cycles": 900 + 50 * i, "at_least": 0.2}} for i in range(10)]
@@ -444,8 +444,8 @@ def test_a_reading_under_many_rules_computes_each_kind_of_value_once(client, mon
         _rule(client, {"asset_id": aid, "condition": condition})
     batches: dict[str, list[list[float]]] = {"probabilities": [], "quantiles": []}
     for name, key in (("failure_probabilities", "probabilities"), ("weighted_quantiles", "quantiles")):
-        real = getattr(alerts, name)
-        monkeypatch.setattr(alerts, name, lambda *a, real=real, key=key: batches[key].append(a[2]) or real(*a))
+        real = getattr(alert_evaluator, name)
+        monkeypatch.setattr(alert_evaluator, name, lambda *a, real=real, key=key: batches[key].append(a[2]) or real(*a))
     _post(client, aid, READINGS[:21])
     # one batch of each kind per reading, holding the 10 rules' levels, not one computation per rule
     assert [len(levels) for levels in batches["probabilities"]] == [10] * 21

@@ -170,7 +170,7 @@ def test_webhook_claims_on_postgres(monkeypatch: pytest.MonkeyPatch):
 def _claim_at_once(pg_client: TestClient) -> None:
     from app.db.models import Webhook, utcnow
     from app.db.session import get_sessionmaker
-    from app.services.alerts import bump_generation
+    from app.services.alert_rules import bump_generation
     from app.services.webhooks import DeliveryWorker
 
     factory = get_sessionmaker()

@@ -310,7 +310,7 @@ def _two_workers(client) -> None:
 
     from app.db.models import Webhook, WebhookDelivery, utcnow
     from app.db.session import get_sessionmaker
-    from app.services.alerts import bump_generation
+    from app.services.alert_rules import bump_generation
     from app.services.webhooks import DeliveryWorker
 
     factory = get_sessionmaker()

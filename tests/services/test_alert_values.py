@@ -1,4 +1,4 @@
-"""The batched values alert rules read of a RUL sample (app.services.alerts): the same as one
+"""The batched values alert rules read of a RUL sample (app.services.alert_evaluator): the same as one
 rule at a time, whatever the ties, the censored (infinite) times and the horizons asked."""
 
 from __future__ import annotations
@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from app.estimation.stats import weighted_quantiles
-from app.services.alerts import failure_probabilities
+from app.services.alert_evaluator import failure_probabilities
 
 
 @pytest.mark.parametrize("seed", range(5))

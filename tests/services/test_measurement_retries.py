@@ -15,12 +15,11 @@ import pytest
 from sqlalchemy import create_engine, text
 from sqlalchemy.dialects import postgresql
 
-from app.db import measurement_writes
+from app.db import asset_writes
 from app.db.session import get_engine, make_engine, write_turn
 from app.schemas.assets import MeasurementIn
-from app.services import measurements
+from app.services import measurements, tracker_store, write_unit
 from app.services.errors import Conflict
-from app.services.tracker_store import load_trackers_for_write
 from tests.factories import asset_body, plate_measurements
 
 TENANT = "default"  # the open service's tenant
@@ -93,7 +92,7 @@ def test_an_attempt_that_loses_the_race_is_recomputed_and_applied_once(client, d
     aid = _new_asset(client, "raced")
     before = _readout(client, aid)
     rival = Rival(database_url, aid)
-    real_write = measurement_writes.write
+    real_write = asset_writes.write
     versions: list[int] = []
     outcomes: list[bool] = []
 
@@ -105,9 +104,9 @@ def test_an_attempt_that_loses_the_race_is_recomputed_and_applied_once(client, d
         outcomes.append(ok)
         return ok
 
-    monkeypatch.setattr(measurement_writes, "write", racing_write)
+    monkeypatch.setattr(asset_writes, "write", racing_write)
     result = measurements.apply_measurements(get_engine(), TENANT, aid, _items())
-    monkeypatch.setattr(measurement_writes, "write", real_write)
+    monkeypatch.setattr(asset_writes, "write", real_write)
 
     assert versions == [0, 1] and outcomes == [False, True], "the lost write was not retried from the new version"
     assert _version(database_url, aid) == 2
@@ -124,17 +123,16 @@ def test_an_attempt_that_loses_the_race_is_recomputed_and_applied_once(client, d
 def test_after_the_optimistic_attempts_lose_the_exclusive_attempt_cannot(client, database_url, monkeypatch):
     aid = _new_asset(client, "contended")
     rival = Rival(database_url, aid)
-    real_attempt, real_write, real_load = (measurements._attempt, measurement_writes.write,
-                                           measurements.load_trackers_for_write)
+    real_attempt, real_write, real_load = (write_unit._attempt, asset_writes.write, tracker_store.load)
     attempts: list[bool] = []
     lock_rows: list[bool] = []
     versions: list[int] = []
     rival_done = threading.Event()
     rival_threads: list[threading.Thread] = []
 
-    def recording_attempt(engine, tenant, asset_id, items, exclusive=False):
+    def recording_attempt(engine, tenant, asset_id, change, exclusive=False):
         attempts.append(exclusive)
-        return real_attempt(engine, tenant, asset_id, items, exclusive)
+        return real_attempt(engine, tenant, asset_id, change, exclusive)
 
     def recording_load(conn, tenant, asset_id, lock_row=False):
         lock_rows.append(lock_row)
@@ -157,18 +155,18 @@ def test_after_the_optimistic_attempts_lose_the_exclusive_attempt_cannot(client,
             rival.bump()  # every optimistic attempt loses
         return real_write(cursor, writes)
 
-    monkeypatch.setattr(measurements, "_attempt", recording_attempt)
-    monkeypatch.setattr(measurements, "load_trackers_for_write", recording_load)
-    monkeypatch.setattr(measurement_writes, "write", racing_write)
+    monkeypatch.setattr(write_unit, "_attempt", recording_attempt)
+    monkeypatch.setattr(tracker_store, "load", recording_load)
+    monkeypatch.setattr(asset_writes, "write", racing_write)
     result = measurements.apply_measurements(get_engine(), TENANT, aid, _items())
     assert rival_done.wait(10), "the rival never got the turn after the exclusive commit"
     for thread in rival_threads:
         thread.join(10)
-    for name, real in (("_attempt", real_attempt), ("load_trackers_for_write", real_load)):
-        monkeypatch.setattr(measurements, name, real)
-    monkeypatch.setattr(measurement_writes, "write", real_write)
+    monkeypatch.setattr(write_unit, "_attempt", real_attempt)
+    monkeypatch.setattr(tracker_store, "load", real_load)
+    monkeypatch.setattr(asset_writes, "write", real_write)
 
-    k = measurements.OPTIMISTIC_ATTEMPTS
+    k = write_unit.OPTIMISTIC_ATTEMPTS
     assert attempts == [False] * k + [True]
     assert lock_rows == [False] * k + [True]
     assert versions == list(range(k + 1)), "an attempt did not read the version the rival left"
@@ -188,7 +186,7 @@ def test_a_writer_that_always_wins_yields_a_conflict_and_nothing_stored(client, 
     aid = _new_asset(client, "hopeless")
     before = _readout(client, aid)
     rival = Rival(database_url, aid)
-    real_write = measurement_writes.write
+    real_write = asset_writes.write
     calls: list[int] = []
 
     def always_beaten(cursor, writes):
@@ -198,11 +196,11 @@ def test_a_writer_that_always_wins_yields_a_conflict_and_nothing_stored(client, 
         rival.bump()
         return real_write(cursor, writes)
 
-    monkeypatch.setattr(measurement_writes, "write", always_beaten)
+    monkeypatch.setattr(asset_writes, "write", always_beaten)
     with pytest.raises(Conflict):
         measurements.apply_measurements(get_engine(), TENANT, aid, _items())
-    monkeypatch.setattr(measurement_writes, "write", real_write)
-    assert calls == list(range(measurements.MAX_ATTEMPTS))
+    monkeypatch.setattr(asset_writes, "write", real_write)
+    assert calls == list(range(write_unit.MAX_ATTEMPTS))
     assert _stored(client, aid) == []
     assert _readout(client, aid) == before
     # The in-memory trackers the attempts updated were dropped: the next request starts clean.
@@ -216,7 +214,7 @@ def _recording(monkeypatch) -> tuple[list[int], list[bool]]:
     """Record the version every write checks and every read of the trackers from the database."""
     versions: list[int] = []
     reads: list[bool] = []
-    real_write, real_load = measurement_writes.write, measurements.load_trackers_for_write
+    real_write, real_load = asset_writes.write, tracker_store.load
 
     def recording_write(cursor, writes):
         versions.append(writes.version)
@@ -226,8 +224,8 @@ def _recording(monkeypatch) -> tuple[list[int], list[bool]]:
         reads.append(lock_row)
         return real_load(conn, tenant, asset_id, lock_row=lock_row)
 
-    monkeypatch.setattr(measurement_writes, "write", recording_write)
-    monkeypatch.setattr(measurements, "load_trackers_for_write", recording_load)
+    monkeypatch.setattr(asset_writes, "write", recording_write)
+    monkeypatch.setattr(tracker_store, "load", recording_load)
     return versions, reads
 
 
@@ -281,6 +279,6 @@ def test_the_exclusive_read_locks_the_asset_row_on_other_databases():
 
     for lock_row in (False, True):
         with pytest.raises(Stop):
-            load_trackers_for_write(FakeConn(), TENANT, "a1", lock_row=lock_row)
+            tracker_store.load(FakeConn(), TENANT, "a1", lock_row=lock_row)
     assert "FOR UPDATE" not in issued[0]
     assert issued[1].rstrip().endswith("FOR UPDATE")

@@ -9,7 +9,7 @@ import pytest
 
 from app.services.tracker_store import tracker_cache
 from tests.factories import asset_body, plate_measurements
-from tests.helpers import store_state, stored_state
+from tests.helpers import settle_snapshots, store_state, stored_state
 
 MAGIC_AND_VERSION = 10  # 8 bytes of magic, then the format version (uint16)
 
@@ -25,6 +25,11 @@ def _damage(blob: bytes, how: str) -> bytes:
     raise ValueError(how)
 
 
+@pytest.fixture(autouse=True)
+def snapshot_every_record(monkeypatch):
+    """Every record's snapshot is stored (off the request path), so a stored snapshot is the whole
+    tracker, and a damaged one is rebuilt from all of its records."""
+    monkeypatch.setenv("SNAPSHOT_EVERY", "1")
 
 
 @pytest.mark.parametrize("how", ["flipped byte", "truncated", "unknown version"])
@@ -35,6 +40,7 @@ def test_a_damaged_tracker_is_rebuilt_in_the_request(client, database_url, caplo
     healthy = client.post("/v1/assets", json=asset_body(name="healthy", method=method)).json()["id"]
     for aid in (damaged, healthy):
         assert client.post(f"/v1/assets/{aid}/measurements", json={"measurements": ms[:5]}).status_code == 200
+    settle_snapshots()
     good = stored_state(database_url, damaged)
     store_state(database_url, damaged, _damage(good, how))
     tracker_cache().clear()
@@ -68,6 +74,7 @@ def test_a_damaged_tracker_heals_on_the_write_path_too(client, database_url):
     healthy = client.post("/v1/assets", json=asset_body(name="h")).json()["id"]
     for aid in (damaged, healthy):
         client.post(f"/v1/assets/{aid}/measurements", json={"measurements": ms[:3]})
+    settle_snapshots()
     store_state(database_url, damaged, _damage(stored_state(database_url, damaged), "flipped byte"))
     tracker_cache().clear()
     for aid in (damaged, healthy):

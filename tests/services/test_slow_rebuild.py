@@ -12,7 +12,7 @@ from app.config import get_settings
 from app.services import rebuild
 from app.services.tracker_store import tracker_cache
 from tests.factories import asset_body, plate_measurements
-from tests.helpers import assert_problem, store_state, stored_state
+from tests.helpers import assert_problem, settle_snapshots, store_state, stored_state
 
 
 @pytest.fixture
@@ -28,6 +28,7 @@ def gated_replay(monkeypatch: pytest.MonkeyPatch):
 
     monkeypatch.setattr(rebuild, "replay_readings", slow)
     monkeypatch.setenv("REBUILD_BUDGET_S", "0.2")
+    monkeypatch.setenv("SNAPSHOT_EVERY", "1")  # the stored snapshot holds every record: its rebuild is all of them
     monkeypatch.setenv("OUTAGE_RETRY_AFTER_S", "2")
     get_settings.cache_clear()
     yield gate, started
@@ -40,6 +41,7 @@ def test_a_slow_rebuild_answers_503_then_finishes_in_the_background(client, data
     ms = plate_measurements(8)
     aid = client.post("/v1/assets", json=asset_body(method="coupling_aware")).json()["id"]
     assert client.post(f"/v1/assets/{aid}/measurements", json={"measurements": ms[:6]}).status_code == 200
+    settle_snapshots()
     expected_state = client.get(f"/v1/assets/{aid}/state").json()
     good = stored_state(database_url, aid)
     store_state(database_url, aid, good[: len(good) // 2])
@@ -74,6 +76,7 @@ def test_a_rebuild_within_the_budget_answers_normally(client, database_url, gate
     ms = plate_measurements(5)
     aid = client.post("/v1/assets", json=asset_body()).json()["id"]
     assert client.post(f"/v1/assets/{aid}/measurements", json={"measurements": ms}).status_code == 200
+    settle_snapshots()
     good = stored_state(database_url, aid)
     expected = client.get(f"/v1/assets/{aid}/rul").json()
     store_state(database_url, aid, good[:100])

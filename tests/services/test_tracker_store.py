@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import pytest
+
 from app.services.assets import component_seed
 from app.services.tracker_store import TrackerCache
 
@@ -51,16 +53,24 @@ def test_latest_is_the_last_put_version_for_the_same_tenant_only():
     assert cache.latest("a", "t") is None
 
 
-def test_the_parameter_row_is_rewritten_exactly_when_the_parameters_change(client, database_url, monkeypatch):
-    """The state (format 4) is stored with every measurement, the parameter snapshot only when
-    resampling changed it; at every step the two together are the tracker."""
+@pytest.mark.parametrize("mode", ["snapshot", "log"])
+def test_the_parameter_row_is_rewritten_exactly_when_the_parameters_change(client, database_url, monkeypatch, mode):
+    """The state (format 4) is stored with every snapshot (with every measurement under
+    SESSION_WRITE_MODE=snapshot, after each one here with SNAPSHOT_EVERY=1 under log), the
+    parameter snapshot only when resampling changed it; at every step the two together are the
+    tracker."""
     from sqlalchemy import create_engine, text
 
+    from app.config import get_settings
     from app.db.driver import DriverStatement
     from app.estimation import Estimator
     from app.estimation.serialization import MAGIC, snapshot_digest
     from tests.factories import asset_body, plate_measurements
+    from tests.helpers import settle_snapshots
 
+    monkeypatch.setenv("SESSION_WRITE_MODE", mode)
+    monkeypatch.setenv("SNAPSHOT_EVERY", "1")
+    get_settings.cache_clear()
     aid = client.post("/v1/assets", json=asset_body("split", n_particles=400)).json()["id"]
     reader = create_engine(database_url)
 
@@ -76,12 +86,20 @@ def test_the_parameter_row_is_rewritten_exactly_when_the_parameters_change(clien
 
     real_run_many = DriverStatement.run_many
 
-    def record(self, cursor, rows) -> None:  # the write phase runs on the driver's cursor
+    real_run = DriverStatement.run
+
+    def record(self, cursor, rows) -> None:  # the writes run on the driver's cursor
         if rows and self.sql.startswith("UPDATE component_parameters"):
             writes.append(self.sql)
         real_run_many(self, cursor, rows)
 
+    def record_one(self, cursor, parameters) -> int:
+        if self.sql.startswith("UPDATE component_parameters"):
+            writes.append(self.sql)
+        return real_run(self, cursor, parameters)
+
     monkeypatch.setattr(DriverStatement, "run_many", record)
+    monkeypatch.setattr(DriverStatement, "run", record_one)
     changes = []
     try:
         for m in plate_measurements(20):
@@ -89,6 +107,7 @@ def test_the_parameter_row_is_rewritten_exactly_when_the_parameters_change(clien
             reference.update(m["cycles"], m["value"])
             changed = reference.parameters_bytes() is not before
             assert client.post(f"/v1/assets/{aid}/measurements", json={"measurements": [m]}).status_code == 200
+            settle_snapshots()
             state, digest, parameters = stored()
             assert int.from_bytes(state[len(MAGIC):len(MAGIC) + 2], "big") == 4
             assert parameters == reference.parameters_bytes() and digest == snapshot_digest(parameters)

@@ -23,7 +23,8 @@ from app.schemas.alerts import (
     OpenAlertsPublic,
 )
 from app.schemas.common import Limit, Offset
-from app.services import alerts as service
+from app.services import alert_feed as feed
+from app.services import alert_rules as rules
 
 router = APIRouter(prefix="/v1/alert-rules", tags=["alerts"], responses=problem_responses(401),
                    generate_unique_id_function=operation_id)
@@ -44,7 +45,7 @@ def rule_public(row: AlertRule) -> AlertRulePublic:
 def create_alert_rule(body: AlertRuleIn, session: SessionDep, tenant: TenantDep,
                       response: Response) -> AlertRulePublic:
     with located_in("body"):
-        row = service.create_rule(session, tenant, body)
+        row = rules.create_rule(session, tenant, body)
     response.headers["Location"] = f"/v1/alert-rules/{row.id}"
     return rule_public(row)
 
@@ -53,14 +54,14 @@ def create_alert_rule(body: AlertRuleIn, session: SessionDep, tenant: TenantDep,
             responses=problem_responses(422))
 def list_alert_rules(session: SessionDep, tenant: TenantDep, limit: Limit = 100,
                      offset: Offset = 0) -> AlertRulesPublic:
-    rows, total = service.list_rules(session, tenant, limit, offset)
+    rows, total = rules.list_rules(session, tenant, limit, offset)
     return AlertRulesPublic(items=[rule_public(r) for r in rows], total=total)
 
 
 @router.get("/{rule_id}", response_model=AlertRulePublic, summary="Read an alert rule",
             responses=problem_responses(404, 422))
 def read_alert_rule(rule_id: RuleId, session: SessionDep, tenant: TenantDep) -> AlertRulePublic:
-    return rule_public(service.get_rule(session, tenant, rule_id))
+    return rule_public(rules.get_rule(session, tenant, rule_id))
 
 
 @router.patch("/{rule_id}", response_model=AlertRulePublic,
@@ -69,14 +70,14 @@ def read_alert_rule(rule_id: RuleId, session: SessionDep, tenant: TenantDep) -> 
               responses=problem_responses(400, 404, 413, 422))
 def change_alert_rule(rule_id: RuleId, body: AlertRuleChange, session: SessionDep,
                       tenant: TenantDep) -> AlertRulePublic:
-    return rule_public(service.change_rule(session, tenant, rule_id, body))
+    return rule_public(rules.change_rule(session, tenant, rule_id, body))
 
 
 @router.delete("/{rule_id}", status_code=status.HTTP_204_NO_CONTENT,
                summary="Delete an alert rule; the alerts it holds open are cleared",
                responses=problem_responses(404, 422))
 def delete_alert_rule(rule_id: RuleId, session: SessionDep, tenant: TenantDep) -> Response:
-    service.delete_rule(session, tenant, rule_id)
+    rules.delete_rule(session, tenant, rule_id)
     return Response(status_code=status.HTTP_204_NO_CONTENT)
 
 
@@ -96,14 +97,14 @@ def list_alert_events(
     type: Annotated[Literal["raised", "cleared"] | None, Query(description="Only this type.")] = None,
     limit: Limit = 100,
 ) -> AlertEventsPublic:
-    rows, cursor, more = service.list_events(session, tenant, after, asset, type, limit)
-    return AlertEventsPublic(items=[AlertEventPublic(**service.event_public(r)) for r in rows], next=cursor,
+    rows, cursor, more = feed.list_events(session, tenant, after, asset, type, limit)
+    return AlertEventsPublic(items=[AlertEventPublic(**feed.event_public(r)) for r in rows], next=cursor,
                              more=more)
 
 
 def _open_alert(e: AlertEvent) -> OpenAlert:
     return OpenAlert(rule=e.rule_id, asset=e.asset_id, component=e.component_id,
-                     since=AlertEventPublic(**service.event_public(e)))
+                     since=AlertEventPublic(**feed.event_public(e)))
 
 
 @events_router.get("/alerts", response_model=OpenAlertsPublic,
@@ -113,7 +114,7 @@ def list_open_alerts(
     session: SessionDep, tenant: TenantDep,
     asset: Annotated[str | None, Query(max_length=36, description="Only this asset's alerts.")] = None,
 ) -> OpenAlertsPublic:
-    items = [_open_alert(e) for e in service.open_alerts(session, tenant, asset)]
+    items = [_open_alert(e) for e in feed.open_alerts(session, tenant, asset)]
     return OpenAlertsPublic(items=items, total=len(items))
 
 
@@ -125,4 +126,4 @@ def acknowledge_alert(event_id: Annotated[str, Path(max_length=36, description="
     """The first acknowledgement stands (a repeat answers it again); the alert stays open until its
     rule clears it, and a new raise of the rule is a new alert to acknowledge."""
     note = body.note if body is not None else None
-    return _open_alert(service.acknowledge(session, caller.tenant, caller.key_name, event_id, note))
+    return _open_alert(feed.acknowledge(session, caller.tenant, caller.key_name, event_id, note))

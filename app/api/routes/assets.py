@@ -11,7 +11,7 @@ from app.api.deps import SessionDep, TenantDep
 from app.api.openapi_extras import operation_id
 from app.api.problems import located_in, problem_responses
 from app.db.models import Asset
-from app.db.session import get_sessionmaker
+from app.db.session import get_engine, get_sessionmaker
 from app.schemas.assets import (
     AssetCreate,
     AssetPublic,
@@ -37,7 +37,8 @@ def asset_public(asset: Asset) -> AssetPublic:
         seed=asset.seed, fleet=asset.fleet, created_at=asset.created_at,
         components=[ComponentPublic(id=c.id, unit_id=c.unit_id, n_particles=c.n_particles,
                                     disturbance_scale=c.disturbance_scale, method=c.method, fleet=c.fleet,
-                                    model=c.model, estimator=c.estimator, prior_source=c.prior_source)
+                                    model=c.model, estimator=c.estimator, prior_source=c.prior_source,
+                                    rebuilt_on_other_platform=bool(c.rebuilt_on_other_platform))
                     for c in asset.components],
     )
 
@@ -122,7 +123,7 @@ def read_asset_history(asset_id: str, session: SessionDep, tenant: TenantDep,
              responses=problem_responses(404))
 async def replay_asset(asset_id: str, tenant: TenantDep) -> AssetState:
     def work() -> AssetState:
-        replay(get_sessionmaker(), tenant, asset_id)
+        replay(get_engine(), tenant, asset_id)
         with get_sessionmaker()() as session:
             asset = service.get_asset(session, tenant, asset_id)
             return AssetState.model_validate(readouts.asset_state(asset))

@@ -306,7 +306,7 @@ def _changed(asset_id: str, change) -> MeasurementChanged:
                summary="Retract a stored measurement and rebuild its component's session without it",
                responses=problem_responses(404, 409, 422))
 async def retract_measurement(asset_id: str, seq: Seq, caller: CallerDep) -> MeasurementChanged:
-    change = await run_in_threadpool(change_measurement, get_sessionmaker(), caller.tenant, caller.key_name,
+    change = await run_in_threadpool(change_measurement, get_engine(), caller.tenant, caller.key_name,
                                      asset_id, seq, "retract")
     return _changed(asset_id, change)
 
@@ -317,7 +317,7 @@ async def retract_measurement(asset_id: str, seq: Seq, caller: CallerDep) -> Mea
 async def correct_measurement(asset_id: str, seq: Seq, body: MeasurementCorrection,
                               caller: CallerDep) -> MeasurementChanged:
     with located_in("body"):
-        change = await run_in_threadpool(change_measurement, get_sessionmaker(), caller.tenant, caller.key_name,
+        change = await run_in_threadpool(change_measurement, get_engine(), caller.tenant, caller.key_name,
                                          asset_id, seq, "correct", body.value, body.sigma_m, body.force)
     return _changed(asset_id, change)
 

@@ -1,0 +1,97 @@
+"""What the write unit and the tracker loader read of an asset (SPEC §5 sessions).
+
+An asset's *log* is its records in the order applied (``seq``): today its live measurements,
+each with the treatment it was applied with. A component's tracker is its latest snapshot
+(``components.state``, holding every record up to ``snapshot_seq``) and the log's records of
+that component after it, replayed. These are the statements that read them, built once
+(building one costs about as much as running it); every row is a plain Core row.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from typing import Any
+
+from sqlalchemy import bindparam, func, select
+from sqlalchemy.engine import Connection
+
+from app.db.models import Asset, Component, ComponentParameters, Measurement, table_of
+
+_ASSETS, _COMPONENTS = table_of(Asset), table_of(Component)
+_PARAMETERS, _MEASUREMENTS = table_of(ComponentParameters), table_of(Measurement)
+
+_HEAD = (select(_ASSETS.c.tenant, _ASSETS.c.version, _ASSETS.c.retracted_measurements, _ASSETS.c.seed)
+         .where(_ASSETS.c.id == bindparam("b_asset")))
+_HEAD_FOR_UPDATE = _HEAD.with_for_update()
+_VERSION = select(_ASSETS.c.version).where(_ASSETS.c.id == bindparam("b_asset"))
+_SNAPSHOTS = (
+    select(_COMPONENTS.c.id, _COMPONENTS.c.state, _PARAMETERS.c.snapshot.label("parameters"),
+           _COMPONENTS.c.snapshot_seq, _COMPONENTS.c.snapshot_platform)
+    .select_from(_COMPONENTS.outerjoin(_PARAMETERS, (_PARAMETERS.c.asset_id == _COMPONENTS.c.asset_id)
+                                       & (_PARAMETERS.c.component_id == _COMPONENTS.c.id)))
+    .where(_COMPONENTS.c.asset_id == bindparam("b_asset")).order_by(_COMPONENTS.c.position)
+)
+#: What a record carries into a replay (and a rebuild's participants).
+_RECORD = (_MEASUREMENTS.c.component_id, _MEASUREMENTS.c.seq, _MEASUREMENTS.c.cycles, _MEASUREMENTS.c.value,
+           _MEASUREMENTS.c.sigma_m, _MEASUREMENTS.c.treatment, _MEASUREMENTS.c.received_at)
+_LIVE = _MEASUREMENTS.c.retracted_at.is_(None)
+_TAIL = (select(*_RECORD)
+         .where(_MEASUREMENTS.c.asset_id == bindparam("b_asset"), _MEASUREMENTS.c.seq > bindparam("b_after"), _LIVE)
+         .order_by(_MEASUREMENTS.c.seq))
+_LOG = select(*_RECORD).where(_MEASUREMENTS.c.asset_id == bindparam("b_asset"), _LIVE).order_by(_MEASUREMENTS.c.seq)
+_CONFIG = (select(_COMPONENTS.c.id, _COMPONENTS.c.position, _COMPONENTS.c.model, _COMPONENTS.c.estimator,
+                  _COMPONENTS.c.n_particles, _COMPONENTS.c.disturbance_scale, _COMPONENTS.c.seed,
+                  _COMPONENTS.c.fleet, _COMPONENTS.c.state, _COMPONENTS.c.rebuilt_on_other_platform)
+           .where(_COMPONENTS.c.asset_id == bindparam("b_asset")).order_by(_COMPONENTS.c.position))
+_MEASUREMENT = (select(_MEASUREMENTS)
+                .where(_MEASUREMENTS.c.asset_id == bindparam("b_asset"), _MEASUREMENTS.c.seq == bindparam("b_seq")))
+
+
+def head(conn: Connection, asset_id: str, lock_row: bool = False) -> Any:
+    """The asset's (tenant, version, retracted_measurements, seed), or None.
+
+    ``lock_row`` reads it ``FOR UPDATE`` (a row lock until the transaction ends; SQLite, which
+    has none, is read plainly: its write turn keeps other writers out instead).
+    """
+    query = _HEAD_FOR_UPDATE if lock_row and conn.dialect.name != "sqlite" else _HEAD
+    return conn.execute(query, {"b_asset": asset_id}).first()
+
+
+def version(conn: Connection, asset_id: str) -> int | None:
+    """The asset's version alone (None once it is gone)."""
+    value = conn.execute(_VERSION, {"b_asset": asset_id}).scalar()
+    return None if value is None else int(value)
+
+
+def snapshots(conn: Connection, asset_id: str) -> Sequence[Any]:
+    """Each component's (id, state, parameters, snapshot_seq, snapshot_platform), in component order."""
+    return conn.execute(_SNAPSHOTS, {"b_asset": asset_id}).all()
+
+
+def records_after(conn: Connection, asset_id: str, after: int) -> Sequence[Any]:
+    """The asset's live records after record ``after``, in order (every component's)."""
+    return conn.execute(_TAIL, {"b_asset": asset_id, "b_after": after}).all()
+
+
+def log(conn: Connection, asset_id: str) -> Sequence[Any]:
+    """The asset's whole live log, in order."""
+    return conn.execute(_LOG, {"b_asset": asset_id}).all()
+
+
+def components(conn: Connection, asset_id: str) -> Sequence[Any]:
+    """Each component's configuration (what a fresh tracker is built from), in component order."""
+    return conn.execute(_CONFIG, {"b_asset": asset_id}).all()
+
+
+def measurement(conn: Connection, asset_id: str, seq: int) -> Any:
+    """One stored measurement, retracted or not."""
+    return conn.execute(_MEASUREMENT, {"b_asset": asset_id, "b_seq": seq}).first()
+
+
+_LAST_SEQ = (select(func.coalesce(func.max(_MEASUREMENTS.c.seq), 0))
+             .where(_MEASUREMENTS.c.asset_id == bindparam("b_asset")))
+
+
+def last_seq(conn: Connection, asset_id: str) -> int:
+    """The asset's last record (retracted or not; 0 before any): what a rebuilt snapshot holds up to."""
+    return int(conn.execute(_LAST_SEQ, {"b_asset": asset_id}).scalar_one())
