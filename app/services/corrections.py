@@ -18,12 +18,13 @@ measured again.
 
 from __future__ import annotations
 
+from collections.abc import Generator
 from dataclasses import dataclass
 from datetime import datetime
 from typing import Any
 
 from sqlalchemy import func, select
-from sqlalchemy.engine import Engine, Row
+from sqlalchemy.engine import Connection, Engine, Row
 from sqlalchemy.orm import Session
 
 from app.db import asset_reads
@@ -36,8 +37,9 @@ from app.services import write_unit
 from app.services.assets import get_asset
 from app.services.errors import Conflict, Invalid, NotFound
 from app.services.locks import COMPUTE_TURN
+from app.services.participants import Step
 from app.services.rebuild import apply_record, fresh_estimator
-from app.services.write_unit import Applied, Unit
+from app.services.write_unit import Applied, Start
 
 ACTIONS = ("retract", "correct")
 _CHANGES = table_of(MeasurementChange)
@@ -67,7 +69,6 @@ def change_measurement(engine: Engine, tenant: str, key_name: str, asset_id: str
         raise ValueError(f"unknown action {action!r}")
     change = Correction(tenant, key_name, seq, action, value, sigma_m, force)
     state: dict[str, Any] = write_unit.run(engine, tenant, asset_id, change)
-    MEASUREMENT_CHANGES.labels(action).inc()
     with engine.connect() as conn:  # the rows as committed (the audit record's id is the database's)
         row = asset_reads.measurement(conn, asset_id, seq)
         record = conn.execute(select(_CHANGES).where(_CHANGES.c.asset_id == asset_id, _CHANGES.c.seq == seq,
@@ -97,45 +98,28 @@ class Correction:
     def from_cache(self, trackers: dict[str, Estimator]) -> bool:
         return False
 
-    def apply(self, unit: Unit) -> Applied:
-        conn = unit.read()
-        row = asset_reads.measurement(conn, unit.asset_id, self.seq)
+    def prepare(self, start: Start) -> dict[str, int]:
+        """Read the measurement, its component and the component's records; the rebuild starts at ``seq``."""
+        conn = _reader(start)
+        row = asset_reads.measurement(conn, start.asset_id, self.seq)
         if row is None:
-            raise NotFound(f"asset {unit.asset_id!r} has no measurement {self.seq}")
+            raise NotFound(f"asset {start.asset_id!r} has no measurement {self.seq}")
         if row.retracted_at is not None:
             raise Conflict(f"measurement {self.seq} was retracted at {row.retracted_at.isoformat()}")
-        component = next(c for c in asset_reads.components(conn, unit.asset_id) if c.id == row.component_id)
-        value = row.value if self.value is None else float(self.value)
-        sigma_m = row.sigma_m if self.sigma_m is None else float(self.sigma_m)
-        unit.begin(rebuild_from={component.id: self.seq})
-        est, treatment = self._rebuild(unit, component, row, value, sigma_m)
-        sql = statements(unit.engine.dialect)
-        before = _reading(row.value, row.sigma_m, row.treatment)
-        if self.action == "retract":
-            change = Rows.of(sql.retract_measurement, [{"b_asset": unit.asset_id, "b_seq": self.seq, "b_at": self.at}])
-            after = None
-        else:
-            change = Rows.of(sql.correct_measurement, [{"b_asset": unit.asset_id, "b_seq": self.seq, "b_value": value,
-                                                        "b_sigma": sigma_m, "b_treatment": treatment}])
-            after = _reading(value, sigma_m, treatment)
-        record = Rows.of(sql.insert_change, [{
-            "asset_id": unit.asset_id, "component_id": row.component_id, "seq": self.seq, "action": self.action,
-            "before": before, "after": after, "tenant": self.tenant, "key_name": self.key_name,
-            "changed_at": self.at}])
-        retracted = unit.retracted + (self.action == "retract")
-        return Applied(est.state(), log=[change, record], rebuilt={component.id: est}, retracted=retracted,
-                       head=asset_reads.last_seq(conn, unit.asset_id))
+        self._row = row
+        self._component = next(c for c in asset_reads.components(conn, start.asset_id) if c.id == row.component_id)
+        self._records = [m for m in asset_reads.log(conn, start.asset_id) if m.component_id == row.component_id]
+        self._value = row.value if self.value is None else float(self.value)
+        self._sigma_m = row.sigma_m if self.sigma_m is None else float(self.sigma_m)
+        self._treatment = row.treatment
+        self._est = fresh_estimator(self._component)
+        return {row.component_id: self.seq}
 
-    def _rebuild(self, unit: Unit, component: Any, row: Any, value: float,
-                 sigma_m: float | None) -> tuple[Estimator, str]:
-        """The component's tracker rebuilt without ``row`` (retract) or with its new reading (correct),
-        and the corrected reading's treatment. Records before ``row`` are applied without reports
-        (their history and events stand); ``row`` and those after it are reported."""
-        est = fresh_estimator(component)
-        treatment = row.treatment
-        for m in asset_reads.log(unit.read(), unit.asset_id):
-            if m.component_id != component.id:
-                continue
+    def steps(self, start: Start) -> Generator[Step, None, None]:
+        """The component's tracker rebuilt without the measurement (retract) or with its new reading
+        (correct). Records before it are applied without steps (their history and events stand)."""
+        est, row = self._est, self._row
+        for m in self._records:
             with COMPUTE_TURN:
                 if m.seq < row.seq:
                     apply_record(est, m)
@@ -143,11 +127,33 @@ class Correction:
                 if m.seq == row.seq:
                     if self.action == "retract":
                         continue
-                    treatment = applied = _apply_correction(est, m, value, sigma_m, self.force)
+                    self._treatment = applied = _apply_correction(est, m, self._value, self._sigma_m, self.force)
                 else:
                     applied = apply_record(est, m)
-                unit.step(component.id, est, applied, m.seq, m.cycles, m.received_at)
-        return est, treatment
+                yield Step(row.component_id, est, est.state(), applied, m.seq, m.cycles, m.received_at)
+
+    def applied(self, start: Start) -> Applied:
+        """The measurement row changed, its audit record, and the rebuilt tracker (stored with them)."""
+        row, sql = self._row, statements(start.engine.dialect)
+        before = _reading(row.value, row.sigma_m, row.treatment)
+        if self.action == "retract":
+            change = Rows.of(sql.retract_measurement, [{"b_asset": start.asset_id, "b_seq": self.seq, "b_at": self.at}])
+            after = None
+        else:
+            change = Rows.of(sql.correct_measurement, [{"b_asset": start.asset_id, "b_seq": self.seq,
+                                                        "b_value": self._value, "b_sigma": self._sigma_m,
+                                                        "b_treatment": self._treatment}])
+            after = _reading(self._value, self._sigma_m, self._treatment)
+        record = Rows.of(sql.insert_change, [{
+            "asset_id": start.asset_id, "component_id": row.component_id, "seq": self.seq, "action": self.action,
+            "before": before, "after": after, "tenant": self.tenant, "key_name": self.key_name,
+            "changed_at": self.at}])
+        return Applied(self._est.state(), log=[change, record], rebuilt={row.component_id: self._est},
+                       retracted=start.retracted + (self.action == "retract"),
+                       head=asset_reads.last_seq(_reader(start), start.asset_id))
+
+    def committed(self, result: dict[str, Any]) -> None:
+        MEASUREMENT_CHANGES.labels(self.action).inc()
 
 
 def _apply_correction(est: Estimator, m: Any, value: float, sigma_m: float | None, force: bool) -> str:
@@ -170,3 +176,10 @@ def measurement_changes(session: Session, tenant: str, asset_id: str, limit: int
     rows = session.scalars(select(MeasurementChange).where(where).order_by(MeasurementChange.id)
                            .limit(limit).offset(offset)).all()
     return list(rows), int(total or 0)
+
+
+def _reader(start: Start) -> Connection:
+    """The change's read transaction (it never starts from the cache: ``reads_trackers`` is False)."""
+    if start.conn is None:
+        raise RuntimeError("this change reads the asset and never starts from the cache")
+    return start.conn

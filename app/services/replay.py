@@ -13,16 +13,18 @@ of the asset are stale from then on and the next request reads the rebuilt ones.
 
 from __future__ import annotations
 
+from collections.abc import Generator
 from dataclasses import dataclass
 
-from sqlalchemy.engine import Engine
+from sqlalchemy.engine import Connection, Engine
 
 from app.db import asset_reads
 from app.estimation import Estimator
 from app.services import write_unit
 from app.services.locks import COMPUTE_TURN
+from app.services.participants import Step
 from app.services.rebuild import apply_record, fresh_estimator
-from app.services.write_unit import Applied, Unit
+from app.services.write_unit import Applied, Start
 
 
 def replay(engine: Engine, tenant: str, asset_id: str) -> dict[str, Estimator]:
@@ -40,14 +42,30 @@ class Replay:
     def from_cache(self, trackers: dict[str, Estimator]) -> bool:
         return False
 
-    def apply(self, unit: Unit) -> Applied:
-        conn = unit.read()
-        trackers = {c.id: fresh_estimator(c) for c in asset_reads.components(conn, unit.asset_id)}
-        unit.begin(rebuild_from=dict.fromkeys(trackers, 0))
-        for m in asset_reads.log(conn, unit.asset_id):
-            est = trackers[m.component_id]
+    def prepare(self, start: Start) -> dict[str, int]:
+        """Fresh trackers of every component, and the asset's records; every component rebuilds from its first."""
+        conn = _reader(start)
+        self._trackers = {c.id: fresh_estimator(c) for c in asset_reads.components(conn, start.asset_id)}
+        self._records = asset_reads.log(conn, start.asset_id)
+        return dict.fromkeys(self._trackers, 0)
+
+    def steps(self, start: Start) -> Generator[Step, None, None]:
+        for m in self._records:
+            est = self._trackers[m.component_id]
             with COMPUTE_TURN:
                 apply_record(est, m)
-                unit.step(m.component_id, est, m.treatment, m.seq, m.cycles, m.received_at)
-        return Applied(trackers, rebuilt=trackers, retracted=unit.retracted,
-                       head=asset_reads.last_seq(conn, unit.asset_id))
+                yield Step(m.component_id, est, est.state(), m.treatment, m.seq, m.cycles, m.received_at)
+
+    def applied(self, start: Start) -> Applied:
+        return Applied(self._trackers, rebuilt=self._trackers, retracted=start.retracted,
+                       head=asset_reads.last_seq(_reader(start), start.asset_id))
+
+    def committed(self, result: dict[str, Estimator]) -> None:
+        pass
+
+
+def _reader(start: Start) -> Connection:
+    """The change's read transaction (it never starts from the cache: ``reads_trackers`` is False)."""
+    if start.conn is None:
+        raise RuntimeError("this change reads the asset and never starts from the cache")
+    return start.conn

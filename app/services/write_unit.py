@@ -8,9 +8,10 @@ same way, under the asset's in-process lock:
 1. *start* — the asset's version: from this process's cached trackers when the change may
    start from them without reading (the usual stream), else read (one indexed row), with the
    trackers at that version when the change needs them (app.services.tracker_store);
-2. *apply* — the change works in memory and reports each record it applies (:meth:`Unit.step`)
-   to the participants: the history, the alert evaluation with its events and webhook outbox
-   rows (app.services.participants);
+2. *apply* — the change reads what it needs and works in memory, yielding each record it applies
+   (:class:`~app.services.participants.Step`), which the unit reports to the participants: the
+   history, the alert evaluation with its events and webhook outbox rows
+   (app.services.participants). The change never calls back into the unit;
 3. *commit* — one transaction: the version bumped only if it is still the one the change
    started at, the change's log rows, the participants' rows, and the snapshots the change must
    store with them (app.db.asset_writes): a change that rewrites a component's log before its
@@ -30,8 +31,8 @@ from its read to its commit, so it cannot lose again and no change starves.
 from __future__ import annotations
 
 import logging
-from collections.abc import Mapping
-from contextlib import nullcontext
+from collections.abc import Generator, Mapping
+from contextlib import closing, nullcontext
 from dataclasses import dataclass, field
 from datetime import datetime
 from typing import Any, Protocol
@@ -39,7 +40,7 @@ from typing import Any, Protocol
 from sqlalchemy.engine import Connection, Engine
 
 from app.db import asset_reads
-from app.db.asset_writes import AssetWrites, Check, Write, snapshot_rows, store
+from app.db.asset_writes import AssetWrites, Check, ComponentSnapshot, Write, snapshot_rows, store
 from app.db.session import write_turn
 from app.estimation import Estimator
 from app.observability import DEGENERATE_UPDATES
@@ -79,67 +80,69 @@ class Applied:
         return bool(self.log or self.appended or self.rebuilt)
 
 
-class Change(Protocol):
-    """One kind of change to an asset."""
+@dataclass(frozen=True)
+class Start:
+    """What one attempt at a change starts from (plain data: a change reads it, never calls the unit)."""
 
-    #: whether :meth:`apply` works on the asset's current trackers (else it builds its own)
+    engine: Engine
+    #: the attempt's read transaction; None when it started from the cache (a change that must read
+    #: never does: it says so with ``reads_trackers`` False or :meth:`Change.from_cache`)
+    conn: Connection | None
+    tenant: str
+    asset_id: str
+    version: int
+    retracted: int
+    #: the asset's trackers at ``version`` (empty for a change that builds its own)
+    trackers: dict[str, Estimator]
+
+
+class Change(Protocol):
+    """One kind of change to an asset. The unit calls, for every attempt, :meth:`prepare`, then
+    iterates :meth:`steps`, then takes :meth:`applied`; after the commit, :meth:`committed`."""
+
+    #: whether the change works on the asset's current trackers (else it builds its own)
     reads_trackers: bool
 
     def from_cache(self, trackers: dict[str, Estimator]) -> bool:
         """Whether the change may start from this process's cached ``trackers`` without reading."""
         ...
 
-    def apply(self, unit: Unit) -> Applied: ...
+    def prepare(self, start: Start) -> Mapping[str, int] | None:
+        """Read what the change needs and check it (raising its refusals); None for a change that appends
+        records, else component → the first record it rebuilds (its history and events are derived again
+        from there)."""
+        ...
+
+    def steps(self, start: Start) -> Generator[Step, None, None]:
+        """Apply the change in memory: one :class:`Step` per record applied (and reported to the
+        participants), each yielded inside that record's compute turn (app.services.locks)."""
+        ...
+
+    def applied(self, start: Start) -> Applied: ...
+
+    def committed(self, result: Any) -> None: ...
 
 
-class Unit:
-    """One attempt at a change: what it started from, and the participants it reports to."""
+def participants_of(start: Start, rebuild_from: Mapping[str, int] | None) -> list[Participant]:
+    """The participants of a change that appends records (``rebuild_from`` None), or of a rebuild of
+    each component of ``rebuild_from`` from its record on."""
+    if rebuild_from is None:
+        return [History(start.asset_id), AlertParticipant.open(start.engine, start.conn, start.tenant,
+                                                               start.asset_id, start.version, start.trackers)]
+    conn = start.conn
+    if conn is None:
+        raise RuntimeError("a rebuild reads the asset: it never starts from the cache")
+    fleets = alert_rules.component_fleets(conn, start.asset_id)
+    return [History(start.asset_id, dict(rebuild_from)),
+            Deriver.open(conn, start.tenant, start.asset_id, fleets, rebuild_from)]
 
-    def __init__(self, engine: Engine, conn: Connection | None, tenant: str, asset_id: str, version: int,
-                 retracted: int, trackers: dict[str, Estimator] | None) -> None:
-        self.engine, self.conn, self.tenant, self.asset_id = engine, conn, tenant, asset_id
-        self.version, self.retracted = version, retracted
-        self._trackers = trackers
-        self.participants: list[Participant] = []
 
-    @property
-    def trackers(self) -> dict[str, Estimator]:
-        if self._trackers is None:
-            raise RuntimeError("this change does not work on the asset's trackers")
-        return self._trackers
-
-    def read(self) -> Connection:
-        """The connection of the attempt's read transaction (a change that must read has one)."""
-        if self.conn is None:
-            raise RuntimeError("the change started from the cache and cannot read")
-        return self.conn
-
-    def begin(self, rebuild_from: Mapping[str, int] | None = None) -> None:
-        """Open the participants: of a change that appends records (``rebuild_from`` None), or of a rebuild
-        of each component of ``rebuild_from`` from its record on (its history and events derived again)."""
-        if rebuild_from is None:
-            components = self._trackers or {}
-            self.participants = [History(self.asset_id), AlertParticipant.open(
-                self.engine, self.conn, self.tenant, self.asset_id, self.version, list(components))]
-            return
-        conn = self.read()
-        fleets = alert_rules.component_fleets(conn, self.asset_id)
-        self.participants = [History(self.asset_id, dict(rebuild_from)),
-                             Deriver.open(conn, self.tenant, self.asset_id, fleets, rebuild_from)]
-
-    def step(self, component: str, est: Estimator, treatment: str, seq: int, cycles: float,
-             at: datetime) -> dict[str, Any]:
-        """Report record ``seq`` just applied to ``component``'s tracker ``est``; its state after it.
-
-        Called in the compute turn of the update (app.services.locks.COMPUTE_TURN).
-        """
-        state = est.state()
-        if state["degenerate"]:
-            note_degenerate(self.asset_id, component, cycles)
-        step = Step(component, est, state, treatment, seq, cycles, at)
-        for participant in self.participants:
-            participant.observe(step)
-        return state
+def report(asset_id: str, step: Step, participants: list[Participant]) -> None:
+    """One applied record, to every participant (in its compute turn)."""
+    if step.state["degenerate"]:
+        note_degenerate(asset_id, step.component, step.cycles)
+    for participant in participants:
+        participant.observe(step)
 
 
 def note_degenerate(asset_id: str, component: str, cycles: float) -> None:
@@ -172,75 +175,88 @@ def _attempt(engine: Engine, tenant: str, asset_id: str, change: Change, exclusi
     cached = None if exclusive else tracker_store.tracker_cache().latest(asset_id, tenant)
     if cached is not None and change.reads_trackers and change.from_cache(cached[1]):
         version, trackers, retracted = cached
-        return _complete(Unit(engine, None, tenant, asset_id, version, retracted, trackers), change, exclusive)
+        return _complete(Start(engine, None, tenant, asset_id, version, retracted, trackers), change, exclusive)
     with engine.connect() as conn, (write_turn(engine) if exclusive else nullcontext()):
         if change.reads_trackers:
             version, trackers, retracted = tracker_store.load(conn, tenant, asset_id, lock_row=exclusive)
-            unit = Unit(engine, conn, tenant, asset_id, version, retracted, trackers)
+            start = Start(engine, conn, tenant, asset_id, version, retracted, trackers)
         else:
             head = asset_reads.head(conn, asset_id, lock_row=exclusive)
             if head is None or head.tenant != tenant:
                 raise asset_not_found(asset_id)
-            unit = Unit(engine, conn, tenant, asset_id, int(head.version), int(head.retracted_measurements), None)
-        return _complete(unit, change, exclusive)
+            start = Start(engine, conn, tenant, asset_id, int(head.version), int(head.retracted_measurements), {})
+        return _complete(start, change, exclusive)
 
 
-def _complete(unit: Unit, change: Change, exclusive: bool) -> tuple[bool, Any]:
-    """Apply ``change`` in ``unit``, commit it and do what follows; (False, None) if the write lost."""
-    cache = tracker_store.tracker_cache()
+def _complete(start: Start, change: Change, exclusive: bool) -> tuple[bool, Any]:
+    """Apply ``change`` from ``start``, commit it and do what follows; (False, None) if the write lost."""
+    participants: list[Participant] = []
     try:
-        applied = change.apply(unit)
+        participants = participants_of(start, change.prepare(start))
+        with closing(change.steps(start)) as steps:  # a step yielded in a compute turn: never left holding it
+            for step in steps:
+                report(start.asset_id, step, participants)
+        applied = change.applied(start)
         if not applied.writes:
-            if unit.conn is not None:
-                unit.conn.rollback()
+            if start.conn is not None:
+                start.conn.rollback()
+            change.committed(applied.result)
             return True, applied.result
-        dialect = unit.engine.dialect
-        with COMPUTE_TURN:
-            stored = _snapshots(unit, applied)
-        checks: list[Check] = [check for p in unit.participants for check in p.checks(dialect)]
-        writes: list[Write] = [*applied.log, *(w for p in unit.participants for w in p.writes(dialect))]
-        writes += snapshot_rows(dialect, unit.asset_id, stored) if stored else []
-        plan = AssetWrites.prepare(dialect, unit.asset_id, unit.version, applied.retracted, writes, checks)
-        if not store(unit.engine, plan, unit.conn, exclusive):
-            _abandon(unit)
+        dialect = start.engine.dialect
+        stored = _snapshots(start, applied)
+        checks: list[Check] = [check for p in participants for check in p.checks(dialect)]
+        writes: list[Write] = [*applied.log, *(w for p in participants for w in p.writes(dialect))]
+        writes += snapshot_rows(dialect, start.asset_id, stored) if stored else []
+        plan = AssetWrites.prepare(dialect, start.asset_id, start.version, applied.retracted, writes, checks)
+        if not store(start.engine, plan, start.conn, exclusive):
+            _abandon(start, participants)
             return False, None
     except BaseException:
-        if unit.conn is not None:
-            unit.conn.rollback()
-        _abandon(unit)
+        if start.conn is not None:
+            start.conn.rollback()
+        _abandon(start, participants)
         raise
-    version = unit.version + 1
-    if applied.rebuilt:
-        cache.drop(unit.asset_id)
-    else:
-        trackers = unit.trackers
-        for cid, records in applied.appended.items():
-            est = trackers[cid]
-            if stored:
-                tracker_store.place(est, applied.head, (), est.parameters_bytes())
-            else:
-                tracker_store.committed(est, records)
-        cache.put(unit.asset_id, version, trackers, unit.tenant, applied.retracted)
-        if not stored:
-            snapshots.SNAPSHOTTER.after_commit(unit.engine, unit.asset_id, trackers)
-    for participant in unit.participants:
-        participant.committed(version)
+    _after(start, applied, bool(stored))
+    for participant in participants:
+        participant.committed(start.version + 1)
+    change.committed(applied.result)
     return True, applied.result
 
 
-def _snapshots(unit: Unit, applied: Applied) -> list:
-    """The snapshots ``applied`` stores in its transaction: its rebuilt trackers, or (in snapshot mode)
-    every tracker it appended to."""
+def _after(start: Start, applied: Applied, stored: bool) -> None:
+    """After the commit: the cache and the trackers' places in their logs, and the snapshotter."""
+    cache = tracker_store.tracker_cache()
     if applied.rebuilt:
-        return [snapshot_of(cid, est, applied.head) for cid, est in applied.rebuilt.items()]
+        cache.drop(start.asset_id)
+        return
+    trackers = start.trackers
+    for cid, records in applied.appended.items():
+        est = trackers[cid]
+        if stored:
+            tracker_store.place(est, applied.head, (), est.parameters_bytes())
+        else:
+            tracker_store.committed(est, records)
+    cache.put(start.asset_id, start.version + 1, trackers, start.tenant, applied.retracted)
+    if not stored:
+        snapshots.SNAPSHOTTER.after_commit(start.engine, start.asset_id, trackers)
+
+
+def _snapshots(start: Start, applied: Applied) -> list[ComponentSnapshot]:
+    """The snapshots ``applied`` stores in its transaction (made in the compute turn): its rebuilt
+    trackers, or (in snapshot mode) every tracker it appended to; none for appended records in log mode."""
+    if applied.rebuilt:
+        with COMPUTE_TURN:
+            return [snapshot_of(cid, est, applied.head) for cid, est in applied.rebuilt.items()]
     if snapshots.log_mode():
         return []
-    return [snapshot_of(cid, unit.trackers[cid], applied.head, tracker_store.parameters_stored(unit.trackers[cid]))
-            for cid in unit.trackers if cid in applied.appended]
+    with COMPUTE_TURN:
+        return [snapshot_of(cid, est, applied.head, tracker_store.parameters_stored(est))
+                for cid, est in start.trackers.items() if cid in applied.appended]
 
 
-def _abandon(unit: Unit) -> None:
+def _abandon(start: Start, participants: list[Participant]) -> None:
     """After a lost or failed write: what the attempt changed in memory is dropped."""
-    tracker_store.tracker_cache().drop(unit.asset_id)
-    for participant in unit.participants:
+    tracker_store.tracker_cache().drop(start.asset_id)
+    alert_rules.forget(start.tenant, start.asset_id)
+    for participant in participants:
         participant.abandoned()
