@@ -73,7 +73,9 @@ def test_a_snapshot_written_by_one_worker_and_its_tail_replayed_by_another(tmp_p
             others.append(other)
         db = tmp_path / "serve.db"
         readings = plate_measurements(14, step=70.0)
-        aid = _request(first, "POST", "/v1/assets", asset_body("shared", method="coupling_aware", n_particles=300))["id"]
+        body = asset_body("shared", method="coupling_aware", n_particles=300)
+        aid = _request(first, "POST", "/v1/assets", body)["id"]
+
         def post_settled(conn, m: dict) -> None:
             """One reading, then until the snapshot it made due (every 3rd) is written."""
             _request(conn, "POST", f"/v1/assets/{aid}/measurements", {"measurements": [m]})
