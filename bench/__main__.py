@@ -3,7 +3,8 @@ summary line per figure, and write docs/benchmarks.md and docs/img/*.png (a quic
 bench/out/ instead, so the published full report is never replaced by a short one).
 
 Sections run one after another (never in parallel, so timings do not compete): engine speed,
-service speed, dashboard page loads, worst-case requests, ProgPy side by side, synthetic
+service speed, session persistence (the log-structured design against a snapshot per write),
+dashboard page loads, worst-case requests, ProgPy side by side, synthetic
 accuracy, real data, fleet learning (leave-one-out), fleet size (synthetic).
 """
 
@@ -21,7 +22,7 @@ from pathlib import Path
 from bench import report
 from bench.common import DOCS, OUTPUT, REPO, Section, machine_info
 
-SECTIONS = ("engine", "service", "dashboard", "worst", "progpy", "synthetic", "real", "fleet", "fleetsize")
+SECTIONS = ("engine", "service", "sessions", "dashboard", "worst", "progpy", "synthetic", "real", "fleet", "fleetsize")
 
 
 def _load(name: str):
@@ -33,11 +34,13 @@ def _load(name: str):
         progpy_compare,
         real_data,
         service,
+        sessions,
         synthetic,
         worst_case,
     )
 
-    return {"engine": engine_speed, "service": service, "dashboard": dashboard, "worst": worst_case,
+    return {"engine": engine_speed, "service": service, "sessions": sessions, "dashboard": dashboard,
+            "worst": worst_case,
             "progpy": progpy_compare,
             "synthetic": synthetic, "real": real_data, "fleet": fleet_loo,
             "fleetsize": fleet_size}[name]

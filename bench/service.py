@@ -35,8 +35,9 @@ from bench.processes import children, cpu_seconds, free_port
 class Server:
     """``python -m app.serve`` on loopback with a temporary, migrated SQLite database."""
 
-    def __init__(self, workers: int = 1) -> None:
+    def __init__(self, workers: int = 1, env: dict[str, str] | None = None) -> None:
         self.workers = workers
+        self.env = env or {}
         self.tmp = tempfile.TemporaryDirectory(prefix="resonance-bench-")
         self.url = f"sqlite:///{self.tmp.name}/bench.db"
         self.port = free_port()
@@ -50,7 +51,7 @@ class Server:
         env = {k: v for k, v in os.environ.items() if k != "PHM_API_KEYS"}
         metrics_dir = Path(self.tmp.name) / "metrics"  # as `make run` serves: metrics summed over workers
         metrics_dir.mkdir()
-        env.update(DATABASE_URL=self.url, LOG_LEVEL="WARNING", PROMETHEUS_MULTIPROC_DIR=str(metrics_dir))
+        env.update(DATABASE_URL=self.url, LOG_LEVEL="WARNING", PROMETHEUS_MULTIPROC_DIR=str(metrics_dir), **self.env)
         self.log = open(Path(self.tmp.name) / "server.log", "wb")
         self.proc = subprocess.Popen(
             [sys.executable, "-m", "app.serve", "--host", "127.0.0.1", "--port", str(self.port),
