@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import re
+
 import pytest
 from alembic.autogenerate import compare_metadata
 from alembic.migration import MigrationContext
@@ -228,7 +230,13 @@ def test_sessions_stored_with_every_measurement_continue_bit_for_bit_after_the_l
     clear_caches()
     from app.main import create_app
 
+    def rebuilt_elsewhere(client) -> float:  # the counter is the process's: other tests may have moved it
+        found = re.search(r"^resonance_sessions_rebuilt_on_other_platform_total\s+(\S+)$", client.get("/metrics").text,
+                          re.M)
+        return float(found.group(1)) if found else 0.0
+
     with TestClient(create_app()) as client:
+        before = rebuilt_elsewhere(client)
         assert client.get("/v1/assets/old/state").json()["components"][0] == {"id": "c1", **est.state()}
         r = client.post("/v1/assets/old/measurements", json={"measurements": readings[6:]})
         assert r.status_code == 200, r.text
@@ -238,8 +246,7 @@ def test_sessions_stored_with_every_measurement_continue_bit_for_bit_after_the_l
         assert state["components"][0] == {"id": "c1", **est.state()}
         assert client.post("/v1/assets/old/replay").json() == state
         assert client.get("/v1/assets/old").json()["components"][0]["rebuilt_on_other_platform"] is False
-        metrics = client.get("/metrics").text
-    assert "resonance_sessions_rebuilt_on_other_platform_total 0.0" in metrics
+        assert rebuilt_elsewhere(client) == before
     engine.dispose()
     clear_caches()
 
