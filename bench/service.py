@@ -33,13 +33,14 @@ from bench.processes import children, cpu_seconds, free_port
 
 
 class Server:
-    """``python -m app.serve`` on loopback with a temporary, migrated SQLite database."""
+    """``python -m app.serve`` on loopback with a temporary, migrated SQLite database (or the empty
+    database at ``database_url``)."""
 
-    def __init__(self, workers: int = 1, env: dict[str, str] | None = None) -> None:
+    def __init__(self, workers: int = 1, env: dict[str, str] | None = None, database_url: str | None = None) -> None:
         self.workers = workers
         self.env = env or {}
         self.tmp = tempfile.TemporaryDirectory(prefix="resonance-bench-")
-        self.url = f"sqlite:///{self.tmp.name}/bench.db"
+        self.url = database_url or f"sqlite:///{self.tmp.name}/bench.db"
         self.port = free_port()
         self.base = f"http://127.0.0.1:{self.port}"
         self.proc: subprocess.Popen | None = None

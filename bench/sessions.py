@@ -12,6 +12,10 @@ earlier design kept as a setting):
   assets, two workers (the service section's throughput row, whose figure the goal refers to);
 * **batch ingest per measurement** (a batch of 100 at N = 5,000 in one request) against the
   engine's own update of the same readings in this process;
+* **PostgreSQL WAL per single-measurement request** (what a replica is sent), when
+  ``RESONANCE_BENCH_POSTGRES_URL`` names a server the bench may create databases on: the
+  difference of ``pg_current_wal_lsn()`` over the same 200 requests (the server's whole WAL, so
+  nothing else should write to it meanwhile);
 * **recovery** of a 10,000-particle tracker, timed in this process through the service's loader on
   a SQLite file: its snapshot read and restored and the records after it replayed (a full tail of
   ``SNAPSHOT_EVERY`` records under ``log``; none under ``snapshot``).
@@ -65,6 +69,36 @@ def _singles(mode: str, n: int, requests: int) -> dict[str, float]:
         time.sleep(1.5)  # and those the timed requests made due, written off the request path
         written, cpu = write_bytes(srv.proc.pid) - bytes0, cpu_seconds(srv.proc.pid) - cpu0
     return {"kib": written / requests / 1024, "cpu_ms": 1000 * cpu / requests, "p50": ms_stats(times)["median"]}
+
+
+def _postgres_wal(mode: str, n: int, requests: int, admin_url: str) -> float:
+    """KiB of PostgreSQL WAL per single-measurement request (one client, one worker), in a new database."""
+    from sqlalchemy import create_engine, text
+    from sqlalchemy.engine import make_url
+
+    name = f"resonance_bench_{mode}_{n}"
+    admin = create_engine(admin_url, isolation_level="AUTOCOMMIT")
+    try:
+        with admin.connect() as conn:
+            conn.execute(text(f'DROP DATABASE IF EXISTS "{name}"'))
+            conn.execute(text(f'CREATE DATABASE "{name}"'))
+        url = make_url(admin_url).set(database=name).render_as_string(hide_password=False)
+        with Server(env=_env(mode), database_url=url) as srv, httpx.Client(base_url=srv.base, timeout=120) as client:
+            aid = _asset(client, n, METHOD, f"wal-{mode}-{n}")
+            ms = _measurements(4, requests + 10)
+            _ingest_singles(client, aid, ms[:10], warmup=10)
+            time.sleep(1.0)
+            with admin.connect() as conn:
+                lsn0 = conn.execute(text("SELECT pg_current_wal_lsn()")).scalar()
+            _ingest_singles(client, aid, ms[10:], warmup=0)
+            time.sleep(1.5)
+            with admin.connect() as conn:
+                wal = conn.execute(text("SELECT pg_wal_lsn_diff(pg_current_wal_lsn(), :a)"), {"a": lsn0}).scalar()
+        with admin.connect() as conn:
+            conn.execute(text(f'DROP DATABASE IF EXISTS "{name}" WITH (FORCE)'))
+    finally:
+        admin.dispose()
+    return float(wal) / requests / 1024
 
 
 def _engine_update_ms(n: int, ms: list[dict], method: str) -> float:
@@ -155,6 +189,8 @@ def run(quick: bool) -> Section:
     for mode in MODES:
         with Server(2, env=_env(mode)) as srv:
             concurrent[mode] = _concurrent(srv, "pf", per_client, 1000, "processes")
+    pg_url = os.environ.get("RESONANCE_BENCH_POSTGRES_URL")
+    wal = {(mode, n): _postgres_wal(mode, n, requests, pg_url) for n in (1000, 10_000) for mode in MODES} if pg_url else {}
     engine_ms = _engine_update_ms(5000, _measurements(2, 100), "pf")
     batch = {mode: _batches(mode, 5000, "pf", reps) for mode in MODES}
     recovery = {(mode, method): _recovery(mode, 10_000, method, reps) for method in ("pf", METHOD)
@@ -167,6 +203,15 @@ def run(quick: bool) -> Section:
                      log["kib"], snap["kib"], "≤ 4"])
         summary.append(f"sessions bytes/request {METHOD} N={n:,}: log {fmt(log['kib'])} KiB, "
                        f"snapshot {fmt(snap['kib'])} KiB")
+    for n in (1000, 10_000):
+        if wal:
+            rows.append([f"PostgreSQL WAL per single-measurement request, `{METHOD}`, N = {n:,} (KiB)",
+                         wal[("log", n)], wal[("snapshot", n)], "–"])
+            summary.append(f"sessions PostgreSQL WAL/request {METHOD} N={n:,}: log {fmt(wal[('log', n)])} KiB, "
+                           f"snapshot {fmt(wal[('snapshot', n)])} KiB")
+        else:
+            rows.append([f"PostgreSQL WAL per single-measurement request, N = {n:,}",
+                         "not measured (RESONANCE_BENCH_POSTGRES_URL unset)", "", "–"])
     for n in (1000, 10_000):
         log, snap = singles[("log", n)], singles[("snapshot", n)]
         rows.append([f"server CPU per single-measurement request, one client, `{METHOD}`, N = {n:,} (ms)",

@@ -22,6 +22,14 @@ from app.db.group_commit import GroupCommitter, group_committer
 
 #: Pooled SQLite connections: anyio's default limit of worker threads (40).
 SQLITE_POOL_SIZE = 40
+#: The page size of a new SQLite file (an existing file keeps its own; docs/sessions.md says how to
+#: convert one). A commit writes every page it touches to the WAL whole, and a reading's commit
+#: touches about seven (the asset's row, the measurement and history rows, their indexes): with
+#: 4,096-byte pages that was 33 KiB of disk per single-measurement request at N = 1,000 under
+#: ``SESSION_WRITE_MODE=log``, with 1,024-byte pages 17 KiB (one-off runs of bench/sessions.py,
+#: 60 requests, on the 2-core machine). Snapshots span more overflow pages, which costs nothing
+#: measurable at N = 1,000 and makes the snapshot-per-write design 20 % dearer at N = 10,000.
+SQLITE_PAGE_SIZE = 1024
 
 
 def make_engine(url: str, *, sqlite_synchronous: str = "FULL", pool_size: int = 5, max_overflow: int = 10,
@@ -50,6 +58,7 @@ def make_engine(url: str, *, sqlite_synchronous: str = "FULL", pool_size: int = 
         @event.listens_for(engine, "connect")
         def _sqlite_pragmas(dbapi_connection, _record) -> None:
             cursor = dbapi_connection.cursor()
+            cursor.execute(f"PRAGMA page_size={SQLITE_PAGE_SIZE}")  # a new file's; an existing one keeps its own
             cursor.execute("PRAGMA journal_mode=WAL")
             cursor.execute("PRAGMA foreign_keys=ON")
             cursor.execute("PRAGMA busy_timeout=30000")
