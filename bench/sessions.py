@@ -10,8 +10,9 @@ earlier design kept as a setting):
   snapshots and WAL checkpoints they caused; with the server CPU and the median latency;
 * **server CPU per single-measurement request** at N = 1,000 under load: 8 client processes on 8
   assets, two workers (the service section's throughput row, whose figure the goal refers to);
-* **batch ingest per measurement** (a batch of 100 at N = 5,000 in one request) against the
-  engine's own update of the same readings in this process;
+* **batch ingest per measurement** (a batch of 100 at N = 5,000 in one request, the answer
+  included) against the engine's own update of the same readings in this process, alone and
+  with the ``state()`` summary the service records for every reading (its history row);
 * **PostgreSQL WAL per single-measurement request** (what a replica is sent), when
   ``RESONANCE_BENCH_POSTGRES_URL`` names a server the bench may create databases on: the
   difference of ``pg_current_wal_lsn()`` over the same 200 requests (the server's whole WAL, so
@@ -101,18 +102,26 @@ def _postgres_wal(mode: str, n: int, requests: int, admin_url: str) -> float:
     return float(wal) / requests / 1024
 
 
-def _engine_update_ms(n: int, ms: list[dict], method: str) -> float:
-    """ms per ``Estimator.update`` of ``ms`` in this process (the engine alone), best of three runs."""
+def _engine_update_ms(n: int, ms: list[dict], method: str) -> tuple[float, float]:
+    """ms per ``Estimator.update`` of ``ms`` in this process (the engine alone), and per update with
+    the ``state()`` summary the service records for every reading (its history row): best of three."""
     from app.estimation import Estimator
 
-    best = float("inf")
+    best, best_with_state = float("inf"), float("inf")
     for _ in range(3):
-        est = Estimator.create(model=plate_model(), estimator={"method": method}, n_particles=n, seed=7)
-        t0 = time.perf_counter()
-        for m in ms:
-            est.update(m["cycles"], m["value"])
-        best = min(best, (time.perf_counter() - t0) / len(ms))
-    return 1000 * best
+        for with_state in (False, True):
+            est = Estimator.create(model=plate_model(), estimator={"method": method}, n_particles=n, seed=7)
+            t0 = time.perf_counter()
+            for m in ms:
+                est.update(m["cycles"], m["value"])
+                if with_state:
+                    est.state()
+            per = (time.perf_counter() - t0) / len(ms)
+            if with_state:
+                best_with_state = min(best_with_state, per)
+            else:
+                best = min(best, per)
+    return 1000 * best, 1000 * best_with_state
 
 
 def _batches(mode: str, n: int, method: str, reps: int) -> float:
@@ -190,8 +199,9 @@ def run(quick: bool) -> Section:
         with Server(2, env=_env(mode)) as srv:
             concurrent[mode] = _concurrent(srv, "pf", per_client, 1000, "processes")
     pg_url = os.environ.get("RESONANCE_BENCH_POSTGRES_URL")
-    wal = {(mode, n): _postgres_wal(mode, n, requests, pg_url) for n in (1000, 10_000) for mode in MODES} if pg_url else {}
-    engine_ms = _engine_update_ms(5000, _measurements(2, 100), "pf")
+    wal = ({(mode, n): _postgres_wal(mode, n, requests, pg_url) for n in (1000, 10_000) for mode in MODES}
+           if pg_url else {})
+    engine_ms, engine_state_ms = _engine_update_ms(5000, _measurements(2, 100), "pf")
     batch = {mode: _batches(mode, 5000, "pf", reps) for mode in MODES}
     recovery = {(mode, method): _recovery(mode, 10_000, method, reps) for method in ("pf", METHOD)
                 for mode in MODES}
@@ -227,8 +237,12 @@ def run(quick: bool) -> Section:
     rows.append(["batch of 100, `pf`, N = 5,000: per measurement (ms)", batch["log"], batch["snapshot"], "–"])
     rows.append([f"… against the engine's own update ({fmt(engine_ms)} ms)", batch["log"] / engine_ms,
                  batch["snapshot"] / engine_ms, "≤ 1.5×"])
+    rows.append([f"… against the engine's update with the state summary of each reading's history row "
+                 f"({fmt(engine_state_ms)} ms)", batch["log"] / engine_state_ms, batch["snapshot"] / engine_state_ms,
+                 "–"])
     summary.append(f"sessions batch100 pf N=5,000 per measurement: log {fmt(batch['log'])} ms "
-                   f"({fmt(batch['log'] / engine_ms)}× the engine's {fmt(engine_ms)} ms), snapshot "
+                   f"({fmt(batch['log'] / engine_ms)}× the engine's {fmt(engine_ms)} ms, "
+                   f"{fmt(batch['log'] / engine_state_ms)}× with its state summary), snapshot "
                    f"{fmt(batch['snapshot'])} ms ({fmt(batch['snapshot'] / engine_ms)}×)")
     for method in ("pf", METHOD):
         (log_ms, tail), (snap_ms, _) = recovery[("log", method)], recovery[("snapshot", method)]
