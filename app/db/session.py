@@ -27,8 +27,9 @@ SQLITE_POOL_SIZE = 40
 #: touches about seven (the asset's row, the measurement and history rows, their indexes): with
 #: 4,096-byte pages that was 33 KiB of disk per single-measurement request at N = 1,000 under
 #: ``SESSION_WRITE_MODE=log``, with 1,024-byte pages 17 KiB (one-off runs of bench/sessions.py,
-#: 60 requests, on the 2-core machine). Snapshots span more overflow pages, which costs nothing
-#: measurable at N = 1,000 and makes the snapshot-per-write design 20 % dearer at N = 10,000.
+#: 60 requests, on the 2-core machine; 20 KiB in docs/benchmarks.md). Snapshots span more
+#: overflow pages, which costs nothing measurable at N = 1,000 and makes the snapshot-per-write
+#: design 20 % dearer at N = 10,000.
 SQLITE_PAGE_SIZE = 1024
 
 
