@@ -231,10 +231,9 @@ def test_a_snapshot_from_another_platform_is_rebuilt_from_the_log_and_flagged(cl
     assert _metric(client, "resonance_sessions_rebuilt_on_other_platform_total") == rebuilt + 1
 
 
-@pytest.mark.parametrize("mode", ["log", "snapshot"])
-def test_a_readings_transaction_stores_the_cloud_only_in_snapshot_mode(client, monkeypatch, mode):
-    _settings(monkeypatch, session_write_mode=mode, snapshot_every=1000)
-    aid = _asset(client, f"written-{mode}")
+def _record_statements(monkeypatch: pytest.MonkeyPatch) -> list[str]:
+    """The kinds of statement ("INSERT INTO measurements", "UPDATE components", …) the changes' transactions
+    run from now on, in a list that grows as they run."""
     statements: list[str] = []
     real_write = asset_writes.write
 
@@ -244,6 +243,14 @@ def test_a_readings_transaction_stores_the_cloud_only_in_snapshot_mode(client, m
         return real_write(cursor, writes)
 
     monkeypatch.setattr(asset_writes, "write", recording)
+    return statements
+
+
+@pytest.mark.parametrize("mode", ["log", "snapshot"])
+def test_a_readings_transaction_stores_the_cloud_only_in_snapshot_mode(client, monkeypatch, mode):
+    _settings(monkeypatch, session_write_mode=mode, snapshot_every=1000)
+    aid = _asset(client, f"written-{mode}")
+    statements = _record_statements(monkeypatch)
     _post(client, aid, READINGS[:2])
     assert "INSERT INTO measurements" in statements and "INSERT INTO history" in statements
     assert ("UPDATE components" in statements) is (mode == "snapshot")
@@ -254,15 +261,7 @@ def test_a_batch_that_fills_a_snapshot_stores_it_in_its_own_transaction(client, 
     snapshot with its records (nothing left for the snapshotter); a smaller batch does not."""
     _settings(monkeypatch, session_write_mode="log", snapshot_every=4)
     aid = _asset(client, "batch-fills")
-    statements: list[str] = []
-    real_write = asset_writes.write
-
-    def recording(cursor, writes):
-        statements.extend(part.statement.sql.split(" (")[0].split(" SET")[0]
-                          for part in writes.writes if isinstance(part, asset_writes.Rows) and part.rows)
-        return real_write(cursor, writes)
-
-    monkeypatch.setattr(asset_writes, "write", recording)
+    statements = _record_statements(monkeypatch)
     _post(client, aid, READINGS[:3])
     assert "UPDATE components" not in statements
     statements.clear()
