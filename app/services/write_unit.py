@@ -17,8 +17,7 @@ same way, under the asset's in-process lock:
    store with them (app.db.asset_writes): a change that rewrites a component's log before its
    head stores that component's rebuilt snapshot, and under ``SESSION_WRITE_MODE=snapshot``
    every change stores its touched snapshots; under ``log`` (the default) records are committed
-   without them, except for a component the change itself appended ``SNAPSHOT_EVERY`` records
-   or more to (a batch), whose snapshot is due at the commit anyway;
+   without them;
 4. *after* — the cache, the participants (open alerts cached, events counted, the delivery
    thread woken) and the snapshotter (app.services.snapshots).
 
@@ -40,7 +39,6 @@ from typing import Any, Protocol
 
 from sqlalchemy.engine import Connection, Engine
 
-from app.config import get_settings
 from app.db import asset_reads
 from app.db.asset_writes import AssetWrites, Check, ComponentSnapshot, Write, snapshot_rows, store
 from app.db.session import write_turn
@@ -218,16 +216,15 @@ def _complete(start: Start, change: Change, exclusive: bool) -> tuple[bool, Any]
             start.conn.rollback()
         _abandon(start, participants)
         raise
-    _after(start, applied, {snapshot.component_id for snapshot in stored})
+    _after(start, applied, bool(stored))
     for participant in participants:
         participant.committed(start.version + 1)
     change.committed(applied.result)
     return True, applied.result
 
 
-def _after(start: Start, applied: Applied, stored: set[str]) -> None:
-    """After the commit: the cache and the trackers' places in their logs, and the snapshotter
-    (``stored``: the components whose snapshots the change's transaction stored)."""
+def _after(start: Start, applied: Applied, stored: bool) -> None:
+    """After the commit: the cache and the trackers' places in their logs, and the snapshotter."""
     cache = tracker_store.tracker_cache()
     if applied.rebuilt:
         cache.drop(start.asset_id)
@@ -235,35 +232,26 @@ def _after(start: Start, applied: Applied, stored: set[str]) -> None:
     trackers = start.trackers
     for cid, records in applied.appended.items():
         est = trackers[cid]
-        if cid in stored:
+        if stored:
             tracker_store.place(est, applied.head, (), est.parameters_bytes())
         else:
             tracker_store.committed(est, records)
     cache.put(start.asset_id, start.version + 1, trackers, start.tenant, applied.retracted)
-    if set(applied.appended) - stored:
+    if not stored:
         snapshots.SNAPSHOTTER.after_commit(start.engine, start.asset_id, trackers)
 
 
 def _snapshots(start: Start, applied: Applied) -> list[ComponentSnapshot]:
     """The snapshots ``applied`` stores in its transaction (made in the compute turn): its rebuilt
-    trackers; in snapshot mode every tracker it appended to; in log mode those it appended
-    ``SNAPSHOT_EVERY`` records or more to by itself (a batch: its snapshot is due at its commit
-    anyway, and stored with it costs the same bytes without a second transaction, and without a
-    background write competing with the batch's own answer: 100 readings at N = 5,000, 0.73 ms
-    a reading written apart against 0.56 ms with the snapshot in the batch's transaction)."""
+    trackers, or (in snapshot mode) every tracker it appended to; none for appended records in log mode."""
     if applied.rebuilt:
         with COMPUTE_TURN:
             return [snapshot_of(cid, est, applied.head) for cid, est in applied.rebuilt.items()]
     if snapshots.log_mode():
-        every = get_settings().snapshot_every
-        due = {cid for cid, records in applied.appended.items() if len(records) >= every}
-    else:
-        due = set(applied.appended)
-    if not due:
         return []
     with COMPUTE_TURN:
         return [snapshot_of(cid, est, applied.head, tracker_store.parameters_stored(est))
-                for cid, est in start.trackers.items() if cid in due]
+                for cid, est in start.trackers.items() if cid in applied.appended]
 
 
 def _abandon(start: Start, participants: list[Participant]) -> None:

@@ -256,24 +256,6 @@ def test_a_readings_transaction_stores_the_cloud_only_in_snapshot_mode(client, m
     assert ("UPDATE components" in statements) is (mode == "snapshot")
 
 
-def test_a_batch_that_fills_a_snapshot_stores_it_in_its_own_transaction(client, monkeypatch):
-    """Under log, a batch of SNAPSHOT_EVERY readings or more of a component stores that component's
-    snapshot with its records (nothing left for the snapshotter); a smaller batch does not."""
-    _settings(monkeypatch, session_write_mode="log", snapshot_every=4)
-    aid = _asset(client, "batch-fills")
-    statements = _record_statements(monkeypatch)
-    _post(client, aid, READINGS[:3])
-    assert "UPDATE components" not in statements
-    statements.clear()
-    _post(client, aid, READINGS[3:8])
-    assert "INSERT INTO measurements" in statements and "UPDATE components" in statements
-    trackers = tracker_store.tracker_cache().latest(aid, "default")[1]
-    assert all(not tracker_store.position(est).pending for est in trackers.values())
-    expected = _readout(client, aid)
-    tracker_store.tracker_cache().clear()  # loaded from the batch's snapshot: nothing to replay
-    assert _readout(client, aid) == expected
-
-
 def test_the_platform_of_a_snapshot():
     here = platform.current()
     assert set(here) == set(platform.KEYS) and here["simd"] == list(here["simd"])
