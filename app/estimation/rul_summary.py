@@ -30,6 +30,21 @@ def _num(x: float) -> float | None:
     return x if math.isfinite(x) else None
 
 
+#: Deviations beyond this would overflow when squared (1.34e154² is the largest double): the sd of
+#: such hitting times (a particle whose crack barely grows, inside the bounds) is computed scaled.
+_SQUARE_SAFE = 1e150
+
+
+def _weighted_sd(t: Array, w: Array, mean: float) -> float:
+    """The weighted sd of finite hitting times ``t`` around ``mean``, finite for any finite ``t``."""
+    dev = t - mean
+    scale = float(np.max(np.abs(dev), initial=0.0))
+    if scale < _SQUARE_SAFE:
+        return math.sqrt(max(float(np.dot(w, dev ** 2) / w.sum()), 0.0))
+    dev /= scale
+    return scale * math.sqrt(max(float(np.dot(w, dev ** 2) / w.sum()), 0.0))
+
+
 def _point_summary(
     times: Array, w: Array, finite: NDArray[np.bool_], quantiles: Sequence[float], shift: float,
     qv: Array | None = None,
@@ -43,7 +58,7 @@ def _point_summary(
     if fw.sum() > 0:
         ft = times[finite]
         mean = float(np.dot(fw, ft) / fw.sum())
-        sd = math.sqrt(max(float(np.dot(fw, (ft - mean) ** 2) / fw.sum()), 0.0))
+        sd = _weighted_sd(ft, fw, mean)
     else:
         mean, sd = math.inf, math.inf
     if qv is None:

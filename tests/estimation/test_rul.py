@@ -180,6 +180,19 @@ def test_summary_with_censoring_at_horizon():
     assert s["histogram"]["edges"][0] == 100.0 and s["histogram"]["edges"][-1] == 300.0
 
 
+def test_summary_of_hitting_times_too_far_to_square_is_finite():
+    """A particle whose crack barely grows (inside the bounds) can take 1e174 cycles: the sd of such
+    times is computed without overflow (pytest turns the engine's RuntimeWarnings into errors)."""
+    times = np.array([1e174, 3e174, 100.0, 200.0])
+    s = summarise_rul(RulDistribution(times, np.ones(4)), cycles_now=0.0)
+    json.dumps(s, allow_nan=False)
+    # scaled by 1e-174 the times are 1, 3 and two of about 1e-172: mean 1, deviations 0, 2, -1, -1
+    assert s["rul_cycles"]["mean"] == pytest.approx(1e174, rel=1e-12)
+    assert s["rul_cycles"]["sd"] == pytest.approx(math.sqrt(1.5) * 1e174, rel=1e-12)
+    small = summarise_rul(RulDistribution(np.array([100.0, 300.0]), np.ones(2)), cycles_now=0.0)
+    assert small["rul_cycles"]["sd"] == 100.0  # below the scaling threshold: the plain formula
+
+
 def test_summary_everything_censored_is_json_safe():
     d = RulDistribution(np.full(5, np.inf), np.ones(5), horizon_cycles=1e5)
     s = summarise_rul(d, 10.0)
