@@ -147,7 +147,7 @@ def hitting_cycles_stochastic(
     the step where a particle fails is its deterministic hitting time rescaled
     by that step's noise factor.  +inf if not failed by the horizon.
     """
-    step = _step_length(model, horizon_cycles, step_cycles)
+    step = step_length(model, horizon_cycles, step_cycles)
     fc = u if isinstance(u, DisturbanceForecast) else DisturbanceForecast(level=u)
     dev0 = fc.deviation if fc.memory_cycles is not None else 0.0
     a, log10_c, m, level, dev = (
@@ -168,18 +168,18 @@ def hitting_cycles_stochastic(
         x_new, g = model.transition(x, lc, mm, uu, dt, rng)
         hit = x_new >= a_c
         if hit.any():
-            times[alive[hit]] = now + _crossing_time(model, x[hit], x_new[hit], g[hit], lc[hit], mm[hit], uu[hit], dt,
-                                                     a_c)
+            times[alive[hit]] = now + crossing_time(model, x[hit], x_new[hit], g[hit], lc[hit], mm[hit], uu[hit], dt,
+                                                    a_c)
             keep = ~hit
             alive, x_new, lc, mm, lv, dv = alive[keep], x_new[keep], lc[keep], mm[keep], lv[keep], dv[keep]
         if moving and alive.size:
-            lv, dv = _advance_disturbance(fc, lv, dv, dt, model.reference_cycles, rng)
+            lv, dv = advance_disturbance(fc, lv, dv, dt, model.reference_cycles, rng)
         x = x_new
         now += dt
     return times
 
 
-def _step_length(model: ParisModel, horizon_cycles: float, step_cycles: float | None) -> float:
+def step_length(model: ParisModel, horizon_cycles: float, step_cycles: float | None) -> float:
     """The step of :func:`hitting_cycles_stochastic`: ``step_cycles`` (default ΔN_ref), enlarged so
     that at most MAX_STOCHASTIC_STEPS steps reach the horizon."""
     if not (math.isfinite(horizon_cycles) and horizon_cycles > 0):
@@ -195,7 +195,7 @@ def stochastic_steps(model: ParisModel, horizon_cycles: float, step_cycles: floa
     MAX_STOCHASTIC_STEPS, and one more for round-off); 0 for a horizon of 0."""
     if horizon_cycles == 0:
         return 0
-    return min(math.ceil(horizon_cycles / _step_length(model, horizon_cycles, step_cycles)),
+    return min(math.ceil(horizon_cycles / step_length(model, horizon_cycles, step_cycles)),
                MAX_STOCHASTIC_STEPS + 1)
 
 
@@ -205,8 +205,8 @@ def stochastic_work(model: ParisModel, n_particles: int, horizon_cycles: float) 
     return stochastic_steps(model, horizon_cycles) * max(int(n_particles), STEP_COST_PARTICLES)
 
 
-def _advance_disturbance(fc: DisturbanceForecast, level: Array, dev: Array, dt: float, reference_cycles: float,
-                         rng: np.random.Generator) -> tuple[Array, Array]:
+def advance_disturbance(fc: DisturbanceForecast, level: Array, dev: Array, dt: float, reference_cycles: float,
+                        rng: np.random.Generator) -> tuple[Array, Array]:
     """One step of the disturbance's own dynamics: exact OU for the deviation, random walk for the level."""
     if fc.memory_cycles is not None:
         phi = math.exp(-dt / fc.memory_cycles)
@@ -218,7 +218,7 @@ def _advance_disturbance(fc: DisturbanceForecast, level: Array, dev: Array, dt: 
     return level, dev
 
 
-def _crossing_time(
+def crossing_time(
     model: ParisModel, x: Array, x_new: Array, g: Array, lc: Array, m: Array, u: Array, dt: float,
     a_crit: float | None = None,
 ) -> Array:
