@@ -7,6 +7,7 @@ import math
 import numpy as np
 import pytest
 from scipy.integrate import quad, solve_ivp
+from scipy.optimize import brentq
 
 from app.estimation.config import ModelConfig
 from app.estimation.duty import (
@@ -29,7 +30,7 @@ from app.estimation.load_history import (
     propagate_through_loads,
 )
 from app.estimation.paris import ParisModel
-from app.estimation.rul import hitting_cycles_quadrature
+from app.estimation.rul import DisturbanceForecast, hitting_cycles_quadrature, hitting_cycles_stochastic
 
 pytestmark = pytest.mark.filterwarnings("error")
 
@@ -75,10 +76,14 @@ def grow(rate, a0: float, lc: float, m: float, cycles: float) -> float:
     return float(sol.y[0, -1])
 
 
-def cycles_between(rate, a0: float, a1: float, lc: float, m: float) -> float:
-    """Cycles to grow from a0 to a1 at ``rate``: ∫ da / rate by scipy quad."""
-    return quad(lambda a: 1.0 / rate(a, lc, m), a0, a1, epsabs=0.0, epsrel=1e-13, limit=200)[0]
+def cycles_between(rate, a0: float, a1: float, lc: float, m: float, points=None) -> float:
+    """Cycles to grow from a0 to a1 at ``rate``: ∫ da / rate by scipy quad (``points``: kinks inside)."""
+    inside = None if points is None else [p for p in points if a0 < p < a1] or None
+    return quad(lambda a: 1.0 / rate(a, lc, m), a0, a1, epsabs=0.0, epsrel=1e-13, limit=200, points=inside)[0]
 
+
+#: A model-form correction g(a) of the log rate (SPEC §6), kinks inside the particles' lives.
+CORRECTION = {"knots_m": [0.0015, 0.006, 0.012], "values": [0.0, 0.4, -0.3]}
 
 PARTICLES = {
     "a": np.array([0.001, 0.002, 0.004, 0.003]),
@@ -181,6 +186,7 @@ def test_one_share_spectrum_is_bit_identical_to_the_single_load():
     lambda: plate(),
     lambda: plate(critical_crack_m=None, fracture_toughness_mpa_sqrt_m=K_IC, stress_ratio=R),
     lambda: mt(),
+    lambda: plate(rate_correction=CORRECTION),
     lambda: model({"type": "ct", "width_m": 0.05, "thickness_m": 0.0125}, {"delta_p_n": 5000.0},
                   prior={"crack_m": {"mean": 0.012}, "log10_c": {"mean": -10.6}, "m": {"mean": 3.0}},
                   critical_crack_m=0.035),
@@ -225,6 +231,31 @@ def test_two_block_hitting_time_matches_hand_integration_on_the_plate():
         in_first.append(first)
         assert got[i] == pytest.approx(want, rel=1e-6)
     assert any(in_first) and not all(in_first)  # both cases are exercised
+
+
+def test_two_block_hitting_time_with_a_rate_correction_against_hand_integration():
+    mdl = plate(rate_correction=CORRECTION)
+    knots, values = CORRECTION["knots_m"], CORRECTION["values"]
+
+    def corrected(load):
+        return lambda a, lc, m: plate_rate(load)(a, lc, m) * math.exp(float(np.interp(a, knots, values)))
+
+    p = PARTICLES
+    duty = Duty((DutyBlock(2e5, load=80.0), DutyBlock(None, load=130.0)), "delta_sigma_mpa")
+    got = hitting_cycles_under_duty(mdl, p["a"], p["log10_c"], p["m"], 0.0, duty)
+    in_first = []
+    for i in range(4):
+        lc, m = p["log10_c"][i], p["m"][i]
+        first = cycles_between(corrected(80.0), p["a"][i], 0.02, lc, m, knots)
+        if first <= 2e5:
+            want = first
+        else:  # the crack after the first block, by the cycles the hand integral takes to reach it
+            a1 = brentq(lambda x, i=i, lc=lc, m=m: cycles_between(corrected(80.0), p["a"][i], x, lc, m, knots) - 2e5,
+                        p["a"][i], 0.02, xtol=1e-16, rtol=1e-14)
+            want = 2e5 + cycles_between(corrected(130.0), a1, 0.02, lc, m, knots)
+        in_first.append(first <= 2e5)
+        assert got[i] == pytest.approx(want, rel=1e-6)
+    assert any(in_first) and not all(in_first)
 
 
 def test_two_block_hitting_time_on_mt_against_hand_integration():
@@ -371,6 +402,22 @@ def test_stochastic_duty_without_noise_agrees_with_the_quadrature():
     got = hitting_cycles_stochastic_under_duty(mdl, p["a"], p["log10_c"], p["m"], 0.0, duty,
                                                np.random.default_rng(0), horizon_cycles=2.0 * float(want.max()))
     np.testing.assert_allclose(got, want, rtol=1e-6)
+
+
+def test_stochastic_duty_at_the_creation_load_is_the_constant_load_simulation():
+    mdl = plate(process_noise=0.05)
+    rng = np.random.default_rng(5)
+    n = 300
+    a, lc, m = rng.uniform(0.001, 0.004, n), rng.uniform(-11.2, -10.4, n), rng.uniform(2.6, 3.4, n)
+    a[0] = mdl.a_crit
+    forecast = DisturbanceForecast(level=0.1, deviation=rng.normal(0.0, 0.2, n), memory_cycles=5e3,
+                                   stationary_sd=0.1)
+    horizon = 50 * mdl.reference_cycles  # whole steps, so both take the same steps
+    got = hitting_cycles_stochastic_under_duty(mdl, a, lc, m, forecast, Duty.constant(DSIG, "delta_sigma_mpa"),
+                                               np.random.default_rng(11), horizon)
+    want = hitting_cycles_stochastic(mdl, a, lc, m, forecast, np.random.default_rng(11), horizon)
+    assert np.isfinite(want).any() and np.isinf(want).any()
+    np.testing.assert_array_equal(got, want)
 
 
 def test_stochastic_duty_is_reproducible_and_censored_by_the_duty_end():
