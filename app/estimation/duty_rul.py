@@ -231,8 +231,8 @@ def hitting_cycles_stochastic_under_duty(
             times[alive[at_start]] = block_start
             keep = ~at_start
             alive, x, lc, mm, lv, dv = alive[keep], x[keep], lc[keep], mm[keep], lv[keep], dv[keep]
-        block_end = end if block.cycles is None else min(block_start + block.cycles, end)
-        steps = max(1, math.ceil((block_end - block_start) / step * (1.0 - 1e-12)))
+        block_end = _block_end(block, block_start, end)
+        steps = _block_steps(block_start, block_end, step)
         dt = (block_end - block_start) / steps
         with np.errstate(divide="ignore", over="ignore"):
             shift = np.log(equivalent_load_factor(block, mm, load_ref))
@@ -254,3 +254,30 @@ def hitting_cycles_stochastic_under_duty(
             x = x_new
         block_start = block_end
     return times
+
+
+def _block_end(block: DutyBlock, block_start: float, end: float) -> float:
+    return end if block.cycles is None else min(block_start + block.cycles, end)
+
+
+def _block_steps(block_start: float, block_end: float, step: float) -> int:
+    """Equal steps of at most ``step`` over a block (a relative 1e-12 spared, so round-off adds none)."""
+    return max(1, math.ceil((block_end - block_start) / step * (1.0 - 1e-12)))
+
+
+def stochastic_steps_under_duty(model: ParisModel, duty: Duty, horizon_cycles: float,
+                                step_cycles: float | None = None) -> int:
+    """Steps :func:`hitting_cycles_stochastic_under_duty` takes at most (while particles are alive):
+    at most MAX_STOCHASTIC_STEPS and one more per block, the bound a service puts on its work
+    (× max(N, STEP_COST_PARTICLES), as :func:`~app.estimation.rul.stochastic_work`)."""
+    _check_duty(duty)
+    step = step_length(model, horizon_cycles, step_cycles)
+    end = min(float(horizon_cycles), duty.total_cycles)
+    total, block_start = 0, 0.0
+    for block in duty.blocks:
+        if block_start >= end:
+            break
+        block_end = _block_end(block, block_start, end)
+        total += _block_steps(block_start, block_end, step)
+        block_start = block_end
+    return total

@@ -22,6 +22,7 @@ from app.estimation.duty_rul import (
     critical_crack_under_load,
     hitting_cycles_stochastic_under_duty,
     hitting_cycles_under_duty,
+    stochastic_steps_under_duty,
 )
 from app.estimation.load_history import (
     effective_reference_cycles,
@@ -418,6 +419,22 @@ def test_stochastic_duty_at_the_creation_load_is_the_constant_load_simulation():
     want = hitting_cycles_stochastic(mdl, a, lc, m, forecast, np.random.default_rng(11), horizon)
     assert np.isfinite(want).any() and np.isinf(want).any()
     np.testing.assert_array_equal(got, want)
+
+
+def test_the_stochastic_duty_takes_the_steps_it_announces(monkeypatch):
+    mdl = plate(process_noise=0.05)
+    calls = []
+    transition = mdl.transition
+    monkeypatch.setattr(mdl, "transition", lambda *args: calls.append(args[4]) or transition(*args))
+    duty = Duty((DutyBlock(2.5e3, load=90.0), DutyBlock(10.0, load=120.0), DutyBlock(7.3e3, load=80.0),
+                 DutyBlock(None, load=DSIG)), "delta_sigma_mpa")
+    a, lc, m = np.full(5, 0.001), np.full(5, -14.0), np.full(5, 3.0)  # far from failure: every step runs
+    got = hitting_cycles_stochastic_under_duty(mdl, a, lc, m, 0.0, duty, np.random.default_rng(0), 2e4)
+    assert np.isinf(got).all()
+    steps = stochastic_steps_under_duty(mdl, duty, 2e4)
+    assert len(calls) == steps == 3 + 1 + 8 + 11  # ⌈2.5⌉, 1, ⌈7.3⌉ and ⌈10.19⌉ for the open block to the horizon
+    assert math.fsum(calls) == pytest.approx(2e4, rel=1e-12) and max(calls) <= mdl.reference_cycles
+    assert stochastic_steps_under_duty(mdl, Duty.constant(DSIG, "delta_sigma_mpa"), 2e4) == 20
 
 
 def test_stochastic_duty_is_reproducible_and_censored_by_the_duty_end():
