@@ -93,6 +93,20 @@ def block_critical_crack(model: ParisModel, block: DutyBlock, load_ref: float, a
     return critical_crack_under_load(model, block.max_load / load_ref)
 
 
+class _CriticalCracks:
+    """:func:`block_critical_crack` of each block, solved once per largest load (a duty repeats its loads)."""
+
+    def __init__(self, model: ParisModel, load_ref: float, a_crit: float | None) -> None:
+        self.model, self.load_ref, self.a_crit = model, load_ref, a_crit
+        self.known: dict[float, float] = {}
+
+    def of(self, block: DutyBlock) -> float:
+        top = block.max_load
+        if top not in self.known:
+            self.known[top] = block_critical_crack(self.model, block, self.load_ref, self.a_crit)
+        return self.known[top]
+
+
 def _particles(a: ArrayLike, log10_c: ArrayLike, m: ArrayLike) -> tuple[Array, Array, Array]:
     x, lc, mm = (np.ascontiguousarray(v, dtype=float) for v in np.broadcast_arrays(
         np.asarray(a, dtype=float), np.asarray(log10_c, dtype=float), np.asarray(m, dtype=float)))
@@ -156,6 +170,7 @@ def hitting_cycles_under_duty(model: ParisModel, a: ArrayLike, log10_c: ArrayLik
     load_ref = reference_load(model, duty.kind)
     x, lc, mm = _particles(a, log10_c, m)
     to_crack = _ReferenceCyclesToCrack(model, x, lc, mm, u)
+    cracks = _CriticalCracks(model, load_ref, a_crit)
     factors: dict[tuple[tuple[float, float], ...], Array] = {}
     times = np.full(x.shape, np.inf)
     live = np.arange(x.size)  # particles not failed yet, and the reference cycles they consumed
@@ -163,7 +178,7 @@ def hitting_cycles_under_duty(model: ParisModel, a: ArrayLike, log10_c: ArrayLik
     start = 0.0
     with np.errstate(invalid="ignore", divide="ignore", over="ignore"):
         for block in duty.blocks:
-            crack = block_critical_crack(model, block, load_ref, a_crit)
+            crack = cracks.of(block)
             key = block.shares_and_loads
             if key not in factors:
                 factors[key] = np.broadcast_to(equivalent_load_factor(block, mm, load_ref), x.shape)
@@ -220,12 +235,13 @@ def hitting_cycles_stochastic_under_duty(
     level, dev = (np.array(np.broadcast_to(np.asarray(v, dtype=float), x0.shape)) for v in (fc.held(), dev0))
     times = np.full(x0.shape, np.inf)
     alive = np.arange(x0.size)
+    cracks = _CriticalCracks(model, load_ref, a_crit)
     x, lc, mm, lv, dv = x0.copy(), lc0, mm0, level, dev
     block_start = 0.0
     for block in duty.blocks:
         if not alive.size or block_start >= end:
             break
-        crack = block_critical_crack(model, block, load_ref, a_crit)
+        crack = cracks.of(block)
         at_start = x >= crack
         if at_start.any():
             times[alive[at_start]] = block_start
