@@ -5,9 +5,10 @@ of the creation load for 0.3 × the median constant-load RUL, 120 % for 0.2 × i
 creation load until failure), so the particles fail in all three blocks.  Times are the
 median wall-clock ``perf_counter`` of REPEATS calls, taken in turns so a slower phase of a shared
 machine falls on both alike.  The target is at most 2 × the quadrature.  A second line shows the
-same duty on a model with a fracture toughness, where each load has its own critical crack (one
-quadrature per distinct critical crack), and both lines show a duty of MAX_DUTY_BLOCKS blocks
-alternating two loads over twice the median life (the longest duty allowed).  Run: ``python -m bench.duty_speed``.
+same duty on a model with a fracture toughness, where each load has its own critical crack (each
+further one costs the cycles between it and the first, over the particles still alive), and both
+lines show a duty of MAX_DUTY_BLOCKS blocks alternating two loads over twice the median life (the
+longest duty allowed).  Run: ``python -m bench.duty_speed``.
 """
 
 from __future__ import annotations

@@ -7,11 +7,12 @@ n·r_i reference cycles, r_i = Σ_j s_j (L_j/L_ref)^{m_i}
 consumed K_i reference cycles the crack is G_i^{-1}(K_i), so the reference
 cycles left to a block's critical crack c are G_i(c) − K_i, where G_i(c) is the
 §4.3 quadrature from a_i to c: no crack is integrated forward, and a critical
-crack that changes from block to block costs one quadrature per distinct
-value.  A particle fails inside the first block where that remainder is at
-most n·r_i, after remainder/r_i of its cycles; an open-ended last block takes
-the rest.  A finite duty that ends before the particle fails leaves it
-censored (+inf), as does a rate that vanishes.
+crack that changes from block to block costs, per further distinct value, the
+cycles between it and the first (ΔK at 16 points common to all particles).  A
+particle fails inside the first block where that remainder is at most n·r_i,
+after remainder/r_i of its cycles; an open-ended last block takes the rest.  A
+finite duty that ends before the particle fails leaves it censored (+inf), as
+does a rate that vanishes.
 
 Critical crack per block (:func:`block_critical_crack`): a ``critical_crack_m``
 given at creation (or an ``a_crit`` asked for) holds under every load.  With a
@@ -43,6 +44,7 @@ from app.estimation.rul import (
     DisturbanceForecast,
     advance_disturbance,
     crossing_time,
+    cycles_between_cracks,
     hitting_cycles_quadrature,
     step_length,
 )
@@ -124,7 +126,10 @@ class _ReferenceCyclesToCrack:
     """G_i(c) − G_i(a_i), the reference-load cycles from each particle's crack to a crack c (§4.3 quadrature).
 
     Computed for a crack when a block first needs it, and only for the particles still alive
-    then; kept for the later blocks with the same critical crack.
+    then; kept for the later blocks with the same critical crack.  The first crack is the
+    quadrature from each particle's crack; a later one is the first's plus or minus the cycles
+    between the two cracks (:func:`~app.estimation.rul.cycles_between_cracks`, the same rule on a
+    span common to all particles, so ΔK is taken at 16 points instead of 16 per particle).
     """
 
     def __init__(self, model: ParisModel, a: Array, log10_c: Array, m: Array, u: Disturbance) -> None:
@@ -132,6 +137,8 @@ class _ReferenceCyclesToCrack:
         self.u = u
         self.u_per_particle = None if np.ndim(u) == 0 else np.broadcast_to(np.asarray(u, dtype=float), a.shape)
         self.known: dict[float, Array] = {}
+        #: the first crack computed for the whole cloud, and its cycles: what later cracks start from
+        self.base: tuple[float, Array] | None = None
 
     def of(self, crack: float, live: NDArray[np.intp]) -> Array:
         """The cycles to ``crack`` of the particles ``live`` (0 for a crack of 0: failed on loading)."""
@@ -141,16 +148,39 @@ class _ReferenceCyclesToCrack:
         if crack not in self.known:
             if live.size == n:  # the whole cloud: the quadrature of the arrays as given
                 self.known[crack] = hitting_cycles_quadrature(self.model, self.a, self.log10_c, self.m, self.u, crack)
+                if self.base is None:
+                    self.base = crack, self.known[crack]
                 return self.known[crack]
             self.known[crack] = np.full(n, np.nan)
         full = self.known[crack]
         out = full if live.size == n else full[live]
         missing = np.isnan(out)
         if missing.any():
-            who = live[missing]
-            u = self.u if self.u_per_particle is None else self.u_per_particle[who]
-            full[who] = hitting_cycles_quadrature(self.model, self.a[who], self.log10_c[who], self.m[who], u, crack)
+            full[live[missing]] = self._compute(crack, live[missing])
             out = full if live.size == n else full[live]
+        return out
+
+    def _u(self, who: NDArray[np.intp]) -> Disturbance:
+        return self.u if self.u_per_particle is None else self.u_per_particle[who]
+
+    def _compute(self, crack: float, who: NDArray[np.intp]) -> Array:
+        """G(crack) for the particles ``who``: from the first crack computed (for the whole cloud)
+        plus or minus the cycles between the two cracks, for the particles below both; the
+        quadrature from their own crack for the others."""
+        model = self.model
+        if self.base is None:
+            return hitting_cycles_quadrature(model, self.a[who], self.log10_c[who], self.m[who], self._u(who), crack)
+        base_crack, base = self.base
+        out = np.empty(who.size)
+        below = self.a[who] <= min(crack, base_crack)
+        near, far = who[below], who[~below]
+        if near.size:
+            lo, hi = sorted((crack, base_crack))
+            piece = cycles_between_cracks(model, lo, hi, self.log10_c[near], self.m[near], self._u(near))
+            out[below] = np.maximum(base[near] + piece if crack > base_crack else base[near] - piece, 0.0)
+        if far.size:
+            out[~below] = hitting_cycles_quadrature(model, self.a[far], self.log10_c[far], self.m[far], self._u(far),
+                                                    crack)
         return out
 
 
@@ -163,8 +193,9 @@ def hitting_cycles_under_duty(model: ParisModel, a: ArrayLike, log10_c: ArrayLik
     does not fail before its end (a finite last block: censored) or whose rate vanishes.  A
     one-block open-ended duty at the creation load gives :func:`hitting_cycles_quadrature`'s
     answer exactly.  ``a_crit`` (e.g. another crack length asked for) holds under every load.
-    Cost: one quadrature per distinct critical crack (one with ``critical_crack_m``), over the
-    particles alive when a block first meets it, and a few array operations per block.
+    Cost: one quadrature (one with ``critical_crack_m``), the cycles between two cracks for each
+    further distinct critical crack, over the particles alive when a block first meets it, and a
+    few array operations per block.
     """
     _check_duty(duty)
     load_ref = reference_load(model, duty.kind)

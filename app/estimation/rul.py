@@ -97,6 +97,36 @@ def hitting_cycles_quadrature(
     return np.where(span > 0.0, t, 0.0)
 
 
+def cycles_between_cracks(model: ParisModel, lo: float, hi: float, log10_c: ArrayLike, m: ArrayLike,
+                          u: Disturbance = 0.0) -> Array:
+    """Per particle, the cycles from a crack ``lo`` to a crack ``hi`` (both the same for every particle).
+
+    :func:`hitting_cycles_quadrature`'s rule on the span [ln lo, ln hi] (``hi`` capped at the
+    geometry limit; 0 when lo ≥ hi), but with ln ΔK taken once at its 16 nodes, the span being
+    common to all particles: what changing critical cracks under a duty cost (SPEC §7.4).  With
+    a rate correction g(a) it is :func:`hitting_cycles_quadrature` from ``lo`` (split at g's knots).
+    """
+    log_coef, mm = np.broadcast_arrays(model.log_rate_coefficient(log10_c, u), np.asarray(m, dtype=float))
+    if not (math.isfinite(lo) and lo > 0):
+        raise ValueError(f"lo must be a positive length, got {lo!r}")
+    hi = min(float(hi), model.upper_limit_m)
+    if not lo < hi:
+        return np.zeros(log_coef.shape)
+    if model.correction is not None:
+        return hitting_cycles_quadrature(model, np.full(log_coef.shape, float(lo)), log10_c, mm, u, hi)
+    x0 = math.log(lo)
+    span = math.log(hi) - x0
+    x = x0 + span * _NODES
+    with np.errstate(over="ignore", divide="ignore", invalid="ignore"):
+        integrand = np.multiply.outer(-mm, model.geometry.log_delta_k_from_log_a(x))
+        integrand += x
+        integrand -= log_coef[..., None]
+        np.exp(integrand, out=integrand)
+        t = integrand @ _WEIGHTS
+    t *= span
+    return t
+
+
 def _hitting_cycles_corrected(model: ParisModel, corr: RateCorrection, x0: Array, log_coef: Array, m: Array,
                               x_crit: float) -> Array:
     """:func:`hitting_cycles_quadrature` with the rate correction g(a) (SPEC §6).

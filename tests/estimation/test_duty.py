@@ -31,7 +31,12 @@ from app.estimation.load_history import (
     propagate_through_loads,
 )
 from app.estimation.paris import ParisModel
-from app.estimation.rul import DisturbanceForecast, hitting_cycles_quadrature, hitting_cycles_stochastic
+from app.estimation.rul import (
+    DisturbanceForecast,
+    cycles_between_cracks,
+    hitting_cycles_quadrature,
+    hitting_cycles_stochastic,
+)
 
 pytestmark = pytest.mark.filterwarnings("error")
 
@@ -361,15 +366,17 @@ def test_a_crack_past_the_next_blocks_critical_crack_fails_when_it_starts():
     assert got[0] == pytest.approx(want, rel=1e-6)
 
 
-def test_each_block_fails_at_its_own_critical_crack_against_hand_integration():
+@pytest.mark.parametrize("first_load,then_load,n1", [(80.0, 130.0, 2e5), (130.0, 80.0, 3e4)])
+def test_each_block_fails_at_its_own_critical_crack_against_hand_integration(first_load, then_load, n1):
     mdl = toughness_plate()
     p = PARTICLES
-    duty = Duty((DutyBlock(2e5, load=80.0), DutyBlock(None, load=130.0)), "delta_sigma_mpa")
+    duty = Duty((DutyBlock(n1, load=first_load), DutyBlock(None, load=then_load)), "delta_sigma_mpa")
     got = hitting_cycles_under_duty(mdl, p["a"], p["log10_c"], p["m"], 0.0, duty)
     in_first = []
     for i in range(4):
-        want, first = _two_block_hand(plate_rate(80.0), plate_rate(130.0), 2e5, p["a"][i], plate_critical_crack(80.0),
-                                      plate_critical_crack(130.0), p["log10_c"][i], p["m"][i])
+        want, first = _two_block_hand(plate_rate(first_load), plate_rate(then_load), n1, p["a"][i],
+                                      plate_critical_crack(first_load), plate_critical_crack(then_load),
+                                      p["log10_c"][i], p["m"][i])
         in_first.append(first)
         assert got[i] == pytest.approx(want, rel=1e-6)
     assert any(in_first) and not all(in_first)  # the second block's crack is computed for the survivors only
@@ -390,6 +397,27 @@ def test_a_given_critical_crack_holds_under_every_load():
     got = hitting_cycles_under_duty(mdl, p["a"], p["log10_c"], p["m"], 0.0, Duty.constant(150.0, "delta_sigma_mpa"))
     want = hitting_cycles_quadrature(mdl, p["a"], p["log10_c"], p["m"]) / 1.5 ** p["m"]
     np.testing.assert_allclose(got, want, rtol=1e-12)
+
+
+def test_cycles_between_two_cracks_by_hand():
+    p = PARTICLES
+    u = np.array([0.0, 0.3, -0.2, 0.1])
+    mdl = plate()
+    got = cycles_between_cracks(mdl, 0.005, 0.02, p["log10_c"], p["m"], u)
+    for i in range(4):
+        rate = lambda a, lc, m, i=i: plate_rate(DSIG)(a, lc, m) * math.exp(u[i])  # noqa: E731
+        assert got[i] == pytest.approx(cycles_between(rate, 0.005, 0.02, p["log10_c"][i], p["m"][i]), rel=1e-9)
+    np.testing.assert_array_equal(cycles_between_cracks(mdl, 0.02, 0.005, p["log10_c"], p["m"]), 0.0)
+    np.testing.assert_allclose(cycles_between_cracks(mdl, 0.005, 0.02, p["log10_c"], p["m"], u),
+                               hitting_cycles_quadrature(mdl, np.full(4, 0.005), p["log10_c"], p["m"], u, 0.02),
+                               rtol=1e-13)
+    corrected, on_mt = plate(rate_correction=CORRECTION), mt()
+    for mdl in (corrected, on_mt):
+        np.testing.assert_allclose(cycles_between_cracks(mdl, 0.012, 0.04, p["log10_c"], p["m"], u),
+                                   hitting_cycles_quadrature(mdl, np.full(4, 0.012), p["log10_c"], p["m"], u, 0.04),
+                                   rtol=1e-13)
+    with pytest.raises(ValueError, match="lo must be a positive length"):
+        cycles_between_cracks(mdl, 0.0, 0.04, p["log10_c"], p["m"])
 
 
 # -------------------------------------------------------------------- stochastic mode
