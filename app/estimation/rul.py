@@ -97,6 +97,36 @@ def hitting_cycles_quadrature(
     return np.where(span > 0.0, t, 0.0)
 
 
+def cycles_between_cracks(model: ParisModel, lo: float, hi: float, log10_c: ArrayLike, m: ArrayLike,
+                          u: Disturbance = 0.0) -> Array:
+    """Per particle, the cycles from a crack ``lo`` to a crack ``hi`` (both the same for every particle).
+
+    :func:`hitting_cycles_quadrature`'s rule on the span [ln lo, ln hi] (``hi`` capped at the
+    geometry limit; 0 when lo ≥ hi), but with ln ΔK taken once at its 16 nodes, the span being
+    common to all particles: what changing critical cracks under a duty cost (SPEC §7.4).  With
+    a rate correction g(a) it is :func:`hitting_cycles_quadrature` from ``lo`` (split at g's knots).
+    """
+    log_coef, mm = np.broadcast_arrays(model.log_rate_coefficient(log10_c, u), np.asarray(m, dtype=float))
+    if not (math.isfinite(lo) and lo > 0):
+        raise ValueError(f"lo must be a positive length, got {lo!r}")
+    hi = min(float(hi), model.upper_limit_m)
+    if not lo < hi:
+        return np.zeros(log_coef.shape)
+    if model.correction is not None:
+        return hitting_cycles_quadrature(model, np.full(log_coef.shape, float(lo)), log10_c, mm, u, hi)
+    x0 = math.log(lo)
+    span = math.log(hi) - x0
+    x = x0 + span * _NODES
+    with np.errstate(over="ignore", divide="ignore", invalid="ignore"):
+        integrand = np.multiply.outer(-mm, model.geometry.log_delta_k_from_log_a(x))
+        integrand += x
+        integrand -= log_coef[..., None]
+        np.exp(integrand, out=integrand)
+        t = integrand @ _WEIGHTS
+    t *= span
+    return t
+
+
 def _hitting_cycles_corrected(model: ParisModel, corr: RateCorrection, x0: Array, log_coef: Array, m: Array,
                               x_crit: float) -> Array:
     """:func:`hitting_cycles_quadrature` with the rate correction g(a) (SPEC §6).
@@ -147,7 +177,7 @@ def hitting_cycles_stochastic(
     the step where a particle fails is its deterministic hitting time rescaled
     by that step's noise factor.  +inf if not failed by the horizon.
     """
-    step = _step_length(model, horizon_cycles, step_cycles)
+    step = step_length(model, horizon_cycles, step_cycles)
     fc = u if isinstance(u, DisturbanceForecast) else DisturbanceForecast(level=u)
     dev0 = fc.deviation if fc.memory_cycles is not None else 0.0
     a, log10_c, m, level, dev = (
@@ -168,18 +198,18 @@ def hitting_cycles_stochastic(
         x_new, g = model.transition(x, lc, mm, uu, dt, rng)
         hit = x_new >= a_c
         if hit.any():
-            times[alive[hit]] = now + _crossing_time(model, x[hit], x_new[hit], g[hit], lc[hit], mm[hit], uu[hit], dt,
-                                                     a_c)
+            times[alive[hit]] = now + crossing_time(model, x[hit], x_new[hit], g[hit], lc[hit], mm[hit], uu[hit], dt,
+                                                    a_c)
             keep = ~hit
             alive, x_new, lc, mm, lv, dv = alive[keep], x_new[keep], lc[keep], mm[keep], lv[keep], dv[keep]
         if moving and alive.size:
-            lv, dv = _advance_disturbance(fc, lv, dv, dt, model.reference_cycles, rng)
+            lv, dv = advance_disturbance(fc, lv, dv, dt, model.reference_cycles, rng)
         x = x_new
         now += dt
     return times
 
 
-def _step_length(model: ParisModel, horizon_cycles: float, step_cycles: float | None) -> float:
+def step_length(model: ParisModel, horizon_cycles: float, step_cycles: float | None) -> float:
     """The step of :func:`hitting_cycles_stochastic`: ``step_cycles`` (default ΔN_ref), enlarged so
     that at most MAX_STOCHASTIC_STEPS steps reach the horizon."""
     if not (math.isfinite(horizon_cycles) and horizon_cycles > 0):
@@ -195,7 +225,7 @@ def stochastic_steps(model: ParisModel, horizon_cycles: float, step_cycles: floa
     MAX_STOCHASTIC_STEPS, and one more for round-off); 0 for a horizon of 0."""
     if horizon_cycles == 0:
         return 0
-    return min(math.ceil(horizon_cycles / _step_length(model, horizon_cycles, step_cycles)),
+    return min(math.ceil(horizon_cycles / step_length(model, horizon_cycles, step_cycles)),
                MAX_STOCHASTIC_STEPS + 1)
 
 
@@ -205,8 +235,8 @@ def stochastic_work(model: ParisModel, n_particles: int, horizon_cycles: float) 
     return stochastic_steps(model, horizon_cycles) * max(int(n_particles), STEP_COST_PARTICLES)
 
 
-def _advance_disturbance(fc: DisturbanceForecast, level: Array, dev: Array, dt: float, reference_cycles: float,
-                         rng: np.random.Generator) -> tuple[Array, Array]:
+def advance_disturbance(fc: DisturbanceForecast, level: Array, dev: Array, dt: float, reference_cycles: float,
+                        rng: np.random.Generator) -> tuple[Array, Array]:
     """One step of the disturbance's own dynamics: exact OU for the deviation, random walk for the level."""
     if fc.memory_cycles is not None:
         phi = math.exp(-dt / fc.memory_cycles)
@@ -218,7 +248,7 @@ def _advance_disturbance(fc: DisturbanceForecast, level: Array, dev: Array, dt: 
     return level, dev
 
 
-def _crossing_time(
+def crossing_time(
     model: ParisModel, x: Array, x_new: Array, g: Array, lc: Array, m: Array, u: Array, dt: float,
     a_crit: float | None = None,
 ) -> Array:
