@@ -217,3 +217,6 @@ SNAPSHOTTER = Snapshotter()
 def evicted(asset_id: str, trackers: dict[str, Estimator]) -> None:
     """The tracker cache's eviction hook."""
     SNAPSHOTTER.evicted(asset_id, trackers)
+
+
+tracker_store.on_eviction(evicted)

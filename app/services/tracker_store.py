@@ -11,8 +11,9 @@ A read uses a cached tracker only when it was saved at the asset version the dat
 now, so a tracker written by another process is never shadowed by a stale copy. A writer may
 start from the cached trackers without reading the version first: its write is version-checked,
 and a stale start makes the write fail and the change run again from the database. Memory stays
-bounded whatever the number of assets; an asset the cache lets go is handed to ``on_evict``
-(the snapshotter writes what its trackers hold beyond their snapshots).
+bounded whatever the number of assets; an asset the cache lets go is handed to the hooks
+registered with :func:`on_eviction` (the snapshotter, app.services.snapshots, writes what its
+trackers hold beyond their snapshots).
 
 Each tracker in memory has a :class:`LogPosition`: the update count it had at its last commit,
 the asset's last record it holds, and the records it holds that its stored snapshot does not
@@ -203,6 +204,20 @@ class TrackerCache:
 
 
 _cache: TrackerCache | None = None
+#: Told of every asset this process's cache lets go (the snapshotter registers itself: this module
+#: stays below it and never imports it).
+_EVICTION_HOOKS: list[Callable[[str, dict[str, Estimator]], None]] = []
+
+
+def on_eviction(hook: Callable[[str, dict[str, Estimator]], None]) -> None:
+    """Have ``hook`` told of every asset the process's cache lets go, with its trackers."""
+    if hook not in _EVICTION_HOOKS:
+        _EVICTION_HOOKS.append(hook)
+
+
+def _evicted(asset_id: str, trackers: dict[str, Estimator]) -> None:
+    for hook in _EVICTION_HOOKS:
+        hook(asset_id, trackers)
 
 
 def tracker_cache() -> TrackerCache:
@@ -210,10 +225,9 @@ def tracker_cache() -> TrackerCache:
     global _cache
     if _cache is None:
         from app.config import get_settings
-        from app.services import snapshots
 
         settings = get_settings()
-        _cache = TrackerCache(settings.session_cache_size, settings.session_cache_bytes, snapshots.evicted)
+        _cache = TrackerCache(settings.session_cache_size, settings.session_cache_bytes, _evicted)
     return _cache
 
 
