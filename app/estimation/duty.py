@@ -283,3 +283,15 @@ def reference_load(model: ParisModel, kind: str) -> float:
     if kind == "delta_p_n":  # an mt created with a stress range
         return delta_p * N_PER_MN
     return delta_p / (thickness * width)
+
+
+def load_ratio(model: ParisModel, kind: str, value: float) -> float:
+    """``value`` (a load of ``kind``) as the ratio L/L_ref to the creation load (SPEC §7.1).
+
+    Exactly 1.0 for the creation load's own number in its own kind, so a usage report at the
+    creation load leaves the transition on its constant-load path.  ValueError for a kind the
+    geometry does not take or a load that is not positive and finite.
+    """
+    x = _positive(value, kind)
+    ref = reference_load(model, kind)
+    return 1.0 if x == ref else x / ref

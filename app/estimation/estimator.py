@@ -33,7 +33,10 @@ from app.estimation.config import (
     EstimatorConfig,
     ModelConfig,
 )
+from app.estimation.duty import MAX_DUTY_BLOCKS, Duty, DutyBlock, reference_load
+from app.estimation.duty_rul import hitting_cycles_stochastic_under_duty, hitting_cycles_under_duty
 from app.estimation.filter import ParticleCloud
+from app.estimation.load_history import check_schedule
 from app.estimation.methods import Method, make_method
 from app.estimation.paris import ParisModel
 from app.estimation.rul_summary import summarise_rul
@@ -133,6 +136,70 @@ class Estimator:
     @property
     def cycles(self) -> float:
         return self.cloud.cycles
+
+    @property
+    def loads(self) -> tuple[tuple[float, float], ...]:
+        """The declared load history, (start_cycles, L/L_ref) pairs with starts increasing (SPEC §7.1)."""
+        return self.cloud.loads
+
+    def set_loads(self, schedule: Sequence[tuple[float, float]]) -> None:
+        """Declare the load history the transitions integrate through (SPEC §7.1).
+
+        ``schedule`` is (start_cycles, L/L_ref) pairs, starts strictly increasing and ratios
+        > 0 (:func:`~app.estimation.duty.load_ratio` converts a load to its ratio); the
+        creation load (ratio 1) holds before the first.  An input like the readings, set by
+        the caller from its records and never stored with the state: changing a load before
+        the last reading changes what a replay of the readings gives, not this tracker.
+        """
+        self.cloud.loads = check_schedule(schedule)
+
+    @property
+    def as_of_cycles(self) -> float:
+        """The latest cycle count known (SPEC §7.4): the last reading's, or a later load record's."""
+        loads = self.cloud.loads
+        return max(float(self.cloud.cycles), loads[-1][0]) if loads else float(self.cloud.cycles)
+
+    @property
+    def load_kind(self) -> str:
+        """The kind of the creation load (``delta_p_n`` or ``delta_sigma_mpa``), which load ratios refer to."""
+        return "delta_p_n" if self.model_cfg.load.delta_p_n is not None else "delta_sigma_mpa"
+
+    def current_load_ratio(self) -> float:
+        """L/L_ref of the load holding at :attr:`as_of_cycles` (1.0 before any load record)."""
+        loads = self.cloud.loads
+        return loads[-1][1] if loads else 1.0
+
+    def default_duty(self, kind: str | None = None) -> Duty:
+        """The duty a RUL assumes when none is given (SPEC §7.4): the latest load until failure."""
+        kind = kind or self.load_kind
+        ref = reference_load(self.model, kind)
+        ratio = self.current_load_ratio()
+        return Duty.constant(ref if ratio == 1.0 else ratio * ref, kind)  # type: ignore[arg-type]
+
+    def _duty_from_last_reading(self, future: Duty) -> Duty:
+        """The recorded loads from the last reading to :attr:`as_of_cycles`, then ``future`` (SPEC §7.4).
+
+        Consecutive records at one load are one block, so usage reports cost nothing.
+        """
+        ref = reference_load(self.model, future.kind)
+        start, end = float(self.cloud.cycles), self.as_of_cycles
+        blocks: list[DutyBlock] = []
+        if end > start:
+            edges = [start] + [s for s, _ in self.cloud.loads if start < s < end] + [end]
+            for lo, hi in zip(edges[:-1], edges[1:], strict=True):
+                ratio = 1.0
+                for s, r in self.cloud.loads:
+                    if s <= lo:
+                        ratio = r
+                load = ref if ratio == 1.0 else ratio * ref
+                if blocks and blocks[-1].load == load:
+                    blocks[-1] = DutyBlock(blocks[-1].cycles + (hi - lo), load=load)  # type: ignore[operator]
+                else:
+                    blocks.append(DutyBlock(hi - lo, load=load))
+        if len(blocks) + len(future.blocks) > MAX_DUTY_BLOCKS:
+            raise ValueError(f"the load history since the last reading and the duty have more than "
+                             f"{MAX_DUTY_BLOCKS} blocks together")
+        return Duty(tuple(blocks) + future.blocks, future.kind)
 
     @property
     def updates(self) -> int:
@@ -247,7 +314,47 @@ class Estimator:
         return np.random.default_rng([self.seed, self.cloud.updates])
 
     def rul_distribution(self, horizon_cycles: float | None = None, mode: str = "quadrature",
-                         a_crit: float | None = None) -> rul_mod.RulDistribution:
+                         a_crit: float | None = None, duty: Duty | None = None) -> rul_mod.RulDistribution:
+        """Weighted RUL sample from :attr:`as_of_cycles` under ``duty`` (default :meth:`default_duty`)
+        (SPEC §4.3, §7.4).
+
+        The posterior after the last reading is carried, without a weight update, through the
+        recorded loads to the clock, then through the duty: one hitting time per particle from the
+        last reading less the cycles already run (a particle the model has failed by the clock
+        counts as failed now, RUL 0).  At the creation load with the clock at the last reading this
+        is :meth:`_rul_distribution_now` exactly.
+        """
+        if mode not in RUL_MODES:
+            raise ValueError(f"unknown RUL mode {mode!r}; choose one of {', '.join(RUL_MODES)}")
+        elapsed = self.as_of_cycles - float(self.cloud.cycles)
+        if duty is None and elapsed == 0.0 and self.current_load_ratio() == 1.0:
+            return self._rul_distribution_now(horizon_cycles, mode, a_crit)
+        h = _horizon(horizon_cycles)
+        whole = self._duty_from_last_reading(duty if duty is not None else self.default_duty())
+        c = self.cloud
+        forecast = self.method.rul_forecast()
+        w = c.weights()
+        if mode == "stochastic":
+            if h is None:  # STOCHASTIC_HORIZON_FACTOR × the largest finite quadrature RUL under this duty
+                tq = hitting_cycles_under_duty(self.model, c.a, c.log10_c, c.m, forecast.held(), whole, a_crit)
+                tq = rul_mod.expected_hitting_times(tq, forecast, with_fluctuation=False) - elapsed
+                finite = tq[np.isfinite(tq)]
+                top = float(finite.max()) if finite.size else 0.0
+                h = max(STOCHASTIC_HORIZON_FACTOR * top, self.model.reference_cycles)
+            t = hitting_cycles_stochastic_under_duty(self.model, c.a, c.log10_c, c.m, forecast, whole,
+                                                     self._rul_rng(), h + elapsed, a_crit=a_crit)
+            return rul_mod.RulDistribution(np.maximum(t - elapsed, 0.0), w, h)
+        t = hitting_cycles_under_duty(self.model, c.a, c.log10_c, c.m, forecast.held(), whole, a_crit)
+        spread = forecast.spread_in_quadrature and forecast.fluctuates()
+        t = rul_mod.expected_hitting_times(t, forecast, with_fluctuation=spread)
+        if spread:
+            t, w = rul_mod.spread_by_disturbance(t, w, forecast, self.model.reference_cycles)
+        if elapsed > 0.0:
+            t = np.maximum(t - elapsed, 0.0)
+        return rul_mod.RulDistribution(t, w, h)
+
+    def _rul_distribution_now(self, horizon_cycles: float | None = None, mode: str = "quadrature",
+                              a_crit: float | None = None) -> rul_mod.RulDistribution:
         """Weighted RUL sample of the current cloud (SPEC §4.3).
 
         ``quadrature``: deterministic hitting times, with the method's
@@ -307,10 +414,15 @@ class Estimator:
         quantiles: Sequence[float] = (0.05, 0.5, 0.95),
         horizon_cycles: float | None = None,
         mode: str = "quadrature",
+        duty: Duty | None = None,
     ) -> dict[str, Any]:
-        """RUL summary via :func:`rul_summary.summarise_rul` (SPEC §4.3)."""
-        dist = self.rul_distribution(horizon_cycles, mode)
-        return summarise_rul(dist, self.cloud.cycles, quantiles, horizon_cycles)
+        """RUL summary via :func:`rul_summary.summarise_rul` from :attr:`as_of_cycles`, under ``duty``
+        (default: the latest load until failure), with the ``assumed_duty`` stated (SPEC §4.3, §7.4)."""
+        dist = self.rul_distribution(horizon_cycles, mode, duty=duty)
+        out = summarise_rul(dist, self.as_of_cycles, quantiles, horizon_cycles)
+        out["as_of_cycles"] = self.as_of_cycles
+        out["assumed_duty"] = (duty if duty is not None else self.default_duty()).as_dicts()
+        return out
 
     def memory_bytes(self) -> int:
         """Bytes held by the session's arrays: particles, weights, method state, the WOA window

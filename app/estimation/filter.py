@@ -29,6 +29,7 @@ from numpy.typing import NDArray
 
 from app.estimation.arrays import Array
 from app.estimation.config import EstimatorConfig, LikelihoodName
+from app.estimation.load_history import log_load_factor
 from app.estimation.liu_west import covariance_factor, liu_west_pair, reflect_into
 from app.estimation.observation import log_likelihood
 from app.estimation.paris import PARAMETER_BOUNDS, ParisModel, no_disturbance
@@ -79,6 +80,9 @@ class ParticleCloud:
         self.degenerate = False
         #: values derived from parameter arrays, with the arrays they came from (see :meth:`_kept`)
         self._derived: dict[str, tuple[tuple[Array, ...], object]] = {}
+        #: the declared load history as (start_cycles, L/L_ref) pairs (SPEC §7.1): an input the
+        #: caller sets from its records, like the readings, never part of the stored state
+        self.loads: tuple[tuple[float, float], ...] = ()
 
     # ------------------------------------------------------------- weights
     @property
@@ -163,18 +167,34 @@ class ParticleCloud:
             self.log10_c, self.m, w, self.cfg.liu_west_delta, self.rng, self.cfg.liu_west, self.free, _BOUNDS
         )
 
-    def propagate(self, gap: float, u: Array | float) -> tuple[Array, Array]:
-        """Paris transition of every crack over ``gap`` cycles; returns (a_before, g) (SPEC §3).
+    def propagate(self, gap: float, u: Array | float, log_load: Array | None = None) -> tuple[Array, Array]:
+        """Paris transition of every crack over ``gap`` cycles; returns (a_before, g) (SPEC §3, §7.1).
 
         With u = 0 the rate constants of the parameters are kept from step to step
-        while the parameter arrays last (see :meth:`_kept`).
+        while the parameter arrays last (see :meth:`_kept`).  ``log_load`` (from
+        :meth:`log_load_factor`) is ln φ_i of the declared loads over the gap: it
+        enters the rate as a shift beside u, on the real gap, so the noise keeps its
+        scale in real cycles; the ``g`` returned is then free of u but not of the
+        load (g·φ_i), which is what recursive EM must see (SPEC §7.3).
         """
         a_prev = self.a
+        if log_load is not None:
+            self.a, g = self.model.transition(a_prev, self.log10_c, self.m, np.add(u, log_load), gap, self.rng)
+            g *= np.exp(log_load)
+            return a_prev, g
         rate = None
         if no_disturbance(u):
             rate = self.kept_for_parameters("rate", lambda: self.model.undisturbed_rate(self.log10_c, self.m))
         self.a, g = self.model.transition(a_prev, self.log10_c, self.m, u, gap, self.rng, rate=rate)
         return a_prev, g
+
+    def log_load_factor(self, cycles_from: float, cycles_to: float) -> Array | None:
+        """ln φ_i of the declared loads over [cycles_from, cycles_to] (SPEC §7.1), or None at the creation load.
+
+        None (the transition is then exactly the one without a load history) when every load
+        holding inside the interval is the creation load.
+        """
+        return log_load_factor(self.loads, cycles_from, cycles_to, self.m)
 
     def disturbance_step_scale(self, scale_per_ref: float, gap: float) -> float:
         """σ_u·√(ΔN/ΔN_ref): the random-walk scale of u over a gap (SPEC §4)."""

@@ -17,7 +17,8 @@ The engine integrates the reference rate over k_i cycles as the rate scaled by
 takes it as the log-rate shift ln φ_i added to u, with one scalar gap for all
 particles and its usual sub-steps (:func:`growth_over_reference_cycles`).
 
-How the filter's transition takes it (not wired here): ``ParisModel.transition``
+How the filter's transition takes it (:meth:`ParticleCloud.propagate
+<app.estimation.filter.ParticleCloud.propagate>`, with :func:`log_load_factor`): ``ParisModel.transition``
 draws the increment noise ε ~ LogNormal(−s²/2, s²) with s = σ_w √(ΔN/ΔN_ref) on
 the whole deterministic increment.  Under a load history it is called with
 u + ln φ_i and the *real* gap ΔN, so the deterministic increment is the
@@ -160,3 +161,34 @@ def propagate_through_loads(model: ParisModel, a: ArrayLike, log10_c: ArrayLike,
     ref = reference_load(model, kind)
     k = effective_reference_cycles(cycles_from, cycles_to, schedule, m, ref)
     return growth_over_reference_cycles(model, a, log10_c, m, u, k)
+
+
+def loads_over(schedule: LoadSchedule, cycles_from: float, cycles_to: float) -> list[float]:
+    """The loads holding at some point of [cycles_from, cycles_to) (1.0, the creation ratio, before the first)."""
+    held = [1.0]
+    for start, load in schedule:
+        if start <= cycles_from:
+            held = [load]
+        elif start < cycles_to:
+            held.append(load)
+    return held
+
+
+def log_load_factor(schedule: LoadSchedule, cycles_from: float, cycles_to: float, m: ArrayLike) -> Array | None:
+    """ln φ_i over the interval for a schedule of load *ratios* L/L_ref (SPEC §7.1); None when all are 1.
+
+    The schedule is assumed checked (:func:`check_schedule`).  None means the interval runs wholly
+    at the creation load, so the caller keeps its exact constant-load path.
+    """
+    if not schedule or cycles_to <= cycles_from or all(r == 1.0 for r in loads_over(schedule, cycles_from, cycles_to)):
+        return None
+    with np.errstate(divide="ignore"):
+        return np.log(load_rate_factor(cycles_from, cycles_to, schedule, m, 1.0))
+
+
+def reference_cycles_between(schedule: LoadSchedule, cycles_from: float, cycles_to: float,
+                             m: ArrayLike) -> Array | float:
+    """Per particle, the creation-load cycles k_i equivalent to [cycles_from, cycles_to] (a float when all at 1)."""
+    if cycles_to <= cycles_from or not schedule or all(r == 1.0 for r in loads_over(schedule, cycles_from, cycles_to)):
+        return float(cycles_to - cycles_from)
+    return effective_reference_cycles(cycles_from, cycles_to, schedule, m, 1.0)

@@ -53,6 +53,8 @@ class Method:
     always_resample = False
     use_metropolis = False
     use_kernel = True
+    #: ln φ_i of the declared loads over the step's gap (SPEC §7.1), None at the creation load
+    log_load: Array | None = None
 
     def __init__(self, cloud: ParticleCloud, disturbance_scale: float) -> None:
         self.cloud = cloud
@@ -151,9 +153,12 @@ class Method:
         a_prev: Array | None = None
         g: Array | None = None
         u: Array | float = 0.0
+        self.log_load = None
         if gap > 0:
             u = self.transition_disturbance(gap)
-            a_prev, g = c.propagate(gap, u)
+            # the declared loads over the gap (SPEC §7.1); None at the creation load
+            self.log_load = c.log_load_factor(c.cycles, cycles)
+            a_prev, g = c.propagate(gap, u, self.log_load)
         c.push_window(cycles, y, sigma, c.cfg.woa.window)
         mean = float(w @ c.a)
         dev = c.a - mean
@@ -275,7 +280,7 @@ class CouplingAware(Method):
         c, model, u_i = self.cloud, self.cloud.model, self._u_step
         kind, window = model.cfg.likelihood, c.window
         # the window's last row is this measurement: its term is the step's own log-likelihood
-        fitness_fn = WindowFitness(model, c.a, u_i, window, kind, fit_now=log_lik)
+        fitness_fn = WindowFitness(model, c.a, u_i, window, kind, fit_now=log_lik, loads=c.loads)
         fitness = fitness_fn.full(c.log10_c, c.m)
         if fitness_ess(c.logw, fitness) >= c.cfg.woa.trigger_ess * c.n:
             return np.empty(0, dtype=np.intp)
@@ -424,6 +429,8 @@ class ResampleMove(Method):
         if not ok.any():
             return
         x1 = c.model.geometry.log_delta_k_clipped(0.5 * (a_prev[ok] + c.a[ok]))
+        if self.log_load is not None:  # ln ΔK at the declared load: ln φ_i/m_i, exact for one load over the gap
+            x1 = x1 + self.log_load[ok] / c.m[ok]
         y = np.log(inc[ok]) - math.log(gap) + 0.5 * s * s
         if c.model.correction is not None:  # the model-form correction g(ā) is part of the mean, not of θ
             y -= c.model.correction(0.5 * (a_prev[ok] + c.a[ok]))

@@ -11,6 +11,11 @@ migration only (log10 C, m) of a whale change, so :class:`WindowFitness` keeps
 the rest (ln a, the current-measurement term) per whale and, for the plate,
 replaces the integrator by its closed form; the optimiser itself is
 :mod:`app.estimation.woa`.
+
+Under a declared load history (SPEC §7.1, §7.3) a window gap is, per candidate,
+the creation-load cycles k_j(m) it is worth (:func:`~app.estimation.load_history.
+reference_cycles_between`), so a load change inside the window moves the
+back-prediction and not the fitness of the rate that explains it.
 """
 
 from __future__ import annotations
@@ -23,10 +28,11 @@ from numpy.typing import NDArray
 from app.estimation.arrays import Array
 from app.estimation.config import LikelihoodName
 from app.estimation.integration import MIN_CRACK_M, PowerLawRate
+from app.estimation.load_history import LoadSchedule, reference_cycles_between
 from app.estimation.observation import log_likelihood
 
 
-def back_predict(model, a: Array, log_coef: Array, m: Array, gaps: list[float]) -> list[Array]:
+def back_predict(model, a: Array, log_coef: Array, m: Array, gaps: list[float | Array]) -> list[Array]:
     """Crack lengths obtained by integrating da/dN backwards over successive gaps.
 
     Uses the filter's own integrator (:mod:`app.estimation.integration`) with
@@ -39,7 +45,13 @@ def back_predict(model, a: Array, log_coef: Array, m: Array, gaps: list[float]) 
     x = np.log(np.maximum(a, MIN_CRACK_M))
     out: list[Array] = []
     for gap in gaps:
-        x = model.integrate_log_crack(x, rate, -float(gap), floor_m=MIN_CRACK_M)
+        if np.ndim(gap):  # per-particle creation-load cycles: the same integral, the rate scaled by k_i/k_max
+            top = float(np.max(gap))
+            if top > 0.0:
+                scaled = model.power_law_rate(log_coef + np.log(np.maximum(gap, 1e-300) / top), m)
+                x = model.integrate_log_crack(x, scaled, -top, floor_m=MIN_CRACK_M)
+        else:
+            x = model.integrate_log_crack(x, rate, -float(gap), floor_m=MIN_CRACK_M)
         out.append(np.exp(x))
     return out
 
@@ -52,17 +64,20 @@ def window_log_likelihood(
     u: Array | float,
     window: Array,
     kind: LikelihoodName,
+    loads: LoadSchedule = (),
 ) -> Array:
     """WOA fitness: Σ_j ln p(y_j | â_j) over the window (SPEC §4.2).
 
     ``window`` is (L, 3) rows (cycles, y, sigma), oldest first; its last row is
     the current measurement, where â = a.  Earlier â_j come from
-    :func:`back_predict` with the candidate's own parameters and u.
+    :func:`back_predict` with the candidate's own parameters and u, through the
+    declared ``loads`` (ratios L/L_ref, SPEC §7.1).
     """
     fit = log_likelihood(float(window[-1, 1]), a, float(window[-1, 2]), kind)
     if window.shape[0] > 1:
         cycles = window[:, 0]
-        gaps = [float(cycles[j + 1] - cycles[j]) for j in range(window.shape[0] - 2, -1, -1)]
+        gaps = [reference_cycles_between(loads, float(cycles[j]), float(cycles[j + 1]), m)
+                for j in range(window.shape[0] - 2, -1, -1)]
         log_coef = model.log_rate_coefficient(log10_c, u)
         with np.errstate(over="ignore", under="ignore", divide="ignore", invalid="ignore"):
             past = back_predict(model, a, log_coef, m, gaps)
@@ -87,9 +102,11 @@ class WindowFitness:
     """
 
     def __init__(self, model, a: Array, u: Array | float, window: Array, kind: LikelihoodName,
-                 fit_now: Array | None = None) -> None:
-        """``fit_now``: ln p(y_L | a) of the window's last row, when the caller has it already."""
+                 fit_now: Array | None = None, loads: LoadSchedule = ()) -> None:
+        """``fit_now``: ln p(y_L | a) of the window's last row, when the caller has it already;
+        ``loads``: the declared load history as ratios L/L_ref (SPEC §7.1)."""
         self.model, self.a, self.window, self.kind = model, np.asarray(a, dtype=float), window, kind
+        self.loads = tuple(loads)
         self.u = np.broadcast_to(np.asarray(u, dtype=float), self.a.shape)
         cycles = window[:, 0]
         #: cumulative gaps back from the current point, one per earlier row (oldest first)
@@ -101,7 +118,7 @@ class WindowFitness:
     def full(self, log10_c: Array, m: Array) -> Array:
         """Fitness of the whole cloud at its current parameters."""
         if self.model.geometry.has_shape_factor or self.model.correction is not None:
-            return window_log_likelihood(self.model, self.a, log10_c, m, self.u, self.window, self.kind)
+            return window_log_likelihood(self.model, self.a, log10_c, m, self.u, self.window, self.kind, self.loads)
         self._log_a_all = np.log(np.maximum(self.a, MIN_CRACK_M))
         if self._fit_now_all is None:
             self._fit_now_all = log_likelihood(float(self.window[-1, 1]), self.a, float(self.window[-1, 2]), self.kind)
@@ -123,7 +140,8 @@ class WindowFitness:
             self._prepare(idx)
         log10_c, m = cand[:, 1], cand[:, 2]
         if self.model.geometry.has_shape_factor or self.model.correction is not None:
-            return window_log_likelihood(self.model, self._a_sub, log10_c, m, self._u_sub, self.window, self.kind)
+            return window_log_likelihood(self.model, self._a_sub, log10_c, m, self._u_sub, self.window, self.kind,
+                                         self.loads)
         return self._closed_form(log10_c, m, self._log_a, self._u_sub, self._fit_now)
 
     def _closed_form(self, log10_c: Array, m: Array, log_a: Array, u: Array, fit_now: Array) -> Array:
@@ -137,6 +155,8 @@ class WindowFitness:
             np.exp(e, out=e)  # (da/dN)/a per cycle at the current crack
             floor = math.log(MIN_CRACK_M)
             for j, cyc in enumerate(self.back_cycles):
+                if self.loads:  # the gap back to row j in creation-load cycles, per candidate (SPEC §7.1)
+                    cyc = reference_cycles_between(self.loads, float(self.window[j, 0]), float(self.window[-1, 0]), m)
                 g = rate.log_growth(e * -cyc)  # ln(â_j/a), the closed form run backwards
                 g += log_a
                 np.fmax(g, floor, out=g)
