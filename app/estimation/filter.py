@@ -29,8 +29,8 @@ from numpy.typing import NDArray
 
 from app.estimation.arrays import Array
 from app.estimation.config import EstimatorConfig, LikelihoodName
-from app.estimation.load_history import log_load_factor
 from app.estimation.liu_west import covariance_factor, liu_west_pair, reflect_into
+from app.estimation.load_history import log_load_factor
 from app.estimation.observation import log_likelihood
 from app.estimation.paris import PARAMETER_BOUNDS, ParisModel, no_disturbance
 from app.estimation.resamplers import get_resampler
