@@ -15,7 +15,18 @@ from app.api.body_limit import BodySizeLimitMiddleware
 from app.api.docs_pages import install_docs
 from app.api.openapi_extras import install_openapi_extras
 from app.api.problems import install_problem_handlers
-from app.api.routes import alerts, assets, fleets, health, measurements, systems, systems_xfmv, webhooks
+from app.api.routes import (
+    alerts,
+    assets,
+    fleets,
+    forecasts,
+    health,
+    loads,
+    measurements,
+    systems,
+    systems_xfmv,
+    webhooks,
+)
 from app.api.stopping import StopCancellationMiddleware
 from app.config import get_settings
 from app.db.session import get_sessionmaker
@@ -72,6 +83,8 @@ def create_app() -> FastAPI:
     app.include_router(systems_xfmv.router)
     app.include_router(assets.router)
     app.include_router(measurements.router)
+    app.include_router(loads.router)
+    app.include_router(forecasts.router)
     app.include_router(fleets.router)
     app.include_router(alerts.router)
     app.include_router(alerts.events_router)

@@ -74,6 +74,8 @@ RECORDS_REPLAYED = Histogram("resonance_session_records_replayed",
 MEASUREMENT_CHANGES = Counter("resonance_measurement_changes_total",
                               "Stored measurements retracted or corrected (action).", ["action"],
                               registry=REGISTRY)
+LOAD_RECORDS = Counter("resonance_load_records_total",
+                       "Load records stored, changed or removed (SPEC §7).", registry=REGISTRY)
 ALERT_EVENTS = Counter("resonance_alert_events_total", "Alert events written (type: raised or cleared).",
                        ["type"], registry=REGISTRY)
 WEBHOOK_DELIVERIES = Counter("resonance_webhook_deliveries_total",

@@ -199,6 +199,14 @@ Fleet label of its components (SPEC §6).
 """
 
 
+class AssumedSpectrumEntry(BaseModel):
+    model_config = ConfigDict(
+        populate_by_name=True,
+    )
+    share: Annotated[float, Field(title="Share")]
+    load: Annotated[dict[str, float], Field(title="Load")]
+
+
 class CentralityConfig(BaseModel):
     """
     λ of the combined influence centrality (SPEC §2.3); JSON name ``lambda``.
@@ -340,6 +348,9 @@ class DisturbanceTest(BaseModel):
     criterion: Annotated[str, Field(title="Criterion")]
 
 
+Cycles = TypeAliasType("Cycles", Annotated[float, Field(ge=0.0, le=1000000000000.0, title="Cycles")])
+
+
 PriorScale = TypeAliasType("PriorScale", Annotated[float, Field(gt=0.0, le=10.0, title="Prior Scale")])
 
 
@@ -454,6 +465,19 @@ class FleetSettings(BaseModel):
     seed: Annotated[int | None, Field(ge=0, le=9007199254740991, title="Seed")] = 0
     rate_correction: Annotated[Literal["none", "crack", "log_crack"] | None, Field(title="Rate Correction")] = "none"
     rate_correction_knots: Annotated[RateCorrectionKnots | None, Field(title="Rate Correction Knots")] = None
+
+
+Quantile = TypeAliasType("Quantile", Annotated[float, Field(gt=0.0, lt=1.0)])
+
+
+HorizonCycles = TypeAliasType(
+    "HorizonCycles", Annotated[float, Field(gt=0.0, le=1000000000000.0, title="Horizon Cycles")]
+)
+
+
+Component1 = TypeAliasType(
+    "Component1", Annotated[str, Field(max_length=64, min_length=1, pattern="^[A-Za-z0-9_.:-]+$", title="Component")]
+)
 
 
 WidthM = TypeAliasType("WidthM", Annotated[float, Field(ge=1e-06, le=10.0, title="Width M")])
@@ -572,6 +596,79 @@ class LoadConfig(BaseModel):
     )
     delta_p_n: Annotated[DeltaPN | None, Field(title="Delta P N")] = None
     delta_sigma_mpa: Annotated[DeltaSigmaMpa | None, Field(title="Delta Sigma Mpa")] = None
+
+
+StressRatio = TypeAliasType("StressRatio", Annotated[float, Field(ge=0.0, lt=1.0, title="Stress Ratio")])
+
+
+Id = TypeAliasType("Id", Annotated[str, Field(max_length=200, min_length=1, title="Id")])
+
+
+class LoadRecordIn(BaseModel):
+    """
+    From ``cycles`` on, ``component`` runs at ``load`` (SPEC §7).
+
+    A record at the load already holding only advances the component's clock (a usage report).
+    ``stress_ratio`` (R, in [0, 1)) is kept with the record; the critical crack of a component with a
+    fracture toughness is judged with its creation ratio. ``id`` makes a retried batch idempotent.
+    """
+
+    model_config = ConfigDict(
+        extra="forbid",
+        populate_by_name=True,
+    )
+    component: Annotated[str, Field(max_length=64, min_length=1, pattern="^[A-Za-z0-9_.:-]+$", title="Component")]
+    cycles: Annotated[float, Field(ge=0.0, le=1000000000000.0, title="Cycles")]
+    load: LoadConfig
+    stress_ratio: Annotated[StressRatio | None, Field(title="Stress Ratio")] = None
+    id: Annotated[Id | None, Field(title="Id")] = None
+
+
+class LoadRecordPatch(BaseModel):
+    """
+    A change of one stored record: the fields given replace the stored ones.
+    """
+
+    model_config = ConfigDict(
+        extra="forbid",
+        populate_by_name=True,
+    )
+    cycles: Annotated[Cycles | None, Field(title="Cycles")] = None
+    load: LoadConfig | None = None
+    stress_ratio: Annotated[StressRatio | None, Field(title="Stress Ratio")] = None
+
+
+class LoadRecordPublic(BaseModel):
+    """
+    A stored load record; ``record_id`` names it for ``PATCH`` and ``DELETE``.
+    """
+
+    model_config = ConfigDict(
+        populate_by_name=True,
+    )
+    record_id: Annotated[int, Field(title="Record Id")]
+    id: Annotated[str | None, Field(title="Id")] = None
+    component: Annotated[str, Field(title="Component")]
+    cycles: Annotated[float, Field(title="Cycles")]
+    load: Annotated[dict[str, float], Field(title="Load")]
+    stress_ratio: Annotated[float | None, Field(title="Stress Ratio")] = None
+    received_at: Annotated[datetime, Field(title="Received At")]
+
+
+class LoadRecordsIn(BaseModel):
+    model_config = ConfigDict(
+        extra="forbid",
+        populate_by_name=True,
+    )
+    loads: Annotated[list[LoadRecordIn], Field(max_length=5000, min_length=1, title="Loads")]
+
+
+class LoadRecordsPublic(BaseModel):
+    model_config = ConfigDict(
+        populate_by_name=True,
+    )
+    items: Annotated[list[LoadRecordPublic], Field(title="Items")]
+    total: Annotated[int, Field(title="Total")]
 
 
 class MeanSd(BaseModel):
@@ -829,6 +926,15 @@ class RulStats(BaseModel):
     quantiles: Annotated[dict[str, float | None], Field(title="Quantiles")]
 
 
+class SpectrumEntry(BaseModel):
+    model_config = ConfigDict(
+        extra="forbid",
+        populate_by_name=True,
+    )
+    share: Annotated[float, Field(gt=0.0, le=1.0, title="Share")]
+    load: LoadConfig
+
+
 class StoredReading(BaseModel):
     model_config = ConfigDict(
         populate_by_name=True,
@@ -1051,9 +1157,6 @@ class WithoutDisturbance(BaseModel):
 SigmaM = TypeAliasType("SigmaM", Annotated[float, Field(ge=1e-09, le=1.0, title="Sigma M")])
 
 
-Id = TypeAliasType("Id", Annotated[str, Field(max_length=200, min_length=1, title="Id")])
-
-
 class MeasurementIn(BaseModel):
     """
     One crack-length reading of one component at a cycle count (SPEC §5 rules).
@@ -1097,6 +1200,20 @@ class AHPPublic(BaseModel):
     consistency_ratio: ConsistencyRatios
 
 
+class AssumedDutyBlock(BaseModel):
+    """
+    One block of the duty a RUL assumed (SPEC §7.4): ``cycles`` (null: until failure) at a
+    ``load`` or a ``spectrum``.
+    """
+
+    model_config = ConfigDict(
+        populate_by_name=True,
+    )
+    cycles: Annotated[float | None, Field(title="Cycles")] = None
+    load: Annotated[dict[str, float] | None, Field(title="Load")] = None
+    spectrum: Annotated[list[AssumedSpectrumEntry] | None, Field(title="Spectrum")] = None
+
+
 class ComponentPublic(BaseModel):
     """
     A component as stored: ``model`` and ``estimator`` are the resolved ones (a
@@ -1127,6 +1244,8 @@ class ComponentRul(BaseModel):
         populate_by_name=True,
     )
     cycles_now: Annotated[float | None, Field(title="Cycles Now")] = None
+    as_of_cycles: Annotated[float | None, Field(title="As Of Cycles")] = None
+    assumed_duty: Annotated[list[AssumedDutyBlock] | None, Field(title="Assumed Duty")] = None
     rul_cycles: RulStats
     censored_fraction: Annotated[float, Field(title="Censored Fraction")]
     eol_cycles: RulStats
@@ -1138,7 +1257,9 @@ class ComponentRul(BaseModel):
 
 class ComponentState(BaseModel):
     """
-    Posterior summary of one component (the engine's ``state()`` block).
+    Posterior summary of one component (the engine's ``state()`` block): the posterior after the
+    last reading, at ``cycles``; ``as_of_cycles`` is the component's clock, the latest cycle count
+    known from readings or load records (SPEC §7.4).
     """
 
     model_config = ConfigDict(
@@ -1154,6 +1275,7 @@ class ComponentState(BaseModel):
     degenerate: Annotated[bool | None, Field(title="Degenerate")] = False
     id: Annotated[str, Field(title="Id")]
     cycles: Annotated[float, Field(title="Cycles")]
+    as_of_cycles: Annotated[float | None, Field(title="As Of Cycles")] = None
     n_particles: Annotated[int, Field(title="N Particles")]
     margin_m: Summary
     outside_validity: Annotated[bool, Field(title="Outside Validity")]
@@ -1189,6 +1311,26 @@ class CouplingPublic(BaseModel):
     )
     ahp: AHPPublic
     units: Annotated[list[UnitCoupling], Field(title="Units")]
+
+
+Spectrum = TypeAliasType(
+    "Spectrum", Annotated[list[SpectrumEntry], Field(max_length=100, min_length=1, title="Spectrum")]
+)
+
+
+class DutyBlockIn(BaseModel):
+    """
+    ``cycles`` at one ``load`` or a ``spectrum`` of loads with cycle shares (SPEC §7.2, §7.4);
+    only the last block may omit ``cycles`` (it then runs until failure).
+    """
+
+    model_config = ConfigDict(
+        extra="forbid",
+        populate_by_name=True,
+    )
+    cycles: Annotated[Cycles | None, Field(title="Cycles")] = None
+    load: LoadConfig | None = None
+    spectrum: Annotated[Spectrum | None, Field(title="Spectrum")] = None
 
 
 class EstimatorConfig(BaseModel):
@@ -1295,6 +1437,26 @@ class FleetsPublic(BaseModel):
     total: Annotated[int, Field(title="Total")]
 
 
+class ForecastIn(BaseModel):
+    """
+    A RUL under a planned future duty, from each component's clock; nothing is stored (SPEC §7.4).
+    """
+
+    model_config = ConfigDict(
+        extra="forbid",
+        populate_by_name=True,
+    )
+    future_duty: Annotated[list[DutyBlockIn], Field(max_length=1000, min_length=1, title="Future Duty")]
+    quantiles: Annotated[list[Quantile] | None, Field(max_length=99, min_length=1, title="Quantiles")] = [
+        0.05,
+        0.5,
+        0.95,
+    ]
+    horizon_cycles: Annotated[HorizonCycles | None, Field(title="Horizon Cycles")] = None
+    component: Annotated[Component1 | None, Field(title="Component")] = None
+    mode: Annotated[Literal["quadrature", "stochastic"] | None, Field(title="Mode")] = "quadrature"
+
+
 class HistoryItem(BaseModel):
     """
     The posterior summary stored after one applied measurement.
@@ -1313,6 +1475,7 @@ class HistoryItem(BaseModel):
     component: Annotated[str, Field(title="Component")]
     seq: Annotated[int, Field(title="Seq")]
     cycles: Annotated[float, Field(title="Cycles")]
+    as_of_cycles: Annotated[float | None, Field(title="As Of Cycles")] = None
     treatment: Annotated[Literal["normal", "robust", "forced"] | None, Field(title="Treatment")] = "normal"
 
 
@@ -1403,7 +1566,9 @@ class ModelIn(BaseModel):
 
 class RulBlock(BaseModel):
     """
-    RUL summary (SPEC §4.3) of one component or of the series system.
+    RUL summary (SPEC §4.3) of one component or of the series system, counted from the clock
+    ``as_of_cycles`` (SPEC §7.4) under ``assumed_duty`` (a component's; the series system's when one
+    duty was given for all).
     """
 
     model_config = ConfigDict(
@@ -1411,6 +1576,8 @@ class RulBlock(BaseModel):
         populate_by_name=True,
     )
     cycles_now: Annotated[float | None, Field(title="Cycles Now")] = None
+    as_of_cycles: Annotated[float | None, Field(title="As Of Cycles")] = None
+    assumed_duty: Annotated[list[AssumedDutyBlock] | None, Field(title="Assumed Duty")] = None
     rul_cycles: RulStats
     censored_fraction: Annotated[float, Field(title="Censored Fraction")]
     eol_cycles: RulStats
@@ -1651,6 +1818,21 @@ class FleetFitPublic(BaseModel):
     excluded: Annotated[list[dict[str, str]] | None, Field(title="Excluded")] = None
     noise: FleetNoise | None = None
     scores: Annotated[list[dict[str, Any]] | None, Field(title="Scores")] = None
+
+
+class LoadsApplied(BaseModel):
+    """
+    Answer to a change of load records: what was stored, which components were replayed (a record
+    before their last reading), and every component's state at its clock (``as_of_cycles``).
+    """
+
+    model_config = ConfigDict(
+        populate_by_name=True,
+    )
+    applied: Annotated[int, Field(title="Applied")]
+    duplicates: Annotated[int, Field(title="Duplicates")]
+    replayed: Annotated[list[str], Field(title="Replayed")]
+    state: AssetState
 
 
 class MeasurementsApplied(BaseModel):

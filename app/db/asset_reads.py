@@ -15,10 +15,11 @@ from typing import Any
 from sqlalchemy import bindparam, func, select
 from sqlalchemy.engine import Connection
 
-from app.db.models import Asset, Component, ComponentParameters, Measurement, table_of
+from app.db.models import Asset, Component, ComponentParameters, LoadRecord, Measurement, table_of
 
 _ASSETS, _COMPONENTS = table_of(Asset), table_of(Component)
 _PARAMETERS, _MEASUREMENTS = table_of(ComponentParameters), table_of(Measurement)
+_LOADS = table_of(LoadRecord)
 
 _HEAD = (select(_ASSETS.c.tenant, _ASSETS.c.version, _ASSETS.c.retracted_measurements, _ASSETS.c.seed)
          .where(_ASSETS.c.id == bindparam("b_asset")))
@@ -43,6 +44,8 @@ _CONFIG = (select(_COMPONENTS.c.id, _COMPONENTS.c.position, _COMPONENTS.c.model,
                   _COMPONENTS.c.n_particles, _COMPONENTS.c.disturbance_scale, _COMPONENTS.c.seed,
                   _COMPONENTS.c.fleet, _COMPONENTS.c.state, _COMPONENTS.c.rebuilt_on_other_platform)
            .where(_COMPONENTS.c.asset_id == bindparam("b_asset")).order_by(_COMPONENTS.c.position))
+_LOAD_HISTORY = (select(_LOADS).where(_LOADS.c.asset_id == bindparam("b_asset"))
+                 .order_by(_LOADS.c.component_id, _LOADS.c.cycles))
 _MEASUREMENT = (select(_MEASUREMENTS)
                 .where(_MEASUREMENTS.c.asset_id == bindparam("b_asset"), _MEASUREMENTS.c.seq == bindparam("b_seq")))
 
@@ -76,6 +79,11 @@ def records_after(conn: Connection, asset_id: str, after: int) -> Sequence[Any]:
 def log(conn: Connection, asset_id: str) -> Sequence[Any]:
     """The asset's whole live log, in order."""
     return conn.execute(_LOG, {"b_asset": asset_id}).all()
+
+
+def loads(conn: Connection, asset_id: str) -> Sequence[Any]:
+    """The asset's load records (SPEC §7), by component and cycles."""
+    return conn.execute(_LOAD_HISTORY, {"b_asset": asset_id}).all()
 
 
 def components(conn: Connection, asset_id: str) -> Sequence[Any]:

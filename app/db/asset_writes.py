@@ -34,6 +34,7 @@ from app.db.models import (
     Component,
     ComponentParameters,
     HistoryEntry,
+    LoadRecord,
     Measurement,
     MeasurementChange,
     table_of,
@@ -42,6 +43,7 @@ from app.db.session import committer_for
 
 _ASSETS, _COMPONENTS, _PARAMETERS = table_of(Asset), table_of(Component), table_of(ComponentParameters)
 _MEASUREMENTS, _HISTORY = table_of(Measurement), table_of(HistoryEntry)
+_LOADS = table_of(LoadRecord)
 
 
 class Write(Protocol):
@@ -95,6 +97,9 @@ class Statements:
     retract_measurement: DriverStatement
     correct_measurement: DriverStatement
     insert_change: DriverStatement
+    insert_loads: DriverStatement
+    delete_load: DriverStatement
+    update_load: DriverStatement
     insert_history: DriverStatement
     delete_history_from: DriverStatement
     save_snapshot: DriverStatement
@@ -123,6 +128,13 @@ def statements(dialect: Dialect) -> Statements:
             .where(_MEASUREMENTS.c.asset_id == bindparam("b_asset"), _MEASUREMENTS.c.seq == bindparam("b_seq"))
             .values(value=bindparam("b_value"), sigma_m=bindparam("b_sigma"), treatment=bindparam("b_treatment"))),
         insert_change=compiled(insert_all_columns(table_of(MeasurementChange))),
+        insert_loads=compiled(insert_all_columns(_LOADS)),
+        delete_load=compiled(delete(_LOADS).where(_LOADS.c.asset_id == bindparam("b_asset"),
+                                                  _LOADS.c.id == bindparam("b_id"))),
+        update_load=compiled(
+            update(_LOADS).where(_LOADS.c.asset_id == bindparam("b_asset"), _LOADS.c.id == bindparam("b_id"))
+            .values(cycles=bindparam("b_cycles"), kind=bindparam("b_kind"), value=bindparam("b_value"),
+                    stress_ratio=bindparam("b_ratio"))),
         insert_history=compiled(insert_all_columns(_HISTORY)),
         delete_history_from=compiled(
             delete(_HISTORY).where(_HISTORY.c.asset_id == bindparam("b_asset"),

@@ -181,6 +181,34 @@ class Measurement(Base):
     retracted_at: Mapped[datetime | None] = mapped_column(UTCDateTime, nullable=True)
 
 
+class LoadRecord(Base):
+    """A declared load: from ``cycles`` on, the component runs at this load (SPEC §7).
+
+    ``kind`` is ``delta_sigma_mpa`` or ``delta_p_n`` and ``value`` the range in that unit;
+    ``stress_ratio`` is kept as given (None: the creation ratio). A component has at most one
+    record per cycle count. Records are an input like the readings: the tracker integrates
+    through them (app.services.loads), and one that lands before the component's last reading
+    replays the component. ``client_id`` makes a retried batch idempotent.
+    """
+
+    __tablename__ = "load_records"
+    __table_args__ = (
+        Index("uq_load_record_cycles", "asset_id", "component_id", "cycles", unique=True),
+        Index("ix_load_record_client_id", "asset_id", "client_id",
+              sqlite_where=text("client_id IS NOT NULL"), postgresql_where=text("client_id IS NOT NULL")),
+    )
+
+    id: Mapped[int] = mapped_column(Integer, primary_key=True, autoincrement=True)
+    asset_id: Mapped[str] = mapped_column(ForeignKey("assets.id", ondelete="CASCADE"))
+    component_id: Mapped[str] = mapped_column(String(64))
+    client_id: Mapped[str | None] = mapped_column(String(200), nullable=True)
+    cycles: Mapped[float] = mapped_column(Float)
+    kind: Mapped[str] = mapped_column(String(16))
+    value: Mapped[float] = mapped_column(Float)
+    stress_ratio: Mapped[float | None] = mapped_column(Float, nullable=True)
+    received_at: Mapped[datetime] = mapped_column(UTCDateTime, default=utcnow)
+
+
 class MeasurementChange(Base):
     """The audit record of one retraction or correction of a stored measurement.
 

@@ -93,6 +93,8 @@ class Estimator:
             self.model, estimator_cfg, int(n_particles), np.random.default_rng(self.seed), particles
         )
         self.method: Method = make_method(estimator_cfg.method, self.cloud, self.disturbance_scale)
+        #: the last load record's (kind, value) as given (set with the schedule, :meth:`set_loads`)
+        self._latest_load: tuple[str, float] | None = None
 
     # ----------------------------------------------------------- creation
     @classmethod
@@ -142,7 +144,7 @@ class Estimator:
         """The declared load history, (start_cycles, L/L_ref) pairs with starts increasing (SPEC §7.1)."""
         return self.cloud.loads
 
-    def set_loads(self, schedule: Sequence[tuple[float, float]]) -> None:
+    def set_loads(self, schedule: Sequence[tuple[float, float]], latest_load: tuple[str, float] | None = None) -> None:
         """Declare the load history the transitions integrate through (SPEC §7.1).
 
         ``schedule`` is (start_cycles, L/L_ref) pairs, starts strictly increasing and ratios
@@ -150,8 +152,11 @@ class Estimator:
         creation load (ratio 1) holds before the first.  An input like the readings, set by
         the caller from its records and never stored with the state: changing a load before
         the last reading changes what a replay of the readings gives, not this tracker.
+        ``latest_load`` (kind, value) is the last record's load as it was given, which the default
+        duty states (its ratio is the schedule's last).
         """
         self.cloud.loads = check_schedule(schedule)
+        self._latest_load = latest_load if self.cloud.loads else None
 
     @property
     def as_of_cycles(self) -> float:
@@ -171,6 +176,9 @@ class Estimator:
 
     def default_duty(self, kind: str | None = None) -> Duty:
         """The duty a RUL assumes when none is given (SPEC §7.4): the latest load until failure."""
+        latest = self._latest_load
+        if latest is not None and kind in (None, latest[0]):
+            return Duty.constant(float(latest[1]), latest[0])  # type: ignore[arg-type]
         kind = kind or self.load_kind
         ref = reference_load(self.model, kind)
         ratio = self.current_load_ratio()
@@ -295,6 +303,7 @@ class Estimator:
         pred = c.predicted
         return {
             "cycles": float(c.cycles),
+            "as_of_cycles": self.as_of_cycles,
             "crack_m": _clean(crack),
             "log10_c": _clean(summary(c.log10_c, w, c.parameter_order("log10_c"))),
             "m": _clean(summary(c.m, w, c.parameter_order("m"))),
@@ -335,12 +344,7 @@ class Estimator:
         forecast = self.method.rul_forecast()
         w = c.weights()
         if mode == "stochastic":
-            if h is None:  # STOCHASTIC_HORIZON_FACTOR × the largest finite quadrature RUL under this duty
-                tq = hitting_cycles_under_duty(self.model, c.a, c.log10_c, c.m, forecast.held(), whole, a_crit)
-                tq = rul_mod.expected_hitting_times(tq, forecast, with_fluctuation=False) - elapsed
-                finite = tq[np.isfinite(tq)]
-                top = float(finite.max()) if finite.size else 0.0
-                h = max(STOCHASTIC_HORIZON_FACTOR * top, self.model.reference_cycles)
+            h = self.stochastic_horizon(h, a_crit, duty)
             t = hitting_cycles_stochastic_under_duty(self.model, c.a, c.log10_c, c.m, forecast, whole,
                                                      self._rul_rng(), h + elapsed, a_crit=a_crit)
             return rul_mod.RulDistribution(np.maximum(t - elapsed, 0.0), w, h)
@@ -387,16 +391,23 @@ class Estimator:
             t, w = rul_mod.spread_by_disturbance(t, w, forecast, self.model.reference_cycles)
         return rul_mod.RulDistribution(t, w, h)
 
-    def stochastic_horizon(self, horizon_cycles: float | None = None, a_crit: float | None = None) -> float:
+    def stochastic_horizon(self, horizon_cycles: float | None = None, a_crit: float | None = None,
+                           duty: Duty | None = None) -> float:
         """The horizon a stochastic RUL simulates to: ``horizon_cycles``, or by default
-        STOCHASTIC_HORIZON_FACTOR × the largest finite quadrature RUL (at least ΔN_ref)."""
+        STOCHASTIC_HORIZON_FACTOR × the largest finite quadrature RUL from the clock under ``duty``
+        (default :meth:`default_duty`), at least ΔN_ref."""
         h = _horizon(horizon_cycles)
         if h is not None:
             return h
         c = self.cloud
         forecast = self.method.rul_forecast()
-        t = rul_mod.hitting_cycles_quadrature(self.model, c.a, c.log10_c, c.m, forecast.held(), a_crit)
-        t = rul_mod.expected_hitting_times(t, forecast, with_fluctuation=False)
+        elapsed = self.as_of_cycles - float(c.cycles)
+        if duty is None and elapsed == 0.0 and self.current_load_ratio() == 1.0:
+            t = rul_mod.hitting_cycles_quadrature(self.model, c.a, c.log10_c, c.m, forecast.held(), a_crit)
+        else:
+            whole = self._duty_from_last_reading(duty if duty is not None else self.default_duty())
+            t = hitting_cycles_under_duty(self.model, c.a, c.log10_c, c.m, forecast.held(), whole, a_crit)
+        t = rul_mod.expected_hitting_times(t, forecast, with_fluctuation=False) - elapsed
         finite = t[np.isfinite(t)]
         top = float(finite.max()) if finite.size else 0.0
         return max(STOCHASTIC_HORIZON_FACTOR * top, self.model.reference_cycles)

@@ -230,12 +230,15 @@ class PosteriorSummary(BaseModel):
 
 
 class ComponentState(PosteriorSummary):
-    """Posterior summary of one component (the engine's ``state()`` block)."""
+    """Posterior summary of one component (the engine's ``state()`` block): the posterior after the
+    last reading, at ``cycles``; ``as_of_cycles`` is the component's clock, the latest cycle count
+    known from readings or load records (SPEC §7.4)."""
 
     model_config = ConfigDict(extra="allow")
 
     id: str
     cycles: float
+    as_of_cycles: float | None = None
     n_particles: int
     margin_m: Summary
     outside_validity: bool
@@ -295,12 +298,30 @@ class Histogram(BaseModel):
     counts: list[float]
 
 
+class AssumedSpectrumEntry(BaseModel):
+    share: float
+    load: dict[str, float]
+
+
+class AssumedDutyBlock(BaseModel):
+    """One block of the duty a RUL assumed (SPEC §7.4): ``cycles`` (null: until failure) at a
+    ``load`` or a ``spectrum``."""
+
+    cycles: float | None = None
+    load: dict[str, float] | None = None
+    spectrum: list[AssumedSpectrumEntry] | None = None
+
+
 class RulBlock(BaseModel):
-    """RUL summary (SPEC §4.3) of one component or of the series system."""
+    """RUL summary (SPEC §4.3) of one component or of the series system, counted from the clock
+    ``as_of_cycles`` (SPEC §7.4) under ``assumed_duty`` (a component's; the series system's when one
+    duty was given for all)."""
 
     model_config = ConfigDict(extra="allow")
 
     cycles_now: float | None = None
+    as_of_cycles: float | None = None
+    assumed_duty: list[AssumedDutyBlock] | None = None
     rul_cycles: RulStats
     censored_fraction: float
     eol_cycles: RulStats
@@ -325,6 +346,8 @@ class HistoryItem(PosteriorSummary):
     component: str
     seq: int
     cycles: float
+    #: the clock the row was computed at: the posterior after its reading, at the reading's cycles
+    as_of_cycles: float | None = None
     #: how the measurement was applied (see MeasurementPublic)
     treatment: Treatment = "normal"
 

@@ -38,7 +38,7 @@ from app.services.assets import get_asset
 from app.services.errors import Conflict, Invalid, NotFound
 from app.services.locks import COMPUTE_TURN
 from app.services.participants import Step
-from app.services.rebuild import apply_record, fresh_estimator
+from app.services.rebuild import apply_record, attach_loads, fresh_estimator
 from app.services.write_unit import Applied, Start
 
 ACTIONS = ("retract", "correct")
@@ -113,6 +113,7 @@ class Correction:
         self._sigma_m = row.sigma_m if self.sigma_m is None else float(self.sigma_m)
         self._treatment = row.treatment
         self._est = fresh_estimator(self._component)
+        attach_loads({row.component_id: self._est}, asset_reads.loads(conn, start.asset_id))
         return {row.component_id: self.seq}
 
     def steps(self, start: Start) -> Generator[Step, None, None]:

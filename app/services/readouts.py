@@ -12,6 +12,7 @@ from sqlalchemy.orm import Session, object_session
 from app.config import get_settings
 from app.db.models import Asset, HistoryEntry, Measurement
 from app.estimation import Estimator
+from app.estimation.duty import Duty
 from app.estimation.rul import series_system
 from app.estimation.rul_summary import summarise_rul
 from app.services import tracker_store
@@ -46,27 +47,56 @@ def _pick(asset: Asset, component: str | None) -> list[str]:
     return [component]
 
 
+def _duties(asset: Asset, future_duty: Sequence[Mapping[str, Any]] | None) -> dict[str, Duty | None]:
+    """Each component's duty from a forecast's ``future_duty`` (None: its default duty), checked against
+    its geometry; 422 at ``future_duty`` naming the block and field otherwise (SPEC §7.4)."""
+    if future_duty is None:
+        return {c.id: None for c in asset.components}
+    duties: dict[str, Duty | None] = {}
+    for c in asset.components:
+        geometry = (c.model or {}).get("geometry", {}).get("type", "")
+        try:
+            duties[c.id] = Duty.from_dicts(list(future_duty), geometry)
+        except ValueError as exc:
+            msg = str(exc).replace("duty[", "future_duty[")
+            if len(asset.components) > 1:
+                msg = f"component {c.id!r}: {msg}"
+            raise Invalid.at(["body", "future_duty"], msg) from None
+    return duties
+
+
 def asset_rul(asset: Asset, component: str | None, quantiles: Sequence[float],
-              horizon_cycles: float | None, mode: str) -> dict[str, Any]:
+              horizon_cycles: float | None, mode: str,
+              future_duty: Sequence[Mapping[str, Any]] | None = None) -> dict[str, Any]:
     """Per-component RUL summaries and the series-system RUL (first failure of all components).
 
     Each component's RUL distribution is computed once and serves both its own
     summary and the system's paired samples.  A stochastic one is refused (422) before it
-    starts when it would simulate more than ``MAX_STOCHASTIC_RUL_PARTICLE_STEPS``.
+    starts when it would simulate more than ``MAX_STOCHASTIC_RUL_PARTICLE_STEPS``.  Every block
+    counts from its component's clock (``as_of_cycles``) and states the duty it assumed: the given
+    ``future_duty`` for every component (a forecast, nothing stored), else each one's latest load
+    until failure (SPEC §7.4).
     """
     chosen = _pick(asset, component)
     qs = tuple(quantiles)
+    duties = _duties(asset, future_duty)
     with ASSET_LOCKS.hold(asset.id):
         trackers = load_trackers(asset)
         horizons: dict[str, float | None] = {c.id: horizon_cycles for c in asset.components}
         if mode == "stochastic":
-            horizons = {cid: trackers[cid].stochastic_horizon(horizon_cycles) for cid in horizons}
+            horizons = {cid: trackers[cid].stochastic_horizon(horizon_cycles, duty=duties[cid]) for cid in horizons}
             _within_stochastic_budget(trackers, horizons, horizon_cycles)
-        dists = {c.id: trackers[c.id].rul_distribution(horizon_cycles=horizons[c.id], mode=mode)
-                 for c in asset.components}
-        cycles = {cid: est.cycles for cid, est in trackers.items()}
+        try:
+            dists = {c.id: trackers[c.id].rul_distribution(horizon_cycles=horizons[c.id], mode=mode,
+                                                           duty=duties[c.id])
+                     for c in asset.components}
+        except ValueError as exc:  # a load history since the last reading too long to join the duty
+            raise Invalid.at(["body", "future_duty"] if future_duty is not None else [], str(exc)) from None
+        cycles = {cid: est.as_of_cycles for cid, est in trackers.items()}
+        assumed = {cid: (duties[cid] or est.default_duty()).as_dicts() for cid, est in trackers.items()}
     blocks = [{"id": cid, **summarise_rul(dists[cid], cycles_now=cycles[cid], quantiles=qs,
-                                          horizon_cycles=horizon_cycles)}
+                                          horizon_cycles=horizon_cycles),
+               "as_of_cycles": cycles[cid], "assumed_duty": assumed[cid]}
               for cid in dists if cid in chosen]
     if len(dists) == 1:
         system_dist = next(iter(dists.values()))
@@ -75,6 +105,8 @@ def asset_rul(asset: Asset, component: str | None, quantiles: Sequence[float],
         system_dist = series_system(list(dists.values()), rng, SYSTEM_SAMPLES)
     system = summarise_rul(system_dist, cycles_now=max(cycles.values()), quantiles=qs,
                            horizon_cycles=horizon_cycles)
+    system["as_of_cycles"] = max(cycles.values())
+    system["assumed_duty"] = None if future_duty is None else next(iter(assumed.values()))
     return {"asset_id": asset.id, "components": blocks, "system": system}
 
 
@@ -99,7 +131,8 @@ def asset_history(session: Session, asset: Asset, component: str | None, limit: 
     total = session.scalar(select(func.count()).select_from(HistoryEntry).where(*where))
     rows = session.scalars(select(HistoryEntry).where(*where).order_by(HistoryEntry.seq)
                            .limit(limit).offset(offset)).all()
-    items = [{"component": r.component_id, "seq": r.seq, "cycles": r.cycles, **r.summary} for r in rows]
+    items = [{"component": r.component_id, "seq": r.seq, "cycles": r.cycles, "as_of_cycles": r.cycles, **r.summary}
+             for r in rows]
     return items, int(total or 0)
 
 

@@ -21,7 +21,7 @@ import copy
 import logging
 import threading
 import time
-from collections.abc import Iterable
+from collections.abc import Iterable, Sequence
 from concurrent.futures import Future, ThreadPoolExecutor
 from concurrent.futures import TimeoutError as FutureTimeout
 from dataclasses import dataclass, field
@@ -31,6 +31,7 @@ from sqlalchemy import func, select
 from sqlalchemy.engine import Engine
 
 from app.config import get_settings
+from app.db import asset_reads
 from app.db.asset_writes import ComponentSnapshot
 from app.db.models import Component, Measurement, table_of
 from app.db.session import holds_write_turn
@@ -38,6 +39,7 @@ from app.db.snapshot_writes import store_snapshot
 from app.estimation import Estimator, platform
 from app.estimation.bounds import STORED
 from app.estimation.config import EstimatorConfig, ModelConfig
+from app.estimation.duty import load_ratio
 from app.estimation.serialization import snapshot_digest
 from app.observability import SESSIONS_REBUILT, SESSIONS_REBUILT_ON_OTHER_PLATFORM, SNAPSHOTS_WRITTEN
 from app.services.errors import ServiceError
@@ -59,6 +61,35 @@ def fresh_estimator(component: Any) -> Estimator:
     estimator = EstimatorConfig.model_validate(component.estimator, context=STORED)
     return Estimator.create(model=model, estimator=estimator, n_particles=component.n_particles,
                             disturbance_scale=component.disturbance_scale, seed=component.seed)
+
+
+class StoredLoad(Protocol):
+    component_id: str
+    cycles: float
+    kind: str
+    value: float
+
+
+def load_schedule(est: Estimator, records: Iterable[StoredLoad]) -> list[tuple[float, float]]:
+    """One component's load records (in cycle order) as the engine's (start_cycles, L/L_ref) schedule."""
+    return [(float(r.cycles), load_ratio(est.model, r.kind, r.value)) for r in records]
+
+
+def give_loads(est: Estimator, records: Sequence[StoredLoad]) -> None:
+    """Set ``est``'s load history from its component's records in cycle order (the last one's load, as
+    given, is what its default duty states)."""
+    last = records[-1] if records else None
+    est.set_loads(load_schedule(est, records), None if last is None else (last.kind, float(last.value)))
+
+
+def attach_loads(trackers: dict[str, Estimator], records: Iterable[StoredLoad]) -> None:
+    """Give each tracker its component's declared load history (SPEC §7.1): an input like the
+    readings, read from the records, never from a snapshot; components without records keep none."""
+    by_component: dict[str, list[StoredLoad]] = {}
+    for r in records:
+        by_component.setdefault(r.component_id, []).append(r)
+    for cid, est in trackers.items():
+        give_loads(est, sorted(by_component.get(cid, ()), key=lambda r: r.cycles))
 
 
 def apply_record(est: Estimator, record: StoredReading) -> str:
@@ -179,7 +210,10 @@ def _run(engine: Engine, asset_id: str, component_id: str, stored: bytes, other_
                     .where(_MEASUREMENTS.c.asset_id == asset_id, _MEASUREMENTS.c.component_id == component_id,
                            _MEASUREMENTS.c.retracted_at.is_(None), _MEASUREMENTS.c.seq <= seq)
                     .order_by(_MEASUREMENTS.c.seq)).all()
-            est = replay_readings(fresh_estimator(row), readings)
+                loads = [r for r in asset_reads.loads(conn, asset_id) if r.component_id == component_id]
+            est = fresh_estimator(row)
+            attach_loads({component_id: est}, loads)
+            est = replay_readings(est, readings)
         except BaseException as exc:  # the waiters raise it
             job.rebuilt.set_exception(exc)
             return

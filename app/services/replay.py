@@ -23,7 +23,7 @@ from app.estimation import Estimator
 from app.services import write_unit
 from app.services.locks import COMPUTE_TURN
 from app.services.participants import Step
-from app.services.rebuild import apply_record, fresh_estimator
+from app.services.rebuild import apply_record, attach_loads, fresh_estimator
 from app.services.write_unit import Applied, Start
 
 
@@ -46,6 +46,7 @@ class Replay:
         """Fresh trackers of every component, and the asset's records; every component rebuilds from its first."""
         conn = _reader(start)
         self._trackers = {c.id: fresh_estimator(c) for c in asset_reads.components(conn, start.asset_id)}
+        attach_loads(self._trackers, asset_reads.loads(conn, start.asset_id))
         self._records = asset_reads.log(conn, start.asset_id)
         return dict.fromkeys(self._trackers, 0)
 

@@ -37,7 +37,7 @@ from app.estimation import Estimator, platform
 from app.observability import RECORDS_REPLAYED
 from app.services.errors import asset_not_found
 from app.services.locks import COMPUTE_TURN
-from app.services.rebuild import apply_record, heal
+from app.services.rebuild import apply_record, attach_loads, heal
 
 #: On a server database a load is checked against the version again (its reads are separate statements).
 LOAD_ATTEMPTS = 4
@@ -249,6 +249,7 @@ def _restore_asset(conn: Connection, asset_id: str) -> dict[str, Estimator]:
     for record in asset_reads.records_after(conn, asset_id, first):
         tails[record.component_id].append(record)
     trackers: dict[str, Estimator] = {}
+    loads = asset_reads.loads(conn, asset_id)
     for r in rows:
         cid, after = str(r.id), int(r.snapshot_seq)
         if not platform.same(r.snapshot_platform):
@@ -264,6 +265,7 @@ def _restore_asset(conn: Connection, asset_id: str) -> dict[str, Estimator]:
             trackers[cid] = est
             place(est, seq)
             continue
+        attach_loads({cid: est}, loads)
         tail = [record for record in tails[cid] if record.seq > after]
         for record in tail:
             with COMPUTE_TURN:
