@@ -8,7 +8,16 @@ machine falls on both alike.  The target is at most 2 × the quadrature.  A seco
 same duty on a model with a fracture toughness, where each load has its own critical crack (each
 further one costs the cycles between it and the first, over the particles still alive), and both
 lines show a duty of MAX_DUTY_BLOCKS blocks alternating two loads over twice the median life (the
-longest duty allowed).  Run: ``python -m bench.duty_speed``.
+longest duty allowed).
+
+The service's two paths follow (:func:`measure_estimator`): ``Estimator.rul`` (what ``GET /rul``
+computes for one component, its summary included) against the same call under that 3-block duty
+(what ``POST /forecasts`` computes), target at most 2×; and one ``coupling_aware`` update at
+N = 10,000 with no load record, with usage reports at the creation load (the same transition,
+bit for bit) and with a load change inside every gap, target: no record at most 1.10 × the update
+as it was.  The update "as it was" cannot run beside the new one, so the line reports what the
+new code adds when there is no record, the check that the gap runs at the creation load, timed on
+its own against the update.  Run: ``python -m bench.duty_speed``.
 """
 
 from __future__ import annotations
@@ -17,8 +26,9 @@ from functools import partial
 
 import numpy as np
 
+from app.estimation import Estimator
 from app.estimation.config import ModelConfig
-from app.estimation.duty import MAX_DUTY_BLOCKS, Duty, DutyBlock
+from app.estimation.duty import MAX_DUTY_BLOCKS, Duty, DutyBlock, reference_load
 from app.estimation.duty_rul import hitting_cycles_under_duty
 from app.estimation.paris import ParisModel
 from app.estimation.rul import hitting_cycles_quadrature
@@ -66,11 +76,58 @@ def measure(n: int = N_PARTICLES, repeats: int = REPEATS) -> dict[str, tuple[flo
     return out
 
 
+UPDATE_N = 10_000
+UPDATE_STEPS = 12
+
+
+def _updated_estimator(loads: list[tuple[float, float]], seed: int = 3) -> tuple[Estimator, list[tuple[float, float]]]:
+    """A coupling_aware estimator at N = UPDATE_N with the load history ``loads``, and the readings to apply."""
+    est = Estimator.create(plate_model(), {"method": "coupling_aware", "outliers": "accept"}, n_particles=UPDATE_N,
+                           seed=seed)
+    est.set_loads(loads)
+    path = [(100.0 * (k + 1), 0.01 + 2e-4 * (k + 1)) for k in range(UPDATE_STEPS)]
+    return est, path
+
+
+def _update_ms(loads: list[tuple[float, float]]) -> float:
+    est, path = _updated_estimator(loads)
+    times = [timed(partial(est.update, c, y)) for c, y in path]
+    return 1e3 * float(np.median(times[2:]))
+
+
+def measure_estimator(repeats: int = 10) -> dict[str, float]:
+    """Median ms of the service's paths at N = 10,000 (module docstring)."""
+    est, path = _updated_estimator([])
+    for c, y in path:
+        est.update(c, y)
+    life = float(est.rul()["rul_cycles"]["median"])
+    ref = reference_load(est.model, "delta_sigma_mpa")
+    duty = Duty((DutyBlock(0.3 * life, load=0.8 * ref), DutyBlock(0.2 * life, load=1.2 * ref),
+                 DutyBlock(None, load=ref)), "delta_sigma_mpa")
+    rul_s, forecast_s = [], []
+    for _ in range(repeats):
+        rul_s.append(timed(est.rul))
+        forecast_s.append(timed(partial(est.rul, duty=duty)))
+    check_s = [timed(partial(est.cloud.log_load_factor, est.cycles, est.cycles + 100.0)) for _ in range(200)]
+    usage = [(50.0 + 100.0 * k, 1.0) for k in range(UPDATE_STEPS)]
+    changing = [(50.0 + 100.0 * k, 1.2 if k % 2 else 0.9) for k in range(UPDATE_STEPS)]
+    return {"rul": 1e3 * float(np.median(rul_s)), "forecast": 1e3 * float(np.median(forecast_s)),
+            "update": _update_ms([]), "update_usage": _update_ms(usage), "update_changing": _update_ms(changing),
+            "check": 1e3 * float(np.median(check_s))}
+
+
 def main() -> None:
     print(f"hitting times at N = {N_PARTICLES:,}, median of {REPEATS} calls (target: 3-block duty ≤ 2 × quadrature)")
     for name, (q, d, long) in measure().items():
         print(f"  {name:<20} quadrature {q:7.2f} ms   3-block duty {d:7.2f} ms (× {d / q:4.2f})   "
               f"{MAX_DUTY_BLOCKS:,}-block duty {long:7.2f} ms (× {long / q:4.2f})")
+    e = measure_estimator()
+    print(f"Estimator.rul at N = {UPDATE_N:,}: default duty {e['rul']:7.2f} ms, "
+          f"3-block forecast {e['forecast']:7.2f} ms (× {e['forecast'] / e['rul']:4.2f}; target ≤ 2)")
+    print(f"coupling_aware update at N = {UPDATE_N:,}: no record {e['update']:7.2f} ms, usage reports at the creation "
+          f"load {e['update_usage']:7.2f} ms, a load change in every gap {e['update_changing']:7.2f} ms; the "
+          f"no-record check {1e3 * e['check']:6.1f} µs = {100 * e['check'] / e['update']:5.3f} % of the update "
+          "(target ≤ 10 %)")
 
 
 if __name__ == "__main__":

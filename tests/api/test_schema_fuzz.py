@@ -18,7 +18,9 @@ One check is relaxed for the create operations: JSON Schema cannot say "these
 four probabilities sum to 1" or "this matrix is reciprocal" (or "this fleet has
 at least three usable members"), so a body can match the schema and still be
 rightly refused with 422; nor "this asset exists" for an alert rule, nor "the operator allows
-this host" for a webhook (WEBHOOK_ALLOWED_HOSTS). (Seeds bounded by 2^63 − 1 are also generated just
+this host" for a webhook (WEBHOOK_ALLOWED_HOSTS), nor "exactly one of the two load kinds, and the
+one this component's geometry takes" or "only the last block open-ended" for a load record or a
+forecast's duty (SPEC §7). (Seeds bounded by 2^63 − 1 are also generated just
 past the bound, where JSON Schema's floating-point numbers cannot tell them apart.)
 """
 
@@ -78,7 +80,9 @@ def _one_measurement_per_line(ctx: schemathesis.SerializationContext, value: Any
 
 APP, schema = _load_schema()
 SEMANTIC_BODIES = {("POST", "/v1/systems"), ("POST", "/v1/systems/import"), ("POST", "/v1/assets"),
-                   ("POST", "/v1/fleets/{name}/prior"), ("POST", "/v1/alert-rules"), ("POST", "/v1/webhooks")}
+                   ("POST", "/v1/fleets/{name}/prior"), ("POST", "/v1/alert-rules"), ("POST", "/v1/webhooks"),
+                   ("POST", "/v1/assets/{asset_id}/loads"), ("PATCH", "/v1/assets/{asset_id}/loads/{record_id}"),
+                   ("POST", "/v1/assets/{asset_id}/forecasts")}
 
 
 @pytest.fixture(autouse=True)
