@@ -249,3 +249,33 @@ def test_unknown_record_ids_are_404(client):
     assert_problem(client.delete(f"/v1/assets/{aid}/loads/99"), 404)
     assert_problem(client.patch(f"/v1/assets/{aid}/loads/99", json={"cycles": 5.0}), 404)
     assert_problem(client.patch(f"/v1/assets/{aid}/loads/1", json={}), 422)
+
+
+def test_patch_errors_name_the_field_and_change_nothing(client):
+    aid = _asset(client)
+    _measure(client, aid, READINGS[:3])
+    _loads(client, aid, [_record(500.0), _record(800.0)])
+    first, second = (i["record_id"] for i in client.get(f"/v1/assets/{aid}/loads").json()["items"])
+    before = client.get(f"/v1/assets/{aid}/loads").json()
+    r = client.patch(f"/v1/assets/{aid}/loads/{first}", json={"load": {"delta_p_n": 1000.0}})
+    assert "does not fit" in assert_problem(r, 422, ["body", "load"])["detail"]
+    assert_problem(client.patch(f"/v1/assets/{aid}/loads/{first}", json={"cycles": 800.0}), 409)
+    assert_problem(client.patch(f"/v1/assets/{aid}/loads/{second}", json={"stress_ratio": -0.5}), 422,
+                   ["body", "stress_ratio"])
+    assert client.get(f"/v1/assets/{aid}/loads").json() == before
+
+
+def test_a_stochastic_rul_counts_from_the_clock_too(client):
+    aid = _asset(client, method="pf")
+    _measure(client, aid, READINGS)
+    _loads(client, aid, [_record(1000.0), _record(1200.0)])
+    quad = client.get(f"/v1/assets/{aid}/rul").json()["components"][0]
+    stoch = client.get(f"/v1/assets/{aid}/rul", params={"mode": "stochastic"}).json()["components"][0]
+    assert stoch["as_of_cycles"] == quad["as_of_cycles"] == 1200.0
+    assert stoch["assumed_duty"] == quad["assumed_duty"]
+    assert stoch["rul_cycles"]["median"] == pytest.approx(quad["rul_cycles"]["median"], rel=0.15)
+    forecast = client.post(f"/v1/assets/{aid}/forecasts", json={
+        "future_duty": [{"load": {"delta_sigma_mpa": 1.2 * ACK_DELTA_SIGMA}}], "mode": "stochastic"})
+    assert forecast.status_code == 200, forecast.text
+    assert forecast.json()["components"][0]["rul_cycles"]["median"] == pytest.approx(
+        quad["rul_cycles"]["median"], rel=0.15)
