@@ -7,8 +7,8 @@ generated from ``openapi/openapi.json`` (imported with the first answer read, so
 importing the client stays cheap). A body is a dict, sent as it is, or such a model, of
 which only the fields its caller set are sent. Errors are :class:`ResonanceError` (the
 service's RFC 9457 problem document) and :class:`ResonanceConnectionError` (the service
-out of reach). Retries follow :class:`RetryPolicy`: reads, replays, and measurement posts
-whose measurements all carry a client ``id``.
+out of reach). Retries follow :class:`RetryPolicy`: reads (forecasts too), replays, and
+measurement and load-record posts whose items all carry a client ``id``.
 
 The client imports nothing of the service (no ``app.schemas``, numpy or FastAPI): it can be
 installed and used on its own.

@@ -42,8 +42,11 @@ if TYPE_CHECKING:
     #: a request body: a model of :mod:`app.client.models` (only the fields set are sent) or a mapping (as it is)
     Body: TypeAlias = BaseModel | Mapping[str, Any]
     MeasurementLike: TypeAlias = m.MeasurementIn | Mapping[str, Any]
+    LoadRecordLike: TypeAlias = m.LoadRecordIn | Mapping[str, Any]
+    LoadLike: TypeAlias = m.LoadConfig | Mapping[str, Any]
+    DutyBlockLike: TypeAlias = m.DutyBlockIn | Mapping[str, Any]
 else:  # pydantic is imported with the first answer read, not with the client
-    Body = MeasurementLike = Any
+    Body = MeasurementLike = LoadRecordLike = LoadLike = DutyBlockLike = Any
 
 
 def normalise_url(url: str) -> str:
@@ -88,9 +91,9 @@ class RetryPolicy:
     and after a 503, at most ``retries`` times, waiting ``backoff_s · 2**k`` seconds before
     the k-th retry (capped at ``max_backoff_s``, with up to a quarter of random jitter; a
     503's ``Retry-After`` in seconds is honoured within the cap). Which calls are safe is
-    decided per call: reads, replays, and measurement posts in which every measurement
-    carries a client ``id`` (see docs/client.md). A call that could not even connect sent
-    nothing, so it is retried whatever it is.
+    decided per call: reads (forecasts too), replays, and measurement and load-record posts
+    in which every item carries a client ``id`` (see docs/client.md). A call that could not
+    even connect sent nothing, so it is retried whatever it is.
     """
 
     retries: int = 5
@@ -192,6 +195,25 @@ def measurement_dict(m: MeasurementLike) -> dict[str, Any]:
     if not isinstance(data, dict):
         raise TypeError(f"a measurement is a mapping or a MeasurementIn, not {type(m).__name__}")
     return data
+
+
+def item_dict(item: Any, what: str) -> dict[str, Any]:
+    """One item of a list body (a load record, a duty block, a load) as :func:`dump` sends it:
+    a model with only the fields set, a mapping as it is; anything else is a ``TypeError``."""
+    if not hasattr(item, "model_dump") and not isinstance(item, Mapping):
+        raise TypeError(f"a {what} is a mapping or a model of app.client.models, not {type(item).__name__}")
+    data = dump(item)
+    if not isinstance(data, dict):
+        raise TypeError(f"a {what} is a mapping or a model of app.client.models, not {type(item).__name__}")
+    return data
+
+
+def _floats(values: Iterable[float] | str) -> list[Any]:
+    """Quantiles for a JSON body: a list as given, or ``"0.05,0.5,0.95"`` (as ``read_asset_rul`` takes
+    them) split into numbers (a piece that is not one is a ``ValueError``)."""
+    if isinstance(values, str):
+        return [float(v) for v in values.split(",")]
+    return list(values)
 
 
 def all_have_ids(items: Sequence[Mapping[str, Any]]) -> bool:
@@ -461,6 +483,54 @@ def correct_measurement(asset_id: str, seq: int, value: float | None = None, sig
         body["force"] = True
     return Call("PATCH", f"/v1/assets/{_seg(asset_id)}/measurements/{int(seq)}", model("MeasurementChanged"),
                 json=body)
+
+
+# loads (SPEC §7, docs/duty.md)
+def post_loads(asset_id: str, loads: Iterable[LoadRecordLike]) -> Call[m.LoadsApplied]:
+    # as a measurement post: retried only when every record carries an id. Without one the service
+    # still counts a repeat (same component, cycles and load) as a duplicate, but a record moved by a
+    # PATCH in the meantime would be stored again; with its id it is a duplicate or a 409
+    items = [item_dict(x, "load record") for x in loads]
+    return Call("POST", f"/v1/assets/{_seg(asset_id)}/loads", model("LoadsApplied"),
+                json={"loads": items}, idempotent=all_have_ids(items))
+
+
+def list_loads(asset_id: str, component: str | None = None, limit: int = 100,
+               offset: int = 0) -> Call[m.LoadRecordsPublic]:
+    return Call("GET", f"/v1/assets/{_seg(asset_id)}/loads", model("LoadRecordsPublic"),
+                params={"component": component, **_paging(limit, offset)}, idempotent=True)
+
+
+def patch_load(asset_id: str, record_id: int, cycles: float | None = None, load: LoadLike | None = None,
+               stress_ratio: float | None = None) -> Call[m.LoadsApplied]:
+    if cycles is None and load is None and stress_ratio is None:
+        raise ValueError("a load record's change gives cycles, a load, a stress_ratio or several")
+    body: dict[str, Any] = {}
+    if cycles is not None:
+        body["cycles"] = cycles
+    if load is not None:
+        body["load"] = item_dict(load, "load")
+    if stress_ratio is not None:
+        body["stress_ratio"] = stress_ratio
+    return Call("PATCH", f"/v1/assets/{_seg(asset_id)}/loads/{int(record_id)}", model("LoadsApplied"), json=body)
+
+
+def delete_load(asset_id: str, record_id: int) -> Call[m.LoadsApplied]:
+    return Call("DELETE", f"/v1/assets/{_seg(asset_id)}/loads/{int(record_id)}", model("LoadsApplied"))
+
+
+def post_forecast(asset_id: str, future_duty: Iterable[DutyBlockLike],
+                  quantiles: Iterable[float] | str | None = None, horizon_cycles: float | None = None,
+                  component: str | None = None, mode: str | None = None) -> Call[m.AssetRul]:
+    # only what the caller gave is sent: the service's defaults (quantiles 0.05, 0.5, 0.95;
+    # quadrature) stay the service's. A forecast stores nothing, so a repeat is a read: retried
+    body: dict[str, Any] = {"future_duty": [item_dict(b, "duty block") for b in future_duty]}
+    if quantiles is not None:
+        body["quantiles"] = _floats(quantiles)
+    for name, value in (("horizon_cycles", horizon_cycles), ("component", component), ("mode", mode)):
+        if value is not None:
+            body[name] = value
+    return Call("POST", f"/v1/assets/{_seg(asset_id)}/forecasts", model("AssetRul"), json=body, idempotent=True)
 
 
 # fleets

@@ -245,6 +245,46 @@ class AsyncResonanceClient:
         """
         return AsyncMeasurementSocket(c.ws_url(self.base_url, asset_id), self.api_key, open_timeout)
 
+    # --- loads and forecasts (SPEC §7, docs/duty.md) ---------------------------------------------
+    async def post_loads(self, asset_id: str, loads: Iterable[c.LoadRecordLike]) -> m.LoadsApplied:
+        """``POST …/loads`` (see :meth:`ResonanceClient.post_loads <app.client.ResonanceClient.post_loads>`)."""
+        return await self.send(c.post_loads(asset_id, loads))
+
+    async def list_loads(self, asset_id: str, component: str | None = None, limit: int = 100,
+                         offset: int = 0) -> m.LoadRecordsPublic:
+        return await self.send(c.list_loads(asset_id, component, limit, offset))
+
+    async def iter_loads(self, asset_id: str, component: str | None = None,
+                         page: int = 1000) -> AsyncIterator[m.LoadRecordPublic]:
+        """Every stored load record, page after page, by component and cycles."""
+        offset = 0
+        while True:
+            got = await self.list_loads(asset_id, component, page, offset)
+            for item in got.items:
+                yield item
+            offset += len(got.items)
+            if not got.items or offset >= got.total:
+                return
+
+    async def patch_load(self, asset_id: str, record_id: int, cycles: float | None = None,
+                         load: c.LoadLike | None = None, stress_ratio: float | None = None) -> m.LoadsApplied:
+        """``PATCH …/loads/{record_id}`` with the fields given (at least one). Not retried."""
+        return await self.send(c.patch_load(asset_id, record_id, cycles, load, stress_ratio))
+
+    async def delete_load(self, asset_id: str, record_id: int) -> m.LoadsApplied:
+        """``DELETE …/loads/{record_id}``. Not retried."""
+        return await self.send(c.delete_load(asset_id, record_id))
+
+    async def post_forecast(self, asset_id: str, future_duty: Iterable[c.DutyBlockLike],
+                            quantiles: Iterable[float] | str | None = None, horizon_cycles: float | None = None,
+                            component: str | None = None,
+                            mode: Literal["quadrature", "stochastic"] | None = None) -> m.AssetRul:
+        """``POST …/forecasts``: the RUL under a planned future duty (stores nothing; retried, as a read)."""
+        return await self.send(c.post_forecast(asset_id, future_duty, quantiles, horizon_cycles, component, mode))
+
+    #: :meth:`post_forecast` under a shorter name
+    forecast = post_forecast
+
     # --- fleets ------------------------------------------------------------------------------
     async def fit_fleet_prior(self, name: str, settings: c.Body | None = None, wait: bool = True) -> m.FleetFitPublic:
         """Fit the fleet's prior: the fit (201), or a running one (202) to follow with

@@ -258,6 +258,55 @@ class ResonanceClient:
         """
         return MeasurementSocket(c.ws_url(self.base_url, asset_id), self.api_key, open_timeout)
 
+    # --- loads and forecasts (SPEC §7, docs/duty.md) ---------------------------------------------
+    def post_loads(self, asset_id: str, loads: Iterable[c.LoadRecordLike]) -> m.LoadsApplied:
+        """``POST …/loads``: load records (dicts or ``LoadRecordIn``; at most 5,000), stored all or nothing.
+
+        A record the service holds already (the same ``id`` and content, or without an id the same
+        component, cycles and load) is counted in ``duplicates``; one that came before a component's
+        last reading replays it (``replayed``). Retried after a lost connection or a 503 only when
+        every record carries a client ``id``, as a measurement post.
+        """
+        return self.send(c.post_loads(asset_id, loads))
+
+    def list_loads(self, asset_id: str, component: str | None = None, limit: int = 100,
+                   offset: int = 0) -> m.LoadRecordsPublic:
+        """The stored load records, by component and cycles, each with its ``record_id``."""
+        return self.send(c.list_loads(asset_id, component, limit, offset))
+
+    def iter_loads(self, asset_id: str, component: str | None = None,
+                   page: int = 1000) -> Iterator[m.LoadRecordPublic]:
+        """Every stored load record, page after page, by component and cycles."""
+        offset = 0
+        while True:
+            got = self.list_loads(asset_id, component, page, offset)
+            yield from got.items
+            offset += len(got.items)
+            if not got.items or offset >= got.total:
+                return
+
+    def patch_load(self, asset_id: str, record_id: int, cycles: float | None = None,
+                   load: c.LoadLike | None = None, stress_ratio: float | None = None) -> m.LoadsApplied:
+        """``PATCH …/loads/{record_id}``: the fields given (at least one) replace the stored ones;
+        ``load`` is a dict or a ``LoadConfig``. Not retried."""
+        return self.send(c.patch_load(asset_id, record_id, cycles, load, stress_ratio))
+
+    def delete_load(self, asset_id: str, record_id: int) -> m.LoadsApplied:
+        """``DELETE …/loads/{record_id}``. Not retried (a repeat would be a 404)."""
+        return self.send(c.delete_load(asset_id, record_id))
+
+    def post_forecast(self, asset_id: str, future_duty: Iterable[c.DutyBlockLike],
+                      quantiles: Iterable[float] | str | None = None, horizon_cycles: float | None = None,
+                      component: str | None = None,
+                      mode: Literal["quadrature", "stochastic"] | None = None) -> m.AssetRul:
+        """``POST …/forecasts``: the RUL of :meth:`read_asset_rul` under a planned ``future_duty`` (a list
+        of blocks, dicts or ``DutyBlockIn``), from each component's clock. Stores nothing; only the
+        options given are sent. Retried, as a read."""
+        return self.send(c.post_forecast(asset_id, future_duty, quantiles, horizon_cycles, component, mode))
+
+    #: :meth:`post_forecast` under a shorter name
+    forecast = post_forecast
+
     # --- fleets ------------------------------------------------------------------------------
     def fit_fleet_prior(self, name: str, settings: c.Body | None = None, wait: bool = True) -> m.FleetFitPublic:
         """Fit the fleet's prior: the fit (201), or a running one (202) to follow with

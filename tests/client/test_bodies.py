@@ -120,3 +120,77 @@ def test_the_async_client_sends_the_same_body() -> None:
 
     asyncio.run(run())
     assert capture.bodies == [FROM_FLEET, FROM_FLEET]
+
+
+# --- load records and forecasts (SPEC §7) -----------------------------------------------------------
+
+RECORDS = [{"component": "rotor", "cycles": 20000.0, "load": {"delta_p_n": 13200.0}, "id": "hist-2026-q3"},
+           {"component": "rotor", "cycles": 26000.0, "load": {"delta_p_n": 13200.0}, "stress_ratio": 0.1}]
+DUTY = [{"cycles": 10000.0, "load": {"delta_p_n": 13200.0}},
+        {"spectrum": [{"share": 0.8, "load": {"delta_p_n": 12000.0}},
+                      {"share": 0.2, "load": {"delta_p_n": 15000.0}}]}]
+
+
+def test_typed_load_records_send_what_the_dicts_send() -> None:
+    as_dict = _sent(lambda c: c.post_loads("a", RECORDS))
+    validated = _sent(lambda c: c.post_loads("a", [m.LoadRecordIn.model_validate(r) for r in RECORDS]))
+    built = [m.LoadRecordIn(component="rotor", cycles=20000.0, load=m.LoadConfig(delta_p_n=13200.0), id="hist-2026-q3"),
+             m.LoadRecordIn(component="rotor", cycles=26000.0, load=m.LoadConfig(delta_p_n=13200.0), stress_ratio=0.1)]
+    assert _sent(lambda c: c.post_loads("a", built)) == validated == as_dict == {"loads": RECORDS}
+    # the model's unset fields (the other kind of load, stress_ratio, id) are not sent as nulls
+    assert "delta_sigma_mpa" not in validated["loads"][0]["load"] and "stress_ratio" not in validated["loads"][0]
+    assert "id" not in validated["loads"][1]
+
+
+def test_a_typed_forecast_sends_what_the_dict_sends_and_none_of_the_defaults() -> None:
+    typed = [m.DutyBlockIn.model_validate(b) for b in DUTY]
+    built = [m.DutyBlockIn(cycles=10000.0, load=m.LoadConfig(delta_p_n=13200.0)),
+             m.DutyBlockIn(spectrum=[m.SpectrumEntry(share=0.8, load=m.LoadConfig(delta_p_n=12000.0)),
+                                     m.SpectrumEntry(share=0.2, load=m.LoadConfig(delta_p_n=15000.0))])]
+    as_dict = _sent(lambda c: c.post_forecast("a", DUTY))
+    assert _sent(lambda c: c.post_forecast("a", typed)) == _sent(lambda c: c.forecast("a", built)) == as_dict
+    # ForecastIn's defaults (quantiles 0.05, 0.5, 0.95; mode quadrature) stay the service's
+    assert as_dict == {"future_duty": DUTY}
+    given = _sent(lambda c: c.post_forecast("a", typed, quantiles="0.1,0.9", horizon_cycles=5e4,
+                                            component="rotor", mode="stochastic"))
+    assert given == {"future_duty": DUTY, "quantiles": [0.1, 0.9], "horizon_cycles": 5e4, "component": "rotor",
+                     "mode": "stochastic"}
+    assert _sent(lambda c: c.post_forecast("a", DUTY, quantiles=[0.5]))["quantiles"] == [0.5]
+
+
+def test_a_load_patch_sends_the_fields_given_and_needs_one() -> None:
+    assert _sent(lambda c: c.patch_load("a", 4, cycles=21000.0)) == {"cycles": 21000.0}
+    assert (_sent(lambda c: c.patch_load("a", 4, load=m.LoadConfig(delta_p_n=12600.0), stress_ratio=0.0))
+            == _sent(lambda c: c.patch_load("a", 4, load={"delta_p_n": 12600.0}, stress_ratio=0.0))
+            == {"load": {"delta_p_n": 12600.0}, "stress_ratio": 0.0})
+    with ResonanceClient("http://svc", transport=httpx.MockTransport(Capture())) as client, \
+            pytest.raises(ValueError, match="cycles, a load, a stress_ratio"):
+        client.patch_load("a", 4)
+
+
+def test_a_list_body_item_that_is_neither_a_mapping_nor_a_model_is_refused_before_sending() -> None:
+    capture = Capture()
+    with ResonanceClient("http://svc", transport=httpx.MockTransport(capture)) as client:
+        with pytest.raises(TypeError, match="a duty block is a mapping"):
+            client.post_forecast("a", {"future_duty": DUTY})  # the body, not its list
+        with pytest.raises(TypeError, match="a load record is a mapping"):
+            client.post_loads("a", ["rotor,100,delta_p_n,13200"])
+    assert capture.bodies == []
+
+
+def test_the_async_client_sends_the_same_load_and_forecast_bodies() -> None:
+    capture = Capture({}, 418)
+
+    async def run() -> None:
+        async with AsyncResonanceClient("http://svc", transport=httpx.MockTransport(capture),
+                                        retry=NO_RETRIES) as client:
+            for call in (lambda: client.post_loads("a", [m.LoadRecordIn.model_validate(r) for r in RECORDS]),
+                         lambda: client.forecast("a", [m.DutyBlockIn.model_validate(b) for b in DUTY]),
+                         lambda: client.patch_load("a", 4, load=m.LoadConfig(delta_p_n=12600.0))):
+                try:
+                    await call()
+                except Exception:  # noqa: BLE001 - the 418 is expected
+                    pass
+
+    asyncio.run(run())
+    assert capture.bodies == [{"loads": RECORDS}, {"future_duty": DUTY}, {"load": {"delta_p_n": 12600.0}}]

@@ -32,9 +32,11 @@ PLACEHOLDERS: dict[str, Any] = {
     "webhook_id": "hook-1", "event_id": "ev-1", "seq": 7, "budget": 100, "definition": {"name": "s", "units": []},
     "body": {},
     "xfmv": b"<FM/>", "measurements": [{"component": "c1", "cycles": 1.0, "value": 0.01}],
+    "record_id": 3, "loads": [{"component": "c1", "cycles": 1.0, "load": {"delta_sigma_mpa": 80.0}}],
+    "future_duty": [{"load": {"delta_sigma_mpa": 80.0}}],
 }
 #: optional arguments an operation needs to be valid at all
-EXTRA: dict[str, dict[str, Any]] = {"correct_measurement": {"value": 0.011}}
+EXTRA: dict[str, dict[str, Any]] = {"correct_measurement": {"value": 0.011}, "patch_load": {"cycles": 2.0}}
 
 
 def snake(operation_id: str) -> str:

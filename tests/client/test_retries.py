@@ -103,11 +103,30 @@ def test_measurement_posts_are_retried_only_when_every_measurement_has_an_id() -
         assert len(script.requests) == 1
 
 
+def test_load_posts_are_retried_only_when_every_record_has_an_id_and_forecasts_always() -> None:
+    applied = {"applied": 0, "duplicates": 2, "replayed": [], "state": {"asset_id": "a", "components": []}}
+    records = [{"component": "c1", "cycles": 100.0 * k, "load": {"delta_sigma_mpa": 80.0}, "id": f"l{k}"}
+               for k in (1, 2)]
+    script = Script(httpx.ReadError, (503, UNAVAILABLE), (200, applied))
+    assert _client(script).post_loads("a", records).duplicates == 2
+    assert len(script.requests) == 3
+    for partly in ([{k: v for k, v in r.items() if k != "id"} for r in records],
+                   [records[0], {k: v for k, v in records[1].items() if k != "id"}]):
+        script = Script(httpx.ReadError, (200, applied))
+        with pytest.raises(ResonanceConnectionError):
+            _client(script).post_loads("a", partly)
+        assert len(script.requests) == 1
+    rul = Script((503, UNAVAILABLE), httpx.ReadError, (418, {"title": "t", "status": 418}))
+    with pytest.raises(ResonanceError) as exc:  # a forecast stores nothing: retried as a read
+        _client(rul).post_forecast("a", [{"load": {"delta_sigma_mpa": 80.0}}])
+    assert exc.value.status == 418 and len(rul.requests) == 3
+
+
 def test_deletes_retractions_corrections_and_fits_are_not_retried() -> None:
     calls: list[Callable[[ResonanceClient], object]] = [
         lambda c: c.delete_asset("a"), lambda c: c.delete_system("s"),
         lambda c: c.retract_measurement("a", 1), lambda c: c.correct_measurement("a", 1, value=0.01),
-        lambda c: c.fit_fleet_prior("f"),
+        lambda c: c.fit_fleet_prior("f"), lambda c: c.delete_load("a", 1), lambda c: c.patch_load("a", 1, cycles=5.0),
     ]
     for call in calls:
         script = Script((503, UNAVAILABLE), (200, {}))
