@@ -164,3 +164,44 @@ def write_output(o: Out, data: bytes | str, output: Path | None) -> None:
             output.write_bytes(data)
     except OSError as exc:
         raise UsageError(f"cannot write {output}: {exc.strerror}") from None
+
+
+#: the most blocks of a duty a table's footnote spells out (``--json`` shows them all)
+DUTY_BLOCKS_SHOWN = 4
+
+
+def describe_load(load: Any) -> str:
+    """A load as the API writes it (``{"delta_p_n": 13200.0}``), for a person: ``ΔP 13,200 N``."""
+    data = load.model_dump(exclude_none=True) if hasattr(load, "model_dump") else dict(load or {})
+    parts = []
+    for kind, value in data.items():
+        if kind == "delta_sigma_mpa":
+            parts.append(f"Δσ {num(value)} MPa")
+        elif kind == "delta_p_n":
+            parts.append(f"ΔP {num(value)} N")
+        else:
+            parts.append(f"{kind} {value}")
+    return ", ".join(parts) or "–"
+
+
+def describe_duty(blocks: Sequence[Any]) -> str:
+    """A duty (the ``assumed_duty`` of a RUL answer): ``10,000 cycles at ΔP 13,200 N, then until
+    failure at 80 % ΔP 12,000 N + 20 % ΔP 15,000 N``; after a few blocks, how many there are."""
+    parts = []
+    for b in blocks[:DUTY_BLOCKS_SHOWN]:
+        if b.spectrum:
+            what = " + ".join(f"{e.share * 100:.4g} % {describe_load(e.load)}" for e in b.spectrum)
+        else:
+            what = describe_load(b.load)
+        span = "until failure" if b.cycles is None else f"{num(b.cycles)} cycles"
+        parts.append(f"{span} at {what}")
+    text = ", then ".join(parts)
+    if len(blocks) > DUTY_BLOCKS_SHOWN:
+        text += f", then … ({len(blocks)} blocks in all; --json shows them)"
+    return text
+
+
+def clock_line(state: Any) -> str:
+    """Each component's clock (``as_of_cycles``) from an asset state: ``clock: c1 1,000, c2 800 cycles``."""
+    clocks = [f"{c.id} {num(c.as_of_cycles if c.as_of_cycles is not None else c.cycles)}" for c in state.components]
+    return f"clock (as_of_cycles): {', '.join(clocks)} cycles"

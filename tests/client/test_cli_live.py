@@ -88,6 +88,55 @@ def test_assets_commands_rul_replay_and_json(live: LiveServer, client: Resonance
     assert (code, out.strip()) == (0, f"deleted asset {aid}")
 
 
+def test_loads_commands_and_rul_under_a_planned_duty(live: LiveServer, client: ResonanceClient,
+                                                     tmp_path: Path) -> None:
+    aid = _asset(client, "cli loads")
+    client.post_measurements(aid, [{"component": c, "cycles": x, "value": v} for c, x, v in readings(10)])
+    last = client.read_asset_state(aid).components[0].cycles
+    csv = tmp_path / "loads.csv"
+    csv.write_text("component,cycles,kind,value,stress_ratio,id\n"
+                   f"c1,{last / 2!r},delta_sigma_mpa,90,0.1,hist-1\n"  # before the last reading: a replay
+                   f"c1,{last + 500!r},delta_sigma_mpa,90,,hist-2\n")  # a usage report: the clock moves
+    code, out, err = run(live, "loads", "push", aid, str(csv))
+    assert (code, err) == (0, "")
+    assert out.splitlines() == ["2 applied, 0 duplicates; replayed: c1",
+                                f"clock (as_of_cycles): c1 {last + 500:,.0f} cycles"]
+    code, out, _ = run(live, "loads", "push", aid, str(csv), "--json")  # again: stored, counted as duplicates
+    assert code == 0 and (json.loads(out)["applied"], json.loads(out)["duplicates"]) == (0, 2)
+    code, out, _ = run(live, "loads", "list", aid, "--json")
+    listed = json.loads(out)
+    assert code == 0 and [r["id"] for r in listed["items"]] == ["hist-1", "hist-2"]
+    assert "Δσ 90 MPa" in run(live, "loads", "list", aid, "--component", "c1")[1]
+
+    code, out, _ = run(live, "rul", aid)
+    assert code == 0 and f"{last + 500:,.0f}" in out
+    assert out.splitlines()[-1] == "assumed duty: until failure at Δσ 90 MPa"
+    duty = tmp_path / "duty.json"
+    duty.write_text(json.dumps([{"cycles": 1000, "load": {"delta_sigma_mpa": 80}},
+                                {"spectrum": [{"share": 0.8, "load": {"delta_sigma_mpa": 75}},
+                                              {"share": 0.2, "load": {"delta_sigma_mpa": 90}}]}]))
+    code, out, err = run(live, "rul", aid, "--duty", str(duty), "--json")
+    assert (code, err) == (0, "")
+    forecast = AssetRul.model_validate_json(out)
+    assert forecast == client.post_forecast(aid, json.loads(duty.read_text()))
+    code, out, _ = run(live, "rul", aid, "--duty", str(duty))
+    assert code == 0 and out.splitlines()[-1] == ("assumed duty: 1,000 cycles at Δσ 80 MPa, then until failure at "
+                                                  "80 % Δσ 75 MPa + 20 % Δσ 90 MPa")
+    duty.write_text(json.dumps({"future_duty": [{"load": {"delta_p_n": 1000}}]}))
+    code, out, err = run(live, "rul", aid, "--duty", str(duty))
+    assert (code, out) == (3, "") and "HTTP 422" in err and "does not fit geometry 'infinite_plate'" in err
+
+    bad = tmp_path / "bad.csv"
+    bad.write_text("component,cycles,delta_p_n\nc1,99999,13200\n")
+    code, out, err = run(live, "loads", "push", aid, str(bad))
+    assert (code, out) == (3, "") and "HTTP 422" in err and f"(line 2 of {bad})" in err
+    first = listed["items"][0]["record_id"]
+    code, out, _ = run(live, "loads", "delete", aid, str(first))
+    assert code == 0 and out.splitlines()[0] == f"deleted load record {first} of asset {aid}; replayed: c1"
+    code, _, err = run(live, "loads", "delete", aid, str(first))
+    assert code == 3 and "HTTP 404" in err
+
+
 def test_fleets_commands(live: LiveServer, client: ResonanceClient) -> None:
     """A fleet posted over HTTP is fitted, listed and shown by the command as the API answers."""
     with httpx.Client(base_url=live.url) as http:
