@@ -155,9 +155,10 @@ class WindowFitness:
             np.exp(e, out=e)  # (da/dN)/a per cycle at the current crack
             floor = math.log(MIN_CRACK_M)
             for j, cyc in enumerate(self.back_cycles):
+                back: Array | float = cyc
                 if self.loads:  # the gap back to row j in creation-load cycles, per candidate (SPEC §7.1)
-                    cyc = reference_cycles_between(self.loads, float(self.window[j, 0]), float(self.window[-1, 0]), m)
-                g = rate.log_growth(e * -cyc)  # ln(â_j/a), the closed form run backwards
+                    back = reference_cycles_between(self.loads, float(self.window[j, 0]), float(self.window[-1, 0]), m)
+                g = rate.log_growth(e * -back)  # ln(â_j/a), the closed form run backwards
                 g += log_a
                 np.fmax(g, floor, out=g)
                 np.exp(g, out=g)

@@ -64,10 +64,14 @@ def fresh_estimator(component: Any) -> Estimator:
 
 
 class StoredLoad(Protocol):
-    component_id: str
-    cycles: float
-    kind: str
-    value: float
+    @property
+    def component_id(self) -> str: ...
+    @property
+    def cycles(self) -> float: ...
+    @property
+    def kind(self) -> str: ...
+    @property
+    def value(self) -> float: ...
 
 
 def load_schedule(est: Estimator, records: Iterable[StoredLoad]) -> list[tuple[float, float]]:
