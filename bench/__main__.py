@@ -5,7 +5,7 @@ bench/out/ instead, so the published full report is never replaced by a short on
 Sections run one after another (never in parallel, so timings do not compete): engine speed,
 service speed, session persistence (the log-structured design against a snapshot per write),
 dashboard page loads, worst-case requests, ProgPy side by side, synthetic
-accuracy, real data, fleet learning (leave-one-out), fleet size (synthetic).
+accuracy, real data, fleet learning (leave-one-out), fleet size (synthetic), changing duty.
 """
 
 from __future__ import annotations
@@ -22,12 +22,14 @@ from pathlib import Path
 from bench import report
 from bench.common import DOCS, OUTPUT, REPO, Section, machine_info
 
-SECTIONS = ("engine", "service", "sessions", "dashboard", "worst", "progpy", "synthetic", "real", "fleet", "fleetsize")
+SECTIONS = ("engine", "service", "sessions", "dashboard", "worst", "progpy", "synthetic", "real", "fleet", "fleetsize",
+            "duty")
 
 
 def _load(name: str):
     from bench import (
         dashboard,
+        duty_validation,
         engine_speed,
         fleet_loo,
         fleet_size,
@@ -43,7 +45,7 @@ def _load(name: str):
             "worst": worst_case,
             "progpy": progpy_compare,
             "synthetic": synthetic, "real": real_data, "fleet": fleet_loo,
-            "fleetsize": fleet_size}[name]
+            "fleetsize": fleet_size, "duty": duty_validation}[name]
 
 
 def main(argv: list[str] | None = None) -> int:

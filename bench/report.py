@@ -22,7 +22,7 @@ METHOD_NOTES = """\
 
 * **Code**: `bench/` (one module per section: `engine_speed.py`, `service.py`, `dashboard.py`,
   `progpy_compare.py` with the ProgPy model in `progpy_model.py`, `synthetic.py`, `real_data.py`
-  with the data readers in `datasets.py`, `fleet_loo.py`). Smoke tests: `tests/bench/`.
+  with the data readers in `datasets.py`, `fleet_loo.py`, `duty_validation.py`). Smoke tests: `tests/bench/`.
 * **Timings** are wall-clock (`time.perf_counter`) on a shared machine; the sections run one after
   another. Medians are robust to the occasional slow step; p90/p99 show the tail (for the engine,
   steps with many integration sub-steps or with resampling; for the service, SQLite commits and
@@ -60,7 +60,8 @@ METHOD_NOTES = """\
   checked from the Virkler numbers by `fleet_loo.goal_misses`.
 * **Scale**: the full run uses the repetitions shown in each section; `--quick` uses N = 1,000 for
   the accuracy runs, 5 seeds, 6 Virkler panels and only `pf`/`coupling_aware` on the real data
-  (the fleet section: 8 held-out Virkler panels).
+  (the fleet section: 8 held-out Virkler panels; the changing-duty section: 8 paths, `pf` and
+  `coupling_aware` only).
 """
 
 
