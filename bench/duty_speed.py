@@ -32,7 +32,7 @@ from app.estimation.duty import MAX_DUTY_BLOCKS, Duty, DutyBlock, reference_load
 from app.estimation.duty_rul import hitting_cycles_under_duty
 from app.estimation.paris import ParisModel
 from app.estimation.rul import hitting_cycles_quadrature
-from bench.common import DELTA_SIGMA, plate_model, timed
+from bench.common import DELTA_SIGMA, plate_model, table, timed
 
 N_PARTICLES = 10_000
 REPEATS = 30
@@ -114,6 +114,30 @@ def measure_estimator(repeats: int = 10) -> dict[str, float]:
     return {"rul": 1e3 * float(np.median(rul_s)), "forecast": 1e3 * float(np.median(forecast_s)),
             "update": _update_ms([]), "update_usage": _update_ms(usage), "update_changing": _update_ms(changing),
             "check": 1e3 * float(np.median(check_s))}
+
+
+def report(quick: bool = False) -> tuple[str, list[str]]:
+    """The speed part of the report's Changing duty section: a Markdown table and its summary lines."""
+    repeats = 5 if quick else REPEATS
+    hitting = measure(repeats=repeats)
+    e = measure_estimator(repeats=3 if quick else 10)
+    rows = [[f"hitting time, {name}", f"{q:.2f}", f"{d:.2f}", f"{d / q:.2f}", "≤ 2"]
+            for name, (q, d, _) in hitting.items()]
+    rows.append(["`Estimator.rul` (GET /rul against POST /forecasts)", f"{e['rul']:.2f}", f"{e['forecast']:.2f}",
+                 f"{e['forecast'] / e['rul']:.2f}", "≤ 2"])
+    text = "\n\n".join([
+        f"**Speed** at N = {N_PARTICLES:,} (median ms; `bench/duty_speed.py`): the 3-block duty against the "
+        "constant-load answer.",
+        table(["what", "constant load", "3-block duty", "ratio", "target"], rows),
+        f"One `coupling_aware` update at N = {UPDATE_N:,}: {e['update']:.2f} ms with no load record, "
+        f"{e['update_usage']:.2f} ms with usage reports at the creation load (the same transition, bit for bit), "
+        f"{e['update_changing']:.2f} ms with a load change inside every gap. What the load history adds to an "
+        f"update without a record is the check that its gap runs at the creation load: {1e3 * e['check']:.1f} µs, "
+        f"{100 * e['check'] / e['update']:.3f} % of the update (target ≤ 10 %)."])
+    lines = [f"duty speed {name}: 3-block duty × {d / q:.2f} of the quadrature" for name, (q, d, _) in hitting.items()]
+    lines.append(f"duty speed forecast × {e['forecast'] / e['rul']:.2f} of GET /rul's Estimator.rul; no-record check "
+                 f"{100 * e['check'] / e['update']:.3f} % of an update")
+    return text, lines
 
 
 def main() -> None:

@@ -60,6 +60,7 @@ from app.estimation.config import ModelConfig
 from app.estimation.duty import Duty, DutyBlock, reference_load
 from app.estimation.methods import METHODS as METHOD_CLASSES
 from app.estimation.paris import ParisModel
+from bench import duty_speed
 from bench.common import (
     A0,
     A_CRIT,
@@ -677,9 +678,11 @@ def render(res: dict) -> Section:
 
 
 def run(quick: bool) -> Section:
-    if quick:
-        return render(measure(QUICK_PATHS, QUICK_METHODS))
-    return render(measure(PATHS, METHODS))
+    sec = render(measure(QUICK_PATHS, QUICK_METHODS)) if quick else render(measure(PATHS, METHODS))
+    speed, lines = duty_speed.report(quick)
+    sec.body += "\n\n" + speed
+    sec.summary += lines
+    return sec
 
 
 def main(argv: list[str] | None = None) -> None:
