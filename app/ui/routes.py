@@ -14,18 +14,19 @@ import asyncio
 import json
 from collections.abc import AsyncIterator
 from pathlib import Path
+from typing import Any
 
 from fastapi import APIRouter, FastAPI, HTTPException, Request
 from fastapi.concurrency import run_in_threadpool
 from fastapi.responses import HTMLResponse, RedirectResponse, Response, StreamingResponse
 from fastapi.staticfiles import StaticFiles
-from sqlalchemy import select
-from sqlalchemy.orm import defer
+from sqlalchemy import func, select
+from sqlalchemy.orm import defer, selectinload
 
 from app.api.deps import resolve_tenant
 from app.api.stopping import server_stopping
 from app.config import get_settings
-from app.db.models import Asset, System
+from app.db.models import Asset, LoadRecord, System
 from app.db.session import get_sessionmaker
 from app.services import fleets
 from app.ui import pages
@@ -114,6 +115,31 @@ def _asset_version(tenant: str, asset_id: str) -> int | None:
         return session.scalar(select(Asset.version).where(Asset.id == asset_id, Asset.tenant == tenant))
 
 
+def _asset_duty(tenant: str, asset_id: str) -> str | None:
+    """The asset's duty panels (:func:`pages.duty_panels`), or None when the tenant has no such asset:
+    each component's configuration, its count of load records and its latest
+    :data:`pages.LISTED_LOAD_RECORDS` records, read in one session and rendered after it."""
+    with get_sessionmaker()() as session:
+        asset = session.get(Asset, asset_id, options=[selectinload(Asset.components)])
+        if asset is None or asset.tenant != tenant:
+            return None
+        components = [(c.id, dict(c.model or {})) for c in asset.components]
+        totals = {cid: int(n) for cid, n in session.execute(
+            select(LoadRecord.component_id, func.count()).where(LoadRecord.asset_id == asset_id)
+            .group_by(LoadRecord.component_id)).all()}
+        records: dict[str, list[dict[str, Any]]] = {}
+        for cid, _ in components:
+            if not totals.get(cid):
+                continue
+            rows = session.scalars(
+                select(LoadRecord).where(LoadRecord.asset_id == asset_id, LoadRecord.component_id == cid)
+                .order_by(LoadRecord.cycles.desc()).limit(pages.LISTED_LOAD_RECORDS)).all()
+            records[cid] = [{"record_id": r.id, "id": r.client_id, "cycles": r.cycles, "kind": r.kind,
+                             "value": r.value, "stress_ratio": r.stress_ratio, "received_at": r.received_at}
+                            for r in reversed(rows)]
+    return pages.duty_panels(components, records, totals)
+
+
 def _fleet_known(tenant: str, name: str) -> bool:
     with get_sessionmaker()() as session:
         return fleets.fleet_known(session, tenant, name)
@@ -158,6 +184,19 @@ def asset_page(asset_id: str, request: Request) -> HTMLResponse:
         return _not_found_page("This asset", auth)
     return _html(pages.page("Asset", pages.asset_body(asset_id), kind="asset", auth=auth,
                             attrs={"asset-id": asset_id}))
+
+
+@router.get("/fragments/assets/{asset_id}/duty", response_class=HTMLResponse)
+def asset_duty_fragment(asset_id: str, request: Request) -> HTMLResponse:
+    """Each component's duty panel on the asset page: its what-if form and its latest load records
+    (docs/ui.md). The page fetches it with its key, and again whenever the asset's version changes."""
+    tenant = _tenant_of(request)
+    if tenant is None:
+        tenant = resolve_tenant(None, None)  # 401
+    content = _asset_duty(tenant, asset_id)
+    if content is None:
+        return _html(pages.not_found_body("This asset"), 404)
+    return _html(content)
 
 
 @router.get("/fleets/{name}", response_class=HTMLResponse)

@@ -10,7 +10,7 @@ from html.parser import HTMLParser
 import pytest
 
 from app.ui import routes as ui_routes
-from tests.factories import asset_body, plate_measurements, steam_turbine
+from tests.factories import ACK_DELTA_SIGMA, asset_body, plate_measurements, steam_turbine
 from tests.ui.svg_geometry import check_drawing
 from tests.ui.systems import chain_system, feedwater_train, random_system, star_system
 
@@ -175,6 +175,7 @@ def _ui_answers(client, monkeypatch) -> dict[str, object]:
         "/ui/", f"/ui/systems/{sid}", f"/ui/fragments/systems/{sid}", f"/ui/assets/{asset['id']}",
         "/ui/systems/nope", "/ui/static/ui.js", "/ui/static/ui.css", "/ui/static/favicon.svg")}
     answers["events"] = client.get(f"/ui/assets/{asset['id']}/events")
+    answers["duty"] = client.get(f"/ui/fragments/assets/{asset['id']}/duty")
     return answers
 
 
@@ -209,7 +210,7 @@ class _Markup(HTMLParser):
 def test_the_pages_need_nothing_inline_that_their_policy_refuses(client, monkeypatch):
     answers = _ui_answers(client, monkeypatch)
     pages = [r for name, r in answers.items() if r.headers["content-type"].startswith("text/html")]
-    assert len(pages) == 5 and any("<svg" in r.text for r in pages)  # the FRAM drawing among them
+    assert len(pages) == 6 and any("<svg" in r.text for r in pages)  # the FRAM drawing among them
     for r in pages:
         markup = _Markup()
         markup.feed(r.text)
@@ -217,3 +218,153 @@ def test_the_pages_need_nothing_inline_that_their_policy_refuses(client, monkeyp
     for script in ("ui.js", "fleets.js", "charts.js"):  # nor do the scripts write any into the pages
         text = client.get(f"/ui/static/{script}").text
         assert not re.search(r"style=|<style|\bon[a-z]+=\"|javascript:|\beval\(|new Function", text), script
+
+
+# --- the duty panel of the asset page: the what-if form and the load records (SPEC §7, docs/ui.md) ---
+
+def _post_loads(client, aid: str, records: list[dict], headers=None) -> None:
+    r = client.post(f"/v1/assets/{aid}/loads", json={"loads": records}, headers=headers or {})
+    assert r.status_code == 200, r.text
+
+
+def _record(cycles: float, sigma: float, component: str = "c1", **kw) -> dict:
+    return {"component": component, "cycles": cycles, "load": {"delta_sigma_mpa": sigma}, **kw}
+
+
+class _Duty(HTMLParser):
+    """Per component (``data-duty``): its form's attributes, its load-record rows' cells and its text."""
+
+    def __init__(self) -> None:
+        super().__init__()
+        self.panels: dict[str, dict] = {}
+        self._panel: dict | None = None
+        self._row: list[str] | None = None
+        self._cell: list[str] | None = None
+
+    def handle_starttag(self, tag: str, attrs: list[tuple[str, str | None]]) -> None:
+        a = dict(attrs)
+        if tag == "section" and "data-duty" in a:
+            self._panel = self.panels.setdefault(a["data-duty"] or "", {"form": None, "rows": [], "text": []})
+        elif self._panel is not None and tag == "form":
+            self._panel["form"] = a
+        elif self._panel is not None and tag == "tr" and "data-record" in a:
+            self._row = []
+            self._panel["rows"].append((a["data-record"], self._row))
+        elif self._row is not None and tag == "td":
+            self._cell = []
+
+    def handle_endtag(self, tag: str) -> None:
+        if tag == "td" and self._cell is not None and self._row is not None:
+            self._row.append("".join(self._cell).strip())
+            self._cell = None
+        elif tag == "tr":
+            self._row = None
+        elif tag == "section":
+            self._panel = None
+
+    def handle_data(self, data: str) -> None:
+        if self._cell is not None:
+            self._cell.append(data)
+        if self._panel is not None:
+            self._panel["text"].append(data)
+
+
+def _duty(client, aid: str, headers=None) -> tuple[str, dict[str, dict]]:
+    r = client.get(f"/ui/fragments/assets/{aid}/duty", headers=headers or {})
+    assert r.status_code == 200 and r.headers["content-type"].startswith("text/html"), r.text
+    parsed = _Duty()
+    parsed.feed(r.text)
+    return r.text, parsed.panels
+
+
+def test_the_asset_page_names_its_duty_fragment(client):
+    asset = client.post("/v1/assets", json=asset_body()).json()
+    page = client.get(f"/ui/assets/{asset['id']}").text
+    assert f'data-duty-fragment="/ui/fragments/assets/{asset["id"]}/duty"' in page
+
+
+def test_a_component_without_load_records_offers_a_what_if_at_its_creation_load(client):
+    aid = client.post("/v1/assets", json=asset_body()).json()["id"]
+    html, panels = _duty(client, aid)
+    assert list(panels) == ["c1"]
+    c1 = panels["c1"]
+    assert c1["form"]["data-whatif"] == "c1" and c1["form"]["data-kind"] == "delta_sigma_mpa"
+    assert float(c1["form"]["data-current"]) == ACK_DELTA_SIGMA and "novalidate" in c1["form"]
+    assert 'name="load"' in html and 'name="cycles"' in html and 'data-slot="whatif-result"' in html
+    assert '<label for="whatif-c1-load">stress range Δσ</label>' in html and ">MPa</span>" in html
+    assert [key for key, _ in c1["rows"]] == ["creation"]
+    assert c1["rows"][0][1][:2] == ["0", "75 MPa"]
+    assert "No load records: the creation load holds" in "".join(c1["text"])
+    assert 'data-slot="current-load">75 MPa<' in html
+
+
+def test_a_component_with_load_records_lists_them_escaped_and_forecasts_from_its_latest_load(client):
+    aid = client.post("/v1/assets", json=asset_body(components=["c1", "c2"])).json()["id"]
+    client.post(f"/v1/assets/{aid}/measurements", json={"measurements": plate_measurements(3)})
+    _post_loads(client, aid, [
+        _record(250.0, 82.5, id="<script>alert('x')</script>", stress_ratio=0.1),
+        _record(400.0, 82.5, id="q&a"),  # a usage report: the load already holding
+        _record(300.0, 70.0, component="c2"),
+    ])
+    html, panels = _duty(client, aid)
+    assert "<script>alert" not in html and "&lt;script&gt;alert(&#x27;x&#x27;)&lt;/script&gt;" in html
+    assert "q&amp;a" in html
+    listed = client.get(f"/v1/assets/{aid}/loads").json()["items"]
+    ids = {(i["component"], i["cycles"]): i["record_id"] for i in listed}
+    c1, c2 = panels["c1"], panels["c2"]
+    assert [key for key, _ in c1["rows"]] == ["creation", str(ids["c1", 250.0]), str(ids["c1", 400.0])]
+    creation, first, usage = (cells for _, cells in c1["rows"])
+    assert creation[:2] == ["0", "75 MPa"]
+    assert first[:4] == ["250", "82.5 MPa", "0.1", "<script>alert('x')</script>"]  # as given, once unescaped
+    assert first[4] == str(ids["c1", 250.0]) and first[5].endswith(" UTC")
+    assert usage[:4] == ["400", "82.5 MPa", "–", "q&a"]
+    assert float(c1["form"]["data-current"]) == 82.5  # the what-if returns to the latest load
+    assert "2 records." in "".join(c1["text"])
+    assert [key for key, _ in c2["rows"]] == ["creation", str(ids["c2", 300.0])]
+    assert float(c2["form"]["data-current"]) == 70.0 and c2["rows"][1][1][:2] == ["300", "70 MPa"]
+
+
+def test_the_duty_panel_lists_the_latest_records_of_a_long_history(client):
+    from app.ui.pages import LISTED_LOAD_RECORDS
+
+    aid = client.post("/v1/assets", json=asset_body()).json()["id"]
+    n = LISTED_LOAD_RECORDS + 5
+    _post_loads(client, aid, [_record(100.0 * (i + 1), 75.0 + i) for i in range(n)])
+    html, panels = _duty(client, aid)
+    rows = panels["c1"]["rows"]
+    assert len(rows) == 1 + LISTED_LOAD_RECORDS
+    assert [cells[0] for _, cells in rows[1:]] == [f"{100 * (i + 1):,}" for i in range(5, n)]  # the latest, in order
+    assert f"The {LISTED_LOAD_RECORDS} latest of {n} records" in html
+    assert float(panels["c1"]["form"]["data-current"]) == 75.0 + n - 1
+
+
+def test_a_ct_component_asks_for_a_force_range(client):
+    model = {"geometry": {"type": "ct", "width_m": 0.05, "thickness_m": 0.0125}, "load": {"delta_p_n": 12000},
+             "critical_crack_m": 0.035, "measurement_noise_m": 0.0002,
+             "prior": {"crack_m": {"mean": 0.0125, "sd": 0.0002}, "log10_c": {"mean": -11.3, "sd": 0.2},
+                       "m": {"mean": 3.0, "sd": 0.1}}}
+    r = client.post("/v1/assets", json={"name": "rotor", "components": [
+        {"id": "rotor", "model": model, "estimator": {"method": "pf", "n_particles": 200}}]})
+    assert r.status_code == 201, r.text
+    aid = r.json()["id"]
+    _post_loads(client, aid, [{"component": "rotor", "cycles": 25000, "load": {"delta_p_n": 13200}}])
+    html, panels = _duty(client, aid)
+    assert panels["rotor"]["form"]["data-kind"] == "delta_p_n"
+    assert '<label for="whatif-rotor-load">force range ΔP</label>' in html and ">N</span>" in html
+    assert 'data-slot="current-load">13,200 N<' in html
+    assert [cells[:2] for _, cells in panels["rotor"]["rows"]] == [["0", "12,000 N"], ["25,000", "13,200 N"]]
+
+
+def test_the_duty_fragment_is_the_tenants_own(keyed_client):
+    c = keyed_client
+    aid = c.post("/v1/assets", json=asset_body(), headers=KEY).json()["id"]
+    _post_loads(c, aid, [_record(50.0, 80.0, id="acme-record")], headers=KEY)
+    assert c.get(f"/ui/fragments/assets/{aid}/duty").status_code == 401
+    assert c.get(f"/ui/fragments/assets/{aid}/duty", headers={"X-API-Key": "wrong"}).status_code == 401
+    other = c.get(f"/ui/fragments/assets/{aid}/duty", headers=OTHER)
+    assert other.status_code == 404 and "data-not-found" in other.text and "acme-record" not in other.text
+    html, panels = _duty(c, aid, KEY)
+    assert "acme-record" in html and list(panels) == ["c1"]
+    shell = c.get(f"/ui/assets/{aid}")  # no key: a shell naming the fragment, with no data of the tenant
+    assert shell.status_code == 200 and "data-duty-fragment=" in shell.text and "acme-record" not in shell.text
+    assert c.get("/ui/fragments/assets/nope/duty", headers=KEY).status_code == 404
