@@ -1,6 +1,8 @@
 /* Small inline-SVG charts for the Resonance dashboard (no library, no build step).
  * Charts.xy(spec) returns an <svg> string: axes with units, grid, and layers
- * (band, line, points, hline, bars), each carrying its data-series attribute. */
+ * (band, line, step, points, hline, vline, bars), each carrying its data-series attribute.
+ * Two charts of one width with the same x.min and x.max share their x axis exactly
+ * (the margins are fixed), so one can stand under the other. */
 (function () {
   "use strict";
 
@@ -56,7 +58,9 @@
       (L.upper || []).forEach(function (p) { xs.push(p[0]); ys.push(p[1]); });
       (L.lower || []).forEach(function (p) { xs.push(p[0]); ys.push(p[1]); });
       (L.bars || []).forEach(function (b) { xs.push(b[0], b[1]); ys.push(b[2], 0); });
+      if (L.type === "step" && L.to !== undefined) xs.push(L.to);
       if (L.type === "hline" && spec.y.includeLines !== false) ys.push(L.y);
+      if (L.type === "vline") xs.push(L.x);
     });
     var xe = extent(xs, 0.02), ye = extent(ys, 0.06);
     if (spec.x.min !== undefined) xe[0] = spec.x.min;
@@ -90,6 +94,19 @@
         var dl = L.points.length ? "M" + L.points.map(pt).join(" L") : "";
         out.push('<path' + s + ' d="' + dl + '" fill="none" stroke="' + (L.stroke || "#1f5fa8") + '" stroke-width="' +
                  (L.width || 2) + '"' + (L.dash ? ' stroke-dasharray="' + L.dash + '"' : "") + "/>");
+      } else if (L.type === "step") {
+        /* a piecewise-constant function: each [x, y] holds from x to the next point's x (the last to L.to) */
+        var ds = "";
+        L.points.forEach(function (p, i) {
+          ds += (i ? " H" + X(p[0]).toFixed(1) + " V" : "M" + X(p[0]).toFixed(1) + ",") + Y(p[1]).toFixed(1);
+        });
+        if (ds && L.to !== undefined) ds += " H" + X(L.to).toFixed(1);
+        out.push('<path' + s + ' d="' + ds + '" fill="none" stroke="' + (L.stroke || "#1f5fa8") + '" stroke-width="' +
+                 (L.width || 2) + '"/>');
+      } else if (L.type === "vline") {
+        out.push('<line' + s + ' x1="' + X(L.x).toFixed(1) + '" x2="' + X(L.x).toFixed(1) + '" y1="' + m.t + '" y2="' + (m.t + ph) +
+                 '" stroke="' + (L.stroke || "#5b6670") + '" stroke-width="1.2" stroke-dasharray="3 3"><title>' +
+                 esc(L.tip || L.label || fmt(L.x)) + "</title></line>");
       } else if (L.type === "points") {
         out.push("<g" + s + ' fill="' + (L.fill || "#111") + '">');
         L.points.forEach(function (p, i) {
@@ -116,6 +133,11 @@
       if (L.type === "hline" && L.label) {
         out.push('<text x="' + (m.l + pw - 4) + '" y="' + (Y(L.y) - 5).toFixed(1) + '" text-anchor="end" fill="' +
                  (L.stroke || "#b3261e") + '">' + esc(L.label) + "</text>");
+      }
+      if (L.type === "vline" && L.label) {  /* in the top margin, clear of the data; left of the line in the right half */
+        var right = X(L.x) > m.l + pw / 2;
+        out.push('<text x="' + (X(L.x) + (right ? -3 : 3)).toFixed(1) + '" y="' + (m.t - 3) + '" text-anchor="' +
+                 (right ? "end" : "start") + '" fill="' + (L.stroke || "#5b6670") + '">' + esc(L.label) + "</text>");
       }
     });
     out.push('<g class="axis"><path d="M' + m.l + "," + m.t + " V" + (m.t + ph) + " H" + (m.l + pw) + '" fill="none"/>');

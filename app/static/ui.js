@@ -406,8 +406,10 @@
         return '<section class="component" data-component="' + esc(c.id) + '"><h2>Component ' + esc(c.id) +
           (c.unit_id ? ' <span class="muted">(unit ' + esc(c.unit_id) + ")</span>" : "") + ' <span class="muted">· ' + esc(c.method) + ", " +
           c.n_particles + ' particles</span></h2>' + componentSettings(c) + '<div class="summary"></div><div class="charts">' +
-          '<div class="chart" data-slot="crack"></div><div class="chart" data-slot="rul"></div>' +
-          '<div class="chart" data-slot="reliability"></div></div><h3>Parameter and disturbance posteriors</h3>' +
+          '<div class="chart stack" data-slot="crack-stack"><div data-slot="crack"></div><div data-slot="loads"></div>' +
+          '<div data-slot="crack-table"></div><div data-slot="loads-table"></div></div><div class="chart" data-slot="rul"></div>' +
+          '<div class="chart" data-slot="reliability"></div></div><div data-slot="duty"></div>' +
+          '<h3>Parameter and disturbance posteriors</h3>' +
           '<div class="params"><div class="chart" data-slot="post-table"></div><div class="chart" data-slot="log10_c"></div>' +
           '<div class="chart" data-slot="m"></div><div class="chart" data-slot="u"></div></div></section>';
       }).join("");
@@ -437,12 +439,14 @@
     st.loading = true;
     var base = "/v1/assets/" + encodeURIComponent(id);
     loadAlerts("asset-alerts", id);
+    var duty = document.getElementById("asset").dataset.dutyFragment;
     return Promise.all([
       getAll(base + "/history"), getAll(base + "/measurements"),
-      api(base + "/rul?quantiles=0.05,0.5,0.95"), api(base + "/state")
+      api(base + "/rul?quantiles=" + QUANTILES.join(",")), api(base + "/state"), getAll(base + "/loads"), api(duty)
     ]).then(function (r) {
       if (r.some(function (x) { return x.status === 404; })) { notFound("This asset"); return; }
-      drawAsset(st.asset, r[0].data.items, r[1].data.items, r[2].data, r[3].data);
+      drawAsset(st.asset, r[0].data.items, r[1].data.items, r[2].data, r[3].data, r[4].ok ? r[4].data.items : [],
+                r[5].ok ? r[5].data : null);
     }).finally(function () {
       st.loading = false;
       if (st.again) { st.again = false; return refresh(id, st); }
@@ -527,7 +531,9 @@
     window.addEventListener("beforeunload", function () { es.close(); });
   }
 
-  function drawAsset(asset, history, measurements, rul, state) {
+  function drawAsset(asset, history, measurements, rul, state, loads, duty) {
+    var panels = null;
+    if (duty) { panels = document.createElement("template"); panels.innerHTML = duty; }
     var sysBox = document.getElementById("system-rul");
     if (asset.components.length > 1 && rul && rul.system) {
       var s = rul.system;
@@ -541,9 +547,18 @@
       var meas = measurements.filter(function (m) { return m.component === c.id; });
       var cs = state.components.filter(function (x) { return x.id === c.id; })[0];
       var cr = rul.components.filter(function (x) { return x.id === c.id; })[0];
+      var recs = loads.filter(function (x) { return x.component === c.id; });
       var crit = c.model && c.model.critical_crack_m ? c.model.critical_crack_m : (cs ? cs.crack_m.mean + cs.margin_m.mean : null);
+      var clock = cs ? clockOf(cs) : null;
+      /* the crack chart and the load history under it share one cycle axis, from 0 to the clock or the last reading */
+      var top = clock || 0;
+      hist.concat(meas, recs).forEach(function (x) { top = Math.max(top, x.cycles); });
+      var axis = { min: 0, max: top > 0 ? top * 1.02 : 1 };
+      currentRul[c.id] = cr;
       drawSummary(sec.querySelector(".summary"), cs, cr, crit);
-      drawCrack(sec.querySelector('[data-slot="crack"]'), c, hist, meas, cs, crit);
+      drawCrack(sec, c, hist, meas, cs, crit, axis);
+      drawLoads(sec, c, recs, clock, axis);
+      if (panels) placeDuty(sec, asset.id, c.id, panels);
       drawRul(sec.querySelector('[data-slot="rul"]'), c, cr);
       drawReliability(sec.querySelector('[data-slot="reliability"]'), c, cr);
       drawPosteriors(sec, c, hist, cs);
@@ -553,13 +568,16 @@
   function drawSummary(box, cs, cr, crit) {
     if (!cs) return;
     var q = cr ? cr.rul_cycles.quantiles : {};
-    box.innerHTML = '<p class="card">at <strong>' + cyc(cs.cycles) + " cycles</strong>: crack " + mm(cs.crack_m.mean) + " (95 %: " +
+    box.innerHTML = '<p class="card">last reading at <strong>' + cyc(cs.cycles) + " cycles</strong>: crack " + mm(cs.crack_m.mean) + " (95 %: " +
       mm(cs.crack_m.q025) + " – " + mm(cs.crack_m.q975) + "), critical " + mm(crit) + ", margin " + mm(cs.margin_m.mean) +
-      (cr ? "; RUL median <strong>" + cyc(cr.rul_cycles.median) + " cycles</strong>, 90 % interval " + cyc(q["0.05"]) + " – " + cyc(q["0.95"]) : "") +
+      '; clock <strong data-slot="clock">' + cyc(clockOf(cs)) + " cycles</strong>" +
+      (cr ? ": RUL median <strong>" + cyc(cr.rul_cycles.median) + " cycles</strong>, 90 % interval " + cyc(q["0.05"]) + " – " + cyc(q["0.95"]) +
+        (cr.assumed_duty ? ', <span data-slot="assumed-duty">' + esc(dutyWords(cr.assumed_duty)) + "</span>" : "") : "") +
       (cs.outside_validity ? ' <span class="risk-high">outside the geometry\'s validity range</span>' : "") + "</p>";
   }
 
-  function drawCrack(box, c, hist, meas, cs, crit) {
+  function drawCrack(sec, c, hist, meas, cs, crit, axis) {
+    var box = sec.querySelector('[data-slot="crack"]'), tableBox = sec.querySelector('[data-slot="crack-table"]');
     var mean = hist.map(function (h) { return [h.cycles, h.crack_m.mean * 1000]; });
     var up = hist.map(function (h) { return [h.cycles, h.crack_m.q975 * 1000]; });
     var lo = hist.map(function (h) { return [h.cycles, h.crack_m.q025 * 1000]; });
@@ -572,15 +590,17 @@
         tip: function (p, i) { return "measured " + p[1].toFixed(3) + " mm at " + cyc(p[0]) + " cycles" + (meas[i].treatment !== "normal" ? " (" + meas[i].treatment + ")" : ""); } }
     ];
     if (crit != null) layers.push({ type: "hline", series: "critical-length", y: crit * 1000, label: "critical a_c = " + (crit * 1000).toFixed(2) + " mm" });
+    if (cs && clockOf(cs) > cs.cycles) layers.push({ type: "vline", series: "clock", x: clockOf(cs), tip: "clock " + cyc(clockOf(cs)) + " cycles" });
     var alt = "Crack length against load cycles for component " + c.id + ": " + meas.length + " measurements" +
       (cs ? ", posterior mean now " + mm(cs.crack_m.mean) + " at " + cyc(cs.cycles) + " cycles" : "") +
       (crit != null ? ", critical length " + mm(crit) : "") + ".";
     box.innerHTML = "<h3>Crack length vs cycles</h3>" + C.xy({
-      id: "crack-" + c.id, chart: "crack", alt: alt, x: { label: "load cycles N (cycles)", min: 0 }, y: { label: "crack length a (mm)" },
+      id: "crack-" + c.id, chart: "crack", alt: alt, x: { label: "load cycles N (cycles)", min: axis.min, max: axis.max }, y: { label: "crack length a (mm)" },
       layers: layers, legend: [
         { kind: "line", color: "#1f5fa8", label: "posterior mean" }, { kind: "band", label: "95 % credible band" },
         { kind: "point", label: "measurements" }, { kind: "line", color: "#b3261e", dash: "6 4", label: "critical length" }]
-    }) + C.table("Data table (" + hist.length + " posterior rows, " + meas.length + " measurements)",
+    });
+    tableBox.innerHTML = C.table("Data table (" + hist.length + " posterior rows, " + meas.length + " measurements)",
       ["cycles", "measured (mm)", "posterior mean (mm)", "2.5 % (mm)", "97.5 % (mm)"],
       hist.map(function (h) {
         var m = meas.filter(function (x) { return x.cycles === h.cycles; })[0];
@@ -650,6 +670,159 @@
       layers: [{ type: "band", series: "u-band-95", upper: withSe.map(function (h) { return [h.cycles, h.disturbance.u + 1.96 * h.disturbance.se]; }),
                  lower: withSe.map(function (h) { return [h.cycles, h.disturbance.u - 1.96 * h.disturbance.se]; }) },
                { type: "line", series: "u-mean", points: upts, stroke: "#7b3fa0" }]
+    });
+  }
+
+  /* ---------- the duty: loads, the clock, the what-if forecast (SPEC §7, docs/duty.md) ---------- */
+  var QUANTILES = [0.05, 0.5, 0.95];
+  var LOAD_KINDS = {
+    delta_p_n: { symbol: "ΔP", unit: "N", what: "force range" },
+    delta_sigma_mpa: { symbol: "Δσ", unit: "MPa", what: "stress range" }
+  };
+  /* each component's RUL as the page shows it now, beside which a forecast is shown */
+  var currentRul = {};
+
+  function clockOf(cs) { return cs.as_of_cycles != null ? cs.as_of_cycles : cs.cycles; }
+
+  /* {kind: value} → [kind, value], or null */
+  function loadOf(obj) {
+    for (var k in obj || {}) if (LOAD_KINDS[k] && obj[k] != null) return [k, +obj[k]];
+    return null;
+  }
+  function loadText(l) { return l ? fmt(l[1]) + " " + LOAD_KINDS[l[0]].unit : "–"; }
+  function share(s) { return (Math.round(s * 1000) / 10) + " %"; }
+
+  /* a duty (assumed_duty's blocks) in words: "assumes 5,000 cycles at 15,000 N, then 13,200 N until failure" */
+  function dutyWords(blocks) {
+    if (!blocks || !blocks.length) return "";
+    return "assumes " + blocks.map(function (b, i) {
+      var what = b.spectrum ? "a spectrum of " + b.spectrum.map(function (e) { return share(e.share) + " at " + loadText(loadOf(e.load)); }).join(" and ")
+        : loadText(loadOf(b.load));
+      if (b.cycles == null) return what + " until failure";
+      return cyc(b.cycles) + " cycles at " + what + (i === blocks.length - 1 ? ", then nothing (what survives is censored)" : "");
+    }).join(", then ");
+  }
+
+  /* a load in another kind of the same mt geometry (ΔP = Δσ·B·W, docs/duty.md); null when there is no B·W */
+  function inKind(l, kind, geometry) {
+    if (!l) return null;
+    if (l[0] === kind) return l[1];
+    var bw = (geometry.width_m || 0) * (geometry.thickness_m || 0);
+    if (!bw) return null;
+    return kind === "delta_p_n" ? l[1] * 1e6 * bw : l[1] / (1e6 * bw);
+  }
+
+  /* the load history as a step plot under the crack chart: the creation load from cycle 0, each record's
+   * load from its cycles on, to the clock (a usage record, at the load already holding, is a point only) */
+  function drawLoads(sec, c, recs, clock, axis) {
+    var box = sec.querySelector('[data-slot="loads"]'), tableBox = sec.querySelector('[data-slot="loads-table"]');
+    var model = c.model || {}, start = loadOf(model.load);
+    if (!start) { box.innerHTML = ""; tableBox.innerHTML = ""; return; }
+    var kind = start[0], k = LOAD_KINDS[kind], geometry = model.geometry || {};
+    var steps = [[0, start[1]]], pts = [], shown = [];
+    recs.slice().sort(function (a, b) { return a.cycles - b.cycles; }).forEach(function (r) {
+      var v = inKind(loadOf(r.load), kind, geometry);
+      if (v == null) return;
+      pts.push([r.cycles, v]);
+      shown.push(r);
+      var last = steps[steps.length - 1];
+      if (r.cycles === last[0]) last[1] = v;  /* a record at cycle 0 replaces the creation load */
+      else if (v !== last[1]) steps.push([r.cycles, v]);
+    });
+    var end = Math.max(clock || 0, steps[steps.length - 1][0]);
+    var segs = steps.map(function (p, i) { return [p[0], i + 1 < steps.length ? steps[i + 1][0] : end, p[1]]; });
+    var said = segs.slice(0, 6).map(function (g) { return fmt(g[2]) + " " + k.unit + " from " + cyc(g[0]) + " cycles"; }).join(", ");
+    var alt = "Load history of component " + c.id + ": " + said + (segs.length > 6 ? " and " + (segs.length - 6) + " more changes" : "") +
+      ", to the clock at " + cyc(end) + " cycles; " + recs.length + (recs.length === 1 ? " load record." : " load records.");
+    var layers = [{ type: "step", series: "load-history", points: steps, to: end, stroke: "#8a4b08" },
+      { type: "points", series: "load-records", points: pts, r: 2.8, fill: "#8a4b08",
+        tip: function (p, i) {
+          var r = shown[i];
+          return "record " + r.record_id + (r.id != null ? " (" + r.id + ")" : "") + ": from " + cyc(r.cycles) + " cycles at " + loadText(loadOf(r.load));
+        } }];
+    if (clock != null) layers.push({ type: "vline", series: "clock", x: clock, label: "clock " + cyc(clock), tip: "clock " + cyc(clock) + " cycles" });
+    box.innerHTML = '<h3 class="sub">Load history</h3>' + C.xy({
+      id: "loads-" + c.id, chart: "load-history", height: 170, alt: alt,
+      x: { label: "load cycles N (cycles)", min: axis.min, max: axis.max }, y: { label: k.what + " " + k.symbol + " (" + k.unit + ")", ticks: 3 },
+      layers: layers
+    });
+    tableBox.innerHTML = C.table("Load history table (" + segs.length + (segs.length === 1 ? " step" : " steps") + ")",
+      ["from (cycles)", "to (cycles)", k.symbol + " (" + k.unit + ")"], segs);
+  }
+
+  /* the component's duty panel from the server's fragment: placed once, then on every refresh only its
+   * records and current load are swapped, so what the user typed and the forecast shown stay */
+  function placeDuty(sec, assetId, cid, panels) {
+    var slot = sec.querySelector('[data-slot="duty"]');
+    var fresh = panels.content.querySelector('[data-duty="' + CSS.escape(cid) + '"]');
+    if (!slot || !fresh) return;
+    var held = slot.querySelector("[data-duty]"), form = held && held.querySelector("form[data-whatif]");
+    var next = fresh.querySelector("form[data-whatif]");
+    if (form && next && form.dataset.kind === next.dataset.kind) {
+      held.querySelector('[data-slot="load-records"]').replaceWith(fresh.querySelector('[data-slot="load-records"]'));
+      held.querySelector('[data-slot="current-load"]').replaceWith(fresh.querySelector('[data-slot="current-load"]'));
+      form.dataset.current = next.dataset.current;
+      var result = held.querySelector('[data-slot="whatif-result"]');
+      if (result.querySelector("table") && !result.querySelector('[data-slot="whatif-stale"]')) {
+        result.insertAdjacentHTML("beforeend", '<p class="muted" data-slot="whatif-stale">The asset has changed since this forecast: forecast again.</p>');
+      }
+      return;
+    }
+    slot.innerHTML = "";
+    slot.appendChild(fresh);
+    if (next) wireWhatIf(next, assetId, cid);
+  }
+
+  function rulCells(b, change) {
+    var q = b.rul_cycles.quantiles, med = b.rul_cycles.median;
+    return '<td class="num" data-label="median RUL (cycles)">' + (med == null ? "beyond the horizon" : cyc(med)) +
+      (change ? '<span class="change" data-slot="whatif-change">' + change + "</span>" : "") + '</td><td class="num" data-label="90 % interval (cycles)">' +
+      cyc(q["0.05"]) + " – " + (q["0.95"] == null ? "beyond the horizon" : cyc(q["0.95"])) + "</td>";
+  }
+
+  /* the forecast beside the RUL now: median and 90 % interval, the change in the median under it */
+  function whatIfTable(now, fc) {
+    var change = "";
+    if (now && now.rul_cycles.median != null && fc.rul_cycles.median != null) {
+      var d = fc.rul_cycles.median - now.rul_cycles.median, sign = d >= 0 ? "+" : "−";
+      change = sign + cyc(Math.abs(d)) + (now.rul_cycles.median > 0 ? " (" + sign + (Math.abs(d) / now.rul_cycles.median * 100).toFixed(1) + " %)" : "");
+    }
+    return '<div class="scroll"><table class="data" data-table="whatif"><thead><tr><th scope="col">duty</th>' +
+      '<th class="num" scope="col">median RUL (cycles)</th><th class="num" scope="col">90 % interval (cycles)</th></tr></thead><tbody>' +
+      (now ? '<tr data-row="current"><th scope="row">now <span class="muted">' + esc(dutyWords(now.assumed_duty)) + "</span></th>" + rulCells(now) + "</tr>" : "") +
+      '<tr data-row="forecast"><th scope="row">what-if <span class="muted">' + esc(dutyWords(fc.assumed_duty)) + "</span></th>" +
+      rulCells(fc, change) + "</tr></tbody></table></div>" +
+      '<p class="muted">Counted from the clock, ' + cyc(fc.as_of_cycles) + " cycles; nothing is stored.</p>";
+  }
+
+  /* the what-if form: a load (and optionally its cycles, then back to the current load) POSTed as a forecast */
+  function wireWhatIf(form, assetId, cid) {
+    var result = form.parentNode.querySelector('[data-slot="whatif-result"]');
+    var button = form.querySelector('button[type="submit"]');
+    function number(v) { return v === "" ? null : Number(v); }  /* what the user typed; the server judges it */
+    form.addEventListener("submit", function (ev) {
+      ev.preventDefault();
+      var kind = form.dataset.kind, load = {}, back = {};
+      load[kind] = number(form.elements.load.value);
+      back[kind] = number(form.dataset.current || "");
+      var n = form.elements.cycles.value.trim();
+      var duty = n === "" ? [{ load: load }] : [{ cycles: number(n), load: load }, { load: back }];
+      button.disabled = true;
+      result.innerHTML = '<p class="status">Forecasting…</p>';
+      api("/v1/assets/" + encodeURIComponent(assetId) + "/forecasts", {
+        method: "POST", headers: { "Content-Type": "application/json" },
+        body: JSON.stringify({ future_duty: duty, component: cid, quantiles: QUANTILES })
+      }).then(function (r) {
+        if (r.status === 404) { notFound("This asset"); return; }
+        if (!r.ok) {
+          result.innerHTML = '<p class="error" role="alert" data-slot="whatif-error">' + esc(problem(r)) + "</p>";
+          return;
+        }
+        var fc = r.data.components.filter(function (x) { return x.id === cid; })[0];
+        result.innerHTML = fc ? whatIfTable(currentRul[cid], fc) : "";
+      }).catch(function (e) {
+        result.innerHTML = '<p class="error" role="alert" data-slot="whatif-error">The forecast failed: ' + esc(e.message || e) + "</p>";
+      }).finally(function () { button.disabled = false; });
     });
   }
 

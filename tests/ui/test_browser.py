@@ -458,3 +458,147 @@ def test_the_asset_page_lists_its_open_alert_and_who_acknowledged_it(browser, li
     finally:
         assert live_server.request("DELETE", f"/v1/alert-rules/{rule['id']}")[0] == 204
         _delete_assets(browser, live_server, [aid])
+
+
+WHATIF = "document.querySelector('form[data-whatif=\"rotor\"]')"
+SUMMARY = 'section[data-component="rotor"] .summary'
+
+
+def _shot(driver, name: str, width: int) -> Any:
+    """The whole page at ``width`` px as ``var/screenshots/<name>.png``; the window is 1280 × 1000 again after."""
+    from tests.ui.conftest import SCREENSHOTS
+
+    driver.set_window_size(width, 1000)
+    height = driver.execute_script("return Math.max(document.documentElement.scrollHeight, 700)")
+    driver.set_window_size(width, min(int(height) + 40, 6000))
+    driver.execute_script("window.scrollTo(0, 0)")
+    path = SCREENSHOTS / f"{name}.png"
+    driver.save_screenshot(str(path))
+    return path
+
+
+def test_the_asset_page_plots_the_load_history_and_forecasts_a_what_if(browser, live_server, seeded):
+    """The rotor of docs/duty.md: 12 kN from creation, 13.2 kN from 25,000 cycles, a usage report at 30,000."""
+    aid = live_server.post("/v1/assets", rotor_asset(seeded["turbine"], "what-if rotor"))["id"]
+    try:
+        post_readings(live_server, aid, READINGS)
+        live_server.post(f"/v1/assets/{aid}/loads", {"loads": [
+            {"component": "rotor", "cycles": 25000, "load": {"delta_p_n": 13200}, "id": "hist-<q3>"},
+            {"component": "rotor", "cycles": 30000, "load": {"delta_p_n": 13200}, "id": "hist-q4"}]})
+        rul = live_server.request("GET", f"/v1/assets/{aid}/rul?quantiles=0.05,0.5,0.95")[1]["components"][0]
+        assert rul["as_of_cycles"] == 30000.0
+        load(browser, f"{live_server.url}/ui/assets/{aid}")
+        wait_for(browser, f"{WHATIF} && document.querySelector('[data-chart=\"load-history\"]')",
+                 message="the load history and the what-if form")
+        wait_for(browser, "document.querySelector('#live-status.live')", message="the live connection")
+
+        # the step plot: 12 kN from 0, one step up at 25,000, on to the clock; both records as points
+        step = browser.execute_script(
+            "return document.querySelector('[data-chart=\"load-history\"] [data-series=\"load-history\"]')"
+            ".getAttribute('d')")
+        assert step.startswith("M") and step.count(" V") == 1 and step.count(" H") == 2, step
+        tips = browser.execute_script("return [...document.querySelectorAll('[data-series=\"load-records\"] title')]"
+                                      ".map(t => t.textContent)")
+        assert tips == ["record 1 (hist-<q3>): from 25,000 cycles at 13,200 N",
+                        "record 2 (hist-q4): from 30,000 cycles at 13,200 N"], tips
+        # it stands under the crack chart on the same cycle axis: the same plot area, the same ticks
+        axes = browser.execute_script("""
+            return ['crack', 'load-history'].map(name => {
+              const svg = document.querySelector(`[data-chart="${name}"]`);
+              const b = svg.querySelector('.axis path').getBoundingClientRect();
+              const ticks = [...svg.querySelectorAll('.axis text[text-anchor="middle"]')]
+                .filter(t => !t.classList.contains('axis-label')).map(t => t.textContent);
+              return [b.left, b.right, b.top, ticks];
+            });""")
+        (crack_l, crack_r, crack_top, crack_ticks), (load_l, load_r, load_top, load_ticks) = axes
+        assert abs(crack_l - load_l) < 1 and abs(crack_r - load_r) < 1 and load_top > crack_top
+        assert crack_ticks == load_ticks and "30,000" in load_ticks
+        clock_line = "document.querySelector('[data-chart=\"crack\"] [data-series=\"clock\"]')"
+        assert browser.execute_script(f"return !!{clock_line}"), "the clock, past the last reading, on the crack chart"
+
+        # the clock beside the last reading, and the duty the RUL assumed, in words
+        summary = browser.find_element("css selector", SUMMARY).text
+        assert "last reading at 25,000 cycles" in summary and "clock 30,000 cycles" in summary, summary
+        duty = browser.find_element("css selector", '[data-slot="assumed-duty"]').text
+        assert duty == "assumes 13,200 N until failure"
+        rows = browser.execute_script("return [...document.querySelectorAll('[data-table=\"load-records\"] tbody tr')]"
+                                      ".map(r => r.dataset.record)")
+        assert rows == ["creation", "1", "2"]
+
+        # what if: 5,000 cycles at 15 kN, then back to 13.2 kN
+        browser.find_element("id", "whatif-rotor-load").send_keys("15000")
+        browser.find_element("id", "whatif-rotor-cycles").send_keys("5000")
+        browser.find_element("css selector", 'form[data-whatif="rotor"] button[type="submit"]').click()
+        wait_for(browser, "document.querySelector('[data-table=\"whatif\"] [data-row=\"forecast\"]')",
+                 message="the forecast")
+        status, expected = live_server.request("POST", f"/v1/assets/{aid}/forecasts", {
+            "component": "rotor", "quantiles": [0.05, 0.5, 0.95],
+            "future_duty": [{"cycles": 5000, "load": {"delta_p_n": 15000}}, {"load": {"delta_p_n": 13200}}]})
+        assert status == 200, expected
+        fc = expected["components"][0]
+        cells = browser.execute_script("""
+            return Object.fromEntries([...document.querySelectorAll('[data-table="whatif"] tbody tr')]
+              .map(r => [r.dataset.row, [...r.cells].map(c => c.textContent)]));""")
+
+        def shown(block: dict) -> list[str]:
+            q = block["rul_cycles"]["quantiles"]
+            return [f"{round(block['rul_cycles']['median']):,}", f"{round(q['0.05']):,} – {round(q['0.95']):,}"]
+
+        change = browser.find_element("css selector", '[data-slot="whatif-change"]').text
+        assert cells["current"][0] == "now assumes 13,200 N until failure" and cells["current"][1:] == shown(rul)
+        assert cells["forecast"][0] == "what-if assumes 5,000 cycles at 15,000 N, then 13,200 N until failure"
+        assert [cells["forecast"][1].removesuffix(change), cells["forecast"][2]] == shown(fc)
+        d = round(rul["rul_cycles"]["median"] - fc["rul_cycles"]["median"])
+        assert d > 0 and change.startswith(f"−{d:,} (−"), change  # 15 kN for a while shortens it
+        assert console_errors(browser) == []
+        for width in (1400, 420):  # the page, what-if box and all, fits the screen: nothing wider than it
+            shot = _shot(browser, f"whatif-{width}", width)
+            assert shot.stat().st_size > 10_000
+            widths = browser.execute_script("return [document.documentElement.scrollWidth, "
+                                            "document.documentElement.clientWidth];")
+            assert widths[0] <= widths[1], f"at {width} px the page is {widths[0]} px wide"
+        browser.set_window_size(1280, 1000)
+
+        # a load record from another client: the plot, the records and the form's current load follow
+        browser.execute_script("window.__sameDocument = 'yes';")
+        live_server.post(f"/v1/assets/{aid}/loads", {"loads": [
+            {"component": "rotor", "cycles": 32000, "load": {"delta_p_n": 14000}}]})
+        wait_for(browser, "document.querySelectorAll('[data-series=\"load-records\"] circle').length === 3",
+                 message="the new record on the plot")
+        wait_for(browser, "document.querySelectorAll('[data-table=\"load-records\"] tbody tr').length === 4")
+        wait_for(browser, "document.querySelector('[data-slot=\"current-load\"]').textContent === '14,000 N'")
+        wait_for(browser, "document.querySelector('[data-slot=\"whatif-stale\"]')", message="the stale note")
+        assert browser.find_element("id", "whatif-rotor-load").get_attribute("value") == "15000"  # kept
+        assert browser.execute_script("return window.__sameDocument") == "yes"
+        assert "clock 32,000 cycles" in browser.find_element("css selector", SUMMARY).text
+
+        # bad input: the server's problem detail
+        field = browser.find_element("id", "whatif-rotor-load")
+        field.clear()
+        field.send_keys("-5")
+        browser.find_element("css selector", 'form[data-whatif="rotor"] button[type="submit"]').click()
+        error = wait_for(browser, "document.querySelector('[data-slot=\"whatif-error\"]')?.textContent",
+                         message="the problem detail")
+        assert "(422)" in error and "future_duty.0.load.delta_p_n" in error, error
+        assert all("422" in e["message"] for e in console_errors(browser))  # the refused POST, nothing else
+        screenshot(browser, "whatif-refused")
+    finally:
+        browser.set_window_size(1280, 1000)
+        _delete_assets(browser, live_server, [aid])
+
+
+def test_with_keys_the_duty_panel_and_the_forecast_go_with_the_tabs_key(browser, keyed_server):
+    turbine = keyed_server.post("/v1/systems", steam_turbine(), key="k-acme")["id"]
+    aid = keyed_server.post("/v1/assets", rotor_asset(turbine, "keyed what-if"), key="k-acme")["id"]
+    post_readings(keyed_server, aid, READINGS[:3], key="k-acme")
+    use_key(browser, keyed_server, "k-acme")
+    load(browser, f"{keyed_server.url}/ui/assets/{aid}")
+    wait_for(browser, WHATIF, message="the what-if form, fetched with the key")
+    assert browser.find_element("css selector", '[data-slot="current-load"]').text == "12,000 N"
+    browser.find_element("id", "whatif-rotor-load").send_keys("11000")  # lighter, until failure
+    browser.find_element("css selector", 'form[data-whatif="rotor"] button[type="submit"]').click()
+    words = wait_for(browser, "document.querySelector('[data-row=\"forecast\"] th')?.textContent",
+                     message="the forecast")
+    assert words == "what-if assumes 11,000 N until failure"
+    assert browser.find_element("css selector", '[data-slot="whatif-change"]').text.startswith("+")
+    assert console_errors(browser) == []
