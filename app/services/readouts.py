@@ -47,13 +47,18 @@ def _pick(asset: Asset, component: str | None) -> list[str]:
     return [component]
 
 
-def _duties(asset: Asset, future_duty: Sequence[Mapping[str, Any]] | None) -> dict[str, Duty | None]:
+def _duties(asset: Asset, future_duty: Sequence[Mapping[str, Any]] | None,
+            component: str | None = None) -> dict[str, Duty | None]:
     """Each component's duty from a forecast's ``future_duty`` (None: its default duty), checked against
-    its geometry; 422 at ``future_duty`` naming the block and field otherwise (SPEC §7.4)."""
+    its geometry; 422 at ``future_duty`` naming the block and field otherwise (SPEC §7.4). With
+    ``component`` the duty is that component's alone (the others keep their default duty), so an
+    asset whose components take different load kinds can be asked about each."""
+    duties: dict[str, Duty | None] = {c.id: None for c in asset.components}
     if future_duty is None:
-        return {c.id: None for c in asset.components}
-    duties: dict[str, Duty | None] = {}
+        return duties
     for c in asset.components:
+        if component is not None and c.id != component:
+            continue
         geometry = (c.model or {}).get("geometry", {}).get("type", "")
         try:
             duties[c.id] = Duty.from_dicts(list(future_duty), geometry)
@@ -79,7 +84,7 @@ def asset_rul(asset: Asset, component: str | None, quantiles: Sequence[float],
     """
     chosen = _pick(asset, component)
     qs = tuple(quantiles)
-    duties = _duties(asset, future_duty)
+    duties = _duties(asset, future_duty, component)
     with ASSET_LOCKS.hold(asset.id):
         trackers = load_trackers(asset)
         horizons: dict[str, float | None] = {c.id: horizon_cycles for c in asset.components}
@@ -106,7 +111,8 @@ def asset_rul(asset: Asset, component: str | None, quantiles: Sequence[float],
     system = summarise_rul(system_dist, cycles_now=max(cycles.values()), quantiles=qs,
                            horizon_cycles=horizon_cycles)
     system["as_of_cycles"] = max(cycles.values())
-    system["assumed_duty"] = None if future_duty is None else next(iter(assumed.values()))
+    # the system states the duty when one was given for all its components
+    system["assumed_duty"] = None if future_duty is None or component is not None else next(iter(assumed.values()))
     return {"asset_id": asset.id, "components": blocks, "system": system}
 
 

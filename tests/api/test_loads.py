@@ -279,3 +279,24 @@ def test_a_stochastic_rul_counts_from_the_clock_too(client):
     assert forecast.status_code == 200, forecast.text
     assert forecast.json()["components"][0]["rul_cycles"]["median"] == pytest.approx(
         quad["rul_cycles"]["median"], rel=0.15)
+
+
+def test_a_forecast_for_one_component_of_a_mixed_asset_takes_that_component_s_load_kind(client):
+    body = asset_body(components=["plate"])
+    body["components"].append({"id": "rotor", "model": {
+        "geometry": {"type": "ct", "width_m": 0.05, "thickness_m": 0.0125}, "load": {"delta_p_n": 12000},
+        "critical_crack_m": 0.035, "measurement_noise_m": 0.0002,
+        "prior": {"crack_m": {"mean": 0.0125, "sd": 0.0002}, "log10_c": {"mean": -11.3, "sd": 0.2},
+                  "m": {"mean": 3.0, "sd": 0.1}}}, "estimator": {"method": "pf", "n_particles": 400}})
+    r = client.post("/v1/assets", json=body)
+    assert r.status_code == 201, r.text
+    aid = r.json()["id"]
+    duty = {"future_duty": [{"load": {"delta_p_n": 13200}}]}
+    refused = assert_problem(client.post(f"/v1/assets/{aid}/forecasts", json=duty), 422, ["body", "future_duty"])
+    assert "component 'plate'" in refused["detail"]
+    answer = client.post(f"/v1/assets/{aid}/forecasts", json=duty | {"component": "rotor"})
+    assert answer.status_code == 200, answer.text
+    block = answer.json()["components"]
+    assert [b["id"] for b in block] == ["rotor"]
+    assert block[0]["assumed_duty"] == [{"cycles": None, "load": {"delta_p_n": 13200.0}, "spectrum": None}]
+    assert answer.json()["system"]["assumed_duty"] is None
