@@ -137,3 +137,49 @@ def test_kill_at_any_instant_loses_nothing_acknowledged(server: Server):
     reference = httpx.post(f"{server.url}/v1/assets", json=body).json()["id"]
     httpx.post(f"{server.url}/v1/assets/{reference}/measurements", json={"measurements": ms}, timeout=60)
     assert _readout(server.url, aid) == _readout(server.url, reference)
+
+
+def _load_records(n: int) -> list[dict]:
+    """Load records every 30 cycles, alternating ±10 % of the creation load, each with an id."""
+    return [{"component": "c1", "cycles": 30.0 * (k + 1), "id": f"load-{k}",
+             "load": {"delta_sigma_mpa": 75.0 * (1.1 if k % 2 else 0.9)}} for k in range(n)]
+
+
+def test_late_load_records_acknowledged_before_a_kill_survive_it_and_replay_bit_for_bit(server: Server):
+    """Each record lands before the last reading, so each replays the component; the process is killed
+    while they stream. Every acknowledged record is stored once, and after the rest is re-sent the state
+    equals a component that got every record before its readings."""
+    ms = plate_measurements(10)
+    records = _load_records(30)
+    body = asset_body(method="coupling_aware", n_particles=500)
+    aid = httpx.post(f"{server.url}/v1/assets", json=body).json()["id"]
+    assert httpx.post(f"{server.url}/v1/assets/{aid}/measurements", json={"measurements": ms},
+                      timeout=30).status_code == 200
+    acknowledged: list[str] = []
+
+    def stream() -> None:
+        for r in records:
+            try:
+                answer = httpx.post(f"{server.url}/v1/assets/{aid}/loads", json={"loads": [r]}, timeout=30)
+            except httpx.HTTPError:
+                return
+            if answer.status_code == 200:
+                acknowledged.append(r["id"])
+
+    worker = threading.Thread(target=stream)
+    worker.start()
+    while len(acknowledged) < 8:
+        time.sleep(0.005)
+    server.kill()
+    worker.join()
+    server.start()
+    stored = httpx.get(f"{server.url}/v1/assets/{aid}/loads", params={"limit": 1000}).json()["items"]
+    ids = [r["id"] for r in stored]
+    assert set(acknowledged) <= set(ids), "an acknowledged load record was lost"
+    assert len(ids) == len(set(ids)), "a load record was stored twice"
+    again = httpx.post(f"{server.url}/v1/assets/{aid}/loads", json={"loads": records}, timeout=60).json()
+    assert again["duplicates"] == len(ids) and again["applied"] == len(records) - len(ids)
+    reference = httpx.post(f"{server.url}/v1/assets", json=body).json()["id"]
+    httpx.post(f"{server.url}/v1/assets/{reference}/loads", json={"loads": records}, timeout=60)
+    httpx.post(f"{server.url}/v1/assets/{reference}/measurements", json={"measurements": ms}, timeout=60)
+    assert _readout(server.url, aid) == _readout(server.url, reference)
