@@ -205,3 +205,9 @@ def clock_line(state: Any) -> str:
     """Each component's clock (``as_of_cycles``) from an asset state: ``clock: c1 1,000, c2 800 cycles``."""
     clocks = [f"{c.id} {num(c.as_of_cycles if c.as_of_cycles is not None else c.cycles)}" for c in state.components]
     return f"clock (as_of_cycles): {', '.join(clocks)} cycles"
+
+
+def columns_help(columns: dict[str, str]) -> str:
+    """A push command's file columns, one per line with its meaning, for its help's epilog."""
+    width = max(len(name) for name in columns)
+    return "\n".join(f"  {name.ljust(width)}  {text}" for name, text in columns.items())

@@ -26,6 +26,7 @@ from app.cli.common import (
     Out,
     UsageError,
     clock_line,
+    columns_help,
     describe_load,
     num,
     paging,
@@ -67,15 +68,10 @@ clock. One before the component's last reading replays the component. Running th
 command again is safe: what is stored already is counted as duplicates."""
 
 
-def _columns_help() -> str:
-    width = max(len(name) for name in CSV_COLUMNS)
-    return "\n".join(f"  {name.ljust(width)}  {text}" for name, text in CSV_COLUMNS.items())
-
-
 def register(cmd: Commands) -> None:
     loads = cmd.group("loads", "load records: push a file of a component's load history, list or delete one")
     p = cmd.add("push", "post a CSV file of load records to an asset", push, loads,
-                epilog=PUSH_FILE_HELP.format(columns=_columns_help()),
+                epilog=PUSH_FILE_HELP.format(columns=columns_help(CSV_COLUMNS)),
                 formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("asset_id", metavar="ASSET")
     p.add_argument("file", type=Path, metavar="FILE.csv", help="CSV load records (the columns are listed below)")

@@ -14,6 +14,7 @@ from app.cli.common import (
     Commands,
     Out,
     UsageError,
+    columns_help,
     num,
     paging,
     when,
@@ -38,15 +39,10 @@ Running the same command again after an interruption sends only what is not stor
 (docs/client.md, "How resume works")."""
 
 
-def _columns_help() -> str:
-    width = max(len(name) for name in CSV_COLUMNS)
-    return "\n".join(f"  {name.ljust(width)}  {text}" for name, text in CSV_COLUMNS.items())
-
-
 def register(cmd: Commands) -> None:
     meas = cmd.group("measurements", "measurements: push a file of readings, list, retract or correct one")
     p = cmd.add("push", "load a CSV or NDJSON file of readings into an asset (resumable)", push, meas,
-                epilog=PUSH_FILE_HELP.format(columns=_columns_help()),
+                epilog=PUSH_FILE_HELP.format(columns=columns_help(CSV_COLUMNS)),
                 formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("asset_id", metavar="ASSET")
     p.add_argument("file", type=Path, metavar="FILE", help="CSV or NDJSON readings (the columns are listed below)")

@@ -25,6 +25,11 @@ class ServiceError(Exception):
         #: ``errors`` are then relative to that item
         self.item: int | None = None
 
+    def of_item(self, i: int | None) -> ServiceError:
+        """This error marked as the failure of item ``i`` of a batch (see :meth:`located`)."""
+        self.item = i
+        return self
+
     def located(self, where: Sequence[str | int], *, indexed: bool = True) -> ServiceError:
         """This error with its field locations placed in the request, for the web layer to say.
 

@@ -54,11 +54,6 @@ class BatchResult:
     states: dict[str, dict[str, Any]] = field(default_factory=dict)
 
 
-def _of_item(exc: ServiceError, i: int) -> ServiceError:
-    """``exc`` marked as the failure of item ``i``."""
-    exc.item = i
-    return exc
-
 
 @dataclass
 class Ingest:
@@ -76,8 +71,8 @@ class Ingest:
         trackers = start.trackers
         for i, m in enumerate(self.items):
             if m.component not in trackers:
-                raise _of_item(Invalid.at(["component"], f"asset has no component {m.component!r} "
-                                                         f"(components: {', '.join(trackers)})"), i)
+                raise Invalid.at(["component"], f"asset has no component {m.component!r} "
+                                                  f"(components: {', '.join(trackers)})").of_item(i)
         self._classifier = Classifier.read(start.conn, start.asset_id, self.items, trackers)
         self._result = BatchResult()
         self._rows: list[dict[str, Any]] = []
@@ -97,7 +92,7 @@ class Ingest:
             try:
                 duplicate = self._classifier.is_duplicate(m)
             except ServiceError as exc:
-                raise _of_item(exc, i) from None
+                raise exc.of_item(i) from None
             if duplicate:
                 result.duplicates += 1
                 MEASUREMENT_DUPLICATES.inc()
@@ -111,10 +106,11 @@ class Ingest:
                     treatment = est.update(m.cycles, m.value, sigma_m=m.sigma_m, force=m.force)
                 except ReadingRefused as exc:
                     MEASUREMENTS_REFUSED.labels(exc.check.verdict).inc()
-                    raise _of_item(Invalid(str(exc), errors=[{"loc": ["value"], "msg": str(exc)}], extra={
-                        "reading": {"item": i, "component": m.component, **exc.check.as_dict()}}), i) from None
+                    reading = {"item": i, "component": m.component, **exc.check.as_dict()}
+                    raise Invalid(str(exc), errors=[{"loc": ["value"], "msg": str(exc)}],
+                                  extra={"reading": reading}).of_item(i) from None
                 except ValueError as exc:
-                    raise _of_item(Invalid.at([], str(exc)), i) from exc
+                    raise Invalid.at([], str(exc)).of_item(i) from exc
                 ESTIMATOR_UPDATE_SECONDS.observe(time.perf_counter() - began)
                 self._seq += 1
                 state = est.state()

@@ -35,7 +35,7 @@ from app.observability import LOAD_RECORDS
 from app.schemas.loads import LoadRecordIn, LoadRecordPatch
 from app.services import write_unit
 from app.services.assets import get_asset
-from app.services.errors import Conflict, Invalid, NotFound, ServiceError
+from app.services.errors import Conflict, Invalid, NotFound
 from app.services.locks import COMPUTE_TURN
 from app.services.participants import Step
 from app.services.rebuild import apply_record, fresh_estimator, give_loads
@@ -72,10 +72,6 @@ def _kind_value(load: Any) -> tuple[str, float]:
         return "delta_sigma_mpa", float(load.delta_sigma_mpa)
     return "delta_p_n", float(load.delta_p_n)
 
-
-def _of_item(exc: ServiceError, i: int | None) -> ServiceError:
-    exc.item = i
-    return exc
 
 
 def apply_loads(engine: Engine, tenant: str, asset_id: str, items: Sequence[LoadRecordIn]) -> LoadsResult:
@@ -154,13 +150,13 @@ class LoadChange:
         seen: dict[str, Load] = {}
         for i, item in enumerate(self.added):
             if item.component not in trackers:
-                raise _of_item(Invalid.at(["component"], f"asset has no component {item.component!r} "
-                                                         f"(components: {', '.join(trackers)})"), i)
+                raise Invalid.at(["component"], f"asset has no component {item.component!r} "
+                                                  f"(components: {', '.join(trackers)})").of_item(i)
             load = Load.of(item)
             try:
                 load_ratio(trackers[item.component].model, load.kind, load.value)
             except ValueError as exc:
-                raise _of_item(Invalid.at(["load"], str(exc)), i) from None
+                raise Invalid.at(["load"], str(exc)).of_item(i) from None
             if item.id is not None:
                 earlier = seen.get(item.id)
                 if earlier is None and item.id in by_client:
@@ -168,8 +164,8 @@ class LoadChange:
                     earlier = Load(r.component_id, float(r.cycles), r.kind, float(r.value), r.stress_ratio)
                 if earlier is not None:
                     if earlier != load:
-                        raise _of_item(Conflict(f"load record id {item.id!r} was stored with other content; "
-                                                "send a new id, or PATCH the stored record"), i)
+                        raise Conflict(f"load record id {item.id!r} was stored with other content; "
+                                       "send a new id, or PATCH the stored record").of_item(i)
                     self._result.duplicates += 1
                     continue
                 seen[item.id] = load
@@ -178,8 +174,8 @@ class LoadChange:
                 if held == load:
                     self._result.duplicates += 1
                     continue
-                raise _of_item(Conflict(f"component {load.component_id!r} has a load record at {load.cycles:g} "
-                                        "cycles already; PATCH or DELETE it to change it"), i)
+                raise Conflict(f"component {load.component_id!r} has a load record at {load.cycles:g} "
+                               "cycles already; PATCH or DELETE it to change it").of_item(i)
             histories[load.component_id][load.cycles] = load
             changed[load.component_id] = min(changed.get(load.component_id, math.inf), load.cycles)
             self._rows.append({"asset_id": start.asset_id, "component_id": load.component_id,
