@@ -19,7 +19,7 @@ CT = {
               "m": {"mean": 3.0, "sd": 0.2}},
     "measurement_noise_m": 0.0002,
 }
-STATE_KEYS = {"cycles", "crack_m", "log10_c", "m", "disturbance", "ess", "n_particles", "margin_m",
+STATE_KEYS = {"cycles", "as_of_cycles", "crack_m", "log10_c", "m", "disturbance", "ess", "n_particles", "margin_m",
               "outside_validity", "predicted_crack_m", "updates", "method", "degenerate"}
 
 
