@@ -15,6 +15,7 @@ from itertools import pairwise
 from typing import Annotated, Literal
 
 from pydantic import BaseModel, ConfigDict, Field, ValidationInfo, model_validator
+from pydantic.json_schema import SkipJsonSchema
 
 from app.estimation.bounds import (
     PARAMETER_BOUNDS,
@@ -321,6 +322,31 @@ class WOAConfig(StrictModel):
     trigger_ess: Fraction = 0.5
 
 
+#: A positive log-rate size or scale (at most 10).
+LogRate = Annotated[float, Field(gt=0, le=10, strict=True, allow_inf_nan=False)]
+
+
+class ShiftConfig(StrictModel):
+    """Undeclared rate shifts (app.estimation.shift, docs/estimation.md "Undeclared shifts").
+
+    An engine-only prototype: opt-in, not part of the HTTP API's documented schema yet.
+    """
+
+    #: ``jump``: the level has rare jumps at every reading (a mixture transition; the measured choice);
+    #: ``cusum``: a CUSUM on the standardised innovations widens the level on a detection
+    mode: Literal["jump", "cusum"] = "jump"
+    #: the log-rate change δ the detector looks for (both directions)
+    detect_log_ratio: LogRate = 0.4
+    #: the CUSUM threshold h on the log-likelihood ratio (``cusum``)
+    threshold: Annotated[float, Field(gt=0, le=100, strict=True, allow_inf_nan=False)] = 8.0
+    #: the share of particles whose level a detection moves (``cusum``)
+    jump_fraction: Fraction = 0.5
+    #: sd of a jump of the level around 0 (``jump``) or around the detected size (``cusum``)
+    jump_sd: LogRate = 1.0
+    #: per particle and reading, the probability of a jump (``jump``)
+    jump_probability: Fraction = 0.02
+
+
 class EstimatorConfig(StrictModel):
     """Filter method and tuning (SPEC §4). ``None`` means "use the default"."""
 
@@ -344,6 +370,16 @@ class EstimatorConfig(StrictModel):
     outlier_sigma: Annotated[float, Field(gt=0, le=1e6, strict=True, allow_inf_nan=False)] = 8.0
     em: EMConfig = Field(default_factory=EMConfig)
     woa: WOAConfig = Field(default_factory=WOAConfig)
+    #: Undeclared rate shifts (app.estimation.shift); None: off, every result as without it.  Kept
+    #: out of the published schema while it is a prototype.
+    shift: SkipJsonSchema[ShiftConfig | None] = None
+
+    def stored_dump(self) -> dict:
+        """``model_dump(mode="json")`` without ``shift`` when it is off, so a snapshot is what it was."""
+        out = self.model_dump(mode="json")
+        if out.get("shift") is None:
+            out.pop("shift", None)
+        return out
 
 
 DEFAULT_N_PARTICLES = 5000

@@ -317,7 +317,29 @@ class Estimator:
             "updates": int(c.updates),
             "method": self.estimator_cfg.method,
             "degenerate": bool(c.degenerate),
-        }
+        } | ({} if self.method.shift is None else {"shift": self._shift_state(w)})
+
+    def _shift_state(self, w: np.ndarray) -> dict[str, Any]:
+        """The ``shift`` key of :meth:`state` (only with ``estimator.shift`` on): the events so far,
+        the last one and the shift level's posterior now."""
+        tracker = self.method.shift
+        assert tracker is not None
+        events = tracker.event_dicts()
+        return {"events": len(events), "last": events[-1] if events else None, "level": tracker.level_summary(w)}
+
+    @property
+    def last_shift(self) -> dict[str, Any] | None:
+        """The last ``rate_shift`` event detected (``estimator.shift`` on), else None (docs/estimation.md
+        "Undeclared shifts"): detection cycles, the readings the change fell between, the ratio of growth
+        rates exp(Δu) and its 90 % interval."""
+        if self.method.shift is None or not self.method.shift.events.shape[0]:
+            return None
+        return self.method.shift.event_dict(self.method.shift.events[-1])
+
+    @property
+    def shift_events(self) -> list[dict[str, Any]]:
+        """Every ``rate_shift`` event so far, oldest first ([] with the option off)."""
+        return [] if self.method.shift is None else self.method.shift.event_dicts()
 
     def _rul_rng(self) -> np.random.Generator:
         return np.random.default_rng([self.seed, self.cloud.updates])
@@ -341,7 +363,7 @@ class Estimator:
         h = _horizon(horizon_cycles)
         whole = self._duty_from_last_reading(duty if duty is not None else self.default_duty())
         c = self.cloud
-        forecast = self.method.rul_forecast()
+        forecast = self.method.forecast()
         w = c.weights()
         if mode == "stochastic":
             h = self.stochastic_horizon(h, a_crit, duty)
@@ -377,7 +399,7 @@ class Estimator:
             raise ValueError(f"unknown RUL mode {mode!r}; choose one of {', '.join(RUL_MODES)}")
         h = _horizon(horizon_cycles)
         c = self.cloud
-        forecast = self.method.rul_forecast()
+        forecast = self.method.forecast()
         w = c.weights()
         if mode == "stochastic":
             h = self.stochastic_horizon(h, a_crit)
@@ -400,7 +422,7 @@ class Estimator:
         if h is not None:
             return h
         c = self.cloud
-        forecast = self.method.rul_forecast()
+        forecast = self.method.forecast()
         elapsed = self.as_of_cycles - float(c.cycles)
         if duty is None and elapsed == 0.0 and self.current_load_ratio() == 1.0:
             t = rul_mod.hitting_cycles_quadrature(self.model, c.a, c.log10_c, c.m, forecast.held(), a_crit)
@@ -453,9 +475,11 @@ class Estimator:
         (:meth:`from_snapshot` restores it bit for bit; :mod:`app.estimation.serialization` encodes it)."""
         scalars, arrays = self.cloud.state_dict()
         method_arrays = self.method.state_arrays()
+        if self.method.shift is not None:
+            method_arrays.update(self.method.shift.state_arrays())
         meta = {
             "model": self.model_cfg.model_dump(mode="json"),
-            "estimator": self.estimator_cfg.model_dump(mode="json"),
+            "estimator": self.estimator_cfg.stored_dump(),
             "n_particles": self.cloud.n,
             "disturbance_scale": self.disturbance_scale,
             "seed": self.seed,
@@ -477,7 +501,10 @@ class Estimator:
             raise ValueError("particle arrays do not match n_particles")
         est = cls(model_cfg, est_cfg, n, float(meta["disturbance_scale"]), int(meta["seed"]), particles)
         est.cloud.load_state_dict(meta, arrays)
-        est.method.load_state_arrays({k: np.array(arrays[f"method_{k}"], dtype=float) for k in meta["method_arrays"]})
+        method_arrays = {k: np.array(arrays[f"method_{k}"], dtype=float) for k in meta["method_arrays"]}
+        est.method.load_state_arrays(method_arrays)
+        if est.method.shift is not None:
+            est.method.shift.load_state_arrays(method_arrays)
         return est
 
     def to_bytes(self, detach_parameters: bool = False) -> bytes:

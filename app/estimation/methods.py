@@ -26,6 +26,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable
+from dataclasses import replace
 
 import numpy as np
 from numpy.typing import NDArray
@@ -38,6 +39,7 @@ from app.estimation.guard import DEGENERATE_ESS_FRACTION, DEGENERATE_SPREAD_FRAC
 from app.estimation.liu_west import cholesky_2x2
 from app.estimation.paris import PARAMETER_BOUNDS
 from app.estimation.rul import DisturbanceForecast
+from app.estimation.shift import ShiftTracker
 from app.estimation.window_fitness import WindowFitness
 from app.estimation.woa import fitness_ess, whale_migration
 
@@ -59,6 +61,8 @@ class Method:
     def __init__(self, cloud: ParticleCloud, disturbance_scale: float) -> None:
         self.cloud = cloud
         self.sigma_u = float(disturbance_scale)
+        #: undeclared rate shifts (``estimator.shift``, app.estimation.shift); None: off
+        self.shift = None if cloud.cfg.shift is None else ShiftTracker(cloud, cloud.cfg.shift)
 
     # hooks ------------------------------------------------------------
     def transition_disturbance(self, gap: float) -> Array | float:
@@ -85,6 +89,19 @@ class Method:
     def rul_forecast(self) -> DisturbanceForecast:
         """How u evolves over the remaining life, for the RUL (SPEC §4.3): here u = 0 throughout."""
         return DisturbanceForecast()
+
+    def forecast(self) -> DisturbanceForecast:
+        """:meth:`rul_forecast` with the shift level held on top (app.estimation.shift), if any."""
+        forecast = self.rul_forecast()
+        if self.shift is None or not self.shift.active():
+            return forecast
+        return replace(forecast, level=np.add(forecast.level, self.cloud.extras["shift"]))
+
+    def shift_level(self, u: Array | float) -> Array | float:
+        """``u`` with the shift level added when it is on (what a re-prediction of the window uses)."""
+        if self.shift is None or not self.shift.active():
+            return u
+        return np.add(u, self.cloud.extras["shift"])
 
     def memory_cycles(self) -> float | None:
         """Memory 1/κ of a mean-reverting disturbance (``estimator.disturbance_memory_cycles``), or None."""
@@ -155,9 +172,13 @@ class Method:
         u: Array | float = 0.0
         self.log_load = None
         if gap > 0:
+            if self.shift is not None:
+                self.shift.before_predict(gap)
             u = self.transition_disturbance(gap)
             # the declared loads over the gap (SPEC §7.1); None at the creation load
             self.log_load = c.log_load_factor(c.cycles, cycles)
+            if self.shift is not None:  # a detected shift acts like a load nobody declared (SPEC §7.3)
+                self.log_load = self.shift.log_load(self.log_load)
             a_prev, g = c.propagate(gap, u, self.log_load)
         c.push_window(cycles, y, sigma, c.cfg.woa.window)
         mean = float(w @ c.a)
@@ -182,6 +203,8 @@ class Method:
         w_post = c.add_log_likelihood(log_lik)
         if a_prev is not None and g is not None:
             self.after_update(w_post, a_prev, g, u, gap, moved, w_prior=w)
+        if self.shift is not None:
+            self.shift.after_update(float(cycles), y, sigma, robust, w_post)
         collapsed = c.ess < DEGENERATE_ESS_FRACTION * c.n
         resampled = c.resample(w_post, force=self.always_resample or collapsed, metropolis=self.use_metropolis)
         if resampled:
@@ -277,7 +300,7 @@ class CouplingAware(Method):
     def after_predict(self, a_prev: Array, w: Array, gap: float, log_lik: Array | None = None) -> NDArray[np.intp]:
         if self.em is None:
             return np.empty(0, dtype=np.intp)
-        c, model, u_i = self.cloud, self.cloud.model, self._u_step
+        c, model, u_i = self.cloud, self.cloud.model, self.shift_level(self._u_step)
         kind, window = model.cfg.likelihood, c.window
         # the window's last row is this measurement: its term is the step's own log-likelihood
         fitness_fn = WindowFitness(model, c.a, u_i, window, kind, fit_now=log_lik, loads=c.loads)

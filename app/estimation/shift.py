@@ -1,0 +1,237 @@
+"""Undeclared rate shifts: a persistent log-rate level that a detected change moves (issue 39).
+
+Opt-in (``estimator.shift``, :class:`~app.estimation.config.ShiftConfig`); with it unset nothing
+here runs and every result is what it was.  docs/estimation.md "Undeclared shifts" gives the
+measurements behind the design.
+
+Every particle carries a *shift level* ``ℓ_i`` (the cloud extra ``shift``, resampled with it):
+a log-rate change that, once it happened, holds.  It enters the transition exactly as a declared
+load does (SPEC §7.1, §7.3): beside u, with the deterministic increment ``g`` that recursive EM
+sees multiplied by e^ℓ, so the coupling disturbance u is left to what neither the loads nor the
+detected shifts explain; the RUL holds it (a level of :class:`~app.estimation.rul.DisturbanceForecast`).
+Two ways of moving it:
+
+``cusum``
+    A two-sided CUSUM on the standardised innovations.  At reading k the predicted crack has mean
+    μ_k and sd σ_a,k (the cloud after the transition, with the weights it carried into the step),
+    the reading y_k noise sd σ_k, and the mean predicted growth since the previous reading is g_k.
+    A change of the log rate by ±δ (``detect_log_ratio``) would have moved the prediction by
+    m_k± = g_k·(e^{±δ} − 1), so with e_k = y_k − μ_k and S_k² = σ_a,k² + σ_k² the log-likelihood
+    ratio of the reading is λ_k± = (e_k·m_k± − m_k±²/2)/S_k², and
+    C_k± = max(0, C_{k−1}± + λ_k±).  A side past ``threshold`` h is a detection (Wald: under no
+    change the run length to a false alarm is at least about e^h readings).  The change is placed
+    after the last reading at which that side stood at 0; the size, from the readings since then,
+    is the least-squares β̂ = Σ e_j g_j/S_j² / Σ g_j²/S_j² of e_j ≈ β·g_j, ratio 1 + β̂ (an interval
+    from its standard error).  On a detection a share ``jump_fraction`` of the particles (the first
+    of a uniform draw below it) get ℓ_i += ln(1 + β̂) + ``jump_sd``·z, the rest keep theirs, so the
+    next readings choose between the old rate and the new one; both sides restart at 0.  Before a
+    first detection every level is 0 and the filter is exactly the one without the option.
+``jump`` (the default mode)
+    A heavier-tailed transition for the level: at every reading each particle's level jumps with
+    probability ``jump_probability`` by ``jump_sd``·z (a mixture of "no change" and a broad jump).
+    A detection is the posterior probability that the level differs from its value at the last
+    event by more than δ in one direction passing one half; the size is the posterior of that
+    difference (weighted median and 5–95 % quantiles).
+
+Events are kept as rows of :data:`EVENT_FIELDS` (the method's state array ``shift_events``), the
+detector's scalars in ``shift``: a snapshot restores both, so a restored session detects exactly
+what the uninterrupted one does.  O(N) per reading, no loop over particles.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+import numpy as np
+
+from app.estimation.arrays import Array
+from app.estimation.config import ShiftConfig
+from app.estimation.filter import ParticleCloud
+from app.estimation.stats import weighted_quantiles
+
+#: Columns of an event row.
+EVENT_FIELDS = ("cycles", "change_after_cycles", "change_before_cycles", "log_ratio", "log_ratio_low",
+                "log_ratio_high", "direction")
+#: Detector scalars, in the order of the ``shift`` state array.
+_STATE_FIELDS = ("up", "down", "up_start", "down_start", "prev_cycles", "reference", "up_lag", "down_lag")
+#: z of the two-sided 90 % interval of an event's size.
+_Z90 = 1.6448536269514722
+#: A size estimate 1 + β̂ is kept at least this (a rate cannot fall to 0).
+_MIN_RATIO = 0.05
+#: Largest |ln ratio| a detection proposes.
+_MAX_LOG_RATIO = 3.0
+
+
+class ShiftTracker:
+    """The shift level of a cloud and its detector (module docstring)."""
+
+    def __init__(self, cloud: ParticleCloud, cfg: ShiftConfig) -> None:
+        self.cloud = cloud
+        self.cfg = cfg
+        cloud.extras["shift"] = np.zeros(cloud.n)
+        if cfg.mode == "jump":
+            cloud.extras["shift_at"] = np.zeros(cloud.n)
+        # CUSUM sides, the cycles of the reading each side last stood at 0, the last reading's cycles,
+        # the reference level of the jump mode
+        self.state = np.zeros(len(_STATE_FIELDS))
+        #: per side, the sums (Σ e g/S², Σ g²/S²) since that side last stood at 0
+        self.sums = np.zeros((2, 2))
+        self.events = np.empty((0, len(EVENT_FIELDS)))
+        self._prev_mean = 0.0
+        #: whether the level can be nonzero: from the start in the jump mode, after a detection otherwise
+        self._active = cfg.mode == "jump"
+
+    # --------------------------------------------------------------- the transition
+    def active(self) -> bool:
+        """Whether any particle carries a nonzero level (before that the filter is the plain one)."""
+        return self._active
+
+    def before_predict(self, gap: float) -> None:
+        """Before the transition: remember the mean crack; the jump mode draws its jumps."""
+        c = self.cloud
+        self._prev_mean = float(c.weights() @ c.a)
+        if self.cfg.mode == "jump" and gap > 0:
+            jump = c.rng.random(c.n) < self.cfg.jump_probability
+            size = c.rng.standard_normal(c.n)
+            size *= self.cfg.jump_sd
+            c.extras["shift"] = np.where(jump, c.extras["shift"] + size, c.extras["shift"])
+            c.extras["shift_at"] = np.where(jump, c.cycles, c.extras["shift_at"])
+
+    def log_load(self, log_load: Array | None) -> Array | None:
+        """ln φ_i of the declared loads with the shift level added (None when neither applies)."""
+        if not self._active:
+            return log_load
+        level = self.cloud.extras["shift"]
+        return level if log_load is None else log_load + level
+
+    # ------------------------------------------------------------------- detection
+    def after_update(self, cycles: float, y: float, sigma: float, robust: bool, w_post: Array) -> None:
+        """After the measurement update (before resampling): run the detector, widen on a detection."""
+        c = self.cloud
+        prev_cycles = float(self.state[4])
+        self.state = self.state.copy()
+        self.state[4] = cycles
+        if c.predicted is None:
+            return
+        if self.cfg.mode == "jump":
+            self._jump_detect(cycles, w_post, prev_cycles)
+            return
+        if robust:  # an outlier applied with the heavy-tailed likelihood says nothing reliable of the rate
+            return
+        mean, sd_a = c.predicted
+        growth = mean - self._prev_mean
+        s2 = sd_a * sd_a + sigma * sigma
+        if not (growth > 0 and s2 > 0):
+            return
+        e = y - mean
+        delta = self.cfg.detect_log_ratio
+        gain = sd_a * sd_a / s2
+        sums = self.sums.copy()
+        for side, sign in ((0, 1.0), (1, -1.0)):
+            # the change's signature since this side's start: this gap's growth plus the lag the
+            # update left at the previous reading (the cloud follows a reading by the gain only)
+            h = growth + self.state[6 + side]
+            shift = h * (math.exp(sign * delta) - 1.0)
+            llr = (e * shift - 0.5 * shift * shift) / s2
+            value = self.state[side] + llr
+            if value <= 0.0:
+                self.state[side], self.state[2 + side], self.state[6 + side] = 0.0, cycles, 0.0
+                sums[side] = 0.0
+            else:
+                self.state[side] = value
+                self.state[6 + side] = (1.0 - gain) * h
+                sums[side] += (e * h / s2, h * h / s2)
+        self.sums = sums
+        fired = [side for side in (0, 1) if self.state[side] > self.cfg.threshold]
+        if not fired:
+            return
+        side = max(fired, key=lambda s: self.state[s])
+        seg = self.sums[side]
+        beta = seg[0] / seg[1]
+        se = 1.0 / math.sqrt(seg[1])
+        log_ratio = self._log_ratio(beta)
+        low, high = self._log_ratio(beta - _Z90 * se), self._log_ratio(beta + _Z90 * se)
+        start = float(self.state[2 + side])
+        self._record(cycles, start, self._next_reading(start), log_ratio, low, high, 1.0 if side == 0 else -1.0)
+        self._widen(log_ratio)
+        self.state[0:2] = 0.0
+        self.state[2:4] = cycles
+        self.state[6:8] = 0.0
+        self.sums = np.zeros((2, 2))
+
+    @staticmethod
+    def _log_ratio(beta: float) -> float:
+        return float(np.clip(math.log(max(1.0 + beta, _MIN_RATIO)), -_MAX_LOG_RATIO, _MAX_LOG_RATIO))
+
+    def _next_reading(self, start: float) -> float:
+        """Cycles of the first reading after ``start`` in the window, else ``start`` (unknown)."""
+        later = self.cloud.window[:, 0][self.cloud.window[:, 0] > start]
+        return float(later[0]) if later.size else start
+
+    def _widen(self, log_ratio: float) -> None:
+        c = self.cloud
+        pick = c.rng.random(c.n) < self.cfg.jump_fraction
+        z = c.rng.standard_normal(c.n)
+        z *= self.cfg.jump_sd
+        z += log_ratio
+        c.extras["shift"] = np.where(pick, c.extras["shift"] + z, c.extras["shift"])
+        self._active = True
+
+    def _jump_detect(self, cycles: float, w: Array, prev_cycles: float) -> None:
+        c = self.cloud
+        d = c.extras["shift"] - self.state[5]
+        delta = self.cfg.detect_log_ratio
+        up, down = float(w @ (d > delta)), float(w @ (d < -delta))
+        if max(up, down) <= 0.5:
+            return
+        low, mid, high = weighted_quantiles(d, w, (0.05, 0.5, 0.95))
+        jumped = c.extras["shift_at"][np.abs(d) > delta]
+        at = float(weighted_quantiles(jumped, w[np.abs(d) > delta], (0.5,))[0]) if jumped.size else prev_cycles
+        before = self.cloud.window[:, 0][self.cloud.window[:, 0] <= at]
+        self._record(cycles, float(before[-1]) if before.size else at, self._next_reading(at),
+                     float(mid), float(low), float(high), 1.0 if up > down else -1.0)
+        self.state[5] = self.state[5] + float(mid)
+
+    def _record(self, cycles: float, after: float, before: float, log_ratio: float, low: float, high: float,
+                direction: float) -> None:
+        row = np.array([[cycles, after, before, log_ratio, low, high, direction]])
+        self.events = np.concatenate((self.events, row))
+
+    # -------------------------------------------------------------------- reading
+    def level_summary(self, w: Array) -> dict[str, float]:
+        """The level's posterior now: weighted mean, 5 % and 95 % of ℓ (log rate)."""
+        level = self.cloud.extras["shift"]
+        low, high = weighted_quantiles(level, w, (0.05, 0.95))
+        return {"log_ratio": float(w @ level), "log_ratio_low": float(low), "log_ratio_high": float(high)}
+
+    @staticmethod
+    def event_dict(row: Array) -> dict[str, Any]:
+        """An event row as the record a service would store (``rate_shift``)."""
+        values = dict(zip(EVENT_FIELDS, (float(v) for v in row), strict=True))
+        return {
+            "kind": "rate_shift",
+            "cycles": values["cycles"],
+            "change_between_cycles": [values["change_after_cycles"], values["change_before_cycles"]],
+            "ratio": math.exp(values["log_ratio"]),
+            "ratio_interval": [math.exp(values["log_ratio_low"]), math.exp(values["log_ratio_high"])],
+            "direction": "up" if values["direction"] > 0 else "down",
+        }
+
+    def event_dicts(self) -> list[dict[str, Any]]:
+        return [self.event_dict(row) for row in self.events]
+
+    # ---------------------------------------------------------------- snapshots
+    def state_arrays(self) -> dict[str, Array]:
+        return {"shift": np.concatenate((self.state, self.sums.ravel(), [float(self._active)])),
+                "shift_events": self.events.ravel()}
+
+    def load_state_arrays(self, arrays: dict[str, Array]) -> None:
+        values = np.asarray(arrays["shift"], dtype=float)
+        k = len(_STATE_FIELDS)
+        if values.shape != (k + 5,):
+            raise ValueError("shift detector state has the wrong shape")
+        self.state = values[:k].copy()
+        self.sums = values[k:k + 4].reshape(2, 2).copy()
+        self._active = bool(values[k + 4])
+        self.events = np.asarray(arrays["shift_events"], dtype=float).reshape(-1, len(EVENT_FIELDS)).copy()
