@@ -112,7 +112,8 @@ def simulate(scenario: int, i: int, ratio: float, model: ParisModel, seed: int =
 
 def paths(n: int, seed: int = SEED) -> dict[str, list[Path]]:
     model = ParisModel(ModelConfig.model_validate(model_dict()))
-    return {name: [simulate(j, i, ratio, model, seed) for i in range(n)] for j, (name, ratio) in enumerate(SCENARIOS.items())}
+    return {name: [simulate(j, i, ratio, model, seed) for i in range(n)]
+            for j, (name, ratio) in enumerate(SCENARIOS.items())}
 
 
 def new_estimator(method: str, seed: int, n: int, settings: dict) -> Estimator:

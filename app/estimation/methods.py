@@ -530,4 +530,7 @@ def make_method(name: str, cloud: ParticleCloud, disturbance_scale: float) -> Me
     """Instantiate the method ``name`` on ``cloud`` (SPEC §4)."""
     if name not in METHODS:
         raise ValueError(f"unknown method {name!r}; choose one of {', '.join(METHODS)}")
-    return METHODS[name](cloud, disturbance_scale)
+    method = METHODS[name](cloud, disturbance_scale)
+    if method.shift is not None:  # the extras in the order a restored cloud has them, so snapshots match bytewise
+        cloud.extras = dict(sorted(cloud.extras.items()))
+    return method

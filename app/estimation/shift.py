@@ -31,7 +31,8 @@ Two ways of moving it:
     probability ``jump_probability`` by ``jump_sd``·z (a mixture of "no change" and a broad jump).
     A detection is the posterior probability that the level differs from its value at the last
     event by more than δ in one direction passing one half; the size is the posterior of that
-    difference (weighted median and 5–95 % quantiles).
+    difference among the particles that carry it (weighted median and 5–95 % quantiles), the change
+    between the 5 % quantile of the starts and the 95 % quantile of the ends of the gaps they jumped in.
 
 Events are kept as rows of :data:`EVENT_FIELDS` (the method's state array ``shift_events``), the
 detector's scalars in ``shift``: a snapshot restores both, so a restored session detects exactly
@@ -70,8 +71,9 @@ class ShiftTracker:
         self.cloud = cloud
         self.cfg = cfg
         cloud.extras["shift"] = np.zeros(cloud.n)
-        if cfg.mode == "jump":
+        if cfg.mode == "jump":  # the readings either side of each particle's last jump
             cloud.extras["shift_at"] = np.zeros(cloud.n)
+            cloud.extras["shift_to"] = np.zeros(cloud.n)
         # CUSUM sides, the cycles of the reading each side last stood at 0, the last reading's cycles,
         # the reference level of the jump mode
         self.state = np.zeros(len(_STATE_FIELDS))
@@ -88,7 +90,7 @@ class ShiftTracker:
         return self._active
 
     def before_predict(self, gap: float) -> None:
-        """Before the transition: remember the mean crack; the jump mode draws its jumps."""
+        """Before the transition over ``gap`` cycles: remember the mean crack; the jump mode draws its jumps."""
         c = self.cloud
         self._prev_mean = float(c.weights() @ c.a)
         if self.cfg.mode == "jump" and gap > 0:
@@ -97,6 +99,7 @@ class ShiftTracker:
             size *= self.cfg.jump_sd
             c.extras["shift"] = np.where(jump, c.extras["shift"] + size, c.extras["shift"])
             c.extras["shift_at"] = np.where(jump, c.cycles, c.extras["shift_at"])
+            c.extras["shift_to"] = np.where(jump, c.cycles + gap, c.extras["shift_to"])
 
     def log_load(self, log_load: Array | None) -> Array | None:
         """ln φ_i of the declared loads with the shift level added (None when neither applies)."""
@@ -109,13 +112,12 @@ class ShiftTracker:
     def after_update(self, cycles: float, y: float, sigma: float, robust: bool, w_post: Array) -> None:
         """After the measurement update (before resampling): run the detector, widen on a detection."""
         c = self.cloud
-        prev_cycles = float(self.state[4])
         self.state = self.state.copy()
         self.state[4] = cycles
         if c.predicted is None:
             return
         if self.cfg.mode == "jump":
-            self._jump_detect(cycles, w_post, prev_cycles)
+            self._jump_detect(cycles, w_post)
             return
         if robust:  # an outlier applied with the heavy-tailed likelihood says nothing reliable of the rate
             return
@@ -178,19 +180,22 @@ class ShiftTracker:
         c.extras["shift"] = np.where(pick, c.extras["shift"] + z, c.extras["shift"])
         self._active = True
 
-    def _jump_detect(self, cycles: float, w: Array, prev_cycles: float) -> None:
+    def _jump_detect(self, cycles: float, w: Array) -> None:
         c = self.cloud
         d = c.extras["shift"] - self.state[5]
         delta = self.cfg.detect_log_ratio
         up, down = float(w @ (d > delta)), float(w @ (d < -delta))
         if max(up, down) <= 0.5:
             return
-        low, mid, high = weighted_quantiles(d, w, (0.05, 0.5, 0.95))
-        jumped = c.extras["shift_at"][np.abs(d) > delta]
-        at = float(weighted_quantiles(jumped, w[np.abs(d) > delta], (0.5,))[0]) if jumped.size else prev_cycles
-        before = self.cloud.window[:, 0][self.cloud.window[:, 0] <= at]
-        self._record(cycles, float(before[-1]) if before.size else at, self._next_reading(at),
-                     float(mid), float(low), float(high), 1.0 if up > down else -1.0)
+        sign = 1.0 if up > down else -1.0
+        moved = sign * d > delta  # the particles that carry the change, and its posterior given it happened
+        wm = w[moved]
+        low, mid, high = weighted_quantiles(d[moved], wm, (0.05, 0.5, 0.95))
+        # when: from the start of the earliest to the end of the latest gap the bulk (5–95 %) jumped in
+        start = float(weighted_quantiles(c.extras["shift_at"][moved], wm, (0.05,))[0])
+        end = float(weighted_quantiles(c.extras["shift_to"][moved], wm, (0.95,))[0])
+        self._record(cycles, start, max(end, start), float(mid), float(low), float(high), sign)
+        self.state = self.state.copy()
         self.state[5] = self.state[5] + float(mid)
 
     def _record(self, cycles: float, after: float, before: float, log_ratio: float, low: float, high: float,
