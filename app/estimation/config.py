@@ -12,9 +12,9 @@ from __future__ import annotations
 
 import math
 from itertools import pairwise
-from typing import Annotated, Literal
+from typing import Annotated, Any, Literal
 
-from pydantic import BaseModel, ConfigDict, Field, ValidationInfo, model_validator
+from pydantic import BaseModel, ConfigDict, Field, ValidationInfo, field_validator, model_validator
 from pydantic.json_schema import SkipJsonSchema
 
 from app.estimation.bounds import (
@@ -372,7 +372,15 @@ class EstimatorConfig(StrictModel):
     woa: WOAConfig = Field(default_factory=WOAConfig)
     #: Undeclared rate shifts (app.estimation.shift); None: off, every result as without it.  Kept
     #: out of the published schema while it is a prototype.
-    shift: SkipJsonSchema[ShiftConfig | None] = None
+    shift: SkipJsonSchema[Any] = None
+
+    @field_validator("shift", mode="before")
+    @classmethod
+    def _shift_config(cls, value: Any) -> ShiftConfig | None:
+        """A :class:`ShiftConfig` (typed loosely above so that it stays out of the published schema)."""
+        if value is None or isinstance(value, ShiftConfig):
+            return value
+        return ShiftConfig.model_validate(value)
 
     def stored_dump(self) -> dict:
         """``model_dump(mode="json")`` without ``shift`` when it is off, so a snapshot is what it was."""
