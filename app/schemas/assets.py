@@ -41,6 +41,15 @@ class ComponentCreate(StrictModel):
     model: ModelIn
     estimator: EstimatorConfig = Field(default_factory=EstimatorConfig)
 
+    @field_validator("estimator")
+    @classmethod
+    def _no_engine_prototype(cls, value: EstimatorConfig) -> EstimatorConfig:
+        """``estimator.shift`` is an engine prototype, outside the contract: refused, not silently kept."""
+        if value.shift is not None:
+            raise ValueError("estimator.shift (undeclared rate shifts) is an engine prototype and is not "
+                             "available over HTTP yet (docs/estimation.md, \"Undeclared shifts\")")
+        return value
+
 
 class AssetCreate(StrictModel):
     """Body of ``POST /v1/assets``."""

@@ -325,3 +325,16 @@ def test_a_component_at_the_bounds_answers_every_read(client):
     for path, params in (("state", {}), ("rul", {}), ("rul", {"mode": "stochastic", "horizon_cycles": 1e12}),
                          ("history", {})):
         assert client.get(f"/v1/assets/{aid}/{path}", params=params).status_code == 200
+
+
+def test_the_engine_prototype_of_undeclared_shifts_is_refused_over_http(client):
+    """``estimator.shift`` is not in the published schema, so a body with it is a 422 naming it."""
+    from tests.factories import asset_body
+
+    body = asset_body()
+    body["components"][0]["estimator"]["shift"] = {"mode": "jump"}
+    r = client.post("/v1/assets", json=body)
+    assert r.status_code == 422, r.text
+    assert "estimator.shift" in r.json()["detail"]
+    assert r.json()["errors"][0]["loc"][:4] == ["body", "components", 0, "estimator"]
+    assert client.get("/v1/assets").json()["total"] == 0
