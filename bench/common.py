@@ -201,3 +201,30 @@ def guarded_update(est, cycles: float, value: float, tally: list[int]) -> None:
     except ReadingRefused:
         tally[0] += 1
         est.update(cycles, value, force=True)
+
+
+def log_rate_shift(t0: float, t1: float, step_at: float, ratio: float, m: float = TRUE_M) -> float:
+    """ln φ over [t0, t1] for the load ``ratio`` from ``step_at`` on: φ = (n_before + n_after·ρ^m)/(t1 − t0)."""
+    if ratio == 1.0 or t1 <= step_at:
+        return 0.0
+    before = min(max(step_at - t0, 0.0), t1 - t0)
+    return math.log((before + (t1 - t0 - before) * ratio ** m) / (t1 - t0))
+
+
+def stepped_path(model, rng, gap: float, step_at: float, ratio: float, sigma_v: float
+                 ) -> tuple[list[float], list[float], list[float], float]:
+    """A true An–Choi–Kim path read every ``gap`` cycles whose load steps by ``ratio`` at ``step_at``:
+    (cycles, true cracks, readings, end of life with the crossing of A_CRIT interpolated in its gap).
+
+    One transition draw and one measurement draw per gap, whatever the step, so one ``rng`` seed gives
+    the same readings before the step for every ratio (on the plate a load step by ρ is the log-rate
+    shift m·ln ρ, :func:`log_rate_shift`).
+    """
+    a, t, cs, tr, ys = np.array([A0]), 0.0, [], [], []
+    while True:
+        u = log_rate_shift(t, t + gap, step_at, ratio)
+        a_new, _ = model.transition(a, TRUE_LOG10_C, TRUE_M, u, gap, rng)
+        if a_new[0] >= A_CRIT:
+            return cs, tr, ys, t + gap * (A_CRIT - a[0]) / (a_new[0] - a[0])
+        a, t = a_new, t + gap
+        cs.append(t), tr.append(float(a[0])), ys.append(float(a[0] + sigma_v * rng.standard_normal()))

@@ -62,14 +62,11 @@ from app.estimation.methods import METHODS as METHOD_CLASSES
 from app.estimation.paris import ParisModel
 from bench import duty_speed
 from bench.common import (
-    A0,
-    A_CRIT,
     DELTA_SIGMA,
     DOCS,
     METHODS,
     OUTPUT,
     REPO,
-    TRUE_LOG10_C,
     TRUE_M,
     Section,
     fmt,
@@ -78,6 +75,7 @@ from bench.common import (
     plate_model,
     pyplot,
     savefig,
+    stepped_path,
     table,
 )
 
@@ -133,14 +131,6 @@ def _model(load: float = DELTA_SIGMA) -> ParisModel:
     return ParisModel(ModelConfig.model_validate(model_dict(load)))
 
 
-def log_rate_shift(t0: float, t1: float, step_at: float, ratio: float, m: float = TRUE_M) -> float:
-    """ln φ over [t0, t1] for the load ``ratio`` from ``step_at`` on: φ = (n_before + n_after·ρ^m)/(t1 − t0)."""
-    if ratio == 1.0 or t1 <= step_at:
-        return 0.0
-    before = min(max(step_at - t0, 0.0), t1 - t0)
-    return math.log((before + (t1 - t0 - before) * ratio ** m) / (t1 - t0))
-
-
 def simulate(seed: Sequence[int], step_at: float = math.inf, ratio: float = 1.0,
              model: ParisModel | None = None) -> DutyPath:
     """A true path from seed ``seed`` (crossing of a_crit interpolated in its gap, as ``simulate_path``).
@@ -148,17 +138,9 @@ def simulate(seed: Sequence[int], step_at: float = math.inf, ratio: float = 1.0,
     One transition draw and one measurement draw per gap, whatever the step: the same seed gives
     the same readings before the step for every ratio.
     """
-    model = model or _model()
-    rng = np.random.default_rng(list(seed))
-    a, t, cs, tr, ys = np.array([A0]), 0.0, [], [], []
-    while True:
-        u = log_rate_shift(t, t + READ_EVERY, step_at, ratio)
-        a_new, _ = model.transition(a, TRUE_LOG10_C, TRUE_M, u, READ_EVERY, rng)
-        if a_new[0] >= A_CRIT:
-            eol = t + READ_EVERY * (A_CRIT - a[0]) / (a_new[0] - a[0])
-            return DutyPath(np.array(cs), np.array(tr), np.array(ys), eol, step_at, ratio)
-        a, t = a_new, t + READ_EVERY
-        cs.append(t), tr.append(a[0]), ys.append(a[0] + SIGMA_V * rng.standard_normal())
+    cs, tr, ys, eol = stepped_path(model or _model(), np.random.default_rng(list(seed)), READ_EVERY, step_at,
+                                   ratio, SIGMA_V)
+    return DutyPath(np.array(cs), np.array(tr), np.array(ys), eol, step_at, ratio)
 
 
 def step_paths(n: int) -> list[dict[str, DutyPath]]:

@@ -1,4 +1,4 @@
-"""Undeclared shifts (issue 39): does the filter follow a change of growth rate nobody announced?
+"""Undeclared shifts: does the filter follow a change of growth rate nobody announced?
 
 Protocol (the issue's, abbreviated).  The An–Choi–Kim plate of ``bench/common.py`` (true m = 3.8,
 C = 1.5e-10, Δσ = 75 MPa, a0 = 10 mm, failure at 50 mm) with a correct prior (the bench's prior sds,
@@ -6,7 +6,7 @@ C = 1.5e-10, Δσ = 75 MPa, a0 = 10 mm, failure at 50 mm) with a correct prior (
 read with white noise σ_v = 0.2 mm.  A path's *nominal life* is the life of the true parameters
 under its loads without noise; it is read every 1/40 of it.  The load steps by +30 % or −30 % at
 40 % of the constant-load nominal life, which on the plate is the log-rate shift u = m·ln ρ from
-then on (the gap holding the step gets ln φ, ``bench.duty_validation.log_rate_shift``); the truth is
+then on (the gap holding the step gets ln φ, ``bench.common.log_rate_shift``); the truth is
 drawn with the engine's own transition (σ_w = 0.05 included), seed ``[SEED, scenario, i]``.  Nothing
 declares the step.  Constant-load paths are the control, scored at the same readings after the
 would-be step, and tracked to the end of their life for the false alarms.
@@ -35,8 +35,19 @@ import numpy as np
 from app.estimation import Estimator
 from app.estimation.config import ModelConfig
 from app.estimation.paris import ParisModel
-from bench.common import A0, A_CRIT, DELTA_SIGMA, REPO, TRUE_LOG10_C, TRUE_M, guarded_update, new_component, plate_model
-from bench.duty_validation import log_rate_shift, score
+from bench.common import (
+    A0,
+    A_CRIT,
+    DELTA_SIGMA,
+    REPO,
+    TRUE_LOG10_C,
+    TRUE_M,
+    guarded_update,
+    new_component,
+    plate_model,
+    stepped_path,
+)
+from bench.duty_validation import score
 
 SEED = 3939
 SIGMA_V = 0.0002
@@ -98,16 +109,8 @@ class Path:
 
 def simulate(scenario: int, i: int, ratio: float, model: ParisModel, seed: int = SEED) -> Path:
     gap = (nominal_life(ratio) if CADENCE == "own" else NOMINAL_LIFE) / READINGS_PER_LIFE
-    rng = np.random.default_rng([seed, scenario, i])
-    a, t, cs, tr, ys = np.array([A0]), 0.0, [], [], []
-    while True:
-        u = log_rate_shift(t, t + gap, STEP_AT, ratio)
-        a_new, _ = model.transition(a, TRUE_LOG10_C, TRUE_M, u, gap, rng)
-        if a_new[0] >= A_CRIT:
-            eol = t + gap * (A_CRIT - a[0]) / (a_new[0] - a[0])
-            return Path(np.array(cs), np.array(tr), np.array(ys), eol, gap, ratio)
-        a, t = a_new, t + gap
-        cs.append(t), tr.append(a[0]), ys.append(a[0] + SIGMA_V * rng.standard_normal())
+    cs, tr, ys, eol = stepped_path(model, np.random.default_rng([seed, scenario, i]), gap, STEP_AT, ratio, SIGMA_V)
+    return Path(np.array(cs), np.array(tr), np.array(ys), eol, gap, ratio)
 
 
 def paths(n: int, seed: int = SEED) -> dict[str, list[Path]]:
