@@ -111,13 +111,16 @@ def test_off_is_today_and_an_unfired_detector_changes_nothing(plate, method):
 
 
 def test_the_level_is_held_in_the_rul_and_helps_after_a_step(plate):
-    """After a +30 % step the opt-in's median RUL is nearer the truth than without it (one seeded path)."""
-    path = simulate(1, 2, 1.3, plate, SEED)
-    first = int(np.flatnonzero(path.cycles > STEP_AT)[0])
-    cut = first + K
-    true_rul = path.eol - float(path.cycles[cut - 1])
-    errs = {}
-    for name, settings in (("off", {}), ("on", ON)):
-        est = _run(new_estimator("coupling_aware", 2, N, settings), path, cut)
-        errs[name] = abs(est.rul()["rul_cycles"]["quantiles"]["0.5"] - true_rul) / true_rul
-    assert errs["on"] < errs["off"]
+    """After a +30 % step the opt-in's median RUL is nearer the truth than without it: the median error
+    over twelve seeded paths, K readings after the step, at most half the error without it. Measured:
+    0.05 against 0.29 here, 0.05 against 0.17 with AVX-512 off, where every path's resampling takes
+    other turns (one path alone can go either way)."""
+    errs: dict[str, list[float]] = {"off": [], "on": []}
+    for i in range(12):
+        path = simulate(1, i, 1.3, plate, SEED)
+        cut = int(np.flatnonzero(path.cycles > STEP_AT)[0]) + K
+        true_rul = path.eol - float(path.cycles[cut - 1])
+        for name, settings in (("off", {}), ("on", ON)):
+            est = _run(new_estimator("coupling_aware", i, N, settings), path, cut)
+            errs[name].append(abs(est.rul()["rul_cycles"]["quantiles"]["0.5"] - true_rul) / true_rul)
+    assert np.median(errs["on"]) < 0.5 * np.median(errs["off"]), errs
