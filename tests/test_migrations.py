@@ -296,3 +296,47 @@ def test_going_back_before_the_log_empties_the_snapshots_records_came_after(tmp_
         assert client.get(f"/v1/assets/{tail}/state").json() == expected
     engine.dispose()
     clear_caches()
+
+
+def test_the_defaults_migration_writes_every_setting_a_stored_component_lacks(tmp_path):
+    """A component stored by the previous release (its model and estimator without the settings left at
+    a null default, its particle count and scale in columns alone) holds after the upgrade exactly what
+    a component of version 1 stores, with ``defaults_version`` 1; a setting it held is kept."""
+    import json
+
+    from alembic import command
+    from sqlalchemy import text
+
+    from app.db.migrations import alembic_config, upgrade_to_head
+    from app.estimation.config import EstimatorConfig, ModelConfig, resolved_estimator, resolved_model
+    from tests.factories import plate_model
+
+    url = f"sqlite:///{tmp_path / 'old.db'}"
+    command.upgrade(alembic_config(url), "0008")
+    model = ModelConfig.model_validate(plate_model(rate_correction={"knots_m": [0.01, 0.03], "values": [0.0, 0.2]}))
+    configs = {"c1": {"method": "pf_upi", "ess_threshold": 0.7}, "c2": {"method": "coupling_aware"}}
+    engine = create_engine(url)
+    with engine.begin() as conn:
+        conn.execute(text("INSERT INTO assets (id, tenant, name, seed, version, retracted_measurements, created_at) "
+                          "VALUES ('old', 'default', 'old', 1, 0, 0, '2026-01-01 00:00:00')"))
+        for position, (cid, config) in enumerate(configs.items()):
+            stored = EstimatorConfig.model_validate(config).model_dump(mode="json", exclude_none=True)
+            stored.pop("shift", None)
+            conn.execute(text(
+                "INSERT INTO components (asset_id, id, position, model, estimator, method, n_particles, "
+                "disturbance_scale, seed, state, n_measurements) VALUES ('old', :id, :pos, :model, :estimator, "
+                ":method, 300, 0.1, 99, :state, 0)"),
+                {"id": cid, "pos": position, "model": json.dumps(model.model_dump(mode="json", exclude_none=True)),
+                 "estimator": json.dumps(stored), "method": config["method"], "state": b""})
+    upgrade_to_head(url)
+    with engine.connect() as conn:
+        rows = {r.id: r for r in conn.execute(text(
+            "SELECT id, model, estimator, defaults_version FROM components ORDER BY position"))}
+    engine.dispose()
+    for cid, config in configs.items():
+        row = rows[cid]
+        assert row.defaults_version == 1
+        assert json.loads(row.model) == resolved_model(model)
+        assert json.loads(row.estimator) == resolved_estimator(EstimatorConfig.model_validate(config))
+    assert json.loads(rows["c1"].estimator)["ess_threshold"] == 0.7
+    assert json.loads(rows["c1"].estimator)["disturbance_memory_cycles"] is None

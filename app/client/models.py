@@ -1216,8 +1216,9 @@ class AssumedDutyBlock(BaseModel):
 
 class ComponentPublic(BaseModel):
     """
-    A component as stored: ``model`` and ``estimator`` are the resolved ones (a
-    ``from_fleet`` prior copied in, ``prior_source`` saying from which fit).
+    A component as stored: ``model`` and ``estimator`` are the resolved ones, every setting the
+    engine uses written in with the defaults of ``defaults_version`` (a ``from_fleet`` prior copied
+    in, ``prior_source`` saying from which fit).
     """
 
     model_config = ConfigDict(
@@ -1231,6 +1232,10 @@ class ComponentPublic(BaseModel):
     fleet: Annotated[str | None, Field(title="Fleet")] = None
     model: Annotated[dict[str, Any], Field(title="Model")]
     estimator: Annotated[dict[str, Any], Field(title="Estimator")]
+    defaults_version: Annotated[int, Field(title="Defaults Version")]
+    """
+    The version of the creation defaults ``model`` and ``estimator`` were resolved with (docs/estimation.md, "Defaults by version"); a later change of a default reaches new components only.
+    """
     prior_source: PriorSource | None = None
     rebuilt_on_other_platform: Annotated[bool, Field(title="Rebuilt On Other Platform")]
     """

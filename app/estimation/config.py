@@ -402,6 +402,44 @@ DISTURBANCE_METHODS = ("pf_upi", "coupling_aware")
 NEW_COMPONENT_MEMORY_REFERENCES = 10.0
 
 
+#: The version of the creation defaults a new component is stored with (docs/estimation.md,
+#: "Defaults by version"). A change of a default the engine or the creation fills in (a field's
+#: default, a creation default of :func:`new_component_estimator`) takes a new version; a stored
+#: component keeps the values resolved when it was created, so it replays as it did.
+DEFAULTS_VERSION = 1
+#: The model's settings whose absence means a default behaviour: stored as explicit nulls, so that a
+#: later default for one of them cannot reach a component stored without it.
+_MODEL_OPTIONAL_SETTINGS = ("max_plausible_m", "rate_correction")
+
+
+def resolved_model(model: ModelConfig) -> dict[str, Any]:
+    """The model as a component stores it (SPEC §3): every setting written in, its defaults resolved,
+    and the settings whose absence means a default stated as null (the independent prior's ``paris``
+    too)."""
+    out = model.model_dump(mode="json", exclude_none=True)
+    for key in _MODEL_OPTIONAL_SETTINGS:
+        out.setdefault(key, None)
+    out["prior"].setdefault("paris", None)
+    return out
+
+
+#: Settings a component resolves into fields of its own (``n_particles``, ``disturbance_scale``): its
+#: estimator keeps them only as they were asked for, so a rebuild makes the tracker it was created as.
+_COMPONENT_FIELDS = ("n_particles", "disturbance_scale")
+
+
+def resolved_estimator(estimator: EstimatorConfig) -> dict[str, Any]:
+    """The estimator as a component stores it (SPEC §4): every setting, nulls included (a null is a
+    choice: no disturbance memory, the EM's prior at σ_u). The particle count and disturbance scale
+    are resolved into the component's own fields and appear here only when they were given; the
+    engine-only ``shift`` only when it is on."""
+    out = estimator.stored_dump()
+    for key in _COMPONENT_FIELDS:
+        if out.get(key) is None:
+            out.pop(key, None)
+    return out
+
+
 def new_component_estimator(estimator: EstimatorConfig, model: ModelConfig) -> EstimatorConfig:
     """The estimator a component is created with: ``estimator`` with its creation defaults written in.
 

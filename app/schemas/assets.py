@@ -73,8 +73,9 @@ class AssetCreate(StrictModel):
 
 
 class ComponentPublic(BaseModel):
-    """A component as stored: ``model`` and ``estimator`` are the resolved ones (a
-    ``from_fleet`` prior copied in, ``prior_source`` saying from which fit)."""
+    """A component as stored: ``model`` and ``estimator`` are the resolved ones, every setting the
+    engine uses written in with the defaults of ``defaults_version`` (a ``from_fleet`` prior copied
+    in, ``prior_source`` saying from which fit)."""
 
     id: str
     unit_id: str | None
@@ -84,6 +85,9 @@ class ComponentPublic(BaseModel):
     fleet: str | None = None
     model: dict[str, Any]
     estimator: dict[str, Any]
+    defaults_version: int = Field(description="The version of the creation defaults ``model`` and ``estimator`` "
+                                              "were resolved with (docs/estimation.md, \"Defaults by version\"); "
+                                              "a later change of a default reaches new components only.")
     prior_source: PriorSource | None = None
     rebuilt_on_other_platform: bool = Field(
         description="The session was rebuilt from its records because its stored snapshot was made on "

@@ -31,9 +31,12 @@ from app.estimation import Estimator, platform
 from app.estimation.config import (
     DEFAULT_DISTURBANCE_SCALE,
     DEFAULT_N_PARTICLES,
+    DEFAULTS_VERSION,
     EstimatorConfig,
     ModelConfig,
     new_component_estimator,
+    resolved_estimator,
+    resolved_model,
 )
 from app.estimation.serialization import snapshot_digest
 from app.fram.allocation import allocate_particles, disturbance_scales
@@ -209,8 +212,8 @@ def create_asset(session: Session, tenant: str, body: AssetCreate) -> Asset:
         est = new_estimator(comp, n, sigma, cseed, position)
         asset.components.append(Component(
             id=comp.id, position=position, unit_id=comp.unit_id, fleet=comp.fleet,
-            model=comp.model.model_dump(mode="json", exclude_none=True),
-            estimator=comp.estimator.model_dump(mode="json", exclude_none=True),
+            model=resolved_model(comp.model), estimator=resolved_estimator(comp.estimator),
+            defaults_version=DEFAULTS_VERSION,
             method=comp.estimator.method, n_particles=n, disturbance_scale=sigma, seed=cseed,
             last_cycles=None, n_measurements=0, prior_source=comp.prior_source,
         ))

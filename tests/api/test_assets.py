@@ -241,7 +241,7 @@ def test_the_memory_follows_the_reference_gap_and_methods_without_a_disturbance_
     body["components"][1]["estimator"]["method"] = method
     comps = _create(client, body)["components"]
     assert comps[0]["estimator"]["disturbance_memory_cycles"] == 2500.0
-    assert "disturbance_memory_cycles" not in comps[1]["estimator"]
+    assert comps[1]["estimator"]["disturbance_memory_cycles"] is None  # stored: none, not "the default"
 
 
 def test_a_null_from_fleet_means_no_fleet(client):

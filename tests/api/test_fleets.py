@@ -445,7 +445,7 @@ def test_from_fleet_copies_the_fit_and_explicit_values_win(client):
     assert expl["estimator"]["disturbance_memory_cycles"] == noise["disturbance_memory_cycles"], \
         "a null counts as not given: the fleet's memory"
 
-    assert "paris" not in indep["model"]["prior"]
+    assert indep["model"]["prior"]["paris"] is None
     assert indep["model"]["prior"]["log10_c"] == {"mean": -9.8, "sd": 0.1}
     # a method without a disturbance (here pf) copies the noise levels fitted without one
     plain = noise["without_disturbance"]
@@ -456,7 +456,7 @@ def test_from_fleet_copies_the_fit_and_explicit_values_win(client):
     assert r.json()["components"][0]["model"]["prior"]["paris"] == {"mean": plain["mean"], "cov": plain["cov"]}
     assert plain["cov"] != fitted["cov"]
     assert indep["model"]["process_noise"] == plain["process_noise"] != noise["process_noise"]
-    assert "disturbance_memory_cycles" not in indep["estimator"]
+    assert indep["estimator"]["disturbance_memory_cycles"] is None
 
 
 def test_a_fleet_without_a_disturbance_gives_its_members_none(client):

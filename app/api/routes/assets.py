@@ -37,7 +37,8 @@ def asset_public(asset: Asset) -> AssetPublic:
         seed=asset.seed, fleet=asset.fleet, created_at=asset.created_at,
         components=[ComponentPublic(id=c.id, unit_id=c.unit_id, n_particles=c.n_particles,
                                     disturbance_scale=c.disturbance_scale, method=c.method, fleet=c.fleet,
-                                    model=c.model, estimator=c.estimator, prior_source=c.prior_source,
+                                    model=c.model, estimator=c.estimator, defaults_version=c.defaults_version,
+                                    prior_source=c.prior_source,
                                     rebuilt_on_other_platform=bool(c.rebuilt_on_other_platform))
                     for c in asset.components],
     )

@@ -1,0 +1,81 @@
+"""Defaults resolved at creation: a component stores every setting, so a later default reaches new
+components only (docs/estimation.md, "Defaults by version")."""
+
+from __future__ import annotations
+
+from collections.abc import Iterator
+
+import pytest
+from pydantic import BaseModel
+
+from app.estimation.config import DEFAULTS_VERSION, EstimatorConfig, ModelConfig, resolved_estimator
+from app.schemas.assets import AssetCreate, ComponentCreate
+from app.schemas.component_model import ModelIn
+from tests.factories import asset_body, plate_measurements
+
+
+def _asset(client, body) -> str:
+    r = client.post("/v1/assets", json=body)
+    assert r.status_code == 201, r.text
+    return r.json()["id"]
+
+
+def _component(client, aid) -> dict:
+    return client.get(f"/v1/assets/{aid}").json()["components"][0]
+
+
+def test_every_default_appears_resolved_in_the_asset_read(client):
+    aid = _asset(client, asset_body(method="coupling_aware"))
+    comp = _component(client, aid)
+    assert comp["defaults_version"] == DEFAULTS_VERSION
+    # the particle count is the one asked for; the scale, not asked for, is the component's own field
+    assert set(comp["estimator"]) == set(EstimatorConfig.model_fields) - {"shift", "disturbance_scale"}
+    assert set(comp["estimator"]["em"]) == set(EstimatorConfig.model_fields["em"].annotation.model_fields)
+    assert comp["estimator"]["n_particles"] == comp["n_particles"] == 400 and comp["disturbance_scale"] == 0.1
+    assert comp["estimator"]["disturbance_memory_cycles"] == 10 * comp["model"]["reference_cycles"]
+    assert comp["estimator"]["em"]["prior_scale"] is None  # a null is a setting too: the EM's prior at σ_u
+    for key in ("stress_ratio", "process_noise", "reference_cycles", "likelihood"):
+        assert comp["model"][key] == ModelConfig.model_fields[key].default
+    assert comp["model"]["max_plausible_m"] is None and comp["model"]["rate_correction"] is None
+    assert comp["model"]["prior"]["paris"] is None
+
+
+def _set_defaults(changes: dict[type[BaseModel], dict[str, object]]) -> None:
+    for cls, fields in changes.items():
+        for name, value in fields.items():
+            cls.model_fields[name].default = value
+    for cls in (*changes, ModelIn, ComponentCreate, AssetCreate):
+        cls.model_rebuild(force=True)
+
+
+@pytest.fixture
+def changed_defaults() -> Iterator[None]:
+    """The engine's defaults moved (as a later release might): the disturbance memory, the ESS
+    threshold and the process noise; put back afterwards."""
+    changes = {EstimatorConfig: {"disturbance_memory_cycles": 4000.0, "ess_threshold": 0.9},
+               ModelConfig: {"process_noise": 0.2}, ModelIn: {"process_noise": 0.2}}
+    before = {cls: {name: cls.model_fields[name].default for name in fields} for cls, fields in changes.items()}
+    _set_defaults(changes)
+    try:
+        yield
+    finally:
+        _set_defaults(before)
+
+
+@pytest.mark.parametrize("method", ["pf_upi", "coupling_aware"])
+def test_a_component_stored_before_a_default_changes_replays_bit_for_bit_after_it(client, method, request):
+    body = asset_body(method=method)
+    body["components"][0]["estimator"]["disturbance_memory_cycles"] = None  # the random walk, explicitly
+    aid = _asset(client, body)
+    r = client.post(f"/v1/assets/{aid}/measurements", json={"measurements": plate_measurements(8)})
+    assert r.status_code == 200, r.text
+    before = client.get(f"/v1/assets/{aid}/state").json()
+    request.getfixturevalue("changed_defaults")
+    assert EstimatorConfig().ess_threshold == 0.9  # the change holds
+    replayed = client.post(f"/v1/assets/{aid}/replay")
+    assert replayed.status_code == 200, replayed.text
+    assert replayed.json() == before
+    assert _component(client, aid)["estimator"]["ess_threshold"] == 0.5
+    # what a component created now stores (the app's request validators were built before the change)
+    stored = resolved_estimator(EstimatorConfig.model_validate({"method": method}))
+    assert stored["ess_threshold"] == 0.9 and stored["disturbance_memory_cycles"] == 4000.0
