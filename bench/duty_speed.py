@@ -78,6 +78,8 @@ def measure(n: int = N_PARTICLES, repeats: int = REPEATS) -> dict[str, tuple[flo
 
 UPDATE_N = 10_000
 UPDATE_STEPS = 12
+#: records in the long history an update is timed with (a record every few cycles)
+LONG_HISTORY = 5_000
 
 
 def _updated_estimator(loads: list[tuple[float, float]], seed: int = 3) -> tuple[Estimator, list[tuple[float, float]]]:
@@ -111,9 +113,12 @@ def measure_estimator(repeats: int = 10) -> dict[str, float]:
     check_s = [timed(partial(est.cloud.log_load_factor, est.cycles, est.cycles + 100.0)) for _ in range(200)]
     usage = [(50.0 + 100.0 * k, 1.0) for k in range(UPDATE_STEPS)]
     changing = [(50.0 + 100.0 * k, 1.2 if k % 2 else 0.9) for k in range(UPDATE_STEPS)]
+    # a historian's history: LONG_HISTORY records over the readings, the load changing every 50th
+    end = 100.0 * UPDATE_STEPS
+    long = [(end * (k + 1) / (LONG_HISTORY + 1), 1.0 + 0.05 * ((k // 50) % 2)) for k in range(LONG_HISTORY)]
     return {"rul": 1e3 * float(np.median(rul_s)), "forecast": 1e3 * float(np.median(forecast_s)),
             "update": _update_ms([]), "update_usage": _update_ms(usage), "update_changing": _update_ms(changing),
-            "check": 1e3 * float(np.median(check_s))}
+            "update_long": _update_ms(long), "check": 1e3 * float(np.median(check_s))}
 
 
 def report(quick: bool = False) -> tuple[str, list[str]]:
@@ -131,7 +136,9 @@ def report(quick: bool = False) -> tuple[str, list[str]]:
         table(["what", "constant load", "3-block duty", "ratio", "target"], rows),
         f"One `coupling_aware` update at N = {UPDATE_N:,}: {e['update']:.2f} ms with no load record, "
         f"{e['update_usage']:.2f} ms with usage reports at the creation load (the same transition, bit for bit), "
-        f"{e['update_changing']:.2f} ms with a load change inside every gap. What the load history adds to an "
+        f"{e['update_changing']:.2f} ms with a load change inside every gap, {e['update_long']:.2f} ms with "
+        f"{LONG_HISTORY:,} records in the history (a change every 50th; an interval bisects the history, "
+        "and usage reports are not split points). What the load history adds to an "
         f"update without a record is the check that its gap runs at the creation load: {1e3 * e['check']:.1f} µs, "
         f"{100 * e['check'] / e['update']:.3f} % of the update (target ≤ 10 %)."])
     lines = [f"duty speed {name}: 3-block duty × {d / q:.2f} of the quadrature" for name, (q, d, _) in hitting.items()]
@@ -149,7 +156,8 @@ def main() -> None:
     print(f"Estimator.rul at N = {UPDATE_N:,}: default duty {e['rul']:7.2f} ms, "
           f"3-block forecast {e['forecast']:7.2f} ms (× {e['forecast'] / e['rul']:4.2f}; target ≤ 2)")
     print(f"coupling_aware update at N = {UPDATE_N:,}: no record {e['update']:7.2f} ms, usage reports at the creation "
-          f"load {e['update_usage']:7.2f} ms, a load change in every gap {e['update_changing']:7.2f} ms; the "
+          f"load {e['update_usage']:7.2f} ms, a load change in every gap {e['update_changing']:7.2f} ms, "
+          f"{LONG_HISTORY:,} records in the history {e['update_long']:7.2f} ms; the "
           f"no-record check {1e3 * e['check']:6.1f} µs = {100 * e['check'] / e['update']:5.3f} % of the update "
           "(target ≤ 10 %)")
 

@@ -193,12 +193,7 @@ class Estimator:
         start, end = float(self.cloud.cycles), self.as_of_cycles
         blocks: list[DutyBlock] = []
         if end > start:
-            edges = [start] + [s for s, _ in self.cloud.loads if start < s < end] + [end]
-            for lo, hi in zip(edges[:-1], edges[1:], strict=True):
-                ratio = 1.0
-                for s, r in self.cloud.loads:
-                    if s <= lo:
-                        ratio = r
+            for lo, hi, ratio in check_schedule(self.cloud.loads).segments(start, end, 1.0):
                 load = ref if ratio == 1.0 else ratio * ref
                 if blocks and blocks[-1].load == load:
                     blocks[-1] = DutyBlock(blocks[-1].cycles + (hi - lo), load=load)  # type: ignore[operator]
@@ -323,7 +318,8 @@ class Estimator:
         """The ``shift`` key of :meth:`state` (only with ``estimator.shift`` on): the events so far,
         the last one and the shift level's posterior now."""
         tracker = self.method.shift
-        assert tracker is not None
+        if tracker is None:
+            raise RuntimeError("the shift state exists only with estimator.shift on")
         events = tracker.event_dicts()
         return {"events": len(events), "last": events[-1] if events else None, "level": tracker.level_summary(w)}
 

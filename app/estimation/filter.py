@@ -30,7 +30,7 @@ from numpy.typing import NDArray
 from app.estimation.arrays import Array
 from app.estimation.config import EstimatorConfig, LikelihoodName
 from app.estimation.liu_west import covariance_factor, liu_west_pair, reflect_into
-from app.estimation.load_history import log_load_factor
+from app.estimation.load_history import LoadHistory, log_load_factor
 from app.estimation.observation import log_likelihood
 from app.estimation.paris import PARAMETER_BOUNDS, ParisModel, no_disturbance
 from app.estimation.resamplers import get_resampler
@@ -82,7 +82,7 @@ class ParticleCloud:
         self._derived: dict[str, tuple[tuple[Array, ...], object]] = {}
         #: the declared load history as (start_cycles, L/L_ref) pairs (SPEC §7.1): an input the
         #: caller sets from its records, like the readings, never part of the stored state
-        self.loads: tuple[tuple[float, float], ...] = ()
+        self.loads: LoadHistory = LoadHistory()
 
     # ------------------------------------------------------------- weights
     @property

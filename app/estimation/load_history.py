@@ -31,6 +31,7 @@ declared load change is explained by the loads and leaves û alone.
 
 from __future__ import annotations
 
+import bisect
 import math
 from collections.abc import Sequence
 
@@ -54,12 +55,44 @@ def _finite(value: object, what: str) -> float:
     return x
 
 
-def check_schedule(schedule: LoadSchedule) -> tuple[tuple[float, float], ...]:
-    """The schedule as float pairs; ValueError naming the record for a bad start or load (SPEC §7.1).
+class LoadHistory(tuple):
+    """A checked load history: (start_cycles, load) pairs, starts strictly increasing, with the starts
+    and loads kept apart so that an interval finds its records by bisection, not by a scan.
 
-    Starts finite and strictly increasing (one load per cycle count: a caller that keeps
-    several records at one count passes the one that holds), loads finite and > 0.
+    A component's history grows with every record (a historian's usage reports run to thousands):
+    what an update, a window fitness or a RUL asks of it is the few records inside one interval.
     """
+
+    #: the records where the load changes (a record at the load already holding, a usage report,
+    #: only moves the clock), and their loads
+    starts: tuple[float, ...]
+    values: tuple[float, ...]
+
+    def __new__(cls, pairs: Sequence[tuple[float, float]] = ()) -> LoadHistory:
+        self = super().__new__(cls, pairs)
+        changes = [p for j, p in enumerate(self) if j == 0 or p[1] != self[j - 1][1]]
+        self.starts = tuple(p[0] for p in changes)
+        self.values = tuple(p[1] for p in changes)
+        return self
+
+    def segments(self, cycles_from: float, cycles_to: float, load_ref: float) -> list[tuple[float, float, float]]:
+        """[cycles_from, cycles_to] split at the records inside it: (start, end, load) per piece, the
+        first at the load holding at ``cycles_from`` (``load_ref`` before the first record)."""
+        first = bisect.bisect_right(self.starts, cycles_from)
+        last = bisect.bisect_left(self.starts, cycles_to, lo=first)
+        edges = [cycles_from, *self.starts[first:last], cycles_to]
+        loads = [self.values[first - 1] if first else load_ref, *self.values[first:last]]
+        return [(p, q, load) for p, q, load in zip(edges[:-1], edges[1:], loads, strict=True)]
+
+
+def check_schedule(schedule: LoadSchedule) -> LoadHistory:
+    """The schedule as a :class:`LoadHistory`; ValueError naming the record for a bad start or load
+    (SPEC §7.1). Starts finite and strictly increasing (one load per cycle count: a caller that keeps
+    several records at one count passes the one that holds), loads finite and > 0. A history already
+    checked is returned as it is.
+    """
+    if isinstance(schedule, LoadHistory):
+        return schedule
     out: list[tuple[float, float]] = []
     for j, record in enumerate(schedule):
         if not (isinstance(record, Sequence) and len(record) == 2):
@@ -72,7 +105,7 @@ def check_schedule(schedule: LoadSchedule) -> tuple[tuple[float, float], ...]:
             raise ValueError(f"schedule[{j}].start_cycles ({start!r}) must be after the previous record's "
                              f"({out[-1][0]!r})")
         out.append((start, load))
-    return tuple(out)
+    return LoadHistory(out)
 
 
 def cycles_by_load(cycles_from: float, cycles_to: float, schedule: LoadSchedule,
@@ -82,14 +115,8 @@ def cycles_by_load(cycles_from: float, cycles_to: float, schedule: LoadSchedule,
     hi = _finite(cycles_to, "cycles_to")
     if hi < lo:
         raise ValueError(f"cycles_to ({hi!r}) must not be before cycles_from ({lo!r})")
-    records = check_schedule(schedule)
-    starts = [s for s, _ in records]
-    loads = [float(load_ref)] + [load for _, load in records]
-    edges = [lo] + [s for s in starts if lo < s < hi] + [hi]
     spent: dict[float, list[float]] = {}
-    for p, q in zip(edges[:-1], edges[1:], strict=True):
-        # the load holding at p: the last record starting at or before it
-        load = loads[int(np.searchsorted(starts, p, side="right"))]
+    for p, q, load in check_schedule(schedule).segments(lo, hi, float(load_ref)):
         spent.setdefault(load, []).append(q - p)
     return {load: math.fsum(parts) for load, parts in spent.items() if math.fsum(parts) > 0.0}
 
@@ -165,13 +192,7 @@ def propagate_through_loads(model: ParisModel, a: ArrayLike, log10_c: ArrayLike,
 
 def loads_over(schedule: LoadSchedule, cycles_from: float, cycles_to: float) -> list[float]:
     """The loads holding at some point of [cycles_from, cycles_to) (1.0, the creation ratio, before the first)."""
-    held = [1.0]
-    for start, load in schedule:
-        if start <= cycles_from:
-            held = [load]
-        elif start < cycles_to:
-            held.append(load)
-    return held
+    return [load for _, _, load in check_schedule(schedule).segments(cycles_from, cycles_to, 1.0)]
 
 
 def log_load_factor(schedule: LoadSchedule, cycles_from: float, cycles_to: float, m: ArrayLike) -> Array | None:

@@ -28,7 +28,7 @@ from numpy.typing import NDArray
 from app.estimation.arrays import Array
 from app.estimation.config import LikelihoodName
 from app.estimation.integration import MIN_CRACK_M, PowerLawRate
-from app.estimation.load_history import LoadSchedule, reference_cycles_between
+from app.estimation.load_history import LoadSchedule, check_schedule, reference_cycles_between
 from app.estimation.observation import log_likelihood
 
 
@@ -76,6 +76,7 @@ def window_log_likelihood(
     fit = log_likelihood(float(window[-1, 1]), a, float(window[-1, 2]), kind)
     if window.shape[0] > 1:
         cycles = window[:, 0]
+        loads = check_schedule(loads)  # once: each gap then bisects it
         gaps = [reference_cycles_between(loads, float(cycles[j]), float(cycles[j + 1]), m)
                 for j in range(window.shape[0] - 2, -1, -1)]
         log_coef = model.log_rate_coefficient(log10_c, u)
@@ -106,7 +107,7 @@ class WindowFitness:
         """``fit_now``: ln p(y_L | a) of the window's last row, when the caller has it already;
         ``loads``: the declared load history as ratios L/L_ref (SPEC §7.1)."""
         self.model, self.a, self.window, self.kind = model, np.asarray(a, dtype=float), window, kind
-        self.loads = tuple(loads)
+        self.loads = check_schedule(loads)
         self.u = np.broadcast_to(np.asarray(u, dtype=float), self.a.shape)
         cycles = window[:, 0]
         #: cumulative gaps back from the current point, one per earlier row (oldest first)

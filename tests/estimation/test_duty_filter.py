@@ -188,3 +188,30 @@ def test_set_loads_refuses_a_schedule_out_of_order_or_with_a_bad_ratio():
     with pytest.raises(ValueError, match="finite"):
         est.set_loads([(math.nan, 1.0)])
     assert est.loads == ()
+
+
+def test_an_interval_finds_its_records_by_bisection_as_a_scan_would():
+    """LoadHistory.segments (bisection over the change points) against a plain scan of every record."""
+    from app.estimation.load_history import check_schedule, cycles_by_load
+
+    rng = np.random.default_rng(11)
+    starts = np.cumsum(rng.uniform(1.0, 30.0, 400))
+    loads = np.round(rng.choice([0.9, 1.0, 1.2], 400), 2)  # runs of one load: usage reports among changes
+    history = check_schedule(list(zip(starts.tolist(), loads.tolist(), strict=True)))
+    assert len(history.starts) < len(history)  # the usage reports are no split points
+    for lo, hi in rng.uniform(0.0, float(starts[-1]) + 50.0, (60, 2)):
+        lo, hi = min(lo, hi), max(lo, hi)
+        edges = [lo] + [float(x) for x in starts if lo < x < hi] + [hi]  # every record, scanned
+        scan: dict[float, float] = {}
+        for p, q in zip(edges[:-1], edges[1:], strict=True):
+            load = 1.0
+            for x, value in zip(starts, loads, strict=True):
+                if x <= p:
+                    load = float(value)
+            scan[load] = scan.get(load, 0.0) + (q - p)
+        scan = {load: n for load, n in scan.items() if n > 0.0}
+        got = cycles_by_load(lo, hi, history, 1.0)
+        assert set(got) == set(scan)
+        for load, n in got.items():
+            assert n == pytest.approx(scan[load], rel=1e-12)
+        assert sum(got.values()) == pytest.approx(hi - lo, rel=1e-12)
