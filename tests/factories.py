@@ -150,3 +150,18 @@ def _disturbed_crack(cycles: list[float], m: float, c: float, tau: float, memory
         now = target
         out.append(y ** (1 / k))
     return out
+
+
+def paris_model_body(geometry: dict[str, Any], load: dict[str, Any], crack_mean: float, critical: float,
+                     **extra: Any) -> dict[str, Any]:
+    """A small component model for engine tests: fixed priors (crack ``crack_mean``, log10 C −11, m 3),
+    σ_v 0.1 mm, and ``critical`` as the critical crack unless a fracture toughness is given."""
+    body: dict[str, Any] = {
+        "geometry": geometry, "load": load,
+        "prior": {"crack_m": {"mean": crack_mean}, "log10_c": {"mean": -11.0}, "m": {"mean": 3.0}},
+        "measurement_noise_m": 1e-4,
+    }
+    body.update(extra)
+    if "fracture_toughness_mpa_sqrt_m" not in body:
+        body.setdefault("critical_crack_m", critical)
+    return body

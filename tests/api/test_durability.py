@@ -10,7 +10,7 @@ import subprocess
 import sys
 import threading
 import time
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from pathlib import Path
 
 import httpx
@@ -87,6 +87,31 @@ def _post_one(base: str, aid: str, m: dict) -> httpx.Response:
     return httpx.post(f"{base}/v1/assets/{aid}/measurements", json={"measurements": [m]}, timeout=30)
 
 
+def _kill_while_streaming(server: Server, send: Callable[[dict], httpx.Response], items: list[dict], key: str,
+                          after: int) -> list:
+    """Send ``items`` one by one from a thread, each until answered, and kill the server once ``after`` of
+    them were acknowledged (200); restart it. The ``key`` of every acknowledged item."""
+    acknowledged: list = []
+
+    def stream() -> None:
+        for item in items:
+            try:
+                answer = send(item)
+            except httpx.HTTPError:
+                return
+            if answer.status_code == 200:
+                acknowledged.append(item[key])
+
+    worker = threading.Thread(target=stream)
+    worker.start()
+    while len(acknowledged) < after:
+        time.sleep(0.005)
+    server.kill()
+    worker.join()
+    server.start()
+    return acknowledged
+
+
 def test_kill_and_restart_equals_uninterrupted_run(server: Server):
     ms = plate_measurements(10)
     body = asset_body(method="coupling_aware", n_particles=500)
@@ -107,24 +132,7 @@ def test_kill_at_any_instant_loses_nothing_acknowledged(server: Server):
     ms = plate_measurements(40, step=25.0)
     body = asset_body(method="pf", n_particles=2000)
     aid = httpx.post(f"{server.url}/v1/assets", json=body).json()["id"]
-    acknowledged: list[float] = []
-
-    def stream() -> None:
-        for m in ms:
-            try:
-                r = _post_one(server.url, aid, m)
-            except httpx.HTTPError:
-                return
-            if r.status_code == 200:
-                acknowledged.append(m["cycles"])
-
-    worker = threading.Thread(target=stream)
-    worker.start()
-    while len(acknowledged) < 12:
-        time.sleep(0.005)
-    server.kill()
-    worker.join()
-    server.start()
+    acknowledged = _kill_while_streaming(server, lambda m: _post_one(server.url, aid, m), ms, "cycles", 12)
     stored = httpx.get(f"{server.url}/v1/assets/{aid}/measurements", params={"limit": 1000}).json()
     cycles = [m["cycles"] for m in stored["items"]]
     assert set(acknowledged) <= set(cycles), "an acknowledged measurement was lost"
@@ -155,24 +163,9 @@ def test_late_load_records_acknowledged_before_a_kill_survive_it_and_replay_bit_
     aid = httpx.post(f"{server.url}/v1/assets", json=body).json()["id"]
     assert httpx.post(f"{server.url}/v1/assets/{aid}/measurements", json={"measurements": ms},
                       timeout=30).status_code == 200
-    acknowledged: list[str] = []
-
-    def stream() -> None:
-        for r in records:
-            try:
-                answer = httpx.post(f"{server.url}/v1/assets/{aid}/loads", json={"loads": [r]}, timeout=30)
-            except httpx.HTTPError:
-                return
-            if answer.status_code == 200:
-                acknowledged.append(r["id"])
-
-    worker = threading.Thread(target=stream)
-    worker.start()
-    while len(acknowledged) < 8:
-        time.sleep(0.005)
-    server.kill()
-    worker.join()
-    server.start()
+    acknowledged = _kill_while_streaming(
+        server, lambda r: httpx.post(f"{server.url}/v1/assets/{aid}/loads", json={"loads": [r]}, timeout=30),
+        records, "id", 8)
     stored = httpx.get(f"{server.url}/v1/assets/{aid}/loads", params={"limit": 1000}).json()["items"]
     ids = [r["id"] for r in stored]
     assert set(acknowledged) <= set(ids), "an acknowledged load record was lost"

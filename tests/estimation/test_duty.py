@@ -37,6 +37,7 @@ from app.estimation.rul import (
     hitting_cycles_quadrature,
     hitting_cycles_stochastic,
 )
+from tests.factories import paris_model_body
 
 pytestmark = pytest.mark.filterwarnings("error")
 
@@ -46,15 +47,7 @@ K_IC, R = 30.0, 0.1
 
 
 def model(geometry: dict, load: dict, **extra) -> ParisModel:
-    body = {
-        "geometry": geometry, "load": load,
-        "prior": {"crack_m": {"mean": 0.002}, "log10_c": {"mean": -11.0}, "m": {"mean": 3.0}},
-        "measurement_noise_m": 1e-4,
-    }
-    body.update(extra)
-    if "fracture_toughness_mpa_sqrt_m" not in body:
-        body.setdefault("critical_crack_m", 0.02)
-    return ParisModel(ModelConfig.model_validate(body))
+    return ParisModel(ModelConfig.model_validate(paris_model_body(geometry, load, 0.002, 0.02, **extra)))
 
 
 def plate(**extra) -> ParisModel:

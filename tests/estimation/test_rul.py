@@ -19,6 +19,7 @@ from app.estimation.rul import (
     series_system,
 )
 from app.estimation.rul_summary import summarise_rul
+from tests.factories import paris_model_body
 
 pytestmark = pytest.mark.filterwarnings("error")
 
@@ -26,16 +27,7 @@ DSIG = 100.0
 
 
 def model(geometry: dict, load: dict, **extra) -> ParisModel:
-    body = {
-        "geometry": geometry,
-        "load": load,
-        "prior": {"crack_m": {"mean": 0.01}, "log10_c": {"mean": -11.0}, "m": {"mean": 3.0}},
-        "measurement_noise_m": 1e-4,
-    }
-    body.update(extra)
-    if "fracture_toughness_mpa_sqrt_m" not in body:
-        body.setdefault("critical_crack_m", 0.05)
-    return ParisModel(ModelConfig.model_validate(body))
+    return ParisModel(ModelConfig.model_validate(paris_model_body(geometry, load, 0.01, 0.05, **extra)))
 
 
 def plate(**extra) -> ParisModel:
