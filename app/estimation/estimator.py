@@ -24,12 +24,13 @@ from typing import Any
 
 import numpy as np
 
-from app.estimation import guard, serialization
+from app.estimation import guard, lifecycle, serialization
 from app.estimation import rul as rul_mod
 from app.estimation.bounds import STORED
 from app.estimation.config import (
     DEFAULT_DISTURBANCE_SCALE,
     DEFAULT_N_PARTICLES,
+    CrackPrior,
     EstimatorConfig,
     ModelConfig,
 )
@@ -95,6 +96,11 @@ class Estimator:
         self.method: Method = make_method(estimator_cfg.method, self.cloud, self.disturbance_scale)
         #: the last load record's (kind, value) as given (set with the schedule, :meth:`set_loads`)
         self._latest_load: tuple[str, float] | None = None
+        #: the life the tracker is in (1 until the first renewal, SPEC §8.2), where it started and
+        #: the readings taken in it
+        self.life = 1
+        self.life_start_cycles = 0.0
+        self.readings_in_life = 0
 
     # ----------------------------------------------------------- creation
     @classmethod
@@ -221,6 +227,9 @@ class Estimator:
         if self.cloud.updates == 0:
             if cycles < 0:
                 raise ValueError(f"cycles must be ≥ 0, got {cycles!r}")
+        elif self.life > 1 and self.readings_in_life == 0:  # a new life's first reading may be at its start
+            if cycles < self.cloud.cycles:
+                raise ValueError(f"cycles must not lie before the renewal at {self.cloud.cycles!r}, got {cycles!r}")
         elif cycles <= self.cloud.cycles:
             raise ValueError(f"cycles must be greater than the last measurement's ({self.cloud.cycles!r}), "
                              f"got {cycles!r}")
@@ -277,16 +286,29 @@ class Estimator:
             if treatment not in guard.TREATMENTS:
                 raise ValueError(f"unknown treatment {treatment!r}; choose one of {', '.join(guard.TREATMENTS)}")
             self.method.step(cycles, value, sigma, robust=treatment == "robust")
+            self.readings_in_life += 1
             return treatment
         refused = guard.impossible(self.model_cfg, self.model.upper_limit_m, cycles, value)
         if refused is not None:
             raise guard.ReadingRefused(refused)
         if force or self.estimator_cfg.outliers == "accept":
             self.method.step(cycles, value, sigma)
+            self.readings_in_life += 1
             return "forced" if force else "normal"
         gate = guard.OutlierGate(cycles, value, sigma, self.model_cfg, self.estimator_cfg)
         self.method.step(cycles, value, sigma, gate=gate)
+        self.readings_in_life += 1
         return gate.treatment
+
+    # ------------------------------------------------------- life events
+    def reconfigure(self, n_particles: int | None = None, disturbance_scale: float | None = None) -> None:
+        """Take a system revision's particle count and disturbance scale (SPEC §8.1; app.estimation.lifecycle)."""
+        lifecycle.reconfigure(self, n_particles, disturbance_scale)
+
+    def renew(self, cycles: float, kind: lifecycle.RenewalKind, crack_m: CrackPrior | Mapping[str, Any]) -> None:
+        """Start a new life at ``cycles`` after a repair or a replacement (SPEC §8.2; app.estimation.lifecycle)."""
+        prior = crack_m if isinstance(crack_m, CrackPrior) else CrackPrior.model_validate(crack_m)
+        lifecycle.renew(self, cycles, kind, prior)
 
     # -------------------------------------------------------------- reads
     def state(self) -> dict[str, Any]:
@@ -310,6 +332,8 @@ class Estimator:
             "outside_validity": bool(self.model.geometry.outside_validity(crack["mean"])),
             "predicted_crack_m": None if pred is None else _clean({"mean": pred[0], "sd": pred[1]}),
             "updates": int(c.updates),
+            "life": self.life,
+            "life_start_cycles": self.life_start_cycles,
             "method": self.estimator_cfg.method,
             "degenerate": bool(c.degenerate),
         } | ({} if self.method.shift is None else {"shift": self._shift_state(w)})
@@ -479,6 +503,7 @@ class Estimator:
             "n_particles": self.cloud.n,
             "disturbance_scale": self.disturbance_scale,
             "seed": self.seed,
+            "life": [self.life, self.life_start_cycles, self.readings_in_life],
             **scalars,
             "method_arrays": sorted(method_arrays),
         }
@@ -497,6 +522,11 @@ class Estimator:
             raise ValueError("particle arrays do not match n_particles")
         est = cls(model_cfg, est_cfg, n, float(meta["disturbance_scale"]), int(meta["seed"]), particles)
         est.cloud.load_state_dict(meta, arrays)
+        life = meta.get("life")  # absent before renewals existed: the first life
+        if life is not None:
+            est.life, est.life_start_cycles, est.readings_in_life = int(life[0]), float(life[1]), int(life[2])
+        else:
+            est.readings_in_life = est.cloud.updates
         method_arrays = {k: np.array(arrays[f"method_{k}"], dtype=float) for k in meta["method_arrays"]}
         est.method.load_state_arrays(method_arrays)
         if est.method.shift is not None:

@@ -86,6 +86,10 @@ class Method:
     def after_resample(self) -> None:
         return None
 
+    def set_disturbance_scale(self, scale: float) -> None:
+        """Take a new disturbance prior scale σ_u from the next transition on (SPEC §8.1)."""
+        self.sigma_u = float(scale)
+
     def rul_forecast(self) -> DisturbanceForecast:
         """How u evolves over the remaining life, for the RUL (SPEC §4.3): here u = 0 throughout."""
         return DisturbanceForecast()
@@ -276,6 +280,25 @@ class CouplingAware(Method):
         if self.em is not None:
             cloud.extras["du"] = np.zeros(cloud.n)
         self._u_step: Array | float = 0.0
+
+    def set_disturbance_scale(self, scale: float) -> None:
+        """A new σ_u restarts the EM's window (SPEC §8.1): its statistics are dropped, û is kept as the
+        starting point, and the particles' deviations are scaled to the new σ_u. A scale of 0 (an
+        unit left uncoupled) turns the EM off; a positive one after 0 turns it on at û = 0."""
+        old = self.sigma_u
+        super().set_disturbance_scale(scale)
+        em_scale = self.cloud.cfg.em.prior_scale
+        em_scale = self.sigma_u if em_scale is None else em_scale
+        c = self.cloud
+        if em_scale <= 0:
+            self.em = None
+            c.extras.pop("du", None)
+            return
+        u = 0.0 if self.em is None else self.em.u
+        self.em = RecursiveEM(self.cloud.cfg.em, em_scale)
+        self.em.u = u
+        du = c.extras.get("du")
+        c.extras["du"] = np.zeros(c.n) if du is None or old <= 0 else du * (self.sigma_u / old)
 
     def transition_disturbance(self, gap: float) -> Array | float:
         """u_i = û + δ_i, δ_i ← ρ·δ_i + τ·z: a per-particle deviation that decays like the EM memory.

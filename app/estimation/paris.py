@@ -224,17 +224,22 @@ class ParisModel:
             raise ValueError(f"n must be a positive integer, got {n!r}")
         if not isinstance(rng, np.random.Generator):
             raise TypeError("rng must be a numpy.random.Generator")
+        a = self.draw_cracks(self.cfg.prior.crack_m, int(n), rng)
+        log10_c, m = self.draw_parameters(int(n), rng)
+        return {"a": a, "log10_c": log10_c, "m": m}
+
+    def draw_cracks(self, prior: NormalPrior, n: int, rng: np.random.Generator) -> Array:
+        """``n`` cracks (m) from a normal ``prior`` truncated to a > 0, capped at the upper limit (SPEC §3, §8.2)."""
+        return np.minimum(_truncated_normal(prior, 0.0, math.inf, n, rng), self.upper_limit_m)
+
+    def draw_parameters(self, n: int, rng: np.random.Generator) -> tuple[Array, Array]:
+        """``n`` draws of (log10 C, m) from the prior, joint or independent, within their bounds (SPEC §3)."""
         p = self.cfg.prior
-        a = np.minimum(_truncated_normal(p.crack_m, 0.0, math.inf, int(n), rng), self.upper_limit_m)
         if p.paris is not None:
-            log10_c, m = joint_normal_in_bounds(p.paris_mean(), p.paris_cov(), int(n), rng)
-            return {"a": a, "log10_c": log10_c, "m": m}
+            return joint_normal_in_bounds(p.paris_mean(), p.paris_cov(), n, rng)
         log10_c_prior, m_prior = p.independent()
-        return {
-            "a": a,
-            "log10_c": _truncated_normal(log10_c_prior, *PARAMETER_BOUNDS["log10_c"], int(n), rng),
-            "m": _truncated_normal(m_prior, *PARAMETER_BOUNDS["m"], int(n), rng),
-        }
+        return (_truncated_normal(log10_c_prior, *PARAMETER_BOUNDS["log10_c"], n, rng),
+                _truncated_normal(m_prior, *PARAMETER_BOUNDS["m"], n, rng))
 
     def margin(self, a: ArrayLike) -> Array:
         """Margin a_crit − a (SPEC §3); ≤ 0 once failed."""

@@ -20,7 +20,7 @@ CT = {
     "measurement_noise_m": 0.0002,
 }
 STATE_KEYS = {"cycles", "as_of_cycles", "crack_m", "log10_c", "m", "disturbance", "ess", "n_particles", "margin_m",
-              "outside_validity", "predicted_crack_m", "updates", "method", "degenerate"}
+              "outside_validity", "predicted_crack_m", "updates", "life", "life_start_cycles", "method", "degenerate"}
 
 
 def _json_safe(obj):
