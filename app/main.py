@@ -21,6 +21,7 @@ from app.api.routes import (
     fleets,
     forecasts,
     health,
+    life_records,
     loads,
     measurements,
     systems,
@@ -84,6 +85,7 @@ def create_app() -> FastAPI:
     app.include_router(assets.router)
     app.include_router(measurements.router)
     app.include_router(loads.router)
+    app.include_router(life_records.router)
     app.include_router(forecasts.router)
     app.include_router(fleets.router)
     app.include_router(alerts.router)

@@ -71,7 +71,7 @@ def test_sessions_stored_before_the_parameter_split_load_and_continue_after_the_
 
     with TestClient(create_app()) as client:
         state = client.get("/v1/assets/old-asset/state").json()["components"][0]
-        assert state == {"id": "c1", **est.state()}
+        assert state == {"id": "c1", **est.state(), "unit_removed": False}
         r = client.post("/v1/assets/old-asset/measurements", json={"measurements": readings[4:]})
         assert r.status_code == 200, r.text
     for m in readings[4:]:
@@ -237,13 +237,13 @@ def test_sessions_stored_with_every_measurement_continue_bit_for_bit_after_the_l
 
     with TestClient(create_app()) as client:
         before = rebuilt_elsewhere(client)
-        assert client.get("/v1/assets/old/state").json()["components"][0] == {"id": "c1", **est.state()}
+        assert client.get("/v1/assets/old/state").json()["components"][0] == {"id": "c1", **est.state(), "unit_removed": False}
         r = client.post("/v1/assets/old/measurements", json={"measurements": readings[6:]})
         assert r.status_code == 200, r.text
         for m in readings[6:]:
             est.update(m["cycles"], m["value"])
         state = client.get("/v1/assets/old/state").json()
-        assert state["components"][0] == {"id": "c1", **est.state()}
+        assert state["components"][0] == {"id": "c1", **est.state(), "unit_removed": False}
         assert client.post("/v1/assets/old/replay").json() == state
         assert client.get("/v1/assets/old").json()["components"][0]["rebuilt_on_other_platform"] is False
         assert rebuilt_elsewhere(client) == before

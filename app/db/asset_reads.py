@@ -1,7 +1,9 @@
 """What the write unit and the tracker loader read of an asset (SPEC §5 sessions).
 
-An asset's *log* is its records in the order applied (``seq``): today its live measurements,
-each with the treatment it was applied with. A component's tracker is its latest snapshot
+An asset's *log* is its records in the order applied: its live measurements by ``seq``, each
+with the treatment it was applied with, and each component's life records (SPEC §8:
+reconfigurations and renewals, :class:`LifeEntry`) right after the component's last reading
+they follow. A component's tracker is its latest snapshot
 (``components.state``, holding every record up to ``snapshot_seq``) and the log's records of
 that component after it, replayed. These are the statements that read them, built once
 (building one costs about as much as running it); every row is a plain Core row.
@@ -10,16 +12,18 @@ that component after it, replayed. These are the statements that read them, buil
 from __future__ import annotations
 
 from collections.abc import Sequence
+from dataclasses import dataclass
+from datetime import datetime
 from typing import Any
 
 from sqlalchemy import bindparam, func, select
 from sqlalchemy.engine import Connection
 
-from app.db.models import Asset, Component, ComponentParameters, LoadRecord, Measurement, table_of
+from app.db.models import Asset, Component, ComponentParameters, LifeRecord, LoadRecord, Measurement, table_of
 
 _ASSETS, _COMPONENTS = table_of(Asset), table_of(Component)
 _PARAMETERS, _MEASUREMENTS = table_of(ComponentParameters), table_of(Measurement)
-_LOADS = table_of(LoadRecord)
+_LOADS, _LIFE = table_of(LoadRecord), table_of(LifeRecord)
 
 _HEAD = (select(_ASSETS.c.tenant, _ASSETS.c.version, _ASSETS.c.retracted_measurements, _ASSETS.c.seed)
          .where(_ASSETS.c.id == bindparam("b_asset")))
@@ -42,10 +46,12 @@ _TAIL = (select(*_RECORD)
 _LOG = select(*_RECORD).where(_MEASUREMENTS.c.asset_id == bindparam("b_asset"), _LIVE).order_by(_MEASUREMENTS.c.seq)
 _CONFIG = (select(_COMPONENTS.c.id, _COMPONENTS.c.position, _COMPONENTS.c.model, _COMPONENTS.c.estimator,
                   _COMPONENTS.c.n_particles, _COMPONENTS.c.disturbance_scale, _COMPONENTS.c.seed,
-                  _COMPONENTS.c.fleet, _COMPONENTS.c.state, _COMPONENTS.c.rebuilt_on_other_platform)
+                  _COMPONENTS.c.fleet, _COMPONENTS.c.state, _COMPONENTS.c.rebuilt_on_other_platform,
+                  _COMPONENTS.c.initial, _COMPONENTS.c.unit_id, _COMPONENTS.c.unit_removed)
            .where(_COMPONENTS.c.asset_id == bindparam("b_asset")).order_by(_COMPONENTS.c.position))
 _LOAD_HISTORY = (select(_LOADS).where(_LOADS.c.asset_id == bindparam("b_asset"))
                  .order_by(_LOADS.c.component_id, _LOADS.c.cycles))
+_LIFE_RECORDS = select(_LIFE).where(_LIFE.c.asset_id == bindparam("b_asset")).order_by(_LIFE.c.id)
 _MEASUREMENT = (select(_MEASUREMENTS)
                 .where(_MEASUREMENTS.c.asset_id == bindparam("b_asset"), _MEASUREMENTS.c.seq == bindparam("b_seq")))
 
@@ -76,9 +82,48 @@ def records_after(conn: Connection, asset_id: str, after: int) -> Sequence[Any]:
     return conn.execute(_TAIL, {"b_asset": asset_id, "b_after": after}).all()
 
 
-def log(conn: Connection, asset_id: str) -> Sequence[Any]:
-    """The asset's whole live log, in order."""
-    return conn.execute(_LOG, {"b_asset": asset_id}).all()
+@dataclass(frozen=True)
+class LifeEntry:
+    """A life record in an asset's log (SPEC §8). ``seq`` is the asset's record it comes after (0:
+    before any), so a rebuild from a record on knows whether the entry lies in what it rebuilds."""
+
+    component_id: str
+    seq: int
+    cycles: float
+    received_at: datetime
+    record: Any
+
+
+def log(conn: Connection, asset_id: str) -> list[Any]:
+    """The asset's whole live log, in order: its measurements, and its life records merged in."""
+    readings = conn.execute(_LOG, {"b_asset": asset_id}).all()
+    return merged(readings, life_records(conn, asset_id))
+
+
+def merged(readings: Sequence[Any], records: Sequence[Any]) -> list[Any]:
+    """``readings`` (by seq) with each life record placed right after the last reading of its component
+    at or before its ``after_cycles`` (first when None), records after the same reading by id."""
+    if not records:
+        return list(readings)
+    by_component: dict[str, list[Any]] = {}
+    for m in readings:
+        by_component.setdefault(m.component_id, []).append(m)
+    keyed: list[tuple[tuple[int, int, int], Any]] = [((int(m.seq), 0, 0), m) for m in readings]
+    for r in records:
+        anchor = 0
+        if r.after_cycles is not None:
+            for m in by_component.get(r.component_id, ()):  # a component's readings rise in cycles
+                if m.cycles > r.after_cycles:
+                    break
+                anchor = int(m.seq)
+        keyed.append(((anchor, 1, int(r.id)), LifeEntry(r.component_id, anchor, float(r.cycles), r.created_at, r)))
+    keyed.sort(key=lambda pair: pair[0])
+    return [entry for _, entry in keyed]
+
+
+def life_records(conn: Connection, asset_id: str) -> Sequence[Any]:
+    """The asset's life records (SPEC §8), oldest first."""
+    return conn.execute(_LIFE_RECORDS, {"b_asset": asset_id}).all()
 
 
 def loads(conn: Connection, asset_id: str) -> Sequence[Any]:

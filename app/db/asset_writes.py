@@ -34,6 +34,7 @@ from app.db.models import (
     Component,
     ComponentParameters,
     HistoryEntry,
+    LifeRecord,
     LoadRecord,
     Measurement,
     MeasurementChange,
@@ -43,7 +44,7 @@ from app.db.session import committer_for
 
 _ASSETS, _COMPONENTS, _PARAMETERS = table_of(Asset), table_of(Component), table_of(ComponentParameters)
 _MEASUREMENTS, _HISTORY = table_of(Measurement), table_of(HistoryEntry)
-_LOADS = table_of(LoadRecord)
+_LOADS, _LIFE = table_of(LoadRecord), table_of(LifeRecord)
 
 
 class Write(Protocol):
@@ -100,6 +101,10 @@ class Statements:
     insert_loads: DriverStatement
     delete_load: DriverStatement
     update_load: DriverStatement
+    insert_life_records: DriverStatement
+    delete_life_record: DriverStatement
+    #: a component's current settings after a life record (SPEC §8): count, scale, unit, flags
+    update_component_settings: DriverStatement
     insert_history: DriverStatement
     delete_history_from: DriverStatement
     save_snapshot: DriverStatement
@@ -135,6 +140,14 @@ def statements(dialect: Dialect) -> Statements:
             update(_LOADS).where(_LOADS.c.asset_id == bindparam("b_asset"), _LOADS.c.id == bindparam("b_id"))
             .values(cycles=bindparam("b_cycles"), kind=bindparam("b_kind"), value=bindparam("b_value"),
                     stress_ratio=bindparam("b_ratio"))),
+        insert_life_records=compiled(insert_all_columns(_LIFE)),
+        delete_life_record=compiled(delete(_LIFE).where(_LIFE.c.asset_id == bindparam("b_asset"),
+                                                        _LIFE.c.id == bindparam("b_id"))),
+        update_component_settings=compiled(
+            update(_COMPONENTS)
+            .where(_COMPONENTS.c.asset_id == bindparam("b_asset"), _COMPONENTS.c.id == bindparam("b_id"))
+            .values(n_particles=bindparam("b_n"), disturbance_scale=bindparam("b_scale"), unit_id=bindparam("b_unit"),
+                    initial=bindparam("b_initial"), unit_removed=bindparam("b_removed"))),
         insert_history=compiled(insert_all_columns(_HISTORY)),
         delete_history_from=compiled(
             delete(_HISTORY).where(_HISTORY.c.asset_id == bindparam("b_asset"),

@@ -124,6 +124,11 @@ class Component(Base):
     fleet: Mapped[str | None] = mapped_column(String(64), nullable=True, index=True)
     #: where a ``from_fleet`` prior came from: ``{"fleet", "fit_id", "fitted_at"}`` (SPEC §6)
     prior_source: Mapped[dict[str, Any] | None] = mapped_column(JSON, nullable=True)
+    #: ``{"n_particles", "disturbance_scale", "unit_id"}`` the component was created with, once a
+    #: life record changed them (its tracker is replayed from these); None: never changed
+    initial: Mapped[dict[str, Any] | None] = mapped_column(JSON, nullable=True)
+    #: a revision of the system removed the unit the component is bound to (SPEC §8.1)
+    unit_removed: Mapped[bool] = mapped_column(Boolean, default=False, server_default=false())
 
     asset: Mapped[Asset] = relationship(back_populates="components")
     parameters: Mapped["ComponentParameters"] = relationship(
@@ -210,6 +215,30 @@ class LoadRecord(Base):
     value: Mapped[float] = mapped_column(Float)
     stress_ratio: Mapped[float | None] = mapped_column(Float, nullable=True)
     received_at: Mapped[datetime] = mapped_column(UTCDateTime, default=utcnow)
+
+
+class LifeRecord(Base):
+    """A life event of a component, applied between two of its readings like one (SPEC §8).
+
+    ``kind`` is ``reconfiguration`` (a new particle count and disturbance scale, from a system
+    revision or a rebinding) or ``renewal`` (a repair or replacement that starts life ``life``).
+    ``cycles`` is where it acts (a reconfiguration's: the component's clock when it was made);
+    ``after_cycles`` the component's last reading it follows (None: it precedes every reading).
+    ``details`` holds the record's content (app.services.life_records).
+    """
+
+    __tablename__ = "life_records"
+    __table_args__ = (Index("ix_life_records_component", "asset_id", "component_id", "id"),)
+
+    id: Mapped[int] = mapped_column(Integer, primary_key=True, autoincrement=True)
+    asset_id: Mapped[str] = mapped_column(ForeignKey("assets.id", ondelete="CASCADE"))
+    component_id: Mapped[str] = mapped_column(String(64))
+    kind: Mapped[str] = mapped_column(String(16))
+    cycles: Mapped[float] = mapped_column(Float)
+    after_cycles: Mapped[float | None] = mapped_column(Float, nullable=True)
+    life: Mapped[int] = mapped_column(Integer)
+    details: Mapped[dict[str, Any]] = mapped_column(JSON)
+    created_at: Mapped[datetime] = mapped_column(UTCDateTime, default=utcnow)
 
 
 class MeasurementChange(Base):

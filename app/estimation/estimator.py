@@ -101,6 +101,8 @@ class Estimator:
         self.life = 1
         self.life_start_cycles = 0.0
         self.readings_in_life = 0
+        #: a reading must lie after this (the last reading a reconfiguration followed, SPEC §8.1)
+        self.record_floor = -math.inf
 
     # ----------------------------------------------------------- creation
     @classmethod
@@ -215,6 +217,11 @@ class Estimator:
         return self.cloud.updates
 
     @property
+    def awaiting_first_reading_of_life(self) -> bool:
+        """A renewal started a life that has no reading yet (its first may be at the renewal's cycles)."""
+        return self.life > 1 and self.readings_in_life == 0
+
+    @property
     def n_particles(self) -> int:
         return self.cloud.n
 
@@ -224,12 +231,17 @@ class Estimator:
         value = _finite_number(value, "value")
         if value < 0:
             raise ValueError(f"value must be a non-negative crack length, got {value!r}")
+        if cycles <= self.record_floor:
+            raise lifecycle.BeforeLifeRecord(
+                f"cycles must be after {self.record_floor!r}, the last reading before a reconfiguration of this "
+                f"component, got {cycles!r}")
         if self.cloud.updates == 0:
             if cycles < 0:
                 raise ValueError(f"cycles must be ≥ 0, got {cycles!r}")
         elif self.life > 1 and self.readings_in_life == 0:  # a new life's first reading may be at its start
             if cycles < self.cloud.cycles:
-                raise ValueError(f"cycles must not lie before the renewal at {self.cloud.cycles!r}, got {cycles!r}")
+                raise lifecycle.BeforeLifeRecord(f"cycles must not lie before the renewal at {self.cloud.cycles!r} "
+                                                 f"(life {self.life} starts there), got {cycles!r}")
         elif cycles <= self.cloud.cycles:
             raise ValueError(f"cycles must be greater than the last measurement's ({self.cloud.cycles!r}), "
                              f"got {cycles!r}")
@@ -301,9 +313,10 @@ class Estimator:
         return gate.treatment
 
     # ------------------------------------------------------- life events
-    def reconfigure(self, n_particles: int | None = None, disturbance_scale: float | None = None) -> None:
+    def reconfigure(self, n_particles: int | None = None, disturbance_scale: float | None = None,
+                    after_cycles: float | None = None) -> None:
         """Take a system revision's particle count and disturbance scale (SPEC §8.1; app.estimation.lifecycle)."""
-        lifecycle.reconfigure(self, n_particles, disturbance_scale)
+        lifecycle.reconfigure(self, n_particles, disturbance_scale, after_cycles)
 
     def renew(self, cycles: float, kind: lifecycle.RenewalKind, crack_m: CrackPrior | Mapping[str, Any]) -> None:
         """Start a new life at ``cycles`` after a repair or a replacement (SPEC §8.2; app.estimation.lifecycle)."""
@@ -503,7 +516,8 @@ class Estimator:
             "n_particles": self.cloud.n,
             "disturbance_scale": self.disturbance_scale,
             "seed": self.seed,
-            "life": [self.life, self.life_start_cycles, self.readings_in_life],
+            "life": [self.life, self.life_start_cycles, self.readings_in_life,
+                     None if math.isinf(self.record_floor) else self.record_floor],
             **scalars,
             "method_arrays": sorted(method_arrays),
         }
@@ -525,6 +539,7 @@ class Estimator:
         life = meta.get("life")  # absent before renewals existed: the first life
         if life is not None:
             est.life, est.life_start_cycles, est.readings_in_life = int(life[0]), float(life[1]), int(life[2])
+            est.record_floor = -math.inf if life[3] is None else float(life[3])
         else:
             est.readings_in_life = est.cloud.updates
         method_arrays = {k: np.array(arrays[f"method_{k}"], dtype=float) for k in meta["method_arrays"]}

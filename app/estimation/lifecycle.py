@@ -32,6 +32,11 @@ from app.estimation.resamplers import systematic_resample
 if TYPE_CHECKING:
     from app.estimation.estimator import Estimator
 
+class BeforeLifeRecord(ValueError):
+    """A reading that would fall before a life record already applied: before a renewal, or at or
+    before the last reading a reconfiguration followed (its place in the log would move)."""
+
+
 RenewalKind = Literal["repair", "replace"]
 RENEWAL_KINDS: tuple[RenewalKind, ...] = ("repair", "replace")
 #: Per-particle extras that describe the part's path, not the system: a replace starts them afresh.
@@ -61,14 +66,21 @@ def resize_cloud(est: Estimator, n_particles: int) -> None:
     c.ess = float(n)
 
 
-def reconfigure(est: Estimator, n_particles: int | None = None, disturbance_scale: float | None = None) -> None:
-    """Take a revision's particle count and disturbance scale (SPEC §8.1); None keeps a setting."""
+def reconfigure(est: Estimator, n_particles: int | None = None, disturbance_scale: float | None = None,
+                after_cycles: float | None = None) -> None:
+    """Take a revision's particle count and disturbance scale (SPEC §8.1); None keeps a setting.
+
+    ``after_cycles`` is the last reading the record follows (None: it precedes every reading): a
+    later reading must lie after it, so the record keeps its place in the log.
+    """
     if disturbance_scale is not None:
         scale = float(disturbance_scale)
         if not math.isfinite(scale) or scale < 0:
             raise ValueError(f"disturbance_scale must be finite and ≥ 0, got {disturbance_scale!r}")
     if n_particles is not None:
         resize_cloud(est, n_particles)
+    if after_cycles is not None:
+        est.record_floor = max(est.record_floor, float(after_cycles))
     if disturbance_scale is not None and float(disturbance_scale) != est.disturbance_scale:
         est.disturbance_scale = float(disturbance_scale)
         est.method.set_disturbance_scale(est.disturbance_scale)

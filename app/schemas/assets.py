@@ -72,6 +72,12 @@ class AssetCreate(StrictModel):
         return value
 
 
+class InitialSettings(BaseModel):
+    n_particles: int
+    disturbance_scale: float
+    unit_id: str | None
+
+
 class ComponentPublic(BaseModel):
     """A component as stored: ``model`` and ``estimator`` are the resolved ones, every setting the
     engine uses written in with the defaults of ``defaults_version`` (a ``from_fleet`` prior copied
@@ -89,6 +95,13 @@ class ComponentPublic(BaseModel):
                                               "were resolved with (docs/estimation.md, \"Defaults by version\"); "
                                               "a later change of a default reaches new components only.")
     prior_source: PriorSource | None = None
+    unit_removed: bool = Field(False, description="A revision of the system removed the unit the component is "
+                                                  "bound to; it keeps its last settings (SPEC §8.1).")
+    initial: InitialSettings | None = Field(None, description="The particle count, disturbance scale and unit the "
+                                                              "component was created with, once a reconfiguration "
+                                                              "changed them (``n_particles``, "
+                                                              "``disturbance_scale`` and ``unit_id`` are the "
+                                                              "current ones); null while unchanged.")
     rebuilt_on_other_platform: bool = Field(
         description="The session was rebuilt from its records because its stored snapshot was made on "
                     "another platform (numpy build, SIMD kernels or machine): its numbers are this "
@@ -152,6 +165,7 @@ class MeasurementPublic(BaseModel):
     treatment: Treatment = "normal"
     #: when it was retracted (only listed with ``include_retracted=true``)
     retracted_at: datetime | None = None
+    life: int = Field(1, description="The component's life the reading belongs to (SPEC §8.2).")
 
 
 class MeasurementsPublic(BaseModel):
@@ -240,6 +254,7 @@ class PosteriorSummary(BaseModel):
     predicted_crack_m: MeanSd | None = None
     #: the update left the cloud degenerate and it was rejuvenated (docs/estimation.md "Bad readings")
     degenerate: bool = False
+    life: int = Field(1, description="The component's life (1 until its first renewal, SPEC §8.2).")
 
 
 class ComponentState(PosteriorSummary):
@@ -255,6 +270,9 @@ class ComponentState(PosteriorSummary):
     n_particles: int
     margin_m: Summary
     outside_validity: bool
+    life_start_cycles: float = Field(0.0, description="Where the current life started (a renewal's cycles).")
+    unit_removed: bool = Field(False, description="A revision of the system removed the unit the component is "
+                                                  "bound to; it keeps its last settings (SPEC §8.1).")
 
 
 class AssetState(BaseModel):
@@ -345,6 +363,7 @@ class RulBlock(BaseModel):
 
 class ComponentRul(RulBlock):
     id: str
+    life: int = Field(1, description="The component's life the answer is for (SPEC §8.2).")
 
 
 class AssetRul(BaseModel):

@@ -77,7 +77,9 @@ class Classifier:
              trackers: dict[str, Estimator]) -> Classifier:
         """The classifier of ``items`` on ``trackers``; the stored measurements they could repeat are
         read on ``conn`` (None: the batch needs no read), and nothing is read when they can repeat none."""
-        classifier = cls({cid: (est.cycles if est.updates else None) for cid, est in trackers.items()})
+        # a new life before its first reading: the engine refuses what lies before the renewal
+        classifier = cls({cid: (est.cycles if est.updates and not est.awaiting_first_reading_of_life else None)
+                          for cid, est in trackers.items()})
         if conn is None:
             return classifier
         cycles, ids = _could_repeat(items, trackers)

@@ -19,6 +19,7 @@ from app.db.asset_writes import Rows, Write, statements
 from app.db.models import utcnow
 from app.estimation import Estimator
 from app.estimation.guard import ReadingRefused
+from app.estimation.lifecycle import BeforeLifeRecord
 from app.observability import (
     ESTIMATOR_UPDATE_SECONDS,
     MEASUREMENT_DUPLICATES,
@@ -28,7 +29,7 @@ from app.observability import (
 )
 from app.schemas.assets import MeasurementIn
 from app.services.duplicates import Classifier, needs_read
-from app.services.errors import Invalid, ServiceError
+from app.services.errors import Conflict, Invalid, ServiceError
 from app.services.locks import COMPUTE_TURN
 from app.services.participants import Step
 from app.services.write_unit import Applied, Start
@@ -109,6 +110,8 @@ class Ingest:
                     reading = {"item": i, "component": m.component, **exc.check.as_dict()}
                     raise Invalid(str(exc), errors=[{"loc": ["value"], "msg": str(exc)}],
                                   extra={"reading": reading}).of_item(i) from None
+                except BeforeLifeRecord as exc:  # before a renewal, or before a reconfiguration's place
+                    raise Conflict(str(exc), errors=[{"loc": ["cycles"], "msg": str(exc)}]).of_item(i) from None
                 except ValueError as exc:
                     raise Invalid.at([], str(exc)).of_item(i) from exc
                 ESTIMATOR_UPDATE_SECONDS.observe(time.perf_counter() - began)

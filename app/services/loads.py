@@ -38,7 +38,7 @@ from app.services.assets import get_asset
 from app.services.errors import Conflict, Invalid, NotFound
 from app.services.locks import COMPUTE_TURN
 from app.services.participants import Step
-from app.services.rebuild import apply_record, fresh_estimator, give_loads
+from app.services.rebuild import apply_record, fresh_estimator, give_loads, is_reading
 from app.services.write_unit import Applied, Start
 
 
@@ -138,7 +138,7 @@ class LoadChange:
             for cid, at in changed.items():
                 est = trackers[cid]
                 if est.updates and at < est.cycles:
-                    first = next(m.seq for m in records if m.component_id == cid and m.cycles > at)
+                    first = next(m.seq for m in records if m.component_id == cid and is_reading(m) and m.cycles > at)
                     self._replay[cid] = int(first)
             self._components = {c.id: c for c in asset_reads.components(conn, start.asset_id)}
         return dict(self._replay) if self._replay else None
@@ -232,7 +232,7 @@ class LoadChange:
                     continue
                 with COMPUTE_TURN:
                     applied = apply_record(est, m)
-                    if m.seq >= first:
+                    if m.seq >= first and is_reading(m):
                         yield Step(cid, est, est.state(), applied, m.seq, m.cycles, m.received_at)
             self._rebuilt[cid] = est
 

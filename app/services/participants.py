@@ -21,7 +21,8 @@ from sqlalchemy.engine import Dialect
 from app.db.asset_writes import Check, Write, history_rows
 from app.estimation import Estimator
 
-HISTORY_KEYS = ("crack_m", "log10_c", "m", "disturbance", "ess", "predicted_crack_m", "margin_m", "degenerate")
+HISTORY_KEYS = ("crack_m", "log10_c", "m", "disturbance", "ess", "predicted_crack_m", "margin_m", "degenerate",
+                "life")
 
 
 @dataclass(frozen=True)

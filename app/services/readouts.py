@@ -17,6 +17,7 @@ from app.estimation.rul import series_system
 from app.estimation.rul_summary import summarise_rul
 from app.services import tracker_store
 from app.services.errors import Invalid
+from app.services.life_records import asset_renewals, life_filter
 from app.services.locks import ASSET_LOCKS
 
 SYSTEM_SAMPLES = 10_000
@@ -34,7 +35,8 @@ def load_trackers(asset: Asset) -> dict[str, Estimator]:
 def asset_state(asset: Asset) -> dict[str, Any]:
     with ASSET_LOCKS.hold(asset.id):
         trackers = load_trackers(asset)
-        blocks = [{"id": c.id, **trackers[c.id].state()} for c in asset.components]
+        blocks = [{"id": c.id, **trackers[c.id].state(), "unit_removed": bool(c.unit_removed)}
+                  for c in asset.components]
     return {"asset_id": asset.id, "components": blocks}
 
 
@@ -98,10 +100,11 @@ def asset_rul(asset: Asset, component: str | None, quantiles: Sequence[float],
         except ValueError as exc:  # a load history since the last reading too long to join the duty
             raise Invalid.at(["body", "future_duty"] if future_duty is not None else [], str(exc)) from None
         cycles = {cid: est.as_of_cycles for cid, est in trackers.items()}
+        lives = {cid: est.life for cid, est in trackers.items()}
         assumed = {cid: (duties[cid] or est.default_duty()).as_dicts() for cid, est in trackers.items()}
     blocks = [{"id": cid, **summarise_rul(dists[cid], cycles_now=cycles[cid], quantiles=qs,
                                           horizon_cycles=horizon_cycles),
-               "as_of_cycles": cycles[cid], "assumed_duty": assumed[cid]}
+               "as_of_cycles": cycles[cid], "assumed_duty": assumed[cid], "life": lives[cid]}
               for cid in dists if cid in chosen]
     if len(dists) == 1:
         system_dist = next(iter(dists.values()))
@@ -131,9 +134,12 @@ def _within_stochastic_budget(trackers: Mapping[str, Estimator], horizons: Mappi
 
 
 def asset_history(session: Session, asset: Asset, component: str | None, limit: int,
-                  offset: int) -> tuple[list[dict[str, Any]], int]:
+                  offset: int, life: int | None = None) -> tuple[list[dict[str, Any]], int]:
     chosen = _pick(asset, component)
     where = [HistoryEntry.asset_id == asset.id, HistoryEntry.component_id.in_(chosen)]
+    if life is not None:
+        where.append(life_filter(asset_renewals(session, asset.id), chosen, life, HistoryEntry.cycles,
+                                 HistoryEntry.component_id))
     total = session.scalar(select(func.count()).select_from(HistoryEntry).where(*where))
     rows = session.scalars(select(HistoryEntry).where(*where).order_by(HistoryEntry.seq)
                            .limit(limit).offset(offset)).all()
@@ -143,10 +149,15 @@ def asset_history(session: Session, asset: Asset, component: str | None, limit: 
 
 
 def asset_measurements(session: Session, asset: Asset, component: str | None, limit: int,
-                       offset: int, include_retracted: bool = False) -> tuple[list[Measurement], int]:
-    """The stored measurements in the order applied; retracted ones only with ``include_retracted``."""
+                       offset: int, include_retracted: bool = False,
+                       life: int | None = None) -> tuple[list[Measurement], int]:
+    """The stored measurements in the order applied; retracted ones only with ``include_retracted``;
+    one life's (SPEC §8.2) with ``life``."""
     chosen = _pick(asset, component)
     where = [Measurement.asset_id == asset.id, Measurement.component_id.in_(chosen)]
+    if life is not None:
+        where.append(life_filter(asset_renewals(session, asset.id), chosen, life, Measurement.cycles,
+                                 Measurement.component_id))
     if not include_retracted:
         where.append(Measurement.retracted_at.is_(None))
     total = session.scalar(select(func.count()).select_from(Measurement).where(*where))

@@ -32,6 +32,7 @@ from sqlalchemy.engine import Engine
 
 from app.config import get_settings
 from app.db import asset_reads
+from app.db.asset_reads import LifeEntry, merged
 from app.db.asset_writes import ComponentSnapshot
 from app.db.models import Component, Measurement, table_of
 from app.db.session import holds_write_turn
@@ -56,11 +57,16 @@ class StoredReading(Protocol):
 
 def fresh_estimator(component: Any) -> Estimator:
     """A component's tracker before any record, from its stored configuration and seed
-    (read back as it was stored, even outside a bound added since: :data:`~app.estimation.bounds.STORED`)."""
+    (read back as it was stored, even outside a bound added since: :data:`~app.estimation.bounds.STORED`),
+    with the particle count and disturbance scale it was created with (``initial`` once a life record
+    changed them, SPEC §8)."""
     model = ModelConfig.model_validate(component.model, context=STORED)
     estimator = EstimatorConfig.model_validate(component.estimator, context=STORED)
-    return Estimator.create(model=model, estimator=estimator, n_particles=component.n_particles,
-                            disturbance_scale=component.disturbance_scale, seed=component.seed)
+    initial = getattr(component, "initial", None) or {}
+    return Estimator.create(model=model, estimator=estimator,
+                            n_particles=initial.get("n_particles", component.n_particles),
+                            disturbance_scale=initial.get("disturbance_scale", component.disturbance_scale),
+                            seed=component.seed)
 
 
 class StoredLoad(Protocol):
@@ -96,13 +102,35 @@ def attach_loads(trackers: dict[str, Estimator], records: Iterable[StoredLoad]) 
         give_loads(est, sorted(by_component.get(cid, ()), key=lambda r: r.cycles))
 
 
-def apply_record(est: Estimator, record: StoredReading) -> str:
-    """Apply one stored record to ``est`` as it was applied (its treatment), without checks."""
+def apply_record(est: Estimator, record: StoredReading | LifeEntry) -> str:
+    """Apply one stored record to ``est`` as it was applied, without checks: a reading with its
+    treatment (the answer), a life record (SPEC §8) as it says (the answer is its kind)."""
+    if isinstance(record, LifeEntry):
+        return apply_life_record(est, record.record)
     return est.update(record.cycles, record.value, sigma_m=record.sigma_m, treatment=record.treatment)
 
 
-def replay_readings(est: Estimator, readings: Iterable[StoredReading]) -> Estimator:
-    """Apply stored readings to ``est`` in order, each as it was applied (its treatment); no checks."""
+def apply_life_record(est: Estimator, record: Any) -> str:
+    """Apply a stored reconfiguration or renewal (app.services.life_records) to ``est``; its kind."""
+    details = record.details
+    if record.kind == "reconfiguration":
+        est.reconfigure(n_particles=int(details["n_particles"]["after"]),
+                        disturbance_scale=float(details["disturbance_scale"]["after"]),
+                        after_cycles=record.after_cycles)
+    elif record.kind == "renewal":
+        est.renew(float(record.cycles), details["renewal"], details["crack_m"])
+    else:
+        raise ValueError(f"unknown life record kind {record.kind!r}")
+    return str(record.kind)
+
+
+def is_reading(record: Any) -> bool:
+    """Whether a log entry is a reading (it has a history row and alert evaluation), not a life record."""
+    return not isinstance(record, LifeEntry)
+
+
+def replay_readings(est: Estimator, readings: Iterable[StoredReading | LifeEntry]) -> Estimator:
+    """Apply stored records to ``est`` in order, each as it was applied; no checks."""
     for m in readings:
         apply_record(est, m)
     return est
@@ -209,15 +237,16 @@ def _run(engine: Engine, asset_id: str, component_id: str, stored: bytes, other_
                 seq = int(conn.execute(select(func.coalesce(func.max(_MEASUREMENTS.c.seq), 0))
                                        .where(_MEASUREMENTS.c.asset_id == asset_id)).scalar_one())
                 readings = conn.execute(
-                    select(_MEASUREMENTS.c.cycles, _MEASUREMENTS.c.value, _MEASUREMENTS.c.sigma_m,
-                           _MEASUREMENTS.c.treatment)
+                    select(_MEASUREMENTS.c.component_id, _MEASUREMENTS.c.seq, _MEASUREMENTS.c.cycles,
+                           _MEASUREMENTS.c.value, _MEASUREMENTS.c.sigma_m, _MEASUREMENTS.c.treatment)
                     .where(_MEASUREMENTS.c.asset_id == asset_id, _MEASUREMENTS.c.component_id == component_id,
                            _MEASUREMENTS.c.retracted_at.is_(None), _MEASUREMENTS.c.seq <= seq)
                     .order_by(_MEASUREMENTS.c.seq)).all()
                 loads = [r for r in asset_reads.loads(conn, asset_id) if r.component_id == component_id]
+                lives = [r for r in asset_reads.life_records(conn, asset_id) if r.component_id == component_id]
             est = fresh_estimator(row)
             attach_loads({component_id: est}, loads)
-            est = replay_readings(est, readings)
+            est = replay_readings(est, merged(readings, lives))
         except BaseException as exc:  # the waiters raise it
             job.rebuilt.set_exception(exc)
             return

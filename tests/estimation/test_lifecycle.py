@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 
 from app.estimation import Estimator
+from app.estimation.lifecycle import BeforeLifeRecord
 from app.estimation.resamplers import systematic_resample
 from tests.estimation.test_duty_filter import METHODS, estimator, readings
 
@@ -186,3 +187,22 @@ def test_a_snapshot_from_before_lives_existed_reads_as_the_first_life():
     del meta["life"]
     old = Estimator.from_snapshot(meta, arrays)
     assert old.life == 1 and old.readings_in_life == est.updates and old.state() == est.state()
+
+
+def test_a_reconfiguration_keeps_its_place_a_later_reading_at_or_before_its_floor_is_refused():
+    est, cycles, ys = fed("pf")
+    last = est.cycles
+    est.reconfigure(n_particles=500, after_cycles=last)
+    restored = Estimator.from_bytes(est.to_bytes())
+    for tracker in (est, restored):
+        with pytest.raises(BeforeLifeRecord, match="reconfiguration"):
+            tracker.update(last, 0.01)
+    est.update(cycles[0], ys[0])
+    assert est.updates == 9
+
+
+def test_a_reading_before_a_renewal_is_a_life_record_refusal():
+    est, _, _ = fed("pf")
+    est.renew(est.cycles + 10.0, "repair", CRACK)
+    with pytest.raises(BeforeLifeRecord, match="life 2"):
+        est.update(est.cycles - 5.0, 0.001)

@@ -13,6 +13,7 @@ from app.api.problems import located_in, problem_responses
 from app.db.models import Asset
 from app.db.session import get_engine, get_sessionmaker
 from app.schemas.assets import (
+    MAX_SEQ,
     AssetCreate,
     AssetPublic,
     AssetRul,
@@ -38,7 +39,8 @@ def asset_public(asset: Asset) -> AssetPublic:
         components=[ComponentPublic(id=c.id, unit_id=c.unit_id, n_particles=c.n_particles,
                                     disturbance_scale=c.disturbance_scale, method=c.method, fleet=c.fleet,
                                     model=c.model, estimator=c.estimator, defaults_version=c.defaults_version,
-                                    prior_source=c.prior_source,
+                                    prior_source=c.prior_source, unit_removed=bool(c.unit_removed),
+                                    initial=c.initial,
                                     rebuilt_on_other_platform=bool(c.rebuilt_on_other_platform))
                     for c in asset.components],
     )
@@ -113,9 +115,11 @@ def read_asset_rul(
             responses=problem_responses(404, 422))
 def read_asset_history(asset_id: str, session: SessionDep, tenant: TenantDep,
                  component: Annotated[str | None, Query()] = None,
+                 life: Annotated[int | None, Query(ge=1, le=MAX_SEQ, description="Only this life's rows "
+                                                   "(SPEC §8.2).")] = None,
                  limit: Limit = MAX_PAGE, offset: Offset = 0) -> HistoryPublic:
     asset = service.get_asset(session, tenant, asset_id)
-    items, total = readouts.asset_history(session, asset, component, limit, offset)
+    items, total = readouts.asset_history(session, asset, component, limit, offset, life)
     return HistoryPublic.model_validate({"items": items, "total": total})
 
 

@@ -69,6 +69,7 @@ from app.services import readouts
 from app.services.assets import get_asset
 from app.services.corrections import change_measurement, measurement_changes
 from app.services.errors import Invalid, ServiceError, UnsupportedMediaType
+from app.services.life_records import asset_renewals, life_at, renewal_starts
 from app.services.measurements import apply_measurements
 
 router = APIRouter(prefix="/v1/assets", tags=["measurements"], responses=problem_responses(401),
@@ -281,10 +282,15 @@ def _change_public(r: MeasurementChange) -> MeasurementChangePublic:
 def list_measurements(asset_id: str, session: SessionDep, tenant: TenantDep,
                       component: Annotated[str | None, Query()] = None,
                       include_retracted: Annotated[bool, Query(description="list retracted measurements too")] = False,
+                      life: Annotated[int | None, Query(ge=1, le=MAX_SEQ, description="Only this life's "
+                                                        "readings (SPEC §8.2).")] = None,
                       limit: Limit = 100, offset: Offset = 0) -> MeasurementsPublic:
     asset = get_asset(session, tenant, asset_id)
-    rows, total = readouts.asset_measurements(session, asset, component, limit, offset, include_retracted)
-    return MeasurementsPublic(items=[_public(r) for r in rows], total=total)
+    rows, total = readouts.asset_measurements(session, asset, component, limit, offset, include_retracted, life)
+    renewals = asset_renewals(session, asset_id)
+    starts = {c.id: renewal_starts(renewals, c.id) for c in asset.components}
+    return MeasurementsPublic(items=[_public(r).model_copy(update={"life": life_at(starts[r.component_id], r.cycles)})
+                                     for r in rows], total=total)
 
 
 @router.get("/{asset_id}/measurement-changes", response_model=MeasurementChangesPublic,

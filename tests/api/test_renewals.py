@@ -1,0 +1,181 @@
+"""Renewals over HTTP: a repair or replacement starts a new life (SPEC §8.2; docs/reconfiguration.md)."""
+
+from __future__ import annotations
+
+import pytest
+
+from tests.factories import ACK_A0, asset_body, plate_measurements
+from tests.helpers import assert_problem, clear_caches
+
+READINGS = plate_measurements(10)  # every 100 cycles to 1,000
+RENEWAL = {"cycles": 1050.0, "kind": "repair", "crack_m": {"mean": ACK_A0, "sd": 0.0001}, "note": "weld repair"}
+
+
+def _asset(client, method: str = "pf", **kw) -> str:
+    r = client.post("/v1/assets", json=asset_body(method=method, **kw))
+    assert r.status_code == 201, r.text
+    return r.json()["id"]
+
+
+def _measure(client, aid, ms, status=200):
+    r = client.post(f"/v1/assets/{aid}/measurements", json={"measurements": ms})
+    assert r.status_code == status, r.text
+    return r.json()
+
+
+def _renew(client, aid, body=RENEWAL, status=201, component="c1"):
+    r = client.post(f"/v1/assets/{aid}/components/{component}/renewals", json=body)
+    assert r.status_code == status, r.text
+    return r.json()
+
+
+def second_life(offset: float = 1050.0, n: int = 4) -> list[dict]:
+    """Readings of the new life: the same growth again from the fresh crack, from the renewal on."""
+    return [{**m, "cycles": m["cycles"] + offset} for m in plate_measurements(n)]
+
+
+def _state(client, aid):
+    return client.get(f"/v1/assets/{aid}/state").json()["components"][0]
+
+
+def test_a_renewal_starts_a_new_life_that_takes_readings_of_a_fresh_crack(client):
+    aid = _asset(client)
+    _measure(client, aid, READINGS)
+    old = _state(client, aid)
+    body = _renew(client, aid)
+    assert body["duplicate"] is False
+    record = body["record"]
+    assert record["kind"] == "renewal" and record["renewal"] == "repair" and record["life"] == 2
+    assert record["cycles"] == 1050.0 and record["after_cycles"] == 1000.0 and record["note"] == "weld repair"
+    state = body["state"]
+    assert state["life"] == 2 and state["life_start_cycles"] == 1050.0
+    # the fresh crack (sd 0.1 mm over 400 particles), not the old one
+    assert abs(state["crack_m"]["mean"] - ACK_A0) < 4 * 0.0001 / 20 < old["crack_m"]["mean"] - ACK_A0
+    assert state["log10_c"] == old["log10_c"] and state["m"] == old["m"]  # a repair keeps the constants
+    # a reading at the renewal's cycles belongs to the new life, and the old crack's size would be refused
+    answer = _measure(client, aid, [{"component": "c1", "cycles": 1050.0, "value": ACK_A0}] + second_life(1050.0)[:3])
+    assert answer["applied"] == 4
+    assert _state(client, aid)["life"] == 2
+
+
+def test_a_reading_before_the_latest_renewal_is_a_409_that_names_it_and_changes_nothing(client):
+    aid = _asset(client)
+    _measure(client, aid, READINGS)
+    _renew(client, aid)
+    before = client.get(f"/v1/assets/{aid}/state").json()
+    r = client.post(f"/v1/assets/{aid}/measurements",
+                    json={"measurements": [{"component": "c1", "cycles": 1020.0, "value": 0.002}]})
+    body = assert_problem(r, 409, ["body", "measurements", 0, "cycles"])
+    assert "renewal at 1050" in body["detail"]
+    assert client.get(f"/v1/assets/{aid}/state").json() == before
+
+
+def test_the_same_renewal_again_is_a_duplicate_and_other_content_is_a_409(client):
+    aid = _asset(client)
+    _measure(client, aid, READINGS)
+    first = _renew(client, aid)
+    again = _renew(client, aid, status=200)
+    assert again["duplicate"] is True and again["record"]["record_id"] == first["record"]["record_id"]
+    r = client.post(f"/v1/assets/{aid}/components/c1/renewals", json={**RENEWAL, "kind": "replace"})
+    assert_problem(r, 409, ["body", "cycles"])
+    assert client.get(f"/v1/assets/{aid}/components/c1/renewals").json()["total"] == 1
+
+
+@pytest.mark.parametrize("cycles", [1000.0, 500.0])
+def test_a_renewal_at_or_before_the_last_reading_is_a_409(client, cycles):
+    aid = _asset(client)
+    _measure(client, aid, READINGS)
+    r = client.post(f"/v1/assets/{aid}/components/c1/renewals", json={**RENEWAL, "cycles": cycles})
+    assert_problem(r, 409, ["body", "cycles"])
+    assert client.get(f"/v1/assets/{aid}/components/c1/renewals").json()["total"] == 0
+
+
+@pytest.mark.parametrize(("body", "loc"), [
+    ({**RENEWAL, "kind": "weld"}, ["body", "kind"]),
+    ({**RENEWAL, "crack_m": {"mean": -0.001, "sd": 0.0}}, ["body", "crack_m", "mean"]),
+    ({**RENEWAL, "crack_m": {"mean": 0.2, "sd": 0.0}}, ["body", "crack_m", "mean"]),
+    ({**RENEWAL, "cycles": -5}, ["body", "cycles"]),
+    ({k: v for k, v in RENEWAL.items() if k != "crack_m"}, ["body", "crack_m"]),
+])
+def test_an_invalid_renewal_is_a_422_at_its_field_and_stores_nothing(client, body, loc):
+    aid = _asset(client)
+    _measure(client, aid, READINGS)
+    before = client.get(f"/v1/assets/{aid}/state").json()
+    assert_problem(client.post(f"/v1/assets/{aid}/components/c1/renewals", json=body), 422, loc)
+    assert client.get(f"/v1/assets/{aid}/state").json() == before
+
+
+def test_lives_are_isolated_and_the_log_replays_to_the_same_tracker(client):
+    """Measurements and history carry their life; ?life= picks one; a replay and a restart agree."""
+    aid = _asset(client)
+    _measure(client, aid, READINGS)
+    _renew(client, aid)
+    _measure(client, aid, second_life())
+    ms = client.get(f"/v1/assets/{aid}/measurements").json()["items"]
+    assert [m["life"] for m in ms] == [1] * 10 + [2] * 4
+    second = client.get(f"/v1/assets/{aid}/measurements", params={"life": 2}).json()
+    assert second["total"] == 4 and all(m["cycles"] >= 1050.0 for m in second["items"])
+    history = client.get(f"/v1/assets/{aid}/history", params={"life": 1}).json()
+    assert history["total"] == 10 and {h["life"] for h in history["items"]} == {1}
+    assert {h["life"] for h in client.get(f"/v1/assets/{aid}/history", params={"life": 2}).json()["items"]} == {2}
+    rul = client.get(f"/v1/assets/{aid}/rul").json()["components"][0]
+    assert rul["life"] == 2
+    state = client.get(f"/v1/assets/{aid}/state").json()
+    clear_caches()  # a restart: the snapshot stored with the renewal and the readings after it
+    assert client.get(f"/v1/assets/{aid}/state").json() == state
+    assert client.post(f"/v1/assets/{aid}/replay").status_code == 200  # the whole log from scratch
+    assert client.get(f"/v1/assets/{aid}/state").json() == state
+
+
+def test_a_late_correction_in_the_old_life_replays_across_the_renewal(client):
+    """Correcting an old-life reading rebuilds the component through its renewal: the new life is the same
+    tracker a component that got the corrected reading in the first place has."""
+    fixed = [dict(m) for m in READINGS]
+    fixed[3]["value"] = round(fixed[3]["value"] + 0.0002, 7)
+    straight, corrected = _asset(client), _asset(client)
+    for aid, readings in ((straight, fixed), (corrected, READINGS)):
+        _measure(client, aid, readings)
+        _renew(client, aid)
+        _measure(client, aid, second_life())
+    seq = client.get(f"/v1/assets/{corrected}/measurements").json()["items"][3]["seq"]
+    r = client.patch(f"/v1/assets/{corrected}/measurements/{seq}", json={"value": fixed[3]["value"]})
+    assert r.status_code == 200, r.text
+    a = client.get(f"/v1/assets/{straight}/state").json()["components"]
+    b = client.get(f"/v1/assets/{corrected}/state").json()["components"]
+    assert a == b
+
+
+def test_the_last_renewal_deletes_while_its_life_is_empty_and_the_component_is_restored(client):
+    aid = _asset(client)
+    _measure(client, aid, READINGS)
+    before = client.get(f"/v1/assets/{aid}/state").json()
+    record = _renew(client, aid)["record"]
+    r = client.delete(f"/v1/assets/{aid}/components/c1/renewals/{record['record_id']}")
+    assert r.status_code == 200, r.text
+    assert client.get(f"/v1/assets/{aid}/state").json() == before
+    assert client.get(f"/v1/assets/{aid}/components/c1/renewals").json()["total"] == 0
+    # with readings in its life, the renewal stays
+    record = _renew(client, aid)["record"]
+    _measure(client, aid, second_life(n=2))
+    r = client.delete(f"/v1/assets/{aid}/components/c1/renewals/{record['record_id']}")
+    assert "retract them" in assert_problem(r, 409)["detail"]
+    assert_problem(client.delete(f"/v1/assets/{aid}/components/c1/renewals/999"), 404)
+
+
+def test_a_replace_draws_the_constants_from_the_prior(client):
+    aid = _asset(client)
+    _measure(client, aid, READINGS)
+    learned = _state(client, aid)
+    body = _renew(client, aid, {**RENEWAL, "kind": "replace"})
+    assert body["state"]["log10_c"]["sd"] > 2 * learned["log10_c"]["sd"]
+
+
+def test_renewals_are_tenant_scoped(keyed_client):
+    acme, zeta = {"X-API-Key": "k-acme"}, {"X-API-Key": "k-zeta"}
+    aid = keyed_client.post("/v1/assets", json=asset_body(), headers=acme).json()["id"]
+    keyed_client.post(f"/v1/assets/{aid}/measurements", json={"measurements": READINGS}, headers=acme)
+    url = f"/v1/assets/{aid}/components/c1/renewals"
+    assert_problem(keyed_client.post(url, json=RENEWAL, headers=zeta), 404)
+    assert_problem(keyed_client.get(url, headers=zeta), 404)
+    assert keyed_client.get(url, headers=acme).json()["total"] == 0
+    assert_problem(keyed_client.post(f"/v1/assets/{aid}/components/nope/renewals", json=RENEWAL, headers=acme), 404)
