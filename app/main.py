@@ -18,6 +18,7 @@ from app.api.problems import install_problem_handlers
 from app.api.routes import (
     alerts,
     assets,
+    components,
     fleets,
     forecasts,
     health,
@@ -86,6 +87,7 @@ def create_app() -> FastAPI:
     app.include_router(measurements.router)
     app.include_router(loads.router)
     app.include_router(life_records.router)
+    app.include_router(components.router)
     app.include_router(forecasts.router)
     app.include_router(fleets.router)
     app.include_router(alerts.router)

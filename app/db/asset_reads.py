@@ -19,11 +19,20 @@ from typing import Any
 from sqlalchemy import bindparam, func, select
 from sqlalchemy.engine import Connection
 
-from app.db.models import Asset, Component, ComponentParameters, LifeRecord, LoadRecord, Measurement, table_of
+from app.db.models import (
+    Asset,
+    Component,
+    ComponentParameters,
+    LifeRecord,
+    LoadRecord,
+    Measurement,
+    System,
+    table_of,
+)
 
 _ASSETS, _COMPONENTS = table_of(Asset), table_of(Component)
 _PARAMETERS, _MEASUREMENTS = table_of(ComponentParameters), table_of(Measurement)
-_LOADS, _LIFE = table_of(LoadRecord), table_of(LifeRecord)
+_LOADS, _LIFE, _SYSTEMS = table_of(LoadRecord), table_of(LifeRecord), table_of(System)
 
 _HEAD = (select(_ASSETS.c.tenant, _ASSETS.c.version, _ASSETS.c.retracted_measurements, _ASSETS.c.seed)
          .where(_ASSETS.c.id == bindparam("b_asset")))
@@ -47,7 +56,7 @@ _LOG = select(*_RECORD).where(_MEASUREMENTS.c.asset_id == bindparam("b_asset"), 
 _CONFIG = (select(_COMPONENTS.c.id, _COMPONENTS.c.position, _COMPONENTS.c.model, _COMPONENTS.c.estimator,
                   _COMPONENTS.c.n_particles, _COMPONENTS.c.disturbance_scale, _COMPONENTS.c.seed,
                   _COMPONENTS.c.fleet, _COMPONENTS.c.state, _COMPONENTS.c.rebuilt_on_other_platform,
-                  _COMPONENTS.c.initial, _COMPONENTS.c.unit_id, _COMPONENTS.c.unit_removed)
+                  _COMPONENTS.c.initial, _COMPONENTS.c.unit_id, _COMPONENTS.c.unit_removed, _COMPONENTS.c.method)
            .where(_COMPONENTS.c.asset_id == bindparam("b_asset")).order_by(_COMPONENTS.c.position))
 _LOAD_HISTORY = (select(_LOADS).where(_LOADS.c.asset_id == bindparam("b_asset"))
                  .order_by(_LOADS.c.component_id, _LOADS.c.cycles))
@@ -119,6 +128,31 @@ def merged(readings: Sequence[Any], records: Sequence[Any]) -> list[Any]:
         keyed.append(((anchor, 1, int(r.id)), LifeEntry(r.component_id, anchor, float(r.cycles), r.created_at, r)))
     keyed.sort(key=lambda pair: pair[0])
     return [entry for _, entry in keyed]
+
+
+_LAST_READING = (select(_MEASUREMENTS.c.cycles)
+                 .where(_MEASUREMENTS.c.asset_id == bindparam("b_asset"),
+                        _MEASUREMENTS.c.component_id == bindparam("b_component"), _LIVE)
+                 .order_by(_MEASUREMENTS.c.seq.desc()).limit(1))
+_SYSTEM = select(_SYSTEMS.c.tenant, _SYSTEMS.c.coupling).where(_SYSTEMS.c.id == bindparam("b_system"))
+_BUDGET = select(_ASSETS.c.particle_budget, _ASSETS.c.system_id).where(_ASSETS.c.id == bindparam("b_asset"))
+
+
+def last_reading_cycles(conn: Connection, asset_id: str, component_id: str) -> float | None:
+    """The cycles of the component's last live reading (None before any): where a life record made now
+    follows it in the log."""
+    cycles = conn.execute(_LAST_READING, {"b_asset": asset_id, "b_component": component_id}).scalar()
+    return None if cycles is None else float(cycles)
+
+
+def system_coupling(conn: Connection, system_id: str) -> Any:
+    """A system's (tenant, coupling) now; None when there is none."""
+    return conn.execute(_SYSTEM, {"b_system": system_id}).first()
+
+
+def budget(conn: Connection, asset_id: str) -> Any:
+    """The asset's (particle_budget, system_id)."""
+    return conn.execute(_BUDGET, {"b_asset": asset_id}).one()
 
 
 def life_records(conn: Connection, asset_id: str) -> Sequence[Any]:

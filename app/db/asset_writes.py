@@ -105,6 +105,7 @@ class Statements:
     delete_life_record: DriverStatement
     #: a component's current settings after a life record (SPEC §8): count, scale, unit, flags
     update_component_settings: DriverStatement
+    update_asset_system: DriverStatement
     insert_history: DriverStatement
     delete_history_from: DriverStatement
     save_snapshot: DriverStatement
@@ -148,6 +149,8 @@ def statements(dialect: Dialect) -> Statements:
             .where(_COMPONENTS.c.asset_id == bindparam("b_asset"), _COMPONENTS.c.id == bindparam("b_id"))
             .values(n_particles=bindparam("b_n"), disturbance_scale=bindparam("b_scale"), unit_id=bindparam("b_unit"),
                     initial=bindparam("b_initial"), unit_removed=bindparam("b_removed"))),
+        update_asset_system=compiled(update(_ASSETS).where(_ASSETS.c.id == bindparam("b_asset"))
+                                     .values(system_id=bindparam("b_system"))),
         insert_history=compiled(insert_all_columns(_HISTORY)),
         delete_history_from=compiled(
             delete(_HISTORY).where(_HISTORY.c.asset_id == bindparam("b_asset"),

@@ -69,7 +69,29 @@ class RenewalStored(BaseModel):
 
 
 class ComponentPatch(StrictModel):
-    """Rebind a component to another unit of its asset's system (SPEC §8.1): it takes that unit's
-    coupling-aware particle count and disturbance scale from its clock on, as a revision does."""
+    """Rebind a component to another unit (SPEC §8.1): it takes that unit's coupling-aware particle count
+    and disturbance scale from its clock on, as a revision does, and so do the asset's other coupled
+    components, whose share of the budget moves. ``unit_id`` null unbinds it. With ``system_id`` the
+    asset moves to that system: allowed while no other component of the asset is bound to a unit."""
 
     unit_id: Annotated[str, Field(min_length=1, max_length=64)] | None
+    system_id: Annotated[str, Field(min_length=1, max_length=36)] | None = None
+
+
+class Reidentified(BaseModel):
+    """What a revision or a rebinding did to one bound component (SPEC §8.1)."""
+
+    asset_id: str
+    component: str
+    unit_id: str | None
+    n_particles: Change
+    disturbance_scale: Change
+    kept: bool = Field(description="An explicit ``estimator.n_particles`` won over the allocation.")
+    unit_removed: bool = Field(description="The revision removed the component's unit; it keeps its last settings.")
+
+
+class ComponentRebound(BaseModel):
+    """Answer to a rebinding: every bound component of the asset, and the component's state."""
+
+    reidentified: list[Reidentified]
+    state: ComponentState

@@ -39,8 +39,8 @@ from app.estimation.config import (
     resolved_model,
 )
 from app.estimation.serialization import snapshot_digest
-from app.fram.allocation import allocate_particles, disturbance_scales
 from app.schemas.assets import MAX_SEED, AssetCreate
+from app.services.allocation import coupled_settings
 from app.services.errors import Invalid, NotFound, asset_not_found
 from app.services.fleet_priors import FleetPrior, fleet_prior, merged_estimator, merged_model, plain_model
 from app.services.quotas import quota_guard
@@ -113,17 +113,13 @@ def _resolve(components: Sequence[ResolvedComponent], particle_budget: int | Non
         if len(set(units)) != len(units):
             raise Invalid.at(["components"],
                              "two coupling-aware components are bound to the same unit")
-        budget = particle_budget or DEFAULT_N_PARTICLES * len(coupled)
         try:
-            alloc = allocate_particles(budget, units, losses)
+            settings = coupled_settings(coupled, losses, particle_budget, dict.fromkeys(coupled),
+                                        {i: components[i].estimator.disturbance_scale for i in coupled})
         except ValueError as exc:
             raise Invalid.at(["particle_budget"], str(exc)) from exc
-        relative = disturbance_scales(1.0, units, losses)
-        for i, unit in coupled.items():
-            base = components[i].estimator.disturbance_scale
-            base = DEFAULT_DISTURBANCE_SCALE if base is None else base
-            counts[i] = alloc[unit]
-            scales[i] = base * relative[unit]
+        for i, (n, sigma) in settings.items():
+            counts[i], scales[i] = n, sigma
     resolved = []
     for i, comp in enumerate(components):
         n = comp.estimator.n_particles or counts.get(i) or DEFAULT_N_PARTICLES

@@ -26,7 +26,7 @@ from sqlalchemy.orm import Session
 
 from app.db import asset_reads
 from app.db.asset_writes import Rows, Write, statements
-from app.db.models import LifeRecord, Measurement, utcnow
+from app.db.models import LifeRecord, utcnow
 from app.estimation import Estimator
 from app.schemas.life_records import RenewalCreate
 from app.services import write_unit
@@ -133,19 +133,13 @@ class RenewalChange:
                 raise Invalid.at(["crack_m", "mean"], str(exc)) from None
         # the renewal follows the component's last live reading: its place in the log
         row = {"asset_id": start.asset_id, "component_id": cid, "kind": "renewal", "cycles": cycles,
-               "after_cycles": self._last_reading(conn, start.asset_id), "life": est.life, "details": details,
-               "created_at": utcnow()}
+               "after_cycles": asset_reads.last_reading_cycles(conn, start.asset_id, cid), "life": est.life,
+               "details": details, "created_at": utcnow()}
         self._log.append(Rows.of(statements(start.engine.dialect).insert_life_records, [row]))
         self._rebuilt[cid] = est
         self._result = RenewalResult({"record_id": None, "component": cid, "kind": "renewal", "cycles": cycles,
                                       "life": est.life, "after_cycles": row["after_cycles"],
                                       "created_at": row["created_at"], **details}, state=est.state())
-
-    def _last_reading(self, conn: Connection, asset_id: str) -> float | None:
-        cycles = conn.execute(select(Measurement.cycles).where(
-            Measurement.asset_id == asset_id, Measurement.component_id == self.component_id,
-            Measurement.retracted_at.is_(None)).order_by(Measurement.seq.desc()).limit(1)).scalar()
-        return None if cycles is None else float(cycles)
 
     def _remove(self, start: Start, conn: Connection) -> None:
         cid = self.component_id
