@@ -23,6 +23,7 @@ from app.api.routes import (
     health,
     loads,
     measurements,
+    system_revisions,
     systems,
     systems_xfmv,
     webhooks,
@@ -80,6 +81,7 @@ def create_app() -> FastAPI:
     install_problem_handlers(app)
     app.include_router(health.router)
     app.include_router(systems.router)
+    app.include_router(system_revisions.router)
     app.include_router(systems_xfmv.router)
     app.include_router(assets.router)
     app.include_router(measurements.router)

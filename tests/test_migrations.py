@@ -340,3 +340,71 @@ def test_the_defaults_migration_writes_every_setting_a_stored_component_lacks(tm
         assert json.loads(row.estimator) == resolved_estimator(EstimatorConfig.model_validate(config))
     assert json.loads(rows["c1"].estimator)["ess_threshold"] == 0.7
     assert json.loads(rows["c1"].estimator)["disturbance_memory_cycles"] is None
+
+
+def test_the_revisions_migration_makes_every_stored_system_its_own_revision_1(tmp_path, monkeypatch):
+    """0010 on a database with a system stored before it: the system reads revision 1, its one
+    revision holds its definition and indices, ``?revision=1`` reads it, a PUT stores revision 2,
+    and deleting the system takes its revisions with it; going back keeps the system."""
+    import json
+
+    from alembic import command
+    from fastapi.testclient import TestClient
+    from sqlalchemy import text
+
+    from app.db.migrations import alembic_config, upgrade_to_head
+    from app.fram.analysis import analyse
+    from app.fram.definition import SystemDefinition
+    from app.fram.graph_export import graph_json
+    from app.fram.network import build_network
+    from tests.factories import chain_system
+    from tests.helpers import clear_caches
+
+    url = f"sqlite:///{tmp_path / 'before-revisions.db'}"
+    command.upgrade(alembic_config(url), "0009")
+    defn = SystemDefinition.model_validate(chain_system(n=3))
+    graph = build_network(defn)
+    stored = {"definition": defn.model_dump(mode="json", by_alias=True), "coupling": analyse(defn, graph),
+              "graph": graph_json(graph)}
+    engine = create_engine(url)
+    with engine.begin() as conn:
+        conn.execute(text(  # the columns of revision 0009
+            "INSERT INTO systems (id, tenant, name, definition, coupling, graph, n_units, n_couplings, created_at) "
+            "VALUES ('old-system', 'default', 'chain', :definition, :coupling, :graph, 3, 2, "
+            "'2026-01-01 00:00:00.000000')"), {k: json.dumps(v) for k, v in stored.items()})
+    upgrade_to_head(url)
+    with engine.connect() as conn:
+        assert conn.execute(text("SELECT revision FROM systems")).scalar() == 1
+        row = conn.execute(text("SELECT system_id, revision, definition, coupling, graph, n_units, n_couplings, "
+                                "changes, created_at FROM system_revisions")).one()
+    assert row[:2] == ("old-system", 1) and row[5:8] == (3, 2, None)
+    assert [json.loads(v) for v in row[2:5]] == [stored["definition"], stored["coupling"], stored["graph"]]
+    assert row.created_at.startswith("2026-01-01 00:00:00")
+
+    monkeypatch.setenv("DATABASE_URL", url)
+    clear_caches()
+    from app.main import create_app
+
+    with TestClient(create_app()) as client:
+        assert client.get("/v1/systems/old-system").json()["revision"] == 1
+        assert client.get("/v1/systems/old-system/coupling", params={"revision": 1}).json() == {
+            k: v for k, v in stored["coupling"].items() if k != "centrality"}
+        r = client.put("/v1/systems/old-system", json=chain_system(n=4))
+        assert r.status_code == 200, r.text
+        assert r.json()["revision"] == 2
+        listed = client.get("/v1/systems/old-system/revisions").json()
+        assert [i["revision"] for i in listed["items"]] == [2, 1]
+    clear_caches()
+    command.downgrade(alembic_config(url), "0009")
+    with engine.connect() as conn:
+        assert conn.execute(text("SELECT n_units FROM systems")).scalar() == 4
+    upgrade_to_head(url)
+    with engine.begin() as conn:
+        assert conn.execute(text("SELECT revision FROM system_revisions")).scalars().all() == [1]
+    clear_caches()
+    with TestClient(create_app()) as client:
+        assert client.delete("/v1/systems/old-system").status_code == 204
+    with engine.connect() as conn:
+        assert conn.execute(text("SELECT count(*) FROM system_revisions")).scalar() == 0
+    engine.dispose()
+    clear_caches()

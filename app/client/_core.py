@@ -365,22 +365,34 @@ def list_systems(limit: int = 50, offset: int = 0) -> Call[m.SystemsPublic]:
     return Call("GET", "/v1/systems", model("SystemsPublic"), params=_paging(limit, offset), idempotent=True)
 
 
-def read_system(system_id: str) -> Call[m.SystemPublic]:
-    return Call("GET", f"/v1/systems/{_seg(system_id)}", model("SystemPublic"), idempotent=True)
+def read_system(system_id: str, revision: int | None = None) -> Call[m.SystemPublic]:
+    return Call("GET", f"/v1/systems/{_seg(system_id)}", model("SystemPublic"), params={"revision": revision},
+                idempotent=True)
+
+
+def revise_system(system_id: str, definition: Body) -> Call[m.SystemRevised]:
+    # not retried: a repeat would store one more revision
+    return Call("PUT", f"/v1/systems/{_seg(system_id)}", model("SystemRevised"), json=dump(definition))
+
+
+def list_system_revisions(system_id: str, limit: int = 50, offset: int = 0) -> Call[m.SystemRevisionsPublic]:
+    return Call("GET", f"/v1/systems/{_seg(system_id)}/revisions", model("SystemRevisionsPublic"),
+                params=_paging(limit, offset), idempotent=True)
 
 
 def delete_system(system_id: str) -> Call[None]:
     return Call("DELETE", f"/v1/systems/{_seg(system_id)}", _none)
 
 
-def read_system_coupling(system_id: str) -> Call[m.CouplingPublic]:
-    return Call("GET", f"/v1/systems/{_seg(system_id)}/coupling", model("CouplingPublic"), idempotent=True)
+def read_system_coupling(system_id: str, revision: int | None = None) -> Call[m.CouplingPublic]:
+    return Call("GET", f"/v1/systems/{_seg(system_id)}/coupling", model("CouplingPublic"),
+                params={"revision": revision}, idempotent=True)
 
 
-def read_system_graph(system_id: str, format: str = "json") -> Call[Any]:
+def read_system_graph(system_id: str, format: str = "json", revision: int | None = None) -> Call[Any]:
     parse: Callable[[httpx.Response], Any] = model("GraphPublic") if format == "json" else _text
-    return Call("GET", f"/v1/systems/{_seg(system_id)}/graph", parse, params={"format": format},
-                headers={"Accept": "*/*"}, idempotent=True)
+    return Call("GET", f"/v1/systems/{_seg(system_id)}/graph", parse,
+                params={"format": format, "revision": revision}, headers={"Accept": "*/*"}, idempotent=True)
 
 
 def read_system_allocation(system_id: str, budget: int,
@@ -389,18 +401,23 @@ def read_system_allocation(system_id: str, budget: int,
                 params={"budget": budget, "units": _csv(units)}, idempotent=True)
 
 
-def import_system(xfmv: bytes, options: Mapping[str, Any] | None = None,
-                  filename: str = "model.xfmv") -> Call[m.SystemImported]:
+def import_system(xfmv: bytes, options: Mapping[str, Any] | None = None, filename: str = "model.xfmv",
+                  system_id: str | None = None) -> Call[Any]:
+    """A new system (``SystemImported``), or with ``system_id`` that system's next revision
+    (``SystemRevisedImported``)."""
+    answer = model("SystemImported") if system_id is None else model("SystemRevisedImported")
+    params = None if system_id is None else {"system_id": system_id}
     if options is None:
-        return Call("POST", "/v1/systems/import", model("SystemImported"), content=xfmv,
+        return Call("POST", "/v1/systems/import", answer, params=params, content=xfmv,
                     headers={"Content-Type": "application/xml"})
     files = {"file": (filename, xfmv, "application/xml"),
              "options": ("options.json", json.dumps(dict(options)).encode(), JSON)}
-    return Call("POST", "/v1/systems/import", model("SystemImported"), files=files)
+    return Call("POST", "/v1/systems/import", answer, params=params, files=files)
 
 
-def export_system(system_id: str) -> Call[bytes]:
-    return Call("GET", f"/v1/systems/{_seg(system_id)}/export", _bytes, params={"format": "xfmv"},
+def export_system(system_id: str, revision: int | None = None) -> Call[bytes]:
+    return Call("GET", f"/v1/systems/{_seg(system_id)}/export", _bytes,
+                params={"format": "xfmv", "revision": revision},
                 headers={"Accept": f"application/xml, {PROBLEM_MEDIA}"}, idempotent=True)
 
 

@@ -104,37 +104,60 @@ class AsyncResonanceClient:
     async def list_systems(self, limit: int = 50, offset: int = 0) -> m.SystemsPublic:
         return await self.send(c.list_systems(limit, offset))
 
-    async def read_system(self, system_id: str) -> m.SystemPublic:
-        return await self.send(c.read_system(system_id))
+    async def read_system(self, system_id: str, revision: int | None = None) -> m.SystemPublic:
+        """A stored system; of revision ``revision`` when given (SPEC §8.1), else the current one."""
+        return await self.send(c.read_system(system_id, revision))
+
+    async def revise_system(self, system_id: str, definition: c.Body) -> m.SystemRevised:
+        """``PUT /v1/systems/{id}``: a new full definition as the system's next revision, with what
+        changed. Not retried (a repeat would store another revision)."""
+        return await self.send(c.revise_system(system_id, definition))
+
+    async def list_system_revisions(self, system_id: str, limit: int = 50,
+                                    offset: int = 0) -> m.SystemRevisionsPublic:
+        """The system's revisions, newest first."""
+        return await self.send(c.list_system_revisions(system_id, limit, offset))
 
     async def delete_system(self, system_id: str) -> None:
         """Delete a system no asset uses (409 otherwise). Not retried (see docs/client.md)."""
         await self.send(c.delete_system(system_id))
 
-    async def read_system_coupling(self, system_id: str) -> m.CouplingPublic:
-        return await self.send(c.read_system_coupling(system_id))
+    async def read_system_coupling(self, system_id: str, revision: int | None = None) -> m.CouplingPublic:
+        return await self.send(c.read_system_coupling(system_id, revision))
 
     @overload
-    async def read_system_graph(self, system_id: str, format: Literal["json"] = "json") -> m.GraphPublic: ...
+    async def read_system_graph(self, system_id: str, format: Literal["json"] = "json",
+                                revision: int | None = None) -> m.GraphPublic: ...
     @overload
-    async def read_system_graph(self, system_id: str, format: Literal["graphml", "dot"]) -> str: ...
+    async def read_system_graph(self, system_id: str, format: Literal["graphml", "dot"],
+                                revision: int | None = None) -> str: ...
 
-    async def read_system_graph(self, system_id: str, format: str = "json") -> m.GraphPublic | str:
-        """The coupling network: node-link JSON as a model, GraphML or DOT as text."""
-        return await self.send(c.read_system_graph(system_id, format))
+    async def read_system_graph(self, system_id: str, format: str = "json",
+                                revision: int | None = None) -> m.GraphPublic | str:
+        """The coupling network (of revision ``revision`` when given): node-link JSON as a model,
+        GraphML or DOT as text."""
+        return await self.send(c.read_system_graph(system_id, format, revision))
 
     async def read_system_allocation(self, system_id: str, budget: int,
                                units: Iterable[str] | str | None = None) -> m.AllocationPublic:
         return await self.send(c.read_system_allocation(system_id, budget, units))
 
+    @overload
     async def import_system(self, xfmv: bytes, options: Mapping[str, Any] | None = None,
-                      filename: str = "model.xfmv") -> m.SystemImported:
-        """``POST /v1/systems/import``: an ``.xfmv`` file, with optional JSON options (multipart)."""
-        return await self.send(c.import_system(xfmv, options, filename))
+                            filename: str = "model.xfmv", system_id: None = None) -> m.SystemImported: ...
+    @overload
+    async def import_system(self, xfmv: bytes, options: Mapping[str, Any] | None = None,
+                            filename: str = "model.xfmv", *, system_id: str) -> m.SystemRevisedImported: ...
 
-    async def export_system(self, system_id: str) -> bytes:
-        """The stored system as an ``.xfmv`` file."""
-        return await self.send(c.export_system(system_id))
+    async def import_system(self, xfmv: bytes, options: Mapping[str, Any] | None = None, filename: str = "model.xfmv",
+                            system_id: str | None = None) -> m.SystemImported | m.SystemRevisedImported:
+        """``POST /v1/systems/import``: an ``.xfmv`` file, with optional JSON options (multipart), as a
+        new system; with ``system_id``, as that system's next revision (SPEC §8.1)."""
+        return await self.send(c.import_system(xfmv, options, filename, system_id))
+
+    async def export_system(self, system_id: str, revision: int | None = None) -> bytes:
+        """The stored system (of revision ``revision`` when given) as an ``.xfmv`` file."""
+        return await self.send(c.export_system(system_id, revision))
 
     # --- assets ------------------------------------------------------------------------------
     async def create_asset(self, body: c.Body) -> m.AssetPublic:

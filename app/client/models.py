@@ -255,6 +255,18 @@ class ConsistencyRatios(BaseModel):
     states: Annotated[float, Field(title="States")]
 
 
+class CountChange(BaseModel):
+    """
+    A count before and after the revision; null where it has none (a unit added or removed).
+    """
+
+    model_config = ConfigDict(
+        populate_by_name=True,
+    )
+    before: Annotated[int | None, Field(title="Before")]
+    after: Annotated[int | None, Field(title="After")]
+
+
 Weight = TypeAliasType("Weight", Annotated[float, Field(gt=0.0, le=1.0, title="Weight")])
 
 
@@ -970,6 +982,10 @@ class SystemSummary(BaseModel):
     units: Annotated[int, Field(title="Units")]
     couplings: Annotated[int, Field(title="Couplings")]
     created_at: Annotated[datetime, Field(title="Created At")]
+    revision: Annotated[int, Field(title="Revision")]
+    """
+    The revision described (the current one unless ?revision= asked for another; SPEC §8.1).
+    """
 
 
 class SystemsPublic(BaseModel):
@@ -978,6 +994,22 @@ class SystemsPublic(BaseModel):
     )
     items: Annotated[list[SystemSummary], Field(title="Items")]
     total: Annotated[int, Field(title="Total")]
+
+
+class UnitChanges(BaseModel):
+    """
+    Units added, removed or edited (ids in definition order; removed ones in the earlier
+    revision's order). ``edited_fields`` names, per edited unit, the fields of its definition that
+    differ (``input``, ``variability``, ``component``, ...).
+    """
+
+    model_config = ConfigDict(
+        populate_by_name=True,
+    )
+    added: Annotated[list[str], Field(title="Added")]
+    removed: Annotated[list[str], Field(title="Removed")]
+    edited: Annotated[list[str], Field(title="Edited")]
+    edited_fields: Annotated[dict[str, list[str]], Field(title="Edited Fields")]
 
 
 class UnitCoupling(BaseModel):
@@ -1015,6 +1047,18 @@ TimeItem = TypeAliasType("TimeItem", Annotated[str, Field(max_length=500, min_le
 
 
 ControlItem = TypeAliasType("ControlItem", Annotated[str, Field(max_length=500, min_length=1)])
+
+
+class ValueChange(BaseModel):
+    """
+    A number before and after the revision; null where it has none (a unit added or removed).
+    """
+
+    model_config = ConfigDict(
+        populate_by_name=True,
+    )
+    before: Annotated[float | None, Field(title="Before")]
+    after: Annotated[float | None, Field(title="After")]
 
 
 class Variability(BaseModel):
@@ -1243,6 +1287,30 @@ class ComponentPublic(BaseModel):
     """
 
 
+class ComponentReidentified(BaseModel):
+    """
+    A component bound to a unit of the revised system, and the settings it takes from its
+    current cycles on (SPEC §8.1).
+    """
+
+    model_config = ConfigDict(
+        populate_by_name=True,
+    )
+    asset_id: Annotated[str, Field(title="Asset Id")]
+    component: Annotated[str, Field(title="Component")]
+    unit_id: Annotated[str, Field(title="Unit Id")]
+    n_particles: CountChange
+    disturbance_scale: ValueChange
+    kept: Annotated[bool, Field(title="Kept")]
+    """
+    The component's explicit settings won over the revision's.
+    """
+    unit_removed: Annotated[bool, Field(title="Unit Removed")]
+    """
+    The revision removed the unit; the component keeps its last settings.
+    """
+
+
 class ComponentRul(BaseModel):
     model_config = ConfigDict(
         extra="allow",
@@ -1304,6 +1372,20 @@ class Condition(BaseModel):
     """
     Raised by the measurement that made the engine do this; cleared by the next one that did not.
     """
+
+
+class CouplingEdgeChange(BaseModel):
+    """
+    A coupling present in both revisions whose weight, shared labels or aspects differ.
+    """
+
+    model_config = ConfigDict(
+        populate_by_name=True,
+    )
+    source: Annotated[str, Field(title="Source")]
+    target: Annotated[str, Field(title="Target")]
+    before: GraphEdge
+    after: GraphEdge
 
 
 class CouplingPublic(BaseModel):
@@ -1636,6 +1718,10 @@ class SystemPublic(BaseModel):
     units: Annotated[int, Field(title="Units")]
     couplings: Annotated[int, Field(title="Couplings")]
     created_at: Annotated[datetime, Field(title="Created At")]
+    revision: Annotated[int, Field(title="Revision")]
+    """
+    The revision described (the current one unless ?revision= asked for another; SPEC §8.1).
+    """
     coupling: CouplingPublic
     definition: Annotated[dict[str, Any], Field(title="Definition")]
 
@@ -1662,6 +1748,37 @@ class UnitDefinition(BaseModel):
     time: Annotated[list[TimeItem] | None, Field(title="Time")] = None
     control: Annotated[list[ControlItem] | None, Field(title="Control")] = None
     variability: Variability | None = None
+
+
+class UnitDelta(BaseModel):
+    """
+    One unit of either revision: how its definition changed and its indices before and after.
+    """
+
+    model_config = ConfigDict(
+        populate_by_name=True,
+    )
+    id: Annotated[str, Field(title="Id")]
+    status: Annotated[Literal["added", "removed", "edited", "unchanged"], Field(title="Status")]
+    """
+    How the unit's own definition changed.
+    """
+    coupling_loss: ValueChange
+    """
+    CL_i (SPEC §2.3).
+    """
+    relative_disturbance: ValueChange
+    """
+    CL_i / max_k CL_k over the revision's units (SPEC §2.4): the disturbance prior scale of a monitored unit relative to σ_u, when every unit is monitored.
+    """
+    allocation: CountChange
+    """
+    The unit's particles when a reference budget of 5000 × (number of units of the revision) is split over all its units by coupling loss (SPEC §2.4). It shows how the revision moves particles between units; a bound component's own count follows from its asset's budget and monitored units.
+    """
+    changed: Annotated[list[Literal["coupling_loss", "relative_disturbance", "allocation"]], Field(title="Changed")]
+    """
+    The quantities that differ between the revisions (empty: the unit is unchanged).
+    """
 
 
 class WebhookDeliveriesPublic(BaseModel):
@@ -1787,6 +1904,20 @@ class ComponentCreate(BaseModel):
     estimator: EstimatorConfig | None = None
 
 
+class CouplingChanges(BaseModel):
+    """
+    Couplings (edges ``source → target`` as ``GET /v1/systems/{id}/graph`` describes them:
+    weight, shared labels, aspects of the target they enter) added, removed or changed.
+    """
+
+    model_config = ConfigDict(
+        populate_by_name=True,
+    )
+    added: Annotated[list[GraphEdge], Field(title="Added")]
+    removed: Annotated[list[GraphEdge], Field(title="Removed")]
+    changed: Annotated[list[CouplingEdgeChange], Field(title="Changed")]
+
+
 class FleetFitPublic(BaseModel):
     """
     A fleet fit: its provenance and status, and the fitted prior once it succeeded.
@@ -1853,6 +1984,34 @@ class MeasurementsApplied(BaseModel):
     state: AssetState
 
 
+class RevisionChanges(BaseModel):
+    """
+    What changed from the previous revision (SPEC §8.1).
+    """
+
+    model_config = ConfigDict(
+        populate_by_name=True,
+    )
+    summary: Annotated[str, Field(title="Summary")]
+    """
+    One line, e.g. "2 units edited, 1 coupling removed".
+    """
+    units: UnitChanges
+    couplings: CouplingChanges
+    system_fields: Annotated[list[str], Field(title="System Fields")]
+    """
+    Fields of the definition other than units that differ (name, couplings, ahp, ...).
+    """
+    per_unit: Annotated[list[UnitDelta], Field(title="Per Unit")]
+    """
+    Every unit of either revision: the later's order, then the removed ones.
+    """
+    reference_particles_per_unit: Annotated[int, Field(title="Reference Particles Per Unit")]
+    """
+    Particles per unit of the reference budget behind each unit's allocation.
+    """
+
+
 class SystemDefinition(BaseModel):
     """
     A FRAM system: units, coupling overrides, aspect weights, AHP and centrality settings (SPEC §2).
@@ -1875,6 +2034,71 @@ class SystemDefinition(BaseModel):
     ] = None
     ahp: AHPConfig | None = None
     centrality: CentralityConfig | None = None
+
+
+class SystemRevised(BaseModel):
+    """
+    Answer to ``PUT /v1/systems/{id}``: the new revision with its recomputed indices.
+    """
+
+    model_config = ConfigDict(
+        populate_by_name=True,
+    )
+    id: Annotated[str, Field(title="Id")]
+    name: Annotated[str, Field(title="Name")]
+    revision: Annotated[int, Field(title="Revision")]
+    units: Annotated[int, Field(title="Units")]
+    couplings: Annotated[int, Field(title="Couplings")]
+    coupling: CouplingPublic
+    changes: RevisionChanges
+    reidentified: Annotated[list[ComponentReidentified], Field(title="Reidentified")]
+
+
+class SystemRevisedImported(BaseModel):
+    """
+    Answer to ``POST /v1/systems/import?system_id=``: the revision, and what was filled in.
+    """
+
+    model_config = ConfigDict(
+        populate_by_name=True,
+    )
+    id: Annotated[str, Field(title="Id")]
+    name: Annotated[str, Field(title="Name")]
+    revision: Annotated[int, Field(title="Revision")]
+    units: Annotated[int, Field(title="Units")]
+    couplings: Annotated[int, Field(title="Couplings")]
+    coupling: CouplingPublic
+    changes: RevisionChanges
+    reidentified: Annotated[list[ComponentReidentified], Field(title="Reidentified")]
+    defaulted: Annotated[list[str], Field(title="Defaulted")]
+
+
+class SystemRevisionSummary(BaseModel):
+    """
+    One revision of a system; ``changes`` is null for revision 1.
+    """
+
+    model_config = ConfigDict(
+        populate_by_name=True,
+    )
+    revision: Annotated[int, Field(title="Revision")]
+    created_at: Annotated[datetime, Field(title="Created At")]
+    units: Annotated[int, Field(title="Units")]
+    couplings: Annotated[int, Field(title="Couplings")]
+    summary: Annotated[str, Field(title="Summary")]
+    changes: RevisionChanges | None
+
+
+class SystemRevisionsPublic(BaseModel):
+    """
+    A page of a system's revisions, newest first.
+    """
+
+    model_config = ConfigDict(
+        populate_by_name=True,
+    )
+    items: Annotated[list[SystemRevisionSummary], Field(title="Items")]
+    total: Annotated[int, Field(title="Total")]
 
 
 class AssetCreate(BaseModel):

@@ -78,6 +78,8 @@ class SystemSummary(BaseModel):
     units: int
     couplings: int
     created_at: datetime
+    revision: int = Field(description="The revision described (the current one unless ?revision= asked for "
+                                      "another; SPEC §8.1).")
 
 
 class SystemPublic(SystemSummary):

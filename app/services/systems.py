@@ -1,7 +1,8 @@
 """Systems: store FRAM definitions with their coupling indices (SPEC §2, §5).
 
-Indices are computed once, when a system is stored, and kept with it; reads
-return the stored numbers.
+Indices are computed once, when a system (or a revision of it, SPEC §8.1 and
+:mod:`app.services.system_revisions`) is stored, and kept with it; reads return
+the stored numbers. Creation writes revision 1.
 """
 
 from __future__ import annotations
@@ -9,13 +10,15 @@ from __future__ import annotations
 import uuid
 from collections.abc import Iterator, Sequence
 from contextlib import contextmanager
+from datetime import datetime
+from typing import Any
 
 import networkx as nx
 from sqlalchemy import func, select
 from sqlalchemy.orm import Session
 
 from app.config import get_settings
-from app.db.models import Asset, System
+from app.db.models import Asset, System, SystemRevision, utcnow
 from app.fram.allocation import allocate_particles
 from app.fram.analysis import analyse
 from app.fram.definition import SystemDefinition
@@ -75,10 +78,21 @@ def create_system(session: Session, tenant: str, definition: SystemDefinition) -
         graph=graph_json(graph),
         n_units=graph.number_of_nodes(),
         n_couplings=graph.number_of_edges(),
+        revision=1,
+        created_at=utcnow(),
     )
     session.add(row)
+    session.flush()  # the system's row first: the revision refers to it
+    session.add(revision_row(row, changes=None, created_at=row.created_at))
     session.commit()
     return row
+
+
+def revision_row(row: System, changes: dict[str, Any] | None, created_at: datetime) -> SystemRevision:
+    """The revision record of the system's current revision (``row.revision``), SPEC §8.1."""
+    return SystemRevision(system_id=row.id, revision=row.revision, definition=row.definition,
+                          coupling=row.coupling, graph=row.graph, n_units=row.n_units,
+                          n_couplings=row.n_couplings, changes=changes, created_at=created_at)
 
 
 def get_system(session: Session, tenant: str, system_id: str) -> System:
@@ -114,11 +128,11 @@ def delete_system(session: Session, tenant: str, system_id: str) -> None:
     session.commit()
 
 
-def system_definition(row: System) -> SystemDefinition:
+def system_definition(row: System | SystemRevision) -> SystemDefinition:
     return SystemDefinition.model_validate(row.definition)
 
 
-def system_network(row: System) -> nx.DiGraph:
+def system_network(row: System | SystemRevision) -> nx.DiGraph:
     """Rebuild the stored system's network from its definition."""
     return build_network(system_definition(row))
 

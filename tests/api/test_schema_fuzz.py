@@ -79,7 +79,8 @@ def _one_measurement_per_line(ctx: schemathesis.SerializationContext, value: Any
 
 
 APP, schema = _load_schema()
-SEMANTIC_BODIES = {("POST", "/v1/systems"), ("POST", "/v1/systems/import"), ("POST", "/v1/assets"),
+SEMANTIC_BODIES = {("POST", "/v1/systems"), ("PUT", "/v1/systems/{system_id}"), ("POST", "/v1/systems/import"),
+                   ("POST", "/v1/assets"),
                    ("POST", "/v1/fleets/{name}/prior"), ("POST", "/v1/alert-rules"), ("POST", "/v1/webhooks"),
                    ("POST", "/v1/assets/{asset_id}/loads"), ("PATCH", "/v1/assets/{asset_id}/loads/{record_id}"),
                    ("POST", "/v1/assets/{asset_id}/forecasts")}

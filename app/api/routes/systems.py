@@ -1,17 +1,22 @@
-"""``/v1/systems``: FRAM definitions and their coupling analysis (SPEC §2, §5)."""
+"""``/v1/systems``: FRAM definitions and their coupling analysis (SPEC §2, §5).
+
+The reads take ``?revision=n`` (SPEC §8.1): that revision instead of the current one, 404 when
+the system has none of that number. Revising is :mod:`app.api.routes.system_revisions`.
+"""
 
 from __future__ import annotations
 
 from typing import Annotated, Literal
 
 from fastapi import APIRouter, Query, Response, status
+from sqlalchemy.orm import Session
 
 from app.api.deps import SessionDep, TenantDep
 from app.api.openapi_extras import operation_id
 from app.api.problems import located_in, problem_responses
-from app.db.models import System
+from app.db.models import System, SystemRevision
 from app.fram.graph_export import graph_dot, graph_graphml
-from app.schemas.common import Limit, Offset
+from app.schemas.common import Limit, Offset, RevisionQuery
 from app.schemas.systems import (
     AllocationPublic,
     CouplingPublic,
@@ -22,6 +27,7 @@ from app.schemas.systems import (
     SystemsPublic,
     SystemSummary,
 )
+from app.services import system_revisions as revisions
 from app.services import systems as service
 from app.services.errors import Invalid
 
@@ -36,9 +42,19 @@ def created_body(row: System) -> SystemCreated:
                          coupling=CouplingPublic.model_validate(row.coupling))
 
 
-def _summary(row: System) -> SystemSummary:
-    return SystemSummary(id=row.id, name=row.name, description=row.definition.get("description"),
-                         units=row.n_units, couplings=row.n_couplings, created_at=row.created_at)
+def at_revision(session: Session, tenant: str, system_id: str,
+                revision: int | None) -> tuple[System, System | SystemRevision]:
+    """The system and the revision to read (``?revision=``; an unknown one is a 404 at ``query.revision``)."""
+    with located_in("query"):
+        return revisions.at_revision(session, tenant, system_id, revision)
+
+
+def _summary(row: System, stored: System | SystemRevision | None = None) -> SystemSummary:
+    """The system ``row`` as ``stored`` describes it (its current revision when None)."""
+    at = row if stored is None else stored
+    return SystemSummary(id=row.id, name=at.name, description=at.definition.get("description"),
+                         units=at.n_units, couplings=at.n_couplings, created_at=row.created_at,
+                         revision=at.revision)
 
 
 @router.post("", status_code=status.HTTP_201_CREATED, response_model=SystemCreated,
@@ -61,10 +77,11 @@ def list_systems(session: SessionDep, tenant: TenantDep, limit: Limit = 50,
 
 @router.get("/{system_id}", response_model=SystemPublic, summary="Read a stored system",
             responses=problem_responses(404))
-def read_system(system_id: str, session: SessionDep, tenant: TenantDep) -> SystemPublic:
-    row = service.get_system(session, tenant, system_id)
-    return SystemPublic(**_summary(row).model_dump(), coupling=CouplingPublic.model_validate(row.coupling),
-                        definition=row.definition)
+def read_system(system_id: str, session: SessionDep, tenant: TenantDep,
+                revision: RevisionQuery = None) -> SystemPublic:
+    row, stored = at_revision(session, tenant, system_id, revision)
+    return SystemPublic(**_summary(row, stored).model_dump(), coupling=CouplingPublic.model_validate(stored.coupling),
+                        definition=stored.definition)
 
 
 @router.delete("/{system_id}", status_code=status.HTTP_204_NO_CONTENT,
@@ -77,9 +94,10 @@ def delete_system(system_id: str, session: SessionDep, tenant: TenantDep) -> Res
 @router.get("/{system_id}/coupling", response_model=CouplingPublic,
             summary="AHP weights, consistency ratios and per-unit coupling indices",
             responses=problem_responses(404))
-def read_system_coupling(system_id: str, session: SessionDep, tenant: TenantDep) -> CouplingPublic:
-    row = service.get_system(session, tenant, system_id)
-    return CouplingPublic.model_validate(row.coupling)
+def read_system_coupling(system_id: str, session: SessionDep, tenant: TenantDep,
+                         revision: RevisionQuery = None) -> CouplingPublic:
+    _, stored = at_revision(session, tenant, system_id, revision)
+    return CouplingPublic.model_validate(stored.coupling)
 
 
 @router.get(
@@ -91,11 +109,12 @@ def read_system_coupling(system_id: str, session: SessionDep, tenant: TenantDep)
     },
 )
 def read_system_graph(system_id: str, session: SessionDep, tenant: TenantDep,
-               format: Annotated[Literal["json", "graphml", "dot"], Query()] = "json"):  # noqa: A002
-    row = service.get_system(session, tenant, system_id)
+               format: Annotated[Literal["json", "graphml", "dot"], Query()] = "json",  # noqa: A002
+               revision: RevisionQuery = None):
+    _, stored = at_revision(session, tenant, system_id, revision)
     if format == "json":
-        return GraphPublic.model_validate(row.graph)
-    graph = service.system_network(row)
+        return GraphPublic.model_validate(stored.graph)
+    graph = service.system_network(stored)
     text = graph_graphml(graph) if format == "graphml" else graph_dot(graph)
     return Response(content=text, media_type=GRAPH_MEDIA_TYPES[format])
 

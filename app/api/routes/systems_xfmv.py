@@ -5,10 +5,12 @@ Import takes an ``.xfmv`` document either as the raw body (``application/xml``,
 a ``file`` part and an optional ``options`` part (a JSON object: name,
 variability, components, ahp, aspect_weights, ...; see ``docs/xfmv.md``). The
 body is read by hand, capped at :data:`app.fram.xfmv.MAX_XFMV_BYTES` while it
-streams in, parsed by the hardened reader and stored like ``POST /v1/systems``;
-the answer adds ``defaulted``, the notes on what was filled in. Nothing is
-stored when any step fails. Export writes the stored definition and network
-back as a file FMV opens; importing it again gives the same network.
+streams in, parsed by the hardened reader and stored like ``POST /v1/systems`` (201), or,
+with ``?system_id=``, as the next revision of that system like
+``PUT /v1/systems/{id}`` (200, SPEC §8.1); the answer adds ``defaulted``, the
+notes on what was filled in. Nothing is stored when any step fails. Export
+writes the stored definition and network (of ``?revision=n`` when given) back
+as a file FMV opens; importing it again gives the same network.
 """
 
 from __future__ import annotations
@@ -20,6 +22,7 @@ from typing import Annotated, Any, Literal
 
 from fastapi import APIRouter, Query, Request, Response, status
 from fastapi.concurrency import run_in_threadpool
+from fastapi.responses import JSONResponse
 from sqlalchemy.orm import Session
 from starlette.datastructures import UploadFile
 from starlette.formparsers import MultiPartException, MultiPartParser
@@ -27,9 +30,13 @@ from starlette.formparsers import MultiPartException, MultiPartParser
 from app.api.deps import SessionDep, TenantDep
 from app.api.openapi_extras import operation_id
 from app.api.problems import problem_responses
-from app.api.routes.systems import created_body
+from app.api.routes.system_revisions import revised_body
+from app.api.routes.systems import at_revision, created_body
 from app.fram.xfmv import MAX_XFMV_BYTES, write_xfmv
+from app.schemas.common import RevisionQuery
+from app.schemas.system_revisions import SystemRevisedImported
 from app.schemas.systems import SystemImported
+from app.services import system_revisions as revisions
 from app.services import systems as service
 from app.services.errors import Invalid, PayloadTooLarge, UnsupportedMediaType
 
@@ -127,18 +134,33 @@ async def _read_multipart(request: Request) -> tuple[bytes, dict[str, Any] | Non
         await form.close()
 
 
-def _store(session: Session, tenant: str, data: bytes, options: dict[str, Any] | None) -> SystemImported:
+def _store(session: Session, tenant: str, data: bytes, options: dict[str, Any] | None,
+           system_id: str | None) -> SystemImported | SystemRevisedImported:
+    if system_id is not None:
+        service.get_system(session, tenant, system_id)  # an unknown system is a 404 before the file is read
     defn, notes = service.read_xfmv(data, options)
+    if system_id is not None:
+        revised = revisions.revise_system(session, tenant, system_id, defn)
+        return SystemRevisedImported(**revised_body(revised).model_dump(), defaulted=notes)
     row = service.create_system(session, tenant, defn)
     return SystemImported(**created_body(row).model_dump(), defaulted=notes)
 
 
+SystemIdQuery = Annotated[str | None, Query(min_length=1, description=(
+    "Store the file as the next revision of this system (SPEC §8.1; 200 with the changes) instead "
+    "of as a new system (201)."))]
+
+
 @router.post("/import", status_code=status.HTTP_201_CREATED, response_model=SystemImported,
-             summary="Store a FRAM Model Visualiser (.xfmv) file as a system",
-             openapi_extra=IMPORT_BODY, responses=problem_responses(413, 415, 422))
-async def import_system(request: Request, session: SessionDep, tenant: TenantDep,
-                        response: Response) -> SystemImported:
-    """Parse an ``.xfmv`` upload (hardened, SPEC §5), fill in what FMV cannot store, store it; 201."""
+             summary="Store a FRAM Model Visualiser (.xfmv) file as a system, or as a system's next revision",
+             openapi_extra=IMPORT_BODY,
+             responses={200: {"model": SystemRevisedImported,
+                              "description": "Stored as the next revision of the system `system_id`."},
+                        **problem_responses(404, 409, 413, 415, 422)})
+async def import_system(request: Request, session: SessionDep, tenant: TenantDep, response: Response,
+                        system_id: SystemIdQuery = None) -> SystemImported | JSONResponse:
+    """Parse an ``.xfmv`` upload (hardened, SPEC §5), fill in what FMV cannot store, store it: as a new
+    system (201), or with ``system_id`` as that system's next revision (200)."""
     media = request.headers.get("content-type", "").split(";", 1)[0].strip().lower()
     if media in RAW_MEDIA_TYPES:
         data, options = await _read_capped(request, MAX_XFMV_BYTES, ".xfmv body"), None
@@ -147,7 +169,9 @@ async def import_system(request: Request, session: SessionDep, tenant: TenantDep
     else:
         accepted = ", ".join((*RAW_MEDIA_TYPES, MULTIPART))
         raise UnsupportedMediaType(f"content type {media or '(none)'!r} is not accepted; send one of {accepted}")
-    body = await run_in_threadpool(_store, session, tenant, data, options)
+    body = await run_in_threadpool(_store, session, tenant, data, options, system_id)
+    if isinstance(body, SystemRevisedImported):
+        return JSONResponse(body.model_dump(mode="json"), status_code=status.HTTP_200_OK)
     response.headers["Location"] = f"/v1/systems/{body.id}"
     return body
 
@@ -168,9 +192,11 @@ def export_filename(name: str) -> str:
     },
 )
 def export_system(system_id: str, session: SessionDep, tenant: TenantDep,
-                  format: Annotated[Literal["xfmv"], Query()] = "xfmv") -> Response:  # noqa: A002
-    """The stored definition and its network as ``.xfmv`` (the inverse of the import)."""
-    row = service.get_system(session, tenant, system_id)
-    data = write_xfmv(service.system_definition(row), service.system_network(row))
-    disposition = f'attachment; filename="{export_filename(row.name)}"'
+                  format: Annotated[Literal["xfmv"], Query()] = "xfmv",  # noqa: A002
+                  revision: RevisionQuery = None) -> Response:
+    """The stored definition and its network as ``.xfmv`` (the inverse of the import); of
+    revision ``revision`` when given (SPEC §8.1)."""
+    _, stored = at_revision(session, tenant, system_id, revision)
+    data = write_xfmv(service.system_definition(stored), service.system_network(stored))
+    disposition = f'attachment; filename="{export_filename(stored.name)}"'
     return Response(content=data, media_type=XML_MEDIA_TYPE, headers={"Content-Disposition": disposition})
