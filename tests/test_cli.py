@@ -482,3 +482,95 @@ def test_rul_labels_a_mean_over_the_failing_lives_only() -> None:
             "the median and quantiles are over every life") in out
     code, out, _ = _run_with(["rul", "A"], Answers((200, _rul_body(0.0, None))))
     assert code == 0 and "¹" not in out and "RUL mean" in out
+
+
+# --- systems revise, revisions and --revision (SPEC §8.1) -------------------------------------
+
+def _revised_answer() -> dict:
+    """A PUT's answer for the steam turbine without f5's Resource label, its changes from the diff itself."""
+    from app.fram.analysis import analyse
+    from app.fram.definition import SystemDefinition
+    from app.fram.revision_diff import RevisionState, revision_changes
+    from tests.factories import steam_turbine
+
+    before, after = steam_turbine(), steam_turbine()
+    next(u for u in after["units"] if u["id"] == "f5")["resource"] = []
+    states = [RevisionState(d, analyse(d)) for d in map(SystemDefinition.model_validate, (before, after))]
+    coupling = {k: v for k, v in states[1].coupling.items() if k != "centrality"}
+    return {"id": "sys-1", "name": "steam-turbine", "revision": 2, "units": 13, "couplings": 28, "coupling": coupling,
+            "changes": revision_changes(*states), "reidentified": [
+                {"asset_id": "a1", "component": "shaft", "unit_id": "f5", "n_particles": {"before": 400, "after": 360},
+                 "disturbance_scale": {"before": 0.1, "after": 0.08}, "kept": False, "unit_removed": False}]}
+
+
+def test_systems_revise_puts_a_json_definition_and_prints_the_changes(tmp_path: Path) -> None:
+    definition = tmp_path / "turbine.json"
+    definition.write_text(json.dumps({"name": "steam-turbine", "units": [{"id": "f1", "name": "A"}]}))
+    handler = Recorder(200, _revised_answer())
+    code, out, err = _run(["systems", "revise", "sys-1", str(definition)], handler)
+    assert (code, err) == (0, "")
+    (req,) = handler.requests
+    assert (req.method, req.url.path) == ("PUT", "/v1/systems/sys-1")
+    assert json.loads(req.content) == {"name": "steam-turbine", "units": [{"id": "f1", "name": "A"}]}
+    lines = out.splitlines()
+    assert lines[0] == "system sys-1 (steam-turbine) is at revision 2: 13 units, 28 couplings"
+    assert lines[1] == "changes: 1 unit edited, 1 coupling removed"
+    assert "  units edited: f5 (resource)" in lines
+    assert "  coupling removed: f13 -> f5 (bearing oil film: resource)" in lines
+    f5 = next(line for line in lines if line.lstrip("│ ").startswith("f5 "))
+    assert "edited" in f5 and "-0.006869" in f5
+    f1 = next(line for line in lines if line.lstrip("│ ").startswith("f1 ")).split("│")
+    assert [cell.strip() for cell in f1[1:6]] == ["f1", "unchanged", "0.02505", "0.02505", "0"]  # its loss holds
+    assert "components re-identified" in out and "400 -> 360" in out
+
+    code, out, _ = _run(["systems", "revise", "sys-1", str(definition), "--json"], Recorder(200, _revised_answer()))
+    assert code == 0 and json.loads(out)["changes"]["summary"] == "1 unit edited, 1 coupling removed"
+
+
+def test_systems_revise_sends_an_xfmv_file_as_the_import_with_system_id(xfmv_file: Path, tmp_path: Path) -> None:
+    handler = Recorder(200, {**_revised_answer(), "defaulted": ["name set"]})
+    code, out, _ = _run(["systems", "revise", "sys-1", str(xfmv_file)], handler)
+    assert code == 0
+    (req,) = handler.requests
+    assert (req.method, req.url.path, dict(req.url.params)) == ("POST", "/v1/systems/import", {"system_id": "sys-1"})
+    assert req.headers["content-type"] == "application/xml" and req.content == XFMV
+    assert "  defaulted: name set" in out.splitlines()
+    options = tmp_path / "options.json"
+    options.write_text("[1]")
+    code, _, err = _run(["systems", "revise", "sys-1", str(xfmv_file), "--options", str(options)], handler)
+    assert code == 2 and "must hold a JSON object" in err and len(handler.requests) == 1
+
+
+def test_systems_revisions_lists_them_newest_first() -> None:
+    changes = _revised_answer()["changes"]
+    page = {"total": 2, "items": [
+        {"revision": 2, "created_at": "2026-12-26T10:00:00Z", "units": 13, "couplings": 28,
+         "summary": changes["summary"], "changes": changes},
+        {"revision": 1, "created_at": "2026-12-25T10:00:00Z", "units": 13, "couplings": 29,
+         "summary": "initial revision", "changes": None}]}
+    handler = Recorder(200, page)
+    code, out, _ = _run(["systems", "revisions", "sys-1", "--limit", "5"], handler)
+    assert code == 0
+    (req,) = handler.requests
+    assert (req.url.path, dict(req.url.params)) == ("/v1/systems/sys-1/revisions", {"limit": "5", "offset": "0"})
+    assert "revisions of sys-1 (2 of 2, newest first)" in out
+    assert "1 unit edited, 1 coupling removed" in out and "initial revision" in out
+
+
+def test_revision_reads_send_the_revision(tmp_path: Path) -> None:
+    answer = _revised_answer()
+    system = {"id": "sys-1", "name": "steam-turbine", "units": 13, "couplings": 29, "revision": 1,
+              "created_at": "2026-12-25T10:00:00Z", "coupling": answer["coupling"], "definition": {}}
+    handler = Recorder(200, system)
+    code, out, _ = _run(["systems", "show", "sys-1", "--revision", "1"], handler)
+    assert code == 0 and out.splitlines()[0] == "steam-turbine  (sys-1, revision 1)"
+    handler = Recorder(200, answer["coupling"])
+    assert _run(["systems", "coupling", "sys-1", "--revision", "1"], handler)[0] == 0
+    export = Recorder(200, XFMV, "application/xml")
+    assert _run(["systems", "export", "sys-1", "--revision", "3", "-o", str(tmp_path / "r3.xfmv")], export)[0] == 0
+    assert [dict(r.url.params) for r in (*handler.requests, *export.requests)] == [
+        {"revision": "1"}, {"format": "xfmv", "revision": "3"}]
+    show = Recorder(200, system)
+    assert _run(["systems", "show", "sys-1"], show)[0] == 0 and dict(show.requests[0].url.params) == {}
+    code, _, err = _run(["systems", "show", "sys-1", "--revision", "0"], show)
+    assert code == 2 and "--revision must be 1 or more" in err and len(show.requests) == 1

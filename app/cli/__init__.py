@@ -1,6 +1,6 @@
 """The ``resonance`` command line: serve the API, and drive a running service (docs/client.md).
 
-Commands: ``serve``; ``systems import|list|show|coupling|export``; ``assets
+Commands: ``serve``; ``systems import|list|show|coupling|export|revise|revisions``; ``assets
 create|list|show|delete``; ``measurements push|list|retract|correct``; ``loads
 push|list|delete``; ``fleets list|show|fit``; ``alerts list|ack``; ``events follow``;
 ``webhooks add|list|deliveries|delete``; ``rul`` (``--duty`` for a forecast); ``history``;

@@ -1,4 +1,6 @@
-"""``resonance systems import|list|show|coupling|export`` (and the older ``import-xfmv`` / ``export-xfmv``)."""
+"""``resonance systems import|list|show|coupling|export`` (and the older ``import-xfmv`` / ``export-xfmv``);
+``revise`` and ``revisions`` are :mod:`app.cli.system_revisions`. ``show``, ``coupling`` and ``export``
+take ``--revision N``."""
 
 from __future__ import annotations
 
@@ -19,6 +21,8 @@ from app.cli.common import (
     when,
     write_output,
 )
+from app.cli.system_revisions import checked_revision, revision_option
+from app.cli.system_revisions import register as register_revisions
 from app.client import ResonanceClient
 
 
@@ -29,13 +33,14 @@ def register(cmd: Commands) -> None:
     imp.add_argument("--options", type=Path, metavar="OPTIONS_JSON",
                      help="(.xfmv only) JSON object with name, variability, components, ahp, ...")
     paging(cmd.add("list", "list the systems", system_list, systems))
-    cmd.add("show", "show a system and its coupling indices", system_show, systems).add_argument(
+    revision_option(cmd.add("show", "show a system and its coupling indices", system_show, systems)).add_argument(
         "system_id", metavar="SYSTEM")
-    cmd.add("coupling", "AHP weights and per-unit coupling indices", system_coupling, systems).add_argument(
-        "system_id", metavar="SYSTEM")
-    exp = cmd.add("export", "download a system as an .xfmv file", system_export, systems)
+    revision_option(cmd.add("coupling", "AHP weights and per-unit coupling indices", system_coupling,
+                            systems)).add_argument("system_id", metavar="SYSTEM")
+    exp = revision_option(cmd.add("export", "download a system as an .xfmv file", system_export, systems))
     exp.add_argument("system_id", metavar="SYSTEM")
     exp.add_argument("-o", "--output", type=Path, metavar="FILE", help="where to write it (default: standard output)")
+    register_revisions(cmd, systems)
 
     old_imp = cmd.add("import-xfmv", "store an .xfmv file as a system (as systems import)", system_import)
     old_imp.add_argument("file", type=Path, metavar="FILE")
@@ -85,11 +90,11 @@ def coupling_table(o: Out, coupling: Any) -> None:
 
 
 def system_show(args: argparse.Namespace, client: ResonanceClient, o: Out) -> int:
-    s = client.read_system(args.system_id)
+    s = client.read_system(args.system_id, checked_revision(args))
     if o.as_json:
         o.json(s)
         return EXIT_OK
-    o.line(f"{s.name}  ({s.id})")
+    o.line(f"{s.name}  ({s.id}, revision {s.revision})")
     if s.description:
         o.line(s.description)
     o.line(f"{s.units} units, {s.couplings} couplings, created {when(s.created_at)}")
@@ -98,7 +103,7 @@ def system_show(args: argparse.Namespace, client: ResonanceClient, o: Out) -> in
 
 
 def system_coupling(args: argparse.Namespace, client: ResonanceClient, o: Out) -> int:
-    cp = client.read_system_coupling(args.system_id)
+    cp = client.read_system_coupling(args.system_id, checked_revision(args))
     if o.as_json:
         o.json(cp)
         return EXIT_OK
@@ -110,7 +115,7 @@ def system_coupling(args: argparse.Namespace, client: ResonanceClient, o: Out) -
 
 
 def system_export(args: argparse.Namespace, client: ResonanceClient, o: Out) -> int:
-    data = client.export_system(args.system_id)
+    data = client.export_system(args.system_id, checked_revision(args))
     write_output(o, data, args.output)
     if args.output is not None:
         o.line(f"wrote {len(data)} bytes to {args.output}")
