@@ -5,7 +5,8 @@ bench/out/ instead, so the published full report is never replaced by a short on
 Sections run one after another (never in parallel, so timings do not compete): engine speed,
 service speed, session persistence (the log-structured design against a snapshot per write),
 dashboard page loads, worst-case requests, ProgPy side by side, synthetic
-accuracy, real data, fleet learning (leave-one-out), fleet size (synthetic), changing duty.
+accuracy, real data, fleet learning (leave-one-out), fleet size (synthetic), changing duty, reconfiguration
+(a system revision and a repair, SPEC §8).
 """
 
 from __future__ import annotations
@@ -23,7 +24,7 @@ from bench import report
 from bench.common import DOCS, OUTPUT, REPO, Section, machine_info
 
 SECTIONS = ("engine", "service", "sessions", "dashboard", "worst", "progpy", "synthetic", "real", "fleet", "fleetsize",
-            "duty")
+            "duty", "reconfig")
 
 
 def _load(name: str):
@@ -35,6 +36,7 @@ def _load(name: str):
         fleet_size,
         progpy_compare,
         real_data,
+        reconfiguration,
         service,
         sessions,
         synthetic,
@@ -45,7 +47,7 @@ def _load(name: str):
             "worst": worst_case,
             "progpy": progpy_compare,
             "synthetic": synthetic, "real": real_data, "fleet": fleet_loo,
-            "fleetsize": fleet_size, "duty": duty_validation}[name]
+            "fleetsize": fleet_size, "duty": duty_validation, "reconfig": reconfiguration}[name]
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -22,7 +22,8 @@ METHOD_NOTES = """\
 
 * **Code**: `bench/` (one module per section: `engine_speed.py`, `service.py`, `dashboard.py`,
   `progpy_compare.py` with the ProgPy model in `progpy_model.py`, `synthetic.py`, `real_data.py`
-  with the data readers in `datasets.py`, `fleet_loo.py`, `duty_validation.py`). Smoke tests: `tests/bench/`.
+  with the data readers in `datasets.py`, `fleet_loo.py`, `duty_validation.py`, `reconfiguration.py`).
+  Smoke tests: `tests/bench/`.
 * **Timings** are wall-clock (`time.perf_counter`) on a shared machine; the sections run one after
   another. Medians are robust to the occasional slow step; p90/p99 show the tail (for the engine,
   steps with many integration sub-steps or with resampling; for the service, SQLite commits and
@@ -58,10 +59,19 @@ METHOD_NOTES = """\
   created `from_fleet` copies; the baseline is the Real data setup (independent leave-one-out
   secant priors, default settings) on the same readings and seeds. The goals of issue 15 are
   checked from the Virkler numbers by `fleet_loo.goal_misses`.
+* **Reconfiguration** (`reconfiguration.py`, protocol in its docstring): the revision's particle
+  counts and disturbance scales are `allocate_particles` and `disturbance_scales` (SPEC §2.4) of a
+  hand-made three-unit table of coupling losses, one per revision; the scenario (a jump of the
+  log growth rate by 0.4 when the coupling arrives, the synthetic load_shift one) was fixed before
+  any run. A comparison is the ratio of two median errors over the same paths with a 90 % paired
+  bootstrap interval: it holds at ≤ 1, is within seed noise when above 1 with the interval
+  reaching 1, and is missed otherwise. `metrics` has no interval score, so the proper score shown
+  is the CRPS. The fresh trackers start their clock at the event (their RUL is the same).
 * **Scale**: the full run uses the repetitions shown in each section; `--quick` uses N = 1,000 for
   the accuracy runs, 5 seeds, 6 Virkler panels and only `pf`/`coupling_aware` on the real data
   (the fleet section: 8 held-out Virkler panels; the changing-duty section: 8 paths, `pf` and
-  `coupling_aware` only).
+  `coupling_aware` only; the reconfiguration section: 12 paths, a budget of 2,000 particles for
+  the revision and N = 500 for the repair).
 """
 
 
