@@ -237,7 +237,8 @@ def test_sessions_stored_with_every_measurement_continue_bit_for_bit_after_the_l
 
     with TestClient(create_app()) as client:
         before = rebuilt_elsewhere(client)
-        assert client.get("/v1/assets/old/state").json()["components"][0] == {"id": "c1", **est.state(), "unit_removed": False}
+        assert (client.get("/v1/assets/old/state").json()["components"][0]
+                == {"id": "c1", **est.state(), "unit_removed": False})
         r = client.post("/v1/assets/old/measurements", json={"measurements": readings[6:]})
         assert r.status_code == 200, r.text
         for m in readings[6:]:

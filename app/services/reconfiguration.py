@@ -24,7 +24,7 @@ from contextlib import ExitStack
 from dataclasses import dataclass, field
 from typing import Any
 
-from sqlalchemy import text
+from sqlalchemy import select, text
 from sqlalchemy.engine import Dialect, Engine
 from sqlalchemy.orm import Session
 
@@ -118,6 +118,8 @@ def check_limits(plans: Sequence[ComponentPlan], trackers: Mapping[str, Estimato
     settings = get_settings()
     for p in plans:
         n = p.after[0]
+        if n <= p.before[0]:  # a count that does not grow passes no limit it did not pass before
+            continue
         where = f"asset {p.asset_id!r} component {p.component!r}"
         if n > settings.max_particles_per_component:
             raise Invalid.at(["body"], f"{where}: {n:,} particles would exceed the limit of "
@@ -129,8 +131,9 @@ def check_limits(plans: Sequence[ComponentPlan], trackers: Mapping[str, Estimato
             if evaluations > settings.max_woa_evaluations:
                 raise Invalid.at(["body"], f"{where}: {evaluations:,} WOA evaluations per reading would exceed "
                                            f"the limit of {settings.max_woa_evaluations:,} (MAX_WOA_EVALUATIONS)")
-    if plans:  # one asset's plans: its total after them
-        total = sum(est.n_particles for est in trackers.values()) + sum(p.after[0] - p.before[0] for p in plans)
+    delta = sum(p.after[0] - p.before[0] for p in plans)
+    if plans and delta > 0:  # one asset's plans: its total after them
+        total = sum(est.n_particles for est in trackers.values()) + delta
         if total > settings.max_particles_per_asset:
             raise Invalid.at(["body"], f"asset {plans[0].asset_id!r}: {total:,} particles in all would exceed the "
                                        f"limit of {settings.max_particles_per_asset:,} per asset "
@@ -180,12 +183,10 @@ def plan_writes(dialect: Dialect, plans: Sequence[ComponentPlan], trackers: Mapp
 # ------------------------------------------------------------------ revisions
 def bound_assets(session: Session, tenant: str, system_id: str) -> list[str]:
     """The tenant's assets bound to the system, in a fixed order (their locks are taken in it)."""
-    return sorted(session.scalars(Asset.__table__.select().with_only_columns(Asset.id)
-                                  .where(Asset.tenant == tenant, Asset.system_id == system_id)).all())
+    return sorted(session.scalars(select(Asset.id).where(Asset.tenant == tenant, Asset.system_id == system_id)).all())
 
 
-def revise(engine: Engine, session: Session, tenant: str, system_id: str,
-           store: Callable[[Callable[..., Any]], Any]) -> Any:
+def revise(session: Session, tenant: str, system_id: str, store: Callable[[Callable[..., Any]], Any]) -> Any:
     """Store a revision with ``store(hook)`` (app.services.systems.revise_system with ``on_revision=hook``)
     and re-identify every bound component in its transaction; what ``store`` answers.
 
@@ -197,7 +198,7 @@ def revise(engine: Engine, session: Session, tenant: str, system_id: str,
     with ExitStack() as stack:
         for aid in asset_ids:
             stack.enter_context(ASSET_LOCKS.hold(aid))
-        stack.enter_context(write_turn(engine))
+        stack.enter_context(write_turn(session.get_bind()))
         try:
             return store(lambda s, row, before, after: reidentify(s, tenant, asset_ids, after, row.id,
                                                                   getattr(row, "revision", None)))

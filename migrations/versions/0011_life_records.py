@@ -1,7 +1,7 @@
 """life records: reconfigurations and renewals of a component (SPEC §8)
 
 Revision ID: 0011
-Revises: 0009
+Revises: 0010
 Create Date: 2026-12-25
 
 One row per life event of a component, applied between two of its readings like a reading:
@@ -17,7 +17,7 @@ import sqlalchemy as sa
 from alembic import op
 
 revision = '0011'
-down_revision = '0009'
+down_revision = '0010'
 branch_labels = None
 depends_on = None
 

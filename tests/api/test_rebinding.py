@@ -99,16 +99,20 @@ def test_an_invalid_rebinding_changes_nothing(client, body, status, loc):
 
 
 def test_a_rebinding_past_a_particle_limit_is_a_422_naming_the_component(client, monkeypatch):
-    aid, _, _ = _turbine_asset(client, particle_budget=None)
-    monkeypatch.setenv("MAX_PARTICLES_PER_COMPONENT", "5000")
-    clear_caches()
+    aid, _, losses = _turbine_asset(client)
     before = _components(client, aid)
-    # unbinding "pinned" leaves two coupled components on the default budget, 5000 × 2, split by loss:
-    # the larger share passes 5,000
-    r = client.patch(f"/v1/assets/{aid}/components/pinned", json={"unit_id": None})
-    body = assert_problem(r, 422)
-    assert "component" in body["detail"] and "MAX_PARTICLES_PER_COMPONENT" in body["detail"]
+    # unbinding "pinned" leaves the rotor and the tank to share the budget of 3,000: their counts grow
+    alloc = allocate_particles(3000, ["f4", "f11"], losses)
+    assert alloc["f4"] > before["rotor"]["n_particles"]
+    monkeypatch.setenv("MAX_PARTICLES_PER_COMPONENT", str(alloc["f4"] - 1))
+    clear_caches()
+    body = assert_problem(client.patch(f"/v1/assets/{aid}/components/pinned", json={"unit_id": None}), 422)
+    assert "component 'rotor'" in body["detail"] and "MAX_PARTICLES_PER_COMPONENT" in body["detail"]
     assert _components(client, aid) == before
+    monkeypatch.setenv("MAX_PARTICLES_PER_COMPONENT", str(alloc["f4"]))
+    clear_caches()
+    assert client.patch(f"/v1/assets/{aid}/components/pinned", json={"unit_id": None}).status_code == 200
+    assert _components(client, aid)["rotor"]["n_particles"] == alloc["f4"]
 
 
 def test_an_asset_moves_to_another_system_only_with_its_other_components_unbound(client):

@@ -17,6 +17,7 @@ from app.api.deps import SessionDep, TenantDep
 from app.api.openapi_extras import operation_id
 from app.api.problems import problem_responses
 from app.db.models import System, SystemRevision
+from app.fram.definition import SystemDefinition
 from app.schemas.common import Limit, Offset
 from app.schemas.system_revisions import (
     ComponentReidentified,
@@ -26,6 +27,7 @@ from app.schemas.system_revisions import (
     SystemRevisionSummary,
 )
 from app.schemas.systems import CouplingPublic, SystemCreate
+from app.services import reconfiguration
 from app.services import system_revisions as service
 from app.services.system_revisions import Revised, RevisionHook
 
@@ -72,8 +74,15 @@ def revision_summary(row: SystemRevision) -> SystemRevisionSummary:
             responses=problem_responses(400, 404, 409, 413, 422))
 def revise_system(system_id: str, definition: SystemCreate, session: SessionDep,
                   tenant: TenantDep) -> SystemRevised:
-    """The body of ``POST /v1/systems``, validated the same way; 200 with revision r+1 (SPEC §8.1)."""
-    return revised_body(service.revise_system(session, tenant, system_id, definition))
+    """The body of ``POST /v1/systems``, validated the same way; 200 with revision r+1 (SPEC §8.1). Every
+    component bound to the system is re-identified in the same transaction (app.services.reconfiguration)."""
+    return revised_body(revise_and_reidentify(session, tenant, system_id, definition))
+
+
+def revise_and_reidentify(session: Session, tenant: str, system_id: str, definition: SystemDefinition) -> Revised:
+    """The revision stored, with its bound components' reconfiguration records, in one transaction."""
+    return reconfiguration.revise(session, tenant, system_id, lambda hook: service.revise_system(
+        session, tenant, system_id, definition, on_revision=validated_hook(hook)))
 
 
 @router.get("/{system_id}/revisions", response_model=SystemRevisionsPublic,

@@ -30,13 +30,12 @@ from starlette.formparsers import MultiPartException, MultiPartParser
 from app.api.deps import SessionDep, TenantDep
 from app.api.openapi_extras import operation_id
 from app.api.problems import problem_responses
-from app.api.routes.system_revisions import revised_body
+from app.api.routes.system_revisions import revise_and_reidentify, revised_body
 from app.api.routes.systems import at_revision, created_body
 from app.fram.xfmv import MAX_XFMV_BYTES, write_xfmv
 from app.schemas.common import RevisionQuery
 from app.schemas.system_revisions import SystemRevisedImported
 from app.schemas.systems import SystemImported
-from app.services import system_revisions as revisions
 from app.services import systems as service
 from app.services.errors import Invalid, PayloadTooLarge, UnsupportedMediaType
 
@@ -140,7 +139,7 @@ def _store(session: Session, tenant: str, data: bytes, options: dict[str, Any] |
         service.get_system(session, tenant, system_id)  # an unknown system is a 404 before the file is read
     defn, notes = service.read_xfmv(data, options)
     if system_id is not None:
-        revised = revisions.revise_system(session, tenant, system_id, defn)
+        revised = revise_and_reidentify(session, tenant, system_id, defn)
         return SystemRevisedImported(**revised_body(revised).model_dump(), defaulted=notes)
     row = service.create_system(session, tenant, defn)
     return SystemImported(**created_body(row).model_dump(), defaulted=notes)
