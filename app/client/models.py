@@ -219,6 +219,14 @@ class CentralityConfig(BaseModel):
     lambda_: Annotated[float | None, Field(alias="lambda", ge=0.0, le=1.0, title="Lambda")] = 0.5
 
 
+class Change(BaseModel):
+    model_config = ConfigDict(
+        populate_by_name=True,
+    )
+    before: Annotated[float | None, Field(title="Before")]
+    after: Annotated[float | None, Field(title="After")]
+
+
 UnitId = TypeAliasType("UnitId", Annotated[str, Field(max_length=64, title="Unit Id")])
 
 
@@ -245,6 +253,28 @@ class ComponentFitPublic(BaseModel):
     log10_c: Annotated[float, Field(title="Log10 C")]
     m: Annotated[float, Field(title="M")]
     cov: Annotated[list[list[float]], Field(title="Cov")]
+
+
+UnitId1 = TypeAliasType("UnitId1", Annotated[str, Field(max_length=64, min_length=1, title="Unit Id")])
+
+
+SystemId1 = TypeAliasType("SystemId1", Annotated[str, Field(max_length=36, min_length=1, title="System Id")])
+
+
+class ComponentPatch(BaseModel):
+    """
+    Rebind a component to another unit (SPEC §8.1): it takes that unit's coupling-aware particle count
+    and disturbance scale from its clock on, as a revision does, and so do the asset's other coupled
+    components, whose share of the budget moves. ``unit_id`` null unbinds it. With ``system_id`` the
+    asset moves to that system: allowed while no other component of the asset is bound to a unit.
+    """
+
+    model_config = ConfigDict(
+        extra="forbid",
+        populate_by_name=True,
+    )
+    unit_id: Annotated[UnitId1 | None, Field(title="Unit Id")]
+    system_id: Annotated[SystemId1 | None, Field(title="System Id")] = None
 
 
 class ConsistencyRatios(BaseModel):
@@ -560,6 +590,15 @@ class Histogram(BaseModel):
     counts: Annotated[list[float], Field(title="Counts")]
 
 
+class InitialSettings(BaseModel):
+    model_config = ConfigDict(
+        populate_by_name=True,
+    )
+    n_particles: Annotated[int, Field(title="N Particles")]
+    disturbance_scale: Annotated[float, Field(title="Disturbance Scale")]
+    unit_id: Annotated[str | None, Field(title="Unit Id")]
+
+
 CovItemItem = TypeAliasType("CovItemItem", Annotated[float, Field(ge=-10000.0, le=10000.0)])
 
 
@@ -589,6 +628,50 @@ class LatestFit(BaseModel):
     )
     id: Annotated[str, Field(title="Id")]
     finished_at: Annotated[datetime | None, Field(title="Finished At")] = None
+
+
+class LifeRecordPublic(BaseModel):
+    """
+    A stored life record: a renewal (``kind``, ``crack_m``, ``note`` of the renewal in ``renewal``) or a
+    reconfiguration (``n_particles``, ``disturbance_scale`` before and after, and what caused it).
+    """
+
+    model_config = ConfigDict(
+        populate_by_name=True,
+    )
+    record_id: Annotated[int, Field(title="Record Id")]
+    component: Annotated[str, Field(title="Component")]
+    kind: Annotated[Literal["renewal", "reconfiguration"], Field(title="Kind")]
+    cycles: Annotated[float, Field(title="Cycles")]
+    """
+    Where the record acts: a renewal's cycles, a reconfiguration's clock (``as_of_cycles``) when it was made.
+    """
+    life: Annotated[int, Field(title="Life")]
+    """
+    The life the component is in from this record on (1 before any renewal).
+    """
+    after_cycles: Annotated[float | None, Field(title="After Cycles")]
+    """
+    The component's last reading the record follows in its log (null: it precedes every reading).
+    """
+    created_at: Annotated[datetime, Field(title="Created At")]
+    renewal: Annotated[Literal["repair", "replace"] | None, Field(title="Renewal")] = None
+    crack_m: CrackPrior | None = None
+    note: Annotated[str | None, Field(title="Note")] = None
+    n_particles: Change | None = None
+    disturbance_scale: Change | None = None
+    cause: Annotated[Literal["revision", "rebinding"] | None, Field(title="Cause")] = None
+    system_id: Annotated[str | None, Field(title="System Id")] = None
+    revision: Annotated[int | None, Field(title="Revision")] = None
+    unit_id: Annotated[str | None, Field(title="Unit Id")] = None
+
+
+class LifeRecordsPublic(BaseModel):
+    model_config = ConfigDict(
+        populate_by_name=True,
+    )
+    items: Annotated[list[LifeRecordPublic], Field(title="Items")]
+    total: Annotated[int, Field(title="Total")]
 
 
 DeltaPN = TypeAliasType("DeltaPN", Annotated[float, Field(ge=0.001, le=1000000000.0, title="Delta P N")])
@@ -742,6 +825,10 @@ class MeasurementPublic(BaseModel):
     received_at: Annotated[datetime, Field(title="Received At")]
     treatment: Annotated[Literal["normal", "robust", "forced"] | None, Field(title="Treatment")] = "normal"
     retracted_at: Annotated[datetime | None, Field(title="Retracted At")] = None
+    life: Annotated[int | None, Field(title="Life")] = 1
+    """
+    The component's life the reading belongs to (SPEC §8.2).
+    """
 
 
 class MeasurementsPublic(BaseModel):
@@ -905,12 +992,59 @@ class Readiness(BaseModel):
     head_revision: Annotated[str | None, Field(title="Head Revision")] = None
 
 
+class Reidentified(BaseModel):
+    """
+    What a revision or a rebinding did to one bound component (SPEC §8.1).
+    """
+
+    model_config = ConfigDict(
+        populate_by_name=True,
+    )
+    asset_id: Annotated[str, Field(title="Asset Id")]
+    component: Annotated[str, Field(title="Component")]
+    unit_id: Annotated[str | None, Field(title="Unit Id")]
+    n_particles: Change
+    disturbance_scale: Change
+    kept: Annotated[bool, Field(title="Kept")]
+    """
+    An explicit ``estimator.n_particles`` won over the allocation.
+    """
+    unit_removed: Annotated[bool, Field(title="Unit Removed")]
+    """
+    The revision removed the component's unit; it keeps its last settings.
+    """
+
+
 class ReliabilityPoint(BaseModel):
     model_config = ConfigDict(
         populate_by_name=True,
     )
     cycles: Annotated[float, Field(title="Cycles")]
     r: Annotated[float, Field(title="R")]
+
+
+Note1 = TypeAliasType("Note1", Annotated[str, Field(max_length=500, title="Note")])
+
+
+class RenewalCreate(BaseModel):
+    """
+    A repair or replacement at ``cycles``: the component's current life ends and the next starts
+    from a fresh crack drawn from ``crack_m`` (SPEC §8.2). After a ``repair`` the Paris constants keep
+    their posterior (same part, same material); after a ``replace`` they are drawn from the component's
+    prior (a ``from_fleet`` component's: the fleet fit it was created with).
+    """
+
+    model_config = ConfigDict(
+        extra="forbid",
+        populate_by_name=True,
+    )
+    cycles: Annotated[float, Field(ge=0.0, le=1000000000000.0, title="Cycles")]
+    kind: Annotated[Literal["repair", "replace"], Field(title="Kind")]
+    crack_m: CrackPrior
+    """
+    The crack after the renewal (m): normal, truncated to a > 0.
+    """
+    note: Annotated[Note1 | None, Field(title="Note")] = None
 
 
 class RulQuantileCondition(BaseModel):
@@ -1281,6 +1415,14 @@ class ComponentPublic(BaseModel):
     The version of the creation defaults ``model`` and ``estimator`` were resolved with (docs/estimation.md, "Defaults by version"); a later change of a default reaches new components only.
     """
     prior_source: PriorSource | None = None
+    unit_removed: Annotated[bool | None, Field(title="Unit Removed")] = False
+    """
+    A revision of the system removed the unit the component is bound to; it keeps its last settings (SPEC §8.1).
+    """
+    initial: InitialSettings | None = None
+    """
+    The particle count, disturbance scale and unit the component was created with, once a reconfiguration changed them (``n_particles``, ``disturbance_scale`` and ``unit_id`` are the current ones); null while unchanged.
+    """
     rebuilt_on_other_platform: Annotated[bool, Field(title="Rebuilt On Other Platform")]
     """
     The session was rebuilt from its records because its stored snapshot was made on another platform (numpy build, SIMD kernels or machine): its numbers are this platform's, equally valid, not the same bits as before (docs/sessions.md, "Determinism").
@@ -1326,6 +1468,10 @@ class ComponentRul(BaseModel):
     reliability: Annotated[list[ReliabilityPoint], Field(title="Reliability")]
     histogram: Histogram
     id: Annotated[str, Field(title="Id")]
+    life: Annotated[int | None, Field(title="Life")] = 1
+    """
+    The component's life the answer is for (SPEC §8.2).
+    """
 
 
 class ComponentState(BaseModel):
@@ -1346,12 +1492,24 @@ class ComponentState(BaseModel):
     ess: Annotated[float, Field(title="Ess")]
     predicted_crack_m: MeanSd | None = None
     degenerate: Annotated[bool | None, Field(title="Degenerate")] = False
+    life: Annotated[int | None, Field(title="Life")] = 1
+    """
+    The component's life (1 until its first renewal, SPEC §8.2).
+    """
     id: Annotated[str, Field(title="Id")]
     cycles: Annotated[float, Field(title="Cycles")]
     as_of_cycles: Annotated[float | None, Field(title="As Of Cycles")] = None
     n_particles: Annotated[int, Field(title="N Particles")]
     margin_m: Summary
     outside_validity: Annotated[bool, Field(title="Outside Validity")]
+    life_start_cycles: Annotated[float | None, Field(title="Life Start Cycles")] = 0.0
+    """
+    Where the current life started (a renewal's cycles).
+    """
+    unit_removed: Annotated[bool | None, Field(title="Unit Removed")] = False
+    """
+    A revision of the system removed the unit the component is bound to; it keeps its last settings (SPEC §8.1).
+    """
 
 
 class Condition(BaseModel):
@@ -1559,6 +1717,10 @@ class HistoryItem(BaseModel):
     ess: Annotated[float, Field(title="Ess")]
     predicted_crack_m: MeanSd | None = None
     degenerate: Annotated[bool | None, Field(title="Degenerate")] = False
+    life: Annotated[int | None, Field(title="Life")] = 1
+    """
+    The component's life (1 until its first renewal, SPEC §8.2).
+    """
     component: Annotated[str, Field(title="Component")]
     seq: Annotated[int, Field(title="Seq")]
     cycles: Annotated[float, Field(title="Cycles")]
@@ -1649,6 +1811,19 @@ class ModelIn(BaseModel):
     """
     max_plausible_m: Annotated[MaxPlausibleM | None, Field(title="Max Plausible M")] = None
     rate_correction: RateCorrectionConfig | None = None
+
+
+class RenewalStored(BaseModel):
+    """
+    Answer to a renewal: the record (a duplicate of one stored says so) and the component's state.
+    """
+
+    model_config = ConfigDict(
+        populate_by_name=True,
+    )
+    record: LifeRecordPublic
+    duplicate: Annotated[bool, Field(title="Duplicate")]
+    state: ComponentState
 
 
 class RulBlock(BaseModel):
@@ -1902,6 +2077,18 @@ class ComponentCreate(BaseModel):
     fleet: Annotated[Fleet2 | None, Field(title="Fleet")] = None
     model: ModelIn
     estimator: EstimatorConfig | None = None
+
+
+class ComponentRebound(BaseModel):
+    """
+    Answer to a rebinding: every bound component of the asset, and the component's state.
+    """
+
+    model_config = ConfigDict(
+        populate_by_name=True,
+    )
+    reidentified: Annotated[list[Reidentified], Field(title="Reidentified")]
+    state: ComponentState
 
 
 class CouplingChanges(BaseModel):
