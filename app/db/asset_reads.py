@@ -130,7 +130,7 @@ def merged(readings: Sequence[Any], records: Sequence[Any]) -> list[Any]:
     return [entry for _, entry in keyed]
 
 
-_LAST_READING = (select(_MEASUREMENTS.c.cycles)
+_LAST_READING = (select(_MEASUREMENTS.c.cycles, _MEASUREMENTS.c.seq)
                  .where(_MEASUREMENTS.c.asset_id == bindparam("b_asset"),
                         _MEASUREMENTS.c.component_id == bindparam("b_component"), _LIVE)
                  .order_by(_MEASUREMENTS.c.seq.desc()).limit(1))
@@ -141,8 +141,13 @@ _BUDGET = select(_ASSETS.c.particle_budget, _ASSETS.c.system_id).where(_ASSETS.c
 def last_reading_cycles(conn: Connection, asset_id: str, component_id: str) -> float | None:
     """The cycles of the component's last live reading (None before any): where a life record made now
     follows it in the log."""
-    cycles = conn.execute(_LAST_READING, {"b_asset": asset_id, "b_component": component_id}).scalar()
-    return None if cycles is None else float(cycles)
+    return last_reading(conn, asset_id, component_id)[1]
+
+
+def last_reading(conn: Connection, asset_id: str, component_id: str) -> tuple[int, float | None]:
+    """(seq, cycles) of the component's last live reading; (0, None) before any."""
+    row = conn.execute(_LAST_READING, {"b_asset": asset_id, "b_component": component_id}).first()
+    return (0, None) if row is None else (int(row.seq), float(row.cycles))
 
 
 def system_coupling(conn: Connection, system_id: str) -> Any:

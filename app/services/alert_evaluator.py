@@ -150,6 +150,10 @@ class Evaluator:
         rules = self.rules.get(step.component)
         if not rules:
             return
+        if step.life_record is not None:
+            if step.life_record == "renewal":
+                self.renewed(step, rules)
+            return
         values = Values(step.est, step.state, step.treatment, rules)
         for rule in rules:
             if rule.created_at > step.at or not rule.derivable:
@@ -161,6 +165,18 @@ class Evaluator:
             (self.open.add if kind == "raised" else self.open.discard)(key)
             self.events.append(event_row(self.tenant, rule.id, self.asset_id, step.component, step.seq, kind,
                                          step.cycles, evidence, step.at))
+
+
+    def renewed(self, step: Step, rules: tuple[Rule, ...]) -> None:
+        """A renewal (SPEC §8.2) closes every alert open on the component, with an event of its own; the
+        rules decide afresh on the new life's readings."""
+        evidence = {"renewal": True, "life": int(step.state.get("life", 1)), "life_start_cycles": step.cycles}
+        for rule in rules:
+            key = (rule.id, step.component)
+            if key in self.open:
+                self.open.discard(key)
+                self.events.append(event_row(self.tenant, rule.id, self.asset_id, step.component, step.seq,
+                                             "cleared", step.cycles, evidence, step.at))
 
 
 _OPEN_QUERY = (select(_EVENTS.c.rule_id, _EVENTS.c.component_id, _EVENTS.c.type)

@@ -38,7 +38,7 @@ from app.services.assets import get_asset
 from app.services.errors import Conflict, Invalid, NotFound
 from app.services.locks import COMPUTE_TURN
 from app.services.participants import Step
-from app.services.rebuild import apply_record, attach_loads, fresh_estimator, is_reading
+from app.services.rebuild import apply_record, attach_loads, fresh_estimator, is_reading, step_of
 from app.services.write_unit import Applied, Start
 
 ACTIONS = ("retract", "correct")
@@ -122,8 +122,11 @@ class Correction:
         est, row = self._est, self._row
         for m in self._records:
             with COMPUTE_TURN:
-                if m.seq < row.seq or not is_reading(m):  # before it, or a life record (no step of its own)
+                if m.seq < row.seq:
                     apply_record(est, m)
+                    continue
+                if not is_reading(m):  # a life record after it
+                    yield step_of(est, m, apply_record(est, m))
                     continue
                 if m.seq == row.seq:
                     if self.action == "retract":

@@ -33,7 +33,7 @@ from app.services import write_unit
 from app.services.errors import Conflict, Invalid, NotFound
 from app.services.locks import COMPUTE_TURN
 from app.services.participants import Step
-from app.services.rebuild import apply_record, attach_loads, fresh_estimator, is_reading
+from app.services.rebuild import apply_record, attach_loads, fresh_estimator, is_reading, step_of
 from app.services.write_unit import Applied, Start
 
 
@@ -86,7 +86,9 @@ class RenewalChange:
     def from_cache(self, trackers: dict[str, Estimator]) -> bool:
         return False  # the stored records are read to check the renewal against them
 
-    def prepare(self, start: Start) -> None:
+    def prepare(self, start: Start) -> dict[str, int] | None:
+        """Check the renewal (or the removal) against the component's records; None for a renewal added
+        (a record appended), else the component's rebuild from the reading the renewal followed."""
         conn = _reader(start)
         cid = self.component_id
         if cid not in start.trackers:
@@ -95,11 +97,11 @@ class RenewalChange:
         self._rebuilt: dict[str, Estimator] = {}
         self._log: list[Write] = []
         self._result: RenewalResult | None = None
+        self._step: Step | None = None
         if self.body is not None:
             self._add(start, conn)
-        else:
-            self._remove(start, conn)
-        return None
+            return None
+        return self._remove(start, conn)
 
     def _add(self, start: Start, conn: Connection) -> None:
         assert_body, cid = self.body, self.component_id
@@ -132,16 +134,18 @@ class RenewalChange:
             except ValueError as exc:
                 raise Invalid.at(["crack_m", "mean"], str(exc)) from None
         # the renewal follows the component's last live reading: its place in the log
+        anchor, after = asset_reads.last_reading(conn, start.asset_id, cid)
+        now = utcnow()
         row = {"asset_id": start.asset_id, "component_id": cid, "kind": "renewal", "cycles": cycles,
-               "after_cycles": asset_reads.last_reading_cycles(conn, start.asset_id, cid), "life": est.life,
-               "details": details, "created_at": utcnow()}
+               "after_cycles": after, "life": est.life, "details": details, "created_at": now}
+        self._step = Step(cid, est, est.state(), "renewal", anchor, cycles, now, life_record="renewal")
         self._log.append(Rows.of(statements(start.engine.dialect).insert_life_records, [row]))
         self._rebuilt[cid] = est
         self._result = RenewalResult({"record_id": None, "component": cid, "kind": "renewal", "cycles": cycles,
                                       "life": est.life, "after_cycles": row["after_cycles"],
                                       "created_at": row["created_at"], **details}, state=est.state())
 
-    def _remove(self, start: Start, conn: Connection) -> None:
+    def _remove(self, start: Start, conn: Connection) -> dict[str, int]:
         cid = self.component_id
         row = next((r for r in self._records if int(r.id) == self.removed), None)
         if row is None or row.kind != "renewal":
@@ -165,16 +169,23 @@ class RenewalChange:
         self._log.append(Rows.of(statements(start.engine.dialect).delete_life_record,
                                  [{"b_asset": start.asset_id, "b_id": int(row.id)}]))
         self._result = RenewalResult(public(row))
+        # its history and events are derived again from the reading it followed (its closing events go)
+        self._from = asset_reads.last_reading(conn, start.asset_id, cid)[0]
+        return {cid: self._from}
 
     def steps(self, start: Start) -> Generator[Step, None, None]:
+        if self._step is not None:  # a renewal added: its step closes the component's open alerts
+            with COMPUTE_TURN:
+                yield self._step
         if self.removed is not None and self._result is not None and not self._result.duplicate:
             est, entries = self._replayed
             for m in entries:
                 with COMPUTE_TURN:
-                    apply_record(est, m)
+                    applied = apply_record(est, m)
+                    if m.seq >= self._from:
+                        yield step_of(est, m, applied)
             self._rebuilt[self.component_id] = est
             self._result.state = est.state()
-        yield from ()
 
     def applied(self, start: Start) -> Applied:
         if self._result is None:

@@ -38,7 +38,7 @@ from app.services.assets import get_asset
 from app.services.errors import Conflict, Invalid, NotFound
 from app.services.locks import COMPUTE_TURN
 from app.services.participants import Step
-from app.services.rebuild import apply_record, fresh_estimator, give_loads, is_reading
+from app.services.rebuild import apply_record, fresh_estimator, give_loads, is_reading, step_of
 from app.services.write_unit import Applied, Start
 
 
@@ -232,8 +232,8 @@ class LoadChange:
                     continue
                 with COMPUTE_TURN:
                     applied = apply_record(est, m)
-                    if m.seq >= first and is_reading(m):
-                        yield Step(cid, est, est.state(), applied, m.seq, m.cycles, m.received_at)
+                    if m.seq >= first:
+                        yield step_of(est, m, applied)
             self._rebuilt[cid] = est
 
     def applied(self, start: Start) -> Applied:

@@ -37,6 +37,9 @@ class Step:
     cycles: float
     #: when the record was received (what alert rules compare their creation with)
     at: datetime
+    #: a life record's kind (``renewal``, ``reconfiguration``; SPEC §8), None for a reading: it has no
+    #: history row, and a renewal closes the component's open alerts
+    life_record: str | None = None
 
 
 class Participant(Protocol):
@@ -69,6 +72,8 @@ class History:
     rows: list[dict[str, Any]] = field(default_factory=list)
 
     def observe(self, step: Step) -> None:
+        if step.life_record is not None:
+            return
         self.rows.append({"asset_id": self.asset_id, "component_id": step.component, "seq": step.seq,
                           "cycles": step.cycles, "summary": history_summary(step.state, step.treatment)})
 

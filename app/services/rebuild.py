@@ -44,6 +44,7 @@ from app.estimation.duty import load_ratio
 from app.estimation.serialization import snapshot_digest
 from app.observability import SESSIONS_REBUILT, SESSIONS_REBUILT_ON_OTHER_PLATFORM, SNAPSHOTS_WRITTEN
 from app.services.errors import ServiceError
+from app.services.participants import Step
 
 logger = logging.getLogger("app.services.rebuild")
 
@@ -122,6 +123,13 @@ def apply_life_record(est: Estimator, record: Any) -> str:
     else:
         raise ValueError(f"unknown life record kind {record.kind!r}")
     return str(record.kind)
+
+
+def step_of(est: Estimator, record: Any, applied: str) -> Step:
+    """The step a replay reports for one applied record of ``est`` (a reading or a life record)."""
+    life = None if is_reading(record) else applied
+    return Step(record.component_id, est, est.state(), applied, int(record.seq), float(record.cycles),
+                record.received_at, life_record=life)
 
 
 def is_reading(record: Any) -> bool:

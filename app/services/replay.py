@@ -23,7 +23,7 @@ from app.estimation import Estimator
 from app.services import write_unit
 from app.services.locks import COMPUTE_TURN
 from app.services.participants import Step
-from app.services.rebuild import apply_record, attach_loads, fresh_estimator, is_reading
+from app.services.rebuild import apply_record, attach_loads, fresh_estimator, step_of
 from app.services.write_unit import Applied, Start
 
 
@@ -54,10 +54,7 @@ class Replay:
         for m in self._records:
             est = self._trackers[m.component_id]
             with COMPUTE_TURN:
-                apply_record(est, m)
-                if not is_reading(m):  # a life record: no history row or alert evaluation of its own
-                    continue
-                yield Step(m.component_id, est, est.state(), m.treatment, m.seq, m.cycles, m.received_at)
+                yield step_of(est, m, apply_record(est, m))
 
     def applied(self, start: Start) -> Applied:
         return Applied(self._trackers, rebuilt=self._trackers, retracted=start.retracted,

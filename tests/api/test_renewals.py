@@ -179,3 +179,42 @@ def test_renewals_are_tenant_scoped(keyed_client):
     assert_problem(keyed_client.get(url, headers=zeta), 404)
     assert keyed_client.get(url, headers=acme).json()["total"] == 0
     assert_problem(keyed_client.post(f"/v1/assets/{aid}/components/nope/renewals", json=RENEWAL, headers=acme), 404)
+
+
+def _events(client):
+    r = client.get("/v1/events", params={"limit": 200})
+    assert r.status_code == 200, r.text
+    return r.json()["items"]
+
+
+def test_a_renewal_closes_the_open_alerts_and_the_rules_fire_again_in_the_new_life(client):
+    aid = _asset(client)
+    rule = client.post("/v1/alert-rules", json={"asset_id": aid, "condition": {"crack_mean_m": {"at_least": 0.0112}}})
+    assert rule.status_code == 201, rule.text
+    _measure(client, aid, plate_measurements(8))
+    assert [e["type"] for e in _events(client)] == ["raised"]
+    _renew(client, aid, {**RENEWAL, "cycles": 850.0})
+    events = _events(client)
+    assert [e["type"] for e in events] == ["raised", "cleared"]
+    closed = events[1]
+    assert closed["values"]["renewal"] is True and closed["values"]["life"] == 2 and closed["cycles"] == 850.0
+    assert client.get("/v1/alerts").json()["total"] == 0
+    # the new life grows past the threshold again: the rule raises again
+    _measure(client, aid, second_life(850.0, n=8))
+    events = _events(client)
+    assert [e["type"] for e in events] == ["raised", "cleared", "raised"]
+    assert client.get("/v1/alerts").json()["total"] == 1
+    assert client.post(f"/v1/assets/{aid}/replay").status_code == 200
+    assert _events(client) == events  # a replay derives the same events, with the same ids
+
+
+def test_deleting_a_renewal_takes_its_closing_event_back(client):
+    aid = _asset(client)
+    client.post("/v1/alert-rules", json={"asset_id": aid, "condition": {"crack_mean_m": {"at_least": 0.0112}}})
+    _measure(client, aid, plate_measurements(8))
+    record = _renew(client, aid, {**RENEWAL, "cycles": 850.0})["record"]
+    assert client.get("/v1/alerts").json()["total"] == 0
+    assert client.delete(f"/v1/assets/{aid}/components/c1/renewals/{record['record_id']}").status_code == 200
+    events = _events(client)
+    assert [(e["type"], e["superseded_at"] is None) for e in events] == [("raised", True), ("cleared", False)]
+    assert client.get("/v1/alerts").json()["total"] == 1
