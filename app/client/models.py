@@ -478,11 +478,12 @@ class FleetMember(BaseModel):
     )
     key: Annotated[str, Field(title="Key")]
     """
-    "<asset_id>/<component_id>"
+    "<asset_id>/<component_id>", with "/life-<n>" for each life of a renewed component: every life is its own path (SPEC §8.2)
     """
     asset_id: Annotated[str, Field(title="Asset Id")]
     component_id: Annotated[str, Field(title="Component Id")]
     n_measurements: Annotated[int, Field(title="N Measurements")]
+    life: Annotated[int | None, Field(title="Life")] = 1
 
 
 RateCorrectionKnots = TypeAliasType(

@@ -25,10 +25,12 @@ Matrix2 = list[list[float]]
 class FleetMember(BaseModel):
     """One component whose stored measurements a fit was given."""
 
-    key: str = Field(description='"<asset_id>/<component_id>"')
+    key: str = Field(description='"<asset_id>/<component_id>", with "/life-<n>" for each life of a renewed '
+                                 "component: every life is its own path (SPEC §8.2)")
     asset_id: str
     component_id: str
     n_measurements: int
+    life: int = 1
 
 
 class ComponentFitPublic(BaseModel):

@@ -18,6 +18,7 @@ reported as failed.
 from __future__ import annotations
 
 import logging
+import math
 import threading
 import uuid
 from collections.abc import Sequence
@@ -30,7 +31,7 @@ from sqlalchemy import and_, func, select, update
 from sqlalchemy.orm import Session, sessionmaker
 
 from app.config import get_settings
-from app.db.models import Asset, Component, FleetFitRecord, Measurement, utcnow
+from app.db.models import Asset, Component, FleetFitRecord, LifeRecord, Measurement, utcnow
 from app.db.session import sqlite_write_turn
 from app.estimation.bounds import STORED
 from app.estimation.config import ModelConfig
@@ -55,14 +56,19 @@ class Member:
     model: dict[str, Any]
     cycles: list[float]
     values: list[float]
+    #: the component's life these readings are (SPEC §8.2); a renewed component gives one member per life
+    life: int = 1
+    #: whether the component was renewed: its lives are named apart
+    renewed: bool = False
 
     @property
     def key(self) -> str:
-        return f"{self.asset_id}/{self.component_id}"
+        base = f"{self.asset_id}/{self.component_id}"
+        return f"{base}/life-{self.life}" if self.renewed else base
 
     def provenance(self) -> dict[str, Any]:
         return {"key": self.key, "asset_id": self.asset_id, "component_id": self.component_id,
-                "n_measurements": len(self.cycles)}
+                "n_measurements": len(self.cycles), "life": self.life}
 
     def history(self) -> ComponentHistory:
         return ComponentHistory(key=self.key, model=ModelConfig.model_validate(self.model, context=STORED),
@@ -102,7 +108,36 @@ def gather_members(session: Session, tenant: str, name: str) -> list[Member]:
         cycles, values = readings[(r.asset_id, r.component_id)]
         cycles.append(float(r.cycles))
         values.append(float(r.value))
-    return [Member(c.asset_id, c.id, c.model, *readings[(c.asset_id, c.id)]) for c in comps]
+    starts = _renewal_starts(session, tenant, name)
+    members: list[Member] = []
+    for c in comps:
+        cycles, values = readings[(c.asset_id, c.id)]
+        lives = starts.get((c.asset_id, c.id), [])
+        if not lives:
+            members.append(Member(c.asset_id, c.id, c.model, cycles, values))
+            continue
+        # each life its own path: a renewal's cycles open its life (app.services.life_records)
+        for life in range(1, len(lives) + 2):
+            lo = -math.inf if life == 1 else lives[life - 2]
+            hi = lives[life - 1] if life - 1 < len(lives) else math.inf
+            picked = [i for i, x in enumerate(cycles) if lo <= x < hi]
+            members.append(Member(c.asset_id, c.id, c.model, [cycles[i] for i in picked],
+                                  [values[i] for i in picked], life, True))
+    return members
+
+
+def _renewal_starts(session: Session, tenant: str, name: str) -> dict[tuple[str, str], list[float]]:
+    """(asset, component) → the cycles each later life starts at, for the fleet's renewed components."""
+    rows = session.execute(
+        select(LifeRecord.asset_id, LifeRecord.component_id, LifeRecord.cycles)
+        .join(Component, and_(Component.asset_id == LifeRecord.asset_id, Component.id == LifeRecord.component_id))
+        .join(Asset, Asset.id == LifeRecord.asset_id)
+        .where(Asset.tenant == tenant, Component.fleet == name, LifeRecord.kind == "renewal")
+        .order_by(LifeRecord.id)).all()
+    out: dict[tuple[str, str], list[float]] = {}
+    for r in rows:
+        out.setdefault((r.asset_id, r.component_id), []).append(float(r.cycles))
+    return out
 
 
 def unusable_fleet(message: str) -> Invalid:

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import math
+
 import pytest
 
 from tests.factories import ACK_A0, asset_body, plate_measurements
@@ -218,3 +220,50 @@ def test_deleting_a_renewal_takes_its_closing_event_back(client):
     events = _events(client)
     assert [(e["type"], e["superseded_at"] is None) for e in events] == [("raised", True), ("cleared", False)]
     assert client.get("/v1/alerts").json()["total"] == 1
+
+
+def test_a_fleet_fit_takes_each_life_of_a_renewed_member_as_its_own_path(client):
+    from tests.helpers import build_fleet
+
+    fleet = build_fleet(client, "rotors", n=4, per_asset=1, readings=12)
+    key = next(iter(fleet["members"]))
+    aid, _ = key.split("/")
+    _, path = fleet["members"][key]
+    end = path[-1][0]
+    _renew(client, aid, {"cycles": end + 100.0, "kind": "repair", "crack_m": {"mean": path[0][1], "sd": 0.0001}},
+           component="c0")
+    second = [{"component": "c0", "cycles": end + 100.0 + x, "value": v} for x, v in path]
+    _measure(client, aid, second)
+    r = client.post("/v1/fleets/rotors/prior", json={"tune_noise": False})
+    assert r.status_code == 201, r.text
+    members = {m["key"]: m for m in r.json()["members"]}
+    assert {f"{key}/life-1", f"{key}/life-2"} <= members.keys() and key not in members
+    assert members[f"{key}/life-1"]["n_measurements"] == len(path) == members[f"{key}/life-2"]["n_measurements"]
+    assert members[f"{key}/life-2"]["life"] == 2
+    fits = {f["key"]: f for f in r.json()["per_component"]}
+    one, two = fits[f"{key}/life-1"], fits[f"{key}/life-2"]
+    # the same readings again: the two lives fit the same constants
+    assert two["log10_c"] == pytest.approx(one["log10_c"], abs=1e-6) and two["m"] == pytest.approx(one["m"], abs=1e-6)
+
+
+def test_a_replace_of_a_fleet_component_draws_from_the_fit_it_was_created_with(client):
+    from tests.helpers import build_fleet, from_fleet_component
+
+    build_fleet(client, "rotors", n=4, per_asset=2, readings=12)
+    first = client.post("/v1/fleets/rotors/prior", json={"tune_noise": False}).json()
+    component = from_fleet_component("c1", "rotors")
+    component["estimator"]["n_particles"] = 4000
+    r = client.post("/v1/assets", json={"name": "new", "seed": 5, "components": [component]})
+    assert r.status_code == 201, r.text
+    aid = r.json()["id"]
+    build_fleet(client, "rotors", n=4, seed=9, per_asset=2, readings=12)  # more members: a later fit differs
+    later = client.post("/v1/fleets/rotors/prior", json={"tune_noise": False}).json()
+    assert later["mean"] != first["mean"]
+    _measure(client, aid, plate_measurements(6))
+    body = _renew(client, aid, {**RENEWAL, "cycles": 700.0, "kind": "replace"})
+    asset = client.get(f"/v1/assets/{aid}").json()["components"][0]
+    assert asset["prior_source"]["fit_id"] == first["id"]  # never silently refitted
+    mean, sd = first["mean"], math.sqrt(first["cov"][0][0])
+    drawn = body["state"]["log10_c"]
+    tolerance = 4 * sd / math.sqrt(4000)  # 4,000 particles from the first fit's prior
+    assert abs(drawn["mean"] - mean[0]) < tolerance < abs(drawn["mean"] - later["mean"][0])
