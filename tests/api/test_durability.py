@@ -176,3 +176,46 @@ def test_late_load_records_acknowledged_before_a_kill_survive_it_and_replay_bit_
     httpx.post(f"{server.url}/v1/assets/{reference}/loads", json={"loads": records}, timeout=60)
     httpx.post(f"{server.url}/v1/assets/{reference}/measurements", json={"measurements": ms}, timeout=60)
     assert _readout(server.url, aid) == _readout(server.url, reference)
+
+
+def test_a_kill_during_revisions_with_bound_components_tears_nothing(server: Server):
+    """Revisions alternate between two definitions while the process is killed: every stored revision has
+    all its components' reconfiguration records and none has more, and each component's settings, stored
+    session and replay agree with the last revision (SPEC §8.1)."""
+    from tests.api.test_reconfiguration import without_tank_coupling
+    from tests.factories import plate_model, steam_turbine
+
+    url = server.url
+    system = httpx.post(f"{url}/v1/systems", json=steam_turbine()).json()["id"]
+    bound = {"rotor": "f4", "tank": "f11", "pump": "f9"}
+    assets = []
+    for k in range(3):
+        body = {"name": f"turbine-{k}", "system_id": system, "particle_budget": 3000, "seed": k,
+                "components": [{"id": cid, "unit_id": unit, "model": plate_model(),
+                                "estimator": {"method": "coupling_aware"}} for cid, unit in bound.items()]}
+        aid = httpx.post(f"{url}/v1/assets", json=body).json()["id"]
+        ms = [{**m, "component": cid} for cid in bound for m in plate_measurements(5)]
+        r = httpx.post(f"{url}/v1/assets/{aid}/measurements", json={"measurements": ms}, timeout=30)
+        assert r.status_code == 200
+        assets.append(aid)
+    definitions = [without_tank_coupling(), steam_turbine()] * 8
+    items = [{"n": i, "definition": d} for i, d in enumerate(definitions)]
+    acknowledged = _kill_while_streaming(
+        server, lambda item: httpx.put(f"{url}/v1/systems/{system}", json=item["definition"], timeout=30),
+        items, "n", 4)
+    revisions = httpx.get(f"{url}/v1/systems/{system}/revisions", params={"limit": 100}).json()
+    stored = revisions["total"]
+    assert stored - 1 >= len(acknowledged), "an acknowledged revision was lost"
+    current = httpx.get(f"{url}/v1/systems/{system}").json()
+    assert current["revision"] == stored
+    for aid in assets:
+        comps = {c["id"]: c for c in httpx.get(f"{url}/v1/assets/{aid}").json()["components"]}
+        state = {c["id"]: c for c in httpx.get(f"{url}/v1/assets/{aid}/state").json()["components"]}
+        for cid in bound:
+            records = httpx.get(f"{url}/v1/assets/{aid}/components/{cid}/life-records").json()["items"]
+            assert [r["revision"] for r in records] == list(range(2, stored + 1)), (aid, cid)
+            last = records[-1]
+            assert comps[cid]["n_particles"] == last["n_particles"]["after"] == state[cid]["n_particles"]
+        before = httpx.get(f"{url}/v1/assets/{aid}/state").json()
+        assert httpx.post(f"{url}/v1/assets/{aid}/replay", timeout=60).status_code == 200
+        assert httpx.get(f"{url}/v1/assets/{aid}/state").json() == before
