@@ -165,3 +165,34 @@ def paris_model_body(geometry: dict[str, Any], load: dict[str, Any], crack_mean:
     if "fracture_toughness_mpa_sqrt_m" not in body:
         body.setdefault("critical_crack_m", critical)
     return body
+
+
+# --- revisions of the steam turbine (SPEC §8.1) ----------------------------------------------
+def without_tank_coupling() -> dict:
+    """The turbine with the rotor → oil tank coupling (f4 → f11) gone."""
+    d = copy.deepcopy(steam_turbine())
+    d["couplings"] = [c for c in d["couplings"] if (c["source"], c["target"]) != ("f4", "f11")]
+    return d
+
+
+def electric_oil_pump() -> dict:
+    """The shaft-driven main oil pump replaced by a motor-driven one: pumping no longer needs shaft speed."""
+    d = copy.deepcopy(steam_turbine())
+    pump = next(u for u in d["units"] if u["id"] == "f9")
+    del pump["precondition"]
+    d["couplings"] = [c for c in d["couplings"] if (c["source"], c["target"]) != ("f5", "f9")]
+    return d
+
+
+
+def without_tank() -> dict:
+    """The turbine without its oil tank (f11): what it fed and what fed it rerouted."""
+    revised = copy.deepcopy(steam_turbine())
+    revised["units"] = [u for u in revised["units"] if u["id"] != "f11"]
+    revised["couplings"] = [c for c in revised["couplings"] if "f11" not in (c["source"], c["target"])]
+    for u in revised["units"]:
+        if u["id"] == "f13":
+            u["output"] = [o for o in u["output"] if o != "return oil"]
+        if u["id"] == "f9":
+            u["input"] = ["makeup oil"]
+    return revised

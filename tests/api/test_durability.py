@@ -182,8 +182,7 @@ def test_a_kill_during_revisions_with_bound_components_tears_nothing(server: Ser
     """Revisions alternate between two definitions while the process is killed: every stored revision has
     all its components' reconfiguration records and none has more, and each component's settings, stored
     session and replay agree with the last revision (SPEC §8.1)."""
-    from tests.api.test_reconfiguration import without_tank_coupling
-    from tests.factories import plate_model, steam_turbine
+    from tests.factories import plate_model, steam_turbine, without_tank_coupling
 
     url = server.url
     system = httpx.post(f"{url}/v1/systems", json=steam_turbine()).json()["id"]

@@ -10,7 +10,14 @@ from app.fram.allocation import allocate_particles, disturbance_scales
 from app.fram.analysis import analyse
 from app.fram.definition import SystemDefinition
 from app.fram.network import build_network
-from tests.factories import plate_measurements, plate_model, steam_turbine
+from tests.factories import (
+    electric_oil_pump,
+    plate_measurements,
+    plate_model,
+    steam_turbine,
+    without_tank,
+    without_tank_coupling,
+)
 from tests.helpers import assert_problem, clear_caches
 
 READINGS = plate_measurements(6)
@@ -21,22 +28,6 @@ def _losses(definition: dict) -> dict[str, float]:
     """Coupling losses computed here from the definition (SPEC §2), not read from the service."""
     parsed = SystemDefinition.model_validate(definition)
     return {u["id"]: u["coupling_loss"] for u in analyse(parsed, build_network(parsed))["units"]}
-
-
-def without_tank_coupling() -> dict:
-    """The turbine with the rotor → oil tank coupling (f4 → f11) gone."""
-    d = copy.deepcopy(steam_turbine())
-    d["couplings"] = [c for c in d["couplings"] if (c["source"], c["target"]) != ("f4", "f11")]
-    return d
-
-
-def electric_oil_pump() -> dict:
-    """The shaft-driven main oil pump replaced by a motor-driven one: pumping no longer needs shaft speed."""
-    d = copy.deepcopy(steam_turbine())
-    pump = next(u for u in d["units"] if u["id"] == "f9")
-    del pump["precondition"]
-    d["couplings"] = [c for c in d["couplings"] if (c["source"], c["target"]) != ("f5", "f9")]
-    return d
 
 
 def _turbine(client, budget: int | None = 4000, **estimators) -> tuple[str, str]:
@@ -149,19 +140,6 @@ def test_an_invalid_revision_is_a_422_and_changes_no_component(client):
     assert _components(client, aid) == before
     assert client.get(f"/v1/assets/{aid}/state").json() == state
     assert client.get(f"/v1/systems/{sid}").json()["revision"] == 1
-
-
-def without_tank() -> dict:
-    """The turbine without its oil tank (f11): what it fed and what fed it rerouted."""
-    revised = copy.deepcopy(steam_turbine())
-    revised["units"] = [u for u in revised["units"] if u["id"] != "f11"]
-    revised["couplings"] = [c for c in revised["couplings"] if "f11" not in (c["source"], c["target"])]
-    for u in revised["units"]:
-        if u["id"] == "f13":
-            u["output"] = [o for o in u["output"] if o != "return oil"]
-        if u["id"] == "f9":
-            u["input"] = ["makeup oil"]
-    return revised
 
 
 def test_a_revision_past_a_particle_limit_is_a_422_naming_the_component_and_stores_nothing(client, monkeypatch):
