@@ -1,7 +1,7 @@
 """The transaction of every change to an asset: one version-checked write (SPEC §5).
 
-Whatever the change (a batch of readings, a retraction, a correction, a replay; later load,
-renewal and reconfiguration records), what it stores is the same kind of thing: the asset's
+Whatever the change (a batch of readings, a retraction, a correction, a replay, load records,
+a renewal, a reconfiguration), what it stores is the same kind of thing: the asset's
 version bumped only if it is still the version the change was computed at, its log rows
 (records appended, or one changed), and the rows of its participants (history, alert events,
 webhook outbox, an audit record; the snapshots a change must store with it). Any writer of the

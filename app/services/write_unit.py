@@ -1,8 +1,8 @@
 """One unit of work for every change to an asset, durably and exactly once (SPEC §5; docs/sessions.md).
 
-A change is a batch of readings (app.services.measurements), a retraction or correction
-(app.services.corrections) or a replay (app.services.replay); load, renewal and
-reconfiguration records are meant to be more of them. Whatever the change, the unit runs it the
+A change is a batch of readings (app.services.ingest), a retraction or correction
+(app.services.corrections), a replay (app.services.replay), load records (app.services.loads),
+a renewal (app.services.life_records) or a rebinding (app.services.reconfiguration). Whatever the change, the unit runs it the
 same way, under the asset's in-process lock:
 
 1. *start* — the asset's version: from this process's cached trackers when the change may
