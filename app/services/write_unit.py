@@ -2,8 +2,8 @@
 
 A change is a batch of readings (app.services.ingest), a retraction or correction
 (app.services.corrections), a replay (app.services.replay), load records (app.services.loads),
-a renewal (app.services.life_records) or a rebinding (app.services.reconfiguration). Whatever the change, the unit runs it the
-same way, under the asset's in-process lock:
+a renewal (app.services.life_records) or a rebinding (app.services.reconfiguration). Whatever the
+change, the unit runs it the same way, under the asset's in-process lock:
 
 1. *start* — the asset's version: from this process's cached trackers when the change may
    start from them without reading (the usual stream), else read (one indexed row), with the
