@@ -45,7 +45,7 @@ def test_unknown_route_and_method_are_problems(client):
     assert r.status_code == 405 and r.json()["status"] == 405
     assert r.headers["allow"] == "GET, POST", "Allow names every method served at the path"
     r = client.patch("/v1/systems/some-id")
-    assert r.headers["allow"] == "DELETE, GET"
+    assert r.headers["allow"] == "DELETE, GET, PUT"
 
 
 def test_oversized_body_is_413(client):
