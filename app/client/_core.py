@@ -45,8 +45,10 @@ if TYPE_CHECKING:
     LoadRecordLike: TypeAlias = m.LoadRecordIn | Mapping[str, Any]
     LoadLike: TypeAlias = m.LoadConfig | Mapping[str, Any]
     DutyBlockLike: TypeAlias = m.DutyBlockIn | Mapping[str, Any]
+    #: a renewal's crack: ``(mean, sd)`` in metres, a ``CrackPrior`` (only the fields set) or a mapping
+    CrackLike: TypeAlias = tuple[float, float | None] | m.CrackPrior | Mapping[str, Any]
 else:  # pydantic is imported with the first answer read, not with the client
-    Body = MeasurementLike = LoadRecordLike = LoadLike = DutyBlockLike = Any
+    Body = MeasurementLike = LoadRecordLike = LoadLike = DutyBlockLike = CrackLike = Any
 
 
 def normalise_url(url: str) -> str:
@@ -214,6 +216,18 @@ def _floats(values: Iterable[float] | str) -> list[Any]:
     if isinstance(values, str):
         return [float(v) for v in values.split(",")]
     return list(values)
+
+
+def crack_dict(crack: CrackLike) -> dict[str, Any]:
+    """A renewal's ``crack_m``: ``(mean, sd)`` as ``{"mean", "sd"}`` (``sd`` None: left to the service,
+    which takes 0), a model with only the fields set, a
+    mapping as it is; anything else is a ``TypeError``."""
+    if isinstance(crack, tuple | list):
+        if len(crack) != 2:
+            raise TypeError(f"a crack as a tuple is (mean, sd) in metres, not {len(crack)} values")
+        mean, sd = crack
+        return {"mean": mean} if sd is None else {"mean": mean, "sd": sd}
+    return item_dict(crack, "crack (crack_m)")
 
 
 def all_have_ids(items: Sequence[Mapping[str, Any]]) -> bool:
@@ -451,14 +465,54 @@ def read_asset_rul(asset_id: str, component: str | None = None,
 
 
 def read_asset_history(asset_id: str, component: str | None = None, limit: int = 1000,
-                       offset: int = 0) -> Call[m.HistoryPublic]:
+                       offset: int = 0, life: int | None = None) -> Call[m.HistoryPublic]:
     return Call("GET", f"/v1/assets/{_seg(asset_id)}/history", model("HistoryPublic"),
-                params={"component": component, **_paging(limit, offset)}, idempotent=True)
+                params={"component": component, "life": life, **_paging(limit, offset)}, idempotent=True)
 
 
 def replay_asset(asset_id: str) -> Call[m.AssetState]:
     # a replay rebuilds the sessions from what is stored: repeating it gives the same state
     return Call("POST", f"/v1/assets/{_seg(asset_id)}/replay", model("AssetState"), idempotent=True)
+
+
+# components: rebinding, renewals and life records (SPEC §8)
+def _component_path(asset_id: str, component: str) -> str:
+    return f"/v1/assets/{_seg(asset_id)}/components/{_seg(component)}"
+
+
+def patch_component(asset_id: str, component: str, unit_id: str | None,
+                    system_id: str | None = None) -> Call[m.ComponentRebound]:
+    # unit_id is always sent (null unbinds); system_id only when given. Not retried, as every PATCH
+    body: dict[str, Any] = {"unit_id": unit_id}
+    if system_id is not None:
+        body["system_id"] = system_id
+    return Call("PATCH", _component_path(asset_id, component), model("ComponentRebound"), json=body)
+
+
+def post_renewal(asset_id: str, component: str, cycles: float, kind: str, crack_m: CrackLike,
+                 note: str | None = None) -> Call[m.RenewalStored]:
+    # the service answers the same renewal (cycles and content) again as a duplicate, and one with
+    # other content at those cycles as a 409: a repeat stores nothing twice, so it is retried
+    body: dict[str, Any] = {"cycles": cycles, "kind": kind, "crack_m": crack_dict(crack_m)}
+    if note is not None:
+        body["note"] = note
+    return Call("POST", f"{_component_path(asset_id, component)}/renewals", model("RenewalStored"), json=body,
+                idempotent=True)
+
+
+def list_renewals(asset_id: str, component: str) -> Call[m.LifeRecordsPublic]:
+    return Call("GET", f"{_component_path(asset_id, component)}/renewals", model("LifeRecordsPublic"),
+                idempotent=True)
+
+
+def delete_renewal(asset_id: str, component: str, record_id: int) -> Call[m.RenewalStored]:
+    return Call("DELETE", f"{_component_path(asset_id, component)}/renewals/{int(record_id)}",
+                model("RenewalStored"))
+
+
+def list_life_records(asset_id: str, component: str) -> Call[m.LifeRecordsPublic]:
+    return Call("GET", f"{_component_path(asset_id, component)}/life-records", model("LifeRecordsPublic"),
+                idempotent=True)
 
 
 # measurements
@@ -475,8 +529,8 @@ def stream_measurements(asset_id: str, chunk: Sequence[Mapping[str, Any]]) -> Ca
 
 
 def list_measurements(asset_id: str, component: str | None = None, include_retracted: bool = False,
-                      limit: int = 100, offset: int = 0) -> Call[m.MeasurementsPublic]:
-    params = {"component": component, "include_retracted": "true" if include_retracted else None,
+                      limit: int = 100, offset: int = 0, life: int | None = None) -> Call[m.MeasurementsPublic]:
+    params = {"component": component, "include_retracted": "true" if include_retracted else None, "life": life,
               **_paging(limit, offset)}
     return Call("GET", f"/v1/assets/{_seg(asset_id)}/measurements", model("MeasurementsPublic"),
                 params=params, idempotent=True)

@@ -183,12 +183,50 @@ class AsyncResonanceClient:
         return await self.send(c.read_asset_rul(asset_id, component, quantiles, horizon_cycles, mode))
 
     async def read_asset_history(self, asset_id: str, component: str | None = None, limit: int = 1000,
-                           offset: int = 0) -> m.HistoryPublic:
-        return await self.send(c.read_asset_history(asset_id, component, limit, offset))
+                                 offset: int = 0, *, life: int | None = None) -> m.HistoryPublic:
+        """The posterior after each applied measurement; with ``life``, of that life only (SPEC §8.2)."""
+        return await self.send(c.read_asset_history(asset_id, component, limit, offset, life))
 
     async def replay_asset(self, asset_id: str) -> m.AssetState:
         """Rebuild every session from the stored measurements (retried: a replay is repeatable)."""
         return await self.send(c.replay_asset(asset_id))
+
+    # --- components: rebinding, renewals and life records (SPEC §8) --------------------------------
+    async def patch_component(self, asset_id: str, component: str, unit_id: str | None,
+                              system_id: str | None = None) -> m.ComponentRebound:
+        """``PATCH /v1/assets/{id}/components/{c}``: bind the component to ``unit_id`` (``None`` unbinds it),
+        with ``system_id`` moving its asset to that system; every bound component of the asset is
+        re-identified from its clock on (``reidentified``). ``unit_id`` is always sent, ``system_id``
+        only when given. Not retried."""
+        return await self.send(c.patch_component(asset_id, component, unit_id, system_id))
+
+    #: :meth:`patch_component` under the name of what it does
+    rebind_component = patch_component
+
+    async def post_renewal(self, asset_id: str, component: str, cycles: float,
+                           kind: Literal["repair", "replace"], crack_m: c.CrackLike,
+                           note: str | None = None) -> m.RenewalStored:
+        """``POST …/components/{c}/renewals``: a repair or a replacement at ``cycles`` ends the component's
+        life and starts the next from a fresh crack ``crack_m`` (``(mean, sd)`` in metres, a ``CrackPrior``
+        or a mapping). ``note`` is sent only when given. The same renewal again is answered with
+        ``duplicate`` true (so it is retried); other content at those cycles is a 409."""
+        return await self.send(c.post_renewal(asset_id, component, cycles, kind, crack_m, note))
+
+    #: :meth:`post_renewal` under a shorter name
+    renew = post_renewal
+
+    async def list_renewals(self, asset_id: str, component: str) -> m.LifeRecordsPublic:
+        """The component's renewals, oldest first."""
+        return await self.send(c.list_renewals(asset_id, component))
+
+    async def delete_renewal(self, asset_id: str, component: str, record_id: int) -> m.RenewalStored:
+        """``DELETE …/renewals/{record_id}``: the component's last renewal, whose life has no reading; the
+        component is replayed without it. Not retried (a repeat would be a 404)."""
+        return await self.send(c.delete_renewal(asset_id, component, record_id))
+
+    async def list_life_records(self, asset_id: str, component: str) -> m.LifeRecordsPublic:
+        """The component's life records, renewals and reconfigurations (revisions, rebindings), oldest first."""
+        return await self.send(c.list_life_records(asset_id, component))
 
     # --- measurements ----------------------------------------------------------------------------
     async def post_measurements(self, asset_id: str,
@@ -202,15 +240,17 @@ class AsyncResonanceClient:
         return await self.send(c.post_measurements(asset_id, measurements))
 
     async def list_measurements(self, asset_id: str, component: str | None = None, include_retracted: bool = False,
-                          limit: int = 100, offset: int = 0) -> m.MeasurementsPublic:
-        return await self.send(c.list_measurements(asset_id, component, include_retracted, limit, offset))
+                                limit: int = 100, offset: int = 0, *,
+                                life: int | None = None) -> m.MeasurementsPublic:
+        """The stored measurements in the order applied; with ``life``, of that life only (SPEC §8.2)."""
+        return await self.send(c.list_measurements(asset_id, component, include_retracted, limit, offset, life))
 
     async def iter_measurements(self, asset_id: str, component: str | None = None, include_retracted: bool = False,
-                                page: int = 1000) -> AsyncIterator[m.MeasurementPublic]:
-        """Every stored measurement, page after page, in the order applied."""
+                                page: int = 1000, *, life: int | None = None) -> AsyncIterator[m.MeasurementPublic]:
+        """Every stored measurement (of life ``life`` when given), page after page, in the order applied."""
         offset = 0
         while True:
-            got = await self.list_measurements(asset_id, component, include_retracted, page, offset)
+            got = await self.list_measurements(asset_id, component, include_retracted, page, offset, life=life)
             for item in got.items:
                 yield item
             offset += len(got.items)

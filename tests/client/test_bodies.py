@@ -194,3 +194,92 @@ def test_the_async_client_sends_the_same_load_and_forecast_bodies() -> None:
 
     asyncio.run(run())
     assert capture.bodies == [{"loads": RECORDS}, {"future_duty": DUTY}, {"load": {"delta_p_n": 12600.0}}]
+
+
+# --- renewals, rebinding and lives (SPEC §8) -----------------------------------------------------------
+
+RENEWAL = {"cycles": 1050.0, "kind": "repair", "crack_m": {"mean": 0.001, "sd": 0.0001}}
+
+
+def test_a_renewal_sends_its_crack_as_given_and_the_note_only_when_given() -> None:
+    as_tuple = _sent(lambda c: c.renew("a", "c1", 1050.0, "repair", (0.001, 0.0001)))
+    as_dict = _sent(lambda c: c.renew("a", "c1", 1050.0, "repair", {"mean": 0.001, "sd": 0.0001}))
+    as_model = _sent(lambda c: c.post_renewal("a", "c1", 1050.0, "repair", m.CrackPrior(mean=0.001, sd=0.0001)))
+    assert as_tuple == as_dict == as_model == RENEWAL
+    # a model's unset sd, or a tuple's None, is the service's default (0), not sent
+    only_mean = {**RENEWAL, "kind": "replace", "crack_m": {"mean": 0.002}}
+    assert (_sent(lambda c: c.renew("a", "c1", 1050.0, "replace", m.CrackPrior(mean=0.002)))
+            == _sent(lambda c: c.renew("a", "c1", 1050.0, "replace", (0.002, None))) == only_mean)
+    assert _sent(lambda c: c.renew("a", "c1", 1050.0, "repair", (0.001, 0.0001), note="weld")) == {
+        **RENEWAL, "note": "weld"}
+
+
+def test_a_crack_that_is_not_a_pair_a_mapping_or_a_model_is_refused_before_sending() -> None:
+    capture = Capture()
+    with ResonanceClient("http://svc", transport=httpx.MockTransport(capture)) as client:
+        with pytest.raises(TypeError, match=r"\(mean, sd\) in metres"):
+            client.renew("a", "c1", 1050.0, "repair", (0.001,))  # type: ignore[arg-type]
+        with pytest.raises(TypeError, match="crack"):
+            client.renew("a", "c1", 1050.0, "repair", 0.001)  # type: ignore[arg-type]
+    assert capture.bodies == []
+
+
+def test_a_rebinding_always_sends_the_unit_and_the_system_only_when_given() -> None:
+    assert _sent(lambda c: c.rebind_component("a", "tank", "f7")) == {"unit_id": "f7"}
+    assert _sent(lambda c: c.patch_component("a", "tank", None)) == {"unit_id": None}
+    assert _sent(lambda c: c.rebind_component("a", "tank", "f7", system_id="sys-2")) == {"unit_id": "f7",
+                                                                                      "system_id": "sys-2"}
+
+
+def test_which_component_calls_are_retried() -> None:
+    from app.client import _core as core
+
+    # the same renewal again is a duplicate: safe; a PATCH and a DELETE are not repeated
+    assert core.post_renewal("a", "c1", 1.0, "repair", (0.001, 0.0)).idempotent
+    assert not core.patch_component("a", "c1", "f7").idempotent
+    assert not core.delete_renewal("a", "c1", 3).idempotent
+    assert core.list_renewals("a", "c1").idempotent and core.list_life_records("a", "c1").idempotent
+    assert core.patch_component("a/b", "c 1", None).path == "/v1/assets/a%2Fb/components/c%201"
+
+
+def test_life_is_sent_only_when_given() -> None:
+    seen: list[httpx.Request] = []
+
+    def handler(request: httpx.Request) -> httpx.Response:
+        seen.append(request)
+        return httpx.Response(200, json={"items": [], "total": 0})
+
+    with ResonanceClient("http://svc", transport=httpx.MockTransport(handler), retry=NO_RETRIES) as client:
+        client.list_measurements("a", life=2)
+        client.read_asset_history("a", "c1", life=1)
+        list(client.iter_measurements("a", page=10, life=3))
+        client.list_measurements("a")
+        client.read_asset_history("a")
+    assert [dict(r.url.params) for r in seen] == [
+        {"life": "2", "limit": "100", "offset": "0"}, {"component": "c1", "life": "1", "limit": "1000", "offset": "0"},
+        {"life": "3", "limit": "10", "offset": "0"}, {"limit": "100", "offset": "0"},
+        {"limit": "1000", "offset": "0"}]
+
+
+def test_the_async_client_sends_the_same_renewal_rebinding_and_life() -> None:
+    capture = Capture({}, 418)
+    urls: list[httpx.URL] = []
+
+    def handler(request: httpx.Request) -> httpx.Response:
+        urls.append(request.url)
+        return capture(request)
+
+    async def run() -> None:
+        async with AsyncResonanceClient("http://svc", transport=httpx.MockTransport(handler),
+                                        retry=NO_RETRIES) as client:
+            for call in (lambda: client.renew("a", "c1", 1050.0, "repair", m.CrackPrior(mean=0.001, sd=0.0001)),
+                         lambda: client.rebind_component("a", "tank", None, "sys-2"),
+                         lambda: client.list_measurements("a", life=2)):
+                try:
+                    await call()
+                except Exception:  # noqa: BLE001 - the 418 is expected
+                    pass
+
+    asyncio.run(run())
+    assert capture.bodies == [RENEWAL, {"unit_id": None, "system_id": "sys-2"}, None]
+    assert urls[2].params["life"] == "2"

@@ -20,13 +20,16 @@ from app.client.models import (
     AssetRul,
     AssetsPublic,
     AssetState,
+    ComponentRebound,
     CouplingPublic,
+    CrackPrior,
     Estimate,
     FleetFitPublic,
     FleetsPublic,
     GraphPublic,
     Health,
     HistoryPublic,
+    LifeRecordsPublic,
     MeasurementChanged,
     MeasurementChangesPublic,
     MeasurementIn,
@@ -34,6 +37,7 @@ from app.client.models import (
     MeasurementsPublic,
     Problem,
     Readiness,
+    RenewalStored,
     SystemCreated,
     SystemImported,
     SystemPublic,
@@ -41,6 +45,7 @@ from app.client.models import (
 )
 from tests.client.live import LiveServer
 from tests.factories import (
+    ACK_A0,
     asset_body,
     chain_system,
     fleet_paths,
@@ -201,6 +206,76 @@ def test_measurements_duplicates_conflicts_refusals_and_changes(client: Resonanc
     assert client.list_measurements(aid, component="c1").total == 5
 
 
+def test_a_renewal_starts_the_next_life_and_the_reads_take_it(client: ResonanceClient) -> None:
+    aid = client.create_asset(asset_body("renewed", n_particles=200)).id
+    client.post_measurements(aid, plate_measurements(6))  # to 600 cycles
+    stored = client.renew(aid, "c1", 650.0, "repair", (ACK_A0, 0.0001), note="weld repair")
+    assert isinstance(stored, RenewalStored) and stored.duplicate is False
+    record = stored.record
+    assert (record.kind, record.renewal, record.life, record.cycles, record.after_cycles, record.note) == (
+        "renewal", "repair", 2, 650.0, 600.0, "weld repair")
+    assert stored.state.life == 2 and stored.state.life_start_cycles == 650.0
+    again = client.post_renewal(aid, "c1", 650.0, "repair", CrackPrior(mean=ACK_A0, sd=0.0001), note="weld repair")
+    assert again.duplicate is True and again.record.record_id == record.record_id
+    with pytest.raises(ResonanceError) as exc:  # other content at the same cycles
+        client.renew(aid, "c1", 650.0, "replace", {"mean": ACK_A0})
+    assert _problem(exc, 409).errors[0]["loc"] == ["body", "cycles"]
+
+    # a life without readings can be taken back; the component is life 1 again
+    undone = client.delete_renewal(aid, "c1", record.record_id)
+    assert isinstance(undone, RenewalStored) and undone.state.life == 1
+    assert client.list_renewals(aid, "c1").total == 0
+    record = client.renew(aid, "c1", 650.0, "replace", (ACK_A0, 0.0001)).record
+    assert (record.renewal, record.life) == ("replace", 2)
+
+    second = [{**m, "cycles": m["cycles"] + 650.0} for m in plate_measurements(3)]
+    assert client.post_measurements(aid, second).applied == 3
+    lives = [m.life for m in client.list_measurements(aid).items]
+    assert lives == [1] * 6 + [2] * 3
+    assert client.list_measurements(aid, life=2).total == 3
+    assert [m.cycles for m in client.iter_measurements(aid, page=2, life=2)] == [750.0, 850.0, 950.0]
+    history = client.read_asset_history(aid, life=1)
+    assert history.total == 6 and {h.life for h in history.items} == {1}
+    assert client.read_asset_rul(aid).components[0].life == 2
+    renewals = client.list_renewals(aid, "c1")
+    assert isinstance(renewals, LifeRecordsPublic) and [r.record_id for r in renewals.items] == [record.record_id]
+    assert [r.kind for r in client.list_life_records(aid, "c1").items] == ["renewal"]
+    with pytest.raises(ResonanceError) as exc:  # its life has readings now
+        client.delete_renewal(aid, "c1", record.record_id)
+    _problem(exc, 409)
+    for call in (lambda: client.list_renewals(aid, "nope"), lambda: client.list_life_records(MISSING, "c1"),
+                 lambda: client.renew(MISSING, "c1", 1.0, "repair", (ACK_A0, 0.0))):
+        with pytest.raises(ResonanceError) as exc:
+            call()
+        _problem(exc, 404)
+
+
+def test_a_rebinding_re_identifies_the_asset_s_bound_components(client: ResonanceClient) -> None:
+    sid = client.create_system(steam_turbine()).id
+    aid = client.create_asset({
+        "name": "turbine-rebound", "system_id": sid, "particle_budget": 1200, "seed": 1, "components": [
+            {"id": "rotor", "unit_id": "f4", "model": plate_model(), "estimator": {"method": "coupling_aware"}},
+            {"id": "tank", "unit_id": "f11", "model": plate_model(), "estimator": {"method": "coupling_aware"}}]}).id
+    client.post_measurements(aid, [{**m, "component": cid} for cid in ("rotor", "tank")
+                                   for m in plate_measurements(3)])
+    rebound = client.rebind_component(aid, "tank", "f7")
+    assert isinstance(rebound, ComponentRebound) and rebound.state.id == "tank"
+    plans = {r.component: r for r in rebound.reidentified}
+    assert set(plans) == {"rotor", "tank"} and plans["tank"].unit_id == "f7"
+    components = {c.id: c for c in client.read_asset(aid).components}
+    assert components["tank"].unit_id == "f7"
+    assert components["tank"].n_particles == plans["tank"].n_particles.after == rebound.state.n_particles
+    (record,) = client.list_life_records(aid, "tank").items
+    assert (record.kind, record.cause, record.unit_id, record.cycles) == ("reconfiguration", "rebinding", "f7", 300.0)
+    assert client.list_renewals(aid, "tank").total == 0
+    unbound = client.patch_component(aid, "tank", None)
+    assert {r.component: r.unit_id for r in unbound.reidentified} == {"rotor": "f4", "tank": None}
+    assert {c.id: c.unit_id for c in client.read_asset(aid).components} == {"rotor": "f4", "tank": None}
+    with pytest.raises(ResonanceError) as exc:
+        client.rebind_component(aid, "tank", "no-such-unit")
+    assert _problem(exc, 422).errors[0]["loc"] == ["body", "unit_id"]
+
+
 def test_ndjson_stream_yields_estimates_and_problems(client: ResonanceClient) -> None:
     aid = client.create_asset(asset_body("ndjson", n_particles=200)).id
     readings = plate_measurements(7)
@@ -317,6 +392,16 @@ def test_the_async_client(live: LiveServer) -> None:
             out["changes"] = await c.list_measurement_changes(asset.id)
             out["listed"] = await c.list_measurements(asset.id, include_retracted=True)
             out["replayed"] = await c.replay_asset(asset.id)
+            out["renewed"] = await c.renew(asset.id, "c1", 800.0, "replace", (ACK_A0, 0.0001))
+            out["renewals"] = await c.list_renewals(asset.id, "c1")
+            out["life_records"] = await c.list_life_records(asset.id, "c1")
+            out["life_1"] = await c.list_measurements(asset.id, life=1)
+            out["life_2_history"] = await c.read_asset_history(asset.id, life=2)
+            out["unrenewed"] = await c.delete_renewal(asset.id, "c1", out["renewed"].record.record_id)
+            try:
+                await c.rebind_component(asset.id, "c1", "f1")  # the asset names no system
+            except ResonanceError as exc:
+                out["rebind_422"] = exc.status
             out["read"] = await c.read_asset(asset.id)
             out["fleets"] = await c.list_fleets()
             try:
@@ -344,3 +429,6 @@ def test_the_async_client(live: LiveServer) -> None:
     assert isinstance(out["fleets"], FleetsPublic) and out["fleet_404"] == 404 and out["conflict"] == 409
     assert "resonance" in out["metrics"] and "paths" in out["openapi"]
     assert isinstance(out["rul"], AssetRul) and isinstance(out["read"], AssetPublic)
+    assert out["renewed"].state.life == 2 and out["renewals"].total == out["life_records"].total == 1
+    assert out["life_1"].total == 6 and out["life_2_history"].total == 0
+    assert out["unrenewed"].state.life == 1 and out["rebind_422"] == 422
