@@ -1,10 +1,11 @@
 """The ``resonance`` command line: serve the API, and drive a running service (docs/client.md).
 
 Commands: ``serve``; ``systems import|list|show|coupling|export|revise|revisions``; ``assets
-create|list|show|delete``; ``measurements push|list|retract|correct``; ``loads
-push|list|delete``; ``fleets list|show|fit``; ``alerts list|ack``; ``events follow``;
-``webhooks add|list|deliveries|delete``; ``rul`` (``--duty`` for a forecast); ``history``;
-``replay``; ``openapi``; and the older ``import-xfmv`` / ``export-xfmv``. Each resource's
+create|list|show|delete``; ``components rebind``; ``renew``, ``renewals list|delete`` and
+``life-records``; ``measurements push|list|retract|correct``; ``loads push|list|delete``;
+``fleets list|show|fit``; ``alerts list|ack``; ``events follow``; ``webhooks
+add|list|deliveries|delete``; ``rul`` (``--duty`` for a forecast); ``history``; ``replay``;
+``openapi``; and the older ``import-xfmv`` / ``export-xfmv``. Each resource's
 commands are in a module of this package; they drive the service through :mod:`app.client`
 alone (only ``serve`` and ``openapi --local`` load the service itself). ``--url`` and ``--key``
 (before or after the command) override ``RESONANCE_URL`` and ``RESONANCE_API_KEY``; ``--json``
@@ -26,7 +27,21 @@ from typing import TextIO
 
 import httpx
 
-from app.cli import alerts, assets, events, fleets, history, loads, measurements, rul, service, systems, webhooks
+from app.cli import (
+    alerts,
+    assets,
+    components,
+    events,
+    fleets,
+    history,
+    loads,
+    measurements,
+    renewals,
+    rul,
+    service,
+    systems,
+    webhooks,
+)
 from app.cli.common import (
     EXIT_BROKEN_PIPE,
     EXIT_INTERRUPTED,
@@ -53,7 +68,8 @@ from app.client import (
 __all__ = ["EXIT_OK", "EXIT_REFUSED", "EXIT_UNAVAILABLE", "EXIT_USAGE", "build_parser", "main"]
 
 #: the resources' modules, in the order ``resonance --help`` lists them
-MODULES = (service, systems, assets, measurements, loads, fleets, alerts, events, webhooks, rul, history)
+MODULES = (service, systems, assets, components, renewals, measurements, loads, fleets, alerts, events, webhooks, rul,
+           history)
 
 
 def build_parser() -> argparse.ArgumentParser:

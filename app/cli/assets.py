@@ -44,8 +44,8 @@ def asset_list(args: argparse.Namespace, client: ResonanceClient, o: Out) -> int
 
 
 def state_table(o: Out, state: Any) -> None:
-    o.table("state", ["component", "cycles", "crack (m)", "sd (m)", "log10 C", "m", "ESS", "particles"],
-            [(c.id, num(c.cycles), num(c.crack_m.mean, 5), num(c.crack_m.sd, 3), num(c.log10_c.mean),
+    o.table("state", ["component", "life", "cycles", "crack (m)", "sd (m)", "log10 C", "m", "ESS", "particles"],
+            [(c.id, c.life, num(c.cycles), num(c.crack_m.mean, 5), num(c.crack_m.sd, 3), num(c.log10_c.mean),
               num(c.m.mean), num(c.ess), c.n_particles) for c in state.components])
 
 

@@ -110,6 +110,19 @@ def paging(p: argparse.ArgumentParser, limit: int = 50) -> argparse.ArgumentPars
     return p
 
 
+def life_option(p: argparse.ArgumentParser) -> argparse.ArgumentParser:
+    """``--life N``: only the rows of the component's life N (1 until its first renewal; SPEC §8.2)."""
+    p.add_argument("--life", type=int, metavar="N", help="only rows of this life (1 until the first renewal)")
+    return p
+
+
+def checked_life(args: argparse.Namespace) -> int | None:
+    life: int | None = getattr(args, "life", None)
+    if life is not None and life < 1:
+        raise UsageError(f"--life must be 1 or more, got {life}")
+    return life
+
+
 def num(value: float | None, digits: int = 4) -> str:
     if value is None:
         return "–"

@@ -14,7 +14,9 @@ from app.cli.common import (
     Commands,
     Out,
     UsageError,
+    checked_life,
     columns_help,
+    life_option,
     num,
     paging,
     when,
@@ -54,6 +56,7 @@ def register(cmd: Commands) -> None:
     ml.add_argument("asset_id", metavar="ASSET")
     ml.add_argument("--component")
     ml.add_argument("--include-retracted", action="store_true")
+    life_option(ml)
     paging(ml, limit=100)
     rt = cmd.add("retract", "withdraw a stored measurement: the component's session is rebuilt without it",
                  retract, meas)
@@ -70,13 +73,14 @@ def register(cmd: Commands) -> None:
 
 
 def measurement_list(args: argparse.Namespace, client: ResonanceClient, o: Out) -> int:
-    page = client.list_measurements(args.asset_id, args.component, args.include_retracted, args.limit, args.offset)
+    page = client.list_measurements(args.asset_id, args.component, args.include_retracted, args.limit, args.offset,
+                                    life=checked_life(args))
     if o.as_json:
         o.json(page)
         return EXIT_OK
-    o.table(f"measurements ({len(page.items)} of {page.total})",
-            ["seq", "component", "cycles", "value (m)", "sigma_m", "id", "treatment", "retracted"],
-            [(m.seq, m.component, num(m.cycles), repr(m.value), m.sigma_m or "", m.id or "", m.treatment,
+    o.table(f"measurements ({len(page.items)} of {page.total})" + (f", life {args.life}" if args.life else ""),
+            ["seq", "component", "life", "cycles", "value (m)", "sigma_m", "id", "treatment", "retracted"],
+            [(m.seq, m.component, m.life, num(m.cycles), repr(m.value), m.sigma_m or "", m.id or "", m.treatment,
               when(m.retracted_at)) for m in page.items])
     return EXIT_OK
 

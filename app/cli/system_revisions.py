@@ -101,7 +101,8 @@ def print_reidentified(o: Out, items: Any) -> None:
     if not items:
         return
     o.table("components re-identified", ["asset", "component", "unit", "particles", "disturbance scale", "note"],
-            [(r.asset_id, r.component, r.unit_id, f"{r.n_particles.before} -> {r.n_particles.after}",
+            [(r.asset_id, r.component, r.unit_id or "(unbound)",
+              f"{num(r.n_particles.before)} -> {num(r.n_particles.after)}",
               f"{num(r.disturbance_scale.before)} -> {num(r.disturbance_scale.after)}",
               "unit removed" if r.unit_removed else "explicit settings kept" if r.kept else "")
              for r in items])

@@ -21,7 +21,7 @@ from app.client.models import AssetRul, AssetState, FleetFitPublic
 from app.client.push import row_id
 from tests.client.data import readings, write_csv
 from tests.client.live import REPO, LiveServer
-from tests.factories import asset_body, steam_turbine
+from tests.factories import ACK_A0, asset_body, plate_measurements, plate_model, steam_turbine
 from tests.helpers import build_fleet, free_port
 
 MISSING = "00000000-0000-0000-0000-000000000000"
@@ -86,6 +86,50 @@ def test_assets_commands_rul_replay_and_json(live: LiveServer, client: Resonance
     assert code == 0 and "measurements (5 of 40)" in out
     code, out, _ = run(live, "assets", "delete", aid)
     assert (code, out.strip()) == (0, f"deleted asset {aid}")
+
+
+def test_renewal_and_rebinding_commands(live: LiveServer, client: ResonanceClient) -> None:
+    aid = _asset(client, "cli renewed")
+    client.post_measurements(aid, plate_measurements(6))  # to 600 cycles
+    renew = ["renew", aid, "c1", "--kind", "repair", "--cycles", "650", "--crack-mm", str(ACK_A0 * 1000),
+             "--crack-sd-mm", "0.1", "--note", "weld repair"]
+    code, out, err = run(live, *renew)
+    assert (code, err) == (0, "")
+    assert out.startswith("stored renewal ") and "of c1 at 650 cycles (repair): crack 10 mm (sd 0.1 mm)" in out
+    assert out.splitlines()[1].startswith("c1 is in life 2 from 650 cycles")
+    (record,) = client.list_renewals(aid, "c1").items
+    assert record.crack_m is not None and (record.crack_m.mean, record.crack_m.sd) == (ACK_A0, 0.0001)
+    code, out, _ = run(live, *renew)
+    assert code == 0 and "stored already, nothing changed" in out
+    code, _, err = run(live, "renew", aid, "c1", "--kind", "replace", "--cycles", "500", "--crack-mm", "10")
+    assert code == 3 and "409" in err and "body.cycles" in err
+    client.post_measurements(aid, [{**m, "cycles": m["cycles"] + 650.0} for m in plate_measurements(2)])
+    code, out, _ = run(live, "measurements", "list", aid, "--life", "2")
+    assert code == 0 and "measurements (2 of 2), life 2" in out
+    code, out, _ = run(live, "history", aid, "--life", "1", "--last", "2")
+    assert code == 0 and "history of " in out and "life 1 (rows 5–6 of 6)" in out
+    code, out, _ = run(live, "renewals", "list", aid, "c1")
+    assert code == 0 and "weld repair" in out and f"{record.record_id} " in out
+    code, out, _ = run(live, "life-records", aid, "c1")
+    assert code == 0 and "repair, crack 10 mm (sd 0.1 mm); weld repair" in out
+    code, _, err = run(live, "renewals", "delete", aid, "c1", str(record.record_id))
+    assert code == 3 and "reading" in err  # its life has readings
+
+    sid = client.create_system(steam_turbine()).id
+    bound = client.create_asset({"name": "cli rebound", "system_id": sid, "particle_budget": 1200, "seed": 1,
+                                 "components": [{"id": cid, "unit_id": unit, "model": plate_model(),
+                                                 "estimator": {"method": "coupling_aware"}}
+                                                for cid, unit in (("rotor", "f4"), ("tank", "f11"))]}).id
+    code, out, err = run(live, "components", "rebind", bound, "tank", "f7")
+    assert (code, err) == (0, "")
+    assert out.splitlines()[0] == f"tank of {bound} bound to unit f7" and "components re-identified" in out
+    assert {c.id: c.unit_id for c in client.read_asset(bound).components} == {"rotor": "f4", "tank": "f7"}
+    assert "rebound to unit f7" in run(live, "life-records", bound, "tank")[1]
+    code, out, _ = run(live, "components", "rebind", bound, "tank", "--unbind")
+    assert code == 0 and "unbound from its unit" in out
+    assert {c.id: c.unit_id for c in client.read_asset(bound).components} == {"rotor": "f4", "tank": None}
+    code, _, err = run(live, "components", "rebind", bound, "tank", "f99")
+    assert code == 3 and "body.unit_id" in err
 
 
 def test_loads_commands_and_rul_under_a_planned_duty(live: LiveServer, client: ResonanceClient,
