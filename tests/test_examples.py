@@ -54,3 +54,29 @@ def test_without_its_data_the_fleet_example_says_where_they_come_from(tmp_path, 
     assert example.main(["--data", str(missing), "--url", "http://127.0.0.1:9"]) == 2
     err = capsys.readouterr().err
     assert str(missing) in err and "specimen,cycles,crack_length_mm" in err and "hierRegSDE" in err
+
+
+def test_the_electric_oil_pump_example_is_a_system_and_a_revision_of_the_steam_turbine(client):
+    """examples/steam_turbine_electric_oil_pump.json (README, step 8): the steam turbine whose main oil
+    pump is motor-driven. POST /v1/systems takes it; as a revision of the turbine, f9 is edited (its
+    "shaft speed" precondition gone) and the f5 -> f9 coupling is removed, nothing else."""
+    import json
+
+    electric = json.loads((REPO / "examples" / "steam_turbine_electric_oil_pump.json").read_text())
+    turbine = json.loads((REPO / "examples" / "steam_turbine.json").read_text())
+    created = client.post("/v1/systems", json=electric)
+    assert created.status_code == 201, created.text
+    assert created.json()["units"] == len(turbine["units"])
+    assert "precondition" not in next(u for u in electric["units"] if u["id"] == "f9")
+    assert [(c["source"], c["target"]) for c in electric["couplings"]] == [("f4", "f11")]
+
+    sid = client.post("/v1/systems", json=turbine).json()["id"]
+    revised = client.put(f"/v1/systems/{sid}", json=electric)
+    assert revised.status_code == 200, revised.text
+    changes = revised.json()["changes"]
+    assert revised.json()["revision"] == 2
+    assert changes["units"] == {"added": [], "removed": [], "edited": ["f9"],
+                                "edited_fields": {"f9": ["description", "precondition"]}}
+    assert [(e["source"], e["target"], e["labels"]) for e in changes["couplings"]["removed"]] == [
+        ("f5", "f9", ["shaft speed"])]
+    assert changes["couplings"]["added"] == [] and changes["system_fields"] == ["couplings"]

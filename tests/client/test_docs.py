@@ -57,3 +57,11 @@ def test_the_readme_walk_through_runs_as_written_and_its_outputs_are_current(tmp
     quoted = float(re.search(r"is ([0-9.]+) predictive sds", _walk_through()).group(1))
     said = float(re.search(r"is ([0-9.]+) predictive sds", done.stdout).group(1))
     assert said == pytest.approx(quoted, rel=0.02), f"the README quotes {quoted} sds, the service says {said}"
+    # step 8: the revision's summary and the rotor's re-identification as quoted, and the renewal's new life
+    compact = re.sub(r"\s+", "", done.stdout)
+    readme = re.sub(r"\s+", "", re.sub(r"\n#", "", _walk_through()))  # its comments joined, compacted
+    for quote in (r'"summary":"[^"]+"', r'"component":"rotor","unit_id":"f4","n_particles":\{[^}]*\},'
+                  r'"disturbance_scale":\{[^}]*\},"kept":(?:true|false),"unit_removed":(?:true|false)'):
+        quoted_text = re.search(quote, readme).group(0)
+        assert quoted_text in compact, f"the README quotes {quoted_text}; the service said otherwise"
+    assert '"revision":2,' in compact and '"renewal":"repair"' in compact and '"life":2' in compact
