@@ -95,7 +95,8 @@ def test_renew_again_says_it_was_stored_already() -> None:
     service = Service((200, {"record": _renewal(), "duplicate": True, "state": _state()}))
     code, out, _ = _run(["renew", "A", "c1", "--kind", "repair", "--cycles", "1050", "--crack-mm", "1",
                          "--crack-sd-mm", "0.1", "--note", "weld repair"], service)
-    assert code == 0 and out.splitlines()[0].endswith(": stored already, nothing changed")
+    assert code == 0 and out.splitlines()[0] == ("already stored, nothing changed: renewal 12 of c1 at 1,050 cycles "
+                                                 "(repair): crack 1 mm (sd 0.1 mm); note: weld repair")
     code, out, _ = _run(["renew", "A", "c1", "--kind", "repair", "--cycles", "1050", "--crack-mm", "1", "--json"],
                         service)
     assert code == 0 and json.loads(out)["duplicate"] is True and json.loads(out)["record"]["record_id"] == 12

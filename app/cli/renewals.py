@@ -107,7 +107,7 @@ def renew(args: argparse.Namespace, client: ResonanceClient, o: Out) -> int:
         return EXIT_OK
     record = stored.record
     if stored.duplicate:
-        o.line(f"{renewal_text(record)}: stored already, nothing changed")
+        o.line(f"already stored, nothing changed: {renewal_text(record)}")
     else:
         o.line(f"stored {renewal_text(record)}")
     o.line(life_line(stored.state))

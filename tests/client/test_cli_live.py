@@ -100,7 +100,7 @@ def test_renewal_and_rebinding_commands(live: LiveServer, client: ResonanceClien
     (record,) = client.list_renewals(aid, "c1").items
     assert record.crack_m is not None and (record.crack_m.mean, record.crack_m.sd) == (ACK_A0, 0.0001)
     code, out, _ = run(live, *renew)
-    assert code == 0 and "stored already, nothing changed" in out
+    assert code == 0 and out.startswith("already stored, nothing changed: renewal ")
     code, _, err = run(live, "renew", aid, "c1", "--kind", "replace", "--cycles", "500", "--crack-mm", "10")
     assert code == 3 and "409" in err and "body.cycles" in err
     client.post_measurements(aid, [{**m, "cycles": m["cycles"] + 650.0} for m in plate_measurements(2)])
