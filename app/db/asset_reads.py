@@ -134,7 +134,8 @@ _LAST_READING = (select(_MEASUREMENTS.c.cycles, _MEASUREMENTS.c.seq)
                  .where(_MEASUREMENTS.c.asset_id == bindparam("b_asset"),
                         _MEASUREMENTS.c.component_id == bindparam("b_component"), _LIVE)
                  .order_by(_MEASUREMENTS.c.seq.desc()).limit(1))
-_SYSTEM = select(_SYSTEMS.c.tenant, _SYSTEMS.c.coupling).where(_SYSTEMS.c.id == bindparam("b_system"))
+_SYSTEM = (select(_SYSTEMS.c.tenant, _SYSTEMS.c.coupling, _SYSTEMS.c.revision)
+           .where(_SYSTEMS.c.id == bindparam("b_system")))
 _BUDGET = select(_ASSETS.c.particle_budget, _ASSETS.c.system_id).where(_ASSETS.c.id == bindparam("b_asset"))
 
 
@@ -151,7 +152,7 @@ def last_reading(conn: Connection, asset_id: str, component_id: str) -> tuple[in
 
 
 def system_coupling(conn: Connection, system_id: str) -> Any:
-    """A system's (tenant, coupling) now; None when there is none."""
+    """A system's (tenant, coupling, revision) now; None when there is none."""
     return conn.execute(_SYSTEM, {"b_system": system_id}).first()
 
 

@@ -200,8 +200,7 @@ def revise(session: Session, tenant: str, system_id: str, store: Callable[[Calla
             stack.enter_context(ASSET_LOCKS.hold(aid))
         stack.enter_context(write_turn(session.get_bind()))
         try:
-            return store(lambda s, row, before, after: reidentify(s, tenant, asset_ids, after, row.id,
-                                                                  getattr(row, "revision", None)))
+            return store(lambda s, row, before, after: reidentify(s, tenant, asset_ids, after, row.id, row.revision))
         finally:
             cache = tracker_store.tracker_cache()
             for aid in asset_ids:
@@ -213,6 +212,9 @@ def reidentify(session: Session, tenant: str, asset_ids: Sequence[str], coupling
     """In the revision's transaction: every bound asset's components reconfigured to ``coupling``'s losses,
     their records, settings and snapshots written under each asset's version check. The plans, as the
     answer's ``reidentified``."""
+    if bound_assets(session, tenant, system_id) != list(asset_ids):
+        raise Conflict(f"an asset was bound to system {system_id!r} or left it while the revision was being "
+                       "stored; retry the revision")
     conn = session.connection()
     dialect = conn.dialect
     losses = {u["id"]: float(u["coupling_loss"]) for u in coupling["units"]}
@@ -309,7 +311,7 @@ class Rebinding:
             if system is None or system.tenant != start.tenant:
                 raise Invalid.at(["body", "system_id"], f"system {system_id!r} does not exist")
             losses = {u["id"]: float(u["coupling_loss"]) for u in system.coupling["units"]}
-            revision = getattr(system, "revision", None)
+            revision = system.revision
         if self.unit_id is not None:
             if system_id is None:
                 raise Invalid.at(["body", "unit_id"], "unit_id needs the asset to name a system_id")

@@ -55,7 +55,7 @@ def test_a_rebinding_moves_the_asset_s_allocation_to_the_new_unit(client):
     assert state["tank"]["n_particles"] == alloc["f7"] and state["rotor"]["n_particles"] == alloc["f4"]
     records = client.get(f"/v1/assets/{aid}/components/tank/life-records").json()["items"]
     assert [r["kind"] for r in records] == ["reconfiguration"] and records[0]["cause"] == "rebinding"
-    assert records[0]["cycles"] == 600.0 and records[0]["after_cycles"] == 600.0
+    assert records[0]["cycles"] == 600.0 and records[0]["after_cycles"] == 600.0 and records[0]["revision"] == 1
 
 
 def test_a_reconfigured_component_replays_and_restarts_to_the_same_tracker(client):

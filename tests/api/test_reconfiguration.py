@@ -189,3 +189,24 @@ def test_the_xfmv_import_with_system_id_reconfigures_too(client):
     assert r.status_code == 200, r.text
     assert {p["component"] for p in r.json()["reidentified"]} == set(BOUND)
     assert client.get(f"/v1/assets/{aid}/components/rotor/life-records").json()["total"] == 1
+
+
+def test_a_revision_racing_a_new_binding_is_a_409_and_stores_nothing(client, monkeypatch):
+    """An asset bound to the system after the revision read its bound assets, before it held their locks:
+    the revision cannot leave it on the old allocation, so it is refused and retried by its caller."""
+    from app.services import reconfiguration
+
+    sid, aid = _turbine(client)
+    before = _components(client, aid)
+    real, reads = reconfiguration.bound_assets, []
+
+    def first_read_misses_the_asset(session, tenant, system_id):
+        reads.append(system_id)
+        return [] if len(reads) == 1 else real(session, tenant, system_id)
+
+    monkeypatch.setattr(reconfiguration, "bound_assets", first_read_misses_the_asset)
+    assert "retry" in assert_problem(client.put(f"/v1/systems/{sid}", json=without_tank_coupling()), 409)["detail"]
+    assert client.get(f"/v1/systems/{sid}").json()["revision"] == 1
+    assert _components(client, aid) == before
+    monkeypatch.setattr(reconfiguration, "bound_assets", real)
+    assert client.put(f"/v1/systems/{sid}", json=without_tank_coupling()).status_code == 200
