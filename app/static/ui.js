@@ -317,7 +317,8 @@
   function initSystem() {
     var sys = document.getElementById("system");
     if (!sys) return;
-    document.title = sys.querySelector("h1").textContent + " · Resonance";
+    var older = sys.dataset.revision !== sys.dataset.currentRevision;  /* an earlier revision (?revision=) */
+    document.title = sys.querySelector("h1").textContent + (older ? ", revision " + sys.dataset.revision : "") + " · Resonance";
     var data = JSON.parse(document.getElementById("unit-data").textContent);
     sortable(document.getElementById("indices"));
     var svg = sys.querySelector("svg.fram");  /* none past the drawing size: a summary and the table */

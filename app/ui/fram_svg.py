@@ -7,6 +7,12 @@ the O corner of its source to the corner of the aspect it enters at its target (
 first of I, P, R, C, T when it enters several; a coupling added by hand enters at I).
 Hexagons are filled by their coupling loss degree ``CL_i`` (SPEC §2.3) on a sequential
 scale shown in the legend.
+
+A drawing of one revision of a system can mark what changed (docs/ui.md, "Revisions"): a unit
+or coupling carries ``data-change`` (``added``, ``edited`` and ``removed-next``, space-separated
+when several apply), its accessible name and tooltip say it in words, a marked unit shows a
+text tag inside its hexagon and a marked coupling a halo (added, edited) or dashes (removed by
+the next revision), so no mark is told by its colour alone (ui.css colours them).
 """
 
 from __future__ import annotations
@@ -33,6 +39,10 @@ CORNERS: dict[str, float] = {"output": 0, "control": 60, "time": 120, "input": 1
                              "precondition": 240, "resource": 300}
 LETTER = {"time": "T", "control": "C", "input": "I", "output": "O", "precondition": "P", "resource": "R"}
 RECEIVING_ORDER = ("input", "precondition", "resource", "control", "time")
+
+#: what each change mark of a drawing shows inside a hexagon: (symbol, word)
+CHANGE_TAGS: dict[str, tuple[str, str]] = {"added": ("+", "added"), "edited": ("~", "edited"),
+                                           "removed-next": ("−", "removed")}
 
 #: a sequential palette (light to dark) for the coupling loss degree
 PALETTE = ["#fff7d6", "#fde29a", "#fdb462", "#f47c45", "#d7301f", "#99000d"]
@@ -114,8 +124,15 @@ def fram_layout(g: nx.DiGraph) -> tuple[dict[str, tuple[float, float]], Layout]:
     return centres, lay
 
 
-def fram_svg(definition: dict[str, Any], coupling: dict[str, Any], graph: dict[str, Any]) -> str:
-    """The whole drawing as an ``<svg>`` element (a string), with a title, description and legend."""
+def fram_svg(definition: dict[str, Any], coupling: dict[str, Any], graph: dict[str, Any], *,
+             unit_marks: dict[str, list[str]] | None = None,
+             coupling_marks: dict[tuple[str, str], list[str]] | None = None,
+             mark_notes: dict[str, str] | None = None) -> str:
+    """The whole drawing as an ``<svg>`` element (a string), with a title, description and legend.
+
+    ``unit_marks`` and ``coupling_marks`` give the change marks (keys of :data:`CHANGE_TAGS`) of
+    units and couplings, ``mark_notes`` each mark in words ("added in revision 2")."""
+    unit_marks, coupling_marks, notes = unit_marks or {}, coupling_marks or {}, mark_notes or {}
     g = nx.DiGraph()
     for node in graph["nodes"]:
         g.add_node(node["id"], **node)
@@ -148,7 +165,9 @@ def fram_svg(definition: dict[str, Any], coupling: dict[str, Any], graph: dict[s
         f'<title id="fram-title">FRAM network of {escape(name)}</title>',
         f'<desc id="fram-desc">{g.number_of_nodes()} functions drawn as hexagons and {g.number_of_edges()} '
         'couplings, each from the output (O) corner of a function to the aspect corner of the function it '
-        'feeds; hexagons are coloured by coupling loss degree. The table below lists the same indices.</desc>',
+        'feeds; hexagons are coloured by coupling loss degree. The table below lists the same indices.'
+        + (' Functions and couplings that changed carry a change mark; the legend above the drawing and the '
+           'tables under it list them.' if unit_marks or coupling_marks else '') + '</desc>',
         '<defs><marker id="arrow" viewBox="0 0 10 8" refX="19" refY="4" markerWidth="10" markerHeight="8" '
         'markerUnits="userSpaceOnUse" orient="auto"><path d="M0,0 L10,4 L0,8 z" fill="#45505b"/></marker>'
         '<linearGradient id="cl-scale" x1="0" x2="1" y1="0" y2="0">'
@@ -164,12 +183,14 @@ def fram_svg(definition: dict[str, Any], coupling: dict[str, Any], graph: dict[s
     ]
     for e in graph["edges"]:
         s, t = e["source"], e["target"]
-        parts.append(_edge(paths[(s, t)], e, square=(s, t) in lay.channels))
+        parts.append(_edge(paths[(s, t)], e, square=(s, t) in lay.channels,
+                           marks=coupling_marks.get((s, t), []), notes=notes))
     parts.append('</g><g class="units">')
     for n in g.nodes:
         u = units.get(n, {})
         cl = float(u.get("coupling_loss", 0.0))
-        parts.append(_hexagon(n, g.nodes[n], centres[n], cl, cl / max_cl if max_cl > 0 else 0.0, u))
+        parts.append(_hexagon(n, g.nodes[n], centres[n], cl, cl / max_cl if max_cl > 0 else 0.0, u,
+                              marks=unit_marks.get(n, []), notes=notes))
     parts.append("</g></svg>")
     return "".join(parts)
 
@@ -303,7 +324,14 @@ def _rounded(pts: list[tuple[float, float]], r: float = 9.0) -> str:
     return "".join(out)
 
 
-def _edge(pts: list[tuple[float, float]], e: dict[str, Any], square: bool = False) -> str:
+def _said(marks: list[str], notes: dict[str, str]) -> str:
+    """The marks in words, for an accessible name or a tooltip: "; added in revision 2"."""
+    return "".join(f"; {notes.get(m, m)}" for m in marks)
+
+
+def _edge(pts: list[tuple[float, float]], e: dict[str, Any], square: bool = False,
+          marks: list[str] | None = None, notes: dict[str, str] | None = None) -> str:
+    marks = marks or []
     aspect = receiving_aspect(list(e.get("aspects") or []))
     d = _rounded(pts) if square else f"M{_f(pts[0][0])},{_f(pts[0][1])}" + "".join(
         f" C{_f(pts[i][0])},{_f(pts[i][1])} {_f(pts[i + 1][0])},{_f(pts[i + 1][1])}"
@@ -312,27 +340,44 @@ def _edge(pts: list[tuple[float, float]], e: dict[str, Any], square: bool = Fals
     weight = float(e.get("weight", 1.0))
     labels = ", ".join(e.get("labels") or []) or "added by hand"
     aspects = ", ".join(e.get("aspects") or []) or "input"
-    title = f"{e['source']} → {e['target']} ({aspects}): {labels}; z = {weight:g}"
+    title = f"{e['source']} → {e['target']} ({aspects}): {labels}; z = {weight:g}" + _said(marks, notes or {})
+    change = f' data-change="{" ".join(marks)}"' if marks else ""
+    halo = (f'<path class="coupling-halo"{change} d="{d}" aria-hidden="true"/>'
+            if any(m in ("added", "edited") for m in marks) else "")
     return (
-        f'<path class="coupling" data-coupling="{escape(e["source"])}-&gt;{escape(e["target"])}" '
-        f'data-aspect="{LETTER[aspect]}" d="{d}" stroke-width="{0.8 + 1.2 * weight:.2f}" marker-end="url(#arrow)">'
-        f"<title>{escape(title)}</title></path>"
+        f'{halo}<path class="coupling" data-coupling="{escape(e["source"])}-&gt;{escape(e["target"])}" '
+        f'data-aspect="{LETTER[aspect]}" d="{d}"{change} stroke-width="{0.8 + 1.2 * weight:.2f}" '
+        f'marker-end="url(#arrow)"><title>{escape(title)}</title></path>'
     )
 
 
+def _change_tag(cx: float, cy: float, marks: list[str]) -> str:
+    """The text tag of a marked unit, low in its hexagon (between its P and R corners): "+ added",
+    or the symbols alone when several marks apply."""
+    text = (" ".join(CHANGE_TAGS[m][0] for m in marks) if len(marks) > 1
+            else f"{CHANGE_TAGS[marks[0]][0]} {CHANGE_TAGS[marks[0]][1]}")
+    w = 5.6 * len(text) + 10
+    return (f'<g class="change-tag" data-change="{" ".join(marks)}" aria-hidden="true">'
+            f'<rect x="{_f(cx - w / 2)}" y="{_f(cy + 28)}" width="{_f(w)}" height="13" rx="6.5"/>'
+            f'<text x="{_f(cx)}" y="{_f(cy + 37.5)}">{escape(text)}</text></g>')
+
+
 def _hexagon(uid: str, node: dict[str, Any], centre: tuple[float, float], cl: float, t: float,
-             indices: dict[str, Any]) -> str:
+             indices: dict[str, Any], marks: list[str] | None = None, notes: dict[str, str] | None = None) -> str:
+    marks = [m for m in marks or [] if m in CHANGE_TAGS]
     cx, cy = centre
     pts = " ".join(f"{_f(x)},{_f(y)}" for x, y in hexagon_points(cx, cy))
     name = str(node.get("name") or uid)
     lines = wrap(name)
     ink = text_colour(t)
-    label = f"{uid} {name}; coupling loss {cl:.3g}"
+    said = _said(marks, notes or {})
+    label = f"{uid} {name}; coupling loss {cl:.3g}{said}"
+    change = f' data-change="{" ".join(marks)}"' if marks else ""
     parts = [
-        f'<g class="unit" data-unit-id="{escape(uid)}" data-cl="{cl:.6g}" tabindex="0" role="button" '
+        f'<g class="unit" data-unit-id="{escape(uid)}" data-cl="{cl:.6g}"{change} tabindex="0" role="button" '
         f'aria-label="{escape(label)}">',
         f"<title>{escape(uid)}: {escape(name)} — CL {cl:.3g}, "
-        f"κ {float(indices.get('coupling_index', 0.0)):.3f}</title>",
+        f"κ {float(indices.get('coupling_index', 0.0)):.3f}{escape(said)}</title>",
         f'<polygon class="hex" points="{pts}" fill="{colour(t)}"/>',
     ]
     top = cy - 6 - 6.5 * (len(lines) - 1)
@@ -344,5 +389,7 @@ def _hexagon(uid: str, node: dict[str, Any], centre: tuple[float, float], cl: fl
         parts.append(
             f'<g class="corner" data-aspect="{letter}"><circle cx="{_f(px)}" cy="{_f(py)}" r="{CORNER_R:g}"/>'
             f'<text x="{_f(px)}" y="{_f(py + 3.5)}">{letter}</text></g>')
+    if marks:
+        parts.append(_change_tag(cx, cy, marks))
     parts.append("</g>")
     return "".join(parts)

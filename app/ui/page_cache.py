@@ -1,30 +1,21 @@
 """Rendered system pages, kept per stored revision so a page is laid out once per worker.
 
-A system's page depends only on what is stored for it, so it is rendered once and kept
-under a key that names the revision: the system's id and a digest of its stored
-definition (the coupling indices and the network are computed from it), with the drawing
-limits in force. A later revision of the same id has another digest and is rendered
-afresh. The cache is a least-recently-used map bounded by entries and by characters, so
-a worker never holds more than :data:`MAX_CHARACTERS` of pages.
+A revision of a system is never changed once stored (SPEC §8.1: a change is the next revision),
+so its page is rendered once and kept under a key that names it: the system's id and the
+revision's number, with the drawing limits in force and whether a later revision exists (the
+page marks what that one removes); app.ui.routes builds the key. The cache is a
+least-recently-used map bounded by entries and by characters, so a worker never holds more
+than :data:`MAX_CHARACTERS` of pages.
 """
 
 from __future__ import annotations
 
-import hashlib
-import json
 import threading
 from collections import OrderedDict
 from collections.abc import Hashable
-from typing import Any
 
 MAX_ENTRIES = 64
 MAX_CHARACTERS = 32 * 1024 * 1024
-
-
-def revision_digest(definition: dict[str, Any]) -> str:
-    """A digest of a stored definition (canonical JSON): equal for equal content, whatever the key order."""
-    text = json.dumps(definition, sort_keys=True, separators=(",", ":"), ensure_ascii=False)
-    return hashlib.sha256(text.encode("utf-8")).hexdigest()
 
 
 class PageCache:

@@ -9,13 +9,15 @@ pages fetch). Data that changes (the fleet's risks, an asset's plots) is fetched
 from __future__ import annotations
 
 import json
+from dataclasses import dataclass
+from datetime import datetime
 from html import escape
 from typing import Any
 from urllib.parse import quote
 
 from app import __version__
 from app.fram.definition import ASPECTS, STATES
-from app.ui.fram_svg import LETTER, fram_svg
+from app.ui.fram_svg import CHANGE_TAGS, LETTER, fram_svg
 
 STATIC = f"/ui/static/{{}}?v={__version__}"
 
@@ -234,14 +236,15 @@ def _listed(names: list[str]) -> tuple[list[str], int]:
     return names[:LISTED_NEIGHBOURS], max(0, len(names) - LISTED_NEIGHBOURS)
 
 
-def _not_drawn(row_id: str, units: int, couplings: int, limits: tuple[int, int]) -> str:
+def _not_drawn(row_id: str, units: int, couplings: int, limits: tuple[int, int], revision: int | None = None) -> str:
     sid = escape(row_id)
+    q, amp = (f"?revision={revision}", f"&amp;revision={revision}") if revision is not None else ("", "")
     return (
         '<div class="card" id="drawing-summary" data-drawn="false">'
         f"<p><strong>Not drawn:</strong> this system has {units:,} functions and {couplings:,} couplings, "
         f"more than the dashboard draws ({limits[0]:,} functions and {limits[1]:,} couplings at most). "
-        f'Draw it in a graph tool from its <a href="/v1/systems/{sid}/graph?format=graphml">GraphML</a>, or '
-        f'in the FRAM Model Visualiser from its <a href="/v1/systems/{sid}/export">.xfmv export</a>; '
+        f'Draw it in a graph tool from its <a href="/v1/systems/{sid}/graph?format=graphml{amp}">GraphML</a>, or '
+        f'in the FRAM Model Visualiser from its <a href="/v1/systems/{sid}/export{q}">.xfmv export</a>; '
         "its indices follow.</p></div>"
     )
 
@@ -278,7 +281,19 @@ def _unit_details(units: list[dict[str, Any]], definition: dict[str, Any], names
     return details
 
 
-def _index_table(shown: list[dict[str, Any]], names: dict[str, str], total: int) -> str:
+def _change_tag(marks: list[str], notes: dict[str, str]) -> str:
+    """A unit's change marks as text beside its id in a table: "+ added", with the words in full
+    for a screen reader ("added in revision 2")."""
+    return "".join(
+        f' <span class="change-tag" data-change="{m}" title="{escape(notes.get(m, m))}">'
+        f'<span aria-hidden="true">{escape(CHANGE_TAGS[m][0])} </span>{escape(CHANGE_TAGS[m][1])}'
+        f'<span class="sr-only"> ({escape(notes.get(m, m))})</span></span>'
+        for m in marks)
+
+
+def _index_table(shown: list[dict[str, Any]], names: dict[str, str], total: int,
+                 marks: dict[str, list[str]] | None = None, notes: dict[str, str] | None = None) -> str:
+    marks, notes = marks or {}, notes or {}
     rows = []
     for u in shown:
         cells = "".join(
@@ -286,8 +301,10 @@ def _index_table(shown: list[dict[str, Any]], names: dict[str, str], total: int)
             f'{(str(int(u[key])) if key == "degree" else f"{float(u[key]):.4f}")}</td>'
             for key, _, _ in INDEX_COLUMNS)
         uid = u["id"]
-        rows.append(f'<tr class="clickable" data-unit-row="{escape(uid)}" tabindex="0">'
-                    f'<td data-value="{escape(uid)}">{escape(uid)}</td>'
+        mine = marks.get(uid, [])
+        change = f' data-change="{" ".join(mine)}"' if mine else ""
+        rows.append(f'<tr class="clickable" data-unit-row="{escape(uid)}"{change} tabindex="0">'
+                    f'<td data-value="{escape(uid)}">{escape(uid)}{_change_tag(mine, notes)}</td>'
                     f'<td data-value="{escape(names.get(uid, uid))}">{escape(names.get(uid, uid))}</td>{cells}</tr>')
     heads = "".join(
         f'<th class="num" scope="col" title="{escape(tip)}"><button type="button" class="sort" data-key="{i + 2}">'
@@ -303,52 +320,261 @@ def _index_table(shown: list[dict[str, Any]], names: dict[str, str], total: int)
     )
 
 
+# --- revisions (SPEC §8.1): the picker, the change marks and what changed ---
+
+#: where the revision picker goes in a system page's content (rendered per request: the list of
+#: revisions grows, the content of one revision does not)
+REVISIONS_SLOT = "<!--revision-picker-->"
+#: revisions the picker lists at most (the latest ones, and the one shown)
+LISTED_REVISIONS = 100
+FIRST_REVISION_SUMMARY = "initial revision"
+
+
+@dataclass(frozen=True)
+class RevisionEntry:
+    """One revision as the picker lists it."""
+
+    revision: int
+    created_at: datetime | None
+    summary: str | None
+
+
+@dataclass(frozen=True)
+class Shown:
+    """The revision a system page shows: its number, the system's current one, what changed from
+    the previous revision (None for the first) and what the next one changes (None for the last)."""
+
+    revision: int
+    current: int
+    changes: dict[str, Any] | None = None
+    next_changes: dict[str, Any] | None = None
+
+    @property
+    def query(self) -> int | None:
+        """The ``?revision=`` an API link of this page names (None for the current revision)."""
+        return None if self.revision == self.current else self.revision
+
+
+def _when(at: datetime | None) -> str:
+    return at.strftime("%Y-%m-%d %H:%M UTC") if at is not None else "–"
+
+
+def revision_picker(row_id: str, revisions: list[RevisionEntry], shown: int, current: int, total: int) -> str:
+    """The picker: a form that GETs the system page with ``?revision=``, listing ``revisions``
+    (newest first) with their dates and summaries; it works without a script."""
+    sid = quote(row_id, safe="")
+    options = []
+    for r in revisions:
+        summary = r.summary or FIRST_REVISION_SUMMARY
+        tail = " (current)" if r.revision == current else ""
+        selected = " selected" if r.revision == shown else ""
+        options.append(f'<option value="{r.revision}"{selected} data-summary="{escape(summary)}">'
+                       f"{r.revision} · {escape(_when(r.created_at))} · {escape(summary)}{tail}</option>")
+    capped = (f' <span class="muted" data-slot="revisions-capped">{len(revisions):,} of {total:,} revisions listed '
+              "(the latest and the one shown); <code>GET /v1/systems/{id}/revisions</code> lists them all</span>"
+              if len(revisions) < total else "")
+    return (
+        f'<form class="toolbar revisions" id="revision-picker" method="get" action="/ui/systems/{escape(sid)}">'
+        '<label for="revision">Revision</label>'
+        f'<select id="revision" name="revision" aria-describedby="revision-shown">{"".join(options)}</select>'
+        '<button type="submit">Show</button>'
+        f'<span class="status" id="revision-shown">showing revision {shown} of {current}'
+        f'{" (the current one)" if shown == current else ""}</span>{capped}</form>'
+    )
+
+
+def with_picker(content: str, picker: str) -> str:
+    """A system page's content with its revision picker in place."""
+    return content.replace(REVISIONS_SLOT, picker, 1)
+
+
+def change_marks(shown: Shown) -> tuple[dict[str, list[str]], dict[tuple[str, str], list[str]], dict[str, str]]:
+    """The marks of the shown revision's drawing and table: units and couplings added or edited since
+    the previous revision, and those the next revision removes; and each mark in words."""
+    units: dict[str, list[str]] = {}
+    couplings: dict[tuple[str, str], list[str]] = {}
+    if shown.changes is not None:
+        for uid in shown.changes["units"]["added"]:
+            units.setdefault(uid, []).append("added")
+        for uid in shown.changes["units"]["edited"]:
+            units.setdefault(uid, []).append("edited")
+        for e in shown.changes["couplings"]["added"]:
+            couplings.setdefault((e["source"], e["target"]), []).append("added")
+        for e in shown.changes["couplings"].get("changed", []):
+            couplings.setdefault((e["source"], e["target"]), []).append("edited")
+    if shown.next_changes is not None:
+        for uid in shown.next_changes["units"]["removed"]:
+            units.setdefault(uid, []).append("removed-next")
+        for e in shown.next_changes["couplings"]["removed"]:
+            couplings.setdefault((e["source"], e["target"]), []).append("removed-next")
+    r = shown.revision
+    notes = {"added": f"added in revision {r}", "edited": f"edited in revision {r}",
+             "removed-next": f"removed in revision {r + 1}"}
+    return units, couplings, notes
+
+
+def _legend(used: set[str], shown: Shown) -> str:
+    """What each change mark means, in words; only the marks the page uses."""
+    r = shown.revision
+    meaning = {
+        "added": (f"added in revision {r}", "a green outline; a coupling drawn green with a halo"),
+        "edited": (f"edited in revision {r} (its definition changed)", "a purple outline; a coupling with a halo"),
+        "removed-next": (f"removed in revision {r + 1} (still part of this one)",
+                         "a dashed red outline; a coupling drawn dashed red"),
+    }
+    items = "".join(
+        f'<li data-change="{m}"><span class="swatch" data-change="{m}" aria-hidden="true"></span>'
+        f'<span class="change-tag" data-change="{m}">{escape(CHANGE_TAGS[m][0])} {escape(CHANGE_TAGS[m][1])}</span> '
+        f"{escape(meaning[m][0])} <span class=\"muted\">({escape(meaning[m][1])})</span></li>"
+        for m in ("added", "edited", "removed-next") if m in used)
+    if not items:
+        return ""
+    return f'<ul class="change-legend" id="change-legend" aria-label="What the change marks mean">{items}</ul>'
+
+
+def _edge_cells(e: dict[str, Any]) -> str:
+    return (f'<td>{escape(e["source"])} → {escape(e["target"])}</td>'
+            f'<td>{escape(", ".join(e.get("labels") or []) or "added by hand")}</td>'
+            f'<td>{escape(", ".join(e.get("aspects") or []) or "input")}</td>'
+            f'<td class="num">{float(e.get("weight", 1.0)):g}</td>')
+
+
+def _couplings_changed(changes: dict[str, Any], revision: int) -> str:
+    """The couplings added, changed and removed since the previous revision (removed ones are not in
+    the drawing, so this table is the only place that shows them)."""
+    c = changes["couplings"]
+    rows = ([f'<tr data-coupling-change="removed"><td>removed</td>{_edge_cells(e)}</tr>' for e in c["removed"]]
+            + [f'<tr data-coupling-change="added"><td>added</td>{_edge_cells(e)}</tr>' for e in c["added"]]
+            + [f'<tr data-coupling-change="changed"><td>changed</td>{_edge_cells(e["after"])}</tr>'
+               for e in c.get("changed", [])])
+    if not rows:
+        return f'<p class="muted" id="couplings-unchanged">No coupling changed from revision {revision - 1}.</p>'
+    return (
+        f'<h3 id="couplings-changed-heading">Couplings changed from revision {revision - 1}</h3>'
+        '<div class="scroll"><table class="data" id="couplings-changed" aria-labelledby="couplings-changed-heading">'
+        '<thead><tr><th scope="col">change</th><th scope="col">coupling</th><th scope="col">shared labels</th>'
+        '<th scope="col">aspects entered</th><th class="num" scope="col">weight z</th></tr></thead>'
+        f'<tbody>{"".join(rows)}</tbody></table></div>'
+    )
+
+
+def _cl(v: float | None) -> str:
+    return "–" if v is None else f"{float(v):.4f}"
+
+
+_NOT_HERE = '<span class="muted">not in this revision</span>'
+
+
+def _coupling_loss_changed(changes: dict[str, Any], names: dict[str, str], revision: int) -> str:
+    """Per unit whose status or coupling loss changed: CL before → after (SPEC §2.3); the others are
+    counted. At most :data:`TABLE_MAX_ROWS` rows, the largest changes first past that."""
+    moved = [u for u in changes["per_unit"] if u["status"] != "unchanged" or "coupling_loss" in u["changed"]]
+    kept = len(changes["per_unit"]) - len(moved)
+    if len(moved) > TABLE_MAX_ROWS:
+        def size(u: dict[str, Any]) -> float:
+            b, a = u["coupling_loss"]["before"], u["coupling_loss"]["after"]
+            return float("inf") if a is None or b is None else abs(float(a) - float(b))
+        moved = sorted(moved, key=lambda u: -size(u))[:TABLE_MAX_ROWS]
+    status_words = {"added": "+ added", "removed": "− removed", "edited": "~ edited", "unchanged": "–"}
+    rows = []
+    for u in moved:
+        b, a = u["coupling_loss"]["before"], u["coupling_loss"]["after"]
+        delta = "–" if a is None or b is None else f"{float(a) - float(b):+.4f}"
+        rows.append(
+            f'<tr data-unit-change="{escape(u["id"])}" data-status="{escape(u["status"])}">'
+            f'<td>{escape(u["id"])}</td><td>{escape(names[u["id"]]) if u["id"] in names else _NOT_HERE}</td>'
+            f'<td>{escape(status_words.get(u["status"], u["status"]))}</td>'
+            f'<td class="num">{_cl(b)}</td><td class="num">{_cl(a)}</td><td class="num">{delta}</td></tr>')
+    keep = "s keep their" if kept != 1 else " keeps its"
+    note = f'<p class="muted">{kept:,} other function{keep} coupling loss.</p>' if kept else ""
+    if not rows:
+        return '<p class="muted" id="coupling-loss-unchanged">No function\'s coupling loss changed.</p>'
+    return (
+        f'<h3 id="coupling-loss-changed-heading">Coupling loss CL, revision {revision - 1} → {revision}</h3>'
+        '<div class="scroll"><table class="data" id="coupling-loss-changed" '
+        'aria-labelledby="coupling-loss-changed-heading"><thead><tr><th scope="col">unit</th><th scope="col">name</th>'
+        f'<th scope="col">change</th><th class="num" scope="col">CL in {revision - 1}</th>'
+        f'<th class="num" scope="col">CL in {revision}</th><th class="num" scope="col">difference</th></tr></thead>'
+        f'<tbody>{"".join(rows)}</tbody></table></div>{note}'
+    )
+
+
+def _what_changed(shown: Shown, names: dict[str, str]) -> str:
+    """What changed from the previous revision: a line, the couplings and the coupling losses."""
+    if shown.changes is None:
+        return ""
+    ch, r = shown.changes, shown.revision
+    removed = ch["units"]["removed"]
+    gone = f' Removed: {escape(", ".join(removed))}.' if removed else ""
+    return (
+        '<section class="card changes" id="revision-changes" aria-labelledby="revision-changes-heading">'
+        f'<h2 id="revision-changes-heading">What changed from revision {r - 1}</h2>'
+        f'<p data-slot="revision-summary">{escape(ch.get("summary", ""))}.{gone}</p>'
+        + _couplings_changed(ch, r) + _coupling_loss_changed(ch, names, r) + "</section>"
+    )
+
+
 def system_content(row_id: str, name: str, description: str | None, definition: dict[str, Any],
                    coupling: dict[str, Any], graph: dict[str, Any] | None,
-                   drawing_limits: tuple[int, int] | None = None, n_couplings: int | None = None) -> str:
+                   drawing_limits: tuple[int, int] | None = None, n_couplings: int | None = None,
+                   shown: Shown | None = None) -> str:
     """The system page's content: the FRAM drawing, the sortable index table and the unit details.
 
     With ``drawing_limits`` = (units, couplings), a larger system gets a summary instead of
     the drawing (docs/ui.md); the table shows at most :data:`TABLE_MAX_ROWS` functions either way.
     Without ``graph`` (a system too large to draw, whose network is not read; ``n_couplings``
-    then gives its size) the details name no neighbours.
+    then gives its size) the details name no neighbours. ``shown`` says which revision this is:
+    its changes are marked, and tabled under the drawing; the content holds
+    :data:`REVISIONS_SLOT` where the picker goes (:func:`with_picker`).
     """
+    shown = shown or Shown(revision=1, current=1)
     n_units = len(coupling["units"])
     n_couplings = len(graph["edges"]) if graph is not None else int(n_couplings or 0)
     drawn = graph is not None and (
         drawing_limits is None or (n_units <= drawing_limits[0] and n_couplings <= drawing_limits[1]))
     names = ({n["id"]: n.get("name") or n["id"] for n in graph["nodes"]} if graph is not None
              else {u["id"]: u.get("name") or u["id"] for u in definition.get("units", [])})
-    shown = _shown_units(coupling)
+    shown_units = _shown_units(coupling)
     # a drawn unit can be clicked whether or not its row is shown
-    details = _unit_details(coupling["units"] if drawn else shown, definition, names, graph)
+    details = _unit_details(coupling["units"] if drawn else shown_units, definition, names, graph)
+    unit_marks, coupling_marks, notes = change_marks(shown)
+    used = {m for ms in unit_marks.values() for m in ms} | (
+        {m for ms in coupling_marks.values() for m in ms} if drawn else set())
     ahp = coupling.get("ahp", {})
     dims = ahp.get("dimension_weights", {})
     cr = ahp.get("consistency_ratio", {})
+    legend = _legend(used, shown)
     if drawn and graph is not None:
-        picture = ('<div class="drawing" id="drawing">' + fram_svg(definition, coupling, graph)
+        picture = (legend + '<div class="drawing" id="drawing">'
+                   + fram_svg(definition, coupling, graph, unit_marks=unit_marks, coupling_marks=coupling_marks,
+                              mark_notes=notes)
                    + '</div><p class="muted">Click a hexagon or a row for the function\'s aspects and variability; '
                    "hover a coupling for its shared labels and weight. When functions name their subsystem, "
                    "a lane groups each subsystem.</p>")
     else:
-        picture = (_not_drawn(row_id, n_units, n_couplings, drawing_limits or (0, 0))
+        picture = (_not_drawn(row_id, n_units, n_couplings, drawing_limits or (0, 0), shown.query) + legend
                    + '<p class="muted">Click a row for the function\'s aspects and variability.</p>')
     if graph is None:
         picture += ('<p class="muted" id="neighbours-unlisted">With this many couplings the details do not name '
                     "the functions each one is fed by and feeds; the GraphML has them.</p>")
+    sid = escape(row_id)
+    q = f"?revision={shown.query}" if shown.query is not None else ""
     return (
-        f'<div id="system" data-system-id="{escape(row_id)}">'
+        f'<div id="system" data-system-id="{sid}" data-revision="{shown.revision}" '
+        f'data-current-revision="{shown.current}">'
         f"<h1>{escape(name)}</h1>"
         + (f'<p class="lead">{escape(description)}</p>' if description else "")
+        + REVISIONS_SLOT
         + f'<p class="muted">{n_units} functions, {n_couplings} couplings. '
         f'AHP weights: timing w<sub>T</sub> = {float(dims.get("timing", 0)):.3f}, precision '
         f'w<sub>P</sub> = {float(dims.get("precision", 0)):.3f}; consistency ratios '
         f'{float(cr.get("dimensions", 0)):.3f} (dimensions), {float(cr.get("states", 0)):.3f} (states). '
-        f'Data: <a href="/v1/systems/{escape(row_id)}/coupling">coupling JSON</a>, '
-        f'<a href="/v1/systems/{escape(row_id)}/graph?format=graphml">GraphML</a>.</p>'
+        f'Data: <a href="/v1/systems/{sid}/coupling{q}">coupling JSON</a>, '
+        f'<a href="/v1/systems/{sid}/graph?format=graphml{q.replace("?", "&amp;")}">GraphML</a>.</p>'
         + picture
+        + _what_changed(shown, names)
         + '<div class="split"><div><h2>Coupling indices (SPEC §2)</h2>'
-        + _index_table(shown, names, n_units) + "</div>"
+        + _index_table(shown_units, names, n_units, unit_marks, notes) + "</div>"
         '<aside class="card details" id="unit-details" aria-live="polite"><h2>Function</h2>'
         f'<p class="muted">Select a function in {"the drawing or " if drawn else ""}the table.</p></aside></div>'
         + _json_script("unit-data", {"units": details, "states": list(STATES)})

@@ -15,6 +15,7 @@ import json
 from collections.abc import AsyncIterator
 from pathlib import Path
 from typing import Any
+from urllib.parse import quote
 
 from fastapi import APIRouter, FastAPI, HTTPException, Request
 from fastapi.concurrency import run_in_threadpool
@@ -26,12 +27,12 @@ from sqlalchemy.orm import defer, selectinload
 from app.api.deps import resolve_tenant
 from app.api.stopping import server_stopping
 from app.config import get_settings
-from app.db.models import Asset, LoadRecord, System
+from app.db.models import Asset, LoadRecord, System, SystemRevision
 from app.db.session import get_sessionmaker
 from app.services import fleets
 from app.ui import pages
 from app.ui.headers import UiSecurityHeadersMiddleware
-from app.ui.page_cache import PageCache, revision_digest
+from app.ui.page_cache import PageCache
 
 STATIC_DIR = Path(__file__).resolve().parents[1] / "static"
 
@@ -83,31 +84,90 @@ def _not_found_page(what: str, auth: bool) -> HTMLResponse:
     return _html(pages.page("Not found", pages.not_found_body(what), kind="missing", auth=auth), 404)
 
 
-def _system_page(tenant: str, system_id: str) -> tuple[str, str] | None:
-    """(name, content) of the tenant's system page, or None when it has no such system.
+class _Missing(Exception):
+    """No such system for the tenant, or no such revision of it: what the 404 page names."""
 
-    The content comes from :data:`SYSTEM_PAGES` when this revision was rendered before; the
-    stored indices are read only when it was not (and the network only when it is drawn or
-    has at most :data:`NEIGHBOURS_LISTED_UP_TO` couplings), and the page is rendered after
-    the database session has ended. Past the drawing limits (``UI_DRAWING_MAX_UNITS``,
-    ``UI_DRAWING_MAX_COUPLINGS``) the page has a summary in place of the drawing (docs/ui.md)."""
+    def __init__(self, what: str) -> None:
+        super().__init__(what)
+        self.what = what
+
+
+def _revision_number(raw: str | None) -> int | None:
+    """``?revision=`` as a number (None: the current revision); anything but a positive integer is a
+    revision no system has."""
+    if raw is None or raw == "":
+        return None
+    if not (raw.isascii() and raw.isdigit()) or len(raw) > 9 or int(raw) < 1:
+        raise _Missing(f"Revision {raw!r} of this system")
+    return int(raw)
+
+
+def _picker_entries(session: Any, row: System, shown: int) -> tuple[list[pages.RevisionEntry], int]:
+    """The revisions the picker lists (the latest :data:`pages.LISTED_REVISIONS`, and the shown one),
+    newest first, and how many the system has; only their numbers, dates and summaries are read."""
+    columns = (SystemRevision.revision, SystemRevision.created_at, SystemRevision.changes["summary"].as_string())
+    where = SystemRevision.system_id == row.id
+    found = session.execute(select(*columns).where(where).order_by(SystemRevision.revision.desc())
+                            .limit(pages.LISTED_REVISIONS)).all()
+    if found and shown < found[-1][0]:
+        found += session.execute(select(*columns).where(where, SystemRevision.revision == shown)).all()
+    total = int(session.scalar(select(func.count()).select_from(SystemRevision).where(where)) or 0)
+    entries = [pages.RevisionEntry(int(r), at, summary) for r, at, summary in found]
+    if not any(e.revision == row.revision for e in entries):  # a system stored before its revisions were
+        entries.insert(0, pages.RevisionEntry(row.revision, row.created_at, None))
+        total += 1
+    return entries, total
+
+
+def _system_page(tenant: str, system_id: str, revision: int | None = None) -> tuple[str, str]:
+    """(name, content) of revision ``revision`` (None: the current one) of the tenant's system;
+    :class:`_Missing` when it has no such system or revision.
+
+    The content of a revision comes from :data:`SYSTEM_PAGES` when it was rendered before (keyed by
+    the system, the revision, the drawing limits and whether a later revision exists, whose removals
+    the page marks); its definition, indices and changes are read only when it was not (and the network
+    only when it is drawn or has at most :data:`NEIGHBOURS_LISTED_UP_TO` couplings), and the page is
+    rendered after the database session has ended. The revision picker is rendered at every request.
+    Past the drawing limits (``UI_DRAWING_MAX_UNITS``, ``UI_DRAWING_MAX_COUPLINGS``) the page has a
+    summary in place of the drawing (docs/ui.md)."""
     settings = get_settings()
     limits = (settings.ui_drawing_max_units, settings.ui_drawing_max_couplings)
+    heavy = [defer(System.definition), defer(System.coupling), defer(System.graph)]
     with get_sessionmaker()() as session:
-        row = session.get(System, system_id, options=[defer(System.coupling), defer(System.graph)])
+        row = session.get(System, system_id, options=heavy)
         if row is None or row.tenant != tenant:
-            return None
-        key = (row.id, revision_digest(row.definition), limits)
+            raise _Missing("This system")
+        current = row.revision
+        number = current if revision is None else revision
+        if number > current:
+            raise _Missing(f"Revision {number} of this system")
+        rev_options = [defer(SystemRevision.definition), defer(SystemRevision.coupling),
+                       defer(SystemRevision.graph), defer(SystemRevision.changes)]
+        stored = session.get(SystemRevision, (row.id, number), options=rev_options)
+        if stored is None and number != current:
+            raise _Missing(f"Revision {number} of this system")
+        entries, total = _picker_entries(session, row, number)
+        picker = pages.revision_picker(row.id, entries, number, current, total)
+        key = (row.id, number, limits, number < current)
         cached = SYSTEM_PAGES.get(key)
+        source: System | SystemRevision = row if number == current or stored is None else stored
+        name = row.name if source is row else str(session.scalar(
+            select(SystemRevision.definition["name"].as_string()).where(
+                SystemRevision.system_id == row.id, SystemRevision.revision == number)))
         if cached is not None:
-            return row.name, cached
-        drawn = row.n_units <= limits[0] and row.n_couplings <= limits[1]
-        graph = row.graph if drawn or row.n_couplings <= NEIGHBOURS_LISTED_UP_TO else None
-        name, definition, coupling, n_couplings = row.name, row.definition, row.coupling, row.n_couplings
+            return name, pages.with_picker(cached, picker)
+        drawn = source.n_units <= limits[0] and source.n_couplings <= limits[1]
+        graph = source.graph if drawn or source.n_couplings <= NEIGHBOURS_LISTED_UP_TO else None
+        definition, coupling, n_couplings = source.definition, source.coupling, source.n_couplings
+        changes = stored.changes if stored is not None else None
+        following = (session.scalar(select(SystemRevision.changes).where(
+            SystemRevision.system_id == row.id, SystemRevision.revision == number + 1))
+            if number < current else None)
+    shown = pages.Shown(revision=number, current=current, changes=changes, next_changes=following)
     content = pages.system_content(system_id, name, definition.get("description"), definition, coupling, graph,
-                                   drawing_limits=limits, n_couplings=n_couplings)
+                                   drawing_limits=limits, n_couplings=n_couplings, shown=shown)
     SYSTEM_PAGES.put(key, content)
-    return name, content
+    return name, pages.with_picker(content, picker)
 
 
 def _asset_version(tenant: str, asset_id: str) -> int | None:
@@ -153,28 +213,33 @@ def fleet_page() -> HTMLResponse:
 
 
 @router.get("/systems/{system_id}", response_class=HTMLResponse)
-def system_page(system_id: str, request: Request) -> HTMLResponse:
+def system_page(system_id: str, request: Request, revision: str | None = None) -> HTMLResponse:
+    """A system's page at its current revision, or at ``?revision=n`` (docs/ui.md)."""
     auth, tenant = _keys_configured(), _page_tenant(request)
     if tenant is None:  # keys configured, none presented: the page fetches its content with the key
-        body = pages.loading_body(f"/ui/fragments/systems/{system_id}")
+        query = f"?revision={quote(revision, safe='')}" if revision else ""
+        body = pages.loading_body(f"/ui/fragments/systems/{quote(system_id, safe='')}{query}")
         return _html(pages.page("System", body, kind="system", auth=auth))
-    found = _system_page(tenant, system_id)
-    if found is None:
-        return _not_found_page("This system", auth)
-    name, content = found
-    return _html(pages.page(name, f'<div id="content">{content}</div>', kind="system", auth=auth))
+    try:
+        number = _revision_number(revision)
+        name, content = _system_page(tenant, system_id, number)
+    except _Missing as missing:
+        return _not_found_page(missing.what, auth)
+    title = name if number is None else f"{name}, revision {number}"
+    return _html(pages.page(title, f'<div id="content">{content}</div>', kind="system", auth=auth))
 
 
 @router.get("/fragments/systems/{system_id}", response_class=HTMLResponse)
-def system_fragment(system_id: str, request: Request) -> HTMLResponse:
-    """The system page's content alone, for a page that fetched it with its key."""
+def system_fragment(system_id: str, request: Request, revision: str | None = None) -> HTMLResponse:
+    """The system page's content alone (at ``?revision=n`` too), for a page that fetched it with its key."""
     tenant = _tenant_of(request)
     if tenant is None:
         tenant = resolve_tenant(None, None)  # 401
-    found = _system_page(tenant, system_id)
-    if found is None:
-        return _html(pages.not_found_body("This system"), 404)
-    return _html(found[1])
+    try:
+        _, content = _system_page(tenant, system_id, _revision_number(revision))
+    except _Missing as missing:
+        return _html(pages.not_found_body(missing.what), 404)
+    return _html(content)
 
 
 @router.get("/assets/{asset_id}", response_class=HTMLResponse)

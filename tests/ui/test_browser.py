@@ -151,6 +151,100 @@ def test_a_system_too_large_to_draw_gets_a_summary_and_its_rows_select_their_det
     assert console_errors(browser) == []
 
 
+def _revision_shown(driver, revision: int) -> None:
+    wait_for(driver, f"document.querySelector('#system[data-revision=\"{revision}\"] svg.fram')",
+             message=f"revision {revision}'s drawing")
+
+
+def _drawn(driver) -> dict[str, Any]:
+    """The drawing's units and couplings with their change marks, and the tags shown in the hexagons."""
+    return driver.execute_script("""
+        const mark = e => e.getAttribute('data-change') || '';
+        return {
+          units: Object.fromEntries([...document.querySelectorAll('svg.fram g.unit')]
+            .map(g => [g.dataset.unitId, mark(g)])),
+          couplings: Object.fromEntries([...document.querySelectorAll('svg.fram path.coupling')]
+            .map(p => [p.dataset.coupling, mark(p)])),
+          tags: Object.fromEntries([...document.querySelectorAll('svg.fram g.unit g.change-tag')]
+            .map(t => [t.closest('g.unit').dataset.unitId, t.textContent])),
+        };""")
+
+
+def test_the_revision_picker_shows_each_revision_and_marks_what_changed(browser, live_server, seeded):
+    """A revision that adds a unit (w9, fed by w4) and removes a coupling (w7 → w5: w5 takes no
+    precondition any more): the picker goes back to revision 1 and forward to 2, by mouse and keyboard."""
+    from selenium.webdriver.common.keys import Keys
+    from selenium.webdriver.support.ui import Select
+
+    body = feedwater_train()
+    sid = live_server.post("/v1/systems", body)["id"]
+    next(u for u in body["units"] if u["id"] == "w5")["precondition"] = []
+    body["units"].append({"id": "w9", "name": "Feed pump lubrication", "input": ["pump vibration"],
+                          "output": ["lube oil pressure"]})
+    status, revised = live_server.request("PUT", f"/v1/systems/{sid}", body)
+    assert status == 200 and revised["revision"] == 2, revised
+    assert [e["source"] + "->" + e["target"] for e in revised["changes"]["couplings"]["removed"]] == ["w7->w5"]
+
+    load(browser, f"{live_server.url}/ui/systems/{sid}")
+    _revision_shown(browser, 2)
+    picker = Select(browser.find_element("id", "revision"))
+    assert [o.get_attribute("value") for o in picker.options] == ["2", "1"]
+    assert picker.first_selected_option.get_attribute("value") == "2"
+    label = browser.find_element("css selector", 'label[for="revision"]').text
+    assert label == "Revision"
+    now = _drawn(browser)
+    assert now["units"]["w9"] == "added" and now["tags"]["w9"] == "+ added" and now["units"]["w5"] == "edited"
+    assert now["couplings"]["w4->w9"] == "added" and "w7->w5" not in now["couplings"]
+    name = browser.find_element("css selector", 'svg.fram g.unit[data-unit-id="w9"]').get_attribute("aria-label")
+    assert name.endswith("; added in revision 2"), name
+    removed = browser.execute_script("return [...document.querySelectorAll('#couplings-changed "
+                                     "tr[data-coupling-change=\"removed\"]')].map(r => r.cells[1].textContent)")
+    assert removed == ["w7 → w5"]
+    legend = browser.find_element("id", "change-legend").text
+    assert "+ added added in revision 2" in legend and "~ edited edited in revision 2" in legend
+    screenshot(browser, "system-revision-2")
+
+    picker.select_by_value("1")  # back to revision 1 with the mouse
+    browser.find_element("css selector", '#revision-picker button[type="submit"]').click()
+    _revision_shown(browser, 1)
+    assert browser.current_url.endswith(f"/ui/systems/{sid}?revision=1")
+    assert browser.title == "feed-water train, revision 1 · Resonance"
+    before = _drawn(browser)
+    assert sorted(before["units"]) == sorted(u["id"] for u in feedwater_train()["units"])  # no w9
+    assert before["couplings"]["w7->w5"] == "removed-next", "the coupling revision 2 removes is marked"
+    assert not [u for u, m in before["units"].items() if m], "no unit is added, edited or removed by revision 2"
+    assert browser.execute_script("return document.getElementById('revision-changes')") is None
+    assert "removed in revision 2" in browser.find_element("id", "change-legend").text
+    screenshot(browser, "system-revision-1")
+
+    field = browser.find_element("id", "revision")  # and forward to revision 2 with the keyboard
+    field.send_keys(Keys.HOME)  # the newest first
+    field.send_keys(Keys.TAB)
+    browser.switch_to.active_element.send_keys(Keys.ENTER)
+    _revision_shown(browser, 2)
+    again = _drawn(browser)
+    assert again["units"]["w9"] == "added" and "w7->w5" not in again["couplings"]
+    assert console_errors(browser) == []
+
+
+def test_with_keys_the_revision_picker_fetches_the_revision_with_the_tabs_key(browser, keyed_server):
+    body = feedwater_train()
+    sid = keyed_server.post("/v1/systems", body, key="k-acme")["id"]
+    body["units"] = [u for u in body["units"] if u["id"] != "w7"]
+    status, _ = keyed_server.request("PUT", f"/v1/systems/{sid}", body, key="k-acme")
+    assert status == 200
+    use_key(browser, keyed_server, "k-acme")
+    load(browser, f"{keyed_server.url}/ui/systems/{sid}?revision=1")
+    _revision_shown(browser, 1)
+    assert "w7" in _drawn(browser)["units"] and _drawn(browser)["units"]["w7"] == "removed-next"
+    browser.find_element("css selector", '#revision-picker option[value="2"]').click()
+    browser.find_element("css selector", '#revision-picker button[type="submit"]').click()
+    _revision_shown(browser, 2)
+    assert "w7" not in _drawn(browser)["units"]
+    assert console_errors(browser) == []
+    use_key(browser, keyed_server, None)
+
+
 def _series(driver) -> dict[str, Any]:
     return driver.execute_script("""
         const q = s => document.querySelector(s);

@@ -10,7 +10,6 @@ from collections.abc import Callable, Iterator
 from typing import Any
 
 import pytest
-from sqlalchemy import update
 
 from app.config import get_settings
 from app.db.models import System
@@ -161,17 +160,48 @@ def test_a_page_is_rendered_once_per_stored_revision(client, renders, drawing_li
     client.get(f"/ui/fragments/systems/{sid}")
     assert client.get(f"/ui/systems/{sid}").text == first
     assert renders == [sid]
-    with get_sessionmaker()() as session:  # a later revision of the same id: another definition
-        definition = session.get(System, sid).definition
-        session.execute(update(System).where(System.id == sid).values(
-            definition={**definition, "description": "Revised feed-water train."}))
-        session.commit()
+    revised = {**feedwater_train(), "description": "Revised feed-water train."}
+    assert client.put(f"/v1/systems/{sid}", json=revised).status_code == 200
     assert "Revised feed-water train." in client.get(f"/ui/systems/{sid}").text
     assert renders == [sid, sid]
+    # revision 1 again: rendered once more, as it now has a later revision (whose removals it marks);
+    # its picker lists both revisions, whether or not the content was rendered afresh
+    older = client.get(f"/ui/systems/{sid}?revision=1").text
+    assert "Revised feed-water train." not in older and older.count("<option ") == 2
+    assert renders == [sid, sid, sid]
+    assert client.get(f"/ui/systems/{sid}?revision=1").text == older
+    assert client.get(f"/ui/fragments/systems/{sid}?revision=2").status_code == 200
+    assert renders == [sid, sid, sid]
     drawing_limits(4, 100)  # other drawing limits: rendered again, without the drawing
     assert "<svg" not in client.get(f"/ui/systems/{sid}").text
-    assert renders == [sid, sid, sid]
-    assert client.get("/ui/systems/nope").status_code == 404 and renders == [sid, sid, sid]
+    assert renders == [sid, sid, sid, sid]
+    assert client.get("/ui/systems/nope").status_code == 404 and renders == [sid, sid, sid, sid]
+    assert client.get(f"/ui/systems/{sid}?revision=3").status_code == 404 and len(renders) == 4
+
+
+def test_a_system_too_large_to_draw_keeps_its_picker_and_says_what_changed(client, drawing_limits):
+    """Past the drawing limits the page has the summary, the picker, the tables of what changed and the
+    change tags in the index table; every revision is read with its own size."""
+    body = feedwater_train()
+    sid = _stored(client, body)
+    body["units"] = [u for u in body["units"] if u["id"] != "w7"]
+    body["units"].append({"id": "w9", "name": "Feed pump lubrication", "input": ["pump vibration"],
+                          "output": ["lube oil pressure"]})
+    assert client.put(f"/v1/systems/{sid}", json=body).status_code == 200
+    drawing_limits(4, 100)
+    for path in (f"/ui/systems/{sid}", f"/ui/fragments/systems/{sid}"):
+        html = client.get(path).text
+        assert "<svg" not in html and 'id="drawing-summary"' in html and "8 functions and 12 couplings" in html
+        assert re.findall(r'<option value="(\d+)"', html) == ["2", "1"]
+        assert 'id="revision-changes"' in html and "w7 → w5" in html
+        assert 'data-unit-row="w9" data-change="added"' in html and 'id="change-legend"' in html
+    older = client.get(f"/ui/systems/{sid}?revision=1").text
+    assert "<svg" not in older and "8 functions and 14 couplings" in older
+    assert f'href="/v1/systems/{sid}/export?revision=1"' in older
+    assert f'href="/v1/systems/{sid}/graph?format=graphml&amp;revision=1"' in older
+    assert 'data-unit-row="w7" data-change="removed-next"' in older and 'id="revision-changes"' not in older
+    assert sorted(_unit_data(older)["units"]) == ["w1", "w2", "w3", "w4", "w5", "w6", "w7", "w8"]
+    assert client.get(f"/v1/systems/{sid}/export?revision=1").status_code == 200
 
 
 def test_another_tenants_cached_page_is_not_served(keyed_client):

@@ -2,14 +2,12 @@
 
 from __future__ import annotations
 
-from typing import Any
-
 import networkx as nx
 import pytest
 
 from app.ui import layout
 from app.ui.layout import layered_layout
-from app.ui.page_cache import PageCache, revision_digest
+from app.ui.page_cache import PageCache
 
 PER_BAND = 7
 
@@ -69,11 +67,3 @@ def test_the_page_cache_drops_the_least_recently_used_past_its_bounds() -> None:
     assert cache.get("d") == "dd" and cache.get("f") == "f" * 8
     with pytest.raises(ValueError):
         PageCache(max_entries=-1)
-
-
-@pytest.mark.parametrize("changed", [{"name": "other"}, {"units": []}, {"description": "new"}])
-def test_a_revision_digest_changes_with_the_content_and_not_with_key_order(changed: dict[str, Any]) -> None:
-    definition = {"name": "n", "units": [{"id": "a", "name": "A"}], "description": None}
-    reordered = dict(reversed(list(definition.items())))
-    assert revision_digest(definition) == revision_digest(reordered)
-    assert revision_digest(definition) != revision_digest({**definition, **changed})

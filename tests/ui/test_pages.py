@@ -368,3 +368,180 @@ def test_the_duty_fragment_is_the_tenants_own(keyed_client):
     shell = c.get(f"/ui/assets/{aid}")  # no key: a shell naming the fragment, with no data of the tenant
     assert shell.status_code == 200 and "data-duty-fragment=" in shell.text and "acme-record" not in shell.text
     assert c.get("/ui/fragments/assets/nope/duty", headers=KEY).status_code == 404
+
+
+# --- revisions of a system on the dashboard (SPEC §8.1) ---
+
+def _revised_feedwater() -> dict:
+    """The feed-water train's second revision: w7 (condition monitoring) removed, with its three couplings;
+    w9 added, fed by w4's pump vibration; w5 edited (no precondition any more)."""
+    body = feedwater_train()
+    body["units"] = [u for u in body["units"] if u["id"] != "w7"]
+    body["units"].append({"id": "w9", "name": "Feed pump lubrication", "input": ["pump vibration"],
+                          "output": ["lube oil pressure"]})
+    next(u for u in body["units"] if u["id"] == "w5")["precondition"] = []
+    return body
+
+
+def _revise(client, sid: str, body: dict, headers=None) -> dict:
+    r = client.put(f"/v1/systems/{sid}", json=body, headers=headers or {})
+    assert r.status_code == 200, r.text
+    return r.json()
+
+
+class _Picker(HTMLParser):
+    """The revision picker: its form's attributes, and per option its value, text and whether it is selected."""
+
+    def __init__(self) -> None:
+        super().__init__()
+        self.form: dict | None = None
+        self.label_for: str | None = None
+        self.options: list[dict] = []
+        self._in_picker = False
+        self._option: dict | None = None
+
+    def handle_starttag(self, tag: str, attrs: list[tuple[str, str | None]]) -> None:
+        a = dict(attrs)
+        if tag == "form" and a.get("id") == "revision-picker":
+            self.form, self._in_picker = a, True
+        elif self._in_picker and tag == "label":
+            self.label_for = a.get("for")
+        elif self._in_picker and tag == "option":
+            self._option = {"value": a.get("value"), "selected": "selected" in a, "text": ""}
+            self.options.append(self._option)
+
+    def handle_endtag(self, tag: str) -> None:
+        if tag == "option":
+            self._option = None
+        elif tag == "form":
+            self._in_picker = False
+
+    def handle_data(self, data: str) -> None:
+        if self._option is not None:
+            self._option["text"] += data
+
+
+def _picker(html: str) -> _Picker:
+    parsed = _Picker()
+    parsed.feed(html)
+    assert parsed.form is not None, "no revision picker"
+    return parsed
+
+
+def _unit_tags(html: str) -> dict[str, str]:
+    """The drawing's units and their change marks ("" for none)."""
+    return {uid: change for uid, change in
+            re.findall(r'<g class="unit" data-unit-id="([^"]+)" data-cl="[^"]+"(?: data-change="([^"]+)")?', html)}
+
+
+def _coupling_tags(html: str) -> dict[str, str]:
+    pattern = r'<path class="coupling" data-coupling="([^"]+)" data-aspect="[A-Z]" d="[^"]+"(?: data-change="([^"]+)")?'
+    return {key.replace("&gt;", ">"): change for key, change in re.findall(pattern, html)}
+
+
+def test_the_system_page_lists_every_revision_and_shows_the_one_picked(client):
+    sid = _system(client, feedwater_train())
+    revised = _revise(client, sid, _revised_feedwater())
+    assert revised["revision"] == 2
+    listed = client.get(f"/v1/systems/{sid}/revisions").json()["items"]
+    current = client.get(f"/ui/systems/{sid}")
+    assert current.status_code == 200
+    picker = _picker(current.text)
+    assert picker.form["method"] == "get" and picker.form["action"] == f"/ui/systems/{sid}"
+    assert picker.label_for == "revision" and 'id="revision" name="revision"' in current.text  # labelled
+    assert [o["value"] for o in picker.options] == ["2", "1"]  # every revision, newest first
+    assert [o["selected"] for o in picker.options] == [True, False]
+    for option, item in zip(picker.options, listed, strict=True):
+        assert option["text"].startswith(f"{item['revision']} · {item['created_at'][:10]} ")
+        assert item["summary"] in option["text"]
+    assert picker.options[0]["text"].endswith("(current)") and "initial revision" in picker.options[1]["text"]
+    assert "showing revision 2 of 2" in current.text
+
+    units2 = _unit_tags(current.text)
+    assert sorted(units2) == ["w1", "w2", "w3", "w4", "w5", "w6", "w8", "w9"]
+    first = client.get(f"/ui/systems/{sid}?revision=1")
+    assert first.status_code == 200 and "<title>feed-water train, revision 1 · Resonance</title>" in first.text
+    units1 = _unit_tags(first.text)
+    assert sorted(units1) == ["w1", "w2", "w3", "w4", "w5", "w6", "w7", "w8"]  # revision 1's units
+    assert [o["selected"] for o in _picker(first.text).options] == [False, True]
+    assert "showing revision 1 of 2" in first.text
+    assert 'data-units="8" data-couplings="14"' in first.text and 'data-units="8" data-couplings="12"' in current.text
+    assert f'href="/v1/systems/{sid}/coupling?revision=1"' in first.text
+    assert f'href="/v1/systems/{sid}/coupling"' in current.text
+    check_drawing(client, sid)  # the current drawing, marks and all, still starts and ends every coupling right
+
+
+def test_what_changed_is_marked_on_the_drawing_and_tabled_under_it(client):
+    sid = _system(client, feedwater_train())
+    _revise(client, sid, _revised_feedwater())
+    html = client.get(f"/ui/systems/{sid}").text
+    units = _unit_tags(html)
+    assert units["w9"] == "added" and units["w5"] == "edited" and units["w4"] == ""
+    assert re.search(r'data-unit-id="w9"[^>]*aria-label="w9 Feed pump lubrication; coupling loss [^"]*; added in '
+                     r'revision 2"', html), "the accessible name says it in words"
+    assert re.search(r'data-unit-id="w9".*?<g class="change-tag" data-change="added" aria-hidden="true">'
+                     r"<rect[^>]*/><text[^>]*>\+ added</text>", html, re.S), "a text tag, not a colour alone"
+    couplings = _coupling_tags(html)
+    assert couplings["w4->w9"] == "added" and couplings["w4->w5"] == ""
+    assert 'class="coupling-halo" data-change="added"' in html
+    assert 'id="change-legend"' in html and 'data-change="added"><span class="swatch"' in html
+    assert "added in revision 2" in html and "edited in revision 2 (its definition changed)" in html
+    # the couplings removed are not in the drawing: the table lists them
+    removed = re.findall(r'<tr data-coupling-change="removed"><td>removed</td><td>([^<]+)</td>', html)
+    assert sorted(removed) == ["w4 → w7", "w7 → w5", "w7 → w6"]
+    assert re.findall(r'<tr data-coupling-change="added"><td>added</td><td>([^<]+)</td>', html) == ["w4 → w9"]
+    # the coupling loss of every unit that changed, before → after
+    changes = client.get(f"/v1/systems/{sid}/revisions").json()["items"][0]["changes"]
+    per_unit = {u["id"]: u for u in changes["per_unit"]}
+    rows = dict(re.findall(r'<tr data-unit-change="([^"]+)" data-status="[^"]+">(.*?)</tr>', html))
+    assert set(rows) == {uid for uid, u in per_unit.items()
+                         if u["status"] != "unchanged" or "coupling_loss" in u["changed"]}
+    assert {"w5", "w7", "w9"} <= set(rows)
+    w5 = per_unit["w5"]["coupling_loss"]
+    cells = f'<td class="num">{w5["before"]:.4f}</td><td class="num">{w5["after"]:.4f}</td>'
+    assert f"<td>~ edited</td>{cells}" in rows["w5"]
+    assert "− removed" in rows["w7"] and "not in this revision" in rows["w7"] and rows["w7"].count(">–<") == 2
+    assert "+ added" in rows["w9"]
+    assert 'data-unit-row="w9" data-change="added"' in html  # the index table says it too
+    # revision 1: what revision 2 removes is marked, and nothing is "added"
+    first = client.get(f"/ui/systems/{sid}?revision=1").text
+    assert _unit_tags(first)["w7"] == "removed-next" and _unit_tags(first)["w5"] == ""
+    marked = {k: v for k, v in _coupling_tags(first).items() if v}
+    assert marked == {"w4->w7": "removed-next", "w7->w5": "removed-next", "w7->w6": "removed-next"}
+    assert "removed in revision 2 (still part of this one)" in first and 'id="revision-changes"' not in first
+    assert "+ added" not in first
+    for page in (html, first):  # nothing inline that the policy refuses
+        markup = _Markup()
+        markup.feed(page)
+        assert markup.inline == []
+
+
+def test_an_unknown_revision_gives_a_404_page(client):
+    sid = _system(client, feedwater_train())
+    _revise(client, sid, _revised_feedwater())
+    for bad in ("3", "0", "-1", "two", "1.0", "9" * 40):
+        page = client.get(f"/ui/systems/{sid}", params={"revision": bad})
+        assert page.status_code == 404 and "data-not-found" in page.text, bad
+        assert page.headers["content-type"].startswith("text/html")
+        fragment = client.get(f"/ui/fragments/systems/{sid}", params={"revision": bad})
+        assert fragment.status_code == 404 and "data-not-found" in fragment.text, bad
+    assert "Revision 3 of this system does not exist" in client.get(f"/ui/systems/{sid}?revision=3").text
+    assert client.get("/ui/systems/nope?revision=1").status_code == 404
+    assert client.get(f"/ui/systems/{sid}?revision=").status_code == 200  # an empty choice: the current one
+
+
+def test_another_tenants_revisions_are_not_found_and_a_shell_keeps_the_revision(keyed_client):
+    c = keyed_client
+    sid = _system(c, feedwater_train(), KEY)
+    _revise(c, sid, _revised_feedwater(), KEY)
+    assert c.put(f"/v1/systems/{sid}", json=_revised_feedwater(), headers=OTHER).status_code == 404
+    for path in (f"/ui/systems/{sid}?revision=1", f"/ui/fragments/systems/{sid}?revision=1"):
+        other = c.get(path, headers=OTHER)
+        assert other.status_code == 404 and "w7" not in other.text and "revision-picker" not in other.text
+    shell = c.get(f"/ui/systems/{sid}?revision=1")  # a browser's navigation: no key, no data
+    assert shell.status_code == 200 and f'data-fragment="/ui/fragments/systems/{sid}?revision=1"' in shell.text
+    assert "<svg" not in shell.text and "revision-picker" not in shell.text
+    assert c.get(f"/ui/fragments/systems/{sid}?revision=1").status_code == 401
+    fragment = c.get(f"/ui/fragments/systems/{sid}?revision=1", headers=KEY)
+    assert fragment.status_code == 200 and "w7" in _unit_tags(fragment.text) and "w9" not in _unit_tags(fragment.text)
+    assert [o["value"] for o in _picker(fragment.text).options] == ["2", "1"]
