@@ -1,6 +1,9 @@
 /* Small inline-SVG charts for the Resonance dashboard (no library, no build step).
  * Charts.xy(spec) returns an <svg> string: axes with units, grid, and layers
  * (band, line, step, points, hline, vline, bars), each carrying its data-series attribute.
+ * A null among a line's points (or a band's upper and lower points) breaks it in two.
+ * Labelled vertical lines put their labels in the top margin, in as many rows as they need
+ * not to overlap (the margin grows by a row each).
  * Two charts of one width with the same x.min and x.max share their x axis exactly
  * (the margins are fixed), so one can stand under the other. */
 (function () {
@@ -47,16 +50,24 @@
     return [lo - p, hi + p];
   }
 
+  /* the runs of points between nulls */
+  function runs(points) {
+    var out = [[]];
+    points.forEach(function (p) { if (p) out[out.length - 1].push(p); else if (out[out.length - 1].length) out.push([]); });
+    return out.filter(function (r) { return r.length; });
+  }
+
   /* spec: {chart, title, width, height, x: {label, min, max}, y: {label, min, max},
-   *        layers: [{type, series, points: [[x, y]...] | upper/lower, y, label, cls}]} */
+   *        layers: [{type, series, points: [[x, y]...] | upper/lower, y, label, cls}]};
+   * a vline may set stroke, width, dash ("none" for a solid line), cls and tip */
   function xy(spec) {
     var W = spec.width || 560, H = spec.height || 300;
     var m = { l: 68, r: 18, t: 14, b: 46 };
     var xs = [], ys = [];
     spec.layers.forEach(function (L) {
-      (L.points || []).forEach(function (p) { xs.push(p[0]); ys.push(p[1]); });
-      (L.upper || []).forEach(function (p) { xs.push(p[0]); ys.push(p[1]); });
-      (L.lower || []).forEach(function (p) { xs.push(p[0]); ys.push(p[1]); });
+      (L.points || []).forEach(function (p) { if (p) { xs.push(p[0]); ys.push(p[1]); } });
+      (L.upper || []).forEach(function (p) { if (p) { xs.push(p[0]); ys.push(p[1]); } });
+      (L.lower || []).forEach(function (p) { if (p) { xs.push(p[0]); ys.push(p[1]); } });
       (L.bars || []).forEach(function (b) { xs.push(b[0], b[1]); ys.push(b[2], 0); });
       if (L.type === "step" && L.to !== undefined) xs.push(L.to);
       if (L.type === "hline" && spec.y.includeLines !== false) ys.push(L.y);
@@ -67,8 +78,32 @@
     if (spec.x.max !== undefined) xe[1] = spec.x.max;
     if (spec.y.min !== undefined) ye[0] = spec.y.min;
     if (spec.y.max !== undefined) ye[1] = spec.y.max;
-    var pw = W - m.l - m.r, ph = H - m.t - m.b;
+    var pw = W - m.l - m.r;
     function X(v) { return m.l + (v - xe[0]) / (xe[1] - xe[0]) * pw; }
+    /* the vertical lines' labels: right of the line (left of it where they would run past the chart),
+     * each in the lowest row of the top margin where it overlaps no other label and no line reaching up
+     * to a higher row crosses it (a line whose label is in a higher row reaches up to it); placed from
+     * the rightmost line leftwards, so a line's reach passes left of the labels placed before it */
+    var placed = [], nrows = 0;
+    spec.layers.filter(function (L) { return L.type === "vline" && L.label; })
+      .sort(function (a, b) { return b.x - a.x; })
+      .forEach(function (L) {
+        var w = 6.4 * String(L.label).length, x = X(L.x), right = x + 3 + w > W - 2;
+        var span = right ? [x - 3 - w, x - 3] : [x + 3, x + 3 + w];
+        function inside(v, sp) { return v > sp[0] - 4 && v < sp[1] + 4; }
+        var row = 0;
+        while (row < 8 && placed.some(function (p) {
+          return (p.row === row && span[0] < p.span[1] + 6 && p.span[0] < span[1] + 6) ||
+                 (p.row > row && inside(p.x, span)) || (p.row < row && inside(x, p.span));
+        })) row++;
+        placed.push({ row: row, span: span, x: x });
+        L._row = row;
+        L._right = right;
+        nrows = Math.max(nrows, row + 1);
+      });
+    var rows = new Array(nrows);
+    m.t += 13 * Math.max(0, rows.length - 1);
+    var ph = H - m.t - m.b;
     function Y(v) { return m.t + ph - (v - ye[0]) / (ye[1] - ye[0]) * ph; }
     function pt(p) { return X(p[0]).toFixed(1) + "," + Y(p[1]).toFixed(1); }
     var out = [];
@@ -86,12 +121,15 @@
     spec.layers.forEach(function (L) {
       var s = ' data-series="' + esc(L.series) + '"';
       if (L.type === "band" && L.upper.length) {
-        var d = "M" + L.upper.map(pt).join(" L") + " L" + L.lower.slice().reverse().map(pt).join(" L") + " Z";
+        var ups = runs(L.upper), los = runs(L.lower);
+        var d = ups.map(function (u, k) {
+          return "M" + u.map(pt).join(" L") + " L" + los[k].slice().reverse().map(pt).join(" L") + " Z";
+        }).join(" ");
         out.push('<path' + s + ' d="' + d + '" fill="' + (L.fill || "rgba(31,95,168,0.18)") + '" stroke="none"/>');
       } else if (L.type === "band") {
         out.push('<path' + s + ' d="" fill="none"/>');
       } else if (L.type === "line") {
-        var dl = L.points.length ? "M" + L.points.map(pt).join(" L") : "";
+        var dl = runs(L.points).map(function (r) { return "M" + r.map(pt).join(" L"); }).join(" ");
         out.push('<path' + s + ' d="' + dl + '" fill="none" stroke="' + (L.stroke || "#1f5fa8") + '" stroke-width="' +
                  (L.width || 2) + '"' + (L.dash ? ' stroke-dasharray="' + L.dash + '"' : "") + "/>");
       } else if (L.type === "step") {
@@ -104,9 +142,10 @@
         out.push('<path' + s + ' d="' + ds + '" fill="none" stroke="' + (L.stroke || "#1f5fa8") + '" stroke-width="' +
                  (L.width || 2) + '"/>');
       } else if (L.type === "vline") {
-        out.push('<line' + s + ' x1="' + X(L.x).toFixed(1) + '" x2="' + X(L.x).toFixed(1) + '" y1="' + m.t + '" y2="' + (m.t + ph) +
-                 '" stroke="' + (L.stroke || "#5b6670") + '" stroke-width="1.2" stroke-dasharray="3 3"><title>' +
-                 esc(L.tip || L.label || fmt(L.x)) + "</title></line>");
+        var dash = L.dash === "none" ? "" : ' stroke-dasharray="' + esc(L.dash || "3 3") + '"';
+        out.push('<line' + s + (L.cls ? ' class="' + esc(L.cls) + '"' : "") + ' data-x="' + L.x + '" x1="' + X(L.x).toFixed(1) +
+                 '" x2="' + X(L.x).toFixed(1) + '" y1="' + m.t + '" y2="' + (m.t + ph) + '" stroke="' + (L.stroke || "#5b6670") +
+                 '" stroke-width="' + (L.width || 1.2) + '"' + dash + "><title>" + esc(L.tip || L.label || fmt(L.x)) + "</title></line>");
       } else if (L.type === "points") {
         out.push("<g" + s + ' fill="' + (L.fill || "#111") + '">');
         L.points.forEach(function (p, i) {
@@ -130,14 +169,19 @@
     });
     out.push("</g>");
     spec.layers.forEach(function (L) {
-      if (L.type === "hline" && L.label) {
-        out.push('<text x="' + (m.l + pw - 4) + '" y="' + (Y(L.y) - 5).toFixed(1) + '" text-anchor="end" fill="' +
+      if (L.type === "hline" && L.label) {  /* above the line, or under it when the line is at the top */
+        out.push('<text x="' + (m.l + pw - 4) + '" y="' + (Y(L.y) - m.t < 14 ? Y(L.y) + 13 : Y(L.y) - 5).toFixed(1) + '" text-anchor="end" fill="' +
                  (L.stroke || "#b3261e") + '">' + esc(L.label) + "</text>");
       }
       if (L.type === "vline" && L.label) {  /* in the top margin, clear of the data; left of the line in the right half */
-        var right = X(L.x) > m.l + pw / 2;
-        out.push('<text x="' + (X(L.x) + (right ? -3 : 3)).toFixed(1) + '" y="' + (m.t - 3) + '" text-anchor="' +
-                 (right ? "end" : "start") + '" fill="' + (L.stroke || "#5b6670") + '">' + esc(L.label) + "</text>");
+        var ty = m.t - 3 - 13 * L._row;
+        if (L._row) {
+          out.push('<line x1="' + X(L.x).toFixed(1) + '" x2="' + X(L.x).toFixed(1) + '" y1="' + m.t + '" y2="' + (ty - 9) +
+                   '" stroke="' + (L.stroke || "#5b6670") + '" stroke-width="1"/>');
+        }
+        out.push('<text data-label-of="' + esc(L.series) + '" x="' + (X(L.x) + (L._right ? -3 : 3)).toFixed(1) + '" y="' +
+                 ty + '" text-anchor="' + (L._right ? "end" : "start") + '" fill="' + (L.stroke || "#5b6670") +
+                 '">' + esc(L.label) + "</text>");
       }
     });
     out.push('<g class="axis"><path d="M' + m.l + "," + m.t + " V" + (m.t + ph) + " H" + (m.l + pw) + '" fill="none"/>');
@@ -160,6 +204,8 @@
         out.push('<rect x="' + (lx - 4) + '" y="' + (yy - 6) + '" width="' + 176 + '" height="16" fill="#fff" fill-opacity="0.85"/>');
         if (item.kind === "band") out.push('<rect x="' + lx + '" y="' + (yy - 4) + '" width="18" height="9" fill="rgba(31,95,168,0.25)"/>');
         else if (item.kind === "point") out.push('<circle cx="' + (lx + 9) + '" cy="' + (yy + 1) + '" r="3" fill="#111"/>');
+        else if (item.kind === "vline") out.push('<line x1="' + (lx + 9) + '" x2="' + (lx + 9) + '" y1="' + (yy - 5) + '" y2="' + (yy + 7) +
+          '" stroke="' + item.color + '" stroke-width="2"' + (item.dash ? ' stroke-dasharray="' + item.dash + '"' : "") + "/>");
         else out.push('<line x1="' + lx + '" x2="' + (lx + 18) + '" y1="' + (yy + 1) + '" y2="' + (yy + 1) + '" stroke="' + item.color + '" stroke-width="2"' + (item.dash ? ' stroke-dasharray="' + item.dash + '"' : "") + "/>");
         out.push('<text x="' + (lx + 24) + '" y="' + (yy + 5) + '">' + esc(item.label) + "</text>");
       });

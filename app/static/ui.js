@@ -406,9 +406,11 @@
       a.components.map(function (c) {
         return '<section class="component" data-component="' + esc(c.id) + '"><h2>Component ' + esc(c.id) +
           (c.unit_id ? ' <span class="muted">(unit ' + esc(c.unit_id) + ")</span>" : "") + ' <span class="muted">· ' + esc(c.method) + ", " +
-          c.n_particles + ' particles</span></h2>' + componentSettings(c) + '<div class="summary"></div><div class="charts">' +
+          '<span data-slot="n-particles">' + c.n_particles + "</span> particles</span></h2>" + componentSettings(c) +
+          '<div data-slot="lives"></div><div class="summary"></div><div class="charts">' +
           '<div class="chart stack" data-slot="crack-stack"><div data-slot="crack"></div><div data-slot="loads"></div>' +
-          '<div data-slot="crack-table"></div><div data-slot="loads-table"></div></div><div class="chart" data-slot="rul"></div>' +
+          '<div data-slot="crack-table"></div><div data-slot="life-table"></div><div data-slot="loads-table"></div></div>' +
+          '<div class="chart" data-slot="rul"></div>' +
           '<div class="chart" data-slot="reliability"></div></div><div data-slot="duty"></div>' +
           '<h3>Parameter and disturbance posteriors</h3>' +
           '<div class="params"><div class="chart" data-slot="post-table"></div><div class="chart" data-slot="log10_c"></div>' +
@@ -556,8 +558,10 @@
       hist.concat(meas, recs).forEach(function (x) { top = Math.max(top, x.cycles); });
       var axis = { min: 0, max: top > 0 ? top * 1.02 : 1 };
       currentRul[c.id] = cr;
+      var marks = placeLives(sec, c.id, panels);
+      if (cs) sec.querySelector('[data-slot="n-particles"]').textContent = cs.n_particles;
       drawSummary(sec.querySelector(".summary"), cs, cr, crit);
-      drawCrack(sec, c, hist, meas, cs, crit, axis);
+      drawCrack(sec, c, hist, meas, cs, crit, axis, marks);
       drawLoads(sec, c, recs, clock, axis);
       if (panels) placeDuty(sec, asset.id, c.id, panels);
       drawRul(sec.querySelector('[data-slot="rul"]'), c, cr);
@@ -577,11 +581,47 @@
       (cs.outside_validity ? ' <span class="risk-high">outside the geometry\'s validity range</span>' : "") + "</p>";
   }
 
-  function drawCrack(sec, c, hist, meas, cs, crit, axis) {
+  /* the component's lives from the server's fragment (docs/ui.md): the life now and a removed unit under
+   * the heading, the particle count as created and now in the settings line, the renewals and
+   * reconfigurations as a table under the crack chart; their marks for the chart are returned */
+  function placeLives(sec, cid, panels) {
+    var fresh = panels && panels.content.querySelector('[data-lives="' + CSS.escape(cid) + '"]');
+    if (!fresh) return [];
+    var data = fresh.querySelector("[data-life-marks]");
+    var slot = sec.querySelector('[data-slot="lives"]'), settings = sec.querySelector('[data-slot="settings"]');
+    slot.innerHTML = "";
+    slot.appendChild(fresh.querySelector('[data-slot="life"]'));
+    slot.dataset.life = fresh.dataset.life;
+    var held = settings.querySelector('[data-slot="particles"]');
+    if (held) held.remove();
+    settings.appendChild(fresh.querySelector('[data-slot="particles"]'));
+    var table = sec.querySelector('[data-slot="life-table"]');
+    table.innerHTML = "";
+    table.appendChild(fresh.querySelector('[data-slot="life-records"]'));
+    return data ? JSON.parse(data.textContent) : [];
+  }
+
+  /* a renewal and a reconfiguration on the cycle axis: solid green and dash-dotted purple vertical
+   * rules (the critical length is a dashed red horizontal one) */
+  var MARKS = { renewal: { stroke: "#2e7d32", dash: "none", width: 1.8, legend: "renewal" },
+                reconfiguration: { stroke: "#7b3fa0", dash: "7 3 2 3", width: 1.6, legend: "reconfiguration" } };
+
+  /* points of each life, a null between two lives, so that no line joins one life to the next */
+  function byLife(hist, f) {
+    var out = [];
+    hist.forEach(function (h, i) {
+      if (i && (h.life || 1) !== (hist[i - 1].life || 1)) out.push(null);
+      out.push([h.cycles, f(h)]);
+    });
+    return out;
+  }
+
+  function drawCrack(sec, c, hist, meas, cs, crit, axis, marks) {
     var box = sec.querySelector('[data-slot="crack"]'), tableBox = sec.querySelector('[data-slot="crack-table"]');
-    var mean = hist.map(function (h) { return [h.cycles, h.crack_m.mean * 1000]; });
-    var up = hist.map(function (h) { return [h.cycles, h.crack_m.q975 * 1000]; });
-    var lo = hist.map(function (h) { return [h.cycles, h.crack_m.q025 * 1000]; });
+    marks = marks || [];
+    var mean = byLife(hist, function (h) { return h.crack_m.mean * 1000; });
+    var up = byLife(hist, function (h) { return h.crack_m.q975 * 1000; });
+    var lo = byLife(hist, function (h) { return h.crack_m.q025 * 1000; });
     var pts = meas.map(function (m) { return [m.cycles, m.value * 1000]; });
     var layers = [
       { type: "band", series: "band-95", upper: up, lower: lo },
@@ -592,20 +632,37 @@
     ];
     if (crit != null) layers.push({ type: "hline", series: "critical-length", y: crit * 1000, label: "critical a_c = " + (crit * 1000).toFixed(2) + " mm" });
     if (cs && clockOf(cs) > cs.cycles) layers.push({ type: "vline", series: "clock", x: clockOf(cs), tip: "clock " + cyc(clockOf(cs)) + " cycles" });
+    marks.forEach(function (mk) {
+      var look = MARKS[mk.kind] || MARKS.reconfiguration;
+      layers.push({ type: "vline", series: mk.kind, cls: "life-mark", x: mk.cycles, label: mk.label, tip: mk.tip,
+                    stroke: look.stroke, dash: look.dash, width: look.width });
+    });
+    var lives = hist.length ? hist[hist.length - 1].life || 1 : 1;
     var alt = "Crack length against load cycles for component " + c.id + ": " + meas.length + " measurements" +
       (cs ? ", posterior mean now " + mm(cs.crack_m.mean) + " at " + cyc(cs.cycles) + " cycles" : "") +
-      (crit != null ? ", critical length " + mm(crit) : "") + ".";
+      (crit != null ? ", critical length " + mm(crit) : "") +
+      (lives > 1 ? ", in life " + lives + " (each life drawn on its own)" : "") +
+      (marks.length ? "; marked on the cycle axis: " + marks.map(function (mk) { return mk.label + " at " + cyc(mk.cycles) + " cycles"; }).join(", ") +
+        " (listed under Renewals and reconfigurations)" : "") + ".";
+    var legend = [
+      { kind: "line", color: "#1f5fa8", label: "posterior mean" }, { kind: "band", label: "95 % credible band" },
+      { kind: "point", label: "measurements" }, { kind: "line", color: "#b3261e", dash: "6 4", label: "critical length" }];
+    ["renewal", "reconfiguration"].forEach(function (k) {
+      if (marks.some(function (mk) { return mk.kind === k; })) {
+        legend.push({ kind: "vline", color: MARKS[k].stroke, dash: MARKS[k].dash === "none" ? "" : MARKS[k].dash, label: MARKS[k].legend });
+      }
+    });
     box.innerHTML = "<h3>Crack length vs cycles</h3>" + C.xy({
       id: "crack-" + c.id, chart: "crack", alt: alt, x: { label: "load cycles N (cycles)", min: axis.min, max: axis.max }, y: { label: "crack length a (mm)" },
-      layers: layers, legend: [
-        { kind: "line", color: "#1f5fa8", label: "posterior mean" }, { kind: "band", label: "95 % credible band" },
-        { kind: "point", label: "measurements" }, { kind: "line", color: "#b3261e", dash: "6 4", label: "critical length" }]
+      layers: layers, legend: legend
     });
+    var multi = hist.some(function (h) { return (h.life || 1) > 1; });
     tableBox.innerHTML = C.table("Data table (" + hist.length + " posterior rows, " + meas.length + " measurements)",
-      ["cycles", "measured (mm)", "posterior mean (mm)", "2.5 % (mm)", "97.5 % (mm)"],
+      ["cycles"].concat(multi ? ["life"] : [], ["measured (mm)", "posterior mean (mm)", "2.5 % (mm)", "97.5 % (mm)"]),
       hist.map(function (h) {
         var m = meas.filter(function (x) { return x.cycles === h.cycles; })[0];
-        return [h.cycles, m ? m.value * 1000 : "–", h.crack_m.mean * 1000, h.crack_m.q025 * 1000, h.crack_m.q975 * 1000];
+        return [h.cycles].concat(multi ? [String(h.life || 1)] : [],
+          [m ? m.value * 1000 : "–", h.crack_m.mean * 1000, h.crack_m.q025 * 1000, h.crack_m.q975 * 1000]);
       }));
   }
 
@@ -653,12 +710,12 @@
     }
     [["log10_c", "log₁₀ C", "log10 C (log10 units)"], ["m", "Paris exponent m", "m (dimensionless)"]].forEach(function (p) {
       var box = sec.querySelector('[data-slot="' + p[0] + '"]');
-      var pts = hist.map(function (h) { return [h.cycles, h[p[0]].mean]; });
+      var pts = byLife(hist, function (h) { return h[p[0]].mean; });
       box.innerHTML = "<h3>" + esc(p[1]) + " posterior</h3>" + C.xy({
         id: p[0] + "-" + c.id, chart: "posterior-" + p[0], width: 420, height: 240, alt: p[1] + " posterior mean and 95 % band after each measurement of " + c.id + ".",
         x: { label: "load cycles N (cycles)", min: 0 }, y: { label: p[2] },
-        layers: [{ type: "band", series: p[0] + "-band-95", upper: hist.map(function (h) { return [h.cycles, h[p[0]].q975]; }),
-                   lower: hist.map(function (h) { return [h.cycles, h[p[0]].q025]; }) },
+        layers: [{ type: "band", series: p[0] + "-band-95", upper: byLife(hist, function (h) { return h[p[0]].q975; }),
+                   lower: byLife(hist, function (h) { return h[p[0]].q025; }) },
                  { type: "line", series: p[0] + "-mean", points: pts }]
       });
     });

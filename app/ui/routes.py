@@ -27,9 +27,10 @@ from sqlalchemy.orm import defer, selectinload
 from app.api.deps import resolve_tenant
 from app.api.stopping import server_stopping
 from app.config import get_settings
-from app.db.models import Asset, LoadRecord, System, SystemRevision
+from app.db.models import Asset, LifeRecord, LoadRecord, System, SystemRevision
 from app.db.session import get_sessionmaker
 from app.services import fleets
+from app.services import life_records as life_records_service
 from app.ui import pages
 from app.ui.headers import UiSecurityHeadersMiddleware
 from app.ui.page_cache import PageCache
@@ -176,14 +177,24 @@ def _asset_version(tenant: str, asset_id: str) -> int | None:
 
 
 def _asset_duty(tenant: str, asset_id: str) -> str | None:
-    """The asset's duty panels (:func:`pages.duty_panels`), or None when the tenant has no such asset:
-    each component's configuration, its count of load records and its latest
-    :data:`pages.LISTED_LOAD_RECORDS` records, read in one session and rendered after it."""
+    """The asset's duty panels and lives (:func:`pages.duty_panels`), or None when the tenant has no
+    such asset: each component's configuration, its count of load records, its latest
+    :data:`pages.LISTED_LOAD_RECORDS` records and its life records, read in one session and rendered
+    after it."""
     with get_sessionmaker()() as session:
         asset = session.get(Asset, asset_id, options=[selectinload(Asset.components)])
         if asset is None or asset.tenant != tenant:
             return None
         components = [(c.id, dict(c.model or {})) for c in asset.components]
+        life_records: dict[str, list[dict[str, Any]]] = {}
+        for r in session.scalars(select(LifeRecord).where(LifeRecord.asset_id == asset_id).order_by(LifeRecord.id)):
+            life_records.setdefault(r.component_id, []).append(life_records_service.public(r))
+        lives = {c.id: pages.ComponentLives(unit_id=c.unit_id, n_particles=int(c.n_particles),
+                                            disturbance_scale=float(c.disturbance_scale),
+                                            unit_removed=bool(c.unit_removed),
+                                            initial=dict(c.initial) if c.initial else None,
+                                            records=life_records.get(c.id, []))
+                 for c in asset.components}
         totals = {cid: int(n) for cid, n in session.execute(
             select(LoadRecord.component_id, func.count()).where(LoadRecord.asset_id == asset_id)
             .group_by(LoadRecord.component_id)).all()}
@@ -197,7 +208,7 @@ def _asset_duty(tenant: str, asset_id: str) -> str | None:
             records[cid] = [{"record_id": r.id, "id": r.client_id, "cycles": r.cycles, "kind": r.kind,
                              "value": r.value, "stress_ratio": r.stress_ratio, "received_at": r.received_at}
                             for r in reversed(rows)]
-    return pages.duty_panels(components, records, totals)
+    return pages.duty_panels(components, records, totals, lives)
 
 
 def _fleet_known(tenant: str, name: str) -> bool:
@@ -253,8 +264,9 @@ def asset_page(asset_id: str, request: Request) -> HTMLResponse:
 
 @router.get("/fragments/assets/{asset_id}/duty", response_class=HTMLResponse)
 def asset_duty_fragment(asset_id: str, request: Request) -> HTMLResponse:
-    """Each component's duty panel on the asset page: its what-if form and its latest load records
-    (docs/ui.md). The page fetches it with its key, and again whenever the asset's version changes."""
+    """Each component's duty panel on the asset page: its what-if form and its latest load records, and
+    its lives: the life now, a removed unit, its renewals and reconfigurations (docs/ui.md). The page
+    fetches it with its key, and again whenever the asset's version changes."""
     tenant = _tenant_of(request)
     if tenant is None:
         tenant = resolve_tenant(None, None)  # 401

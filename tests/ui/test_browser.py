@@ -245,6 +245,57 @@ def test_with_keys_the_revision_picker_fetches_the_revision_with_the_tabs_key(br
     use_key(browser, keyed_server, None)
 
 
+def test_the_asset_page_marks_renewals_and_reconfigurations_on_the_crack_chart(browser, live_server, seeded):
+    """A rotor bound to f4 of a turbine, beside a casing on f2: a revision that makes f2 more variable moves
+    particles from the rotor to the casing; then the rotor is repaired at 27,000 cycles."""
+    turbine = live_server.post("/v1/systems", steam_turbine())["id"]
+    asset = rotor_asset(turbine, "renewed rotor")
+    asset["components"].append({**asset["components"][0], "id": "casing", "unit_id": "f2"})
+    aid = live_server.post("/v1/assets", asset)["id"]
+    try:
+        post_readings(live_server, aid, READINGS)
+        body = steam_turbine()
+        f2 = next(u for u in body["units"] if u["id"] == "f2")
+        f2["variability"] = {"timing": [0.1, 0.2, 0.3, 0.4], "precision": [0.1, 0.2, 0.3, 0.4]}
+        status, revised = live_server.request("PUT", f"/v1/systems/{turbine}", body)
+        assert status == 200, revised
+        live_server.post(f"/v1/assets/{aid}/components/rotor/renewals",
+                         {"cycles": 27000, "kind": "repair", "crack_m": {"mean": 0.0125, "sd": 0.0002}})
+        post_readings(live_server, aid, [(30000, 0.01262), (35000, 0.01281)])
+        records = live_server.request("GET", f"/v1/assets/{aid}/components/rotor/life-records")[1]["items"]
+        assert [r["kind"] for r in records] == ["reconfiguration", "renewal"]
+        load(browser, f"{live_server.url}/ui/assets/{aid}")
+        chart = "document.querySelector('[data-chart=\"crack\"]')"
+        wait_for(browser, f"{chart} && {chart}.querySelector('[data-series=\"renewal\"]')", message="the renewal mark")
+        marks = browser.execute_script(f"""
+            return [...{chart}.querySelectorAll('line.life-mark')].map(l => [l.dataset.series, +l.dataset.x,
+              l.querySelector('title').textContent]);""")
+        n = records[0]["n_particles"]
+        assert marks[0][:2] == ["reconfiguration", 25000.0] and marks[1][:2] == ["renewal", 27000.0]
+        assert marks[1][2].startswith("repair at 27,000 cycles: life 2 starts from a crack of 12.500 ± 0.200 mm")
+        labels = browser.execute_script(
+            f"return [...{chart}.querySelectorAll('text[data-label-of]')].map(t => t.textContent)")
+        moved = f"reconfigured {n['before']:,.0f} → {n['after']:,.0f} particles"
+        assert sorted(labels) == sorted(["repair → life 2", moved])
+        critical = browser.execute_script(f"return {chart}.querySelector('[data-series=\"critical-length\"]').tagName")
+        assert critical == "line"  # the critical length stays a horizontal line of its own
+        alt = browser.execute_script(f"return {chart}.getAttribute('aria-label')")
+        assert "repair → life 2 at 27,000 cycles" in alt and "Renewals and reconfigurations" in alt, alt
+        mean = browser.execute_script(
+            f"return {chart}.querySelector('[data-series=\"posterior-mean\"]').getAttribute('d')")
+        assert mean.count("M") == 2, "each life's posterior is drawn on its own"
+        life = browser.find_element("css selector", 'section[data-component="rotor"] [data-slot="life"]').text
+        assert life == "life 2, since 27,000 cycles"
+        settings = browser.find_element("css selector", 'section[data-component="rotor"] [data-slot="settings"]').text
+        assert f"particles {n['before']:,.0f} at creation → {n['after']:,.0f} now" in settings, settings
+        rows = "document.querySelectorAll('[data-component=\"rotor\"] [data-table=\"life-records\"] tbody tr').length"
+        assert browser.execute_script(f"return {rows}") == 2
+        screenshot(browser, "asset-lives")
+        assert console_errors(browser) == []
+    finally:
+        _delete_assets(browser, live_server, [aid])
+
+
 def _series(driver) -> dict[str, Any]:
     return driver.execute_script("""
         const q = s => document.querySelector(s);

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 import math
 import re
 import signal
@@ -545,3 +546,147 @@ def test_another_tenants_revisions_are_not_found_and_a_shell_keeps_the_revision(
     fragment = c.get(f"/ui/fragments/systems/{sid}?revision=1", headers=KEY)
     assert fragment.status_code == 200 and "w7" in _unit_tags(fragment.text) and "w9" not in _unit_tags(fragment.text)
     assert [o["value"] for o in _picker(fragment.text).options] == ["2", "1"]
+
+
+# --- a component's lives on the asset page (SPEC §8) ---
+
+def _bound_asset(client, sid: str) -> str:
+    """Two coupling-aware plate components bound to the feed-water train's w4 and w7."""
+    from tests.factories import plate_model
+
+    body = {"name": "feed pump", "system_id": sid, "particle_budget": 2000, "seed": 3, "components": [
+        {"id": "c1", "unit_id": "w4", "model": plate_model(), "estimator": {"method": "coupling_aware"}},
+        {"id": "c2", "unit_id": "w7", "model": plate_model(), "estimator": {"method": "coupling_aware"}}]}
+    r = client.post("/v1/assets", json=body)
+    assert r.status_code == 201, r.text
+    return r.json()["id"]
+
+
+class _Lives(HTMLParser):
+    """Per component (``data-lives``): its attributes, the text of its slots (nested ones too), its
+    life-record rows and its marks."""
+
+    def __init__(self) -> None:
+        super().__init__()
+        self.lives: dict[str, dict] = {}
+        self._lives: dict | None = None
+        self._open: list[str | None] = []  # per open element inside a lives block: the slot it opens
+        self._row: list[str] | None = None
+        self._cell: list[str] | None = None
+        self._json: list[str] | None = None
+
+    def handle_starttag(self, tag: str, attrs: list[tuple[str, str | None]]) -> None:
+        a = dict(attrs)
+        if self._lives is None:
+            if tag == "div" and "data-lives" in a:
+                self._lives = self.lives.setdefault(a["data-lives"] or "", {"attrs": a, "slots": {}, "rows": []})
+                self._open = []
+            return
+        slot = a.get("data-slot")
+        if slot is not None:
+            self._lives["slots"][slot] = ""
+        self._open.append(slot)
+        if tag == "tr" and "data-life-record" in a:
+            self._row = []
+            self._lives["rows"].append(self._row)
+        elif tag == "td" and self._row is not None:
+            self._cell = []
+        elif tag == "script" and "data-life-marks" in a:
+            self._json = []
+
+    def handle_endtag(self, tag: str) -> None:
+        if self._lives is None:
+            return
+        if not self._open:  # the lives block's own end
+            self._lives = None
+            return
+        self._open.pop()
+        if tag == "td" and self._cell is not None and self._row is not None:
+            self._row.append("".join(self._cell))
+            self._cell = None
+        elif tag == "tr":
+            self._row = None
+        elif tag == "script" and self._json is not None:
+            self._lives["marks"] = json.loads("".join(self._json))
+            self._json = None
+
+    def handle_data(self, data: str) -> None:
+        if self._lives is None:
+            return
+        if self._json is not None:
+            self._json.append(data)
+        for slot in self._open:
+            if slot is not None:
+                self._lives["slots"][slot] += data
+        if self._cell is not None:
+            self._cell.append(data)
+
+
+def _lives(client, aid: str, headers=None) -> dict[str, dict]:
+    r = client.get(f"/ui/fragments/assets/{aid}/duty", headers=headers or {})
+    assert r.status_code == 200, r.text
+    parsed = _Lives()
+    parsed.feed(r.text)
+    return parsed.lives
+
+
+def test_the_asset_page_shows_a_renewal_mark_and_the_life(client):
+    aid = client.post("/v1/assets", json=asset_body()).json()["id"]
+    r = client.post(f"/v1/assets/{aid}/measurements", json={"measurements": plate_measurements(10, step=100.0)})
+    assert r.status_code == 200, r.text
+    before = _lives(client, aid)["c1"]
+    assert before["attrs"]["data-life"] == "1" and before["slots"]["life"] == "life 1, since creation"
+    assert before["marks"] == [] and before["rows"] == [] and "unit-removed" not in before["slots"]
+    renewal = client.post(f"/v1/assets/{aid}/components/c1/renewals",
+                          json={"cycles": 1050, "kind": "repair", "crack_m": {"mean": 0.01, "sd": 0.0001}})
+    assert renewal.status_code == 201, renewal.text
+    page = client.get(f"/ui/assets/{aid}")
+    assert page.status_code == 200 and f'data-duty-fragment="/ui/fragments/assets/{aid}/duty"' in page.text
+    c1 = _lives(client, aid)["c1"]
+    assert c1["attrs"]["data-life"] == "2" and float(c1["attrs"]["data-life-since"]) == 1050.0
+    assert c1["slots"]["life"] == "life 2, since 1,050 cycles"
+    record = renewal.json()["record"]
+    assert c1["marks"] == [{"record_id": record["record_id"], "kind": "renewal", "cycles": 1050.0, "life": 2,
+                            "label": "repair → life 2",
+                            "tip": "repair at 1,050 cycles: life 2 starts from a crack of 10.000 ± 0.100 mm"}]
+    assert c1["rows"] == [["1,050", "repair → life 2", "2", c1["marks"][0]["tip"]]]  # the marks in words
+    assert "Renewals and reconfigurations (1, marked on the crack chart)" in c1["slots"]["life-records"]
+    assert client.get(f"/v1/assets/{aid}/state").json()["components"][0]["life"] == 2
+
+
+def test_a_revision_shows_on_the_asset_page_as_a_reconfiguration_and_a_removed_unit(client):
+    sid = _system(client, feedwater_train())
+    aid = _bound_asset(client, sid)
+    client.post(f"/v1/assets/{aid}/measurements", json={"measurements": [
+        {"component": cid, "cycles": 100.0 * (i + 1), "value": 0.0102 + 0.0002 * i}
+        for i in range(3) for cid in ("c1", "c2")]})
+    created = {c["id"]: c["n_particles"] for c in client.get(f"/v1/assets/{aid}").json()["components"]}
+    revised = _revise(client, sid, _revised_feedwater())
+    moved = {r["component"]: r for r in revised["reidentified"]}
+    assert moved["c2"]["unit_removed"] and moved["c1"]["n_particles"]["after"] != created["c1"]
+    lives = _lives(client, aid)
+    c1, c2 = lives["c1"], lives["c2"]
+    now = client.get(f"/v1/assets/{aid}").json()["components"][0]["n_particles"]
+    label = f"reconfigured {created['c1']:,} → {now:,} particles"
+    assert [(m["kind"], m["label"], m["cycles"]) for m in c1["marks"]] == [("reconfiguration", label, 300.0)]
+    assert c1["marks"][0]["tip"].startswith("reconfigured at 300 cycles by system revision 2: ")
+    assert c1["slots"]["particles"] == f" · particles {created['c1']:,} at creation → {now:,} now"
+    assert c1["slots"]["life"] == "life 1, since creation" and "unit-removed" not in c1["slots"]
+    assert c2["slots"]["unit-removed"] == "unit removed"
+    assert "removed unit w7; the component keeps its last settings" in c2["slots"]["life"]
+    assert c2["marks"] == [] and c2["slots"]["particles"] == ""  # it keeps its settings: nothing to mark
+
+
+def test_another_tenants_lives_are_not_shown(keyed_client):
+    c = keyed_client
+    aid = c.post("/v1/assets", json=asset_body(), headers=KEY).json()["id"]
+    c.post(f"/v1/assets/{aid}/measurements", json={"measurements": plate_measurements(2)}, headers=KEY)
+    r = c.post(f"/v1/assets/{aid}/components/c1/renewals", headers=KEY,
+               json={"cycles": 500, "kind": "replace", "crack_m": {"mean": 0.01, "sd": 0.0001}, "note": "acme-note"})
+    assert r.status_code == 201, r.text
+    other = c.get(f"/ui/fragments/assets/{aid}/duty", headers=OTHER)
+    assert other.status_code == 404 and "acme-note" not in other.text and "data-lives" not in other.text
+    shell = c.get(f"/ui/assets/{aid}")
+    assert shell.status_code == 200 and "acme-note" not in shell.text and "data-lives" not in shell.text
+    mine = _lives(c, aid, KEY)["c1"]
+    assert mine["marks"][0]["label"] == "replace → life 2" and mine["marks"][0]["tip"].endswith("(acme-note)")
