@@ -151,6 +151,151 @@ def test_a_system_too_large_to_draw_gets_a_summary_and_its_rows_select_their_det
     assert console_errors(browser) == []
 
 
+def _revision_shown(driver, revision: int) -> None:
+    wait_for(driver, f"document.querySelector('#system[data-revision=\"{revision}\"] svg.fram')",
+             message=f"revision {revision}'s drawing")
+
+
+def _drawn(driver) -> dict[str, Any]:
+    """The drawing's units and couplings with their change marks, and the tags shown in the hexagons."""
+    return driver.execute_script("""
+        const mark = e => e.getAttribute('data-change') || '';
+        return {
+          units: Object.fromEntries([...document.querySelectorAll('svg.fram g.unit')]
+            .map(g => [g.dataset.unitId, mark(g)])),
+          couplings: Object.fromEntries([...document.querySelectorAll('svg.fram path.coupling')]
+            .map(p => [p.dataset.coupling, mark(p)])),
+          tags: Object.fromEntries([...document.querySelectorAll('svg.fram g.unit g.change-tag')]
+            .map(t => [t.closest('g.unit').dataset.unitId, t.textContent])),
+        };""")
+
+
+def test_the_revision_picker_shows_each_revision_and_marks_what_changed(browser, live_server, seeded):
+    """A revision that adds a unit (w9, fed by w4) and removes a coupling (w7 → w5: w5 takes no
+    precondition any more): the picker goes back to revision 1 and forward to 2, by mouse and keyboard."""
+    from selenium.webdriver.common.keys import Keys
+    from selenium.webdriver.support.ui import Select
+
+    body = feedwater_train()
+    sid = live_server.post("/v1/systems", body)["id"]
+    next(u for u in body["units"] if u["id"] == "w5")["precondition"] = []
+    body["units"].append({"id": "w9", "name": "Feed pump lubrication", "input": ["pump vibration"],
+                          "output": ["lube oil pressure"]})
+    status, revised = live_server.request("PUT", f"/v1/systems/{sid}", body)
+    assert status == 200 and revised["revision"] == 2, revised
+    assert [e["source"] + "->" + e["target"] for e in revised["changes"]["couplings"]["removed"]] == ["w7->w5"]
+
+    load(browser, f"{live_server.url}/ui/systems/{sid}")
+    _revision_shown(browser, 2)
+    picker = Select(browser.find_element("id", "revision"))
+    assert [o.get_attribute("value") for o in picker.options] == ["2", "1"]
+    assert picker.first_selected_option.get_attribute("value") == "2"
+    label = browser.find_element("css selector", 'label[for="revision"]').text
+    assert label == "Revision"
+    now = _drawn(browser)
+    assert now["units"]["w9"] == "added" and now["tags"]["w9"] == "+ added" and now["units"]["w5"] == "edited"
+    assert now["couplings"]["w4->w9"] == "added" and "w7->w5" not in now["couplings"]
+    name = browser.find_element("css selector", 'svg.fram g.unit[data-unit-id="w9"]').get_attribute("aria-label")
+    assert name.endswith("; added in revision 2"), name
+    removed = browser.execute_script("return [...document.querySelectorAll('#couplings-changed "
+                                     "tr[data-coupling-change=\"removed\"]')].map(r => r.cells[1].textContent)")
+    assert removed == ["w7 → w5"]
+    legend = browser.find_element("id", "change-legend").text
+    assert "+ added added in revision 2" in legend and "~ edited edited in revision 2" in legend
+    screenshot(browser, "system-revision-2")
+
+    picker.select_by_value("1")  # back to revision 1 with the mouse
+    browser.find_element("css selector", '#revision-picker button[type="submit"]').click()
+    _revision_shown(browser, 1)
+    assert browser.current_url.endswith(f"/ui/systems/{sid}?revision=1")
+    assert browser.title == "feed-water train, revision 1 · Resonance"
+    before = _drawn(browser)
+    assert sorted(before["units"]) == sorted(u["id"] for u in feedwater_train()["units"])  # no w9
+    assert before["couplings"]["w7->w5"] == "removed-next", "the coupling revision 2 removes is marked"
+    assert not [u for u, m in before["units"].items() if m], "no unit is added, edited or removed by revision 2"
+    assert browser.execute_script("return document.getElementById('revision-changes')") is None
+    assert "removed in revision 2" in browser.find_element("id", "change-legend").text
+    screenshot(browser, "system-revision-1")
+
+    field = browser.find_element("id", "revision")  # and forward to revision 2 with the keyboard
+    field.send_keys(Keys.HOME)  # the newest first
+    field.send_keys(Keys.TAB)
+    browser.switch_to.active_element.send_keys(Keys.ENTER)
+    _revision_shown(browser, 2)
+    again = _drawn(browser)
+    assert again["units"]["w9"] == "added" and "w7->w5" not in again["couplings"]
+    assert console_errors(browser) == []
+
+
+def test_with_keys_the_revision_picker_fetches_the_revision_with_the_tabs_key(browser, keyed_server):
+    body = feedwater_train()
+    sid = keyed_server.post("/v1/systems", body, key="k-acme")["id"]
+    body["units"] = [u for u in body["units"] if u["id"] != "w7"]
+    status, _ = keyed_server.request("PUT", f"/v1/systems/{sid}", body, key="k-acme")
+    assert status == 200
+    use_key(browser, keyed_server, "k-acme")
+    load(browser, f"{keyed_server.url}/ui/systems/{sid}?revision=1")
+    _revision_shown(browser, 1)
+    assert "w7" in _drawn(browser)["units"] and _drawn(browser)["units"]["w7"] == "removed-next"
+    browser.find_element("css selector", '#revision-picker option[value="2"]').click()
+    browser.find_element("css selector", '#revision-picker button[type="submit"]').click()
+    _revision_shown(browser, 2)
+    assert "w7" not in _drawn(browser)["units"]
+    assert console_errors(browser) == []
+    use_key(browser, keyed_server, None)
+
+
+def test_the_asset_page_marks_renewals_and_reconfigurations_on_the_crack_chart(browser, live_server, seeded):
+    """A rotor bound to f4 of a turbine, beside a casing on f2: a revision that makes f2 more variable moves
+    particles from the rotor to the casing; then the rotor is repaired at 27,000 cycles."""
+    turbine = live_server.post("/v1/systems", steam_turbine())["id"]
+    asset = rotor_asset(turbine, "renewed rotor")
+    asset["components"].append({**asset["components"][0], "id": "casing", "unit_id": "f2"})
+    aid = live_server.post("/v1/assets", asset)["id"]
+    try:
+        post_readings(live_server, aid, READINGS)
+        body = steam_turbine()
+        f2 = next(u for u in body["units"] if u["id"] == "f2")
+        f2["variability"] = {"timing": [0.1, 0.2, 0.3, 0.4], "precision": [0.1, 0.2, 0.3, 0.4]}
+        status, revised = live_server.request("PUT", f"/v1/systems/{turbine}", body)
+        assert status == 200, revised
+        live_server.post(f"/v1/assets/{aid}/components/rotor/renewals",
+                         {"cycles": 27000, "kind": "repair", "crack_m": {"mean": 0.0125, "sd": 0.0002}})
+        post_readings(live_server, aid, [(30000, 0.01262), (35000, 0.01281)])
+        records = live_server.request("GET", f"/v1/assets/{aid}/components/rotor/life-records")[1]["items"]
+        assert [r["kind"] for r in records] == ["reconfiguration", "renewal"]
+        load(browser, f"{live_server.url}/ui/assets/{aid}")
+        chart = "document.querySelector('[data-chart=\"crack\"]')"
+        wait_for(browser, f"{chart} && {chart}.querySelector('[data-series=\"renewal\"]')", message="the renewal mark")
+        marks = browser.execute_script(f"""
+            return [...{chart}.querySelectorAll('line.life-mark')].map(l => [l.dataset.series, +l.dataset.x,
+              l.querySelector('title').textContent]);""")
+        n = records[0]["n_particles"]
+        assert marks[0][:2] == ["reconfiguration", 25000.0] and marks[1][:2] == ["renewal", 27000.0]
+        assert marks[1][2].startswith("repair at 27,000 cycles: life 2 starts from a crack of 12.500 ± 0.200 mm")
+        labels = browser.execute_script(
+            f"return [...{chart}.querySelectorAll('text[data-label-of]')].map(t => t.textContent)")
+        moved = f"reconfigured {n['before']:,.0f} → {n['after']:,.0f} particles"
+        assert sorted(labels) == sorted(["repair → life 2", moved])
+        critical = browser.execute_script(f"return {chart}.querySelector('[data-series=\"critical-length\"]').tagName")
+        assert critical == "line"  # the critical length stays a horizontal line of its own
+        alt = browser.execute_script(f"return {chart}.getAttribute('aria-label')")
+        assert "repair → life 2 at 27,000 cycles" in alt and "Renewals and reconfigurations" in alt, alt
+        mean = browser.execute_script(
+            f"return {chart}.querySelector('[data-series=\"posterior-mean\"]').getAttribute('d')")
+        assert mean.count("M") == 2, "each life's posterior is drawn on its own"
+        life = browser.find_element("css selector", 'section[data-component="rotor"] [data-slot="life"]').text
+        assert life == "life 2, since 27,000 cycles"
+        settings = browser.find_element("css selector", 'section[data-component="rotor"] [data-slot="settings"]').text
+        assert f"particles {n['before']:,.0f} at creation → {n['after']:,.0f} now" in settings, settings
+        rows = "document.querySelectorAll('[data-component=\"rotor\"] [data-table=\"life-records\"] tbody tr').length"
+        assert browser.execute_script(f"return {rows}") == 2
+        screenshot(browser, "asset-lives")
+        assert console_errors(browser) == []
+    finally:
+        _delete_assets(browser, live_server, [aid])
+
+
 def _series(driver) -> dict[str, Any]:
     return driver.execute_script("""
         const q = s => document.querySelector(s);
