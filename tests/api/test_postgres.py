@@ -234,3 +234,32 @@ def test_requests_waiting_for_the_group_commit_hold_no_connection(monkeypatch: p
         assert statuses == [200] * 24, statuses
         assert all(c.get(f"/v1/assets/{aid}/measurements").json()["total"] == 9 for aid in assets)
     clear_caches()
+
+
+def test_revisions_rebinding_and_renewals_on_postgres(pg_client: TestClient):
+    """SPEC §8 on PostgreSQL: a revision reconfigures bound components in its transaction (row locks
+    rather than the SQLite write turn), a rebinding and a renewal go through the write unit, and a
+    replay gives the same state."""
+    from tests.factories import plate_model, without_tank_coupling
+
+    c = pg_client
+    sid = c.post("/v1/systems", json=steam_turbine()).json()["id"]
+    comps = [{"id": cid, "unit_id": unit, "model": plate_model(), "estimator": {"method": "coupling_aware"}}
+             for cid, unit in (("rotor", "f4"), ("tank", "f11"))]
+    aid = c.post("/v1/assets", json={"name": "t", "system_id": sid, "particle_budget": 2000, "seed": 1,
+                                     "components": comps}).json()["id"]
+    ms = [{**m, "component": cid} for cid in ("rotor", "tank") for m in plate_measurements(5)]
+    assert c.post(f"/v1/assets/{aid}/measurements", json={"measurements": ms}).status_code == 200
+    revised = c.put(f"/v1/systems/{sid}", json=without_tank_coupling())
+    assert revised.status_code == 200, revised.text
+    assert {p["component"] for p in revised.json()["reidentified"]} == {"rotor", "tank"}
+    assert c.get(f"/v1/assets/{aid}/components/tank/life-records").json()["total"] == 1
+    assert c.patch(f"/v1/assets/{aid}/components/tank", json={"unit_id": "f7"}).status_code == 200
+    renewal = {"cycles": 600.0, "kind": "repair", "crack_m": {"mean": 0.01, "sd": 0.0001}}
+    assert c.post(f"/v1/assets/{aid}/components/rotor/renewals", json=renewal).status_code == 201
+    state = c.get(f"/v1/assets/{aid}/state").json()
+    assert {b["id"]: b["life"] for b in state["components"]} == {"rotor": 2, "tank": 1}
+    clear_caches()
+    assert c.get(f"/v1/assets/{aid}/state").json() == state
+    assert c.post(f"/v1/assets/{aid}/replay").status_code == 200
+    assert c.get(f"/v1/assets/{aid}/state").json() == state
