@@ -196,3 +196,15 @@ def without_tank() -> dict:
         if u["id"] == "f9":
             u["input"] = ["makeup oil"]
     return revised
+
+
+def turbine_components() -> list[dict[str, Any]]:
+    """Three coupling-aware plate components bound to steam-turbine units: the rotor (f4), the oil tank (f11,
+    its own σ_u 0.2) and one with an explicit count (f1, 321 particles)."""
+    return [
+        {"id": "rotor", "unit_id": "f4", "model": plate_model(), "estimator": {"method": "coupling_aware"}},
+        {"id": "tank", "unit_id": "f11", "model": plate_model(),
+         "estimator": {"method": "coupling_aware", "disturbance_scale": 0.2}},
+        {"id": "pinned", "unit_id": "f1", "model": plate_model(),
+         "estimator": {"method": "coupling_aware", "n_particles": 321}},
+    ]

@@ -6,11 +6,14 @@ module can be read, moved or deleted without breaking another.
 
 from __future__ import annotations
 
+import io
+import json
 import socket
 import threading
 import time
 from typing import Any
 
+import httpx
 from sqlalchemy import create_engine, text
 
 from app.config import get_settings
@@ -146,3 +149,31 @@ def from_fleet_component(cid: str, name: str, **model_extra: Any) -> dict[str, A
     model["prior"] = {"from_fleet": name, "crack_m": {"mean": 0.01, "sd": 0.0}}
     model.update(model_extra)
     return {"id": cid, "model": model, "estimator": {"method": "pf", "n_particles": 100}}
+
+
+class MockService:
+    """An ``httpx.MockTransport`` handler for CLI tests: records every request and answers in turn (the last
+    answer repeats), each answer a body or a function of the request."""
+
+    def __init__(self, *answers: tuple[int, object]) -> None:
+        self.answers, self.requests = list(answers), []
+
+    def __call__(self, request: httpx.Request) -> httpx.Response:
+        self.requests.append(request)
+        status, body = self.answers.pop(0) if len(self.answers) > 1 else self.answers[0]
+        if callable(body):
+            body = body(request)
+        kind = "application/problem+json" if status >= 400 else "application/json"
+        return httpx.Response(status, json=body, headers={"Content-Type": kind})
+
+    def bodies(self) -> list[object]:
+        return [json.loads(r.content) for r in self.requests]
+
+
+def run_cli(argv: list[str], service: MockService) -> tuple[int, str, str]:
+    """``resonance argv`` against ``service``: (exit code, stdout, stderr)."""
+    from app.cli import main
+
+    out, err = io.StringIO(), io.StringIO()
+    code = main(argv, transport=httpx.MockTransport(service), stdout=out, stderr=err)
+    return code, out.getvalue(), err.getvalue()

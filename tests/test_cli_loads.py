@@ -12,6 +12,7 @@ import httpx
 import pytest
 
 from app.cli import main
+from tests.helpers import MockService, run_cli
 
 
 def _summary(mean: float, sd: float) -> dict:
@@ -33,30 +34,6 @@ def _applied(applied: int, duplicates: int = 0, replayed: list[str] | None = Non
     return {"applied": applied, "duplicates": duplicates, "replayed": replayed or [], "state": STATE}
 
 
-class Service:
-    """A MockTransport handler: records every request and answers from a function of it, or in turn."""
-
-    def __init__(self, *answers: tuple[int, object]) -> None:
-        self.answers, self.requests = list(answers), []
-
-    def __call__(self, request: httpx.Request) -> httpx.Response:
-        self.requests.append(request)
-        status, body = self.answers.pop(0) if len(self.answers) > 1 else self.answers[0]
-        if callable(body):
-            body = body(request)
-        kind = "application/problem+json" if status >= 400 else "application/json"
-        return httpx.Response(status, json=body, headers={"Content-Type": kind})
-
-    def bodies(self) -> list[object]:
-        return [json.loads(r.content) for r in self.requests]
-
-
-def _run(argv: list[str], service: Service) -> tuple[int, str, str]:
-    out, err = io.StringIO(), io.StringIO()
-    code = main(argv, transport=httpx.MockTransport(service), stdout=out, stderr=err)
-    return code, out.getvalue(), err.getvalue()
-
-
 def _csv(tmp_path: Path, text: str, name: str = "loads.csv") -> Path:
     path = tmp_path / name
     path.write_text(text)
@@ -72,8 +49,8 @@ def test_push_sends_the_rows_as_load_records_in_batches_and_sums_the_answers(tmp
                           "\n"
                           "c1, 26000, delta_p_n, 13200, ,\n"
                           "c1,30000,delta_sigma_mpa,80.5,,hist-q5\n")
-    service = Service((200, _applied(2, replayed=["c1"])), (200, _applied(0, duplicates=1, replayed=["c1"])))
-    code, out, err = _run(["loads", "push", "A", str(path), "--batch-size", "2"], service)
+    service = MockService((200, _applied(2, replayed=["c1"])), (200, _applied(0, duplicates=1, replayed=["c1"])))
+    code, out, err = run_cli(["loads", "push", "A", str(path), "--batch-size", "2"], service)
     assert (code, err) == (0, "")
     assert [(r.method, r.url.path) for r in service.requests] == [("POST", "/v1/assets/A/loads")] * 2
     assert service.bodies() == [
@@ -86,8 +63,8 @@ def test_push_sends_the_rows_as_load_records_in_batches_and_sums_the_answers(tmp
 
 def test_push_takes_one_column_per_kind_and_prints_json(tmp_path: Path) -> None:
     path = _csv(tmp_path, "component,cycles,delta_sigma_mpa,delta_p_n\nc1,100,80,\nc1,200,,13200\n")
-    service = Service((200, _applied(2)))
-    code, out, _ = _run(["loads", "push", "A", str(path), "--json"], service)
+    service = MockService((200, _applied(2)))
+    code, out, _ = run_cli(["loads", "push", "A", str(path), "--json"], service)
     assert code == 0
     assert [r["load"] for r in service.bodies()[0]["loads"]] == [{"delta_sigma_mpa": 80.0}, {"delta_p_n": 13200.0}]
     assert json.loads(out) == {"asset_id": "A", "rows": 2, "batches": 1, "applied": 2, "duplicates": 0,
@@ -97,11 +74,11 @@ def test_push_takes_one_column_per_kind_and_prints_json(tmp_path: Path) -> None:
 def test_push_sends_batches_of_at_most_5000(tmp_path: Path) -> None:
     rows = "".join(f"c1,{k},delta_sigma_mpa,80\n" for k in range(1, 5003))
     path = _csv(tmp_path, "component,cycles,kind,value\n" + rows)
-    service = Service((200, _applied(5000)), (200, _applied(2)))
-    code, out, _ = _run(["loads", "push", "A", str(path)], service)
+    service = MockService((200, _applied(5000)), (200, _applied(2)))
+    code, out, _ = run_cli(["loads", "push", "A", str(path)], service)
     assert code == 0 and out.startswith("5002 applied, 0 duplicates; replayed: none")
     assert [len(b["loads"]) for b in service.bodies()] == [5000, 2]
-    code, _, err = _run(["loads", "push", "A", str(path), "--batch-size", "5001"], Service((200, {})))
+    code, _, err = run_cli(["loads", "push", "A", str(path), "--batch-size", "5001"], MockService((200, {})))
     assert code == 2 and "--batch-size must be between 1 and 5000" in err
 
 
@@ -130,22 +107,22 @@ def test_push_sends_batches_of_at_most_5000(tmp_path: Path) -> None:
 ])
 def test_a_bad_file_names_its_line_and_sends_nothing(tmp_path: Path, text: str, message: str) -> None:
     path = _csv(tmp_path, text)
-    service = Service((200, _applied(1)))
-    code, out, err = _run(["loads", "push", "A", str(path)], service)
+    service = MockService((200, _applied(1)))
+    code, out, err = run_cli(["loads", "push", "A", str(path)], service)
     assert (code, out, service.requests) == (2, "", [])
     assert message in err and str(path) in err
 
 
 def test_a_missing_file_is_a_usage_error(tmp_path: Path) -> None:
-    code, _, err = _run(["loads", "push", "A", str(tmp_path / "absent.csv")], Service((200, {})))
+    code, _, err = run_cli(["loads", "push", "A", str(tmp_path / "absent.csv")], MockService((200, {})))
     assert code == 2 and "cannot read" in err
 
 
 def test_a_refused_batch_is_printed_as_the_problem_with_the_line_at_fault(tmp_path: Path) -> None:
     path = _csv(tmp_path, "component,cycles,kind,value\nc1,100,delta_sigma_mpa,80\nc1,200,delta_sigma_mpa,80\n"
                           "c1,300,delta_sigma_mpa,80\nc1,400,delta_p_n,13200\n")
-    service = Service((200, _applied(2)), (422, PROBLEM_422))
-    code, out, err = _run(["loads", "push", "A", str(path), "--batch-size", "2"], service)
+    service = MockService((200, _applied(2)), (422, PROBLEM_422))
+    code, out, err = run_cli(["loads", "push", "A", str(path), "--batch-size", "2"], service)
     assert (code, out) == (3, "") and len(service.requests) == 2
     lines = err.splitlines()
     assert lines[0] == "HTTP 422: Unprocessable Content"
@@ -159,12 +136,12 @@ def test_a_conflict_names_the_batch_and_a_server_error_exits_4(tmp_path: Path) -
     path = _csv(tmp_path, "component,cycles,kind,value\nc1,100,delta_sigma_mpa,80\nc1,200,delta_sigma_mpa,80\n")
     conflict = {"type": "urn:resonance:problem:conflict", "title": "Conflict", "status": 409,
                 "detail": "component 'c1' has a load record at 200 cycles already; PATCH or DELETE it to change it"}
-    code, _, err = _run(["loads", "push", "A", str(path)], Service((409, conflict)))
+    code, _, err = run_cli(["loads", "push", "A", str(path)], MockService((409, conflict)))
     assert code == 3 and "HTTP 409: Conflict" in err and "at 200 cycles already" in err
     assert f"(in the batch of lines 2-3 of {path})" in err and "nothing of that batch was stored." in err
     busy = {"title": "Service Unavailable", "status": 503, "detail": "database unavailable"}
-    service = Service((503, busy))
-    code, _, err = _run(["loads", "push", "A", str(path)], service)
+    service = MockService((503, busy))
+    code, _, err = run_cli(["loads", "push", "A", str(path)], service)
     assert code == 4 and "database unavailable" in err
     assert len(service.requests) == 1  # records without ids: a 503 is not retried
 
@@ -195,8 +172,8 @@ def test_list_shows_the_records_and_passes_the_component() -> None:
                       {"record_id": 9, "id": None, "component": "rotor", "cycles": 26000.0,
                        "load": {"delta_sigma_mpa": 82.5}, "stress_ratio": None,
                        "received_at": "2026-12-01T10:00:01Z"}], "total": 2}
-    service = Service((200, page))
-    code, out, err = _run(["loads", "list", "A", "--component", "rotor"], service)
+    service = MockService((200, page))
+    code, out, err = run_cli(["loads", "list", "A", "--component", "rotor"], service)
     assert (code, err) == (0, "")
     (req,) = service.requests
     assert (req.method, req.url.path, dict(req.url.params)) == (
@@ -206,22 +183,22 @@ def test_list_shows_the_records_and_passes_the_component() -> None:
     assert [c.strip() for c in row.strip("│ ").split("│")] == ["7", "rotor", "20,000", "ΔP 13,200 N", "0.1",
                                                                 "hist-q3", "2026-12-01T10:00:00+00:00"]
     assert any("Δσ 82.5 MPa" in line and "26,000" in line for line in out.splitlines())
-    code, out, _ = _run(["loads", "list", "A", "--json"], Service((200, page)))
+    code, out, _ = run_cli(["loads", "list", "A", "--json"], MockService((200, page)))
     assert code == 0 and json.loads(out)["items"][0]["record_id"] == 7
 
 
 def test_delete_removes_the_record_and_says_what_was_replayed() -> None:
-    service = Service((200, _applied(1, replayed=["c1"])))
-    code, out, _ = _run(["loads", "delete", "A", "7"], service)
+    service = MockService((200, _applied(1, replayed=["c1"])))
+    code, out, _ = run_cli(["loads", "delete", "A", "7"], service)
     assert code == 0
     (req,) = service.requests
     assert (req.method, req.url.path) == ("DELETE", "/v1/assets/A/loads/7")
     assert out.splitlines() == ["deleted load record 7 of asset A; replayed: c1",
                                 "clock (as_of_cycles): c1 26,000 cycles"]
-    code, out, _ = _run(["loads", "delete", "A", "7"], Service((200, _applied(1))))
+    code, out, _ = run_cli(["loads", "delete", "A", "7"], MockService((200, _applied(1))))
     assert "no component replayed" in out
     missing = {"title": "Not Found", "status": 404, "detail": "asset 'A' has no load record 7"}
-    code, out, err = _run(["loads", "delete", "A", "7"], Service((404, missing)))
+    code, out, err = run_cli(["loads", "delete", "A", "7"], MockService((404, missing)))
     assert (code, out) == (3, "") and "has no load record 7" in err
 
 
@@ -255,8 +232,8 @@ def _table_row(out: str, name: str) -> list[str]:
 
 
 def test_rul_shows_the_clock_and_the_duty_it_assumed() -> None:
-    service = Service((200, _rul(LATEST, None)))
-    code, out, err = _run(["rul", "A"], service)
+    service = MockService((200, _rul(LATEST, None)))
+    code, out, err = run_cli(["rul", "A"], service)
     assert (code, err) == (0, "")
     (req,) = service.requests
     assert (req.method, req.url.path) == ("GET", "/v1/assets/A/rul") and "quantiles" not in req.url.params
@@ -269,10 +246,10 @@ def test_rul_shows_the_clock_and_the_duty_it_assumed() -> None:
 def test_rul_names_each_components_duty_when_they_differ_and_one_line_when_not() -> None:
     body = _rul(LATEST, None, components=("c1", "c2"))
     body["components"][1]["assumed_duty"] = [{"cycles": None, "load": {"delta_sigma_mpa": 90.0}, "spectrum": None}]
-    code, out, _ = _run(["rul", "A"], Service((200, body)))
+    code, out, _ = run_cli(["rul", "A"], MockService((200, body)))
     assert code == 0 and out.splitlines()[-2:] == ["assumed duty of c1: until failure at ΔP 13,200 N",
                                                    "assumed duty of c2: until failure at Δσ 90 MPa"]
-    code, out, _ = _run(["rul", "A"], Service((200, _rul(LATEST, None, components=("c1", "c2")))))
+    code, out, _ = run_cli(["rul", "A"], MockService((200, _rul(LATEST, None, components=("c1", "c2")))))
     assert out.splitlines()[-1] == "assumed duty (every component): until failure at ΔP 13,200 N"
 
 
@@ -281,7 +258,7 @@ def test_rul_of_a_service_without_a_clock_shows_cycles_now_and_no_duty() -> None
     for block in (body["components"][0], body["system"]):
         del block["as_of_cycles"], block["assumed_duty"]
         block["cycles_now"] = 1000.0
-    code, out, _ = _run(["rul", "A"], Service((200, body)))
+    code, out, _ = run_cli(["rul", "A"], MockService((200, body)))
     assert code == 0 and _table_row(out, "rotor")[1] == "1,000" and "assumed duty" not in out
 
 
@@ -291,8 +268,8 @@ def test_rul_duty_posts_a_forecast_and_prints_the_table_with_the_duty(tmp_path: 
               {"spectrum": [{"share": 0.8, "load": {"delta_p_n": 12000}},
                             {"share": 0.2, "load": {"delta_p_n": 15000}}]}]
     duty.write_text(json.dumps(blocks))
-    service = Service((200, _rul(PLANNED, PLANNED)))
-    code, out, err = _run(["rul", "A", "--duty", str(duty), "--horizon", "50000", "--mode", "stochastic",
+    service = MockService((200, _rul(PLANNED, PLANNED)))
+    code, out, err = run_cli(["rul", "A", "--duty", str(duty), "--horizon", "50000", "--mode", "stochastic",
                            "--component", "rotor", "--quantiles", "0.05,0.5,0.95"], service)
     assert (code, err) == (0, "")
     (req,) = service.requests
@@ -308,12 +285,12 @@ def test_rul_duty_reads_a_forecast_body_and_options_given_win(tmp_path: Path) ->
     duty = tmp_path / "forecast.json"
     duty.write_text(json.dumps({"future_duty": [{"load": {"delta_p_n": 12000}}], "quantiles": [0.5],
                                 "mode": "stochastic"}))
-    service = Service((200, _rul(LATEST, LATEST)))
-    assert _run(["rul", "A", "--duty", str(duty)], service)[0] == 0
+    service = MockService((200, _rul(LATEST, LATEST)))
+    assert run_cli(["rul", "A", "--duty", str(duty)], service)[0] == 0
     assert service.bodies() == [{"future_duty": [{"load": {"delta_p_n": 12000}}], "quantiles": [0.5],
                                  "mode": "stochastic"}]
-    service = Service((200, _rul(LATEST, LATEST)))
-    code, out, _ = _run(["rul", "A", "--duty", str(duty), "--quantiles", "0.1,0.9", "--mode", "quadrature",
+    service = MockService((200, _rul(LATEST, LATEST)))
+    code, out, _ = run_cli(["rul", "A", "--duty", str(duty), "--quantiles", "0.1,0.9", "--mode", "quadrature",
                          "--json"], service)
     assert code == 0 and json.loads(out)["system"]["assumed_duty"] == LATEST
     assert service.bodies() == [{"future_duty": [{"load": {"delta_p_n": 12000}}], "quantiles": [0.1, 0.9],
@@ -322,7 +299,7 @@ def test_rul_duty_reads_a_forecast_body_and_options_given_win(tmp_path: Path) ->
 
 def test_a_long_duty_is_shortened_in_the_table_not_in_json() -> None:
     many = [{"cycles": 1000.0 * (k + 1), "load": {"delta_p_n": 13200.0}, "spectrum": None} for k in range(6)]
-    code, out, _ = _run(["rul", "A"], Service((200, _rul(many, None))))
+    code, out, _ = run_cli(["rul", "A"], MockService((200, _rul(many, None))))
     assert code == 0 and out.splitlines()[-1].endswith(", then … (6 blocks in all; --json shows them)")
     assert out.splitlines()[-1].count("cycles at") == 4
 
@@ -337,10 +314,10 @@ def test_a_long_duty_is_shortened_in_the_table_not_in_json() -> None:
 def test_a_bad_duty_file_is_a_usage_error(tmp_path: Path, content: str, message: str) -> None:
     duty = tmp_path / "duty.json"
     duty.write_text(content)
-    service = Service((200, {}))
-    code, out, err = _run(["rul", "A", "--duty", str(duty)], service)
+    service = MockService((200, {}))
+    code, out, err = run_cli(["rul", "A", "--duty", str(duty)], service)
     assert (code, out, service.requests) == (2, "", []) and message in err
-    code, _, err = _run(["rul", "A", "--duty", str(tmp_path / "absent.json")], service)
+    code, _, err = run_cli(["rul", "A", "--duty", str(tmp_path / "absent.json")], service)
     assert code == 2 and "cannot read" in err
 
 
@@ -351,10 +328,10 @@ def test_a_duty_the_service_refuses_is_printed_as_the_problem(tmp_path: Path) ->
            "delta_sigma_mpa")
     problem = {"type": "urn:resonance:problem:validation-error", "title": "Unprocessable Content", "status": 422,
                "detail": msg, "errors": [{"loc": ["body", "future_duty"], "msg": msg}]}
-    code, out, err = _run(["rul", "A", "--duty", str(duty)], Service((422, problem)))
+    code, out, err = run_cli(["rul", "A", "--duty", str(duty)], MockService((422, problem)))
     assert (code, out) == (3, "")
     assert err.splitlines() == ["HTTP 422: Unprocessable Content", msg, f"  body.future_duty: {msg}"]
-    code, _, err = _run(["rul", "A", "--duty", str(duty), "--quantiles", "half"], Service((200, {})))
+    code, _, err = run_cli(["rul", "A", "--duty", str(duty), "--quantiles", "half"], MockService((200, {})))
     assert code == 2 and "--quantiles: 'half' is not a comma-separated list of numbers" in err
 
 

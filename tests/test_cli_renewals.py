@@ -4,14 +4,13 @@ commands against a live service: tests/client/test_cli_live.py."""
 
 from __future__ import annotations
 
-import io
 import json
 from typing import Any
 
-import httpx
 import pytest
 
 from app.cli import main
+from tests.helpers import MockService, run_cli
 
 
 def _summary(mean: float, sd: float) -> dict:
@@ -44,30 +43,11 @@ PROBLEM_409 = {"type": "urn:resonance:problem:conflict", "title": "Conflict", "s
                "errors": [{"loc": ["body", "cycles"], "msg": "not after the last reading at 1000"}]}
 
 
-class Service:
-    """A MockTransport handler: records every request and answers in turn (the last answer repeats)."""
-
-    def __init__(self, *answers: tuple[int, object]) -> None:
-        self.answers, self.requests = list(answers), []
-
-    def __call__(self, request: httpx.Request) -> httpx.Response:
-        self.requests.append(request)
-        status, body = self.answers.pop(0) if len(self.answers) > 1 else self.answers[0]
-        kind = "application/problem+json" if status >= 400 else "application/json"
-        return httpx.Response(status, json=body, headers={"Content-Type": kind})
-
-
-def _run(argv: list[str], service: Service) -> tuple[int, str, str]:
-    out, err = io.StringIO(), io.StringIO()
-    code = main(argv, transport=httpx.MockTransport(service), stdout=out, stderr=err)
-    return code, out.getvalue(), err.getvalue()
-
-
 # --- renew ---------------------------------------------------------------------------------------------
 
 def test_renew_sends_the_crack_in_metres_and_prints_the_record_and_the_new_life() -> None:
-    service = Service((201, {"record": _renewal(), "duplicate": False, "state": _state()}))
-    code, out, err = _run(["renew", "A", "c1", "--kind", "repair", "--cycles", "1050", "--crack-mm", "1.0",
+    service = MockService((201, {"record": _renewal(), "duplicate": False, "state": _state()}))
+    code, out, err = run_cli(["renew", "A", "c1", "--kind", "repair", "--cycles", "1050", "--crack-mm", "1.0",
                            "--crack-sd-mm", "0.1", "--note", "weld repair"], service)
     assert (code, err) == (0, "")
     (req,) = service.requests
@@ -83,8 +63,8 @@ def test_renew_sends_the_crack_in_metres_and_prints_the_record_and_the_new_life(
 
 def test_renew_without_sd_or_note_sends_neither() -> None:
     record = {**_renewal(kind="replace", note=None), "crack_m": {"mean": 0.0005, "sd": 0.0}}
-    service = Service((201, {"record": record, "duplicate": False, "state": _state()}))
-    code, out, _ = _run(["renew", "A", "c1", "--kind", "replace", "--cycles", "1050", "--crack-mm", "0.5"], service)
+    service = MockService((201, {"record": record, "duplicate": False, "state": _state()}))
+    code, out, _ = run_cli(["renew", "A", "c1", "--kind", "replace", "--cycles", "1050", "--crack-mm", "0.5"], service)
     assert code == 0
     assert json.loads(service.requests[0].content) == {"cycles": 1050.0, "kind": "replace",
                                                        "crack_m": {"mean": 0.0005}}
@@ -92,19 +72,19 @@ def test_renew_without_sd_or_note_sends_neither() -> None:
 
 
 def test_renew_again_says_it_was_stored_already() -> None:
-    service = Service((200, {"record": _renewal(), "duplicate": True, "state": _state()}))
-    code, out, _ = _run(["renew", "A", "c1", "--kind", "repair", "--cycles", "1050", "--crack-mm", "1",
+    service = MockService((200, {"record": _renewal(), "duplicate": True, "state": _state()}))
+    code, out, _ = run_cli(["renew", "A", "c1", "--kind", "repair", "--cycles", "1050", "--crack-mm", "1",
                          "--crack-sd-mm", "0.1", "--note", "weld repair"], service)
     assert code == 0 and out.splitlines()[0] == ("already stored, nothing changed: renewal 12 of c1 at 1,050 cycles "
                                                  "(repair): crack 1 mm (sd 0.1 mm); note: weld repair")
-    code, out, _ = _run(["renew", "A", "c1", "--kind", "repair", "--cycles", "1050", "--crack-mm", "1", "--json"],
+    code, out, _ = run_cli(["renew", "A", "c1", "--kind", "repair", "--cycles", "1050", "--crack-mm", "1", "--json"],
                         service)
     assert code == 0 and json.loads(out)["duplicate"] is True and json.loads(out)["record"]["record_id"] == 12
 
 
 def test_a_refused_renewal_prints_the_problem_and_exits_3() -> None:
-    service = Service((409, PROBLEM_409))
-    code, out, err = _run(["renew", "A", "c1", "--kind", "repair", "--cycles", "900", "--crack-mm", "1"], service)
+    service = MockService((409, PROBLEM_409))
+    code, out, err = run_cli(["renew", "A", "c1", "--kind", "repair", "--cycles", "900", "--crack-mm", "1"], service)
     assert (code, out) == (3, "")
     assert "HTTP 409: Conflict" in err and "a renewal must come after its last reading" in err
     assert "body.cycles: not after the last reading at 1000" in err
@@ -116,8 +96,8 @@ def test_a_refused_renewal_prints_the_problem_and_exits_3() -> None:
     (["--crack-mm", "1", "--cycles", "nan"], "--cycles must be a finite number"),
 ])
 def test_renew_refuses_a_bad_crack_locally(extra: list[str], message: str) -> None:
-    service = Service((201, {}))
-    code, _, err = _run(["renew", "A", "c1", "--kind", "repair", "--cycles", "1050", *extra], service)
+    service = MockService((201, {}))
+    code, _, err = run_cli(["renew", "A", "c1", "--kind", "repair", "--cycles", "1050", *extra], service)
     assert code == 2 and message in err and service.requests == []
 
 
@@ -134,30 +114,30 @@ def test_renew_usage_errors_exit_2(capsys: pytest.CaptureFixture[str]) -> None:
 # --- renewals list|delete and life-records ------------------------------------------------------------------
 
 def test_renewals_list_shows_each_renewal_in_mm() -> None:
-    service = Service((200, {"items": [_renewal(), _renewal(14, "replace", None, 3)], "total": 2}))
-    code, out, _ = _run(["renewals", "list", "A", "c1"], service)
+    service = MockService((200, {"items": [_renewal(), _renewal(14, "replace", None, 3)], "total": 2}))
+    code, out, _ = run_cli(["renewals", "list", "A", "c1"], service)
     assert code == 0
     assert service.requests[0].url.path == "/v1/assets/A/components/c1/renewals"
     assert "renewals of c1 of A (2, oldest first)" in out
     row = next(line for line in out.splitlines() if line.lstrip("│ ").startswith("12 "))
     assert [cell.strip() for cell in row.split("│")[1:9]] == ["12", "1,050", "2", "repair", "1", "0.1", "1,000",
                                                               "weld repair"]
-    code, out, _ = _run(["renewals", "list", "A", "c1", "--json"], service)
+    code, out, _ = run_cli(["renewals", "list", "A", "c1", "--json"], service)
     assert code == 0 and json.loads(out)["total"] == 2
 
 
 def test_renewals_delete_prints_what_was_deleted_and_the_life_the_component_is_back_in() -> None:
-    service = Service((200, {"record": _renewal(), "duplicate": False, "state": _state(life=1, start=0.0)}))
-    code, out, _ = _run(["renewals", "delete", "A", "c1", "12"], service)
+    service = MockService((200, {"record": _renewal(), "duplicate": False, "state": _state(life=1, start=0.0)}))
+    code, out, _ = run_cli(["renewals", "delete", "A", "c1", "12"], service)
     assert code == 0
     (req,) = service.requests
     assert (req.method, req.url.path) == ("DELETE", "/v1/assets/A/components/c1/renewals/12")
     assert out.splitlines()[0] == ("deleted renewal 12 of c1 at 1,050 cycles (repair): crack 1 mm (sd 0.1 mm); "
                                    "note: weld repair")
     assert out.splitlines()[1].startswith("c1 is in life 1 from 0 cycles")
-    conflict = Service((409, {"title": "Conflict", "status": 409,
+    conflict = MockService((409, {"title": "Conflict", "status": 409,
                               "detail": "life 2 of component 'c1' has 3 reading(s); retract them first"}))
-    code, _, err = _run(["renewals", "delete", "A", "c1", "12"], conflict)
+    code, _, err = run_cli(["renewals", "delete", "A", "c1", "12"], conflict)
     assert code == 3 and "has 3 reading(s)" in err
     with pytest.raises(SystemExit) as exc:
         main(["renewals", "delete", "A", "c1", "twelve"])
@@ -168,8 +148,8 @@ def test_life_records_describe_renewals_and_reconfigurations() -> None:
     items = [_renewal(), _reconfiguration(unit_id="f7", system_id="sys-1"),
              _reconfiguration(14, "revision", system_id="sys-1", revision=3, unit_id="f7"),
              _reconfiguration(15, unit_id=None, system_id="sys-1")]
-    service = Service((200, {"items": items, "total": 4}))
-    code, out, _ = _run(["life-records", "A", "c1"], service)
+    service = MockService((200, {"items": items, "total": 4}))
+    code, out, _ = run_cli(["life-records", "A", "c1"], service)
     assert code == 0 and service.requests[0].url.path == "/v1/assets/A/components/c1/life-records"
     assert "life records of c1 of A (4, oldest first)" in out
     assert "repair, crack 1 mm (sd 0.1 mm); weld repair" in out
@@ -190,8 +170,8 @@ def _rebound(unit: str | None = "f7") -> dict:
 
 
 def test_components_rebind_sends_the_unit_and_prints_the_re_identified_components() -> None:
-    service = Service((200, _rebound()))
-    code, out, err = _run(["components", "rebind", "A", "tank", "f7"], service)
+    service = MockService((200, _rebound()))
+    code, out, err = run_cli(["components", "rebind", "A", "tank", "f7"], service)
     assert (code, err) == (0, "")
     (req,) = service.requests
     assert (req.method, req.url.path) == ("PATCH", "/v1/assets/A/components/tank")
@@ -203,10 +183,10 @@ def test_components_rebind_sends_the_unit_and_prints_the_re_identified_component
 
 
 def test_components_rebind_to_another_system_and_unbind() -> None:
-    service = Service((200, _rebound()), (200, _rebound(None)))
-    code, out, _ = _run(["components", "rebind", "A", "tank", "f7", "--system", "sys-2"], service)
+    service = MockService((200, _rebound()), (200, _rebound(None)))
+    code, out, _ = run_cli(["components", "rebind", "A", "tank", "f7", "--system", "sys-2"], service)
     assert code == 0 and out.splitlines()[0] == "tank of A bound to unit f7 of system sys-2"
-    code, out, _ = _run(["components", "rebind", "A", "tank", "--unbind"], service)
+    code, out, _ = run_cli(["components", "rebind", "A", "tank", "--unbind"], service)
     assert code == 0 and out.splitlines()[0] == "tank of A unbound from its unit" and "(unbound)" in out
     assert [json.loads(r.content) for r in service.requests] == [{"unit_id": "f7", "system_id": "sys-2"},
                                                                  {"unit_id": None}]
@@ -215,15 +195,15 @@ def test_components_rebind_to_another_system_and_unbind() -> None:
 @pytest.mark.parametrize("argv", [["components", "rebind", "A", "tank"],
                                   ["components", "rebind", "A", "tank", "f7", "--unbind"]])
 def test_components_rebind_needs_a_unit_or_unbind(argv: list[str]) -> None:
-    service = Service((200, _rebound()))
-    code, _, err = _run(argv, service)
+    service = MockService((200, _rebound()))
+    code, _, err = run_cli(argv, service)
     assert code == 2 and "give a UNIT_ID or --unbind" in err and service.requests == []
 
 
 def test_a_refused_rebinding_names_the_field() -> None:
     problem = {"title": "Unprocessable Content", "status": 422, "detail": "unit 'f99' is not a unit of system sys-1",
                "errors": [{"loc": ["body", "unit_id"], "msg": "unit 'f99' is not a unit of system sys-1"}]}
-    code, _, err = _run(["components", "rebind", "A", "tank", "f99"], Service((422, problem)))
+    code, _, err = run_cli(["components", "rebind", "A", "tank", "f99"], MockService((422, problem)))
     assert code == 3 and "HTTP 422" in err and "body.unit_id: unit 'f99' is not a unit of system sys-1" in err
 
 
@@ -235,8 +215,8 @@ def _reading(seq: int, life: int) -> dict:
 
 
 def test_measurements_list_and_history_take_life() -> None:
-    service = Service((200, {"items": [_reading(11, 2)], "total": 1}))
-    code, out, _ = _run(["measurements", "list", "A", "--life", "2"], service)
+    service = MockService((200, {"items": [_reading(11, 2)], "total": 1}))
+    code, out, _ = run_cli(["measurements", "list", "A", "--life", "2"], service)
     assert code == 0 and "measurements (1 of 1), life 2" in out
     assert dict(service.requests[0].url.params) == {"life": "2", "limit": "100", "offset": "0"}
     row = next(line for line in out.splitlines() if "1,011" in line)
@@ -244,19 +224,19 @@ def test_measurements_list_and_history_take_life() -> None:
 
     item = {"component": "c1", "seq": 11, "cycles": 1011.0, "crack_m": _summary(0.001, 0.0001), "life": 2,
             "log10_c": _summary(-9.8, 0.1), "m": _summary(3.8, 0.1), "disturbance": {"u": 0.0}, "ess": 300.0}
-    history = Service((200, {"items": [item], "total": 7}))
-    code, out, _ = _run(["history", "A", "--life", "2", "--last", "1"], history)
+    history = MockService((200, {"items": [item], "total": 7}))
+    code, out, _ = run_cli(["history", "A", "--life", "2", "--last", "1"], history)
     assert code == 0 and "history of A, life 2 (rows 7–7 of 7)" in out
     assert [r.url.params.get("life") for r in history.requests] == ["2", "2"]
     assert history.requests[-1].url.params["offset"] == "6"
-    assert "life" not in _run(["history", "A"], history)[1].splitlines()[0].split("(")[0]
+    assert "life" not in run_cli(["history", "A"], history)[1].splitlines()[0].split("(")[0]
     assert "life" not in history.requests[-1].url.params
 
 
 @pytest.mark.parametrize("argv", [["measurements", "list", "A", "--life", "0"], ["history", "A", "--life", "0"]])
 def test_a_life_below_1_is_a_usage_error(argv: list[str]) -> None:
-    service = Service((200, {"items": [], "total": 0}))
-    code, _, err = _run(argv, service)
+    service = MockService((200, {"items": [], "total": 0}))
+    code, _, err = run_cli(argv, service)
     assert code == 2 and "--life must be 1 or more" in err and service.requests == []
 
 

@@ -5,7 +5,7 @@ from __future__ import annotations
 import pytest
 
 from app.estimation.config import EstimatorConfig, ModelConfig
-from tests.factories import asset_body, plate_measurements, plate_model, steam_turbine
+from tests.factories import asset_body, plate_measurements, plate_model, steam_turbine, turbine_components
 from tests.helpers import assert_problem
 
 
@@ -48,13 +48,7 @@ def test_coupling_aware_counts_come_from_the_system_allocation(client):
     losses = {u["id"]: u["coupling_loss"] for u in system["coupling"]["units"]}
     body = {
         "name": "turbine-7", "system_id": system["id"], "particle_budget": 3000, "seed": 1,
-        "components": [
-            {"id": "rotor", "unit_id": "f4", "model": plate_model(), "estimator": {"method": "coupling_aware"}},
-            {"id": "tank", "unit_id": "f11", "model": plate_model(),
-             "estimator": {"method": "coupling_aware", "disturbance_scale": 0.2}},
-            {"id": "pinned", "unit_id": "f1", "model": plate_model(),
-             "estimator": {"method": "coupling_aware", "n_particles": 321}},
-        ],
+        "components": turbine_components(),
     }
     created = _create(client, body)
     comps = {c["id"]: c for c in created["components"]}

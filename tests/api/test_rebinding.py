@@ -5,7 +5,7 @@ from __future__ import annotations
 import pytest
 
 from app.fram.allocation import allocate_particles, disturbance_scales
-from tests.factories import plate_measurements, plate_model, steam_turbine
+from tests.factories import plate_measurements, plate_model, steam_turbine, turbine_components
 from tests.helpers import assert_problem, clear_caches
 
 READINGS = plate_measurements(6)
@@ -15,13 +15,7 @@ def _turbine_asset(client, **extra) -> tuple[str, dict, dict[str, float]]:
     system = client.post("/v1/systems", json=steam_turbine()).json()
     losses = {u["id"]: u["coupling_loss"] for u in system["coupling"]["units"]}
     body = {"name": "turbine-7", "system_id": system["id"], "particle_budget": 3000, "seed": 1,
-            "components": [
-                {"id": "rotor", "unit_id": "f4", "model": plate_model(), "estimator": {"method": "coupling_aware"}},
-                {"id": "tank", "unit_id": "f11", "model": plate_model(),
-                 "estimator": {"method": "coupling_aware", "disturbance_scale": 0.2}},
-                {"id": "pinned", "unit_id": "f1", "model": plate_model(),
-                 "estimator": {"method": "coupling_aware", "n_particles": 321}},
-            ], **extra}
+            "components": turbine_components(), **extra}
     r = client.post("/v1/assets", json=body)
     assert r.status_code == 201, r.text
     aid = r.json()["id"]
