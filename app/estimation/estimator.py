@@ -315,13 +315,33 @@ class Estimator:
     # ------------------------------------------------------- life events
     def reconfigure(self, n_particles: int | None = None, disturbance_scale: float | None = None,
                     after_cycles: float | None = None) -> None:
-        """Take a system revision's particle count and disturbance scale (SPEC §8.1; app.estimation.lifecycle)."""
-        lifecycle.reconfigure(self, n_particles, disturbance_scale, after_cycles)
+        """Take a system revision's particle count and disturbance scale (SPEC §8.1); None keeps a setting.
+
+        A new count resamples the posterior to that size (app.estimation.lifecycle); a new scale acts
+        from the next transition on and restarts the EM's window. ``after_cycles`` is the last reading
+        the record follows (None: it precedes every reading): a later reading must lie after it, so the
+        record keeps its place in the log.
+        """
+        scale = None if disturbance_scale is None else lifecycle.check_scale(disturbance_scale)
+        if n_particles is not None:
+            lifecycle.resize_cloud(self.cloud, n_particles)
+        if after_cycles is not None:
+            self.record_floor = max(self.record_floor, float(after_cycles))
+        if scale is not None and scale != self.disturbance_scale:
+            self.disturbance_scale = scale
+            self.method.set_disturbance_scale(scale)
 
     def renew(self, cycles: float, kind: lifecycle.RenewalKind, crack_m: CrackPrior | Mapping[str, Any]) -> None:
-        """Start a new life at ``cycles`` after a repair or a replacement (SPEC §8.2; app.estimation.lifecycle)."""
+        """End the current life at ``cycles`` and start the next from a fresh crack (SPEC §8.2).
+
+        A ``repair`` keeps the constants' posterior, a ``replace`` draws them from the component's
+        prior (app.estimation.lifecycle); ``cycles`` must not lie before the last reading.
+        """
         prior = crack_m if isinstance(crack_m, CrackPrior) else CrackPrior.model_validate(crack_m)
-        lifecycle.renew(self, cycles, kind, prior)
+        lifecycle.renew_cloud(self.cloud, self.model, cycles, kind, prior)
+        self.life += 1
+        self.life_start_cycles = float(cycles)
+        self.readings_in_life = 0
 
     # -------------------------------------------------------------- reads
     def state(self) -> dict[str, Any]:

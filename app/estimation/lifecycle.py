@@ -22,15 +22,15 @@ coupling and not of the part, is kept.
 from __future__ import annotations
 
 import math
-from typing import TYPE_CHECKING, Literal
+from typing import Literal
 
 import numpy as np
 
 from app.estimation.config import CrackPrior
+from app.estimation.filter import ParticleCloud
+from app.estimation.paris import ParisModel
 from app.estimation.resamplers import systematic_resample
 
-if TYPE_CHECKING:
-    from app.estimation.estimator import Estimator
 
 class BeforeLifeRecord(ValueError):
     """A reading that would fall before a life record already applied: before a renewal, or at or
@@ -43,79 +43,66 @@ RENEWAL_KINDS: tuple[RenewalKind, ...] = ("repair", "replace")
 PATH_EXTRAS = ("rm",)
 
 
-def resize_cloud(est: Estimator, n_particles: int) -> None:
-    """Resample ``est``'s posterior to ``n_particles`` equally weighted particles (SPEC §8.1).
+def check_count(n_particles: object) -> int:
+    """A new particle count: an integer ≥ 10 (ValueError otherwise)."""
+    if isinstance(n_particles, bool) or not isinstance(n_particles, (int, np.integer)) or n_particles < 10:
+        raise ValueError(f"n_particles must be an integer ≥ 10, got {n_particles!r}")
+    return int(n_particles)
+
+
+def check_scale(scale: object) -> float:
+    """A new disturbance scale: finite and ≥ 0 (ValueError otherwise)."""
+    value = float(scale)  # type: ignore[arg-type]
+    if not math.isfinite(value) or value < 0:
+        raise ValueError(f"disturbance_scale must be finite and ≥ 0, got {scale!r}")
+    return value
+
+
+def resize_cloud(cloud: ParticleCloud, n_particles: int) -> None:
+    """Resample the posterior cloud to ``n_particles`` equally weighted particles (SPEC §8.1).
 
     Systematic resampling from the component's stream; every per-particle array (the crack,
     the constants and each method's extras) follows its ancestor. Nothing is drawn when the
     count does not change.
     """
-    if isinstance(n_particles, bool) or not isinstance(n_particles, (int, np.integer)) or n_particles < 10:
-        raise ValueError(f"n_particles must be an integer ≥ 10, got {n_particles!r}")
-    c = est.cloud
-    n = int(n_particles)
-    if n == c.n:
+    n = check_count(n_particles)
+    if n == cloud.n:
         return
-    idx = systematic_resample(c.weights(), c.rng, n)
-    c.a = c.a[idx]
-    c.log10_c = c.log10_c[idx]
-    c.m = c.m[idx]
-    c.extras = {key: arr[idx] for key, arr in c.extras.items()}
-    c.n = n
-    c.logw = np.zeros(n)
-    c.ess = float(n)
+    idx = systematic_resample(cloud.weights(), cloud.rng, n)
+    cloud.a = cloud.a[idx]
+    cloud.log10_c = cloud.log10_c[idx]
+    cloud.m = cloud.m[idx]
+    cloud.extras = {key: arr[idx] for key, arr in cloud.extras.items()}
+    cloud.n = n
+    cloud.logw = np.zeros(n)
+    cloud.ess = float(n)
 
 
-def reconfigure(est: Estimator, n_particles: int | None = None, disturbance_scale: float | None = None,
-                after_cycles: float | None = None) -> None:
-    """Take a revision's particle count and disturbance scale (SPEC §8.1); None keeps a setting.
-
-    ``after_cycles`` is the last reading the record follows (None: it precedes every reading): a
-    later reading must lie after it, so the record keeps its place in the log.
-    """
-    if disturbance_scale is not None:
-        scale = float(disturbance_scale)
-        if not math.isfinite(scale) or scale < 0:
-            raise ValueError(f"disturbance_scale must be finite and ≥ 0, got {disturbance_scale!r}")
-    if n_particles is not None:
-        resize_cloud(est, n_particles)
-    if after_cycles is not None:
-        est.record_floor = max(est.record_floor, float(after_cycles))
-    if disturbance_scale is not None and float(disturbance_scale) != est.disturbance_scale:
-        est.disturbance_scale = float(disturbance_scale)
-        est.method.set_disturbance_scale(est.disturbance_scale)
-
-
-def renew(est: Estimator, cycles: float, kind: RenewalKind, crack_m: CrackPrior) -> None:
-    """End the current life at ``cycles`` and start the next from a fresh crack (SPEC §8.2).
-
-    ``cycles`` must not lie before the last reading. A ``repair`` keeps the constants' posterior,
-    a ``replace`` draws them from the component's prior. Draw order: the cracks, then (replace)
-    the constants, all from the component's stream.
-    """
+def renew_cloud(cloud: ParticleCloud, model: ParisModel, cycles: float, kind: RenewalKind,
+                crack_m: CrackPrior) -> None:
+    """The cloud's next life from ``cycles`` on (SPEC §8.2): fresh cracks, then (``replace``) constants
+    from the prior with equal weights; the old life's readings leave the WOA window. Draw order: the
+    cracks, then the constants, all from the component's stream. Raises ValueError for a renewal
+    before the last reading, an unknown kind or a crack at or past the critical one."""
     if kind not in RENEWAL_KINDS:
         raise ValueError(f"unknown renewal kind {kind!r}; choose one of {', '.join(RENEWAL_KINDS)}")
     cycles = float(cycles)
     if not math.isfinite(cycles) or cycles < 0:
         raise ValueError(f"cycles must be finite and ≥ 0, got {cycles!r}")
-    c = est.cloud
-    if cycles < c.cycles:
-        raise ValueError(f"a renewal at {cycles:g} cycles lies before the last reading ({c.cycles:g})")
-    if not crack_m.mean < est.model.a_crit:
+    if cycles < cloud.cycles:
+        raise ValueError(f"a renewal at {cycles:g} cycles lies before the last reading ({cloud.cycles:g})")
+    if not crack_m.mean < model.a_crit:
         raise ValueError(f"the renewed crack ({crack_m.mean} m) must be shorter than the critical crack "
-                         f"({est.model.a_crit:.6g} m)")
-    c.a = est.model.draw_cracks(crack_m, c.n, c.rng)
+                         f"({model.a_crit:.6g} m)")
+    cloud.a = model.draw_cracks(crack_m, cloud.n, cloud.rng)
     if kind == "replace":
-        c.log10_c, c.m = est.model.draw_parameters(c.n, c.rng)
-        c.logw = np.zeros(c.n)
-        c.ess = float(c.n)
+        cloud.log10_c, cloud.m = model.draw_parameters(cloud.n, cloud.rng)
+        cloud.logw = np.zeros(cloud.n)
+        cloud.ess = float(cloud.n)
         for key in PATH_EXTRAS:
-            if key in c.extras:
-                c.extras[key] = np.zeros_like(c.extras[key])
-    c.window = np.empty((0, 3))
-    c.predicted = None
-    c.degenerate = False
-    c.cycles = cycles
-    est.life += 1
-    est.life_start_cycles = cycles
-    est.readings_in_life = 0
+            if key in cloud.extras:
+                cloud.extras[key] = np.zeros_like(cloud.extras[key])
+    cloud.window = np.empty((0, 3))
+    cloud.predicted = None
+    cloud.degenerate = False
+    cloud.cycles = cycles
