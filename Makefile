@@ -15,7 +15,7 @@ WORKERS ?= $(shell $(PYTHON) -c 'import os; print(min(4, len(os.sched_getaffinit
 METRICS_DIR ?= var/metrics
 export DATABASE_URL LOG_LEVEL
 
-.PHONY: install install-dev migrate run lint test openapi bench bench-quick clean
+.PHONY: install install-dev migrate run lint test test-fast openapi bench bench-quick clean
 
 $(PY):
 	@test -n "$(PYTHON)" || { echo "Python 3.11 or newer is needed (python3 on PATH)"; exit 1; }
@@ -50,6 +50,10 @@ lint: install-dev
 
 test: lint
 	$(PY) -m pytest
+
+# The edit-test loop: everything but the tests of real processes (servers, browsers, clusters).
+test-fast: install-dev
+	$(PY) -m pytest -m "not slow"
 
 # The exported document, then the client's models generated from it (settings in pyproject.toml).
 openapi: install-dev

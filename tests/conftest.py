@@ -65,3 +65,20 @@ def shared_dir() -> Path:
     if not SHARED.is_dir():
         pytest.skip(f"shared data folder {SHARED} is absent")
     return SHARED
+
+
+#: Fixtures that start a real server process, a browser or a database cluster: the tests that use them
+#: are marked ``slow`` (``make test-fast`` leaves them out; ``make test`` runs everything).
+SLOW_FIXTURES = frozenset({"live", "live_server", "keyed_server", "browser", "server", "workers", "pg_client"})
+#: Whole modules that start processes of their own.
+SLOW_MODULES = frozenset({"test_durability", "test_workers", "test_log_workers", "test_crash_torture",
+                          "test_serve", "test_deploy", "test_outages", "test_postgres", "test_write_turn",
+                          "test_cli_live", "test_operator_live", "test_browser"})
+
+
+def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item]) -> None:
+    """Mark the tests of real processes ``slow`` (registered in pyproject.toml)."""
+    for item in items:
+        module = item.module.__name__.rsplit(".", 1)[-1] if item.module is not None else ""
+        if module in SLOW_MODULES or SLOW_FIXTURES.intersection(getattr(item, "fixturenames", ())):
+            item.add_marker(pytest.mark.slow)
