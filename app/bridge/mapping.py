@@ -1,0 +1,537 @@
+"""The bridge's mapping file: which broker, which service, where the local queue is, and which MQTT
+topics feed which asset, component and reading (docs/bridge.md).
+
+:func:`load_mapping` reads the TOML file and checks everything that can be checked without the
+service; :func:`check_against_service` then checks the assets and components the sources name.
+Every problem is reported with the line of the offending key (``mapping.toml:14: sources[1].unit:
+…``), all of them at once.
+"""
+
+from __future__ import annotations
+
+import difflib
+import os
+import re
+import tomllib
+from collections.abc import Iterable, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import TYPE_CHECKING, Any, Literal
+from urllib.parse import urlsplit
+
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator
+
+from app.bridge.lines import KeyLines, dotted
+from app.bridge.lines import Path as KeyPath
+from app.bridge.topics import TopicPattern, validate_publish_topic
+
+if TYPE_CHECKING:
+    from app.client import ResonanceClient
+
+#: the units a crack reading may come in (Source.convert turns them into metres)
+CRACK_UNITS = ("m", "mm")
+#: the units of a load source, and the load kind of the service each gives
+LOAD_UNITS: dict[str, str] = {"MPa": "delta_sigma_mpa", "N": "delta_p_n", "kN": "delta_p_n"}
+#: the load kinds each geometry takes (the service's rule, docs/duty.md)
+GEOMETRY_LOADS: dict[str, tuple[str, ...]] = {"infinite_plate": ("delta_sigma_mpa",), "ct": ("delta_p_n",),
+                                              "mt": ("delta_p_n", "delta_sigma_mpa")}
+_COMPONENT_ID = re.compile(r"^[A-Za-z0-9_.:-]{1,64}$")
+_ENV_REF = re.compile(r"\$\{([A-Za-z_][A-Za-z0-9_]*)(?::-([^}]*))?\}")
+_FIELD_PATH = re.compile(r"^[^.\s]+(\.[^.\s]+)*$")
+
+
+# --- the file's schema ---------------------------------------------------------------------------
+
+class _Table(BaseModel):
+    model_config = ConfigDict(extra="forbid", frozen=True)
+
+
+class BrokerSettings(_Table):
+    url: str = "mqtt://127.0.0.1:1883"
+    client_id: str = Field(min_length=1, max_length=128)
+    protocol: Literal["3.1.1", "5"] = "3.1.1"
+    keepalive_s: int = Field(30, ge=5, le=3600)
+    #: MQTT 5: how long the broker keeps the session (subscriptions, unacknowledged messages) while
+    #: the bridge is away; MQTT 3.1.1 sessions last until the broker's own expiry
+    session_expiry_s: int = Field(7 * 86400, ge=60, le=2**32 - 1)
+    #: MQTT 5: messages the broker may send before the bridge acknowledges any
+    receive_maximum: int = Field(100, ge=1, le=65535)
+    username: str | None = None
+    password_env: str | None = None
+    password_file: str | None = None
+    ca_file: str | None = None
+    reconnect_min_s: float = Field(0.5, gt=0, le=60)
+    reconnect_max_s: float = Field(30.0, gt=0, le=3600)
+
+    @field_validator("protocol", mode="before")
+    @classmethod
+    def _protocol_number(cls, value: Any) -> Any:
+        return "5" if value == 5 else value
+
+
+class ServiceSettings(_Table):
+    url: str = "http://127.0.0.1:8000"
+    key: str | None = None
+    key_env: str | None = None
+    key_file: str | None = None
+    timeout_s: float = Field(30.0, gt=0, le=600)
+    #: readings per request at most (the service takes 5,000)
+    batch: int = Field(200, ge=1, le=5000)
+    #: the longest wait between two attempts while the service is unavailable
+    retry_max_s: float = Field(10.0, gt=0, le=600)
+
+
+class QueueSettings(_Table):
+    path: str = Field("var/bridge/queue.db", min_length=1)
+    limit: int = Field(10_000, ge=1, le=100_000_000)
+
+
+class DeadLetterSettings(_Table):
+    topic: str = "resonance/dead-letter"
+
+
+class HttpSettings(_Table):
+    #: ``host:port`` of /metrics, /healthz and /readyz; empty: none
+    listen: str = "127.0.0.1:9108"
+
+
+class SourceSettings(_Table):
+    name: str | None = Field(None, min_length=1, max_length=100)
+    topic: str
+    asset: str = Field(min_length=1, max_length=36)
+    component: str = Field(min_length=1, max_length=66)
+    components: list[str] | None = Field(None, min_length=1)
+    kind: Literal["crack", "load"] = "crack"
+    value: str
+    unit: str
+    sigma: str | None = None
+    stress_ratio: str | None = None
+    cycles: str
+    timestamp: str
+    timestamp_unit: Literal["s", "ms"] = "s"
+
+
+class MappingFile(_Table):
+    broker: BrokerSettings
+    service: ServiceSettings = ServiceSettings()
+    queue: QueueSettings = QueueSettings()
+    dead_letter: DeadLetterSettings = DeadLetterSettings()
+    http: HttpSettings = HttpSettings()
+    sources: list[SourceSettings] = Field(min_length=1)
+
+
+# --- what the bridge runs with ----------------------------------------------------------------------
+
+@dataclass(frozen=True)
+class Source:
+    """One mapped source: a topic filter feeding one kind of reading of an asset's component(s)."""
+
+    index: int
+    name: str
+    pattern: TopicPattern
+    asset: str
+    #: the component, or the name of the topic capture that names it
+    component: str | None
+    capture: str | None
+    #: the components it may feed (the one named, or those a capture may name)
+    components: tuple[str, ...]
+    kind: Literal["crack", "load"]
+    value: tuple[str, ...]
+    unit: str
+    sigma: tuple[str, ...] | None
+    stress_ratio: tuple[str, ...] | None
+    cycles: tuple[str, ...]
+    timestamp: tuple[str, ...]
+    timestamp_unit: Literal["s", "ms"]
+
+    @property
+    def load_kind(self) -> str | None:
+        return LOAD_UNITS[self.unit] if self.kind == "load" else None
+
+    def convert(self, value: float) -> float:
+        """A payload's number in the service's unit: metres, MPa or newtons (a quotient by 1,000 for
+        millimetres, so that 12.79 mm is the float 12.79 / 1000, as a hand conversion gives)."""
+        if self.unit == "mm":
+            return value / 1000.0
+        if self.unit == "kN":
+            return value * 1000.0
+        return value
+
+    def component_for(self, captures: dict[str, str]) -> str | None:
+        """The component a message's topic names (``None``: a capture outside ``components``)."""
+        if self.capture is None:
+            return self.component
+        got = captures.get(self.capture)
+        return got if got in self.components else None
+
+
+@dataclass(frozen=True)
+class Broker:
+    host: str
+    port: int
+    tls: bool
+    settings: BrokerSettings
+    password: str | None
+
+
+@dataclass(frozen=True)
+class Mapping:
+    path: Path
+    broker: Broker
+    service: ServiceSettings
+    service_url: str
+    service_key: str | None
+    queue: QueueSettings
+    dead_letter: DeadLetterSettings
+    listen: tuple[str, int] | None
+    sources: tuple[Source, ...]
+    lines: KeyLines = field(repr=False)
+
+    @property
+    def filters(self) -> tuple[str, ...]:
+        """The subscription filters, each once, in the order the sources name them."""
+        return tuple(dict.fromkeys(s.pattern.filter for s in self.sources))
+
+    def matching(self, topic: str) -> list[tuple[Source, dict[str, str]]]:
+        """The sources whose filter matches ``topic``, with its captures."""
+        out = []
+        for source in self.sources:
+            captures = source.pattern.match(topic)
+            if captures is not None:
+                out.append((source, captures))
+        return out
+
+    def where(self, path: KeyPath, message: str) -> Problem:
+        return Problem(self.path, self.lines.line_of(path), path, message)
+
+
+@dataclass(frozen=True)
+class Problem:
+    file: Path
+    line: int | None
+    path: KeyPath
+    message: str
+
+    def __str__(self) -> str:
+        place = f"{self.file}:{self.line}" if self.line is not None else str(self.file)
+        return f"{place}: {dotted(self.path)}: {self.message}" if self.path else f"{place}: {self.message}"
+
+
+class MappingError(Exception):
+    """The mapping cannot be used: every problem found, each with its file line."""
+
+    def __init__(self, problems: Sequence[Problem]) -> None:
+        self.problems = list(problems)
+        super().__init__("\n".join(str(p) for p in self.problems))
+
+
+# --- reading and checking the file ------------------------------------------------------------------
+
+def load_mapping(path: Path, environ: dict[str, str] | None = None) -> Mapping:
+    """The mapping at ``path``, or a :class:`MappingError` naming every problem with its line.
+
+    String values may name environment variables, ``${NAME}`` or ``${NAME:-default}`` (the default
+    when it is unset or empty).
+    """
+    env = dict(os.environ) if environ is None else environ
+    try:
+        text = path.read_text(encoding="utf-8")
+    except OSError as exc:
+        raise MappingError([Problem(path, None, (), f"cannot read the mapping: {exc.strerror or exc}")]) from None
+    except UnicodeDecodeError as exc:
+        raise MappingError([Problem(path, None, (), f"the mapping is not UTF-8 text: {exc}")]) from None
+    try:
+        data = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        found = re.search(r"\(at line (\d+), column \d+\)", str(exc))
+        line = int(found.group(1)) if found else None
+        message = re.sub(r"\s*\(at line \d+, column \d+\)", "", str(exc)) if found else str(exc)
+        raise MappingError([Problem(path, line, (), f"not valid TOML: {message}")]) from None
+    lines = KeyLines(text)
+    problems: list[Problem] = []
+
+    def problem(where: KeyPath, message: str) -> None:
+        problems.append(Problem(path, lines.line_of(where), where, message))
+
+    data = _substitute(data, (), env, problem)
+    try:
+        parsed = MappingFile.model_validate(data)
+    except ValidationError as exc:
+        for error in exc.errors():
+            where = tuple(error["loc"])
+            problem(where, _explain(error, data))
+        raise MappingError(_in_order(problems)) from None
+
+    broker = _broker(parsed.broker, env, problem)
+    service_url, service_key = _service(parsed.service, env, problem)
+    listen = _listen(parsed.http.listen, problem)
+    try:
+        validate_publish_topic(parsed.dead_letter.topic)
+    except ValueError as exc:
+        problem(("dead_letter", "topic"), str(exc))
+    sources = _sources(parsed.sources, problem)
+    for source in sources:
+        if source.pattern.match(parsed.dead_letter.topic) is not None:
+            problem(("sources", source.index, "topic"),
+                    f"{source.pattern.text!r} matches the dead-letter topic {parsed.dead_letter.topic!r}: "
+                    "the bridge would read its own dead letters")
+    if problems:
+        raise MappingError(_in_order(problems))
+    return Mapping(path, broker, parsed.service, service_url, service_key, parsed.queue, parsed.dead_letter,
+                   listen, tuple(sources), lines)
+
+
+def _in_order(problems: list[Problem]) -> list[Problem]:
+    return sorted(problems, key=lambda p: (p.line is None, p.line or 0))
+
+
+def _substitute(value: Any, where: KeyPath, env: dict[str, str], problem: Any) -> Any:
+    if isinstance(value, dict):
+        return {k: _substitute(v, (*where, k), env, problem) for k, v in value.items()}
+    if isinstance(value, list):
+        return [_substitute(v, (*where, i), env, problem) for i, v in enumerate(value)]
+    if not isinstance(value, str) or "${" not in value:
+        return value
+
+    def one(found: re.Match[str]) -> str:
+        name, default = found.group(1), found.group(2)
+        given = env.get(name, "")
+        if given:
+            return given
+        if default is not None:
+            return default
+        problem(where, f"the environment variable {name} is not set (write ${{{name}:-default}} for a default)")
+        return ""
+
+    return _ENV_REF.sub(one, value)
+
+
+def _explain(error: Any, data: Any) -> str:
+    kind, loc = error["type"], error["loc"]
+    if kind == "missing":
+        return "is missing"
+    if kind == "extra_forbidden":
+        known = _known_keys(loc[:-1])
+        close = difflib.get_close_matches(str(loc[-1]), known, n=1)
+        hint = f" (did you mean {close[0]!r}?)" if close else f" (known: {', '.join(known)})" if known else ""
+        return f"unknown key{hint}"
+    return str(error["msg"])
+
+
+def _known_keys(parent: Sequence[Any]) -> list[str]:
+    model: Any = MappingFile
+    for part in parent:
+        if isinstance(part, int):
+            continue
+        info = model.model_fields.get(part)
+        if info is None:
+            return []
+        annotation = info.annotation
+        args = getattr(annotation, "__args__", ())
+        model = next((a for a in (annotation, *args) if isinstance(a, type) and issubclass(a, BaseModel)), None)
+        if model is None:
+            return []
+    return list(model.model_fields)
+
+
+def _secret(table: str, literal: str | None, env_name: str | None, file_name: str | None, names: tuple[str, str, str],
+            env: dict[str, str], problem: Any) -> str | None:
+    given = [n for n, v in zip(names, (literal, env_name, file_name), strict=True) if v is not None]
+    if len(given) > 1:
+        problem((table, given[1]), f"give one of {', '.join(names)}, not {' and '.join(given)}")
+        return None
+    if literal is not None:
+        return literal or None  # an empty key (``key = "${RESONANCE_API_KEY:-}"``): none
+    if env_name is not None:
+        value = env.get(env_name)
+        if not value:
+            problem((table, names[1]), f"the environment variable {env_name} is not set")
+        return value or None
+    if file_name is not None:
+        try:
+            return Path(file_name).read_text(encoding="utf-8").strip() or None
+        except OSError as exc:
+            problem((table, names[2]), f"cannot read {file_name}: {exc.strerror or exc}")
+    return None
+
+
+def _broker(settings: BrokerSettings, env: dict[str, str], problem: Any) -> Broker:
+    host, port, tls = "", 0, False
+    try:
+        parts = urlsplit(settings.url)
+        scheme = parts.scheme.lower()
+        if scheme not in ("mqtt", "mqtts"):
+            raise ValueError(f"the broker's URL starts with mqtt:// or mqtts://, not {settings.url!r}")
+        if parts.username or parts.password:
+            raise ValueError("no user or password in the URL: use username and password_env or password_file")
+        if parts.path not in ("", "/") or parts.query or parts.fragment:
+            raise ValueError(f"the broker's URL names a host and port only, not {settings.url!r}")
+        if not parts.hostname:
+            raise ValueError(f"no host in the broker's URL {settings.url!r}")
+        tls = scheme == "mqtts"
+        host, port = parts.hostname, parts.port or (8883 if tls else 1883)
+    except ValueError as exc:
+        problem(("broker", "url"), str(exc))
+    password = _secret("broker", None, settings.password_env, settings.password_file,
+                       ("password", "password_env", "password_file"), env, problem)
+    if password is not None and settings.username is None:
+        problem(("broker", "username"), "a password needs a username")
+    if settings.ca_file is not None and not tls:
+        problem(("broker", "ca_file"), "ca_file is for an mqtts:// broker")
+    if settings.reconnect_min_s > settings.reconnect_max_s:
+        problem(("broker", "reconnect_min_s"), "must not exceed reconnect_max_s")
+    return Broker(host, port, tls, settings, password)
+
+
+def _service(settings: ServiceSettings, env: dict[str, str], problem: Any) -> tuple[str, str | None]:
+    from app.client import normalise_url
+
+    url = settings.url
+    try:
+        url = normalise_url(settings.url)
+    except ValueError as exc:
+        problem(("service", "url"), str(exc))
+    key = _secret("service", settings.key, settings.key_env, settings.key_file, ("key", "key_env", "key_file"),
+                  env, problem)
+    return url, key
+
+
+def _listen(text: str, problem: Any) -> tuple[str, int] | None:
+    if not text:
+        return None
+    found = re.match(r"^(\[[0-9A-Fa-f:.]+\]|[^:\[\]]+):(\d{1,5})$", text)
+    if not found or int(found.group(2)) > 65535:
+        problem(("http", "listen"), f"write host:port (e.g. 127.0.0.1:9108), or \"\" for none, not {text!r}")
+        return None
+    return found.group(1).strip("[]"), int(found.group(2))
+
+
+def _field_path(text: str | None, where: KeyPath, problem: Any) -> tuple[str, ...] | None:
+    if text is None:
+        return None
+    if not _FIELD_PATH.match(text):
+        problem(where, f"{text!r} is not a field of the payload: a key, or keys joined by dots (data.crack_mm)")
+        return None
+    return tuple(text.split("."))
+
+
+def _sources(settings: Sequence[SourceSettings], problem: Any) -> list[Source]:
+    sources: list[Source] = []
+    names: dict[str, int] = {}
+    feeding: dict[tuple[str, str, str], int] = {}
+    for i, s in enumerate(settings):
+        at: KeyPath = ("sources", i)
+        name = s.name or s.topic
+        if name in names:
+            problem((*at, "name"), f"the name {name!r} is taken by sources[{names[name]}]")
+        names.setdefault(name, i)
+        try:
+            pattern = TopicPattern.parse(s.topic)
+        except ValueError as exc:
+            problem((*at, "topic"), str(exc))
+            continue
+        if "{" in s.asset or "}" in s.asset:
+            problem((*at, "asset"), "the asset is named in full (an id, checked at start-up), never by a capture")
+        capture = None
+        found = re.match(r"^\{([A-Za-z_][A-Za-z0-9_]*)\}$", s.component)
+        if found:
+            capture = found.group(1)
+            if capture not in pattern.capture_names:
+                problem((*at, "component"), f"{s.component} is not a capture of the topic {s.topic!r}"
+                        + (f" (it has {', '.join('{' + n + '}' for n in pattern.capture_names)})"
+                           if pattern.capture_names else ""))
+            if s.components is None:
+                problem((*at, "component"), "a component taken from the topic needs the list of those it may be: "
+                        "components = [\"…\"]")
+            components = tuple(s.components or ())
+        else:
+            if not _COMPONENT_ID.match(s.component):
+                problem((*at, "component"), f"{s.component!r} is not a component id (letters, digits, _ . : -)")
+            if s.components is not None:
+                problem((*at, "components"), "components lists what a topic capture may name; "
+                        "this source names its component")
+            components = (s.component,)
+        for k, c in enumerate(components):
+            if not _COMPONENT_ID.match(c):
+                problem((*at, "components", k), f"{c!r} is not a component id (letters, digits, _ . : -)")
+        if s.kind == "crack":
+            if s.unit not in CRACK_UNITS:
+                problem((*at, "unit"), f"a crack reading is in m or mm, not {s.unit!r}")
+            if s.stress_ratio is not None:
+                problem((*at, "stress_ratio"), "stress_ratio belongs to a load source (kind = \"load\")")
+        else:
+            if s.unit not in LOAD_UNITS:
+                problem((*at, "unit"), f"a load is a stress range in MPa or a force range in N or kN, not {s.unit!r}")
+            if s.sigma is not None:
+                problem((*at, "sigma"), "sigma belongs to a crack source")
+        value = _field_path(s.value, (*at, "value"), problem)
+        cycles = _field_path(s.cycles, (*at, "cycles"), problem)
+        stamp = _field_path(s.timestamp, (*at, "timestamp"), problem)
+        sigma = _field_path(s.sigma, (*at, "sigma"), problem)
+        ratio = _field_path(s.stress_ratio, (*at, "stress_ratio"), problem)
+        for c in components:
+            key = (s.asset, c, s.kind)
+            if key in feeding:
+                j = feeding[key]
+                what = "crack readings" if s.kind == "crack" else "load records"
+                problem((*at, "components" if capture else "component"),
+                        f"component {c!r} of asset {s.asset} already takes its {what} from sources[{j}] "
+                        f"({sources_name(settings, j)}); one source per component and kind")
+            else:
+                feeding[key] = i
+        if value is None or cycles is None or stamp is None:
+            continue
+        sources.append(Source(i, name, pattern, s.asset, None if capture else s.component, capture, components,
+                              s.kind, value, s.unit, sigma, ratio, cycles, stamp, s.timestamp_unit))
+    return sources
+
+
+def sources_name(settings: Sequence[SourceSettings], i: int) -> str:
+    return settings[i].name or settings[i].topic
+
+
+# --- the service's side -----------------------------------------------------------------------------------
+
+def check_against_service(mapping: Mapping, client: ResonanceClient) -> list[Problem]:
+    """The problems of the mapping the service shows: an asset it does not hold, a component the
+    asset does not have, a load unit its geometry does not take. Errors other than a 404 (the
+    service unreachable, a refused key) are raised."""
+    from app.client import ResonanceError
+
+    problems: list[Problem] = []
+    assets: dict[str, Any] = {}
+    for source in mapping.sources:
+        at: KeyPath = ("sources", source.index)
+        if source.asset not in assets:
+            try:
+                assets[source.asset] = client.read_asset(source.asset)
+            except ResonanceError as exc:
+                if exc.status not in (404, 422):
+                    raise
+                assets[source.asset] = None
+        asset = assets[source.asset]
+        if asset is None:
+            problems.append(mapping.where((*at, "asset"), f"the service at {mapping.service_url} holds no asset "
+                                                           f"{source.asset!r} (for this key's tenant)"))
+            continue
+        by_id = {c.id: c for c in asset.components}
+        for k, c in enumerate(source.components):
+            component = by_id.get(c)
+            where: KeyPath = (*at, "component") if source.capture is None else (*at, "components", k)
+            if component is None:
+                problems.append(mapping.where(where, f"asset {source.asset} ({asset.name}) has no component {c!r}; "
+                                                     f"it has {', '.join(sorted(by_id))}"))
+                continue
+            if source.kind == "load":
+                geometry = str((component.model.get("geometry") or {}).get("type", ""))
+                takes = GEOMETRY_LOADS.get(geometry)
+                if takes is not None and source.load_kind not in takes:
+                    units = [u for u, k2 in LOAD_UNITS.items() if k2 in takes]
+                    problems.append(mapping.where((*at, "unit"), f"component {c!r} has a {geometry!r} geometry, whose "
+                                                                 f"load is {' or '.join(takes)} (unit "
+                                                                 f"{' or '.join(units)}), not {source.unit}"))
+    return _in_order(problems)
+
+
+def describe(problems: Iterable[Problem]) -> str:
+    return "\n".join(str(p) for p in problems)

@@ -1,0 +1,164 @@
+"""From an MQTT message to the readings the service takes: a measurement or a load record with
+an ``id`` derived from where it came from, so that a message delivered twice is one reading."""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import math
+from dataclasses import dataclass
+from datetime import datetime, timezone
+from typing import Any, Literal
+
+from app.bridge.mapping import Mapping, Source
+
+#: ``mqtt:`` and 40 hex digits of a SHA-256: well within the service's 200 characters
+ID_PREFIX = "mqtt:"
+ID_HEX_DIGITS = 40
+
+
+class Malformed(ValueError):
+    """A message that gives no reading: why, for the log and the dead letter."""
+
+
+@dataclass(frozen=True)
+class Reading:
+    """One reading to post: to ``/measurements`` (``kind`` measurement) or ``/loads`` (load)."""
+
+    reading_id: str
+    kind: Literal["measurement", "load"]
+    asset: str
+    source: str
+    topic: str
+    #: the item of the batch, as the service takes it
+    body: dict[str, Any]
+
+
+@dataclass(frozen=True)
+class Rejected:
+    """A message (or one source's share of it) that gives no reading."""
+
+    source: str
+    reason: str
+
+
+def reading_id(topic: str, component: str, timestamp: datetime) -> str:
+    """The measurement or load record id of a reading: the topic, the component and the payload's
+    timestamp (as UTC, to the microsecond), hashed. The same message again gives the same id."""
+    stamp = timestamp.astimezone(timezone.utc).isoformat(timespec="microseconds")
+    digest = hashlib.sha256(f"{topic}\n{component}\n{stamp}".encode()).hexdigest()
+    return ID_PREFIX + digest[:ID_HEX_DIGITS]
+
+
+def _reject_constant(name: str) -> float:
+    raise Malformed(f"the payload holds {name}, which is not a number JSON allows")
+
+
+def decode(payload: bytes) -> dict[str, Any]:
+    """The payload as a JSON object (NaN and infinities refused), or :class:`Malformed`."""
+    try:
+        text = payload.decode("utf-8")
+    except UnicodeDecodeError:
+        raise Malformed("the payload is not UTF-8 text") from None
+    try:
+        data = json.loads(text, parse_constant=_reject_constant)
+    except json.JSONDecodeError as exc:
+        raise Malformed(f"the payload is not JSON: {exc.msg} at character {exc.pos}") from None
+    if not isinstance(data, dict):
+        raise Malformed(f"the payload is JSON but not an object (a {type(data).__name__})")
+    return data
+
+
+def _field(data: dict[str, Any], path: tuple[str, ...]) -> Any:
+    value: Any = data
+    for i, key in enumerate(path):
+        if isinstance(value, dict) and key in value:
+            value = value[key]
+        elif isinstance(value, list) and key.isdigit() and int(key) < len(value):
+            value = value[int(key)]
+        else:
+            raise Malformed(f"the payload has no field {'.'.join(path[:i + 1])!r}")
+    return value
+
+
+def _present(data: dict[str, Any], path: tuple[str, ...]) -> bool:
+    """Whether an optional field (sigma, stress ratio) is there and not null."""
+    try:
+        return _field(data, path) is not None
+    except Malformed:
+        return False
+
+
+def _number(data: dict[str, Any], path: tuple[str, ...]) -> float:
+    value = _field(data, path)
+    if isinstance(value, bool) or not isinstance(value, int | float):
+        raise Malformed(f"the field {'.'.join(path)!r} is {json.dumps(value)[:60]}, not a number")
+    number = float(value)
+    if not math.isfinite(number):
+        raise Malformed(f"the field {'.'.join(path)!r} is not a finite number")
+    return number
+
+
+def _timestamp(data: dict[str, Any], source: Source) -> datetime:
+    path = source.timestamp
+    value = _field(data, path)
+    name = ".".join(path)
+    if isinstance(value, str):
+        try:
+            stamp = datetime.fromisoformat(value)
+        except ValueError:
+            raise Malformed(f"the field {name!r} is {value[:60]!r}, not an ISO 8601 time") from None
+        return stamp if stamp.tzinfo is not None else stamp.replace(tzinfo=timezone.utc)
+    if isinstance(value, bool) or not isinstance(value, int | float) or not math.isfinite(value):
+        raise Malformed(f"the field {name!r} is {json.dumps(value)[:60]}, not a time (ISO 8601 or epoch "
+                        f"{'milli' if source.timestamp_unit == 'ms' else ''}seconds)")
+    seconds = value / 1000.0 if source.timestamp_unit == "ms" else float(value)
+    try:
+        return datetime.fromtimestamp(seconds, timezone.utc)
+    except (OverflowError, OSError, ValueError):
+        raise Malformed(f"the field {name!r} is {value}, outside the times a clock shows") from None
+
+
+def reading_of(source: Source, component: str, topic: str, data: dict[str, Any]) -> Reading:
+    """The reading ``source`` makes of a decoded payload, or :class:`Malformed`."""
+    stamp = _timestamp(data, source)
+    cycles = _number(data, source.cycles)
+    value = source.convert(_number(data, source.value))
+    rid = reading_id(topic, component, stamp)
+    if source.kind == "crack":
+        body: dict[str, Any] = {"component": component, "cycles": cycles, "value": value, "id": rid,
+                                "timestamp": stamp.isoformat()}
+        if source.sigma is not None and _present(data, source.sigma):
+            body["sigma_m"] = source.convert(_number(data, source.sigma))
+        return Reading(rid, "measurement", source.asset, source.name, topic, body)
+    body = {"component": component, "cycles": cycles, "load": {str(source.load_kind): value}, "id": rid}
+    if source.stress_ratio is not None and _present(data, source.stress_ratio):
+        body["stress_ratio"] = _number(data, source.stress_ratio)
+    return Reading(rid, "load", source.asset, source.name, topic, body)
+
+
+def readings_of(mapping: Mapping, topic: str, payload: bytes) -> tuple[list[Reading], list[Rejected]]:
+    """Every reading a message gives, one per source whose filter matches its topic, and what could
+    not be read (a payload that is no JSON object is rejected once per matching source)."""
+    matches = mapping.matching(topic)
+    if not matches:
+        return [], [Rejected("", f"no source of the mapping reads the topic {topic!r}")]
+    readings: list[Reading] = []
+    rejected: list[Rejected] = []
+    data: dict[str, Any] | None = None
+    try:
+        data = decode(payload)
+    except Malformed as exc:
+        return [], [Rejected(source.name, str(exc)) for source, _ in matches]
+    for source, captures in matches:
+        component = source.component_for(captures)
+        if component is None:
+            named = captures.get(source.capture or "")
+            rejected.append(Rejected(source.name, f"the topic names the component {named!r}, which is not among "
+                                                  f"this source's components ({', '.join(source.components)})"))
+            continue
+        try:
+            readings.append(reading_of(source, component, topic, data))
+        except Malformed as exc:
+            rejected.append(Rejected(source.name, str(exc)))
+    return readings, rejected
