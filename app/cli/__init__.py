@@ -1,15 +1,15 @@
 """The ``resonance`` command line: serve the API, and drive a running service (docs/client.md).
 
-Commands: ``serve``; ``systems import|list|show|coupling|export|revise|revisions``; ``assets
-create|list|show|delete``; ``components rebind``; ``renew``, ``renewals list|delete`` and
-``life-records``; ``measurements push|list|retract|correct``; ``loads push|list|delete``;
-``fleets list|show|fit``; ``alerts list|ack``; ``events follow``; ``webhooks
-add|list|deliveries|delete``; ``rul`` (``--duty`` for a forecast); ``history``; ``replay``;
-``openapi``; and the older ``import-xfmv`` / ``export-xfmv``. Each resource's
-commands are in a module of this package; they drive the service through :mod:`app.client`
-alone (only ``serve`` and ``openapi --local`` load the service itself). ``--url`` and ``--key``
-(before or after the command) override ``RESONANCE_URL`` and ``RESONANCE_API_KEY``; ``--json``
-prints the API's JSON instead of tables.
+Commands: ``serve``; ``bridge`` (the plant-data bridge, :mod:`app.bridge`); ``systems
+import|list|show|coupling|export|revise|revisions``; ``assets create|list|show|delete``;
+``components rebind``; ``renew``, ``renewals list|delete`` and ``life-records``; ``measurements
+push|list|retract|correct``; ``loads push|list|delete``; ``fleets list|show|fit``; ``alerts
+list|ack``; ``events follow``; ``webhooks add|list|deliveries|delete``; ``rul`` (``--duty`` for a
+forecast); ``history``; ``replay``; ``openapi``; and the older ``import-xfmv`` / ``export-xfmv``.
+Each resource's commands are in a module of this package; they drive the service through
+:mod:`app.client` alone (only ``serve`` and ``openapi --local`` load the service itself;
+``bridge`` runs a process of its own). ``--url`` and ``--key`` (before or after the command)
+override ``RESONANCE_URL`` and ``RESONANCE_API_KEY``; ``--json`` prints the API's JSON instead of tables.
 
 Exit status: 0 done; 2 usage (a bad option or URL, an unreadable or malformed file: nothing
 was sent); 3 the service refused (a 4xx; its problem's title and detail on standard error);
@@ -30,6 +30,7 @@ import httpx
 from app.cli import (
     alerts,
     assets,
+    bridge,
     components,
     events,
     fleets,
@@ -68,8 +69,8 @@ from app.client import (
 __all__ = ["EXIT_OK", "EXIT_REFUSED", "EXIT_UNAVAILABLE", "EXIT_USAGE", "build_parser", "main"]
 
 #: the resources' modules, in the order ``resonance --help`` lists them
-MODULES = (service, systems, assets, components, renewals, measurements, loads, fleets, alerts, events, webhooks, rul,
-           history)
+MODULES = (service, bridge, systems, assets, components, renewals, measurements, loads, fleets, alerts, events,
+           webhooks, rul, history)
 
 
 def build_parser() -> argparse.ArgumentParser:

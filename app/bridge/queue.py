@@ -1,0 +1,168 @@
+"""The bridge's local queue: readings taken from the broker and not yet stored by the service, in
+a SQLite file that survives a restart (WAL, ``synchronous=FULL``: a committed reading is on disk
+before its message is acknowledged to the broker).
+
+Readings leave it in the order they came in. It is bounded: :meth:`ReadingQueue.room` says how many
+more it takes, and the bridge stops acknowledging messages while there is none, so the broker
+keeps them. A reading put twice (the same id and body: a redelivered message still queued) is
+stored once.
+"""
+
+from __future__ import annotations
+
+import json
+import sqlite3
+import threading
+import time
+from collections.abc import Iterable, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+
+from app.bridge.readings import Reading
+
+_SCHEMA = """
+CREATE TABLE IF NOT EXISTS readings (
+    seq INTEGER PRIMARY KEY AUTOINCREMENT,
+    reading_id TEXT NOT NULL,
+    kind TEXT NOT NULL,
+    asset TEXT NOT NULL,
+    source TEXT NOT NULL,
+    topic TEXT NOT NULL,
+    body TEXT NOT NULL,
+    received_at REAL NOT NULL,
+    UNIQUE (reading_id, body)
+);
+CREATE TABLE IF NOT EXISTS subscriptions (
+    filter TEXT PRIMARY KEY
+);
+"""
+
+
+@dataclass(frozen=True)
+class Queued:
+    """A reading in the queue, with its place (``seq``) and when the bridge took it."""
+
+    seq: int
+    reading: Reading
+    received_at: float
+
+
+class ReadingQueue:
+    """The queue file at ``path``, holding at most ``limit`` readings. Each thread gets its own
+    connection (:meth:`connect`); the count and the wake-ups are shared."""
+
+    def __init__(self, path: Path, limit: int) -> None:
+        self.path, self.limit = path, limit
+        path.parent.mkdir(parents=True, exist_ok=True)
+        self._changed = threading.Condition()
+        with self.connect() as conn:
+            conn.executescript(_SCHEMA)
+            self._count = int(conn.execute("SELECT COUNT(*) FROM readings").fetchone()[0])
+            row = conn.execute("SELECT received_at FROM readings ORDER BY seq LIMIT 1").fetchone()
+            self._oldest: float | None = float(row[0]) if row else None
+
+    def connect(self) -> sqlite3.Connection:
+        conn = sqlite3.connect(self.path, timeout=30.0, isolation_level=None, check_same_thread=False)
+        conn.execute("PRAGMA journal_mode=WAL")
+        conn.execute("PRAGMA synchronous=FULL")
+        return conn
+
+    # --- state shared by the threads -------------------------------------------------------------------
+    @property
+    def count(self) -> int:
+        with self._changed:
+            return self._count
+
+    def room(self) -> int:
+        with self._changed:
+            return max(0, self.limit - self._count)
+
+    def oldest_age_s(self, now: float | None = None) -> float:
+        """How long the oldest reading not yet stored has waited (0 with none)."""
+        with self._changed:
+            oldest = self._oldest
+        return 0.0 if oldest is None else max(0.0, (now or time.time()) - oldest)
+
+    def wait_for_readings(self, timeout: float) -> bool:
+        with self._changed:
+            if self._count == 0:
+                self._changed.wait(timeout)
+            return self._count > 0
+
+    def wait_for_room(self, timeout: float) -> bool:
+        with self._changed:
+            if self._count >= self.limit:
+                self._changed.wait(timeout)
+            return self._count < self.limit
+
+    def wake(self) -> None:
+        with self._changed:
+            self._changed.notify_all()
+
+    # --- changes -------------------------------------------------------------------------------------
+    def put(self, conn: sqlite3.Connection, readings: Sequence[tuple[Reading, float]]) -> list[bool]:
+        """Store ``readings`` (each with when its message came) in one transaction, committed and
+        synced on return; for each, whether it was new (else the same reading was queued already)."""
+        if not readings:
+            return []
+        new: list[bool] = []
+        conn.execute("BEGIN IMMEDIATE")
+        try:
+            for r, at in readings:
+                cursor = conn.execute(
+                    "INSERT OR IGNORE INTO readings (reading_id, kind, asset, source, topic, body, received_at) "
+                    "VALUES (?, ?, ?, ?, ?, ?, ?)",
+                    (r.reading_id, r.kind, r.asset, r.source, r.topic, json.dumps(r.body, sort_keys=True), at))
+                new.append(cursor.rowcount == 1)
+            conn.execute("COMMIT")
+        except BaseException:
+            conn.execute("ROLLBACK")
+            raise
+        added = sum(new)
+        with self._changed:
+            self._count += added
+            if self._oldest is None and added:
+                self._oldest = min(at for (_, at), fresh in zip(readings, new, strict=True) if fresh)
+            self._changed.notify_all()
+        return new
+
+    def head(self, conn: sqlite3.Connection, n: int) -> list[Queued]:
+        """The ``n`` oldest readings, oldest first."""
+        rows = conn.execute("SELECT seq, reading_id, kind, asset, source, topic, body, received_at FROM readings "
+                            "ORDER BY seq LIMIT ?", (n,)).fetchall()
+        return [Queued(int(seq), Reading(rid, kind, asset, source, topic, json.loads(body)), float(at))
+                for seq, rid, kind, asset, source, topic, body, at in rows]
+
+    def remove(self, conn: sqlite3.Connection, items: Iterable[Queued]) -> None:
+        """Take readings out once the service has stored (or refused) them."""
+        seqs = [(q.seq,) for q in items]
+        if not seqs:
+            return
+        before = conn.total_changes
+        conn.execute("BEGIN IMMEDIATE")
+        try:
+            conn.executemany("DELETE FROM readings WHERE seq = ?", seqs)
+            conn.execute("COMMIT")
+        except BaseException:
+            conn.execute("ROLLBACK")
+            raise
+        removed = conn.total_changes - before
+        row = conn.execute("SELECT received_at FROM readings ORDER BY seq LIMIT 1").fetchone()
+        with self._changed:
+            self._count -= removed
+            self._oldest = float(row[0]) if row else None
+            self._changed.notify_all()
+
+    # --- the broker session's subscriptions ------------------------------------------------------------
+    def subscriptions(self, conn: sqlite3.Connection) -> set[str]:
+        return {str(row[0]) for row in conn.execute("SELECT filter FROM subscriptions")}
+
+    def set_subscriptions(self, conn: sqlite3.Connection, filters: Iterable[str]) -> None:
+        conn.execute("BEGIN IMMEDIATE")
+        try:
+            conn.execute("DELETE FROM subscriptions")
+            conn.executemany("INSERT INTO subscriptions (filter) VALUES (?)", [(f,) for f in filters])
+            conn.execute("COMMIT")
+        except BaseException:
+            conn.execute("ROLLBACK")
+            raise

@@ -1,0 +1,207 @@
+"""``resonance bridge MAPPING.toml``: the long-running process that wires the broker, the local
+queue and the service together (docs/bridge.md).
+
+Start-up: read and check the mapping (exit 2 with every problem and its line), open the queue,
+serve /metrics and the health endpoints, check the mapping's assets against the service (waiting
+for a service that is not up yet; exit 2 for an unknown asset or component, 3 for a refused key),
+then drain what the queue still holds and subscribe. SIGTERM or SIGINT stops it: the broker
+keeps every message not acknowledged, the queue keeps every reading not stored.
+"""
+
+from __future__ import annotations
+
+import argparse
+import logging
+import signal
+import sys
+import threading
+import time
+from pathlib import Path
+from types import FrameType
+from typing import Any
+
+from app.bridge.arguments import add_arguments
+from app.bridge.intake import DeadLetters, Intake
+from app.bridge.mapping import Mapping, MappingError, check_against_service, describe, load_mapping
+from app.bridge.mqtt import MqttLink, SubscriptionStore, jittered
+from app.bridge.ops import BridgeMetrics, OpsServer, configure_logging
+from app.bridge.poster import Poster
+from app.bridge.queue import ReadingQueue
+from app.client import NO_RETRIES, ResonanceClient, ResonanceConnectionError, ResonanceError, UnexpectedAnswer
+
+log = logging.getLogger("app.bridge")
+
+EXIT_OK, EXIT_MAPPING, EXIT_REFUSED, EXIT_UNAVAILABLE = 0, 2, 3, 4
+
+
+def check_service(mapping: Mapping, client: ResonanceClient, *, wait: bool,
+                  stopping: threading.Event | None = None) -> int:
+    """Check the mapping's assets against the service (problems on standard error); with ``wait``,
+    until the service can be reached (or ``stopping`` is set). An exit status."""
+    stopping = stopping or threading.Event()
+    delay = 0.5
+    while True:
+        try:
+            problems = check_against_service(mapping, client)
+        except ResonanceConnectionError as exc:
+            if not wait:
+                print(f"resonance bridge: {exc}", file=sys.stderr)
+                return EXIT_UNAVAILABLE
+            pause = jittered(delay)
+            log.warning("waiting for the service to check the mapping's assets (%s); next attempt in %.1f s",
+                        exc, pause)
+            delay = min(delay * 2, 30.0)
+            if stopping.wait(pause):
+                return EXIT_OK
+            continue
+        except ResonanceError as exc:
+            if exc.status >= 500 and wait:
+                pause = jittered(delay)
+                log.warning("the service cannot check the mapping's assets yet (HTTP %s); next attempt in %.1f s",
+                            exc.status, pause)
+                delay = min(delay * 2, 30.0)
+                if stopping.wait(pause):
+                    return EXIT_OK
+                continue
+            print(f"resonance bridge: the service refused the check of the mapping's assets:\n{exc.describe()}",
+                  file=sys.stderr)
+            if exc.status == 401:
+                print("hint: set the service's key in the mapping ([service] key, key_env or key_file)",
+                      file=sys.stderr)
+            return EXIT_REFUSED if exc.status < 500 else EXIT_UNAVAILABLE
+        except UnexpectedAnswer as exc:
+            print(f"resonance bridge: the service at {mapping.service_url} answered with an unexpected body: {exc}",
+                  file=sys.stderr)
+            return EXIT_UNAVAILABLE
+        if problems:
+            print(describe(problems), file=sys.stderr)
+            return EXIT_MAPPING
+        return EXIT_OK
+
+
+class Bridge:
+    """One bridge: its mapping, queue, metrics, the broker link, the intake and the poster."""
+
+    def __init__(self, mapping: Mapping) -> None:
+        self.mapping = mapping
+        self.metrics = BridgeMetrics()
+        self.queue = ReadingQueue(Path(mapping.queue.path), mapping.queue.limit)
+        self.metrics.queued.set_function(lambda: self.queue.count)
+        self.metrics.lag.set_function(self.queue.oldest_age_s)
+        self.client = ResonanceClient(mapping.service_url, mapping.service_key, retry=NO_RETRIES,
+                                      timeout=mapping.service.timeout_s)
+        self._stopping = threading.Event()
+        store_conn = self.queue.connect()
+        store_lock = threading.Lock()
+
+        def read() -> set[str]:
+            with store_lock:
+                return self.queue.subscriptions(store_conn)
+
+        def write(filters: Any) -> None:
+            with store_lock:
+                self.queue.set_subscriptions(store_conn, filters)
+
+        self.link = MqttLink(mapping.broker, mapping.filters, self._offer, self.metrics, SubscriptionStore(read, write))
+        self.dead_letters = DeadLetters(mapping.dead_letter.topic, self.link.publish, self.metrics)
+        self.intake = Intake(mapping, self.queue, self.link.ack, self.dead_letters, self.metrics)
+        self.poster = Poster(self.queue, self.client, mapping.service.batch, mapping.service.retry_max_s,
+                             self.dead_letters, self.metrics)
+        self.ops: OpsServer | None = None
+        if mapping.listen is not None:
+            self.ops = OpsServer(*mapping.listen, self.metrics, self.status)
+
+    def _offer(self, message: Any) -> None:
+        self.intake.offer(message)
+
+    def status(self) -> tuple[bool, bool, dict[str, Any]]:
+        """(alive, ready, the body of /healthz and /readyz)."""
+        alive = self.intake.alive and self.poster.alive and self.link.alive
+        connected = self.link.connected
+        service = {True: "up", False: "down", None: "unknown"}[self.poster.service_up]
+        ready = connected and self.poster.service_up is not False
+        body = {"status": "ok" if alive and ready else "degraded" if alive else "failed",
+                "broker": "connected" if connected else "disconnected", "service": service,
+                "queued": self.queue.count, "limit": self.queue.limit,
+                "lag_s": round(self.queue.oldest_age_s(), 3)}
+        return alive, ready, body
+
+    def run(self) -> int:
+        if self.ops is not None:
+            self.ops.start()
+            host = self.mapping.listen[0] if self.mapping.listen else ""
+            log.info("serving /metrics, /healthz and /readyz on %s:%s", host, self.ops.port,
+                     extra={"fields": {"port": self.ops.port}})
+        status = check_service(self.mapping, self.client, wait=True, stopping=self._stopping)
+        if status != EXIT_OK or self._stopping.is_set():
+            self._close()
+            return status
+        log.info("the mapping's %d sources are checked; %d readings wait in the queue", len(self.mapping.sources),
+                 self.queue.count, extra={"fields": {"filters": list(self.mapping.filters)}})
+        self.poster.start()
+        self.intake.start()
+        self.link.start()
+        while not self._stopping.wait(1.0):
+            pass
+        log.info("stopping: the broker keeps what is not acknowledged, the queue what is not stored")
+        self.link.stop()
+        self.intake.stop()
+        self.poster.stop()
+        self._close()
+        return EXIT_OK
+
+    def stop(self) -> None:
+        self._stopping.set()
+
+    def _close(self) -> None:
+        if self.ops is not None:
+            self.ops.stop()
+        self.client.close()
+
+
+def parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="resonance bridge", description=__doc__.splitlines()[0] if __doc__ else None)
+    add_arguments(p)
+    return p
+
+
+def run(args: argparse.Namespace) -> int:
+    """The command: exit 0 when stopped by a signal (or a passing ``--check``), 2 for a mapping that
+    cannot be used, 3 for a key the service refuses, 4 for a service ``--check`` cannot reach."""
+    try:
+        mapping = load_mapping(args.mapping)
+    except MappingError as exc:
+        print(str(exc), file=sys.stderr)
+        return EXIT_MAPPING
+    configure_logging(args.log_level)
+    if args.check:
+        with ResonanceClient(mapping.service_url, mapping.service_key, retry=NO_RETRIES,
+                             timeout=mapping.service.timeout_s) as client:
+            status = check_service(mapping, client, wait=False)
+        if status == EXIT_OK:
+            print(f"{args.mapping}: {len(mapping.sources)} sources on {len(mapping.filters)} topic filters, "
+                  f"their assets and components checked against {mapping.service_url}")
+        return status
+    try:
+        bridge = Bridge(mapping)
+    except OSError as exc:
+        print(f"resonance bridge: {exc}", file=sys.stderr)
+        return EXIT_MAPPING
+
+    def on_signal(signum: int, frame: FrameType | None) -> None:
+        bridge.stop()
+
+    signal.signal(signal.SIGTERM, on_signal)
+    signal.signal(signal.SIGINT, on_signal)
+    started = time.monotonic()
+    status = bridge.run()
+    log.info("stopped after %.0f s", time.monotonic() - started)
+    return status
+
+
+def main(argv: list[str] | None = None) -> int:
+    return run(parser().parse_args(argv))
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())

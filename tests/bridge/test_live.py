@@ -1,0 +1,266 @@
+"""The bridge against real parts: mosquitto, the service in a process of its own, and the bridge as
+``resonance bridge`` in another, killed with SIGKILL, its broker restarted, its service stopped.
+Every reading published is stored exactly once and in order, and the asset ends in the state a
+direct HTTP stream of the same readings gives."""
+
+from __future__ import annotations
+
+import json
+import random
+import subprocess
+import sys
+import time
+import uuid
+from datetime import datetime, timedelta, timezone
+from pathlib import Path
+from typing import Any
+
+import httpx
+import pytest
+
+from app.bridge.readings import reading_id
+from tests.bridge.live import BridgeProcess, Listener, Mosquitto, Publisher, mapping_text, wait_until
+from tests.client.live import LiveServer
+from tests.factories import asset_body, plate_crack
+from tests.helpers import free_port
+from tests.processes import REPO
+
+START = datetime(2026, 3, 1, tzinfo=timezone.utc)
+
+
+def _readings(n: int, seed: int) -> list[dict[str, Any]]:
+    """A gauge's payloads: cycles every 5, the plate's crack in mm with a little seeded noise."""
+    rng = random.Random(seed)
+    out = []
+    for i in range(n):
+        cycles = 5 * (i + 1)
+        mm = round(plate_crack(cycles) * 1000 + rng.gauss(0, 0.05), 4)
+        out.append({"ts": (START + timedelta(seconds=i)).isoformat().replace("+00:00", "Z"), "n": cycles,
+                    "crack_mm": mm})
+    return out
+
+
+def _as_measurement(topic: str, payload: dict[str, Any]) -> dict[str, Any]:
+    """The measurement the bridge should make of a payload, for the direct stream."""
+    stamp = datetime.fromisoformat(payload["ts"])
+    return {"component": "c1", "cycles": float(payload["n"]), "value": payload["crack_mm"] / 1000.0,
+            "id": reading_id(topic, "c1", stamp), "timestamp": stamp.isoformat()}
+
+
+def _stored(url: str, asset: str) -> list[dict[str, Any]]:
+    return httpx.get(f"{url}/v1/assets/{asset}/measurements", params={"limit": 1000}, timeout=30).json()["items"]
+
+
+def _readout(url: str, asset: str) -> tuple[dict, dict]:
+    state = httpx.get(f"{url}/v1/assets/{asset}/state", timeout=30).json()
+    rul = httpx.get(f"{url}/v1/assets/{asset}/rul", timeout=30).json()
+    state.pop("asset_id")
+    rul.pop("asset_id")
+    return state, rul
+
+
+def _asset(url: str, seed: int = 11) -> str:
+    return httpx.post(f"{url}/v1/assets", json=asset_body(n_particles=200, seed=seed), timeout=30).json()["id"]
+
+
+class Rig:
+    """A bridge between a broker and the service for one test, with its own topic and client ids."""
+
+    def __init__(self, tmp: Path, broker: str, service: LiveServer, asset: str, **mapping: Any) -> None:
+        tag = uuid.uuid4().hex[:8]
+        self.topic_pattern = f"plant/{tag}/{{part}}/crack"
+        self.topic = f"plant/{tag}/c1/crack"
+        self.dead_letter = f"resonance/dead-letter/{tag}"
+        self.ops_port = free_port()
+        path = tmp / "bridge.toml"
+        path.write_text(mapping_text(broker=broker, service=service.url, asset=asset, client_id=f"bridge-{tag}",
+                                     queue=tmp / "queue.db", ops_port=self.ops_port, topic=self.topic_pattern,
+                                     dead_letter=self.dead_letter, **mapping))
+        self.mapping = path
+        self.bridge = BridgeProcess(path, tmp / "bridge.log", self.ops_port)
+        self.publisher = Publisher(broker, f"gateway-{tag}")
+
+    def close(self) -> None:
+        self.publisher.close()
+        self.bridge.stop()
+
+
+@pytest.fixture
+def rigs() -> Any:
+    made: list[Rig] = []
+    yield made
+    for rig in made:
+        rig.close()
+
+
+def test_a_stream_through_bridge_kills_and_a_broker_restart_is_stored_once_in_order(
+        tmp_path: Path, own_broker: Mosquitto, up: LiveServer, rigs: list[Rig]):
+    asset, direct = _asset(up.url), _asset(up.url)
+    rig = Rig(tmp_path, own_broker.url, up, asset)
+    rigs.append(rig)
+    payloads = _readings(300, seed=5)
+    rig.bridge.start().wait_ready()
+    kills, broker_restart = (45, 95, 150, 205, 255), 180
+    for i, payload in enumerate(payloads):
+        if i in kills:
+            rig.bridge.kill()
+            rig.bridge.start()  # the next readings reach the broker while the bridge starts again
+        if i == broker_restart:
+            own_broker.restart()
+        if i - 8 in kills:
+            rig.bridge.wait_ready()
+        rig.publisher.publish(rig.topic, json.dumps(payload))
+        time.sleep(0.01)
+    wait_until(lambda: len(_stored(up.url, asset)) >= len(payloads), 90, "every reading stored")
+    time.sleep(0.5)  # nothing more arrives late
+
+    expected = [_as_measurement(rig.topic, p) for p in payloads]
+    stored = _stored(up.url, asset)
+    assert [m["id"] for m in stored] == [m["id"] for m in expected], "a reading lost, doubled or out of order"
+    assert [m["cycles"] for m in stored] == [m["cycles"] for m in expected]
+    assert [m["value"] for m in stored] == [m["value"] for m in expected]
+    assert all(m["id"].startswith("mqtt:") and len(m["id"]) <= 200 for m in stored)
+
+    for k in range(0, len(expected), 100):
+        answer = httpx.post(f"{up.url}/v1/assets/{direct}/measurements",
+                            json={"measurements": expected[k:k + 100]}, timeout=60)
+        assert answer.status_code == 200, answer.text
+    assert _readout(up.url, asset) == _readout(up.url, direct)
+    log = rig.bridge.log.read_text()
+    assert log.count("connected to the broker") >= len(kills) + 2  # each start, and after the broker's restart
+    assert rig.bridge.metric("resonance_bridge_queued") == 0
+
+
+def test_the_service_stopped_mid_stream_loses_nothing_and_a_full_queue_stops_acknowledging(
+        tmp_path: Path, mqtt_url: str, up: LiveServer, rigs: list[Rig]):
+    asset = _asset(up.url)
+    rig = Rig(tmp_path, mqtt_url, up, asset, limit=15)
+    rigs.append(rig)
+    payloads = _readings(60, seed=6)
+    rig.bridge.start().wait_ready()
+    for payload in payloads[:20]:
+        rig.publisher.publish(rig.topic, json.dumps(payload))
+    wait_until(lambda: len(_stored(up.url, asset)) == 20, 30, "the first readings stored")
+
+    up.kill()
+    stopped = time.monotonic()
+    for payload in payloads[20:]:
+        rig.publisher.publish(rig.topic, json.dumps(payload))  # the broker takes them all
+    wait_until(lambda: rig.bridge.metric("resonance_bridge_queued") == 15, 20, "the queue filled to its limit")
+    wait_until(lambda: rig.bridge.metric("resonance_bridge_held") > 0, 20, "messages held unacknowledged")
+    assert rig.bridge.metric("resonance_bridge_service_up") == 0
+    ready = rig.bridge.ops("/readyz")
+    assert ready.status_code == 503 and ready.json()["service"] == "down", ready.text
+    assert rig.bridge.ops("/healthz").status_code == 200
+    assert rig.bridge.metric("resonance_bridge_lag_seconds") > 0
+    time.sleep(max(0.0, 5.0 - (time.monotonic() - stopped)))  # down for some seconds
+
+    up.start()
+    wait_until(lambda: len(_stored(up.url, asset)) >= 60, 60, "the queued and held readings stored")
+    stored = _stored(up.url, asset)
+    assert [m["id"] for m in stored] == [_as_measurement(rig.topic, p)["id"] for p in payloads]
+    wait_until(lambda: rig.bridge.metric("resonance_bridge_queued") == 0, 10, "the queue drained")
+    assert rig.bridge.metric("resonance_bridge_held") == 0
+    assert "the service answers again" in rig.bridge.log.read_text()
+
+
+def test_refused_readings_and_malformed_payloads_are_dead_lettered_and_never_block(
+        tmp_path: Path, mqtt_url: str, up: LiveServer, rigs: list[Rig]):
+    asset = _asset(up.url)
+    rig = Rig(tmp_path, mqtt_url, up, asset, protocol="5")
+    rigs.append(rig)
+    letters = Listener(mqtt_url, rig.dead_letter, f"dl-{uuid.uuid4().hex[:8]}")
+    good = _readings(3, seed=7)
+    rig.bridge.start().wait_ready()
+    sent: list[bytes] = [
+        json.dumps(good[0]).encode(),
+        b"\x89PNG not a reading",
+        json.dumps({"ts": "2026-03-02T00:00:00Z", "n": 7}).encode(),            # no crack_mm
+        b'{"ts": "2026-03-02T00:00:01Z", "n": 8, "crack_mm": NaN}',           # NaN
+        json.dumps({"ts": "2026-03-02T00:00:02Z", "n": 9, "crack_mm": "10.3"}).encode(),  # a string
+        json.dumps(good[1]).encode(),
+        json.dumps({"ts": "2026-03-02T00:00:03Z", "n": 12, "crack_mm": 90000.0}).encode(),  # 90 m: impossible
+        json.dumps(good[2]).encode(),
+    ]
+    for body in sent:
+        rig.publisher.publish(rig.topic, body)
+    rig.publisher.publish(rig.topic.replace("/c1/", "/c9/"), json.dumps(good[2]))  # a component not mapped
+    try:
+        wait_until(lambda: len(letters.messages) >= 6, 30, "the dead letters")
+        wait_until(lambda: len(_stored(up.url, asset)) == 3, 30, "the good readings stored")
+    finally:
+        letters.close()
+    assert [m["cycles"] for m in _stored(up.url, asset)] == [5.0, 10.0, 15.0]
+    malformed = [m for m in letters.messages if m["reason"] == "malformed"]
+    refused = [m for m in letters.messages if m["reason"] == "refused"]
+    assert len(malformed) == 5 and len(refused) == 1, letters.messages
+    details = " | ".join(m["detail"] for m in malformed)
+    for expect in ("not UTF-8", "no field 'crack_mm'", "NaN", "not a number", "c9"):
+        assert expect in details, details
+    assert malformed[0]["payload_base64"] and malformed[0]["source"] == "crack"
+    letter = refused[0]
+    assert letter["status"] == 422 and letter["reading"]["value"] == 90.0 and letter["asset"] == asset
+    assert "limit" in letter["detail"] and letter["problem"]["reading"]["verdict"] == "impossible", letter
+    assert rig.bridge.metric("resonance_bridge_malformed_total", source="crack") == 5
+    assert rig.bridge.metric("resonance_bridge_refused_total", source="crack", status="422") == 1
+    assert rig.bridge.metric("resonance_bridge_applied_total", source="crack") == 3
+    assert rig.bridge.metric("resonance_bridge_dead_letters_total", reason="malformed") == 5
+    refusal = [json.loads(line) for line in rig.bridge.log.read_text().splitlines()
+               if "the service refused a reading" in line]
+    assert refusal and refusal[0]["level"] == "WARNING" and refusal[0]["status"] == 422
+    assert refusal[0]["reading_id"].startswith("mqtt:") and "limit" in refusal[0]["msg"]
+
+
+def test_a_message_delivered_again_is_a_duplicate(tmp_path: Path, mqtt_url: str, up: LiveServer, rigs: list[Rig]):
+    asset = _asset(up.url)
+    rig = Rig(tmp_path, mqtt_url, up, asset)
+    rigs.append(rig)
+    payloads = _readings(3, seed=8)
+    rig.bridge.start().wait_ready()
+    for payload in payloads:
+        rig.publisher.publish(rig.topic, json.dumps(payload))
+    wait_until(lambda: len(_stored(up.url, asset)) == 3, 30, "the readings stored")
+    again = dict(payloads[0], ts=payloads[0]["ts"].replace("Z", "+00:00"))  # the same instant, written otherwise
+    rig.publisher.publish(rig.topic, json.dumps(again))
+    wait_until(lambda: rig.bridge.metric("resonance_bridge_duplicates_total", source="crack") == 1, 20,
+               "the repeat counted as a duplicate")
+    assert len(_stored(up.url, asset)) == 3
+    assert rig.bridge.metric("resonance_bridge_applied_total", source="crack") == 3
+
+
+def _bridge_command(mapping: Path, *extra: str) -> subprocess.CompletedProcess[str]:
+    return subprocess.run([sys.executable, "-m", "app.cli", "bridge", str(mapping), *extra], cwd=REPO,
+                          capture_output=True, text=True, timeout=60)
+
+
+def test_an_unknown_asset_or_component_is_refused_at_start_up_with_its_line(tmp_path: Path, up: LiveServer):
+    asset = _asset(up.url)
+    text = mapping_text(broker="mqtt://127.0.0.1:1", service=up.url, asset=asset, client_id="start-up",
+                        queue=tmp_path / "q.db", ops_port=free_port(), topic="plant/x/{part}/crack",
+                        extra_source="""
+[[sources]]
+name = "elsewhere"
+topic = "plant/y/crack"
+asset = "00000000-0000-4000-8000-000000000000"
+component = "c1"
+value = "crack_mm"
+unit = "mm"
+cycles = "n"
+timestamp = "ts"
+""").replace('components = ["c1"]', 'components = ["c1", "c7"]')
+    mapping = tmp_path / "bad.toml"
+    mapping.write_text(text)
+    lines = text.splitlines()
+    asset_line = lines.index('asset = "00000000-0000-4000-8000-000000000000"') + 1
+    components_line = lines.index('components = ["c1", "c7"]') + 1
+    for extra in (("--check",), ()):
+        done = _bridge_command(mapping, *extra)
+        assert done.returncode == 2, (done.stdout, done.stderr)
+        assert f"{mapping}:{asset_line}: sources[1].asset: the service at {up.url} holds no asset" in done.stderr
+        assert f"{mapping}:{components_line}: sources[0].components[1]: asset {asset}" in done.stderr
+        assert "has no component 'c7'; it has c1" in done.stderr
+    good = mapping_text(broker="mqtt://127.0.0.1:1", service=up.url, asset=asset, client_id="start-up",
+                        queue=tmp_path / "q.db", ops_port=free_port(), topic="plant/x/{part}/crack")
+    mapping.write_text(good)
+    done = _bridge_command(mapping, "--check")
+    assert done.returncode == 0 and "1 sources" in done.stdout, done.stderr
