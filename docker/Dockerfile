@@ -10,7 +10,7 @@ COPY pyproject.toml README.md alembic.ini ./
 COPY app ./app
 COPY migrations ./migrations
 COPY examples ./examples
-RUN pip install --no-cache-dir -e '.[postgres]' && useradd --system --home /srv resonance \
+RUN pip install --no-cache-dir -e '.[postgres,bridge]' && useradd --system --home /srv resonance \
     && mkdir -p /srv/var && chown resonance /srv/var
 USER resonance
 EXPOSE 8000

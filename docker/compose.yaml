@@ -75,5 +75,57 @@ services:
         condition: service_healthy
     restart: unless-stopped
 
+  # The plant-data bridge (docs/bridge.md), started with its profile:
+  #   docker compose -f docker/compose.yaml --profile bridge up -d
+  # A mosquitto broker, published on the host's loopback (MQTT_PORT), and the bridge from its
+  # topics into the API through the proxy, with the mapping examples/bridge/steam_turbine.toml.
+  mosquitto:
+    image: eclipse-mosquitto:2.0.20
+    profiles: ["bridge"]
+    volumes:
+      - ./mosquitto.conf:/mosquitto/config/mosquitto.conf:ro
+      - mqttdata:/mosquitto/data
+    ports:
+      - "127.0.0.1:${MQTT_PORT:-1883}:1883"
+    healthcheck:
+      test: ["CMD", "mosquitto_sub", "-t", "$$SYS/broker/uptime", "-C", "1", "-W", "3"]
+      interval: 10s
+      timeout: 5s
+      retries: 6
+    restart: unless-stopped
+
+  bridge:
+    image: resonance:local
+    profiles: ["bridge"]
+    command: ["resonance", "bridge", "/srv/bridge/mapping.toml"]
+    environment:
+      RESONANCE_BRIDGE_BROKER: mqtt://mosquitto:1883
+      RESONANCE_URL: http://proxy:8000
+      # a key of PHM_API_KEYS, of the tenant that holds the asset
+      RESONANCE_API_KEY: ${BRIDGE_API_KEY:-}
+      RESONANCE_BRIDGE_ASSET: ${BRIDGE_ASSET:-}
+      RESONANCE_BRIDGE_QUEUE: /srv/var/bridge/queue.db
+      RESONANCE_BRIDGE_LISTEN: 0.0.0.0:9108
+      LOG_LEVEL: ${LOG_LEVEL:-INFO}
+    volumes:
+      - ../examples/bridge/steam_turbine.toml:/srv/bridge/mapping.toml:ro
+      # the local queue: what the broker handed over and the API has not stored yet
+      - bridgequeue:/srv/var
+    depends_on:
+      mosquitto:
+        condition: service_healthy
+      proxy:
+        condition: service_started
+    healthcheck:
+      test: ["CMD", "python", "-c", "import urllib.request; urllib.request.urlopen('http://127.0.0.1:9108/healthz')"]
+      interval: 10s
+      timeout: 3s
+      retries: 6
+    # a stop finishes the post in flight; the queue and the broker keep the rest
+    stop_grace_period: 30s
+    restart: unless-stopped
+
 volumes:
   pgdata:
+  mqttdata:
+  bridgequeue:

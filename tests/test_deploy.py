@@ -20,7 +20,7 @@ def _compose() -> dict:
 
 def test_the_compose_file_wires_database_migration_api_and_proxy_in_order():
     services = _compose()["services"]
-    assert set(services) == {"db", "migrate", "api", "proxy"}
+    assert set(services) == {"db", "migrate", "api", "proxy", "mosquitto", "bridge"}
     db, migrate, api, proxy = (services[k] for k in ("db", "migrate", "api", "proxy"))
     assert db["healthcheck"]["test"] and any(v.startswith("pgdata:") for v in db["volumes"])
     assert migrate["depends_on"] == {"db": {"condition": "service_healthy"}}
@@ -62,7 +62,9 @@ def test_the_image_starts_what_make_run_starts():
                  "--port", "--workers"):
         assert step in cmd and step in run, step
     assert "alembic upgrade head" in cmd and "migrate" in run
-    assert "'.[postgres]'" in dockerfile, "the image needs the PostgreSQL driver for the compose deployment"
+    extras = set(re.search(r"pip install [^\n]*-e '\.\[([a-z,]+)\]'", dockerfile).group(1).split(","))
+    assert "postgres" in extras, "the image needs the PostgreSQL driver for the compose deployment"
+    assert "bridge" in extras, "the image runs the bridge service too"
 
 
 def _env_example() -> dict[str, str]:
@@ -133,3 +135,31 @@ def test_the_image_health_check_follows_its_port():
     dockerfile = (REPO / "docker" / "Dockerfile").read_text(encoding="utf-8")
     check = re.search(r"^HEALTHCHECK (.*)$", dockerfile, re.M).group(1)
     assert "${PORT}" in check and ":8000" not in check and not check.startswith("CMD [")
+
+
+def test_the_bridge_and_its_broker_run_with_their_profile_and_the_example_mapping():
+    from app.bridge.mapping import load_mapping
+
+    services = _compose()["services"]
+    bridge, broker = services["bridge"], services["mosquitto"]
+    assert bridge["profiles"] == broker["profiles"] == ["bridge"]
+    for name, service in services.items():
+        if name not in ("bridge", "mosquitto"):
+            assert "profiles" not in service, f"{name} must start without a profile"
+    assert bridge["depends_on"]["mosquitto"] == {"condition": "service_healthy"}
+    mounts = dict(v.rsplit(":", 2)[:2] if v.endswith(":ro") else v.split(":", 1) for v in bridge["volumes"])
+    mapping_mount = bridge["command"][-1]
+    assert bridge["command"][:2] == ["resonance", "bridge"]
+    source = next(src for src, dst in mounts.items() if dst == mapping_mount)
+    mapping = (COMPOSE.parent / source).resolve()
+    assert mapping == REPO / "examples" / "bridge" / "steam_turbine.toml"
+    conf = next(v for v in broker["volumes"] if v.endswith(":/mosquitto/config/mosquitto.conf:ro"))
+    text = (COMPOSE.parent / conf.split(":", 1)[0]).read_text(encoding="utf-8")
+    assert re.search(r"^persistence true$", text, re.M), "the bridge's session must survive a broker restart"
+    assert broker["ports"] == ["127.0.0.1:${MQTT_PORT:-1883}:1883"], "the broker is published on loopback only"
+    env = {k: _interpolate(str(v), {**_env_example(), "BRIDGE_ASSET": "a-1"}) for k, v in bridge["environment"].items()}
+    m = load_mapping(mapping, env)
+    assert (m.broker.host, m.broker.port) == ("mosquitto", 1883) and m.service_url == "http://proxy:8000"
+    assert m.service_key == _env_example()["BRIDGE_API_KEY"] and m.listen == ("0.0.0.0", 9108)
+    assert m.queue.path.startswith("/srv/var/") and "/srv/var" in mounts.values()
+    assert "9108/healthz" in " ".join(bridge["healthcheck"]["test"])
