@@ -260,6 +260,7 @@ def load_mapping(path: Path, environ: dict[str, str] | None = None) -> Mapping:
         for error in exc.errors():
             where = tuple(error["loc"])
             problem(where, _explain(error, data))
+        _check_parts(data, env, problem)
         raise MappingError(_in_order(problems)) from None
 
     broker = _broker(parsed.broker, env, problem)
@@ -269,7 +270,7 @@ def load_mapping(path: Path, environ: dict[str, str] | None = None) -> Mapping:
         validate_publish_topic(parsed.dead_letter.topic)
     except ValueError as exc:
         problem(("dead_letter", "topic"), str(exc))
-    sources = _sources(parsed.sources, problem)
+    sources = _sources(list(enumerate(parsed.sources)), problem)
     for source in sources:
         if source.pattern.match(parsed.dead_letter.topic) is not None:
             problem(("sources", source.index, "topic"),
@@ -279,6 +280,34 @@ def load_mapping(path: Path, environ: dict[str, str] | None = None) -> Mapping:
         raise MappingError(_in_order(problems))
     return Mapping(path, broker, parsed.service, service_url, service_key, parsed.queue, parsed.dead_letter,
                    listen, tuple(sources), lines)
+
+
+def _check_parts(data: Any, env: dict[str, str], problem: Any) -> None:
+    """After the schema refused the file: the further checks of the tables and sources that do read,
+    so that every problem is reported in one go."""
+    if not isinstance(data, dict):
+        return
+    try:
+        _broker(BrokerSettings.model_validate(data.get("broker")), env, problem)
+    except ValidationError:
+        pass
+    try:
+        _service(ServiceSettings.model_validate(data.get("service", {})), env, problem)
+    except ValidationError:
+        pass
+    try:
+        _listen(HttpSettings.model_validate(data.get("http", {})).listen, problem)
+    except ValidationError:
+        pass
+    raw = data.get("sources")
+    if isinstance(raw, list):
+        readable = []
+        for i, item in enumerate(raw):
+            try:
+                readable.append((i, SourceSettings.model_validate(item)))
+            except ValidationError:
+                pass
+        _sources(readable, problem)
 
 
 def _in_order(problems: list[Problem]) -> list[Problem]:
@@ -415,11 +444,12 @@ def _field_path(text: str | None, where: KeyPath, problem: Any) -> tuple[str, ..
     return tuple(text.split("."))
 
 
-def _sources(settings: Sequence[SourceSettings], problem: Any) -> list[Source]:
+def _sources(settings: Sequence[tuple[int, SourceSettings]], problem: Any) -> list[Source]:
     sources: list[Source] = []
     names: dict[str, int] = {}
     feeding: dict[tuple[str, str, str], int] = {}
-    for i, s in enumerate(settings):
+    name_of = {i: s.name or s.topic for i, s in settings}
+    for i, s in settings:
         at: KeyPath = ("sources", i)
         name = s.name or s.topic
         if name in names:
@@ -476,7 +506,7 @@ def _sources(settings: Sequence[SourceSettings], problem: Any) -> list[Source]:
                 what = "crack readings" if s.kind == "crack" else "load records"
                 problem((*at, "components" if capture else "component"),
                         f"component {c!r} of asset {s.asset} already takes its {what} from sources[{j}] "
-                        f"({sources_name(settings, j)}); one source per component and kind")
+                        f"({name_of[j]}); one source per component and kind")
             else:
                 feeding[key] = i
         if value is None or cycles is None or stamp is None:
@@ -484,10 +514,6 @@ def _sources(settings: Sequence[SourceSettings], problem: Any) -> list[Source]:
         sources.append(Source(i, name, pattern, s.asset, None if capture else s.component, capture, components,
                               s.kind, value, s.unit, sigma, ratio, cycles, stamp, s.timestamp_unit))
     return sources
-
-
-def sources_name(settings: Sequence[SourceSettings], i: int) -> str:
-    return settings[i].name or settings[i].topic
 
 
 # --- the service's side -----------------------------------------------------------------------------------

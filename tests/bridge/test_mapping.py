@@ -109,6 +109,9 @@ def test_every_problem_is_reported_at_once_with_the_line_of_its_key(tmp_path: Pa
     assert f"{file}:{_line(text, 'limit')}: queue.limit: Input should be greater than or equal to 1" in problems
     assert any(p.startswith(f"{file}:{_line(text, 'cylces')}: sources[1].cylces: unknown key (did you mean 'cycles'?)")
                for p in problems), problems
+    # and, in the same go, what the schema could not see: the sources' units and paths
+    value = _line(text, 'value = "data..')
+    assert any(p.startswith(f"{file}:{value}: sources[0].value:") for p in problems), problems
 
 
 def test_unit_path_and_kind_problems_name_their_lines(tmp_path: Path):
