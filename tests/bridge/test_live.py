@@ -6,7 +6,10 @@ direct HTTP stream of the same readings gives."""
 from __future__ import annotations
 
 import json
+import os
 import random
+import re
+import shutil
 import subprocess
 import sys
 import time
@@ -264,3 +267,29 @@ timestamp = "ts"
     mapping.write_text(good)
     done = _bridge_command(mapping, "--check")
     assert done.returncode == 0 and "1 sources" in done.stdout, done.stderr
+
+
+def _readme_block() -> str:
+    text = (REPO / "README.md").read_text(encoding="utf-8")
+    after = text.split("then the steam turbine's HP rotor", 1)[1]
+    return after.split("```sh\n", 1)[1].split("```", 1)[0]
+
+
+def test_the_readme_from_a_plant_runs_as_written(tmp_path: Path, own_broker: Mosquitto, up: LiveServer):
+    """The README's "From a plant" commands, with the ports of this test's broker, service and bridge."""
+    for tool in ("curl", "mosquitto_pub"):
+        if shutil.which(tool) is None:
+            pytest.skip(f"{tool} is not installed")
+    ops = free_port()
+    script = (_readme_block().replace("mosquitto_pub ", f"mosquitto_pub -p {own_broker.port} ")
+              .replace("localhost:9108", f"localhost:{ops}"))
+    env = {**os.environ, "RESONANCE_URL": up.url, "RESONANCE_BRIDGE_BROKER": own_broker.url,
+           "RESONANCE_BRIDGE_QUEUE": str(tmp_path / "queue.db"), "RESONANCE_BRIDGE_LISTEN": f"127.0.0.1:{ops}"}
+    script += '\necho "ASSET=$ASSET"; kill $!; wait $! || true\n'  # the bridge, in the background
+    done = subprocess.run(["bash", "-euo", "pipefail", "-c", script], cwd=REPO, env=env, capture_output=True,
+                          text=True, timeout=120)
+    assert done.returncode == 0, done.stdout[-2000:] + done.stderr[-3000:]
+    assert re.search(r"rotor\s*│\s*5,000\s*│", done.stdout), done.stdout
+    asset = re.search(r"^ASSET=([0-9a-f-]{36})$", done.stdout, re.M).group(1)
+    (stored,) = _stored(up.url, asset)
+    assert stored["value"] == 0.01279 and stored["timestamp"].startswith("2026-03-01T08:00:00")
