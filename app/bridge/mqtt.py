@@ -77,6 +77,7 @@ class MqttLink:
         self._ever_connected = False
         self._delay = broker.settings.reconnect_min_s
         self._pending_subscriptions: dict[int, tuple[str, ...]] = {}
+        self._subscribed = False
         self._client = self._new_client()
         self._thread = threading.Thread(target=self._supervise, name="bridge-mqtt", daemon=True)
 
@@ -88,6 +89,13 @@ class MqttLink:
     def connected(self) -> bool:
         with self._lock:
             return self._connected
+
+    @property
+    def subscribed(self) -> bool:
+        """Connected, and the broker has granted every subscription of this connection (a message
+        published before that would not reach a session that did not exist yet)."""
+        with self._lock:
+            return self._connected and self._subscribed
 
     def _new_client(self) -> paho.Client:
         s = self.broker.settings
@@ -191,16 +199,23 @@ class MqttLink:
         gone = sorted(held - wanted)
         if gone:
             client.unsubscribe(gone)
+        with self._lock:
+            self._pending_subscriptions.clear()
+            self._subscribed = not new
         if new:
             options: Any = SubscribeOptions(qos=1, retainHandling=SubscribeOptions.RETAIN_SEND_IF_NEW_SUB) \
                 if self.v5 else 1
+            # the SUBACK is read by this thread (paho's), once this callback has returned
             result, mid = client.subscribe([(f, options) for f in new])
             if mid is not None:
-                self._pending_subscriptions[mid] = tuple(new)
+                with self._lock:
+                    self._pending_subscriptions[mid] = tuple(new)
         self.subscriptions.write(self.filters)
 
     def _on_subscribe(self, client: paho.Client, userdata: Any, mid: int, reasons: list[Any], properties: Any) -> None:
-        filters = self._pending_subscriptions.pop(mid, ())
+        with self._lock:
+            filters = self._pending_subscriptions.pop(mid, ())
+            self._subscribed = not self._pending_subscriptions
         for f, reason in zip(filters, reasons, strict=False):
             if reason.is_failure:
                 log.error("the broker refused the subscription to %r: %s", f, reason, extra={"fields": {"topic": f}})
@@ -212,6 +227,7 @@ class MqttLink:
         with self._lock:
             self._generation += 1
             self._connected = False
+            self._subscribed = False
         self.metrics.connected.set(0)
         self._lost.set()
 

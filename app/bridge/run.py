@@ -117,11 +117,12 @@ class Bridge:
     def status(self) -> tuple[bool, bool, dict[str, Any]]:
         """(alive, ready, the body of /healthz and /readyz)."""
         alive = self.intake.alive and self.poster.alive and self.link.alive
-        connected = self.link.connected
+        connected, subscribed = self.link.connected, self.link.subscribed
         service = {True: "up", False: "down", None: "unknown"}[self.poster.service_up]
-        ready = connected and self.poster.service_up is not False
+        ready = subscribed and self.poster.service_up is not False
+        broker = "subscribed" if subscribed else "connected" if connected else "disconnected"
         body = {"status": "ok" if alive and ready else "degraded" if alive else "failed",
-                "broker": "connected" if connected else "disconnected", "service": service,
+                "broker": broker, "service": service,
                 "queued": self.queue.count, "limit": self.queue.limit,
                 "lag_s": round(self.queue.oldest_age_s(), 3)}
         return alive, ready, body
