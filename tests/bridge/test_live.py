@@ -214,9 +214,25 @@ def test_refused_readings_and_malformed_payloads_are_dead_lettered_and_never_blo
     assert refusal[0]["reading_id"].startswith("mqtt:") and "limit" in refusal[0]["msg"]
 
 
-def test_a_message_delivered_again_is_a_duplicate(tmp_path: Path, mqtt_url: str, up: LiveServer, rigs: list[Rig]):
+LOAD_SOURCE = """
+[[sources]]
+name = "load"
+kind = "load"
+topic = "{topic}"
+asset = "{asset}"
+component = "c1"
+value = "range_mpa"
+unit = "MPa"
+cycles = "n"
+timestamp = "ts"
+"""
+
+
+def test_a_message_delivered_again_is_a_duplicate_and_a_load_message_a_load_record(
+        tmp_path: Path, mqtt_url: str, up: LiveServer, rigs: list[Rig]):
     asset = _asset(up.url)
-    rig = Rig(tmp_path, mqtt_url, up, asset)
+    load_topic = f"plant/{uuid.uuid4().hex[:8]}/c1/load"
+    rig = Rig(tmp_path, mqtt_url, up, asset, extra_source=LOAD_SOURCE.format(topic=load_topic, asset=asset))
     rigs.append(rig)
     payloads = _readings(3, seed=8)
     rig.bridge.start().wait_ready()
@@ -229,6 +245,13 @@ def test_a_message_delivered_again_is_a_duplicate(tmp_path: Path, mqtt_url: str,
                "the repeat counted as a duplicate")
     assert len(_stored(up.url, asset)) == 3
     assert rig.bridge.metric("resonance_bridge_applied_total", source="crack") == 3
+
+    rig.publisher.publish(load_topic, json.dumps({"ts": "2026-03-01T00:10:00Z", "n": 20, "range_mpa": 82.5}))
+    loads = wait_until(lambda: httpx.get(f"{up.url}/v1/assets/{asset}/loads").json()["items"], 20,
+                       "the load record stored")
+    assert [(r["cycles"], r["load"]["delta_sigma_mpa"]) for r in loads] == [(20.0, 82.5)]
+    assert loads[0]["id"].startswith("mqtt:")
+    assert rig.bridge.metric("resonance_bridge_applied_total", source="load") == 1
 
 
 def _bridge_command(mapping: Path, *extra: str) -> subprocess.CompletedProcess[str]:
