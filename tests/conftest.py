@@ -69,7 +69,8 @@ def shared_dir() -> Path:
 
 #: Fixtures that start a real server process, a browser or a database cluster: the tests that use them
 #: are marked ``slow`` (``make test-fast`` leaves them out; ``make test`` runs everything).
-SLOW_FIXTURES = frozenset({"live", "live_server", "keyed_server", "browser", "server", "workers", "pg_client"})
+SLOW_FIXTURES = frozenset({"live", "live_server", "keyed_server", "browser", "server", "workers", "pg_client",
+                           "mqtt_url", "own_broker", "service", "up"})
 #: Whole modules that start processes of their own.
 SLOW_MODULES = frozenset({"test_durability", "test_workers", "test_log_workers", "test_crash_torture",
                           "test_serve", "test_deploy", "test_outages", "test_postgres", "test_write_turn",
