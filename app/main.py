@@ -17,6 +17,7 @@ from app.api.openapi_extras import install_openapi_extras
 from app.api.problems import install_problem_handlers
 from app.api.routes import (
     alerts,
+    asset_summary,
     assets,
     components,
     fleets,
@@ -85,6 +86,7 @@ def create_app() -> FastAPI:
     app.include_router(systems.router)
     app.include_router(system_revisions.router)
     app.include_router(systems_xfmv.router)
+    app.include_router(asset_summary.router)  # before /v1/assets/{asset_id}, which would take "summary"
     app.include_router(assets.router)
     app.include_router(measurements.router)
     app.include_router(loads.router)

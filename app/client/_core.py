@@ -444,6 +444,12 @@ def list_assets(limit: int = 50, offset: int = 0) -> Call[m.AssetsPublic]:
     return Call("GET", "/v1/assets", model("AssetsPublic"), params=_paging(limit, offset), idempotent=True)
 
 
+def read_assets_summary(horizon_cycles: float | None = None, limit: int = 50,
+                        offset: int = 0) -> Call[m.AssetSummaries]:
+    return Call("GET", "/v1/assets/summary", model("AssetSummaries"),
+                params={"horizon_cycles": horizon_cycles, **_paging(limit, offset)}, idempotent=True)
+
+
 def read_asset(asset_id: str) -> Call[m.AssetPublic]:
     return Call("GET", f"/v1/assets/{_seg(asset_id)}", model("AssetPublic"), idempotent=True)
 

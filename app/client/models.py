@@ -277,6 +277,39 @@ class ComponentPatch(BaseModel):
     system_id: Annotated[SystemId1 | None, Field(title="System Id")] = None
 
 
+class ComponentSummary(BaseModel):
+    """
+    One component's figures: its RUL quantiles (null where that quantile never fails) and its crack.
+    """
+
+    model_config = ConfigDict(
+        populate_by_name=True,
+    )
+    id: Annotated[str, Field(title="Id")]
+    unit_id: Annotated[str | None, Field(title="Unit Id")] = None
+    rul_q05_cycles: Annotated[float | None, Field(title="Rul Q05 Cycles")]
+    """
+    The component's RUL 5 % quantile (cycles from its clock).
+    """
+    rul_median_cycles: Annotated[float | None, Field(title="Rul Median Cycles")]
+    crack_m: Annotated[float, Field(title="Crack M")]
+    """
+    The posterior-mean crack length now (m).
+    """
+    critical_crack_m: Annotated[float, Field(title="Critical Crack M")]
+    """
+    The critical crack length the RUL counts to (m).
+    """
+    crack_ratio: Annotated[float | None, Field(title="Crack Ratio")]
+    """
+    crack_m ÷ critical_crack_m.
+    """
+    inspected: Annotated[bool, Field(title="Inspected")]
+    """
+    At least one reading has been applied to the component.
+    """
+
+
 class ConsistencyRatios(BaseModel):
     model_config = ConfigDict(
         populate_by_name=True,
@@ -1379,6 +1412,51 @@ class AHPPublic(BaseModel):
     consistency_ratio: ConsistencyRatios
 
 
+class AssetSummary(BaseModel):
+    """
+    One asset's ranking figures, computed from its trackers at ``version`` as ``GET /rul`` would.
+    """
+
+    model_config = ConfigDict(
+        populate_by_name=True,
+    )
+    asset_id: Annotated[str, Field(title="Asset Id")]
+    name: Annotated[str, Field(title="Name")]
+    rul_q05_cycles: Annotated[float | None, Field(title="Rul Q05 Cycles")]
+    """
+    The system RUL's 5 % quantile (first failure of the components), cycles; null when more than 95 % of it never fails.
+    """
+    rul_median_cycles: Annotated[float | None, Field(title="Rul Median Cycles")]
+    rul_q95_cycles: Annotated[float | None, Field(title="Rul Q95 Cycles")]
+    failure_probability: Annotated[float, Field(title="Failure Probability")]
+    """
+    P(system RUL ≤ horizon_cycles).
+    """
+    driving_component: Annotated[str, Field(title="Driving Component")]
+    """
+    The component of smallest RUL 5 % quantile.
+    """
+    crack_ratio: Annotated[float | None, Field(title="Crack Ratio")]
+    """
+    The driving component's crack ÷ its critical crack length.
+    """
+    inspected: Annotated[bool, Field(title="Inspected")]
+    """
+    Some component has a reading; false for an asset never inspected.
+    """
+    version: Annotated[int, Field(title="Version")]
+    """
+    The asset's version the figures are of.
+    """
+    system_id: Annotated[str | None, Field(title="System Id")] = None
+    fleet: Annotated[str | None, Field(title="Fleet")] = None
+    as_of_cycles: Annotated[float, Field(title="As Of Cycles")]
+    """
+    The latest clock of its components (cycles).
+    """
+    components: Annotated[list[ComponentSummary], Field(title="Components")]
+
+
 class AssumedDutyBlock(BaseModel):
     """
     One block of the duty a RUL assumed (SPEC §7.4): ``cycles`` (null: until failure) at a
@@ -2046,6 +2124,35 @@ class AssetState(BaseModel):
     )
     asset_id: Annotated[str, Field(title="Asset Id")]
     components: Annotated[list[ComponentState], Field(title="Components")]
+
+
+class AssetSummaries(BaseModel):
+    """
+    A page of the tenant's assets by ``rul_q05_cycles`` ascending, never-inspected assets and those
+    without a finite RUL 5 % quantile last.
+    """
+
+    model_config = ConfigDict(
+        populate_by_name=True,
+    )
+    items: Annotated[list[AssetSummary], Field(title="Items")]
+    total: Annotated[int, Field(title="Total")]
+    horizon_cycles: Annotated[float, Field(title="Horizon Cycles")]
+    """
+    The horizon the failure probabilities are for: the one asked, else the default (horizon_default).
+    """
+    horizon_default: Annotated[bool, Field(title="Horizon Default")]
+    """
+    No horizon was asked: horizon_cycles is the median over the inspected assets of their RUL median, to two significant digits.
+    """
+    median_rul_cycles: Annotated[float | None, Field(title="Median Rul Cycles")]
+    """
+    The median over the inspected assets of their RUL median.
+    """
+    saturated_fraction: Annotated[float, Field(title="Saturated Fraction")]
+    """
+    The share of all the tenant's assets whose failure probability within horizon_cycles is within 0.001 of 0 or 1: above 0.8 the horizon ranks next to nothing.
+    """
 
 
 class AssetsPublic(BaseModel):

@@ -175,6 +175,12 @@ class ResonanceClient:
     def list_assets(self, limit: int = 50, offset: int = 0) -> m.AssetsPublic:
         return self.send(c.list_assets(limit, offset))
 
+    def read_assets_summary(self, horizon_cycles: float | None = None, limit: int = 50,
+                          offset: int = 0) -> m.AssetSummaries:
+        """Every asset's RUL 5 % quantile, median, failure probability within ``horizon_cycles`` (by default
+        the median RUL) and driving component, by RUL 5 % quantile ascending."""
+        return self.send(c.read_assets_summary(horizon_cycles, limit, offset))
+
     def read_asset(self, asset_id: str) -> m.AssetPublic:
         return self.send(c.read_asset(asset_id))
 

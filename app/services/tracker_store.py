@@ -279,7 +279,7 @@ def _restore_asset(conn: Connection, asset_id: str) -> dict[str, Estimator]:
 
 
 def load(conn: Connection, tenant: str, asset_id: str,
-         lock_row: bool = False) -> tuple[int, dict[str, Estimator], int]:
+         lock_row: bool = False, keep: bool = True) -> tuple[int, dict[str, Estimator], int]:
     """(stored version, trackers in component order, retracted count) with as little reading as possible.
 
     One indexed read of the asset's version, and the snapshots and the records after them only
@@ -287,7 +287,9 @@ def load(conn: Connection, tenant: str, asset_id: str,
     version again when it writes, so a concurrent writer elsewhere makes the write fail rather
     than interleave. ``lock_row`` reads the asset ``FOR UPDATE`` (a row lock until the
     transaction ends). On a server database, whose separate statements each see the latest
-    commits, a load is used only if the version is still the one read first.
+    commits, a load is used only if the version is still the one read first. ``keep=False`` leaves
+    the cache as it was when it does not hold the asset (a read over many assets, such as the
+    summary of all of a tenant's, does not push out the ones being written).
     """
     cache = tracker_cache()
     for _ in range(LOAD_ATTEMPTS):
@@ -300,7 +302,8 @@ def load(conn: Connection, tenant: str, asset_id: str,
             return version, cached, retracted
         trackers = _restore_asset(conn, asset_id)
         if lock_row or conn.dialect.name == "sqlite" or asset_reads.version(conn, asset_id) == version:
-            cache.put(asset_id, version, trackers, tenant, retracted)
+            if keep:
+                cache.put(asset_id, version, trackers, tenant, retracted)
             return version, trackers, retracted
     return version, trackers, retracted  # written meanwhile, again and again: used once, not cached
 

@@ -1,0 +1,276 @@
+"""The ranking figures of every asset of a tenant, for the overview (``GET /v1/assets/summary``).
+
+An asset's figures are read from its trackers as the alert evaluator reads them (one quadrature RUL
+distribution per component, under its default duty, no horizon: app.services.alert_evaluator
+``Values``), and the asset's as the RUL read gives them (app.services.readouts ``asset_rul``: the
+component's own distribution, or the series system of several drawn with the same generator), so
+the summary's quantiles and probabilities are those of ``GET /v1/assets/{id}/rul``:
+
+* ``rul_q05_cycles`` and ``rul_median_cycles``: the system RUL's 5 % and 50 % quantiles (null when
+  that quantile never fails: the crack does not reach its critical length);
+* ``failure_probability``: P(RUL ≤ ``horizon_cycles``) of the system;
+* ``driving_component``: the component of smallest RUL 5 % quantile, and ``crack_ratio`` its
+  posterior-mean crack over its critical crack length.
+
+The figures depend on the asset's stored version alone, so each is computed once per version and
+kept (:class:`FiguresCache`, bounded in bytes): a tenant's 500 assets cost one indexed read of their
+versions and a dictionary look-up each, and only the assets written since are computed again. An
+asset the tracker cache does not hold is restored for the read without being put in it
+(:func:`app.services.tracker_store.load` with ``keep=False``), so a summary never pushes out the
+trackers writers are using.
+"""
+
+from __future__ import annotations
+
+import math
+import threading
+from collections import OrderedDict
+from collections.abc import Sequence
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+from sqlalchemy import select
+from sqlalchemy.orm import Session
+
+from app.db.models import Asset, Component
+from app.estimation import Estimator
+from app.estimation.rul import RulDistribution, series_system
+from app.estimation.stats import weighted_quantiles
+from app.services import tracker_store
+from app.services.errors import NotFound
+from app.services.locks import ASSET_LOCKS
+from app.services.readouts import SYSTEM_SAMPLES
+
+#: the horizon (cycles) the summary uses when it is asked for none and no asset has a finite RUL median
+FALLBACK_HORIZON = 100_000.0
+#: a failure probability at most this far from 0 or 1 reads "0.0 %" or "100.0 %": it says nothing
+SATURATED_WITHIN = 0.001
+#: bytes of figures kept per worker at most (a single-component asset of N particles holds about
+#: 48·N bytes; the least recently used go first)
+CACHE_BYTES = 256 * 1024**2
+
+
+@dataclass(frozen=True)
+class ComponentFigures:
+    id: str
+    rul_q05: float | None
+    rul_median: float | None
+    crack_m: float
+    critical_crack_m: float
+    inspected: bool
+    as_of_cycles: float
+
+    @property
+    def crack_ratio(self) -> float | None:
+        return self.crack_m / self.critical_crack_m if self.critical_crack_m > 0 else None
+
+
+@dataclass(frozen=True)
+class AssetFigures:
+    """What the summary shows of one asset at one version; ``times`` and ``within`` are the system RUL's
+    finite failure times, sorted, and the probability of failing at or before each."""
+
+    version: int
+    components: tuple[ComponentFigures, ...]
+    rul_q05: float | None
+    rul_median: float | None
+    rul_q95: float | None
+    times: np.ndarray
+    within: np.ndarray
+
+    @property
+    def size(self) -> int:
+        return int(self.times.nbytes + self.within.nbytes) + 200 * (1 + len(self.components))
+
+    @property
+    def inspected(self) -> bool:
+        return any(c.inspected for c in self.components)
+
+    @property
+    def driving(self) -> ComponentFigures:
+        """The component first to fail by its RUL 5 % quantile (one that never fails after any that
+        does; among those, the largest crack ratio first, then the asset's order)."""
+        def key(c: ComponentFigures) -> tuple[float, float]:
+            return (math.inf if c.rul_q05 is None else c.rul_q05, -(c.crack_ratio or 0.0))
+        return min(self.components, key=key)
+
+    def failure_probability(self, horizon: float) -> float:
+        """P(RUL ≤ ``horizon``) of the system, as ``GET …/rul?horizon_cycles=`` gives it."""
+        k = int(np.searchsorted(self.times, horizon, side="right"))
+        return float(min(max(self.within[k - 1], 0.0), 1.0)) if k else 0.0
+
+
+def _finite(x: float) -> float | None:
+    return float(x) if math.isfinite(x) else None
+
+
+def _component(cid: str, est: Estimator) -> tuple[ComponentFigures, RulDistribution | None]:
+    try:
+        dist: RulDistribution | None = est.rul_distribution()
+    except ValueError:  # a load history since the last reading too long to join the duty: no RUL to rank by
+        dist = None
+    q05, q50 = (math.inf, math.inf) if dist is None else weighted_quantiles(dist.times, dist.weights, [0.05, 0.5])
+    c = est.cloud
+    w = c.weights()
+    crack = float(np.dot(w, c.a) / w.sum())
+    figures = ComponentFigures(id=cid, rul_q05=_finite(q05), rul_median=_finite(q50), crack_m=crack,
+                               critical_crack_m=float(est.model.a_crit), inspected=est.updates > 0,
+                               as_of_cycles=float(est.as_of_cycles))
+    return figures, dist
+
+
+def figures_of(seed: int, version: int, trackers: dict[str, Estimator]) -> AssetFigures:
+    """An asset's figures from its trackers at ``version`` (in component order)."""
+    parts = [_component(cid, est) for cid, est in trackers.items()]
+    dists = [d for _, d in parts if d is not None]
+    components = tuple(f for f, _ in parts)
+    if len(dists) < len(parts):
+        empty = np.zeros(0)
+        return AssetFigures(version, components, None, None, None, empty, empty)
+    if len(dists) == 1:
+        system = dists[0]
+    else:  # the series system exactly as the RUL read draws it
+        system = series_system(dists, np.random.default_rng([seed, version, 7]), SYSTEM_SAMPLES)
+    times, weights = np.asarray(system.times, dtype=float), np.asarray(system.weights, dtype=float)
+    q05, q50, q95 = weighted_quantiles(times, weights, [0.05, 0.5, 0.95])
+    order = np.argsort(times, kind="stable")
+    finite = np.isfinite(times[order])
+    within = np.cumsum(weights[order])[finite]
+    return AssetFigures(version=version, components=components, rul_q05=_finite(q05),
+                        rul_median=_finite(q50), rul_q95=_finite(q95), times=times[order][finite].copy(),
+                        within=within.copy())
+
+
+class FiguresCache:
+    """asset id → its figures at one version, least recently used first out past ``max_bytes``."""
+
+    def __init__(self, max_bytes: int = CACHE_BYTES) -> None:
+        self.max_bytes = max_bytes
+        self._lock = threading.Lock()
+        self._items: OrderedDict[str, tuple[str, AssetFigures]] = OrderedDict()
+        self.bytes = 0
+
+    def get(self, asset_id: str, tenant: str, version: int) -> AssetFigures | None:
+        with self._lock:
+            item = self._items.get(asset_id)
+            if item is None or item[0] != tenant or item[1].version != version:
+                return None
+            self._items.move_to_end(asset_id)
+            return item[1]
+
+    def put(self, asset_id: str, tenant: str, figures: AssetFigures) -> None:
+        with self._lock:
+            old = self._items.pop(asset_id, None)
+            if old is not None:
+                self.bytes -= old[1].size
+            if figures.size > self.max_bytes:
+                return
+            self._items[asset_id] = (tenant, figures)
+            self.bytes += figures.size
+            while self.bytes > self.max_bytes:
+                _, (_, gone) = self._items.popitem(last=False)
+                self.bytes -= gone.size
+
+    def clear(self) -> None:
+        with self._lock:
+            self._items.clear()
+            self.bytes = 0
+
+    def __len__(self) -> int:
+        with self._lock:
+            return len(self._items)
+
+
+FIGURES = FiguresCache()
+
+
+def _figures(session: Session, tenant: str, asset_id: str, version: int, seed: int) -> AssetFigures | None:
+    """The asset's figures at its stored version (``version``, or a later one written meanwhile); None
+    once it is gone."""
+    cached = FIGURES.get(asset_id, tenant, version)
+    if cached is not None:
+        return cached
+    conn = session.connection()
+    with ASSET_LOCKS.hold(asset_id):
+        try:
+            now, trackers, _ = tracker_store.load(conn, tenant, asset_id, keep=False)
+        except NotFound:
+            return None
+        figures = figures_of(seed, now, trackers)
+    FIGURES.put(asset_id, tenant, figures)
+    return figures
+
+
+def nice_horizon(cycles: float) -> float:
+    """``cycles`` to two significant digits (23,456 → 23,000), at least one cycle."""
+    if not cycles > 1:
+        return 1.0
+    magnitude = 10 ** (math.floor(math.log10(cycles)) - 1)
+    return float(max(1.0, round(cycles / magnitude) * magnitude))
+
+
+@dataclass(frozen=True)
+class Row:
+    asset_id: str
+    name: str
+    system_id: str | None
+    fleet: str | None
+    figures: AssetFigures
+    units: dict[str, str | None]
+
+    @property
+    def sort_key(self) -> tuple[int, int, float, str, str]:
+        f = self.figures
+        return (0 if f.inspected else 1, 0 if f.rul_q05 is not None else 1,
+                f.rul_q05 if f.rul_q05 is not None else 0.0, self.name, self.asset_id)
+
+
+def default_horizon(rows: Sequence[Row]) -> float:
+    """The median over the inspected assets of their RUL median, to two significant digits (the
+    :data:`FALLBACK_HORIZON` when none has a finite one): about half the fleet fails within it, so the
+    failure probabilities spread rather than all read 0 or 100 %."""
+    medians = [r.figures.rul_median for r in rows if r.figures.inspected and r.figures.rul_median is not None]
+    if not medians:
+        return FALLBACK_HORIZON
+    return nice_horizon(float(np.median(medians)))
+
+
+def summary(session: Session, tenant: str, horizon: float | None, limit: int, offset: int) -> dict[str, Any]:
+    """The tenant's assets ranked by RUL 5 % quantile, paged, with each one's figures (module docstring)."""
+    heads = session.execute(select(Asset.id, Asset.name, Asset.version, Asset.seed, Asset.system_id, Asset.fleet)
+                            .where(Asset.tenant == tenant)).all()
+    units: dict[str, dict[str, str | None]] = {}
+    for aid, cid, unit in session.execute(
+            select(Component.asset_id, Component.id, Component.unit_id).join(Asset, Asset.id == Component.asset_id)
+            .where(Asset.tenant == tenant).order_by(Component.asset_id, Component.position)):
+        units.setdefault(aid, {})[cid] = unit
+    rows = []
+    for aid, name, version, seed, system_id, fleet in heads:
+        figures = _figures(session, tenant, aid, int(version), int(seed))
+        if figures is not None:
+            rows.append(Row(aid, name, system_id, fleet, figures, units.get(aid, {})))
+    rows.sort(key=lambda r: r.sort_key)
+    chosen = horizon if horizon is not None else default_horizon(rows)
+    probabilities = [r.figures.failure_probability(chosen) for r in rows]
+    saturated = sum(1 for p in probabilities if p <= SATURATED_WITHIN or p >= 1 - SATURATED_WITHIN)
+    medians = [r.figures.rul_median for r in rows if r.figures.inspected and r.figures.rul_median is not None]
+    items = [_item(r, p) for r, p in zip(rows[offset:offset + limit], probabilities[offset:offset + limit],
+                                         strict=True)]
+    return {"items": items, "total": len(rows), "horizon_cycles": chosen, "horizon_default": horizon is None,
+            "median_rul_cycles": float(np.median(medians)) if medians else None,
+            "saturated_fraction": saturated / len(rows) if rows else 0.0}
+
+
+def _item(r: Row, p: float) -> dict[str, Any]:
+    f = r.figures
+    drive = f.driving
+    return {
+        "asset_id": r.asset_id, "name": r.name, "rul_q05_cycles": f.rul_q05, "rul_median_cycles": f.rul_median,
+        "failure_probability": p, "driving_component": drive.id, "crack_ratio": drive.crack_ratio,
+        "inspected": f.inspected, "rul_q95_cycles": f.rul_q95, "version": f.version, "system_id": r.system_id,
+        "fleet": r.fleet, "as_of_cycles": max(c.as_of_cycles for c in f.components),
+        "components": [{"id": c.id, "unit_id": r.units.get(c.id), "rul_q05_cycles": c.rul_q05,
+                        "rul_median_cycles": c.rul_median, "crack_m": c.crack_m, "critical_crack_m": c.critical_crack_m,
+                        "crack_ratio": c.crack_ratio, "inspected": c.inspected} for c in f.components],
+    }

@@ -1,0 +1,140 @@
+"""``GET /v1/assets/summary``: every asset's ranking figures, by RUL 5 % quantile, paged, the tenant's own."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from app.services import asset_summary
+from app.services.asset_summary import AssetFigures, ComponentFigures, Row, nice_horizon
+from tests.factories import asset_body, plate_measurements
+from tests.helpers import assert_problem
+
+KEY, OTHER = {"X-API-Key": "k-acme"}, {"X-API-Key": "k-zeta"}
+
+
+def _asset(client, name: str, readings: int, *, components=("c1",), headers=None, noise=None) -> str:
+    r = client.post("/v1/assets", json=asset_body(name, components=list(components)), headers=headers or {})
+    assert r.status_code == 201, r.text
+    aid = r.json()["id"]
+    batch = [m for cid in components for m in plate_measurements(readings, component=cid, noise=noise)]
+    if batch:
+        r = client.post(f"/v1/assets/{aid}/measurements", json={"measurements": batch}, headers=headers or {})
+        assert r.status_code == 200, r.text
+    return aid
+
+
+def _summary(client, query: str = "", headers=None) -> dict:
+    r = client.get(f"/v1/assets/summary{query}", headers=headers or {})
+    assert r.status_code == 200, r.text
+    return r.json()
+
+
+@pytest.fixture
+def plant(client) -> dict[str, str]:
+    """Plates read 3, 6 and 9 times (the more readings, the longer the crack, the shorter the RUL), one
+    never inspected and one of two components, the second read further than the first."""
+    made = {f"read {n}": _asset(client, f"read {n}", n) for n in (3, 6, 9)}
+    made["never"] = _asset(client, "never", 0)
+    r = client.post("/v1/assets", json=asset_body("pair", components=["c1", "c2"]))
+    pair = made["pair"] = r.json()["id"]
+    batch = plate_measurements(4, component="c1") + plate_measurements(8, component="c2")
+    assert client.post(f"/v1/assets/{pair}/measurements", json={"measurements": batch}).status_code == 200
+    return made
+
+
+def test_the_summary_ranks_by_the_rul_5_percent_quantile_with_the_never_inspected_last(client, plant):
+    got = _summary(client, "?horizon_cycles=2000")
+    assert got["total"] == 5 and got["horizon_cycles"] == 2000 and got["horizon_default"] is False
+    items = got["items"]
+    assert [i["asset_id"] for i in items][-1] == plant["never"] and items[-1]["inspected"] is False
+    q05 = [i["rul_q05_cycles"] for i in items[:-1]]
+    assert all(q is not None for q in q05) and q05 == sorted(q05)
+    assert {i["name"] for i in items[:-1]} == {"read 3", "read 6", "read 9", "pair"}
+    for item in items:  # each figure is the RUL read's, at the same horizon
+        rul = client.get(f"/v1/assets/{item['asset_id']}/rul?quantiles=0.05,0.5&horizon_cycles=2000").json()
+        free = client.get(f"/v1/assets/{item['asset_id']}/rul?quantiles=0.05,0.5,0.95").json()["system"]
+        assert item["failure_probability"] == pytest.approx(rul["system"]["failure_probability"]["p"], abs=1e-12)
+        assert item["rul_q05_cycles"] == free["rul_cycles"]["quantiles"]["0.05"]
+        assert item["rul_median_cycles"] == free["rul_cycles"]["median"]
+        assert item["rul_q95_cycles"] == free["rul_cycles"]["quantiles"]["0.95"]
+        state = {c["id"]: c for c in client.get(f"/v1/assets/{item['asset_id']}/state").json()["components"]}
+        by_q05 = {c["id"]: c["rul_cycles"]["quantiles"]["0.05"] for c in rul["components"]}
+        assert item["driving_component"] == min(by_q05, key=lambda k: by_q05[k])
+        crack = state[item["driving_component"]]["crack_m"]["mean"]
+        assert item["crack_ratio"] == pytest.approx(crack / 0.05, rel=1e-9)
+        assert item["version"] == (1 if item["inspected"] else 0)  # one batch of readings each
+        for c in item["components"]:
+            assert c["critical_crack_m"] == 0.05 and c["crack_m"] == pytest.approx(state[c["id"]]["crack_m"]["mean"])
+            assert c["rul_q05_cycles"] == pytest.approx(by_q05[c["id"]])
+    pair = next(i for i in items if i["name"] == "pair")
+    assert [c["id"] for c in pair["components"]] == ["c1", "c2"] and all(c["inspected"] for c in pair["components"])
+    assert pair["rul_q05_cycles"] < min(c["rul_q05_cycles"] for c in pair["components"]), "the first of two to fail"
+
+
+def test_without_a_horizon_the_summary_takes_the_median_rul_and_says_how_many_rows_saturate(client, plant):
+    got = _summary(client)
+    medians = sorted(i["rul_median_cycles"] for i in got["items"] if i["inspected"])
+    assert got["horizon_default"] is True and got["median_rul_cycles"] == pytest.approx(float(np.median(medians)))
+    assert got["horizon_cycles"] == nice_horizon(got["median_rul_cycles"])
+    assert got["saturated_fraction"] < 0.8
+    assert _summary(client, "?horizon_cycles=1")["saturated_fraction"] == 1.0, "nothing fails within a cycle"
+    assert _summary(client, "?horizon_cycles=1e12")["saturated_fraction"] == 1.0
+
+
+def test_the_summary_is_paged_and_follows_a_new_reading(client, plant):
+    whole = [i["asset_id"] for i in _summary(client, "?horizon_cycles=3000")["items"]]
+    pages = [_summary(client, f"?horizon_cycles=3000&limit=2&offset={k}") for k in (0, 2, 4, 6)]
+    assert [i["asset_id"] for p in pages for i in p["items"]] == whole
+    assert [len(p["items"]) for p in pages] == [2, 2, 1, 0] and {p["total"] for p in pages} == {5}
+    # the never-inspected plate is read: it is ranked with the others now, by its new figures
+    before = _summary(client, "?horizon_cycles=3000")["items"][-1]
+    batch = plate_measurements(12, component="c1")
+    assert client.post(f"/v1/assets/{plant['never']}/measurements", json={"measurements": batch}).status_code == 200
+    after = _summary(client, "?horizon_cycles=3000")["items"]
+    now = next(i for i in after if i["asset_id"] == plant["never"])
+    assert before["asset_id"] == plant["never"] and not before["inspected"] and before["version"] == 0
+    assert now["inspected"] and now["version"] == 1 and now["rul_q05_cycles"] != before["rul_q05_cycles"]
+    q05 = [i["rul_q05_cycles"] for i in after]
+    assert q05 == sorted(q05)
+
+
+def test_each_tenant_sees_its_own_assets_only(keyed_client):
+    mine = _asset(keyed_client, "acme rotor", 4, headers=KEY)
+    theirs = _asset(keyed_client, "zeta rotor", 5, headers=OTHER)
+    assert [i["asset_id"] for i in _summary(keyed_client, headers=KEY)["items"]] == [mine]
+    other = _summary(keyed_client, headers=OTHER)
+    assert [i["asset_id"] for i in other["items"]] == [theirs] and other["total"] == 1
+    assert_problem(keyed_client.get("/v1/assets/summary"), 401)
+
+
+@pytest.mark.parametrize(("query", "field"), [
+    ("horizon_cycles=0", "horizon_cycles"), ("horizon_cycles=-5", "horizon_cycles"),
+    ("horizon_cycles=lots", "horizon_cycles"), ("horizon_cycles=2e12", "horizon_cycles"),
+    ("limit=0", "limit"), ("limit=1001", "limit"), ("offset=-1", "offset"), ("limit=ten", "limit"),
+])
+def test_a_bad_query_is_a_422_naming_its_field(client, query, field):
+    assert_problem(client.get(f"/v1/assets/summary?{query}"), 422, ["query", field])
+
+
+def test_an_empty_tenant_has_an_empty_summary(client):
+    got = _summary(client)
+    assert got == {"items": [], "total": 0, "horizon_cycles": asset_summary.FALLBACK_HORIZON, "horizon_default": True,
+                   "median_rul_cycles": None, "saturated_fraction": 0.0}
+
+
+def _figures(q05: float | None, inspected: bool = True) -> AssetFigures:
+    comp = ComponentFigures("c1", q05, q05, 0.01, 0.05, inspected, 0.0)
+    return AssetFigures(1, (comp,), q05, q05, q05, np.zeros(0), np.zeros(0))
+
+
+def test_rows_without_a_finite_rul_come_after_those_with_one_and_the_never_inspected_last():
+    rows = [Row("a", "never", None, None, _figures(10.0, inspected=False), {}),
+            Row("b", "no rul", None, None, _figures(None), {}),
+            Row("c", "late", None, None, _figures(900.0), {}),
+            Row("d", "soon", None, None, _figures(20.0), {})]
+    assert [r.name for r in sorted(rows, key=lambda r: r.sort_key)] == ["soon", "late", "no rul", "never"]
+
+
+def test_a_horizon_is_rounded_to_two_significant_digits():
+    assert [nice_horizon(x) for x in (23_456.0, 987.0, 1_049_999.0, 0.2)] == [23_000.0, 990.0, 1_000_000.0, 1.0]
