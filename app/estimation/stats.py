@@ -71,14 +71,16 @@ def _mean_sd(x: Array, w: Array, total: float) -> tuple[float, float]:
     return mean, math.sqrt(max(float(np.dot(w, d)) / total, 0.0))
 
 
-def weighted_quantiles(x: ArrayLike, w: ArrayLike, qs: Sequence[float] | ArrayLike) -> Array:
-    """Weighted quantiles by the inverted weighted ECDF (see module docstring)."""
+def weighted_quantiles(x: ArrayLike, w: ArrayLike, qs: Sequence[float] | ArrayLike,
+                       order: NDArray[np.intp] | None = None) -> Array:
+    """Weighted quantiles by the inverted weighted ECDF (see module docstring). ``order`` is an
+    ascending order of ``x`` (``np.argsort(x)``) when the caller has one: one sort serves several reads."""
     x = np.asarray(x, dtype=float)
     w, total = _check_weights(x, w)
     qs = np.atleast_1d(np.asarray(qs, dtype=float))
     if np.any((qs < 0.0) | (qs > 1.0)) or np.any(np.isnan(qs)):
         raise ValueError("quantile levels must lie in [0, 1]")
-    return _quantiles(x, w, qs)
+    return _quantiles(x, w, qs, order)
 
 
 def _quantiles(x: Array, w: Array, qs: Array,

@@ -105,41 +105,59 @@ def _finite(x: float) -> float | None:
     return float(x) if math.isfinite(x) else None
 
 
-def _component(cid: str, est: Estimator) -> tuple[ComponentFigures, RulDistribution | None]:
+@dataclass(frozen=True)
+class _Sorted:
+    """A RUL distribution sorted once: its times and weights, ascending, and the probability of failing
+    at or before each time."""
+
+    times: np.ndarray
+    weights: np.ndarray
+    within: np.ndarray
+
+    @classmethod
+    def of(cls, dist: RulDistribution) -> _Sorted:
+        times, weights = np.asarray(dist.times, dtype=float), np.asarray(dist.weights, dtype=float)
+        order = np.argsort(times)  # ties need no order (app.estimation.stats)
+        return cls(times[order], weights[order], np.cumsum(weights[order]))
+
+    def quantiles(self, levels: Sequence[float]) -> list[float | None]:
+        """The weighted quantiles (app.estimation.stats.weighted_quantiles) of the sorted sample."""
+        return [_finite(q) for q in weighted_quantiles(self.times, self.weights, levels,
+                                                       order=np.arange(self.times.size))]
+
+
+def _component(cid: str, est: Estimator) -> tuple[ComponentFigures, RulDistribution | None, _Sorted | None]:
     try:
         dist: RulDistribution | None = est.rul_distribution()
     except ValueError:  # a load history since the last reading too long to join the duty: no RUL to rank by
         dist = None
-    q05, q50 = (math.inf, math.inf) if dist is None else weighted_quantiles(dist.times, dist.weights, [0.05, 0.5])
+    ranked = None if dist is None else _Sorted.of(dist)
+    q05, q50 = (None, None) if ranked is None else ranked.quantiles([0.05, 0.5])
     c = est.cloud
     w = c.weights()
     crack = float(np.dot(w, c.a) / w.sum())
-    figures = ComponentFigures(id=cid, rul_q05=_finite(q05), rul_median=_finite(q50), crack_m=crack,
+    figures = ComponentFigures(id=cid, rul_q05=q05, rul_median=q50, crack_m=crack,
                                critical_crack_m=float(est.model.a_crit), inspected=est.updates > 0,
                                as_of_cycles=float(est.as_of_cycles))
-    return figures, dist
+    return figures, dist, ranked
 
 
 def figures_of(seed: int, version: int, trackers: dict[str, Estimator]) -> AssetFigures:
     """An asset's figures from its trackers at ``version`` (in component order)."""
     parts = [_component(cid, est) for cid, est in trackers.items()]
-    dists = [d for _, d in parts if d is not None]
-    components = tuple(f for f, _ in parts)
-    if len(dists) < len(parts):
+    components = tuple(f for f, _, _ in parts)
+    if any(d is None for _, d, _ in parts):
         empty = np.zeros(0)
         return AssetFigures(version, components, None, None, None, empty, empty)
+    dists = [d for _, d, _ in parts if d is not None]
     if len(dists) == 1:
-        system = dists[0]
+        system = _Sorted.of(dists[0]) if parts[0][2] is None else parts[0][2]
     else:  # the series system exactly as the RUL read draws it
-        system = series_system(dists, np.random.default_rng([seed, version, 7]), SYSTEM_SAMPLES)
-    times, weights = np.asarray(system.times, dtype=float), np.asarray(system.weights, dtype=float)
-    q05, q50, q95 = weighted_quantiles(times, weights, [0.05, 0.5, 0.95])
-    order = np.argsort(times, kind="stable")
-    finite = np.isfinite(times[order])
-    within = np.cumsum(weights[order])[finite]
-    return AssetFigures(version=version, components=components, rul_q05=_finite(q05),
-                        rul_median=_finite(q50), rul_q95=_finite(q95), times=times[order][finite].copy(),
-                        within=within.copy())
+        system = _Sorted.of(series_system(dists, np.random.default_rng([seed, version, 7]), SYSTEM_SAMPLES))
+    q05, q50, q95 = system.quantiles([0.05, 0.5, 0.95])
+    finite = np.isfinite(system.times)
+    return AssetFigures(version=version, components=components, rul_q05=q05, rul_median=q50, rul_q95=q95,
+                        times=system.times[finite].copy(), within=system.within[finite].copy())
 
 
 class FiguresCache:
@@ -217,7 +235,8 @@ class Row:
     system_id: str | None
     fleet: str | None
     figures: AssetFigures
-    units: dict[str, str | None]
+    #: each component's unit and fleet label (the effective one: its own, else the asset's)
+    labels: dict[str, tuple[str | None, str | None]]
 
     @property
     def sort_key(self) -> tuple[int, int, float, str, str]:
@@ -240,16 +259,16 @@ def summary(session: Session, tenant: str, horizon: float | None, limit: int, of
     """The tenant's assets ranked by RUL 5 % quantile, paged, with each one's figures (module docstring)."""
     heads = session.execute(select(Asset.id, Asset.name, Asset.version, Asset.seed, Asset.system_id, Asset.fleet)
                             .where(Asset.tenant == tenant)).all()
-    units: dict[str, dict[str, str | None]] = {}
-    for aid, cid, unit in session.execute(
-            select(Component.asset_id, Component.id, Component.unit_id).join(Asset, Asset.id == Component.asset_id)
-            .where(Asset.tenant == tenant).order_by(Component.asset_id, Component.position)):
-        units.setdefault(aid, {})[cid] = unit
+    labels: dict[str, dict[str, tuple[str | None, str | None]]] = {}
+    for aid, cid, unit, fleet_label in session.execute(
+            select(Component.asset_id, Component.id, Component.unit_id, Component.fleet)
+            .join(Asset, Asset.id == Component.asset_id).where(Asset.tenant == tenant)):
+        labels.setdefault(aid, {})[cid] = (unit, fleet_label)
     rows = []
     for aid, name, version, seed, system_id, fleet in heads:
         figures = _figures(session, tenant, aid, int(version), int(seed))
         if figures is not None:
-            rows.append(Row(aid, name, system_id, fleet, figures, units.get(aid, {})))
+            rows.append(Row(aid, name, system_id, fleet, figures, labels.get(aid, {})))
     rows.sort(key=lambda r: r.sort_key)
     chosen = horizon if horizon is not None else default_horizon(rows)
     probabilities = [r.figures.failure_probability(chosen) for r in rows]
@@ -270,7 +289,8 @@ def _item(r: Row, p: float) -> dict[str, Any]:
         "failure_probability": p, "driving_component": drive.id, "crack_ratio": drive.crack_ratio,
         "inspected": f.inspected, "rul_q95_cycles": f.rul_q95, "version": f.version, "system_id": r.system_id,
         "fleet": r.fleet, "as_of_cycles": max(c.as_of_cycles for c in f.components),
-        "components": [{"id": c.id, "unit_id": r.units.get(c.id), "rul_q05_cycles": c.rul_q05,
+        "components": [{"id": c.id, "unit_id": r.labels.get(c.id, (None, None))[0],
+                        "fleet": r.labels.get(c.id, (None, None))[1], "rul_q05_cycles": c.rul_q05,
                         "rul_median_cycles": c.rul_median, "crack_m": c.crack_m, "critical_crack_m": c.critical_crack_m,
                         "crack_ratio": c.crack_ratio, "inspected": c.inspected} for c in f.components],
     }
