@@ -10,8 +10,13 @@ browser tests drive it) loads each page until what the user came for is drawn:
 * an asset page ``/ui/assets/{id}`` until the reliability chart is drawn.
 
 Each page is loaded ``REPEATS`` times, in turn with the others; the table gives the median and the
-slowest load (wall clock from the navigation to the condition). Without Chromium or selenium the
-section says so and measures nothing.
+slowest load (wall clock from the navigation to the condition). The plant then grows to
+``BIG_FLEET`` (500) assets and the service is started again on the same database, so that nothing of
+them is in its memory: the overview's first load then computes every asset's figures from its stored
+snapshot (the cold load), the later ones find them kept (GET /v1/assets/summary, docs/ui.md); both
+until its first 50 rows are drawn, and the summary request alone, cold and kept, in a third process.
+Each page is saved at 1400 and 400 px (``img/ui-<page>-<width>.png``, shown in docs/ui.md). Without
+Chromium or selenium the section says so and measures nothing.
 """
 
 from __future__ import annotations
@@ -19,20 +24,29 @@ from __future__ import annotations
 import json
 import shutil
 import statistics
+import tempfile
 import time
 from pathlib import Path
 from typing import Any
 
 import httpx
 
-from bench.common import REPO, Section, new_component, plate_model, simulate_path, table
+from bench.common import OUTPUT, REPO, Section, new_component, plate_model, simulate_path, table
 from bench.service import Server
 
 ASSETS = 20
+#: the large plant of the overview's second measurement, and the rows it waits for
+BIG_FLEET = 500
+FIRST_ROWS = 50
 REPEATS = 5
 QUICK_REPEATS = 2
+BIG = f"fleet overview, {BIG_FLEET} assets"
 #: Targets (seconds) for the page loads on the bench machine; reported, never asserted by the tests.
-TARGETS = {"fleet overview": 3.0, "system": 2.0, "asset": 2.0}
+TARGETS = {"fleet overview": 3.0, "system": 2.0, "asset": 2.0, f"{BIG}, first load": 1.5,
+           f"{BIG}, figures kept": 1.5, f"GET /v1/assets/summary, {BIG_FLEET} assets, first": 1.5,
+           f"GET /v1/assets/summary, {BIG_FLEET} assets, kept": 1.5}
+#: the screen widths each page is saved at, for docs/ui.md
+SCREEN_WIDTHS = (1400, 400)
 #: Debian's headless Chromium as the bench and the browser tests (tests/ui) start it.
 CHROMIUM_FLAGS = ["--headless", "--no-sandbox", "--disable-gpu", "--disable-background-networking",
                   "--disable-component-update", "--disable-sync", "--no-first-run"]
@@ -53,17 +67,22 @@ def seed_plant(client: httpx.Client, assets: int = ASSETS) -> tuple[str, str]:
     r = client.post("/v1/systems", json=definition)
     r.raise_for_status()
     system = r.json()["id"]
+    return system, add_assets(client, system, 0, assets)
+
+
+def add_assets(client: httpx.Client, system: str, start: int, stop: int) -> str:
+    """Assets ``start`` to ``stop`` − 1 of the plant, 2–5 readings each; the first one's id."""
     path = simulate_path(0)
     first = None
-    for i in range(assets):
-        r = client.post("/v1/assets", json=plant_asset(system, f"rotor {i:02d}"))
+    for i in range(start, stop):
+        r = client.post("/v1/assets", json=plant_asset(system, f"rotor {i:03d}" if stop > 100 else f"rotor {i:02d}"))
         r.raise_for_status()
         aid = r.json()["id"]
         first = first or aid
         readings = [{"component": "rotor", "cycles": float(c), "value": float(y)}
                     for c, y in list(zip(path.cycles, path.measured, strict=True))[: 2 + i % 4]]
         client.post(f"/v1/assets/{aid}/measurements", json={"measurements": readings}).raise_for_status()
-    return system, str(first)
+    return str(first)
 
 
 def find_chromium() -> tuple[str, str] | str:
@@ -109,13 +128,68 @@ def timed_load(driver: Any, url: str, ready_js: str, timeout: float = 30.0) -> f
     return time.monotonic() - start
 
 
+def overview_rows(n: int, exactly: bool = True) -> str:
+    """The condition that the overview has drawn ``n`` rows (at least ``n`` unless ``exactly``)."""
+    return f"document.querySelectorAll('#fleet-table tbody tr[data-asset-id]').length {'===' if exactly else '>='} {n}"
+
+
 def pages(base: str, system: str, asset: str, assets: int = ASSETS) -> dict[str, tuple[str, str]]:
     """Page name → (URL, the condition that says it is drawn)."""
     return {
-        "fleet overview": (f"{base}/ui/", f"document.querySelectorAll('#fleet-table tbody tr').length === {assets}"),
+        "fleet overview": (f"{base}/ui/", overview_rows(assets)),
         "system": (f"{base}/ui/systems/{system}", "document.querySelector('svg.fram [data-unit-id]')"),
         "asset": (f"{base}/ui/assets/{asset}", "document.querySelector('[data-chart=\"reliability\"]')"),
     }
+
+
+def save_screens(driver: Any, targets: dict[str, tuple[str, str]]) -> list[str]:
+    """Each page at each of :data:`SCREEN_WIDTHS` as ``<output>/img/ui-<page>-<width>.png`` (its whole
+    height, at most 3,000 px); the names written."""
+    img = OUTPUT["dir"] / "img"
+    img.mkdir(parents=True, exist_ok=True)
+    names = []
+    for page, (url, ready) in targets.items():
+        slug = page.split()[-1] if page != "fleet overview" else "overview"
+        for width in SCREEN_WIDTHS:
+            driver.set_window_size(width, 1000)
+            timed_load(driver, url, ready)
+            time.sleep(0.3)  # the charts' last frame
+            height = driver.execute_script("return Math.max(document.documentElement.scrollHeight, 700)")
+            driver.set_window_size(width, min(int(height) + 40, 3000))
+            driver.execute_script("window.scrollTo(0, 0)")
+            name = f"ui-{slug}-{width}.png"
+            driver.save_screenshot(str(img / name))
+            names.append(name)
+    driver.set_window_size(*(int(v) for v in WINDOW.split("=")[1].split(",")))
+    return names
+
+
+def big_overview(driver: Any, url: str, repeats: int) -> dict[str, list[float]]:
+    """The overview of the plant grown to :data:`BIG_FLEET` assets in a fresh service process: the first
+    load (every asset's figures computed) and ``repeats`` more (the figures kept), until
+    :data:`FIRST_ROWS` rows are drawn."""
+    times: dict[str, list[float]] = {f"{BIG}, first load": [], f"{BIG}, figures kept": []}
+    with Server(database_url=url) as srv:
+        target = f"{srv.base}/ui/"
+        times[f"{BIG}, first load"].append(timed_load(driver, target, overview_rows(FIRST_ROWS, exactly=False)))
+        for _ in range(repeats):
+            times[f"{BIG}, figures kept"].append(timed_load(driver, target, overview_rows(FIRST_ROWS, exactly=False)))
+    return times
+
+
+def big_summary(url: str, repeats: int) -> dict[str, list[float]]:
+    """``GET /v1/assets/summary?limit=50`` alone in another fresh process: first, then kept."""
+    first = f"GET /v1/assets/summary, {BIG_FLEET} assets, first"
+    kept = f"GET /v1/assets/summary, {BIG_FLEET} assets, kept"
+    times: dict[str, list[float]] = {first: [], kept: []}
+    with Server(database_url=url) as srv, httpx.Client(base_url=srv.base, timeout=120) as client:
+        for i in range(repeats + 1):
+            t0 = time.monotonic()
+            r = client.get("/v1/assets/summary", params={"limit": FIRST_ROWS})
+            r.raise_for_status()
+            times[first if i == 0 else kept].append(time.monotonic() - t0)
+            assert r.json()["total"] == BIG_FLEET, r.json()["total"]
+    return times
 
 
 def summary_rows(times: dict[str, list[float]]) -> list[list]:
@@ -135,13 +209,19 @@ def run(quick: bool) -> Section:
         return Section(title, f"**Not measured**: {driver}.", [f"dashboard: ABSENT ({driver})"])
     repeats = QUICK_REPEATS if quick else REPEATS
     try:
-        with Server() as srv, httpx.Client(base_url=srv.base, timeout=60) as client:
-            system, asset = seed_plant(client)
-            targets = pages(srv.base, system, asset)
-            times: dict[str, list[float]] = {name: [] for name in targets}
-            for _ in range(repeats):
-                for name, (url, ready) in targets.items():
-                    times[name].append(timed_load(driver, url, ready))
+        with tempfile.TemporaryDirectory(prefix="resonance-bench-plant-") as tmp:
+            url = f"sqlite:///{tmp}/plant.db"
+            with Server(database_url=url) as srv, httpx.Client(base_url=srv.base, timeout=60) as client:
+                system, asset = seed_plant(client)
+                targets = pages(srv.base, system, asset)
+                times: dict[str, list[float]] = {name: [] for name in targets}
+                for _ in range(repeats):
+                    for name, (page_url, ready) in targets.items():
+                        times[name].append(timed_load(driver, page_url, ready))
+                screens = save_screens(driver, targets)
+                add_assets(client, system, ASSETS, BIG_FLEET)
+            times.update(big_overview(driver, url, repeats))
+            times.update(big_summary(url, repeats))
     finally:
         driver.quit()
     rows = summary_rows(times)
@@ -149,8 +229,15 @@ def run(quick: bool) -> Section:
         f"The steam-turbine example and {ASSETS} assets on its rotor unit (2–5 readings each) in one "
         "service process (`python -m app.serve`, one worker, SQLite); headless Chromium loads each page "
         f"{repeats} times, in turn with the others, from the navigation until what the page is for is "
-        "drawn (the fleet table's 20 rows, the coupling graph, the asset's reliability chart). Seconds:",
+        "drawn (the fleet table's 20 rows, the coupling graph, the asset's reliability chart). Then the "
+        f"plant grows to {BIG_FLEET} assets and the service is started again on its database, so that "
+        f"none of them is in its memory: the overview's first load, until its first {FIRST_ROWS} rows are "
+        "drawn, computes every asset's figures from its stored snapshot (and the readings after it); the "
+        f"{repeats} loads after it find them kept (they change with an asset's version only). The summary "
+        f"request alone (`GET /v1/assets/summary?limit={FIRST_ROWS}`), first and kept, is timed in a third "
+        "process. Seconds:",
         table(["page", "loads", "median", "slowest", "target", "median within"], rows),
+        "The pages as the bench left them (1400 and 400 px wide): " + ", ".join(f"`img/{n}`" for n in screens) + ".",
     ])
     summary = [f"dashboard {r[0]}: median {r[2]} s, slowest {r[3]} s (target {r[4]} s)" for r in rows]
     return Section(title, body, summary)

@@ -191,6 +191,9 @@ def test_dashboard_pages_wait_for_what_each_page_is_for():
     from bench import dashboard
 
     got = dashboard.pages("http://h", "s1", "a1", assets=7)
-    assert got["fleet overview"] == ("http://h/ui/", "document.querySelectorAll('#fleet-table tbody tr').length === 7")
+    assert got["fleet overview"] == (
+        "http://h/ui/", "document.querySelectorAll('#fleet-table tbody tr[data-asset-id]').length === 7")
+    assert dashboard.overview_rows(50, exactly=False).endswith("length >= 50"), "the large plant: its first 50 rows"
+    assert dashboard.TARGETS[f"{dashboard.BIG}, first load"] == 1.5
     assert got["system"][0] == "http://h/ui/systems/s1" and "svg.fram" in got["system"][1]
     assert got["asset"][0] == "http://h/ui/assets/a1" and "reliability" in got["asset"][1]
