@@ -287,6 +287,10 @@ class ComponentSummary(BaseModel):
     )
     id: Annotated[str, Field(title="Id")]
     unit_id: Annotated[str | None, Field(title="Unit Id")] = None
+    fleet: Annotated[str | None, Field(title="Fleet")] = None
+    """
+    The component's fleet label (its own, else the asset's; SPEC §6).
+    """
     rul_q05_cycles: Annotated[float | None, Field(title="Rul Q05 Cycles")]
     """
     The component's RUL 5 % quantile (cycles from its clock).

@@ -10,6 +10,7 @@ class ComponentSummary(BaseModel):
 
     id: str
     unit_id: str | None = None
+    fleet: str | None = Field(None, description="The component's fleet label (its own, else the asset's; SPEC §6).")
     rul_q05_cycles: float | None = Field(description="The component's RUL 5 % quantile (cycles from its clock).")
     rul_median_cycles: float | None
     crack_m: float = Field(description="The posterior-mean crack length now (m).")

@@ -103,6 +103,7 @@
     return (d.title || "Error") + " (" + r.status + ")" + (d.detail ? ": " + d.detail : "");
   }
 
+  function cycles(v) { return cyc(v) + (Math.round(v) === 1 ? " cycle" : " cycles"); }
   function mm(m) { return m == null ? "–" : (m * 1000).toFixed(3) + " mm"; }
   function cyc(v) { return v == null ? "–" : Math.round(v).toLocaleString("en-GB"); }
   function pct(p) { return p == null ? "–" : (100 * p).toFixed(p < 0.001 && p > 0 ? 3 : 1) + " %"; }
@@ -141,23 +142,292 @@
     });
   }
 
-  /* ---------- fleet page ---------- */
+  /* ---------- fleet page (the overview: GET /v1/assets/summary, docs/ui.md) ---------- */
+  /* rows shown at first (more on asking), and the share of rows at 0 or 100 % past which a horizon says nothing */
+  var ROWS_SHOWN = 100, SATURATED = 0.8;
+  var fleet = { items: [], meta: null, horizon: null, sort: { key: "q05", dir: "ascending" }, shown: ROWS_SHOWN,
+                names: {}, run: 0 };
+  /* each column: how a row sorts by it (null last whichever the direction) and its first direction */
+  var FLEET_COLUMNS = {
+    name: { first: "ascending", value: function (it) { return it.name.toLowerCase(); } },
+    driving: { first: "ascending", value: function (it) { return it.driving_component.toLowerCase(); } },
+    crack: { first: "descending", value: function (it) { return it.crack_ratio; } },
+    q05: { first: "ascending", value: function (it) { return it.inspected ? it.rul_q05_cycles : null; } },
+    median: { first: "ascending", value: function (it) { return it.inspected ? it.rul_median_cycles : null; } },
+    risk: { first: "descending", value: function (it) { return it.failure_probability; } }
+  };
+
   function fleetPage() {
-    var form = document.getElementById("horizon-form");
-    var input = document.getElementById("horizon");
+    var form = document.getElementById("horizon-form"), input = document.getElementById("horizon");
     var params = new URLSearchParams(location.search);
-    if (params.get("horizon")) input.value = params.get("horizon");
+    var filters = document.getElementById("fleet-filters");
+    ["q", "fleet", "system", "state"].forEach(function (k) { if (params.get(k)) filters.elements[k].value = params.get(k); });
+    if (params.get("sort") && FLEET_COLUMNS[params.get("sort")]) {
+      fleet.sort = { key: params.get("sort"), dir: params.get("dir") === "descending" ? "descending" : "ascending" };
+    }
+    var h = parseFloat(params.get("horizon"));
+    fleet.horizon = h > 0 ? h : null;
     form.addEventListener("submit", function (ev) {
       ev.preventDefault();
-      var h = parseFloat(input.value);
-      if (!(h > 0)) { input.setCustomValidity("a positive number of cycles"); input.reportValidity(); return; }
+      var v = parseFloat(input.value);
+      if (!(v > 0)) { input.setCustomValidity("a positive number of cycles"); input.reportValidity(); return; }
       input.setCustomValidity("");
-      history.replaceState(null, "", "?horizon=" + encodeURIComponent(h));
-      loadAssets(h);
+      fleet.horizon = v;
+      keepAddress();
+      loadAssets();
     });
-    loadSystems();
-    loadAssets(parseFloat(input.value));
+    filters.addEventListener("submit", function (ev) { ev.preventDefault(); });
+    var refilter = function () { fleet.shown = ROWS_SHOWN; keepAddress(); renderRows(); };
+    filters.addEventListener("input", refilter);
+    filters.addEventListener("change", refilter);
+    loadSystems().then(function () { if (fleet.meta) { fillFilters(); renderRows(); } });
+    loadAssets().then(function () { listenFleet(); });
     loadAlerts("alerts", null);
+  }
+
+  /* the horizon, filters and order in the address, so a reload or a shared link shows the same table */
+  function keepAddress() {
+    var f = document.getElementById("fleet-filters").elements, q = new URLSearchParams();
+    if (fleet.horizon) q.set("horizon", fleet.horizon);
+    ["q", "fleet", "system", "state"].forEach(function (k) { if (f[k].value) q.set(k, f[k].value); });
+    if (fleet.sort.key !== "q05" || fleet.sort.dir !== "ascending") { q.set("sort", fleet.sort.key); q.set("dir", fleet.sort.dir); }
+    var s = q.toString();
+    history.replaceState(null, "", location.pathname + (s ? "?" + s : ""));
+  }
+
+  /* the whole summary, in as few requests as its size allows (one up to 1,000 assets) */
+  function readSummary() {
+    var items = [], meta = null;
+    var base = "/v1/assets/summary?limit=1000" + (fleet.horizon ? "&horizon_cycles=" + encodeURIComponent(fleet.horizon) : "");
+    function page(offset) {
+      return api(base + "&offset=" + offset).then(function (r) {
+        if (!r.ok) return r;
+        meta = meta || r.data;
+        items = items.concat(r.data.items);
+        if (items.length < r.data.total && r.data.items.length) return page(items.length);
+        return { ok: true, status: 200, data: { items: items, total: r.data.total, meta: meta } };
+      });
+    }
+    return page(0);
+  }
+
+  function loadAssets() {
+    var box = document.getElementById("assets"), status = document.getElementById("fleet-status");
+    var run = ++fleet.run, t0 = performance.now();
+    status.textContent = "ranking the assets…";
+    return readSummary().then(function (r) {
+      if (run !== fleet.run) return;
+      if (!r.ok) { box.innerHTML = '<p class="error">' + esc(problem(r)) + "</p>"; status.textContent = ""; return; }
+      fleet.items = r.data.items;
+      fleet.meta = r.data.meta;
+      fleet.rank = {};
+      fleet.items.forEach(function (it, i) { fleet.rank[it.asset_id] = i + 1; });
+      document.getElementById("horizon").value = fleet.meta.horizon_cycles;
+      if (!fleet.items.length) {
+        assetsEmpty = true;
+        box.innerHTML = '<div class="empty" id="no-assets"><p><strong>No assets yet</strong> — <code>POST /v1/assets</code> ' +
+          'with its components (see <a href="/docs">the API docs</a> and the README walk-through), then post measurements ' +
+          'to <code>/v1/assets/{id}/measurements</code>.</p><div id="demo-offer"></div></div>';
+        status.textContent = "";
+        renderDemoOffer();
+        return;
+      }
+      assetsEmpty = false;
+      fillFilters();
+      if (!document.getElementById("fleet-table")) box.innerHTML = fleetTable();
+      wireSort();
+      renderHorizon();
+      renderRows();
+      status.textContent = fleet.items.length + (fleet.items.length === 1 ? " asset, " : " assets, ") + Math.round(performance.now() - t0) + " ms";
+    });
+  }
+
+  function fleetTable() {
+    var th = function (key, label, cls) {
+      return '<th scope="col"' + (cls ? ' class="' + cls + '"' : "") + ' data-sort-key="' + key + '"><button type="button" class="sort">' + label + "</button></th>";
+    };
+    return '<table class="data" id="fleet-table"><caption class="sr-only" id="fleet-caption"></caption><thead><tr>' +
+      '<th scope="col" class="num">#</th>' + th("name", "asset") + th("driving", "driving component") +
+      th("crack", "crack ÷ critical") + th("q05", "RUL 5 % (cycles)", "num") + th("median", "RUL median (cycles)", "num") +
+      th("risk", 'P(failure within <span data-slot="horizon-head"></span>)') + "</tr></thead><tbody></tbody></table>" +
+      '<p id="more-rows"></p>';
+  }
+
+  function wireSort() {
+    document.querySelectorAll("#fleet-table th[data-sort-key] button.sort").forEach(function (btn) {
+      if (btn.dataset.wired) return;
+      btn.dataset.wired = "1";
+      btn.addEventListener("click", function () {
+        var key = btn.parentElement.dataset.sortKey;
+        var dir = fleet.sort.key === key ? (fleet.sort.dir === "ascending" ? "descending" : "ascending") : FLEET_COLUMNS[key].first;
+        fleet.sort = { key: key, dir: dir };
+        keepAddress();
+        renderRows();
+      });
+    });
+  }
+
+  /* the fleets and systems the rows belong to, as the filters' choices (what was picked is kept) */
+  function fillFilters() {
+    var fleets = {}, systems = {};
+    fleet.items.forEach(function (it) {
+      if (it.fleet) fleets[it.fleet] = 1;
+      it.components.forEach(function (c) { if (c.fleet) fleets[c.fleet] = 1; });
+      if (it.system_id) systems[it.system_id] = 1;
+    });
+    systemsSeen.forEach(function (s) { fleet.names[s.id] = s.name; });
+    function fill(id, values, label) {
+      var sel = document.getElementById(id), keep = sel.value || new URLSearchParams(location.search).get(sel.name) || "";
+      sel.innerHTML = '<option value="">all</option>' + values.map(function (v) {
+        return '<option value="' + esc(v) + '">' + esc(label(v)) + "</option>";
+      }).join("");
+      sel.value = values.indexOf(keep) >= 0 ? keep : "";
+    }
+    fill("filter-fleet", Object.keys(fleets).sort(), function (v) { return v; });
+    fill("filter-system", Object.keys(systems).sort(function (a, b) {
+      return String(fleet.names[a] || a).localeCompare(String(fleet.names[b] || b));
+    }), function (v) { return fleet.names[v] || v.slice(0, 8); });
+  }
+
+  function fleetFilter() {
+    var f = document.getElementById("fleet-filters").elements;
+    var q = f.q.value.trim().toLowerCase(), fl = f.fleet.value, sys = f.system.value, state = f.state.value;
+    return function (it) {
+      if (q && it.name.toLowerCase().indexOf(q) < 0) return false;
+      if (fl && it.fleet !== fl && !it.components.some(function (c) { return c.fleet === fl; })) return false;
+      if (sys && it.system_id !== sys) return false;
+      if (state === "never" && it.inspected) return false;
+      if (state === "inspected" && !it.inspected) return false;
+      return true;
+    };
+  }
+
+  function sortedRows(rows) {
+    var col = FLEET_COLUMNS[fleet.sort.key], sign = fleet.sort.dir === "ascending" ? 1 : -1;
+    if (fleet.sort.key === "q05" && fleet.sort.dir === "ascending") return rows;  /* the summary's own order */
+    return rows.slice().sort(function (a, b) {
+      var x = col.value(a), y = col.value(b);
+      if (x == null || y == null) return x == null && y == null ? fleet.rank[a.asset_id] - fleet.rank[b.asset_id] : x == null ? 1 : -1;
+      var c = typeof x === "string" ? x.localeCompare(y, "en", { numeric: true }) : x - y;
+      return c ? sign * c : fleet.rank[a.asset_id] - fleet.rank[b.asset_id];
+    });
+  }
+
+  /* a small bar (an SVG: the policy allows no style attribute), its meaning told by the text beside it */
+  function bar(fraction, cls) {
+    var w = Math.max(0, Math.min(1, fraction || 0)) * 100;
+    return '<svg class="bar ' + cls + '" viewBox="0 0 100 10" preserveAspectRatio="none" aria-hidden="true" focusable="false">' +
+      '<rect class="track" width="100" height="10"/><rect class="fill" width="' + w.toFixed(1) + '" height="10"/></svg>';
+  }
+
+  function riskClass(p) { return p >= 0.5 ? "risk-bad" : p >= 0.05 ? "risk-warn" : "risk-ok"; }
+
+  function fleetRow(it) {
+    var drive = it.components.filter(function (c) { return c.id === it.driving_component; })[0] || {};
+    var where = [it.fleet ? "fleet " + esc(it.fleet) : "", it.system_id ? "system " + esc(fleet.names[it.system_id] || it.system_id.slice(0, 8)) : ""]
+      .filter(Boolean).join(" · ");
+    var ratio = it.crack_ratio, p = it.failure_probability;
+    var crack = ratio == null ? "–" : bar(ratio, ratio >= 0.8 ? "crack-high" : "crack") + ' <span class="figure">' + Math.round(ratio * 100) + " %</span>" +
+      '<span class="sub muted">' + (drive.crack_m * 1000).toFixed(2) + " of " + (drive.critical_crack_m * 1000).toFixed(2) + " mm</span>";
+    var q95 = it.rul_q95_cycles == null ? "never fails" : cyc(it.rul_q95_cycles);
+    var prior = it.inspected ? "" : '<span class="sub muted">from the prior</span>';
+    return '<tr data-asset-id="' + esc(it.asset_id) + '" data-risk="' + p + '" data-version="' + it.version + '"' + (it.inspected ? "" : ' data-state="never"') + ">" +
+      '<td class="num rank">' + fleet.rank[it.asset_id] + "</td>" +
+      '<td class="asset"><a href="/ui/assets/' + encodeURIComponent(it.asset_id) + '">' + esc(it.name) + "</a>" +
+      (it.inspected ? "" : ' <span class="badge" data-slot="never-inspected">never inspected</span>') +
+      (where ? '<span class="sub muted">' + where + "</span>" : "") + "</td>" +
+      '<td data-slot="driving" data-label="driving component">' + esc(it.driving_component) +
+      (drive.unit_id ? ' <span class="muted">(unit ' + esc(drive.unit_id) + ")</span>" : "") +
+      (it.components.length > 1 ? '<span class="sub muted">first of ' + it.components.length + " to fail</span>" : "") + "</td>" +
+      '<td class="crack-cell" data-slot="crack" data-label="crack ÷ critical">' + crack + "</td>" +
+      '<td class="num" data-slot="q05" data-label="RUL 5 % (cycles)">' + (it.rul_q05_cycles == null ? "never fails" : cyc(it.rul_q05_cycles)) + prior + "</td>" +
+      '<td class="num" data-slot="median" data-label="RUL median (cycles)">' + (it.rul_median_cycles == null ? "never fails" : cyc(it.rul_median_cycles)) +
+      '<span class="sub muted">95 %: ' + q95 + "</span></td>" +
+      '<td class="risk-cell ' + riskClass(p) + '" data-slot="risk" data-label="P(failure within ' + cyc(fleet.meta.horizon_cycles) + ' cycles)">' +
+      bar(p, "risk") + ' <span class="figure">' + pct(p) + "</span></td></tr>";
+  }
+
+  function renderRows(changed) {
+    var table = document.getElementById("fleet-table");
+    if (!table || !fleet.meta) return;
+    var shown = fleet.items.filter(fleetFilter()), rows = sortedRows(shown), cut = rows.slice(0, fleet.shown);
+    table.tBodies[0].innerHTML = cut.map(fleetRow).join("") ||
+      '<tr><td colspan="7" class="muted" id="no-match">No asset matches the filters.</td></tr>';
+    (changed || []).forEach(function (id) {
+      var tr = table.querySelector('tr[data-asset-id="' + CSS.escape(id) + '"]');
+      if (tr) tr.classList.add("updated");
+    });
+    table.querySelectorAll("th[data-sort-key]").forEach(function (th) {
+      if (th.dataset.sortKey === fleet.sort.key) th.setAttribute("aria-sort", fleet.sort.dir); else th.removeAttribute("aria-sort");
+    });
+    var label = { name: "name", driving: "driving component", crack: "crack ÷ critical", q05: "RUL 5 % quantile", median: "RUL median",
+                  risk: "failure probability" }[fleet.sort.key];
+    document.getElementById("fleet-caption").textContent = "Assets by " + label + ", " + fleet.sort.dir +
+      "; failure probability within " + cyc(fleet.meta.horizon_cycles) + " cycles";
+    document.getElementById("filter-count").textContent = shown.length === fleet.items.length ? fleet.items.length + " assets" :
+      shown.length + " of " + fleet.items.length + " assets";
+    var more = document.getElementById("more-rows");
+    more.innerHTML = rows.length > cut.length ? '<button type="button" id="show-all">Show all ' + rows.length + " assets</button> " +
+      '<span class="muted">the first ' + cut.length + " are shown</span>" : "";
+    var all = document.getElementById("show-all");
+    if (all) all.onclick = function () { fleet.shown = Infinity; renderRows(); };
+  }
+
+  /* the horizon: the service's default (the median RUL) or the one asked; flagged when it ranks next to nothing */
+  function renderHorizon() {
+    var m = fleet.meta, hint = document.getElementById("horizon-hint");
+    document.querySelector('[data-slot="horizon-head"]').textContent = cycles(m.horizon_cycles);
+    document.getElementById("horizon-note").textContent = m.horizon_default ? "the fleet's median RUL" : "";
+    if (!(m.saturated_fraction > SATURATED)) { hint.innerHTML = ""; return; }
+    var n = Math.round(m.saturated_fraction * fleet.items.length), median = m.median_rul_cycles;
+    hint.innerHTML = '<p class="warn" data-slot="horizon-saturated" role="note">Within ' + cycles(m.horizon_cycles) + " " + n + " of " +
+      fleet.items.length + " assets read 0 % or 100 %: this horizon ranks next to nothing. " +
+      (m.horizon_default ? "Even the fleet's median RUL saturates: the RUL columns rank the assets." :
+        median != null ? '<button type="button" id="use-median">Use the fleet\'s median RUL (' + cyc(median) + " cycles)</button>" :
+        "Try a horizon nearer the assets' RUL.") + "</p>";
+    var use = document.getElementById("use-median");
+    if (use) use.onclick = function () { fleet.horizon = null; keepAddress(); loadAssets(); };
+  }
+
+  /* live: the overview's events stream names the assets written; the summary is read again (one request)
+   * and only what changed is announced, for the rows the reader's filters show */
+  function listenFleet() {
+    if (!fleet.meta) return;
+    var es = eventStream("/ui/events", {
+      assets: function (data) {
+        var d = JSON.parse(data);
+        if (d.changed === undefined) return;  /* the first event: the count at the start */
+        var before = {};
+        fleet.items.forEach(function (it) { before[it.asset_id] = it; });
+        var wasEmpty = !fleet.items.length;
+        loadAssets().then(function () {
+          if (wasEmpty || !fleet.meta) return;
+          renderRows(d.changed);
+          announceFleet(before, d);
+        });
+      },
+      missing: function () { es.close(); }
+    });
+    window.addEventListener("beforeunload", function () { es.close(); });
+  }
+
+  function announceFleet(before, d) {
+    var visible = fleetFilter(), said = [];
+    d.changed.forEach(function (id) {
+      var now = fleet.items.filter(function (it) { return it.asset_id === id; })[0], was = before[id];
+      if (!now || !visible(now)) return;
+      if (!was) { said.push(now.name + " added"); return; }
+      var parts = [];
+      if (was.rul_q05_cycles !== now.rul_q05_cycles) parts.push("RUL 5 % " + cyc(was.rul_q05_cycles) + " → " + cyc(now.rul_q05_cycles) + " cycles");
+      if (was.crack_ratio !== now.crack_ratio && now.crack_ratio != null) parts.push("crack " + Math.round(now.crack_ratio * 100) + " % of critical");
+      if (fleet.rank[id] !== undefined) parts.push("rank " + fleet.rank[id]);
+      said.push(now.name + ": " + (parts.join(", ") || "updated"));
+    });
+    d.removed.forEach(function (id) { if (before[id] && visible(before[id])) said.push(before[id].name + " deleted"); });
+    if (said.length) {
+      document.getElementById("fleet-live").textContent = said.length > 3 ? said.length + " assets changed: " + said.slice(0, 3).join("; ") + "; …" :
+        said.join("; ") + ".";
+    }
   }
 
   /* ---------- open alerts (fleet and asset pages; docs/alerts.md) ---------- */
@@ -236,69 +506,6 @@
         return api("/v1/assets/" + id + "/measurements", { method: "POST", headers: { "Content-Type": "application/json" },
           body: JSON.stringify({ measurements: ms }) }).then(function () { location.href = "/ui/assets/" + id; });
       });
-  }
-
-  var fleetRun = 0;
-  function loadAssets(horizon) {
-    var box = document.getElementById("assets"), status = document.getElementById("fleet-status");
-    var run = ++fleetRun;
-    var t0 = performance.now();
-    status.textContent = "computing the risk of every asset…";
-    return getAll("/v1/assets").then(function (r) {
-      if (!r.ok) { box.innerHTML = '<p class="error">' + esc(problem(r)) + "</p>"; return; }
-      var assets = r.data.items;
-      if (!assets.length) {
-        assetsEmpty = true;
-        box.innerHTML = '<div class="empty" id="no-assets"><p><strong>No assets yet</strong> — <code>POST /v1/assets</code> ' +
-          'with its components (see <a href="/docs">the API docs</a> and the README walk-through), then post measurements ' +
-          'to <code>/v1/assets/{id}/measurements</code>.</p><div id="demo-offer"></div></div>';
-        status.textContent = "";
-        renderDemoOffer();
-        return;
-      }
-      assetsEmpty = false;
-      var q = "?quantiles=0.05,0.5,0.95&horizon_cycles=" + encodeURIComponent(horizon);
-      var tasks = assets.map(function (a) {
-        return function () {
-          return Promise.all([api("/v1/assets/" + a.id + "/rul" + q), api("/v1/assets/" + a.id + "/state")]);
-        };
-      });
-      return pool(tasks, 4).then(function (res) {
-        if (run !== fleetRun) return;
-        var rows = assets.map(function (a, i) {
-          var rul = res[i][0].ok ? res[i][0].data : null, st = res[i][1].ok ? res[i][1].data : null;
-          var sys = rul ? rul.system : null;
-          var p = sys && sys.failure_probability ? sys.failure_probability.p : null;
-          return { a: a, rul: rul, st: st, p: p, median: sys ? sys.rul_cycles.median : null,
-                   lo: sys ? sys.rul_cycles.quantiles["0.05"] : null, hi: sys ? sys.rul_cycles.quantiles["0.95"] : null };
-        });
-        rows.sort(function (x, y) {
-          var px = x.p == null ? -1 : x.p, py = y.p == null ? -1 : y.p;
-          if (py !== px) return py - px;
-          var mx = x.median == null ? Infinity : x.median, my = y.median == null ? Infinity : y.median;
-          return mx - my;
-        });
-        box.innerHTML = '<table class="data" id="fleet-table"><caption class="sr-only">Assets sorted by probability of failure within ' +
-          cyc(horizon) + ' cycles</caption><thead><tr><th scope="col">#</th><th scope="col">asset</th><th scope="col">components</th>' +
-          '<th scope="col" class="num">crack now</th><th scope="col" class="num">RUL median (cycles)</th>' +
-          '<th scope="col" class="num">RUL 90 % interval (cycles)</th><th scope="col" class="num">P(failure within ' + esc(cyc(horizon)) +
-          " cycles)</th></tr></thead><tbody>" + rows.map(function (row, i) {
-            var comps = row.a.components.map(function (c) {
-              return esc(c.id) + (c.unit_id ? ' <span class="muted">(' + esc(c.unit_id) + ")</span>" : "");
-            }).join("<br>");
-            var cracks = row.st ? row.st.components.map(function (c) {
-              return esc(c.id) + ": " + mm(c.crack_m.mean) + ' <span class="muted">@ ' + cyc(c.cycles) + "</span>";
-            }).join("<br>") : "–";
-            var hiRisk = row.p != null && row.p >= 0.05;
-            var interval = row.lo == null && row.hi == null ? "–" : cyc(row.lo) + " – " + (row.hi == null ? "beyond horizon" : cyc(row.hi));
-            return '<tr data-asset-row="' + esc(row.a.id) + '" data-risk="' + (row.p == null ? "" : row.p) + '"><td>' + (i + 1) +
-              '</td><td><a href="/ui/assets/' + encodeURIComponent(row.a.id) + '">' + esc(row.a.name) + "</a></td><td>" + comps +
-              '</td><td class="num">' + cracks + '</td><td class="num">' + (row.median == null ? "beyond horizon" : cyc(row.median)) +
-              '</td><td class="num">' + interval + '</td><td class="num' + (hiRisk ? " risk-high" : "") + '">' + pct(row.p) + "</td></tr>";
-          }).join("") + "</tbody></table>";
-        status.textContent = assets.length + (assets.length === 1 ? " asset, " : " assets, ") + Math.round(performance.now() - t0) + " ms";
-      });
-    });
   }
 
   /* ---------- system page ---------- */

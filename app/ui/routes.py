@@ -211,6 +211,21 @@ def _asset_duty(tenant: str, asset_id: str) -> str | None:
     return pages.duty_panels(components, records, totals, lives)
 
 
+def _tenant_mark(tenant: str) -> tuple[Any, ...]:
+    """What changes whenever one of the tenant's assets is written, created or deleted: one aggregate row
+    (versions only grow; a deletion lowers the count, a creation raises the latest creation time)."""
+    with get_sessionmaker()() as session:
+        row = session.execute(select(func.count(), func.coalesce(func.sum(Asset.version), 0),
+                                     func.max(Asset.created_at)).where(Asset.tenant == tenant)).one()
+    return tuple(row)
+
+
+def _tenant_versions(tenant: str) -> dict[str, int]:
+    with get_sessionmaker()() as session:
+        rows = session.execute(select(Asset.id, Asset.version).where(Asset.tenant == tenant))
+        return {aid: int(v) for aid, v in rows}
+
+
 def _fleet_known(tenant: str, name: str) -> bool:
     with get_sessionmaker()() as session:
         return fleets.fleet_known(session, tenant, name)
@@ -284,6 +299,47 @@ def fleet_fit_page(name: str, request: Request) -> HTMLResponse:
         return _not_found_page("This fleet", auth)
     return _html(pages.page(f"Fleet {name}", pages.fleet_fit_body(name), kind="fleet-fit", auth=auth,
                             attrs={"fleet-name": name}))
+
+
+@router.get("/events")
+async def fleet_events(request: Request) -> Response:
+    """Server-sent events for the overview: ``assets`` once at the start (``{"count"}``) and whenever the
+    tenant's assets change, naming the assets written or created (``changed``) and those deleted
+    (``removed``); the page then reads the summary again. Every :data:`POLL_SECONDS` the stream reads
+    one aggregate row of the tenant's assets, and their versions only when that row moved."""
+    tenant = _tenant_of(request)
+    if tenant is None:
+        tenant = resolve_tenant(None, None)  # 401
+    mark = await run_in_threadpool(_tenant_mark, tenant)
+    versions = await run_in_threadpool(_tenant_versions, tenant)
+
+    async def stream() -> AsyncIterator[str]:
+        nonlocal mark, versions
+        loop = asyncio.get_running_loop()
+        started = last_sent = loop.time()
+        yield f"retry: 1500\nevent: assets\ndata: {json.dumps({'count': len(versions)})}\n\n"
+        while loop.time() - started < STREAM_SECONDS:
+            await asyncio.sleep(POLL_SECONDS)
+            if server_stopping() or await request.is_disconnected():
+                return
+            now = await run_in_threadpool(_tenant_mark, tenant)
+            if now != mark:
+                mark = now
+                fresh = await run_in_threadpool(_tenant_versions, tenant)
+                changed = sorted(aid for aid, v in fresh.items() if versions.get(aid) != v)
+                removed = sorted(aid for aid in versions if aid not in fresh)
+                versions = fresh
+                if changed or removed:
+                    last_sent = loop.time()
+                    data = {"count": len(fresh), "changed": changed, "removed": removed}
+                    yield f"event: assets\ndata: {json.dumps(data)}\n\n"
+                    continue
+            if loop.time() - last_sent > HEARTBEAT_SECONDS:
+                last_sent = loop.time()
+                yield ": keep-alive\n\n"
+
+    return StreamingResponse(stream(), media_type="text/event-stream",
+                             headers={"Cache-Control": "no-store", "X-Accel-Buffering": "no"})
 
 
 @router.get("/assets/{asset_id}/events")

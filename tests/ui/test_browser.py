@@ -83,21 +83,137 @@ def use_key(driver, server: LiveServer, key: str | None) -> None:
     console_errors(driver)
 
 
-def test_fleet_page_lists_assets_by_risk_and_the_systems(browser, live_server, seeded):
-    load(browser, live_server.url + "/")
-    assert browser.current_url.endswith("/ui/")
-    rows = wait_for(browser, "document.querySelectorAll('#fleet-table tbody tr').length", message="the fleet table")
-    assert rows == 2
-    risks = browser.execute_script(
-        "return [...document.querySelectorAll('#fleet-table tbody tr')].map(r => parseFloat(r.dataset.risk))")
-    assert risks == sorted(risks, reverse=True)
-    assert browser.execute_script("return document.querySelectorAll('#systems-table tbody tr').length") == 3
-    browser.find_element("id", "horizon").clear()
-    browser.find_element("id", "horizon").send_keys("50000")
-    browser.find_element("css selector", "#horizon-form button").click()
-    wait_for(browser, "document.querySelector('#fleet-table thead').textContent.includes('50,000')")
-    screenshot(browser, "fleet")
-    assert console_errors(browser) == []
+FLEET_ROWS = "[...document.querySelectorAll('#fleet-table tbody tr[data-asset-id]')]"
+
+
+def _fleet_rows(driver) -> list[dict[str, Any]]:
+    """The overview's rows as shown: asset id and the text of each figure's cell."""
+    return driver.execute_script(f"""
+        return {FLEET_ROWS}.map(r => ({{
+          id: r.dataset.assetId, never: !!r.querySelector('[data-slot="never-inspected"]'),
+          name: r.querySelector('td.asset a').textContent,
+          ...Object.fromEntries([...r.querySelectorAll('td[data-slot]')].map(c => [c.dataset.slot, c.textContent])),
+        }}));""")
+
+
+def _fleet_ready(driver, n: int) -> None:
+    wait_for(driver, f"{FLEET_ROWS}.length === {n}", message=f"the overview's {n} rows")
+
+
+def test_the_overview_ranks_by_the_rul_5_percent_quantile_from_one_request(browser, live_server, seeded):
+    spare = live_server.post("/v1/assets", rotor_asset(seeded["turbine"], "spare rotor"))["id"]  # never inspected
+    try:
+        load(browser, live_server.url + "/")
+        assert browser.current_url.endswith("/ui/")
+        _fleet_ready(browser, 3)
+        summary = live_server.request("GET", "/v1/assets/summary")[1]
+        rows = _fleet_rows(browser)
+        assert [r["id"] for r in rows] == [i["asset_id"] for i in summary["items"]], "the summary's order"
+        assert rows[-1]["id"] == spare and rows[-1]["never"] and not any(r["never"] for r in rows[:-1])
+        for row, item in zip(rows, summary["items"], strict=True):
+            assert row["q05"].startswith(f"{round(item['rul_q05_cycles']):,}")
+            assert row["driving"] == "rotor (unit f4)"
+            assert row["crack"].strip().startswith(f"{round(item['crack_ratio'] * 100)} %")
+            assert f"{item['components'][0]['crack_m'] * 1000:.2f} of 35.00 mm" in row["crack"]
+        requests = browser.execute_script(
+            "return performance.getEntriesByType('resource').map(e => e.name).filter(u => u.includes('/v1/assets'))")
+        assert [u.split("?")[0].removeprefix(live_server.url) for u in requests] == ["/v1/assets/summary"]
+        # the default horizon is the fleet's median RUL, and says so
+        assert float(browser.find_element("id", "horizon").get_attribute("value")) == summary["horizon_cycles"]
+        assert browser.find_element("id", "horizon-note").text == "the fleet's median RUL"
+        assert browser.execute_script("return document.querySelector('[data-slot=\"horizon-saturated\"]')") is None
+        for width in (1400, 400):  # the whole table in sight, no page wider than the screen
+            shot = _shot(browser, f"overview-{width}", width)
+            assert shot.stat().st_size > 10_000
+            widths = browser.execute_script("return [document.documentElement.scrollWidth, "
+                                            "document.documentElement.clientWidth];")
+            assert widths[0] <= widths[1], f"at {width} px the page is {widths[0]} px wide"
+            shown = browser.execute_script(f"""return {FLEET_ROWS}.slice(0, 1).flatMap(r =>
+                [...r.querySelectorAll('td[data-slot="q05"], td[data-slot="risk"]')].map(c => {{
+                  const b = c.getBoundingClientRect(); return b.right <= window.innerWidth + 1 && b.width > 0; }}));""")
+            assert shown == [True, True], f"at {width} px the ranking figures are in sight"
+        browser.set_window_size(1280, 1000)
+        # a horizon that saturates is flagged, and one click goes back to the median RUL
+        field = browser.find_element("id", "horizon")
+        field.clear()
+        field.send_keys("1")
+        browser.find_element("css selector", "#horizon-form button").click()
+        hint = wait_for(browser, "document.querySelector('[data-slot=\"horizon-saturated\"]')?.textContent",
+                        message="the saturation hint")
+        assert "3 of 3 assets read 0 % or 100 %" in hint and "median RUL" in hint, hint
+        assert browser.current_url.endswith("/ui/?horizon=1")
+        screenshot(browser, "overview-saturated")
+        browser.find_element("id", "use-median").click()
+        wait_for(browser, "!document.querySelector('[data-slot=\"horizon-saturated\"]')", message="the hint gone")
+        assert browser.current_url.endswith("/ui/")
+        assert console_errors(browser) == []
+    finally:
+        _delete_assets(browser, live_server, [spare])
+
+
+def test_the_overview_sorts_filters_and_follows_a_new_reading(browser, live_server, seeded):
+    from selenium.webdriver.support.ui import Select
+
+    pair = rotor_asset(seeded["turbine"], "twin casing")
+    pair["fleet"] = "casings"
+    pair["components"].append({**pair["components"][0], "id": "casing", "unit_id": "f2"})
+    twin = live_server.post("/v1/assets", pair)["id"]
+    spare = live_server.post("/v1/assets", rotor_asset(seeded["turbine"], "spare rotor"))["id"]
+    try:
+        live_server.post(f"/v1/assets/{twin}/measurements", {"measurements": [
+            {"component": "rotor", "cycles": c, "value": v} for c, v in READINGS[:2]] + [
+            {"component": "casing", "cycles": c, "value": v + 0.0005 * k} for k, (c, v) in enumerate(READINGS)]})
+        load(browser, live_server.url + "/ui/")
+        _fleet_ready(browser, 4)
+        row = next(r for r in _fleet_rows(browser) if r["id"] == twin)
+        summary = live_server.request("GET", "/v1/assets/summary?horizon_cycles=1e5&limit=10")[1]["items"]
+        item = next(i for i in summary if i["asset_id"] == twin)
+        assert row["driving"].startswith(item["driving_component"]) and "first of 2 to fail" in row["driving"]
+        # sortable: by failure probability, highest first, then reversed; a never-inspected row stays last by RUL
+        browser.find_element("css selector", '#fleet-table th[data-sort-key="risk"] button').click()
+        risks = [float(r) for r in browser.execute_script(f"return {FLEET_ROWS}.map(r => r.dataset.risk)")]
+        assert risks == sorted(risks, reverse=True)
+        assert browser.find_element("css selector", '#fleet-table th[data-sort-key="risk"]').get_attribute(
+            "aria-sort") == "descending"
+        browser.find_element("css selector", '#fleet-table th[data-sort-key="risk"] button').click()
+        risks = [float(r) for r in browser.execute_script(f"return {FLEET_ROWS}.map(r => r.dataset.risk)")]
+        assert risks == sorted(risks)
+        browser.find_element("css selector", '#fleet-table th[data-sort-key="median"] button').click()
+        assert [r["id"] for r in _fleet_rows(browser)][-1] == spare, "the never-inspected last by RUL"
+        assert "sort=median" in browser.current_url
+        # filters: by name, fleet, system and state, counted
+        browser.find_element("id", "filter-name").send_keys("twin")
+        assert [r["id"] for r in _fleet_rows(browser)] == [twin]
+        assert browser.find_element("id", "filter-count").text == "1 of 4 assets"
+        browser.find_element("id", "filter-name").clear()
+        browser.execute_script(
+            "document.getElementById('filter-name').dispatchEvent(new Event('input', {bubbles: true}))")
+        Select(browser.find_element("id", "filter-fleet")).select_by_visible_text("casings")
+        assert [r["id"] for r in _fleet_rows(browser)] == [twin]
+        Select(browser.find_element("id", "filter-fleet")).select_by_value("")
+        Select(browser.find_element("id", "filter-state")).select_by_visible_text("never inspected")
+        assert [r["id"] for r in _fleet_rows(browser)] == [spare]
+        Select(browser.find_element("id", "filter-state")).select_by_value("")
+        Select(browser.find_element("id", "filter-system")).select_by_value(seeded["turbine"])
+        _fleet_ready(browser, 4)
+        assert "system=" in browser.current_url
+        screenshot(browser, "overview-filtered")
+        # live: a reading posted by another client moves its row, and only that change is announced
+        browser.execute_script("window.__sameDocument = 'yes';")
+        before = next(r for r in _fleet_rows(browser) if r["id"] == spare)
+        post_readings(live_server, spare, READINGS[:3])
+        wait_for(browser, f"!document.querySelector('tr[data-asset-id=\"{spare}\"] [data-slot=\"never-inspected\"]')",
+                 message="the spare rotor's new figures")
+        after = next(r for r in _fleet_rows(browser) if r["id"] == spare)
+        assert after["q05"] != before["q05"]
+        said = wait_for(browser, "document.getElementById('fleet-live').textContent", message="the announcement")
+        assert said.startswith("spare rotor: RUL 5 %") and "twin" not in said, said
+        assert browser.execute_script("return window.__sameDocument") == "yes"
+        live = browser.execute_script("return document.getElementById('fleet-live').getAttribute('aria-live')")
+        assert live == "polite"
+        assert console_errors(browser) == []
+    finally:
+        _delete_assets(browser, live_server, [twin, spare])
 
 
 @pytest.mark.parametrize("which", ["turbine", "water", "random50"])

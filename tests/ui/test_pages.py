@@ -32,6 +32,70 @@ def test_root_redirects_to_the_dashboard(client):
     assert page.status_code == 200 and 'data-page="fleet"' in page.text and 'data-auth="open"' in page.text
 
 
+def test_the_overview_is_a_shell_with_its_filters_a_polite_live_region_and_a_scrolling_table(client):
+    page = client.get("/ui/").text
+    for field, label in (("filter-name", "Name"), ("filter-fleet", "Fleet"), ("filter-system", "System"),
+                         ("filter-state", "State"), ("horizon", "Horizon")):
+        assert f'<label for="{field}">{label}</label>' in page and f'id="{field}"' in page
+    assert '<option value="never">never inspected</option>' in page
+    assert '<div class="sr-only" id="fleet-live" aria-live="polite" aria-atomic="true"></div>' in page
+    assert '<div id="assets" class="scroll table-scroll">' in page
+    assert 'id="fleet-status" role="status"' not in page, "the status is not announced at every load"
+
+
+def _events(client, path: str, headers=None) -> list[tuple[str, dict]]:
+    with client.stream("GET", path, headers=headers or {}) as answer:
+        assert answer.status_code == 200 and answer.headers["content-type"].startswith("text/event-stream")
+        text = "".join(answer.iter_text())
+    return [(b.split("event: ")[1].split("\n")[0], json.loads(b.split("data: ")[1].split("\n")[0]))
+            for b in text.split("\n\n") if "event: " in b]
+
+
+def test_the_overviews_events_name_the_assets_written_created_and_deleted(client, monkeypatch):
+    marks = iter([(2, 2, "t1"), (2, 2, "t1"), (2, 3, "t2"), (2, 3, "t2")])
+    versions = iter([{"a": 1, "b": 1}, {"a": 2, "b": 1}])
+    last = {"mark": (2, 3, "t2"), "versions": {"a": 2, "c": 0}}
+
+    def mark(tenant: str):
+        return next(marks, (2, 4, "t3"))
+
+    def seen(tenant: str):
+        return next(versions, last["versions"])
+
+    monkeypatch.setattr(ui_routes, "_tenant_mark", mark)
+    monkeypatch.setattr(ui_routes, "_tenant_versions", seen)
+    monkeypatch.setattr(ui_routes, "POLL_SECONDS", 0.01)
+    monkeypatch.setattr(ui_routes, "STREAM_SECONDS", 0.3)
+    events = _events(client, "/ui/events")
+    assert events[0] == ("assets", {"count": 2})
+    assert events[1] == ("assets", {"count": 2, "changed": ["a"], "removed": []})
+    assert events[2] == ("assets", {"count": 2, "changed": ["c"], "removed": ["b"]})
+    assert len(events) == 3, "nothing more while nothing moves"
+
+
+def test_the_overviews_events_are_the_tenants_own(keyed_client, monkeypatch):
+    keyed_client.post("/v1/assets", json=asset_body(), headers=KEY)
+    monkeypatch.setattr(ui_routes, "STREAM_SECONDS", 0.0)
+    assert keyed_client.get("/ui/events").status_code == 401
+    assert keyed_client.get("/ui/events", headers={"X-API-Key": "wrong"}).status_code == 401
+    assert _events(keyed_client, "/ui/events", KEY) == [("assets", {"count": 1})]
+    assert _events(keyed_client, "/ui/events", OTHER) == [("assets", {"count": 0})]
+
+
+def test_the_overviews_events_follow_real_writes(client, monkeypatch):
+    """The aggregate row moves at each step: a new reading, a new asset, a deletion."""
+    first = client.post("/v1/assets", json=asset_body()).json()["id"]
+    before = ui_routes._tenant_mark("default")
+    client.post(f"/v1/assets/{first}/measurements", json={"measurements": plate_measurements(1)})
+    written = ui_routes._tenant_mark("default")
+    second = client.post("/v1/assets", json=asset_body("rotor-2")).json()["id"]
+    created = ui_routes._tenant_mark("default")
+    client.delete(f"/v1/assets/{second}")
+    deleted = ui_routes._tenant_mark("default")
+    assert before != written != created != deleted
+    assert ui_routes._tenant_versions("default") == {first: 1}
+
+
 def test_a_fleets_page_is_served_for_a_known_fleet_and_a_404_page_otherwise(client):
     from tests.helpers import build_fleet
 
@@ -176,6 +240,7 @@ def _ui_answers(client, monkeypatch) -> dict[str, object]:
         "/ui/", f"/ui/systems/{sid}", f"/ui/fragments/systems/{sid}", f"/ui/assets/{asset['id']}",
         "/ui/systems/nope", "/ui/static/ui.js", "/ui/static/ui.css", "/ui/static/favicon.svg")}
     answers["events"] = client.get(f"/ui/assets/{asset['id']}/events")
+    answers["fleet events"] = client.get("/ui/events")
     answers["duty"] = client.get(f"/ui/fragments/assets/{asset['id']}/duty")
     return answers
 
