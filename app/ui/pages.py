@@ -211,14 +211,17 @@ def _whatif_form(cid: str, kind: str, current: float | None) -> str:
 
 
 def duty_panels(components: list[tuple[str, dict[str, Any]]], records: dict[str, list[dict[str, Any]]],
-                totals: dict[str, int], lives: dict[str, ComponentLives] | None = None) -> str:
+                totals: dict[str, int], lives: dict[str, ComponentLives] | None = None,
+                outlooks: dict[str, dict[str, Any] | None] | None = None) -> str:
     """Each component's duty panel on the asset page (docs/ui.md): the what-if form, in the kind of
     the load now holding (its latest record's, else the creation load's), and its latest load records;
     and, with ``lives``, each component's lives (:func:`lives_block`).
 
     ``components`` is (id, model) in the asset's order; ``records`` a component's latest
     :data:`LISTED_LOAD_RECORDS` records by cycles (``record_id``, ``id``, ``cycles``, ``kind``,
-    ``value``, ``stress_ratio``, ``received_at``), ``totals`` how many it has.
+    ``value``, ``stress_ratio``, ``received_at``), ``totals`` how many it has; ``outlooks`` each
+    component's future (:func:`app.services.outlook.outlook`: the crack's predictive band and the RUL
+    histogram), as data for the asset page's charts (``data-outlook``).
     """
     out = []
     for cid, model in components:
@@ -227,6 +230,8 @@ def duty_panels(components: list[tuple[str, dict[str, Any]]], records: dict[str,
         kind, value = now if now is not None else ("delta_sigma_mpa", None)
         if lives is not None and cid in lives:
             out.append(lives_block(cid, lives[cid]))
+        if outlooks is not None and outlooks.get(cid) is not None:
+            out.append(_json_data("data-outlook", cid, outlooks[cid]))
         out.append(f'<section class="duty card" data-duty="{escape(cid)}" aria-label="duty of component {escape(cid)}">'
                    + _whatif_form(cid, kind, value) + _records_table(cid, model, mine, totals.get(cid, 0))
                    + "</section>")

@@ -29,8 +29,10 @@ from app.api.stopping import server_stopping
 from app.config import get_settings
 from app.db.models import Asset, LifeRecord, LoadRecord, System, SystemRevision
 from app.db.session import get_sessionmaker
-from app.services import fleets
+from app.services import fleets, tracker_store
 from app.services import life_records as life_records_service
+from app.services import outlook as outlook_service
+from app.services.locks import ASSET_LOCKS
 from app.ui import pages
 from app.ui.headers import UiSecurityHeadersMiddleware
 from app.ui.page_cache import PageCache
@@ -177,14 +179,18 @@ def _asset_version(tenant: str, asset_id: str) -> int | None:
 
 
 def _asset_duty(tenant: str, asset_id: str) -> str | None:
-    """The asset's duty panels and lives (:func:`pages.duty_panels`), or None when the tenant has no
-    such asset: each component's configuration, its count of load records, its latest
-    :data:`pages.LISTED_LOAD_RECORDS` records and its life records, read in one session and rendered
-    after it."""
+    """The asset's duty panels, lives and outlooks (:func:`pages.duty_panels`), or None when the tenant
+    has no such asset: each component's configuration, its count of load records, its latest
+    :data:`pages.LISTED_LOAD_RECORDS` records, its life records and its future
+    (:func:`app.services.outlook.outlook`, from its tracker at the asset's stored version), read in one
+    session and rendered after it."""
     with get_sessionmaker()() as session:
         asset = session.get(Asset, asset_id, options=[selectinload(Asset.components)])
         if asset is None or asset.tenant != tenant:
             return None
+        with ASSET_LOCKS.hold(asset_id):
+            _, trackers, _ = tracker_store.load(session.connection(), tenant, asset_id)
+            outlooks = {cid: outlook_service.outlook(est) for cid, est in trackers.items()}
         components = [(c.id, dict(c.model or {})) for c in asset.components]
         life_records: dict[str, list[dict[str, Any]]] = {}
         for r in session.scalars(select(LifeRecord).where(LifeRecord.asset_id == asset_id).order_by(LifeRecord.id)):
@@ -208,7 +214,7 @@ def _asset_duty(tenant: str, asset_id: str) -> str | None:
             records[cid] = [{"record_id": r.id, "id": r.client_id, "cycles": r.cycles, "kind": r.kind,
                              "value": r.value, "stress_ratio": r.stress_ratio, "received_at": r.received_at}
                             for r in reversed(rows)]
-    return pages.duty_panels(components, records, totals, lives)
+    return pages.duty_panels(components, records, totals, lives, outlooks)
 
 
 def _tenant_mark(tenant: str) -> tuple[Any, ...]:

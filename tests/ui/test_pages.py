@@ -755,3 +755,77 @@ def test_another_tenants_lives_are_not_shown(keyed_client):
     assert shell.status_code == 200 and "acme-note" not in shell.text and "data-lives" not in shell.text
     mine = _lives(c, aid, KEY)["c1"]
     assert mine["marks"][0]["label"] == "replace → life 2" and mine["marks"][0]["tip"].endswith("(acme-note)")
+
+
+# --- the asset page's future: the crack's predictive band and the RUL histogram (docs/ui.md "Asset") ---
+
+def _outlooks(client, aid: str, headers=None) -> dict[str, dict]:
+    r = client.get(f"/ui/fragments/assets/{aid}/duty", headers=headers or {})
+    assert r.status_code == 200, r.text
+    return {cid: json.loads(text) for cid, text in
+            re.findall(r'<script type="application/json" data-outlook="([^"]+)">(.*?)</script>', r.text)}
+
+
+def test_the_duty_fragment_carries_each_components_future_as_the_rul_gives_it(client):
+    aid = client.post("/v1/assets", json=asset_body(components=["c1", "c2"])).json()["id"]
+    batch = plate_measurements(6) + plate_measurements(3, component="c2")
+    assert client.post(f"/v1/assets/{aid}/measurements", json={"measurements": batch}).status_code == 200
+    looks = _outlooks(client, aid)
+    rul = {c["id"]: c for c in client.get(f"/v1/assets/{aid}/rul?quantiles=0.05,0.5,0.95").json()["components"]}
+    state = {c["id"]: c for c in client.get(f"/v1/assets/{aid}/state").json()["components"]}
+    assert sorted(looks) == ["c1", "c2"]
+    for cid, look in looks.items():
+        q = rul[cid]["rul_cycles"]["quantiles"]
+        assert look["as_of_cycles"] == rul[cid]["as_of_cycles"] and look["critical_crack_m"] == 0.05
+        levels = look["levels_m"]
+        assert len(levels) == 24 and levels == sorted(levels) and levels[-1] == 0.05
+        crack = state[cid]["crack_m"]
+        assert crack["q025"] <= levels[0] <= crack["q50"], "from the crack's 5 % quantile"
+        for key in ("q05", "q50", "q95"):  # the crack takes longer to reach a longer length
+            cycles = look["cycles"][key]
+            assert cycles == sorted(cycles) and cycles[0] >= 0
+        # where the band meets the critical length is the end of life the RUL gives
+        assert [look["cycles"][k][-1] for k in ("q05", "q50", "q95")] == [q["0.05"], q["0.5"], q["0.95"]]
+        eol = rul[cid]["eol_cycles"]
+        assert look["eol_cycles"]["q50"] == pytest.approx(eol["median"])
+        assert look["eol_cycles"]["q05"] == pytest.approx(eol["quantiles"]["0.05"])
+        # the band's edges bracket its median at every length
+        for lo, mid, hi in zip(look["cycles"]["q05"], look["cycles"]["q50"], look["cycles"]["q95"], strict=True):
+            assert lo <= mid <= hi
+        h = look["histogram"]
+        assert [h["q05"], h["q50"], h["q95"]] == [q["0.05"], q["0.5"], q["0.95"]]
+        assert len(h["counts"]) == 30 and sum(h["counts"]) + h["beyond"] + h["never"] == pytest.approx(1.0)
+        assert h["beyond"] <= 0.005 + 1e-9 and h["clipped_at"] == h["edges"][-1]
+
+
+def test_a_component_that_cannot_forecast_has_no_outlook_and_the_page_still_renders(client, monkeypatch):
+    from app.estimation import Estimator
+
+    aid = client.post("/v1/assets", json=asset_body()).json()["id"]
+    client.post(f"/v1/assets/{aid}/measurements", json={"measurements": plate_measurements(2)})
+
+    def refuse(self, *a, **k):
+        raise ValueError("a load history too long to join the duty")
+
+    monkeypatch.setattr(Estimator, "rul_distribution", refuse)
+    r = client.get(f"/ui/fragments/assets/{aid}/duty")
+    assert r.status_code == 200 and "data-outlook" not in r.text and 'data-duty="c1"' in r.text
+
+
+def test_the_histogram_stops_at_the_995_quantile_and_counts_what_lies_beyond_and_what_never_fails():
+    import numpy as np
+
+    from app.estimation.rul import RulDistribution
+    from app.services.outlook import histogram
+
+    rng = np.random.default_rng(3)
+    times = np.concatenate([rng.lognormal(10, 0.3, 9950), rng.lognormal(14, 0.5, 20), np.full(30, np.inf)])
+    h = histogram(RulDistribution(times, np.full(times.size, 1.0 / times.size), None))
+    assert h["never"] == pytest.approx(0.003)
+    finite = np.sort(times[np.isfinite(times)])
+    assert h["edges"][0] == finite[0] and h["clipped_at"] == h["edges"][-1] < finite[-1]
+    assert h["beyond"] + h["never"] == pytest.approx(0.005, abs=2e-4), "what lies past the 99.5 % quantile"
+    assert sum(h["counts"]) == pytest.approx(1 - h["never"] - h["beyond"])
+    assert h["edges"][-1] < finite[-1] / 5, "the long tail does not stretch the bins"
+    tail = histogram(RulDistribution(np.array([1.0, 2.0, np.inf, np.inf]), np.full(4, 0.25), None))
+    assert tail["never"] == 0.5 and tail["beyond"] == 0.0 and tail["clipped_at"] is None, "the 99.5 % never fails"
