@@ -5,7 +5,8 @@
  * Labelled vertical lines put their labels in the top margin, in as many rows as they need
  * not to overlap (the margin grows by a row each).
  * Two charts of one width with the same x.min and x.max share their x axis exactly
- * (the margins are fixed), so one can stand under the other. */
+ * (the margins are fixed), so one can stand under the other.
+ * A chart's legend is a list under the plot (Charts.legend), never drawn over the data. */
 (function () {
   "use strict";
 
@@ -58,8 +59,9 @@
   }
 
   /* spec: {chart, title, width, height, x: {label, min, max}, y: {label, min, max},
-   *        layers: [{type, series, points: [[x, y]...] | upper/lower, y, label, cls}]};
-   * a vline may set stroke, width, dash ("none" for a solid line), cls and tip */
+   *        layers: [{type, series, points: [[x, y]...] | upper/lower, y, label, cls}], legend: [items]};
+   * a vline may set stroke, width, dash ("none" for a solid line), cls, tip and marker (data-marker);
+   * an interval is a horizontal bar at y from x0 to x1 (x1 null: to the plot's right edge), with end ticks */
   function xy(spec) {
     var W = spec.width || 560, H = spec.height || 300;
     var m = { l: 68, r: 18, t: 14, b: 46 };
@@ -72,6 +74,7 @@
       if (L.type === "step" && L.to !== undefined) xs.push(L.to);
       if (L.type === "hline" && spec.y.includeLines !== false) ys.push(L.y);
       if (L.type === "vline") xs.push(L.x);
+      if (L.type === "interval") { xs.push(L.x0); if (L.x1 != null) xs.push(L.x1); ys.push(L.y); }
     });
     var xe = extent(xs, 0.02), ye = extent(ys, 0.06);
     if (spec.x.min !== undefined) xe[0] = spec.x.min;
@@ -143,9 +146,15 @@
                  (L.width || 2) + '"/>');
       } else if (L.type === "vline") {
         var dash = L.dash === "none" ? "" : ' stroke-dasharray="' + esc(L.dash || "3 3") + '"';
-        out.push('<line' + s + (L.cls ? ' class="' + esc(L.cls) + '"' : "") + ' data-x="' + L.x + '" x1="' + X(L.x).toFixed(1) +
+        out.push('<line' + s + (L.cls ? ' class="' + esc(L.cls) + '"' : "") + (L.marker ? ' data-marker="' + esc(L.marker) + '"' : "") +
+                 ' data-x="' + L.x + '" x1="' + X(L.x).toFixed(1) +
                  '" x2="' + X(L.x).toFixed(1) + '" y1="' + m.t + '" y2="' + (m.t + ph) + '" stroke="' + (L.stroke || "#5b6670") +
                  '" stroke-width="' + (L.width || 1.2) + '"' + dash + "><title>" + esc(L.tip || L.label || fmt(L.x)) + "</title></line>");
+      } else if (L.type === "interval") {
+        var ix0 = X(L.x0), ix1 = L.x1 == null ? m.l + pw + 4 : X(L.x1), iy = Y(L.y);
+        out.push('<path' + s + ' d="M' + ix0.toFixed(1) + "," + (iy - 5).toFixed(1) + " V" + (iy + 5).toFixed(1) + " M" + ix0.toFixed(1) + "," +
+                 iy.toFixed(1) + " H" + ix1.toFixed(1) + (L.x1 == null ? "" : " M" + ix1.toFixed(1) + "," + (iy - 5).toFixed(1) + " V" + (iy + 5).toFixed(1)) +
+                 '" fill="none" stroke="' + (L.stroke || "#8a4b08") + '" stroke-width="' + (L.width || 3) + '"><title>' + esc(L.tip || "") + "</title></path>");
       } else if (L.type === "points") {
         out.push("<g" + s + ' fill="' + (L.fill || "#111") + '">');
         L.points.forEach(function (p, i) {
@@ -169,9 +178,10 @@
     });
     out.push("</g>");
     spec.layers.forEach(function (L) {
-      if (L.type === "hline" && L.label) {  /* above the line, or under it when the line is at the top */
-        out.push('<text x="' + (m.l + pw - 4) + '" y="' + (Y(L.y) - m.t < 14 ? Y(L.y) + 13 : Y(L.y) - 5).toFixed(1) + '" text-anchor="end" fill="' +
-                 (L.stroke || "#b3261e") + '">' + esc(L.label) + "</text>");
+      if (L.type === "hline" && L.label) {  /* above the line, or under it when the line is at the top; at its left end with labelAt "left" */
+        var left = L.labelAt === "left";
+        out.push('<text x="' + (left ? m.l + 4 : m.l + pw - 4) + '" y="' + (Y(L.y) - m.t < 14 ? Y(L.y) + 13 : Y(L.y) - 5).toFixed(1) + '" text-anchor="' +
+                 (left ? "start" : "end") + '" fill="' + (L.stroke || "#b3261e") + '">' + esc(L.label) + "</text>");
       }
       if (L.type === "vline" && L.label) {  /* in the top margin, clear of the data; left of the line in the right half */
         var ty = m.t - 3 - 13 * L._row;
@@ -196,23 +206,23 @@
     out.push('<text class="axis-label" x="' + (m.l + pw / 2) + '" y="' + (H - 8) + '" text-anchor="middle">' + esc(spec.x.label) + "</text>");
     out.push('<text class="axis-label" transform="translate(15,' + (m.t + ph / 2) + ') rotate(-90)" text-anchor="middle">' + esc(spec.y.label) + "</text>");
     out.push("</g>");
-    if (spec.legend) {
-      var lx = m.l + 10, ly = m.t + 8;
-      out.push('<g class="legend">');
-      spec.legend.forEach(function (item, i) {
-        var yy = ly + i * 16;
-        out.push('<rect x="' + (lx - 4) + '" y="' + (yy - 6) + '" width="' + 176 + '" height="16" fill="#fff" fill-opacity="0.85"/>');
-        if (item.kind === "band") out.push('<rect x="' + lx + '" y="' + (yy - 4) + '" width="18" height="9" fill="rgba(31,95,168,0.25)"/>');
-        else if (item.kind === "point") out.push('<circle cx="' + (lx + 9) + '" cy="' + (yy + 1) + '" r="3" fill="#111"/>');
-        else if (item.kind === "vline") out.push('<line x1="' + (lx + 9) + '" x2="' + (lx + 9) + '" y1="' + (yy - 5) + '" y2="' + (yy + 7) +
-          '" stroke="' + item.color + '" stroke-width="2"' + (item.dash ? ' stroke-dasharray="' + item.dash + '"' : "") + "/>");
-        else out.push('<line x1="' + lx + '" x2="' + (lx + 18) + '" y1="' + (yy + 1) + '" y2="' + (yy + 1) + '" stroke="' + item.color + '" stroke-width="2"' + (item.dash ? ' stroke-dasharray="' + item.dash + '"' : "") + "/>");
-        out.push('<text x="' + (lx + 24) + '" y="' + (yy + 5) + '">' + esc(item.label) + "</text>");
-      });
-      out.push("</g>");
-    }
     out.push("</svg>");
-    return out.join("");
+    return out.join("") + (spec.legend ? legend(spec.legend) : "");
+  }
+
+  /* A chart's legend, under it: each item a small drawing of its mark and its words.
+   * item: {kind: "line" | "band" | "point" | "ring" | "vline" | "interval", color, dash, fill, label} */
+  function legend(items) {
+    return '<ul class="chart-legend">' + items.map(function (item) {
+      var c = item.color || "#1f5fa8", dash = item.dash ? ' stroke-dasharray="' + esc(item.dash) + '"' : "", mark;
+      if (item.kind === "band") mark = '<rect x="1" y="2" width="20" height="10" fill="' + (item.fill || "rgba(31,95,168,0.25)") + '"/>';
+      else if (item.kind === "point") mark = '<circle cx="11" cy="7" r="3.2" fill="' + (item.fill || "#111") + '"/>';
+      else if (item.kind === "ring") mark = '<circle cx="11" cy="7" r="4" fill="#fff" stroke="' + c + '" stroke-width="1.8"' + dash + "/>";
+      else if (item.kind === "vline") mark = '<line x1="11" x2="11" y1="0" y2="14" stroke="' + c + '" stroke-width="2"' + dash + "/>";
+      else if (item.kind === "interval") mark = '<path d="M2,3 V11 M2,7 H20 M20,3 V11" fill="none" stroke="' + c + '" stroke-width="2.4"/>';
+      else mark = '<line x1="1" x2="21" y1="7" y2="7" stroke="' + c + '" stroke-width="2"' + dash + "/>";
+      return '<li><svg width="22" height="14" viewBox="0 0 22 14" aria-hidden="true" focusable="false">' + mark + "</svg>" + esc(item.label) + "</li>";
+    }).join("") + "</ul>";
   }
 
   /* A table as the text alternative of a chart: headers and rows of numbers. */
@@ -225,5 +235,5 @@
     return h + "</tbody></table></details>";
   }
 
-  window.Charts = { xy: xy, table: table, fmt: fmt, esc: esc, ticks: ticks };
+  window.Charts = { xy: xy, table: table, legend: legend, fmt: fmt, esc: esc, ticks: ticks };
 })();

@@ -609,20 +609,23 @@
     var sys = a.system_id ? ' · system <a href="/ui/systems/' + encodeURIComponent(a.system_id) + '">' + esc(a.system_id) + "</a>" : "";
     return "<h1>" + esc(a.name) + '</h1><p class="lead">asset <code>' + esc(a.id) + "</code>" + sys +
       (a.fleet ? ' · fleet <a href="/ui/fleets/' + encodeURIComponent(a.fleet) + '">' + esc(a.fleet) + "</a>" : "") + '</p><p class="status" id="live-status" role="status" aria-live="polite">connecting…</p>' +
-      '<div id="system-rul"></div><h2>Open alerts</h2><div id="asset-alerts"><p class="muted">Loading alerts…</p></div>' +
+      '<div id="system-rul"></div><h2>Open alerts</h2><div id="asset-alerts"><p class="muted">Loading alerts…</p></div><div id="components">' +
       a.components.map(function (c) {
-        return '<section class="component" data-component="' + esc(c.id) + '"><h2>Component ' + esc(c.id) +
+        /* a component is collapsible: its heading and a line of its figures stay when it is closed */
+        return '<section class="component" data-component="' + esc(c.id) + '"><details data-slot="component-details" open><summary>' +
+          "<h2>Component " + esc(c.id) +
           (c.unit_id ? ' <span class="muted">(unit ' + esc(c.unit_id) + ")</span>" : "") + ' <span class="muted">· ' + esc(c.method) + ", " +
-          '<span data-slot="n-particles">' + c.n_particles + "</span> particles</span></h2>" + componentSettings(c) +
-          '<div data-slot="lives"></div><div class="summary"></div><div class="charts">' +
+          '<span data-slot="n-particles">' + c.n_particles + '</span> particles</span> <span data-slot="rank"></span></h2>' +
+          '<span class="muted" data-slot="component-line"></span></summary>' + componentSettings(c) +
+          '<div data-slot="lives"></div><div class="summary"></div><div data-slot="ess"></div><div class="charts">' +
           '<div class="chart stack" data-slot="crack-stack"><div data-slot="crack"></div><div data-slot="loads"></div>' +
-          '<div data-slot="crack-table"></div><div data-slot="life-table"></div><div data-slot="loads-table"></div></div>' +
+          '<div data-slot="crack-table"></div><div data-slot="forecast-table"></div><div data-slot="life-table"></div><div data-slot="loads-table"></div></div>' +
           '<div class="chart" data-slot="rul"></div>' +
           '<div class="chart" data-slot="reliability"></div></div><div data-slot="duty"></div>' +
           '<h3>Parameter and disturbance posteriors</h3>' +
           '<div class="params"><div class="chart" data-slot="post-table"></div><div class="chart" data-slot="log10_c"></div>' +
-          '<div class="chart" data-slot="m"></div><div class="chart" data-slot="u"></div></div></section>';
-      }).join("");
+          '<div class="chart" data-slot="m"></div><div class="chart" data-slot="u"></div></div></details></section>';
+      }).join("") + "</div>";
   }
 
   /* where the component's prior came from and how its disturbance moves (docs/fleets.md, docs/estimation.md) */
@@ -656,7 +659,7 @@
     ]).then(function (r) {
       if (r.some(function (x) { return x.status === 404; })) { notFound("This asset"); return; }
       drawAsset(st.asset, r[0].data.items, r[1].data.items, r[2].data, r[3].data, r[4].ok ? r[4].data.items : [],
-                r[5].ok ? r[5].data : null);
+                r[5].ok ? r[5].data : null, st);
     }).finally(function () {
       st.loading = false;
       if (st.again) { st.again = false; return refresh(id, st); }
@@ -721,34 +724,74 @@
     return { close: function () { closed = true; if (ctrl) ctrl.abort(); } };
   }
 
+  /* the status line: live or not, and when the last reading arrived (the time a user reads, not a version) */
+  function liveText(st) {
+    var r = st.lastReading;
+    var when = r ? "last reading received " + new Date(r.received_at).toLocaleString("en-GB", { dateStyle: "medium", timeStyle: "medium" }) +
+      " (" + r.component + " at " + cyc(r.cycles) + " cycles)" : "no reading yet";
+    return (st.live ? "live — " : "") + when;
+  }
+
   function listen(id, st) {
     var status = document.getElementById("live-status");
     var es = eventStream("/ui/assets/" + encodeURIComponent(id) + "/events", {
       version: function (data) {
         var v = JSON.parse(data).version;
-        var first = st.version === null;
         var changed = st.version !== null && v !== st.version;
         st.version = v;
+        st.live = true;
         document.getElementById("asset").dataset.version = v;
         status.className = "status live";
-        status.textContent = "live — version " + v + ", " + (first ? "connected" : "updated") + " " + new Date().toLocaleTimeString("en-GB");
+        status.textContent = liveText(st);
         if (changed) refresh(id, st);
       },
       gone: function () { es.close(); notFound("This asset"); },
       missing: function () { es.close(); notFound("This asset"); },
-      error: function () { status.className = "status stale"; status.textContent = "reconnecting to live updates…"; }
+      error: function () { st.live = false; status.className = "status stale"; status.textContent = "reconnecting to live updates…"; }
     });
     window.addEventListener("beforeunload", function () { es.close(); });
   }
 
-  function drawAsset(asset, history, measurements, rul, state, loads, duty) {
+  /* components whose 5 % RUL quantile comes first stand first; past the first two, a component starts closed */
+  var OPEN_COMPONENTS = 2;
+  function q05Of(cr) { return cr && cr.rul_cycles.quantiles["0.05"] != null ? cr.rul_cycles.quantiles["0.05"] : Infinity; }
+
+  function orderComponents(asset, rul, st) {
+    var box = document.getElementById("components");
+    var order = asset.components.map(function (c, i) {
+      return { id: c.id, i: i, cr: rul.components.filter(function (x) { return x.id === c.id; })[0] };
+    }).sort(function (a, b) { return q05Of(a.cr) - q05Of(b.cr) || a.i - b.i; });
+    order.forEach(function (o, k) {
+      var sec = box.querySelector('section[data-component="' + CSS.escape(o.id) + '"]');
+      if (!sec) return;
+      box.appendChild(sec);
+      var rank = sec.querySelector('[data-slot="rank"]');
+      rank.innerHTML = asset.components.length > 1 && k === 0 ? '<span class="badge warn" data-slot="first-to-fail">first to fail</span>' : "";
+      if (!st.ordered && k >= OPEN_COMPONENTS) sec.querySelector("details").open = false;
+    });
+    st.ordered = true;
+    return order;
+  }
+
+  function drawAsset(asset, history, measurements, rul, state, loads, duty, st) {
     var panels = null;
     if (duty) { panels = document.createElement("template"); panels.innerHTML = duty; }
+    st = st || {};
+    var latest = null;
+    measurements.forEach(function (m) { if (!latest || m.received_at >= latest.received_at) latest = m; });
+    st.lastReading = latest;
+    var status = document.getElementById("live-status");
+    if (st.version !== null && st.version !== undefined) status.textContent = liveText(st);
+    var order = orderComponents(asset, rul, st);
     var sysBox = document.getElementById("system-rul");
     if (asset.components.length > 1 && rul && rul.system) {
-      var s = rul.system;
+      var s = rul.system, first = order[0], fc = first.cr;
+      var unit = asset.components.filter(function (c) { return c.id === first.id; })[0].unit_id;
       sysBox.innerHTML = '<div class="card"><strong>System (first failure of ' + asset.components.length + " components):</strong> RUL median " +
-        cyc(s.rul_cycles.median) + " cycles, 90 % interval " + cyc(s.rul_cycles.quantiles["0.05"]) + " – " + cyc(s.rul_cycles.quantiles["0.95"]) + "</div>";
+        cyc(s.rul_cycles.median) + " cycles, 90 % interval " + cyc(s.rul_cycles.quantiles["0.05"]) + " – " + cyc(s.rul_cycles.quantiles["0.95"]) +
+        '. <span data-slot="first-to-fail-line">First to fail: <strong>' + esc(first.id) + "</strong>" + (unit ? " (unit " + esc(unit) + ")" : "") +
+        (fc ? ", RUL 5 % " + cyc(q05Of(fc)) + " cycles, median " + cyc(fc.rul_cycles.median) + " cycles" : "") + ".</span> " +
+        '<span class="muted">Components are listed first to fail first.</span></div>';
     }
     asset.components.forEach(function (c) {
       var sec = document.querySelector('section[data-component="' + CSS.escape(c.id) + '"]');
@@ -760,21 +803,58 @@
       var recs = loads.filter(function (x) { return x.component === c.id; });
       var crit = c.model && c.model.critical_crack_m ? c.model.critical_crack_m : (cs ? cs.crack_m.mean + cs.margin_m.mean : null);
       var clock = cs ? clockOf(cs) : null;
-      /* the crack chart and the load history under it share one cycle axis, from 0 to the clock or the last reading */
+      var lookData = panels && panels.content.querySelector('[data-outlook="' + CSS.escape(c.id) + '"]');
+      var look = lookData ? JSON.parse(lookData.textContent) : null;
+      /* the crack chart and the load history under it share one cycle axis, from 0 to the end of life's 95 % quantile
+       * (or the clock, the last reading, a record: whichever is latest) */
       var top = clock || 0;
       hist.concat(meas, recs).forEach(function (x) { top = Math.max(top, x.cycles); });
+      var future = look ? futureEnd(look) : null;
+      if (future != null) top = Math.max(top, future);
       var axis = { min: 0, max: top > 0 ? top * 1.02 : 1 };
       currentRul[c.id] = cr;
       var marks = placeLives(sec, c.id, panels);
       if (cs) sec.querySelector('[data-slot="n-particles"]').textContent = cs.n_particles;
       drawSummary(sec.querySelector(".summary"), cs, cr, crit);
-      drawCrack(sec, c, hist, meas, cs, crit, axis, marks);
-      drawLoads(sec, c, recs, clock, axis);
+      drawEss(sec.querySelector('[data-slot="ess"]'), cs);
+      componentLine(sec.querySelector('[data-slot="component-line"]'), cs, cr, crit);
+      drawCrack(sec, c, hist, meas, cs, crit, axis, marks, look, cr);
+      drawLoads(sec, c, recs, clock, axis, cr);
       if (panels) placeDuty(sec, asset.id, c.id, panels);
-      drawRul(sec.querySelector('[data-slot="rul"]'), c, cr);
+      drawRul(sec.querySelector('[data-slot="rul"]'), c, cr, look);
       drawReliability(sec.querySelector('[data-slot="reliability"]'), c, cr);
       drawPosteriors(sec, c, hist, cs);
     });
+  }
+
+  /* where the forecast ends on the cycle axis: the end of life's 95 % quantile, else (the crack may never reach
+   * its critical length) twice the median's distance from the clock, else nothing */
+  function futureEnd(look) {
+    var e = look.eol_cycles;
+    if (e.q95 != null) return e.q95;
+    if (e.q50 != null) return look.as_of_cycles + 2 * (e.q50 - look.as_of_cycles);
+    return null;
+  }
+
+  /* a component's figures on one line, which stays in sight when it is closed */
+  function componentLine(box, cs, cr, crit) {
+    if (!box) return;
+    var q = cr ? cr.rul_cycles.quantiles : {};
+    box.textContent = (cr ? "RUL 5 % " + cyc(q["0.05"]) + " · median " + cyc(cr.rul_cycles.median) + " cycles" : "") +
+      (cs && crit ? " · crack " + Math.round(cs.crack_m.mean / crit * 100) + " % of critical" : "");
+  }
+
+  /* a clumped posterior: few particles carry the weight, so the bands and the RUL rest on few distinct values */
+  var ESS_WARNING = 0.1;
+  function drawEss(box, cs) {
+    if (!box) return;
+    if (!cs || !(cs.ess < ESS_WARNING * cs.n_particles)) { box.innerHTML = ""; return; }
+    var share = cs.ess / cs.n_particles;
+    box.innerHTML = '<p class="warn" data-slot="ess-warning" role="note"><strong>Clumped posterior:</strong> its effective sample size is ' +
+      Math.round(cs.ess).toLocaleString("en-GB") + " of " + cs.n_particles.toLocaleString("en-GB") + " particles (" + (share * 100).toFixed(1) +
+      " %, under " + ESS_WARNING * 100 + " %). A few particles carry most of the weight, so the bands, the RUL and its histogram rest on few " +
+      "distinct values and are likely too narrow; more readings, more particles or a reading that is not an outlier spread it again " +
+      "(docs/estimation.md).</p>";
   }
 
   function drawSummary(box, cs, cr, crit) {
@@ -784,7 +864,9 @@
       mm(cs.crack_m.q025) + " – " + mm(cs.crack_m.q975) + "), critical " + mm(crit) + ", margin " + mm(cs.margin_m.mean) +
       '; clock <strong data-slot="clock">' + cyc(clockOf(cs)) + " cycles</strong>" +
       (cr ? ": RUL median <strong>" + cyc(cr.rul_cycles.median) + " cycles</strong>, 90 % interval " + cyc(q["0.05"]) + " – " + cyc(q["0.95"]) +
-        (cr.assumed_duty ? ', <span data-slot="assumed-duty">' + esc(dutyWords(cr.assumed_duty)) + "</span>" : "") : "") +
+        (cr.assumed_duty ? ', <span data-slot="assumed-duty">' + esc(dutyWords(cr.assumed_duty)) + "</span>" : "") +
+        (cr.eol_cycles && cr.eol_cycles.median != null ? '; end of life at about <strong data-slot="eol">' + cyc(cr.eol_cycles.median) + " cycles</strong> (90 %: " +
+          cyc(cr.eol_cycles.quantiles["0.05"]) + " – " + (cr.eol_cycles.quantiles["0.95"] == null ? "never" : cyc(cr.eol_cycles.quantiles["0.95"])) + ")" : "") : "") +
       (cs.outside_validity ? ' <span class="risk-high">outside the geometry\'s validity range</span>' : "") + "</p>";
   }
 
@@ -823,8 +905,15 @@
     return out;
   }
 
-  function drawCrack(sec, c, hist, meas, cs, crit, axis, marks) {
+  /* how a reading was applied, as the crack chart draws it: a forced one (applied as it is, whatever the guards
+   * said) as a red ring, a robust one (an outlier applied with the heavy-tailed likelihood) as a dashed amber ring */
+  var TREATED = { forced: { color: "#b3261e", dash: "", label: "forced reading (applied as it is)" },
+                  robust: { color: "#c77700", dash: "2 1.5", label: "robust reading (outlier, heavy-tailed likelihood)" } };
+  var FORECAST = { fill: "rgba(199, 119, 0, 0.17)", stroke: "#b26a00", eol: "#8a4b08" };
+
+  function drawCrack(sec, c, hist, meas, cs, crit, axis, marks, look, cr) {
     var box = sec.querySelector('[data-slot="crack"]'), tableBox = sec.querySelector('[data-slot="crack-table"]');
+    var fcBox = sec.querySelector('[data-slot="forecast-table"]');
     marks = marks || [];
     var mean = byLife(hist, function (h) { return h.crack_m.mean * 1000; });
     var up = byLife(hist, function (h) { return h.crack_m.q975 * 1000; });
@@ -834,26 +923,54 @@
       { type: "band", series: "band-95", upper: up, lower: lo },
       { type: "line", series: "posterior-mean", points: mean, stroke: "#1f5fa8" },
       { type: "points", series: "measurements", points: pts, r: 3.2,
-        classes: meas.map(function (m) { return m.treatment !== "normal" ? "treated" : ""; }),
-        tip: function (p, i) { return "measured " + p[1].toFixed(3) + " mm at " + cyc(p[0]) + " cycles" + (meas[i].treatment !== "normal" ? " (" + meas[i].treatment + ")" : ""); } }
+        classes: meas.map(function (m) { return TREATED[m.treatment] ? "treated " + m.treatment : ""; }),
+        tip: function (p, i) {
+          var t = meas[i].treatment;
+          return "measured " + p[1].toFixed(3) + " mm at " + cyc(p[0]) + " cycles" + (TREATED[t] ? " (" + TREATED[t].label + ")" : "");
+        } }
     ];
-    if (crit != null) layers.push({ type: "hline", series: "critical-length", y: crit * 1000, label: "critical a_c = " + (crit * 1000).toFixed(2) + " mm" });
+    var fc = look ? forecastPaths(look, axis) : null;
+    if (fc) {
+      layers.unshift({ type: "band", series: "forecast", upper: fc.upper, lower: fc.lower, fill: FORECAST.fill });
+      layers.push({ type: "line", series: "forecast-median", points: fc.median, stroke: FORECAST.stroke, dash: "6 3", width: 1.8 });
+    }
+    if (crit != null) layers.push({ type: "hline", series: "critical-length", y: crit * 1000, label: "critical a_c = " + (crit * 1000).toFixed(2) + " mm",
+                                    labelAt: fc ? "left" : "right" });  /* clear of where the forecast meets it */
+    if (fc && fc.eol.q50 != null) {
+      layers.push({ type: "interval", series: "eol-90", y: look.critical_crack_m * 1000, x0: fc.eol.q05, x1: fc.eol.q95, stroke: FORECAST.eol,
+                    tip: "end of life, 90 % interval: " + cyc(fc.eol.q05) + " – " + (fc.eol.q95 == null ? "never" : cyc(fc.eol.q95)) + " cycles" });
+      layers.push({ type: "vline", series: "eol-median", x: fc.eol.q50, label: "end of life ≈ " + cyc(fc.eol.q50), stroke: FORECAST.eol, dash: "none",
+                    width: 1.6, tip: "end of life, median: " + cyc(fc.eol.q50) + " cycles" });
+    }
     if (cs && clockOf(cs) > cs.cycles) layers.push({ type: "vline", series: "clock", x: clockOf(cs), tip: "clock " + cyc(clockOf(cs)) + " cycles" });
     marks.forEach(function (mk) {
-      var look = MARKS[mk.kind] || MARKS.reconfiguration;
+      var look_ = MARKS[mk.kind] || MARKS.reconfiguration;
       layers.push({ type: "vline", series: mk.kind, cls: "life-mark", x: mk.cycles, label: mk.label, tip: mk.tip,
-                    stroke: look.stroke, dash: look.dash, width: look.width });
+                    stroke: look_.stroke, dash: look_.dash, width: look_.width });
     });
     var lives = hist.length ? hist[hist.length - 1].life || 1 : 1;
+    var duty = cr && cr.assumed_duty ? dutyWords(cr.assumed_duty) : "";
     var alt = "Crack length against load cycles for component " + c.id + ": " + meas.length + " measurements" +
       (cs ? ", posterior mean now " + mm(cs.crack_m.mean) + " at " + cyc(cs.cycles) + " cycles" : "") +
       (crit != null ? ", critical length " + mm(crit) : "") +
+      (fc && fc.eol.q50 != null ? "; the forecast" + (duty ? " (" + duty + ")" : "") + " reaches the critical length at " + cyc(fc.eol.q50) +
+        " cycles (median), 90 % between " + cyc(fc.eol.q05) + " and " + (fc.eol.q95 == null ? "never" : cyc(fc.eol.q95)) + " cycles" : "") +
       (lives > 1 ? ", in life " + lives + " (each life drawn on its own)" : "") +
       (marks.length ? "; marked on the cycle axis: " + marks.map(function (mk) { return mk.label + " at " + cyc(mk.cycles) + " cycles"; }).join(", ") +
         " (listed under Renewals and reconfigurations)" : "") + ".";
     var legend = [
       { kind: "line", color: "#1f5fa8", label: "posterior mean" }, { kind: "band", label: "95 % credible band" },
-      { kind: "point", label: "measurements" }, { kind: "line", color: "#b3261e", dash: "6 4", label: "critical length" }];
+      { kind: "point", label: "measurements" }];
+    ["forced", "robust"].forEach(function (t) {
+      if (meas.some(function (m) { return m.treatment === t; })) legend.push({ kind: "ring", color: TREATED[t].color, dash: TREATED[t].dash, label: TREATED[t].label });
+    });
+    legend.push({ kind: "line", color: "#b3261e", dash: "6 4", label: "critical length" });
+    if (fc) {
+      legend.push({ kind: "line", color: FORECAST.stroke, dash: "6 3", label: "forecast median" + (duty ? " (" + duty + ")" : "") },
+                  { kind: "band", fill: FORECAST.fill, label: "90 % predictive band" });
+      if (fc.eol.q50 != null) legend.push({ kind: "vline", color: FORECAST.eol, label: "end of life: median" },
+                                          { kind: "interval", color: FORECAST.eol, label: "end of life: 90 % interval" });
+    }
     ["renewal", "reconfiguration"].forEach(function (k) {
       if (marks.some(function (mk) { return mk.kind === k; })) {
         legend.push({ kind: "vline", color: MARKS[k].stroke, dash: MARKS[k].dash === "none" ? "" : MARKS[k].dash, label: MARKS[k].legend });
@@ -871,21 +988,56 @@
         return [h.cycles].concat(multi ? [String(h.life || 1)] : [],
           [m ? m.value * 1000 : "–", h.crack_m.mean * 1000, h.crack_m.q025 * 1000, h.crack_m.q975 * 1000]);
       }));
+    fcBox.innerHTML = look ? C.table("Forecast table (" + look.levels_m.length + " crack lengths, cycles at which the crack reaches each)",
+      ["crack (mm)", "5 % reach it by (cycles)", "median (cycles)", "95 % reach it by (cycles)"],
+      look.levels_m.map(function (a, k) {
+        var at = function (v) { return v == null ? "never" : look.as_of_cycles + v; };
+        return [a * 1000, at(look.cycles.q05[k]), at(look.cycles.q50[k]), at(look.cycles.q95[k])];
+      })) : "";
   }
 
-  function drawRul(box, c, cr) {
+  /* the forecast band from the server's outlook (docs/ui.md): the crack's 95 % quantile reaches a_k when 5 % of the
+   * particles have, its median when half have, its 5 % quantile when 95 % have; a quantile that never reaches a_k
+   * runs off the chart's right edge */
+  function forecastPaths(look, axis) {
+    var clock = look.as_of_cycles, cy = look.cycles, upper = [], lower = [], median = [];
+    look.levels_m.forEach(function (a, k) {
+      var y = a * 1000;
+      upper.push([cy.q05[k] == null ? axis.max : clock + cy.q05[k], y]);
+      lower.push([cy.q95[k] == null ? axis.max : clock + cy.q95[k], y]);
+      if (cy.q50[k] != null) median.push([clock + cy.q50[k], y]);
+    });
+    return { upper: upper, lower: lower, median: median, eol: look.eol_cycles };
+  }
+
+  function drawRul(box, c, cr, look) {
     if (!cr) { box.innerHTML = ""; return; }
-    var hg = cr.histogram, bars = [];
+    /* the outlook's histogram stops at the 99.5 % quantile, so a long tail does not squash it into three bars */
+    var hg = look ? look.histogram : cr.histogram, bars = [];
     for (var i = 0; i < hg.counts.length; i++) bars.push([hg.edges[i], hg.edges[i + 1], hg.counts[i]]);
     var q = cr.rul_cycles.quantiles;
-    var alt = "Histogram of the remaining useful life of " + c.id + ": median " + cyc(cr.rul_cycles.median) + " cycles, 90 % interval " +
-      cyc(q["0.05"]) + " to " + cyc(q["0.95"]) + " cycles" + (cr.censored_fraction > 0 ? ", " + pct(cr.censored_fraction) + " beyond the horizon" : "") + ".";
+    var qs = look ? { q05: hg.q05, q50: hg.q50, q95: hg.q95 } : { q05: q["0.05"], q50: cr.rul_cycles.median, q95: q["0.95"] };
+    var alt = "Histogram of the remaining useful life of " + c.id + ": median " + cyc(qs.q50) + " cycles, 90 % interval " +
+      cyc(qs.q05) + " to " + cyc(qs.q95) + " cycles" + (cr.censored_fraction > 0 ? ", " + pct(cr.censored_fraction) + " beyond the horizon" : "") +
+      (look && hg.beyond > 0 ? "; drawn up to " + cyc(hg.edges[hg.edges.length - 1]) + " cycles, " + pct(hg.beyond) + " lies beyond" : "") + ".";
+    var markers = [["q05", "5 %", "5 % quantile"], ["q50", "median", "median"], ["q95", "95 %", "95 % quantile"]].filter(function (m) {
+      return qs[m[0]] != null && (!bars.length || qs[m[0]] <= bars[bars.length - 1][1]);
+    }).map(function (m) {
+      return { type: "vline", series: "rul-quantile", marker: m[0], x: qs[m[0]], label: m[1], tip: m[2] + ": " + cyc(qs[m[0]]) + " cycles",
+               stroke: m[0] === "q50" ? "#17324f" : "#5b6670", dash: m[0] === "q50" ? "none" : "4 3", width: m[0] === "q50" ? 2 : 1.4 };
+    });
+    var notes = [];
+    if (look && hg.beyond > 0) notes.push('<span data-slot="rul-beyond">+' + pct(hg.beyond) + " beyond " + cyc(hg.edges[hg.edges.length - 1]) +
+      " cycles (the 99.5 % quantile), not drawn</span>");
+    if (look && hg.never > 0) notes.push('<span data-slot="rul-never">' + pct(hg.never) + " never reaches the critical length</span>");
     box.innerHTML = "<h3>Remaining useful life distribution</h3>" + C.xy({
       id: "rul-" + c.id, chart: "rul-histogram", alt: alt, x: { label: "remaining useful life (cycles)" },
       y: { label: "probability per bin (fraction)", min: 0 },
-      layers: [{ type: "bars", series: "rul-histogram", bars: bars }].concat(
-        cr.rul_cycles.median != null ? [] : [])
-    }) + C.table("Data table (" + bars.length + " bins)", ["from (cycles)", "to (cycles)", "probability"], bars);
+      layers: [{ type: "bars", series: "rul-histogram", bars: bars }].concat(markers),
+      legend: [{ kind: "vline", color: "#17324f", label: "median " + cyc(qs.q50) }, { kind: "vline", color: "#5b6670", dash: "4 3",
+                 label: "5 % and 95 % quantiles " + cyc(qs.q05) + " / " + cyc(qs.q95) }]
+    }) + (notes.length ? '<p class="muted chart-note">' + notes.join("; ") + ".</p>" : "") +
+      C.table("Data table (" + bars.length + " bins)", ["from (cycles)", "to (cycles)", "probability"], bars);
   }
 
   function drawReliability(box, c, cr) {
@@ -979,7 +1131,7 @@
 
   /* the load history as a step plot under the crack chart: the creation load from cycle 0, each record's
    * load from its cycles on, to the clock (a usage record, at the load already holding, is a point only) */
-  function drawLoads(sec, c, recs, clock, axis) {
+  function drawLoads(sec, c, recs, clock, axis, cr) {
     var box = sec.querySelector('[data-slot="loads"]'), tableBox = sec.querySelector('[data-slot="loads-table"]');
     var model = c.model || {}, start = loadOf(model.load);
     if (!start) { box.innerHTML = ""; tableBox.innerHTML = ""; return; }
@@ -1006,6 +1158,13 @@
           return "record " + r.record_id + (r.id != null ? " (" + r.id + ")" : "") + ": from " + cyc(r.cycles) + " cycles at " + loadText(loadOf(r.load));
         } }];
     if (clock != null) layers.push({ type: "vline", series: "clock", x: clock, label: "clock " + cyc(clock), tip: "clock " + cyc(clock) + " cycles" });
+    /* the duty the RUL assumes, from the clock on, dashed (one load until failure, unless a spectrum) */
+    var assumed = cr && cr.assumed_duty && cr.assumed_duty.length === 1 && !cr.assumed_duty[0].spectrum ?
+      inKind(loadOf(cr.assumed_duty[0].load), kind, geometry) : null;
+    if (assumed != null && clock != null && axis.max > clock) {
+      layers.push({ type: "line", series: "assumed-duty", points: [[clock, assumed], [axis.max, assumed]], stroke: "#8a4b08", dash: "5 4", width: 1.6 });
+      alt = alt.replace(/\.$/, "; from the clock the RUL assumes " + fmt(assumed) + " " + k.unit + " until failure (dashed).");
+    }
     box.innerHTML = '<h3 class="sub">Load history</h3>' + C.xy({
       id: "loads-" + c.id, chart: "load-history", height: 170, alt: alt,
       x: { label: "load cycles N (cycles)", min: axis.min, max: axis.max }, y: { label: k.what + " " + k.symbol + " (" + k.unit + ")", ticks: 3 },

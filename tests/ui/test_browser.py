@@ -381,7 +381,7 @@ def test_the_asset_page_marks_renewals_and_reconfigurations_on_the_crack_chart(b
         records = live_server.request("GET", f"/v1/assets/{aid}/components/rotor/life-records")[1]["items"]
         assert [r["kind"] for r in records] == ["reconfiguration", "renewal"]
         load(browser, f"{live_server.url}/ui/assets/{aid}")
-        chart = "document.querySelector('[data-chart=\"crack\"]')"
+        chart = _chart(browser, "crack")  # the rotor's: the casing may stand first, being the first to fail
         wait_for(browser, f"{chart} && {chart}.querySelector('[data-series=\"renewal\"]')", message="the renewal mark")
         marks = browser.execute_script(f"""
             return [...{chart}.querySelectorAll('line.life-mark')].map(l => [l.dataset.series, +l.dataset.x,
@@ -389,8 +389,8 @@ def test_the_asset_page_marks_renewals_and_reconfigurations_on_the_crack_chart(b
         n = records[0]["n_particles"]
         assert marks[0][:2] == ["reconfiguration", 25000.0] and marks[1][:2] == ["renewal", 27000.0]
         assert marks[1][2].startswith("repair at 27,000 cycles: life 2 starts from a crack of 12.500 ± 0.200 mm")
-        labels = browser.execute_script(
-            f"return [...{chart}.querySelectorAll('text[data-label-of]')].map(t => t.textContent)")
+        labels = browser.execute_script(f"return [...{chart}.querySelectorAll('text[data-label-of=\"renewal\"], "
+                                        "text[data-label-of=\"reconfiguration\"]')].map(t => t.textContent)")
         moved = f"reconfigured {n['before']:,.0f} → {n['after']:,.0f} particles"
         assert sorted(labels) == sorted(["repair → life 2", moved])
         critical = browser.execute_script(f"return {chart}.querySelector('[data-series=\"critical-length\"]').tagName")
@@ -445,6 +445,143 @@ def test_asset_page_shows_every_series(browser, live_server, seeded):
     assert alts and all(alts)
     screenshot(browser, "asset")
     assert console_errors(browser) == []
+
+
+def _chart(driver, name: str, component: str = "rotor") -> str:
+    return f"document.querySelector('section[data-component=\"{component}\"] [data-chart=\"{name}\"]')"
+
+
+def test_the_asset_page_shows_the_future_on_the_cycle_axis(browser, live_server, seeded):
+    """The crack chart goes on past the last reading: the predictive band to the critical length under the
+    assumed duty, the end of life's median and 90 % interval on the same axis, the legend under the plot."""
+    aid = seeded["asset"]
+    rul = live_server.request("GET", f"/v1/assets/{aid}/rul?quantiles=0.05,0.5,0.95")[1]["components"][0]
+    load(browser, f"{live_server.url}/ui/assets/{aid}")
+    crack = _chart(browser, "crack")
+    wait_for(browser, f"{crack} && {crack}.querySelector('[data-series=\"forecast\"]')", message="the forecast band")
+    got = browser.execute_script(f"""
+        const svg = {crack};
+        const xs = d => (d.match(/[ML]([\\d.]+),/g) || []).map(t => parseFloat(t.slice(1)));
+        const band = svg.querySelector('[data-series="forecast"]').getAttribute('d');
+        const past = svg.querySelector('[data-series="band-95"]').getAttribute('d');
+        const eol = svg.querySelector('[data-series="eol-median"]');
+        return {{ band: band, bandRight: Math.max(...xs(band)), pastRight: Math.max(...xs(past)),
+                 median: !!svg.querySelector('[data-series="forecast-median"]'), eolX: +eol.dataset.x,
+                 eolTip: eol.querySelector('title').textContent,
+                 interval: svg.querySelector('[data-series="eol-90"] title').textContent,
+                 legendInside: !!svg.querySelector('.legend'),
+                 legend: [...svg.parentElement.querySelectorAll('ul.chart-legend li')].map(l => l.textContent),
+                 ticks: [...svg.querySelectorAll('.axis text[text-anchor="middle"]:not(.axis-label)')]
+                   .map(t => t.textContent),
+                 alt: svg.getAttribute('aria-label') }};""")
+    assert got["band"].startswith("M") and got["band"].endswith("Z") and got["median"]
+    assert got["bandRight"] > got["pastRight"] + 100, "the band runs on past the last reading"
+    eol = rul["eol_cycles"]
+    assert got["eolX"] == pytest.approx(eol["median"]), "the end of life's median on the cycle axis"
+    assert got["interval"] == (f"end of life, 90 % interval: {round(eol['quantiles']['0.05']):,} – "
+                               f"{round(eol['quantiles']['0.95']):,} cycles")
+    assert not got["legendInside"], "no legend over the data"
+    assert "90 % predictive band" in got["legend"] and "end of life: median" in got["legend"]
+    assert any(t.startswith("forecast median (assumes 12,000 N until failure)") for t in got["legend"]), got["legend"]
+    assert "reaches the critical length at" in got["alt"] and f"{round(eol['median']):,} cycles (median)" in got["alt"]
+    assert max(float(t.replace(",", "")) for t in got["ticks"]) >= eol["quantiles"]["0.95"] * 0.9, got["ticks"]
+    # the load history shares the longer axis and draws the duty the RUL assumes, dashed, from the clock
+    assumed = browser.execute_script(
+        f"return {_chart(browser, 'load-history')}.querySelector('[data-series=\"assumed-duty\"]') !== null")
+    assert assumed
+    # the histogram: median and 5 / 95 % markers, its tail clipped at the 99.5 % quantile and said
+    hist = _chart(browser, "rul-histogram")
+    markers = browser.execute_script(
+        f"return Object.fromEntries([...{hist}.querySelectorAll('[data-marker]')]"
+        ".map(l => [l.dataset.marker, +l.dataset.x]))")
+    q = rul["rul_cycles"]["quantiles"]
+    assert markers == pytest.approx({"q05": q["0.05"], "q50": rul["rul_cycles"]["median"], "q95": q["0.95"]})
+    beyond = browser.find_element("css selector", 'section[data-component="rotor"] [data-slot="rul-beyond"]').text
+    assert re.fullmatch(r"\+0\.\d % beyond [\d,]+ cycles \(the 99\.5 % quantile\), not drawn", beyond), beyond
+    # the time of the last reading, not a version
+    status = wait_for(browser, "document.querySelector('#live-status.live')?.textContent", message="the live status")
+    assert status.startswith("live — last reading received ") and "version" not in status
+    assert "(rotor at 25,000 cycles)" in status, status
+    summary = browser.find_element("css selector", SUMMARY).text
+    assert f"end of life at about {round(eol['median']):,} cycles" in summary, summary
+    for width in (1400, 400):
+        _shot(browser, f"asset-future-{width}", width)
+        widths = browser.execute_script("return [document.documentElement.scrollWidth, "
+                                        "document.documentElement.clientWidth];")
+        assert widths[0] <= widths[1], f"at {width} px the page is {widths[0]} px wide"
+    browser.set_window_size(1280, 1000)
+    assert console_errors(browser) == []
+
+
+def test_forced_and_robust_readings_are_drawn_apart_and_a_clumped_posterior_is_flagged(browser, live_server, seeded):
+    body = rotor_asset(seeded["turbine"], "treated rotor")
+    body["components"][0]["estimator"]["outliers"] = "robust"
+    aid = live_server.post("/v1/assets", body)["id"]
+    try:
+        readings = [{"component": "rotor", "cycles": c, "value": v} for c, v in READINGS[:3]]
+        readings += [{"component": "rotor", "cycles": 20000, "value": 0.0250},  # an outlier: applied robustly
+                     {"component": "rotor", "cycles": 25000, "value": 0.0145, "sigma_m": 0.00001, "force": True}]
+        live_server.post(f"/v1/assets/{aid}/measurements", {"measurements": readings})
+        stored = live_server.request("GET", f"/v1/assets/{aid}/measurements")[1]["items"]
+        assert [m["treatment"] for m in stored] == ["normal", "normal", "normal", "robust", "forced"]
+        state = live_server.request("GET", f"/v1/assets/{aid}/state")[1]["components"][0]
+        assert state["ess"] < 0.1 * state["n_particles"], "the forced reading clumps the posterior"
+        load(browser, f"{live_server.url}/ui/assets/{aid}")
+        crack = _chart(browser, "crack")
+        wait_for(browser, f"{crack} && {crack}.querySelectorAll('[data-series=\"measurements\"] circle').length === 5")
+        drawn = browser.execute_script(f"""return [...{crack}.querySelectorAll('[data-series="measurements"] circle')]
+            .map(c => [c.getAttribute('class') || '', getComputedStyle(c).fill, getComputedStyle(c).stroke]);""")
+        assert [d[0] for d in drawn] == ["", "", "", "treated robust", "treated forced"]
+        assert drawn[3][1:] != drawn[0][1:] and drawn[4][1:] != drawn[0][1:] and drawn[3][1:] != drawn[4][1:]
+        legend = browser.execute_script(f"return [...{crack}.parentElement.querySelectorAll('ul.chart-legend li')]"
+                                        ".map(l => l.textContent)")
+        assert "forced reading (applied as it is)" in legend
+        assert "robust reading (outlier, heavy-tailed likelihood)" in legend
+        warning = browser.find_element("css selector", '[data-slot="ess-warning"]').text
+        assert f"effective sample size is {round(state['ess']):,} of {state['n_particles']:,} particles" in warning
+        assert "too narrow" in warning, warning
+        screenshot(browser, "asset-treated")
+        assert console_errors(browser) == []
+    finally:
+        _delete_assets(browser, live_server, [aid])
+
+
+def test_components_stand_riskiest_first_and_close(browser, live_server, seeded):
+    """Three components: the casing, read furthest along, fails first and leads; past the first two a
+    component starts closed, its heading and a line of figures in sight."""
+    body = rotor_asset(seeded["turbine"], "three-part rotor")
+    body["components"] += [{**body["components"][0], "id": "casing", "unit_id": "f2"},
+                           {**body["components"][0], "id": "shaft", "unit_id": "f7"}]
+    aid = live_server.post("/v1/assets", body)["id"]
+    try:
+        live_server.post(f"/v1/assets/{aid}/measurements", {"measurements": [
+            {"component": "rotor", "cycles": c, "value": v} for c, v in READINGS[:3]] + [
+            {"component": "casing", "cycles": c, "value": v + 0.0006 * k} for k, (c, v) in enumerate(READINGS)] + [
+            {"component": "shaft", "cycles": c, "value": v} for c, v in READINGS[:2]]})
+        rul = live_server.request("GET", f"/v1/assets/{aid}/rul")[1]["components"]
+        first = sorted(rul, key=lambda c: c["rul_cycles"]["quantiles"]["0.05"])
+        load(browser, f"{live_server.url}/ui/assets/{aid}")
+        wait_for(browser, "document.querySelectorAll('[data-chart=\"reliability\"]').length === 3",
+                 message="the charts")
+        order = browser.execute_script("return [...document.querySelectorAll('#components > section')]"
+                                       ".map(s => [s.dataset.component, s.querySelector('details').open])")
+        assert [o[0] for o in order] == [c["id"] for c in first] and first[0]["id"] == "casing"
+        assert [o[1] for o in order] == [True, True, False]
+        line = browser.find_element("css selector", '[data-slot="first-to-fail-line"]').text
+        assert line.startswith("First to fail: casing (unit f2), RUL 5 % ") and line.endswith(" cycles."), line
+        badge = browser.find_element("css selector", 'section[data-component="casing"] [data-slot="first-to-fail"]')
+        assert badge.text == "first to fail"
+        closed = browser.find_element("css selector", f'section[data-component="{first[2]["id"]}"] summary')
+        assert "RUL 5 %" in closed.text and "% of critical" in closed.text
+        closed.click()  # opens
+        wait_for(browser, f"document.querySelector('section[data-component=\"{first[2]['id']}\"] details').open")
+        browser.find_element("css selector", 'section[data-component="casing"] summary').click()  # closes
+        assert not browser.execute_script(
+            "return document.querySelector('section[data-component=\"casing\"] details').open")
+        screenshot(browser, "asset-components")
+        assert console_errors(browser) == []
+    finally:
+        _delete_assets(browser, live_server, [aid])
 
 
 class _Posts:
@@ -773,7 +910,7 @@ def test_the_asset_page_plots_the_load_history_and_forecasts_a_what_if(browser, 
             });""")
         (crack_l, crack_r, crack_top, crack_ticks), (load_l, load_r, load_top, load_ticks) = axes
         assert abs(crack_l - load_l) < 1 and abs(crack_r - load_r) < 1 and load_top > crack_top
-        assert crack_ticks == load_ticks and "30,000" in load_ticks
+        assert crack_ticks == load_ticks and max(float(t.replace(",", "")) for t in load_ticks) >= 30000
         clock_line = "document.querySelector('[data-chart=\"crack\"] [data-series=\"clock\"]')"
         assert browser.execute_script(f"return !!{clock_line}"), "the clock, past the last reading, on the crack chart"
 
