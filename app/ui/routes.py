@@ -15,7 +15,7 @@ import json
 from collections.abc import AsyncIterator
 from pathlib import Path
 from typing import Any
-from urllib.parse import quote
+from urllib.parse import parse_qs, quote
 
 from fastapi import APIRouter, FastAPI, HTTPException, Request
 from fastapi.concurrency import run_in_threadpool
@@ -23,7 +23,9 @@ from fastapi.responses import HTMLResponse, RedirectResponse, Response, Streamin
 from fastapi.staticfiles import StaticFiles
 from sqlalchemy import func, select
 from sqlalchemy.orm import defer, selectinload
+from starlette.types import Scope
 
+from app import __version__
 from app.api.deps import resolve_tenant
 from app.api.stopping import server_stopping
 from app.config import get_settings
@@ -387,11 +389,29 @@ async def asset_events(asset_id: str, request: Request) -> Response:
                              headers={"Cache-Control": "no-store", "X-Accel-Buffering": "no"})
 
 
+#: how long a browser may keep a static file fetched at its versioned URL (``?v=<package version>``, as
+#: every page links them): a new release links new URLs, so the file there never changes
+VERSIONED_CACHE = "public, max-age=31536000, immutable"
+#: a static file at any other URL (no version, or another release's) is checked again at every use
+UNVERSIONED_CACHE = "no-cache"
+
+
+class VersionedStaticFiles(StaticFiles):
+    """The dashboard's static files, each with the ``Cache-Control`` its URL allows (docs/ui.md)."""
+
+    async def get_response(self, path: str, scope: Scope) -> Response:
+        response = await super().get_response(path, scope)
+        if response.status_code in (200, 304):
+            asked = parse_qs(scope.get("query_string", b"").decode("latin-1")).get("v")
+            response.headers["Cache-Control"] = VERSIONED_CACHE if asked == [__version__] else UNVERSIONED_CACHE
+        return response
+
+
 def install_ui(app: FastAPI) -> None:
     """Mount the dashboard on ``app``: ``/ui/`` pages, ``/ui/static/`` files and ``/`` → ``/ui/``,
     each ``/ui/`` answer with the dashboard's security headers (:mod:`app.ui.headers`)."""
     app.include_router(router)
-    app.mount("/ui/static", StaticFiles(directory=STATIC_DIR), name="ui-static")
+    app.mount("/ui/static", VersionedStaticFiles(directory=STATIC_DIR), name="ui-static")
     app.add_middleware(UiSecurityHeadersMiddleware)
 
     @app.get("/", include_in_schema=False)
