@@ -62,8 +62,12 @@
    *        layers: [{type, series, points: [[x, y]...] | upper/lower, y, label, cls}], legend: [items]};
    * a vline may set stroke, width, dash ("none" for a solid line), cls, tip and marker (data-marker);
    * an interval is a horizontal bar at y from x0 to x1 (x1 null: to the plot's right edge), with end ticks */
+  /* on a narrow screen a chart is drawn narrower (its text stays readable rather than shrinking with it) */
+  var NARROW = 640, NARROW_WIDTH = 380;
+  function narrow() { return typeof window !== "undefined" && window.innerWidth < NARROW; }
+
   function xy(spec) {
-    var W = spec.width || 560, H = spec.height || 300;
+    var W = Math.min(spec.width || 560, narrow() ? NARROW_WIDTH : Infinity), H = spec.height || 300;
     var m = { l: 68, r: 18, t: 14, b: 46 };
     var xs = [], ys = [];
     spec.layers.forEach(function (L) {
@@ -115,7 +119,7 @@
     out.push("<title>" + esc(spec.alt || spec.title || "") + "</title>");
     out.push('<defs><clipPath id="clip-' + esc(spec.id) + '"><rect x="' + m.l + '" y="' + m.t + '" width="' + pw +
              '" height="' + ph + '"/></clipPath></defs>');
-    var xt = ticks(xe[0], xe[1], spec.x.ticks || 6), yt = ticks(ye[0], ye[1], spec.y.ticks || 5);
+    var xt = ticks(xe[0], xe[1], spec.x.ticks || (W < 560 ? 4 : 6)), yt = ticks(ye[0], ye[1], spec.y.ticks || 5);
     out.push('<g class="grid">');
     xt.forEach(function (v) { out.push('<line x1="' + X(v).toFixed(1) + '" x2="' + X(v).toFixed(1) + '" y1="' + m.t + '" y2="' + (m.t + ph) + '"/>'); });
     yt.forEach(function (v) { out.push('<line x1="' + m.l + '" x2="' + (m.l + pw) + '" y1="' + Y(v).toFixed(1) + '" y2="' + Y(v).toFixed(1) + '"/>'); });

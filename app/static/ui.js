@@ -529,6 +529,11 @@
     var data = JSON.parse(document.getElementById("unit-data").textContent);
     sortable(document.getElementById("indices"));
     var svg = sys.querySelector("svg.fram");  /* none past the drawing size: a summary and the table */
+    /* on a narrow screen the drawing keeps a readable scale and scrolls in its frame, rather than shrinking to the screen */
+    if (svg && window.innerWidth < 640) {
+      ["width", "height"].forEach(function (k) { svg.setAttribute(k, String(Math.round(+svg.getAttribute(k) * 0.7))); });
+      svg.classList.add("scrolls");
+    }
     function select(uid) {
       if (svg) {
         svg.querySelectorAll("g.unit").forEach(function (g) { g.classList.toggle("selected", g.dataset.unitId === uid); });
@@ -541,6 +546,8 @@
       }
       document.querySelectorAll("tr[data-unit-row]").forEach(function (tr) { tr.classList.toggle("selected", tr.dataset.unitRow === uid); });
       showUnit(data.units[uid], data.states);
+      var u = data.units[uid], live = document.getElementById("system-live");
+      if (u && live) live.textContent = u.id + " · " + u.name + ": its details are shown after the drawing.";
     }
     if (svg) {
       svg.querySelectorAll("g.unit").forEach(function (g) {
@@ -577,7 +584,7 @@
         return '<td class="num">' + (+p).toFixed(2) + "</td>"; }).join("") + "</tr>";
     };
     var ix = u.indices || {};
-    box.innerHTML = '<h2 data-unit-detail="' + esc(u.id) + '">' + esc(u.id) + " · " + esc(u.name) + "</h2>" +
+    box.innerHTML = '<h2 id="unit-details-heading" data-unit-detail="' + esc(u.id) + '">' + esc(u.id) + " · " + esc(u.name) + "</h2>" +
       (u.description ? "<p>" + esc(u.description) + "</p>" : "") +
       "<dl>" + (u.subsystem ? "<dt>subsystem</dt><dd>" + esc(u.subsystem) + "</dd>" : "") +
       (u.component ? "<dt>component</dt><dd>" + esc(u.component) + "</dd>" : "") + asp +
@@ -608,7 +615,9 @@
   function assetSkeleton(a) {
     var sys = a.system_id ? ' · system <a href="/ui/systems/' + encodeURIComponent(a.system_id) + '">' + esc(a.system_id) + "</a>" : "";
     return "<h1>" + esc(a.name) + '</h1><p class="lead">asset <code>' + esc(a.id) + "</code>" + sys +
-      (a.fleet ? ' · fleet <a href="/ui/fleets/' + encodeURIComponent(a.fleet) + '">' + esc(a.fleet) + "</a>" : "") + '</p><p class="status" id="live-status" role="status" aria-live="polite">connecting…</p>' +
+      (a.fleet ? ' · fleet <a href="/ui/fleets/' + encodeURIComponent(a.fleet) + '">' + esc(a.fleet) + "</a>" : "") + '</p><p class="status" id="live-status">connecting…</p>' +
+      /* what a screen reader hears: only what changed since the page last drew (asset-live), never each poll */
+      '<div class="sr-only" id="asset-live" aria-live="polite" aria-atomic="true"></div>' +
       '<div id="system-rul"></div><h2>Open alerts</h2><div id="asset-alerts"><p class="muted">Loading alerts…</p></div><div id="components">' +
       a.components.map(function (c) {
         /* a component is collapsible: its heading and a line of its figures stay when it is closed */
@@ -783,6 +792,7 @@
     var status = document.getElementById("live-status");
     if (st.version !== null && st.version !== undefined) status.textContent = liveText(st);
     var order = orderComponents(asset, rul, st);
+    announceAsset(asset, measurements, rul, loads, order, st);
     var sysBox = document.getElementById("system-rul");
     if (asset.components.length > 1 && rul && rul.system) {
       var s = rul.system, first = order[0], fc = first.cr;
@@ -825,6 +835,40 @@
       drawReliability(sec.querySelector('[data-slot="reliability"]'), c, cr);
       drawPosteriors(sec, c, hist, cs);
     });
+  }
+
+  /* the polite live region says what changed for the reader since the last drawing: new or retracted readings,
+   * a new load record, a renewal, the RUL median's move, a new first to fail; nothing on the first drawing */
+  function announceAsset(asset, measurements, rul, loads, order, st) {
+    var now = {}, said = [];
+    asset.components.forEach(function (c) {
+      var meas = measurements.filter(function (m) { return m.component === c.id; });
+      var cr = rul.components.filter(function (x) { return x.id === c.id; })[0];
+      now[c.id] = { n: meas.length, last: meas[meas.length - 1], median: cr ? cr.rul_cycles.median : null, life: cr ? cr.life || 1 : 1,
+                    loads: loads.filter(function (x) { return x.component === c.id; }) };
+    });
+    var before = st.seen;
+    st.seen = now;
+    var first = order.length ? order[0].id : null, wasFirst = st.firstToFail;
+    st.firstToFail = first;
+    if (!before) return;
+    asset.components.forEach(function (c) {
+      var a = before[c.id], b = now[c.id], parts = [];
+      if (!a || !b) return;
+      if (b.n > a.n && b.last) {
+        parts.push((b.n - a.n === 1 ? "new reading " : (b.n - a.n) + " new readings, the last ") + (b.last.value * 1000).toFixed(2) + " mm at " +
+                   cyc(b.last.cycles) + " cycles" + (TREATED[b.last.treatment] ? " (" + b.last.treatment + ")" : ""));
+      } else if (b.n < a.n) parts.push((a.n - b.n === 1 ? "a reading" : a.n - b.n + " readings") + " retracted");
+      if (b.life > a.life) parts.push("life " + b.life + " started");
+      if (b.loads.length > a.loads.length) {
+        var r = b.loads.slice().sort(function (x, y) { return x.cycles - y.cycles; })[b.loads.length - 1];
+        parts.push("new load record, " + loadText(loadOf(r.load)) + " from " + cyc(r.cycles) + " cycles");
+      }
+      if (a.median !== b.median && (a.median != null || b.median != null)) parts.push("RUL median " + cyc(a.median) + " → " + cyc(b.median) + " cycles");
+      if (parts.length) said.push(c.id + ": " + parts.join("; "));
+    });
+    if (asset.components.length > 1 && wasFirst && first !== wasFirst) said.push(first + " is now the first to fail");
+    if (said.length) document.getElementById("asset-live").textContent = said.join(". ") + ".";
   }
 
   /* where the forecast ends on the cycle axis: the end of life's 95 % quantile, else (the crack may never reach

@@ -159,7 +159,9 @@ def fram_svg(definition: dict[str, Any], coupling: dict[str, Any], graph: dict[s
     height = max(ys + [b for _, _, b in lay.lanes], default=0.0) + MARGIN
     name = definition.get("name") or "system"
     parts = [
-        f'<svg xmlns="http://www.w3.org/2000/svg" class="fram" role="img" aria-labelledby="fram-title fram-desc" '
+        # a group, not an image: an image's parts are hidden from screen readers, and the hexagons are buttons
+        f'<svg xmlns="http://www.w3.org/2000/svg" class="fram" role="group" aria-labelledby="fram-title" '
+        'aria-describedby="fram-desc" '
         f'viewBox="0 0 {_f(width)} {_f(height)}" width="{_f(width)}" height="{_f(height)}" '
         f'data-units="{g.number_of_nodes()}" data-couplings="{g.number_of_edges()}">',
         f'<title id="fram-title">FRAM network of {escape(name)}</title>',
@@ -179,13 +181,14 @@ def fram_svg(definition: dict[str, Any], coupling: dict[str, Any], graph: dict[s
             f'height="{_f(b - t)}" rx="8"/><text x="{_f(MARGIN / 3 + 10)}" y="{_f(t + 17)}">'
             f'subsystem: {escape(name)}</text></g>'
             for name, t, b in lay.lanes),
-        '<g class="couplings">',
+        # the couplings are in each function's details and the tables; read out here they would drown the buttons
+        '<g class="couplings" aria-hidden="true">',
     ]
     for e in graph["edges"]:
         s, t = e["source"], e["target"]
         parts.append(_edge(paths[(s, t)], e, square=(s, t) in lay.channels,
                            marks=coupling_marks.get((s, t), []), notes=notes))
-    parts.append('</g><g class="units">')
+    parts.append('</g><g class="units" role="group" aria-label="functions">')
     for n in g.nodes:
         u = units.get(n, {})
         cl = float(u.get("coupling_loss", 0.0))
@@ -375,7 +378,7 @@ def _hexagon(uid: str, node: dict[str, Any], centre: tuple[float, float], cl: fl
     change = f' data-change="{" ".join(marks)}"' if marks else ""
     parts = [
         f'<g class="unit" data-unit-id="{escape(uid)}" data-cl="{cl:.6g}"{change} tabindex="0" role="button" '
-        f'aria-label="{escape(label)}">',
+        f'aria-label="{escape(label)}" aria-controls="unit-details">',
         f"<title>{escape(uid)}: {escape(name)} — CL {cl:.3g}, "
         f"κ {float(indices.get('coupling_index', 0.0)):.3f}{escape(said)}</title>",
         f'<polygon class="hex" points="{pts}" fill="{colour(t)}"/>',

@@ -50,11 +50,12 @@ def page(title: str, body: str, *, kind: str, auth: bool, attrs: dict[str, str] 
         f'<link rel="stylesheet" href="{STATIC.format("ui.css")}">'
         f'<link rel="icon" href="{STATIC.format("favicon.svg")}" type="image/svg+xml">'
         f'</head><body data-page="{kind}" data-auth="{"keys" if auth else "open"}"{extra}>'
+        '<a class="skip-link" href="#main">Skip to the content</a>'
         '<header class="top"><a class="brand" href="/ui/">Resonance</a>'
         '<nav aria-label="main"><a href="/ui/">Fleet</a><a href="/ui/#fleets-heading">Fleets</a>'
         '<a href="/docs">API docs</a></nav>'
         f'<span class="auth" id="auth-status">{escape(status_note)}</span></header>'
-        f'<main id="main">{body}</main>'
+        f'<main id="main" tabindex="-1">{body}</main>'
         f'<script src="{STATIC.format("charts.js")}" defer></script>'
         f'<script src="{STATIC.format("ui.js")}" defer></script>'
         f'<script src="{STATIC.format("fleets.js")}" defer></script>'
@@ -710,8 +711,10 @@ def system_content(row_id: str, name: str, description: str | None, definition: 
         + _what_changed(shown, names)
         + '<div class="split"><div><h2>Coupling indices (SPEC §2)</h2>'
         + _index_table(shown_units, names, n_units, unit_marks, notes) + "</div>"
-        '<aside class="card details" id="unit-details" aria-live="polite"><h2>Function</h2>'
+        '<aside class="card details" id="unit-details" aria-labelledby="unit-details-heading">'
+        '<h2 id="unit-details-heading">Function</h2>'
         f'<p class="muted">Select a function in {"the drawing or " if drawn else ""}the table.</p></aside></div>'
+        + '<div class="sr-only" id="system-live" aria-live="polite" aria-atomic="true"></div>'
         + _json_script("unit-data", {"units": details, "states": list(STATES)})
         + "</div>"
     )

@@ -674,6 +674,11 @@ def test_a_fleets_page_shows_its_fit_and_fits_it_again(browser, live_server, see
         low = [s["stage"] for s in fit["scores"] if s["coverage_90"] < 0.8]
         assert bool(browser.execute_script("return document.getElementById('check-warning')")) == bool(low)
         screenshot(browser, "fleet-fit")
+        browser.set_window_size(400, 900)  # a fleet's page on a narrow screen: its tables scroll, not the page
+        time.sleep(0.3)
+        _fits(browser, 400)
+        _shot(browser, "narrow-fleet-fit-400", 400)
+        browser.set_window_size(1280, 1000)
 
         browser.find_element("id", "fit-now").click()
         summary = "document.querySelector('[data-slot=\"fit-summary\"]').textContent"
@@ -1000,3 +1005,109 @@ def test_with_keys_the_duty_panel_and_the_forecast_go_with_the_tabs_key(browser,
     assert words == "what-if assumes 11,000 N until failure"
     assert browser.find_element("css selector", '[data-slot="whatif-change"]').text.startswith("+")
     assert console_errors(browser) == []
+
+
+# --- on any screen, for any reader (docs/ui.md "On any screen") ---
+
+def _fits(driver, width: int) -> None:
+    widths = driver.execute_script(
+        "return [document.documentElement.scrollWidth, document.documentElement.clientWidth];")
+    assert widths[0] <= widths[1], f"at {width} px the page is {widths[0]} px wide"
+
+
+@pytest.mark.parametrize("width", [400, 360])
+def test_every_page_works_on_a_narrow_screen(browser, live_server, seeded, width):
+    """Panels stacked, charts drawn narrower, tables and the drawing scrolling in their own frames: the page
+    itself is never wider than the screen."""
+    pages = {
+        "overview": ("/ui/", f"{FLEET_ROWS}.length >= 2"),
+        "system": (f"/ui/systems/{seeded['turbine']}", "document.querySelector('svg.fram g.unit')"),
+        "asset": (f"/ui/assets/{seeded['asset']}", "document.querySelector('[data-chart=\"reliability\"]')"),
+    }
+    try:
+        browser.set_window_size(width, 900)
+        for name, (path, ready) in pages.items():
+            load(browser, live_server.url + path)
+            wait_for(browser, ready, message=f"the {name} page at {width} px")
+            time.sleep(0.3)
+            _fits(browser, width)
+            if name == "system":  # the drawing keeps a readable scale and scrolls in its frame
+                frame = browser.execute_script("""const d = document.getElementById('drawing');
+                    return [d.scrollWidth, d.clientWidth,
+                            document.querySelector('svg.fram').getBoundingClientRect().width];""")
+                assert frame[0] > frame[1] and frame[2] > width, frame
+                table = browser.execute_script("const t = document.getElementById('indices').parentElement;"
+                                               "return [t.scrollWidth, t.clientWidth, getComputedStyle(t).overflowX];")
+                assert table[2] == "auto" and table[0] >= table[1], table
+            if name == "asset":  # the charts are drawn narrower, so their text stays readable
+                boxes = browser.execute_script("return [...document.querySelectorAll('.chart svg[data-chart]')]"
+                                               ".map(s => s.viewBox.baseVal.width)")
+                assert boxes and max(boxes) <= 380, boxes
+                stacked = browser.execute_script("""
+                    const c = [...document.querySelectorAll('section[data-component="rotor"] .charts > .chart')]
+                      .map(e => e.getBoundingClientRect());
+                    return c.every((b, i) => !i || b.top >= c[i - 1].bottom);""")
+                assert stacked, "the crack, RUL and reliability panels one under the other"
+            _shot(browser, f"narrow-{name}-{width}", width)
+        assert console_errors(browser) == []
+    finally:
+        browser.set_window_size(1280, 1000)
+
+
+def test_a_skip_link_leads_the_keyboard_to_the_content(browser, live_server, seeded):
+    from selenium.webdriver.common.keys import Keys
+
+    load(browser, f"{live_server.url}/ui/systems/{seeded['turbine']}")
+    wait_for(browser, "document.querySelector('svg.fram g.unit')")
+    browser.find_element("tag name", "body").send_keys(Keys.TAB)
+    first = browser.switch_to.active_element
+    assert first.text == "Skip to the content" and first.get_attribute("href").endswith("#main")
+    assert first.rect["y"] >= 0, "shown when focused"
+    first.send_keys(Keys.ENTER)
+    assert browser.execute_script("return document.activeElement.id") == "main"
+    browser.switch_to.active_element.send_keys(Keys.TAB)  # the next stop is inside the content, not the header
+    assert browser.execute_script("return document.getElementById('main').contains(document.activeElement)")
+    assert console_errors(browser) == []
+
+
+def test_a_screen_reader_reaches_every_hexagon_and_hears_what_is_selected(browser, live_server, seeded):
+    from selenium.webdriver.common.keys import Keys
+
+    load(browser, f"{live_server.url}/ui/systems/{seeded['turbine']}")
+    wait_for(browser, "document.querySelector('svg.fram g.unit')")
+    tree = browser.execute_cdp_cmd("Accessibility.getFullAXTree", {})["nodes"]
+    buttons = [n["name"]["value"] for n in tree if not n.get("ignored") and n.get("role", {}).get("value") == "button"
+               and re.match(r"f\d+ ", n.get("name", {}).get("value", ""))]
+    assert len(buttons) == 13, buttons
+    assert any(b.startswith("f4 Steam energy conversion; coupling loss") for b in buttons), buttons
+    group = [n for n in tree if not n.get("ignored")
+             and n.get("name", {}).get("value", "").startswith("FRAM network of")]
+    assert group and group[0]["role"]["value"] == "group"
+    hexagon = browser.find_element("css selector", 'svg.fram g.unit[data-unit-id="f4"]')
+    browser.execute_script("arguments[0].focus()", hexagon)
+    hexagon.send_keys(Keys.ENTER)
+    said = wait_for(browser, "document.getElementById('system-live').textContent", message="the announcement")
+    assert said == "f4 · Steam energy conversion: its details are shown after the drawing."
+    assert console_errors(browser) == []
+
+
+def test_the_asset_pages_live_region_says_what_changed_and_nothing_else(browser, live_server, seeded):
+    aid = live_server.post("/v1/assets", rotor_asset(seeded["turbine"], "announced rotor"))["id"]
+    try:
+        post_readings(live_server, aid, READINGS[:3])
+        load(browser, f"{live_server.url}/ui/assets/{aid}")
+        wait_for(browser, "document.querySelector('#live-status.live')", message="the live connection")
+        wait_for(browser, "document.querySelectorAll('[data-series=\"measurements\"] circle').length === 3")
+        status = browser.find_element("id", "live-status")
+        assert status.get_attribute("aria-live") is None and status.get_attribute("role") is None
+        assert browser.find_element("id", "asset-live").get_attribute("aria-live") == "polite"
+        assert browser.execute_script("return document.getElementById('asset-live').textContent") == "", "nothing yet"
+        before = live_server.request("GET", f"/v1/assets/{aid}/rul")[1]["components"][0]["rul_cycles"]["median"]
+        post_readings(live_server, aid, [READINGS[3]])
+        said = wait_for(browser, "document.getElementById('asset-live').textContent", message="the announcement")
+        after = live_server.request("GET", f"/v1/assets/{aid}/rul")[1]["components"][0]["rul_cycles"]["median"]
+        assert said == (f"rotor: new reading {READINGS[3][1] * 1000:.2f} mm at {READINGS[3][0]:,} cycles; "
+                        f"RUL median {round(before):,} → {round(after):,} cycles."), said
+        assert console_errors(browser) == []
+    finally:
+        _delete_assets(browser, live_server, [aid])

@@ -829,3 +829,45 @@ def test_the_histogram_stops_at_the_995_quantile_and_counts_what_lies_beyond_and
     assert h["edges"][-1] < finite[-1] / 5, "the long tail does not stretch the bins"
     tail = histogram(RulDistribution(np.array([1.0, 2.0, np.inf, np.inf]), np.full(4, 0.25), None))
     assert tail["never"] == 0.5 and tail["beyond"] == 0.0 and tail["clipped_at"] is None, "the 99.5 % never fails"
+
+
+# --- on any screen, for any reader (docs/ui.md "On any screen") ---
+
+def test_static_files_may_be_kept_at_their_versioned_urls_only(client):
+    from app import __version__
+
+    page = client.get("/ui/").text
+    assert f'/ui/static/ui.js?v={__version__}' in page and f'/ui/static/ui.css?v={__version__}' in page
+    kept = client.get(f"/ui/static/ui.js?v={__version__}")
+    assert kept.status_code == 200 and kept.headers["cache-control"] == "public, max-age=31536000, immutable"
+    for url in ("/ui/static/ui.js", "/ui/static/ui.js?v=0.0.1-old", "/ui/static/favicon.svg"):
+        r = client.get(url)
+        assert r.status_code == 200 and r.headers["cache-control"] == "no-cache", url
+    again = client.get(f"/ui/static/ui.js?v={__version__}", headers={"If-None-Match": kept.headers["etag"]})
+    assert again.status_code == 304 and again.headers["cache-control"] == kept.headers["cache-control"]
+    assert client.get("/ui/static/nope.js").status_code == 404
+    assert "content-security-policy" in kept.headers, "the security headers as before"
+
+
+def test_every_page_starts_with_a_skip_link_to_its_content(client):
+    sid = _system(client, steam_turbine())
+    aid = client.post("/v1/assets", json=asset_body()).json()["id"]
+    for path in ("/ui/", f"/ui/systems/{sid}", f"/ui/assets/{aid}", "/ui/systems/nope"):
+        text = client.get(path).text
+        body = text.split("<body", 1)[1].split(">", 1)[1]
+        assert body.startswith('<a class="skip-link" href="#main">Skip to the content</a>'), path
+        assert '<main id="main" tabindex="-1">' in text, path
+
+
+def test_the_hexagons_are_buttons_a_screen_reader_reaches(client):
+    sid = _system(client, steam_turbine())
+    text = client.get(f"/ui/systems/{sid}").text
+    svg = text[text.index("<svg"):text.index("</svg>")]
+    root = svg[:svg.index(">")]
+    assert 'role="group"' in root and 'role="img"' not in root, "an image's parts are hidden from screen readers"
+    assert 'aria-labelledby="fram-title"' in root and 'aria-describedby="fram-desc"' in root
+    buttons = re.findall(r'<g class="unit" [^>]*role="button" [^>]*aria-label="([^"]+)" '
+                         r'aria-controls="unit-details">', svg)
+    assert len(buttons) == 13 and all(re.match(r"f\d+ \S", b) for b in buttons)
+    assert '<g class="couplings" aria-hidden="true">' in svg
+    assert 'id="system-live" aria-live="polite"' in text and 'id="unit-details" aria-live' not in text
