@@ -108,19 +108,6 @@
   function cyc(v) { return v == null ? "–" : Math.round(v).toLocaleString("en-GB"); }
   function pct(p) { return p == null ? "–" : (100 * p).toFixed(p < 0.001 && p > 0 ? 3 : 1) + " %"; }
 
-  /* limited parallelism, so twenty assets do not queue forty requests at once */
-  function pool(tasks, width) {
-    var i = 0, results = new Array(tasks.length);
-    function next() {
-      if (i >= tasks.length) return Promise.resolve();
-      var k = i++;
-      return tasks[k]().then(function (r) { results[k] = r; return next(); });
-    }
-    var runners = [];
-    for (var j = 0; j < Math.min(width, tasks.length); j++) runners.push(next());
-    return Promise.all(runners).then(function () { return results; });
-  }
-
   /* ---------- sortable tables ---------- */
   function sortable(table) {
     table.querySelectorAll("th button.sort").forEach(function (btn) {
