@@ -103,22 +103,10 @@
     return (d.title || "Error") + " (" + r.status + ")" + (d.detail ? ": " + d.detail : "");
   }
 
+  function cycles(v) { return cyc(v) + (Math.round(v) === 1 ? " cycle" : " cycles"); }
   function mm(m) { return m == null ? "–" : (m * 1000).toFixed(3) + " mm"; }
   function cyc(v) { return v == null ? "–" : Math.round(v).toLocaleString("en-GB"); }
   function pct(p) { return p == null ? "–" : (100 * p).toFixed(p < 0.001 && p > 0 ? 3 : 1) + " %"; }
-
-  /* limited parallelism, so twenty assets do not queue forty requests at once */
-  function pool(tasks, width) {
-    var i = 0, results = new Array(tasks.length);
-    function next() {
-      if (i >= tasks.length) return Promise.resolve();
-      var k = i++;
-      return tasks[k]().then(function (r) { results[k] = r; return next(); });
-    }
-    var runners = [];
-    for (var j = 0; j < Math.min(width, tasks.length); j++) runners.push(next());
-    return Promise.all(runners).then(function () { return results; });
-  }
 
   /* ---------- sortable tables ---------- */
   function sortable(table) {
@@ -141,23 +129,292 @@
     });
   }
 
-  /* ---------- fleet page ---------- */
+  /* ---------- fleet page (the overview: GET /v1/assets/summary, docs/ui.md) ---------- */
+  /* rows shown at first (more on asking), and the share of rows at 0 or 100 % past which a horizon says nothing */
+  var ROWS_SHOWN = 100, SATURATED = 0.8;
+  var fleet = { items: [], meta: null, horizon: null, sort: { key: "q05", dir: "ascending" }, shown: ROWS_SHOWN,
+                names: {}, run: 0 };
+  /* each column: how a row sorts by it (null last whichever the direction) and its first direction */
+  var FLEET_COLUMNS = {
+    name: { first: "ascending", value: function (it) { return it.name.toLowerCase(); } },
+    driving: { first: "ascending", value: function (it) { return it.driving_component.toLowerCase(); } },
+    crack: { first: "descending", value: function (it) { return it.crack_ratio; } },
+    q05: { first: "ascending", value: function (it) { return it.inspected ? it.rul_q05_cycles : null; } },
+    median: { first: "ascending", value: function (it) { return it.inspected ? it.rul_median_cycles : null; } },
+    risk: { first: "descending", value: function (it) { return it.failure_probability; } }
+  };
+
   function fleetPage() {
-    var form = document.getElementById("horizon-form");
-    var input = document.getElementById("horizon");
+    var form = document.getElementById("horizon-form"), input = document.getElementById("horizon");
     var params = new URLSearchParams(location.search);
-    if (params.get("horizon")) input.value = params.get("horizon");
+    var filters = document.getElementById("fleet-filters");
+    ["q", "fleet", "system", "state"].forEach(function (k) { if (params.get(k)) filters.elements[k].value = params.get(k); });
+    if (params.get("sort") && FLEET_COLUMNS[params.get("sort")]) {
+      fleet.sort = { key: params.get("sort"), dir: params.get("dir") === "descending" ? "descending" : "ascending" };
+    }
+    var h = parseFloat(params.get("horizon"));
+    fleet.horizon = h > 0 ? h : null;
     form.addEventListener("submit", function (ev) {
       ev.preventDefault();
-      var h = parseFloat(input.value);
-      if (!(h > 0)) { input.setCustomValidity("a positive number of cycles"); input.reportValidity(); return; }
+      var v = parseFloat(input.value);
+      if (!(v > 0)) { input.setCustomValidity("a positive number of cycles"); input.reportValidity(); return; }
       input.setCustomValidity("");
-      history.replaceState(null, "", "?horizon=" + encodeURIComponent(h));
-      loadAssets(h);
+      fleet.horizon = v;
+      keepAddress();
+      loadAssets();
     });
-    loadSystems();
-    loadAssets(parseFloat(input.value));
+    filters.addEventListener("submit", function (ev) { ev.preventDefault(); });
+    var refilter = function () { fleet.shown = ROWS_SHOWN; keepAddress(); renderRows(); };
+    filters.addEventListener("input", refilter);
+    filters.addEventListener("change", refilter);
+    loadSystems().then(function () { if (fleet.meta) { fillFilters(); renderRows(); } });
+    loadAssets().then(function () { listenFleet(); });
     loadAlerts("alerts", null);
+  }
+
+  /* the horizon, filters and order in the address, so a reload or a shared link shows the same table */
+  function keepAddress() {
+    var f = document.getElementById("fleet-filters").elements, q = new URLSearchParams();
+    if (fleet.horizon) q.set("horizon", fleet.horizon);
+    ["q", "fleet", "system", "state"].forEach(function (k) { if (f[k].value) q.set(k, f[k].value); });
+    if (fleet.sort.key !== "q05" || fleet.sort.dir !== "ascending") { q.set("sort", fleet.sort.key); q.set("dir", fleet.sort.dir); }
+    var s = q.toString();
+    history.replaceState(null, "", location.pathname + (s ? "?" + s : ""));
+  }
+
+  /* the whole summary, in as few requests as its size allows (one up to 1,000 assets) */
+  function readSummary() {
+    var items = [], meta = null;
+    var base = "/v1/assets/summary?limit=1000" + (fleet.horizon ? "&horizon_cycles=" + encodeURIComponent(fleet.horizon) : "");
+    function page(offset) {
+      return api(base + "&offset=" + offset).then(function (r) {
+        if (!r.ok) return r;
+        meta = meta || r.data;
+        items = items.concat(r.data.items);
+        if (items.length < r.data.total && r.data.items.length) return page(items.length);
+        return { ok: true, status: 200, data: { items: items, total: r.data.total, meta: meta } };
+      });
+    }
+    return page(0);
+  }
+
+  function loadAssets() {
+    var box = document.getElementById("assets"), status = document.getElementById("fleet-status");
+    var run = ++fleet.run, t0 = performance.now();
+    status.textContent = "ranking the assets…";
+    return readSummary().then(function (r) {
+      if (run !== fleet.run) return;
+      if (!r.ok) { box.innerHTML = '<p class="error">' + esc(problem(r)) + "</p>"; status.textContent = ""; return; }
+      fleet.items = r.data.items;
+      fleet.meta = r.data.meta;
+      fleet.rank = {};
+      fleet.items.forEach(function (it, i) { fleet.rank[it.asset_id] = i + 1; });
+      document.getElementById("horizon").value = fleet.meta.horizon_cycles;
+      if (!fleet.items.length) {
+        assetsEmpty = true;
+        box.innerHTML = '<div class="empty" id="no-assets"><p><strong>No assets yet</strong> — <code>POST /v1/assets</code> ' +
+          'with its components (see <a href="/docs">the API docs</a> and the README walk-through), then post measurements ' +
+          'to <code>/v1/assets/{id}/measurements</code>.</p><div id="demo-offer"></div></div>';
+        status.textContent = "";
+        renderDemoOffer();
+        return;
+      }
+      assetsEmpty = false;
+      fillFilters();
+      if (!document.getElementById("fleet-table")) box.innerHTML = fleetTable();
+      wireSort();
+      renderHorizon();
+      renderRows();
+      status.textContent = fleet.items.length + (fleet.items.length === 1 ? " asset, " : " assets, ") + Math.round(performance.now() - t0) + " ms";
+    });
+  }
+
+  function fleetTable() {
+    var th = function (key, label, cls) {
+      return '<th scope="col"' + (cls ? ' class="' + cls + '"' : "") + ' data-sort-key="' + key + '"><button type="button" class="sort">' + label + "</button></th>";
+    };
+    return '<table class="data" id="fleet-table"><caption class="sr-only" id="fleet-caption"></caption><thead><tr>' +
+      '<th scope="col" class="num">#</th>' + th("name", "asset") + th("driving", "driving component") +
+      th("crack", "crack ÷ critical") + th("q05", "RUL 5 % (cycles)", "num") + th("median", "RUL median (cycles)", "num") +
+      th("risk", 'P(failure within <span data-slot="horizon-head"></span>)') + "</tr></thead><tbody></tbody></table>" +
+      '<p id="more-rows"></p>';
+  }
+
+  function wireSort() {
+    document.querySelectorAll("#fleet-table th[data-sort-key] button.sort").forEach(function (btn) {
+      if (btn.dataset.wired) return;
+      btn.dataset.wired = "1";
+      btn.addEventListener("click", function () {
+        var key = btn.parentElement.dataset.sortKey;
+        var dir = fleet.sort.key === key ? (fleet.sort.dir === "ascending" ? "descending" : "ascending") : FLEET_COLUMNS[key].first;
+        fleet.sort = { key: key, dir: dir };
+        keepAddress();
+        renderRows();
+      });
+    });
+  }
+
+  /* the fleets and systems the rows belong to, as the filters' choices (what was picked is kept) */
+  function fillFilters() {
+    var fleets = {}, systems = {};
+    fleet.items.forEach(function (it) {
+      if (it.fleet) fleets[it.fleet] = 1;
+      it.components.forEach(function (c) { if (c.fleet) fleets[c.fleet] = 1; });
+      if (it.system_id) systems[it.system_id] = 1;
+    });
+    systemsSeen.forEach(function (s) { fleet.names[s.id] = s.name; });
+    function fill(id, values, label) {
+      var sel = document.getElementById(id), keep = sel.value || new URLSearchParams(location.search).get(sel.name) || "";
+      sel.innerHTML = '<option value="">all</option>' + values.map(function (v) {
+        return '<option value="' + esc(v) + '">' + esc(label(v)) + "</option>";
+      }).join("");
+      sel.value = values.indexOf(keep) >= 0 ? keep : "";
+    }
+    fill("filter-fleet", Object.keys(fleets).sort(), function (v) { return v; });
+    fill("filter-system", Object.keys(systems).sort(function (a, b) {
+      return String(fleet.names[a] || a).localeCompare(String(fleet.names[b] || b));
+    }), function (v) { return fleet.names[v] || v.slice(0, 8); });
+  }
+
+  function fleetFilter() {
+    var f = document.getElementById("fleet-filters").elements;
+    var q = f.q.value.trim().toLowerCase(), fl = f.fleet.value, sys = f.system.value, state = f.state.value;
+    return function (it) {
+      if (q && it.name.toLowerCase().indexOf(q) < 0) return false;
+      if (fl && it.fleet !== fl && !it.components.some(function (c) { return c.fleet === fl; })) return false;
+      if (sys && it.system_id !== sys) return false;
+      if (state === "never" && it.inspected) return false;
+      if (state === "inspected" && !it.inspected) return false;
+      return true;
+    };
+  }
+
+  function sortedRows(rows) {
+    var col = FLEET_COLUMNS[fleet.sort.key], sign = fleet.sort.dir === "ascending" ? 1 : -1;
+    if (fleet.sort.key === "q05" && fleet.sort.dir === "ascending") return rows;  /* the summary's own order */
+    return rows.slice().sort(function (a, b) {
+      var x = col.value(a), y = col.value(b);
+      if (x == null || y == null) return x == null && y == null ? fleet.rank[a.asset_id] - fleet.rank[b.asset_id] : x == null ? 1 : -1;
+      var c = typeof x === "string" ? x.localeCompare(y, "en", { numeric: true }) : x - y;
+      return c ? sign * c : fleet.rank[a.asset_id] - fleet.rank[b.asset_id];
+    });
+  }
+
+  /* a small bar (an SVG: the policy allows no style attribute), its meaning told by the text beside it */
+  function bar(fraction, cls) {
+    var w = Math.max(0, Math.min(1, fraction || 0)) * 100;
+    return '<svg class="bar ' + cls + '" viewBox="0 0 100 10" preserveAspectRatio="none" aria-hidden="true" focusable="false">' +
+      '<rect class="track" width="100" height="10"/><rect class="fill" width="' + w.toFixed(1) + '" height="10"/></svg>';
+  }
+
+  function riskClass(p) { return p >= 0.5 ? "risk-bad" : p >= 0.05 ? "risk-warn" : "risk-ok"; }
+
+  function fleetRow(it) {
+    var drive = it.components.filter(function (c) { return c.id === it.driving_component; })[0] || {};
+    var where = [it.fleet ? "fleet " + esc(it.fleet) : "", it.system_id ? "system " + esc(fleet.names[it.system_id] || it.system_id.slice(0, 8)) : ""]
+      .filter(Boolean).join(" · ");
+    var ratio = it.crack_ratio, p = it.failure_probability;
+    var crack = ratio == null ? "–" : bar(ratio, ratio >= 0.8 ? "crack-high" : "crack") + ' <span class="figure">' + Math.round(ratio * 100) + " %</span>" +
+      '<span class="sub muted">' + (drive.crack_m * 1000).toFixed(2) + " of " + (drive.critical_crack_m * 1000).toFixed(2) + " mm</span>";
+    var q95 = it.rul_q95_cycles == null ? "never fails" : cyc(it.rul_q95_cycles);
+    var prior = it.inspected ? "" : '<span class="sub muted">from the prior</span>';
+    return '<tr data-asset-id="' + esc(it.asset_id) + '" data-risk="' + p + '" data-version="' + it.version + '"' + (it.inspected ? "" : ' data-state="never"') + ">" +
+      '<td class="num rank">' + fleet.rank[it.asset_id] + "</td>" +
+      '<td class="asset"><a href="/ui/assets/' + encodeURIComponent(it.asset_id) + '">' + esc(it.name) + "</a>" +
+      (it.inspected ? "" : ' <span class="badge" data-slot="never-inspected">never inspected</span>') +
+      (where ? '<span class="sub muted">' + where + "</span>" : "") + "</td>" +
+      '<td data-slot="driving" data-label="driving component">' + esc(it.driving_component) +
+      (drive.unit_id ? ' <span class="muted">(unit ' + esc(drive.unit_id) + ")</span>" : "") +
+      (it.components.length > 1 ? '<span class="sub muted">first of ' + it.components.length + " to fail</span>" : "") + "</td>" +
+      '<td class="crack-cell" data-slot="crack" data-label="crack ÷ critical">' + crack + "</td>" +
+      '<td class="num" data-slot="q05" data-label="RUL 5 % (cycles)">' + (it.rul_q05_cycles == null ? "never fails" : cyc(it.rul_q05_cycles)) + prior + "</td>" +
+      '<td class="num" data-slot="median" data-label="RUL median (cycles)">' + (it.rul_median_cycles == null ? "never fails" : cyc(it.rul_median_cycles)) +
+      '<span class="sub muted">95 %: ' + q95 + "</span></td>" +
+      '<td class="risk-cell ' + riskClass(p) + '" data-slot="risk" data-label="P(failure within ' + cyc(fleet.meta.horizon_cycles) + ' cycles)">' +
+      bar(p, "risk") + ' <span class="figure">' + pct(p) + "</span></td></tr>";
+  }
+
+  function renderRows(changed) {
+    var table = document.getElementById("fleet-table");
+    if (!table || !fleet.meta) return;
+    var shown = fleet.items.filter(fleetFilter()), rows = sortedRows(shown), cut = rows.slice(0, fleet.shown);
+    table.tBodies[0].innerHTML = cut.map(fleetRow).join("") ||
+      '<tr><td colspan="7" class="muted" id="no-match">No asset matches the filters.</td></tr>';
+    (changed || []).forEach(function (id) {
+      var tr = table.querySelector('tr[data-asset-id="' + CSS.escape(id) + '"]');
+      if (tr) tr.classList.add("updated");
+    });
+    table.querySelectorAll("th[data-sort-key]").forEach(function (th) {
+      if (th.dataset.sortKey === fleet.sort.key) th.setAttribute("aria-sort", fleet.sort.dir); else th.removeAttribute("aria-sort");
+    });
+    var label = { name: "name", driving: "driving component", crack: "crack ÷ critical", q05: "RUL 5 % quantile", median: "RUL median",
+                  risk: "failure probability" }[fleet.sort.key];
+    document.getElementById("fleet-caption").textContent = "Assets by " + label + ", " + fleet.sort.dir +
+      "; failure probability within " + cyc(fleet.meta.horizon_cycles) + " cycles";
+    document.getElementById("filter-count").textContent = shown.length === fleet.items.length ? fleet.items.length + " assets" :
+      shown.length + " of " + fleet.items.length + " assets";
+    var more = document.getElementById("more-rows");
+    more.innerHTML = rows.length > cut.length ? '<button type="button" id="show-all">Show all ' + rows.length + " assets</button> " +
+      '<span class="muted">the first ' + cut.length + " are shown</span>" : "";
+    var all = document.getElementById("show-all");
+    if (all) all.onclick = function () { fleet.shown = Infinity; renderRows(); };
+  }
+
+  /* the horizon: the service's default (the median RUL) or the one asked; flagged when it ranks next to nothing */
+  function renderHorizon() {
+    var m = fleet.meta, hint = document.getElementById("horizon-hint");
+    document.querySelector('[data-slot="horizon-head"]').textContent = cycles(m.horizon_cycles);
+    document.getElementById("horizon-note").textContent = m.horizon_default ? "the fleet's median RUL" : "";
+    if (!(m.saturated_fraction > SATURATED)) { hint.innerHTML = ""; return; }
+    var n = Math.round(m.saturated_fraction * fleet.items.length), median = m.median_rul_cycles;
+    hint.innerHTML = '<p class="warn" data-slot="horizon-saturated" role="note">Within ' + cycles(m.horizon_cycles) + " " + n + " of " +
+      fleet.items.length + " assets read 0 % or 100 %: this horizon ranks next to nothing. " +
+      (m.horizon_default ? "Even the fleet's median RUL saturates: the RUL columns rank the assets." :
+        median != null ? '<button type="button" id="use-median">Use the fleet\'s median RUL (' + cyc(median) + " cycles)</button>" :
+        "Try a horizon nearer the assets' RUL.") + "</p>";
+    var use = document.getElementById("use-median");
+    if (use) use.onclick = function () { fleet.horizon = null; keepAddress(); loadAssets(); };
+  }
+
+  /* live: the overview's events stream names the assets written; the summary is read again (one request)
+   * and only what changed is announced, for the rows the reader's filters show */
+  function listenFleet() {
+    if (!fleet.meta) return;
+    var es = eventStream("/ui/events", {
+      assets: function (data) {
+        var d = JSON.parse(data);
+        if (d.changed === undefined) return;  /* the first event: the count at the start */
+        var before = {};
+        fleet.items.forEach(function (it) { before[it.asset_id] = it; });
+        var wasEmpty = !fleet.items.length;
+        loadAssets().then(function () {
+          if (wasEmpty || !fleet.meta) return;
+          renderRows(d.changed);
+          announceFleet(before, d);
+        });
+      },
+      missing: function () { es.close(); }
+    });
+    window.addEventListener("beforeunload", function () { es.close(); });
+  }
+
+  function announceFleet(before, d) {
+    var visible = fleetFilter(), said = [];
+    d.changed.forEach(function (id) {
+      var now = fleet.items.filter(function (it) { return it.asset_id === id; })[0], was = before[id];
+      if (!now || !visible(now)) return;
+      if (!was) { said.push(now.name + " added"); return; }
+      var parts = [];
+      if (was.rul_q05_cycles !== now.rul_q05_cycles) parts.push("RUL 5 % " + cyc(was.rul_q05_cycles) + " → " + cyc(now.rul_q05_cycles) + " cycles");
+      if (was.crack_ratio !== now.crack_ratio && now.crack_ratio != null) parts.push("crack " + Math.round(now.crack_ratio * 100) + " % of critical");
+      if (fleet.rank[id] !== undefined) parts.push("rank " + fleet.rank[id]);
+      said.push(now.name + ": " + (parts.join(", ") || "updated"));
+    });
+    d.removed.forEach(function (id) { if (before[id] && visible(before[id])) said.push(before[id].name + " deleted"); });
+    if (said.length) {
+      document.getElementById("fleet-live").textContent = said.length > 3 ? said.length + " assets changed: " + said.slice(0, 3).join("; ") + "; …" :
+        said.join("; ") + ".";
+    }
   }
 
   /* ---------- open alerts (fleet and asset pages; docs/alerts.md) ---------- */
@@ -238,69 +495,6 @@
       });
   }
 
-  var fleetRun = 0;
-  function loadAssets(horizon) {
-    var box = document.getElementById("assets"), status = document.getElementById("fleet-status");
-    var run = ++fleetRun;
-    var t0 = performance.now();
-    status.textContent = "computing the risk of every asset…";
-    return getAll("/v1/assets").then(function (r) {
-      if (!r.ok) { box.innerHTML = '<p class="error">' + esc(problem(r)) + "</p>"; return; }
-      var assets = r.data.items;
-      if (!assets.length) {
-        assetsEmpty = true;
-        box.innerHTML = '<div class="empty" id="no-assets"><p><strong>No assets yet</strong> — <code>POST /v1/assets</code> ' +
-          'with its components (see <a href="/docs">the API docs</a> and the README walk-through), then post measurements ' +
-          'to <code>/v1/assets/{id}/measurements</code>.</p><div id="demo-offer"></div></div>';
-        status.textContent = "";
-        renderDemoOffer();
-        return;
-      }
-      assetsEmpty = false;
-      var q = "?quantiles=0.05,0.5,0.95&horizon_cycles=" + encodeURIComponent(horizon);
-      var tasks = assets.map(function (a) {
-        return function () {
-          return Promise.all([api("/v1/assets/" + a.id + "/rul" + q), api("/v1/assets/" + a.id + "/state")]);
-        };
-      });
-      return pool(tasks, 4).then(function (res) {
-        if (run !== fleetRun) return;
-        var rows = assets.map(function (a, i) {
-          var rul = res[i][0].ok ? res[i][0].data : null, st = res[i][1].ok ? res[i][1].data : null;
-          var sys = rul ? rul.system : null;
-          var p = sys && sys.failure_probability ? sys.failure_probability.p : null;
-          return { a: a, rul: rul, st: st, p: p, median: sys ? sys.rul_cycles.median : null,
-                   lo: sys ? sys.rul_cycles.quantiles["0.05"] : null, hi: sys ? sys.rul_cycles.quantiles["0.95"] : null };
-        });
-        rows.sort(function (x, y) {
-          var px = x.p == null ? -1 : x.p, py = y.p == null ? -1 : y.p;
-          if (py !== px) return py - px;
-          var mx = x.median == null ? Infinity : x.median, my = y.median == null ? Infinity : y.median;
-          return mx - my;
-        });
-        box.innerHTML = '<table class="data" id="fleet-table"><caption class="sr-only">Assets sorted by probability of failure within ' +
-          cyc(horizon) + ' cycles</caption><thead><tr><th scope="col">#</th><th scope="col">asset</th><th scope="col">components</th>' +
-          '<th scope="col" class="num">crack now</th><th scope="col" class="num">RUL median (cycles)</th>' +
-          '<th scope="col" class="num">RUL 90 % interval (cycles)</th><th scope="col" class="num">P(failure within ' + esc(cyc(horizon)) +
-          " cycles)</th></tr></thead><tbody>" + rows.map(function (row, i) {
-            var comps = row.a.components.map(function (c) {
-              return esc(c.id) + (c.unit_id ? ' <span class="muted">(' + esc(c.unit_id) + ")</span>" : "");
-            }).join("<br>");
-            var cracks = row.st ? row.st.components.map(function (c) {
-              return esc(c.id) + ": " + mm(c.crack_m.mean) + ' <span class="muted">@ ' + cyc(c.cycles) + "</span>";
-            }).join("<br>") : "–";
-            var hiRisk = row.p != null && row.p >= 0.05;
-            var interval = row.lo == null && row.hi == null ? "–" : cyc(row.lo) + " – " + (row.hi == null ? "beyond horizon" : cyc(row.hi));
-            return '<tr data-asset-row="' + esc(row.a.id) + '" data-risk="' + (row.p == null ? "" : row.p) + '"><td>' + (i + 1) +
-              '</td><td><a href="/ui/assets/' + encodeURIComponent(row.a.id) + '">' + esc(row.a.name) + "</a></td><td>" + comps +
-              '</td><td class="num">' + cracks + '</td><td class="num">' + (row.median == null ? "beyond horizon" : cyc(row.median)) +
-              '</td><td class="num">' + interval + '</td><td class="num' + (hiRisk ? " risk-high" : "") + '">' + pct(row.p) + "</td></tr>";
-          }).join("") + "</tbody></table>";
-        status.textContent = assets.length + (assets.length === 1 ? " asset, " : " assets, ") + Math.round(performance.now() - t0) + " ms";
-      });
-    });
-  }
-
   /* ---------- system page ---------- */
   function systemPage() {
     var content = document.getElementById("content");
@@ -322,6 +516,11 @@
     var data = JSON.parse(document.getElementById("unit-data").textContent);
     sortable(document.getElementById("indices"));
     var svg = sys.querySelector("svg.fram");  /* none past the drawing size: a summary and the table */
+    /* on a narrow screen the drawing keeps a readable scale and scrolls in its frame, rather than shrinking to the screen */
+    if (svg && window.innerWidth < 640) {
+      ["width", "height"].forEach(function (k) { svg.setAttribute(k, String(Math.round(+svg.getAttribute(k) * 0.7))); });
+      svg.classList.add("scrolls");
+    }
     function select(uid) {
       if (svg) {
         svg.querySelectorAll("g.unit").forEach(function (g) { g.classList.toggle("selected", g.dataset.unitId === uid); });
@@ -334,6 +533,8 @@
       }
       document.querySelectorAll("tr[data-unit-row]").forEach(function (tr) { tr.classList.toggle("selected", tr.dataset.unitRow === uid); });
       showUnit(data.units[uid], data.states);
+      var u = data.units[uid], live = document.getElementById("system-live");
+      if (u && live) live.textContent = u.id + " · " + u.name + ": its details are shown after the drawing.";
     }
     if (svg) {
       svg.querySelectorAll("g.unit").forEach(function (g) {
@@ -370,7 +571,7 @@
         return '<td class="num">' + (+p).toFixed(2) + "</td>"; }).join("") + "</tr>";
     };
     var ix = u.indices || {};
-    box.innerHTML = '<h2 data-unit-detail="' + esc(u.id) + '">' + esc(u.id) + " · " + esc(u.name) + "</h2>" +
+    box.innerHTML = '<h2 id="unit-details-heading" data-unit-detail="' + esc(u.id) + '">' + esc(u.id) + " · " + esc(u.name) + "</h2>" +
       (u.description ? "<p>" + esc(u.description) + "</p>" : "") +
       "<dl>" + (u.subsystem ? "<dt>subsystem</dt><dd>" + esc(u.subsystem) + "</dd>" : "") +
       (u.component ? "<dt>component</dt><dd>" + esc(u.component) + "</dd>" : "") + asp +
@@ -401,21 +602,26 @@
   function assetSkeleton(a) {
     var sys = a.system_id ? ' · system <a href="/ui/systems/' + encodeURIComponent(a.system_id) + '">' + esc(a.system_id) + "</a>" : "";
     return "<h1>" + esc(a.name) + '</h1><p class="lead">asset <code>' + esc(a.id) + "</code>" + sys +
-      (a.fleet ? ' · fleet <a href="/ui/fleets/' + encodeURIComponent(a.fleet) + '">' + esc(a.fleet) + "</a>" : "") + '</p><p class="status" id="live-status" role="status" aria-live="polite">connecting…</p>' +
-      '<div id="system-rul"></div><h2>Open alerts</h2><div id="asset-alerts"><p class="muted">Loading alerts…</p></div>' +
+      (a.fleet ? ' · fleet <a href="/ui/fleets/' + encodeURIComponent(a.fleet) + '">' + esc(a.fleet) + "</a>" : "") + '</p><p class="status" id="live-status">connecting…</p>' +
+      /* what a screen reader hears: only what changed since the page last drew (asset-live), never each poll */
+      '<div class="sr-only" id="asset-live" aria-live="polite" aria-atomic="true"></div>' +
+      '<div id="system-rul"></div><h2>Open alerts</h2><div id="asset-alerts"><p class="muted">Loading alerts…</p></div><div id="components">' +
       a.components.map(function (c) {
-        return '<section class="component" data-component="' + esc(c.id) + '"><h2>Component ' + esc(c.id) +
+        /* a component is collapsible: its heading and a line of its figures stay when it is closed */
+        return '<section class="component" data-component="' + esc(c.id) + '"><details data-slot="component-details" open><summary>' +
+          "<h2>Component " + esc(c.id) +
           (c.unit_id ? ' <span class="muted">(unit ' + esc(c.unit_id) + ")</span>" : "") + ' <span class="muted">· ' + esc(c.method) + ", " +
-          '<span data-slot="n-particles">' + c.n_particles + "</span> particles</span></h2>" + componentSettings(c) +
-          '<div data-slot="lives"></div><div class="summary"></div><div class="charts">' +
+          '<span data-slot="n-particles">' + c.n_particles + '</span> particles</span> <span data-slot="rank"></span></h2>' +
+          '<span class="muted" data-slot="component-line"></span></summary>' + componentSettings(c) +
+          '<div data-slot="lives"></div><div class="summary"></div><div data-slot="ess"></div><div class="charts">' +
           '<div class="chart stack" data-slot="crack-stack"><div data-slot="crack"></div><div data-slot="loads"></div>' +
-          '<div data-slot="crack-table"></div><div data-slot="life-table"></div><div data-slot="loads-table"></div></div>' +
+          '<div data-slot="crack-table"></div><div data-slot="forecast-table"></div><div data-slot="life-table"></div><div data-slot="loads-table"></div></div>' +
           '<div class="chart" data-slot="rul"></div>' +
           '<div class="chart" data-slot="reliability"></div></div><div data-slot="duty"></div>' +
           '<h3>Parameter and disturbance posteriors</h3>' +
           '<div class="params"><div class="chart" data-slot="post-table"></div><div class="chart" data-slot="log10_c"></div>' +
-          '<div class="chart" data-slot="m"></div><div class="chart" data-slot="u"></div></div></section>';
-      }).join("");
+          '<div class="chart" data-slot="m"></div><div class="chart" data-slot="u"></div></div></details></section>';
+      }).join("") + "</div>";
   }
 
   /* where the component's prior came from and how its disturbance moves (docs/fleets.md, docs/estimation.md) */
@@ -449,7 +655,7 @@
     ]).then(function (r) {
       if (r.some(function (x) { return x.status === 404; })) { notFound("This asset"); return; }
       drawAsset(st.asset, r[0].data.items, r[1].data.items, r[2].data, r[3].data, r[4].ok ? r[4].data.items : [],
-                r[5].ok ? r[5].data : null);
+                r[5].ok ? r[5].data : null, st);
     }).finally(function () {
       st.loading = false;
       if (st.again) { st.again = false; return refresh(id, st); }
@@ -514,34 +720,75 @@
     return { close: function () { closed = true; if (ctrl) ctrl.abort(); } };
   }
 
+  /* the status line: live or not, and when the last reading arrived (the time a user reads, not a version) */
+  function liveText(st) {
+    var r = st.lastReading;
+    var when = r ? "last reading received " + new Date(r.received_at).toLocaleString("en-GB", { dateStyle: "medium", timeStyle: "medium" }) +
+      " (" + r.component + " at " + cyc(r.cycles) + " cycles)" : "no reading yet";
+    return (st.live ? "live — " : "") + when;
+  }
+
   function listen(id, st) {
     var status = document.getElementById("live-status");
     var es = eventStream("/ui/assets/" + encodeURIComponent(id) + "/events", {
       version: function (data) {
         var v = JSON.parse(data).version;
-        var first = st.version === null;
         var changed = st.version !== null && v !== st.version;
         st.version = v;
+        st.live = true;
         document.getElementById("asset").dataset.version = v;
         status.className = "status live";
-        status.textContent = "live — version " + v + ", " + (first ? "connected" : "updated") + " " + new Date().toLocaleTimeString("en-GB");
+        status.textContent = liveText(st);
         if (changed) refresh(id, st);
       },
       gone: function () { es.close(); notFound("This asset"); },
       missing: function () { es.close(); notFound("This asset"); },
-      error: function () { status.className = "status stale"; status.textContent = "reconnecting to live updates…"; }
+      error: function () { st.live = false; status.className = "status stale"; status.textContent = "reconnecting to live updates…"; }
     });
     window.addEventListener("beforeunload", function () { es.close(); });
   }
 
-  function drawAsset(asset, history, measurements, rul, state, loads, duty) {
+  /* components whose 5 % RUL quantile comes first stand first; past the first two, a component starts closed */
+  var OPEN_COMPONENTS = 2;
+  function q05Of(cr) { return cr && cr.rul_cycles.quantiles["0.05"] != null ? cr.rul_cycles.quantiles["0.05"] : Infinity; }
+
+  function orderComponents(asset, rul, st) {
+    var box = document.getElementById("components");
+    var order = asset.components.map(function (c, i) {
+      return { id: c.id, i: i, cr: rul.components.filter(function (x) { return x.id === c.id; })[0] };
+    }).sort(function (a, b) { return q05Of(a.cr) - q05Of(b.cr) || a.i - b.i; });
+    order.forEach(function (o, k) {
+      var sec = box.querySelector('section[data-component="' + CSS.escape(o.id) + '"]');
+      if (!sec) return;
+      box.appendChild(sec);
+      var rank = sec.querySelector('[data-slot="rank"]');
+      rank.innerHTML = asset.components.length > 1 && k === 0 ? '<span class="badge warn" data-slot="first-to-fail">first to fail</span>' : "";
+      if (!st.ordered && k >= OPEN_COMPONENTS) sec.querySelector("details").open = false;
+    });
+    st.ordered = true;
+    return order;
+  }
+
+  function drawAsset(asset, history, measurements, rul, state, loads, duty, st) {
     var panels = null;
     if (duty) { panels = document.createElement("template"); panels.innerHTML = duty; }
+    st = st || {};
+    var latest = null;
+    measurements.forEach(function (m) { if (!latest || m.received_at >= latest.received_at) latest = m; });
+    st.lastReading = latest;
+    var status = document.getElementById("live-status");
+    if (st.version !== null && st.version !== undefined) status.textContent = liveText(st);
+    var order = orderComponents(asset, rul, st);
+    announceAsset(asset, measurements, rul, loads, order, st);
     var sysBox = document.getElementById("system-rul");
     if (asset.components.length > 1 && rul && rul.system) {
-      var s = rul.system;
+      var s = rul.system, first = order[0], fc = first.cr;
+      var unit = asset.components.filter(function (c) { return c.id === first.id; })[0].unit_id;
       sysBox.innerHTML = '<div class="card"><strong>System (first failure of ' + asset.components.length + " components):</strong> RUL median " +
-        cyc(s.rul_cycles.median) + " cycles, 90 % interval " + cyc(s.rul_cycles.quantiles["0.05"]) + " – " + cyc(s.rul_cycles.quantiles["0.95"]) + "</div>";
+        cyc(s.rul_cycles.median) + " cycles, 90 % interval " + cyc(s.rul_cycles.quantiles["0.05"]) + " – " + cyc(s.rul_cycles.quantiles["0.95"]) +
+        '. <span data-slot="first-to-fail-line">First to fail: <strong>' + esc(first.id) + "</strong>" + (unit ? " (unit " + esc(unit) + ")" : "") +
+        (fc ? ", RUL 5 % " + cyc(q05Of(fc)) + " cycles, median " + cyc(fc.rul_cycles.median) + " cycles" : "") + ".</span> " +
+        '<span class="muted">Components are listed first to fail first.</span></div>';
     }
     asset.components.forEach(function (c) {
       var sec = document.querySelector('section[data-component="' + CSS.escape(c.id) + '"]');
@@ -553,21 +800,92 @@
       var recs = loads.filter(function (x) { return x.component === c.id; });
       var crit = c.model && c.model.critical_crack_m ? c.model.critical_crack_m : (cs ? cs.crack_m.mean + cs.margin_m.mean : null);
       var clock = cs ? clockOf(cs) : null;
-      /* the crack chart and the load history under it share one cycle axis, from 0 to the clock or the last reading */
+      var lookData = panels && panels.content.querySelector('[data-outlook="' + CSS.escape(c.id) + '"]');
+      var look = lookData ? JSON.parse(lookData.textContent) : null;
+      /* the crack chart and the load history under it share one cycle axis, from 0 to the end of life's 95 % quantile
+       * (or the clock, the last reading, a record: whichever is latest) */
       var top = clock || 0;
       hist.concat(meas, recs).forEach(function (x) { top = Math.max(top, x.cycles); });
+      var future = look ? futureEnd(look) : null;
+      if (future != null) top = Math.max(top, future);
       var axis = { min: 0, max: top > 0 ? top * 1.02 : 1 };
       currentRul[c.id] = cr;
       var marks = placeLives(sec, c.id, panels);
       if (cs) sec.querySelector('[data-slot="n-particles"]').textContent = cs.n_particles;
       drawSummary(sec.querySelector(".summary"), cs, cr, crit);
-      drawCrack(sec, c, hist, meas, cs, crit, axis, marks);
-      drawLoads(sec, c, recs, clock, axis);
+      drawEss(sec.querySelector('[data-slot="ess"]'), cs);
+      componentLine(sec.querySelector('[data-slot="component-line"]'), cs, cr, crit);
+      drawCrack(sec, c, hist, meas, cs, crit, axis, marks, look, cr);
+      drawLoads(sec, c, recs, clock, axis, cr);
       if (panels) placeDuty(sec, asset.id, c.id, panels);
-      drawRul(sec.querySelector('[data-slot="rul"]'), c, cr);
+      drawRul(sec.querySelector('[data-slot="rul"]'), c, cr, look);
       drawReliability(sec.querySelector('[data-slot="reliability"]'), c, cr);
       drawPosteriors(sec, c, hist, cs);
     });
+  }
+
+  /* the polite live region says what changed for the reader since the last drawing: new or retracted readings,
+   * a new load record, a renewal, the RUL median's move, a new first to fail; nothing on the first drawing */
+  function announceAsset(asset, measurements, rul, loads, order, st) {
+    var now = {}, said = [];
+    asset.components.forEach(function (c) {
+      var meas = measurements.filter(function (m) { return m.component === c.id; });
+      var cr = rul.components.filter(function (x) { return x.id === c.id; })[0];
+      now[c.id] = { n: meas.length, last: meas[meas.length - 1], median: cr ? cr.rul_cycles.median : null, life: cr ? cr.life || 1 : 1,
+                    loads: loads.filter(function (x) { return x.component === c.id; }) };
+    });
+    var before = st.seen;
+    st.seen = now;
+    var first = order.length ? order[0].id : null, wasFirst = st.firstToFail;
+    st.firstToFail = first;
+    if (!before) return;
+    asset.components.forEach(function (c) {
+      var a = before[c.id], b = now[c.id], parts = [];
+      if (!a || !b) return;
+      if (b.n > a.n && b.last) {
+        parts.push((b.n - a.n === 1 ? "new reading " : (b.n - a.n) + " new readings, the last ") + (b.last.value * 1000).toFixed(2) + " mm at " +
+                   cyc(b.last.cycles) + " cycles" + (TREATED[b.last.treatment] ? " (" + b.last.treatment + ")" : ""));
+      } else if (b.n < a.n) parts.push((a.n - b.n === 1 ? "a reading" : a.n - b.n + " readings") + " retracted");
+      if (b.life > a.life) parts.push("life " + b.life + " started");
+      if (b.loads.length > a.loads.length) {
+        var r = b.loads.slice().sort(function (x, y) { return x.cycles - y.cycles; })[b.loads.length - 1];
+        parts.push("new load record, " + loadText(loadOf(r.load)) + " from " + cyc(r.cycles) + " cycles");
+      }
+      if (a.median !== b.median && (a.median != null || b.median != null)) parts.push("RUL median " + cyc(a.median) + " → " + cyc(b.median) + " cycles");
+      if (parts.length) said.push(c.id + ": " + parts.join("; "));
+    });
+    if (asset.components.length > 1 && wasFirst && first !== wasFirst) said.push(first + " is now the first to fail");
+    if (said.length) document.getElementById("asset-live").textContent = said.join(". ") + ".";
+  }
+
+  /* where the forecast ends on the cycle axis: the end of life's 95 % quantile, else (the crack may never reach
+   * its critical length) twice the median's distance from the clock, else nothing */
+  function futureEnd(look) {
+    var e = look.eol_cycles;
+    if (e.q95 != null) return e.q95;
+    if (e.q50 != null) return look.as_of_cycles + 2 * (e.q50 - look.as_of_cycles);
+    return null;
+  }
+
+  /* a component's figures on one line, which stays in sight when it is closed */
+  function componentLine(box, cs, cr, crit) {
+    if (!box) return;
+    var q = cr ? cr.rul_cycles.quantiles : {};
+    box.textContent = (cr ? "RUL 5 % " + cyc(q["0.05"]) + " · median " + cyc(cr.rul_cycles.median) + " cycles" : "") +
+      (cs && crit ? " · crack " + Math.round(cs.crack_m.mean / crit * 100) + " % of critical" : "");
+  }
+
+  /* a clumped posterior: few particles carry the weight, so the bands and the RUL rest on few distinct values */
+  var ESS_WARNING = 0.1;
+  function drawEss(box, cs) {
+    if (!box) return;
+    if (!cs || !(cs.ess < ESS_WARNING * cs.n_particles)) { box.innerHTML = ""; return; }
+    var share = cs.ess / cs.n_particles;
+    box.innerHTML = '<p class="warn" data-slot="ess-warning" role="note"><strong>Clumped posterior:</strong> its effective sample size is ' +
+      Math.round(cs.ess).toLocaleString("en-GB") + " of " + cs.n_particles.toLocaleString("en-GB") + " particles (" + (share * 100).toFixed(1) +
+      " %, under " + ESS_WARNING * 100 + " %). A few particles carry most of the weight, so the bands, the RUL and its histogram rest on few " +
+      "distinct values and are likely too narrow; more readings, more particles or a reading that is not an outlier spread it again " +
+      "(docs/estimation.md).</p>";
   }
 
   function drawSummary(box, cs, cr, crit) {
@@ -577,7 +895,9 @@
       mm(cs.crack_m.q025) + " – " + mm(cs.crack_m.q975) + "), critical " + mm(crit) + ", margin " + mm(cs.margin_m.mean) +
       '; clock <strong data-slot="clock">' + cyc(clockOf(cs)) + " cycles</strong>" +
       (cr ? ": RUL median <strong>" + cyc(cr.rul_cycles.median) + " cycles</strong>, 90 % interval " + cyc(q["0.05"]) + " – " + cyc(q["0.95"]) +
-        (cr.assumed_duty ? ', <span data-slot="assumed-duty">' + esc(dutyWords(cr.assumed_duty)) + "</span>" : "") : "") +
+        (cr.assumed_duty ? ', <span data-slot="assumed-duty">' + esc(dutyWords(cr.assumed_duty)) + "</span>" : "") +
+        (cr.eol_cycles && cr.eol_cycles.median != null ? '; end of life at about <strong data-slot="eol">' + cyc(cr.eol_cycles.median) + " cycles</strong> (90 %: " +
+          cyc(cr.eol_cycles.quantiles["0.05"]) + " – " + (cr.eol_cycles.quantiles["0.95"] == null ? "never" : cyc(cr.eol_cycles.quantiles["0.95"])) + ")" : "") : "") +
       (cs.outside_validity ? ' <span class="risk-high">outside the geometry\'s validity range</span>' : "") + "</p>";
   }
 
@@ -616,8 +936,15 @@
     return out;
   }
 
-  function drawCrack(sec, c, hist, meas, cs, crit, axis, marks) {
+  /* how a reading was applied, as the crack chart draws it: a forced one (applied as it is, whatever the guards
+   * said) as a red ring, a robust one (an outlier applied with the heavy-tailed likelihood) as a dashed amber ring */
+  var TREATED = { forced: { color: "#b3261e", dash: "", label: "forced reading (applied as it is)" },
+                  robust: { color: "#c77700", dash: "2 1.5", label: "robust reading (outlier, heavy-tailed likelihood)" } };
+  var FORECAST = { fill: "rgba(199, 119, 0, 0.17)", stroke: "#b26a00", eol: "#8a4b08" };
+
+  function drawCrack(sec, c, hist, meas, cs, crit, axis, marks, look, cr) {
     var box = sec.querySelector('[data-slot="crack"]'), tableBox = sec.querySelector('[data-slot="crack-table"]');
+    var fcBox = sec.querySelector('[data-slot="forecast-table"]');
     marks = marks || [];
     var mean = byLife(hist, function (h) { return h.crack_m.mean * 1000; });
     var up = byLife(hist, function (h) { return h.crack_m.q975 * 1000; });
@@ -627,26 +954,54 @@
       { type: "band", series: "band-95", upper: up, lower: lo },
       { type: "line", series: "posterior-mean", points: mean, stroke: "#1f5fa8" },
       { type: "points", series: "measurements", points: pts, r: 3.2,
-        classes: meas.map(function (m) { return m.treatment !== "normal" ? "treated" : ""; }),
-        tip: function (p, i) { return "measured " + p[1].toFixed(3) + " mm at " + cyc(p[0]) + " cycles" + (meas[i].treatment !== "normal" ? " (" + meas[i].treatment + ")" : ""); } }
+        classes: meas.map(function (m) { return TREATED[m.treatment] ? "treated " + m.treatment : ""; }),
+        tip: function (p, i) {
+          var t = meas[i].treatment;
+          return "measured " + p[1].toFixed(3) + " mm at " + cyc(p[0]) + " cycles" + (TREATED[t] ? " (" + TREATED[t].label + ")" : "");
+        } }
     ];
-    if (crit != null) layers.push({ type: "hline", series: "critical-length", y: crit * 1000, label: "critical a_c = " + (crit * 1000).toFixed(2) + " mm" });
+    var fc = look ? forecastPaths(look, axis) : null;
+    if (fc) {
+      layers.unshift({ type: "band", series: "forecast", upper: fc.upper, lower: fc.lower, fill: FORECAST.fill });
+      layers.push({ type: "line", series: "forecast-median", points: fc.median, stroke: FORECAST.stroke, dash: "6 3", width: 1.8 });
+    }
+    if (crit != null) layers.push({ type: "hline", series: "critical-length", y: crit * 1000, label: "critical a_c = " + (crit * 1000).toFixed(2) + " mm",
+                                    labelAt: fc ? "left" : "right" });  /* clear of where the forecast meets it */
+    if (fc && fc.eol.q50 != null) {
+      layers.push({ type: "interval", series: "eol-90", y: look.critical_crack_m * 1000, x0: fc.eol.q05, x1: fc.eol.q95, stroke: FORECAST.eol,
+                    tip: "end of life, 90 % interval: " + cyc(fc.eol.q05) + " – " + (fc.eol.q95 == null ? "never" : cyc(fc.eol.q95)) + " cycles" });
+      layers.push({ type: "vline", series: "eol-median", x: fc.eol.q50, label: "end of life ≈ " + cyc(fc.eol.q50), stroke: FORECAST.eol, dash: "none",
+                    width: 1.6, tip: "end of life, median: " + cyc(fc.eol.q50) + " cycles" });
+    }
     if (cs && clockOf(cs) > cs.cycles) layers.push({ type: "vline", series: "clock", x: clockOf(cs), tip: "clock " + cyc(clockOf(cs)) + " cycles" });
     marks.forEach(function (mk) {
-      var look = MARKS[mk.kind] || MARKS.reconfiguration;
+      var look_ = MARKS[mk.kind] || MARKS.reconfiguration;
       layers.push({ type: "vline", series: mk.kind, cls: "life-mark", x: mk.cycles, label: mk.label, tip: mk.tip,
-                    stroke: look.stroke, dash: look.dash, width: look.width });
+                    stroke: look_.stroke, dash: look_.dash, width: look_.width });
     });
     var lives = hist.length ? hist[hist.length - 1].life || 1 : 1;
+    var duty = cr && cr.assumed_duty ? dutyWords(cr.assumed_duty) : "";
     var alt = "Crack length against load cycles for component " + c.id + ": " + meas.length + " measurements" +
       (cs ? ", posterior mean now " + mm(cs.crack_m.mean) + " at " + cyc(cs.cycles) + " cycles" : "") +
       (crit != null ? ", critical length " + mm(crit) : "") +
+      (fc && fc.eol.q50 != null ? "; the forecast" + (duty ? " (" + duty + ")" : "") + " reaches the critical length at " + cyc(fc.eol.q50) +
+        " cycles (median), 90 % between " + cyc(fc.eol.q05) + " and " + (fc.eol.q95 == null ? "never" : cyc(fc.eol.q95)) + " cycles" : "") +
       (lives > 1 ? ", in life " + lives + " (each life drawn on its own)" : "") +
       (marks.length ? "; marked on the cycle axis: " + marks.map(function (mk) { return mk.label + " at " + cyc(mk.cycles) + " cycles"; }).join(", ") +
         " (listed under Renewals and reconfigurations)" : "") + ".";
     var legend = [
       { kind: "line", color: "#1f5fa8", label: "posterior mean" }, { kind: "band", label: "95 % credible band" },
-      { kind: "point", label: "measurements" }, { kind: "line", color: "#b3261e", dash: "6 4", label: "critical length" }];
+      { kind: "point", label: "measurements" }];
+    ["forced", "robust"].forEach(function (t) {
+      if (meas.some(function (m) { return m.treatment === t; })) legend.push({ kind: "ring", color: TREATED[t].color, dash: TREATED[t].dash, label: TREATED[t].label });
+    });
+    legend.push({ kind: "line", color: "#b3261e", dash: "6 4", label: "critical length" });
+    if (fc) {
+      legend.push({ kind: "line", color: FORECAST.stroke, dash: "6 3", label: "forecast median" + (duty ? " (" + duty + ")" : "") },
+                  { kind: "band", fill: FORECAST.fill, label: "90 % predictive band" });
+      if (fc.eol.q50 != null) legend.push({ kind: "vline", color: FORECAST.eol, label: "end of life: median" },
+                                          { kind: "interval", color: FORECAST.eol, label: "end of life: 90 % interval" });
+    }
     ["renewal", "reconfiguration"].forEach(function (k) {
       if (marks.some(function (mk) { return mk.kind === k; })) {
         legend.push({ kind: "vline", color: MARKS[k].stroke, dash: MARKS[k].dash === "none" ? "" : MARKS[k].dash, label: MARKS[k].legend });
@@ -664,21 +1019,56 @@
         return [h.cycles].concat(multi ? [String(h.life || 1)] : [],
           [m ? m.value * 1000 : "–", h.crack_m.mean * 1000, h.crack_m.q025 * 1000, h.crack_m.q975 * 1000]);
       }));
+    fcBox.innerHTML = look ? C.table("Forecast table (" + look.levels_m.length + " crack lengths, cycles at which the crack reaches each)",
+      ["crack (mm)", "5 % reach it by (cycles)", "median (cycles)", "95 % reach it by (cycles)"],
+      look.levels_m.map(function (a, k) {
+        var at = function (v) { return v == null ? "never" : look.as_of_cycles + v; };
+        return [a * 1000, at(look.cycles.q05[k]), at(look.cycles.q50[k]), at(look.cycles.q95[k])];
+      })) : "";
   }
 
-  function drawRul(box, c, cr) {
+  /* the forecast band from the server's outlook (docs/ui.md): the crack's 95 % quantile reaches a_k when 5 % of the
+   * particles have, its median when half have, its 5 % quantile when 95 % have; a quantile that never reaches a_k
+   * runs off the chart's right edge */
+  function forecastPaths(look, axis) {
+    var clock = look.as_of_cycles, cy = look.cycles, upper = [], lower = [], median = [];
+    look.levels_m.forEach(function (a, k) {
+      var y = a * 1000;
+      upper.push([cy.q05[k] == null ? axis.max : clock + cy.q05[k], y]);
+      lower.push([cy.q95[k] == null ? axis.max : clock + cy.q95[k], y]);
+      if (cy.q50[k] != null) median.push([clock + cy.q50[k], y]);
+    });
+    return { upper: upper, lower: lower, median: median, eol: look.eol_cycles };
+  }
+
+  function drawRul(box, c, cr, look) {
     if (!cr) { box.innerHTML = ""; return; }
-    var hg = cr.histogram, bars = [];
+    /* the outlook's histogram stops at the 99.5 % quantile, so a long tail does not squash it into three bars */
+    var hg = look ? look.histogram : cr.histogram, bars = [];
     for (var i = 0; i < hg.counts.length; i++) bars.push([hg.edges[i], hg.edges[i + 1], hg.counts[i]]);
     var q = cr.rul_cycles.quantiles;
-    var alt = "Histogram of the remaining useful life of " + c.id + ": median " + cyc(cr.rul_cycles.median) + " cycles, 90 % interval " +
-      cyc(q["0.05"]) + " to " + cyc(q["0.95"]) + " cycles" + (cr.censored_fraction > 0 ? ", " + pct(cr.censored_fraction) + " beyond the horizon" : "") + ".";
+    var qs = look ? { q05: hg.q05, q50: hg.q50, q95: hg.q95 } : { q05: q["0.05"], q50: cr.rul_cycles.median, q95: q["0.95"] };
+    var alt = "Histogram of the remaining useful life of " + c.id + ": median " + cyc(qs.q50) + " cycles, 90 % interval " +
+      cyc(qs.q05) + " to " + cyc(qs.q95) + " cycles" + (cr.censored_fraction > 0 ? ", " + pct(cr.censored_fraction) + " beyond the horizon" : "") +
+      (look && hg.beyond > 0 ? "; drawn up to " + cyc(hg.edges[hg.edges.length - 1]) + " cycles, " + pct(hg.beyond) + " lies beyond" : "") + ".";
+    var markers = [["q05", "5 %", "5 % quantile"], ["q50", "median", "median"], ["q95", "95 %", "95 % quantile"]].filter(function (m) {
+      return qs[m[0]] != null && (!bars.length || qs[m[0]] <= bars[bars.length - 1][1]);
+    }).map(function (m) {
+      return { type: "vline", series: "rul-quantile", marker: m[0], x: qs[m[0]], label: m[1], tip: m[2] + ": " + cyc(qs[m[0]]) + " cycles",
+               stroke: m[0] === "q50" ? "#17324f" : "#5b6670", dash: m[0] === "q50" ? "none" : "4 3", width: m[0] === "q50" ? 2 : 1.4 };
+    });
+    var notes = [];
+    if (look && hg.beyond > 0) notes.push('<span data-slot="rul-beyond">+' + pct(hg.beyond) + " beyond " + cyc(hg.edges[hg.edges.length - 1]) +
+      " cycles (the 99.5 % quantile), not drawn</span>");
+    if (look && hg.never > 0) notes.push('<span data-slot="rul-never">' + pct(hg.never) + " never reaches the critical length</span>");
     box.innerHTML = "<h3>Remaining useful life distribution</h3>" + C.xy({
       id: "rul-" + c.id, chart: "rul-histogram", alt: alt, x: { label: "remaining useful life (cycles)" },
       y: { label: "probability per bin (fraction)", min: 0 },
-      layers: [{ type: "bars", series: "rul-histogram", bars: bars }].concat(
-        cr.rul_cycles.median != null ? [] : [])
-    }) + C.table("Data table (" + bars.length + " bins)", ["from (cycles)", "to (cycles)", "probability"], bars);
+      layers: [{ type: "bars", series: "rul-histogram", bars: bars }].concat(markers),
+      legend: [{ kind: "vline", color: "#17324f", label: "median " + cyc(qs.q50) }, { kind: "vline", color: "#5b6670", dash: "4 3",
+                 label: "5 % and 95 % quantiles " + cyc(qs.q05) + " / " + cyc(qs.q95) }]
+    }) + (notes.length ? '<p class="muted chart-note">' + notes.join("; ") + ".</p>" : "") +
+      C.table("Data table (" + bars.length + " bins)", ["from (cycles)", "to (cycles)", "probability"], bars);
   }
 
   function drawReliability(box, c, cr) {
@@ -772,7 +1162,7 @@
 
   /* the load history as a step plot under the crack chart: the creation load from cycle 0, each record's
    * load from its cycles on, to the clock (a usage record, at the load already holding, is a point only) */
-  function drawLoads(sec, c, recs, clock, axis) {
+  function drawLoads(sec, c, recs, clock, axis, cr) {
     var box = sec.querySelector('[data-slot="loads"]'), tableBox = sec.querySelector('[data-slot="loads-table"]');
     var model = c.model || {}, start = loadOf(model.load);
     if (!start) { box.innerHTML = ""; tableBox.innerHTML = ""; return; }
@@ -799,6 +1189,13 @@
           return "record " + r.record_id + (r.id != null ? " (" + r.id + ")" : "") + ": from " + cyc(r.cycles) + " cycles at " + loadText(loadOf(r.load));
         } }];
     if (clock != null) layers.push({ type: "vline", series: "clock", x: clock, label: "clock " + cyc(clock), tip: "clock " + cyc(clock) + " cycles" });
+    /* the duty the RUL assumes, from the clock on, dashed (one load until failure, unless a spectrum) */
+    var assumed = cr && cr.assumed_duty && cr.assumed_duty.length === 1 && !cr.assumed_duty[0].spectrum ?
+      inKind(loadOf(cr.assumed_duty[0].load), kind, geometry) : null;
+    if (assumed != null && clock != null && axis.max > clock) {
+      layers.push({ type: "line", series: "assumed-duty", points: [[clock, assumed], [axis.max, assumed]], stroke: "#8a4b08", dash: "5 4", width: 1.6 });
+      alt = alt.replace(/\.$/, "; from the clock the RUL assumes " + fmt(assumed) + " " + k.unit + " until failure (dashed).");
+    }
     box.innerHTML = '<h3 class="sub">Load history</h3>' + C.xy({
       id: "loads-" + c.id, chart: "load-history", height: 170, alt: alt,
       x: { label: "load cycles N (cycles)", min: axis.min, max: axis.max }, y: { label: k.what + " " + k.symbol + " (" + k.unit + ")", ticks: 3 },

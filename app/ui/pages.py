@@ -50,11 +50,12 @@ def page(title: str, body: str, *, kind: str, auth: bool, attrs: dict[str, str] 
         f'<link rel="stylesheet" href="{STATIC.format("ui.css")}">'
         f'<link rel="icon" href="{STATIC.format("favicon.svg")}" type="image/svg+xml">'
         f'</head><body data-page="{kind}" data-auth="{"keys" if auth else "open"}"{extra}>'
+        '<a class="skip-link" href="#main">Skip to the content</a>'
         '<header class="top"><a class="brand" href="/ui/">Resonance</a>'
         '<nav aria-label="main"><a href="/ui/">Fleet</a><a href="/ui/#fleets-heading">Fleets</a>'
         '<a href="/docs">API docs</a></nav>'
         f'<span class="auth" id="auth-status">{escape(status_note)}</span></header>'
-        f'<main id="main">{body}</main>'
+        f'<main id="main" tabindex="-1">{body}</main>'
         f'<script src="{STATIC.format("charts.js")}" defer></script>'
         f'<script src="{STATIC.format("ui.js")}" defer></script>'
         f'<script src="{STATIC.format("fleets.js")}" defer></script>'
@@ -73,20 +74,38 @@ def loading_body(fragment: str | None = None) -> str:
 
 
 def fleet_body() -> str:
+    """The overview's shell: ui.js fills the table from ``GET /v1/assets/summary`` (one request for the
+    whole table) and keeps it live from ``/ui/events``."""
     return (
-        '<h1>Fleet</h1><p class="lead">Every asset of your tenant, riskiest first: the probability '
-        "that it fails within the horizon you pick (series system over its components).</p>"
+        '<h1>Fleet</h1><p class="lead">Every asset of your tenant, the first to fail on top: ranked by the 5 % '
+        "quantile of its remaining useful life (the life 95 % of its posterior outlasts), with the component "
+        "that drives it, that component's crack against its critical length, and the probability that the asset "
+        "(the series system of its components) fails within the horizon.</p>"
         '<form class="toolbar" id="horizon-form"><label for="horizon">Horizon</label>'
-        '<input type="number" id="horizon" name="horizon" min="1" step="any" value="100000" '
-        'aria-describedby="horizon-unit"> <span id="horizon-unit">cycles</span>'
+        '<input type="number" id="horizon" name="horizon" min="1" step="any" '
+        'aria-describedby="horizon-unit horizon-note"> <span id="horizon-unit">cycles</span>'
         '<button type="submit" class="primary">Apply</button>'
-        '<span class="status" id="fleet-status" role="status"></span></form>'
-        '<div id="assets"><p class="muted">Loading assets…</p></div>'
-        '<h2>Open alerts</h2><div id="alerts"><p class="muted">Loading alerts…</p></div>'
+        '<span class="muted" id="horizon-note"></span>'
+        '<span class="status" id="fleet-status"></span></form>'
+        '<div id="horizon-hint"></div>'
+        '<form class="toolbar filters" id="fleet-filters" role="search" aria-label="Filter the assets">'
+        '<span class="field"><label for="filter-name">Name</label>'
+        '<input type="search" id="filter-name" name="q" autocomplete="off"></span>'
+        '<span class="field"><label for="filter-fleet">Fleet</label>'
+        '<select id="filter-fleet" name="fleet"><option value="">all</option></select></span>'
+        '<span class="field"><label for="filter-system">System</label>'
+        '<select id="filter-system" name="system"><option value="">all</option></select></span>'
+        '<span class="field"><label for="filter-state">State</label><select id="filter-state" name="state">'
+        '<option value="">all</option><option value="inspected">inspected</option>'
+        '<option value="never">never inspected</option></select></span>'
+        '<span class="status" id="filter-count"></span></form>'
+        '<div class="sr-only" id="fleet-live" aria-live="polite" aria-atomic="true"></div>'
+        '<div id="assets" class="scroll table-scroll"><p class="muted">Loading assets…</p></div>'
+        '<h2>Open alerts</h2><div id="alerts" class="scroll table-scroll"><p class="muted">Loading alerts…</p></div>'
         '<h2 id="fleets-heading">Fleets</h2><p class="muted">Groups of nominally identical components whose '
         "readings teach a new member its prior and noise levels.</p>"
-        '<div id="fleets"><p class="muted">Loading fleets…</p></div>'
-        '<h2>Systems</h2><div id="systems"><p class="muted">Loading systems…</p></div>'
+        '<div id="fleets" class="scroll table-scroll"><p class="muted">Loading fleets…</p></div>'
+        '<h2>Systems</h2><div id="systems" class="scroll table-scroll"><p class="muted">Loading systems…</p></div>'
     )
 
 
@@ -193,14 +212,17 @@ def _whatif_form(cid: str, kind: str, current: float | None) -> str:
 
 
 def duty_panels(components: list[tuple[str, dict[str, Any]]], records: dict[str, list[dict[str, Any]]],
-                totals: dict[str, int], lives: dict[str, ComponentLives] | None = None) -> str:
+                totals: dict[str, int], lives: dict[str, ComponentLives] | None = None,
+                outlooks: dict[str, dict[str, Any] | None] | None = None) -> str:
     """Each component's duty panel on the asset page (docs/ui.md): the what-if form, in the kind of
     the load now holding (its latest record's, else the creation load's), and its latest load records;
     and, with ``lives``, each component's lives (:func:`lives_block`).
 
     ``components`` is (id, model) in the asset's order; ``records`` a component's latest
     :data:`LISTED_LOAD_RECORDS` records by cycles (``record_id``, ``id``, ``cycles``, ``kind``,
-    ``value``, ``stress_ratio``, ``received_at``), ``totals`` how many it has.
+    ``value``, ``stress_ratio``, ``received_at``), ``totals`` how many it has; ``outlooks`` each
+    component's future (:func:`app.services.outlook.outlook`: the crack's predictive band and the RUL
+    histogram), as data for the asset page's charts (``data-outlook``).
     """
     out = []
     for cid, model in components:
@@ -209,6 +231,8 @@ def duty_panels(components: list[tuple[str, dict[str, Any]]], records: dict[str,
         kind, value = now if now is not None else ("delta_sigma_mpa", None)
         if lives is not None and cid in lives:
             out.append(lives_block(cid, lives[cid]))
+        if outlooks is not None and outlooks.get(cid) is not None:
+            out.append(_json_data("data-outlook", cid, outlooks[cid]))
         out.append(f'<section class="duty card" data-duty="{escape(cid)}" aria-label="duty of component {escape(cid)}">'
                    + _whatif_form(cid, kind, value) + _records_table(cid, model, mine, totals.get(cid, 0))
                    + "</section>")
@@ -687,8 +711,10 @@ def system_content(row_id: str, name: str, description: str | None, definition: 
         + _what_changed(shown, names)
         + '<div class="split"><div><h2>Coupling indices (SPEC §2)</h2>'
         + _index_table(shown_units, names, n_units, unit_marks, notes) + "</div>"
-        '<aside class="card details" id="unit-details" aria-live="polite"><h2>Function</h2>'
+        '<aside class="card details" id="unit-details" aria-labelledby="unit-details-heading">'
+        '<h2 id="unit-details-heading">Function</h2>'
         f'<p class="muted">Select a function in {"the drawing or " if drawn else ""}the table.</p></aside></div>'
+        + '<div class="sr-only" id="system-live" aria-live="polite" aria-atomic="true"></div>'
         + _json_script("unit-data", {"units": details, "states": list(STATES)})
         + "</div>"
     )

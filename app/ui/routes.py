@@ -15,7 +15,7 @@ import json
 from collections.abc import AsyncIterator
 from pathlib import Path
 from typing import Any
-from urllib.parse import quote
+from urllib.parse import parse_qs, quote
 
 from fastapi import APIRouter, FastAPI, HTTPException, Request
 from fastapi.concurrency import run_in_threadpool
@@ -23,14 +23,18 @@ from fastapi.responses import HTMLResponse, RedirectResponse, Response, Streamin
 from fastapi.staticfiles import StaticFiles
 from sqlalchemy import func, select
 from sqlalchemy.orm import defer, selectinload
+from starlette.types import Scope
 
+from app import __version__
 from app.api.deps import resolve_tenant
 from app.api.stopping import server_stopping
 from app.config import get_settings
 from app.db.models import Asset, LifeRecord, LoadRecord, System, SystemRevision
 from app.db.session import get_sessionmaker
-from app.services import fleets
+from app.services import fleets, tracker_store
 from app.services import life_records as life_records_service
+from app.services import outlook as outlook_service
+from app.services.locks import ASSET_LOCKS
 from app.ui import pages
 from app.ui.headers import UiSecurityHeadersMiddleware
 from app.ui.page_cache import PageCache
@@ -177,14 +181,18 @@ def _asset_version(tenant: str, asset_id: str) -> int | None:
 
 
 def _asset_duty(tenant: str, asset_id: str) -> str | None:
-    """The asset's duty panels and lives (:func:`pages.duty_panels`), or None when the tenant has no
-    such asset: each component's configuration, its count of load records, its latest
-    :data:`pages.LISTED_LOAD_RECORDS` records and its life records, read in one session and rendered
-    after it."""
+    """The asset's duty panels, lives and outlooks (:func:`pages.duty_panels`), or None when the tenant
+    has no such asset: each component's configuration, its count of load records, its latest
+    :data:`pages.LISTED_LOAD_RECORDS` records, its life records and its future
+    (:func:`app.services.outlook.outlook`, from its tracker at the asset's stored version), read in one
+    session and rendered after it."""
     with get_sessionmaker()() as session:
         asset = session.get(Asset, asset_id, options=[selectinload(Asset.components)])
         if asset is None or asset.tenant != tenant:
             return None
+        with ASSET_LOCKS.hold(asset_id):
+            _, trackers, _ = tracker_store.load(session.connection(), tenant, asset_id)
+            outlooks = {cid: outlook_service.outlook(est) for cid, est in trackers.items()}
         components = [(c.id, dict(c.model or {})) for c in asset.components]
         life_records: dict[str, list[dict[str, Any]]] = {}
         for r in session.scalars(select(LifeRecord).where(LifeRecord.asset_id == asset_id).order_by(LifeRecord.id)):
@@ -208,7 +216,22 @@ def _asset_duty(tenant: str, asset_id: str) -> str | None:
             records[cid] = [{"record_id": r.id, "id": r.client_id, "cycles": r.cycles, "kind": r.kind,
                              "value": r.value, "stress_ratio": r.stress_ratio, "received_at": r.received_at}
                             for r in reversed(rows)]
-    return pages.duty_panels(components, records, totals, lives)
+    return pages.duty_panels(components, records, totals, lives, outlooks)
+
+
+def _tenant_mark(tenant: str) -> tuple[Any, ...]:
+    """What changes whenever one of the tenant's assets is written, created or deleted: one aggregate row
+    (versions only grow; a deletion lowers the count, a creation raises the latest creation time)."""
+    with get_sessionmaker()() as session:
+        row = session.execute(select(func.count(), func.coalesce(func.sum(Asset.version), 0),
+                                     func.max(Asset.created_at)).where(Asset.tenant == tenant)).one()
+    return tuple(row)
+
+
+def _tenant_versions(tenant: str) -> dict[str, int]:
+    with get_sessionmaker()() as session:
+        rows = session.execute(select(Asset.id, Asset.version).where(Asset.tenant == tenant))
+        return {aid: int(v) for aid, v in rows}
 
 
 def _fleet_known(tenant: str, name: str) -> bool:
@@ -286,6 +309,47 @@ def fleet_fit_page(name: str, request: Request) -> HTMLResponse:
                             attrs={"fleet-name": name}))
 
 
+@router.get("/events")
+async def fleet_events(request: Request) -> Response:
+    """Server-sent events for the overview: ``assets`` once at the start (``{"count"}``) and whenever the
+    tenant's assets change, naming the assets written or created (``changed``) and those deleted
+    (``removed``); the page then reads the summary again. Every :data:`POLL_SECONDS` the stream reads
+    one aggregate row of the tenant's assets, and their versions only when that row moved."""
+    tenant = _tenant_of(request)
+    if tenant is None:
+        tenant = resolve_tenant(None, None)  # 401
+    mark = await run_in_threadpool(_tenant_mark, tenant)
+    versions = await run_in_threadpool(_tenant_versions, tenant)
+
+    async def stream() -> AsyncIterator[str]:
+        nonlocal mark, versions
+        loop = asyncio.get_running_loop()
+        started = last_sent = loop.time()
+        yield f"retry: 1500\nevent: assets\ndata: {json.dumps({'count': len(versions)})}\n\n"
+        while loop.time() - started < STREAM_SECONDS:
+            await asyncio.sleep(POLL_SECONDS)
+            if server_stopping() or await request.is_disconnected():
+                return
+            now = await run_in_threadpool(_tenant_mark, tenant)
+            if now != mark:
+                mark = now
+                fresh = await run_in_threadpool(_tenant_versions, tenant)
+                changed = sorted(aid for aid, v in fresh.items() if versions.get(aid) != v)
+                removed = sorted(aid for aid in versions if aid not in fresh)
+                versions = fresh
+                if changed or removed:
+                    last_sent = loop.time()
+                    data = {"count": len(fresh), "changed": changed, "removed": removed}
+                    yield f"event: assets\ndata: {json.dumps(data)}\n\n"
+                    continue
+            if loop.time() - last_sent > HEARTBEAT_SECONDS:
+                last_sent = loop.time()
+                yield ": keep-alive\n\n"
+
+    return StreamingResponse(stream(), media_type="text/event-stream",
+                             headers={"Cache-Control": "no-store", "X-Accel-Buffering": "no"})
+
+
 @router.get("/assets/{asset_id}/events")
 async def asset_events(asset_id: str, request: Request) -> Response:
     """Server-sent events: ``version`` once at the start and whenever the asset's stored
@@ -325,11 +389,29 @@ async def asset_events(asset_id: str, request: Request) -> Response:
                              headers={"Cache-Control": "no-store", "X-Accel-Buffering": "no"})
 
 
+#: how long a browser may keep a static file fetched at its versioned URL (``?v=<package version>``, as
+#: every page links them): a new release links new URLs, so the file there never changes
+VERSIONED_CACHE = "public, max-age=31536000, immutable"
+#: a static file at any other URL (no version, or another release's) is checked again at every use
+UNVERSIONED_CACHE = "no-cache"
+
+
+class VersionedStaticFiles(StaticFiles):
+    """The dashboard's static files, each with the ``Cache-Control`` its URL allows (docs/ui.md)."""
+
+    async def get_response(self, path: str, scope: Scope) -> Response:
+        response = await super().get_response(path, scope)
+        if response.status_code in (200, 304):
+            asked = parse_qs(scope.get("query_string", b"").decode("latin-1")).get("v")
+            response.headers["Cache-Control"] = VERSIONED_CACHE if asked == [__version__] else UNVERSIONED_CACHE
+        return response
+
+
 def install_ui(app: FastAPI) -> None:
     """Mount the dashboard on ``app``: ``/ui/`` pages, ``/ui/static/`` files and ``/`` → ``/ui/``,
     each ``/ui/`` answer with the dashboard's security headers (:mod:`app.ui.headers`)."""
     app.include_router(router)
-    app.mount("/ui/static", StaticFiles(directory=STATIC_DIR), name="ui-static")
+    app.mount("/ui/static", VersionedStaticFiles(directory=STATIC_DIR), name="ui-static")
     app.add_middleware(UiSecurityHeadersMiddleware)
 
     @app.get("/", include_in_schema=False)

@@ -83,21 +83,137 @@ def use_key(driver, server: LiveServer, key: str | None) -> None:
     console_errors(driver)
 
 
-def test_fleet_page_lists_assets_by_risk_and_the_systems(browser, live_server, seeded):
-    load(browser, live_server.url + "/")
-    assert browser.current_url.endswith("/ui/")
-    rows = wait_for(browser, "document.querySelectorAll('#fleet-table tbody tr').length", message="the fleet table")
-    assert rows == 2
-    risks = browser.execute_script(
-        "return [...document.querySelectorAll('#fleet-table tbody tr')].map(r => parseFloat(r.dataset.risk))")
-    assert risks == sorted(risks, reverse=True)
-    assert browser.execute_script("return document.querySelectorAll('#systems-table tbody tr').length") == 3
-    browser.find_element("id", "horizon").clear()
-    browser.find_element("id", "horizon").send_keys("50000")
-    browser.find_element("css selector", "#horizon-form button").click()
-    wait_for(browser, "document.querySelector('#fleet-table thead').textContent.includes('50,000')")
-    screenshot(browser, "fleet")
-    assert console_errors(browser) == []
+FLEET_ROWS = "[...document.querySelectorAll('#fleet-table tbody tr[data-asset-id]')]"
+
+
+def _fleet_rows(driver) -> list[dict[str, Any]]:
+    """The overview's rows as shown: asset id and the text of each figure's cell."""
+    return driver.execute_script(f"""
+        return {FLEET_ROWS}.map(r => ({{
+          id: r.dataset.assetId, never: !!r.querySelector('[data-slot="never-inspected"]'),
+          name: r.querySelector('td.asset a').textContent,
+          ...Object.fromEntries([...r.querySelectorAll('td[data-slot]')].map(c => [c.dataset.slot, c.textContent])),
+        }}));""")
+
+
+def _fleet_ready(driver, n: int) -> None:
+    wait_for(driver, f"{FLEET_ROWS}.length === {n}", message=f"the overview's {n} rows")
+
+
+def test_the_overview_ranks_by_the_rul_5_percent_quantile_from_one_request(browser, live_server, seeded):
+    spare = live_server.post("/v1/assets", rotor_asset(seeded["turbine"], "spare rotor"))["id"]  # never inspected
+    try:
+        load(browser, live_server.url + "/")
+        assert browser.current_url.endswith("/ui/")
+        _fleet_ready(browser, 3)
+        summary = live_server.request("GET", "/v1/assets/summary")[1]
+        rows = _fleet_rows(browser)
+        assert [r["id"] for r in rows] == [i["asset_id"] for i in summary["items"]], "the summary's order"
+        assert rows[-1]["id"] == spare and rows[-1]["never"] and not any(r["never"] for r in rows[:-1])
+        for row, item in zip(rows, summary["items"], strict=True):
+            assert row["q05"].startswith(f"{round(item['rul_q05_cycles']):,}")
+            assert row["driving"] == "rotor (unit f4)"
+            assert row["crack"].strip().startswith(f"{round(item['crack_ratio'] * 100)} %")
+            assert f"{item['components'][0]['crack_m'] * 1000:.2f} of 35.00 mm" in row["crack"]
+        requests = browser.execute_script(
+            "return performance.getEntriesByType('resource').map(e => e.name).filter(u => u.includes('/v1/assets'))")
+        assert [u.split("?")[0].removeprefix(live_server.url) for u in requests] == ["/v1/assets/summary"]
+        # the default horizon is the fleet's median RUL, and says so
+        assert float(browser.find_element("id", "horizon").get_attribute("value")) == summary["horizon_cycles"]
+        assert browser.find_element("id", "horizon-note").text == "the fleet's median RUL"
+        assert browser.execute_script("return document.querySelector('[data-slot=\"horizon-saturated\"]')") is None
+        for width in (1400, 400):  # the whole table in sight, no page wider than the screen
+            shot = _shot(browser, f"overview-{width}", width)
+            assert shot.stat().st_size > 10_000
+            widths = browser.execute_script("return [document.documentElement.scrollWidth, "
+                                            "document.documentElement.clientWidth];")
+            assert widths[0] <= widths[1], f"at {width} px the page is {widths[0]} px wide"
+            shown = browser.execute_script(f"""return {FLEET_ROWS}.slice(0, 1).flatMap(r =>
+                [...r.querySelectorAll('td[data-slot="q05"], td[data-slot="risk"]')].map(c => {{
+                  const b = c.getBoundingClientRect(); return b.right <= window.innerWidth + 1 && b.width > 0; }}));""")
+            assert shown == [True, True], f"at {width} px the ranking figures are in sight"
+        browser.set_window_size(1280, 1000)
+        # a horizon that saturates is flagged, and one click goes back to the median RUL
+        field = browser.find_element("id", "horizon")
+        field.clear()
+        field.send_keys("1")
+        browser.find_element("css selector", "#horizon-form button").click()
+        hint = wait_for(browser, "document.querySelector('[data-slot=\"horizon-saturated\"]')?.textContent",
+                        message="the saturation hint")
+        assert "3 of 3 assets read 0 % or 100 %" in hint and "median RUL" in hint, hint
+        assert browser.current_url.endswith("/ui/?horizon=1")
+        screenshot(browser, "overview-saturated")
+        browser.find_element("id", "use-median").click()
+        wait_for(browser, "!document.querySelector('[data-slot=\"horizon-saturated\"]')", message="the hint gone")
+        assert browser.current_url.endswith("/ui/")
+        assert console_errors(browser) == []
+    finally:
+        _delete_assets(browser, live_server, [spare])
+
+
+def test_the_overview_sorts_filters_and_follows_a_new_reading(browser, live_server, seeded):
+    from selenium.webdriver.support.ui import Select
+
+    pair = rotor_asset(seeded["turbine"], "twin casing")
+    pair["fleet"] = "casings"
+    pair["components"].append({**pair["components"][0], "id": "casing", "unit_id": "f2"})
+    twin = live_server.post("/v1/assets", pair)["id"]
+    spare = live_server.post("/v1/assets", rotor_asset(seeded["turbine"], "spare rotor"))["id"]
+    try:
+        live_server.post(f"/v1/assets/{twin}/measurements", {"measurements": [
+            {"component": "rotor", "cycles": c, "value": v} for c, v in READINGS[:2]] + [
+            {"component": "casing", "cycles": c, "value": v + 0.0005 * k} for k, (c, v) in enumerate(READINGS)]})
+        load(browser, live_server.url + "/ui/")
+        _fleet_ready(browser, 4)
+        row = next(r for r in _fleet_rows(browser) if r["id"] == twin)
+        summary = live_server.request("GET", "/v1/assets/summary?horizon_cycles=1e5&limit=10")[1]["items"]
+        item = next(i for i in summary if i["asset_id"] == twin)
+        assert row["driving"].startswith(item["driving_component"]) and "first of 2 to fail" in row["driving"]
+        # sortable: by failure probability, highest first, then reversed; a never-inspected row stays last by RUL
+        browser.find_element("css selector", '#fleet-table th[data-sort-key="risk"] button').click()
+        risks = [float(r) for r in browser.execute_script(f"return {FLEET_ROWS}.map(r => r.dataset.risk)")]
+        assert risks == sorted(risks, reverse=True)
+        assert browser.find_element("css selector", '#fleet-table th[data-sort-key="risk"]').get_attribute(
+            "aria-sort") == "descending"
+        browser.find_element("css selector", '#fleet-table th[data-sort-key="risk"] button').click()
+        risks = [float(r) for r in browser.execute_script(f"return {FLEET_ROWS}.map(r => r.dataset.risk)")]
+        assert risks == sorted(risks)
+        browser.find_element("css selector", '#fleet-table th[data-sort-key="median"] button').click()
+        assert [r["id"] for r in _fleet_rows(browser)][-1] == spare, "the never-inspected last by RUL"
+        assert "sort=median" in browser.current_url
+        # filters: by name, fleet, system and state, counted
+        browser.find_element("id", "filter-name").send_keys("twin")
+        assert [r["id"] for r in _fleet_rows(browser)] == [twin]
+        assert browser.find_element("id", "filter-count").text == "1 of 4 assets"
+        browser.find_element("id", "filter-name").clear()
+        browser.execute_script(
+            "document.getElementById('filter-name').dispatchEvent(new Event('input', {bubbles: true}))")
+        Select(browser.find_element("id", "filter-fleet")).select_by_visible_text("casings")
+        assert [r["id"] for r in _fleet_rows(browser)] == [twin]
+        Select(browser.find_element("id", "filter-fleet")).select_by_value("")
+        Select(browser.find_element("id", "filter-state")).select_by_visible_text("never inspected")
+        assert [r["id"] for r in _fleet_rows(browser)] == [spare]
+        Select(browser.find_element("id", "filter-state")).select_by_value("")
+        Select(browser.find_element("id", "filter-system")).select_by_value(seeded["turbine"])
+        _fleet_ready(browser, 4)
+        assert "system=" in browser.current_url
+        screenshot(browser, "overview-filtered")
+        # live: a reading posted by another client moves its row, and only that change is announced
+        browser.execute_script("window.__sameDocument = 'yes';")
+        before = next(r for r in _fleet_rows(browser) if r["id"] == spare)
+        post_readings(live_server, spare, READINGS[:3])
+        wait_for(browser, f"!document.querySelector('tr[data-asset-id=\"{spare}\"] [data-slot=\"never-inspected\"]')",
+                 message="the spare rotor's new figures")
+        after = next(r for r in _fleet_rows(browser) if r["id"] == spare)
+        assert after["q05"] != before["q05"]
+        said = wait_for(browser, "document.getElementById('fleet-live').textContent", message="the announcement")
+        assert said.startswith("spare rotor: RUL 5 %") and "twin" not in said, said
+        assert browser.execute_script("return window.__sameDocument") == "yes"
+        live = browser.execute_script("return document.getElementById('fleet-live').getAttribute('aria-live')")
+        assert live == "polite"
+        assert console_errors(browser) == []
+    finally:
+        _delete_assets(browser, live_server, [twin, spare])
 
 
 @pytest.mark.parametrize("which", ["turbine", "water", "random50"])
@@ -265,7 +381,7 @@ def test_the_asset_page_marks_renewals_and_reconfigurations_on_the_crack_chart(b
         records = live_server.request("GET", f"/v1/assets/{aid}/components/rotor/life-records")[1]["items"]
         assert [r["kind"] for r in records] == ["reconfiguration", "renewal"]
         load(browser, f"{live_server.url}/ui/assets/{aid}")
-        chart = "document.querySelector('[data-chart=\"crack\"]')"
+        chart = _chart(browser, "crack")  # the rotor's: the casing may stand first, being the first to fail
         wait_for(browser, f"{chart} && {chart}.querySelector('[data-series=\"renewal\"]')", message="the renewal mark")
         marks = browser.execute_script(f"""
             return [...{chart}.querySelectorAll('line.life-mark')].map(l => [l.dataset.series, +l.dataset.x,
@@ -273,8 +389,8 @@ def test_the_asset_page_marks_renewals_and_reconfigurations_on_the_crack_chart(b
         n = records[0]["n_particles"]
         assert marks[0][:2] == ["reconfiguration", 25000.0] and marks[1][:2] == ["renewal", 27000.0]
         assert marks[1][2].startswith("repair at 27,000 cycles: life 2 starts from a crack of 12.500 ± 0.200 mm")
-        labels = browser.execute_script(
-            f"return [...{chart}.querySelectorAll('text[data-label-of]')].map(t => t.textContent)")
+        labels = browser.execute_script(f"return [...{chart}.querySelectorAll('text[data-label-of=\"renewal\"], "
+                                        "text[data-label-of=\"reconfiguration\"]')].map(t => t.textContent)")
         moved = f"reconfigured {n['before']:,.0f} → {n['after']:,.0f} particles"
         assert sorted(labels) == sorted(["repair → life 2", moved])
         critical = browser.execute_script(f"return {chart}.querySelector('[data-series=\"critical-length\"]').tagName")
@@ -329,6 +445,143 @@ def test_asset_page_shows_every_series(browser, live_server, seeded):
     assert alts and all(alts)
     screenshot(browser, "asset")
     assert console_errors(browser) == []
+
+
+def _chart(driver, name: str, component: str = "rotor") -> str:
+    return f"document.querySelector('section[data-component=\"{component}\"] [data-chart=\"{name}\"]')"
+
+
+def test_the_asset_page_shows_the_future_on_the_cycle_axis(browser, live_server, seeded):
+    """The crack chart goes on past the last reading: the predictive band to the critical length under the
+    assumed duty, the end of life's median and 90 % interval on the same axis, the legend under the plot."""
+    aid = seeded["asset"]
+    rul = live_server.request("GET", f"/v1/assets/{aid}/rul?quantiles=0.05,0.5,0.95")[1]["components"][0]
+    load(browser, f"{live_server.url}/ui/assets/{aid}")
+    crack = _chart(browser, "crack")
+    wait_for(browser, f"{crack} && {crack}.querySelector('[data-series=\"forecast\"]')", message="the forecast band")
+    got = browser.execute_script(f"""
+        const svg = {crack};
+        const xs = d => (d.match(/[ML]([\\d.]+),/g) || []).map(t => parseFloat(t.slice(1)));
+        const band = svg.querySelector('[data-series="forecast"]').getAttribute('d');
+        const past = svg.querySelector('[data-series="band-95"]').getAttribute('d');
+        const eol = svg.querySelector('[data-series="eol-median"]');
+        return {{ band: band, bandRight: Math.max(...xs(band)), pastRight: Math.max(...xs(past)),
+                 median: !!svg.querySelector('[data-series="forecast-median"]'), eolX: +eol.dataset.x,
+                 eolTip: eol.querySelector('title').textContent,
+                 interval: svg.querySelector('[data-series="eol-90"] title').textContent,
+                 legendInside: !!svg.querySelector('.legend'),
+                 legend: [...svg.parentElement.querySelectorAll('ul.chart-legend li')].map(l => l.textContent),
+                 ticks: [...svg.querySelectorAll('.axis text[text-anchor="middle"]:not(.axis-label)')]
+                   .map(t => t.textContent),
+                 alt: svg.getAttribute('aria-label') }};""")
+    assert got["band"].startswith("M") and got["band"].endswith("Z") and got["median"]
+    assert got["bandRight"] > got["pastRight"] + 100, "the band runs on past the last reading"
+    eol = rul["eol_cycles"]
+    assert got["eolX"] == pytest.approx(eol["median"]), "the end of life's median on the cycle axis"
+    assert got["interval"] == (f"end of life, 90 % interval: {round(eol['quantiles']['0.05']):,} – "
+                               f"{round(eol['quantiles']['0.95']):,} cycles")
+    assert not got["legendInside"], "no legend over the data"
+    assert "90 % predictive band" in got["legend"] and "end of life: median" in got["legend"]
+    assert any(t.startswith("forecast median (assumes 12,000 N until failure)") for t in got["legend"]), got["legend"]
+    assert "reaches the critical length at" in got["alt"] and f"{round(eol['median']):,} cycles (median)" in got["alt"]
+    assert max(float(t.replace(",", "")) for t in got["ticks"]) >= eol["quantiles"]["0.95"] * 0.9, got["ticks"]
+    # the load history shares the longer axis and draws the duty the RUL assumes, dashed, from the clock
+    assumed = browser.execute_script(
+        f"return {_chart(browser, 'load-history')}.querySelector('[data-series=\"assumed-duty\"]') !== null")
+    assert assumed
+    # the histogram: median and 5 / 95 % markers, its tail clipped at the 99.5 % quantile and said
+    hist = _chart(browser, "rul-histogram")
+    markers = browser.execute_script(
+        f"return Object.fromEntries([...{hist}.querySelectorAll('[data-marker]')]"
+        ".map(l => [l.dataset.marker, +l.dataset.x]))")
+    q = rul["rul_cycles"]["quantiles"]
+    assert markers == pytest.approx({"q05": q["0.05"], "q50": rul["rul_cycles"]["median"], "q95": q["0.95"]})
+    beyond = browser.find_element("css selector", 'section[data-component="rotor"] [data-slot="rul-beyond"]').text
+    assert re.fullmatch(r"\+0\.\d % beyond [\d,]+ cycles \(the 99\.5 % quantile\), not drawn", beyond), beyond
+    # the time of the last reading, not a version
+    status = wait_for(browser, "document.querySelector('#live-status.live')?.textContent", message="the live status")
+    assert status.startswith("live — last reading received ") and "version" not in status
+    assert "(rotor at 25,000 cycles)" in status, status
+    summary = browser.find_element("css selector", SUMMARY).text
+    assert f"end of life at about {round(eol['median']):,} cycles" in summary, summary
+    for width in (1400, 400):
+        _shot(browser, f"asset-future-{width}", width)
+        widths = browser.execute_script("return [document.documentElement.scrollWidth, "
+                                        "document.documentElement.clientWidth];")
+        assert widths[0] <= widths[1], f"at {width} px the page is {widths[0]} px wide"
+    browser.set_window_size(1280, 1000)
+    assert console_errors(browser) == []
+
+
+def test_forced_and_robust_readings_are_drawn_apart_and_a_clumped_posterior_is_flagged(browser, live_server, seeded):
+    body = rotor_asset(seeded["turbine"], "treated rotor")
+    body["components"][0]["estimator"]["outliers"] = "robust"
+    aid = live_server.post("/v1/assets", body)["id"]
+    try:
+        readings = [{"component": "rotor", "cycles": c, "value": v} for c, v in READINGS[:3]]
+        readings += [{"component": "rotor", "cycles": 20000, "value": 0.0250},  # an outlier: applied robustly
+                     {"component": "rotor", "cycles": 25000, "value": 0.0145, "sigma_m": 0.00001, "force": True}]
+        live_server.post(f"/v1/assets/{aid}/measurements", {"measurements": readings})
+        stored = live_server.request("GET", f"/v1/assets/{aid}/measurements")[1]["items"]
+        assert [m["treatment"] for m in stored] == ["normal", "normal", "normal", "robust", "forced"]
+        state = live_server.request("GET", f"/v1/assets/{aid}/state")[1]["components"][0]
+        assert state["ess"] < 0.1 * state["n_particles"], "the forced reading clumps the posterior"
+        load(browser, f"{live_server.url}/ui/assets/{aid}")
+        crack = _chart(browser, "crack")
+        wait_for(browser, f"{crack} && {crack}.querySelectorAll('[data-series=\"measurements\"] circle').length === 5")
+        drawn = browser.execute_script(f"""return [...{crack}.querySelectorAll('[data-series="measurements"] circle')]
+            .map(c => [c.getAttribute('class') || '', getComputedStyle(c).fill, getComputedStyle(c).stroke]);""")
+        assert [d[0] for d in drawn] == ["", "", "", "treated robust", "treated forced"]
+        assert drawn[3][1:] != drawn[0][1:] and drawn[4][1:] != drawn[0][1:] and drawn[3][1:] != drawn[4][1:]
+        legend = browser.execute_script(f"return [...{crack}.parentElement.querySelectorAll('ul.chart-legend li')]"
+                                        ".map(l => l.textContent)")
+        assert "forced reading (applied as it is)" in legend
+        assert "robust reading (outlier, heavy-tailed likelihood)" in legend
+        warning = browser.find_element("css selector", '[data-slot="ess-warning"]').text
+        assert f"effective sample size is {round(state['ess']):,} of {state['n_particles']:,} particles" in warning
+        assert "too narrow" in warning, warning
+        screenshot(browser, "asset-treated")
+        assert console_errors(browser) == []
+    finally:
+        _delete_assets(browser, live_server, [aid])
+
+
+def test_components_stand_riskiest_first_and_close(browser, live_server, seeded):
+    """Three components: the casing, read furthest along, fails first and leads; past the first two a
+    component starts closed, its heading and a line of figures in sight."""
+    body = rotor_asset(seeded["turbine"], "three-part rotor")
+    body["components"] += [{**body["components"][0], "id": "casing", "unit_id": "f2"},
+                           {**body["components"][0], "id": "shaft", "unit_id": "f7"}]
+    aid = live_server.post("/v1/assets", body)["id"]
+    try:
+        live_server.post(f"/v1/assets/{aid}/measurements", {"measurements": [
+            {"component": "rotor", "cycles": c, "value": v} for c, v in READINGS[:3]] + [
+            {"component": "casing", "cycles": c, "value": v + 0.0006 * k} for k, (c, v) in enumerate(READINGS)] + [
+            {"component": "shaft", "cycles": c, "value": v} for c, v in READINGS[:2]]})
+        rul = live_server.request("GET", f"/v1/assets/{aid}/rul")[1]["components"]
+        first = sorted(rul, key=lambda c: c["rul_cycles"]["quantiles"]["0.05"])
+        load(browser, f"{live_server.url}/ui/assets/{aid}")
+        wait_for(browser, "document.querySelectorAll('[data-chart=\"reliability\"]').length === 3",
+                 message="the charts")
+        order = browser.execute_script("return [...document.querySelectorAll('#components > section')]"
+                                       ".map(s => [s.dataset.component, s.querySelector('details').open])")
+        assert [o[0] for o in order] == [c["id"] for c in first] and first[0]["id"] == "casing"
+        assert [o[1] for o in order] == [True, True, False]
+        line = browser.find_element("css selector", '[data-slot="first-to-fail-line"]').text
+        assert line.startswith("First to fail: casing (unit f2), RUL 5 % ") and line.endswith(" cycles."), line
+        badge = browser.find_element("css selector", 'section[data-component="casing"] [data-slot="first-to-fail"]')
+        assert badge.text == "first to fail"
+        closed = browser.find_element("css selector", f'section[data-component="{first[2]["id"]}"] summary')
+        assert "RUL 5 %" in closed.text and "% of critical" in closed.text
+        closed.click()  # opens
+        wait_for(browser, f"document.querySelector('section[data-component=\"{first[2]['id']}\"] details').open")
+        browser.find_element("css selector", 'section[data-component="casing"] summary').click()  # closes
+        assert not browser.execute_script(
+            "return document.querySelector('section[data-component=\"casing\"] details').open")
+        screenshot(browser, "asset-components")
+        assert console_errors(browser) == []
+    finally:
+        _delete_assets(browser, live_server, [aid])
 
 
 class _Posts:
@@ -421,6 +674,11 @@ def test_a_fleets_page_shows_its_fit_and_fits_it_again(browser, live_server, see
         low = [s["stage"] for s in fit["scores"] if s["coverage_90"] < 0.8]
         assert bool(browser.execute_script("return document.getElementById('check-warning')")) == bool(low)
         screenshot(browser, "fleet-fit")
+        browser.set_window_size(400, 900)  # a fleet's page on a narrow screen: its tables scroll, not the page
+        time.sleep(0.3)
+        _fits(browser, 400)
+        _shot(browser, "narrow-fleet-fit-400", 400)
+        browser.set_window_size(1280, 1000)
 
         browser.find_element("id", "fit-now").click()
         summary = "document.querySelector('[data-slot=\"fit-summary\"]').textContent"
@@ -657,7 +915,7 @@ def test_the_asset_page_plots_the_load_history_and_forecasts_a_what_if(browser, 
             });""")
         (crack_l, crack_r, crack_top, crack_ticks), (load_l, load_r, load_top, load_ticks) = axes
         assert abs(crack_l - load_l) < 1 and abs(crack_r - load_r) < 1 and load_top > crack_top
-        assert crack_ticks == load_ticks and "30,000" in load_ticks
+        assert crack_ticks == load_ticks and max(float(t.replace(",", "")) for t in load_ticks) >= 30000
         clock_line = "document.querySelector('[data-chart=\"crack\"] [data-series=\"clock\"]')"
         assert browser.execute_script(f"return !!{clock_line}"), "the clock, past the last reading, on the crack chart"
 
@@ -747,3 +1005,109 @@ def test_with_keys_the_duty_panel_and_the_forecast_go_with_the_tabs_key(browser,
     assert words == "what-if assumes 11,000 N until failure"
     assert browser.find_element("css selector", '[data-slot="whatif-change"]').text.startswith("+")
     assert console_errors(browser) == []
+
+
+# --- on any screen, for any reader (docs/ui.md "On any screen") ---
+
+def _fits(driver, width: int) -> None:
+    widths = driver.execute_script(
+        "return [document.documentElement.scrollWidth, document.documentElement.clientWidth];")
+    assert widths[0] <= widths[1], f"at {width} px the page is {widths[0]} px wide"
+
+
+@pytest.mark.parametrize("width", [400, 360])
+def test_every_page_works_on_a_narrow_screen(browser, live_server, seeded, width):
+    """Panels stacked, charts drawn narrower, tables and the drawing scrolling in their own frames: the page
+    itself is never wider than the screen."""
+    pages = {
+        "overview": ("/ui/", f"{FLEET_ROWS}.length >= 2"),
+        "system": (f"/ui/systems/{seeded['turbine']}", "document.querySelector('svg.fram g.unit')"),
+        "asset": (f"/ui/assets/{seeded['asset']}", "document.querySelector('[data-chart=\"reliability\"]')"),
+    }
+    try:
+        browser.set_window_size(width, 900)
+        for name, (path, ready) in pages.items():
+            load(browser, live_server.url + path)
+            wait_for(browser, ready, message=f"the {name} page at {width} px")
+            time.sleep(0.3)
+            _fits(browser, width)
+            if name == "system":  # the drawing keeps a readable scale and scrolls in its frame
+                frame = browser.execute_script("""const d = document.getElementById('drawing');
+                    return [d.scrollWidth, d.clientWidth,
+                            document.querySelector('svg.fram').getBoundingClientRect().width];""")
+                assert frame[0] > frame[1] and frame[2] > width, frame
+                table = browser.execute_script("const t = document.getElementById('indices').parentElement;"
+                                               "return [t.scrollWidth, t.clientWidth, getComputedStyle(t).overflowX];")
+                assert table[2] == "auto" and table[0] >= table[1], table
+            if name == "asset":  # the charts are drawn narrower, so their text stays readable
+                boxes = browser.execute_script("return [...document.querySelectorAll('.chart svg[data-chart]')]"
+                                               ".map(s => s.viewBox.baseVal.width)")
+                assert boxes and max(boxes) <= 380, boxes
+                stacked = browser.execute_script("""
+                    const c = [...document.querySelectorAll('section[data-component="rotor"] .charts > .chart')]
+                      .map(e => e.getBoundingClientRect());
+                    return c.every((b, i) => !i || b.top >= c[i - 1].bottom);""")
+                assert stacked, "the crack, RUL and reliability panels one under the other"
+            _shot(browser, f"narrow-{name}-{width}", width)
+        assert console_errors(browser) == []
+    finally:
+        browser.set_window_size(1280, 1000)
+
+
+def test_a_skip_link_leads_the_keyboard_to_the_content(browser, live_server, seeded):
+    from selenium.webdriver.common.keys import Keys
+
+    load(browser, f"{live_server.url}/ui/systems/{seeded['turbine']}")
+    wait_for(browser, "document.querySelector('svg.fram g.unit')")
+    browser.find_element("tag name", "body").send_keys(Keys.TAB)
+    first = browser.switch_to.active_element
+    assert first.text == "Skip to the content" and first.get_attribute("href").endswith("#main")
+    assert first.rect["y"] >= 0, "shown when focused"
+    first.send_keys(Keys.ENTER)
+    assert browser.execute_script("return document.activeElement.id") == "main"
+    browser.switch_to.active_element.send_keys(Keys.TAB)  # the next stop is inside the content, not the header
+    assert browser.execute_script("return document.getElementById('main').contains(document.activeElement)")
+    assert console_errors(browser) == []
+
+
+def test_a_screen_reader_reaches_every_hexagon_and_hears_what_is_selected(browser, live_server, seeded):
+    from selenium.webdriver.common.keys import Keys
+
+    load(browser, f"{live_server.url}/ui/systems/{seeded['turbine']}")
+    wait_for(browser, "document.querySelector('svg.fram g.unit')")
+    tree = browser.execute_cdp_cmd("Accessibility.getFullAXTree", {})["nodes"]
+    buttons = [n["name"]["value"] for n in tree if not n.get("ignored") and n.get("role", {}).get("value") == "button"
+               and re.match(r"f\d+ ", n.get("name", {}).get("value", ""))]
+    assert len(buttons) == 13, buttons
+    assert any(b.startswith("f4 Steam energy conversion; coupling loss") for b in buttons), buttons
+    group = [n for n in tree if not n.get("ignored")
+             and n.get("name", {}).get("value", "").startswith("FRAM network of")]
+    assert group and group[0]["role"]["value"] == "group"
+    hexagon = browser.find_element("css selector", 'svg.fram g.unit[data-unit-id="f4"]')
+    browser.execute_script("arguments[0].focus()", hexagon)
+    hexagon.send_keys(Keys.ENTER)
+    said = wait_for(browser, "document.getElementById('system-live').textContent", message="the announcement")
+    assert said == "f4 · Steam energy conversion: its details are shown after the drawing."
+    assert console_errors(browser) == []
+
+
+def test_the_asset_pages_live_region_says_what_changed_and_nothing_else(browser, live_server, seeded):
+    aid = live_server.post("/v1/assets", rotor_asset(seeded["turbine"], "announced rotor"))["id"]
+    try:
+        post_readings(live_server, aid, READINGS[:3])
+        load(browser, f"{live_server.url}/ui/assets/{aid}")
+        wait_for(browser, "document.querySelector('#live-status.live')", message="the live connection")
+        wait_for(browser, "document.querySelectorAll('[data-series=\"measurements\"] circle').length === 3")
+        status = browser.find_element("id", "live-status")
+        assert status.get_attribute("aria-live") is None and status.get_attribute("role") is None
+        assert browser.find_element("id", "asset-live").get_attribute("aria-live") == "polite"
+        assert browser.execute_script("return document.getElementById('asset-live').textContent") == "", "nothing yet"
+        before = live_server.request("GET", f"/v1/assets/{aid}/rul")[1]["components"][0]["rul_cycles"]["median"]
+        post_readings(live_server, aid, [READINGS[3]])
+        said = wait_for(browser, "document.getElementById('asset-live').textContent", message="the announcement")
+        after = live_server.request("GET", f"/v1/assets/{aid}/rul")[1]["components"][0]["rul_cycles"]["median"]
+        assert said == (f"rotor: new reading {READINGS[3][1] * 1000:.2f} mm at {READINGS[3][0]:,} cycles; "
+                        f"RUL median {round(before):,} → {round(after):,} cycles."), said
+        assert console_errors(browser) == []
+    finally:
+        _delete_assets(browser, live_server, [aid])

@@ -32,6 +32,70 @@ def test_root_redirects_to_the_dashboard(client):
     assert page.status_code == 200 and 'data-page="fleet"' in page.text and 'data-auth="open"' in page.text
 
 
+def test_the_overview_is_a_shell_with_its_filters_a_polite_live_region_and_a_scrolling_table(client):
+    page = client.get("/ui/").text
+    for field, label in (("filter-name", "Name"), ("filter-fleet", "Fleet"), ("filter-system", "System"),
+                         ("filter-state", "State"), ("horizon", "Horizon")):
+        assert f'<label for="{field}">{label}</label>' in page and f'id="{field}"' in page
+    assert '<option value="never">never inspected</option>' in page
+    assert '<div class="sr-only" id="fleet-live" aria-live="polite" aria-atomic="true"></div>' in page
+    assert '<div id="assets" class="scroll table-scroll">' in page
+    assert 'id="fleet-status" role="status"' not in page, "the status is not announced at every load"
+
+
+def _events(client, path: str, headers=None) -> list[tuple[str, dict]]:
+    with client.stream("GET", path, headers=headers or {}) as answer:
+        assert answer.status_code == 200 and answer.headers["content-type"].startswith("text/event-stream")
+        text = "".join(answer.iter_text())
+    return [(b.split("event: ")[1].split("\n")[0], json.loads(b.split("data: ")[1].split("\n")[0]))
+            for b in text.split("\n\n") if "event: " in b]
+
+
+def test_the_overviews_events_name_the_assets_written_created_and_deleted(client, monkeypatch):
+    marks = iter([(2, 2, "t1"), (2, 2, "t1"), (2, 3, "t2"), (2, 3, "t2")])
+    versions = iter([{"a": 1, "b": 1}, {"a": 2, "b": 1}])
+    last = {"mark": (2, 3, "t2"), "versions": {"a": 2, "c": 0}}
+
+    def mark(tenant: str):
+        return next(marks, (2, 4, "t3"))
+
+    def seen(tenant: str):
+        return next(versions, last["versions"])
+
+    monkeypatch.setattr(ui_routes, "_tenant_mark", mark)
+    monkeypatch.setattr(ui_routes, "_tenant_versions", seen)
+    monkeypatch.setattr(ui_routes, "POLL_SECONDS", 0.01)
+    monkeypatch.setattr(ui_routes, "STREAM_SECONDS", 0.3)
+    events = _events(client, "/ui/events")
+    assert events[0] == ("assets", {"count": 2})
+    assert events[1] == ("assets", {"count": 2, "changed": ["a"], "removed": []})
+    assert events[2] == ("assets", {"count": 2, "changed": ["c"], "removed": ["b"]})
+    assert len(events) == 3, "nothing more while nothing moves"
+
+
+def test_the_overviews_events_are_the_tenants_own(keyed_client, monkeypatch):
+    keyed_client.post("/v1/assets", json=asset_body(), headers=KEY)
+    monkeypatch.setattr(ui_routes, "STREAM_SECONDS", 0.0)
+    assert keyed_client.get("/ui/events").status_code == 401
+    assert keyed_client.get("/ui/events", headers={"X-API-Key": "wrong"}).status_code == 401
+    assert _events(keyed_client, "/ui/events", KEY) == [("assets", {"count": 1})]
+    assert _events(keyed_client, "/ui/events", OTHER) == [("assets", {"count": 0})]
+
+
+def test_the_overviews_events_follow_real_writes(client, monkeypatch):
+    """The aggregate row moves at each step: a new reading, a new asset, a deletion."""
+    first = client.post("/v1/assets", json=asset_body()).json()["id"]
+    before = ui_routes._tenant_mark("default")
+    client.post(f"/v1/assets/{first}/measurements", json={"measurements": plate_measurements(1)})
+    written = ui_routes._tenant_mark("default")
+    second = client.post("/v1/assets", json=asset_body("rotor-2")).json()["id"]
+    created = ui_routes._tenant_mark("default")
+    client.delete(f"/v1/assets/{second}")
+    deleted = ui_routes._tenant_mark("default")
+    assert before != written != created != deleted
+    assert ui_routes._tenant_versions("default") == {first: 1}
+
+
 def test_a_fleets_page_is_served_for_a_known_fleet_and_a_404_page_otherwise(client):
     from tests.helpers import build_fleet
 
@@ -176,6 +240,7 @@ def _ui_answers(client, monkeypatch) -> dict[str, object]:
         "/ui/", f"/ui/systems/{sid}", f"/ui/fragments/systems/{sid}", f"/ui/assets/{asset['id']}",
         "/ui/systems/nope", "/ui/static/ui.js", "/ui/static/ui.css", "/ui/static/favicon.svg")}
     answers["events"] = client.get(f"/ui/assets/{asset['id']}/events")
+    answers["fleet events"] = client.get("/ui/events")
     answers["duty"] = client.get(f"/ui/fragments/assets/{asset['id']}/duty")
     return answers
 
@@ -690,3 +755,119 @@ def test_another_tenants_lives_are_not_shown(keyed_client):
     assert shell.status_code == 200 and "acme-note" not in shell.text and "data-lives" not in shell.text
     mine = _lives(c, aid, KEY)["c1"]
     assert mine["marks"][0]["label"] == "replace → life 2" and mine["marks"][0]["tip"].endswith("(acme-note)")
+
+
+# --- the asset page's future: the crack's predictive band and the RUL histogram (docs/ui.md "Asset") ---
+
+def _outlooks(client, aid: str, headers=None) -> dict[str, dict]:
+    r = client.get(f"/ui/fragments/assets/{aid}/duty", headers=headers or {})
+    assert r.status_code == 200, r.text
+    return {cid: json.loads(text) for cid, text in
+            re.findall(r'<script type="application/json" data-outlook="([^"]+)">(.*?)</script>', r.text)}
+
+
+def test_the_duty_fragment_carries_each_components_future_as_the_rul_gives_it(client):
+    aid = client.post("/v1/assets", json=asset_body(components=["c1", "c2"])).json()["id"]
+    batch = plate_measurements(6) + plate_measurements(3, component="c2")
+    assert client.post(f"/v1/assets/{aid}/measurements", json={"measurements": batch}).status_code == 200
+    looks = _outlooks(client, aid)
+    rul = {c["id"]: c for c in client.get(f"/v1/assets/{aid}/rul?quantiles=0.05,0.5,0.95").json()["components"]}
+    state = {c["id"]: c for c in client.get(f"/v1/assets/{aid}/state").json()["components"]}
+    assert sorted(looks) == ["c1", "c2"]
+    for cid, look in looks.items():
+        q = rul[cid]["rul_cycles"]["quantiles"]
+        assert look["as_of_cycles"] == rul[cid]["as_of_cycles"] and look["critical_crack_m"] == 0.05
+        levels = look["levels_m"]
+        assert len(levels) == 24 and levels == sorted(levels) and levels[-1] == 0.05
+        crack = state[cid]["crack_m"]
+        assert crack["q025"] <= levels[0] <= crack["q50"], "from the crack's 5 % quantile"
+        for key in ("q05", "q50", "q95"):  # the crack takes longer to reach a longer length
+            cycles = look["cycles"][key]
+            assert cycles == sorted(cycles) and cycles[0] >= 0
+        # where the band meets the critical length is the end of life the RUL gives
+        assert [look["cycles"][k][-1] for k in ("q05", "q50", "q95")] == [q["0.05"], q["0.5"], q["0.95"]]
+        eol = rul[cid]["eol_cycles"]
+        assert look["eol_cycles"]["q50"] == pytest.approx(eol["median"])
+        assert look["eol_cycles"]["q05"] == pytest.approx(eol["quantiles"]["0.05"])
+        # the band's edges bracket its median at every length
+        for lo, mid, hi in zip(look["cycles"]["q05"], look["cycles"]["q50"], look["cycles"]["q95"], strict=True):
+            assert lo <= mid <= hi
+        h = look["histogram"]
+        assert [h["q05"], h["q50"], h["q95"]] == [q["0.05"], q["0.5"], q["0.95"]]
+        assert len(h["counts"]) == 30 and sum(h["counts"]) + h["beyond"] + h["never"] == pytest.approx(1.0)
+        assert h["beyond"] <= 0.005 + 1e-9 and h["clipped_at"] == h["edges"][-1]
+
+
+def test_a_component_that_cannot_forecast_has_no_outlook_and_the_page_still_renders(client, monkeypatch):
+    from app.estimation import Estimator
+
+    aid = client.post("/v1/assets", json=asset_body()).json()["id"]
+    client.post(f"/v1/assets/{aid}/measurements", json={"measurements": plate_measurements(2)})
+
+    def refuse(self, *a, **k):
+        raise ValueError("a load history too long to join the duty")
+
+    monkeypatch.setattr(Estimator, "rul_distribution", refuse)
+    r = client.get(f"/ui/fragments/assets/{aid}/duty")
+    assert r.status_code == 200 and "data-outlook" not in r.text and 'data-duty="c1"' in r.text
+
+
+def test_the_histogram_stops_at_the_995_quantile_and_counts_what_lies_beyond_and_what_never_fails():
+    import numpy as np
+
+    from app.estimation.rul import RulDistribution
+    from app.services.outlook import histogram
+
+    rng = np.random.default_rng(3)
+    times = np.concatenate([rng.lognormal(10, 0.3, 9950), rng.lognormal(14, 0.5, 20), np.full(30, np.inf)])
+    h = histogram(RulDistribution(times, np.full(times.size, 1.0 / times.size), None))
+    assert h["never"] == pytest.approx(0.003)
+    finite = np.sort(times[np.isfinite(times)])
+    assert h["edges"][0] == finite[0] and h["clipped_at"] == h["edges"][-1] < finite[-1]
+    assert h["beyond"] + h["never"] == pytest.approx(0.005, abs=2e-4), "what lies past the 99.5 % quantile"
+    assert sum(h["counts"]) == pytest.approx(1 - h["never"] - h["beyond"])
+    assert h["edges"][-1] < finite[-1] / 5, "the long tail does not stretch the bins"
+    tail = histogram(RulDistribution(np.array([1.0, 2.0, np.inf, np.inf]), np.full(4, 0.25), None))
+    assert tail["never"] == 0.5 and tail["beyond"] == 0.0 and tail["clipped_at"] is None, "the 99.5 % never fails"
+
+
+# --- on any screen, for any reader (docs/ui.md "On any screen") ---
+
+def test_static_files_may_be_kept_at_their_versioned_urls_only(client):
+    from app import __version__
+
+    page = client.get("/ui/").text
+    assert f'/ui/static/ui.js?v={__version__}' in page and f'/ui/static/ui.css?v={__version__}' in page
+    kept = client.get(f"/ui/static/ui.js?v={__version__}")
+    assert kept.status_code == 200 and kept.headers["cache-control"] == "public, max-age=31536000, immutable"
+    for url in ("/ui/static/ui.js", "/ui/static/ui.js?v=0.0.1-old", "/ui/static/favicon.svg"):
+        r = client.get(url)
+        assert r.status_code == 200 and r.headers["cache-control"] == "no-cache", url
+    again = client.get(f"/ui/static/ui.js?v={__version__}", headers={"If-None-Match": kept.headers["etag"]})
+    assert again.status_code == 304 and again.headers["cache-control"] == kept.headers["cache-control"]
+    assert client.get("/ui/static/nope.js").status_code == 404
+    assert "content-security-policy" in kept.headers, "the security headers as before"
+
+
+def test_every_page_starts_with_a_skip_link_to_its_content(client):
+    sid = _system(client, steam_turbine())
+    aid = client.post("/v1/assets", json=asset_body()).json()["id"]
+    for path in ("/ui/", f"/ui/systems/{sid}", f"/ui/assets/{aid}", "/ui/systems/nope"):
+        text = client.get(path).text
+        body = text.split("<body", 1)[1].split(">", 1)[1]
+        assert body.startswith('<a class="skip-link" href="#main">Skip to the content</a>'), path
+        assert '<main id="main" tabindex="-1">' in text, path
+
+
+def test_the_hexagons_are_buttons_a_screen_reader_reaches(client):
+    sid = _system(client, steam_turbine())
+    text = client.get(f"/ui/systems/{sid}").text
+    svg = text[text.index("<svg"):text.index("</svg>")]
+    root = svg[:svg.index(">")]
+    assert 'role="group"' in root and 'role="img"' not in root, "an image's parts are hidden from screen readers"
+    assert 'aria-labelledby="fram-title"' in root and 'aria-describedby="fram-desc"' in root
+    buttons = re.findall(r'<g class="unit" [^>]*role="button" [^>]*aria-label="([^"]+)" '
+                         r'aria-controls="unit-details">', svg)
+    assert len(buttons) == 13 and all(re.match(r"f\d+ \S", b) for b in buttons)
+    assert '<g class="couplings" aria-hidden="true">' in svg
+    assert 'id="system-live" aria-live="polite"' in text and 'id="unit-details" aria-live' not in text
