@@ -329,14 +329,23 @@ LogRate = Annotated[float, Field(gt=0, le=10, strict=True, allow_inf_nan=False)]
 class ShiftConfig(StrictModel):
     """Undeclared rate shifts (app.estimation.shift, docs/estimation.md "Undeclared shifts").
 
-    An engine-only prototype: opt-in, not part of the HTTP API's documented schema yet.
+    An engine-only prototype: opt-in, not part of the HTTP API's documented schema yet.  The
+    ``detect_*`` and ``settle_readings`` settings of the jump mode are its event rule: they decide
+    what is reported and never move a particle, so the filter's numbers do not depend on them.
     """
 
     #: ``jump``: the level has rare jumps at every reading (a mixture transition; the measured choice);
     #: ``cusum``: a CUSUM on the standardised innovations widens the level on a detection
     mode: Literal["jump", "cusum"] = "jump"
-    #: the log-rate change δ the detector looks for (both directions)
-    detect_log_ratio: LogRate = 0.4
+    #: the log-rate change δ the detector looks for (both directions); the CUSUM was measured at 0.4
+    detect_log_ratio: LogRate = 0.7
+    #: ``jump``: an event needs the posterior probability of a change past δ (one direction) above this ...
+    detect_probability: Annotated[float, Field(ge=0.5, lt=1, strict=True, allow_inf_nan=False)] = 0.8
+    #: ... on this many consecutive readings
+    detect_readings: Annotated[int, Field(ge=1, le=10, strict=True)] = 2
+    #: ``jump``: for this many readings after an event the reference follows the posterior and no event
+    #: is reported (the settling after the change, an overshoot's correction included)
+    settle_readings: Annotated[int, Field(ge=0, le=100, strict=True)] = 6
     #: the CUSUM threshold h on the log-likelihood ratio (``cusum``)
     threshold: Annotated[float, Field(gt=0, le=100, strict=True, allow_inf_nan=False)] = 8.0
     #: the share of particles whose level a detection moves (``cusum``)

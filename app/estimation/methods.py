@@ -208,7 +208,7 @@ class Method:
         if a_prev is not None and g is not None:
             self.after_update(w_post, a_prev, g, u, gap, moved, w_prior=w)
         if self.shift is not None:
-            self.shift.after_update(float(cycles), y, sigma, robust, w_post)
+            self.shift.after_update(float(cycles), y, sigma, robust, w_post, u)
         collapsed = c.ess < DEGENERATE_ESS_FRACTION * c.n
         resampled = c.resample(w_post, force=self.always_resample or collapsed, metropolis=self.use_metropolis)
         if resampled:

@@ -29,14 +29,25 @@ Two ways of moving it:
 ``jump`` (the default mode)
     A heavier-tailed transition for the level: at every reading each particle's level jumps with
     probability ``jump_probability`` by ``jump_sd``·z (a mixture of "no change" and a broad jump).
-    A detection is the posterior probability that the level differs from its value at the last
-    event by more than δ in one direction passing one half; the size is the posterior of that
-    difference among the particles that carry it (weighted median and 5–95 % quantiles), the change
-    between the 5 % quantile of the starts and the 95 % quantile of the ends of the gaps they jumped in.
+    The event rule reads the posterior and never moves a particle.  Its statistic is the log-rate
+    offset a particle carries beyond the Paris law, t_i = ℓ_i + u_i (the level and the disturbance
+    of the step: a change that recursive EM or the disturbance took up is still a change), against
+    a reference t_ref (0 at the start).  An event is the posterior probability that t − t_ref passes
+    δ (``detect_log_ratio``) in one direction staying above ``detect_probability`` on
+    ``detect_readings`` consecutive readings.  Its size is the posterior of t − t_ref among the
+    particles past δ (weighted median and 5–95 % quantiles).  Its change interval is the gaps those
+    particles jumped in since the last event (5 % quantile of the starts, 95 % of the ends), widened by
+    one reading on either side (the gap holding a step has only part of its cycles at the new rate, so
+    the particles that carry it often jump a gap late, sometimes early) and starting no later than the
+    evidence's onset (the reading before the last one at which that side's probability was at most ½);
+    when fewer than half of them jumped since the last event (the change went into the disturbance),
+    it runs from that onset to the detection.  For ``settle_readings`` readings after an event the
+    reference follows the posterior median of t and nothing is reported: the filter settles on the
+    new rate (an overshoot's correction included) before the next change is looked for.
 
 Events are kept as rows of :data:`EVENT_FIELDS` (the method's state array ``shift_events``), the
-detector's scalars in ``shift``: a snapshot restores both, so a restored session detects exactly
-what the uninterrupted one does.  O(N) per reading, no loop over particles.
+detector's scalars in ``shift`` and the last readings' cycles in ``shift_history``: a snapshot restores
+them, so a restored session detects exactly what the uninterrupted one does.  O(N) per reading, no loop over particles.
 """
 
 from __future__ import annotations
@@ -54,8 +65,15 @@ from app.estimation.stats import weighted_quantiles
 #: Columns of an event row.
 EVENT_FIELDS = ("cycles", "change_after_cycles", "change_before_cycles", "log_ratio", "log_ratio_low",
                 "log_ratio_high", "direction")
-#: Detector scalars, in the order of the ``shift`` state array.
-_STATE_FIELDS = ("up", "down", "up_start", "down_start", "prev_cycles", "reference", "up_lag", "down_lag")
+#: Detector scalars, in the order of the ``shift`` state array: the CUSUM's sides, the cycles each last
+#: stood at 0 and its lags; the last reading's cycles and the one before; the jump mode's reference,
+#: its runs of readings past the probability per side, the readings left to settle, per side the
+#: reading before the last one at which its probability was at most ½, and the last event's cycles.
+_STATE_FIELDS = ("up", "down", "up_start", "down_start", "prev_cycles", "reference", "up_lag", "down_lag",
+                 "before_prev", "up_run", "down_run", "settle", "up_onset", "down_onset", "event_cycles")
+_PREV, _REF, _BEFORE_PREV, _RUN, _SETTLE, _ONSET, _EVENT = 4, 5, 8, 9, 11, 12, 14
+#: Readings whose cycles the jump mode keeps, to widen an event's change interval to the next reading.
+_HISTORY = 32
 #: z of the two-sided 90 % interval of an event's size.
 _Z90 = 1.6448536269514722
 #: A size estimate 1 + β̂ is kept at least this (a rate cannot fall to 0).
@@ -71,15 +89,17 @@ class ShiftTracker:
         self.cloud = cloud
         self.cfg = cfg
         cloud.extras["shift"] = np.zeros(cloud.n)
-        if cfg.mode == "jump":  # the readings either side of each particle's last jump
-            cloud.extras["shift_at"] = np.zeros(cloud.n)
-            cloud.extras["shift_to"] = np.zeros(cloud.n)
+        if cfg.mode == "jump":  # the reading before the gap of each particle's last jump, and that gap's end
+            cloud.extras["shift_after"] = np.zeros(cloud.n)
+            cloud.extras["shift_before"] = np.zeros(cloud.n)
         # CUSUM sides, the cycles of the reading each side last stood at 0, the last reading's cycles,
         # the reference level of the jump mode
         self.state = np.zeros(len(_STATE_FIELDS))
         #: per side, the sums (Σ e g/S², Σ g²/S²) since that side last stood at 0
         self.sums = np.zeros((2, 2))
         self.events = np.empty((0, len(EVENT_FIELDS)))
+        #: the cycles of the last readings, oldest first (0 before there were that many)
+        self.history = np.zeros(_HISTORY)
         self._prev_mean = 0.0
         #: whether the level can be nonzero: from the start in the jump mode, after a detection otherwise
         self._active = cfg.mode == "jump"
@@ -98,8 +118,10 @@ class ShiftTracker:
             size = c.rng.standard_normal(c.n)
             size *= self.cfg.jump_sd
             c.extras["shift"] = np.where(jump, c.extras["shift"] + size, c.extras["shift"])
-            c.extras["shift_at"] = np.where(jump, c.cycles, c.extras["shift_at"])
-            c.extras["shift_to"] = np.where(jump, c.cycles + gap, c.extras["shift_to"])
+            # the reading before this gap's start (the gap's start itself at the first reading)
+            after = self.state[_BEFORE_PREV] if self.state[_PREV] == c.cycles else c.cycles
+            c.extras["shift_after"] = np.where(jump, after, c.extras["shift_after"])
+            c.extras["shift_before"] = np.where(jump, c.cycles + gap, c.extras["shift_before"])
 
     def log_load(self, log_load: Array | None) -> Array | None:
         """ln φ_i of the declared loads with the shift level added (None when neither applies)."""
@@ -109,15 +131,21 @@ class ShiftTracker:
         return level if log_load is None else log_load + level
 
     # ------------------------------------------------------------------- detection
-    def after_update(self, cycles: float, y: float, sigma: float, robust: bool, w_post: Array) -> None:
-        """After the measurement update (before resampling): run the detector, widen on a detection."""
+    def after_update(self, cycles: float, y: float, sigma: float, robust: bool, w_post: Array,
+                     u: Array | float = 0.0) -> None:
+        """After the measurement update (before resampling): run the detector, widen on a detection.
+
+        ``u``: the disturbance of this step's transition (per particle or shared), which the jump
+        mode's statistic adds to the level."""
         c = self.cloud
         self.state = self.state.copy()
-        self.state[4] = cycles
+        previous = float(self.state[_PREV])
+        self.state[_BEFORE_PREV], self.state[_PREV] = previous, cycles
+        self.history = np.append(self.history[1:], cycles)
         if c.predicted is None:
             return
         if self.cfg.mode == "jump":
-            self._jump_detect(cycles, w_post)
+            self._jump_detect(cycles, previous, w_post, u)
             return
         if robust:  # an outlier applied with the heavy-tailed likelihood says nothing reliable of the rate
             return
@@ -180,23 +208,50 @@ class ShiftTracker:
         c.extras["shift"] = np.where(pick, c.extras["shift"] + z, c.extras["shift"])
         self._active = True
 
-    def _jump_detect(self, cycles: float, w: Array) -> None:
-        c = self.cloud
-        d = c.extras["shift"] - self.state[5]
-        delta = self.cfg.detect_log_ratio
-        up, down = float(w @ (d > delta)), float(w @ (d < -delta))
-        if max(up, down) <= 0.5:
+    def _jump_detect(self, cycles: float, previous: float, w: Array, u: Array | float) -> None:
+        """The jump mode's event rule (module docstring); reads the cloud, moves nothing."""
+        c, cfg, s = self.cloud, self.cfg, self.state
+        offset = np.add(c.extras["shift"], u)
+        if s[_SETTLE] > 0:  # settling after an event: the reference follows the posterior
+            s[_REF] = float(weighted_quantiles(offset, w, (0.5,))[0])
+            s[_SETTLE] -= 1
+            s[_RUN:_RUN + 2] = 0.0
+            s[_ONSET:_ONSET + 2] = previous
             return
-        sign = 1.0 if up > down else -1.0
+        d = offset - s[_REF]
+        delta = cfg.detect_log_ratio
+        prob = (float(w @ (d > delta)), float(w @ (d < -delta)))
+        for side in (0, 1):
+            if prob[side] > cfg.detect_probability:
+                s[_RUN + side] += 1
+            else:
+                s[_RUN + side] = 0.0
+                if prob[side] <= 0.5:
+                    s[_ONSET + side] = previous
+        fired = [side for side in (0, 1) if s[_RUN + side] >= cfg.detect_readings]
+        if not fired:
+            return
+        side = max(fired, key=lambda k: prob[k])
+        sign = 1.0 if side == 0 else -1.0
         moved = sign * d > delta  # the particles that carry the change, and its posterior given it happened
         wm = w[moved]
         low, mid, high = weighted_quantiles(d[moved], wm, (0.05, 0.5, 0.95))
-        # when: from the start of the earliest to the end of the latest gap the bulk (5–95 %) jumped in
-        start = float(weighted_quantiles(c.extras["shift_at"][moved], wm, (0.05,))[0])
-        end = float(weighted_quantiles(c.extras["shift_to"][moved], wm, (0.95,))[0])
+        # when: the gaps the carriers jumped in since the last event widened by one reading either side, and
+        # not after the evidence began; from then on when the change went into the disturbance instead
+        onset = float(s[_ONSET + side])
+        jumped = c.extras["shift_before"][moved] > s[_EVENT]
+        if float(wm @ jumped) >= 0.5 * float(wm.sum()):
+            start = float(weighted_quantiles(c.extras["shift_after"][moved][jumped], wm[jumped], (0.05,))[0])
+            end = float(weighted_quantiles(c.extras["shift_before"][moved][jumped], wm[jumped], (0.95,))[0])
+            later = self.history[self.history > end]
+            start, end = min(start, onset), float(later[0]) if later.size else cycles
+        else:
+            start, end = onset, cycles
         self._record(cycles, start, max(end, start), float(mid), float(low), float(high), sign)
-        self.state = self.state.copy()
-        self.state[5] = self.state[5] + float(mid)
+        s[_REF] += float(mid)
+        s[_RUN:_RUN + 2] = 0.0
+        s[_SETTLE] = float(cfg.settle_readings)
+        s[_EVENT] = cycles
 
     def _record(self, cycles: float, after: float, before: float, log_ratio: float, low: float, high: float,
                 direction: float) -> None:
@@ -205,10 +260,14 @@ class ShiftTracker:
 
     # -------------------------------------------------------------------- reading
     def level_summary(self, w: Array) -> dict[str, float]:
-        """The level's posterior now: weighted mean, 5 % and 95 % of ℓ (log rate)."""
+        """The level's posterior now: weighted mean, 5 % and 95 % of ℓ (log rate); the jump mode's
+        reference (the offset its events are measured from) too."""
         level = self.cloud.extras["shift"]
         low, high = weighted_quantiles(level, w, (0.05, 0.95))
-        return {"log_ratio": float(w @ level), "log_ratio_low": float(low), "log_ratio_high": float(high)}
+        out = {"log_ratio": float(w @ level), "log_ratio_low": float(low), "log_ratio_high": float(high)}
+        if self.cfg.mode == "jump":
+            out["reference_log_ratio"] = float(self.state[_REF])
+        return out
 
     @staticmethod
     def event_dict(row: Array) -> dict[str, Any]:
@@ -229,14 +288,18 @@ class ShiftTracker:
     # ---------------------------------------------------------------- snapshots
     def state_arrays(self) -> dict[str, Array]:
         return {"shift": np.concatenate((self.state, self.sums.ravel(), [float(self._active)])),
-                "shift_events": self.events.ravel()}
+                "shift_events": self.events.ravel(), "shift_history": self.history}
 
     def load_state_arrays(self, arrays: dict[str, Array]) -> None:
         values = np.asarray(arrays["shift"], dtype=float)
         k = len(_STATE_FIELDS)
         if values.shape != (k + 5,):
-            raise ValueError("shift detector state has the wrong shape")
+            raise ValueError("shift detector state has the wrong shape (a snapshot of another engine version?)")
         self.state = values[:k].copy()
         self.sums = values[k:k + 4].reshape(2, 2).copy()
         self._active = bool(values[k + 4])
         self.events = np.asarray(arrays["shift_events"], dtype=float).reshape(-1, len(EVENT_FIELDS)).copy()
+        history = np.asarray(arrays["shift_history"], dtype=float)
+        if history.shape != (_HISTORY,):
+            raise ValueError("shift detector history has the wrong shape")
+        self.history = history.copy()
