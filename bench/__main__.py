@@ -6,7 +6,7 @@ Sections run one after another (never in parallel, so timings do not compete): e
 service speed, session persistence (the log-structured design against a snapshot per write),
 dashboard page loads, worst-case requests, ProgPy side by side, synthetic
 accuracy, real data, fleet learning (leave-one-out), fleet size (synthetic), changing duty, reconfiguration
-(a system revision and a repair, SPEC §8).
+(a system revision and a repair, SPEC §8), undeclared shifts (the opt-in ``estimator.shift``, issue 39).
 """
 
 from __future__ import annotations
@@ -24,7 +24,7 @@ from bench import report
 from bench.common import DOCS, OUTPUT, REPO, Section, machine_info
 
 SECTIONS = ("engine", "service", "sessions", "dashboard", "worst", "progpy", "synthetic", "real", "fleet", "fleetsize",
-            "duty", "reconfig")
+            "duty", "reconfig", "shifts")
 
 
 def _load(name: str):
@@ -40,6 +40,7 @@ def _load(name: str):
         service,
         sessions,
         synthetic,
+        undeclared_shifts,
         worst_case,
     )
 
@@ -47,7 +48,8 @@ def _load(name: str):
             "worst": worst_case,
             "progpy": progpy_compare,
             "synthetic": synthetic, "real": real_data, "fleet": fleet_loo,
-            "fleetsize": fleet_size, "duty": duty_validation, "reconfig": reconfiguration}[name]
+            "fleetsize": fleet_size, "duty": duty_validation, "reconfig": reconfiguration,
+            "shifts": undeclared_shifts}[name]
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -22,7 +22,8 @@ METHOD_NOTES = """\
 
 * **Code**: `bench/` (one module per section: `engine_speed.py`, `service.py`, `dashboard.py`,
   `progpy_compare.py` with the ProgPy model in `progpy_model.py`, `synthetic.py`, `real_data.py`
-  with the data readers in `datasets.py`, `fleet_loo.py`, `duty_validation.py`, `reconfiguration.py`).
+  with the data readers in `datasets.py`, `fleet_loo.py`, `duty_validation.py`, `reconfiguration.py`,
+  `undeclared_shifts.py`).
   Smoke tests: `tests/bench/`.
 * **Timings** are wall-clock (`time.perf_counter`) on a shared machine; the sections run one after
   another. Medians are robust to the occasional slow step; p90/p99 show the tail (for the engine,
@@ -67,11 +68,18 @@ METHOD_NOTES = """\
   bootstrap interval: it holds at ≤ 1, is within seed noise when above 1 with the interval
   reaching 1, and is missed otherwise. `metrics` has no interval score, so the proper score shown
   is the CRPS. The fresh trackers start their clock at the event (their RUL is the same).
+* **Undeclared shifts** (`undeclared_shifts.py`, protocol in its docstring): the opt-in `estimator.shift`
+  (docs/estimation.md "Undeclared shifts") off and on with its defaults, on seeded plate paths whose load
+  steps or ramps unannounced, and its `rate_shift` events counted as false alarms on constant-load lives and
+  on every real life; the event rule was tuned on another path seed and other filter seeds, the section's
+  seeds were not used for it. Do no harm is judged against seed noise: the largest change between two filter
+  seeds of the option off.
 * **Scale**: the full run uses the repetitions shown in each section; `--quick` uses N = 1,000 for
   the accuracy runs, 5 seeds, 6 Virkler panels and only `pf`/`coupling_aware` on the real data
   (the fleet section: 8 held-out Virkler panels; the changing-duty section: 8 paths, `pf` and
   `coupling_aware` only; the reconfiguration section: 12 paths, a budget of 2,000 particles for
-  the revision and N = 500 for the repair).
+  the revision and N = 500 for the repair; the undeclared-shifts section: 4 paths per scenario, N = 500,
+  `pf` and `coupling_aware`, 8 Virkler panels and the Lu–Meeker paths with independent priors only, 2 seeds).
 """
 
 

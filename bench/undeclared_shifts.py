@@ -48,7 +48,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from app.estimation import Estimator
-from app.estimation.config import ModelConfig, ShiftConfig
+from app.estimation.config import DEFAULT_N_PARTICLES, ModelConfig, ShiftConfig
 from app.estimation.paris import ParisModel
 from bench import datasets
 from bench.common import (
@@ -391,6 +391,7 @@ def measure_real(methods: Sequence[str], n: int, virkler_panels: Sequence[int] |
     on, off = VARIANTS["on"], VARIANTS["off"]
     alarms: dict = {}
     harm: dict = {}
+    recheck: list = []
     for method in methods:
         t1 = time.perf_counter()
         runs = [stream_life(life, method, on, n, 0) for life in lives]
@@ -398,6 +399,10 @@ def measure_real(methods: Sequence[str], n: int, virkler_panels: Sequence[int] |
                           zip(lives, runs, strict=True)]
         if method == "coupling_aware":
             harm["on", 0] = runs
+            # the lives with an event, again at the default particle count (same seeds)
+            recheck = [(life.data, life.prior, life.name,
+                        stream_life(life, method, on, DEFAULT_N_PARTICLES, 0)["events"])
+                       for life, run in zip(lives, runs, strict=True) if run["events"]]
         print(f"   real data, {method} on: {time.perf_counter() - t1:.0f} s", flush=True)
     if "coupling_aware" in methods:
         t1 = time.perf_counter()
@@ -409,7 +414,7 @@ def measure_real(methods: Sequence[str], n: int, virkler_panels: Sequence[int] |
     groups = sorted({(life.data, life.prior) for life in lives},
                     key=lambda g: (g[0] != "Virkler", g[1] != "independent"))
     return {"alarms": alarms, "harm": harm, "lives": [(life.data, life.prior) for life in lives], "groups": groups,
-            "fit_seconds": fit_seconds, "harm_seeds": tuple(harm_seeds)}
+            "fit_seconds": fit_seconds, "harm_seeds": tuple(harm_seeds), "recheck": recheck}
 
 
 def seed_noise(on: Sequence[float], off: Sequence[float]) -> float:
@@ -497,7 +502,7 @@ def goal_lines(syn: dict, real: dict | None, cost: dict | None, method: str = "c
     for name in STEPS:
         s6, s12, r = on[name]["after", 6], on[name]["after", 12], on[name]
         ok6 = s6["err"] <= GOAL_ERR_6
-        why = "" if ok6 else f" (off: {_pct(off[name]['after', 6])}; {_reason(r)})"
+        why = "" if ok6 else f" (off: {_pct(off[name]['after', 6])}; {_reason(r, name)})"
         lines.append(f"{'goal met' if ok6 else 'MISS'}: {name}, error 6 readings after ≤ 20 %: {_pct(s6)}{why}")
         cov = s12["cov"]
         ok12 = s12["err"] <= GOAL_ERR_12 and lo <= cov <= hi
@@ -509,8 +514,12 @@ def goal_lines(syn: dict, real: dict | None, cost: dict | None, method: str = "c
             if cov < lo:
                 parts.append(f"coverage {cov:.2f} < {lo:.2f}")
             elif cov > hi:
-                parts.append(f"coverage {cov:.2f} > {hi:.2f} (intervals wider than 90 %)")
-            why = " (" + "; ".join(parts) + f"; off: {_pct(off[name]['after', 12])}; {_reason(r)})"
+                parts.append(f"coverage {cov:.2f} > {hi:.2f}: the intervals are wider than 90 % once the filter has "
+                             f"settled on the new rate ({s12['n']} paths: at most {math.floor(hi * s12['n'])} may "
+                             "hold the truth)")
+            if s12["err"] > GOAL_ERR_12:
+                parts.append(_reason(r, name))
+            why = " (" + "; ".join(parts) + f"; off: {_pct(off[name]['after', 12])})"
         lines.append(f"{'goal met' if ok12 else 'MISS'}: {name}, 12 readings after ≤ 10 % with 85–97 % "
                      f"coverage: {_pct(s12)}{why}")
     rng = np.random.default_rng([SEED, 39])
@@ -530,14 +539,22 @@ def goal_lines(syn: dict, real: dict | None, cost: dict | None, method: str = "c
         counts |= real_alarm_counts(real, method)
     for (data, prior), (e, n) in counts.items():
         ok = e / n < GOAL_FALSE_ALARMS if n else False
+        why = ""
+        if not ok and real is not None and prior != "synthetic":
+            where = [f"{name} at {ev['cycles']:,.0f} cycles (×{ev['ratio']:.2f})"
+                     for d, p_, name, evs in real["alarms"][method] if (d, p_) == (data, prior) for ev in evs]
+            again = [len(evs) for d, p_, _, evs in real.get("recheck", []) if (d, p_) == (data, prior)]
+            why = (f" ({'; '.join(where)}: a panel whose growth rate really changes for several readings"
+                   + (f"; at N = {DEFAULT_N_PARTICLES:,}, the default particle count, the same lives report "
+                      f"{sum(again)} events" if again and method == "coupling_aware" else "") + ")")
         lines.append(f"{'goal met' if ok else 'MISS'}: false alarms < 1 per 100 lives, {data} ({prior}): "
-                     f"{e} in {n} lives = {e / n:.3f} per life" if n else f"MISS: no {data} lives")
+                     f"{e} in {n} lives = {e / n:.3f} per life{why}" if n else f"MISS: no {data} lives")
     for name in STEPS:
         r = on[name]
         ok = r["within"] == r["paths"]
         lines.append(f"{'goal met' if ok else 'MISS'}: {name} detected within {DETECT_WITHIN} readings: "
                      f"{r['within']}/{r['paths']} (median delay {r['delay']:.0f})"
-                     + ("" if ok else f" ({r['paths'] - r['detected']} never; {_reason(r)})"))
+                     + ("" if ok else f" ({_reason(r, name)})"))
     if real is not None:
         for row in harm_table(real):
             ok = row["err_ok"] and row["cov_ok"]
@@ -545,7 +562,10 @@ def goal_lines(syn: dict, real: dict | None, cost: dict | None, method: str = "c
                          f"{row['stage']:.0%}: error {100 * row['err_on']:.1f} % on against "
                          f"{100 * row['err_off']:.1f} % off (seed noise {100 * row['noise_err']:.1f} points), "
                          f"coverage {row['cov_on']:.2f} against {row['cov_off']:.2f} (seed noise "
-                         f"{row['noise_cov']:.2f})")
+                         f"{row['noise_cov']:.2f})" + ("" if ok else (
+                             ": the option changes the filter, not only what it reports; with a broad prior early "
+                             "in life the jumps take up part of the rate the Paris constants would learn"
+                             if not row["err_ok"] else ": the coverage moved by more than the seed noise")))
     if cost is not None:
         ratio = cost["on"] / cost["off"]
         lines.append(f"{'goal met' if ratio <= COST_BUDGET else 'MISS'}: update at N = {COST_N:,} within "
@@ -554,12 +574,29 @@ def goal_lines(syn: dict, real: dict | None, cost: dict | None, method: str = "c
     return lines
 
 
-def _reason(row: dict) -> str:
-    """The likely reason of a step scenario's miss, from its detection figures."""
-    if row["paths"] - row["detected"]:
-        return (f"{row['paths'] - row['detected']} of {row['paths']} paths never reported, median delay "
-                f"{row['delay']:.0f} readings: the change's evidence is small against σ_v early in life")
-    return f"median detection delay {row['delay']:.0f} readings"
+def _reason(row: dict, name: str) -> str:
+    """The likely reason of a step scenario's late or missing events, from its detection figures and direction."""
+    never = row["paths"] - row["detected"]
+    late = row["detected"] - row["within"]
+    head = ", ".join(part for part in (f"{never} of {row['paths']} never reported" if never else "",
+                                       f"{late} later than {DETECT_WITHIN} readings" if late else "") if part)
+    head += f" (median delay {row['delay']:.0f} readings)"
+    if name.startswith("+"):
+        return (head + ": a rise is shared between the shift level, the disturbance and the Paris constants "
+                "(the marginal Liu–West kernel moves the rate), so the level and disturbance often settle below "
+                "δ = ×2.0 while the RUL follows the new rate")
+    if name.endswith("30%"):
+        return head + ": at 30 % of life a gap's growth is of the order of σ_v, so a fall takes longer to show"
+    return head
+
+
+def alarm_list(real: dict, method: str) -> str:
+    """The real lives on which ``method`` reported an event, with where and how large."""
+    parts = []
+    for data, prior, name, events in real["alarms"][method]:
+        for e in events:
+            parts.append(f"{data} {name} ({prior}) at {e['cycles']:,.0f} cycles, ×{e['ratio']:.2f}")
+    return "; ".join(parts) if parts else "none"
 
 
 # --------------------------------------------------------------------------------------- report
@@ -624,6 +661,14 @@ def render(syn: dict, real: dict | None, cost: dict | None, n: int, n_paths: int
                  "created `from_fleet`), events before the change on the changed paths, and events after the first "
                  "one on them (a duplicate or an opposite one).")
     parts.append(table(alarm_header, alarm_rows))
+    if real is not None:
+        parts.append("Where the real lives reported an event: " + "; ".join(
+            f"`{m}`: {alarm_list(real, m)}" for m in methods if m in real["alarms"]) + ".")
+        if real.get("recheck"):
+            parts.append(f"The same lives with `coupling_aware` at N = {DEFAULT_N_PARTICLES:,} (the default particle "
+                         "count; same filter seeds): " + "; ".join(
+                             f"{d} {name} ({p}) {len(evs)} event{'s' if len(evs) != 1 else ''}"
+                             for d, p, name, evs in real["recheck"]) + ".")
     if real is not None and real["harm"]:
         rows = [[r["data"], r["prior"], f"{r['stage']:.0%}", str(r["n"]), f"{100 * r['err_on']:.1f} %",
                  f"{100 * r['err_off']:.1f} %", f"{100 * r['noise_err']:.1f}", f"{r['cov_on']:.2f}",
@@ -682,7 +727,7 @@ def measure(quick: bool, seed: int = SEED, methods: Sequence[str] | None = None,
                                     (not quick) if fleet is None else fleet, QUICK_HARM_SEEDS if quick else HARM_SEEDS)
         except FileNotFoundError as exc:
             print(f"   real data absent: {exc}", flush=True)
-    costs = update_cost(repeats=1 if quick else 3) if cost else None
+    costs = update_cost() if cost else None
     return render(syn, real_res, costs, n, n_paths, quick, time.perf_counter() - t0, seed)
 
 
