@@ -71,9 +71,10 @@ METHOD_NOTES = """\
 * **Undeclared shifts** (`undeclared_shifts.py`, protocol in its docstring): the opt-in `estimator.shift`
   (docs/estimation.md "Undeclared shifts") off and on with its defaults, on seeded plate paths whose load
   steps or ramps unannounced, and its `rate_shift` events counted as false alarms on constant-load lives and
-  on every real life; the event rule was tuned on another path seed and other filter seeds, the section's
-  seeds were not used for it. Do no harm is judged against seed noise: the largest change between two filter
-  seeds of the option off.
+  on every real life; the event rule was tuned on another path seed and other filter seeds (the real
+  lives' filter seeds of the section were seen once, with the rule's δ at 0.6, before δ = 0.7 was chosen
+  on six others). Do no harm is judged against seed noise: two standard errors of the difference of the
+  mean over filter seeds, on against off.
 * **Scale**: the full run uses the repetitions shown in each section; `--quick` uses N = 1,000 for
   the accuracy runs, 5 seeds, 6 Virkler panels and only `pf`/`coupling_aware` on the real data
   (the fleet section: 8 held-out Virkler panels; the changing-duty section: 8 paths, `pf` and

@@ -30,10 +30,12 @@ Virkler panels; one fit per held-out specimen).  Do no harm: ``coupling_aware`` 
 those lives, scored at the last reading before 25, 50 and 75 % of life, over :data:`HARM_SEEDS` filter seed
 offsets; on is worse than off when the mean over seeds of its median error (or of its |coverage − 0.90|)
 exceeds off's by more than two standard errors of that difference (:func:`seed_noise`; for the coverage at
-least 1/lives).  The update cost at N = 10,000 (``coupling_aware``, a +30 % path, best of 3).
+least 1/lives).  The update cost at N = 10,000 (``coupling_aware``, a +30 % path, the median of 5 runs,
+off and on interleaved).
 
 The event rule was tuned on another path seed (``--seed 1``) and other filter seeds of the real data
-(offset 1000); this protocol's seeds were not looked at before the rule was fixed.  Run:
+(offsets 1000 to 6000); this protocol's path seed was not looked at before the rule was fixed (its real
+lives' filter seeds were, once, with δ at 0.6, before δ = 0.7 was chosen on the others).  Run:
 ``python -m bench.undeclared_shifts [--quick]`` (the ``shifts`` section of ``python -m bench``).
 """
 
@@ -470,21 +472,21 @@ def real_alarm_counts(real: dict, method: str) -> dict[tuple[str, str], tuple[in
 
 
 # ------------------------------------------------------------------------------------------ cost
-def update_cost(n: int = COST_N, variants: Sequence[str] = ("off", "on"), repeats: int = 3,
+def update_cost(n: int = COST_N, variants: Sequence[str] = ("off", "on"), repeats: int = 5,
                 seed: int = SEED) -> dict[str, float]:
-    """Mean seconds per update of ``coupling_aware`` at N = ``n`` on a +30 % path (best of ``repeats``)."""
+    """Seconds per update of ``coupling_aware`` at N = ``n`` on a +30 % path: the median over ``repeats`` runs
+    (filter seed r), the variants interleaved in alternating order so that a slow phase of the shared machine
+    falls on both."""
     p = simulate(SCENARIOS[2], 2, 0, plate(), seed)
-    out = {}
-    for v in variants:
-        best = math.inf
-        for r in range(repeats):
+    times: dict[str, list[float]] = {v: [] for v in variants}
+    for r in range(repeats):
+        for v in (variants if r % 2 == 0 else tuple(reversed(variants))):
             est = new_estimator("coupling_aware", r, n, VARIANTS[v])
             t0 = time.perf_counter()
             for c, y in zip(p.cycles, p.measured, strict=True):
                 est.update(float(c), float(y), force=True)
-            best = min(best, (time.perf_counter() - t0) / len(p.cycles))
-        out[v] = best
-    return out
+            times[v].append((time.perf_counter() - t0) / len(p.cycles))
+    return {v: float(np.median(t)) for v, t in times.items()}
 
 
 # ---------------------------------------------------------------------------------------- goals
@@ -685,7 +687,8 @@ def render(syn: dict, real: dict | None, cost: dict | None, n: int, n_paths: int
             parts.append("Fleet fits (leave-one-out, default settings without the cross-fitted check): "
                          + ", ".join(f"{d} {s:.0f} s" for d, s in real["fit_seconds"].items()) + ".")
     if cost is not None:
-        parts.append(f"**Cost**: one `coupling_aware` update at N = {COST_N:,} on a +30 % path (best of 3): "
+        parts.append(f"**Cost**: one `coupling_aware` update at N = {COST_N:,} on a +30 % path (median of 5 runs, "
+                     "off and on interleaved): "
                      f"{1e3 * cost['off']:.2f} ms off, {1e3 * cost['on']:.2f} ms on ({cost['on'] / cost['off']:.2f}×; "
                      f"budget {COST_BUDGET}×).")
     refused = {k: v for k, v in syn["refused"].items() if v[0]}
