@@ -14,8 +14,7 @@ import math
 from itertools import pairwise
 from typing import Annotated, Any, Literal
 
-from pydantic import BaseModel, ConfigDict, Field, ValidationInfo, field_validator, model_validator
-from pydantic.json_schema import SkipJsonSchema
+from pydantic import BaseModel, ConfigDict, Field, ValidationInfo, model_validator
 
 from app.estimation.bounds import (
     PARAMETER_BOUNDS,
@@ -327,9 +326,12 @@ LogRate = Annotated[float, Field(gt=0, le=10, strict=True, allow_inf_nan=False)]
 
 
 class ShiftConfig(StrictModel):
-    """Undeclared rate shifts (app.estimation.shift, docs/estimation.md "Undeclared shifts").
+    """Undeclared rate shifts (app.estimation.shift, docs/estimation.md "Undeclared shifts"): opt-in.
 
-    An engine-only prototype: opt-in, not part of the HTTP API's documented schema yet.
+    With it on, each particle carries a persistent log-rate level that can jump, so the filter
+    follows a change of growth rate nobody declared; a detected change is a ``rate_shift`` event in
+    the component's state and history, which alert rules (``engine_event: "rate_shift"``) and
+    webhooks receive.
     """
 
     #: ``jump``: the level has rare jumps at every reading (a mixture transition; the measured choice);
@@ -370,17 +372,8 @@ class EstimatorConfig(StrictModel):
     outlier_sigma: Annotated[float, Field(gt=0, le=1e6, strict=True, allow_inf_nan=False)] = 8.0
     em: EMConfig = Field(default_factory=EMConfig)
     woa: WOAConfig = Field(default_factory=WOAConfig)
-    #: Undeclared rate shifts (app.estimation.shift); None: off, every result as without it.  Kept
-    #: out of the published schema while it is a prototype.
-    shift: SkipJsonSchema[Any] = None
-
-    @field_validator("shift", mode="before")
-    @classmethod
-    def _shift_config(cls, value: Any) -> ShiftConfig | None:
-        """A :class:`ShiftConfig` (typed loosely above so that it stays out of the published schema)."""
-        if value is None or isinstance(value, ShiftConfig):
-            return value
-        return ShiftConfig.model_validate(value)
+    #: Undeclared rate shifts (app.estimation.shift); None: off, every result as without it.
+    shift: ShiftConfig | None = None
 
     def stored_dump(self) -> dict:
         """``model_dump(mode="json")`` without ``shift`` when it is off, so a snapshot is what it was."""

@@ -50,9 +50,10 @@ class Condition(StrictModel):
     failure_probability: FailureProbabilityCondition | None = None
     rul_quantile: RulQuantileCondition | None = None
     crack_mean_m: CrackMeanCondition | None = None
-    engine_event: Literal["degenerate", "forced", "robust", "rebuilt"] | None = Field(
+    engine_event: Literal["degenerate", "forced", "robust", "rebuilt", "rate_shift"] | None = Field(
         default=None, description="Raised by the measurement that made the engine do this; "
-                                  "cleared by the next one that did not.")
+                                  "cleared by the next one that did not. ``rate_shift``: the reading "
+                                  "detected an undeclared change of growth rate (``estimator.shift`` on).")
 
     @model_validator(mode="after")
     def _exactly_one(self) -> Condition:

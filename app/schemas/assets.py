@@ -41,15 +41,6 @@ class ComponentCreate(StrictModel):
     model: ModelIn
     estimator: EstimatorConfig = Field(default_factory=EstimatorConfig)
 
-    @field_validator("estimator")
-    @classmethod
-    def _no_engine_prototype(cls, value: EstimatorConfig) -> EstimatorConfig:
-        """``estimator.shift`` is an engine prototype, outside the contract: refused, not silently kept."""
-        if value.shift is not None:
-            raise ValueError("estimator.shift (undeclared rate shifts) is an engine prototype and is not "
-                             "available over HTTP yet (docs/estimation.md, \"Undeclared shifts\")")
-        return value
-
 
 class AssetCreate(StrictModel):
     """Body of ``POST /v1/assets``."""
@@ -372,6 +363,17 @@ class AssetRul(BaseModel):
     system: RulBlock
 
 
+class RateShift(BaseModel):
+    """A detected undeclared change of growth rate (docs/estimation.md "Undeclared shifts")."""
+
+    kind: Literal["rate_shift"] = "rate_shift"
+    cycles: float = Field(description="The reading that detected it.")
+    change_between_cycles: list[float] = Field(description="Where the change happened: between these cycles.")
+    ratio: float = Field(description="The ratio of growth rates, new over old.")
+    ratio_interval: list[float] = Field(description="Its 90 % interval.")
+    direction: Literal["up", "down"]
+
+
 class HistoryItem(PosteriorSummary):
     """The posterior summary stored after one applied measurement."""
 
@@ -382,6 +384,8 @@ class HistoryItem(PosteriorSummary):
     as_of_cycles: float | None = None
     #: how the measurement was applied (see MeasurementPublic)
     treatment: Treatment = "normal"
+    rate_shift: RateShift | None = Field(None, description="The undeclared change of growth rate this reading "
+                                                           "detected (``estimator.shift`` on).")
 
 
 class HistoryPublic(BaseModel):

@@ -34,7 +34,7 @@ from app.estimation.stats import weighted_quantiles
 from app.observability import ALERT_EVENTS
 from app.services import alert_rules, delivery_bell
 from app.services.alert_rules import Rule, TenantConfig, event_row
-from app.services.participants import Step
+from app.services.participants import Step, detected_shift
 
 _EVENTS = table_of(AlertEvent)
 
@@ -98,9 +98,17 @@ def decide(rule: Rule, values: Values, is_open: bool) -> tuple[str | None, dict[
     cond, h = rule.condition, rule.hysteresis
     if rule.kind == "engine_event":
         what = cond["engine_event"]
-        happened = bool(values.state.get("degenerate")) if what == "degenerate" else values.treatment == what
+        shift = detected_shift(values.state)
+        if what == "rate_shift":
+            happened = shift is not None
+        elif what == "degenerate":
+            happened = bool(values.state.get("degenerate"))
+        else:
+            happened = values.treatment == what
         evidence = {"engine_event": what, "happened": happened, "treatment": values.treatment,
                     "degenerate": bool(values.state.get("degenerate"))}
+        if what == "rate_shift" and shift is not None:
+            evidence["rate_shift"] = shift
         if not is_open:
             return ("raised" if happened else None), evidence
         return (None if happened else "cleared"), evidence

@@ -54,9 +54,21 @@ class Participant(Protocol):
     def abandoned(self) -> None: ...
 
 
+def detected_shift(state: dict[str, Any]) -> dict[str, Any] | None:
+    """The ``rate_shift`` event the reading that gave ``state`` detected (``estimator.shift`` on), else None."""
+    shift = state.get("shift")
+    last = None if shift is None else shift.get("last")
+    return last if last is not None and last["cycles"] == state["cycles"] else None
+
+
 def history_summary(state: dict[str, Any], treatment: str = "normal") -> dict[str, Any]:
-    """The history row's summary of a component's state after one record applied so."""
-    return {**{key: state.get(key) for key in HISTORY_KEYS}, "treatment": treatment}
+    """The history row's summary of a component's state after one record applied so, with the
+    ``rate_shift`` event the record detected, if any (docs/estimation.md "Undeclared shifts")."""
+    out = {**{key: state.get(key) for key in HISTORY_KEYS}, "treatment": treatment}
+    shift = detected_shift(state)
+    if shift is not None:
+        out["rate_shift"] = shift
+    return out
 
 
 @dataclass
