@@ -327,14 +327,16 @@ def test_a_component_at_the_bounds_answers_every_read(client):
         assert client.get(f"/v1/assets/{aid}/{path}", params=params).status_code == 200
 
 
-def test_the_engine_prototype_of_undeclared_shifts_is_refused_over_http(client):
-    """``estimator.shift`` is not in the published schema, so a body with it is a 422 naming it."""
+def test_the_undeclared_shift_option_is_stored_resolved_and_shown(client):
+    """``estimator.shift`` (opt-in) is stored with every setting resolved, and shown in the asset read."""
+    from app.estimation.config import ShiftConfig
     from tests.factories import asset_body
 
-    body = asset_body()
-    body["components"][0]["estimator"]["shift"] = {"mode": "jump"}
+    body = asset_body(method="coupling_aware")
+    body["components"][0]["estimator"]["shift"] = {"jump_sd": 0.5}
     r = client.post("/v1/assets", json=body)
-    assert r.status_code == 422, r.text
-    assert "estimator.shift" in r.json()["detail"]
-    assert r.json()["errors"][0]["loc"][:4] == ["body", "components", 0, "estimator"]
-    assert client.get("/v1/assets").json()["total"] == 0
+    assert r.status_code == 201, r.text
+    shown = r.json()["components"][0]["estimator"]["shift"]
+    assert shown == {**ShiftConfig().model_dump(mode="json"), "jump_sd": 0.5}
+    state = client.get(f"/v1/assets/{r.json()['id']}/state").json()["components"][0]
+    assert state["shift"]["events"] == 0

@@ -72,7 +72,8 @@ def test_a_constant_path_raises_nothing(client, stepped):
     _, constant = stepped
     aid = _asset(client, {})
     client.post("/v1/alert-rules", json={"asset_id": aid, "condition": {"engine_event": "rate_shift"}})
-    assert client.post(f"/v1/assets/{aid}/measurements", json={"measurements": _readings(constant, 30)}).status_code == 200
+    r = client.post(f"/v1/assets/{aid}/measurements", json={"measurements": _readings(constant, 30)})
+    assert r.status_code == 200, r.text
     assert all(h["rate_shift"] is None for h in client.get(f"/v1/assets/{aid}/history").json()["items"])
     assert _events(client) == []
 
