@@ -1019,6 +1019,34 @@ class RateCorrectionConfig(BaseModel):
     """
 
 
+class RateShift(BaseModel):
+    """
+    A detected undeclared change of growth rate (docs/estimation.md "Undeclared shifts").
+    """
+
+    model_config = ConfigDict(
+        populate_by_name=True,
+    )
+    kind: Annotated[Literal["rate_shift"], Field(title="Kind")] = "rate_shift"
+    cycles: Annotated[float, Field(title="Cycles")]
+    """
+    The reading that detected it.
+    """
+    change_between_cycles: Annotated[list[float], Field(title="Change Between Cycles")]
+    """
+    Where the change happened: between these cycles.
+    """
+    ratio: Annotated[float, Field(title="Ratio")]
+    """
+    The ratio of growth rates, new over old.
+    """
+    ratio_interval: Annotated[list[float], Field(title="Ratio Interval")]
+    """
+    Its 90 % interval.
+    """
+    direction: Annotated[Literal["up", "down"], Field(title="Direction")]
+
+
 class Readiness(BaseModel):
     model_config = ConfigDict(
         populate_by_name=True,
@@ -1108,6 +1136,60 @@ class RulStats(BaseModel):
     median: Annotated[float | None, Field(title="Median")] = None
     sd: Annotated[float | None, Field(title="Sd")] = None
     quantiles: Annotated[dict[str, float | None], Field(title="Quantiles")]
+
+
+class ShiftConfig(BaseModel):
+    """
+    Undeclared rate shifts (app.estimation.shift, docs/estimation.md "Undeclared shifts"): opt-in.
+
+    With it on, each particle carries a persistent log-rate level that can jump, so the filter
+    follows a change of growth rate nobody declared; a detected change is a ``rate_shift`` event in
+    the component's state and history, which alert rules (``engine_event: "rate_shift"``) and
+    webhooks receive. The ``detect_*`` and ``settle_readings`` settings of the jump mode are its
+    event rule: they decide what is reported and never move a particle, so the filter's numbers do
+    not depend on them.
+    """
+
+    model_config = ConfigDict(
+        extra="forbid",
+        populate_by_name=True,
+    )
+    mode: Annotated[Literal["jump", "cusum"] | None, Field(title="Mode")] = None
+    """
+    Unset: "jump".
+    """
+    detect_log_ratio: Annotated[float | None, Field(gt=0.0, le=10.0, title="Detect Log Ratio")] = None
+    """
+    Unset: 0.7.
+    """
+    detect_probability: Annotated[float | None, Field(ge=0.5, lt=1.0, title="Detect Probability")] = None
+    """
+    Unset: 0.8.
+    """
+    detect_readings: Annotated[int | None, Field(ge=1, le=10, title="Detect Readings")] = None
+    """
+    Unset: 2.
+    """
+    settle_readings: Annotated[int | None, Field(ge=0, le=100, title="Settle Readings")] = None
+    """
+    Unset: 6.
+    """
+    threshold: Annotated[float | None, Field(gt=0.0, le=100.0, title="Threshold")] = None
+    """
+    Unset: 8.0.
+    """
+    jump_fraction: Annotated[float | None, Field(gt=0.0, le=1.0, title="Jump Fraction")] = None
+    """
+    Unset: 0.5.
+    """
+    jump_sd: Annotated[float | None, Field(gt=0.0, le=10.0, title="Jump Sd")] = None
+    """
+    Unset: 1.0.
+    """
+    jump_probability: Annotated[float | None, Field(gt=0.0, le=1.0, title="Jump Probability")] = None
+    """
+    Unset: 0.02.
+    """
 
 
 class SpectrumEntry(BaseModel):
@@ -1608,10 +1690,10 @@ class Condition(BaseModel):
     rul_quantile: RulQuantileCondition | None = None
     crack_mean_m: CrackMeanCondition | None = None
     engine_event: Annotated[
-        Literal["degenerate", "forced", "robust", "rebuilt"] | None, Field(title="Engine Event")
+        Literal["degenerate", "forced", "robust", "rebuilt", "rate_shift"] | None, Field(title="Engine Event")
     ] = None
     """
-    Raised by the measurement that made the engine do this; cleared by the next one that did not.
+    Raised by the measurement that made the engine do this; cleared by the next one that did not. ``rate_shift``: the reading detected an undeclared change of growth rate (``estimator.shift`` on).
     """
 
 
@@ -1713,6 +1795,7 @@ class EstimatorConfig(BaseModel):
     """
     em: EMConfig | None = None
     woa: WOAConfig | None = None
+    shift: ShiftConfig | None = None
 
 
 class FleetNoise(BaseModel):
@@ -1809,6 +1892,10 @@ class HistoryItem(BaseModel):
     cycles: Annotated[float, Field(title="Cycles")]
     as_of_cycles: Annotated[float | None, Field(title="As Of Cycles")] = None
     treatment: Annotated[Literal["normal", "robust", "forced"] | None, Field(title="Treatment")] = "normal"
+    rate_shift: RateShift | None = None
+    """
+    The undeclared change of growth rate this reading detected (``estimator.shift`` on).
+    """
 
 
 class HistoryPublic(BaseModel):

@@ -3,23 +3,27 @@ rules and the feed (docs/estimation.md "Undeclared shifts")."""
 
 from __future__ import annotations
 
-import numpy as np
 import pytest
 
 from app.estimation.config import ModelConfig
 from app.estimation.paris import ParisModel
 from bench.common import DELTA_SIGMA
-from bench.undeclared_shifts import STEP_AT, model_dict, simulate
+from bench.undeclared_shifts import SCENARIOS, model_dict, simulate
 from tests.helpers import assert_problem
 
 SEED = 77
+#: "−30 % at 45 %" and "constant" in the bench's scenarios: falls are detected within a few readings
+DOWN, CONSTANT = 5, 0
+RATIO = 0.7
 
 
 @pytest.fixture(scope="module")
 def stepped():
-    """A +30 % undeclared load step at STEP_AT on the bench's plate, and a constant-load path."""
+    """A −30 % undeclared load step at 45 % of life on the bench's plate, and a constant-load path."""
     plate = ParisModel(ModelConfig.model_validate(model_dict()))
-    return simulate(1, 0, 1.3, plate, SEED), simulate(0, 0, 1.0, plate, SEED)
+    assert SCENARIOS[DOWN].ratio == RATIO and not SCENARIOS[CONSTANT].changes
+    return (simulate(SCENARIOS[DOWN], DOWN, 0, plate, SEED),
+            simulate(SCENARIOS[CONSTANT], CONSTANT, 0, plate, SEED))
 
 
 def _asset(client, shift: dict | None = None) -> str:
@@ -46,14 +50,14 @@ def test_a_detected_shift_is_in_the_history_the_state_and_an_alert(client, stepp
     aid = _asset(client, {})
     rule = client.post("/v1/alert-rules", json={"asset_id": aid, "condition": {"engine_event": "rate_shift"}})
     assert rule.status_code == 201, rule.text
-    first = int(np.flatnonzero(path.cycles > STEP_AT)[0])
+    first = path.first_after
     r = client.post(f"/v1/assets/{aid}/measurements", json={"measurements": _readings(path, first + 8)})
     assert r.status_code == 200, r.text
     history = client.get(f"/v1/assets/{aid}/history").json()["items"]
     detected = [h for h in history if h["rate_shift"] is not None]
     assert detected, "the step must be detected within 8 readings for this test to mean anything"
     shift = detected[0]["rate_shift"]
-    assert shift["direction"] == "up" and shift["ratio"] > 1 and shift["cycles"] == detected[0]["cycles"]
+    assert shift["direction"] == "down" and shift["ratio"] < 1 and shift["cycles"] == detected[0]["cycles"]
     assert path.cycles[first] <= shift["cycles"]
     assert all(h["rate_shift"] is None for h in history if h["cycles"] < path.cycles[first])
     state = client.get(f"/v1/assets/{aid}/state").json()["components"][0]
@@ -84,11 +88,11 @@ def test_a_change_declared_later_with_a_load_record_is_not_reported_again(client
     path, _ = stepped
     aid = _asset(client, {})
     client.post("/v1/alert-rules", json={"asset_id": aid, "condition": {"engine_event": "rate_shift"}})
-    first = int(np.flatnonzero(path.cycles > STEP_AT)[0])
+    first = path.first_after
     client.post(f"/v1/assets/{aid}/measurements", json={"measurements": _readings(path, first + 8)})
     assert any(e["type"] == "raised" for e in _events(client))
     r = client.post(f"/v1/assets/{aid}/loads", json={"loads": [
-        {"component": "c1", "cycles": float(STEP_AT), "load": {"delta_sigma_mpa": DELTA_SIGMA * 1.3}}]})
+        {"component": "c1", "cycles": float(path.change_at), "load": {"delta_sigma_mpa": DELTA_SIGMA * RATIO}}]})
     assert r.status_code == 200 and r.json()["replayed"] == ["c1"], r.text
     assert all(h["rate_shift"] is None for h in client.get(f"/v1/assets/{aid}/history").json()["items"])
     assert all(e["superseded_at"] is not None for e in _events(client) if e["type"] == "raised")
