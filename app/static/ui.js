@@ -924,7 +924,20 @@
   /* a renewal and a reconfiguration on the cycle axis: solid green and dash-dotted purple vertical
    * rules (the critical length is a dashed red horizontal one) */
   var MARKS = { renewal: { stroke: "#2e7d32", dash: "none", width: 1.8, legend: "renewal" },
-                reconfiguration: { stroke: "#7b3fa0", dash: "7 3 2 3", width: 1.6, legend: "reconfiguration" } };
+                reconfiguration: { stroke: "#7b3fa0", dash: "7 3 2 3", width: 1.6, legend: "reconfiguration" },
+                rate_shift: { stroke: "#00838f", dash: "2 2", width: 1.6, legend: "undeclared rate shift (detected)" } };
+
+  /* the undeclared changes of growth rate the readings detected (estimator.shift; docs/estimation.md
+   * "Undeclared shifts"): a dotted teal rule at the reading that found each, its size in the label */
+  function shiftMarks(hist) {
+    return hist.filter(function (h) { return h.rate_shift; }).map(function (h) {
+      var s = h.rate_shift, lo = s.change_between_cycles[0], hi = s.change_between_cycles[1];
+      return { kind: "rate_shift", cycles: s.cycles, label: "rate × " + s.ratio.toFixed(2),
+               tip: "undeclared change of growth rate detected at " + cyc(s.cycles) + " cycles: rate × " + s.ratio.toFixed(2) +
+                    " (90 % " + s.ratio_interval[0].toFixed(2) + " – " + s.ratio_interval[1].toFixed(2) + "), changed between " +
+                    cyc(lo) + " and " + cyc(hi) + " cycles" };
+    });
+  }
 
   /* points of each life, a null between two lives, so that no line joins one life to the next */
   function byLife(hist, f) {
@@ -945,7 +958,7 @@
   function drawCrack(sec, c, hist, meas, cs, crit, axis, marks, look, cr) {
     var box = sec.querySelector('[data-slot="crack"]'), tableBox = sec.querySelector('[data-slot="crack-table"]');
     var fcBox = sec.querySelector('[data-slot="forecast-table"]');
-    marks = marks || [];
+    marks = (marks || []).concat(shiftMarks(hist));
     var mean = byLife(hist, function (h) { return h.crack_m.mean * 1000; });
     var up = byLife(hist, function (h) { return h.crack_m.q975 * 1000; });
     var lo = byLife(hist, function (h) { return h.crack_m.q025 * 1000; });
@@ -987,8 +1000,9 @@
       (fc && fc.eol.q50 != null ? "; the forecast" + (duty ? " (" + duty + ")" : "") + " reaches the critical length at " + cyc(fc.eol.q50) +
         " cycles (median), 90 % between " + cyc(fc.eol.q05) + " and " + (fc.eol.q95 == null ? "never" : cyc(fc.eol.q95)) + " cycles" : "") +
       (lives > 1 ? ", in life " + lives + " (each life drawn on its own)" : "") +
-      (marks.length ? "; marked on the cycle axis: " + marks.map(function (mk) { return mk.label + " at " + cyc(mk.cycles) + " cycles"; }).join(", ") +
-        " (listed under Renewals and reconfigurations)" : "") + ".";
+      (marks.length ? "; marked on the cycle axis: " + marks.map(function (mk) {
+          return (mk.kind === "rate_shift" ? "undeclared rate shift, " : "") + mk.label + " at " + cyc(mk.cycles) + " cycles"; }).join(", ") +
+        (marks.some(function (mk) { return mk.kind !== "rate_shift"; }) ? " (listed under Renewals and reconfigurations)" : "") : "") + ".";
     var legend = [
       { kind: "line", color: "#1f5fa8", label: "posterior mean" }, { kind: "band", label: "95 % credible band" },
       { kind: "point", label: "measurements" }];
@@ -1002,7 +1016,7 @@
       if (fc.eol.q50 != null) legend.push({ kind: "vline", color: FORECAST.eol, label: "end of life: median" },
                                           { kind: "interval", color: FORECAST.eol, label: "end of life: 90 % interval" });
     }
-    ["renewal", "reconfiguration"].forEach(function (k) {
+    ["renewal", "reconfiguration", "rate_shift"].forEach(function (k) {
       if (marks.some(function (mk) { return mk.kind === k; })) {
         legend.push({ kind: "vline", color: MARKS[k].stroke, dash: MARKS[k].dash === "none" ? "" : MARKS[k].dash, label: MARKS[k].legend });
       }

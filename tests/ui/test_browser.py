@@ -1111,3 +1111,36 @@ def test_the_asset_pages_live_region_says_what_changed_and_nothing_else(browser,
         assert console_errors(browser) == []
     finally:
         _delete_assets(browser, live_server, [aid])
+
+
+def test_the_asset_page_marks_a_detected_rate_shift_on_the_crack_chart(browser, live_server):
+    """A component with ``estimator.shift`` on, read through an undeclared −30 % load step: the reading that
+    detects it carries the event in its history row, and the crack chart marks it with its size."""
+    from app.estimation.config import ModelConfig
+    from app.estimation.paris import ParisModel
+    from bench.undeclared_shifts import SCENARIOS, model_dict, simulate
+
+    path = simulate(SCENARIOS[5], 5, 0, ParisModel(ModelConfig.model_validate(model_dict())), 77)
+    aid = live_server.post("/v1/assets", {"name": "shifted plate", "seed": 3, "components": [
+        {"id": "c1", "model": model_dict(),
+         "estimator": {"method": "coupling_aware", "n_particles": 1000, "outliers": "accept", "shift": {}}}]})["id"]
+    try:
+        upto = path.first_after + 8
+        live_server.post(f"/v1/assets/{aid}/measurements", {"measurements": [
+            {"component": "c1", "cycles": float(c), "value": float(v)}
+            for c, v in zip(path.cycles[:upto], path.measured[:upto], strict=True)]})
+        history = live_server.request("GET", f"/v1/assets/{aid}/history")[1]["items"]
+        shift = next(h["rate_shift"] for h in history if h["rate_shift"])
+        load(browser, f"{live_server.url}/ui/assets/{aid}")
+        chart = _chart(browser, "crack", "c1")
+        wait_for(browser, f"{chart} && {chart}.querySelector('[data-series=\"rate_shift\"]')", message="the shift mark")
+        x = browser.execute_script(f"return +{chart}.querySelector('line[data-series=\"rate_shift\"]').dataset.x")
+        assert x == shift["cycles"]
+        label = browser.execute_script(
+            f"return {chart}.querySelector('text[data-label-of=\"rate_shift\"]').textContent")
+        assert label == f"rate × {shift['ratio']:.2f}"
+        alt = browser.execute_script(f"return {chart}.getAttribute('aria-label')")
+        assert "undeclared rate shift" in alt, alt
+        assert console_errors(browser) == []
+    finally:
+        live_server.request("DELETE", f"/v1/assets/{aid}")
