@@ -122,9 +122,12 @@ def test_no_event_on_a_virkler_panel():
 
 @pytest.mark.parametrize("mode", ["jump", "cusum"])
 def test_a_restored_session_continues_bit_for_bit_through_a_detection(plate, mode):
-    path = _path(plate, UP, 0)
+    # a fall with a rule eager enough to report it on every CPU's kernels: the rule moves no particle
+    # (test_the_event_rule_moves_no_particle), and a restore through a detection is what is tested
+    path = _path(plate, DOWN, 0)
     first = path.first_after
-    settings = {"shift": {"mode": mode} | ({"detect_log_ratio": 0.4} if mode == "cusum" else {})}
+    rule = {"detect_log_ratio": 0.4} if mode == "cusum" else {"detect_log_ratio": 0.4, "detect_readings": 1}
+    settings = {"shift": {"mode": mode} | rule}
     whole = _run(new_estimator("coupling_aware", 4, N, settings), path)
     assert whole.shift_events, "the path must hold a detection for this test to mean anything"
     detected = int(np.flatnonzero(path.cycles == whole.shift_events[0]["cycles"])[0])
