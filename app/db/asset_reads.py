@@ -11,6 +11,7 @@ that component after it, replayed. These are the statements that read them, buil
 
 from __future__ import annotations
 
+import bisect
 from collections.abc import Sequence
 from dataclasses import dataclass
 from datetime import datetime
@@ -114,17 +115,17 @@ def merged(readings: Sequence[Any], records: Sequence[Any]) -> list[Any]:
     at or before its ``after_cycles`` (first when None), records after the same reading by id."""
     if not records:
         return list(readings)
-    by_component: dict[str, list[Any]] = {}
-    for m in readings:
-        by_component.setdefault(m.component_id, []).append(m)
+    cycles: dict[str, list[float]] = {}
+    seqs: dict[str, list[int]] = {}
+    for m in readings:  # a component's live readings rise in cycles as in seq
+        cycles.setdefault(m.component_id, []).append(float(m.cycles))
+        seqs.setdefault(m.component_id, []).append(int(m.seq))
     keyed: list[tuple[tuple[int, int, int], Any]] = [((int(m.seq), 0, 0), m) for m in readings]
     for r in records:
         anchor = 0
         if r.after_cycles is not None:
-            for m in by_component.get(r.component_id, ()):  # a component's readings rise in cycles
-                if m.cycles > r.after_cycles:
-                    break
-                anchor = int(m.seq)
+            k = bisect.bisect_right(cycles.get(r.component_id, []), float(r.after_cycles))
+            anchor = seqs[r.component_id][k - 1] if k else 0
         keyed.append(((anchor, 1, int(r.id)), LifeEntry(r.component_id, anchor, float(r.cycles), r.created_at, r)))
     keyed.sort(key=lambda pair: pair[0])
     return [entry for _, entry in keyed]

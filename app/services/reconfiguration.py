@@ -21,7 +21,7 @@ from __future__ import annotations
 
 from collections.abc import Callable, Generator, Mapping, Sequence
 from contextlib import ExitStack
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import Any
 
 from sqlalchemy import select, text
@@ -281,7 +281,6 @@ class Rebinding:
     unit_id: str | None
     system_id: str | None = None
     reads_trackers = True
-    _result: dict[str, Any] = field(default_factory=dict)
 
     def from_cache(self, trackers: dict[str, Estimator]) -> bool:
         return False
@@ -343,13 +342,12 @@ class Rebinding:
             writes.append(Rows.of(statements(start.engine.dialect).update_asset_system,
                                   [{"b_asset": start.asset_id, "b_system": self._system_id}]))
         rebuilt = {p.component: start.trackers[p.component] for p in self._plans if p.reconfigures}
-        self._result = {"reidentified": [p.public() for p in self._plans],
-                        "state": {"id": self.component_id, **start.trackers[self.component_id].state()}}
+        result = {"reidentified": [p.public() for p in self._plans],
+                  "state": {"id": self.component_id, **start.trackers[self.component_id].state()}}
         if not writes:
-            return Applied(self._result)
-        if not rebuilt:  # a binding changed without a new setting: the rows alone, no snapshot to store
-            return Applied(self._result, log=writes, retracted=start.retracted, head=self._head)
-        return Applied(self._result, log=writes, rebuilt=rebuilt, retracted=start.retracted, head=self._head)
+            return Applied(result)
+        # a binding changed without a new setting stores its rows alone, no snapshot
+        return Applied(result, log=writes, rebuilt=rebuilt, retracted=start.retracted, head=self._head)
 
     def committed(self, result: dict[str, Any]) -> None:
         pass
