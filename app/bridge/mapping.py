@@ -23,7 +23,7 @@ from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_valida
 
 from app.bridge.lines import KeyLines, dotted
 from app.bridge.lines import Path as KeyPath
-from app.bridge.topics import TopicPattern, validate_publish_topic
+from app.bridge.topics import TopicPattern, TopicTemplate, check_topic_value, validate_publish_topic
 
 if TYPE_CHECKING:
     from app.client import ResonanceClient
@@ -95,6 +95,43 @@ class HttpSettings(_Table):
     listen: str = "127.0.0.1:9108"
 
 
+#: the placeholders of the RUL topic, and of the alert events' topic
+RUL_PLACEHOLDERS = ("tenant", "asset", "component")
+EVENT_PLACEHOLDERS = ("tenant", "asset", "component", "type")
+
+
+class RulPublishSettings(_Table):
+    """``[publish.rul]``: each component's RUL summary after each reading the service stored."""
+
+    topic: str = "resonance/{tenant}/{asset}/{component}/rul"
+    qos: int = Field(1, ge=0, le=2)
+    #: retained: a subscriber that comes later gets the latest summary at once
+    retain: bool = True
+
+
+class EventPublishSettings(_Table):
+    """``[publish.events]``: every alert event of the mapped assets, from the service's event feed."""
+
+    topic: str = "resonance/{tenant}/{asset}/{component}/alerts"
+    qos: int = Field(1, ge=0, le=2)
+    retain: bool = False
+    #: how often the event feed is read while it has nothing new
+    poll_s: float = Field(2.0, ge=0.1, le=3600)
+    #: the first start reads the feed from its end ("now": only events after it) or from its start
+    start: Literal["now", "beginning"] = "now"
+
+
+class PublishSettings(_Table):
+    """``[publish]``: results out, to the broker. Without the table nothing is published."""
+
+    #: the {tenant} of the topics: the tenant the service's key belongs to (the service does not say)
+    tenant: str | None = Field(None, min_length=1, max_length=100)
+    #: how long a message may wait for the broker's acknowledgement before it is sent again
+    timeout_s: float = Field(10.0, gt=0, le=600)
+    rul: RulPublishSettings | None = None
+    events: EventPublishSettings | None = None
+
+
 class SourceSettings(_Table):
     name: str | None = Field(None, min_length=1, max_length=100)
     topic: str
@@ -117,6 +154,7 @@ class MappingFile(_Table):
     queue: QueueSettings = QueueSettings()
     dead_letter: DeadLetterSettings = DeadLetterSettings()
     http: HttpSettings = HttpSettings()
+    publish: PublishSettings | None = None
     sources: list[SourceSettings] = Field(min_length=1)
 
 
@@ -175,6 +213,31 @@ class Broker:
 
 
 @dataclass(frozen=True)
+class Publish:
+    """What the bridge publishes: the RUL summaries, the alert events, or both (``None``: not those)."""
+
+    tenant: str
+    timeout_s: float
+    rul: RulPublishSettings | None
+    rul_topic: TopicTemplate | None
+    events: EventPublishSettings | None
+    events_topic: TopicTemplate | None
+    #: the assets whose results are published: those the sources name
+    assets: frozenset[str]
+
+    def rul_topic_for(self, asset: str, component: str) -> str:
+        if self.rul_topic is None:
+            raise ValueError("the mapping publishes no RUL summaries")
+        return self.rul_topic.render({"tenant": self.tenant, "asset": asset, "component": component})
+
+    def event_topic_for(self, asset: str, component: str, kind: str) -> str:
+        if self.events_topic is None:
+            raise ValueError("the mapping publishes no alert events")
+        return self.events_topic.render({"tenant": self.tenant, "asset": asset, "component": component,
+                                         "type": kind})
+
+
+@dataclass(frozen=True)
 class Mapping:
     path: Path
     broker: Broker
@@ -186,6 +249,7 @@ class Mapping:
     listen: tuple[str, int] | None
     sources: tuple[Source, ...]
     lines: KeyLines = field(repr=False)
+    publish: Publish | None = None
 
     @property
     def filters(self) -> tuple[str, ...]:
@@ -276,10 +340,11 @@ def load_mapping(path: Path, environ: dict[str, str] | None = None) -> Mapping:
             problem(("sources", source.index, "topic"),
                     f"{source.pattern.text!r} matches the dead-letter topic {parsed.dead_letter.topic!r}: "
                     "the bridge would read its own dead letters")
+    publish = _publish(parsed.publish, sources, parsed.dead_letter.topic, problem)
     if problems:
         raise MappingError(_in_order(problems))
     return Mapping(path, broker, parsed.service, service_url, service_key, parsed.queue, parsed.dead_letter,
-                   listen, tuple(sources), lines)
+                   listen, tuple(sources), lines, publish)
 
 
 def _check_parts(data: Any, env: dict[str, str], problem: Any) -> None:
@@ -300,6 +365,7 @@ def _check_parts(data: Any, env: dict[str, str], problem: Any) -> None:
     except ValidationError:
         pass
     raw = data.get("sources")
+    sources: list[Source] = []
     if isinstance(raw, list):
         readable = []
         for i, item in enumerate(raw):
@@ -307,7 +373,13 @@ def _check_parts(data: Any, env: dict[str, str], problem: Any) -> None:
                 readable.append((i, SourceSettings.model_validate(item)))
             except ValidationError:
                 pass
-        _sources(readable, problem)
+        sources = _sources(readable, problem)
+    if isinstance(data.get("publish"), dict):
+        try:
+            publish = PublishSettings.model_validate(data["publish"])
+        except ValidationError:
+            return
+        _publish(publish, sources, str((data.get("dead_letter") or {}).get("topic", "")), problem)
 
 
 def _in_order(problems: list[Problem]) -> list[Problem]:
@@ -514,6 +586,73 @@ def _sources(settings: Sequence[tuple[int, SourceSettings]], problem: Any) -> li
         sources.append(Source(i, name, pattern, s.asset, None if capture else s.component, capture, components,
                               s.kind, value, s.unit, sigma, ratio, cycles, stamp, s.timestamp_unit))
     return sources
+
+
+def _publish(settings: PublishSettings | None, sources: Sequence[Source], dead_letter: str,
+             problem: Any) -> Publish | None:
+    """The ``[publish]`` table's templates, checked: known placeholders only, a tenant when a topic
+    names it, no two components' RUL on one topic, and no topic the bridge itself reads."""
+    if settings is None:
+        return None
+    if settings.rul is None and settings.events is None:
+        problem(("publish",), "[publish] names what to publish: a [publish.rul] table, a [publish.events] "
+                              "table, or both (leave [publish] out to publish nothing)")
+        return None
+    templates: dict[str, TopicTemplate | None] = {"rul": None, "events": None}
+    for part, table, allowed in (("rul", settings.rul, RUL_PLACEHOLDERS), ("events", settings.events,
+                                                                            EVENT_PLACEHOLDERS)):
+        if table is None:
+            continue
+        try:
+            templates[part] = TopicTemplate.parse(table.topic, allowed)
+        except ValueError as exc:
+            problem(("publish", part, "topic"), str(exc))
+    named = [part for part, t in templates.items() if t is not None and "tenant" in t.names]
+    tenant = settings.tenant or ""
+    if settings.tenant is None and named:
+        problem(("publish", "tenant"), f"is missing: publish.{named[0]}.topic names {{tenant}}; give the tenant "
+                                       "the service's key belongs to (\"default\" for a service without keys)")
+    elif settings.tenant is not None:
+        try:
+            check_topic_value("tenant", settings.tenant)
+        except ValueError as exc:
+            problem(("publish", "tenant"), str(exc))
+    pairs = list(dict.fromkeys((s.asset, c) for s in sources for c in s.components))
+    rul, events = templates["rul"], templates["events"]
+    seen: dict[str, tuple[str, str]] = {}
+    clash = False
+    looped: set[str] = set()  # the parts whose topic was found to loop back, reported once
+    for asset, component in pairs:
+        values = {"tenant": tenant or "t", "asset": asset, "component": component}
+        topics: list[tuple[str, str]] = []
+        if rul is not None:
+            topic = rul.render(values)
+            other = seen.setdefault(topic, (asset, component))
+            if other != (asset, component) and not clash:
+                clash = True
+                problem(("publish", "rul", "topic"),
+                        f"{rul.text!r} gives the one topic {topic!r} to component {other[1]!r} of asset {other[0]} "
+                        f"and to {component!r} of {asset}: the retained summary of one would replace the other's; "
+                        "name {asset} and {component} in it")
+            topics.append(("rul", topic))
+        if events is not None:
+            topics += [("events", events.render({**values, "type": kind})) for kind in ("raised", "cleared")]
+        for part, topic in topics:
+            if part in looped:
+                continue
+            if topic == dead_letter:
+                looped.add(part)
+                problem(("publish", part, "topic"), f"{topic!r} is the dead-letter topic")
+            reader = next((src for src in sources if src.pattern.match(topic) is not None), None)
+            if reader is not None and part not in looped:
+                looped.add(part)
+                problem(("publish", part, "topic"),
+                        f"the topic {topic!r} is matched by sources[{reader.index}].topic {reader.pattern.text!r}: "
+                        "the bridge would read its own results as readings")
+    if rul is not None and events is not None and rul.text == events.text:
+        problem(("publish", "events", "topic"), "the alert events need a topic of their own, not the RUL summaries'")
+    return Publish(tenant, settings.timeout_s, settings.rul, templates["rul"], settings.events, templates["events"],
+                   frozenset(s.asset for s in sources))
 
 
 # --- the service's side -----------------------------------------------------------------------------------

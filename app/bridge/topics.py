@@ -3,6 +3,7 @@
 
 from __future__ import annotations
 
+import difflib
 import re
 from dataclasses import dataclass
 
@@ -79,3 +80,49 @@ def validate_publish_topic(text: str) -> None:
     """A topic the bridge publishes to: no wildcards, not empty."""
     if not text or "+" in text or "#" in text or "\x00" in text:
         raise ValueError(f"{text!r} is not a topic to publish to: no '+' or '#', not empty")
+
+
+_PLACEHOLDER = re.compile(r"\{([^{}]*)\}")
+
+
+@dataclass(frozen=True)
+class TopicTemplate:
+    """A topic the bridge publishes results to, with placeholders such as ``{asset}`` that each
+    message fills in (``resonance/{tenant}/{asset}/{component}/rul``)."""
+
+    text: str
+    #: the placeholders it uses, in order of appearance
+    names: tuple[str, ...]
+
+    @classmethod
+    def parse(cls, text: str, allowed: tuple[str, ...]) -> TopicTemplate:
+        """The template, or a ``ValueError`` saying what is wrong with it: an unknown or empty
+        placeholder, a brace outside one, a wildcard, an empty topic."""
+        if not text:
+            raise ValueError("a topic to publish to cannot be empty")
+        if "+" in text or "#" in text or "\x00" in text:
+            raise ValueError(f"{text!r} is not a topic to publish to: no '+', '#' or NUL")
+        known = ", ".join("{" + a + "}" for a in allowed)
+        names: list[str] = []
+        for found in _PLACEHOLDER.finditer(text):
+            name = found.group(1)
+            if name not in allowed:
+                close = difflib.get_close_matches(name, allowed, n=1)
+                hint = f" (did you mean {{{close[0]}}}?)" if close else ""
+                what = "an empty placeholder {}" if not name else f"the unknown placeholder {{{name}}}"
+                raise ValueError(f"{what} in {text!r}{hint}; this topic may use {known}")
+            names.append(name)
+        if "{" in _PLACEHOLDER.sub("", text) or "}" in _PLACEHOLDER.sub("", text):
+            raise ValueError(f"{text!r} has a brace outside a placeholder; write whole placeholders, {known}")
+        return cls(text, tuple(names))
+
+    def render(self, values: dict[str, str]) -> str:
+        """The topic for ``values`` (every placeholder of the template must have one)."""
+        return _PLACEHOLDER.sub(lambda found: values[found.group(1)], self.text)
+
+
+def check_topic_value(name: str, value: str) -> None:
+    """A value a template puts into a topic: not empty, no level separator, wildcard or NUL
+    (``ValueError`` otherwise), so a rendered topic has the levels its template shows."""
+    if not value or any(ch in value for ch in "/+#\x00"):
+        raise ValueError(f"the {name} {value!r} cannot go into a topic: not empty, no '/', '+', '#' or NUL")

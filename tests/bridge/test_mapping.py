@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 import textwrap
 from pathlib import Path
 
@@ -249,3 +250,106 @@ def test_topic_patterns_follow_mqtts_matching_rules():
     assert p.match("plant/u3") is None
     assert TopicPattern.parse("+/x").match("$SYS/x") is None
     assert TopicPattern.parse("a/b").match("a/b/c") is None
+
+
+# --- [publish]: results out --------------------------------------------------------------------------
+
+PUBLISH = """
+[publish]
+tenant = "plant-a"
+
+[publish.rul]
+topic = "resonance/{tenant}/{asset}/{component}/rul"
+
+[publish.events]
+topic = "resonance/{tenant}/{asset}/{component}/alerts/{type}"
+qos = 0
+"""
+
+
+def test_nothing_is_published_unless_the_mapping_has_a_publish_table(tmp_path: Path):
+    assert _load(tmp_path, GOOD).publish is None
+
+
+def test_a_publish_table_reads_into_its_topics_with_the_defaults(tmp_path: Path):
+    p = _load(tmp_path, GOOD + PUBLISH).publish
+    assert p is not None and p.tenant == "plant-a" and p.assets == frozenset({"1b2c"})
+    assert p.rul is not None and (p.rul.qos, p.rul.retain) == (1, True)
+    assert p.events is not None and (p.events.qos, p.events.retain, p.events.start) == (0, False, "now")
+    assert p.rul_topic_for("1b2c", "rotor") == "resonance/plant-a/1b2c/rotor/rul"
+    assert p.event_topic_for("1b2c", "rotor", "cleared") == "resonance/plant-a/1b2c/rotor/alerts/cleared"
+    only = _load(tmp_path, GOOD + '\n[publish]\ntenant = "t"\n[publish.rul]\n').publish
+    assert only is not None and only.events is None and only.tenant == "t"
+    assert only.rul_topic_for("1b2c", "casing") == "resonance/t/1b2c/casing/rul"
+    with pytest.raises(ValueError, match="no alert events"):
+        only.event_topic_for("1b2c", "casing", "raised")
+
+
+@pytest.mark.parametrize("topic, expect", [
+    ("resonance/{tenant}/{asset}/{comp}/rul",
+     "publish.rul.topic: the unknown placeholder {comp} in 'resonance/{tenant}/{asset}/{comp}/rul' "
+     "(did you mean {component}?); this topic may use {tenant}, {asset}, {component}"),
+    ("resonance/{asset}/{component}/{type}", "publish.rul.topic: the unknown placeholder {type}"),
+    ("resonance/{}/{asset}/{component}", "publish.rul.topic: an empty placeholder {}"),
+    ("resonance/{asset/{component}", "publish.rul.topic: 'resonance/{asset/{component}' has a brace outside"),
+    ("resonance/+/{asset}/{component}", "publish.rul.topic: 'resonance/+/{asset}/{component}' is not a topic to "
+                                        "publish to: no '+', '#' or NUL"),
+    ("", "publish.rul.topic: a topic to publish to cannot be empty"),
+])
+def test_a_bad_topic_template_is_refused_naming_the_field_and_its_line(tmp_path: Path, topic: str, expect: str):
+    text = GOOD + PUBLISH.replace('"resonance/{tenant}/{asset}/{component}/rul"', json.dumps(topic))
+    (problem,) = _problems(tmp_path, text)
+    line = _line(text, "topic", after="[publish.rul]")
+    assert problem.startswith(f"{tmp_path / 'mapping.toml'}:{line}: {expect}"), problem
+
+
+def test_a_template_naming_the_tenant_needs_one_and_a_tenant_cannot_split_a_topic(tmp_path: Path):
+    (problem,) = _problems(tmp_path, GOOD + PUBLISH.replace('tenant = "plant-a"\n', ""))
+    assert problem.endswith("publish.tenant: is missing: publish.rul.topic names {tenant}; give the tenant the "
+                            "service's key belongs to (\"default\" for a service without keys)")
+    text = GOOD + PUBLISH.replace('"plant-a"', '"plant/a"')
+    (problem,) = _problems(tmp_path, text)
+    assert problem.startswith(f"{tmp_path / 'mapping.toml'}:{_line(text, 'tenant')}: publish.tenant: the tenant "
+                              "'plant/a' cannot go into a topic")
+    # without {tenant} in any topic, none is needed
+    bare = GOOD + '\n[publish.rul]\ntopic = "r/{asset}/{component}"\n'
+    assert _load(tmp_path, bare).publish is not None
+
+
+def test_topics_that_would_mix_components_or_loop_back_are_refused(tmp_path: Path):
+    file = tmp_path / "mapping.toml"
+    text = GOOD + PUBLISH.replace("{asset}/{component}/rul", "{asset}/rul")
+    (problem,) = _problems(tmp_path, text)
+    assert problem.startswith(f"{file}:{_line(text, 'topic', after='[publish.rul]')}: publish.rul.topic: "
+                              "'resonance/{tenant}/{asset}/rul' gives the one topic 'resonance/plant-a/1b2c/rul' "
+                              "to component 'rotor' of asset 1b2c and to 'casing' of 1b2c")
+    events = '"resonance/{tenant}/{asset}/{component}/alerts/{type}"'
+    text = GOOD + PUBLISH.replace(events, '"plant/unit3/{component}/crack"')
+    (problem,) = _problems(tmp_path, text)
+    assert problem.startswith(f"{file}:{_line(text, 'topic', after='[publish.events]')}: publish.events.topic: the "
+                              "topic 'plant/unit3/rotor/crack' is matched by sources[0].topic "
+                              "'plant/unit3/{part}/crack': the bridge would read its own results as readings")
+    text = GOOD + '\n[dead_letter]\ntopic = "dl/plant-a"\n' + PUBLISH.replace(events, '"dl/{tenant}"')
+    (problem,) = _problems(tmp_path, text)
+    assert "publish.events.topic: 'dl/plant-a' is the dead-letter topic" in problem
+    text = GOOD + PUBLISH.replace("/alerts/{type}", "/rul")
+    (problem,) = _problems(tmp_path, text)
+    assert "publish.events.topic: the alert events need a topic of their own" in problem
+
+
+def test_an_empty_publish_table_and_unknown_keys_in_it_are_refused(tmp_path: Path):
+    (problem,) = _problems(tmp_path, GOOD + '\n[publish]\ntenant = "t"\n')
+    assert "publish: [publish] names what to publish: a [publish.rul] table, a [publish.events] table" in problem
+    text = GOOD + PUBLISH.replace("qos = 0", "qos = 0\nretian = true")
+    problems = _problems(tmp_path, text)
+    assert any(p.startswith(f"{tmp_path / 'mapping.toml'}:{_line(text, 'retian')}: publish.events.retian: unknown key "
+                            "(did you mean 'retain'?)") for p in problems), problems
+    text = GOOD + PUBLISH.replace("qos = 0", "qos = 3")
+    (problem,) = _problems(tmp_path, text)
+    assert f":{_line(text, 'qos')}: publish.events.qos: Input should be less than or equal to 2" in problem
+    # a problem of the schema elsewhere does not hide one of the templates
+    text = GOOD.replace("limit = 50", "limit = 0") + PUBLISH.replace("{component}/rul", "{kompo}/rul")
+    problems = _problems(tmp_path, text)
+    assert len(problems) == 2, problems
+    assert "queue.limit: Input should be greater than or equal to 1" in problems[0]
+    assert "publish.rul.topic: the unknown placeholder {kompo}" in problems[1]
