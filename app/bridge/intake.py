@@ -30,7 +30,7 @@ INTAKE_BATCH = 256
 class DeadLetters:
     """Publishes what the bridge could not deliver to the mapping's dead-letter topic, as JSON."""
 
-    def __init__(self, topic: str, publish: Callable[[str, bytes], None], metrics: BridgeMetrics) -> None:
+    def __init__(self, topic: str, publish: Callable[[str, bytes], object], metrics: BridgeMetrics) -> None:
         self.topic, self._publish, self.metrics = topic, publish, metrics
 
     def send(self, reason: str, *, source: str, topic: str, detail: str, payload: bytes | None = None,

@@ -249,6 +249,7 @@ class MqttLink:
             self._client.ack(message.mid, message.qos)
         return True
 
-    def publish(self, topic: str, payload: bytes) -> None:
-        """Publish at QoS 1 (paho keeps it while the connection is down and sends it on the next)."""
-        self._client.publish(topic, payload, qos=1)
+    def publish(self, topic: str, payload: bytes, qos: int = 1, retain: bool = False) -> paho.MQTTMessageInfo:
+        """Publish (at QoS 1 by default: paho keeps the message while the connection is down and
+        sends it on the next); the answer says when the broker has it (``wait_for_publish``)."""
+        return self._client.publish(topic, payload, qos=qos, retain=retain)

@@ -57,6 +57,17 @@ class BridgeMetrics:
         self.service_up = Gauge("resonance_bridge_service_up",
                                 "1 while the service answers the bridge's posts, 0 while it is unavailable.",
                                 registry=r)
+        self.published = Counter("resonance_bridge_published_total",
+                                 "Results published and acknowledged by the broker (kind: rul, event).",
+                                 ["kind"], registry=r)
+        self.publish_retries = Counter("resonance_bridge_publish_retries_total",
+                                       "Results the broker did not take in time (or could not be sent to), "
+                                       "published again later (kind: rul, event).", ["kind"], registry=r)
+        self.rul_due = Gauge("resonance_bridge_rul_due",
+                             "Components whose RUL summary waits to be published.", registry=r)
+        self.events_position = Gauge("resonance_bridge_events_position",
+                                     "The alert event feed's position the bridge has published up to.",
+                                     registry=r)
         self.delivery = Histogram("resonance_bridge_delivery_seconds",
                                   "From a message's receipt to its reading stored by the service.", registry=r,
                                   buckets=(0.005, 0.01, 0.025, 0.05, 0.1, 0.25, 0.5, 1, 2.5, 5, 10, 30, 60, 300))

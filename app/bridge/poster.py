@@ -8,7 +8,7 @@ from __future__ import annotations
 import logging
 import threading
 import time
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from typing import Any
 
@@ -49,9 +49,12 @@ class Poster:
     """The thread that drains the queue into the service."""
 
     def __init__(self, queue: ReadingQueue, client: ResonanceClient, batch: int, retry_max_s: float,
-                 dead_letters: DeadLetters, metrics: BridgeMetrics) -> None:
+                 dead_letters: DeadLetters, metrics: BridgeMetrics,
+                 rul_due: Callable[[], None] | None = None) -> None:
+        """``rul_due``: with RUL summaries published, called once a stored batch has marked its
+        components due (in the queue file, with the readings' removal)."""
         self.queue, self.client, self.batch, self.retry_max_s = queue, client, batch, retry_max_s
-        self.dead_letters, self.metrics = dead_letters, metrics
+        self.dead_letters, self.metrics, self.rul_due = dead_letters, metrics, rul_due
         self._stopping = threading.Event()
         self._limit = batch
         self._delay = FIRST_RETRY_S
@@ -109,7 +112,12 @@ class Poster:
             self._refused(conn, group, Refusal(refused_index(exc, first.kind), exc))
             return
         self._available()
-        self.queue.remove(conn, group)
+        # a duplicate marks its component too: its first post may have been stored by a bridge killed
+        # before it could say so, and the summary that should follow it is then still owed
+        due = [(first.asset, str(q.reading.body["component"])) for q in group] if self.rul_due else []
+        self.queue.remove(conn, group, due)
+        if self.rul_due is not None:
+            self.rul_due()
         now = time.time()
         self.metrics.applied.labels(first.source).inc(answer.applied)
         self.metrics.duplicates.labels(first.source).inc(answer.duplicates)

@@ -35,7 +35,29 @@ CREATE TABLE IF NOT EXISTS readings (
 CREATE TABLE IF NOT EXISTS subscriptions (
     filter TEXT PRIMARY KEY
 );
+CREATE TABLE IF NOT EXISTS rul_due (
+    asset TEXT NOT NULL,
+    component TEXT NOT NULL,
+    version INTEGER NOT NULL,
+    due_since REAL NOT NULL,
+    PRIMARY KEY (asset, component)
+);
+CREATE TABLE IF NOT EXISTS publish_state (
+    key TEXT PRIMARY KEY,
+    value TEXT NOT NULL
+);
 """
+
+
+@dataclass(frozen=True)
+class Due:
+    """A component whose RUL summary is to be published: ``version`` grows with every reading of it
+    stored since, so a summary published meanwhile does not clear a newer one's turn."""
+
+    asset: str
+    component: str
+    version: int
+    due_since: float
 
 
 @dataclass(frozen=True)
@@ -133,20 +155,26 @@ class ReadingQueue:
         return [Queued(int(seq), Reading(rid, kind, asset, source, topic, json.loads(body)), float(at))
                 for seq, rid, kind, asset, source, topic, body, at in rows]
 
-    def remove(self, conn: sqlite3.Connection, items: Iterable[Queued]) -> None:
-        """Take readings out once the service has stored (or refused) them."""
+    def remove(self, conn: sqlite3.Connection, items: Iterable[Queued],
+               due: Iterable[tuple[str, str]] = ()) -> None:
+        """Take readings out once the service has stored (or refused) them; in the same transaction,
+        mark the ``(asset, component)`` pairs in ``due`` as having a RUL summary to publish, so a
+        crash in between neither loses a reading nor the summary it calls for."""
         seqs = [(q.seq,) for q in items]
-        if not seqs:
+        marks = [(asset, component, time.time()) for asset, component in dict.fromkeys(due)]
+        if not seqs and not marks:
             return
         before = conn.total_changes
         conn.execute("BEGIN IMMEDIATE")
         try:
             conn.executemany("DELETE FROM readings WHERE seq = ?", seqs)
+            removed = conn.total_changes - before
+            conn.executemany("INSERT INTO rul_due (asset, component, version, due_since) VALUES (?, ?, 1, ?) "
+                             "ON CONFLICT (asset, component) DO UPDATE SET version = version + 1", marks)
             conn.execute("COMMIT")
         except BaseException:
             conn.execute("ROLLBACK")
             raise
-        removed = conn.total_changes - before
         row = conn.execute("SELECT received_at FROM readings ORDER BY seq LIMIT 1").fetchone()
         with self._changed:
             self._count -= removed
@@ -166,3 +194,34 @@ class ReadingQueue:
         except BaseException:
             conn.execute("ROLLBACK")
             raise
+
+    # --- results to publish ------------------------------------------------------------------------------
+    def due(self, conn: sqlite3.Connection, n: int) -> list[Due]:
+        """The ``n`` components whose RUL summary has waited longest to be published."""
+        rows = conn.execute("SELECT asset, component, version, due_since FROM rul_due ORDER BY due_since, asset, "
+                            "component LIMIT ?", (n,)).fetchall()
+        return [Due(str(a), str(c), int(v), float(t)) for a, c, v, t in rows]
+
+    def due_count(self, conn: sqlite3.Connection) -> int:
+        return int(conn.execute("SELECT COUNT(*) FROM rul_due").fetchone()[0])
+
+    def done(self, conn: sqlite3.Connection, due: Due) -> bool:
+        """The summary of ``due`` is published: clear its turn, unless a reading stored since gave it
+        another (then ``False``, and it is published again)."""
+        cursor = conn.execute("DELETE FROM rul_due WHERE asset = ? AND component = ? AND version = ?",
+                              (due.asset, due.component, due.version))
+        return cursor.rowcount == 1
+
+    def drop_due(self, conn: sqlite3.Connection, asset: str) -> int:
+        """Forget every summary due for ``asset`` (the service holds it no more)."""
+        return conn.execute("DELETE FROM rul_due WHERE asset = ?", (asset,)).rowcount
+
+    def state(self, conn: sqlite3.Connection, key: str) -> str | None:
+        """A value the publisher keeps across restarts (the event feed's cursor), or ``None``."""
+        row = conn.execute("SELECT value FROM publish_state WHERE key = ?", (key,)).fetchone()
+        return None if row is None else str(row[0])
+
+    def set_state(self, conn: sqlite3.Connection, key: str, value: str) -> None:
+        """Store ``value`` under ``key``, committed and synced on return."""
+        conn.execute("INSERT INTO publish_state (key, value) VALUES (?, ?) "
+                     "ON CONFLICT (key) DO UPDATE SET value = excluded.value", (key, value))

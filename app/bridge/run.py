@@ -27,6 +27,7 @@ from app.bridge.mqtt import MqttLink, SubscriptionStore, jittered
 from app.bridge.ops import BridgeMetrics, OpsServer, configure_logging
 from app.bridge.poster import Poster
 from app.bridge.queue import ReadingQueue
+from app.bridge.results import ResultsPublisher
 from app.client import NO_RETRIES, ResonanceClient, ResonanceConnectionError, ResonanceError, UnexpectedAnswer
 
 log = logging.getLogger("app.bridge")
@@ -105,8 +106,18 @@ class Bridge:
         self.link = MqttLink(mapping.broker, mapping.filters, self._offer, self.metrics, SubscriptionStore(read, write))
         self.dead_letters = DeadLetters(mapping.dead_letter.topic, self.link.publish, self.metrics)
         self.intake = Intake(mapping, self.queue, self.link.ack, self.dead_letters, self.metrics)
+        self.results: ResultsPublisher | None = None
+        self.results_client: ResonanceClient | None = None
+        if mapping.publish is not None:
+            # a client of its own: the poster's is busy with the readings, and must stay so
+            self.results_client = ResonanceClient(mapping.service_url, mapping.service_key, retry=NO_RETRIES,
+                                                  timeout=mapping.service.timeout_s)
+            self.results = ResultsPublisher(mapping.publish, self.queue, self.results_client, self.link,
+                                            self.metrics, mapping.service.retry_max_s, mapping.service_url)
+        rul_due = self.results.notify if self.results is not None and mapping.publish is not None \
+            and mapping.publish.rul is not None else None
         self.poster = Poster(self.queue, self.client, mapping.service.batch, mapping.service.retry_max_s,
-                             self.dead_letters, self.metrics)
+                             self.dead_letters, self.metrics, rul_due)
         self.ops: OpsServer | None = None
         if mapping.listen is not None:
             self.ops = OpsServer(*mapping.listen, self.metrics, self.status)
@@ -117,14 +128,17 @@ class Bridge:
     def status(self) -> tuple[bool, bool, dict[str, Any]]:
         """(alive, ready, the body of /healthz and /readyz)."""
         alive = self.intake.alive and self.poster.alive and self.link.alive
+        alive = alive and (self.results is None or self.results.alive)
         connected, subscribed = self.link.connected, self.link.subscribed
         service = {True: "up", False: "down", None: "unknown"}[self.poster.service_up]
         ready = subscribed and self.poster.service_up is not False
         broker = "subscribed" if subscribed else "connected" if connected else "disconnected"
-        body = {"status": "ok" if alive and ready else "degraded" if alive else "failed",
-                "broker": broker, "service": service,
-                "queued": self.queue.count, "limit": self.queue.limit,
-                "lag_s": round(self.queue.oldest_age_s(), 3)}
+        body: dict[str, Any] = {"status": "ok" if alive and ready else "degraded" if alive else "failed",
+                                "broker": broker, "service": service,
+                                "queued": self.queue.count, "limit": self.queue.limit,
+                                "lag_s": round(self.queue.oldest_age_s(), 3)}
+        if self.results is not None:
+            body["publish"] = {"rul_due": self.results.due_now, "events_after": self.results.events_after}
         return alive, ready, body
 
     def run(self) -> int:
@@ -142,9 +156,13 @@ class Bridge:
         self.poster.start()
         self.intake.start()
         self.link.start()
+        if self.results is not None:
+            self.results.start()
         while not self._stopping.wait(1.0):
             pass
         log.info("stopping: the broker keeps what is not acknowledged, the queue what is not stored")
+        if self.results is not None:
+            self.results.stop()
         self.link.stop()
         self.intake.stop()
         self.poster.stop()
@@ -158,6 +176,8 @@ class Bridge:
         if self.ops is not None:
             self.ops.stop()
         self.client.close()
+        if self.results_client is not None:
+            self.results_client.close()
 
 
 def parser() -> argparse.ArgumentParser:

@@ -262,3 +262,35 @@ sigma = "sigma_mm"
 cycles = "n"
 timestamp = "ts"
 {extra_source}"""
+
+
+class Recorder:
+    """A subscriber that keeps every message of ``topic`` (a filter) as it came: topic, payload and
+    the retain flag (a retained message sent at subscription has it set)."""
+
+    def __init__(self, url: str, topic: str, client_id: str) -> None:
+        host, port = broker_address(url)
+        self.received: list[tuple[str, bytes, bool]] = []
+        self._lock = threading.Lock()
+        self._subscribed = threading.Event()
+        self.client = paho.Client(CallbackAPIVersion.VERSION2, client_id=client_id)
+        self.client.on_connect = lambda c, u, f, r, p: c.subscribe(topic, qos=1)
+        self.client.on_subscribe = lambda c, u, m, r, p: self._subscribed.set()
+        self.client.on_message = self._on_message
+        self.client.connect(host, port, keepalive=10)
+        self.client.loop_start()
+        if not self._subscribed.wait(10):
+            raise RuntimeError(f"could not subscribe to {topic}")
+
+    def _on_message(self, client: Any, userdata: Any, msg: Any) -> None:
+        with self._lock:
+            self.received.append((msg.topic, bytes(msg.payload), bool(msg.retain)))
+
+    def messages(self) -> list[tuple[str, dict[str, Any], bool]]:
+        """The messages so far, their payloads read as JSON."""
+        with self._lock:
+            return [(t, json.loads(p), r) for t, p, r in self.received]
+
+    def close(self) -> None:
+        self.client.disconnect()
+        self.client.loop_stop()
