@@ -6,6 +6,9 @@ Readings leave it in the order they came in. It is bounded: :meth:`ReadingQueue.
 more it takes, and the bridge stops acknowledging messages while there is none, so the broker
 keeps them. A reading put twice (the same id and body: a redelivered message still queued) is
 stored once.
+
+The same file keeps what the results thread still owes (:mod:`app.bridge.results`): the components
+whose RUL summary is due, and the alert event feed's cursor.
 """
 
 from __future__ import annotations
