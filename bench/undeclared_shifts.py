@@ -50,7 +50,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from app.estimation import Estimator
-from app.estimation.config import DEFAULT_N_PARTICLES, ModelConfig, ShiftConfig
+from app.estimation.config import DEFAULT_N_PARTICLES, NEW_COMPONENT_SHIFT, ModelConfig, ShiftConfig
 from app.estimation.paris import ParisModel
 from bench import datasets
 from bench.common import (
@@ -82,9 +82,11 @@ STAGES = (0.75, 0.9)
 #: where the constant control is scored "after" (the middle step's place)
 CONTROL_AT = 0.45
 VARIANTS: dict[str, dict] = {
-    "off": {},
+    "off": {"shift": None},
+    # the option as a new component gets it (a new ``coupling_aware`` one without asking): gated jumps
     "on": {"shift": {}},
     # measured alternatives (docs/estimation.md "Undeclared shifts"), for the command line
+    "ungated": {"shift": {"jump_gate": None, "jump_probability": 0.02}},
     "cusum": {"shift": {"mode": "cusum", "jump_sd": 0.3, "detect_log_ratio": 0.4}},
     "jump sd 0.3": {"shift": {"mode": "jump", "jump_sd": 0.3}},
 }
@@ -368,8 +370,8 @@ def stream_life(life: Life, method: str, settings: dict, n: int, seed_offset: in
     """Stream one real life to its last reading: its events and the stage records (fleet_loo.stage_record)."""
     from bench.fleet_loo import stage_record
 
-    est = Estimator.create(life.models[method], life.estimators[method] | settings, n_particles=n,
-                           seed=life.seed + seed_offset)
+    estimator = new_component(life.models[method], life.estimators[method] | settings)
+    est = Estimator.create(life.models[method], estimator, n_particles=n, seed=life.seed + seed_offset)
     tally = [0, 0]
     records, k = [], 0
     for f in stages:
@@ -609,15 +611,18 @@ def _cells(row: dict) -> list[str]:
 def render(syn: dict, real: dict | None, cost: dict | None, n: int, n_paths: int, quick: bool,
            seconds: float, seed: int = SEED) -> Section:
     methods = list(dict.fromkeys(m for m, _ in (k for k in syn if isinstance(k, tuple))))
-    cfg = ShiftConfig()
-    rule = (f"jump mode, `jump_sd` {cfg.jump_sd}, `jump_probability` {cfg.jump_probability}; event rule δ = "
+    cfg = ShiftConfig(**NEW_COMPONENT_SHIFT)
+    rule = (f"jump mode, `jump_sd` {cfg.jump_sd}, `jump_probability` {cfg.jump_probability} while the gate is "
+            f"open (`jump_gate` {cfg.jump_gate}: the innovations' CUSUM against a log-rate change of "
+            f"±{cfg.gate_log_ratio}); event rule δ = "
             f"{cfg.detect_log_ratio}, probability > {cfg.detect_probability} on {cfg.detect_readings} consecutive "
             f"readings, {cfg.settle_readings} readings to settle after an event")
     head = ("Seeded synthetic paths (An–Choi–Kim plate, σ_v = 0.2 mm, a correct prior, read every 1/40 of the "
             f"path's own nominal life from a seeded phase; seed {seed}) whose load steps by ±30 % at 30, 45 or 60 % "
             "of life or ramps by +30 % between 40 and 60 %, undeclared; "
             f"{n_paths} paths per scenario, N = {n:,}, the settings a new component gets; option **on** = "
-            f"`estimator.shift` with its defaults ({rule}). Cells: median |median RUL − true| / true RUL and the "
+            f"`estimator.shift` as a new component gets it ({rule}); **off** = `\"shift\": null`. "
+            "Cells: median |median RUL − true| / true RUL and the "
             "paths whose 5–95 % interval holds the truth, at 6 and 12 readings after the change (the constant "
             f"control: after {CONTROL_AT:.0%} of its life) and at 75 % / 90 % of the path's true life.")
     header = ["method", "option", "scenario", "6 after", "12 after", "75 % of life", "90 % of life",

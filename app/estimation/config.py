@@ -354,8 +354,13 @@ class ShiftConfig(StrictModel):
     jump_fraction: Fraction = 0.5
     #: sd of a jump of the level around 0 (``jump``) or around the detected size (``cusum``)
     jump_sd: LogRate = 1.0
-    #: per particle and reading, the probability of a jump (``jump``)
+    #: per particle and reading, the probability of a jump (``jump``; while the gate is open, with one)
     jump_probability: Fraction = 0.02
+    #: ``jump``: the CUSUM threshold past which the level may jump (the gate opens; it closes when both
+    #: sides are back at 0); None: the level may jump at every reading
+    jump_gate: Annotated[float, Field(gt=0, le=100, strict=True, allow_inf_nan=False)] | None = None
+    #: the log-rate change the gate's CUSUM looks for (both directions)
+    gate_log_ratio: LogRate = 0.4
 
 
 class EstimatorConfig(StrictModel):
@@ -408,7 +413,7 @@ NEW_COMPONENT_MEMORY_REFERENCES = 10.0
 #: "Defaults by version"). A change of a default the engine or the creation fills in (a field's
 #: default, a creation default of :func:`new_component_estimator`) takes a new version; a stored
 #: component keeps the values resolved when it was created, so it replays as it did.
-DEFAULTS_VERSION = 1
+DEFAULTS_VERSION = 2
 #: The model's settings whose absence means a default behaviour: stored as explicit nulls, so that a
 #: later default for one of them cannot reach a component stored without it.
 _MODEL_OPTIONAL_SETTINGS = ("max_plausible_m", "rate_correction")
@@ -442,6 +447,13 @@ def resolved_estimator(estimator: EstimatorConfig) -> dict[str, Any]:
     return out
 
 
+#: The undeclared-shift option a new ``coupling_aware`` component gets from version 2 on, and the gate a
+#: new component's jump mode gets (docs/estimation.md "Undeclared shifts": measured on the synthetic
+#: steps and the real data with independent and fleet priors).
+NEW_COMPONENT_SHIFT: dict[str, Any] = {"jump_gate": 1.0, "jump_probability": 0.1}
+SHIFT_METHODS = ("coupling_aware",)
+
+
 def new_component_estimator(estimator: EstimatorConfig, model: ModelConfig) -> EstimatorConfig:
     """The estimator a component is created with: ``estimator`` with its creation defaults written in.
 
@@ -452,8 +464,21 @@ def new_component_estimator(estimator: EstimatorConfig, model: ModelConfig) -> E
     a component stored without one keeps the random walk of ``pf_upi`` or the per-reading decay
     of ``coupling_aware`` (SPEC §4), and so do its replays.  An explicit
     ``"disturbance_memory_cycles": null`` keeps those dynamics for a new component too.
+
+    Likewise (version 2) a new ``coupling_aware`` component that does not mention ``shift`` gets the
+    undeclared-shift option with the gated jumps of :data:`NEW_COMPONENT_SHIFT`, and a jump-mode
+    ``shift`` given without ``jump_gate`` or ``jump_probability`` gets those; ``"shift": null`` keeps
+    it off.  The engine's own defaults (no gate) stay those a component stored before had.
     """
-    if estimator.method not in DISTURBANCE_METHODS or "disturbance_memory_cycles" in estimator.model_fields_set:
-        return estimator
-    memory = NEW_COMPONENT_MEMORY_REFERENCES * model.reference_cycles
-    return estimator.model_copy(update={"disturbance_memory_cycles": memory})
+    update: dict[str, Any] = {}
+    fields = estimator.model_fields_set
+    if estimator.method in DISTURBANCE_METHODS and "disturbance_memory_cycles" not in fields:
+        update["disturbance_memory_cycles"] = NEW_COMPONENT_MEMORY_REFERENCES * model.reference_cycles
+    shift = estimator.shift
+    if shift is None and "shift" not in fields and estimator.method in SHIFT_METHODS:
+        update["shift"] = ShiftConfig(**NEW_COMPONENT_SHIFT)
+    elif shift is not None and shift.mode == "jump":
+        unset = {k: v for k, v in NEW_COMPONENT_SHIFT.items() if k not in shift.model_fields_set}
+        if unset:
+            update["shift"] = shift.model_copy(update=unset)
+    return estimator.model_copy(update=update) if update else estimator

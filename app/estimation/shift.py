@@ -101,10 +101,16 @@ class ShiftTracker:
         #: the cycles of the last readings, oldest first (0 before there were that many)
         self.history = np.zeros(_HISTORY)
         self._prev_mean = 0.0
-        #: whether the level can be nonzero: from the start in the jump mode, after a detection otherwise
-        self._active = cfg.mode == "jump"
+        #: whether the level can be nonzero: from the start in the jump mode without a gate, after a
+        #: detection (``cusum``) or the gate's first opening otherwise
+        self._active = cfg.mode == "jump" and cfg.jump_gate is None
+        #: the jump mode's gate: 1 while the innovations' CUSUM says the rate may have changed
+        self.gate = 0.0
 
     # --------------------------------------------------------------- the transition
+    def _gate_open(self) -> bool:
+        return self.cfg.jump_gate is None or self.gate > 0
+
     def active(self) -> bool:
         """Whether any particle carries a nonzero level (before that the filter is the plain one)."""
         return self._active
@@ -113,7 +119,8 @@ class ShiftTracker:
         """Before the transition over ``gap`` cycles: remember the mean crack; the jump mode draws its jumps."""
         c = self.cloud
         self._prev_mean = float(c.weights() @ c.a)
-        if self.cfg.mode == "jump" and gap > 0:
+        if self.cfg.mode == "jump" and gap > 0 and self._gate_open():
+            self._active = True
             jump = c.rng.random(c.n) < self.cfg.jump_probability
             size = c.rng.standard_normal(c.n)
             size *= self.cfg.jump_sd
@@ -145,17 +152,45 @@ class ShiftTracker:
         if c.predicted is None:
             return
         if self.cfg.mode == "jump":
+            if self.cfg.jump_gate is not None:
+                self._cusum(cycles, y, sigma, robust, self.cfg.gate_log_ratio)
+                if max(self.state[0], self.state[1]) > self.cfg.jump_gate:
+                    self.gate = 1.0
+                elif self.state[0] <= 0.0 and self.state[1] <= 0.0:
+                    self.gate = 0.0
             self._jump_detect(cycles, previous, w_post, u)
             return
-        if robust:  # an outlier applied with the heavy-tailed likelihood says nothing reliable of the rate
+        if not self._cusum(cycles, y, sigma, robust, self.cfg.detect_log_ratio):
             return
+        fired = [side for side in (0, 1) if self.state[side] > self.cfg.threshold]
+        if not fired:
+            return
+        side = max(fired, key=lambda s: self.state[s])
+        seg = self.sums[side]
+        beta = seg[0] / seg[1]
+        se = 1.0 / math.sqrt(seg[1])
+        log_ratio = self._log_ratio(beta)
+        low, high = self._log_ratio(beta - _Z90 * se), self._log_ratio(beta + _Z90 * se)
+        start = float(self.state[2 + side])
+        self._record(cycles, start, self._next_reading(start), log_ratio, low, high, 1.0 if side == 0 else -1.0)
+        self._widen(log_ratio)
+        self.state[0:2] = 0.0
+        self.state[2:4] = cycles
+        self.state[6:8] = 0.0
+        self.sums = np.zeros((2, 2))
+
+    def _cusum(self, cycles: float, y: float, sigma: float, robust: bool, delta: float) -> bool:
+        """One reading of the two-sided CUSUM against a log-rate change of ±``delta`` (module docstring);
+        False when the reading says nothing of the rate."""
+        c = self.cloud
+        if robust:  # an outlier applied with the heavy-tailed likelihood says nothing reliable of the rate
+            return False
         mean, sd_a = c.predicted
         growth = mean - self._prev_mean
         s2 = sd_a * sd_a + sigma * sigma
         if not (growth > 0 and s2 > 0):
-            return
+            return False
         e = y - mean
-        delta = self.cfg.detect_log_ratio
         gain = sd_a * sd_a / s2
         sums = self.sums.copy()
         for side, sign in ((0, 1.0), (1, -1.0)):
@@ -173,22 +208,7 @@ class ShiftTracker:
                 self.state[6 + side] = (1.0 - gain) * h
                 sums[side] += (e * h / s2, h * h / s2)
         self.sums = sums
-        fired = [side for side in (0, 1) if self.state[side] > self.cfg.threshold]
-        if not fired:
-            return
-        side = max(fired, key=lambda s: self.state[s])
-        seg = self.sums[side]
-        beta = seg[0] / seg[1]
-        se = 1.0 / math.sqrt(seg[1])
-        log_ratio = self._log_ratio(beta)
-        low, high = self._log_ratio(beta - _Z90 * se), self._log_ratio(beta + _Z90 * se)
-        start = float(self.state[2 + side])
-        self._record(cycles, start, self._next_reading(start), log_ratio, low, high, 1.0 if side == 0 else -1.0)
-        self._widen(log_ratio)
-        self.state[0:2] = 0.0
-        self.state[2:4] = cycles
-        self.state[6:8] = 0.0
-        self.sums = np.zeros((2, 2))
+        return True
 
     @staticmethod
     def _log_ratio(beta: float) -> float:
@@ -287,17 +307,18 @@ class ShiftTracker:
 
     # ---------------------------------------------------------------- snapshots
     def state_arrays(self) -> dict[str, Array]:
-        return {"shift": np.concatenate((self.state, self.sums.ravel(), [float(self._active)])),
+        return {"shift": np.concatenate((self.state, self.sums.ravel(), [float(self._active), self.gate])),
                 "shift_events": self.events.ravel(), "shift_history": self.history}
 
     def load_state_arrays(self, arrays: dict[str, Array]) -> None:
         values = np.asarray(arrays["shift"], dtype=float)
         k = len(_STATE_FIELDS)
-        if values.shape != (k + 5,):
+        if values.shape not in ((k + 5,), (k + 6,)):  # k + 5: stored before the gate (always open)
             raise ValueError("shift detector state has the wrong shape (a snapshot of another engine version?)")
         self.state = values[:k].copy()
         self.sums = values[k:k + 4].reshape(2, 2).copy()
         self._active = bool(values[k + 4])
+        self.gate = float(values[k + 5]) if values.shape[0] > k + 5 else 0.0
         self.events = np.asarray(arrays["shift_events"], dtype=float).reshape(-1, len(EVENT_FIELDS)).copy()
         history = np.asarray(arrays["shift_history"], dtype=float)
         if history.shape != (_HISTORY,):

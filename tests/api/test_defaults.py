@@ -8,7 +8,14 @@ from collections.abc import Iterator
 import pytest
 from pydantic import BaseModel
 
-from app.estimation.config import DEFAULTS_VERSION, EstimatorConfig, ModelConfig, resolved_estimator
+from app.estimation.config import (
+    DEFAULTS_VERSION,
+    NEW_COMPONENT_SHIFT,
+    EstimatorConfig,
+    ModelConfig,
+    ShiftConfig,
+    resolved_estimator,
+)
 from app.schemas.assets import AssetCreate, ComponentCreate
 from app.schemas.component_model import ModelIn
 from tests.factories import asset_body, plate_measurements
@@ -29,7 +36,7 @@ def test_every_default_appears_resolved_in_the_asset_read(client):
     comp = _component(client, aid)
     assert comp["defaults_version"] == DEFAULTS_VERSION
     # the particle count is the one asked for; the scale, not asked for, is the component's own field
-    assert set(comp["estimator"]) == set(EstimatorConfig.model_fields) - {"shift", "disturbance_scale"}
+    assert set(comp["estimator"]) == set(EstimatorConfig.model_fields) - {"disturbance_scale"}
     assert set(comp["estimator"]["em"]) == set(EstimatorConfig.model_fields["em"].annotation.model_fields)
     assert comp["estimator"]["n_particles"] == comp["n_particles"] == 400 and comp["disturbance_scale"] == 0.1
     assert comp["estimator"]["disturbance_memory_cycles"] == 10 * comp["model"]["reference_cycles"]
@@ -38,6 +45,40 @@ def test_every_default_appears_resolved_in_the_asset_read(client):
         assert comp["model"][key] == ModelConfig.model_fields[key].default
     assert comp["model"]["max_plausible_m"] is None and comp["model"]["rate_correction"] is None
     assert comp["model"]["prior"]["paris"] is None
+    # version 2: the undeclared-shift option, every setting of it, the gate of a new component
+    shift = comp["estimator"]["shift"]
+    assert set(shift) == set(ShiftConfig.model_fields)
+    assert shift == ShiftConfig(**NEW_COMPONENT_SHIFT).model_dump(mode="json")
+    assert shift["jump_gate"] == 1.0 and shift["jump_probability"] == 0.1 and shift["mode"] == "jump"
+
+
+@pytest.mark.parametrize(("method", "shift", "expected"), [
+    ("coupling_aware", None, None),  # an explicit null keeps the option off
+    ("pf", "unset", None),  # the option is a creation default of the default method only
+    ("pf", {}, {"jump_gate": 1.0, "jump_probability": 0.1}),  # asked for: the gated jumps of a new component
+    ("coupling_aware", {"jump_probability": 0.03}, {"jump_gate": 1.0, "jump_probability": 0.03}),
+    ("coupling_aware", {"jump_gate": None}, {"jump_gate": None, "jump_probability": 0.1}),  # no gate, asked for
+    ("coupling_aware", {"mode": "cusum"}, {"jump_gate": None, "jump_probability": 0.02}),  # the gate is the jump mode's
+])
+def test_the_shift_option_of_a_new_component(client, method, shift, expected):
+    body = asset_body(method=method)
+    if shift != "unset":
+        body["components"][0]["estimator"]["shift"] = shift
+    comp = _component(client, _asset(client, body))
+    if expected is None:
+        assert "shift" not in comp["estimator"]
+        return
+    for key, value in expected.items():
+        assert comp["estimator"]["shift"][key] == value
+
+
+def test_a_shift_stored_before_the_gate_existed_keeps_its_ungated_jumps():
+    """A version-1 component stored its shift without ``jump_gate``: the engine reads it as no gate
+    (the jumps at every reading it had), not as a new component's gate."""
+    stored = {"mode": "jump", "detect_log_ratio": 0.7, "detect_probability": 0.8, "detect_readings": 2,
+              "settle_readings": 6, "threshold": 8.0, "jump_fraction": 0.5, "jump_sd": 1.0, "jump_probability": 0.02}
+    cfg = EstimatorConfig.model_validate({"method": "coupling_aware", "shift": stored})
+    assert cfg.shift is not None and cfg.shift.jump_gate is None and cfg.shift.jump_probability == 0.02
 
 
 def _set_defaults(changes: dict[type[BaseModel], dict[str, object]]) -> None:
