@@ -22,6 +22,7 @@ from sqlalchemy import (
     Text,
     false,
     text,
+    true,
 )
 from sqlalchemy.orm import Mapped, mapped_column, relationship
 
@@ -363,6 +364,8 @@ class AlertRule(Base):
     condition: Mapped[dict[str, Any]] = mapped_column(JSON)
     hysteresis: Mapped[float] = mapped_column(Float)
     created_at: Mapped[datetime] = mapped_column(UTCDateTime, default=utcnow)
+    #: a disabled rule is kept but decides nothing (its open alerts were cleared when it was disabled)
+    enabled: Mapped[bool] = mapped_column(Boolean, default=True, server_default=true())
 
 
 class AlertEvent(Base):

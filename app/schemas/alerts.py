@@ -86,10 +86,13 @@ class AlertRuleIn(StrictModel):
 
 
 class AlertRuleChange(StrictModel):
-    """A rule's new condition and/or hysteresis (its scope does not change)."""
+    """A rule's new condition, hysteresis and/or whether it is enabled (its scope does not change)."""
 
     condition: Condition | None = None
     hysteresis: float | None = Field(default=None, ge=0, le=0.5, allow_inf_nan=False)
+    enabled: bool | None = Field(default=None, description="false: the rule decides nothing, and the alerts it "
+                                                           "holds open are cleared; true: it decides again from "
+                                                           "each component's next measurement on.")
 
 
 class AlertRulePublic(BaseModel):
@@ -100,6 +103,7 @@ class AlertRulePublic(BaseModel):
     condition: dict[str, Any]
     hysteresis: float
     created_at: datetime
+    enabled: bool = Field(description="A disabled rule is kept but decides nothing (PATCH enabled).")
 
 
 class AlertRulesPublic(BaseModel):

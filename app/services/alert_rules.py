@@ -18,7 +18,7 @@ from datetime import datetime
 from functools import cached_property
 from typing import Any, cast
 
-from sqlalchemy import bindparam, func, select, text, update
+from sqlalchemy import bindparam, func, select, text, true, update
 from sqlalchemy.engine import Connection, CursorResult
 from sqlalchemy.orm import Session
 
@@ -97,7 +97,7 @@ def _rule(row: Any) -> Rule:
 
 def read_config(conn: Connection | Session, tenant: str) -> TenantConfig:
     generation = conn.execute(select(_CONFIGS.c.generation).where(_CONFIGS.c.tenant == tenant)).scalar()
-    rules = conn.execute(select(_RULES).where(_RULES.c.tenant == tenant)
+    rules = conn.execute(select(_RULES).where(_RULES.c.tenant == tenant, _RULES.c.enabled == true())
                          .order_by(_RULES.c.created_at, _RULES.c.id)).all()
     hooks = conn.execute(select(_WEBHOOKS.c.id, _WEBHOOKS.c.events).where(_WEBHOOKS.c.tenant == tenant)
                          .order_by(_WEBHOOKS.c.created_at, _WEBHOOKS.c.id)).all()
@@ -247,17 +247,31 @@ def create_rule(session: Session, tenant: str, body: AlertRuleIn) -> AlertRule:
 
 
 def change_rule(session: Session, tenant: str, rule_id: str, body: AlertRuleChange) -> AlertRule:
-    """Change a rule's condition or hysteresis; from each component's next measurement on it
-    decides with them (an open alert clears there if the new condition lets it)."""
+    """Change a rule's condition, hysteresis or whether it is enabled; from each component's next
+    measurement on it decides with them (an open alert clears there if the new condition lets it).
+
+    Disabling a rule clears each alert it holds open at once (an event with ``seq`` 0, as a
+    deletion does); a disabled rule decides nothing until it is enabled again."""
     row = get_rule(session, tenant, rule_id)
+    disabling = body.enabled is False and row.enabled
+    cleared: list[dict[str, Any]] = []
+    touched: set[str] = set()
     with sqlite_write_turn(session):
+        if disabling:
+            cleared, touched = _clear_open(session, tenant, rule_id, {"rule_disabled": True})
         if body.condition is not None:
             row.kind, row.condition = body.condition.kind, body.condition.model_dump(exclude_none=True)
         if body.hysteresis is not None:
             row.hysteresis = body.hysteresis
+        if body.enabled is not None:
+            row.enabled = body.enabled
         bump_generation(session, tenant)
         session.commit()
+    for a in touched:
+        OPEN.drop(a)
     TENANTS.drop(tenant)
+    if cleared:
+        delivery_bell.ring()
     return row
 
 
@@ -285,9 +299,10 @@ def event_row(tenant: str, rule_id: str, asset_id: str, component: str, seq: int
             "acknowledgement_note": None}
 
 
-def delete_rule(session: Session, tenant: str, rule_id: str) -> None:
-    """Delete a rule; each alert it holds open is cleared (an event with ``seq`` 0)."""
-    row = get_rule(session, tenant, rule_id)
+def _clear_open(session: Session, tenant: str, rule_id: str,
+                evidence: dict[str, Any]) -> tuple[list[dict[str, Any]], set[str]]:
+    """Insert a ``cleared`` event (``seq`` 0, ``evidence`` its values) for each alert the rule holds
+    open, in the caller's transaction; (the events, the assets the rule has events on)."""
     config = read_config(session, tenant)
     events = session.execute(select(_EVENTS.c.asset_id, _EVENTS.c.component_id, _EVENTS.c.type, _EVENTS.c.cycles)
                              .where(_EVENTS.c.rule_id == rule_id, _EVENTS.c.superseded_at.is_(None))
@@ -296,16 +311,22 @@ def delete_rule(session: Session, tenant: str, rule_id: str) -> None:
     for e in events:
         last[(e.asset_id, e.component_id)] = e
     now = utcnow()
-    cleared = [event_row(tenant, rule_id, a, c, 0, "cleared", e.cycles, {"rule_deleted": True}, now)
+    cleared = [event_row(tenant, rule_id, a, c, 0, "cleared", e.cycles, dict(evidence), now)
                for (a, c), e in last.items() if e.type == "raised"]
+    if cleared:
+        insert_events(session.get_bind().dialect, driver_cursor(session.connection()), cleared, config.webhooks, now)
+    return cleared, {a for a, _ in last}
+
+
+def delete_rule(session: Session, tenant: str, rule_id: str) -> None:
+    """Delete a rule; each alert it holds open is cleared (an event with ``seq`` 0)."""
+    row = get_rule(session, tenant, rule_id)
     with sqlite_write_turn(session):
-        if cleared:
-            insert_events(session.get_bind().dialect, driver_cursor(session.connection()), cleared,
-                          config.webhooks, now)
+        cleared, touched = _clear_open(session, tenant, rule_id, {"rule_deleted": True})
         session.delete(row)
         bump_generation(session, tenant)
         session.commit()
-    for a, _ in last:
+    for a in touched:
         OPEN.drop(a)
     TENANTS.drop(tenant)
     if cleared:

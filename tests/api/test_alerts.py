@@ -453,3 +453,31 @@ def test_a_reading_under_many_rules_computes_each_kind_of_value_once(client, mon
     raised = {e["rule"]: e["values"] for e in _events(client) if e["type"] == "raised"}
     probabilities = [v["failure_probability"] for v in raised.values() if "failure_probability" in v]
     assert len(set(probabilities)) > 1  # each horizon its own value
+
+
+def test_a_disabled_rule_clears_what_it_holds_open_and_decides_nothing_until_enabled(client):
+    aid = _asset(client)
+    rule = _rule(client, {"asset_id": aid, "condition": {"crack_mean_m": {"at_least": 0.0101}}})
+    assert rule["enabled"] is True
+    _post(client, aid, plate_measurements(2))
+    assert [e["type"] for e in _events(client)] == ["raised"]
+    r = client.patch(f"/v1/alert-rules/{rule['id']}", json={"enabled": False})
+    assert r.status_code == 200, r.text
+    assert r.json()["enabled"] is False and r.json()["condition"] == rule["condition"]
+    events = _events(client)
+    assert [e["type"] for e in events] == ["raised", "cleared"] and events[1]["seq"] == 0
+    assert events[1]["values"] == {"rule_disabled": True}
+    assert client.get("/v1/alerts").json()["total"] == 0
+    # disabled: kept, listed as such, and a reading past its level raises nothing
+    assert [x["enabled"] for x in client.get("/v1/alert-rules").json()["items"]] == [False]
+    _post(client, aid, plate_measurements(3)[2:])
+    assert len(_events(client)) == 2
+    # disabling again changes nothing; enabling decides from the next reading on
+    assert client.patch(f"/v1/alert-rules/{rule['id']}", json={"enabled": False}).status_code == 200
+    assert len(_events(client)) == 2
+    assert client.patch(f"/v1/alert-rules/{rule['id']}", json={"enabled": True}).json()["enabled"] is True
+    assert len(_events(client)) == 2
+    _post(client, aid, plate_measurements(4)[3:])
+    assert [e["type"] for e in _events(client)] == ["raised", "cleared", "raised"]
+    r = client.patch(f"/v1/alert-rules/{rule['id']}", json={"enabled": "sometimes"})
+    assert r.status_code == 422 and ["body", "enabled"] in [e["loc"] for e in r.json()["errors"]]

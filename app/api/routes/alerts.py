@@ -36,7 +36,8 @@ RuleId = Annotated[str, Path(max_length=36, description="The rule's id.")]
 
 def rule_public(row: AlertRule) -> AlertRulePublic:
     return AlertRulePublic(id=row.id, asset_id=row.asset_id, component=row.component, fleet=row.fleet,
-                           condition=row.condition, hysteresis=row.hysteresis, created_at=row.created_at)
+                           condition=row.condition, hysteresis=row.hysteresis, created_at=row.created_at,
+                           enabled=bool(row.enabled))
 
 
 @router.post("", status_code=status.HTTP_201_CREATED, response_model=AlertRulePublic,
@@ -65,8 +66,8 @@ def read_alert_rule(rule_id: RuleId, session: SessionDep, tenant: TenantDep) -> 
 
 
 @router.patch("/{rule_id}", response_model=AlertRulePublic,
-              summary="Change a rule's condition or hysteresis (e.g. relax its level); it decides with them "
-                      "from each component's next measurement on",
+              summary="Change a rule's condition or hysteresis (e.g. relax its level), or disable or enable it; "
+                      "it decides with them from each component's next measurement on",
               responses=problem_responses(400, 404, 413, 422))
 def change_alert_rule(rule_id: RuleId, body: AlertRuleChange, session: SessionDep,
                       tenant: TenantDep) -> AlertRulePublic:
