@@ -197,7 +197,8 @@ def test_url_and_key_come_from_the_environment_and_options_win(monkeypatch: pyte
 def _fit_body(status: str = "succeeded", coverage: float = 0.9, **extra: object) -> dict:
     """A fleet fit as the service answers it (app.schemas.fleets.FleetFitPublic)."""
     body: dict = {"id": "fit-1", "fleet": "rotors", "status": status, "created_at": "2026-12-01T10:00:00Z",
-                  "settings": {}, "members": [], "n_components": 5, "n_measurements": 100}
+                  "settings": {}, "members": [], "n_components": 5, "n_measurements": 100,
+                  "coverage_warn_below": 0.8}
     if status == "succeeded":
         body |= {"finished_at": "2026-12-01T10:00:08Z", "mean": [-9.9, 3.8],
                  "cov": [[0.04, -0.018], [-0.018, 0.01]], "population_cov": [[0.03, -0.015], [-0.015, 0.008]],
@@ -282,6 +283,13 @@ def test_fleets_show_warns_exactly_when_the_check_under_covers() -> None:
     assert code == 0 and "warning: the 90 % intervals covered fewer than 80 %" in out
     assert "at 25 %, 50 %, 75 % of life" in out
     code, out, _ = _run_with(["fleets", "show", "rotors"], Answers((200, _fit_body(coverage=0.8))))
+    assert code == 0 and "warning" not in out
+    # the threshold is the service's answer, not a constant of the client
+    code, out, _ = _run_with(["fleets", "show", "rotors"],
+                             Answers((200, _fit_body(coverage=0.8, coverage_warn_below=0.85))))
+    assert code == 0 and "warning: the 90 % intervals covered fewer than 85 %" in out
+    code, out, _ = _run_with(["fleets", "show", "rotors"],
+                             Answers((200, _fit_body(coverage=0.79, coverage_warn_below=0.7))))
     assert code == 0 and "warning" not in out
 
 

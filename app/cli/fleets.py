@@ -9,9 +9,6 @@ from typing import Any
 from app.cli.common import EXIT_OK, EXIT_REFUSED, EXIT_UNAVAILABLE, Commands, Out, load_object, num, paging, when
 from app.client import ResonanceClient
 
-#: Below this 90 % coverage of the fit's check, ``fleets show`` warns (as the dashboard's fleet page does).
-COVERAGE_WARN = 0.8
-
 
 def register(cmd: Commands) -> None:
     fleets = cmd.group("fleets", "fleets and their fitted priors")
@@ -64,10 +61,12 @@ def fit_summary(o: Out, fit: Any) -> None:
         rows += [("without a disturbance (pf, pf_mh, resample_move): σ_v (m)", num(plain.measurement_noise_m, 4)),
                  ("without a disturbance: σ_w", num(plain.process_noise, 4))]
     o.table("noise levels", ["level", "value"], rows)
-    low = [s["stage"] for s in fit.scores or [] if s.get("coverage_90", 1.0) < COVERAGE_WARN]
+    # the threshold is the service's (the dashboard's fleet page reads the same field)
+    warn = fit.coverage_warn_below
+    low = [s["stage"] for s in fit.scores or [] if s.get("coverage_90", 1.0) < warn]
     if low:
         stages = ", ".join(f"{100 * f:.0f} %" for f in low)
-        o.line(f"warning: the 90 % intervals covered fewer than {100 * COVERAGE_WARN:.0f} % of the checked members "
+        o.line(f"warning: the 90 % intervals covered fewer than {100 * warn:.0f} % of the checked members "
                f"at {stages} of life: a new member's are likely too narrow as well (more members, or longer "
                "records, help)")
     if fit.scores:

@@ -156,6 +156,10 @@ class AlertRulePublic(BaseModel):
     condition: Annotated[dict[str, Any], Field(title="Condition")]
     hysteresis: Annotated[float, Field(title="Hysteresis")]
     created_at: Annotated[datetime, Field(title="Created At")]
+    enabled: Annotated[bool, Field(title="Enabled")]
+    """
+    A disabled rule is kept but decides nothing (PATCH enabled).
+    """
 
 
 class AlertRulesPublic(BaseModel):
@@ -2151,7 +2155,7 @@ class Estimate(BaseModel):
 
 class AlertRuleChange(BaseModel):
     """
-    A rule's new condition and/or hysteresis (its scope does not change).
+    A rule's new condition, hysteresis and/or whether it is enabled (its scope does not change).
     """
 
     model_config = ConfigDict(
@@ -2160,6 +2164,10 @@ class AlertRuleChange(BaseModel):
     )
     condition: Condition | None = None
     hysteresis: Annotated[Hysteresis | None, Field(title="Hysteresis")] = None
+    enabled: Annotated[bool | None, Field(title="Enabled")] = None
+    """
+    false: the rule decides nothing, and the alerts it holds open are cleared; true: it decides again from each component's next measurement on.
+    """
 
 
 class AlertRuleIn(BaseModel):
@@ -2340,6 +2348,10 @@ class FleetFitPublic(BaseModel):
     excluded: Annotated[list[dict[str, str]] | None, Field(title="Excluded")] = None
     noise: FleetNoise | None = None
     scores: Annotated[list[dict[str, Any]] | None, Field(title="Scores")] = None
+    coverage_warn_below: Annotated[float, Field(title="Coverage Warn Below")]
+    """
+    A stage of the check (scores) whose coverage_90 is below this is flagged: its intervals are likely too narrow for a new member as well.
+    """
 
 
 class LoadsApplied(BaseModel):

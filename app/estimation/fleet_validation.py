@@ -38,6 +38,9 @@ MAX_SCORED_READINGS = 60
 SCORE_CAP = 1e3
 #: The method a fleet member gets by default, and so the one checked.
 CHECKED_METHOD = "coupling_aware"
+#: A stage whose 90 % intervals cover fewer of the checked members than this is flagged: its
+#: intervals are likely too narrow for a new member as well (the fit's ``coverage_warn_below``).
+COVERAGE_WARN = 0.8
 
 
 def interval_score(lo: float, hi: float, truth: float, alpha: float = ALPHA) -> float:

@@ -117,6 +117,9 @@ class FleetFitPublic(BaseModel):
     excluded: list[dict[str, str]] | None = None
     noise: FleetNoise | None = None
     scores: list[dict] | None = None
+    coverage_warn_below: float = Field(
+        description="A stage of the check (scores) whose coverage_90 is below this is flagged: its intervals are "
+                    "likely too narrow for a new member as well.")
 
 
 class LatestFit(BaseModel):

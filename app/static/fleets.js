@@ -8,8 +8,6 @@
   var body = document.body;
   /* the 95 % region of a bivariate normal: squared radius of the chi-square(2) 0.95 quantile */
   var CHI2_2_95 = 5.991464547107979;
-  /* a check whose 90 % intervals cover fewer of the fleet's own members than this is flagged */
-  var COVERAGE_WARN = 0.8;
 
   function fleetLink(name) {
     return '<a href="/ui/fleets/' + encodeURIComponent(name) + '">' + esc(name) + "</a>";
@@ -45,13 +43,14 @@
     var name = body.dataset.fleetName;
     var root = document.getElementById("fleet");
     document.title = "Fleet " + name + " · Resonance";
-    return Promise.all([UI.getAll("/v1/fleets"), UI.api("/v1/fleets/" + encodeURIComponent(name) + "/prior")]).then(function (res) {
-      var list = res[0], prior = res[1];
+    return Promise.all([UI.getAll("/v1/fleets"), UI.api("/v1/fleets/" + encodeURIComponent(name) + "/prior"),
+                        UI.getAll("/v1/assets/summary")]).then(function (res) {
+      var list = res[0], prior = res[1], summary = res[2];
       if (!list.ok) { root.innerHTML = '<p class="error">' + esc(UI.problem(list)) + "</p>"; return; }
       var counts = list.data.items.filter(function (f) { return f.name === name; })[0];
       if (!counts) { UI.notFound("This fleet"); return; }
       if (!prior.ok && prior.status !== 404) { root.innerHTML = '<p class="error">' + esc(UI.problem(prior)) + "</p>"; return; }
-      root.innerHTML = header(name, counts) + (prior.ok ? fitContent(prior.data) :
+      root.innerHTML = header(name, counts) + (prior.ok ? fitContent(prior.data, summary.ok ? summary.data.items : null) :
         '<div class="empty" id="not-fitted"><p><strong>Not fitted yet.</strong> “Fit now” fits the population prior and ' +
         "noise levels from the stored readings of the fleet's components (at least 3 usable ones).</p></div>");
       document.getElementById("fit-now").onclick = function () { fitNow(name); };
@@ -91,7 +90,7 @@
     });
   }
 
-  function fitContent(fit) {
+  function fitContent(fit, assets) {
     var s = fit.settings || {};
     var given = (fit.members || []).length;
     return '<p data-slot="fit-summary">Fit <code>' + esc(fit.id.slice(0, 8)) + "</code> of " + day(fit.finished_at) + ": " +
@@ -100,7 +99,7 @@
       esc(s.rate_correction || "none") + '. <a href="/v1/fleets/' + encodeURIComponent(fit.fleet) + '/prior">JSON</a></p>' +
       '<div class="charts"><div class="chart" data-slot="constants">' + constantsChart(fit) + "</div>" +
       '<div class="chart" data-slot="prior">' + priorTable(fit) + noiseTable(fit.noise || {}) + "</div></div>" +
-      checkTable(fit.scores) + membersTable(fit) + correctionLine(fit.rate_correction);
+      checkTable(fit.scores, fit.coverage_warn_below) + membersTable(fit, assets) + correctionLine(fit.rate_correction);
   }
 
   /* points on the boundary of the 95 % region of N(mean, cov) */
@@ -171,12 +170,13 @@
       "</tbody></table>";
   }
 
-  function checkTable(scores) {
+  /* warn: the service's threshold (the fit's coverage_warn_below): a stage covering fewer members is flagged */
+  function checkTable(scores, warn) {
     if (!scores || !scores.length) return "";
-    var low = scores.filter(function (x) { return x.coverage_90 < COVERAGE_WARN; });
+    var low = scores.filter(function (x) { return x.coverage_90 < warn; });
     return '<h2>Check on its own members</h2><p class="muted">Each scored member tracked from its first reading with a prior ' +
       "fitted without it (docs/fleets.md, section 4): how well the fit would have served it.</p>" +
-      (low.length ? '<p class="warn" id="check-warning">The 90 % intervals covered fewer than ' + Math.round(100 * COVERAGE_WARN) +
+      (low.length ? '<p class="warn" id="check-warning">The 90 % intervals covered fewer than ' + Math.round(100 * warn) +
         " % of the scored members at " + low.map(function (x) { return Math.round(100 * x.stage) + " %"; }).join(", ") +
         " of life: its intervals are likely too narrow for a new member as well (more members, or longer records, help).</p>" : "") +
       '<table class="data" id="check-table"><thead><tr><th scope="col" class="num">stage of life</th>' +
@@ -185,35 +185,55 @@
       '<th scope="col" class="num">interval score / RUL</th></tr></thead><tbody>' +
       scores.map(function (x) {
         return '<tr><td class="num">' + Math.round(100 * x.stage) + ' %</td><td class="num">' + x.members + '</td><td class="num">' +
-          UI.pct(x.median_relative_error) + '</td><td class="num' + (x.coverage_90 < COVERAGE_WARN ? " risk-high" : "") + '">' +
+          UI.pct(x.median_relative_error) + '</td><td class="num' + (x.coverage_90 < warn ? " risk-high" : "") + '">' +
           sig(x.coverage_90, 2) + '</td><td class="num">' + sig(x.median_relative_width, 3) + '</td><td class="num">' +
           sig(x.mean_relative_interval_score, 3) + "</td></tr>";
       }).join("") + "</tbody></table>";
   }
 
-  function membersTable(fit) {
+  /* the members by asset name, ranked by risk: the component's RUL 5 % quantile now (GET /v1/assets/summary),
+   * first to fail on top; members without a figure (never inspected, or an asset gone) last, by name */
+  function membersTable(fit, assets) {
     var used = {};
     fit.per_component.forEach(function (p) { used[p.key] = p; });
     var excluded = {};
     (fit.excluded || []).forEach(function (e) { excluded[e.key] = e.reason; });
-    var rows = (fit.members || []).map(function (mem) {
-      var p = used[mem.key];
-      var link = '<a href="/ui/assets/' + encodeURIComponent(mem.asset_id) + '">' + esc(mem.asset_id.slice(0, 8)) + "</a> / " +
-        esc(mem.component_id);
+    var byId = {};
+    (assets || []).forEach(function (a) { byId[a.asset_id] = a; });
+    var ranked = (fit.members || []).map(function (mem) {
+      var a = byId[mem.asset_id], comp = a && a.components.filter(function (c) { return c.id === mem.component_id; })[0];
+      return { mem: mem, name: a ? a.name : null, q05: comp && comp.inspected ? comp.rul_q05_cycles : null };
+    });
+    ranked.sort(function (x, y) {
+      if ((x.q05 == null) !== (y.q05 == null)) return x.q05 == null ? 1 : -1;
+      if (x.q05 != null && x.q05 !== y.q05) return x.q05 - y.q05;
+      return String(x.name || x.mem.asset_id).localeCompare(String(y.name || y.mem.asset_id), "en", { numeric: true }) ||
+        x.mem.component_id.localeCompare(y.mem.component_id) || (x.mem.life || 1) - (y.mem.life || 1);
+    });
+    var rows = ranked.map(function (row, i) {
+      var mem = row.mem, p = used[mem.key];
+      var label = row.name != null ? esc(row.name) : '<span class="muted">' + esc(mem.asset_id.slice(0, 8)) + " (not found)</span>";
+      var link = '<a href="/ui/assets/' + encodeURIComponent(mem.asset_id) + '">' + label + "</a> / " + esc(mem.component_id) +
+        ((mem.life || 1) > 1 ? ' <span class="muted">life ' + mem.life + "</span>" : "");
+      var risk = '<td class="num" data-slot="member-q05">' + (row.q05 != null ? UI.cyc(row.q05) : '<span class="muted">–</span>') + "</td>";
+      var head = '<tr data-member="' + esc(mem.key) + '" data-rank="' + (i + 1) + '"' + (p ? "" : ' class="excluded"') + "><td>" + link + "</td>" + risk;
       if (!p) {
-        return '<tr data-member="' + esc(mem.key) + '" class="excluded"><td>' + link + '</td><td class="num">' + mem.n_measurements +
-          '</td><td colspan="5" class="muted">left out: ' + esc(excluded[mem.key] || "not used") + "</td></tr>";
+        return head + '<td class="num">' + mem.n_measurements + '</td><td colspan="4" class="muted">left out: ' +
+          esc(excluded[mem.key] || "not used") + "</td></tr>";
       }
-      var sd = function (i) { return Math.sqrt(p.cov[i][i]); };
-      return '<tr data-member="' + esc(mem.key) + '"><td>' + link + '</td><td class="num">' + p.n_measurements + '</td><td class="num">' +
+      var sd = function (k) { return Math.sqrt(p.cov[k][k]); };
+      return head + '<td class="num">' + p.n_measurements + '</td><td class="num">' +
         sig(p.log10_c) + ' ± ' + sig(sd(0), 2) + '</td><td class="num">' + sig(p.m) + " ± " + sig(sd(1), 2) + '</td><td class="num">' +
         UI.mm(p.rms_residual_m) + '</td><td class="num">' + sig(p.residual_lag1_autocorrelation, 2) + "</td></tr>";
     });
-    return '<h2>Members</h2><table class="data" id="members-table"><thead><tr><th scope="col">asset / component</th>' +
+    return '<h2>Members</h2><p class="muted">By asset name, the first to fail on top: ranked by the component\'s RUL 5 % ' +
+      "quantile now (cycles); members never inspected last.</p>" +
+      '<div class="scroll"><table class="data" id="members-table"><thead><tr><th scope="col">asset / component</th>' +
+      '<th scope="col" class="num">RUL 5 % now</th>' +
       '<th scope="col" class="num">readings</th><th scope="col" class="num">log10 C ± sd</th>' +
       '<th scope="col" class="num">m ± sd</th><th scope="col" class="num">rms residual</th>' +
       '<th scope="col" class="num">residual lag-1 autocorrelation</th>' +
-      "</tr></thead><tbody>" + rows.join("") + "</tbody></table>";
+      "</tr></thead><tbody>" + rows.join("") + "</tbody></table></div>";
   }
 
   function correctionLine(g) {

@@ -94,6 +94,9 @@ def test_fit_recovers_the_population_and_records_its_provenance(client):
     assert [m["key"] for m in body["members"]] == list(members), "members in creation order"
     assert all(m["key"] == f"{m['asset_id']}/{m['component_id']}" for m in body["members"])
     assert body["excluded"] == []
+    # the check's threshold is the service's, so the dashboard and the CLI flag the same stages
+    from app.estimation.fleet_validation import COVERAGE_WARN
+    assert body["coverage_warn_below"] == COVERAGE_WARN == 0.8
 
     assert client.get(r.headers["location"]).json() == body
     assert client.get("/v1/fleets/hp-rotors/prior").json() == body

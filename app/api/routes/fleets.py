@@ -12,6 +12,7 @@ from app.api.problems import problem_responses
 from app.db.models import FleetFitRecord
 from app.db.session import get_sessionmaker
 from app.estimation.fleet import FleetSettings
+from app.estimation.fleet_validation import COVERAGE_WARN
 from app.schemas.common import Limit, Offset
 from app.schemas.fleets import (
     FLEET_NAME_PATTERN,
@@ -40,6 +41,7 @@ def fit_public(row: FleetFitRecord) -> FleetFitPublic:
         "id": row.id, "fleet": row.fleet, "status": state, "created_at": row.created_at,
         "finished_at": row.finished_at, "settings": row.settings, "members": row.members,
         "n_components": row.n_components, "n_measurements": row.n_measurements, "error": error,
+        "coverage_warn_below": COVERAGE_WARN,
     }
     if state == "succeeded" and row.result is not None:
         body = {**row.result, **body}
