@@ -168,8 +168,7 @@
     filters.addEventListener("input", refilter);
     filters.addEventListener("change", refilter);
     loadSystems().then(function () { if (fleet.meta) { fillFilters(); renderRows(); } });
-    loadAssets().then(function () { listenFleet(); });
-    loadAlerts("alerts", null);
+    loadAssets().then(function () { listenFleet(); loadAlerts("alerts", null); });
   }
 
   /* the horizon, filters and order in the address, so a reload or a shared link shows the same table */
@@ -388,6 +387,7 @@
         fleet.items.forEach(function (it) { before[it.asset_id] = it; });
         var wasEmpty = !fleet.items.length;
         loadAssets().then(function () {
+          loadAlerts("alerts", null);  /* a reading may raise or clear one, and moves the values now */
           if (wasEmpty || !fleet.meta) return;
           renderRows(d.changed);
           announceFleet(before, d);
@@ -417,29 +417,12 @@
     }
   }
 
-  /* ---------- open alerts (fleet and asset pages; docs/alerts.md) ---------- */
-  function loadAlerts(boxId, assetId) {
-    var box = document.getElementById(boxId);
-    if (!box) return Promise.resolve();
-    return api("/v1/alerts" + (assetId ? "?asset=" + encodeURIComponent(assetId) : "")).then(function (r) {
-      if (!r.ok) { box.innerHTML = '<p class="error">' + esc(problem(r)) + "</p>"; return; }
-      var open = r.data.items;
-      if (!open.length) { box.innerHTML = '<p class="muted" id="no-alerts">No open alerts.</p>'; return; }
-      box.innerHTML = '<table class="data" id="alerts-table"><thead><tr>' + (assetId ? "" : '<th scope="col">asset</th>') +
-        '<th scope="col">component</th><th scope="col">condition</th><th scope="col" class="num">at cycles</th>' +
-        '<th scope="col">since</th></tr></thead><tbody>' +
-        open.map(function (a) {
-          var v = a.since.values || {};
-          var what = Object.keys(v).filter(function (k) { return k !== "hysteresis"; }).map(function (k) {
-            return esc(k) + " " + esc(typeof v[k] === "number" ? +v[k].toPrecision(4) : String(v[k]));
-          }).join(", ");
-          return '<tr data-alert="' + esc(a.rule) + '">' + (assetId ? "" : '<td><a href="/ui/assets/' + encodeURIComponent(a.asset) +
-            '">' + esc(a.asset) + "</a></td>") + "<td>" + esc(a.component) + "</td><td>" + what + '</td><td class="num">' +
-            cyc(a.since.cycles) + "</td><td>" + esc(a.since.time) +
-            (a.since.acknowledged ? ' <span class="muted">(acknowledged by ' + esc(a.since.acknowledged.by) + ")</span>" : "") +
-            "</td></tr>";
-        }).join("") + "</tbody></table>";
-    });
+  /* ---------- open alerts (fleet and asset pages; docs/alerts.md): drawn by alerts.js ---------- */
+  /* on the overview the summary it already read names the assets and orders them; on an asset page, its name */
+  function loadAlerts(boxId, assetId, assetName) {
+    var A = window.ResonanceAlerts;
+    if (!A) return Promise.resolve();
+    return A.open(document.getElementById(boxId), assetId ? { asset: assetId, name: assetName } : { assets: fleet.items });
   }
 
   var systemsSeen = [];
@@ -647,7 +630,7 @@
     if (st.loading) { st.again = true; return Promise.resolve(); }
     st.loading = true;
     var base = "/v1/assets/" + encodeURIComponent(id);
-    loadAlerts("asset-alerts", id);
+    loadAlerts("asset-alerts", id, st.asset && st.asset.name);
     var duty = document.getElementById("asset").dataset.dutyFragment;
     return Promise.all([
       getAll(base + "/history"), getAll(base + "/measurements"),

@@ -299,6 +299,13 @@ def asset_duty_fragment(asset_id: str, request: Request) -> HTMLResponse:
     return _html(content)
 
 
+@router.get("/alerts", response_class=HTMLResponse)
+def alerts_page() -> HTMLResponse:
+    """The alerts page: open alerts, rules, the event feed and webhook deliveries, all read by the page
+    from the public API with the caller's key (docs/ui.md), so the shell holds no tenant's data."""
+    return _html(pages.page("Alerts", pages.alerts_body(), kind="alerts", auth=_keys_configured()))
+
+
 @router.get("/fleets/{name}", response_class=HTMLResponse)
 def fleet_fit_page(name: str, request: Request) -> HTMLResponse:
     """A fleet's latest fit (docs/ui.md); a 404 page when the caller's tenant has no such fleet."""

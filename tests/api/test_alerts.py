@@ -308,8 +308,9 @@ def test_the_dashboard_shows_open_alerts_on_the_fleet_and_asset_pages(client):
     _rule(client, {"asset_id": aid, "condition": {"crack_mean_m": {"at_least": 0.0101}}})
     _post(client, aid, plate_measurements(2))
     assert 'id="alerts"' in client.get("/ui/").text
-    script = client.get("/ui/static/ui.js").text
-    assert "/v1/alerts" in script and "asset-alerts" in script
+    assert "asset-alerts" in client.get("/ui/static/ui.js").text
+    script = client.get("/ui/static/alerts.js").text  # draws them, on the overview, the asset and the alerts pages
+    assert "/v1/alerts" in script and "/v1/alert-rules" in script and "/v1/events" in script
     (alert,) = client.get("/v1/alerts", params={"asset": aid}).json()["items"]
     assert alert["asset"] == aid and alert["since"]["type"] == "raised"
     assert client.get("/v1/alerts", params={"asset": "someone-else"}).json()["items"] == []

@@ -238,7 +238,8 @@ def _ui_answers(client, monkeypatch) -> dict[str, object]:
     monkeypatch.setattr(ui_routes, "STREAM_SECONDS", 0.0)
     answers: dict[str, object] = {path: client.get(path) for path in (
         "/ui/", f"/ui/systems/{sid}", f"/ui/fragments/systems/{sid}", f"/ui/assets/{asset['id']}",
-        "/ui/systems/nope", "/ui/static/ui.js", "/ui/static/ui.css", "/ui/static/favicon.svg")}
+        "/ui/systems/nope", "/ui/alerts", "/ui/static/alerts.js", "/ui/static/ui.js", "/ui/static/ui.css",
+        "/ui/static/favicon.svg")}
     answers["events"] = client.get(f"/ui/assets/{asset['id']}/events")
     answers["fleet events"] = client.get("/ui/events")
     answers["duty"] = client.get(f"/ui/fragments/assets/{asset['id']}/duty")
@@ -276,12 +277,12 @@ class _Markup(HTMLParser):
 def test_the_pages_need_nothing_inline_that_their_policy_refuses(client, monkeypatch):
     answers = _ui_answers(client, monkeypatch)
     pages = [r for name, r in answers.items() if r.headers["content-type"].startswith("text/html")]
-    assert len(pages) == 6 and any("<svg" in r.text for r in pages)  # the FRAM drawing among them
+    assert len(pages) == 7 and any("<svg" in r.text for r in pages)  # the FRAM drawing among them
     for r in pages:
         markup = _Markup()
         markup.feed(r.text)
         assert markup.inline == [], r.url
-    for script in ("ui.js", "fleets.js", "charts.js"):  # nor do the scripts write any into the pages
+    for script in ("ui.js", "fleets.js", "charts.js", "alerts.js"):  # nor do the scripts write any into the pages
         text = client.get(f"/ui/static/{script}").text
         assert not re.search(r"style=|<style|\bon[a-z]+=\"|javascript:|\beval\(|new Function", text), script
 
@@ -852,7 +853,7 @@ def test_static_files_may_be_kept_at_their_versioned_urls_only(client):
 def test_every_page_starts_with_a_skip_link_to_its_content(client):
     sid = _system(client, steam_turbine())
     aid = client.post("/v1/assets", json=asset_body()).json()["id"]
-    for path in ("/ui/", f"/ui/systems/{sid}", f"/ui/assets/{aid}", "/ui/systems/nope"):
+    for path in ("/ui/", f"/ui/systems/{sid}", f"/ui/assets/{aid}", "/ui/systems/nope", "/ui/alerts"):
         text = client.get(path).text
         body = text.split("<body", 1)[1].split(">", 1)[1]
         assert body.startswith('<a class="skip-link" href="#main">Skip to the content</a>'), path
@@ -871,3 +872,46 @@ def test_the_hexagons_are_buttons_a_screen_reader_reaches(client):
     assert len(buttons) == 13 and all(re.match(r"f\d+ \S", b) for b in buttons)
     assert '<g class="couplings" aria-hidden="true">' in svg
     assert 'id="system-live" aria-live="polite"' in text and 'id="unit-details" aria-live' not in text
+
+
+# --- the alerts page (docs/ui.md "Alerts") ---
+
+RULE_FIELDS = (("rule-scope", "Applies to"), ("rule-asset", "Asset"), ("rule-fleet", "Fleet"),
+               ("rule-kind", "Condition"), ("rule-crack", "Crack at least"), ("rule-horizon", "Within"),
+               ("rule-probability", "Probability at least"), ("rule-q", "Quantile"), ("rule-at-most", "RUL at most"),
+               ("rule-event", "Event"), ("rule-hysteresis", "Hysteresis"))
+
+
+def test_the_alerts_page_is_a_shell_with_a_labelled_rule_form_and_a_polite_live_region(client):
+    from app import __version__
+
+    r = client.get("/ui/alerts")
+    assert r.status_code == 200 and 'data-page="alerts"' in r.text and r.headers["cache-control"] == "no-store"
+    page = r.text
+    for field, label in RULE_FIELDS:
+        assert f'<label for="{field}">{label}</label>' in page and f'id="{field}"' in page, field
+    assert '<label for="rule-component">Component <span class="muted">(optional)</span></label>' in page
+    # the units the levels are typed in: the charts' (mm, cycles, %), never metres
+    for field, unit in (("crack", "mm"), ("horizon", "cycles"), ("probability", "%"), ("at-most", "cycles")):
+        assert re.search(rf'id="rule-{field}"[^>]*> <span class="unit">{re.escape(unit)}</span>', page), field
+    assert "metre" not in page and '<option value="rate_shift">' in page
+    assert '<div class="sr-only" id="alerts-live" aria-live="polite" aria-atomic="true"></div>' in page
+    for slot in ("open-alerts", "rules", "event-feed", "webhooks"):
+        assert f'id="{slot}"' in page, slot
+    assert f'/ui/static/alerts.js?v={__version__}' in page and '<a href="/ui/alerts">Alerts</a>' in page
+    assert client.get(f"/ui/static/alerts.js?v={__version__}").headers["cache-control"].startswith("public")
+    assert "data-rule-id" not in page and "data-event-id" not in page, "the rows come from the API, with the key"
+    assert 'href="/ui/alerts"' in client.get("/ui/").text, "the overview links the page"
+
+
+def test_the_alerts_page_holds_no_tenants_data_with_keys_or_without(keyed_client):
+    aid = keyed_client.post("/v1/assets", json=asset_body(name="acme's plate"), headers=KEY).json()["id"]
+    body = {"asset_id": aid, "condition": {"crack_mean_m": {"at_least": 0.0101}}}
+    rule = keyed_client.post("/v1/alert-rules", json=body, headers=KEY).json()
+    for headers in ({}, KEY, OTHER):
+        r = keyed_client.get("/ui/alerts", headers=headers)
+        assert r.status_code == 200 and 'data-auth="keys"' in r.text
+        assert rule["id"] not in r.text and aid not in r.text and "acme's plate" not in r.text
+    # what the page's script reads is the API's, tenant by tenant
+    assert keyed_client.get("/v1/alert-rules", headers=OTHER).json()["total"] == 0
+    assert [x["id"] for x in keyed_client.get("/v1/alert-rules", headers=KEY).json()["items"]] == [rule["id"]]
