@@ -668,11 +668,24 @@ def test_a_fleets_page_shows_its_fit_and_fits_it_again(browser, live_server, see
         noise = browser.execute_script("return document.querySelector('#noise-table').textContent")
         assert f"{fit['noise']['measurement_noise_m'] * 1000:.3f} mm" in noise and "dropped" in noise, noise
         assert browser.execute_script("return document.querySelectorAll('#check-table tbody tr').length") == 3
-        members = browser.execute_script("return [...document.querySelectorAll('#members-table tbody tr')]"
-                                         ".map(r => r.dataset.member)")
-        assert members == [m["key"] for m in fit["members"]]
-        low = [s["stage"] for s in fit["scores"] if s["coverage_90"] < 0.8]
+        # the members by asset name, first to fail first: the summary's RUL 5 % quantile of each member's component
+        members = browser.execute_script(
+            "return [...document.querySelectorAll('#members-table tbody tr')]"
+            ".map(r => [r.dataset.member, r.cells[0].textContent, r.cells[1].textContent])")
+        summary = {i["asset_id"]: i for i in live_server.request("GET", "/v1/assets/summary")[1]["items"]}
+
+        def q05(m):
+            comps = summary[m["asset_id"]]["components"]
+            return next(c for c in comps if c["id"] == m["component_id"])["rul_q05_cycles"]
+        ranked = sorted(fit["members"], key=q05)
+        assert [m[0] for m in members] == [m["key"] for m in ranked]
+        assert [m[1] for m in members] == [f"{summary[m['asset_id']]['name']} / {m['component_id']}" for m in ranked]
+        assert [m[2] for m in members] == [f"{round(q05(m)):,}" for m in ranked]
+        # the check's warning at the service's threshold (coverage_warn_below), not a constant of the page
+        low = [s["stage"] for s in fit["scores"] if s["coverage_90"] < fit["coverage_warn_below"]]
         assert bool(browser.execute_script("return document.getElementById('check-warning')")) == bool(low)
+        flagged = browser.execute_script("return document.querySelectorAll('#check-table td.risk-high').length")
+        assert flagged == len(low)
         screenshot(browser, "fleet-fit")
         browser.set_window_size(400, 900)  # a fleet's page on a narrow screen: its tables scroll, not the page
         time.sleep(0.3)
