@@ -15,8 +15,11 @@ slowest load (wall clock from the navigation to the condition). The plant then g
 them is in its memory: the overview's first load then computes every asset's figures from its stored
 snapshot (the cold load), the later ones find them kept (GET /v1/assets/summary, docs/ui.md); both
 until its first 50 rows are drawn, and the summary request alone, cold and kept, in a third process.
-Each page is saved at 1400 and 400 px (``img/ui-<page>-<width>.png``, shown in docs/ui.md). Without
-Chromium or selenium the section says so and measures nothing.
+Each page is saved at 1400 and 400 px (``img/ui-<page>-<width>.png``, shown in docs/ui.md); before the
+screenshots (after the timed loads) the plant gets alert rules at its median figures and two webhooks,
+one answering and one refusing, so that the alerts page (``/ui/alerts``) shows open alerts, rules, the
+event feed and deliveries of each status. Without Chromium or selenium the section says so and
+measures nothing.
 """
 
 from __future__ import annotations
@@ -25,7 +28,9 @@ import json
 import shutil
 import statistics
 import tempfile
+import threading
 import time
+from http.server import BaseHTTPRequestHandler, ThreadingHTTPServer
 from pathlib import Path
 from typing import Any
 
@@ -47,6 +52,13 @@ TARGETS = {"fleet overview": 3.0, "system": 2.0, "asset": 2.0, f"{BIG}, first lo
            f"GET /v1/assets/summary, {BIG_FLEET} assets, kept": 1.5}
 #: the screen widths each page is saved at, for docs/ui.md
 SCREEN_WIDTHS = (1400, 400)
+#: the service's settings for the screenshots' webhooks: loopback allowed, retries given up within seconds
+ALERT_ENV = {"WEBHOOK_ALLOWED_HOSTS": "127.0.0.1", "WEBHOOK_RETRY_BASE_SECONDS": "0.2",
+             "WEBHOOK_RETRY_MAX_DELAY_SECONDS": "0.5", "WEBHOOK_RETRY_FOR_SECONDS": "2"}
+#: the alerts page is drawn: its feed and a webhook's deliveries listed
+ALERTS_READY = ("document.querySelector('#events-table tr[data-event-id]') && "
+                "document.querySelector('section.webhook tr[data-delivery-id]') && "
+                "!document.querySelector('#open-alerts [data-slot=\"current\"]')?.textContent.includes('…')")
 #: Debian's headless Chromium as the bench and the browser tests (tests/ui) start it.
 CHROMIUM_FLAGS = ["--headless", "--no-sandbox", "--disable-gpu", "--disable-background-networking",
                   "--disable-component-update", "--disable-sync", "--no-first-run"]
@@ -83,6 +95,67 @@ def add_assets(client: httpx.Client, system: str, start: int, stop: int) -> str:
                     for c, y in list(zip(path.cycles, path.measured, strict=True))[: 2 + i % 4]]
         client.post(f"/v1/assets/{aid}/measurements", json={"measurements": readings}).raise_for_status()
     return str(first)
+
+
+class _Receiver(BaseHTTPRequestHandler):
+    """A webhook receiver on loopback: ``/hook`` answers 204, anything else 503."""
+
+    def do_POST(self) -> None:  # noqa: N802 - http.server's name
+        self.rfile.read(int(self.headers.get("Content-Length") or 0))
+        self.send_response(204 if self.path == "/hook" else 503)
+        self.send_header("Content-Length", "0")
+        self.end_headers()
+
+    def log_message(self, *args: Any) -> None:
+        pass
+
+
+def seed_alerts(client: httpx.Client) -> tuple[ThreadingHTTPServer, list[str], list[str]]:
+    """Rules at the plant's median crack and RUL 5 % quantile (about half its assets past each) and
+    one on forced readings; a webhook that answers and one that refuses; then each asset's next reading
+    of the plant's path, which the rules decide on (a rule decides from the next reading on). (The
+    receiver, the rules' ids, the webhooks' ids), for :func:`clear_alerts`."""
+    receiver = ThreadingHTTPServer(("127.0.0.1", 0), _Receiver)
+    threading.Thread(target=receiver.serve_forever, daemon=True).start()
+    items = client.get("/v1/assets/summary", params={"limit": 1000}).raise_for_status().json()["items"]
+    cracks = sorted(c["crack_m"] for i in items for c in i["components"] if c["inspected"])
+    lives = sorted(i["rul_q05_cycles"] for i in items if i["rul_q05_cycles"] is not None)
+    rules = [{"condition": {"crack_mean_m": {"at_least": round(statistics.median(cracks), 4)}}},
+             {"condition": {"rul_quantile": {"q": 0.05, "at_most": float(f"{statistics.median(lives):.2g}")}}},
+             {"component": "rotor", "condition": {"engine_event": "forced"}}]
+    made = [client.post("/v1/alert-rules", json=rule).raise_for_status().json()["id"] for rule in rules]
+    port = receiver.server_address[1]
+    hooks = [client.post("/v1/webhooks", json={"url": f"http://127.0.0.1:{port}/{path}", "secret": "bench-secret-0123",
+                                                "events": ["raised", "cleared"]}).raise_for_status().json()["id"]
+             for path in ("hook", "refused")]
+    path = simulate_path(0)
+    for item in items:  # each asset's next reading of the plant's path
+        state = client.get(f"/v1/assets/{item['asset_id']}/state").json()
+        seen = max(c["as_of_cycles"] or 0.0 for c in state["components"])
+        nxt = next(((c, y) for c, y in zip(path.cycles, path.measured, strict=True) if c > seen), None)
+        if nxt is not None:
+            client.post(f"/v1/assets/{item['asset_id']}/measurements", json={"measurements": [
+                {"component": "rotor", "cycles": float(nxt[0]), "value": float(nxt[1])}]}).raise_for_status()
+    deadline = time.monotonic() + 30  # until the refused deliveries have given up
+    while time.monotonic() < deadline:
+        pending = [d for h in hooks for d in client.get(f"/v1/webhooks/{h}/deliveries").json()["items"]
+                   if d["status"] == "pending"]
+        if not pending:
+            break
+        time.sleep(0.3)
+    return receiver, made, hooks
+
+
+def clear_alerts(client: httpx.Client, seeded: tuple[ThreadingHTTPServer, list[str], list[str]]) -> None:
+    """The webhooks, then the rules of :func:`seed_alerts` deleted and its receiver shut down, so the
+    500-asset plant is measured as before (no rule evaluated, nothing delivered)."""
+    receiver, rules, hooks = seeded
+    for h in hooks:
+        client.delete(f"/v1/webhooks/{h}").raise_for_status()
+    for r in rules:
+        client.delete(f"/v1/alert-rules/{r}").raise_for_status()
+    receiver.shutdown()
+    receiver.server_close()
 
 
 def find_chromium() -> tuple[str, str] | str:
@@ -211,14 +284,19 @@ def run(quick: bool) -> Section:
     try:
         with tempfile.TemporaryDirectory(prefix="resonance-bench-plant-") as tmp:
             url = f"sqlite:///{tmp}/plant.db"
-            with Server(database_url=url) as srv, httpx.Client(base_url=srv.base, timeout=60) as client:
+            with (Server(database_url=url, env=ALERT_ENV) as srv,
+                  httpx.Client(base_url=srv.base, timeout=60) as client):
                 system, asset = seed_plant(client)
                 targets = pages(srv.base, system, asset)
                 times: dict[str, list[float]] = {name: [] for name in targets}
                 for _ in range(repeats):
                     for name, (page_url, ready) in targets.items():
                         times[name].append(timed_load(driver, page_url, ready))
-                screens = save_screens(driver, targets)
+                seeded = seed_alerts(client)  # after the timed loads: they measure the plant without rules
+                try:
+                    screens = save_screens(driver, {**targets, "alerts": (f"{srv.base}/ui/alerts", ALERTS_READY)})
+                finally:
+                    clear_alerts(client, seeded)
                 add_assets(client, system, ASSETS, BIG_FLEET)
             times.update(big_overview(driver, url, repeats))
             times.update(big_summary(url, repeats))
