@@ -267,6 +267,8 @@ class ShiftTracker:
             start, end = min(start, onset), float(later[0]) if later.size else cycles
         else:
             start, end = onset, cycles
+        if cfg.jump_gate is not None:  # the gate's CUSUM places the change no later than its side last stood at 0
+            start = min(start, float(s[2 + side]))
         self._record(cycles, start, max(end, start), float(mid), float(low), float(high), sign)
         s[_REF] += float(mid)
         s[_RUN:_RUN + 2] = 0.0

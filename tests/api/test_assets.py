@@ -322,8 +322,9 @@ def test_a_component_at_the_bounds_answers_every_read(client):
 
 
 def test_the_undeclared_shift_option_is_stored_resolved_and_shown(client):
-    """``estimator.shift`` (opt-in) is stored with every setting resolved, and shown in the asset read."""
-    from app.estimation.config import ShiftConfig
+    """``estimator.shift`` is stored with every setting resolved (a new component's gate included), and
+    shown in the asset read."""
+    from app.estimation.config import NEW_COMPONENT_SHIFT, ShiftConfig
     from tests.factories import asset_body
 
     body = asset_body(method="coupling_aware")
@@ -331,6 +332,6 @@ def test_the_undeclared_shift_option_is_stored_resolved_and_shown(client):
     r = client.post("/v1/assets", json=body)
     assert r.status_code == 201, r.text
     shown = r.json()["components"][0]["estimator"]["shift"]
-    assert shown == {**ShiftConfig().model_dump(mode="json"), "jump_sd": 0.5}
+    assert shown == {**ShiftConfig(**NEW_COMPONENT_SHIFT).model_dump(mode="json"), "jump_sd": 0.5}
     state = client.get(f"/v1/assets/{r.json()['id']}/state").json()["components"][0]
     assert state["shift"]["events"] == 0
