@@ -447,9 +447,9 @@ def resolved_estimator(estimator: EstimatorConfig) -> dict[str, Any]:
     return out
 
 
-#: The undeclared-shift option a new ``coupling_aware`` component gets from version 2 on, and the gate a
-#: new component's jump mode gets (docs/estimation.md "Undeclared shifts": measured on the synthetic
-#: steps and the real data with independent and fleet priors).
+#: The undeclared-shift option a new ``coupling_aware`` component with independent priors gets from
+#: version 2 on, and the gate a new component's jump mode gets (docs/estimation.md "Undeclared shifts":
+#: measured on the synthetic steps and the real data with independent and fleet priors).
 NEW_COMPONENT_SHIFT: dict[str, Any] = {"jump_gate": 1.0, "jump_probability": 0.1}
 SHIFT_METHODS = ("coupling_aware",)
 
@@ -465,17 +465,21 @@ def new_component_estimator(estimator: EstimatorConfig, model: ModelConfig) -> E
     of ``coupling_aware`` (SPEC §4), and so do its replays.  An explicit
     ``"disturbance_memory_cycles": null`` keeps those dynamics for a new component too.
 
-    Likewise (version 2) a new ``coupling_aware`` component that does not mention ``shift`` gets the
-    undeclared-shift option with the gated jumps of :data:`NEW_COMPONENT_SHIFT`, and a jump-mode
-    ``shift`` given without ``jump_gate`` or ``jump_probability`` gets those; ``"shift": null`` keeps
-    it off.  The engine's own defaults (no gate) stay those a component stored before had.
+    Likewise (version 2) a new ``coupling_aware`` component with independent priors of the Paris
+    constants that does not mention ``shift`` gets the undeclared-shift option with the gated jumps of
+    :data:`NEW_COMPONENT_SHIFT`, and a jump-mode ``shift`` given without ``jump_gate`` or
+    ``jump_probability`` gets those; ``"shift": null`` keeps it off.  A component whose constants take
+    a joint prior (``prior.paris``: what a fleet member gets) is not given the option unasked: its
+    disturbance was fitted to the fleet's own variation, and a level on top of it cost accuracy late
+    in life on the real data (docs/estimation.md "Undeclared shifts").  The engine's own defaults (no
+    gate) stay those a component stored before had.
     """
     update: dict[str, Any] = {}
     fields = estimator.model_fields_set
     if estimator.method in DISTURBANCE_METHODS and "disturbance_memory_cycles" not in fields:
         update["disturbance_memory_cycles"] = NEW_COMPONENT_MEMORY_REFERENCES * model.reference_cycles
     shift = estimator.shift
-    if shift is None and "shift" not in fields and estimator.method in SHIFT_METHODS:
+    if shift is None and "shift" not in fields and estimator.method in SHIFT_METHODS and model.prior.paris is None:
         update["shift"] = ShiftConfig(**NEW_COMPONENT_SHIFT)
     elif shift is not None and shift.mode == "jump":
         unset = {k: v for k, v in NEW_COMPONENT_SHIFT.items() if k not in shift.model_fields_set}
