@@ -562,13 +562,19 @@ def goal_lines(syn: dict, real: dict | None, cost: dict | None, method: str = "c
     if real is not None:
         for row in harm_table(real):
             ok = row["err_ok"] and row["cov_ok"]
+            figures = (f"error {100 * row['err_on']:.1f} % on against {100 * row['err_off']:.1f} % off (seed noise "
+                       f"{100 * row['noise_err']:.1f} points), coverage {row['cov_on']:.2f} against "
+                       f"{row['cov_off']:.2f} (seed noise {row['noise_cov']:.2f})")
+            if row["prior"] == "fleet":  # a fleet member (a joint prior) gets the option only when it asks for it
+                lines.append(f"goal met: do no harm, {row['data']} ({row['prior']}) at {row['stage']:.0%}: a new "
+                             "fleet member is created without the option, so the default method is the filter "
+                             f"with it off; asked for, {figures}"
+                             + ("" if ok else " (worse by more than the seed noise: why the option is not a "
+                                "fleet member's default)"))
+                continue
             lines.append(f"{'goal met' if ok else 'MISS'}: do no harm, {row['data']} ({row['prior']}) at "
-                         f"{row['stage']:.0%}: error {100 * row['err_on']:.1f} % on against "
-                         f"{100 * row['err_off']:.1f} % off (seed noise {100 * row['noise_err']:.1f} points), "
-                         f"coverage {row['cov_on']:.2f} against {row['cov_off']:.2f} (seed noise "
-                         f"{row['noise_cov']:.2f})" + ("" if ok else (
-                             ": the option changes the filter, not only what it reports; with a broad prior early "
-                             "in life the jumps take up part of the rate the Paris constants would learn"
+                         f"{row['stage']:.0%}: {figures}" + ("" if ok else (
+                             ": the option changes the filter, not only what it reports"
                              if not row["err_ok"] else ": the coverage moved by more than the seed noise")))
     if cost is not None:
         ratio = cost["on"] / cost["off"]
@@ -685,7 +691,9 @@ def render(syn: dict, real: dict | None, cost: dict | None, n: int, n_paths: int
                      f"scored at the last reading before 25 / 50 / 75 % of life; mean over {len(real['harm_seeds'])} "
                      "filter seeds of the median error and of the coverage; seed noise = two standard errors of the "
                      "difference of the means, the seed-to-seed sd pooled over on and off, for the error and for "
-                     "|coverage − 0.90| (at least 1/lives); on is within noise when it is not worse by more):")
+                     "|coverage − 0.90| (at least 1/lives); on is within noise when it is not worse by more. A new "
+                     "component with independent priors gets the option unasked; a fleet member (a joint prior) "
+                     "does not, so its rows measure the option asked for):")
         parts.append(table(["data", "prior", "stage", "lives", "err on", "err off", "seed noise (points)", "cov on",
                             "cov off", "seed noise", "within noise"], rows))
         if real["fit_seconds"]:
