@@ -2,11 +2,15 @@
 
 Each unit is a flat-topped hexagon with its six aspect corners where the FRAM Model
 Visualiser puts them: Time top left, Control top right, Input left, Output right,
-Precondition bottom left, Resource bottom right. Each coupling is one cubic curve from
-the O corner of its source to the corner of the aspect it enters at its target (the
-first of I, P, R, C, T when it enters several; a coupling added by hand enters at I).
-Hexagons are filled by their coupling loss degree ``CL_i`` (SPEC §2.3) on a sequential
-scale shown in the legend.
+Precondition bottom left, Resource bottom right. Each coupling is drawn from the O corner
+of its source to every aspect it enters at its target (one path per aspect; a coupling added
+by hand enters at I), its arrowhead's tip on the aspect's circle and its labels on the line.
+Where the units were imported from the FRAM Model Visualiser with their drawing positions
+(unit metadata ``fram:x`` and ``fram:y``), the hexagons keep them, scaled; otherwise the
+layered layout (:mod:`app.ui.layout`) places them. A coupling whose curve would pass behind a
+hexagon it does not connect (and, with the file's positions, every coupling) is routed around
+the hexagons instead (:mod:`app.ui.routing`). Hexagons are filled by their coupling loss
+degree ``CL_i`` (SPEC §2.3) on a sequential scale shown in the legend.
 
 A drawing of one revision of a system can mark what changed (docs/ui.md, "Revisions"): a unit
 or coupling carries ``data-change`` (``added``, ``edited`` and ``removed-next``, space-separated
@@ -18,12 +22,15 @@ the next revision), so no mark is told by its colour alone (ui.css colours them)
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
 from html import escape
 from typing import Any
 
 import networkx as nx
 
+from app.fram.labels import normalise_label
 from app.ui.layout import Layout, layered_layout
+from app.ui.routing import Router
 
 R = 58.0  # circumradius of a hexagon
 H = math.sqrt(3) * R  # its height (flat top and bottom)
@@ -32,6 +39,8 @@ DY = H + 40.0
 MARGIN = 56.0
 LEGEND_H = 74.0
 CORNER_R = 9.0
+#: the x of the arrowhead's tip in its marker: the marker's reference point, so the tip is the path's end
+ARROW_TIP = 10.0
 LANE_LABEL = 26.0  # room above a subsystem lane for its name
 
 #: corner angle (degrees, counter-clockwise from the right) of each aspect
@@ -109,8 +118,70 @@ def _f(v: float) -> str:
     return f"{v:.1f}"
 
 
-def fram_layout(g: nx.DiGraph) -> tuple[dict[str, tuple[float, float]], Layout]:
-    """Centre of every unit's hexagon in SVG coordinates (legend above, margins around), and the layout."""
+#: the room (px) two hexagons placed from a file's positions keep between their centres, across
+#: (``FMV_PITCH_X``) or along (``FMV_PITCH_Y``) the page: a hexagon, its aspect circles and a lane
+#: for couplings
+FMV_PITCH_X = 2 * R + 2 * CORNER_R + 40.0
+FMV_PITCH_Y = H + 2 * CORNER_R + 40.0
+#: a file's positions are scaled at most this much to pull its hexagons apart; past it (functions
+#: stacked on one another) the layered layout is used
+FMV_MAX_SCALE = 6.0
+#: where a unit's bound assets are shown on the page (filled per request: :func:`app.ui.pages.with_assets`)
+ASSETS_SLOT = 'data-unit-assets="{uid}"'
+
+Point = tuple[float, float]
+
+
+def file_positions(definition: dict[str, Any], ids: list[str]) -> dict[str, Point] | None:
+    """Each unit's drawing position from its metadata (``fram:x``, ``fram:y``, stored by the ``.xfmv``
+    import), or None unless every unit of ``ids`` has one (finite numbers)."""
+    meta = {u.get("id"): u.get("metadata") or {} for u in definition.get("units", [])}
+    out: dict[str, Point] = {}
+    for uid in ids:
+        m = meta.get(uid) or {}
+        try:
+            x, y = float(m["fram:x"]), float(m["fram:y"])
+        except (KeyError, TypeError, ValueError):
+            return None
+        if not (math.isfinite(x) and math.isfinite(y)):
+            return None
+        out[uid] = (x, y)
+    return out or None
+
+
+def fmv_scale(pos: dict[str, Point]) -> float | None:
+    """The least factor (at least 1) by which the positions are multiplied so that every two hexagons
+    are :data:`FMV_PITCH_X` apart across or :data:`FMV_PITCH_Y` along; None past :data:`FMV_MAX_SCALE`.
+
+    A uniform scale keeps the file's picture: every centre's relative position, and so the order of the
+    centres across and down the page, is the file's."""
+    pts = sorted(pos.values())
+    scale = 1.0
+    for i, (ax, ay) in enumerate(pts):  # sorted by x: only the pairs closer than the pitch across matter
+        for bx, by in pts[i + 1:]:
+            dx, dy = bx - ax, abs(by - ay)
+            if dx >= FMV_PITCH_X:  # apart across at any scale from 1 up
+                break
+            need = min(FMV_PITCH_X / dx if dx > 0 else math.inf, FMV_PITCH_Y / dy if dy > 0 else math.inf)
+            if need > FMV_MAX_SCALE:
+                return None
+            scale = max(scale, need)
+    return scale
+
+
+def fram_layout(g: nx.DiGraph, definition: dict[str, Any] | None = None
+                ) -> tuple[dict[str, Point], Layout, bool]:
+    """Centre of every unit's hexagon in SVG coordinates (legend above, margins around), the layout,
+    and whether the centres are the file's positions (scaled) rather than the layered layout's."""
+    ids = list(g.nodes)
+    pos = file_positions(definition or {}, ids) if ids else None
+    scale = fmv_scale(pos) if pos else None
+    if pos and scale is not None:
+        x0 = min(x for x, _ in pos.values())
+        y0 = min(y for _, y in pos.values())
+        ox, oy = MARGIN + R + 2 * CORNER_R, MARGIN + LEGEND_H + H / 2 + 2 * CORNER_R
+        centres = {n: (ox + (x - x0) * scale, oy + (y - y0) * scale) for n, (x, y) in pos.items()}
+        return centres, Layout(nodes={}), True
     lanes = {n: d.get("subsystem") for n, d in g.nodes(data=True)}
     tops = {(e[0], e[1]) for e in g.edges
             if receiving_aspect(list(g.edges[e].get("aspects") or [])) in ("time", "control")}
@@ -121,7 +192,94 @@ def fram_layout(g: nx.DiGraph) -> tuple[dict[str, tuple[float, float]], Layout]:
     lay.lanes = [(name, oy + top, oy + bottom) for name, top, bottom in lay.lanes]
     lay.channels = {e: oy + v for e, v in lay.channels.items()}
     _gap_channels(g, centres, lay)
-    return centres, lay
+    return centres, lay, False
+
+
+def entered(e: dict[str, Any]) -> list[str]:
+    """The aspects a coupling enters, in :data:`RECEIVING_ORDER` (``input`` for one added by hand)."""
+    aspects = set(e.get("aspects") or [])
+    return [a for a in RECEIVING_ORDER if a in aspects] or ["input"]
+
+
+def aspect_labels(e: dict[str, Any], aspect: str, target: dict[str, Any] | None) -> list[str]:
+    """The coupling's labels that enter ``aspect`` of its target (all of them when the target's
+    definition does not say: a coupling added by hand)."""
+    labels = list(e.get("labels") or [])
+    if target is None:
+        return labels
+    theirs = {normalise_label(v) for v in target.get(aspect) or [] if isinstance(v, str)}
+    mine = [v for v in labels if normalise_label(v) in theirs]
+    return mine or labels
+
+
+@dataclass
+class Drawn:
+    """One path of a coupling: into one aspect of its target."""
+
+    edge: dict[str, Any]
+    aspect: str
+    pts: list[Point]
+    #: a polyline (drawn with rounded corners) rather than a chain of cubic curves
+    square: bool
+    labels: list[str]
+
+
+def _on_circle(pts: list[Point], corner_at: Point) -> list[Point]:
+    """The path with its last point moved from the corner's centre to the corner's circle, where the
+    path comes in (the direction from its last control point), so the arrowhead's tip touches it."""
+    cx, cy = corner_at
+    px, py = pts[-2]
+    d = math.hypot(px - cx, py - cy)
+    if d < 1e-6:
+        return pts
+    return [*pts[:-1], (cx + (px - cx) / d * CORNER_R, cy + (py - cy) / d * CORNER_R)]
+
+
+def _routes(g: nx.DiGraph, graph: dict[str, Any], definition: dict[str, Any], centres: dict[str, Point],
+            lay: Layout, from_file: bool) -> list[Drawn]:
+    """Every path of every coupling: the layered layout's curve where it passes behind no hexagon it
+    does not connect, else (and always with the file's positions) one routed around the hexagons."""
+    targets = {u.get("id"): u for u in definition.get("units", [])}
+    router = Router(centres, r_block=R + CORNER_R + 6, r_hit=R + 1.5)
+    out: list[Drawn] = []
+    later: list[Drawn] = []
+    for e in graph["edges"]:
+        s, t = e["source"], e["target"]
+        for aspect in entered(e):
+            labels = aspect_labels(e, aspect, targets.get(t))
+            if s == t:  # a unit feeding itself: a loop out of O and back into the aspect, beside the hexagon
+                d = Drawn(e, aspect, _self_loop(centres[s], aspect), True, labels)
+            elif from_file:
+                d = Drawn(e, aspect, [], True, labels)
+                later.append(d)
+            else:
+                square = (s, t) in lay.channels
+                d = Drawn(e, aspect, _route(centres, lay, e, aspect), square, labels)
+                if router.crosses(_trace(d.pts, square), (s,)):  # behind its own target too: round it
+                    later.append(d)
+            out.append(d)
+    # the longest first: they cross the most hexagons, and have the fewest ways round
+    later.sort(key=lambda d: -math.dist(centres[d.edge["source"]], centres[d.edge["target"]]))
+    for d in later:
+        s, t = d.edge["source"], d.edge["target"]
+        found = router.route(corner(*centres[s], "output"), (1.0, 0.0), corner(*centres[t], d.aspect),
+                             outward(d.aspect))
+        if found is not None:
+            d.pts, d.square = found, True
+        elif not d.pts:
+            d.pts, d.square = _route(centres, lay, d.edge, d.aspect), False
+    for d in out:
+        d.pts = _on_circle(d.pts, corner(*centres[d.edge["target"]], d.aspect))
+    return out
+
+
+def _self_loop(c: Point, aspect: str) -> list[Point]:
+    start, end = corner(*c, "output"), corner(*c, aspect)
+    ox, oy = outward(aspect)
+    below = c[1] + H / 2 + 30
+    far = (end[0] + ox * 24, end[1] + oy * 24)
+    return [start, (start[0] + 24, start[1]), (start[0] + 24, below), (min(far[0], c[0] - R - 24), below),
+            (min(far[0], c[0] - R - 24), far[1]), far, end]
 
 
 def fram_svg(definition: dict[str, Any], coupling: dict[str, Any], graph: dict[str, Any], *,
@@ -131,7 +289,8 @@ def fram_svg(definition: dict[str, Any], coupling: dict[str, Any], graph: dict[s
     """The whole drawing as an ``<svg>`` element (a string), with a title, description and legend.
 
     ``unit_marks`` and ``coupling_marks`` give the change marks (keys of :data:`CHANGE_TAGS`) of
-    units and couplings, ``mark_notes`` each mark in words ("added in revision 2")."""
+    units and couplings, ``mark_notes`` each mark in words ("added in revision 2"). Each hexagon has
+    an empty slot for its bound assets (:data:`ASSETS_SLOT`), filled per request."""
     unit_marks, coupling_marks, notes = unit_marks or {}, coupling_marks or {}, mark_notes or {}
     g = nx.DiGraph()
     for node in graph["nodes"]:
@@ -139,40 +298,48 @@ def fram_svg(definition: dict[str, Any], coupling: dict[str, Any], graph: dict[s
     for e in graph["edges"]:
         g.add_edge(e["source"], e["target"], **e)
     units = {u["id"]: u for u in coupling["units"]}
-    centres, lay = fram_layout(g)
-    paths = {(e["source"], e["target"]): _route(centres, lay, e) for e in graph["edges"]}
+    centres, lay, from_file = fram_layout(g, definition)
     top = min([c[1] - H / 2 for c in centres.values()]
-              + [y for (s_, t_), pts in paths.items() for _, y in _trace(pts, (s_, t_) in lay.channels)]
+              + [y for (s_, t_) in g.edges for _, y in _trace(_route(centres, lay, g.edges[s_, t_],
+                                                                     entered(g.edges[s_, t_])[0]),
+                                                              (s_, t_) in lay.channels)
+                 if not from_file and s_ != t_]
               + [t for _, t, _ in lay.lanes], default=0.0)
     shift = top - (MARGIN + LEGEND_H - 20)
-    if shift > 0:  # nothing above the first row: close the gap under the legend
+    if shift > 0 and not from_file:  # nothing above the first row: close the gap under the legend
         centres = {n: (x, y - shift) for n, (x, y) in centres.items()}
         lay.waypoints = {e: [(x, y - shift) for x, y in pts] for e, pts in lay.waypoints.items()}
         lay.lanes = [(name, t - shift, b - shift) for name, t, b in lay.lanes]
         lay.channels = {e: v - shift for e, v in lay.channels.items()}
-        paths = {(e["source"], e["target"]): _route(centres, lay, e) for e in graph["edges"]}
+    drawn = _routes(g, graph, definition, centres, lay, from_file)
     max_cl = max((float(u["coupling_loss"]) for u in coupling["units"]), default=0.0)
-    traced = [p for (s_, t_), pts in paths.items() for p in _trace(pts, (s_, t_) in lay.channels)]
-    xs = [c[0] + R for c in centres.values()] + [x for x, _ in traced]
-    ys = [c[1] + H / 2 for c in centres.values()] + [y for _, y in traced]
+    traced = [p for d in drawn for p in _trace(d.pts, d.square)]
+    xs = [c[0] + R + CORNER_R for c in centres.values()] + [x for x, _ in traced]
+    ys = [c[1] + H / 2 + CORNER_R for c in centres.values()] + [y for _, y in traced]
     width = max(max(xs, default=0.0) + MARGIN, 600.0)
     height = max(ys + [b for _, _, b in lay.lanes], default=0.0) + MARGIN
     name = definition.get("name") or "system"
+    n_paths = len(drawn)
     parts = [
         # a group, not an image: an image's parts are hidden from screen readers, and the hexagons are buttons
         f'<svg xmlns="http://www.w3.org/2000/svg" class="fram" role="group" aria-labelledby="fram-title" '
         'aria-describedby="fram-desc" '
         f'viewBox="0 0 {_f(width)} {_f(height)}" width="{_f(width)}" height="{_f(height)}" '
-        f'data-units="{g.number_of_nodes()}" data-couplings="{g.number_of_edges()}">',
+        f'data-units="{g.number_of_nodes()}" data-couplings="{g.number_of_edges()}" '
+        f'data-layout="{"file" if from_file else "layered"}">',
         f'<title id="fram-title">FRAM network of {escape(name)}</title>',
         f'<desc id="fram-desc">{g.number_of_nodes()} functions drawn as hexagons and {g.number_of_edges()} '
-        'couplings, each from the output (O) corner of a function to the aspect corner of the function it '
-        'feeds; hexagons are coloured by coupling loss degree. The table below lists the same indices.'
+        'couplings, each from the output (O) corner of a function to every aspect corner it enters at the '
+        f'function it feeds ({n_paths} lines), labelled with what it carries; hexagons are coloured by '
+        'coupling loss degree'
+        + (', placed where the FRAM Model Visualiser file put them' if from_file else '')
+        + '. The table below lists the same indices.'
         + (' Functions and couplings that changed carry a change mark; the legend above the drawing and the '
            'tables under it list them.' if unit_marks or coupling_marks else '') + '</desc>',
-        '<defs><marker id="arrow" viewBox="0 0 10 8" refX="19" refY="4" markerWidth="10" markerHeight="8" '
-        'markerUnits="userSpaceOnUse" orient="auto"><path d="M0,0 L10,4 L0,8 z" fill="#45505b"/></marker>'
-        '<linearGradient id="cl-scale" x1="0" x2="1" y1="0" y2="0">'
+        # the arrow's tip (x = 10) is the path's end, which lies on the aspect's circle
+        f'<defs><marker id="arrow" viewBox="0 0 10 8" refX="{ARROW_TIP:g}" refY="4" markerWidth="10" '
+        'markerHeight="8" markerUnits="userSpaceOnUse" orient="auto"><path d="M0,0 L10,4 L0,8 z" fill="#45505b"/>'
+        '</marker><linearGradient id="cl-scale" x1="0" x2="1" y1="0" y2="0">'
         + "".join(f'<stop offset="{k / (len(PALETTE) - 1):.3f}" stop-color="{c}"/>' for k, c in enumerate(PALETTE))
         + "</linearGradient></defs>",
         _legend(max_cl),
@@ -184,16 +351,22 @@ def fram_svg(definition: dict[str, Any], coupling: dict[str, Any], graph: dict[s
         # the couplings are in each function's details and the tables; read out here they would drown the buttons
         '<g class="couplings" aria-hidden="true">',
     ]
-    for e in graph["edges"]:
-        s, t = e["source"], e["target"]
-        parts.append(_edge(paths[(s, t)], e, square=(s, t) in lay.channels,
-                           marks=coupling_marks.get((s, t), []), notes=notes))
+    for d in drawn:
+        s, t = d.edge["source"], d.edge["target"]
+        parts.append(_edge(d, marks=coupling_marks.get((s, t), []), notes=notes))
+    parts.append('</g><g class="coupling-labels" aria-hidden="true">')
+    parts.extend(_label(d) for d in drawn)
     parts.append('</g><g class="units" role="group" aria-label="functions">')
     for n in g.nodes:
         u = units.get(n, {})
         cl = float(u.get("coupling_loss", 0.0))
         parts.append(_hexagon(n, g.nodes[n], centres[n], cl, cl / max_cl if max_cl > 0 else 0.0, u,
                               marks=unit_marks.get(n, []), notes=notes))
+    parts.append('</g><g class="bound-assets" role="group" aria-label="bound assets">')
+    for n in g.nodes:
+        cx, cy = centres[n]
+        parts.append(f'<g class="unit-assets" {ASSETS_SLOT.format(uid=escape(n))} '
+                     f'transform="translate({_f(cx)},{_f(cy)})"></g>')
     parts.append("</g></svg>")
     return "".join(parts)
 
@@ -250,15 +423,16 @@ def _gap_channels(g: nx.DiGraph, centres: dict[str, tuple[float, float]], lay: L
         lay.channels[(u, v)] = bottom + 8 + 7 * k if below else top + 6 + 7 * k
 
 
-def _route(centres: dict[str, tuple[float, float]], lay: Layout, e: dict[str, Any]) -> list[tuple[float, float]]:
-    """The control polygon of a coupling: start, then (c1, c2, end) per cubic segment.
+def _route(centres: dict[str, tuple[float, float]], lay: Layout, e: dict[str, Any],
+           aspect: str) -> list[tuple[float, float]]:
+    """The control polygon of a coupling into ``aspect``: start, then (c1, c2, end) per cubic segment
+    (for a coupling in a channel, the corners of its polyline).
 
     It leaves the source's O corner heading right, passes every waypoint horizontally
     (heading left on a coupling that runs back), and enters the receiving corner along
     the corner's outward direction.
     """
     s, t = e["source"], e["target"]
-    aspect = receiving_aspect(list(e.get("aspects") or []))
     start = corner(*centres[s], "output")
     end = corner(*centres[t], aspect)
     ox, oy = outward(aspect)
@@ -332,26 +506,57 @@ def _said(marks: list[str], notes: dict[str, str]) -> str:
     return "".join(f"; {notes.get(m, m)}" for m in marks)
 
 
-def _edge(pts: list[tuple[float, float]], e: dict[str, Any], square: bool = False,
-          marks: list[str] | None = None, notes: dict[str, str] | None = None) -> str:
-    marks = marks or []
-    aspect = receiving_aspect(list(e.get("aspects") or []))
-    d = _rounded(pts) if square else f"M{_f(pts[0][0])},{_f(pts[0][1])}" + "".join(
+def _path_d(pts: list[Point], square: bool) -> str:
+    return _rounded(pts) if square else f"M{_f(pts[0][0])},{_f(pts[0][1])}" + "".join(
         f" C{_f(pts[i][0])},{_f(pts[i][1])} {_f(pts[i + 1][0])},{_f(pts[i + 1][1])}"
         f" {_f(pts[i + 2][0])},{_f(pts[i + 2][1])}"
         for i in range(1, len(pts), 3))
+
+
+def _edge(d: Drawn, marks: list[str] | None = None, notes: dict[str, str] | None = None) -> str:
+    marks = marks or []
+    e = d.edge
+    path = _path_d(d.pts, d.square)
     weight = float(e.get("weight", 1.0))
-    labels = ", ".join(e.get("labels") or []) or "added by hand"
+    labels = ", ".join(d.labels) or "added by hand"
     aspects = ", ".join(e.get("aspects") or []) or "input"
-    title = f"{e['source']} → {e['target']} ({aspects}): {labels}; z = {weight:g}" + _said(marks, notes or {})
+    title = (f"{e['source']} → {e['target']} ({d.aspect}; the coupling enters {aspects}): {labels}; "
+             f"z = {weight:g}" + _said(marks, notes or {}))
     change = f' data-change="{" ".join(marks)}"' if marks else ""
-    halo = (f'<path class="coupling-halo"{change} d="{d}" aria-hidden="true"/>'
+    halo = (f'<path class="coupling-halo"{change} d="{path}" aria-hidden="true"/>'
             if any(m in ("added", "edited") for m in marks) else "")
     return (
         f'{halo}<path class="coupling" data-coupling="{escape(e["source"])}-&gt;{escape(e["target"])}" '
-        f'data-aspect="{LETTER[aspect]}" d="{d}"{change} stroke-width="{0.8 + 1.2 * weight:.2f}" '
+        f'data-aspect="{LETTER[d.aspect]}" d="{path}"{change} stroke-width="{0.8 + 1.2 * weight:.2f}" '
         f'marker-end="url(#arrow)"><title>{escape(title)}</title></path>'
     )
+
+
+def _midway(pts: list[Point]) -> tuple[Point, Point]:
+    """The point halfway along a polyline, and the direction of the polyline there."""
+    lengths = [math.dist(a, b) for a, b in zip(pts, pts[1:], strict=False)]
+    half = sum(lengths) / 2
+    for (a, b), n in zip(zip(pts, pts[1:], strict=False), lengths, strict=True):
+        if n > 0 and half <= n:
+            f = half / n
+            return (a[0] + (b[0] - a[0]) * f, a[1] + (b[1] - a[1]) * f), ((b[0] - a[0]) / n, (b[1] - a[1]) / n)
+        half -= n
+    return pts[-1], (1.0, 0.0)
+
+
+def label_text(labels: list[str], limit: int = 30) -> str:
+    """A coupling's labels as drawn on its line (shortened past ``limit`` characters)."""
+    text = ", ".join(labels) or "added by hand"
+    return text if len(text) <= limit else text[: limit - 1] + "…"
+
+
+def _label(d: Drawn) -> str:
+    """The coupling's labels on its line, halfway along it (hidden by the page at a zoom too small to
+    read them)."""
+    (x, y), _ = _midway(_trace(d.pts, d.square))
+    e = d.edge
+    return (f'<text class="coupling-label" data-coupling="{escape(e["source"])}-&gt;{escape(e["target"])}" '
+            f'data-aspect="{LETTER[d.aspect]}" x="{_f(x)}" y="{_f(y + 3.5)}">{escape(label_text(d.labels))}</text>')
 
 
 def _change_tag(cx: float, cy: float, marks: list[str]) -> str:
@@ -361,8 +566,8 @@ def _change_tag(cx: float, cy: float, marks: list[str]) -> str:
             else f"{CHANGE_TAGS[marks[0]][0]} {CHANGE_TAGS[marks[0]][1]}")
     w = 5.6 * len(text) + 10
     return (f'<g class="change-tag" data-change="{" ".join(marks)}" aria-hidden="true">'
-            f'<rect x="{_f(cx - w / 2)}" y="{_f(cy + 28)}" width="{_f(w)}" height="13" rx="6.5"/>'
-            f'<text x="{_f(cx)}" y="{_f(cy + 37.5)}">{escape(text)}</text></g>')
+            f'<rect x="{_f(cx - w / 2)}" y="{_f(cy + 32)}" width="{_f(w)}" height="13" rx="6.5"/>'
+            f'<text x="{_f(cx)}" y="{_f(cy + 41.5)}">{escape(text)}</text></g>')
 
 
 def _hexagon(uid: str, node: dict[str, Any], centre: tuple[float, float], cl: float, t: float,
@@ -377,13 +582,14 @@ def _hexagon(uid: str, node: dict[str, Any], centre: tuple[float, float], cl: fl
     label = f"{uid} {name}; coupling loss {cl:.3g}{said}"
     change = f' data-change="{" ".join(marks)}"' if marks else ""
     parts = [
-        f'<g class="unit" data-unit-id="{escape(uid)}" data-cl="{cl:.6g}"{change} tabindex="0" role="button" '
+        f'<g class="unit" data-unit-id="{escape(uid)}" data-cl="{cl:.6g}"{change} id="unit-{escape(uid)}" '
+        'tabindex="0" role="button" '
         f'aria-label="{escape(label)}" aria-controls="unit-details">',
         f"<title>{escape(uid)}: {escape(name)} — CL {cl:.3g}, "
         f"κ {float(indices.get('coupling_index', 0.0)):.3f}{escape(said)}</title>",
         f'<polygon class="hex" points="{pts}" fill="{colour(t)}"/>',
     ]
-    top = cy - 6 - 6.5 * (len(lines) - 1)
+    top = cy - 6.5 * (len(lines) - 1)  # under the assets badge at the top
     parts.append(f'<text x="{_f(cx)}" y="{_f(top - 6)}" class="uid" fill="{ink}">{escape(uid)}</text>')
     for i, line in enumerate(lines):
         parts.append(f'<text x="{_f(cx)}" y="{_f(top + 10 + 13 * i)}" class="uname" fill="{ink}">{escape(line)}</text>')
