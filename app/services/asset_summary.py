@@ -220,6 +220,12 @@ def _figures(session: Session, tenant: str, asset_id: str, version: int, seed: i
     return figures
 
 
+def asset_figures(session: Session, tenant: str, asset_id: str, version: int, seed: int) -> AssetFigures | None:
+    """The asset's figures at its stored version, computed once per version and kept (as the summary
+    reads them); None once the asset is gone."""
+    return _figures(session, tenant, asset_id, version, seed)
+
+
 def nice_horizon(cycles: float) -> float:
     """``cycles`` to two significant digits (23,456 → 23,000), at least one cycle."""
     if not cycles > 1:

@@ -17,7 +17,7 @@ from urllib.parse import quote
 
 from app import __version__
 from app.fram.definition import ASPECTS, STATES
-from app.ui.fram_svg import CHANGE_TAGS, LETTER, fram_svg
+from app.ui.fram_svg import ASSETS_SLOT, CHANGE_TAGS, LETTER, fram_svg
 
 STATIC = f"/ui/static/{{}}?v={__version__}"
 
@@ -57,7 +57,8 @@ def page(title: str, body: str, *, kind: str, auth: bool, attrs: dict[str, str] 
         f'<span class="auth" id="auth-status">{escape(status_note)}</span></header>'
         f'<main id="main" tabindex="-1">{body}</main>'
         f'<script src="{STATIC.format("charts.js")}" defer></script>'
-        f'<script src="{STATIC.format("ui.js")}" defer></script>'
+        + (f'<script src="{STATIC.format("system.js")}" defer></script>' if kind == "system" else "")
+        + f'<script src="{STATIC.format("ui.js")}" defer></script>'
         f'<script src="{STATIC.format("fleets.js")}" defer></script>'
         "</body></html>\n"
     )
@@ -524,6 +525,74 @@ def with_picker(content: str, picker: str) -> str:
     return content.replace(REVISIONS_SLOT, picker, 1)
 
 
+#: the drawing's zoom buttons (shown by system.js, which does the zooming and panning)
+DRAWING_TOOLS = (
+    '<div class="toolbar drawing-tools" id="drawing-tools" role="toolbar" aria-label="zoom the drawing" '
+    'aria-controls="drawing" hidden>'
+    '<button type="button" data-zoom="out" aria-label="Zoom out">−</button>'
+    '<button type="button" data-zoom="in" aria-label="Zoom in">+</button>'
+    '<button type="button" data-zoom="fit">Fit</button>'
+    '<button type="button" data-zoom="actual">100 %</button>'
+    '<span class="muted" id="zoom-level" aria-live="off"></span></div>')
+#: where the system page's list of bound assets goes (:func:`with_assets`), for the unit details
+ASSETS_DATA_SLOT = "<!--bound-assets-->"
+#: what each health level shows on a hexagon's badge beside its colour, and says in words
+HEALTH_SIGNS: dict[str, tuple[str, str]] = {
+    "critical": ("!!", "critical: crack at or past 80 % of its critical length"),
+    "watch": ("!", "watch: crack at or past 50 % of its critical length"),
+    "good": ("✓", "good: crack under half its critical length"),
+    "uninspected": ("?", "never inspected: figures from the prior"),
+}
+
+
+def _said_component(b: dict[str, Any]) -> str:
+    ratio = b.get("crack_ratio")
+    rul = b.get("rul_q05_cycles")
+    return (f"{b['asset_name']} ({b['component_id']}): "
+            + (f"crack {100 * ratio:.0f} % of critical" if ratio is not None else "crack unknown")
+            + (f", RUL 5 % {_cycles(rul)} cycles" if rul is not None else ", RUL 5 % beyond reach"))
+
+
+def assets_badge(unit_id: str, bound: list[dict[str, Any]]) -> str:
+    """A unit's badge on its hexagon (in the hexagon's own coordinates, its centre at 0, 0): how many
+    assets are bound to it, coloured and signed by the worst health among their components, a link to
+    the page of the asset of that component (``bound`` worst first)."""
+    worst = bound[0]
+    assets = list(dict.fromkeys(b["asset_id"] for b in bound))
+    sign, words = HEALTH_SIGNS[worst["health"]]
+    text = f"{sign} {len(assets)} asset{'s' if len(assets) > 1 else ''}"
+    w = 5.2 * len(text) + 8
+    label = (f"unit {unit_id}: {len(assets)} bound asset{'s' if len(assets) > 1 else ''}, worst "
+             f"{_said_component(worst)}; {words}. Opens {worst['asset_name']}'s page.")
+    listed = "; ".join(_said_component(b) for b in bound[:8]) + ("; …" if len(bound) > 8 else "")
+    href = f"/ui/assets/{quote(worst['asset_id'], safe='')}"
+    return (f'<a class="asset-badge" href="{escape(href)}" data-asset-id="{escape(worst["asset_id"])}" '
+            f'data-health="{worst["health"]}" aria-label="{escape(label)}"><title>{escape(listed)}</title>'
+            f'<rect x="{-w / 2:.1f}" y="-47" width="{w:.1f}" height="13" rx="6.5"/>'
+            f'<text x="0" y="-37.5">{escape(text)}</text></a>')
+
+
+def with_assets(content: str, bound: list[dict[str, Any]]) -> str:
+    """A system page's content with each hexagon's bound assets (the dicts of
+    :class:`app.services.bound_assets.BoundComponent`, worst first) shown on it and listed for the
+    unit details; units the drawing does not have are only listed."""
+    by_unit: dict[str, list[dict[str, Any]]] = {}
+    for b in bound:
+        by_unit.setdefault(b["unit_id"], []).append(b)
+    for uid, items in by_unit.items():
+        slot = ASSETS_SLOT.format(uid=escape(uid))
+        at = content.find(slot)
+        if at < 0:
+            continue
+        end = content.find("></g>", at)
+        if end < 0:
+            continue
+        content = content[:end + 1] + assets_badge(uid, items) + content[end + 1:]
+    data = {uid: [{k: b[k] for k in ("asset_id", "asset_name", "component_id", "health", "crack_ratio",
+                                      "rul_q05_cycles")} for b in items] for uid, items in by_unit.items()}
+    return content.replace(ASSETS_DATA_SLOT, _json_script("bound-assets", data), 1)
+
+
 def change_marks(shown: Shown) -> tuple[dict[str, list[str]], dict[tuple[str, str], list[str]], dict[str, str]]:
     """The marks of the shown revision's drawing and table: units and couplings added or edited since
     the previous revision, and those the next revision removes; and each mark in words."""
@@ -681,12 +750,15 @@ def system_content(row_id: str, name: str, description: str | None, definition: 
     cr = ahp.get("consistency_ratio", {})
     legend = _legend(used, shown)
     if drawn and graph is not None:
-        picture = (legend + '<div class="drawing" id="drawing">'
+        picture = (legend + DRAWING_TOOLS + '<div class="drawing" id="drawing">'
                    + fram_svg(definition, coupling, graph, unit_marks=unit_marks, coupling_marks=coupling_marks,
                               mark_notes=notes)
-                   + '</div><p class="muted">Click a hexagon or a row for the function\'s aspects and variability; '
-                   "hover a coupling for its shared labels and weight. When functions name their subsystem, "
-                   "a lane groups each subsystem.</p>")
+                   + '</div><p class="muted" id="drawing-help">Click a hexagon or a row for the function\'s aspects, '
+                   "variability and bound assets; a badge on a hexagon opens the page of its worst bound asset. "
+                   "Zoom with the buttons, Ctrl and the mouse wheel or + and − on the drawing; drag it to move "
+                   "around. Coupling labels show on the lines once the zoom makes them readable; hover a coupling "
+                   "for its labels and weight. When functions name their subsystem, a lane groups each "
+                   "subsystem.</p>")
     else:
         picture = (_not_drawn(row_id, n_units, n_couplings, drawing_limits or (0, 0), shown.query) + legend
                    + '<p class="muted">Click a row for the function\'s aspects and variability.</p>')
@@ -716,6 +788,7 @@ def system_content(row_id: str, name: str, description: str | None, definition: 
         f'<p class="muted">Select a function in {"the drawing or " if drawn else ""}the table.</p></aside></div>'
         + '<div class="sr-only" id="system-live" aria-live="polite" aria-atomic="true"></div>'
         + _json_script("unit-data", {"units": details, "states": list(STATES)})
+        + ASSETS_DATA_SLOT
         + "</div>"
     )
 

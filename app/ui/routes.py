@@ -13,6 +13,7 @@ from __future__ import annotations
 import asyncio
 import json
 from collections.abc import AsyncIterator
+from dataclasses import asdict
 from pathlib import Path
 from typing import Any
 from urllib.parse import parse_qs, quote
@@ -31,7 +32,7 @@ from app.api.stopping import server_stopping
 from app.config import get_settings
 from app.db.models import Asset, LifeRecord, LoadRecord, System, SystemRevision
 from app.db.session import get_sessionmaker
-from app.services import fleets, tracker_store
+from app.services import bound_assets, fleets, tracker_store
 from app.services import life_records as life_records_service
 from app.services import outlook as outlook_service
 from app.services.locks import ASSET_LOCKS
@@ -132,7 +133,8 @@ def _system_page(tenant: str, system_id: str, revision: int | None = None) -> tu
     the system, the revision, the drawing limits and whether a later revision exists, whose removals
     the page marks); its definition, indices and changes are read only when it was not (and the network
     only when it is drawn or has at most :data:`NEIGHBOURS_LISTED_UP_TO` couplings), and the page is
-    rendered after the database session has ended. The revision picker is rendered at every request.
+    rendered after the database session has ended. The revision picker and the assets bound to the
+    system's units (with their health, :mod:`app.services.bound_assets`) are put in at every request.
     Past the drawing limits (``UI_DRAWING_MAX_UNITS``, ``UI_DRAWING_MAX_COUPLINGS``) the page has a
     summary in place of the drawing (docs/ui.md)."""
     settings = get_settings()
@@ -159,8 +161,9 @@ def _system_page(tenant: str, system_id: str, revision: int | None = None) -> tu
         name = row.name if source is row else str(session.scalar(
             select(SystemRevision.definition["name"].as_string()).where(
                 SystemRevision.system_id == row.id, SystemRevision.revision == number)))
+        bound = [asdict(b) for b in bound_assets.bound_components(session, tenant, row.id)]
         if cached is not None:
-            return name, pages.with_picker(cached, picker)
+            return name, pages.with_assets(pages.with_picker(cached, picker), bound)
         drawn = source.n_units <= limits[0] and source.n_couplings <= limits[1]
         graph = source.graph if drawn or source.n_couplings <= NEIGHBOURS_LISTED_UP_TO else None
         definition, coupling, n_couplings = source.definition, source.coupling, source.n_couplings
@@ -172,7 +175,7 @@ def _system_page(tenant: str, system_id: str, revision: int | None = None) -> tu
     content = pages.system_content(system_id, name, definition.get("description"), definition, coupling, graph,
                                    drawing_limits=limits, n_couplings=n_couplings, shown=shown)
     SYSTEM_PAGES.put(key, content)
-    return name, pages.with_picker(content, picker)
+    return name, pages.with_assets(pages.with_picker(content, picker), bound)
 
 
 def _asset_version(tenant: str, asset_id: str) -> int | None:
