@@ -516,11 +516,8 @@
     var data = JSON.parse(document.getElementById("unit-data").textContent);
     sortable(document.getElementById("indices"));
     var svg = sys.querySelector("svg.fram");  /* none past the drawing size: a summary and the table */
-    /* on a narrow screen the drawing keeps a readable scale and scrolls in its frame, rather than shrinking to the screen */
-    if (svg && window.innerWidth < 640) {
-      ["width", "height"].forEach(function (k) { svg.setAttribute(k, String(Math.round(+svg.getAttribute(k) * 0.7))); });
-      svg.classList.add("scrolls");
-    }
+    /* zoom and pan (system.js): on a narrow screen the drawing keeps a readable scale and scrolls in its frame */
+    var drawing = window.ResonanceSystem;
     function select(uid) {
       if (svg) {
         svg.querySelectorAll("g.unit").forEach(function (g) { g.classList.toggle("selected", g.dataset.unitId === uid); });
@@ -533,6 +530,7 @@
       }
       document.querySelectorAll("tr[data-unit-row]").forEach(function (tr) { tr.classList.toggle("selected", tr.dataset.unitRow === uid); });
       showUnit(data.units[uid], data.states);
+      if (drawing) drawing.details(uid);
       var u = data.units[uid], live = document.getElementById("system-live");
       if (u && live) live.textContent = u.id + " · " + u.name + ": its details are shown after the drawing.";
     }
@@ -549,6 +547,7 @@
       tr.addEventListener("click", function () { select(tr.dataset.unitRow); });
       tr.addEventListener("keydown", function (ev) { if (ev.key === "Enter") select(tr.dataset.unitRow); });
     });
+    if (drawing && svg) drawing.init(svg, select);
   }
 
   /* the functions a function is fed by or feeds: the first ones named, the others counted */
@@ -610,7 +609,8 @@
         /* a component is collapsible: its heading and a line of its figures stay when it is closed */
         return '<section class="component" data-component="' + esc(c.id) + '"><details data-slot="component-details" open><summary>' +
           "<h2>Component " + esc(c.id) +
-          (c.unit_id ? ' <span class="muted">(unit ' + esc(c.unit_id) + ")</span>" : "") + ' <span class="muted">· ' + esc(c.method) + ", " +
+          (c.unit_id ? ' <span class="muted">(unit ' + (a.system_id ? '<a data-slot="unit-link" href="/ui/systems/' +
+            encodeURIComponent(a.system_id) + "#unit-" + encodeURIComponent(c.unit_id) + '">' + esc(c.unit_id) + "</a>" : esc(c.unit_id)) + ")</span>" : "") + ' <span class="muted">· ' + esc(c.method) + ", " +
           '<span data-slot="n-particles">' + c.n_particles + '</span> particles</span> <span data-slot="rank"></span></h2>' +
           '<span class="muted" data-slot="component-line"></span></summary>' + componentSettings(c) +
           '<div data-slot="lives"></div><div class="summary"></div><div data-slot="ess"></div><div class="charts">' +
