@@ -16,6 +16,7 @@ import pytest
 from tests.factories import steam_turbine
 from tests.helpers import DISTURBED_FLEET, build_fleet, from_fleet_component
 from tests.ui.conftest import LiveServer, console_errors, screenshot
+from tests.ui.svg_geometry import expected_paths
 from tests.ui.systems import complete_system, feedwater_train, random_system
 
 pytestmark = pytest.mark.filterwarnings("ignore::DeprecationWarning")
@@ -217,16 +218,16 @@ def test_the_overview_sorts_filters_and_follows_a_new_reading(browser, live_serv
 
 
 @pytest.mark.parametrize("which", ["turbine", "water", "random50"])
-def test_system_page_draws_one_hexagon_per_unit_and_one_coupling_per_edge(browser, live_server, seeded, which):
+def test_system_page_draws_one_hexagon_per_unit_and_a_coupling_into_each_aspect(browser, live_server, seeded, which):
     sid = seeded[which]
     graph = live_server.request("GET", f"/v1/systems/{sid}/graph")[1]
     load(browser, f"{live_server.url}/ui/systems/{sid}")
     units = browser.execute_script(
         "return [...document.querySelectorAll('svg.fram [data-unit-id]')].map(e => e.dataset.unitId)")
     assert sorted(units) == sorted(n["id"] for n in graph["nodes"])
-    drawn = browser.execute_script(
-        "return [...document.querySelectorAll('svg.fram [data-coupling]')].map(e => e.dataset.coupling)")
-    assert sorted(drawn) == sorted(f"{e['source']}->{e['target']}" for e in graph["edges"])
+    drawn = browser.execute_script("return [...document.querySelectorAll('svg.fram path.coupling')]"
+                                   ".map(e => [...e.dataset.coupling.split('->'), e.dataset.aspect])")
+    assert sorted(tuple(d) for d in drawn) == expected_paths(graph)  # one path per aspect each edge enters
     # the drawing is visible and every hexagon is inside it
     boxes = browser.execute_script("""
         const svg = document.querySelector('svg.fram').getBoundingClientRect();

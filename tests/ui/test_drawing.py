@@ -193,3 +193,30 @@ def test_positions_that_stack_functions_fall_back_to_the_layered_layout() -> Non
     assert 'data-layout="layered"' in svg
     assert fmv_scale({"a": (0.0, 0.0), "b": (0.0, 0.0)}) is None
     assert fmv_scale({"a": (0.0, 0.0), "b": (500.0, 0.0)}) == 1.0
+
+
+def test_a_bound_assets_badge_sits_on_its_unit_and_links_to_its_page(client) -> None:
+    """The page is kept per revision, the badges are put in at every request: a new asset shows at once,
+    signed by its health, with its page linked."""
+    from tests.factories import asset_body
+
+    sid = client.post("/v1/systems", json=steam_turbine()).json()["id"]
+    before = client.get(f"/ui/systems/{sid}").text
+    assert "asset-badge" not in before and '<g class="unit-assets" data-unit-assets="f4"' in before
+    body = asset_body("badge rotor", system_id=sid)
+    body["components"][0]["unit_id"] = "f4"
+    aid = client.post("/v1/assets", json=body).json()["id"]
+    html = client.get(f"/ui/systems/{sid}").text
+    slot = re.search(r'<g class="unit-assets" data-unit-assets="f4"[^>]*>(.*?)</g>', html, re.S)
+    assert slot is not None
+    badge = re.search(r'<a class="asset-badge" href="([^"]+)" data-asset-id="([^"]+)" data-health="([a-z]+)" '
+                      r'aria-label="([^"]+)">', slot.group(1))
+    assert badge is not None
+    assert badge.group(1) == f"/ui/assets/{aid}" and badge.group(2) == aid
+    assert badge.group(3) == "uninspected"  # no reading yet: the prior's figures
+    assert "badge rotor (c1)" in badge.group(4) and "never inspected" in badge.group(4)
+    assert html.count("asset-badge") == 1  # on f4 alone
+    data = re.search(r'<script type="application/json" id="bound-assets">(.*?)</script>', html).group(1)
+    assert '"asset_id":"' + aid + '"' in data
+    other = client.get(f"/ui/fragments/systems/{sid}").text  # the fragment carries it too
+    assert f'href="/ui/assets/{aid}"' in other
