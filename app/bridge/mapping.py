@@ -134,7 +134,9 @@ class PublishSettings(_Table):
 
 class SourceSettings(_Table):
     name: str | None = Field(None, min_length=1, max_length=100)
-    topic: str
+    #: an MQTT topic filter (JSON payloads), or, instead, a Sparkplug B ``group/edge node[/device]``
+    topic: str | None = None
+    sparkplug: str | None = None
     asset: str = Field(min_length=1, max_length=36)
     component: str = Field(min_length=1, max_length=66)
     components: list[str] | None = Field(None, min_length=1)
@@ -144,8 +146,8 @@ class SourceSettings(_Table):
     sigma: str | None = None
     stress_ratio: str | None = None
     cycles: str
-    timestamp: str
-    timestamp_unit: Literal["s", "ms"] = "s"
+    timestamp: str | None = None
+    timestamp_unit: Literal["s", "ms"] | None = None
 
 
 class MappingFile(_Table):
@@ -159,6 +161,29 @@ class MappingFile(_Table):
 
 
 # --- what the bridge runs with ----------------------------------------------------------------------
+
+#: the first level of every Sparkplug B topic (the specification's namespace)
+SPARKPLUG_NAMESPACE = "spBv1.0"
+
+
+@dataclass(frozen=True)
+class SparkplugAddress:
+    """Where a Sparkplug B source's metrics come from: an edge node of a group, and one of its
+    devices (``None``: the edge node's own metrics, of NBIRTH and NDATA)."""
+
+    group: str
+    node: str
+    device: str | None
+
+    def __str__(self) -> str:
+        return "/".join(p for p in (self.group, self.node, self.device) if p is not None)
+
+    @property
+    def filter(self) -> str:
+        """The subscription of everything the edge node publishes: its own messages (NBIRTH, NDATA,
+        NDEATH) and those of all its devices, whose ``seq`` the node's count includes."""
+        return f"{SPARKPLUG_NAMESPACE}/{self.group}/+/{self.node}/#"
+
 
 @dataclass(frozen=True)
 class Source:
@@ -181,6 +206,9 @@ class Source:
     cycles: tuple[str, ...]
     timestamp: tuple[str, ...]
     timestamp_unit: Literal["s", "ms"]
+    #: a Sparkplug B source: its edge node and device (then ``value``, ``sigma``, ``stress_ratio``
+    #: and ``cycles`` each hold one metric name, and the metric's own timestamp is the reading's)
+    sparkplug: SparkplugAddress | None = None
 
     @property
     def load_kind(self) -> str | None:
@@ -256,10 +284,16 @@ class Mapping:
         """The subscription filters, each once, in the order the sources name them."""
         return tuple(dict.fromkeys(s.pattern.filter for s in self.sources))
 
+    @property
+    def sparkplug_sources(self) -> tuple[Source, ...]:
+        return tuple(s for s in self.sources if s.sparkplug is not None)
+
     def matching(self, topic: str) -> list[tuple[Source, dict[str, str]]]:
-        """The sources whose filter matches ``topic``, with its captures."""
+        """The MQTT (JSON) sources whose filter matches ``topic``, with its captures."""
         out = []
         for source in self.sources:
+            if source.sparkplug is not None:
+                continue
             captures = source.pattern.match(topic)
             if captures is not None:
                 out.append((source, captures))
@@ -520,18 +554,43 @@ def _sources(settings: Sequence[tuple[int, SourceSettings]], problem: Any) -> li
     sources: list[Source] = []
     names: dict[str, int] = {}
     feeding: dict[tuple[str, str, str], int] = {}
-    name_of = {i: s.name or s.topic for i, s in settings}
+    name_of = {i: s.name or s.topic or s.sparkplug or "" for i, s in settings}
     for i, s in settings:
         at: KeyPath = ("sources", i)
-        name = s.name or s.topic
+        name = name_of[i]
         if name in names:
             problem((*at, "name"), f"the name {name!r} is taken by sources[{names[name]}]")
         names.setdefault(name, i)
-        try:
-            pattern = TopicPattern.parse(s.topic)
-        except ValueError as exc:
-            problem((*at, "topic"), str(exc))
+        address: SparkplugAddress | None = None
+        if s.topic is not None and s.sparkplug is not None:
+            problem((*at, "sparkplug"), "give topic (an MQTT topic with JSON payloads) or sparkplug (a Sparkplug B "
+                                        "group/edge node/device), not both")
             continue
+        if s.sparkplug is not None:
+            try:
+                address = _sparkplug_address(s.sparkplug)
+                pattern = TopicPattern.parse(address.filter)
+            except ValueError as exc:
+                problem((*at, "sparkplug"), str(exc))
+                continue
+            if not _sparkplug_fields(s, at, problem):
+                continue
+        elif s.topic is None:
+            problem((*at, "topic"), "is missing: give topic (an MQTT topic with JSON payloads) or sparkplug "
+                                    "(a Sparkplug B group/edge node/device)")
+            continue
+        else:
+            if s.topic.split("/")[0] == SPARKPLUG_NAMESPACE:
+                problem((*at, "topic"), f"{s.topic!r} is in the Sparkplug B namespace, whose payloads are protobuf, "
+                                        "not JSON: write sparkplug = \"group/edge node/device\" instead of topic")
+                continue
+            try:
+                pattern = TopicPattern.parse(s.topic)
+            except ValueError as exc:
+                problem((*at, "topic"), str(exc))
+                continue
+            if s.timestamp is None:
+                problem((*at, "timestamp"), "is missing")
         if "{" in s.asset or "}" in s.asset:
             problem((*at, "asset"), "the asset is named in full (an id, checked at start-up), never by a capture")
         capture = None
@@ -566,11 +625,21 @@ def _sources(settings: Sequence[tuple[int, SourceSettings]], problem: Any) -> li
                 problem((*at, "unit"), f"a load is a stress range in MPa or a force range in N or kN, not {s.unit!r}")
             if s.sigma is not None:
                 problem((*at, "sigma"), "sigma belongs to a crack source")
-        value = _field_path(s.value, (*at, "value"), problem)
-        cycles = _field_path(s.cycles, (*at, "cycles"), problem)
-        stamp = _field_path(s.timestamp, (*at, "timestamp"), problem)
-        sigma = _field_path(s.sigma, (*at, "sigma"), problem)
-        ratio = _field_path(s.stress_ratio, (*at, "stress_ratio"), problem)
+        value: tuple[str, ...] | None
+        cycles: tuple[str, ...] | None
+        stamp: tuple[str, ...] | None
+        sigma: tuple[str, ...] | None
+        ratio: tuple[str, ...] | None
+        if address is not None:  # metric names, whole: they may hold '/', '.' and spaces
+            value, cycles, stamp = (s.value,), (s.cycles,), ()
+            sigma = (s.sigma,) if s.sigma is not None else None
+            ratio = (s.stress_ratio,) if s.stress_ratio is not None else None
+        else:
+            value = _field_path(s.value, (*at, "value"), problem)
+            cycles = _field_path(s.cycles, (*at, "cycles"), problem)
+            stamp = _field_path(s.timestamp, (*at, "timestamp"), problem)
+            sigma = _field_path(s.sigma, (*at, "sigma"), problem)
+            ratio = _field_path(s.stress_ratio, (*at, "stress_ratio"), problem)
         for c in components:
             key = (s.asset, c, s.kind)
             if key in feeding:
@@ -583,9 +652,52 @@ def _sources(settings: Sequence[tuple[int, SourceSettings]], problem: Any) -> li
                 feeding[key] = i
         if value is None or cycles is None or stamp is None:
             continue
+        unit: Literal["s", "ms"] = "ms" if address is not None else s.timestamp_unit or "s"
         sources.append(Source(i, name, pattern, s.asset, None if capture else s.component, capture, components,
-                              s.kind, value, s.unit, sigma, ratio, cycles, stamp, s.timestamp_unit))
+                              s.kind, value, s.unit, sigma, ratio, cycles, stamp, unit, address))
     return sources
+
+
+_SPARKPLUG_ID_BAD = ("/", "+", "#", "\x00")
+
+
+def _sparkplug_address(text: str) -> SparkplugAddress:
+    """``group/edge node`` or ``group/edge node/device``, each id as Sparkplug allows it (not empty,
+    no '/', '+', '#'); a ``ValueError`` saying what is wrong."""
+    parts = text.split("/")
+    if len(parts) not in (2, 3) or any(not p for p in parts):
+        raise ValueError(f"{text!r} is not a Sparkplug B address: write \"group/edge node/device\" (a device's "
+                         "metrics) or \"group/edge node\" (the edge node's own)")
+    for part in parts:
+        if any(ch in part for ch in _SPARKPLUG_ID_BAD) or part != part.strip():
+            raise ValueError(f"{part!r} in {text!r} is not a Sparkplug B id: no '+', '#', NUL, or spaces around it")
+    return SparkplugAddress(parts[0], parts[1], parts[2] if len(parts) == 3 else None)
+
+
+def _sparkplug_fields(s: SourceSettings, at: KeyPath, problem: Any) -> bool:
+    """The keys a Sparkplug B source takes (its metrics' names) and those it does not; ``False``
+    when it cannot be used."""
+    ok = True
+    for key in ("timestamp", "timestamp_unit"):
+        if getattr(s, key) is not None:
+            problem((*at, key), f"a Sparkplug B source takes each reading's time from its metric's timestamp "
+                                f"(else the payload's): leave {key} out")
+            ok = False
+    if s.components is not None or re.match(r"^\{.*\}$", s.component):
+        problem((*at, "components" if s.components is not None else "component"),
+                "a Sparkplug B source names its component; there is no topic capture to take it from")
+        ok = False
+    for key in ("value", "cycles", "sigma", "stress_ratio"):
+        metric = getattr(s, key)
+        if metric is not None and (not metric.strip() or "\x00" in metric):
+            problem((*at, key), f"{metric!r} is not a metric name: the name of the metric of the births, "
+                                "as the edge node gives it (\"Crack/Depth mm\")")
+            ok = False
+    names = [getattr(s, k) for k in ("value", "cycles", "sigma", "stress_ratio") if getattr(s, k) is not None]
+    if len(set(names)) != len(names):
+        problem((*at, "cycles"), "value, cycles, sigma and stress_ratio name different metrics")
+        ok = False
+    return ok
 
 
 def _publish(settings: PublishSettings | None, sources: Sequence[Source], dead_letter: str,

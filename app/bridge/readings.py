@@ -123,17 +123,28 @@ def reading_of(source: Source, component: str, topic: str, data: dict[str, Any])
     """The reading ``source`` makes of a decoded payload, or :class:`Malformed`."""
     stamp = _timestamp(data, source)
     cycles = _number(data, source.cycles)
-    value = source.convert(_number(data, source.value))
-    rid = reading_id(topic, component, stamp)
+    value = _number(data, source.value)
+    sigma = _number(data, source.sigma) if source.sigma is not None and _present(data, source.sigma) else None
+    ratio = _number(data, source.stress_ratio) \
+        if source.stress_ratio is not None and _present(data, source.stress_ratio) else None
+    return make_reading(source, component, topic, reading_id(topic, component, stamp), stamp, cycles, value,
+                        sigma=sigma, stress_ratio=ratio)
+
+
+def make_reading(source: Source, component: str, topic: str, rid: str, stamp: datetime, cycles: float, value: float,
+                 *, sigma: float | None = None, stress_ratio: float | None = None) -> Reading:
+    """The measurement (crack source) or load record (load source) of one reading: ``value`` and
+    ``sigma`` in the source's unit, converted here to the service's."""
+    value = source.convert(value)
     if source.kind == "crack":
         body: dict[str, Any] = {"component": component, "cycles": cycles, "value": value, "id": rid,
                                 "timestamp": stamp.isoformat()}
-        if source.sigma is not None and _present(data, source.sigma):
-            body["sigma_m"] = source.convert(_number(data, source.sigma))
+        if sigma is not None:
+            body["sigma_m"] = source.convert(sigma)
         return Reading(rid, "measurement", source.asset, source.name, topic, body)
     body = {"component": component, "cycles": cycles, "load": {str(source.load_kind): value}, "id": rid}
-    if source.stress_ratio is not None and _present(data, source.stress_ratio):
-        body["stress_ratio"] = _number(data, source.stress_ratio)
+    if stress_ratio is not None:
+        body["stress_ratio"] = stress_ratio
     return Reading(rid, "load", source.asset, source.name, topic, body)
 
 
