@@ -13,13 +13,16 @@ from collections import deque
 from collections.abc import Callable
 from dataclasses import dataclass
 from datetime import datetime, timezone
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from app.bridge.mapping import Mapping
 from app.bridge.mqtt import Incoming
 from app.bridge.ops import BridgeMetrics
 from app.bridge.queue import ReadingQueue
 from app.bridge.readings import Reading, Rejected, readings_of
+
+if TYPE_CHECKING:  # imported only with a Sparkplug B source (it needs protobuf)
+    from app.bridge.sparkplug import SparkplugRead, SparkplugReader
 
 log = logging.getLogger("app.bridge.intake")
 
@@ -58,15 +61,18 @@ class _Read:
     message: Incoming
     readings: list[Reading]
     rejected: list[Rejected]
+    #: a Sparkplug B message: what it left of its edge node's state, and what it did not apply
+    sparkplug: SparkplugRead | None = None
 
 
 class Intake:
     """The thread that moves messages from paho's callback into the queue."""
 
     def __init__(self, mapping: Mapping, queue: ReadingQueue, ack: Callable[[Incoming], bool],
-                 dead_letters: DeadLetters, metrics: BridgeMetrics) -> None:
+                 dead_letters: DeadLetters, metrics: BridgeMetrics, sparkplug: SparkplugReader | None = None) -> None:
         self.mapping, self.queue, self.ack = mapping, queue, ack
         self.dead_letters, self.metrics = dead_letters, metrics
+        self.sparkplug = sparkplug
         self._inbox: deque[Incoming] = deque()
         self._arrived = threading.Condition()
         self._stopping = threading.Event()
@@ -112,6 +118,11 @@ class Intake:
             conn.close()
 
     def _read(self, message: Incoming) -> _Read:
+        if self.sparkplug is not None and self.sparkplug.handles(message.topic):
+            spb = self.sparkplug.read(message.topic, message.payload)
+            for name in spb.sources:
+                self.metrics.received.labels(name).inc()
+            return _Read(message, spb.readings, spb.rejected, spb)
         readings, rejected = readings_of(self.mapping, message.topic, message.payload)
         names = [source.name for source, _ in self.mapping.matching(message.topic)] or [""]
         for name in names:
@@ -137,16 +148,40 @@ class Intake:
                 self.queue.wait_for_room(0.5)
                 continue
             readings = [r for item in take for r in item.readings]
-            fresh = self.queue.put(conn, [(r, item.message.received_at) for item in take for r in item.readings])
+            fresh = self.queue.put(conn, [(r, item.message.received_at) for item in take for r in item.readings],
+                                   self._state_of(take))
             for reading, new in zip(readings, fresh, strict=True):
                 if not new:  # the same message again while its reading waits in the queue
                     self.metrics.duplicates.labels(reading.source).inc()
             for item in take:
                 for rejected in item.rejected:
                     self._reject(item.message, rejected)
+                if item.sparkplug is not None:
+                    self._sparkplug_after(item.message, item.sparkplug)
                 self.ack(item.message)
             pending = pending[len(take):]
         self.metrics.held.set(0)
+
+    def _state_of(self, take: list[_Read]) -> Callable[[Any], None] | None:
+        """What the queue's transaction writes besides the readings: the Sparkplug B state ``take`` left."""
+        reader = self.sparkplug
+        states = [item.sparkplug for item in take if item.sparkplug is not None]
+        if reader is None or not states:
+            return None
+        return lambda conn: reader.save(conn, states)
+
+    def _sparkplug_after(self, message: Incoming, read: SparkplugRead) -> None:
+        """A Sparkplug B message read once before (counted a duplicate), or one whose readings were
+        not applied (dead-lettered with the reason)."""
+        if read.duplicate:
+            for name in read.sources:
+                self.metrics.duplicates.labels(name).inc()
+        for dropped in read.dropped:
+            self.metrics.sparkplug_not_applied.labels(dropped.source, dropped.reason).inc()
+            log.warning("a Sparkplug B message is not applied: %s", dropped.detail,
+                        extra={"fields": {"source": dropped.source, "topic": message.topic, "reason": dropped.reason}})
+            self.dead_letters.send(dropped.reason, source=dropped.source, topic=message.topic, detail=dropped.detail,
+                                   payload=message.payload)
 
     def _reject(self, message: Incoming, rejected: Rejected) -> None:
         self.metrics.malformed.labels(rejected.source).inc()

@@ -68,6 +68,17 @@ class BridgeMetrics:
         self.events_position = Gauge("resonance_bridge_events_position",
                                      "The alert event feed's position the bridge has published up to.",
                                      registry=r)
+        self.sparkplug_stale = Gauge("resonance_bridge_sparkplug_stale",
+                                     "1 while a Sparkplug B source's device is stale (after its NDEATH or DDEATH, "
+                                     "until its next birth).", ["source"], registry=r)
+        self.sparkplug_rebirths = Counter("resonance_bridge_sparkplug_rebirth_requests_total",
+                                          "Rebirths asked of Sparkplug B edge nodes (NCMD Node Control/Rebirth), "
+                                          "by reason: alias, seq, stale, unborn, awaiting_rebirth.",
+                                          ["reason"], registry=r)
+        self.sparkplug_not_applied = Counter("resonance_bridge_sparkplug_not_applied_total",
+                                             "Sparkplug B DATA messages whose readings were not applied, by reason: "
+                                             "stale, unborn, unknown_alias, awaiting_rebirth (dead-lettered).",
+                                             ["source", "reason"], registry=r)
         self.delivery = Histogram("resonance_bridge_delivery_seconds",
                                   "From a message's receipt to its reading stored by the service.", registry=r,
                                   buckets=(0.005, 0.01, 0.025, 0.05, 0.1, 0.25, 0.5, 1, 2.5, 5, 10, 30, 60, 300))

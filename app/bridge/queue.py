@@ -17,7 +17,7 @@ import json
 import sqlite3
 import threading
 import time
-from collections.abc import Iterable, Sequence
+from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -48,6 +48,16 @@ CREATE TABLE IF NOT EXISTS rul_due (
 CREATE TABLE IF NOT EXISTS publish_state (
     key TEXT PRIMARY KEY,
     value TEXT NOT NULL
+);
+CREATE TABLE IF NOT EXISTS sparkplug_nodes (
+    grp TEXT NOT NULL,
+    node TEXT NOT NULL,
+    state TEXT NOT NULL,
+    PRIMARY KEY (grp, node)
+);
+CREATE TABLE IF NOT EXISTS sparkplug_seen (
+    n INTEGER PRIMARY KEY AUTOINCREMENT,
+    digest TEXT NOT NULL UNIQUE
 );
 """
 
@@ -125,14 +135,19 @@ class ReadingQueue:
             self._changed.notify_all()
 
     # --- changes -------------------------------------------------------------------------------------
-    def put(self, conn: sqlite3.Connection, readings: Sequence[tuple[Reading, float]]) -> list[bool]:
+    def put(self, conn: sqlite3.Connection, readings: Sequence[tuple[Reading, float]],
+            also: Callable[[sqlite3.Connection], None] | None = None) -> list[bool]:
         """Store ``readings`` (each with when its message came) in one transaction, committed and
-        synced on return; for each, whether it was new (else the same reading was queued already)."""
-        if not readings:
+        synced on return; for each, whether it was new (else the same reading was queued already).
+        ``also`` writes in the same transaction what must be kept with them (the Sparkplug B state
+        their messages left)."""
+        if not readings and also is None:
             return []
         new: list[bool] = []
         conn.execute("BEGIN IMMEDIATE")
         try:
+            if also is not None:
+                also(conn)
             for r, at in readings:
                 cursor = conn.execute(
                     "INSERT OR IGNORE INTO readings (reading_id, kind, asset, source, topic, body, received_at) "

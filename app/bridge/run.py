@@ -18,7 +18,7 @@ import threading
 import time
 from pathlib import Path
 from types import FrameType
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from app.bridge.arguments import add_arguments
 from app.bridge.intake import DeadLetters, Intake
@@ -29,6 +29,9 @@ from app.bridge.poster import Poster
 from app.bridge.queue import ReadingQueue
 from app.bridge.results import ResultsPublisher
 from app.client import NO_RETRIES, ResonanceClient, ResonanceConnectionError, ResonanceError, UnexpectedAnswer
+
+if TYPE_CHECKING:
+    from app.bridge.sparkplug import SparkplugReader
 
 log = logging.getLogger("app.bridge")
 
@@ -105,7 +108,16 @@ class Bridge:
 
         self.link = MqttLink(mapping.broker, mapping.filters, self._offer, self.metrics, SubscriptionStore(read, write))
         self.dead_letters = DeadLetters(mapping.dead_letter.topic, self.link.publish, self.metrics)
-        self.intake = Intake(mapping, self.queue, self.link.ack, self.dead_letters, self.metrics)
+        self.sparkplug: SparkplugReader | None = None
+        if mapping.sparkplug_sources:
+            from app.bridge.sparkplug import SparkplugReader  # protobuf, needed by Sparkplug B sources only
+
+            conn = self.queue.connect()
+            try:
+                self.sparkplug = SparkplugReader(mapping, self._publish_command, self.metrics, conn)
+            finally:
+                conn.close()
+        self.intake = Intake(mapping, self.queue, self.link.ack, self.dead_letters, self.metrics, self.sparkplug)
         self.results: ResultsPublisher | None = None
         self.results_client: ResonanceClient | None = None
         if mapping.publish is not None:
@@ -125,6 +137,10 @@ class Bridge:
     def _offer(self, message: Any) -> None:
         self.intake.offer(message)
 
+    def _publish_command(self, topic: str, payload: bytes, qos: int) -> None:
+        """A Sparkplug B command (a rebirth request): QoS 0 and not retained, as the specification says."""
+        self.link.publish(topic, payload, qos=qos, retain=False)
+
     def status(self) -> tuple[bool, bool, dict[str, Any]]:
         """(alive, ready, the body of /healthz and /readyz)."""
         alive = self.intake.alive and self.poster.alive and self.link.alive
@@ -139,6 +155,8 @@ class Bridge:
                                 "lag_s": round(self.queue.oldest_age_s(), 3)}
         if self.results is not None:
             body["publish"] = {"rul_due": self.results.due_now, "events_after": self.results.events_after}
+        if self.sparkplug is not None:
+            body["sparkplug"] = self.sparkplug.health()
         return alive, ready, body
 
     def run(self) -> int:
@@ -207,6 +225,10 @@ def run(args: argparse.Namespace) -> int:
         bridge = Bridge(mapping)
     except OSError as exc:
         print(f"resonance bridge: {exc}", file=sys.stderr)
+        return EXIT_MAPPING
+    except ImportError as exc:  # a Sparkplug B source without protobuf
+        print(f"resonance bridge: the mapping's Sparkplug B sources need protobuf ({exc}); install the bridge's "
+              "extra: pip install 'resonance[bridge]'", file=sys.stderr)
         return EXIT_MAPPING
 
     def on_signal(signum: int, frame: FrameType | None) -> None:
