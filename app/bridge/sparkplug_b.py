@@ -18,6 +18,7 @@ Field numbers and types are those of the specification (Sparkplug 3.0, chapter 6
 from __future__ import annotations
 
 import math
+import struct
 from dataclasses import dataclass
 from typing import Any
 
@@ -145,8 +146,19 @@ def number(metric: Metric, datatype: int | None) -> float:
     if metric.field in ("float_value", "double_value"):
         if not math.isfinite(value):
             raise ValueError("is not a finite number")
-        return float(value)
+        return _shortest_float32(value) if metric.field == "float_value" else float(value)
     raise ValueError(f"holds a {metric.field.removesuffix('_value')}, not a number")
+
+
+def _shortest_float32(value: float) -> float:
+    """A Float metric's number as the decimal its sender wrote: the shortest that is the same
+    32-bit float (0.05, not the 0.0500000007450581 the float's bits are)."""
+    bits = struct.pack("<f", value)
+    for digits in range(1, 10):
+        candidate = float(f"{value:.{digits}g}")
+        if struct.pack("<f", candidate) == bits:
+            return candidate
+    return float(value)
 
 
 def encode_metric(message: Any, *, name: str | None = None, alias: int | None = None, timestamp: int | None = None,

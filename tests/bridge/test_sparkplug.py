@@ -47,6 +47,16 @@ def test_the_schema_reads_what_pysparkplug_writes():
     assert sparkplug_b.number(data.metrics[2], None) == 65529.0
 
 
+def test_a_float_metric_is_the_decimal_its_sender_wrote():
+    for written, read in ((0.05, 0.05), (12.79, 12.79), (1e-7, 1e-7), (3.4e38, 3.4e38), (-0.3, -0.3),
+                          (16777217.0, 16777216.0)):  # the last has no Float of its own
+        (m,) = sparkplug_b.decode(spb.payload([{"name": "x", "datatype": sparkplug_b.FLOAT, "value": written}],
+                                              timestamp=T0, seq=1)).metrics
+        assert sparkplug_b.number(m, None) == read
+        if written == 0.05:
+            assert m.value != 0.05  # the Float's bits, as protobuf gives them
+
+
 def test_the_rebirth_request_is_the_specifications_metric():
     request = sparkplug_b.decode(sparkplug_b.rebirth_request(T0))
     assert request.timestamp == T0 and request.seq is None
