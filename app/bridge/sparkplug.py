@@ -279,7 +279,9 @@ class SparkplugReader:
             known_node = self._nodes.get(key)
         node = self._with_entities(known_node, *key) if known_node is not None else self._fresh_node(*key)
         result = SparkplugRead(names, node_key=key, digest=digest)
-        after = self._step(parsed, decoded, node, concerned, result)
+        # the sources whose metrics the message carries: the device's, or the edge node's own
+        readers = self._by_entity.get((parsed.group, parsed.node, parsed.device or ""), [])
+        after = self._step(parsed, decoded, node, readers, result)
         if after is None:  # malformed: the state stays, the message is not remembered
             result.node_key, result.digest = None, None
             return result
@@ -325,6 +327,9 @@ class SparkplugReader:
             out.rejected += [Rejected(n, f"a {t.kind} without seq") for n in out.sources]
             return None
         seq = int(p.seq)
+        if seq >= SEQ_MODULUS:
+            out.rejected += [Rejected(n, f"a {t.kind} with seq {seq}, not 0-255") for n in out.sources]
+            return None
         if node.seq is not None and seq != (node.seq + 1) % SEQ_MODULUS:
             log.warning("a seq gap at %s: %s after %s; messages were lost, the edge node is asked for a rebirth",
                         where, seq, node.seq, extra={"fields": {"sparkplug": where, "seq": seq}})

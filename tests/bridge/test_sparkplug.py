@@ -193,6 +193,20 @@ def test_births_then_data_by_alias_give_readings_in_metres_with_ids_of_bdseq_seq
     assert rig.commands == []
 
 
+def test_the_edge_nodes_own_data_feeds_only_its_own_sources(rig: Rig):
+    """A metric of the node's NDATA with the name of a device source's metric is not that device's."""
+    rig.send("NBIRTH", spb.nbirth(7, T0, {"Crack/Depth mm": (30, sparkplug_b.DOUBLE),
+                                          "Counter/Cycles": (21, sparkplug_b.INT64),
+                                          "Load/Range kN": (20, sparkplug_b.DOUBLE)}), device=None)
+    rig.send("DBIRTH", spb.dbirth(1, T0))
+    read = rig.send("NDATA", spb.ddata(2, T0 + 1000, {"Crack/Depth mm": 12.79, "Counter/Cycles": 5000,
+                                                      "Load/Range kN": 13.2},
+                                       aliases={"Crack/Depth mm": 30, "Counter/Cycles": 21, "Load/Range kN": 20}),
+                    device=None)
+    assert [r.source for r in read.readings] == ["node-load"] and read.rejected == []
+    assert sorted(read.sources) == ["node-load", "rotor-crack"]  # both count it as received
+
+
 def test_ids_differ_by_each_part_of_the_source_identity():
     a = SparkplugAddress("g", "n", "d")
     ids = {reading_id(a, "m", 1, 2, 3), reading_id(a, "m", 2, 2, 3), reading_id(a, "m", 1, 3, 3),
@@ -301,6 +315,8 @@ def test_what_cannot_be_read_is_rejected_with_its_reason(rig: Rig):
     assert text.rejected[0].reason == "the metric 'Crack/Depth mm' is a String, not a number"
     no_seq = rig.send("DDATA", spb.payload([], timestamp=T0, seq=None))
     assert no_seq.rejected[0].reason == "a DDATA without seq"
+    big = rig.send("DDATA", spb.payload([], timestamp=T0, seq=256))
+    assert big.rejected[0].reason == "a DDATA with seq 256, not 0-255"
     # the bad ones did not count in the seq: the next one is no gap
     assert len(rig.send("DDATA", spb.ddata(4, T0 + 1, {"Crack/Depth mm": 12.8, "Counter/Cycles": 5001})).readings) == 1
     assert rig.commands == []
