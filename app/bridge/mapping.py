@@ -132,16 +132,33 @@ class PublishSettings(_Table):
     events: EventPublishSettings | None = None
 
 
+class OpcUaSettings(_Table):
+    """``[opcua]``: the OPC UA server the ``opcua`` sources subscribe to (security mode None)."""
+
+    url: str
+    #: the subscription's publishing interval, and the monitored items' sampling interval
+    publishing_ms: float = Field(500.0, ge=10, le=3_600_000)
+    sampling_ms: float = Field(100.0, ge=0, le=3_600_000)
+    #: changes of one node the server keeps between two publishes (and while the bridge waits)
+    queue_size: int = Field(100, ge=1, le=100_000)
+    timeout_s: float = Field(10.0, gt=0, le=600)
+    reconnect_min_s: float = Field(0.5, gt=0, le=60)
+    reconnect_max_s: float = Field(30.0, gt=0, le=3600)
+
+
 class SourceSettings(_Table):
     name: str | None = Field(None, min_length=1, max_length=100)
     #: an MQTT topic filter (JSON payloads), or, instead, a Sparkplug B ``group/edge node[/device]``
     topic: str | None = None
     sparkplug: str | None = None
+    #: or an OPC UA node id (``ns=2;s=Unit3.HPRotor.Crack``) of the ``[opcua]`` server
+    opcua: str | None = None
     asset: str = Field(min_length=1, max_length=36)
     component: str = Field(min_length=1, max_length=66)
     components: list[str] | None = Field(None, min_length=1)
     kind: Literal["crack", "load"] = "crack"
-    value: str
+    #: where the number is: a payload field, a metric; an OPC UA source reads its node's value
+    value: str | None = None
     unit: str
     sigma: str | None = None
     stress_ratio: str | None = None
@@ -157,6 +174,7 @@ class MappingFile(_Table):
     dead_letter: DeadLetterSettings = DeadLetterSettings()
     http: HttpSettings = HttpSettings()
     publish: PublishSettings | None = None
+    opcua: OpcUaSettings | None = None
     sources: list[SourceSettings] = Field(min_length=1)
 
 
@@ -191,7 +209,7 @@ class Source:
 
     index: int
     name: str
-    pattern: TopicPattern
+    pattern: TopicPattern | None
     asset: str
     #: the component, or the name of the topic capture that names it
     component: str | None
@@ -209,6 +227,9 @@ class Source:
     #: a Sparkplug B source: its edge node and device (then ``value``, ``sigma``, ``stress_ratio``
     #: and ``cycles`` each hold one metric name, and the metric's own timestamp is the reading's)
     sparkplug: SparkplugAddress | None = None
+    #: an OPC UA source: ``value`` and ``cycles`` each hold a node id, the value's source timestamp
+    #: is the reading's (and its ``pattern`` is ``None``: it reads no topic)
+    opcua: bool = False
 
     @property
     def load_kind(self) -> str | None:
@@ -278,21 +299,26 @@ class Mapping:
     sources: tuple[Source, ...]
     lines: KeyLines = field(repr=False)
     publish: Publish | None = None
+    opcua: OpcUaSettings | None = None
 
     @property
     def filters(self) -> tuple[str, ...]:
         """The subscription filters, each once, in the order the sources name them."""
-        return tuple(dict.fromkeys(s.pattern.filter for s in self.sources))
+        return tuple(dict.fromkeys(s.pattern.filter for s in self.sources if s.pattern is not None))
 
     @property
     def sparkplug_sources(self) -> tuple[Source, ...]:
         return tuple(s for s in self.sources if s.sparkplug is not None)
 
+    @property
+    def opcua_sources(self) -> tuple[Source, ...]:
+        return tuple(s for s in self.sources if s.opcua)
+
     def matching(self, topic: str) -> list[tuple[Source, dict[str, str]]]:
         """The MQTT (JSON) sources whose filter matches ``topic``, with its captures."""
         out = []
         for source in self.sources:
-            if source.sparkplug is not None:
+            if source.sparkplug is not None or source.pattern is None:
                 continue
             captures = source.pattern.match(topic)
             if captures is not None:
@@ -370,15 +396,16 @@ def load_mapping(path: Path, environ: dict[str, str] | None = None) -> Mapping:
         problem(("dead_letter", "topic"), str(exc))
     sources = _sources(list(enumerate(parsed.sources)), problem)
     for source in sources:
-        if source.pattern.match(parsed.dead_letter.topic) is not None:
+        if source.pattern is not None and source.pattern.match(parsed.dead_letter.topic) is not None:
             problem(("sources", source.index, "topic"),
                     f"{source.pattern.text!r} matches the dead-letter topic {parsed.dead_letter.topic!r}: "
                     "the bridge would read its own dead letters")
     publish = _publish(parsed.publish, sources, parsed.dead_letter.topic, problem)
+    _opcua(parsed.opcua, sources, problem)
     if problems:
         raise MappingError(_in_order(problems))
     return Mapping(path, broker, parsed.service, service_url, service_key, parsed.queue, parsed.dead_letter,
-                   listen, tuple(sources), lines, publish)
+                   listen, tuple(sources), lines, publish, parsed.opcua)
 
 
 def _check_parts(data: Any, env: dict[str, str], problem: Any) -> None:
@@ -562,11 +589,19 @@ def _sources(settings: Sequence[tuple[int, SourceSettings]], problem: Any) -> li
             problem((*at, "name"), f"the name {name!r} is taken by sources[{names[name]}]")
         names.setdefault(name, i)
         address: SparkplugAddress | None = None
-        if s.topic is not None and s.sparkplug is not None:
-            problem((*at, "sparkplug"), "give topic (an MQTT topic with JSON payloads) or sparkplug (a Sparkplug B "
-                                        "group/edge node/device), not both")
+        given = [k for k in ("topic", "sparkplug", "opcua") if getattr(s, k) is not None]
+        pattern: TopicPattern | None = None
+        if len(given) > 1:
+            problem((*at, given[1]), "give one of topic (an MQTT topic with JSON payloads), sparkplug (a Sparkplug B "
+                                     f"group/edge node/device) or opcua (an OPC UA node id), not {' and '.join(given)}")
             continue
-        if s.sparkplug is not None:
+        if s.opcua is None and s.value is None:
+            problem((*at, "value"), "is missing")
+            continue
+        if s.opcua is not None:
+            if not _opcua_fields(s, at, problem):
+                continue
+        elif s.sparkplug is not None:
             try:
                 address = _sparkplug_address(s.sparkplug)
                 pattern = TopicPattern.parse(address.filter)
@@ -576,8 +611,8 @@ def _sources(settings: Sequence[tuple[int, SourceSettings]], problem: Any) -> li
             if not _sparkplug_fields(s, at, problem):
                 continue
         elif s.topic is None:
-            problem((*at, "topic"), "is missing: give topic (an MQTT topic with JSON payloads) or sparkplug "
-                                    "(a Sparkplug B group/edge node/device)")
+            problem((*at, "topic"), "is missing: give topic (an MQTT topic with JSON payloads), sparkplug "
+                                    "(a Sparkplug B group/edge node/device) or opcua (an OPC UA node id)")
             continue
         else:
             if s.topic.split("/")[0] == SPARKPLUG_NAMESPACE:
@@ -597,10 +632,10 @@ def _sources(settings: Sequence[tuple[int, SourceSettings]], problem: Any) -> li
         found = re.match(r"^\{([A-Za-z_][A-Za-z0-9_]*)\}$", s.component)
         if found:
             capture = found.group(1)
-            if capture not in pattern.capture_names:
+            captured = pattern.capture_names if pattern is not None else ()
+            if capture not in captured:
                 problem((*at, "component"), f"{s.component} is not a capture of the topic {s.topic!r}"
-                        + (f" (it has {', '.join('{' + n + '}' for n in pattern.capture_names)})"
-                           if pattern.capture_names else ""))
+                        + (f" (it has {', '.join('{' + n + '}' for n in captured)})" if captured else ""))
             if s.components is None:
                 problem((*at, "component"), "a component taken from the topic needs the list of those it may be: "
                         "components = [\"…\"]")
@@ -630,8 +665,10 @@ def _sources(settings: Sequence[tuple[int, SourceSettings]], problem: Any) -> li
         stamp: tuple[str, ...] | None
         sigma: tuple[str, ...] | None
         ratio: tuple[str, ...] | None
-        if address is not None:  # metric names, whole: they may hold '/', '.' and spaces
-            value, cycles, stamp = (s.value,), (s.cycles,), ()
+        if s.opcua is not None:  # node ids: the value's and the cycle counter's
+            value, cycles, stamp, sigma, ratio = (s.opcua,), (s.cycles,), (), None, None
+        elif address is not None:  # metric names, whole: they may hold '/', '.' and spaces
+            value, cycles, stamp = (s.value or "",), (s.cycles,), ()
             sigma = (s.sigma,) if s.sigma is not None else None
             ratio = (s.stress_ratio,) if s.stress_ratio is not None else None
         else:
@@ -654,8 +691,63 @@ def _sources(settings: Sequence[tuple[int, SourceSettings]], problem: Any) -> li
             continue
         unit: Literal["s", "ms"] = "ms" if address is not None else s.timestamp_unit or "s"
         sources.append(Source(i, name, pattern, s.asset, None if capture else s.component, capture, components,
-                              s.kind, value, s.unit, sigma, ratio, cycles, stamp, unit, address))
+                              s.kind, value, s.unit, sigma, ratio, cycles, stamp, unit, address, s.opcua is not None))
     return sources
+
+
+def _opcua_fields(s: SourceSettings, at: KeyPath, problem: Any) -> bool:
+    """An OPC UA source: its node ids (``opcua`` the value's, ``cycles`` the cycle counter's) read as
+    OPC UA writes them, and the keys it does not take; ``False`` when it cannot be used."""
+    ok = True
+    for key in ("timestamp", "timestamp_unit"):
+        if getattr(s, key) is not None:
+            problem((*at, key), f"an OPC UA source takes each reading's time from its value's source timestamp: "
+                                f"leave {key} out")
+            ok = False
+    for key in ("sigma", "stress_ratio"):
+        if getattr(s, key) is not None:
+            problem((*at, key), f"an OPC UA source takes no {key} (one node's value is one reading's value)")
+            ok = False
+    if s.components is not None or re.match(r"^\{.*\}$", s.component):
+        problem((*at, "components" if s.components is not None else "component"),
+                "an OPC UA source names its component; there is no topic capture to take it from")
+        ok = False
+    if s.value is not None:
+        problem((*at, "value"), "an OPC UA source reads its number from the value of its node (opcua): "
+                                "leave value out")
+        ok = False
+    try:
+        from asyncua import ua
+    except ImportError:  # pragma: no cover - the bridge extra has it
+        problem((*at, "opcua"), "OPC UA sources need asyncua: pip install 'resonance[bridge]'")
+        return False
+    for key in ("opcua", "cycles"):
+        text = getattr(s, key)
+        try:
+            ua.NodeId.from_string(text)
+        except (ValueError, TypeError, ua.UaError):
+            problem((*at, key), f"{text!r} is not an OPC UA node id: write ns=2;s=Unit3.HPRotor.Crack (a string "
+                                "id) or ns=2;i=1001 (a number)")
+            ok = False
+    if ok and s.opcua == s.cycles:
+        problem((*at, "cycles"), "the value and the cycle counter are two nodes")
+        ok = False
+    return ok
+
+
+def _opcua(settings: OpcUaSettings | None, sources: Sequence[Source], problem: Any) -> None:
+    """The ``[opcua]`` table: there when a source reads a node, its URL ``opc.tcp://host:port``."""
+    readers = [s for s in sources if s.opcua]
+    if settings is None:
+        if readers:
+            problem(("sources", readers[0].index, "opcua"), "an OPC UA source needs an [opcua] table with the "
+                                                            "server's url (opc.tcp://host:4840)")
+        return
+    parts = urlsplit(settings.url)
+    if parts.scheme != "opc.tcp" or not parts.hostname:
+        problem(("opcua", "url"), f"the server's URL starts with opc.tcp:// and names a host, not {settings.url!r}")
+    if settings.reconnect_min_s > settings.reconnect_max_s:
+        problem(("opcua", "reconnect_min_s"), "must not exceed reconnect_max_s")
 
 
 _SPARKPLUG_ID_BAD = ("/", "+", "#", "\x00")
@@ -755,8 +847,9 @@ def _publish(settings: PublishSettings | None, sources: Sequence[Source], dead_l
             if topic == dead_letter:
                 looped.add(part)
                 problem(("publish", part, "topic"), f"{topic!r} is the dead-letter topic")
-            reader = next((src for src in sources if src.pattern.match(topic) is not None), None)
-            if reader is not None and part not in looped:
+            reader = next((src for src in sources if src.pattern is not None and src.pattern.match(topic) is not None),
+                          None)
+            if reader is not None and reader.pattern is not None and part not in looped:
                 looped.add(part)
                 problem(("publish", part, "topic"),
                         f"the topic {topic!r} is matched by sources[{reader.index}].topic {reader.pattern.text!r}: "

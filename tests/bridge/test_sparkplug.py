@@ -364,8 +364,8 @@ def test_a_sparkplug_source_reads_into_its_address_and_subscription(tmp_path: Pa
      "sources[0].sparkplug: 'plant-a/unit3-edge/hp-rotor/extra' is not a Sparkplug B address"),
     ('sparkplug = "plant-a//hp-rotor"', "sources[0].sparkplug: 'plant-a//hp-rotor' is not a Sparkplug B address"),
     ('sparkplug = "plant-a/unit+3/hp-rotor"', "sources[0].sparkplug: 'unit+3' in 'plant-a/unit+3/hp-rotor' is not a"),
-    ('sparkplug = "g/n/d"\ntopic = "plant/x"', "sources[0].sparkplug: give topic (an MQTT topic with JSON payloads) "
-                                               "or sparkplug"),
+    ('sparkplug = "g/n/d"\ntopic = "plant/x"', "sources[0].sparkplug: give one of topic (an MQTT topic with JSON "
+                                               "payloads), sparkplug"),
     ('sparkplug = "g/n/d"\ntimestamp = "ts"', "sources[0].timestamp: a Sparkplug B source takes each reading's time "
                                               "from its metric's timestamp"),
     ('sparkplug = "g/n/d"\ntimestamp_unit = "ms"', "sources[0].timestamp_unit: a Sparkplug B source takes"),
@@ -376,7 +376,7 @@ def test_a_sparkplug_source_reads_into_its_address_and_subscription(tmp_path: Pa
                                                        "name different metrics"),
     ('topic = "spBv1.0/g/DDATA/n/d"\ntimestamp = "ts"', "sources[0].topic: 'spBv1.0/g/DDATA/n/d' is in the "
                                                         "Sparkplug B namespace"),
-    ('name = "x"', "sources[0].topic: is missing: give topic (an MQTT topic with JSON payloads) or sparkplug"),
+    ('name = "x"', "sources[0].topic: is missing: give topic (an MQTT topic with JSON payloads), sparkplug"),
     ('topic = "plant/x"', "sources[0].timestamp: is missing"),
 ])
 def test_bad_sparkplug_entries_are_refused_naming_the_field_and_its_line(tmp_path: Path, keys: str, expected: str):
