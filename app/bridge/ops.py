@@ -79,6 +79,8 @@ class BridgeMetrics:
                                              "Sparkplug B DATA messages whose readings were not applied, by reason: "
                                              "stale, unborn, unknown_alias, awaiting_rebirth (dead-lettered).",
                                              ["source", "reason"], registry=r)
+        self.opcua_connected = Gauge("resonance_bridge_opcua_subscribed",
+                                     "1 while the bridge is subscribed to the OPC UA server's nodes.", registry=r)
         self.delivery = Histogram("resonance_bridge_delivery_seconds",
                                   "From a message's receipt to its reading stored by the service.", registry=r,
                                   buckets=(0.005, 0.01, 0.025, 0.05, 0.1, 0.25, 0.5, 1, 2.5, 5, 10, 30, 60, 300))
@@ -146,7 +148,9 @@ def configure_logging(level: str) -> None:
     root.handlers = [handler]
     root.setLevel(level.upper())
     root.propagate = False
-    paho = logging.getLogger("paho")
-    paho.handlers = [handler]
-    paho.setLevel(logging.WARNING)
-    paho.propagate = False
+    # the clients' own messages, as JSON lines too (asyncua warns of every revised setting: errors only)
+    for name, least in (("paho", logging.WARNING), ("asyncua", logging.ERROR)):
+        library = logging.getLogger(name)
+        library.handlers = [handler]
+        library.setLevel(least)
+        library.propagate = False

@@ -31,6 +31,7 @@ from app.bridge.results import ResultsPublisher
 from app.client import NO_RETRIES, ResonanceClient, ResonanceConnectionError, ResonanceError, UnexpectedAnswer
 
 if TYPE_CHECKING:
+    from app.bridge.opcua import OpcUaLink
     from app.bridge.sparkplug import SparkplugReader
 
 log = logging.getLogger("app.bridge")
@@ -118,6 +119,11 @@ class Bridge:
             finally:
                 conn.close()
         self.intake = Intake(mapping, self.queue, self.link.ack, self.dead_letters, self.metrics, self.sparkplug)
+        self.opcua: OpcUaLink | None = None
+        if mapping.opcua is not None and mapping.opcua_sources:
+            from app.bridge.opcua import OpcUaLink  # asyncua, needed by OPC UA sources only
+
+            self.opcua = OpcUaLink(mapping.opcua, mapping.opcua_sources, self.queue, self.dead_letters, self.metrics)
         self.results: ResultsPublisher | None = None
         self.results_client: ResonanceClient | None = None
         if mapping.publish is not None:
@@ -145,9 +151,10 @@ class Bridge:
         """(alive, ready, the body of /healthz and /readyz)."""
         alive = self.intake.alive and self.poster.alive and self.link.alive
         alive = alive and (self.results is None or self.results.alive)
+        alive = alive and (self.opcua is None or self.opcua.alive)
         connected, subscribed = self.link.connected, self.link.subscribed
         service = {True: "up", False: "down", None: "unknown"}[self.poster.service_up]
-        ready = subscribed and self.poster.service_up is not False
+        ready = subscribed and self.poster.service_up is not False and (self.opcua is None or self.opcua.subscribed)
         broker = "subscribed" if subscribed else "connected" if connected else "disconnected"
         body: dict[str, Any] = {"status": "ok" if alive and ready else "degraded" if alive else "failed",
                                 "broker": broker, "service": service,
@@ -157,6 +164,9 @@ class Bridge:
             body["publish"] = {"rul_due": self.results.due_now, "events_after": self.results.events_after}
         if self.sparkplug is not None:
             body["sparkplug"] = self.sparkplug.health()
+        if self.opcua is not None and self.mapping.opcua is not None:
+            body["opcua"] = {"server": self.mapping.opcua.url,
+                             "state": "subscribed" if self.opcua.subscribed else "disconnected"}
         return alive, ready, body
 
     def run(self) -> int:
@@ -176,11 +186,15 @@ class Bridge:
         self.link.start()
         if self.results is not None:
             self.results.start()
+        if self.opcua is not None:
+            self.opcua.start()
         while not self._stopping.wait(1.0):
             pass
         log.info("stopping: the broker keeps what is not acknowledged, the queue what is not stored")
         if self.results is not None:
             self.results.stop()
+        if self.opcua is not None:
+            self.opcua.stop()
         self.link.stop()
         self.intake.stop()
         self.poster.stop()
@@ -226,9 +240,9 @@ def run(args: argparse.Namespace) -> int:
     except OSError as exc:
         print(f"resonance bridge: {exc}", file=sys.stderr)
         return EXIT_MAPPING
-    except ImportError as exc:  # a Sparkplug B source without protobuf
-        print(f"resonance bridge: the mapping's Sparkplug B sources need protobuf ({exc}); install the bridge's "
-              "extra: pip install 'resonance[bridge]'", file=sys.stderr)
+    except ImportError as exc:  # a Sparkplug B source without protobuf, an OPC UA one without asyncua
+        print(f"resonance bridge: the mapping's sources need a library that is not installed ({exc}); install "
+              "the bridge's extra: pip install 'resonance[bridge]'", file=sys.stderr)
         return EXIT_MAPPING
 
     def on_signal(signum: int, frame: FrameType | None) -> None:
