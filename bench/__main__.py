@@ -6,7 +6,7 @@ Sections run one after another (never in parallel, so timings do not compete): e
 service speed, session persistence (the log-structured design against a snapshot per write),
 dashboard page loads, worst-case requests, ProgPy side by side, synthetic
 accuracy, real data, fleet learning (leave-one-out), fleet size (synthetic), changing duty, reconfiguration
-(a system revision and a repair, SPEC §8), undeclared shifts (the opt-in ``estimator.shift``, issue 39).
+(a system revision and a repair, SPEC §8), undeclared shifts (``estimator.shift``, issue 39).
 """
 
 from __future__ import annotations

@@ -68,7 +68,7 @@ METHOD_NOTES = """\
   bootstrap interval: it holds at ≤ 1, is within seed noise when above 1 with the interval
   reaching 1, and is missed otherwise. `metrics` has no interval score, so the proper score shown
   is the CRPS. The fresh trackers start their clock at the event (their RUL is the same).
-* **Undeclared shifts** (`undeclared_shifts.py`, protocol in its docstring): the opt-in `estimator.shift`
+* **Undeclared shifts** (`undeclared_shifts.py`, protocol in its docstring): `estimator.shift` (a new `coupling_aware` component's default with independent priors)
   (docs/estimation.md "Undeclared shifts") off and on with its defaults, on seeded plate paths whose load
   steps or ramps unannounced, and its `rate_shift` events counted as false alarms on constant-load lives and
   on every real life; the event rule was tuned on another path seed and other filter seeds (the real

@@ -1142,9 +1142,14 @@ class RulStats(BaseModel):
     quantiles: Annotated[dict[str, float | None], Field(title="Quantiles")]
 
 
+JumpGate = TypeAliasType("JumpGate", Annotated[float, Field(gt=0.0, le=100.0, title="Jump Gate")])
+
+
 class ShiftConfig(BaseModel):
     """
-    Undeclared rate shifts (app.estimation.shift, docs/estimation.md "Undeclared shifts"): opt-in.
+    Undeclared rate shifts (app.estimation.shift, docs/estimation.md "Undeclared shifts"): given to a
+    new ``coupling_aware`` component with independent priors unasked (with ``jump_gate`` 1 and
+    ``jump_probability`` 0.1), asked for otherwise; ``null`` keeps it off.
 
     With it on, each particle carries a persistent log-rate level that can jump, so the filter
     follows a change of growth rate nobody declared; a detected change is a ``rate_shift`` event in
@@ -1193,6 +1198,11 @@ class ShiftConfig(BaseModel):
     jump_probability: Annotated[float | None, Field(gt=0.0, le=1.0, title="Jump Probability")] = None
     """
     Unset: 0.02.
+    """
+    jump_gate: Annotated[JumpGate | None, Field(title="Jump Gate")] = None
+    gate_log_ratio: Annotated[float | None, Field(gt=0.0, le=10.0, title="Gate Log Ratio")] = None
+    """
+    Unset: 0.4.
     """
 
 

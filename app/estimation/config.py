@@ -326,7 +326,9 @@ LogRate = Annotated[float, Field(gt=0, le=10, strict=True, allow_inf_nan=False)]
 
 
 class ShiftConfig(StrictModel):
-    """Undeclared rate shifts (app.estimation.shift, docs/estimation.md "Undeclared shifts"): opt-in.
+    """Undeclared rate shifts (app.estimation.shift, docs/estimation.md "Undeclared shifts"): given to a
+    new ``coupling_aware`` component with independent priors unasked (with ``jump_gate`` 1 and
+    ``jump_probability`` 0.1), asked for otherwise; ``null`` keeps it off.
 
     With it on, each particle carries a persistent log-rate level that can jump, so the filter
     follows a change of growth rate nobody declared; a detected change is a ``rate_shift`` event in

@@ -1,7 +1,8 @@
 """Undeclared rate shifts: a persistent log-rate level that a detected change moves (issue 39).
 
-Opt-in (``estimator.shift``, :class:`~app.estimation.config.ShiftConfig`); with it unset nothing
-here runs and every result is what it was.  docs/estimation.md "Undeclared shifts" gives the
+``estimator.shift`` (:class:`~app.estimation.config.ShiftConfig`): a creation default of a new
+``coupling_aware`` component with independent priors (defaults version 2), asked for otherwise; with
+it unset nothing here runs and every result is what it was.  docs/estimation.md "Undeclared shifts" gives the
 measurements behind the design.
 
 Every particle carries a *shift level* ``ℓ_i`` (the cloud extra ``shift``, resampled with it):
@@ -29,6 +30,12 @@ Two ways of moving it:
 ``jump`` (the default mode)
     A heavier-tailed transition for the level: at every reading each particle's level jumps with
     probability ``jump_probability`` by ``jump_sd``·z (a mixture of "no change" and a broad jump).
+    With a ``jump_gate`` (what a new component gets) the level may jump only while the gate is open:
+    the two-sided CUSUM above, against a change of ±``gate_log_ratio``, opens it past ``jump_gate``
+    and closes it when both sides are back at 0.  Until it first opens no level moves and no random
+    number is drawn for it, so the filter is the one without the option bit for bit; the readings of
+    a broad prior early in life, whose predictive spread is wide, rarely open it, and so leave the
+    rate to the Paris constants they should teach (the ungated jumps took part of it up there).
     The event rule reads the posterior and never moves a particle.  Its statistic is the log-rate
     offset a particle carries beyond the Paris law, t_i = ℓ_i + u_i (the level and the disturbance
     of the step: a change that recursive EM or the disturbance took up is still a change), against
@@ -41,7 +48,8 @@ Two ways of moving it:
     the particles that carry it often jump a gap late, sometimes early) and starting no later than the
     evidence's onset (the reading before the last one at which that side's probability was at most ½);
     when fewer than half of them jumped since the last event (the change went into the disturbance),
-    it runs from that onset to the detection.  For ``settle_readings`` readings after an event the
+    it runs from that onset to the detection; with the gate it starts no later than the gate's CUSUM
+    side last stood at 0 (the jumps come after the gate opened, later than the change).  For ``settle_readings`` readings after an event the
     reference follows the posterior median of t and nothing is reported: the filter settles on the
     new rate (an overshoot's correction included) before the next change is looked for.
 
