@@ -68,13 +68,15 @@ METHOD_NOTES = """\
   bootstrap interval: it holds at ≤ 1, is within seed noise when above 1 with the interval
   reaching 1, and is missed otherwise. `metrics` has no interval score, so the proper score shown
   is the CRPS. The fresh trackers start their clock at the event (their RUL is the same).
-* **Undeclared shifts** (`undeclared_shifts.py`, protocol in its docstring): `estimator.shift` (a new `coupling_aware` component's default with independent priors)
-  (docs/estimation.md "Undeclared shifts") off and on with its defaults, on seeded plate paths whose load
-  steps or ramps unannounced, and its `rate_shift` events counted as false alarms on constant-load lives and
-  on every real life; the event rule was tuned on another path seed and other filter seeds (the real
-  lives' filter seeds of the section were seen once, with the rule's δ at 0.6, before δ = 0.7 was chosen
-  on six others). Do no harm is judged against seed noise: two standard errors of the difference of the
-  mean over filter seeds, on against off.
+* **Undeclared shifts** (`undeclared_shifts.py`, protocol in its docstring): `estimator.shift`
+  (docs/estimation.md "Undeclared shifts"; a new `coupling_aware` component's default with independent
+  priors) off and on as a new component gets it, on seeded plate paths whose load steps or ramps
+  unannounced, and its `rate_shift` events counted as false alarms on constant-load lives and on every
+  real life; the event rule was tuned on another path seed and other filter seeds (the real lives' filter
+  seeds of the section were seen once, with the rule's δ at 0.6, before δ = 0.7 was chosen on six others;
+  the gate of defaults version 2 was chosen on path seeds 1, 2 and 77 and on this section's do-no-harm
+  filter seeds, with seeds 3,000–5,000 held out). Do no harm is judged against seed noise: two standard
+  errors of the difference of the mean over filter seeds, on against off.
 * **Scale**: the full run uses the repetitions shown in each section; `--quick` uses N = 1,000 for
   the accuracy runs, 5 seeds, 6 Virkler panels and only `pf`/`coupling_aware` on the real data
   (the fleet section: 8 held-out Virkler panels; the changing-duty section: 8 paths, `pf` and
