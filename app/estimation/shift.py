@@ -49,9 +49,10 @@ Two ways of moving it:
     evidence's onset (the reading before the last one at which that side's probability was at most ½);
     when fewer than half of them jumped since the last event (the change went into the disturbance),
     it runs from that onset to the detection; with the gate it starts no later than the gate's CUSUM
-    side last stood at 0 (the jumps come after the gate opened, later than the change).  For ``settle_readings`` readings after an event the
-    reference follows the posterior median of t and nothing is reported: the filter settles on the
-    new rate (an overshoot's correction included) before the next change is looked for.
+    side last stood at 0 (the jumps come after the gate opened, later than the change).  For
+    ``settle_readings`` readings after an event the reference follows the posterior median of t and
+    nothing is reported: the filter settles on the new rate (an overshoot's correction included)
+    before the next change is looked for.
 
 Events are kept as rows of :data:`EVENT_FIELDS` (the method's state array ``shift_events``), the
 detector's scalars in ``shift`` and the last readings' cycles in ``shift_history``: a snapshot restores
@@ -191,7 +192,8 @@ class ShiftTracker:
         """One reading of the two-sided CUSUM against a log-rate change of ±``delta`` (module docstring);
         False when the reading says nothing of the rate."""
         c = self.cloud
-        if robust:  # an outlier applied with the heavy-tailed likelihood says nothing reliable of the rate
+        # an outlier applied with the heavy-tailed likelihood says nothing reliable of the rate
+        if robust or c.predicted is None:
             return False
         mean, sd_a = c.predicted
         growth = mean - self._prev_mean
