@@ -14,6 +14,7 @@ from __future__ import annotations
 import numpy as np
 
 from app.estimation import Estimator
+from app.estimation.fleet_validation import interval_score
 from app.estimation.metrics import alpha_lambda_accuracy
 from app.estimation.rul_summary import summarise_rul
 from bench import datasets
@@ -47,8 +48,9 @@ def predict_specimen(spec: datasets.Specimen, base: dict, prior: dict, sigma_v: 
         q = s["rul_cycles"]["quantiles"]
         true = life - est.cycles
         med = q["0.5"] if q["0.5"] is not None else np.inf
+        lo, hi = q["0.05"] or 0.0, q["0.95"] if q["0.95"] is not None else np.inf
         out.append({"fraction": f, "true": true, "median": med, "rel": abs(med - true) / true,
-                    "covered": (q["0.05"] or 0) <= true <= (q["0.95"] if q["0.95"] is not None else np.inf),
+                    "covered": lo <= true <= hi, "score": interval_score(lo, hi, true) / true,
                     "alpha": alpha_lambda_accuracy(dist, true, 0.2)["accurate"], "refused": tally[0]})
     return out
 
@@ -109,6 +111,40 @@ def _plot(rows: list[list], name: str, title: str) -> str:
     return savefig(fig, name)
 
 
+def _score_rows(res: dict) -> list[list]:
+    """Per configuration and life fraction: the mean 90 % interval score (Gneiting–Raftery) relative to the
+    true RUL, the judge of width against coverage (a narrow interval that misses pays 2/α per cycle)."""
+    return [[method, kernel] + [float(np.mean([r["score"] for r in recs if r["fraction"] == f])) for f in FRACTIONS]
+            for (method, kernel), recs in res.items()]
+
+
+#: the default method without a fleet, and what it is judged against (issue 37: the same priors ``pf`` gets)
+DEFAULT_CONFIG, BASELINE_CONFIG = ("coupling_aware", "marginal"), ("pf", "marginal")
+COVERAGE_BAND = (0.85, 0.97)
+
+
+def default_goal_lines(rows: list[list], scores: list[list]) -> list[str]:
+    """Whether the default method, without a fleet, is honest on Virkler: at each life fraction its median
+    error and its mean interval score no worse than ``pf``'s with the same priors and kernel, and its 90 %
+    coverage inside :data:`COVERAGE_BAND`."""
+    by = {(r[0], r[1]): r for r in rows}
+    sc = {(r[0], r[1]): r for r in scores}
+    if DEFAULT_CONFIG not in by or BASELINE_CONFIG not in by:
+        return []
+    d, b, ds, bs = by[DEFAULT_CONFIG], by[BASELINE_CONFIG], sc[DEFAULT_CONFIG], sc[BASELINE_CONFIG]
+    lines = []
+    for j, f in enumerate(FRACTIONS):
+        err, err_pf, cov = d[2 + 2 * j], b[2 + 2 * j], d[3 + 2 * j]
+        score, score_pf = ds[2 + j], bs[2 + j]
+        checks = [("median error", err <= err_pf, f"{err:.3f} against pf {err_pf:.3f}"),
+                  ("coverage", COVERAGE_BAND[0] <= cov <= COVERAGE_BAND[1],
+                   f"{cov:.3f} in [{COVERAGE_BAND[0]}, {COVERAGE_BAND[1]}]"),
+                  ("interval score", score <= score_pf, f"{score:.3f} against pf {score_pf:.3f}")]
+        for name, ok, text in checks:
+            lines.append(f"{'goal met' if ok else 'MISS'}: {f:.0%} of life, {name}: {text}")
+    return lines
+
+
 HEADER = ["method", "kernel"] + [h for f in FRACTIONS for h in (f"{f:.0%} med. rel. err.", f"{f:.0%} cov90")] \
     + ["cov90 all", "α–λ (α=0.2)"]
 
@@ -129,6 +165,9 @@ def run(quick: bool) -> Section:
     res_v = evaluate_virkler(vk_sub, full, n, configs)
     res_l = evaluate(lm, datasets.LU_MEEKER_MODEL, LU_MEEKER_SIGMA_V, n, configs)
     rows_v, rows_l = _rows(res_v), _rows(res_l)
+    scores_v, scores_l = _score_rows(res_v), _score_rows(res_l)
+    score_header = ["method", "kernel"] + [f"{f:.0%} interval score / true" for f in FRACTIONS]
+    goals = default_goal_lines(rows_v, scores_v)
     n_lm = len(next(iter(res_l.values()))) // len(FRACTIONS)
     verdict = kernel_verdict(rows_v)
     body = "\n\n".join([
@@ -138,12 +177,19 @@ def run(quick: bool) -> Section:
         f"`coupling_aware` component gets); mt panel W = 152.4 mm, B = 2.54 mm, Δσ = 48.28 MPa, "
         f"R = 0.2, a_crit = 49.8 mm. Priors: leave-one-out secant fits of the other panels (all 164 readings).",
         table(HEADER, rows_v), _plot(rows_v, "virkler_accuracy.png", "Virkler 2024-T3"),
+        "**Interval score** (Gneiting–Raftery, of the 5–95 % interval, relative to the true RUL; mean over the "
+        "panels; lower is better: the width plus 2/0.1 times the miss when the truth falls outside):",
+        table(score_header, scores_v),
+        f"**The default method without a fleet** (issue 37: `{DEFAULT_CONFIG[0]}` with its default kernel against "
+        f"`{BASELINE_CONFIG[0]}` with the same priors and kernel; coverage in [{COVERAGE_BAND[0]}, {COVERAGE_BAND[1]}] "
+        "— 68 panels give steps of 1/68 = 0.015):\n\n" + "\n".join(f"* {g}" for g in goals),
         f"**Liu–West kernel (SPEC §3)**: {verdict}",
         f"**Lu & Meeker (1993) Alloy-A**: the {n_lm} of 21 paths that reach 1.6 in within 120,000 cycles "
         f"(the others are censored and left out), every reading (10,000 cycles apart), N = {n:,}, "
         f"σ_v = 0.005 in; infinite plate with a nominal Δσ = 100 MPa (no geometry is published; the "
         f"leave-one-out fitted C absorbs it).",
         table(HEADER, rows_l), _plot(rows_l, "lu_meeker_accuracy.png", "Lu–Meeker Alloy-A"),
+        "Interval score relative to the true RUL (as above):", table(score_header, scores_l),
         f"**Bad-reading guard**: every reading above went through the default guard (`outliers: reject`, 8 "
         f"predictive sds, docs/estimation.md \"Bad readings\"); refused: {refused_text(res_v, res_l)}.",
     ])
@@ -151,6 +197,9 @@ def run(quick: bool) -> Section:
                f"cov90 {fmt(r[3])}/{fmt(r[5])}/{fmt(r[7])}" for r in rows_v]
     summary += [f"lu_meeker {r[0]}/{r[1]}: med rel err 50% {fmt(r[4])}, cov90 all {fmt(r[8])}" for r in rows_l]
     summary.append(f"liu-west verdict: {verdict.split('.')[0]}")
+    summary += [f"virkler {r[0]}/{r[1]}: interval score / true 25/50/75% {fmt(r[2])}/{fmt(r[3])}/{fmt(r[4])}"
+                for r in scores_v]
+    summary += [f"default without a fleet: {g}" for g in goals]
     summary.append(f"guard refusals of real readings: {refused_text(res_v, res_l)}")
     head = ["Virkler, 90 % RUL coverage over the three life fractions: "
             + ", ".join(f"{r[0]}/{r[1]} {r[8]:.2f}" for r in rows_v), f"Liu–West kernel: {verdict}"]

@@ -197,3 +197,23 @@ def test_dashboard_pages_wait_for_what_each_page_is_for():
     assert dashboard.TARGETS[f"{dashboard.BIG}, first load"] == 1.5
     assert got["system"][0] == "http://h/ui/systems/s1" and "svg.fram" in got["system"][1]
     assert got["asset"][0] == "http://h/ui/assets/a1" and "reliability" in got["asset"][1]
+
+
+def test_the_default_method_goal_lines_judge_error_coverage_and_interval_score_against_pf():
+    """Issue 37's check of the default method without a fleet, on hand-made rows: error and interval score no
+    worse than pf's, coverage inside the band; a worse score, an over-covering stage and a worse error miss."""
+    from bench.real_data import default_goal_lines
+
+    #          method, kernel, (err, cov) at 25 / 50 / 75 %, cov all, α–λ
+    rows = [["pf", "marginal", 0.16, 0.94, 0.075, 0.91, 0.082, 0.68, 0.84, 0.8],
+            ["coupling_aware", "marginal", 0.15, 0.96, 0.080, 0.98, 0.066, 0.90, 0.95, 0.8]]
+    scores = [["pf", "marginal", 0.80, 0.51, 0.71], ["coupling_aware", "marginal", 0.83, 0.50, 0.47]]
+    lines = default_goal_lines(rows, scores)
+    assert len(lines) == 9
+    verdict = {line.split(": ", 1)[1].split(":")[0]: line.startswith("goal met") for line in lines}
+    assert verdict == {"25% of life, median error": True, "25% of life, coverage": True,
+                       "25% of life, interval score": False, "50% of life, median error": False,
+                       "50% of life, coverage": False, "50% of life, interval score": True,
+                       "75% of life, median error": True, "75% of life, coverage": True,
+                       "75% of life, interval score": True}
+    assert default_goal_lines(rows[:1], scores[:1]) == []  # without the default method there is nothing to judge
