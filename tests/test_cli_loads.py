@@ -348,3 +348,15 @@ def test_help_lists_the_loads_commands_and_the_csv_columns(capsys: pytest.Captur
     with pytest.raises(SystemExit):
         main(["rul", "--help"])
     assert "--duty FILE.json" in capsys.readouterr().out
+
+
+def test_rul_says_each_components_life_once_one_was_renewed() -> None:
+    body = _rul(LATEST, None, components=("c1", "c2"))
+    code, out, _ = run_cli(["rul", "A"], MockService((200, body)))
+    assert code == 0 and "life" not in next(line for line in out.splitlines() if "RUL median" in line)
+    body["components"][1]["life"] = 3
+    code, out, _ = run_cli(["rul", "A"], MockService((200, body)))
+    assert code == 0 and "┃ life ┃" in next(line for line in out.splitlines() if "RUL median" in line)
+    assert _table_row(out, "c1")[:3] == ["c1", "1", "26,000"]
+    assert _table_row(out, "c2")[:3] == ["c2", "3", "26,000"]
+    assert _table_row(out, "system")[:2] == ["system", "–"]

@@ -94,14 +94,19 @@ def read_rul(args: argparse.Namespace, client: ResonanceClient, o: Out) -> int:
     # (docs/rul.md, "Censoring semantics"): the column says so
     censored = any(b.censored_fraction > 0 for _, b in blocks)
     mean_col = "RUL mean" if not censored else "RUL mean¹"
-    cols = ["component", "clock (cycles)", "RUL median", mean_col, *[f"q{q}" for q in qs], "censored"]
+    # a renewed component's answer is for its current life (SPEC §8.2): say which when any was renewed
+    lives = {c.id: c.life for c in r.components}
+    renewed = any(life > 1 for life in lives.values())
+    cols = ["component", *(["life"] if renewed else []), "clock (cycles)", "RUL median", mean_col,
+            *[f"q{q}" for q in qs], "censored"]
     if horizon is not None:
         cols.append(f"P(fail ≤ {num(horizon)})")
     rows = []
     for name, b in blocks:
         # the clock: the cycles the RUL counts from (as_of_cycles; cycles_now before SPEC §7)
         clock = b.as_of_cycles if b.as_of_cycles is not None else b.cycles_now
-        row = [name, num(clock), num(b.rul_cycles.median), num(b.rul_cycles.mean),
+        life = [str(lives[name]) if name in lives else "–"] if renewed else []
+        row = [name, *life, num(clock), num(b.rul_cycles.median), num(b.rul_cycles.mean),
                *[num(b.rul_cycles.quantiles.get(q)) for q in qs], f"{b.censored_fraction:.3f}"]
         if horizon is not None:
             row.append(num(b.failure_probability.p, 3))
