@@ -5,6 +5,10 @@ bookkeeping; ``app/db/driver.py`` reads SQLAlchemy's compiled statements. An upg
 changes those could break them silently, so ``pyproject.toml`` pins both to one minor, and
 this test names the minors the suite ran on. Moving a pin: widen it, run the whole suite
 (tests/test_serve.py and tests/db/test_driver.py above all), then update CHECKED.
+
+``app/api/routes/measurements.py`` also reads a request's path as Starlette's router does
+(``starlette._utils.get_route_path``, a private helper of the version FastAPI brings): its
+behaviour is checked below, so a Starlette that moves or changes it fails here first.
 """
 
 from __future__ import annotations
@@ -62,3 +66,11 @@ def test_the_compiled_statement_attributes_the_driver_reads_exist() -> None:
             assert hasattr(compiled, "binds") and hasattr(compiled, "positiontup")
             for bind in compiled.binds.values():
                 assert hasattr(bind.type.dialect_impl(dialect), "bind_processor")
+
+
+def test_the_starlette_route_path_helper_the_stream_route_uses_reads_the_path_without_the_root_path() -> None:
+    from starlette._utils import get_route_path
+
+    scope = {"type": "http", "path": "/api/v1/assets/A/measurements/stream", "root_path": "/api"}
+    assert get_route_path(scope) == "/v1/assets/A/measurements/stream"
+    assert get_route_path({"type": "http", "path": "/v1/x", "root_path": ""}) == "/v1/x"
