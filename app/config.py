@@ -11,7 +11,7 @@ import threading
 from functools import lru_cache
 from pathlib import Path
 
-from pydantic import BaseModel, ConfigDict, Field, field_validator
+from pydantic import AliasChoices, BaseModel, ConfigDict, Field, field_validator
 from pydantic_settings import BaseSettings, SettingsConfigDict
 
 DEFAULT_DATABASE_URL = "sqlite:///./var/resonance.db"
@@ -168,13 +168,22 @@ class Settings(BaseSettings):
         description="Comma-separated host names or addresses (optionally host:port) webhooks may post to; "
                     "empty: no webhook can be registered (docs/alerts.md).",
     )
-    webhook_retry_base_seconds: float = Field(default=2.0, gt=0, description="First retry delay; doubles each time.")
-    webhook_retry_max_delay_seconds: float = Field(default=600.0, gt=0, description="Longest delay between tries.")
-    webhook_retry_for_seconds: float = Field(default=86400.0, gt=0,
-                                             description="A delivery still failing this long after its event fails.")
-    webhook_timeout_seconds: float = Field(
+    # seconds are ``_s`` in every setting; the ``_SECONDS`` names of the webhook settings are read too,
+    # for one release (docs/alerts.md, "Settings")
+    webhook_retry_base_s: float = Field(default=2.0, gt=0, description="First retry delay; doubles each time.",
+                                        validation_alias=AliasChoices("webhook_retry_base_s",
+                                                                      "webhook_retry_base_seconds"))
+    webhook_retry_max_delay_s: float = Field(default=600.0, gt=0, description="Longest delay between tries.",
+                                             validation_alias=AliasChoices("webhook_retry_max_delay_s",
+                                                                           "webhook_retry_max_delay_seconds"))
+    webhook_retry_for_s: float = Field(default=86400.0, gt=0,
+                                       description="A delivery still failing this long after its event fails.",
+                                       validation_alias=AliasChoices("webhook_retry_for_s",
+                                                                     "webhook_retry_for_seconds"))
+    webhook_timeout_s: float = Field(
         default=5.0, gt=0, le=60,
         description="Hard deadline of one delivery POST: name resolution, connect, send and the whole answer.",
+        validation_alias=AliasChoices("webhook_timeout_s", "webhook_timeout_seconds"),
     )
     webhook_delivery_threads: int = Field(
         default=4, ge=1, le=64,

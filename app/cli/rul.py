@@ -95,7 +95,7 @@ def read_rul(args: argparse.Namespace, client: ResonanceClient, o: Out) -> int:
     censored = any(b.censored_fraction > 0 for _, b in blocks)
     mean_col = "RUL mean" if not censored else "RUL mean¹"
     # a renewed component's answer is for its current life (SPEC §8.2): say which when any was renewed
-    lives = {c.id: c.life for c in r.components}
+    lives = {c.id: c.life or 1 for c in r.components}
     renewed = any(life > 1 for life in lives.values())
     cols = ["component", *(["life"] if renewed else []), "clock (cycles)", "RUL median", mean_col,
             *[f"q{q}" for q in qs], "censored"]

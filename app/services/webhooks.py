@@ -4,8 +4,8 @@ Every event is written with one ``webhook_deliveries`` row per subscribed webhoo
 transaction of the measurement that raised it. A dispatcher thread in each worker process
 claims due rows and hands each to a small pool of posting threads
 (``WEBHOOK_DELIVERY_THREADS``); each post runs outside any transaction under a hard deadline
-(``WEBHOOK_TIMEOUT_SECONDS``, app.services.webhook_http), and its answer is recorded:
-delivered, or retried with exponential backoff until ``WEBHOOK_RETRY_FOR_SECONDS`` after the
+(``WEBHOOK_TIMEOUT_S``, app.services.webhook_http), and its answer is recorded:
+delivered, or retried with exponential backoff until ``WEBHOOK_RETRY_FOR_S`` after the
 event, then failed.
 
 A claim takes, in one transaction under a service-wide lock, the oldest due row of each
@@ -119,7 +119,7 @@ def payload(webhook_id: str, event: AlertEvent) -> bytes:
 
 def lease_seconds() -> float:
     """How long a claim holds its row: the post's deadline and a margin for recording it."""
-    return get_settings().webhook_timeout_seconds + LEASE_MARGIN_S
+    return get_settings().webhook_timeout_s + LEASE_MARGIN_S
 
 
 def _claim_lock(conn: Connection) -> None:
@@ -232,7 +232,7 @@ class DeliveryWorker:
         else:
             try:
                 status = post(row.url, row.secret, row.event.id, payload(row.webhook_id, row.event),
-                              get_settings().webhook_timeout_seconds)
+                              get_settings().webhook_timeout_s)
                 if not 200 <= status < 300:
                     error = f"HTTP {status}"
             except Invalid as exc:  # the allow-list no longer has the host: the operator may restore it
@@ -319,13 +319,13 @@ class DeliveryWorker:
                 if current.status != "delivered":
                     values.update(status="delivered", delivered_at=now)
             elif owner and current.status == "pending":
-                if final or (now - row.created_at).total_seconds() >= settings.webhook_retry_for_seconds:
+                if final or (now - row.created_at).total_seconds() >= settings.webhook_retry_for_s:
                     values["status"] = "failed"
                     logger.warning("webhook %s: delivery %d of event %s failed for good: %s", row.webhook_id,
                                    row.id, row.event.id, error)
                 else:
-                    delay = min(settings.webhook_retry_base_seconds * 2 ** (attempts - 1),
-                                settings.webhook_retry_max_delay_seconds)
+                    delay = min(settings.webhook_retry_base_s * 2 ** (attempts - 1),
+                                settings.webhook_retry_max_delay_s)
                     values["next_attempt_at"] = now + timedelta(seconds=delay)
             conn.execute(update(table).where(table.c.id == row.id).values(**values))
         state = values.get("status", current.status)

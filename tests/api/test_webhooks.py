@@ -47,8 +47,8 @@ def _ok(served: Served, method: str, path: str, body: Any = None, status: int = 
 
 def _start(tmp: Path, monkeypatch: pytest.MonkeyPatch, starts: int = 1, workers: int = 1, **env: str) -> Served:
     """A server of ``workers`` on ``tmp``'s database; ``starts`` counts its start-ups in the shared log."""
-    settings = {"WEBHOOK_ALLOWED_HOSTS": "127.0.0.1", "WEBHOOK_RETRY_BASE_SECONDS": "0.2",
-                "WEBHOOK_TIMEOUT_SECONDS": "2", **env}
+    settings = {"WEBHOOK_ALLOWED_HOSTS": "127.0.0.1", "WEBHOOK_RETRY_BASE_S": "0.2",
+                "WEBHOOK_TIMEOUT_S": "2", **env}
     for key, value in settings.items():
         monkeypatch.setenv(key, value)
     srv = Served(tmp, workers=workers)
@@ -270,7 +270,7 @@ def test_two_workers_and_a_dripping_receiver_one_post_one_recorded_try_and_the_o
     the 1 s deadline and is recorded as one failed try with a retry scheduled (none within the
     test), neither worker posts it again meanwhile, and another webhook's event is delivered."""
     dripping = DrippingReceiver(interval=0.5)
-    srv = _start(tmp_path, monkeypatch, workers=2, WEBHOOK_TIMEOUT_SECONDS="1", WEBHOOK_RETRY_BASE_SECONDS="60")
+    srv = _start(tmp_path, monkeypatch, workers=2, WEBHOOK_TIMEOUT_S="1", WEBHOOK_RETRY_BASE_S="60")
     try:
         slow = _ok(srv, "POST", "/v1/webhooks", {"url": dripping.url, "secret": SECRET}, 201)["id"]
         fast = _ok(srv, "POST", "/v1/webhooks", {"url": receiver.url, "secret": SECRET}, 201)["id"]

@@ -33,7 +33,7 @@ RULE = {"condition": {"crack_mean_m": {"at_least": 0.005}}}
 @pytest.fixture(scope="module")
 def server(tmp_path_factory: pytest.TempPathFactory) -> Iterator[LiveServer]:
     srv = LiveServer(tmp_path_factory.mktemp("operator"))
-    srv.env |= {"WEBHOOK_ALLOWED_HOSTS": "127.0.0.1", "WEBHOOK_RETRY_BASE_SECONDS": "60"}
+    srv.env |= {"WEBHOOK_ALLOWED_HOSTS": "127.0.0.1", "WEBHOOK_RETRY_BASE_S": "60"}
     srv.start()
     try:
         yield srv

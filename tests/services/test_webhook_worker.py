@@ -76,8 +76,8 @@ def tenants(database_url: str, monkeypatch: pytest.MonkeyPatch) -> Iterator[Test
     monkeypatch.setenv("PHM_API_KEYS", ",".join(f"{t}:{k}" for t, k in KEYS.items()))
     monkeypatch.setenv("WEBHOOK_ALLOWED_HOSTS", "127.0.0.1")
     monkeypatch.setenv("WEBHOOK_DELIVERY", "false")
-    monkeypatch.setenv("WEBHOOK_TIMEOUT_SECONDS", "2")
-    monkeypatch.setenv("WEBHOOK_RETRY_BASE_SECONDS", "60")  # no second try within a test
+    monkeypatch.setenv("WEBHOOK_TIMEOUT_S", "2")
+    monkeypatch.setenv("WEBHOOK_RETRY_BASE_S", "60")  # no second try within a test
     clear_caches()
     from app.main import create_app
 
