@@ -1,7 +1,7 @@
 """The plant-data bridge: MQTT topics into the service, nothing lost and nothing doubled, and
 results back out (docs/bridge.md; ``resonance bridge MAPPING.toml``).
 
-- :mod:`app.bridge.mapping` reads and checks the mapping file (TOML), with the line of every problem;
+- :mod:`app.bridge.mapping` reads and checks the mapping file (TOML or YAML), with the line of every problem;
 - :mod:`app.bridge.readings` turns a message into readings whose ``id`` comes from its topic,
   component and payload timestamp, so a redelivered message is a duplicate at the service;
 - :mod:`app.bridge.mqtt` holds the broker's persistent session (paho-mqtt, acknowledgements by hand);

@@ -9,7 +9,8 @@ from pathlib import Path
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
-    p.add_argument("mapping", type=Path, metavar="MAPPING.toml", help="the mapping file (docs/bridge.md)")
+    p.add_argument("mapping", type=Path, metavar="MAPPING",
+                   help="the mapping file, TOML or YAML (.yaml, .yml; docs/bridge.md)")
     p.add_argument("--check", action="store_true",
                    help="check the mapping, and its assets against the service, then exit (0: usable)")
     p.add_argument("--log-level", default=os.environ.get("LOG_LEVEL", "INFO").upper(),

@@ -107,6 +107,13 @@ class KeyLines:
         self._arrays: dict[tuple[str, ...], int] = {}
         self._read(text.splitlines())
 
+    @classmethod
+    def known(cls, lines: dict[Path, int]) -> KeyLines:
+        """Lines already found by a reader that keeps them (the YAML mapping's): no text to read."""
+        found = cls("")
+        found.lines = dict(lines)
+        return found
+
     def _resolve(self, names: Sequence[str]) -> Path:
         """A header's dotted name as a path, with the current index of every array of tables in it."""
         path: list[str | int] = []

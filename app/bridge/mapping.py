@@ -1,10 +1,11 @@
 """The bridge's mapping file: which broker, which service, where the local queue is, and which MQTT
 topics feed which asset, component and reading (docs/bridge.md).
 
-:func:`load_mapping` reads the TOML file and checks everything that can be checked without the
-service; :func:`check_against_service` then checks the assets and components the sources name.
-Every problem is reported with the line of the offending key (``mapping.toml:14: sources[1].unit:
-…``), all of them at once.
+:func:`load_mapping` reads the TOML file (or a YAML one, ``.yaml``/``.yml``, with the same tables
+and keys) and checks everything that can be checked without the service;
+:func:`check_against_service` then checks the assets and components the sources name. Every
+problem is reported with the line of the offending key (``mapping.toml:14: sources[1].unit: …``),
+all of them at once.
 """
 
 from __future__ import annotations
@@ -24,6 +25,7 @@ from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_valida
 from app.bridge.lines import KeyLines, dotted
 from app.bridge.lines import Path as KeyPath
 from app.bridge.topics import TopicPattern, TopicTemplate, check_topic_value, validate_publish_topic
+from app.bridge.yaml_file import YamlProblem, read_yaml
 
 if TYPE_CHECKING:
     from app.client import ResonanceClient
@@ -179,6 +181,9 @@ class MappingFile(_Table):
 
 
 # --- what the bridge runs with ----------------------------------------------------------------------
+
+#: the file names read as YAML (any other as TOML)
+YAML_SUFFIXES = (".yaml", ".yml")
 
 #: the first level of every Sparkplug B topic (the specification's namespace)
 SPARKPLUG_NAMESPACE = "spBv1.0"
@@ -364,14 +369,7 @@ def load_mapping(path: Path, environ: dict[str, str] | None = None) -> Mapping:
         raise MappingError([Problem(path, None, (), f"cannot read the mapping: {exc.strerror or exc}")]) from None
     except UnicodeDecodeError as exc:
         raise MappingError([Problem(path, None, (), f"the mapping is not UTF-8 text: {exc}")]) from None
-    try:
-        data = tomllib.loads(text)
-    except tomllib.TOMLDecodeError as exc:
-        found = re.search(r"\(at line (\d+), column \d+\)", str(exc))
-        line = int(found.group(1)) if found else None
-        message = re.sub(r"\s*\(at line \d+, column \d+\)", "", str(exc)) if found else str(exc)
-        raise MappingError([Problem(path, line, (), f"not valid TOML: {message}")]) from None
-    lines = KeyLines(text)
+    data, lines = _read_text(path, text)
     problems: list[Problem] = []
 
     def problem(where: KeyPath, message: str) -> None:
@@ -406,6 +404,23 @@ def load_mapping(path: Path, environ: dict[str, str] | None = None) -> Mapping:
         raise MappingError(_in_order(problems))
     return Mapping(path, broker, parsed.service, service_url, service_key, parsed.queue, parsed.dead_letter,
                    listen, tuple(sources), lines, publish, parsed.opcua)
+
+
+def _read_text(path: Path, text: str) -> tuple[Any, KeyLines]:
+    """The document and the lines of its keys: YAML for a ``.yaml``/``.yml`` file, else TOML."""
+    if path.suffix.lower() in YAML_SUFFIXES:
+        try:
+            return read_yaml(text)
+        except YamlProblem as exc:
+            raise MappingError([Problem(path, exc.line, (), exc.message)]) from None
+    try:
+        data = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        found = re.search(r"\(at line (\d+), column \d+\)", str(exc))
+        line = int(found.group(1)) if found else None
+        message = re.sub(r"\s*\(at line \d+, column \d+\)", "", str(exc)) if found else str(exc)
+        raise MappingError([Problem(path, line, (), f"not valid TOML: {message}")]) from None
+    return data, KeyLines(text)
 
 
 def _check_parts(data: Any, env: dict[str, str], problem: Any) -> None:
