@@ -6,7 +6,8 @@ Sections run one after another (never in parallel, so timings do not compete): e
 service speed, session persistence (the log-structured design against a snapshot per write),
 dashboard page loads, worst-case requests, ProgPy side by side, synthetic
 accuracy, real data, fleet learning (leave-one-out), fleet size (synthetic), changing duty, reconfiguration
-(a system revision and a repair, SPEC §8), undeclared shifts (``estimator.shift``, issue 39).
+(a system revision and a repair, SPEC §8), undeclared shifts (``estimator.shift``, issue 39), the plant
+bridge (mosquitto → ``resonance bridge`` → the service, issue 36; skipped without mosquitto).
 """
 
 from __future__ import annotations
@@ -24,11 +25,12 @@ from bench import report
 from bench.common import DOCS, OUTPUT, REPO, Section, machine_info
 
 SECTIONS = ("engine", "service", "sessions", "dashboard", "worst", "progpy", "synthetic", "real", "fleet", "fleetsize",
-            "duty", "reconfig", "shifts")
+            "duty", "reconfig", "shifts", "bridge")
 
 
 def _load(name: str):
     from bench import (
+        bridge,
         dashboard,
         duty_validation,
         engine_speed,
@@ -49,7 +51,7 @@ def _load(name: str):
             "progpy": progpy_compare,
             "synthetic": synthetic, "real": real_data, "fleet": fleet_loo,
             "fleetsize": fleet_size, "duty": duty_validation, "reconfig": reconfiguration,
-            "shifts": undeclared_shifts}[name]
+            "shifts": undeclared_shifts, "bridge": bridge}[name]
 
 
 def main(argv: list[str] | None = None) -> int:

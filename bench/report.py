@@ -23,7 +23,7 @@ METHOD_NOTES = """\
 * **Code**: `bench/` (one module per section: `engine_speed.py`, `service.py`, `dashboard.py`,
   `progpy_compare.py` with the ProgPy model in `progpy_model.py`, `synthetic.py`, `real_data.py`
   with the data readers in `datasets.py`, `fleet_loo.py`, `duty_validation.py`, `reconfiguration.py`,
-  `undeclared_shifts.py`).
+  `undeclared_shifts.py`, `bridge.py`).
   Smoke tests: `tests/bench/`.
 * **Timings** are wall-clock (`time.perf_counter`) on a shared machine; the sections run one after
   another. Medians are robust to the occasional slow step; p90/p99 show the tail (for the engine,
@@ -77,12 +77,23 @@ METHOD_NOTES = """\
   the gate of defaults version 2 was chosen on path seeds 1, 2 and 77 and on this section's do-no-harm
   filter seeds, with seeds 3,000–5,000 held out). Do no harm is judged against seed noise: two standard
   errors of the difference of the mean over filter seeds, on against off.
+* **Bridge** (`bridge.py`, method in its docstring): mosquitto, the service and `resonance bridge` as
+  three processes on loopback, the publisher (paho-mqtt, QoS 1) in the bench's. Latency is publish →
+  stored: the wall clock just before the publish, carried in the payload's `ts`, to the `received_at`
+  the service writes into the measurement's row as it stores it (the bridge acknowledges the message
+  to the broker earlier, once the reading is committed to its local queue). Throughput is a burst of
+  every reading at once, latency and CPU come from a paced run (20 readings/s in all, each reading
+  posted on its own). The CPU the bridge adds is (bridge + service) / (service alone) − 1 in user +
+  system seconds from /proc, the service alone taking the same readings on the same schedule from one
+  HTTP client posting one per request; the broker's CPU is shown apart. Skipped, with its reason
+  printed, when no mosquitto binary is found.
 * **Scale**: the full run uses the repetitions shown in each section; `--quick` uses N = 1,000 for
   the accuracy runs, 5 seeds, 6 Virkler panels and only `pf`/`coupling_aware` on the real data
   (the fleet section: 8 held-out Virkler panels; the changing-duty section: 8 paths, `pf` and
   `coupling_aware` only; the reconfiguration section: 12 paths, a budget of 2,000 particles for
   the revision and N = 500 for the repair; the undeclared-shifts section: 4 paths per scenario, N = 500,
-  `pf` and `coupling_aware`, 8 Virkler panels and the Lu–Meeker paths with independent priors only, 2 seeds).
+  `pf` and `coupling_aware`, 8 Virkler panels and the Lu–Meeker paths with independent priors only, 2 seeds;
+  the bridge section: 40 readings for one device and 10 for each of 8).
 """
 
 
