@@ -339,6 +339,8 @@ class Estimator:
         """
         prior = crack_m if isinstance(crack_m, CrackPrior) else CrackPrior.model_validate(crack_m)
         lifecycle.renew_cloud(self.cloud, self.model, cycles, kind, prior)
+        if self.method.shift is not None:
+            self.method.shift.new_life()
         self.life += 1
         self.life_start_cycles = float(cycles)
         self.readings_in_life = 0

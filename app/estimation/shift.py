@@ -290,6 +290,21 @@ class ShiftTracker:
         row = np.array([[cycles, after, before, log_ratio, low, high, direction]])
         self.events = np.concatenate((self.events, row))
 
+    def new_life(self) -> None:
+        """A renewal (SPEC §8.2): the level and the detector start again from the new life's readings,
+        as the WOA window does; a level learnt on the old crack's path is not carried into the new one
+        (docs/estimation.md "Undeclared shifts").  The events found so far stay."""
+        c = self.cloud
+        for key in ("shift", "shift_after", "shift_before"):
+            if key in c.extras:
+                c.extras[key] = np.zeros_like(c.extras[key])
+        self.state = np.zeros(len(_STATE_FIELDS))
+        self.sums = np.zeros((2, 2))
+        self.history = np.zeros(_HISTORY)
+        self.gate = 0.0
+        self._prev_mean = 0.0
+        self._active = self.cfg.mode == "jump" and self.cfg.jump_gate is None
+
     # -------------------------------------------------------------------- reading
     def level_summary(self, w: Array) -> dict[str, float]:
         """The level's posterior now: weighted mean, 5 % and 95 % of ℓ (log rate); the jump mode's

@@ -285,3 +285,23 @@ def test_a_detector_state_stored_before_the_gate_restores_with_the_gate_closed(p
     arrays["shift"] = arrays["shift"][:-1]
     with pytest.raises(ValueError, match="wrong shape"):
         tracker.load_state_arrays(arrays)
+
+
+def test_a_renewal_starts_the_level_and_the_detector_again_and_keeps_the_events(plate):
+    """A repair (SPEC §8.2) keeps the constants, not a level learnt on the old crack's path: every level,
+    the gate and the detector's sums are back at 0, the events found so far stay, and the renewed session
+    restores and continues bit for bit."""
+    path = _path(plate, DOWN, 1)
+    est = _run(new_estimator("coupling_aware", 1, N, ON), path)
+    tracker = est.method.shift
+    assert tracker is not None and est.shift_events and est.cloud.extras["shift"].any()
+    events = est.shift_events
+    est.renew(float(path.cycles[-1]), "repair", {"mean": 0.01, "sd": 0.0002})
+    assert not est.cloud.extras["shift"].any() and tracker.gate == 0.0 and not tracker.active()
+    assert not tracker.sums.any() and est.shift_events == events
+    restored = Estimator.from_bytes(est.to_bytes())
+    later = float(path.cycles[-1])
+    for c, y in zip(path.cycles[:10], path.measured[:10], strict=True):
+        for e in (est, restored):
+            e.update(later + float(c), float(y), force=True)
+    assert restored.to_bytes() == est.to_bytes()
