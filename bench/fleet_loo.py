@@ -4,7 +4,7 @@ Protocol.  Every held-out specimen is predicted twice with every method (``pf``,
 ``pf_upi``, ``coupling_aware``, ``resample_move``), once per prior, with the same readings and
 the same filter seed (one seed per specimen):
 
-* **fleet** — a fleet fit (:func:`app.estimation.fleet.fit_fleet` with the default
+* **fleet** — a fleet fit (:func:`app.estimation.fleet.fit.fit_fleet` with the default
   :class:`FleetSettings`: the REML population prior of (log10 C, m) and the fleet's noise
   levels, as the engine fits them) on *all* readings of the *other* specimens; the held-out
   member then gets exactly what a component created ``from_fleet`` with that method copies
@@ -56,7 +56,7 @@ import numpy as np
 
 from app.estimation import Estimator
 from app.estimation.config import ModelConfig
-from app.estimation.fleet_member import component_defaults, member_configs
+from app.estimation.fleet.member import component_defaults, member_configs
 from app.estimation.metrics import alpha_lambda_accuracy, crps
 from app.estimation.rul import RulDistribution
 from app.estimation.rul_summary import summarise_rul
@@ -220,7 +220,8 @@ def loo_fleet_fits(specs: Sequence[datasets.Specimen], base: dict, held_out: Seq
 
     Returns (fits by index, the fit times in seconds); one fit per held-out specimen, shared
     by every method (``component_defaults`` turns it into what a member copies)."""
-    from app.estimation.fleet import ComponentHistory, fit_fleet
+    from app.estimation.fleet.component import ComponentHistory
+    from app.estimation.fleet.fit import fit_fleet
 
     model = _history_model(base)
     histories = [ComponentHistory(s.name, model, s.cycles, s.crack_m) for s in specs]
@@ -237,7 +238,9 @@ def loo_fleet_fits(specs: Sequence[datasets.Specimen], base: dict, held_out: Seq
 
 def time_full_fit(specs: Sequence[datasets.Specimen], base: dict) -> tuple[float, int, int]:
     """Seconds of one default fit on all the specimens; with the components and readings used."""
-    from app.estimation.fleet import ComponentHistory, FleetSettings, fit_fleet
+    from app.estimation.fleet.component import ComponentHistory
+    from app.estimation.fleet.fit import fit_fleet
+    from app.estimation.fleet.settings import FleetSettings
 
     model = _history_model(base)
     histories = [ComponentHistory(s.name, model, s.cycles, s.crack_m) for s in specs]
@@ -424,7 +427,7 @@ def run(quick: bool) -> Section:
     except FileNotFoundError as exc:
         return Section("Fleet learning (leave-one-out)", f"**Real data absent**: {exc}. Nothing was run.",
                        [f"fleet: ABSENT ({exc})"])
-    from app.estimation.fleet import FleetSettings
+    from app.estimation.fleet.settings import FleetSettings
 
     n = 1000 if quick else 5000
     methods = QUICK_METHODS if quick else METHODS
@@ -473,7 +476,7 @@ def run(quick: bool) -> Section:
     lm_goals = goals_paragraph(agg_l)
     body = "\n\n".join([
         "Leave-one-out validation of fleet learning (SPEC §6): each specimen is held out, a fleet is fitted "
-        "on the others (`app.estimation.fleet.fit_fleet`, default settings) and the held-out specimen is "
+        "on the others (`app.estimation.fleet.fit.fit_fleet`, default settings) and the held-out specimen is "
         "tracked as a new member created `from_fleet` with that method would be (`fleet_configs`): the "
         "fit's joint (log10 C, m) prior, σ_v and σ_w (for `pf`, `pf_mh` and `resample_move` the prior and "
         "levels the fit gives a method without a disturbance, where it gives them), the mean-reverting disturbance "

@@ -10,7 +10,7 @@ closed form, with no process noise and no disturbance:
   cycles to a_crit); a fleet member in service has its readings below :data:`IN_SERVICE_M` only.
 
 For each fleet size K and each of ``reps`` draws, a fleet of K members is fitted
-(:func:`app.estimation.fleet.fit_fleet`, default settings without the fit's own check), and
+(:func:`app.estimation.fleet.fit.fit_fleet`, default settings without the fit's own check), and
 ``new`` further members drawn from the same population are tracked from their first reading as
 components created ``from_fleet`` with the default method would be (``fleet_loo.fleet_configs``;
 these fleets show no disturbance, the AIC test drops it, and `coupling_aware` then tracks as
@@ -26,7 +26,9 @@ import math
 
 import numpy as np
 
-from app.estimation.fleet import ComponentHistory, FleetSettings, fit_fleet
+from app.estimation.fleet.component import ComponentHistory
+from app.estimation.fleet.fit import fit_fleet
+from app.estimation.fleet.settings import FleetSettings
 from bench.common import A0, A_CRIT, DELTA_SIGMA, TRUE_LOG10_C, TRUE_M, Section, fmt, table
 from bench.fleet_loo import FRACTIONS, _history_model, aggregate, fleet_configs, track
 

@@ -334,7 +334,7 @@ def real_lives(methods: Sequence[str], virkler_panels: Sequence[int] | None, fle
                fleet: bool) -> tuple[list[Life], dict]:
     """The real lives of the protocol (``virkler_panels`` None: all 68), each with the configuration of every
     method; and the fleet fits' times."""
-    from app.estimation.fleet import FleetSettings
+    from app.estimation.fleet.settings import FleetSettings
     from bench.fleet_loo import fleet_configs, independent_configs, loo_fleet_fits
     from bench.real_data import LU_MEEKER_SIGMA_V, VIRKLER_SIGMA_V, VIRKLER_STRIDE
 

@@ -12,7 +12,7 @@ from typing import Annotated, Literal
 
 from pydantic import BaseModel, ConfigDict, Field
 
-from app.estimation.fleet import FleetSettings
+from app.estimation.fleet.settings import FleetSettings
 
 #: The component-id characters, but not dots alone: "." and ".." are path segments that clients
 #: normalise away, so a fleet of that name could not be reached at /v1/fleets/{name}/...

@@ -1,7 +1,7 @@
 """Resolving a component's ``from_fleet`` prior at creation (SPEC §6).
 
 The tenant's latest succeeded fit of the named fleet supplies what a new
-member copies (:func:`~app.estimation.fleet_member.component_defaults`): the joint
+member copies (:func:`~app.estimation.fleet.member.component_defaults`): the joint
 (log10 C, m) prior, the model's noise levels and the estimator's disturbance
 settings. They go *under* the request: a field the request sets explicitly
 wins (``paris`` or ``log10_c`` and ``m`` in the prior; ``measurement_noise_m``,
@@ -19,7 +19,7 @@ from pydantic import BaseModel, ValidationError
 from sqlalchemy.orm import Session
 
 from app.estimation.config import EstimatorConfig, ModelConfig
-from app.estimation.fleet_member import component_defaults
+from app.estimation.fleet.member import component_defaults
 from app.schemas.component_model import ModelIn
 from app.services.errors import Invalid
 from app.services.fleets import latest_succeeded
@@ -36,7 +36,7 @@ class FleetPrior:
 
     def defaults(self, method: str) -> dict[str, Any]:
         """What a member of ``method`` copies: a method without a disturbance gets the
-        noise levels fitted without one (:func:`~app.estimation.fleet_member.component_defaults`)."""
+        noise levels fitted without one (:func:`~app.estimation.fleet.member.component_defaults`)."""
         return component_defaults(self.result, method)
 
 

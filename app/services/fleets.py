@@ -2,7 +2,7 @@
 
 A fleet is the set of the tenant's components labelled with its name. A fit
 gathers every member's stored measurements (cycle order), hands them to the
-engine's :func:`~app.estimation.fleet.fit_fleet` and stores the answer in
+engine's :func:`~app.estimation.fleet.fit.fit_fleet` and stores the answer in
 ``fleet_fits`` with its provenance (members, counts, settings, times).
 
 Small fits run in the request and are stored only when they succeed, so a
@@ -35,7 +35,9 @@ from app.db.models import Asset, Component, FleetFitRecord, LifeRecord, Measurem
 from app.db.session import sqlite_write_turn
 from app.estimation.bounds import STORED
 from app.estimation.config import ModelConfig
-from app.estimation.fleet import MIN_COMPONENTS, ComponentHistory, FleetSettings, FleetTooSmall, fit_fleet
+from app.estimation.fleet.component import ComponentHistory
+from app.estimation.fleet.fit import fit_fleet
+from app.estimation.fleet.settings import MIN_COMPONENTS, FleetSettings, FleetTooSmall
 from app.services.errors import Invalid, NotFound
 
 log = logging.getLogger("app.fleets")

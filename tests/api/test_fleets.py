@@ -17,7 +17,7 @@ import pytest
 from app.config import get_settings
 from app.db.models import FleetFitRecord, utcnow
 from app.db.session import get_sessionmaker
-from app.estimation.fleet import FleetSettings
+from app.estimation.fleet.settings import FleetSettings
 from tests.factories import (
     FLEET_MEAN,
     FLEET_NOISE_M,
@@ -95,7 +95,7 @@ def test_fit_recovers_the_population_and_records_its_provenance(client):
     assert all(m["key"] == f"{m['asset_id']}/{m['component_id']}" for m in body["members"])
     assert body["excluded"] == []
     # the check's threshold is the service's, so the dashboard and the CLI flag the same stages
-    from app.estimation.fleet_validation import COVERAGE_WARN
+    from app.estimation.fleet.validation import COVERAGE_WARN
     assert body["coverage_warn_below"] == COVERAGE_WARN == 0.8
 
     assert client.get(r.headers["location"]).json() == body

@@ -181,7 +181,9 @@ def test_coupling_aware_beats_pf_under_the_settings_a_new_component_gets():
 
 @lru_cache(maxsize=1)
 def _steady_fleet_fit() -> dict:
-    from app.estimation.fleet import ComponentHistory, FleetSettings, fit_fleet
+    from app.estimation.fleet.component import ComponentHistory
+    from app.estimation.fleet.fit import fit_fleet
+    from app.estimation.fleet.settings import FleetSettings
 
     cfg = plate_model(COUPLING_SIGMA_V)
     model_cfg = ModelConfig.model_validate(cfg)
@@ -195,7 +197,7 @@ def _steady_fleet_fit() -> dict:
 
 def steady_fleet_defaults(method: str) -> dict:
     """What a member of a fleet of 12 plates without a shift copies (``component_defaults``)."""
-    from app.estimation.fleet_member import component_defaults
+    from app.estimation.fleet.member import component_defaults
 
     return component_defaults(_steady_fleet_fit(), method)
 
@@ -204,7 +206,7 @@ def fleet_member_coupling_errors(method: str, defaults: dict, estimator: dict | 
     """``coupling_errors`` for members built as the service builds a ``from_fleet`` member: the fit's
     model under the member's geometry and first reading, the estimator merged by the service's own
     ``merged_estimator`` and the creation defaults written in."""
-    from app.estimation.fleet_member import member_configs
+    from app.estimation.fleet.member import member_configs
     from app.services.fleet_priors import merged_estimator
 
     cfg = plate_model(COUPLING_SIGMA_V)

@@ -1,4 +1,4 @@
-"""The fleet's model-form correction g(a) (SPEC §6, app.estimation.fleet_correction).
+"""The fleet's model-form correction g(a) (SPEC §6, app.estimation.fleet.correction).
 
 Synthetic fleets of infinite plates are simulated independently of the engine: the crack grows
 in small steps of the power-law variable Y = a^{1−m/2} at the rate C·e^{g(a)}·(Δσ√π)^m, with g
@@ -14,10 +14,12 @@ import numpy as np
 import pytest
 
 from app.estimation.config import ModelConfig
-from app.estimation.fleet import ComponentHistory, FleetSettings, fit_fleet
-from app.estimation.fleet_correction import choose_knots, fit_rate_correction, hat_basis, quantile_knots
-from app.estimation.fleet_likelihood import rate_series
-from app.estimation.fleet_member import component_defaults, member_configs
+from app.estimation.fleet.component import ComponentHistory
+from app.estimation.fleet.correction import choose_knots, fit_rate_correction, hat_basis, quantile_knots
+from app.estimation.fleet.fit import fit_fleet
+from app.estimation.fleet.likelihood import rate_series
+from app.estimation.fleet.member import component_defaults, member_configs
+from app.estimation.fleet.settings import FleetSettings
 from app.estimation.geometry import make_geometry
 from app.estimation.integration import RateCorrection
 

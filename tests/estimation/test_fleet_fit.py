@@ -17,17 +17,12 @@ from scipy.optimize import minimize
 
 from app.estimation import Estimator
 from app.estimation.config import ModelConfig, PriorConfig
-from app.estimation.fleet import (
-    ComponentFit,
-    ComponentHistory,
-    FleetSettings,
-    FleetTooSmall,
-    component_defaults,
-    fit_component,
-    fit_fleet,
-    measurement_noise,
-    random_effects,
-)
+from app.estimation.fleet.component import ComponentFit, ComponentHistory, fit_component
+from app.estimation.fleet.fit import fit_fleet
+from app.estimation.fleet.member import component_defaults
+from app.estimation.fleet.noise import measurement_noise
+from app.estimation.fleet.population import random_effects
+from app.estimation.fleet.settings import FleetSettings, FleetTooSmall
 from tests.factories import ACK_A0, ACK_DELTA_SIGMA, plate_model
 
 pytestmark = pytest.mark.filterwarnings("error")
@@ -419,7 +414,7 @@ def test_member_configs_keep_the_members_own_fields_and_take_the_rest_from_the_f
     """member_configs: geometry, load and failure criterion stay the member's; its prior and σ_v are
     replaced by the fleet's (crack prior at the first reading with sd = the fleet's σ_v); the method
     is the one asked for, with the fleet's estimator settings."""
-    from app.estimation.fleet_member import member_configs
+    from app.estimation.fleet.member import member_configs
 
     fit = {"mean": [-9.8, 3.8], "cov": [[0.01, -0.004], [-0.004, 0.0025]],
            "noise": {"measurement_noise_m": 2e-4, "process_noise": 0.03, "reference_cycles": 500.0,

@@ -14,8 +14,9 @@ import numpy as np
 import pytest
 
 from app.estimation.config import ModelConfig
-from app.estimation.fleet import ComponentHistory, FleetSettings, FleetTooSmall, fit_fleet, random_effects
-from app.estimation.fleet_likelihood import (
+from app.estimation.fleet.component import ComponentHistory
+from app.estimation.fleet.fit import fit_fleet
+from app.estimation.fleet.likelihood import (
     NoiseFit,
     RateSeries,
     disturbance_supported,
@@ -23,8 +24,10 @@ from app.estimation.fleet_likelihood import (
     member_gls,
     rate_series,
 )
-from app.estimation.fleet_member import component_defaults, member_configs
-from app.estimation.fleet_validation import calibration_report, interval_score
+from app.estimation.fleet.member import component_defaults, member_configs
+from app.estimation.fleet.population import random_effects
+from app.estimation.fleet.settings import FleetSettings, FleetTooSmall
+from app.estimation.fleet.validation import calibration_report, interval_score
 from app.estimation.geometry import make_geometry
 from app.estimation.paris import ParisModel
 
@@ -181,10 +184,10 @@ def test_the_disturbance_is_kept_when_it_lowers_the_aic(gain, kept):
 def test_noise_levels_need_three_members_with_a_rate_series(monkeypatch):
     """Members whose readings grow too little between them give no rate series: with only two
     series among four usable members the noise fit refuses, naming the count."""
-    import app.estimation.fleet as fleet_module
+    import app.estimation.fleet.noise as noise_module
 
-    real = fleet_module.member_series
-    monkeypatch.setattr(fleet_module, "member_series", lambda members, sigma_v: tuple(
+    real = noise_module.member_series
+    monkeypatch.setattr(noise_module, "member_series", lambda members, sigma_v: tuple(
         part[:2] for part in real(members, sigma_v)))
     with pytest.raises(FleetTooSmall, match="only 2 member"):
         fit_fleet(simulate_fleet(4, 3, **(OU | {"tau": 0.0})), FleetSettings(cross_check=False))
@@ -193,7 +196,7 @@ def test_noise_levels_need_three_members_with_a_rate_series(monkeypatch):
 def test_the_aic_compares_against_the_nested_model_with_sigma_v_free(monkeypatch):
     """The full model's gain is judged against τ = 0 with σ_v free (gain 1 here: dropped), not
     against τ = 0 with σ_v held at the full model's (gain 10), which would overstate it."""
-    import app.estimation.fleet as fleet_module
+    import app.estimation.fleet.noise as noise_module
 
     def crafted(series, sigma_v0, span, with_disturbance=True, fixed_sigma_v=None):
         nll = 100.0 if with_disturbance else (110.0 if fixed_sigma_v is not None else 101.0)
@@ -201,7 +204,7 @@ def test_the_aic_compares_against_the_nested_model_with_sigma_v_free(monkeypatch
         return NoiseFit(0.1 if with_disturbance else 0.0, 500.0, 0.05, 2e-4, np.zeros((n, 2)),
                         np.tile(np.eye(2), (n, 1, 1)), [x.key for x in series], nll, True)
 
-    monkeypatch.setattr(fleet_module, "fit_noise_levels", crafted)
+    monkeypatch.setattr(noise_module, "fit_noise_levels", crafted)
     fleet = simulate_fleet(4, 3, **(OU | {"tau": 0.0}))
     noise = fit_fleet(fleet, FleetSettings(cross_check=False)).to_dict()["noise"]
     assert noise["disturbance"]["log_likelihood_gain"] == 1.0
@@ -293,7 +296,7 @@ def test_the_cross_check_scores_each_member_with_a_prior_fitted_without_it(monke
     """Member i is tracked with the predictive prior (μ̂, Σ̂ + Cov μ̂) of the others' constants, the
     fleet's noise levels and g (when it has one), and its own readings and seed; with ``max_scored_components`` 3 of 7,
     the first, middle and last members."""
-    import app.estimation.fleet as fleet_module
+    import app.estimation.fleet.fit as fit_module
 
     calls = []
 
@@ -301,7 +304,7 @@ def test_the_cross_check_scores_each_member_with_a_prior_fitted_without_it(monke
         calls.append((cycles[0], defaults, seed))
         return []
 
-    monkeypatch.setattr(fleet_module, "member_records", spy)
+    monkeypatch.setattr(fit_module, "member_records", spy)
     fleet = simulate_fleet(7, 15, **(OU | {"tau": 0.0}))
     # noise levels not tuned, so each member's θ̂ covariance is its own fit's (as reported)
     fit = fit_fleet(fleet, FleetSettings(max_scored_components=3, rate_correction="crack", seed=40,
@@ -321,7 +324,7 @@ def test_the_cross_check_scores_each_member_with_a_prior_fitted_without_it(monke
 def test_a_member_is_scored_against_its_remaining_span(monkeypatch):
     """At each stage the truth is the last reading's cycles less the cycles tracked so far: an RUL
     summary that answers exactly that (±10 %) scores zero error, full coverage and width 0.2."""
-    import app.estimation.fleet_validation as validation
+    import app.estimation.fleet.validation as validation
 
     end = {}
 

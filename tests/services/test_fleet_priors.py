@@ -5,7 +5,7 @@ from __future__ import annotations
 import pytest
 
 from app.estimation.config import EstimatorConfig, ModelConfig
-from app.estimation.fleet import component_defaults
+from app.estimation.fleet.member import component_defaults
 from app.schemas.component_model import ModelIn
 from app.services.errors import Invalid
 from app.services.fleet_priors import merged_estimator, merged_model, plain_model

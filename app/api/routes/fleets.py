@@ -11,8 +11,8 @@ from app.api.openapi_extras import operation_id
 from app.api.problems import problem_responses
 from app.db.models import FleetFitRecord
 from app.db.session import get_sessionmaker
-from app.estimation.fleet import FleetSettings
-from app.estimation.fleet_validation import COVERAGE_WARN
+from app.estimation.fleet.settings import FleetSettings
+from app.estimation.fleet.validation import COVERAGE_WARN
 from app.schemas.common import Limit, Offset
 from app.schemas.fleets import (
     FLEET_NAME_PATTERN,

@@ -1,6 +1,6 @@
 """Cross-fitted calibration of a fleet fit: what a new member would have got (SPEC §6).
 
-A fit's noise levels come from the likelihood (:mod:`app.estimation.fleet_likelihood`);
+A fit's noise levels come from the likelihood (:mod:`app.estimation.fleet.likelihood`);
 this module checks them the way a user meets them.  Each checked member is
 tracked from its first reading with the fleet's settings and the prior fitted
 on the *other* members (cross-fitted), by the default method of a fleet member
@@ -25,7 +25,7 @@ import numpy as np
 
 from app.estimation.config import ModelConfig
 from app.estimation.estimator import Estimator
-from app.estimation.fleet_member import member_configs
+from app.estimation.fleet.member import member_configs
 from app.estimation.rul_summary import summarise_rul
 
 #: Nominal coverage of the scored interval and its quantiles.
@@ -62,7 +62,7 @@ def member_records(model_cfg: ModelConfig, cycles: np.ndarray, values: np.ndarra
     """One record per stage for one member: relative error, coverage, width and interval score.
 
     ``model_cfg``, ``cycles`` and ``values`` are the member's model and readings; ``defaults``
-    what a member copies from the cross-fitted fit (:func:`fleet_member.component_defaults`).
+    what a member copies from the cross-fitted fit (:func:`app.estimation.fleet.member.component_defaults`).
     """
     c, y = _thin(cycles, values)
     target, end = float(y[-1]), float(c[-1])

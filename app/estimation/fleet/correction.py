@@ -1,7 +1,7 @@
 """The fleet's shared model-form correction g(a) of the log growth rate (SPEC §6).
 
 Under ``da/dN = C·e^{u + g(a)}·ΔK^m`` a member's secant log rate between two kept
-readings (:func:`app.estimation.fleet_likelihood.rate_series`) is
+readings (:func:`app.estimation.fleet.likelihood.rate_series`) is
 
     e_k = ln10·log10C_i + m_i·lnΔK(ā_k) + g(ā_k) + noise,
 
@@ -43,7 +43,7 @@ import numpy as np
 from scipy.linalg import null_space
 
 from app.estimation.arrays import Array
-from app.estimation.fleet_likelihood import RateSeries
+from app.estimation.fleet.likelihood import RateSeries
 
 #: Numbers of knots tried (K = 0, no correction, is always a candidate).
 KNOT_CANDIDATES = (3, 4, 5, 6, 7, 8, 10, 12)
