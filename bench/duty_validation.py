@@ -58,7 +58,7 @@ import numpy as np
 from app.estimation import Estimator
 from app.estimation.config import ModelConfig
 from app.estimation.duty import Duty, DutyBlock, reference_load
-from app.estimation.methods import METHODS as METHOD_CLASSES
+from app.estimation.methods.registry import METHODS as METHOD_CLASSES
 from app.estimation.paris import ParisModel
 from bench import duty_speed
 from bench.common import (

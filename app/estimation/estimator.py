@@ -38,7 +38,8 @@ from app.estimation.duty import MAX_DUTY_BLOCKS, Duty, DutyBlock, reference_load
 from app.estimation.duty_rul import hitting_cycles_stochastic_under_duty, hitting_cycles_under_duty
 from app.estimation.filter import ParticleCloud
 from app.estimation.load_history import check_schedule
-from app.estimation.methods import Method, make_method
+from app.estimation.methods.base import Method
+from app.estimation.methods.registry import make_method
 from app.estimation.paris import ParisModel
 from app.estimation.rul_summary import summarise_rul
 from app.estimation.stats import summary

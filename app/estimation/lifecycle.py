@@ -8,7 +8,7 @@ of the log gives the same tracker bit for bit.
 scale, which a revision of its FRAM system allocates (§2.4). A new count resamples the
 posterior cloud to the new size by systematic resampling, drawn from the component's own
 stream; a new scale acts from the next transition on and restarts the EM's window
-(:meth:`~app.estimation.methods.Method.set_disturbance_scale`).
+(:meth:`~app.estimation.methods.base.Method.set_disturbance_scale`).
 
 *Renewal* (SPEC §8.2): the current life ends at ``cycles`` and a new one starts there. The
 crack is drawn afresh from the renewal's ``crack_m``. After a ``repair`` (same part, same

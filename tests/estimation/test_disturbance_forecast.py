@@ -343,7 +343,7 @@ def test_pf_upi_forecasts():
 
 
 def test_coupling_aware_forecasts():
-    """With memory the whole u = û + δ_i is mean-reverting about 0 (methods.py: "û is its current mean,
+    """With memory the whole u = û + δ_i is mean-reverting about 0 (methods/coupling_aware.py: "û is its current mean,
     not a lasting bias"): deviation û + δ_i, memory M, stationary sd σ_u.  ρ = 1 without memory holds
     û + δ_i for the whole life."""
     est = _run("coupling_aware", disturbance_memory_cycles=1500.0)
