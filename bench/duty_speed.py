@@ -29,9 +29,9 @@ import numpy as np
 from app.estimation import Estimator
 from app.estimation.config import ModelConfig
 from app.estimation.duty import MAX_DUTY_BLOCKS, Duty, DutyBlock, reference_load
-from app.estimation.duty_rul import hitting_cycles_under_duty
 from app.estimation.paris import ParisModel
-from app.estimation.rul import hitting_cycles_quadrature
+from app.estimation.rul.hitting import hitting_cycles_quadrature
+from app.estimation.rul.under_duty import hitting_cycles_under_duty
 from bench.common import DELTA_SIGMA, plate_model, table, timed
 
 N_PARTICLES = 10_000

@@ -58,8 +58,8 @@ from app.estimation import Estimator
 from app.estimation.config import ModelConfig
 from app.estimation.fleet.member import component_defaults, member_configs
 from app.estimation.metrics import alpha_lambda_accuracy, crps
-from app.estimation.rul import RulDistribution
-from app.estimation.rul_summary import summarise_rul
+from app.estimation.rul.distribution import RulDistribution
+from app.estimation.rul.summary import summarise_rul
 from bench import datasets
 from bench.common import METHODS, Section, fmt, guarded_update, new_component, normals_probe, pyplot, savefig, table
 from bench.real_data import LU_MEEKER_SIGMA_V, VIRKLER_SIGMA_V, VIRKLER_STRIDE

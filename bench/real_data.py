@@ -15,7 +15,7 @@ import numpy as np
 
 from app.estimation import Estimator
 from app.estimation.metrics import alpha_lambda_accuracy
-from app.estimation.rul_summary import summarise_rul
+from app.estimation.rul.summary import summarise_rul
 from bench import datasets
 from bench.common import Section, fmt, guarded_update, new_component, pyplot, savefig, table
 

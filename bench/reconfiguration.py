@@ -53,7 +53,7 @@ from app.estimation import Estimator
 from app.estimation.config import CrackPrior, ModelConfig
 from app.estimation.metrics import crps
 from app.estimation.paris import ParisModel
-from app.estimation.rul_summary import summarise_rul
+from app.estimation.rul.summary import summarise_rul
 from app.fram.allocation import allocate_particles, disturbance_scales
 from bench.common import (
     A0,

@@ -19,7 +19,7 @@ import numpy as np
 
 from app.estimation import Estimator
 from app.estimation.metrics import alpha_lambda_accuracy, crps
-from app.estimation.rul_summary import summarise_rul
+from app.estimation.rul.summary import summarise_rul
 from bench.common import METHODS, Section, fmt, new_component, plate_model, pyplot, savefig, simulate_path, table
 
 SCENARIOS = {

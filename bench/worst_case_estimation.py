@@ -148,7 +148,7 @@ def _post(client: Any, aid: str, readings: list[tuple[float, float]], component:
 def stochastic_rul(client: Any, settings: Any) -> list[WorstCase]:
     """The stochastic RUL at its budget: ct at 10,000 particles and 2,000 steps; the plate at the most
     particles a component may have, with as many steps of ΔN_ref as the budget allows."""
-    from app.estimation.rul import MAX_STOCHASTIC_STEPS, STEP_COST_PARTICLES
+    from app.estimation.rul.hitting import MAX_STOCHASTIC_STEPS, STEP_COST_PARTICLES
 
     budget = settings.max_stochastic_rul_particle_steps
     limit = f"MAX_STOCHASTIC_RUL_PARTICLE_STEPS = {budget:,}"

@@ -11,7 +11,7 @@ is (L/L_ref)^m times the rate under the creation load L_ref, and a block of n
 cycles is, per particle, n·Σ_j s_j (L_j/L_ref)^{m_i} cycles at the creation
 load (:func:`equivalent_load_factor`).  The hitting times and the propagation
 through a load history build on that identity
-(:mod:`app.estimation.duty_rul`, :mod:`app.estimation.load_history`).
+(:mod:`app.estimation.rul.under_duty`, :mod:`app.estimation.load_history`).
 """
 
 from __future__ import annotations

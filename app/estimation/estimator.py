@@ -25,7 +25,6 @@ from typing import Any
 import numpy as np
 
 from app.estimation import guard, lifecycle, serialization
-from app.estimation import rul as rul_mod
 from app.estimation.bounds import STORED
 from app.estimation.config import (
     DEFAULT_DISTURBANCE_SCALE,
@@ -35,13 +34,16 @@ from app.estimation.config import (
     ModelConfig,
 )
 from app.estimation.duty import MAX_DUTY_BLOCKS, Duty, DutyBlock, reference_load
-from app.estimation.duty_rul import hitting_cycles_stochastic_under_duty, hitting_cycles_under_duty
 from app.estimation.filter import ParticleCloud
 from app.estimation.load_history import check_schedule
 from app.estimation.methods.base import Method
 from app.estimation.methods.registry import make_method
 from app.estimation.paris import ParisModel
-from app.estimation.rul_summary import summarise_rul
+from app.estimation.rul import hitting
+from app.estimation.rul.distribution import RulDistribution
+from app.estimation.rul.forecast import expected_hitting_times, spread_by_disturbance
+from app.estimation.rul.summary import summarise_rul
+from app.estimation.rul.under_duty import hitting_cycles_stochastic_under_duty, hitting_cycles_under_duty
 from app.estimation.stats import summary
 
 RUL_MODES = ("quadrature", "stochastic")
@@ -399,7 +401,7 @@ class Estimator:
         return np.random.default_rng([self.seed, self.cloud.updates])
 
     def rul_distribution(self, horizon_cycles: float | None = None, mode: str = "quadrature",
-                         a_crit: float | None = None, duty: Duty | None = None) -> rul_mod.RulDistribution:
+                         a_crit: float | None = None, duty: Duty | None = None) -> RulDistribution:
         """Weighted RUL sample from :attr:`as_of_cycles` under ``duty`` (default :meth:`default_duty`)
         (SPEC §4.3, §7.4).
 
@@ -423,26 +425,26 @@ class Estimator:
             h = self.stochastic_horizon(h, a_crit, duty)
             t = hitting_cycles_stochastic_under_duty(self.model, c.a, c.log10_c, c.m, forecast, whole,
                                                      self._rul_rng(), h + elapsed, a_crit=a_crit)
-            return rul_mod.RulDistribution(np.maximum(t - elapsed, 0.0), w, h)
+            return RulDistribution(np.maximum(t - elapsed, 0.0), w, h)
         t = hitting_cycles_under_duty(self.model, c.a, c.log10_c, c.m, forecast.held(), whole, a_crit)
         spread = forecast.spread_in_quadrature and forecast.fluctuates()
-        t = rul_mod.expected_hitting_times(t, forecast, with_fluctuation=spread)
+        t = expected_hitting_times(t, forecast, with_fluctuation=spread)
         if spread:
-            t, w = rul_mod.spread_by_disturbance(t, w, forecast, self.model.reference_cycles)
+            t, w = spread_by_disturbance(t, w, forecast, self.model.reference_cycles)
         if elapsed > 0.0:
             t = np.maximum(t - elapsed, 0.0)
-        return rul_mod.RulDistribution(t, w, h)
+        return RulDistribution(t, w, h)
 
     def _rul_distribution_now(self, horizon_cycles: float | None = None, mode: str = "quadrature",
-                              a_crit: float | None = None) -> rul_mod.RulDistribution:
+                              a_crit: float | None = None) -> RulDistribution:
         """Weighted RUL sample of the current cloud (SPEC §4.3).
 
         ``quadrature``: deterministic hitting times, with the method's
         disturbance carried forward in expectation (a reverting deviation
-        decays, :func:`rul.reverting_time_change`) and, for a disturbance with
+        decays, :func:`~app.estimation.rul.forecast.reverting_time_change`) and, for a disturbance with
         a memory in cycles, its future fluctuation: in the mean rate
-        (:func:`rul.expected_hitting_times`) and as a three-point rule per
-        particle (:func:`rul.spread_by_disturbance`, so the sample has 3N
+        (:func:`~app.estimation.rul.forecast.expected_hitting_times`) and as a three-point rule per
+        particle (:func:`~app.estimation.rul.forecast.spread_by_disturbance`, so the sample has 3N
         entries then); ``stochastic``: forward
         simulation with the process noise and the disturbance's own dynamics,
         censored at ``horizon_cycles`` (default: 3 × the largest finite
@@ -457,15 +459,15 @@ class Estimator:
         w = c.weights()
         if mode == "stochastic":
             h = self.stochastic_horizon(h, a_crit)
-            t = rul_mod.hitting_cycles_stochastic(self.model, c.a, c.log10_c, c.m, forecast, self._rul_rng(), h,
+            t = hitting.hitting_cycles_stochastic(self.model, c.a, c.log10_c, c.m, forecast, self._rul_rng(), h,
                                                   a_crit=a_crit)
-            return rul_mod.RulDistribution(t, w, h)
-        t = rul_mod.hitting_cycles_quadrature(self.model, c.a, c.log10_c, c.m, forecast.held(), a_crit)
+            return RulDistribution(t, w, h)
+        t = hitting.hitting_cycles_quadrature(self.model, c.a, c.log10_c, c.m, forecast.held(), a_crit)
         spread = forecast.spread_in_quadrature and forecast.fluctuates()
-        t = rul_mod.expected_hitting_times(t, forecast, with_fluctuation=spread)
+        t = expected_hitting_times(t, forecast, with_fluctuation=spread)
         if spread:
-            t, w = rul_mod.spread_by_disturbance(t, w, forecast, self.model.reference_cycles)
-        return rul_mod.RulDistribution(t, w, h)
+            t, w = spread_by_disturbance(t, w, forecast, self.model.reference_cycles)
+        return RulDistribution(t, w, h)
 
     def stochastic_horizon(self, horizon_cycles: float | None = None, a_crit: float | None = None,
                            duty: Duty | None = None) -> float:
@@ -479,22 +481,22 @@ class Estimator:
         forecast = self.method.forecast()
         elapsed = self.as_of_cycles - float(c.cycles)
         if duty is None and elapsed == 0.0 and self.current_load_ratio() == 1.0:
-            t = rul_mod.hitting_cycles_quadrature(self.model, c.a, c.log10_c, c.m, forecast.held(), a_crit)
+            t = hitting.hitting_cycles_quadrature(self.model, c.a, c.log10_c, c.m, forecast.held(), a_crit)
         else:
             whole = self._duty_from_last_reading(duty if duty is not None else self.default_duty())
             t = hitting_cycles_under_duty(self.model, c.a, c.log10_c, c.m, forecast.held(), whole, a_crit)
-        t = rul_mod.expected_hitting_times(t, forecast, with_fluctuation=False) - elapsed
+        t = expected_hitting_times(t, forecast, with_fluctuation=False) - elapsed
         finite = t[np.isfinite(t)]
         top = float(finite.max()) if finite.size else 0.0
         return max(STOCHASTIC_HORIZON_FACTOR * top, self.model.reference_cycles)
 
     def stochastic_work(self, horizon_cycles: float) -> int:
         """The cost of a stochastic RUL to ``horizon_cycles`` in particle-steps, known before it starts
-        (:func:`~app.estimation.rul.stochastic_work`): what a service bounds."""
+        (:func:`~app.estimation.rul.hitting.stochastic_work`): what a service bounds."""
         h = _horizon(horizon_cycles)
         if h is None:
             raise ValueError("give the horizon; stochastic_horizon() gives the default one")
-        return rul_mod.stochastic_work(self.model, self.cloud.n, h)
+        return hitting.stochastic_work(self.model, self.cloud.n, h)
 
     def rul(
         self,
@@ -503,7 +505,7 @@ class Estimator:
         mode: str = "quadrature",
         duty: Duty | None = None,
     ) -> dict[str, Any]:
-        """RUL summary via :func:`rul_summary.summarise_rul` from :attr:`as_of_cycles`, under ``duty``
+        """RUL summary via :func:`~app.estimation.rul.summary.summarise_rul` from :attr:`as_of_cycles`, under ``duty``
         (default: the latest load until failure), with the ``assumed_duty`` stated (SPEC §4.3, §7.4)."""
         dist = self.rul_distribution(horizon_cycles, mode, duty=duty)
         out = summarise_rul(dist, self.as_of_cycles, quantiles, horizon_cycles)

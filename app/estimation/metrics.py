@@ -18,7 +18,7 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 from app.estimation.arrays import Array
-from app.estimation.rul import RulDistribution
+from app.estimation.rul.distribution import RulDistribution
 
 Prediction = float | RulDistribution
 

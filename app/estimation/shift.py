@@ -9,7 +9,7 @@ Every particle carries a *shift level* ``ℓ_i`` (the cloud extra ``shift``, res
 a log-rate change that, once it happened, holds.  It enters the transition exactly as a declared
 load does (SPEC §7.1, §7.3): beside u, with the deterministic increment ``g`` that recursive EM
 sees multiplied by e^ℓ, so the coupling disturbance u is left to what neither the loads nor the
-detected shifts explain; the RUL holds it (a level of :class:`~app.estimation.rul.DisturbanceForecast`).
+detected shifts explain; the RUL holds it (a level of :class:`~app.estimation.rul.forecast.DisturbanceForecast`).
 Two ways of moving it:
 
 ``cusum``

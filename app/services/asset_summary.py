@@ -35,7 +35,7 @@ from sqlalchemy.orm import Session
 
 from app.db.models import Asset, Component
 from app.estimation import Estimator
-from app.estimation.rul import RulDistribution, series_system
+from app.estimation.rul.distribution import RulDistribution, series_system
 from app.estimation.stats import weighted_quantiles
 from app.services import tracker_store
 from app.services.errors import NotFound

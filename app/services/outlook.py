@@ -19,7 +19,7 @@ from typing import Any
 import numpy as np
 
 from app.estimation import Estimator
-from app.estimation.rul import RulDistribution
+from app.estimation.rul.distribution import RulDistribution
 from app.estimation.stats import weighted_quantiles
 
 #: crack lengths the band is computed at (geometrically spaced: a crack grows slowest while small)

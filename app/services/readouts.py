@@ -13,8 +13,8 @@ from app.config import get_settings
 from app.db.models import Asset, HistoryEntry, Measurement
 from app.estimation import Estimator
 from app.estimation.duty import Duty
-from app.estimation.rul import series_system
-from app.estimation.rul_summary import summarise_rul
+from app.estimation.rul.distribution import series_system
+from app.estimation.rul.summary import summarise_rul
 from app.services import tracker_store
 from app.services.errors import Invalid
 from app.services.life_records import asset_renewals, life_filter

@@ -138,14 +138,14 @@ def test_every_list_route_documents_and_enforces_the_page_limit(client):
 def test_a_stochastic_rul_beyond_its_budget_is_refused_before_it_starts(client, limits, monkeypatch):
     """400 particles count as 5,000 per step (a step's fixed cost), so 2,000 steps are 1e7 particle-steps:
     refused under a budget of 5e6, before any particle is simulated; a shorter horizon fits."""
-    from app.estimation import rul
+    from app.estimation.rul import hitting
 
     aid = _asset(client)
     client.post(f"/v1/assets/{aid}/measurements", json={"measurements": plate_measurements(3)})
     limits(MAX_STOCHASTIC_RUL_PARTICLE_STEPS=5_000_000)
     simulated = []
-    real = rul.hitting_cycles_stochastic
-    monkeypatch.setattr(rul, "hitting_cycles_stochastic", lambda *a, **k: simulated.append(1) or real(*a, **k))
+    real = hitting.hitting_cycles_stochastic
+    monkeypatch.setattr(hitting, "hitting_cycles_stochastic", lambda *a, **k: simulated.append(1) or real(*a, **k))
     params = {"mode": "stochastic", "horizon_cycles": 1e12}
     body = assert_problem(client.get(f"/v1/assets/{aid}/rul", params=params), 422, ["query", "horizon_cycles"])
     assert "MAX_STOCHASTIC_RUL_PARTICLE_STEPS" in body["detail"] and "10,000,000" in body["detail"]

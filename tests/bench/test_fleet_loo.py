@@ -8,7 +8,7 @@ import math
 import numpy as np
 import pytest
 
-from app.estimation.rul import RulDistribution
+from app.estimation.rul.distribution import RulDistribution
 from bench import fleet_loo as F
 
 

@@ -22,9 +22,9 @@ from pydantic import ValidationError
 
 from app.estimation import Estimator
 from app.estimation import bounds as b
-from app.estimation import rul as rul_module
 from app.estimation.config import EstimatorConfig, ModelConfig
 from app.estimation.guard import ReadingRefused
+from app.estimation.rul import hitting as rul_hitting
 from tests.factories import plate_model
 
 
@@ -137,7 +137,7 @@ def test_the_engine_is_safe_everywhere_inside_the_bounds(model, estimator, gap, 
     _finite_or_none(est.state())
     assert np.all(np.isfinite(est.cloud.a)) and np.all((est.cloud.a >= 0) & (est.cloud.a <= limit))
     # few long steps: the regime of a far horizon, at a fraction of the simulation's cost
-    with patch.object(rul_module, "MAX_STOCHASTIC_STEPS", 20):
+    with patch.object(rul_hitting, "MAX_STOCHASTIC_STEPS", 20):
         ruls = (est.rul(), est.rul(horizon_cycles=horizon, mode="stochastic"))
     for rul in ruls:
         _finite_or_none(rul)

@@ -1,6 +1,6 @@
 """The disturbance carried into the RUL (SPEC §4.3, §6) and the mean-reverting disturbance of the methods.
 
-- :func:`rul.reverting_time_change` against an independent quad + brentq solution;
+- :func:`rul.forecast.reverting_time_change` against an independent quad + brentq solution;
 - :class:`rul.DisturbanceForecast` semantics and the stochastic RUL with OU / random-walk disturbances,
   against first-order theory for the spread of the hitting time;
 - ``pf_upi``'s u and ``coupling_aware``'s δ as exact Ornstein–Uhlenbeck processes, and every
@@ -22,14 +22,13 @@ from scipy.optimize import brentq
 from app.estimation import Estimator
 from app.estimation.config import ModelConfig
 from app.estimation.paris import ParisModel
-from app.estimation.rul import (
+from app.estimation.rul.forecast import (
     DisturbanceForecast,
     expected_hitting_times,
     fluctuation_build_up,
-    hitting_cycles_quadrature,
-    hitting_cycles_stochastic,
     reverting_time_change,
 )
+from app.estimation.rul.hitting import hitting_cycles_quadrature, hitting_cycles_stochastic
 from tests.factories import ACK_A0, ACK_DELTA_SIGMA, ACK_TRUE_C, ACK_TRUE_M, plate_model
 
 pytestmark = pytest.mark.filterwarnings("error")
@@ -180,7 +179,7 @@ def test_stochastic_ou_spread_grows_with_the_stationary_sd():
             assert abs(sds[tau] / theory - 1) < K / math.sqrt(2 * n) + 0.02
     assert sds[0.0] < 1e-6 * T_HELD < sds[0.01] < sds[0.04]
     # the quadrature RUL's three-point spread (same first-order theory) agrees with the simulation
-    from app.estimation.rul import spread_by_disturbance
+    from app.estimation.rul.forecast import spread_by_disturbance
 
     fc = DisturbanceForecast(memory_cycles=memory, stationary_sd=0.04)
     t3, w3 = spread_by_disturbance(np.array([T_HELD]), np.array([1.0]), fc, MDL.reference_cycles)
@@ -397,7 +396,7 @@ def _dblquad_ou_variance(t: float, memory: float, tau: float) -> float:
 def test_integrated_disturbance_sd_matches_double_integral(t):
     """OU part against a numerical double integral of the covariance; random-walk part against
     Var ∫_0^t W = σ²t³/(3ΔN_ref); both present: the variances add."""
-    from app.estimation.rul import integrated_disturbance_sd
+    from app.estimation.rul.forecast import integrated_disturbance_sd
 
     memory, tau, walk, ref = 1000.0, 0.15, 0.05, 1000.0
     ou = DisturbanceForecast(memory_cycles=memory, stationary_sd=tau)
@@ -465,7 +464,8 @@ def test_quadrature_median_follows_the_simulated_ou_with_its_convexity():
     log-normal factor with its median above 1), within K s.e. of a quantile plus 0.2 % for the
     simulation's step; the mean path's t_held (0.9 % too long) and the root alone (0.8 % too
     short) are both off by more than that."""
-    from app.estimation.rul import RulDistribution, spread_by_disturbance
+    from app.estimation.rul.distribution import RulDistribution
+    from app.estimation.rul.forecast import spread_by_disturbance
 
     n, memory, sd = 40_000, 1000.0, 0.2
     fc = DisturbanceForecast(deviation=np.zeros(n), memory_cycles=memory, stationary_sd=sd)
@@ -524,7 +524,7 @@ def test_random_walk_quadrature_rul_holds_u_and_spreads_like_the_simulation():
     assert not est.method.rul_forecast().spread_in_quadrature
     np.testing.assert_allclose(est.rul_distribution().times,
                                hitting_cycles_quadrature(est.model, c.a, c.log10_c, c.m, c.extras["u"]), rtol=1e-12)
-    from app.estimation.rul import spread_by_disturbance
+    from app.estimation.rul.forecast import spread_by_disturbance
 
     n, s = 4000, 0.01
     fc = DisturbanceForecast(level=np.zeros(n), walk_scale=s)

@@ -18,12 +18,6 @@ from app.estimation.duty import (
     equivalent_load_factor,
     reference_load,
 )
-from app.estimation.duty_rul import (
-    critical_crack_under_load,
-    hitting_cycles_stochastic_under_duty,
-    hitting_cycles_under_duty,
-    stochastic_steps_under_duty,
-)
 from app.estimation.load_history import (
     effective_reference_cycles,
     growth_over_reference_cycles,
@@ -31,11 +25,13 @@ from app.estimation.load_history import (
     propagate_through_loads,
 )
 from app.estimation.paris import ParisModel
-from app.estimation.rul import (
-    DisturbanceForecast,
-    cycles_between_cracks,
-    hitting_cycles_quadrature,
-    hitting_cycles_stochastic,
+from app.estimation.rul.forecast import DisturbanceForecast
+from app.estimation.rul.hitting import cycles_between_cracks, hitting_cycles_quadrature, hitting_cycles_stochastic
+from app.estimation.rul.under_duty import (
+    critical_crack_under_load,
+    hitting_cycles_stochastic_under_duty,
+    hitting_cycles_under_duty,
+    stochastic_steps_under_duty,
 )
 from tests.factories import paris_model_body
 

@@ -15,7 +15,7 @@ from app.estimation.metrics import (
     prognostic_horizon,
     rul_errors,
 )
-from app.estimation.rul import RulDistribution
+from app.estimation.rul.distribution import RulDistribution
 
 pytestmark = pytest.mark.filterwarnings("error")
 

@@ -17,7 +17,7 @@ from app.estimation import Estimator
 from app.estimation.config import ModelConfig
 from app.estimation.integration import RateCorrection
 from app.estimation.paris import ParisModel
-from app.estimation.rul import hitting_cycles_quadrature
+from app.estimation.rul.hitting import hitting_cycles_quadrature
 from app.estimation.window_fitness import WindowFitness, window_log_likelihood
 
 MT = {"geometry": {"type": "mt", "width_m": 0.1524, "thickness_m": 0.00254}, "load": {"delta_sigma_mpa": 48.26},

@@ -12,13 +12,9 @@ from scipy.integrate import quad
 
 from app.estimation.config import ModelConfig
 from app.estimation.paris import ParisModel
-from app.estimation.rul import (
-    RulDistribution,
-    hitting_cycles_quadrature,
-    hitting_cycles_stochastic,
-    series_system,
-)
-from app.estimation.rul_summary import summarise_rul
+from app.estimation.rul.distribution import RulDistribution, series_system
+from app.estimation.rul.hitting import hitting_cycles_quadrature, hitting_cycles_stochastic
+from app.estimation.rul.summary import summarise_rul
 from tests.factories import paris_model_body
 
 pytestmark = pytest.mark.filterwarnings("error")
@@ -246,7 +242,7 @@ def test_summary_horizon_is_bounded_by_the_samples_own_horizon():
 def test_stochastic_work_counts_the_steps_the_simulation_takes(monkeypatch):
     """stochastic_steps is the number of transitions hitting_cycles_stochastic makes (at most 2000),
     and the work counts each at max(N, STEP_COST_PARTICLES) particles."""
-    from app.estimation import rul as rul_module
+    from app.estimation.rul import hitting
 
     mdl = model({"type": "infinite_plate"}, {"delta_sigma_mpa": DSIG}, process_noise=0.0, critical_crack_m=0.9)
     made = []
@@ -262,17 +258,17 @@ def test_stochastic_work_counts_the_steps_the_simulation_takes(monkeypatch):
     for horizon in (500.0, 1000.0, 2500.5, 1e6, 3e6, 1e12):
         made.clear()
         hitting_cycles_stochastic(mdl, a, -20.0, 0.5, 0.0, rng, horizon)
-        assert len(made) == rul_module.stochastic_steps(mdl, horizon) <= rul_module.MAX_STOCHASTIC_STEPS
-    assert rul_module.stochastic_steps(mdl, 1e12) == rul_module.MAX_STOCHASTIC_STEPS
-    assert rul_module.stochastic_work(mdl, 50, 1e12) == 2000 * rul_module.STEP_COST_PARTICLES
-    assert rul_module.stochastic_work(mdl, 200_000, 1e12) == 2000 * 200_000
+        assert len(made) == hitting.stochastic_steps(mdl, horizon) <= hitting.MAX_STOCHASTIC_STEPS
+    assert hitting.stochastic_steps(mdl, 1e12) == hitting.MAX_STOCHASTIC_STEPS
+    assert hitting.stochastic_work(mdl, 50, 1e12) == 2000 * hitting.STEP_COST_PARTICLES
+    assert hitting.stochastic_work(mdl, 200_000, 1e12) == 2000 * 200_000
 
 
 def test_a_stochastic_rul_to_its_default_horizon_is_the_one_to_that_horizon_given():
     """Estimator.stochastic_horizon gives the default horizon; asking for it explicitly changes nothing."""
     from app.estimation import Estimator
-    from app.estimation.rul import STEP_COST_PARTICLES
-    from app.estimation.rul import stochastic_steps as rul_steps
+    from app.estimation.rul.hitting import STEP_COST_PARTICLES
+    from app.estimation.rul.hitting import stochastic_steps as rul_steps
     from tests.factories import plate_measurements, plate_model
 
     est = Estimator.create(plate_model(), {"method": "coupling_aware", "n_particles": 300}, seed=4)

@@ -816,7 +816,7 @@ def test_a_component_that_cannot_forecast_has_no_outlook_and_the_page_still_rend
 def test_the_histogram_stops_at_the_995_quantile_and_counts_what_lies_beyond_and_what_never_fails():
     import numpy as np
 
-    from app.estimation.rul import RulDistribution
+    from app.estimation.rul.distribution import RulDistribution
     from app.services.outlook import histogram
 
     rng = np.random.default_rng(3)

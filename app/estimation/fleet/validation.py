@@ -26,7 +26,7 @@ import numpy as np
 from app.estimation.config import ModelConfig
 from app.estimation.estimator import Estimator
 from app.estimation.fleet.member import member_configs
-from app.estimation.rul_summary import summarise_rul
+from app.estimation.rul.summary import summarise_rul
 
 #: Nominal coverage of the scored interval and its quantiles.
 ALPHA = 0.1

@@ -20,7 +20,7 @@ from app.estimation.arrays import Array
 from app.estimation.config import LikelihoodName
 from app.estimation.filter import ParticleCloud
 from app.estimation.guard import DEGENERATE_ESS_FRACTION, DEGENERATE_SPREAD_FRACTION, REJUVENATION_FRACTION
-from app.estimation.rul import DisturbanceForecast
+from app.estimation.rul.forecast import DisturbanceForecast
 from app.estimation.shift import ShiftTracker
 
 

@@ -20,7 +20,7 @@ from app.estimation.em import RecursiveEM, residual_message
 from app.estimation.filter import PARAMETERS, ParticleCloud
 from app.estimation.methods.base import Method
 from app.estimation.paris import PARAMETER_BOUNDS
-from app.estimation.rul import DisturbanceForecast
+from app.estimation.rul.forecast import DisturbanceForecast
 from app.estimation.window_fitness import WindowFitness
 from app.estimation.woa import fitness_ess, whale_migration
 

@@ -13,7 +13,7 @@ import numpy as np
 from app.estimation.arrays import Array
 from app.estimation.filter import ParticleCloud
 from app.estimation.methods.base import Method
-from app.estimation.rul import DisturbanceForecast
+from app.estimation.rul.forecast import DisturbanceForecast
 
 
 class PfMh(Method):

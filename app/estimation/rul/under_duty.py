@@ -40,14 +40,8 @@ from app.estimation.arrays import Array
 from app.estimation.duty import Duty, DutyBlock, equivalent_load_factor, reference_load
 from app.estimation.geometry import GeometrySpec, LoadSpec, critical_crack_length
 from app.estimation.paris import Disturbance, ParisModel
-from app.estimation.rul import (
-    DisturbanceForecast,
-    advance_disturbance,
-    crossing_time,
-    cycles_between_cracks,
-    hitting_cycles_quadrature,
-    step_length,
-)
+from app.estimation.rul.forecast import DisturbanceForecast, advance_disturbance
+from app.estimation.rul.hitting import crossing_time, cycles_between_cracks, hitting_cycles_quadrature, step_length
 
 
 @dataclass(frozen=True)
@@ -128,7 +122,7 @@ class _ReferenceCyclesToCrack:
     Computed for a crack when a block first needs it, and only for the particles still alive
     then; kept for the later blocks with the same critical crack.  The first crack is the
     quadrature from each particle's crack; a later one is the first's plus or minus the cycles
-    between the two cracks (:func:`~app.estimation.rul.cycles_between_cracks`, the same rule on a
+    between the two cracks (:func:`~app.estimation.rul.hitting.cycles_between_cracks`, the same rule on a
     span common to all particles, so ΔK is taken at 16 points instead of 16 per particle).
     """
 
@@ -247,7 +241,7 @@ def hitting_cycles_stochastic_under_duty(
 ) -> Array:
     """Monte-Carlo hitting time under ``duty`` with the process noise (SPEC §7.4 stochastic mode).
 
-    As :func:`~app.estimation.rul.hitting_cycles_stochastic` (the disturbance's own dynamics
+    As :func:`~app.estimation.rul.hitting.hitting_cycles_stochastic` (the disturbance's own dynamics
     too), censored at the horizon or at the end of a finite duty, whichever is first.  Each
     block runs in equal steps of at most the step length (default ΔN_ref, enlarged as there so
     that the horizon takes at most MAX_STOCHASTIC_STEPS), so a block boundary is always a step
@@ -316,7 +310,7 @@ def stochastic_steps_under_duty(model: ParisModel, duty: Duty, horizon_cycles: f
                                 step_cycles: float | None = None) -> int:
     """Steps :func:`hitting_cycles_stochastic_under_duty` takes at most (while particles are alive):
     at most MAX_STOCHASTIC_STEPS and one more per block, the bound a service puts on its work
-    (× max(N, STEP_COST_PARTICLES), as :func:`~app.estimation.rul.stochastic_work`)."""
+    (× max(N, STEP_COST_PARTICLES), as :func:`~app.estimation.rul.hitting.stochastic_work`)."""
     _check_duty(duty)
     step = step_length(model, horizon_cycles, step_cycles)
     end = min(float(horizon_cycles), duty.total_cycles)

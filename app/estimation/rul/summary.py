@@ -1,6 +1,6 @@
 """The JSON-ready summary of a RUL distribution (SPEC §4.3); semantics in docs/rul.md.
 
-A :class:`~app.estimation.rul.RulDistribution` is a weighted sample of hitting
+A :class:`~app.estimation.rul.distribution.RulDistribution` is a weighted sample of hitting
 times in which +inf marks a particle whose crack does not reach a_crit (within
 the horizon): a censored life.  A summary has to say something true about both
 parts.  The quantiles are those of the full, censored distribution, so a
@@ -20,7 +20,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from app.estimation.arrays import Array
-from app.estimation.rul import RulDistribution
+from app.estimation.rul.distribution import RulDistribution
 from app.estimation.stats import weighted_quantiles
 
 
