@@ -7,7 +7,7 @@ of its source to every aspect it enters at its target (one path per aspect; a co
 by hand enters at I), its arrowhead's tip on the aspect's circle and its labels on the line.
 Where the units were imported from the FRAM Model Visualiser with their drawing positions
 (unit metadata ``fram:x`` and ``fram:y``), the hexagons keep them, scaled; otherwise the
-layered layout (:mod:`app.ui.layout`) places them. A coupling whose curve would pass behind a
+layered layout (:mod:`app.ui.layered_drawing`) places them. A coupling whose curve would pass behind a
 hexagon it does not connect (and, with the file's positions, every coupling) is routed around
 the hexagons instead (:mod:`app.ui.routing`). Hexagons are filled by their coupling loss
 degree ``CL_i`` (SPEC §2.3) on a sequential scale shown in the legend.
@@ -29,7 +29,7 @@ from typing import Any
 import networkx as nx
 
 from app.fram.labels import normalise_label
-from app.ui.layout import Layout, layered_layout
+from app.ui.layered_drawing import Layout, layered_layout
 from app.ui.routing import Router
 
 R = 58.0  # circumradius of a hexagon

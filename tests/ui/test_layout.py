@@ -1,12 +1,12 @@
-"""The layered layout's work grows with the units and couplings (app/ui/layout.py, step 3)."""
+"""The layered layout's work grows with the units and couplings (app/ui/layered_drawing.py, step 3)."""
 
 from __future__ import annotations
 
 import networkx as nx
 import pytest
 
-from app.ui import layout
-from app.ui.layout import layered_layout
+from app.ui import layered_drawing
+from app.ui.layered_drawing import layered_layout
 from app.ui.page_cache import PageCache
 
 PER_BAND = 7
@@ -25,13 +25,13 @@ def long_edges(n: int) -> nx.DiGraph:
 def _items_spaced(monkeypatch: pytest.MonkeyPatch) -> list[int]:
     """Sizes of the rows the layout spaces out (units and waypoints, every round)."""
     sizes: list[int] = []
-    real = layout._separate
+    real = layered_drawing._separate
 
     def counted(ideal: list[float], gaps: list[float]) -> list[float]:
         sizes.append(len(ideal))
         return real(ideal, gaps)
 
-    monkeypatch.setattr(layout, "_separate", counted)
+    monkeypatch.setattr(layered_drawing, "_separate", counted)
     return sizes
 
 
