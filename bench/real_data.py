@@ -14,7 +14,7 @@ from __future__ import annotations
 import numpy as np
 
 from app.estimation import Estimator
-from app.estimation.fleet_validation import interval_score
+from app.estimation.fleet.validation import interval_score
 from app.estimation.metrics import alpha_lambda_accuracy
 from app.estimation.rul.summary import summarise_rul
 from bench import datasets
