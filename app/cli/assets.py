@@ -12,7 +12,8 @@ from app.client import ResonanceClient
 
 def register(cmd: Commands) -> None:
     assets = cmd.group("assets", "assets")
-    cmd.add("create", "create an asset from a JSON body (as POST /v1/assets)", asset_create, assets).add_argument(
+    cmd.add("create", "create an asset from a JSON body (as POST /v1/assets; \"labels\": [\"test-record\"] "
+            "marks a run-to-failure test record)", asset_create, assets).add_argument(
         "file", type=Path, metavar="FILE")
     paging(cmd.add("list", "list the assets", asset_list, assets))
     cmd.add("show", "show an asset, its components and their state", asset_show, assets).add_argument(
@@ -37,9 +38,9 @@ def asset_list(args: argparse.Namespace, client: ResonanceClient, o: Out) -> int
     if o.as_json:
         o.json(page)
         return EXIT_OK
-    o.table(f"assets ({len(page.items)} of {page.total})", ["id", "name", "components", "fleet", "created"],
-            [(a.id, a.name, ", ".join(c.id for c in a.components), a.fleet or "", when(a.created_at))
-             for a in page.items])
+    o.table(f"assets ({len(page.items)} of {page.total})", ["id", "name", "components", "fleet", "labels", "created"],
+            [(a.id, a.name, ", ".join(c.id for c in a.components), a.fleet or "", ", ".join(a.labels),
+              when(a.created_at)) for a in page.items])
     return EXIT_OK
 
 
@@ -57,7 +58,8 @@ def asset_show(args: argparse.Namespace, client: ResonanceClient, o: Out) -> int
     state = client.read_asset_state(args.asset_id)
     o.line(f"{asset.name}  ({asset.id})  seed {asset.seed}"
            + (f", system {asset.system_id}" if asset.system_id else "")
-           + (f", fleet {asset.fleet}" if asset.fleet else ""))
+           + (f", fleet {asset.fleet}" if asset.fleet else "")
+           + (f", labels {', '.join(asset.labels)}" if asset.labels else ""))
     o.table("components", ["component", "method", "particles", "unit", "fleet"],
             [(c.id, c.method, c.n_particles, c.unit_id or "", c.fleet or "") for c in asset.components])
     state_table(o, state)

@@ -444,10 +444,11 @@ def list_assets(limit: int = 50, offset: int = 0) -> Call[m.AssetsPublic]:
     return Call("GET", "/v1/assets", model("AssetsPublic"), params=_paging(limit, offset), idempotent=True)
 
 
-def read_assets_summary(horizon_cycles: float | None = None, limit: int = 50,
-                        offset: int = 0) -> Call[m.AssetSummaries]:
-    return Call("GET", "/v1/assets/summary", model("AssetSummaries"),
-                params={"horizon_cycles": horizon_cycles, **_paging(limit, offset)}, idempotent=True)
+def read_assets_summary(horizon_cycles: float | None = None, limit: int = 50, offset: int = 0,
+                        label: Sequence[str] = (), exclude_label: Sequence[str] = ()) -> Call[m.AssetSummaries]:
+    params = {"horizon_cycles": horizon_cycles, "label": list(label) or None,
+              "exclude_label": list(exclude_label) or None, **_paging(limit, offset)}
+    return Call("GET", "/v1/assets/summary", model("AssetSummaries"), params=params, idempotent=True)
 
 
 def read_asset(asset_id: str) -> Call[m.AssetPublic]:

@@ -168,10 +168,12 @@ class AsyncResonanceClient:
         return await self.send(c.list_assets(limit, offset))
 
     async def read_assets_summary(self, horizon_cycles: float | None = None, limit: int = 50,
-                                offset: int = 0) -> m.AssetSummaries:
+                                offset: int = 0, label: Sequence[str] = (),
+                                exclude_label: Sequence[str] = ()) -> m.AssetSummaries:
         """Every asset's RUL 5 % quantile, median, failure probability within ``horizon_cycles`` (by default
-        the median RUL) and driving component, by RUL 5 % quantile ascending."""
-        return await self.send(c.read_assets_summary(horizon_cycles, limit, offset))
+        the median RUL) and driving component, by RUL 5 % quantile ascending; only the assets carrying every
+        ``label`` and no ``exclude_label`` (``exclude_label=["test-record"]``: the assets in service)."""
+        return await self.send(c.read_assets_summary(horizon_cycles, limit, offset, label, exclude_label))
 
     async def read_asset(self, asset_id: str) -> m.AssetPublic:
         return await self.send(c.read_asset(asset_id))

@@ -203,6 +203,11 @@ Fleet label of its components (SPEC §6).
 """
 
 
+Label = TypeAliasType(
+    "Label", Annotated[str, Field(max_length=64, min_length=1, pattern="^[A-Za-z0-9][A-Za-z0-9_.:-]*$")]
+)
+
+
 class AssumedSpectrumEntry(BaseModel):
     model_config = ConfigDict(
         populate_by_name=True,
@@ -1550,6 +1555,10 @@ class AssetSummary(BaseModel):
     """
     system_id: Annotated[str | None, Field(title="System Id")] = None
     fleet: Annotated[str | None, Field(title="Fleet")] = None
+    labels: Annotated[list[str], Field(title="Labels")]
+    """
+    The asset's labels, sorted (``test-record``: a run-to-failure test record).
+    """
     as_of_cycles: Annotated[float, Field(title="As Of Cycles")]
     """
     The latest clock of its components (cycles).
@@ -2214,6 +2223,10 @@ class AssetPublic(BaseModel):
     particle_budget: Annotated[int | None, Field(title="Particle Budget")] = None
     seed: Annotated[int, Field(title="Seed")]
     fleet: Annotated[str | None, Field(title="Fleet")] = None
+    labels: Annotated[list[str], Field(title="Labels")]
+    """
+    The asset's labels, sorted.
+    """
     created_at: Annotated[datetime, Field(title="Created At")]
     components: Annotated[list[ComponentPublic], Field(title="Components")]
 
@@ -2246,6 +2259,13 @@ class AssetSummaries(BaseModel):
     )
     items: Annotated[list[AssetSummary], Field(title="Items")]
     total: Annotated[int, Field(title="Total")]
+    """
+    The assets the label filters keep.
+    """
+    excluded: Annotated[int, Field(title="Excluded")]
+    """
+    The tenant's assets the label filters leave out (label, exclude_label).
+    """
     horizon_cycles: Annotated[float, Field(title="Horizon Cycles")]
     """
     The horizon the failure probabilities are for: the one asked, else the default (horizon_default).
@@ -2260,7 +2280,7 @@ class AssetSummaries(BaseModel):
     """
     saturated_fraction: Annotated[float, Field(title="Saturated Fraction")]
     """
-    The share of all the tenant's assets whose failure probability within horizon_cycles is within 0.001 of 0 or 1: above 0.8 the horizon ranks next to nothing.
+    The share of the assets kept whose failure probability within horizon_cycles is within 0.001 of 0 or 1: above 0.8 the horizon ranks next to nothing.
     """
 
 
@@ -2525,5 +2545,9 @@ class AssetCreate(BaseModel):
     fleet: Annotated[Fleet1 | None, Field(title="Fleet")] = None
     """
     Fleet label of its components (SPEC §6).
+    """
+    labels: Annotated[list[Label] | None, Field(max_length=32, title="Labels")] = None
+    """
+    The asset's labels, each at most once: ``test-record`` marks a run-to-failure test record, which the dashboard's overview hides by default (docs/ui.md).
     """
     components: Annotated[list[ComponentCreate], Field(max_length=64, min_length=1, title="Components")]

@@ -100,6 +100,8 @@ class Asset(Base):
     particle_budget: Mapped[int | None] = mapped_column(Integer, nullable=True)
     #: the fleet label its components inherit (SPEC §6); None for none
     fleet: Mapped[str | None] = mapped_column(String(64), nullable=True)
+    #: the asset's labels, sorted, no duplicates (``test-record`` marks a run-to-failure test record)
+    labels: Mapped[list[str]] = mapped_column(JSON, default=list, server_default="[]")
     seed: Mapped[int] = mapped_column(BigInteger)
     version: Mapped[int] = mapped_column(Integer, default=0)
     #: measurements retracted so far: a new measurement's ``seq`` counts them too

@@ -36,6 +36,8 @@ class AssetSummary(BaseModel):
     version: int = Field(description="The asset's version the figures are of.")
     system_id: str | None = None
     fleet: str | None = None
+    labels: list[str] = Field(description="The asset's labels, sorted (``test-record``: a "
+                                                                "run-to-failure test record).")
     as_of_cycles: float = Field(description="The latest clock of its components (cycles).")
     components: list[ComponentSummary]
 
@@ -45,12 +47,13 @@ class AssetSummaries(BaseModel):
     without a finite RUL 5 % quantile last."""
 
     items: list[AssetSummary]
-    total: int
+    total: int = Field(description="The assets the label filters keep.")
+    excluded: int = Field(description="The tenant's assets the label filters leave out (label, exclude_label).")
     horizon_cycles: float = Field(description="The horizon the failure probabilities are for: the one asked, "
                                               "else the default (horizon_default).")
     horizon_default: bool = Field(description="No horizon was asked: horizon_cycles is the median over the "
                                               "inspected assets of their RUL median, to two significant digits.")
     median_rul_cycles: float | None = Field(description="The median over the inspected assets of their RUL median.")
     saturated_fraction: float = Field(
-        description="The share of all the tenant's assets whose failure probability within horizon_cycles is "
+        description="The share of the assets kept whose failure probability within horizon_cycles is "
                     "within 0.001 of 0 or 1: above 0.8 the horizon ranks next to nothing.")

@@ -21,6 +21,13 @@ from app.schemas.fleets import FleetName, PriorSource
 
 ComponentId = Annotated[str, Field(min_length=1, max_length=64, pattern=r"^[A-Za-z0-9_.:-]+$")]
 MAX_BATCH = 5000
+#: An asset label: a short word of letters, digits and ``_ . : -`` (``test-record`` marks a run-to-failure
+#: test record, docs/ui.md).
+AssetLabel = Annotated[str, Field(min_length=1, max_length=64, pattern=r"^[A-Za-z0-9][A-Za-z0-9_.:-]*$")]
+#: Most labels an asset carries.
+MAX_LABELS = 32
+#: The label of a run-to-failure test record (used to fit a fleet, not in service).
+TEST_RECORD_LABEL = "test-record"
 #: Largest seed: 2^53 − 1, the largest integer a JSON number keeps exactly in every client
 #: (JavaScript and jq read numbers as doubles), so a seed copied from an answer is the seed.
 MAX_SEED = 2**53 - 1
@@ -50,7 +57,18 @@ class AssetCreate(StrictModel):
     particle_budget: Annotated[int, Field(ge=100, le=10_000_000, strict=True)] | None = None
     seed: Annotated[int, Field(ge=0, le=MAX_SEED, strict=True)] | None = None
     fleet: FleetName | None = Field(default=None, description="Fleet label of its components (SPEC §6).")
+    labels: Annotated[list[AssetLabel], Field(max_length=MAX_LABELS, description=(
+        "The asset's labels, each at most once: ``test-record`` marks a run-to-failure test record, which "
+        "the dashboard's overview hides by default (docs/ui.md)."))] = Field(default_factory=list)
     components: Annotated[list[ComponentCreate], Field(min_length=1, max_length=64)]
+
+    @field_validator("labels")
+    @classmethod
+    def _unique_labels(cls, value: list[str]) -> list[str]:
+        if len(set(value)) != len(value):
+            twice = sorted({v for v in value if value.count(v) > 1})
+            raise ValueError(f"duplicate label {twice[0]!r}")
+        return sorted(value)
 
     @field_validator("components")
     @classmethod
@@ -107,6 +125,7 @@ class AssetPublic(BaseModel):
     particle_budget: int | None = None
     seed: int
     fleet: str | None = None
+    labels: list[str] = Field(description="The asset's labels, sorted.")
     created_at: datetime
     components: list[ComponentPublic]
 

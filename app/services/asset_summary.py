@@ -12,6 +12,10 @@ the summary's quantiles and probabilities are those of ``GET /v1/assets/{id}/rul
 * ``driving_component``: the component of smallest RUL 5 % quantile, and ``crack_ratio`` its
   posterior-mean crack over its critical crack length.
 
+The asset's labels narrow the rows (``label``: every one of them, ``exclude_label``: none of them;
+``test-record`` marks a run-to-failure test record): the ranking, the default horizon and the share
+of saturated rows are of the assets kept, and ``excluded`` counts the others.
+
 The figures depend on the asset's stored version alone, so each is computed once per version and
 kept (:class:`FiguresCache`, bounded in bytes): a tenant's 500 assets cost one indexed read of their
 versions and a dictionary look-up each, and only the assets written since are computed again. An
@@ -38,7 +42,7 @@ from app.estimation import Estimator
 from app.estimation.rul import RulDistribution, series_system
 from app.estimation.stats import weighted_quantiles
 from app.services import tracker_store
-from app.services.errors import NotFound
+from app.services.errors import Invalid, NotFound
 from app.services.locks import ASSET_LOCKS
 from app.services.readouts import SYSTEM_SAMPLES
 
@@ -243,6 +247,8 @@ class Row:
     figures: AssetFigures
     #: each component's unit and fleet label (the effective one: its own, else the asset's)
     labels: dict[str, tuple[str | None, str | None]]
+    #: the asset's own labels, sorted
+    tags: tuple[str, ...] = ()
 
     @property
     def sort_key(self) -> tuple[int, int, float, str, str]:
@@ -261,20 +267,31 @@ def default_horizon(rows: Sequence[Row]) -> float:
     return nice_horizon(float(np.median(medians)))
 
 
-def summary(session: Session, tenant: str, horizon: float | None, limit: int, offset: int) -> dict[str, Any]:
-    """The tenant's assets ranked by RUL 5 % quantile, paged, with each one's figures (module docstring)."""
-    heads = session.execute(select(Asset.id, Asset.name, Asset.version, Asset.seed, Asset.system_id, Asset.fleet)
-                            .where(Asset.tenant == tenant)).all()
+def kept_by(tags: Sequence[str], label: Sequence[str], exclude_label: Sequence[str]) -> bool:
+    """Whether an asset of labels ``tags`` carries every one of ``label`` and none of ``exclude_label``."""
+    return set(label) <= set(tags) and not set(exclude_label) & set(tags)
+
+
+def summary(session: Session, tenant: str, horizon: float | None, limit: int, offset: int,
+            label: Sequence[str] = (), exclude_label: Sequence[str] = ()) -> dict[str, Any]:
+    """The tenant's assets ranked by RUL 5 % quantile, paged, with each one's figures, those the label
+    filters keep (module docstring)."""
+    both = sorted(set(label) & set(exclude_label))
+    if both:
+        raise Invalid.at(["query", "exclude_label"], f"label {both[0]!r} is both asked for and excluded")
+    every = session.execute(select(Asset.id, Asset.name, Asset.version, Asset.seed, Asset.system_id, Asset.fleet,
+                                   Asset.labels).where(Asset.tenant == tenant)).all()
+    heads = [h for h in every if kept_by(h[6] or (), label, exclude_label)]
     labels: dict[str, dict[str, tuple[str | None, str | None]]] = {}
     for aid, cid, unit, fleet_label in session.execute(
             select(Component.asset_id, Component.id, Component.unit_id, Component.fleet)
             .join(Asset, Asset.id == Component.asset_id).where(Asset.tenant == tenant)):
         labels.setdefault(aid, {})[cid] = (unit, fleet_label)
     rows = []
-    for aid, name, version, seed, system_id, fleet in heads:
+    for aid, name, version, seed, system_id, fleet, tags in heads:
         figures = _figures(session, tenant, aid, int(version), int(seed))
         if figures is not None:
-            rows.append(Row(aid, name, system_id, fleet, figures, labels.get(aid, {})))
+            rows.append(Row(aid, name, system_id, fleet, figures, labels.get(aid, {}), tuple(sorted(tags or ()))))
     rows.sort(key=lambda r: r.sort_key)
     chosen = horizon if horizon is not None else default_horizon(rows)
     probabilities = [r.figures.failure_probability(chosen) for r in rows]
@@ -282,7 +299,8 @@ def summary(session: Session, tenant: str, horizon: float | None, limit: int, of
     medians = [r.figures.rul_median for r in rows if r.figures.inspected and r.figures.rul_median is not None]
     items = [_item(r, p) for r, p in zip(rows[offset:offset + limit], probabilities[offset:offset + limit],
                                          strict=True)]
-    return {"items": items, "total": len(rows), "horizon_cycles": chosen, "horizon_default": horizon is None,
+    return {"items": items, "total": len(rows), "excluded": len(every) - len(heads), "horizon_cycles": chosen,
+            "horizon_default": horizon is None,
             "median_rul_cycles": float(np.median(medians)) if medians else None,
             "saturated_fraction": saturated / len(rows) if rows else 0.0}
 
@@ -294,7 +312,7 @@ def _item(r: Row, p: float) -> dict[str, Any]:
         "asset_id": r.asset_id, "name": r.name, "rul_q05_cycles": f.rul_q05, "rul_median_cycles": f.rul_median,
         "failure_probability": p, "driving_component": drive.id, "crack_ratio": drive.crack_ratio,
         "inspected": f.inspected, "rul_q95_cycles": f.rul_q95, "version": f.version, "system_id": r.system_id,
-        "fleet": r.fleet, "as_of_cycles": max(c.as_of_cycles for c in f.components),
+        "fleet": r.fleet, "labels": list(r.tags), "as_of_cycles": max(c.as_of_cycles for c in f.components),
         "components": [{"id": c.id, "unit_id": r.labels.get(c.id, (None, None))[0],
                         "fleet": r.labels.get(c.id, (None, None))[1], "rul_q05_cycles": c.rul_q05,
                         "rul_median_cycles": c.rul_median, "crack_m": c.crack_m, "critical_crack_m": c.critical_crack_m,

@@ -202,7 +202,8 @@ def create_asset(session: Session, tenant: str, body: AssetCreate) -> Asset:
     resolved = _resolve(components, body.particle_budget, system)
     seed = body.seed if body.seed is not None else secrets.randbits(MAX_SEED.bit_length())
     asset = Asset(id=str(uuid.uuid4()), tenant=tenant, name=body.name, system_id=body.system_id,
-                  particle_budget=body.particle_budget, fleet=body.fleet, seed=seed, version=0)
+                  particle_budget=body.particle_budget, fleet=body.fleet, labels=list(body.labels), seed=seed,
+                  version=0)
     for position, (comp, (n, sigma)) in enumerate(zip(components, resolved, strict=True)):
         cseed = component_seed(seed, position)
         est = new_estimator(comp, n, sigma, cseed, position)

@@ -13,8 +13,10 @@ from tests.helpers import assert_problem
 KEY, OTHER = {"X-API-Key": "k-acme"}, {"X-API-Key": "k-zeta"}
 
 
-def _asset(client, name: str, readings: int, *, components=("c1",), headers=None, noise=None) -> str:
-    r = client.post("/v1/assets", json=asset_body(name, components=list(components)), headers=headers or {})
+def _asset(client, name: str, readings: int, *, components=("c1",), headers=None, noise=None,
+           labels=None) -> str:
+    extra = {} if labels is None else {"labels": labels}
+    r = client.post("/v1/assets", json=asset_body(name, components=list(components), **extra), headers=headers or {})
     assert r.status_code == 201, r.text
     aid = r.json()["id"]
     batch = [m for cid in components for m in plate_measurements(readings, component=cid, noise=noise)]
@@ -119,8 +121,8 @@ def test_a_bad_query_is_a_422_naming_its_field(client, query, field):
 
 def test_an_empty_tenant_has_an_empty_summary(client):
     got = _summary(client)
-    assert got == {"items": [], "total": 0, "horizon_cycles": asset_summary.FALLBACK_HORIZON, "horizon_default": True,
-                   "median_rul_cycles": None, "saturated_fraction": 0.0}
+    assert got == {"items": [], "total": 0, "excluded": 0, "horizon_cycles": asset_summary.FALLBACK_HORIZON,
+                   "horizon_default": True, "median_rul_cycles": None, "saturated_fraction": 0.0}
 
 
 def _figures(q05: float | None, inspected: bool = True) -> AssetFigures:
@@ -138,3 +140,74 @@ def test_rows_without_a_finite_rul_come_after_those_with_one_and_the_never_inspe
 
 def test_a_horizon_is_rounded_to_two_significant_digits():
     assert [nice_horizon(x) for x in (23_456.0, 987.0, 1_049_999.0, 0.2)] == [23_000.0, 990.0, 1_000_000.0, 1.0]
+
+
+# --- labels: the run-to-failure test records (docs/ui.md) ---------------------------------------------
+
+
+def test_an_asset_keeps_its_labels_sorted_and_the_summary_names_them(client):
+    r = client.post("/v1/assets", json=asset_body("bench coupon", labels=["test-record", "batch:7"]))
+    assert r.status_code == 201, r.text
+    aid = r.json()["id"]
+    assert r.json()["labels"] == ["batch:7", "test-record"]
+    assert client.get(f"/v1/assets/{aid}").json()["labels"] == ["batch:7", "test-record"]
+    plain = client.post("/v1/assets", json=asset_body("rotor")).json()
+    assert plain["labels"] == []
+    listed = {a["id"]: a["labels"] for a in client.get("/v1/assets").json()["items"]}
+    assert listed == {aid: ["batch:7", "test-record"], plain["id"]: []}
+    items = {i["asset_id"]: i["labels"] for i in _summary(client)["items"]}
+    assert items == listed
+
+
+def test_the_label_filters_keep_the_assets_in_service_and_rank_and_take_the_horizon_from_them(client):
+    """The ranking, the default horizon and the counts are of the rows the filters keep."""
+    records = [_asset(client, f"record {n}", n, labels=["test-record"]) for n in (14, 16)]
+    service = [_asset(client, f"rotor {n}", n) for n in (3, 5, 7)]
+    everything = _summary(client)
+    assert everything["total"] == 5 and everything["excluded"] == 0
+    kept = _summary(client, "?exclude_label=test-record")
+    assert [i["asset_id"] for i in kept["items"]] == [i["asset_id"] for i in everything["items"]
+                                                        if i["asset_id"] not in records]
+    assert set(service) == {i["asset_id"] for i in kept["items"]}
+    assert kept["total"] == 3 and kept["excluded"] == 2 and kept["horizon_default"] is True
+    medians = [i["rul_median_cycles"] for i in kept["items"]]
+    assert kept["median_rul_cycles"] == pytest.approx(float(np.median(medians)))
+    assert kept["median_rul_cycles"] != everything["median_rul_cycles"], "the horizon is of the rows kept"
+    only = _summary(client, "?label=test-record&limit=1")
+    assert only["total"] == 2 and only["excluded"] == 3
+    assert [i["asset_id"] for i in only["items"]] == [next(i["asset_id"] for i in everything["items"]
+                                                          if i["asset_id"] in records)]
+    assert _summary(client, "?label=test-record&label=other")["total"] == 0, "every label asked for"
+    assert _summary(client, "?exclude_label=other&exclude_label=test-record")["total"] == 3
+
+
+def test_the_label_filters_count_the_tenants_own_assets_only(keyed_client):
+    mine = _asset(keyed_client, "acme rotor", 4, headers=KEY)
+    _asset(keyed_client, "acme record", 9, headers=KEY, labels=["test-record"])
+    _asset(keyed_client, "zeta record", 9, headers=OTHER, labels=["test-record"])
+    theirs = _asset(keyed_client, "zeta rotor", 5, headers=OTHER)
+    got = _summary(keyed_client, "?exclude_label=test-record", headers=KEY)
+    assert [i["asset_id"] for i in got["items"]] == [mine] and got["excluded"] == 1
+    only = _summary(keyed_client, "?label=test-record", headers=OTHER)
+    assert [i["name"] for i in only["items"]] == ["zeta record"] and only["excluded"] == 1
+    assert theirs not in {i["asset_id"] for i in only["items"]}
+
+
+@pytest.mark.parametrize(("query", "loc"), [
+    ("label=", ["query", "label"]), ("label=two%20words", ["query", "label"]),
+    ("exclude_label=-lead", ["query", "exclude_label"]), ("label=" + "x" * 65, ["query", "label"]),
+    ("label=test-record&exclude_label=test-record", ["query", "exclude_label"]),
+    ("&".join(f"label=l{k}" for k in range(33)), ["query", "label"]),
+])
+def test_a_bad_label_filter_is_a_422_naming_its_field(client, query, loc):
+    body = assert_problem(client.get(f"/v1/assets/summary?{query}"), 422, loc)
+    assert len(body["errors"]) >= 1
+
+
+@pytest.mark.parametrize("labels", [
+    ["test-record", "test-record"], [""], ["two words"], ["x" * 65], [f"l{k}" for k in range(33)], "test-record",
+    [7],
+])
+def test_bad_labels_at_creation_are_a_422_naming_the_field(client, labels):
+    assert_problem(client.post("/v1/assets", json=asset_body("coupon", labels=labels)), 422, ["body", "labels"])
+    assert client.get("/v1/assets").json()["total"] == 0

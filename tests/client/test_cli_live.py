@@ -61,16 +61,17 @@ def test_systems_commands(live: LiveServer, tmp_path: Path) -> None:
 
 def test_assets_commands_rul_replay_and_json(live: LiveServer, client: ResonanceClient, tmp_path: Path) -> None:
     body = tmp_path / "asset.json"
-    body.write_text(json.dumps(asset_body("cli asset", n_particles=200)))
+    body.write_text(json.dumps(asset_body("cli asset", n_particles=200, labels=["test-record", "bench:3"])))
     code, out, err = run(live, "assets", "create", str(body))
     assert (code, err) == (0, "")
     aid = out.strip()
-    assert aid in run(live, "assets", "list")[1]
+    listed = next(line for line in run(live, "assets", "list", "--limit", "1000")[1].splitlines() if aid in line)
+    assert "bench:3, test-record" in listed
     csv = write_csv(tmp_path / "r.csv", readings(40))
     code, out, err = run(live, "measurements", "push", aid, str(csv), "--no-progress")
     assert code == 0 and out.startswith("40 applied, 0 duplicates, 0 already stored; RUL median"), err
     code, out, _ = run(live, "assets", "show", aid)
-    assert code == 0 and "cli asset" in out and "pf" in out and "ESS" in out
+    assert code == 0 and "cli asset" in out and "pf" in out and "ESS" in out and "labels bench:3, test-record" in out
     assert json.loads(run(live, "assets", "show", aid, "--json")[1])["id"] == aid
     code, out, _ = run(live, "rul", aid)
     assert code == 0 and "RUL median" in out and "system" in out and "q0.95" in out

@@ -146,6 +146,15 @@ def test_assets_and_their_reads(client: ResonanceClient) -> None:
     assert isinstance(history, HistoryPublic) and (len(history.items), history.total) == (3, 6)
     replayed = client.replay_asset(asset.id)
     assert replayed == state  # same seed, same measurements: the same numbers
+    record = client.create_asset(asset_body("record", n_particles=200, labels=["test-record", "sync-labels"]))
+    assert record.labels == ["sync-labels", "test-record"] and client.read_asset(record.id).labels == record.labels
+    both = client.read_assets_summary(label=["sync-labels"])
+    assert [i.asset_id for i in both.items] == [record.id] and both.items[0].labels == record.labels
+    kept = client.read_assets_summary(exclude_label=["test-record"], limit=1000)
+    assert record.id not in {i.asset_id for i in kept.items} and asset.id in {i.asset_id for i in kept.items}
+    assert kept.excluded >= 1
+    assert client.read_assets_summary(horizon_cycles=5e3, limit=1000).total == kept.total + kept.excluded
+    client.delete_asset(record.id)
     client.delete_asset(asset.id)
     with pytest.raises(ResonanceError) as exc:
         client.read_asset(asset.id)
@@ -378,6 +387,11 @@ def test_the_async_client(live: LiveServer) -> None:
             out["system"] = await c.read_system(sid)
             asset = await c.create_asset(asset_body("async", n_particles=200))
             out["assets"] = await c.list_assets(limit=1000)
+            record = await c.create_asset(asset_body("async record", n_particles=200,
+                                                     labels=["async-labels", "test-record"]))
+            out["records"] = await c.read_assets_summary(label=["async-labels"])
+            out["in_service"] = await c.read_assets_summary(label=["async-labels"], exclude_label=["test-record"])
+            await c.delete_asset(record.id)
             out["applied"] = await c.post_measurements(asset.id, plate_measurements(4))
             out["streamed"] = [i async for i in c.stream_measurements(asset.id, plate_measurements(6)[4:])]
             async with c.websocket(asset.id) as ws:
@@ -421,6 +435,8 @@ def test_the_async_client(live: LiveServer) -> None:
     assert out["health"].status == "ok" and out["ready"].status == "ready"
     assert isinstance(out["coupling"], CouplingPublic) and isinstance(out["graph"], GraphPublic)
     assert sum(out["allocation"].allocation.values()) == 300 and out["system"].name == "async-chain"
+    assert [i.labels for i in out["records"].items] == [["async-labels", "test-record"]]
+    assert (out["in_service"].total, out["in_service"].excluded) == (0, out["records"].excluded + 1)
     assert out["applied"].applied == 4 and all(isinstance(i, Estimate) for i in out["streamed"])
     assert isinstance(out["ws"], Estimate) and out["state"].components[0].cycles == 700
     assert out["history"].total == 7 and len(out["measurements"]) == 7

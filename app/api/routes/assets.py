@@ -35,7 +35,7 @@ router = APIRouter(prefix="/v1/assets", tags=["assets"], responses=problem_respo
 def asset_public(asset: Asset) -> AssetPublic:
     return AssetPublic(
         id=asset.id, name=asset.name, system_id=asset.system_id, particle_budget=asset.particle_budget,
-        seed=asset.seed, fleet=asset.fleet, created_at=asset.created_at,
+        seed=asset.seed, fleet=asset.fleet, labels=list(asset.labels or []), created_at=asset.created_at,
         components=[ComponentPublic(id=c.id, unit_id=c.unit_id, n_particles=c.n_particles,
                                     disturbance_scale=c.disturbance_scale, method=c.method, fleet=c.fleet,
                                     model=c.model, estimator=c.estimator, defaults_version=c.defaults_version,
