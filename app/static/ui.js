@@ -132,6 +132,8 @@
   /* ---------- fleet page (the overview: GET /v1/assets/summary, docs/ui.md) ---------- */
   /* rows shown at first (more on asking), and the share of rows at 0 or 100 % past which a horizon says nothing */
   var ROWS_SHOWN = 100, SATURATED = 0.8;
+  /* the label of a run-to-failure test record: hidden from the overview unless asked (docs/ui.md) */
+  var TEST_RECORD = "test-record";
   var fleet = { items: [], meta: null, horizon: null, sort: { key: "q05", dir: "ascending" }, shown: ROWS_SHOWN,
                 names: {}, run: 0 };
   /* each column: how a row sorts by it (null last whichever the direction) and its first direction */
@@ -148,7 +150,7 @@
     var form = document.getElementById("horizon-form"), input = document.getElementById("horizon");
     var params = new URLSearchParams(location.search);
     var filters = document.getElementById("fleet-filters");
-    ["q", "fleet", "system", "state"].forEach(function (k) { if (params.get(k)) filters.elements[k].value = params.get(k); });
+    ["q", "fleet", "system", "state", "records"].forEach(function (k) { if (params.get(k)) filters.elements[k].value = params.get(k); });
     if (params.get("sort") && FLEET_COLUMNS[params.get("sort")]) {
       fleet.sort = { key: params.get("sort"), dir: params.get("dir") === "descending" ? "descending" : "ascending" };
     }
@@ -164,9 +166,15 @@
       loadAssets();
     });
     filters.addEventListener("submit", function (ev) { ev.preventDefault(); });
+    /* the test records are a filter of the service's (they take no part in the ranking or the default
+     * horizon while hidden): changing it reads the summary again */
     var refilter = function () { fleet.shown = ROWS_SHOWN; keepAddress(); renderRows(); };
-    filters.addEventListener("input", refilter);
-    filters.addEventListener("change", refilter);
+    var records = function (ev) { return ev.target && ev.target.name === "records"; };
+    filters.addEventListener("input", function (ev) { if (!records(ev)) refilter(); });
+    filters.addEventListener("change", function (ev) {
+      if (!records(ev)) { refilter(); return; }
+      fleet.shown = ROWS_SHOWN; keepAddress(); loadAssets();
+    });
     loadSystems().then(function () { if (fleet.meta) { fillFilters(); renderRows(); } });
     loadAssets().then(function () { listenFleet(); loadAlerts("alerts", null); });
   }
@@ -175,7 +183,7 @@
   function keepAddress() {
     var f = document.getElementById("fleet-filters").elements, q = new URLSearchParams();
     if (fleet.horizon) q.set("horizon", fleet.horizon);
-    ["q", "fleet", "system", "state"].forEach(function (k) { if (f[k].value) q.set(k, f[k].value); });
+    ["q", "fleet", "system", "state", "records"].forEach(function (k) { if (f[k].value) q.set(k, f[k].value); });
     if (fleet.sort.key !== "q05" || fleet.sort.dir !== "ascending") { q.set("sort", fleet.sort.key); q.set("dir", fleet.sort.dir); }
     var s = q.toString();
     history.replaceState(null, "", location.pathname + (s ? "?" + s : ""));
@@ -184,7 +192,9 @@
   /* the whole summary, in as few requests as its size allows (one up to 1,000 assets) */
   function readSummary() {
     var items = [], meta = null;
-    var base = "/v1/assets/summary?limit=1000" + (fleet.horizon ? "&horizon_cycles=" + encodeURIComponent(fleet.horizon) : "");
+    var records = document.getElementById("fleet-filters").elements.records.value;
+    var base = "/v1/assets/summary?limit=1000" + (fleet.horizon ? "&horizon_cycles=" + encodeURIComponent(fleet.horizon) : "") +
+      (records === "shown" ? "" : (records === "only" ? "&label=" : "&exclude_label=") + TEST_RECORD);
     function page(offset) {
       return api(base + "&offset=" + offset).then(function (r) {
         if (!r.ok) return r;
@@ -209,6 +219,19 @@
       fleet.rank = {};
       fleet.items.forEach(function (it, i) { fleet.rank[it.asset_id] = i + 1; });
       document.getElementById("horizon").value = fleet.meta.horizon_cycles;
+      if (!fleet.items.length && fleet.meta.excluded) {  /* every asset left out by the test-record filter */
+        var only = document.getElementById("fleet-filters").elements.records.value === "only", n = fleet.meta.excluded;
+        assetsEmpty = false;
+        box.innerHTML = '<div class="empty" id="no-kept"><p>' + (only ? "No asset is a test record; " + n + " in service " +
+          (n === 1 ? "is" : "are") + " hidden." : (n === 1 ? "The only asset is a" : "All " + n + " assets are") +
+          " run-to-failure test record" + (n === 1 ? "" : "s") + ", hidden by the <b>Test records</b> filter.") +
+          ' <button type="button" id="show-records">Show every asset</button></p></div>';
+        document.getElementById("show-records").onclick = function () {
+          document.getElementById("fleet-filters").elements.records.value = "shown"; keepAddress(); loadAssets();
+        };
+        status.textContent = "";
+        return;
+      }
       if (!fleet.items.length) {
         assetsEmpty = true;
         box.innerHTML = '<div class="empty" id="no-assets"><p><strong>No assets yet</strong> — <code>POST /v1/assets</code> ' +
@@ -317,10 +340,13 @@
       '<span class="sub muted">' + (drive.crack_m * 1000).toFixed(2) + " of " + (drive.critical_crack_m * 1000).toFixed(2) + " mm</span>";
     var q95 = it.rul_q95_cycles == null ? "never fails" : cyc(it.rul_q95_cycles);
     var prior = it.inspected ? "" : '<span class="sub muted">from the prior</span>';
-    return '<tr data-asset-id="' + esc(it.asset_id) + '" data-risk="' + p + '" data-version="' + it.version + '"' + (it.inspected ? "" : ' data-state="never"') + ">" +
+    var record = (it.labels || []).indexOf(TEST_RECORD) >= 0;
+    return '<tr data-asset-id="' + esc(it.asset_id) + '" data-risk="' + p + '" data-version="' + it.version + '"' + (it.inspected ? "" : ' data-state="never"') +
+      (record ? ' data-test-record=""' : "") + ">" +
       '<td class="num rank">' + fleet.rank[it.asset_id] + "</td>" +
       '<td class="asset"><a href="/ui/assets/' + encodeURIComponent(it.asset_id) + '">' + esc(it.name) + "</a>" +
       (it.inspected ? "" : ' <span class="badge" data-slot="never-inspected">never inspected</span>') +
+      (record ? ' <span class="badge record" data-slot="test-record" title="a run-to-failure test record, not in service">test record</span>' : "") +
       (where ? '<span class="sub muted">' + where + "</span>" : "") + "</td>" +
       '<td data-slot="driving" data-label="driving component">' + esc(it.driving_component) +
       (drive.unit_id ? ' <span class="muted">(unit ' + esc(drive.unit_id) + ")</span>" : "") +
@@ -350,8 +376,11 @@
                   risk: "failure probability" }[fleet.sort.key];
     document.getElementById("fleet-caption").textContent = "Assets by " + label + ", " + fleet.sort.dir +
       "; failure probability within " + cyc(fleet.meta.horizon_cycles) + " cycles";
-    document.getElementById("filter-count").textContent = shown.length === fleet.items.length ? fleet.items.length + " assets" :
-      shown.length + " of " + fleet.items.length + " assets";
+    var records = document.getElementById("fleet-filters").elements.records.value, excluded = fleet.meta.excluded || 0;
+    document.getElementById("filter-count").textContent = (shown.length === fleet.items.length ?
+      fleet.items.length + (fleet.items.length === 1 ? " asset" : " assets") :
+      shown.length + " of " + fleet.items.length + " assets") + (excluded && !records ? ", " + excluded + " test record" +
+      (excluded === 1 ? "" : "s") + " hidden" : excluded && records === "only" ? ", " + excluded + " in service hidden" : "");
     var more = document.getElementById("more-rows");
     more.innerHTML = rows.length > cut.length ? '<button type="button" id="show-all">Show all ' + rows.length + " assets</button> " +
       '<span class="muted">the first ' + cut.length + " are shown</span>" : "";

@@ -217,6 +217,43 @@ def test_the_overview_sorts_filters_and_follows_a_new_reading(browser, live_serv
         _delete_assets(browser, live_server, [twin, spare])
 
 
+def test_the_overview_hides_the_test_records_until_asked(browser, live_server, seeded):
+    """A run-to-failure test record read far past the rotors would head the ranking: it is left out (of the
+    rows, the median RUL and the counts) unless the Test records filter shows it."""
+    from selenium.webdriver.support.ui import Select
+
+    body = rotor_asset(seeded["turbine"], "coupon RTF-7")
+    body["labels"] = ["test-record"]
+    record = live_server.post("/v1/assets", body)["id"]
+    post_readings(live_server, record, [(5000, 0.0135), (10000, 0.0170), (15000, 0.0230), (20000, 0.0300)])
+    try:
+        everything = live_server.request("GET", "/v1/assets/summary")[1]
+        assert everything["items"][0]["asset_id"] == record, "the record is the riskiest"
+        kept = live_server.request("GET", "/v1/assets/summary?exclude_label=test-record")[1]
+        load(browser, live_server.url + "/ui/")
+        _fleet_ready(browser, 2)
+        assert [r["id"] for r in _fleet_rows(browser)] == [i["asset_id"] for i in kept["items"]]
+        assert browser.find_element("id", "filter-count").text == "2 assets, 1 test record hidden"
+        assert float(browser.find_element("id", "horizon").get_attribute("value")) == kept["horizon_cycles"]
+        assert kept["horizon_cycles"] != everything["horizon_cycles"], "the median RUL of the assets in service"
+        Select(browser.find_element("id", "filter-records")).select_by_visible_text("shown")
+        _fleet_ready(browser, 3)
+        rows = _fleet_rows(browser)
+        assert rows[0]["id"] == record and "records=shown" in browser.current_url
+        badges = browser.execute_script(f"return {FLEET_ROWS}.map(r => !!r.querySelector('[data-slot=\"test-record\"]'))")
+        assert badges == [True, False, False]
+        assert browser.find_element("id", "filter-count").text == "3 assets"
+        Select(browser.find_element("id", "filter-records")).select_by_visible_text("only")
+        _fleet_ready(browser, 1)
+        assert browser.find_element("id", "filter-count").text == "1 asset, 2 in service hidden"
+        load(browser, live_server.url + "/ui/?records=only")  # kept in the address
+        _fleet_ready(browser, 1)
+        assert _fleet_rows(browser)[0]["id"] == record
+        assert console_errors(browser) == []
+    finally:
+        _delete_assets(browser, live_server, [record])
+
+
 @pytest.mark.parametrize("which", ["turbine", "water", "random50"])
 def test_system_page_draws_one_hexagon_per_unit_and_a_coupling_into_each_aspect(browser, live_server, seeded, which):
     sid = seeded[which]
