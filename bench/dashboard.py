@@ -50,6 +50,8 @@ BIG = f"fleet overview, {BIG_FLEET} assets"
 TARGETS = {"fleet overview": 3.0, "system": 2.0, "asset": 2.0, f"{BIG}, first load": 1.5,
            f"{BIG}, figures kept": 1.5, f"GET /v1/assets/summary, {BIG_FLEET} assets, first": 1.5,
            f"GET /v1/assets/summary, {BIG_FLEET} assets, kept": 1.5}
+#: the run-to-failure test records the screenshots' plant holds (hidden on the overview unless shown)
+TEST_RECORDS = 2
 #: the screen widths each page is saved at, for docs/ui.md
 SCREEN_WIDTHS = (1400, 400)
 #: the service's settings for the screenshots' webhooks: loopback allowed, retries given up within seconds
@@ -117,7 +119,8 @@ def seed_alerts(client: httpx.Client) -> tuple[ThreadingHTTPServer, list[str], l
     receiver, the rules' ids, the webhooks' ids), for :func:`clear_alerts`."""
     receiver = ThreadingHTTPServer(("127.0.0.1", 0), _Receiver)
     threading.Thread(target=receiver.serve_forever, daemon=True).start()
-    items = client.get("/v1/assets/summary", params={"limit": 1000}).raise_for_status().json()["items"]
+    items = client.get("/v1/assets/summary", params={"limit": 1000, "exclude_label": "test-record"}
+                       ).raise_for_status().json()["items"]  # the assets in service
     cracks = sorted(c["crack_m"] for i in items for c in i["components"] if c["inspected"])
     lives = sorted(i["rul_q05_cycles"] for i in items if i["rul_q05_cycles"] is not None)
     rules = [{"condition": {"crack_mean_m": {"at_least": round(statistics.median(cracks), 4)}}},
@@ -275,6 +278,71 @@ def summary_rows(times: dict[str, list[float]]) -> list[list]:
     return rows
 
 
+def imported_copy(client: httpx.Client, system: str) -> str:
+    """The system exported as a FRAM Model Visualiser file and imported back (``/export?format=xfmv``, then
+    ``/v1/systems/import``): a new system whose functions carry the file's drawing positions, so its page
+    draws them where the file put them (``svg.fram[data-layout="file"]``); its id."""
+    r = client.get(f"/v1/systems/{system}/export", params={"format": "xfmv"})
+    r.raise_for_status()
+    imported = client.post("/v1/systems/import", files={"file": ("steam-turbine.xfmv", r.content, "application/xml")})
+    imported.raise_for_status()
+    return str(imported.json()["id"])
+
+
+def add_test_records(client: httpx.Client, system: str, n: int = TEST_RECORDS) -> list[str]:
+    """``n`` run-to-failure test records on the rotor unit (label ``test-record``): each read along its own
+    simulated path until a few readings before its crack reaches the critical length; their ids."""
+    made = []
+    for k in range(n):
+        body = {**plant_asset(system, f"RTF coupon {k + 1}"), "labels": ["test-record"]}
+        aid = client.post("/v1/assets", json=body).raise_for_status().json()["id"]
+        path = simulate_path(100 + k)
+        readings = [{"component": "rotor", "cycles": float(c), "value": float(y)}
+                    for c, y in list(zip(path.cycles, path.measured, strict=True))[:-3]]
+        client.post(f"/v1/assets/{aid}/measurements", json={"measurements": readings}).raise_for_status()
+        made.append(aid)
+    return made
+
+
+def plant_screens(driver: Any, client: httpx.Client, base: str, targets: dict[str, tuple[str, str]]) -> list[str]:
+    """The pages of ``targets`` (the overview with test records hidden, as it opens, and shown), the turbine
+    as imported from a file (:func:`imported_copy`) and the alerts page saved (:func:`save_screens`), the
+    plant given test records (:func:`add_test_records`), alert rules and webhooks (:func:`seed_alerts`) and
+    rid of them after; the names written."""
+    system = targets["system"][0].rsplit("/", 1)[1]
+    copy = imported_copy(client, system)
+    records = add_test_records(client, system)  # before the rules: they raise no alert
+    seeded = seed_alerts(client)
+    try:
+        return save_screens(driver, {
+            **targets,
+            "overview-records": (f"{base}/ui/?records=shown", "document.querySelector('tr[data-test-record]')"),
+            "system-file": (f"{base}/ui/systems/{copy}",
+                            "document.querySelector('svg.fram[data-layout=\"file\"] [data-unit-id]')"),
+            "alerts": (f"{base}/ui/alerts", ALERTS_READY)})
+    finally:
+        clear_alerts(client, seeded)
+        for aid in records:
+            client.delete(f"/v1/assets/{aid}").raise_for_status()
+        client.delete(f"/v1/systems/{copy}").raise_for_status()
+
+
+def screenshots_only() -> list[str]:
+    """The screenshots of :func:`run` alone, of the same plant, without the timed loads (``python -m
+    bench.dashboard --screenshots-only``); the names written under ``docs/img``."""
+    driver = _browser()
+    if isinstance(driver, str):
+        raise SystemExit(f"no screenshots: {driver}")
+    try:
+        with (tempfile.TemporaryDirectory(prefix="resonance-bench-plant-") as tmp,
+              Server(database_url=f"sqlite:///{tmp}/plant.db", env=ALERT_ENV) as srv,
+              httpx.Client(base_url=srv.base, timeout=60) as client):
+            system, asset = seed_plant(client)
+            return plant_screens(driver, client, srv.base, pages(srv.base, system, asset))
+    finally:
+        driver.quit()
+
+
 def run(quick: bool) -> Section:
     title = "Dashboard page loads"
     driver = _browser()
@@ -292,11 +360,7 @@ def run(quick: bool) -> Section:
                 for _ in range(repeats):
                     for name, (page_url, ready) in targets.items():
                         times[name].append(timed_load(driver, page_url, ready))
-                seeded = seed_alerts(client)  # after the timed loads: they measure the plant without rules
-                try:
-                    screens = save_screens(driver, {**targets, "alerts": (f"{srv.base}/ui/alerts", ALERTS_READY)})
-                finally:
-                    clear_alerts(client, seeded)
+                screens = plant_screens(driver, client, srv.base, targets)  # after the timed loads
                 add_assets(client, system, ASSETS, BIG_FLEET)
             times.update(big_overview(driver, url, repeats))
             times.update(big_summary(url, repeats))
@@ -319,3 +383,15 @@ def run(quick: bool) -> Section:
     ])
     summary = [f"dashboard {r[0]}: median {r[2]} s, slowest {r[3]} s (target {r[4]} s)" for r in rows]
     return Section(title, body, summary)
+
+
+if __name__ == "__main__":
+    import argparse
+
+    ap = argparse.ArgumentParser(prog="python -m bench.dashboard",
+                                 description="The dashboard section alone (python -m bench --only dashboard times it).")
+    ap.add_argument("--screenshots-only", action="store_true", required=True,
+                    help="save the pages' screenshots (docs/img/ui-*.png) without timing anything")
+    ap.parse_args()
+    for name in screenshots_only():
+        print(f"docs/img/{name}")
