@@ -197,3 +197,11 @@ def test_dashboard_pages_wait_for_what_each_page_is_for():
     assert dashboard.TARGETS[f"{dashboard.BIG}, first load"] == 1.5
     assert got["system"][0] == "http://h/ui/systems/s1" and "svg.fram" in got["system"][1]
     assert got["asset"][0] == "http://h/ui/assets/a1" and "reliability" in got["asset"][1]
+
+
+def test_dashboard_screenshots_only_says_plainly_when_there_is_no_browser(monkeypatch):
+    from bench import dashboard
+
+    monkeypatch.setattr(dashboard, "_browser", lambda: "Chromium or chromedriver is not installed")
+    with pytest.raises(SystemExit, match="no screenshots: Chromium or chromedriver is not installed"):
+        dashboard.screenshots_only()
