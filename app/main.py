@@ -36,6 +36,7 @@ from app.config import get_settings
 from app.db.session import get_sessionmaker
 from app.observability import ACTIVE_ASSETS, RequestContextMiddleware, configure_logging, install_log_redaction
 from app.services import snapshots
+from app.services.asset_summary import STORER as FIGURES_STORER
 from app.services.assets import count_assets
 from app.services.webhooks import start_delivery
 from app.ui.routes import install_ui
@@ -73,6 +74,8 @@ async def lifespan(_: FastAPI) -> AsyncIterator[None]:
             delivery.stop()
         # what the cached sessions hold beyond their stored snapshots, so the next start replays little
         snapshots.SNAPSHOTTER.shutdown()
+        # the overview's figures being stored, so the next start reads rather than computes them
+        FIGURES_STORER.wait(10.0)
 
 
 def create_app() -> FastAPI:

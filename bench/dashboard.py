@@ -13,8 +13,10 @@ Each page is loaded ``REPEATS`` times, in turn with the others; the table gives 
 slowest load (wall clock from the navigation to the condition). The plant then grows to
 ``BIG_FLEET`` (500) assets and the service is started again on the same database, so that nothing of
 them is in its memory: the overview's first load then computes every asset's figures from its stored
-snapshot (the cold load), the later ones find them kept (GET /v1/assets/summary, docs/ui.md); both
-until its first 50 rows are drawn, and the summary request alone, cold and kept, in a third process.
+snapshot (the cold load) and stores them, the later ones find them kept (GET /v1/assets/summary,
+docs/ui.md); the service is started once more and its first load reads the stored figures (the load
+after a restart); each until its first 50 rows are drawn, and the summary request alone, first and
+kept, in a fourth process.
 Each page is saved at 1400 and 400 px (``img/ui-<page>-<width>.png``, shown in docs/ui.md); before the
 screenshots (after the timed loads) the plant gets alert rules at its median figures and two webhooks,
 one answering and one refusing, so that the alerts page (``/ui/alerts``) shows open alerts, rules, the
@@ -46,8 +48,10 @@ FIRST_ROWS = 50
 REPEATS = 5
 QUICK_REPEATS = 2
 BIG = f"fleet overview, {BIG_FLEET} assets"
+#: the overview's first load in a restarted process, the figures read from where the one before stored them
+RESTARTED = f"{BIG}, first load after a restart"
 #: Targets (seconds) for the page loads on the bench machine; reported, never asserted by the tests.
-TARGETS = {"fleet overview": 3.0, "system": 2.0, "asset": 2.0, f"{BIG}, first load": 1.5,
+TARGETS = {"fleet overview": 3.0, "system": 2.0, "asset": 2.0, f"{BIG}, first load": 1.5, RESTARTED: 1.5,
            f"{BIG}, figures kept": 1.5, f"GET /v1/assets/summary, {BIG_FLEET} assets, first": 1.5,
            f"GET /v1/assets/summary, {BIG_FLEET} assets, kept": 1.5}
 #: the run-to-failure test records the screenshots' plant holds (hidden on the overview unless shown)
@@ -242,19 +246,27 @@ def save_screens(driver: Any, targets: dict[str, tuple[str, str]]) -> list[str]:
 
 def big_overview(driver: Any, url: str, repeats: int) -> dict[str, list[float]]:
     """The overview of the plant grown to :data:`BIG_FLEET` assets in a fresh service process: the first
-    load (every asset's figures computed) and ``repeats`` more (the figures kept), until
-    :data:`FIRST_ROWS` rows are drawn."""
-    times: dict[str, list[float]] = {f"{BIG}, first load": [], f"{BIG}, figures kept": []}
+    load (every asset's figures computed, none stored yet) and ``repeats`` more (the figures kept); then,
+    the service started again, its first load (the figures read from ``asset_figures``, where the first
+    process stored them) and ``repeats`` more. Each until :data:`FIRST_ROWS` rows are drawn."""
+    times: dict[str, list[float]] = {f"{BIG}, first load": [], f"{BIG}, figures kept": [], RESTARTED: []}
+    ready = overview_rows(FIRST_ROWS, exactly=False)
     with Server(database_url=url) as srv:
         target = f"{srv.base}/ui/"
-        times[f"{BIG}, first load"].append(timed_load(driver, target, overview_rows(FIRST_ROWS, exactly=False)))
+        times[f"{BIG}, first load"].append(timed_load(driver, target, ready))
         for _ in range(repeats):
-            times[f"{BIG}, figures kept"].append(timed_load(driver, target, overview_rows(FIRST_ROWS, exactly=False)))
+            times[f"{BIG}, figures kept"].append(timed_load(driver, target, ready))
+    with Server(database_url=url) as srv:  # the figures stored by the first process (it waits for that)
+        target = f"{srv.base}/ui/"
+        times[RESTARTED].append(timed_load(driver, target, ready))
+        for _ in range(repeats):
+            times[f"{BIG}, figures kept"].append(timed_load(driver, target, ready))
     return times
 
 
 def big_summary(url: str, repeats: int) -> dict[str, list[float]]:
-    """``GET /v1/assets/summary?limit=50`` alone in another fresh process: first, then kept."""
+    """``GET /v1/assets/summary?limit=50`` alone in another fresh process: first (the figures read from
+    ``asset_figures``, stored by the processes before), then kept."""
     first = f"GET /v1/assets/summary, {BIG_FLEET} assets, first"
     kept = f"GET /v1/assets/summary, {BIG_FLEET} assets, kept"
     times: dict[str, list[float]] = {first: [], kept: []}
@@ -374,9 +386,11 @@ def run(quick: bool) -> Section:
         "drawn (the fleet table's 20 rows, the coupling graph, the asset's reliability chart). Then the "
         f"plant grows to {BIG_FLEET} assets and the service is started again on its database, so that "
         f"none of them is in its memory: the overview's first load, until its first {FIRST_ROWS} rows are "
-        "drawn, computes every asset's figures from its stored snapshot (and the readings after it); the "
-        f"{repeats} loads after it find them kept (they change with an asset's version only). The summary "
-        f"request alone (`GET /v1/assets/summary?limit={FIRST_ROWS}`), first and kept, is timed in a third "
+        "drawn, computes every asset's figures from its stored snapshot (and the readings after it) and "
+        f"stores them; the {repeats} loads after it find them kept (they change with an asset's version "
+        "only). The service is started again: its first load reads the stored figures (first load after a "
+        f"restart), and {repeats} more find them kept. The summary request alone (`GET "
+        f"/v1/assets/summary?limit={FIRST_ROWS}`), first (stored figures) and kept, is timed in a fourth "
         "process. Seconds:",
         table(["page", "loads", "median", "slowest", "target", "median within"], rows),
         "The pages as the bench left them (1400 and 400 px wide): " + ", ".join(f"`img/{n}`" for n in screens) + ".",

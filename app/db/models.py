@@ -170,6 +170,22 @@ class Component(Base):
     )
 
 
+class StoredFigures(Base):
+    """An asset's overview figures at one version (app.services.asset_summary), kept across restarts.
+
+    A row is used only while ``version`` is the asset's and ``engine`` the running code's (its figures
+    format, the package version and the platform): the figures depend on those alone. Deleted with the
+    asset.
+    """
+
+    __tablename__ = "asset_figures"
+
+    asset_id: Mapped[str] = mapped_column(ForeignKey("assets.id", ondelete="CASCADE"), primary_key=True)
+    version: Mapped[int] = mapped_column(Integer)
+    engine: Mapped[str] = mapped_column(String(200))
+    payload: Mapped[bytes] = mapped_column(LargeBinary)
+
+
 class ComponentParameters(Base):
     """The parameter snapshot of a component's estimator (log10 C and m; SPEC §5 sessions).
 

@@ -26,7 +26,11 @@ trackers writers are using.
 
 from __future__ import annotations
 
+import hashlib
+import json
+import logging
 import math
+import struct
 import threading
 from collections import OrderedDict
 from collections.abc import Sequence
@@ -34,11 +38,14 @@ from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
-from sqlalchemy import select
+from sqlalchemy import delete, insert, select
+from sqlalchemy.engine import Engine
+from sqlalchemy.exc import SQLAlchemyError
 from sqlalchemy.orm import Session
 
-from app.db.models import Asset, Component
-from app.estimation import Estimator
+from app import __version__
+from app.db.models import Asset, Component, StoredFigures
+from app.estimation import Estimator, platform
 from app.estimation.rul import RulDistribution, series_system
 from app.estimation.stats import weighted_quantiles
 from app.services import tracker_store
@@ -53,6 +60,13 @@ SATURATED_WITHIN = 0.001
 #: bytes of figures kept per worker at most (a single-component asset of N particles holds about
 #: 48·N bytes; the least recently used go first)
 CACHE_BYTES = 256 * 1024**2
+#: the layout of a stored figures payload (:func:`encode`); a change of it, or of how the figures are
+#: computed, takes the next number, so rows stored before are computed again
+FIGURES_FORMAT = 1
+#: assets read or written per statement (SQLite's bound parameters are limited)
+STORE_CHUNK = 400
+
+log = logging.getLogger("app.services.asset_summary")
 
 
 @dataclass(frozen=True)
@@ -224,6 +238,107 @@ def _figures(session: Session, tenant: str, asset_id: str, version: int, seed: i
     return figures
 
 
+def engine_key() -> str:
+    """What the stored figures depend on besides the asset's version: the figures format, the package
+    version and the platform (numpy build, machine, SIMD kernels); a row of another key is not used."""
+    text = json.dumps({"format": FIGURES_FORMAT, "version": __version__, "platform": platform.current()},
+                      sort_keys=True)
+    return f"{FIGURES_FORMAT}:{hashlib.sha256(text.encode()).hexdigest()}"
+
+
+def encode(figures: AssetFigures) -> bytes:
+    """A payload of ``asset_figures``: a 4-byte length, a JSON header (the scalars and components), then
+    the failure times and the probabilities within them, float64 little-endian."""
+    head = json.dumps({"version": figures.version, "q": [figures.rul_q05, figures.rul_median, figures.rul_q95],
+                       "n": int(figures.times.size),
+                       "components": [[c.id, c.rul_q05, c.rul_median, c.crack_m, c.critical_crack_m, c.inspected,
+                                       c.as_of_cycles] for c in figures.components]}).encode()
+    return (struct.pack("<I", len(head)) + head + figures.times.astype("<f8").tobytes()
+            + figures.within.astype("<f8").tobytes())
+
+
+def decode(payload: bytes) -> AssetFigures:
+    """The figures of :func:`encode`; ValueError for a payload that is not one."""
+    try:
+        (size,) = struct.unpack_from("<I", payload)
+        head = json.loads(payload[4:4 + size])
+        n = int(head["n"])
+        body = np.frombuffer(payload, dtype="<f8", offset=4 + size)
+        if body.size != 2 * n:
+            raise ValueError(f"{body.size} numbers for {n} failure times")
+        components = tuple(ComponentFigures(str(c[0]), c[1], c[2], float(c[3]), float(c[4]), bool(c[5]), float(c[6]))
+                           for c in head["components"])
+        q05, q50, q95 = head["q"]
+        return AssetFigures(int(head["version"]), components, q05, q50, q95, body[:n].astype(float),
+                            body[n:].astype(float))
+    except (struct.error, KeyError, TypeError, IndexError, json.JSONDecodeError) as exc:
+        raise ValueError(f"not a figures payload: {exc}") from exc
+
+
+def stored_figures(session: Session, tenant: str, asset_ids: Sequence[str]) -> dict[str, AssetFigures]:
+    """The stored figures of the tenant's ``asset_ids`` computed by this code on this platform (the
+    caller compares their version with the asset's); an unreadable row is left out."""
+    key, out = engine_key(), {}
+    for k in range(0, len(asset_ids), STORE_CHUNK):
+        chunk = list(asset_ids[k:k + STORE_CHUNK])
+        rows = session.execute(select(StoredFigures.asset_id, StoredFigures.payload)
+                               .join(Asset, Asset.id == StoredFigures.asset_id)
+                               .where(Asset.tenant == tenant, StoredFigures.engine == key,
+                                      StoredFigures.asset_id.in_(chunk)))
+        for aid, payload in rows:
+            try:
+                out[aid] = decode(payload)
+            except ValueError:
+                log.warning("stored figures of asset %s are unreadable: computed again", aid)
+    return out
+
+
+def store_figures(engine: Engine, computed: Sequence[tuple[str, AssetFigures]]) -> None:
+    """Store ``computed`` (asset id, figures) in ``asset_figures``, in place of what each asset had; an
+    asset deleted meanwhile, or a database that refuses the write, leaves them unstored (logged): they are
+    a cache, computed again when missing."""
+    key = engine_key()
+    try:
+        with engine.begin() as conn:
+            for k in range(0, len(computed), STORE_CHUNK):
+                chunk = computed[k:k + STORE_CHUNK]
+                ids = [aid for aid, _ in chunk]
+                conn.execute(delete(StoredFigures).where(StoredFigures.asset_id.in_(ids)))
+                live = set(conn.execute(select(Asset.id).where(Asset.id.in_(ids))).scalars())
+                rows = [{"asset_id": aid, "version": f.version, "engine": key, "payload": encode(f)}
+                        for aid, f in chunk if aid in live]
+                if rows:
+                    conn.execute(insert(StoredFigures), rows)
+    except SQLAlchemyError as exc:
+        log.warning("the figures of %d assets were not stored (%s): they are computed again after a restart",
+                    len(computed), type(exc).__name__)
+
+
+class _Storer:
+    """Stores computed figures in a background thread, so a summary never waits for the write (on SQLite a
+    writer may hold the database for seconds); ``wait`` for the tests."""
+
+    def __init__(self) -> None:
+        self._lock = threading.Lock()
+        self._threads: list[threading.Thread] = []
+
+    def submit(self, engine: Engine, computed: Sequence[tuple[str, AssetFigures]]) -> None:
+        thread = threading.Thread(target=store_figures, args=(engine, list(computed)), daemon=True,
+                                  name="resonance-figures-store")
+        with self._lock:
+            self._threads = [t for t in self._threads if t.is_alive()] + [thread]
+        thread.start()
+
+    def wait(self, timeout: float = 30.0) -> None:
+        with self._lock:
+            threads = list(self._threads)
+        for t in threads:
+            t.join(timeout)
+
+
+STORER = _Storer()
+
+
 def asset_figures(session: Session, tenant: str, asset_id: str, version: int, seed: int) -> AssetFigures | None:
     """The asset's figures at its stored version, computed once per version and kept (as the summary
     reads them); None once the asset is gone."""
@@ -287,11 +402,23 @@ def summary(session: Session, tenant: str, horizon: float | None, limit: int, of
             select(Component.asset_id, Component.id, Component.unit_id, Component.fleet)
             .join(Asset, Asset.id == Component.asset_id).where(Asset.tenant == tenant)):
         labels.setdefault(aid, {})[cid] = (unit, fleet_label)
-    rows = []
+    kept = {h[0]: FIGURES.get(h[0], tenant, int(h[2])) for h in heads}
+    missing = [aid for aid, f in kept.items() if f is None]
+    stored = stored_figures(session, tenant, missing) if missing else {}
+    rows, computed = [], []
     for aid, name, version, seed, system_id, fleet, tags in heads:
-        figures = _figures(session, tenant, aid, int(version), int(seed))
+        figures = kept[aid]
+        if figures is None and aid in stored and stored[aid].version == int(version):
+            figures = stored[aid]  # kept across a restart: no restore, no RUL
+            FIGURES.put(aid, tenant, figures)
+        if figures is None:
+            figures = _figures(session, tenant, aid, int(version), int(seed))
+            if figures is not None:
+                computed.append((aid, figures))
         if figures is not None:
             rows.append(Row(aid, name, system_id, fleet, figures, labels.get(aid, {}), tuple(sorted(tags or ()))))
+    if computed:
+        STORER.submit(session.get_bind(), computed)  # type: ignore[arg-type]
     rows.sort(key=lambda r: r.sort_key)
     chosen = horizon if horizon is not None else default_horizon(rows)
     probabilities = [r.figures.failure_probability(chosen) for r in rows]

@@ -211,3 +211,88 @@ def test_a_bad_label_filter_is_a_422_naming_its_field(client, query, loc):
 def test_bad_labels_at_creation_are_a_422_naming_the_field(client, labels):
     assert_problem(client.post("/v1/assets", json=asset_body("coupon", labels=labels)), 422, ["body", "labels"])
     assert client.get("/v1/assets").json()["total"] == 0
+
+
+# --- the figures kept across restarts (asset_figures) --------------------------------------------------
+
+
+def _forget_in_memory() -> None:
+    """What a restart forgets: the figures and the trackers each worker keeps."""
+    from app.services.tracker_store import tracker_cache
+
+    asset_summary.FIGURES.clear()
+    tracker_cache().clear()
+
+
+def test_a_restarted_worker_reads_the_stored_figures_rather_than_computing_them(client, plant, monkeypatch):
+    first = _summary(client, "?horizon_cycles=3000")
+    asset_summary.STORER.wait()
+    _forget_in_memory()
+    computed = []
+    monkeypatch.setattr(asset_summary, "figures_of", lambda *a: computed.append(a) or pytest.fail("computed"))
+    again = _summary(client, "?horizon_cycles=3000")
+    assert again == first and computed == [] and len(asset_summary.FIGURES) == 5, "every figure read back"
+
+
+def test_stored_figures_of_another_version_or_engine_are_computed_again(client, plant, monkeypatch):
+    before = {i["asset_id"]: i for i in _summary(client, "?horizon_cycles=3000")["items"]}
+    asset_summary.STORER.wait()
+    batch = plate_measurements(12, component="c1")
+    assert client.post(f"/v1/assets/{plant['never']}/measurements", json={"measurements": batch}).status_code == 200
+    _forget_in_memory()
+    real, computed = asset_summary.figures_of, []
+    monkeypatch.setattr(asset_summary, "figures_of", lambda *a: computed.append(a) or real(*a))
+    now = {i["asset_id"]: i for i in _summary(client, "?horizon_cycles=3000")["items"]}
+    assert len(computed) == 1 and now[plant["never"]]["version"] == 1 and now[plant["never"]]["inspected"]
+    assert {k: v for k, v in now.items() if k != plant["never"]} == {k: v for k, v in before.items()
+                                                                     if k != plant["never"]}
+    asset_summary.STORER.wait()
+    _forget_in_memory()
+    monkeypatch.setattr(asset_summary, "FIGURES_FORMAT", asset_summary.FIGURES_FORMAT + 1)  # a new engine
+    computed.clear()
+    assert {i["asset_id"]: i for i in _summary(client, "?horizon_cycles=3000")["items"]} == now
+    assert len(computed) == 5, "rows of another format are not used"
+
+
+def test_the_stored_figures_are_the_tenants_own_and_go_with_the_asset(keyed_client):
+    from sqlalchemy import func, select
+
+    from app.db.models import StoredFigures
+    from app.db.session import get_sessionmaker
+
+    mine = _asset(keyed_client, "acme rotor", 4, headers=KEY)
+    theirs = _asset(keyed_client, "zeta rotor", 5, headers=OTHER)
+    _summary(keyed_client, headers=KEY)
+    _summary(keyed_client, headers=OTHER)
+    asset_summary.STORER.wait()
+    with get_sessionmaker()() as session:
+        assert set(asset_summary.stored_figures(session, "acme", [mine, theirs])) == {mine}, "never another's"
+        assert set(asset_summary.stored_figures(session, "zeta", [mine, theirs])) == {theirs}
+    assert keyed_client.delete(f"/v1/assets/{mine}", headers=KEY).status_code == 204
+    with get_sessionmaker()() as session:
+        assert session.scalar(select(func.count()).select_from(StoredFigures)) == 1, "deleted with its asset"
+
+
+def test_a_stored_payload_reads_back_exactly_and_a_bad_one_is_refused():
+    comp = ComponentFigures("c1", 120.5, 300.0, 0.0123, 0.05, True, 900.0)
+    figures = AssetFigures(3, (comp, ComponentFigures("c2", None, None, 0.01, 0.04, False, 0.0)), 100.0, 250.0,
+                           None, np.array([1.0, 2.5, 7.0]), np.array([0.2, 0.5, 0.9]))
+    back = asset_summary.decode(asset_summary.encode(figures))
+    assert back.components == figures.components and (back.version, back.rul_q05, back.rul_q95) == (3, 100.0, None)
+    assert back.times.tolist() == [1.0, 2.5, 7.0] and back.within.tolist() == [0.2, 0.5, 0.9]
+    assert back.failure_probability(3.0) == figures.failure_probability(3.0) == 0.5
+    for bad in (b"", b"\x05\x00\x00\x00{}", asset_summary.encode(figures)[:-8]):
+        with pytest.raises(ValueError):
+            asset_summary.decode(bad)
+
+
+def test_a_database_that_refuses_the_write_leaves_the_figures_unstored(client, plant, caplog):
+    from sqlalchemy import create_engine
+
+    broken = create_engine("sqlite:////nonexistent-dir/x.db")
+    figures = asset_summary.FIGURES
+    _summary(client)
+    asset_summary.STORER.wait()
+    some = [(plant["read 3"], next(f for aid, (_, f) in figures._items.items() if aid == plant["read 3"]))]
+    asset_summary.store_figures(broken, some)  # logged, not raised
+    assert "were not stored" in caplog.text
