@@ -240,7 +240,8 @@ def test_the_overview_hides_the_test_records_until_asked(browser, live_server, s
         _fleet_ready(browser, 3)
         rows = _fleet_rows(browser)
         assert rows[0]["id"] == record and "records=shown" in browser.current_url
-        badges = browser.execute_script(f"return {FLEET_ROWS}.map(r => !!r.querySelector('[data-slot=\"test-record\"]'))")
+        badges = browser.execute_script(
+            f"return {FLEET_ROWS}.map(r => !!r.querySelector('[data-slot=\"test-record\"]'))")
         assert badges == [True, False, False]
         assert browser.find_element("id", "filter-count").text == "3 assets"
         Select(browser.find_element("id", "filter-records")).select_by_visible_text("only")
