@@ -1,4 +1,4 @@
-"""``resonance assets create|list|show|delete`` and ``resonance replay``."""
+"""``resonance assets create|list|show|label|delete`` and ``resonance replay``."""
 
 from __future__ import annotations
 
@@ -18,6 +18,10 @@ def register(cmd: Commands) -> None:
     paging(cmd.add("list", "list the assets", asset_list, assets))
     cmd.add("show", "show an asset, its components and their state", asset_show, assets).add_argument(
         "asset_id", metavar="ASSET")
+    label = cmd.add("label", "set an asset's labels in place of its own (none: remove them; test-record marks "
+                             "a run-to-failure test record)", asset_label, assets)
+    label.add_argument("asset_id", metavar="ASSET")
+    label.add_argument("labels", nargs="*", metavar="LABEL")
     cmd.add("delete", "delete an asset with its measurements", asset_delete, assets).add_argument(
         "asset_id", metavar="ASSET")
     cmd.add("replay", "rebuild an asset's sessions from its stored measurements", replay).add_argument(
@@ -63,6 +67,15 @@ def asset_show(args: argparse.Namespace, client: ResonanceClient, o: Out) -> int
     o.table("components", ["component", "method", "particles", "unit", "fleet"],
             [(c.id, c.method, c.n_particles, c.unit_id or "", c.fleet or "") for c in asset.components])
     state_table(o, state)
+    return EXIT_OK
+
+
+def asset_label(args: argparse.Namespace, client: ResonanceClient, o: Out) -> int:
+    asset = client.change_asset(args.asset_id, args.labels)
+    if o.as_json:
+        o.json(asset)
+    else:
+        o.line(f"{asset.name}  ({asset.id})  labels: {', '.join(asset.labels) or 'none'}")
     return EXIT_OK
 
 

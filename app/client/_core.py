@@ -455,6 +455,11 @@ def read_asset(asset_id: str) -> Call[m.AssetPublic]:
     return Call("GET", f"/v1/assets/{_seg(asset_id)}", model("AssetPublic"), idempotent=True)
 
 
+def change_asset(asset_id: str, labels: Sequence[str]) -> Call[m.AssetPublic]:
+    # not retried, as every other PATCH
+    return Call("PATCH", f"/v1/assets/{_seg(asset_id)}", model("AssetPublic"), json={"labels": list(labels)})
+
+
 def delete_asset(asset_id: str) -> Call[None]:
     return Call("DELETE", f"/v1/assets/{_seg(asset_id)}", _none)
 

@@ -178,6 +178,10 @@ class AsyncResonanceClient:
     async def read_asset(self, asset_id: str) -> m.AssetPublic:
         return await self.send(c.read_asset(asset_id))
 
+    async def change_asset(self, asset_id: str, labels: Sequence[str]) -> m.AssetPublic:
+        """``PATCH /v1/assets/{id}``: the asset's labels from now on (``[]`` removes them). Not retried."""
+        return await self.send(c.change_asset(asset_id, labels))
+
     async def delete_asset(self, asset_id: str) -> None:
         """Delete an asset with its measurements. Not retried (see docs/client.md)."""
         await self.send(c.delete_asset(asset_id))

@@ -182,6 +182,27 @@ class AllocationPublic(BaseModel):
     allocation: Annotated[dict[str, int], Field(title="Allocation")]
 
 
+Label = TypeAliasType(
+    "Label", Annotated[str, Field(max_length=64, min_length=1, pattern="^[A-Za-z0-9][A-Za-z0-9_.:-]*$")]
+)
+
+
+class AssetChange(BaseModel):
+    """
+    Body of ``PATCH /v1/assets/{id}``: the asset's labels, in place of those it has (``[]`` removes them
+    all). Its estimator sessions, version and figures are unchanged.
+    """
+
+    model_config = ConfigDict(
+        extra="forbid",
+        populate_by_name=True,
+    )
+    labels: Annotated[list[Label], Field(max_length=32, title="Labels")]
+    """
+    The asset's labels from now on, each at most once (``test-record``: a run-to-failure test record).
+    """
+
+
 SystemId = TypeAliasType("SystemId", Annotated[str, Field(max_length=36, title="System Id")])
 
 
@@ -201,11 +222,6 @@ Fleet1 = TypeAliasType(
 """
 Fleet label of its components (SPEC §6).
 """
-
-
-Label = TypeAliasType(
-    "Label", Annotated[str, Field(max_length=64, min_length=1, pattern="^[A-Za-z0-9][A-Za-z0-9_.:-]*$")]
-)
 
 
 class AssumedSpectrumEntry(BaseModel):

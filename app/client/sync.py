@@ -186,6 +186,10 @@ class ResonanceClient:
     def read_asset(self, asset_id: str) -> m.AssetPublic:
         return self.send(c.read_asset(asset_id))
 
+    def change_asset(self, asset_id: str, labels: Sequence[str]) -> m.AssetPublic:
+        """``PATCH /v1/assets/{id}``: the asset's labels from now on (``[]`` removes them). Not retried."""
+        return self.send(c.change_asset(asset_id, labels))
+
     def delete_asset(self, asset_id: str) -> None:
         """Delete an asset with its measurements. Not retried (see docs/client.md)."""
         self.send(c.delete_asset(asset_id))

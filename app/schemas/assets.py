@@ -35,6 +35,14 @@ MAX_SEED = 2**53 - 1
 MAX_SEQ = 2**63 - 1
 
 
+def distinct_labels(value: list[str]) -> list[str]:
+    """``value`` sorted; ValueError naming a label given twice."""
+    if len(set(value)) != len(value):
+        twice = sorted({v for v in value if value.count(v) > 1})
+        raise ValueError(f"duplicate label {twice[0]!r}")
+    return sorted(value)
+
+
 class ComponentCreate(StrictModel):
     """A monitored component: optionally bound to a unit of the asset's system.
 
@@ -65,10 +73,7 @@ class AssetCreate(StrictModel):
     @field_validator("labels")
     @classmethod
     def _unique_labels(cls, value: list[str]) -> list[str]:
-        if len(set(value)) != len(value):
-            twice = sorted({v for v in value if value.count(v) > 1})
-            raise ValueError(f"duplicate label {twice[0]!r}")
-        return sorted(value)
+        return distinct_labels(value)
 
     @field_validator("components")
     @classmethod
@@ -79,6 +84,19 @@ class AssetCreate(StrictModel):
                 raise ValueError(f"duplicate component id {component.id!r}")
             seen.add(component.id)
         return value
+
+
+class AssetChange(StrictModel):
+    """Body of ``PATCH /v1/assets/{id}``: the asset's labels, in place of those it has (``[]`` removes them
+    all). Its estimator sessions, version and figures are unchanged."""
+
+    labels: Annotated[list[AssetLabel], Field(max_length=MAX_LABELS, description=(
+        "The asset's labels from now on, each at most once (``test-record``: a run-to-failure test record)."))]
+
+    @field_validator("labels")
+    @classmethod
+    def _unique_labels(cls, value: list[str]) -> list[str]:
+        return distinct_labels(value)
 
 
 class InitialSettings(BaseModel):

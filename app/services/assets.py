@@ -39,7 +39,7 @@ from app.estimation.config import (
     resolved_model,
 )
 from app.estimation.serialization import snapshot_digest
-from app.schemas.assets import MAX_SEED, AssetCreate
+from app.schemas.assets import MAX_SEED, AssetChange, AssetCreate
 from app.services.allocation import coupled_settings
 from app.services.errors import Invalid, NotFound, asset_not_found
 from app.services.fleet_priors import FleetPrior, fleet_prior, merged_estimator, merged_model, plain_model
@@ -226,6 +226,14 @@ def get_asset(session: Session, tenant: str, asset_id: str) -> Asset:
     asset = session.get(Asset, asset_id, options=[selectinload(Asset.components)])
     if asset is None or asset.tenant != tenant:
         raise asset_not_found(asset_id)
+    return asset
+
+
+def change_asset(session: Session, tenant: str, asset_id: str, body: AssetChange) -> Asset:
+    """Set the asset's labels (the tenant's asset only: another's is a 404); nothing else changes."""
+    asset = get_asset(session, tenant, asset_id)
+    asset.labels = list(body.labels)
+    session.commit()
     return asset
 
 

@@ -296,3 +296,42 @@ def test_a_database_that_refuses_the_write_leaves_the_figures_unstored(client, p
     some = [(plant["read 3"], next(f for aid, (_, f) in figures._items.items() if aid == plant["read 3"]))]
     asset_summary.store_figures(broken, some)  # logged, not raised
     assert "were not stored" in caplog.text
+
+
+# --- PATCH /v1/assets/{id}: marking an asset stored before as a test record ----------------------------
+
+
+def test_an_asset_stored_before_is_marked_a_test_record_and_leaves_the_ranking(client, plant):
+    aid = plant["read 9"]
+    before = _summary(client, "?exclude_label=test-record")
+    r = client.patch(f"/v1/assets/{aid}", json={"labels": ["test-record", "coupon"]})
+    assert r.status_code == 200, r.text
+    assert r.json()["labels"] == ["coupon", "test-record"] and r.json()["id"] == aid
+    assert client.get(f"/v1/assets/{aid}").json()["labels"] == ["coupon", "test-record"]
+    after = _summary(client, "?exclude_label=test-record")
+    assert aid not in {i["asset_id"] for i in after["items"]} and after["excluded"] == before["excluded"] + 1
+    assert [i["asset_id"] for i in after["items"]] == [i["asset_id"] for i in before["items"] if i["asset_id"] != aid]
+    item = next(i for i in _summary(client)["items"] if i["asset_id"] == aid)
+    assert item["version"] == 1 and item["labels"] == ["coupon", "test-record"], "its figures and version unchanged"
+    assert client.patch(f"/v1/assets/{aid}", json={"labels": []}).json()["labels"] == []
+    assert _summary(client, "?exclude_label=test-record")["total"] == before["total"]
+
+
+@pytest.mark.parametrize("body", [
+    {"labels": ["a", "a"]}, {"labels": ["bad label"]}, {"labels": None}, {}, {"labels": "test-record"},
+    {"labels": [], "name": "renamed"},
+])
+def test_a_bad_change_is_a_422_and_changes_nothing(client, plant, body):
+    aid = plant["read 3"]
+    problem = assert_problem(client.patch(f"/v1/assets/{aid}", json=body), 422)
+    assert all(e["loc"][0] == "body" for e in problem["errors"]), problem["errors"]
+    got = client.get(f"/v1/assets/{aid}").json()
+    assert got["labels"] == [] and got["name"] == "read 3"
+
+
+def test_another_tenants_asset_cannot_be_labelled(keyed_client):
+    theirs = _asset(keyed_client, "zeta rotor", 3, headers=OTHER)
+    assert_problem(keyed_client.patch(f"/v1/assets/{theirs}", json={"labels": ["test-record"]}, headers=KEY), 404)
+    assert_problem(keyed_client.patch("/v1/assets/no-such", json={"labels": []}, headers=KEY), 404)
+    assert keyed_client.get(f"/v1/assets/{theirs}", headers=OTHER).json()["labels"] == []
+    assert_problem(keyed_client.patch(f"/v1/assets/{theirs}", json={"labels": []}), 401)

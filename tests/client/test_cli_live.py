@@ -73,6 +73,13 @@ def test_assets_commands_rul_replay_and_json(live: LiveServer, client: Resonance
     code, out, _ = run(live, "assets", "show", aid)
     assert code == 0 and "cli asset" in out and "pf" in out and "ESS" in out and "labels bench:3, test-record" in out
     assert json.loads(run(live, "assets", "show", aid, "--json")[1])["id"] == aid
+    code, out, err = run(live, "assets", "label", aid, "in-service", "bench:3")
+    assert (code, err, out.strip()) == (0, "", f"cli asset  ({aid})  labels: bench:3, in-service")
+    assert client.read_asset(aid).labels == ["bench:3", "in-service"]
+    code, out, err = run(live, "assets", "label", aid, "twice", "twice")
+    assert code != 0 and "duplicate label 'twice'" in err and client.read_asset(aid).labels == ["bench:3", "in-service"]
+    code, out, _ = run(live, "assets", "label", aid, "--json")
+    assert code == 0 and json.loads(out)["labels"] == []
     code, out, _ = run(live, "rul", aid)
     assert code == 0 and "RUL median" in out and "system" in out and "q0.95" in out
     code, out, _ = run(live, "rul", aid, "--json", "--quantiles", "0.1,0.9")

@@ -154,6 +154,14 @@ def test_assets_and_their_reads(client: ResonanceClient) -> None:
     assert record.id not in {i.asset_id for i in kept.items} and asset.id in {i.asset_id for i in kept.items}
     assert kept.excluded >= 1
     assert client.read_assets_summary(horizon_cycles=5e3, limit=1000).total == kept.total + kept.excluded
+    relabelled = client.change_asset(record.id, ["sync-labels"])
+    assert relabelled.labels == ["sync-labels"] and client.read_asset(record.id).labels == ["sync-labels"]
+    with pytest.raises(ResonanceError) as exc:
+        client.change_asset(record.id, ["sync-labels", "sync-labels"])
+    assert _problem(exc, 422).errors[0]["loc"][:2] == ["body", "labels"]
+    with pytest.raises(ResonanceError) as exc:
+        client.change_asset(MISSING, [])
+    _problem(exc, 404)
     client.delete_asset(record.id)
     client.delete_asset(asset.id)
     with pytest.raises(ResonanceError) as exc:
@@ -391,6 +399,7 @@ def test_the_async_client(live: LiveServer) -> None:
                                                      labels=["async-labels", "test-record"]))
             out["records"] = await c.read_assets_summary(label=["async-labels"])
             out["in_service"] = await c.read_assets_summary(label=["async-labels"], exclude_label=["test-record"])
+            out["relabelled"] = await c.change_asset(record.id, [])
             await c.delete_asset(record.id)
             out["applied"] = await c.post_measurements(asset.id, plate_measurements(4))
             out["streamed"] = [i async for i in c.stream_measurements(asset.id, plate_measurements(6)[4:])]
@@ -436,6 +445,7 @@ def test_the_async_client(live: LiveServer) -> None:
     assert isinstance(out["coupling"], CouplingPublic) and isinstance(out["graph"], GraphPublic)
     assert sum(out["allocation"].allocation.values()) == 300 and out["system"].name == "async-chain"
     assert [i.labels for i in out["records"].items] == [["async-labels", "test-record"]]
+    assert out["relabelled"].labels == []
     assert (out["in_service"].total, out["in_service"].excluded) == (0, out["records"].excluded + 1)
     assert out["applied"].applied == 4 and all(isinstance(i, Estimate) for i in out["streamed"])
     assert isinstance(out["ws"], Estimate) and out["state"].components[0].cycles == 700

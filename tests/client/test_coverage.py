@@ -34,7 +34,8 @@ PLACEHOLDERS: dict[str, Any] = {
     "xfmv": b"<FM/>", "measurements": [{"component": "c1", "cycles": 1.0, "value": 0.01}],
     "record_id": 3, "loads": [{"component": "c1", "cycles": 1.0, "load": {"delta_sigma_mpa": 80.0}}],
     "future_duty": [{"load": {"delta_sigma_mpa": 80.0}}],
-    "component": "c1", "unit_id": "f7", "cycles": 1050.0, "kind": "repair", "crack_m": (0.001, 0.0001),
+    "component": "c1", "unit_id": "f7", "labels": ["test-record"],
+    "cycles": 1050.0, "kind": "repair", "crack_m": (0.001, 0.0001),
 }
 #: optional arguments an operation needs to be valid at all
 EXTRA: dict[str, dict[str, Any]] = {"correct_measurement": {"value": 0.011}, "patch_load": {"cycles": 2.0}}

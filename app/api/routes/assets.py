@@ -14,6 +14,7 @@ from app.db.models import Asset
 from app.db.session import get_engine, get_sessionmaker
 from app.schemas.assets import (
     MAX_SEQ,
+    AssetChange,
     AssetCreate,
     AssetPublic,
     AssetRul,
@@ -68,6 +69,14 @@ def list_assets(session: SessionDep, tenant: TenantDep, limit: Limit = 50, offse
             responses=problem_responses(404))
 def read_asset(asset_id: str, session: SessionDep, tenant: TenantDep) -> AssetPublic:
     return asset_public(service.get_asset(session, tenant, asset_id))
+
+
+@router.patch("/{asset_id}", response_model=AssetPublic,
+              summary="Set an asset's labels (e.g. mark a run-to-failure test record); nothing else changes",
+              responses=problem_responses(400, 404, 413, 422))
+def change_asset(asset_id: str, body: AssetChange, session: SessionDep, tenant: TenantDep) -> AssetPublic:
+    with located_in("body"):
+        return asset_public(service.change_asset(session, tenant, asset_id, body))
 
 
 @router.delete("/{asset_id}", status_code=status.HTTP_204_NO_CONTENT,
