@@ -222,6 +222,13 @@ def test_the_overview_hides_the_test_records_until_asked(browser, live_server, s
     rows, the median RUL and the counts) unless the Test records filter shows it."""
     from selenium.webdriver.support.ui import Select
 
+    load(browser, live_server.url + "/ui/?records=only")  # none yet: said, not the "no assets yet" page
+    said = wait_for(browser, "document.getElementById('no-kept')?.textContent", message="the empty filter said")
+    assert said.startswith("No asset is a test record; 2 in service are hidden.") and not browser.execute_script(
+        "return document.getElementById('no-assets')")
+    browser.find_element("id", "show-records").click()
+    _fleet_ready(browser, 2)
+    assert "records=shown" in browser.current_url
     body = rotor_asset(seeded["turbine"], "coupon RTF-7")
     body["labels"] = ["test-record"]
     record = live_server.post("/v1/assets", body)["id"]
