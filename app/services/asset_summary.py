@@ -22,6 +22,12 @@ versions and a dictionary look-up each, and only the assets written since are co
 asset the tracker cache does not hold is restored for the read without being put in it
 (:func:`app.services.tracker_store.load` with ``keep=False``), so a summary never pushes out the
 trackers writers are using.
+
+The figures computed are stored too (``asset_figures``, :func:`store_figures`, in the background) and
+read back by a worker that does not keep them (:func:`stored_figures`), when their version is the
+asset's and their :func:`engine_key` the running code's. Measured on the bench's 500-asset plant (2
+shared cores, docs/ui.md "What it costs"): computing every asset's figures, 1.7–2.0 s (0.9 s
+restoring, 1.2 s of quadrature RUL under cProfile); reading them stored, 0.17–0.27 s.
 """
 
 from __future__ import annotations
