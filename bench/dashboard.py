@@ -13,8 +13,10 @@ Each page is loaded ``REPEATS`` times, in turn with the others; the table gives 
 slowest load (wall clock from the navigation to the condition). The plant then grows to
 ``BIG_FLEET`` (500) assets and the service is started again on the same database, so that nothing of
 them is in its memory: the overview's first load then computes every asset's figures from its stored
-snapshot (the cold load), the later ones find them kept (GET /v1/assets/summary, docs/ui.md); both
-until its first 50 rows are drawn, and the summary request alone, cold and kept, in a third process.
+snapshot (the cold load) and stores them, the later ones find them kept (GET /v1/assets/summary,
+docs/ui.md); the service is started once more and its first load reads the stored figures (the load
+after a restart); each until its first 50 rows are drawn, and the summary request alone, first and
+kept, in a fourth process.
 Each page is saved at 1400 and 400 px (``img/ui-<page>-<width>.png``, shown in docs/ui.md); before the
 screenshots (after the timed loads) the plant gets alert rules at its median figures and two webhooks,
 one answering and one refusing, so that the alerts page (``/ui/alerts``) shows open alerts, rules, the
@@ -46,10 +48,14 @@ FIRST_ROWS = 50
 REPEATS = 5
 QUICK_REPEATS = 2
 BIG = f"fleet overview, {BIG_FLEET} assets"
+#: the overview's first load in a restarted process, the figures read from where the one before stored them
+RESTARTED = f"{BIG}, first load after a restart"
 #: Targets (seconds) for the page loads on the bench machine; reported, never asserted by the tests.
-TARGETS = {"fleet overview": 3.0, "system": 2.0, "asset": 2.0, f"{BIG}, first load": 1.5,
+TARGETS = {"fleet overview": 3.0, "system": 2.0, "asset": 2.0, f"{BIG}, first load": 1.5, RESTARTED: 1.5,
            f"{BIG}, figures kept": 1.5, f"GET /v1/assets/summary, {BIG_FLEET} assets, first": 1.5,
            f"GET /v1/assets/summary, {BIG_FLEET} assets, kept": 1.5}
+#: the run-to-failure test records the screenshots' plant holds (hidden on the overview unless shown)
+TEST_RECORDS = 2
 #: the screen widths each page is saved at, for docs/ui.md
 SCREEN_WIDTHS = (1400, 400)
 #: the service's settings for the screenshots' webhooks: loopback allowed, retries given up within seconds
@@ -117,7 +123,8 @@ def seed_alerts(client: httpx.Client) -> tuple[ThreadingHTTPServer, list[str], l
     receiver, the rules' ids, the webhooks' ids), for :func:`clear_alerts`."""
     receiver = ThreadingHTTPServer(("127.0.0.1", 0), _Receiver)
     threading.Thread(target=receiver.serve_forever, daemon=True).start()
-    items = client.get("/v1/assets/summary", params={"limit": 1000}).raise_for_status().json()["items"]
+    items = client.get("/v1/assets/summary", params={"limit": 1000, "exclude_label": "test-record"}
+                       ).raise_for_status().json()["items"]  # the assets in service
     cracks = sorted(c["crack_m"] for i in items for c in i["components"] if c["inspected"])
     lives = sorted(i["rul_q05_cycles"] for i in items if i["rul_q05_cycles"] is not None)
     rules = [{"condition": {"crack_mean_m": {"at_least": round(statistics.median(cracks), 4)}}},
@@ -239,19 +246,27 @@ def save_screens(driver: Any, targets: dict[str, tuple[str, str]]) -> list[str]:
 
 def big_overview(driver: Any, url: str, repeats: int) -> dict[str, list[float]]:
     """The overview of the plant grown to :data:`BIG_FLEET` assets in a fresh service process: the first
-    load (every asset's figures computed) and ``repeats`` more (the figures kept), until
-    :data:`FIRST_ROWS` rows are drawn."""
-    times: dict[str, list[float]] = {f"{BIG}, first load": [], f"{BIG}, figures kept": []}
+    load (every asset's figures computed, none stored yet) and ``repeats`` more (the figures kept); then,
+    the service started again, its first load (the figures read from ``asset_figures``, where the first
+    process stored them) and ``repeats`` more. Each until :data:`FIRST_ROWS` rows are drawn."""
+    times: dict[str, list[float]] = {f"{BIG}, first load": [], f"{BIG}, figures kept": [], RESTARTED: []}
+    ready = overview_rows(FIRST_ROWS, exactly=False)
     with Server(database_url=url) as srv:
         target = f"{srv.base}/ui/"
-        times[f"{BIG}, first load"].append(timed_load(driver, target, overview_rows(FIRST_ROWS, exactly=False)))
+        times[f"{BIG}, first load"].append(timed_load(driver, target, ready))
         for _ in range(repeats):
-            times[f"{BIG}, figures kept"].append(timed_load(driver, target, overview_rows(FIRST_ROWS, exactly=False)))
+            times[f"{BIG}, figures kept"].append(timed_load(driver, target, ready))
+    with Server(database_url=url) as srv:  # the figures stored by the first process (it waits for that)
+        target = f"{srv.base}/ui/"
+        times[RESTARTED].append(timed_load(driver, target, ready))
+        for _ in range(repeats):
+            times[f"{BIG}, figures kept"].append(timed_load(driver, target, ready))
     return times
 
 
 def big_summary(url: str, repeats: int) -> dict[str, list[float]]:
-    """``GET /v1/assets/summary?limit=50`` alone in another fresh process: first, then kept."""
+    """``GET /v1/assets/summary?limit=50`` alone in another fresh process: first (the figures read from
+    ``asset_figures``, stored by the processes before), then kept."""
     first = f"GET /v1/assets/summary, {BIG_FLEET} assets, first"
     kept = f"GET /v1/assets/summary, {BIG_FLEET} assets, kept"
     times: dict[str, list[float]] = {first: [], kept: []}
@@ -275,6 +290,71 @@ def summary_rows(times: dict[str, list[float]]) -> list[list]:
     return rows
 
 
+def imported_copy(client: httpx.Client, system: str) -> str:
+    """The system exported as a FRAM Model Visualiser file and imported back (``/export?format=xfmv``, then
+    ``/v1/systems/import``): a new system whose functions carry the file's drawing positions, so its page
+    draws them where the file put them (``svg.fram[data-layout="file"]``); its id."""
+    r = client.get(f"/v1/systems/{system}/export", params={"format": "xfmv"})
+    r.raise_for_status()
+    imported = client.post("/v1/systems/import", files={"file": ("steam-turbine.xfmv", r.content, "application/xml")})
+    imported.raise_for_status()
+    return str(imported.json()["id"])
+
+
+def add_test_records(client: httpx.Client, system: str, n: int = TEST_RECORDS) -> list[str]:
+    """``n`` run-to-failure test records on the rotor unit (label ``test-record``): each read along its own
+    simulated path until a few readings before its crack reaches the critical length; their ids."""
+    made = []
+    for k in range(n):
+        body = {**plant_asset(system, f"RTF coupon {k + 1}"), "labels": ["test-record"]}
+        aid = client.post("/v1/assets", json=body).raise_for_status().json()["id"]
+        path = simulate_path(100 + k)
+        readings = [{"component": "rotor", "cycles": float(c), "value": float(y)}
+                    for c, y in list(zip(path.cycles, path.measured, strict=True))[:-3]]
+        client.post(f"/v1/assets/{aid}/measurements", json={"measurements": readings}).raise_for_status()
+        made.append(aid)
+    return made
+
+
+def plant_screens(driver: Any, client: httpx.Client, base: str, targets: dict[str, tuple[str, str]]) -> list[str]:
+    """The pages of ``targets`` (the overview with test records hidden, as it opens, and shown), the turbine
+    as imported from a file (:func:`imported_copy`) and the alerts page saved (:func:`save_screens`), the
+    plant given test records (:func:`add_test_records`), alert rules and webhooks (:func:`seed_alerts`) and
+    rid of them after; the names written."""
+    system = targets["system"][0].rsplit("/", 1)[1]
+    copy = imported_copy(client, system)
+    records = add_test_records(client, system)  # before the rules: they raise no alert
+    seeded = seed_alerts(client)
+    try:
+        return save_screens(driver, {
+            **targets,
+            "overview-records": (f"{base}/ui/?records=shown", "document.querySelector('tr[data-test-record]')"),
+            "system-file": (f"{base}/ui/systems/{copy}",
+                            "document.querySelector('svg.fram[data-layout=\"file\"] [data-unit-id]')"),
+            "alerts": (f"{base}/ui/alerts", ALERTS_READY)})
+    finally:
+        clear_alerts(client, seeded)
+        for aid in records:
+            client.delete(f"/v1/assets/{aid}").raise_for_status()
+        client.delete(f"/v1/systems/{copy}").raise_for_status()
+
+
+def screenshots_only() -> list[str]:
+    """The screenshots of :func:`run` alone, of the same plant, without the timed loads (``python -m
+    bench.dashboard --screenshots-only``); the names written under ``docs/img``."""
+    driver = _browser()
+    if isinstance(driver, str):
+        raise SystemExit(f"no screenshots: {driver}")
+    try:
+        with (tempfile.TemporaryDirectory(prefix="resonance-bench-plant-") as tmp,
+              Server(database_url=f"sqlite:///{tmp}/plant.db", env=ALERT_ENV) as srv,
+              httpx.Client(base_url=srv.base, timeout=60) as client):
+            system, asset = seed_plant(client)
+            return plant_screens(driver, client, srv.base, pages(srv.base, system, asset))
+    finally:
+        driver.quit()
+
+
 def run(quick: bool) -> Section:
     title = "Dashboard page loads"
     driver = _browser()
@@ -292,11 +372,7 @@ def run(quick: bool) -> Section:
                 for _ in range(repeats):
                     for name, (page_url, ready) in targets.items():
                         times[name].append(timed_load(driver, page_url, ready))
-                seeded = seed_alerts(client)  # after the timed loads: they measure the plant without rules
-                try:
-                    screens = save_screens(driver, {**targets, "alerts": (f"{srv.base}/ui/alerts", ALERTS_READY)})
-                finally:
-                    clear_alerts(client, seeded)
+                screens = plant_screens(driver, client, srv.base, targets)  # after the timed loads
                 add_assets(client, system, ASSETS, BIG_FLEET)
             times.update(big_overview(driver, url, repeats))
             times.update(big_summary(url, repeats))
@@ -310,12 +386,26 @@ def run(quick: bool) -> Section:
         "drawn (the fleet table's 20 rows, the coupling graph, the asset's reliability chart). Then the "
         f"plant grows to {BIG_FLEET} assets and the service is started again on its database, so that "
         f"none of them is in its memory: the overview's first load, until its first {FIRST_ROWS} rows are "
-        "drawn, computes every asset's figures from its stored snapshot (and the readings after it); the "
-        f"{repeats} loads after it find them kept (they change with an asset's version only). The summary "
-        f"request alone (`GET /v1/assets/summary?limit={FIRST_ROWS}`), first and kept, is timed in a third "
+        "drawn, computes every asset's figures from its stored snapshot (and the readings after it) and "
+        f"stores them; the {repeats} loads after it find them kept (they change with an asset's version "
+        "only). The service is started again: its first load reads the stored figures (first load after a "
+        f"restart), and {repeats} more find them kept. The summary request alone (`GET "
+        f"/v1/assets/summary?limit={FIRST_ROWS}`), first (stored figures) and kept, is timed in a fourth "
         "process. Seconds:",
         table(["page", "loads", "median", "slowest", "target", "median within"], rows),
         "The pages as the bench left them (1400 and 400 px wide): " + ", ".join(f"`img/{n}`" for n in screens) + ".",
     ])
     summary = [f"dashboard {r[0]}: median {r[2]} s, slowest {r[3]} s (target {r[4]} s)" for r in rows]
     return Section(title, body, summary)
+
+
+if __name__ == "__main__":
+    import argparse
+
+    ap = argparse.ArgumentParser(prog="python -m bench.dashboard",
+                                 description="The dashboard section alone (python -m bench --only dashboard times it).")
+    ap.add_argument("--screenshots-only", action="store_true", required=True,
+                    help="save the pages' screenshots (docs/img/ui-*.png) without timing anything")
+    ap.parse_args()
+    for name in screenshots_only():
+        print(f"docs/img/{name}")

@@ -100,6 +100,8 @@ class Asset(Base):
     particle_budget: Mapped[int | None] = mapped_column(Integer, nullable=True)
     #: the fleet label its components inherit (SPEC §6); None for none
     fleet: Mapped[str | None] = mapped_column(String(64), nullable=True)
+    #: the asset's labels, sorted, no duplicates (``test-record`` marks a run-to-failure test record)
+    labels: Mapped[list[str]] = mapped_column(JSON, default=list, server_default="[]")
     seed: Mapped[int] = mapped_column(BigInteger)
     version: Mapped[int] = mapped_column(Integer, default=0)
     #: measurements retracted so far: a new measurement's ``seq`` counts them too
@@ -166,6 +168,22 @@ class Component(Base):
     parameters: Mapped["ComponentParameters"] = relationship(
         cascade="all, delete-orphan", passive_deletes=True, uselist=False,
     )
+
+
+class StoredFigures(Base):
+    """An asset's overview figures at one version (app.services.asset_summary), kept across restarts.
+
+    A row is used only while ``version`` is the asset's and ``engine`` the running code's (its figures
+    format, the package version and the platform): the figures depend on those alone. Deleted with the
+    asset.
+    """
+
+    __tablename__ = "asset_figures"
+
+    asset_id: Mapped[str] = mapped_column(ForeignKey("assets.id", ondelete="CASCADE"), primary_key=True)
+    version: Mapped[int] = mapped_column(Integer)
+    engine: Mapped[str] = mapped_column(String(200))
+    payload: Mapped[bytes] = mapped_column(LargeBinary)
 
 
 class ComponentParameters(Base):

@@ -12,17 +12,31 @@ the summary's quantiles and probabilities are those of ``GET /v1/assets/{id}/rul
 * ``driving_component``: the component of smallest RUL 5 % quantile, and ``crack_ratio`` its
   posterior-mean crack over its critical crack length.
 
+The asset's labels narrow the rows (``label``: every one of them, ``exclude_label``: none of them;
+``test-record`` marks a run-to-failure test record): the ranking, the default horizon and the share
+of saturated rows are of the assets kept, and ``excluded`` counts the others.
+
 The figures depend on the asset's stored version alone, so each is computed once per version and
 kept (:class:`FiguresCache`, bounded in bytes): a tenant's 500 assets cost one indexed read of their
 versions and a dictionary look-up each, and only the assets written since are computed again. An
 asset the tracker cache does not hold is restored for the read without being put in it
 (:func:`app.services.tracker_store.load` with ``keep=False``), so a summary never pushes out the
 trackers writers are using.
+
+The figures computed are stored too (``asset_figures``, :func:`store_figures`, in the background) and
+read back by a worker that does not keep them (:func:`stored_figures`), when their version is the
+asset's and their :func:`engine_key` the running code's. Measured on the bench's 500-asset plant (2
+shared cores, docs/ui.md "What it costs"): computing every asset's figures, 1.7–2.0 s (0.9 s
+restoring, 1.2 s of quadrature RUL under cProfile); reading them stored, 0.17–0.27 s.
 """
 
 from __future__ import annotations
 
+import hashlib
+import json
+import logging
 import math
+import struct
 import threading
 from collections import OrderedDict
 from collections.abc import Sequence
@@ -30,15 +44,18 @@ from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
-from sqlalchemy import select
+from sqlalchemy import delete, insert, select
+from sqlalchemy.engine import Engine
+from sqlalchemy.exc import SQLAlchemyError
 from sqlalchemy.orm import Session
 
-from app.db.models import Asset, Component
-from app.estimation import Estimator
+from app import __version__
+from app.db.models import Asset, Component, StoredFigures
+from app.estimation import Estimator, platform
 from app.estimation.rul.distribution import RulDistribution, series_system
 from app.estimation.stats import weighted_quantiles
 from app.services import tracker_store
-from app.services.errors import NotFound
+from app.services.errors import Invalid, NotFound
 from app.services.locks import ASSET_LOCKS
 from app.services.readouts import SYSTEM_SAMPLES
 
@@ -49,6 +66,13 @@ SATURATED_WITHIN = 0.001
 #: bytes of figures kept per worker at most (a single-component asset of N particles holds about
 #: 48·N bytes; the least recently used go first)
 CACHE_BYTES = 256 * 1024**2
+#: the layout of a stored figures payload (:func:`encode`); a change of it, or of how the figures are
+#: computed, takes the next number, so rows stored before are computed again
+FIGURES_FORMAT = 1
+#: assets read or written per statement (SQLite's bound parameters are limited)
+STORE_CHUNK = 400
+
+log = logging.getLogger("app.services.asset_summary")
 
 
 @dataclass(frozen=True)
@@ -220,6 +244,107 @@ def _figures(session: Session, tenant: str, asset_id: str, version: int, seed: i
     return figures
 
 
+def engine_key() -> str:
+    """What the stored figures depend on besides the asset's version: the figures format, the package
+    version and the platform (numpy build, machine, SIMD kernels); a row of another key is not used."""
+    text = json.dumps({"format": FIGURES_FORMAT, "version": __version__, "platform": platform.current()},
+                      sort_keys=True)
+    return f"{FIGURES_FORMAT}:{hashlib.sha256(text.encode()).hexdigest()}"
+
+
+def encode(figures: AssetFigures) -> bytes:
+    """A payload of ``asset_figures``: a 4-byte length, a JSON header (the scalars and components), then
+    the failure times and the probabilities within them, float64 little-endian."""
+    head = json.dumps({"version": figures.version, "q": [figures.rul_q05, figures.rul_median, figures.rul_q95],
+                       "n": int(figures.times.size),
+                       "components": [[c.id, c.rul_q05, c.rul_median, c.crack_m, c.critical_crack_m, c.inspected,
+                                       c.as_of_cycles] for c in figures.components]}).encode()
+    return (struct.pack("<I", len(head)) + head + figures.times.astype("<f8").tobytes()
+            + figures.within.astype("<f8").tobytes())
+
+
+def decode(payload: bytes) -> AssetFigures:
+    """The figures of :func:`encode`; ValueError for a payload that is not one."""
+    try:
+        (size,) = struct.unpack_from("<I", payload)
+        head = json.loads(payload[4:4 + size])
+        n = int(head["n"])
+        body = np.frombuffer(payload, dtype="<f8", offset=4 + size)
+        if body.size != 2 * n:
+            raise ValueError(f"{body.size} numbers for {n} failure times")
+        components = tuple(ComponentFigures(str(c[0]), c[1], c[2], float(c[3]), float(c[4]), bool(c[5]), float(c[6]))
+                           for c in head["components"])
+        q05, q50, q95 = head["q"]
+        return AssetFigures(int(head["version"]), components, q05, q50, q95, body[:n].astype(float),
+                            body[n:].astype(float))
+    except (struct.error, KeyError, TypeError, IndexError, json.JSONDecodeError) as exc:
+        raise ValueError(f"not a figures payload: {exc}") from exc
+
+
+def stored_figures(session: Session, tenant: str, asset_ids: Sequence[str]) -> dict[str, AssetFigures]:
+    """The stored figures of the tenant's ``asset_ids`` computed by this code on this platform (the
+    caller compares their version with the asset's); an unreadable row is left out."""
+    key, out = engine_key(), {}
+    for k in range(0, len(asset_ids), STORE_CHUNK):
+        chunk = list(asset_ids[k:k + STORE_CHUNK])
+        rows = session.execute(select(StoredFigures.asset_id, StoredFigures.payload)
+                               .join(Asset, Asset.id == StoredFigures.asset_id)
+                               .where(Asset.tenant == tenant, StoredFigures.engine == key,
+                                      StoredFigures.asset_id.in_(chunk)))
+        for aid, payload in rows:
+            try:
+                out[aid] = decode(payload)
+            except ValueError:
+                log.warning("stored figures of asset %s are unreadable: computed again", aid)
+    return out
+
+
+def store_figures(engine: Engine, computed: Sequence[tuple[str, AssetFigures]]) -> None:
+    """Store ``computed`` (asset id, figures) in ``asset_figures``, in place of what each asset had; an
+    asset deleted meanwhile, or a database that refuses the write, leaves them unstored (logged): they are
+    a cache, computed again when missing."""
+    key = engine_key()
+    try:
+        with engine.begin() as conn:
+            for k in range(0, len(computed), STORE_CHUNK):
+                chunk = computed[k:k + STORE_CHUNK]
+                ids = [aid for aid, _ in chunk]
+                conn.execute(delete(StoredFigures).where(StoredFigures.asset_id.in_(ids)))
+                live = set(conn.execute(select(Asset.id).where(Asset.id.in_(ids))).scalars())
+                rows = [{"asset_id": aid, "version": f.version, "engine": key, "payload": encode(f)}
+                        for aid, f in chunk if aid in live]
+                if rows:
+                    conn.execute(insert(StoredFigures), rows)
+    except SQLAlchemyError as exc:
+        log.warning("the figures of %d assets were not stored (%s): they are computed again after a restart",
+                    len(computed), type(exc).__name__)
+
+
+class _Storer:
+    """Stores computed figures in a background thread, so a summary never waits for the write (on SQLite a
+    writer may hold the database for seconds); ``wait`` for the tests."""
+
+    def __init__(self) -> None:
+        self._lock = threading.Lock()
+        self._threads: list[threading.Thread] = []
+
+    def submit(self, engine: Engine, computed: Sequence[tuple[str, AssetFigures]]) -> None:
+        thread = threading.Thread(target=store_figures, args=(engine, list(computed)), daemon=True,
+                                  name="resonance-figures-store")
+        with self._lock:
+            self._threads = [t for t in self._threads if t.is_alive()] + [thread]
+        thread.start()
+
+    def wait(self, timeout: float = 30.0) -> None:
+        with self._lock:
+            threads = list(self._threads)
+        for t in threads:
+            t.join(timeout)
+
+
+STORER = _Storer()
+
+
 def asset_figures(session: Session, tenant: str, asset_id: str, version: int, seed: int) -> AssetFigures | None:
     """The asset's figures at its stored version, computed once per version and kept (as the summary
     reads them); None once the asset is gone."""
@@ -243,6 +368,8 @@ class Row:
     figures: AssetFigures
     #: each component's unit and fleet label (the effective one: its own, else the asset's)
     labels: dict[str, tuple[str | None, str | None]]
+    #: the asset's own labels, sorted
+    tags: tuple[str, ...] = ()
 
     @property
     def sort_key(self) -> tuple[int, int, float, str, str]:
@@ -261,20 +388,43 @@ def default_horizon(rows: Sequence[Row]) -> float:
     return nice_horizon(float(np.median(medians)))
 
 
-def summary(session: Session, tenant: str, horizon: float | None, limit: int, offset: int) -> dict[str, Any]:
-    """The tenant's assets ranked by RUL 5 % quantile, paged, with each one's figures (module docstring)."""
-    heads = session.execute(select(Asset.id, Asset.name, Asset.version, Asset.seed, Asset.system_id, Asset.fleet)
-                            .where(Asset.tenant == tenant)).all()
+def kept_by(tags: Sequence[str], label: Sequence[str], exclude_label: Sequence[str]) -> bool:
+    """Whether an asset of labels ``tags`` carries every one of ``label`` and none of ``exclude_label``."""
+    return set(label) <= set(tags) and not set(exclude_label) & set(tags)
+
+
+def summary(session: Session, tenant: str, horizon: float | None, limit: int, offset: int,
+            label: Sequence[str] = (), exclude_label: Sequence[str] = ()) -> dict[str, Any]:
+    """The tenant's assets ranked by RUL 5 % quantile, paged, with each one's figures, those the label
+    filters keep (module docstring)."""
+    both = sorted(set(label) & set(exclude_label))
+    if both:
+        raise Invalid.at(["query", "exclude_label"], f"label {both[0]!r} is both asked for and excluded")
+    every = session.execute(select(Asset.id, Asset.name, Asset.version, Asset.seed, Asset.system_id, Asset.fleet,
+                                   Asset.labels).where(Asset.tenant == tenant)).all()
+    heads = [h for h in every if kept_by(h[6] or (), label, exclude_label)]
     labels: dict[str, dict[str, tuple[str | None, str | None]]] = {}
     for aid, cid, unit, fleet_label in session.execute(
             select(Component.asset_id, Component.id, Component.unit_id, Component.fleet)
             .join(Asset, Asset.id == Component.asset_id).where(Asset.tenant == tenant)):
         labels.setdefault(aid, {})[cid] = (unit, fleet_label)
-    rows = []
-    for aid, name, version, seed, system_id, fleet in heads:
-        figures = _figures(session, tenant, aid, int(version), int(seed))
+    kept = {h[0]: FIGURES.get(h[0], tenant, int(h[2])) for h in heads}
+    missing = [aid for aid, f in kept.items() if f is None]
+    stored = stored_figures(session, tenant, missing) if missing else {}
+    rows, computed = [], []
+    for aid, name, version, seed, system_id, fleet, tags in heads:
+        figures = kept[aid]
+        if figures is None and aid in stored and stored[aid].version == int(version):
+            figures = stored[aid]  # kept across a restart: no restore, no RUL
+            FIGURES.put(aid, tenant, figures)
+        if figures is None:
+            figures = _figures(session, tenant, aid, int(version), int(seed))
+            if figures is not None:
+                computed.append((aid, figures))
         if figures is not None:
-            rows.append(Row(aid, name, system_id, fleet, figures, labels.get(aid, {})))
+            rows.append(Row(aid, name, system_id, fleet, figures, labels.get(aid, {}), tuple(sorted(tags or ()))))
+    if computed:
+        STORER.submit(session.get_bind(), computed)  # type: ignore[arg-type]
     rows.sort(key=lambda r: r.sort_key)
     chosen = horizon if horizon is not None else default_horizon(rows)
     probabilities = [r.figures.failure_probability(chosen) for r in rows]
@@ -282,7 +432,8 @@ def summary(session: Session, tenant: str, horizon: float | None, limit: int, of
     medians = [r.figures.rul_median for r in rows if r.figures.inspected and r.figures.rul_median is not None]
     items = [_item(r, p) for r, p in zip(rows[offset:offset + limit], probabilities[offset:offset + limit],
                                          strict=True)]
-    return {"items": items, "total": len(rows), "horizon_cycles": chosen, "horizon_default": horizon is None,
+    return {"items": items, "total": len(rows), "excluded": len(every) - len(heads), "horizon_cycles": chosen,
+            "horizon_default": horizon is None,
             "median_rul_cycles": float(np.median(medians)) if medians else None,
             "saturated_fraction": saturated / len(rows) if rows else 0.0}
 
@@ -294,7 +445,7 @@ def _item(r: Row, p: float) -> dict[str, Any]:
         "asset_id": r.asset_id, "name": r.name, "rul_q05_cycles": f.rul_q05, "rul_median_cycles": f.rul_median,
         "failure_probability": p, "driving_component": drive.id, "crack_ratio": drive.crack_ratio,
         "inspected": f.inspected, "rul_q95_cycles": f.rul_q95, "version": f.version, "system_id": r.system_id,
-        "fleet": r.fleet, "as_of_cycles": max(c.as_of_cycles for c in f.components),
+        "fleet": r.fleet, "labels": list(r.tags), "as_of_cycles": max(c.as_of_cycles for c in f.components),
         "components": [{"id": c.id, "unit_id": r.labels.get(c.id, (None, None))[0],
                         "fleet": r.labels.get(c.id, (None, None))[1], "rul_q05_cycles": c.rul_q05,
                         "rul_median_cycles": c.rul_median, "crack_m": c.crack_m, "critical_crack_m": c.critical_crack_m,

@@ -217,3 +217,11 @@ def test_the_default_method_goal_lines_judge_error_coverage_and_interval_score_a
                        "75% of life, median error": True, "75% of life, coverage": True,
                        "75% of life, interval score": True}
     assert default_goal_lines(rows[:1], scores[:1]) == []  # without the default method there is nothing to judge
+
+
+def test_dashboard_screenshots_only_says_plainly_when_there_is_no_browser(monkeypatch):
+    from bench import dashboard
+
+    monkeypatch.setattr(dashboard, "_browser", lambda: "Chromium or chromedriver is not installed")
+    with pytest.raises(SystemExit, match="no screenshots: Chromium or chromedriver is not installed"):
+        dashboard.screenshots_only()
