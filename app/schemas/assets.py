@@ -65,7 +65,8 @@ class AssetCreate(StrictModel):
     particle_budget: Annotated[int, Field(ge=100, le=10_000_000, strict=True)] | None = None
     seed: Annotated[int, Field(ge=0, le=MAX_SEED, strict=True)] | None = None
     fleet: FleetName | None = Field(default=None, description="Fleet label of its components (SPEC §6).")
-    labels: Annotated[list[AssetLabel], Field(max_length=MAX_LABELS, description=(
+    labels: Annotated[list[AssetLabel], Field(max_length=MAX_LABELS, json_schema_extra={"uniqueItems": True},
+                                              description=(
         "The asset's labels, each at most once: ``test-record`` marks a run-to-failure test record, which "
         "the dashboard's overview hides by default (docs/ui.md)."))] = Field(default_factory=list)
     components: Annotated[list[ComponentCreate], Field(min_length=1, max_length=64)]
@@ -90,7 +91,8 @@ class AssetChange(StrictModel):
     """Body of ``PATCH /v1/assets/{id}``: the asset's labels, in place of those it has (``[]`` removes them
     all). Its estimator sessions, version and figures are unchanged."""
 
-    labels: Annotated[list[AssetLabel], Field(max_length=MAX_LABELS, description=(
+    labels: Annotated[list[AssetLabel], Field(max_length=MAX_LABELS, json_schema_extra={"uniqueItems": True},
+                                              description=(
         "The asset's labels from now on, each at most once (``test-record``: a run-to-failure test record)."))]
 
     @field_validator("labels")

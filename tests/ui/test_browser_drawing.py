@@ -98,8 +98,10 @@ def test_the_drawing_zooms_pans_labels_and_links_its_bound_assets_both_ways(brow
         browser.execute_script("arguments[0].dispatchEvent(new MouseEvent('click', {bubbles: true}))", badge)
         wait_for(browser, "document.querySelector('a[data-slot=\"unit-link\"]')", message="the asset page's unit link")
         link = browser.find_element("css selector", 'a[data-slot="unit-link"]')
-        assert link.get_attribute("href").endswith(f"/ui/systems/{sid}#unit-f4")
-        link.click()
+        href = link.get_attribute("href")
+        assert href.endswith(f"/ui/systems/{sid}#unit-f4")
+        # followed by address: a live update may redraw the asset page under a click
+        browser.get(href)
         wait_for(browser, "document.querySelector('svg.fram g.unit.selected[data-unit-id=\"f4\"]')",
                  message="f4 selected from the address")
         details = browser.find_element("css selector", '#unit-details [data-slot="bound-assets"]').text
