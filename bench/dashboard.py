@@ -59,8 +59,8 @@ TEST_RECORDS = 2
 #: the screen widths each page is saved at, for docs/ui.md
 SCREEN_WIDTHS = (1400, 400)
 #: the service's settings for the screenshots' webhooks: loopback allowed, retries given up within seconds
-ALERT_ENV = {"WEBHOOK_ALLOWED_HOSTS": "127.0.0.1", "WEBHOOK_RETRY_BASE_SECONDS": "0.2",
-             "WEBHOOK_RETRY_MAX_DELAY_SECONDS": "0.5", "WEBHOOK_RETRY_FOR_SECONDS": "2"}
+ALERT_ENV = {"WEBHOOK_ALLOWED_HOSTS": "127.0.0.1", "WEBHOOK_RETRY_BASE_S": "0.2",
+             "WEBHOOK_RETRY_MAX_DELAY_S": "0.5", "WEBHOOK_RETRY_FOR_S": "2"}
 #: the alerts page is drawn: its feed and a webhook's deliveries listed
 ALERTS_READY = ("document.querySelector('#events-table tr[data-event-id]') && "
                 "document.querySelector('section.webhook tr[data-delivery-id]') && "

@@ -31,12 +31,12 @@ SCREENSHOTS = REPO / "var" / "screenshots"
 class LiveServer:
     """``uvicorn app.main:app`` on a loopback port with a temporary SQLite database."""
 
-    def __init__(self, tmp: Path, keys: str | None = None) -> None:
+    def __init__(self, tmp: Path, keys: str | None = None, env: dict[str, str] | None = None) -> None:
         url = f"sqlite:///{tmp / 'ui.db'}"
         upgrade_to_head(url)
         self.port = free_port()
         self.log = tmp / "server.log"
-        env = {**os.environ, "DATABASE_URL": url, "LOG_LEVEL": "WARNING"}
+        env = {**os.environ, **(env or {}), "DATABASE_URL": url, "LOG_LEVEL": "WARNING"}
         env.pop("PHM_API_KEYS", None)
         if keys:
             env["PHM_API_KEYS"] = keys

@@ -8,7 +8,6 @@ receiver that answers and one that refuses give deliveries of each status.
 from __future__ import annotations
 
 import math
-import os
 import re
 import time
 from collections.abc import Iterator
@@ -29,26 +28,13 @@ RULES = "[...document.querySelectorAll('#rules-table tr[data-rule-id]')]"
 EVENTS = "[...document.querySelectorAll('#events-table tr[data-event-id]')]"
 GROUPS = "[...document.querySelectorAll('#open-alerts .alert-group')]"
 #: webhooks here retry fast and give up soon, so a refusing receiver's deliveries end "failed"
-WEBHOOK_ENV = {"WEBHOOK_ALLOWED_HOSTS": "127.0.0.1", "WEBHOOK_RETRY_BASE_SECONDS": "0.2",
-               "WEBHOOK_RETRY_MAX_DELAY_SECONDS": "0.5", "WEBHOOK_RETRY_FOR_SECONDS": "2"}
-
-
-def _server(tmp, keys: str | None = None) -> LiveServer:
-    saved = {k: os.environ.get(k) for k in WEBHOOK_ENV}
-    os.environ.update(WEBHOOK_ENV)
-    try:
-        return LiveServer(tmp, keys=keys)
-    finally:
-        for k, v in saved.items():
-            if v is None:
-                os.environ.pop(k, None)
-            else:
-                os.environ[k] = v
+WEBHOOK_ENV = {"WEBHOOK_ALLOWED_HOSTS": "127.0.0.1", "WEBHOOK_RETRY_BASE_S": "0.2",
+               "WEBHOOK_RETRY_MAX_DELAY_S": "0.5", "WEBHOOK_RETRY_FOR_S": "2"}
 
 
 @pytest.fixture(scope="module")
 def live_server(tmp_path_factory: pytest.TempPathFactory) -> Iterator[LiveServer]:
-    srv = _server(tmp_path_factory.mktemp("ui-alerts-open"))
+    srv = LiveServer(tmp_path_factory.mktemp("ui-alerts-open"), env=WEBHOOK_ENV)
     try:
         yield srv
     finally:
@@ -57,7 +43,7 @@ def live_server(tmp_path_factory: pytest.TempPathFactory) -> Iterator[LiveServer
 
 @pytest.fixture(scope="module")
 def keyed_server(tmp_path_factory: pytest.TempPathFactory) -> Iterator[LiveServer]:
-    srv = _server(tmp_path_factory.mktemp("ui-alerts-keys"), keys="acme:k-acme,zeta:k-zeta")
+    srv = LiveServer(tmp_path_factory.mktemp("ui-alerts-keys"), keys="acme:k-acme,zeta:k-zeta", env=WEBHOOK_ENV)
     try:
         yield srv
     finally:
@@ -135,7 +121,7 @@ def _rules_and_events_ready(browser, n_rules: int, n_events: int) -> None:
 @pytest.mark.parametrize("width", WIDTHS)
 def test_the_alerts_page_shows_rules_events_and_deliveries_in_words(browser, live_server, alerting, width):
     srv, first = live_server, alerting["first"]
-    # the refusing receiver's deliveries have given up (WEBHOOK_RETRY_FOR_SECONDS) before the page loads
+    # the refusing receiver's deliveries have given up (WEBHOOK_RETRY_FOR_S) before the page loads
     deadline = time.monotonic() + 30
     while time.monotonic() < deadline:
         refused = srv.request("GET", f"/v1/webhooks/{alerting['hooks'][1]['id']}/deliveries")[1]["items"]
