@@ -145,6 +145,41 @@ def default_goal_lines(rows: list[list], scores: list[list]) -> list[str]:
     return lines
 
 
+#: filter-seed offsets the default method is judged over (the first is the tables' own run): one seed per
+#: panel moves ``pf``'s mean interval score at 25 % of life by up to ±0.015 (0.806–0.834 over these four),
+#: as much as the margins being judged
+GOAL_SEED_OFFSETS = (0, 1000, 2000, 3000)
+#: ``pf_upi`` is held within this relative margin of ``pf``'s median error (issue 37, part 4)
+PF_UPI_TOLERANCE = 0.10
+
+
+def seed_mean_rows(runs: list[list[list]]) -> list[list]:
+    """Rows of the same configurations over several filter seeds: each numeric cell the mean over the runs."""
+    out = []
+    for same in zip(*runs, strict=True):
+        keys = {tuple(r[:2]) for r in same}
+        if len(keys) != 1:
+            raise ValueError(f"runs list different configurations: {sorted(keys)}")
+        out.append(list(same[0][:2]) + [float(np.mean(col)) for col in list(zip(*same, strict=True))[2:]])
+    return out
+
+
+def pf_upi_lines(rows: list[list], kernel: str = "marginal") -> list[str]:
+    """Whether ``pf_upi`` is within :data:`PF_UPI_TOLERANCE` of ``pf``'s median error at every stage (same
+    priors and kernel)."""
+    by = {(r[0], r[1]): r for r in rows}
+    upi, pf = by.get(("pf_upi", kernel)), by.get(("pf", kernel))
+    if upi is None or pf is None:
+        return []
+    lines = []
+    for j, f in enumerate(FRACTIONS):
+        err, ref = upi[2 + 2 * j], pf[2 + 2 * j]
+        ok = err <= (1 + PF_UPI_TOLERANCE) * ref
+        lines.append(f"{'goal met' if ok else 'MISS'}: pf_upi at {f:.0%} of life, median error {err:.3f} against "
+                     f"pf {ref:.3f} ({err / ref - 1:+.0%}, at most {PF_UPI_TOLERANCE:+.0%})")
+    return lines
+
+
 HEADER = ["method", "kernel"] + [h for f in FRACTIONS for h in (f"{f:.0%} med. rel. err.", f"{f:.0%} cov90")] \
     + ["cov90 all", "α–λ (α=0.2)"]
 
@@ -167,7 +202,17 @@ def run(quick: bool) -> Section:
     rows_v, rows_l = _rows(res_v), _rows(res_l)
     scores_v, scores_l = _score_rows(res_v), _score_rows(res_l)
     score_header = ["method", "kernel"] + [f"{f:.0%} interval score / true" for f in FRACTIONS]
-    goals = default_goal_lines(rows_v, scores_v)
+    judged = [DEFAULT_CONFIG, BASELINE_CONFIG]
+    offsets = GOAL_SEED_OFFSETS[:1] if quick else GOAL_SEED_OFFSETS
+    run_rows, run_scores = [_only(rows_v, judged)], [_only(scores_v, judged)]
+    for off in offsets[1:]:
+        res = evaluate_virkler(vk_sub, full, n, judged, seed_offset=off)
+        run_rows.append(_rows(res))
+        run_scores.append(_score_rows(res))
+    goals = default_goal_lines(seed_mean_rows(run_rows), seed_mean_rows(run_scores))
+    seed_rows = [[*r[:2], *(x for j in range(len(FRACTIONS)) for x in (r[2 + 2 * j], r[3 + 2 * j], s[2 + j]))]
+                 for r, s in zip(seed_mean_rows(run_rows), seed_mean_rows(run_scores), strict=True)]
+    upi = pf_upi_lines(rows_v)
     n_lm = len(next(iter(res_l.values()))) // len(FRACTIONS)
     verdict = kernel_verdict(rows_v)
     body = "\n\n".join([
@@ -181,8 +226,15 @@ def run(quick: bool) -> Section:
         "panels; lower is better: the width plus 2/0.1 times the miss when the truth falls outside):",
         table(score_header, scores_v),
         f"**The default method without a fleet** (issue 37: `{DEFAULT_CONFIG[0]}` with its default kernel against "
-        f"`{BASELINE_CONFIG[0]}` with the same priors and kernel; coverage in [{COVERAGE_BAND[0]}, {COVERAGE_BAND[1]}] "
-        "— 68 panels give steps of 1/68 = 0.015):\n\n" + "\n".join(f"* {g}" for g in goals),
+        f"`{BASELINE_CONFIG[0]}` with the same priors and kernel, each figure the mean over {len(offsets)} filter "
+        f"seed{'s' if len(offsets) > 1 else ''} (the tables' and moved by "
+        f"{', '.join(f'{o:,}' for o in offsets[1:]) or 'nothing'}), since one seed moves `pf`'s interval score "
+        f"at 25 % of life by as much as the margins judged; coverage in [{COVERAGE_BAND[0]}, {COVERAGE_BAND[1]}] "
+        "— 68 panels give steps of 1/68 = 0.015):",
+        table(SEED_HEADER, seed_rows),
+        "\n".join(f"* {g}" for g in goals),
+        f"**`pf_upi` against `pf`** (issue 37: within {PF_UPI_TOLERANCE:.0%} of `pf`'s median error at every stage, "
+        "marginal kernel, the table's run):\n\n" + "\n".join(f"* {g}" for g in upi),
         f"**Liu–West kernel (SPEC §3)**: {verdict}",
         f"**Lu & Meeker (1993) Alloy-A**: the {n_lm} of 21 paths that reach 1.6 in within 120,000 cycles "
         f"(the others are censored and left out), every reading (10,000 cycles apart), N = {n:,}, "
@@ -199,15 +251,27 @@ def run(quick: bool) -> Section:
     summary.append(f"liu-west verdict: {verdict.split('.')[0]}")
     summary += [f"virkler {r[0]}/{r[1]}: interval score / true 25/50/75% {fmt(r[2])}/{fmt(r[3])}/{fmt(r[4])}"
                 for r in scores_v]
-    summary += [f"default without a fleet: {g}" for g in goals]
+    summary += [f"default without a fleet ({len(offsets)} seeds): {g}" for g in goals]
+    summary += [f"pf_upi against pf: {g}" for g in upi]
     summary.append(f"guard refusals of real readings: {refused_text(res_v, res_l)}")
     head = ["Virkler, 90 % RUL coverage over the three life fractions: "
             + ", ".join(f"{r[0]}/{r[1]} {r[8]:.2f}" for r in rows_v), f"Liu–West kernel: {verdict}"]
     return Section("Real data", body, summary, headline=head)
 
 
-def evaluate_virkler(subs: list[datasets.Specimen], full: dict, n: int, configs) -> dict:
-    """Virkler: fits and life from all readings of all 68 panels, filtering on the subsample."""
+def _only(rows: list[list], configs: list[tuple[str, str]]) -> list[list]:
+    """The rows of ``configs``, in that order."""
+    by = {(r[0], r[1]): r for r in rows}
+    return [by[c] for c in configs if c in by]
+
+
+SEED_HEADER = ["method", "kernel"] + [h for f in FRACTIONS for h in
+                                      (f"{f:.0%} med. rel. err.", f"{f:.0%} cov90", f"{f:.0%} interval score / true")]
+
+
+def evaluate_virkler(subs: list[datasets.Specimen], full: dict, n: int, configs, seed_offset: int = 0) -> dict:
+    """Virkler: fits and life from all readings of all 68 panels, filtering on the subsample
+    (panel i with filter seed i + ``seed_offset``)."""
     base = datasets.VIRKLER_MODEL
     all_specs = list(full.values())
     fits = {s.name: datasets.paris_fit(s, base) for s in all_specs}
@@ -219,7 +283,7 @@ def evaluate_virkler(subs: list[datasets.Specimen], full: dict, n: int, configs)
             sub_life = datasets.Specimen(s.name, np.append(s.cycles, full[s.name].cycles[-1]),
                                          np.append(s.crack_m, full[s.name].crack_m[-1]))
             recs += predict_specimen(sub_life, base, priors[s.name], VIRKLER_SIGMA_V, method, kernel, n,
-                                     base["critical_crack_m"], seed=i)
+                                     base["critical_crack_m"], seed=i + seed_offset)
         res[method, kernel] = recs
     return res
 

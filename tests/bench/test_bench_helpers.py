@@ -225,3 +225,27 @@ def test_dashboard_screenshots_only_says_plainly_when_there_is_no_browser(monkey
     monkeypatch.setattr(dashboard, "_browser", lambda: "Chromium or chromedriver is not installed")
     with pytest.raises(SystemExit, match="no screenshots: Chromium or chromedriver is not installed"):
         dashboard.screenshots_only()
+
+
+def test_seed_mean_rows_average_each_figure_over_the_runs_and_refuse_mismatched_runs():
+    from bench.real_data import seed_mean_rows
+
+    one = [["pf", "marginal", 0.10, 0.90], ["coupling_aware", "marginal", 0.20, 1.00]]
+    two = [["pf", "marginal", 0.30, 0.80], ["coupling_aware", "marginal", 0.40, 0.90]]
+    got = seed_mean_rows([one, two])
+    assert [r[:2] for r in got] == [["pf", "marginal"], ["coupling_aware", "marginal"]]
+    assert got[0][2:] == pytest.approx([0.20, 0.85]) and got[1][2:] == pytest.approx([0.30, 0.95])
+    with pytest.raises(ValueError, match="different configurations"):
+        seed_mean_rows([one, list(reversed(two))])
+
+
+def test_pf_upi_lines_hold_it_within_ten_percent_of_pf_at_each_stage():
+    from bench.real_data import pf_upi_lines
+
+    #          method, kernel, (err, cov) at 25 / 50 / 75 %, cov all, α–λ
+    rows = [["pf", "marginal", 0.100, 0.9, 0.050, 0.9, 0.080, 0.9, 0.9, 0.8],
+            ["pf_upi", "marginal", 0.109, 0.9, 0.056, 0.9, 0.070, 0.9, 0.9, 0.8]]
+    lines = pf_upi_lines(rows)
+    assert [line.startswith("goal met") for line in lines] == [True, False, True]
+    assert "+12%" in lines[1]
+    assert pf_upi_lines(rows[:1]) == []
