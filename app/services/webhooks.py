@@ -117,7 +117,7 @@ def payload(webhook_id: str, event: AlertEvent) -> bytes:
     return body.model_dump_json().encode()
 
 
-def lease_seconds() -> float:
+def lease_s() -> float:
     """How long a claim holds its row: the post's deadline and a margin for recording it."""
     return get_settings().webhook_timeout_s + LEASE_MARGIN_S
 
@@ -274,7 +274,7 @@ class DeliveryWorker:
             if not ids:
                 return []
             conn.execute(update(table).where(table.c.id.in_(ids), free)
-                         .values(claim=token, claimed_until=now + timedelta(seconds=lease_seconds())))
+                         .values(claim=token, claimed_until=now + timedelta(seconds=lease_s())))
         with self.factory() as session:
             rows = session.execute(
                 select(WebhookDelivery, Webhook, AlertEvent)
