@@ -3,7 +3,7 @@
 Protocol.  The An–Choi–Kim plate of ``bench/common.py`` (true m = 3.8, C = 1.5e-10, Δσ = 75 MPa,
 a0 = 10 mm, failure at 50 mm, the bench's priors m ~ N(4.0, 0.2), ln C ~ N(−23, 1.1)), read every
 :data:`READ_EVERY` cycles with white noise σ_v = :data:`SIGMA_V`; the truth is drawn with the engine's
-own transition (increment noise σ_w = 0.05 included).  Every tracker is ``coupling_aware`` with the
+own transition (increment noise σ_w = 0.05 included).  Every session is ``coupling_aware`` with the
 settings a new component of the service gets (``new_component``: a disturbance memory of 10·ΔN_ref),
 filter seed = path index, every reading through the default guard (a refused one is counted and
 applied with ``force``, :func:`bench.common.guarded_update`).  Vectorised engine calls only, no HTTP.
@@ -16,18 +16,18 @@ applied with ``force``, :func:`bench.common.guarded_update`).  Vectorised engine
    (``allocate_particles`` of :data:`BUDGET` particles, ``disturbance_scales`` of σ_u = :data:`SIGMA_U`).
    The truth: u = 0 before the revision at N_r = :data:`REVISION_AT` cycles, and from it on the new
    coupling raises the log growth rate by :data:`SHIFT` (×e^0.4 ≈ +49 %, two new σ_u; the same jump, time,
-   σ_v and σ_u as the synthetic load_shift scenario), seed ``[SEED, 1, i]``.  Three trackers on the same
+   σ_v and σ_u as the synthetic load_shift scenario), seed ``[SEED, 1, i]``.  Three sessions on the same
    readings: (a) **declared**, ``reconfigure(n, σ_u)`` of revision 2 before the first reading at or after
-   N_r; (b) **no revision**, revision 1's settings throughout; (c) **fresh**, a new tracker with revision
+   N_r; (b) **no revision**, revision 1's settings throughout; (c) **fresh**, a new session with revision
    2's settings started at that reading from the plain prior (its crack prior N(that reading, σ_v), its
    clock started there) that sees only the readings after it.  RUL at :data:`REVISION_EVALS` cycles
    (3, 5 and 7 readings after N_r, the load_shift scenario's times).
 2. **A repair.**  Path i (seed ``[SEED, 2, i]``) grows from a0 to failure; it is read up to the last
    reading at or before :data:`FIRST_LIFE_FRACTION` of its true life, N_0, and repaired there: a fresh
    crack drawn from :data:`RENEWAL_CRACK` grows with the same true constants, read from N_0 + 100 on.
-   (a) **repair**: the first life's tracker, ``renew(N_0, "repair", crack)``, keeps its posterior of the
-   constants; (b) **fresh**: a new tracker with the plain prior and the crack prior :data:`RENEWAL_CRACK`,
-   its clock started at N_0; (c) **replace** (a control): the first life's tracker renewed with
+   (a) **repair**: the first life's session, ``renew(N_0, "repair", crack)``, keeps its posterior of the
+   constants; (b) **fresh**: a new session with the plain prior and the crack prior :data:`RENEWAL_CRACK`,
+   its clock started at N_0; (c) **replace** (a control): the first life's session renewed with
    ``"replace"``, which draws the constants from the prior again and should score like (b).  RUL at the
    last reading at or before :data:`RENEWAL_STAGES` of the true second life.
 
@@ -159,7 +159,7 @@ def revision_settings(budget: int) -> dict[str, dict[str, float]]:
 
 
 def new_estimator(seed: int, n: int, scale: float | None, crack: dict | None = None) -> Estimator:
-    """A new ``coupling_aware`` component's tracker, its crack prior ``crack`` (default the plate's a0)."""
+    """A new ``coupling_aware`` component's session, its crack prior ``crack`` (default the plate's a0)."""
     model = plate_model(SIGMA_V)
     if crack is not None:
         model["prior"]["crack_m"] = dict(crack)
@@ -346,7 +346,7 @@ def interpretation(res: dict, agg: dict, comparisons: Sequence[dict]) -> str:
     if not bad:
         return ""
     trail = lambda case, key: " → ".join(f"{agg[case, p][key]:+.3f}" for p in REVISION_EVALS)  # noqa: E731
-    lines = [f"At {c['point']:,.0f} cycles against {c['other']} ({c['verdict']}): the declared tracker's median rate "
+    lines = [f"At {c['point']:,.0f} cycles against {c['other']} ({c['verdict']}): the declared session's median rate "
              f"error at the true crack is {agg['declared', c['point']]['rate_err']:+.3f} against "
              f"{agg[c['other'], c['point']]['rate_err']:+.3f}, its median ln error "
              f"{agg['declared', c['point']]['log_err']:+.3f} against {agg[c['other'], c['point']]['log_err']:+.3f}."
@@ -371,18 +371,18 @@ def interpretation(res: dict, agg: dict, comparisons: Sequence[dict]) -> str:
         p = fresh_misses[0]["point"]
         m_before = float(np.mean([r[p]["m_before"] for r in res["records"]["declared"]]))
         share = agg["declared", p]["u_total"] / SHIFT
-        text += (" Likely reason: a tracker that runs through the jump has to move its posterior from the rate "
+        text += (" Likely reason: a session that runs through the jump has to move its posterior from the rate "
                  "before it to the rate after it; it first lags (rate too low, RUL too long) and then overshoots "
                  f"(rate too high, RUL too short). At {p:,.0f} cycles the disturbance carries {100 * share:.0f} % of "
                  "the jump and the Paris constants the rest (resampling and the Liu–West kernel move them): the mean "
                  f"m̂ goes from {m_before:.2f} at N_r to {agg['declared', p]['m']:.2f}, which also steepens the growth "
-                 "extrapolated to the longer cracks ahead. A fresh tracker sees only growth after the jump, an "
+                 "extrapolated to the longer cracks ahead. A fresh session sees only growth after the jump, an "
                  f"exact Paris law with C·e^{SHIFT:g}, so it has nothing to unlearn (its m̂ stays at "
                  f"{agg['fresh', p]['m']:.2f}, near the prior's 4.0, and C takes the jump); with σ_v = "
                  f"{SIGMA_V * 1e3:g} mm and a few hundred cycles of life left, the readings after the jump already "
-                 "fix the rate it needs. The revision tells the tracker that the coupling changed, not by how much.")
+                 "fix the rate it needs. The revision tells the session that the coupling changed, not by how much.")
         if agg["declared", p]["rate_err"] < agg["no revision", p]["rate_err"]:
-            text += (" Against no revision the declared tracker's overshoot is smaller (the larger σ_u lets the "
+            text += (" Against no revision the declared session's overshoot is smaller (the larger σ_u lets the "
                      "disturbance take part of the jump that would otherwise go into the constants).")
     return text
 
@@ -406,7 +406,7 @@ def render(rev: dict, ren: dict) -> Section:
         f"log growth rate by {SHIFT:g} (×{math.exp(SHIFT):.2f}, the synthetic load_shift scenario's jump); median "
         f"true life {np.median(rev['lives']):,.0f} cycles. **declared**: `reconfigure(N, σ_u)` of revision 2 "
         f"before the reading at N_r; **no revision**: revision 1's settings throughout; **fresh**: a new "
-        f"tracker with revision 2's settings and the plain prior, its crack prior N(reading at N_r, σ_v), fed "
+        f"session with revision 2's settings and the plain prior, its crack prior N(reading at N_r, σ_v), fed "
         f"only the readings after N_r. err = median |median RUL − true| / true; cov90 = share of paths whose "
         f"true RUL is in the 5–95 % interval (with {n_r} paths a coverage of 0.9 is known to about "
         f"±{noise_r:.2f}, 95 %); width = median (q95 − q05)/true RUL; CRPS = mean CRPS in cycles; ln err = "
@@ -424,7 +424,7 @@ def render(rev: dict, ren: dict) -> Section:
                            f"{s['u']:+.3f}", f"{n_here:,}"])
     cmp_rows_r = [[f"{c['point']:,.0f}", f"declared / {c['other']}", _ratio(c), c["verdict"]] for c in cmp_r]
     ok_r = all(c["verdict"] == "holds" for c in cmp_r)
-    verdict_r = ("**Is the declared revision at least as accurate as both no revision and a fresh tracker?** "
+    verdict_r = ("**Is the declared revision at least as accurate as both no revision and a fresh session?** "
                  + ("Yes, at all three points." if ok_r else "Not everywhere: " + "; ".join(
                      f"against {c['other']} at {c['point']:,.0f} cycles the error ratio is {_ratio(c)} "
                      f"({c['verdict']})" for c in cmp_r if c["verdict"] != "holds") + "."))
@@ -434,9 +434,9 @@ def render(rev: dict, ren: dict) -> Section:
         f"{int(100 * FIRST_LIFE_FRACTION)} % of its true life (median repair at {np.median(ren['repairs']):,.0f} "
         f"cycles), then a fresh crack drawn from N({RENEWAL_CRACK['mean'] * 1e3:g} mm, "
         f"{RENEWAL_CRACK['sd'] * 1e3:g} mm) grows with the same true constants (median second life "
-        f"{np.median(ren['second_lives']):,.0f} cycles). **repair**: the first life's tracker, `renew(N_0, "
-        f"\"repair\", crack)`; **fresh**: a new tracker with the plain prior and that crack prior, started at N_0; "
-        f"**replace** (control): the first life's tracker renewed with `\"replace\"` (constants from the prior "
+        f"{np.median(ren['second_lives']):,.0f} cycles). **repair**: the first life's session, `renew(N_0, "
+        f"\"repair\", crack)`; **fresh**: a new session with the plain prior and that crack prior, started at N_0; "
+        f"**replace** (control): the first life's session renewed with `\"replace\"` (constants from the prior "
         f"again, so it should score like fresh). RUL at the last reading at or before 25 % and 50 % of the "
         f"true second life; with {n_n} paths a coverage of 0.9 is known to about ±{noise_n:.2f}.")
     rows_n = []
@@ -449,19 +449,19 @@ def render(rev: dict, ren: dict) -> Section:
     beat = next(c for c in cmp_n if c["point"] == 0.25 and c["other"] == "fresh")
     w_rep, w_fr = agg_n["repair", 0.25]["width"], agg_n["fresh", 0.25]["width"]
     ctrl = compare(ren["records"], "replace", ("fresh",), (0.25,), 3)[0]
-    verdict_n = ("**Does the repaired tracker beat a fresh prior at 25 % of the second life?** "
+    verdict_n = ("**Does the repaired session beat a fresh prior at 25 % of the second life?** "
                  + ("Yes" if beat["ratio"] < 1.0 else "No") + f": error ratio repair / fresh {_ratio(beat)}, "
                  f"median interval width {w_rep:.3f} against {w_fr:.3f}, mean CRPS {agg_n['repair', 0.25]['crps']:.0f} "
                  f"against {agg_n['fresh', 0.25]['crps']:.0f} cycles. " + (
-                     f"The replace control scores like the fresh tracker (error ratio replace / fresh at 25 %: "
+                     f"The replace control scores like the fresh session (error ratio replace / fresh at 25 %: "
                      f"{_ratio(ctrl)}, the interval holds 1), as it should: what the repair gains is the first "
                      "life's posterior of the constants." if ctrl["lo"] <= 1.0 <= ctrl["hi"] else
-                     f"The replace control does not score like the fresh tracker here (error ratio replace / fresh "
+                     f"The replace control does not score like the fresh session here (error ratio replace / fresh "
                      f"at 25 %: {_ratio(ctrl)}, the interval misses 1), though both draw the constants from the prior "
                      "(the replaced one keeps the first life's disturbance state, and its own random stream)."))
     covs = [a[k]["cov"] for a in (agg_r, agg_n) for k in a]
     coverage_note = (f"Coverage is {min(covs):.2f}–{max(covs):.2f} in every row of both tables: the 5–95 % intervals "
-                     "are wider than 90 % for every tracker (as in the synthetic section's load_shift rows), so the "
+                     "are wider than 90 % for every session (as in the synthetic section's load_shift rows), so the "
                      "coverage does not tell the cases apart; the error, the width and the CRPS do."
                      if min(covs) >= 0.95 else "")
     refusals = ("Readings the default guard refused (then applied with `force`): " + ", ".join(
@@ -490,7 +490,7 @@ def render(rev: dict, ren: dict) -> Section:
         f"Reconfiguration, `{METHOD}`: median RUL error at {'/'.join(f'{p:,.0f}' for p in REVISION_EVALS)} cycles "
         "after a declared revision " + "/".join(f"{agg_r['declared', p]['err']:.3f}" for p in REVISION_EVALS)
         + ", without it " + "/".join(f"{agg_r['no revision', p]['err']:.3f}" for p in REVISION_EVALS)
-        + ", a fresh tracker " + "/".join(f"{agg_r['fresh', p]['err']:.3f}" for p in REVISION_EVALS)
+        + ", a fresh session " + "/".join(f"{agg_r['fresh', p]['err']:.3f}" for p in REVISION_EVALS)
         + f"; after a repair, at 25 % of the second life {agg_n['repair', 0.25]['err']:.3f} against a fresh "
         f"prior's {agg_n['fresh', 0.25]['err']:.3f}."]
     return Section("Reconfiguration", body, summary, headline=headline)

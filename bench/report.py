@@ -67,7 +67,7 @@ METHOD_NOTES = """\
   any run. A comparison is the ratio of two median errors over the same paths with a 90 % paired
   bootstrap interval: it holds at ≤ 1, is within seed noise when above 1 with the interval
   reaching 1, and is missed otherwise. `metrics` has no interval score, so the proper score shown
-  is the CRPS. The fresh trackers start their clock at the event (their RUL is the same).
+  is the CRPS. The fresh sessions start their clock at the event (their RUL is the same).
 * **Undeclared shifts** (`undeclared_shifts.py`, protocol in its docstring): `estimator.shift`
   (docs/estimation.md "Undeclared shifts"; a new `coupling_aware` component's default with independent
   priors) off and on as a new component gets it, on seeded plate paths whose load steps or ramps

@@ -17,7 +17,7 @@ earlier design kept as a setting):
   ``RESONANCE_BENCH_POSTGRES_URL`` names a server the bench may create databases on: the
   difference of ``pg_current_wal_lsn()`` over the same 200 requests (the server's whole WAL, so
   nothing else should write to it meanwhile);
-* **recovery** of a 10,000-particle tracker, timed in this process through the service's loader on
+* **recovery** of a 10,000-particle session, timed in this process through the service's loader on
   a SQLite file: its snapshot read and restored and the records after it replayed (a full tail of
   ``SNAPSHOT_EVERY`` records under ``log``; none under ``snapshot``).
 """
@@ -138,14 +138,14 @@ def _batches(mode: str, n: int, method: str, reps: int) -> float:
 
 
 def _recovery(mode: str, n: int, method: str, reps: int) -> tuple[float, int]:
-    """(ms, records replayed) to load a tracker of ``n`` particles from the database through the
+    """(ms, records replayed) to load a session of ``n`` particles from the database through the
     service's loader: its snapshot (after 40 records) and a full tail (SNAPSHOT_EVERY records, log)."""
     from fastapi.testclient import TestClient
 
     from app.config import get_settings
     from app.db import session as db_session
     from app.db.migrations import upgrade_to_head
-    from app.services import snapshots, tracker_store
+    from app.services import session_store, snapshots
 
     saved = {k: os.environ.get(k) for k in ("DATABASE_URL", "SESSION_WRITE_MODE", "SNAPSHOT_EVERY", "LOG_LEVEL")}
     with tempfile.TemporaryDirectory(prefix="resonance-bench-") as tmp:
@@ -170,13 +170,13 @@ def _recovery(mode: str, n: int, method: str, reps: int) -> tuple[float, int]:
                 engine = db_session.get_engine()
                 times = []
                 for _ in range(reps):
-                    tracker_store.tracker_cache().clear()
+                    session_store.session_cache().clear()
                     with engine.connect() as conn:
                         t0 = time.perf_counter()
-                        tracker_store.load(conn, "default", aid)
+                        session_store.load(conn, "default", aid)
                         times.append(time.perf_counter() - t0)
                 tail = every if mode == "log" else 0
-                tracker_store.tracker_cache().clear()
+                session_store.session_cache().clear()
         finally:
             for key, value in saved.items():
                 if value is None:
@@ -246,7 +246,7 @@ def run(quick: bool) -> Section:
                    f"{fmt(batch['snapshot'])} ms ({fmt(batch['snapshot'] / engine_ms)}×)")
     for method in ("pf", METHOD):
         (log_ms, tail), (snap_ms, _) = recovery[("log", method)], recovery[("snapshot", method)]
-        rows.append([f"recovery of a tracker, `{method}`, N = 10,000: snapshot + {tail} records (log), "
+        rows.append([f"recovery of a session, `{method}`, N = 10,000: snapshot + {tail} records (log), "
                      "snapshot alone (snapshot) (ms)", log_ms, snap_ms, "–"])
         summary.append(f"sessions recovery {method} N=10,000: log {fmt(log_ms)} ms (snapshot + {tail} records), "
                        f"snapshot {fmt(snap_ms)} ms")

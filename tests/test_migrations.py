@@ -207,7 +207,7 @@ def _at_0006_with_a_snapshot_per_measurement(url: str, readings: list[dict], app
 def test_sessions_stored_with_every_measurement_continue_bit_for_bit_after_the_log_upgrade(tmp_path, monkeypatch):
     """0007 on a database the snapshot-per-measurement code wrote: every snapshot holds all its
     records (``snapshot_seq`` is the asset's last), its platform is unknown and trusted (no
-    rebuild), and the tracker continues bit for bit; the redundant measurement index is gone."""
+    rebuild), and the session continues bit for bit; the redundant measurement index is gone."""
     from fastapi.testclient import TestClient
     from sqlalchemy import inspect, text
 
@@ -282,9 +282,9 @@ def test_going_back_before_the_log_empties_the_snapshots_records_came_after(tmp_
             conn.execute(text("UPDATE components SET state = (SELECT state FROM components WHERE asset_id = :q), "
                               "snapshot_seq = 0, n_measurements = 0 WHERE asset_id = :t"), {"q": quiet, "t": tail})
             quiet_state = conn.execute(text("SELECT state FROM components WHERE asset_id = :q"), {"q": quiet}).scalar()
-        from app.services.tracker_store import tracker_cache
+        from app.services.session_store import session_cache
 
-        tracker_cache().clear()
+        session_cache().clear()
     command.downgrade(alembic_config(url), "0006")
     with engine.connect() as conn:
         rows = dict(conn.execute(text("SELECT asset_id, state FROM components")).all())

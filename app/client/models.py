@@ -1535,7 +1535,7 @@ class AHPPublic(BaseModel):
 
 class AssetSummary(BaseModel):
     """
-    One asset's ranking figures, computed from its trackers at ``version`` as ``GET /rul`` would.
+    One asset's ranking figures, computed from its sessions at ``version`` as ``GET /rul`` would.
     """
 
     model_config = ConfigDict(

@@ -1,9 +1,9 @@
-"""What the write unit and the tracker loader read of an asset (SPEC §5 sessions).
+"""What the write unit and the session loader read of an asset (SPEC §5 sessions).
 
 An asset's *log* is its records in the order applied: its live measurements by ``seq``, each
 with the treatment it was applied with, and each component's life records (SPEC §8:
 reconfigurations and renewals, :class:`LifeEntry`) right after the component's last reading
-they follow. A component's tracker is its latest snapshot
+they follow. A component's session is its latest snapshot
 (``components.state``, holding every record up to ``snapshot_seq``) and the log's records of
 that component after it, replayed. These are the statements that read them, built once
 (building one costs about as much as running it); every row is a plain Core row.
@@ -173,7 +173,7 @@ def loads(conn: Connection, asset_id: str) -> Sequence[Any]:
 
 
 def components(conn: Connection, asset_id: str) -> Sequence[Any]:
-    """Each component's configuration (what a fresh tracker is built from), in component order."""
+    """Each component's configuration (what a fresh session is built from), in component order."""
     return conn.execute(_CONFIG, {"b_asset": asset_id}).all()
 
 

@@ -76,7 +76,7 @@ class Rows:
 
 @dataclass(frozen=True)
 class ComponentSnapshot:
-    """One component's tracker as a snapshot row stores it."""
+    """One component's session as a snapshot row stores it."""
 
     component_id: str
     #: the snapshot without its parameters (``Estimator.to_bytes(detach_parameters=True)``)

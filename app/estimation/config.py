@@ -433,7 +433,7 @@ def resolved_model(model: ModelConfig) -> dict[str, Any]:
 
 
 #: Settings a component resolves into fields of its own (``n_particles``, ``disturbance_scale``): its
-#: estimator keeps them only as they were asked for, so a rebuild makes the tracker it was created as.
+#: estimator keeps them only as they were asked for, so a rebuild makes the estimator it was created as.
 _COMPONENT_FIELDS = ("n_particles", "disturbance_scale")
 
 

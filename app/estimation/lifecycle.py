@@ -1,8 +1,8 @@
-"""A tracker's life events: reconfiguration and renewal (SPEC §8).
+"""An estimator's life events: reconfiguration and renewal (SPEC §8).
 
 A component's system can change under it and its part can be repaired or swapped; both are
 records in the component's log, applied between two readings like a reading is, so a replay
-of the log gives the same tracker bit for bit.
+of the log gives the same estimator bit for bit.
 
 *Reconfiguration* (SPEC §8.1): the component takes a new particle count and disturbance
 scale, which a revision of its FRAM system allocates (§2.4). A new count resamples the

@@ -4,7 +4,7 @@ The same seed and the same records give the same state bit for bit on one platfo
 numpy build and the same SIMD kernels it dispatches on the CPU. Another machine (AVX-512
 against AVX2, say) may round the last bit of a sum differently, and a resampling decision on
 that bit sends the cloud down another, equally valid path. A stored snapshot therefore names
-the platform it was made on, and a tracker is continued from it only on that platform.
+the platform it was made on, and an estimator is continued from it only on that platform.
 
 A platform is a small JSON-able dict: the numpy version, the machine architecture and the
 SIMD targets numpy dispatches here (its compiled baseline, and those of its dispatch targets

@@ -20,7 +20,7 @@ class ComponentSummary(BaseModel):
 
 
 class AssetSummary(BaseModel):
-    """One asset's ranking figures, computed from its trackers at ``version`` as ``GET /rul`` would."""
+    """One asset's ranking figures, computed from its sessions at ``version`` as ``GET /rul`` would."""
 
     asset_id: str
     name: str

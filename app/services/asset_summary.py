@@ -1,6 +1,6 @@
 """The ranking figures of every asset of a tenant, for the overview (``GET /v1/assets/summary``).
 
-An asset's figures are read from its trackers as the alert evaluator reads them (one quadrature RUL
+An asset's figures are read from its sessions as the alert evaluator reads them (one quadrature RUL
 distribution per component, under its default duty, no horizon: app.services.alert_evaluator
 ``Values``), and the asset's as the RUL read gives them (app.services.readouts ``asset_rul``: the
 component's own distribution, or the series system of several drawn with the same generator), so
@@ -19,9 +19,9 @@ of saturated rows are of the assets kept, and ``excluded`` counts the others.
 The figures depend on the asset's stored version alone, so each is computed once per version and
 kept (:class:`FiguresCache`, bounded in bytes): a tenant's 500 assets cost one indexed read of their
 versions and a dictionary look-up each, and only the assets written since are computed again. An
-asset the tracker cache does not hold is restored for the read without being put in it
-(:func:`app.services.tracker_store.load` with ``keep=False``), so a summary never pushes out the
-trackers writers are using.
+asset the session cache does not hold is restored for the read without being put in it
+(:func:`app.services.session_store.load` with ``keep=False``), so a summary never pushes out the
+sessions writers are using.
 
 The figures computed are stored too (``asset_figures``, :func:`store_figures`, in the background) and
 read back by a worker that does not keep them (:func:`stored_figures`), when their version is the
@@ -54,7 +54,7 @@ from app.db.models import Asset, Component, StoredFigures
 from app.estimation import Estimator, platform
 from app.estimation.rul.distribution import RulDistribution, series_system
 from app.estimation.stats import weighted_quantiles
-from app.services import tracker_store
+from app.services import session_store
 from app.services.errors import Invalid, NotFound
 from app.services.locks import ASSET_LOCKS
 from app.services.readouts import SYSTEM_SAMPLES
@@ -166,9 +166,9 @@ def _component(cid: str, est: Estimator) -> tuple[ComponentFigures, RulDistribut
     return figures, dist, ranked
 
 
-def figures_of(seed: int, version: int, trackers: dict[str, Estimator]) -> AssetFigures:
-    """An asset's figures from its trackers at ``version`` (in component order)."""
-    parts = [_component(cid, est) for cid, est in trackers.items()]
+def figures_of(seed: int, version: int, sessions: dict[str, Estimator]) -> AssetFigures:
+    """An asset's figures from its sessions at ``version`` (in component order)."""
+    parts = [_component(cid, est) for cid, est in sessions.items()]
     components = tuple(f for f, _, _ in parts)
     if any(d is None for _, d, _ in parts):
         empty = np.zeros(0)
@@ -227,19 +227,19 @@ class FiguresCache:
 FIGURES = FiguresCache()
 
 
-def _figures(session: Session, tenant: str, asset_id: str, version: int, seed: int) -> AssetFigures | None:
+def _figures(db: Session, tenant: str, asset_id: str, version: int, seed: int) -> AssetFigures | None:
     """The asset's figures at its stored version (``version``, or a later one written meanwhile); None
     once it is gone."""
     cached = FIGURES.get(asset_id, tenant, version)
     if cached is not None:
         return cached
-    conn = session.connection()
+    conn = db.connection()
     with ASSET_LOCKS.hold(asset_id):
         try:
-            now, trackers, _ = tracker_store.load(conn, tenant, asset_id, keep=False)
+            now, sessions, _ = session_store.load(conn, tenant, asset_id, keep=False)
         except NotFound:
             return None
-        figures = figures_of(seed, now, trackers)
+        figures = figures_of(seed, now, sessions)
     FIGURES.put(asset_id, tenant, figures)
     return figures
 
@@ -281,13 +281,13 @@ def decode(payload: bytes) -> AssetFigures:
         raise ValueError(f"not a figures payload: {exc}") from exc
 
 
-def stored_figures(session: Session, tenant: str, asset_ids: Sequence[str]) -> dict[str, AssetFigures]:
+def stored_figures(db: Session, tenant: str, asset_ids: Sequence[str]) -> dict[str, AssetFigures]:
     """The stored figures of the tenant's ``asset_ids`` computed by this code on this platform (the
     caller compares their version with the asset's); an unreadable row is left out."""
     key, out = engine_key(), {}
     for k in range(0, len(asset_ids), STORE_CHUNK):
         chunk = list(asset_ids[k:k + STORE_CHUNK])
-        rows = session.execute(select(StoredFigures.asset_id, StoredFigures.payload)
+        rows = db.execute(select(StoredFigures.asset_id, StoredFigures.payload)
                                .join(Asset, Asset.id == StoredFigures.asset_id)
                                .where(Asset.tenant == tenant, StoredFigures.engine == key,
                                       StoredFigures.asset_id.in_(chunk)))
@@ -345,10 +345,10 @@ class _Storer:
 STORER = _Storer()
 
 
-def asset_figures(session: Session, tenant: str, asset_id: str, version: int, seed: int) -> AssetFigures | None:
+def asset_figures(db: Session, tenant: str, asset_id: str, version: int, seed: int) -> AssetFigures | None:
     """The asset's figures at its stored version, computed once per version and kept (as the summary
     reads them); None once the asset is gone."""
-    return _figures(session, tenant, asset_id, version, seed)
+    return _figures(db, tenant, asset_id, version, seed)
 
 
 def nice_horizon(cycles: float) -> float:
@@ -393,24 +393,24 @@ def kept_by(tags: Sequence[str], label: Sequence[str], exclude_label: Sequence[s
     return set(label) <= set(tags) and not set(exclude_label) & set(tags)
 
 
-def summary(session: Session, tenant: str, horizon: float | None, limit: int, offset: int,
+def summary(db: Session, tenant: str, horizon: float | None, limit: int, offset: int,
             label: Sequence[str] = (), exclude_label: Sequence[str] = ()) -> dict[str, Any]:
     """The tenant's assets ranked by RUL 5 % quantile, paged, with each one's figures, those the label
     filters keep (module docstring)."""
     both = sorted(set(label) & set(exclude_label))
     if both:
         raise Invalid.at(["query", "exclude_label"], f"label {both[0]!r} is both asked for and excluded")
-    every = session.execute(select(Asset.id, Asset.name, Asset.version, Asset.seed, Asset.system_id, Asset.fleet,
+    every = db.execute(select(Asset.id, Asset.name, Asset.version, Asset.seed, Asset.system_id, Asset.fleet,
                                    Asset.labels).where(Asset.tenant == tenant)).all()
     heads = [h for h in every if kept_by(h[6] or (), label, exclude_label)]
     labels: dict[str, dict[str, tuple[str | None, str | None]]] = {}
-    for aid, cid, unit, fleet_label in session.execute(
+    for aid, cid, unit, fleet_label in db.execute(
             select(Component.asset_id, Component.id, Component.unit_id, Component.fleet)
             .join(Asset, Asset.id == Component.asset_id).where(Asset.tenant == tenant)):
         labels.setdefault(aid, {})[cid] = (unit, fleet_label)
     kept = {h[0]: FIGURES.get(h[0], tenant, int(h[2])) for h in heads}
     missing = [aid for aid, f in kept.items() if f is None]
-    stored = stored_figures(session, tenant, missing) if missing else {}
+    stored = stored_figures(db, tenant, missing) if missing else {}
     rows, computed = [], []
     for aid, name, version, seed, system_id, fleet, tags in heads:
         figures = kept[aid]
@@ -418,13 +418,13 @@ def summary(session: Session, tenant: str, horizon: float | None, limit: int, of
             figures = stored[aid]  # kept across a restart: no restore, no RUL
             FIGURES.put(aid, tenant, figures)
         if figures is None:
-            figures = _figures(session, tenant, aid, int(version), int(seed))
+            figures = _figures(db, tenant, aid, int(version), int(seed))
             if figures is not None:
                 computed.append((aid, figures))
         if figures is not None:
             rows.append(Row(aid, name, system_id, fleet, figures, labels.get(aid, {}), tuple(sorted(tags or ()))))
     if computed:
-        STORER.submit(session.get_bind(), computed)  # type: ignore[arg-type]
+        STORER.submit(db.get_bind(), computed)  # type: ignore[arg-type]
     rows.sort(key=lambda r: r.sort_key)
     chosen = horizon if horizon is not None else default_horizon(rows)
     probabilities = [r.figures.failure_probability(chosen) for r in rows]

@@ -9,7 +9,7 @@ allocation splits ``5000 × (number of such components)``.
 A component whose prior names ``from_fleet`` is resolved first
 (:mod:`app.services.fleet_priors`, SPEC §6): the fleet's latest fit goes under
 the request's explicit fields, and the resolved model and estimator (the
-disturbance scale among them) are what the allocation and the tracker use and
+disturbance scale among them) are what the allocation and the session use and
 what is stored.
 """
 
@@ -44,8 +44,8 @@ from app.services.allocation import coupled_settings
 from app.services.errors import Invalid, NotFound, asset_not_found
 from app.services.fleet_priors import FleetPrior, fleet_prior, merged_estimator, merged_model, plain_model
 from app.services.quotas import quota_guard
+from app.services.session_store import session_cache
 from app.services.systems import coupling_losses, get_system
-from app.services.tracker_store import tracker_cache
 
 
 def component_seed(asset_seed: int, position: int) -> int:
@@ -250,8 +250,8 @@ def count_assets(session: Session) -> int:
     return int(session.scalar(select(func.count()).select_from(Asset)) or 0)
 
 
-def delete_asset(session: Session, tenant: str, asset_id: str) -> None:
-    asset = get_asset(session, tenant, asset_id)
-    session.delete(asset)
-    session.commit()
-    tracker_cache().drop(asset_id)
+def delete_asset(db: Session, tenant: str, asset_id: str) -> None:
+    asset = get_asset(db, tenant, asset_id)
+    db.delete(asset)
+    db.commit()
+    session_cache().drop(asset_id)

@@ -1,9 +1,9 @@
 """Retracting and correcting stored measurements (docs/sessions.md "Retracting and correcting").
 
-The stored records are an asset's truth and its trackers follow from them. A retraction or a
-correction of one measurement therefore rebuilds that component's tracker from its configuration
+The stored records are an asset's truth and its sessions follow from them. A retraction or a
+correction of one measurement therefore rebuilds that component's session from its configuration
 and the records that remain, each applied as it was (its stored treatment, app.estimation.guard),
-so the tracker is bit for bit the one an asset that never saw the retracted reading would have
+so the session is bit for bit the one an asset that never saw the retracted reading would have
 (same seed). A corrected value is applied under the component's outlier policy like a new reading
 (``force`` as for a new reading).
 
@@ -90,12 +90,12 @@ class Correction:
     value: float | None
     sigma_m: float | None
     force: bool
-    reads_trackers = False
+    reads_sessions = False
 
     def __post_init__(self) -> None:
         self.at: datetime = utcnow()
 
-    def from_cache(self, trackers: dict[str, Estimator]) -> bool:
+    def from_cache(self, sessions: dict[str, Estimator]) -> bool:
         return False
 
     def prepare(self, start: Start) -> dict[str, int]:
@@ -117,7 +117,7 @@ class Correction:
         return {row.component_id: self.seq}
 
     def steps(self, start: Start) -> Generator[Step, None, None]:
-        """The component's tracker rebuilt without the measurement (retract) or with its new reading
+        """The component's session rebuilt without the measurement (retract) or with its new reading
         (correct). Records before it are applied without steps (their history and events stand)."""
         est, row = self._est, self._row
         for m in self._records:
@@ -137,7 +137,7 @@ class Correction:
                 yield Step(row.component_id, est, est.state(), applied, m.seq, m.cycles, m.received_at)
 
     def applied(self, start: Start) -> Applied:
-        """The measurement row changed, its audit record, and the rebuilt tracker (stored with them)."""
+        """The measurement row changed, its audit record, and the rebuilt session (stored with them)."""
         row, sql = self._row, statements(start.engine.dialect)
         before = _reading(row.value, row.sigma_m, row.treatment)
         if self.action == "retract":
@@ -183,7 +183,7 @@ def measurement_changes(session: Session, tenant: str, asset_id: str, limit: int
 
 
 def _reader(start: Start) -> Connection:
-    """The change's read transaction (it never starts from the cache: ``reads_trackers`` is False)."""
+    """The change's read transaction (it never starts from the cache: ``reads_sessions`` is False)."""
     if start.conn is None:
         raise RuntimeError("this change reads the asset and never starts from the cache")
     return start.conn

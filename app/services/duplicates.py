@@ -44,22 +44,22 @@ class Reading:
     retracted: bool = False
 
 
-def needs_read(items: Sequence[MeasurementIn], trackers: dict[str, Estimator]) -> bool:
+def needs_read(items: Sequence[MeasurementIn], sessions: dict[str, Estimator]) -> bool:
     """Whether classifying ``items`` needs the database (:func:`_could_repeat`), or a component is unknown."""
-    if any(m.component not in trackers for m in items):
+    if any(m.component not in sessions for m in items):
         return True
-    cycles, ids = _could_repeat(items, trackers)
+    cycles, ids = _could_repeat(items, sessions)
     return bool(cycles or ids)
 
 
-def _could_repeat(items: Sequence[MeasurementIn], trackers: dict[str, Estimator]) -> tuple[set, set]:
+def _could_repeat(items: Sequence[MeasurementIn], sessions: dict[str, Estimator]) -> tuple[set, set]:
     """(cycles, client ids) by which the batch could repeat stored measurements.
 
     Cycles strictly increase per component, so a measurement after its
     component's last applied cycles can only repeat a stored one through its
     client id; for the usual stream (no id, no old cycles value) both are empty.
     """
-    cycles = {m.cycles for m in items if trackers[m.component].updates and m.cycles <= trackers[m.component].cycles}
+    cycles = {m.cycles for m in items if sessions[m.component].updates and m.cycles <= sessions[m.component].cycles}
     return cycles, {m.id for m in items if m.id is not None}
 
 
@@ -74,15 +74,15 @@ class Classifier:
 
     @classmethod
     def read(cls, conn: Connection | None, asset_id: str, items: Sequence[MeasurementIn],
-             trackers: dict[str, Estimator]) -> Classifier:
-        """The classifier of ``items`` on ``trackers``; the stored measurements they could repeat are
+             sessions: dict[str, Estimator]) -> Classifier:
+        """The classifier of ``items`` on ``sessions``; the stored measurements they could repeat are
         read on ``conn`` (None: the batch needs no read), and nothing is read when they can repeat none."""
         # a new life before its first reading: the engine refuses what lies before the renewal
         classifier = cls({cid: (est.cycles if est.updates and not est.awaiting_first_reading_of_life else None)
-                          for cid, est in trackers.items()})
+                          for cid, est in sessions.items()})
         if conn is None:
             return classifier
-        cycles, ids = _could_repeat(items, trackers)
+        cycles, ids = _could_repeat(items, sessions)
         if not cycles and not ids:
             return classifier
         table = table_of(Measurement)

@@ -1,7 +1,7 @@
 """A batch of readings as a change to its asset (SPEC §5; app.services.write_unit runs it).
 
 Every reading is classified (new, duplicate, or 409 conflict: app.services.duplicates) and the
-new ones are applied to the trackers in memory, each yielded as a step for the participants
+new ones are applied to the sessions in memory, each yielded as a step for the participants
 (history, alert evaluation); the unit's one transaction then stores the raw readings with the
 participants' rows. All or nothing: a reading the guards refuse, or a conflict, refuses the batch
 and nothing is stored.
@@ -61,35 +61,35 @@ class Ingest:
     """A batch of readings as a change: new records appended to the asset's log."""
 
     items: Sequence[MeasurementIn]
-    reads_trackers = True
+    reads_sessions = True
 
-    def from_cache(self, trackers: dict[str, Estimator]) -> bool:
+    def from_cache(self, sessions: dict[str, Estimator]) -> bool:
         """The usual stream (readings after each component's last cycles, no client ids) needs no read."""
-        return not needs_read(self.items, trackers)
+        return not needs_read(self.items, sessions)
 
     def prepare(self, start: Start) -> None:
         """Check the components and read the stored readings the batch could repeat."""
-        trackers = start.trackers
+        sessions = start.sessions
         for i, m in enumerate(self.items):
-            if m.component not in trackers:
+            if m.component not in sessions:
                 raise Invalid.at(["component"], f"asset has no component {m.component!r} "
-                                                  f"(components: {', '.join(trackers)})").of_item(i)
-        self._classifier = Classifier.read(start.conn, start.asset_id, self.items, trackers)
+                                                  f"(components: {', '.join(sessions)})").of_item(i)
+        self._classifier = Classifier.read(start.conn, start.asset_id, self.items, sessions)
         self._result = BatchResult()
         self._rows: list[dict[str, Any]] = []
         self._appended: dict[str, list[tuple[int, datetime]]] = {}
-        self._seq = sum(est.updates for est in trackers.values()) + start.retracted
+        self._seq = sum(est.updates for est in sessions.values()) + start.retracted
         return None
 
     def steps(self, start: Start) -> Generator[Step, None, None]:
-        """Classify and apply the batch in memory; every applied reading is one update of its tracker.
+        """Classify and apply the batch in memory; every applied reading is one update of its session.
 
         A reading the guards refuse (app.estimation.guard) refuses the batch: 422 at its ``value``,
         with the guards' reading in the problem's ``reading`` member.
         """
-        trackers, result, received_at = start.trackers, self._result, utcnow()
+        sessions, result, received_at = start.sessions, self._result, utcnow()
         for i, m in enumerate(self.items):
-            est = trackers[m.component]
+            est = sessions[m.component]
             try:
                 duplicate = self._classifier.is_duplicate(m)
             except ServiceError as exc:
@@ -134,7 +134,7 @@ class Ingest:
         """The readings as log rows (none when every one was a duplicate), and every component's state."""
         result = self._result
         result.states = {cid: result.states[cid] if cid in result.states else est.state()
-                         for cid, est in start.trackers.items()}
+                         for cid, est in start.sessions.items()}
         rows = self._rows
         log: list[Write] = [Rows.of(statements(start.engine.dialect).insert_measurements, rows)] if rows else []
         return Applied(result, log=log, appended=self._appended, retracted=start.retracted, head=self._seq)

@@ -3,7 +3,7 @@
 A renewal ``{"cycles", "kind", "crack_m", "note"?}`` ends the component's current life at
 ``cycles`` and starts the next from a fresh crack (app.estimation.lifecycle). It is a record in
 the component's log like a reading, stored through the write unit (app.services.write_unit)
-with the component's snapshot in the same transaction, so the tracker loaded next holds it
+with the component's snapshot in the same transaction, so the session loaded next holds it
 and a replay of the log gives it bit for bit. A reading of the new life may be taken at the
 renewal's cycles; one before them is a 409 that names the renewal. Only the last renewal can
 be deleted, and only while its life has no live reading: the component is then replayed
@@ -81,9 +81,9 @@ class RenewalChange:
     component_id: str
     body: RenewalCreate | None
     removed: int | None = None
-    reads_trackers = True
+    reads_sessions = True
 
-    def from_cache(self, trackers: dict[str, Estimator]) -> bool:
+    def from_cache(self, sessions: dict[str, Estimator]) -> bool:
         return False  # the stored records are read to check the renewal against them
 
     def prepare(self, start: Start) -> dict[str, int] | None:
@@ -91,7 +91,7 @@ class RenewalChange:
         (a record appended), else the component's rebuild from the reading the renewal followed."""
         conn = _reader(start)
         cid = self.component_id
-        if cid not in start.trackers:
+        if cid not in start.sessions:
             raise NotFound(f"asset {start.asset_id!r} has no component {cid!r}")
         self._records = [r for r in asset_reads.life_records(conn, start.asset_id) if r.component_id == cid]
         self._rebuilt: dict[str, Estimator] = {}
@@ -113,12 +113,12 @@ class RenewalChange:
         for r in self._records:
             if r.kind == "renewal" and float(r.cycles) == cycles:
                 if dict(r.details) == details:
-                    self._result = RenewalResult(public(r), duplicate=True, state=start.trackers[cid].state())
+                    self._result = RenewalResult(public(r), duplicate=True, state=start.sessions[cid].state())
                     return
                 raise Conflict(f"component {cid!r} has a renewal at {cycles:g} cycles already (record {r.id}) with "
                                "other content; DELETE it to change it",
                                errors=[{"loc": ["cycles"], "msg": "a renewal with other content is stored here"}])
-        est = start.trackers[cid]
+        est = start.sessions[cid]
         if est.updates and cycles <= est.cycles:
             raise Conflict(f"component {cid!r} has readings up to {est.cycles:g} cycles; a renewal must come after "
                            "its last reading (retract the later readings first)",
@@ -154,7 +154,7 @@ class RenewalChange:
         if int(last.id) != int(row.id):
             raise Conflict(f"renewal {row.id} is not the component's last (that is {last.id}); delete the later "
                            "ones first")
-        est = start.trackers[cid]
+        est = start.sessions[cid]
         if est.life == int(row.life) and est.readings_in_life:
             raise Conflict(f"life {row.life} of component {cid!r} has {est.readings_in_life} reading(s); retract them "
                            "before deleting the renewal that starts it")

@@ -1,17 +1,17 @@
 """Load records: a component's declared load history, as a change to its asset (SPEC §7; docs/duty.md).
 
-A record says: from ``cycles`` on, this component runs at this load. The trackers integrate the
+A record says: from ``cycles`` on, this component runs at this load. The sessions integrate the
 Paris rate through the records between two readings (app.estimation.load_history) and count their
 clock, ``as_of_cycles``, to the latest record. Records are an input like the readings and are
 stored like them, through the write unit (app.services.write_unit): all or nothing per batch,
 idempotent by ``id`` (or, without one, by component and cycles), tenant-scoped.
 
-A record at or after a component's last reading changes no posterior: the tracker takes the new
+A record at or after a component's last reading changes no posterior: the session takes the new
 history and the next reading integrates through it. A record before the last reading (historian
 data often arrives late), and any ``PATCH`` or ``DELETE`` that moves the history there, replays the
 component from its configuration and all its readings through the new history, in one
 transaction with the history rows and alert events derived again from the first reading it
-changes (as a measurement correction does, app.services.corrections): the tracker is then bit for
+changes (as a measurement correction does, app.services.corrections): the session is then bit for
 bit the one a component that received everything in cycle order has (same seed, same platform).
 """
 
@@ -44,7 +44,7 @@ from app.services.write_unit import Applied, Start
 
 @dataclass(frozen=True)
 class Load:
-    """A record's content: what the tracker integrates and what makes two records the same."""
+    """A record's content: what the session integrates and what makes two records the same."""
 
     component_id: str
     cycles: float
@@ -102,9 +102,9 @@ class LoadChange:
     added: list[LoadRecordIn] = field(default_factory=list)
     removed: int | None = None
     patched: tuple[int, LoadRecordPatch] | None = None
-    reads_trackers = True
+    reads_sessions = True
 
-    def from_cache(self, trackers: dict[str, Estimator]) -> bool:
+    def from_cache(self, sessions: dict[str, Estimator]) -> bool:
         return False  # the stored records are read to classify the new ones
 
     # -------------------------------------------------------------- prepare
@@ -112,13 +112,13 @@ class LoadChange:
         """Check the records against the components and the stored ones; each component's new history
         and, for one whose history changed before its last reading, the reading it replays from."""
         conn = _reader(start)
-        trackers = start.trackers
+        sessions = start.sessions
         self._result = LoadsResult()
         self._at = utcnow()
         stored = list(asset_reads.loads(conn, start.asset_id))
         self._rows: list[dict[str, Any]] = []
         self._writes: list[tuple[str, dict[str, Any]]] = []
-        histories: dict[str, dict[float, Load]] = {cid: {} for cid in trackers}
+        histories: dict[str, dict[float, Load]] = {cid: {} for cid in sessions}
         for r in stored:
             if r.component_id in histories:
                 histories[r.component_id][float(r.cycles)] = Load(r.component_id, float(r.cycles), r.kind,
@@ -132,11 +132,11 @@ class LoadChange:
         self._changed = changed
         # a component replays when its history changed before its last reading
         self._replay: dict[str, int] = {}
-        if any(trackers[cid].updates and at < trackers[cid].cycles for cid, at in changed.items()):
+        if any(sessions[cid].updates and at < sessions[cid].cycles for cid, at in changed.items()):
             records = asset_reads.log(conn, start.asset_id)
             self._records = records
             for cid, at in changed.items():
-                est = trackers[cid]
+                est = sessions[cid]
                 if est.updates and at < est.cycles:
                     first = next(m.seq for m in records if m.component_id == cid and is_reading(m) and m.cycles > at)
                     self._replay[cid] = int(first)
@@ -145,16 +145,16 @@ class LoadChange:
 
     def _add(self, start: Start, stored: Sequence[Any], histories: dict[str, dict[float, Load]],
              changed: dict[str, float]) -> None:
-        trackers = start.trackers
+        sessions = start.sessions
         by_client = {r.client_id: r for r in stored if r.client_id is not None}
         seen: dict[str, Load] = {}
         for i, item in enumerate(self.added):
-            if item.component not in trackers:
+            if item.component not in sessions:
                 raise Invalid.at(["component"], f"asset has no component {item.component!r} "
-                                                  f"(components: {', '.join(trackers)})").of_item(i)
+                                                  f"(components: {', '.join(sessions)})").of_item(i)
             load = Load.of(item)
             try:
-                load_ratio(trackers[item.component].model, load.kind, load.value)
+                load_ratio(sessions[item.component].model, load.kind, load.value)
             except ValueError as exc:
                 raise Invalid.at(["load"], str(exc)).of_item(i) from None
             if item.id is not None:
@@ -202,7 +202,7 @@ class LoadChange:
         cycles = old if patch.cycles is None else float(patch.cycles)
         ratio = row.stress_ratio if patch.stress_ratio is None else patch.stress_ratio
         try:
-            load_ratio(start.trackers[cid].model, kind, value)
+            load_ratio(start.sessions[cid].model, kind, value)
         except ValueError as exc:
             raise Invalid.at(["body", "load"], str(exc)) from None
         if cycles in history:
@@ -217,12 +217,12 @@ class LoadChange:
     def steps(self, start: Start) -> Generator[Step, None, None]:
         """Each changed component takes its new history; one whose history changed before its last reading
         is replayed from scratch through it (steps from its first changed reading on)."""
-        trackers = start.trackers
+        sessions = start.sessions
         self._rebuilt: dict[str, Estimator] = {}
         for cid in self._changed:
             if cid not in self._replay:
                 with COMPUTE_TURN:
-                    give_loads(trackers[cid], self._histories[cid])
+                    give_loads(sessions[cid], self._histories[cid])
                 continue
             est = fresh_estimator(self._components[cid])
             give_loads(est, self._histories[cid])
@@ -244,7 +244,7 @@ class LoadChange:
         for action, params in self._writes:
             log.append(Rows.of(sql.delete_load if action == "delete" else sql.update_load, [params]))
         result.replayed = list(self._rebuilt)
-        result.states = {cid: (self._rebuilt.get(cid) or est).state() for cid, est in start.trackers.items()}
+        result.states = {cid: (self._rebuilt.get(cid) or est).state() for cid, est in start.sessions.items()}
         head = asset_reads.last_seq(_reader(start), start.asset_id) if self._rebuilt else 0
         return Applied(result, log=log, rebuilt=dict(self._rebuilt), retracted=start.retracted, head=head)
 

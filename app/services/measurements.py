@@ -1,4 +1,4 @@
-"""Applying measurements to the components' trackers, durably and exactly once (SPEC §5).
+"""Applying measurements to the components' sessions, durably and exactly once (SPEC §5).
 
 A batch is one change to its asset: :class:`app.services.ingest.Ingest`, run by the write unit
 (app.services.write_unit), which commits the raw readings with their history rows and alert

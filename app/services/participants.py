@@ -1,7 +1,7 @@
 """What takes part in a change to an asset besides its log: the participants (docs/sessions.md).
 
 The write unit (app.services.write_unit) tells every participant of a change about each record
-the change applied (:class:`Step`: the tracker and its state right after it), then asks each
+the change applied (:class:`Step`: the session and its state right after it), then asks each
 for the rows it adds to the change's transaction, and tells it when that transaction committed
 or was given up. The participants are the history (:class:`History`, here), the alert
 evaluation with its events and their webhook outbox rows (app.services.alert_evaluator for a
@@ -27,7 +27,7 @@ HISTORY_KEYS = ("crack_m", "log10_c", "m", "disturbance", "ess", "predicted_crac
 
 @dataclass(frozen=True)
 class Step:
-    """One record applied by a change: its component's tracker and state right after it."""
+    """One record applied by a change: its component's session and state right after it."""
 
     component: str
     est: Estimator

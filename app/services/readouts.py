@@ -15,7 +15,7 @@ from app.estimation import Estimator
 from app.estimation.duty import Duty
 from app.estimation.rul.distribution import series_system
 from app.estimation.rul.summary import summarise_rul
-from app.services import tracker_store
+from app.services import session_store
 from app.services.errors import Invalid
 from app.services.life_records import asset_renewals, life_filter
 from app.services.locks import ASSET_LOCKS
@@ -23,19 +23,19 @@ from app.services.locks import ASSET_LOCKS
 SYSTEM_SAMPLES = 10_000
 
 
-def load_trackers(asset: Asset) -> dict[str, Estimator]:
-    """The asset's trackers at its stored version (cached, or its snapshots and the records after
+def load_sessions(asset: Asset) -> dict[str, Estimator]:
+    """The asset's sessions at its stored version (cached, or its snapshots and the records after
     them), read in the transaction ``asset`` was loaded in. The caller holds the asset's lock."""
-    session = object_session(asset)
-    if session is None:
-        raise RuntimeError(f"asset {asset.id} is not attached to a session")
-    return tracker_store.load(session.connection(), asset.tenant, asset.id)[1]
+    db = object_session(asset)
+    if db is None:
+        raise RuntimeError(f"asset {asset.id} is not attached to a database session")
+    return session_store.load(db.connection(), asset.tenant, asset.id)[1]
 
 
 def asset_state(asset: Asset) -> dict[str, Any]:
     with ASSET_LOCKS.hold(asset.id):
-        trackers = load_trackers(asset)
-        blocks = [{"id": c.id, **trackers[c.id].state(), "unit_removed": bool(c.unit_removed)}
+        sessions = load_sessions(asset)
+        blocks = [{"id": c.id, **sessions[c.id].state(), "unit_removed": bool(c.unit_removed)}
                   for c in asset.components]
     return {"asset_id": asset.id, "components": blocks}
 
@@ -88,20 +88,20 @@ def asset_rul(asset: Asset, component: str | None, quantiles: Sequence[float],
     qs = tuple(quantiles)
     duties = _duties(asset, future_duty, component)
     with ASSET_LOCKS.hold(asset.id):
-        trackers = load_trackers(asset)
+        sessions = load_sessions(asset)
         horizons: dict[str, float | None] = {c.id: horizon_cycles for c in asset.components}
         if mode == "stochastic":
-            horizons = {cid: trackers[cid].stochastic_horizon(horizon_cycles, duty=duties[cid]) for cid in horizons}
-            _within_stochastic_budget(trackers, horizons, horizon_cycles)
+            horizons = {cid: sessions[cid].stochastic_horizon(horizon_cycles, duty=duties[cid]) for cid in horizons}
+            _within_stochastic_budget(sessions, horizons, horizon_cycles)
         try:
-            dists = {c.id: trackers[c.id].rul_distribution(horizon_cycles=horizons[c.id], mode=mode,
+            dists = {c.id: sessions[c.id].rul_distribution(horizon_cycles=horizons[c.id], mode=mode,
                                                            duty=duties[c.id])
                      for c in asset.components}
         except ValueError as exc:  # a load history since the last reading too long to join the duty
             raise Invalid.at(["body", "future_duty"] if future_duty is not None else [], str(exc)) from None
-        cycles = {cid: est.as_of_cycles for cid, est in trackers.items()}
-        lives = {cid: est.life for cid, est in trackers.items()}
-        assumed = {cid: (duties[cid] or est.default_duty()).as_dicts() for cid, est in trackers.items()}
+        cycles = {cid: est.as_of_cycles for cid, est in sessions.items()}
+        lives = {cid: est.life for cid, est in sessions.items()}
+        assumed = {cid: (duties[cid] or est.default_duty()).as_dicts() for cid, est in sessions.items()}
     blocks = [{"id": cid, **summarise_rul(dists[cid], cycles_now=cycles[cid], quantiles=qs,
                                           horizon_cycles=horizon_cycles),
                "as_of_cycles": cycles[cid], "assumed_duty": assumed[cid], "life": lives[cid]}
@@ -119,12 +119,12 @@ def asset_rul(asset: Asset, component: str | None, quantiles: Sequence[float],
     return {"asset_id": asset.id, "components": blocks, "system": system}
 
 
-def _within_stochastic_budget(trackers: Mapping[str, Estimator], horizons: Mapping[str, float | None],
+def _within_stochastic_budget(sessions: Mapping[str, Estimator], horizons: Mapping[str, float | None],
                               asked: float | None) -> None:
     """422 at ``horizon_cycles`` when the asset's stochastic RUL would simulate more particle-steps
     than ``MAX_STOCHASTIC_RUL_PARTICLE_STEPS`` (every component's, the system needs them all)."""
     limit = get_settings().max_stochastic_rul_particle_steps
-    work = sum(trackers[cid].stochastic_work(h) for cid, h in horizons.items() if h is not None)
+    work = sum(sessions[cid].stochastic_work(h) for cid, h in horizons.items() if h is not None)
     if work > limit:
         horizon = f"a horizon of {asked:g} cycles" if asked is not None else "the default horizon"
         raise Invalid.at(["query", "horizon_cycles"],
@@ -133,22 +133,22 @@ def _within_stochastic_budget(trackers: Mapping[str, Estimator], horizons: Mappi
                          "ask for a shorter horizon_cycles, or mode=quadrature")
 
 
-def asset_history(session: Session, asset: Asset, component: str | None, limit: int,
+def asset_history(db: Session, asset: Asset, component: str | None, limit: int,
                   offset: int, life: int | None = None) -> tuple[list[dict[str, Any]], int]:
     chosen = _pick(asset, component)
     where = [HistoryEntry.asset_id == asset.id, HistoryEntry.component_id.in_(chosen)]
     if life is not None:
-        where.append(life_filter(asset_renewals(session, asset.id), chosen, life, HistoryEntry.cycles,
+        where.append(life_filter(asset_renewals(db, asset.id), chosen, life, HistoryEntry.cycles,
                                  HistoryEntry.component_id))
-    total = session.scalar(select(func.count()).select_from(HistoryEntry).where(*where))
-    rows = session.scalars(select(HistoryEntry).where(*where).order_by(HistoryEntry.seq)
+    total = db.scalar(select(func.count()).select_from(HistoryEntry).where(*where))
+    rows = db.scalars(select(HistoryEntry).where(*where).order_by(HistoryEntry.seq)
                            .limit(limit).offset(offset)).all()
     items = [{"component": r.component_id, "seq": r.seq, "cycles": r.cycles, "as_of_cycles": r.cycles, **r.summary}
              for r in rows]
     return items, int(total or 0)
 
 
-def asset_measurements(session: Session, asset: Asset, component: str | None, limit: int,
+def asset_measurements(db: Session, asset: Asset, component: str | None, limit: int,
                        offset: int, include_retracted: bool = False,
                        life: int | None = None) -> tuple[list[Measurement], int]:
     """The stored measurements in the order applied; retracted ones only with ``include_retracted``;
@@ -156,11 +156,11 @@ def asset_measurements(session: Session, asset: Asset, component: str | None, li
     chosen = _pick(asset, component)
     where = [Measurement.asset_id == asset.id, Measurement.component_id.in_(chosen)]
     if life is not None:
-        where.append(life_filter(asset_renewals(session, asset.id), chosen, life, Measurement.cycles,
+        where.append(life_filter(asset_renewals(db, asset.id), chosen, life, Measurement.cycles,
                                  Measurement.component_id))
     if not include_retracted:
         where.append(Measurement.retracted_at.is_(None))
-    total = session.scalar(select(func.count()).select_from(Measurement).where(*where))
-    rows = session.scalars(select(Measurement).where(*where).order_by(Measurement.seq)
+    total = db.scalar(select(func.count()).select_from(Measurement).where(*where))
+    rows = db.scalars(select(Measurement).where(*where).order_by(Measurement.seq)
                            .limit(limit).offset(offset)).all()
     return list(rows), int(total or 0)

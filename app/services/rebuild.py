@@ -1,11 +1,11 @@
-"""Rebuilding a component's tracker from its stored records (SPEC §5 sessions).
+"""Rebuilding a component's session from its stored records (SPEC §5 sessions).
 
-The records are an asset's truth; a tracker is what the engine makes of them. Replaying them —
+The records are an asset's truth; a session is what the engine makes of them. Replaying them —
 each with the treatment it was applied with (app.estimation.guard) — from the component's
-configuration and seed gives the tracker bit for bit on one platform. Three things replay:
+configuration and seed gives the session bit for bit on one platform. Three things replay:
 ``POST /replay`` (every component, app.services.replay), a retraction or correction (one
 component, app.services.corrections), and a load whose stored snapshot cannot be continued
-(:func:`heal`, called when trackers are loaded): a snapshot that cannot be read, or one made on
+(:func:`heal`, called when sessions are loaded): a snapshot that cannot be read, or one made on
 another platform (app.estimation.platform), whose continuation here would be neither that
 platform's bits nor this one's.
 
@@ -57,7 +57,7 @@ class StoredReading(Protocol):
 
 
 def fresh_estimator(component: Any) -> Estimator:
-    """A component's tracker before any record, from its stored configuration and seed
+    """A component's session before any record, from its stored configuration and seed
     (read back as it was stored, even outside a bound added since: :data:`~app.estimation.bounds.STORED`),
     with the particle count and disturbance scale it was created with (``initial`` once a life record
     changed them, SPEC §8)."""
@@ -93,13 +93,13 @@ def give_loads(est: Estimator, records: Sequence[StoredLoad]) -> None:
     est.set_loads(load_schedule(est, records), None if last is None else (last.kind, float(last.value)))
 
 
-def attach_loads(trackers: dict[str, Estimator], records: Iterable[StoredLoad]) -> None:
-    """Give each tracker its component's declared load history (SPEC §7.1): an input like the
+def attach_loads(sessions: dict[str, Estimator], records: Iterable[StoredLoad]) -> None:
+    """Give each session its component's declared load history (SPEC §7.1): an input like the
     readings, read from the records, never from a snapshot; components without records keep none."""
     by_component: dict[str, list[StoredLoad]] = {}
     for r in records:
         by_component.setdefault(r.component_id, []).append(r)
-    for cid, est in trackers.items():
+    for cid, est in sessions.items():
         give_loads(est, sorted(by_component.get(cid, ()), key=lambda r: r.cycles))
 
 
@@ -156,7 +156,7 @@ _COMPONENTS, _MEASUREMENTS = table_of(Component), table_of(Measurement)
 
 
 class RebuildInProgress(ServiceError):
-    """A tracker being rebuilt for longer than a request may wait (503 with Retry-After)."""
+    """A session being rebuilt for longer than a request may wait (503 with Retry-After)."""
 
     status = 503
     title = "Service Unavailable"
@@ -165,7 +165,7 @@ class RebuildInProgress(ServiceError):
 
 @dataclass
 class _Rebuild:
-    """One component's rebuild: (its tracker, the asset's last record it holds) once replayed, then once
+    """One component's rebuild: (its session, the asset's last record it holds) once replayed, then once
     written back."""
 
     rebuilt: Future[tuple[Estimator, int]] = field(default_factory=Future)
@@ -180,14 +180,14 @@ _REBUILDERS = ThreadPoolExecutor(max_workers=2, thread_name_prefix="resonance-re
 
 def heal(engine: Engine, asset_id: str, component_id: str, error: Exception | str, stored: bytes,
          other_platform: bool = False) -> tuple[Estimator, int]:
-    """The tracker of a component whose stored snapshot cannot be continued, rebuilt from all its records
+    """The session of a component whose stored snapshot cannot be continued, rebuilt from all its records
     and written back; with the asset's last record it holds.
 
     ``error`` says why (an unreadable snapshot's error, or that it came from another platform,
     ``other_platform``); ``stored`` is the stored state it replaces. Logged as a WARNING (asset,
     component and the reason, never the blob) and counted (``resonance_sessions_rebuilt_total``,
     or ``resonance_sessions_rebuilt_on_other_platform_total``), once per rebuild however many
-    requests wait for it. The caller gets its own copy of the rebuilt tracker. The snapshot is
+    requests wait for it. The caller gets its own copy of the rebuilt session. The snapshot is
     written back in its own short transaction, only while the component still holds the state it
     replaces, so a writer that stored another meanwhile is never overwritten; a platform rebuild
     also marks the component ``rebuilt_on_other_platform``. Raises :class:`RebuildInProgress`
@@ -207,7 +207,7 @@ def heal(engine: Engine, asset_id: str, component_id: str, error: Exception | st
         try:
             job.stored.result(timeout=max(0.0, deadline - time.monotonic()))
         except FutureTimeout:
-            pass  # it is written back when it can be; the tracker itself is ready
+            pass  # it is written back when it can be; the session itself is ready
     return copy.deepcopy(est), seq
 
 
@@ -234,7 +234,7 @@ def _rebuild_of(engine: Engine, asset_id: str, component_id: str, error: Excepti
 
 def _run(engine: Engine, asset_id: str, component_id: str, stored: bytes, other_platform: bool,
          job: _Rebuild) -> None:
-    """Replay the component's stored records, hand the tracker to the waiters, write it back."""
+    """Replay the component's stored records, hand the session to the waiters, write it back."""
     try:
         try:
             with engine.connect() as conn:

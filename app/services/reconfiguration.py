@@ -4,7 +4,7 @@ When a FRAM system gets a new revision, every asset bound to it computes again w
 would give its components under the new coupling losses (app.services.allocation): the
 coupling-aware particle count and disturbance scale of each component bound to a unit. A
 component whose settings change gets a *reconfiguration* record in its log, at its clock
-(``as_of_cycles``): the tracker resamples to the new count and takes the new scale from there
+(``as_of_cycles``): the session resamples to the new count and takes the new scale from there
 on (app.estimation.lifecycle). The record, the component's new settings and its snapshot are
 written in the revision's own transaction, for every bound asset at once, each under its
 version check: either the revision and all its records are stored, or none is.
@@ -36,7 +36,7 @@ from app.db.driver import driver_cursor
 from app.db.models import Asset, utcnow
 from app.db.session import write_turn
 from app.estimation import Estimator
-from app.services import tracker_store, write_unit
+from app.services import session_store, write_unit
 from app.services.allocation import coupled_settings
 from app.services.errors import Conflict, Invalid, NotFound
 from app.services.locks import ASSET_LOCKS, COMPUTE_TURN
@@ -76,7 +76,7 @@ class ComponentPlan:
                 "kept": self.kept, "unit_removed": self.unit_removed}
 
 
-def plan_asset(asset_id: str, budget: int | None, components: Sequence[Any], trackers: Mapping[str, Estimator],
+def plan_asset(asset_id: str, budget: int | None, components: Sequence[Any], sessions: Mapping[str, Estimator],
                losses: Mapping[str, float], units: Mapping[str, str | None]) -> list[ComponentPlan]:
     """Each bound component's plan under ``losses`` (the system's units and their coupling losses), with
     ``units`` the component → unit binding after the change. Raises Invalid for two coupling-aware
@@ -103,7 +103,7 @@ def plan_asset(asset_id: str, budget: int | None, components: Sequence[Any], tra
         unit = units.get(c.id)
         if unit is None and c.unit_id is None:
             continue
-        est = trackers[c.id]
+        est = sessions[c.id]
         before = (est.n_particles, float(est.disturbance_scale))
         removed = unit is not None and unit not in losses
         after = settings.get(c.id, before)
@@ -112,9 +112,9 @@ def plan_asset(asset_id: str, budget: int | None, components: Sequence[Any], tra
     return plans
 
 
-def check_limits(plans: Sequence[ComponentPlan], trackers: Mapping[str, Estimator]) -> None:
+def check_limits(plans: Sequence[ComponentPlan], sessions: Mapping[str, Estimator]) -> None:
     """422 naming the component whose new count passes a particle or work limit (docs/security.md);
-    ``plans`` are one asset's, ``trackers`` its trackers before them."""
+    ``plans`` are one asset's, ``sessions`` its sessions before them."""
     settings = get_settings()
     for p in plans:
         n = p.after[0]
@@ -125,32 +125,32 @@ def check_limits(plans: Sequence[ComponentPlan], trackers: Mapping[str, Estimato
             raise Invalid.at(["body"], f"{where}: {n:,} particles would exceed the limit of "
                                        f"{settings.max_particles_per_component:,} per component "
                                        "(MAX_PARTICLES_PER_COMPONENT)")
-        woa = trackers[p.component].estimator_cfg.woa
-        if trackers[p.component].estimator_cfg.method == "coupling_aware":
+        woa = sessions[p.component].estimator_cfg.woa
+        if sessions[p.component].estimator_cfg.method == "coupling_aware":
             evaluations = woa.iterations * woa.window * n
             if evaluations > settings.max_woa_evaluations:
                 raise Invalid.at(["body"], f"{where}: {evaluations:,} WOA evaluations per reading would exceed "
                                            f"the limit of {settings.max_woa_evaluations:,} (MAX_WOA_EVALUATIONS)")
     delta = sum(p.after[0] - p.before[0] for p in plans)
     if plans and delta > 0:  # one asset's plans: its total after them
-        total = sum(est.n_particles for est in trackers.values()) + delta
+        total = sum(est.n_particles for est in sessions.values()) + delta
         if total > settings.max_particles_per_asset:
             raise Invalid.at(["body"], f"asset {plans[0].asset_id!r}: {total:,} particles in all would exceed the "
                                        f"limit of {settings.max_particles_per_asset:,} per asset "
                                        "(MAX_PARTICLES_PER_ASSET)")
 
 
-def apply_plans(plans: Sequence[ComponentPlan], trackers: Mapping[str, Estimator],
+def apply_plans(plans: Sequence[ComponentPlan], sessions: Mapping[str, Estimator],
                 after_cycles: Mapping[str, float | None]) -> None:
-    """Reconfigure each planned tracker in memory (in its compute turn)."""
+    """Reconfigure each planned session in memory (in its compute turn)."""
     for p in plans:
         if p.reconfigures:
             with COMPUTE_TURN:
-                trackers[p.component].reconfigure(n_particles=p.after[0], disturbance_scale=p.after[1],
+                sessions[p.component].reconfigure(n_particles=p.after[0], disturbance_scale=p.after[1],
                                                    after_cycles=after_cycles[p.component])
 
 
-def plan_writes(dialect: Dialect, plans: Sequence[ComponentPlan], trackers: Mapping[str, Estimator],
+def plan_writes(dialect: Dialect, plans: Sequence[ComponentPlan], sessions: Mapping[str, Estimator],
                 after_cycles: Mapping[str, float | None], cause: dict[str, Any]) -> list[Write]:
     """The life records and component rows of one asset's applied plans (its snapshots apart)."""
     sql, now = statements(dialect), utcnow()
@@ -158,7 +158,7 @@ def plan_writes(dialect: Dialect, plans: Sequence[ComponentPlan], trackers: Mapp
     for p in plans:
         if not p.changes_row:
             continue
-        est, row = trackers[p.component], p.row
+        est, row = sessions[p.component], p.row
         if p.reconfigures:
             records.append({"asset_id": p.asset_id, "component_id": p.component, "kind": "reconfiguration",
                             "cycles": est.as_of_cycles, "after_cycles": after_cycles[p.component], "life": est.life,
@@ -181,64 +181,64 @@ def plan_writes(dialect: Dialect, plans: Sequence[ComponentPlan], trackers: Mapp
 
 
 # ------------------------------------------------------------------ revisions
-def bound_assets(session: Session, tenant: str, system_id: str) -> list[str]:
+def bound_assets(db: Session, tenant: str, system_id: str) -> list[str]:
     """The tenant's assets bound to the system, in a fixed order (their locks are taken in it)."""
-    return sorted(session.scalars(select(Asset.id).where(Asset.tenant == tenant, Asset.system_id == system_id)).all())
+    return sorted(db.scalars(select(Asset.id).where(Asset.tenant == tenant, Asset.system_id == system_id)).all())
 
 
-def revise(session: Session, tenant: str, system_id: str, store: Callable[[Callable[..., Any]], Any]) -> Any:
+def revise(db: Session, tenant: str, system_id: str, store: Callable[[Callable[..., Any]], Any]) -> Any:
     """Store a revision with ``store(hook)`` (app.services.systems.revise_system with ``on_revision=hook``)
     and re-identify every bound component in its transaction; what ``store`` answers.
 
-    The bound assets' locks and the write turn are held from the read of their trackers to the
-    commit; afterwards their cached trackers are dropped, so the next request reads what was stored.
+    The bound assets' locks and the write turn are held from the read of their sessions to the
+    commit; afterwards their cached sessions are dropped, so the next request reads what was stored.
     """
-    asset_ids = bound_assets(session, tenant, system_id)
-    session.rollback()  # the read above ends; the revision's transaction starts under the locks
+    asset_ids = bound_assets(db, tenant, system_id)
+    db.rollback()  # the read above ends; the revision's transaction starts under the locks
     with ExitStack() as stack:
         for aid in asset_ids:
             stack.enter_context(ASSET_LOCKS.hold(aid))
-        stack.enter_context(write_turn(session.get_bind()))
+        stack.enter_context(write_turn(db.get_bind()))
         try:
             return store(lambda s, row, before, after: reidentify(s, tenant, asset_ids, after, row.id, row.revision))
         finally:
-            cache = tracker_store.tracker_cache()
+            cache = session_store.session_cache()
             for aid in asset_ids:
                 cache.drop(aid)
 
 
-def reidentify(session: Session, tenant: str, asset_ids: Sequence[str], coupling: Mapping[str, Any],
+def reidentify(db: Session, tenant: str, asset_ids: Sequence[str], coupling: Mapping[str, Any],
                system_id: str, revision: int | None) -> list[dict]:
     """In the revision's transaction: every bound asset's components reconfigured to ``coupling``'s losses,
     their records, settings and snapshots written under each asset's version check. The plans, as the
     answer's ``reidentified``."""
-    if bound_assets(session, tenant, system_id) != list(asset_ids):
+    if bound_assets(db, tenant, system_id) != list(asset_ids):
         raise Conflict(f"an asset was bound to system {system_id!r} or left it while the revision was being "
                        "stored; retry the revision")
-    conn = session.connection()
+    conn = db.connection()
     dialect = conn.dialect
     losses = {u["id"]: float(u["coupling_loss"]) for u in coupling["units"]}
     all_plans: list[ComponentPlan] = []
     staged = []
     for aid in asset_ids:
-        version, trackers, retracted = tracker_store.load(conn, tenant, aid, lock_row=True)
+        version, sessions, retracted = session_store.load(conn, tenant, aid, lock_row=True)
         components = asset_reads.components(conn, aid)
         budget = asset_reads.budget(conn, aid).particle_budget
-        plans = plan_asset(aid, budget, components, trackers, losses, {c.id: c.unit_id for c in components})
-        check_limits(plans, trackers)
+        plans = plan_asset(aid, budget, components, sessions, losses, {c.id: c.unit_id for c in components})
+        check_limits(plans, sessions)
         all_plans += plans
-        staged.append((aid, version, retracted, trackers, plans))
-    _within_quota(session, tenant, all_plans)
-    for aid, version, retracted, trackers, plans in staged:
+        staged.append((aid, version, retracted, sessions, plans))
+    _within_quota(db, tenant, all_plans)
+    for aid, version, retracted, sessions, plans in staged:
         if not any(p.changes_row for p in plans):
             continue
         after = {p.component: asset_reads.last_reading_cycles(conn, aid, p.component) for p in plans}
-        apply_plans(plans, trackers, after)
+        apply_plans(plans, sessions, after)
         cause = {"cause": "revision", "system_id": system_id, "revision": revision}
-        writes = plan_writes(dialect, plans, trackers, after, cause)
+        writes = plan_writes(dialect, plans, sessions, after, cause)
         head = asset_reads.last_seq(conn, aid)
         with COMPUTE_TURN:
-            snaps = [snapshot_of(p.component, trackers[p.component], head) for p in plans if p.reconfigures]
+            snaps = [snapshot_of(p.component, sessions[p.component], head) for p in plans if p.reconfigures]
         if snaps:
             writes += snapshot_rows(dialect, aid, snaps)
         plan = AssetWrites.prepare(dialect, aid, version, retracted, writes)
@@ -247,16 +247,16 @@ def reidentify(session: Session, tenant: str, asset_ids: Sequence[str], coupling
     return [p.public() for p in all_plans]
 
 
-def _within_quota(session: Session, tenant: str, plans: Sequence[ComponentPlan]) -> None:
+def _within_quota(db: Session, tenant: str, plans: Sequence[ComponentPlan]) -> None:
     """422 naming the quota when the new counts would take the tenant past its particle quota."""
     quota = get_settings().quota_for(tenant)
     delta = sum(p.after[0] - p.before[0] for p in plans)
     if quota is None or quota.particles is None or delta <= 0:
         return
-    if session.get_bind().dialect.name == "postgresql":
-        session.execute(text("SELECT pg_advisory_xact_lock(hashtextextended(:key, 0))"),
+    if db.get_bind().dialect.name == "postgresql":
+        db.execute(text("SELECT pg_advisory_xact_lock(hashtextextended(:key, 0))"),
                         {"key": f"resonance-quota:{tenant}"})
-    _, particles = tenant_usage(session, tenant)
+    _, particles = tenant_usage(db, tenant)
     if particles + delta > quota.particles:
         grown = max(plans, key=lambda p: p.after[0] - p.before[0])
         raise QuotaExceeded.at(["body"], f"the new particle counts (+{delta:,}, most for asset {grown.asset_id!r} "
@@ -280,9 +280,9 @@ class Rebinding:
     component_id: str
     unit_id: str | None
     system_id: str | None = None
-    reads_trackers = True
+    reads_sessions = True
 
-    def from_cache(self, trackers: dict[str, Estimator]) -> bool:
+    def from_cache(self, sessions: dict[str, Estimator]) -> bool:
         return False
 
     def prepare(self, start: Start) -> None:
@@ -290,7 +290,7 @@ class Rebinding:
         if conn is None:
             raise RuntimeError("a rebinding reads the asset and never starts from the cache")
         cid = self.component_id
-        if cid not in start.trackers:
+        if cid not in start.sessions:
             raise NotFound(f"asset {start.asset_id!r} has no component {cid!r}")
         head = asset_reads.budget(conn, start.asset_id)
         components = asset_reads.components(conn, start.asset_id)
@@ -319,13 +319,13 @@ class Rebinding:
         self._system_id = system_id
         units = {c.id: c.unit_id for c in components}
         units[cid] = self.unit_id
-        plans = plan_asset(start.asset_id, head.particle_budget, components, start.trackers, losses, units)
+        plans = plan_asset(start.asset_id, head.particle_budget, components, start.sessions, losses, units)
         if not any(p.component == cid for p in plans):  # unbound before and after: nothing to do
-            plans.append(ComponentPlan(start.asset_id, cid, None, (start.trackers[cid].n_particles,
-                                                                   start.trackers[cid].disturbance_scale),
-                                       (start.trackers[cid].n_particles, start.trackers[cid].disturbance_scale),
+            plans.append(ComponentPlan(start.asset_id, cid, None, (start.sessions[cid].n_particles,
+                                                                   start.sessions[cid].disturbance_scale),
+                                       (start.sessions[cid].n_particles, start.sessions[cid].disturbance_scale),
                                        False, False, next(c for c in components if c.id == cid)))
-        check_limits(plans, start.trackers)
+        check_limits(plans, start.sessions)
         self._plans = plans
         self._after = {p.component: asset_reads.last_reading_cycles(conn, start.asset_id, p.component) for p in plans}
         self._cause = {"cause": "rebinding", "system_id": system_id, "revision": revision}
@@ -333,17 +333,17 @@ class Rebinding:
         return None
 
     def steps(self, start: Start) -> Generator[Step, None, None]:
-        apply_plans(self._plans, start.trackers, self._after)
+        apply_plans(self._plans, start.sessions, self._after)
         yield from ()
 
     def applied(self, start: Start) -> Applied:
-        writes = plan_writes(start.engine.dialect, self._plans, start.trackers, self._after, self._cause)
+        writes = plan_writes(start.engine.dialect, self._plans, start.sessions, self._after, self._cause)
         if self._moves:
             writes.append(Rows.of(statements(start.engine.dialect).update_asset_system,
                                   [{"b_asset": start.asset_id, "b_system": self._system_id}]))
-        rebuilt = {p.component: start.trackers[p.component] for p in self._plans if p.reconfigures}
+        rebuilt = {p.component: start.sessions[p.component] for p in self._plans if p.reconfigures}
         result = {"reidentified": [p.public() for p in self._plans],
-                  "state": {"id": self.component_id, **start.trackers[self.component_id].state()}}
+                  "state": {"id": self.component_id, **start.sessions[self.component_id].state()}}
         if not writes:
             return Applied(result)
         # a binding changed without a new setting stores its rows alone, no snapshot

@@ -14,7 +14,7 @@ So a load replays at most ``SNAPSHOT_EVERY`` records plus those that arrived wit
 snapshots can be written. One that cannot be written (a full disk, the database away) loses
 nothing — the records are the truth — and is tried again at the next trigger, no sooner than a
 pause that doubles up to ``SNAPSHOT_INTERVAL_S``. A snapshot is made under its asset's lock, of
-a tracker exactly as its last commit left it, and stored only over an older one
+a session exactly as its last commit left it, and stored only over an older one
 (app.db.snapshot_writes). Under ``SESSION_WRITE_MODE=snapshot`` every change stores its
 snapshots itself and the snapshotter has nothing to do.
 """
@@ -37,7 +37,7 @@ from app.db.session import get_engine
 from app.db.snapshot_writes import store_snapshot
 from app.estimation import Estimator
 from app.observability import SNAPSHOT_FAILURES, SNAPSHOTS_WRITTEN
-from app.services import tracker_store
+from app.services import session_store
 from app.services.locks import ASSET_LOCKS
 from app.services.rebuild import snapshot_of
 
@@ -55,7 +55,7 @@ def log_mode() -> bool:
 class _Job:
     engine: Engine | None
     asset_id: str
-    trackers: dict[str, Estimator]
+    sessions: dict[str, Estimator]
     trigger: str
 
 
@@ -73,34 +73,34 @@ class Snapshotter:
 
     # --- when -----------------------------------------------------------------------------
     @staticmethod
-    def _due(trackers: dict[str, Estimator], by_age: bool = True) -> bool:
+    def _due(sessions: dict[str, Estimator], by_age: bool = True) -> bool:
         settings = get_settings()
         oldest = utcnow() - timedelta(seconds=settings.snapshot_interval_s)
         now = time.monotonic()
-        for est in trackers.values():
-            pos = tracker_store.position(est)
+        for est in sessions.values():
+            pos = session_store.position(est)
             if pos is None or not pos.pending or now < pos.retry_at:
                 continue
             if len(pos.pending) >= settings.snapshot_every or (by_age and pos.pending[0][1] <= oldest):
                 return True
         return False
 
-    def after_commit(self, engine: Engine, asset_id: str, trackers: dict[str, Estimator]) -> None:
-        """After a change committed records to ``trackers`` without their snapshots: queue them if due."""
-        if self._due(trackers):
-            self.enqueue(engine, asset_id, trackers, "records")
+    def after_commit(self, engine: Engine, asset_id: str, sessions: dict[str, Estimator]) -> None:
+        """After a change committed records to ``sessions`` without their snapshots: queue them if due."""
+        if self._due(sessions):
+            self.enqueue(engine, asset_id, sessions, "records")
 
-    def evicted(self, asset_id: str, trackers: dict[str, Estimator]) -> None:
-        """The cache let ``asset_id`` go: queue what its trackers hold beyond their snapshots."""
-        if log_mode() and any((pos := tracker_store.position(est)) is not None and pos.pending
-                              for est in trackers.values()):
-            self.enqueue(None, asset_id, trackers, "eviction")
+    def evicted(self, asset_id: str, sessions: dict[str, Estimator]) -> None:
+        """The cache let ``asset_id`` go: queue what its sessions hold beyond their snapshots."""
+        if log_mode() and any((pos := session_store.position(est)) is not None and pos.pending
+                              for est in sessions.values()):
+            self.enqueue(None, asset_id, sessions, "eviction")
 
-    def enqueue(self, engine: Engine | None, asset_id: str, trackers: dict[str, Estimator], trigger: str) -> None:
+    def enqueue(self, engine: Engine | None, asset_id: str, sessions: dict[str, Estimator], trigger: str) -> None:
         with self._lock:
-            key = (asset_id, id(trackers))
+            key = (asset_id, id(sessions))
             if key not in self._queue:
-                self._queue[key] = _Job(engine, asset_id, trackers, trigger)
+                self._queue[key] = _Job(engine, asset_id, sessions, trigger)
             self._idle.clear()
             self._start()
         self._wake.set()
@@ -138,9 +138,9 @@ class Snapshotter:
 
     def _queue_aged(self) -> None:
         """Queue the cached assets whose oldest record beyond their snapshot is SNAPSHOT_INTERVAL_S old."""
-        for asset_id, trackers in tracker_store.tracker_cache().entries():
-            if self._due(trackers):
-                self.enqueue(None, asset_id, trackers, "interval")
+        for asset_id, sessions in session_store.session_cache().entries():
+            if self._due(sessions):
+                self.enqueue(None, asset_id, sessions, "interval")
 
     def drain(self, timeout: float = 30.0) -> bool:
         """Wait until every queued snapshot has been written or given up (True), at most ``timeout``."""
@@ -157,9 +157,9 @@ class Snapshotter:
         with self._lock:
             queued = list(self._queue.values())
             self._queue.clear()
-        cached = {(job.asset_id, id(job.trackers)): job for job in queued}
-        for asset_id, trackers in tracker_store.tracker_cache().entries():
-            cached.setdefault((asset_id, id(trackers)), _Job(None, asset_id, trackers, "shutdown"))
+        cached = {(job.asset_id, id(job.sessions)): job for job in queued}
+        for asset_id, sessions in session_store.session_cache().entries():
+            cached.setdefault((asset_id, id(sessions)), _Job(None, asset_id, sessions, "shutdown"))
         for job in cached.values():
             if time.monotonic() > ends:
                 logger.warning("shutdown: %d snapshots left unwritten (their records are stored)", len(cached))
@@ -175,16 +175,16 @@ class Snapshotter:
 
     # --- one asset --------------------------------------------------------------------------
     def write(self, job: _Job, at_shutdown: bool = False) -> int:
-        """Snapshot the trackers of ``job`` that hold records beyond their stored snapshots; how many were stored."""
+        """Snapshot the sessions of ``job`` that hold records beyond their stored snapshots; how many were stored."""
         engine = job.engine or get_engine()
         made: list[tuple[Estimator, ComponentSnapshot]] = []
         with ASSET_LOCKS.hold(job.asset_id):
             now = time.monotonic()
-            for cid, est in job.trackers.items():
-                pos = tracker_store.position(est)
+            for cid, est in job.sessions.items():
+                pos = session_store.position(est)
                 if pos is None or not pos.pending or not pos.clean(est) or (now < pos.retry_at and not at_shutdown):
                     continue
-                made.append((est, snapshot_of(cid, est, pos.seq, tracker_store.parameters_stored(est))))
+                made.append((est, snapshot_of(cid, est, pos.seq, session_store.parameters_stored(est))))
         stored = 0
         for est, snapshot in made:
             try:
@@ -193,7 +193,7 @@ class Snapshotter:
                 self._failed(job, est, snapshot, exc)
                 continue
             with ASSET_LOCKS.hold(job.asset_id):
-                tracker_store.snapshot_stored(est, snapshot.seq, est.parameters_bytes() if written else None)
+                session_store.snapshot_stored(est, snapshot.seq, est.parameters_bytes() if written else None)
             if written:
                 stored += 1
                 SNAPSHOTS_WRITTEN.labels(job.trigger if not at_shutdown else "shutdown").inc()
@@ -202,7 +202,7 @@ class Snapshotter:
     @staticmethod
     def _failed(job: _Job, est: Estimator, snapshot: ComponentSnapshot, exc: Exception) -> None:
         SNAPSHOT_FAILURES.inc()
-        pos = tracker_store.position(est)
+        pos = session_store.position(est)
         if pos is not None:
             pos.failures += 1
             pos.retry_at = time.monotonic() + min(get_settings().snapshot_interval_s, 2.0 ** pos.failures)
@@ -214,9 +214,9 @@ class Snapshotter:
 SNAPSHOTTER = Snapshotter()
 
 
-def evicted(asset_id: str, trackers: dict[str, Estimator]) -> None:
-    """The tracker cache's eviction hook."""
-    SNAPSHOTTER.evicted(asset_id, trackers)
+def evicted(asset_id: str, sessions: dict[str, Estimator]) -> None:
+    """The session cache's eviction hook."""
+    SNAPSHOTTER.evicted(asset_id, sessions)
 
 
-tracker_store.on_eviction(evicted)
+session_store.on_eviction(evicted)

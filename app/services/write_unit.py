@@ -5,9 +5,9 @@ A change is a batch of readings (app.services.ingest), a retraction or correctio
 a renewal (app.services.life_records) or a rebinding (app.services.reconfiguration). Whatever the
 change, the unit runs it the same way, under the asset's in-process lock:
 
-1. *start* — the asset's version: from this process's cached trackers when the change may
+1. *start* — the asset's version: from this process's cached sessions when the change may
    start from them without reading (the usual stream), else read (one indexed row), with the
-   trackers at that version when the change needs them (app.services.tracker_store);
+   sessions at that version when the change needs them (app.services.session_store);
 2. *apply* — the change reads what it needs and works in memory, yielding each record it applies
    (:class:`~app.services.participants.Step`), which the unit reports to the participants: the
    history, the alert evaluation with its events and webhook outbox rows
@@ -44,7 +44,7 @@ from app.db.asset_writes import AssetWrites, Check, ComponentSnapshot, Write, sn
 from app.db.session import write_turn
 from app.estimation import Estimator
 from app.observability import DEGENERATE_UPDATES
-from app.services import alert_rules, snapshots, tracker_store
+from app.services import alert_rules, session_store, snapshots
 from app.services.alert_deriver import Deriver
 from app.services.alert_evaluator import AlertParticipant
 from app.services.errors import Conflict, asset_not_found
@@ -68,7 +68,7 @@ class Applied:
     log: list[Write] = field(default_factory=list)
     #: component → the records it appended (seq, received_at), for a change that appends
     appended: dict[str, list[tuple[int, datetime]]] = field(default_factory=dict)
-    #: the rebuilt trackers of a change that rewrote their logs before the head (stored with it)
+    #: the rebuilt sessions of a change that rewrote their logs before the head (stored with it)
     rebuilt: dict[str, Estimator] = field(default_factory=dict)
     #: the asset's count of retracted measurements after the change
     retracted: int = 0
@@ -86,25 +86,25 @@ class Start:
 
     engine: Engine
     #: the attempt's read transaction; None when it started from the cache (a change that must read
-    #: never does: it says so with ``reads_trackers`` False or :meth:`Change.from_cache`)
+    #: never does: it says so with ``reads_sessions`` False or :meth:`Change.from_cache`)
     conn: Connection | None
     tenant: str
     asset_id: str
     version: int
     retracted: int
-    #: the asset's trackers at ``version`` (empty for a change that builds its own)
-    trackers: dict[str, Estimator]
+    #: the asset's sessions at ``version`` (empty for a change that builds its own)
+    sessions: dict[str, Estimator]
 
 
 class Change(Protocol):
     """One kind of change to an asset. The unit calls, for every attempt, :meth:`prepare`, then
     iterates :meth:`steps`, then takes :meth:`applied`; after the commit, :meth:`committed`."""
 
-    #: whether the change works on the asset's current trackers (else it builds its own)
-    reads_trackers: bool
+    #: whether the change works on the asset's current sessions (else it builds its own)
+    reads_sessions: bool
 
-    def from_cache(self, trackers: dict[str, Estimator]) -> bool:
-        """Whether the change may start from this process's cached ``trackers`` without reading."""
+    def from_cache(self, sessions: dict[str, Estimator]) -> bool:
+        """Whether the change may start from this process's cached ``sessions`` without reading."""
         ...
 
     def prepare(self, start: Start) -> Mapping[str, int] | None:
@@ -128,7 +128,7 @@ def participants_of(start: Start, rebuild_from: Mapping[str, int] | None) -> lis
     each component of ``rebuild_from`` from its record on."""
     if rebuild_from is None:
         return [History(start.asset_id), AlertParticipant.open(start.engine, start.conn, start.tenant,
-                                                               start.asset_id, start.version, start.trackers)]
+                                                               start.asset_id, start.version, start.sessions)]
     conn = start.conn
     if conn is None:
         raise RuntimeError("a rebuild reads the asset: it never starts from the cache")
@@ -168,18 +168,18 @@ def _attempt(engine: Engine, tenant: str, asset_id: str, change: Change, exclusi
     """One try: (True, result), or (False, None) when another process wrote the asset first.
 
     An optimistic try hands its write to the group committer, whose version check fails if
-    another process got there first; it starts from the cached trackers when the change allows.
+    another process got there first; it starts from the cached sessions when the change allows.
     An ``exclusive`` try holds the SQLite write turn, or a row lock on the asset elsewhere, from
     its read to its own commit.
     """
-    cached = None if exclusive else tracker_store.tracker_cache().latest(asset_id, tenant)
-    if cached is not None and change.reads_trackers and change.from_cache(cached[1]):
-        version, trackers, retracted = cached
-        return _complete(Start(engine, None, tenant, asset_id, version, retracted, trackers), change, exclusive)
+    cached = None if exclusive else session_store.session_cache().latest(asset_id, tenant)
+    if cached is not None and change.reads_sessions and change.from_cache(cached[1]):
+        version, sessions, retracted = cached
+        return _complete(Start(engine, None, tenant, asset_id, version, retracted, sessions), change, exclusive)
     with engine.connect() as conn, (write_turn(engine) if exclusive else nullcontext()):
-        if change.reads_trackers:
-            version, trackers, retracted = tracker_store.load(conn, tenant, asset_id, lock_row=exclusive)
-            start = Start(engine, conn, tenant, asset_id, version, retracted, trackers)
+        if change.reads_sessions:
+            version, sessions, retracted = session_store.load(conn, tenant, asset_id, lock_row=exclusive)
+            start = Start(engine, conn, tenant, asset_id, version, retracted, sessions)
         else:
             head = asset_reads.head(conn, asset_id, lock_row=exclusive)
             if head is None or head.tenant != tenant:
@@ -224,39 +224,39 @@ def _complete(start: Start, change: Change, exclusive: bool) -> tuple[bool, Any]
 
 
 def _after(start: Start, applied: Applied, stored: bool) -> None:
-    """After the commit: the cache and the trackers' places in their logs, and the snapshotter."""
-    cache = tracker_store.tracker_cache()
+    """After the commit: the cache and the sessions' places in their logs, and the snapshotter."""
+    cache = session_store.session_cache()
     if applied.rebuilt:
         cache.drop(start.asset_id)
         return
-    trackers = start.trackers
+    sessions = start.sessions
     for cid, records in applied.appended.items():
-        est = trackers[cid]
+        est = sessions[cid]
         if stored:
-            tracker_store.place(est, applied.head, (), est.parameters_bytes())
+            session_store.place(est, applied.head, (), est.parameters_bytes())
         else:
-            tracker_store.committed(est, records)
-    cache.put(start.asset_id, start.version + 1, trackers, start.tenant, applied.retracted)
+            session_store.committed(est, records)
+    cache.put(start.asset_id, start.version + 1, sessions, start.tenant, applied.retracted)
     if not stored:
-        snapshots.SNAPSHOTTER.after_commit(start.engine, start.asset_id, trackers)
+        snapshots.SNAPSHOTTER.after_commit(start.engine, start.asset_id, sessions)
 
 
 def _snapshots(start: Start, applied: Applied) -> list[ComponentSnapshot]:
     """The snapshots ``applied`` stores in its transaction (made in the compute turn): its rebuilt
-    trackers, or (in snapshot mode) every tracker it appended to; none for appended records in log mode."""
+    sessions, or (in snapshot mode) every session it appended to; none for appended records in log mode."""
     if applied.rebuilt:
         with COMPUTE_TURN:
             return [snapshot_of(cid, est, applied.head) for cid, est in applied.rebuilt.items()]
     if snapshots.log_mode():
         return []
     with COMPUTE_TURN:
-        return [snapshot_of(cid, est, applied.head, tracker_store.parameters_stored(est))
-                for cid, est in start.trackers.items() if cid in applied.appended]
+        return [snapshot_of(cid, est, applied.head, session_store.parameters_stored(est))
+                for cid, est in start.sessions.items() if cid in applied.appended]
 
 
 def _abandon(start: Start, participants: list[Participant]) -> None:
     """After a lost or failed write: what the attempt changed in memory is dropped."""
-    tracker_store.tracker_cache().drop(start.asset_id)
+    session_store.session_cache().drop(start.asset_id)
     alert_rules.forget(start.tenant, start.asset_id)
     for participant in participants:
         participant.abandoned()

@@ -32,7 +32,7 @@ from app.api.stopping import server_stopping
 from app.config import get_settings
 from app.db.models import Asset, LifeRecord, LoadRecord, System, SystemRevision
 from app.db.session import get_sessionmaker
-from app.services import bound_assets, fleets, tracker_store
+from app.services import bound_assets, fleets, session_store
 from app.services import life_records as life_records_service
 from app.services import outlook as outlook_service
 from app.services.locks import ASSET_LOCKS
@@ -187,18 +187,18 @@ def _asset_duty(tenant: str, asset_id: str) -> str | None:
     """The asset's duty panels, lives and outlooks (:func:`pages.duty_panels`), or None when the tenant
     has no such asset: each component's configuration, its count of load records, its latest
     :data:`pages.LISTED_LOAD_RECORDS` records, its life records and its future
-    (:func:`app.services.outlook.outlook`, from its tracker at the asset's stored version), read in one
-    session and rendered after it."""
-    with get_sessionmaker()() as session:
-        asset = session.get(Asset, asset_id, options=[selectinload(Asset.components)])
+    (:func:`app.services.outlook.outlook`, from its session at the asset's stored version), read in one
+    database transaction and rendered after it."""
+    with get_sessionmaker()() as db:
+        asset = db.get(Asset, asset_id, options=[selectinload(Asset.components)])
         if asset is None or asset.tenant != tenant:
             return None
         with ASSET_LOCKS.hold(asset_id):
-            _, trackers, _ = tracker_store.load(session.connection(), tenant, asset_id)
-            outlooks = {cid: outlook_service.outlook(est) for cid, est in trackers.items()}
+            _, sessions, _ = session_store.load(db.connection(), tenant, asset_id)
+            outlooks = {cid: outlook_service.outlook(est) for cid, est in sessions.items()}
         components = [(c.id, dict(c.model or {})) for c in asset.components]
         life_records: dict[str, list[dict[str, Any]]] = {}
-        for r in session.scalars(select(LifeRecord).where(LifeRecord.asset_id == asset_id).order_by(LifeRecord.id)):
+        for r in db.scalars(select(LifeRecord).where(LifeRecord.asset_id == asset_id).order_by(LifeRecord.id)):
             life_records.setdefault(r.component_id, []).append(life_records_service.public(r))
         lives = {c.id: pages.ComponentLives(unit_id=c.unit_id, n_particles=int(c.n_particles),
                                             disturbance_scale=float(c.disturbance_scale),
@@ -206,14 +206,14 @@ def _asset_duty(tenant: str, asset_id: str) -> str | None:
                                             initial=dict(c.initial) if c.initial else None,
                                             records=life_records.get(c.id, []))
                  for c in asset.components}
-        totals = {cid: int(n) for cid, n in session.execute(
+        totals = {cid: int(n) for cid, n in db.execute(
             select(LoadRecord.component_id, func.count()).where(LoadRecord.asset_id == asset_id)
             .group_by(LoadRecord.component_id)).all()}
         records: dict[str, list[dict[str, Any]]] = {}
         for cid, _ in components:
             if not totals.get(cid):
                 continue
-            rows = session.scalars(
+            rows = db.scalars(
                 select(LoadRecord).where(LoadRecord.asset_id == asset_id, LoadRecord.component_id == cid)
                 .order_by(LoadRecord.cycles.desc()).limit(pages.LISTED_LOAD_RECORDS)).all()
             records[cid] = [{"record_id": r.id, "id": r.client_id, "cycles": r.cycles, "kind": r.kind,

@@ -4,7 +4,7 @@ Revision ID: 0007
 Revises: 0006
 Create Date: 2026-12-27
 
-A measurement's transaction no longer rewrites the component's snapshot: the tracker is the
+A measurement's transaction no longer rewrites the component's snapshot: the session is the
 latest snapshot and the records after it, replayed. ``components`` gains ``snapshot_seq``
 (the asset's last record the snapshot holds), ``snapshot_platform`` (where it was made) and
 ``rebuilt_on_other_platform``. Every snapshot stored before this revision was rewritten

@@ -217,11 +217,11 @@ def test_bad_labels_at_creation_are_a_422_naming_the_field(client, labels):
 
 
 def _forget_in_memory() -> None:
-    """What a restart forgets: the figures and the trackers each worker keeps."""
-    from app.services.tracker_store import tracker_cache
+    """What a restart forgets: the figures and the sessions each worker keeps."""
+    from app.services.session_store import session_cache
 
     asset_summary.FIGURES.clear()
-    tracker_cache().clear()
+    session_cache().clear()
 
 
 def test_a_restarted_worker_reads_the_stored_figures_rather_than_computing_them(client, plant, monkeypatch):

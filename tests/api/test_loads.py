@@ -54,7 +54,7 @@ def test_a_late_record_replays_to_the_state_of_in_order_arrival(client):
         a = _without_clock(client.get(f"/v1/assets/{in_order}/{path}").json())
         b = _without_clock(client.get(f"/v1/assets/{late}/{path}").json())
         assert a == b, path
-    clear_caches()  # and again after a restart: the snapshot and the records give the same tracker
+    clear_caches()  # and again after a restart: the snapshot and the records give the same session
     assert (_without_clock(client.get(f"/v1/assets/{late}/state").json())
             == _without_clock(client.get(f"/v1/assets/{in_order}/state").json()))
 

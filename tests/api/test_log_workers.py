@@ -91,7 +91,7 @@ def test_a_snapshot_written_by_one_worker_and_its_tail_replayed_by_another(tmp_p
         for m in readings[8:12]:
             post_settled(other, m)
         assert _stored(db, aid)["c1"] == (12, 0)
-        # back on the first worker: its cached tracker is stale, so it loads the other's snapshot
+        # back on the first worker: its cached session is stale, so it loads the other's snapshot
         for m in readings[12:]:
             _request(first, "POST", f"/v1/assets/{aid}/measurements", {"measurements": [m]})
         final = _request(first, "GET", f"/v1/assets/{aid}/state")

@@ -9,7 +9,7 @@ import sqlite3
 import pytest
 from sqlalchemy.exc import OperationalError
 
-from app.services import tracker_store
+from app.services import session_store
 from tests.factories import asset_body, plate_measurements
 from tests.helpers import assert_problem
 
@@ -32,8 +32,8 @@ def test_a_database_outage_is_a_503_with_retry_after_and_stores_nothing(client, 
     before = client.get(f"/v1/assets/{aid}/measurements").json()["total"]
     failure = ((lambda *a, **k: (_ for _ in ()).throw(sqlite3.OperationalError("database is locked")))
                if raw else _outage)
-    monkeypatch.setattr(tracker_store, "load", failure)
-    monkeypatch.setattr(tracker_store.tracker_cache(), "latest", lambda *a, **k: None)
+    monkeypatch.setattr(session_store, "load", failure)
+    monkeypatch.setattr(session_store.session_cache(), "latest", lambda *a, **k: None)
     for _ in range(3):
         r = client.post(f"/v1/assets/{aid}/measurements", json={"measurements": ms[2:]})
         body = assert_problem(r, 503)

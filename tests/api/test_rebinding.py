@@ -52,7 +52,7 @@ def test_a_rebinding_moves_the_asset_s_allocation_to_the_new_unit(client):
     assert records[0]["cycles"] == 600.0 and records[0]["after_cycles"] == 600.0 and records[0]["revision"] == 1
 
 
-def test_a_reconfigured_component_replays_and_restarts_to_the_same_tracker(client):
+def test_a_reconfigured_component_replays_and_restarts_to_the_same_session(client):
     aid, _, _ = _turbine_asset(client)
     client.patch(f"/v1/assets/{aid}/components/tank", json={"unit_id": "f7"})
     later = [{**m, "cycles": m["cycles"] + 600.0, "value": m["value"] + 0.0005, "component": cid}

@@ -107,7 +107,7 @@ def test_an_invalid_renewal_is_a_422_at_its_field_and_stores_nothing(client, bod
     assert client.get(f"/v1/assets/{aid}/state").json() == before
 
 
-def test_lives_are_isolated_and_the_log_replays_to_the_same_tracker(client):
+def test_lives_are_isolated_and_the_log_replays_to_the_same_session(client):
     """Measurements and history carry their life; ?life= picks one; a replay and a restart agree."""
     aid = _asset(client)
     _measure(client, aid, READINGS)
@@ -131,7 +131,7 @@ def test_lives_are_isolated_and_the_log_replays_to_the_same_tracker(client):
 
 def test_a_late_correction_in_the_old_life_replays_across_the_renewal(client):
     """Correcting an old-life reading rebuilds the component through its renewal: the new life is the same
-    tracker a component that got the corrected reading in the first place has."""
+    session a component that got the corrected reading in the first place has."""
     fixed = [dict(m) for m in READINGS]
     fixed[3]["value"] = round(fixed[3]["value"] + 0.0002, 7)
     straight, corrected = _asset(client), _asset(client)

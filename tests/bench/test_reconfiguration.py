@@ -1,5 +1,5 @@
 """Fast tests of the Reconfiguration section (bench/reconfiguration.py): its settings are the §2.4 allocation,
-its records have the shape the report reads, and a repaired tracker beats a fresh prior early in the second life.
+its records have the shape the report reads, and a repaired session beats a fresh prior early in the second life.
 A few paths at a few hundred particles (a few seconds); the figures themselves come from ``python -m bench``."""
 
 from __future__ import annotations
@@ -12,7 +12,7 @@ import pytest
 from app.fram.allocation import allocate_particles, disturbance_scales
 from bench import reconfiguration as R
 
-#: The sign test's level: a one-sided binomial test that the repaired tracker wins on more than half the paths.
+#: The sign test's level: a one-sided binomial test that the repaired session wins on more than half the paths.
 SIGN_TEST_ALPHA = 0.05
 
 
@@ -63,8 +63,8 @@ def test_the_runs_are_deterministic():
     assert a == b
 
 
-def test_a_repaired_tracker_beats_a_fresh_prior_at_a_quarter_of_the_second_life():
-    """On 12 fixed paths at N = 300 the repaired tracker's |relative RUL error| is below the fresh tracker's on
+def test_a_repaired_session_beats_a_fresh_prior_at_a_quarter_of_the_second_life():
+    """On 12 fixed paths at N = 300 the repaired session's |relative RUL error| is below the fresh session's on
     more paths than a fair coin would give at the 5 % level (one-sided sign test), its median error and median
     interval width are lower, and its CRPS is lower on average."""
     n_paths = 12
@@ -90,6 +90,6 @@ def test_the_section_renders_its_verdicts():
     sec = R.render(R.measure_revision(2, 600), R.measure_renewal(2, 200))
     assert sec.title == "Reconfiguration"
     assert "**Is the declared revision at least as accurate" in sec.body
-    assert "**Does the repaired tracker beat a fresh prior at 25 % of the second life?**" in sec.body
+    assert "**Does the repaired session beat a fresh prior at 25 % of the second life?**" in sec.body
     assert any(line.startswith("reconfig renewal repair beats fresh at 25 %: ") for line in sec.summary)
     assert sec.headline and sec.headline[0].startswith("Reconfiguration")

@@ -1,4 +1,4 @@
-"""Reconfiguration and renewal of a tracker (SPEC §8; app.estimation.lifecycle)."""
+"""Reconfiguration and renewal of an estimator (SPEC §8; app.estimation.lifecycle)."""
 
 from __future__ import annotations
 
@@ -47,7 +47,7 @@ def test_the_same_count_draws_nothing():
 
 
 @pytest.mark.parametrize("method", METHODS)
-def test_a_reconfigured_tracker_replays_and_restores_bit_for_bit(method):
+def test_a_reconfigured_estimator_replays_and_restores_bit_for_bit(method):
     """Two runs of the same log agree, and a snapshot taken after the record continues like the original."""
     runs = []
     for _ in range(2):
@@ -164,7 +164,7 @@ def test_a_renewal_before_the_last_reading_or_with_a_failed_crack_is_refused():
 
 
 @pytest.mark.parametrize("method", METHODS)
-def test_a_renewed_tracker_replays_and_restores_bit_for_bit(method):
+def test_a_renewed_estimator_replays_and_restores_bit_for_bit(method):
     runs = []
     for _ in range(2):
         est, cycles, ys = fed(method)
@@ -194,9 +194,9 @@ def test_a_reconfiguration_keeps_its_place_a_later_reading_at_or_before_its_floo
     last = est.cycles
     est.reconfigure(n_particles=500, after_cycles=last)
     restored = Estimator.from_bytes(est.to_bytes())
-    for tracker in (est, restored):
+    for estimator in (est, restored):
         with pytest.raises(BeforeLifeRecord, match="reconfiguration"):
-            tracker.update(last, 0.01)
+            estimator.update(last, 0.01)
     est.update(cycles[0], ys[0])
     assert est.updates == 9
 

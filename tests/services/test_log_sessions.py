@@ -1,6 +1,6 @@
 """Log-structured sessions (docs/sessions.md, "Persistence"): a reading's transaction commits the
-record, not the cloud; a tracker is its latest snapshot and the records after it, replayed, and is
-bit for bit the tracker that applied them one by one, across snapshots, evictions and reloads.
+record, not the cloud; a session is its latest snapshot and the records after it, replayed, and is
+bit for bit the session that applied them one by one, across snapshots, evictions and reloads.
 
 Every comparison is between two runs on this machine in this test (never with stored numbers).
 """
@@ -20,7 +20,7 @@ from app.db import asset_writes
 from app.db.driver import DriverStatement
 from app.db.session import get_engine
 from app.estimation import platform
-from app.services import tracker_store
+from app.services import session_store
 from tests.factories import asset_body, plate_measurements
 from tests.helpers import settle_snapshots
 
@@ -52,11 +52,11 @@ def _readout(client, aid: str) -> tuple[Any, ...]:
     return state, rul, history
 
 
-def _tracker_bytes(aid: str) -> dict[str, bytes]:
-    """The asset's trackers as this process holds them now (loaded if not cached), whole."""
+def _session_bytes(aid: str) -> dict[str, bytes]:
+    """The asset's sessions as this process holds them now (loaded if not cached), whole."""
     with get_engine().connect() as conn:
-        _, trackers, _ = tracker_store.load(conn, "default", aid)
-    return {cid: est.to_bytes() for cid, est in trackers.items()}
+        _, sessions, _ = session_store.load(conn, "default", aid)
+    return {cid: est.to_bytes() for cid, est in sessions.items()}
 
 
 def _stored(database_url: str, aid: str) -> dict[str, tuple[int, int]]:
@@ -89,7 +89,7 @@ def test_bit_for_bit_across_snapshot_boundaries_and_reloads(client, database_url
         _post(client, streamed, [m])
         settle_snapshots()
         if i in (4, 8, 9, 12):
-            tracker_store.tracker_cache().clear()  # the next request starts as another process would
+            session_store.session_cache().clear()  # the next request starts as another process would
     assert _stored(database_url, streamed) == {"c1": (12, 2)}, "the snapshots were not written every 3 records"
     batch = _asset(client, "batch", method)
     _post(client, batch, READINGS)
@@ -103,9 +103,9 @@ def test_bit_for_bit_across_snapshot_boundaries_and_reloads(client, database_url
     reference = _readout(client, batch)
     assert _readout(client, streamed) == reference
     assert _readout(client, whole) == reference
-    tracker_store.tracker_cache().clear()
-    loaded = _tracker_bytes(streamed)  # snapshot at 12 and the 2 records after it, replayed
-    assert loaded == _tracker_bytes(batch) == _tracker_bytes(whole)
+    session_store.session_cache().clear()
+    loaded = _session_bytes(streamed)  # snapshot at 12 and the 2 records after it, replayed
+    assert loaded == _session_bytes(batch) == _session_bytes(whole)
     replayed = client.post(f"/v1/assets/{streamed}/replay").json()["components"]
     assert replayed == reference[0]
     assert _stored(database_url, streamed) == {"c1": (len(READINGS), 0)}, "a replay stores its snapshot"
@@ -115,7 +115,7 @@ def test_bit_for_bit_across_eviction_and_reload(client, database_url, monkeypatc
     """A cache of one asset and two assets streamed in turn: every request evicts the other one
     (its snapshot is written at eviction) and reloads its own (snapshot + tail)."""
     _settings(monkeypatch, snapshot_every=1000, snapshot_interval_s=3600, session_cache_size=1)
-    monkeypatch.setattr(tracker_store, "_cache", None)  # a new cache of the new size
+    monkeypatch.setattr(session_store, "_cache", None)  # a new cache of the new size
     left, right = _asset(client, "left"), _asset(client, "right")
     evictions = _metric(client, "resonance_snapshots_written_total", 'trigger="eviction"')
     replayed = _metric(client, "resonance_session_records_replayed_count")
@@ -128,7 +128,7 @@ def test_bit_for_bit_across_eviction_and_reload(client, database_url, monkeypatc
     for aid in (left, right):
         seq, tail = _stored(database_url, aid)["c1"]
         assert seq > 0 and tail <= 1, "the evicted asset's snapshot was not written"
-    monkeypatch.setattr(tracker_store, "_cache", None)
+    monkeypatch.setattr(session_store, "_cache", None)
     _settings(monkeypatch, session_cache_size=64)
     reference = _asset(client, "reference")
     _post(client, reference, READINGS)
@@ -152,7 +152,7 @@ def test_a_load_replays_no_more_than_the_bound(client, database_url, monkeypatch
     assert 0 < worst < every, f"{worst} records after a snapshot"
     before_count = _metric(client, "resonance_session_records_replayed_count")
     before_sum = _metric(client, "resonance_session_records_replayed_sum")
-    tracker_store.tracker_cache().clear()
+    session_store.session_cache().clear()
     client.get(f"/v1/assets/{aid}/state")
     loads = _metric(client, "resonance_session_records_replayed_count") - before_count
     replayed = _metric(client, "resonance_session_records_replayed_sum") - before_sum
@@ -191,11 +191,11 @@ def test_a_snapshot_that_cannot_be_written_loses_nothing(client, database_url, m
     assert _metric(client, "resonance_snapshot_failures_total") > failures
     assert _stored(database_url, aid) == {"c1": (0, 9)}, "nothing was stored over the last good snapshot"
     assert client.get(f"/v1/assets/{aid}/measurements").json()["total"] == 9
-    tracker_store.tracker_cache().clear()
+    session_store.session_cache().clear()
     monkeypatch.setattr(DriverStatement, "run", real_run)
     reference = _asset(client, "reference")
     _post(client, reference, READINGS[:9])
-    assert _tracker_bytes(aid) == _tracker_bytes(reference)  # 9 records replayed after the creation snapshot
+    assert _session_bytes(aid) == _session_bytes(reference)  # 9 records replayed after the creation snapshot
     _post(client, aid, READINGS[9:])  # the disk has room again: the next trigger writes the snapshot
     settle_snapshots()
     assert _stored(database_url, aid)["c1"][1] < 2
@@ -216,7 +216,7 @@ def test_a_snapshot_from_another_platform_is_rebuilt_from_the_log_and_flagged(cl
         conn.execute(text("UPDATE components SET snapshot_platform = :p WHERE asset_id = :a"),
                      {"p": __import__("json").dumps(elsewhere), "a": aid})
     rebuilt = _metric(client, "resonance_sessions_rebuilt_on_other_platform_total")
-    tracker_store.tracker_cache().clear()
+    session_store.session_cache().clear()
     # rebuilt from the seed and all 7 records: on this machine, bit for bit what it was
     assert _readout(client, aid) == expected
     assert _metric(client, "resonance_sessions_rebuilt_on_other_platform_total") == rebuilt + 1
@@ -226,7 +226,7 @@ def test_a_snapshot_from_another_platform_is_rebuilt_from_the_log_and_flagged(cl
                                    {"a": aid}).one()
     engine.dispose()
     assert __import__("json").loads(stored) == platform.current() and seq == 7
-    tracker_store.tracker_cache().clear()  # this platform's snapshot now: loaded, not rebuilt again
+    session_store.session_cache().clear()  # this platform's snapshot now: loaded, not rebuilt again
     assert _readout(client, aid) == expected
     assert _metric(client, "resonance_sessions_rebuilt_on_other_platform_total") == rebuilt + 1
 

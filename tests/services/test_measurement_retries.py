@@ -18,7 +18,7 @@ from sqlalchemy.dialects import postgresql
 from app.db import asset_writes
 from app.db.session import get_engine, make_engine, write_turn
 from app.schemas.assets import MeasurementIn
-from app.services import measurements, tracker_store, write_unit
+from app.services import measurements, session_store, write_unit
 from app.services.errors import Conflict
 from tests.factories import asset_body, plate_measurements
 
@@ -115,7 +115,7 @@ def test_an_attempt_that_loses_the_race_is_recomputed_and_applied_once(client, d
     assert client.get(f"/v1/assets/{aid}/history").json()["total"] == N
     reference, ref_result = _reference(client)
     assert reference != before, "the series did not change the state; the comparison would prove nothing"
-    assert _readout(client, aid) == reference, "the retry started from a half-updated tracker"
+    assert _readout(client, aid) == reference, "the retry started from a half-updated session"
     assert _states(result) == _states(ref_result)
     rival.engine.dispose()
 
@@ -123,7 +123,7 @@ def test_an_attempt_that_loses_the_race_is_recomputed_and_applied_once(client, d
 def test_after_the_optimistic_attempts_lose_the_exclusive_attempt_cannot(client, database_url, monkeypatch):
     aid = _new_asset(client, "contended")
     rival = Rival(database_url, aid)
-    real_attempt, real_write, real_load = (write_unit._attempt, asset_writes.write, tracker_store.load)
+    real_attempt, real_write, real_load = (write_unit._attempt, asset_writes.write, session_store.load)
     attempts: list[bool] = []
     lock_rows: list[bool] = []
     versions: list[int] = []
@@ -156,14 +156,14 @@ def test_after_the_optimistic_attempts_lose_the_exclusive_attempt_cannot(client,
         return real_write(cursor, writes)
 
     monkeypatch.setattr(write_unit, "_attempt", recording_attempt)
-    monkeypatch.setattr(tracker_store, "load", recording_load)
+    monkeypatch.setattr(session_store, "load", recording_load)
     monkeypatch.setattr(asset_writes, "write", racing_write)
     result = measurements.apply_measurements(get_engine(), TENANT, aid, _items())
     assert rival_done.wait(10), "the rival never got the turn after the exclusive commit"
     for thread in rival_threads:
         thread.join(10)
     monkeypatch.setattr(write_unit, "_attempt", real_attempt)
-    monkeypatch.setattr(tracker_store, "load", real_load)
+    monkeypatch.setattr(session_store, "load", real_load)
     monkeypatch.setattr(asset_writes, "write", real_write)
 
     k = write_unit.OPTIMISTIC_ATTEMPTS
@@ -203,7 +203,7 @@ def test_a_writer_that_always_wins_yields_a_conflict_and_nothing_stored(client, 
     assert calls == list(range(write_unit.MAX_ATTEMPTS))
     assert _stored(client, aid) == []
     assert _readout(client, aid) == before
-    # The in-memory trackers the attempts updated were dropped: the next request starts clean.
+    # The in-memory sessions the attempts updated were dropped: the next request starts clean.
     measurements.apply_measurements(get_engine(), TENANT, aid, _items())
     reference, _ = _reference(client)
     assert _readout(client, aid) == reference
@@ -211,10 +211,10 @@ def test_a_writer_that_always_wins_yields_a_conflict_and_nothing_stored(client, 
 
 
 def _recording(monkeypatch) -> tuple[list[int], list[bool]]:
-    """Record the version every write checks and every read of the trackers from the database."""
+    """Record the version every write checks and every read of the sessions from the database."""
     versions: list[int] = []
     reads: list[bool] = []
-    real_write, real_load = asset_writes.write, tracker_store.load
+    real_write, real_load = asset_writes.write, session_store.load
 
     def recording_write(cursor, writes):
         versions.append(writes.version)
@@ -225,11 +225,11 @@ def _recording(monkeypatch) -> tuple[list[int], list[bool]]:
         return real_load(conn, tenant, asset_id, lock_row=lock_row)
 
     monkeypatch.setattr(asset_writes, "write", recording_write)
-    monkeypatch.setattr(tracker_store, "load", recording_load)
+    monkeypatch.setattr(session_store, "load", recording_load)
     return versions, reads
 
 
-def test_the_usual_stream_starts_from_the_trackers_cached_after_the_last_write(client, monkeypatch):
+def test_the_usual_stream_starts_from_the_sessions_cached_after_the_last_write(client, monkeypatch):
     aid = _new_asset(client, "streamed")
     items = _items()
     measurements.apply_measurements(get_engine(), TENANT, aid, items[:3])
@@ -243,7 +243,7 @@ def test_the_usual_stream_starts_from_the_trackers_cached_after_the_last_write(c
     assert _readout(client, aid) == _reference(client)[0]
 
 
-def test_a_write_from_a_stale_cached_tracker_is_recomputed_from_the_database(client, database_url, monkeypatch):
+def test_a_write_from_a_stale_cached_session_is_recomputed_from_the_database(client, database_url, monkeypatch):
     """Another process wrote the asset after this one cached it: the cached start loses its
     version-checked write, and the retry reads the asset again."""
     aid = _new_asset(client, "stale")
@@ -258,7 +258,7 @@ def test_a_write_from_a_stale_cached_tracker_is_recomputed_from_the_database(cli
     assert result.applied == N - 3
     assert _stored(client, aid) == [m.cycles for m in items]
     reference, ref_result = _reference(client)
-    assert _readout(client, aid) == reference, "the retry started from the half-updated cached tracker"
+    assert _readout(client, aid) == reference, "the retry started from the half-updated cached session"
     assert result.states == ref_result.states
     rival.engine.dispose()
 
@@ -279,6 +279,6 @@ def test_the_exclusive_read_locks_the_asset_row_on_other_databases():
 
     for lock_row in (False, True):
         with pytest.raises(Stop):
-            tracker_store.load(FakeConn(), TENANT, "a1", lock_row=lock_row)
+            session_store.load(FakeConn(), TENANT, "a1", lock_row=lock_row)
     assert "FOR UPDATE" not in issued[0]
     assert issued[1].rstrip().endswith("FOR UPDATE")

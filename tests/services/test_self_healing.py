@@ -1,4 +1,4 @@
-"""A stored tracker that cannot be read is rebuilt from the raw measurements within the request
+"""A stored session that cannot be read is rebuilt from the raw measurements within the request
 (app.services.rebuild.heal): never a 500, bit-identical to an uninterrupted run, written back."""
 
 from __future__ import annotations
@@ -7,7 +7,7 @@ import logging
 
 import pytest
 
-from app.services.tracker_store import tracker_cache
+from app.services.session_store import session_cache
 from tests.factories import asset_body, plate_measurements
 from tests.helpers import settle_snapshots, store_state, stored_state
 
@@ -28,13 +28,13 @@ def _damage(blob: bytes, how: str) -> bytes:
 @pytest.fixture(autouse=True)
 def snapshot_every_record(monkeypatch):
     """Every record's snapshot is stored (off the request path), so a stored snapshot is the whole
-    tracker, and a damaged one is rebuilt from all of its records."""
+    session, and a damaged one is rebuilt from all of its records."""
     monkeypatch.setenv("SNAPSHOT_EVERY", "1")
 
 
 @pytest.mark.parametrize("how", ["flipped byte", "truncated", "unknown version"])
 @pytest.mark.parametrize("method", ["pf", "coupling_aware"])
-def test_a_damaged_tracker_is_rebuilt_in_the_request(client, database_url, caplog, how, method):
+def test_a_damaged_session_is_rebuilt_in_the_request(client, database_url, caplog, how, method):
     ms = plate_measurements(8)
     damaged = client.post("/v1/assets", json=asset_body(name="damaged", method=method)).json()["id"]
     healthy = client.post("/v1/assets", json=asset_body(name="healthy", method=method)).json()["id"]
@@ -43,7 +43,7 @@ def test_a_damaged_tracker_is_rebuilt_in_the_request(client, database_url, caplo
     settle_snapshots()
     good = stored_state(database_url, damaged)
     store_state(database_url, damaged, _damage(good, how))
-    tracker_cache().clear()
+    session_cache().clear()
 
     with caplog.at_level(logging.WARNING, logger="app.services.rebuild"):
         for path in ("state", "rul"):
@@ -59,7 +59,7 @@ def test_a_damaged_tracker_is_rebuilt_in_the_request(client, database_url, caplo
 
     # written back: readable again, and the asset goes on exactly like its twin
     assert stored_state(database_url, damaged) == good
-    tracker_cache().clear()
+    session_cache().clear()
     for aid in (damaged, healthy):
         assert client.post(f"/v1/assets/{aid}/measurements", json={"measurements": ms[5:]}).status_code == 200
     states = [client.get(f"/v1/assets/{aid}/state").json()["components"] for aid in (damaged, healthy)]
@@ -68,7 +68,7 @@ def test_a_damaged_tracker_is_rebuilt_in_the_request(client, database_url, caplo
     assert "resonance_sessions_rebuilt_total" in metrics
 
 
-def test_a_damaged_tracker_heals_on_the_write_path_too(client, database_url):
+def test_a_damaged_session_heals_on_the_write_path_too(client, database_url):
     ms = plate_measurements(6)
     damaged = client.post("/v1/assets", json=asset_body(name="d")).json()["id"]
     healthy = client.post("/v1/assets", json=asset_body(name="h")).json()["id"]
@@ -76,7 +76,7 @@ def test_a_damaged_tracker_heals_on_the_write_path_too(client, database_url):
         client.post(f"/v1/assets/{aid}/measurements", json={"measurements": ms[:3]})
     settle_snapshots()
     store_state(database_url, damaged, _damage(stored_state(database_url, damaged), "flipped byte"))
-    tracker_cache().clear()
+    session_cache().clear()
     for aid in (damaged, healthy):
         r = client.post(f"/v1/assets/{aid}/measurements", json={"measurements": ms[3:]})
         assert r.status_code == 200, r.text

@@ -10,7 +10,7 @@ import pytest
 
 from app.config import get_settings
 from app.services import rebuild
-from app.services.tracker_store import tracker_cache
+from app.services.session_store import session_cache
 from tests.factories import asset_body, plate_measurements
 from tests.helpers import assert_problem, settle_snapshots, store_state, stored_state
 
@@ -45,7 +45,7 @@ def test_a_slow_rebuild_answers_503_then_finishes_in_the_background(client, data
     expected_state = client.get(f"/v1/assets/{aid}/state").json()
     good = stored_state(database_url, aid)
     store_state(database_url, aid, good[: len(good) // 2])
-    tracker_cache().clear()
+    session_cache().clear()
 
     for path in ("state", "rul", "state"):
         r = client.get(f"/v1/assets/{aid}/{path}")
@@ -80,7 +80,7 @@ def test_a_rebuild_within_the_budget_answers_normally(client, database_url, gate
     good = stored_state(database_url, aid)
     expected = client.get(f"/v1/assets/{aid}/rul").json()
     store_state(database_url, aid, good[:100])
-    tracker_cache().clear()
+    session_cache().clear()
     get_settings.cache_clear()
     r = client.get(f"/v1/assets/{aid}/rul")
     assert r.status_code == 200 and r.json() == expected

@@ -1,25 +1,25 @@
-"""The tracker cache is bounded and never serves a tracker saved at another version."""
+"""The session cache is bounded and never serves a session saved at another version."""
 
 from __future__ import annotations
 
 import pytest
 
 from app.services.assets import component_seed
-from app.services.tracker_store import TrackerCache
+from app.services.session_store import SessionCache
 
 
 def test_cache_returns_only_the_matching_version():
-    cache = TrackerCache(capacity=2)
-    trackers = {"c1": object()}
-    cache.put("a", 3, trackers, "t")
-    assert cache.get("a", 3) is trackers
+    cache = SessionCache(capacity=2)
+    sessions = {"c1": object()}
+    cache.put("a", 3, sessions, "t")
+    assert cache.get("a", 3) is sessions
     assert cache.get("a", 4) is None
     cache.drop("a")
     assert cache.get("a", 3) is None
 
 
 def test_cache_evicts_the_least_recently_used():
-    cache = TrackerCache(capacity=2)
+    cache = SessionCache(capacity=2)
     for key in ("a", "b"):
         cache.put(key, 0, {key: object()}, "t")
     assert cache.get("a", 0) is not None  # a is now the most recent
@@ -28,7 +28,7 @@ def test_cache_evicts_the_least_recently_used():
 
 
 def test_zero_capacity_caches_nothing():
-    cache = TrackerCache(capacity=0)
+    cache = SessionCache(capacity=0)
     cache.put("a", 0, {}, "t")
     assert cache.get("a", 0) is None
 
@@ -42,13 +42,13 @@ def test_component_seeds_are_reproducible_distinct_and_fit_a_signed_bigint():
 
 
 def test_latest_is_the_last_put_version_for_the_same_tenant_only():
-    cache = TrackerCache(capacity=2)
-    trackers = {"c1": object()}
-    cache.put("a", 3, trackers, "t")
-    assert cache.latest("a", "t") == (3, trackers, 0)
+    cache = SessionCache(capacity=2)
+    sessions = {"c1": object()}
+    cache.put("a", 3, sessions, "t")
+    assert cache.latest("a", "t") == (3, sessions, 0)
     assert cache.latest("a", "other") is None, "another tenant's asset was served"
-    cache.put("a", 4, trackers, "t", retracted=2)
-    assert cache.latest("a", "t") == (4, trackers, 2)
+    cache.put("a", 4, sessions, "t", retracted=2)
+    assert cache.latest("a", "t") == (4, sessions, 2)
     cache.drop("a")
     assert cache.latest("a", "t") is None
 
@@ -58,7 +58,7 @@ def test_the_parameter_row_is_rewritten_exactly_when_the_parameters_change(clien
     """The state (format 4) is stored with every snapshot (with every measurement under
     SESSION_WRITE_MODE=snapshot, after each one here with SNAPSHOT_EVERY=1 under log), the
     parameter snapshot only when resampling changed it; at every step the two together are the
-    tracker."""
+    session."""
     from sqlalchemy import create_engine, text
 
     from app.config import get_settings
@@ -119,23 +119,23 @@ def test_the_parameter_row_is_rewritten_exactly_when_the_parameters_change(clien
     assert 0 < sum(changes) < len(changes), "the series never (or always) changed the parameters"
 
 
-def test_the_cache_is_bounded_by_the_bytes_its_trackers_hold():
+def test_the_cache_is_bounded_by_the_bytes_its_sessions_hold():
     from app.estimation import Estimator
     from tests.factories import plate_model
 
-    def trackers(n: int) -> dict:
+    def sessions(n: int) -> dict:
         return {"c1": Estimator.create(plate_model(), {"method": "pf"}, n_particles=n, seed=1)}
 
-    one = trackers(1000)["c1"].memory_bytes()
+    one = sessions(1000)["c1"].memory_bytes()
     assert one >= 4 * 8 * 1000  # crack, log10 C, m and log-weights at least
-    cache = TrackerCache(capacity=100, max_bytes=int(2.5 * one))
+    cache = SessionCache(capacity=100, max_bytes=int(2.5 * one))
     for key in ("a", "b", "c"):
-        cache.put(key, 0, trackers(1000), "t")
+        cache.put(key, 0, sessions(1000), "t")
     assert cache.get("a", 0) is None and cache.get("b", 0) is not None and cache.get("c", 0) is not None
     assert cache.bytes <= 2.5 * one
-    cache.put("huge", 0, trackers(10_000), "t")  # larger than the whole budget: not kept, nothing evicted
+    cache.put("huge", 0, sessions(10_000), "t")  # larger than the whole budget: not kept, nothing evicted
     assert cache.get("huge", 0) is None and cache.get("c", 0) is not None
-    cache.put("b", 1, trackers(1000), "t")  # a new version replaces the old one's bytes
+    cache.put("b", 1, sessions(1000), "t")  # a new version replaces the old one's bytes
     assert cache.bytes <= 2.5 * one
     cache.clear()
     assert cache.bytes == 0

@@ -1,21 +1,21 @@
-"""Trackers (each component's estimator): the latest snapshot and the log after it, with a small LRU cache.
+"""Sessions (each component's estimator): the latest snapshot and the log after it, with a small LRU cache.
 
-A component's tracker is the estimator that follows its crack measurement by measurement. The
+A component's session is the estimator that follows its crack measurement by measurement. The
 database is the truth: its records (the log) and, per component, the latest snapshot, which
-holds every record up to ``snapshot_seq``. Loading a tracker restores the snapshot and replays
-the component's records after it, each with its stored treatment: bit for bit the tracker that
+holds every record up to ``snapshot_seq``. Loading a session restores the snapshot and replays
+the component's records after it, each with its stored treatment: bit for bit the session that
 applied them one by one, on the same platform (a snapshot from another platform, or one that
 cannot be read, is rebuilt from all the records: app.services.rebuild).
 
-A read uses a cached tracker only when it was saved at the asset version the database holds
-now, so a tracker written by another process is never shadowed by a stale copy. A writer may
-start from the cached trackers without reading the version first: its write is version-checked,
+A read uses a cached session only when it was saved at the asset version the database holds
+now, so a session written by another process is never shadowed by a stale copy. A writer may
+start from the cached sessions without reading the version first: its write is version-checked,
 and a stale start makes the write fail and the change run again from the database. Memory stays
 bounded whatever the number of assets; an asset the cache lets go is handed to the hooks
 registered with :func:`on_eviction` (the snapshotter, app.services.snapshots, writes what its
-trackers hold beyond their snapshots).
+sessions hold beyond their snapshots).
 
-Each tracker in memory has a :class:`LogPosition`: the update count it had at its last commit,
+Each session in memory has a :class:`LogPosition`: the update count it had at its last commit,
 the asset's last record it holds, and the records it holds that its stored snapshot does not
 (what a snapshot of it would spare the next load).
 """
@@ -45,11 +45,11 @@ LOAD_ATTEMPTS = 4
 
 @dataclass
 class LogPosition:
-    """Where one tracker in memory stands in its component's log."""
+    """Where one session in memory stands in its component's log."""
 
-    #: the tracker's update count at its last commit: one with more was changed by a write that did not commit
+    #: the session's update count at its last commit: one with more was changed by a write that did not commit
     updates: int
-    #: the asset's last record the tracker holds (what its snapshot would be stored at)
+    #: the asset's last record the session holds (what its snapshot would be stored at)
     seq: int
     #: (seq, received_at) of the records it holds that its stored snapshot does not, oldest first
     pending: deque[tuple[int, datetime]] = field(default_factory=deque)
@@ -114,20 +114,20 @@ def parameters_stored(est: Estimator) -> bool:
 class CachedAsset:
     version: int
     tenant: str
-    trackers: dict[str, Estimator]
+    sessions: dict[str, Estimator]
     retracted: int
     size: int = 0
 
 
-class TrackerCache:
+class SessionCache:
     """LRU map asset id → (asset version, tenant, {component id: Estimator}, retracted count).
 
-    Bounded by a count of assets (``capacity``) and by the bytes the trackers hold
+    Bounded by a count of assets (``capacity``) and by the bytes the sessions hold
     (``max_bytes``, :meth:`Estimator.memory_bytes`): the least recently used assets go
     first, and an asset larger than ``max_bytes`` alone is not kept at all. The retracted
-    count (``Asset.retracted_measurements``) is what a writer adds to the trackers' update
+    count (``Asset.retracted_measurements``) is what a writer adds to the sessions' update
     counts to number the next record. An asset that goes to make room (not one dropped or
-    replaced) is handed to ``on_evict`` with its trackers, outside the cache's lock.
+    replaced) is handed to ``on_evict`` with its sessions, outside the cache's lock.
     """
 
     def __init__(self, capacity: int, max_bytes: int | None = None,
@@ -140,16 +140,16 @@ class TrackerCache:
         self.bytes = 0
 
     def get(self, asset_id: str, version: int) -> dict[str, Estimator] | None:
-        """The trackers cached at exactly ``version``, else None."""
+        """The sessions cached at exactly ``version``, else None."""
         with self._lock:
             item = self._items.get(asset_id)
             if item is None or item.version != version:
                 return None
             self._items.move_to_end(asset_id)
-            return item.trackers
+            return item.sessions
 
     def latest(self, asset_id: str, tenant: str) -> tuple[int, dict[str, Estimator], int] | None:
-        """(version, trackers, retracted count) as this process last saw them, for ``tenant``'s asset; else None.
+        """(version, sessions, retracted count) as this process last saw them, for ``tenant``'s asset; else None.
 
         Another process may have written the asset since: a writer using this
         must check the version when it writes (see app.services.write_unit).
@@ -159,29 +159,29 @@ class TrackerCache:
             if item is None or item.tenant != tenant:
                 return None
             self._items.move_to_end(asset_id)
-            return item.version, item.trackers, item.retracted
+            return item.version, item.sessions, item.retracted
 
-    def put(self, asset_id: str, version: int, trackers: dict[str, Estimator], tenant: str,
+    def put(self, asset_id: str, version: int, sessions: dict[str, Estimator], tenant: str,
             retracted: int = 0) -> None:
         if self.capacity <= 0:
             return
-        size = sum(est.memory_bytes() for est in trackers.values()) if self.max_bytes is not None else 0
+        size = sum(est.memory_bytes() for est in sessions.values()) if self.max_bytes is not None else 0
         evicted: list[tuple[str, dict[str, Estimator]]] = []
         with self._lock:
             self._forget(asset_id)
             if self.max_bytes is not None and size > self.max_bytes:
-                evicted.append((asset_id, trackers))
+                evicted.append((asset_id, sessions))
             else:
-                self._items[asset_id] = CachedAsset(version, tenant, trackers, retracted, size)
+                self._items[asset_id] = CachedAsset(version, tenant, sessions, retracted, size)
                 self.bytes += size
                 while len(self._items) > self.capacity or (self.max_bytes is not None
                                                            and self.bytes > self.max_bytes):
                     oldest = next(iter(self._items))
-                    evicted.append((oldest, self._items[oldest].trackers))
+                    evicted.append((oldest, self._items[oldest].sessions))
                     self._forget(oldest)
         if self.on_evict is not None:
-            for gone, its_trackers in evicted:
-                self.on_evict(gone, its_trackers)
+            for gone, its_sessions in evicted:
+                self.on_evict(gone, its_sessions)
 
     def _forget(self, asset_id: str) -> None:
         item = self._items.pop(asset_id, None)
@@ -198,46 +198,46 @@ class TrackerCache:
             self.bytes = 0
 
     def entries(self) -> list[tuple[str, dict[str, Estimator]]]:
-        """(asset id, trackers) of every cached asset, least recently used first (no use is recorded)."""
+        """(asset id, sessions) of every cached asset, least recently used first (no use is recorded)."""
         with self._lock:
-            return [(asset_id, item.trackers) for asset_id, item in self._items.items()]
+            return [(asset_id, item.sessions) for asset_id, item in self._items.items()]
 
 
-_cache: TrackerCache | None = None
+_cache: SessionCache | None = None
 #: Told of every asset this process's cache lets go (the snapshotter registers itself: this module
 #: stays below it and never imports it).
 _EVICTION_HOOKS: list[Callable[[str, dict[str, Estimator]], None]] = []
 
 
 def on_eviction(hook: Callable[[str, dict[str, Estimator]], None]) -> None:
-    """Have ``hook`` told of every asset the process's cache lets go, with its trackers."""
+    """Have ``hook`` told of every asset the process's cache lets go, with its sessions."""
     if hook not in _EVICTION_HOOKS:
         _EVICTION_HOOKS.append(hook)
 
 
-def _evicted(asset_id: str, trackers: dict[str, Estimator]) -> None:
+def _evicted(asset_id: str, sessions: dict[str, Estimator]) -> None:
     for hook in _EVICTION_HOOKS:
-        hook(asset_id, trackers)
+        hook(asset_id, sessions)
 
 
-def tracker_cache() -> TrackerCache:
-    """This process's cache of trackers, sized by the settings on first use."""
+def session_cache() -> SessionCache:
+    """This process's cache of sessions, sized by the settings on first use."""
     global _cache
     if _cache is None:
         from app.config import get_settings
 
         settings = get_settings()
-        _cache = TrackerCache(settings.session_cache_size, settings.session_cache_bytes, _evicted)
+        _cache = SessionCache(settings.session_cache_size, settings.session_cache_bytes, _evicted)
     return _cache
 
 
 def restore(state: bytes, parameters: bytes | None) -> Estimator:
-    """A tracker from a stored snapshot (``parameters`` empty or None when the state holds them)."""
+    """A session from a stored snapshot (``parameters`` empty or None when the state holds them)."""
     return Estimator.from_bytes(state, parameters or None)
 
 
 def _restore_asset(conn: Connection, asset_id: str) -> dict[str, Estimator]:
-    """Every component's tracker: its snapshot and its records after it, replayed; in component order.
+    """Every component's session: its snapshot and its records after it, replayed; in component order.
 
     A snapshot that cannot be read (checksum, truncation, unknown format) or that was made on
     another platform is rebuilt from all the component's records and written back
@@ -248,21 +248,21 @@ def _restore_asset(conn: Connection, asset_id: str) -> dict[str, Estimator]:
     tails: dict[str, list[Any]] = {str(r.id): [] for r in rows}
     for record in asset_reads.records_after(conn, asset_id, first):
         tails[record.component_id].append(record)
-    trackers: dict[str, Estimator] = {}
+    sessions: dict[str, Estimator] = {}
     loads = asset_reads.loads(conn, asset_id)
     for r in rows:
         cid, after = str(r.id), int(r.snapshot_seq)
         if not platform.same(r.snapshot_platform):
             est, seq = heal(conn.engine, asset_id, cid, f"made on {r.snapshot_platform}, loaded on "
                             f"{platform.current()}", r.state, other_platform=True)
-            trackers[cid] = est
+            sessions[cid] = est
             place(est, seq)
             continue
         try:
             est = restore(r.state, r.parameters)
         except ValueError as exc:
             est, seq = heal(conn.engine, asset_id, cid, exc, r.state)
-            trackers[cid] = est
+            sessions[cid] = est
             place(est, seq)
             continue
         attach_loads({cid: est}, loads)
@@ -271,16 +271,16 @@ def _restore_asset(conn: Connection, asset_id: str) -> dict[str, Estimator]:
             with COMPUTE_TURN:
                 apply_record(est, record)
         RECORDS_REPLAYED.observe(len(tail))
-        trackers[cid] = est
+        sessions[cid] = est
         place(est, max([after, *(int(record.seq) for record in tail)]),
               [(int(record.seq), record.received_at) for record in tail],
               est.parameters_bytes() if r.parameters else None)
-    return trackers
+    return sessions
 
 
 def load(conn: Connection, tenant: str, asset_id: str,
          lock_row: bool = False, keep: bool = True) -> tuple[int, dict[str, Estimator], int]:
-    """(stored version, trackers in component order, retracted count) with as little reading as possible.
+    """(stored version, sessions in component order, retracted count) with as little reading as possible.
 
     One indexed read of the asset's version, and the snapshots and the records after them only
     when the cache does not hold that version. The caller holds the asset's lock and checks the
@@ -291,7 +291,7 @@ def load(conn: Connection, tenant: str, asset_id: str,
     the cache as it was when it does not hold the asset (a read over many assets, such as the
     summary of all of a tenant's, does not push out the ones being written).
     """
-    cache = tracker_cache()
+    cache = session_cache()
     for _ in range(LOAD_ATTEMPTS):
         row = asset_reads.head(conn, asset_id, lock_row=lock_row)
         if row is None or row.tenant != tenant:
@@ -300,10 +300,10 @@ def load(conn: Connection, tenant: str, asset_id: str,
         cached = cache.get(asset_id, version)
         if cached is not None:
             return version, cached, retracted
-        trackers = _restore_asset(conn, asset_id)
+        sessions = _restore_asset(conn, asset_id)
         if lock_row or conn.dialect.name == "sqlite" or asset_reads.version(conn, asset_id) == version:
             if keep:
-                cache.put(asset_id, version, trackers, tenant, retracted)
-            return version, trackers, retracted
-    return version, trackers, retracted  # written meanwhile, again and again: used once, not cached
+                cache.put(asset_id, version, sessions, tenant, retracted)
+            return version, sessions, retracted
+    return version, sessions, retracted  # written meanwhile, again and again: used once, not cached
 
