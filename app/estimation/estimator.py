@@ -14,6 +14,10 @@ Reads (``state``, ``rul``, ``rul_distribution``) never touch the filter's
 state or its random stream; a stochastic RUL uses its own Generator seeded by
 (seed, number of updates), so it is reproducible and independent of how often
 it is asked.
+
+The clock, the default duty and the RUL queries are in ``estimator_rul.py`` (:class:`RulQueries`),
+the snapshot and its bytes in ``estimator_storage.py`` (:class:`StoredForm`), both bases of
+``Estimator``. In the service an estimator is what a component's session holds (docs/sessions.md).
 """
 
 from __future__ import annotations
@@ -33,51 +37,24 @@ from app.estimation.config import (
     EstimatorConfig,
     ModelConfig,
 )
-from app.estimation.duty import MAX_DUTY_BLOCKS, Duty, DutyBlock, reference_load
+from app.estimation.estimator_rul import RulQueries, finite_number
+from app.estimation.estimator_storage import KEPT_PARAMETERS, StoredForm
 from app.estimation.filter import ParticleCloud
 from app.estimation.load_history import check_schedule
 from app.estimation.methods.base import Method
 from app.estimation.methods.registry import make_method
 from app.estimation.paris import ParisModel
-from app.estimation.rul import hitting
-from app.estimation.rul.distribution import RulDistribution
-from app.estimation.rul.forecast import expected_hitting_times, spread_by_disturbance
-from app.estimation.rul.summary import summarise_rul
-from app.estimation.rul.under_duty import hitting_cycles_stochastic_under_duty, hitting_cycles_under_duty
 from app.estimation.stats import summary
-
-RUL_MODES = ("quadrature", "stochastic")
-#: Key of the parameter snapshot the cloud keeps while its parameter arrays last.
-_KEPT_PARAMETERS = "parameter_snapshot"
-#: Default stochastic horizon: this many times the largest finite quadrature RUL.
-STOCHASTIC_HORIZON_FACTOR = 3.0
-
-
-def _finite_number(x: Any, name: str) -> float:
-    if isinstance(x, bool) or not isinstance(x, (int, float, np.integer, np.floating)):
-        raise TypeError(f"{name} must be a number, got {type(x).__name__}")
-    x = float(x)
-    if not math.isfinite(x):
-        raise ValueError(f"{name} must be finite, got {x!r}")
-    return x
-
-
-def _horizon(horizon_cycles: Any) -> float | None:
-    """A given horizon as a positive finite float (None stays None)."""
-    if horizon_cycles is None:
-        return None
-    h = _finite_number(horizon_cycles, "horizon_cycles")
-    if h <= 0:
-        raise ValueError("horizon_cycles must be positive")
-    return h
 
 
 def _clean(d: dict[str, float]) -> dict[str, float | None]:
     return {k: (float(v) if math.isfinite(v) else None) for k, v in d.items()}
 
 
-class Estimator:
-    """Online particle-filter estimator of one component's crack (SPEC §4)."""
+class Estimator(RulQueries, StoredForm):
+    """Online particle-filter estimator of one component's crack (SPEC §4): the engine object. In the
+    service a component's *session* holds one, stored as its snapshot and the records after it
+    (docs/sessions.md, "Words")."""
 
     def __init__(
         self,
@@ -99,7 +76,7 @@ class Estimator:
         self.method: Method = make_method(estimator_cfg.method, self.cloud, self.disturbance_scale)
         #: the last load record's (kind, value) as given (set with the schedule, :meth:`set_loads`)
         self._latest_load: tuple[str, float] | None = None
-        #: the life the tracker is in (1 until the first renewal, SPEC §8.2), where it started and
+        #: the life the estimator is in (1 until the first renewal, SPEC §8.2), where it started and
         #: the readings taken in it
         self.life = 1
         self.life_start_cycles = 0.0
@@ -136,7 +113,7 @@ class Estimator:
         if isinstance(n, bool) or not isinstance(n, (int, np.integer)) or n < 10:
             raise ValueError(f"n_particles must be an integer ≥ 10, got {n!r}")
         scale = disturbance_scale if disturbance_scale is not None else est_cfg.disturbance_scale
-        scale = DEFAULT_DISTURBANCE_SCALE if scale is None else _finite_number(scale, "disturbance_scale")
+        scale = DEFAULT_DISTURBANCE_SCALE if scale is None else finite_number(scale, "disturbance_scale")
         if scale < 0:
             raise ValueError("disturbance_scale must be non-negative")
         if seed is None:
@@ -162,58 +139,12 @@ class Estimator:
         > 0 (:func:`~app.estimation.duty.load_ratio` converts a load to its ratio); the
         creation load (ratio 1) holds before the first.  An input like the readings, set by
         the caller from its records and never stored with the state: changing a load before
-        the last reading changes what a replay of the readings gives, not this tracker.
+        the last reading changes what a replay of the readings gives, not this estimator.
         ``latest_load`` (kind, value) is the last record's load as it was given, which the default
         duty states (its ratio is the schedule's last).
         """
         self.cloud.loads = check_schedule(schedule)
         self._latest_load = latest_load if self.cloud.loads else None
-
-    @property
-    def as_of_cycles(self) -> float:
-        """The latest cycle count known (SPEC §7.4): the last reading's, or a later load record's."""
-        loads = self.cloud.loads
-        return max(float(self.cloud.cycles), loads[-1][0]) if loads else float(self.cloud.cycles)
-
-    @property
-    def load_kind(self) -> str:
-        """The kind of the creation load (``delta_p_n`` or ``delta_sigma_mpa``), which load ratios refer to."""
-        return "delta_p_n" if self.model_cfg.load.delta_p_n is not None else "delta_sigma_mpa"
-
-    def current_load_ratio(self) -> float:
-        """L/L_ref of the load holding at :attr:`as_of_cycles` (1.0 before any load record)."""
-        loads = self.cloud.loads
-        return loads[-1][1] if loads else 1.0
-
-    def default_duty(self, kind: str | None = None) -> Duty:
-        """The duty a RUL assumes when none is given (SPEC §7.4): the latest load until failure."""
-        latest = self._latest_load
-        if latest is not None and kind in (None, latest[0]):
-            return Duty.constant(float(latest[1]), latest[0])  # type: ignore[arg-type]
-        kind = kind or self.load_kind
-        ref = reference_load(self.model, kind)
-        ratio = self.current_load_ratio()
-        return Duty.constant(ref if ratio == 1.0 else ratio * ref, kind)  # type: ignore[arg-type]
-
-    def _duty_from_last_reading(self, future: Duty) -> Duty:
-        """The recorded loads from the last reading to :attr:`as_of_cycles`, then ``future`` (SPEC §7.4).
-
-        Consecutive records at one load are one block, so usage reports cost nothing.
-        """
-        ref = reference_load(self.model, future.kind)
-        start, end = float(self.cloud.cycles), self.as_of_cycles
-        blocks: list[DutyBlock] = []
-        if end > start:
-            for lo, hi, ratio in check_schedule(self.cloud.loads).segments(start, end, 1.0):
-                load = ref if ratio == 1.0 else ratio * ref
-                if blocks and blocks[-1].load == load:
-                    blocks[-1] = DutyBlock(blocks[-1].cycles + (hi - lo), load=load)  # type: ignore[operator]
-                else:
-                    blocks.append(DutyBlock(hi - lo, load=load))
-        if len(blocks) + len(future.blocks) > MAX_DUTY_BLOCKS:
-            raise ValueError(f"the load history since the last reading and the duty have more than "
-                             f"{MAX_DUTY_BLOCKS} blocks together")
-        return Duty(tuple(blocks) + future.blocks, future.kind)
 
     @property
     def updates(self) -> int:
@@ -230,8 +161,8 @@ class Estimator:
 
     def _reading(self, cycles: Any, value: Any, sigma_m: Any) -> tuple[float, float, float]:
         """Validated (cycles, value, σ) of a reading, σ the model's σ_v unless ``sigma_m``."""
-        cycles = _finite_number(cycles, "cycles")
-        value = _finite_number(value, "value")
+        cycles = finite_number(cycles, "cycles")
+        value = finite_number(value, "value")
         if value < 0:
             raise ValueError(f"value must be a non-negative crack length, got {value!r}")
         if cycles <= self.record_floor:
@@ -251,7 +182,7 @@ class Estimator:
         if sigma_m is None:
             sigma = float(self.model_cfg.measurement_noise_m)
         else:
-            sigma = _finite_number(sigma_m, "sigma_m")
+            sigma = finite_number(sigma_m, "sigma_m")
             if sigma <= 0:
                 raise ValueError(f"sigma_m must be positive, got {sigma!r}")
         return cycles, value, sigma
@@ -379,11 +310,11 @@ class Estimator:
     def _shift_state(self, w: np.ndarray) -> dict[str, Any]:
         """The ``shift`` key of :meth:`state` (only with ``estimator.shift`` on): the events so far,
         the last one and the shift level's posterior now."""
-        tracker = self.method.shift
-        if tracker is None:
+        shift = self.method.shift
+        if shift is None:
             raise RuntimeError("the shift state exists only with estimator.shift on")
-        events = tracker.event_dicts()
-        return {"events": len(events), "last": events[-1] if events else None, "level": tracker.level_summary(w)}
+        events = shift.event_dicts()
+        return {"events": len(events), "last": events[-1] if events else None, "level": shift.level_summary(w)}
 
     @property
     def last_shift(self) -> dict[str, Any] | None:
@@ -398,156 +329,6 @@ class Estimator:
     def shift_events(self) -> list[dict[str, Any]]:
         """Every ``rate_shift`` event so far, oldest first ([] with the option off)."""
         return [] if self.method.shift is None else self.method.shift.event_dicts()
-
-    def _rul_rng(self) -> np.random.Generator:
-        return np.random.default_rng([self.seed, self.cloud.updates])
-
-    def rul_distribution(self, horizon_cycles: float | None = None, mode: str = "quadrature",
-                         a_crit: float | None = None, duty: Duty | None = None) -> RulDistribution:
-        """Weighted RUL sample from :attr:`as_of_cycles` under ``duty`` (default :meth:`default_duty`)
-        (SPEC §4.3, §7.4).
-
-        The posterior after the last reading is carried, without a weight update, through the
-        recorded loads to the clock, then through the duty: one hitting time per particle from the
-        last reading less the cycles already run (a particle the model has failed by the clock
-        counts as failed now, RUL 0).  At the creation load with the clock at the last reading this
-        is :meth:`_rul_distribution_now` exactly.
-        """
-        if mode not in RUL_MODES:
-            raise ValueError(f"unknown RUL mode {mode!r}; choose one of {', '.join(RUL_MODES)}")
-        elapsed = self.as_of_cycles - float(self.cloud.cycles)
-        if duty is None and elapsed == 0.0 and self.current_load_ratio() == 1.0:
-            return self._rul_distribution_now(horizon_cycles, mode, a_crit)
-        h = _horizon(horizon_cycles)
-        whole = self._duty_from_last_reading(duty if duty is not None else self.default_duty())
-        c = self.cloud
-        forecast = self.method.forecast()
-        w = c.weights()
-        if mode == "stochastic":
-            h = self.stochastic_horizon(h, a_crit, duty)
-            t = hitting_cycles_stochastic_under_duty(self.model, c.a, c.log10_c, c.m, forecast, whole,
-                                                     self._rul_rng(), h + elapsed, a_crit=a_crit)
-            return RulDistribution(np.maximum(t - elapsed, 0.0), w, h)
-        t = hitting_cycles_under_duty(self.model, c.a, c.log10_c, c.m, forecast.held(), whole, a_crit)
-        spread = forecast.spread_in_quadrature and forecast.fluctuates()
-        t = expected_hitting_times(t, forecast, with_fluctuation=spread)
-        if spread:
-            t, w = spread_by_disturbance(t, w, forecast, self.model.reference_cycles)
-        if elapsed > 0.0:
-            t = np.maximum(t - elapsed, 0.0)
-        return RulDistribution(t, w, h)
-
-    def _rul_distribution_now(self, horizon_cycles: float | None = None, mode: str = "quadrature",
-                              a_crit: float | None = None) -> RulDistribution:
-        """Weighted RUL sample of the current cloud (SPEC §4.3).
-
-        ``quadrature``: deterministic hitting times, with the method's
-        disturbance carried forward in expectation (a reverting deviation
-        decays, :func:`~app.estimation.rul.forecast.reverting_time_change`) and, for a disturbance with
-        a memory in cycles, its future fluctuation: in the mean rate
-        (:func:`~app.estimation.rul.forecast.expected_hitting_times`) and as a three-point rule per
-        particle (:func:`~app.estimation.rul.forecast.spread_by_disturbance`, so the sample has 3N
-        entries then); ``stochastic``: forward
-        simulation with the process noise and the disturbance's own dynamics,
-        censored at ``horizon_cycles`` (default: 3 × the largest finite
-        quadrature RUL).  ``a_crit`` asks for the cycles to another crack
-        length than the model's failure crack (e.g. a fleet member's last reading).
-        """
-        if mode not in RUL_MODES:
-            raise ValueError(f"unknown RUL mode {mode!r}; choose one of {', '.join(RUL_MODES)}")
-        h = _horizon(horizon_cycles)
-        c = self.cloud
-        forecast = self.method.forecast()
-        w = c.weights()
-        if mode == "stochastic":
-            h = self.stochastic_horizon(h, a_crit)
-            t = hitting.hitting_cycles_stochastic(self.model, c.a, c.log10_c, c.m, forecast, self._rul_rng(), h,
-                                                  a_crit=a_crit)
-            return RulDistribution(t, w, h)
-        t = hitting.hitting_cycles_quadrature(self.model, c.a, c.log10_c, c.m, forecast.held(), a_crit)
-        spread = forecast.spread_in_quadrature and forecast.fluctuates()
-        t = expected_hitting_times(t, forecast, with_fluctuation=spread)
-        if spread:
-            t, w = spread_by_disturbance(t, w, forecast, self.model.reference_cycles)
-        return RulDistribution(t, w, h)
-
-    def stochastic_horizon(self, horizon_cycles: float | None = None, a_crit: float | None = None,
-                           duty: Duty | None = None) -> float:
-        """The horizon a stochastic RUL simulates to: ``horizon_cycles``, or by default
-        STOCHASTIC_HORIZON_FACTOR × the largest finite quadrature RUL from the clock under ``duty``
-        (default :meth:`default_duty`), at least ΔN_ref."""
-        h = _horizon(horizon_cycles)
-        if h is not None:
-            return h
-        c = self.cloud
-        forecast = self.method.forecast()
-        elapsed = self.as_of_cycles - float(c.cycles)
-        if duty is None and elapsed == 0.0 and self.current_load_ratio() == 1.0:
-            t = hitting.hitting_cycles_quadrature(self.model, c.a, c.log10_c, c.m, forecast.held(), a_crit)
-        else:
-            whole = self._duty_from_last_reading(duty if duty is not None else self.default_duty())
-            t = hitting_cycles_under_duty(self.model, c.a, c.log10_c, c.m, forecast.held(), whole, a_crit)
-        t = expected_hitting_times(t, forecast, with_fluctuation=False) - elapsed
-        finite = t[np.isfinite(t)]
-        top = float(finite.max()) if finite.size else 0.0
-        return max(STOCHASTIC_HORIZON_FACTOR * top, self.model.reference_cycles)
-
-    def stochastic_work(self, horizon_cycles: float) -> int:
-        """The cost of a stochastic RUL to ``horizon_cycles`` in particle-steps, known before it starts
-        (:func:`~app.estimation.rul.hitting.stochastic_work`): what a service bounds."""
-        h = _horizon(horizon_cycles)
-        if h is None:
-            raise ValueError("give the horizon; stochastic_horizon() gives the default one")
-        return hitting.stochastic_work(self.model, self.cloud.n, h)
-
-    def rul(
-        self,
-        quantiles: Sequence[float] = (0.05, 0.5, 0.95),
-        horizon_cycles: float | None = None,
-        mode: str = "quadrature",
-        duty: Duty | None = None,
-    ) -> dict[str, Any]:
-        """RUL summary via :func:`~app.estimation.rul.summary.summarise_rul` from :attr:`as_of_cycles`, under ``duty``
-        (default: the latest load until failure), with the ``assumed_duty`` stated (SPEC §4.3, §7.4)."""
-        dist = self.rul_distribution(horizon_cycles, mode, duty=duty)
-        out = summarise_rul(dist, self.as_of_cycles, quantiles, horizon_cycles)
-        out["as_of_cycles"] = self.as_of_cycles
-        out["assumed_duty"] = (duty if duty is not None else self.default_duty()).as_dicts()
-        return out
-
-    def memory_bytes(self) -> int:
-        """Bytes held by the session's arrays: particles, weights, method state, the WOA window
-        and what is kept derived from the parameters (what a cache of sessions pays per session)."""
-        c = self.cloud
-        arrays = [c.a, c.log10_c, c.m, c.logw, c.window, *c.extras.values(), *self.method.state_arrays().values()]
-        if c._w is not None:
-            arrays.append(c._w)
-        total = sum(int(np.asarray(x).nbytes) for x in arrays)
-        for _, value in c._derived.values():
-            total += sum(int(getattr(v, "nbytes", 0)) for v in (value if isinstance(value, tuple) else (value,)))
-        return total
-
-    # ------------------------------------------------------ serialisation
-    def snapshot(self) -> tuple[dict[str, Any], dict[str, np.ndarray]]:
-        """The whole session as plain data: a JSON-able ``meta`` and named float64 arrays
-        (:meth:`from_snapshot` restores it bit for bit; :mod:`app.estimation.serialization` encodes it)."""
-        scalars, arrays = self.cloud.state_dict()
-        method_arrays = self.method.state_arrays()
-        if self.method.shift is not None:
-            method_arrays.update(self.method.shift.state_arrays())
-        meta = {
-            "model": self.model_cfg.model_dump(mode="json"),
-            "estimator": self.estimator_cfg.stored_dump(),
-            "n_particles": self.cloud.n,
-            "disturbance_scale": self.disturbance_scale,
-            "seed": self.seed,
-            "life": [self.life, self.life_start_cycles, self.readings_in_life,
-                     None if math.isinf(self.record_floor) else self.record_floor],
-            **scalars,
-            "method_arrays": sorted(method_arrays),
-        }
-        arrays.update({f"method_{k}": v for k, v in method_arrays.items()})
-        return meta, arrays
 
     @classmethod
     def from_snapshot(cls, meta: dict[str, Any], arrays: dict[str, np.ndarray]) -> "Estimator":
@@ -573,20 +354,6 @@ class Estimator:
             est.method.shift.load_state_arrays(method_arrays)
         return est
 
-    def to_bytes(self, detach_parameters: bool = False) -> bytes:
-        """Versioned, checksummed snapshot of the whole session (see serialization.py).
-
-        With ``detach_parameters`` it leaves log10 C and m to :meth:`parameters_bytes`,
-        which changes only when they do, and is about half the size.
-        """
-        meta, arrays = self.snapshot()
-        return serialization.encode(meta, arrays, self.parameters_bytes() if detach_parameters else None)
-
-    def parameters_bytes(self) -> bytes:
-        """Checksummed snapshot of the static parameters, the same object while they do not change."""
-        c = self.cloud
-        return c.kept_for_parameters(_KEPT_PARAMETERS, lambda: serialization.encode_parameters(c.log10_c, c.m))
-
     @classmethod
     def from_bytes(cls, blob: bytes, parameters: bytes | None = None) -> "Estimator":
         """Restore an estimator saved by :meth:`to_bytes` (and :meth:`parameters_bytes` if it
@@ -602,5 +369,5 @@ class Estimator:
             if parameters is None:  # decode refuses a detached snapshot without them
                 raise ValueError("a detached snapshot needs its parameter snapshot")
             kept = bytes(parameters)
-            est.cloud.kept_for_parameters(_KEPT_PARAMETERS, lambda: kept)
+            est.cloud.kept_for_parameters(KEPT_PARAMETERS, lambda: kept)
         return est
