@@ -36,7 +36,7 @@ from app.config import get_settings
 from app.db.session import get_sessionmaker
 from app.observability import ACTIVE_ASSETS, RequestContextMiddleware, configure_logging, install_log_redaction
 from app.services import snapshots
-from app.services.asset_summary import STORER as FIGURES_STORER
+from app.services.asset_figures import STORER as FIGURES_STORER
 from app.services.assets import count_assets
 from app.services.webhooks import start_delivery
 from app.ui.routes import install_ui

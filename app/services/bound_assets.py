@@ -1,7 +1,7 @@
 """The assets bound to a system's units and their health, for the system page's drawing (docs/ui.md).
 
 A component bound to a unit (``unit_id``) of its asset's system is shown on that unit's hexagon.
-Its health is read from the figures the overview ranks by (:mod:`app.services.asset_summary`,
+Its health is read from the figures the overview ranks by (:mod:`app.services.asset_figures`,
 computed once per asset version and kept): its crack against its critical length and its RUL 5 %
 quantile. A unit shows the worst of its components: ``critical`` from 80 % of the critical length
 (as the overview's bar turns red), ``watch`` from 50 %, ``good`` below, ``uninspected`` for a
@@ -16,7 +16,7 @@ from sqlalchemy import select
 from sqlalchemy.orm import Session
 
 from app.db.models import Asset, Component
-from app.services import asset_summary
+from app.services import asset_figures
 
 #: crack ÷ critical from which a component's health is ``critical`` and ``watch``
 CRITICAL_FROM = 0.8
@@ -64,11 +64,11 @@ def bound_components(session: Session, tenant: str, system_id: str) -> list[Boun
         .join(Component, Component.asset_id == Asset.id)
         .where(Asset.tenant == tenant, Asset.system_id == system_id, Component.unit_id.is_not(None))
         .order_by(Asset.name, Asset.id, Component.position)).all()
-    figures: dict[str, asset_summary.AssetFigures | None] = {}
+    figures: dict[str, asset_figures.AssetFigures | None] = {}
     out = []
     for aid, name, version, seed, cid, unit in rows:
         if aid not in figures:
-            figures[aid] = asset_summary.asset_figures(session, tenant, aid, int(version), int(seed))
+            figures[aid] = asset_figures.asset_figures(session, tenant, aid, int(version), int(seed))
         f = figures[aid]
         c = next((c for c in f.components if c.id == cid), None) if f is not None else None
         if c is None:  # deleted meanwhile

@@ -5,8 +5,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from app.services import asset_summary
-from app.services.asset_summary import AssetFigures, ComponentFigures, Row, nice_horizon
+from app.services import asset_figures, asset_summary
+from app.services.asset_figures import AssetFigures, ComponentFigures
+from app.services.asset_summary import Row, nice_horizon
 from tests.factories import asset_body, plate_measurements
 from tests.helpers import assert_problem
 
@@ -220,35 +221,35 @@ def _forget_in_memory() -> None:
     """What a restart forgets: the figures and the sessions each worker keeps."""
     from app.services.session_store import session_cache
 
-    asset_summary.FIGURES.clear()
+    asset_figures.FIGURES.clear()
     session_cache().clear()
 
 
 def test_a_restarted_worker_reads_the_stored_figures_rather_than_computing_them(client, plant, monkeypatch):
     first = _summary(client, "?horizon_cycles=3000")
-    asset_summary.STORER.wait()
+    asset_figures.STORER.wait()
     _forget_in_memory()
     computed = []
-    monkeypatch.setattr(asset_summary, "figures_of", lambda *a: computed.append(a) or pytest.fail("computed"))
+    monkeypatch.setattr(asset_figures, "figures_of", lambda *a: computed.append(a) or pytest.fail("computed"))
     again = _summary(client, "?horizon_cycles=3000")
-    assert again == first and computed == [] and len(asset_summary.FIGURES) == 5, "every figure read back"
+    assert again == first and computed == [] and len(asset_figures.FIGURES) == 5, "every figure read back"
 
 
 def test_stored_figures_of_another_version_or_engine_are_computed_again(client, plant, monkeypatch):
     before = {i["asset_id"]: i for i in _summary(client, "?horizon_cycles=3000")["items"]}
-    asset_summary.STORER.wait()
+    asset_figures.STORER.wait()
     batch = plate_measurements(12, component="c1")
     assert client.post(f"/v1/assets/{plant['never']}/measurements", json={"measurements": batch}).status_code == 200
     _forget_in_memory()
-    real, computed = asset_summary.figures_of, []
-    monkeypatch.setattr(asset_summary, "figures_of", lambda *a: computed.append(a) or real(*a))
+    real, computed = asset_figures.figures_of, []
+    monkeypatch.setattr(asset_figures, "figures_of", lambda *a: computed.append(a) or real(*a))
     now = {i["asset_id"]: i for i in _summary(client, "?horizon_cycles=3000")["items"]}
     assert len(computed) == 1 and now[plant["never"]]["version"] == 1 and now[plant["never"]]["inspected"]
     assert {k: v for k, v in now.items() if k != plant["never"]} == {k: v for k, v in before.items()
                                                                      if k != plant["never"]}
-    asset_summary.STORER.wait()
+    asset_figures.STORER.wait()
     _forget_in_memory()
-    monkeypatch.setattr(asset_summary, "FIGURES_FORMAT", asset_summary.FIGURES_FORMAT + 1)  # a new engine
+    monkeypatch.setattr(asset_figures, "FIGURES_FORMAT", asset_figures.FIGURES_FORMAT + 1)  # a new engine
     computed.clear()
     assert {i["asset_id"]: i for i in _summary(client, "?horizon_cycles=3000")["items"]} == now
     assert len(computed) == 5, "rows of another format are not used"
@@ -264,10 +265,10 @@ def test_the_stored_figures_are_the_tenants_own_and_go_with_the_asset(keyed_clie
     theirs = _asset(keyed_client, "zeta rotor", 5, headers=OTHER)
     _summary(keyed_client, headers=KEY)
     _summary(keyed_client, headers=OTHER)
-    asset_summary.STORER.wait()
+    asset_figures.STORER.wait()
     with get_sessionmaker()() as session:
-        assert set(asset_summary.stored_figures(session, "acme", [mine, theirs])) == {mine}, "never another's"
-        assert set(asset_summary.stored_figures(session, "zeta", [mine, theirs])) == {theirs}
+        assert set(asset_figures.stored_figures(session, "acme", [mine, theirs])) == {mine}, "never another's"
+        assert set(asset_figures.stored_figures(session, "zeta", [mine, theirs])) == {theirs}
     assert keyed_client.delete(f"/v1/assets/{mine}", headers=KEY).status_code == 204
     with get_sessionmaker()() as session:
         assert session.scalar(select(func.count()).select_from(StoredFigures)) == 1, "deleted with its asset"
@@ -277,24 +278,24 @@ def test_a_stored_payload_reads_back_exactly_and_a_bad_one_is_refused():
     comp = ComponentFigures("c1", 120.5, 300.0, 0.0123, 0.05, True, 900.0)
     figures = AssetFigures(3, (comp, ComponentFigures("c2", None, None, 0.01, 0.04, False, 0.0)), 100.0, 250.0,
                            None, np.array([1.0, 2.5, 7.0]), np.array([0.2, 0.5, 0.9]))
-    back = asset_summary.decode(asset_summary.encode(figures))
+    back = asset_figures.decode(asset_figures.encode(figures))
     assert back.components == figures.components and (back.version, back.rul_q05, back.rul_q95) == (3, 100.0, None)
     assert back.times.tolist() == [1.0, 2.5, 7.0] and back.within.tolist() == [0.2, 0.5, 0.9]
     assert back.failure_probability(3.0) == figures.failure_probability(3.0) == 0.5
-    for bad in (b"", b"\x05\x00\x00\x00{}", asset_summary.encode(figures)[:-8]):
+    for bad in (b"", b"\x05\x00\x00\x00{}", asset_figures.encode(figures)[:-8]):
         with pytest.raises(ValueError):
-            asset_summary.decode(bad)
+            asset_figures.decode(bad)
 
 
 def test_a_database_that_refuses_the_write_leaves_the_figures_unstored(client, plant, caplog):
     from sqlalchemy import create_engine
 
     broken = create_engine("sqlite:////nonexistent-dir/x.db")
-    figures = asset_summary.FIGURES
+    figures = asset_figures.FIGURES
     _summary(client)
-    asset_summary.STORER.wait()
+    asset_figures.STORER.wait()
     some = [(plant["read 3"], next(f for aid, (_, f) in figures._items.items() if aid == plant["read 3"]))]
-    asset_summary.store_figures(broken, some)  # logged, not raised
+    asset_figures.store_figures(broken, some)  # logged, not raised
     assert "were not stored" in caplog.text
 
 
