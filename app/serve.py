@@ -17,48 +17,38 @@ A worker that dies is replaced; one that dies before it ever started stops the s
 broken configuration would fail again). SIGINT or SIGTERM stops accepting, asks every worker
 to finish its requests and stop (uvicorn's graceful shutdown), and then exits. A stop is
 bounded: streams end at once (they watch for it), other requests get the grace period
-(``--timeout-graceful-shutdown``, :data:`GRACE_S` by default) and are then cancelled, and a
-worker still running :data:`EXIT_MARGIN_S` later (its event loop blocked, a thread that does
+(``--timeout-graceful-shutdown``, :data:`app.worker_server.GRACE_S` by default) and are then cancelled, and a
+worker still running :data:`app.worker_server.EXIT_MARGIN_S` later (its event loop blocked, a thread that does
 not return) ends itself; the parent kills what is left after that. Where file descriptors
 cannot be passed (Windows), or with one worker, uvicorn serves by itself, with the same
-bounds (:class:`BoundedStopServer`).
+bounds (:class:`app.worker_server.BoundedStopServer`). The servers a worker runs are in
+:mod:`app.worker_server`.
 """
 
 from __future__ import annotations
 
 import argparse
-import asyncio
 import logging
 import multiprocessing
 import os
 import selectors
 import signal
 import socket
-import struct
 import sys
-import threading
 import time
-from collections.abc import Callable, Sequence
+from collections.abc import Sequence
 from dataclasses import dataclass
 from multiprocessing.process import BaseProcess
-from types import FrameType
 from typing import Any
 
 import uvicorn
 from uvicorn.config import STARTUP_FAILURE
 
 from app.log_lines import server_log_config
+from app.worker_server import EXIT_MARGIN_S, GRACE_S, REPORT, BoundedStopServer, worker_main
 
 log = logging.getLogger("uvicorn.error")
 
-#: A worker's report: connections received so far, connections open now (network order).
-REPORT = struct.Struct("!QQ")
-#: Seconds a stopping server waits for its open requests before it cancels them (uvicorn's
-#: ``timeout_graceful_shutdown``), unless ``--timeout-graceful-shutdown`` says otherwise.
-GRACE_S = 10.0
-#: Seconds after the grace period that a server still running (the application's shutdown
-#: hook, or work that ignores cancellation: a thread, a blocked event loop) ends itself.
-EXIT_MARGIN_S = 5.0
 #: Seconds after that before the parent kills a worker that is still there.
 KILL_MARGIN_S = 5.0
 
@@ -66,144 +56,6 @@ KILL_MARGIN_S = 5.0
 def stop_timeout_s(grace_s: float) -> float:
     """How long the parent waits for a stopping worker before it kills it."""
     return grace_s + EXIT_MARGIN_S + KILL_MARGIN_S
-
-
-class BoundedStopServer(uvicorn.Server):
-    """A uvicorn server whose stop takes at most its grace period and :data:`EXIT_MARGIN_S`.
-
-    uvicorn waits ``timeout_graceful_shutdown`` for open requests, cancels them, and runs
-    the application's shutdown. A cancelled request whose work runs in a thread only ends
-    when the thread returns, and neither the cancellation nor the signal handler can act
-    while the event loop is blocked; so the first stop request (a signal, or the end of a
-    worker's channel) also starts a timer thread that ends the process with exit code 1 if
-    it is still running at the deadline. Without a grace period (None) it waits as uvicorn
-    does.
-    """
-
-    def __init__(self, config: uvicorn.Config) -> None:
-        super().__init__(config)
-        self._deadline: threading.Timer | None = None
-
-    def handle_exit(self, sig: int, frame: FrameType | None) -> None:
-        super().handle_exit(sig, frame)
-        self.arm_exit_deadline()
-
-    async def shutdown(self, sockets: list[socket.socket] | None = None) -> None:
-        self.arm_exit_deadline()
-        await super().shutdown(sockets)
-
-    def arm_exit_deadline(self) -> None:
-        """Start the timer that ends the process if it has not stopped in time (once)."""
-        grace = self.config.timeout_graceful_shutdown
-        if self._deadline is not None or grace is None:
-            return
-        self._deadline = threading.Timer(grace + EXIT_MARGIN_S, self._exit_now, args=(grace + EXIT_MARGIN_S,))
-        self._deadline.daemon = True
-        self._deadline.start()
-
-    @staticmethod
-    def _exit_now(after_s: float) -> None:
-        log.error("Process [%d] still running %.0f s after it was asked to stop; exiting", os.getpid(), after_s)
-        for handler in logging.getLogger("uvicorn.error").handlers + logging.getLogger().handlers:
-            handler.flush()
-        os._exit(1)
-
-
-class HandoffServer(BoundedStopServer):
-    """A uvicorn server that serves the connections handed to it over ``channel``.
-
-    Instead of listening, it reads file descriptors of accepted connections
-    from the channel (one byte and one descriptor per message) and adopts
-    each; on every tick of uvicorn's main loop (10 a second) it reports its
-    counts to the parent when they changed. End of file on the channel means
-    the parent is gone: the server stops.
-    """
-
-    def __init__(self, config: uvicorn.Config, channel: socket.socket) -> None:
-        super().__init__(config)
-        self.channel = channel
-        self.received = 0
-        #: Connections received but not yet adopted (not yet among the server's connections).
-        self.adopting = 0
-        self._reported: tuple[int, int] | None = None
-
-    async def startup(self, sockets: list[socket.socket] | None = None) -> None:
-        await self.lifespan.startup()
-        if self.lifespan.should_exit:
-            sys.exit(STARTUP_FAILURE)
-        config, loop = self.config, asyncio.get_running_loop()
-
-        def create_protocol() -> asyncio.Protocol:
-            return config.http_protocol_class(  # type: ignore[call-arg]
-                config=config, server_state=self.server_state, app_state=self.lifespan.state)
-
-        self.servers = []
-        self.channel.setblocking(False)
-        loop.add_reader(self.channel.fileno(), self._receive, loop, create_protocol)
-        self.started = True
-        self._report()  # the first report tells the parent this worker serves
-
-    def _receive(self, loop: asyncio.AbstractEventLoop, create_protocol: Callable[[], asyncio.Protocol]) -> None:
-        while True:
-            try:
-                data, fds, _, _ = socket.recv_fds(self.channel, 1, 1)
-            except BlockingIOError:
-                return
-            except OSError:
-                data, fds = b"", []
-            if not data and not fds:  # the parent is gone
-                loop.remove_reader(self.channel.fileno())
-                self.should_exit = True
-                return
-            for fd in fds:
-                self.received += 1
-                conn = socket.socket(fileno=fd)
-                if self.should_exit:
-                    conn.close()
-                    continue
-                self.adopting += 1
-                task = loop.create_task(self._adopt(loop, conn, create_protocol))
-                self.server_state.tasks.add(task)
-                task.add_done_callback(self.server_state.tasks.discard)
-
-    async def _adopt(self, loop: asyncio.AbstractEventLoop, conn: socket.socket,
-                     create_protocol: Callable[[], asyncio.Protocol]) -> None:
-        try:
-            conn.setblocking(False)
-            await loop.connect_accepted_socket(create_protocol, conn)
-        except OSError:  # the client left before it was adopted
-            conn.close()
-        finally:
-            self.adopting -= 1
-
-    def _report(self) -> None:
-        counts = (self.received, len(self.server_state.connections) + self.adopting)
-        if counts == self._reported:
-            return
-        try:
-            self.channel.send(REPORT.pack(*counts))
-            self._reported = counts
-        except BlockingIOError:  # the parent is busy: report at a later tick
-            pass
-        except OSError:
-            self.should_exit = True
-
-    async def on_tick(self, counter: int) -> bool:
-        self._report()
-        return await super().on_tick(counter)
-
-    async def shutdown(self, sockets: list[socket.socket] | None = None) -> None:
-        try:
-            asyncio.get_running_loop().remove_reader(self.channel.fileno())
-        except (ValueError, OSError):
-            pass
-        await super().shutdown(sockets)
-
-
-def _worker_main(channel: socket.socket, app: str, options: dict[str, Any]) -> None:
-    """Entry point of a worker process (spawned: it imports the application itself)."""
-    config = uvicorn.Config(app, **options)
-    HandoffServer(config, channel).run()
 
 
 @dataclass
@@ -264,7 +116,7 @@ class Balancer:
 
     def _spawn(self) -> _Worker:
         parent_end, child_end = socket.socketpair(socket.AF_UNIX, socket.SOCK_STREAM)
-        process = self._ctx.Process(target=_worker_main, args=(child_end, self.app, self.options),
+        process = self._ctx.Process(target=worker_main, args=(child_end, self.app, self.options),
                                     name="resonance-worker", daemon=False)
         process.start()
         child_end.close()

@@ -16,7 +16,7 @@ from pathlib import Path
 
 import pytest
 
-from app import serve
+from app import serve, worker_server
 from tests.factories import asset_body, plate_measurements
 from tests.processes import Served, logged_pid
 
@@ -186,7 +186,7 @@ def test_a_worker_reports_connections_it_is_still_adopting_as_open():
 
     left, right = socket_mod.socketpair()
     try:
-        server = serve.HandoffServer(uvicorn.Config("app.main:app"), left)
+        server = worker_server.HandoffServer(uvicorn.Config("app.main:app"), left)
         server.received, server.adopting = 3, 1  # the third is not yet among the connections
         server.server_state.connections.update({object(), object()})  # type: ignore[arg-type]
         server._report()
