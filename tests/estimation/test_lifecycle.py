@@ -194,9 +194,9 @@ def test_a_reconfiguration_keeps_its_place_a_later_reading_at_or_before_its_floo
     last = est.cycles
     est.reconfigure(n_particles=500, after_cycles=last)
     restored = Estimator.from_bytes(est.to_bytes())
-    for estimator in (est, restored):
+    for each in (est, restored):
         with pytest.raises(BeforeLifeRecord, match="reconfiguration"):
-            estimator.update(last, 0.01)
+            each.update(last, 0.01)
     est.update(cycles[0], ys[0])
     assert est.updates == 9
 
