@@ -4,19 +4,20 @@
 from __future__ import annotations
 
 import asyncio
-import time
 from collections.abc import AsyncIterator, Iterable, Mapping, Sequence
-from typing import TYPE_CHECKING, Any, Literal, Self, TypeVar, overload
+from typing import TYPE_CHECKING, Any, Literal, Self, TypeVar
 
 import httpx
 
 from app.client import _core as c
+from app.client import _endpoints as ops
+from app.client._aio_alerts import AsyncFleetAlertCalls
+from app.client._aio_systems import AsyncSystemCalls
 from app.client.errors import (
     ResonanceConnectionError,
     ResonanceError,
     WebSocketUnavailable,
 )
-from app.client.feed import FeedCursor, advance
 
 if TYPE_CHECKING:
     from app.client import models as m
@@ -24,7 +25,7 @@ if TYPE_CHECKING:
 T = TypeVar("T")
 
 
-class AsyncResonanceClient:
+class AsyncResonanceClient(AsyncSystemCalls, AsyncFleetAlertCalls):
     """The async twin of :class:`~app.client.ResonanceClient`: the same arguments (``transport``
     an ``httpx.AsyncBaseTransport``), the same methods and retries, awaited."""
 
@@ -82,90 +83,27 @@ class AsyncResonanceClient:
     # --- the service ---------------------------------------------------------------------------
     async def healthz(self) -> m.Health:
         """``GET /healthz``: the process answers."""
-        return await self.send(c.healthz())
+        return await self.send(ops.healthz())
 
     async def readyz(self) -> m.Readiness:
         """``GET /readyz``: the database is reachable and migrated (a 503 is returned, not raised)."""
-        return await self.send(c.readyz())
+        return await self.send(ops.readyz())
 
     async def metrics(self) -> str:
         """``GET /metrics``: Prometheus text."""
-        return await self.send(c.metrics())
+        return await self.send(ops.metrics())
 
     async def openapi(self) -> dict[str, Any]:
         """The service's OpenAPI document."""
-        return await self.send(c.openapi())
-
-    # --- systems ---------------------------------------------------------------------------
-    async def create_system(self, definition: c.Body) -> m.SystemCreated:
-        """``POST /v1/systems`` with a FRAM definition (a dict or ``SystemDefinition``)."""
-        return await self.send(c.create_system(definition))
-
-    async def list_systems(self, limit: int = 50, offset: int = 0) -> m.SystemsPublic:
-        return await self.send(c.list_systems(limit, offset))
-
-    async def read_system(self, system_id: str, revision: int | None = None) -> m.SystemPublic:
-        """A stored system; of revision ``revision`` when given (SPEC §8.1), else the current one."""
-        return await self.send(c.read_system(system_id, revision))
-
-    async def revise_system(self, system_id: str, definition: c.Body) -> m.SystemRevised:
-        """``PUT /v1/systems/{id}``: a new full definition as the system's next revision, with what
-        changed. Not retried (a repeat would store another revision)."""
-        return await self.send(c.revise_system(system_id, definition))
-
-    async def list_system_revisions(self, system_id: str, limit: int = 50,
-                                    offset: int = 0) -> m.SystemRevisionsPublic:
-        """The system's revisions, newest first."""
-        return await self.send(c.list_system_revisions(system_id, limit, offset))
-
-    async def delete_system(self, system_id: str) -> None:
-        """Delete a system no asset uses (409 otherwise). Not retried (see docs/client.md)."""
-        await self.send(c.delete_system(system_id))
-
-    async def read_system_coupling(self, system_id: str, revision: int | None = None) -> m.CouplingPublic:
-        return await self.send(c.read_system_coupling(system_id, revision))
-
-    @overload
-    async def read_system_graph(self, system_id: str, format: Literal["json"] = "json",
-                                revision: int | None = None) -> m.GraphPublic: ...
-    @overload
-    async def read_system_graph(self, system_id: str, format: Literal["graphml", "dot"],
-                                revision: int | None = None) -> str: ...
-
-    async def read_system_graph(self, system_id: str, format: str = "json",
-                                revision: int | None = None) -> m.GraphPublic | str:
-        """The coupling network (of revision ``revision`` when given): node-link JSON as a model,
-        GraphML or DOT as text."""
-        return await self.send(c.read_system_graph(system_id, format, revision))
-
-    async def read_system_allocation(self, system_id: str, budget: int,
-                               units: Iterable[str] | str | None = None) -> m.AllocationPublic:
-        return await self.send(c.read_system_allocation(system_id, budget, units))
-
-    @overload
-    async def import_system(self, xfmv: bytes, options: Mapping[str, Any] | None = None,
-                            filename: str = "model.xfmv", system_id: None = None) -> m.SystemImported: ...
-    @overload
-    async def import_system(self, xfmv: bytes, options: Mapping[str, Any] | None = None,
-                            filename: str = "model.xfmv", *, system_id: str) -> m.SystemRevisedImported: ...
-
-    async def import_system(self, xfmv: bytes, options: Mapping[str, Any] | None = None, filename: str = "model.xfmv",
-                            system_id: str | None = None) -> m.SystemImported | m.SystemRevisedImported:
-        """``POST /v1/systems/import``: an ``.xfmv`` file, with optional JSON options (multipart), as a
-        new system; with ``system_id``, as that system's next revision (SPEC §8.1)."""
-        return await self.send(c.import_system(xfmv, options, filename, system_id))
-
-    async def export_system(self, system_id: str, revision: int | None = None) -> bytes:
-        """The stored system (of revision ``revision`` when given) as an ``.xfmv`` file."""
-        return await self.send(c.export_system(system_id, revision))
+        return await self.send(ops.openapi())
 
     # --- assets ------------------------------------------------------------------------------
     async def create_asset(self, body: c.Body) -> m.AssetPublic:
         """``POST /v1/assets`` (a dict, or an ``AssetCreate`` of which only the fields set are sent)."""
-        return await self.send(c.create_asset(body))
+        return await self.send(ops.create_asset(body))
 
     async def list_assets(self, limit: int = 50, offset: int = 0) -> m.AssetsPublic:
-        return await self.send(c.list_assets(limit, offset))
+        return await self.send(ops.list_assets(limit, offset))
 
     async def read_assets_summary(self, horizon_cycles: float | None = None, limit: int = 50,
                                 offset: int = 0, label: Sequence[str] = (),
@@ -173,35 +111,35 @@ class AsyncResonanceClient:
         """Every asset's RUL 5 % quantile, median, failure probability within ``horizon_cycles`` (by default
         the median RUL) and driving component, by RUL 5 % quantile ascending; only the assets carrying every
         ``label`` and no ``exclude_label`` (``exclude_label=["test-record"]``: the assets in service)."""
-        return await self.send(c.read_assets_summary(horizon_cycles, limit, offset, label, exclude_label))
+        return await self.send(ops.read_assets_summary(horizon_cycles, limit, offset, label, exclude_label))
 
     async def read_asset(self, asset_id: str) -> m.AssetPublic:
-        return await self.send(c.read_asset(asset_id))
+        return await self.send(ops.read_asset(asset_id))
 
     async def change_asset(self, asset_id: str, labels: Sequence[str]) -> m.AssetPublic:
         """``PATCH /v1/assets/{id}``: the asset's labels from now on (``[]`` removes them). Not retried."""
-        return await self.send(c.change_asset(asset_id, labels))
+        return await self.send(ops.change_asset(asset_id, labels))
 
     async def delete_asset(self, asset_id: str) -> None:
         """Delete an asset with its measurements. Not retried (see docs/client.md)."""
-        await self.send(c.delete_asset(asset_id))
+        await self.send(ops.delete_asset(asset_id))
 
     async def read_asset_state(self, asset_id: str) -> m.AssetState:
-        return await self.send(c.read_asset_state(asset_id))
+        return await self.send(ops.read_asset_state(asset_id))
 
     async def read_asset_rul(self, asset_id: str, component: str | None = None,
                        quantiles: Iterable[float] | str | None = None, horizon_cycles: float | None = None,
                        mode: Literal["quadrature", "stochastic"] | None = None) -> m.AssetRul:
-        return await self.send(c.read_asset_rul(asset_id, component, quantiles, horizon_cycles, mode))
+        return await self.send(ops.read_asset_rul(asset_id, component, quantiles, horizon_cycles, mode))
 
     async def read_asset_history(self, asset_id: str, component: str | None = None, limit: int = 1000,
                                  offset: int = 0, *, life: int | None = None) -> m.HistoryPublic:
         """The posterior after each applied measurement; with ``life``, of that life only (SPEC §8.2)."""
-        return await self.send(c.read_asset_history(asset_id, component, limit, offset, life))
+        return await self.send(ops.read_asset_history(asset_id, component, limit, offset, life))
 
     async def replay_asset(self, asset_id: str) -> m.AssetState:
         """Rebuild every session from the stored measurements (retried: a replay is repeatable)."""
-        return await self.send(c.replay_asset(asset_id))
+        return await self.send(ops.replay_asset(asset_id))
 
     # --- components: rebinding, renewals and life records (SPEC §8) --------------------------------
     async def patch_component(self, asset_id: str, component: str, unit_id: str | None,
@@ -210,7 +148,7 @@ class AsyncResonanceClient:
         with ``system_id`` moving its asset to that system; every bound component of the asset is
         re-identified from its clock on (``reidentified``). ``unit_id`` is always sent, ``system_id``
         only when given. Not retried."""
-        return await self.send(c.patch_component(asset_id, component, unit_id, system_id))
+        return await self.send(ops.patch_component(asset_id, component, unit_id, system_id))
 
     #: :meth:`patch_component` under the name of what it does
     rebind_component = patch_component
@@ -222,23 +160,23 @@ class AsyncResonanceClient:
         life and starts the next from a fresh crack ``crack_m`` (``(mean, sd)`` in metres, a ``CrackPrior``
         or a mapping). ``note`` is sent only when given. The same renewal again is answered with
         ``duplicate`` true (so it is retried); other content at those cycles is a 409."""
-        return await self.send(c.post_renewal(asset_id, component, cycles, kind, crack_m, note))
+        return await self.send(ops.post_renewal(asset_id, component, cycles, kind, crack_m, note))
 
     #: :meth:`post_renewal` under a shorter name
     renew = post_renewal
 
     async def list_renewals(self, asset_id: str, component: str) -> m.LifeRecordsPublic:
         """The component's renewals, oldest first."""
-        return await self.send(c.list_renewals(asset_id, component))
+        return await self.send(ops.list_renewals(asset_id, component))
 
     async def delete_renewal(self, asset_id: str, component: str, record_id: int) -> m.RenewalStored:
         """``DELETE …/renewals/{record_id}``: the component's last renewal, whose life has no reading; the
         component is replayed without it. Not retried (a repeat would be a 404)."""
-        return await self.send(c.delete_renewal(asset_id, component, record_id))
+        return await self.send(ops.delete_renewal(asset_id, component, record_id))
 
     async def list_life_records(self, asset_id: str, component: str) -> m.LifeRecordsPublic:
         """The component's life records, renewals and reconfigurations (revisions, rebindings), oldest first."""
-        return await self.send(c.list_life_records(asset_id, component))
+        return await self.send(ops.list_life_records(asset_id, component))
 
     # --- measurements ----------------------------------------------------------------------------
     async def post_measurements(self, asset_id: str,
@@ -249,13 +187,13 @@ class AsyncResonanceClient:
         ``id``: the service then recognises a repeat by its id, so a retry can never apply a
         reading twice (it is counted in ``duplicates`` instead).
         """
-        return await self.send(c.post_measurements(asset_id, measurements))
+        return await self.send(ops.post_measurements(asset_id, measurements))
 
     async def list_measurements(self, asset_id: str, component: str | None = None, include_retracted: bool = False,
                                 limit: int = 100, offset: int = 0, *,
                                 life: int | None = None) -> m.MeasurementsPublic:
         """The stored measurements in the order applied; with ``life``, of that life only (SPEC §8.2)."""
-        return await self.send(c.list_measurements(asset_id, component, include_retracted, limit, offset, life))
+        return await self.send(ops.list_measurements(asset_id, component, include_retracted, limit, offset, life))
 
     async def iter_measurements(self, asset_id: str, component: str | None = None, include_retracted: bool = False,
                                 page: int = 1000, *, life: int | None = None) -> AsyncIterator[m.MeasurementPublic]:
@@ -271,23 +209,23 @@ class AsyncResonanceClient:
 
     async def list_measurement_changes(self, asset_id: str, limit: int = 100,
                                  offset: int = 0) -> m.MeasurementChangesPublic:
-        return await self.send(c.list_measurement_changes(asset_id, limit, offset))
+        return await self.send(ops.list_measurement_changes(asset_id, limit, offset))
 
     async def retract_measurement(self, asset_id: str, seq: int) -> m.MeasurementChanged:
         """``DELETE …/measurements/{seq}``. Not retried (a repeat would be a 409)."""
-        return await self.send(c.retract_measurement(asset_id, seq))
+        return await self.send(ops.retract_measurement(asset_id, seq))
 
     async def correct_measurement(self, asset_id: str, seq: int, value: float | None = None,
                             sigma_m: float | None = None, force: bool = False) -> m.MeasurementChanged:
         """``PATCH …/measurements/{seq}`` with a new value, sigma_m or both. Not retried."""
-        return await self.send(c.correct_measurement(asset_id, seq, value, sigma_m, force))
+        return await self.send(ops.correct_measurement(asset_id, seq, value, sigma_m, force))
 
     async def stream_measurements(self, asset_id: str, measurements: Iterable[c.MeasurementLike], *,
                                   chunk_size: int = 100) -> AsyncIterator[m.Estimate | m.Problem]:
         """NDJSON: yields one ``Estimate`` or ``Problem`` per measurement, as applied (see
         :meth:`ResonanceClient.stream_measurements <app.client.ResonanceClient.stream_measurements>`)."""
         for chunk in c.ndjson_chunks(measurements, chunk_size):
-            async for item in self._stream_chunk(c.stream_measurements(asset_id, chunk)):
+            async for item in self._stream_chunk(ops.stream_measurements(asset_id, chunk)):
                 yield item
 
     async def _stream_chunk(self, call: c.Call[None]) -> AsyncIterator[m.Estimate | m.Problem]:
@@ -323,11 +261,11 @@ class AsyncResonanceClient:
     # --- loads and forecasts (SPEC §7, docs/duty.md) ---------------------------------------------
     async def post_loads(self, asset_id: str, loads: Iterable[c.LoadRecordLike]) -> m.LoadsApplied:
         """``POST …/loads`` (see :meth:`ResonanceClient.post_loads <app.client.ResonanceClient.post_loads>`)."""
-        return await self.send(c.post_loads(asset_id, loads))
+        return await self.send(ops.post_loads(asset_id, loads))
 
     async def list_loads(self, asset_id: str, component: str | None = None, limit: int = 100,
                          offset: int = 0) -> m.LoadRecordsPublic:
-        return await self.send(c.list_loads(asset_id, component, limit, offset))
+        return await self.send(ops.list_loads(asset_id, component, limit, offset))
 
     async def iter_loads(self, asset_id: str, component: str | None = None,
                          page: int = 1000) -> AsyncIterator[m.LoadRecordPublic]:
@@ -344,107 +282,21 @@ class AsyncResonanceClient:
     async def patch_load(self, asset_id: str, record_id: int, cycles: float | None = None,
                          load: c.LoadLike | None = None, stress_ratio: float | None = None) -> m.LoadsApplied:
         """``PATCH …/loads/{record_id}`` with the fields given (at least one). Not retried."""
-        return await self.send(c.patch_load(asset_id, record_id, cycles, load, stress_ratio))
+        return await self.send(ops.patch_load(asset_id, record_id, cycles, load, stress_ratio))
 
     async def delete_load(self, asset_id: str, record_id: int) -> m.LoadsApplied:
         """``DELETE …/loads/{record_id}``. Not retried."""
-        return await self.send(c.delete_load(asset_id, record_id))
+        return await self.send(ops.delete_load(asset_id, record_id))
 
     async def post_forecast(self, asset_id: str, future_duty: Iterable[c.DutyBlockLike],
                             quantiles: Iterable[float] | str | None = None, horizon_cycles: float | None = None,
                             component: str | None = None,
                             mode: Literal["quadrature", "stochastic"] | None = None) -> m.AssetRul:
         """``POST …/forecasts``: the RUL under a planned future duty (stores nothing; retried, as a read)."""
-        return await self.send(c.post_forecast(asset_id, future_duty, quantiles, horizon_cycles, component, mode))
+        return await self.send(ops.post_forecast(asset_id, future_duty, quantiles, horizon_cycles, component, mode))
 
     #: :meth:`post_forecast` under a shorter name
     forecast = post_forecast
-
-    # --- fleets ------------------------------------------------------------------------------
-    async def fit_fleet_prior(self, name: str, settings: c.Body | None = None, wait: bool = True) -> m.FleetFitPublic:
-        """Fit the fleet's prior: the fit (201), or a running one (202) to follow with
-        :meth:`wait_for_fleet_fit`. Not retried: every post starts a fit."""
-        return await self.send(c.fit_fleet_prior(name, settings, wait))
-
-    async def read_fleet_prior(self, name: str) -> m.FleetFitPublic:
-        return await self.send(c.read_fleet_prior(name))
-
-    async def read_fleet_fit(self, name: str, fit_id: str) -> m.FleetFitPublic:
-        return await self.send(c.read_fleet_fit(name, fit_id))
-
-    async def wait_for_fleet_fit(self, fit: m.FleetFitPublic, timeout_s: float = 300.0,
-                           poll_s: float = 0.5) -> m.FleetFitPublic:
-        """Poll a fit until it is no longer running (``TimeoutError`` after ``timeout_s``)."""
-        deadline = time.monotonic() + timeout_s
-        while fit.status == "running":
-            if time.monotonic() > deadline:
-                raise TimeoutError(f"fit {fit.id} of fleet {fit.fleet} still running after {timeout_s} s")
-            await asyncio.sleep(poll_s)
-            fit = await self.read_fleet_fit(fit.fleet, fit.id)
-        return fit
-
-    async def list_fleets(self, limit: int = 50, offset: int = 0) -> m.FleetsPublic:
-        return await self.send(c.list_fleets(limit, offset))
-
-    # --- alerts ------------------------------------------------------------------------------
-    async def create_alert_rule(self, body: c.Body) -> m.AlertRulePublic:
-        """``POST /v1/alert-rules`` (a dict or an ``AlertRuleIn``). Not retried: a repeat makes a second rule."""
-        return await self.send(c.create_alert_rule(body))
-
-    async def list_alert_rules(self, limit: int = 100, offset: int = 0) -> m.AlertRulesPublic:
-        return await self.send(c.list_alert_rules(limit, offset))
-
-    async def read_alert_rule(self, rule_id: str) -> m.AlertRulePublic:
-        return await self.send(c.read_alert_rule(rule_id))
-
-    async def change_alert_rule(self, rule_id: str, body: c.Body) -> m.AlertRulePublic:
-        """``PATCH /v1/alert-rules/{id}``: a new condition and/or hysteresis. Not retried."""
-        return await self.send(c.change_alert_rule(rule_id, body))
-
-    async def delete_alert_rule(self, rule_id: str) -> None:
-        """Delete a rule; the alerts it holds open are cleared. Not retried."""
-        await self.send(c.delete_alert_rule(rule_id))
-
-    async def list_alert_events(self, after: str | None = None, asset: str | None = None,
-                          type: Literal["raised", "cleared"] | None = None, limit: int = 100) -> m.AlertEventsPublic:
-        """One page of the event feed, oldest first, after the cursor ``after`` (see :meth:`poll_events`)."""
-        return await self.send(c.list_alert_events(after, asset, type, limit))
-
-    async def poll_events(self, cursor: FeedCursor | None = None, asset: str | None = None,
-                    type: Literal["raised", "cleared"] | None = None,
-                    limit: int = 100) -> tuple[FeedCursor, Sequence[m.AlertEventPublic]]:
-        """Read the feed once from ``cursor``: the new cursor and the events after it
-        (:mod:`app.client.feed`). Poll again with the new cursor, at once when it moved."""
-        cursor = cursor if cursor is not None else FeedCursor()
-        return advance(cursor, await self.list_alert_events(cursor.after, asset, type, limit))
-
-    async def list_open_alerts(self, asset: str | None = None) -> m.OpenAlertsPublic:
-        """The alerts open now: rules raised and not cleared, per asset and component."""
-        return await self.send(c.list_open_alerts(asset))
-
-    async def acknowledge_alert(self, event_id: str, note: str | None = None) -> m.OpenAlert:
-        """Acknowledge the open alert raised by the event ``event_id`` (the first acknowledgement stands)."""
-        return await self.send(c.acknowledge_alert(event_id, note))
-
-    # --- webhooks ------------------------------------------------------------------------------
-    async def create_webhook(self, body: c.Body) -> m.WebhookPublic:
-        """``POST /v1/webhooks`` (``url``, ``secret``, ``events``). Not retried: a repeat registers it twice."""
-        return await self.send(c.create_webhook(body))
-
-    async def list_webhooks(self, limit: int = 100, offset: int = 0) -> m.WebhooksPublic:
-        return await self.send(c.list_webhooks(limit, offset))
-
-    async def read_webhook(self, webhook_id: str) -> m.WebhookPublic:
-        return await self.send(c.read_webhook(webhook_id))
-
-    async def delete_webhook(self, webhook_id: str) -> None:
-        """Delete a webhook and its pending deliveries. Not retried."""
-        await self.send(c.delete_webhook(webhook_id))
-
-    async def list_webhook_deliveries(self, webhook_id: str, limit: int = 100,
-                                offset: int = 0) -> m.WebhookDeliveriesPublic:
-        return await self.send(c.list_webhook_deliveries(webhook_id, limit, offset))
-
 
 class AsyncMeasurementSocket:
     """A WebSocket to one asset's stream: ``async with client.websocket(asset_id) as ws``, then

@@ -232,7 +232,7 @@ def test_a_rebinding_always_sends_the_unit_and_the_system_only_when_given() -> N
 
 
 def test_which_component_calls_are_retried() -> None:
-    from app.client import _core as core
+    from app.client import _endpoints as core
 
     # the same renewal again is a duplicate: safe; a PATCH and a DELETE are not repeated
     assert core.post_renewal("a", "c1", 1.0, "repair", (0.001, 0.0)).idempotent

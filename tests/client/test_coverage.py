@@ -1,6 +1,6 @@
 """The client covers every operation of openapi/openapi.json, sync and async, as the document describes it.
 
-For each ``operationId`` there is a description in ``app.client._core`` (named after it in
+For each ``operationId`` there is a description in ``app.client._endpoints`` (named after it in
 snake case) whose method and path are the document's, which reads the answer into the model
 the document declares, and a method of that name on ``ResonanceClient`` and on
 ``AsyncResonanceClient`` (awaitable, same parameters) that sends exactly that request.
@@ -20,6 +20,7 @@ import pytest
 
 from app.client import NO_RETRIES, AsyncResonanceClient, ResonanceClient, ResonanceError, models
 from app.client import _core as core
+from app.client import _endpoints as endpoints
 
 OPENAPI = Path(__file__).resolve().parents[2] / "openapi" / "openapi.json"
 DOCUMENT = json.loads(OPENAPI.read_text(encoding="utf-8"))
@@ -76,8 +77,8 @@ def test_the_document_has_operations() -> None:
 @pytest.mark.parametrize("operation_id", sorted(OPERATIONS))
 def test_each_operation_is_described_as_the_document_says(operation_id: str) -> None:
     method, template, op = OPERATIONS[operation_id]
-    describe = getattr(core, snake(operation_id), None)
-    assert describe is not None, f"app.client._core has no {snake(operation_id)}() for {operation_id}"
+    describe = getattr(endpoints, snake(operation_id), None)
+    assert describe is not None, f"app.client._endpoints has no {snake(operation_id)}() for {operation_id}"
     call = describe(**arguments(describe))
     assert call.method == method, operation_id
     assert path_pattern(template).match(call.path), (operation_id, call.path, template)
