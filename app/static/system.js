@@ -142,7 +142,7 @@
       var rul = b.rul_q05_cycles === null ? "RUL 5 % beyond reach" : "RUL 5 % " + Math.round(b.rul_q05_cycles).toLocaleString("en-GB") + " cycles";
       return '<li data-health="' + esc(b.health) + '"><a href="/ui/assets/' + encodeURIComponent(b.asset_id) + '">' + esc(b.asset_name) +
         "</a> (" + esc(b.component_id) + "): " + '<span class="health">' + esc(HEALTH[b.health] || b.health) + "</span>, " + ratio + ", " + rul + "</li>";
-    }).join("") + "</ul>" : '<p class="muted">No component of an asset is bound to this function.</p>');
+    }).join("") + "</ul>" : '<p class="muted">No component of an asset is bound to this unit.</p>');
     box.appendChild(sec);
   }
 

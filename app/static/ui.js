@@ -465,7 +465,7 @@
           '(for example <code>examples/steam_turbine.json</code>); see <a href="/docs">the API docs</a>.</div>';
         return;
       }
-      box.innerHTML = '<table class="data" id="systems-table"><thead><tr><th>system</th><th class="num">functions</th>' +
+      box.innerHTML = '<table class="data" id="systems-table"><thead><tr><th>system</th><th class="num">units</th>' +
         '<th class="num">couplings</th><th>description</th></tr></thead><tbody>' +
         r.data.items.map(function (s) {
           return '<tr><td><a href="/ui/systems/' + encodeURIComponent(s.id) + '">' + esc(s.name) + '</a></td><td class="num">' +
@@ -562,7 +562,7 @@
     if (drawing && svg) drawing.init(svg, select);
   }
 
-  /* the functions a function is fed by or feeds: the first ones named, the others counted */
+  /* the units a unit is fed by or feeds: the first ones named, the others counted */
   function names(list, more) {
     if (!list) return '<span class="muted">not listed (see the GraphML)</span>';
     return (list.map(esc).join(", ") || "—") + (more ? " and " + more + " more" : "");

@@ -123,7 +123,7 @@ def _f(v: float) -> str:
 #: for couplings
 FMV_PITCH_X = 2 * R + 2 * CORNER_R + 40.0
 FMV_PITCH_Y = H + 2 * CORNER_R + 40.0
-#: a file's positions are scaled at most this much to pull its hexagons apart; past it (functions
+#: a file's positions are scaled at most this much to pull its hexagons apart; past it (units
 #: stacked on one another) the layered layout is used
 FMV_MAX_SCALE = 6.0
 #: where a unit's bound assets are shown on the page (filled per request: :func:`app.ui.pages.with_assets`)
@@ -328,13 +328,13 @@ def fram_svg(definition: dict[str, Any], coupling: dict[str, Any], graph: dict[s
         f'data-units="{g.number_of_nodes()}" data-couplings="{g.number_of_edges()}" '
         f'data-layout="{"file" if from_file else "layered"}">',
         f'<title id="fram-title">FRAM network of {escape(name)}</title>',
-        f'<desc id="fram-desc">{g.number_of_nodes()} functions drawn as hexagons and {g.number_of_edges()} '
-        'couplings, each from the output (O) corner of a function to every aspect corner it enters at the '
-        f'function it feeds ({n_paths} lines), labelled with what it carries; hexagons are coloured by '
+        f'<desc id="fram-desc">{g.number_of_nodes()} units drawn as hexagons and {g.number_of_edges()} '
+        'couplings, each from the output (O) corner of a unit to every aspect corner it enters at the '
+        f'unit it feeds ({n_paths} lines), labelled with what it carries; hexagons are coloured by '
         'coupling loss degree'
         + (', placed where the FRAM Model Visualiser file put them' if from_file else '')
         + '. The table below lists the same indices.'
-        + (' Functions and couplings that changed carry a change mark; the legend above the drawing and the '
+        + (' Units and couplings that changed carry a change mark; the legend above the drawing and the '
            'tables under it list them.' if unit_marks or coupling_marks else '') + '</desc>',
         # the arrow's tip (x = 10) is the path's end, which lies on the aspect's circle
         f'<defs><marker id="arrow" viewBox="0 0 10 8" refX="{ARROW_TIP:g}" refY="4" markerWidth="10" '
@@ -348,7 +348,7 @@ def fram_svg(definition: dict[str, Any], coupling: dict[str, Any], graph: dict[s
             f'height="{_f(b - t)}" rx="8"/><text x="{_f(MARGIN / 3 + 10)}" y="{_f(t + 17)}">'
             f'subsystem: {escape(name)}</text></g>'
             for name, t, b in lay.lanes),
-        # the couplings are in each function's details and the tables; read out here they would drown the buttons
+        # the couplings are in each unit's details and the tables; read out here they would drown the buttons
         '<g class="couplings" aria-hidden="true">',
     ]
     for d in drawn:
@@ -356,7 +356,7 @@ def fram_svg(definition: dict[str, Any], coupling: dict[str, Any], graph: dict[s
         parts.append(_edge(d, marks=coupling_marks.get((s, t), []), notes=notes))
     parts.append('</g><g class="coupling-labels" aria-hidden="true">')
     parts.extend(_label(d) for d in drawn)
-    parts.append('</g><g class="units" role="group" aria-label="functions">')
+    parts.append('</g><g class="units" role="group" aria-label="units">')
     for n in g.nodes:
         u = units.get(n, {})
         cl = float(u.get("coupling_loss", 0.0))
@@ -390,7 +390,7 @@ def _legend(max_cl: float) -> str:
         'stroke="#45505b" stroke-width="0.6"/>'
         f"{ticks}"
         f'<polygon points="{sample}" fill="#fde29a" stroke="#45505b"/>'
-        f'<text x="{_f(lx + 30)}" y="{_f(y0 + 10)}" class="tick">function (unit): T time, C control, I input,</text>'
+        f'<text x="{_f(lx + 30)}" y="{_f(y0 + 10)}" class="tick">unit: T time, C control, I input,</text>'
         f'<text x="{_f(lx + 30)}" y="{_f(y0 + 23)}" class="tick">O output, P precondition, R resource</text>'
         f'<path d="M{_f(lx)},{_f(y0 + 40)} L{_f(lx + 24)},{_f(y0 + 40)}" stroke="#45505b" stroke-width="1.6" '
         'marker-end="url(#arrow)" fill="none"/>'

@@ -6,7 +6,7 @@ after the units that feed it. The method is Sugiyama's framework, kept small:
 1. **Cycles.** Feedback loops are normal in FRAM. A linear order of the units with few
    edges going backwards is found by a greedy heuristic (Eades, Lin & Smyth 1993) and by
    sifting, starting both from that order and from the definition order (the order an
-   engineer wrote the functions in); the order with fewer backward edges wins, the
+   engineer wrote the units in); the order with fewer backward edges wins, the
    definition order on a tie. Backward edges are reversed for the layering only.
 2. **Columns.** Longest-path layering; sources are then pulled right, next to what they
    feed. A column holds at most ``max_per_layer`` units (about 1.3·√n): extra units move

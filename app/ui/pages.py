@@ -428,9 +428,9 @@ def fleet_fit_body(name: str) -> str:
     return f'<div id="fleet" data-fleet="{escape(name)}"><p class="muted">Loading the fleet…</p></div>'
 
 
-#: rows of the index table at most: a larger system lists its functions of highest coupling loss
+#: rows of the index table at most: a larger system lists its units of highest coupling loss
 TABLE_MAX_ROWS = 500
-#: names under "fed by" and "feeds" in a function's details at most (the others are counted)
+#: names under "fed by" and "feeds" in a unit's details at most (the others are counted)
 LISTED_NEIGHBOURS = 50
 
 
@@ -453,8 +453,8 @@ def _not_drawn(row_id: str, units: int, couplings: int, limits: tuple[int, int],
     q, amp = (f"?revision={revision}", f"&amp;revision={revision}") if revision is not None else ("", "")
     return (
         '<div class="card" id="drawing-summary" data-drawn="false">'
-        f"<p><strong>Not drawn:</strong> this system has {units:,} functions and {couplings:,} couplings, "
-        f"more than the dashboard draws ({limits[0]:,} functions and {limits[1]:,} couplings at most). "
+        f"<p><strong>Not drawn:</strong> this system has {units:,} units and {couplings:,} couplings, "
+        f"more than the dashboard draws ({limits[0]:,} units and {limits[1]:,} couplings at most). "
         f'Draw it in a graph tool from its <a href="/v1/systems/{sid}/graph?format=graphml{amp}">GraphML</a>, or '
         f'in the FRAM Model Visualiser from its <a href="/v1/systems/{sid}/export{q}">.xfmv export</a>; '
         "its indices follow.</p></div>"
@@ -522,7 +522,7 @@ def _index_table(shown: list[dict[str, Any]], names: dict[str, str], total: int,
         f'<th class="num" scope="col" title="{escape(tip)}"><button type="button" class="sort" data-key="{i + 2}">'
         f"{escape(label)}</button></th>"
         for i, (_, label, tip) in enumerate(INDEX_COLUMNS))
-    capped = (f'<p class="muted" id="indices-capped">The {len(shown):,} functions of highest coupling loss of '
+    capped = (f'<p class="muted" id="indices-capped">The {len(shown):,} units of highest coupling loss of '
               f"{total:,}; the coupling JSON has them all.</p>" if len(shown) < total else "")
     return (
         '<table class="data sortable" id="indices"><thead><tr>'
@@ -766,9 +766,9 @@ def _coupling_loss_changed(changes: dict[str, Any], names: dict[str, str], revis
             f'<td>{escape(status_words.get(u["status"], u["status"]))}</td>'
             f'<td class="num">{_cl(b)}</td><td class="num">{_cl(a)}</td><td class="num">{delta}</td></tr>')
     keep = "s keep their" if kept != 1 else " keeps its"
-    note = f'<p class="muted">{kept:,} other function{keep} coupling loss.</p>' if kept else ""
+    note = f'<p class="muted">{kept:,} other unit{keep} coupling loss.</p>' if kept else ""
     if not rows:
-        return '<p class="muted" id="coupling-loss-unchanged">No function\'s coupling loss changed.</p>'
+        return '<p class="muted" id="coupling-loss-unchanged">No unit\'s coupling loss changed.</p>'
     return (
         f'<h3 id="coupling-loss-changed-heading">Coupling loss CL, revision {revision - 1} → {revision}</h3>'
         '<div class="scroll"><table class="data" id="coupling-loss-changed" '
@@ -801,7 +801,7 @@ def system_content(row_id: str, name: str, description: str | None, definition: 
     """The system page's content: the FRAM drawing, the sortable index table and the unit details.
 
     With ``drawing_limits`` = (units, couplings), a larger system gets a summary instead of
-    the drawing (docs/ui.md); the table shows at most :data:`TABLE_MAX_ROWS` functions either way.
+    the drawing (docs/ui.md); the table shows at most :data:`TABLE_MAX_ROWS` units either way.
     Without ``graph`` (a system too large to draw, whose network is not read; ``n_couplings``
     then gives its size) the details name no neighbours. ``shown`` says which revision this is:
     its changes are marked, and tabled under the drawing; the content holds
@@ -828,18 +828,18 @@ def system_content(row_id: str, name: str, description: str | None, definition: 
         picture = (legend + DRAWING_TOOLS + '<div class="drawing" id="drawing">'
                    + fram_svg(definition, coupling, graph, unit_marks=unit_marks, coupling_marks=coupling_marks,
                               mark_notes=notes)
-                   + '</div><p class="muted" id="drawing-help">Click a hexagon or a row for the function\'s aspects, '
+                   + '</div><p class="muted" id="drawing-help">Click a hexagon or a row for the unit\'s aspects, '
                    "variability and bound assets; a badge on a hexagon opens the page of its worst bound asset. "
                    "Zoom with the buttons, Ctrl and the mouse wheel or + and − on the drawing; drag it to move "
                    "around. Coupling labels show on the lines once the zoom makes them readable; hover a coupling "
-                   "for its labels and weight. When functions name their subsystem, a lane groups each "
+                   "for its labels and weight. When units name their subsystem, a lane groups each "
                    "subsystem.</p>")
     else:
         picture = (_not_drawn(row_id, n_units, n_couplings, drawing_limits or (0, 0), shown.query) + legend
-                   + '<p class="muted">Click a row for the function\'s aspects and variability.</p>')
+                   + '<p class="muted">Click a row for the unit\'s aspects and variability.</p>')
     if graph is None:
         picture += ('<p class="muted" id="neighbours-unlisted">With this many couplings the details do not name '
-                    "the functions each one is fed by and feeds; the GraphML has them.</p>")
+                    "the units each one is fed by and feeds; the GraphML has them.</p>")
     sid = escape(row_id)
     q = f"?revision={shown.query}" if shown.query is not None else ""
     return (
@@ -848,7 +848,7 @@ def system_content(row_id: str, name: str, description: str | None, definition: 
         f"<h1>{escape(name)}</h1>"
         + (f'<p class="lead">{escape(description)}</p>' if description else "")
         + REVISIONS_SLOT
-        + f'<p class="muted">{n_units} functions, {n_couplings} couplings. '
+        + f'<p class="muted">{n_units} units, {n_couplings} couplings. '
         f'AHP weights: timing w<sub>T</sub> = {float(dims.get("timing", 0)):.3f}, precision '
         f'w<sub>P</sub> = {float(dims.get("precision", 0)):.3f}; consistency ratios '
         f'{float(cr.get("dimensions", 0)):.3f} (dimensions), {float(cr.get("states", 0)):.3f} (states). '
@@ -859,8 +859,8 @@ def system_content(row_id: str, name: str, description: str | None, definition: 
         + '<div class="split"><div><h2>Coupling indices (SPEC §2)</h2>'
         + _index_table(shown_units, names, n_units, unit_marks, notes) + "</div>"
         '<aside class="card details" id="unit-details" aria-labelledby="unit-details-heading">'
-        '<h2 id="unit-details-heading">Function</h2>'
-        f'<p class="muted">Select a function in {"the drawing or " if drawn else ""}the table.</p></aside></div>'
+        '<h2 id="unit-details-heading">Unit (FRAM function)</h2>'
+        f'<p class="muted">Select a unit in {"the drawing or " if drawn else ""}the table.</p></aside></div>'
         + '<div class="sr-only" id="system-live" aria-live="polite" aria-atomic="true"></div>'
         + _json_script("unit-data", {"units": details, "states": list(STATES)})
         + ASSETS_DATA_SLOT

@@ -12,7 +12,7 @@ def _unit(uid: str, name: str, **aspects: list[str]) -> dict[str, Any]:
 
 
 def feedwater_train() -> dict[str, Any]:
-    """A boiler feed-water train: eight functions with a control loop and a shared resource."""
+    """A boiler feed-water train: eight units with a control loop and a shared resource."""
     units = [
         _unit("w1", "Condensate extraction", input=["condensate"], output=["extracted condensate"],
               resource=["auxiliary power"]),

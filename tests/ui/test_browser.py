@@ -302,7 +302,7 @@ def test_a_system_too_large_to_draw_gets_a_summary_and_its_rows_select_their_det
     sid = live_server.post("/v1/systems", complete_system(60))["id"]
     load(browser, f"{live_server.url}/ui/systems/{sid}")
     assert browser.execute_script("return document.querySelector('svg.fram')") is None
-    assert "60 functions and 3,540 couplings" in browser.find_element("id", "drawing-summary").text
+    assert "60 units and 3,540 couplings" in browser.find_element("id", "drawing-summary").text
     assert browser.execute_script("return document.querySelectorAll('#indices tbody tr').length") == 60
     browser.find_element("css selector", 'tr[data-unit-row="u5"]').click()
     wait_for(browser, "document.querySelector('[data-unit-detail=\"u5\"]')", message="the unit details")

@@ -117,8 +117,8 @@ def test_the_drawing_zooms_pans_labels_and_links_its_bound_assets_both_ways(brow
 
 
 @pytest.mark.skipif(not F1.is_file(), reason=f"{F1} is absent (the FMV examples are not in the repository)")
-def test_an_fmv_model_is_drawn_where_the_file_put_its_functions(browser, live_server):
-    """The 33-function F1 pit stop, imported from its file: drawn from the file's positions, every
+def test_an_fmv_model_is_drawn_where_the_file_put_its_units(browser, live_server):
+    """The 33-unit F1 pit stop, imported from its file: drawn from the file's positions, every
     coupling's tip on its circle, saved at 1400 px."""
     defn, _ = load_xfmv(F1.read_bytes())
     sid = live_server.post("/v1/systems", defn.model_dump(mode="json", by_alias=True))["id"]

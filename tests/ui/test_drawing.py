@@ -45,7 +45,7 @@ def draw(body: dict[str, Any] | SystemDefinition) -> tuple[str, dict[str, Any]]:
 
 
 def grid_system(rows: int, cols: int) -> dict[str, Any]:
-    """A grid of functions: each feeds the next in its row (into I) and the one below it (into C), and
+    """A grid of units: each feeds the next in its row (into I) and the one below it (into C), and
     the first of each row feeds the last of the row (a long coupling across the row, into P)."""
     units = []
     for r in range(rows):
@@ -63,7 +63,7 @@ def grid_system(rows: int, cols: int) -> dict[str, Any]:
 
 
 def multi_aspect_system() -> dict[str, Any]:
-    """One coupling into three aspects of one function (its label in its I, P and C), and others."""
+    """One coupling into three aspects of one unit (its label in its I, P and C), and others."""
     return {"name": "multi-aspect", "units": [
         {"id": "a", "name": "supply", "output": ["power"]},
         {"id": "b", "name": "regulate", "output": ["setpoint"], "input": ["power"]},
@@ -185,7 +185,7 @@ def test_a_model_imported_with_fmv_positions_keeps_them(name: str) -> None:
     assert sorted((c.source, c.target, c.aspect) for c in couplings(svg)) == expected_paths(graph)
 
 
-def test_positions_that_stack_functions_fall_back_to_the_layered_layout() -> None:
+def test_positions_that_stack_units_fall_back_to_the_layered_layout() -> None:
     body = feedwater_train()
     for u in body["units"]:
         u["metadata"] = {"fram:x": "10", "fram:y": "10"}

@@ -72,7 +72,7 @@ def test_a_complete_system_at_the_coupling_limit_gets_a_summary_and_its_index_ta
         r = client.get(path)
         assert r.status_code == 200
         assert "<svg" not in r.text and 'id="drawing-summary"' in r.text
-        assert "71 functions and 4,970 couplings" in r.text
+        assert "71 units and 4,970 couplings" in r.text
         assert f'href="/v1/systems/{sid}/graph?format=graphml"' in r.text
         assert f'href="/v1/systems/{sid}/export"' in r.text
         assert len(_rows(r.text)) == 71
@@ -90,7 +90,7 @@ def test_a_system_at_the_drawing_limits_is_drawn_and_one_past_them_is_not(client
         drawing_limits(units, couplings)
         html = client.get(f"/ui/systems/{sid}").text
         assert "<svg" not in html and 'id="drawing-summary"' in html
-        assert f"({units:,} functions and {couplings:,} couplings at most)" in html
+        assert f"({units:,} units and {couplings:,} couplings at most)" in html
         assert len(_rows(html)) == 8 and _unit_data(html)["units"]["w4"]["out"] == ["w5", "w7"]
 
 
@@ -105,7 +105,7 @@ def test_a_system_at_the_default_drawing_limits_is_drawn_without_overlaps(client
     svg = check_drawing(client, at)
     assert 'data-units="200" data-couplings="1000"' in svg
     html = client.get(f"/ui/systems/{over}").text
-    assert "<svg" not in html and "200 functions and 1,001 couplings" in html
+    assert "<svg" not in html and "200 units and 1,001 couplings" in html
 
 
 def _store_directly(body: dict[str, Any]) -> str:
@@ -133,7 +133,7 @@ def test_a_stored_complete_system_of_300_units_gets_its_page_without_reading_its
     sid = _store_directly(complete_system(300))
     r = client.get(f"/ui/systems/{sid}")
     assert r.status_code == 200
-    assert "<svg" not in r.text and "300 functions and 89,700 couplings" in r.text
+    assert "<svg" not in r.text and "300 units and 89,700 couplings" in r.text
     assert 'id="neighbours-unlisted"' in r.text
     assert len(_rows(r.text)) == 300
     units = _unit_data(r.text)["units"]
@@ -150,7 +150,7 @@ def test_the_table_of_a_system_past_its_row_limit_shows_the_highest_coupling_los
     html = client.get(f"/ui/systems/{sid}").text
     top = sorted(losses, key=lambda uid: -losses[uid])[:3]
     assert _rows(html) == top
-    assert "The 3 functions of highest coupling loss of 8" in html
+    assert "The 3 units of highest coupling loss of 8" in html
     assert sorted(_unit_data(html)["units"]) == sorted(top)  # details of the rows shown
 
 
@@ -191,12 +191,12 @@ def test_a_system_too_large_to_draw_keeps_its_picker_and_says_what_changed(clien
     drawing_limits(4, 100)
     for path in (f"/ui/systems/{sid}", f"/ui/fragments/systems/{sid}"):
         html = client.get(path).text
-        assert "<svg" not in html and 'id="drawing-summary"' in html and "8 functions and 12 couplings" in html
+        assert "<svg" not in html and 'id="drawing-summary"' in html and "8 units and 12 couplings" in html
         assert re.findall(r'<option value="(\d+)"', html) == ["2", "1"]
         assert 'id="revision-changes"' in html and "w7 → w5" in html
         assert 'data-unit-row="w9" data-change="added"' in html and 'id="change-legend"' in html
     older = client.get(f"/ui/systems/{sid}?revision=1").text
-    assert "<svg" not in older and "8 functions and 14 couplings" in older
+    assert "<svg" not in older and "8 units and 14 couplings" in older
     assert f'href="/v1/systems/{sid}/export?revision=1"' in older
     assert f'href="/v1/systems/{sid}/graph?format=graphml&amp;revision=1"' in older
     assert 'data-unit-row="w7" data-change="removed-next"' in older and 'id="revision-changes"' not in older

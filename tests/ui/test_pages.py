@@ -160,6 +160,18 @@ def test_system_page_has_the_sortable_index_table_and_unit_details(client):
     assert 'id="unit-data"' in html and "Steam energy conversion" in html
 
 
+def test_the_system_page_calls_a_fram_function_a_unit_as_the_api_does(client):
+    """The page's own words say "unit" (as /v1/systems/{id}/units does); the one mention of "function"
+    is the details panel's heading "Unit (FRAM function)". The feed-water train's own texts do not say "function"."""
+    sid = _system(client, feedwater_train())
+    html = client.get(f"/ui/systems/{sid}").text
+    assert re.findall(r"\bfunctions?\b", html, flags=re.IGNORECASE) == ["function"]
+    assert "unit: T time, C control, I input" in html  # the drawing's legend
+    assert "8 units, " in html and "8 units drawn as hexagons" in html
+    assert '<h2 id="unit-details-heading">Unit (FRAM function)</h2>' in html and "Select a unit in the drawing" in html
+    assert 'aria-label="units"' in html
+
+
 @pytest.mark.parametrize("body", [feedwater_train(), random_system(50, 1), random_system(50, 2, extra_edges=3),
                                   chain_system(50), star_system(50), random_system(5, 3), chain_system(5)],
                          ids=lambda b: b["name"])
