@@ -126,7 +126,7 @@ FMV_PITCH_Y = H + 2 * CORNER_R + 40.0
 #: a file's positions are scaled at most this much to pull its hexagons apart; past it (units
 #: stacked on one another) the layered layout is used
 FMV_MAX_SCALE = 6.0
-#: where a unit's bound assets are shown on the page (filled per request: :func:`app.ui.pages.with_assets`)
+#: where a unit's bound assets are shown on the page (filled per request: :func:`app.ui.pages.bound_assets.with_assets`)
 ASSETS_SLOT = 'data-unit-assets="{uid}"'
 
 Point = tuple[float, float]

@@ -36,9 +36,17 @@ from app.services import bound_assets, fleets, tracker_store
 from app.services import life_records as life_records_service
 from app.services import outlook as outlook_service
 from app.services.locks import ASSET_LOCKS
-from app.ui import pages
 from app.ui.headers import UiSecurityHeadersMiddleware
 from app.ui.page_cache import PageCache
+from app.ui.pages.alerts import alerts_body
+from app.ui.pages.asset import LISTED_LOAD_RECORDS, asset_body, duty_panels
+from app.ui.pages.bound_assets import with_assets
+from app.ui.pages.fleet import fleet_fit_body
+from app.ui.pages.lives import ComponentLives
+from app.ui.pages.overview import fleet_body
+from app.ui.pages.revisions import LISTED_REVISIONS, RevisionEntry, Shown, revision_picker, with_picker
+from app.ui.pages.shell import loading_body, not_found_body, page
+from app.ui.pages.system_content import system_content
 
 STATIC_DIR = Path(__file__).resolve().parents[1] / "static"
 
@@ -87,7 +95,7 @@ def _page_tenant(request: Request) -> str | None:
 
 
 def _not_found_page(what: str, auth: bool) -> HTMLResponse:
-    return _html(pages.page("Not found", pages.not_found_body(what), kind="missing", auth=auth), 404)
+    return _html(page("Not found", not_found_body(what), kind="missing", auth=auth), 404)
 
 
 class _Missing(Exception):
@@ -108,19 +116,19 @@ def _revision_number(raw: str | None) -> int | None:
     return int(raw)
 
 
-def _picker_entries(session: Any, row: System, shown: int) -> tuple[list[pages.RevisionEntry], int]:
-    """The revisions the picker lists (the latest :data:`pages.LISTED_REVISIONS`, and the shown one),
+def _picker_entries(session: Any, row: System, shown: int) -> tuple[list[RevisionEntry], int]:
+    """The revisions the picker lists (the latest :data:`LISTED_REVISIONS`, and the shown one),
     newest first, and how many the system has; only their numbers, dates and summaries are read."""
     columns = (SystemRevision.revision, SystemRevision.created_at, SystemRevision.changes["summary"].as_string())
     where = SystemRevision.system_id == row.id
     found = session.execute(select(*columns).where(where).order_by(SystemRevision.revision.desc())
-                            .limit(pages.LISTED_REVISIONS)).all()
+                            .limit(LISTED_REVISIONS)).all()
     if found and shown < found[-1][0]:
         found += session.execute(select(*columns).where(where, SystemRevision.revision == shown)).all()
     total = int(session.scalar(select(func.count()).select_from(SystemRevision).where(where)) or 0)
-    entries = [pages.RevisionEntry(int(r), at, summary) for r, at, summary in found]
+    entries = [RevisionEntry(int(r), at, summary) for r, at, summary in found]
     if not any(e.revision == row.revision for e in entries):  # a system stored before its revisions were
-        entries.insert(0, pages.RevisionEntry(row.revision, row.created_at, None))
+        entries.insert(0, RevisionEntry(row.revision, row.created_at, None))
         total += 1
     return entries, total
 
@@ -154,7 +162,7 @@ def _system_page(tenant: str, system_id: str, revision: int | None = None) -> tu
         if stored is None and number != current:
             raise _Missing(f"Revision {number} of this system")
         entries, total = _picker_entries(session, row, number)
-        picker = pages.revision_picker(row.id, entries, number, current, total)
+        picker = revision_picker(row.id, entries, number, current, total)
         key = (row.id, number, limits, number < current)
         cached = SYSTEM_PAGES.get(key)
         source: System | SystemRevision = row if number == current or stored is None else stored
@@ -163,7 +171,7 @@ def _system_page(tenant: str, system_id: str, revision: int | None = None) -> tu
                 SystemRevision.system_id == row.id, SystemRevision.revision == number)))
         bound = [asdict(b) for b in bound_assets.bound_components(session, tenant, row.id)]
         if cached is not None:
-            return name, pages.with_assets(pages.with_picker(cached, picker), bound)
+            return name, with_assets(with_picker(cached, picker), bound)
         drawn = source.n_units <= limits[0] and source.n_couplings <= limits[1]
         graph = source.graph if drawn or source.n_couplings <= NEIGHBOURS_LISTED_UP_TO else None
         definition, coupling, n_couplings = source.definition, source.coupling, source.n_couplings
@@ -171,11 +179,11 @@ def _system_page(tenant: str, system_id: str, revision: int | None = None) -> tu
         following = (session.scalar(select(SystemRevision.changes).where(
             SystemRevision.system_id == row.id, SystemRevision.revision == number + 1))
             if number < current else None)
-    shown = pages.Shown(revision=number, current=current, changes=changes, next_changes=following)
-    content = pages.system_content(system_id, name, definition.get("description"), definition, coupling, graph,
+    shown = Shown(revision=number, current=current, changes=changes, next_changes=following)
+    content = system_content(system_id, name, definition.get("description"), definition, coupling, graph,
                                    drawing_limits=limits, n_couplings=n_couplings, shown=shown)
     SYSTEM_PAGES.put(key, content)
-    return name, pages.with_assets(pages.with_picker(content, picker), bound)
+    return name, with_assets(with_picker(content, picker), bound)
 
 
 def _asset_version(tenant: str, asset_id: str) -> int | None:
@@ -184,9 +192,9 @@ def _asset_version(tenant: str, asset_id: str) -> int | None:
 
 
 def _asset_duty(tenant: str, asset_id: str) -> str | None:
-    """The asset's duty panels, lives and outlooks (:func:`pages.duty_panels`), or None when the tenant
+    """The asset's duty panels, lives and outlooks (:func:`duty_panels`), or None when the tenant
     has no such asset: each component's configuration, its count of load records, its latest
-    :data:`pages.LISTED_LOAD_RECORDS` records, its life records and its future
+    :data:`LISTED_LOAD_RECORDS` records, its life records and its future
     (:func:`app.services.outlook.outlook`, from its tracker at the asset's stored version), read in one
     session and rendered after it."""
     with get_sessionmaker()() as session:
@@ -200,7 +208,7 @@ def _asset_duty(tenant: str, asset_id: str) -> str | None:
         life_records: dict[str, list[dict[str, Any]]] = {}
         for r in session.scalars(select(LifeRecord).where(LifeRecord.asset_id == asset_id).order_by(LifeRecord.id)):
             life_records.setdefault(r.component_id, []).append(life_records_service.public(r))
-        lives = {c.id: pages.ComponentLives(unit_id=c.unit_id, n_particles=int(c.n_particles),
+        lives = {c.id: ComponentLives(unit_id=c.unit_id, n_particles=int(c.n_particles),
                                             disturbance_scale=float(c.disturbance_scale),
                                             unit_removed=bool(c.unit_removed),
                                             initial=dict(c.initial) if c.initial else None,
@@ -215,11 +223,11 @@ def _asset_duty(tenant: str, asset_id: str) -> str | None:
                 continue
             rows = session.scalars(
                 select(LoadRecord).where(LoadRecord.asset_id == asset_id, LoadRecord.component_id == cid)
-                .order_by(LoadRecord.cycles.desc()).limit(pages.LISTED_LOAD_RECORDS)).all()
+                .order_by(LoadRecord.cycles.desc()).limit(LISTED_LOAD_RECORDS)).all()
             records[cid] = [{"record_id": r.id, "id": r.client_id, "cycles": r.cycles, "kind": r.kind,
                              "value": r.value, "stress_ratio": r.stress_ratio, "received_at": r.received_at}
                             for r in reversed(rows)]
-    return pages.duty_panels(components, records, totals, lives, outlooks)
+    return duty_panels(components, records, totals, lives, outlooks)
 
 
 def _tenant_mark(tenant: str) -> tuple[Any, ...]:
@@ -246,7 +254,7 @@ def _fleet_known(tenant: str, name: str) -> bool:
 
 @router.get("/", response_class=HTMLResponse)
 def fleet_page() -> HTMLResponse:
-    return _html(pages.page("Fleet", pages.fleet_body(), kind="fleet", auth=_keys_configured()))
+    return _html(page("Fleet", fleet_body(), kind="fleet", auth=_keys_configured()))
 
 
 @router.get("/systems/{system_id}", response_class=HTMLResponse)
@@ -255,15 +263,15 @@ def system_page(system_id: str, request: Request, revision: str | None = None) -
     auth, tenant = _keys_configured(), _page_tenant(request)
     if tenant is None:  # keys configured, none presented: the page fetches its content with the key
         query = f"?revision={quote(revision, safe='')}" if revision else ""
-        body = pages.loading_body(f"/ui/fragments/systems/{quote(system_id, safe='')}{query}")
-        return _html(pages.page("System", body, kind="system", auth=auth))
+        body = loading_body(f"/ui/fragments/systems/{quote(system_id, safe='')}{query}")
+        return _html(page("System", body, kind="system", auth=auth))
     try:
         number = _revision_number(revision)
         name, content = _system_page(tenant, system_id, number)
     except _Missing as missing:
         return _not_found_page(missing.what, auth)
     title = name if number is None else f"{name}, revision {number}"
-    return _html(pages.page(title, f'<div id="content">{content}</div>', kind="system", auth=auth))
+    return _html(page(title, f'<div id="content">{content}</div>', kind="system", auth=auth))
 
 
 @router.get("/fragments/systems/{system_id}", response_class=HTMLResponse)
@@ -275,7 +283,7 @@ def system_fragment(system_id: str, request: Request, revision: str | None = Non
     try:
         _, content = _system_page(tenant, system_id, _revision_number(revision))
     except _Missing as missing:
-        return _html(pages.not_found_body(missing.what), 404)
+        return _html(not_found_body(missing.what), 404)
     return _html(content)
 
 
@@ -284,7 +292,7 @@ def asset_page(asset_id: str, request: Request) -> HTMLResponse:
     auth, tenant = _keys_configured(), _page_tenant(request)
     if tenant is not None and _asset_version(tenant, asset_id) is None:
         return _not_found_page("This asset", auth)
-    return _html(pages.page("Asset", pages.asset_body(asset_id), kind="asset", auth=auth,
+    return _html(page("Asset", asset_body(asset_id), kind="asset", auth=auth,
                             attrs={"asset-id": asset_id}))
 
 
@@ -298,7 +306,7 @@ def asset_duty_fragment(asset_id: str, request: Request) -> HTMLResponse:
         tenant = resolve_tenant(None, None)  # 401
     content = _asset_duty(tenant, asset_id)
     if content is None:
-        return _html(pages.not_found_body("This asset"), 404)
+        return _html(not_found_body("This asset"), 404)
     return _html(content)
 
 
@@ -306,7 +314,7 @@ def asset_duty_fragment(asset_id: str, request: Request) -> HTMLResponse:
 def alerts_page() -> HTMLResponse:
     """The alerts page: open alerts, rules, the event feed and webhook deliveries, all read by the page
     from the public API with the caller's key (docs/ui.md), so the shell holds no tenant's data."""
-    return _html(pages.page("Alerts", pages.alerts_body(), kind="alerts", auth=_keys_configured()))
+    return _html(page("Alerts", alerts_body(), kind="alerts", auth=_keys_configured()))
 
 
 @router.get("/fleets/{name}", response_class=HTMLResponse)
@@ -315,7 +323,7 @@ def fleet_fit_page(name: str, request: Request) -> HTMLResponse:
     auth, tenant = _keys_configured(), _page_tenant(request)
     if tenant is not None and not _fleet_known(tenant, name):
         return _not_found_page("This fleet", auth)
-    return _html(pages.page(f"Fleet {name}", pages.fleet_fit_body(name), kind="fleet-fit", auth=auth,
+    return _html(page(f"Fleet {name}", fleet_fit_body(name), kind="fleet-fit", auth=auth,
                             attrs={"fleet-name": name}))
 
 

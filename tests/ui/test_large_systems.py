@@ -17,8 +17,8 @@ from app.db.session import get_sessionmaker
 from app.fram.definition import SystemDefinition
 from app.fram.graph_export import graph_json
 from app.fram.network import build_network
-from app.ui import pages
 from app.ui import routes as ui_routes
+from app.ui.pages import system_index
 from tests.ui.svg_geometry import check_drawing
 from tests.ui.systems import complete_system, feedwater_train, random_system
 
@@ -38,13 +38,13 @@ def drawing_limits(monkeypatch: pytest.MonkeyPatch) -> Iterator[Callable[[int, i
 def renders(monkeypatch: pytest.MonkeyPatch) -> list[str]:
     """The system ids whose page content is rendered (not served from the cache)."""
     seen: list[str] = []
-    real = pages.system_content
+    real = ui_routes.system_content
 
     def counted(row_id: str, *args: Any, **kwargs: Any) -> str:
         seen.append(row_id)
         return real(row_id, *args, **kwargs)
 
-    monkeypatch.setattr(pages, "system_content", counted)
+    monkeypatch.setattr(ui_routes, "system_content", counted)
     ui_routes.SYSTEM_PAGES.clear()
     return seen
 
@@ -78,7 +78,7 @@ def test_a_complete_system_at_the_coupling_limit_gets_a_summary_and_its_index_ta
         assert len(_rows(r.text)) == 71
         units = _unit_data(r.text)["units"]
         assert len(units) == 71
-        assert len(units["u0"]["in"]) == pages.LISTED_NEIGHBOURS and units["u0"]["in_more"] == 70 - 50
+        assert len(units["u0"]["in"]) == system_index.LISTED_NEIGHBOURS and units["u0"]["in_more"] == 70 - 50
     assert client.get(f"/v1/systems/{sid}/graph?format=graphml").status_code == 200
 
 
@@ -145,7 +145,7 @@ def test_the_table_of_a_system_past_its_row_limit_shows_the_highest_coupling_los
                                                                                    drawing_limits):
     sid = _stored(client, feedwater_train())
     losses = {u["id"]: u["coupling_loss"] for u in client.get(f"/v1/systems/{sid}/coupling").json()["units"]}
-    monkeypatch.setattr(pages, "TABLE_MAX_ROWS", 3)
+    monkeypatch.setattr(system_index, "TABLE_MAX_ROWS", 3)
     drawing_limits(4, 100)
     html = client.get(f"/ui/systems/{sid}").text
     top = sorted(losses, key=lambda uid: -losses[uid])[:3]

@@ -404,7 +404,7 @@ def test_a_component_with_load_records_lists_them_escaped_and_forecasts_from_its
 
 
 def test_the_duty_panel_lists_the_latest_records_of_a_long_history(client):
-    from app.ui.pages import LISTED_LOAD_RECORDS
+    from app.ui.pages.asset import LISTED_LOAD_RECORDS
 
     aid = client.post("/v1/assets", json=asset_body()).json()["id"]
     n = LISTED_LOAD_RECORDS + 5
