@@ -18,7 +18,7 @@ CMD_RE = re.compile(r"([MLQC])([^MLQC]*)")
 #: polygon vertex index of each aspect corner (vertices at 0°, 60°, … counter-clockwise from the right)
 CORNER_INDEX = {"O": 0, "C": 1, "T": 2, "I": 3, "P": 4, "R": 5}
 ASPECT_LETTER = {"input": "I", "precondition": "P", "resource": "R", "control": "C", "time": "T"}
-#: the radius of an aspect's circle (app/ui/fram_svg.py CORNER_R)
+#: the radius of an aspect's circle (app/ui/fram_geometry.py CORNER_R)
 CORNER_R = 9.0
 
 Point = tuple[float, float]

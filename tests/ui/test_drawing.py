@@ -1,4 +1,4 @@
-"""The FRAM drawing's geometry (app/ui/fram_svg.py, app/ui/routing.py): couplings routed around the
+"""The FRAM drawing's geometry (app/ui/fram_geometry.py, app/ui/routing.py): couplings routed around the
 hexagons they do not connect, one path per aspect a coupling enters with its arrowhead's tip on the
 aspect's circle, labels on the lines, and the FRAM Model Visualiser's positions kept."""
 
@@ -18,7 +18,8 @@ from app.fram.definition import SystemDefinition
 from app.fram.graph_export import graph_json
 from app.fram.network import build_network
 from app.fram.xfmv import load_xfmv
-from app.ui.fram_svg import CORNER_R, fmv_scale, fram_svg
+from app.ui.fram_geometry import CORNER_R, fmv_scale
+from app.ui.fram_svg import fram_svg
 from app.ui.routing import Router
 from tests.factories import steam_turbine
 from tests.ui.svg_geometry import (

@@ -25,8 +25,6 @@ LOAD_KINDS: dict[str, tuple[str, str, str]] = {
     "delta_p_n": ("ΔP", "N", "force range"),
     "delta_sigma_mpa": ("Δσ", "MPa", "stress range"),
 }
-
-
 #: load records a duty panel lists at most per component (the latest ones; GET /loads has them all)
 LISTED_LOAD_RECORDS = 20
 

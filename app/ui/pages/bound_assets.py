@@ -12,8 +12,6 @@ from app.ui.pages.shell import cycles_text, json_script
 
 #: where the system page's list of bound assets goes (:func:`with_assets`), for the unit details
 ASSETS_DATA_SLOT = "<!--bound-assets-->"
-
-
 #: what each health level shows on a hexagon's badge beside its colour, and says in words
 HEALTH_SIGNS: dict[str, tuple[str, str]] = {
     "critical": ("!!", "critical: crack at or past 80 % of its critical length"),

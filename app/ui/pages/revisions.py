@@ -14,12 +14,8 @@ from app.ui.pages.system_index import TABLE_MAX_ROWS
 #: where the revision picker goes in a system page's content (rendered per request: the list of
 #: revisions grows, the content of one revision does not)
 REVISIONS_SLOT = "<!--revision-picker-->"
-
-
 #: revisions the picker lists at most (the latest ones, and the one shown)
 LISTED_REVISIONS = 100
-
-
 FIRST_REVISION_SUMMARY = "initial revision"
 
 

@@ -6,7 +6,8 @@ from html import escape
 from typing import Any
 
 from app.fram.definition import ASPECTS
-from app.ui.fram_svg import CHANGE_TAGS, LETTER
+from app.ui.fram_geometry import LETTER
+from app.ui.fram_svg import CHANGE_TAGS
 
 INDEX_COLUMNS: list[tuple[str, str, str]] = [
     ("degree", "degree DC", "in- plus out-degree"),
@@ -22,8 +23,6 @@ INDEX_COLUMNS: list[tuple[str, str, str]] = [
 
 #: rows of the index table at most: a larger system lists its units of highest coupling loss
 TABLE_MAX_ROWS = 500
-
-
 #: names under "fed by" and "feeds" in a unit's details at most (the others are counted)
 LISTED_NEIGHBOURS = 50
 
