@@ -292,7 +292,7 @@ def summary_rows(times: dict[str, list[float]]) -> list[list]:
 
 def imported_copy(client: httpx.Client, system: str) -> str:
     """The system exported as a FRAM Model Visualiser file and imported back (``/export?format=xfmv``, then
-    ``/v1/systems/import``): a new system whose functions carry the file's drawing positions, so its page
+    ``/v1/systems/import``): a new system whose units carry the file's drawing positions, so its page
     draws them where the file put them (``svg.fram[data-layout="file"]``); its id."""
     r = client.get(f"/v1/systems/{system}/export", params={"format": "xfmv"})
     r.raise_for_status()
