@@ -1,4 +1,4 @@
-"""The FRAM drawing's geometry (app/ui/fram_svg.py, app/ui/routing.py): couplings routed around the
+"""The FRAM drawing's geometry (app/ui/fram_geometry.py, app/ui/routing.py): couplings routed around the
 hexagons they do not connect, one path per aspect a coupling enters with its arrowhead's tip on the
 aspect's circle, labels on the lines, and the FRAM Model Visualiser's positions kept."""
 
@@ -18,7 +18,8 @@ from app.fram.definition import SystemDefinition
 from app.fram.graph_export import graph_json
 from app.fram.network import build_network
 from app.fram.xfmv import load_xfmv
-from app.ui.fram_svg import CORNER_R, fmv_scale, fram_svg
+from app.ui.fram_geometry import CORNER_R, fmv_scale
+from app.ui.fram_svg import fram_svg
 from app.ui.routing import Router
 from tests.factories import steam_turbine
 from tests.ui.svg_geometry import (
@@ -45,7 +46,7 @@ def draw(body: dict[str, Any] | SystemDefinition) -> tuple[str, dict[str, Any]]:
 
 
 def grid_system(rows: int, cols: int) -> dict[str, Any]:
-    """A grid of functions: each feeds the next in its row (into I) and the one below it (into C), and
+    """A grid of units: each feeds the next in its row (into I) and the one below it (into C), and
     the first of each row feeds the last of the row (a long coupling across the row, into P)."""
     units = []
     for r in range(rows):
@@ -63,7 +64,7 @@ def grid_system(rows: int, cols: int) -> dict[str, Any]:
 
 
 def multi_aspect_system() -> dict[str, Any]:
-    """One coupling into three aspects of one function (its label in its I, P and C), and others."""
+    """One coupling into three aspects of one unit (its label in its I, P and C), and others."""
     return {"name": "multi-aspect", "units": [
         {"id": "a", "name": "supply", "output": ["power"]},
         {"id": "b", "name": "regulate", "output": ["setpoint"], "input": ["power"]},
@@ -185,7 +186,7 @@ def test_a_model_imported_with_fmv_positions_keeps_them(name: str) -> None:
     assert sorted((c.source, c.target, c.aspect) for c in couplings(svg)) == expected_paths(graph)
 
 
-def test_positions_that_stack_functions_fall_back_to_the_layered_layout() -> None:
+def test_positions_that_stack_units_fall_back_to_the_layered_layout() -> None:
     body = feedwater_train()
     for u in body["units"]:
         u["metadata"] = {"fram:x": "10", "fram:y": "10"}
