@@ -25,7 +25,8 @@ CASES = (
     ("import app.cli", "import app.cli"),
     ("import httpx (the client's one dependency)", "import httpx"),
     ("the service's schemas (what the client imported before)",
-     "import app.schemas.assets, app.schemas.fleets, app.schemas.systems, app.schemas.alerts"),
+     "import app.schemas.assets, app.schemas.measurements, app.schemas.corrections, app.schemas.rul, "
+     "app.schemas.history, app.schemas.fleets, app.schemas.systems, app.schemas.alerts"),
 )
 
 

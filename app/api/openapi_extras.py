@@ -20,7 +20,7 @@ from pydantic import BaseModel
 
 from app.api.problem_document import PROBLEM_MEDIA_TYPE
 from app.api.problems import problem_responses
-from app.schemas.assets import Estimate, MeasurementBatch, MeasurementIn
+from app.schemas.measurements import Estimate, MeasurementBatch, MeasurementIn
 
 EXTRA_MODELS: tuple[type[BaseModel], ...] = (MeasurementBatch, MeasurementIn, Estimate)
 REF_TEMPLATE = "#/components/schemas/{model}"

@@ -9,7 +9,7 @@ from pydantic import BaseModel, Field
 
 from app.estimation.bounds import Cycles
 from app.estimation.config import CrackPrior, StrictModel
-from app.schemas.assets import ComponentState
+from app.schemas.state import ComponentState
 
 Note = Annotated[str, Field(max_length=500)]
 

@@ -17,7 +17,9 @@ from pydantic import BaseModel, Field, model_validator
 from app.estimation.bounds import Cycles, Number
 from app.estimation.config import LoadConfig, StrictModel
 from app.estimation.duty import MAX_DUTY_BLOCKS, MAX_SPECTRUM_LOADS
-from app.schemas.assets import MAX_BATCH, AssetState, ComponentId
+from app.schemas.assets import ComponentId
+from app.schemas.measurements import MAX_BATCH
+from app.schemas.state import AssetState
 
 StressRatio = Annotated[float, Field(ge=0, lt=1, strict=True, allow_inf_nan=False)]
 ClientId = Annotated[str, Field(min_length=1, max_length=200)]

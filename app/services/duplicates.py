@@ -30,7 +30,7 @@ from sqlalchemy.engine import Connection
 
 from app.db.models import Measurement, table_of
 from app.estimation import Estimator
-from app.schemas.assets import MeasurementIn
+from app.schemas.measurements import MeasurementIn
 from app.services.errors import Conflict
 
 

@@ -27,7 +27,7 @@ from app.observability import (
     MEASUREMENTS_GUARDED,
     MEASUREMENTS_REFUSED,
 )
-from app.schemas.assets import MeasurementIn
+from app.schemas.measurements import MeasurementIn
 from app.services.duplicates import Classifier, needs_read
 from app.services.errors import Conflict, Invalid, ServiceError
 from app.services.locks import COMPUTE_TURN

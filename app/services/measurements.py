@@ -11,7 +11,7 @@ from collections.abc import Sequence
 
 from sqlalchemy.engine import Engine
 
-from app.schemas.assets import MeasurementIn
+from app.schemas.measurements import MeasurementIn
 from app.services import write_unit
 from app.services.ingest import BatchResult, Ingest, Outcome
 

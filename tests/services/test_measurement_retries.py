@@ -17,7 +17,7 @@ from sqlalchemy.dialects import postgresql
 
 from app.db import asset_writes
 from app.db.session import get_engine, make_engine, write_turn
-from app.schemas.assets import MeasurementIn
+from app.schemas.measurements import MeasurementIn
 from app.services import measurements, tracker_store, write_unit
 from app.services.errors import Conflict
 from tests.factories import asset_body, plate_measurements

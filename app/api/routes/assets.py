@@ -12,18 +12,12 @@ from app.api.openapi_extras import operation_id
 from app.api.problems import located_in, problem_responses
 from app.db.models import Asset
 from app.db.session import get_engine, get_sessionmaker
-from app.schemas.assets import (
-    MAX_SEQ,
-    AssetChange,
-    AssetCreate,
-    AssetPublic,
-    AssetRul,
-    AssetsPublic,
-    AssetState,
-    ComponentPublic,
-    HistoryPublic,
-)
+from app.schemas.assets import AssetChange, AssetCreate, AssetPublic, AssetsPublic, ComponentPublic
 from app.schemas.common import MAX_PAGE, Limit, Offset
+from app.schemas.history import HistoryPublic
+from app.schemas.measurements import MAX_SEQ
+from app.schemas.rul import AssetRul
+from app.schemas.state import AssetState
 from app.services import assets as service
 from app.services import readouts
 from app.services.errors import Invalid

@@ -7,8 +7,8 @@ from fastapi import APIRouter
 from app.api.deps import SessionDep, TenantDep
 from app.api.openapi_extras import operation_id
 from app.api.problems import problem_responses
-from app.schemas.assets import AssetRul
 from app.schemas.loads import ForecastIn
+from app.schemas.rul import AssetRul
 from app.services import assets as assets_service
 from app.services import readouts
 

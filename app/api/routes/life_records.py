@@ -12,8 +12,8 @@ from app.api.deps import SessionDep, TenantDep
 from app.api.openapi_extras import operation_id
 from app.api.problems import problem_responses
 from app.db.session import get_engine
-from app.schemas.assets import MAX_SEQ
 from app.schemas.life_records import LifeRecordPublic, LifeRecordsPublic, RenewalCreate, RenewalStored
+from app.schemas.measurements import MAX_SEQ
 from app.services import life_records as service
 from app.services.assets import get_asset
 from app.services.errors import NotFound, ServiceError

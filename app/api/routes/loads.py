@@ -11,9 +11,9 @@ from app.api.deps import SessionDep, TenantDep
 from app.api.openapi_extras import operation_id
 from app.api.problems import problem_responses
 from app.db.session import get_engine
-from app.schemas.assets import MAX_SEQ
 from app.schemas.common import Limit, Offset
 from app.schemas.loads import LoadRecordPatch, LoadRecordsIn, LoadRecordsPublic, LoadsApplied
+from app.schemas.measurements import MAX_SEQ
 from app.services import loads as service
 from app.services.errors import ServiceError
 

@@ -51,20 +51,22 @@ from app.api.stopping import server_stopping
 from app.config import get_settings
 from app.db.models import Measurement, MeasurementChange
 from app.db.session import get_engine, get_sessionmaker
-from app.schemas.assets import (
-    MAX_SEQ,
-    Estimate,
-    MeasurementBatch,
+from app.schemas.common import Limit, Offset
+from app.schemas.corrections import (
     MeasurementChanged,
     MeasurementChangePublic,
     MeasurementChangesPublic,
     MeasurementCorrection,
+)
+from app.schemas.measurements import (
+    MAX_SEQ,
+    Estimate,
+    MeasurementBatch,
     MeasurementIn,
     MeasurementPublic,
     MeasurementsApplied,
     MeasurementsPublic,
 )
-from app.schemas.common import Limit, Offset
 from app.services import readouts
 from app.services.assets import get_asset
 from app.services.corrections import change_measurement, measurement_changes
