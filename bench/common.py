@@ -18,7 +18,9 @@ from pathlib import Path
 
 import numpy as np
 
-from app.estimation.config import EstimatorConfig, ModelConfig, new_component_estimator
+from app.estimation.config import ModelConfig
+from app.estimation.defaults import new_component_estimator
+from app.estimation.estimator_config import EstimatorConfig
 from app.estimation.paris import ParisModel
 
 REPO = Path(__file__).resolve().parents[1]
@@ -44,7 +46,7 @@ def plate_model(sigma_v: float = 0.001) -> dict:
 
 def new_component(model: dict, estimator: dict) -> dict:
     """``estimator`` as the service stores it for a new component with ``model``: its creation defaults
-    written in (:func:`~app.estimation.config.new_component_estimator`), so a bench measures what a
+    written in (:func:`~app.estimation.defaults.new_component_estimator`), so a bench measures what a
     user gets from ``POST /v1/assets``, not the engine's bare defaults."""
     cfg = new_component_estimator(EstimatorConfig.model_validate(estimator), ModelConfig.model_validate(model))
     return cfg.model_dump(mode="json", exclude_unset=True)

@@ -50,7 +50,9 @@ from dataclasses import dataclass
 import numpy as np
 
 from app.estimation import Estimator
-from app.estimation.config import DEFAULT_N_PARTICLES, NEW_COMPONENT_SHIFT, ModelConfig, ShiftConfig
+from app.estimation.config import ModelConfig
+from app.estimation.defaults import DEFAULT_N_PARTICLES, NEW_COMPONENT_SHIFT
+from app.estimation.estimator_config import ShiftConfig
 from app.estimation.paris import ParisModel
 from bench import datasets
 from bench.common import (

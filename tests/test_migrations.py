@@ -309,7 +309,9 @@ def test_the_defaults_migration_writes_every_setting_a_stored_component_lacks(tm
     from sqlalchemy import text
 
     from app.db.migrations import alembic_config, upgrade_to_head
-    from app.estimation.config import EstimatorConfig, ModelConfig, resolved_estimator, resolved_model
+    from app.estimation.config import ModelConfig
+    from app.estimation.defaults import resolved_estimator, resolved_model
+    from app.estimation.estimator_config import EstimatorConfig
     from tests.factories import plate_model
 
     url = f"sqlite:///{tmp_path / 'old.db'}"

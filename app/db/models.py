@@ -152,7 +152,7 @@ class Component(Base):
     #: the session was rebuilt from its records because its snapshot came from another platform
     rebuilt_on_other_platform: Mapped[bool] = mapped_column(Boolean, default=False, server_default=false())
     #: the version of the creation defaults its model and estimator were resolved with
-    #: (app.estimation.config.DEFAULTS_VERSION; migration 0009 resolved those stored before at 1)
+    #: (app.estimation.defaults.DEFAULTS_VERSION; migration 0009 resolved those stored before at 1)
     defaults_version: Mapped[int] = mapped_column(Integer, default=1, server_default="1")
     #: the effective fleet label (the component's own, else the asset's, else its ``from_fleet``)
     fleet: Mapped[str | None] = mapped_column(String(64), nullable=True, index=True)

@@ -1,16 +1,20 @@
-"""Validated configuration of one monitored component (SPEC §3 and §4).
+"""Validated configuration of a component's degradation model, and the engine's strict base (SPEC §3).
 
 A component is described by two objects, exactly as they appear in a component
 of ``POST /v1/assets``: ``model`` (geometry, load, failure criterion, priors and
-noise levels of the Paris-law degradation model) and ``estimator`` (the filter
-method and its tuning).  The same pydantic models validate the HTTP request
-and the engine's ``Estimator.create`` arguments, so the service and library
-users see identical rules and identical error locations.
+noise levels of the Paris-law degradation model, here) and ``estimator`` (the filter
+method and its tuning, :mod:`app.estimation.estimator_config`).  The same pydantic
+models validate the HTTP request and the engine's ``Estimator.create`` arguments, so
+the service and library users see identical rules and identical error locations.
+The defaults a new component is created and stored with are in
+:mod:`app.estimation.defaults`.
 """
 
 from __future__ import annotations
 
+import importlib
 import math
+import warnings
 from itertools import pairwise
 from typing import Annotated, Any, Literal
 
@@ -19,16 +23,13 @@ from pydantic import BaseModel, ConfigDict, Field, ValidationInfo, model_validat
 from app.estimation.bounds import (
     PARAMETER_BOUNDS,
     ForceRange,
-    LearningRate,
     Length,
     LengthSd,
     LogSd,
-    MemoryCycles,
     NoiseSd,
     Number,
     ParisCovariance,
     ParisSd,
-    PositiveLogSd,
     ReferenceCycles,
     StressRange,
     Toughness,
@@ -41,23 +42,22 @@ from app.estimation.geometry import GeometryType, critical_crack_length, make_ge
 Fraction = Annotated[float, Field(gt=0, le=1, strict=True, allow_inf_nan=False)]
 
 LikelihoodName = Literal["gaussian", "student_t"]
-#: What a reading far outside the filter's prediction gets (docs/estimation.md "Bad readings").
-OutlierPolicy = Literal["reject", "robust", "accept"]
-MethodName = Literal["pf", "pf_mh", "pf_upi", "coupling_aware", "resample_move"]
-ResamplerName = Literal["multinomial", "systematic", "stratified", "residual", "metropolis"]
 
 
-class StrictModel(BaseModel):
-    """A pydantic model that refuses unknown fields: a misspelt key is an error, never silently ignored.
+class StrictConfig(BaseModel):
+    """The base of the engine's configuration models: it refuses unknown fields, so a misspelt key is an
+    error, never silently ignored.
 
     Its numbers and booleans take the strict types of :mod:`app.estimation.bounds`: ``"700"`` is not
     a number and ``true`` is not 1, whether a body is read as JSON or as an already parsed object.
+    The HTTP schemas have a base of their own with the same rule (:class:`app.schemas.base.StrictModel`):
+    the engine imports nothing of the web layer above it.
     """
 
     model_config = ConfigDict(extra="forbid")
 
 
-class GeometryConfig(StrictModel):
+class GeometryConfig(StrictConfig):
     """Specimen geometry (SPEC §3). ``ct`` and ``mt`` need width and thickness."""
 
     type: GeometryType
@@ -73,7 +73,7 @@ class GeometryConfig(StrictModel):
         return self
 
 
-class LoadConfig(StrictModel):
+class LoadConfig(StrictConfig):
     """Cyclic load range: a force range in newtons or a stress range in MPa."""
 
     delta_p_n: ForceRange | None = None
@@ -86,7 +86,7 @@ class LoadConfig(StrictModel):
         return self
 
 
-class NormalPrior(StrictModel):
+class NormalPrior(StrictConfig):
     """A normal prior of log10 C or m; ``sd = 0`` fixes the quantity at ``mean``.
 
     The mean must lie in the parameter's support (:data:`~app.estimation.bounds.PARAMETER_BOUNDS`),
@@ -104,7 +104,7 @@ class CrackPrior(NormalPrior):
     sd: LengthSd = 0.0
 
 
-class JointNormalPrior(StrictModel):
+class JointNormalPrior(StrictConfig):
     """A joint normal prior on (log10 C, m) (SPEC §3, §6): mean vector and covariance.
 
     The covariance must be finite, symmetric (relative tolerance 1e-9) and positive
@@ -137,7 +137,7 @@ def _scaled_determinant(s00: float, s01: float, s10: float, s11: float) -> float
             - math.ldexp(s01, -(a + b)) * math.ldexp(s10, -(a + b)))
 
 
-class PriorConfig(StrictModel):
+class PriorConfig(StrictConfig):
     """Priors of the initial crack length (m) and the Paris constants (log10 C, m).
 
     The Paris constants take either independent normals (``log10_c`` and ``m``)
@@ -208,7 +208,7 @@ class PriorConfig(StrictModel):
         return cov[0][0] > 0.0, cov[1][1] > 0.0
 
 
-class RateCorrectionConfig(StrictModel):
+class RateCorrectionConfig(StrictConfig):
     """A model-form correction g of the log growth rate, da/dN = C·e^{u + g(a)}·ΔK^m (SPEC §6).
 
     g is piecewise linear through (``knots_m[j]``, ``values[j]``), in the crack length
@@ -233,7 +233,7 @@ class RateCorrectionConfig(StrictModel):
         return self
 
 
-class ModelConfig(StrictModel):
+class ModelConfig(StrictConfig):
     """The Paris-law degradation model of one component (SPEC §3)."""
 
     geometry: GeometryConfig
@@ -298,193 +298,28 @@ class ModelConfig(StrictModel):
         return self
 
 
-class EMConfig(StrictModel):
-    """Recursive EM for the coupling disturbance (SPEC §4.1)."""
-
-    forgetting: Fraction = 0.95
-    learning_rate: LearningRate = 0.05
-    iterations: Annotated[int, Field(ge=1, le=10_000, strict=True)] = 50
-    #: σ of the Gaussian prior on û in the M-step; None: the disturbance scale σ_u. Set apart from
-    #: σ_u, ``coupling_aware`` keeps its estimate of a sustained coupling bias (and its WOA) where
-    #: the particles' disturbance has no fluctuation (σ_u = 0, e.g. a fleet that shows none).
-    prior_scale: PositiveLogSd | None = None
-
-
-class WOAConfig(StrictModel):
-    """Whale-optimisation particle migration (SPEC §4.2)."""
-
-    iterations: Annotated[int, Field(ge=1, le=100, strict=True)] = 5
-    window: Annotated[int, Field(ge=1, le=50, strict=True)] = 3
-    worst_fraction: Fraction = 0.3
-    #: Migrate only when the ESS of the cloud weighted by its window fitness is below this
-    #: fraction of N (1 = at every measurement); see docs/estimation.md "WOA trigger".
-    trigger_ess: Fraction = 0.5
+#: Names this module held until the estimator's configuration and the creation defaults had modules of
+#: their own: still importable from here, with a DeprecationWarning, for one release (CHANGELOG).
+_MOVED = {
+    **dict.fromkeys(("EstimatorConfig", "EMConfig", "WOAConfig", "ShiftConfig", "LogRate", "MethodName",
+                     "ResamplerName", "OutlierPolicy"), "app.estimation.estimator_config"),
+    **dict.fromkeys(("DEFAULTS_VERSION", "DEFAULT_N_PARTICLES", "DEFAULT_DISTURBANCE_SCALE", "DISTURBANCE_METHODS",
+                     "NEW_COMPONENT_MEMORY_REFERENCES", "NEW_COMPONENT_SHIFT", "SHIFT_METHODS",
+                     "new_component_estimator", "resolved_model", "resolved_estimator"), "app.estimation.defaults"),
+}
 
 
-#: A positive log-rate size or scale (at most 10).
-LogRate = Annotated[float, Field(gt=0, le=10, strict=True, allow_inf_nan=False)]
+def __getattr__(name: str) -> Any:
+    """A name moved to :mod:`app.estimation.estimator_config` or :mod:`app.estimation.defaults`, with a warning.
 
-
-class ShiftConfig(StrictModel):
-    """Undeclared rate shifts (app.estimation.shift, docs/estimation.md "Undeclared shifts"): given to a
-    new ``coupling_aware`` component with independent priors unasked (with ``jump_gate`` 1 and
-    ``jump_probability`` 0.1), asked for otherwise; ``null`` keeps it off.
-
-    With it on, each particle carries a persistent log-rate level that can jump, so the filter
-    follows a change of growth rate nobody declared; a detected change is a ``rate_shift`` event in
-    the component's state and history, which alert rules (``engine_event: "rate_shift"``) and
-    webhooks receive. The ``detect_*`` and ``settle_readings`` settings of the jump mode are its
-    event rule: they decide what is reported and never move a particle, so the filter's numbers do
-    not depend on them.
+    ``StrictModel`` is :class:`StrictConfig` now (the HTTP schemas' base is ``app.schemas.base.StrictModel``).
     """
-
-    #: ``jump``: the level has rare jumps at every reading (a mixture transition; the measured choice);
-    #: ``cusum``: a CUSUM on the standardised innovations widens the level on a detection
-    mode: Literal["jump", "cusum"] = "jump"
-    #: the log-rate change δ the detector looks for (both directions); the CUSUM was measured at 0.4
-    detect_log_ratio: LogRate = 0.7
-    #: ``jump``: an event needs the posterior probability of a change past δ (one direction) above this ...
-    detect_probability: Annotated[float, Field(ge=0.5, lt=1, strict=True, allow_inf_nan=False)] = 0.8
-    #: ... on this many consecutive readings
-    detect_readings: Annotated[int, Field(ge=1, le=10, strict=True)] = 2
-    #: ``jump``: for this many readings after an event the reference follows the posterior and no event
-    #: is reported (the settling after the change, an overshoot's correction included)
-    settle_readings: Annotated[int, Field(ge=0, le=100, strict=True)] = 6
-    #: the CUSUM threshold h on the log-likelihood ratio (``cusum``)
-    threshold: Annotated[float, Field(gt=0, le=100, strict=True, allow_inf_nan=False)] = 8.0
-    #: the share of particles whose level a detection moves (``cusum``)
-    jump_fraction: Fraction = 0.5
-    #: sd of a jump of the level around 0 (``jump``) or around the detected size (``cusum``)
-    jump_sd: LogRate = 1.0
-    #: per particle and reading, the probability of a jump (``jump``; while the gate is open, with one)
-    jump_probability: Fraction = 0.02
-    #: ``jump``: the CUSUM threshold past which the level may jump (the gate opens; it closes when both
-    #: sides are back at 0); None: the level may jump at every reading
-    jump_gate: Annotated[float, Field(gt=0, le=100, strict=True, allow_inf_nan=False)] | None = None
-    #: the log-rate change the gate's CUSUM looks for (both directions)
-    gate_log_ratio: LogRate = 0.4
-
-
-class EstimatorConfig(StrictModel):
-    """Filter method and tuning (SPEC §4). ``None`` means "use the default"."""
-
-    method: MethodName = "coupling_aware"
-    n_particles: Annotated[int, Field(ge=10, le=1_000_000, strict=True)] | None = None
-    resampler: ResamplerName = "systematic"
-    ess_threshold: Fraction = 0.5
-    metropolis_rounds: Annotated[int, Field(ge=1, le=1000, strict=True)] = 32
-    disturbance_scale: LogSd | None = None
-    #: Memory 1/κ (cycles) of a mean-reverting (Ornstein–Uhlenbeck) disturbance whose
-    #: stationary sd is ``disturbance_scale``; None keeps the random walk of SPEC §4
-    #: (``pf_upi``) and the per-step decay ρ of ``coupling_aware`` (docs/fleets.md).  A new
-    #: component of either is created with one (:func:`new_component_estimator`).
-    disturbance_memory_cycles: MemoryCycles | None = None
-    liu_west_delta: Fraction = 0.98
-    liu_west: Literal["joint", "marginal"] = "marginal"
-    #: A reading more than ``outlier_sigma`` predictive sds from the prediction is refused
-    #: (``reject``), applied with a heavy-tailed likelihood (``robust``) or applied as it is
-    #: (``accept``); docs/estimation.md "Bad readings".
-    outliers: OutlierPolicy = "reject"
-    outlier_sigma: Annotated[float, Field(gt=0, le=1e6, strict=True, allow_inf_nan=False)] = 8.0
-    em: EMConfig = Field(default_factory=EMConfig)
-    woa: WOAConfig = Field(default_factory=WOAConfig)
-    #: Undeclared rate shifts (app.estimation.shift); None: off, every result as without it.
-    shift: ShiftConfig | None = None
-
-    def stored_dump(self) -> dict:
-        """``model_dump(mode="json")`` without ``shift`` when it is off, so a snapshot is what it was."""
-        out = self.model_dump(mode="json")
-        if out.get("shift") is None:
-            out.pop("shift", None)
-        return out
-
-
-DEFAULT_N_PARTICLES = 5000
-DEFAULT_DISTURBANCE_SCALE = 0.1
-
-#: Methods that carry a disturbance u (SPEC §4): a fleet member copies the fit's disturbance
-#: settings, and a new component gets a memory, only for these.
-DISTURBANCE_METHODS = ("pf_upi", "coupling_aware")
-
-#: Memory of a new component's disturbance, in reference gaps ΔN_ref
-#: (docs/estimation.md "A disturbance memory without a fleet").
-NEW_COMPONENT_MEMORY_REFERENCES = 10.0
-
-
-#: The version of the creation defaults a new component is stored with (docs/estimation.md,
-#: "Defaults by version"). A change of a default the engine or the creation fills in (a field's
-#: default, a creation default of :func:`new_component_estimator`) takes a new version; a stored
-#: component keeps the values resolved when it was created, so it replays as it did.
-DEFAULTS_VERSION = 2
-#: The model's settings whose absence means a default behaviour: stored as explicit nulls, so that a
-#: later default for one of them cannot reach a component stored without it.
-_MODEL_OPTIONAL_SETTINGS = ("max_plausible_m", "rate_correction")
-
-
-def resolved_model(model: ModelConfig) -> dict[str, Any]:
-    """The model as a component stores it (SPEC §3): every setting written in, its defaults resolved,
-    and the settings whose absence means a default stated as null (the independent prior's ``paris``
-    too)."""
-    out = model.model_dump(mode="json", exclude_none=True)
-    for key in _MODEL_OPTIONAL_SETTINGS:
-        out.setdefault(key, None)
-    out["prior"].setdefault("paris", None)
-    return out
-
-
-#: Settings a component resolves into fields of its own (``n_particles``, ``disturbance_scale``): its
-#: estimator keeps them only as they were asked for, so a rebuild makes the tracker it was created as.
-_COMPONENT_FIELDS = ("n_particles", "disturbance_scale")
-
-
-def resolved_estimator(estimator: EstimatorConfig) -> dict[str, Any]:
-    """The estimator as a component stores it (SPEC §4): every setting, nulls included (a null is a
-    choice: no disturbance memory, the EM's prior at σ_u). The particle count and disturbance scale
-    are resolved into the component's own fields and appear here only when they were given; the
-    engine-only ``shift`` only when it is on."""
-    out = estimator.stored_dump()
-    for key in _COMPONENT_FIELDS:
-        if out.get(key) is None:
-            out.pop(key, None)
-    return out
-
-
-#: The undeclared-shift option a new ``coupling_aware`` component with independent priors gets from
-#: version 2 on, and the gate a new component's jump mode gets (docs/estimation.md "Undeclared shifts":
-#: measured on the synthetic steps and the real data with independent and fleet priors).
-NEW_COMPONENT_SHIFT: dict[str, Any] = {"jump_gate": 1.0, "jump_probability": 0.1}
-SHIFT_METHODS = ("coupling_aware",)
-
-
-def new_component_estimator(estimator: EstimatorConfig, model: ModelConfig) -> EstimatorConfig:
-    """The estimator a component is created with: ``estimator`` with its creation defaults written in.
-
-    A new component of a method with a disturbance (``pf_upi``, ``coupling_aware``) that does not
-    say otherwise gets a disturbance memory of ``NEW_COMPONENT_MEMORY_REFERENCES`` · ΔN_ref cycles:
-    SPEC §6's mean-reverting disturbance, whose memory does not follow the inspection cadence.
-    The memory is written into the stored configuration rather than made the engine's default:
-    a component stored without one keeps the random walk of ``pf_upi`` or the per-reading decay
-    of ``coupling_aware`` (SPEC §4), and so do its replays.  An explicit
-    ``"disturbance_memory_cycles": null`` keeps those dynamics for a new component too.
-
-    Likewise (version 2) a new ``coupling_aware`` component with independent priors of the Paris
-    constants that does not mention ``shift`` gets the undeclared-shift option with the gated jumps of
-    :data:`NEW_COMPONENT_SHIFT`, and a jump-mode ``shift`` given without ``jump_gate`` or
-    ``jump_probability`` gets those; ``"shift": null`` keeps it off.  A component whose constants take
-    a joint prior (``prior.paris``: what a fleet member gets) is not given the option unasked: its
-    disturbance was fitted to the fleet's own variation, and a level on top of it cost accuracy late
-    in life on the real data (docs/estimation.md "Undeclared shifts").  The engine's own defaults (no
-    gate) stay those a component stored before had.
-    """
-    update: dict[str, Any] = {}
-    fields = estimator.model_fields_set
-    if estimator.method in DISTURBANCE_METHODS and "disturbance_memory_cycles" not in fields:
-        update["disturbance_memory_cycles"] = NEW_COMPONENT_MEMORY_REFERENCES * model.reference_cycles
-    shift = estimator.shift
-    if shift is None and "shift" not in fields and estimator.method in SHIFT_METHODS and model.prior.paris is None:
-        update["shift"] = ShiftConfig(**NEW_COMPONENT_SHIFT)
-    elif shift is not None and shift.mode == "jump":
-        unset = {k: v for k, v in NEW_COMPONENT_SHIFT.items() if k not in shift.model_fields_set}
-        if unset:
-            update["shift"] = shift.model_copy(update=unset)
-    return estimator.model_copy(update=update) if update else estimator
+    if name == "StrictModel":
+        warnings.warn("app.estimation.config.StrictModel is app.estimation.config.StrictConfig now",
+                      DeprecationWarning, stacklevel=2)
+        return StrictConfig
+    home = _MOVED.get(name)
+    if home is None:
+        raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+    warnings.warn(f"import {name} from {home}, not app.estimation.config", DeprecationWarning, stacklevel=2)
+    return getattr(importlib.import_module(home), name)

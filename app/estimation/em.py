@@ -42,7 +42,7 @@ from typing import Callable
 import numpy as np
 
 from app.estimation.arrays import Array
-from app.estimation.config import EMConfig
+from app.estimation.estimator_config import EMConfig
 
 ADAM_BETA1 = 0.5
 ADAM_BETA2 = 0.999

@@ -26,14 +26,10 @@ import numpy as np
 
 from app.estimation import guard, lifecycle, serialization
 from app.estimation.bounds import STORED
-from app.estimation.config import (
-    DEFAULT_DISTURBANCE_SCALE,
-    DEFAULT_N_PARTICLES,
-    CrackPrior,
-    EstimatorConfig,
-    ModelConfig,
-)
+from app.estimation.config import CrackPrior, ModelConfig
+from app.estimation.defaults import DEFAULT_DISTURBANCE_SCALE, DEFAULT_N_PARTICLES
 from app.estimation.duty import MAX_DUTY_BLOCKS, Duty, DutyBlock, reference_load
+from app.estimation.estimator_config import EstimatorConfig
 from app.estimation.filter import ParticleCloud
 from app.estimation.load_history import check_schedule
 from app.estimation.methods.base import Method

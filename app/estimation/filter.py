@@ -28,7 +28,8 @@ import numpy as np
 from numpy.typing import NDArray
 
 from app.estimation.arrays import Array
-from app.estimation.config import EstimatorConfig, LikelihoodName
+from app.estimation.config import LikelihoodName
+from app.estimation.estimator_config import EstimatorConfig
 from app.estimation.liu_west import covariance_factor, liu_west_pair, reflect_into
 from app.estimation.load_history import LoadHistory, log_load_factor
 from app.estimation.observation import log_likelihood

@@ -40,7 +40,8 @@ import math
 from dataclasses import dataclass
 from typing import Any, Literal
 
-from app.estimation.config import EstimatorConfig, ModelConfig
+from app.estimation.config import ModelConfig
+from app.estimation.estimator_config import EstimatorConfig
 from app.estimation.observation import STUDENT_T_DOF
 
 #: How a reading was applied: as it is, with the heavy-tailed likelihood, or as it is on request.

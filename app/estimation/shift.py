@@ -1,6 +1,6 @@
 """Undeclared rate shifts: a persistent log-rate level that a detected change moves (issue 39).
 
-``estimator.shift`` (:class:`~app.estimation.config.ShiftConfig`): a creation default of a new
+``estimator.shift`` (:class:`~app.estimation.estimator_config.ShiftConfig`): a creation default of a new
 ``coupling_aware`` component with independent priors (defaults version 2), asked for otherwise; with
 it unset nothing here runs and every result is what it was.  docs/estimation.md "Undeclared shifts" gives the
 measurements behind the design.
@@ -67,7 +67,7 @@ from typing import Any
 import numpy as np
 
 from app.estimation.arrays import Array
-from app.estimation.config import ShiftConfig
+from app.estimation.estimator_config import ShiftConfig
 from app.estimation.filter import ParticleCloud
 from app.estimation.stats import weighted_quantiles
 

@@ -32,7 +32,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from app.estimation.arrays import Array
-from app.estimation.config import WOAConfig
+from app.estimation.estimator_config import WOAConfig
 from app.estimation.stats import effective_sample_size, normalise_log_weights
 
 Fitness = Callable[[Array, NDArray[np.intp]], Array]

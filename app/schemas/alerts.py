@@ -10,7 +10,7 @@ from urllib.parse import urlsplit
 
 from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
 
-from app.estimation.config import StrictModel
+from app.schemas.base import StrictModel
 from app.schemas.fleets import FLEET_NAME_PATTERN
 
 EVENT_TYPES = ("raised", "cleared")

@@ -14,7 +14,8 @@ from typing import Annotated, Any
 
 from pydantic import BaseModel, Field, field_validator
 
-from app.estimation.config import EstimatorConfig, MethodName, StrictModel
+from app.estimation.estimator_config import EstimatorConfig, MethodName
+from app.schemas.base import StrictModel
 from app.schemas.component_model import ModelIn
 from app.schemas.fleets import FleetName, PriorSource
 

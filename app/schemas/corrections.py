@@ -8,7 +8,7 @@ from typing import Any, Literal
 from pydantic import BaseModel, ConfigDict, model_validator
 
 from app.estimation.bounds import Flag, NoiseSd, Reading
-from app.estimation.config import StrictModel
+from app.schemas.base import StrictModel
 from app.schemas.measurements import MeasurementPublic, Treatment
 from app.schemas.state import ComponentState
 

@@ -8,7 +8,8 @@ from typing import Annotated, Literal
 from pydantic import BaseModel, Field
 
 from app.estimation.bounds import Cycles
-from app.estimation.config import CrackPrior, StrictModel
+from app.estimation.config import CrackPrior
+from app.schemas.base import StrictModel
 from app.schemas.state import ComponentState
 
 Note = Annotated[str, Field(max_length=500)]

@@ -15,9 +15,10 @@ from typing import Annotated, Literal
 from pydantic import BaseModel, Field, model_validator
 
 from app.estimation.bounds import Cycles, Number
-from app.estimation.config import LoadConfig, StrictModel
+from app.estimation.config import LoadConfig
 from app.estimation.duty import MAX_DUTY_BLOCKS, MAX_SPECTRUM_LOADS
 from app.schemas.assets import ComponentId
+from app.schemas.base import StrictModel
 from app.schemas.measurements import MAX_BATCH
 from app.schemas.state import AssetState
 

@@ -8,8 +8,8 @@ from typing import Annotated, Literal
 from pydantic import BaseModel, Field
 
 from app.estimation.bounds import Cycles, Flag, NoiseSd, Reading
-from app.estimation.config import StrictModel
 from app.schemas.assets import ComponentId
+from app.schemas.base import StrictModel
 from app.schemas.state import AssetState, ComponentState
 
 MAX_BATCH = 5000

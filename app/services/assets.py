@@ -28,16 +28,16 @@ from sqlalchemy.orm import Session, selectinload
 from app.config import get_settings
 from app.db.models import Asset, Component, ComponentParameters, System
 from app.estimation import Estimator, platform
-from app.estimation.config import (
+from app.estimation.config import ModelConfig
+from app.estimation.defaults import (
     DEFAULT_DISTURBANCE_SCALE,
     DEFAULT_N_PARTICLES,
     DEFAULTS_VERSION,
-    EstimatorConfig,
-    ModelConfig,
     new_component_estimator,
     resolved_estimator,
     resolved_model,
 )
+from app.estimation.estimator_config import EstimatorConfig
 from app.estimation.serialization import snapshot_digest
 from app.schemas.assets import MAX_SEED, AssetChange, AssetCreate
 from app.services.allocation import coupled_settings
@@ -68,7 +68,7 @@ class ResolvedComponent:
 
 def resolve_components(session: Session, tenant: str, body: AssetCreate) -> list[ResolvedComponent]:
     """Every component's engine model and estimator, a ``from_fleet`` prior copied in (SPEC §6)
-    and the creation defaults written in (:func:`~app.estimation.config.new_component_estimator`)."""
+    and the creation defaults written in (:func:`~app.estimation.defaults.new_component_estimator`)."""
     fits: dict[str, FleetPrior] = {}
     out = []
     for i, comp in enumerate(body.components):

@@ -18,7 +18,8 @@ from typing import Any
 from pydantic import BaseModel, ValidationError
 from sqlalchemy.orm import Session
 
-from app.estimation.config import EstimatorConfig, ModelConfig
+from app.estimation.config import ModelConfig
+from app.estimation.estimator_config import EstimatorConfig
 from app.estimation.fleet.member import component_defaults
 from app.schemas.component_model import ModelIn
 from app.services.errors import Invalid

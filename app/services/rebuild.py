@@ -39,8 +39,9 @@ from app.db.session import holds_write_turn
 from app.db.snapshot_writes import store_snapshot
 from app.estimation import Estimator, platform
 from app.estimation.bounds import STORED
-from app.estimation.config import EstimatorConfig, ModelConfig
+from app.estimation.config import ModelConfig
 from app.estimation.duty import load_ratio
+from app.estimation.estimator_config import EstimatorConfig
 from app.estimation.serialization import snapshot_digest
 from app.observability import SESSIONS_REBUILT, SESSIONS_REBUILT_ON_OTHER_PLATFORM, SNAPSHOTS_WRITTEN
 from app.services.errors import ServiceError

@@ -7,7 +7,7 @@ Create Date: 2026-12-25
 A component's ``model`` and ``estimator`` used to be stored without the settings left at their
 defaults when those defaults were null, and a setting added to the engine after a component was
 stored reached it with its default of the day. From now on a component stores every setting,
-resolved at creation, with ``defaults_version`` (app.estimation.config.DEFAULTS_VERSION), so a
+resolved at creation, with ``defaults_version`` (app.estimation.defaults.DEFAULTS_VERSION), so a
 later change of a default reaches new components only and a stored one replays as it did.
 
 This revision writes into every stored component the settings it does not hold, with the

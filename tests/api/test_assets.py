@@ -4,7 +4,8 @@ from __future__ import annotations
 
 import pytest
 
-from app.estimation.config import EstimatorConfig, ModelConfig
+from app.estimation.config import ModelConfig
+from app.estimation.estimator_config import EstimatorConfig
 from tests.factories import asset_body, plate_measurements, plate_model, steam_turbine, turbine_components
 from tests.helpers import assert_problem
 
@@ -324,7 +325,8 @@ def test_a_component_at_the_bounds_answers_every_read(client):
 def test_the_undeclared_shift_option_is_stored_resolved_and_shown(client):
     """``estimator.shift`` is stored with every setting resolved (a new component's gate included), and
     shown in the asset read."""
-    from app.estimation.config import NEW_COMPONENT_SHIFT, ShiftConfig
+    from app.estimation.defaults import NEW_COMPONENT_SHIFT
+    from app.estimation.estimator_config import ShiftConfig
     from tests.factories import asset_body
 
     body = asset_body(method="coupling_aware")

@@ -8,14 +8,9 @@ from collections.abc import Iterator
 import pytest
 from pydantic import BaseModel
 
-from app.estimation.config import (
-    DEFAULTS_VERSION,
-    NEW_COMPONENT_SHIFT,
-    EstimatorConfig,
-    ModelConfig,
-    ShiftConfig,
-    resolved_estimator,
-)
+from app.estimation.config import ModelConfig
+from app.estimation.defaults import DEFAULTS_VERSION, NEW_COMPONENT_SHIFT, resolved_estimator
+from app.estimation.estimator_config import EstimatorConfig, ShiftConfig
 from app.schemas.assets import AssetCreate, ComponentCreate
 from app.schemas.component_model import ModelIn
 from tests.factories import asset_body, plate_measurements

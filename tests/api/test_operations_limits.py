@@ -214,7 +214,7 @@ def test_the_default_woa_and_metropolis_run_at_every_particle_count_a_component_
     """The work limits bound what a caller sets, never the defaults: the default WOA and Metropolis
     rounds at MAX_PARTICLES_PER_COMPONENT fit in their budgets (as the defaults of the settings are)."""
     from app.config import Settings
-    from app.estimation.config import EstimatorConfig
+    from app.estimation.estimator_config import EstimatorConfig
 
     defaults, est = Settings(), EstimatorConfig()
     n = defaults.max_particles_per_component

@@ -126,7 +126,8 @@ def _fit(kept: bool) -> dict:
 def test_a_bench_fleet_member_is_built_as_the_service_builds_it(method: str, kept: bool):
     """fleet_configs gives the estimator the service stores for a ``from_fleet`` member (merged_estimator,
     then the creation defaults): the fit's memory when it keeps a disturbance, else 10·ΔN_ref."""
-    from app.estimation.config import EstimatorConfig, new_component_estimator
+    from app.estimation.defaults import new_component_estimator
+    from app.estimation.estimator_config import EstimatorConfig
     from app.estimation.fleet.member import component_defaults
     from app.services.fleet_priors import merged_estimator
     from bench import datasets

@@ -22,7 +22,8 @@ from pydantic import ValidationError
 
 from app.estimation import Estimator
 from app.estimation import bounds as b
-from app.estimation.config import EstimatorConfig, ModelConfig
+from app.estimation.config import ModelConfig
+from app.estimation.estimator_config import EstimatorConfig
 from app.estimation.guard import ReadingRefused
 from app.estimation.rul import hitting as rul_hitting
 from tests.factories import plate_model

@@ -30,7 +30,9 @@ import numpy as np
 import pytest
 
 from app.estimation import Estimator
-from app.estimation.config import EstimatorConfig, ModelConfig, new_component_estimator
+from app.estimation.config import ModelConfig
+from app.estimation.defaults import new_component_estimator
+from app.estimation.estimator_config import EstimatorConfig
 from app.estimation.paris import ParisModel
 from tests.factories import plate_model as ack_model
 

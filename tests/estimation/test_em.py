@@ -5,7 +5,6 @@ import math
 import numpy as np
 import pytest
 
-from app.estimation.config import EMConfig
 from app.estimation.em import (
     RecursiveEM,
     adam_maximise,
@@ -13,6 +12,7 @@ from app.estimation.em import (
     q_statistics_update,
     q_value,
 )
+from app.estimation.estimator_config import EMConfig
 
 
 def test_two_step_forgetting_by_hand():

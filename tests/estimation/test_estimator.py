@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from app.estimation import Estimator
-from app.estimation.config import DEFAULT_DISTURBANCE_SCALE, DEFAULT_N_PARTICLES
+from app.estimation.defaults import DEFAULT_DISTURBANCE_SCALE, DEFAULT_N_PARTICLES
 from app.estimation.stats import summary
 from tests.factories import plate_model
 

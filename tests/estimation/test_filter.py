@@ -5,7 +5,8 @@ import math
 import numpy as np
 import pytest
 
-from app.estimation.config import EstimatorConfig, ModelConfig
+from app.estimation.config import ModelConfig
+from app.estimation.estimator_config import EstimatorConfig
 from app.estimation.filter import ParticleCloud
 from app.estimation.paris import ParisModel
 

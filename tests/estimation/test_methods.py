@@ -253,7 +253,7 @@ def test_em_prior_scale_survives_a_snapshot_bit_for_bit():
 def test_em_prior_scale_must_be_positive():
     from pydantic import ValidationError
 
-    from app.estimation.config import EstimatorConfig
+    from app.estimation.estimator_config import EstimatorConfig
 
     for bad in (0.0, -0.1, "x"):
         with pytest.raises(ValidationError, match="prior_scale"):

@@ -5,7 +5,8 @@ import math
 import numpy as np
 import pytest
 
-from app.estimation.config import ModelConfig, WOAConfig
+from app.estimation.config import ModelConfig
+from app.estimation.estimator_config import WOAConfig
 from app.estimation.observation import log_likelihood
 from app.estimation.paris import ParisModel
 from app.estimation.window_fitness import WindowFitness, back_predict, window_log_likelihood

@@ -4,7 +4,8 @@ from __future__ import annotations
 
 import pytest
 
-from app.estimation.config import EstimatorConfig, ModelConfig
+from app.estimation.config import ModelConfig
+from app.estimation.estimator_config import EstimatorConfig
 from app.estimation.fleet.member import component_defaults
 from app.schemas.component_model import ModelIn
 from app.services.errors import Invalid

@@ -17,7 +17,7 @@ from __future__ import annotations
 
 from typing import Any
 
-from app.estimation.config import DISTURBANCE_METHODS
+from app.estimation.defaults import DISTURBANCE_METHODS
 
 
 def component_defaults(fit: dict[str, Any], method: str | None = None) -> dict[str, Any]:

@@ -7,7 +7,7 @@ from typing import Annotated, Literal
 from pydantic import Field
 
 from app.estimation.bounds import Flag
-from app.estimation.config import StrictModel
+from app.estimation.config import StrictConfig
 
 #: Fewest usable components a fleet fit needs (SPEC §6).
 MIN_COMPONENTS = 3
@@ -19,7 +19,7 @@ class FleetTooSmall(ValueError):
     """Fewer than :data:`MIN_COMPONENTS` usable components; the message says which were left out."""
 
 
-class FleetSettings(StrictModel):
+class FleetSettings(StrictConfig):
     """Settings of a fleet fit (the body of ``POST /v1/fleets/{name}/prior``, all optional)."""
 
     #: Members with fewer readings are left out (and reported).
