@@ -15,14 +15,29 @@ from typing import Annotated
 
 from fastapi import Depends, HTTPException, status
 from fastapi.security import APIKeyHeader, HTTPAuthorizationCredentials, HTTPBearer
-from sqlalchemy.orm import Session
+from sqlalchemy.engine import Engine
+from sqlalchemy.orm import Session, sessionmaker
 
 from app.config import get_settings
-from app.db.session import get_db
+from app.db.session import get_db, get_engine, get_sessionmaker
 
 OPEN_TENANT = "default"
 
 SessionDep = Annotated[Session, Depends(get_db)]
+
+
+def database() -> Engine:
+    """The database engine, for a service that runs its own transactions (the write path, SPEC §5).
+
+    The routes reach the database only through services; this module is the one of the web layer that
+    knows where the database is."""
+    return get_engine()
+
+
+def session_factory() -> sessionmaker[Session]:
+    """The factory of database sessions, for work that outlives the request's session (a background fit,
+    a stream, a replay)."""
+    return get_sessionmaker()
 
 
 def _match_key(candidate: str, keys: dict[str, str]) -> str | None:

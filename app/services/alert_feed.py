@@ -10,6 +10,7 @@ from sqlalchemy.orm import Session
 
 from app.db.models import AlertEvent, utcnow
 from app.db.session import sqlite_write_turn
+from app.schemas.alerts import AlertEventPublic, OpenAlert
 from app.services.errors import Conflict, Invalid, NotFound
 
 #: An event id as the feed's ``after``: the feed reads on after that event.
@@ -91,3 +92,9 @@ def acknowledge(session: Session, tenant: str, key_name: str, event_id: str, not
             event.acknowledged_at, event.acknowledged_by, event.acknowledgement_note = utcnow(), key_name, note
         session.commit()
     return event
+
+
+def open_alert_public(e: AlertEvent) -> OpenAlert:
+    """An open alert as the API answers it: the rule, where, and the event that opened it."""
+    return OpenAlert(rule=e.rule_id, asset=e.asset_id, component=e.component_id,
+                     since=AlertEventPublic(**event_public(e)))

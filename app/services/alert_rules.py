@@ -27,9 +27,10 @@ from app.db.alert_writes import insert_events
 from app.db.driver import driver_cursor
 from app.db.models import AlertConfig, AlertEvent, AlertRule, Asset, Component, Webhook, table_of, utcnow
 from app.db.session import sqlite_write_turn
-from app.schemas.alerts import AlertRuleChange, AlertRuleIn
+from app.schemas.alerts import AlertRuleChange, AlertRuleIn, AlertRulePublic
 from app.services import delivery_bell
 from app.services.errors import Invalid, NotFound
+from app.services.tenancy import tenant_row
 
 _CONFIGS, _RULES, _EVENTS = table_of(AlertConfig), table_of(AlertRule), table_of(AlertEvent)
 _WEBHOOKS, _COMPONENTS = table_of(Webhook), table_of(Component)
@@ -223,8 +224,8 @@ def create_rule(session: Session, tenant: str, body: AlertRuleIn) -> AlertRule:
     """Store a new rule, within the limits on rules per asset and per tenant (checked under the
     tenant's lock, so creations racing for the last place cannot both get it)."""
     if body.asset_id is not None:
-        asset = session.get(Asset, body.asset_id)
-        if asset is None or asset.tenant != tenant:
+        asset = tenant_row(session, Asset, tenant, body.asset_id)
+        if asset is None:
             raise Invalid.at(["asset_id"], f"asset {body.asset_id!r} does not exist")
         if body.component is not None and body.component not in {c.id for c in asset.components}:
             raise Invalid.at(["component"], f"asset {body.asset_id!r} has no component {body.component!r}")
@@ -276,8 +277,9 @@ def change_rule(session: Session, tenant: str, rule_id: str, body: AlertRuleChan
 
 
 def get_rule(session: Session, tenant: str, rule_id: str) -> AlertRule:
-    row = session.get(AlertRule, rule_id)
-    if row is None or row.tenant != tenant:
+    """The tenant's alert rule, or NotFound (another tenant's id is not found either)."""
+    row = tenant_row(session, AlertRule, tenant, rule_id)
+    if row is None:
         raise NotFound(f"alert rule {rule_id!r} does not exist")
     return row
 
@@ -331,3 +333,10 @@ def delete_rule(session: Session, tenant: str, rule_id: str) -> None:
     TENANTS.drop(tenant)
     if cleared:
         delivery_bell.ring()
+
+
+def rule_public(row: AlertRule) -> AlertRulePublic:
+    """The rule as the API answers it."""
+    return AlertRulePublic(id=row.id, asset_id=row.asset_id, component=row.component, fleet=row.fleet,
+                           condition=row.condition, hysteresis=row.hysteresis, created_at=row.created_at,
+                           enabled=bool(row.enabled))

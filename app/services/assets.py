@@ -39,12 +39,13 @@ from app.estimation.defaults import (
 )
 from app.estimation.estimator_config import EstimatorConfig
 from app.estimation.serialization import snapshot_digest
-from app.schemas.assets import MAX_SEED, AssetChange, AssetCreate
+from app.schemas.assets import MAX_SEED, AssetChange, AssetCreate, AssetPublic, ComponentPublic
 from app.services.allocation import coupled_settings
 from app.services.errors import Invalid, NotFound, asset_not_found
 from app.services.fleet_priors import FleetPrior, fleet_prior, merged_estimator, merged_model, plain_model
 from app.services.quotas import quota_guard
 from app.services.systems import coupling_losses, get_system
+from app.services.tenancy import tenant_row
 from app.services.tracker_store import tracker_cache
 
 
@@ -223,8 +224,9 @@ def create_asset(session: Session, tenant: str, body: AssetCreate) -> Asset:
 
 
 def get_asset(session: Session, tenant: str, asset_id: str) -> Asset:
-    asset = session.get(Asset, asset_id, options=[selectinload(Asset.components)])
-    if asset is None or asset.tenant != tenant:
+    """The tenant's asset with its components, or NotFound (another tenant's id is not found either)."""
+    asset = tenant_row(session, Asset, tenant, asset_id, [selectinload(Asset.components)])
+    if asset is None:
         raise asset_not_found(asset_id)
     return asset
 
@@ -255,3 +257,18 @@ def delete_asset(session: Session, tenant: str, asset_id: str) -> None:
     session.delete(asset)
     session.commit()
     tracker_cache().drop(asset_id)
+
+
+def asset_public(asset: Asset) -> AssetPublic:
+    """The asset as the API answers it (``AssetPublic``): its components with their resolved settings."""
+    return AssetPublic(
+        id=asset.id, name=asset.name, system_id=asset.system_id, particle_budget=asset.particle_budget,
+        seed=asset.seed, fleet=asset.fleet, labels=list(asset.labels or []), created_at=asset.created_at,
+        components=[ComponentPublic(id=c.id, unit_id=c.unit_id, n_particles=c.n_particles,
+                                    disturbance_scale=c.disturbance_scale, method=c.method, fleet=c.fleet,
+                                    model=c.model, estimator=c.estimator, defaults_version=c.defaults_version,
+                                    prior_source=c.prior_source, unit_removed=bool(c.unit_removed),
+                                    initial=c.initial,
+                                    rebuilt_on_other_platform=bool(c.rebuilt_on_other_platform))
+                    for c in asset.components],
+    )

@@ -33,6 +33,7 @@ from app.db.models import MeasurementChange, table_of, utcnow
 from app.estimation import Estimator
 from app.estimation.guard import ReadingRefused
 from app.observability import MEASUREMENT_CHANGES
+from app.schemas.corrections import MeasurementChangePublic
 from app.services import write_unit
 from app.services.assets import get_asset
 from app.services.errors import Conflict, Invalid, NotFound
@@ -187,3 +188,9 @@ def _reader(start: Start) -> Connection:
     if start.conn is None:
         raise RuntimeError("this change reads the asset and never starts from the cache")
     return start.conn
+
+
+def change_public(r: MeasurementChange) -> MeasurementChangePublic:
+    """The audit record of a retraction or correction as the API answers it."""
+    return MeasurementChangePublic(id=r.id, component=r.component_id, seq=r.seq, action=r.action,
+                                   before=r.before, after=r.after, key_name=r.key_name, changed_at=r.changed_at)

@@ -38,7 +38,10 @@ from app.estimation.config import ModelConfig
 from app.estimation.fleet.component import ComponentHistory
 from app.estimation.fleet.fit import fit_fleet
 from app.estimation.fleet.settings import MIN_COMPONENTS, FleetSettings, FleetTooSmall
+from app.estimation.fleet.validation import COVERAGE_WARN
+from app.schemas.fleets import FleetFitPublic
 from app.services.errors import Invalid, NotFound
+from app.services.tenancy import tenant_row
 
 log = logging.getLogger("app.fleets")
 
@@ -253,8 +256,9 @@ def effective_status(row: FleetFitRecord, now: datetime | None = None) -> tuple[
 
 
 def get_fit(session: Session, tenant: str, name: str, fit_id: str) -> FleetFitRecord:
-    row = session.get(FleetFitRecord, fit_id)
-    if row is None or row.tenant != tenant or row.fleet != name:
+    """The tenant's fit of fleet ``name``, or NotFound (another tenant's or fleet's id is not found either)."""
+    row = tenant_row(session, FleetFitRecord, tenant, fit_id)
+    if row is None or row.fleet != name:
         raise NotFound(f"fleet {name!r} has no fit {fit_id!r}")
     return row
 
@@ -341,3 +345,22 @@ def _latest_fits(session: Session, tenant: str, names: Sequence[str]) -> dict[st
         .order_by(FleetFitRecord.created_at)
     ).all()
     return {r.fleet: (r.id, r.finished_at) for r in rows}
+
+
+def fit_location(row: FleetFitRecord) -> str:
+    """The fit's address in the API (its ``Location``)."""
+    return f"/v1/fleets/{row.fleet}/prior/fits/{row.id}"
+
+
+def fit_public(row: FleetFitRecord) -> FleetFitPublic:
+    """The fit resource: provenance and status, and the stored result once it succeeded."""
+    state, error = effective_status(row)
+    body: dict[str, Any] = {
+        "id": row.id, "fleet": row.fleet, "status": state, "created_at": row.created_at,
+        "finished_at": row.finished_at, "settings": row.settings, "members": row.members,
+        "n_components": row.n_components, "n_measurements": row.n_measurements, "error": error,
+        "coverage_warn_below": COVERAGE_WARN,
+    }
+    if state == "succeeded" and row.result is not None:
+        body = {**row.result, **body}
+    return FleetFitPublic.model_validate(body)

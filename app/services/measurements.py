@@ -11,11 +11,12 @@ from collections.abc import Sequence
 
 from sqlalchemy.engine import Engine
 
-from app.schemas.measurements import MeasurementIn
+from app.db.models import Measurement
+from app.schemas.measurements import MeasurementIn, MeasurementPublic
 from app.services import write_unit
 from app.services.ingest import BatchResult, Ingest, Outcome
 
-__all__ = ["BatchResult", "Outcome", "apply_measurements"]
+__all__ = ["BatchResult", "Outcome", "apply_measurements", "measurement_public"]
 
 
 def apply_measurements(engine: Engine, tenant: str, asset_id: str, items: Sequence[MeasurementIn]) -> BatchResult:
@@ -26,3 +27,10 @@ def apply_measurements(engine: Engine, tenant: str, asset_id: str, items: Sequen
     """
     result: BatchResult = write_unit.run(engine, tenant, asset_id, Ingest(items))
     return result
+
+
+def measurement_public(r: Measurement) -> MeasurementPublic:
+    """A stored reading as the API answers it (its ``life`` is the caller's to set)."""
+    return MeasurementPublic(seq=r.seq, component=r.component_id, cycles=r.cycles, value=r.value,
+                             sigma_m=r.sigma_m, id=r.client_id, timestamp=r.timestamp,
+                             received_at=r.received_at, treatment=r.treatment, retracted_at=r.retracted_at)

@@ -43,6 +43,7 @@ from app.services.locks import ASSET_LOCKS, COMPUTE_TURN
 from app.services.participants import Step
 from app.services.quotas import QuotaExceeded, tenant_usage
 from app.services.rebuild import snapshot_of
+from app.services.tenancy import owned
 from app.services.write_unit import Applied, Start
 
 
@@ -306,8 +307,8 @@ class Rebinding:
         losses: dict[str, float] = {}
         revision = None
         if system_id is not None:
-            system = asset_reads.system_coupling(conn, system_id)
-            if system is None or system.tenant != start.tenant:
+            system = owned(asset_reads.system_coupling(conn, system_id), start.tenant)
+            if system is None:
                 raise Invalid.at(["body", "system_id"], f"system {system_id!r} does not exist")
             losses = {u["id"]: float(u["coupling_loss"]) for u in system.coupling["units"]}
             revision = system.revision

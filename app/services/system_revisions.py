@@ -15,6 +15,7 @@ from contextlib import AbstractContextManager, nullcontext
 from dataclasses import dataclass
 from typing import Any
 
+from pydantic import TypeAdapter
 from sqlalchemy import func, select
 from sqlalchemy.exc import IntegrityError
 from sqlalchemy.orm import Session
@@ -25,14 +26,22 @@ from app.fram.analysis import analyse
 from app.fram.definition import SystemDefinition
 from app.fram.graph_export import graph_json
 from app.fram.revision_diff import RevisionState, revision_changes
+from app.schemas.system_revisions import ComponentReidentified, RevisionChanges, SystemRevisionSummary
 from app.services.errors import Conflict, NotFound
 from app.services.systems import get_system, limited_network, revision_row, system_definition
+from app.services.tenancy import owned
 
 #: ``on_revision(session, row_after, before, after)``: called with the system's row as revised and
 #: the coupling bodies (the stored ``coupling`` JSON) of the previous and the new revision, after the
 #: rows are written (flushed) and before the commit, in the same transaction; its return value is
 #: :attr:`Revised.reidentified`. Raising rolls everything back.
 RevisionHook = Callable[[Session, System, dict[str, Any], dict[str, Any]], Any]
+#: A system and what to read of it: its row (the current revision) or a revision's row (:func:`at_revision`).
+SystemAt = tuple[System, System | SystemRevision]
+#: The summary of the first revision, which records no changes.
+FIRST_REVISION_SUMMARY = "initial revision"
+#: What a revision hook returns: the components re-identified (``ComponentReidentified`` objects).
+REIDENTIFIED = TypeAdapter(list[ComponentReidentified])
 
 
 @dataclass(frozen=True)
@@ -57,7 +66,8 @@ def _locked_system(session: Session, tenant: str, system_id: str) -> System:
     """The tenant's system, read afresh and locked for update (PostgreSQL; SQLite holds the write turn)."""
     row = session.scalars(select(System).where(System.id == system_id).with_for_update()
                           .execution_options(populate_existing=True)).first()
-    if row is None or row.tenant != tenant:
+    row = owned(row, tenant)
+    if row is None:
         raise NotFound(f"system {system_id!r} does not exist")
     return row
 
@@ -127,7 +137,7 @@ def get_revision(session: Session, tenant: str, system_id: str, revision: int | 
 
 
 def at_revision(session: Session, tenant: str, system_id: str,
-                revision: int | None) -> tuple[System, System | SystemRevision]:
+                revision: int | None) -> SystemAt:
     """The tenant's system and what to read of it: the system's row itself (the current revision)
     when ``revision`` is None or the current one, else that revision's row (NotFound as
     :func:`get_revision`)."""
@@ -146,3 +156,24 @@ def list_revisions(session: Session, tenant: str, system_id: str, limit: int,
     rows = session.scalars(select(SystemRevision).where(SystemRevision.system_id == row.id)
                            .order_by(SystemRevision.revision.desc()).limit(limit).offset(offset)).all()
     return list(rows), int(total or 0)
+
+
+def validated_hook(hook: RevisionHook) -> RevisionHook:
+    """``hook`` with its return value validated as a list of ``ComponentReidentified`` objects inside
+    the revision's transaction: a value of another shape fails the revision (rolled back) instead of
+    its answer after the commit."""
+    if not callable(hook):
+        raise TypeError(f"hook must be callable, got {type(hook).__name__}")
+
+    def checked(session: Session, row_after: System, before: dict[str, Any], after: dict[str, Any]) -> Any:
+        return REIDENTIFIED.validate_python(hook(session, row_after, before, after) or [])
+    return checked
+
+
+def revision_summary(row: SystemRevision) -> SystemRevisionSummary:
+    """One revision as the list of revisions answers it."""
+    changes = None if row.changes is None else RevisionChanges.model_validate(row.changes)
+    return SystemRevisionSummary(revision=row.revision, created_at=row.created_at, units=row.n_units,
+                                 couplings=row.n_couplings,
+                                 summary=FIRST_REVISION_SUMMARY if changes is None else changes.summary,
+                                 changes=changes)

@@ -16,6 +16,7 @@ from typing import Any
 import networkx as nx
 from sqlalchemy import func, select
 from sqlalchemy.orm import Session
+from sqlalchemy.orm.interfaces import ORMOption
 
 from app.config import get_settings
 from app.db.models import Asset, System, SystemRevision, utcnow
@@ -26,7 +27,9 @@ from app.fram.errors import DefinitionError, NetworkTooLarge
 from app.fram.graph_export import graph_json
 from app.fram.network import build_network
 from app.fram.xfmv import load_xfmv
+from app.schemas.systems import CouplingPublic, SystemCreated, SystemSummary
 from app.services.errors import Conflict, Invalid, NotFound
+from app.services.tenancy import tenant_row
 
 #: The setting behind each size limit of a stored system (docs/security.md, "Systems").
 LIMIT_SETTINGS = {"units": "MAX_SYSTEM_UNITS", "couplings": "MAX_SYSTEM_COUPLINGS",
@@ -95,10 +98,12 @@ def revision_row(row: System, changes: dict[str, Any] | None, created_at: dateti
                           n_couplings=row.n_couplings, changes=changes, created_at=created_at)
 
 
-def get_system(session: Session, tenant: str, system_id: str) -> System:
-    """The tenant's system, or NotFound (another tenant's id is not found either)."""
-    row = session.get(System, system_id)
-    if row is None or row.tenant != tenant:
+def get_system(session: Session, tenant: str, system_id: str, options: Sequence[ORMOption] = ()) -> System:
+    """The tenant's system, or NotFound (another tenant's id is not found either; :mod:`app.services.tenancy`).
+
+    ``options``: loader options, e.g. the dashboard's deferred definition and network."""
+    row = tenant_row(session, System, tenant, system_id, options)
+    if row is None:
         raise NotFound(f"system {system_id!r} does not exist")
     return row
 
@@ -155,3 +160,17 @@ def allocation(row: System, budget: int, units: Sequence[str] | None) -> dict[st
         return allocate_particles(budget, chosen, losses)
     except ValueError as exc:
         raise Invalid.at(["budget"], str(exc)) from exc
+
+
+def system_created(row: System) -> SystemCreated:
+    """The answer to a stored system: its id, size and coupling indices."""
+    return SystemCreated(id=row.id, name=row.name, units=row.n_units, couplings=row.n_couplings,
+                         coupling=CouplingPublic.model_validate(row.coupling))
+
+
+def system_summary(row: System, stored: System | SystemRevision | None = None) -> SystemSummary:
+    """The system ``row`` as ``stored`` describes it (its current revision when None)."""
+    at = row if stored is None else stored
+    return SystemSummary(id=row.id, name=at.name, description=at.definition.get("description"),
+                         units=at.n_units, couplings=at.n_couplings, created_at=row.created_at,
+                         revision=at.revision)

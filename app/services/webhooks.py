@@ -39,11 +39,18 @@ from app.config import get_settings
 from app.db.models import AlertEvent, Webhook, WebhookDelivery, table_of, utcnow
 from app.db.session import sqlite_write_turn, write_turn
 from app.observability import WEBHOOK_DELIVERIES
-from app.schemas.alerts import WebhookIn, WebhookPayload, webhook_url_problem
+from app.schemas.alerts import (
+    WebhookDeliveryPublic,
+    WebhookIn,
+    WebhookPayload,
+    WebhookPublic,
+    webhook_url_problem,
+)
 from app.services import delivery_bell
 from app.services.alert_feed import event_public
 from app.services.alert_rules import bump_generation
 from app.services.errors import Invalid, NotFound
+from app.services.tenancy import tenant_row
 from app.services.webhook_http import check_url, post
 from app.services.webhook_http import verify as verify  # receivers' check, documented under this name
 
@@ -67,8 +74,9 @@ def create_webhook(session: Session, tenant: str, body: WebhookIn) -> Webhook:
 
 
 def get_webhook(session: Session, tenant: str, webhook_id: str) -> Webhook:
-    row = session.get(Webhook, webhook_id)
-    if row is None or row.tenant != tenant:
+    """The tenant's webhook, or NotFound (another tenant's id is not found either)."""
+    row = tenant_row(session, Webhook, tenant, webhook_id)
+    if row is None:
         raise NotFound(f"webhook {webhook_id!r} does not exist")
     return row
 
@@ -339,3 +347,17 @@ def start_delivery(factory: sessionmaker[Session]) -> DeliveryWorker | None:
     if not get_settings().webhook_delivery:
         return None
     return DeliveryWorker(factory).start()
+
+
+def webhook_public(row: Webhook) -> WebhookPublic:
+    """The webhook as the API answers it (never its secret)."""
+    return WebhookPublic(id=row.id, url=row.url, events=row.events, created_at=row.created_at)
+
+
+def delivery_public(row: WebhookDelivery) -> WebhookDeliveryPublic:
+    """One delivery as the API answers it; ``next_attempt_at`` only while it is pending."""
+    return WebhookDeliveryPublic(
+        id=row.id, event_id=row.event_id, status=row.status, attempts=row.attempts, created_at=row.created_at,
+        next_attempt_at=row.next_attempt_at if row.status == "pending" else None,
+        last_attempt_at=row.last_attempt_at, last_status=row.last_status, last_error=row.last_error,
+        delivered_at=row.delivered_at)

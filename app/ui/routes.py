@@ -13,29 +13,21 @@ from __future__ import annotations
 import asyncio
 import json
 from collections.abc import AsyncIterator
-from dataclasses import asdict
 from pathlib import Path
-from typing import Any
 from urllib.parse import parse_qs, quote
 
 from fastapi import APIRouter, FastAPI, HTTPException, Request
 from fastapi.concurrency import run_in_threadpool
 from fastapi.responses import HTMLResponse, RedirectResponse, Response, StreamingResponse
 from fastapi.staticfiles import StaticFiles
-from sqlalchemy import func, select
-from sqlalchemy.orm import defer, selectinload
 from starlette.types import Scope
 
 from app import __version__
 from app.api.deps import resolve_tenant
 from app.api.stopping import server_stopping
 from app.config import get_settings
-from app.db.models import Asset, LifeRecord, LoadRecord, System, SystemRevision
-from app.db.session import get_sessionmaker
-from app.services import bound_assets, fleets, tracker_store
-from app.services import life_records as life_records_service
-from app.services import outlook as outlook_service
-from app.services.locks import ASSET_LOCKS
+from app.services import dashboard
+from app.services.errors import NotFound
 from app.ui import pages
 from app.ui.headers import UiSecurityHeadersMiddleware
 from app.ui.page_cache import PageCache
@@ -108,23 +100,6 @@ def _revision_number(raw: str | None) -> int | None:
     return int(raw)
 
 
-def _picker_entries(session: Any, row: System, shown: int) -> tuple[list[pages.RevisionEntry], int]:
-    """The revisions the picker lists (the latest :data:`pages.LISTED_REVISIONS`, and the shown one),
-    newest first, and how many the system has; only their numbers, dates and summaries are read."""
-    columns = (SystemRevision.revision, SystemRevision.created_at, SystemRevision.changes["summary"].as_string())
-    where = SystemRevision.system_id == row.id
-    found = session.execute(select(*columns).where(where).order_by(SystemRevision.revision.desc())
-                            .limit(pages.LISTED_REVISIONS)).all()
-    if found and shown < found[-1][0]:
-        found += session.execute(select(*columns).where(where, SystemRevision.revision == shown)).all()
-    total = int(session.scalar(select(func.count()).select_from(SystemRevision).where(where)) or 0)
-    entries = [pages.RevisionEntry(int(r), at, summary) for r, at, summary in found]
-    if not any(e.revision == row.revision for e in entries):  # a system stored before its revisions were
-        entries.insert(0, pages.RevisionEntry(row.revision, row.created_at, None))
-        total += 1
-    return entries, total
-
-
 def _system_page(tenant: str, system_id: str, revision: int | None = None) -> tuple[str, str]:
     """(name, content) of revision ``revision`` (None: the current one) of the tenant's system;
     :class:`_Missing` when it has no such system or revision.
@@ -133,115 +108,40 @@ def _system_page(tenant: str, system_id: str, revision: int | None = None) -> tu
     the system, the revision, the drawing limits and whether a later revision exists, whose removals
     the page marks); its definition, indices and changes are read only when it was not (and the network
     only when it is drawn or has at most :data:`NEIGHBOURS_LISTED_UP_TO` couplings), and the page is
-    rendered after the database session has ended. The revision picker and the assets bound to the
-    system's units (with their health, :mod:`app.services.bound_assets`) are put in at every request.
-    Past the drawing limits (``UI_DRAWING_MAX_UNITS``, ``UI_DRAWING_MAX_COUPLINGS``) the page has a
-    summary in place of the drawing (docs/ui.md)."""
+    rendered after the database session has ended (:func:`app.services.dashboard.system_page_data`).
+    The revision picker and the assets bound to the system's units (with their health,
+    :mod:`app.services.bound_assets`) are put in at every request. Past the drawing limits
+    (``UI_DRAWING_MAX_UNITS``, ``UI_DRAWING_MAX_COUPLINGS``) the page has a summary in place of the
+    drawing (docs/ui.md)."""
     settings = get_settings()
     limits = (settings.ui_drawing_max_units, settings.ui_drawing_max_couplings)
-    heavy = [defer(System.definition), defer(System.coupling), defer(System.graph)]
-    with get_sessionmaker()() as session:
-        row = session.get(System, system_id, options=heavy)
-        if row is None or row.tenant != tenant:
-            raise _Missing("This system")
-        current = row.revision
-        number = current if revision is None else revision
-        if number > current:
-            raise _Missing(f"Revision {number} of this system")
-        rev_options = [defer(SystemRevision.definition), defer(SystemRevision.coupling),
-                       defer(SystemRevision.graph), defer(SystemRevision.changes)]
-        stored = session.get(SystemRevision, (row.id, number), options=rev_options)
-        if stored is None and number != current:
-            raise _Missing(f"Revision {number} of this system")
-        entries, total = _picker_entries(session, row, number)
-        picker = pages.revision_picker(row.id, entries, number, current, total)
-        key = (row.id, number, limits, number < current)
-        cached = SYSTEM_PAGES.get(key)
-        source: System | SystemRevision = row if number == current or stored is None else stored
-        name = row.name if source is row else str(session.scalar(
-            select(SystemRevision.definition["name"].as_string()).where(
-                SystemRevision.system_id == row.id, SystemRevision.revision == number)))
-        bound = [asdict(b) for b in bound_assets.bound_components(session, tenant, row.id)]
-        if cached is not None:
-            return name, pages.with_assets(pages.with_picker(cached, picker), bound)
-        drawn = source.n_units <= limits[0] and source.n_couplings <= limits[1]
-        graph = source.graph if drawn or source.n_couplings <= NEIGHBOURS_LISTED_UP_TO else None
-        definition, coupling, n_couplings = source.definition, source.coupling, source.n_couplings
-        changes = stored.changes if stored is not None else None
-        following = (session.scalar(select(SystemRevision.changes).where(
-            SystemRevision.system_id == row.id, SystemRevision.revision == number + 1))
-            if number < current else None)
-    shown = pages.Shown(revision=number, current=current, changes=changes, next_changes=following)
-    content = pages.system_content(system_id, name, definition.get("description"), definition, coupling, graph,
-                                   drawing_limits=limits, n_couplings=n_couplings, shown=shown)
-    SYSTEM_PAGES.put(key, content)
-    return name, pages.with_assets(pages.with_picker(content, picker), bound)
-
-
-def _asset_version(tenant: str, asset_id: str) -> int | None:
-    with get_sessionmaker()() as session:
-        return session.scalar(select(Asset.version).where(Asset.id == asset_id, Asset.tenant == tenant))
+    try:
+        data = dashboard.system_page_data(tenant, system_id, revision, limits=limits,
+                                          neighbours_up_to=NEIGHBOURS_LISTED_UP_TO,
+                                          listed_up_to=pages.LISTED_REVISIONS, rendered=SYSTEM_PAGES.get)
+    except NotFound as missing:
+        raise _Missing(missing.detail) from None
+    entries = [pages.RevisionEntry(*listed) for listed in data.listed]
+    picker = pages.revision_picker(system_id, entries, data.number, data.current, data.total)
+    if data.cached is not None:
+        return data.name, pages.with_assets(pages.with_picker(data.cached, picker), data.bound)
+    definition = data.definition or {}
+    shown = pages.Shown(revision=data.number, current=data.current, changes=data.changes,
+                        next_changes=data.next_changes)
+    content = pages.system_content(system_id, data.name, definition.get("description"), definition, data.coupling or {},
+                                   data.graph, drawing_limits=limits, n_couplings=data.n_couplings, shown=shown)
+    SYSTEM_PAGES.put(data.key, content)
+    return data.name, pages.with_assets(pages.with_picker(content, picker), data.bound)
 
 
 def _asset_duty(tenant: str, asset_id: str) -> str | None:
     """The asset's duty panels, lives and outlooks (:func:`pages.duty_panels`), or None when the tenant
-    has no such asset: each component's configuration, its count of load records, its latest
-    :data:`pages.LISTED_LOAD_RECORDS` records, its life records and its future
-    (:func:`app.services.outlook.outlook`, from its tracker at the asset's stored version), read in one
-    session and rendered after it."""
-    with get_sessionmaker()() as session:
-        asset = session.get(Asset, asset_id, options=[selectinload(Asset.components)])
-        if asset is None or asset.tenant != tenant:
-            return None
-        with ASSET_LOCKS.hold(asset_id):
-            _, trackers, _ = tracker_store.load(session.connection(), tenant, asset_id)
-            outlooks = {cid: outlook_service.outlook(est) for cid, est in trackers.items()}
-        components = [(c.id, dict(c.model or {})) for c in asset.components]
-        life_records: dict[str, list[dict[str, Any]]] = {}
-        for r in session.scalars(select(LifeRecord).where(LifeRecord.asset_id == asset_id).order_by(LifeRecord.id)):
-            life_records.setdefault(r.component_id, []).append(life_records_service.public(r))
-        lives = {c.id: pages.ComponentLives(unit_id=c.unit_id, n_particles=int(c.n_particles),
-                                            disturbance_scale=float(c.disturbance_scale),
-                                            unit_removed=bool(c.unit_removed),
-                                            initial=dict(c.initial) if c.initial else None,
-                                            records=life_records.get(c.id, []))
-                 for c in asset.components}
-        totals = {cid: int(n) for cid, n in session.execute(
-            select(LoadRecord.component_id, func.count()).where(LoadRecord.asset_id == asset_id)
-            .group_by(LoadRecord.component_id)).all()}
-        records: dict[str, list[dict[str, Any]]] = {}
-        for cid, _ in components:
-            if not totals.get(cid):
-                continue
-            rows = session.scalars(
-                select(LoadRecord).where(LoadRecord.asset_id == asset_id, LoadRecord.component_id == cid)
-                .order_by(LoadRecord.cycles.desc()).limit(pages.LISTED_LOAD_RECORDS)).all()
-            records[cid] = [{"record_id": r.id, "id": r.client_id, "cycles": r.cycles, "kind": r.kind,
-                             "value": r.value, "stress_ratio": r.stress_ratio, "received_at": r.received_at}
-                            for r in reversed(rows)]
-    return pages.duty_panels(components, records, totals, lives, outlooks)
-
-
-def _tenant_mark(tenant: str) -> tuple[Any, ...]:
-    """What changes whenever one of the tenant's assets is written, created or deleted: one aggregate row
-    (versions only grow; a deletion lowers the count, a creation raises the latest creation time)."""
-    with get_sessionmaker()() as session:
-        row = session.execute(select(func.count(), func.coalesce(func.sum(Asset.version), 0),
-                                     func.max(Asset.created_at)).where(Asset.tenant == tenant)).one()
-    return tuple(row)
-
-
-def _tenant_versions(tenant: str) -> dict[str, int]:
-    with get_sessionmaker()() as session:
-        rows = session.execute(select(Asset.id, Asset.version).where(Asset.tenant == tenant))
-        return {aid: int(v) for aid, v in rows}
-
-
-def _fleet_known(tenant: str, name: str) -> bool:
-    with get_sessionmaker()() as session:
-        return fleets.fleet_known(session, tenant, name)
-
-
+    has no such asset (:func:`app.services.dashboard.asset_duty_data`)."""
+    data = dashboard.asset_duty_data(tenant, asset_id, pages.LISTED_LOAD_RECORDS)
+    if data is None:
+        return None
+    lives = {cid: pages.ComponentLives(**life) for cid, life in data.lives.items()}
+    return pages.duty_panels(data.components, data.records, data.totals, lives, data.outlooks)
 
 
 @router.get("/", response_class=HTMLResponse)
@@ -282,7 +182,7 @@ def system_fragment(system_id: str, request: Request, revision: str | None = Non
 @router.get("/assets/{asset_id}", response_class=HTMLResponse)
 def asset_page(asset_id: str, request: Request) -> HTMLResponse:
     auth, tenant = _keys_configured(), _page_tenant(request)
-    if tenant is not None and _asset_version(tenant, asset_id) is None:
+    if tenant is not None and dashboard.asset_version(tenant, asset_id) is None:
         return _not_found_page("This asset", auth)
     return _html(pages.page("Asset", pages.asset_body(asset_id), kind="asset", auth=auth,
                             attrs={"asset-id": asset_id}))
@@ -313,7 +213,7 @@ def alerts_page() -> HTMLResponse:
 def fleet_fit_page(name: str, request: Request) -> HTMLResponse:
     """A fleet's latest fit (docs/ui.md); a 404 page when the caller's tenant has no such fleet."""
     auth, tenant = _keys_configured(), _page_tenant(request)
-    if tenant is not None and not _fleet_known(tenant, name):
+    if tenant is not None and not dashboard.fleet_known(tenant, name):
         return _not_found_page("This fleet", auth)
     return _html(pages.page(f"Fleet {name}", pages.fleet_fit_body(name), kind="fleet-fit", auth=auth,
                             attrs={"fleet-name": name}))
@@ -328,8 +228,8 @@ async def fleet_events(request: Request) -> Response:
     tenant = _tenant_of(request)
     if tenant is None:
         tenant = resolve_tenant(None, None)  # 401
-    mark = await run_in_threadpool(_tenant_mark, tenant)
-    versions = await run_in_threadpool(_tenant_versions, tenant)
+    mark = await run_in_threadpool(dashboard.tenant_mark, tenant)
+    versions = await run_in_threadpool(dashboard.tenant_versions, tenant)
 
     async def stream() -> AsyncIterator[str]:
         nonlocal mark, versions
@@ -340,10 +240,10 @@ async def fleet_events(request: Request) -> Response:
             await asyncio.sleep(POLL_SECONDS)
             if server_stopping() or await request.is_disconnected():
                 return
-            now = await run_in_threadpool(_tenant_mark, tenant)
+            now = await run_in_threadpool(dashboard.tenant_mark, tenant)
             if now != mark:
                 mark = now
-                fresh = await run_in_threadpool(_tenant_versions, tenant)
+                fresh = await run_in_threadpool(dashboard.tenant_versions, tenant)
                 changed = sorted(aid for aid, v in fresh.items() if versions.get(aid) != v)
                 removed = sorted(aid for aid in versions if aid not in fresh)
                 versions = fresh
@@ -370,7 +270,7 @@ async def asset_events(asset_id: str, request: Request) -> Response:
     tenant = _tenant_of(request)
     if tenant is None:
         tenant = resolve_tenant(None, None)  # 401
-    version = await run_in_threadpool(_asset_version, tenant, asset_id)
+    version = await run_in_threadpool(dashboard.asset_version, tenant, asset_id)
     if version is None:
         raise HTTPException(status_code=404, detail=f"asset {asset_id!r} does not exist")
 
@@ -383,7 +283,7 @@ async def asset_events(asset_id: str, request: Request) -> Response:
             await asyncio.sleep(POLL_SECONDS)
             if server_stopping() or await request.is_disconnected():
                 return
-            now = await run_in_threadpool(_asset_version, tenant, asset_id)
+            now = await run_in_threadpool(dashboard.asset_version, tenant, asset_id)
             if now is None:
                 yield "event: gone\ndata: {}\n\n"
                 return

@@ -357,8 +357,8 @@ def test_a_hook_that_raises_leaves_nothing_stored(client, turbine):
 def test_a_validated_hook_of_the_wrong_shape_fails_the_revision(client, turbine):
     from pydantic import ValidationError
 
-    from app.api.routes.system_revisions import validated_hook
     from app.schemas.system_revisions import ComponentReidentified
+    from app.services.system_revisions import validated_hook
 
     before = _snapshot(client, turbine)
     with pytest.raises(ValidationError):

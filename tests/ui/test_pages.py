@@ -10,6 +10,7 @@ from html.parser import HTMLParser
 
 import pytest
 
+from app.services import dashboard
 from app.ui import routes as ui_routes
 from tests.factories import ACK_DELTA_SIGMA, asset_body, plate_measurements, steam_turbine
 from tests.ui.svg_geometry import check_drawing
@@ -62,8 +63,8 @@ def test_the_overviews_events_name_the_assets_written_created_and_deleted(client
     def seen(tenant: str):
         return next(versions, last["versions"])
 
-    monkeypatch.setattr(ui_routes, "_tenant_mark", mark)
-    monkeypatch.setattr(ui_routes, "_tenant_versions", seen)
+    monkeypatch.setattr(dashboard, "tenant_mark", mark)
+    monkeypatch.setattr(dashboard, "tenant_versions", seen)
     monkeypatch.setattr(ui_routes, "POLL_SECONDS", 0.01)
     monkeypatch.setattr(ui_routes, "STREAM_SECONDS", 0.3)
     events = _events(client, "/ui/events")
@@ -85,15 +86,15 @@ def test_the_overviews_events_are_the_tenants_own(keyed_client, monkeypatch):
 def test_the_overviews_events_follow_real_writes(client, monkeypatch):
     """The aggregate row moves at each step: a new reading, a new asset, a deletion."""
     first = client.post("/v1/assets", json=asset_body()).json()["id"]
-    before = ui_routes._tenant_mark("default")
+    before = dashboard.tenant_mark("default")
     client.post(f"/v1/assets/{first}/measurements", json={"measurements": plate_measurements(1)})
-    written = ui_routes._tenant_mark("default")
+    written = dashboard.tenant_mark("default")
     second = client.post("/v1/assets", json=asset_body("rotor-2")).json()["id"]
-    created = ui_routes._tenant_mark("default")
+    created = dashboard.tenant_mark("default")
     client.delete(f"/v1/assets/{second}")
-    deleted = ui_routes._tenant_mark("default")
+    deleted = dashboard.tenant_mark("default")
     assert before != written != created != deleted
-    assert ui_routes._tenant_versions("default") == {first: 1}
+    assert dashboard.tenant_versions("default") == {first: 1}
 
 
 def test_a_fleets_page_is_served_for_a_known_fleet_and_a_404_page_otherwise(client):

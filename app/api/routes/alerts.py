@@ -10,7 +10,6 @@ from fastapi import APIRouter, Path, Query, Response, status
 from app.api.deps import CallerDep, SessionDep, TenantDep
 from app.api.openapi_extras import operation_id
 from app.api.problems import located_in, problem_responses
-from app.db.models import AlertEvent, AlertRule
 from app.schemas.alerts import (
     AcknowledgementIn,
     AlertEventPublic,
@@ -34,12 +33,6 @@ events_router = APIRouter(prefix="/v1", tags=["alerts"], responses=problem_respo
 RuleId = Annotated[str, Path(max_length=36, description="The rule's id.")]
 
 
-def rule_public(row: AlertRule) -> AlertRulePublic:
-    return AlertRulePublic(id=row.id, asset_id=row.asset_id, component=row.component, fleet=row.fleet,
-                           condition=row.condition, hysteresis=row.hysteresis, created_at=row.created_at,
-                           enabled=bool(row.enabled))
-
-
 @router.post("", status_code=status.HTTP_201_CREATED, response_model=AlertRulePublic,
              summary="Create an alert rule on an asset, a component, a fleet or every asset of the tenant",
              responses=problem_responses(400, 413, 422))
@@ -48,7 +41,7 @@ def create_alert_rule(body: AlertRuleIn, session: SessionDep, tenant: TenantDep,
     with located_in("body"):
         row = rules.create_rule(session, tenant, body)
     response.headers["Location"] = f"/v1/alert-rules/{row.id}"
-    return rule_public(row)
+    return rules.rule_public(row)
 
 
 @router.get("", response_model=AlertRulesPublic, summary="List the tenant's alert rules",
@@ -56,13 +49,13 @@ def create_alert_rule(body: AlertRuleIn, session: SessionDep, tenant: TenantDep,
 def list_alert_rules(session: SessionDep, tenant: TenantDep, limit: Limit = 100,
                      offset: Offset = 0) -> AlertRulesPublic:
     rows, total = rules.list_rules(session, tenant, limit, offset)
-    return AlertRulesPublic(items=[rule_public(r) for r in rows], total=total)
+    return AlertRulesPublic(items=[rules.rule_public(r) for r in rows], total=total)
 
 
 @router.get("/{rule_id}", response_model=AlertRulePublic, summary="Read an alert rule",
             responses=problem_responses(404, 422))
 def read_alert_rule(rule_id: RuleId, session: SessionDep, tenant: TenantDep) -> AlertRulePublic:
-    return rule_public(rules.get_rule(session, tenant, rule_id))
+    return rules.rule_public(rules.get_rule(session, tenant, rule_id))
 
 
 @router.patch("/{rule_id}", response_model=AlertRulePublic,
@@ -71,7 +64,7 @@ def read_alert_rule(rule_id: RuleId, session: SessionDep, tenant: TenantDep) -> 
               responses=problem_responses(400, 404, 413, 422))
 def change_alert_rule(rule_id: RuleId, body: AlertRuleChange, session: SessionDep,
                       tenant: TenantDep) -> AlertRulePublic:
-    return rule_public(rules.change_rule(session, tenant, rule_id, body))
+    return rules.rule_public(rules.change_rule(session, tenant, rule_id, body))
 
 
 @router.delete("/{rule_id}", status_code=status.HTTP_204_NO_CONTENT,
@@ -103,11 +96,6 @@ def list_alert_events(
                              more=more)
 
 
-def _open_alert(e: AlertEvent) -> OpenAlert:
-    return OpenAlert(rule=e.rule_id, asset=e.asset_id, component=e.component_id,
-                     since=AlertEventPublic(**feed.event_public(e)))
-
-
 @events_router.get("/alerts", response_model=OpenAlertsPublic,
                    summary="The alerts open now: rules raised and not cleared, per asset and component",
                    responses=problem_responses(422))
@@ -115,7 +103,7 @@ def list_open_alerts(
     session: SessionDep, tenant: TenantDep,
     asset: Annotated[str | None, Query(max_length=36, description="Only this asset's alerts.")] = None,
 ) -> OpenAlertsPublic:
-    items = [_open_alert(e) for e in feed.open_alerts(session, tenant, asset)]
+    items = [feed.open_alert_public(e) for e in feed.open_alerts(session, tenant, asset)]
     return OpenAlertsPublic(items=items, total=len(items))
 
 
@@ -127,4 +115,4 @@ def acknowledge_alert(event_id: Annotated[str, Path(max_length=36, description="
     """The first acknowledgement stands (a repeat answers it again); the alert stays open until its
     rule clears it, and a new raise of the rule is a new alert to acknowledge."""
     note = body.note if body is not None else None
-    return _open_alert(feed.acknowledge(session, caller.tenant, caller.key_name, event_id, note))
+    return feed.open_alert_public(feed.acknowledge(session, caller.tenant, caller.key_name, event_id, note))

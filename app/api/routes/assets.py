@@ -7,12 +7,10 @@ from typing import Annotated, Literal
 from fastapi import APIRouter, Query, Response, status
 from fastapi.concurrency import run_in_threadpool
 
-from app.api.deps import SessionDep, TenantDep
+from app.api.deps import SessionDep, TenantDep, database, session_factory
 from app.api.openapi_extras import operation_id
 from app.api.problems import located_in, problem_responses
-from app.db.models import Asset
-from app.db.session import get_engine, get_sessionmaker
-from app.schemas.assets import AssetChange, AssetCreate, AssetPublic, AssetsPublic, ComponentPublic
+from app.schemas.assets import AssetChange, AssetCreate, AssetPublic, AssetsPublic
 from app.schemas.common import MAX_PAGE, Limit, Offset
 from app.schemas.history import HistoryPublic
 from app.schemas.measurements import MAX_SEQ
@@ -27,20 +25,6 @@ router = APIRouter(prefix="/v1/assets", tags=["assets"], responses=problem_respo
                    generate_unique_id_function=operation_id)
 
 
-def asset_public(asset: Asset) -> AssetPublic:
-    return AssetPublic(
-        id=asset.id, name=asset.name, system_id=asset.system_id, particle_budget=asset.particle_budget,
-        seed=asset.seed, fleet=asset.fleet, labels=list(asset.labels or []), created_at=asset.created_at,
-        components=[ComponentPublic(id=c.id, unit_id=c.unit_id, n_particles=c.n_particles,
-                                    disturbance_scale=c.disturbance_scale, method=c.method, fleet=c.fleet,
-                                    model=c.model, estimator=c.estimator, defaults_version=c.defaults_version,
-                                    prior_source=c.prior_source, unit_removed=bool(c.unit_removed),
-                                    initial=c.initial,
-                                    rebuilt_on_other_platform=bool(c.rebuilt_on_other_platform))
-                    for c in asset.components],
-    )
-
-
 @router.post("", status_code=status.HTTP_201_CREATED, response_model=AssetPublic,
              summary="Create an asset whose components each get an estimator session",
              responses=problem_responses(400, 413, 422))
@@ -49,20 +33,20 @@ def create_asset(body: AssetCreate, session: SessionDep, tenant: TenantDep,
     with located_in("body"):
         asset = service.create_asset(session, tenant, body)
     response.headers["Location"] = f"/v1/assets/{asset.id}"
-    return asset_public(asset)
+    return service.asset_public(asset)
 
 
 @router.get("", response_model=AssetsPublic, summary="List the tenant's assets",
             responses=problem_responses(422))
 def list_assets(session: SessionDep, tenant: TenantDep, limit: Limit = 50, offset: Offset = 0) -> AssetsPublic:
     rows, total = service.list_assets(session, tenant, limit, offset)
-    return AssetsPublic(items=[asset_public(a) for a in rows], total=total)
+    return AssetsPublic(items=[service.asset_public(a) for a in rows], total=total)
 
 
 @router.get("/{asset_id}", response_model=AssetPublic, summary="Read an asset",
             responses=problem_responses(404))
 def read_asset(asset_id: str, session: SessionDep, tenant: TenantDep) -> AssetPublic:
-    return asset_public(service.get_asset(session, tenant, asset_id))
+    return service.asset_public(service.get_asset(session, tenant, asset_id))
 
 
 @router.patch("/{asset_id}", response_model=AssetPublic,
@@ -70,7 +54,7 @@ def read_asset(asset_id: str, session: SessionDep, tenant: TenantDep) -> AssetPu
               responses=problem_responses(400, 404, 413, 422))
 def change_asset(asset_id: str, body: AssetChange, session: SessionDep, tenant: TenantDep) -> AssetPublic:
     with located_in("body"):
-        return asset_public(service.change_asset(session, tenant, asset_id, body))
+        return service.asset_public(service.change_asset(session, tenant, asset_id, body))
 
 
 @router.delete("/{asset_id}", status_code=status.HTTP_204_NO_CONTENT,
@@ -131,8 +115,8 @@ def read_asset_history(asset_id: str, session: SessionDep, tenant: TenantDep,
              responses=problem_responses(404))
 async def replay_asset(asset_id: str, tenant: TenantDep) -> AssetState:
     def work() -> AssetState:
-        replay(get_engine(), tenant, asset_id)
-        with get_sessionmaker()() as session:
+        replay(database(), tenant, asset_id)
+        with session_factory()() as session:
             asset = service.get_asset(session, tenant, asset_id)
             return AssetState.model_validate(readouts.asset_state(asset))
 

@@ -8,10 +8,9 @@ from typing import Annotated
 from fastapi import APIRouter, Path
 from fastapi.concurrency import run_in_threadpool
 
-from app.api.deps import TenantDep
+from app.api.deps import TenantDep, database
 from app.api.openapi_extras import operation_id
 from app.api.problems import problem_responses
-from app.db.session import get_engine
 from app.schemas.life_records import ComponentPatch, ComponentRebound
 from app.services import reconfiguration
 
@@ -27,6 +26,6 @@ ComponentPath = Annotated[str, Path(min_length=1, max_length=64)]
               responses=problem_responses(400, 404, 409, 413, 415, 422))
 async def patch_component(asset_id: str, component: ComponentPath, body: ComponentPatch,
                           tenant: TenantDep) -> ComponentRebound:
-    result = await run_in_threadpool(reconfiguration.rebind, get_engine(), tenant, asset_id, component,
+    result = await run_in_threadpool(reconfiguration.rebind, database(), tenant, asset_id, component,
                                      body.unit_id, body.system_id)
     return ComponentRebound.model_validate(result)

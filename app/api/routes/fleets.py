@@ -2,17 +2,14 @@
 
 from __future__ import annotations
 
-from typing import Annotated, Any
+from typing import Annotated
 
 from fastapi import APIRouter, Body, Path, Query, Response, status
 
-from app.api.deps import SessionDep, TenantDep
+from app.api.deps import SessionDep, TenantDep, session_factory
 from app.api.openapi_extras import operation_id
 from app.api.problems import problem_responses
-from app.db.models import FleetFitRecord
-from app.db.session import get_sessionmaker
 from app.estimation.fleet.settings import FleetSettings
-from app.estimation.fleet.validation import COVERAGE_WARN
 from app.schemas.common import Limit, Offset
 from app.schemas.fleets import (
     FLEET_NAME_PATTERN,
@@ -30,24 +27,6 @@ NamePath = Annotated[str, Path(min_length=1, max_length=64, pattern=FLEET_NAME_P
                                description="The fleet label, tenant-scoped.")]
 
 
-def fit_location(row: FleetFitRecord) -> str:
-    return f"/v1/fleets/{row.fleet}/prior/fits/{row.id}"
-
-
-def fit_public(row: FleetFitRecord) -> FleetFitPublic:
-    """The fit resource: provenance and status, and the stored result once it succeeded."""
-    state, error = service.effective_status(row)
-    body: dict[str, Any] = {
-        "id": row.id, "fleet": row.fleet, "status": state, "created_at": row.created_at,
-        "finished_at": row.finished_at, "settings": row.settings, "members": row.members,
-        "n_components": row.n_components, "n_measurements": row.n_measurements, "error": error,
-        "coverage_warn_below": COVERAGE_WARN,
-    }
-    if state == "succeeded" and row.result is not None:
-        body = {**row.result, **body}
-    return FleetFitPublic.model_validate(body)
-
-
 @router.post("/{name}/prior", status_code=status.HTTP_201_CREATED, response_model=FleetFitPublic,
              summary="Fit the fleet's population prior and noise levels from its stored measurements",
              responses={202: {"model": FleetFitPublic,
@@ -58,17 +37,17 @@ def fit_fleet_prior(
     settings: Annotated[FleetSettings | None, Body()] = None,
     wait: Annotated[bool, Query(description="false: always run in the background (202).")] = True,
 ) -> FleetFitPublic:
-    row = service.start_fit(session, get_sessionmaker(), tenant, name, settings or FleetSettings(), wait=wait)
-    response.headers["Location"] = fit_location(row)
+    row = service.start_fit(session, session_factory(), tenant, name, settings or FleetSettings(), wait=wait)
+    response.headers["Location"] = service.fit_location(row)
     if row.status == "running":
         response.status_code = status.HTTP_202_ACCEPTED
-    return fit_public(row)
+    return service.fit_public(row)
 
 
 @router.get("/{name}/prior", response_model=FleetFitPublic, summary="The fleet's latest succeeded fit",
             responses=problem_responses(404, 422))
 def read_fleet_prior(name: NamePath, session: SessionDep, tenant: TenantDep) -> FleetFitPublic:
-    return fit_public(service.latest_prior(session, tenant, name))
+    return service.fit_public(service.latest_prior(session, tenant, name))
 
 
 @router.get("/{name}/prior/fits/{fit_id}", response_model=FleetFitPublic,
@@ -76,7 +55,7 @@ def read_fleet_prior(name: NamePath, session: SessionDep, tenant: TenantDep) -> 
             responses=problem_responses(404, 422))
 def read_fleet_fit(name: NamePath, fit_id: Annotated[str, Path(max_length=36)], session: SessionDep,
              tenant: TenantDep) -> FleetFitPublic:
-    return fit_public(service.get_fit(session, tenant, name, fit_id))
+    return service.fit_public(service.get_fit(session, tenant, name, fit_id))
 
 
 @router.get("", response_model=FleetsPublic, summary="List the tenant's fleets with member counts",

@@ -9,9 +9,8 @@ from pydantic import BaseModel
 
 from app.api.openapi_extras import operation_id
 from app.api.problems import problem_responses
-from app.db.migrations import migration_status
-from app.db.session import get_engine
 from app.observability import metrics_text
+from app.services.health import migration_state
 
 router = APIRouter(tags=["operations"],
                    generate_unique_id_function=operation_id)
@@ -38,7 +37,7 @@ def healthz() -> Health:
             summary="Readiness: the database is reachable and migrated to head",
             responses={503: {"model": Readiness, "description": "Not ready"}, **problem_responses(500)})
 def readyz() -> Readiness | JSONResponse:
-    current, head, reachable = migration_status(get_engine())
+    current, head, reachable = migration_state()
     at_head = reachable and current == head
     body = Readiness(status="ready" if at_head else "not ready", database=reachable,
                      migrations="at head" if at_head else ("behind" if reachable else "unknown"),

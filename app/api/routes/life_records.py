@@ -8,10 +8,9 @@ from typing import Annotated
 from fastapi import APIRouter, Path, Response, status
 from fastapi.concurrency import run_in_threadpool
 
-from app.api.deps import SessionDep, TenantDep
+from app.api.deps import SessionDep, TenantDep, database
 from app.api.openapi_extras import operation_id
 from app.api.problems import problem_responses
-from app.db.session import get_engine
 from app.schemas.life_records import LifeRecordPublic, LifeRecordsPublic, RenewalCreate, RenewalStored
 from app.schemas.measurements import MAX_SEQ
 from app.services import life_records as service
@@ -40,7 +39,7 @@ def _component(session: SessionDep, tenant: str, asset_id: str, component: str) 
 async def post_renewal(asset_id: str, component: ComponentPath, body: RenewalCreate, tenant: TenantDep,
                        session: SessionDep, response: Response) -> RenewalStored:
     try:
-        result = await run_in_threadpool(service.renew, get_engine(), tenant, asset_id, component, body)
+        result = await run_in_threadpool(service.renew, database(), tenant, asset_id, component, body)
     except ServiceError as exc:
         raise exc.located(["body"]) from None
     if result.duplicate:
@@ -66,7 +65,7 @@ def list_renewals(asset_id: str, component: ComponentPath, session: SessionDep, 
                        "replayed without it", responses=problem_responses(404, 409, 422))
 async def delete_renewal(asset_id: str, component: ComponentPath, record_id: RecordId,
                          tenant: TenantDep) -> RenewalStored:
-    result = await run_in_threadpool(service.delete_renewal, get_engine(), tenant, asset_id, component, record_id)
+    result = await run_in_threadpool(service.delete_renewal, database(), tenant, asset_id, component, record_id)
     return RenewalStored.model_validate({"record": result.record, "duplicate": False,
                                          "state": {"id": component, **result.state}})
 

@@ -7,10 +7,9 @@ from typing import Annotated
 from fastapi import APIRouter, Path, Query
 from fastapi.concurrency import run_in_threadpool
 
-from app.api.deps import SessionDep, TenantDep
+from app.api.deps import SessionDep, TenantDep, database
 from app.api.openapi_extras import operation_id
 from app.api.problems import problem_responses
-from app.db.session import get_engine
 from app.schemas.common import Limit, Offset
 from app.schemas.loads import LoadRecordPatch, LoadRecordsIn, LoadRecordsPublic, LoadsApplied
 from app.schemas.measurements import MAX_SEQ
@@ -34,7 +33,7 @@ def _answer(asset_id: str, result: service.LoadsResult) -> LoadsApplied:
              responses=problem_responses(404, 409, 413, 415, 422))
 async def post_loads(asset_id: str, body: LoadRecordsIn, tenant: TenantDep) -> LoadsApplied:
     try:
-        result = await run_in_threadpool(service.apply_loads, get_engine(), tenant, asset_id, body.loads)
+        result = await run_in_threadpool(service.apply_loads, database(), tenant, asset_id, body.loads)
     except ServiceError as exc:
         raise exc.located(["body", "loads"]) from None
     return _answer(asset_id, result)
@@ -55,7 +54,7 @@ def list_loads(asset_id: str, session: SessionDep, tenant: TenantDep,
                       "last reading",
               responses=problem_responses(400, 404, 409, 413, 422))
 async def patch_load(asset_id: str, record_id: RecordId, body: LoadRecordPatch, tenant: TenantDep) -> LoadsApplied:
-    result = await run_in_threadpool(service.patch_load, get_engine(), tenant, asset_id, record_id, body)
+    result = await run_in_threadpool(service.patch_load, database(), tenant, asset_id, record_id, body)
     return _answer(asset_id, result)
 
 
@@ -63,5 +62,5 @@ async def patch_load(asset_id: str, record_id: RecordId, body: LoadRecordPatch, 
                summary="Remove a stored load record; its component replays if it lay before its last reading",
                responses=problem_responses(404, 422))
 async def delete_load(asset_id: str, record_id: RecordId, tenant: TenantDep) -> LoadsApplied:
-    result = await run_in_threadpool(service.delete_load, get_engine(), tenant, asset_id, record_id)
+    result = await run_in_threadpool(service.delete_load, database(), tenant, asset_id, record_id)
     return _answer(asset_id, result)

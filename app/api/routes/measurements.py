@@ -34,7 +34,7 @@ from starlette.requests import ClientDisconnect
 from starlette.routing import BaseRoute, Match, NoMatchFound, compile_path
 from starlette.types import Message, Receive, Scope, Send
 
-from app.api.deps import CallerDep, SessionDep, TenantDep, resolve_tenant
+from app.api.deps import CallerDep, SessionDep, TenantDep, database, resolve_tenant, session_factory
 from app.api.ndjson import STOPPING, STREAM_LIMIT, Cut, body_lines
 from app.api.openapi_extras import operation_id
 from app.api.problems import (
@@ -49,12 +49,9 @@ from app.api.problems import (
 )
 from app.api.stopping import server_stopping
 from app.config import get_settings
-from app.db.models import Measurement, MeasurementChange
-from app.db.session import get_engine, get_sessionmaker
 from app.schemas.common import Limit, Offset
 from app.schemas.corrections import (
     MeasurementChanged,
-    MeasurementChangePublic,
     MeasurementChangesPublic,
     MeasurementCorrection,
 )
@@ -63,16 +60,15 @@ from app.schemas.measurements import (
     Estimate,
     MeasurementBatch,
     MeasurementIn,
-    MeasurementPublic,
     MeasurementsApplied,
     MeasurementsPublic,
 )
 from app.services import readouts
 from app.services.assets import get_asset
-from app.services.corrections import change_measurement, measurement_changes
+from app.services.corrections import change_measurement, change_public, measurement_changes
 from app.services.errors import Invalid, ServiceError, UnsupportedMediaType
 from app.services.life_records import asset_renewals, life_at, renewal_starts
-from app.services.measurements import apply_measurements
+from app.services.measurements import apply_measurements, measurement_public
 
 router = APIRouter(prefix="/v1/assets", tags=["measurements"], responses=problem_responses(401),
                    generate_unique_id_function=operation_id)
@@ -132,7 +128,7 @@ def _parse_one(raw: bytes | str, loc: list[str | int]) -> MeasurementIn:
 
 def _estimate(tenant: str, asset_id: str, m: MeasurementIn, loc: list[str | int]) -> dict[str, Any]:
     try:
-        result = apply_measurements(get_engine(), tenant, asset_id, [m])
+        result = apply_measurements(database(), tenant, asset_id, [m])
     except ServiceError as exc:
         raise exc.located(loc, indexed=False) from None
     out = result.outcomes[0]
@@ -172,7 +168,7 @@ def apply_json_batch(tenant: str, asset_id: str, raw: bytes) -> bytes:
         errors = pydantic_errors(exc, ("body",))
         raise Invalid(f"invalid measurements: {errors[0]['msg']}", errors=errors) from None
     try:
-        result = apply_measurements(get_engine(), tenant, asset_id, batch.measurements)
+        result = apply_measurements(database(), tenant, asset_id, batch.measurements)
     except ServiceError as exc:
         raise exc.located(["body", "measurements"]) from None
     state = {"asset_id": asset_id,
@@ -267,17 +263,6 @@ def install_json_batch_route(app: FastAPI) -> None:
     app.router.routes.insert(0, JsonBatchRoute())
 
 
-def _public(r: Measurement) -> MeasurementPublic:
-    return MeasurementPublic(seq=r.seq, component=r.component_id, cycles=r.cycles, value=r.value,
-                             sigma_m=r.sigma_m, id=r.client_id, timestamp=r.timestamp,
-                             received_at=r.received_at, treatment=r.treatment, retracted_at=r.retracted_at)
-
-
-def _change_public(r: MeasurementChange) -> MeasurementChangePublic:
-    return MeasurementChangePublic(id=r.id, component=r.component_id, seq=r.seq, action=r.action,
-                                   before=r.before, after=r.after, key_name=r.key_name, changed_at=r.changed_at)
-
-
 @router.get("/{asset_id}/measurements", response_model=MeasurementsPublic,
             summary="The raw measurements as stored, in the order applied",
             responses=problem_responses(404, 422))
@@ -291,8 +276,8 @@ def list_measurements(asset_id: str, session: SessionDep, tenant: TenantDep,
     rows, total = readouts.asset_measurements(session, asset, component, limit, offset, include_retracted, life)
     renewals = asset_renewals(session, asset_id)
     starts = {c.id: renewal_starts(renewals, c.id) for c in asset.components}
-    return MeasurementsPublic(items=[_public(r).model_copy(update={"life": life_at(starts[r.component_id], r.cycles)})
-                                     for r in rows], total=total)
+    return MeasurementsPublic(items=[measurement_public(r).model_copy(
+        update={"life": life_at(starts[r.component_id], r.cycles)}) for r in rows], total=total)
 
 
 @router.get("/{asset_id}/measurement-changes", response_model=MeasurementChangesPublic,
@@ -301,12 +286,12 @@ def list_measurements(asset_id: str, session: SessionDep, tenant: TenantDep,
 def list_measurement_changes(asset_id: str, session: SessionDep, tenant: TenantDep,
                              limit: Limit = 100, offset: Offset = 0) -> MeasurementChangesPublic:
     rows, total = measurement_changes(session, tenant, asset_id, limit, offset)
-    return MeasurementChangesPublic(items=[_change_public(r) for r in rows], total=total)
+    return MeasurementChangesPublic(items=[change_public(r) for r in rows], total=total)
 
 
 def _changed(asset_id: str, change) -> MeasurementChanged:
     state = {"id": change.measurement.component_id, **change.state}
-    return MeasurementChanged(measurement=_public(change.measurement), change=_change_public(change.record),
+    return MeasurementChanged(measurement=measurement_public(change.measurement), change=change_public(change.record),
                               state=state)
 
 
@@ -314,7 +299,7 @@ def _changed(asset_id: str, change) -> MeasurementChanged:
                summary="Retract a stored measurement and rebuild its component's session without it",
                responses=problem_responses(404, 409, 422))
 async def retract_measurement(asset_id: str, seq: Seq, caller: CallerDep) -> MeasurementChanged:
-    change = await run_in_threadpool(change_measurement, get_engine(), caller.tenant, caller.key_name,
+    change = await run_in_threadpool(change_measurement, database(), caller.tenant, caller.key_name,
                                      asset_id, seq, "retract")
     return _changed(asset_id, change)
 
@@ -325,7 +310,7 @@ async def retract_measurement(asset_id: str, seq: Seq, caller: CallerDep) -> Mea
 async def correct_measurement(asset_id: str, seq: Seq, body: MeasurementCorrection,
                               caller: CallerDep) -> MeasurementChanged:
     with located_in("body"):
-        change = await run_in_threadpool(change_measurement, get_engine(), caller.tenant, caller.key_name,
+        change = await run_in_threadpool(change_measurement, database(), caller.tenant, caller.key_name,
                                          asset_id, seq, "correct", body.value, body.sigma_m, body.force)
     return _changed(asset_id, change)
 
@@ -393,6 +378,6 @@ def _message_text(message: Message, loc: list[str | int]) -> str:
 
 
 def _check_asset(tenant: str, asset_id: str) -> None:
-    with get_sessionmaker()() as session:
+    with session_factory()() as session:
         get_asset(session, tenant, asset_id)
 

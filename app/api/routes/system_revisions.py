@@ -7,47 +7,26 @@ revisions are listed newest first.
 
 from __future__ import annotations
 
-from typing import Any
-
 from fastapi import APIRouter
-from pydantic import TypeAdapter
 from sqlalchemy.orm import Session
 
 from app.api.deps import SessionDep, TenantDep
 from app.api.openapi_extras import operation_id
 from app.api.problems import problem_responses
-from app.db.models import System, SystemRevision
 from app.fram.definition import SystemDefinition
 from app.schemas.common import Limit, Offset
 from app.schemas.system_revisions import (
-    ComponentReidentified,
     RevisionChanges,
     SystemRevised,
     SystemRevisionsPublic,
-    SystemRevisionSummary,
 )
 from app.schemas.systems import CouplingPublic, SystemCreate
 from app.services import reconfiguration
 from app.services import system_revisions as service
-from app.services.system_revisions import Revised, RevisionHook
+from app.services.system_revisions import Revised, validated_hook
 
 router = APIRouter(prefix="/v1/systems", tags=["systems"], responses=problem_responses(401),
                    generate_unique_id_function=operation_id)
-
-FIRST_REVISION_SUMMARY = "initial revision"
-_REIDENTIFIED = TypeAdapter(list[ComponentReidentified])
-
-
-def validated_hook(hook: RevisionHook) -> RevisionHook:
-    """``hook`` with its return value validated as a list of ``ComponentReidentified`` objects inside
-    the revision's transaction: a value of another shape fails the revision (rolled back) instead of
-    its answer after the commit."""
-    if not callable(hook):
-        raise TypeError(f"hook must be callable, got {type(hook).__name__}")
-
-    def checked(session: Session, row_after: System, before: dict[str, Any], after: dict[str, Any]) -> Any:
-        return _REIDENTIFIED.validate_python(hook(session, row_after, before, after) or [])
-    return checked
 
 
 def revised_body(result: Revised) -> SystemRevised:
@@ -58,15 +37,7 @@ def revised_body(result: Revised) -> SystemRevised:
     return SystemRevised(id=row.id, name=row.name, revision=row.revision, units=row.n_units,
                          couplings=row.n_couplings, coupling=CouplingPublic.model_validate(row.coupling),
                          changes=RevisionChanges.model_validate(result.changes),
-                         reidentified=_REIDENTIFIED.validate_python(result.reidentified or []))
-
-
-def revision_summary(row: SystemRevision) -> SystemRevisionSummary:
-    changes = None if row.changes is None else RevisionChanges.model_validate(row.changes)
-    return SystemRevisionSummary(revision=row.revision, created_at=row.created_at, units=row.n_units,
-                                 couplings=row.n_couplings,
-                                 summary=FIRST_REVISION_SUMMARY if changes is None else changes.summary,
-                                 changes=changes)
+                         reidentified=service.REIDENTIFIED.validate_python(result.reidentified or []))
 
 
 @router.put("/{system_id}", response_model=SystemRevised,
@@ -90,4 +61,4 @@ def revise_and_reidentify(session: Session, tenant: str, system_id: str, definit
 def list_system_revisions(system_id: str, session: SessionDep, tenant: TenantDep, limit: Limit = 50,
                           offset: Offset = 0) -> SystemRevisionsPublic:
     rows, total = service.list_revisions(session, tenant, system_id, limit, offset)
-    return SystemRevisionsPublic(items=[revision_summary(r) for r in rows], total=total)
+    return SystemRevisionsPublic(items=[service.revision_summary(r) for r in rows], total=total)

@@ -14,7 +14,6 @@ from sqlalchemy.orm import Session
 from app.api.deps import SessionDep, TenantDep
 from app.api.openapi_extras import operation_id
 from app.api.problems import located_in, problem_responses
-from app.db.models import System, SystemRevision
 from app.fram.graph_export import graph_dot, graph_graphml
 from app.schemas.common import Limit, Offset, RevisionQuery
 from app.schemas.systems import (
@@ -25,7 +24,6 @@ from app.schemas.systems import (
     SystemCreated,
     SystemPublic,
     SystemsPublic,
-    SystemSummary,
 )
 from app.services import system_revisions as revisions
 from app.services import systems as service
@@ -37,24 +35,11 @@ router = APIRouter(prefix="/v1/systems", tags=["systems"], responses=problem_res
 GRAPH_MEDIA_TYPES = {"graphml": "application/graphml+xml", "dot": "text/vnd.graphviz"}
 
 
-def created_body(row: System) -> SystemCreated:
-    return SystemCreated(id=row.id, name=row.name, units=row.n_units, couplings=row.n_couplings,
-                         coupling=CouplingPublic.model_validate(row.coupling))
-
-
 def at_revision(session: Session, tenant: str, system_id: str,
-                revision: int | None) -> tuple[System, System | SystemRevision]:
+                revision: int | None) -> revisions.SystemAt:
     """The system and the revision to read (``?revision=``; an unknown one is a 404 at ``query.revision``)."""
     with located_in("query"):
         return revisions.at_revision(session, tenant, system_id, revision)
-
-
-def _summary(row: System, stored: System | SystemRevision | None = None) -> SystemSummary:
-    """The system ``row`` as ``stored`` describes it (its current revision when None)."""
-    at = row if stored is None else stored
-    return SystemSummary(id=row.id, name=at.name, description=at.definition.get("description"),
-                         units=at.n_units, couplings=at.n_couplings, created_at=row.created_at,
-                         revision=at.revision)
 
 
 @router.post("", status_code=status.HTTP_201_CREATED, response_model=SystemCreated,
@@ -64,7 +49,7 @@ def create_system(definition: SystemCreate, session: SessionDep, tenant: TenantD
                   response: Response) -> SystemCreated:
     row = service.create_system(session, tenant, definition)
     response.headers["Location"] = f"/v1/systems/{row.id}"
-    return created_body(row)
+    return service.system_created(row)
 
 
 @router.get("", response_model=SystemsPublic, summary="List the tenant's systems",
@@ -72,7 +57,7 @@ def create_system(definition: SystemCreate, session: SessionDep, tenant: TenantD
 def list_systems(session: SessionDep, tenant: TenantDep, limit: Limit = 50,
                  offset: Offset = 0) -> SystemsPublic:
     rows, total = service.list_systems(session, tenant, limit, offset)
-    return SystemsPublic(items=[_summary(r) for r in rows], total=total)
+    return SystemsPublic(items=[service.system_summary(r) for r in rows], total=total)
 
 
 @router.get("/{system_id}", response_model=SystemPublic, summary="Read a stored system",
@@ -80,8 +65,8 @@ def list_systems(session: SessionDep, tenant: TenantDep, limit: Limit = 50,
 def read_system(system_id: str, session: SessionDep, tenant: TenantDep,
                 revision: RevisionQuery = None) -> SystemPublic:
     row, stored = at_revision(session, tenant, system_id, revision)
-    return SystemPublic(**_summary(row, stored).model_dump(), coupling=CouplingPublic.model_validate(stored.coupling),
-                        definition=stored.definition)
+    return SystemPublic(**service.system_summary(row, stored).model_dump(),
+                        coupling=CouplingPublic.model_validate(stored.coupling), definition=stored.definition)
 
 
 @router.delete("/{system_id}", status_code=status.HTTP_204_NO_CONTENT,

@@ -31,7 +31,7 @@ from app.api.deps import SessionDep, TenantDep
 from app.api.openapi_extras import operation_id
 from app.api.problems import problem_responses
 from app.api.routes.system_revisions import revise_and_reidentify, revised_body
-from app.api.routes.systems import at_revision, created_body
+from app.api.routes.systems import at_revision
 from app.fram.xfmv import MAX_XFMV_BYTES, write_xfmv
 from app.schemas.common import RevisionQuery
 from app.schemas.system_revisions import SystemRevisedImported
@@ -142,7 +142,7 @@ def _store(session: Session, tenant: str, data: bytes, options: dict[str, Any] |
         revised = revise_and_reidentify(session, tenant, system_id, defn)
         return SystemRevisedImported(**revised_body(revised).model_dump(), defaulted=notes)
     row = service.create_system(session, tenant, defn)
-    return SystemImported(**created_body(row).model_dump(), defaulted=notes)
+    return SystemImported(**service.system_created(row).model_dump(), defaulted=notes)
 
 
 SystemIdQuery = Annotated[str | None, Query(min_length=1, description=(

@@ -12,10 +12,8 @@ from fastapi import APIRouter, Header, Path, Response, status
 from app.api.deps import SessionDep, TenantDep
 from app.api.openapi_extras import operation_id
 from app.api.problems import located_in, problem_responses
-from app.db.models import Webhook, WebhookDelivery
 from app.schemas.alerts import (
     WebhookDeliveriesPublic,
-    WebhookDeliveryPublic,
     WebhookIn,
     WebhookPayload,
     WebhookPublic,
@@ -31,18 +29,6 @@ payloads = APIRouter(generate_unique_id_function=operation_id)
 WebhookId = Annotated[str, Path(max_length=36, description="The webhook's id.")]
 
 
-def webhook_public(row: Webhook) -> WebhookPublic:
-    return WebhookPublic(id=row.id, url=row.url, events=row.events, created_at=row.created_at)
-
-
-def delivery_public(row: WebhookDelivery) -> WebhookDeliveryPublic:
-    return WebhookDeliveryPublic(
-        id=row.id, event_id=row.event_id, status=row.status, attempts=row.attempts, created_at=row.created_at,
-        next_attempt_at=row.next_attempt_at if row.status == "pending" else None,
-        last_attempt_at=row.last_attempt_at, last_status=row.last_status, last_error=row.last_error,
-        delivered_at=row.delivered_at)
-
-
 @router.post("", status_code=status.HTTP_201_CREATED, response_model=WebhookPublic,
              summary="Register a webhook on a host of WEBHOOK_ALLOWED_HOSTS for raised and/or cleared alerts",
              responses=problem_responses(400, 413, 422))
@@ -50,20 +36,20 @@ def create_webhook(body: WebhookIn, session: SessionDep, tenant: TenantDep, resp
     with located_in("body"):
         row = service.create_webhook(session, tenant, body)
     response.headers["Location"] = f"/v1/webhooks/{row.id}"
-    return webhook_public(row)
+    return service.webhook_public(row)
 
 
 @router.get("", response_model=WebhooksPublic, summary="List the tenant's webhooks (secrets are never shown)",
             responses=problem_responses(422))
 def list_webhooks(session: SessionDep, tenant: TenantDep, limit: Limit = 100, offset: Offset = 0) -> WebhooksPublic:
     rows, total = service.list_webhooks(session, tenant, limit, offset)
-    return WebhooksPublic(items=[webhook_public(r) for r in rows], total=total)
+    return WebhooksPublic(items=[service.webhook_public(r) for r in rows], total=total)
 
 
 @router.get("/{webhook_id}", response_model=WebhookPublic, summary="Read a webhook",
             responses=problem_responses(404, 422))
 def read_webhook(webhook_id: WebhookId, session: SessionDep, tenant: TenantDep) -> WebhookPublic:
-    return webhook_public(service.get_webhook(session, tenant, webhook_id))
+    return service.webhook_public(service.get_webhook(session, tenant, webhook_id))
 
 
 @router.delete("/{webhook_id}", status_code=status.HTTP_204_NO_CONTENT,
@@ -79,7 +65,7 @@ def delete_webhook(webhook_id: WebhookId, session: SessionDep, tenant: TenantDep
 def list_webhook_deliveries(webhook_id: WebhookId, session: SessionDep, tenant: TenantDep, limit: Limit = 100,
                             offset: Offset = 0) -> WebhookDeliveriesPublic:
     rows, total = service.list_deliveries(session, tenant, webhook_id, limit, offset)
-    return WebhookDeliveriesPublic(items=[delivery_public(r) for r in rows], total=total)
+    return WebhookDeliveriesPublic(items=[service.delivery_public(r) for r in rows], total=total)
 
 
 @payloads.post("alert-event", summary="An alert raised or cleared, posted to each subscribed webhook")
