@@ -29,10 +29,12 @@ RevisionListed = tuple[int, datetime | None, str | None]
 
 @dataclass(frozen=True)
 class SystemPageData:
-    """What a system page shows of one revision: its name and number, the revisions the picker lists
-    (newest first) and how many there are, the assets bound to the system's units, and either the page
-    content rendered before (``cached``) or what the page is rendered from (``definition`` onwards)."""
+    """What a system page shows of one revision: the system's id as stored, its name and number, the
+    revisions the picker lists (newest first) and how many there are, the assets bound to the system's
+    units, and either the page content rendered before (``cached``) or what the page is rendered from
+    (``definition`` onwards)."""
 
+    system_id: str
     name: str
     number: int
     current: int
@@ -99,8 +101,8 @@ def system_page_data(tenant: str, system_id: str, revision: int | None, *, limit
             select(SystemRevision.definition["name"].as_string()).where(
                 SystemRevision.system_id == row.id, SystemRevision.revision == number)))
         bound = [asdict(b) for b in bound_assets.bound_components(session, tenant, row.id)]
-        page = SystemPageData(name=name, number=number, current=current, listed=listed, total=total, bound=bound,
-                              key=key, cached=cached)
+        page = SystemPageData(system_id=row.id, name=name, number=number, current=current, listed=listed,
+                              total=total, bound=bound, key=key, cached=cached)
         if cached is not None:
             return page
         drawn = source.n_units <= limits[0] and source.n_couplings <= limits[1]
@@ -108,9 +110,9 @@ def system_page_data(tenant: str, system_id: str, revision: int | None, *, limit
         following = (session.scalar(select(SystemRevision.changes).where(
             SystemRevision.system_id == row.id, SystemRevision.revision == number + 1))
             if number < current else None)
-        return SystemPageData(name=name, number=number, current=current, listed=listed, total=total, bound=bound,
-                              key=key, cached=None, definition=source.definition, coupling=source.coupling,
-                              graph=graph, n_couplings=source.n_couplings,
+        return SystemPageData(system_id=row.id, name=name, number=number, current=current, listed=listed,
+                              total=total, bound=bound, key=key, cached=None, definition=source.definition,
+                              coupling=source.coupling, graph=graph, n_couplings=source.n_couplings,
                               changes=stored.changes if stored is not None else None, next_changes=following)
 
 

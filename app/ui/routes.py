@@ -122,7 +122,7 @@ def _system_page(tenant: str, system_id: str, revision: int | None = None) -> tu
     except NotFound as missing:
         raise _Missing(missing.detail) from None
     entries = [pages.RevisionEntry(*listed) for listed in data.listed]
-    picker = pages.revision_picker(system_id, entries, data.number, data.current, data.total)
+    picker = pages.revision_picker(data.system_id, entries, data.number, data.current, data.total)
     if data.cached is not None:
         return data.name, pages.with_assets(pages.with_picker(data.cached, picker), data.bound)
     definition = data.definition or {}
