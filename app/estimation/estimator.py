@@ -30,13 +30,9 @@ import numpy as np
 
 from app.estimation import guard, lifecycle, serialization
 from app.estimation.bounds import STORED
-from app.estimation.config import (
-    DEFAULT_DISTURBANCE_SCALE,
-    DEFAULT_N_PARTICLES,
-    CrackPrior,
-    EstimatorConfig,
-    ModelConfig,
-)
+from app.estimation.config import CrackPrior, ModelConfig
+from app.estimation.defaults import DEFAULT_DISTURBANCE_SCALE, DEFAULT_N_PARTICLES
+from app.estimation.estimator_config import EstimatorConfig
 from app.estimation.estimator_rul import RulQueries, finite_number
 from app.estimation.estimator_storage import KEPT_PARAMETERS, StoredForm
 from app.estimation.filter import ParticleCloud

@@ -13,7 +13,8 @@ from typing import Any
 import numpy as np
 
 from app.estimation import serialization
-from app.estimation.config import EstimatorConfig, ModelConfig
+from app.estimation.config import ModelConfig
+from app.estimation.estimator_config import EstimatorConfig
 from app.estimation.filter import ParticleCloud
 from app.estimation.methods.base import Method
 
