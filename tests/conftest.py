@@ -8,7 +8,7 @@ copies, so every test starts from an empty, migrated database.
 from __future__ import annotations
 
 import shutil
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from pathlib import Path
 
 import pytest
@@ -16,6 +16,7 @@ from fastapi.testclient import TestClient
 
 from app.db.migrations import upgrade_to_head
 from tests.helpers import clear_caches
+from tests.processes import LiveServer, ServiceProcess
 
 REPO = Path(__file__).resolve().parents[1]
 SHARED = REPO.parent / "shared"
@@ -67,10 +68,29 @@ def shared_dir() -> Path:
     return SHARED
 
 
+@pytest.fixture
+def service_process(tmp_path: Path) -> Iterator[Callable[..., ServiceProcess]]:
+    """Starts the service as a real process: ``service_process(launcher=LiveServer, **options)`` builds the
+    launcher (tests/processes.py) in a folder of its own under the test's and starts it if the launcher
+    has not; every process it started is stopped after the test."""
+    started: list[ServiceProcess] = []
+
+    def start(launcher: type[ServiceProcess] = LiveServer, /, **options: object) -> ServiceProcess:
+        process = launcher(tmp_path / f"service-{len(started)}", **options)  # type: ignore[arg-type]
+        started.append(process)
+        return process if process.proc is not None else process.start()
+
+    try:
+        yield start
+    finally:
+        for process in reversed(started):
+            process.stop()
+
+
 #: Fixtures that start a real server process, a browser or a database cluster: the tests that use them
 #: are marked ``slow`` (``make test-fast`` leaves them out; ``make test`` runs everything).
 SLOW_FIXTURES = frozenset({"live", "live_server", "keyed_server", "browser", "server", "workers", "pg_client",
-                           "mqtt_url", "own_broker", "service", "up"})
+                           "mqtt_url", "own_broker", "service", "up", "service_process"})
 #: Whole modules that start processes of their own.
 SLOW_MODULES = frozenset({"test_durability", "test_workers", "test_log_workers", "test_crash_torture",
                           "test_serve", "test_deploy", "test_outages", "test_postgres", "test_write_turn",

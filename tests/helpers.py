@@ -177,3 +177,12 @@ def run_cli(argv: list[str], service: MockService) -> tuple[int, str, str]:
     out, err = io.StringIO(), io.StringIO()
     code = main(argv, transport=httpx.MockTransport(service), stdout=out, stderr=err)
     return code, out.getvalue(), err.getvalue()
+
+
+def readout(base: str, aid: str) -> tuple[dict, dict]:
+    """An asset's state and RUL from a live service at ``base``, without the asset's id (to compare two)."""
+    state = httpx.get(f"{base}/v1/assets/{aid}/state").json()
+    rul = httpx.get(f"{base}/v1/assets/{aid}/rul").json()
+    state.pop("asset_id")
+    rul.pop("asset_id")
+    return state, rul

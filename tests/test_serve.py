@@ -11,26 +11,23 @@ import signal
 import threading
 import time
 from collections import Counter
-from collections.abc import Iterator
+from collections.abc import Callable
 from pathlib import Path
 
 import pytest
 
 from app import serve
 from tests.factories import asset_body, plate_measurements
-from tests.processes import Served, logged_pid
+from tests.processes import Served, ServiceProcess, logged_pid
 
 pytestmark = pytest.mark.skipif(not serve.can_hand_off(), reason="no descriptor passing on this platform")
 
 
 @pytest.fixture
-def served(tmp_path: Path) -> Iterator[Served]:
-    srv = Served(tmp_path, workers=2)
-    try:
-        srv.wait_started(2)
-        yield srv
-    finally:
-        srv.stop()
+def served(service_process: Callable[..., ServiceProcess]) -> ServiceProcess:
+    srv = service_process(Served, workers=2)
+    srv.wait_started(2)
+    return srv
 
 
 def _alive(pid: int) -> bool:
@@ -42,7 +39,7 @@ def _alive(pid: int) -> bool:
     return not (stat.exists() and stat.read_text().rsplit(")", 1)[1].split()[0] == "Z")
 
 
-def test_connections_opened_together_are_spread_evenly_and_stay_with_their_worker(served: Served):
+def test_connections_opened_together_are_spread_evenly_and_stay_with_their_worker(served: ServiceProcess):
     conns = [served.connect() for _ in range(8)]
     for conn in conns:
         conn.connect()  # all eight open before any request: a burst, as clients starting together
@@ -53,7 +50,7 @@ def test_connections_opened_together_are_spread_evenly_and_stay_with_their_worke
         conn.close()
 
 
-def test_a_closed_connection_frees_its_place_on_its_worker(served: Served):
+def test_a_closed_connection_frees_its_place_on_its_worker(served: ServiceProcess):
     conns = [served.connect() for _ in range(4)]
     owners = [served.worker_of(conn) for conn in conns]
     assert sorted(Counter(owners).values()) == [2, 2]
@@ -68,7 +65,7 @@ def test_a_closed_connection_frees_its_place_on_its_worker(served: Served):
         conn.close()
 
 
-def test_a_websocket_is_served_and_counted_on_its_worker(served: Served):
+def test_a_websocket_is_served_and_counted_on_its_worker(served: ServiceProcess):
     from websockets.sync.client import connect
 
     setup = served.connect()
@@ -94,7 +91,7 @@ def test_a_websocket_is_served_and_counted_on_its_worker(served: Served):
     assert socket_worker is not None and other_worker != socket_worker
 
 
-def test_a_worker_that_dies_is_replaced_and_the_service_goes_on(served: Served):
+def test_a_worker_that_dies_is_replaced_and_the_service_goes_on(served: ServiceProcess):
     first = [served.connect() for _ in range(2)]
     pids = {served.worker_of(conn) for conn in first}
     assert len(pids) == 2
@@ -109,7 +106,7 @@ def test_a_worker_that_dies_is_replaced_and_the_service_goes_on(served: Served):
         conn.close()
 
 
-def test_sigterm_stops_the_workers_and_the_parent(served: Served):
+def test_sigterm_stops_the_workers_and_the_parent(served: ServiceProcess):
     conns = [served.connect() for _ in range(2)]
     pids = {served.worker_of(conn) for conn in conns}
     for conn in conns:
@@ -122,7 +119,7 @@ def test_sigterm_stops_the_workers_and_the_parent(served: Served):
     assert not any(_alive(pid) for pid in pids)
 
 
-def test_workers_stop_when_the_parent_is_killed(served: Served):
+def test_workers_stop_when_the_parent_is_killed(served: ServiceProcess):
     conns = [served.connect() for _ in range(2)]
     pids = {served.worker_of(conn) for conn in conns}
     for conn in conns:

@@ -4,90 +4,29 @@ estimates equal an uninterrupted run bit for bit."""
 
 from __future__ import annotations
 
-import os
-import signal
-import subprocess
-import sys
 import threading
 import time
-from collections.abc import Callable, Iterator
-from pathlib import Path
+from collections.abc import Callable
 
 import httpx
 import pytest
 
-from app.db.migrations import upgrade_to_head
 from tests.factories import asset_body, plate_measurements
-from tests.helpers import free_port
-
-REPO = Path(__file__).resolve().parents[2]
-
-
-
-class Server:
-    """One uvicorn process serving the app on a loopback port."""
-
-    def __init__(self, database_url: str, log: Path) -> None:
-        self.database_url = database_url
-        self.log = log
-        self.port = free_port()
-        self.url = f"http://127.0.0.1:{self.port}"
-        self.proc: subprocess.Popen[bytes] | None = None
-
-    def start(self) -> None:
-        env = {**os.environ, "DATABASE_URL": self.database_url, "LOG_LEVEL": "WARNING"}
-        env.pop("PHM_API_KEYS", None)
-        with self.log.open("ab") as out:
-            self.proc = subprocess.Popen(
-                [sys.executable, "-m", "uvicorn", "app.main:app", "--host", "127.0.0.1",
-                 "--port", str(self.port), "--log-level", "warning"],
-                cwd=REPO, env=env, stdout=out, stderr=subprocess.STDOUT)
-        deadline = time.monotonic() + 30
-        while time.monotonic() < deadline:
-            try:
-                if httpx.get(f"{self.url}/healthz", timeout=1).status_code == 200:
-                    return
-            except httpx.HTTPError:
-                time.sleep(0.1)
-        raise RuntimeError(f"server did not start: {self.log.read_text()[-2000:]}")
-
-    def kill(self) -> None:
-        assert self.proc is not None
-        self.proc.send_signal(signal.SIGKILL)
-        self.proc.wait(timeout=10)
-
-    def stop(self) -> None:
-        if self.proc is not None and self.proc.poll() is None:
-            self.proc.terminate()
-            try:
-                self.proc.wait(timeout=10)
-            except subprocess.TimeoutExpired:
-                self.proc.kill()
+from tests.helpers import readout
+from tests.processes import ServiceProcess
 
 
 @pytest.fixture
-def server(tmp_path: Path) -> Iterator[Server]:
-    url = f"sqlite:///{tmp_path / 'durable.db'}"
-    upgrade_to_head(url)
-    srv = Server(url, tmp_path / "server.log")
-    srv.start()
-    yield srv
-    srv.stop()
-
-
-def _readout(base: str, aid: str) -> tuple[dict, dict]:
-    state = httpx.get(f"{base}/v1/assets/{aid}/state").json()
-    rul = httpx.get(f"{base}/v1/assets/{aid}/rul").json()
-    state.pop("asset_id")
-    rul.pop("asset_id")
-    return state, rul
+def server(service_process: Callable[..., ServiceProcess]) -> ServiceProcess:
+    """One uvicorn process on a loopback port, killed and started again by the tests."""
+    return service_process(database="durable.db", grace_s=10)
 
 
 def _post_one(base: str, aid: str, m: dict) -> httpx.Response:
     return httpx.post(f"{base}/v1/assets/{aid}/measurements", json={"measurements": [m]}, timeout=30)
 
 
-def _kill_while_streaming(server: Server, send: Callable[[dict], httpx.Response], items: list[dict], key: str,
+def _kill_while_streaming(server: ServiceProcess, send: Callable[[dict], httpx.Response], items: list[dict], key: str,
                           after: int) -> list:
     """Send ``items`` one by one from a thread, each until answered, and kill the server once ``after`` of
     them were acknowledged (200); restart it. The ``key`` of every acknowledged item."""
@@ -112,7 +51,7 @@ def _kill_while_streaming(server: Server, send: Callable[[dict], httpx.Response]
     return acknowledged
 
 
-def test_kill_and_restart_equals_uninterrupted_run(server: Server):
+def test_kill_and_restart_equals_uninterrupted_run(server: ServiceProcess):
     ms = plate_measurements(10)
     body = asset_body(method="coupling_aware", n_particles=500)
     killed = httpx.post(f"{server.url}/v1/assets", json=body).json()["id"]
@@ -125,10 +64,10 @@ def test_kill_and_restart_equals_uninterrupted_run(server: Server):
     uninterrupted = httpx.post(f"{server.url}/v1/assets", json=body).json()["id"]
     for m in ms:
         assert _post_one(server.url, uninterrupted, m).status_code == 200
-    assert _readout(server.url, killed) == _readout(server.url, uninterrupted)
+    assert readout(server.url, killed) == readout(server.url, uninterrupted)
 
 
-def test_kill_at_any_instant_loses_nothing_acknowledged(server: Server):
+def test_kill_at_any_instant_loses_nothing_acknowledged(server: ServiceProcess):
     ms = plate_measurements(40, step=25.0)
     body = asset_body(method="pf", n_particles=2000)
     aid = httpx.post(f"{server.url}/v1/assets", json=body).json()["id"]
@@ -144,7 +83,7 @@ def test_kill_at_any_instant_loses_nothing_acknowledged(server: Server):
     assert [m["cycles"] for m in stored["items"]] == [m["cycles"] for m in ms]
     reference = httpx.post(f"{server.url}/v1/assets", json=body).json()["id"]
     httpx.post(f"{server.url}/v1/assets/{reference}/measurements", json={"measurements": ms}, timeout=60)
-    assert _readout(server.url, aid) == _readout(server.url, reference)
+    assert readout(server.url, aid) == readout(server.url, reference)
 
 
 def _load_records(n: int) -> list[dict]:
@@ -153,7 +92,7 @@ def _load_records(n: int) -> list[dict]:
              "load": {"delta_sigma_mpa": 75.0 * (1.1 if k % 2 else 0.9)}} for k in range(n)]
 
 
-def test_late_load_records_acknowledged_before_a_kill_survive_it_and_replay_bit_for_bit(server: Server):
+def test_late_load_records_acknowledged_before_a_kill_survive_it_and_replay_bit_for_bit(server: ServiceProcess):
     """Each record lands before the last reading, so each replays the component; the process is killed
     while they stream. Every acknowledged record is stored once, and after the rest is re-sent the state
     equals a component that got every record before its readings."""
@@ -175,10 +114,10 @@ def test_late_load_records_acknowledged_before_a_kill_survive_it_and_replay_bit_
     reference = httpx.post(f"{server.url}/v1/assets", json=body).json()["id"]
     httpx.post(f"{server.url}/v1/assets/{reference}/loads", json={"loads": records}, timeout=60)
     httpx.post(f"{server.url}/v1/assets/{reference}/measurements", json={"measurements": ms}, timeout=60)
-    assert _readout(server.url, aid) == _readout(server.url, reference)
+    assert readout(server.url, aid) == readout(server.url, reference)
 
 
-def test_a_kill_during_revisions_with_bound_components_tears_nothing(server: Server):
+def test_a_kill_during_revisions_with_bound_components_tears_nothing(server: ServiceProcess):
     """Revisions alternate between two definitions while the process is killed: every stored revision has
     all its components' reconfiguration records and none has more, and each component's settings, stored
     session and replay agree with the last revision (SPEC §8.1)."""

@@ -8,15 +8,15 @@ from __future__ import annotations
 import json
 import re
 import threading
-from collections.abc import Iterator
+from collections.abc import Callable
 from pathlib import Path
 
 import httpx
 import pytest
 
-from tests.api.test_durability import _readout
 from tests.factories import asset_body, plate_measurements
-from tests.processes import Served
+from tests.helpers import readout
+from tests.processes import Served, ServiceProcess
 
 WORKERS = 2
 THREADS = 8
@@ -24,13 +24,10 @@ N_MEAS = 15
 
 
 @pytest.fixture
-def workers(tmp_path: Path) -> Iterator[Served]:
-    srv = Served(tmp_path, workers=WORKERS)
-    try:
-        srv.wait_started(WORKERS)
-        yield srv
-    finally:
-        srv.stop()
+def workers(service_process: Callable[..., ServiceProcess]) -> ServiceProcess:
+    srv = service_process(Served, workers=WORKERS)
+    srv.wait_started(WORKERS)
+    return srv
 
 
 POST_ROUTE = 'method="POST",route="/v1/assets/{asset_id}/measurements"'
@@ -55,7 +52,7 @@ def _post_pids(log: Path) -> set[int]:
     return pids
 
 
-def test_two_workers_apply_each_measurement_once_in_order(workers: Served):
+def test_two_workers_apply_each_measurement_once_in_order(workers: ServiceProcess):
     base = workers.url
     ms = plate_measurements(N_MEAS, step=60.0)
     body = asset_body(method="pf", n_particles=500)
@@ -96,7 +93,7 @@ def test_two_workers_apply_each_measurement_once_in_order(workers: Served):
     reference = create("reference")
     r = httpx.post(f"{base}/v1/assets/{reference}/measurements", json={"measurements": ms}, timeout=60)
     assert r.status_code == 200 and r.json()["applied"] == N_MEAS
-    expected = _readout(base, reference)
+    expected = readout(base, reference)
     cycles = [m["cycles"] for m in ms]
     values = [m["value"] for m in ms]
     for aid in [shared, *own]:
@@ -105,7 +102,7 @@ def test_two_workers_apply_each_measurement_once_in_order(workers: Served):
         assert [m["cycles"] for m in stored["items"]] == cycles
         assert [m["value"] for m in stored["items"]] == values
         assert httpx.get(f"{base}/v1/assets/{aid}/history").json()["total"] == N_MEAS
-        assert _readout(base, aid) == expected, f"asset {aid} differs from the one-batch reference"
+        assert readout(base, aid) == expected, f"asset {aid} differs from the one-batch reference"
 
     # Both workers served the writes, and /metrics sums them whichever worker answers.
     assert len(_post_pids(workers.log)) == WORKERS, "a worker stayed idle"

@@ -9,7 +9,7 @@ from pathlib import Path
 import pytest
 
 from tests.bridge.live import MOSQUITTO_ENV, MQTT_URL_ENV, Mosquitto, mosquitto_binary
-from tests.client.live import LiveServer
+from tests.processes import LiveServer
 
 NO_BROKER = (f"no MQTT broker: set {MQTT_URL_ENV} to one, or install mosquitto "
              "(apt-get install mosquitto; .ci/run starts one)")

@@ -1,6 +1,6 @@
 """Real parts for the bridge's tests: a throw-away mosquitto on loopback, the bridge as a process
 of its own (``python -m app.cli bridge``), a publisher that rides out a broker restart, and a
-listener on the dead-letter topic. The service is tests/client/live.py's ``LiveServer``."""
+listener on the dead-letter topic. The service is tests/processes.py's ``LiveServer``."""
 
 from __future__ import annotations
 

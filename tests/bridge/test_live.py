@@ -23,10 +23,9 @@ import pytest
 
 from app.bridge.readings import reading_id
 from tests.bridge.live import BridgeProcess, Listener, Mosquitto, Publisher, mapping_text, wait_until
-from tests.client.live import LiveServer
 from tests.factories import asset_body, plate_crack
 from tests.helpers import free_port
-from tests.processes import REPO
+from tests.processes import REPO, LiveServer
 
 START = datetime(2026, 3, 1, tzinfo=timezone.utc)
 

@@ -11,7 +11,7 @@ from pathlib import Path
 import pytest
 
 from app.bridge.mapping import Mapping, MappingError, load_mapping
-from tests.bridge.test_mapping import GOOD
+from tests.bridge.mappings import GOOD
 from tests.factories import REPO
 
 yaml = pytest.importorskip("yaml", reason="YAML mappings need PyYAML (the bridge extra)")

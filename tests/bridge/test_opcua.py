@@ -25,9 +25,9 @@ from app.bridge.opcua import Change, OpcUaReader, reading_id  # noqa: E402
 from app.bridge.ops import BridgeMetrics  # noqa: E402
 from app.bridge.queue import ReadingQueue  # noqa: E402
 from tests.bridge.live import BridgeProcess, Listener, wait_until  # noqa: E402
-from tests.client.live import LiveServer  # noqa: E402
 from tests.factories import asset_body, plate_crack  # noqa: E402
 from tests.helpers import free_port  # noqa: E402
+from tests.processes import LiveServer  # noqa: E402
 
 CRACK, CYCLES = "ns=2;s=Unit3.HPRotor.Crack", "ns=2;s=Unit3.HPRotor.Cycles"
 START = datetime(2026, 3, 1, 8, tzinfo=timezone.utc)

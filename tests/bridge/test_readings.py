@@ -10,7 +10,7 @@ import pytest
 
 from app.bridge.mapping import load_mapping
 from app.bridge.readings import reading_id, readings_of
-from tests.bridge.test_mapping import GOOD
+from tests.bridge.mappings import GOOD
 
 TOPIC = "plant/unit3/rotor/crack"
 

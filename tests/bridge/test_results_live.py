@@ -16,9 +16,9 @@ import httpx
 import pytest
 
 from tests.bridge.live import BridgeProcess, Mosquitto, Publisher, Recorder, mapping_text, wait_until
-from tests.client.live import LiveServer
 from tests.factories import asset_body, plate_crack
 from tests.helpers import free_port
+from tests.processes import LiveServer
 
 START = datetime(2026, 3, 1, tzinfo=timezone.utc)
 

@@ -22,9 +22,9 @@ from app.bridge.mapping import SparkplugAddress  # noqa: E402
 from app.bridge.sparkplug import reading_id  # noqa: E402
 from tests.bridge import spb  # noqa: E402
 from tests.bridge.live import BridgeProcess, Listener, Publisher, Recorder, wait_until  # noqa: E402
-from tests.client.live import LiveServer  # noqa: E402
 from tests.factories import asset_body, plate_crack  # noqa: E402
 from tests.helpers import free_port  # noqa: E402
+from tests.processes import LiveServer  # noqa: E402
 
 T0 = 1772352000000  # 2026-03-01T08:00:00Z, in ms
 CRACK = "Crack/Depth mm"

@@ -7,7 +7,7 @@ from collections.abc import Iterator
 import pytest
 
 from app.client import ResonanceClient, RetryPolicy
-from tests.client.live import LiveServer
+from tests.processes import LiveServer
 
 
 @pytest.fixture(scope="session")

@@ -20,9 +20,9 @@ from app.client import ResonanceClient
 from app.client.models import AssetRul, AssetState, FleetFitPublic
 from app.client.push import row_id
 from tests.client.data import readings, write_csv
-from tests.client.live import REPO, LiveServer
 from tests.factories import ACK_A0, asset_body, plate_measurements, plate_model, steam_turbine
 from tests.helpers import build_fleet, free_port
+from tests.processes import REPO, LiveServer
 
 MISSING = "00000000-0000-0000-0000-000000000000"
 

@@ -43,7 +43,6 @@ from app.client.models import (
     SystemPublic,
     SystemsPublic,
 )
-from tests.client.live import LiveServer
 from tests.factories import (
     ACK_A0,
     asset_body,
@@ -53,6 +52,7 @@ from tests.factories import (
     plate_model,
     steam_turbine,
 )
+from tests.processes import LiveServer
 
 MISSING = "00000000-0000-0000-0000-000000000000"
 
@@ -358,7 +358,7 @@ def test_base_url_and_key_from_the_environment(live: LiveServer, monkeypatch: py
 
 
 def test_keys_and_an_unauthorised_call(tmp_path) -> None:
-    server = LiveServer(tmp_path, api_keys="acme:k-acme").start()
+    server = LiveServer(tmp_path, keys="acme:k-acme").start()
     try:
         with ResonanceClient(server.url, "k-acme") as c:
             aid = c.create_asset(asset_body("keyed", n_particles=200)).id

@@ -6,7 +6,7 @@ import re
 import subprocess
 import sys
 
-from tests.client.live import REPO, LiveServer
+from tests.processes import REPO, LiveServer
 
 
 def test_the_integration_script_runs(live: LiveServer) -> None:

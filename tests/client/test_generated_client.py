@@ -20,9 +20,9 @@ from typing import Any
 import httpx
 import pytest
 
-from tests.client.live import LiveServer
 from tests.factories import REPO, asset_body, plate_measurements
 from tests.helpers import build_fleet
+from tests.processes import LiveServer
 
 OPENAPI = REPO / "openapi" / "openapi.json"
 #: what the generator may say it leaves out: media types it cannot type, on these operations only

@@ -14,7 +14,7 @@ import subprocess
 import sys
 import textwrap
 
-from tests.client.live import REPO
+from tests.processes import REPO
 
 SERVER = ("app.schemas", "app.estimation", "app.api", "app.services", "app.db", "app.fram", "app.main",
           "app.config", "app.seed", "app.serve", "app.observability")

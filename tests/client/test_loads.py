@@ -18,8 +18,8 @@ from app.client.models import (
     LoadRecordsPublic,
     LoadsApplied,
 )
-from tests.client.live import LiveServer
 from tests.factories import ACK_DELTA_SIGMA, asset_body, plate_measurements
+from tests.processes import LiveServer
 
 MISSING = "00000000-0000-0000-0000-000000000000"
 HIGHER = ACK_DELTA_SIGMA * 1.2  # 90 MPa

@@ -22,9 +22,9 @@ from app.client.models import (
     WebhookPublic,
     WebhooksPublic,
 )
-from tests.client.live import LiveServer
 from tests.factories import asset_body, plate_measurements
 from tests.helpers import free_port
+from tests.processes import LiveServer
 
 #: a crack mean every plate reading exceeds (they start at 0.01 m): raised by the first measurement
 RULE = {"condition": {"crack_mean_m": {"at_least": 0.005}}}

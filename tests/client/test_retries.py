@@ -23,8 +23,8 @@ from app.client import (
     normalise_url,
 )
 from tests.client.data import readings
-from tests.client.live import LiveServer
 from tests.factories import asset_body
+from tests.processes import LiveServer
 
 FAST = RetryPolicy(retries=3, backoff_s=0.0)
 UNAVAILABLE = {"type": "about:blank", "title": "Service Unavailable", "status": 503, "detail": "restarting"}

@@ -22,7 +22,6 @@ Run ``python -m tests.estimation.test_calibration`` to print the numbers.
 
 from __future__ import annotations
 
-import math
 from collections.abc import Callable
 from functools import lru_cache
 
@@ -32,28 +31,7 @@ import pytest
 from app.estimation import Estimator
 from app.estimation.config import EstimatorConfig, ModelConfig, new_component_estimator
 from app.estimation.paris import ParisModel
-from tests.factories import plate_model as ack_model
-
-METHODS = ["pf", "pf_mh", "pf_upi", "coupling_aware", "resample_move"]
-TRUE_LOG10_C, TRUE_M = math.log10(1.5e-10), 3.8
-A_CRIT = 0.05
-
-
-def plate_model(sigma_v: float) -> dict:
-    return ack_model(measurement_noise_m=sigma_v)
-
-
-def true_path(model: ParisModel, rng, sigma_v, shift_at=math.inf, shift=0.0, stop_measuring=math.inf, step=100.0):
-    """Measurements every ``step`` cycles and the true end of life (crossing interpolated in the step)."""
-    a, t, cycles, truth, ys = np.array([0.01]), 0.0, [], [], []
-    while True:
-        u = shift if t >= shift_at else 0.0
-        a_new, _ = model.transition(a, TRUE_LOG10_C, TRUE_M, u, step, rng)
-        if a_new[0] >= A_CRIT:
-            return np.array(cycles), np.array(truth), np.array(ys), t + step * (A_CRIT - a[0]) / (a_new[0] - a[0])
-        a, t = a_new, t + step
-        if t <= stop_measuring:
-            cycles.append(t), truth.append(a[0]), ys.append(a[0] + sigma_v * rng.standard_normal())
+from tests.estimation.paths import METHODS, plate_model, true_path
 
 
 def an_choi_kim(method: str, n_sets: int = 40, n_particles: int = 5000) -> tuple[float, float]:

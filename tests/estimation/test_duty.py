@@ -6,7 +6,7 @@ import math
 
 import numpy as np
 import pytest
-from scipy.integrate import quad, solve_ivp
+from scipy.integrate import quad
 from scipy.optimize import brentq
 
 from app.estimation.config import ModelConfig
@@ -33,6 +33,7 @@ from app.estimation.rul.under_duty import (
     hitting_cycles_under_duty,
     stochastic_steps_under_duty,
 )
+from tests.estimation.paths import grow, plate_rate
 from tests.factories import paris_model_body
 
 pytestmark = pytest.mark.filterwarnings("error")
@@ -55,20 +56,9 @@ def mt(**extra) -> ParisModel:
     return model({"type": "mt", "width_m": W_MT, "thickness_m": B_MT}, {"delta_sigma_mpa": DSIG_MT}, **extra)
 
 
-def plate_rate(load: float):
-    """da/dN on the infinite plate under the stress range ``load``, written out."""
-    return lambda a, lc, m: 10.0**lc * (load * math.sqrt(math.pi * a)) ** m
-
-
 def mt_rate(load: float):
     """da/dN of the middle-tension panel (secant form) under the stress range ``load``, written out."""
     return lambda a, lc, m: 10.0**lc * (load * math.sqrt(math.pi * a / math.cos(math.pi * a / W_MT))) ** m
-
-
-def grow(rate, a0: float, lc: float, m: float, cycles: float) -> float:
-    """Crack after ``cycles`` at ``rate``, integrated by scipy (an independent reference)."""
-    sol = solve_ivp(lambda n, y: [rate(y[0], lc, m)], (0.0, cycles), [a0], method="DOP853", rtol=1e-13, atol=1e-20)
-    return float(sol.y[0, -1])
 
 
 def cycles_between(rate, a0: float, a1: float, lc: float, m: float, points=None) -> float:

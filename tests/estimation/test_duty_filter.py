@@ -8,28 +8,9 @@ import numpy as np
 import pytest
 
 from app.estimation import Estimator
-from app.estimation.config import ModelConfig
 from app.estimation.duty import Duty, DutyBlock, load_ratio, reference_load
-from app.estimation.paris import ParisModel
 from app.estimation.window_fitness import WindowFitness, window_log_likelihood
-from tests.estimation.test_calibration import TRUE_M, plate_model, true_path
-from tests.estimation.test_duty import grow, plate_rate
-
-METHODS = ["pf", "pf_mh", "pf_upi", "coupling_aware", "resample_move"]
-SIGMA_V = 0.0005
-STEP_AT, STEP = 1000.0, 1.3  # the load steps by +30 % at 1,000 cycles (the path ends near 2,000)
-
-
-def estimator(method: str = "coupling_aware", seed: int = 1, n: int = 400, **model) -> Estimator:
-    cfg = plate_model(SIGMA_V)
-    cfg.update(model)
-    return Estimator.create(cfg, {"method": method, "outliers": "accept"}, n_particles=n, seed=seed)
-
-
-def readings(seed: int, shift: float = 0.0, stop: float = math.inf):
-    mdl = ParisModel(ModelConfig.model_validate(plate_model(SIGMA_V)))
-    cycles, _, ys, eol = true_path(mdl, np.random.default_rng(seed), SIGMA_V, STEP_AT, shift, stop_measuring=stop)
-    return cycles, ys, eol
+from tests.estimation.paths import METHODS, STEP, STEP_AT, TRUE_M, estimator, grow, plate_rate, readings
 
 
 @pytest.mark.parametrize("method", METHODS)

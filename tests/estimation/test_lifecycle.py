@@ -10,7 +10,7 @@ import pytest
 from app.estimation import Estimator
 from app.estimation.lifecycle import BeforeLifeRecord
 from app.estimation.resamplers import systematic_resample
-from tests.estimation.test_duty_filter import METHODS, estimator, readings
+from tests.estimation.paths import METHODS, estimator, readings
 
 
 def fed(method: str = "coupling_aware", upto: int = 8, **kwargs) -> tuple[Estimator, list, list]:

@@ -16,8 +16,19 @@ from typing import Any
 import pytest
 
 from tests.factories import steam_turbine
-from tests.ui.conftest import LiveServer, console_errors
-from tests.ui.test_browser import READINGS, _fits, _shot, load, post_readings, rotor_asset, use_key, wait_for
+from tests.processes import LiveServer
+from tests.ui.browsing import (
+    READINGS,
+    assert_fits,
+    console_errors,
+    load,
+    post_readings,
+    rotor_asset,
+    shot_at,
+    ui_server,
+    use_key,
+    wait_for,
+)
 from tests.webhook_receivers import Receiver
 
 pytestmark = pytest.mark.filterwarnings("ignore::DeprecationWarning")
@@ -34,7 +45,7 @@ WEBHOOK_ENV = {"WEBHOOK_ALLOWED_HOSTS": "127.0.0.1", "WEBHOOK_RETRY_BASE_S": "0.
 
 @pytest.fixture(scope="module")
 def live_server(tmp_path_factory: pytest.TempPathFactory) -> Iterator[LiveServer]:
-    srv = LiveServer(tmp_path_factory.mktemp("ui-alerts-open"), env=WEBHOOK_ENV)
+    srv = ui_server(tmp_path_factory.mktemp("ui-alerts-open"), env=WEBHOOK_ENV)
     try:
         yield srv
     finally:
@@ -43,7 +54,7 @@ def live_server(tmp_path_factory: pytest.TempPathFactory) -> Iterator[LiveServer
 
 @pytest.fixture(scope="module")
 def keyed_server(tmp_path_factory: pytest.TempPathFactory) -> Iterator[LiveServer]:
-    srv = LiveServer(tmp_path_factory.mktemp("ui-alerts-keys"), keys="acme:k-acme,zeta:k-zeta", env=WEBHOOK_ENV)
+    srv = ui_server(tmp_path_factory.mktemp("ui-alerts-keys"), keys="acme:k-acme,zeta:k-zeta", env=WEBHOOK_ENV)
     try:
         yield srv
     finally:
@@ -186,8 +197,8 @@ def test_the_alerts_page_shows_rules_events_and_deliveries_in_words(browser, liv
     assert [s for s, _ in hooks[0][1]] == ["delivered"] * 3 and hooks[0][2] == "3 deliveries: 3 delivered"
     assert hooks[1][1] == [["failed", "503"]] * 3 and hooks[1][2] == "3 deliveries: 3 failed"
 
-    _fits(browser, width)
-    _shot(browser, f"alerts-{width}", width)
+    assert_fits(browser, width)
+    shot_at(browser, f"alerts-{width}", width)
     assert console_errors(browser) == []
 
 
@@ -248,7 +259,7 @@ def test_a_rule_is_created_disabled_enabled_and_deleted_on_the_page(browser, liv
     browser.execute_script(f"{button.format('delete')}.click()")
     wait_for(browser, f"{RULES}.length === {len(before)}", message="the rule gone")
     assert srv.request("GET", f"/v1/alert-rules/{made['id']}")[0] == 404
-    _fits(browser, width)
+    assert_fits(browser, width)
     assert console_errors(browser) == []
 
 
@@ -282,7 +293,7 @@ def test_a_refused_rule_shows_the_services_problem_detail_and_stores_nothing(bro
         browser.execute_script(f"{error}.remove()")
     assert srv.request("GET", "/v1/alert-rules")[1]["total"] == total
     assert browser.execute_script(f"return {RULES}.length") == total
-    _fits(browser, width)
+    assert_fits(browser, width)
     assert all("422" in e["message"] for e in console_errors(browser))  # the refused POSTs, nothing else
 
 
@@ -352,7 +363,7 @@ def test_the_overview_groups_open_alerts_by_asset_worst_first_in_pages(browser, 
         assert browser.execute_script(f"return {groups}.map(g => g.dataset.assetId)") == order[10:]
         wait_for(browser, f"document.activeElement.closest('.alert-group')?.dataset.assetId === {order[10]!r}",
                  message="the focus on the page's first asset")
-        _fits(browser, width)
+        assert_fits(browser, width)
         assert console_errors(browser) == []
     finally:
         load(browser, f"{srv.url}/ui/static/favicon.svg")

@@ -15,31 +15,23 @@ import pytest
 
 from tests.factories import steam_turbine
 from tests.helpers import DISTURBED_FLEET, build_fleet, from_fleet_component
-from tests.ui.conftest import LiveServer, console_errors, screenshot
+from tests.processes import LiveServer
+from tests.ui.browsing import (
+    READINGS,
+    assert_fits,
+    console_errors,
+    load,
+    post_readings,
+    rotor_asset,
+    screenshot,
+    shot_at,
+    use_key,
+    wait_for,
+)
 from tests.ui.svg_geometry import expected_paths
 from tests.ui.systems import complete_system, feedwater_train, random_system
 
 pytestmark = pytest.mark.filterwarnings("ignore::DeprecationWarning")
-
-READINGS = [(5000, 0.01279), (10000, 0.01304), (15000, 0.01337), (20000, 0.01366), (25000, 0.01398)]
-
-
-def rotor_asset(system_id: str, name: str = "unit-3 HP rotor") -> dict[str, Any]:
-    return {
-        "name": name, "system_id": system_id, "particle_budget": 2000, "seed": 11,
-        "components": [{
-            "id": "rotor", "unit_id": "f4", "estimator": {"method": "coupling_aware"},
-            "model": {"geometry": {"type": "ct", "width_m": 0.05, "thickness_m": 0.0125},
-                      "load": {"delta_p_n": 12000}, "stress_ratio": 0.1, "critical_crack_m": 0.035,
-                      "prior": {"crack_m": {"mean": 0.0125, "sd": 0.0002},
-                                "log10_c": {"mean": -11.3, "sd": 0.2}, "m": {"mean": 3.0, "sd": 0.1}},
-                      "measurement_noise_m": 0.0002}}]}
-
-
-def post_readings(srv: LiveServer, asset_id: str, readings, key: str | None = None) -> None:
-    srv.post(f"/v1/assets/{asset_id}/measurements",
-             {"measurements": [{"component": "rotor", "cycles": c, "value": v} for c, v in readings]}, key)
-
 
 @pytest.fixture(scope="module")
 def seeded(live_server: LiveServer) -> dict[str, str]:
@@ -51,37 +43,6 @@ def seeded(live_server: LiveServer) -> dict[str, str]:
     second = live_server.post("/v1/assets", rotor_asset(turbine, "unit-4 HP rotor"))["id"]
     post_readings(live_server, second, [(5000, 0.0128), (10000, 0.0131), (15000, 0.0139), (20000, 0.0149)])
     return {"turbine": turbine, "water": water, "random50": big, "asset": first, "second": second}
-
-
-def wait_for(driver, script: str, timeout: float = 20.0, message: str = "") -> Any:
-    """Until the JavaScript expression ``script`` is truthy; its value."""
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
-        value = driver.execute_script(f"return ({script});")
-        if value:
-            return value
-        time.sleep(0.1)
-    raise AssertionError(f"timed out waiting for {message or script}")
-
-
-def load(driver, url: str) -> None:
-    driver.get(url)
-    wait_for(driver, "document.readyState === 'complete'")
-
-
-def use_key(driver, server: LiveServer, key: str | None) -> None:
-    """Set (or clear) the tab's API key from a script-free page of the server's origin.
-
-    Setting it while a dashboard page is still fetching would send that page's
-    remaining requests with the new tenant's key; the console errors they log
-    (404s for the other tenant's assets) are drained here too.
-    """
-    load(driver, server.url + "/ui/static/favicon.svg")
-    if key is None:
-        driver.execute_script("sessionStorage.clear()")
-    else:
-        driver.execute_script("sessionStorage.setItem('resonance.apiKey', arguments[0])", key)
-    console_errors(driver)
 
 
 FLEET_ROWS = "[...document.querySelectorAll('#fleet-table tbody tr[data-asset-id]')]"
@@ -124,7 +85,7 @@ def test_the_overview_ranks_by_the_rul_5_percent_quantile_from_one_request(brows
         assert browser.find_element("id", "horizon-note").text == "the fleet's median RUL"
         assert browser.execute_script("return document.querySelector('[data-slot=\"horizon-saturated\"]')") is None
         for width in (1400, 400):  # the whole table in sight, no page wider than the screen
-            shot = _shot(browser, f"overview-{width}", width)
+            shot = shot_at(browser, f"overview-{width}", width)
             assert shot.stat().st_size > 10_000
             widths = browser.execute_script("return [document.documentElement.scrollWidth, "
                                             "document.documentElement.clientWidth];")
@@ -551,7 +512,7 @@ def test_the_asset_page_shows_the_future_on_the_cycle_axis(browser, live_server,
     summary = browser.find_element("css selector", SUMMARY).text
     assert f"end of life at about {round(eol['median']):,} cycles" in summary, summary
     for width in (1400, 400):
-        _shot(browser, f"asset-future-{width}", width)
+        shot_at(browser, f"asset-future-{width}", width)
         widths = browser.execute_script("return [document.documentElement.scrollWidth, "
                                         "document.documentElement.clientWidth];")
         assert widths[0] <= widths[1], f"at {width} px the page is {widths[0]} px wide"
@@ -735,8 +696,8 @@ def test_a_fleets_page_shows_its_fit_and_fits_it_again(browser, live_server, see
         screenshot(browser, "fleet-fit")
         browser.set_window_size(400, 900)  # a fleet's page on a narrow screen: its tables scroll, not the page
         time.sleep(0.3)
-        _fits(browser, 400)
-        _shot(browser, "narrow-fleet-fit-400", 400)
+        assert_fits(browser, 400)
+        shot_at(browser, "narrow-fleet-fit-400", 400)
         browser.set_window_size(1280, 1000)
 
         browser.find_element("id", "fit-now").click()
@@ -926,19 +887,6 @@ WHATIF = "document.querySelector('form[data-whatif=\"rotor\"]')"
 SUMMARY = 'section[data-component="rotor"] .summary'
 
 
-def _shot(driver, name: str, width: int) -> Any:
-    """The whole page at ``width`` px as ``var/screenshots/<name>.png``; the window is 1280 × 1000 again after."""
-    from tests.ui.conftest import SCREENSHOTS
-
-    driver.set_window_size(width, 1000)
-    height = driver.execute_script("return Math.max(document.documentElement.scrollHeight, 700)")
-    driver.set_window_size(width, min(int(height) + 40, 6000))
-    driver.execute_script("window.scrollTo(0, 0)")
-    path = SCREENSHOTS / f"{name}.png"
-    driver.save_screenshot(str(path))
-    return path
-
-
 def test_the_asset_page_plots_the_load_history_and_forecasts_a_what_if(browser, live_server, seeded):
     """The rotor of docs/duty.md: 12 kN from creation, 13.2 kN from 25,000 cycles, a usage report at 30,000."""
     aid = live_server.post("/v1/assets", rotor_asset(seeded["turbine"], "what-if rotor"))["id"]
@@ -1014,7 +962,7 @@ def test_the_asset_page_plots_the_load_history_and_forecasts_a_what_if(browser, 
         assert d > 0 and change.startswith(f"−{d:,} (−"), change  # 15 kN for a while shortens it
         assert console_errors(browser) == []
         for width in (1400, 420):  # the page, what-if box and all, fits the screen: nothing wider than it
-            shot = _shot(browser, f"whatif-{width}", width)
+            shot = shot_at(browser, f"whatif-{width}", width)
             assert shot.stat().st_size > 10_000
             widths = browser.execute_script("return [document.documentElement.scrollWidth, "
                                             "document.documentElement.clientWidth];")
@@ -1068,12 +1016,6 @@ def test_with_keys_the_duty_panel_and_the_forecast_go_with_the_tabs_key(browser,
 
 # --- on any screen, for any reader (docs/ui.md "On any screen") ---
 
-def _fits(driver, width: int) -> None:
-    widths = driver.execute_script(
-        "return [document.documentElement.scrollWidth, document.documentElement.clientWidth];")
-    assert widths[0] <= widths[1], f"at {width} px the page is {widths[0]} px wide"
-
-
 @pytest.mark.parametrize("width", [400, 360])
 def test_every_page_works_on_a_narrow_screen(browser, live_server, seeded, width):
     """Panels stacked, charts drawn narrower, tables and the drawing scrolling in their own frames: the page
@@ -1089,7 +1031,7 @@ def test_every_page_works_on_a_narrow_screen(browser, live_server, seeded, width
             load(browser, live_server.url + path)
             wait_for(browser, ready, message=f"the {name} page at {width} px")
             time.sleep(0.3)
-            _fits(browser, width)
+            assert_fits(browser, width)
             if name == "system":  # the drawing keeps a readable scale and scrolls in its frame
                 frame = browser.execute_script("""const d = document.getElementById('drawing');
                     return [d.scrollWidth, d.clientWidth,
@@ -1107,7 +1049,7 @@ def test_every_page_works_on_a_narrow_screen(browser, live_server, seeded, width
                       .map(e => e.getBoundingClientRect());
                     return c.every((b, i) => !i || b.top >= c[i - 1].bottom);""")
                 assert stacked, "the crack, RUL and reliability panels one under the other"
-            _shot(browser, f"narrow-{name}-{width}", width)
+            shot_at(browser, f"narrow-{name}-{width}", width)
         assert console_errors(browser) == []
     finally:
         browser.set_window_size(1280, 1000)

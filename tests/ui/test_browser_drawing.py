@@ -12,8 +12,8 @@ import pytest
 
 from app.fram.xfmv import load_xfmv
 from tests.factories import steam_turbine
-from tests.ui.conftest import SCREENSHOTS, LiveServer, console_errors
-from tests.ui.test_browser import READINGS, load, post_readings, rotor_asset, wait_for
+from tests.processes import LiveServer
+from tests.ui.browsing import READINGS, SCREENSHOTS, console_errors, load, post_readings, rotor_asset, wait_for
 
 pytestmark = pytest.mark.filterwarnings("ignore::DeprecationWarning")
 
