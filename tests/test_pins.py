@@ -9,6 +9,11 @@ this test names the minors the suite ran on. Moving a pin: widen it, run the who
 ``app/api/routes/measurements.py`` also reads a request's path as Starlette's router does
 (``starlette._utils.get_route_path``, a private helper of the version FastAPI brings): its
 behaviour is checked below, so a Starlette that moves or changes it fails here first.
+
+Every other private name the service reaches into is checked here too: NumPy's
+``numpy._core._multiarray_umath`` CPU-feature tables (``app/estimation/platform.py``), and the
+standard library's ``http.client.HTTPConnection._create_connection`` that the webhook post
+replaces to connect under its deadline (``app/services/webhook_http.py``).
 """
 
 from __future__ import annotations
@@ -74,3 +79,36 @@ def test_the_starlette_route_path_helper_the_stream_route_uses_reads_the_path_wi
     scope = {"type": "http", "path": "/api/v1/assets/A/measurements/stream", "root_path": "/api"}
     assert get_route_path(scope) == "/v1/assets/A/measurements/stream"
     assert get_route_path({"type": "http", "path": "/v1/x", "root_path": ""}) == "/v1/x"
+
+
+def test_the_numpy_cpu_feature_tables_the_platform_record_reads_exist() -> None:
+    import importlib
+
+    import numpy as np
+
+    from app.estimation import platform
+
+    umath = importlib.import_module("numpy._core._multiarray_umath")
+    assert platform._umath is umath
+    features = umath.__cpu_features__
+    assert isinstance(features, dict) and features and all(isinstance(v, bool) for v in features.values())
+    assert isinstance(umath.__cpu_baseline__, list) and isinstance(umath.__cpu_dispatch__, list)
+    assert int(np.__version__.split(".")[0]) >= 2  # numpy 1.x kept them in numpy.core instead
+
+
+def test_the_http_client_connection_hook_the_webhook_post_replaces_is_used_to_connect() -> None:
+    import http.client
+    import socket
+
+    made: list[tuple[str, int]] = []
+    conn = http.client.HTTPConnection("192.0.2.1", 80, timeout=1)
+    assert callable(conn._create_connection)  # type: ignore[attr-defined]
+
+    def refuse(address: tuple[str, int], *args: object) -> socket.socket:
+        made.append(address)
+        raise ConnectionRefusedError("refused here")
+
+    conn._create_connection = refuse  # type: ignore[attr-defined]
+    with pytest.raises(ConnectionRefusedError, match="refused here"):
+        conn.connect()
+    assert made == [("192.0.2.1", 80)]

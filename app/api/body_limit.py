@@ -2,6 +2,14 @@
 
 An ASGI middleware rather than a route dependency, so a too-large body is refused before
 any of it is parsed, whether it declares its length or arrives in chunks.
+
+Why not the installed FastAPI's own ``FastAPI(max_body_size=...)`` (Starlette's
+``RequestBodyLimitMiddleware``): it bounds memory as well, but it sits outside the application's
+exception handlers and cannot exempt a media type. Measured with a 100-byte limit on a route
+that reads its body: a declared 200-byte body got ``413 text/plain`` "Content Too Large", a
+chunked 250-byte one ``413 application/json`` ``{"detail": "Content Too Large"}``, and a
+200-byte NDJSON body a 413 too; this middleware answers the first two with the RFC 9457
+problem document naming the limit (SPEC §5) and passes the NDJSON stream to its own limits.
 """
 
 from __future__ import annotations

@@ -106,7 +106,13 @@ def read_config(conn: Connection | Session, tenant: str) -> TenantConfig:
 
 
 class Lru:
-    """A small thread-safe LRU map."""
+    """A small thread-safe LRU map.
+
+    Written out on the standard library's ``OrderedDict`` rather than taken from a library:
+    ``functools.lru_cache`` caches a function's results and cannot drop one key, which every
+    rule, webhook or fleet change needs (:func:`forget` and the writers below); cachetools'
+    ``LRUCache`` is not a dependency and is not thread-safe either, so it would still need this lock.
+    """
 
     def __init__(self, capacity: int) -> None:
         self.capacity = capacity

@@ -6,6 +6,16 @@ on the monotonic clock. Socket timeouts apply per operation, so a receiver that 
 just before each one expires would hold a post for ever; here a timer shuts the socket down
 when the deadline passes, which ends any read or write in progress at once, and whatever the
 post was doing then becomes :class:`DeadlineExceeded` (docs/alerts.md, "Delivery").
+
+Why ``http.client`` and not httpx (a dependency): httpx's timeouts are per operation too, so it
+cannot bound the whole exchange. Measured on loopback against a receiver that answers a complete
+``200 OK`` one byte every 0.1 s (tests/webhook_receivers.py's ``DrippingReceiver``): httpx with
+``timeout=1.0`` returned after 9.64 s (2.42 s when only the body drips), :func:`post` with a 1 s
+deadline raised :class:`DeadlineExceeded` after 1.01 s in both cases; a receiver that drips for
+ever holds an httpx post for ever. Running httpx's async client under ``asyncio.wait_for`` would
+bound it, but it names its failures after its own exceptions (``ConnectError`` where this says
+``ConnectionRefusedError``), which the delivery rows store as ``last_error``. The one private name
+used, ``HTTPConnection._create_connection``, is checked in tests/test_pins.py.
 """
 
 from __future__ import annotations

@@ -20,7 +20,8 @@ from urllib.parse import parse_qs, quote
 
 from fastapi import APIRouter, FastAPI, HTTPException, Request
 from fastapi.concurrency import run_in_threadpool
-from fastapi.responses import HTMLResponse, RedirectResponse, Response, StreamingResponse
+from fastapi.responses import EventSourceResponse, HTMLResponse, RedirectResponse, Response
+from fastapi.sse import format_sse_event
 from fastapi.staticfiles import StaticFiles
 from sqlalchemy import func, select
 from sqlalchemy.orm import defer, selectinload
@@ -47,6 +48,8 @@ STATIC_DIR = Path(__file__).resolve().parents[1] / "static"
 POLL_SECONDS = 0.5
 STREAM_SECONDS = 300.0
 HEARTBEAT_SECONDS = 15.0
+#: how long the browser waits before it reads a stream again (the SSE ``retry`` field, in ms)
+RETRY_MS = 1500
 
 router = APIRouter(prefix="/ui", include_in_schema=False)
 
@@ -331,11 +334,11 @@ async def fleet_events(request: Request) -> Response:
     mark = await run_in_threadpool(_tenant_mark, tenant)
     versions = await run_in_threadpool(_tenant_versions, tenant)
 
-    async def stream() -> AsyncIterator[str]:
+    async def stream() -> AsyncIterator[bytes]:
         nonlocal mark, versions
         loop = asyncio.get_running_loop()
         started = last_sent = loop.time()
-        yield f"retry: 1500\nevent: assets\ndata: {json.dumps({'count': len(versions)})}\n\n"
+        yield format_sse_event(event="assets", data_str=json.dumps({"count": len(versions)}), retry=RETRY_MS)
         while loop.time() - started < STREAM_SECONDS:
             await asyncio.sleep(POLL_SECONDS)
             if server_stopping() or await request.is_disconnected():
@@ -350,14 +353,13 @@ async def fleet_events(request: Request) -> Response:
                 if changed or removed:
                     last_sent = loop.time()
                     data = {"count": len(fresh), "changed": changed, "removed": removed}
-                    yield f"event: assets\ndata: {json.dumps(data)}\n\n"
+                    yield format_sse_event(event="assets", data_str=json.dumps(data))
                     continue
             if loop.time() - last_sent > HEARTBEAT_SECONDS:
                 last_sent = loop.time()
-                yield ": keep-alive\n\n"
+                yield format_sse_event(comment="keep-alive")
 
-    return StreamingResponse(stream(), media_type="text/event-stream",
-                             headers={"Cache-Control": "no-store", "X-Accel-Buffering": "no"})
+    return EventSourceResponse(stream(), headers={"Cache-Control": "no-store", "X-Accel-Buffering": "no"})
 
 
 @router.get("/assets/{asset_id}/events")
@@ -374,29 +376,28 @@ async def asset_events(asset_id: str, request: Request) -> Response:
     if version is None:
         raise HTTPException(status_code=404, detail=f"asset {asset_id!r} does not exist")
 
-    async def stream() -> AsyncIterator[str]:
+    async def stream() -> AsyncIterator[bytes]:
         loop = asyncio.get_running_loop()
         started = last_sent = loop.time()
         last = version
-        yield f"retry: 1500\nevent: version\ndata: {json.dumps({'version': last})}\n\n"
+        yield format_sse_event(event="version", data_str=json.dumps({"version": last}), retry=RETRY_MS)
         while loop.time() - started < STREAM_SECONDS:
             await asyncio.sleep(POLL_SECONDS)
             if server_stopping() or await request.is_disconnected():
                 return
             now = await run_in_threadpool(_asset_version, tenant, asset_id)
             if now is None:
-                yield "event: gone\ndata: {}\n\n"
+                yield format_sse_event(event="gone", data_str="{}")
                 return
             if now != last:
                 last = now
                 last_sent = loop.time()
-                yield f"event: version\ndata: {json.dumps({'version': now})}\n\n"
+                yield format_sse_event(event="version", data_str=json.dumps({"version": now}))
             elif loop.time() - last_sent > HEARTBEAT_SECONDS:
                 last_sent = loop.time()
-                yield ": keep-alive\n\n"
+                yield format_sse_event(comment="keep-alive")
 
-    return StreamingResponse(stream(), media_type="text/event-stream",
-                             headers={"Cache-Control": "no-store", "X-Accel-Buffering": "no"})
+    return EventSourceResponse(stream(), headers={"Cache-Control": "no-store", "X-Accel-Buffering": "no"})
 
 
 #: how long a browser may keep a static file fetched at its versioned URL (``?v=<package version>``, as
