@@ -20,6 +20,7 @@ def _load(name: str):
     return module
 
 
+@pytest.mark.slow  # starts the service as a real process
 def test_a_fleet_fitted_over_http_gives_new_assets_a_better_early_life_rul(tmp_path):
     """examples/fleet_virkler.py on 24 Virkler panels: 12 members, 12 new assets created twice."""
     from bench import datasets

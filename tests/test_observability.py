@@ -83,6 +83,7 @@ def test_the_filter_redacts_a_record_s_arguments_and_a_logged_scope():
     assert scope["headers"][1] == (b"x-api-key", b"s3cret")  # the application's own scope is not touched
 
 
+@pytest.mark.slow  # starts the service as a real process
 @pytest.mark.skipif(not serve.can_hand_off(), reason="no descriptor passing on this platform")
 def test_a_real_server_logs_no_key_at_its_most_verbose(tmp_path: Path):
     """``python -m app.serve`` with its access log at the trace level: the dashboard's events
@@ -137,6 +138,7 @@ def _messages(log: Path) -> str:
     return "\n".join(json.loads(line)["msg"] for line in lines)
 
 
+@pytest.mark.slow  # starts the service as a real process
 def test_every_line_a_real_server_writes_is_json(tmp_path: Path):
     """uvicorn's own lines (start, stop, access lines when asked for) come as the application's
     JSON lines, so a log shipper reads one format."""

@@ -316,6 +316,7 @@ def test_the_dashboard_shows_open_alerts_on_the_fleet_and_asset_pages(client):
     assert client.get("/v1/alerts", params={"asset": "someone-else"}).json()["items"] == []
 
 
+@pytest.mark.slow  # starts the service as a real process
 def test_a_rule_created_on_one_worker_is_evaluated_by_the_other(tmp_path):
     """Each worker caches the tenant's rules; a rule created through one worker reaches the other's
     next measurement (its write finds the tenant's rule generation changed and computes again)."""

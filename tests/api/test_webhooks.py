@@ -93,6 +93,7 @@ def _deliveries(served: Served, hook: str) -> list[dict[str, Any]]:
     return _ok(served, "GET", f"/v1/webhooks/{hook}/deliveries")["items"]
 
 
+@pytest.mark.slow  # starts the service as a real process
 def test_a_webhook_outside_the_allow_list_is_refused(tmp_path, monkeypatch):
     srv = _start(tmp_path, monkeypatch, WEBHOOK_ALLOWED_HOSTS="hooks.example.com:8443")
     try:
@@ -164,6 +165,7 @@ def test_a_well_formed_webhook_url_is_stored_exactly_as_given(hooks_client):
     assert hooks_client.get("/v1/webhooks").json()["total"] == 3
 
 
+@pytest.mark.slow  # starts the service as a real process
 def test_an_empty_allow_list_refuses_every_webhook(tmp_path, monkeypatch):
     srv = _start(tmp_path, monkeypatch, WEBHOOK_ALLOWED_HOSTS="")
     try:
@@ -221,6 +223,7 @@ def test_a_receiver_that_fails_three_times_still_gets_the_event_once(served):
         receiver.close()
 
 
+@pytest.mark.slow  # starts the service as a real process
 def test_an_event_written_before_kill_9_is_delivered_after_the_restart(tmp_path, monkeypatch, receiver):
     srv = _start(tmp_path, monkeypatch, WEBHOOK_DELIVERY="false")  # nothing leaves before the kill
     try:
@@ -264,6 +267,7 @@ def test_a_slow_receiver_does_not_slow_ingestion(served):
         hang.close()
 
 
+@pytest.mark.slow  # starts the service as a real process
 def test_two_workers_and_a_dripping_receiver_one_post_one_recorded_try_and_the_other_delivery_goes_through(
         tmp_path, monkeypatch, receiver):
     """A receiver that drips its answer a byte every 0.5 s, on a two-worker server: its post ends at

@@ -9,6 +9,7 @@ import pytest
 from bench import bridge
 
 
+@pytest.mark.slow  # starts the service, a broker and the bridge as real processes
 @pytest.mark.skipif(bridge.mosquitto_binary() is None, reason=bridge.NO_MOSQUITTO)
 def test_a_short_run_fills_both_tables_for_one_and_eight_devices():
     sec = bridge.run(True, per_device={1: 6, 8: 4})

@@ -357,6 +357,7 @@ def test_base_url_and_key_from_the_environment(live: LiveServer, monkeypatch: py
         assert c.base_url == "http://127.0.0.1:8000" and c.api_key == ""
 
 
+@pytest.mark.slow  # starts the service as a real process
 def test_keys_and_an_unauthorised_call(tmp_path) -> None:
     server = LiveServer(tmp_path, keys="acme:k-acme").start()
     try:

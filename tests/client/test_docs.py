@@ -6,6 +6,8 @@ import re
 import subprocess
 import sys
 
+import pytest
+
 from tests.processes import REPO, LiveServer
 
 
@@ -29,13 +31,12 @@ def _walk_through() -> str:
     return re.search(r"```sh\n(.*?)```", after, re.DOTALL).group(1)
 
 
+@pytest.mark.slow  # starts the service as a real process
 def test_the_readme_walk_through_runs_as_written_and_its_outputs_are_current(tmp_path) -> None:
     """The README's asset walk-through, run by bash against a service holding the example that
     `make run` loads, succeeds step by step, and the outlier refusal it quotes says what the
     service says now (the number of predictive sds, to 2 %: the seed fixes it up to rounding)."""
     import shutil
-
-    import pytest
 
     if shutil.which("curl") is None:
         pytest.skip("curl is not installed")

@@ -183,6 +183,7 @@ def test_the_async_client_follows_the_same_rules() -> None:
     assert len(posts.requests) == 1
 
 
+@pytest.mark.slow  # starts the service as a real process
 def test_a_push_survives_a_server_restart_and_stores_nothing_twice(tmp_path: Path) -> None:
     """SIGKILL the service while batches are in flight, start it again on the same port and
     database: the client's retries carry the push through, and every reading is stored once."""
