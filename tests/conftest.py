@@ -88,9 +88,10 @@ def service_process(tmp_path: Path) -> Iterator[Callable[..., ServiceProcess]]:
 
 
 #: Fixtures that start a real server process, a browser or a database cluster: the tests that use them
-#: are marked ``slow`` (``make test-fast`` leaves them out; ``make test`` runs everything).
+#: are marked ``slow`` (``make test-fast`` leaves them out; ``make test`` runs everything). A test that
+#: starts one itself, or takes over 3 s of CPU on its own, carries the marker beside it (docs/testing.md).
 SLOW_FIXTURES = frozenset({"live", "live_server", "keyed_server", "browser", "server", "workers", "pg_client",
-                           "mqtt_url", "own_broker", "service", "up", "service_process"})
+                           "mqtt_url", "own_broker", "service", "up", "service_process", "served"})
 #: Whole modules that start processes of their own.
 SLOW_MODULES = frozenset({"test_durability", "test_workers", "test_log_workers", "test_crash_torture",
                           "test_serve", "test_deploy", "test_outages", "test_postgres", "test_write_turn",

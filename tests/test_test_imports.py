@@ -9,6 +9,7 @@ module can be read, moved or deleted without breaking another.
 from __future__ import annotations
 
 import ast
+from functools import cache
 from pathlib import Path
 
 import pytest
@@ -23,7 +24,8 @@ READS_THE_BENCH = frozenset({
 })
 
 
-def imported_modules(source: str, package: str) -> set[str]:
+@cache
+def imported_modules(source: str, package: str) -> frozenset[str]:
     """The dotted names ``source`` imports (``from a.b import c`` gives ``a.b`` and ``a.b.c``);
     ``package`` resolves relative imports."""
     names: set[str] = set()
@@ -37,7 +39,7 @@ def imported_modules(source: str, package: str) -> set[str]:
                 base = ".".join(parts[: len(parts) - node.level + 1] + ([base] if base else []))
             names.add(base)
             names.update(f"{base}.{alias.name}" for alias in node.names)
-    return names
+    return frozenset(names)
 
 
 def _is_test_module(name: str) -> bool:

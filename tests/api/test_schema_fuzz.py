@@ -41,6 +41,9 @@ from schemathesis.config import SchemathesisConfig
 from app.main import create_app
 from tests.helpers import clear_caches
 
+#: property-based over every operation: 27 s of CPU in all, a few seconds for the longest operations
+pytestmark = pytest.mark.slow
+
 KEY = "k-fuzz"
 #: The phases each operation goes through, valid and invalid data alike (the module docstring).
 PHASES = SchemathesisConfig.from_dict({

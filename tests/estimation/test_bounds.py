@@ -121,6 +121,7 @@ def _reading(est: Estimator, cycles: float, value: float, sigma_m: float | None,
         pass
 
 
+@pytest.mark.slow  # property-based, over 3 s of CPU (6.5 s measured)
 @settings(max_examples=150, deadline=None, derandomize=True, suppress_health_check=list(HealthCheck))
 @given(model=models(), estimator=estimators(), gap=log_uniform(1.0, b.MAX_CYCLES / 2), growth=st.floats(0.0, 1.0),
        sigma_m=st.one_of(st.none(), log_uniform(b.MIN_NOISE_M, b.MAX_NOISE_M)), force=st.booleans(),

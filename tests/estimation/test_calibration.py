@@ -148,6 +148,7 @@ def test_coupling_shift_is_tracked():
 DEFAULT_SETTINGS_SETS = 40
 
 
+@pytest.mark.slow  # statistical, over 3 s of CPU (5.0 s measured)
 def test_coupling_aware_beats_pf_under_the_settings_a_new_component_gets():
     """Marginal kernel (the default) and the creation defaults: coupling_aware's disturbance with its
     memory in cycles follows the shift better than pf, whose marginal kernel acts as a rate random walk;

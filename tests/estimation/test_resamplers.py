@@ -14,7 +14,9 @@ def _weights() -> np.ndarray:
     return w / w.sum()
 
 
-@pytest.mark.parametrize("name", sorted(RESAMPLERS))
+#: the Metropolis resampler's many chains make this check statistical and long (7.7 s of CPU measured)
+@pytest.mark.parametrize("name", [pytest.param(n, marks=pytest.mark.slow) if n == "metropolis" else n
+                                  for n in sorted(RESAMPLERS)])
 def test_expected_copy_counts_equal_n_times_w(name):
     """Mean copy count over many seeds matches N·w within 5 Monte-Carlo standard errors.
 

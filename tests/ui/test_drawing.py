@@ -141,6 +141,7 @@ def test_the_router_goes_round_a_wall_of_hexagons() -> None:
         Router(centres, r_block=0.0, r_hit=1.0)
 
 
+@pytest.mark.slow  # over 3 s of CPU (3.4 s measured)
 def test_the_drawing_at_the_limits_is_routed_in_reasonable_time() -> None:
     """200 units and about 1,000 couplings: drawn, routed and checked within a minute on the test machine."""
     body = random_system(200, 5, extra_edges=8)

@@ -94,6 +94,7 @@ def test_a_system_at_the_drawing_limits_is_drawn_and_one_past_them_is_not(client
         assert len(_rows(html)) == 8 and _unit_data(html)["units"]["w4"]["out"] == ["w5", "w7"]
 
 
+@pytest.mark.slow  # over 3 s of CPU (4.6 s measured)
 def test_a_system_at_the_default_drawing_limits_is_drawn_without_overlaps(client):
     """200 units and 1,000 couplings (UI_DRAWING_MAX_UNITS, UI_DRAWING_MAX_COUPLINGS): drawn, every
     coupling from its O corner to its receiving corner; one coupling more and it is summarised."""
@@ -127,6 +128,7 @@ def _store_directly(body: dict[str, Any]) -> str:
     return row.id
 
 
+@pytest.mark.slow  # over 3 s of CPU (4.0 s measured)
 def test_a_stored_complete_system_of_300_units_gets_its_page_without_reading_its_network(client):
     """89,700 couplings: the summary and the index table; past NEIGHBOURS_LISTED_UP_TO the details
     name no neighbours, so the stored network is not read at all."""
