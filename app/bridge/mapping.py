@@ -81,11 +81,15 @@ class ServiceSettings(_Table):
     batch: int = Field(200, ge=1, le=5000)
     #: the longest wait between two attempts while the service is unavailable
     retry_max_s: float = Field(10.0, gt=0, le=600)
+    #: how long the oldest queued reading may wait for others to share its request (0: post at once)
+    linger_ms: float = Field(100.0, ge=0, le=10_000)
 
 
 class QueueSettings(_Table):
     path: str = Field("var/bridge/queue.db", min_length=1)
     limit: int = Field(10_000, ge=1, le=100_000_000)
+    #: "normal": a committed reading survives the bridge killed; "full": a power cut too (docs/bridge.md)
+    synchronous: Literal["normal", "full"] = "normal"
 
 
 class DeadLetterSettings(_Table):

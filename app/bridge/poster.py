@@ -1,7 +1,13 @@
-"""From the local queue to the service: the oldest readings first, in batches of one asset and
-source, through the typed client. A reading leaves the queue once the service has stored it (or
-already held it: a duplicate), or refused it (dead-lettered); while the service is unavailable
-the same batch is tried again, with a growing, jittered wait."""
+"""From the local queue to the service: the oldest readings first, through the typed client. The
+queue's head is split by asset, each asset's leading readings of one kind and source going in one
+request, so readings that alternate between assets still share requests while each asset's
+readings reach the service in the order they came. A reading leaves the queue once the service has
+stored it (or already held it: a duplicate), or refused it (dead-lettered); while the service is
+unavailable the same batch is tried again, with a growing, jittered wait.
+
+With a linger (``[service] linger_ms``), a reading that finds the queue short of a full batch waits
+until it is that old, so readings that come close together share a request: fewer requests, less
+CPU in the bridge and in the service, at the cost of up to the linger in latency."""
 
 from __future__ import annotations
 
@@ -50,13 +56,18 @@ class Poster:
 
     def __init__(self, queue: ReadingQueue, client: ResonanceClient, batch: int, retry_max_s: float,
                  dead_letters: DeadLetters, metrics: BridgeMetrics,
-                 rul_due: Callable[[], None] | None = None) -> None:
+                 rul_due: Callable[[], None] | None = None, linger_s: float = 0.0) -> None:
         """``rul_due``: with RUL summaries published, called once a stored batch has marked its
-        components due (in the queue file, with the readings' removal)."""
+        components due (in the queue file, with the readings' removal). ``linger_s``: how old the
+        oldest reading may get waiting for others to fill a batch."""
+        if batch < 1 or linger_s < 0:
+            raise ValueError(f"batch must be at least 1 and linger_s not negative, not {batch} and {linger_s}")
         self.queue, self.client, self.batch, self.retry_max_s = queue, client, batch, retry_max_s
         self.dead_letters, self.metrics, self.rul_due = dead_letters, metrics, rul_due
+        self.linger_s = linger_s
         self._stopping = threading.Event()
-        self._limit = batch
+        #: an asset's readings per request while the service refuses one of its batch (else ``batch``)
+        self._limits: dict[str, int] = {}
         self._delay = FIRST_RETRY_S
         self._down_since: float | None = None
         self.service_up: bool | None = None
@@ -81,16 +92,26 @@ class Poster:
             while not self._stopping.is_set():
                 if not self.queue.wait_for_readings(0.5):
                     continue
-                head = self.queue.head(conn, self._limit)
-                if head:
-                    self._deliver(conn, _group(head))
+                self._linger()
+                for group in groups(self.queue.head(conn, self.batch), self._limits):
+                    if not self._deliver(conn, group) or self._stopping.is_set():
+                        break  # the service is unavailable: the head again after the wait
         except Exception:  # pragma: no cover - a bug: logged, and /healthz turns 503
             log.exception("the poster stopped")
             raise
         finally:
             conn.close()
 
-    def _deliver(self, conn: Any, group: Sequence[Queued]) -> None:
+    def _linger(self) -> None:
+        """Wait until the oldest queued reading is ``linger_s`` old or a full batch is queued."""
+        while self.linger_s > 0 and not self._stopping.is_set():
+            age = self.queue.oldest_age_s()
+            if age >= self.linger_s or self.queue.count >= self.batch:
+                return
+            self.queue.wait_for_count(self.batch, self.linger_s - age)
+
+    def _deliver(self, conn: Any, group: Sequence[Queued]) -> bool:
+        """Post one group; ``False`` when the service is unavailable (nothing else is tried then)."""
         first = group[0].reading
         bodies = [q.reading.body for q in group]
         try:
@@ -100,17 +121,17 @@ class Poster:
                 answer = self.client.post_loads(first.asset, bodies)
         except ResonanceConnectionError as exc:
             self._unavailable(str(exc))
-            return
+            return False
         except UnexpectedAnswer as exc:
             self._unavailable(f"an answer that does not read as the service's: {exc}")
-            return
+            return False
         except ResonanceError as exc:
             if exc.status >= 500 or exc.status in RETRY_STATUSES:
                 self._unavailable(f"HTTP {exc.status} {exc.title}: {exc.detail}", status=exc.status)
-                return
+                return False
             self._available()
             self._refused(conn, group, Refusal(refused_index(exc, first.kind), exc))
-            return
+            return True
         self._available()
         # a duplicate marks its component too: its first post may have been stored by a bridge killed
         # before it could say so, and the summary that should follow it is then still owed
@@ -125,17 +146,19 @@ class Poster:
             self.metrics.delivery.observe(max(0.0, now - q.received_at))
         log.debug("stored %d readings of %s (%d applied, %d duplicates)", len(group), first.source, answer.applied,
                   answer.duplicates, extra={"fields": {"source": first.source, "asset": first.asset}})
-        self._limit = self.batch
+        self._limits.pop(first.asset, None)
+        return True
 
     def _refused(self, conn: Any, group: Sequence[Queued], refusal: Refusal) -> None:
         index = refusal.index
+        asset = group[0].reading.asset
         if index is None or index >= len(group):
             if len(group) > 1:
-                self._limit = 1  # which reading? one at a time until past it
+                self._limits[asset] = 1  # which reading? one at a time until past it
                 return
             index = 0
         if index > 0:
-            self._limit = index  # the readings before it first
+            self._limits[asset] = index  # the readings before it first
             return
         item, error = group[0], refusal.error
         reading = item.reading
@@ -148,7 +171,7 @@ class Poster:
                                detail=error.detail or error.title, status=error.status, problem=error.problem,
                                reading=reading)
         self.queue.remove(conn, [item])
-        self._limit = self.batch
+        self._limits.pop(asset, None)
 
     def _available(self) -> None:
         if self._down_since is not None:
@@ -172,13 +195,23 @@ class Poster:
         self._stopping.wait(wait)
 
 
-def _group(head: Sequence[Queued]) -> list[Queued]:
-    """The leading readings that go in one request: one kind, one asset, one source."""
-    first = head[0].reading
-    group = [head[0]]
-    for q in head[1:]:
+def groups(head: Sequence[Queued], limits: dict[str, int] | None = None) -> list[list[Queued]]:
+    """The requests the queue's head makes, in the order of their first readings: for each asset,
+    its leading readings of one kind and source (at most ``limits[asset]`` of them). Each asset's
+    readings keep the order they came in; the rest of the head waits for the next round."""
+    limits = limits or {}
+    out: dict[str, list[Queued]] = {}
+    closed: set[str] = set()
+    for q in head:
         r = q.reading
-        if (r.kind, r.asset, r.source) != (first.kind, first.asset, first.source):
-            break
-        group.append(q)
-    return group
+        if r.asset in closed:
+            continue
+        group = out.get(r.asset)
+        if group is None:
+            out[r.asset] = [q]
+        elif (r.kind, r.source) != (group[0].reading.kind, group[0].reading.source) \
+                or len(group) >= limits.get(r.asset, len(head)):
+            closed.add(r.asset)
+        else:
+            group.append(q)
+    return [group[:limits.get(asset, len(group))] for asset, group in out.items()]

@@ -1,6 +1,9 @@
 """The bridge's local queue: readings taken from the broker and not yet stored by the service, in
-a SQLite file that survives a restart (WAL, ``synchronous=FULL``: a committed reading is on disk
-before its message is acknowledged to the broker).
+a SQLite file that survives a restart. WAL, with ``synchronous=NORMAL`` by default: a committed
+reading is in the file (the write-ahead log) before its message is acknowledged to the broker, so
+it survives the bridge killed (SIGKILL) at any point; ``synchronous=FULL`` (``[queue] synchronous
+= "full"``) also syncs each commit to the disk, so it survives a power cut too, at about 0.9 ms of
+CPU and 11 ms of wall time per reading more (docs/bridge.md, *The queue's durability*).
 
 Readings leave it in the order they came in. It is bounded: :meth:`ReadingQueue.room` says how many
 more it takes, and the bridge stops acknowledging messages while there is none, so the broker
@@ -62,6 +65,10 @@ CREATE TABLE IF NOT EXISTS sparkplug_seen (
 """
 
 
+#: the queue file's durability: ``normal`` survives the process killed, ``full`` a power cut too
+SYNCHRONOUS = ("normal", "full")
+
+
 @dataclass(frozen=True)
 class Due:
     """A component whose RUL summary is to be published: ``version`` grows with every reading of it
@@ -86,8 +93,10 @@ class ReadingQueue:
     """The queue file at ``path``, holding at most ``limit`` readings. Each thread gets its own
     connection (:meth:`connect`); the count and the wake-ups are shared."""
 
-    def __init__(self, path: Path, limit: int) -> None:
-        self.path, self.limit = path, limit
+    def __init__(self, path: Path, limit: int, synchronous: str = "normal") -> None:
+        if synchronous not in SYNCHRONOUS:
+            raise ValueError(f"synchronous is one of {', '.join(SYNCHRONOUS)}, not {synchronous!r}")
+        self.path, self.limit, self.synchronous = path, limit, synchronous
         path.parent.mkdir(parents=True, exist_ok=True)
         self._changed = threading.Condition()
         with self.connect() as conn:
@@ -99,7 +108,7 @@ class ReadingQueue:
     def connect(self) -> sqlite3.Connection:
         conn = sqlite3.connect(self.path, timeout=30.0, isolation_level=None, check_same_thread=False)
         conn.execute("PRAGMA journal_mode=WAL")
-        conn.execute("PRAGMA synchronous=FULL")
+        conn.execute(f"PRAGMA synchronous={self.synchronous.upper()}")
         return conn
 
     # --- state shared by the threads -------------------------------------------------------------------
@@ -123,6 +132,12 @@ class ReadingQueue:
             if self._count == 0:
                 self._changed.wait(timeout)
             return self._count > 0
+
+    def wait_for_count(self, n: int, timeout: float) -> None:
+        """Wait until at least ``n`` readings are queued, a reading comes or goes, or ``timeout``."""
+        with self._changed:
+            if self._count < n:
+                self._changed.wait(timeout)
 
     def wait_for_room(self, timeout: float) -> bool:
         with self._changed:

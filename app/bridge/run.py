@@ -90,7 +90,7 @@ class Bridge:
     def __init__(self, mapping: Mapping) -> None:
         self.mapping = mapping
         self.metrics = BridgeMetrics()
-        self.queue = ReadingQueue(Path(mapping.queue.path), mapping.queue.limit)
+        self.queue = ReadingQueue(Path(mapping.queue.path), mapping.queue.limit, mapping.queue.synchronous)
         self.metrics.queued.set_function(lambda: self.queue.count)
         self.metrics.lag.set_function(self.queue.oldest_age_s)
         self.client = ResonanceClient(mapping.service_url, mapping.service_key, retry=NO_RETRIES,
@@ -135,7 +135,7 @@ class Bridge:
         rul_due = self.results.notify if self.results is not None and mapping.publish is not None \
             and mapping.publish.rul is not None else None
         self.poster = Poster(self.queue, self.client, mapping.service.batch, mapping.service.retry_max_s,
-                             self.dead_letters, self.metrics, rul_due)
+                             self.dead_letters, self.metrics, rul_due, linger_s=mapping.service.linger_ms / 1000.0)
         self.ops: OpsServer | None = None
         if mapping.listen is not None:
             self.ops = OpsServer(*mapping.listen, self.metrics, self.status)
