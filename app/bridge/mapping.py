@@ -127,6 +127,14 @@ class EventPublishSettings(_Table):
     start: Literal["now", "beginning"] = "now"
 
 
+class OpcUaServerSettings(_Table):
+    """``[publish.opcua]``: an OPC UA server the bridge exposes, with each mapped component's RUL
+    summary and crack estimate under ``Objects/Resonance/{asset}/{component}/``."""
+
+    endpoint: str = "opc.tcp://127.0.0.1:4841/resonance/"
+    namespace: str = Field("urn:resonance:bridge", min_length=1, max_length=200)
+
+
 class PublishSettings(_Table):
     """``[publish]``: results out, to the broker. Without the table nothing is published."""
 
@@ -136,6 +144,7 @@ class PublishSettings(_Table):
     timeout_s: float = Field(10.0, gt=0, le=600)
     rul: RulPublishSettings | None = None
     events: EventPublishSettings | None = None
+    opcua: OpcUaServerSettings | None = None
 
 
 class OpcUaSettings(_Table):
@@ -282,6 +291,10 @@ class Publish:
     events_topic: TopicTemplate | None
     #: the assets whose results are published: those the sources name
     assets: frozenset[str]
+    #: the OPC UA server the results are written to as well (``None``: none)
+    opcua: OpcUaServerSettings | None = None
+    #: the mapped (asset, component) pairs, in the mapping's order
+    components: tuple[tuple[str, str], ...] = ()
 
     def rul_topic_for(self, asset: str, component: str) -> str:
         if self.rul_topic is None:
@@ -817,10 +830,14 @@ def _publish(settings: PublishSettings | None, sources: Sequence[Source], dead_l
     names it, no two components' RUL on one topic, and no topic the bridge itself reads."""
     if settings is None:
         return None
-    if settings.rul is None and settings.events is None:
+    if settings.rul is None and settings.events is None and settings.opcua is None:
         problem(("publish",), "[publish] names what to publish: a [publish.rul] table, a [publish.events] "
-                              "table, or both (leave [publish] out to publish nothing)")
+                              "table, a [publish.opcua] table, or more (leave [publish] out to publish nothing)")
         return None
+    if settings.opcua is not None and not re.match(r"^opc\.tcp://[^/:\s]+(:\d{1,5})?(/\S*)?$",
+                                                   settings.opcua.endpoint):
+        problem(("publish", "opcua", "endpoint"), f"{settings.opcua.endpoint!r} is not an OPC UA endpoint: write "
+                                                  "opc.tcp://host:port/path/")
     templates: dict[str, TopicTemplate | None] = {"rul": None, "events": None}
     for part, table, allowed in (("rul", settings.rul, RUL_PLACEHOLDERS), ("events", settings.events,
                                                                             EVENT_PLACEHOLDERS)):
@@ -876,7 +893,7 @@ def _publish(settings: PublishSettings | None, sources: Sequence[Source], dead_l
     if rul is not None and events is not None and rul.text == events.text:
         problem(("publish", "events", "topic"), "the alert events need a topic of their own, not the RUL summaries'")
     return Publish(tenant, settings.timeout_s, settings.rul, templates["rul"], settings.events, templates["events"],
-                   frozenset(s.asset for s in sources))
+                   frozenset(s.asset for s in sources), settings.opcua, tuple(pairs))
 
 
 # --- the service's side -----------------------------------------------------------------------------------

@@ -64,11 +64,21 @@ class Link(Protocol):
     def publish(self, topic: str, payload: bytes, qos: int = 1, retain: bool = False) -> Sent: ...
 
 
+class ResultsSink(Protocol):
+    """Where a component's results are written besides the broker (the OPC UA server of
+    ``[publish.opcua]``, :mod:`app.bridge.opcua_server`)."""
+
+    @property
+    def ready(self) -> bool: ...
+
+    def write(self, asset: str, component: str, rul: m.ComponentRul, state: m.ComponentState | None) -> bool: ...
+
+
 class Blocked(Exception):
     """The broker or the service cannot take the next result now: wait, then try it again."""
 
 
-def _quantile(stats: m.RulStats, q: float) -> float | None:
+def quantile_of(stats: m.RulStats, q: float) -> float | None:
     for key, value in stats.quantiles.items():
         try:
             if abs(float(key) - q) < 1e-9:
@@ -87,10 +97,10 @@ def rul_message(tenant: str, asset: str, rul: m.ComponentRul, now: datetime | No
         "tenant": tenant, "asset": asset, "component": rul.id, "life": rul.life,
         "cycles_now": rul.cycles_now, "as_of_cycles": rul.as_of_cycles,
         "median": stats.median, "mean": stats.mean, "sd": stats.sd,
-        **{name: _quantile(stats, q) for q, name in QUANTILES.items() if name != "q50"},
+        **{name: quantile_of(stats, q) for q, name in QUANTILES.items() if name != "q50"},
         "censored_fraction": rul.censored_fraction,
         "failure_probability": rul.failure_probability.model_dump(mode="json"),
-        "eol_cycles": {"median": eol.median, **{name: _quantile(eol, q) for q, name in QUANTILES.items()
+        "eol_cycles": {"median": eol.median, **{name: quantile_of(eol, q) for q, name in QUANTILES.items()
                                                 if name != "q50"}},
         "assumed_duty": None if rul.assumed_duty is None else [b.model_dump(mode="json") for b in rul.assumed_duty],
         "published_at": (now or datetime.now(timezone.utc)).isoformat(),
@@ -109,8 +119,10 @@ class ResultsPublisher:
 
     def __init__(self, publish: Publish, queue: ReadingQueue, client: ResonanceClient, link: Link,
                  metrics: BridgeMetrics, retry_max_s: float, service_url: str,
-                 clock: Callable[[], float] = time.monotonic) -> None:
+                 clock: Callable[[], float] = time.monotonic, sink: ResultsSink | None = None) -> None:
+        """``sink``: where each component's RUL and state are written too (the OPC UA server)."""
         self.publish, self.queue, self.client, self.link = publish, queue, client, link
+        self.sink = sink
         self.metrics, self.retry_max_s, self.clock = metrics, retry_max_s, clock
         #: the feed's cursor belongs to one service and tenant: another's positions mean nothing here
         self.cursor_key = f"events.after {service_url} {publish.tenant}"
@@ -147,7 +159,7 @@ class ResultsPublisher:
             while not self._stopping.is_set():
                 try:
                     worked = False
-                    if self.publish.rul is not None:
+                    if self.publish.rul is not None or self.sink is not None:
                         worked = self._publish_due(conn, self.publish.rul) or worked
                     if self.publish.events is not None and self.clock() >= self._next_poll:
                         worked = self._publish_events(conn, self.publish.events) or worked
@@ -223,13 +235,16 @@ class ResultsPublisher:
                 raise Blocked(f"the service answered {what} with HTTP {exc.status} {exc.title}") from None
             raise
 
-    def _publish_due(self, conn: Any, rul: RulPublishSettings) -> bool:
-        """Publish the summaries due, oldest first; whether there were any."""
+    def _publish_due(self, conn: Any, rul: RulPublishSettings | None) -> bool:
+        """Publish the summaries due, oldest first (to the broker with ``rul``, to the sink with one);
+        whether there were any."""
         due = self.queue.due(conn, DUE_BATCH)
         if not due:
             return False
-        if not self.link.connected:
+        if rul is not None and not self.link.connected:
             raise Blocked("the broker is not connected")
+        if self.sink is not None and not self.sink.ready:
+            raise Blocked("the OPC UA server of [publish.opcua] is not serving yet")
         by_asset: dict[str, list[Due]] = {}
         for d in due:
             by_asset.setdefault(d.asset, []).append(d)
@@ -245,6 +260,15 @@ class ResultsPublisher:
                             extra={"fields": {"asset": asset, "status": exc.status}})
                 continue
             by_id = {c.id: c for c in answer.components}
+            states: dict[str, m.ComponentState] = {}
+            if self.sink is not None:
+                try:
+                    state: m.AssetState = self._service_call(f"the state of asset {asset}",
+                                                             self.client.read_asset_state, asset)
+                    states = {c.id: c for c in state.components}
+                except ResonanceError as exc:  # the RUL was read: its variables are written without the state
+                    log.warning("the state of asset %s cannot be read: HTTP %s %s", asset, exc.status, exc.title,
+                                extra={"fields": {"asset": asset, "status": exc.status}})
             for d in items:
                 component = by_id.get(d.component)
                 if component is None:
@@ -252,12 +276,15 @@ class ResultsPublisher:
                                 d.component, asset, extra={"fields": {"asset": asset, "component": d.component}})
                     self.queue.done(conn, d)
                     continue
-                topic = self.publish.rul_topic_for(asset, d.component)
-                self._send("rul", topic, rul_message(self.publish.tenant, asset, component), rul.qos, rul.retain)
+                if self.sink is not None and self.sink.write(asset, d.component, component, states.get(d.component)):
+                    self.metrics.published.labels("opcua").inc()
+                if rul is not None:
+                    topic = self.publish.rul_topic_for(asset, d.component)
+                    self._send("rul", topic, rul_message(self.publish.tenant, asset, component), rul.qos, rul.retain)
+                    self.metrics.published.labels("rul").inc()
+                    log.debug("published the RUL of %s/%s to %s", asset, d.component, topic,
+                              extra={"fields": {"asset": asset, "component": d.component, "topic": topic}})
                 self.queue.done(conn, d)
-                self.metrics.published.labels("rul").inc()
-                log.debug("published the RUL of %s/%s to %s", asset, d.component, topic,
-                          extra={"fields": {"asset": asset, "component": d.component, "topic": topic}})
         return True
 
     def _feed_end(self) -> str:

@@ -32,6 +32,7 @@ from app.client import NO_RETRIES, ResonanceClient, ResonanceConnectionError, Re
 
 if TYPE_CHECKING:
     from app.bridge.opcua import OpcUaLink
+    from app.bridge.opcua_server import ResultsServer
     from app.bridge.sparkplug import SparkplugReader
 
 log = logging.getLogger("app.bridge")
@@ -126,14 +127,20 @@ class Bridge:
             self.opcua = OpcUaLink(mapping.opcua, mapping.opcua_sources, self.queue, self.dead_letters, self.metrics)
         self.results: ResultsPublisher | None = None
         self.results_client: ResonanceClient | None = None
+        self.results_server: ResultsServer | None = None
         if mapping.publish is not None:
             # a client of its own: the poster's is busy with the readings, and must stay so
             self.results_client = ResonanceClient(mapping.service_url, mapping.service_key, retry=NO_RETRIES,
                                                   timeout=mapping.service.timeout_s)
+            if mapping.publish.opcua is not None:
+                from app.bridge.opcua_server import ResultsServer  # asyncua, needed by [publish.opcua] only
+
+                self.results_server = ResultsServer(mapping.publish.opcua, mapping.publish.components)
             self.results = ResultsPublisher(mapping.publish, self.queue, self.results_client, self.link,
-                                            self.metrics, mapping.service.retry_max_s, mapping.service_url)
+                                            self.metrics, mapping.service.retry_max_s, mapping.service_url,
+                                            sink=self.results_server)
         rul_due = self.results.notify if self.results is not None and mapping.publish is not None \
-            and mapping.publish.rul is not None else None
+            and (mapping.publish.rul is not None or mapping.publish.opcua is not None) else None
         self.poster = Poster(self.queue, self.client, mapping.service.batch, mapping.service.retry_max_s,
                              self.dead_letters, self.metrics, rul_due, linger_s=mapping.service.linger_ms / 1000.0)
         self.ops: OpsServer | None = None
@@ -152,6 +159,7 @@ class Bridge:
         alive = self.intake.alive and self.poster.alive and self.link.alive
         alive = alive and (self.results is None or self.results.alive)
         alive = alive and (self.opcua is None or self.opcua.alive)
+        alive = alive and (self.results_server is None or self.results_server.alive)
         connected, subscribed = self.link.connected, self.link.subscribed
         service = {True: "up", False: "down", None: "unknown"}[self.poster.service_up]
         ready = subscribed and self.poster.service_up is not False and (self.opcua is None or self.opcua.subscribed)
@@ -164,6 +172,10 @@ class Bridge:
             body["publish"] = {"rul_due": self.results.due_now, "events_after": self.results.events_after}
         if self.sparkplug is not None:
             body["sparkplug"] = self.sparkplug.health()
+        if self.results_server is not None:
+            body["opcua_server"] = {"endpoint": self.results_server.settings.endpoint,
+                                    "state": "serving" if self.results_server.ready else "failed"
+                                    if not self.results_server.alive else "starting"}
         if self.opcua is not None and self.mapping.opcua is not None:
             body["opcua"] = {"server": self.mapping.opcua.url,
                              "state": "subscribed" if self.opcua.subscribed else "disconnected"}
@@ -181,6 +193,8 @@ class Bridge:
             return status
         log.info("the mapping's %d sources are checked; %d readings wait in the queue", len(self.mapping.sources),
                  self.queue.count, extra={"fields": {"filters": list(self.mapping.filters)}})
+        if self.results_server is not None:
+            self.results_server.start()
         self.poster.start()
         self.intake.start()
         self.link.start()
@@ -205,6 +219,8 @@ class Bridge:
         self._stopping.set()
 
     def _close(self) -> None:
+        if self.results_server is not None:
+            self.results_server.stop()
         if self.ops is not None:
             self.ops.stop()
         self.client.close()

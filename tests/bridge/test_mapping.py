@@ -353,3 +353,24 @@ def test_an_empty_publish_table_and_unknown_keys_in_it_are_refused(tmp_path: Pat
     assert len(problems) == 2, problems
     assert "queue.limit: Input should be greater than or equal to 1" in problems[0]
     assert "publish.rul.topic: the unknown placeholder {kompo}" in problems[1]
+
+
+def test_a_publish_opcua_table_reads_with_its_defaults_and_a_bad_endpoint_is_refused_at_its_line(tmp_path: Path):
+    p = _load(tmp_path, GOOD + "\n[publish]\n[publish.opcua]\n").publish
+    assert p is not None and p.rul is None and p.events is None and p.opcua is not None
+    assert (p.opcua.endpoint, p.opcua.namespace) == ("opc.tcp://127.0.0.1:4841/resonance/", "urn:resonance:bridge")
+    assert p.components == (("1b2c", "rotor"), ("1b2c", "casing"))
+    text = GOOD + '\n[publish]\n[publish.opcua]\nendpoint = "http://0.0.0.0:4841/"\n'
+    (problem,) = _problems(tmp_path, text)
+    assert problem.startswith(f"{tmp_path / 'mapping.toml'}:{_line(text, 'endpoint')}: publish.opcua.endpoint: "
+                              "'http://0.0.0.0:4841/' is not an OPC UA endpoint")
+
+
+def test_the_queue_durability_and_the_linger_have_defaults_and_bounds(tmp_path: Path):
+    m = _load(tmp_path, GOOD)
+    assert m.queue.synchronous == "normal" and m.service.linger_ms == 100.0
+    m = _load(tmp_path, GOOD.replace("limit = 50", 'limit = 50\nsynchronous = "full"')
+              .replace('key_env = "PLANT_KEY"', 'key_env = "PLANT_KEY"\nlinger_ms = 0'))
+    assert m.queue.synchronous == "full" and m.service.linger_ms == 0.0
+    (problem,) = _problems(tmp_path, GOOD.replace("limit = 50", 'limit = 50\nsynchronous = "off"'))
+    assert "queue.synchronous: Input should be 'normal' or 'full'" in problem

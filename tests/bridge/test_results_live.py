@@ -218,3 +218,50 @@ def test_a_broker_restart_while_publishing_loses_no_reading_and_the_last_summary
     rul = httpx.get(f"{up.url}/v1/assets/{rig.asset}/rul", timeout=30).json()["components"][0]
     assert retained and summary["cycles_now"] == 1200.0 and summary["median"] == rul["rul_cycles"]["median"]
     assert rig.bridge.metric("resonance_bridge_queued") == 0
+
+
+def test_results_are_written_to_the_opc_ua_server_the_bridge_exposes(
+        tmp_path: Path, mqtt_url: str, up: LiveServer, rigs: list[Rig]):
+    from asyncua.sync import Client
+
+    port = free_port()
+    rig = Rig(tmp_path, mqtt_url, up, f"""
+[publish]
+
+[publish.opcua]
+endpoint = "opc.tcp://127.0.0.1:{port}/resonance/"
+namespace = "urn:test:{{tag}}"
+""")
+    rigs.append(rig)
+    rig.bridge.start().wait_ready()
+    wait_until(lambda: rig.bridge.ops("/healthz").json()["opcua_server"]["state"] == "serving", 90,
+               "the OPC UA server serving")  # asyncua builds its address space in seconds
+    client = Client(f"opc.tcp://127.0.0.1:{port}/resonance/", timeout=10)
+    client.connect()
+    try:
+        ns = client.get_namespace_index(f"urn:test:{rig.tag}")
+        folder = client.nodes.objects.get_child([f"{ns}:Resonance", f"{ns}:{rig.asset}", f"{ns}:c1"])
+        names = sorted(child.read_browse_name().Name for child in folder.get_children())
+        assert names == sorted(["AsOfCycles", "CrackLength", "CrackLengthQ025", "CrackLengthQ975", "CyclesNow",
+                                "RulMedian", "RulQ05", "RulQ95"])
+
+        def value(name: str) -> float:
+            return float(client.get_node(f"ns={ns};s=Resonance.{rig.asset}.c1.{name}").read_value())
+
+        assert value("RulMedian") != value("RulMedian")  # NaN: nothing stored yet
+        for k in (1, 2, 3):
+            rig.send(k)
+            wait_until(lambda k=k: value("CyclesNow") == 100.0 * k, 30, f"the variables after reading {k}")
+        rul = httpx.get(f"{up.url}/v1/assets/{rig.asset}/rul", params={"quantiles": "0.05,0.5,0.95"},
+                        timeout=30).json()["components"][0]
+        state = httpx.get(f"{up.url}/v1/assets/{rig.asset}/state", timeout=30).json()["components"][0]
+        assert value("RulMedian") == rul["rul_cycles"]["median"] > 0
+        assert (value("RulQ05"), value("RulQ95")) == (rul["rul_cycles"]["quantiles"]["0.05"],
+                                                      rul["rul_cycles"]["quantiles"]["0.95"])
+        assert value("AsOfCycles") == 300.0
+        assert (value("CrackLengthQ025"), value("CrackLength"), value("CrackLengthQ975")) == (
+            state["crack_m"]["q025"], state["crack_m"]["q50"], state["crack_m"]["q975"])
+        assert 0.0105 < value("CrackLength") < 0.0115  # the third reading: 10.91 mm
+        assert rig.published("opcua") >= 3 and rig.published("rul") == 0
+    finally:
+        client.disconnect()
