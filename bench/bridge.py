@@ -16,8 +16,10 @@ readings, one asset per device.
 * **Throughput** is a burst: every reading of every device published as fast as the broker takes
   them, readings per second = readings / (last ``received_at`` − first publish).
 * **Paced runs** give the latency and the CPU: the devices publish in turn at ``PACE`` readings per
-  second in all (or half the burst rate if that is lower), so what is measured is the path of one
-  reading, not a backlog, and the bridge posts each reading on its own (no saving from batches).
+  second in all (or half the burst rate if that is lower), so what is measured is the path of a
+  reading at a steady pace, not a backlog. The bridge runs with its defaults: its linger (100 ms)
+  lets the readings of one device that come within it share a request; readings of 8 devices in
+  turn are each their asset's only one in the window, and go one per request.
 * **CPU over direct HTTP**: the same readings (same values, same pacing, new assets of the same
   settings) posted one per request by one httpx client, as an integrator's own gateway would, with
   the ``id`` and ``timestamp`` the bridge would send. Measured: user + system CPU seconds from /proc
@@ -49,8 +51,8 @@ from bench.common import REPO, Section, fmt, ms_stats, plate_model, simulate_pat
 from bench.processes import cpu_seconds, free_port
 from bench.service import Server
 
-#: the paced runs' rate, readings per second in all: slow enough that the bridge posts each reading on
-#: its own (as at a plant, where a gauge reads far less often), so nothing is saved by batching
+#: the paced runs' rate, readings per second in all: a steady pace, far below the burst rate (a plant's
+#: gauges read far less often); one device's readings come 50 ms apart, within the bridge's linger
 PACE = 20.0
 #: readings of each device whose latency is left out (the first post to an asset builds its filter)
 WARMUP = 3
@@ -395,9 +397,11 @@ def run(quick: bool, per_device: dict[int, int] | None = None) -> Section:
         "measurement's row as it stores it (same machine clock, read from the database after the run). The "
         "bridge acknowledges each message to the broker before that, once the reading is committed to its "
         "local queue. **Burst**: every reading published at once; readings/s = readings / (last stored − "
-        "first published); the bridge then posts what has queued in batches. **Paced**: the devices publishing in "
-        f"turn at {PACE:.0f} readings/s in all (or half the burst rate if lower), slow enough that each reading is "
-        "posted on its own; "
+        "first published); the bridge then posts what has queued in batches, one request per asset in each round. "
+        f"**Paced**: the devices publishing in turn at {PACE:.0f} readings/s in all (or half the burst rate if "
+        "lower), the bridge with its defaults: a 100 ms linger (`[service] linger_ms`), so one device's readings "
+        "(50 ms apart) mostly go two to a request, while 8 devices' are each the only one of its asset within "
+        "the linger and go one per request; the queue file with `synchronous = normal`; "
         f"the first {WARMUP} readings of each device are left out of the latency. **Direct HTTP**: the same "
         "readings on the same schedule posted one per request by one httpx client, with the id and "
         "timestamp the bridge would send, to new assets of the same settings.",
