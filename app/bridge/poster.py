@@ -93,6 +93,8 @@ class Poster:
                 if not self.queue.wait_for_readings(0.5):
                     continue
                 self._linger()
+                if self._stopping.is_set():
+                    break  # stopped while lingering: the readings stay queued
                 for group in groups(self.queue.head(conn, self.batch), self._limits):
                     if not self._deliver(conn, group) or self._stopping.is_set():
                         break  # the service is unavailable: the head again after the wait
