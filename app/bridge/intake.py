@@ -73,6 +73,13 @@ class Intake:
         self.mapping, self.queue, self.ack = mapping, queue, ack
         self.dead_letters, self.metrics = dead_letters, metrics
         self.sparkplug = sparkplug
+        #: the cycle counters' latest counts, and those changed since the last commit
+        conn = queue.connect()
+        try:
+            self.counters = queue.counters(conn)
+        finally:
+            conn.close()
+        self._counted: dict[tuple[str, str], float] = {}
         self._inbox: deque[Incoming] = deque()
         self._arrived = threading.Condition()
         self._stopping = threading.Event()
@@ -123,7 +130,9 @@ class Intake:
             for name in spb.sources:
                 self.metrics.received.labels(name).inc()
             return _Read(message, spb.readings, spb.rejected, spb)
-        readings, rejected = readings_of(self.mapping, message.topic, message.payload)
+        before = dict(self.counters)
+        readings, rejected = readings_of(self.mapping, message.topic, message.payload, self.counters)
+        self._counted.update({k: v for k, v in self.counters.items() if before.get(k) != v})
         names = [source.name for source, _ in self.mapping.matching(message.topic)] or [""]
         for name in names:
             self.metrics.received.labels(name).inc()
@@ -163,12 +172,20 @@ class Intake:
         self.metrics.held.set(0)
 
     def _state_of(self, take: list[_Read]) -> Callable[[Any], None] | None:
-        """What the queue's transaction writes besides the readings: the Sparkplug B state ``take`` left."""
+        """What the queue's transaction writes besides the readings: the Sparkplug B state ``take`` left,
+        and the cycle counters' counts read since the last commit."""
         reader = self.sparkplug
         states = [item.sparkplug for item in take if item.sparkplug is not None]
-        if reader is None or not states:
+        counts, self._counted = self._counted, {}
+        if (reader is None or not states) and not counts:
             return None
-        return lambda conn: reader.save(conn, states)
+
+        def also(conn: Any) -> None:
+            if reader is not None and states:
+                reader.save(conn, states)
+            if counts:
+                self.queue.save_counters(conn, counts)
+        return also
 
     def _sparkplug_after(self, message: Incoming, read: SparkplugRead) -> None:
         """A Sparkplug B message read once before (counted a duplicate), or one whose readings were

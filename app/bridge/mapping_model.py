@@ -65,7 +65,7 @@ class Source:
     capture: str | None
     #: the components it may feed (the one named, or those a capture may name)
     components: tuple[str, ...]
-    kind: Literal["crack", "load"]
+    kind: Literal["crack", "load", "cycles"]
     value: tuple[str, ...]
     unit: str
     sigma: tuple[str, ...] | None

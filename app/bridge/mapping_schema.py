@@ -150,13 +150,15 @@ class SourceSettings(_Table):
     asset: str = Field(min_length=1, max_length=36)
     component: str = Field(min_length=1, max_length=66)
     components: list[str] | None = Field(None, min_length=1)
-    kind: Literal["crack", "load"] = "crack"
+    #: "cycles": a cycle counter, whose latest value is the cycles of the component's next reading
+    #: that carries none (docs/bridge.md, *A cycle counter of its own*)
+    kind: Literal["crack", "load", "cycles"] = "crack"
     #: where the number is: a payload field, a metric; an OPC UA source reads its node's value
     value: str | None = None
-    unit: str
+    unit: str | None = None
     sigma: str | None = None
     stress_ratio: str | None = None
-    cycles: str
+    cycles: str | None = None
     timestamp: str | None = None
     timestamp_unit: Literal["s", "ms"] | None = None
 

@@ -29,6 +29,8 @@ def read_sources(settings: Sequence[tuple[int, SourceSettings]], problem: Any) -
     sources: list[Source] = []
     names: dict[str, int] = {}
     feeding: dict[tuple[str, str, str], int] = {}
+    #: (asset, component) → the source whose readings take their cycles from its counter
+    counted: dict[tuple[str, str], int] = {}
     name_of = {i: s.name or s.topic or s.sparkplug or "" for i, s in settings}
     for i, s in settings:
         at: KeyPath = ("sources", i)
@@ -42,6 +44,14 @@ def read_sources(settings: Sequence[tuple[int, SourceSettings]], problem: Any) -
         if len(given) > 1:
             problem((*at, given[1]), "give one of topic (an MQTT topic with JSON payloads), sparkplug (a Sparkplug B "
                                      f"group/edge node/device) or opcua (an OPC UA node id), not {' and '.join(given)}")
+            continue
+        if s.kind == "cycles" and not _counter_fields(s, at, problem):
+            continue
+        if s.kind != "cycles" and s.unit is None:
+            problem((*at, "unit"), "is missing")
+            continue
+        if s.kind != "cycles" and s.cycles is None and s.topic is None:
+            problem((*at, "cycles"), "is missing")
             continue
         if s.opcua is None and s.value is None:
             problem((*at, "value"), "is missing")
@@ -72,7 +82,7 @@ def read_sources(settings: Sequence[tuple[int, SourceSettings]], problem: Any) -
             except ValueError as exc:
                 problem((*at, "topic"), str(exc))
                 continue
-            if s.timestamp is None:
+            if s.timestamp is None and s.kind != "cycles":
                 problem((*at, "timestamp"), "is missing")
         if "{" in s.asset or "}" in s.asset:
             problem((*at, "asset"), "the asset is named in full (an id, checked at start-up), never by a capture")
@@ -98,7 +108,9 @@ def read_sources(settings: Sequence[tuple[int, SourceSettings]], problem: Any) -
         for k, c in enumerate(components):
             if not COMPONENT_ID.match(c):
                 problem((*at, "components", k), f"{c!r} is not a component id (letters, digits, _ . : -)")
-        if s.kind == "crack":
+        if s.kind == "cycles":
+            pass
+        elif s.kind == "crack":
             if s.unit not in CRACK_UNITS:
                 problem((*at, "unit"), f"a crack reading is in m or mm, not {s.unit!r}")
             if s.stress_ratio is not None:
@@ -114,22 +126,25 @@ def read_sources(settings: Sequence[tuple[int, SourceSettings]], problem: Any) -
         sigma: tuple[str, ...] | None
         ratio: tuple[str, ...] | None
         if s.opcua is not None:  # node ids: the value's and the cycle counter's
-            value, cycles, stamp, sigma, ratio = (s.opcua,), (s.cycles,), (), None, None
+            value, cycles, stamp, sigma, ratio = (s.opcua,), (s.cycles or "",), (), None, None
         elif address is not None:  # metric names, whole: they may hold '/', '.' and spaces
-            value, cycles, stamp = (s.value or "",), (s.cycles,), ()
+            value, cycles, stamp = (s.value or "",), (s.cycles or "",), ()
             sigma = (s.sigma,) if s.sigma is not None else None
             ratio = (s.stress_ratio,) if s.stress_ratio is not None else None
         else:
             value = _field_path(s.value, (*at, "value"), problem)
-            cycles = _field_path(s.cycles, (*at, "cycles"), problem)
-            stamp = _field_path(s.timestamp, (*at, "timestamp"), problem)
+            # no cycles: the latest value of the component's cycle counter (a kind = "cycles" source)
+            cycles = _field_path(s.cycles, (*at, "cycles"), problem) if s.cycles is not None else ()
+            stamp = _field_path(s.timestamp, (*at, "timestamp"), problem) if s.timestamp is not None else ()
+            if s.cycles is None and s.kind != "cycles":
+                counted.update({(s.asset, c): i for c in components})
             sigma = _field_path(s.sigma, (*at, "sigma"), problem)
             ratio = _field_path(s.stress_ratio, (*at, "stress_ratio"), problem)
         for c in components:
             key = (s.asset, c, s.kind)
             if key in feeding:
                 j = feeding[key]
-                what = "crack readings" if s.kind == "crack" else "load records"
+                what = {"crack": "crack readings", "load": "load records", "cycles": "cycle counts"}[s.kind]
                 problem((*at, "components" if capture else "component"),
                         f"component {c!r} of asset {s.asset} already takes its {what} from sources[{j}] "
                         f"({name_of[j]}); one source per component and kind")
@@ -139,8 +154,31 @@ def read_sources(settings: Sequence[tuple[int, SourceSettings]], problem: Any) -
             continue
         unit: Literal["s", "ms"] = "ms" if address is not None else s.timestamp_unit or "s"
         sources.append(Source(i, name, pattern, s.asset, None if capture else s.component, capture, components,
-                              s.kind, value, s.unit, sigma, ratio, cycles, stamp, unit, address, s.opcua is not None))
+                              s.kind, value, s.unit or "", sigma, ratio, cycles, stamp, unit, address,
+                              s.opcua is not None))
+    missing: dict[int, str] = {}  # one problem per source: its first component without a counter
+    for (asset, component), i in counted.items():
+        if (asset, component, "cycles") not in feeding:
+            missing.setdefault(i, component)
+    for i, component in missing.items():
+        problem(("sources", i, "cycles"), f"is missing: give the payload's field of the cycles, or map a cycle "
+                                          f"counter of component {component!r} (a source with kind = \"cycles\")")
     return sources
+
+
+def _counter_fields(s: SourceSettings, at: KeyPath, problem: Any) -> bool:
+    """A cycle counter source: an MQTT topic whose payload's ``value`` is the count, and none of the
+    keys of a reading; ``False`` when it cannot be used."""
+    if s.topic is None:
+        problem((*at, "kind"), "a cycle counter of its own reads an MQTT topic (topic = ...); a Sparkplug B source "
+                               "names its counter's metric in cycles, an OPC UA source its counter's node")
+        return False
+    ok = True
+    for key in ("unit", "sigma", "stress_ratio", "cycles", "timestamp", "timestamp_unit"):
+        if getattr(s, key) is not None:
+            problem((*at, key), f"a cycle counter's payload gives the count (value) alone: leave {key} out")
+            ok = False
+    return ok
 
 
 def _opcua_fields(s: SourceSettings, at: KeyPath, problem: Any) -> bool:

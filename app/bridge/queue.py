@@ -58,6 +58,12 @@ CREATE TABLE IF NOT EXISTS sparkplug_nodes (
     state TEXT NOT NULL,
     PRIMARY KEY (grp, node)
 );
+CREATE TABLE IF NOT EXISTS counters (
+    asset TEXT NOT NULL,
+    component TEXT NOT NULL,
+    cycles REAL NOT NULL,
+    PRIMARY KEY (asset, component)
+);
 CREATE TABLE IF NOT EXISTS sparkplug_seen (
     n INTEGER PRIMARY KEY AUTOINCREMENT,
     digest TEXT NOT NULL UNIQUE
@@ -213,6 +219,18 @@ class ReadingQueue:
             self._count -= removed
             self._oldest = float(row[0]) if row else None
             self._changed.notify_all()
+
+    # --- the cycle counters' latest counts ------------------------------------------------------------
+    def counters(self, conn: sqlite3.Connection) -> dict[tuple[str, str], float]:
+        """Each component's latest cycle count from its counter source (as the last commit left it)."""
+        return {(str(a), str(c)): float(n) for a, c, n in conn.execute("SELECT asset, component, cycles FROM counters")}
+
+    @staticmethod
+    def save_counters(conn: sqlite3.Connection, counts: dict[tuple[str, str], float]) -> None:
+        """Write ``counts`` within the caller's transaction (:meth:`put`'s ``also``)."""
+        conn.executemany("INSERT INTO counters (asset, component, cycles) VALUES (?, ?, ?) "
+                         "ON CONFLICT (asset, component) DO UPDATE SET cycles = excluded.cycles",
+                         [(a, c, n) for (a, c), n in counts.items()])
 
     # --- the broker session's subscriptions ------------------------------------------------------------
     def subscriptions(self, conn: sqlite3.Connection) -> set[str]:

@@ -119,10 +119,23 @@ def _timestamp(data: dict[str, Any], source: Source) -> datetime:
         raise Malformed(f"the field {name!r} is {value}, outside the times a clock shows") from None
 
 
-def reading_of(source: Source, component: str, topic: str, data: dict[str, Any]) -> Reading:
-    """The reading ``source`` makes of a decoded payload, or :class:`Malformed`."""
+#: the latest value of each component's cycle counter: (asset, component) → cycles
+Counters = dict[tuple[str, str], float]
+
+
+def reading_of(source: Source, component: str, topic: str, data: dict[str, Any],
+               counters: Counters | None = None) -> Reading:
+    """The reading ``source`` makes of a decoded payload, or :class:`Malformed`. A source that maps
+    no cycles field takes the latest value of the component's cycle counter in ``counters``."""
     stamp = _timestamp(data, source)
-    cycles = _number(data, source.cycles)
+    if source.cycles:
+        cycles = _number(data, source.cycles)
+    else:
+        counted = (counters or {}).get((source.asset, component))
+        if counted is None:
+            raise Malformed(f"no count has come from the cycle counter of component {component!r} yet: a reading "
+                            "without cycles takes the counter's latest")
+        cycles = counted
     value = _number(data, source.value)
     sigma = _number(data, source.sigma) if source.sigma is not None and _present(data, source.sigma) else None
     ratio = _number(data, source.stress_ratio) \
@@ -148,9 +161,11 @@ def make_reading(source: Source, component: str, topic: str, rid: str, stamp: da
     return Reading(rid, "load", source.asset, source.name, topic, body)
 
 
-def readings_of(mapping: Mapping, topic: str, payload: bytes) -> tuple[list[Reading], list[Rejected]]:
+def readings_of(mapping: Mapping, topic: str, payload: bytes,
+                counters: Counters | None = None) -> tuple[list[Reading], list[Rejected]]:
     """Every reading a message gives, one per source whose filter matches its topic, and what could
-    not be read (a payload that is no JSON object is rejected once per matching source)."""
+    not be read (a payload that is no JSON object is rejected once per matching source). A cycle
+    counter's message gives no reading: its count goes into ``counters``, for the readings after it."""
     matches = mapping.matching(topic)
     if not matches:
         return [], [Rejected("", f"no source of the mapping reads the topic {topic!r}")]
@@ -169,7 +184,13 @@ def readings_of(mapping: Mapping, topic: str, payload: bytes) -> tuple[list[Read
                                                   f"this source's components ({', '.join(source.components)})"))
             continue
         try:
-            readings.append(reading_of(source, component, topic, data))
+            if source.kind == "cycles":
+                if counters is not None:
+                    counters[(source.asset, component)] = _number(data, source.value)
+                else:
+                    _number(data, source.value)
+                continue
+            readings.append(reading_of(source, component, topic, data, counters))
         except Malformed as exc:
             rejected.append(Rejected(source.name, str(exc)))
     return readings, rejected

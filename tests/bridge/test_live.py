@@ -316,3 +316,39 @@ def test_the_readme_from_a_plant_runs_as_written(tmp_path: Path, own_broker: Mos
     asset = re.search(r"^ASSET=([0-9a-f-]{36})$", done.stdout, re.M).group(1)
     (stored,) = _stored(up.url, asset)
     assert stored["value"] == 0.01279 and stored["timestamp"].startswith("2026-03-01T08:00:00")
+
+
+def test_a_cycle_counter_of_its_own_gives_the_cycles_of_the_readings_after_it_across_a_kill(
+        tmp_path: Path, mqtt_url: str, up: LiveServer, rigs: list[Rig]):
+    asset = _asset(up.url)
+    rig = Rig(tmp_path, mqtt_url, up, asset)
+    rigs.append(rig)
+    tag = rig.topic.split("/")[1]
+    counter_topic = f"plant/{tag}/c1/cycles"
+    text = rig.mapping.read_text().replace('cycles = "n"\n', "", 1)
+    rig.mapping.write_text(text + f"""
+[[sources]]
+name = "counter"
+kind = "cycles"
+topic = "{counter_topic}"
+asset = "{asset}"
+component = "c1"
+value = "count"
+""")
+    payloads = [{k: v for k, v in p.items() if k != "n"} for p in _readings(3, seed=3)]
+    rig.bridge.start().wait_ready()
+    for k, payload in enumerate(payloads[:2]):
+        rig.publisher.publish(counter_topic, json.dumps({"count": 100 * (k + 1)}))
+        rig.publisher.publish(rig.topic, json.dumps(payload))
+        wait_until(lambda k=k: len(_stored(up.url, asset)) == k + 1, 30, f"reading {k + 1} stored")
+    rig.publisher.publish(counter_topic, json.dumps({"count": 300}))
+    wait_until(lambda: rig.bridge.metric("resonance_bridge_received_total", source="counter") == 3, 30,
+               "the third count read")
+    time.sleep(0.5)
+    rig.bridge.kill()  # the count is in the queue file, or else the broker sends it again
+    rig.bridge.start().wait_ready()
+    rig.publisher.publish(rig.topic, json.dumps(payloads[2]))
+    wait_until(lambda: len(_stored(up.url, asset)) == 3, 30, "the third reading stored")
+    stored = _stored(up.url, asset)
+    assert [m["cycles"] for m in stored] == [100.0, 200.0, 300.0]
+    assert [m["value"] for m in stored] == [p["crack_mm"] / 1000.0 for p in payloads]

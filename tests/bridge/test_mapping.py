@@ -374,3 +374,23 @@ def test_the_queue_durability_and_the_linger_have_defaults_and_bounds(tmp_path: 
     assert m.queue.synchronous == "full" and m.service.linger_ms == 0.0
     (problem,) = _problems(tmp_path, GOOD.replace("limit = 50", 'limit = 50\nsynchronous = "off"'))
     assert "queue.synchronous: Input should be 'normal' or 'full'" in problem
+
+
+def test_a_cycle_counter_source_feeds_the_readings_that_map_no_cycles(tmp_path: Path):
+    from tests.bridge.test_readings import COUNTER
+
+    without = GOOD.replace('cycles = "counter.cycles"\n', "", 1)
+    m = _load(tmp_path, without + COUNTER)
+    counter = m.sources[-1]
+    assert counter.kind == "cycles" and counter.value == ("count",) and m.sources[0].cycles == ()
+    assert "plant/unit3/+/cycles" in m.filters
+    (problem,) = _problems(tmp_path, without)
+    assert "sources[0].cycles: is missing: give the payload's field of the cycles, or map a cycle counter of " \
+           "component 'rotor'" in problem
+    problems = _problems(tmp_path, without + COUNTER.replace('value = "count"', 'value = "count"\nunit = "mm"'))
+    assert any("sources[2].unit: a cycle counter's payload gives the count (value) alone" in p for p in problems)
+    problems = _problems(tmp_path, without + COUNTER + COUNTER.replace('name = "rotor-cycles"', 'name = "again"'))
+    assert any("already takes its cycle counts from sources[2]" in p for p in problems), problems
+    (problem,) = _problems(tmp_path, GOOD + COUNTER.replace('topic = "plant/unit3/{part}/cycles"',
+                                                            'sparkplug = "g/n/d"'))
+    assert "sources[2].kind: a cycle counter of its own reads an MQTT topic" in problem

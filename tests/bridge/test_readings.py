@@ -91,3 +91,38 @@ def test_a_topic_no_source_reads_or_a_component_outside_the_list_is_rejected(map
     readings, rejected = _one(mapping, {"ts": 1}, topic="plant/unit3/blade/crack")
     assert readings == [] and "'blade'" in rejected[0].reason and "rotor, casing" in rejected[0].reason
 
+
+
+COUNTER = """
+[[sources]]
+name = "rotor-cycles"
+kind = "cycles"
+topic = "plant/unit3/{part}/cycles"
+asset = "1b2c"
+component = "{part}"
+components = ["rotor", "casing"]
+value = "count"
+"""
+
+
+@pytest.fixture
+def counted(tmp_path: Path):
+    path = tmp_path / "counted.toml"
+    path.write_text(GOOD.replace('cycles = "counter.cycles"\n', "", 1) + COUNTER)
+    return load_mapping(path, {"PLANT_KEY": "k"})
+
+
+def test_a_reading_without_cycles_takes_its_components_latest_counter_value(counted):
+    counters: dict[tuple[str, str], float] = {}
+    crack = json.dumps({"ts": "2026-03-01T08:00:00Z", "data": {"crack_mm": 12.79}}).encode()
+    readings, (rejected,) = readings_of(counted, TOPIC, crack, counters)
+    assert readings == [] and "no count has come from the cycle counter of component 'rotor' yet" in rejected.reason
+    for part, count in (("rotor", 5000), ("casing", 7), ("rotor", 5200)):
+        assert readings_of(counted, f"plant/unit3/{part}/cycles", json.dumps({"count": count}).encode(),
+                           counters) == ([], [])
+    assert counters == {("1b2c", "rotor"): 5200.0, ("1b2c", "casing"): 7.0}
+    (r,), rejected = readings_of(counted, TOPIC, crack, counters)
+    assert rejected == [] and r.body["cycles"] == 5200.0 and r.body["value"] == 12.79 / 1000
+    readings, (bad,) = readings_of(counted, "plant/unit3/rotor/cycles", b'{"count": "many"}', counters)
+    assert readings == [] and bad.source == "rotor-cycles" and "not a number" in bad.reason
+    assert counters[("1b2c", "rotor")] == 5200.0
