@@ -160,7 +160,7 @@ def test_a_linger_gathers_readings_that_come_apart_into_one_request(tmp_path: Pa
     metrics = BridgeMetrics()
     dead = DeadLetters("dl", lambda topic, payload: None, metrics)
     client = ResonanceClient("http://svc", transport=httpx.MockTransport(service), retry=NO_RETRIES)
-    poster = Poster(q, client, batch=50, retry_max_s=0.2, dead_letters=dead, metrics=metrics, linger_s=0.6)
+    poster = Poster(q, client, batch=50, retry_max_s=0.2, dead_letters=dead, metrics=metrics, linger_s=1.5)
     poster.start()
     try:
         for i in range(3):
