@@ -38,3 +38,15 @@ cycles = "cycles"
 timestamp = "t_ms"
 timestamp_unit = "ms"
 """
+
+#: A cycle-counter source for the rotor and the casing, appended to a mapping without the readings' own cycles.
+COUNTER = """
+[[sources]]
+name = "rotor-cycles"
+kind = "cycles"
+topic = "plant/unit3/{part}/cycles"
+asset = "1b2c"
+component = "{part}"
+components = ["rotor", "casing"]
+value = "count"
+"""

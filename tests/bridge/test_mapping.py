@@ -11,7 +11,7 @@ import pytest
 from app.bridge.lines import KeyLines
 from app.bridge.mapping import MappingError, load_mapping
 from app.bridge.topics import TopicPattern
-from tests.bridge.mappings import GOOD
+from tests.bridge.mappings import COUNTER, GOOD
 from tests.factories import REPO
 
 
@@ -339,7 +339,6 @@ def test_the_queue_durability_and_the_linger_have_defaults_and_bounds(tmp_path: 
 
 
 def test_a_cycle_counter_source_feeds_the_readings_that_map_no_cycles(tmp_path: Path):
-    from tests.bridge.test_readings import COUNTER
 
     without = GOOD.replace('cycles = "counter.cycles"\n', "", 1)
     m = _load(tmp_path, without + COUNTER)

@@ -10,7 +10,7 @@ import pytest
 
 from app.bridge.mapping import load_mapping
 from app.bridge.readings import reading_id, readings_of
-from tests.bridge.mappings import GOOD
+from tests.bridge.mappings import COUNTER, GOOD
 
 TOPIC = "plant/unit3/rotor/crack"
 
@@ -93,16 +93,6 @@ def test_a_topic_no_source_reads_or_a_component_outside_the_list_is_rejected(map
 
 
 
-COUNTER = """
-[[sources]]
-name = "rotor-cycles"
-kind = "cycles"
-topic = "plant/unit3/{part}/cycles"
-asset = "1b2c"
-component = "{part}"
-components = ["rotor", "casing"]
-value = "count"
-"""
 
 
 @pytest.fixture
