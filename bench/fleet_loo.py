@@ -57,8 +57,10 @@ import numpy as np
 from app.estimation import Estimator
 from app.estimation.config import ModelConfig
 from app.estimation.fleet.member import component_defaults, member_configs
+from app.estimation.fleet.validation import interval_score
 from app.estimation.metrics import alpha_lambda_accuracy, crps
 from app.estimation.rul.distribution import RulDistribution
+from app.estimation.rul.forecast import DisturbanceForecast, integrated_disturbance_sd
 from app.estimation.rul.summary import summarise_rul
 from bench import datasets
 from bench.common import METHODS, Section, fmt, guarded_update, new_component, normals_probe, pyplot, savefig, table
@@ -73,6 +75,10 @@ DEFAULT_FLEET_METHOD = "coupling_aware"
 GOAL_ERROR = {0.25: 0.07, 0.5: 0.04, 0.75: 0.06}
 GOAL_COVERAGE = (0.85, 0.97)
 GOAL_WIDTH = {0.25: 0.40, 0.5: 0.25, 0.75: 0.30}
+#: Issue 37 (part 3): the default fleet method's widths late in life, with coverage in GOAL_COVERAGE.
+SHARP_WIDTH = {0.25: 0.28, 0.5: 0.30, 0.75: 0.33}
+#: z of the 95 % quantile: a 5–95 % interval of a log-normal of log-sd r spans e^{±Z90·r}
+Z90 = 1.6448536269514722
 #: A method may be at most this much worse (relative) than ``pf`` in median error.
 PF_TOLERANCE = 0.10
 #: Filter seed offsets of the seed-averaged check (added to each specimen's seed; 0 is the main run).
@@ -96,6 +102,7 @@ def stage_record(dist: RulDistribution, cycles_now: float, true_rul: float, frac
     return {"fraction": fraction, "true": true_rul, "median": med,
             "rel": abs(med - true_rul) / true_rul, "covered": bool(lo <= true_rul <= hi),
             "width": (hi - lo) / true_rul, "crps": score / true_rul,
+            "score": interval_score(lo, hi, true_rul) / true_rul,
             "alpha": bool(alpha_lambda_accuracy(dist, true_rul, 0.2)["accurate"])}
 
 
@@ -109,7 +116,8 @@ def aggregate(records: Sequence[dict]) -> dict:
         out[f] = {"err": float(np.median([r["rel"] for r in rs])),
                   "cov": float(np.mean([r["covered"] for r in rs])),
                   "width": float(np.median([r["width"] for r in rs])),
-                  "crps": float(np.mean([r["crps"] for r in rs])), "n": len(rs)}
+                  "crps": float(np.mean([r["crps"] for r in rs])),
+                  "score": float(np.mean([r.get("score", math.nan) for r in rs])), "n": len(rs)}
     out["alpha"] = float(np.mean([r["alpha"] for r in records])) if records else math.nan
     return out
 
@@ -161,7 +169,8 @@ def seed_average(aggs: Sequence[dict]) -> dict:
         runs = [a[f] for a in aggs if f in a]
         if not runs or len(runs) < len(aggs):
             continue
-        out[f] = {k: float(np.mean([r[k] for r in runs])) for k in ("err", "cov", "width", "crps")}
+        out[f] = {k: float(np.mean([r.get(k, math.nan) for r in runs]))
+                  for k in ("err", "cov", "width", "crps", "score")}
         out[f]["err_range"] = (min(r["err"] for r in runs), max(r["err"] for r in runs))
         out[f]["n"] = runs[0]["n"]
     return out
@@ -172,14 +181,14 @@ def seeds_paragraph(name: str, averaged: dict, offsets: Sequence[int]) -> str:
     head = (f"**Over filter seeds, {name}** (fleet prior; the same fits, {len(offsets)} filter seeds: the "
             f"table's and moved by {', '.join(f'{o:,}' for o in offsets[1:])}; the mean over seeds of each "
             "figure, and the range of the median error):")
-    header = ["method"] + [f"{x} {f:.0%}" for f in FRACTIONS for x in ("err", "range", "cov90", "width", "CRPS")]
+    header = ["method"] + [f"{x} {f:.0%}" for f in FRACTIONS for x in ("err", "range", "cov90", "width", "CRPS", "IS")]
     body = []
     for (_, m), a in averaged.items():
         row: list = [m]
         for f in FRACTIONS:
             s = a.get(f)
             row += ([f"{s['err']:.1%}", f"{s['err_range'][0]:.1%}–{s['err_range'][1]:.1%}", f"{s['cov']:.2f}",
-                     s["width"], s["crps"]] if s else ["–"] * 5)
+                     s["width"], s["crps"], s["score"]] if s else ["–"] * 6)
         body.append(row)
     worse = worse_than_pf(averaged)
     verdict = ("* Against `pf` over seeds (mean median error > 10 % relative worse at any stage): "
@@ -201,6 +210,49 @@ def goals_paragraph(aggs: dict, prior: str = "fleet") -> str:
     lines.append("* Against `pf` with the same prior (median error > 10 % relative worse at any stage): "
                  + ("no method is." if not worse else "; ".join(worse) + "."))
     return "\n".join(lines)
+
+
+def sharpness_lines(agg: dict) -> list[str]:
+    """Issue 37's late-life check of one aggregated row: median width within :data:`SHARP_WIDTH` and
+    coverage inside :data:`GOAL_COVERAGE` at each stage, the interval score shown beside them."""
+    lo, hi = GOAL_COVERAGE
+    out = []
+    for f in FRACTIONS:
+        if f not in agg:
+            continue
+        s = agg[f]
+        ok_w, ok_c = s["width"] <= SHARP_WIDTH[f], lo <= s["cov"] <= hi
+        out.append(f"{'goal met' if ok_w and ok_c else 'MISS'}: {f:.0%} of life, width {s['width']:.3f} "
+                   f"(at most {SHARP_WIDTH[f]:.2f}), coverage {s['cov']:.2f} (in [{lo}, {hi}]), interval score "
+                   f"{s.get('score', math.nan):.3f}")
+    return out
+
+
+def disturbance_width(true_rul: float, scale: float, memory_cycles: float | None) -> float:
+    """The 5–95 % width / true RUL the disturbance's future fluctuation alone gives a remaining life of
+    ``true_rul`` cycles (the quadrature's log-normal spread, :func:`~app.estimation.rul.forecast.spread_by_disturbance`,
+    with the OU started at its current value); 0 without a disturbance."""
+    if scale <= 0.0 or memory_cycles is None:
+        return 0.0
+    fc = DisturbanceForecast(memory_cycles=memory_cycles, stationary_sd=scale)
+    r = float(integrated_disturbance_sd(np.array([true_rul]), fc, 1000.0)[0]) / true_rul
+    return math.exp(0.5 * r * r) * (math.exp(Z90 * r) - math.exp(-Z90 * r))
+
+
+def disturbance_share(specs: Sequence[datasets.Specimen], base: dict, stride: int, held_out: Sequence[int],
+                      fits: dict[int, dict]) -> dict[float, float]:
+    """Per stage, the median over the held-out specimens of :func:`disturbance_width` with each one's fit
+    (its τ and memory) at its true remaining life from the last reading before the stage."""
+    out: dict[float, list[float]] = {f: [] for f in FRACTIONS}
+    for i in held_out:
+        s, noise = specs[i], fits[i]["noise"]
+        life = datasets.crossing_cycles(s, base["critical_crack_m"])
+        cyc = s.cycles[::stride]
+        for f in FRACTIONS:
+            now = float(cyc[cyc <= f * life].max())
+            out[f].append(disturbance_width(life - now, float(noise.get("disturbance_scale") or 0.0),
+                                            noise.get("disturbance_memory_cycles")))
+    return {f: float(np.median(v)) for f, v in out.items()}
 
 
 def goal_count(aggs: dict, prior: str = "fleet") -> dict[str, int]:
@@ -337,7 +389,8 @@ def refusals_paragraph(counts: dict[str, dict]) -> str:
 
 
 HEADER = ["prior", "method"] + [h for f in FRACTIONS for h in
-                                (f"{f:.0%} err", f"{f:.0%} cov90", f"{f:.0%} width", f"{f:.0%} CRPS")] + ["α–λ"]
+                                (f"{f:.0%} err", f"{f:.0%} cov90", f"{f:.0%} width", f"{f:.0%} CRPS",
+                                 f"{f:.0%} IS")] + ["α–λ"]
 
 
 def rows(aggs: dict) -> list[list]:
@@ -346,7 +399,7 @@ def rows(aggs: dict) -> list[list]:
         row: list = [p, m]
         for f in FRACTIONS:
             s = a[f]
-            row += [f"{s['err']:.1%}", f"{s['cov']:.2f}", s["width"], s["crps"]]
+            row += [f"{s['err']:.1%}", f"{s['cov']:.2f}", s["width"], s["crps"], s.get("score", math.nan)]
         out.append(row + [a["alpha"]])
     return out
 
@@ -473,6 +526,20 @@ def run(quick: bool) -> Section:
               f"Filtering and RUL for all methods and both priors: Virkler {t_vk:.0f} s, Lu–Meeker {t_lm:.0f} s"
               + (f"; the seed-averaged checks {t_seeds:.0f} s." if not quick else "."))
     goals = goals_paragraph(agg_v)
+    sharp_src = seeds_v.get(("fleet", DEFAULT_FLEET_METHOD)) if seeds_v else agg_v.get(("fleet", DEFAULT_FLEET_METHOD))
+    sharp = sharpness_lines(sharp_src) if sharp_src else []
+    share = disturbance_share(vk, vk_base, VIRKLER_STRIDE, vk_held, vk_fits)
+    sharp_text = (
+        f"**Sharp late in life** (issue 37: `{DEFAULT_FLEET_METHOD}` with the fleet prior, median width at most "
+        + " / ".join(f"{SHARP_WIDTH[f]:.2f}" for f in FRACTIONS) + " with coverage in "
+        f"[{GOAL_COVERAGE[0]}, {GOAL_COVERAGE[1]}], the interval score (Gneiting–Raftery, 90 %, relative to the "
+        f"true RUL; lower is better) beside them; {'the mean over the filter seeds above' if seeds_v else 'one seed'}):"
+        "\n\n" + "\n".join(f"* {x}" for x in sharp) + "\n\nWhy the width grows: the width the disturbance's future "
+        "fluctuation alone gives (each fit's τ and memory, the quadrature's log-normal spread at the true remaining "
+        "life; median over the panels) is " + " / ".join(f"{share[f]:.3f}" for f in FRACTIONS)
+        + " at 25 / 50 / 75 % of life. The remaining life shrinks towards a few of the disturbance's memories, "
+        "over which its fluctuation no longer averages out, so its share of the relative width grows (docs/fleets.md, "
+        "\"Why the intervals widen late in life\").")
     lm_goals = goals_paragraph(agg_l)
     body = "\n\n".join([
         "Leave-one-out validation of fleet learning (SPEC §6): each specimen is held out, a fleet is fitted "
@@ -503,6 +570,7 @@ def run(quick: bool) -> Section:
         "**Goals** (issue 15, Virkler, fleet prior; median error ≤ 7 / 4 / 6 %, 90 % coverage in "
         "[0.85, 0.97], median width ≤ 0.40 / 0.25 / 0.30 at 25 / 50 / 75 % of life)"
         + (" — quick run on 8 panels: indicative only" if quick else "") + ":\n\n" + goals,
+        sharp_text,
         f"**Lu & Meeker (1993) Alloy-A**: the {len(lm_specs)} of 21 paths that reach 1.6 in, each held out in "
         f"turn; every reading; both priors fitted on the other {len(lm_specs) - 1} of those paths; N = {n:,}.",
         table(HEADER, rows(agg_l)), _plot(agg_l, "fleet_lu_meeker.png", "Lu–Meeker", goals=False),
@@ -522,6 +590,8 @@ def run(quick: bool) -> Section:
     summary = [line("virkler", agg_v, m) for m in methods] + [line("lu_meeker", agg_l, m) for m in methods]
     summary.append(f"fleet fit: all 68 virkler {full_s:.1f} s; loo median {np.median(vk_times):.1f} s")
     summary.append("guard refusals of real readings: " + refusals_line({"virkler": refused_v, "lu_meeker": refused_l}))
+    summary += [f"fleet sharp late in life ({DEFAULT_FLEET_METHOD}): {x}" for x in sharp]
+    summary.append("fleet disturbance-only width 25/50/75%: " + "/".join(f"{share[f]:.3f}" for f in FRACTIONS))
     miss = goal_count(agg_v)
     summary.append("fleet goals missed (virkler): " + ", ".join(f"{m} {k}" for m, k in miss.items()))
     for ds, averaged in (("virkler", seeds_v), ("lu_meeker", seeds_l)):

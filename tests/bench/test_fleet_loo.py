@@ -12,12 +12,14 @@ from app.estimation.rul.distribution import RulDistribution
 from bench import fleet_loo as F
 
 
-def _rec(f: float, rel: float, covered: bool, width: float, score: float = 0.05, alpha: bool = True) -> dict:
-    return {"fraction": f, "rel": rel, "covered": covered, "width": width, "crps": score, "alpha": alpha}
+def _rec(f: float, rel: float, covered: bool, width: float, score: float = 0.05, alpha: bool = True,
+         interval: float = 0.4) -> dict:
+    return {"fraction": f, "rel": rel, "covered": covered, "width": width, "crps": score, "alpha": alpha,
+            "score": interval}
 
 
 def _agg(err, cov, width) -> dict:
-    return {f: {"err": e, "cov": c, "width": w, "crps": 0.05, "n": 10}
+    return {f: {"err": e, "cov": c, "width": w, "crps": 0.05, "score": 0.4, "n": 10}
             for f, e, c, w in zip(F.FRACTIONS, err, cov, width, strict=True)} | {"alpha": 0.9}
 
 
@@ -46,7 +48,7 @@ def test_aggregate_takes_medians_means_and_counts_per_stage():
             _rec(0.25, 0.2, True, 0.6, score=0.2), _rec(0.5, 0.04, True, 0.2)]
     a = F.aggregate(recs)
     assert a[0.25] == {"err": pytest.approx(0.2), "cov": pytest.approx(2 / 3), "width": pytest.approx(0.6),
-                       "crps": pytest.approx(0.1), "n": 3}
+                       "crps": pytest.approx(0.1), "score": pytest.approx(0.4), "n": 3}
     assert a[0.5]["n"] == 1 and 0.75 not in a
     assert a["alpha"] == pytest.approx(0.75)
 
@@ -94,7 +96,7 @@ def test_seed_average_means_each_figure_and_keeps_the_error_range():
     a = F.seed_average(runs)
     assert a[0.25]["err"] == pytest.approx(0.05) and a[0.25]["err_range"] == (0.04, 0.06)
     assert a[0.75] == {"err": pytest.approx(0.04), "cov": pytest.approx(0.9), "width": pytest.approx(0.3),
-                       "crps": pytest.approx(0.05), "err_range": (0.02, 0.06), "n": 10}
+                       "crps": pytest.approx(0.05), "score": pytest.approx(0.4), "err_range": (0.02, 0.06), "n": 10}
     partial = [runs[0], {k: v for k, v in runs[1].items() if k != 0.5}]
     assert 0.5 not in F.seed_average(partial), "a stage is averaged only when every seed has it"
 
@@ -143,3 +145,33 @@ def test_a_bench_fleet_member_is_built_as_the_service_builds_it(method: str, kep
         assert memory is None
     else:
         assert memory == (11_000.0 if kept else 10 * 1000.0)
+
+
+def test_stage_record_has_the_interval_score_relative_to_the_truth():
+    times = np.arange(1.0, 101.0)
+    inside = F.stage_record(RulDistribution(times, np.ones_like(times)), 0.0, 50.0, 0.5)
+    assert inside["score"] == pytest.approx(inside["width"]), "a covered truth pays the width only"
+    outside = F.stage_record(RulDistribution(times, np.ones_like(times)), 0.0, 200.0, 0.5)
+    hi = 95.0  # about the 95 % quantile of 1..100
+    assert outside["score"] == pytest.approx((outside["width"] * 200.0 + 20.0 * (200.0 - hi)) / 200.0, rel=0.02)
+
+
+def test_sharpness_lines_need_the_width_and_the_coverage_band_at_each_stage():
+    agg = _agg((0.04, 0.05, 0.06), (0.90, 0.98, 0.84), (0.25, 0.29, 0.33))
+    lines = F.sharpness_lines(agg)
+    assert [x.startswith("goal met") for x in lines] == [True, False, False]
+    assert "interval score 0.400" in lines[0]
+    wide = F.sharpness_lines(_agg((0.04,) * 3, (0.9,) * 3, (0.29, 0.30, 0.34)))
+    assert [x.startswith("goal met") for x in wide] == [False, True, False]
+
+
+def test_disturbance_width_is_the_log_normal_spread_of_the_integrated_ou():
+    tau, memory, t = 0.2, 10_000.0, 60_000.0
+    x = t / memory
+    var = (tau * memory) ** 2 * (2 * (x - 1 + math.exp(-x)) - (1 - math.exp(-x)) ** 2)
+    r = math.sqrt(var) / t
+    expected = math.exp(r * r / 2) * 2 * math.sinh(1.6448536269514722 * r)
+    assert F.disturbance_width(t, tau, memory) == pytest.approx(expected, rel=1e-9)
+    assert F.disturbance_width(t / 3, tau, memory) > F.disturbance_width(t, tau, memory), \
+        "a shorter remaining life is spread more, relative to itself"
+    assert F.disturbance_width(t, 0.0, memory) == 0.0 and F.disturbance_width(t, tau, None) == 0.0
