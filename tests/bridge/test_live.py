@@ -28,14 +28,16 @@ from tests.helpers import free_port
 from tests.processes import REPO, LiveServer
 
 START = datetime(2026, 3, 1, tzinfo=timezone.utc)
+#: How long the service stays down in the mid-stream stop (the bridge's backoff keeps trying meanwhile).
+SERVICE_DOWN_S = 30.0
 
 
-def _readings(n: int, seed: int) -> list[dict[str, Any]]:
-    """A gauge's payloads: cycles every 5, the plate's crack in mm with a little seeded noise."""
+def _readings(n: int, seed: int, step: float = 5.0) -> list[dict[str, Any]]:
+    """A gauge's payloads: cycles every ``step``, the plate's crack in mm with a little seeded noise."""
     rng = random.Random(seed)
     out = []
     for i in range(n):
-        cycles = 5 * (i + 1)
+        cycles = step * (i + 1)
         mm = round(plate_crack(cycles) * 1000 + rng.gauss(0, 0.05), 4)
         out.append({"ts": (START + timedelta(seconds=i)).isoformat().replace("+00:00", "Z"), "n": cycles,
                     "crack_mm": mm})
@@ -95,25 +97,25 @@ def rigs() -> Any:
         rig.close()
 
 
-def test_a_stream_through_bridge_kills_and_a_broker_restart_is_stored_once_in_order(
+def test_a_stream_through_five_bridge_kills_and_two_broker_restarts_is_stored_once_in_order(
         tmp_path: Path, own_broker: Mosquitto, up: LiveServer, rigs: list[Rig]):
     asset, direct = _asset(up.url), _asset(up.url)
     rig = Rig(tmp_path, own_broker.url, up, asset)
     rigs.append(rig)
-    payloads = _readings(300, seed=5)
+    payloads = _readings(1000, seed=5, step=1.5)  # within the plate's life (it fails near 3,600 cycles)
     rig.bridge.start().wait_ready()
-    kills, broker_restart = (45, 95, 150, 205, 255), 180
+    kills, broker_restarts = (120, 300, 480, 650, 830), (400, 720)
     for i, payload in enumerate(payloads):
         if i in kills:
             rig.bridge.kill()
             rig.bridge.start()  # the next readings reach the broker while the bridge starts again
-        if i == broker_restart:
+        if i in broker_restarts:
             own_broker.restart()
         if i - 8 in kills:
             rig.bridge.wait_ready()
         rig.publisher.publish(rig.topic, json.dumps(payload))
         time.sleep(0.01)
-    wait_until(lambda: len(_stored(up.url, asset)) >= len(payloads), 90, "every reading stored")
+    wait_until(lambda: len(_stored(up.url, asset)) >= len(payloads), 180, "every reading stored")
     time.sleep(0.5)  # nothing more arrives late
 
     expected = [_as_measurement(rig.topic, p) for p in payloads]
@@ -129,7 +131,8 @@ def test_a_stream_through_bridge_kills_and_a_broker_restart_is_stored_once_in_or
         assert answer.status_code == 200, answer.text
     assert _readout(up.url, asset) == _readout(up.url, direct)
     log = rig.bridge.log.read_text()
-    assert log.count("connected to the broker") >= len(kills) + 2  # each start, and after the broker's restart
+    # each start, and after each of the broker's restarts
+    assert log.count("connected to the broker") >= 1 + len(kills) + len(broker_restarts)
     assert rig.bridge.metric("resonance_bridge_queued") == 0
 
 
@@ -155,7 +158,7 @@ def test_the_service_stopped_mid_stream_loses_nothing_and_a_full_queue_stops_ack
     assert ready.status_code == 503 and ready.json()["service"] == "down", ready.text
     assert rig.bridge.ops("/healthz").status_code == 200
     assert rig.bridge.metric("resonance_bridge_lag_seconds") > 0
-    time.sleep(max(0.0, 5.0 - (time.monotonic() - stopped)))  # down for some seconds
+    time.sleep(max(0.0, SERVICE_DOWN_S - (time.monotonic() - stopped)))
 
     up.start()
     wait_until(lambda: len(_stored(up.url, asset)) >= 60, 60, "the queued and held readings stored")
