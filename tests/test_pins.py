@@ -1,8 +1,9 @@
 """The two libraries whose internals the service builds on are pinned to the minors checked here.
 
 ``app/worker_server.py`` subclasses uvicorn's ``Server`` and drives its lifespan and connection
-bookkeeping (``app/serve.py`` runs those workers); ``app/db/driver.py`` reads SQLAlchemy's compiled statements. An upgrade that
-changes those could break them silently, so ``pyproject.toml`` pins both to one minor, and
+bookkeeping (``app/serve.py`` runs those workers); ``app/db/driver.py`` reads SQLAlchemy's
+compiled statements. An upgrade that changes those could break them silently, so
+``pyproject.toml`` pins both to one minor, and
 this test names the minors the suite ran on. Moving a pin: widen it, run the whole suite
 (tests/test_serve.py and tests/db/test_driver.py above all), then update CHECKED.
 
