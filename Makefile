@@ -53,7 +53,7 @@ test: lint
 
 # The edit-test loop: everything but the tests of real processes (servers, browsers, clusters).
 test-fast: install-dev
-	$(PY) -m pytest -m "not slow"
+	$(PY) -m pytest -m "not slow" -n 2
 
 # The exported document, then the client's models generated from it (settings in pyproject.toml).
 openapi: install-dev

@@ -15,7 +15,7 @@ import pytest
 from fastapi.testclient import TestClient
 
 from app.db.migrations import upgrade_to_head
-from tests.helpers import clear_caches
+from tests.helpers import clear_caches, shared_app
 from tests.processes import LiveServer, ServiceProcess
 
 REPO = Path(__file__).resolve().parents[1]
@@ -44,9 +44,7 @@ def database_url(tmp_path: Path, migrated_template: Path, monkeypatch: pytest.Mo
 
 @pytest.fixture
 def client(database_url: str) -> Iterator[TestClient]:
-    from app.main import create_app
-
-    with TestClient(create_app()) as test_client:
+    with TestClient(shared_app()) as test_client:
         yield test_client
 
 
@@ -55,9 +53,7 @@ def keyed_client(database_url: str, monkeypatch: pytest.MonkeyPatch) -> Iterator
     """A client against a service with two tenants, ``acme`` (key k-acme) and ``zeta`` (k-zeta)."""
     monkeypatch.setenv("PHM_API_KEYS", "acme:k-acme,zeta:k-zeta")
     clear_caches()
-    from app.main import create_app
-
-    with TestClient(create_app()) as test_client:
+    with TestClient(shared_app()) as test_client:
         yield test_client
 
 

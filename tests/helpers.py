@@ -21,6 +21,30 @@ from app.db import session as db_session
 from tests.factories import asset_body, fleet_paths, plate_model
 
 
+#: Applications already built, by their settings (the database aside); see :func:`shared_app`.
+_APPS: dict[str, Any] = {}
+
+
+def shared_app() -> Any:
+    """The application for the current settings, built once per distinct configuration.
+
+    FastAPI builds each included route's request models (pydantic adapters) on an application's first
+    request to its router, so a new application per test paid that again and again: a test whose three
+    requests touch two routers cost 550 ms of CPU under a profiler, 60 % of it in that build. Settings
+    that ``create_app`` reads (the middleware's limits) are part of the key, so a test that changes one
+    gets an application of its own; the database is not (each test's engine comes from the settings at
+    request time, and :func:`clear_caches` drops it). Tests that change the application itself build
+    their own with ``create_app()``.
+    """
+    from app.main import create_app
+
+    key = get_settings().model_dump_json(exclude={"database_url"})
+    app = _APPS.get(key)
+    if app is None:
+        app = _APPS[key] = create_app()
+    return app
+
+
 def free_port() -> int:
     """A loopback TCP port that was free a moment ago."""
     with socket.socket() as s:
