@@ -20,7 +20,6 @@ from app.config import get_settings
 from app.db import session as db_session
 from tests.factories import asset_body, fleet_paths, plate_model
 
-
 #: Applications already built, by their settings (the database aside); see :func:`shared_app`.
 _APPS: dict[str, Any] = {}
 
