@@ -235,6 +235,7 @@ def disturbance_width(true_rul: float, scale: float, memory_cycles: float | None
     if scale <= 0.0 or memory_cycles is None:
         return 0.0
     fc = DisturbanceForecast(memory_cycles=memory_cycles, stationary_sd=scale)
+    # an OU alone: no random walk, so the reference gap (the last argument) does not enter
     r = float(integrated_disturbance_sd(np.array([true_rul]), fc, 1000.0)[0]) / true_rul
     return math.exp(0.5 * r * r) * (math.exp(Z90 * r) - math.exp(-Z90 * r))
 

@@ -173,27 +173,28 @@ def _counter_fields(s: SourceSettings, at: KeyPath, problem: Any) -> bool:
         problem((*at, "kind"), "a cycle counter of its own reads an MQTT topic (topic = ...); a Sparkplug B source "
                                "names its counter's metric in cycles, an OPC UA source its counter's node")
         return False
-    ok = True
-    for key in ("unit", "sigma", "stress_ratio", "cycles", "timestamp", "timestamp_unit"):
-        if getattr(s, key) is not None:
-            problem((*at, key), f"a cycle counter's payload gives the count (value) alone: leave {key} out")
-            ok = False
-    return ok
+    return _refused_keys(s, ("unit", "sigma", "stress_ratio", "cycles", "timestamp", "timestamp_unit"), at, problem,
+                         "a cycle counter's payload gives the count (value) alone: leave {key} out")
+
+
+def _refused_keys(s: SourceSettings, keys: tuple[str, ...], at: KeyPath, problem: Any, why: str) -> bool:
+    """A problem at each of ``keys`` the source sets although its kind takes none (``why`` names the
+    key as ``{key}``); ``False`` when there was one."""
+    given = [key for key in keys if getattr(s, key) is not None]
+    for key in given:
+        problem((*at, key), why.format(key=key))
+    return not given
 
 
 def _opcua_fields(s: SourceSettings, at: KeyPath, problem: Any) -> bool:
     """An OPC UA source: its node ids (``opcua`` the value's, ``cycles`` the cycle counter's) read as
     OPC UA writes them, and the keys it does not take; ``False`` when it cannot be used."""
     ok = True
-    for key in ("timestamp", "timestamp_unit"):
-        if getattr(s, key) is not None:
-            problem((*at, key), f"an OPC UA source takes each reading's time from its value's source timestamp: "
-                                f"leave {key} out")
-            ok = False
-    for key in ("sigma", "stress_ratio"):
-        if getattr(s, key) is not None:
-            problem((*at, key), f"an OPC UA source takes no {key} (one node's value is one reading's value)")
-            ok = False
+    ok = _refused_keys(s, ("timestamp", "timestamp_unit"), at, problem,
+                       "an OPC UA source takes each reading's time from its value's source timestamp: "
+                       "leave {key} out") and ok
+    ok = _refused_keys(s, ("sigma", "stress_ratio"), at, problem,
+                       "an OPC UA source takes no {key} (one node's value is one reading's value)") and ok
     if s.components is not None or re.match(r"^\{.*\}$", s.component):
         problem((*at, "components" if s.components is not None else "component"),
                 "an OPC UA source names its component; there is no topic capture to take it from")
@@ -256,11 +257,9 @@ def _sparkplug_fields(s: SourceSettings, at: KeyPath, problem: Any) -> bool:
     """The keys a Sparkplug B source takes (its metrics' names) and those it does not; ``False``
     when it cannot be used."""
     ok = True
-    for key in ("timestamp", "timestamp_unit"):
-        if getattr(s, key) is not None:
-            problem((*at, key), f"a Sparkplug B source takes each reading's time from its metric's timestamp "
-                                f"(else the payload's): leave {key} out")
-            ok = False
+    ok = _refused_keys(s, ("timestamp", "timestamp_unit"), at, problem,
+                       "a Sparkplug B source takes each reading's time from its metric's timestamp "
+                       "(else the payload's): leave {key} out") and ok
     if s.components is not None or re.match(r"^\{.*\}$", s.component):
         problem((*at, "components" if s.components is not None else "component"),
                 "a Sparkplug B source names its component; there is no topic capture to take it from")
