@@ -9,7 +9,13 @@ import pytest
 from pydantic import BaseModel
 
 from app.estimation.config import ModelConfig
-from app.estimation.defaults import DEFAULTS_VERSION, NEW_COMPONENT_SHIFT, resolved_estimator
+from app.estimation.defaults import (
+    DEFAULTS_VERSION,
+    NEW_COMPONENT_LIU_WEST_DELTA,
+    NEW_COMPONENT_SHIFT,
+    new_component_estimator,
+    resolved_estimator,
+)
 from app.estimation.estimator_config import EstimatorConfig, ShiftConfig
 from app.schemas.assets import AssetCreate, ComponentCreate
 from app.schemas.component_model import ModelIn
@@ -45,6 +51,27 @@ def test_every_default_appears_resolved_in_the_asset_read(client):
     assert set(shift) == set(ShiftConfig.model_fields)
     assert shift == ShiftConfig(**NEW_COMPONENT_SHIFT).model_dump(mode="json")
     assert shift["jump_gate"] == 1.0 and shift["jump_probability"] == 0.1 and shift["mode"] == "jump"
+    # version 3: the kernel's discount of the default method with independent priors
+    assert comp["estimator"]["liu_west_delta"] == NEW_COMPONENT_LIU_WEST_DELTA == 0.995
+
+
+@pytest.mark.parametrize(("method", "given", "joint_prior", "expected"), [
+    ("coupling_aware", "unset", False, 0.995),  # version 3's creation default
+    ("coupling_aware", 0.97, False, 0.97),  # what the request gives is kept
+    ("coupling_aware", "unset", True, 0.98),  # a fleet member (a joint prior) keeps the engine's
+    ("pf", "unset", False, 0.98),  # the other methods keep the engine's
+    ("pf_upi", "unset", False, 0.98),
+])
+def test_the_kernel_discount_of_a_new_component(method, given, joint_prior, expected):
+    body = asset_body(method=method)["components"][0]
+    estimator = {"method": method} if given == "unset" else {"method": method, "liu_west_delta": given}
+    model = dict(body["model"])
+    if joint_prior:
+        model["prior"] = {"crack_m": model["prior"]["crack_m"],
+                          "paris": {"mean": [-10.0, 4.0], "cov": [[0.04, -0.0018], [-0.0018, 0.0001]]}}
+    cfg = new_component_estimator(EstimatorConfig.model_validate(estimator), ModelConfig.model_validate(model))
+    assert cfg.liu_west_delta == expected
+    assert EstimatorConfig().liu_west_delta == 0.98  # the engine's own default does not move
 
 
 @pytest.mark.parametrize(("method", "shift", "expected"), [
