@@ -142,3 +142,27 @@ def test_a_component_stored_before_a_default_changes_replays_bit_for_bit_after_i
     # what a component created now stores (the app's request validators were built before the change)
     stored = resolved_estimator(EstimatorConfig.model_validate({"method": method}))
     assert stored["ess_threshold"] == 0.9 and stored["disturbance_memory_cycles"] == 4000.0
+
+
+def test_a_component_keeps_its_kernel_discount_when_the_creation_default_moves(client, monkeypatch):
+    """Version 3's change is a creation default (the discount of a new coupling_aware component): moving
+    it, and the engine's field default with it, leaves a stored component's replay bit for bit."""
+    import app.estimation.defaults as defaults
+
+    aid = _asset(client, asset_body(method="coupling_aware"))
+    r = client.post(f"/v1/assets/{aid}/measurements", json={"measurements": plate_measurements(8)})
+    assert r.status_code == 200, r.text
+    before = client.get(f"/v1/assets/{aid}/state").json()
+    monkeypatch.setattr(defaults, "NEW_COMPONENT_LIU_WEST_DELTA", 0.9)
+    changes = {EstimatorConfig: {"liu_west_delta": 0.9}}
+    _set_defaults(changes)
+    try:
+        fresh = new_component_estimator(EstimatorConfig.model_validate({"method": "coupling_aware"}),
+                                        ModelConfig.model_validate(asset_body()["components"][0]["model"]))
+        assert fresh.liu_west_delta == 0.9 and EstimatorConfig().liu_west_delta == 0.9  # the change holds
+        replayed = client.post(f"/v1/assets/{aid}/replay")
+        assert replayed.status_code == 200, replayed.text
+        assert replayed.json() == before
+        assert _component(client, aid)["estimator"]["liu_west_delta"] == 0.995
+    finally:
+        _set_defaults({EstimatorConfig: {"liu_west_delta": 0.98}})

@@ -157,7 +157,8 @@ def test_coupling_aware_beats_pf_under_the_settings_a_new_component_gets():
     the engine's per-reading decay alone does not (that comparison is the third assertion).  The
     undeclared-shift option a new component also gets (defaults version 2) costs a few percent here:
     with it the default is level with pf, within 5 % (measured over 4 filter seeds: 33.0 against pf's
-    33.3, and 31.6 with the option off; docs/estimation.md "Undeclared shifts")."""
+    33.3, and 31.6 with the option off; docs/estimation.md "Undeclared shifts").  Version 3's kernel
+    discount (0.995) gives 32.5 against pf's 32.8 on this test's seeds."""
     pf = coupling_errors("pf", "marginal", DEFAULT_SETTINGS_SETS, as_new_component=True)
     new = coupling_errors("coupling_aware", "marginal", DEFAULT_SETTINGS_SETS, as_new_component=True)
     off = coupling_errors("coupling_aware", "marginal", DEFAULT_SETTINGS_SETS, as_new_component=True,
