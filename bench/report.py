@@ -53,7 +53,9 @@ METHOD_NOTES = """\
   constants of every other specimen, their mean and sd as independent normal priors on log10 C and
   m; initial crack at the first reading with sd = σ_v. Default σ_w = 0.05 and σ_u = 0.1 (no system,
   so no coupling allocation), and every other setting as a new component of the service gets it
-  (`pf_upi` and `coupling_aware`: a disturbance memory of 10·ΔN_ref). One filter seed per specimen.
+  (`pf_upi` and `coupling_aware`: a disturbance memory of 10·ΔN_ref; `coupling_aware` with these
+  independent priors also the gated undeclared-shift option and the Liu–West discount 0.995 of defaults
+  version 3). One filter seed per specimen; the default is judged over four.
 * **Fleet learning** (`fleet_loo.py`, protocol in its docstring): every specimen is held out in
   turn, a fleet is fitted on all readings of the others (`fit_fleet`, default settings, one fit per
   held-out specimen shared by all methods) and the held-out one is tracked with what a member

@@ -69,8 +69,8 @@ def resolved_estimator(estimator: EstimatorConfig) -> dict[str, Any]:
 NEW_COMPONENT_SHIFT: dict[str, Any] = {"jump_gate": 1.0, "jump_probability": 0.1}
 SHIFT_METHODS = ("coupling_aware",)
 
-#: The Liu–West discount a new ``coupling_aware`` component with independent priors gets from version 3
-#: on (the engine's own default, 0.98, stays that of every other component): measured on the bench's
+#: The Liu–West discount a new ``coupling_aware`` component with independent priors and the shift option
+#: gets from version 3 on (the engine's own default, 0.98, stays that of every other component): measured on the bench's
 #: Virkler protocol over twelve filter seeds, on Lu–Meeker and in the coupling scenario
 #: (docs/estimation.md "The kernel of a new component, version 3").
 NEW_COMPONENT_LIU_WEST_DELTA = 0.995
@@ -96,23 +96,24 @@ def new_component_estimator(estimator: EstimatorConfig, model: ModelConfig) -> E
     in life on the real data (docs/estimation.md "Undeclared shifts").  The engine's own defaults (no
     gate) stay those a component stored before had.
 
-    And (version 3) such a component, ``coupling_aware`` with independent priors, that does not give
-    ``liu_west_delta`` gets :data:`NEW_COMPONENT_LIU_WEST_DELTA`: a smaller kernel jitter, since its
-    disturbance already carries the rate's wandering that the kernel's jitter stands in for in ``pf``.
-    A fleet member keeps the engine's 0.98, which measured better under a fleet prior.
+    And (version 3) such a component, ``coupling_aware`` with independent priors and the shift option on,
+    that does not give ``liu_west_delta`` gets :data:`NEW_COMPONENT_LIU_WEST_DELTA`: a smaller kernel
+    jitter, since its disturbance already carries the rate's wandering and the shift option its sustained
+    steps, which the kernel's jitter stands in for in ``pf``.  With ``"shift": null`` the jitter is what
+    follows a sustained step, and a fleet member measured better with it, so both keep the engine's 0.98.
     """
     update: dict[str, Any] = {}
     fields = estimator.model_fields_set
     if estimator.method in DISTURBANCE_METHODS and "disturbance_memory_cycles" not in fields:
         update["disturbance_memory_cycles"] = NEW_COMPONENT_MEMORY_REFERENCES * model.reference_cycles
     independent = model.prior.paris is None
-    if estimator.method in SHIFT_METHODS and independent and "liu_west_delta" not in fields:
-        update["liu_west_delta"] = NEW_COMPONENT_LIU_WEST_DELTA
     shift = estimator.shift
     if shift is None and "shift" not in fields and estimator.method in SHIFT_METHODS and independent:
-        update["shift"] = ShiftConfig(**NEW_COMPONENT_SHIFT)
+        update["shift"] = shift = ShiftConfig(**NEW_COMPONENT_SHIFT)
     elif shift is not None and shift.mode == "jump":
         unset = {k: v for k, v in NEW_COMPONENT_SHIFT.items() if k not in shift.model_fields_set}
         if unset:
             update["shift"] = shift.model_copy(update=unset)
+    if estimator.method in SHIFT_METHODS and independent and shift is not None and "liu_west_delta" not in fields:
+        update["liu_west_delta"] = NEW_COMPONENT_LIU_WEST_DELTA
     return estimator.model_copy(update=update) if update else estimator

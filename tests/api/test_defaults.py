@@ -56,20 +56,23 @@ def test_every_default_appears_resolved_in_the_asset_read(client):
 
 
 @pytest.mark.parametrize(("method", "given", "joint_prior", "expected"), [
-    ("coupling_aware", "unset", False, 0.995),  # version 3's creation default
-    ("coupling_aware", 0.97, False, 0.97),  # what the request gives is kept
-    ("coupling_aware", "unset", True, 0.98),  # a fleet member (a joint prior) keeps the engine's
-    ("pf", "unset", False, 0.98),  # the other methods keep the engine's
-    ("pf_upi", "unset", False, 0.98),
+    ("coupling_aware", {}, False, 0.995),  # version 3's creation default
+    ("coupling_aware", {"liu_west_delta": 0.97}, False, 0.97),  # what the request gives is kept
+    ("coupling_aware", {"shift": {"mode": "cusum"}}, False, 0.995),  # any shift option takes up the steps
+    ("coupling_aware", {"shift": None}, False, 0.98),  # without the option the kernel follows a step
+    ("coupling_aware", {}, True, 0.98),  # a fleet member (a joint prior) keeps the engine's
+    ("pf", {}, False, 0.98),  # the other methods keep the engine's
+    ("pf", {"shift": {}}, False, 0.98),
+    ("pf_upi", {}, False, 0.98),
 ])
 def test_the_kernel_discount_of_a_new_component(method, given, joint_prior, expected):
     body = asset_body(method=method)["components"][0]
-    estimator = {"method": method} if given == "unset" else {"method": method, "liu_west_delta": given}
     model = dict(body["model"])
     if joint_prior:
         model["prior"] = {"crack_m": model["prior"]["crack_m"],
                           "paris": {"mean": [-10.0, 4.0], "cov": [[0.04, -0.0018], [-0.0018, 0.0001]]}}
-    cfg = new_component_estimator(EstimatorConfig.model_validate(estimator), ModelConfig.model_validate(model))
+    cfg = new_component_estimator(EstimatorConfig.model_validate({"method": method, **given}),
+                                  ModelConfig.model_validate(model))
     assert cfg.liu_west_delta == expected
     assert EstimatorConfig().liu_west_delta == 0.98  # the engine's own default does not move
 
