@@ -12,6 +12,7 @@ import pytest
 
 from app.estimation import Estimator
 from app.estimation.config import ModelConfig
+from app.estimation.defaults import NEW_COMPONENT_LIU_WEST_DELTA
 from app.estimation.filter import ParticleCloud
 from app.estimation.paris import ParisModel
 from app.estimation.shift import ShiftTracker
@@ -263,7 +264,9 @@ def test_a_closed_gate_leaves_the_filter_as_it_is_off(plate):
     that never opens the cloud is the option-off one bit for bit, while the event rule still reads it."""
     path = _path(plate, UP, 1)
     cut = path.first_after + 2  # a gate of 100 does not open on the readings before a step and just after it
-    off = _run(new_estimator("coupling_aware", 1, N, OFF), path, cut)
+    # off with the kernel discount an option-on component gets (defaults version 3), so only the option differs
+    same_kernel = OFF | {"liu_west_delta": NEW_COMPONENT_LIU_WEST_DELTA}
+    off = _run(new_estimator("coupling_aware", 1, N, same_kernel), path, cut)
     closed = _run(new_estimator("coupling_aware", 1, N, {"shift": {"jump_gate": 100.0}}), path, cut)
     assert closed.method.shift is not None and not closed.method.shift.active()  # it never opened
     opens = _run(new_estimator("coupling_aware", 1, N, ON), path)
