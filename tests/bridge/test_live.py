@@ -153,7 +153,8 @@ def test_the_service_stopped_mid_stream_loses_nothing_and_a_full_queue_stops_ack
         rig.publisher.publish(rig.topic, json.dumps(payload))  # the broker takes them all
     wait_until(lambda: rig.bridge.metric("resonance_bridge_queued") == 15, 20, "the queue filled to its limit")
     wait_until(lambda: rig.bridge.metric("resonance_bridge_held") > 0, 20, "messages held unacknowledged")
-    assert rig.bridge.metric("resonance_bridge_service_up") == 0
+    # the poster marks the service down at its first failed post, which may come after the queue filled
+    wait_until(lambda: rig.bridge.metric("resonance_bridge_service_up") == 0, 20, "the service seen down")
     ready = rig.bridge.ops("/readyz")
     assert ready.status_code == 503 and ready.json()["service"] == "down", ready.text
     assert rig.bridge.ops("/healthz").status_code == 200
