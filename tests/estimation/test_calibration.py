@@ -158,7 +158,8 @@ def test_coupling_aware_beats_pf_under_the_settings_a_new_component_gets():
     undeclared-shift option a new component also gets (defaults version 2) costs a few percent here:
     with it the default is level with pf, within 5 % (measured over 4 filter seeds: 33.0 against pf's
     33.3, and 31.6 with the option off; docs/estimation.md "Undeclared shifts").  Version 3's kernel
-    discount (0.995) gives 32.5 against pf's 32.8 on this test's seeds."""
+    discount (0.995) gives 32.5 against pf's 32.8 on this test's seeds; its margin over the per-reading
+    decay is within the filter's noise, so the third pair of assertions holds it level, not ahead."""
     pf = coupling_errors("pf", "marginal", DEFAULT_SETTINGS_SETS, as_new_component=True)
     new = coupling_errors("coupling_aware", "marginal", DEFAULT_SETTINGS_SETS, as_new_component=True)
     off = coupling_errors("coupling_aware", "marginal", DEFAULT_SETTINGS_SETS, as_new_component=True,
@@ -166,7 +167,11 @@ def test_coupling_aware_beats_pf_under_the_settings_a_new_component_gets():
     decay = coupling_errors("coupling_aware", "marginal", DEFAULT_SETTINGS_SETS)
     assert off < pf, (off, pf)
     assert new < 1.05 * pf, (new, pf)
-    assert new < decay and off < decay, (new, off, decay)
+    # the memory's own gain over the per-reading decay (the same kernel, no shift option) ...
+    assert off < decay, (off, decay)
+    # ... and the default with its kernel and shift option level with the decay within the Monte-Carlo noise:
+    # 32.5 here against 33.2 on a CPU whose numpy takes other SIMD kernels, the decay 33.2 there
+    assert new < 1.05 * decay, (new, decay)
 
 
 @lru_cache(maxsize=1)
