@@ -72,7 +72,7 @@ SHIFT_METHODS = ("coupling_aware",)
 #: The Liu–West discount a new ``coupling_aware`` component with independent priors and the shift option
 #: gets from version 3 on (the engine's own default, 0.98, stays that of every other component): measured on the bench's
 #: Virkler protocol over twelve filter seeds, on Lu–Meeker and in the coupling scenario
-#: (docs/estimation.md "The kernel of a new component, version 3").
+#: (docs/estimation.md "The kernel of a new component (defaults version 3)").
 NEW_COMPONENT_LIU_WEST_DELTA = 0.995
 
 

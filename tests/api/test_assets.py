@@ -220,8 +220,7 @@ def test_a_new_component_with_a_disturbance_is_created_with_a_memory(client, met
     assert r.status_code == 200, r.text
     block = r.json()["state"]["components"][0]
     # the stored configuration is what the filter runs: with the memory, or the engine's dynamics without one
-    engine = est | {"disturbance_memory_cycles": stored}
-    assert block["crack_m"] == _engine_crack(plate_model(), engine, 400, body["seed"], readings)
+    assert block["crack_m"] == _engine_crack(plate_model(), est, 400, body["seed"], readings)
     other = est | {"disturbance_memory_cycles": 10_000.0 if stored is None else None}
     assert block["crack_m"] != _engine_crack(plate_model(), other, 400, body["seed"], readings)
     replayed = client.post(f"/v1/assets/{created['id']}/replay")

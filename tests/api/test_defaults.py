@@ -156,9 +156,9 @@ def test_a_component_keeps_its_kernel_discount_when_the_creation_default_moves(c
     r = client.post(f"/v1/assets/{aid}/measurements", json={"measurements": plate_measurements(8)})
     assert r.status_code == 200, r.text
     before = client.get(f"/v1/assets/{aid}/state").json()
+    engine_default = EstimatorConfig.model_fields["liu_west_delta"].default
     monkeypatch.setattr(defaults, "NEW_COMPONENT_LIU_WEST_DELTA", 0.9)
-    changes = {EstimatorConfig: {"liu_west_delta": 0.9}}
-    _set_defaults(changes)
+    _set_defaults({EstimatorConfig: {"liu_west_delta": 0.9}})
     try:
         fresh = new_component_estimator(EstimatorConfig.model_validate({"method": "coupling_aware"}),
                                         ModelConfig.model_validate(asset_body()["components"][0]["model"]))
@@ -168,4 +168,4 @@ def test_a_component_keeps_its_kernel_discount_when_the_creation_default_moves(c
         assert replayed.json() == before
         assert _component(client, aid)["estimator"]["liu_west_delta"] == 0.995
     finally:
-        _set_defaults({EstimatorConfig: {"liu_west_delta": 0.98}})
+        _set_defaults({EstimatorConfig: {"liu_west_delta": engine_default}})
